@@ -1,0 +1,97 @@
+"""The session summary: mean and SD over feasible cycles only; the others counted, not hidden."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from app.analysis.session import summarize_cycles, symmetry_index_pct
+
+
+def _cycle(index: int, feasible: bool, step_left: float, step_right: float) -> dict:
+    return {
+        "index": index,
+        "feasible": feasible,
+        "gait": {
+            "step_length_left_m": step_left,
+            "step_length_right_m": step_right,
+            "swing_time_left_s": 0.40,
+            "swing_time_right_s": 0.36,
+            "walking_speed_m_s": (step_left + step_right) / 1.0,
+            "si_step_length_pct": symmetry_index_pct(step_left, step_right),
+        },
+    }
+
+
+def test_symmetry_index_is_eq_3_1() -> None:
+    assert symmetry_index_pct(0.5, 0.7) == pytest.approx(2 * 0.2 / 1.2 * 100)
+    assert symmetry_index_pct(0.7, 0.5) == symmetry_index_pct(0.5, 0.7)
+    assert symmetry_index_pct(0.6, 0.6) == 0.0
+    assert symmetry_index_pct(0.0, 0.0) == 0.0
+
+
+def test_infeasible_cycles_are_excluded_from_the_statistics_and_counted() -> None:
+    cycles = [
+        _cycle(0, True, 0.60, 0.50),
+        _cycle(1, False, 5.00, 5.00),  # absurd values must not leak into the mean
+        _cycle(2, True, 0.64, 0.54),
+        {"index": 3, "feasible": True, "gait": None},  # forward pass failed: excluded too
+    ]
+    summary = summarize_cycles(cycles)
+    assert summary["n_cycles"] == 4
+    assert summary["n_feasible"] == 2
+    assert summary["n_excluded"] == 2
+    assert summary["excluded_indices"] == [1, 3]
+    step_left = summary["gait"]["step_length_left_m"]
+    assert step_left["mean"] == pytest.approx(0.62)
+    assert step_left["sd"] == pytest.approx(math.sqrt(2 * 0.02**2))  # sample SD, ddof = 1
+    assert step_left["n"] == 2
+
+
+def test_every_numeric_gait_output_is_summarised() -> None:
+    summary = summarize_cycles([_cycle(0, True, 0.6, 0.5), _cycle(1, True, 0.7, 0.5)])
+    assert set(summary["gait"]) == {
+        "step_length_left_m",
+        "step_length_right_m",
+        "swing_time_left_s",
+        "swing_time_right_s",
+        "walking_speed_m_s",
+        "si_step_length_pct",
+    }
+    assert summary["gait"]["swing_time_left_s"] == {"mean": pytest.approx(0.4), "sd": 0.0, "n": 2}
+
+
+def test_si_of_means_applies_eq_3_1_to_the_session_means() -> None:
+    summary = summarize_cycles([_cycle(0, True, 0.6, 0.5), _cycle(1, True, 0.7, 0.5)])
+    assert summary["si_of_means"]["si_step_length_pct"] == pytest.approx(
+        symmetry_index_pct(0.65, 0.5)
+    )
+    assert summary["si_of_means"]["si_swing_time_pct"] == pytest.approx(
+        symmetry_index_pct(0.40, 0.36)
+    )
+    # the mean of per-cycle SIs is a different number when step lengths vary
+    mean_si = summary["gait"]["si_step_length_pct"]["mean"]
+    assert mean_si != pytest.approx(summary["si_of_means"]["si_step_length_pct"])
+
+
+def test_one_cycle_has_a_mean_but_no_sd_and_none_has_neither() -> None:
+    single = summarize_cycles([_cycle(0, True, 0.6, 0.5)])
+    assert single["gait"]["step_length_left_m"]["mean"] == pytest.approx(0.6)
+    assert single["gait"]["step_length_left_m"]["sd"] is None
+    empty = summarize_cycles([_cycle(0, False, 0.6, 0.5)])
+    assert empty["n_feasible"] == 0
+    assert empty["gait"] == {}
+    assert empty["si_of_means"] == {"si_step_length_pct": None, "si_swing_time_pct": None}
+
+
+def test_non_finite_and_non_numeric_values_are_skipped_per_metric() -> None:
+    a = _cycle(0, True, 0.6, 0.5)
+    b = _cycle(1, True, 0.7, 0.5)
+    b["gait"]["walking_speed_m_s"] = float("nan")
+    a["gait"]["phase_note"] = "text"
+    a["gait"]["complete"] = True
+    summary = summarize_cycles([a, b])
+    assert summary["gait"]["walking_speed_m_s"]["n"] == 1
+    assert "phase_note" not in summary["gait"]
+    assert "complete" not in summary["gait"]
