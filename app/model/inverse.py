@@ -1,0 +1,582 @@
+"""Inverse mode of the PPCLMP model (seed Chapter 3, Section 3.2.3): one gait cycle's initial
+conditions and lumped muscle parameters from the IMU on the AFO shank.
+
+The problem, per cycle (Fig. 3-3)
+---------------------------------
+Variables, Eq. 3-15 (degrees and deg/s at the interface, the lumped parameters in the unit of
+:class:`app.model.parameters.LumpedParameters`)::
+
+    x = (theta_11(t0), theta_13(t0), thetadot_11(t0), thetadot_13(t0),
+         k_112, k_122, r_132, k_113, k_123, k_212, k_222, r_232, k_213, k_223)
+
+where side "1" is the impaired (AFO, IMU) side and side "2" the unimpaired side, exactly as in
+the seed's Table 3-1 (see :func:`seed_side_to_model` for how that maps onto the interface's
+side 1 = left, 2 = right). The cycle starts at the AFO side's toe-off t0 (Fig. 3-4), runs its
+swing to heel strike t1, then double stance (AFO leg in front), single stance on the AFO leg,
+double stance (AFO leg behind) to the next AFO toe-off t2 (the model's event t4).
+
+Initial geometry (Eq. 3-4..3-10, corrected as ``docs/model.md`` says): the measured shank pitch
+at t0 fixes the AFO knee, ``theta_12 = theta(t0) + theta_11`` (Eq. 3-7) and
+``thetadot_12 = thetadot(t0) + thetadot_11`` (Eq. 3-8); the front leg is straight with its foot
+flat (Eq. 3-4..3-6) and its hip angle follows from the closed chain (Eq. 3-9/3-10 with the
+thigh term's sign corrected and the extra ``-L4`` dropped); that construction belongs to
+``app.model.state.initial_state_from_shank_pitch``. The pitch constraints at t0 are therefore
+met by construction.
+
+Constraints (all residuals are *model minus measurement*, signed):
+
+- Eq. 3-16: swing time ``t_SWP - t_SW``; Eq. 3-17: stance time
+  ``t_DS1P + t_SSP + t_DS2P - t_ST``. The seed writes equalities; numerically they are met
+  within ``time_tolerance_s`` (default 5 ms, half the 100 Hz IMU sample interval).
+- Eq. 3-18..3-21: shank pitch angle and rate at t1 and t2 within ``eps_1 = 1 deg`` and
+  ``eps_2 = 10 deg/s``. The seed nests an absolute value inside (``||theta_12 - theta_11| -
+  theta|``), which only served to reconcile its two sign conventions (Table 3-2 vs 3-5) and
+  would accept a mirrored pitch; here both sides use the interface convention (Eq. 3-7,
+  positive when the shank's top leans forward) and the difference is signed.
+
+Bounds: Table 3-2 in the interface sign convention (hip flexion, knee flexion and ankle
+dorsiflexion positive). Table 3-2's ranges of the *measured* pitch, (-75, -25) deg and
+(-170, 0) deg/s, are printed with the opposite sign to Table 3-5 (+43..+67 deg at t0); they are
+not variables here (the measurement fixes them) and are only used, sign-flipped, as a
+plausibility check of the measurement (:data:`MEASURED_PITCH_RANGE_DEG`). The ankle entries of
+Table 3-2 (theta_13 in (-45, 0), thetadot_13 in (100, 450)) already read as dorsiflexion
+positive: the ankle is plantarflexed at toe-off and dorsiflexing (Table 2-4); Table 3-6 prints
+them with the opposite sign.
+
+Objective: Eq. 3-14 sums ``integral T dt`` over the joints, an angular impulse (N m s), while
+Fig. 3-9 reports joules. The objective here is the model's ``energy_j`` gait output, the
+positive mechanical work of the joint torques over the cycle, ``sum_joints integral
+max(0, T * thetadot) dt`` (``docs/model.md``): the same torques as Eq. 3-14, weighted by the joint
+angular velocity, so that it is an energy.
+
+Method (the seed enumerated the Table 3-2 grid, ~10^19 points; this scales)
+----------------------------------------------------------------------------
+1. Global stage: a seeded, scrambled Sobol/Latin-hypercube batch of candidates in the box, plus
+   the warm-start solution(s), run through the model in one batch; candidates are ranked by
+   their scaled constraint violation.
+2. Feasibility stage: bounded least squares (trust-region reflective) on the scaled residual
+   vector from the best few candidates, stopping as soon as every constraint is inside its
+   tolerance.
+3. Energy stage: SLSQP on the energy with the tolerance band of every constraint as inequality
+   constraints, started from the feasible point; its result is kept only if it is still
+   feasible and has lower energy.
+
+Everything is deterministic for a given ``seed`` (no wall-clock or thread-order dependence).
+A cycle whose constraints cannot be met is returned with ``feasible = False``, its best
+(least-violation) point and residuals; it is never an exception.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares, minimize
+from scipy.stats import qmc
+
+from app.errors import InputError
+
+VARIABLE_NAMES: tuple[str, ...] = (
+    "theta_11_deg",
+    "theta_13_deg",
+    "thetadot_11_deg_s",
+    "thetadot_13_deg_s",
+    "k_112",
+    "k_122",
+    "r_132",
+    "k_113",
+    "k_123",
+    "k_212",
+    "k_222",
+    "r_232",
+    "k_213",
+    "k_223",
+)
+"""Eq. 3-15, in order; side 1 = impaired (AFO) side as in the seed."""
+
+N_INITIAL = 4
+LUMPED_NAMES: tuple[str, ...] = VARIABLE_NAMES[N_INITIAL:]
+
+RESIDUAL_NAMES: tuple[str, ...] = (
+    "swing_time_s",
+    "stance_time_s",
+    "shank_pitch_t1_deg",
+    "shank_pitch_rate_t1_deg_s",
+    "shank_pitch_t2_deg",
+    "shank_pitch_rate_t2_deg_s",
+)
+"""Eq. 3-16, 3-17, 3-18, 3-19, 3-20, 3-21 (model minus measurement)."""
+
+MEASURED_PITCH_RANGE_DEG: tuple[float, float] = (25.0, 75.0)
+"""Table 3-2's theta(t0) range (-75, -25) deg in the Eq. 3-7 sign convention."""
+
+
+@dataclass(frozen=True)
+class SearchBox:
+    """Lower and upper bounds of every variable of Eq. 3-15 (Table 3-2, interface signs)."""
+
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.lower) != len(VARIABLE_NAMES) or len(self.upper) != len(VARIABLE_NAMES):
+            raise InputError(f"a search box needs {len(VARIABLE_NAMES)} bounds", field="bounds")
+        for name, lo, hi in zip(VARIABLE_NAMES, self.lower, self.upper, strict=True):
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise InputError(f"bounds ({lo}, {hi}) are not an interval", field=name)
+
+    @property
+    def lower_array(self) -> np.ndarray:
+        return np.asarray(self.lower, dtype=float)
+
+    @property
+    def upper_array(self) -> np.ndarray:
+        return np.asarray(self.upper, dtype=float)
+
+    def to_unit(self, x: np.ndarray) -> np.ndarray:
+        """Map variables onto [0, 1] per coordinate (the optimisers work there)."""
+        return (x - self.lower_array) / (self.upper_array - self.lower_array)
+
+    def from_unit(self, u: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`to_unit`."""
+        return self.lower_array + np.clip(u, 0.0, 1.0) * (self.upper_array - self.lower_array)
+
+    def contains(self, x: Sequence[float]) -> bool:
+        arr = np.asarray(x, dtype=float)
+        return bool(np.all(arr >= self.lower_array) and np.all(arr <= self.upper_array))
+
+    def to_dict(self) -> dict[str, list[float]]:
+        rows = zip(VARIABLE_NAMES, self.lower, self.upper, strict=True)
+        return {n: [lo, hi] for n, lo, hi in rows}
+
+    def replaced(self, **bounds: tuple[float, float]) -> SearchBox:
+        """A copy with some variables' bounds replaced, e.g. ``thetadot_11_deg_s=(40, 200)``."""
+        lower, upper = list(self.lower), list(self.upper)
+        for name, (lo, hi) in bounds.items():
+            if name not in VARIABLE_NAMES:
+                raise InputError(f"unknown variable; expected one of {VARIABLE_NAMES}", field=name)
+            i = VARIABLE_NAMES.index(name)
+            lower[i], upper[i] = float(lo), float(hi)
+        return SearchBox(tuple(lower), tuple(upper))
+
+
+def _table_3_2_box() -> SearchBox:
+    k2, k3, r = (1.0, 20.0), (1.0, 40.0), (0.1, 3.0)
+    rows = {
+        "theta_11_deg": (-30.0, -5.0),
+        "theta_13_deg": (-45.0, 0.0),
+        "thetadot_11_deg_s": (100.0, 150.0),
+        "thetadot_13_deg_s": (100.0, 450.0),
+        "k_112": k2,
+        "k_122": k2,
+        "r_132": r,
+        "k_113": k3,
+        "k_123": k3,
+        "k_212": k2,
+        "k_222": k2,
+        "r_232": r,
+        "k_213": k3,
+        "k_223": k3,
+    }
+    return SearchBox(
+        tuple(rows[n][0] for n in VARIABLE_NAMES), tuple(rows[n][1] for n in VARIABLE_NAMES)
+    )
+
+
+TABLE_3_2_BOX: SearchBox = _table_3_2_box()
+"""Table 3-2's enumeration ranges (start, stop) as bounds, in the interface sign convention."""
+
+
+@dataclass(frozen=True)
+class CycleTargets:
+    """What the IMU measured for one cycle (Eq. 3-2, 3-3, Fig. 3-2), interface convention.
+
+    ``shank_pitch_deg`` and ``shank_pitch_rate_deg_s`` hold the values at (t0, t1, t2) =
+    (toe-off, heel strike, next toe-off) of the AFO side; pitch = knee - hip (Eq. 3-7).
+    """
+
+    swing_time_s: float
+    stance_time_s: float
+    shank_pitch_deg: tuple[float, float, float]
+    shank_pitch_rate_deg_s: tuple[float, float, float]
+    index: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("swing_time_s", "stance_time_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.05 <= value <= 3.0):
+                raise InputError(f"{value} s is outside 0.05..3 s", field=name)
+        for name in ("shank_pitch_deg", "shank_pitch_rate_deg_s"):
+            values = getattr(self, name)
+            if len(values) != 3 or not all(math.isfinite(v) for v in values):
+                raise InputError("needs three finite values (t0, t1, t2)", field=name)
+        if not all(abs(v) <= 120.0 for v in self.shank_pitch_deg):
+            raise InputError("shank pitch beyond +/-120 deg", field="shank_pitch_deg")
+        if not all(abs(v) <= 2000.0 for v in self.shank_pitch_rate_deg_s):
+            raise InputError(
+                "shank pitch rate beyond +/-2000 deg/s", field="shank_pitch_rate_deg_s"
+            )
+
+    @classmethod
+    def from_mapping(cls, cycle: Mapping[str, Any]) -> CycleTargets:
+        """From ``CycleConstraints.to_dict()`` (``app.imu``) or any mapping with its keys."""
+        missing = [
+            k
+            for k in ("swing_time_s", "stance_time_s", "shank_pitch_deg", "shank_pitch_rate_deg_s")
+            if k not in cycle
+        ]
+        if missing:
+            raise InputError(f"cycle constraints lack {missing}", field=missing[0])
+        try:
+            return cls(
+                swing_time_s=float(cycle["swing_time_s"]),
+                stance_time_s=float(cycle["stance_time_s"]),
+                shank_pitch_deg=tuple(float(v) for v in cycle["shank_pitch_deg"]),  # type: ignore[arg-type]
+                shank_pitch_rate_deg_s=tuple(float(v) for v in cycle["shank_pitch_rate_deg_s"]),  # type: ignore[arg-type]
+                index=int(cycle.get("index", 0)),
+            )
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"cycle constraints are not numbers: {exc}", field="cycle") from exc
+
+    def measured(self) -> np.ndarray:
+        """The six measured quantities in :data:`RESIDUAL_NAMES` order."""
+        return np.array(
+            [
+                self.swing_time_s,
+                self.stance_time_s,
+                self.shank_pitch_deg[1],
+                self.shank_pitch_rate_deg_s[1],
+                self.shank_pitch_deg[2],
+                self.shank_pitch_rate_deg_s[2],
+            ]
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "index": self.index,
+            "swing_time_s": self.swing_time_s,
+            "stance_time_s": self.stance_time_s,
+            "shank_pitch_deg": list(self.shank_pitch_deg),
+            "shank_pitch_rate_deg_s": list(self.shank_pitch_rate_deg_s),
+        }
+
+
+def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
+    """The coordinate-wise median cycle of a session (the anchor a session is warm-started from)."""
+    if not targets:
+        raise InputError("no cycles to take the median of", field="cycles")
+    pitch = np.median([t.shank_pitch_deg for t in targets], axis=0)
+    rate = np.median([t.shank_pitch_rate_deg_s for t in targets], axis=0)
+    return CycleTargets(
+        swing_time_s=float(np.median([t.swing_time_s for t in targets])),
+        stance_time_s=float(np.median([t.stance_time_s for t in targets])),
+        shank_pitch_deg=(float(pitch[0]), float(pitch[1]), float(pitch[2])),
+        shank_pitch_rate_deg_s=(float(rate[0]), float(rate[1]), float(rate[2])),
+        index=-1,
+    )
+
+
+@dataclass(frozen=True)
+class InverseOptions:
+    """Tolerances and effort of :func:`solve_cycle`.
+
+    ``angle_tolerance_deg`` is the seed's eps_1 and ``rate_tolerance_deg_s`` its eps_2
+    (Section 3.2.3.3); ``time_tolerance_s`` is the numerical band of the equalities 3-16/3-17.
+    """
+
+    angle_tolerance_deg: float = 1.0
+    rate_tolerance_deg_s: float = 10.0
+    time_tolerance_s: float = 0.005
+    n_global: int = 192
+    n_local_starts: int = 3
+    max_feasibility_evaluations: int = 400
+    max_energy_iterations: int = 15
+    minimize_energy: bool = True
+    box: SearchBox = TABLE_3_2_BOX
+    fd_step: float = 1e-3
+    """Finite-difference step in the unit box (0.1 % of each range)."""
+
+    def tolerances(self) -> np.ndarray:
+        """Tolerance of each residual, :data:`RESIDUAL_NAMES` order."""
+        a, r, t = self.angle_tolerance_deg, self.rate_tolerance_deg_s, self.time_tolerance_s
+        return np.array([t, t, a, r, a, r])
+
+    def __post_init__(self) -> None:
+        for name in ("angle_tolerance_deg", "rate_tolerance_deg_s", "time_tolerance_s"):
+            if not getattr(self, name) > 0:
+                raise InputError("tolerances must be positive", field=name)
+        if self.n_global < 1 or self.n_local_starts < 1:
+            raise InputError("the search needs at least one candidate", field="n_global")
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What the forward model says about a batch of candidate variable vectors."""
+
+    features: np.ndarray
+    """(n, 6) model values of the measured quantities (:data:`RESIDUAL_NAMES` order); NaN rows
+    where the cycle did not complete."""
+    energy_j: np.ndarray
+    """(n,) objective (positive joint work, J); NaN where the cycle did not complete."""
+    complete: np.ndarray
+    """(n,) bool."""
+
+
+BatchEvaluator = Callable[[np.ndarray], Evaluation]
+"""Maps an (n, 14) array of Eq. 3-15 vectors to an :class:`Evaluation`."""
+
+INCOMPLETE_PENALTY = 1e3
+"""Scaled residual assigned to every constraint of a cycle that does not complete."""
+
+
+def scaled_residuals(
+    features: np.ndarray, complete: np.ndarray, targets: CycleTargets, options: InverseOptions
+) -> np.ndarray:
+    """(n, 6) residuals divided by their tolerances; :data:`INCOMPLETE_PENALTY` where the
+    model did not complete the cycle. ``|value| <= 1`` everywhere means feasible."""
+    scaled = (np.atleast_2d(features) - targets.measured()) / options.tolerances()
+    scaled = np.where(np.asarray(complete)[:, None], scaled, INCOMPLETE_PENALTY)
+    return np.nan_to_num(scaled, nan=INCOMPLETE_PENALTY, posinf=INCOMPLETE_PENALTY,
+                         neginf=-INCOMPLETE_PENALTY)
+
+
+def violation(scaled: np.ndarray) -> np.ndarray:
+    """Sum of squared excess over the tolerance bands, ``sum max(0, |s| - 1)^2``, per row; 0
+    exactly when every constraint is met."""
+    excess = np.maximum(np.abs(np.atleast_2d(scaled)) - 1.0, 0.0)
+    return np.sum(excess**2, axis=1)
+
+
+@dataclass
+class InverseSolution:
+    """One cycle's solution of the Chapter 3 problem, with how well it fits."""
+
+    targets: CycleTargets
+    variables: np.ndarray
+    """Eq. 3-15 vector (interface units)."""
+    feasible: bool
+    residuals: np.ndarray
+    """Model minus measurement, :data:`RESIDUAL_NAMES` order (NaN entries if incomplete)."""
+    tolerances: np.ndarray
+    energy_j: float | None
+    complete: bool
+    n_evaluations: int
+    wall_time_s: float
+    stage: str
+    """Which stage produced the returned point: ``global``, ``feasibility`` or ``energy``."""
+    message: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def variables_dict(self) -> dict[str, float]:
+        return {n: float(v) for n, v in zip(VARIABLE_NAMES, self.variables, strict=True)}
+
+    def lumped_dict(self) -> dict[str, float]:
+        """The ten lumped parameters of Table 3-1, seed side numbering (1 = impaired)."""
+        return {n: float(v) for n, v in zip(LUMPED_NAMES, self.variables[N_INITIAL:], strict=True)}
+
+    def residuals_dict(self) -> dict[str, float | None]:
+        return {
+            n: (float(v) if math.isfinite(v) else None)
+            for n, v in zip(RESIDUAL_NAMES, self.residuals, strict=True)
+        }
+
+    def tolerances_dict(self) -> dict[str, float]:
+        return {n: float(v) for n, v in zip(RESIDUAL_NAMES, self.tolerances, strict=True)}
+
+
+class _CountingEvaluator:
+    """Wraps a batch evaluator: counts model runs and memoises the last points asked for."""
+
+    def __init__(self, evaluate: BatchEvaluator) -> None:
+        self._evaluate = evaluate
+        self.n_evaluations = 0
+        self._cache: dict[bytes, tuple[np.ndarray, float, bool]] = {}
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        keys = [row.tobytes() for row in x]
+        todo = [i for i, k in enumerate(keys) if k not in self._cache]
+        if todo:
+            ev = self._evaluate(x[todo])
+            self.n_evaluations += len(todo)
+            for j, i in enumerate(todo):
+                self._cache[keys[i]] = (ev.features[j], float(ev.energy_j[j]), bool(ev.complete[j]))
+            if len(self._cache) > 4096:
+                for k in list(self._cache)[:2048]:
+                    del self._cache[k]
+        feats = np.array([self._cache[k][0] for k in keys])
+        energy = np.array([self._cache[k][1] for k in keys])
+        complete = np.array([self._cache[k][2] for k in keys])
+        return feats, energy, complete
+
+
+def _global_candidates(box: SearchBox, n: int, seed: int) -> np.ndarray:
+    """A seeded scrambled Sobol batch in the unit box (a Latin hypercube when n is not a power
+    of two would waste points; Sobol with ``n`` rounded up to a power of two is truncated)."""
+    sampler = qmc.Sobol(d=len(VARIABLE_NAMES), scramble=True, seed=seed)
+    m = max(math.ceil(math.log2(max(n, 2))), 1)
+    return sampler.random_base2(m)[:n]
+
+
+def solve_cycle_with(
+    evaluate: BatchEvaluator,
+    targets: CycleTargets,
+    *,
+    seed: int = 0,
+    warm_start: Sequence[Sequence[float]] | None = None,
+    options: InverseOptions | None = None,
+) -> InverseSolution:
+    """Solve one cycle's problem (module docstring) with a given batch evaluator.
+
+    ``warm_start`` holds Eq. 3-15 vectors (e.g. the previous cycle's or the session anchor's
+    solution) that join the global batch. Deterministic for a given ``seed``.
+    """
+    opts = options or InverseOptions()
+    box = opts.box
+    tol = opts.tolerances()
+    counter = _CountingEvaluator(evaluate)
+    started = time.perf_counter()
+
+    # 1. global stage
+    units = [_global_candidates(box, opts.n_global, seed)]
+    for w in warm_start or ():
+        w_arr = np.clip(np.asarray(w, dtype=float), box.lower_array, box.upper_array)
+        units.insert(0, box.to_unit(w_arr)[None, :])
+    u_all = np.vstack(units)
+    feats, energy, complete = counter(box.from_unit(u_all))
+    scaled = scaled_residuals(feats, complete, targets, opts)
+    viol = violation(scaled)
+    # rank: violation first, energy second among feasible ones
+    order = np.lexsort((np.nan_to_num(energy, nan=np.inf), viol))
+    best_u = u_all[order[0]]
+    best = (float(viol[order[0]]), float(np.nan_to_num(energy[order[0]], nan=np.inf)), best_u)
+    stage = "global"
+
+    def residual_fun(u: np.ndarray) -> np.ndarray:
+        f, _, c = counter(box.from_unit(u))
+        s = scaled_residuals(f, c, targets, opts)[0]
+        # aim inside the band, not at its edge: a soft target of zero with the excess weighted
+        return s * 0.5 + np.sign(s) * np.maximum(np.abs(s) - 1.0, 0.0) * 10.0
+
+    # 2. feasibility stage
+    if best[0] > 0.0:
+        starts = []
+        for i in order:
+            if len(starts) >= opts.n_local_starts:
+                break
+            if complete[i]:
+                starts.append(u_all[i])
+        per_start = max(opts.max_feasibility_evaluations // max(len(starts), 1), 20)
+        for u0 in starts:
+            try:
+                res = least_squares(
+                    residual_fun,
+                    u0,
+                    bounds=(0.0, 1.0),
+                    method="trf",
+                    diff_step=opts.fd_step,
+                    x_scale=1.0,
+                    max_nfev=per_start,
+                )
+                u_try = np.clip(res.x, 0.0, 1.0)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            f, e, c = counter(box.from_unit(u_try))
+            v = float(violation(scaled_residuals(f, c, targets, opts))[0])
+            e0 = float(np.nan_to_num(e[0], nan=np.inf))
+            if (v, e0) < best[:2]:
+                best, stage = (v, e0, u_try), "feasibility"
+            if v == 0.0:
+                break
+
+    # 3. energy stage
+    if opts.minimize_energy and best[0] == 0.0 and math.isfinite(best[1]):
+        solution_u = _minimize_energy(counter, targets, opts, best[2])
+        if solution_u is not None:
+            f, e, c = counter(box.from_unit(solution_u))
+            v = float(violation(scaled_residuals(f, c, targets, opts))[0])
+            if v == 0.0 and c[0] and float(e[0]) < best[1]:
+                best, stage = (v, float(e[0]), solution_u), "energy"
+
+    x_best = box.from_unit(best[2])
+    f, e, c = counter(x_best)
+    residuals = np.where(c[0], f[0] - targets.measured(), np.nan)
+    feasible = bool(c[0]) and bool(np.all(np.abs(residuals) <= tol))
+    return InverseSolution(
+        targets=targets,
+        variables=x_best,
+        feasible=feasible,
+        residuals=residuals,
+        tolerances=tol,
+        energy_j=float(e[0]) if c[0] and math.isfinite(float(e[0])) else None,
+        complete=bool(c[0]),
+        n_evaluations=counter.n_evaluations,
+        wall_time_s=time.perf_counter() - started,
+        stage=stage,
+        message="constraints met" if feasible else _infeasibility_message(residuals, tol, c[0]),
+    )
+
+
+def _infeasibility_message(residuals: np.ndarray, tol: np.ndarray, complete: bool) -> str:
+    if not complete:
+        return "no candidate completed a gait cycle"
+    worst = int(np.argmax(np.abs(residuals) / tol))
+    return (
+        f"constraints not met: worst {RESIDUAL_NAMES[worst]} residual "
+        f"{residuals[worst]:+.3g} (tolerance {tol[worst]:.3g})"
+    )
+
+
+def _minimize_energy(
+    counter: _CountingEvaluator, targets: CycleTargets, opts: InverseOptions, u0: np.ndarray
+) -> np.ndarray | None:
+    """SLSQP on the energy, constraints ``1 - |s_i| >= 0`` written as two smooth sides."""
+    box = opts.box
+    n = len(u0)
+    h = opts.fd_step
+
+    def batch(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Scaled residuals and energy at u and its n forward-difference neighbours."""
+        pts = np.vstack([u, u + h * np.eye(n)])
+        f, e, c = counter(box.from_unit(pts))
+        s = scaled_residuals(f, c, targets, opts)
+        e = np.where(c, e, np.inf)
+        return s, e
+
+    e_scale = max(abs(float(counter(box.from_unit(u0))[1][0])), 1.0)
+
+    def fun(u: np.ndarray) -> float:
+        _, e = batch(u)
+        return float(e[0] / e_scale) if math.isfinite(e[0]) else 1e6
+
+    def jac(u: np.ndarray) -> np.ndarray:
+        _, e = batch(u)
+        g = (e[1:] - e[0]) / h / e_scale
+        return np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
+
+    def cons(u: np.ndarray) -> np.ndarray:
+        s, _ = batch(u)
+        return np.concatenate([1.0 - s[0], 1.0 + s[0]])
+
+    def cons_jac(u: np.ndarray) -> np.ndarray:
+        s, _ = batch(u)
+        ds = (s[1:] - s[0]).T / h  # (6, n)
+        return np.vstack([-ds, ds])
+
+    try:
+        res = minimize(
+            fun,
+            u0,
+            jac=jac,
+            method="SLSQP",
+            bounds=[(0.0, 1.0)] * n,
+            constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+            options={"maxiter": opts.max_energy_iterations, "ftol": 1e-4},
+        )
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    return np.clip(res.x, 0.0, 1.0)
