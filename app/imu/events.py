@@ -1,0 +1,160 @@
+"""Toe-off and heel strike of the instrumented (AFO) leg from the shank pitch rate.
+
+Rule (shank-gyroscope family: Aminian et al. 2002, Salarian et al. 2004, Greene et al. 2010;
+the choice is argued in docs/imu.md). With ``s = -dtheta/dt`` the forward-swing rate of the
+shank (seed Eq. 3-7 sign, so ``s > 0`` while the shank swings forward):
+
+1. mid-swing = peaks of ``s`` low-passed at 5 Hz, at least 0.5 s apart, above an adaptive
+   threshold ``max(min_midswing, 0.4 x median candidate peak)`` (Greene's adaptive idea);
+2. toe-off = the deepest minimum of ``s`` (15 Hz low-pass) in the 0.7 s before mid-swing;
+3. heel strike = the first minimum of ``s`` after mid-swing with a prominence of at least
+   ``min_prominence`` (the stop of the forward swing at initial contact);
+
+each moved to the nearest minimum of a 30 Hz low-pass (filtering shifts an asymmetric
+minimum towards its flatter side) and refined to sub-sample time by a parabola.
+The seed instead uses resultant-acceleration peaks (its reference [114]); those peaks are
+sharp at heel strike but ambiguous at toe-off and depend on the shoe, the sensor position and
+the strap; the pitch-rate minima are read from the same signal the constraints are read from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import butter, filtfilt, find_peaks
+
+
+@dataclass(frozen=True)
+class EventConfig:
+    """Thresholds of the event rules (degrees per second, seconds)."""
+
+    min_midswing_deg_s: float = 50.0
+    adaptive_fraction: float = 0.4
+    min_step_interval_s: float = 0.5
+    to_window_s: float = 0.7
+    hs_window_s: float = 0.6
+    min_prominence_deg_s: float = 10.0
+    midswing_lowpass_hz: float = 5.0
+    event_lowpass_hz: float = 15.0
+    refine_lowpass_hz: float = 30.0
+    refine_window_s: float = 0.04
+    """A minimum found on the 15 Hz signal is moved to the 30 Hz signal's minimum within this
+    distance: low-pass filtering shifts an asymmetric minimum towards its flatter side."""
+
+
+DEFAULT_EVENTS = EventConfig()
+
+
+@dataclass(frozen=True)
+class StrideEvents:
+    """Events around each detected mid-swing (NaN where a rule found nothing)."""
+
+    midswing_t_s: np.ndarray
+    midswing_peak_deg_s: np.ndarray
+    to_t_s: np.ndarray
+    hs_t_s: np.ndarray
+    to_clear: np.ndarray
+    """True when the toe-off minimum lies inside its window (not on the edge)."""
+    hs_clear: np.ndarray
+
+
+def _lowpass(x: np.ndarray, fs: float, fc: float) -> np.ndarray:
+    if fc >= 0.45 * fs or x.size < 16:
+        return x.copy()
+    b, a = butter(2, fc / (fs / 2.0))
+    return filtfilt(b, a, x, padlen=min(3 * max(len(a), len(b)), x.size - 1))
+
+
+def _refine(t: np.ndarray, y: np.ndarray, i: int) -> float:
+    """Sub-sample time of the extremum at index i (parabola through i-1, i, i+1)."""
+    if i <= 0 or i >= y.size - 1:
+        return float(t[i])
+    y0, y1, y2 = y[i - 1], y[i], y[i + 1]
+    den = y0 - 2.0 * y1 + y2
+    if den == 0.0:
+        return float(t[i])
+    delta = 0.5 * (y0 - y2) / den
+    delta = float(np.clip(delta, -0.5, 0.5))
+    dt = float(t[i + 1] - t[i]) if delta > 0 else float(t[i] - t[i - 1])
+    return float(t[i] + delta * dt)
+
+
+def detect_strides(
+    t_s: np.ndarray, pitch_rate_deg_s: np.ndarray, config: EventConfig | None = None
+) -> StrideEvents:
+    """Mid-swing, toe-off and heel strike of every stride of the instrumented leg."""
+    cfg = config or DEFAULT_EVENTS
+    t = np.asarray(t_s, dtype=float)
+    s_raw = -np.asarray(pitch_rate_deg_s, dtype=float)
+    fs = 1.0 / float(np.median(np.diff(t)))
+    s_msw = _lowpass(s_raw, fs, cfg.midswing_lowpass_hz)
+    s = _lowpass(s_raw, fs, cfg.event_lowpass_hz)
+    s_fine = _lowpass(s_raw, fs, cfg.refine_lowpass_hz)
+    w_ref = max(round(cfg.refine_window_s * fs), 1)
+
+    def refine(i: int) -> float:
+        a, b = max(i - w_ref, 0), min(i + w_ref + 1, s.size)
+        k = a + int(np.argmin(s_fine[a:b]))
+        return _refine(t, s_fine, k)
+
+    cand, props = find_peaks(
+        s_msw, height=cfg.min_midswing_deg_s, distance=max(int(cfg.min_step_interval_s * fs), 1)
+    )
+    if cand.size:
+        level = max(
+            cfg.min_midswing_deg_s, cfg.adaptive_fraction * float(np.median(props["peak_heights"]))
+        )
+        cand = cand[s_msw[cand] >= level]
+    n = cand.size
+    to_t = np.full(n, np.nan)
+    hs_t = np.full(n, np.nan)
+    to_ok = np.zeros(n, dtype=bool)
+    hs_ok = np.zeros(n, dtype=bool)
+    w_to = round(cfg.to_window_s * fs)
+    w_hs = round(cfg.hs_window_s * fs)
+    for j, m in enumerate(cand):
+        lo = max(m - w_to, 0)
+        if j > 0:
+            lo = max(lo, int(cand[j - 1]) + 1)
+        if m - lo >= 2:
+            seg = s[lo : m + 1]
+            i = lo + int(np.argmin(seg))
+            to_ok[j] = lo < i < m and (i > 0) and s[i] <= s[i - 1] and s[i] <= s[i + 1]
+            to_t[j] = refine(i)
+        hi = min(m + w_hs, s.size - 1)
+        if j + 1 < n:
+            hi = min(hi, int(cand[j + 1]) - 1)
+        if hi - m >= 2:
+            seg = -s[m : hi + 1]
+            peaks, _ = find_peaks(seg, prominence=cfg.min_prominence_deg_s)
+            if peaks.size:
+                i = m + int(peaks[0])
+                hs_ok[j] = True
+                hs_t[j] = refine(i)
+    return StrideEvents(
+        midswing_t_s=t[cand],
+        midswing_peak_deg_s=s_msw[cand],
+        to_t_s=to_t,
+        hs_t_s=hs_t,
+        to_clear=to_ok,
+        hs_clear=hs_ok,
+    )
+
+
+def moving_rms(x: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving RMS over ``window`` samples (edges use the available samples)."""
+    window = max(int(window), 1)
+    sq = np.concatenate([[0.0], np.cumsum(np.asarray(x, dtype=float) ** 2)])
+    n = x.shape[0]
+    half = window // 2
+    lo = np.clip(np.arange(n) - half, 0, n)
+    hi = np.clip(np.arange(n) + window - half, 0, n)
+    return np.sqrt((sq[hi] - sq[lo]) / np.maximum(hi - lo, 1))
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) index pairs of the True runs of ``mask``."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    d = np.diff(m.astype(np.int8))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist(), strict=True))

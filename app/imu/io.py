@@ -1,0 +1,726 @@
+"""Reading IMU session files (CSV or JSON) into a validated :class:`ImuSession`.
+
+Formats: docs/session-format.md; JSON Schema: docs/schemas/session.schema.json (a copy ships
+as ``app/imu/session.schema.json``). Every failure raises :class:`app.errors.InputError` naming
+the file and the row (CSV: the file's line number, 1-based; JSON: the 0-based sample index),
+the column or the field. Size and duration limits carry ``status_hint=413``. Nothing is
+returned unless the whole file is valid.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from dataclasses import dataclass
+from datetime import datetime
+from functools import cache
+from importlib import resources
+from typing import Any
+
+import numpy as np
+
+from app.errors import InputError
+from app.imu.session import PLACEMENTS, SIDES, ImuSession, SessionMetadata
+
+G_M_S2 = 9.80665
+RAD_TO_DEG = 180.0 / math.pi
+
+
+@dataclass(frozen=True)
+class SessionLimits:
+    """Configurable limits of an upload (defaults: 50 MB, 1 h)."""
+
+    max_bytes: int = 50 * 1024 * 1024
+    max_duration_s: float = 3600.0
+    min_duration_s: float = 3.0
+    """Shorter recordings cannot hold 3 gait cycles (the pipeline checks the cycles found)."""
+    max_gap_samples: float = 3.0
+    """A time step longer than this many nominal sample periods is a gap."""
+    rate_tolerance: float = 0.05
+    """Allowed relative difference between the declared and the measured sampling rate."""
+
+
+DEFAULT_LIMITS = SessionLimits()
+
+# ---------------------------------------------------------------------------------------------
+# Columns: canonical names, aliases (lower case) and the factor to canonical units.
+
+AXES = ("x", "y", "z")
+CANONICAL_COLUMNS: tuple[str, ...] = (
+    "t_s",
+    *(f"acc_{a}_m_s2" for a in AXES),
+    *(f"gyr_{a}_deg_s" for a in AXES),
+    *(f"mag_{a}_uT" for a in AXES),
+    "yaw_deg",
+    "pitch_deg",
+    "roll_deg",
+    "qw",
+    "qx",
+    "qy",
+    "qz",
+)
+GROUPS: dict[str, tuple[str, ...]] = {
+    "time": ("t_s",),
+    "acc": tuple(f"acc_{a}_m_s2" for a in AXES),
+    "gyr": tuple(f"gyr_{a}_deg_s" for a in AXES),
+    "mag": tuple(f"mag_{a}_uT" for a in AXES),
+    "euler": ("yaw_deg", "pitch_deg", "roll_deg"),
+    "quat": ("qw", "qx", "qy", "qz"),
+}
+REQUIRED_GROUPS = ("time", "acc", "gyr")
+UNIT_LABEL = {
+    1.0: "canonical",
+    1e-3: "ms",
+    1e-6: "us",
+    G_M_S2: "g",
+    RAD_TO_DEG: "rad/s",
+}
+
+
+def _alias_table() -> dict[str, tuple[str, float]]:
+    table: dict[str, tuple[str, float]] = {}
+
+    def add(names: list[str], canonical: str, scale: float = 1.0) -> None:
+        for n in names:
+            table[n.lower()] = (canonical, scale)
+
+    add(["t_s", "time_s", "timestamp_s", "time [s]", "time (s)"], "t_s")
+    add(["t_ms", "time_ms", "timestamp_ms", "time [ms]", "time (ms)"], "t_s", 1e-3)
+    add(["t_us", "time_us", "timestamp_us"], "t_s", 1e-6)
+    for a in AXES:
+        A = a.upper()
+        add(
+            [
+                f"acc_{a}_m_s2",
+                f"acc_{a}",
+                f"accel_{a}",
+                f"acc{a}",
+                f"acc_{a}_mps2",
+                f"accelerometer_{a}",
+                f"acc {a} (m/s^2)",
+                f"acc_{A}",
+                f"Acc{A}",
+            ],
+            f"acc_{a}_m_s2",
+        )
+        add([f"acc_{a}_g", f"accel_{a}_g"], f"acc_{a}_m_s2", G_M_S2)
+        add(
+            [
+                f"gyr_{a}_deg_s",
+                f"gyr_{a}",
+                f"gyro_{a}",
+                f"gyr{a}",
+                f"gyro{a}",
+                f"gyr_{a}_dps",
+                f"gyro_{a}_dps",
+                f"gyroscope_{a}",
+                f"gyr {a} (dps)",
+            ],
+            f"gyr_{a}_deg_s",
+        )
+        add(
+            [f"gyr_{a}_rad_s", f"gyro_{a}_rad_s", f"gyr_{a}_rps", f"gyro_{a}_rps"],
+            f"gyr_{a}_deg_s",
+            RAD_TO_DEG,
+        )
+        add(
+            [f"mag_{a}_ut", f"mag_{a}", f"mag{a}", f"magnetometer_{a}", f"mag {a} (ut)"],
+            f"mag_{a}_uT",
+        )
+    add(
+        ["yaw_deg", "yaw", "heading_deg", "heading", "euler_heading", "eul_heading", "euler_x"],
+        "yaw_deg",
+    )
+    add(["pitch_deg", "pitch", "euler_pitch", "eul_pitch", "euler_z"], "pitch_deg")
+    add(["roll_deg", "roll", "euler_roll", "eul_roll", "euler_y"], "roll_deg")
+    for c in "wxyz":
+        add([f"q{c}", f"quat_{c}", f"quaternion_{c}", f"qua_{c}"], f"q{c}")
+    return table
+
+
+ALIASES: dict[str, tuple[str, float]] = _alias_table()
+REFUSED = {
+    "lia_": "linear acceleration (gravity removed) is not accepted; export the raw accelerometer",
+    "grv_": "the gravity vector is not accepted; export the raw accelerometer",
+}
+
+METADATA_KEYS = (
+    "device_serial",
+    "sample_rate_hz",
+    "placement",
+    "side",
+    "firmware",
+    "start_time",
+    "acc_range_m_s2",
+    "gyr_range_deg_s",
+)
+# Saturation: a run of >= 3 samples stuck at a channel's extreme, beyond these magnitudes.
+SATURATION_RUN = 3
+SATURATION_FLOOR = {"acc": 15.0, "gyr": 200.0, "mag": 500.0}
+
+
+@dataclass(frozen=True)
+class _Table:
+    """Parsed columns before validation: canonical name -> (values, source column name)."""
+
+    columns: dict[str, np.ndarray]
+    source_columns: dict[str, str]
+    scales: dict[str, float]
+    row_of: Any  # callable: sample index -> reported row number
+    metadata: dict[str, Any]
+
+
+# ---------------------------------------------------------------------------------------------
+# Entry point
+
+
+def load_session(
+    raw: bytes,
+    *,
+    source_name: str,
+    content_type: str | None = None,
+    limits: SessionLimits | None = None,
+) -> ImuSession:
+    """Parse and validate one session file (CSV or JSON) into an :class:`ImuSession`."""
+    limits = limits or DEFAULT_LIMITS
+    if len(raw) > limits.max_bytes:
+        raise InputError(
+            f"file is {len(raw) / 1e6:.1f} MB, over the limit of {limits.max_bytes / 1e6:.1f} MB",
+            source=source_name,
+            status_hint=413,
+        )
+    if not raw.strip():
+        raise InputError("file is empty", source=source_name)
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"not UTF-8 text (byte {exc.start}); expected a CSV or JSON session", source=source_name
+        ) from None
+    kind = _detect_kind(text, source_name, content_type)
+    table = _parse_json(text, source_name) if kind == "json" else _parse_csv(text, source_name)
+    return _validate(table, source_name, limits)
+
+
+def _detect_kind(text: str, source_name: str, content_type: str | None) -> str:
+    ct = (content_type or "").split(";")[0].strip().lower()
+    looks_json = text.lstrip().startswith("{")
+    if ct in ("application/json", "text/json") or ct.endswith("+json"):
+        kind = "json"
+    elif ct in ("text/csv", "application/csv", "text/plain"):
+        kind = "csv"
+    elif ct in ("", "application/octet-stream"):
+        name = source_name.lower()
+        kind = "json" if name.endswith(".json") or looks_json else "csv"
+    else:
+        raise InputError(
+            f"unsupported content type {content_type!r}; use text/csv or application/json",
+            source=source_name,
+            field="content_type",
+        )
+    if kind == "csv" and looks_json:
+        raise InputError(
+            "content looks like JSON but was declared CSV", source=source_name, field="content_type"
+        )
+    return kind
+
+
+# ---------------------------------------------------------------------------------------------
+# Header resolution (shared by CSV and JSON)
+
+
+def resolve_columns(
+    names: list[str], source_name: str, *, where: str = "column"
+) -> tuple[list[str], dict[str, float]]:
+    """Map header names to canonical columns; reject unknown, duplicate and partial groups."""
+    problems: list[InputError] = []
+    canonical: list[str] = []
+    scales: dict[str, float] = {}
+    seen: dict[str, str] = {}
+    for name in names:
+        key = name.strip().lower()
+        hit = ALIASES.get(key)
+        loc = {where: name} if where == "column" else {"field": f"{where}.{name}"}
+        if hit is None:
+            reason = next((msg for p, msg in REFUSED.items() if key.startswith(p)), None)
+            message = reason or (
+                "unknown column; accepted: "
+                + ", ".join(CANONICAL_COLUMNS)
+                + " (and the aliases in docs/session-format.md)"
+            )
+            problems.append(InputError(message, source=source_name, **loc))
+            canonical.append("")
+            continue
+        canon, scale = hit
+        if canon in seen:
+            problems.append(
+                InputError(
+                    f"duplicate column: {seen[canon]!r} and {name!r} both give {canon}",
+                    source=source_name,
+                    **loc,
+                )
+            )
+        seen[canon] = name
+        canonical.append(canon)
+        scales[canon] = scale
+    if problems:
+        raise InputError(problems=[p for e in problems for p in e.problems])
+    present = set(canonical)
+    for group, members in GROUPS.items():
+        have = [m for m in members if m in present]
+        if group in REQUIRED_GROUPS or have:
+            missing = [m for m in members if m not in present]
+            if missing:
+                raise InputError(
+                    f"missing column {missing[0]}"
+                    + ("" if group in REQUIRED_GROUPS else f" (the {group} group is incomplete)"),
+                    source=source_name,
+                    **(
+                        {"column": missing[0]}
+                        if where == "column"
+                        else {"field": f"{where}.{missing[0]}"}
+                    ),
+                )
+            units = {scales[m] for m in members}
+            if len(units) > 1:
+                labels = ", ".join(
+                    f"{seen[m]} ({UNIT_LABEL.get(scales[m], scales[m])})" for m in members
+                )
+                raise InputError(
+                    f"unit mismatch within the {group} channels: {labels}",
+                    source=source_name,
+                    **(
+                        {"column": seen[members[0]]}
+                        if where == "column"
+                        else {"field": f"{where}.{seen[members[0]]}"}
+                    ),
+                )
+    return canonical, scales
+
+
+# ---------------------------------------------------------------------------------------------
+# CSV
+
+_META_LINE = re.compile(r"^#\s*([A-Za-z_]+)\s*[:=]\s*(.*?)\s*$")
+
+
+def _parse_csv(text: str, source_name: str) -> _Table:
+    lines = text.splitlines()
+    metadata: dict[str, Any] = {}
+    header_index = None
+    for i, line in enumerate(lines):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            m = _META_LINE.match(stripped)
+            if m and m.group(1).lower() in METADATA_KEYS:
+                key = m.group(1).lower()
+                if key in metadata:
+                    raise InputError(
+                        f"metadata {key!r} given twice", source=source_name, row=i + 1, field=key
+                    )
+                metadata[key] = m.group(2)
+            continue
+        header_index = i
+        break
+    if header_index is None:
+        raise InputError("no header row found", source=source_name)
+    header_line = lines[header_index]
+    delimiter = max((",", ";", "\t"), key=header_line.count)
+    header = next(csv.reader([header_line], delimiter=delimiter))
+    canonical, scales = resolve_columns(header, source_name)
+
+    body = lines[header_index + 1 :]
+    while body and not body[-1].strip():
+        body.pop()
+    first_row = header_index + 2  # 1-based line number of the first data row
+    if not body:
+        raise InputError("no data rows after the header", source=source_name, row=first_row)
+    for j, line in enumerate(body):
+        if not line.strip():
+            raise InputError("empty row inside the data", source=source_name, row=first_row + j)
+    try:
+        data = np.loadtxt(
+            body, delimiter=delimiter, dtype=float, ndmin=2, comments=None, encoding=None
+        )
+        if data.shape[1] != len(header):
+            raise ValueError("width")
+    except ValueError:
+        _locate_csv_problem(body, header, delimiter, first_row, source_name)
+        raise  # pragma: no cover - _locate_csv_problem always raises
+    columns = {c: data[:, k] * scales[c] for k, c in enumerate(canonical)}
+    return _Table(
+        columns=columns,
+        source_columns=dict(zip(canonical, header, strict=True)),
+        scales=scales,
+        row_of=lambda k: first_row + int(k),
+        metadata=metadata,
+    )
+
+
+def _locate_csv_problem(
+    body: list[str], header: list[str], delimiter: str, first_row: int, source_name: str
+) -> None:
+    """Find and raise the first malformed cell (slow path, only after the fast parse failed)."""
+    for j, cells in enumerate(csv.reader(body, delimiter=delimiter)):
+        row = first_row + j
+        if len(cells) != len(header):
+            raise InputError(
+                f"expected {len(header)} values, found {len(cells)}", source=source_name, row=row
+            )
+        for name, cell in zip(header, cells, strict=True):
+            try:
+                float(cell)
+            except ValueError:
+                raise InputError(
+                    f"not a number: {cell.strip()[:40]!r}", source=source_name, row=row, column=name
+                ) from None
+            if "_" in cell or cell.strip() != cell.strip().strip('"'):
+                raise InputError(
+                    f"not a plain number: {cell[:40]!r}", source=source_name, row=row, column=name
+                )
+    raise InputError("could not parse the data rows", source=source_name)
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON
+
+
+@cache
+def session_schema() -> dict:
+    """The published JSON Schema of a JSON session (docs/schemas/session.schema.json)."""
+    return json.loads(resources.files("app.imu").joinpath("session.schema.json").read_text())
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not valid JSON")
+
+
+def _parse_json(text: str, source_name: str) -> _Table:
+    import jsonschema
+
+    try:
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except (json.JSONDecodeError, ValueError) as exc:
+        line = getattr(exc, "lineno", None)
+        raise InputError(f"invalid JSON: {exc}", source=source_name, row=line) from None
+    if not isinstance(doc, dict):
+        raise InputError("the JSON document must be an object", source=source_name)
+    # Structure is checked by the schema with the (large) sample arrays emptied; the numbers
+    # themselves are checked with numpy below, which is faster and names the sample index.
+    shallow = dict(doc)
+    if isinstance(doc.get("channels"), dict):
+        shallow["channels"] = {
+            k: ([] if isinstance(v, list) else v) for k, v in doc["channels"].items()
+        }
+    if isinstance(doc.get("rows"), list):
+        shallow["rows"] = [[] if isinstance(r, list) else r for r in doc["rows"][:1]]
+    validator = jsonschema.Draft202012Validator(session_schema())
+    errors = sorted(validator.iter_errors(shallow), key=lambda e: list(e.absolute_path))
+    if errors:
+        raise InputError(
+            problems=[
+                InputError(
+                    e.message,
+                    source=source_name,
+                    field=".".join(str(p) for p in e.absolute_path) or None,
+                ).problems[0]
+                for e in errors[:5]
+            ]
+        )
+    metadata = dict(doc["metadata"])
+    if "channels" in doc:
+        names = list(doc["channels"].keys())
+        canonical, scales = resolve_columns(names, source_name, where="channels")
+        columns: dict[str, np.ndarray] = {}
+        length = None
+        for name, canon in zip(names, canonical, strict=True):
+            values = doc["channels"][name]
+            arr = _numeric_array(values, source_name, f"channels.{name}")
+            if length is None:
+                length = arr.shape[0]
+            elif arr.shape[0] != length:
+                raise InputError(
+                    f"has {arr.shape[0]} samples, expected {length} like {names[0]!r}",
+                    source=source_name,
+                    field=f"channels.{name}",
+                )
+            columns[canon] = arr * scales[canon]
+        sources = {c: f"channels.{n}" for c, n in zip(canonical, names, strict=True)}
+    else:
+        names = list(doc["columns"])
+        canonical, scales = resolve_columns(names, source_name, where="columns")
+        rows = doc["rows"]
+        for k, r in enumerate(rows):
+            if not isinstance(r, list) or len(r) != len(names):
+                raise InputError(
+                    f"expected a list of {len(names)} values",
+                    source=source_name,
+                    row=k,
+                    field=f"rows[{k}]",
+                )
+        data = _numeric_array(rows, source_name, "rows", width=len(names))
+        columns = {c: data[:, j] * scales[c] for j, c in enumerate(canonical)}
+        sources = {
+            c: f"rows[*][{j}] ({n})" for j, (c, n) in enumerate(zip(canonical, names, strict=True))
+        }
+    return _Table(
+        columns=columns, source_columns=sources, scales=scales, row_of=int, metadata=metadata
+    )
+
+
+def _numeric_array(
+    values: Any, source_name: str, field: str, width: int | None = None
+) -> np.ndarray:
+    """Convert a JSON list (or list of rows) to float64; name the first non-number."""
+
+    def bad(v: Any) -> bool:
+        return isinstance(v, bool) or not isinstance(v, int | float)
+
+    if width is None:
+        for k, v in enumerate(values):
+            if bad(v):
+                raise InputError(
+                    f"not a number: {v!r}", source=source_name, row=k, field=f"{field}[{k}]"
+                )
+        return np.asarray(values, dtype=float)
+    for k, r in enumerate(values):
+        for j, v in enumerate(r):
+            if bad(v):
+                raise InputError(
+                    f"not a number: {v!r}", source=source_name, row=k, field=f"{field}[{k}][{j}]"
+                )
+    return np.asarray(values, dtype=float).reshape(-1, width)
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation shared by both formats
+
+
+def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
+    def number(key: str, lo: float, hi: float) -> float | None:
+        v = meta.get(key)
+        if v is None:
+            return None
+        try:
+            x = float(v)
+        except (TypeError, ValueError):
+            raise InputError(f"not a number: {v!r}", source=source_name, field=key) from None
+        if not (lo <= x <= hi):
+            raise InputError(f"{x:g} is outside [{lo:g}, {hi:g}]", source=source_name, field=key)
+        return x
+
+    rate = number("sample_rate_hz", 1.0, 10000.0)
+    number("acc_range_m_s2", 1.0, 2000.0)
+    number("gyr_range_deg_s", 10.0, 100000.0)
+    placement = str(meta.get("placement", "afo_calf")).strip()
+    if placement not in PLACEMENTS:
+        raise InputError(
+            f"placement {placement!r} is not supported; the IMU must be on the AFO calf "
+            f"({', '.join(PLACEMENTS)})",
+            source=source_name,
+            field="placement",
+        )
+    side = meta.get("side")
+    if side is not None:
+        side = str(side).strip().lower()
+        if side not in SIDES:
+            raise InputError(
+                f"side must be left or right, not {side!r}", source=source_name, field="side"
+            )
+    start = meta.get("start_time")
+    if start is not None:
+        try:
+            datetime.fromisoformat(str(start).strip())
+        except ValueError:
+            raise InputError(
+                f"start_time {start!r} is not an ISO 8601 date-time",
+                source=source_name,
+                field="start_time",
+            ) from None
+    return SessionMetadata(
+        device_serial=None if meta.get("device_serial") is None else str(meta["device_serial"]),
+        sample_rate_hz=rate,
+        placement=placement,
+        side=side,
+        firmware=None if meta.get("firmware") is None else str(meta["firmware"]),
+        start_time=None if start is None else str(start).strip(),
+    )
+
+
+def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSession:
+    meta = _metadata(table.metadata, source_name)
+    cols = table.columns
+    src = table.source_columns
+
+    def where(canon: str, k: int | None = None) -> dict[str, Any]:
+        loc: dict[str, Any] = {"source": source_name}
+        if k is not None:
+            loc["row"] = table.row_of(k)
+        name = src[canon]
+        if name.startswith(("channels.", "rows")):
+            loc["field"] = name
+        else:
+            loc["column"] = name
+        return loc
+
+    for canon, values in cols.items():
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise InputError("NaN or infinite value", **where(canon, int(bad[0])))
+
+    t = cols["t_s"]
+    n = t.shape[0]
+    if n < 2:
+        raise InputError("needs at least 2 samples", **where("t_s", 0))
+    dt = np.diff(t)
+    back = np.flatnonzero(dt <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        what = "duplicate timestamp" if dt[k - 1] == 0 else "timestamp goes backwards"
+        raise InputError(f"{what} ({t[k]:.6g} s after {t[k - 1]:.6g} s)", **where("t_s", k))
+    duration = float(t[-1] - t[0])
+    if duration > limits.max_duration_s:
+        raise InputError(
+            f"session lasts {duration:.0f} s, over the limit of {limits.max_duration_s:.0f} s",
+            source=source_name,
+            field="duration",
+            status_hint=413,
+        )
+    measured_dt = float(np.median(dt))
+    measured_rate = 1.0 / measured_dt
+    if meta.sample_rate_hz is not None:
+        rel = abs(measured_rate - meta.sample_rate_hz) / meta.sample_rate_hz
+        if rel > limits.rate_tolerance:
+            raise InputError(
+                f"measured sampling rate {measured_rate:.2f} Hz is {100 * rel:.1f} % off the "
+                f"declared {meta.sample_rate_hz:g} Hz (tolerance "
+                f"{100 * limits.rate_tolerance:g} %)",
+                source=source_name,
+                field="sample_rate_hz",
+            )
+        nominal_dt = 1.0 / meta.sample_rate_hz
+    else:
+        nominal_dt = measured_dt
+    gaps = np.flatnonzero(dt > limits.max_gap_samples * nominal_dt)
+    if gaps.size:
+        k = int(gaps[0]) + 1
+        raise InputError(
+            f"gap of {dt[k - 1]:.3f} s ({dt[k - 1] / nominal_dt:.1f} sample periods) before this "
+            f"sample; at most {limits.max_gap_samples:g} allowed",
+            **where("t_s", k),
+        )
+    if duration < limits.min_duration_s:
+        raise InputError(
+            f"session lasts {duration:.2f} s, too short for 3 gait cycles "
+            f"(at least {limits.min_duration_s:g} s)",
+            source=source_name,
+            field="duration",
+        )
+
+    acc = np.column_stack([cols[c] for c in GROUPS["acc"]])
+    gyr = np.column_stack([cols[c] for c in GROUPS["gyr"]])
+    mag = np.column_stack([cols[c] for c in GROUPS["mag"]]) if "mag_x_uT" in cols else None
+    _check_saturation(table, where, meta_ranges=table.metadata)
+    _check_units(acc, gyr, table, where)
+
+    euler = quat = None
+    if "yaw_deg" in cols:
+        euler = np.column_stack([cols[c] for c in GROUPS["euler"]])
+        out = np.flatnonzero(np.any(np.abs(euler) > 360.0, axis=1))
+        if out.size:
+            k = int(out[0])
+            j = int(np.argmax(np.abs(euler[k]) > 360.0))
+            raise InputError(
+                f"Euler angle {euler[k, j]:g} is outside [-360, 360] deg (radians given?)",
+                **where(GROUPS["euler"][j], k),
+            )
+    if "qw" in cols:
+        quat = np.column_stack([cols[c] for c in GROUPS["quat"]])
+        norm = np.linalg.norm(quat, axis=1)
+        off = np.flatnonzero(np.abs(norm - 1.0) > 0.05)
+        if off.size:
+            k = int(off[0])
+            raise InputError(f"quaternion norm {norm[k]:.3f} is not 1", **where("qw", k))
+        quat = quat / norm[:, None]
+    return ImuSession(
+        t_s=np.array(t, dtype=float),
+        acc_m_s2=acc,
+        gyr_deg_s=gyr,
+        mag_uT=mag,
+        euler_deg=euler,
+        quat_wxyz=quat,
+        metadata=meta,
+        source_name=source_name,
+    )
+
+
+def _check_saturation(table: _Table, where: Any, meta_ranges: dict[str, Any]) -> None:
+    ranges = {
+        "acc": float(meta_ranges["acc_range_m_s2"]) if "acc_range_m_s2" in meta_ranges else None,
+        "gyr": float(meta_ranges["gyr_range_deg_s"]) if "gyr_range_deg_s" in meta_ranges else None,
+        "mag": None,
+    }
+    for group in ("acc", "gyr", "mag"):
+        for canon in GROUPS[group]:
+            if canon not in table.columns:
+                continue
+            v = table.columns[canon]
+            limit = ranges[group]
+            if limit is not None:
+                over = np.flatnonzero(np.abs(v) >= limit)
+                if over.size:
+                    k = int(over[0])
+                    raise InputError(
+                        f"saturated: {v[k]:g} reaches the declared range +/-{limit:g}",
+                        **where(canon, k),
+                    )
+            for extreme in (float(v.max()), float(v.min())):
+                if abs(extreme) < SATURATION_FLOOR[group]:
+                    continue
+                at = (v == extreme).astype(np.int8)
+                if at.sum() < SATURATION_RUN:
+                    continue
+                run = np.convolve(at, np.ones(SATURATION_RUN, dtype=np.int8), mode="valid")
+                hit = np.flatnonzero(run == SATURATION_RUN)
+                if hit.size:
+                    k = int(hit[0])
+                    raise InputError(
+                        f"saturated: {SATURATION_RUN} or more consecutive samples stuck at "
+                        f"{extreme:g}",
+                        **where(canon, k),
+                    )
+
+
+def _check_units(acc: np.ndarray, gyr: np.ndarray, table: _Table, where: Any) -> None:
+    norm = np.linalg.norm(acc, axis=1)
+    median = float(np.median(norm))
+    if not 6.0 <= median <= 14.0:
+        hint = (
+            "; the values look like g: name the columns acc_*_g or convert to m/s^2"
+            if 0.6 <= median <= 1.4
+            else ""
+        )
+        raise InputError(
+            f"unit mismatch: median accelerometer magnitude {median:.3g} m/s^2 is not near "
+            f"gravity (9.81){hint}",
+            **where("acc_x_m_s2"),
+        )
+    gyr_abs = np.abs(gyr)
+    if table.scales.get("gyr_x_deg_s") == RAD_TO_DEG:
+        peak = float(gyr_abs.max())
+        if peak > 2500.0:
+            raise InputError(
+                f"unit mismatch: gyroscope declared in rad/s reaches {peak / RAD_TO_DEG:.0f} rad/s "
+                "(over 2500 deg/s); the values look like deg/s",
+                **where("gyr_x_deg_s"),
+            )
+    elif float(np.std(norm)) > 1.0 and float(np.percentile(gyr_abs, 99)) < 8.0:
+        raise InputError(
+            "unit mismatch: the accelerometer shows movement but the gyroscope stays under "
+            "8 deg/s; the values look like rad/s (name the columns gyr_*_rad_s)",
+            **where("gyr_x_deg_s"),
+        )
