@@ -1,0 +1,122 @@
+"""Sending background work: only after the commit, and recording that it was sent.
+
+The analysis row is the source of truth; the broker message only says "look at analysis X".
+If the broker is down the row stays ``queued`` with ``dispatched_at`` empty and the reaper
+(:func:`reap_stale`) or a retried upload sends it later.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import uuid
+from datetime import timedelta
+
+import sqlalchemy as sa
+from celery import Celery
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.db import repository as repo
+from app.db.engine import on_commit
+from app.db.models import Analysis, utcnow
+from app.settings import Settings
+
+log = logging.getLogger("afogait.jobs")
+
+TASK_FOR_KIND = {"session": "afogait.analyze_session", "whatif": "afogait.run_whatif"}
+
+
+class Dispatcher:
+    def __init__(self, *, celery: Celery, sessions: sessionmaker[Session], settings: Settings):
+        self.celery = celery
+        self.sessions = sessions
+        self.settings = settings
+
+    def send(self, *, analysis_id: uuid.UUID, kind: str) -> None:
+        """Publish the task now and mark the row dispatched (raises if the broker is down)."""
+        self.celery.send_task(
+            TASK_FOR_KIND[kind],
+            args=[str(analysis_id)],
+            queue=self.settings.queue,
+            retry=True,
+            retry_policy={
+                "max_retries": 2,
+                "interval_start": 0,
+                "interval_step": 0.2,
+                "interval_max": 0.5,
+            },
+        )
+        now = utcnow()
+        with self.sessions() as db:
+            db.execute(
+                sa.update(Analysis)
+                .where(Analysis.id == analysis_id, Analysis.status == "queued")
+                .values(
+                    dispatched_at=now,
+                    lease_expires_at=now + timedelta(seconds=self.settings.analysis_lease_s),
+                )
+            )
+            db.commit()
+
+    def send_after_commit(self, *, db: Session, analysis: Analysis) -> None:
+        analysis_id, kind = analysis.id, analysis.kind
+        on_commit(db, lambda: self.send(analysis_id=analysis_id, kind=kind))
+
+
+def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
+    """Re-send analyses whose message was never sent or was lost, and re-queue (or fail, after
+    ``analysis_max_attempts``) running analyses whose worker stopped renewing the lease."""
+    settings = dispatcher.settings
+    now = utcnow()
+    counts = {"redispatched": 0, "failed": 0}
+    to_send: list[tuple[uuid.UUID, str]] = []
+    with dispatcher.sessions() as db:
+        lock = db.get_bind().dialect.name == "postgresql"
+        stale = repo.stale_analyses(
+            db=db,
+            now=now,
+            undispatched_before=now - timedelta(seconds=30),
+            lock=lock,
+        )
+        for analysis in stale:
+            if analysis.status == "running" and analysis.attempts >= settings.analysis_max_attempts:
+                analysis.status = "failed"
+                analysis.error = (
+                    f"worker lost {analysis.attempts} times (lease of "
+                    f"{settings.analysis_lease_s} s expired); giving up"
+                )
+                analysis.finished_at = now
+                counts["failed"] += 1
+                continue
+            analysis.status = "queued"
+            analysis.dispatched_at = None
+            analysis.lease_expires_at = None
+            to_send.append((analysis.id, analysis.kind))
+        db.commit()
+    for analysis_id, kind in to_send:
+        try:
+            dispatcher.send(analysis_id=analysis_id, kind=kind)
+            counts["redispatched"] += 1
+        except Exception as exc:  # broker still down: next round
+            log.warning("reaper could not dispatch %s: %s", analysis_id, exc)
+    return counts
+
+
+class Reaper(threading.Thread):
+    """Runs :func:`reap_stale` every ``interval_s`` seconds until stopped."""
+
+    def __init__(self, *, dispatcher: Dispatcher, interval_s: float) -> None:
+        super().__init__(name="afogait-reaper", daemon=True)
+        self.dispatcher = dispatcher
+        self.interval_s = interval_s
+        self.stopped = threading.Event()
+
+    def run(self) -> None:
+        while not self.stopped.wait(self.interval_s):
+            try:
+                reap_stale(dispatcher=self.dispatcher)
+            except Exception as exc:
+                log.warning("reaper round failed: %s", exc)
+
+    def stop(self) -> None:
+        self.stopped.set()

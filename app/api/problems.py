@@ -1,0 +1,196 @@
+"""RFC 9457 problem details (``application/problem+json``) for every error the API returns.
+
+Each body has ``type``, ``title``, ``status``, ``detail`` and, where the problem is in the
+request, ``errors``: a list of ``{message, field, row, column, source}`` naming where it is.
+Unexpected exceptions become a 500 problem without a stack trace; database and broker outages
+become 503 with ``Retry-After``.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import kombu.exceptions
+import redis.exceptions
+import sqlalchemy.exc
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from app.errors import InputError
+
+log = logging.getLogger("afogait.api")
+
+PROBLEM_JSON = "application/problem+json"
+TYPE_BASE = "https://afogait.example/problems/"
+
+
+class ApiError(Exception):
+    """Raise from a route or service to answer with a problem body."""
+
+    def __init__(
+        self,
+        status: int,
+        detail: str,
+        *,
+        title: str | None = None,
+        type: str = "about:blank",
+        errors: list[dict[str, Any]] | None = None,
+        headers: dict[str, str] | None = None,
+    ) -> None:
+        super().__init__(detail)
+        self.status = status
+        self.detail = detail
+        self.title = title
+        self.type = type
+        self.errors = errors
+        self.headers = headers
+
+
+class ServiceUnavailableError(ApiError):
+    def __init__(self, detail: str, *, retry_after_s: int = 5) -> None:
+        super().__init__(
+            503,
+            detail,
+            title="Service Unavailable",
+            type=TYPE_BASE + "unavailable",
+            headers={"Retry-After": str(retry_after_s)},
+        )
+
+
+_TITLES = {
+    400: "Bad Request",
+    401: "Unauthorized",
+    403: "Forbidden",
+    404: "Not Found",
+    405: "Method Not Allowed",
+    409: "Conflict",
+    413: "Content Too Large",
+    415: "Unsupported Media Type",
+    422: "Unprocessable Content",
+    429: "Too Many Requests",
+    500: "Internal Server Error",
+    503: "Service Unavailable",
+}
+
+
+def problem_response(
+    *,
+    status: int,
+    detail: str,
+    title: str | None = None,
+    type: str = "about:blank",
+    errors: list[dict[str, Any]] | None = None,
+    headers: dict[str, str] | None = None,
+    instance: str | None = None,
+) -> JSONResponse:
+    body: dict[str, Any] = {
+        "type": type,
+        "title": title or _TITLES.get(status, "Error"),
+        "status": status,
+        "detail": detail,
+    }
+    if instance:
+        body["instance"] = instance
+    if errors is not None:
+        body["errors"] = errors
+    return JSONResponse(body, status_code=status, headers=headers, media_type=PROBLEM_JSON)
+
+
+def _validation_errors(exc: RequestValidationError) -> list[dict[str, Any]]:
+    out = []
+    for err in exc.errors():
+        loc = [str(p) for p in err.get("loc", ())]
+        where = loc[0] if loc else None
+        path = loc[1:] if where in ("body", "query", "path", "header", "cookie", "form") else loc
+        out.append(
+            {
+                "message": err.get("msg", "invalid"),
+                "field": ".".join(path) or where,
+                "source": where,
+                "row": None,
+                "column": None,
+            }
+        )
+    return out
+
+
+def install(app: FastAPI, *, retry_after_s: int) -> None:
+    @app.exception_handler(ApiError)
+    async def _api_problem(request: Request, exc: ApiError) -> JSONResponse:
+        return problem_response(
+            status=exc.status,
+            detail=exc.detail,
+            title=exc.title,
+            type=exc.type,
+            errors=exc.errors,
+            headers=exc.headers,
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        return problem_response(
+            status=exc.status_code,
+            detail=str(exc.detail),
+            headers=getattr(exc, "headers", None),
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = _validation_errors(exc)
+        detail = "; ".join(f"{e['field']}: {e['message']}" for e in errors) or "invalid request"
+        return problem_response(
+            status=422,
+            detail=detail,
+            type=TYPE_BASE + "validation",
+            errors=errors,
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(InputError)
+    async def _input(request: Request, exc: InputError) -> JSONResponse:
+        return problem_response(
+            status=exc.status_hint if 400 <= exc.status_hint < 500 else 422,
+            detail=str(exc),
+            type=TYPE_BASE + "invalid-input",
+            errors=exc.to_dict()["problems"],
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(sqlalchemy.exc.OperationalError)
+    @app.exception_handler(sqlalchemy.exc.InterfaceError)
+    @app.exception_handler(sqlalchemy.exc.TimeoutError)
+    async def _db_down(request: Request, exc: Exception) -> JSONResponse:
+        log.warning("database unavailable: %s", type(exc).__name__)
+        return problem_response(
+            status=503,
+            detail="the database is unavailable; retry later",
+            type=TYPE_BASE + "unavailable",
+            headers={"Retry-After": str(retry_after_s)},
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(kombu.exceptions.OperationalError)
+    @app.exception_handler(redis.exceptions.ConnectionError)
+    async def _broker_down(request: Request, exc: Exception) -> JSONResponse:
+        log.warning("broker unavailable: %s", type(exc).__name__)
+        return problem_response(
+            status=503,
+            detail="the job queue is unavailable; retry later",
+            type=TYPE_BASE + "unavailable",
+            headers={"Retry-After": str(retry_after_s)},
+            instance=request.url.path,
+        )
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return problem_response(
+            status=500,
+            detail="internal error; it has been logged",
+            instance=request.url.path,
+        )

@@ -1,0 +1,1 @@
+"""FastAPI routers (thin: parse, call a service or repository function, shape the answer)."""

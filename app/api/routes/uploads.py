@@ -1,0 +1,161 @@
+"""``POST /api/v1/device/sessions``: the only route a device token reaches; and revocation."""
+
+from __future__ import annotations
+
+import re
+import uuid
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Header, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+from starlette.datastructures import UploadFile
+
+from app.api import service
+from app.api.deps import (
+    CurrentDevice,
+    CurrentUser,
+    OriginDep,
+    SessionDep,
+    SettingsDep,
+    StorageDep,
+)
+from app.api.problems import ApiError
+from app.schemas.domain import DeviceRead, UploadAccepted
+
+router = APIRouter(prefix="/api/v1", tags=["devices"])
+
+ACCEPTED_TYPES = ("text/csv", "application/json")
+_FILENAME = re.compile(r'filename\*?=(?:UTF-8\'\')?"?([^";]+)"?', re.IGNORECASE)
+_KEY = re.compile(r"^[\x21-\x7e]{1,200}$")
+
+
+def _too_large(limit: int) -> ApiError:
+    return ApiError(
+        413,
+        f"upload is larger than the limit of {limit} bytes",
+        errors=[{"message": f"over {limit} bytes", "field": "body"}],
+    )
+
+
+async def _read_limited(request: Request, limit: int) -> bytes:
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        raise _too_large(limit)
+    chunks: list[bytes] = []
+    size = 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            raise _too_large(limit)
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def _safe_name(name: str | None, default: str) -> str:
+    if not name:
+        return default
+    name = name.replace("\\", "/").rsplit("/", 1)[-1].strip()
+    return name[:200] or default
+
+
+async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
+    """(raw bytes, content type, source name) of a CSV, JSON or multipart upload."""
+    media = (request.headers.get("content-type") or "").split(";")[0].strip().lower()
+    if media == "multipart/form-data":
+        declared = request.headers.get("content-length")
+        if declared is not None and declared.isdigit() and int(declared) > limit + 64 * 1024:
+            raise _too_large(limit)
+        try:
+            form = await request.form(max_files=1, max_fields=10)
+        except Exception as exc:
+            raise ApiError(
+                400,
+                f"unreadable multipart body: {exc}",
+                errors=[{"message": "unreadable multipart body", "field": "body"}],
+            ) from None
+        part = form.get("file")
+        if not isinstance(part, UploadFile):
+            raise ApiError(
+                422,
+                "multipart upload needs a file part named 'file'",
+                errors=[{"message": "missing", "field": "file"}],
+            )
+        raw = await part.read(limit + 1)
+        if len(raw) > limit:
+            raise _too_large(limit)
+        part_type = (part.content_type or "").split(";")[0].strip().lower()
+        name = _safe_name(part.filename, "session")
+        if part_type not in ACCEPTED_TYPES:
+            part_type = "application/json" if name.lower().endswith(".json") else "text/csv"
+        return raw, part_type, name
+    if media not in ACCEPTED_TYPES:
+        raise ApiError(
+            415,
+            f"Content-Type {media or '(none)'!r} is not accepted; send text/csv, "
+            "application/json or multipart/form-data",
+            errors=[{"message": "unsupported media type", "field": "Content-Type"}],
+        )
+    raw = await _read_limited(request, limit)
+    match = _FILENAME.search(request.headers.get("content-disposition") or "")
+    default = "session.json" if media == "application/json" else "session.csv"
+    return raw, media, _safe_name(match.group(1) if match else None, default)
+
+
+@router.post(
+    "/device/sessions",
+    status_code=202,
+    response_model=UploadAccepted,
+    responses={200: {"model": UploadAccepted, "description": "already uploaded"}},
+)
+async def upload_session(
+    request: Request,
+    device: CurrentDevice,
+    db: SessionDep,
+    settings: SettingsDep,
+    storage: StorageDep,
+    origin: OriginDep,
+    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+) -> Any:
+    """Upload one walking session (``text/csv``, ``application/json``, or multipart with a
+    ``file`` part). 202 with the new session and analysis; 200 with the existing ones when the
+    same content, or the same ``Idempotency-Key``, was uploaded before."""
+    if idempotency_key is not None and not _KEY.match(idempotency_key):
+        raise ApiError(
+            422,
+            "Idempotency-Key must be 1-200 printable ASCII characters",
+            errors=[{"message": "invalid", "field": "Idempotency-Key"}],
+        )
+    raw, content_type, source_name = await _body_of(request, settings.max_upload_bytes)
+    outcome = await run_in_threadpool(
+        service.accept_upload,
+        db=db,
+        storage=storage,
+        dispatcher=request.app.state.dispatcher,
+        settings=settings,
+        principal=device,
+        origin=origin,
+        raw=raw,
+        content_type=content_type,
+        source_name=source_name,
+        idempotency_key=idempotency_key,
+    )
+    body = UploadAccepted(
+        session_id=outcome.session.id,
+        analysis_id=outcome.analysis.id,
+        status=outcome.analysis.status,
+        duplicate=outcome.duplicate,
+    )
+    return JSONResponse(
+        body.model_dump(mode="json"),
+        status_code=200 if outcome.duplicate else 202,
+        headers={"Location": f"/api/v1/analyses/{outcome.analysis.id}"},
+    )
+
+
+@router.post("/devices/{device_id}/revoke", response_model=DeviceRead)
+def revoke_device(
+    device_id: uuid.UUID, db: SessionDep, user: CurrentUser, origin: OriginDep
+) -> Any:
+    """Revoke a device's token (it can no longer upload)."""
+    return service.revoke_device(db=db, principal=user, origin=origin, device_id=device_id)

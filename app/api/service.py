@@ -1,0 +1,572 @@
+"""Business operations behind the routes (keyword-only; the routes stay thin).
+
+Each function works inside the caller's transaction and either commits everything it wrote or
+raises before anything is committed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from typing import Any
+
+import sqlalchemy.exc
+from sqlalchemy.orm import Session
+
+from app import MODEL_VERSION
+from app.api.jobs import Dispatcher
+from app.api.problems import ApiError, ServiceUnavailableError
+from app.db import repository as repo
+from app.db.engine import pop_after_commit_errors
+from app.db.models import (
+    Afo,
+    Analysis,
+    ApiClient,
+    Device,
+    GaitSession,
+    Patient,
+    User,
+    utcnow,
+)
+from app.errors import InputError
+from app.schemas.domain import AfoCreate, DeviceCreate, PatientCreate, PatientUpdate, WhatifCreate
+from app.security import audit
+from app.security.audit import RequestOrigin
+from app.security.passwords import (
+    hash_password,
+    new_client_secret,
+    new_device_token,
+    token_digest,
+    verify_password,
+)
+from app.security.principal import CLIENT_SCOPES, Principal
+from app.security.tokens import TokenClaims, issue_token
+from app.settings import Settings
+from app.storage import Storage, session_key
+
+LOCKOUT_AFTER = 5
+LOCKOUT_S = 60
+
+
+def not_found(what: str) -> ApiError:
+    return ApiError(404, f"{what} not found")
+
+
+def commit_and_dispatch(*, db: Session, settings: Settings) -> None:
+    """Commit; then, if a job could not be sent, answer 503 (the rows are committed and the
+    reaper, or a retry of the same request, sends the job later)."""
+    db.commit()
+    if pop_after_commit_errors(db):
+        raise ServiceUnavailableError(
+            "stored, but the job queue is unavailable; the analysis starts when it is back",
+            retry_after_s=settings.retry_after_s,
+        )
+
+
+# ---------------------------------------------------------------------- users and tokens
+def create_user(*, db: Session, email: str, password: str, role: str, organisation: str) -> User:
+    email = email.strip().lower()
+    if "@" not in email or len(email) > 320:
+        raise InputError("not an e-mail address", field="email")
+    if role not in ("admin", "clinician"):
+        raise InputError("role must be 'admin' or 'clinician'", field="role")
+    if len(password) < 8:
+        raise InputError("password must have at least 8 characters", field="password")
+    if not organisation.strip():
+        raise InputError("organisation name is empty", field="organisation")
+    if repo.get_user_by_email(db=db, email=email) is not None:
+        raise InputError(f"a user {email!r} exists already", field="email")
+    org = repo.get_or_create_organisation(db=db, name=organisation.strip())
+    user = User(
+        organisation_id=org.id, email=email, password_hash=hash_password(password), role=role
+    )
+    return repo.add(db=db, row=user)
+
+
+def create_client(
+    *, db: Session, organisation: str, name: str, scopes: frozenset[str] = CLIENT_SCOPES
+) -> tuple[ApiClient, str]:
+    unknown = scopes - CLIENT_SCOPES
+    if unknown:
+        raise InputError(f"unknown scopes {sorted(unknown)}", field="scope")
+    org = repo.get_or_create_organisation(db=db, name=organisation.strip())
+    secret = new_client_secret()
+    client = ApiClient(
+        organisation_id=org.id,
+        name=name,
+        client_id="ehr_" + secrets.token_hex(8),
+        secret_hash=hash_password(secret),
+        scopes=" ".join(sorted(scopes)),
+    )
+    return repo.add(db=db, row=client), secret
+
+
+def password_token(
+    *, db: Session, settings: Settings, username: str, password: str
+) -> tuple[str, str]:
+    """An access token for a user; repeated failures lock the account for a minute."""
+    user = repo.get_user_by_email(db=db, email=username)
+    now = utcnow()
+    if user is not None and user.locked_until is not None and user.locked_until > now:
+        raise ApiError(
+            429,
+            "too many failed logins; try again later",
+            headers={"Retry-After": str(int((user.locked_until - now).total_seconds()) + 1)},
+        )
+    ok = verify_password(password, user.password_hash if user else None)
+    if user is None or not ok or not user.is_active:
+        if user is not None:
+            user.failed_logins += 1
+            if user.failed_logins >= LOCKOUT_AFTER:
+                user.locked_until = now + timedelta(seconds=LOCKOUT_S)
+                user.failed_logins = 0
+            db.commit()
+        raise ApiError(401, "wrong e-mail or password", headers={"WWW-Authenticate": "Bearer"})
+    if user.failed_logins or user.locked_until:
+        user.failed_logins, user.locked_until = 0, None
+        db.commit()
+    claims = TokenClaims(
+        kind="user",
+        subject_id=user.id,
+        organisation_id=user.organisation_id,
+        role=user.role,
+        scopes=frozenset(),
+    )
+    return issue_token(
+        claims=claims, secret=settings.signing_key, ttl_s=settings.access_token_ttl_s
+    ), ""
+
+
+def client_token(
+    *, db: Session, settings: Settings, client_id: str, client_secret: str, scope: str | None
+) -> tuple[str, str]:
+    client = repo.get_client_by_client_id(db=db, client_id=client_id)
+    ok = verify_password(client_secret, client.secret_hash if client else None)
+    if client is None or not ok or client.revoked_at is not None:
+        raise ApiError(401, "invalid client credentials", type="invalid_client")
+    allowed = frozenset(client.scopes.split())
+    requested = frozenset(scope.split()) if scope else allowed
+    if not requested <= allowed:
+        raise ApiError(
+            400, f"scope not granted to this client: {' '.join(sorted(requested - allowed))}"
+        )
+    claims = TokenClaims(
+        kind="client",
+        subject_id=client.id,
+        organisation_id=client.organisation_id,
+        role=None,
+        scopes=requested,
+    )
+    token = issue_token(
+        claims=claims, secret=settings.signing_key, ttl_s=settings.access_token_ttl_s
+    )
+    return token, " ".join(sorted(requested))
+
+
+# ---------------------------------------------------------------------- patients
+def get_patient_or_404(*, db: Session, principal: Principal, patient_id: uuid.UUID) -> Patient:
+    patient = repo.get_patient(db=db, principal=principal, patient_id=patient_id)
+    if patient is None:
+        raise not_found("patient")
+    return patient
+
+
+def create_patient(
+    *, db: Session, principal: Principal, origin: RequestOrigin, data: PatientCreate
+) -> Patient:
+    if repo.mrn_taken(db=db, organisation_id=principal.organisation_id, mrn=data.mrn):
+        raise ApiError(
+            409,
+            f"a patient with MRN {data.mrn!r} exists already",
+            errors=[{"message": "already in use", "field": "mrn"}],
+        )
+    patient = repo.add(
+        db=db, row=Patient(organisation_id=principal.organisation_id, **data.model_dump())
+    )
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="create",
+        resource_type="Patient",
+        resource_id=patient.id,
+        patient_id=patient.id,
+    )
+    db.commit()
+    return patient
+
+
+def update_patient(
+    *,
+    db: Session,
+    principal: Principal,
+    origin: RequestOrigin,
+    patient_id: uuid.UUID,
+    data: PatientUpdate,
+) -> Patient:
+    patient = get_patient_or_404(db=db, principal=principal, patient_id=patient_id)
+    for key, value in data.model_dump(exclude_unset=True).items():
+        setattr(patient, key, value)
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="update",
+        resource_type="Patient",
+        resource_id=patient.id,
+        patient_id=patient.id,
+    )
+    db.commit()
+    return patient
+
+
+def audit_read(
+    *,
+    db: Session,
+    principal: Principal,
+    origin: RequestOrigin,
+    resource_type: str,
+    resource_id: uuid.UUID | str | None,
+    patient_id: uuid.UUID | None,
+) -> None:
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="read",
+        resource_type=resource_type,
+        resource_id=resource_id,
+        patient_id=patient_id,
+    )
+    db.commit()
+
+
+# ---------------------------------------------------------------------- AFOs and devices
+def create_afo(
+    *,
+    db: Session,
+    principal: Principal,
+    origin: RequestOrigin,
+    patient_id: uuid.UUID,
+    data: AfoCreate,
+) -> Afo:
+    patient = get_patient_or_404(db=db, principal=principal, patient_id=patient_id)
+    afo = repo.add(
+        db=db,
+        row=Afo(
+            organisation_id=patient.organisation_id, patient_id=patient.id, **data.model_dump()
+        ),
+    )
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="create",
+        resource_type="Afo",
+        resource_id=afo.id,
+        patient_id=patient.id,
+    )
+    db.commit()
+    return afo
+
+
+def create_device(
+    *,
+    db: Session,
+    principal: Principal,
+    origin: RequestOrigin,
+    patient_id: uuid.UUID,
+    data: DeviceCreate,
+) -> tuple[Device, str]:
+    patient = get_patient_or_404(db=db, principal=principal, patient_id=patient_id)
+    afo = repo.get_afo(db=db, principal=principal, afo_id=data.afo_id)
+    if afo is None or afo.patient_id != patient.id:
+        raise ApiError(
+            422,
+            "afo_id is not an AFO of this patient",
+            errors=[{"message": "not an AFO of this patient", "field": "afo_id"}],
+        )
+    if repo.serial_taken(db=db, organisation_id=patient.organisation_id, serial=data.serial):
+        raise ApiError(
+            409,
+            f"a device with serial {data.serial!r} exists already",
+            errors=[{"message": "already in use", "field": "serial"}],
+        )
+    token = new_device_token()
+    device = repo.add(
+        db=db,
+        row=Device(
+            organisation_id=patient.organisation_id,
+            patient_id=patient.id,
+            afo_id=afo.id,
+            serial=data.serial,
+            token_hash=token_digest(token),
+        ),
+    )
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="create",
+        resource_type="Device",
+        resource_id=device.id,
+        patient_id=patient.id,
+    )
+    db.commit()
+    return device, token
+
+
+def revoke_device(
+    *, db: Session, principal: Principal, origin: RequestOrigin, device_id: uuid.UUID
+) -> Device:
+    device = repo.get_device(db=db, principal=principal, device_id=device_id)
+    if device is None:
+        raise not_found("device")
+    if device.revoked_at is None:
+        device.revoked_at = utcnow()
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="update",
+        resource_type="Device",
+        resource_id=device.id,
+        patient_id=device.patient_id,
+    )
+    db.commit()
+    return device
+
+
+# ---------------------------------------------------------------------- uploads
+def subject_of(patient: Patient) -> dict[str, Any]:
+    subject: dict[str, Any] = {
+        "stature_m": patient.stature_m,
+        "mass_kg": patient.mass_kg,
+        "sex": patient.sex,
+    }
+    for key in ("upper_leg_m", "lower_leg_m", "ankle_height_m", "foot_length_m"):
+        value = getattr(patient, key)
+        if value is not None:
+            subject[key] = value
+    return subject
+
+
+@dataclass
+class UploadOutcome:
+    session: GaitSession
+    analysis: Analysis
+    duplicate: bool
+
+
+def _parse_recorded_at(value: str | None) -> datetime | None:
+    if not value:
+        return None
+    try:
+        parsed = datetime.fromisoformat(value.replace("Z", "+00:00"))
+    except ValueError:
+        return None
+    return parsed if parsed.tzinfo is not None else None
+
+
+def _existing_outcome(
+    *,
+    db: Session,
+    principal: Principal,
+    dispatcher: Dispatcher,
+    settings: Settings,
+    session: GaitSession,
+    sha256: str,
+    idempotency_key: str | None,
+) -> UploadOutcome:
+    if (
+        idempotency_key is not None
+        and session.idempotency_key == idempotency_key
+        and (session.sha256 != sha256)
+    ):
+        raise ApiError(
+            422,
+            "Idempotency-Key was already used for a different file",
+            errors=[{"message": "reused with a different body", "field": "Idempotency-Key"}],
+        )
+    analysis = repo.latest_session_analysis(db=db, principal=principal, session_id=session.id)
+    assert analysis is not None  # a session is always created with its analysis
+    if analysis.status == "queued" and analysis.dispatched_at is None:
+        try:
+            dispatcher.send(analysis_id=analysis.id, kind=analysis.kind)
+        except Exception as exc:
+            raise ServiceUnavailableError(
+                "stored, but the job queue is unavailable; the analysis starts when it is back",
+                retry_after_s=settings.retry_after_s,
+            ) from exc
+    return UploadOutcome(session=session, analysis=analysis, duplicate=True)
+
+
+def accept_upload(
+    *,
+    db: Session,
+    storage: Storage,
+    dispatcher: Dispatcher,
+    settings: Settings,
+    principal: Principal,
+    origin: RequestOrigin,
+    raw: bytes,
+    content_type: str,
+    source_name: str,
+    idempotency_key: str | None,
+) -> UploadOutcome:
+    """Validate, store and queue one uploaded session. A retry of the same upload (same
+    ``Idempotency-Key`` or same bytes for the same patient) returns the existing session."""
+    sha256 = hashlib.sha256(raw).hexdigest()
+    device = db.get(Device, principal.id)
+    if device is None or device.revoked_at is not None:
+        raise ApiError(401, "unknown or revoked device token")
+    readable = Principal(kind="system", id=device.id, organisation_id=device.organisation_id)
+    existing = repo.find_uploaded_session(
+        db=db, device=device, sha256=sha256, idempotency_key=idempotency_key
+    )
+    if existing is not None:
+        return _existing_outcome(
+            db=db,
+            principal=readable,
+            dispatcher=dispatcher,
+            settings=settings,
+            session=existing,
+            sha256=sha256,
+            idempotency_key=idempotency_key,
+        )
+
+    from app.imu.io import SessionLimits, load_session  # the science side; imported lazily
+
+    imu = load_session(
+        raw,
+        source_name=source_name,
+        content_type=content_type,
+        limits=SessionLimits(max_bytes=settings.max_upload_bytes),
+    )
+    patient = db.get(Patient, device.patient_id)
+    afo = db.get(Afo, device.afo_id)
+    assert patient is not None and afo is not None
+    key = session_key(organisation_id=device.organisation_id, sha256=sha256)
+    storage.put(key=key, data=raw)
+    meta = {
+        "n_samples": imu.n_samples,
+        "duration_s": imu.duration_s,
+        "sample_rate_hz": imu.sample_rate_hz,
+        "device": imu.metadata.to_dict(),
+    }
+    session = GaitSession(
+        organisation_id=device.organisation_id,
+        patient_id=patient.id,
+        device_id=device.id,
+        afo_id=afo.id,
+        sha256=sha256,
+        size_bytes=len(raw),
+        content_type=content_type,
+        source_name=source_name,
+        storage_key=key,
+        idempotency_key=idempotency_key,
+        meta=meta,
+        recorded_at=_parse_recorded_at(imu.metadata.start_time),
+    )
+    db.add(session)
+    db.flush()
+    analysis = Analysis(
+        organisation_id=device.organisation_id,
+        patient_id=patient.id,
+        session_id=session.id,
+        kind="session",
+        model_version=MODEL_VERSION,
+        parameters={
+            "subject": subject_of(patient),
+            "k_afo_nm_per_deg": afo.stiffness_nm_per_deg,
+            "afo_side": patient.afo_side,
+            "afo_id": str(afo.id),
+            "seed": 0,
+        },
+    )
+    db.add(analysis)
+    device.last_seen_at = utcnow()
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="create",
+        resource_type="Session",
+        resource_id=session.id,
+        patient_id=patient.id,
+    )
+    try:
+        db.flush()
+        dispatcher.send_after_commit(db=db, analysis=analysis)
+        commit_and_dispatch(db=db, settings=settings)
+    except sqlalchemy.exc.IntegrityError:
+        # the same upload committed concurrently: answer with that one
+        db.rollback()
+        existing = repo.find_uploaded_session(
+            db=db, device=device, sha256=sha256, idempotency_key=idempotency_key
+        )
+        if existing is None:
+            raise
+        return _existing_outcome(
+            db=db,
+            principal=readable,
+            dispatcher=dispatcher,
+            settings=settings,
+            session=existing,
+            sha256=sha256,
+            idempotency_key=idempotency_key,
+        )
+    return UploadOutcome(session=session, analysis=analysis, duplicate=False)
+
+
+# ---------------------------------------------------------------------- what-if
+def create_whatif(
+    *,
+    db: Session,
+    dispatcher: Dispatcher,
+    settings: Settings,
+    principal: Principal,
+    origin: RequestOrigin,
+    patient_id: uuid.UUID,
+    data: WhatifCreate,
+) -> Analysis:
+    patient = get_patient_or_404(db=db, principal=principal, patient_id=patient_id)
+    session_id = data.session_id
+    if session_id is not None:
+        session = repo.get_session(db=db, principal=principal, session_id=session_id)
+        if session is None or session.patient_id != patient.id:
+            raise ApiError(
+                422,
+                "session_id is not a session of this patient",
+                errors=[{"message": "not a session of this patient", "field": "session_id"}],
+            )
+    analysis = Analysis(
+        organisation_id=patient.organisation_id,
+        patient_id=patient.id,
+        session_id=session_id,
+        kind="whatif",
+        model_version=MODEL_VERSION,
+        parameters={
+            "subject": subject_of(patient),
+            "afo_side": patient.afo_side,
+            "stiffnesses_nm_per_deg": list(data.stiffnesses_nm_per_deg),
+            "session_id": str(session_id) if session_id else None,
+        },
+        n_tasks=len(data.stiffnesses_nm_per_deg),
+    )
+    repo.add(db=db, row=analysis)
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="create",
+        resource_type="WhatIf",
+        resource_id=analysis.id,
+        patient_id=patient.id,
+    )
+    dispatcher.send_after_commit(db=db, analysis=analysis)
+    commit_and_dispatch(db=db, settings=settings)
+    return analysis

@@ -1,0 +1,219 @@
+"""Service subcommands: ``serve``, ``worker``, ``user create``, ``client create``,
+``db upgrade`` / ``db downgrade``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+
+from app.errors import InputError
+from app.settings import Settings
+
+log = logging.getLogger("afogait.serve")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    serve = subparsers.add_parser(
+        "serve",
+        help="run the REST/FHIR service (and, by default, a Celery worker alongside)",
+        description="Apply migrations, start a Celery worker process and serve the API and the "
+        "dashboard. With no AFOGAIT_* settings everything lives in AFOGAIT_DATA_DIR (./var): "
+        "SQLite, a filesystem broker, and the raw session files.",
+    )
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument("--workers", type=int, default=1, help="API processes (uvicorn)")
+    serve.add_argument(
+        "--no-worker", action="store_true", help="do not start a Celery worker alongside"
+    )
+    serve.add_argument(
+        "--worker-concurrency", type=int, default=None, help="processes of the embedded worker"
+    )
+    serve.set_defaults(func=run_serve)
+
+    worker = subparsers.add_parser("worker", help="run a Celery worker for analyses")
+    worker.add_argument("--concurrency", type=int, default=None, help="pool processes")
+    worker.add_argument("--loglevel", default="INFO")
+    worker.set_defaults(func=run_worker)
+
+    user = subparsers.add_parser("user", help="manage users")
+    user_sub = user.add_subparsers(dest="user_command", metavar="ACTION", required=True)
+    create = user_sub.add_parser("create", help="create a user (and its organisation if new)")
+    create.add_argument("--email", required=True)
+    create.add_argument("--role", choices=["clinician", "admin"], required=True)
+    create.add_argument("--organisation", required=True, help="organisation (clinic) name")
+    create.add_argument(
+        "--password-stdin",
+        action="store_true",
+        required=True,
+        help="read the password from the first line of stdin",
+    )
+    create.set_defaults(func=run_user_create)
+
+    client = subparsers.add_parser("client", help="manage EHR clients (OAuth2 client credentials)")
+    client_sub = client.add_subparsers(dest="client_command", metavar="ACTION", required=True)
+    ccreate = client_sub.add_parser("create", help="create a read-only EHR client")
+    ccreate.add_argument("--organisation", required=True)
+    ccreate.add_argument("--name", required=True)
+    ccreate.add_argument(
+        "--scope",
+        action="append",
+        choices=["api.read", "fhir.read"],
+        default=None,
+        help="scopes granted (default both)",
+    )
+    ccreate.set_defaults(func=run_client_create)
+
+    db = subparsers.add_parser("db", help="database migrations")
+    db_sub = db.add_subparsers(dest="db_command", metavar="ACTION", required=True)
+    up = db_sub.add_parser("upgrade", help="apply migrations (default: to head)")
+    up.add_argument("revision", nargs="?", default="head")
+    up.set_defaults(func=run_db_upgrade)
+    down = db_sub.add_parser("downgrade", help="revert migrations (e.g. to base)")
+    down.add_argument("revision")
+    down.set_defaults(func=run_db_downgrade)
+
+
+def _settings() -> Settings:
+    from app.settings import get_settings
+
+    settings = get_settings()
+    settings.ensure_dirs()
+    return settings
+
+
+def run_db_upgrade(args: argparse.Namespace) -> int:
+    from app.db.migrate import upgrade
+
+    upgrade(_settings().effective_database_url, args.revision)
+    return 0
+
+
+def run_db_downgrade(args: argparse.Namespace) -> int:
+    from app.db.migrate import downgrade
+
+    downgrade(_settings().effective_database_url, args.revision)
+    return 0
+
+
+def run_user_create(args: argparse.Namespace) -> int:
+    from app.api.service import create_user
+    from app.db.engine import session_scope
+
+    password = sys.stdin.readline().rstrip("\r\n")
+    if not password:
+        raise InputError("no password on stdin", field="password")
+    settings = _settings()
+    with session_scope(settings.effective_database_url) as db:
+        user = create_user(
+            db=db,
+            email=args.email,
+            password=password,
+            role=args.role,
+            organisation=args.organisation,
+        )
+        db.commit()
+        doc = {
+            "id": str(user.id),
+            "email": user.email,
+            "role": user.role,
+            "organisation_id": str(user.organisation_id),
+        }
+    print(json.dumps(doc))
+    return 0
+
+
+def run_client_create(args: argparse.Namespace) -> int:
+    from app.api.service import create_client
+    from app.db.engine import session_scope
+    from app.security.principal import CLIENT_SCOPES
+
+    settings = _settings()
+    scopes = frozenset(args.scope) if args.scope else CLIENT_SCOPES
+    with session_scope(settings.effective_database_url) as db:
+        client, secret = create_client(
+            db=db, organisation=args.organisation, name=args.name, scopes=scopes
+        )
+        db.commit()
+        doc = {
+            "client_id": client.client_id,
+            "client_secret": secret,
+            "scopes": client.scopes.split(),
+            "organisation_id": str(client.organisation_id),
+        }
+    print(json.dumps(doc))
+    return 0
+
+
+def worker_command(*, concurrency: int, loglevel: str = "INFO", queue: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "celery",
+        "-A",
+        "worker.celery_app:celery_app",
+        "worker",
+        f"--loglevel={loglevel}",
+        f"--concurrency={concurrency}",
+        "--pool=prefork",
+        "-Q",
+        queue,
+        "--without-gossip",
+        "--without-mingle",
+        "--without-heartbeat",
+    ]
+
+
+def run_worker(args: argparse.Namespace) -> int:
+    settings = _settings()
+    concurrency = args.concurrency or settings.embedded_worker_concurrency
+    cmd = worker_command(concurrency=concurrency, loglevel=args.loglevel, queue=settings.queue)
+    os.execv(cmd[0], cmd)  # replaces this process: signals reach Celery directly
+    return 0  # pragma: no cover
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from app.db.migrate import upgrade
+
+    settings = _settings()
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    upgrade(settings.effective_database_url)
+    env = {**os.environ, "AFOGAIT_DATA_DIR": str(settings.data_path)}
+    worker: subprocess.Popen[bytes] | None = None
+    if not args.no_worker:
+        concurrency = args.worker_concurrency or settings.embedded_worker_concurrency
+        worker = subprocess.Popen(
+            worker_command(concurrency=concurrency, queue=settings.queue), env=env
+        )
+        log.info("started Celery worker pid %d", worker.pid)
+    try:
+        if args.workers > 1:
+            os.environ["AFOGAIT_DATA_DIR"] = str(settings.data_path)
+            uvicorn.run(
+                "app.main:create_app",
+                factory=True,
+                host=args.host,
+                port=args.port,
+                workers=args.workers,
+                proxy_headers=False,
+            )
+        else:
+            from app.main import create_app
+
+            uvicorn.run(create_app(settings), host=args.host, port=args.port)
+    finally:
+        if worker is not None and worker.poll() is None:
+            worker.send_signal(signal.SIGTERM)
+            try:
+                worker.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                worker.kill()
+                worker.wait()
+    return 0

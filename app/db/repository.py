@@ -1,0 +1,301 @@
+"""Every query of tenant data lives here, and every read starts from a statement already
+filtered by the caller's organisation (:func:`readable`), so a route cannot forget the check.
+
+Functions are keyword-only; they add to the session and flush but never commit (the caller owns
+the transaction).
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Sequence
+from datetime import datetime
+from typing import Any, TypeVar
+
+import sqlalchemy as sa
+from sqlalchemy.orm import Session
+
+from app.db.models import (
+    Afo,
+    Analysis,
+    ApiClient,
+    CycleResult,
+    Device,
+    GaitSession,
+    Organisation,
+    Patient,
+    SessionSummary,
+    User,
+    WhatifPrediction,
+)
+from app.security.principal import Principal
+
+M = TypeVar("M")
+
+TENANT_MODELS = (
+    Patient,
+    Afo,
+    Device,
+    GaitSession,
+    Analysis,
+    CycleResult,
+    SessionSummary,
+    WhatifPrediction,
+)
+
+
+def readable(principal: Principal, model: type[M]) -> sa.Select[tuple[M]]:
+    """``SELECT model`` restricted to what ``principal`` may read. Devices read nothing."""
+    if model not in TENANT_MODELS:
+        raise TypeError(f"{model.__name__} is not tenant data")
+    stmt = sa.select(model)
+    if principal.kind == "device":
+        return stmt.where(sa.false())
+    return stmt.where(model.organisation_id == principal.organisation_id)  # type: ignore[attr-defined]
+
+
+# ---------------------------------------------------------------------- organisations / users
+def get_or_create_organisation(*, db: Session, name: str) -> Organisation:
+    org = db.scalar(sa.select(Organisation).where(Organisation.name == name))
+    if org is None:
+        org = Organisation(name=name)
+        db.add(org)
+        db.flush()
+    return org
+
+
+def get_user_by_email(*, db: Session, email: str) -> User | None:
+    return db.scalar(sa.select(User).where(User.email == email.strip().lower()))
+
+
+def get_user(*, db: Session, user_id: uuid.UUID) -> User | None:
+    return db.get(User, user_id)
+
+
+def get_client_by_client_id(*, db: Session, client_id: str) -> ApiClient | None:
+    return db.scalar(sa.select(ApiClient).where(ApiClient.client_id == client_id))
+
+
+def get_api_client(*, db: Session, id: uuid.UUID) -> ApiClient | None:
+    return db.get(ApiClient, id)
+
+
+def get_organisation(*, db: Session, id: uuid.UUID) -> Organisation | None:
+    return db.get(Organisation, id)
+
+
+# ---------------------------------------------------------------------- patients
+def get_patient(*, db: Session, principal: Principal, patient_id: uuid.UUID) -> Patient | None:
+    return db.scalar(readable(principal, Patient).where(Patient.id == patient_id))
+
+
+def list_patients(
+    *, db: Session, principal: Principal, q: str | None, limit: int, offset: int
+) -> tuple[Sequence[Patient], int]:
+    stmt = readable(principal, Patient)
+    if q:
+        pattern = (
+            "%" + q.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+        )
+        stmt = stmt.where(
+            sa.or_(
+                sa.func.lower(Patient.display_name).like(pattern, escape="\\"),
+                sa.func.lower(Patient.mrn).like(pattern, escape="\\"),
+            )
+        )
+    total = db.scalar(sa.select(sa.func.count()).select_from(stmt.subquery())) or 0
+    rows = db.scalars(
+        stmt.order_by(Patient.display_name, Patient.id).limit(limit).offset(offset)
+    ).all()
+    return rows, total
+
+
+def mrn_taken(*, db: Session, organisation_id: uuid.UUID, mrn: str) -> bool:
+    stmt = sa.select(Patient.id).where(
+        Patient.organisation_id == organisation_id, Patient.mrn == mrn
+    )
+    return db.scalar(stmt) is not None
+
+
+def add(*, db: Session, row: Any) -> Any:
+    db.add(row)
+    db.flush()
+    return row
+
+
+# ---------------------------------------------------------------------- AFOs and devices
+def get_afo(*, db: Session, principal: Principal, afo_id: uuid.UUID) -> Afo | None:
+    return db.scalar(readable(principal, Afo).where(Afo.id == afo_id))
+
+
+def list_afos(*, db: Session, principal: Principal, patient_id: uuid.UUID) -> Sequence[Afo]:
+    stmt = readable(principal, Afo).where(Afo.patient_id == patient_id)
+    return db.scalars(stmt.order_by(Afo.created_at, Afo.id)).all()
+
+
+def list_devices(*, db: Session, principal: Principal, patient_id: uuid.UUID) -> Sequence[Device]:
+    stmt = readable(principal, Device).where(Device.patient_id == patient_id)
+    return db.scalars(stmt.order_by(Device.created_at, Device.id)).all()
+
+
+def get_device(*, db: Session, principal: Principal, device_id: uuid.UUID) -> Device | None:
+    return db.scalar(readable(principal, Device).where(Device.id == device_id))
+
+
+def serial_taken(*, db: Session, organisation_id: uuid.UUID, serial: str) -> bool:
+    stmt = sa.select(Device.id).where(
+        Device.organisation_id == organisation_id, Device.serial == serial
+    )
+    return db.scalar(stmt) is not None
+
+
+def device_by_token_hash(*, db: Session, token_hash: str) -> Device | None:
+    """Authentication lookup (not a tenant read): the active device holding this token."""
+    return db.scalar(
+        sa.select(Device).where(Device.token_hash == token_hash, Device.revoked_at.is_(None))
+    )
+
+
+# ---------------------------------------------------------------------- sessions
+def find_uploaded_session(
+    *, db: Session, device: Device, sha256: str, idempotency_key: str | None
+) -> GaitSession | None:
+    """The session a retried upload refers to: same ``Idempotency-Key`` from this device, or
+    the same content for this device's patient."""
+    if idempotency_key is not None:
+        found = db.scalar(
+            sa.select(GaitSession).where(
+                GaitSession.device_id == device.id,
+                GaitSession.idempotency_key == idempotency_key,
+            )
+        )
+        if found is not None:
+            return found
+    return db.scalar(
+        sa.select(GaitSession).where(
+            GaitSession.patient_id == device.patient_id, GaitSession.sha256 == sha256
+        )
+    )
+
+
+def get_session(*, db: Session, principal: Principal, session_id: uuid.UUID) -> GaitSession | None:
+    return db.scalar(readable(principal, GaitSession).where(GaitSession.id == session_id))
+
+
+def list_sessions(
+    *, db: Session, principal: Principal, patient_id: uuid.UUID, limit: int, offset: int
+) -> tuple[Sequence[GaitSession], int]:
+    stmt = readable(principal, GaitSession).where(GaitSession.patient_id == patient_id)
+    total = db.scalar(sa.select(sa.func.count()).select_from(stmt.subquery())) or 0
+    rows = db.scalars(
+        stmt.order_by(GaitSession.uploaded_at.desc(), GaitSession.id).limit(limit).offset(offset)
+    ).all()
+    return rows, total
+
+
+# ---------------------------------------------------------------------- analyses and results
+def get_analysis(*, db: Session, principal: Principal, analysis_id: uuid.UUID) -> Analysis | None:
+    return db.scalar(readable(principal, Analysis).where(Analysis.id == analysis_id))
+
+
+def latest_session_analysis(
+    *, db: Session, principal: Principal, session_id: uuid.UUID, status: str | None = None
+) -> Analysis | None:
+    stmt = readable(principal, Analysis).where(
+        Analysis.session_id == session_id, Analysis.kind == "session"
+    )
+    if status is not None:
+        stmt = stmt.where(Analysis.status == status)
+    return db.scalar(stmt.order_by(Analysis.created_at.desc(), Analysis.id).limit(1))
+
+
+def cycle_results(
+    *, db: Session, principal: Principal, analysis_id: uuid.UUID
+) -> Sequence[CycleResult]:
+    stmt = readable(principal, CycleResult).where(CycleResult.analysis_id == analysis_id)
+    return db.scalars(stmt.order_by(CycleResult.index)).all()
+
+
+def cycle_result(
+    *, db: Session, principal: Principal, analysis_id: uuid.UUID, index: int
+) -> CycleResult | None:
+    stmt = readable(principal, CycleResult).where(
+        CycleResult.analysis_id == analysis_id, CycleResult.index == index
+    )
+    return db.scalar(stmt)
+
+
+def session_summary(
+    *, db: Session, principal: Principal, analysis_id: uuid.UUID
+) -> SessionSummary | None:
+    stmt = readable(principal, SessionSummary).where(SessionSummary.analysis_id == analysis_id)
+    return db.scalar(stmt)
+
+
+def whatif_predictions(
+    *, db: Session, principal: Principal, analysis_id: uuid.UUID
+) -> Sequence[WhatifPrediction]:
+    stmt = readable(principal, WhatifPrediction).where(WhatifPrediction.analysis_id == analysis_id)
+    return db.scalars(stmt.order_by(WhatifPrediction.index)).all()
+
+
+def patient_summaries(
+    *, db: Session, principal: Principal, patient_id: uuid.UUID
+) -> Sequence[tuple[GaitSession, SessionSummary]]:
+    """Each session of the patient with the summary of its latest succeeded analysis."""
+    latest = (
+        sa.select(
+            Analysis.session_id.label("session_id"),
+            sa.func.max(Analysis.finished_at).label("finished_at"),
+        )
+        .where(
+            Analysis.organisation_id == principal.organisation_id,
+            Analysis.patient_id == patient_id,
+            Analysis.kind == "session",
+            Analysis.status == "succeeded",
+        )
+        .group_by(Analysis.session_id)
+        .subquery()
+    )
+    stmt = (
+        readable(principal, GaitSession)
+        .add_columns(SessionSummary)
+        .join(SessionSummary, SessionSummary.session_id == GaitSession.id)
+        .join(Analysis, Analysis.id == SessionSummary.analysis_id)
+        .join(
+            latest,
+            sa.and_(
+                latest.c.session_id == Analysis.session_id,
+                latest.c.finished_at == Analysis.finished_at,
+            ),
+        )
+        .where(GaitSession.patient_id == patient_id)
+        .order_by(
+            sa.func.coalesce(GaitSession.recorded_at, GaitSession.uploaded_at), GaitSession.id
+        )
+    )
+    return [(row[0], row[1]) for row in db.execute(stmt).all()]
+
+
+def stale_analyses(
+    *, db: Session, now: datetime, undispatched_before: datetime, lock: bool
+) -> Sequence[Analysis]:
+    """Analyses the reaper must look at (across organisations: a system task)."""
+    stmt = sa.select(Analysis).where(
+        sa.or_(
+            sa.and_(
+                Analysis.status == "queued",
+                sa.or_(
+                    sa.and_(
+                        Analysis.dispatched_at.is_(None),
+                        Analysis.created_at < undispatched_before,
+                    ),
+                    Analysis.lease_expires_at < now,
+                ),
+            ),
+            sa.and_(Analysis.status == "running", Analysis.lease_expires_at < now),
+        )
+    )
+    if lock:
+        stmt = stmt.with_for_update(skip_locked=True)
+    return db.scalars(stmt.limit(100)).all()

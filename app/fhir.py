@@ -1,0 +1,310 @@
+"""FHIR R4 read endpoints for EHR integrations (JSON, ``application/fhir+json``).
+
+``GET /fhir/r4/Patient/{id}``, ``GET /fhir/r4/Device/{id}`` and
+``GET /fhir/r4/Observation?patient=..[&code=..]``: a ``searchset`` Bundle with one Observation
+per gait metric per analysed session (session mean; the SD as a component), the recording
+Device and one Provenance per session (``search.mode = include``).
+
+Codes: LOINC has no session-level code for these IMU gait outputs (its walking-speed terms are
+24-hour activity statistics such as 41956-4 "Walking speed 24 hour maximum"), so every metric is
+coded in the local CodeSystem :data:`CODE_SYSTEM` (documented in docs/api.md), with the
+category ``activity`` from HL7's observation-category CodeSystem and UCUM units.
+"""
+
+from __future__ import annotations
+
+import uuid
+from typing import Any
+
+from fastapi import APIRouter, Query, Request
+from fastapi.responses import JSONResponse
+
+from app.api import service
+from app.api.deps import FhirReader, OriginDep, SessionDep
+from app.api.problems import ApiError
+from app.db import repository as repo
+from app.db.models import Device, GaitSession, Patient, SessionSummary
+
+FHIR_JSON = "application/fhir+json"
+CODE_SYSTEM = "https://afogait.example/fhir/CodeSystem/gait-metrics"
+UCUM = "http://unitsofmeasure.org"
+CATEGORY = {
+    "coding": [
+        {
+            "system": "http://terminology.hl7.org/CodeSystem/observation-category",
+            "code": "activity",
+            "display": "Activity",
+        }
+    ]
+}
+
+METRICS: dict[str, tuple[str, str, str]] = {
+    # code: (summary gait key, display, UCUM unit)
+    "walking-speed": ("walking_speed_m_s", "Walking speed (session mean)", "m/s"),
+    "step-length-left": ("step_length_left_m", "Step length, left (session mean)", "m"),
+    "step-length-right": ("step_length_right_m", "Step length, right (session mean)", "m"),
+    "swing-time-left": ("swing_time_left_s", "Swing time, left (session mean)", "s"),
+    "swing-time-right": ("swing_time_right_s", "Swing time, right (session mean)", "s"),
+    "si-step-length": ("si_step_length_pct", "Symmetry index of step length (Eq. 3-1)", "%"),
+    "si-swing-time": ("si_swing_time_pct", "Symmetry index of swing time (Eq. 3-1)", "%"),
+}
+
+router = APIRouter(prefix="/fhir/r4", tags=["fhir"])
+
+
+def fhir_response(resource: dict[str, Any], status: int = 200) -> JSONResponse:
+    return JSONResponse(resource, status_code=status, media_type=FHIR_JSON)
+
+
+def _ref(kind: str, id: uuid.UUID | str) -> dict[str, str]:
+    return {"reference": f"{kind}/{id}"}
+
+
+def patient_resource(patient: Patient) -> dict[str, Any]:
+    resource: dict[str, Any] = {
+        "resourceType": "Patient",
+        "id": str(patient.id),
+        "meta": {"lastUpdated": patient.updated_at.isoformat()},
+        "identifier": [
+            {
+                "use": "usual",
+                "system": f"urn:afogait:organisation:{patient.organisation_id}:mrn",
+                "value": patient.mrn,
+            }
+        ],
+        "name": [{"text": patient.display_name}],
+        "gender": patient.sex,
+        "active": True,
+    }
+    return resource
+
+
+def device_resource(device: Device, afo_label: str | None) -> dict[str, Any]:
+    resource: dict[str, Any] = {
+        "resourceType": "Device",
+        "id": str(device.id),
+        "status": "inactive" if device.revoked_at else "active",
+        "serialNumber": device.serial,
+        "type": {"text": "IMU on an ankle-foot orthosis"},
+        "patient": _ref("Patient", device.patient_id),
+    }
+    if afo_label:
+        resource["deviceName"] = [{"name": afo_label, "type": "user-friendly-name"}]
+    return resource
+
+
+def observation_resources(
+    *, session: GaitSession, summary: SessionSummary, codes: set[str] | None
+) -> list[dict[str, Any]]:
+    gait = summary.summary.get("gait", {})
+    effective = (session.recorded_at or session.uploaded_at).isoformat()
+    out = []
+    for code, (key, display, unit) in METRICS.items():
+        if codes is not None and code not in codes:
+            continue
+        stats = gait.get(key) or {}
+        if stats.get("mean") is None:
+            continue
+        obs: dict[str, Any] = {
+            "resourceType": "Observation",
+            "id": f"{summary.id}-{code}",
+            "status": "final",
+            "category": [CATEGORY],
+            "code": {
+                "coding": [{"system": CODE_SYSTEM, "code": code, "display": display}],
+                "text": display,
+            },
+            "subject": _ref("Patient", session.patient_id),
+            "effectiveDateTime": effective,
+            "issued": summary.created_at.isoformat(),
+            "valueQuantity": {
+                "value": float(stats["mean"]),
+                "unit": unit,
+                "system": UCUM,
+                "code": unit,
+            },
+            "device": _ref("Device", session.device_id),
+            "note": [
+                {
+                    "text": f"mean over {stats.get('n')} feasible gait cycles of session "
+                    f"{session.id} (analysis {summary.analysis_id})"
+                }
+            ],
+        }
+        if stats.get("sd") is not None:
+            obs["component"] = [
+                {
+                    "code": {"text": "standard deviation over cycles"},
+                    "valueQuantity": {
+                        "value": float(stats["sd"]),
+                        "unit": unit,
+                        "system": UCUM,
+                        "code": unit,
+                    },
+                }
+            ]
+        out.append(obs)
+    return out
+
+
+def provenance_resource(
+    *,
+    session: GaitSession,
+    summary: SessionSummary,
+    targets: list[dict[str, Any]],
+    model_version: str,
+) -> dict[str, Any]:
+    return {
+        "resourceType": "Provenance",
+        "id": f"{summary.id}-provenance",
+        "target": [_ref("Observation", t["id"]) for t in targets],
+        "recorded": summary.created_at.isoformat(),
+        "activity": {"text": f"afogait gait analysis ({model_version})"},
+        "agent": [
+            {
+                "type": {"text": "performer"},
+                "who": _ref("Device", session.device_id),
+            },
+            {
+                "type": {"text": "assembler"},
+                "who": {"display": f"afogait {model_version}"},
+            },
+        ],
+        "entity": [
+            {
+                "role": "source",
+                "what": {
+                    "identifier": {"system": "urn:afogait:session-sha256", "value": session.sha256},
+                    "display": session.source_name,
+                },
+            }
+        ],
+    }
+
+
+def _patient_id(raw: str) -> uuid.UUID:
+    value = raw.removeprefix("Patient/")
+    try:
+        return uuid.UUID(value)
+    except ValueError:
+        raise ApiError(
+            400,
+            f"patient must be a Patient id, got {raw!r}",
+            errors=[{"message": "not a Patient id", "field": "patient"}],
+        ) from None
+
+
+def _codes(raw: str | None) -> set[str] | None:
+    if raw is None:
+        return None
+    codes = set()
+    for token in raw.split(","):
+        system, sep, code = token.strip().rpartition("|")
+        if sep and system not in ("", CODE_SYSTEM):
+            continue  # another system: nothing of ours matches
+        if code not in METRICS:
+            raise ApiError(
+                400,
+                f"unknown code {token!r}; known: {', '.join(METRICS)}",
+                errors=[{"message": "unknown code", "field": "code"}],
+            )
+        codes.add(code)
+    return codes
+
+
+@router.get("/Patient/{patient_id}", response_class=JSONResponse)
+def read_patient(
+    patient_id: uuid.UUID, db: SessionDep, reader: FhirReader, origin: OriginDep
+) -> JSONResponse:
+    patient = service.get_patient_or_404(db=db, principal=reader, patient_id=patient_id)
+    service.audit_read(
+        db=db,
+        principal=reader,
+        origin=origin,
+        resource_type="fhir:Patient",
+        resource_id=patient.id,
+        patient_id=patient.id,
+    )
+    return fhir_response(patient_resource(patient))
+
+
+@router.get("/Device/{device_id}", response_class=JSONResponse)
+def read_device(
+    device_id: uuid.UUID, db: SessionDep, reader: FhirReader, origin: OriginDep
+) -> JSONResponse:
+    device = repo.get_device(db=db, principal=reader, device_id=device_id)
+    if device is None:
+        raise service.not_found("device")
+    afo = repo.get_afo(db=db, principal=reader, afo_id=device.afo_id)
+    service.audit_read(
+        db=db,
+        principal=reader,
+        origin=origin,
+        resource_type="fhir:Device",
+        resource_id=device.id,
+        patient_id=device.patient_id,
+    )
+    return fhir_response(device_resource(device, afo.label if afo else None))
+
+
+@router.get("/Observation", response_class=JSONResponse)
+def search_observations(
+    request: Request,
+    db: SessionDep,
+    reader: FhirReader,
+    origin: OriginDep,
+    patient: str = Query(description="Patient id (or Patient/{id})"),
+    code: str | None = Query(default=None, description="comma-separated [system|]code"),
+) -> JSONResponse:
+    pid = _patient_id(patient)
+    codes = _codes(code)
+    found = repo.get_patient(db=db, principal=reader, patient_id=pid)
+    entries: list[dict[str, Any]] = []
+    includes: list[dict[str, Any]] = []
+    if found is not None:
+        devices: dict[uuid.UUID, dict[str, Any]] = {}
+        for session, summary in repo.patient_summaries(db=db, principal=reader, patient_id=pid):
+            observations = observation_resources(session=session, summary=summary, codes=codes)
+            if not observations:
+                continue
+            entries.extend(observations)
+            analysis = repo.get_analysis(db=db, principal=reader, analysis_id=summary.analysis_id)
+            includes.append(
+                provenance_resource(
+                    session=session,
+                    summary=summary,
+                    targets=observations,
+                    model_version=analysis.model_version if analysis else "unknown",
+                )
+            )
+            if session.device_id not in devices:
+                device = repo.get_device(db=db, principal=reader, device_id=session.device_id)
+                afo = repo.get_afo(db=db, principal=reader, afo_id=session.afo_id)
+                if device is not None:
+                    devices[session.device_id] = device_resource(device, afo.label if afo else None)
+        includes.extend(devices.values())
+        service.audit_read(
+            db=db,
+            principal=reader,
+            origin=origin,
+            resource_type="fhir:Observation",
+            resource_id=None,
+            patient_id=pid,
+        )
+
+    base = str(request.base_url).rstrip("/") + "/fhir/r4"
+
+    def entry(resource: dict[str, Any], mode: str) -> dict[str, Any]:
+        return {
+            "fullUrl": f"{base}/{resource['resourceType']}/{resource['id']}",
+            "resource": resource,
+            "search": {"mode": mode},
+        }
+
+    bundle = {
+        "resourceType": "Bundle",
+        "type": "searchset",
+        "total": len(entries),
+        "entry": [entry(r, "match") for r in entries] + [entry(r, "include") for r in includes],
+    }
+    return fhir_response(bundle)

@@ -1,0 +1,191 @@
+"""Create / update / read models of the clinical domain."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, model_validator
+
+from app.schemas.common import InputModel, ReadModel
+
+Sex = Literal["female", "male"]
+AfoSide = Literal["left", "right"]
+Stature = Annotated[float, Field(gt=0.5, lt=2.6, description="standing height, m")]
+Mass = Annotated[float, Field(gt=2.0, lt=400.0, description="body mass, kg")]
+Length = Annotated[float, Field(gt=0.0, lt=1.5)]
+
+
+class PatientCreate(InputModel):
+    mrn: Annotated[str, Field(min_length=1, max_length=64)]
+    display_name: Annotated[str, Field(min_length=1, max_length=200)]
+    stature_m: Stature
+    mass_kg: Mass
+    sex: Sex
+    afo_side: AfoSide
+    upper_leg_m: Length | None = None
+    lower_leg_m: Length | None = None
+    ankle_height_m: Length | None = None
+    foot_length_m: Length | None = None
+
+
+class PatientUpdate(InputModel):
+    display_name: Annotated[str, Field(min_length=1, max_length=200)] | None = None
+    stature_m: Stature | None = None
+    mass_kg: Mass | None = None
+    sex: Sex | None = None
+    afo_side: AfoSide | None = None
+    upper_leg_m: Length | None = None
+    lower_leg_m: Length | None = None
+    ankle_height_m: Length | None = None
+    foot_length_m: Length | None = None
+
+    @model_validator(mode="after")
+    def _required_stay_set(self) -> PatientUpdate:
+        for name in ("display_name", "stature_m", "mass_kg", "sex", "afo_side"):
+            if name in self.model_fields_set and getattr(self, name) is None:
+                raise ValueError(f"{name} cannot be null")
+        return self
+
+
+class PatientRead(ReadModel):
+    id: uuid.UUID
+    mrn: str
+    display_name: str
+    stature_m: float
+    mass_kg: float
+    sex: Sex
+    afo_side: AfoSide
+    upper_leg_m: float | None
+    lower_leg_m: float | None
+    ankle_height_m: float | None
+    foot_length_m: float | None
+    created_at: datetime
+    updated_at: datetime
+
+
+class AfoCreate(InputModel):
+    label: Annotated[str, Field(min_length=1, max_length=200)]
+    stiffness_nm_per_deg: Annotated[float, Field(ge=0.0, le=50.0)]
+    source: Annotated[str, Field(max_length=200)] | None = None
+
+
+class AfoRead(ReadModel):
+    id: uuid.UUID
+    patient_id: uuid.UUID
+    label: str
+    stiffness_nm_per_deg: float
+    source: str | None
+    created_at: datetime
+
+
+class DeviceCreate(InputModel):
+    serial: Annotated[str, Field(min_length=1, max_length=100)]
+    afo_id: uuid.UUID
+
+
+class DeviceRead(ReadModel):
+    id: uuid.UUID
+    patient_id: uuid.UUID
+    afo_id: uuid.UUID
+    serial: str
+    created_at: datetime
+    revoked_at: datetime | None
+    last_seen_at: datetime | None
+
+
+class DeviceCreated(DeviceRead):
+    token: str = Field(description="the device's bearer token; shown only once")
+
+
+class UploadAccepted(ReadModel):
+    session_id: uuid.UUID
+    analysis_id: uuid.UUID
+    status: str
+    duplicate: bool = False
+
+
+class AnalysisRead(ReadModel):
+    id: uuid.UUID
+    kind: Literal["session", "whatif"]
+    patient_id: uuid.UUID
+    session_id: uuid.UUID | None
+    status: Literal["queued", "running", "succeeded", "failed"]
+    progress: float
+    stage: str | None
+    error: str | None
+    model_version: str
+    parameters: dict[str, Any]
+    n_tasks: int | None
+    attempts: int
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    timings: dict[str, Any]
+
+
+class SessionRead(ReadModel):
+    id: uuid.UUID
+    patient_id: uuid.UUID
+    device_id: uuid.UUID
+    afo_id: uuid.UUID
+    sha256: str
+    size_bytes: int
+    content_type: str
+    source_name: str
+    meta: dict[str, Any]
+    recorded_at: datetime | None
+    uploaded_at: datetime
+
+
+class SessionDetail(SessionRead):
+    latest_analysis: AnalysisRead | None
+    summary: dict[str, Any] | None
+
+
+class WhatifCreate(InputModel):
+    stiffnesses_nm_per_deg: Annotated[
+        list[Annotated[float, Field(ge=0.0, le=50.0)]], Field(min_length=1, max_length=64)
+    ]
+    session_id: uuid.UUID | None = Field(
+        default=None, description="session whose cycles seed the sweep; default the latest"
+    )
+
+
+class AnalysisCreated(ReadModel):
+    analysis_id: uuid.UUID
+    status: str
+
+
+class SimulateRequest(InputModel):
+    stature_m: Stature
+    mass_kg: Mass
+    sex: Sex
+    k_afo_nm_per_deg: Annotated[float, Field(ge=0.0, le=50.0)] = 0.0
+    afo_side: Literal["left", "right", "none"] = "none"
+    start_side: Literal["left", "right"] = "right"
+    params: dict[str, float] | None = None
+    output_dt_s: Annotated[float, Field(ge=0.001, le=0.1)] = 0.005
+
+
+class OrganisationRead(ReadModel):
+    id: uuid.UUID
+    name: str
+
+
+class MeRead(ReadModel):
+    kind: Literal["user", "client"]
+    id: uuid.UUID
+    email: str | None = None
+    name: str | None = None
+    role: str | None = None
+    scopes: list[str] = Field(default_factory=list)
+    organisation: OrganisationRead
+
+
+class TokenResponse(ReadModel):
+    access_token: str
+    token_type: Literal["bearer"] = "bearer"
+    expires_in: int
+    scope: str

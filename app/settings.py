@@ -1,0 +1,113 @@
+"""Service settings from ``AFOGAIT_*`` environment variables (pydantic-settings).
+
+With nothing set, everything lives under ``AFOGAIT_DATA_DIR`` (default ``./var``): a SQLite
+database, kombu's ``filesystem://`` broker, a ``db+sqlite://`` Celery result backend and the raw
+session files. Production sets ``AFOGAIT_DATABASE_URL`` (PostgreSQL), ``AFOGAIT_BROKER_URL``
+(Redis) and a real ``AFOGAIT_SECRET_KEY``; the placeholder secret is refused outside development.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+PLACEHOLDER_SECRET = "change-me-development-only"
+"""Refused in production; elsewhere replaced by a generated key (:attr:`Settings.signing_key`)."""
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="AFOGAIT_", extra="ignore")
+
+    environment: Literal["development", "test", "production"] = "development"
+    data_dir: Path = Path("var")
+    database_url: str | None = None
+    broker_url: str | None = None
+    result_backend: str | None = None
+    queue: str = "afogait"
+    secret_key: str = PLACEHOLDER_SECRET
+    access_token_ttl_s: int = Field(default=3600, gt=0)
+    storage_dir: Path | None = None
+
+    max_upload_bytes: int = Field(default=32 * 1024 * 1024, gt=0)
+    analysis_lease_s: int = Field(default=900, gt=0)
+    analysis_max_attempts: int = Field(default=3, gt=0)
+    task_time_limit_s: int = Field(default=1800, gt=0)
+    reaper_interval_s: float = Field(default=30.0, ge=0)
+    embedded_worker_concurrency: int = Field(default=1, gt=0)
+    retry_after_s: int = Field(default=5, gt=0)
+    cors_origins: list[str] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _refuse_placeholder_secret(self) -> Settings:
+        if self.environment == "production" and self.secret_key == PLACEHOLDER_SECRET:
+            raise ValueError("AFOGAIT_SECRET_KEY must be set in production")
+        if self.environment == "production" and len(self.secret_key) < 32:
+            raise ValueError("AFOGAIT_SECRET_KEY must be at least 32 characters in production")
+        return self
+
+    # ------------------------------------------------------------------ derived values
+    @property
+    def data_path(self) -> Path:
+        return self.data_dir.resolve()
+
+    @property
+    def effective_database_url(self) -> str:
+        return self.database_url or f"sqlite:///{self.data_path / 'afogait.sqlite3'}"
+
+    @property
+    def effective_broker_url(self) -> str:
+        return self.broker_url or "filesystem://"
+
+    @property
+    def broker_is_filesystem(self) -> bool:
+        return self.effective_broker_url.startswith("filesystem://")
+
+    @property
+    def broker_folder(self) -> Path:
+        return self.data_path / "broker"
+
+    @property
+    def effective_result_backend(self) -> str:
+        if self.result_backend:
+            return self.result_backend
+        if self.effective_broker_url.startswith(("redis://", "rediss://")):
+            return self.effective_broker_url
+        return f"db+sqlite:///{self.data_path / 'celery-results.sqlite3'}"
+
+    @property
+    def effective_storage_dir(self) -> Path:
+        return (self.storage_dir or self.data_path / "sessions").resolve()
+
+    @property
+    def signing_key(self) -> str:
+        """The key that signs access tokens. Outside production, with the placeholder secret,
+        a random key is generated once and kept in ``AFOGAIT_DATA_DIR/secret.key`` (shared by
+        every process using that directory)."""
+        if self.secret_key != PLACEHOLDER_SECRET:
+            return self.secret_key
+        path = self.data_path / "secret.key"
+        if not path.exists():
+            self.data_path.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path.with_suffix(".tmp"), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as fh:
+                fh.write(secrets.token_urlsafe(48))
+            os.replace(path.with_suffix(".tmp"), path)
+        return path.read_text().strip()
+
+    def ensure_dirs(self) -> None:
+        self.data_path.mkdir(parents=True, exist_ok=True)
+        self.effective_storage_dir.mkdir(parents=True, exist_ok=True)
+        if self.broker_is_filesystem:
+            for sub in ("in", "processed", "control"):
+                (self.broker_folder / sub).mkdir(parents=True, exist_ok=True)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    return Settings()

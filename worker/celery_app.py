@@ -1,0 +1,84 @@
+"""The Celery application, configured from :mod:`app.settings`.
+
+Delivery is at-least-once: tasks are acknowledged late and rejected when their worker dies, so
+a killed worker's task is redelivered; every task is idempotent (see :mod:`worker.tasks`). One
+message is prefetched at a time; the broker's visibility timeout is longer than the hard time
+limit of a task so that a running task is never redelivered while it still runs.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from celery import Celery
+
+from app.settings import Settings, get_settings
+
+TASK_ANALYZE_SESSION = "afogait.analyze_session"
+TASK_RUN_WHATIF = "afogait.run_whatif"
+
+
+def celery_config(settings: Settings) -> dict[str, object]:
+    hard = settings.task_time_limit_s
+    transport_options: dict[str, object] = {"visibility_timeout": 2 * hard + 60}
+    if settings.broker_is_filesystem:
+        folder = str(settings.broker_folder / "in")
+        transport_options.update(
+            data_folder_in=folder,
+            data_folder_out=folder,
+            processed_folder=str(settings.broker_folder / "processed"),
+            control_folder=str(settings.broker_folder / "control"),
+            store_processed=False,
+        )
+    config: dict[str, object] = {
+        "broker_url": settings.effective_broker_url,
+        "result_backend": settings.effective_result_backend,
+        "broker_transport_options": transport_options,
+        "result_backend_transport_options": {"visibility_timeout": 2 * hard + 60},
+        "broker_connection_retry_on_startup": True,
+        "broker_connection_timeout": 3,
+        "task_default_queue": settings.queue,
+        "task_serializer": "json",
+        "result_serializer": "json",
+        "accept_content": ["json"],
+        "task_acks_late": True,
+        "task_reject_on_worker_lost": True,
+        "worker_prefetch_multiplier": 1,
+        "task_time_limit": hard,
+        "task_soft_time_limit": max(hard - 60, int(hard * 0.9)),
+        "result_expires": 24 * 3600,
+        "task_track_started": False,
+        "worker_hijack_root_logger": False,
+        "worker_send_task_events": False,
+        "broker_pool_limit": 10,
+    }
+    if not settings.broker_is_filesystem:
+        # fail fast when Redis is down so that the API can answer 503 instead of hanging
+        config["broker_transport_options"] = {
+            **transport_options,
+            "max_retries": 1,
+            "interval_start": 0,
+            "interval_step": 0.2,
+            "interval_max": 0.5,
+        }
+        config["redis_socket_timeout"] = 5
+        config["redis_socket_connect_timeout"] = 2
+    if settings.effective_result_backend.startswith("db+"):
+        config["database_engine_options"] = {"connect_args": {"timeout": 30}}
+    return config
+
+
+def make_celery(settings: Settings) -> Celery:
+    settings.ensure_dirs()
+    app = Celery("afogait", set_as_current=False)
+    app.conf.update(celery_config(settings))
+    app.conf.update(include=["worker.tasks"])
+    return app
+
+
+@lru_cache(maxsize=1)
+def get_celery() -> Celery:
+    return make_celery(get_settings())
+
+
+celery_app = get_celery()

@@ -1,0 +1,311 @@
+"""Celery tasks: thin wrappers that load rows, call :mod:`app.analysis`, and store results.
+
+A session analysis is a chord: ``afogait.analyze_session`` parses the raw file, extracts the
+cycles and solves the shared warm-start anchor, then fans out one ``afogait.analyze_cycle``
+per cycle; ``afogait.aggregate_session`` summarises. A what-if sweep fans out one
+``afogait.whatif_point`` per stiffness, then ``afogait.aggregate_whatif``.
+
+Every task is idempotent (delivery is at least once): a cycle already stored is not computed or
+inserted again (unique ``(analysis_id, index)``), and a finished analysis is left alone. The
+analysis row carries status, progress and a lease that each task renews; the reaper in the API
+process re-queues analyses whose lease expired.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from datetime import timedelta
+from typing import Any
+
+import sqlalchemy as sa
+import sqlalchemy.exc
+from celery import chord, group
+from celery.exceptions import SoftTimeLimitExceeded
+from celery.signals import worker_process_init
+from sqlalchemy.orm import Session
+
+from app.db.engine import engine_for, sessionmaker_for
+from app.db.models import (
+    Analysis,
+    CycleResult,
+    GaitSession,
+    SessionSummary,
+    utcnow,
+)
+from app.errors import InputError
+from app.settings import get_settings
+from app.storage import storage_from_settings
+from worker.celery_app import celery_app
+
+log = logging.getLogger("afogait.worker")
+
+TRANSIENT = (sqlalchemy.exc.OperationalError, sqlalchemy.exc.InterfaceError, ConnectionError)
+RETRY = {
+    "autoretry_for": TRANSIENT,
+    "retry_backoff": 2,
+    "retry_backoff_max": 60,
+    "retry_jitter": True,
+    "max_retries": 5,
+}
+
+
+@worker_process_init.connect
+def _fresh_engines(**_: Any) -> None:
+    """A forked pool process must not share the parent's database connections."""
+    engine_for.cache_clear()
+    sessionmaker_for.cache_clear()
+
+
+def _db() -> Session:
+    return sessionmaker_for(get_settings().effective_database_url)()
+
+
+def _renew(analysis: Analysis) -> None:
+    analysis.lease_expires_at = utcnow() + timedelta(seconds=get_settings().analysis_lease_s)
+
+
+def _fail(analysis_id: uuid.UUID, message: str) -> None:
+    with _db() as db:
+        analysis = db.get(Analysis, analysis_id, with_for_update=True)
+        if analysis is None or analysis.status in ("succeeded", "failed"):
+            return
+        analysis.status = "failed"
+        analysis.error = message[:4000]
+        analysis.finished_at = utcnow()
+        analysis.lease_expires_at = None
+        db.commit()
+    log.info("analysis %s failed: %s", analysis_id, message)
+
+
+def _claim(analysis_id: uuid.UUID, kind: str) -> dict[str, Any] | None:
+    """Mark the analysis running (one more attempt) and return what the task needs."""
+    settings = get_settings()
+    with _db() as db:
+        analysis = db.get(Analysis, analysis_id, with_for_update=True)
+        if analysis is None or analysis.kind != kind:
+            log.warning("no %s analysis %s", kind, analysis_id)
+            return None
+        if analysis.status in ("succeeded", "failed"):
+            return None
+        if analysis.status == "queued":
+            analysis.attempts += 1
+        if analysis.attempts > settings.analysis_max_attempts:
+            analysis.status = "failed"
+            analysis.error = f"gave up after {settings.analysis_max_attempts} attempts"
+            analysis.finished_at = utcnow()
+            db.commit()
+            return None
+        analysis.status = "running"
+        analysis.started_at = analysis.started_at or utcnow()
+        analysis.stage = analysis.stage or "starting"
+        _renew(analysis)
+        info: dict[str, Any] = {
+            "parameters": dict(analysis.parameters),
+            "result": dict(analysis.result or {}),
+            "session_id": analysis.session_id,
+        }
+        if analysis.session_id is not None:
+            session = db.get(GaitSession, analysis.session_id)
+            assert session is not None
+            info.update(
+                storage_key=session.storage_key,
+                source_name=session.source_name,
+                content_type=session.content_type,
+            )
+        db.commit()
+    return info
+
+
+def _set_progress(db: Session, analysis: Analysis, progress: float, stage: str) -> None:
+    """Raise progress monotonically (concurrent tasks may finish in any order)."""
+    greatest = sa.func.greatest if db.get_bind().dialect.name == "postgresql" else sa.func.max
+    db.execute(
+        sa.update(Analysis)
+        .where(Analysis.id == analysis.id)
+        .values(
+            progress=greatest(Analysis.progress, min(max(progress, 0.0), 100.0)),
+            stage=stage,
+            lease_expires_at=utcnow() + timedelta(seconds=get_settings().analysis_lease_s),
+        )
+    )
+
+
+def _insert_once(db: Session, row: Any) -> bool:
+    """Insert ``row`` unless its unique key exists (a redelivered task); True if inserted."""
+    try:
+        with db.begin_nested():
+            db.add(row)
+        return True
+    except sqlalchemy.exc.IntegrityError:
+        return False
+
+
+# ------------------------------------------------------------------------ session analysis
+@celery_app.task(name="afogait.analyze_session", bind=True, **RETRY)
+def analyze_session(self: Any, analysis_id: str) -> None:
+    from app.analysis.session import prepare_session, solve_anchor
+
+    aid = uuid.UUID(analysis_id)
+    info = _claim(aid, "session")
+    if info is None:
+        return
+    params = info["parameters"]
+    t0 = time.perf_counter()
+    try:
+        raw = storage_from_settings(get_settings()).get(key=info["storage_key"])
+        prepared = prepare_session(
+            raw,
+            source_name=info["source_name"],
+            content_type=info["content_type"],
+            afo_side=params["afo_side"],
+        )
+    except InputError as exc:
+        _fail(aid, f"the session cannot be analysed: {exc}")
+        return
+    cycles = prepared.cycles
+    if not cycles:
+        _fail(aid, "no complete gait cycle was found in the session")
+        return
+    session_doc = prepared.to_dict()
+    session_doc.pop("cycles")
+    job = {
+        "subject": params["subject"],
+        "k_afo_nm_per_deg": params["k_afo_nm_per_deg"],
+        "afo_side": params["afo_side"],
+        "seed": params.get("seed", 0),
+    }
+    anchor = info["result"].get("anchor")
+    if anchor is None:
+        with _db() as db:
+            analysis = db.get(Analysis, aid)
+            assert analysis is not None
+            analysis.n_tasks = len(cycles)
+            _set_progress(db, analysis, 5.0, f"{len(cycles)} cycles: solving the anchor")
+            db.commit()
+        try:
+            anchor = solve_anchor(cycles, **job)
+        except InputError as exc:
+            _fail(aid, f"the session cannot be analysed: {exc}")
+            return
+    with _db() as db:
+        analysis = db.get(Analysis, aid, with_for_update=True)
+        assert analysis is not None
+        if analysis.status != "running":
+            return
+        analysis.n_tasks = len(cycles)
+        analysis.result = {"session": session_doc, "anchor": anchor}
+        analysis.timings = {**analysis.timings, "prepare_s": time.perf_counter() - t0}
+        _set_progress(db, analysis, 10.0, f"0/{len(cycles)} cycles")
+        done = set(
+            db.scalars(sa.select(CycleResult.index).where(CycleResult.analysis_id == aid)).all()
+        )
+        db.commit()
+    job["warm_start"] = anchor
+    missing = [c for c in cycles if c["index"] not in done]
+    callback = aggregate_session.si(analysis_id)
+    if missing:
+        chord(group(analyze_cycle.s(analysis_id, c, job) for c in missing))(callback)
+    else:
+        callback.delay()
+
+
+@celery_app.task(name="afogait.analyze_cycle", bind=True, **RETRY)
+def analyze_cycle(self: Any, analysis_id: str, cycle: dict[str, Any], job: dict[str, Any]) -> None:
+    from app.analysis.session import analyze_cycle as run_cycle
+
+    aid = uuid.UUID(analysis_id)
+    index = int(cycle["index"])
+    with _db() as db:
+        analysis = db.get(Analysis, aid)
+        if analysis is None or analysis.status != "running":
+            return
+        exists = db.scalar(
+            sa.select(CycleResult.id).where(
+                CycleResult.analysis_id == aid, CycleResult.index == index
+            )
+        )
+        org = analysis.organisation_id
+    if exists is not None:
+        return
+    t0 = time.perf_counter()
+    try:
+        entry = run_cycle(cycle, include_trajectory=True, **job)
+    except SoftTimeLimitExceeded:
+        _fail(aid, f"cycle {index} exceeded the time limit")
+        return
+    except InputError as exc:
+        _fail(aid, f"cycle {index} cannot be analysed: {exc}")
+        return
+    trajectory = {
+        "trajectory": entry.pop("trajectory", None),
+        "anthropometry": entry.pop("anthropometry", None),
+    }
+    with _db() as db:
+        _insert_once(
+            db,
+            CycleResult(
+                organisation_id=org,
+                analysis_id=aid,
+                index=index,
+                result=entry,
+                trajectory=trajectory,
+            ),
+        )
+        analysis = db.get(Analysis, aid)
+        assert analysis is not None
+        n_done = (
+            db.scalar(
+                sa.select(sa.func.count())
+                .select_from(CycleResult)
+                .where(CycleResult.analysis_id == aid)
+            )
+            or 0
+        )
+        total = analysis.n_tasks or n_done or 1
+        _set_progress(db, analysis, 10.0 + 85.0 * n_done / total, f"{n_done}/{total} cycles")
+        db.commit()
+    log.info("analysis %s cycle %d done in %.1f s", aid, index, time.perf_counter() - t0)
+
+
+@celery_app.task(name="afogait.aggregate_session", bind=True, **RETRY)
+def aggregate_session(self: Any, analysis_id: str) -> None:
+    from app.analysis.session import summarize_cycles
+
+    aid = uuid.UUID(analysis_id)
+    with _db() as db:
+        analysis = db.get(Analysis, aid, with_for_update=True)
+        if analysis is None or analysis.status != "running":
+            return
+        rows = db.scalars(
+            sa.select(CycleResult).where(CycleResult.analysis_id == aid).order_by(CycleResult.index)
+        ).all()
+        if analysis.n_tasks is not None and len(rows) < analysis.n_tasks:
+            # a cycle task was lost (e.g. its worker died past the retry budget): let the
+            # reaper re-run the analysis; stored cycles are kept
+            log.warning("analysis %s: %d/%d cycles stored", aid, len(rows), analysis.n_tasks)
+            return
+        summary = summarize_cycles([r.result for r in rows])
+        assert analysis.session_id is not None
+        _insert_once(
+            db,
+            SessionSummary(
+                organisation_id=analysis.organisation_id,
+                analysis_id=aid,
+                session_id=analysis.session_id,
+                summary=summary,
+            ),
+        )
+        now = utcnow()
+        analysis.status = "succeeded"
+        analysis.progress = 100.0
+        analysis.stage = "done"
+        analysis.finished_at = now
+        analysis.lease_expires_at = None
+        if analysis.started_at is not None:
+            analysis.timings = {
+                **analysis.timings,
+                "total_s": (now - analysis.started_at).total_seconds(),
+            }
+        db.commit()
