@@ -303,7 +303,7 @@ def resolve_columns(
 # ---------------------------------------------------------------------------------------------
 # CSV
 
-_META_LINE = re.compile(r"^#\s*([A-Za-z_]+)\s*[:=]\s*(.*?)\s*$")
+_META_LINE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*?)\s*$")
 
 
 def _parse_csv(text: str, source_name: str) -> _Table:
@@ -409,6 +409,14 @@ def _parse_json(text: str, source_name: str) -> _Table:
         raise InputError(f"invalid JSON: {exc}", source=source_name, row=line) from None
     if not isinstance(doc, dict):
         raise InputError("the JSON document must be an object", source=source_name)
+    has_channels = "channels" in doc
+    has_rows = "columns" in doc or "rows" in doc
+    if has_channels == has_rows:
+        raise InputError(
+            "give the samples either as 'channels' or as 'columns' + 'rows'"
+            + (", not both" if has_channels else ""),
+            source=source_name, field="channels",
+        )
     # Structure is checked by the schema with the (large) sample arrays emptied; the numbers
     # themselves are checked with numpy below, which is faster and names the sample index.
     shallow = dict(doc)
@@ -624,8 +632,8 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
     acc = np.column_stack([cols[c] for c in GROUPS["acc"]])
     gyr = np.column_stack([cols[c] for c in GROUPS["gyr"]])
     mag = np.column_stack([cols[c] for c in GROUPS["mag"]]) if "mag_x_uT" in cols else None
-    _check_saturation(table, where, meta_ranges=table.metadata)
     _check_units(acc, gyr, table, where)
+    _check_saturation(table, where, meta_ranges=table.metadata)
 
     euler = quat = None
     if "yaw_deg" in cols:

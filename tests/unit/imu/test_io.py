@@ -1,0 +1,502 @@
+"""Session files: the accepted forms, and every rejection with the place it names."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from app.errors import InputError
+from app.imu.io import SessionLimits, load_session, session_schema
+from app.imu.synthetic import ImuNoise, imu_from_kinematics, session_to_json
+
+from .conftest import HEADER, simple_csv
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def load(text: str | bytes, name: str = "s.csv", **kw):
+    raw = text.encode() if isinstance(text, str) else text
+    return load_session(raw, source_name=name, **kw)
+
+
+def rejection(text: str | bytes, name: str = "s.csv", **kw) -> InputError:
+    with pytest.raises(InputError) as info:
+        load(text, name, **kw)
+    return info.value
+
+
+def replace_row(text: str, line_no: int, new: str) -> str:
+    lines = text.splitlines()
+    lines[line_no - 1] = new
+    return "\n".join(lines) + "\n"
+
+
+# --- accepted forms ---------------------------------------------------------------------------
+
+
+def test_canonical_csv_is_read_in_canonical_units():
+    s = load(simple_csv())
+    assert s.n_samples == 600
+    assert s.sample_rate_hz == pytest.approx(100.0)
+    assert s.acc_m_s2[0].tolist() == [0.10, 0.0, 9.81]
+    assert s.metadata.sample_rate_hz == 100.0 and s.metadata.placement == "afo_calf"
+    assert not s.has_orientation
+
+
+def test_bno055_header_aliases_milliseconds_and_rad_per_s_are_converted():
+    t = np.arange(600) * 10  # ms
+    rows = [
+        "timestamp_ms,AccX,AccY,AccZ,gyro_x_rad_s,gyro_y_rad_s,gyro_z_rad_s,"
+        "euler_heading,euler_roll,euler_pitch,quat_w,quat_x,quat_y,quat_z"
+    ]
+    rows += [f"{ti},0,0,9.81,0.01,1.0,0,90,1,20,1,0,0,0" for ti in t]
+    s = load("\n".join(rows))
+    assert s.t_s[1] == pytest.approx(0.01)
+    assert s.gyr_deg_s[0, 1] == pytest.approx(math.degrees(1.0))
+    assert s.euler_deg[0].tolist() == [90.0, 20.0, 1.0]  # yaw, pitch, roll
+    assert s.orientation_pitch_deg()[0] == 20.0  # Euler wins over the quaternion
+
+
+def test_acceleration_declared_in_g_is_converted():
+    text = simple_csv().replace("acc_x_m_s2,acc_y_m_s2,acc_z_m_s2", "acc_x_g,acc_y_g,acc_z_g")
+    text = text.replace(",0.10,0.00,9.81,", ",0.01,0.00,1.00,")
+    assert load(text).acc_m_s2[0, 2] == pytest.approx(9.80665)
+
+
+def test_semicolon_and_tab_delimiters_are_accepted():
+    assert load(simple_csv().replace(",", ";")).n_samples == 600
+    assert load(simple_csv().replace(",", "\t")).n_samples == 600
+
+
+def test_quaternion_pitch_follows_the_seed_sign(walk):
+    _, kin = walk
+    s = imu_from_kinematics(kin, orientation="quaternion", noise=ImuNoise.none())
+    truth = -np.interp(s.t_s + kin.t_s[0], kin.t_s, kin.shank_angle_deg)
+    assert np.max(np.abs(s.orientation_pitch_deg() - truth)) < 1e-6
+
+
+@pytest.mark.parametrize("rows", [False, True])
+def test_json_arrays_and_rows_forms_give_the_same_session(walk_csv, rows):
+    csv_session = load(walk_csv)
+    doc = session_to_json(csv_session, rows=rows)
+    doc["metadata"].update(
+        device_serial="BNO-1", side="left", firmware="1.2", start_time="2026-12-01T10:00:00Z"
+    )
+    s = load(json.dumps(doc), "s.json")
+    assert np.array_equal(s.gyr_deg_s, csv_session.gyr_deg_s)
+    assert np.array_equal(s.euler_deg, csv_session.euler_deg)
+    assert s.metadata.device_serial == "BNO-1" and s.metadata.side == "left"
+
+
+def test_examples_in_docs_load_and_validate_against_the_schema():
+    import jsonschema
+
+    examples = sorted((ROOT / "docs" / "examples").glob("*"))
+    assert {p.suffix for p in examples} >= {".csv", ".json"}
+    for path in examples:
+        raw = path.read_bytes()
+        if path.suffix == ".json":
+            jsonschema.validate(json.loads(raw), session_schema())
+        assert load(raw, path.name).n_samples > 100
+
+
+def test_the_packaged_schema_is_the_published_one():
+    published = json.loads((ROOT / "docs" / "schemas" / "session.schema.json").read_text())
+    assert session_schema() == published
+
+
+def test_session_arrays_are_read_only():
+    s = load(simple_csv())
+    with pytest.raises(ValueError):
+        s.gyr_deg_s[0, 0] = 1.0
+
+
+# --- rejections: every path, with its message and location ------------------------------------
+
+CSV_REJECTIONS = [
+    # (description, transform, message fragment, expected (row, column))
+    (
+        "unknown column",
+        lambda s: s.replace("gyr_z_deg_s", "temperature"),
+        "unknown column",
+        (None, "temperature"),
+    ),
+    (
+        "missing column",
+        lambda s: s.replace(",gyr_z_deg_s", "").replace(",-0.10\n", "\n"),
+        "missing column gyr_z_deg_s",
+        (None, "gyr_z_deg_s"),
+    ),
+    (
+        "duplicate column",
+        lambda s: s.replace("gyr_z_deg_s", "gyr_y"),
+        "duplicate column",
+        (None, "gyr_y"),
+    ),
+    (
+        "mixed gyro units",
+        lambda s: s.replace("gyr_y_deg_s", "gyr_y_rad_s"),
+        "unit mismatch",
+        (None, "gyr_x_deg_s"),
+    ),
+    (
+        "linear acceleration",
+        lambda s: s.replace("acc_x_m_s2", "lia_x"),
+        "linear acceleration",
+        (None, "lia_x"),
+    ),
+    (
+        "text in a cell",
+        lambda s: replace_row(s, 10, "0.0800,0.1,0,9.81,abc,0,0"),
+        "not a number: 'abc'",
+        (10, "gyr_x_deg_s"),
+    ),
+    (
+        "short row",
+        lambda s: replace_row(s, 12, "0.1000,0.1,0,9.81"),
+        "expected 7 values",
+        (12, None),
+    ),
+    (
+        "NaN",
+        lambda s: replace_row(s, 20, "0.1800,0.1,0,9.81,nan,0,0"),
+        "NaN or infinite",
+        (20, "gyr_x_deg_s"),
+    ),
+    (
+        "inf",
+        lambda s: replace_row(s, 21, "0.1900,0.1,inf,9.81,0,0,0"),
+        "NaN or infinite",
+        (21, "acc_y_m_s2"),
+    ),
+    (
+        "duplicate timestamp",
+        lambda s: replace_row(s, 30, "0.2600,0.1,0,9.81,0,0,0"),
+        "duplicate timestamp",
+        (30, "t_s"),
+    ),
+    (
+        "time going back",
+        lambda s: replace_row(s, 30, "0.1000,0.1,0,9.81,0,0,0"),
+        "goes backwards",
+        (30, "t_s"),
+    ),
+    (
+        "gap",
+        lambda s: "\n".join(s.splitlines()[:50] + s.splitlines()[60:]) + "\n",
+        "gap of 0.110 s",
+        (51, "t_s"),
+    ),
+    ("empty row", lambda s: replace_row(s, 40, ""), "empty row", (40, None)),
+    (
+        "saturated gyro",
+        lambda s: (
+            "\n".join(
+                line if not (40 <= k < 44) else line.rsplit(",", 3)[0] + ",0,2000,0"
+                for k, line in enumerate(s.splitlines())
+            )
+            + "\n"
+        ),
+        "saturated",
+        (41, "gyr_y_deg_s"),
+    ),
+    (
+        "acc in g but declared m/s^2",
+        lambda s: s.replace(",9.81,", ",1.00,"),
+        "look like g",
+        (None, "acc_x_m_s2"),
+    ),
+    ("no data", lambda s: "\n".join(s.splitlines()[:2]) + "\n", "no data rows", (3, None)),
+    (
+        "too short",
+        lambda s: "\n".join(s.splitlines()[:200]) + "\n",
+        "too short for 3 gait cycles",
+        (None, None),
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "transform", "message", "where"), CSV_REJECTIONS, ids=[c[0] for c in CSV_REJECTIONS]
+)
+def test_csv_rejection_names_the_problem_and_its_place(what, transform, message, where):
+    err = rejection(transform(simple_csv()))
+    p = err.problems[0]
+    assert message in p.message
+    assert p.source == "s.csv"
+    assert (p.row, p.column) == where
+    assert err.status_hint == 422
+
+
+def test_declared_rate_off_by_more_than_5_percent_is_rejected():
+    err = rejection(simple_csv(rate_hz=100.0).replace("sample_rate_hz: 100", "sample_rate_hz: 90"))
+    assert err.problems[0].field == "sample_rate_hz"
+    assert "11.1 % off the declared 90 Hz" in err.problems[0].message
+
+
+def test_rate_within_5_percent_is_accepted():
+    load(simple_csv().replace("sample_rate_hz: 100", "sample_rate_hz: 104"))
+
+
+def test_saturation_at_the_declared_range_is_rejected():
+    text = simple_csv(extra_meta="# acc_range_m_s2: 9.81")
+    err = rejection(text)
+    assert "reaches the declared range" in err.problems[0].message
+    assert (err.problems[0].row, err.problems[0].column) == (4, "acc_z_m_s2")
+
+
+def test_gyro_declared_rad_s_holding_deg_s_is_rejected():
+    text = simple_csv().replace("_deg_s", "_rad_s").replace(",0.20,", ",60.0,")
+    assert "look like deg/s" in rejection(text).problems[0].message
+
+
+@pytest.mark.parametrize(
+    ("meta", "field", "message"),
+    [
+        ("# placement: wrist", "placement", "not supported"),
+        ("# side: middle", "side", "left or right"),
+        ("# start_time: yesterday", "start_time", "ISO 8601"),
+        ("# sample_rate_hz: fast", "sample_rate_hz", "not a number"),
+    ],
+)
+def test_bad_metadata_is_rejected_by_field(meta, field, message):
+    err = rejection(
+        simple_csv(extra_meta=meta).replace("# sample_rate_hz: 100\n", "")
+        if field == "sample_rate_hz"
+        else simple_csv(extra_meta=meta)
+    )
+    assert err.problems[0].field == field
+    assert message in err.problems[0].message
+
+
+def test_file_over_the_size_limit_is_a_413():
+    err = rejection(simple_csv(), limits=SessionLimits(max_bytes=1000))
+    assert err.status_hint == 413 and "over the limit" in str(err)
+
+
+def test_session_over_the_duration_limit_is_a_413():
+    err = rejection(simple_csv(), limits=SessionLimits(max_duration_s=5.0))
+    assert err.status_hint == 413 and err.problems[0].field == "duration"
+
+
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [(b"", "empty"), (b"\xff\xfe\x00bad", "not UTF-8"), (b"# only a comment\n", "no header")],
+)
+def test_unreadable_files_are_rejected(raw, message):
+    assert message in str(rejection(raw))
+
+
+def test_unsupported_content_type_is_rejected():
+    err = rejection(simple_csv(), content_type="application/zip")
+    assert err.problems[0].field == "content_type"
+
+
+def test_json_declared_as_csv_is_rejected():
+    assert "looks like JSON" in str(rejection("{}", content_type="text/csv"))
+
+
+def _json_doc(n: int = 600) -> dict:
+    t = (np.arange(n) / 100.0).tolist()
+    ch = {"t_s": t}
+    for name, v in [
+        ("acc_x_m_s2", 0.1),
+        ("acc_y_m_s2", 0.0),
+        ("acc_z_m_s2", 9.81),
+        ("gyr_x_deg_s", 0.2),
+        ("gyr_y_deg_s", 1.0),
+        ("gyr_z_deg_s", 0.0),
+    ]:
+        ch[name] = [v] * n
+    return {
+        "format": "afogait-imu-session",
+        "version": 1,
+        "metadata": {"sample_rate_hz": 100, "placement": "afo_calf"},
+        "channels": ch,
+    }
+
+
+def _mutate(path: str, value):
+    doc = _json_doc()
+    target = doc
+    keys = path.split(".")
+    for k in keys[:-1]:
+        target = target[k]
+    if value is KeyError:
+        del target[keys[-1]]
+    else:
+        target[keys[-1]] = value
+    return doc
+
+
+JSON_REJECTIONS = [
+    (
+        "wrong format tag",
+        _mutate("format", "other"),
+        "format",
+        "'afogait-imu-session' was expected",
+    ),
+    ("missing metadata", _mutate("metadata", KeyError), None, "'metadata' is a required property"),
+    (
+        "missing rate",
+        _mutate("metadata.sample_rate_hz", KeyError),
+        "metadata",
+        "'sample_rate_hz' is a required property",
+    ),
+    ("unknown metadata", _mutate("metadata.colour", "red"), "metadata", "Additional properties"),
+    ("bad placement", _mutate("metadata.placement", "wrist"), "metadata.placement", "afo_calf"),
+    ("unknown channel", _mutate("channels.temp", [1.0] * 600), "channels.temp", "unknown column"),
+    (
+        "missing channel",
+        _mutate("channels.gyr_z_deg_s", KeyError),
+        "channels.gyr_z_deg_s",
+        "missing column",
+    ),
+    (
+        "string sample",
+        _mutate("channels.gyr_x_deg_s", [0.0] * 5 + ["x"] + [0.0] * 594),
+        "channels.gyr_x_deg_s[5]",
+        "not a number",
+    ),
+    (
+        "null sample",
+        _mutate("channels.gyr_x_deg_s", [0.0] * 7 + [None] + [0.0] * 592),
+        "channels.gyr_x_deg_s[7]",
+        "not a number",
+    ),
+    (
+        "length mismatch",
+        _mutate("channels.gyr_x_deg_s", [0.0] * 599),
+        "channels.gyr_x_deg_s",
+        "has 599 samples",
+    ),
+    (
+        "channel not a list",
+        _mutate("channels.gyr_x_deg_s", 3),
+        "channels.gyr_x_deg_s",
+        "is not of type 'array'",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "doc", "field", "message"), JSON_REJECTIONS, ids=[c[0] for c in JSON_REJECTIONS]
+)
+def test_json_rejection_names_the_field(what, doc, field, message):
+    err = rejection(json.dumps(doc), "s.json")
+    assert any(message in p.message for p in err.problems), err
+    assert err.problems[0].field == field
+
+
+def test_json_nan_literal_and_syntax_errors_are_rejected():
+    assert "NaN is not valid JSON" in str(rejection('{"a": NaN}', "s.json"))
+    err = rejection('{"a": \n 1,,}', "s.json")
+    assert "invalid JSON" in str(err) and err.problems[0].row == 2
+
+
+def test_json_rows_form_names_the_bad_row():
+    doc = _json_doc()
+    cols = list(doc["channels"])
+    rows = [list(r) for r in zip(*doc["channels"].values(), strict=True)]
+    rows[42] = rows[42][:3]
+    doc2 = {k: doc[k] for k in ("format", "version", "metadata")} | {"columns": cols, "rows": rows}
+    err = rejection(json.dumps(doc2), "s.json")
+    assert err.problems[0].row == 42 and "expected a list of 7 values" in str(err)
+
+
+def test_json_with_both_forms_is_rejected():
+    doc = _json_doc()
+    doc["columns"] = list(doc["channels"])
+    doc["rows"] = [[0.0] * 7]
+    assert "not both" in str(rejection(json.dumps(doc), "s.json"))
+    del doc["channels"], doc["columns"], doc["rows"]
+    assert "either as 'channels'" in str(rejection(json.dumps(doc), "s.json"))
+
+
+# --- fuzzing ----------------------------------------------------------------------------------
+
+FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@FUZZ
+@given(st.binary(max_size=2000))
+def test_arbitrary_bytes_either_load_or_raise_input_error(raw):
+    for name in ("f.csv", "f.json"):
+        try:
+            load(raw, name)
+        except InputError as exc:
+            assert exc.problems and all(p.message for p in exc.problems)
+
+
+cell = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.sampled_from(["", " ", "x", "1e999", "-", "0x1", "1_0", '"1"', "1,2"]),
+    st.integers(-(10**6), 10**6).map(str),
+)
+
+
+@FUZZ
+@given(st.lists(st.tuples(st.integers(0, 599), st.integers(0, 6), cell), max_size=4))
+def test_corrupted_cells_in_a_valid_csv_are_located_or_accepted(edits):
+    lines = simple_csv().splitlines()
+    for row, col, value in edits:
+        cells = lines[row + 2].split(",")
+        cells[col] = value
+        lines[row + 2] = ",".join(cells)
+    text = "\n".join(lines) + "\n"
+    try:
+        s = load(text)
+    except InputError as exc:
+        p = exc.problems[0]
+        assert p.source == "s.csv" and p.message
+        if p.row is not None:
+            assert 3 <= p.row <= 602
+    else:
+        assert np.all(np.isfinite(s.acc_m_s2)) and np.all(np.diff(s.t_s) > 0)
+
+
+json_value = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=False) | st.text(max_size=5) | st.integers(),
+    lambda inner: (
+        st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3)
+    ),
+    max_leaves=10,
+)
+
+
+@FUZZ
+@given(
+    st.sampled_from(
+        [
+            "format",
+            "version",
+            "metadata",
+            "channels",
+            "metadata.side",
+            "metadata.sample_rate_hz",
+            "channels.gyr_y_deg_s",
+            "channels.t_s",
+            "columns",
+            "rows",
+        ]
+    ),
+    json_value,
+)
+def test_json_with_any_field_replaced_loads_or_raises_input_error(path, value):
+    doc = _mutate(path, value)
+    try:
+        s = load(json.dumps(doc), "s.json")
+    except InputError as exc:
+        assert exc.problems[0].source == "s.json"
+    else:
+        assert s.n_samples == 600
+
+
+def test_header_line_alone_is_rejected():
+    assert "no data rows" in str(rejection(HEADER + "\n"))

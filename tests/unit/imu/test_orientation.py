@@ -1,0 +1,57 @@
+"""The adaptive Kalman filter: accuracy at events, sign, and bounded drift over 10 minutes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.imu.orientation import PitchFilterConfig, accelerometer_pitch_deg, estimate_pitch
+from app.imu.synthetic import ImuNoise, analytic_walk, imu_from_kinematics, prepend_standing
+
+
+def truth_pitch(session, kin):
+    return -np.interp(session.t_s + kin.t_s[0], kin.t_s, kin.shank_angle_deg)
+
+
+def test_accelerometer_pitch_at_rest_is_the_tilt_of_the_shank():
+    th = np.radians([-30.0, 0.0, 45.0])
+    acc = np.column_stack([-9.81 * np.sin(th), np.zeros(3), 9.81 * np.cos(th)])
+    assert np.allclose(accelerometer_pitch_deg(acc), [-30.0, 0.0, 45.0])
+
+
+@pytest.mark.parametrize("orientation", ["euler", "quaternion", None])
+def test_pitch_error_is_small_with_a_realistic_sensor(walk, orientation):
+    _, kin = walk
+    s = imu_from_kinematics(kin, orientation=orientation, rng=np.random.default_rng(4))
+    est = estimate_pitch(s)
+    err = est.pitch_deg - truth_pitch(s, kin)
+    assert est.source == ("accelerometer" if orientation is None else "orientation")
+    limit = 1.0 if orientation else 3.0
+    assert np.sqrt(np.mean(err**2)) < limit / 2 and np.max(np.abs(err)) < limit
+
+
+def test_rate_removes_the_gyroscope_bias(walk):
+    _, kin = walk
+    noise = ImuNoise(gyr_bias_deg_s=0.0, gyr_bias_walk_deg_s_per_sqrt_s=0.0)
+    s = imu_from_kinematics(kin, noise=noise, rng=np.random.default_rng(1))
+    biased = type(s)(**{**s.__dict__, "gyr_deg_s": s.gyr_deg_s + np.array([0.0, 4.0, 0.0])})
+    est = estimate_pitch(biased)
+    assert np.median(est.gyro_bias_deg_s[len(s.t_s) // 2 :]) == pytest.approx(4.0, abs=0.3)
+    truth_rate = np.gradient(truth_pitch(s, kin), s.t_s)
+    assert np.median(np.abs(est.pitch_rate_deg_s - truth_rate)) < 1.5
+
+
+def test_drift_stays_bounded_over_ten_minutes_without_orientation():
+    w = analytic_walk(560, rng=np.random.default_rng(2))  # ~ 10 minutes
+    kin = prepend_standing(w.kinematics, standing_s=5.0)
+    noise = ImuNoise(gyr_bias_deg_s=3.0, gyr_bias_walk_deg_s_per_sqrt_s=0.05)
+    s = imu_from_kinematics(kin, orientation=None, noise=noise, rng=np.random.default_rng(3))
+    assert s.duration_s > 590
+    est = estimate_pitch(s)
+    err = est.pitch_deg - truth_pitch(s, kin)
+    minutes = np.array_split(err, 10)
+    assert max(np.max(np.abs(m)) for m in minutes) < 4.0
+    # a pure gyro integration would drift by about 3 deg/s x 600 s = 1800 deg
+    no_fusion = PitchFilterConfig(accel_noise_deg=1e6)
+    drifted = estimate_pitch(s, no_fusion).pitch_deg - truth_pitch(s, kin)
+    assert np.max(np.abs(drifted)) > 100.0
