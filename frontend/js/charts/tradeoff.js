@@ -1,0 +1,66 @@
+// What-if trade-off curves: gait outputs against AFO stiffness, with the recommended, the
+// current and the proposed stiffness marked.
+import { h } from '../dom.js';
+import { LEG_COLOURS } from '../gait/stickfigure.js';
+import { axis, makeChart, markersPlugin } from './base.js';
+
+const PANELS = [
+  { title: 'Symmetry index (%)', series: [
+    { key: 'si_step_length_pct', label: 'SI step length', colour: '#5e3c99' },
+    { key: 'si_swing_time_pct', label: 'SI swing time', colour: '#0b7d6e', dash: [6, 4] }] },
+  { title: 'Walking speed (m/s)', series: [
+    { key: 'walking_speed_m_s', label: 'Walking speed', colour: '#333' }] },
+  { title: 'Step length (m)', series: [
+    { key: 'step_length_left_m', label: 'Left', colour: LEG_COLOURS.left },
+    { key: 'step_length_right_m', label: 'Right', colour: LEG_COLOURS.right, dash: [6, 4] }] },
+  { title: 'Swing time (s)', series: [
+    { key: 'swing_time_left_s', label: 'Left', colour: LEG_COLOURS.left },
+    { key: 'swing_time_right_s', label: 'Right', colour: LEG_COLOURS.right, dash: [6, 4] }] },
+];
+
+export const MARKER_STYLE = {
+  recommended: { colour: '#1b7a2f', dash: [], label: 'recommended' },
+  current: { colour: '#555', dash: [4, 4], label: 'current' },
+  proposed: { colour: '#b0006e', dash: [2, 3], label: 'proposed' },
+};
+
+/** Gait output of one what-if result, null when its cycle did not complete. */
+function output(result, key) {
+  if (result.status && result.status !== 'complete') return null;
+  const v = result.gait?.[key];
+  return Number.isFinite(v) ? v : null;
+}
+
+/**
+ * Draw the trade-off charts in `container` for `results` (sorted by k_afo).
+ * `markers` = {recommended, current, proposed} stiffness values; returns {setMarkers, destroy}.
+ */
+export function tradeoffCharts(container, results, markers) {
+  const sorted = [...results].sort((a, b) => a.k_afo - b.k_afo);
+  const ks = sorted.map((r) => r.k_afo);
+  const markerList = Object.entries(MARKER_STYLE).map(([name, style]) => ({ name, ...style, x: markers[name] }));
+  const charts = PANELS.map((panel) => {
+    const cell = h('figure', { class: 'tradeoff-chart' }, h('figcaption', {}, panel.title));
+    container.append(cell);
+    return makeChart(cell, {
+      legend: { show: true, live: false },
+      cursor: { drag: { x: false, y: false } },
+      scales: { x: { time: false } },
+      axes: [axis('k_AFO (Nm/deg)', { size: 40 }), axis(panel.title.replace(/ \(.*/, ''), { size: 50 })],
+      series: [{ label: 'k_AFO' }, ...panel.series.map((s) => ({
+        label: s.label, stroke: s.colour, width: 2, dash: s.dash,
+        points: { show: true, size: 6, fill: s.colour },
+      }))],
+      plugins: [markersPlugin(markerList)],
+    }, [ks, ...panel.series.map((s) => sorted.map((r) => output(r, s.key)))], 190);
+  });
+  return {
+    setMarkers(next) {
+      for (const m of markerList) if (m.name in next) m.x = next[m.name];
+      for (const c of charts) c.redraw(false, false);
+    },
+    destroy() {
+      for (const c of charts) { c.disconnect(); c.destroy(); }
+    },
+  };
+}

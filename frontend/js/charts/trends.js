@@ -1,0 +1,60 @@
+// Trend plots over a patient's sessions: SI of step length and of swing time (with the seed's
+// normal bands) and walking speed.
+import { h } from '../dom.js';
+import { NORMAL_BANDS } from '../format.js';
+import { axis, horizontalBandPlugin, makeChart } from './base.js';
+
+const TRENDS = [
+  { key: 'si_step_length_pct', title: 'SI step length (%)', band: NORMAL_BANDS.si_step_length_pct },
+  { key: 'si_swing_time_pct', title: 'SI swing time (%)', band: NORMAL_BANDS.si_swing_time_pct },
+  { key: 'walking_speed_m_s', title: 'Walking speed (m/s)' },
+];
+
+/** Value of a metric in one trend point: flat, or {mean} or under `gait`. */
+export function metricValue(point, key) {
+  const raw = point[key] ?? point.gait?.[key] ?? point.summary?.gait?.[key];
+  if (raw === null || raw === undefined) return null;
+  return typeof raw === 'object' ? (raw.mean ?? null) : raw;
+}
+
+/** Seconds since the epoch of a trend point's date. */
+export function pointTime(point) {
+  const iso = point.recorded_at || point.date || point.uploaded_at;
+  return new Date(iso).getTime() / 1000;
+}
+
+/** Draw the trend charts in `container`; returns {destroy()}. */
+export function trendCharts(container, points) {
+  const sorted = [...points].filter((p) => Number.isFinite(pointTime(p)))
+    .sort((a, b) => pointTime(a) - pointTime(b));
+  const xs = sorted.map(pointTime);
+  const charts = [];
+  for (const trend of TRENDS) {
+    const ys = sorted.map((p) => metricValue(p, trend.key));
+    const cell = h('figure', { class: 'trend-chart', dataset: { metric: trend.key } },
+      h('figcaption', {}, trend.title,
+        trend.band ? h('span', { class: 'muted' }, ` · normal ${trend.band[0]}–${trend.band[1]} %`) : null));
+    container.append(cell);
+    const finite = ys.filter((y) => y !== null);
+    const yMax = Math.max(trend.band ? trend.band[1] * 1.5 : 0, ...finite.map((y) => y * 1.15), 0.1);
+    const plugins = trend.band
+      ? [horizontalBandPlugin(trend.band[0], trend.band[1], 'rgba(30, 140, 60, 0.16)')] : [];
+    const chart = makeChart(cell, {
+      legend: { show: false },
+      scales: { x: { time: true }, y: { range: [0, yMax] } },
+      axes: [axis(''), axis(trend.title.replace(/ \(.*/, ''), { size: 48 })],
+      series: [{}, {
+        label: trend.title, stroke: '#1a5fb4', width: 2,
+        points: { show: true, size: 7, fill: '#1a5fb4' },
+      }],
+      plugins,
+    }, [xs, ys], 170);
+    chart.root.setAttribute('aria-label', `${trend.title} over sessions`);
+    charts.push(chart);
+  }
+  return {
+    destroy() {
+      for (const c of charts) { c.disconnect(); c.destroy(); }
+    },
+  };
+}

@@ -1,0 +1,58 @@
+// Number and date formatting for the dashboard. Pure functions (also used by node tests).
+
+/** Format a number with `digits` decimals; '–' for missing values. */
+export function num(value, digits = 2) {
+  if (value === null || value === undefined || Number.isNaN(value)) return '–';
+  return Number(value).toFixed(digits);
+}
+
+/** "mean ± sd" from a {mean, sd} object. */
+export function meanSd(stat, digits = 2) {
+  if (!stat || stat.mean === null || stat.mean === undefined) return '–';
+  return `${num(stat.mean, digits)} ± ${num(stat.sd, digits)}`;
+}
+
+/** A compact local date-time, e.g. "2026-12-12 19:16". */
+export function dateTime(iso) {
+  if (!iso) return '–';
+  const d = new Date(iso);
+  if (Number.isNaN(d.getTime())) return String(iso);
+  const pad = (n) => String(n).padStart(2, '0');
+  return `${d.getFullYear()}-${pad(d.getMonth() + 1)}-${pad(d.getDate())} ` +
+    `${pad(d.getHours())}:${pad(d.getMinutes())}`;
+}
+
+/** Gait metrics shown in summaries and tables: key, label, unit, decimals. */
+export const GAIT_METRICS = [
+  { key: 'walking_speed_m_s', label: 'Walking speed', unit: 'm/s', digits: 2 },
+  { key: 'si_step_length_pct', label: 'SI step length', unit: '%', digits: 1 },
+  { key: 'si_swing_time_pct', label: 'SI swing time', unit: '%', digits: 1 },
+  { key: 'step_length_left_m', label: 'Step length L', unit: 'm', digits: 3 },
+  { key: 'step_length_right_m', label: 'Step length R', unit: 'm', digits: 3 },
+  { key: 'swing_time_left_s', label: 'Swing time L', unit: 's', digits: 3 },
+  { key: 'swing_time_right_s', label: 'Swing time R', unit: 's', digits: 3 },
+  { key: 'stance_time_left_s', label: 'Stance time L', unit: 's', digits: 3 },
+  { key: 'stance_time_right_s', label: 'Stance time R', unit: 's', digits: 3 },
+  { key: 'cycle_time_s', label: 'Cycle time', unit: 's', digits: 3 },
+  { key: 'energy_j', label: 'Energy', unit: 'J', digits: 1 },
+];
+
+/** Normal bands the seed cites (Section 2.5, refs 67-68). */
+export const NORMAL_BANDS = {
+  si_step_length_pct: [0, 10],
+  si_swing_time_pct: [0, 9],
+};
+
+/** Parse "0, 1.5, 3" into numbers; throws a message naming the bad entry. */
+export function parseStiffnesses(text) {
+  const parts = text.split(/[\s,;]+/).filter(Boolean);
+  if (!parts.length) throw new Error('Enter at least one stiffness.');
+  const values = parts.map((p) => {
+    const v = Number(p);
+    if (!Number.isFinite(v) || v < 0 || v > 50) {
+      throw new Error(`"${p}" is not a stiffness between 0 and 50 Nm/deg.`);
+    }
+    return v;
+  });
+  return [...new Set(values)].sort((a, b) => a - b);
+}

@@ -1,0 +1,111 @@
+// Canvas renderer of the planar stick figure: both legs (thigh, shank, foot), a point-mass
+// upper body at the hip, the ground line with 0.1 m ticks and the phase label.
+import { bodyPoints, fitTransform, stateAt, trajectoryBounds } from './geometry.js';
+import { legPhases, phaseCaption } from './phases.js';
+
+export const LEG_COLOURS = { left: '#1a5fb4', right: '#c64600' };
+const GROUND = '#3d3d3d';
+
+export class StickFigure {
+  /**
+   * @param {HTMLCanvasElement} canvas
+   * @param {object} payload {trajectory, anthropometry}
+   * @param {string} startSide side whose toe-off starts the cycle
+   */
+  constructor(canvas, payload, startSide) {
+    this.canvas = canvas;
+    this.trajectory = payload.trajectory;
+    this.anthropometry = payload.anthropometry;
+    this.startSide = startSide;
+    this.bounds = trajectoryBounds(this.anthropometry, this.trajectory.theta_deg,
+      this.trajectory.hip_xy_m);
+    this.bounds.maxY += 0.12; // room for the upper-body mass and the label
+  }
+
+  /** Draw the figure at `time` (seconds from the start of the cycle). */
+  draw(time) {
+    const canvas = this.canvas;
+    const ratio = window.devicePixelRatio || 1;
+    const width = canvas.clientWidth || 480;
+    const height = canvas.clientHeight || 320;
+    if (canvas.width !== Math.round(width * ratio)) canvas.width = Math.round(width * ratio);
+    if (canvas.height !== Math.round(height * ratio)) canvas.height = Math.round(height * ratio);
+    const ctx = canvas.getContext('2d');
+    ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
+    ctx.clearRect(0, 0, width, height);
+    const { toCanvas, scale } = fitTransform(this.bounds, width, height, 0.08);
+    const state = stateAt(this.trajectory, time);
+    const points = bodyPoints(this.anthropometry, state.theta, state.hip);
+    const label = this.trajectory.phase[state.index];
+    this.drawGround(ctx, toCanvas, width);
+    const phases = legPhases(label, this.startSide);
+    // The leg further from the viewer (right, by convention here) first.
+    for (const side of ['right', 'left']) {
+      this.drawLeg(ctx, toCanvas, points, side, scale, phases[side]);
+    }
+    const [hx, hy] = toCanvas(points.hip);
+    ctx.fillStyle = '#222';
+    ctx.beginPath();
+    ctx.arc(hx, hy, Math.max(5, 0.035 * scale), 0, 2 * Math.PI);
+    ctx.fill();
+    ctx.font = '600 15px system-ui, sans-serif';
+    ctx.fillStyle = '#111';
+    ctx.textBaseline = 'top';
+    ctx.fillText(phaseCaption(label, this.startSide), 10, 8);
+    ctx.font = '13px system-ui, sans-serif';
+    ctx.fillText(`t = ${time.toFixed(3)} s`, 10, 28);
+    return { label, points };
+  }
+
+  drawGround(ctx, toCanvas, width) {
+    const [, gy] = toCanvas([0, 0]);
+    ctx.strokeStyle = GROUND;
+    ctx.lineWidth = 2;
+    ctx.beginPath();
+    ctx.moveTo(0, gy);
+    ctx.lineTo(width, gy);
+    ctx.stroke();
+    ctx.lineWidth = 1;
+    const start = Math.floor(this.bounds.minX * 10) / 10 - 0.2;
+    for (let x = start; x <= this.bounds.maxX + 0.2; x += 0.1) {
+      const [cx] = toCanvas([x, 0]);
+      ctx.beginPath();
+      ctx.moveTo(cx, gy);
+      ctx.lineTo(cx - 6, gy + 8);
+      ctx.stroke();
+    }
+  }
+
+  drawLeg(ctx, toCanvas, p, side, scale, phase) {
+    const chain = [p.hip, p[`knee_${side}`], p[`ankle_${side}`]].map(toCanvas);
+    const foot = [p[`ankle_${side}`], p[`heel_${side}`], p[`toe_${side}`]].map(toCanvas);
+    ctx.strokeStyle = LEG_COLOURS[side];
+    ctx.fillStyle = LEG_COLOURS[side];
+    ctx.lineCap = 'round';
+    ctx.lineJoin = 'round';
+    ctx.lineWidth = Math.max(3, 0.025 * scale);
+    ctx.globalAlpha = side === 'right' ? 0.85 : 1;
+    ctx.beginPath();
+    ctx.moveTo(...chain[0]);
+    ctx.lineTo(...chain[1]);
+    ctx.lineTo(...chain[2]);
+    ctx.stroke();
+    ctx.lineWidth = Math.max(2, 0.018 * scale);
+    ctx.beginPath();
+    ctx.moveTo(...foot[0]);
+    ctx.lineTo(...foot[1]);
+    ctx.lineTo(...foot[2]);
+    ctx.closePath();
+    ctx.stroke();
+    for (const joint of [chain[1], chain[2]]) {
+      ctx.beginPath();
+      ctx.arc(joint[0], joint[1], Math.max(3, 0.014 * scale), 0, 2 * Math.PI);
+      ctx.fill();
+    }
+    ctx.globalAlpha = 1;
+    ctx.font = '600 12px system-ui, sans-serif';
+    ctx.textBaseline = 'middle';
+    const tag = `${side === 'left' ? 'L' : 'R'}${phase ? ` ${phase}` : ''}`;
+    ctx.fillText(tag, chain[1][0] + 8, chain[1][1] + (side === 'left' ? -8 : 8));
+  }
+}

@@ -1,0 +1,134 @@
+// Gait viewer: the animated stick figure(s), their controls and (optionally) the joint-angle
+// curves, all driven by one Player.
+import { angleCharts } from '../charts/angles.js';
+import { field, h } from '../dom.js';
+import { Player } from './player.js';
+import { startSideOf } from './startside.js';
+import { phaseCaption } from './phases.js';
+import { StickFigure } from './stickfigure.js';
+
+const SPEEDS = [0.1, 0.25, 0.5, 1, 2];
+
+function duration(trajectory) {
+  const t = trajectory.t_s;
+  return t[t.length - 1] - t[0];
+}
+
+/** Play / pause / scrub / speed controls bound to `player`. */
+function controls(player, label) {
+  const playButton = h('button', { type: 'button', class: 'play', 'aria-pressed': 'false' }, 'Play');
+  const scrub = h('input', {
+    type: 'range', min: 0, max: player.duration, step: 0.001, value: 0, class: 'scrub',
+    'aria-label': `${label}: time in the cycle (s)`,
+  });
+  const speed = h('select', { class: 'speed' },
+    SPEEDS.map((s) => h('option', { value: s, selected: s === 0.25 }, `${s}x`)));
+  const readout = h('output', { class: 'time-readout', for: scrub.id }, '0.000 s');
+  playButton.addEventListener('click', () => player.toggle());
+  scrub.addEventListener('input', () => {
+    const time = Number(scrub.value); // read first: pausing re-renders the scrubber
+    player.pause();
+    player.seek(time);
+  });
+  speed.addEventListener('change', () => player.setSpeed(Number(speed.value)));
+  player.setSpeed(0.25);
+  player.subscribe((time, p) => {
+    scrub.value = time;
+    scrub.setAttribute('aria-valuetext', `${time.toFixed(3)} seconds`);
+    readout.textContent = `${time.toFixed(3)} s / ${p.duration.toFixed(3)} s`;
+    playButton.textContent = p.playing ? 'Pause' : 'Play';
+    playButton.setAttribute('aria-pressed', String(p.playing));
+  });
+  return h('div', { class: 'player-controls', role: 'group', 'aria-label': `${label} playback` },
+    playButton, scrub, readout, field('Speed', speed));
+}
+
+/** Keyboard shortcuts inside `root`: space/k play-pause, arrows step 10 ms, Home/End. */
+function keyboard(root, player) {
+  root.addEventListener('keydown', (event) => {
+    const tag = event.target.tagName;
+    if (tag === 'SELECT' || (tag === 'INPUT' && event.target.type !== 'range')) return;
+    if (event.key === ' ' || event.key === 'k') {
+      if (tag === 'BUTTON') return; // the button's own click handles it
+      event.preventDefault();
+      player.toggle();
+    } else if (tag !== 'INPUT' && (event.key === 'ArrowRight' || event.key === 'ArrowLeft')) {
+      event.preventDefault();
+      player.pause();
+      player.seek(player.time + (event.key === 'ArrowRight' ? 0.01 : -0.01));
+    }
+  });
+}
+
+/**
+ * One cycle's figure, controls and curves. `payload` = {trajectory, anthropometry}.
+ * Returns {root, player, destroy()}.
+ */
+export function gaitViewer(payload, { title = 'Predicted gait', curves = true } = {}) {
+  const player = new Player(duration(payload.trajectory));
+  const startSide = startSideOf(payload);
+  const canvas = h('canvas', {
+    class: 'stick-figure', role: 'img',
+    'aria-label': `${title}: animated stick figure, left leg blue, right leg orange`,
+  });
+  const caption = h('p', { class: 'phase-caption', 'data-testid': 'phase-label' }, '');
+  const figure = new StickFigure(canvas, payload, startSide);
+  const curvesBox = h('div', { class: 'curves' });
+  const root = h('section', { class: 'gait-viewer', 'aria-label': title },
+    h('div', { class: 'figure-box' }, canvas, caption, controls(player, title)),
+    curves ? curvesBox : null);
+  keyboard(root, player);
+  let charts = null;
+  const t0 = payload.trajectory.t_s[0];
+  const draw = (time) => {
+    const { label } = figure.draw(t0 + time);
+    caption.textContent = `Phase: ${phaseCaption(label, startSide)}`;
+    caption.dataset.phase = label ?? '';
+    charts?.setTime(t0 + time);
+  };
+  // Charts need the box laid out first.
+  requestAnimationFrame(() => {
+    if (curves) charts = angleCharts(curvesBox, payload.trajectory, startSide, (t) => {
+      player.pause();
+      player.seek(t - t0);
+    });
+    player.subscribe(draw);
+  });
+  return {
+    root, player,
+    destroy() {
+      player.destroy();
+      charts?.destroy();
+    },
+  };
+}
+
+/**
+ * Two cycles side by side under one set of controls (current vs proposed stiffness). Each
+ * figure loops over its own cycle time.
+ */
+export function sideBySide(left, right) {
+  const player = new Player(Math.max(duration(left.payload.trajectory),
+    duration(right.payload.trajectory)));
+  const panes = [left, right].map(({ payload, title }) => {
+    const canvas = h('canvas', { class: 'stick-figure', role: 'img', 'aria-label': `${title}: animated stick figure` });
+    const caption = h('p', { class: 'phase-caption' }, '');
+    const side = startSideOf(payload);
+    const figure = new StickFigure(canvas, payload, side);
+    const d = duration(payload.trajectory);
+    const t0 = payload.trajectory.t_s[0];
+    return {
+      element: h('figure', { class: 'compare-pane' }, h('figcaption', {}, title), canvas, caption),
+      draw(time) {
+        const { label } = figure.draw(t0 + (d > 0 ? time % d : 0));
+        caption.textContent = `Phase: ${phaseCaption(label, side)}`;
+      },
+    };
+  });
+  const root = h('section', { class: 'gait-compare', 'aria-label': 'Current and proposed gait' },
+    h('div', { class: 'compare-row' }, panes.map((p) => p.element)),
+    controls(player, 'Comparison'));
+  keyboard(root, player);
+  requestAnimationFrame(() => player.subscribe((time) => panes.forEach((p) => p.draw(time))));
+  return { root, player, destroy: () => player.destroy() };
+}

@@ -1,0 +1,100 @@
+// Patients list: search, latest session status, new patient.
+import { api, itemsOf } from '../api.js';
+import { announce, field, h, mount } from '../dom.js';
+import { dateTime } from '../format.js';
+import { formValues, statusBadge } from './widgets.js';
+
+function newPatientForm(onCreated) {
+  const error = h('p', { class: 'form-error', role: 'alert' });
+  const form = h('form', { class: 'card form-grid', 'aria-labelledby': 'new-patient-title' },
+    h('h2', { id: 'new-patient-title' }, 'New patient'),
+    field('MRN', h('input', { name: 'mrn', required: true, maxlength: 64 })),
+    field('Display name', h('input', { name: 'display_name', required: true, maxlength: 200 })),
+    field('Stature (m)', h('input', { name: 'stature_m', type: 'number', step: 0.01, min: 0.6, max: 2.5, required: true })),
+    field('Body mass (kg)', h('input', { name: 'mass_kg', type: 'number', step: 0.1, min: 3, max: 399, required: true })),
+    field('Sex', h('select', { name: 'sex', required: true },
+      h('option', { value: 'female' }, 'female'), h('option', { value: 'male' }, 'male'))),
+    field('AFO side', h('select', { name: 'afo_side', required: true },
+      h('option', { value: 'left' }, 'left'), h('option', { value: 'right' }, 'right'),
+      h('option', { value: 'none' }, 'none'))),
+    error,
+    h('button', { type: 'submit', class: 'primary' }, 'Create patient'));
+  form.addEventListener('submit', async (event) => {
+    event.preventDefault();
+    error.textContent = '';
+    try {
+      const patient = await api.createPatient(formValues(form));
+      announce(`Patient ${patient.display_name} created.`);
+      onCreated(patient);
+    } catch (e) {
+      error.textContent = e.message;
+    }
+  });
+  return form;
+}
+
+function latestCell(patient) {
+  const cell = h('td', {});
+  const latest = patient.latest_session;
+  if (latest !== undefined) {
+    mount(cell, latest ? [statusBadge(latest.analysis_status ?? latest.status),
+      ' ', h('span', { class: 'muted' }, dateTime(latest.recorded_at || latest.uploaded_at))]
+      : statusBadge(null));
+  } else {
+    // The list did not include it: ask for the newest session, then its analysis.
+    api.sessions(patient.id, 1).then(async (data) => {
+      const s = itemsOf(data)[0];
+      if (!s) return mount(cell, statusBadge(null));
+      const detail = await api.session(s.id);
+      const a = detail.latest_analysis;
+      return mount(cell, statusBadge(a?.status, a?.progress), ' ',
+        h('a', { href: `#/sessions/${s.id}`, class: 'muted' }, dateTime(s.recorded_at || s.uploaded_at)));
+    }).catch(() => mount(cell, '–'));
+  }
+  return cell;
+}
+
+export async function patientsView(main) {
+  const search = h('input', { type: 'search', name: 'search', placeholder: 'Name or MRN' });
+  const tbody = h('tbody');
+  const count = h('p', { class: 'muted', 'aria-live': 'polite' });
+  const table = h('table', { class: 'data' },
+    h('caption', { class: 'sr-only' }, 'Patients'),
+    h('thead', {}, h('tr', {},
+      ['Name', 'MRN', 'AFO side', 'Latest session'].map((t) => h('th', { scope: 'col' }, t)))),
+    tbody);
+  let timer = null;
+  let seq = 0;
+  async function load() {
+    const mine = ++seq;
+    const data = await api.patients({ search: search.value.trim() });
+    if (mine !== seq) return;
+    const patients = itemsOf(data);
+    count.textContent = `${data.total ?? patients.length} patient(s)`;
+    mount(tbody, patients.map((p) => h('tr', {},
+      h('td', {}, h('a', { href: `#/patients/${p.id}` }, p.display_name)),
+      h('td', {}, p.mrn), h('td', {}, p.afo_side), latestCell(p))));
+    if (!patients.length) {
+      mount(tbody, h('tr', {}, h('td', { colspan: 4 }, 'No patients match.')));
+    }
+  }
+  search.addEventListener('input', () => {
+    clearTimeout(timer);
+    timer = setTimeout(() => load().catch((e) => announce(e.message, 'error')), 200);
+  });
+  const addButton = h('button', { type: 'button', 'aria-expanded': 'false' }, 'New patient');
+  const formSlot = h('div');
+  addButton.addEventListener('click', () => {
+    const open = addButton.getAttribute('aria-expanded') === 'true';
+    addButton.setAttribute('aria-expanded', String(!open));
+    mount(formSlot, open ? null : newPatientForm((p) => { location.hash = `#/patients/${p.id}`; }));
+    formSlot.querySelector('input')?.focus();
+  });
+  mount(main,
+    h('div', { class: 'page-head' }, h('h1', {}, 'Patients'), addButton),
+    formSlot,
+    h('div', { class: 'toolbar' }, field('Search patients', search), count),
+    table);
+  await load();
+  return { destroy: () => clearTimeout(timer) };
+}

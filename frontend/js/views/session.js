@@ -1,0 +1,154 @@
+// Session page: summary cards, per-cycle table, animated gait with joint-angle curves,
+// what-if panel, CSV export and the printable report.
+import { api, waitForAnalysis } from '../api.js';
+import { download, sessionCsv, worstResidualRatio } from '../csv.js';
+import { announce, field, h, mount } from '../dom.js';
+import { GAIT_METRICS, dateTime, meanSd, num } from '../format.js';
+import { gaitViewer } from '../gait/viewer.js';
+import { sortableTable } from './sortable.js';
+import { whatifPanel } from './whatif.js';
+import { card, progressBar, statusBadge } from './widgets.js';
+
+const CARD_METRICS = ['walking_speed_m_s', 'si_step_length_pct', 'si_swing_time_pct',
+  'step_length_left_m', 'step_length_right_m', 'swing_time_left_s', 'swing_time_right_s'];
+
+function summaryCards(summary) {
+  const metrics = GAIT_METRICS.filter((m) => CARD_METRICS.includes(m.key));
+  return h('div', { class: 'cards', 'data-testid': 'summary-cards' },
+    card('Feasible cycles', `${summary.n_feasible} / ${summary.n_cycles}`,
+      summary.n_excluded ? `${summary.n_excluded} infeasible, excluded` : 'all cycles feasible', 'card-feasible'),
+    metrics.map((m) => card(`${m.label} (${m.unit})`, meanSd(summary.gait?.[m.key], m.digits),
+      'mean ± SD', `card-${m.key}`)));
+}
+
+function cycleTable(cycles, onView) {
+  const metric = (key) => GAIT_METRICS.find((m) => m.key === key);
+  const gaitColumn = (key) => ({
+    key, label: `${metric(key).label} (${metric(key).unit})`,
+    value: (c) => c.gait?.[key] ?? null,
+    render: (c) => num(c.gait?.[key], metric(key).digits),
+  });
+  const columns = [
+    { key: 'index', label: 'Cycle', value: (c) => c.index },
+    {
+      key: 'feasible', label: 'Fit', value: (c) => (c.feasible ? 0 : 1),
+      render: (c) => (c.feasible ? h('span', { class: 'badge succeeded' }, 'feasible')
+        : h('span', { class: 'badge failed', title: c.message || '' }, 'infeasible')),
+    },
+    ...['step_length_left_m', 'step_length_right_m', 'swing_time_left_s', 'swing_time_right_s',
+      'walking_speed_m_s', 'si_step_length_pct', 'si_swing_time_pct'].map(gaitColumn),
+    {
+      key: 'residual', label: 'Worst residual / tol.', value: worstResidualRatio,
+      render: (c) => h('span', { title: residualText(c) }, num(worstResidualRatio(c), 2)),
+    },
+    {
+      key: 'view', label: 'Animation', value: (c) => c.index,
+      render: (c) => h('button', {
+        type: 'button', class: 'small', onClick: () => onView(c.index),
+        'aria-label': `Show cycle ${c.index} in the animation`,
+      }, 'Show'),
+    },
+  ];
+  return sortableTable(cycles, columns, {
+    caption: 'Per-cycle results (infeasible cycles are excluded from the summary)',
+    rowClass: (c) => (c.feasible ? '' : 'infeasible'),
+    rowAttrs: (c) => ({ 'data-cycle': c.index, 'data-feasible': String(Boolean(c.feasible)) }),
+  });
+}
+
+function residualText(cycle) {
+  return Object.entries(cycle.constraint_residuals || {})
+    .map(([k, v]) => `${k}: ${num(v, 3)} (tol ${num(cycle.tolerances?.[k], 3)})`).join('\n');
+}
+
+function reportHeader(session, patient) {
+  return h('div', { class: 'print-only report-head' },
+    h('h1', {}, `Gait session report · ${patient?.display_name ?? ''}`),
+    h('p', {}, `MRN ${patient?.mrn ?? '–'} · recorded ${dateTime(session.recorded_at || session.uploaded_at)}` +
+      ` · file ${session.source_name ?? ''} · sha256 ${String(session.sha256 ?? '').slice(0, 12)}`),
+    h('p', {}, `Printed ${dateTime(new Date().toISOString())} by afogait. Model predictions from the IMU ` +
+      'inverse mode; infeasible cycles excluded.'));
+}
+
+export async function sessionView(main, sessionId) {
+  const cleanups = [];
+  let session = await api.session(sessionId);
+  const analysis = session.latest_analysis;
+  if (analysis && analysis.status !== 'succeeded' && analysis.status !== 'failed') {
+    const bar = progressBar('Analysis progress');
+    mount(main, h('h1', {}, 'Session'), h('p', {}, 'The analysis is still running.'), bar.element);
+    const controller = new AbortController();
+    cleanups.push(() => controller.abort());
+    await waitForAnalysis(analysis.id, (a) => bar.update(a), { signal: controller.signal })
+      .catch((e) => announce(e.message, 'error'));
+    session = await api.session(sessionId);
+  }
+  const [patient, results] = await Promise.all([
+    api.patient(session.patient_id).catch(() => null),
+    session.latest_analysis?.status === 'succeeded' ? api.results(sessionId) : null,
+  ]);
+  const head = [
+    h('nav', { class: 'crumbs', 'aria-label': 'Breadcrumb' },
+      h('a', { href: '#/patients' }, 'Patients'), ' / ',
+      h('a', { href: `#/patients/${session.patient_id}` }, patient?.display_name ?? 'Patient'), ' / session'),
+    h('div', { class: 'page-head' },
+      h('h1', {}, `Session ${dateTime(session.recorded_at || session.uploaded_at)}`),
+      statusBadge(session.latest_analysis?.status)),
+  ];
+  if (!results) {
+    mount(main, head, h('p', { role: 'alert' },
+      session.latest_analysis?.error || 'This session has no finished analysis.'));
+    return { destroy: () => cleanups.forEach((f) => f()) };
+  }
+  const cycles = results.cycles || [];
+  const viewerSlot = h('div', { class: 'viewer-slot' });
+  const cycleSelect = h('select', { name: 'cycle' }, cycles.map((c) => h('option', { value: c.index },
+    `Cycle ${c.index}${c.feasible ? '' : ' (infeasible)'}`)));
+  let viewer = null;
+  async function showCycle(index) {
+    cycleSelect.value = String(index);
+    mount(viewerSlot, h('p', { class: 'loading' }, `Loading cycle ${index}…`));
+    try {
+      const payload = await api.trajectory(sessionId, index);
+      viewer?.destroy();
+      viewer = gaitViewer(payload, { title: `Cycle ${index} predicted gait` });
+      mount(viewerSlot, viewer.root);
+    } catch (e) {
+      mount(viewerSlot, h('p', { class: 'form-error' }, `Cycle ${index}: ${e.message}`));
+    }
+  }
+  cleanups.push(() => viewer?.destroy());
+  cycleSelect.addEventListener('change', () => showCycle(Number(cycleSelect.value)));
+  const stamp = dateTime(session.recorded_at || session.uploaded_at).replace(/[ :]/g, '-');
+  const exportButton = h('button', {
+    type: 'button', onClick: () => {
+      download(`afogait-session-${patient?.mrn ?? 'patient'}-${stamp}.csv`, sessionCsv(results));
+      announce('CSV exported.');
+    },
+  }, 'Export CSV');
+  const printButton = h('button', { type: 'button', onClick: () => window.print() }, 'Print report');
+  const whatif = whatifPanel({ patient, session, cycles });
+  cleanups.push(() => whatif.destroy());
+  mount(main,
+    reportHeader(session, patient),
+    head,
+    h('p', { class: 'muted no-print' }, `File ${session.source_name} · uploaded ${dateTime(session.uploaded_at)}` +
+      ` · model ${session.latest_analysis?.model_version ?? ''}`),
+    h('div', { class: 'toolbar no-print' }, exportButton, printButton),
+    h('section', { 'aria-labelledby': 'summary-title' },
+      h('h2', { id: 'summary-title' }, 'Session summary'), summaryCards(results.summary || {})),
+    h('section', { class: 'card', 'aria-labelledby': 'anim-title' },
+      h('div', { class: 'section-head' }, h('h2', { id: 'anim-title' }, 'Predicted gait'),
+        h('div', { class: 'no-print' }, field('Cycle', cycleSelect))),
+      viewerSlot),
+    h('section', { class: 'card', 'aria-labelledby': 'cycles-title' },
+      h('h2', { id: 'cycles-title' }, `Cycles (${cycles.length})`),
+      cycleTable(cycles, (index) => {
+        showCycle(index);
+        viewerSlot.scrollIntoView({ block: 'nearest' });
+      })),
+    whatif.element);
+  const first = cycles.find((c) => c.feasible) ?? cycles[0];
+  if (first) await showCycle(first.index);
+  return { destroy: () => cleanups.forEach((f) => f()) };
+}

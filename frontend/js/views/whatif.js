@@ -1,0 +1,132 @@
+// What-if panel: AFO stiffness sweep -> trade-off curves with the recommendation, a slider for
+// the proposed stiffness and the current vs proposed gait animated side by side.
+import { api, itemsOf, waitForAnalysis } from '../api.js';
+import { MARKER_STYLE, tradeoffCharts } from '../charts/tradeoff.js';
+import { announce, field, h, mount } from '../dom.js';
+import { GAIT_METRICS, num, parseStiffnesses } from '../format.js';
+import { sideBySide } from '../gait/viewer.js';
+import { progressBar } from './widgets.js';
+
+const DEFAULT_VALUES = '0, 1, 2, 3, 4, 5, 6, 7, 8.2';
+
+function nearest(results, k) {
+  if (k === null || k === undefined) return null;
+  return results.reduce((best, r) => (Math.abs(r.k_afo - k) < Math.abs(best.k_afo - k) ? r : best));
+}
+
+function comparisonTable(current, proposed) {
+  const rows = GAIT_METRICS.filter((m) => m.key !== 'energy_j').map((m) => h('tr', {},
+    h('th', { scope: 'row' }, `${m.label} (${m.unit})`),
+    h('td', {}, num(current?.gait?.[m.key], m.digits)),
+    h('td', {}, num(proposed?.gait?.[m.key], m.digits))));
+  return h('table', { class: 'data compact', 'data-testid': 'whatif-compare' },
+    h('caption', {}, 'Predicted gait outputs'),
+    h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'Output'),
+      h('th', { scope: 'col' }, `Current ${num(current?.k_afo, 1)} Nm/deg`),
+      h('th', { scope: 'col' }, `Proposed ${num(proposed?.k_afo, 1)} Nm/deg`))),
+    h('tbody', {}, rows));
+}
+
+function hasTrajectory(result) {
+  return result?.status === 'complete' && result.trajectory?.t_s?.length > 1;
+}
+
+function resultsView(slot, data, currentK) {
+  const results = [...data.results].sort((a, b) => a.k_afo - b.k_afo);
+  const recommendation = data.recommendation || {};
+  const current = nearest(results, currentK);
+  const recommended = nearest(results, recommendation.k_afo) ?? results[0];
+  const slider = h('input', {
+    type: 'range', min: 0, max: results.length - 1, step: 1,
+    value: results.indexOf(recommended),
+  });
+  const sliderText = h('output', { class: 'slider-value' });
+  const chartsBox = h('div', { class: 'tradeoff-grid' });
+  const compareSlot = h('div');
+  const tableSlot = h('div');
+  let compare = null;
+  const legend = h('ul', { class: 'marker-legend' }, Object.values(MARKER_STYLE).map((s) => h('li', {},
+    h('span', { class: 'line-swatch', style: `border-top: 3px ${s.dash.length ? 'dashed' : 'solid'} ${s.colour}` }), s.label)));
+  mount(slot,
+    h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
+      h('strong', {}, `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg`),
+      recommendation.objective ? ` (objective: ${recommendation.objective.replace(/_/g, ' ')})` : '',
+      recommendation.reason ? h('span', { class: 'muted' }, ` · ${recommendation.reason}`) : null),
+    legend, chartsBox,
+    h('div', { class: 'slider-row' }, field('Proposed AFO stiffness', slider), sliderText),
+    tableSlot, compareSlot);
+  const charts = tradeoffCharts(chartsBox, results, {
+    recommended: recommendation.k_afo ?? null, current: currentK ?? null, proposed: recommended.k_afo,
+  });
+  function update() {
+    const proposed = results[Number(slider.value)];
+    const label = `${num(proposed.k_afo, 1)} Nm/deg${proposed.status === 'complete' ? '' : ' (no complete cycle)'}`;
+    sliderText.textContent = label;
+    slider.setAttribute('aria-valuetext', label);
+    charts.setMarkers({ proposed: proposed.k_afo });
+    mount(tableSlot, comparisonTable(current, proposed));
+    compare?.destroy();
+    compare = null;
+    if (hasTrajectory(current) && hasTrajectory(proposed)) {
+      compare = sideBySide(
+        { payload: current, title: `Current ${num(current.k_afo, 1)} Nm/deg` },
+        { payload: proposed, title: `Proposed ${num(proposed.k_afo, 1)} Nm/deg` });
+      mount(compareSlot, compare.root);
+    } else {
+      mount(compareSlot, h('p', { class: 'muted' },
+        'No animation: the model found no complete cycle for one of the two stiffnesses.'));
+    }
+  }
+  slider.addEventListener('input', update);
+  update();
+  return { destroy: () => { compare?.destroy(); charts.destroy(); } };
+}
+
+/** The panel for one session; returns {element, destroy}. */
+export function whatifPanel({ patient, session }) {
+  const values = h('input', { name: 'stiffnesses', value: DEFAULT_VALUES, inputmode: 'decimal' });
+  const error = h('p', { class: 'form-error', role: 'alert' });
+  const run = h('button', { type: 'submit', class: 'primary' }, 'Run what-if');
+  const progressSlot = h('div');
+  const resultSlot = h('div', { class: 'whatif-results' });
+  let view = null;
+  let currentK = null;
+  api.afos(patient.id).then((data) => {
+    currentK = itemsOf(data).find((a) => a.id === session.afo_id)?.stiffness_nm_per_deg ?? null;
+  }).catch(() => {});
+  const form = h('form', { class: 'inline-form no-print', 'aria-label': 'What-if sweep' },
+    field('AFO stiffnesses (Nm/deg)', values, 'Comma-separated, 0–50; the clinical range is 0–8.2.'),
+    run, error);
+  form.addEventListener('submit', async (event) => {
+    event.preventDefault();
+    error.textContent = '';
+    let stiffnesses;
+    try { stiffnesses = parseStiffnesses(values.value); } catch (e) {
+      error.textContent = e.message;
+      values.focus();
+      return;
+    }
+    run.disabled = true;
+    const bar = progressBar('What-if progress');
+    mount(progressSlot, bar.element);
+    try {
+      const started = await api.startWhatif(patient.id,
+        { stiffnesses_nm_per_deg: stiffnesses, session_id: session.id });
+      await waitForAnalysis(started.analysis_id, (a) => bar.update(a));
+      const data = await api.whatif(started.analysis_id);
+      view?.destroy();
+      view = resultsView(resultSlot, data, currentK);
+      announce('What-if finished.');
+    } catch (e) {
+      error.textContent = e.message;
+    } finally {
+      run.disabled = false;
+    }
+  });
+  const element = h('section', { class: 'card whatif', 'aria-labelledby': 'whatif-title' },
+    h('h2', { id: 'whatif-title' }, 'What-if: AFO stiffness'),
+    h('p', { class: 'muted no-print' }, 'Predicts this patient\'s gait for each stiffness from the ' +
+      'session\'s estimated lumped parameters (seed Section 5.1.1).'),
+    form, progressSlot, resultSlot);
+  return { element, destroy: () => view?.destroy() };
+}

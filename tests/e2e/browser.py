@@ -1,0 +1,72 @@
+"""Headless Chromium for the dashboard tests: Debian's chromium driven by Playwright, with every
+console error and every request that leaves localhost recorded for the test to assert on."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import urlsplit
+
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+LOCAL_HOSTS = {"127.0.0.1", "localhost", "[::1]", "::1"}
+ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts" / "e2e"
+
+
+def chromium_path() -> str:
+    path = os.environ.get("AFOGAIT_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+    if not Path(path).exists():
+        raise RuntimeError(
+            "Debian's chromium is needed for the browser tests: apt-get install -y chromium"
+        )
+    return path
+
+
+def is_local(url: str) -> bool:
+    parts = urlsplit(url)
+    if parts.scheme in {"data", "blob", "about"}:
+        return True
+    return parts.hostname in LOCAL_HOSTS
+
+
+@dataclass
+class PageWatch:
+    """Console errors, page errors, failed responses and non-local requests of one page."""
+
+    console_errors: list[str] = field(default_factory=list)
+    outside_requests: list[str] = field(default_factory=list)
+    failed_requests: list[str] = field(default_factory=list)
+
+    def attach(self, page) -> None:
+        page.on("console", self._on_console)
+        page.on("pageerror", lambda exc: self.console_errors.append(f"pageerror: {exc}"))
+        page.on("request", self._on_request)
+        page.on("requestfailed", lambda r: self.failed_requests.append(f"{r.method} {r.url}"))
+
+    def _on_console(self, message) -> None:
+        if message.type == "error":
+            self.console_errors.append(message.text)
+
+    def _on_request(self, request) -> None:
+        if not is_local(request.url):
+            self.outside_requests.append(request.url)
+
+    def assert_clean(self, allowed_console: tuple[str, ...] = ()) -> None:
+        errors = [e for e in self.console_errors if not any(a in e for a in allowed_console)]
+        assert not errors, f"browser console errors: {errors}"
+        assert not self.outside_requests, f"requests left localhost: {self.outside_requests}"
+
+
+def screenshot(page, name: str, *, full_page: bool = True) -> Path:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    path = ARTIFACTS / f"{name}.png"
+    page.screenshot(path=str(path), full_page=full_page)
+    return path

@@ -1,0 +1,55 @@
+// CSV export and input parsing of the dashboard (node --test).
+import assert from 'node:assert/strict';
+import { test } from 'node:test';
+
+import { csvCell, cyclesCsv, sessionCsv, summaryCsv, worstResidualRatio } from '../../../frontend/js/csv.js';
+import { meanSd, num, parseStiffnesses } from '../../../frontend/js/format.js';
+
+test('cells are quoted per RFC 4180', () => {
+  assert.equal(csvCell('a,b'), '"a,b"');
+  assert.equal(csvCell('say "hi"'), '"say ""hi"""');
+  assert.equal(csvCell(null), '');
+  assert.equal(csvCell(Number.NaN), '');
+  assert.equal(csvCell(1.5), '1.5');
+});
+
+const cycles = [
+  { index: 0, feasible: true, gait: { step_length_left_m: 0.6, si_step_length_pct: 3 },
+    constraint_residuals: { swing_time_s: 0.001, pitch_hs_deg: -0.5 }, tolerances: { swing_time_s: 0.01, pitch_hs_deg: 1 } },
+  { index: 1, feasible: false, gait: null, constraint_residuals: { swing_time_s: 0.05, pitch_hs_deg: null },
+    tolerances: { swing_time_s: 0.01, pitch_hs_deg: 1 } },
+];
+
+test('one row per cycle with gait outputs and residuals', () => {
+  const lines = cyclesCsv(cycles).trim().split('\r\n');
+  assert.equal(lines[0], 'cycle_index,feasible,step_length_left_m,si_step_length_pct,residual_swing_time_s,residual_pitch_hs_deg');
+  assert.equal(lines[1], '0,true,0.6,3,0.001,-0.5');
+  assert.equal(lines[2], '1,false,,,0.05,');
+});
+
+test('worst residual over tolerance', () => {
+  assert.equal(worstResidualRatio(cycles[0]), 0.5);
+  assert.ok(Math.abs(worstResidualRatio(cycles[1]) - 5) < 1e-12);
+  assert.equal(worstResidualRatio({}), null);
+});
+
+test('summary rows and the combined file', () => {
+  const summary = { n_cycles: 2, n_feasible: 1, gait: { step_length_left_m: { mean: 0.6, sd: null, n: 1 } },
+    si_of_means: { si_step_length_pct: 3 } };
+  const lines = summaryCsv(summary).trim().split('\r\n');
+  assert.deepEqual(lines, ['metric,mean,sd,n', 'step_length_left_m,0.6,,1', 'n_cycles,2,,', 'n_feasible,1,,',
+    'si_step_length_pct_of_means,3,,']);
+  const all = sessionCsv({ cycles, summary });
+  assert.ok(all.startsWith('# cycles\r\ncycle_index'));
+  assert.ok(all.includes('\r\n# summary\r\nmetric,mean,sd,n'));
+});
+
+test('formatting and stiffness parsing', () => {
+  assert.equal(num(1.234, 1), '1.2');
+  assert.equal(num(null), '–');
+  assert.equal(meanSd({ mean: 1, sd: 0.25 }, 2), '1.00 ± 0.25');
+  assert.deepEqual(parseStiffnesses('3, 0 ,1.5;3'), [0, 1.5, 3]);
+  assert.throws(() => parseStiffnesses('1, -2'), /"-2"/);
+  assert.throws(() => parseStiffnesses('abc'), /"abc"/);
+  assert.throws(() => parseStiffnesses('  '), /at least one/);
+});

@@ -1,0 +1,205 @@
+"""An in-memory stand-in of the afogait REST API (routes and shapes of app/api), served to the
+browser through Playwright's request interception, for UI tests that need no service."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import re
+import uuid
+from datetime import UTC, datetime, timedelta
+from urllib.parse import parse_qs, urlsplit
+
+from tests.e2e import fixtures
+
+_ids = itertools.count(1)
+
+
+def _id() -> str:
+    return str(uuid.UUID(int=next(_ids)))
+
+
+def _now(offset_days: float = 0.0) -> str:
+    return (datetime(2026, 12, 1, 9, 30, tzinfo=UTC) + timedelta(days=offset_days)).isoformat()
+
+
+class MockApi:
+    """State: patients, AFOs, devices, sessions with an analysis that advances on every poll."""
+
+    def __init__(self) -> None:
+        self.patients: dict[str, dict] = {}
+        self.afos: dict[str, dict] = {}
+        self.devices: dict[str, dict] = {}
+        self.sessions: dict[str, dict] = {}
+        self.analyses: dict[str, dict] = {}
+        self.whatifs: dict[str, dict] = {}
+        self.calls: list[str] = []
+
+    # ---- seeding -------------------------------------------------------------------------
+    def add_patient(self, name: str, mrn: str, afo_side: str = "left") -> dict:
+        p = {"id": _id(), "mrn": mrn, "display_name": name, "stature_m": 1.78, "mass_kg": 68.4,
+             "sex": "male", "afo_side": afo_side, "upper_leg_m": None, "lower_leg_m": None,
+             "ankle_height_m": None, "foot_length_m": None, "created_at": _now(),
+             "updated_at": _now()}
+        self.patients[p["id"]] = p
+        return p
+
+    def add_afo(self, patient_id: str, label: str, k: float) -> dict:
+        a = {"id": _id(), "patient_id": patient_id, "label": label, "stiffness_nm_per_deg": k,
+             "source": None, "created_at": _now()}
+        self.afos[a["id"]] = a
+        return a
+
+    def add_device(self, patient_id: str, afo_id: str, serial: str) -> dict:
+        d = {"id": _id(), "patient_id": patient_id, "afo_id": afo_id, "serial": serial,
+             "created_at": _now(), "revoked_at": None, "last_seen_at": None}
+        self.devices[d["id"]] = d
+        return d
+
+    def add_session(self, device: dict, day: float, *, done: bool = True, si: float = 5.0) -> dict:
+        s = {"id": _id(), "patient_id": device["patient_id"], "device_id": device["id"],
+             "afo_id": device["afo_id"], "sha256": uuid.uuid4().hex * 2, "size_bytes": 1000,
+             "content_type": "text/csv", "source_name": f"walk-{int(day)}.csv", "meta": {},
+             "recorded_at": _now(day), "uploaded_at": _now(day)}
+        cycles = fixtures.cycles()
+        summary = fixtures.summary(cycles)
+        summary["gait"]["si_step_length_pct"]["mean"] = si
+        a = {"id": _id(), "kind": "session", "patient_id": s["patient_id"], "session_id": s["id"],
+             "status": "succeeded" if done else "queued", "progress": 100.0 if done else 0.0,
+             "stage": None, "error": None, "model_version": "mock", "parameters": {},
+             "n_tasks": len(cycles), "attempts": 1, "created_at": s["uploaded_at"],
+             "started_at": None, "finished_at": None, "timings": {}}
+        s["_analysis"] = a["id"]
+        s["_results"] = {"cycles": cycles, "summary": summary}
+        self.sessions[s["id"]] = s
+        self.analyses[a["id"]] = a
+        return s
+
+    # ---- routing -------------------------------------------------------------------------
+    def handle(self, route) -> None:
+        request = route.request
+        parts = urlsplit(request.url)
+        path = parts.path.removeprefix("/api/v1/")
+        query = {k: v[0] for k, v in parse_qs(parts.query).items()}
+        self.calls.append(f"{request.method} {path}")
+        try:
+            status, body = self.dispatch(request.method, path, query, request)
+        except KeyError:
+            status, body = 404, {"title": "Not found", "detail": "not found"}
+        route.fulfill(status=status, content_type="application/json", body=json.dumps(body))
+
+    def dispatch(self, method: str, path: str, query: dict, request) -> tuple[int, object]:
+        if (method, path) == ("POST", "auth/token"):
+            form = parse_qs(request.post_data or "")
+            if form.get("password", [""])[0] != "secret":
+                return 400, {"detail": "invalid_grant"}
+            return 200, {"access_token": "mock-token", "token_type": "bearer", "expires_in": 3600,
+                         "scope": "read write"}
+        if request.headers.get("authorization") != "Bearer mock-token":
+            return 401, {"detail": "not authenticated"}
+        body = json.loads(request.post_data) if request.post_data and "json" in (
+            request.headers.get("content-type") or "") else None
+        for pattern, handler in self.routes():
+            m = re.fullmatch(pattern, f"{method} {path}")
+            if m:
+                return handler(*m.groups(), query=query, body=body)
+        return 404, {"detail": f"no mock for {method} {path}"}
+
+    def routes(self):
+        return [
+            (r"GET me", lambda **_: (200, {
+                "kind": "user", "id": _id(), "email": "c@x", "role": "clinician",
+                "organisation": {"id": _id(), "name": "Clinic"}})),
+            (r"GET patients", self.list_patients),
+            (r"POST patients", self.create_patient),
+            (r"GET patients/([\w-]+)", lambda pid, **_: (200, self.patients[pid])),
+            (r"GET patients/([\w-]+)/afos", lambda pid, **_: (200, self._of(self.afos, pid))),
+            (r"POST patients/([\w-]+)/afos", lambda pid, body, **_: (201, self.add_afo(
+                pid, body["label"], body["stiffness_nm_per_deg"]))),
+            (r"GET patients/([\w-]+)/devices", lambda pid, **_: (200, self._of(self.devices, pid))),
+            (r"POST patients/([\w-]+)/devices", self.create_device),
+            (r"POST devices/([\w-]+)/revoke", self.revoke),
+            (r"POST devices/([\w-]+)/sessions", self.upload),
+            (r"GET patients/([\w-]+)/sessions", self.list_sessions),
+            (r"GET patients/([\w-]+)/trends", self.trends),
+            (r"GET analyses/([\w-]+)", self.poll),
+            (r"GET sessions/([\w-]+)", self.session_detail),
+            (r"GET sessions/([\w-]+)/results",
+             lambda sid, **_: (200, self.sessions[sid]["_results"])),
+            (r"GET sessions/([\w-]+)/cycles/(\d+)/trajectory", lambda sid, i, **_: (200, {
+                "session_id": sid, "index": int(i), "trajectory": fixtures.trajectory(),
+                "anthropometry": fixtures.ANTHROPOMETRY})),
+            (r"POST patients/([\w-]+)/whatif", self.start_whatif),
+            (r"GET whatif/([\w-]+)", lambda aid, **_: (200, self.whatifs[aid])),
+        ]
+
+    @staticmethod
+    def _of(table: dict, patient_id: str) -> list[dict]:
+        return [row for row in table.values() if row["patient_id"] == patient_id]
+
+    @staticmethod
+    def _public(doc: dict) -> dict:
+        return {k: v for k, v in doc.items() if not k.startswith("_")}
+
+    def list_patients(self, query, **_):
+        q = query.get("q", "").lower()
+        rows = [p for p in self.patients.values()
+                if q in p["display_name"].lower() or q in p["mrn"].lower()]
+        return 200, {"items": rows, "total": len(rows), "limit": 50, "offset": 0}
+
+    def create_patient(self, body, **_):
+        p = self.add_patient(body["display_name"], body["mrn"], body["afo_side"])
+        p.update(stature_m=body["stature_m"], mass_kg=body["mass_kg"], sex=body["sex"])
+        return 201, p
+
+    def create_device(self, pid, body, **_):
+        d = self.add_device(pid, body["afo_id"], body["serial"])
+        return 201, {**d, "token": "dev-" + uuid.uuid4().hex}
+
+    def revoke(self, did, **_):
+        self.devices[did]["revoked_at"] = _now(30)
+        return 200, self.devices[did]
+
+    def upload(self, did, **_):
+        s = self.add_session(self.devices[did], 20, done=False)
+        return 202, {"session_id": s["id"], "analysis_id": s["_analysis"], "status": "queued",
+                     "duplicate": False}
+
+    def list_sessions(self, pid, query, **_):
+        rows = sorted((self._public(s) for s in self.sessions.values() if s["patient_id"] == pid),
+                      key=lambda s: s["uploaded_at"], reverse=True)
+        limit = int(query.get("limit", 50))
+        return 200, {"items": rows[:limit], "total": len(rows), "limit": limit, "offset": 0}
+
+    def trends(self, pid, **_):
+        points = []
+        for s in sorted(self.sessions.values(), key=lambda s: s["uploaded_at"]):
+            a = self.analyses[s["_analysis"]]
+            if s["patient_id"] != pid or a["status"] != "succeeded":
+                continue
+            g = s["_results"]["summary"]["gait"]
+            points.append({"session_id": s["id"], "analysis_id": a["id"], "date": s["recorded_at"],
+                           "n_cycles": 8, "n_feasible": 7,
+                           **{k: g[k]["mean"] for k in fixtures.GAIT_KEYS}})
+        return 200, {"patient_id": pid, "sessions": points}
+
+    def poll(self, aid, **_):
+        a = self.analyses[aid]
+        if a["status"] != "succeeded":
+            a["progress"] = min(100.0, a["progress"] + 35.0)
+            a["status"] = "succeeded" if a["progress"] >= 100 else "running"
+            a["stage"] = None if a["status"] == "succeeded" else "cycles"
+        return 200, a
+
+    def session_detail(self, sid, **_):
+        s = self.sessions[sid]
+        a = self.analyses[s["_analysis"]]
+        return 200, {**self._public(s), "latest_analysis": a,
+                     "summary": s["_results"]["summary"] if a["status"] == "succeeded" else None}
+
+    def start_whatif(self, pid, body, **_):
+        aid = _id()
+        self.analyses[aid] = {"id": aid, "kind": "whatif", "patient_id": pid, "session_id": None,
+                              "status": "queued", "progress": 0.0, "stage": None, "error": None}
+        self.whatifs[aid] = fixtures.whatif(body["stiffnesses_nm_per_deg"])
+        return 202, {"analysis_id": aid, "status": "queued"}

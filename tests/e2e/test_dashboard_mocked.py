@@ -1,0 +1,154 @@
+"""The dashboard in real headless Chromium against an in-memory API (tests/e2e/mock_api.py):
+every page, the controls and the accessibility basics, without the service."""
+
+from __future__ import annotations
+
+import pytest
+from playwright.sync_api import expect
+
+from tests.e2e.browser import screenshot
+from tests.e2e.mock_api import MockApi
+
+pytestmark = pytest.mark.e2e
+
+
+@pytest.fixture
+def mock_api():
+    api = MockApi()
+    ana = api.add_patient("Ana Example", "MRN-001")
+    api.add_patient("Bo Other", "MRN-002", "right")
+    afo = api.add_afo(ana["id"], "Carbon AFO", 3.4)
+    device = api.add_device(ana["id"], afo["id"], "IMU-0001")
+    for day, si in ((0, 12.0), (5, 9.0), (10, 6.5)):
+        api.add_session(device, day, si=si)
+    return api, ana
+
+
+def open_dashboard(page, base, api):
+    page.route("**/api/v1/**", api.handle)
+    page.goto(f"{base}/#/patients")
+    page.get_by_label("Email").fill("clinician@example.org")
+    page.get_by_label("Password").fill("secret")
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_role("heading", name="Patients").wait_for()
+
+
+def test_login_rejects_a_wrong_password(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, _ = mock_api
+    page.route("**/api/v1/**", api.handle)
+    page.goto(f"{static_frontend}/#/patients")
+    page.get_by_label("Email").fill("clinician@example.org")
+    page.get_by_label("Password").fill("wrong")
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_text("Email or password is not correct.").wait_for()
+    assert "#/login" in page.url
+    # The failed sign-in is a 400 the browser logs as a failed resource load; nothing else.
+    watch.assert_clean(allowed_console=("status of 400",))
+
+
+def test_patients_search_and_patient_page(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, _ = mock_api
+    open_dashboard(page, static_frontend, api)
+    rows = page.locator("table.data tbody tr")
+    assert rows.count() == 2
+    expect(rows.nth(0)).to_contain_text("Analysed")
+    expect(rows.nth(1)).to_contain_text("No session")
+    page.get_by_label("Search patients").fill("mrn-002")
+    page.wait_for_function("document.querySelectorAll('table.data tbody tr').length === 1")
+    assert "Bo Other" in rows.nth(0).inner_text()
+    page.get_by_label("Search patients").fill("")
+    page.get_by_role("link", name="Ana Example").click()
+    page.get_by_role("heading", name="Trends over sessions").wait_for()
+    page.locator(".trend-chart canvas").first.wait_for()
+    assert page.locator(".trend-chart").count() == 3
+    assert page.locator("[data-testid=sessions-timeline] li").count() == 3
+    screenshot(page, "mocked-patient")
+
+    # Register a device: the token is shown once.
+    page.get_by_label("IMU serial").fill("IMU-0002")
+    page.get_by_role("button", name="Register device").click()
+    token = page.get_by_test_id("device-token")
+    token.wait_for()
+    assert token.inner_text().startswith("dev-")
+    page.get_by_role("button", name="Revoke device IMU-0002").wait_for()
+
+    # Upload by drop with live progress.
+    page.get_by_label("Upload for device").select_option(label="IMU-0001")
+    page.evaluate("""() => {
+      const zone = document.querySelector('[data-testid=dropzone]');
+      const data = new DataTransfer();
+      data.items.add(new File(['t_s,acc_x\\n0,1\\n'], 'walk.csv', { type: 'text/csv' }));
+      zone.dispatchEvent(new DragEvent('drop', { dataTransfer: data, bubbles: true }));
+    }""")
+    page.get_by_test_id("upload-done").wait_for()
+    expect(page.locator("[data-testid=sessions-timeline] li")).to_have_count(4)
+    page.once("dialog", lambda dialog: dialog.accept())
+    revoke = page.get_by_role("button", name="Revoke device IMU-0002")
+    revoke.click()
+    expect(revoke).to_be_disabled()
+    watch.assert_clean()
+
+
+def test_session_page_animation_table_whatif_export(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, _ = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.get_by_role("link", name="Ana Example").click()
+    page.locator("[data-testid=sessions-timeline] a").first.click()
+    page.get_by_test_id("summary-cards").wait_for()
+    assert page.get_by_test_id("card-feasible").inner_text().split("\n")[1] == "7 / 8"
+    assert "±" in page.get_by_test_id("card-walking_speed_m_s").inner_text()
+
+    # Infeasible cycles are marked; sorting by a column reorders the rows.
+    assert page.locator("tr.infeasible").count() == 1
+    assert "infeasible" in page.locator("tr.infeasible").inner_text()
+    page.get_by_role("button", name="Cycle", exact=True).click()
+    assert page.locator("tbody tr").first.get_attribute("data-cycle") == "7"
+    page.get_by_role("button", name="Cycle", exact=True).click()
+    assert page.locator("tbody tr").first.get_attribute("data-cycle") == "0"
+
+    # Animation: six angle charts, scrub moves time and the phase label, play advances.
+    page.locator(".angle-chart canvas").nth(5).wait_for()
+    assert page.locator(".angle-chart").count() == 6
+    scrub = page.get_by_label("Cycle 0 predicted gait: time in the cycle (s)")
+    scrub.fill("0.6")
+    label = page.get_by_test_id("phase-label")
+    assert label.get_attribute("data-phase") == "SS"
+    scrub.fill("0.1")
+    assert label.get_attribute("data-phase") == "SW"
+    scrub.focus()
+    page.keyboard.press("ArrowRight")
+    assert float(scrub.input_value()) > 0.1
+    page.get_by_label("Speed").select_option("1")
+    page.get_by_role("button", name="Play").click()
+    page.wait_for_timeout(400)
+    page.get_by_role("button", name="Pause").click()
+    assert float(scrub.input_value()) > 0.2
+    screenshot(page, "mocked-session")
+
+    # What-if: curves, recommendation, slider, side-by-side animation.
+    page.get_by_role("button", name="Run what-if").click()
+    page.get_by_test_id("recommendation").wait_for()
+    assert "Recommended stiffness: 7.0 Nm/deg" in page.get_by_test_id("recommendation").inner_text()
+    assert page.locator(".tradeoff-chart").count() == 4
+    slider = page.get_by_label("Proposed AFO stiffness")
+    slider.fill("2")
+    assert "Proposed 2.0 Nm/deg" in page.get_by_test_id("whatif-compare").inner_text()
+    assert page.locator(".compare-pane canvas").count() == 2
+    page.locator(".whatif").screenshot(path=str(screenshot(page, "mocked-session-full")))
+
+    # CSV export.
+    with page.expect_download() as info:
+        page.get_by_role("button", name="Export CSV").click()
+    with open(info.value.path(), encoding="utf-8", newline="") as handle:
+        text = handle.read()
+    lines = text.split("\r\n")
+    assert lines[0] == "# cycles"
+    assert lines[1].startswith("cycle_index,feasible,step_length_left_m")
+    assert len([line for line in lines if line[:2] in {"0,", "1,", "2,", "3,"}]) >= 4
+    assert "# summary" in text
+    page.emulate_media(media="print")
+    screenshot(page, "mocked-session-print")
+    watch.assert_clean()
