@@ -704,7 +704,9 @@ def _check_saturation(table: _Table, where: Any, meta_ranges: dict[str, Any]) ->
 
 
 def _check_units(acc: np.ndarray, gyr: np.ndarray, table: _Table, where: Any) -> None:
-    norm = np.linalg.norm(acc, axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        norm = np.linalg.norm(acc, axis=1)
+        spread = float(np.std(norm))
     median = float(np.median(norm))
     if not 6.0 <= median <= 14.0:
         hint = (
@@ -726,7 +728,7 @@ def _check_units(acc: np.ndarray, gyr: np.ndarray, table: _Table, where: Any) ->
                 "(over 2500 deg/s); the values look like deg/s",
                 **where("gyr_x_deg_s"),
             )
-    elif float(np.std(norm)) > 1.0 and float(np.percentile(gyr_abs, 99)) < 8.0:
+    elif spread > 1.0 and float(np.percentile(gyr_abs, 99)) < 8.0:
         raise InputError(
             "unit mismatch: the accelerometer shows movement but the gyroscope stays under "
             "8 deg/s; the values look like rad/s (name the columns gyr_*_rad_s)",

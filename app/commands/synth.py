@@ -1,0 +1,105 @@
+"""``afogait synth``: a synthetic IMU session from the forward model, with its truth.
+
+Writes the session (canonical CSV, or JSON when ``-o`` ends in ``.json``) and ``--truth``
+(per-cycle events, shank pitch at the events, gait outputs, and a ``summary`` shaped like
+``afogait analyze``'s: ``summary.gait.<metric>.mean/sd``). See docs/imu.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from app.commands.common import progress_bar
+from app.errors import InputError
+from app.imu.synthetic import ImuNoise, session_to_csv, session_to_json
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``synth`` subcommand."""
+    p = subparsers.add_parser(
+        "synth",
+        help="simulate what the AFO-calf IMU records over N forward-model gait cycles",
+        description=(
+            "String N forward-model cycles together (cycle-to-cycle variability in the initial "
+            "state and lumped parameters), after a standing lead-in, and record them with a "
+            "simulated IMU on the AFO calf (accelerometer with gravity, gyroscope, BNO055-style "
+            "orientation, noise, bias)."
+        ),
+    )
+    p.add_argument("--stature", type=float, required=True, help="stature in m")
+    p.add_argument("--mass", type=float, required=True, help="body mass in kg")
+    p.add_argument("--sex", choices=["male", "female"], required=True)
+    p.add_argument("--k-afo", type=float, default=0.0, help="AFO stiffness in Nm/deg (0: none)")
+    p.add_argument("--afo-side", choices=["left", "right"], required=True)
+    p.add_argument("--cycles", type=int, default=40)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rate", type=float, default=100.0, help="sampling rate in Hz")
+    p.add_argument("--orientation", choices=["euler", "quaternion", "none"], default="euler")
+    p.add_argument("--lead-in", type=float, default=3.0, help="standing before walking, s")
+    p.add_argument("--state-sd", type=float, default=1.0,
+                   help="SD of the initial-angle perturbation per cycle, deg")
+    p.add_argument("--params-cv", type=float, default=0.05,
+                   help="coefficient of variation of the lumped parameters per cycle")
+    p.add_argument("--noise-scale", type=float, default=1.0,
+                   help="multiply every noise and bias figure (0: perfect sensor)")
+    p.add_argument("--noise-acc", type=float, default=None, help="accelerometer noise, m/s^2")
+    p.add_argument("--noise-gyr", type=float, default=None, help="gyroscope noise, deg/s")
+    p.add_argument("--noise-gyr-bias", type=float, default=None, help="gyro bias SD, deg/s")
+    p.add_argument("--noise-orientation", type=float, default=None, help="orientation noise, deg")
+    p.add_argument("-o", "--output", required=True, help="session file (.csv or .json)")
+    p.add_argument("--truth", required=True, help="truth JSON file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _noise(args: argparse.Namespace) -> ImuNoise:
+    if args.noise_scale < 0:
+        raise InputError("must be >= 0", field="noise_scale")
+    noise = ImuNoise().scaled(args.noise_scale) if args.noise_scale > 0 else ImuNoise.none()
+    overrides = {
+        "acc_noise_m_s2": args.noise_acc,
+        "gyr_noise_deg_s": args.noise_gyr,
+        "gyr_bias_deg_s": args.noise_gyr_bias,
+        "orientation_noise_deg": args.noise_orientation,
+    }
+    for key, value in overrides.items():
+        if value is not None:
+            if value < 0:
+                raise InputError("must be >= 0", field=key)
+            noise = type(noise)(**{**noise.__dict__, key: value})
+    return noise
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.imu.forward import SynthConfig, synthesize_session
+
+    cfg = SynthConfig(
+        stature_m=args.stature,
+        mass_kg=args.mass,
+        sex=args.sex,
+        k_afo_nm_per_deg=args.k_afo,
+        afo_side=args.afo_side,
+        cycles=args.cycles,
+        seed=args.seed,
+        sample_rate_hz=args.rate,
+        noise=_noise(args),
+        orientation=None if args.orientation == "none" else args.orientation,
+        standing_s=args.lead_in,
+        state_sd_deg=args.state_sd,
+        params_cv=args.params_cv,
+    )
+    with progress_bar("synth", enabled=not args.quiet and sys.stderr.isatty()) as report:
+        result = synthesize_session(cfg, progress=report)
+    out = Path(args.output)
+    if out.suffix.lower() == ".json":
+        out.write_text(json.dumps(session_to_json(result.session)))
+    else:
+        out.write_text(session_to_csv(result.session))
+    Path(args.truth).write_text(json.dumps(result.truth, indent=1, allow_nan=False))
+    n = len(result.truth["cycles"])
+    print(f"wrote {out} ({result.session.duration_s:.1f} s, {n} cycles) and {args.truth}",
+          file=sys.stderr)
+    return 0

@@ -1,0 +1,240 @@
+"""A synthetic IMU session from the forward model: cycles strung together, with their truth.
+
+Each cycle is one ``app.model.cycle.simulate`` pass from an AFO-side toe-off to the next
+(seed Fig. 2-3 / Chapter 3 convention: the cycle starts at the instrumented leg's TO), from a
+periodic initial state perturbed per cycle, with per-cycle lumped parameters drawn around the
+defaults (cycle-to-cycle variability). The AFO-side shank angle and the sensor point (on the
+calf, a fraction of the shank below the knee, behind the shank axis) come from the trajectory
+and ``app.model.kinematics.body_points``; consecutive cycles are joined by spreading the small
+mismatch between one cycle's end and the next one's start over the previous stance (smoothstep),
+so the signals stay continuous. A standing lead-in precedes the walk. The IMU itself is
+:func:`app.imu.synthetic.imu_from_kinematics`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from app.errors import InputError
+from app.imu.session import ImuSession, SessionMetadata
+from app.imu.synthetic import ImuNoise, SegmentKinematics, imu_from_kinematics, prepend_standing
+from app.progress import ProgressCallback, no_progress
+
+SIDE_INDEX = {"left": 0, "right": 1}
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """What to simulate and how much it varies from cycle to cycle."""
+
+    stature_m: float
+    mass_kg: float
+    sex: str
+    k_afo_nm_per_deg: float = 0.0
+    afo_side: str = "left"
+    cycles: int = 40
+    seed: int = 0
+    sample_rate_hz: float = 100.0
+    noise: ImuNoise = field(default_factory=ImuNoise)
+    orientation: str | None = "euler"
+    standing_s: float = 3.0
+    state_sd_deg: float = 1.0
+    """SD of the perturbation of each independent initial angle (rates: 5 x this, deg/s)."""
+    params_cv: float = 0.05
+    """Coefficient of variation of each lumped parameter per cycle."""
+    sensor_fraction_below_knee: float = 0.35
+    sensor_behind_shank_m: float = 0.05
+    max_tries_per_cycle: int = 20
+
+
+@dataclass
+class SynthResult:
+    session: ImuSession
+    truth: dict[str, Any]
+
+
+def _smoothstep(u: np.ndarray) -> np.ndarray:
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+def _shank_and_sensor(
+    anth: Any, traj: dict, side: int, cfg: SynthConfig, body_points: Callable
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t_s, shank absolute angle deg, sensor xy) of the AFO side along one trajectory."""
+    t = np.asarray(traj["t_s"], dtype=float)
+    theta = np.asarray(traj["theta_deg"], dtype=float)
+    hip = np.asarray(traj["hip_xy_m"], dtype=float)
+    shank = theta[:, 3 * side] - theta[:, 3 * side + 1]  # hip - knee (seed: shank absolute)
+    name = "left" if side == 0 else "right"
+    knee = np.empty((t.size, 2))
+    ankle = np.empty((t.size, 2))
+    for k in range(t.size):
+        pts = body_points(anth, theta[k], hip[k])
+        knee[k] = pts[f"knee_{name}"]
+        ankle[k] = pts[f"ankle_{name}"]
+    pitch = -np.radians(shank)
+    x_dir = np.column_stack([np.cos(pitch), -np.sin(pitch)])
+    sensor = knee + cfg.sensor_fraction_below_knee * (ankle - knee) - (
+        cfg.sensor_behind_shank_m * x_dir
+    )
+    return t, shank, sensor
+
+
+def synthesize_session(
+    cfg: SynthConfig,
+    *,
+    progress: ProgressCallback = no_progress,
+    simulate: Callable | None = None,
+    body_points: Callable | None = None,
+) -> SynthResult:
+    """Run ``cfg.cycles`` forward cycles and record them with a calf IMU (see module doc)."""
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.parameters import LUMPED_NAMES, LumpedParameters
+    from app.model.state import complete_state
+
+    if simulate is None:
+        from app.model.cycle import simulate
+    if body_points is None:
+        from app.model.kinematics import body_points
+    if cfg.afo_side not in SIDE_INDEX:
+        raise InputError("afo_side must be left or right", field="afo_side")
+    if not 1 <= cfg.cycles <= 2000:
+        raise InputError("cycles must be within [1, 2000]", field="cycles")
+    side = SIDE_INDEX[cfg.afo_side]
+    rng = np.random.default_rng(cfg.seed)
+    anth = anthropometry_from_stature(cfg.stature_m, cfg.mass_kg, cfg.sex)
+    base_params = LumpedParameters()
+    progress(0.0, "periodic state")
+    base = simulate(
+        anth, base_params, k_afo_nm_per_deg=cfg.k_afo_nm_per_deg, afo_side=cfg.afo_side,
+        start_side=cfg.afo_side,
+    ).to_dict()
+    if base.get("status") != "complete":
+        raise InputError(
+            f"the forward model does not complete a cycle for this subject and AFO "
+            f"({base.get('phase')}: {base.get('reason')})", field="k_afo",
+        )
+    th0 = np.asarray(base["initial_state"]["theta_deg"], dtype=float)
+    td0 = np.asarray(base["initial_state"]["thetadot_deg_s"], dtype=float)
+    pieces: list[dict[str, Any]] = []
+    for i in range(cfg.cycles):
+        for attempt in range(cfg.max_tries_per_cycle):
+            scale = 1.0 if attempt < cfg.max_tries_per_cycle // 2 else 0.5
+            th = th0 + scale * cfg.state_sd_deg * rng.standard_normal(6)
+            td = td0 + scale * 5.0 * cfg.state_sd_deg * rng.standard_normal(6)
+            values = {
+                n: float(getattr(base_params, n)) * math.exp(
+                    scale * cfg.params_cv * rng.standard_normal()) for n in LUMPED_NAMES
+            }
+            try:
+                state = complete_state(anth, th.tolist(), td.tolist(), start_side=cfg.afo_side)
+                params = LumpedParameters.from_dict(values)
+            except InputError:
+                continue
+            res = simulate(
+                anth, params, k_afo_nm_per_deg=cfg.k_afo_nm_per_deg, afo_side=cfg.afo_side,
+                start_side=cfg.afo_side, initial_state=state,
+            ).to_dict()
+            if res.get("status") == "complete":
+                res["lumped_parameters"] = values
+                pieces.append(res)
+                break
+        else:
+            pieces.append(base)  # unperturbed periodic cycle
+        progress(0.05 + 0.85 * (i + 1) / cfg.cycles, f"cycle {i + 1}/{cfg.cycles}")
+
+    # String the cycles together.
+    ts, angs, xys, truth_cycles = [], [], [], []
+    t_off = 0.0
+    for i, res in enumerate(pieces):
+        t, ang, xy = _shank_and_sensor(anth, res["trajectory"], side, cfg, body_points)
+        t = t - t[0]
+        xy = xy.copy()
+        xy[:, 0] += (float(xys[-1][-1, 0]) if xys else 0.0) - xy[0, 0]
+        ev = np.asarray(res["events_s"], dtype=float) - float(res["trajectory"]["t_s"][0])
+        if ts:
+            # remove the duplicated boundary sample and blend the previous stance into ours
+            prev_t, prev_ang, prev_xy = ts[-1], angs[-1], xys[-1]
+            d_ang = ang[0] - prev_ang[-1]
+            d_xy = xy[0] - prev_xy[-1]
+            hs_prev = truth_cycles[-1]["t_heel_strike_s"]
+            w = _smoothstep((prev_t - hs_prev) / max(prev_t[-1] - hs_prev, 1e-6))
+            angs[-1] = prev_ang + w * d_ang
+            xys[-1] = prev_xy + w[:, None] * d_xy
+            ts[-1], angs[-1], xys[-1] = prev_t[:-1], angs[-1][:-1], xys[-1][:-1]
+        ts.append(t + t_off)
+        angs.append(ang)
+        xys.append(xy)
+        truth_cycles.append({
+            "index": i,
+            "t_toe_off_s": float(t_off + ev[0]),
+            "t_heel_strike_s": float(t_off + ev[1]),
+            "t_next_toe_off_s": float(t_off + ev[4]),
+            "gait": res.get("gait", {}),
+            "initial_state": res.get("initial_state"),
+            "lumped_parameters": res.get("lumped_parameters"),
+        })
+        t_off += float(t[-1])
+    kin = SegmentKinematics(
+        t_s=np.concatenate(ts), shank_angle_deg=np.concatenate(angs),
+        sensor_xy_m=np.vstack(xys),
+    )
+    kin = prepend_standing(kin, standing_s=cfg.standing_s)
+    lead = -float(kin.t_s[0])
+    pitch_of = lambda at: float(-np.interp(at, kin.t_s, kin.shank_angle_deg))  # noqa: E731
+    rate = -np.gradient(kin.shank_angle_deg, kin.t_s)
+    for c in truth_cycles:
+        times = (c["t_toe_off_s"], c["t_heel_strike_s"], c["t_next_toe_off_s"])
+        c["shank_pitch_deg"] = [pitch_of(x) for x in times]
+        c["shank_pitch_rate_deg_s"] = [float(np.interp(x, kin.t_s, rate)) for x in times]
+        for key in ("t_toe_off_s", "t_heel_strike_s", "t_next_toe_off_s"):
+            c[key] = c[key] + lead  # session time starts at the first standing sample
+        c["swing_time_s"] = c["t_heel_strike_s"] - c["t_toe_off_s"]
+        c["stance_time_s"] = c["t_next_toe_off_s"] - c["t_heel_strike_s"]
+    progress(0.95, "IMU")
+    meta = SessionMetadata(
+        device_serial=f"SYNTH-{cfg.seed}", sample_rate_hz=cfg.sample_rate_hz,
+        placement="afo_calf", side=cfg.afo_side, firmware="afogait-synth",
+    )
+    session = imu_from_kinematics(
+        kin, sample_rate_hz=cfg.sample_rate_hz, noise=cfg.noise,
+        rng=np.random.default_rng(cfg.seed + 1), orientation=cfg.orientation, metadata=meta,
+        source_name="synthetic.csv",
+    )
+    truth = {
+        "generator": "afogait synth",
+        "subject": {"stature_m": cfg.stature_m, "mass_kg": cfg.mass_kg, "sex": cfg.sex},
+        "anthropometry": anth.to_dict(),
+        "k_afo_nm_per_deg": cfg.k_afo_nm_per_deg,
+        "afo_side": cfg.afo_side,
+        "seed": cfg.seed,
+        "sample_rate_hz": cfg.sample_rate_hz,
+        "standing_lead_in_s": lead,
+        "cycles": truth_cycles,
+        "summary": _summary(truth_cycles),
+    }
+    progress(1.0, "done")
+    return SynthResult(session=session, truth=truth)
+
+
+def _summary(cycles: list[dict]) -> dict:
+    """``summary.gait.<metric>.mean/sd`` like analyze's, over the simulated cycles."""
+    try:
+        from app.analysis.session import summarize_cycles
+
+        return summarize_cycles([{"index": c["index"], "feasible": True, "gait": c["gait"]}
+                                 for c in cycles])
+    except ImportError:  # pragma: no cover - the analysis package is part of the product
+        pass
+    gait: dict[str, dict[str, float | None]] = {}
+    keys = sorted({k for c in cycles for k, v in c["gait"].items() if isinstance(v, float)})
+    for k in keys:
+        v = np.array([c["gait"][k] for c in cycles if isinstance(c["gait"].get(k), float)])
+        gait[k] = {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if v.size > 1 else None}
+    return {"n_cycles": len(cycles), "gait": gait}
