@@ -21,7 +21,9 @@ from app.api.deps import (
     StorageDep,
 )
 from app.api.problems import ApiError
+from app.db import repository as repo
 from app.schemas.domain import DeviceRead, UploadAccepted
+from app.security.principal import Principal
 
 router = APIRouter(prefix="/api/v1", tags=["devices"])
 
@@ -150,6 +152,37 @@ async def upload_session(
         body.model_dump(mode="json"),
         status_code=200 if outcome.duplicate else 202,
         headers={"Location": f"/api/v1/analyses/{outcome.analysis.id}"},
+    )
+
+
+@router.post(
+    "/devices/{device_id}/sessions",
+    status_code=202,
+    response_model=UploadAccepted,
+    responses={200: {"model": UploadAccepted, "description": "already uploaded"}},
+)
+async def upload_session_for_device(
+    device_id: uuid.UUID,
+    request: Request,
+    user: CurrentUser,
+    db: SessionDep,
+    settings: SettingsDep,
+    storage: StorageDep,
+    origin: OriginDep,
+    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+) -> Any:
+    """A clinician uploads a session file on behalf of one of the organisation's devices (the
+    dashboard's drag-and-drop): same body, validation and answers as ``/device/sessions``."""
+    device = repo.get_device(db=db, principal=user, device_id=device_id)
+    if device is None:
+        raise service.not_found("device")
+    as_device = Principal(
+        kind="device", id=device.id, organisation_id=device.organisation_id,
+        patient_id=device.patient_id, afo_id=device.afo_id,
+    )
+    return await upload_session(
+        request=request, device=as_device, db=db, settings=settings, storage=storage,
+        origin=origin, idempotency_key=idempotency_key,
     )
 
 
