@@ -39,6 +39,7 @@ class Dispatcher:
             args=[str(analysis_id)],
             queue=self.settings.queue,
             retry=True,
+            ignore_result=True,
             retry_policy={
                 "max_retries": 2,
                 "interval_start": 0,

@@ -55,6 +55,7 @@ def sessionmaker_for(url: str) -> sessionmaker[Session]:
 
 def on_commit(db: Session, job: Callable[[], None]) -> None:
     """Run ``job`` after ``db`` commits; forget it if the transaction rolls back."""
+    db.connection()  # make sure a transaction is open, so that a rollback is seen
     db.info.setdefault(_JOBS, []).append(job)
 
 

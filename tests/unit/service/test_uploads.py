@@ -1,0 +1,163 @@
+"""Device uploads: stored immutably with their sha256, queued after the commit, idempotent,
+and every bad upload a 4xx problem that names the problem with nothing stored."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import uuid
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
+from app.db.models import Analysis, GaitSession
+from app.main import create_app
+from app.settings import Settings
+from tests.service_helpers import imu_csv, make_clinic
+from tests.unit.service.conftest import broker_messages
+
+URL = "/api/v1/device/sessions"
+
+
+def stored_files(settings: Settings) -> list[Path]:
+    return [p for p in settings.effective_storage_dir.rglob("*") if p.is_file()]
+
+
+def test_upload_is_stored_hashed_and_queued_after_commit(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    raw = imu_csv()
+    r = client.post(URL, content=raw, headers={**clinic.device, "Content-Type": "text/csv"})
+    assert r.status_code == 202, r.text
+    body = r.json()
+    assert body["status"] == "queued" and body["duplicate"] is False
+    session = db.get(GaitSession, uuid.UUID(body["session_id"]))
+    assert session is not None
+    assert session.sha256 == hashlib.sha256(raw).hexdigest()
+    assert session.size_bytes == len(raw)
+    assert session.meta["n_samples"] == 600
+    files = stored_files(settings)
+    assert len(files) == 1 and files[0].read_bytes() == raw
+    assert files[0].name == session.sha256
+    analysis = db.scalar(sa.select(Analysis).where(Analysis.session_id == session.id))
+    assert analysis is not None and analysis.status == "queued"
+    assert analysis.dispatched_at is not None
+    assert analysis.parameters["k_afo_nm_per_deg"] == 1.2
+    assert analysis.parameters["afo_side"] == "left"
+    messages = broker_messages(settings)
+    assert len(messages) == 1
+    envelope = json.loads(messages[0].read_text())
+    assert envelope["headers"]["task"] == "afogait.analyze_session"
+    assert body["analysis_id"] in envelope["headers"]["argsrepr"]
+
+
+def test_same_content_or_same_key_returns_the_existing_session(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    headers = {**clinic.device, "Content-Type": "text/csv", "Idempotency-Key": "walk-1"}
+    first = client.post(URL, content=imu_csv(), headers=headers)
+    assert first.status_code == 202
+    again = client.post(URL, content=imu_csv(), headers=headers)
+    assert again.status_code == 200
+    assert again.json()["session_id"] == first.json()["session_id"]
+    assert again.json()["analysis_id"] == first.json()["analysis_id"]
+    assert again.json()["duplicate"] is True
+    same_bytes_new_key = client.post(
+        URL, content=imu_csv(), headers={**headers, "Idempotency-Key": "walk-2"}
+    )
+    assert same_bytes_new_key.status_code == 200
+    assert same_bytes_new_key.json()["session_id"] == first.json()["session_id"]
+    other = client.post(
+        URL, content=imu_csv(phase=1.0), headers={**clinic.device, "Content-Type": "text/csv"}
+    )
+    assert other.status_code == 202
+    assert db.scalar(sa.select(sa.func.count()).select_from(GaitSession)) == 2
+    assert len(broker_messages(settings)) == 2
+
+
+def test_reusing_a_key_for_different_content_is_refused(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    headers = {**clinic.device, "Content-Type": "text/csv", "Idempotency-Key": "k"}
+    assert client.post(URL, content=imu_csv(), headers=headers).status_code == 202
+    r = client.post(URL, content=imu_csv(phase=2.0), headers=headers)
+    assert r.status_code == 422
+    assert r.headers["content-type"] == "application/problem+json"
+    assert r.json()["errors"][0]["field"] == "Idempotency-Key"
+    assert db.scalar(sa.select(sa.func.count()).select_from(GaitSession)) == 1
+    assert len(stored_files(settings)) == 1
+
+
+def test_multipart_upload(client: TestClient, db: Session) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    r = client.post(URL, files={"file": ("walk.csv", imu_csv(), "text/csv")}, headers=clinic.device)
+    assert r.status_code == 202, r.text
+    session = db.get(GaitSession, uuid.UUID(r.json()["session_id"]))
+    assert session is not None and session.source_name == "walk.csv"
+
+
+BAD_UPLOADS = [
+    # (content type, body, status, text the problem must contain)
+    ("text/csv", b"t_s,acc,gyr\n0,1,2\n", 422, "column 'acc'"),
+    ("text/csv", b"", 422, "empty"),
+    ("text/csv", b"\xff\xfe\x00garbage", 422, "not UTF-8"),
+    ("application/json", b'{"samples": [1, 2', 422, "session.json"),
+    ("text/csv", imu_csv(seconds=1.0), 422, "session.csv"),
+    ("application/pdf", b"%PDF-1.4", 415, "application/pdf"),
+    (
+        "multipart/form-data; boundary=xx",
+        b'--xx\r\nContent-Disposition: form-data; name="other"\r\n\r\nv\r\n--xx--\r\n',
+        422,
+        "'file'",
+    ),
+]
+
+
+@pytest.mark.parametrize(("content_type", "body", "status", "needle"), BAD_UPLOADS)
+def test_bad_upload_is_a_problem_and_nothing_is_stored(
+    client: TestClient,
+    db: Session,
+    settings: Settings,
+    content_type: str,
+    body: bytes,
+    status: int,
+    needle: str,
+) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    r = client.post(URL, content=body, headers={**clinic.device, "Content-Type": content_type})
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"] == "application/problem+json"
+    problem = r.json()
+    assert problem["status"] == status
+    assert needle in problem["detail"], problem
+    assert "Traceback" not in r.text
+    assert db.scalar(sa.select(sa.func.count()).select_from(GaitSession)) == 0
+    assert db.scalar(sa.select(sa.func.count()).select_from(Analysis)) == 0
+    assert stored_files(settings) == []
+    assert broker_messages(settings) == []
+
+
+def test_oversize_upload_is_413(settings: Settings, db: Session) -> None:
+    small = settings.model_copy(update={"max_upload_bytes": 10_000})
+    with TestClient(create_app(small, frontend_dir=None)) as client:
+        clinic = make_clinic(client, db, "Clinic A")
+        r = client.post(
+            URL, content=imu_csv(), headers={**clinic.device, "Content-Type": "text/csv"}
+        )
+        assert r.status_code == 413
+        assert r.json()["errors"][0]["field"] == "body"
+        assert stored_files(small) == []
+
+
+def test_revoked_device_cannot_upload(client: TestClient, db: Session) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    r = client.post(f"/api/v1/devices/{clinic.device_id}/revoke", headers=clinic.clinician)
+    assert r.status_code == 200 and r.json()["revoked_at"] is not None
+    r = client.post(URL, content=imu_csv(), headers={**clinic.device, "Content-Type": "text/csv"})
+    assert r.status_code == 401
