@@ -75,10 +75,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit, prange
 from scipy.optimize import least_squares, minimize
 from scipy.stats import qmc
 
 from app.errors import InputError
+from app.model import kernel as _kernel
 
 VARIABLE_NAMES: tuple[str, ...] = (
     "theta_11_deg",
@@ -580,3 +582,302 @@ def _minimize_energy(
     except (ValueError, np.linalg.LinAlgError):
         return None
     return np.clip(res.x, 0.0, 1.0)
+
+
+# --------------------------------------------------------------------------------------------
+# The forward model as a batch evaluator (compiled kernel, one parameter vector per candidate)
+# --------------------------------------------------------------------------------------------
+
+HS_RATE_MODES: tuple[str, ...] = ("post", "pre", "mean")
+"""Which shank state at heel strike t1 is compared with the measurement: just after the
+heel-strike impact, just before it, or their mean. The model's impact changes the joint rates
+at t1; an IMU (and its filter) sees the jump smeared over a sample or two."""
+
+N_FEATURE_EXTRA = 4  # pitch/rate at t1 before the impact, and after
+
+
+@njit(cache=True, parallel=True)
+def _batch_kernel(Ps, TH, THD, start_side, nrec, RES, HS):  # pragma: no cover - compiled
+    """``kernel.run_cycle`` per row, each with its own parameter vector ``Ps[i]``; also
+    ``HS[i] = (pitch_pre, rate_pre, pitch_post, rate_post)`` of the start leg at its heel
+    strike t1 (rad, rad/s), read from the step records just before and at t1."""
+    n = TH.shape[0]
+    s = start_side
+    for i in prange(n):
+        rt = np.empty(nrec)
+        rth = np.empty((nrec, 6))
+        rthd = np.empty((nrec, 6))
+        rhip = np.empty((nrec, 2))
+        rph = np.zeros(nrec, np.int64)
+        rf = np.empty((nrec, 2))
+        res = RES[i]
+        _kernel.run_cycle(Ps[i], TH[i], THD[i], s, rt, rth, rthd, rhip, rph, rf, res)
+        for j in range(4):
+            HS[i, j] = np.nan
+        nr = min(int(res[_kernel.R_NREC]), nrec)
+        t1 = res[_kernel.R_T + 1]
+        if not np.isfinite(t1):
+            continue
+        last0 = -1
+        first1 = -1
+        for k in range(nr):
+            if rph[k] == 0:
+                last0 = k
+            elif rph[k] == 1:
+                first1 = k
+                break
+        if last0 >= 0:
+            p = rth[last0, 3 * s + 1] - rth[last0, 3 * s]
+            pd = rthd[last0, 3 * s + 1] - rthd[last0, 3 * s]
+            HS[i, 0] = p + pd * (t1 - rt[last0])  # extrapolate the sub-step to t1
+            HS[i, 1] = pd
+        if first1 >= 0:
+            HS[i, 2] = rth[first1, 3 * s + 1] - rth[first1, 3 * s]
+            HS[i, 3] = rthd[first1, 3 * s + 1] - rthd[first1, 3 * s]
+
+
+def seed_side_to_model(lumped_seed: Mapping[str, float], afo_side: str) -> dict[str, float]:
+    """Table 3-1 numbering (side 1 = impaired/AFO side) -> ``app.model``'s (1 left, 2 right).
+
+    With the AFO on the left the two coincide; on the right the sides swap.
+    """
+    if afo_side == "left":
+        return {k: float(v) for k, v in lumped_seed.items()}
+    swap = {"1": "2", "2": "1"}
+    return {f"{k[:2]}{swap[k[2]]}{k[3:]}": float(v) for k, v in lumped_seed.items()}
+
+
+def lumped_slots(
+    anthropometry: Any, *, k_afo_nm_per_deg: float, afo_side: str, model_options: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the ten Eq. 3-15 lumped parameters go in the kernel's parameter vector P.
+
+    Returns ``(P_base, slots, scale)`` such that ``P = P_base; P[slots] = x[4:] * scale`` equals
+    ``app.model.params_vector.parameter_vector`` of those parameters (checked by a test), so a
+    batch of candidates needs one ``parameter_vector`` call, not one per candidate. The slots
+    are found by probing ``parameter_vector`` one parameter at a time, not hard-coded.
+    """
+    from app.model.parameters import LumpedParameters
+    from app.model.params_vector import parameter_vector
+
+    def vector(values: Mapping[str, float]) -> np.ndarray:
+        model = seed_side_to_model(values, afo_side)
+        return parameter_vector(
+            anthropometry,
+            LumpedParameters.from_dict(model),
+            k_afo_nm_per_deg=k_afo_nm_per_deg,
+            afo_side=afo_side,
+            options=model_options,
+        )
+
+    ones = dict.fromkeys(LUMPED_NAMES, 1.0)
+    base = vector(ones)
+    slots, scale = [], []
+    for name in LUMPED_NAMES:
+        probe = vector({**ones, name: 2.0})
+        changed = np.flatnonzero(probe != base)
+        if changed.size != 1:
+            raise RuntimeError(f"lumped parameter {name} does not map to one kernel slot")
+        slots.append(int(changed[0]))
+        scale.append(float(probe[changed[0]] - base[changed[0]]))
+    return base, np.asarray(slots), np.asarray(scale)
+
+
+@dataclass
+class ModelEvaluator:
+    """:data:`BatchEvaluator` backed by the compiled forward model (``app.model.kernel``).
+
+    Each candidate (Eq. 3-15) becomes an initial state by
+    ``app.model.state.initial_state_from_shank_pitch`` (Eq. 3-4..3-10 corrected, the measured
+    t0 pitch and rate) and a parameter vector; all run in one parallel compiled call.
+    A candidate whose initial geometry is infeasible (the front foot cannot reach the ground)
+    counts as an incomplete cycle.
+    """
+
+    anthropometry: Any
+    targets: CycleTargets
+    k_afo_nm_per_deg: float
+    afo_side: str
+    model_options: Any = None
+    hs_rate_mode: str = "post"
+
+    def __post_init__(self) -> None:
+        from app.model.cycle import validate_common
+        from app.model.parameters import ModelOptions
+
+        if self.afo_side not in ("left", "right"):
+            raise InputError("must be 'left' or 'right'", field="afo_side")
+        if self.hs_rate_mode not in HS_RATE_MODES:
+            raise InputError(f"must be one of {HS_RATE_MODES}", field="hs_rate_mode")
+        validate_common(self.k_afo_nm_per_deg, self.afo_side, self.afo_side)
+        self.model_options = self.model_options or ModelOptions()
+        self._side = 0 if self.afo_side == "left" else 1
+        self._nrec = int(1.2 * self.model_options.max_phase_time_s / self.model_options.dt_s)
+        self._nrec += 50
+        self._p_base, self._p_slots, self._p_scale = lumped_slots(
+            self.anthropometry,
+            k_afo_nm_per_deg=self.k_afo_nm_per_deg,
+            afo_side=self.afo_side,
+            model_options=self.model_options,
+        )
+
+    def lumped_parameters(self, x: Sequence[float]) -> Any:
+        """The model's :class:`LumpedParameters` of one Eq. 3-15 vector."""
+        from app.model.parameters import LumpedParameters
+
+        seed = {n: float(v) for n, v in zip(LUMPED_NAMES, x[N_INITIAL:], strict=True)}
+        return LumpedParameters.from_dict(seed_side_to_model(seed, self.afo_side))
+
+    def initial_state(self, x: Sequence[float]) -> Any:
+        """The model's six-joint :class:`InitialState` of one Eq. 3-15 vector (may raise
+        :class:`InputError` when the geometry is infeasible)."""
+        from app.model.state import initial_state_from_shank_pitch
+
+        return initial_state_from_shank_pitch(
+            self.anthropometry,
+            shank_pitch_deg=self.targets.shank_pitch_deg[0],
+            shank_pitch_rate_deg_s=self.targets.shank_pitch_rate_deg_s[0],
+            back_hip_deg=float(x[0]),
+            back_hip_rate_deg_s=float(x[2]),
+            back_ankle_deg=float(x[1]),
+            back_ankle_rate_deg_s=float(x[3]),
+            back_side=self.afo_side,
+        )
+
+    def raw(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Kernel results (n, NRES), heel-strike pitch (n, 4: pre angle, pre rate, post angle,
+        post rate; rad) and whether the initial geometry was feasible (n,)."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        n = X.shape[0]
+        TH = np.zeros((n, 6))
+        THD = np.zeros((n, 6))
+        Ps = np.repeat(self._p_base[None, :], n, axis=0)
+        geometry_ok = np.ones(n, dtype=bool)
+        for i in range(n):
+            try:
+                state = self.initial_state(X[i])
+            except InputError:
+                geometry_ok[i] = False
+                continue
+            TH[i] = np.radians(state.theta_deg)
+            THD[i] = np.radians(state.thetadot_deg_s)
+        Ps[:, self._p_slots] = X[:, N_INITIAL:] * self._p_scale
+        RES = np.zeros((n, _kernel.NRES))
+        HS = np.full((n, N_FEATURE_EXTRA), np.nan)
+        idx = np.flatnonzero(geometry_ok)
+        if idx.size:
+            res_ok = np.zeros((idx.size, _kernel.NRES))
+            hs_ok = np.zeros((idx.size, N_FEATURE_EXTRA))
+            _batch_kernel(
+                np.ascontiguousarray(Ps[idx]),
+                np.ascontiguousarray(TH[idx]),
+                np.ascontiguousarray(THD[idx]),
+                self._side,
+                self._nrec,
+                res_ok,
+                hs_ok,
+            )
+            RES[idx] = res_ok
+            HS[idx] = hs_ok
+        return RES, HS, geometry_ok
+
+    def __call__(self, X: np.ndarray) -> Evaluation:
+        K = _kernel
+        RES, HS, geometry_ok = self.raw(X)
+        s = self._side
+        complete = geometry_ok & (RES[:, K.R_STATUS] == 1.0)
+        t = RES[:, K.R_T : K.R_T + 5]
+        th_end = RES[:, K.R_TH_END : K.R_TH_END + 6]
+        thd_end = RES[:, K.R_THD_END : K.R_THD_END + 6]
+        if self.hs_rate_mode == "post":
+            p1, r1 = HS[:, 2], HS[:, 3]
+        elif self.hs_rate_mode == "pre":
+            p1, r1 = HS[:, 0], HS[:, 1]
+        else:
+            p1, r1 = 0.5 * (HS[:, 0] + HS[:, 2]), 0.5 * (HS[:, 1] + HS[:, 3])
+        features = np.column_stack(
+            [
+                t[:, 1] - t[:, 0],
+                t[:, 4] - t[:, 1],
+                np.degrees(p1),
+                np.degrees(r1),
+                np.degrees(th_end[:, 3 * s + 1] - th_end[:, 3 * s]),
+                np.degrees(thd_end[:, 3 * s + 1] - thd_end[:, 3 * s]),
+            ]
+        )
+        features[~complete] = np.nan
+        energy = np.where(complete, RES[:, K.R_WORK], np.nan)
+        return Evaluation(features=features, energy_j=energy, complete=complete)
+
+
+def solve_cycle(
+    targets: CycleTargets,
+    anthropometry: Any,
+    *,
+    k_afo_nm_per_deg: float,
+    afo_side: str,
+    seed: int = 0,
+    warm_start: Sequence[Sequence[float]] | None = None,
+    options: InverseOptions | None = None,
+    model_options: Any = None,
+) -> InverseSolution:
+    """Solve one cycle's Chapter 3 problem on the forward model (module docstring).
+
+    ``targets``: what the IMU measured (:class:`CycleTargets`); ``afo_side``: the AFO/IMU
+    side, whose toe-off starts the cycle. Never raises for an infeasible cycle: see
+    :attr:`InverseSolution.feasible` and :attr:`InverseSolution.residuals`.
+    """
+    evaluator = ModelEvaluator(
+        anthropometry,
+        targets,
+        k_afo_nm_per_deg=k_afo_nm_per_deg,
+        afo_side=afo_side,
+        model_options=model_options,
+    )
+    solution = solve_cycle_with(
+        evaluator, targets, seed=seed, warm_start=warm_start, options=options
+    )
+    solution.extra["model_lumped_parameters"] = evaluator.lumped_parameters(
+        solution.variables
+    ).to_dict()
+    solution.extra["afo_side"] = afo_side
+    solution.extra["k_afo_nm_per_deg"] = k_afo_nm_per_deg
+    solution.extra["model_options"] = evaluator.model_options
+    return solution
+
+
+def simulate_solution(
+    solution: InverseSolution,
+    anthropometry: Any,
+    *,
+    k_afo_nm_per_deg: float,
+    afo_side: str,
+    output_dt_s: float = 0.005,
+    model_options: Any = None,
+) -> Any:
+    """The forward pass of a solved cycle (``app.model.cycle.run_forward``): its gait outputs
+    and trajectory, a :class:`~app.model.cycle.SimulationResult`; ``None`` when the solution's
+    initial geometry is infeasible (only possible for a cycle where no candidate was)."""
+    from app.model.cycle import run_forward
+
+    evaluator = ModelEvaluator(
+        anthropometry,
+        solution.targets,
+        k_afo_nm_per_deg=k_afo_nm_per_deg,
+        afo_side=afo_side,
+        model_options=model_options or solution.extra.get("model_options"),
+    )
+    params = evaluator.lumped_parameters(solution.variables)
+    try:
+        init = evaluator.initial_state(solution.variables)
+    except InputError:
+        return None
+    return run_forward(
+        anthropometry,
+        params,
+        init,
+        k_afo_nm_per_deg=k_afo_nm_per_deg,
+        afo_side=afo_side,
+        output_dt_s=output_dt_s,
+        options=evaluator.model_options,
+    )

@@ -1,0 +1,194 @@
+"""Lumped muscle parameters (seed Table 3-1, defaults Table 2-2) and model options.
+
+Naming follows the seed: ``k_ijp`` with i = side (1 left, 2 right), j = joint (1 hip, 2 knee),
+p = phase (2 double stance, 3 swing); ``r_i32`` is the push-off ankle torque per body mass
+(N m/kg) in double stance.
+
+Units. The seed states Nm/deg for ``k_ijp``. Read literally, Table 2-2's 20 Nm/deg hip spring
+(1,146 Nm/rad) gives swings under 0.1-0.2 s, not the seed's 0.3-0.45 s; the same numbers read as
+Nm/rad reproduce the seed's swing times (docs/model.md, "Units of the lumped parameters", with
+the ablation). afogait therefore reads the fitted lumped hip/knee parameters as **N m/rad**
+(``ModelOptions.lumped_unit = "nm_per_rad"``; ``"nm_per_deg"`` is the seed's literal reading,
+kept as a switch). The AFO stiffness is a physical, bench-measured N m/deg (seed Appendix C)
+and is always converted with 180/pi.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+from app.errors import InputError
+
+LUMPED_NAMES = (
+    "k_112",
+    "k_122",
+    "r_132",
+    "k_113",
+    "k_123",
+    "k_212",
+    "k_222",
+    "r_232",
+    "k_213",
+    "k_223",
+)
+LUMPED_RANGE = (0.0, 200.0)
+"""Accepted range of every lumped parameter (k in the lumped unit, r in N m/kg)."""
+
+
+@dataclass(frozen=True)
+class LumpedParameters:
+    """Ten lumped muscle parameters (seed Table 3-1); defaults from Table 2-2."""
+
+    k_112: float = 20.0
+    k_122: float = 20.0
+    r_132: float = 1.5
+    k_113: float = 20.0
+    k_123: float = 8.0
+    k_212: float = 20.0
+    k_222: float = 20.0
+    r_232: float = 1.5
+    k_213: float = 20.0
+    k_223: float = 8.0
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> LumpedParameters:
+        """Missing keys keep their defaults; unknown keys and bad values raise InputError."""
+        if d is None:
+            return cls()
+        if not isinstance(d, dict):
+            raise InputError("lumped parameters must be a JSON object", field="params")
+        unknown = sorted(set(d) - set(LUMPED_NAMES))
+        if unknown:
+            raise InputError(
+                f"unknown lumped parameter(s) {', '.join(unknown)}; allowed: "
+                + ", ".join(LUMPED_NAMES),
+                field=unknown[0],
+            )
+        values: dict[str, float] = {}
+        lo, hi = LUMPED_RANGE
+        for name, value in d.items():
+            if isinstance(value, bool):
+                value = None
+            try:
+                x = float(value)
+            except (TypeError, ValueError):
+                raise InputError(f"must be a number in [{lo:g}, {hi:g}]", field=name) from None
+            if not math.isfinite(x) or not lo <= x <= hi:
+                raise InputError(
+                    f"{value!r} is outside the allowed range [{lo:g}, {hi:g}]", field=name
+                )
+            values[name] = x
+        return cls(**values)
+
+    def to_dict(self) -> dict[str, float]:
+        """The ten parameters by their Table 3-1 names."""
+        return asdict(self)
+
+    def side(self, side: int) -> tuple[float, float, float, float, float]:
+        """(k_i12, k_i22, r_i32, k_i13, k_i23) of side 1 (left) or 2 (right)."""
+        d = self.to_dict()
+        return tuple(d[f"{p}_{side}{s}"] for p, s in (("k", 12), ("k", 22), ("r", 32),
+                                                      ("k", 13), ("k", 23)))  # type: ignore[return-value]
+
+
+DEFAULT_LUMPED_PARAMETERS = LumpedParameters()
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """Mechanisms added to the seed's printed structure, each with a switch back.
+
+    Defaults are the walking model of docs/model.md; :meth:`seed_structure` turns every
+    addition off (the seed's literal reading).
+    """
+
+    lumped_unit: str = "nm_per_rad"
+    """"nm_per_rad" (default) or "nm_per_deg" (seed literal) for k_ijp; AFO stays N m/deg."""
+    knee_stop_k_nm_per_rad: float = 1000.0
+    """One-sided knee extension stop (swing and double-stance back knee); 0 = none (seed)."""
+    knee_stop_c_nms_per_rad: float = 20.0
+    """Damping of the knee extension stop (acts only while the knee is hyperextended)."""
+    swing_knee_rest_deg: float = 30.0
+    """Rest angle of the swing knee spring k_i23 (foot clearance); 0 = seed."""
+    push_off_fade_deg: float = 20.0
+    """Push-off torque r*M0*max(0, 1 + theta_3/fade); 0 = constant r*M0 (seed Eq. 2-4)."""
+    swing_ankle_tau_s: float = 0.05
+    """Swing ankle returns to neutral, critically damped, with this time constant (from its
+    toe-off angle and rate, so no jump); 0 = the seed's instant neutral ankle (a jump)."""
+    heel_strike: str = "heel_rocker"
+    """"heel_rocker": heel contact, the front leg rolls over the heel until the foot is flat,
+    then a plastic foot-flat impact; "foot_flat": the seed's flat front foot, heel strike when
+    the flat foot would touch (the foot pitch is reset, reported as a transition residual)."""
+    impact: str = "plastic"
+    """Heel-strike / foot-flat velocity map: "plastic" (momentum projection onto the new
+    contact constraints) or "continuity" (joint rates kept, only constraint-violating rates
+    removed: the seed's continuity assumption Eq. 2-11 as far as the constraints allow)."""
+    hip_torque: str = "world"
+    """"world": hip springs act against the vertical (seed Eq. 2-5); "between_legs": the
+    reaction acts on the other thigh (a massless pelvis)."""
+    max_leg_angle_deg: float = 70.0
+    """The stance/front leg falling past this angle from the vertical ends the gait (fall)."""
+    max_phase_time_s: float = 1.5
+    """A phase lasting longer than this ends the gait (no event)."""
+    dt_s: float = 0.001
+    """Fixed step of the compiled RK4 integrator (events located by regula falsi)."""
+    baumgarte_per_s: float = 40.0
+    """Constraint stabilisation rate (Baumgarte)."""
+
+    def __post_init__(self) -> None:
+        choices = {
+            "lumped_unit": ("nm_per_rad", "nm_per_deg"),
+            "heel_strike": ("heel_rocker", "foot_flat"),
+            "impact": ("plastic", "continuity"),
+            "hip_torque": ("world", "between_legs"),
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise InputError(
+                    f"{getattr(self, name)!r} is not one of {', '.join(allowed)}", field=name
+                )
+        for f in fields(self):
+            if f.type in ("float",) or isinstance(getattr(self, f.name), float):
+                v = getattr(self, f.name)
+                if not math.isfinite(v) or v < 0:
+                    raise InputError(f"{v!r} must be a finite number >= 0", field=f.name)
+        if not 1e-5 <= self.dt_s <= 0.005:
+            raise InputError(f"{self.dt_s!r} is outside [1e-05, 0.005] s", field="dt_s")
+
+    @classmethod
+    def seed_structure(cls, **overrides: Any) -> ModelOptions:
+        """Every addition switched off: the seed's printed structure, consistently derived."""
+        base = cls(
+            lumped_unit="nm_per_deg",
+            knee_stop_k_nm_per_rad=0.0,
+            knee_stop_c_nms_per_rad=0.0,
+            swing_knee_rest_deg=0.0,
+            push_off_fade_deg=0.0,
+            swing_ankle_tau_s=0.0,
+            heel_strike="foot_flat",
+            impact="continuity",
+        )
+        return replace(base, **overrides)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> ModelOptions:
+        """Options by field name; unknown names raise InputError."""
+        if not d:
+            return cls()
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise InputError(
+                f"unknown model option(s) {', '.join(unknown)}; allowed: "
+                + ", ".join(sorted(names)),
+                field=unknown[0],
+            )
+        return cls(**d)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+DEFAULT_OPTIONS = ModelOptions()

@@ -1,0 +1,243 @@
+"""Periodic-state search: minimise the global error E (seed Eq. 2-22) over the reduced initial
+state (theta_f1, theta_b1, theta_b2 and their rates, Eq. 2-20/2-21).
+
+Two methods: the seed's grid enumeration (Table 2-5, :func:`grid_search`) as the reference,
+and the fast search (:func:`fast_search`): one compiled batch over a coarse grid, then local
+refinement of the best few with scipy's Nelder-Mead on a continuous state. Deterministic.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from app.model import kernel as K  # noqa: N812
+from app.model.anthropometry import Anthropometry
+from app.model.gait import F_GLOBAL_ERROR_S
+from app.model.parameters import LumpedParameters, ModelOptions
+from app.model.params_vector import parameter_vector
+from app.model.state import InitialState, chapter2_arrays
+from app.progress import ProgressCallback, no_progress
+
+REDUCED_NAMES = (
+    "front_hip_deg",
+    "back_hip_deg",
+    "back_knee_deg",
+    "front_hip_rate_deg_s",
+    "back_hip_rate_deg_s",
+    "back_knee_rate_deg_s",
+)
+
+SENSITIVITY_GRID = (
+    (5, 30, 5),
+    (-5, -30, -5),
+    (20, 45, 5),
+    (-100, -200, -50),
+    (100, 150, 50),
+    (100, 300, 50),
+)
+"""Seed Table 2-5, sensitivity analysis (start, stop, step; inclusive): 6,480 states."""
+
+SIMULATION_GRID = (
+    (5, 30, 1),
+    (-5, -30, -1),
+    (20, 45, 1),
+    (-100, -200, -50),
+    (100, 150, 50),
+    (100, 300, 50),
+)
+"""Seed Table 2-5, simulation: 26 x 26 x 26 x 3 x 2 x 5 = 527,280 states."""
+
+SEARCH_BOX = ((0.0, 40.0), (-40.0, 0.0), (5.0, 70.0), (-400.0, 100.0), (-100.0, 400.0),
+              (-200.0, 600.0))
+"""Bounds of the continuous refinement (a superset of Table 2-4's ranges)."""
+
+
+def grid_values(spec: tuple[tuple[float, float, float], ...]) -> list[np.ndarray]:
+    """Inclusive ranges of a Table 2-5 grid."""
+    out = []
+    for start, stop, step in spec:
+        n = round((stop - start) / step) + 1
+        out.append(start + step * np.arange(n, dtype=float))
+    return out
+
+
+def grid_states(spec: tuple[tuple[float, float, float], ...]) -> np.ndarray:
+    """All combinations (n x 6, deg and deg/s), last dimension fastest."""
+    return np.array(list(itertools.product(*grid_values(spec))), dtype=float)
+
+
+def batch_errors(
+    P: np.ndarray, a: Anthropometry, reduced: np.ndarray, start_side: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Run every reduced state (n x 6); returns (E, RES, TH, THD); E = inf if incomplete."""
+    TH, THD, ok = chapter2_arrays(a, *reduced.T, start_side=start_side)
+    RES = np.zeros((len(reduced), K.NRES))
+    side = 1 if start_side == "right" else 0
+    K.run_batch(P, TH, THD, side, RES)
+    E = errors_from_results(RES, TH, THD)
+    E[~ok] = np.inf
+    return E, RES, TH, THD
+
+
+def errors_from_results(RES: np.ndarray, TH: np.ndarray, THD: np.ndarray) -> np.ndarray:
+    """Global error (Eq. 2-22, deg, deg/s, f = 0.1 s) of kernel results; inf if incomplete."""
+    d = np.degrees(RES[:, K.R_TH_END:K.R_TH_END + 6] - TH)
+    dd = np.degrees(RES[:, K.R_THD_END:K.R_THD_END + 6] - THD)
+    E = np.linalg.norm(d, axis=1) + F_GLOBAL_ERROR_S * np.linalg.norm(dd, axis=1)
+    E[RES[:, K.R_STATUS] != 1.0] = np.inf
+    return E
+
+
+@dataclass
+class SearchResult:
+    """Best reduced state found, with its global error (inf when nothing completed)."""
+
+    reduced: np.ndarray
+    global_error: float
+    method: str
+    evaluations: int
+    initial_state: InitialState
+    periodic: bool
+    details: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "reduced_state": dict(zip(REDUCED_NAMES, (float(x) for x in self.reduced),
+                                      strict=True)),
+            "global_error": self.global_error if math.isfinite(self.global_error) else None,
+            "method": self.method,
+            "evaluations": self.evaluations,
+            "periodic": self.periodic,
+            **self.details,
+        }
+
+
+PERIODIC_E_MAX = 3.0
+"""A cycle with E <= 3 counts as periodic (Table 2-7's minima are 1.2-2.6)."""
+
+
+def _to_initial(a: Anthropometry, reduced: np.ndarray, start_side: str) -> InitialState:
+    TH, THD, _ = chapter2_arrays(a, *[[x] for x in reduced], start_side=start_side)
+    return InitialState(tuple(float(x) for x in np.degrees(TH[0])),
+                        tuple(float(x) for x in np.degrees(THD[0])), start_side)
+
+
+def grid_search(
+    anthropometry: Anthropometry,
+    params: LumpedParameters,
+    *,
+    k_afo_nm_per_deg: float = 0.0,
+    afo_side: str = "none",
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    grid: tuple[tuple[float, float, float], ...] = SENSITIVITY_GRID,
+    chunk: int = 20000,
+    progress: ProgressCallback = no_progress,
+) -> SearchResult:
+    """The seed's enumeration (Section 2.2.8, Fig. 2-4): every grid state, minimum E."""
+    options = options or ModelOptions()
+    P = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                         afo_side=afo_side, options=options)
+    states = grid_states(grid)
+    best_e = np.inf
+    best = states[0]
+    n_complete = 0
+    for i in range(0, len(states), chunk):
+        part = states[i:i + chunk]
+        E, RES, _, _ = batch_errors(P, anthropometry, part, start_side)
+        n_complete += int(np.sum(RES[:, K.R_STATUS] == 1.0))
+        j = int(np.argmin(E))
+        if E[j] < best_e:
+            best_e = float(E[j])
+            best = part[j]
+        progress(min(1.0, (i + len(part)) / len(states)), "grid search")
+    return SearchResult(best.copy(), best_e, "grid", len(states),
+                        _to_initial(anthropometry, best, start_side),
+                        best_e <= PERIODIC_E_MAX, {"complete_cycles": n_complete})
+
+
+FAST_COARSE_GRID = SENSITIVITY_GRID
+
+
+def fast_search(
+    anthropometry: Anthropometry,
+    params: LumpedParameters,
+    *,
+    k_afo_nm_per_deg: float = 0.0,
+    afo_side: str = "none",
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    n_starts: int = 4,
+    max_evaluations: int = 1500,
+    seeds: np.ndarray | None = None,
+    progress: ProgressCallback = no_progress,
+) -> SearchResult:
+    """Batch over the coarse grid (plus optional seed states), then Nelder-Mead from the
+    ``n_starts`` best distinct starts on the continuous reduced state. Deterministic."""
+    options = options or ModelOptions()
+    P = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                         afo_side=afo_side, options=options)
+    coarse = grid_states(FAST_COARSE_GRID)
+    if seeds is not None and len(seeds):
+        coarse = np.vstack([np.asarray(seeds, float).reshape(-1, 6), coarse])
+    E, _, _, _ = batch_errors(P, anthropometry, coarse, start_side)
+    evaluations = len(coarse)
+    progress(0.3, "coarse batch")
+    order = np.argsort(E, kind="stable")
+    starts = [coarse[i] for i in order[:n_starts] if np.isfinite(E[i])]
+    best_x = coarse[order[0]].copy()
+    best_e = float(E[order[0]])
+    lo = np.array([b[0] for b in SEARCH_BOX])
+    hi = np.array([b[1] for b in SEARCH_BOX])
+    scale = np.array([2.0, 2.0, 2.0, 20.0, 20.0, 20.0])
+
+    def objective(z: np.ndarray) -> float:
+        x = np.clip(z * scale, lo, hi)
+        e, _, _, _ = batch_errors(P, anthropometry, x[None, :], start_side)
+        v = float(e[0])
+        return v if math.isfinite(v) else 1e6
+
+    per_start = max(50, max_evaluations // max(1, len(starts)))
+    for n, x0 in enumerate(starts):
+        r = minimize(objective, x0 / scale, method="Nelder-Mead",
+                     options={"maxfev": per_start, "xatol": 1e-4, "fatol": 1e-4,
+                              "initial_simplex": _simplex(x0 / scale)})
+        evaluations += int(r.nfev)
+        if r.fun < best_e:
+            best_e = float(r.fun)
+            best_x = np.clip(r.x * scale, lo, hi)
+        progress(0.3 + 0.7 * (n + 1) / len(starts), "refinement")
+    return SearchResult(best_x, best_e, "fast", evaluations,
+                        _to_initial(anthropometry, best_x, start_side),
+                        best_e <= PERIODIC_E_MAX)
+
+
+def _simplex(z0: np.ndarray) -> np.ndarray:
+    """A deterministic initial simplex of half a coarse-grid step (2.5 deg, 25 deg/s)."""
+    n = len(z0)
+    s = np.tile(z0, (n + 1, 1))
+    for i in range(n):
+        s[i + 1, i] += 1.25
+    return s
+
+
+def find_periodic_state(
+    anthropometry: Anthropometry,
+    params: LumpedParameters,
+    *,
+    k_afo_nm_per_deg: float = 0.0,
+    afo_side: str = "none",
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    progress: ProgressCallback = no_progress,
+) -> SearchResult:
+    """The default search used by ``simulate`` without an initial state (the fast method)."""
+    return fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                       afo_side=afo_side, start_side=start_side, options=options,
+                       progress=progress)

@@ -1,0 +1,48 @@
+"""Lumped parameters (Table 3-1 names, Table 2-2 defaults) and model options."""
+
+import pytest
+
+from app.errors import InputError
+from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, LumpedParameters, ModelOptions
+
+
+def test_defaults_are_table_2_2() -> None:
+    d = DEFAULT_LUMPED_PARAMETERS.to_dict()
+    assert d == {"k_112": 20.0, "k_122": 20.0, "r_132": 1.5, "k_113": 20.0, "k_123": 8.0,
+                 "k_212": 20.0, "k_222": 20.0, "r_232": 1.5, "k_213": 20.0, "k_223": 8.0}
+
+
+def test_missing_keys_keep_defaults() -> None:
+    p = LumpedParameters.from_dict({"k_113": 12})
+    assert p.k_113 == 12.0 and p.k_213 == 20.0
+
+
+def test_unknown_key_is_rejected_listing_allowed_names() -> None:
+    with pytest.raises(InputError) as exc:
+        LumpedParameters.from_dict({"k_999": 1})
+    assert exc.value.problems[0].field == "k_999"
+    assert "k_112" in str(exc.value)
+
+
+@pytest.mark.parametrize("value", [-1, 1e6, "x", None, True])
+def test_bad_value_is_rejected_with_range(value) -> None:
+    with pytest.raises(InputError) as exc:
+        LumpedParameters.from_dict({"r_132": value})
+    assert exc.value.problems[0].field == "r_132"
+    assert "[0, 200]" in str(exc.value)
+
+
+def test_options_reject_unknown_names_and_choices() -> None:
+    with pytest.raises(InputError) as exc:
+        ModelOptions.from_dict({"warp": 1})
+    assert exc.value.problems[0].field == "warp"
+    with pytest.raises(InputError) as exc:
+        ModelOptions(lumped_unit="furlongs")
+    assert exc.value.problems[0].field == "lumped_unit"
+
+
+def test_seed_structure_switches_every_addition_off() -> None:
+    s = ModelOptions.seed_structure()
+    assert s.lumped_unit == "nm_per_deg"
+    assert s.knee_stop_k_nm_per_rad == 0 and s.swing_knee_rest_deg == 0
+    assert s.push_off_fade_deg == 0 and s.heel_strike == "foot_flat"

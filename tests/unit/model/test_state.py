@@ -1,0 +1,112 @@
+"""Initial-state builders: Eq. 2-16..2-21 and Eq. 3-4..3-10 (corrected) put the feet on the
+ground; infeasible geometry is rejected with the numbers."""
+
+import numpy as np
+import pytest
+
+from app.errors import InputError
+from app.model.anthropometry import pilot_subject
+from app.model.kinematics import body_points
+from app.model.state import (
+    complete_state,
+    initial_state_from_shank_pitch,
+    initial_state_front_leg_straight,
+)
+
+A = pilot_subject()
+
+
+def _hip_height(theta_deg):
+    # front (left) leg straight, foot flat: hip at h + (L1 + L2) cos theta_11
+    return A.ankle_height_m + (A.upper_leg_m + A.lower_leg_m) * np.cos(np.radians(theta_deg[0]))
+
+
+def test_chapter2_state_has_front_foot_flat_and_back_toe_on_ground() -> None:
+    s = initial_state_front_leg_straight(
+        A, front_hip_deg=20, back_hip_deg=-15, back_knee_deg=35, front_hip_rate_deg_s=-150,
+        back_hip_rate_deg_s=150, back_knee_rate_deg_s=200,
+    )
+    th = s.theta_deg
+    assert th[1] == 0 and th[2] == pytest.approx(-20)  # Eq. 2-17, 2-18
+    assert s.thetadot_deg_s[2] == pytest.approx(150)  # Eq. 2-19
+    pts = body_points(A, th, [0.0, _hip_height(th)])
+    assert pts["toe_right"][1] == pytest.approx(0.0, abs=1e-9)
+    assert pts["heel_left"][1] == pytest.approx(0.0, abs=1e-9)
+    assert pts["toe_left"][1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_chapter2_back_ankle_rate_keeps_the_back_toe_on_the_ground() -> None:
+    kw = dict(front_hip_deg=22, back_hip_deg=-12, back_knee_deg=38, front_hip_rate_deg_s=-150,
+              back_hip_rate_deg_s=100, back_knee_rate_deg_s=250)
+    s0 = initial_state_front_leg_straight(A, **kw)
+    dt = 1e-6
+    th1 = np.array(s0.theta_deg) + dt * np.array(s0.thetadot_deg_s)
+    toe = body_points(A, th1, [0.0, _hip_height(th1)])["toe_right"][1]
+    assert abs(toe) / dt < 1e-4  # vertical toe velocity ~ 0 (m/s)
+
+
+def test_table_2_7_no_afo_state_is_geometrically_infeasible() -> None:
+    with pytest.raises(InputError) as exc:
+        initial_state_front_leg_straight(
+            A, front_hip_deg=19, back_hip_deg=-19, back_knee_deg=32, front_hip_rate_deg_s=-150,
+            back_hip_rate_deg_s=150, back_knee_rate_deg_s=200,
+        )
+    assert "0.196 m" in str(exc.value) and "0.184 m" in str(exc.value)
+
+
+def test_left_start_mirrors_the_sides() -> None:
+    kw = dict(front_hip_deg=20, back_hip_deg=-15, back_knee_deg=35, front_hip_rate_deg_s=-150,
+              back_hip_rate_deg_s=150, back_knee_rate_deg_s=200)
+    r = initial_state_front_leg_straight(A, start_side="right", **kw)
+    l_ = initial_state_front_leg_straight(A, start_side="left", **kw)
+    assert np.allclose(l_.theta_deg, r.theta_deg[3:] + r.theta_deg[:3])
+
+
+def test_chapter3_state_puts_both_feet_on_the_ground_and_matches_shank_pitch() -> None:
+    s = initial_state_from_shank_pitch(
+        A, shank_pitch_deg=50, shank_pitch_rate_deg_s=166, back_hip_deg=-10,
+        back_hip_rate_deg_s=120, back_ankle_deg=-20, back_ankle_rate_deg_s=-300,
+        back_side="left",
+    )
+    th = s.theta_deg
+    assert th[1] - th[0] == pytest.approx(50)  # Eq. 3-7
+    assert th[4] == 0 and th[5] == pytest.approx(-th[3])  # Eq. 3-4, 3-5
+    hip_y = A.ankle_height_m + (A.upper_leg_m + A.lower_leg_m) * np.cos(np.radians(th[3]))
+    pts = body_points(A, th, [0.0, hip_y])
+    assert pts["toe_left"][1] == pytest.approx(0.0, abs=1e-9)
+    assert pts["heel_right"][1] == pytest.approx(0.0, abs=1e-9)
+    dt = 1e-6
+    th1 = np.array(th) + dt * np.array(s.thetadot_deg_s)
+    hip1 = A.ankle_height_m + (A.upper_leg_m + A.lower_leg_m) * np.cos(np.radians(th1[3]))
+    assert abs(body_points(A, th1, [0.0, hip1])["toe_left"][1]) / dt < 1e-4
+
+
+def test_chapter3_infeasible_pitch_is_rejected() -> None:
+    with pytest.raises(InputError) as exc:
+        initial_state_from_shank_pitch(
+            A, shank_pitch_deg=0, shank_pitch_rate_deg_s=0, back_hip_deg=0,
+            back_hip_rate_deg_s=0, back_ankle_deg=-60, back_ankle_rate_deg_s=0,
+        )
+    assert exc.value.problems[0].field == "shank_pitch_deg"
+
+
+def test_complete_state_recomputes_dependent_entries() -> None:
+    s = complete_state(A, [20, 7, 3, -15, 35, 99], [-150, 5, 0, 150, 200, 0])
+    assert s.theta_deg[1] == 0 and s.theta_deg[2] == pytest.approx(-20)
+    assert s.theta_deg[5] != 99
+
+
+@pytest.mark.parametrize(
+    ("theta", "thetadot", "field"),
+    [
+        ([20, 0, -20, -15, 35], [0] * 6, "theta_deg"),
+        ([20, 0, -20, -15, 35, "x"], [0] * 6, "theta_deg"),
+        ([80, 0, -20, -15, 35, 0], [0] * 6, "theta_deg[0]"),
+        ([20, 0, -20, -15, 120, 0], [0] * 6, "theta_deg[4]"),
+        ([20, 0, -20, -15, 35, 0], [0, 0, 0, 9000, 0, 0], "thetadot_deg_s[3]"),
+    ],
+)
+def test_complete_state_rejects_bad_vectors(theta, thetadot, field) -> None:
+    with pytest.raises(InputError) as exc:
+        complete_state(A, theta, thetadot)
+    assert exc.value.problems[0].field == field
