@@ -15,8 +15,13 @@ independent of how the cycles are distributed).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any
+
+from app.errors import InputError
+from app.progress import ProgressCallback, no_progress
 
 SI_METRICS: dict[str, tuple[str, str]] = {
     "si_step_length_pct": ("step_length_left_m", "step_length_right_m"),
@@ -99,3 +104,354 @@ def summarize_cycles(cycles: list[dict]) -> dict:
         "gait": gait,
         "si_of_means": si_of_means,
     }
+
+
+# --------------------------------------------------------------------------------------------
+# Subject and session preparation
+# --------------------------------------------------------------------------------------------
+
+MEASURED_LINK_KEYS: tuple[str, ...] = (
+    "upper_leg_m",
+    "lower_leg_m",
+    "ankle_height_m",
+    "heel_length_m",
+    "forefoot_m",
+    "midfoot_m",
+    "upper_leg_kg",
+    "lower_leg_kg",
+    "foot_kg",
+    "upper_body_kg",
+)
+"""Optional measured link lengths and masses a ``subject`` may carry (Table 3-4 form)."""
+
+AFO_SIDES: tuple[str, ...] = ("left", "right")
+
+
+def subject_anthropometry(subject: dict) -> Any:
+    """The model's :class:`~app.model.anthropometry.Anthropometry` of a ``subject`` dict.
+
+    ``subject`` = ``{stature_m, mass_kg, sex}`` plus optionally any of
+    :data:`MEASURED_LINK_KEYS`; with measured values the Table 3-4 form
+    (``Anthropometry.from_measured``) is used, else the Table 2-1 ratios.
+    """
+    from app.model.anthropometry import Anthropometry, anthropometry_from_stature
+
+    for key in ("stature_m", "mass_kg", "sex"):
+        if key not in subject:
+            raise InputError("the subject needs stature_m, mass_kg and sex", field=key)
+    unknown = sorted(set(subject) - {"stature_m", "mass_kg", "sex", *MEASURED_LINK_KEYS})
+    if unknown:
+        raise InputError(f"unknown subject fields {unknown}", field=unknown[0])
+    try:
+        stature, mass = float(subject["stature_m"]), float(subject["mass_kg"])
+    except (TypeError, ValueError) as exc:
+        raise InputError("stature_m and mass_kg must be numbers", field="stature_m") from exc
+    measured = {k: float(subject[k]) for k in MEASURED_LINK_KEYS if subject.get(k) is not None}
+    if measured:
+        return Anthropometry.from_measured(
+            stature_m=stature, body_mass_kg=mass, sex=str(subject["sex"]), **measured
+        )
+    return anthropometry_from_stature(stature, mass, str(subject["sex"]))
+
+
+def _check_afo_side(afo_side: str) -> str:
+    if afo_side not in AFO_SIDES:
+        raise InputError(f"must be one of {AFO_SIDES}", field="afo_side")
+    return afo_side
+
+
+@dataclass
+class PreparedSession:
+    """A parsed session cut into AFO-side cycles (``app.imu``), JSON-serialisable."""
+
+    source_name: str
+    afo_side: str
+    cycles: list[dict]
+    """``CycleConstraints.to_dict()`` of every accepted cycle."""
+    rejected: list[dict] = field(default_factory=list)
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "source_name": self.source_name,
+            "afo_side": self.afo_side,
+            "n_cycles": len(self.cycles),
+            "cycles": self.cycles,
+            "rejected": self.rejected,
+            "metadata": self.metadata,
+        }
+
+
+def _plain(value: Any) -> Any:
+    """JSON-friendly copy (dataclasses, numpy scalars and arrays)."""
+    if hasattr(value, "to_dict"):
+        return _plain(value.to_dict())
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    return value
+
+
+def prepare_session(
+    raw: bytes, *, source_name: str, content_type: str | None = None, afo_side: str
+) -> PreparedSession:
+    """Parse and validate a raw IMU session and extract its per-cycle constraints
+    (Fig. 3-2: events t0, t1, t2; Eq. 3-2, 3-3; shank pitch and rate at the events).
+
+    Raises :class:`~app.errors.InputError` (from ``app.imu``) on bad input.
+    """
+    from app.imu.io import load_session
+    from app.imu.pipeline import extract_cycles
+
+    _check_afo_side(afo_side)
+    session = load_session(raw, source_name=source_name, content_type=content_type)
+    extraction = extract_cycles(session, afo_side=afo_side)
+    metadata: dict[str, Any] = {}
+    for key in ("sample_rate_hz", "duration_s", "n_samples", "metadata"):
+        value = getattr(session, key, None)
+        if value is not None:
+            metadata[key] = _plain(value)
+    return PreparedSession(
+        source_name=source_name,
+        afo_side=afo_side,
+        cycles=[_plain(c) for c in extraction.cycles],
+        rejected=[_plain(r) for r in getattr(extraction, "rejected", [])],
+        metadata=metadata,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Per-cycle analysis and the session pipeline
+# --------------------------------------------------------------------------------------------
+
+
+def solve_anchor(
+    cycles: Sequence[dict],
+    *,
+    subject: dict,
+    k_afo_nm_per_deg: float,
+    afo_side: str,
+    seed: int = 0,
+    options: Any = None,
+) -> list[list[float]]:
+    """Warm start shared by every cycle of a session: the solution of the session's median
+    cycle (:func:`app.model.inverse.median_targets`).
+
+    Every cycle then starts from the same anchor, so a cycle's result does not depend on how
+    many workers ran the session or in which order (the seed's "previous cycle" warm start
+    would chain the cycles and serialise them). Returns ``[]`` when there are no cycles.
+    """
+    from app.model.inverse import CycleTargets, median_targets, solve_cycle
+
+    if not cycles:
+        return []
+    anthropometry = subject_anthropometry(subject)
+    anchor_targets = median_targets([CycleTargets.from_mapping(c) for c in cycles])
+    solution = solve_cycle(
+        anchor_targets,
+        anthropometry,
+        k_afo_nm_per_deg=k_afo_nm_per_deg,
+        afo_side=_check_afo_side(afo_side),
+        seed=seed,
+        options=options,
+    )
+    return [solution.variables.tolist()] if solution.complete else []
+
+
+def analyze_cycle(
+    cycle: dict,
+    *,
+    subject: dict,
+    k_afo_nm_per_deg: float,
+    afo_side: str,
+    seed: int = 0,
+    warm_start: Sequence[Sequence[float]] | None = None,
+    include_trajectory: bool = True,
+    options: Any = None,
+) -> dict:
+    """One entry of ``afogait analyze``'s ``cycles``: the Chapter 3 inverse problem of one
+    cycle (Eq. 3-15..3-21, :func:`app.model.inverse.solve_cycle`) and the forward pass of its
+    solution to the gait outputs.
+
+    ``cycle`` is ``CycleConstraints.to_dict()``. The entry holds ``index``, ``feasible``,
+    ``initial_conditions`` (the four Eq. 3-15 values and the full six-joint state),
+    ``lumped_parameters`` (Table 3-1, seed numbering: side 1 = the AFO side),
+    ``model_lumped_parameters`` (the same in ``app.model``'s left/right numbering), ``gait``
+    (``simulate``'s metrics; ``None`` if even the best point's cycle is incomplete),
+    ``constraint_residuals`` (model minus measurement) with their ``tolerances``, ``measured``
+    and ``solver`` diagnostics; plus ``trajectory`` (``simulate`` shape) when asked.
+    """
+    from app.model.inverse import LUMPED_NAMES, CycleTargets, simulate_solution, solve_cycle
+
+    anthropometry = subject_anthropometry(subject)
+    afo_side = _check_afo_side(afo_side)
+    targets = CycleTargets.from_mapping(cycle)
+    solution = solve_cycle(
+        targets,
+        anthropometry,
+        k_afo_nm_per_deg=k_afo_nm_per_deg,
+        afo_side=afo_side,
+        seed=seed,
+        warm_start=warm_start,
+        options=options,
+    )
+    simulated = simulate_solution(
+        solution, anthropometry, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
+    )
+    doc = simulated.to_dict() if simulated is not None else {}
+    complete = doc.get("status") == "complete"
+    feasible = bool(solution.feasible and complete)
+    state = doc.get("initial_state") or {}
+    entry: dict[str, Any] = {
+        "index": targets.index,
+        "feasible": feasible,
+        "status": "feasible" if feasible else "infeasible",
+        "message": solution.message,
+        "initial_conditions": {
+            **{k: v for k, v in solution.variables_dict().items() if k not in LUMPED_NAMES},
+            "theta_deg": state.get("theta_deg"),
+            "thetadot_deg_s": state.get("thetadot_deg_s"),
+        },
+        "lumped_parameters": solution.lumped_dict(),
+        "model_lumped_parameters": solution.extra.get("model_lumped_parameters", {}),
+        "lumped_unit": doc.get("lumped_unit"),
+        "gait": doc.get("gait") if complete else None,
+        "constraint_residuals": solution.residuals_dict(),
+        "tolerances": solution.tolerances_dict(),
+        "measured": targets.to_dict(),
+        "energy_j": solution.energy_j,
+        "events_s": doc.get("events_s"),
+        "solver": {
+            "stage": solution.stage,
+            "n_evaluations": solution.n_evaluations,
+            "wall_time_s": solution.wall_time_s,
+            "seed": seed,
+        },
+    }
+    if include_trajectory:
+        entry["trajectory"] = doc.get("trajectory")
+        entry["anthropometry"] = doc.get("anthropometry")
+    return entry
+
+
+def _pool_context() -> Any:
+    import multiprocessing
+
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+
+
+def analyze_cycles(
+    cycles: Sequence[dict],
+    *,
+    subject: dict,
+    k_afo_nm_per_deg: float,
+    afo_side: str,
+    workers: int = 1,
+    seed: int = 0,
+    progress: ProgressCallback | None = None,
+    include_trajectories: bool = False,
+    options: Any = None,
+) -> dict:
+    """Analyse already-extracted cycles: anchor (:func:`solve_anchor`), every cycle
+    (:func:`analyze_cycle`, in a process pool of ``workers``), summary
+    (:func:`summarize_cycles`). Returns ``{cycles, summary}`` with cycles in index order.
+
+    The result is the same for any ``workers`` (each cycle depends only on its constraints,
+    the anchor and ``seed``).
+    """
+    report = progress or no_progress
+    if workers < 1:
+        raise InputError("must be at least 1", field="workers")
+    subject_anthropometry(subject)  # fail fast on a bad subject
+    report(0.0, "anchor")
+    anchor = solve_anchor(
+        cycles,
+        subject=subject,
+        k_afo_nm_per_deg=k_afo_nm_per_deg,
+        afo_side=afo_side,
+        seed=seed,
+        options=options,
+    )
+    kwargs = {
+        "subject": subject,
+        "k_afo_nm_per_deg": k_afo_nm_per_deg,
+        "afo_side": afo_side,
+        "seed": seed,
+        "warm_start": anchor,
+        "include_trajectory": include_trajectories,
+        "options": options,
+    }
+    n = len(cycles)
+    results: list[dict | None] = [None] * n
+    start = 0.1 if n else 1.0
+    report(start, f"0/{n} cycles")
+    if workers == 1 or n <= 1:
+        for i, cycle in enumerate(cycles):
+            results[i] = analyze_cycle(cycle, **kwargs)
+            report(start + (1 - start) * (i + 1) / n, f"{i + 1}/{n} cycles")
+    else:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=min(workers, n), mp_context=_pool_context()) as pool:
+            futures = {pool.submit(analyze_cycle, c, **kwargs): i for i, c in enumerate(cycles)}
+            for done, future in enumerate(as_completed(futures), start=1):
+                results[futures[future]] = future.result()
+                report(start + (1 - start) * done / n, f"{done}/{n} cycles")
+    entries = [r for r in results if r is not None]
+    return {"cycles": entries, "summary": summarize_cycles(entries)}
+
+
+def analyze_session(
+    raw: bytes,
+    *,
+    source_name: str,
+    content_type: str | None = None,
+    subject: dict,
+    k_afo_nm_per_deg: float,
+    afo_side: str,
+    workers: int = 1,
+    seed: int = 0,
+    progress: ProgressCallback | None = None,
+    include_trajectories: bool = False,
+    options: Any = None,
+) -> dict:
+    """The whole inverse-mode analysis of one raw IMU session (what ``afogait analyze``
+    prints and the worker stores): ``{cycles, summary, session}``.
+
+    ``session`` carries the extraction's metadata and rejected stretches. Bad input raises
+    :class:`~app.errors.InputError`; an infeasible cycle is reported in its entry, never raised.
+    """
+    report = progress or no_progress
+    report(0.0, "parsing")
+    prepared = prepare_session(
+        raw, source_name=source_name, content_type=content_type, afo_side=afo_side
+    )
+    report(0.05, f"{len(prepared.cycles)} cycles extracted")
+    from app.progress import scaled
+
+    analysed = analyze_cycles(
+        prepared.cycles,
+        subject=subject,
+        k_afo_nm_per_deg=k_afo_nm_per_deg,
+        afo_side=afo_side,
+        workers=workers,
+        seed=seed,
+        progress=scaled(report, 0.05, 1.0),
+        include_trajectories=include_trajectories,
+        options=options,
+    )
+    session = prepared.to_dict()
+    session.pop("cycles")
+    return {**analysed, "session": session}
+
+
+def default_workers() -> int:
+    """Worker processes used when none is asked for: the usable CPUs."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # not on Linux
+        return max(os.cpu_count() or 1, 1)
