@@ -72,12 +72,9 @@ def _shank_and_sensor(
     hip = np.asarray(traj["hip_xy_m"], dtype=float)
     shank = theta[:, 3 * side] - theta[:, 3 * side + 1]  # hip - knee (seed: shank absolute)
     name = "left" if side == 0 else "right"
-    knee = np.empty((t.size, 2))
-    ankle = np.empty((t.size, 2))
-    for k in range(t.size):
-        pts = body_points(anth, theta[k], hip[k])
-        knee[k] = pts[f"knee_{name}"]
-        ankle[k] = pts[f"ankle_{name}"]
+    pts = body_points(anth, theta, hip)
+    knee = np.asarray(pts[f"knee_{name}"], dtype=float)
+    ankle = np.asarray(pts[f"ankle_{name}"], dtype=float)
     pitch = -np.radians(shank)
     x_dir = np.column_stack([np.cos(pitch), -np.sin(pitch)])
     sensor = knee + cfg.sensor_fraction_below_knee * (ankle - knee) - (
