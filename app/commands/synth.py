@@ -49,6 +49,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--noise-gyr", type=float, default=None, help="gyroscope noise, deg/s")
     p.add_argument("--noise-gyr-bias", type=float, default=None, help="gyro bias SD, deg/s")
     p.add_argument("--noise-orientation", type=float, default=None, help="orientation noise, deg")
+    p.add_argument("--initial", default=None,
+                   help="JSON {theta_deg: [6], thetadot_deg_s: [6]} to start from "
+                   "(default: the model's periodic-state search)")
     p.add_argument("-o", "--output", required=True, help="session file (.csv or .json)")
     p.add_argument("--truth", required=True, help="truth JSON file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -76,7 +79,14 @@ def _noise(args: argparse.Namespace) -> ImuNoise:
 def run(args: argparse.Namespace) -> int:
     from app.imu.forward import SynthConfig, synthesize_session
 
+    initial = None
+    if args.initial:
+        try:
+            initial = json.loads(Path(args.initial).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the initial state: {exc}", field="initial") from None
     cfg = SynthConfig(
+        initial_state=initial,
         stature_m=args.stature,
         mass_kg=args.mass,
         sex=args.sex,

@@ -50,6 +50,8 @@ class SynthConfig:
     sensor_fraction_below_knee: float = 0.35
     sensor_behind_shank_m: float = 0.05
     max_tries_per_cycle: int = 20
+    initial_state: dict | None = None
+    """``{theta_deg, thetadot_deg_s}`` to start from; None runs the model's periodic search."""
 
 
 @dataclass
@@ -110,7 +112,7 @@ def synthesize_session(
     progress(0.0, "periodic state")
     base = simulate(
         anth, base_params, k_afo_nm_per_deg=cfg.k_afo_nm_per_deg, afo_side=cfg.afo_side,
-        start_side=cfg.afo_side,
+        start_side=cfg.afo_side, initial_state=cfg.initial_state,
     ).to_dict()
     if base.get("status") != "complete":
         raise InputError(
