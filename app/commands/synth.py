@@ -52,6 +52,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--initial", default=None,
                    help="JSON {theta_deg: [6], thetadot_deg_s: [6]} to start from "
                    "(default: the model's periodic-state search)")
+    p.add_argument("--anthropometry", default=None,
+                   help="JSON of measured link lengths and masses (the simulate "
+                   "'anthropometry' object); default: from stature, mass and sex")
     p.add_argument("-o", "--output", required=True, help="session file (.csv or .json)")
     p.add_argument("--truth", required=True, help="truth JSON file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -85,8 +88,16 @@ def run(args: argparse.Namespace) -> int:
             initial = json.loads(Path(args.initial).read_text())
         except (OSError, ValueError) as exc:
             raise InputError(f"cannot read the initial state: {exc}", field="initial") from None
+    anthropometry = None
+    if args.anthropometry:
+        try:
+            anthropometry = json.loads(Path(args.anthropometry).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"cannot read the anthropometry: {exc}",
+                             field="anthropometry") from None
     cfg = SynthConfig(
         initial_state=initial,
+        anthropometry=anthropometry,
         stature_m=args.stature,
         mass_kg=args.mass,
         sex=args.sex,

@@ -7,7 +7,9 @@ defaults (cycle-to-cycle variability). The AFO-side shank angle and the sensor p
 calf, a fraction of the shank below the knee, behind the shank axis) come from the trajectory
 and ``app.model.kinematics.body_points``; consecutive cycles are joined by spreading the small
 mismatch between one cycle's end and the next one's start over the previous stance (smoothstep),
-so the signals stay continuous. A standing lead-in precedes the walk. The IMU itself is
+so the signals stay continuous. A standing lead-in precedes the walk; one cycle more than
+requested is simulated (and not listed) so that the last listed cycle's next toe-off is
+followed by a swing, as the event rules need. The IMU itself is
 :func:`app.imu.synthetic.imu_from_kinematics`.
 """
 
@@ -51,6 +53,8 @@ class SynthConfig:
     sensor_behind_shank_m: float = 0.05
     max_tries_per_cycle: int = 20
     initial_state: dict | None = None
+    anthropometry: dict | None = None
+    """Measured anthropometry (``Anthropometry.to_dict`` form); None: from stature and mass."""
     """``{theta_deg, thetadot_deg_s}`` to start from; None runs the model's periodic search."""
 
 
@@ -107,7 +111,12 @@ def synthesize_session(
         raise InputError("cycles must be within [1, 2000]", field="cycles")
     side = SIDE_INDEX[cfg.afo_side]
     rng = np.random.default_rng(cfg.seed)
-    anth = anthropometry_from_stature(cfg.stature_m, cfg.mass_kg, cfg.sex)
+    if cfg.anthropometry is not None:
+        from app.model.anthropometry import Anthropometry
+
+        anth = Anthropometry.from_dict(cfg.anthropometry)
+    else:
+        anth = anthropometry_from_stature(cfg.stature_m, cfg.mass_kg, cfg.sex)
     base_params = LumpedParameters()
     progress(0.0, "periodic state")
     base = simulate(
@@ -122,7 +131,8 @@ def synthesize_session(
     th0 = np.asarray(base["initial_state"]["theta_deg"], dtype=float)
     td0 = np.asarray(base["initial_state"]["thetadot_deg_s"], dtype=float)
     pieces: list[dict[str, Any]] = []
-    for i in range(cfg.cycles):
+    n_sim = cfg.cycles + 1  # one more, so that the last listed cycle's next TO is detectable
+    for i in range(n_sim):
         for attempt in range(cfg.max_tries_per_cycle):
             scale = 1.0 if attempt < cfg.max_tries_per_cycle // 2 else 0.5
             th = th0 + scale * cfg.state_sd_deg * rng.standard_normal(6)
@@ -146,7 +156,7 @@ def synthesize_session(
                 break
         else:
             pieces.append(base)  # unperturbed periodic cycle
-        progress(0.05 + 0.85 * (i + 1) / cfg.cycles, f"cycle {i + 1}/{cfg.cycles}")
+        progress(0.05 + 0.85 * (i + 1) / n_sim, f"cycle {i + 1}/{n_sim}")
 
     # String the cycles together.
     ts, angs, xys, truth_cycles = [], [], [], []
@@ -185,6 +195,7 @@ def synthesize_session(
         sensor_xy_m=np.vstack(xys),
     )
     kin = prepend_standing(kin, standing_s=cfg.standing_s)
+    truth_cycles = truth_cycles[: cfg.cycles]
     lead = -float(kin.t_s[0])
     pitch_of = lambda at: float(-np.interp(at, kin.t_s, kin.shank_angle_deg))  # noqa: E731
     rate = -np.gradient(kin.shank_angle_deg, kin.t_s)
@@ -237,3 +248,33 @@ def _summary(cycles: list[dict]) -> dict:
         v = np.array([c["gait"][k] for c in cycles if isinstance(c["gait"].get(k), float)])
         gait[k] = {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if v.size > 1 else None}
     return {"n_cycles": len(cycles), "gait": gait}
+
+
+def round_trip_errors(extraction: Any, truth: dict) -> dict[str, Any]:
+    """Match detected cycles to the truth by toe-off time and summarise the errors.
+
+    Returns the number matched and the median and max absolute errors of the TO and HS
+    times (s), the swing time (s) and the shank pitch at TO/HS/next TO (deg).
+    """
+    cycles = truth["cycles"]
+    to = np.array([c["t_toe_off_s"] for c in cycles])
+    rows = []
+    for c in extraction.cycles:
+        k = int(np.argmin(np.abs(to - c.t_toe_off_s)))
+        if abs(to[k] - c.t_toe_off_s) > 0.2:
+            continue
+        t = cycles[k]
+        rows.append([
+            c.t_toe_off_s - t["t_toe_off_s"],
+            c.t_heel_strike_s - t["t_heel_strike_s"],
+            c.swing_time_s - t["swing_time_s"],
+            *(np.subtract(c.shank_pitch_deg, t["shank_pitch_deg"])),
+        ])
+    names = ["to_s", "hs_s", "swing_s", "pitch_to_deg", "pitch_hs_deg", "pitch_next_to_deg"]
+    err = np.abs(np.array(rows)) if rows else np.zeros((0, len(names)))
+    out: dict[str, Any] = {"n_truth": len(cycles), "n_detected": len(extraction.cycles),
+                           "n_matched": len(rows)}
+    for j, n in enumerate(names):
+        out[n] = {"median": float(np.median(err[:, j])) if rows else None,
+                  "max": float(np.max(err[:, j])) if rows else None}
+    return out
