@@ -1,7 +1,8 @@
 // Tiny DOM helpers: build elements without innerHTML so data is never parsed as markup.
 
 /**
- * Create an element. `attrs` keys: `class`, `text`, `on<Event>` (listener), `dataset`,
+ * Create an element. `attrs` keys: `class`, `text`, `on<Event>` (listener), `dataset`, `style`
+ * (an object of CSSOM properties: the service's CSP forbids inline style attributes),
  * boolean attributes (true sets, false/null skips), anything else via setAttribute.
  */
 export function h(tag, attrs = {}, ...children) {
@@ -11,6 +12,7 @@ export function h(tag, attrs = {}, ...children) {
     if (key === 'class') el.className = value;
     else if (key === 'text') el.textContent = value;
     else if (key === 'dataset') Object.assign(el.dataset, value);
+    else if (key === 'style') Object.assign(el.style, value); // CSSOM: allowed by the CSP
     else if (key.startsWith('on') && typeof value === 'function') {
       el.addEventListener(key.slice(2).toLowerCase(), value);
     } else if (key === 'value') el.value = value;

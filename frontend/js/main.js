@@ -1,16 +1,13 @@
 // Entry point: hash router over the dashboard's pages.
 import { api, auth, hooks } from './api.js';
 import { announce, h, mount } from './dom.js';
-import { loginView } from './views/login.js';
-import { patientView } from './views/patient.js';
-import { patientsView } from './views/patients.js';
-import { sessionView } from './views/session.js';
 
+// Each page's module is loaded when first visited, so a page fetches only what it shows.
 const ROUTES = [
-  { pattern: /^#\/login$/, view: loginView, title: 'Sign in', public: true },
-  { pattern: /^#\/patients$/, view: patientsView, title: 'Patients' },
-  { pattern: /^#\/patients\/([\w-]+)$/, view: patientView, title: 'Patient' },
-  { pattern: /^#\/sessions\/([\w-]+)$/, view: sessionView, title: 'Session' },
+  { pattern: /^#\/login$/, load: () => import('./views/login.js').then((m) => m.loginView), title: 'Sign in', public: true },
+  { pattern: /^#\/patients$/, load: () => import('./views/patients.js').then((m) => m.patientsView), title: 'Patients' },
+  { pattern: /^#\/patients\/([\w-]+)$/, load: () => import('./views/patient.js').then((m) => m.patientView), title: 'Patient' },
+  { pattern: /^#\/sessions\/([\w-]+)$/, load: () => import('./views/session.js').then((m) => m.sessionView), title: 'Session' },
 ];
 
 let current = null; // {destroy()} of the page on screen
@@ -45,8 +42,13 @@ async function route() {
   const main = document.getElementById('main');
   document.title = `afogait · ${match.r.title}`;
   mount(main, h('p', { class: 'loading' }, 'Loading…'));
+  delete main.dataset.ready;
   try {
-    current = await match.r.view(main, ...match.m.slice(1));
+    const view = await match.r.load();
+    current = await view(main, ...match.m.slice(1));
+    // For tests and the benchmark: the page's data is on screen.
+    main.dataset.ready = match.r.title.toLowerCase();
+    window.afogaitReadyAt = performance.now();
   } catch (error) {
     mount(main, h('div', { class: 'error-box', role: 'alert' },
       h('h1', {}, 'Could not load this page'), h('p', {}, error.message)));

@@ -43,7 +43,16 @@ def watched_page(context):
     page.close()
 
 
+# The service's Content-Security-Policy (app/main.py), so the static tests catch violations.
+CSP = ("default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; "
+       "connect-src 'self'; frame-ancestors 'none'")
+
+
 class _QuietHandler(SimpleHTTPRequestHandler):
+    def end_headers(self):
+        self.send_header("Content-Security-Policy", CSP)
+        super().end_headers()
+
     def log_message(self, format, *args):
         pass
 

@@ -56,7 +56,7 @@ def test_patients_search_and_patient_page(watched_page, static_frontend, mock_ap
     expect(rows.nth(0)).to_contain_text("Analysed")
     expect(rows.nth(1)).to_contain_text("No session")
     page.get_by_label("Search patients").fill("mrn-002")
-    page.wait_for_function("document.querySelectorAll('table.data tbody tr').length === 1")
+    expect(rows).to_have_count(1)
     assert "Bo Other" in rows.nth(0).inner_text()
     page.get_by_label("Search patients").fill("")
     page.get_by_role("link", name="Ana Example").click()

@@ -16,7 +16,7 @@ const SIDES = [{ side: 'left', base: 0 }, { side: 'right', base: 3 }];
 export function phaseLegend() {
   return h('ul', { class: 'phase-legend', 'aria-label': 'Phase shading' },
     Object.entries(PHASE_NAMES).map(([key, name]) => h('li', {},
-      h('span', { class: 'swatch', style: `background:${PHASE_FILL[key]}` }),
+      h('span', { class: 'swatch', style: { background: PHASE_FILL[key] } }),
       `${key} ${name}`)));
 }
 

@@ -1,6 +1,5 @@
 // Patient page: demographics, AFOs, devices, upload, sessions timeline and trends.
 import { api, itemsOf } from '../api.js';
-import { trendCharts } from '../charts/trends.js';
 import { announce, field, h, mount } from '../dom.js';
 import { dateTime, num } from '../format.js';
 import { uploadPanel } from './upload.js';
@@ -118,7 +117,9 @@ export async function patientView(main, patientId) {
   let tokenToShow = null;
   let uploadNotice = null;
   async function render() {
-    const [patient, afos, devices, sessionPage, trendData] = await Promise.all([
+    // The chart module (and uPlot) loads while the data is on its way.
+    const [{ trendCharts }, patient, afos, devices, sessionPage, trendData] = await Promise.all([
+      import('../charts/trends.js'),
       api.patient(patientId), api.afos(patientId).then(itemsOf), api.devices(patientId).then(itemsOf),
       api.sessions(patientId), api.trends(patientId),
     ]);

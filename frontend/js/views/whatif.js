@@ -46,7 +46,7 @@ function resultsView(slot, data, currentK) {
   const tableSlot = h('div');
   let compare = null;
   const legend = h('ul', { class: 'marker-legend' }, Object.values(MARKER_STYLE).map((s) => h('li', {},
-    h('span', { class: 'line-swatch', style: `border-top: 3px ${s.dash.length ? 'dashed' : 'solid'} ${s.colour}` }), s.label)));
+    h('span', { class: 'line-swatch', style: { borderTop: `3px ${s.dash.length ? 'dashed' : 'solid'} ${s.colour}` } }), s.label)));
   mount(slot,
     h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
       h('strong', {}, `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg`),
