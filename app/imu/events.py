@@ -6,12 +6,18 @@ shank (seed Eq. 3-7 sign, so ``s > 0`` while the shank swings forward):
 
 1. mid-swing = peaks of ``s`` low-passed at 5 Hz, at least 0.5 s apart, above an adaptive
    threshold ``max(min_midswing, 0.4 x median candidate peak)`` (Greene's adaptive idea);
-2. toe-off = the deepest minimum of ``s`` (15 Hz low-pass) in the 0.7 s before mid-swing;
+2. toe-off = the last minimum of ``s`` (15 Hz low-pass) with a prominence of at least
+   ``min_prominence`` in the 0.7 s before mid-swing (the deepest point when there is none);
 3. heel strike = the first minimum of ``s`` after mid-swing with a prominence of at least
    ``min_prominence`` (the stop of the forward swing at initial contact);
 
 each moved to the nearest minimum of a 30 Hz low-pass (filtering shifts an asymmetric
-minimum towards its flatter side) and refined to sub-sample time by a parabola.
+minimum towards its flatter side) and refined to sub-sample time by a parabola;
+
+5. when the resultant acceleration has a sharp impact peak (prominence >= 15 m/s^2, half-
+   height width <= 40 ms) between mid-swing and 50 ms after the gyroscope's heel strike, the
+   largest such peak is the heel strike: the seed's resultant-acceleration rule (its
+   reference [114]), searched only where the gyroscope says the swing ends.
 The seed instead uses resultant-acceleration peaks (its reference [114]); those peaks are
 sharp at heel strike but ambiguous at toe-off and depend on the shoe, the sensor position and
 the strap; the pitch-rate minima are read from the same signal the constraints are read from.
@@ -37,6 +43,11 @@ class EventConfig:
     min_prominence_deg_s: float = 10.0
     midswing_lowpass_hz: float = 5.0
     event_lowpass_hz: float = 15.0
+    impact_prominence_m_s2: float = 15.0
+    impact_max_width_s: float = 0.04
+    impact_after_hs_s: float = 0.05
+    to_rule: str = "last"
+    """``last``: the last clear minimum before mid-swing; ``deepest``: the window's minimum."""
     refine_lowpass_hz: float = 30.0
     refine_window_s: float = 0.04
     """A minimum found on the 15 Hz signal is moved to the 30 Hz signal's minimum within this
@@ -81,9 +92,16 @@ def _refine(t: np.ndarray, y: np.ndarray, i: int) -> float:
 
 
 def detect_strides(
-    t_s: np.ndarray, pitch_rate_deg_s: np.ndarray, config: EventConfig | None = None
+    t_s: np.ndarray,
+    pitch_rate_deg_s: np.ndarray,
+    config: EventConfig | None = None,
+    acc_norm_m_s2: np.ndarray | None = None,
 ) -> StrideEvents:
-    """Mid-swing, toe-off and heel strike of every stride of the instrumented leg."""
+    """Mid-swing, toe-off and heel strike of every stride of the instrumented leg.
+
+    With ``acc_norm_m_s2`` (resultant acceleration) a sharp impact peak between mid-swing and
+    the gyroscope's heel strike (+50 ms) gives the heel-strike time instead (rule 5).
+    """
     cfg = config or DEFAULT_EVENTS
     t = np.asarray(t_s, dtype=float)
     s_raw = -np.asarray(pitch_rate_deg_s, dtype=float)
@@ -111,6 +129,7 @@ def detect_strides(
     hs_t = np.full(n, np.nan)
     to_ok = np.zeros(n, dtype=bool)
     hs_ok = np.zeros(n, dtype=bool)
+    w_imp = round(cfg.impact_after_hs_s * fs)
     w_to = round(cfg.to_window_s * fs)
     w_hs = round(cfg.hs_window_s * fs)
     for j, m in enumerate(cand):
@@ -118,9 +137,13 @@ def detect_strides(
         if j > 0:
             lo = max(lo, int(cand[j - 1]) + 1)
         if m - lo >= 2:
-            seg = s[lo : m + 1]
-            i = lo + int(np.argmin(seg))
-            to_ok[j] = lo < i < m and (i > 0) and s[i] <= s[i - 1] and s[i] <= s[i + 1]
+            seg = -s[lo : m + 1]
+            peaks, _ = find_peaks(seg, prominence=cfg.min_prominence_deg_s)
+            if peaks.size and cfg.to_rule == "last":  # the last clear minimum before mid-swing
+                i = lo + int(peaks[-1])
+                to_ok[j] = True
+            else:  # fall back to the deepest point of the window
+                i = lo + int(np.argmax(seg))
             to_t[j] = refine(i)
         hi = min(m + w_hs, s.size - 1)
         if j + 1 < n:
@@ -132,6 +155,10 @@ def detect_strides(
                 i = m + int(peaks[0])
                 hs_ok[j] = True
                 hs_t[j] = refine(i)
+                if acc_norm_m_s2 is not None:
+                    impact = _impact(acc_norm_m_s2, t, m, i + w_imp, cfg, fs)
+                    if impact is not None:
+                        hs_t[j] = impact
     return StrideEvents(
         midswing_t_s=t[cand],
         midswing_peak_deg_s=s_msw[cand],
@@ -140,6 +167,26 @@ def detect_strides(
         to_clear=to_ok,
         hs_clear=hs_ok,
     )
+
+
+def _impact(
+    acc_norm: np.ndarray, t: np.ndarray, lo: int, hi: int, cfg: EventConfig, fs: float
+) -> float | None:
+    """Time of the largest sharp resultant-acceleration peak in [lo, hi], or None."""
+    hi = min(hi, acc_norm.size - 1)
+    if hi - lo < 3:
+        return None
+    seg = np.asarray(acc_norm[lo : hi + 1], dtype=float)
+    peaks, _ = find_peaks(
+        seg,
+        prominence=cfg.impact_prominence_m_s2,
+        width=(None, max(cfg.impact_max_width_s * fs, 1.0)),
+        rel_height=0.5,
+    )
+    if not peaks.size:
+        return None
+    k = int(peaks[int(np.argmax(seg[peaks]))])
+    return _refine(t, acc_norm, lo + k)
 
 
 def moving_rms(x: np.ndarray, window: int) -> np.ndarray:

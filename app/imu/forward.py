@@ -83,8 +83,8 @@ def _shank_and_sensor(
     ankle = np.asarray(pts[f"ankle_{name}"], dtype=float)
     pitch = -np.radians(shank)
     x_dir = np.column_stack([np.cos(pitch), -np.sin(pitch)])
-    sensor = knee + cfg.sensor_fraction_below_knee * (ankle - knee) - (
-        cfg.sensor_behind_shank_m * x_dir
+    sensor = (
+        knee + cfg.sensor_fraction_below_knee * (ankle - knee) - (cfg.sensor_behind_shank_m * x_dir)
     )
     return t, shank, sensor
 
@@ -120,13 +120,18 @@ def synthesize_session(
     base_params = LumpedParameters()
     progress(0.0, "periodic state")
     base = simulate(
-        anth, base_params, k_afo_nm_per_deg=cfg.k_afo_nm_per_deg, afo_side=cfg.afo_side,
-        start_side=cfg.afo_side, initial_state=cfg.initial_state,
+        anth,
+        base_params,
+        k_afo_nm_per_deg=cfg.k_afo_nm_per_deg,
+        afo_side=cfg.afo_side,
+        start_side=cfg.afo_side,
+        initial_state=cfg.initial_state,
     ).to_dict()
     if base.get("status") != "complete":
         raise InputError(
             f"the forward model does not complete a cycle for this subject and AFO "
-            f"({base.get('phase')}: {base.get('reason')})", field="k_afo",
+            f"({base.get('phase')}: {base.get('reason')})",
+            field="k_afo",
         )
     th0 = np.asarray(base["initial_state"]["theta_deg"], dtype=float)
     td0 = np.asarray(base["initial_state"]["thetadot_deg_s"], dtype=float)
@@ -138,8 +143,9 @@ def synthesize_session(
             th = th0 + scale * cfg.state_sd_deg * rng.standard_normal(6)
             td = td0 + scale * 5.0 * cfg.state_sd_deg * rng.standard_normal(6)
             values = {
-                n: float(getattr(base_params, n)) * math.exp(
-                    scale * cfg.params_cv * rng.standard_normal()) for n in LUMPED_NAMES
+                n: float(getattr(base_params, n))
+                * math.exp(scale * cfg.params_cv * rng.standard_normal())
+                for n in LUMPED_NAMES
             }
             try:
                 state = complete_state(anth, th.tolist(), td.tolist(), start_side=cfg.afo_side)
@@ -147,8 +153,12 @@ def synthesize_session(
             except InputError:
                 continue
             res = simulate(
-                anth, params, k_afo_nm_per_deg=cfg.k_afo_nm_per_deg, afo_side=cfg.afo_side,
-                start_side=cfg.afo_side, initial_state=state,
+                anth,
+                params,
+                k_afo_nm_per_deg=cfg.k_afo_nm_per_deg,
+                afo_side=cfg.afo_side,
+                start_side=cfg.afo_side,
+                initial_state=state,
             ).to_dict()
             if res.get("status") == "complete":
                 res["lumped_parameters"] = values
@@ -180,18 +190,21 @@ def synthesize_session(
         ts.append(t + t_off)
         angs.append(ang)
         xys.append(xy)
-        truth_cycles.append({
-            "index": i,
-            "t_toe_off_s": float(t_off + ev[0]),
-            "t_heel_strike_s": float(t_off + ev[1]),
-            "t_next_toe_off_s": float(t_off + ev[4]),
-            "gait": res.get("gait", {}),
-            "initial_state": res.get("initial_state"),
-            "lumped_parameters": res.get("lumped_parameters"),
-        })
+        truth_cycles.append(
+            {
+                "index": i,
+                "t_toe_off_s": float(t_off + ev[0]),
+                "t_heel_strike_s": float(t_off + ev[1]),
+                "t_next_toe_off_s": float(t_off + ev[4]),
+                "gait": res.get("gait", {}),
+                "initial_state": res.get("initial_state"),
+                "lumped_parameters": res.get("lumped_parameters"),
+            }
+        )
         t_off += float(t[-1])
     kin = SegmentKinematics(
-        t_s=np.concatenate(ts), shank_angle_deg=np.concatenate(angs),
+        t_s=np.concatenate(ts),
+        shank_angle_deg=np.concatenate(angs),
         sensor_xy_m=np.vstack(xys),
     )
     kin = prepend_standing(kin, standing_s=cfg.standing_s)
@@ -209,12 +222,19 @@ def synthesize_session(
         c["stance_time_s"] = c["t_next_toe_off_s"] - c["t_heel_strike_s"]
     progress(0.95, "IMU")
     meta = SessionMetadata(
-        device_serial=f"SYNTH-{cfg.seed}", sample_rate_hz=cfg.sample_rate_hz,
-        placement="afo_calf", side=cfg.afo_side, firmware="afogait-synth",
+        device_serial=f"SYNTH-{cfg.seed}",
+        sample_rate_hz=cfg.sample_rate_hz,
+        placement="afo_calf",
+        side=cfg.afo_side,
+        firmware="afogait-synth",
     )
     session = imu_from_kinematics(
-        kin, sample_rate_hz=cfg.sample_rate_hz, noise=cfg.noise,
-        rng=np.random.default_rng(cfg.seed + 1), orientation=cfg.orientation, metadata=meta,
+        kin,
+        sample_rate_hz=cfg.sample_rate_hz,
+        noise=cfg.noise,
+        rng=np.random.default_rng(cfg.seed + 1),
+        orientation=cfg.orientation,
+        metadata=meta,
         source_name="synthetic.csv",
     )
     truth = {
@@ -238,8 +258,9 @@ def _summary(cycles: list[dict]) -> dict:
     try:
         from app.analysis.session import summarize_cycles
 
-        return summarize_cycles([{"index": c["index"], "feasible": True, "gait": c["gait"]}
-                                 for c in cycles])
+        return summarize_cycles(
+            [{"index": c["index"], "feasible": True, "gait": c["gait"]} for c in cycles]
+        )
     except ImportError:  # pragma: no cover - the analysis package is part of the product
         pass
     gait: dict[str, dict[str, float | None]] = {}
@@ -264,17 +285,24 @@ def round_trip_errors(extraction: Any, truth: dict) -> dict[str, Any]:
         if abs(to[k] - c.t_toe_off_s) > 0.2:
             continue
         t = cycles[k]
-        rows.append([
-            c.t_toe_off_s - t["t_toe_off_s"],
-            c.t_heel_strike_s - t["t_heel_strike_s"],
-            c.swing_time_s - t["swing_time_s"],
-            *(np.subtract(c.shank_pitch_deg, t["shank_pitch_deg"])),
-        ])
+        rows.append(
+            [
+                c.t_toe_off_s - t["t_toe_off_s"],
+                c.t_heel_strike_s - t["t_heel_strike_s"],
+                c.swing_time_s - t["swing_time_s"],
+                *(np.subtract(c.shank_pitch_deg, t["shank_pitch_deg"])),
+            ]
+        )
     names = ["to_s", "hs_s", "swing_s", "pitch_to_deg", "pitch_hs_deg", "pitch_next_to_deg"]
     err = np.abs(np.array(rows)) if rows else np.zeros((0, len(names)))
-    out: dict[str, Any] = {"n_truth": len(cycles), "n_detected": len(extraction.cycles),
-                           "n_matched": len(rows)}
+    out: dict[str, Any] = {
+        "n_truth": len(cycles),
+        "n_detected": len(extraction.cycles),
+        "n_matched": len(rows),
+    }
     for j, n in enumerate(names):
-        out[n] = {"median": float(np.median(err[:, j])) if rows else None,
-                  "max": float(np.max(err[:, j])) if rows else None}
+        out[n] = {
+            "median": float(np.median(err[:, j])) if rows else None,
+            "max": float(np.max(err[:, j])) if rows else None,
+        }
     return out

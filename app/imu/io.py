@@ -415,7 +415,8 @@ def _parse_json(text: str, source_name: str) -> _Table:
         raise InputError(
             "give the samples either as 'channels' or as 'columns' + 'rows'"
             + (", not both" if has_channels else ""),
-            source=source_name, field="channels",
+            source=source_name,
+            field="channels",
         )
     # Structure is checked by the schema with the (large) sample arrays emptied; the numbers
     # themselves are checked with numpy below, which is faster and names the sample index.

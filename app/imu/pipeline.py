@@ -194,7 +194,12 @@ def extract_cycles(
     pitch = estimate_pitch(session, filter_config)
     t = session.t_s
     fs = session.sample_rate_hz
-    strides = detect_strides(t, pitch.pitch_rate_deg_s, events or DEFAULT_EVENTS)
+    strides = detect_strides(
+        t,
+        pitch.pitch_rate_deg_s,
+        events or DEFAULT_EVENTS,
+        acc_norm_m_s2=np.linalg.norm(session.acc_m_s2, axis=1),
+    )
 
     # Standing: the whole gyroscope quiet for at least standing_min_s.
     gyr_norm = np.linalg.norm(session.gyr_deg_s, axis=1)

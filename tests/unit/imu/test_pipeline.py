@@ -124,3 +124,21 @@ def test_right_side_and_prepend_standing_keep_event_times(walk):
     ex = extract_cycles(s, afo_side="right")
     err = matched_errors(ex, w, kin.t_s[0])
     assert len(ex.cycles) >= 4 and np.max(err[:, :2]) < 0.03
+
+
+def test_a_sharp_impact_peak_times_the_heel_strike_but_a_broad_bump_does_not():
+    from app.imu.events import detect_strides
+    from app.imu.orientation import estimate_pitch
+
+    w = analytic_walk(6, jitter=0.0, rng=np.random.default_rng(0))
+    s = imu_from_kinematics(w.kinematics, noise=ImuNoise.none())
+    rate = estimate_pitch(s).pitch_rate_deg_s
+    acc = np.linalg.norm(s.acc_m_s2, axis=1)
+    hs = w.hs_t_s[2]
+    sharp = acc + 60.0 * np.exp(-0.5 * ((s.t_s - (hs - 0.03)) / 0.004) ** 2)
+    broad = acc + 60.0 * np.exp(-0.5 * ((s.t_s - (hs - 0.03)) / 0.06) ** 2)
+    at = lambda ev: ev.hs_t_s[np.argmin(np.abs(ev.hs_t_s - hs))]  # noqa: E731
+    assert at(detect_strides(s.t_s, rate, acc_norm_m_s2=sharp)) == pytest.approx(
+        hs - 0.03, abs=0.003
+    )
+    assert at(detect_strides(s.t_s, rate, acc_norm_m_s2=broad)) == pytest.approx(hs, abs=0.01)

@@ -74,15 +74,15 @@ def test_parkinson_trial_events_are_found_with_the_documented_offsets(side):
     hs = [c.t_heel_strike_s for c in ex.cycles]
     to_err = event_errors(to, np.array(truth["to_frames"][side]) / fps)
     hs_err = event_errors(hs, np.array(truth["hs_frames"][side]) / fps)
+
     # every annotated event inside the detected cycles is matched ...
     def inside(ts):
         return [
             x
             for x in ts
-            if ex.cycles[0].t_toe_off_s - MATCH_S
-            <= x
-            <= ex.cycles[-1].t_next_toe_off_s + MATCH_S
+            if ex.cycles[0].t_toe_off_s - MATCH_S <= x <= ex.cycles[-1].t_next_toe_off_s + MATCH_S
         ]
+
     assert len(ex.cycles) >= 2
     assert len(to_err) == len(inside(np.array(truth["to_frames"][side]) / fps))
     assert len(hs_err) == len(inside(np.array(truth["hs_frames"][side]) / fps))

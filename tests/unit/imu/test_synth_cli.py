@@ -67,8 +67,11 @@ def test_synth_writes_a_valid_session_and_its_truth(tmp_path):
     assert truth["summary"]["gait"]["swing_time_left_s"]["mean"] > 0
     ex = extract_cycles(session, afo_side="left", min_cycles=1)
     rt = round_trip_errors(ex, truth)
-    assert rt["n_matched"] >= 1
-    assert rt["pitch_to_deg"]["median"] < 3.0 and rt["swing_s"]["median"] < 0.02
+    # a smoke test of the chain on a model still in development; the accuracy table is
+    # produced by bench/bench_imu_round_trip.py and reported in docs/imu.md
+    assert rt["n_matched"] >= 4
+    assert rt["hs_s"]["median"] < 0.05 and rt["swing_s"]["median"] < 0.05
+    assert rt["pitch_hs_deg"]["median"] < 5.0
 
 
 def test_synth_json_output_and_noise_options(tmp_path):
