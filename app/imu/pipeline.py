@@ -214,8 +214,7 @@ def extract_cycles(
         [[0.0], np.cumsum(0.5 * (heading_rate[1:] + heading_rate[:-1]) * np.diff(t))]
     )
 
-    def interp(y: np.ndarray, at: float) -> float:
-        return float(np.interp(at, t, y))
+    heading_at_to = np.interp(np.nan_to_num(strides.to_t_s), t, heading)
 
     def overlaps_standing(a: float, b: float) -> bool:
         return any(s0 < b and a < s1 for s0, s1 in standing)
@@ -244,7 +243,7 @@ def extract_cycles(
                 RejectedStretch(float(t0), float(t2), "implausible_cycle", ", ".join(problems))
             )
             continue
-        turn = interp(heading, t2) - interp(heading, t0)
+        turn = float(heading_at_to[j + 1] - heading_at_to[j])
         if abs(turn) > rules.max_heading_change_deg:
             rejected.append(
                 RejectedStretch(float(t0), float(t2), "turn", f"heading changed {turn:.0f} deg")
@@ -265,9 +264,13 @@ def extract_cycles(
         )
 
     cycles: list[CycleConstraints] = []
+    at = np.array([(a[0], a[1], a[2]) for a in accepted], dtype=float).reshape(-1, 3)
+    th_all = np.interp(at, t, pitch.pitch_deg).tolist()
+    rate_all = np.interp(at, t, pitch.pitch_rate_deg_s).tolist()
+    sd_all = np.interp(at, t, pitch.pitch_sd_deg).max(axis=1, initial=0.0).tolist()
     for k, (t0, t1, t2, q) in enumerate(accepted):
-        th = [interp(pitch.pitch_deg, x) for x in (t0, t1, t2)]
-        rate = [interp(pitch.pitch_rate_deg_s, x) for x in (t0, t1, t2)]
+        th = th_all[k]
+        rate = rate_all[k]
         prev_joined = k > 0 and abs(accepted[k - 1][2] - t0) < 1e-9
         next_joined = k + 1 < len(accepted) and abs(accepted[k + 1][0] - t2) < 1e-9
         in_range = (
@@ -275,7 +278,7 @@ def extract_cycles(
             and rules.pitch_hs_deg[0] <= th[1] <= rules.pitch_hs_deg[1]
             and rules.pitch_to_deg[0] <= th[2] <= rules.pitch_to_deg[1]
         )
-        sd = max(interp(pitch.pitch_sd_deg, x) for x in (t0, t1, t2))
+        sd = sd_all[k]
         quality = {
             "pitch_source": pitch.source,
             "bout_edge": not (prev_joined and next_joined),

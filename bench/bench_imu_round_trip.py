@@ -1,0 +1,98 @@
+"""Round trip of the IMU pipeline on forward-model sessions: `afogait synth` -> extract_cycles.
+
+Prints, per subject / AFO stiffness / noise level / orientation source, the number of cycles
+matched and the median (max) absolute errors of TO, HS, swing time and the shank pitch at TO
+and HS. Run: .venv/bin/python bench/bench_imu_round_trip.py [--cycles 40]
+
+Subjects: the pilot (Table 2-1, measured) and the same body scaled by 0.92 and 1.06, each
+started from the complete (not yet periodic) pilot state in tests/data (the model's periodic
+search finds no complete cycle for stature-derived anthropometries at the time of writing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from app.errors import InputError
+from app.imu.forward import SynthConfig, round_trip_errors, synthesize_session
+from app.imu.pipeline import extract_cycles
+from app.imu.synthetic import ImuNoise
+
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
+SCALED = (
+    "upper_leg_m",
+    "lower_leg_m",
+    "ankle_height_m",
+    "heel_length_m",
+    "forefoot_m",
+    "midfoot_m",
+    "stature_m",
+)
+
+
+def subject(scale: float) -> dict:
+    a = json.loads((DATA / "pilot_anthropometry.json").read_text())
+    for key in SCALED:
+        a[key] = round(a[key] * scale, 4)
+    a.pop("foot_length_m", None)
+    a.pop("toe_length_m", None)
+    return a
+
+
+def fmt(d: dict, unit: float, digits: int) -> str:
+    if d["median"] is None:
+        return "-"
+    return f"{d['median'] * unit:.{digits}f} ({d['max'] * unit:.{digits}f})"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--cycles", type=int, default=40)
+    args = ap.parse_args()
+    init = json.loads((DATA / "pilot_afo_left_initial_state.json").read_text())
+    print(
+        "| subject | k_AFO | noise | pitch from | matched | TO ms | HS ms | swing ms | "
+        "pitch TO deg | pitch HS deg |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for scale in (1.0, 0.92, 1.06):
+        anth = subject(scale)
+        for k in (0.0, 3.4, 6.9):
+            for noise_scale in (1.0, 2.0):
+                for orientation in ("euler", None):
+                    cfg = SynthConfig(
+                        stature_m=anth["stature_m"],
+                        mass_kg=anth["body_mass_kg"],
+                        sex="male",
+                        k_afo_nm_per_deg=k,
+                        afo_side="left",
+                        cycles=args.cycles,
+                        seed=11,
+                        noise=ImuNoise().scaled(noise_scale),
+                        orientation=orientation,
+                        initial_state=init,
+                        anthropometry=anth,
+                    )
+                    label = f"| pilot x{scale:g} | {k:g} | x{noise_scale:g} | " + (
+                        "orientation" if orientation else "accelerometer"
+                    )
+                    try:
+                        result = synthesize_session(cfg)
+                    except InputError as exc:
+                        print(f"{label} | model: {exc} |")
+                        break
+                    ex = extract_cycles(result.session, afo_side="left", min_cycles=0)
+                    rt = round_trip_errors(ex, result.truth)
+                    print(
+                        f"{label} | {rt['n_matched']}/{rt['n_truth']} | "
+                        f"{fmt(rt['to_s'], 1e3, 0)} | {fmt(rt['hs_s'], 1e3, 0)} | "
+                        f"{fmt(rt['swing_s'], 1e3, 0)} | {fmt(rt['pitch_to_deg'], 1, 1)} | "
+                        f"{fmt(rt['pitch_hs_deg'], 1, 1)} |",
+                        flush=True,
+                    )
+
+
+if __name__ == "__main__":
+    main()
