@@ -125,6 +125,8 @@ MEASURED_LINK_KEYS: tuple[str, ...] = (
 """Optional measured link lengths and masses a ``subject`` may carry (Table 3-4 form)."""
 
 AFO_SIDES: tuple[str, ...] = ("left", "right")
+EVENT_KEYS: tuple[str, ...] = ("t_toe_off_s", "t_heel_strike_s", "t_next_toe_off_s")
+"""Session times of a cycle's IMU events, passed through to its analysis entry."""
 
 
 def subject_anthropometry(subject: dict) -> Any:
@@ -244,7 +246,7 @@ def solve_anchor(
     many workers ran the session or in which order (the seed's "previous cycle" warm start
     would chain the cycles and serialise them). Returns ``[]`` when there are no cycles.
     """
-    from app.model.inverse import CycleTargets, median_targets, solve_cycle
+    from app.model.inverse import CycleTargets, anchor_options, median_targets, solve_cycle
 
     if not cycles:
         return []
@@ -256,7 +258,7 @@ def solve_anchor(
         k_afo_nm_per_deg=k_afo_nm_per_deg,
         afo_side=_check_afo_side(afo_side),
         seed=seed,
-        options=options,
+        options=anchor_options(options),
     )
     return [solution.variables.tolist()] if solution.complete else []
 
@@ -322,6 +324,7 @@ def analyze_cycle(
         "constraint_residuals": solution.residuals_dict(),
         "tolerances": solution.tolerances_dict(),
         "measured": targets.to_dict(),
+        **{k: cycle[k] for k in EVENT_KEYS if k in cycle},
         "energy_j": solution.energy_j,
         "events_s": doc.get("events_s"),
         "solver": {

@@ -75,8 +75,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numba import njit, prange
-from scipy.optimize import least_squares, minimize
+from scipy.optimize import least_squares
 from scipy.stats import qmc
 
 from app.errors import InputError
@@ -192,6 +191,21 @@ def _table_3_2_box() -> SearchBox:
 TABLE_3_2_BOX: SearchBox = _table_3_2_box()
 """Table 3-2's enumeration ranges (start, stop) as bounds, in the interface sign convention."""
 
+MODEL_BOX: SearchBox = TABLE_3_2_BOX.replaced(
+    theta_11_deg=(-40.0, 0.0),
+    theta_13_deg=(-45.0, 30.0),
+    thetadot_11_deg_s=(-100.0, 300.0),
+    thetadot_13_deg_s=(-300.0, 450.0),
+    k_112=(1.0, 40.0),
+    k_122=(1.0, 40.0),
+    k_212=(1.0, 40.0),
+    k_222=(1.0, 40.0),
+)
+"""The default box: Table 3-2 widened where the consistent model's gaits lie outside it
+(docs/inverse.md, "Bounds"): the back ankle at toe-off reaches +20 deg dorsiflexion with rates
+near 0 (the geometry of Eq. 2-16*/3-9 with the model's foot), the hip rate spans -100..300
+deg/s, and the double-stance springs' defaults (Table 2-2: 20) sit on Table 3-2's upper bound."""
+
 
 @dataclass(frozen=True)
 class CycleTargets:
@@ -267,6 +281,21 @@ class CycleTargets:
         }
 
 
+def anchor_options(options: InverseOptions | None = None) -> InverseOptions:
+    """The larger search used for a session's anchor (no warm start yet): 512 Sobol
+    candidates, 4 quasi-Newton starts of 25 iterations, a least-squares fallback."""
+    from dataclasses import replace
+
+    opts = options or InverseOptions()
+    return replace(
+        opts,
+        n_global=max(opts.n_global, 512),
+        n_local_starts=max(opts.n_local_starts, 4),
+        max_quasi_newton_iterations=max(opts.max_quasi_newton_iterations, 25),
+        max_feasibility_evaluations=max(opts.max_feasibility_evaluations, 300),
+    )
+
+
 def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
     """The coordinate-wise median cycle of a session (the anchor a session is warm-started from)."""
     if not targets:
@@ -293,12 +322,22 @@ class InverseOptions:
     angle_tolerance_deg: float = 1.0
     rate_tolerance_deg_s: float = 10.0
     time_tolerance_s: float = 0.005
-    n_global: int = 192
-    n_local_starts: int = 3
-    max_feasibility_evaluations: int = 400
-    max_energy_iterations: int = 15
+    n_global: int = 64
+    """Scrambled Sobol candidates over the whole box."""
+    n_neighbourhood: int = 32
+    """Candidates drawn around each warm start (uniform in a cube of half-width
+    ``neighbourhood_radius`` of the unit box)."""
+    neighbourhood_radius: float = 0.08
+    n_local_starts: int = 2
+    max_quasi_newton_iterations: int = 12
+    """Broyden iterations of the feasibility stage (one model run each)."""
+    max_feasibility_evaluations: int = 0
+    """Budget of the least-squares fallback (0 = none; each Jacobian costs 15 runs)."""
+    max_energy_iterations: int = 6
+    energy_step: float = 0.02
+    """First step length of the energy descent, in the unit box (inf-norm)."""
     minimize_energy: bool = True
-    box: SearchBox = TABLE_3_2_BOX
+    box: SearchBox = MODEL_BOX
     fd_step: float = 1e-3
     """Finite-difference step in the unit box (0.1 % of each range)."""
 
@@ -311,8 +350,10 @@ class InverseOptions:
         for name in ("angle_tolerance_deg", "rate_tolerance_deg_s", "time_tolerance_s"):
             if not getattr(self, name) > 0:
                 raise InputError("tolerances must be positive", field=name)
-        if self.n_global < 1 or self.n_local_starts < 1:
+        if self.n_local_starts < 1:
             raise InputError("the search needs at least one candidate", field="n_global")
+        if self.n_global < 0 or self.n_neighbourhood < 0:
+            raise InputError("candidate counts must be >= 0", field="n_global")
 
 
 @dataclass(frozen=True)
@@ -443,61 +484,66 @@ def solve_cycle_with(
     counter = _CountingEvaluator(evaluate)
     started = time.perf_counter()
 
-    # 1. global stage
-    units = [_global_candidates(box, opts.n_global, seed)]
-    for w in warm_start or ():
-        w_arr = np.clip(np.asarray(w, dtype=float), box.lower_array, box.upper_array)
-        units.insert(0, box.to_unit(w_arr)[None, :])
-    u_all = np.vstack(units)
-    feats, energy, complete = counter(box.from_unit(u_all))
-    scaled = scaled_residuals(feats, complete, targets, opts)
-    viol = violation(scaled)
-    # rank: violation first, energy second among feasible ones
-    order = np.lexsort((np.nan_to_num(energy, nan=np.inf), viol))
-    best_u = u_all[order[0]]
-    best = (float(viol[order[0]]), float(np.nan_to_num(energy[order[0]], nan=np.inf)), best_u)
+    # 1. candidates in two tiers: the warm starts alone; if quasi-Newton from them does not
+    # reach the bands, a cloud around each warm start and a Sobol batch over the whole box
+    rng = np.random.default_rng(seed)
+    warm_units = [
+        box.to_unit(np.clip(np.asarray(w, dtype=float), box.lower_array, box.upper_array))
+        for w in (warm_start or ())
+    ]
+    tiers: list[np.ndarray] = []
+    if warm_units:
+        tiers.append(np.vstack(warm_units))
+    second = []
+    for w_u in warm_units:
+        if opts.n_neighbourhood:
+            cloud = w_u + opts.neighbourhood_radius * rng.uniform(
+                -1.0, 1.0, (opts.n_neighbourhood, len(VARIABLE_NAMES))
+            )
+            second.append(np.clip(cloud, 0.0, 1.0))
+    if opts.n_global:
+        second.append(_global_candidates(box, opts.n_global, seed))
+    if second:
+        tiers.append(np.vstack(second))
+    if not tiers:
+        raise InputError("no candidates: give a warm start or n_global > 0", field="n_global")
+
+    best: tuple[float, float, np.ndarray] = (math.inf, math.inf, tiers[0][0])
     stage = "global"
-
-    def residual_fun(u: np.ndarray) -> np.ndarray:
-        f, _, c = counter(box.from_unit(u))
-        s = scaled_residuals(f, c, targets, opts)[0]
-        # aim inside the band, not at its edge: a soft target of zero with the excess weighted
-        return s * 0.5 + np.sign(s) * np.maximum(np.abs(s) - 1.0, 0.0) * 10.0
-
-    # 2. feasibility stage
-    if best[0] > 0.0:
-        starts = []
-        for i in order:
-            if len(starts) >= opts.n_local_starts:
-                break
-            if complete[i]:
-                starts.append(u_all[i])
-        per_start = max(opts.max_feasibility_evaluations // max(len(starts), 1), 20)
+    gradient_at: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    for u_all in tiers:
+        feats, energy, complete = counter(box.from_unit(u_all))
+        viol = violation(scaled_residuals(feats, complete, targets, opts))
+        order = np.lexsort((np.nan_to_num(energy, nan=np.inf), viol))
+        cand = (float(viol[order[0]]), float(np.nan_to_num(energy[order[0]], nan=np.inf)))
+        if cand < best[:2]:
+            best = (*cand, u_all[order[0]])
+        # 2. feasibility stage: quasi-Newton from the best complete candidates
+        starts = [u_all[i] for i in order if complete[i]][: opts.n_local_starts]
         for u0 in starts:
-            try:
-                res = least_squares(
-                    residual_fun,
-                    u0,
-                    bounds=(0.0, 1.0),
-                    method="trf",
-                    diff_step=opts.fd_step,
-                    x_scale=1.0,
-                    max_nfev=per_start,
-                )
-                u_try = np.clip(res.x, 0.0, 1.0)
-            except (ValueError, np.linalg.LinAlgError):
+            if best[0] == 0.0:
+                break
+            found = _quasi_newton(counter, targets, opts, u0)
+            if found is None:
                 continue
-            f, e, c = counter(box.from_unit(u_try))
+            u_try, v, e0, jac = found
+            if (v, e0) < best[:2]:
+                best, stage, gradient_at = (v, e0, u_try), "feasibility", jac
+        if best[0] == 0.0:
+            break
+
+    if best[0] > 0.0 and opts.max_feasibility_evaluations > 0:
+        u_ls = _least_squares_feasibility(counter, targets, opts, best[2])
+        if u_ls is not None:
+            f, e, c = counter(box.from_unit(u_ls))
             v = float(violation(scaled_residuals(f, c, targets, opts))[0])
             e0 = float(np.nan_to_num(e[0], nan=np.inf))
             if (v, e0) < best[:2]:
-                best, stage = (v, e0, u_try), "feasibility"
-            if v == 0.0:
-                break
+                best, stage, gradient_at = (v, e0, u_ls), "feasibility", None
 
-    # 3. energy stage
+    # 3. energy stage: descent of the energy along the constraint manifold
     if opts.minimize_energy and best[0] == 0.0 and math.isfinite(best[1]):
-        solution_u = _minimize_energy(counter, targets, opts, best[2])
+        solution_u = _descend_energy(counter, targets, opts, best[2], gradient_at)
         if solution_u is not None:
             f, e, c = counter(box.from_unit(solution_u))
             v = float(violation(scaled_residuals(f, c, targets, opts))[0])
@@ -533,55 +579,145 @@ def _infeasibility_message(residuals: np.ndarray, tol: np.ndarray, complete: boo
     )
 
 
-def _minimize_energy(
+def _fd_jacobian(
+    counter: _CountingEvaluator, targets: CycleTargets, opts: InverseOptions, u: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """Forward-difference Jacobian of the scaled residuals and gradient of the energy at u
+    (unit box), from one batch of ``n + 1`` model runs. Steps point into the box."""
+    h = np.where(u + opts.fd_step <= 1.0, opts.fd_step, -opts.fd_step)
+    pts = np.vstack([u, u + np.diag(h)])
+    f, e, c = counter(opts.box.from_unit(pts))
+    if not np.all(c):
+        return None
+    s = scaled_residuals(f, c, targets, opts)
+    jac = (s[1:] - s[0]).T / h  # (6, n)
+    grad = (e[1:] - e[0]) / h
+    return s[0], jac, grad, u.copy(), float(e[0])
+
+
+def _min_norm_step(jac: np.ndarray, r: np.ndarray, damping: float) -> np.ndarray:
+    """The smallest step d with J d ~ -r (damped least norm: d = -J^T (J J^T + mu I)^-1 r);
+    it moves only along the directions the constraints see and leaves the rest of the
+    variables where the warm start put them."""
+    jjt = jac @ jac.T
+    mu = damping * max(float(np.trace(jjt)) / jjt.shape[0], 1e-12)
+    return -jac.T @ np.linalg.solve(jjt + mu * np.eye(jjt.shape[0]), r)
+
+
+def _quasi_newton(
+    counter: _CountingEvaluator, targets: CycleTargets, opts: InverseOptions, u0: np.ndarray
+) -> tuple[np.ndarray, float, float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
+    """Gauss-Newton least-norm steps towards the tolerance bands with Broyden updates of a
+    finite-difference Jacobian taken once at the start (one model run per iteration).
+
+    Returns ``(u, violation, energy, (jacobian, energy_gradient, where))`` of the best point
+    or None when the start's neighbourhood does not complete.
+    """
+    fd = _fd_jacobian(counter, targets, opts, u0)
+    if fd is None:
+        return None
+    r, jac, grad, where, energy = fd
+    u = u0.copy()
+    v = float(violation(r[None, :])[0])
+    radius = 0.1
+    for _ in range(opts.max_quasi_newton_iterations):
+        if v == 0.0:
+            break
+        # aim at the middle of each band (0), not at its edge
+        step = _min_norm_step(jac, r, damping=1e-3)
+        norm = float(np.linalg.norm(step, ord=np.inf))
+        if norm > radius:
+            step *= radius / norm
+        u_new = np.clip(u + step, 0.0, 1.0)
+        d = u_new - u
+        if not np.any(d):
+            break
+        f, e, c = counter(opts.box.from_unit(u_new))
+        r_new = scaled_residuals(f, c, targets, opts)[0]
+        if not c[0]:
+            radius *= 0.5
+            continue
+        jac = jac + np.outer((r_new - r) - jac @ d, d) / float(d @ d)  # Broyden
+        v_new = float(violation(r_new[None, :])[0])
+        if v_new < v or float(np.sum(r_new**2)) < float(np.sum(r**2)):
+            u, r, v, energy = u_new, r_new, v_new, float(e[0])
+            radius = min(radius * 1.5, 0.3)
+        else:
+            radius *= 0.5
+        if radius < 1e-4:
+            break
+    return u, v, energy, (jac, grad, where)
+
+
+def _least_squares_feasibility(
     counter: _CountingEvaluator, targets: CycleTargets, opts: InverseOptions, u0: np.ndarray
 ) -> np.ndarray | None:
-    """SLSQP on the energy, constraints ``1 - |s_i| >= 0`` written as two smooth sides."""
-    box = opts.box
-    n = len(u0)
-    h = opts.fd_step
+    """Fallback: bounded least squares (trust-region reflective, forward differences) on the
+    scaled residuals with the excess over each band weighted up."""
 
-    def batch(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Scaled residuals and energy at u and its n forward-difference neighbours."""
-        pts = np.vstack([u, u + h * np.eye(n)])
-        f, e, c = counter(box.from_unit(pts))
-        s = scaled_residuals(f, c, targets, opts)
-        e = np.where(c, e, np.inf)
-        return s, e
-
-    e_scale = max(abs(float(counter(box.from_unit(u0))[1][0])), 1.0)
-
-    def fun(u: np.ndarray) -> float:
-        _, e = batch(u)
-        return float(e[0] / e_scale) if math.isfinite(e[0]) else 1e6
-
-    def jac(u: np.ndarray) -> np.ndarray:
-        _, e = batch(u)
-        g = (e[1:] - e[0]) / h / e_scale
-        return np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
-
-    def cons(u: np.ndarray) -> np.ndarray:
-        s, _ = batch(u)
-        return np.concatenate([1.0 - s[0], 1.0 + s[0]])
-
-    def cons_jac(u: np.ndarray) -> np.ndarray:
-        s, _ = batch(u)
-        ds = (s[1:] - s[0]).T / h  # (6, n)
-        return np.vstack([-ds, ds])
+    def fun(u: np.ndarray) -> np.ndarray:
+        f, _, c = counter(opts.box.from_unit(u))
+        sc = scaled_residuals(f, c, targets, opts)[0]
+        return sc * 0.5 + np.sign(sc) * np.maximum(np.abs(sc) - 1.0, 0.0) * 10.0
 
     try:
-        res = minimize(
+        res = least_squares(
             fun,
             u0,
-            jac=jac,
-            method="SLSQP",
-            bounds=[(0.0, 1.0)] * n,
-            constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-            options={"maxiter": opts.max_energy_iterations, "ftol": 1e-4},
+            bounds=(0.0, 1.0),
+            method="trf",
+            diff_step=opts.fd_step,
+            max_nfev=max(opts.max_feasibility_evaluations // (u0.size + 1), 2),
         )
     except (ValueError, np.linalg.LinAlgError):
         return None
     return np.clip(res.x, 0.0, 1.0)
+
+
+def _descend_energy(
+    counter: _CountingEvaluator,
+    targets: CycleTargets,
+    opts: InverseOptions,
+    u0: np.ndarray,
+    known: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+) -> np.ndarray | None:
+    """A few projected-gradient steps that lower the energy while staying in the bands: the
+    energy gradient projected onto the null space of the constraint Jacobian, plus the
+    least-norm correction of the residuals (a reduced SQP step), each step accepted only if
+    it is still feasible and lowers the energy. Gradients by forward differences at u0."""
+    fd = _fd_jacobian(counter, targets, opts, u0)
+    if fd is None:
+        return None
+    r, jac, grad, _, energy = fd
+    if not np.all(np.isfinite(grad)):
+        return None
+    u = u0.copy()
+    length = opts.energy_step
+    for _ in range(opts.max_energy_iterations):
+        pinv = jac.T @ np.linalg.solve(jac @ jac.T + 1e-9 * np.eye(jac.shape[0]), np.eye(6))
+        null = np.eye(u.size) - pinv @ jac
+        descent = -(null @ grad)
+        norm = float(np.linalg.norm(descent, ord=np.inf))
+        if norm == 0.0:
+            break
+        step = descent * (length / norm) - pinv @ (r * 0.5)
+        u_new = np.clip(u + step, 0.0, 1.0)
+        d = u_new - u
+        f, e, c = counter(opts.box.from_unit(u_new))
+        if not c[0]:
+            length *= 0.5
+            continue
+        r_new = scaled_residuals(f, c, targets, opts)[0]
+        jac = jac + np.outer((r_new - r) - jac @ d, d) / float(d @ d)
+        feasible = float(violation(r_new[None, :])[0]) == 0.0
+        if feasible and float(e[0]) < energy:
+            u, r, energy = u_new, r_new, float(e[0])
+            length *= 1.5
+        else:
+            length *= 0.5
+        if length < 1e-4:
+            break
+    return u
 
 
 # --------------------------------------------------------------------------------------------
@@ -596,44 +732,30 @@ at t1; an IMU (and its filter) sees the jump smeared over a sample or two."""
 N_FEATURE_EXTRA = 4  # pitch/rate at t1 before the impact, and after
 
 
-@njit(cache=True, parallel=True)
-def _batch_kernel(Ps, TH, THD, start_side, nrec, RES, HS):  # pragma: no cover - compiled
-    """``kernel.run_cycle`` per row, each with its own parameter vector ``Ps[i]``; also
-    ``HS[i] = (pitch_pre, rate_pre, pitch_post, rate_post)`` of the start leg at its heel
-    strike t1 (rad, rad/s), read from the step records just before and at t1."""
-    n = TH.shape[0]
-    s = start_side
-    for i in prange(n):
-        rt = np.empty(nrec)
-        rth = np.empty((nrec, 6))
-        rthd = np.empty((nrec, 6))
-        rhip = np.empty((nrec, 2))
-        rph = np.zeros(nrec, np.int64)
-        rf = np.empty((nrec, 2))
-        res = RES[i]
-        _kernel.run_cycle(Ps[i], TH[i], THD[i], s, rt, rth, rthd, rhip, rph, rf, res)
-        for j in range(4):
-            HS[i, j] = np.nan
-        nr = min(int(res[_kernel.R_NREC]), nrec)
-        t1 = res[_kernel.R_T + 1]
-        if not np.isfinite(t1):
-            continue
-        last0 = -1
-        first1 = -1
-        for k in range(nr):
-            if rph[k] == 0:
-                last0 = k
-            elif rph[k] == 1:
-                first1 = k
-                break
-        if last0 >= 0:
-            p = rth[last0, 3 * s + 1] - rth[last0, 3 * s]
-            pd = rthd[last0, 3 * s + 1] - rthd[last0, 3 * s]
-            HS[i, 0] = p + pd * (t1 - rt[last0])  # extrapolate the sub-step to t1
-            HS[i, 1] = pd
-        if first1 >= 0:
-            HS[i, 2] = rth[first1, 3 * s + 1] - rth[first1, 3 * s]
-            HS[i, 3] = rthd[first1, 3 * s + 1] - rthd[first1, 3 * s]
+def _heel_strike_pitch(res: np.ndarray, records: tuple[np.ndarray, ...], side: int) -> np.ndarray:
+    """(pitch, rate) of the start leg's shank just before and just after its heel strike t1
+    (rad, rad/s), from the kernel's step records: the last record of the swing, advanced to
+    t1 with its rate, and the first record of the double stance (after the impact)."""
+    out = np.full(N_FEATURE_EXTRA, np.nan)
+    t1 = res[_kernel.R_T + 1]
+    rt, rth, rthd, _, rph, _ = records
+    n = min(int(res[_kernel.R_NREC]), rt.shape[0])
+    if not np.isfinite(t1) or n == 0:
+        return out
+    phase = rph[:n]
+    swing = np.flatnonzero(phase == 0)
+    after = np.flatnonzero(phase == 1)
+    knee, hip = 3 * side + 1, 3 * side
+    if swing.size:
+        k = swing[-1]
+        rate = rthd[k, knee] - rthd[k, hip]
+        out[0] = rth[k, knee] - rth[k, hip] + rate * (t1 - rt[k])
+        out[1] = rate
+    if after.size:
+        k = after[0]
+        out[2] = rth[k, knee] - rth[k, hip]
+        out[3] = rthd[k, knee] - rthd[k, hip]
+    return out
 
 
 def seed_side_to_model(lumped_seed: Mapping[str, float], afo_side: str) -> dict[str, float]:
@@ -712,8 +834,17 @@ class ModelEvaluator:
         validate_common(self.k_afo_nm_per_deg, self.afo_side, self.afo_side)
         self.model_options = self.model_options or ModelOptions()
         self._side = 0 if self.afo_side == "left" else 1
-        self._nrec = int(1.2 * self.model_options.max_phase_time_s / self.model_options.dt_s)
-        self._nrec += 50
+        # step records up to a little past the first heel strike (the swing ends within
+        # max_phase_time_s); the kernel stops recording, not integrating, when they are full
+        nrec = int(1.2 * self.model_options.max_phase_time_s / self.model_options.dt_s) + 50
+        self._records = (
+            np.zeros(nrec),
+            np.zeros((nrec, 6)),
+            np.zeros((nrec, 6)),
+            np.zeros((nrec, 2)),
+            np.zeros(nrec, np.int64),
+            np.zeros((nrec, 2)),
+        )
         self._p_base, self._p_slots, self._p_scale = lumped_slots(
             self.anthropometry,
             k_afo_nm_per_deg=self.k_afo_nm_per_deg,
@@ -764,21 +895,11 @@ class ModelEvaluator:
         Ps[:, self._p_slots] = X[:, N_INITIAL:] * self._p_scale
         RES = np.zeros((n, _kernel.NRES))
         HS = np.full((n, N_FEATURE_EXTRA), np.nan)
-        idx = np.flatnonzero(geometry_ok)
-        if idx.size:
-            res_ok = np.zeros((idx.size, _kernel.NRES))
-            hs_ok = np.zeros((idx.size, N_FEATURE_EXTRA))
-            _batch_kernel(
-                np.ascontiguousarray(Ps[idx]),
-                np.ascontiguousarray(TH[idx]),
-                np.ascontiguousarray(THD[idx]),
-                self._side,
-                self._nrec,
-                res_ok,
-                hs_ok,
-            )
-            RES[idx] = res_ok
-            HS[idx] = hs_ok
+        rec = self._records
+        side = self._side
+        for i in np.flatnonzero(geometry_ok):
+            _kernel.run_cycle(Ps[i], TH[i], THD[i], side, *rec, RES[i])
+            HS[i] = _heel_strike_pitch(RES[i], rec, side)
         return RES, HS, geometry_ok
 
     def __call__(self, X: np.ndarray) -> Evaluation:

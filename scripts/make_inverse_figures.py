@@ -1,0 +1,282 @@
+"""Round trip of the inverse mode on synthetic sessions, and the seed's Table 3-5 conditions.
+
+    .venv/bin/python scripts/make_inverse_figures.py [--cycles 40] [--workers 2] [--quick]
+
+1. For 3 anthropometries x 3 AFO stiffnesses: ``app.imu.forward.synthesize_session`` (the
+   forward model with per-cycle initial states and lumped parameters varied, BNO055-class
+   noise) -> CSV -> ``app.analysis.session.analyze_session`` -> compare the session summary
+   and every matched cycle with the truth. Writes ``docs/figures/inverse_roundtrip.json`` and
+   the predicted-vs-true scatter plots ``docs/figures/inverse_scatter_*.png``.
+2. Each condition of the seed's Table 3-5 as one cycle's constraints (Table 3-4 anthropometry,
+   the condition's AFO stiffness on the left) -> ``solve_cycle`` -> forward pass; compared with
+   Table 3-8 in ``docs/figures/inverse_table_3_8.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.analysis.session import analyze_session  # noqa: E402
+from app.imu.forward import SynthConfig, synthesize_session  # noqa: E402
+from app.imu.synthetic import session_to_csv  # noqa: E402
+from app.model.anthropometry import Anthropometry  # noqa: E402
+from app.model.inverse import CycleTargets, simulate_solution, solve_cycle  # noqa: E402
+
+FIGURES = ROOT / "docs" / "figures"
+TABLES = ROOT / "tests" / "unit" / "inverse" / "data" / "chapter3_tables.json"
+
+SUBJECTS = [
+    {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"},
+    {"stature_m": 1.62, "mass_kg": 56.0, "sex": "female"},
+    {"stature_m": 1.90, "mass_kg": 95.0, "sex": "male"},
+]
+STIFFNESSES_NM_PER_DEG = [0.0, 3.4, 6.9]
+SESSION_METRICS = [
+    "step_length_left_m",
+    "step_length_right_m",
+    "swing_time_left_s",
+    "swing_time_right_s",
+    "si_step_length_pct",
+    "walking_speed_m_s",
+]
+TARGETS = {
+    "step_length_left_m": 0.03,
+    "step_length_right_m": 0.03,
+    "swing_time_left_s": 0.01,
+    "swing_time_right_s": 0.01,
+    "si_step_length_pct": 3.0,
+    "walking_speed_m_s": 0.05,
+}
+
+
+def round_trip(subject: dict, k_afo: float, *, cycles: int, workers: int, seed: int) -> dict:
+    """One synthetic session through the whole inverse pipeline, compared with its truth."""
+    cfg = SynthConfig(
+        stature_m=subject["stature_m"],
+        mass_kg=subject["mass_kg"],
+        sex=subject["sex"],
+        k_afo_nm_per_deg=k_afo,
+        afo_side="left",
+        cycles=cycles,
+        seed=seed,
+    )
+    t0 = time.perf_counter()
+    synth = synthesize_session(cfg)
+    raw = session_to_csv(synth.session).encode()
+    t1 = time.perf_counter()
+    result = analyze_session(
+        raw,
+        source_name="synthetic.csv",
+        content_type="text/csv",
+        subject=subject,
+        k_afo_nm_per_deg=k_afo,
+        afo_side="left",
+        workers=workers,
+        seed=0,
+    )
+    t2 = time.perf_counter()
+    truth = synth.truth
+    summary = result["summary"]
+    session_errors = {}
+    for m in SESSION_METRICS:
+        pred = summary["gait"].get(m, {}).get("mean")
+        true = truth["summary"]["gait"].get(m, {}).get("mean")
+        session_errors[m] = None if pred is None or true is None else pred - true
+    # per-cycle matching by toe-off time
+    to_true = np.array([c["t_toe_off_s"] for c in truth["cycles"]])
+    pairs = []
+    for c in result["cycles"]:
+        if not c["feasible"] or c.get("t_toe_off_s") is None:
+            continue
+        k = int(np.argmin(np.abs(to_true - c["t_toe_off_s"])))
+        if abs(to_true[k] - c["t_toe_off_s"]) > 0.1:
+            continue
+        pairs.append({"pred": c["gait"], "true": truth["cycles"][k]["gait"]})
+    per_cycle = {}
+    for m in SESSION_METRICS:
+        d = [p["pred"][m] - p["true"][m] for p in pairs if p["pred"].get(m) is not None]
+        per_cycle[m] = {
+            "rmse": float(math.sqrt(np.mean(np.square(d)))) if d else None,
+            "pairs": [[p["true"][m], p["pred"][m]] for p in pairs if p["pred"].get(m) is not None],
+        }
+    times = [c["solver"]["wall_time_s"] for c in result["cycles"]]
+    return {
+        "subject": subject,
+        "k_afo_nm_per_deg": k_afo,
+        "n_truth_cycles": len(truth["cycles"]),
+        "n_cycles": summary["n_cycles"],
+        "n_feasible": summary["n_feasible"],
+        "n_matched": len(pairs),
+        "session_error": session_errors,
+        "within_target": {
+            m: (e is not None and abs(e) <= TARGETS[m]) for m, e in session_errors.items()
+        },
+        "per_cycle": per_cycle,
+        "truth_mean": {m: truth["summary"]["gait"].get(m, {}).get("mean") for m in SESSION_METRICS},
+        "pred_mean": {m: summary["gait"].get(m, {}).get("mean") for m in SESSION_METRICS},
+        "synth_s": t1 - t0,
+        "analyze_s": t2 - t1,
+        "solve_s_median": float(np.median(times)) if times else None,
+    }
+
+
+def table_3_5_conditions() -> list[dict]:
+    """Each Table 3-5 condition (means) as one cycle's constraints, solved and simulated."""
+    tables = json.loads(TABLES.read_text())
+    t35, t34, t38 = tables["table_3_5"], tables["table_3_4"], tables["table_3_8"]
+    k_afo = [0.0, t34["afo_stiffness_table"]["AFO1"], t34["afo_stiffness_table"]["AFO2"]]
+    out = []
+    for subject in ("subject_1", "subject_2"):
+        s = t34[subject]
+        anth = Anthropometry.from_measured(
+            stature_m=s["stature_m"],
+            body_mass_kg=s["body_mass_kg"],
+            sex=s["sex"],
+            upper_leg_m=s["upper_leg_m"],
+            lower_leg_m=s["lower_leg_m"],
+            ankle_height_m=s["ankle_height_m"],
+            heel_length_m=s["heel_m"],
+            forefoot_m=s["forefoot_m"],
+            midfoot_m=s["midfoot_m"],
+            upper_leg_kg=s["upper_leg_kg"],
+            lower_leg_kg=s["lower_leg_kg"],
+            foot_kg=s["foot_kg"],
+            upper_body_kg=s["upper_body_kg"],
+        )
+        for j, condition in enumerate(t35["columns"]):
+            row = {k: v[j]["mean"] for k, v in t35[subject].items() if k != "n"}
+            targets = CycleTargets(
+                swing_time_s=row["t_sw"],
+                stance_time_s=row["t_st"],
+                shank_pitch_deg=(row["theta_t0"], row["theta_t1"], row["theta_t2"]),
+                shank_pitch_rate_deg_s=(row["thetadot_t0"], row["thetadot_t1"], row["thetadot_t2"]),
+            )
+            t0 = time.perf_counter()
+            from app.model.inverse import anchor_options
+
+            sol = solve_cycle(
+                targets,
+                anth,
+                k_afo_nm_per_deg=k_afo[j],
+                afo_side="left",
+                seed=0,
+                options=anchor_options(),
+            )
+            elapsed = time.perf_counter() - t0
+            sim = simulate_solution(sol, anth, k_afo_nm_per_deg=k_afo[j], afo_side="left")
+            gait = sim.to_dict(include_trajectory=False)["gait"] if sim is not None else {}
+            seed_p = {k: v["P"][j]["mean"] for k, v in t38[subject].items() if "P" in v}
+            seed_o = {k: v["O"][j]["mean"] for k, v in t38[subject].items() if "O" in v}
+            cycle = gait.get("cycle_time_s")
+            ours = {}
+            if sim is not None and sim.complete:
+                peak_knee = (gait.get("peak_theta_deg") or {}).get("max", [None, None])[1]
+                ours = {
+                    "impaired_step_length_m": gait["step_length_left_m"],
+                    "unimpaired_step_length_m": gait["step_length_right_m"],
+                    "t_sw_pct": 100 * gait["swing_time_left_s"] / cycle,
+                    "t_ds1_pct": 100 * gait["double_stance_1_s"] / cycle,
+                    "t_ss_pct": 100 * (gait["swing_time_right_s"]) / cycle,
+                    "t_ds2_pct": 100 * gait["double_stance_2_s"] / cycle,
+                    "speed_m_s": gait["walking_speed_m_s"],
+                    "max_knee_flexion_deg": peak_knee,
+                }
+            out.append(
+                {
+                    "subject": subject,
+                    "condition": condition,
+                    "k_afo_nm_per_deg": k_afo[j],
+                    "feasible": sol.feasible,
+                    "message": sol.message,
+                    "residuals": sol.residuals_dict(),
+                    "n_evaluations": sol.n_evaluations,
+                    "solve_s": elapsed,
+                    "variables": sol.variables_dict(),
+                    "ours": ours,
+                    "seed_predicted": seed_p,
+                    "seed_observed": seed_o,
+                }
+            )
+            print(
+                f"{subject} {condition}: feasible={sol.feasible} {sol.message} ({elapsed:.1f} s)",
+                flush=True,
+            )
+    return out
+
+
+def scatter_plots(rows: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for metric, label in (
+        ("step_length_left_m", "step length, AFO side (m)"),
+        ("step_length_right_m", "step length, other side (m)"),
+        ("swing_time_left_s", "swing time, AFO side (s)"),
+        ("walking_speed_m_s", "walking speed (m/s)"),
+    ):
+        fig, ax = plt.subplots(figsize=(4.2, 4.0))
+        allv = []
+        for r in rows:
+            pairs = np.array(r["per_cycle"][metric]["pairs"])
+            if pairs.size == 0:
+                continue
+            subject = r["subject"]
+            tag = f"{subject['stature_m']:.2f} m {subject['sex'][0]}, {r['k_afo_nm_per_deg']:g}"
+            ax.scatter(pairs[:, 0], pairs[:, 1], s=8, label=tag)
+            allv.extend(pairs.ravel().tolist())
+        if allv:
+            lo, hi = min(allv), max(allv)
+            ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        ax.set_xlabel(f"true {label}")
+        ax.set_ylabel(f"predicted {label}")
+        ax.legend(fontsize=5)
+        fig.tight_layout()
+        fig.savefig(FIGURES / f"inverse_scatter_{metric}.png", dpi=130)
+        plt.close(fig)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cycles", type=int, default=40)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--quick", action="store_true", help="one subject, one stiffness")
+    parser.add_argument("--skip-table", action="store_true")
+    parser.add_argument("--skip-roundtrip", action="store_true")
+    args = parser.parse_args()
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    if not args.skip_roundtrip:
+        rows = []
+        conditions = [(s, k) for s in SUBJECTS for k in STIFFNESSES_NM_PER_DEG]
+        if args.quick:
+            conditions = conditions[1:2]
+        for i, (subject, k_afo) in enumerate(conditions):
+            try:
+                row = round_trip(
+                    subject, k_afo, cycles=args.cycles, workers=args.workers, seed=10 + i
+                )
+            except Exception as exc:  # report and continue: a condition synth cannot walk
+                row = {"subject": subject, "k_afo_nm_per_deg": k_afo, "error": repr(exc)}
+            rows.append(row)
+            print(json.dumps({k: v for k, v in row.items() if k != "per_cycle"}), flush=True)
+            (FIGURES / "inverse_roundtrip.json").write_text(json.dumps(rows, indent=1))
+        scatter_plots([r for r in rows if "per_cycle" in r])
+    if not args.skip_table:
+        table = table_3_5_conditions()
+        (FIGURES / "inverse_table_3_8.json").write_text(json.dumps(table, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
