@@ -26,10 +26,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "SQLite, a filesystem broker, and the raw session files.",
     )
     serve.add_argument("--host", default="127.0.0.1")
-    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument(
+        "--port", type=int, default=int(os.environ.get("AFOGAIT_PORT", "8000")),
+        help="port (default: $AFOGAIT_PORT or 8000)",
+    )
     serve.add_argument("--workers", type=int, default=1, help="API processes (uvicorn)")
     serve.add_argument(
         "--no-worker", action="store_true", help="do not start a Celery worker alongside"
+    )
+    serve.add_argument(
+        "--no-migrate", action="store_true", help="do not apply migrations first"
     )
     serve.add_argument(
         "--worker-concurrency", type=int, default=None, help="processes of the embedded worker"
@@ -184,7 +190,8 @@ def run_serve(args: argparse.Namespace) -> int:
 
     settings = _settings()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    upgrade(settings.effective_database_url)
+    if not args.no_migrate:
+        upgrade(settings.effective_database_url)
     env = {**os.environ, "AFOGAIT_DATA_DIR": str(settings.data_path)}
     worker: subprocess.Popen[bytes] | None = None
     if not args.no_worker:

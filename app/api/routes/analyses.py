@@ -98,8 +98,8 @@ def _succeeded_analysis(*, db: Any, principal: Principal, session_id: uuid.UUID)
 def session_results(
     session_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep
 ) -> dict[str, Any]:
-    """The ``afogait analyze`` document of the latest succeeded analysis: ``{cycles,
-    summary}`` (409 while it is queued or running, or when it failed)."""
+    """The ``afogait analyze --json`` document of the latest succeeded analysis: ``{cycles,
+    summary, session}`` (409 while it is queued or running, or when it failed)."""
     analysis = _succeeded_analysis(db=db, principal=reader, session_id=session_id)
     cycles = repo.cycle_results(db=db, principal=reader, analysis_id=analysis.id)
     summary = repo.session_summary(db=db, principal=reader, analysis_id=analysis.id)
@@ -112,7 +112,11 @@ def session_results(
         resource_id=session_id,
         patient_id=analysis.patient_id,
     )
-    return {"cycles": [c.result for c in cycles], "summary": summary.summary}
+    return {
+        "cycles": [c.result for c in cycles],
+        "summary": summary.summary,
+        "session": (analysis.result or {}).get("session"),
+    }
 
 
 @router.get("/sessions/{session_id}/cycles/{index}/trajectory")

@@ -177,12 +177,20 @@ async def upload_session_for_device(
     if device is None:
         raise service.not_found("device")
     as_device = Principal(
-        kind="device", id=device.id, organisation_id=device.organisation_id,
-        patient_id=device.patient_id, afo_id=device.afo_id,
+        kind="device",
+        id=device.id,
+        organisation_id=device.organisation_id,
+        patient_id=device.patient_id,
+        afo_id=device.afo_id,
     )
     return await upload_session(
-        request=request, device=as_device, db=db, settings=settings, storage=storage,
-        origin=origin, idempotency_key=idempotency_key,
+        request=request,
+        device=as_device,
+        db=db,
+        settings=settings,
+        storage=storage,
+        origin=origin,
+        idempotency_key=idempotency_key,
     )
 
 

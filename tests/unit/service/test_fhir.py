@@ -1,0 +1,150 @@
+"""FHIR R4 mapping, validated with fhir.resources' R4B models."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import UTC, datetime
+
+from fastapi.testclient import TestClient
+from fhir.resources.R4B.bundle import Bundle
+from fhir.resources.R4B.device import Device as FhirDevice
+from fhir.resources.R4B.observation import Observation
+from fhir.resources.R4B.patient import Patient as FhirPatient
+from fhir.resources.R4B.provenance import Provenance
+from sqlalchemy.orm import Session
+
+from app.db.models import Device, GaitSession, Patient, SessionSummary
+from app.fhir import (
+    CODE_SYSTEM,
+    METRICS,
+    device_resource,
+    observation_resources,
+    patient_resource,
+    provenance_resource,
+)
+
+NOW = datetime(2026, 3, 1, 10, 30, tzinfo=UTC)
+ORG, PID, DID = uuid.uuid4(), uuid.uuid4(), uuid.uuid4()
+
+# the shape of app.analysis.session.summarize_cycles' output (a test input for the mapping)
+SUMMARY = {
+    "n_cycles": 5,
+    "n_feasible": 4,
+    "gait": {
+        "walking_speed_m_s": {"mean": 0.91, "sd": 0.05, "n": 4},
+        "step_length_left_m": {"mean": 0.52, "sd": 0.02, "n": 4},
+        "step_length_right_m": {"mean": 0.47, "sd": None, "n": 1},
+        "swing_time_left_s": {"mean": 0.41, "sd": 0.01, "n": 4},
+        "si_step_length_pct": {"mean": 10.1, "sd": 2.0, "n": 4},
+        "energy_j": {"mean": 30.0, "sd": 1.0, "n": 4},
+    },
+}
+
+
+def _rows() -> tuple[GaitSession, SessionSummary]:
+    session = GaitSession(
+        id=uuid.uuid4(),
+        organisation_id=ORG,
+        patient_id=PID,
+        device_id=DID,
+        afo_id=uuid.uuid4(),
+        sha256="ab" * 32,
+        size_bytes=10,
+        content_type="text/csv",
+        source_name="walk.csv",
+        storage_key="k",
+        meta={},
+        recorded_at=None,
+        uploaded_at=NOW,
+    )
+    summary = SessionSummary(
+        id=uuid.uuid4(),
+        organisation_id=ORG,
+        analysis_id=uuid.uuid4(),
+        session_id=session.id,
+        summary=SUMMARY,
+        created_at=NOW,
+    )
+    return session, summary
+
+
+def test_patient_and_device_are_valid_r4b() -> None:
+    patient = Patient(
+        id=PID,
+        organisation_id=ORG,
+        mrn="MRN-1",
+        display_name="Ada",
+        stature_m=1.7,
+        mass_kg=60.0,
+        sex="female",
+        afo_side="left",
+        updated_at=NOW,
+    )
+    resource = FhirPatient.model_validate(patient_resource(patient))
+    assert resource.gender == "female" and resource.identifier[0].value == "MRN-1"
+    device = Device(
+        id=DID,
+        organisation_id=ORG,
+        patient_id=PID,
+        afo_id=uuid.uuid4(),
+        serial="IMU-1",
+        token_hash="x",
+        revoked_at=None,
+    )
+    fhir_device = FhirDevice.model_validate(device_resource(device, "leaf spring"))
+    assert fhir_device.serialNumber == "IMU-1" and fhir_device.status == "active"
+
+
+def test_observations_carry_the_session_means_with_units_and_provenance() -> None:
+    session, summary = _rows()
+    observations = observation_resources(session=session, summary=summary, codes=None)
+    by_code = {o["code"]["coding"][0]["code"]: o for o in observations}
+    # one per mapped metric that has a mean; energy is not mapped
+    assert set(by_code) == {
+        "walking-speed",
+        "step-length-left",
+        "step-length-right",
+        "swing-time-left",
+        "si-step-length",
+    }
+    for obs in observations:
+        model = Observation.model_validate(obs)
+        assert model.status == "final"
+        assert model.subject.reference == f"Patient/{PID}"
+        assert model.device.reference == f"Device/{DID}"
+        assert model.code.coding[0].system == CODE_SYSTEM
+    speed = Observation.model_validate(by_code["walking-speed"])
+    assert float(speed.valueQuantity.value) == 0.91
+    assert speed.valueQuantity.code == "m/s"
+    assert float(speed.component[0].valueQuantity.value) == 0.05
+    assert "component" not in by_code["step-length-right"]  # no SD from one cycle
+    assert by_code["si-step-length"]["valueQuantity"]["unit"] == "%"
+    provenance = Provenance.model_validate(
+        provenance_resource(
+            session=session, summary=summary, targets=observations, model_version="ppclmp-test"
+        )
+    )
+    assert len(provenance.target) == len(observations)
+    only_speed = observation_resources(session=session, summary=summary, codes={"walking-speed"})
+    assert [o["code"]["coding"][0]["code"] for o in only_speed] == ["walking-speed"]
+    assert set(METRICS) >= set(by_code)
+
+
+def test_bundle_of_the_search_is_valid(client: TestClient, db: Session) -> None:
+    from tests.service_helpers import make_clinic
+
+    clinic = make_clinic(client, db, "Clinic F")
+    r = client.get(
+        "/fhir/r4/Observation", params={"patient": clinic.patient_id}, headers=clinic.ehr
+    )
+    assert r.status_code == 200 and r.headers["content-type"] == "application/fhir+json"
+    bundle = Bundle.model_validate(r.json())
+    assert bundle.type == "searchset" and bundle.total == 0
+    r = client.get(
+        "/fhir/r4/Observation",
+        params={"patient": clinic.patient_id, "code": "bogus"},
+        headers=clinic.ehr,
+    )
+    assert r.status_code == 400 and r.json()["errors"][0]["field"] == "code"
+    r = client.get("/fhir/r4/Observation", params={"patient": "nope"}, headers=clinic.ehr)
+    assert r.status_code == 400 and r.json()["errors"][0]["field"] == "patient"
