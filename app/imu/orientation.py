@@ -44,6 +44,10 @@ class PitchFilterConfig:
     """Extra standard deviation per m/s^2 that |specific force| departs from g (adaptive)."""
     accel_rate_deg_per_deg_s: float = 0.15
     """Extra standard deviation per deg/s of shank rate (tangential/centripetal terms)."""
+    accel_angacc_deg_per_deg_s2: float = 0.0
+    """Extra SD per deg/s^2 of shank angular acceleration (the tangential term r * alpha tilts
+    the measured gravity by r alpha / g). Off by default: 0.03 was no better on average over
+    the forward-model round trip (bench/bench_imu_round_trip.py)."""
     initial_bias_sd_deg_s: float = 5.0
     smooth: bool = True
     """Run the backward Rauch-Tung-Striebel pass (recommended offline)."""
@@ -88,10 +92,13 @@ def estimate_pitch(session: ImuSession, config: PitchFilterConfig | None = None)
     else:
         z = np.radians(accelerometer_pitch_deg(session.acc_m_s2))
         force_dev = np.abs(np.linalg.norm(session.acc_m_s2, axis=1) - G_M_S2)
+        gy = np.asarray(session.gyr_deg_s[:, 1], dtype=float)
+        ang_acc = np.abs(np.gradient(gy, t)) if t.size > 2 else np.zeros_like(gy)
         sd_deg = np.sqrt(
             cfg.accel_noise_deg**2
             + (cfg.accel_force_deg_per_m_s2 * force_dev) ** 2
-            + (cfg.accel_rate_deg_per_deg_s * np.abs(session.gyr_deg_s[:, 1])) ** 2
+            + (cfg.accel_rate_deg_per_deg_s * np.abs(gy)) ** 2
+            + (cfg.accel_angacc_deg_per_deg_s2 * ang_acc) ** 2
         )
         r = np.radians(sd_deg) ** 2
         gate = 0.0
