@@ -234,20 +234,19 @@ def point_eval(r, q, qd, sq, cq, tidx, ta, tcb, tsb, tn, base, trans, pos, J, bi
 
 
 @njit(cache=True)
-def mass_bias(q, qd, g, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, nbody, trans, M, h):
+def mass_bias(q, qd, g, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, nbody, trans, M, h, sq, cq,
+              J, pos, bias):
     """M(q) and h(q, qd) (velocity products + gravity) of the bodies 0..nbody-1.
 
     Returns the potential energy of gravity."""
     n = M.shape[0]
-    sq = np.sin(q)
-    cq = np.cos(q)
+    for i in range(n):
+        sq[i] = math.sin(q[i])
+        cq[i] = math.cos(q[i])
     for i in range(n):
         h[i] = 0.0
         for j in range(n):
             M[i, j] = 0.0
-    J = np.empty((2, n))
-    pos = np.empty(2)
-    bias = np.empty(2)
     V = 0.0
     for b in range(nbody):
         m = bm[b]
@@ -268,9 +267,9 @@ def mass_bias(q, qd, g, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, nbody, trans, 
 
 
 @njit(cache=True)
-def solve_linear(A, b):
-    """Gaussian elimination with partial pivoting (A, b overwritten); x in b. False if singular."""
-    n = b.shape[0]
+def solve_linear(A, b, n):
+    """Gaussian elimination with partial pivoting on the leading n x n block (A, b
+    overwritten); x in b[:n]. False if singular."""
     for k in range(n):
         p = k
         amax = abs(A[k, k])
@@ -383,16 +382,52 @@ def gen_forces(P, C, q, qd, Q, torques):
         torques[5] = qd[3] - qd[2]
 
 
+def make_ws():
+    """Scratch arrays of the hot path (no allocation per evaluation)."""
+    return (
+        np.zeros((NQ, NQ)),  # 0 M
+        np.zeros(NQ),  # 1 h
+        np.zeros(NQ),  # 2 Q
+        np.zeros((NQ + 3, NQ + 3)),  # 3 A
+        np.zeros(NQ + 3),  # 4 b
+        np.zeros((2, NQ)),  # 5 J
+        np.zeros(2),  # 6 pos
+        np.zeros(2),  # 7 bias
+        np.zeros(NQ),  # 8 sq
+        np.zeros(NQ),  # 9 cq
+        np.zeros(NQ),  # 10 qdd
+        np.zeros(2 * NQ),  # 11 k2
+        np.zeros(2 * NQ),  # 12 k3
+        np.zeros(2 * NQ),  # 13 k4
+        np.zeros(2 * NQ),  # 14 yt
+        np.zeros(3),  # 15 lam
+        np.zeros(6),  # 16 torques
+        np.zeros(2),  # 17 pos b
+        np.zeros(2),  # 18 vel b
+        np.zeros(2),  # 19 pos c
+        np.zeros(2),  # 20 vel c
+    )
+
+
+make_ws_jit = njit(cache=True)(make_ws)
+
+
 @njit(cache=True)
-def accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, torques):
+def accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, torques, ws):
     """Accelerations qdd (4) and contact multipliers lam (3) of the phase. False if singular.
 
     Type A: lam[0] = swing-ankle constraint torque. Type B: lam[0:2] = back-toe force (x, y),
     lam[2] = back-foot pitch constraint torque (back heel down)."""
-    M = np.empty((NQ, NQ))
-    h = np.empty(NQ)
-    Q = np.empty(NQ)
-    mass_bias(q, qd, P[P_G], tidx, ta, tcb, tsb, tn, base, bm, bI, bw, NB, False, M, h)
+    M = ws[0]
+    h = ws[1]
+    Q = ws[2]
+    sq = ws[8]
+    cq = ws[9]
+    J = ws[5]
+    pos = ws[6]
+    bias = ws[7]
+    mass_bias(q, qd, P[P_G], tidx, ta, tcb, tsb, tn, base, bm, bI, bw, NB, False, M, h, sq, cq,
+              J, pos, bias)
     gen_forces(P, C, q, qd, Q, torques)
     alpha = P[P_BAUM]
     if C[C_TYPE] == TYPE_A:
@@ -402,8 +437,12 @@ def accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, to
     else:
         nc = 2
     n = NQ + nc
-    A = np.zeros((n, n))
-    b = np.zeros(n)
+    A = ws[3]
+    b = ws[4]
+    for i in range(n):
+        b[i] = 0.0
+        for j in range(n):
+            A[i, j] = 0.0
     for i in range(NQ):
         b[i] = Q[i] - h[i]
         for j in range(NQ):
@@ -420,11 +459,6 @@ def accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, to
         errd = qd[3] - qd[2] - thd
         b[NQ] = thdd - 2.0 * alpha * errd - alpha * alpha * err
     else:
-        sq = np.sin(q)
-        cq = np.cos(q)
-        J = np.empty((2, NQ))
-        pos = np.empty(2)
-        bias = np.empty(2)
         point_eval(PT_O_TOE, q, qd, sq, cq, tidx, ta, tcb, tsb, tn, base, False, pos, J, bias)
         for k in range(2):
             v = 0.0
@@ -439,7 +473,7 @@ def accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, to
             A[3, NQ + 2] = -1.0
             b[NQ + 2] = -2.0 * alpha * qd[3] - alpha * alpha * q[3]
     # KKT rows: M qdd - J^T lam = Q - h  (M qdd = Q - h + J^T lam), J qdd = rhs
-    ok = solve_linear(A, b)
+    ok = solve_linear(A, b, n)
     for i in range(NQ):
         qdd[i] = b[i]
     for k in range(3):

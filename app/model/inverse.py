@@ -283,7 +283,9 @@ class CycleTargets:
 
 def anchor_options(options: InverseOptions | None = None) -> InverseOptions:
     """The larger search used for a session's anchor (no warm start yet): 512 Sobol
-    candidates, 4 quasi-Newton starts of 25 iterations, a least-squares fallback."""
+    candidates, 4 quasi-Newton starts of 25 iterations, a least-squares fallback, and no
+    energy stage: the anchor is a warm start, best left near the middle of the session's
+    feasible set rather than at its low-energy edge."""
     from dataclasses import replace
 
     opts = options or InverseOptions()
@@ -293,6 +295,7 @@ def anchor_options(options: InverseOptions | None = None) -> InverseOptions:
         n_local_starts=max(opts.n_local_starts, 4),
         max_quasi_newton_iterations=max(opts.max_quasi_newton_iterations, 25),
         max_feasibility_evaluations=max(opts.max_feasibility_evaluations, 300),
+        minimize_energy=False,
     )
 
 
@@ -329,8 +332,10 @@ class InverseOptions:
     ``neighbourhood_radius`` of the unit box)."""
     neighbourhood_radius: float = 0.08
     n_local_starts: int = 2
-    max_quasi_newton_iterations: int = 12
+    max_quasi_newton_iterations: int = 20
     """Broyden iterations of the feasibility stage (one model run each)."""
+    max_jacobian_refreshes: int = 2
+    """Fresh finite-difference Jacobians (15 runs each) when the Broyden model stalls."""
     max_feasibility_evaluations: int = 0
     """Budget of the least-squares fallback (0 = none; each Jacobian costs 15 runs)."""
     max_energy_iterations: int = 6
@@ -620,9 +625,20 @@ def _quasi_newton(
     u = u0.copy()
     v = float(violation(r[None, :])[0])
     radius = 0.1
+    refreshes = 0
+    failures = 0
     for _ in range(opts.max_quasi_newton_iterations):
         if v == 0.0:
             break
+        if failures >= 2 and refreshes < opts.max_jacobian_refreshes:
+            # Broyden's secant model has gone stale: a fresh finite-difference Jacobian
+            fd = _fd_jacobian(counter, targets, opts, u)
+            if fd is None:
+                break
+            r, jac, grad, where, _ = fd
+            refreshes += 1
+            failures = 0
+            radius = max(radius, 0.05)
         # aim at the middle of each band (0), not at its edge
         step = _min_norm_step(jac, r, damping=1e-3)
         norm = float(np.linalg.norm(step, ord=np.inf))
@@ -636,14 +652,17 @@ def _quasi_newton(
         r_new = scaled_residuals(f, c, targets, opts)[0]
         if not c[0]:
             radius *= 0.5
+            failures += 1
             continue
         jac = jac + np.outer((r_new - r) - jac @ d, d) / float(d @ d)  # Broyden
         v_new = float(violation(r_new[None, :])[0])
         if v_new < v or float(np.sum(r_new**2)) < float(np.sum(r**2)):
             u, r, v, energy = u_new, r_new, v_new, float(e[0])
             radius = min(radius * 1.5, 0.3)
+            failures = 0
         else:
             radius *= 0.5
+            failures += 1
         if radius < 1e-4:
             break
     return u, v, energy, (jac, grad, where)

@@ -74,6 +74,7 @@ from app.model.dynamics import (
     TYPE_B,
     accel,
     build_reduced,
+    make_ws_jit,
     mass_bias,
     point_eval,
     solve_linear,
@@ -170,7 +171,25 @@ def build_full(P, tidx, ta, tcb, tsb, tn, base, bm, bI, bw):
 
 
 @njit(cache=True)
-def _point_pos_vel(r, q, qd, tidx, ta, tcb, tsb, tn, base, trans, pos, vel):
+def _point_pos_vel(r, q, qd, tidx, ta, tcb, tsb, tn, base, trans, pos, vel, ws):
+    """Position and velocity of row r of the reduced system (scratch from ws)."""
+    sq = ws[8]
+    cq = ws[9]
+    for i in range(NQ):
+        sq[i] = math.sin(q[i])
+        cq[i] = math.cos(q[i])
+    J = ws[5]
+    bias = ws[7]
+    point_eval(r, q, qd, sq, cq, tidx, ta, tcb, tsb, tn, base, trans, pos, J, bias)
+    vel[0] = 0.0
+    vel[1] = 0.0
+    for i in range(NQ):
+        vel[0] += J[0, i] * qd[i]
+        vel[1] += J[1, i] * qd[i]
+
+
+@njit(cache=True)
+def _point_pos_vel_full(r, q, qd, tidx, ta, tcb, tsb, tn, base, trans, pos, vel):
     n = q.shape[0]
     sq = np.sin(q)
     cq = np.cos(q)
@@ -252,7 +271,8 @@ def full_impact(P, q8, qd8, Cn, plastic, out):
     build_full(P, tidx, ta, tcb, tsb, tn, base, bm, bI, bw)
     M = np.empty((8, 8))
     h = np.empty(8)
-    mass_bias(q8, qd8, P[P_G], tidx, ta, tcb, tsb, tn, base, bm, bI, bw, 7, True, M, h)
+    mass_bias(q8, qd8, P[P_G], tidx, ta, tcb, tsb, tn, base, bm, bI, bw, 7, True, M, h,
+              np.empty(8), np.empty(8), np.empty((2, 8)), np.empty(2), np.empty(2))
     Jc = np.zeros((7, 8))
     bc = np.zeros(7)
     nc = 0
@@ -319,7 +339,7 @@ def full_impact(P, q8, qd8, Cn, plastic, out):
             A[8 + k, j] = Jc[k, j]
             A[j, 8 + k] = Jc[k, j]
         b[8 + k] = bc[k]
-    ok = solve_linear(A, b)
+    ok = solve_linear(A, b, n)
     for i in range(8):
         out[i] = b[i]
     return ok
@@ -356,21 +376,21 @@ def full_to_reduced(P, Cn, q8, qd8, q, qd):
         r = 9 + 4 * s
     elif Cn[C_MODE] == MODE_TOE:
         r = 10 + 4 * s
-    _point_pos_vel(r, q8, qd8, tidx, ta, tcb, tsb, tn, base, True, pos, vel)
+    _point_pos_vel_full(r, q8, qd8, tidx, ta, tcb, tsb, tn, base, True, pos, vel)
     Cn[C_PX] = pos[0]
     Cn[C_PY] = pos[1]
     if Cn[C_TYPE] == TYPE_B:
-        _point_pos_vel(10 + 4 * o, q8, qd8, tidx, ta, tcb, tsb, tn, base, True, pos, vel)
+        _point_pos_vel_full(10 + 4 * o, q8, qd8, tidx, ta, tcb, tsb, tn, base, True, pos, vel)
         Cn[C_TX] = pos[0]
         Cn[C_TY] = pos[1]
 
 
 @njit(cache=True)
-def _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, dy, lam, torques):
+def _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, dy, lam, torques, ws):
     q = y[:NQ]
     qd = y[NQ:]
-    qdd = np.empty(NQ)
-    ok = accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, torques)
+    qdd = ws[10]
+    ok = accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, torques, ws)
     for i in range(NQ):
         dy[i] = qd[i]
         dy[NQ + i] = qdd[i]
@@ -378,30 +398,30 @@ def _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, dy, lam, torque
 
 
 @njit(cache=True)
-def _rk4(P, C, t, y, k1, h, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, out):
+def _rk4(P, C, t, y, k1, h, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, out, ws):
     n = 2 * NQ
-    lam = np.empty(3)
-    tq = np.empty(6)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    yt = np.empty(n)
+    lam = ws[15]
+    tq = ws[16]
+    k2 = ws[11]
+    k3 = ws[12]
+    k4 = ws[13]
+    yt = ws[14]
     for i in range(n):
         yt[i] = y[i] + 0.5 * h * k1[i]
-    ok = _deriv(P, C, t + 0.5 * h, yt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k2, lam, tq)
+    ok = _deriv(P, C, t + 0.5 * h, yt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k2, lam, tq, ws)
     for i in range(n):
         yt[i] = y[i] + 0.5 * h * k2[i]
-    ok &= _deriv(P, C, t + 0.5 * h, yt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k3, lam, tq)
+    ok &= _deriv(P, C, t + 0.5 * h, yt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k3, lam, tq, ws)
     for i in range(n):
         yt[i] = y[i] + h * k3[i]
-    ok &= _deriv(P, C, t + h, yt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k4, lam, tq)
+    ok &= _deriv(P, C, t + h, yt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k4, lam, tq, ws)
     for i in range(n):
         out[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return ok
 
 
 @njit(cache=True)
-def _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g, aux):
+def _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g, aux, ws):
     """Event functions g[0..2] (event where g crosses from > 0 to <= 0) and aux values:
     aux[0] = HS guard (1 armed), aux[1] = heel height (A) for the armed crossing."""
     q = y[:NQ]
@@ -411,25 +431,21 @@ def _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g, aux):
     g[2] = 1.0
     aux[0] = 0.0
     aux[1] = 1.0
-    pos = np.empty(2)
-    vel = np.empty(2)
-    pst = np.empty(2)
-    vst = np.empty(2)
+    pos = ws[17]
+    vel = ws[18]
+    pst = ws[19]
+    vst = ws[20]
     if C[C_TYPE] == TYPE_A:
-        _point_pos_vel(PT_O_ANKLE, q, qd, tidx, ta, tcb, tsb, tn, base, False, pos, vel)
-        _point_pos_vel(PT_ST_ANKLE, q, qd, tidx, ta, tcb, tsb, tn, base, False, pst, vst)
+        _point_pos_vel(PT_O_ANKLE, q, qd, tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
+        _point_pos_vel(PT_ST_ANKLE, q, qd, tidx, ta, tcb, tsb, tn, base, False, pst, vst, ws)
         armed = pos[0] > pst[0]
         if P[P_HEELROCKER] != 0.0:
-            _point_pos_vel(PT_O_HEEL, q, qd, tidx, ta, tcb, tsb, tn, base, False, pos, vel)
-            _point_pos_vel(PT_O_TOE, q, qd, tidx, ta, tcb, tsb, tn, base, False, pst, vst)
-            if pst[1] < pos[1]:
-                pos[1] = pst[1]
-                vel[1] = vst[1]
+            _point_pos_vel(PT_O_HEEL, q, qd, tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
             height = pos[1]
         else:
             height = pos[1] - P[P_H]
         aux[1] = height
-        if armed and vel[1] < 0.0:
+        if armed:
             aux[0] = 1.0
             g[0] = height
         if C[C_MODE] == MODE_HEEL:
@@ -441,9 +457,10 @@ def _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g, aux):
         if C[C_BFLAT] != 0.0:
             f_heel = -lam[2] / d
             g[0] = lam[1] + f_heel
-            g[1] = f_heel
+            g[1] = f_heel  # back heel unloads: heel off
         else:
             g[0] = lam[1]
+            g[1] = -q[3]  # back heel comes down again: heel contact
         if C[C_MODE] == MODE_HEEL:
             g[2] = q[0] + C[C_THA]
         elif C[C_MODE] == MODE_TOE:
@@ -451,15 +468,18 @@ def _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g, aux):
 
 
 @njit(cache=True)
-def _vertical_support(P, C, q, qd, qdd, lam, tidx, ta, tcb, tsb, tn, base, bm):
+def _vertical_support(P, C, q, qd, qdd, lam, tidx, ta, tcb, tsb, tn, base, bm, ws):
     """Vertical ground force under the stance/front foot (N), by the vertical momentum
     balance of the whole body minus the back-toe/heel force (phase B)."""
     n = NQ
-    sq = np.sin(q)
-    cq = np.cos(q)
-    J = np.empty((2, n))
-    pos = np.empty(2)
-    bias = np.empty(2)
+    sq = ws[8]
+    cq = ws[9]
+    for i in range(NQ):
+        sq[i] = math.sin(q[i])
+        cq[i] = math.cos(q[i])
+    J = ws[5]
+    pos = ws[17]
+    bias = ws[7]
     g = P[P_G]
     total = 0.0
     for b in range(NB):
@@ -519,6 +539,7 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
     bw = np.zeros(NB, np.int64)
     C = np.zeros(NC)
     y = np.zeros(2 * NQ)
+    ws = make_ws_jit()
     # ---- initial phase A: front leg flat-footed stance, start leg swings ----
     C[C_TYPE] = TYPE_A
     C[C_ST] = fr
@@ -548,12 +569,12 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
     vel = np.empty(2)
     pos2 = np.empty(2)
     vel2 = np.empty(2)
-    _point_pos_vel(PT_O_TOE, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel)
+    _point_pos_vel(PT_O_TOE, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
     if P[P_TAU] > 0.0 and abs(pos[1]) > 1e-3:
         res[R_REASON] = 1.0
         return
     res[R_T] = 0.0
-    _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel)
+    _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
     hip_x0 = pos[0]
     t = 0.0
     k1 = np.empty(2 * NQ)
@@ -576,16 +597,19 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
     qd8n = np.empty(8)
     qdd = np.empty(NQ)
     kd = np.empty(2 * NQ)
+    kfsal = np.empty(2 * NQ)
+    lam_fsal = np.empty(3)
+    tq_fsal = np.empty(6)
     maxknee0 = 0.0
     maxknee1 = 0.0
     k = 0
     while k < 4:
         res[R_PHASE] = k
         t_start = t
-        if not _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq):
+        if not _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq, ws):
             res[R_REASON] = 6.0
             return
-        _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g_old, aux)
+        _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g_old, aux, ws)
         phase_done = False
         while not phase_done:
             # ---- record / diagnostics at the current state ----
@@ -597,21 +621,22 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
             for i in range(NQ):
                 qdd[i] = k1[NQ + i]
             fsup = _vertical_support(P, C, y[:NQ], y[NQ:], qdd, lam, tidx, ta, tcb, tsb, tn,
-                                     base, bm)
+                                     base, bm, ws)
             if C[C_TYPE] == TYPE_B and t > t_start + 1e-3:
                 if fsup < res[R_MINFRONT]:
                     res[R_MINFRONT] = fsup
                 j = (k - 1) // 2
                 if fsup < res[R_STEPFRONTMIN + j]:
                     res[R_STEPFRONTMIN + j] = fsup
-            if C[C_TYPE] == TYPE_A and t > t_start + 0.05 and aux[0] == 0.0:
+            if C[C_TYPE] == TYPE_A and t > t_start + 0.05:
                 _point_pos_vel(PT_O_TOE, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                               pos, vel)
-                if pos[1] < res[R_MINCLEAR]:
-                    res[R_MINCLEAR] = pos[1]
+                               pos, vel, ws)
+                clear = min(pos[1], aux[1])
+                if clear < res[R_MINCLEAR]:
+                    res[R_MINCLEAR] = clear
             if nrec < nrec_max:
                 _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                               pos, vel)
+                               pos, vel, ws)
                 rec_t[nrec] = t
                 for i in range(6):
                     rec_th[nrec, i] = th[i]
@@ -637,7 +662,7 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 res[R_REASON] = 2.0
                 res[R_NREC] = nrec
                 return
-            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel)
+            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
             if pos[1] - C[C_PY] < 0.5 * legL:
                 res[R_REASON] = 7.0
                 res[R_NREC] = nrec
@@ -652,25 +677,31 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     res[R_NREC] = nrec
                     return
             # ---- one step ----
-            ok = _rk4(P, C, t, y, k1, dt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ynew)
+            ok = _rk4(P, C, t, y, k1, dt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ynew, ws)
             if ok:
-                ok = _deriv(P, C, t + dt, ynew, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ytry,
-                            lam_try, tq)
+                ok = _deriv(P, C, t + dt, ynew, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, kfsal,
+                            lam_try, tq_fsal, ws)
+                for i in range(3):
+                    lam_fsal[i] = lam_try[i]
             if not ok:
                 res[R_REASON] = 6.0
                 res[R_NREC] = nrec
                 return
-            _events(P, C, t + dt, ynew, lam_try, tidx, ta, tcb, tsb, tn, base, g_new, aux_new)
+            _events(P, C, t + dt, ynew, lam_try, tidx, ta, tcb, tsb, tn, base, g_new, aux_new, ws)
             # which event fires first in this step
             ev = -1
             h_ev = dt
             for e in range(3):
-                fired = g_old[e] > 0.0 and g_new[e] <= 0.0
+                if e == 0 and C[C_TYPE] == TYPE_A:
+                    # heel strike: the lowest sole point crosses the ground downwards while the
+                    # swing ankle is ahead of the stance ankle (penetration before that, a
+                    # scuff, is reported as negative clearance, not as a strike)
+                    fired = aux[1] > 0.0 and aux_new[1] <= 0.0 and aux_new[0] == 1.0
+                else:
+                    fired = g_old[e] > 0.0 and g_new[e] <= 0.0
                 if not fired:
                     continue
-                if e == 0 and C[C_TYPE] == TYPE_A and aux[1] <= 0.0:
-                    h_e = dt  # armed while already below ground (scuff): strike now
-                else:
+                if True:
                     # regula falsi (Illinois) on the step length
                     a_h = 0.0
                     b_h = dt
@@ -685,11 +716,11 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                         hm = b_h - gb * (b_h - a_h) / (gb - ga) if gb != ga else 0.5 * (a_h + b_h)
                         if not (a_h < hm < b_h):
                             hm = 0.5 * (a_h + b_h)
-                        _rk4(P, C, t, y, k1, hm, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ytry)
+                        _rk4(P, C, t, y, k1, hm, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ytry, ws)
                         _deriv(P, C, t + hm, ytry, tidx, ta, tcb, tsb, tn, base, bm, bI, bw,
-                               kd, lam_try, tq)
+                               kd, lam_try, tq, ws)
                         _events(P, C, t + hm, ytry, lam_try, tidx, ta, tcb, tsb, tn, base,
-                                g_try, aux_new)
+                                g_try, aux_new, ws)
                         gm = aux_new[1] if (e == 0 and C[C_TYPE] == TYPE_A) else g_try[e]
                         if gm > 0.0:
                             a_h = hm
@@ -713,20 +744,24 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 t += dt
                 for i in range(2 * NQ):
                     y[i] = ynew[i]
-                _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq)
+                    k1[i] = kfsal[i]
+                for i in range(3):
+                    lam[i] = lam_fsal[i]
+                for i in range(6):
+                    tq[i] = tq_fsal[i]
                 for e in range(3):
                     g_old[e] = g_new[e]
                 aux[0] = aux_new[0]
                 aux[1] = aux_new[1]
                 continue
             # ---- advance to the event ----
-            _rk4(P, C, t, y, k1, h_ev, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ytry)
+            _rk4(P, C, t, y, k1, h_ev, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ytry, ws)
             t += h_ev
             for i in range(2 * NQ):
                 y[i] = ytry[i]
-            _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq)
+            _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq, ws)
             joint_state(C, y[:NQ], y[NQ:], th_b, thd_b)
-            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel)
+            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
             reduced_to_full(C, y[:NQ], y[NQ:], pos, vel, q8, qd8)
             s = int(C[C_ST])
             o = 1 - s
@@ -737,9 +772,9 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     res[R_NREC] = nrec
                     return
                 _point_pos_vel(PT_O_HEEL, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                               pos2, vel2)
+                               pos2, vel2, ws)
                 _point_pos_vel(PT_ST_HEEL, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                               pos, vel)
+                               pos, vel, ws)
                 res[R_SL + o] = pos2[0] - pos[0]
                 Cn = np.zeros(NC)
                 Cn[C_TYPE] = TYPE_B
@@ -751,16 +786,33 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 else:
                     Cn[C_MODE] = MODE_ANKLE
                     q8[2 + 3 * o + 2] = 0.0  # seed: the front foot is flat (pitch reset)
+                # the back heel is a one-sided contact: keep it down only if the impact
+                # would drive it into the ground
+                Cn[C_BFLAT] = 0.0
                 full_impact(P, q8, qd8, Cn, plastic, qd8n)
+                if qd8n[2 + 3 * s + 2] > 0.0:
+                    Cn[C_BFLAT] = 1.0
+                    full_impact(P, q8, qd8, Cn, plastic, qd8n)
                 full_to_reduced(P, Cn, q8, qd8n, y[:NQ], y[NQ:])
                 for i in range(NC):
                     C[i] = Cn[i]
                 k += 1
                 res[R_T + k] = t
                 phase_done = True
-            elif ev == 1 and C[C_TYPE] == TYPE_B:
+            elif ev == 1 and C[C_TYPE] == TYPE_B and C[C_BFLAT] != 0.0:
                 # ---- back heel off: the back foot starts to roll over the toe ----
                 C[C_BFLAT] = 0.0
+            elif ev == 1 and C[C_TYPE] == TYPE_B:
+                # ---- back heel down again: plastic heel contact, foot flat ----
+                Cn = np.zeros(NC)
+                for i in range(NC):
+                    Cn[i] = C[i]
+                Cn[C_BFLAT] = 1.0
+                q8[2 + 3 * o + 2] = 0.0
+                full_impact(P, q8, qd8, Cn, plastic, qd8n)
+                full_to_reduced(P, Cn, q8, qd8n, y[:NQ], y[NQ:])
+                for i in range(NC):
+                    C[i] = Cn[i]
             elif (ev == 1 and C[C_TYPE] == TYPE_A) or (ev == 2 and C[C_TYPE] == TYPE_B):
                 # ---- foot flat of the stance/front leg: plastic forefoot contact ----
                 Cn = np.zeros(NC)
@@ -791,7 +843,7 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                         res[R_TH_END + i] = th_b[i]
                         res[R_THD_END + i] = thd_b[i]
                     _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                                   pos, vel)
+                                   pos, vel, ws)
                     res[R_HIPDX] = pos[0] - hip_x0
                     res[R_STATUS] = 1.0
                     res[R_MAXKNEE] = maxknee0
@@ -805,11 +857,11 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     y[NQ + 3] = y[NQ + 2]
                 phase_done = True
             build_reduced(P, C, tidx, ta, tcb, tsb, tn, base, bm, bI, bw)
-            if not _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq):
+            if not _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq, ws):
                 res[R_REASON] = 6.0
                 res[R_NREC] = nrec
                 return
-            _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g_old, aux)
+            _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g_old, aux, ws)
             joint_state(C, y[:NQ], y[NQ:], th, thd)
             for i in range(6):
                 d1 = abs(th[i] - th_b[i])

@@ -132,7 +132,7 @@ class ModelOptions:
     """The stance/front leg falling past this angle from the vertical ends the gait (fall)."""
     max_phase_time_s: float = 1.5
     """A phase lasting longer than this ends the gait (no event)."""
-    dt_s: float = 0.001
+    dt_s: float = 0.002
     """Fixed step of the compiled RK4 integrator (events located by regula falsi)."""
     baumgarte_per_s: float = 40.0
     """Constraint stabilisation rate (Baumgarte)."""
