@@ -500,3 +500,91 @@ def test_json_with_any_field_replaced_loads_or_raises_input_error(path, value):
 
 def test_header_line_alone_is_rejected():
     assert "no data rows" in str(rejection(HEADER + "\n"))
+
+
+# --- the remaining rejection paths, one line each -------------------------------------------
+
+
+def _with_orientation(kind: str, bad_row: int) -> str:
+    lines = simple_csv().splitlines()
+    cols = ",yaw_deg,pitch_deg,roll_deg" if kind == "euler" else ",qw,qx,qy,qz"
+    good = ",0,10,0" if kind == "euler" else ",1,0,0,0"
+    bad = ",0,400,0" if kind == "euler" else ",1,1,0,0"
+    lines[1] += cols
+    for k in range(2, len(lines)):
+        lines[k] += bad if k == bad_row - 1 else good
+    return "\n".join(lines) + "\n"
+
+
+MORE_REJECTIONS = [
+    (
+        "metadata twice",
+        simple_csv(extra_meta="# sample_rate_hz: 100"),
+        "given twice",
+        (2, None, "sample_rate_hz"),
+    ),
+    (
+        "rate out of range",
+        simple_csv().replace("sample_rate_hz: 100", "sample_rate_hz: 0.5"),
+        "outside [1, 10000]",
+        (None, None, "sample_rate_hz"),
+    ),
+    (
+        "a single sample",
+        "\n".join(simple_csv().splitlines()[:3]) + "\n",
+        "at least 2 samples",
+        (3, "t_s", None),
+    ),
+    (
+        "underscore number",
+        replace_row(simple_csv(), 9, "0.0700,1_0,0,9.81,0,0,0"),
+        "not a plain number",
+        (9, "acc_x_m_s2", None),
+    ),
+    (
+        "Euler angle in radians?",
+        _with_orientation("euler", 50),
+        "outside [-360, 360]",
+        (50, "pitch_deg", None),
+    ),
+    (
+        "quaternion not unit",
+        _with_orientation("quat", 60),
+        "quaternion norm 1.414",
+        (60, "qw", None),
+    ),
+    (
+        "gyro deg/s holding rad/s",
+        simple_csv()
+        .replace(",0.20,", ",0.01,")
+        .replace(",0.10,0.00,9.81,", ",9.00,0.00,9.81,", 300),
+        "look like rad/s",
+        (None, "gyr_x_deg_s", None),
+    ),
+    (
+        "accelerometer nowhere near g",
+        simple_csv().replace(",9.81,", ",40.0,"),
+        "not near gravity",
+        (None, "acc_x_m_s2", None),
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "text", "message", "where"), MORE_REJECTIONS, ids=[c[0] for c in MORE_REJECTIONS]
+)
+def test_more_rejections_name_the_problem_and_its_place(what, text, message, where):
+    p = rejection(text).problems[0]
+    assert message in p.message
+    assert (p.row, p.column, p.field) == where
+
+
+def test_json_rejections_of_shape():
+    assert "must be an object" in str(rejection("[1, 2]", "s.json"))
+    doc = _json_doc()
+    cols = list(doc["channels"])
+    rows = [list(r) for r in zip(*doc["channels"].values(), strict=True)]
+    rows[7][2] = "x"
+    doc2 = {k: doc[k] for k in ("format", "version", "metadata")} | {"columns": cols, "rows": rows}
+    p = rejection(json.dumps(doc2), "s.json").problems[0]
+    assert "not a number: 'x'" in p.message and p.field == "rows[7][2]" and p.row == 7

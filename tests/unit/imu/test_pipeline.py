@@ -142,3 +142,40 @@ def test_a_sharp_impact_peak_times_the_heel_strike_but_a_broad_bump_does_not():
         hs - 0.03, abs=0.003
     )
     assert at(detect_strides(s.t_s, rate, acc_norm_m_s2=broad)) == pytest.approx(hs, abs=0.01)
+
+
+def test_more_cycle_record_rejections():
+    d = {
+        "index": 0,
+        "t_toe_off_s": 1.0,
+        "t_heel_strike_s": 1.4,
+        "t_next_toe_off_s": 2.0,
+        "swing_time_s": 0.4,
+        "stance_time_s": 0.6,
+        "shank_pitch_deg": [50.0, -10.0, 50.0],
+        "shank_pitch_rate_deg_s": [150.0, 120.0, 150.0],
+    }
+    assert CycleConstraints.from_dict(d).quality == {}
+    for record, message in [
+        ([1, 2], "must be an object"),
+        ({**d, "shank_pitch_rate_deg_s": [1.0, None, 2.0]}, "finite numbers"),
+        ({**d, "swing_time_s": -0.4}, "positive"),
+        ({**d, "index": True}, "non-negative integer"),
+    ]:
+        with pytest.raises(InputError, match=message):
+            CycleConstraints.from_dict(record)
+
+
+def test_generator_input_rejections():
+    from app.imu.forward import SynthConfig, synthesize_session
+
+    with pytest.raises(InputError, match="n_cycles"):
+        analytic_walk(0)
+    w = analytic_walk(1)
+    with pytest.raises(InputError, match="sample_rate_hz"):
+        imu_from_kinematics(w.kinematics, sample_rate_hz=0)
+    with pytest.raises(InputError, match="afo_side"):
+        synthesize_session(
+            SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", afo_side="both"),
+            simulate=lambda *a, **k: None,
+        )

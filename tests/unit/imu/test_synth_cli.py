@@ -150,3 +150,33 @@ def test_synth_rejects_bad_options(tmp_path, capsys):
                 "y",
             ]
         )
+
+
+@pytest.mark.parametrize(
+    ("extra", "field"),
+    [
+        (["--noise-gyr", "-1"], "gyr_noise_deg_s"),
+        (["--initial", "/nonexistent.json"], "initial"),
+        (["--anthropometry", "/nonexistent.json"], "anthropometry"),
+    ],
+)
+def test_synth_option_rejections_name_the_field(tmp_path, capsys, extra, field):
+    code = main(
+        [
+            "synth",
+            "--stature",
+            "1.78",
+            "--mass",
+            "68.4",
+            "--sex",
+            "male",
+            "--afo-side",
+            "left",
+            "-o",
+            str(tmp_path / "s.csv"),
+            "--truth",
+            str(tmp_path / "t.json"),
+            *extra,
+        ]
+    )
+    assert code == 2 and f"field '{field}'" in capsys.readouterr().err
