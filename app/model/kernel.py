@@ -662,7 +662,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 res[R_REASON] = 2.0
                 res[R_NREC] = nrec
                 return
-            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
+            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel,
+                           ws)
             if pos[1] - C[C_PY] < 0.5 * legL:
                 res[R_REASON] = 7.0
                 res[R_NREC] = nrec
@@ -761,7 +762,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 y[i] = ytry[i]
             _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq, ws)
             joint_state(C, y[:NQ], y[NQ:], th_b, thd_b)
-            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
+            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel,
+                           ws)
             reduced_to_full(C, y[:NQ], y[NQ:], pos, vel, q8, qd8)
             s = int(C[C_ST])
             o = 1 - s

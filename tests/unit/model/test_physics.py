@@ -80,7 +80,7 @@ WALKING_STATE = dict(front_hip_deg=30, back_hip_deg=-25, back_knee_deg=30,
 
 
 def _record(pilot, start_side: str):
-    from app.model import kernel as K
+    from app.model import kernel as K  # noqa: N812
     from app.model.parameters import LumpedParameters, ModelOptions
     from app.model.params_vector import parameter_vector
     from app.model.state import initial_state_front_leg_straight
@@ -99,7 +99,7 @@ def _record(pilot, start_side: str):
 
 
 def test_a_mirrored_initial_state_gives_the_mirrored_gait(pilot) -> None:
-    from app.model import kernel as K
+    from app.model import kernel as K  # noqa: N812
 
     res_r, rec_r = _record(pilot, "right")
     res_l, rec_l = _record(pilot, "left")
@@ -114,10 +114,10 @@ def test_a_mirrored_initial_state_gives_the_mirrored_gait(pilot) -> None:
 
 
 def test_heel_on_ground_at_heel_strike_and_feet_on_ground_through_double_stance(pilot) -> None:
-    from app.model import kernel as K
+    from app.model import kernel as K  # noqa: N812
     from app.model.kinematics import body_points
 
-    res, (t, th, _, hip, phase, _) = _record(pilot, "right")
+    res, (_t, th, _, hip, phase, _) = _record(pilot, "right")
     assert res[K.R_STATUS] == 1.0
     pts = body_points(pilot, np.degrees(th), hip)
     for k, front, back in ((1, "right", "left"), (3, "left", "right")):
