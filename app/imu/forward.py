@@ -7,8 +7,8 @@ defaults (cycle-to-cycle variability). The AFO-side shank angle and the sensor p
 calf, a fraction of the shank below the knee, behind the shank axis) come from the trajectory
 and ``app.model.kinematics.body_points``; consecutive cycles are joined by spreading the small
 mismatch between one cycle's end and the next one's start over the previous stance (smoothstep),
-so the signals stay continuous. A standing lead-in precedes the walk; one cycle more than
-requested is simulated (and not listed) so that the last listed cycle's next toe-off is
+so the signals stay continuous. A standing lead-in precedes the walk; one walk-in and one
+walk-out cycle are simulated but not listed, so that every listed cycle is preceded and
 followed by a swing, as the event rules need. The IMU itself is
 :func:`app.imu.synthetic.imu_from_kinematics`.
 """
@@ -136,7 +136,9 @@ def synthesize_session(
     th0 = np.asarray(base["initial_state"]["theta_deg"], dtype=float)
     td0 = np.asarray(base["initial_state"]["thetadot_deg_s"], dtype=float)
     pieces: list[dict[str, Any]] = []
-    n_sim = cfg.cycles + 1  # one more, so that the last listed cycle's next TO is detectable
+    # one walk-in cycle after the standing transition and one walk-out cycle, both unlisted, so
+    # that every listed cycle is preceded and followed by a swing, as the event rules need
+    n_sim = cfg.cycles + 2
     for i in range(n_sim):
         for attempt in range(cfg.max_tries_per_cycle):
             scale = 1.0 if attempt < cfg.max_tries_per_cycle // 2 else 0.5
@@ -208,7 +210,9 @@ def synthesize_session(
         sensor_xy_m=np.vstack(xys),
     )
     kin = prepend_standing(kin, standing_s=cfg.standing_s)
-    truth_cycles = truth_cycles[: cfg.cycles]
+    truth_cycles = truth_cycles[1 : cfg.cycles + 1]
+    for k, c in enumerate(truth_cycles):
+        c["index"] = k
     lead = -float(kin.t_s[0])
     pitch_of = lambda at: float(-np.interp(at, kin.t_s, kin.shank_angle_deg))  # noqa: E731
     rate = -np.gradient(kin.shank_angle_deg, kin.t_s)

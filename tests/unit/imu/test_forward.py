@@ -93,7 +93,7 @@ def test_truth_lists_every_cycle_with_events_in_session_time(synth):
     assert len(cycles) == 12
     for a, b in itertools.pairwise(cycles):
         assert a["t_next_toe_off_s"] == pytest.approx(b["t_toe_off_s"], abs=0.006)
-    assert cycles[0]["t_toe_off_s"] == pytest.approx(synth.truth["standing_lead_in_s"])
+    assert cycles[0]["t_toe_off_s"] > synth.truth["standing_lead_in_s"] + 0.5  # after walk-in
     swings = [c["swing_time_s"] for c in cycles]
     assert np.std(swings) > 0.002  # the lumped parameters vary from cycle to cycle
     assert all(c["shank_pitch_deg"][0] > 30 > -5 > c["shank_pitch_deg"][1] for c in cycles)
