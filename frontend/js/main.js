@@ -8,6 +8,7 @@ const ROUTES = [
   { pattern: /^#\/patients$/, load: () => import('./views/patients.js').then((m) => m.patientsView), title: 'Patients' },
   { pattern: /^#\/patients\/([\w-]+)$/, load: () => import('./views/patient.js').then((m) => m.patientView), title: 'Patient' },
   { pattern: /^#\/sessions\/([\w-]+)$/, load: () => import('./views/session.js').then((m) => m.sessionView), title: 'Session' },
+  { pattern: /^#\/demo$/, load: () => import('./views/demo.js').then((m) => m.demoView), title: 'Model demo' },
 ];
 
 let current = null; // {destroy()} of the page on screen
@@ -17,6 +18,7 @@ function renderNav() {
   if (!auth.token) return mount(nav);
   return mount(nav,
     h('a', { href: '#/patients' }, 'Patients'),
+    h('a', { href: '#/demo' }, 'Model demo'),
     h('button', {
       type: 'button', class: 'link',
       onClick: () => { api.logout(); location.hash = '#/login'; },

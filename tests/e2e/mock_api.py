@@ -34,6 +34,7 @@ class MockApi:
         self.analyses: dict[str, dict] = {}
         self.whatifs: dict[str, dict] = {}
         self.calls: list[str] = []
+        self.simulated: dict | None = None
 
     # ---- seeding -------------------------------------------------------------------------
     def add_patient(self, name: str, mrn: str, afo_side: str = "left") -> dict:
@@ -131,6 +132,7 @@ class MockApi:
                 "anthropometry": fixtures.ANTHROPOMETRY})),
             (r"POST patients/([\w-]+)/whatif", self.start_whatif),
             (r"GET whatif/([\w-]+)", lambda aid, **_: (200, self.whatifs[aid])),
+            (r"POST simulate", self.simulate),
         ]
 
     @staticmethod
@@ -196,6 +198,11 @@ class MockApi:
         a = self.analyses[s["_analysis"]]
         return 200, {**self._public(s), "latest_analysis": a,
                      "summary": s["_results"]["summary"] if a["status"] == "succeeded" else None}
+
+    def simulate(self, body, **_):
+        self.simulated = body
+        return 200, {**fixtures.whatif([body.get("k_afo_nm_per_deg", 0.0)])["results"][0],
+                     "global_error": 0.8, "start_side": body.get("start_side", "right")}
 
     def start_whatif(self, pid, body, **_):
         aid = _id()

@@ -152,3 +152,19 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     page.emulate_media(media="print")
     screenshot(page, "mocked-session-print")
     watch.assert_clean()
+
+
+def test_model_demo_simulates_and_animates(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, _ = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.get_by_role("link", name="Model demo").click()
+    page.get_by_label("AFO stiffness (Nm/deg)").fill("6.9")
+    page.get_by_role("button", name="Simulate").click()
+    page.get_by_test_id("demo-outputs").wait_for()
+    assert api.simulated == {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male",
+                             "k_afo_nm_per_deg": 6.9, "afo_side": "left", "start_side": "right"}
+    expect(page.locator(".angle-chart")).to_have_count(6)
+    expect(page.get_by_text("global error E = 0.80")).to_be_visible()
+    screenshot(page, "mocked-demo")
+    watch.assert_clean()

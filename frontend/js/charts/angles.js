@@ -44,10 +44,10 @@ export function angleCharts(container, trajectory, startSide, onSeek) {
         legend: { show: false },
         cursor: { drag: { x: false, y: false }, points: { show: false } },
         scales: { x: { time: false } },
-        axes: [axis('t (s)', { size: 36 }), axis('deg', { size: 44 })],
+        axes: [axis('t (s)', { size: 36 }), axis('deg', { size: 44, space: 18 })],
         series: [{}, { label: title, stroke: LEG_COLOURS[side], width: 2 }],
         plugins: [blocksPlugin(blocks)],
-      }, [tS, values], 150);
+      }, [tS, values], 160);
       chart.root.setAttribute('aria-label', `${title} over the cycle`);
       chart.over.addEventListener('click', (event) => {
         const rect = chart.over.getBoundingClientRect();

@@ -82,6 +82,20 @@ export function fitTransform(bounds, width, height, marginM = 0.1) {
   };
 }
 
+/**
+ * Transform that keeps the figure large: the vertical extent fills the canvas; when the
+ * whole walk is wider than the canvas at that scale, the view follows `centreX` (the hip).
+ */
+export function followTransform(bounds, width, height, centreX, marginM = 0.08) {
+  const spanY = bounds.maxY - bounds.minY + 2 * marginM;
+  const scale = height / spanY;
+  const spanX = bounds.maxX - bounds.minX + 2 * marginM;
+  if (spanX * scale <= width) return fitTransform(bounds, width, height, marginM);
+  const offsetX = width / 2 - centreX * scale;
+  const offsetY = height + (bounds.minY - marginM) * scale;
+  return { scale, toCanvas: ([x, y]) => [offsetX + x * scale, offsetY - y * scale] };
+}
+
 /** Index of the last sample with t <= time (binary search; t ascending). */
 export function sampleIndexAt(tS, time) {
   let lo = 0;

@@ -1,6 +1,7 @@
-// Gait phases of one PPCLMP cycle (seed Fig. 2-3). The model labels each sample with the
-// phase of the leg whose toe-off starts the cycle: SW (swing), DS (double stance), SS (single
-// stance). The other leg is in single stance while the starting leg swings and vice versa.
+// Gait phases of one PPCLMP cycle (seed Fig. 2-3). The model labels each sample with a phase
+// name that says which leg does what ("swing_right", "double_stance_left_front", ...); bare
+// labels (SW, DS, SS) are read as the phase of the leg whose toe-off starts the cycle. While one
+// leg swings (SW) the other is in single stance (SS); in double stance (DS) both feet are down.
 
 export const PHASES = ['SW', 'DS', 'SS'];
 export const PHASE_NAMES = { SW: 'swing', DS: 'double stance', SS: 'single stance' };
@@ -16,12 +17,20 @@ export function normalisePhase(label) {
   return null;
 }
 
+/** The side a label names for its phase ("swing_left" -> left), or null. */
+function namedSide(label) {
+  const match = /^(?:sw|swing|ss|single[_ ]?stance|stance)[_ -]?(left|right)\b/i.exec(String(label));
+  return match ? match[1].toLowerCase() : null;
+}
+
 /** Phase of each leg given the cycle's label and the side whose toe-off starts the cycle. */
 export function legPhases(label, startSide = 'right') {
   const own = normalisePhase(label);
   if (!own) return { left: null, right: null };
+  if (own === 'DS') return { left: 'DS', right: 'DS' };
   const other = OPPOSITE[own];
-  return startSide === 'left' ? { left: own, right: other } : { left: other, right: own };
+  const side = namedSide(label) ?? startSide;
+  return side === 'left' ? { left: own, right: other } : { left: other, right: own };
 }
 
 /**

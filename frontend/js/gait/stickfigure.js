@@ -1,6 +1,6 @@
 // Canvas renderer of the planar stick figure: both legs (thigh, shank, foot), a point-mass
 // upper body at the hip, the ground line with 0.1 m ticks and the phase label.
-import { bodyPoints, fitTransform, stateAt, trajectoryBounds } from './geometry.js';
+import { bodyPoints, followTransform, stateAt, trajectoryBounds } from './geometry.js';
 import { legPhases, phaseCaption } from './phases.js';
 
 export const LEG_COLOURS = { left: '#1a5fb4', right: '#c64600' };
@@ -33,11 +33,11 @@ export class StickFigure {
     const ctx = canvas.getContext('2d');
     ctx.setTransform(ratio, 0, 0, ratio, 0, 0);
     ctx.clearRect(0, 0, width, height);
-    const { toCanvas, scale } = fitTransform(this.bounds, width, height, 0.08);
     const state = stateAt(this.trajectory, time);
+    const { toCanvas, scale } = followTransform(this.bounds, width, height, state.hip[0], 0.08);
     const points = bodyPoints(this.anthropometry, state.theta, state.hip);
     const label = this.trajectory.phase[state.index];
-    this.drawGround(ctx, toCanvas, width);
+    this.drawGround(ctx, toCanvas, width, scale);
     const phases = legPhases(label, this.startSide);
     // The leg further from the viewer (right, by convention here) first.
     for (const side of ['right', 'left']) {
@@ -57,8 +57,8 @@ export class StickFigure {
     return { label, points };
   }
 
-  drawGround(ctx, toCanvas, width) {
-    const [, gy] = toCanvas([0, 0]);
+  drawGround(ctx, toCanvas, width, scale) {
+    const [x0, gy] = toCanvas([0, 0]);
     ctx.strokeStyle = GROUND;
     ctx.lineWidth = 2;
     ctx.beginPath();
@@ -66,8 +66,9 @@ export class StickFigure {
     ctx.lineTo(width, gy);
     ctx.stroke();
     ctx.lineWidth = 1;
-    const start = Math.floor(this.bounds.minX * 10) / 10 - 0.2;
-    for (let x = start; x <= this.bounds.maxX + 0.2; x += 0.1) {
+    // Ticks every 0.1 m over the visible ground (they scroll when the view follows the hip).
+    const first = Math.floor(-x0 / scale * 10) / 10;
+    for (let x = first; x <= first + width / scale + 0.2; x += 0.1) {
       const [cx] = toCanvas([x, 0]);
       ctx.beginPath();
       ctx.moveTo(cx, gy);

@@ -4,7 +4,7 @@ import { angleCharts } from '../charts/angles.js';
 import { field, h } from '../dom.js';
 import { Player } from './player.js';
 import { startSideOf } from './startside.js';
-import { phaseCaption } from './phases.js';
+import { normalisePhase, phaseCaption } from './phases.js';
 import { StickFigure } from './stickfigure.js';
 
 const SPEEDS = [0.1, 0.25, 0.5, 1, 2];
@@ -83,7 +83,8 @@ export function gaitViewer(payload, { title = 'Predicted gait', curves = true } 
   const draw = (time) => {
     const { label } = figure.draw(t0 + time);
     caption.textContent = `Phase: ${phaseCaption(label, startSide)}`;
-    caption.dataset.phase = label ?? '';
+    caption.dataset.phase = normalisePhase(label) ?? '';
+    caption.dataset.label = label ?? '';
     charts?.setTime(t0 + time);
   };
   // Charts need the box laid out first.

@@ -111,6 +111,13 @@ export async function sessionView(main, sessionId) {
     try {
       const payload = await api.trajectory(sessionId, index);
       viewer?.destroy();
+      viewer = null;
+      if (!payload.trajectory?.t_s?.length || !payload.anthropometry) {
+        mount(viewerSlot, h('p', { class: 'notice', 'data-testid': 'no-trajectory' },
+          `Cycle ${index}: no predicted gait to animate (the model's cycle did not complete ` +
+          'for the fitted parameters).'));
+        return;
+      }
       viewer = gaitViewer(payload, { title: `Cycle ${index} predicted gait` });
       mount(viewerSlot, viewer.root);
     } catch (e) {

@@ -95,3 +95,14 @@ test('start side inferred from the swinging foot', () => {
   const mirrored = { ...traj, theta_deg: traj.theta_deg.map((r) => [...r.slice(3), ...r.slice(0, 3)]) };
   assert.equal(inferStartSide(A, mirrored, (l) => l === 'SW'), 'right');
 });
+
+test('phase names of the model say which leg swings', () => {
+  assert.deepEqual(legPhases('swing_left', 'right'), { left: 'SW', right: 'SS' });
+  assert.deepEqual(legPhases('swing_right', 'left'), { left: 'SS', right: 'SW' });
+  assert.deepEqual(legPhases('single_stance_left', 'right'), { left: 'SS', right: 'SW' });
+  assert.deepEqual(legPhases('double_stance_left_front', 'right'), { left: 'DS', right: 'DS' });
+  const t = [0, 0.1, 0.2, 0.3];
+  const labels = ['swing_right', 'double_stance_right_front', 'swing_left', 'swing_left'];
+  assert.deepEqual(phaseBlocks(t, labels, 'right').map((b) => b.phase), ['SW', 'DS', 'SS']);
+  assert.match(phaseCaption('swing_left'), /SW left · SS right/);
+});

@@ -1,0 +1,60 @@
+// Model demo (seed Appendix G, Fig. G1): stature, mass, sex, AFO stiffness and side in; the
+// predicted periodic gait out, animated, with its joint-angle curves and gait outputs.
+import { api } from '../api.js';
+import { field, h, mount } from '../dom.js';
+import { GAIT_METRICS, num } from '../format.js';
+import { gaitViewer } from '../gait/viewer.js';
+import { card, formValues } from './widgets.js';
+
+export async function demoView(main) {
+  let viewer = null;
+  const error = h('p', { class: 'form-error', role: 'alert' });
+  const run = h('button', { type: 'submit', class: 'primary' }, 'Simulate');
+  const status = h('p', { class: 'muted', 'aria-live': 'polite' });
+  const out = h('div');
+  const form = h('form', { class: 'card form-grid', 'aria-labelledby': 'demo-form-title' },
+    h('h2', { id: 'demo-form-title' }, 'Inputs'),
+    field('Stature (m)', h('input', { name: 'stature_m', type: 'number', step: 0.01, min: 0.6, max: 2.5, value: 1.78, required: true })),
+    field('Body mass (kg)', h('input', { name: 'mass_kg', type: 'number', step: 0.1, min: 3, max: 399, value: 68.4, required: true })),
+    field('Sex', h('select', { name: 'sex' }, h('option', { value: 'male' }, 'male'), h('option', { value: 'female' }, 'female'))),
+    field('AFO stiffness (Nm/deg)', h('input', { name: 'k_afo_nm_per_deg', type: 'number', step: 0.1, min: 0, max: 50, value: 3.4 })),
+    field('AFO side', h('select', { name: 'afo_side' }, h('option', { value: 'left' }, 'left'),
+      h('option', { value: 'right' }, 'right'), h('option', { value: 'none' }, 'none'))),
+    field('Cycle starts with toe-off of', h('select', { name: 'start_side' },
+      h('option', { value: 'right' }, 'right'), h('option', { value: 'left' }, 'left'))),
+    run, error);
+  form.addEventListener('submit', async (event) => {
+    event.preventDefault();
+    error.textContent = '';
+    run.disabled = true;
+    status.textContent = 'Searching the periodic gait…';
+    try {
+      const result = await api.simulate(formValues(form));
+      viewer?.destroy();
+      viewer = null;
+      if (result.status !== 'complete') {
+        status.textContent = '';
+        mount(out, h('p', { class: 'notice', role: 'alert' },
+          `No complete gait cycle for these inputs (${result.phase ?? ''}: ${result.reason ?? 'incomplete'}).`));
+        return;
+      }
+      status.textContent = `Periodic gait found, global error E = ${num(result.global_error, 2)}.`;
+      viewer = gaitViewer(result, { title: 'Predicted gait' });
+      mount(out,
+        h('div', { class: 'cards', 'data-testid': 'demo-outputs' }, GAIT_METRICS.map((m) =>
+          card(`${m.label} (${m.unit})`, num(result.gait?.[m.key], m.digits)))),
+        h('section', { class: 'card', 'aria-label': 'Animation' }, viewer.root));
+    } catch (e) {
+      status.textContent = '';
+      error.textContent = e.message;
+    } finally {
+      run.disabled = false;
+    }
+  });
+  mount(main,
+    h('div', { class: 'page-head' }, h('h1', {}, 'Model demo'),
+      h('p', { class: 'muted' }, 'The forward PPCLMP model for a subject of your choosing, ' +
+        'as in the dissertation\'s web demo (Appendix G): default lumped parameters, periodic gait.')),
+    form, status, out);
+  return { destroy: () => viewer?.destroy() };
+}
