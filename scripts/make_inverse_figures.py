@@ -59,8 +59,101 @@ TARGETS = {
 }
 
 
+def ideal_constraints(truth: dict) -> list[dict]:
+    """Each truth cycle's constraints as a perfect IMU would measure them on that cycle alone:
+    the cycle re-simulated from its own initial state and parameters, events t0/t1/t4, shank
+    pitch and joint-rate pitch rate at t0, just after the heel-strike impact at t1, and at t4.
+
+    (``afogait synth`` strings non-periodic model cycles together by blending each cycle's end
+    into the next one's start over its stance, so the *session's* pitch rate at a cycle's next
+    toe-off is the next cycle's, not its own: a constraint no model cycle can meet exactly.)"""
+    from app.model.anthropometry import Anthropometry as Anth
+    from app.model.cycle import simulate
+    from app.model.parameters import LumpedParameters
+
+    anth = Anth.from_dict(truth["anthropometry"])
+    out = []
+    for c in truth["cycles"]:
+        res = simulate(
+            anth,
+            LumpedParameters.from_dict(c["lumped_parameters"] or {}),
+            k_afo_nm_per_deg=truth["k_afo_nm_per_deg"],
+            afo_side=truth["afo_side"],
+            start_side=truth["afo_side"],
+            initial_state=c["initial_state"],
+            output_dt_s=0.001,
+        )
+        if not res.complete:
+            continue
+        d = res.to_dict()
+        side = 0 if truth["afo_side"] == "left" else 1
+        t = np.asarray(d["trajectory"]["t_s"])
+        th = np.asarray(d["trajectory"]["theta_deg"])
+        thd = np.asarray(d["trajectory"]["thetadot_deg_s"])
+        pitch = th[:, 3 * side + 1] - th[:, 3 * side]
+        rate = thd[:, 3 * side + 1] - thd[:, 3 * side]
+        t0, t1, _, _, t4 = d["events_s"]
+        i1 = int(np.searchsorted(t, t1 - 1e-9))
+        out.append(
+            {
+                "index": c["index"],
+                "t_toe_off_s": c["t_toe_off_s"],
+                "t_heel_strike_s": c["t_heel_strike_s"],
+                "t_next_toe_off_s": c["t_next_toe_off_s"],
+                "swing_time_s": t1 - t0,
+                "stance_time_s": t4 - t1,
+                "shank_pitch_deg": [pitch[0], pitch[i1], pitch[-1]],
+                "shank_pitch_rate_deg_s": [rate[0], rate[i1], rate[-1]],
+                "quality": {"source": "ideal"},
+            }
+        )
+    return out
+
+
+def compare(result: dict, truth: dict) -> dict:
+    """Session-mean errors and per-cycle pairs of an analysis against the truth."""
+    summary = result["summary"]
+    session_errors = {}
+    for m in SESSION_METRICS:
+        pred = summary["gait"].get(m, {}).get("mean")
+        true = truth["summary"]["gait"].get(m, {}).get("mean")
+        session_errors[m] = None if pred is None or true is None else pred - true
+    to_true = np.array([c["t_toe_off_s"] for c in truth["cycles"]])
+    pairs = []
+    for c in result["cycles"]:
+        if not c["feasible"] or c.get("t_toe_off_s") is None:
+            continue
+        k = int(np.argmin(np.abs(to_true - c["t_toe_off_s"])))
+        if abs(to_true[k] - c["t_toe_off_s"]) > 0.1:
+            continue
+        pairs.append({"pred": c["gait"], "true": truth["cycles"][k]["gait"]})
+    per_cycle = {}
+    for m in SESSION_METRICS:
+        d = [p["pred"][m] - p["true"][m] for p in pairs if p["pred"].get(m) is not None]
+        per_cycle[m] = {
+            "rmse": float(math.sqrt(np.mean(np.square(d)))) if d else None,
+            "pairs": [[p["true"][m], p["pred"][m]] for p in pairs if p["pred"].get(m) is not None],
+        }
+    times = [c["solver"]["wall_time_s"] for c in result["cycles"]]
+    return {
+        "n_cycles": summary["n_cycles"],
+        "n_feasible": summary["n_feasible"],
+        "n_matched": len(pairs),
+        "session_error": session_errors,
+        "within_target": {
+            m: (e is not None and abs(e) <= TARGETS[m]) for m, e in session_errors.items()
+        },
+        "per_cycle": per_cycle,
+        "pred_mean": {m: summary["gait"].get(m, {}).get("mean") for m in SESSION_METRICS},
+        "solve_s_median": float(np.median(times)) if times else None,
+    }
+
+
 def round_trip(subject: dict, k_afo: float, *, cycles: int, workers: int, seed: int) -> dict:
-    """One synthetic session through the whole inverse pipeline, compared with its truth."""
+    """One synthetic session through the inverse mode twice: from the IMU pipeline's
+    constraints (``analyze_session`` on the CSV) and from ideal per-cycle constraints
+    (:func:`ideal_constraints`, isolating the inverse solver); both compared with the truth."""
+    from app.analysis.session import analyze_cycles
     cfg = SynthConfig(
         stature_m=subject["stature_m"],
         mass_kg=subject["mass_kg"],
@@ -86,47 +179,21 @@ def round_trip(subject: dict, k_afo: float, *, cycles: int, workers: int, seed: 
     )
     t2 = time.perf_counter()
     truth = synth.truth
-    summary = result["summary"]
-    session_errors = {}
-    for m in SESSION_METRICS:
-        pred = summary["gait"].get(m, {}).get("mean")
-        true = truth["summary"]["gait"].get(m, {}).get("mean")
-        session_errors[m] = None if pred is None or true is None else pred - true
-    # per-cycle matching by toe-off time
-    to_true = np.array([c["t_toe_off_s"] for c in truth["cycles"]])
-    pairs = []
-    for c in result["cycles"]:
-        if not c["feasible"] or c.get("t_toe_off_s") is None:
-            continue
-        k = int(np.argmin(np.abs(to_true - c["t_toe_off_s"])))
-        if abs(to_true[k] - c["t_toe_off_s"]) > 0.1:
-            continue
-        pairs.append({"pred": c["gait"], "true": truth["cycles"][k]["gait"]})
-    per_cycle = {}
-    for m in SESSION_METRICS:
-        d = [p["pred"][m] - p["true"][m] for p in pairs if p["pred"].get(m) is not None]
-        per_cycle[m] = {
-            "rmse": float(math.sqrt(np.mean(np.square(d)))) if d else None,
-            "pairs": [[p["true"][m], p["pred"][m]] for p in pairs if p["pred"].get(m) is not None],
-        }
-    times = [c["solver"]["wall_time_s"] for c in result["cycles"]]
+    ideal = ideal_constraints(truth)
+    from_ideal = analyze_cycles(
+        ideal, subject=subject, k_afo_nm_per_deg=k_afo, afo_side="left", workers=workers
+    )
+    t3 = time.perf_counter()
     return {
         "subject": subject,
         "k_afo_nm_per_deg": k_afo,
         "n_truth_cycles": len(truth["cycles"]),
-        "n_cycles": summary["n_cycles"],
-        "n_feasible": summary["n_feasible"],
-        "n_matched": len(pairs),
-        "session_error": session_errors,
-        "within_target": {
-            m: (e is not None and abs(e) <= TARGETS[m]) for m, e in session_errors.items()
-        },
-        "per_cycle": per_cycle,
         "truth_mean": {m: truth["summary"]["gait"].get(m, {}).get("mean") for m in SESSION_METRICS},
-        "pred_mean": {m: summary["gait"].get(m, {}).get("mean") for m in SESSION_METRICS},
+        "ideal": compare(from_ideal, truth),
+        "pipeline": compare(result, truth),
         "synth_s": t1 - t0,
-        "analyze_s": t2 - t1,
-        "solve_s_median": float(np.median(times)) if times else None,
+        "analyze_pipeline_s": t2 - t1,
+        "analyze_ideal_s": t3 - t2,
     }
 
 
@@ -229,7 +296,7 @@ def scatter_plots(rows: list[dict]) -> None:
         fig, ax = plt.subplots(figsize=(4.2, 4.0))
         allv = []
         for r in rows:
-            pairs = np.array(r["per_cycle"][metric]["pairs"])
+            pairs = np.array(r["ideal"]["per_cycle"][metric]["pairs"])
             if pairs.size == 0:
                 continue
             subject = r["subject"]
@@ -269,9 +336,13 @@ def main() -> int:
             except Exception as exc:  # report and continue: a condition synth cannot walk
                 row = {"subject": subject, "k_afo_nm_per_deg": k_afo, "error": repr(exc)}
             rows.append(row)
-            print(json.dumps({k: v for k, v in row.items() if k != "per_cycle"}), flush=True)
+            brief = {k: v for k, v in row.items() if k not in ("ideal", "pipeline")}
+            for mode in ("ideal", "pipeline"):
+                if mode in row:
+                    brief[mode] = {k: v for k, v in row[mode].items() if k != "per_cycle"}
+            print(json.dumps(brief), flush=True)
             (FIGURES / "inverse_roundtrip.json").write_text(json.dumps(rows, indent=1))
-        scatter_plots([r for r in rows if "per_cycle" in r])
+        scatter_plots([r for r in rows if "ideal" in r])
     if not args.skip_table:
         table = table_3_5_conditions()
         (FIGURES / "inverse_table_3_8.json").write_text(json.dumps(table, indent=1))

@@ -242,11 +242,19 @@ def solve_anchor(
     """Warm start shared by every cycle of a session: the solution of the session's median
     cycle (:func:`app.model.inverse.median_targets`).
 
-    Every cycle then starts from the same anchor, so a cycle's result does not depend on how
+    The anchor's own search starts from :func:`app.model.inverse.prior_vector` (the model's
+    default lumped parameters) and a Sobol batch over the box. Every cycle then starts from the
+    same anchor, so a cycle's result does not depend on how
     many workers ran the session or in which order (the seed's "previous cycle" warm start
     would chain the cycles and serialise them). Returns ``[]`` when there are no cycles.
     """
-    from app.model.inverse import CycleTargets, anchor_options, median_targets, solve_cycle
+    from app.model.inverse import (
+        CycleTargets,
+        anchor_options,
+        median_targets,
+        prior_vector,
+        solve_cycle,
+    )
 
     if not cycles:
         return []
@@ -258,6 +266,7 @@ def solve_anchor(
         k_afo_nm_per_deg=k_afo_nm_per_deg,
         afo_side=_check_afo_side(afo_side),
         seed=seed,
+        warm_start=[prior_vector()],
         options=anchor_options(options),
     )
     return [solution.variables.tolist()] if solution.complete else []

@@ -281,6 +281,22 @@ class CycleTargets:
         }
 
 
+PRIOR_INITIAL_CONDITIONS: tuple[float, float, float, float] = (-20.0, -5.0, 150.0, 0.0)
+"""theta_11, theta_13 (deg), thetadot_11, thetadot_13 (deg/s) of :func:`prior_vector`: the back
+hip behind the vertical and flexing (Table 2-4), the ankle near neutral and still."""
+
+
+def prior_vector() -> list[float]:
+    """The Eq. 3-15 vector a session's anchor search starts from (besides its Sobol batch):
+    :data:`PRIOR_INITIAL_CONDITIONS` and the model's default lumped parameters (Table 2-2,
+    ``app.model.parameters.DEFAULT_LUMPED_PARAMETERS``, the same on both sides so the seed's
+    and the model's side numbering agree)."""
+    from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
+
+    defaults = DEFAULT_LUMPED_PARAMETERS.to_dict()
+    return [*PRIOR_INITIAL_CONDITIONS, *(float(defaults[n]) for n in LUMPED_NAMES)]
+
+
 def anchor_options(options: InverseOptions | None = None) -> InverseOptions:
     """The larger search used for a session's anchor (no warm start yet): 512 Sobol
     candidates, 4 quasi-Newton starts of 25 iterations, a least-squares fallback, and no
