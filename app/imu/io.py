@@ -399,6 +399,29 @@ def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not valid JSON")
 
 
+MAX_JSON_DEPTH = 16
+"""A session document needs 4 levels (rows of numbers in an object); deeper is refused."""
+
+
+def _json_depth(doc: Any, limit: int) -> int:
+    """Nesting depth of a parsed JSON value, without recursion; stops once past ``limit``."""
+    deepest = 0
+    stack: list[tuple[Any, int]] = [(doc, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, dict):
+            children: Any = value.values()
+        elif isinstance(value, list):
+            children = value
+        else:
+            continue
+        deepest = max(deepest, depth)
+        if deepest > limit:
+            return deepest
+        stack.extend((c, depth + 1) for c in children if isinstance(c, (dict, list)))
+    return deepest
+
+
 def _parse_json(text: str, source_name: str) -> _Table:
     import jsonschema
 
@@ -407,6 +430,10 @@ def _parse_json(text: str, source_name: str) -> _Table:
     except (json.JSONDecodeError, ValueError) as exc:
         line = getattr(exc, "lineno", None)
         raise InputError(f"invalid JSON: {exc}", source=source_name, row=line) from None
+    except RecursionError:
+        raise InputError(
+            f"JSON is nested deeper than {MAX_JSON_DEPTH} levels", source=source_name
+        ) from None
     if not isinstance(doc, dict):
         raise InputError("the JSON document must be an object", source=source_name)
     has_channels = "channels" in doc
@@ -427,6 +454,8 @@ def _parse_json(text: str, source_name: str) -> _Table:
         }
     if isinstance(doc.get("rows"), list):
         shallow["rows"] = [[] if isinstance(r, list) else r for r in doc["rows"][:1]]
+    if _json_depth(shallow, MAX_JSON_DEPTH) > MAX_JSON_DEPTH:  # before the (recursive) schema
+        raise InputError(f"JSON is nested deeper than {MAX_JSON_DEPTH} levels", source=source_name)
     validator = jsonschema.Draft202012Validator(session_schema())
     errors = sorted(validator.iter_errors(shallow), key=lambda e: list(e.absolute_path))
     if errors:
