@@ -1,0 +1,121 @@
+"""Inverse-mode benchmark: seconds per cycle (median, p95) and the wall time of a 40-cycle
+session on 2 worker processes (issue 5 targets: <= 1 s median per cycle, <= 30 s per session).
+
+    .venv/bin/python bench/bench_inverse.py [--cycles 40] [--workers 2]
+        [--session S.csv --truth T.json]
+
+Makes an ``afogait synth`` session (pilot-sized male, 3.4 Nm/deg AFO on the left; not timed)
+unless one is given, then times ``analyze_session`` on its CSV (the whole path: parse, filter,
+events, anchor, every cycle) and ``analyze_cycles`` on the ideal per-cycle constraints of the
+same cycles (scripts/make_inverse_figures.py: the inverse solver alone). Prints figures, asserts
+nothing. The machine's load average is printed too: the 2 cores are shared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from make_inverse_figures import ideal_constraints  # noqa: E402
+
+from app.analysis.session import analyze_cycles, analyze_session  # noqa: E402
+
+SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
+K_AFO = 3.4
+
+
+def _report(label: str, result: dict, wall_s: float) -> None:
+    times = np.array([c["solver"]["wall_time_s"] for c in result["cycles"]])
+    evals = np.array([c["solver"]["n_evaluations"] for c in result["cycles"]])
+    s = result["summary"]
+    print(
+        f"{label}: {s['n_cycles']} cycles, {s['n_feasible']} feasible; per cycle "
+        f"median {np.median(times):.2f} s, p95 {np.percentile(times, 95):.2f} s, "
+        f"median {np.median(evals):.0f} model runs; session wall time {wall_s:.1f} s",
+        flush=True,
+    )
+
+
+def _time_forward_pass(entry: dict) -> None:
+    """Median time of one complete forward pass at a solved cycle (the solver's unit cost)."""
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.inverse import VARIABLE_NAMES, CycleTargets, ModelEvaluator
+
+    evaluator = ModelEvaluator(
+        anthropometry_from_stature(SUBJECT["stature_m"], SUBJECT["mass_kg"], SUBJECT["sex"]),
+        CycleTargets.from_mapping(entry["measured"]),
+        k_afo_nm_per_deg=K_AFO,
+        afo_side="left",
+    )
+    values = {**entry["initial_conditions"], **entry["lumped_parameters"]}
+    x = np.array([[values[n] for n in VARIABLE_NAMES]])
+    evaluator(x)
+    runs = []
+    for _ in range(20):
+        t0 = time.perf_counter()
+        evaluator(x)
+        runs.append(time.perf_counter() - t0)
+    print(f"one complete forward pass: median {1000 * np.median(runs):.1f} ms", flush=True)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cycles", type=int, default=40)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--session", type=Path, default=None)
+    parser.add_argument("--truth", type=Path, default=None)
+    args = parser.parse_args()
+    if args.session is None:
+        from app.imu.forward import SynthConfig, synthesize_session
+        from app.imu.synthetic import session_to_csv
+
+        t0 = time.perf_counter()
+        synth = synthesize_session(
+            SynthConfig(**SUBJECT, k_afo_nm_per_deg=K_AFO, afo_side="left", cycles=args.cycles,
+                        seed=5)
+        )
+        raw = session_to_csv(synth.session).encode()
+        truth = synth.truth
+        print(f"synth: {args.cycles} cycles in {time.perf_counter() - t0:.1f} s (not timed)")
+    else:
+        raw = args.session.read_bytes()
+        truth = json.loads(args.truth.read_text()) if args.truth else None
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    t0 = time.perf_counter()
+    result = analyze_session(
+        raw,
+        source_name="bench.csv",
+        content_type="text/csv",
+        subject=SUBJECT,
+        k_afo_nm_per_deg=K_AFO,
+        afo_side="left",
+        workers=args.workers,
+    )
+    _report("IMU pipeline constraints", result, time.perf_counter() - t0)
+    if truth is not None:
+        ideal = ideal_constraints(truth)
+        t0 = time.perf_counter()
+        result = analyze_cycles(
+            ideal, subject=SUBJECT, k_afo_nm_per_deg=K_AFO, afo_side="left",
+            workers=args.workers,
+        )
+        _report("ideal constraints", result, time.perf_counter() - t0)
+    entry = next((c for c in result["cycles"] if c["feasible"]), None)
+    if entry is not None:
+        _time_forward_pass(entry)
+    print(f"load average after: {os.getloadavg()[0]:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
