@@ -62,8 +62,8 @@ export function markersPlugin(markers) {
         const { ctx, bbox } = u;
         ctx.save();
         const ratio = window.devicePixelRatio || 1;
-        for (const m of markers) {
-          if (m.x === null || m.x === undefined) continue;
+        markers.forEach((m, row) => {
+          if (m.x === null || m.x === undefined) return;
           const x = u.valToPos(m.x, 'x', true);
           ctx.strokeStyle = m.colour;
           ctx.lineWidth = 2 * ratio;
@@ -76,9 +76,10 @@ export function markersPlugin(markers) {
             ctx.setLineDash([]);
             ctx.fillStyle = m.colour;
             ctx.font = `${12 * ratio}px system-ui, sans-serif`;
-            ctx.fillText(m.label, x + 4 * ratio, bbox.top + 14 * ratio);
+            // One text row per marker, so labels of coinciding markers do not overlap.
+            ctx.fillText(m.label, x + 4 * ratio, bbox.top + (12 + 13 * row) * ratio);
           }
-        }
+        });
         ctx.restore();
       }],
     },
