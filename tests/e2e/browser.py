@@ -70,3 +70,28 @@ def screenshot(page, name: str, *, full_page: bool = True) -> Path:
     path = ARTIFACTS / f"{name}.png"
     page.screenshot(path=str(path), full_page=full_page)
     return path
+
+
+UNLABELLED_CONTROLS_JS = """() => {
+  const name = (el) => {
+    if (el.getAttribute('aria-label')) return el.getAttribute('aria-label');
+    const by = el.getAttribute('aria-labelledby');
+    if (by) return by.split(' ').map((id) => document.getElementById(id)?.textContent).join(' ');
+    if (el.id) {
+      const label = document.querySelector(`label[for="${el.id}"]`);
+      if (label) return label.textContent;
+    }
+    if (el.closest('label')) return el.closest('label').textContent;
+    if (el.tagName === 'BUTTON') return el.textContent;
+    return '';
+  };
+  return [...document.querySelectorAll('input, select, textarea, button')]
+    .filter((el) => el.type !== 'hidden' && !name(el).trim())
+    .map((el) => el.outerHTML.slice(0, 120));
+}"""
+
+
+def assert_controls_labelled(page) -> None:
+    """Every form control and button on the page has an accessible name."""
+    unlabelled = page.evaluate(UNLABELLED_CONTROLS_JS)
+    assert not unlabelled, f"controls without an accessible name: {unlabelled}"

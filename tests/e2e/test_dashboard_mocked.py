@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from playwright.sync_api import expect
 
-from tests.e2e.browser import screenshot
+from tests.e2e.browser import assert_controls_labelled, screenshot
 from tests.e2e.mock_api import MockApi
 
 pytestmark = pytest.mark.e2e
@@ -31,6 +31,7 @@ def open_dashboard(page, base, api):
     page.get_by_label("Password").fill("secret")
     page.get_by_role("button", name="Sign in").click()
     page.get_by_role("heading", name="Patients").wait_for()
+    assert_controls_labelled(page)
 
 
 def test_login_rejects_a_wrong_password(watched_page, static_frontend, mock_api):
@@ -65,6 +66,7 @@ def test_patients_search_and_patient_page(watched_page, static_frontend, mock_ap
     assert page.locator(".trend-chart").count() == 3
     assert page.locator("[data-testid=sessions-timeline] li").count() == 3
     screenshot(page, "mocked-patient")
+    assert_controls_labelled(page)
 
     # Register a device: the token is shown once.
     page.get_by_label("IMU serial").fill("IMU-0002")
@@ -127,6 +129,7 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     page.get_by_role("button", name="Pause").click()
     assert float(scrub.input_value()) > 0.2
     screenshot(page, "mocked-session")
+    assert_controls_labelled(page)
 
     # What-if: curves, recommendation, slider, side-by-side animation.
     page.get_by_role("button", name="Run what-if").click()
@@ -138,6 +141,7 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     assert "Proposed 2.0 Nm/deg" in page.get_by_test_id("whatif-compare").inner_text()
     assert page.locator(".compare-pane canvas").count() == 2
     page.locator(".whatif").screenshot(path=str(screenshot(page, "mocked-session-full")))
+    assert_controls_labelled(page)
 
     # CSV export.
     with page.expect_download() as info:
@@ -167,4 +171,5 @@ def test_model_demo_simulates_and_animates(watched_page, static_frontend, mock_a
     expect(page.locator(".angle-chart")).to_have_count(6)
     expect(page.get_by_text("global error E = 0.80")).to_be_visible()
     screenshot(page, "mocked-demo")
+    assert_controls_labelled(page)
     watch.assert_clean()
