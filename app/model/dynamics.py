@@ -339,7 +339,12 @@ def gen_forces(P, C, q, qd, Q, torques):
     th2d = qd[1] - qd[2]
     stop = 0.0
     if th2 < 0.0:
-        stop = -P[P_STOPK] * th2 - P[P_STOPC] * th2d
+        # one-sided knee extension stop; the damping grows with the penetration over the
+        # first degree so the torque is continuous when the stop engages (Hunt-Crossley-like)
+        depth = -th2 / 0.017453292519943295
+        if depth > 1.0:
+            depth = 1.0
+        stop = -P[P_STOPK] * th2 - P[P_STOPC] * depth * th2d
     if C[C_TYPE] == TYPE_A:
         tau_h = -P[ko + 3] * q[1]
         tau_k = -P[ko + 4] * (th2 - P[P_KNEEREST])

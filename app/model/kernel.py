@@ -620,8 +620,10 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 maxknee1 = th[4]
             for i in range(NQ):
                 qdd[i] = k1[NQ + i]
-            fsup = _vertical_support(P, C, y[:NQ], y[NQ:], qdd, lam, tidx, ta, tcb, tsb, tn,
-                                     base, bm, ws)
+            fsup = 0.0
+            if C[C_TYPE] == TYPE_B or nrec < nrec_max:
+                fsup = _vertical_support(P, C, y[:NQ], y[NQ:], qdd, lam, tidx, ta, tcb, tsb, tn,
+                                         base, bm, ws)
             if C[C_TYPE] == TYPE_B and t > t_start + 1e-3:
                 if fsup < res[R_MINFRONT]:
                     res[R_MINFRONT] = fsup

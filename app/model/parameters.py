@@ -37,16 +37,25 @@ LUMPED_RANGE = (0.0, 200.0)
 """Accepted range of every lumped parameter (k in the lumped unit, r in N m/kg)."""
 
 
+CALIBRATED_K_I12 = 140.0
+"""Double-stance hip parameter shipped as default (N m/rad), against Table 2-2's 20: with 20
+the back knee is straight at toe-off and no near-periodic gait exists (docs/model.md,
+"Calibrated defaults"). 140 N m/rad (2.4 N m/deg) is the order of the pre-swing hip flexor
+moment over the hip extension angle in Winter's data."""
+
+
 @dataclass(frozen=True)
 class LumpedParameters:
-    """Ten lumped muscle parameters (seed Table 3-1); defaults from Table 2-2."""
+    """Ten lumped muscle parameters (seed Table 3-1). Defaults: Table 2-2, except the
+    calibrated double-stance hip k_i12 (:data:`CALIBRATED_K_I12`; Table 2-2 in
+    :data:`TABLE_2_2_LUMPED_PARAMETERS`)."""
 
-    k_112: float = 20.0
+    k_112: float = CALIBRATED_K_I12
     k_122: float = 20.0
     r_132: float = 1.5
     k_113: float = 20.0
     k_123: float = 8.0
-    k_212: float = 20.0
+    k_212: float = CALIBRATED_K_I12
     k_222: float = 20.0
     r_232: float = 1.5
     k_213: float = 20.0
@@ -94,6 +103,8 @@ class LumpedParameters:
 
 
 DEFAULT_LUMPED_PARAMETERS = LumpedParameters()
+TABLE_2_2_LUMPED_PARAMETERS = LumpedParameters(k_112=20.0, k_212=20.0)
+"""The seed's Table 2-2 values, for comparison and the seed-structure switch."""
 
 
 @dataclass(frozen=True)
@@ -117,10 +128,12 @@ class ModelOptions:
     swing_ankle_tau_s: float = 0.05
     """Swing ankle returns to neutral, critically damped, with this time constant (from its
     toe-off angle and rate, so no jump); 0 = the seed's instant neutral ankle (a jump)."""
-    heel_strike: str = "heel_rocker"
-    """"heel_rocker": heel contact, the front leg rolls over the heel until the foot is flat,
-    then a plastic foot-flat impact; "foot_flat": the seed's flat front foot, heel strike when
-    the flat foot would touch (the foot pitch is reset, reported as a transition residual)."""
+    heel_strike: str = "foot_flat"
+    """"foot_flat" (default, the seed's flat front foot in double stance): heel strike when
+    the swing ankle comes down to ankle height after mid-swing, i.e. when the foot, laid flat,
+    touches; the foot pitch is then set flat (a foot-pitch jump, reported as a transition
+    residual). "heel_rocker": heel contact, the leg rolls over the heel (ankle locked) until
+    the foot is flat, then a plastic forefoot impact (evaluated, walks less: docs/model.md)."""
     impact: str = "plastic"
     """Heel-strike / foot-flat velocity map: "plastic" (momentum projection onto the new
     contact constraints) or "continuity" (joint rates kept, only constraint-violating rates

@@ -162,7 +162,10 @@ def grid_search(
                         best_e <= PERIODIC_E_MAX, {"complete_cycles": n_complete})
 
 
-FAST_COARSE_GRID = SENSITIVITY_GRID
+FAST_COARSE_STATES = np.array(list(itertools.product(
+    (10.0, 20.0, 30.0), (-10.0, -20.0, -30.0), (20.0, 30.0, 40.0), (-100.0, -150.0),
+    (100.0, 150.0), (100.0, 200.0, 300.0))), dtype=float)
+"""The fast search's coarse batch: 324 states spanning Table 2-4's ranges."""
 
 
 def fast_search(
@@ -173,19 +176,22 @@ def fast_search(
     afo_side: str = "none",
     start_side: str = "right",
     options: ModelOptions | None = None,
-    n_starts: int = 4,
-    max_evaluations: int = 1500,
+    n_starts: int = 2,
+    max_evaluations: int = 600,
     seeds: np.ndarray | None = None,
+    warm: bool = False,
     progress: ProgressCallback = no_progress,
 ) -> SearchResult:
-    """Batch over the coarse grid (plus optional seed states), then Nelder-Mead from the
-    ``n_starts`` best distinct starts on the continuous reduced state. Deterministic."""
+    """Batch over the coarse states (plus optional seed states), then Nelder-Mead from the
+    ``n_starts`` best starts on the continuous reduced state. ``warm`` (with ``seeds``): skip
+    the coarse batch and refine from the seeds only (continuation). Deterministic."""
     options = options or ModelOptions()
     P = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                          afo_side=afo_side, options=options)
-    coarse = grid_states(FAST_COARSE_GRID)
+    coarse = FAST_COARSE_STATES
     if seeds is not None and len(seeds):
-        coarse = np.vstack([np.asarray(seeds, float).reshape(-1, 6), coarse])
+        s = np.asarray(seeds, float).reshape(-1, 6)
+        coarse = s if warm else np.vstack([s, coarse])
     E, _, _, _ = batch_errors(P, anthropometry, coarse, start_side)
     evaluations = len(coarse)
     progress(0.3, "coarse batch")

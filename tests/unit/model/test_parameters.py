@@ -3,18 +3,31 @@
 import pytest
 
 from app.errors import InputError
-from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, LumpedParameters, ModelOptions
+from app.model.parameters import (
+    CALIBRATED_K_I12,
+    DEFAULT_LUMPED_PARAMETERS,
+    TABLE_2_2_LUMPED_PARAMETERS,
+    LumpedParameters,
+    ModelOptions,
+)
 
 
-def test_defaults_are_table_2_2() -> None:
-    d = DEFAULT_LUMPED_PARAMETERS.to_dict()
+def test_table_2_2_values_are_kept_for_comparison() -> None:
+    d = TABLE_2_2_LUMPED_PARAMETERS.to_dict()
     assert d == {"k_112": 20.0, "k_122": 20.0, "r_132": 1.5, "k_113": 20.0, "k_123": 8.0,
                  "k_212": 20.0, "k_222": 20.0, "r_232": 1.5, "k_213": 20.0, "k_223": 8.0}
 
 
+def test_defaults_are_table_2_2_except_the_calibrated_double_stance_hip() -> None:
+    d = DEFAULT_LUMPED_PARAMETERS.to_dict()
+    t = TABLE_2_2_LUMPED_PARAMETERS.to_dict()
+    assert {k for k in d if d[k] != t[k]} == {"k_112", "k_212"}
+    assert d["k_112"] == d["k_212"] == CALIBRATED_K_I12
+
+
 def test_missing_keys_keep_defaults() -> None:
     p = LumpedParameters.from_dict({"k_113": 12})
-    assert p.k_113 == 12.0 and p.k_213 == 20.0
+    assert p.k_113 == 12.0 and p.k_213 == 20.0 and p.k_112 == CALIBRATED_K_I12
 
 
 def test_unknown_key_is_rejected_listing_allowed_names() -> None:

@@ -75,8 +75,9 @@ def test_the_swing_leg_alone_is_a_double_pendulum_with_the_seed_mass_matrix(pilo
 
 
 # ---- whole cycle -------------------------------------------------------------------------
-WALKING_STATE = dict(front_hip_deg=30, back_hip_deg=-25, back_knee_deg=30,
-                     front_hip_rate_deg_s=-150, back_hip_rate_deg_s=150, back_knee_rate_deg_s=100)
+WALKING_STATE = dict(front_hip_deg=20.45, back_hip_deg=-24.32, back_knee_deg=22.93,
+                     front_hip_rate_deg_s=-122.3, back_hip_rate_deg_s=171.9,
+                     back_knee_rate_deg_s=158.6)  # near-periodic gait of the defaults
 
 
 def _record(pilot, start_side: str):
