@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import uuid
+import zlib
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Request
@@ -40,18 +41,54 @@ def _too_large(limit: int) -> ApiError:
     )
 
 
+GZIP_MAGIC = b"\x1f\x8b"
+
+
+def _bad_encoding(status: int, detail: str) -> ApiError:
+    return ApiError(status, detail, errors=[{"message": detail, "field": "Content-Encoding"}])
+
+
+def _decompressor(request: Request) -> Any:
+    """A zlib decompressor for ``Content-Encoding: gzip`` or ``deflate``; None for identity."""
+    encoding = (request.headers.get("content-encoding") or "identity").strip().lower()
+    if encoding in ("", "identity"):
+        return None
+    if encoding in ("gzip", "x-gzip"):
+        return zlib.decompressobj(16 + zlib.MAX_WBITS)
+    if encoding == "deflate":
+        return zlib.decompressobj()
+    raise _bad_encoding(
+        415, f"Content-Encoding {encoding!r} is not accepted; send identity or gzip"
+    )
+
+
 async def _read_limited(request: Request, limit: int) -> bytes:
+    """The body, decompressed if it is gzip/deflate-encoded, never holding more than ``limit``
+    bytes of it (a compression bomb stops at the limit)."""
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > limit:
         raise _too_large(limit)
+    inflate = _decompressor(request)
     chunks: list[bytes] = []
     size = 0
     async for chunk in request.stream():
+        if inflate is not None and chunk:
+            try:
+                chunk = inflate.decompress(chunk, limit + 1 - size)
+            except zlib.error:
+                raise _bad_encoding(400, "the body is not valid gzip/deflate data") from None
+            if inflate.unconsumed_tail:
+                raise _too_large(limit)
         size += len(chunk)
         if size > limit:
             raise _too_large(limit)
         chunks.append(chunk)
-    return b"".join(chunks)
+    if inflate is not None and not inflate.eof:
+        raise _bad_encoding(400, "the compressed body is truncated")
+    raw = b"".join(chunks)
+    if inflate is None and raw.startswith(GZIP_MAGIC):
+        raise _bad_encoding(415, "the body is gzip-compressed; send it with Content-Encoding: gzip")
+    return raw
 
 
 def _safe_name(name: str | None, default: str) -> str:
@@ -65,6 +102,8 @@ async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
     """(raw bytes, content type, source name) of a CSV, JSON or multipart upload."""
     media = (request.headers.get("content-type") or "").split(";")[0].strip().lower()
     if media == "multipart/form-data":
+        if _decompressor(request) is not None:
+            raise _bad_encoding(415, "a multipart upload cannot be Content-Encoded")
         declared = request.headers.get("content-length")
         if declared is not None and declared.isdigit() and int(declared) > limit + 64 * 1024:
             raise _too_large(limit)
@@ -128,6 +167,7 @@ async def upload_session(
             "Idempotency-Key must be 1-200 printable ASCII characters",
             errors=[{"message": "invalid", "field": "Idempotency-Key"}],
         )
+    await run_in_threadpool(request.app.state.rate_limiter.upload, device_id=str(device.id))
     raw, content_type, source_name = await _body_of(request, settings.max_upload_bytes)
     outcome = await run_in_threadpool(
         service.accept_upload,

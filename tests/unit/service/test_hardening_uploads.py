@@ -1,0 +1,250 @@
+"""Hostile uploads: each is refused with a problem body that names what is wrong, nothing is
+stored, and a compression bomb or a huge nested document is refused within bounded memory."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import tracemalloc
+import zlib
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given
+from hypothesis import settings as hsettings
+from hypothesis import strategies as st
+from sqlalchemy.orm import Session
+
+from app.db.engine import sessionmaker_for
+from app.db.migrate import upgrade
+from app.db.models import AuditEvent, GaitSession
+from app.errors import InputError
+from app.imu.io import load_session
+from app.main import create_app
+from app.settings import Settings
+from tests.service_helpers import Clinic, imu_csv, make_clinic
+
+LIMIT = 1_000_000
+GOOD = imu_csv(seconds=6.0)
+
+
+@pytest.fixture
+def small(tmp_path: Path) -> Settings:
+    s = Settings(
+        data_dir=tmp_path / "var",
+        environment="test",
+        reaper_interval_s=0,
+        max_upload_bytes=LIMIT,
+    )
+    s.ensure_dirs()
+    upgrade(s.effective_database_url)
+    return s
+
+
+@pytest.fixture
+def small_client(small: Settings) -> Iterator[TestClient]:
+    with TestClient(create_app(small, frontend_dir=None)) as c:
+        yield c
+
+
+@pytest.fixture
+def small_db(small: Settings) -> Iterator[Session]:
+    with sessionmaker_for(small.effective_database_url)() as session:
+        yield session
+
+
+@pytest.fixture
+def clinic(small_client: TestClient, small_db: Session) -> Clinic:
+    return make_clinic(small_client, small_db, "Clinic A")
+
+
+def post(
+    client: TestClient, clinic: Clinic, body: bytes | Iterator[bytes], ct: str, **headers: str
+) -> object:
+    return client.post(
+        "/api/v1/device/sessions",
+        content=body,
+        headers={**clinic.device, "Content-Type": ct, **headers},
+    )
+
+
+def nothing_stored(db: Session, settings: Settings) -> None:
+    db.expire_all()
+    assert db.scalar(sa.select(sa.func.count()).select_from(GaitSession)) == 0
+    assert not any(p.is_file() for p in settings.effective_storage_dir.rglob("*"))
+    uploads = db.scalars(sa.select(AuditEvent).where(AuditEvent.resource_type == "Session")).all()
+    assert uploads == []
+
+
+def truncated_json() -> bytes:
+    doc = json.dumps({"metadata": {"sample_rate_hz": 100}, "columns": ["t_s"], "rows": [[0.0]]})
+    return doc.encode()[:-7]
+
+
+CASES = {
+    # name: (body, content type, extra headers, status, words the message must contain)
+    "truncated CSV": (GOOD[: len(GOOD) // 2 + 5], "text/csv", {}, 422, "expected 7 values"),
+    "truncated JSON": (truncated_json(), "application/json", {}, 422, "invalid JSON"),
+    "UTF-16 CSV": (GOOD.decode().encode("utf-16"), "text/csv", {}, 422, "not UTF-8"),
+    "Latin-1 bytes": (b"t_s,caf\xe9\n0,1\n", "text/csv", {}, 422, "not UTF-8"),
+    "deeply nested JSON": (b"[" * 200_000 + b"]" * 200_000, "application/json", {}, 422, "nested"),
+    "nested metadata": (
+        b'{"metadata":' + b'{"a":' * 900 + b"1" + b"}" * 900 + b',"channels":{}}',
+        "application/json",
+        {},
+        422,
+        "nested deeper than 16 levels",
+    ),
+    "gzip without Content-Encoding": (
+        gzip.compress(GOOD),
+        "text/csv",
+        {},
+        415,
+        "Content-Encoding: gzip",
+    ),
+    "unknown Content-Encoding": (GOOD, "text/csv", {"Content-Encoding": "br"}, 415, "'br'"),
+    "not gzip data": (GOOD, "text/csv", {"Content-Encoding": "gzip"}, 400, "not valid gzip"),
+    "truncated gzip": (
+        gzip.compress(GOOD)[:-100],
+        "text/csv",
+        {"Content-Encoding": "gzip"},
+        400,
+        "truncated",
+    ),
+    "oversize": (b"0" * (LIMIT + 1), "text/csv", {}, 413, f"limit of {LIMIT} bytes"),
+    "gzip bomb": (
+        gzip.compress(b"0" * (64 * LIMIT)),
+        "text/csv",
+        {"Content-Encoding": "gzip"},
+        413,
+        f"limit of {LIMIT} bytes",
+    ),
+    "deflate bomb": (
+        zlib.compress(b"1," * (32 * LIMIT)),
+        "text/csv",
+        {"Content-Encoding": "deflate"},
+        413,
+        f"limit of {LIMIT} bytes",
+    ),
+    "wrong media type": (GOOD, "application/xml", {}, 415, "application/xml"),
+    "multipart with Content-Encoding": (
+        b"--x\r\n\r\n--x--\r\n",
+        "multipart/form-data; boundary=x",
+        {"Content-Encoding": "gzip"},
+        415,
+        "multipart",
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_bad_upload_is_refused_with_its_reason_and_nothing_is_stored(
+    name: str, small_client: TestClient, small_db: Session, small: Settings, clinic: Clinic
+) -> None:
+    body, ct, headers, status, words = CASES[name]
+    r = post(small_client, clinic, body, ct, **headers)
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith("application/problem+json")
+    problem = r.json()
+    assert problem["status"] == status
+    assert words in problem["detail"], problem
+    assert problem["errors"], problem
+    nothing_stored(small_db, small)
+
+
+def test_oversize_streamed_without_content_length_is_cut_at_the_limit(
+    small_client: TestClient, small_db: Session, small: Settings, clinic: Clinic
+) -> None:
+    sent = 0
+
+    def chunks() -> Iterator[bytes]:
+        nonlocal sent
+        for _ in range(64):
+            sent += 1
+            yield b"0" * 65536
+
+    r = post(small_client, clinic, chunks(), "text/csv")
+    assert r.status_code == 413, r.text
+    assert f"limit of {LIMIT} bytes" in r.json()["detail"]
+    nothing_stored(small_db, small)
+
+
+@pytest.mark.parametrize("name", ["gzip bomb", "deflate bomb", "deeply nested JSON", "oversize"])
+def test_rejection_memory_is_bounded_by_the_limit_not_the_payload(
+    name: str, small_client: TestClient, clinic: Clinic
+) -> None:
+    body, ct, headers, status, _ = CASES[name]
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        r = post(small_client, clinic, body, ct, **headers)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert r.status_code == status
+    # the bombs inflate to 32-64 MB; the service never holds more than a few times the limit
+    assert peak < 8 * LIMIT + 4 * len(body), f"peak {peak / 1e6:.1f} MB"
+
+
+def test_gzip_upload_is_stored_decompressed_and_deduplicated_with_the_plain_one(
+    small_client: TestClient, small_db: Session, small: Settings, clinic: Clinic
+) -> None:
+    first = post(
+        small_client, clinic, gzip.compress(GOOD), "text/csv", **{"Content-Encoding": "gzip"}
+    )
+    assert first.status_code == 202, first.text
+    again = post(small_client, clinic, GOOD, "text/csv")
+    assert again.status_code == 200 and again.json()["duplicate"] is True
+    assert again.json()["session_id"] == first.json()["session_id"]
+    stored = list(p for p in small.effective_storage_dir.rglob("*") if p.is_file())
+    assert [p.read_bytes() for p in stored] == [GOOD]
+
+
+# ------------------------------------------------------------------ parser fuzzing (JSON side)
+json_values = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=False) | st.integers() | st.text(max_size=8),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4)
+    ),
+    max_leaves=40,
+)
+
+
+@hsettings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    doc=st.fixed_dictionaries(
+        {},
+        optional={
+            "metadata": json_values,
+            "channels": json_values,
+            "columns": json_values,
+            "rows": json_values,
+        },
+    )
+    | json_values
+)
+def test_any_json_document_is_parsed_or_refused_with_an_input_error(doc: object) -> None:
+    raw = json.dumps(doc).encode()
+    try:
+        session = load_session(raw, source_name="fuzz.json", content_type="application/json")
+    except InputError as exc:
+        assert str(exc)
+    else:
+        assert session.n_samples > 0
+
+
+@hsettings(max_examples=150, deadline=None)
+@given(cut=st.integers(min_value=1, max_value=len(GOOD) - 1), junk=st.binary(max_size=16))
+def test_any_truncated_or_corrupted_csv_is_parsed_or_refused_with_an_input_error(
+    cut: int, junk: bytes
+) -> None:
+    raw = GOOD[:cut] + junk
+    try:
+        session = load_session(raw, source_name="fuzz.csv", content_type="text/csv")
+    except InputError as exc:
+        assert str(exc)
+    else:
+        assert session.n_samples > 0
