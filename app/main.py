@@ -16,6 +16,7 @@ from app.api.jobs import Dispatcher, Reaper
 from app.api.routes import analyses, auth, health, patients, uploads
 from app.db.engine import engine_for, sessionmaker_for
 from app.fhir import router as fhir_router
+from app.security.ratelimit import RateLimiter
 from app.settings import Settings, get_settings
 from app.storage import storage_from_settings
 
@@ -26,6 +27,10 @@ SECURITY_HEADERS = {
     "X-Frame-Options": "DENY",
     "Referrer-Policy": "no-referrer",
     "Cache-Control": "no-store",
+    "Strict-Transport-Security": "max-age=63072000; includeSubDomains",
+    "Permissions-Policy": "camera=(), microphone=(), geolocation=(), payment=(), usb=()",
+    "Cross-Origin-Opener-Policy": "same-origin",
+    "Cross-Origin-Resource-Policy": "same-origin",
 }
 CSP = (
     "default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; "
@@ -71,6 +76,7 @@ def create_app(
     app.state.celery = celery
     app.state.dispatcher = dispatcher
     app.state.storage = storage_from_settings(settings)
+    app.state.rate_limiter = RateLimiter(settings)
 
     problems.install(app, retry_after_s=settings.retry_after_s)
 

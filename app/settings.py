@@ -42,6 +42,14 @@ class Settings(BaseSettings):
     embedded_worker_concurrency: int = Field(default=1, gt=0)
     retry_after_s: int = Field(default=5, gt=0)
     cors_origins: list[str] = Field(default_factory=list)
+    rate_limit_storage: str | None = None
+    """``limits`` storage URL; default: the broker's Redis, else ``memory://`` (per process)."""
+    login_rate_limit: str = "20/minute"
+    """Token requests per (client address, account)."""
+    login_ip_rate_limit: str = "100/minute"
+    """Token requests per client address."""
+    upload_rate_limit: str = "120/minute"
+    """Uploads per device."""
 
     @model_validator(mode="after")
     def _refuse_placeholder_secret(self) -> Settings:
@@ -49,6 +57,8 @@ class Settings(BaseSettings):
             raise ValueError("AFOGAIT_SECRET_KEY must be set in production")
         if self.environment == "production" and len(self.secret_key) < 32:
             raise ValueError("AFOGAIT_SECRET_KEY must be at least 32 characters in production")
+        if any(not o.startswith(("https://", "http://")) for o in self.cors_origins):
+            raise ValueError("AFOGAIT_CORS_ORIGINS lists exact origins (https://host:port), no '*'")
         return self
 
     # ------------------------------------------------------------------ derived values

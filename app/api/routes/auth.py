@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Form
+from fastapi import APIRouter, Form, Request
 
 from app.api import service
 from app.api.deps import OptionalPrincipal, SessionDep, SettingsDep
@@ -17,6 +17,7 @@ router = APIRouter(prefix="/api/v1", tags=["auth"])
 
 @router.post("/auth/token", response_model=TokenResponse)
 def token(
+    request: Request,
     db: SessionDep,
     settings: SettingsDep,
     grant_type: Annotated[str, Form()] = "password",
@@ -29,6 +30,10 @@ def token(
     """OAuth2 token endpoint. ``grant_type=password`` (``username`` = e-mail) for clinicians
     and administrators; ``grant_type=client_credentials`` for EHR clients (read-only scopes
     ``api.read`` and ``fhir.read``)."""
+    request.app.state.rate_limiter.login(
+        client_ip=request.client.host if request.client else None,
+        account=(username if grant_type == "password" else client_id) or "",
+    )
     if grant_type == "password":
         missing = [n for n, v in (("username", username), ("password", password)) if not v]
         if missing:
