@@ -19,12 +19,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.model import kernel as K  # noqa: E402, N812
-from app.model.anthropometry import pilot_subject  # noqa: E402
-from app.model.cycle import DEFAULT_REDUCED_STATE, run_forward  # noqa: E402
-from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, ModelOptions  # noqa: E402
-from app.model.params_vector import parameter_vector  # noqa: E402
-from app.model.state import initial_state_front_leg_straight  # noqa: E402
+from app.model import kernel as K  # noqa: N812
+from app.model.anthropometry import pilot_subject
+from app.model.cycle import DEFAULT_REDUCED_STATE, run_forward
+from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, ModelOptions
+from app.model.params_vector import parameter_vector
+from app.model.state import initial_state_front_leg_straight
 
 
 def main() -> None:

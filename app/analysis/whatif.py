@@ -1,0 +1,197 @@
+"""AFO-stiffness what-if (seed Section 5.1.1, Fig. 5-1): the periodic gait predicted for each
+stiffness, the trade-off curves, and a recommendation under the clinician's objective.
+
+Each stiffness gets its own periodic-state search (:func:`app.model.search.fast_search`); the
+sweep runs in ascending stiffness and warm-starts each search from the previous solution
+(continuation), so the result is deterministic for a given input. ``whatif_point`` computes one
+stiffness (workers can fan a sweep out, passing the neighbour's state as ``seed_state``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from app.errors import InputError
+from app.model.anthropometry import Anthropometry
+from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward
+from app.model.parameters import LumpedParameters, ModelOptions
+from app.model.search import fast_search
+from app.progress import ProgressCallback, no_progress, scaled
+
+OBJECTIVES = ("si_step_length", "si_swing_time", "walking_speed", "blend")
+DEFAULT_K_AFO_VALUES = tuple(round(0.0 + i * 8.2 / 8, 4) for i in range(9))
+"""0 to 8.2 Nm/deg in 9 points: the clinical range the seed cites (Totah et al., 0.02-8.17)."""
+MAX_VALUES = 100
+DEFAULT_BLEND = {"si_step_length": 1.0, "si_swing_time": 1.0, "walking_speed": 1.0}
+NORMAL_SCALE = {"si_step_length": 10.0, "si_swing_time": 9.0, "walking_speed": 1.3}
+"""Blend normalisation: the seed's normal SI limits (10 %, 9 %) and a typical speed (m/s)."""
+
+
+def validate_request(
+    k_afo_values: Sequence[float] | None, objective: str, afo_side: str,
+    weights: dict[str, float] | None = None,
+) -> tuple[list[float], dict[str, float]]:
+    """Checked stiffness list (sorted, unique) and blend weights; InputError otherwise."""
+    if afo_side not in ("left", "right"):
+        raise InputError(f"{afo_side!r} is not one of 'left', 'right' (the what-if needs an AFO "
+                         "side)", field="afo_side")
+    if objective not in OBJECTIVES:
+        raise InputError(f"unknown objective {objective!r}; allowed: {', '.join(OBJECTIVES)}",
+                         field="objective")
+    values = list(DEFAULT_K_AFO_VALUES if k_afo_values is None else k_afo_values)
+    if not values:
+        raise InputError("needs at least one stiffness value", field="k_afo_values")
+    if len(values) > MAX_VALUES:
+        raise InputError(f"{len(values)} values; at most {MAX_VALUES} allowed",
+                         field="k_afo_values")
+    lo, hi = K_AFO_RANGE_NM_PER_DEG
+    out = []
+    for v in values:
+        try:
+            x = float(v)
+        except (TypeError, ValueError):
+            raise InputError(f"{v!r} is not a number", field="k_afo_values") from None
+        if not math.isfinite(x):
+            raise InputError(f"{v!r} is not a finite number", field="k_afo_values")
+        if x < lo:
+            raise InputError(f"negative stiffness {x:g} Nm/deg; allowed [{lo:g}, {hi:g}]",
+                             field="k_afo_values")
+        if x > hi:
+            raise InputError(f"stiffness {x:g} Nm/deg is above {hi:g}; allowed [{lo:g}, {hi:g}]",
+                             field="k_afo_values")
+        out.append(x)
+    w = dict(DEFAULT_BLEND)
+    if weights:
+        unknown = sorted(set(weights) - set(DEFAULT_BLEND))
+        if unknown:
+            raise InputError(f"unknown weight(s) {', '.join(unknown)}; allowed: "
+                             + ", ".join(DEFAULT_BLEND), field="weights")
+        for k, v in weights.items():
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v >= 0:
+                raise InputError(f"weight {k} must be a number >= 0", field="weights")
+            w[k] = float(v)
+        if sum(w.values()) <= 0:
+            raise InputError("at least one weight must be > 0", field="weights")
+    return sorted(set(out)), w
+
+
+def whatif_point(
+    anthropometry: Anthropometry,
+    params: LumpedParameters,
+    k_afo_nm_per_deg: float,
+    *,
+    afo_side: str,
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    seed_state: Sequence[float] | None = None,
+    search_evaluations: int = 600,
+    progress: ProgressCallback = no_progress,
+) -> dict[str, Any]:
+    """One stiffness: periodic search, then the forward pass (simulate-shaped dict + k_afo,
+    ``periodic``, ``search``). ``seed_state`` (reduced state, 6) warm-starts the search."""
+    options = options or ModelOptions()
+    seeds = None if seed_state is None else np.asarray(seed_state, float)[None, :]
+    found = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                        afo_side=afo_side, start_side=start_side, options=options,
+                        seeds=seeds, warm=seeds is not None,
+                        max_evaluations=search_evaluations, progress=progress)
+    result = run_forward(anthropometry, params, found.initial_state,
+                         k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, options=options)
+    doc = result.to_dict()
+    doc["k_afo"] = k_afo_nm_per_deg
+    doc["periodic"] = bool(found.periodic and result.complete)
+    doc["search"] = found.to_dict()
+    return doc
+
+
+def _score(doc: dict[str, Any], objective: str, weights: dict[str, float]) -> float:
+    g = doc["gait"]
+    if objective == "walking_speed":
+        return -g["walking_speed_m_s"]
+    if objective == "si_step_length":
+        return g["si_step_length_pct"]
+    if objective == "si_swing_time":
+        return g["si_swing_time_pct"]
+    return (weights["si_step_length"] * g["si_step_length_pct"] / NORMAL_SCALE["si_step_length"]
+            + weights["si_swing_time"] * g["si_swing_time_pct"] / NORMAL_SCALE["si_swing_time"]
+            - weights["walking_speed"] * g["walking_speed_m_s"] / NORMAL_SCALE["walking_speed"])
+
+
+def recommend(results: list[dict[str, Any]], objective: str,
+              weights: dict[str, float] | None = None) -> dict[str, Any]:
+    """The stiffness that optimises the objective among the periodic gaits (ties: the softer
+    AFO). Never fabricated: without a periodic gait, k_afo is None and the reason says so."""
+    weights = weights or dict(DEFAULT_BLEND)
+    periodic = [r for r in results if r.get("periodic") and r["status"] == "complete"]
+    if not periodic:
+        errors = [r["search"]["global_error"] for r in results
+                  if r["search"]["global_error"] is not None]
+        best = f"{min(errors):.2f}" if errors else "none (no cycle completed)"
+        return {"k_afo": None, "objective": objective,
+                "reason": f"no periodic gait (E <= 3) was found for any stiffness; the smallest "
+                          f"global error found was {best}, so no stiffness is recommended"}
+    scored = sorted(periodic, key=lambda r: (_score(r, objective, weights), r["k_afo"]))
+    best = scored[0]
+    g = best["gait"]
+    what = {
+        "si_step_length": "the lowest step-length symmetry index "
+                          f"({g['si_step_length_pct']:.1f} %)",
+        "si_swing_time": "the lowest swing-time symmetry index "
+                         f"({g['si_swing_time_pct']:.1f} %)",
+        "walking_speed": f"the highest walking speed ({g['walking_speed_m_s']:.2f} m/s)",
+        "blend": (f"the best weighted blend (SI step {g['si_step_length_pct']:.1f} %, SI swing "
+                  f"{g['si_swing_time_pct']:.1f} %, speed {g['walking_speed_m_s']:.2f} m/s; "
+                  f"weights {weights})"),
+    }[objective]
+    return {"k_afo": best["k_afo"], "objective": objective,
+            "reason": f"{best['k_afo']:g} Nm/deg gives {what} among {len(periodic)} periodic "
+                      f"gaits of {len(results)} stiffnesses (global error "
+                      f"{best['global_error']:.2f})"}
+
+
+def run_whatif(
+    anthropometry: Anthropometry,
+    params: LumpedParameters | None = None,
+    *,
+    afo_side: str = "left",
+    k_afo_values: Sequence[float] | None = None,
+    objective: str = "si_step_length",
+    weights: dict[str, float] | None = None,
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    include_trajectory: bool = True,
+    progress: ProgressCallback = no_progress,
+) -> dict[str, Any]:
+    """The ``afogait whatif --json`` document: {results: [...], recommendation: {...}}."""
+    params = params or LumpedParameters()
+    values, w = validate_request(k_afo_values, objective, afo_side, weights)
+    results: list[dict[str, Any]] = []
+    seed = None
+    for i, k in enumerate(values):
+        doc = whatif_point(anthropometry, params, k, afo_side=afo_side, start_side=start_side,
+                           options=options, seed_state=seed,
+                           progress=scaled(progress, i / len(values), (i + 1) / len(values)))
+        if doc["status"] == "complete":
+            seed = [doc["search"]["reduced_state"][n] for n in doc["search"]["reduced_state"]]
+        if not include_trajectory:
+            doc.pop("trajectory", None)
+        results.append(doc)
+    progress(1.0, "what-if done")
+    return {"results": results, "recommendation": recommend(results, objective, w),
+            "trade_off": trade_off(results)}
+
+
+def trade_off(results: list[dict[str, Any]]) -> dict[str, list]:
+    """The trade-off curves: each gait output against stiffness (None where incomplete)."""
+    keys = ("si_step_length_pct", "si_swing_time_pct", "walking_speed_m_s",
+            "step_length_left_m", "step_length_right_m", "swing_time_left_s",
+            "swing_time_right_s")
+    out: dict[str, list] = {"k_afo": [r["k_afo"] for r in results],
+                            "global_error": [r["global_error"] for r in results]}
+    for k in keys:
+        out[k] = [r["gait"].get(k) for r in results]
+    return out

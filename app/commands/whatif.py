@@ -1,0 +1,78 @@
+"""``afogait whatif``: predicted gait for each AFO stiffness and a recommendation (issue 3)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from app.errors import InputError
+
+
+def _values(text: str) -> list[float]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    out = []
+    for t in items:
+        try:
+            out.append(float(t))
+        except ValueError:
+            raise InputError(f"{t!r} is not a number", field="k_afo_values") from None
+    return out
+
+
+def register(subparsers: Any) -> None:
+    from app.analysis.whatif import DEFAULT_K_AFO_VALUES, OBJECTIVES
+    from app.commands.simulate import add_subject_arguments
+
+    p = subparsers.add_parser(
+        "whatif",
+        help="AFO-stiffness what-if: periodic gait per stiffness and a recommendation",
+        description="Predict the periodic gait for each AFO stiffness (seed Fig. 5-1) and "
+        "recommend one under the chosen objective.",
+    )
+    add_subject_arguments(p)
+    p.add_argument("--k-afo-values", default=",".join(f"{v:g}" for v in DEFAULT_K_AFO_VALUES),
+                   help="comma-separated stiffnesses in Nm/deg (default 0..8.2 in 9 points)")
+    p.add_argument("--objective", default="si_step_length",
+                   help="one of " + ", ".join(OBJECTIVES))
+    p.add_argument("--weights", metavar="JSON",
+                   help='blend weights, e.g. \'{"si_step_length": 1, "walking_speed": 2}\'')
+    p.add_argument("--no-trajectory", action="store_true",
+                   help="leave the trajectories out of the JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--json", action="store_true", help="print the JSON document")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.analysis.whatif import run_whatif
+    from app.commands.common import print_json, progress_bar
+    from app.commands.simulate import load_subject
+
+    anthro, params, options = load_subject(args)
+    weights = None
+    if args.weights:
+        try:
+            weights = json.loads(args.weights)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"not valid JSON ({exc.msg})", field="weights") from None
+        if not isinstance(weights, dict):
+            raise InputError("must be a JSON object", field="weights")
+    afo_side = args.afo_side or "left"
+    with progress_bar("what-if", enabled=not args.no_progress and sys.stderr.isatty()) as cb:
+        doc = run_whatif(anthro, params, afo_side=afo_side, k_afo_values=_values(args.k_afo_values),
+                         objective=args.objective, weights=weights, start_side=args.start_side,
+                         options=options, include_trajectory=not args.no_trajectory,
+                         progress=cb)
+    if args.json:
+        print_json(doc)
+    else:
+        for r in doc["results"]:
+            g = r["gait"]
+            print(f"k_afo {r['k_afo']:5.2f} Nm/deg: {r['status']:10s} E={r['global_error']} "
+                  f"SI step={g['si_step_length_pct']} SI swing={g['si_swing_time_pct']} "
+                  f"speed={g['walking_speed_m_s']}")
+        rec = doc["recommendation"]
+        print(f"recommendation: {rec['k_afo']} ({rec['objective']}): {rec['reason']}")
+    return 0
