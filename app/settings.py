@@ -26,11 +26,11 @@ class Settings(BaseSettings):
 
     environment: Literal["development", "test", "production"] = "development"
     data_dir: Path = Path("var")
-    database_url: str | None = None
-    broker_url: str | None = None
-    result_backend: str | None = None
+    database_url: str | None = Field(default=None, repr=False)  # may hold a password
+    broker_url: str | None = Field(default=None, repr=False)
+    result_backend: str | None = Field(default=None, repr=False)
     queue: str = "afogait"
-    secret_key: str = PLACEHOLDER_SECRET
+    secret_key: str = Field(default=PLACEHOLDER_SECRET, repr=False)  # never printed/logged
     access_token_ttl_s: int = Field(default=3600, gt=0)
     storage_dir: Path | None = None
 
@@ -42,7 +42,7 @@ class Settings(BaseSettings):
     embedded_worker_concurrency: int = Field(default=1, gt=0)
     retry_after_s: int = Field(default=5, gt=0)
     cors_origins: list[str] = Field(default_factory=list)
-    rate_limit_storage: str | None = None
+    rate_limit_storage: str | None = Field(default=None, repr=False)
     """``limits`` storage URL; default: the broker's Redis, else ``memory://`` (per process)."""
     login_rate_limit: str = "20/minute"
     """Token requests per (client address, account)."""
