@@ -1,0 +1,179 @@
+"""The clinician's whole journey against the real service, in real headless Chromium: sign in,
+create a patient with an AFO and a device, upload a synthetic session (``afogait synth``) by
+drag-and-drop, watch the analysis finish, open the session, play and scrub the animation,
+export the CSV, print. Screenshots go to artifacts/e2e/; the browser console must stay free of
+errors and no request may leave localhost.
+
+The what-if step joins when the worker runs what-if sweeps (today the task
+``afogait.run_whatif`` is not registered, so the analysis stays queued); the what-if panel is
+covered against the in-memory API in test_dashboard_mocked.py."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import subprocess
+import sys
+
+import pytest
+from playwright.sync_api import expect
+
+from tests.e2e.browser import screenshot
+from tests.e2e.service import EMAIL, PASSWORD, REPO, running_service
+
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+
+SUBJECT = {"stature": "1.78", "mass": "68.4", "sex": "male", "k_afo": "3.4", "side": "left"}
+ANALYSIS_TIMEOUT_MS = 420_000
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    data_dir = tmp_path_factory.mktemp("afogait-data")
+    with running_service(data_dir) as base:
+        yield base
+
+
+@pytest.fixture(scope="module")
+def synthetic_session(tmp_path_factory) -> bytes:
+    out = tmp_path_factory.mktemp("synth")
+    path = out / "walk.csv"
+    subprocess.run(
+        [sys.executable, "-m", "app.cli", "synth", "--stature", SUBJECT["stature"], "--mass",
+         SUBJECT["mass"], "--sex", SUBJECT["sex"], "--k-afo", SUBJECT["k_afo"], "--afo-side",
+         SUBJECT["side"], "--cycles", "3", "--seed", "7", "-o", str(path), "--truth",
+         str(out / "truth.json"), "--quiet"],
+        check=True, cwd=REPO, capture_output=True, timeout=600)
+    return path.read_bytes()
+
+
+def drop_file(page, selector: str, name: str, content: str, mime: str) -> None:
+    """Drop a file on an element the way a browser's drag-and-drop does."""
+    page.evaluate("""([selector, name, content, mime]) => {
+      const data = new DataTransfer();
+      data.items.add(new File([content], name, { type: mime }));
+      const zone = document.querySelector(selector);
+      for (const type of ['dragenter', 'dragover', 'drop']) {
+        const init = { dataTransfer: data, bubbles: true, cancelable: true };
+        zone.dispatchEvent(new DragEvent(type, init));
+      }
+    }""", [selector, name, content, mime])
+
+
+def api_get(page, base: str, path: str):
+    token = page.evaluate("() => sessionStorage.getItem('afogait.token')")
+    response = page.request.get(base + path, headers={"Authorization": f"Bearer {token}"})
+    assert response.ok, f"{path}: {response.status}"
+    return response.json()
+
+
+def test_clinician_journey(watched_page, service, synthetic_session):
+    page, watch = watched_page
+    page.goto(f"{service}/")
+
+    # Sign in.
+    page.get_by_label("Email").fill(EMAIL)
+    page.get_by_label("Password").fill(PASSWORD)
+    screenshot(page, "journey-01-login")
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_role("heading", name="Patients").wait_for()
+
+    # Create a patient.
+    page.get_by_role("button", name="New patient").click()
+    page.get_by_label("MRN").fill("E2E-0001")
+    page.get_by_label("Display name").fill("Jo Journey")
+    page.get_by_label("Stature (m)").fill(SUBJECT["stature"])
+    page.get_by_label("Body mass (kg)").fill(SUBJECT["mass"])
+    page.get_by_label("Sex").select_option(SUBJECT["sex"])
+    page.get_by_label("AFO side").select_option(SUBJECT["side"])
+    page.get_by_role("button", name="Create patient").click()
+    page.get_by_role("heading", name="Jo Journey").wait_for()
+    patient_id = page.url.rsplit("/", 1)[-1]
+
+    # An AFO and a device; the device token is shown once.
+    page.get_by_label("Label").fill("Carbon AFO")
+    page.get_by_label("Stiffness (Nm/deg)").fill(SUBJECT["k_afo"])
+    page.get_by_role("button", name="Add AFO").click()
+    page.get_by_text("Carbon AFO · 3.4 Nm/deg").wait_for()
+    page.get_by_label("IMU serial").fill("IMU-E2E-1")
+    page.get_by_role("button", name="Register device").click()
+    token = page.get_by_test_id("device-token")
+    token.wait_for()
+    assert len(token.inner_text()) > 20
+    screenshot(page, "journey-02-device-token")
+
+    # Upload the synthetic session by drag-and-drop and watch the analysis.
+    drop_file(page, "[data-testid=dropzone]", "walk.csv", synthetic_session.decode(), "text/csv")
+    page.get_by_test_id("analysis-progress").wait_for()
+    screenshot(page, "journey-03-analysing")
+    done = page.get_by_test_id("upload-done")
+    done.wait_for(timeout=ANALYSIS_TIMEOUT_MS)
+    expect(page.locator("[data-testid=sessions-timeline] li")).to_have_count(1)
+    expect(page.locator("[data-testid=sessions-timeline] li")).to_contain_text("Analysed")
+    page.locator(".trend-chart canvas").first.wait_for()
+    screenshot(page, "journey-04-patient")
+
+    # The session page: summary cards agree with the API's results.
+    done.get_by_role("link", name="Open the session").click()
+    page.get_by_test_id("summary-cards").wait_for()
+    session_id = page.url.rsplit("/", 1)[-1]
+    results = api_get(page, service, f"/api/v1/sessions/{session_id}/results")
+    summary = results["summary"]
+    expect(page.get_by_test_id("card-feasible")).to_contain_text(
+        f"{summary['n_feasible']} / {summary['n_cycles']}")
+    rows = page.locator("table.sortable tbody tr")
+    expect(rows).to_have_count(len(results["cycles"]))
+    n_infeasible = sum(1 for c in results["cycles"] if not c["feasible"])
+    expect(page.locator("table.sortable tr.infeasible")).to_have_count(n_infeasible)
+
+    # Play and scrub the animation of a completed cycle; the phase label and the curves follow.
+    completed = [c["index"] for c in results["cycles"] if c.get("gait")]
+    assert completed, "no cycle of the synthetic session has a predicted gait to animate"
+    page.get_by_label("Cycle", exact=True).select_option(str(completed[0]))
+    page.locator(".angle-chart canvas").nth(5).wait_for()
+    expect(page.locator(".angle-chart")).to_have_count(6)
+    scrub = page.locator(".gait-viewer input.scrub")
+    duration = float(scrub.get_attribute("max"))
+    assert 0.5 < duration < 2.5, duration
+    label = page.get_by_test_id("phase-label")
+    phases_seen = set()
+    for fraction in (0.05, 0.3, 0.45, 0.6, 0.9):
+        scrub.fill(f"{fraction * duration:.3f}")
+        phases_seen.add(label.get_attribute("data-phase"))
+    assert {"SW", "DS"} <= phases_seen, phases_seen
+    scrub.fill("0")
+    page.get_by_label("Speed").select_option("1")
+    play = page.locator(".gait-viewer button.play")
+    play.click()
+    expect(play).to_have_text("Pause")
+    page.wait_for_timeout(500)
+    play.click()
+    assert float(scrub.input_value()) > 0.1
+    screenshot(page, "journey-05-session")
+
+    # CSV export: one row per cycle, equal to the API's results.
+    with page.expect_download() as info:
+        page.get_by_role("button", name="Export CSV").click()
+    with open(info.value.path(), encoding="utf-8", newline="") as handle:
+        text = handle.read()
+    cycles_part, summary_part = text.split("\r\n# summary\r\n")
+    table = list(csv.DictReader(io.StringIO(cycles_part.removeprefix("# cycles\r\n"))))
+    assert [int(r["cycle_index"]) for r in table] == [c["index"] for c in results["cycles"]]
+    for row, cycle in zip(table, results["cycles"], strict=True):
+        assert row["feasible"] == json.dumps(bool(cycle["feasible"]))
+        for key, value in (cycle.get("gait") or {}).items():
+            if isinstance(value, float):
+                assert float(row[key]) == pytest.approx(value, rel=1e-12)
+    summary_rows = {r["metric"]: r for r in csv.DictReader(io.StringIO(summary_part))}
+    assert int(summary_rows["n_cycles"]["mean"]) == summary["n_cycles"]
+    speed = summary["gait"].get("walking_speed_m_s")
+    if speed and speed["mean"] is not None:
+        assert float(summary_rows["walking_speed_m_s"]["mean"]) == pytest.approx(speed["mean"])
+
+    # The printable report.
+    page.emulate_media(media="print")
+    screenshot(page, "journey-07-print")
+    page.emulate_media(media="screen")
+    assert patient_id
+    watch.assert_clean()
