@@ -10,6 +10,17 @@ const TRENDS = [
   { key: 'walking_speed_m_s', title: 'Walking speed (m/s)' },
 ];
 
+const DAY = 86400;
+/** Session dates: ticks a day apart at least, labelled as dates (sessions are per day). */
+const DATE_AXIS = {
+  incrs: [DAY, 2 * DAY, 7 * DAY, 14 * DAY, 30 * DAY, 91 * DAY, 182 * DAY, 365 * DAY],
+  values: (u, ticks) => ticks.map((t) => {
+    const d = new Date(t * 1000);
+    return `${d.getFullYear()}-${String(d.getMonth() + 1).padStart(2, '0')}-${String(d.getDate()).padStart(2, '0')}`;
+  }),
+  space: 80,
+};
+
 /** Value of a metric in one trend point: flat, or {mean} or under `gait`. */
 export function metricValue(point, key) {
   const raw = point[key] ?? point.gait?.[key] ?? point.summary?.gait?.[key];
@@ -29,11 +40,17 @@ export function trendCharts(container, points) {
     .sort((a, b) => pointTime(a) - pointTime(b));
   const xs = sorted.map(pointTime);
   const charts = [];
+  // A single session (or several on one day) gets a few days either side, not years.
+  const span = xs.length ? xs[xs.length - 1] - xs[0] : 0;
+  const xScale = xs.length && span < 4 * DAY
+    ? { time: true, range: [xs[0] - 2 * DAY, xs[xs.length - 1] + 2 * DAY] } : { time: true };
   for (const trend of TRENDS) {
     const ys = sorted.map((p) => metricValue(p, trend.key));
     const cell = h('figure', { class: 'trend-chart', dataset: { metric: trend.key } },
       h('figcaption', {}, trend.title,
-        trend.band ? h('span', { class: 'muted' }, ` · normal ${trend.band[0]}–${trend.band[1]} %`) : null));
+        trend.band ? h('span', { class: 'muted' }, ` · normal ${trend.band[0]}–${trend.band[1]} %`) : null,
+        ys.some((y) => y !== null) ? null
+          : h('span', { class: 'muted' }, ' · no feasible cycle in any session yet')));
     container.append(cell);
     const finite = ys.filter((y) => y !== null);
     const yMax = Math.max(trend.band ? trend.band[1] * 1.5 : 0, ...finite.map((y) => y * 1.15), 0.1);
@@ -41,8 +58,11 @@ export function trendCharts(container, points) {
       ? [horizontalBandPlugin(trend.band[0], trend.band[1], 'rgba(30, 140, 60, 0.16)')] : [];
     const chart = makeChart(cell, {
       legend: { show: false },
-      scales: { x: { time: true }, y: { range: [0, yMax] } },
-      axes: [axis(''), axis(trend.title.replace(/ \(.*/, ''), { size: 48 })],
+      scales: {
+        x: xScale,
+        y: { range: [0, yMax] },
+      },
+      axes: [axis('', DATE_AXIS), axis(trend.title.replace(/ \(.*/, ''), { size: 48 })],
       series: [{}, {
         label: trend.title, stroke: '#1a5fb4', width: 2,
         points: { show: true, size: 7, fill: '#1a5fb4' },

@@ -87,6 +87,13 @@ function deviceSection(patient, afos, devices, reload) {
   };
 }
 
+function trendText(point) {
+  const counts = ` · ${point.n_feasible}/${point.n_cycles} cycles feasible`;
+  if (point.walking_speed_m_s === null || point.walking_speed_m_s === undefined) return counts;
+  return ` · ${num(point.walking_speed_m_s, 2)} m/s · SI step ${num(point.si_step_length_pct, 1)} %` +
+    counts;
+}
+
 /**
  * Sessions newest first with their analysis status: analysed sessions are known from the
  * trend points; the others (queued, running, failed) are asked for one by one.
@@ -107,8 +114,7 @@ function sessionsTimeline(sessions, trendPoints) {
       h('a', { href: `#/sessions/${s.id}` }, dateTime(s.recorded_at || s.uploaded_at)),
       ' ', badge,
       h('span', { class: 'muted' }, ` ${s.source_name ?? ''}`),
-      point ? h('span', {}, ` · ${num(point.walking_speed_m_s, 2)} m/s · SI step ` +
-        `${num(point.si_step_length_pct, 1)} % · ${point.n_feasible}/${point.n_cycles} cycles`) : null);
+      point ? h('span', {}, trendText(point)) : null);
   }));
 }
 
