@@ -103,15 +103,30 @@ def summary(cycle_list: list[dict]) -> dict:
             "gait": stats, "si_of_means": {"si_step_length_pct": 5.0, "si_swing_time_pct": 4.0}}
 
 
-def whatif(stiffnesses: list[float]) -> dict:
+def whatif(stiffnesses: list[float], objective: str = "si_step_length") -> dict:
     results = []
     for k in stiffnesses:
         step_left = 0.58 + 0.012 * k
-        doc = {"k_afo": k, "status": "complete", "anthropometry": ANTHROPOMETRY,
-               "gait": gait(step_left, 0.66, 0.35 - 0.004 * k, 0.31, 0.95 + 0.005 * k),
-               "trajectory": trajectory(0.95 + 0.005 * k)}
+        doc = {
+            "k_afo": k,
+            "status": "complete",
+            "periodic": True,
+            "global_error": 0.5,
+            "anthropometry": ANTHROPOMETRY,
+            "gait": gait(step_left, 0.66, 0.35 - 0.004 * k, 0.31, 0.95 + 0.005 * k),
+            "trajectory": trajectory(0.95 + 0.005 * k),
+        }
         results.append(doc)
-    best = min(results, key=lambda r: r["gait"]["si_step_length_pct"])
-    return {"results": results, "recommendation": {
-        "k_afo": best["k_afo"], "objective": "si_step_length",
-        "reason": f"smallest SI of step length ({best['gait']['si_step_length_pct']:.1f} %)"}}
+    key = {
+        "si_step_length": lambda r: r["gait"]["si_step_length_pct"],
+        "walking_speed": lambda r: -r["gait"]["walking_speed_m_s"],
+    }[objective]
+    best = min(results, key=key)
+    return {
+        "results": results,
+        "recommendation": {
+            "k_afo": best["k_afo"],
+            "objective": objective,
+            "reason": f"best {objective.replace('_', ' ')} among {len(results)} periodic gaits",
+        },
+    }

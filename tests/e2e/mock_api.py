@@ -35,6 +35,7 @@ class MockApi:
         self.whatifs: dict[str, dict] = {}
         self.calls: list[str] = []
         self.simulated: dict | None = None
+        self.whatif_request: dict | None = None
 
     # ---- seeding -------------------------------------------------------------------------
     def add_patient(self, name: str, mrn: str, afo_side: str = "left") -> dict:
@@ -206,7 +207,16 @@ class MockApi:
 
     def start_whatif(self, pid, body, **_):
         aid = _id()
-        self.analyses[aid] = {"id": aid, "kind": "whatif", "patient_id": pid, "session_id": None,
-                              "status": "queued", "progress": 0.0, "stage": None, "error": None}
-        self.whatifs[aid] = fixtures.whatif(body["stiffnesses_nm_per_deg"])
+        self.analyses[aid] = {
+            "id": aid,
+            "kind": "whatif",
+            "patient_id": pid,
+            "session_id": None,
+            "status": "queued",
+            "progress": 0.0,
+            "stage": None,
+            "error": None,
+        }
+        self.whatif_request = body
+        self.whatifs[aid] = fixtures.whatif(body["stiffnesses_nm_per_deg"], body["objective"])
         return 202, {"analysis_id": aid, "status": "queued"}

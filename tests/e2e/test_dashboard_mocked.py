@@ -132,9 +132,12 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     assert_controls_labelled(page)
 
     # What-if: curves, recommendation, slider, side-by-side animation.
+    page.get_by_label("Recommend by").select_option("walking_speed")
     page.get_by_role("button", name="Run what-if").click()
     page.get_by_test_id("recommendation").wait_for()
-    assert "Recommended stiffness: 7.0 Nm/deg" in page.get_by_test_id("recommendation").inner_text()
+    assert api.whatif_request["objective"] == "walking_speed"
+    assert api.whatif_request["stiffnesses_nm_per_deg"] == [0, 1, 2, 3, 4, 5, 6, 7, 8.2]
+    assert "Recommended stiffness: 8.2 Nm/deg" in page.get_by_test_id("recommendation").inner_text()
     assert page.locator(".tradeoff-chart").count() == 4
     slider = page.get_by_label("Proposed AFO stiffness")
     slider.fill("2")

@@ -8,6 +8,24 @@ import { sideBySide } from '../gait/viewer.js';
 import { progressBar } from './widgets.js';
 
 const DEFAULT_VALUES = '0, 1, 2, 3, 4, 5, 6, 7, 8.2';
+const OBJECTIVES = [
+  ['si_step_length', 'Lowest SI of step length'],
+  ['si_swing_time', 'Lowest SI of swing time'],
+  ['walking_speed', 'Highest walking speed'],
+  ['blend', 'Weighted blend of the three'],
+];
+
+/** "3.4 Nm/deg", with "(not periodic, E = 12.3)" when the search found no periodic gait. */
+function stiffnessLabel(result) {
+  if (!result) return '–';
+  const k = `${num(result.k_afo, 1)} Nm/deg`;
+  if (result.status !== 'complete') return `${k} (no complete cycle)`;
+  if (result.periodic === false) {
+    const e = result.global_error ?? result.search?.global_error;
+    return `${k} (not periodic, E = ${num(e, 1)})`;
+  }
+  return k;
+}
 
 function nearest(results, k) {
   if (k === null || k === undefined) return null;
@@ -22,8 +40,8 @@ function comparisonTable(current, proposed) {
   return h('table', { class: 'data compact', 'data-testid': 'whatif-compare' },
     h('caption', {}, 'Predicted gait outputs'),
     h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'Output'),
-      h('th', { scope: 'col' }, `Current ${num(current?.k_afo, 1)} Nm/deg`),
-      h('th', { scope: 'col' }, `Proposed ${num(proposed?.k_afo, 1)} Nm/deg`))),
+      h('th', { scope: 'col' }, `Current ${stiffnessLabel(current)}`),
+      h('th', { scope: 'col' }, `Proposed ${stiffnessLabel(proposed)}`))),
     h('tbody', {}, rows));
 }
 
@@ -35,7 +53,8 @@ function resultsView(slot, data, currentK) {
   const results = [...data.results].sort((a, b) => a.k_afo - b.k_afo);
   const recommendation = data.recommendation || {};
   const current = nearest(results, currentK);
-  const recommended = nearest(results, recommendation.k_afo) ?? results[0];
+  const hasRecommendation = recommendation.k_afo !== null && recommendation.k_afo !== undefined;
+  const recommended = (hasRecommendation && nearest(results, recommendation.k_afo)) || current || results[0];
   const slider = h('input', {
     type: 'range', min: 0, max: results.length - 1, step: 1,
     value: results.indexOf(recommended),
@@ -49,7 +68,8 @@ function resultsView(slot, data, currentK) {
     h('span', { class: 'line-swatch', style: { borderTop: `3px ${s.dash.length ? 'dashed' : 'solid'} ${s.colour}` } }), s.label)));
   mount(slot,
     h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
-      h('strong', {}, `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg`),
+      h('strong', {}, hasRecommendation
+        ? `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg` : 'No stiffness recommended'),
       recommendation.objective ? ` (objective: ${recommendation.objective.replace(/_/g, ' ')})` : '',
       recommendation.reason ? h('span', { class: 'muted' }, ` · ${recommendation.reason}`) : null),
     legend, chartsBox,
@@ -60,7 +80,7 @@ function resultsView(slot, data, currentK) {
   });
   function update() {
     const proposed = results[Number(slider.value)];
-    const label = `${num(proposed.k_afo, 1)} Nm/deg${proposed.status === 'complete' ? '' : ' (no complete cycle)'}`;
+    const label = stiffnessLabel(proposed);
     sliderText.textContent = label;
     slider.setAttribute('aria-valuetext', label);
     charts.setMarkers({ proposed: proposed.k_afo });
@@ -86,6 +106,8 @@ function resultsView(slot, data, currentK) {
 export function whatifPanel({ patient, session }) {
   const values = h('input', { name: 'stiffnesses', value: DEFAULT_VALUES, inputmode: 'decimal' });
   const error = h('p', { class: 'form-error', role: 'alert' });
+  const objective = h('select', { name: 'objective' },
+    OBJECTIVES.map(([value, text]) => h('option', { value }, text)));
   const run = h('button', { type: 'submit', class: 'primary' }, 'Run what-if');
   const progressSlot = h('div');
   const resultSlot = h('div', { class: 'whatif-results' });
@@ -96,7 +118,7 @@ export function whatifPanel({ patient, session }) {
   }).catch(() => {});
   const form = h('form', { class: 'inline-form no-print', 'aria-label': 'What-if sweep' },
     field('AFO stiffnesses (Nm/deg)', values, 'Comma-separated, 0–50; the clinical range is 0–8.2.'),
-    run, error);
+    field('Recommend by', objective), run, error);
   form.addEventListener('submit', async (event) => {
     event.preventDefault();
     error.textContent = '';
@@ -111,7 +133,7 @@ export function whatifPanel({ patient, session }) {
     mount(progressSlot, bar.element);
     try {
       const started = await api.startWhatif(patient.id,
-        { stiffnesses_nm_per_deg: stiffnesses, session_id: session.id });
+        { stiffnesses_nm_per_deg: stiffnesses, objective: objective.value, session_id: session.id });
       await waitForAnalysis(started.analysis_id, (a) => bar.update(a));
       const data = await api.whatif(started.analysis_id);
       view?.destroy();
