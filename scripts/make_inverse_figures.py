@@ -314,6 +314,73 @@ def scatter_plots(rows: list[dict]) -> None:
         plt.close(fig)
 
 
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:+.{digits}f}"
+
+
+def markdown_report() -> str:
+    """The docs tables from the JSON files this script wrote."""
+    lines = []
+    path = FIGURES / "inverse_roundtrip.json"
+    if path.exists():
+        rows = json.loads(path.read_text())
+        lines += [
+            "| body | k_AFO | feasible ideal / pipeline | step L | step R | swing L | swing R "
+            "| SI step (pp) | speed | matched-subset step L / R, swing L, SI, speed |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        rmse: dict[str, list[float]] = {m: [] for m in SESSION_METRICS}
+        for r in rows:
+            b = r["subject"]
+            body = f"{b['stature_m']:.2f} m {b['mass_kg']:g} kg {b['sex']}"
+            if "error" in r:
+                lines.append(f"| {body} | {r['k_afo_nm_per_deg']:g} | synth failed: "
+                             f"{r['error'][:60]} | | | | | | | |")
+                continue
+            ideal, pipe = r["ideal"], r["pipeline"]
+            e = ideal["session_error"]
+            sub = []
+            for m in ("step_length_left_m", "step_length_right_m", "swing_time_left_s",
+                      "si_step_length_pct", "walking_speed_m_s"):
+                pairs = np.array(ideal["per_cycle"][m]["pairs"])
+                sub.append(_fmt(float(np.mean(pairs[:, 1] - pairs[:, 0])) if pairs.size else None,
+                                2 if m.startswith("si") else 3))
+                if ideal["per_cycle"][m]["rmse"] is not None:
+                    rmse[m].append(ideal["per_cycle"][m]["rmse"])
+            lines.append(
+                f"| {body} | {r['k_afo_nm_per_deg']:g} | {ideal['n_feasible']}/{ideal['n_cycles']}"
+                f" / {pipe['n_feasible']}/{pipe['n_cycles']} | {_fmt(e['step_length_left_m'])} | "
+                f"{_fmt(e['step_length_right_m'])} | {_fmt(e['swing_time_left_s'])} | "
+                f"{_fmt(e['swing_time_right_s'])} | {_fmt(e['si_step_length_pct'], 1)} | "
+                f"{_fmt(e['walking_speed_m_s'])} | {', '.join(sub)} |"
+            )
+        lines.append("")
+        lines.append("Per-cycle RMSE (ideal constraints, feasible cycles), range over conditions: "
+                     + "; ".join(f"{m} {min(v):.3f}-{max(v):.3f}" for m, v in rmse.items() if v))
+        lines.append("")
+    path = FIGURES / "inverse_table_3_8.json"
+    if path.exists():
+        rows = json.loads(path.read_text())
+        keys = ["impaired_step_length_m", "unimpaired_step_length_m", "t_sw_pct", "t_ds1_pct",
+                "t_ss_pct", "t_ds2_pct", "speed_m_s"]
+        lines += [
+            "| subject | condition | feasible | worst residual | " + " | ".join(keys) + " |",
+            "|---|---|---|---|" + "---|" * len(keys),
+        ]
+        for r in rows:
+            cells = []
+            for k in keys:
+                ours = r["ours"].get(k)
+                seed_p = r["seed_predicted"].get(k)
+                seed_o = r["seed_observed"].get(k)
+                ours_s = "-" if ours is None else f"{ours:.2f}"
+                cells.append(f"{ours_s} (P {seed_p if seed_p is not None else '-'}, "
+                             f"O {seed_o if seed_o is not None else '-'})")
+            lines.append(f"| {r['subject']} | {r['condition']} | {r['feasible']} | "
+                         f"{r['message'][:60]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=40)
@@ -321,7 +388,11 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="one subject, one stiffness")
     parser.add_argument("--skip-table", action="store_true")
     parser.add_argument("--skip-roundtrip", action="store_true")
+    parser.add_argument("--report", action="store_true", help="print the docs tables and stop")
     args = parser.parse_args()
+    if args.report:
+        print(markdown_report())
+        return 0
     FIGURES.mkdir(parents=True, exist_ok=True)
     if not args.skip_roundtrip:
         rows = []

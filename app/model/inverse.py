@@ -192,19 +192,21 @@ TABLE_3_2_BOX: SearchBox = _table_3_2_box()
 """Table 3-2's enumeration ranges (start, stop) as bounds, in the interface sign convention."""
 
 MODEL_BOX: SearchBox = TABLE_3_2_BOX.replaced(
-    theta_11_deg=(-40.0, 0.0),
+    theta_11_deg=(-50.0, 0.0),
     theta_13_deg=(-45.0, 30.0),
-    thetadot_11_deg_s=(-100.0, 300.0),
+    thetadot_11_deg_s=(-100.0, 400.0),
     thetadot_13_deg_s=(-300.0, 450.0),
-    k_112=(1.0, 40.0),
+    k_112=(1.0, 200.0),
     k_122=(1.0, 40.0),
-    k_212=(1.0, 40.0),
+    k_212=(1.0, 200.0),
     k_222=(1.0, 40.0),
 )
 """The default box: Table 3-2 widened where the consistent model's gaits lie outside it
 (docs/inverse.md, "Bounds"): the back ankle at toe-off reaches +20 deg dorsiflexion with rates
-near 0 (the geometry of Eq. 2-16*/3-9 with the model's foot), the hip rate spans -100..300
-deg/s, and the double-stance springs' defaults (Table 2-2: 20) sit on Table 3-2's upper bound."""
+near 0 (the geometry of Eq. 2-16*/3-9 with the model's foot), the back hip reaches -36 deg at
+200 deg/s, and the model's calibrated double-stance hip default (k_i12 = 140 N m/rad,
+``app.model.parameters.CALIBRATED_K_I12``) is seven times Table 3-2's upper bound of 20 (the
+box stops at 200, the model's accepted maximum ``LUMPED_RANGE``)."""
 
 
 @dataclass(frozen=True)
@@ -281,16 +283,17 @@ class CycleTargets:
         }
 
 
-PRIOR_INITIAL_CONDITIONS: tuple[float, float, float, float] = (-20.0, -5.0, 150.0, 0.0)
+PRIOR_INITIAL_CONDITIONS: tuple[float, float, float, float] = (-30.0, -15.0, 180.0, -40.0)
 """theta_11, theta_13 (deg), thetadot_11, thetadot_13 (deg/s) of :func:`prior_vector`: the back
-hip behind the vertical and flexing (Table 2-4), the ankle near neutral and still."""
+hip behind the vertical and flexing, the ankle plantarflexed (Table 2-4), near the model's
+periodic state of the pilot (-36, -18 deg, 204, -58 deg/s)."""
 
 
 def prior_vector() -> list[float]:
     """The Eq. 3-15 vector a session's anchor search starts from (besides its Sobol batch):
-    :data:`PRIOR_INITIAL_CONDITIONS` and the model's default lumped parameters (Table 2-2,
-    ``app.model.parameters.DEFAULT_LUMPED_PARAMETERS``, the same on both sides so the seed's
-    and the model's side numbering agree)."""
+    :data:`PRIOR_INITIAL_CONDITIONS` and the model's default lumped parameters
+    (``app.model.parameters.DEFAULT_LUMPED_PARAMETERS``: Table 2-2 with the calibrated k_i12,
+    the same on both sides so the seed's and the model's side numbering agree)."""
     from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
 
     defaults = DEFAULT_LUMPED_PARAMETERS.to_dict()

@@ -15,6 +15,7 @@ from app.model.anthropometry import anthropometry_from_stature
 from app.model.cycle import simulate
 from app.model.inverse import (
     LUMPED_NAMES,
+    MODEL_BOX,
     CycleTargets,
     InverseOptions,
     ModelEvaluator,
@@ -29,7 +30,7 @@ from app.model.params_vector import parameter_vector
 DATA = Path(__file__).parent / "data"
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
 K_AFO = 3.4
-TRUTH_PARAMS = dict(zip(LUMPED_NAMES, (20, 20, 1.5, 20, 8, 20, 20, 1.5, 20, 8), strict=True))
+TRUTH_PARAMS = LumpedParameters().to_dict()  # the model's defaults (calibrated k_i12)
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +56,7 @@ def truth(anthropometry):
     t = np.asarray(d["trajectory"]["t_s"])
     th = np.asarray(d["trajectory"]["theta_deg"])
     thd = np.asarray(d["trajectory"]["thetadot_deg_s"])
-    i1 = int(np.argmin(np.abs(t - t1)))
+    i1 = int(np.searchsorted(t, t1 - 1e-9))  # first sample at t1: just after the impact
     pitch, rate = th[:, 1] - th[:, 0], thd[:, 1] - thd[:, 0]
     targets = CycleTargets(
         swing_time_s=t1 - t0,
@@ -104,6 +105,14 @@ def test_lumped_slots_equal_the_models_parameter_vector(anthropometry) -> None:
             options=ModelOptions(),
         )
         assert np.array_equal(fast, reference)
+
+
+def test_the_default_box_holds_the_walking_state_and_the_models_defaults(truth) -> None:
+    from app.model.parameters import LUMPED_RANGE
+
+    assert MODEL_BOX.contains(truth["x"])
+    lumped_lo, lumped_hi = MODEL_BOX.lower_array[4:], MODEL_BOX.upper_array[4:]
+    assert lumped_lo.min() >= LUMPED_RANGE[0] and lumped_hi.max() <= LUMPED_RANGE[1]
 
 
 def test_seed_side_1_is_the_afo_side() -> None:
