@@ -14,6 +14,7 @@ process re-queues analyses whose lease expired.
 from __future__ import annotations
 
 import logging
+import math
 import time
 import uuid
 from datetime import timedelta
@@ -32,6 +33,7 @@ from app.db.models import (
     CycleResult,
     GaitSession,
     SessionSummary,
+    WhatifPrediction,
     utcnow,
 )
 from app.errors import InputError
@@ -130,6 +132,17 @@ def _set_progress(db: Session, analysis: Analysis, progress: float, stage: str) 
             lease_expires_at=utcnow() + timedelta(seconds=get_settings().analysis_lease_s),
         )
     )
+
+
+def finite(value: Any) -> Any:
+    """A JSON-safe copy: non-finite floats (never valid JSON) become None."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite(v) for v in value]
+    return value
 
 
 def _insert_once(db: Session, row: Any) -> bool:
@@ -298,6 +311,130 @@ def aggregate_session(self: Any, analysis_id: str) -> None:
             ),
         )
         now = utcnow()
+        analysis.status = "succeeded"
+        analysis.progress = 100.0
+        analysis.stage = "done"
+        analysis.finished_at = now
+        analysis.lease_expires_at = None
+        if analysis.started_at is not None:
+            analysis.timings = {
+                **analysis.timings,
+                "total_s": (now - analysis.started_at).total_seconds(),
+            }
+        db.commit()
+
+
+# ------------------------------------------------------------------------ what-if sweeps
+@celery_app.task(name="afogait.run_whatif", bind=True, **RETRY)
+def run_whatif(self: Any, analysis_id: str) -> None:
+    """Fan a stiffness sweep out: one ``afogait.whatif_point`` per stiffness (each its own
+    periodic search, no continuation between neighbours, so the points are independent), then
+    ``afogait.aggregate_whatif``."""
+    aid = uuid.UUID(analysis_id)
+    info = _claim(aid, "whatif")
+    if info is None:
+        return
+    values = list(info["parameters"]["k_afo_values"])
+    with _db() as db:
+        analysis = db.get(Analysis, aid, with_for_update=True)
+        assert analysis is not None
+        analysis.n_tasks = len(values)
+        _set_progress(db, analysis, 5.0, f"0/{len(values)} stiffnesses")
+        done = set(
+            db.scalars(
+                sa.select(WhatifPrediction.index).where(WhatifPrediction.analysis_id == aid)
+            ).all()
+        )
+        db.commit()
+    missing = [(i, k) for i, k in enumerate(values) if i not in done]
+    callback = aggregate_whatif.si(analysis_id)
+    if missing:
+        chord(group(whatif_point.s(analysis_id, i, k) for i, k in missing))(callback)
+    else:
+        callback.delay()
+
+
+@celery_app.task(name="afogait.whatif_point", bind=True, **RETRY)
+def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
+    from app.analysis.session import subject_anthropometry
+    from app.analysis.whatif import whatif_point as predict
+    from app.model.parameters import LumpedParameters
+
+    aid = uuid.UUID(analysis_id)
+    with _db() as db:
+        analysis = db.get(Analysis, aid)
+        if analysis is None or analysis.status != "running":
+            return
+        exists = db.scalar(
+            sa.select(WhatifPrediction.id).where(
+                WhatifPrediction.analysis_id == aid, WhatifPrediction.index == index
+            )
+        )
+        params, org = dict(analysis.parameters), analysis.organisation_id
+    if exists is not None:
+        return
+    try:
+        anthropometry = subject_anthropometry(params["subject"])
+        lumped = LumpedParameters.from_dict(params.get("lumped_parameters") or {})
+        doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"])
+    except SoftTimeLimitExceeded:
+        _fail(aid, f"stiffness {k_afo:g} Nm/deg exceeded the time limit")
+        return
+    except InputError as exc:
+        _fail(aid, f"stiffness {k_afo:g} Nm/deg cannot be predicted: {exc}")
+        return
+    with _db() as db:
+        _insert_once(
+            db,
+            WhatifPrediction(
+                organisation_id=org,
+                analysis_id=aid,
+                index=index,
+                k_afo_nm_per_deg=float(k_afo),
+                result=finite(doc),
+            ),
+        )
+        analysis = db.get(Analysis, aid)
+        assert analysis is not None
+        n_done = (
+            db.scalar(
+                sa.select(sa.func.count())
+                .select_from(WhatifPrediction)
+                .where(WhatifPrediction.analysis_id == aid)
+            )
+            or 0
+        )
+        total = analysis.n_tasks or n_done or 1
+        _set_progress(db, analysis, 5.0 + 90.0 * n_done / total, f"{n_done}/{total} stiffnesses")
+        db.commit()
+
+
+@celery_app.task(name="afogait.aggregate_whatif", bind=True, **RETRY)
+def aggregate_whatif(self: Any, analysis_id: str) -> None:
+    from app.analysis.whatif import recommend, trade_off
+
+    aid = uuid.UUID(analysis_id)
+    with _db() as db:
+        analysis = db.get(Analysis, aid, with_for_update=True)
+        if analysis is None or analysis.status != "running":
+            return
+        rows = db.scalars(
+            sa.select(WhatifPrediction)
+            .where(WhatifPrediction.analysis_id == aid)
+            .order_by(WhatifPrediction.index)
+        ).all()
+        if analysis.n_tasks is not None and len(rows) < analysis.n_tasks:
+            log.warning("what-if %s: %d/%d points stored", aid, len(rows), analysis.n_tasks)
+            return
+        results = [r.result for r in rows]
+        params = analysis.parameters
+        now = utcnow()
+        analysis.result = finite(
+            {
+                "recommendation": recommend(results, params["objective"], params.get("weights")),
+                "trade_off": trade_off(results),
+            }
+        )
         analysis.status = "succeeded"
         analysis.progress = 100.0
         analysis.stage = "done"

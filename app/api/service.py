@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import secrets
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -523,6 +523,31 @@ def accept_upload(
 
 
 # ---------------------------------------------------------------------- what-if
+def fitted_parameters(
+    *, db: Session, principal: Principal, patient: Patient, session_id: uuid.UUID | None
+) -> tuple[dict[str, float] | None, str]:
+    """The patient's lumped parameters for a what-if: the mean over the feasible cycles of
+    the given (or else the latest analysed) session, or None (the model's defaults)."""
+    rows = repo.patient_summaries(db=db, principal=principal, patient_id=patient.id)
+    candidates = [s for s, m in reversed(rows) if session_id is None or s.id == session_id]
+    for session in candidates:
+        analysis = repo.latest_session_analysis(
+            db=db, principal=principal, session_id=session.id, status="succeeded"
+        )
+        if analysis is None:
+            continue
+        fitted = [
+            c.result["model_lumped_parameters"]
+            for c in repo.cycle_results(db=db, principal=principal, analysis_id=analysis.id)
+            if c.result.get("feasible") and c.result.get("model_lumped_parameters")
+        ]
+        if fitted:
+            keys = sorted(set.intersection(*(set(f) for f in fitted)))
+            mean = {k: sum(float(f[k]) for f in fitted) / len(fitted) for k in keys}
+            return mean, f"mean of {len(fitted)} feasible cycles of session {session.id}"
+    return None, "model defaults (no analysed session with feasible cycles)"
+
+
 def create_whatif(
     *,
     db: Session,
@@ -533,7 +558,18 @@ def create_whatif(
     patient_id: uuid.UUID,
     data: WhatifCreate,
 ) -> Analysis:
+    from app.analysis.whatif import validate_request  # the science side; imported lazily
+
     patient = get_patient_or_404(db=db, principal=principal, patient_id=patient_id)
+    try:
+        values, weights = validate_request(
+            data.stiffnesses_nm_per_deg, data.objective, patient.afo_side, data.weights
+        )
+    except InputError as exc:  # name the API's fields, not the function's arguments
+        renamed = {"k_afo_values": "stiffnesses_nm_per_deg"}
+        raise InputError(
+            problems=[replace(p, field=renamed.get(p.field or "", p.field)) for p in exc.problems]
+        ) from None
     session_id = data.session_id
     if session_id is not None:
         session = repo.get_session(db=db, principal=principal, session_id=session_id)
@@ -543,6 +579,9 @@ def create_whatif(
                 "session_id is not a session of this patient",
                 errors=[{"message": "not a session of this patient", "field": "session_id"}],
             )
+    params, params_source = fitted_parameters(
+        db=db, principal=principal, patient=patient, session_id=session_id
+    )
     analysis = Analysis(
         organisation_id=patient.organisation_id,
         patient_id=patient.id,
@@ -552,10 +591,13 @@ def create_whatif(
         parameters={
             "subject": subject_of(patient),
             "afo_side": patient.afo_side,
-            "stiffnesses_nm_per_deg": list(data.stiffnesses_nm_per_deg),
-            "session_id": str(session_id) if session_id else None,
+            "k_afo_values": values,
+            "objective": data.objective,
+            "weights": weights,
+            "lumped_parameters": params,
+            "lumped_parameters_source": params_source,
         },
-        n_tasks=len(data.stiffnesses_nm_per_deg),
+        n_tasks=len(values),
     )
     repo.add(db=db, row=analysis)
     audit.record(

@@ -145,11 +145,19 @@ class SessionDetail(SessionRead):
 
 
 class WhatifCreate(InputModel):
-    stiffnesses_nm_per_deg: Annotated[
-        list[Annotated[float, Field(ge=0.0, le=50.0)]], Field(min_length=1, max_length=64)
-    ]
+    stiffnesses_nm_per_deg: Annotated[list[float], Field(min_length=1, max_length=100)] | None = (
+        Field(default=None, description="AFO stiffnesses to predict; default 0 to 8.2 in 9 steps")
+    )
+    objective: Literal["si_step_length", "si_swing_time", "walking_speed", "blend"] = (
+        "si_step_length"
+    )
+    weights: dict[str, float] | None = Field(
+        default=None, description="blend weights (si_step_length, si_swing_time, walking_speed)"
+    )
     session_id: uuid.UUID | None = Field(
-        default=None, description="session whose cycles seed the sweep; default the latest"
+        default=None,
+        description="session whose fitted lumped parameters drive the prediction (default: "
+        "the latest session with feasible cycles; the model defaults when there is none)",
     )
 
 

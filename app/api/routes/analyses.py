@@ -145,7 +145,7 @@ def whatif_results(
     analysis_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep
 ) -> dict[str, Any]:
     """The ``afogait whatif --json`` document of a succeeded what-if analysis:
-    ``{results, recommendation}``."""
+    ``{results, recommendation, trade_off}`` (results in ascending stiffness)."""
     analysis = _analysis_or_404(db=db, principal=reader, analysis_id=analysis_id)
     if analysis.kind != "whatif":
         raise service.not_found("what-if analysis")
@@ -164,6 +164,7 @@ def whatif_results(
     return {
         "results": [p.result for p in points],
         "recommendation": result.get("recommendation"),
+        "trade_off": result.get("trade_off"),
     }
 
 

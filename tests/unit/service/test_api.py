@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+import uuid
 
 import httpx
 import sqlalchemy as sa
@@ -219,3 +220,33 @@ def test_health_docs_and_unknown_routes(client: TestClient) -> None:
     assert_problem(client.get("/api/v1/nothing"), 404)
     r = client.get("/healthz")
     assert r.headers["X-Content-Type-Options"] == "nosniff"
+
+
+def test_whatif_requests_are_validated_and_queued(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    from app.db.models import Analysis
+    from tests.unit.service.conftest import broker_messages
+
+    clinic = make_clinic(client, db, "Clinic A")
+    url = f"/api/v1/patients/{clinic.patient_id}/whatif"
+    h = clinic.clinician
+    assert_problem(
+        client.post(url, json={"stiffnesses_nm_per_deg": [60.0]}, headers=h),
+        422,
+        "stiffnesses_nm_per_deg",
+    )
+    assert_problem(client.post(url, json={"objective": "beauty"}, headers=h), 422, "objective")
+    assert_problem(client.post(url, json={"weights": {"joy": 1.0}}, headers=h), 422, "weights")
+    assert_problem(
+        client.post(url, json={"session_id": clinic.device_id}, headers=h), 422, "session_id"
+    )
+    assert broker_messages(settings) == []
+    r = client.post(url, json={"stiffnesses_nm_per_deg": [2.0, 0.5, 2.0]}, headers=h)
+    assert r.status_code == 202
+    analysis = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert analysis is not None and analysis.kind == "whatif"
+    assert analysis.parameters["k_afo_values"] == [0.5, 2.0]  # sorted, unique
+    assert analysis.parameters["lumped_parameters"] is None  # no analysed session yet
+    assert len(broker_messages(settings)) == 1
+    assert_problem(client.get(f"/api/v1/whatif/{analysis.id}", headers=h), 409)

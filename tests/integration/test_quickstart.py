@@ -1,0 +1,65 @@
+"""The README's service quickstart runs verbatim against ``afogait serve`` with no
+configuration (SQLite, filesystem broker, embedded Celery worker, migrations at start)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import signal
+import socket
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def quickstart_script() -> str:
+    text = (ROOT / "README.md").read_text()
+    match = re.search(r"<!-- quickstart -->\n```sh\n(.*?)```", text, re.DOTALL)
+    assert match, "README.md has no <!-- quickstart --> sh block"
+    return match.group(1)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_readme_quickstart_runs_verbatim(tmp_path: Path) -> None:
+    # a fresh "checkout": the venv and the example files, nothing else, no AFOGAIT_* settings
+    (tmp_path / ".venv").symlink_to(ROOT / ".venv")
+    (tmp_path / "docs").symlink_to(ROOT / "docs")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("AFOGAIT_")}
+    env["AFOGAIT_PORT"] = str(free_port())
+    script = tmp_path / "quickstart.sh"
+    script.write_text(quickstart_script())
+    out_path, err_path = tmp_path / "stdout.log", tmp_path / "stderr.log"
+    with out_path.open("wb") as out_file, err_path.open("wb") as err_file:
+        proc = subprocess.Popen(
+            ["bash", "-e", "-o", "pipefail", str(script)],
+            cwd=tmp_path,
+            env=env,
+            stdout=out_file,
+            stderr=err_file,
+            start_new_session=True,
+        )
+        try:
+            returncode: int | None = proc.wait(timeout=480)
+        except subprocess.TimeoutExpired:
+            returncode = None
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)  # the server and worker it started
+            proc.wait()
+    out, err = out_path.read_text(), err_path.read_text(errors="replace")
+    assert returncode == 0, f"exit {returncode}\nstdout:\n{out[-3000:]}\nstderr:\n{err[-5000:]}"
+    lines = out.strip().splitlines()
+    assert '{"status":"succeeded","progress":100' in out, out
+    assert any(line.startswith('{"n_cycles":') for line in lines), out
+    assert any(line.startswith('{"date":') for line in lines), out
+    assert '{"resourceType":"Bundle","type":"searchset"' in out, out
+    assert (tmp_path / "var" / "afogait.sqlite3").is_file()
+    stored = [p for p in (tmp_path / "var" / "sessions").rglob("*") if p.is_file()]
+    assert len(stored) == 1
