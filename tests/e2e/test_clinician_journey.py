@@ -1,18 +1,15 @@
 """The clinician's whole journey against the real service, in real headless Chromium: sign in,
 create a patient with an AFO and a device, upload a synthetic session (``afogait synth``) by
-drag-and-drop, watch the analysis finish, open the session, play and scrub the animation,
-export the CSV, print. Screenshots go to artifacts/e2e/; the browser console must stay free of
-errors and no request may leave localhost.
-
-The what-if step joins when the worker runs what-if sweeps (today the task
-``afogait.run_whatif`` is not registered, so the analysis stays queued); the what-if panel is
-covered against the in-memory API in test_dashboard_mocked.py."""
+drag-and-drop, watch the analysis finish, open the session, play and scrub the animation, run
+a what-if, export the CSV, print. Screenshots go to artifacts/e2e/; the browser console must
+stay free of errors and no request may leave localhost."""
 
 from __future__ import annotations
 
 import csv
 import io
 import json
+import re
 import subprocess
 import sys
 
@@ -151,6 +148,21 @@ def test_clinician_journey(watched_page, service, synthetic_session):
     play.click()
     assert float(scrub.input_value()) > 0.1
     screenshot(page, "journey-05-session")
+
+    # What-if over three stiffnesses: trade-off curves, the recommendation (or the reason there
+    # is none), the proposed-stiffness slider and the current vs proposed comparison.
+    page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3.4, 6.9")
+    page.get_by_role("button", name="Run what-if").click()
+    recommendation = page.get_by_test_id("recommendation")
+    recommendation.or_(page.locator(".whatif .form-error:not(:empty)")).wait_for(
+        timeout=ANALYSIS_TIMEOUT_MS)
+    expect(page.locator(".whatif .form-error")).to_be_empty()
+    expect(recommendation).to_contain_text(re.compile(r"Recommended stiffness|No stiffness"))
+    expect(page.locator(".tradeoff-chart")).to_have_count(4)
+    page.get_by_label("Proposed AFO stiffness").fill("2")
+    expect(page.get_by_test_id("whatif-compare")).to_contain_text("Proposed 6.9 Nm/deg")
+    expect(page.get_by_test_id("whatif-compare")).to_contain_text("Current 3.4 Nm/deg")
+    page.locator(".whatif").screenshot(path=str(screenshot(page, "journey-06-whatif")))
 
     # CSV export: one row per cycle, equal to the API's results.
     with page.expect_download() as info:
