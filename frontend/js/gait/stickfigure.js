@@ -106,7 +106,12 @@ export class StickFigure {
     ctx.globalAlpha = 1;
     ctx.font = '600 12px system-ui, sans-serif';
     ctx.textBaseline = 'middle';
+    // Left label up and to the right of its knee, right label down and to the left, so the
+    // two do not collide when the knees pass each other.
     const tag = `${side === 'left' ? 'L' : 'R'}${phase ? ` ${phase}` : ''}`;
-    ctx.fillText(tag, chain[1][0] + 8, chain[1][1] + (side === 'left' ? -8 : 8));
+    const left = side === 'left';
+    ctx.textAlign = left ? 'left' : 'right';
+    ctx.fillText(tag, chain[1][0] + (left ? 9 : -9), chain[1][1] + (left ? -9 : 9));
+    ctx.textAlign = 'left';
   }
 }

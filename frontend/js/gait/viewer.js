@@ -87,6 +87,8 @@ export function gaitViewer(payload, { title = 'Predicted gait', curves = true } 
     caption.dataset.label = label ?? '';
     charts?.setTime(t0 + time);
   };
+  // Redraw when the canvas changes size (window resize, print layout) even while paused.
+  const resize = new ResizeObserver(() => draw(player.time));
   // Charts need the box laid out first.
   requestAnimationFrame(() => {
     if (curves) charts = angleCharts(curvesBox, payload.trajectory, startSide, (t) => {
@@ -94,10 +96,12 @@ export function gaitViewer(payload, { title = 'Predicted gait', curves = true } 
       player.seek(t - t0);
     });
     player.subscribe(draw);
+    resize.observe(canvas);
   });
   return {
     root, player,
     destroy() {
+      resize.disconnect();
       player.destroy();
       charts?.destroy();
     },
@@ -126,10 +130,12 @@ export function sideBySide(left, right) {
       },
     };
   });
+  const resize = new ResizeObserver(() => panes.forEach((p) => p.draw(player.time)));
+  panes.forEach((p) => resize.observe(p.element));
   const root = h('section', { class: 'gait-compare', 'aria-label': 'Current and proposed gait' },
     h('div', { class: 'compare-row' }, panes.map((p) => p.element)),
     controls(player, 'Comparison'));
   keyboard(root, player);
   requestAnimationFrame(() => player.subscribe((time) => panes.forEach((p) => p.draw(time))));
-  return { root, player, destroy: () => player.destroy() };
+  return { root, player, destroy: () => { resize.disconnect(); player.destroy(); } };
 }
