@@ -1,0 +1,76 @@
+"""What-if sweeps fan out per stiffness on the real worker; /simulate is the forward pass."""
+
+from __future__ import annotations
+
+import uuid
+
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
+from app.db.models import WhatifPrediction
+from tests.integration.conftest import WorkerProcess
+from tests.integration.test_pipeline import normal, wait_for
+from tests.service_helpers import make_clinic
+
+
+def test_whatif_sweep_fans_out_and_recommends(
+    it_client: TestClient, worker: WorkerProcess, it_db: Session
+) -> None:
+    from app.analysis.whatif import recommend, trade_off
+
+    clinic = make_clinic(it_client, it_db, f"Whatif {uuid.uuid4().hex[:6]}")
+    r = it_client.post(
+        f"/api/v1/patients/{clinic.patient_id}/whatif",
+        json={"stiffnesses_nm_per_deg": [2.0, 0.5], "objective": "walking_speed"},
+        headers=clinic.clinician,
+    )
+    assert r.status_code == 202, r.text
+    analysis_id = r.json()["analysis_id"]
+    doc, progress = wait_for(it_client, clinic.clinician, analysis_id, worker)
+    assert doc["status"] == "succeeded", doc
+    assert doc["n_tasks"] == 2 and progress == sorted(progress)
+    assert doc["parameters"]["lumped_parameters_source"].startswith("model defaults")
+
+    body = it_client.get(f"/api/v1/whatif/{analysis_id}", headers=clinic.ehr).json()
+    results = body["results"]
+    assert [p["k_afo"] for p in results] == [0.5, 2.0]
+    for point in results:
+        assert point["status"] in ("complete", "incomplete")
+        assert point["afo_side"] == "left" and isinstance(point["periodic"], bool)
+    assert normal(body["recommendation"]) == normal(recommend(results, "walking_speed"))
+    assert normal(body["trade_off"]) == normal(trade_off(results))
+    rows = it_db.scalars(
+        sa.select(WhatifPrediction.index).where(
+            WhatifPrediction.analysis_id == uuid.UUID(analysis_id)
+        )
+    ).all()
+    assert sorted(rows) == [0, 1]
+
+
+def test_simulate_is_the_forward_pass(it_client: TestClient, it_db: Session) -> None:
+    clinic = make_clinic(it_client, it_db, f"Simulate {uuid.uuid4().hex[:6]}")
+    r = it_client.post(
+        "/api/v1/simulate",
+        json={
+            "stature_m": 1.7,
+            "mass_kg": 70.0,
+            "sex": "male",
+            "k_afo_nm_per_deg": 1.0,
+            "afo_side": "left",
+        },
+        headers=clinic.clinician,
+    )
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    assert doc["status"] in ("complete", "incomplete")
+    assert doc["k_afo_nm_per_deg"] == 1.0 and doc["afo_side"] == "left"
+    assert doc["anthropometry"]["stature_m"] == 1.7
+    assert len(doc["trajectory"]["hip_xy_m"]) == len(doc["trajectory"]["t_s"]) > 10
+    bad = it_client.post(
+        "/api/v1/simulate",
+        json={"stature_m": 1.7, "mass_kg": 70.0, "sex": "male", "params": {"k_999": 1.0}},
+        headers=clinic.clinician,
+    )
+    assert bad.status_code == 422 and bad.headers["content-type"] == "application/problem+json"
+    assert "k_999" in bad.json()["detail"]
