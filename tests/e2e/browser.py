@@ -95,3 +95,42 @@ def assert_controls_labelled(page) -> None:
     """Every form control and button on the page has an accessible name."""
     unlabelled = page.evaluate(UNLABELLED_CONTROLS_JS)
     assert not unlabelled, f"controls without an accessible name: {unlabelled}"
+
+
+LOW_CONTRAST_JS = """(minimum) => {
+  const rgba = (s) => (s.match(/[\\d.]+/g) || []).map(Number);
+  const lum = ([r, g, b]) => {
+    const c = [r, g, b].map((v) => {
+      const x = v / 255;
+      return x <= 0.03928 ? x / 12.92 : ((x + 0.055) / 1.055) ** 2.4;
+    });
+    return 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
+  };
+  const background = (el) => {
+    for (let e = el; e; e = e.parentElement) {
+      const c = rgba(getComputedStyle(e).backgroundColor);
+      if (c.length === 3 || (c.length === 4 && c[3] > 0.5)) return c.slice(0, 3);
+    }
+    return [255, 255, 255];
+  };
+  const bad = [];
+  const walker = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
+  for (let node = walker.nextNode(); node; node = walker.nextNode()) {
+    const el = node.parentElement;
+    if (!node.textContent.trim() || !el.offsetParent) continue;
+    if (el.closest('.uplot, .sr-only, canvas')) continue;
+    const style = getComputedStyle(el);
+    if (style.visibility === 'hidden' || Number(style.opacity) < 1) continue;
+    const fg = rgba(style.color).slice(0, 3);
+    const [l1, l2] = [lum(fg), lum(background(el))].sort((a, b) => b - a);
+    const ratio = (l1 + 0.05) / (l2 + 0.05);
+    if (ratio < minimum) bad.push(`${ratio.toFixed(2)}: ${node.textContent.trim().slice(0, 40)}`);
+  }
+  return [...new Set(bad)];
+}"""
+
+
+def assert_text_contrast(page, minimum: float = 4.5) -> None:
+    """Every visible text outside the charts reaches WCAG AA contrast on its background."""
+    low = page.evaluate(LOW_CONTRAST_JS, minimum)
+    assert not low, f"text below {minimum}:1 contrast: {low}"

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from playwright.sync_api import expect
 
-from tests.e2e.browser import assert_controls_labelled, screenshot
+from tests.e2e.browser import assert_controls_labelled, assert_text_contrast, screenshot
 from tests.e2e.mock_api import MockApi
 
 pytestmark = pytest.mark.e2e
@@ -32,6 +32,7 @@ def open_dashboard(page, base, api):
     page.get_by_role("button", name="Sign in").click()
     page.get_by_role("heading", name="Patients").wait_for()
     assert_controls_labelled(page)
+    assert_text_contrast(page)
 
 
 def test_login_rejects_a_wrong_password(watched_page, static_frontend, mock_api):
@@ -67,6 +68,12 @@ def test_patients_search_and_patient_page(watched_page, static_frontend, mock_ap
     assert page.locator("[data-testid=sessions-timeline] li").count() == 3
     screenshot(page, "mocked-patient")
     assert_controls_labelled(page)
+    assert_text_contrast(page)
+
+    # Keyboard: Enter on the drop zone opens the file chooser.
+    with page.expect_file_chooser():
+        page.get_by_test_id("dropzone").focus()
+        page.keyboard.press("Enter")
 
     # Register a device: the token is shown once.
     page.get_by_label("IMU serial").fill("IMU-0002")
@@ -130,6 +137,18 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     assert float(scrub.input_value()) > 0.2
     screenshot(page, "mocked-session")
     assert_controls_labelled(page)
+    assert_text_contrast(page)
+
+    # Keyboard: the play button works from the keyboard, Space inside the viewer toggles too.
+    page.get_by_role("button", name="Play").focus()
+    page.keyboard.press("Enter")
+    expect(page.locator(".gait-viewer button.play")).to_have_text("Pause")
+    page.locator(".gait-viewer canvas.stick-figure").focus()
+    page.keyboard.press("Space")
+    expect(page.locator(".gait-viewer button.play")).to_have_text("Play")
+    before = float(scrub.input_value())
+    page.keyboard.press("ArrowRight")
+    assert float(scrub.input_value()) == pytest.approx(min(before + 0.01, 0.95), abs=1e-6)
 
     # What-if: curves, recommendation, slider, side-by-side animation.
     page.get_by_label("Recommend by").select_option("walking_speed")

@@ -68,8 +68,9 @@ export function gaitViewer(payload, { title = 'Predicted gait', curves = true } 
   const player = new Player(duration(payload.trajectory));
   const startSide = startSideOf(payload);
   const canvas = h('canvas', {
-    class: 'stick-figure', role: 'img',
-    'aria-label': `${title}: animated stick figure, left leg blue, right leg orange`,
+    class: 'stick-figure', role: 'img', tabindex: 0,
+    'aria-label': `${title}: animated stick figure, left leg blue, right leg orange; ` +
+      'Space plays or pauses, arrow keys step',
   });
   const caption = h('p', { class: 'phase-caption', 'data-testid': 'phase-label' }, '');
   const figure = new StickFigure(canvas, payload, startSide);
