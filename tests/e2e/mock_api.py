@@ -146,9 +146,12 @@ class MockApi:
 
     def list_patients(self, query, **_):
         q = query.get("q", "").lower()
-        rows = [p for p in self.patients.values()
-                if q in p["display_name"].lower() or q in p["mrn"].lower()]
-        return 200, {"items": rows, "total": len(rows), "limit": 50, "offset": 0}
+        rows = sorted((p for p in self.patients.values()
+                       if q in p["display_name"].lower() or q in p["mrn"].lower()),
+                      key=lambda p: p["display_name"])
+        limit, offset = int(query.get("limit", 50)), int(query.get("offset", 0))
+        return 200, {"items": rows[offset:offset + limit], "total": len(rows), "limit": limit,
+                     "offset": offset}
 
     def create_patient(self, body, **_):
         p = self.add_patient(body["display_name"], body["mrn"], body["afo_side"])

@@ -100,6 +100,23 @@ def test_patients_search_and_patient_page(watched_page, static_frontend, mock_ap
     watch.assert_clean()
 
 
+def test_patients_list_pages_through_many_patients(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, _ = mock_api
+    for i in range(60):
+        api.add_patient(f"Zed Patient {i:02d}", f"Z-{i:02d}")
+    open_dashboard(page, static_frontend, api)
+    rows = page.locator("table.data tbody tr")
+    expect(rows).to_have_count(50)
+    expect(page.get_by_text("1–50 of 62 patients")).to_be_visible()
+    expect(page.get_by_role("button", name="Previous")).to_be_disabled()
+    page.get_by_role("button", name="Next").click()
+    expect(rows).to_have_count(12)
+    expect(page.get_by_text("51–62 of 62 patients")).to_be_visible()
+    expect(page.get_by_role("button", name="Next")).to_be_disabled()
+    watch.assert_clean()
+
+
 def test_session_page_animation_table_whatif_export(watched_page, static_frontend, mock_api):
     page, watch = watched_page
     api, _ = mock_api

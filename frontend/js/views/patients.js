@@ -63,14 +63,25 @@ export async function patientsView(main) {
     h('thead', {}, h('tr', {},
       ['Name', 'MRN', 'AFO side', 'Latest session'].map((t) => h('th', { scope: 'col' }, t)))),
     tbody);
+  const PAGE = 50;
+  let offset = 0;
+  const previous = h('button', { type: 'button', onClick: () => { offset -= PAGE; reload(); } }, 'Previous');
+  const next = h('button', { type: 'button', onClick: () => { offset += PAGE; reload(); } }, 'Next');
+  const pager = h('div', { class: 'toolbar', 'aria-label': 'Pages of patients', role: 'group' }, previous, next);
+  const reload = () => load().catch((e) => announce(e.message, 'error'));
   let timer = null;
   let seq = 0;
   async function load() {
     const mine = ++seq;
-    const data = await api.patients({ search: search.value.trim() });
+    const data = await api.patients({ search: search.value.trim(), limit: PAGE, offset });
     if (mine !== seq) return;
     const patients = itemsOf(data);
-    count.textContent = `${data.total ?? patients.length} patient(s)`;
+    const total = data.total ?? patients.length;
+    count.textContent = total > PAGE
+      ? `${offset + 1}–${offset + patients.length} of ${total} patients` : `${total} patient(s)`;
+    previous.disabled = offset === 0;
+    next.disabled = offset + patients.length >= total;
+    pager.hidden = total <= PAGE;
     mount(tbody, patients.map((p) => h('tr', {},
       h('td', {}, h('a', { href: `#/patients/${p.id}` }, p.display_name)),
       h('td', {}, p.mrn), h('td', {}, p.afo_side), latestCell(p))));
@@ -80,7 +91,8 @@ export async function patientsView(main) {
   }
   search.addEventListener('input', () => {
     clearTimeout(timer);
-    timer = setTimeout(() => load().catch((e) => announce(e.message, 'error')), 200);
+    offset = 0;
+    timer = setTimeout(reload, 200);
   });
   const addButton = h('button', { type: 'button', 'aria-expanded': 'false' }, 'New patient');
   const formSlot = h('div');
@@ -94,7 +106,7 @@ export async function patientsView(main) {
     h('div', { class: 'page-head' }, h('h1', {}, 'Patients'), addButton),
     formSlot,
     h('div', { class: 'toolbar' }, field('Search patients', search), count),
-    table);
+    table, pager);
   await load();
   return { destroy: () => clearTimeout(timer) };
 }

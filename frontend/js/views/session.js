@@ -79,8 +79,12 @@ export async function sessionView(main, sessionId) {
     mount(main, h('h1', {}, 'Session'), h('p', {}, 'The analysis is still running.'), bar.element);
     const controller = new AbortController();
     cleanups.push(() => controller.abort());
-    await waitForAnalysis(analysis.id, (a) => bar.update(a), { signal: controller.signal })
-      .catch((e) => announce(e.message, 'error'));
+    try {
+      await waitForAnalysis(analysis.id, (a) => bar.update(a), { signal: controller.signal });
+    } catch (e) {
+      if (e.name === 'AbortError') return null; // the user left the page
+      announce(e.message, 'error');
+    }
     session = await api.session(sessionId);
   }
   const [patient, results] = await Promise.all([
