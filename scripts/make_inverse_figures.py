@@ -149,7 +149,9 @@ def compare(result: dict, truth: dict) -> dict:
     }
 
 
-def round_trip(subject: dict, k_afo: float, *, cycles: int, workers: int, seed: int) -> dict:
+def round_trip(
+    subject: dict, k_afo: float, *, cycles: int, workers: int, seed: int, pipeline: bool = True
+) -> dict:
     """One synthetic session through the inverse mode twice: from the IMU pipeline's
     constraints (``analyze_session`` on the CSV) and from ideal per-cycle constraints
     (:func:`ideal_constraints`, isolating the inverse solver); both compared with the truth."""
@@ -167,16 +169,18 @@ def round_trip(subject: dict, k_afo: float, *, cycles: int, workers: int, seed: 
     synth = synthesize_session(cfg)
     raw = session_to_csv(synth.session).encode()
     t1 = time.perf_counter()
-    result = analyze_session(
-        raw,
-        source_name="synthetic.csv",
-        content_type="text/csv",
-        subject=subject,
-        k_afo_nm_per_deg=k_afo,
-        afo_side="left",
-        workers=workers,
-        seed=0,
-    )
+    result = None
+    if pipeline:
+        result = analyze_session(
+            raw,
+            source_name="synthetic.csv",
+            content_type="text/csv",
+            subject=subject,
+            k_afo_nm_per_deg=k_afo,
+            afo_side="left",
+            workers=workers,
+            seed=0,
+        )
     t2 = time.perf_counter()
     truth = synth.truth
     ideal = ideal_constraints(truth)
@@ -190,7 +194,7 @@ def round_trip(subject: dict, k_afo: float, *, cycles: int, workers: int, seed: 
         "n_truth_cycles": len(truth["cycles"]),
         "truth_mean": {m: truth["summary"]["gait"].get(m, {}).get("mean") for m in SESSION_METRICS},
         "ideal": compare(from_ideal, truth),
-        "pipeline": compare(result, truth),
+        "pipeline": compare(result, truth) if result is not None else None,
         "synth_s": t1 - t0,
         "analyze_pipeline_s": t2 - t1,
         "analyze_ideal_s": t3 - t2,
@@ -337,7 +341,7 @@ def markdown_report() -> str:
                 lines.append(f"| {body} | {r['k_afo_nm_per_deg']:g} | synth failed: "
                              f"{r['error'][:60]} | | | | | | | |")
                 continue
-            ideal, pipe = r["ideal"], r["pipeline"]
+            ideal, pipe = r["ideal"], r["pipeline"] or {"n_feasible": "-", "n_cycles": "-"}
             e = ideal["session_error"]
             sub = []
             for m in ("step_length_left_m", "step_length_right_m", "swing_time_left_s",
@@ -388,6 +392,7 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="one subject, one stiffness")
     parser.add_argument("--skip-table", action="store_true")
     parser.add_argument("--skip-roundtrip", action="store_true")
+    parser.add_argument("--skip-pipeline", action="store_true", help="ideal constraints only")
     parser.add_argument("--report", action="store_true", help="print the docs tables and stop")
     args = parser.parse_args()
     if args.report:
@@ -402,14 +407,19 @@ def main() -> int:
         for i, (subject, k_afo) in enumerate(conditions):
             try:
                 row = round_trip(
-                    subject, k_afo, cycles=args.cycles, workers=args.workers, seed=10 + i
+                    subject,
+                    k_afo,
+                    cycles=args.cycles,
+                    workers=args.workers,
+                    seed=10 + i,
+                    pipeline=not args.skip_pipeline,
                 )
             except Exception as exc:  # report and continue: a condition synth cannot walk
                 row = {"subject": subject, "k_afo_nm_per_deg": k_afo, "error": repr(exc)}
             rows.append(row)
             brief = {k: v for k, v in row.items() if k not in ("ideal", "pipeline")}
             for mode in ("ideal", "pipeline"):
-                if mode in row:
+                if row.get(mode):
                     brief[mode] = {k: v for k, v in row[mode].items() if k != "per_cycle"}
             print(json.dumps(brief), flush=True)
             (FIGURES / "inverse_roundtrip.json").write_text(json.dumps(rows, indent=1))

@@ -242,9 +242,10 @@ def solve_anchor(
     """Warm start shared by every cycle of a session: the solution of the session's median
     cycle (:func:`app.model.inverse.median_targets`).
 
-    The anchor's own search starts from :func:`app.model.inverse.prior_vector` (the model's
-    default lumped parameters) and a Sobol batch over the box. Every cycle then starts from the
-    same anchor, so a cycle's result does not depend on how
+    The anchor's own search starts from the model's near-periodic gait for this body and AFO
+    (:func:`app.model.inverse.periodic_prior_vector`), :func:`app.model.inverse.prior_vector`
+    (the model's default lumped parameters) and a Sobol batch over the box. Every cycle then
+    starts from the same anchor, so a cycle's result does not depend on how
     many workers ran the session or in which order (the seed's "previous cycle" warm start
     would chain the cycles and serialise them). Returns ``[]`` when there are no cycles.
     """
@@ -252,6 +253,7 @@ def solve_anchor(
         CycleTargets,
         anchor_options,
         median_targets,
+        periodic_prior_vector,
         prior_vector,
         solve_cycle,
     )
@@ -260,13 +262,20 @@ def solve_anchor(
         return []
     anthropometry = subject_anthropometry(subject)
     anchor_targets = median_targets([CycleTargets.from_mapping(c) for c in cycles])
+    afo_side = _check_afo_side(afo_side)
+    warm = [prior_vector()]
+    periodic = periodic_prior_vector(
+        anthropometry, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
+    )
+    if periodic is not None:
+        warm.insert(0, periodic)
     solution = solve_cycle(
         anchor_targets,
         anthropometry,
         k_afo_nm_per_deg=k_afo_nm_per_deg,
-        afo_side=_check_afo_side(afo_side),
+        afo_side=afo_side,
         seed=seed,
-        warm_start=[prior_vector()],
+        warm_start=warm,
         options=anchor_options(options),
     )
     return [solution.variables.tolist()] if solution.complete else []

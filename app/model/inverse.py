@@ -300,6 +300,34 @@ def prior_vector() -> list[float]:
     return [*PRIOR_INITIAL_CONDITIONS, *(float(defaults[n]) for n in LUMPED_NAMES)]
 
 
+def periodic_prior_vector(
+    anthropometry: Any, *, k_afo_nm_per_deg: float, afo_side: str, model_options: Any = None
+) -> list[float] | None:
+    """The Eq. 3-15 vector of the model's own near-periodic gait for this body and AFO
+    (``app.model.search.find_periodic_state`` with the default lumped parameters, the cycle
+    starting at the AFO side's toe-off): its back hip/ankle angles and rates and the default
+    parameters. None when the search finds no complete cycle. Costs one periodic-state search
+    (about 20 s here), so a session runs it once, for its anchor."""
+    from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
+    from app.model.search import find_periodic_state
+
+    found = find_periodic_state(
+        anthropometry,
+        DEFAULT_LUMPED_PARAMETERS,
+        k_afo_nm_per_deg=k_afo_nm_per_deg,
+        afo_side=afo_side,
+        start_side=afo_side,
+        options=model_options,
+    )
+    if not math.isfinite(found.global_error):
+        return None
+    b = 0 if afo_side == "left" else 1
+    th, thd = found.initial_state.theta_deg, found.initial_state.thetadot_deg_s
+    defaults = DEFAULT_LUMPED_PARAMETERS.to_dict()
+    return [th[3 * b], th[3 * b + 2], thd[3 * b], thd[3 * b + 2],
+            *(float(defaults[n]) for n in LUMPED_NAMES)]
+
+
 def anchor_options(options: InverseOptions | None = None) -> InverseOptions:
     """The larger search used for a session's anchor (no warm start yet): 512 Sobol
     candidates, 4 quasi-Newton starts of 25 iterations, a least-squares fallback, and no
