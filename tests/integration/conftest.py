@@ -110,7 +110,9 @@ def settings_env(settings: Settings) -> dict[str, str]:
 
 
 class WorkerProcess:
-    def __init__(self, settings: Settings, log_path: Path, concurrency: int = 2) -> None:
+    def __init__(
+        self, settings: Settings, log_path: Path, concurrency: int = 2, *, own_group: bool = False
+    ) -> None:
         self.log_path = log_path
         self.log = open(log_path, "wb")  # noqa: SIM115 (closed in stop())
         self.proc = subprocess.Popen(
@@ -136,6 +138,7 @@ class WorkerProcess:
             stdout=self.log,
             stderr=subprocess.STDOUT,
             cwd=Path(__file__).resolve().parents[2],
+            start_new_session=own_group,
         )
         deadline = time.monotonic() + 60
         while b" ready." not in log_path.read_bytes():
