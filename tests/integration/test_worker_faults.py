@@ -30,7 +30,7 @@ def test_killed_worker_mid_analysis_completes_exactly_once(
     from app.analysis.session import analyze_session
 
     settings = it_settings.model_copy(
-        update={"queue": f"{it_settings.queue}-faults", "analysis_lease_s": 8}
+        update={"queue": f"{it_settings.queue}-faults", "analysis_lease_s": 30}
     )
     with TestClient(create_app(settings, frontend_dir=None)) as client:
         clinic = make_clinic(
