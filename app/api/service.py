@@ -413,12 +413,15 @@ def accept_upload(
     principal: Principal,
     origin: RequestOrigin,
     raw: bytes,
+    actor: Principal | None = None,
     content_type: str,
     source_name: str,
     idempotency_key: str | None,
 ) -> UploadOutcome:
-    """Validate, store and queue one uploaded session. A retry of the same upload (same
-    ``Idempotency-Key`` or same bytes for the same patient) returns the existing session."""
+    """Validate, store and queue one uploaded session for the device ``principal`` (``actor``,
+    default the device, is who the audit log names: a clinician uploading on its behalf). A
+    retry of the same upload (same ``Idempotency-Key`` or same bytes for the same patient)
+    returns the existing session."""
     sha256 = hashlib.sha256(raw).hexdigest()
     device = db.get(Device, principal.id)
     if device is None or device.revoked_at is not None:
@@ -491,7 +494,7 @@ def accept_upload(
     device.last_seen_at = utcnow()
     audit.record(
         db=db,
-        principal=principal,
+        principal=actor or principal,
         origin=origin,
         action="create",
         resource_type="Session",

@@ -10,6 +10,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Header, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
+from sqlalchemy.orm import Session
 from starlette.datastructures import UploadFile
 
 from app.api import service
@@ -24,7 +25,10 @@ from app.api.deps import (
 from app.api.problems import ApiError
 from app.db import repository as repo
 from app.schemas.domain import DeviceRead, UploadAccepted
+from app.security.audit import RequestOrigin
 from app.security.principal import Principal
+from app.settings import Settings
+from app.storage import Storage
 
 router = APIRouter(prefix="/api/v1", tags=["devices"])
 
@@ -161,6 +165,29 @@ async def upload_session(
     """Upload one walking session (``text/csv``, ``application/json``, or multipart with a
     ``file`` part). 202 with the new session and analysis; 200 with the existing ones when the
     same content, or the same ``Idempotency-Key``, was uploaded before."""
+    return await _accept(
+        request=request,
+        device=device,
+        actor=device,
+        db=db,
+        settings=settings,
+        storage=storage,
+        origin=origin,
+        idempotency_key=idempotency_key,
+    )
+
+
+async def _accept(
+    *,
+    request: Request,
+    device: Principal,
+    actor: Principal,
+    db: Session,
+    settings: Settings,
+    storage: Storage,
+    origin: RequestOrigin,
+    idempotency_key: str | None,
+) -> JSONResponse:
     if idempotency_key is not None and not _KEY.match(idempotency_key):
         raise ApiError(
             422,
@@ -176,6 +203,7 @@ async def upload_session(
         dispatcher=request.app.state.dispatcher,
         settings=settings,
         principal=device,
+        actor=actor,
         origin=origin,
         raw=raw,
         content_type=content_type,
@@ -216,6 +244,8 @@ async def upload_session_for_device(
     device = repo.get_device(db=db, principal=user, device_id=device_id)
     if device is None:
         raise service.not_found("device")
+    if device.revoked_at is not None:
+        raise ApiError(409, "the device is revoked; register a new one to upload for it")
     as_device = Principal(
         kind="device",
         id=device.id,
@@ -223,9 +253,10 @@ async def upload_session_for_device(
         patient_id=device.patient_id,
         afo_id=device.afo_id,
     )
-    return await upload_session(
+    return await _accept(
         request=request,
         device=as_device,
+        actor=user,
         db=db,
         settings=settings,
         storage=storage,

@@ -161,3 +161,23 @@ def test_revoked_device_cannot_upload(client: TestClient, db: Session) -> None:
     assert r.status_code == 200 and r.json()["revoked_at"] is not None
     r = client.post(URL, content=imu_csv(), headers={**clinic.device, "Content-Type": "text/csv"})
     assert r.status_code == 401
+
+
+def test_clinician_upload_on_behalf_of_a_device_is_audited_as_the_clinician(
+    client: TestClient, db: Session
+) -> None:
+    from app.db.models import AuditEvent
+
+    clinic = make_clinic(client, db, "Clinic A")
+    url = f"/api/v1/devices/{clinic.device_id}/sessions"
+    r = client.post(
+        url, files={"file": ("walk.csv", imu_csv(), "text/csv")}, headers=clinic.clinician
+    )
+    assert r.status_code == 202, r.text
+    event = db.scalar(sa.select(AuditEvent).where(AuditEvent.resource_type == "Session"))
+    assert event is not None and event.actor_kind == "user"
+    client.post(f"/api/v1/devices/{clinic.device_id}/revoke", headers=clinic.clinician)
+    r = client.post(
+        url, files={"file": ("walk.csv", imu_csv(phase=1.0), "text/csv")}, headers=clinic.clinician
+    )
+    assert r.status_code == 409
