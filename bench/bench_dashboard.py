@@ -48,7 +48,8 @@ def example_session(seed: int) -> bytes:
     return b"\n".join([lines[0], f"# note: bench variant {seed}".encode(), *lines[1:]])
 
 
-def seed_patient(client: Client, work: Path, n_sessions: int, cycles: int, example: bool) -> str:
+def seed_patient(client: Client, work: Path, n_sessions: int, cycles: int, example: bool,
+                 timeout_s: float) -> str:
     patient = client.request("POST", "/api/v1/patients", {
         "mrn": "BENCH-1", "display_name": "Bench Patient", **SUBJECT})
     afo = client.request("POST", f"/api/v1/patients/{patient['id']}/afos",
@@ -65,7 +66,9 @@ def seed_patient(client: Client, work: Path, n_sessions: int, cycles: int, examp
         print(f"synthesised {n_sessions} sessions in {time.perf_counter() - started:.1f} s")
     started = time.perf_counter()
     accepted = [client.upload(device["token"], raw) for raw in files]
-    states = [client.wait_analysis(a["analysis_id"])["status"] for a in accepted]
+    deadline = time.monotonic() + timeout_s  # one deadline for all: they share the workers
+    states = [client.wait_analysis(a["analysis_id"], max(1.0, deadline - time.monotonic()))
+              ["status"] for a in accepted]
     print(f"analysed {n_sessions} sessions in {time.perf_counter() - started:.1f} s: "
           f"{states.count('succeeded')} succeeded, {states.count('failed')} failed")
     return patient["id"]
@@ -133,6 +136,8 @@ def main() -> int:
     parser.add_argument("--sessions", type=int, default=20)
     parser.add_argument("--cycles", type=int, default=3, help="cycles per synthetic session")
     parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--timeout", type=float, default=3600,
+                        help="seconds to wait for all the analyses")
     parser.add_argument("--verbose", action="store_true", help="print the first load's requests")
     parser.add_argument("--example", action="store_true",
                         help="upload variants of docs/examples/walk_canonical.csv instead of "
@@ -145,7 +150,8 @@ def main() -> int:
         with running_service(data_dir) as base:
             client = Client(base)
             client.login()
-            patient_id = seed_patient(client, work, args.sessions, args.cycles, args.example)
+            patient_id = seed_patient(client, work, args.sessions, args.cycles, args.example,
+                                      args.timeout)
             cold, warm = measure(base, client.token, patient_id, args.runs, args.verbose)
     source = "docs/examples variants" if args.example else "afogait synth"
     print(f"{args.sessions} sessions from {source}")
