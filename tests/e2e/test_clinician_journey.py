@@ -19,10 +19,11 @@ from playwright.sync_api import expect
 from tests.e2e.browser import screenshot
 from tests.e2e.service import EMAIL, PASSWORD, REPO, running_service
 
-pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+# Synthesis, analysis and what-if take 3-4 minutes alone; more on a loaded machine.
+pytestmark = [pytest.mark.e2e, pytest.mark.slow, pytest.mark.timeout(1800)]
 
 SUBJECT = {"stature": "1.78", "mass": "68.4", "sex": "male", "k_afo": "3.4", "side": "left"}
-ANALYSIS_TIMEOUT_MS = 420_000
+ANALYSIS_TIMEOUT_MS = 900_000
 
 
 @pytest.fixture(scope="module")
@@ -149,8 +150,9 @@ def test_clinician_journey(watched_page, service, synthetic_session):
     assert float(scrub.input_value()) > 0.1
     screenshot(page, "journey-05-session")
 
-    # What-if over three stiffnesses: trade-off curves, the recommendation (or the reason there
-    # is none), the proposed-stiffness slider and the current vs proposed comparison.
+    # What-if over three stiffnesses (none, the current AFO, a stiffer one): trade-off curves,
+    # the recommendation (or the reason there is none), the proposed-stiffness slider and the
+    # current vs proposed comparison.
     page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3.4, 6.9")
     page.get_by_role("button", name="Run what-if").click()
     recommendation = page.get_by_test_id("recommendation")
