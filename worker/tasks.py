@@ -91,6 +91,12 @@ def _claim(analysis_id: uuid.UUID, kind: str) -> dict[str, Any] | None:
             return None
         if analysis.status in ("succeeded", "failed"):
             return None
+        lease = analysis.lease_expires_at
+        if analysis.status == "running" and lease is not None and lease > utcnow():
+            # another worker holds it: a duplicate message (the reaper re-sends analyses that
+            # waited in a long queue past their lease) must not redo the anchor and the chord
+            log.info("analysis %s is running elsewhere (lease until %s)", analysis_id, lease)
+            return None
         if analysis.status == "queued":
             analysis.attempts += 1
         if analysis.attempts > settings.analysis_max_attempts:
