@@ -10,6 +10,7 @@ excluded (warm-up call first; the cache makes later runs start fast).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -45,9 +46,12 @@ def main() -> None:
     K.run_cycle(P, th, thd, 1, *empty, res)
     compile_s = time.perf_counter() - t
     kernel = []
+    cpu = []
     for _ in range(args.repeats):
         t = time.perf_counter()
+        c = time.process_time()
         K.run_cycle(P, th, thd, 1, *empty, res)
+        cpu.append(time.process_time() - c)
         kernel.append(time.perf_counter() - t)
     api = []
     for _ in range(max(5, args.repeats // 5)):
@@ -58,8 +62,9 @@ def main() -> None:
     print(f"first call (compile or cache load): {compile_s:.2f} s")
     print(f"cycle: status {r.status}, simulated {r.events_s[-1] or float('nan'):.3f} s, "
           f"dt {opts.dt_s * 1e3:g} ms")
-    print(f"forward pass, kernel only: median {statistics.median(kernel) * 1e3:.2f} ms "
-          f"(target <= 5 ms)")
+    print(f"forward pass, kernel only: median {statistics.median(kernel) * 1e3:.2f} ms wall, "
+          f"{statistics.median(cpu) * 1e3:.2f} ms CPU (target <= 5 ms; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(f"forward pass, run_forward (trajectory + outputs): median "
           f"{statistics.median(api) * 1e3:.2f} ms")
 

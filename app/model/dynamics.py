@@ -339,12 +339,8 @@ def gen_forces(P, C, q, qd, Q, torques):
     th2d = qd[1] - qd[2]
     stop = 0.0
     if th2 < 0.0:
-        # one-sided knee extension stop; the damping grows with the penetration over the
-        # first degree so the torque is continuous when the stop engages (Hunt-Crossley-like)
-        depth = -th2 / 0.017453292519943295
-        if depth > 1.0:
-            depth = 1.0
-        stop = -P[P_STOPK] * th2 - P[P_STOPC] * depth * th2d
+        # one-sided knee extension stop (spring-damper while hyperextended)
+        stop = -P[P_STOPK] * th2 - P[P_STOPC] * th2d
     if C[C_TYPE] == TYPE_A:
         tau_h = -P[ko + 3] * q[1]
         tau_k = -P[ko + 4] * (th2 - P[P_KNEEREST])
@@ -411,10 +407,47 @@ def make_ws():
         np.zeros(2),  # 18 vel b
         np.zeros(2),  # 19 pos c
         np.zeros(2),  # 20 vel c
+        np.zeros((NQ, NQ)),  # 21 Cholesky factor of M
+        np.zeros((3, NQ)),  # 22 constraint Jacobian rows
+        np.zeros((3, NQ)),  # 23 M^-1 J^T (rows)
+        np.zeros(NQ),  # 24 M^-1 (Q - h)
+        np.zeros(3),  # 25 constraint right-hand side
+        np.zeros((3, 3)),  # 26 Schur complement J M^-1 J^T
+        np.zeros(3),  # 27 its right-hand side / multipliers
     )
 
 
 make_ws_jit = njit(cache=True)(make_ws)
+
+
+@njit(cache=True)
+def _chol_solve(L, x):
+    """x <- (L L^T)^-1 x for the NQ x NQ lower factor L."""
+    for i in range(NQ):
+        acc = x[i]
+        for k in range(i):
+            acc -= L[i, k] * x[k]
+        x[i] = acc / L[i, i]
+    for i in range(NQ - 1, -1, -1):
+        acc = x[i]
+        for k in range(i + 1, NQ):
+            acc -= L[k, i] * x[k]
+        x[i] = acc / L[i, i]
+
+
+@njit(cache=True)
+def _chol_solve_row(L, Y, r):
+    """Row r of Y <- (L L^T)^-1 (row r of Y)."""
+    for i in range(NQ):
+        acc = Y[r, i]
+        for k in range(i):
+            acc -= L[i, k] * Y[r, k]
+        Y[r, i] = acc / L[i, i]
+    for i in range(NQ - 1, -1, -1):
+        acc = Y[r, i]
+        for k in range(i + 1, NQ):
+            acc -= L[k, i] * Y[r, k]
+        Y[r, i] = acc / L[i, i]
 
 
 @njit(cache=True)
@@ -441,48 +474,76 @@ def accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, to
         nc = 3
     else:
         nc = 2
-    n = NQ + nc
-    A = ws[3]
-    b = ws[4]
-    for i in range(n):
-        b[i] = 0.0
-        for j in range(n):
-            A[i, j] = 0.0
-    for i in range(NQ):
-        b[i] = Q[i] - h[i]
+    Jc = ws[22]
+    rc = ws[25]
+    for k in range(3):
+        rc[k] = 0.0
         for j in range(NQ):
-            A[i, j] = M[i, j]
+            Jc[k, j] = 0.0
     if C[C_TYPE] == TYPE_A:
         th, thd, thdd = ankle_reference(C, t, P[P_TAU])
         if P[P_TAU] <= 0.0:
             th = C[C_A0]  # seed: neutral ankle applied at toe-off (C_A0 is 0 after the jump)
-        A[NQ, 2] = -1.0
-        A[NQ, 3] = 1.0
-        A[2, NQ] = 1.0
-        A[3, NQ] = -1.0
+        Jc[0, 2] = -1.0
+        Jc[0, 3] = 1.0
         err = q[3] - q[2] - th
         errd = qd[3] - qd[2] - thd
-        b[NQ] = thdd - 2.0 * alpha * errd - alpha * alpha * err
+        rc[0] = thdd - 2.0 * alpha * errd - alpha * alpha * err
     else:
         point_eval(PT_O_TOE, q, qd, sq, cq, tidx, ta, tcb, tsb, tn, base, False, pos, J, bias)
         for k in range(2):
             v = 0.0
             for j in range(NQ):
-                A[NQ + k, j] = J[k, j]
-                A[j, NQ + k] = -J[k, j]
+                Jc[k, j] = J[k, j]
                 v += J[k, j] * qd[j]
             target = C[C_TX] if k == 0 else C[C_TY]
-            b[NQ + k] = -bias[k] - 2.0 * alpha * v - alpha * alpha * (pos[k] - target)
+            rc[k] = -bias[k] - 2.0 * alpha * v - alpha * alpha * (pos[k] - target)
         if nc == 3:
-            A[NQ + 2, 3] = 1.0
-            A[3, NQ + 2] = -1.0
-            b[NQ + 2] = -2.0 * alpha * qd[3] - alpha * alpha * q[3]
-    # KKT rows: M qdd - J^T lam = Q - h  (M qdd = Q - h + J^T lam), J qdd = rhs
-    ok = solve_linear(A, b, n)
+            Jc[2, 3] = 1.0
+            rc[2] = -2.0 * alpha * qd[3] - alpha * alpha * q[3]
+    # Schur complement: M qdd = Q - h + Jc^T lam, Jc qdd = rc
+    #   x0 = M^-1 (Q - h), Y_k = M^-1 Jc_k^T, (Jc Y^T) lam = rc - Jc x0, qdd = x0 + Y^T lam
+    L = ws[21]
     for i in range(NQ):
-        qdd[i] = b[i]
+        for j in range(i + 1):
+            acc = M[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            if i == j:
+                if acc <= 1e-14:
+                    return False
+                L[i, i] = math.sqrt(acc)
+            else:
+                L[i, j] = acc / L[j, j]
+    x0 = ws[24]
+    for i in range(NQ):
+        x0[i] = Q[i] - h[i]
+    _chol_solve(L, x0)
+    Y = ws[23]
+    for k in range(nc):
+        for i in range(NQ):
+            Y[k, i] = Jc[k, i]
+        _chol_solve_row(L, Y, k)
+    S = ws[26]
+    sb = ws[27]
+    for k in range(nc):
+        acc = rc[k]
+        for i in range(NQ):
+            acc -= Jc[k, i] * x0[i]
+        sb[k] = acc
+        for m in range(nc):
+            v = 0.0
+            for i in range(NQ):
+                v += Jc[k, i] * Y[m, i]
+            S[k, m] = v
+    ok = solve_linear(S, sb, nc)
+    for i in range(NQ):
+        v = x0[i]
+        for k in range(nc):
+            v += Y[k, i] * sb[k]
+        qdd[i] = v
     for k in range(3):
         lam[k] = 0.0
     for k in range(nc):
-        lam[k] = b[NQ + k]
+        lam[k] = sb[k]
     return ok
