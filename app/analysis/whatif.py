@@ -19,7 +19,7 @@ from app.errors import InputError
 from app.model.anthropometry import Anthropometry
 from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward
 from app.model.parameters import LumpedParameters, ModelOptions
-from app.model.search import fast_search
+from app.model.search import PERIODIC_E_MAX, fast_search
 from app.progress import ProgressCallback, no_progress, scaled
 
 OBJECTIVES = ("si_step_length", "si_swing_time", "walking_speed", "blend")
@@ -103,7 +103,10 @@ def whatif_point(
                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, options=options)
     doc = result.to_dict()
     doc["k_afo"] = k_afo_nm_per_deg
-    doc["periodic"] = bool(found.periodic and result.complete)
+    # periodic judged on the forward pass itself (the search's E can differ slightly: the
+    # state goes through degrees, and event timing is sensitive)
+    doc["periodic"] = bool(result.complete and result.global_error is not None
+                           and result.global_error <= PERIODIC_E_MAX)
     doc["search"] = found.to_dict()
     return doc
 
@@ -128,8 +131,7 @@ def recommend(results: list[dict[str, Any]], objective: str,
     weights = weights or dict(DEFAULT_BLEND)
     periodic = [r for r in results if r.get("periodic") and r["status"] == "complete"]
     if not periodic:
-        errors = [r["search"]["global_error"] for r in results
-                  if r["search"]["global_error"] is not None]
+        errors = [r["global_error"] for r in results if r["global_error"] is not None]
         best = f"{min(errors):.2f}" if errors else "none (no cycle completed)"
         return {"k_afo": None, "objective": objective,
                 "reason": f"no periodic gait (E <= 3) was found for any stiffness; the smallest "

@@ -32,7 +32,7 @@ def test_values_are_sorted_and_deduplicated() -> None:
 
 def _doc(k, si, speed, periodic=True, e=1.0):
     return {"k_afo": k, "status": "complete", "periodic": periodic, "global_error": e,
-            "search": {"global_error": e},
+            "search": {"global_error": e - 0.5},
             "gait": {"si_step_length_pct": si, "si_swing_time_pct": si / 2,
                      "walking_speed_m_s": speed}}
 
