@@ -9,7 +9,12 @@ shank (seed Eq. 3-7 sign, so ``s > 0`` while the shank swings forward):
 2. toe-off = the last minimum of ``s`` (15 Hz low-pass) with a prominence of at least
    ``min_prominence`` in the 0.7 s before mid-swing (the deepest point when there is none);
 3. heel strike = the first minimum of ``s`` after mid-swing with a prominence of at least
-   ``min_prominence`` (the stop of the forward swing at initial contact);
+   ``min_prominence`` and ``s <= hs_max_forward_rate`` (0: the shank no longer swings
+   forward, as at initial contact, where the seed's Table 3-5 rates are positive, i.e.
+   ``s < 0``); a shallow dip while the shank still swings forward (a terminal-swing knee
+   extension stop) is skipped; when ``s`` falls below that level without a prominent
+   minimum (it keeps falling into stance), its first local minimum below it; otherwise the
+   first prominent minimum;
 
 each moved to the nearest minimum of a 30 Hz low-pass (filtering shifts an asymmetric
 minimum towards its flatter side) and refined to sub-sample time by a parabola;
@@ -41,6 +46,10 @@ class EventConfig:
     to_window_s: float = 0.7
     hs_window_s: float = 0.6
     min_prominence_deg_s: float = 10.0
+    hs_max_forward_rate_deg_s: float | None = 0.0
+    """A heel-strike minimum of ``s`` must lie at or below this forward-swing rate (the shank
+    has stopped swinging forward); ``None``: the first prominent minimum (the rule before
+    2026-12-12)."""
     midswing_lowpass_hz: float = 5.0
     event_lowpass_hz: float = 15.0
     impact_prominence_m_s2: float = 15.0
@@ -151,9 +160,20 @@ def detect_strides(
         if hi - m >= 2:
             seg = -s[m : hi + 1]
             peaks, _ = find_peaks(seg, prominence=cfg.min_prominence_deg_s)
-            if peaks.size:
-                i = m + int(peaks[0])
-                hs_ok[j] = True
+            first = int(peaks[0]) if peaks.size else None
+            if cfg.hs_max_forward_rate_deg_s is not None:
+                level = -cfg.hs_max_forward_rate_deg_s
+                stopped = peaks[seg[peaks] >= level]
+                if stopped.size:
+                    first = int(stopped[0])
+                else:  # s keeps falling into stance: its first (shallow) minimum below the level
+                    low, _ = find_peaks(seg)
+                    low = low[seg[low] >= level]
+                    if low.size:
+                        first = int(low[0])
+            if first is not None:
+                i = m + first
+                hs_ok[j] = bool(peaks.size)
                 hs_t[j] = refine(i)
                 if acc_norm_m_s2 is not None:
                     impact = _impact(acc_norm_m_s2, t, m, i + w_imp, cfg, fs)
