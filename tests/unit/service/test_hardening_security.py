@@ -308,7 +308,7 @@ def test_every_read_and_write_of_patient_data_is_audited(client: TestClient, db:
             "/api/v1/devices/{device_id}/sessions",
             {"files": files},
             c,
-            ("device", "create", "Session"),
+            ("user", "create", "Session"),
         ),
         ("GET", "/api/v1/analyses/{analysis_id}", {}, c, ("user", "read", "Analysis")),
         ("GET", "/api/v1/sessions/{session_id}", {}, c, ("user", "read", "Session")),
