@@ -6,8 +6,9 @@ periodic initial state perturbed per cycle, with per-cycle lumped parameters dra
 defaults (cycle-to-cycle variability). The AFO-side shank angle and the sensor point (on the
 calf, a fraction of the shank below the knee, behind the shank axis) come from the trajectory
 and ``app.model.kinematics.body_points``; consecutive cycles are joined by spreading the small
-mismatch between one cycle's end and the next one's start over the previous stance (smoothstep),
-so the signals stay continuous. A standing lead-in precedes the walk; one walk-in and one
+mismatch between one cycle's end and the next one's start (angle, position and their rates)
+over the previous stance (smoothstep for the values, a cubic Hermite term for the rates), so the
+signals and their rates stay continuous. A standing lead-in precedes the walk; one walk-in and one
 walk-out cycle are simulated but not listed, so that every listed cycle is preceded and
 followed by a swing, as the event rules need. The IMU itself is
 :func:`app.imu.synthetic.imu_from_kinematics`.
@@ -67,6 +68,22 @@ class SynthResult:
 def _smoothstep(u: np.ndarray) -> np.ndarray:
     u = np.clip(u, 0.0, 1.0)
     return u * u * (3.0 - 2.0 * u)
+
+
+def _hermite_rate(u: np.ndarray) -> np.ndarray:
+    """u^3 - u^2 on [0, 1]: zero value at both ends, zero slope at 0, unit slope at 1."""
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (u - 1.0)
+
+
+def _start_rate(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Second-order one-sided derivative of x at t[0]."""
+    return np.gradient(x[:3], t[:3], axis=0, edge_order=2)[0]
+
+
+def _end_rate(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Second-order one-sided derivative of x at t[-1]."""
+    return np.gradient(x[-3:], t[-3:], axis=0, edge_order=2)[-1]
 
 
 def _shank_and_sensor(
@@ -182,12 +199,19 @@ def synthesize_session(
         if ts:
             # remove the duplicated boundary sample and blend the previous stance into ours
             prev_t, prev_ang, prev_xy = ts[-1], angs[-1], xys[-1]
+            # (angle, position) and their rates, so that the join is C1: a rate step at the
+            # join would be a step in the gyroscope and a spike in the accelerometer (a 1 m/s
+            # sensor-velocity mismatch at 100 Hz read as a 12 g "toe-off impact")
             d_ang = ang[0] - prev_ang[-1]
             d_xy = xy[0] - prev_xy[-1]
+            dd_ang = _start_rate(t, ang) - _end_rate(prev_t, prev_ang)
+            dd_xy = _start_rate(t, xy) - _end_rate(prev_t, prev_xy)
             hs_prev = truth_cycles[-1]["t_heel_strike_s"]
-            w = _smoothstep((prev_t - hs_prev) / max(prev_t[-1] - hs_prev, 1e-6))
-            angs[-1] = prev_ang + w * d_ang
-            xys[-1] = prev_xy + w[:, None] * d_xy
+            span = max(prev_t[-1] - hs_prev, 1e-6)
+            u = (prev_t - hs_prev) / span
+            w, h = _smoothstep(u), span * _hermite_rate(u)
+            angs[-1] = prev_ang + w * d_ang + h * dd_ang
+            xys[-1] = prev_xy + w[:, None] * d_xy + h[:, None] * dd_xy
             ts[-1], angs[-1], xys[-1] = prev_t[:-1], angs[-1][:-1], xys[-1][:-1]
         ts.append(t + t_off)
         angs.append(ang)

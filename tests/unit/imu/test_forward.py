@@ -146,3 +146,27 @@ def test_a_model_that_does_not_walk_is_reported():
         synthesize_session(
             SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", cycles=0), simulate=falls
         )
+
+
+def accelerating_simulate(*args, **kwargs):
+    """closed_form_simulate with a hip that speeds up through the cycle (0.8 m/s^2), so each
+    cycle ends 0.7-0.9 m/s faster than the next one starts: mismatched cycle ends."""
+    res = closed_form_simulate(*args, **kwargs).to_dict()
+    t = np.asarray(res["trajectory"]["t_s"])
+    hip = np.asarray(res["trajectory"]["hip_xy_m"])
+    hip[:, 0] = 1.2 * t + 0.4 * t**2
+    res["trajectory"]["hip_xy_m"] = hip.tolist()
+    return SimpleNamespace(to_dict=lambda: res)
+
+
+def test_cycle_joins_carry_no_velocity_step(monkeypatch):
+    """A velocity mismatch at a join must not reach the accelerometer as an impact spike."""
+    cfg = SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", cycles=6, seed=5, noise=None)
+    out = synthesize_session(cfg, simulate=accelerating_simulate)
+    s = out.session
+    acc = np.linalg.norm(s.acc_m_s2, axis=1)
+    near_to = np.zeros(s.t_s.size, dtype=bool)
+    for c in out.truth["cycles"]:
+        near_to |= np.abs(s.t_s - c["t_toe_off_s"]) < 0.03
+    assert near_to.any()
+    assert float(acc[near_to].max()) < 20.0
