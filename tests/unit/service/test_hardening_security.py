@@ -39,11 +39,12 @@ def make_settings(tmp_path: Path, **overrides: Any) -> Settings:
 
 @pytest.fixture
 def limited(tmp_path: Path) -> Iterator[tuple[TestClient, Session]]:
+    """Hourly windows: no count can expire while a test runs, however slow the machine."""
     s = make_settings(
         tmp_path,
-        login_rate_limit="4/minute",
-        login_ip_rate_limit="12/minute",
-        upload_rate_limit="2/minute",
+        login_rate_limit="4/hour",
+        login_ip_rate_limit="12/hour",
+        upload_rate_limit="2/hour",
     )
     with (
         TestClient(create_app(s, frontend_dir=None)) as c,
@@ -60,7 +61,7 @@ def assert_429(r: Any) -> None:
     assert r.status_code == 429, r.text
     assert r.headers["content-type"].startswith("application/problem+json")
     assert "too many requests" in r.json()["detail"]
-    assert 1 <= int(r.headers["Retry-After"]) <= 60
+    assert 1 <= int(r.headers["Retry-After"]) <= 3600
 
 
 # ---------------------------------------------------------------------------- rate limits
@@ -73,7 +74,7 @@ def test_login_is_rate_limited_per_account_even_with_the_right_password(
         assert token_request(client, "clin@clinic-a.org").status_code == 200
     r = token_request(client, "clin@clinic-a.org")
     assert_429(r)
-    assert "4 per 1 minute" in r.json()["detail"]
+    assert "4 per 1 hour" in r.json()["detail"]
     # another account from the same address still has its own budget
     assert token_request(client, "admin@clinic-a.org").status_code == 200
 
