@@ -13,8 +13,8 @@ shank (seed Eq. 3-7 sign, so ``s > 0`` while the shank swings forward):
    forward, as at initial contact, where the seed's Table 3-5 rates are positive, i.e.
    ``s < 0``); a shallow dip while the shank still swings forward (a terminal-swing knee
    extension stop) is skipped; when ``s`` falls below that level without a prominent
-   minimum (it keeps falling into stance), its first local minimum below it; otherwise the
-   first prominent minimum;
+   minimum (it keeps falling into stance), its deepest point within ``hs_fallback_window_s``
+   of the crossing; otherwise the first prominent minimum;
 
 each moved to the nearest minimum of a 30 Hz low-pass (filtering shifts an asymmetric
 minimum towards its flatter side) and refined to sub-sample time by a parabola;
@@ -50,6 +50,9 @@ class EventConfig:
     """A heel-strike minimum of ``s`` must lie at or below this forward-swing rate (the shank
     has stopped swinging forward); ``None``: the first prominent minimum (the rule before
     2026-12-12)."""
+    hs_fallback_window_s: float = 0.15
+    """When ``s`` falls below ``hs_max_forward_rate_deg_s`` without a prominent minimum, the
+    heel strike is its deepest point within this time after the crossing."""
     midswing_lowpass_hz: float = 5.0
     event_lowpass_hz: float = 15.0
     impact_prominence_m_s2: float = 15.0
@@ -166,11 +169,13 @@ def detect_strides(
                 stopped = peaks[seg[peaks] >= level]
                 if stopped.size:
                     first = int(stopped[0])
-                else:  # s keeps falling into stance: its first (shallow) minimum below the level
-                    low, _ = find_peaks(seg)
-                    low = low[seg[low] >= level]
-                    if low.size:
-                        first = int(low[0])
+                else:  # s keeps falling into stance: its deepest point shortly after the
+                    # crossing (a shallow noise minimum there would be too early, see docs)
+                    below = np.flatnonzero(seg >= level)
+                    if below.size:
+                        a = int(below[0])
+                        b = min(a + max(round(cfg.hs_fallback_window_s * fs), 1), seg.size - 1)
+                        first = a + int(np.argmax(seg[a : b + 1]))
             if first is not None:
                 i = m + first
                 hs_ok[j] = bool(peaks.size)
