@@ -1,6 +1,6 @@
 """`afogait synth` on the real forward model (app.model.cycle.simulate), end to end.
 
-The start state is a complete (not yet periodic: E = 58) cycle of the pilot subject (Table
+The start state is a complete (not yet periodic) cycle of the pilot subject (Table
 2-1, measured anthropometry) with a 3.4 Nm/deg AFO on the left, found by the model's grid
 search; it is stored in tests/data so that the test does not run the 3-minute search.
 """
