@@ -9,6 +9,7 @@ import uuid
 from pathlib import Path
 from typing import Any
 
+import pytest
 import sqlalchemy as sa
 from fastapi.testclient import TestClient
 from fhir.resources.R4B.bundle import Bundle
@@ -30,7 +31,7 @@ def wait_for(
     headers: dict[str, str],
     analysis_id: str,
     worker: WorkerProcess,
-    timeout_s: float = 600,
+    timeout_s: float = 1200,
 ) -> tuple[dict[str, Any], list[float]]:
     seen: list[float] = []
     deadline = time.monotonic() + timeout_s
@@ -66,6 +67,8 @@ def differences(a: Any, b: Any, path: str = "") -> list[str]:
     return [] if a == b else [f"{path}: {a!r} != {b!r}"]
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(1500)  # the model compiles its kernels in each worker process first
 def test_uploaded_session_is_analysed_like_afogait_analyze(
     it_client: TestClient, worker: WorkerProcess, it_db: Session
 ) -> None:

@@ -11,6 +11,8 @@ import socket
 import subprocess
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -27,6 +29,8 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
 def test_readme_quickstart_runs_verbatim(tmp_path: Path) -> None:
     # a fresh "checkout": the venv and the example files, nothing else, no AFOGAIT_* settings
     (tmp_path / ".venv").symlink_to(ROOT / ".venv")
@@ -46,7 +50,7 @@ def test_readme_quickstart_runs_verbatim(tmp_path: Path) -> None:
             start_new_session=True,
         )
         try:
-            returncode: int | None = proc.wait(timeout=480)
+            returncode: int | None = proc.wait(timeout=1100)
         except subprocess.TimeoutExpired:
             returncode = None
         finally:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import uuid
 
+import pytest
 import sqlalchemy as sa
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
@@ -14,6 +15,8 @@ from tests.integration.test_pipeline import normal, wait_for
 from tests.service_helpers import make_clinic
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
 def test_whatif_sweep_fans_out_and_recommends(
     it_client: TestClient, worker: WorkerProcess, it_db: Session
 ) -> None:

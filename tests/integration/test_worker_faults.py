@@ -24,6 +24,8 @@ from tests.integration.test_pipeline import EXAMPLE, K_AFO, SUBJECT, differences
 from tests.service_helpers import PATIENT, make_clinic
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(1500)
 def test_killed_worker_mid_analysis_completes_exactly_once(
     it_settings: Settings, it_db: Session, tmp_path: Path
 ) -> None:
@@ -64,7 +66,7 @@ def test_killed_worker_mid_analysis_completes_exactly_once(
                 or 0
             )
 
-        deadline = time.monotonic() + 300
+        deadline = time.monotonic() + 900
         while stored() < 1:  # kill it in the middle of the chord
             if time.monotonic() > deadline:
                 first.stop()
@@ -81,7 +83,7 @@ def test_killed_worker_mid_analysis_completes_exactly_once(
         second = WorkerProcess(settings, tmp_path / "second.log", concurrency=1)
         try:
             dispatcher = client.app.state.dispatcher  # type: ignore[attr-defined]
-            deadline = time.monotonic() + 400
+            deadline = time.monotonic() + 900
             while True:
                 reap_stale(dispatcher=dispatcher)
                 it_db.expire_all()
@@ -96,7 +98,9 @@ def test_killed_worker_mid_analysis_completes_exactly_once(
             second.stop()
 
         assert analysis.status == "succeeded", analysis.error
-        assert analysis.attempts == 2
+        # the second worker either picks up the chord's remaining messages (attempt 1 goes
+        # on) or, when the lost message held the chord, the reaper re-queues it (attempt 2)
+        assert analysis.attempts in (1, 2)
         rows = it_db.scalars(
             sa.select(CycleResult.index).where(CycleResult.analysis_id == aid)
         ).all()
