@@ -175,6 +175,21 @@ def worker_command(*, concurrency: int, loglevel: str = "INFO", queue: str) -> l
     ]
 
 
+def _terminate_with_parent() -> None:
+    """In the embedded worker's child process: SIGTERM it when `afogait serve` dies.
+
+    Linux's PR_SET_PDEATHSIG, so a serve process that is killed (not only one that exits
+    through its ``finally``) leaves no orphaned Celery worker behind; a no-op elsewhere.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
+
+
 def run_worker(args: argparse.Namespace) -> int:
     settings = _settings()
     concurrency = args.concurrency or settings.embedded_worker_concurrency
@@ -197,7 +212,9 @@ def run_serve(args: argparse.Namespace) -> int:
     if not args.no_worker:
         concurrency = args.worker_concurrency or settings.embedded_worker_concurrency
         worker = subprocess.Popen(
-            worker_command(concurrency=concurrency, queue=settings.queue), env=env
+            worker_command(concurrency=concurrency, queue=settings.queue),
+            env=env,
+            preexec_fn=_terminate_with_parent,
         )
         log.info("started Celery worker pid %d", worker.pid)
     try:
