@@ -140,6 +140,33 @@ def _set_progress(db: Session, analysis: Analysis, progress: float, stage: str) 
     )
 
 
+def _report_part_done(
+    db: Session,
+    aid: Any,
+    part_table: type[CycleResult] | type[WhatifPrediction],
+    *,
+    start: float,
+    span: float,
+    unit: str,
+) -> None:
+    """After one part of a fanned-out analysis is stored: progress from the stored part count.
+
+    Counting the stored rows (not incrementing a counter) keeps progress right when a
+    redelivered task stores nothing new.
+    """
+    analysis = db.get(Analysis, aid)
+    assert analysis is not None
+    n_done = (
+        db.scalar(
+            sa.select(sa.func.count()).select_from(part_table).where(part_table.analysis_id == aid)
+        )
+        or 0
+    )
+    total = analysis.n_tasks or n_done or 1
+    _set_progress(db, analysis, start + span * n_done / total, f"{n_done}/{total} {unit}")
+    db.commit()
+
+
 def finite(value: Any) -> Any:
     """A JSON-safe copy: non-finite floats (never valid JSON) become None."""
     if isinstance(value, float):
@@ -272,19 +299,7 @@ def analyze_cycle(self: Any, analysis_id: str, cycle: dict[str, Any], job: dict[
                 trajectory=trajectory,
             ),
         )
-        analysis = db.get(Analysis, aid)
-        assert analysis is not None
-        n_done = (
-            db.scalar(
-                sa.select(sa.func.count())
-                .select_from(CycleResult)
-                .where(CycleResult.analysis_id == aid)
-            )
-            or 0
-        )
-        total = analysis.n_tasks or n_done or 1
-        _set_progress(db, analysis, 10.0 + 85.0 * n_done / total, f"{n_done}/{total} cycles")
-        db.commit()
+        _report_part_done(db, aid, CycleResult, start=10.0, span=85.0, unit="cycles")
     log.info("analysis %s cycle %d done in %.1f s", aid, index, time.perf_counter() - t0)
 
 
@@ -400,19 +415,7 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
                 result=finite(doc),
             ),
         )
-        analysis = db.get(Analysis, aid)
-        assert analysis is not None
-        n_done = (
-            db.scalar(
-                sa.select(sa.func.count())
-                .select_from(WhatifPrediction)
-                .where(WhatifPrediction.analysis_id == aid)
-            )
-            or 0
-        )
-        total = analysis.n_tasks or n_done or 1
-        _set_progress(db, analysis, 5.0 + 90.0 * n_done / total, f"{n_done}/{total} stiffnesses")
-        db.commit()
+        _report_part_done(db, aid, WhatifPrediction, start=5.0, span=90.0, unit="stiffnesses")
 
 
 @celery_app.task(name="afogait.aggregate_whatif", bind=True, **RETRY)
