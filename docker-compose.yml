@@ -72,6 +72,9 @@ services:
       retries: 10
     restart: unless-stopped
 
+  # `afogait worker` consumes every queue (AFOGAIT_QUEUE.cycles, .simulate, .whatif, .prepare and
+  # the default queue, in that order: worker/queues.py), so each replica finishes the analyses
+  # already started before it takes a new session's prepare task
   worker:
     build: .
     command: ["afogait", "worker", "--concurrency", "2"]

@@ -11,16 +11,24 @@ from __future__ import annotations
 from functools import lru_cache
 
 from celery import Celery
+from kombu import Exchange, Queue
 
 from app.settings import Settings, get_settings
+from worker.queues import consumed_queues, task_routes
 
 TASK_ANALYZE_SESSION = "afogait.analyze_session"
 TASK_RUN_WHATIF = "afogait.run_whatif"
+TASK_SIMULATE = "afogait.simulate"
 
 
 def celery_config(settings: Settings) -> dict[str, object]:
     hard = settings.task_time_limit_s
-    transport_options: dict[str, object] = {"visibility_timeout": 2 * hard + 60}
+    # "priority": every poll lists the queues in worker.queues.QUEUE_ROLES order (Redis), so a
+    # started analysis's cycle tasks are taken before new sessions' prepare tasks
+    transport_options: dict[str, object] = {
+        "visibility_timeout": 2 * hard + 60,
+        "queue_order_strategy": "priority",
+    }
     if settings.broker_is_filesystem:
         folder = str(settings.broker_folder / "in")
         transport_options.update(
@@ -38,6 +46,12 @@ def celery_config(settings: Settings) -> dict[str, object]:
         "broker_connection_retry_on_startup": True,
         "broker_connection_timeout": 3,
         "task_default_queue": settings.queue,
+        # a worker started without -Q consumes all of these, in this order
+        "task_queues": [
+            Queue(name, Exchange(name, type="direct"), routing_key=name)
+            for name in consumed_queues(settings.queue)
+        ],
+        "task_routes": task_routes(settings.queue),
         "task_serializer": "json",
         "result_serializer": "json",
         "accept_content": ["json"],

@@ -20,10 +20,15 @@ from app.db import repository as repo
 from app.db.engine import on_commit
 from app.db.models import Analysis, utcnow
 from app.settings import Settings
+from worker.queues import queue_for_task
 
 log = logging.getLogger("afogait.jobs")
 
-TASK_FOR_KIND = {"session": "afogait.analyze_session", "whatif": "afogait.run_whatif"}
+TASK_FOR_KIND = {
+    "session": "afogait.analyze_session",
+    "whatif": "afogait.run_whatif",
+    "simulate": "afogait.simulate",
+}
 
 
 class Dispatcher:
@@ -34,10 +39,11 @@ class Dispatcher:
 
     def send(self, *, analysis_id: uuid.UUID, kind: str) -> None:
         """Publish the task now and mark the row dispatched (raises if the broker is down)."""
+        task = TASK_FOR_KIND[kind]
         self.celery.send_task(
-            TASK_FOR_KIND[kind],
+            task,
             args=[str(analysis_id)],
-            queue=self.settings.queue,
+            queue=queue_for_task(self.settings.queue, task),
             retry=True,
             ignore_result=True,
             retry_policy={

@@ -157,6 +157,8 @@ def run_client_create(args: argparse.Namespace) -> int:
 
 
 def worker_command(*, concurrency: int, loglevel: str = "INFO", queue: str) -> list[str]:
+    from worker.queues import consumed_queues
+
     return [
         sys.executable,
         "-m",
@@ -168,7 +170,7 @@ def worker_command(*, concurrency: int, loglevel: str = "INFO", queue: str) -> l
         f"--concurrency={concurrency}",
         "--pool=prefork",
         "-Q",
-        queue,
+        ",".join(consumed_queues(queue)),  # every queue, most urgent first (worker/queues.py)
         "--without-gossip",
         "--without-mingle",
         "--without-heartbeat",

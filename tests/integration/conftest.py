@@ -23,6 +23,7 @@ from fastapi.testclient import TestClient
 from app.db.engine import engine_for, sessionmaker_for
 from app.db.migrate import upgrade
 from app.settings import Settings
+from worker.queues import consumed_queues
 
 PG_ADMIN = "postgresql://postgres@127.0.0.1:5432/test"
 PG_BASE = "postgresql+psycopg://postgres@127.0.0.1:5432/"
@@ -91,9 +92,14 @@ def it_settings(
     )
     settings.ensure_dirs()
     yield settings
-    queue = settings.queue
+    delete_queues(settings.queue)
+
+
+def delete_queues(prefix: str) -> None:
+    """Drop this run's queues (and their priority lists and bindings) from the shared Redis."""
     r = redis.Redis.from_url(REDIS_URL)
-    r.delete(queue, f"_kombu.binding.{queue}", *(f"{queue}\x06\x16{p}" for p in range(10)))
+    for queue in consumed_queues(prefix):
+        r.delete(queue, f"_kombu.binding.{queue}", *(f"{queue}\x06\x16{p}" for p in range(10)))
 
 
 def settings_env(settings: Settings) -> dict[str, str]:
@@ -127,7 +133,7 @@ class WorkerProcess:
                 f"--concurrency={concurrency}",
                 "--pool=prefork",
                 "-Q",
-                settings.queue,
+                ",".join(consumed_queues(settings.queue)),
                 "--without-gossip",
                 "--without-mingle",
                 "--without-heartbeat",

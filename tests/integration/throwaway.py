@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from worker.queues import consumed_queues
+
 PG_BIN = Path("/usr/lib/postgresql/15/bin")
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -144,7 +146,8 @@ class Worker:
                 [
                     sys.executable, "-m", "celery", "-A", "worker.celery_app:celery_app",
                     "worker", "--loglevel=INFO", f"--concurrency={self.concurrency}",
-                    "--pool=prefork", "-Q", self.queue, "--without-gossip",
+                    "--pool=prefork", "-Q", ",".join(consumed_queues(self.queue)),
+                    "--without-gossip",
                     "--without-mingle", "--without-heartbeat",
                     "-n", f"fault-{secrets.token_hex(3)}@%h",
                 ],
