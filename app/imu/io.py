@@ -191,7 +191,7 @@ def load_session(
             source=source_name,
             status_hint=413,
         )
-    if not raw.strip():
+    if not raw or raw.isspace():  # = not raw.strip(), without copying the body
         raise InputError("file is empty", source=source_name)
     try:
         text = raw.decode("utf-8-sig")
@@ -200,7 +200,10 @@ def load_session(
             f"not UTF-8 text (byte {exc.start}); expected a CSV or JSON session", source=source_name
         ) from None
     kind = _detect_kind(text, source_name, content_type)
-    table = _parse_json(text, source_name) if kind == "json" else _parse_csv(text, source_name)
+    if kind == "json":
+        table = _parse_json(text, source_name)
+    else:
+        table = _parse_csv(text, source_name, raw=raw)
     return _validate(table, source_name, limits)
 
 
@@ -305,12 +308,33 @@ def resolve_columns(
 
 _META_LINE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*?)\s*$")
 
+# Line boundaries of str.splitlines (the preamble is split like the whole file was before).
+_BREAKS = r"\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"
+_LINE = re.compile(rf"([^{_BREAKS}]*)(\r\n|[{_BREAKS}]|$)")
 
-def _parse_csv(text: str, source_name: str) -> _Table:
-    lines = text.splitlines()
+
+def _preamble(text: str) -> tuple[list[str], int]:
+    """The lines up to and including the header row (the first line that is neither blank nor
+    a ``#`` comment), and the offset in ``text`` where the line after it starts; all lines and
+    ``len(text)`` when there is no header."""
+    lines: list[str] = []
+    pos = 0
+    while pos < len(text):
+        m = _LINE.match(text, pos)
+        assert m is not None
+        lines.append(m.group(1))
+        pos = m.end()
+        stripped = m.group(1).strip()
+        if stripped and not stripped.startswith("#"):
+            break
+    return lines, pos
+
+
+def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
+    head, body_at = _preamble(text)
     metadata: dict[str, Any] = {}
     header_index = None
-    for i, line in enumerate(lines):
+    for i, line in enumerate(head):
         stripped = line.strip()
         if not stripped:
             continue
@@ -328,15 +352,100 @@ def _parse_csv(text: str, source_name: str) -> _Table:
         break
     if header_index is None:
         raise InputError("no header row found", source=source_name)
-    header_line = lines[header_index]
+    header_line = head[header_index]
     delimiter = max((",", ";", "\t"), key=header_line.count)
     header = next(csv.reader([header_line], delimiter=delimiter))
     canonical, scales = resolve_columns(header, source_name)
+    first_row = header_index + 2  # 1-based line number of the first data row
 
-    body = lines[header_index + 1 :]
+    data = None
+    if raw is not None and text.isascii():
+        # ASCII: character offsets are byte offsets (after a UTF-8 BOM, which decoding dropped)
+        bom = len(raw) - len(text)
+        data = _fast_numeric_block(raw, bom + body_at, delimiter, len(header))
+    if data is None:
+        data = _general_numeric_block(text[body_at:], header, delimiter, first_row, source_name)
+    columns = {c: data[:, k] * scales[c] for k, c in enumerate(canonical)}
+    return _Table(
+        columns=columns,
+        source_columns=dict(zip(canonical, header, strict=True)),
+        scales=scales,
+        row_of=lambda k: first_row + int(k),
+        metadata=metadata,
+    )
+
+
+_FAST_BYTES = b"0123456789.+-\r\n"
+
+
+def _fast_numeric_block(raw: bytes, start: int, delimiter: str, width: int) -> np.ndarray | None:
+    """The data rows (``raw`` from byte ``start`` on) as an (n, width) float64 array, parsed
+    in one vectorised pass by ``pyarrow.csv`` when every byte of them is a digit, a point, a
+    sign, the delimiter or a line end, every row has ``width`` cells and every cell is a number;
+    None otherwise, and then the general path (numpy's ``loadtxt`` with the cell-by-cell
+    location of the first problem) reads the rows again and names what is wrong. Only strings
+    that Python's ``float`` also reads come through here (no quotes, blanks, exponents,
+    ``nan``/``inf`` or underscores), and pyarrow rounds them the same way (correctly), so a
+    file gives the same numbers either way (tests/unit/imu/test_io.py compares the two paths).
+    The body is not copied."""
+    end = len(raw)
+    while end > start and raw[end - 1] in b"\r\n":  # trailing line ends (blank last lines)
+        end -= 1
+    if end == start or raw[start] in b"\r\n":  # no rows, or a blank row after the header
+        return None
+    allowed = _FAST_BYTES + delimiter.encode()
+    # bytes outside ``allowed`` in the rows = those in the whole file - those before the rows
+    outside = len(raw.translate(None, allowed)) - len(raw[:start].translate(None, allowed))
+    if outside:
+        return None
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    names = [f"c{k}" for k in range(width)]
+    try:
+        table = pacsv.read_csv(
+            pa.py_buffer(memoryview(raw)[start:end]),
+            read_options=pacsv.ReadOptions(
+                column_names=names, use_threads=False, block_size=max(1 << 20, end + 1)
+            ),
+            parse_options=pacsv.ParseOptions(
+                delimiter=delimiter,
+                quote_char=False,
+                double_quote=False,
+                escape_char=False,
+                newlines_in_values=False,
+                ignore_empty_lines=False,
+            ),
+            convert_options=pacsv.ConvertOptions(
+                column_types={n: pa.float64() for n in names},
+                null_values=[],
+                true_values=[],
+                false_values=[],
+                strings_can_be_null=False,
+                quoted_strings_can_be_null=False,
+                check_utf8=False,
+            ),
+        )
+    except (pa.ArrowInvalid, pa.ArrowTypeError, ValueError):
+        return None
+    if table.num_columns != width or table.num_rows == 0:
+        return None
+    data = np.empty((table.num_rows, width), dtype=float)
+    for k, column in enumerate(table.columns):
+        if column.null_count:
+            return None
+        data[:, k] = column.to_numpy()
+    return data
+
+
+def _general_numeric_block(
+    body_text: str, header: list[str], delimiter: str, first_row: int, source_name: str
+) -> np.ndarray:
+    """The data rows read line by line (any text the fast path does not take); raises the
+    :class:`InputError` naming the first bad row or cell."""
+    body = body_text.splitlines()
     while body and not body[-1].strip():
         body.pop()
-    first_row = header_index + 2  # 1-based line number of the first data row
     if not body:
         raise InputError("no data rows after the header", source=source_name, row=first_row)
     for j, line in enumerate(body):
@@ -351,14 +460,7 @@ def _parse_csv(text: str, source_name: str) -> _Table:
     except ValueError:
         _locate_csv_problem(body, header, delimiter, first_row, source_name)
         raise  # pragma: no cover - _locate_csv_problem always raises
-    columns = {c: data[:, k] * scales[c] for k, c in enumerate(canonical)}
-    return _Table(
-        columns=columns,
-        source_columns=dict(zip(canonical, header, strict=True)),
-        scales=scales,
-        row_of=lambda k: first_row + int(k),
-        metadata=metadata,
-    )
+    return data
 
 
 def _locate_csv_problem(

@@ -588,3 +588,124 @@ def test_json_rejections_of_shape():
     doc2 = {k: doc[k] for k in ("format", "version", "metadata")} | {"columns": cols, "rows": rows}
     p = rejection(json.dumps(doc2), "s.json").problems[0]
     assert "not a number: 'x'" in p.message and p.field == "rows[7][2]" and p.row == 7
+
+
+# --- the fast CSV path (pyarrow) and the general one (loadtxt + location) agree -------------
+
+
+def _outcome(raw: bytes, general: bool):
+    """(arrays, None) of a loaded session or (None, problems) of a rejection; with
+    ``general`` the fast path is switched off."""
+    from contextlib import nullcontext
+    from unittest import mock
+
+    import app.imu.io as io_mod
+
+    off = mock.patch.object(io_mod, "_fast_numeric_block", return_value=None)
+    try:
+        with off if general else nullcontext():
+            s = load_session(raw, source_name="s.csv")
+    except InputError as exc:
+        return None, [(p.message, p.row, p.column, p.field) for p in exc.problems]
+    return (s.t_s, s.acc_m_s2, s.gyr_deg_s), None
+
+
+def assert_same_outcome(raw: bytes) -> None:
+    fast, fast_err = _outcome(raw, general=False)
+    slow, slow_err = _outcome(raw, general=True)
+    assert fast_err == slow_err
+    if fast is not None:
+        for a, b in zip(fast, slow, strict=True):
+            assert a.shape == b.shape
+            # bit for bit, so -0.0 and 0.0 differ too
+            assert a.tobytes() == b.tobytes()
+
+
+def test_plain_numeric_rows_take_the_fast_path():
+    from app.imu.io import _fast_numeric_block
+
+    text = simple_csv()
+    body = text.split(HEADER + "\n", 1)[1].encode()
+    data = _fast_numeric_block(body, 0, ",", 7)
+    assert data is not None and data.shape == (600, 7)
+    assert data[0].tolist() == [0.0, 0.10, 0.0, 9.81, 0.20, 0.0, -0.10]
+    assert_same_outcome(text.encode())
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        b"0.0,1e3,0,9.81,0,0,0\n",  # exponent
+        b'0.0,"1",0,9.81,0,0,0\n',  # quoted
+        b"0.0, 1,0,9.81,0,0,0\n",  # blank inside a cell
+        b"0.0,nan,0,9.81,0,0,0\n",
+        b"0.0,inf,0,9.81,0,0,0\n",
+        b"0.0,1_0,0,9.81,0,0,0\n",
+        b"0.0,,0,9.81,0,0,0\n",  # empty cell
+        b"0.0,1,0,9.81,0,0\n",  # short row
+        b"0.0,1,0,9.81,0,0,0,0\n",  # long row
+        b"0.0,1,0,9.81,0,0,0\n\n0.01,1,0,9.81,0,0,0\n",  # empty row inside
+        b"\n0.0,1,0,9.81,0,0,0\n",  # empty row right after the header
+        b"0.0,1.2.3,0,9.81,0,0,0\n",
+        b"0.0,-,0,9.81,0,0,0\n",
+        b"0.0,1-2,0,9.81,0,0,0\n",
+        b"0.0,.,0,9.81,0,0,0\n",
+        b"",
+        b"\n\n",
+    ],
+)
+def test_anything_but_plain_numbers_leaves_the_fast_path(body):
+    from app.imu.io import _fast_numeric_block
+
+    assert _fast_numeric_block(body, 0, ",", 7) is None
+
+
+@pytest.mark.parametrize(
+    "transform",
+    [
+        lambda t: t.replace("\n", "\r\n"),  # CRLF
+        lambda t: t.replace("\n", "\r"),  # old Mac line ends
+        lambda t: "\ufeff" + t,  # UTF-8 BOM
+        lambda t: t + "\n\n\r\n",  # trailing blank lines
+        lambda t: t + "  \n",  # a trailing line of blanks (general path)
+        lambda t: t.replace(HEADER + "\n", HEADER + "\n\n"),  # empty row after the header
+        lambda t: t.replace(",", ";"),
+        lambda t: t.replace(",", "\t"),
+        lambda t: t.replace("0.10,", "+.10,").replace(",-0.10", ",-.1"),
+        lambda t: t.replace("0.00,9.81", "-0,9.81"),  # negative zero
+        lambda t: t.replace("9.81", "9.8100000000000000000000001"),  # more digits than a double
+        lambda t: "# comment\n\n# firmware: 1.2\n" + t,
+        lambda t: t.replace("\n5.9900,", "\n5.9900e0,"),  # one cell for the general path
+        lambda t: t.rstrip("\n"),  # no final line end
+    ],
+)
+def test_fast_and_general_paths_give_the_same_session(transform):
+    assert_same_outcome(transform(simple_csv()).encode())
+
+
+plain_cell = st.text(alphabet="0123456789.+-", max_size=7)
+
+
+@FUZZ
+@given(
+    st.lists(st.tuples(st.integers(0, 599), st.integers(0, 6), plain_cell), max_size=4),
+    st.sampled_from(["\n", "\r\n"]),
+)
+def test_fast_and_general_paths_agree_on_corrupted_numeric_cells(edits, newline):
+    lines = simple_csv().splitlines()
+    for row, col, value in edits:
+        cells = lines[row + 2].split(",")
+        cells[col] = value
+        lines[row + 2] = ",".join(cells)
+    assert_same_outcome((newline.join(lines) + newline).encode())
+
+
+@FUZZ
+@given(st.text(alphabet="a# \t\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029", max_size=40))
+def test_the_preamble_is_split_into_lines_like_splitlines(text):
+    from app.imu.io import _preamble
+
+    head, body_at = _preamble(text)
+    lines = text.splitlines()
+    assert head == lines[: len(head)]
+    assert text[body_at:].splitlines() == lines[len(head) :]
