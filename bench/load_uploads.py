@@ -11,9 +11,16 @@ uploaded. Then, with the workers analysing:
    ``--readers`` clinicians read patient pages, session lists, analyses and trends.
 
 Prints accepted uploads/s, p50/p95/p99 latencies, the error rate, the ratio to the raw limit,
-the analysis throughput of the two workers and the queue drain time it implies.
+the analysis throughput of the two workers and the queue drain time it implies, and the load
+average around each phase (the machine is shared).
+
+``--baseline REV`` measures the API of another git revision side by side in the same run (its
+tree is exported with ``git archive``; the same PostgreSQL, Redis and workers, its own clinic,
+its own raw ingest limit with its own parser), alternating the two in ``--rounds`` rounds
+(A B, B A, ...) so that neither always runs on the emptier database or the quieter machine.
 
     .venv/bin/python bench/load_uploads.py --session /tmp/s600.csv --seconds 60
+    .venv/bin/python bench/load_uploads.py --session /tmp/s600.csv --baseline 10bde2f --rounds 2
 
 Without ``--session`` a 10-minute session is synthesised first (about 10 minutes).
 """
@@ -83,15 +90,28 @@ def raw_ingest(base: bytes, n_files: int, processes: int) -> dict[str, float]:
     return {"files_per_s": n_files / wall, "median_s": statistics.median(times)}
 
 
+def raw_ingest_in(tree: Path, session: Path, n_files: int, processes: int) -> dict[str, float]:
+    """:func:`raw_ingest` with ``app`` imported from ``tree`` (a fresh process)."""
+    out = subprocess.run(
+        [sys.executable, __file__, "--raw-only", "--tree", str(tree), "--session", str(session),
+         "--raw-files", str(n_files), "--raw-processes", str(processes)],
+        check=True, capture_output=True, cwd=tree,
+    )  # fmt: skip
+    return json.loads(out.stdout.decode().strip().splitlines()[-1])
+
+
 # ------------------------------------------------------------------ the service
-def start_api(env: dict[str, str], port: int, processes: int, log: Path) -> subprocess.Popen[bytes]:
+def start_api(
+    env: dict[str, str], port: int, processes: int, log: Path, tree: Path = ROOT
+) -> subprocess.Popen[bytes]:
     proc = subprocess.Popen(
         [
             sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory",
             "--host", "127.0.0.1", "--port", str(port), "--workers", str(processes),
             "--no-access-log", "--log-level", "warning",
         ],
-        env=env, cwd=ROOT, stdout=open(log, "wb"), stderr=subprocess.STDOUT,  # noqa: SIM115
+        env={**env, "PYTHONPATH": str(tree)}, cwd=tree,
+        stdout=open(log, "wb"), stderr=subprocess.STDOUT,  # noqa: SIM115
     )  # fmt: skip
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
@@ -181,36 +201,181 @@ def summary(samples: list[tuple[float, int]], ok: set[int], wall: float) -> dict
     }
 
 
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def tree_cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process and its live descendants."""
+    total, stack = 0.0, [pid]
+    while stack:
+        p = stack.pop()
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / CLK_TCK
+            for task in Path(f"/proc/{p}/task").iterdir():
+                stack += [int(c) for c in (task / "children").read_text().split()]
+        except (OSError, ValueError):
+            continue
+    return total
+
+
+def machine_cpu_s() -> float:
+    """CPU seconds the whole machine spent busy (all cores, /proc/stat)."""
+    f = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return (sum(f[:8]) - f[3] - f[4]) / CLK_TCK  # all but idle and iowait
+
+
+def cpu_snapshot(groups: dict[str, list[int]]) -> dict[str, float]:
+    snap = {name: sum(tree_cpu_s(p) for p in pids) for name, pids in groups.items()}
+    snap["bench client"] = sum(os.times()[:2])
+    snap["machine"] = machine_cpu_s()
+    return snap
+
+
+def load_avg() -> str:
+    return "/".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def export_tree(rev: str) -> Path:
+    """The files of git revision ``rev`` in a temporary directory (``git archive``)."""
+    tree = Path(tempfile.mkdtemp(prefix=f"afogait-{rev[:12]}-"))
+    archive = subprocess.run(
+        ["git", "archive", "--format=tar", rev], cwd=ROOT, check=True, capture_output=True
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    return tree
+
+
+def make_session_file(path: Path) -> None:
+    full = path.with_name("full.csv")
+    subprocess.run(
+        [
+            str(Path(sys.executable).parent / "afogait"), "synth",
+            "--stature", "1.78", "--mass", "68.4",
+            "--sex", "male", "--k-afo", "3.4", "--afo-side", "left", "--cycles", "520",
+            "--seed", "1", "-o", str(full), "--truth", str(full.with_suffix(".json")),
+            "--anthropometry", str(ROOT / "tests/data/pilot_anthropometry.json"),
+            "--initial", str(ROOT / "tests/data/pilot_afo_left_initial_state.json"),
+            "--quiet",
+        ],
+        check=True, cwd=ROOT,
+    )  # fmt: skip
+    lines = full.read_bytes().split(b"\n")
+    header = sum(1 for line in lines if line.startswith(b"#")) + 1
+    path.write_bytes(b"\n".join(lines[: header + 60000]) + b"\n")
+
+
+def make_clinic(
+    url: str, base_url: str, label: str, n_readers: int, n_devices: int
+) -> tuple[list[dict[str, str]], list[dict[str, str]], list[str]]:
+    """Clinicians (direct in the database), patients, AFOs and devices (through the API)."""
+    from app.api.service import create_user
+    from app.db.engine import sessionmaker_for
+
+    with sessionmaker_for(url)() as db:
+        for i in range(n_readers):
+            create_user(
+                db=db, email=f"clin{i}@{label}.load.org", password="load-test-password",
+                role="clinician", organisation=f"Load Clinic {label}",
+            )  # fmt: skip
+        db.commit()
+    client = httpx.Client(base_url=base_url, timeout=60)
+    readers = []
+    for i in range(n_readers):
+        r = client.post(
+            "/api/v1/auth/token",
+            data={"username": f"clin{i}@{label}.load.org", "password": "load-test-password"},
+        )
+        r.raise_for_status()
+        readers.append({"Authorization": f"Bearer {r.json()['access_token']}"})
+    devices, patient_ids = [], []
+    for i in range(n_devices):
+        p = client.post(
+            "/api/v1/patients",
+            json={
+                "mrn": f"L-{label}-{i}", "display_name": f"Load {i}", "stature_m": 1.78,
+                "mass_kg": 68.4, "sex": "male", "afo_side": "left",
+            },
+            headers=readers[0],
+        ).json()  # fmt: skip
+        afo = client.post(
+            f"/api/v1/patients/{p['id']}/afos",
+            json={"label": "PLS", "stiffness_nm_per_deg": 3.4},
+            headers=readers[0],
+        ).json()
+        dev = client.post(
+            f"/api/v1/patients/{p['id']}/devices",
+            json={"serial": f"IMU-{label}-{i}", "afo_id": afo["id"]},
+            headers=readers[0],
+        ).json()
+        devices.append({"Authorization": f"Bearer {dev['token']}"})
+        patient_ids.append(p["id"])
+    client.close()
+    return readers, devices, patient_ids
+
+
+def raw_only(args: argparse.Namespace) -> int:
+    """``--raw-only``: the raw ingest limit with ``app`` imported from ``--tree``."""
+    sys.path.insert(0, str(args.tree))
+    import app.imu.io
+
+    assert Path(app.imu.io.__file__).resolve().is_relative_to(args.tree.resolve())
+    result = raw_ingest(args.session.read_bytes(), args.raw_files, args.raw_processes)
+    print(json.dumps(result))
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--session", type=Path, help="a 10-minute 100 Hz session CSV")
-    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--seconds", type=float, default=60.0, help="load per phase")
     parser.add_argument("--devices", type=int, default=6)
     parser.add_argument("--readers", type=int, default=2)
     parser.add_argument("--api-processes", type=int, default=3)
     parser.add_argument("--raw-files", type=int, default=16)
+    parser.add_argument("--raw-processes", type=int, default=os.cpu_count() or 2)
+    parser.add_argument("--baseline", metavar="REV", help="git revision to measure beside")
+    parser.add_argument("--baseline-api-processes", type=int, help="default: --api-processes")
+    parser.add_argument(
+        "--candidate",
+        metavar="REV",
+        help="git revision measured as 'current' (default: the work tree)",
+    )
+    parser.add_argument("--rounds", type=int, default=1, help="with --baseline: A B, B A, ...")
+    parser.add_argument(
+        "--worker-nice", type=int, default=0, help="nice value of the two Celery workers"
+    )
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--raw-only", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--tree", type=Path, default=ROOT, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.raw_only:
+        return raw_only(args)
 
     if args.session is None:
         args.session = Path(tempfile.mkdtemp()) / "s600.csv"
-        full = args.session.with_name("full.csv")
-        subprocess.run(
-            [
-                str(Path(sys.executable).parent / "afogait"), "synth",
-                "--stature", "1.78", "--mass", "68.4",
-                "--sex", "male", "--k-afo", "3.4", "--afo-side", "left", "--cycles", "520",
-                "--seed", "1", "-o", str(full), "--truth", str(full.with_suffix(".json")),
-                "--anthropometry", str(ROOT / "tests/data/pilot_anthropometry.json"),
-                "--initial", str(ROOT / "tests/data/pilot_afo_left_initial_state.json"),
-                "--quiet",
-            ],
-            check=True, cwd=ROOT,
-        )  # fmt: skip
-        lines = full.read_bytes().split(b"\n")
-        header = sum(1 for line in lines if line.startswith(b"#")) + 1
-        args.session.write_bytes(b"\n".join(lines[: header + 60000]) + b"\n")
+        make_session_file(args.session)
     body = args.session.read_bytes()
+
+    # (label, tree, API processes)
+    def short(rev: str) -> str:
+        return subprocess.run(
+            ["git", "rev-parse", "--short", rev], cwd=ROOT, check=True, capture_output=True,
+            text=True,
+        ).stdout.strip()  # fmt: skip
+
+    current = ("current work tree", ROOT)
+    if args.candidate:
+        current = (f"current {short(args.candidate)}", export_tree(args.candidate))
+    variants: list[tuple[str, Path, int]] = [(*current, args.api_processes)]
+    if args.baseline:
+        base_procs = args.baseline_api_processes or args.api_processes
+        variants.insert(
+            0, (f"baseline {short(args.baseline)}", export_tree(args.baseline), base_procs)
+        )
+    phases: list[tuple[str, Path, int]] = []
+    for r in range(args.rounds if args.baseline else 1):
+        phases += variants if r % 2 == 0 else variants[::-1]
 
     from app.db.migrate import upgrade
 
@@ -230,144 +395,156 @@ def main() -> int:
         "AFOGAIT_SECRET_KEY": secrets.token_urlsafe(48),
         "AFOGAIT_QUEUE": "afogait-load",
     }
-    port = free_port()
-    procs: list[Any] = []
     workers = [Worker(env, "afogait-load", data / f"worker{i}.log") for i in range(2)]
+    engine = sa.create_engine(url)
+
+    def cycles_done() -> int:
+        with engine.connect() as conn:
+            return int(conn.execute(sa.text("SELECT count(*) FROM cycle_results")).scalar())
+
+    api: subprocess.Popen[bytes] | None = None
+    clinics: dict[str, tuple[list[dict[str, str]], list[dict[str, str]], list[str]]] = {}
+    results: list[dict[str, Any]] = []
     try:
         for w in workers:
             w.start()
         for w in workers:
             w.wait_ready()
-        api = start_api(env, port, args.api_processes, data / "api.log")
-        procs.append(api)
-        base_url = f"http://127.0.0.1:{port}"
-
-        # clinics, patients and devices through the public API
-        from app.api.service import create_user
-        from app.db.engine import sessionmaker_for
-
-        with sessionmaker_for(url)() as db:
-            for i in range(args.readers):
-                create_user(
-                    db=db, email=f"clin{i}@load.org", password="load-test-password",
-                    role="clinician", organisation="Load Clinic",
-                )  # fmt: skip
-            db.commit()
-        client = httpx.Client(base_url=base_url, timeout=60)
-        readers = []
-        for i in range(args.readers):
-            r = client.post(
-                "/api/v1/auth/token",
-                data={"username": f"clin{i}@load.org", "password": "load-test-password"},
-            )
-            r.raise_for_status()
-            readers.append({"Authorization": f"Bearer {r.json()['access_token']}"})
-        devices, patient_ids = [], []
-        for i in range(args.devices):
-            p = client.post(
-                "/api/v1/patients",
-                json={
-                    "mrn": f"L-{i}", "display_name": f"Load {i}", "stature_m": 1.78,
-                    "mass_kg": 68.4, "sex": "male", "afo_side": "left",
-                },
-                headers=readers[0],
-            ).json()  # fmt: skip
-            afo = client.post(
-                f"/api/v1/patients/{p['id']}/afos",
-                json={"label": "PLS", "stiffness_nm_per_deg": 3.4},
-                headers=readers[0],
-            ).json()
-            dev = client.post(
-                f"/api/v1/patients/{p['id']}/devices",
-                json={"serial": f"IMU-{i}", "afo_id": afo["id"]},
-                headers=readers[0],
-            ).json()
-            devices.append({"Authorization": f"Bearer {dev['token']}"})
-            patient_ids.append(p["id"])
-
-        # the workers start analysing before anything is measured
-        for i, h in enumerate(devices[:2]):
-            r = client.post(
-                "/api/v1/device/sessions",
-                content=variant(body, -1 - i),
-                headers={**h, "Content-Type": "text/csv"},
-            )
-            assert r.status_code == 202, r.text
-        time.sleep(5)
-
-        raw = raw_ingest(body, args.raw_files, os.cpu_count() or 2)
-        engine = sa.create_engine(url)
-
-        def cycles_done() -> int:
+            if args.worker_nice:
+                assert w.proc is not None
+                for pid in [w.proc.pid, *w.children()]:
+                    os.setpriority(os.PRIO_PROCESS, pid, args.worker_nice)
+        primed = False
+        for k, (label, tree, processes) in enumerate(phases):
+            port = free_port()
+            api = start_api(env, port, processes, data / f"api{k}.log", tree)
+            base_url = f"http://127.0.0.1:{port}"
+            if label not in clinics:
+                clinics[label] = make_clinic(url, base_url, label.split()[0], args.readers,
+                                             args.devices)  # fmt: skip
+            readers, devices, patient_ids = clinics[label]
+            if not primed:  # the workers start analysing before anything is measured
+                for i, h in enumerate(devices[:2]):
+                    r = httpx.post(
+                        f"{base_url}/api/v1/device/sessions",
+                        content=variant(body, -1 - i),
+                        headers={**h, "Content-Type": "text/csv"},
+                        timeout=60,
+                    )
+                    assert r.status_code == 202, r.text
+                primed = True
+                time.sleep(5)
+            load_before = load_avg()
+            raw = raw_ingest_in(tree, args.session, args.raw_files, args.raw_processes)
+            postmaster = int((pg.data / "postmaster.pid").read_text().split()[0])
+            groups = {
+                "API": [api.pid],
+                "workers": [w.proc.pid for w in workers if w.proc is not None],
+                "PostgreSQL": [postmaster],
+                "Redis": [rd.proc.pid] if getattr(rd, "proc", None) else [],
+            }
+            c0, t0 = cycles_done(), time.monotonic()
+            load_mid = load_avg()
+            cpu0 = cpu_snapshot(groups)
+            run = asyncio.run(run_load(base_url, devices, readers, patient_ids, body, args.seconds))
+            cpu1 = cpu_snapshot(groups)
+            c1, t1 = cycles_done(), time.monotonic()
+            load_after = load_avg()
+            api.terminate()
+            api.wait(timeout=30)
+            api = None
+            up = summary(run["uploads"], {202, 200}, run["wall_s"])
+            rd_sum = summary(run["reads"], {200}, run["wall_s"])
             with engine.connect() as conn:
-                return int(conn.execute(sa.text("SELECT count(*) FROM cycle_results")).scalar())
-
-        c0, t0 = cycles_done(), time.monotonic()
-        result = asyncio.run(run_load(base_url, devices, readers, patient_ids, body, args.seconds))
-        c1, t1 = cycles_done(), time.monotonic()
-        up = summary(result["uploads"], {202, 200}, result["wall_s"])
-        rd_sum = summary(result["reads"], {200}, result["wall_s"])
-        with engine.connect() as conn:
-            backlog = conn.execute(
-                sa.text(
-                    "SELECT count(*) FILTER (WHERE status IN ('queued','running')),"
-                    " max(n_tasks), count(*) FROM analyses"
-                )
-            ).one()
-        cycles_per_s = (c1 - c0) / (t1 - t0)
-        per_session = backlog[1] or 0
-        drain_s = (backlog[0] * per_session) / cycles_per_s if cycles_per_s > 0 else float("inf")
-        out = {
-            "session_bytes": len(body),
-            "api_processes": args.api_processes,
-            "devices": args.devices,
-            "readers": args.readers,
-            "seconds": result["wall_s"],
-            "raw_ingest_files_per_s": raw["files_per_s"],
-            "raw_ingest_median_s": raw["median_s"],
-            "uploads": up,
-            "reads": rd_sum,
-            "ratio_to_raw": up["accepted_per_s"] / raw["files_per_s"],
-            "analysis_cycles_per_s": cycles_per_s,
-            "cycles_per_session": per_session,
-            "analyses_waiting": backlog[0],
-            "queue_drain_s_estimated": drain_s,
-        }
+                backlog = conn.execute(
+                    sa.text(
+                        "SELECT count(*) FILTER (WHERE status IN ('queued','running')),"
+                        " max(n_tasks), count(*) FROM analyses"
+                    )
+                ).one()
+            cycles_per_s = (c1 - c0) / (t1 - t0)
+            per_session = backlog[1] or 0
+            drain_s = (
+                (backlog[0] * per_session) / cycles_per_s if cycles_per_s > 0 else float("inf")
+            )
+            cpu = {k: (cpu1[k] - cpu0[k]) / (t1 - t0) for k in cpu0}  # cores busy
+            cpu["others (not this bench)"] = cpu["machine"] - sum(
+                v for k, v in cpu.items() if k != "machine"
+            )
+            n_ok = max(1, round(up["accepted_per_s"] * run["wall_s"]))
+            out = {
+                "variant": label,
+                "cpu_cores_busy": cpu,
+                "api_cpu_ms_per_accepted_upload": 1000 * cpu["API"] * (t1 - t0) / n_ok,
+                "session_bytes": len(body),
+                "api_processes": processes,
+                "devices": args.devices,
+                "readers": args.readers,
+                "worker_nice": args.worker_nice,
+                "seconds": run["wall_s"],
+                "load_avg_before_raw_during_after": [load_before, load_mid, load_after],
+                "raw_ingest_files_per_s": raw["files_per_s"],
+                "raw_ingest_median_s": raw["median_s"],
+                "uploads": up,
+                "reads": rd_sum,
+                "ratio_to_raw": up["accepted_per_s"] / raw["files_per_s"],
+                "analysis_cycles_per_s": cycles_per_s,
+                "cycles_per_session": per_session,
+                "analyses_waiting": backlog[0],
+                "queue_drain_s_estimated": drain_s,
+            }
+            results.append(out)
+            if not args.json:
+                print_phase(out, args.raw_processes)
         if args.json:
-            print(json.dumps(out, indent=2))
-        else:
-            print(
-                f"session: {len(body) / 1e6:.2f} MB, {args.devices} devices, "
-                f"{args.readers} readers, {args.api_processes} API processes, 2 workers"
-            )
-            print(
-                f"raw ingest limit (hash+parse+write, {os.cpu_count()} processes): "
-                f"{raw['files_per_s']:.2f} files/s (median {raw['median_s'] * 1000:.0f} ms)"
-            )
-            print(
-                f"uploads: {up['accepted_per_s']:.2f}/s accepted, p50 {up['p50_ms']:.0f} ms, "
-                f"p95 {up['p95_ms']:.0f} ms, p99 {up['p99_ms']:.0f} ms, "
-                f"errors {100 * up['error_rate']:.1f} % {up['statuses']}"
-            )
-            print(f"ratio to raw ingest: {out['ratio_to_raw']:.2f}")
-            print(
-                f"reads: {rd_sum['n']} , p50 {rd_sum['p50_ms']:.0f} ms, "
-                f"p95 {rd_sum['p95_ms']:.0f} ms, p99 {rd_sum['p99_ms']:.0f} ms, "
-                f"errors {100 * rd_sum['error_rate']:.1f} % {rd_sum['statuses']}"
-            )
-            print(
-                f"analysis: {cycles_per_s:.3f} cycles/s on 2 workers, {per_session} cycles "
-                f"per session, {backlog[0]} analyses waiting -> drain ~{drain_s / 3600:.1f} h"
-            )
+            print(json.dumps(results, indent=2))
         return 0
     finally:
-        for p in procs:
-            p.terminate()
-            p.wait(timeout=30)
+        if api is not None:
+            api.terminate()
+            api.wait(timeout=30)
         for w in workers:
             w.kill_all()
         rd.stop()
         pg.destroy()
+
+
+def print_phase(out: dict[str, Any], raw_processes: int) -> None:
+    up, rd_sum = out["uploads"], out["reads"]
+    print(
+        f"== {out['variant']}: {out['session_bytes'] / 1e6:.2f} MB sessions, {out['devices']} "
+        f"devices, {out['readers']} readers, {out['api_processes']} API processes, 2 workers "
+        f"(nice {out['worker_nice']}), {out['seconds']:.0f} s; load average (1/5/15 min) "
+        + " -> ".join(out["load_avg_before_raw_during_after"])
+    )
+    print(
+        f"raw ingest limit (hash+parse+write, {raw_processes} processes): "
+        f"{out['raw_ingest_files_per_s']:.2f} files/s "
+        f"(median {out['raw_ingest_median_s'] * 1000:.0f} ms)"
+    )
+    print(
+        f"uploads: {up['accepted_per_s']:.2f}/s accepted, p50 {up['p50_ms']:.0f} ms, "
+        f"p95 {up['p95_ms']:.0f} ms, p99 {up['p99_ms']:.0f} ms, "
+        f"errors {100 * up['error_rate']:.1f} % {up['statuses']}"
+    )
+    print(f"ratio to raw ingest: {out['ratio_to_raw']:.2f}")
+    print(
+        "CPU (cores busy): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in out["cpu_cores_busy"].items())
+        + f"; API {out['api_cpu_ms_per_accepted_upload']:.0f} ms CPU per accepted upload"
+        " (reads included)"
+    )
+    print(
+        f"reads: {rd_sum['n']}, p50 {rd_sum['p50_ms']:.0f} ms, "
+        f"p95 {rd_sum['p95_ms']:.0f} ms, p99 {rd_sum['p99_ms']:.0f} ms, "
+        f"errors {100 * rd_sum['error_rate']:.1f} % {rd_sum['statuses']}"
+    )
+    print(
+        f"analysis: {out['analysis_cycles_per_s']:.3f} cycles/s on 2 workers, "
+        f"{out['cycles_per_session']} cycles per session, {out['analyses_waiting']} analyses "
+        f"waiting -> drain ~{out['queue_drain_s_estimated'] / 3600:.1f} h",
+        flush=True,
+    )
 
 
 if __name__ == "__main__":

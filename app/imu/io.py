@@ -20,6 +20,8 @@ from importlib import resources
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
 
 from app.errors import InputError
 from app.imu.session import PLACEMENTS, SIDES, ImuSession, SessionMetadata
@@ -358,14 +360,18 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
     canonical, scales = resolve_columns(header, source_name)
     first_row = header_index + 2  # 1-based line number of the first data row
 
-    data = None
+    values = None
     if raw is not None and text.isascii():
         # ASCII: character offsets are byte offsets (after a UTF-8 BOM, which decoding dropped)
         bom = len(raw) - len(text)
-        data = _fast_numeric_block(raw, bom + body_at, delimiter, len(header))
-    if data is None:
+        values = _fast_numeric_block(raw, bom + body_at, delimiter, len(header))
+    if values is None:
         data = _general_numeric_block(text[body_at:], header, delimiter, first_row, source_name)
-    columns = {c: data[:, k] * scales[c] for k, c in enumerate(canonical)}
+        values = [data[:, k] for k in range(data.shape[1])]
+    # x * 1.0 == x bit for bit, so canonical columns are used as they are (no copy)
+    columns = {
+        c: v if scales[c] == 1.0 else v * scales[c] for v, c in zip(values, canonical, strict=True)
+    }
     return _Table(
         columns=columns,
         source_columns=dict(zip(canonical, header, strict=True)),
@@ -378,8 +384,10 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
 _FAST_BYTES = b"0123456789.+-\r\n"
 
 
-def _fast_numeric_block(raw: bytes, start: int, delimiter: str, width: int) -> np.ndarray | None:
-    """The data rows (``raw`` from byte ``start`` on) as an (n, width) float64 array, parsed
+def _fast_numeric_block(
+    raw: bytes, start: int, delimiter: str, width: int
+) -> list[np.ndarray] | None:
+    """The data rows (``raw`` from byte ``start`` on) as ``width`` float64 columns, parsed
     in one vectorised pass by ``pyarrow.csv`` when every byte of them is a digit, a point, a
     sign, the delimiter or a line end, every row has ``width`` cells and every cell is a number;
     None otherwise, and then the general path (numpy's ``loadtxt`` with the cell-by-cell
@@ -398,9 +406,6 @@ def _fast_numeric_block(raw: bytes, start: int, delimiter: str, width: int) -> n
     outside = len(raw.translate(None, allowed)) - len(raw[:start].translate(None, allowed))
     if outside:
         return None
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-
     names = [f"c{k}" for k in range(width)]
     try:
         table = pacsv.read_csv(
@@ -430,12 +435,15 @@ def _fast_numeric_block(raw: bytes, start: int, delimiter: str, width: int) -> n
         return None
     if table.num_columns != width or table.num_rows == 0:
         return None
-    data = np.empty((table.num_rows, width), dtype=float)
-    for k, column in enumerate(table.columns):
+    columns = []
+    for column in table.columns:
         if column.null_count:
             return None
-        data[:, k] = column.to_numpy()
-    return data
+        if column.num_chunks == 1:  # a view of pyarrow's buffer (read-only)
+            columns.append(column.chunk(0).to_numpy(zero_copy_only=True))
+        else:
+            columns.append(column.to_numpy())
+    return columns
 
 
 def _general_numeric_block(

@@ -24,6 +24,7 @@ from app.api.deps import (
 )
 from app.api.problems import ApiError
 from app.db import repository as repo
+from app.imu import io as _imu_io  # noqa: F401  (parser + pyarrow load at start, not on upload 1)
 from app.schemas.domain import DeviceRead, UploadAccepted
 from app.security.audit import RequestOrigin
 from app.security.principal import Principal

@@ -626,8 +626,10 @@ def test_plain_numeric_rows_take_the_fast_path():
 
     text = simple_csv()
     body = text.split(HEADER + "\n", 1)[1].encode()
-    data = _fast_numeric_block(body, 0, ",", 7)
-    assert data is not None and data.shape == (600, 7)
+    columns = _fast_numeric_block(body, 0, ",", 7)
+    assert columns is not None
+    data = np.column_stack(columns)
+    assert data.shape == (600, 7)
     assert data[0].tolist() == [0.0, 0.10, 0.0, 9.81, 0.20, 0.0, -0.10]
     assert_same_outcome(text.encode())
 
