@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import hashlib
 import json
 import os
@@ -343,7 +344,10 @@ def main() -> int:
     )
     parser.add_argument("--rounds", type=int, default=1, help="with --baseline: A B, B A, ...")
     parser.add_argument(
-        "--worker-nice", type=int, default=0, help="nice value of the two Celery workers"
+        "--worker-nice",
+        type=int,
+        default=0,
+        help="nice value of the two Celery workers (and of their autogroups)",
     )
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--raw-only", action="store_true", help=argparse.SUPPRESS)
@@ -414,6 +418,10 @@ def main() -> int:
                 assert w.proc is not None
                 for pid in [w.proc.pid, *w.children()]:
                     os.setpriority(os.PRIO_PROCESS, pid, args.worker_nice)
+                # each worker runs in a session of its own, so (with the kernel's autogroup
+                # scheduling) its CPU weight is its autogroup's nice, not its own
+                with contextlib.suppress(OSError):
+                    Path(f"/proc/{w.proc.pid}/autogroup").write_text(str(args.worker_nice))
         primed = False
         for k, (label, tree, processes) in enumerate(phases):
             port = free_port()
