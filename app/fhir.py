@@ -19,9 +19,8 @@ from typing import Any
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
 
-from app.api import service
-from app.api.deps import FhirReader, OriginDep, SessionDep
 from app.api.problems import ApiError
+from app.api.reads import FhirRead
 from app.db import repository as repo
 from app.db.models import Device, GaitSession, Patient, SessionSummary
 
@@ -213,49 +212,26 @@ def _codes(raw: str | None) -> set[str] | None:
 
 
 @router.get("/Patient/{patient_id}", response_class=JSONResponse)
-def read_patient(
-    patient_id: uuid.UUID, db: SessionDep, reader: FhirReader, origin: OriginDep
-) -> JSONResponse:
-    patient = service.get_patient_or_404(db=db, principal=reader, patient_id=patient_id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="fhir:Patient",
-        resource_id=patient.id,
-        patient_id=patient.id,
-    )
-    return fhir_response(patient_resource(patient))
+def read_patient(patient_id: uuid.UUID, ctx: FhirRead) -> JSONResponse:
+    return fhir_response(patient_resource(ctx.patient(patient_id, audit_as="fhir:Patient")))
 
 
 @router.get("/Device/{device_id}", response_class=JSONResponse)
-def read_device(
-    device_id: uuid.UUID, db: SessionDep, reader: FhirReader, origin: OriginDep
-) -> JSONResponse:
-    device = repo.get_device(db=db, principal=reader, device_id=device_id)
-    if device is None:
-        raise service.not_found("device")
-    afo = repo.get_afo(db=db, principal=reader, afo_id=device.afo_id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="fhir:Device",
-        resource_id=device.id,
-        patient_id=device.patient_id,
-    )
+def read_device(device_id: uuid.UUID, ctx: FhirRead) -> JSONResponse:
+    device = ctx.get(repo.get_device, "device", device_id=device_id)
+    afo = repo.get_afo(db=ctx.db, principal=ctx.principal, afo_id=device.afo_id)
+    ctx.audit("fhir:Device", resource_id=device.id, patient_id=device.patient_id)
     return fhir_response(device_resource(device, afo.label if afo else None))
 
 
 @router.get("/Observation", response_class=JSONResponse)
 def search_observations(
     request: Request,
-    db: SessionDep,
-    reader: FhirReader,
-    origin: OriginDep,
+    ctx: FhirRead,
     patient: str = Query(description="Patient id (or Patient/{id})"),
     code: str | None = Query(default=None, description="comma-separated [system|]code"),
 ) -> JSONResponse:
+    db, reader = ctx.db, ctx.principal
     pid = _patient_id(patient)
     codes = _codes(code)
     found = repo.get_patient(db=db, principal=reader, patient_id=pid)
@@ -283,14 +259,7 @@ def search_observations(
                 if device is not None:
                     devices[session.device_id] = device_resource(device, afo.label if afo else None)
         includes.extend(devices.values())
-        service.audit_read(
-            db=db,
-            principal=reader,
-            origin=origin,
-            resource_type="fhir:Observation",
-            resource_id=None,
-            patient_id=pid,
-        )
+        ctx.audit("fhir:Observation", patient_id=pid)
 
     base = str(request.base_url).rstrip("/") + "/fhir/r4"
 

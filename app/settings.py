@@ -50,6 +50,8 @@ class Settings(BaseSettings):
     """Token requests per client address."""
     upload_rate_limit: str = "120/minute"
     """Uploads per device."""
+    simulate_rate_limit: str = "20/minute"
+    """Simulation requests per user (POST /api/v1/simulate)."""
 
     @model_validator(mode="after")
     def _refuse_placeholder_secret(self) -> Settings:

@@ -455,3 +455,44 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
                 "total_s": (now - analysis.started_at).total_seconds(),
             }
         db.commit()
+
+
+# ------------------------------------------------------------------------ simulation jobs
+@celery_app.task(name="afogait.simulate", bind=True, **RETRY)
+def simulate(self: Any, analysis_id: str) -> None:
+    """One ``POST /api/v1/simulate`` without an initial state: the periodic-state search and
+    the forward pass of its state (``app.model.cycle.simulate``); the simulate document is the
+    job's ``result``."""
+    from app.api.service import run_simulation
+
+    aid = uuid.UUID(analysis_id)
+    info = _claim(aid, "simulate")
+    if info is None:
+        return
+    with _db() as db:
+        analysis = db.get(Analysis, aid)
+        assert analysis is not None
+        _set_progress(db, analysis, 5.0, "searching the periodic gait")
+        db.commit()
+    t0 = time.perf_counter()
+    try:
+        doc = run_simulation(info["parameters"])
+    except SoftTimeLimitExceeded:
+        _fail(aid, "the simulation exceeded the time limit")
+        return
+    except InputError as exc:
+        _fail(aid, f"the simulation cannot run: {exc}")
+        return
+    with _db() as db:
+        analysis = db.get(Analysis, aid, with_for_update=True)
+        if analysis is None or analysis.status != "running":
+            return
+        now = utcnow()
+        analysis.result = finite(doc)
+        analysis.status = "succeeded"
+        analysis.progress = 100.0
+        analysis.stage = "done"
+        analysis.finished_at = now
+        analysis.lease_expires_at = None
+        analysis.timings = {**analysis.timings, "simulate_s": time.perf_counter() - t0}
+        db.commit()

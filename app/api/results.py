@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from app.db.models import GaitSession, SessionSummary
+from app.db.models import Analysis, GaitSession, SessionSummary
 
 TREND_METRICS = (
     "walking_speed_m_s",
@@ -33,3 +33,46 @@ def trend_point(*, session: GaitSession, summary: SessionSummary) -> dict[str, A
         point[f"{metric}_sd"] = stats.get("sd")
     point["si_of_means"] = summary.summary.get("si_of_means")
     return point
+
+
+def latest_session(
+    session: GaitSession, analysis: Analysis | None, summary: SessionSummary | None
+) -> dict[str, Any]:
+    """The patient list's ``latest_session``: the newest session, its analysis status and,
+    once that analysis succeeded, the headline session means."""
+    gait = (summary.summary.get("gait", {}) if summary is not None else {}) or {}
+
+    def mean(key: str) -> float | None:
+        return (gait.get(key) or {}).get("mean")
+
+    return {
+        "id": session.id,
+        "uploaded_at": session.uploaded_at,
+        "recorded_at": session.recorded_at,
+        "analysis_id": analysis.id if analysis else None,
+        "analysis_status": analysis.status if analysis else None,
+        "progress": analysis.progress if analysis else None,
+        "si_step_length_pct": mean("si_step_length_pct"),
+        "si_swing_time_pct": mean("si_swing_time_pct"),
+        "walking_speed_m_s": mean("walking_speed_m_s"),
+    }
+
+
+SIDES = ("left", "right")
+
+
+def trajectory_sides(stored: dict[str, Any], analysis: Analysis) -> dict[str, str | None]:
+    """``start_side`` (whose toe-off starts the cycle) and ``afo_side`` of a stored cycle
+    trajectory. The start side is what the forward pass recorded when stored, else read from
+    the first phase label (``swing_<side>``, app.model.cycle.phase_names), else the AFO side
+    (a session cycle starts at the AFO side's toe-off: the back leg of the Chapter 3 initial
+    state, app.model.inverse)."""
+    afo_side = (analysis.parameters or {}).get("afo_side")
+    start = stored.get("start_side")
+    if start not in SIDES:
+        phases = (stored.get("trajectory") or {}).get("phase") or []
+        first = str(phases[0]) if phases else ""
+        start = first.removeprefix("swing_") if first.startswith("swing_") else None
+    if start not in SIDES:
+        start = afo_side if afo_side in SIDES else None
+    return {"start_side": start, "afo_side": afo_side}

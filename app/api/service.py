@@ -32,7 +32,14 @@ from app.db.models import (
     utcnow,
 )
 from app.errors import InputError
-from app.schemas.domain import AfoCreate, DeviceCreate, PatientCreate, PatientUpdate, WhatifCreate
+from app.schemas.domain import (
+    AfoCreate,
+    DeviceCreate,
+    PatientCreate,
+    PatientUpdate,
+    SimulateRequest,
+    WhatifCreate,
+)
 from app.security import audit
 from app.security.audit import RequestOrigin
 from app.security.passwords import (
@@ -49,6 +56,8 @@ from app.storage import Storage, session_key
 
 LOCKOUT_AFTER = 5
 LOCKOUT_S = 60
+SIMULATIONS_IN_FLIGHT_PER_ORGANISATION = 4
+"""Queued or running simulation jobs one organisation may have at once (429 beyond)."""
 
 
 def not_found(what: str) -> ApiError:
@@ -611,6 +620,72 @@ def create_whatif(
         resource_type="WhatIf",
         resource_id=analysis.id,
         patient_id=patient.id,
+    )
+    dispatcher.send_after_commit(db=db, analysis=analysis)
+    commit_and_dispatch(db=db, settings=settings)
+    return analysis
+
+
+# ---------------------------------------------------------------------- simulation jobs
+def validate_simulation(data: SimulateRequest) -> None:
+    """The checks the worker would make, made before anything is queued (422 on bad input)."""
+    from app.model.parameters import LumpedParameters  # the science side; imported lazily
+
+    LumpedParameters.from_dict(data.params or {})
+
+
+def run_simulation(parameters: dict[str, Any]) -> dict[str, Any]:
+    """The ``afogait simulate --json`` document of a validated request (its ``model_dump``)."""
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.cycle import simulate
+    from app.model.parameters import LumpedParameters
+
+    anthropometry = anthropometry_from_stature(
+        parameters["stature_m"], parameters["mass_kg"], parameters["sex"]
+    )
+    initial = parameters.get("initial_state")
+    result = simulate(
+        anthropometry,
+        LumpedParameters.from_dict(parameters.get("params") or {}),
+        k_afo_nm_per_deg=parameters["k_afo_nm_per_deg"],
+        afo_side=parameters["afo_side"],
+        start_side=parameters["start_side"],
+        initial_state=dict(initial) if initial else None,
+        output_dt_s=parameters["output_dt_s"],
+    )
+    return result.to_dict()
+
+
+def create_simulation(
+    *,
+    db: Session,
+    dispatcher: Dispatcher,
+    settings: Settings,
+    principal: Principal,
+    data: SimulateRequest,
+) -> Analysis:
+    """Queue a periodic-search simulation (an analysis of kind ``simulate``, no patient) for
+    the worker; at most :data:`SIMULATIONS_IN_FLIGHT_PER_ORGANISATION` at once."""
+    validate_simulation(data)
+    in_flight = repo.count_analyses(
+        db=db, principal=principal, kind="simulate", statuses=("queued", "running")
+    )
+    if in_flight >= SIMULATIONS_IN_FLIGHT_PER_ORGANISATION:
+        raise ApiError(
+            429,
+            f"{in_flight} simulations of this organisation are queued or running (at most "
+            f"{SIMULATIONS_IN_FLIGHT_PER_ORGANISATION}); retry when one has finished",
+            headers={"Retry-After": str(settings.retry_after_s)},
+        )
+    analysis = repo.add(
+        db=db,
+        row=Analysis(
+            organisation_id=principal.organisation_id,
+            kind="simulate",
+            model_version=MODEL_VERSION,
+            parameters=data.model_dump(mode="json"),
+            n_tasks=1,
+        ),
     )
     dispatcher.send_after_commit(db=db, analysis=analysis)
     commit_and_dispatch(db=db, settings=settings)

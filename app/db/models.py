@@ -178,15 +178,15 @@ class GaitSession(Base):
 
 
 class Analysis(Base):
-    """A unit of background work (a session analysis or a what-if sweep). This row, not the
-    broker, is the source of truth for status and progress."""
+    """A unit of background work (a session analysis, a what-if sweep or a simulation job).
+    This row, not the broker, is the source of truth for status and progress."""
 
     __tablename__ = "analyses"
     id: Mapped[uuid.UUID] = _id()
     organisation_id: Mapped[uuid.UUID] = _org()
-    patient_id: Mapped[uuid.UUID] = mapped_column(
-        sa.ForeignKey("patients.id", ondelete="CASCADE"), index=True
-    )
+    patient_id: Mapped[uuid.UUID | None] = mapped_column(
+        sa.ForeignKey("patients.id", ondelete="CASCADE"), index=True, default=None
+    )  # None for a simulation job (a model run for inputs typed in, no patient's data)
     session_id: Mapped[uuid.UUID | None] = mapped_column(
         sa.ForeignKey("sessions.id", ondelete="CASCADE"), index=True, default=None
     )
@@ -208,7 +208,8 @@ class Analysis(Base):
     timings: Mapped[dict[str, Any]] = mapped_column(default=dict)
     __table_args__ = (
         sa.CheckConstraint("status IN ('queued', 'running', 'succeeded', 'failed')", name="status"),
-        sa.CheckConstraint("kind IN ('session', 'whatif')", name="kind"),
+        sa.CheckConstraint("kind IN ('session', 'whatif', 'simulate')", name="kind"),
+        sa.CheckConstraint("kind = 'simulate' OR patient_id IS NOT NULL", name="patient"),
         sa.CheckConstraint("progress >= 0 AND progress <= 100", name="progress"),
     )
 

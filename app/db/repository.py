@@ -54,6 +54,24 @@ def readable(principal: Principal, model: type[M]) -> sa.Select[tuple[M]]:
     return stmt.where(model.organisation_id == principal.organisation_id)  # type: ignore[attr-defined]
 
 
+def count(*, db: Session, stmt: sa.Select[Any]) -> int:
+    """How many rows ``stmt`` selects."""
+    return db.scalar(sa.select(sa.func.count()).select_from(stmt.subquery())) or 0
+
+
+def paginate(
+    *,
+    db: Session,
+    stmt: sa.Select[tuple[M]],
+    order_by: Sequence[Any],
+    limit: int,
+    offset: int,
+) -> tuple[Sequence[M], int]:
+    """One page of ``stmt`` (a :func:`readable` statement) in a stable order, and the total."""
+    rows = db.scalars(stmt.order_by(*order_by).limit(limit).offset(offset)).all()
+    return rows, count(db=db, stmt=stmt)
+
+
 # ---------------------------------------------------------------------- organisations / users
 def get_or_create_organisation(*, db: Session, name: str) -> Organisation:
     org = db.scalar(sa.select(Organisation).where(Organisation.name == name))
@@ -103,11 +121,9 @@ def list_patients(
                 sa.func.lower(Patient.mrn).like(pattern, escape="\\"),
             )
         )
-    total = db.scalar(sa.select(sa.func.count()).select_from(stmt.subquery())) or 0
-    rows = db.scalars(
-        stmt.order_by(Patient.display_name, Patient.id).limit(limit).offset(offset)
-    ).all()
-    return rows, total
+    return paginate(
+        db=db, stmt=stmt, order_by=(Patient.display_name, Patient.id), limit=limit, offset=offset
+    )
 
 
 def mrn_taken(*, db: Session, organisation_id: uuid.UUID, mrn: str) -> bool:
@@ -186,16 +202,27 @@ def list_sessions(
     *, db: Session, principal: Principal, patient_id: uuid.UUID, limit: int, offset: int
 ) -> tuple[Sequence[GaitSession], int]:
     stmt = readable(principal, GaitSession).where(GaitSession.patient_id == patient_id)
-    total = db.scalar(sa.select(sa.func.count()).select_from(stmt.subquery())) or 0
-    rows = db.scalars(
-        stmt.order_by(GaitSession.uploaded_at.desc(), GaitSession.id).limit(limit).offset(offset)
-    ).all()
-    return rows, total
+    return paginate(
+        db=db,
+        stmt=stmt,
+        order_by=(GaitSession.uploaded_at.desc(), GaitSession.id),
+        limit=limit,
+        offset=offset,
+    )
 
 
 # ---------------------------------------------------------------------- analyses and results
 def get_analysis(*, db: Session, principal: Principal, analysis_id: uuid.UUID) -> Analysis | None:
     return db.scalar(readable(principal, Analysis).where(Analysis.id == analysis_id))
+
+
+def count_analyses(
+    *, db: Session, principal: Principal, kind: str, statuses: Sequence[str]
+) -> int:
+    stmt = readable(principal, Analysis).where(
+        Analysis.kind == kind, Analysis.status.in_(statuses)
+    )
+    return count(db=db, stmt=stmt)
 
 
 def latest_session_analysis(
@@ -275,6 +302,57 @@ def patient_summaries(
         )
     )
     return [(row[0], row[1]) for row in db.execute(stmt).all()]
+
+
+def latest_sessions(
+    *, db: Session, principal: Principal, patient_ids: Sequence[uuid.UUID]
+) -> dict[uuid.UUID, tuple[GaitSession, Analysis | None, SessionSummary | None]]:
+    """Per patient: the newest session (by upload), its latest session analysis and that
+    analysis's summary (None while it has not succeeded). One query for any number of
+    patients (window functions), for the patient list."""
+    if not patient_ids or principal.kind == "device":
+        return {}
+    org = principal.organisation_id
+    newest = (
+        sa.select(
+            GaitSession.id.label("session_id"),
+            sa.func.row_number()
+            .over(
+                partition_by=GaitSession.patient_id,
+                order_by=(GaitSession.uploaded_at.desc(), GaitSession.id),
+            )
+            .label("rank"),
+        )
+        .where(GaitSession.organisation_id == org, GaitSession.patient_id.in_(patient_ids))
+        .subquery()
+    )
+    latest = (
+        sa.select(
+            Analysis.id.label("analysis_id"),
+            Analysis.session_id.label("session_id"),
+            sa.func.row_number()
+            .over(
+                partition_by=Analysis.session_id,
+                order_by=(Analysis.created_at.desc(), Analysis.id),
+            )
+            .label("rank"),
+        )
+        .where(
+            Analysis.organisation_id == org,
+            Analysis.kind == "session",
+            Analysis.patient_id.in_(patient_ids),
+        )
+        .subquery()
+    )
+    stmt = (
+        readable(principal, GaitSession)
+        .add_columns(Analysis, SessionSummary)
+        .join(newest, sa.and_(newest.c.session_id == GaitSession.id, newest.c.rank == 1))
+        .outerjoin(latest, sa.and_(latest.c.session_id == GaitSession.id, latest.c.rank == 1))
+        .outerjoin(Analysis, Analysis.id == latest.c.analysis_id)
+        .outerjoin(SessionSummary, SessionSummary.analysis_id == Analysis.id)
+    )
+    return {row[0].patient_id: (row[0], row[1], row[2]) for row in db.execute(stmt).all()}
 
 
 def stale_analyses(

@@ -65,6 +65,25 @@ class PatientRead(ReadModel):
     updated_at: datetime
 
 
+class LatestSession(ReadModel):
+    """The patient's newest session, for the patient list: its analysis status and, once
+    analysed, the headline figures (session means)."""
+
+    id: uuid.UUID
+    uploaded_at: datetime
+    recorded_at: datetime | None
+    analysis_id: uuid.UUID | None
+    analysis_status: Literal["queued", "running", "succeeded", "failed"] | None
+    progress: float | None
+    si_step_length_pct: float | None = None
+    si_swing_time_pct: float | None = None
+    walking_speed_m_s: float | None = None
+
+
+class PatientListItem(PatientRead):
+    latest_session: LatestSession | None = None
+
+
 class AfoCreate(InputModel):
     label: Annotated[str, Field(min_length=1, max_length=200)]
     stiffness_nm_per_deg: Annotated[float, Field(ge=0.0, le=50.0)]
@@ -106,23 +125,28 @@ class UploadAccepted(ReadModel):
     duplicate: bool = False
 
 
-class AnalysisRead(ReadModel):
+class JobRead(ReadModel):
+    """What every background job shows while it is polled (the analysis row)."""
+
     id: uuid.UUID
-    kind: Literal["session", "whatif"]
-    patient_id: uuid.UUID
-    session_id: uuid.UUID | None
     status: Literal["queued", "running", "succeeded", "failed"]
     progress: float
     stage: str | None
     error: str | None
     model_version: str
     parameters: dict[str, Any]
-    n_tasks: int | None
-    attempts: int
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
     timings: dict[str, Any]
+
+
+class AnalysisRead(JobRead):
+    kind: Literal["session", "whatif", "simulate"]
+    patient_id: uuid.UUID | None
+    session_id: uuid.UUID | None
+    n_tasks: int | None
+    attempts: int
 
 
 class SessionRead(ReadModel):
@@ -166,6 +190,17 @@ class AnalysisCreated(ReadModel):
     status: str
 
 
+JointAngle = Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)]
+JointRate = Annotated[float, Field(ge=-5000.0, le=5000.0, allow_inf_nan=False)]
+
+
+class InitialStateIn(InputModel):
+    """Six joint angles (deg) and rates (deg/s) in seed order (theta_11 .. theta_23)."""
+
+    theta_deg: Annotated[list[JointAngle], Field(min_length=6, max_length=6)]
+    thetadot_deg_s: Annotated[list[JointRate], Field(min_length=6, max_length=6)]
+
+
 class SimulateRequest(InputModel):
     stature_m: Stature
     mass_kg: Mass
@@ -173,8 +208,27 @@ class SimulateRequest(InputModel):
     k_afo_nm_per_deg: Annotated[float, Field(ge=0.0, le=50.0)] = 0.0
     afo_side: Literal["left", "right", "none"] = "none"
     start_side: Literal["left", "right"] = "right"
-    params: dict[str, float] | None = None
+    params: Annotated[
+        dict[Annotated[str, Field(max_length=16)], Annotated[float, Field(allow_inf_nan=False)]],
+        Field(max_length=10, description="lumped parameters (Table 2-2 names); default: the "
+              "model's calibrated defaults"),
+    ] | None = None
     output_dt_s: Annotated[float, Field(ge=0.001, le=0.1)] = 0.005
+    initial_state: InitialStateIn | None = Field(
+        default=None,
+        description="given: one forward pass from this state, answered at once (200, the "
+        "simulate document); absent: the periodic-state search runs as a job (202)",
+    )
+
+
+class SimulationJobRead(JobRead):
+    """A simulation job: poll ``GET /api/v1/simulations/{id}`` until ``status`` is
+    ``succeeded`` (``result`` is then the ``afogait simulate --json`` document) or
+    ``failed`` (``error`` says why)."""
+
+    result: dict[str, Any] | None = Field(
+        default=None, description="the simulate document, once succeeded"
+    )
 
 
 class OrganisationRead(ReadModel):

@@ -42,6 +42,7 @@ class RateLimiter:
         self.login_per_account = parse(settings.login_rate_limit)
         self.login_per_ip = parse(settings.login_ip_rate_limit)
         self.upload_per_device = parse(settings.upload_rate_limit)
+        self.simulate_per_user = parse(settings.simulate_rate_limit)
 
     def _hit(self, item: RateLimitItem, *keys: str) -> None:
         try:
@@ -70,3 +71,6 @@ class RateLimiter:
 
     def upload(self, *, device_id: str) -> None:
         self._hit(self.upload_per_device, "upload", device_id)
+
+    def simulate(self, *, user_id: str) -> None:
+        self._hit(self.simulate_per_user, "simulate", user_id)

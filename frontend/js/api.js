@@ -102,7 +102,11 @@ export const api = {
 
   startWhatif: (patientId, body) => post(`patients/${patientId}/whatif`, { json: body }),
   whatif: (analysisId) => get(`whatif/${analysisId}`),
+  /** Without `initial_state`: 202 with a job ({id, status, progress, ...}) to poll; with it,
+   * the simulate document at once. */
   simulate: (body) => post('simulate', { json: body }),
+  /** A simulation job; `result` is the simulate document once `status` is 'succeeded'. */
+  simulation: (id) => get(`simulations/${id}`),
 };
 
 /** Items of a list answer, paginated ({items}) or plain. */
@@ -112,18 +116,33 @@ export function itemsOf(data) {
 }
 
 /**
- * Poll an analysis until it succeeds or fails; `onProgress(analysis)` after each poll.
- * Resolves with the final analysis; rejects on failure or abort.
+ * Poll a job (`fetchJob(id)` -> {status, progress, error}) until it succeeds or fails;
+ * `onProgress(job)` after each poll. Resolves with the final job; rejects on failure or abort.
  */
-export async function waitForAnalysis(id, onProgress, { intervalMs = 700, signal } = {}) {
+export async function waitForJob(fetchJob, id, onProgress,
+  { intervalMs = 700, signal, failed = 'the job failed' } = {}) {
   for (;;) {
     if (signal?.aborted) throw new DOMException('aborted', 'AbortError');
-    const analysis = await api.analysis(id);
-    onProgress?.(analysis);
-    if (analysis.status === 'succeeded') return analysis;
-    if (analysis.status === 'failed') {
-      throw new Error(analysis.error || 'analysis failed');
+    const job = await fetchJob(id);
+    onProgress?.(job);
+    if (job.status === 'succeeded') return job;
+    if (job.status === 'failed') {
+      throw new Error(job.error || failed);
     }
     await new Promise((resolve) => setTimeout(resolve, intervalMs));
   }
+}
+
+/** Poll an analysis (session or what-if) until it succeeds or fails. */
+export function waitForAnalysis(id, onProgress, options = {}) {
+  return waitForJob(api.analysis, id, onProgress, { failed: 'analysis failed', ...options });
+}
+
+/** Run a simulation: the job is polled until done; resolves with the simulate document. */
+export async function runSimulation(body, onProgress, options) {
+  const answer = await api.simulate(body);
+  if (answer?.id === undefined || answer?.status === undefined) return answer; // synchronous
+  const job = await waitForJob(api.simulation, answer.id, onProgress,
+    { failed: 'the simulation failed', ...options });
+  return job.result;
 }

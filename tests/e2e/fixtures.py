@@ -55,6 +55,12 @@ def trajectory(cycle_time_s: float = 0.95, speed_m_s: float = 1.3, dt: float = 0
             "phase": phase, "hip_xy_m": hip_xy}
 
 
+def trajectory_sides(patient: dict) -> dict:
+    """The trajectory route's ``start_side`` and ``afo_side``: :func:`trajectory` starts at the
+    right leg's toe-off (``_leg(u)`` of the right leg has u = 0 at t = 0)."""
+    return {"start_side": "right", "afo_side": patient["afo_side"]}
+
+
 GAIT_KEYS = ("step_length_left_m", "step_length_right_m", "swing_time_left_s", "swing_time_right_s",
              "stance_time_left_s", "stance_time_right_s", "cycle_time_s", "walking_speed_m_s",
              "si_step_length_pct", "si_swing_time_pct", "energy_j")

@@ -35,6 +35,8 @@ class MockApi:
         self.whatifs: dict[str, dict] = {}
         self.calls: list[str] = []
         self.simulated: dict | None = None
+        self.simulations: dict[str, dict] = {}
+        self.simulation_polls = 0
         self.whatif_request: dict | None = None
 
     # ---- seeding -------------------------------------------------------------------------
@@ -130,10 +132,12 @@ class MockApi:
              lambda sid, **_: (200, self.sessions[sid]["_results"])),
             (r"GET sessions/([\w-]+)/cycles/(\d+)/trajectory", lambda sid, i, **_: (200, {
                 "session_id": sid, "index": int(i), "trajectory": fixtures.trajectory(),
-                "anthropometry": fixtures.ANTHROPOMETRY})),
+                "anthropometry": fixtures.ANTHROPOMETRY,
+                **fixtures.trajectory_sides(self.patients[self.sessions[sid]["patient_id"]])})),
             (r"POST patients/([\w-]+)/whatif", self.start_whatif),
             (r"GET whatif/([\w-]+)", lambda aid, **_: (200, self.whatifs[aid])),
             (r"POST simulate", self.simulate),
+            (r"GET simulations/([\w-]+)", self.poll_simulation),
         ]
 
     @staticmethod
@@ -150,8 +154,22 @@ class MockApi:
                        if q in p["display_name"].lower() or q in p["mrn"].lower()),
                       key=lambda p: p["display_name"])
         limit, offset = int(query.get("limit", 50)), int(query.get("offset", 0))
-        return 200, {"items": rows[offset:offset + limit], "total": len(rows), "limit": limit,
-                     "offset": offset}
+        items = [{**p, "latest_session": self._latest(p["id"])}
+                 for p in rows[offset:offset + limit]]
+        return 200, {"items": items, "total": len(rows), "limit": limit, "offset": offset}
+
+    def _latest(self, pid):
+        """The service's latest_session: newest session, analysis status, headline means."""
+        mine = [s for s in self.sessions.values() if s["patient_id"] == pid]
+        if not mine:
+            return None
+        s = max(mine, key=lambda s: s["uploaded_at"])
+        a = self.analyses[s["_analysis"]]
+        g = s["_results"]["summary"]["gait"] if a["status"] == "succeeded" else {}
+        return {"id": s["id"], "uploaded_at": s["uploaded_at"], "recorded_at": s["recorded_at"],
+                "analysis_id": a["id"], "analysis_status": a["status"], "progress": a["progress"],
+                **{k: (g.get(k) or {}).get("mean") for k in
+                   ("si_step_length_pct", "si_swing_time_pct", "walking_speed_m_s")}}
 
     def create_patient(self, body, **_):
         p = self.add_patient(body["display_name"], body["mrn"], body["afo_side"])
@@ -204,9 +222,26 @@ class MockApi:
                      "summary": s["_results"]["summary"] if a["status"] == "succeeded" else None}
 
     def simulate(self, body, **_):
+        """A job (202), as the service answers without an initial state."""
         self.simulated = body
-        return 200, {**fixtures.whatif([body.get("k_afo_nm_per_deg", 0.0)])["results"][0],
-                     "global_error": 0.8, "start_side": body.get("start_side", "right")}
+        job = {"id": _id(), "status": "queued", "progress": 0.0, "stage": None, "error": None,
+               "model_version": "mock", "parameters": body, "created_at": _now(),
+               "started_at": None, "finished_at": None, "timings": {}, "result": None}
+        self.simulations[job["id"]] = job
+        return 202, job
+
+    def poll_simulation(self, jid, **_):
+        self.simulation_polls += 1
+        job = self.simulations[jid]
+        if job["status"] != "succeeded":
+            job["progress"] = min(100.0, job["progress"] + 50.0)
+            job["status"] = "succeeded" if job["progress"] >= 100 else "running"
+        if job["status"] == "succeeded":
+            body = job["parameters"]
+            job["result"] = {
+                **fixtures.whatif([body.get("k_afo_nm_per_deg", 0.0)])["results"][0],
+                "global_error": 0.8, "start_side": body.get("start_side", "right")}
+        return 200, job
 
     def start_whatif(self, pid, body, **_):
         aid = _id()

@@ -57,6 +57,11 @@ def test_patients_search_and_patient_page(watched_page, static_frontend, mock_ap
     assert rows.count() == 2
     expect(rows.nth(0)).to_contain_text("Analysed")
     expect(rows.nth(1)).to_contain_text("No session")
+    # the list's latest_session: headline figures, a link to the session, no per-row requests
+    expect(rows.nth(0).get_by_test_id("latest-headline")).to_contain_text("m/s")
+    expect(rows.nth(0).get_by_test_id("latest-headline")).to_contain_text("SI step")
+    assert rows.nth(0).locator("a[href^='#/sessions/']").count() == 1
+    assert not [c for c in api.calls if "/sessions" in c and c.startswith("GET patients/")]
     page.get_by_label("Search patients").fill("mrn-002")
     expect(rows).to_have_count(1)
     assert "Bo Other" in rows.nth(0).inner_text()
@@ -141,6 +146,8 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     scrub = page.get_by_label("Cycle 0 predicted gait: time in the cycle (s)")
     scrub.fill("0.6")
     label = page.get_by_test_id("phase-label")
+    expect(page.get_by_test_id("afo-side")).to_have_text(
+        "AFO on the left leg · cycle starts at the right toe-off")
     assert label.get_attribute("data-phase") == "SS"
     scrub.fill("0.1")
     assert label.get_attribute("data-phase") == "SW"
@@ -207,6 +214,7 @@ def test_model_demo_simulates_and_animates(watched_page, static_frontend, mock_a
     page.get_by_test_id("demo-outputs").wait_for()
     assert api.simulated == {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male",
                              "k_afo_nm_per_deg": 6.9, "afo_side": "left", "start_side": "right"}
+    assert api.simulation_polls >= 2  # the job was polled until it succeeded
     expect(page.locator(".angle-chart")).to_have_count(6)
     expect(page.get_by_text("global error E = 0.80")).to_be_visible()
     screenshot(page, "mocked-demo")

@@ -43,6 +43,7 @@ class Ids:
     session: str
     analysis: str
     whatif: str
+    simulation: str
 
 
 Build = Callable[[Ids], tuple[str, dict[str, Any]]]
@@ -149,10 +150,14 @@ ROUTES: dict[tuple[str, str], tuple[str, Build]] = {
         UNSCOPED_USER,
         lambda i: (
             "/api/v1/simulate",
-            # an incomplete body: authorised callers reach validation (422) without paying for a
-            # forward pass; the pass itself is tested in test_pipeline.py
+            # an incomplete body: authorised callers reach validation (422) without queueing a
+            # job; the jobs are tested in test_whatif_and_simulate.py
             {"json": {"stature_m": 1.7, "mass_kg": 70.0}},
         ),
+    ),
+    ("GET", "/api/v1/simulations/{job_id}"): (
+        USER,
+        lambda i: (f"/api/v1/simulations/{i.simulation}", {}),
     ),
     ("GET", "/fhir/r4/Patient/{patient_id}"): (
         FHIR,
@@ -253,6 +258,11 @@ def world(it_client: TestClient, it_settings: Any) -> tuple[Clinic, Clinic, Ids]
         json={"stiffnesses_nm_per_deg": [0.5, 1.5]},
         headers=owner.clinician,
     ).json()
+    simulation = c.post(
+        "/api/v1/simulate",
+        json={"stature_m": 1.7, "mass_kg": 70.0, "sex": "female"},
+        headers=owner.clinician,
+    ).json()
     ids = Ids(
         patient=owner.patient_id,
         afo=owner.afo_id,
@@ -261,6 +271,7 @@ def world(it_client: TestClient, it_settings: Any) -> tuple[Clinic, Clinic, Ids]
         session=upload["session_id"],
         analysis=upload["analysis_id"],
         whatif=whatif["analysis_id"],
+        simulation=simulation["id"],
     )
     return owner, other, ids
 
@@ -299,6 +310,7 @@ def test_route_against_every_caller(
         ids.session,
         ids.analysis,
         ids.whatif,
+        ids.simulation,
         PATIENT["mrn"],
     }
     failures = []

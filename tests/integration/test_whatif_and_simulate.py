@@ -1,4 +1,4 @@
-"""What-if sweeps fan out per stiffness on the real worker; /simulate is the forward pass."""
+"""What-if sweeps fan out per stiffness on the real worker; /simulate is a job the worker runs."""
 
 from __future__ import annotations
 
@@ -51,28 +51,41 @@ def test_whatif_sweep_fans_out_and_recommends(
     assert sorted(rows) == [0, 1]
 
 
-def test_simulate_is_the_forward_pass(it_client: TestClient, it_db: Session) -> None:
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_simulate_is_a_job_run_by_the_worker(
+    it_client: TestClient, worker: WorkerProcess, it_db: Session
+) -> None:
+    from app.api.service import run_simulation
+
     clinic = make_clinic(it_client, it_db, f"Simulate {uuid.uuid4().hex[:6]}")
-    r = it_client.post(
-        "/api/v1/simulate",
-        json={
-            "stature_m": 1.7,
-            "mass_kg": 70.0,
-            "sex": "male",
-            "k_afo_nm_per_deg": 1.0,
-            "afo_side": "left",
-        },
-        headers=clinic.clinician,
-    )
-    assert r.status_code == 200, r.text
-    doc = r.json()
-    assert doc["status"] in ("complete", "incomplete")
-    assert doc["k_afo_nm_per_deg"] == 1.0 and doc["afo_side"] == "left"
-    assert doc["anthropometry"]["stature_m"] == 1.7
-    assert len(doc["trajectory"]["hip_xy_m"]) == len(doc["trajectory"]["t_s"]) > 10
+    body = {
+        "stature_m": 1.7,
+        "mass_kg": 70.0,
+        "sex": "male",
+        "k_afo_nm_per_deg": 1.0,
+        "afo_side": "left",
+    }
+    r = it_client.post("/api/v1/simulate", json=body, headers=clinic.clinician)
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert r.headers["location"] == f"/api/v1/simulations/{job['id']}"
+    doc, progress = wait_for(it_client, clinic.clinician, job["id"], worker)
+    assert doc["status"] == "succeeded", doc
+    assert progress == sorted(progress)
+    result = it_client.get(job_url := r.headers["location"], headers=clinic.clinician).json()
+    assert result["status"] == "succeeded" and result["progress"] == 100, job_url
+    sim = result["result"]
+    assert sim["status"] in ("complete", "incomplete")
+    assert sim["k_afo_nm_per_deg"] == 1.0 and sim["afo_side"] == "left"
+    assert sim["anthropometry"]["stature_m"] == 1.7
+    assert len(sim["trajectory"]["hip_xy_m"]) == len(sim["trajectory"]["t_s"]) > 10
+    # the same document as the model run here on the same request (the search is deterministic)
+    assert normal(sim) == normal(run_simulation(job["parameters"]))
+
     bad = it_client.post(
         "/api/v1/simulate",
-        json={"stature_m": 1.7, "mass_kg": 70.0, "sex": "male", "params": {"k_999": 1.0}},
+        json={**body, "params": {"k_999": 1.0}},
         headers=clinic.clinician,
     )
     assert bad.status_code == 422 and bad.headers["content-type"] == "application/problem+json"

@@ -1,29 +1,29 @@
-"""Analyses, sessions, results, trajectories, what-if results and the synchronous simulate."""
+"""Analyses, sessions, results, trajectories, what-if results and simulation jobs."""
 
 from __future__ import annotations
 
 import uuid
 from typing import Any
 
-from fastapi import APIRouter
-from fastapi.concurrency import run_in_threadpool
+from fastapi import APIRouter, Request, status
+from fastapi.responses import JSONResponse
 
 from app.api import service
-from app.api.deps import ApiReader, CurrentUser, OriginDep, SessionDep
+from app.api.deps import CurrentUser, SessionDep, SettingsDep
 from app.api.problems import ApiError
+from app.api.reads import ApiRead, ReadContext
+from app.api.results import trajectory_sides
 from app.db import repository as repo
 from app.db.models import Analysis
-from app.schemas.domain import AnalysisRead, SessionDetail, SessionRead, SimulateRequest
-from app.security.principal import Principal
+from app.schemas.domain import (
+    AnalysisRead,
+    SessionDetail,
+    SessionRead,
+    SimulateRequest,
+    SimulationJobRead,
+)
 
 router = APIRouter(prefix="/api/v1", tags=["analyses"])
-
-
-def _analysis_or_404(*, db: Any, principal: Principal, analysis_id: uuid.UUID) -> Analysis:
-    analysis = repo.get_analysis(db=db, principal=principal, analysis_id=analysis_id)
-    if analysis is None:
-        raise service.not_found("analysis")
-    return analysis
 
 
 def _not_ready(analysis: Analysis) -> ApiError:
@@ -38,41 +38,23 @@ def _not_ready(analysis: Analysis) -> ApiError:
 
 
 @router.get("/analyses/{analysis_id}", response_model=AnalysisRead)
-def get_analysis(
-    analysis_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep
-) -> Any:
+def get_analysis(analysis_id: uuid.UUID, ctx: ApiRead) -> Any:
     """Status (queued / running / succeeded / failed), progress 0-100, error, timings."""
-    analysis = _analysis_or_404(db=db, principal=reader, analysis_id=analysis_id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="Analysis",
-        resource_id=analysis.id,
-        patient_id=analysis.patient_id,
-    )
+    analysis = ctx.get(repo.get_analysis, "analysis", analysis_id=analysis_id)
+    ctx.audit("Analysis", resource_id=analysis.id, patient_id=analysis.patient_id)
     return analysis
 
 
 @router.get("/sessions/{session_id}", response_model=SessionDetail)
-def get_session(session_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep) -> Any:
+def get_session(session_id: uuid.UUID, ctx: ApiRead) -> Any:
     """Session metadata with its latest analysis and, once succeeded, the session summary."""
-    session = repo.get_session(db=db, principal=reader, session_id=session_id)
-    if session is None:
-        raise service.not_found("session")
-    latest = repo.latest_session_analysis(db=db, principal=reader, session_id=session.id)
+    session = ctx.get(repo.get_session, "session", session_id=session_id)
+    latest = repo.latest_session_analysis(db=ctx.db, principal=ctx.principal, session_id=session.id)
     summary = None
     if latest is not None and latest.status == "succeeded":
-        row = repo.session_summary(db=db, principal=reader, analysis_id=latest.id)
+        row = repo.session_summary(db=ctx.db, principal=ctx.principal, analysis_id=latest.id)
         summary = row.summary if row else None
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="Session",
-        resource_id=session.id,
-        patient_id=session.patient_id,
-    )
+    ctx.audit("Session", resource_id=session.id, patient_id=session.patient_id)
     return SessionDetail(
         **SessionRead.model_validate(session).model_dump(),
         latest_analysis=AnalysisRead.model_validate(latest) if latest else None,
@@ -80,38 +62,29 @@ def get_session(session_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin
     )
 
 
-def _succeeded_analysis(*, db: Any, principal: Principal, session_id: uuid.UUID) -> Analysis:
-    session = repo.get_session(db=db, principal=principal, session_id=session_id)
-    if session is None:
-        raise service.not_found("session")
+def _succeeded_analysis(ctx: ReadContext, session_id: uuid.UUID) -> Analysis:
+    session = ctx.get(repo.get_session, "session", session_id=session_id)
     done = repo.latest_session_analysis(
-        db=db, principal=principal, session_id=session.id, status="succeeded"
+        db=ctx.db, principal=ctx.principal, session_id=session.id, status="succeeded"
     )
     if done is None:
-        latest = repo.latest_session_analysis(db=db, principal=principal, session_id=session.id)
+        latest = repo.latest_session_analysis(
+            db=ctx.db, principal=ctx.principal, session_id=session.id
+        )
         assert latest is not None
         raise _not_ready(latest)
     return done
 
 
 @router.get("/sessions/{session_id}/results")
-def session_results(
-    session_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep
-) -> dict[str, Any]:
+def session_results(session_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
     """The ``afogait analyze --json`` document of the latest succeeded analysis: ``{cycles,
     summary, session}`` (409 while it is queued or running, or when it failed)."""
-    analysis = _succeeded_analysis(db=db, principal=reader, session_id=session_id)
-    cycles = repo.cycle_results(db=db, principal=reader, analysis_id=analysis.id)
-    summary = repo.session_summary(db=db, principal=reader, analysis_id=analysis.id)
+    analysis = _succeeded_analysis(ctx, session_id)
+    cycles = repo.cycle_results(db=ctx.db, principal=ctx.principal, analysis_id=analysis.id)
+    summary = repo.session_summary(db=ctx.db, principal=ctx.principal, analysis_id=analysis.id)
     assert summary is not None
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="SessionResults",
-        resource_id=session_id,
-        patient_id=analysis.patient_id,
-    )
+    ctx.audit("SessionResults", resource_id=session_id, patient_id=analysis.patient_id)
     return {
         "cycles": [c.result for c in cycles],
         "summary": summary.summary,
@@ -120,46 +93,38 @@ def session_results(
 
 
 @router.get("/sessions/{session_id}/cycles/{index}/trajectory")
-def cycle_trajectory(
-    session_id: uuid.UUID, index: int, db: SessionDep, reader: ApiReader, origin: OriginDep
-) -> dict[str, Any]:
+def cycle_trajectory(session_id: uuid.UUID, index: int, ctx: ApiRead) -> dict[str, Any]:
     """The forward-pass ``trajectory`` (``simulate`` shape) and ``anthropometry`` of one cycle,
-    for the animated stick figure."""
-    analysis = _succeeded_analysis(db=db, principal=reader, session_id=session_id)
-    row = repo.cycle_result(db=db, principal=reader, analysis_id=analysis.id, index=index)
+    for the animated stick figure, with ``start_side`` (whose toe-off starts the cycle) and
+    the patient's ``afo_side``."""
+    analysis = _succeeded_analysis(ctx, session_id)
+    row = repo.cycle_result(
+        db=ctx.db, principal=ctx.principal, analysis_id=analysis.id, index=index
+    )
     if row is None or row.trajectory is None:
         raise service.not_found(f"trajectory of cycle {index}")
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="CycleTrajectory",
-        resource_id=f"{session_id}/{index}",
-        patient_id=analysis.patient_id,
+    ctx.audit(
+        "CycleTrajectory", resource_id=f"{session_id}/{index}", patient_id=analysis.patient_id
     )
-    return {"session_id": str(session_id), "index": index, **row.trajectory}
+    return {
+        "session_id": str(session_id),
+        "index": index,
+        **row.trajectory,
+        **trajectory_sides(row.trajectory, analysis),
+    }
 
 
 @router.get("/whatif/{analysis_id}")
-def whatif_results(
-    analysis_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep
-) -> dict[str, Any]:
+def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
     """The ``afogait whatif --json`` document of a succeeded what-if analysis:
     ``{results, recommendation, trade_off}`` (results in ascending stiffness)."""
-    analysis = _analysis_or_404(db=db, principal=reader, analysis_id=analysis_id)
+    analysis = ctx.get(repo.get_analysis, "analysis", analysis_id=analysis_id)
     if analysis.kind != "whatif":
         raise service.not_found("what-if analysis")
     if analysis.status != "succeeded":
         raise _not_ready(analysis)
-    points = repo.whatif_predictions(db=db, principal=reader, analysis_id=analysis.id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="WhatIf",
-        resource_id=analysis.id,
-        patient_id=analysis.patient_id,
-    )
+    points = repo.whatif_predictions(db=ctx.db, principal=ctx.principal, analysis_id=analysis.id)
+    ctx.audit("WhatIf", resource_id=analysis.id, patient_id=analysis.patient_id)
     result = analysis.result or {}
     return {
         "results": [p.result for p in points],
@@ -168,25 +133,47 @@ def whatif_results(
     }
 
 
-@router.post("/simulate")
-async def simulate(data: SimulateRequest, user: CurrentUser) -> dict[str, Any]:
-    """One synchronous forward pass (the Appendix G demo): the ``afogait simulate --json``
-    document."""
-    from app.model.anthropometry import anthropometry_from_stature  # science side, lazily
-    from app.model.cycle import simulate as run_simulation
-    from app.model.parameters import LumpedParameters
+@router.post(
+    "/simulate",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=SimulationJobRead,
+    responses={
+        200: {"description": "with ``initial_state``: the ``afogait simulate --json`` document"},
+        429: {"description": "rate limit, or too many simulations in flight"},
+    },
+)
+def simulate(
+    data: SimulateRequest,
+    request: Request,
+    db: SessionDep,
+    user: CurrentUser,
+    settings: SettingsDep,
+) -> Any:
+    """The Appendix G demo. Without ``initial_state`` the periodic-state search (1 s to about
+    25 s) runs on the worker: 202 with a job, polled at ``GET /api/v1/simulations/{id}``. With
+    ``initial_state``: one forward pass from it (milliseconds), answered at once (200)."""
+    request.app.state.rate_limiter.simulate(user_id=str(user.id))
+    if data.initial_state is not None:
+        service.validate_simulation(data)
+        return JSONResponse(service.run_simulation(data.model_dump(mode="json")))
+    job = service.create_simulation(
+        db=db,
+        dispatcher=request.app.state.dispatcher,
+        settings=settings,
+        principal=user,
+        data=data,
+    )
+    return JSONResponse(
+        SimulationJobRead.model_validate(job).model_dump(mode="json"),
+        status_code=status.HTTP_202_ACCEPTED,
+        headers={"Location": f"/api/v1/simulations/{job.id}"},
+    )
 
-    def run() -> dict[str, Any]:
-        anthropometry = anthropometry_from_stature(data.stature_m, data.mass_kg, data.sex)
-        params = LumpedParameters.from_dict(data.params or {})
-        result = run_simulation(
-            anthropometry,
-            params,
-            k_afo_nm_per_deg=data.k_afo_nm_per_deg,
-            afo_side=data.afo_side,
-            start_side=data.start_side,
-            output_dt_s=data.output_dt_s,
-        )
-        return result.to_dict()
 
-    return await run_in_threadpool(run)
+@router.get("/simulations/{job_id}", response_model=SimulationJobRead)
+def get_simulation(job_id: uuid.UUID, db: SessionDep, user: CurrentUser) -> Any:
+    """A simulation job: status, progress, and the simulate document once succeeded."""
+    job = repo.get_analysis(db=db, principal=user, analysis_id=job_id)
+    if job is None or job.kind != "simulate":
+        raise service.not_found("simulation")
+    return job

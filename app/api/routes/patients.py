@@ -8,14 +8,9 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Query, Request, status
 
 from app.api import service
-from app.api.deps import (
-    ApiReader,
-    CurrentUser,
-    OriginDep,
-    SessionDep,
-    SettingsDep,
-)
-from app.api.results import trend_point
+from app.api.deps import CurrentUser, OriginDep, SessionDep, SettingsDep
+from app.api.reads import ApiRead, PageDep, page
+from app.api.results import latest_session, trend_point
 from app.db import repository as repo
 from app.schemas.common import Page
 from app.schemas.domain import (
@@ -26,6 +21,7 @@ from app.schemas.domain import (
     DeviceCreated,
     DeviceRead,
     PatientCreate,
+    PatientListItem,
     PatientRead,
     PatientUpdate,
     SessionRead,
@@ -33,9 +29,6 @@ from app.schemas.domain import (
 )
 
 router = APIRouter(prefix="/api/v1/patients", tags=["patients"])
-
-Limit = Annotated[int, Query(ge=1, le=200)]
-Offset = Annotated[int, Query(ge=0)]
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=PatientRead)
@@ -45,44 +38,34 @@ def create_patient(
     return service.create_patient(db=db, principal=user, origin=origin, data=data)
 
 
-@router.get("", response_model=Page[PatientRead])
+@router.get("", response_model=Page[PatientListItem])
 def list_patients(
-    db: SessionDep,
-    reader: ApiReader,
-    origin: OriginDep,
+    ctx: ApiRead,
+    query: PageDep,
     q: Annotated[str | None, Query(max_length=100, description="MRN or name contains")] = None,
-    limit: Limit = 50,
-    offset: Offset = 0,
 ) -> Any:
-    rows, total = repo.list_patients(db=db, principal=reader, q=q, limit=limit, offset=offset)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="PatientList",
-        resource_id=None,
-        patient_id=None,
+    """Patients of the caller's organisation, by name; each with ``latest_session`` (the newest
+    session's analysis status and headline figures, or null), in two queries per page."""
+    rows, total = repo.list_patients(
+        db=ctx.db, principal=ctx.principal, q=q, limit=query.limit, offset=query.offset
     )
-    return Page[PatientRead](
-        items=[PatientRead.model_validate(r) for r in rows],
-        total=total,
-        limit=limit,
-        offset=offset,
+    latest = repo.latest_sessions(
+        db=ctx.db, principal=ctx.principal, patient_ids=[r.id for r in rows]
     )
+    ctx.audit("PatientList")
+    items = [
+        {
+            **PatientRead.model_validate(r).model_dump(),
+            "latest_session": latest_session(*latest[r.id]) if r.id in latest else None,
+        }
+        for r in rows
+    ]
+    return page(PatientListItem, items, total=total, query=query)
 
 
 @router.get("/{patient_id}", response_model=PatientRead)
-def get_patient(patient_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep) -> Any:
-    patient = service.get_patient_or_404(db=db, principal=reader, patient_id=patient_id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="Patient",
-        resource_id=patient.id,
-        patient_id=patient.id,
-    )
-    return patient
+def get_patient(patient_id: uuid.UUID, ctx: ApiRead) -> Any:
+    return ctx.patient(patient_id, audit_as="Patient")
 
 
 @router.patch("/{patient_id}", response_model=PatientRead)
@@ -108,18 +91,9 @@ def create_afo(
 
 
 @router.get("/{patient_id}/afos", response_model=list[AfoRead])
-def list_afos(patient_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep) -> Any:
-    patient = service.get_patient_or_404(db=db, principal=reader, patient_id=patient_id)
-    rows = repo.list_afos(db=db, principal=reader, patient_id=patient.id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="AfoList",
-        resource_id=None,
-        patient_id=patient.id,
-    )
-    return rows
+def list_afos(patient_id: uuid.UUID, ctx: ApiRead) -> Any:
+    patient = ctx.patient(patient_id, audit_as="AfoList")
+    return repo.list_afos(db=ctx.db, principal=ctx.principal, patient_id=patient.id)
 
 
 @router.post(
@@ -140,67 +114,30 @@ def create_device(
 
 
 @router.get("/{patient_id}/devices", response_model=list[DeviceRead])
-def list_devices(
-    patient_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep
-) -> Any:
-    patient = service.get_patient_or_404(db=db, principal=reader, patient_id=patient_id)
-    rows = repo.list_devices(db=db, principal=reader, patient_id=patient.id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="DeviceList",
-        resource_id=None,
-        patient_id=patient.id,
-    )
-    return rows
+def list_devices(patient_id: uuid.UUID, ctx: ApiRead) -> Any:
+    patient = ctx.patient(patient_id, audit_as="DeviceList")
+    return repo.list_devices(db=ctx.db, principal=ctx.principal, patient_id=patient.id)
 
 
 @router.get("/{patient_id}/sessions", response_model=Page[SessionRead])
-def list_sessions(
-    patient_id: uuid.UUID,
-    db: SessionDep,
-    reader: ApiReader,
-    origin: OriginDep,
-    limit: Limit = 50,
-    offset: Offset = 0,
-) -> Any:
-    patient = service.get_patient_or_404(db=db, principal=reader, patient_id=patient_id)
+def list_sessions(patient_id: uuid.UUID, ctx: ApiRead, query: PageDep) -> Any:
+    patient = ctx.patient(patient_id, audit_as="SessionList")
     rows, total = repo.list_sessions(
-        db=db, principal=reader, patient_id=patient.id, limit=limit, offset=offset
-    )
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="SessionList",
-        resource_id=None,
+        db=ctx.db,
+        principal=ctx.principal,
         patient_id=patient.id,
+        limit=query.limit,
+        offset=query.offset,
     )
-    return Page[SessionRead](
-        items=[SessionRead.model_validate(r) for r in rows],
-        total=total,
-        limit=limit,
-        offset=offset,
-    )
+    return page(SessionRead, rows, total=total, query=query)
 
 
 @router.get("/{patient_id}/trends")
-def trends(
-    patient_id: uuid.UUID, db: SessionDep, reader: ApiReader, origin: OriginDep
-) -> dict[str, Any]:
+def trends(patient_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
     """Per analysed session, oldest first: date, symmetry indices, walking speed, step lengths
     and swing times (session means and SDs of the latest succeeded analysis)."""
-    patient = service.get_patient_or_404(db=db, principal=reader, patient_id=patient_id)
-    rows = repo.patient_summaries(db=db, principal=reader, patient_id=patient.id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="Trends",
-        resource_id=None,
-        patient_id=patient.id,
-    )
+    patient = ctx.patient(patient_id, audit_as="Trends")
+    rows = repo.patient_summaries(db=ctx.db, principal=ctx.principal, patient_id=patient.id)
     return {
         "patient_id": str(patient.id),
         "sessions": [trend_point(session=s, summary=m) for s, m in rows],

@@ -60,6 +60,16 @@ function keyboard(root, player) {
   });
 }
 
+/** Which leg wears the AFO and whose toe-off starts the cycle (from the payload's `afo_side`
+ * and the start side), as text under the figure. */
+function afoNote(afoSide, startSide) {
+  const afo = afoSide === 'left' || afoSide === 'right' ? `AFO on the ${afoSide} leg`
+    : afoSide === 'none' ? 'No AFO' : null;
+  const start = startSide ? `cycle starts at the ${startSide} toe-off` : null;
+  const text = [afo, start].filter(Boolean).join(' · ');
+  return text ? h('p', { class: 'muted afo-side', 'data-testid': 'afo-side' }, text) : null;
+}
+
 /**
  * One cycle's figure, controls and curves. `payload` = {trajectory, anthropometry}.
  * Returns {root, player, destroy()}.
@@ -73,10 +83,11 @@ export function gaitViewer(payload, { title = 'Predicted gait', curves = true } 
       'Space plays or pauses, arrow keys step',
   });
   const caption = h('p', { class: 'phase-caption', 'data-testid': 'phase-label' }, '');
+  const afo = afoNote(payload.afo_side, startSide);
   const figure = new StickFigure(canvas, payload, startSide);
   const curvesBox = h('div', { class: 'curves' });
   const root = h('section', { class: 'gait-viewer', 'aria-label': title },
-    h('div', { class: 'figure-box' }, canvas, caption, controls(player, title)),
+    h('div', { class: 'figure-box' }, canvas, caption, afo, controls(player, title)),
     curves ? curvesBox : null);
   keyboard(root, player);
   let charts = null;

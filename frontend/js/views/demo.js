@@ -1,6 +1,6 @@
 // Model demo (seed Appendix G, Fig. G1): stature, mass, sex, AFO stiffness and side in; the
 // predicted periodic gait out, animated, with its joint-angle curves and gait outputs.
-import { api } from '../api.js';
+import { runSimulation } from '../api.js';
 import { field, h, mount } from '../dom.js';
 import { GAIT_METRICS, num } from '../format.js';
 import { gaitViewer } from '../gait/viewer.js';
@@ -29,7 +29,11 @@ export async function demoView(main) {
     run.disabled = true;
     status.textContent = 'Searching the periodic gait…';
     try {
-      const result = await api.simulate(formValues(form));
+      const result = await runSimulation(formValues(form), (job) => {
+        status.textContent = job.status === 'queued'
+          ? 'Queued: waiting for a worker…'
+          : `Searching the periodic gait… ${num(job.progress, 0)} %`;
+      });
       viewer?.destroy();
       viewer = null;
       if (result.status !== 'complete') {

@@ -1,7 +1,7 @@
 // Patients list: search, latest session status, new patient.
 import { api, itemsOf } from '../api.js';
 import { announce, field, h, mount } from '../dom.js';
-import { dateTime } from '../format.js';
+import { dateTime, num } from '../format.js';
 import { formValues, statusBadge } from './widgets.js';
 
 function newPatientForm(onCreated) {
@@ -33,15 +33,27 @@ function newPatientForm(onCreated) {
   return form;
 }
 
+/** Headline figures of an analysed session: SI of step length and walking speed. */
+function headline(latest) {
+  const parts = [];
+  if (latest.si_step_length_pct != null) parts.push(`SI step ${num(latest.si_step_length_pct, 1)} %`);
+  if (latest.walking_speed_m_s != null) parts.push(`${num(latest.walking_speed_m_s, 2)} m/s`);
+  return parts.length ? h('span', { class: 'headline', 'data-testid': 'latest-headline' },
+    ` · ${parts.join(' · ')}`) : null;
+}
+
 function latestCell(patient) {
   const cell = h('td', {});
   const latest = patient.latest_session;
   if (latest !== undefined) {
-    mount(cell, latest ? [statusBadge(latest.analysis_status ?? latest.status),
-      ' ', h('span', { class: 'muted' }, dateTime(latest.recorded_at || latest.uploaded_at))]
+    // The list carries it (GET /api/v1/patients: latest_session, or null without a session).
+    mount(cell, latest ? [statusBadge(latest.analysis_status, latest.progress ?? undefined), ' ',
+      h('a', { href: `#/sessions/${latest.id}`, class: 'muted' },
+        dateTime(latest.recorded_at || latest.uploaded_at)),
+      headline(latest)]
       : statusBadge(null));
   } else {
-    // The list did not include it: ask for the newest session, then its analysis.
+    // An older service without it: ask for the newest session, then its analysis.
     api.sessions(patient.id, 1).then(async (data) => {
       const s = itemsOf(data)[0];
       if (!s) return mount(cell, statusBadge(null));

@@ -194,6 +194,7 @@ NOT_PATIENT_DATA = {
     ("POST", "/api/v1/auth/token"),
     ("GET", "/api/v1/me"),
     ("POST", "/api/v1/simulate"),
+    ("GET", "/api/v1/simulations/{job_id}"),
 }
 
 

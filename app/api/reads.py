@@ -1,0 +1,112 @@
+"""What every read route does the same way: find the caller's row (filtered by organisation in
+:mod:`app.db.repository`) or answer 404, write the audit entry of the read, and shape a page.
+
+``ReadContext`` bundles the database session, the caller and the request origin (one
+dependency instead of three in each route): ``ctx.found(row, "session")``,
+``ctx.patient(patient_id, audit_as="Trends")``, ``ctx.audit("Analysis", resource_id=...,
+patient_id=...)``; :func:`page` builds the ``{items, total, limit, offset}`` answer.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Annotated, Any, TypeVar
+
+from fastapi import Depends, Query
+from pydantic import BaseModel
+from sqlalchemy.orm import Session
+
+from app.api import service
+from app.api.deps import ApiReader, FhirReader, OriginDep, SessionDep
+from app.db import repository as repo
+from app.db.models import Patient
+from app.schemas.common import Page
+from app.security.audit import RequestOrigin
+from app.security.principal import Principal
+
+T = TypeVar("T")
+M = TypeVar("M", bound=BaseModel)
+
+
+@dataclass(frozen=True)
+class PageQuery:
+    limit: int
+    offset: int
+
+
+def page_query(
+    limit: Annotated[int, Query(ge=1, le=200)] = 50,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> PageQuery:
+    return PageQuery(limit=limit, offset=offset)
+
+
+PageDep = Annotated[PageQuery, Depends(page_query)]
+
+
+def page(model: type[M], rows: Sequence[Any], *, total: int, query: PageQuery) -> Page[M]:
+    """One page of ``rows`` (ORM rows or dicts) as ``model`` items."""
+    return Page[model](  # type: ignore[valid-type]
+        items=[model.model_validate(r) for r in rows],
+        total=total,
+        limit=query.limit,
+        offset=query.offset,
+    )
+
+
+@dataclass(frozen=True)
+class ReadContext:
+    db: Session
+    principal: Principal
+    origin: RequestOrigin
+
+    def audit(
+        self,
+        resource_type: str,
+        *,
+        resource_id: uuid.UUID | str | None = None,
+        patient_id: uuid.UUID | None = None,
+    ) -> None:
+        service.audit_read(
+            db=self.db,
+            principal=self.principal,
+            origin=self.origin,
+            resource_type=resource_type,
+            resource_id=resource_id,
+            patient_id=patient_id,
+        )
+
+    def found(self, row: T | None, what: str) -> T:
+        """``row`` (already filtered by the caller's organisation), or 404 naming ``what``."""
+        if row is None:
+            raise service.not_found(what)
+        return row
+
+    def get(self, lookup: Callable[..., T | None], what: str, **key: Any) -> T:
+        """``lookup(db=, principal=, **key)`` from :mod:`app.db.repository`, or 404."""
+        return self.found(lookup(db=self.db, principal=self.principal, **key), what)
+
+    def patient(self, patient_id: uuid.UUID, *, audit_as: str | None = None) -> Patient:
+        """The caller's patient or 404; with ``audit_as``, the read of that resource type about
+        this patient is audited (``resource_id`` is the patient for ``Patient`` reads)."""
+        patient = self.get(repo.get_patient, "patient", patient_id=patient_id)
+        if audit_as is not None:
+            own = audit_as in ("Patient", "fhir:Patient")
+            self.audit(audit_as, resource_id=patient.id if own else None, patient_id=patient.id)
+        return patient
+
+
+def _api_context(db: SessionDep, reader: ApiReader, origin: OriginDep) -> ReadContext:
+    return ReadContext(db=db, principal=reader, origin=origin)
+
+
+def _fhir_context(db: SessionDep, reader: FhirReader, origin: OriginDep) -> ReadContext:
+    return ReadContext(db=db, principal=reader, origin=origin)
+
+
+ApiRead = Annotated[ReadContext, Depends(_api_context)]
+"""A clinician, or an EHR client with ``api.read``."""
+FhirRead = Annotated[ReadContext, Depends(_fhir_context)]
+"""A clinician, or an EHR client with ``fhir.read``."""

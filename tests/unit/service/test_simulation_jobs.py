@@ -1,0 +1,198 @@
+"""POST /api/v1/simulate: a job (202, polled at /api/v1/simulations/{id}) run by the worker,
+bounded input, rate-limited, a cap on jobs in flight; with an initial state, one synchronous
+forward pass (200). No worker consumes here: the worker task is called in-process."""
+
+from __future__ import annotations
+
+import json
+import uuid
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
+from app.api.service import SIMULATIONS_IN_FLIGHT_PER_ORGANISATION
+from app.db.models import Analysis
+from app.main import create_app
+from app.settings import Settings
+from tests.service_helpers import make_clinic
+from tests.unit.service.conftest import broker_messages
+from worker.queues import queue_name
+
+DATA = Path(__file__).resolve().parents[2] / "data"
+BODY = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male", "k_afo_nm_per_deg": 0.0}
+
+
+def _jobs(db: Session) -> list[Analysis]:
+    db.expire_all()
+    return list(db.scalars(sa.select(Analysis).where(Analysis.kind == "simulate")).all())
+
+
+def test_simulate_queues_a_job_polled_by_get(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    clinic = make_clinic(client, db, "Sim Clinic")
+    other = make_clinic(client, db, "Other Sim Clinic")
+    before = len(broker_messages(settings))
+    r = client.post("/api/v1/simulate", json=BODY, headers=clinic.clinician)
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert job["status"] == "queued" and job["progress"] == 0 and job["result"] is None
+    assert r.headers["location"] == f"/api/v1/simulations/{job['id']}"
+    assert job["parameters"]["stature_m"] == 1.78 and job["parameters"]["initial_state"] is None
+    # one message, on the simulate queue
+    messages = broker_messages(settings)[before:]
+    assert len(messages) == 1
+    envelope = json.loads(messages[0].read_text())
+    assert envelope["headers"]["task"] == "afogait.simulate"
+    assert envelope["properties"]["delivery_info"]["routing_key"] == queue_name(
+        settings.queue, "simulate"
+    )
+
+    got = client.get(f"/api/v1/simulations/{job['id']}", headers=clinic.clinician)
+    assert got.status_code == 200 and got.json()["status"] == "queued"
+    # the same job through the generic analysis resource
+    assert (
+        client.get(f"/api/v1/analyses/{job['id']}", headers=clinic.clinician).json()["kind"]
+        == "simulate"
+    )
+    # another organisation's clinician does not see it; EHR clients and devices do not simulate
+    assert (
+        client.get(f"/api/v1/simulations/{job['id']}", headers=other.clinician).status_code == 404
+    )
+    assert client.get(f"/api/v1/simulations/{job['id']}", headers=clinic.ehr).status_code == 403
+    assert client.post("/api/v1/simulate", json=BODY, headers=clinic.device).status_code == 403
+    assert (
+        client.get(f"/api/v1/simulations/{uuid.uuid4()}", headers=clinic.clinician).status_code
+        == 404
+    )
+
+
+def test_worker_task_runs_the_job_and_stores_the_simulate_document(
+    client: TestClient, db: Session, settings: Settings, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import worker.tasks
+
+    clinic = make_clinic(client, db, "Sim Worker Clinic")
+    job = client.post("/api/v1/simulate", json=BODY, headers=clinic.clinician).json()
+    monkeypatch.setattr(worker.tasks, "get_settings", lambda: settings)
+    calls = []
+
+    def fake_run(parameters: dict) -> dict:
+        calls.append(parameters)
+        return {"status": "complete", "global_error": 0.5, "trajectory": {"t_s": [0.0, 0.1]}}
+
+    monkeypatch.setattr("app.api.service.run_simulation", fake_run)
+    worker.tasks.simulate.run(job["id"])
+    assert calls == [job["parameters"]]
+    doc = client.get(f"/api/v1/simulations/{job['id']}", headers=clinic.clinician).json()
+    assert doc["status"] == "succeeded" and doc["progress"] == 100
+    assert doc["result"]["global_error"] == 0.5
+    assert "simulate_s" in doc["timings"]
+    # a redelivered message leaves the finished job alone
+    worker.tasks.simulate.run(job["id"])
+    assert len(calls) == 1
+
+
+def test_bad_or_oversized_input_is_refused_before_anything_is_queued(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    clinic = make_clinic(client, db, "Sim Bad Clinic")
+    before = len(broker_messages(settings))
+    cases = [
+        ({**BODY, "params": {"k_999": 1.0}}, "k_999"),
+        ({**BODY, "params": {f"k_{i}": 1.0 for i in range(11)}}, "params"),
+        ({**BODY, "stature_m": 9.0}, "stature_m"),
+        ({**BODY, "output_dt_s": 0.00001}, "output_dt_s"),
+        ({**BODY, "initial_state": {"theta_deg": [0] * 5, "thetadot_deg_s": [0] * 6}}, "theta_deg"),
+        (
+            {
+                **BODY,
+                "initial_state": {"theta_deg": [0, 0, 0, 0, 0, 400], "thetadot_deg_s": [0] * 6},
+            },
+            "theta_deg",
+        ),
+    ]
+    for body, field in cases:
+        r = client.post("/api/v1/simulate", json=body, headers=clinic.clinician)
+        assert r.status_code == 422, (body, r.text)
+        assert r.headers["content-type"] == "application/problem+json"
+        assert field in r.text
+    assert _jobs(db) == [] and len(broker_messages(settings)) == before
+
+
+def test_jobs_in_flight_are_capped_per_organisation(client: TestClient, db: Session) -> None:
+    clinic = make_clinic(client, db, "Sim Cap Clinic")
+    other = make_clinic(client, db, "Sim Cap Other")
+    for _ in range(SIMULATIONS_IN_FLIGHT_PER_ORGANISATION):
+        assert (
+            client.post("/api/v1/simulate", json=BODY, headers=clinic.clinician).status_code == 202
+        )
+    r = client.post("/api/v1/simulate", json=BODY, headers=clinic.admin)
+    assert r.status_code == 429 and "Retry-After" in r.headers
+    assert "queued or running" in r.json()["detail"]
+    # another organisation is not affected
+    assert client.post("/api/v1/simulate", json=BODY, headers=other.clinician).status_code == 202
+    # a finished job frees its place
+    job = _jobs(db)[0]
+    job.status = "succeeded"
+    db.commit()
+    assert client.post("/api/v1/simulate", json=BODY, headers=clinic.admin).status_code == 202
+
+
+def test_simulate_is_rate_limited_per_user(tmp_path: Path) -> None:
+    from app.db.engine import sessionmaker_for
+    from app.db.migrate import upgrade
+
+    settings = Settings(
+        data_dir=tmp_path / "var",
+        environment="test",
+        reaper_interval_s=0,
+        simulate_rate_limit="3/hour",
+    )
+    settings.ensure_dirs()
+    upgrade(settings.effective_database_url)
+    with (
+        TestClient(create_app(settings, frontend_dir=None)) as client,
+        sessionmaker_for(settings.effective_database_url)() as db,
+    ):
+        clinic = make_clinic(client, db, "Sim Rate Clinic")
+        bad = {**BODY, "params": {"k_999": 1.0}}  # counted too: validation comes after the limit
+        codes = [
+            client.post("/api/v1/simulate", json=bad, headers=clinic.clinician).status_code
+            for _ in range(4)
+        ]
+        assert codes == [422, 422, 422, 429]
+        # per user: the admin of the same clinic still may
+        assert client.post("/api/v1/simulate", json=BODY, headers=clinic.admin).status_code == 202
+
+
+def test_explicit_initial_state_is_one_synchronous_forward_pass(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    clinic = make_clinic(client, db, "Sim Fast Clinic")
+    state = json.loads((DATA / "pilot_afo_left_initial_state.json").read_text())
+    body = {**BODY, "k_afo_nm_per_deg": 3.4, "afo_side": "left", "start_side": "left",
+            "initial_state": state}  # fmt: skip
+    r = client.post("/api/v1/simulate", json=body, headers=clinic.clinician)
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    assert doc["status"] in ("complete", "incomplete")
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.cycle import simulate
+
+    direct = simulate(
+        anthropometry_from_stature(1.78, 68.4, "male"),
+        k_afo_nm_per_deg=3.4,
+        afo_side="left",
+        start_side="left",
+        initial_state=state,
+    ).to_dict()
+    assert doc["initial_state"] == direct["initial_state"]
+    assert doc["global_error"] == pytest.approx(direct["global_error"])
+    assert doc["events_s"] == pytest.approx(direct["events_s"])
+    assert doc["start_side"] == "left" and doc["afo_side"] == "left"
+    assert len(doc["trajectory"]["t_s"]) > 10
+    assert _jobs(db) == []  # nothing queued
