@@ -26,9 +26,9 @@ pytestmark = pytest.mark.integration
 
 MAX_EXAMPLES = 10
 """Per operation (about 30 operations): bounded so the module runs in a minute or two."""
-SKIPPED = {("POST", "/api/v1/simulate")}
-"""A synchronous forward-model run (seconds to minutes per generated body): fuzzing it is a
-load test of the model, not of the service; the model's own tests cover its inputs."""
+SKIPPED: set[tuple[str, str]] = set()
+"""None: POST /api/v1/simulate queues a job (or, with an initial state, runs one forward pass
+of milliseconds), so fuzzing it no longer load-tests the model."""
 
 
 @pytest.fixture(scope="module")
