@@ -5,10 +5,13 @@
 per gait metric per analysed session (session mean; the SD as a component), the recording
 Device and one Provenance per session (``search.mode = include``).
 
-Codes: LOINC has no session-level code for these IMU gait outputs (its walking-speed terms are
-24-hour activity statistics such as 41956-4 "Walking speed 24 hour maximum"), so every metric is
-coded in the local CodeSystem :data:`CODE_SYSTEM` (documented in docs/api.md), with the
-category ``activity`` from HL7's observation-category CodeSystem and UCUM units.
+Codes: LOINC where it has a term for exactly the measurement (:data:`LOINC_CODES`, each cited in
+docs/api.md), the local CodeSystem :data:`CODE_SYSTEM` (documented in docs/api.md) otherwise.
+Today LOINC has none: the LOINC terms found for walking speed, gait symmetry and the like are
+other measurements (24-hour activity statistics, a timed 4-metre walk test, a wearable's
+percentage of asymmetric steps), and none for step length or swing time was found, so every
+metric is coded locally. Category ``activity`` from HL7's observation-category CodeSystem; UCUM
+units.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from app.db.models import Device, GaitSession, Patient, SessionSummary
 FHIR_JSON = "application/fhir+json"
 CODE_SYSTEM = "https://afogait.example/fhir/CodeSystem/gait-metrics"
 UCUM = "http://unitsofmeasure.org"
+LOINC = "http://loinc.org"
 CATEGORY = {
     "coding": [
         {
@@ -48,7 +52,23 @@ METRICS: dict[str, tuple[str, str, str]] = {
     "si-swing-time": ("si_swing_time_pct", "Symmetry index of swing time (Eq. 3-1)", "%"),
 }
 
+LOINC_CODES: dict[str, tuple[str, str]] = {}
+"""Metric code -> (LOINC code, LOINC display), only where LOINC has a term for this very
+measurement (a per-session mean over gait cycles measured by an IMU); such a metric is coded
+with LOINC first and the local code second. Empty: docs/api.md lists the LOINC terms checked
+and why none fits."""
+
 router = APIRouter(prefix="/fhir/r4", tags=["fhir"])
+
+
+def metric_coding(code: str) -> list[dict[str, str]]:
+    """The Observation.code codings of one metric: LOINC (when mapped), then the local code."""
+    display = METRICS[code][1]
+    local = {"system": CODE_SYSTEM, "code": code, "display": display}
+    if code in LOINC_CODES:
+        loinc, loinc_display = LOINC_CODES[code]
+        return [{"system": LOINC, "code": loinc, "display": loinc_display}, local]
+    return [local]
 
 
 def fhir_response(resource: dict[str, Any], status: int = 200) -> JSONResponse:
@@ -109,10 +129,7 @@ def observation_resources(
             "id": f"{summary.id}-{code}",
             "status": "final",
             "category": [CATEGORY],
-            "code": {
-                "coding": [{"system": CODE_SYSTEM, "code": code, "display": display}],
-                "text": display,
-            },
+            "code": {"coding": metric_coding(code), "text": display},
             "subject": _ref("Patient", session.patient_id),
             "effectiveDateTime": effective,
             "issued": summary.created_at.isoformat(),
@@ -199,6 +216,11 @@ def _codes(raw: str | None) -> set[str] | None:
     codes = set()
     for token in raw.split(","):
         system, sep, code = token.strip().rpartition("|")
+        if sep and system == LOINC:
+            by_loinc = {loinc: metric for metric, (loinc, _) in LOINC_CODES.items()}
+            if code in by_loinc:
+                codes.add(by_loinc[code])
+            continue  # a LOINC code we do not use: nothing of ours matches
         if sep and system not in ("", CODE_SYSTEM):
             continue  # another system: nothing of ours matches
         if code not in METRICS:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import uuid
 from datetime import UTC, datetime
+from pathlib import Path
 
 from fastapi.testclient import TestClient
 from fhir.resources.R4B.bundle import Bundle
@@ -16,8 +17,12 @@ from sqlalchemy.orm import Session
 from app.db.models import Device, GaitSession, Patient, SessionSummary
 from app.fhir import (
     CODE_SYSTEM,
+    LOINC,
+    LOINC_CODES,
     METRICS,
+    _codes,
     device_resource,
+    metric_coding,
     observation_resources,
     patient_resource,
     provenance_resource,
@@ -148,3 +153,49 @@ def test_bundle_of_the_search_is_valid(client: TestClient, db: Session) -> None:
     assert r.status_code == 400 and r.json()["errors"][0]["field"] == "code"
     r = client.get("/fhir/r4/Observation", params={"patient": "nope"}, headers=clinic.ehr)
     assert r.status_code == 400 and r.json()["errors"][0]["field"] == "patient"
+
+
+DOCS = Path(__file__).resolve().parents[3] / "docs" / "api.md"
+
+
+def test_codes_are_loinc_only_where_mapped_and_documented() -> None:
+    """Every metric is coded in the local CodeSystem, and with LOINC (first) only where
+    LOINC_CODES maps it; every local code is in docs/api.md's table, every LOINC code used is
+    cited there, and the LOINC terms checked and not used are named with the reason."""
+    docs = DOCS.read_text()
+    assert set(LOINC_CODES) <= set(METRICS)
+    for code in METRICS:
+        coding = metric_coding(code)
+        assert coding[-1] == {"system": CODE_SYSTEM, "code": code, "display": METRICS[code][1]}
+        if code in LOINC_CODES:
+            assert coding[0] == {
+                "system": LOINC,
+                "code": LOINC_CODES[code][0],
+                "display": LOINC_CODES[code][1],
+            }
+            assert LOINC_CODES[code][0] in docs
+        else:
+            assert len(coding) == 1
+        assert f"`{code}`" in docs
+    for rejected in ("41956-4", "83172-7", "112432-0"):
+        assert rejected in docs and rejected not in {c for c, _ in LOINC_CODES.values()}
+
+
+def test_a_loinc_mapped_metric_carries_both_codings_and_is_searchable(monkeypatch) -> None:
+    import app.fhir
+
+    # a made-up mapping (not a real LOINC code): the mechanism, not a claim about LOINC
+    monkeypatch.setattr(app.fhir, "LOINC_CODES", {"walking-speed": ("00000-0", "Test term")})
+    session, summary = _rows()
+    speed = observation_resources(session=session, summary=summary, codes={"walking-speed"})[0]
+    model = Observation.model_validate(speed)
+    assert [(c.system, c.code) for c in model.code.coding] == [
+        (LOINC, "00000-0"),
+        (CODE_SYSTEM, "walking-speed"),
+    ]
+    assert _codes(f"{LOINC}|00000-0") == {"walking-speed"}
+    assert _codes(f"{LOINC}|99999-9") == set()  # a LOINC code we do not use matches nothing
+    assert _codes(f"{CODE_SYSTEM}|walking-speed,si-swing-time") == {
+        "walking-speed",
+        "si-swing-time",
+    }
