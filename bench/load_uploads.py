@@ -7,7 +7,9 @@ uploaded. Then, with the workers analysing:
 
 1. raw ingest limit: the same session files hashed, parsed (``app.imu.io.load_session``) and
    written to disk by a plain script, one process per core;
-2. load: ``--devices`` devices upload distinct 10-minute 100 Hz sessions back to back while
+2. load: ``--concurrency`` upload loops send distinct 10-minute 100 Hz sessions back to back,
+   each upload from the next of ``--devices`` devices in turn (so that no device passes its
+   own rate limit, 120 uploads/min, as a few devices uploading 20/s would), while
    ``--readers`` clinicians read patient pages, session lists, analyses and trends.
 
 Prints accepted uploads/s, p50/p95/p99 latencies, the error rate, the ratio to the raw limit,
@@ -132,17 +134,20 @@ async def run_load(
     patient_ids: list[str],
     body: bytes,
     seconds: float,
+    concurrency: int,
 ) -> dict[str, Any]:
     uploads: list[tuple[float, int]] = []
     reads: list[tuple[float, int]] = []
     analysis_ids: list[str] = []
     stop = time.monotonic() + seconds
     counter = iter(range(10**9))
-    limits = httpx.Limits(max_connections=len(devices) + len(readers) + 4)
+    limits = httpx.Limits(max_connections=concurrency + len(readers) + 4)
+    turn = iter(range(10**9))
     async with httpx.AsyncClient(base_url=base_url, timeout=60, limits=limits) as client:
 
-        async def device_loop(headers: dict[str, str]) -> None:
+        async def device_loop() -> None:
             while time.monotonic() < stop:
+                headers = devices[next(turn) % len(devices)]
                 content = variant(body, next(counter))
                 t0 = time.perf_counter()
                 try:
@@ -181,7 +186,7 @@ async def run_load(
 
         t0 = time.perf_counter()
         await asyncio.gather(
-            *(device_loop(h) for h in devices),
+            *(device_loop() for _ in range(concurrency)),
             *(reader_loop(h, k) for k, h in enumerate(readers)),
         )
         wall = time.perf_counter() - t0
@@ -267,9 +272,10 @@ def make_session_file(path: Path) -> None:
 
 
 def make_clinic(
-    url: str, base_url: str, label: str, n_readers: int, n_devices: int
+    url: str, base_url: str, label: str, n_readers: int, n_patients: int, n_devices: int
 ) -> tuple[list[dict[str, str]], list[dict[str, str]], list[str]]:
-    """Clinicians (direct in the database), patients, AFOs and devices (through the API)."""
+    """Clinicians (direct in the database), patients with an AFO each and devices spread over
+    them (through the API)."""
     from app.api.service import create_user
     from app.db.engine import sessionmaker_for
 
@@ -289,8 +295,8 @@ def make_clinic(
         )
         r.raise_for_status()
         readers.append({"Authorization": f"Bearer {r.json()['access_token']}"})
-    devices, patient_ids = [], []
-    for i in range(n_devices):
+    patient_ids, afo_ids = [], []
+    for i in range(n_patients):
         p = client.post(
             "/api/v1/patients",
             json={
@@ -304,13 +310,18 @@ def make_clinic(
             json={"label": "PLS", "stiffness_nm_per_deg": 3.4},
             headers=readers[0],
         ).json()
-        dev = client.post(
-            f"/api/v1/patients/{p['id']}/devices",
-            json={"serial": f"IMU-{label}-{i}", "afo_id": afo["id"]},
-            headers=readers[0],
-        ).json()
-        devices.append({"Authorization": f"Bearer {dev['token']}"})
         patient_ids.append(p["id"])
+        afo_ids.append(afo["id"])
+    devices = []
+    for i in range(n_devices):
+        k = i % n_patients
+        dev = client.post(
+            f"/api/v1/patients/{patient_ids[k]}/devices",
+            json={"serial": f"IMU-{label}-{i}", "afo_id": afo_ids[k]},
+            headers=readers[0],
+        )
+        dev.raise_for_status()
+        devices.append({"Authorization": f"Bearer {dev.json()['token']}"})
     client.close()
     return readers, devices, patient_ids
 
@@ -330,7 +341,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--session", type=Path, help="a 10-minute 100 Hz session CSV")
     parser.add_argument("--seconds", type=float, default=60.0, help="load per phase")
-    parser.add_argument("--devices", type=int, default=6)
+    parser.add_argument("--concurrency", type=int, default=6, help="upload loops")
+    parser.add_argument("--devices", type=int, default=60, help="device identities in turn")
+    parser.add_argument("--patients", type=int, default=6)
     parser.add_argument("--readers", type=int, default=2)
     parser.add_argument("--api-processes", type=int, default=3)
     parser.add_argument("--raw-files", type=int, default=16)
@@ -428,8 +441,9 @@ def main() -> int:
             api = start_api(env, port, processes, data / f"api{k}.log", tree)
             base_url = f"http://127.0.0.1:{port}"
             if label not in clinics:
-                clinics[label] = make_clinic(url, base_url, label.split()[0], args.readers,
-                                             args.devices)  # fmt: skip
+                clinics[label] = make_clinic(
+                    url, base_url, label.split()[0], args.readers, args.patients, args.devices
+                )
             readers, devices, patient_ids = clinics[label]
             if not primed:  # the workers start analysing before anything is measured
                 for i, h in enumerate(devices[:2]):
@@ -454,7 +468,11 @@ def main() -> int:
             c0, t0 = cycles_done(), time.monotonic()
             load_mid = load_avg()
             cpu0 = cpu_snapshot(groups)
-            run = asyncio.run(run_load(base_url, devices, readers, patient_ids, body, args.seconds))
+            run = asyncio.run(
+                run_load(
+                    base_url, devices, readers, patient_ids, body, args.seconds, args.concurrency
+                )
+            )
             cpu1 = cpu_snapshot(groups)
             c1, t1 = cycles_done(), time.monotonic()
             load_after = load_avg()
@@ -487,6 +505,7 @@ def main() -> int:
                 "session_bytes": len(body),
                 "api_processes": processes,
                 "devices": args.devices,
+                "concurrency": args.concurrency,
                 "readers": args.readers,
                 "worker_nice": args.worker_nice,
                 "seconds": run["wall_s"],
@@ -520,8 +539,9 @@ def main() -> int:
 def print_phase(out: dict[str, Any], raw_processes: int) -> None:
     up, rd_sum = out["uploads"], out["reads"]
     print(
-        f"== {out['variant']}: {out['session_bytes'] / 1e6:.2f} MB sessions, {out['devices']} "
-        f"devices, {out['readers']} readers, {out['api_processes']} API processes, 2 workers "
+        f"== {out['variant']}: {out['session_bytes'] / 1e6:.2f} MB sessions, "
+        f"{out['concurrency']} upload loops over {out['devices']} devices, {out['readers']} "
+        f"readers, {out['api_processes']} API processes, 2 workers "
         f"(nice {out['worker_nice']}), {out['seconds']:.0f} s; load average (1/5/15 min) "
         + " -> ".join(out["load_avg_before_raw_during_after"])
     )
