@@ -233,7 +233,7 @@ def table_3_5_conditions() -> list[dict]:
                 shank_pitch_rate_deg_s=(row["thetadot_t0"], row["thetadot_t1"], row["thetadot_t2"]),
             )
             t0 = time.perf_counter()
-            from app.model.inverse import anchor_options
+            from app.model.inverse import anchor_options, prior_vector
 
             sol = solve_cycle(
                 targets,
@@ -241,6 +241,7 @@ def table_3_5_conditions() -> list[dict]:
                 k_afo_nm_per_deg=k_afo[j],
                 afo_side="left",
                 seed=0,
+                warm_start=[prior_vector()],
                 options=anchor_options(),
             )
             elapsed = time.perf_counter() - t0

@@ -238,24 +238,31 @@ def solve_anchor(
     afo_side: str,
     seed: int = 0,
     options: Any = None,
-) -> list[list[float]]:
+) -> list[dict]:
     """Warm start shared by every cycle of a session: the solution of the session's median
-    cycle (:func:`app.model.inverse.median_targets`).
+    cycle (:func:`app.model.inverse.median_targets`) as a
+    :class:`~app.model.inverse.WarmStart` dict (JSON; the worker stores it): its variables,
+    the t0 pitch and rate it was solved at, its model features and their finite-difference
+    derivatives (one batch of 17 runs, shared by every cycle).
 
-    The anchor's own search starts from the model's near-periodic gait for this body and AFO
-    (:func:`app.model.inverse.periodic_prior_vector`), :func:`app.model.inverse.prior_vector`
-    (the model's default lumped parameters) and a Sobol batch over the box. Every cycle then
-    starts from the same anchor, so a cycle's result does not depend on how
-    many workers ran the session or in which order (the seed's "previous cycle" warm start
-    would chain the cycles and serialise them). Returns ``[]`` when there are no cycles.
+    The anchor's own search (:func:`app.model.inverse.anchor_options`) starts from
+    :func:`app.model.inverse.prior_vector` (the model's default lumped parameters), then a batch
+    of initial conditions at those parameters and a Sobol batch over the box, and continues
+    the best complete candidates to the median targets with their free directions pulled back
+    to the prior. Every cycle then starts from the same anchor, so a cycle's result does not
+    depend on how many workers ran the session or in which order (the seed's "previous cycle"
+    warm start would chain the cycles and serialise them). Returns ``[]`` when there are no
+    cycles or nothing completes a cycle.
     """
     from app.model.inverse import (
         CycleTargets,
+        InverseOptions,
+        ModelEvaluator,
         anchor_options,
         median_targets,
-        periodic_prior_vector,
         prior_vector,
-        solve_cycle,
+        solve_cycle_with,
+        warm_start_at,
     )
 
     if not cycles:
@@ -263,22 +270,16 @@ def solve_anchor(
     anthropometry = subject_anthropometry(subject)
     anchor_targets = median_targets([CycleTargets.from_mapping(c) for c in cycles])
     afo_side = _check_afo_side(afo_side)
-    warm = [prior_vector()]
-    periodic = periodic_prior_vector(
-        anthropometry, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
+    evaluator = ModelEvaluator(
+        anthropometry, anchor_targets, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
     )
-    if periodic is not None:
-        warm.insert(0, periodic)
-    solution = solve_cycle(
-        anchor_targets,
-        anthropometry,
-        k_afo_nm_per_deg=k_afo_nm_per_deg,
-        afo_side=afo_side,
-        seed=seed,
-        warm_start=warm,
-        options=anchor_options(options),
+    opts = anchor_options(options)
+    solution = solve_cycle_with(
+        evaluator, anchor_targets, seed=seed, warm_start=[prior_vector()], options=opts
     )
-    return [solution.variables.tolist()] if solution.complete else []
+    if not solution.complete:
+        return []
+    return [warm_start_at(solution, evaluator, options=options or InverseOptions()).to_dict()]
 
 
 def analyze_cycle(
@@ -288,7 +289,7 @@ def analyze_cycle(
     k_afo_nm_per_deg: float,
     afo_side: str,
     seed: int = 0,
-    warm_start: Sequence[Sequence[float]] | None = None,
+    warm_start: Sequence[Any] | None = None,
     include_trajectory: bool = True,
     options: Any = None,
 ) -> dict:

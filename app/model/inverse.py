@@ -75,7 +75,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import lsq_linear
 from scipy.stats import qmc
 
 from app.errors import InputError
@@ -290,7 +290,7 @@ periodic state of the pilot (-36, -18 deg, 204, -58 deg/s)."""
 
 
 def prior_vector() -> list[float]:
-    """The Eq. 3-15 vector a session's anchor search starts from (besides its Sobol batch):
+    """The Eq. 3-15 vector a session's anchor search starts from:
     :data:`PRIOR_INITIAL_CONDITIONS` and the model's default lumped parameters
     (``app.model.parameters.DEFAULT_LUMPED_PARAMETERS``: Table 2-2 with the calibrated k_i12,
     the same on both sides so the seed's and the model's side numbering agree)."""
@@ -307,7 +307,9 @@ def periodic_prior_vector(
     (``app.model.search.find_periodic_state`` with the default lumped parameters, the cycle
     starting at the AFO side's toe-off): its back hip/ankle angles and rates and the default
     parameters. None when the search finds no complete cycle. Costs one periodic-state search
-    (about 20 s here), so a session runs it once, for its anchor."""
+    (about 900 model runs); the anchor no longer needs it (its initial-condition batch at the
+    default parameters finds complete cycles in a quarter of that), it is kept for callers that
+    want the model's own gait as a starting point."""
     from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
     from app.model.search import find_periodic_state
 
@@ -329,19 +331,20 @@ def periodic_prior_vector(
 
 
 def anchor_options(options: InverseOptions | None = None) -> InverseOptions:
-    """The larger search used for a session's anchor (no warm start yet): 512 Sobol
-    candidates, 4 quasi-Newton starts of 25 iterations, a least-squares fallback, and no
-    energy stage: the anchor is a warm start, best left near the middle of the session's
-    feasible set rather than at its low-energy edge."""
+    """The search used for a session's anchor (no warm start yet): a larger global batch
+    (256 initial-condition candidates at the warm start's lumped parameters plus 64 over the
+    whole box), up to 4 continuation starts, the null-space pull towards the prior, a larger
+    budget, and no energy stage: the anchor is a warm start, best left near the prior rather
+    than at the low-energy edge of the feasible set."""
     from dataclasses import replace
 
     opts = options or InverseOptions()
     return replace(
         opts,
-        n_global=max(opts.n_global, 512),
+        n_global=max(opts.n_global, 64),
+        n_neighbourhood=max(opts.n_neighbourhood, 256),
         n_local_starts=max(opts.n_local_starts, 4),
-        max_quasi_newton_iterations=max(opts.max_quasi_newton_iterations, 25),
-        max_feasibility_evaluations=max(opts.max_feasibility_evaluations, 300),
+        max_evaluations=max(opts.max_evaluations, 1200),
         minimize_energy=False,
     )
 
@@ -363,7 +366,7 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
 
 @dataclass(frozen=True)
 class InverseOptions:
-    """Tolerances and effort of :func:`solve_cycle`.
+    """Tolerances and effort of :func:`solve_cycle` (method: module docstring).
 
     ``angle_tolerance_deg`` is the seed's eps_1 and ``rate_tolerance_deg_s`` its eps_2
     (Section 3.2.3.3); ``time_tolerance_s`` is the numerical band of the equalities 3-16/3-17.
@@ -372,21 +375,31 @@ class InverseOptions:
     angle_tolerance_deg: float = 1.0
     rate_tolerance_deg_s: float = 10.0
     time_tolerance_s: float = 0.005
-    n_global: int = 64
-    """Scrambled Sobol candidates over the whole box."""
-    n_neighbourhood: int = 32
-    """Candidates drawn around each warm start (uniform in a cube of half-width
-    ``neighbourhood_radius`` of the unit box)."""
-    neighbourhood_radius: float = 0.08
+    max_evaluations: int = 400
+    """Hard cap on model runs per cycle (every stage together)."""
+    max_continuation_evaluations: int = 150
+    """Model runs one continuation (from one source to the cycle's targets) may spend."""
+    n_global: int = 32
+    """Fallback only: scrambled Sobol candidates over the whole box."""
+    n_neighbourhood: int = 64
+    """Fallback only: Sobol candidates over the box's initial-condition ranges, at each warm
+    start's lumped parameters (the four initial conditions decide whether a cycle completes)."""
     n_local_starts: int = 2
-    max_quasi_newton_iterations: int = 20
-    """Broyden iterations of the feasibility stage (one model run each)."""
-    max_jacobian_refreshes: int = 2
-    """Fresh finite-difference Jacobians (15 runs each) when the Broyden model stalls."""
-    max_feasibility_evaluations: int = 0
-    """Budget of the least-squares fallback (0 = none; each Jacobian costs 15 runs)."""
-    max_energy_iterations: int = 6
-    energy_step: float = 0.02
+    """Fallback only: continuations from the best complete candidates."""
+    max_corrector_evaluations: int = 60
+    """Model runs the corrector may spend at one point of the path."""
+    trust_radius: float = 0.1
+    """First trust radius of a corrector step (inf-norm, unit box)."""
+    max_trust_radius: float = 0.3
+    corridor: float = 1.5
+    """Scaled residual band the path's intermediate points must reach (1 = the tolerances,
+    required at the end)."""
+    min_path_step: float = 1.0 / 64.0
+    """Smallest step along the path before a continuation gives up."""
+    aim: float = 0.5
+    """Half-width (scaled) of the band the energy stage's correction aims into."""
+    max_energy_iterations: int = 4
+    energy_step: float = 0.005
     """First step length of the energy descent, in the unit box (inf-norm)."""
     minimize_energy: bool = True
     box: SearchBox = MODEL_BOX
@@ -403,9 +416,18 @@ class InverseOptions:
             if not getattr(self, name) > 0:
                 raise InputError("tolerances must be positive", field=name)
         if self.n_local_starts < 1:
-            raise InputError("the search needs at least one candidate", field="n_global")
+            raise InputError("the search needs at least one start", field="n_local_starts")
         if self.n_global < 0 or self.n_neighbourhood < 0:
             raise InputError("candidate counts must be >= 0", field="n_global")
+        if self.max_evaluations < 1 or self.max_continuation_evaluations < 1:
+            raise InputError("evaluation budgets must be >= 1", field="max_evaluations")
+        if not (0.0 < self.aim <= 1.0):
+            raise InputError("must be in (0, 1]", field="aim")
+        if not (0 < self.trust_radius <= self.max_trust_radius and self.corridor >= 1.0):
+            raise InputError("0 < trust radius <= max and corridor >= 1 needed",
+                             field="corridor")
+        if not 0 < self.min_path_step <= 1:
+            raise InputError("must be in (0, 1]", field="min_path_step")
 
 
 @dataclass(frozen=True)
@@ -422,7 +444,10 @@ class Evaluation:
 
 
 BatchEvaluator = Callable[[np.ndarray], Evaluation]
-"""Maps an (n, 14) array of Eq. 3-15 vectors to an :class:`Evaluation`."""
+"""Maps an (n, 14) array of Eq. 3-15 vectors to an :class:`Evaluation`. An evaluator that also
+accepts ``start=(pitch_deg, rate_deg_s)`` (the measured shank pitch and rate at t0 that build
+the initial state) and says so with ``supports_start = True`` lets the solver continue a warm
+start solved at another cycle's t0 (:class:`ModelEvaluator` does)."""
 
 INCOMPLETE_PENALTY = 1e3
 """Scaled residual assigned to every constraint of a cycle that does not complete."""
@@ -433,7 +458,13 @@ def scaled_residuals(
 ) -> np.ndarray:
     """(n, 6) residuals divided by their tolerances; :data:`INCOMPLETE_PENALTY` where the
     model did not complete the cycle. ``|value| <= 1`` everywhere means feasible."""
-    scaled = (np.atleast_2d(features) - targets.measured()) / options.tolerances()
+    return _scale(features, complete, targets.measured(), options.tolerances())
+
+
+def _scale(
+    features: np.ndarray, complete: np.ndarray, measured: np.ndarray, tol: np.ndarray
+) -> np.ndarray:
+    scaled = (np.atleast_2d(features) - measured) / tol
     scaled = np.where(np.asarray(complete)[:, None], scaled, INCOMPLETE_PENALTY)
     return np.nan_to_num(scaled, nan=INCOMPLETE_PENALTY, posinf=INCOMPLETE_PENALTY,
                          neginf=-INCOMPLETE_PENALTY)
@@ -462,9 +493,13 @@ class InverseSolution:
     n_evaluations: int
     wall_time_s: float
     stage: str
-    """Which stage produced the returned point: ``global``, ``feasibility`` or ``energy``."""
+    """Which stage produced the returned point: ``warm`` (a continuation from a warm start),
+    ``global`` (a continuation from the fallback batch), ``energy`` (the energy descent after
+    either), or ``none`` (nothing complete)."""
     message: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    """``evaluations_by_stage`` (model runs per stage), ``features`` (the model's six measured
+    quantities at the solution) and, from :func:`solve_cycle`, the model-side parameters."""
 
     def variables_dict(self) -> dict[str, float]:
         return {n: float(v) for n, v in zip(VARIABLE_NAMES, self.variables, strict=True)}
@@ -483,23 +518,141 @@ class InverseSolution:
         return {n: float(v) for n, v in zip(RESIDUAL_NAMES, self.tolerances, strict=True)}
 
 
+# --------------------------------------------------------------------------------------------
+# Warm starts
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """A solved point to start a cycle from: its Eq. 3-15 ``variables`` (interface units) and,
+    when known, the ``start`` (measured pitch and rate at t0) it was solved at, the model's six
+    measured quantities there (``features``, :data:`RESIDUAL_NAMES` order), and the derivatives
+    of those features with respect to the variables (``jacobian``, 6 x 14, feature units per
+    variable unit), to the start (``start_jacobian``, 6 x 2, per deg and per deg/s) and the
+    energy's gradient (``energy_gradient``, 14). JSON form: :meth:`to_dict`.
+
+    A warm start without ``start``/``features`` (a bare 14-vector) is taken as a point at the
+    cycle's own t0 and costs one model run to learn its features; without the Jacobians, the
+    first step costs one finite-difference batch (15 runs)."""
+
+    variables: tuple[float, ...]
+    start: tuple[float, float] | None = None
+    features: tuple[float, ...] | None = None
+    jacobian: tuple[tuple[float, ...], ...] | None = None
+    start_jacobian: tuple[tuple[float, ...], ...] | None = None
+    energy_gradient: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if len(self.variables) != len(VARIABLE_NAMES):
+            raise InputError(f"a warm start needs {len(VARIABLE_NAMES)} values", field="warm_start")
+        if not all(math.isfinite(v) for v in self.variables):
+            raise InputError("warm-start values must be finite", field="warm_start")
+        shapes = {
+            "start": (self.start, (2,)),
+            "features": (self.features, (6,)),
+            "jacobian": (self.jacobian, (6, 14)),
+            "start_jacobian": (self.start_jacobian, (6, 2)),
+            "energy_gradient": (self.energy_gradient, (14,)),
+        }
+        for name, (value, shape) in shapes.items():
+            if value is None:
+                continue
+            arr = np.asarray(value, dtype=float)
+            if arr.shape != shape or not np.all(np.isfinite(arr)):
+                raise InputError(f"must be finite with shape {shape}", field=f"warm_start.{name}")
+        if (self.start is None) != (self.features is None):
+            raise InputError("start and features go together", field="warm_start.start")
+
+    @classmethod
+    def coerce(cls, value: Any) -> WarmStart:
+        """From a :class:`WarmStart`, its :meth:`to_dict` or a bare sequence of 14 numbers."""
+        if isinstance(value, WarmStart):
+            return value
+        if isinstance(value, Mapping):
+            unknown = set(value) - {f.name for f in cls.__dataclass_fields__.values()}
+            if unknown or "variables" not in value:
+                raise InputError(f"unknown or missing warm-start keys {sorted(unknown)}",
+                                 field="warm_start")
+
+            def tup(v: Any) -> Any:
+                if v is None:
+                    return None
+                arr = np.asarray(v, dtype=float)
+                return tuple(map(tuple, arr.tolist())) if arr.ndim == 2 else tuple(arr.tolist())
+
+            return cls(**{k: tup(v) for k, v in value.items()})
+        try:
+            return cls(tuple(float(v) for v in value))
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"a warm start must be 14 numbers: {exc}", field="warm_start") from exc
+
+    def to_dict(self) -> dict[str, Any]:
+        def plain(v: Any) -> Any:
+            return None if v is None else np.asarray(v, dtype=float).tolist()
+
+        return {
+            "variables": plain(self.variables),
+            "start": plain(self.start),
+            "features": plain(self.features),
+            "jacobian": plain(self.jacobian),
+            "start_jacobian": plain(self.start_jacobian),
+            "energy_gradient": plain(self.energy_gradient),
+        }
+
+
+# --------------------------------------------------------------------------------------------
+# The solver
+# --------------------------------------------------------------------------------------------
+
+
 class _CountingEvaluator:
-    """Wraps a batch evaluator: counts model runs and memoises the last points asked for."""
+    """Wraps a batch evaluator: counts model runs per stage, memoises points, and remembers the
+    best point seen at the cycle's own t0 (feasible with the lowest energy, else the least
+    violation): whatever stage found it, that point is the answer."""
 
-    def __init__(self, evaluate: BatchEvaluator) -> None:
+    def __init__(self, evaluate: BatchEvaluator, targets: CycleTargets, opts: InverseOptions):
         self._evaluate = evaluate
+        self.supports_start = bool(getattr(evaluate, "supports_start", False))
+        self.own_start = (
+            float(targets.shank_pitch_deg[0]),
+            float(targets.shank_pitch_rate_deg_s[0]),
+        )
+        self.measured = targets.measured()
+        self.tol = opts.tolerances()
+        self.box = opts.box
+        self.budget = opts.max_evaluations
         self.n_evaluations = 0
+        self.by_stage: dict[str, int] = {}
+        self.stage = "warm"
         self._cache: dict[bytes, tuple[np.ndarray, float, bool]] = {}
+        self.best: tuple[float, float, np.ndarray, str] | None = None
 
-    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        keys = [row.tobytes() for row in x]
+    @property
+    def exhausted(self) -> bool:
+        return self.n_evaluations >= self.budget
+
+    def __call__(
+        self, u: np.ndarray, start: tuple[float, float] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Features, energy, completeness of unit-box points ``u`` at ``start`` (None = own)."""
+        u = np.atleast_2d(np.asarray(u, dtype=float))
+        x = self.box.from_unit(u)
+        own = start is None or (start[0] == self.own_start[0] and start[1] == self.own_start[1])
+        if not own and not self.supports_start:
+            raise RuntimeError("this evaluator cannot change the t0 pitch")
+        tag = b"" if own else np.asarray(start, dtype=float).tobytes()
+        keys = [row.tobytes() + tag for row in x]
         todo = [i for i, k in enumerate(keys) if k not in self._cache]
         if todo:
-            ev = self._evaluate(x[todo])
+            ev = self._evaluate(x[todo]) if own else self._evaluate(x[todo], start=start)  # type: ignore[call-arg]
             self.n_evaluations += len(todo)
+            self.by_stage[self.stage] = self.by_stage.get(self.stage, 0) + len(todo)
             for j, i in enumerate(todo):
                 self._cache[keys[i]] = (ev.features[j], float(ev.energy_j[j]), bool(ev.complete[j]))
+                if own:
+                    self._remember(x[todo[j]], ev.features[j], float(ev.energy_j[j]),
+                                   bool(ev.complete[j]))
             if len(self._cache) > 4096:
                 for k in list(self._cache)[:2048]:
                     del self._cache[k]
@@ -508,13 +661,277 @@ class _CountingEvaluator:
         complete = np.array([self._cache[k][2] for k in keys])
         return feats, energy, complete
 
+    def _remember(self, x: np.ndarray, features: np.ndarray, energy: float, complete: bool) -> None:
+        s = _scale(features[None, :], np.array([complete]), self.measured, self.tol)
+        v = float(violation(s)[0])
+        e = energy if complete and math.isfinite(energy) else math.inf
+        if self.best is None or (v, e) < self.best[:2]:
+            self.best = (v, e, x.copy(), self.stage)
+
+
+@dataclass
+class _Path:
+    """The homotopy from a source (a point solved at ``start_src`` with model features
+    ``m_src``) to the cycle: at ``lam`` the initial state uses ``start(lam)`` and the targets
+    are ``m(lam)``, both linear in ``lam``; at ``lam = 1`` exactly the cycle's own."""
+
+    counter: _CountingEvaluator
+    start_src: np.ndarray
+    m_src: np.ndarray
+    opts: InverseOptions
+
+    def start(self, lam: float) -> tuple[float, float] | None:
+        if lam >= 1.0 or not self.counter.supports_start:
+            return None
+        own = np.asarray(self.counter.own_start)
+        s = self.start_src + lam * (own - self.start_src)
+        return (float(s[0]), float(s[1]))
+
+    def measured(self, lam: float) -> np.ndarray:
+        if lam >= 1.0:
+            return self.counter.measured
+        return self.m_src + lam * (self.counter.measured - self.m_src)
+
+    def residuals(self, u: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        f, e, c = self.counter(u, self.start(lam))
+        return _scale(f, c, self.measured(lam), self.counter.tol), e, c
+
+    def jacobian(
+        self, u: np.ndarray, lam: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+        """Forward differences in one batch of 15 runs at (u, lam): scaled residuals, their
+        Jacobian (6 x 14, unit box), the energy gradient (14) and the energy; None if a run
+        does not complete."""
+        h = np.where(u + self.opts.fd_step <= 1.0, self.opts.fd_step, -self.opts.fd_step)
+        pts = np.vstack([u, u + np.diag(h)])
+        s, e, c = self.residuals(pts, lam)
+        if not np.all(c):
+            return None
+        jac = (s[1:] - s[0]).T / h
+        grad = (e[1:] - e[0]) / h
+        return s[0], jac, grad, float(e[0])
+
+
+def _band_step(
+    jac: np.ndarray, r: np.ndarray, aim: float, pull: np.ndarray | None = None
+) -> np.ndarray:
+    """The least change d of the variables (2-norm in the unit box) whose linear prediction
+    ``r + J d`` lies inside ``[-aim, aim]`` on every residual; with ``pull`` = w, the change
+    closest to w with that property (its null-space part is w's).
+
+    Writing ``y = r + J d`` for the predicted residuals, the least-norm d for a given y is
+    ``J^T (J J^T)^-1 (y - r)``, of squared norm ``(y - r)^T (J J^T)^-1 (y - r)``: so y is the
+    point of the band box nearest to r in the metric ``(J J^T)^-1``, a 6-variable bounded least
+    squares problem (scipy ``lsq_linear``, BVLS: exact and deterministic). Residuals already
+    inside the band cost nothing, so the step does not spend itself re-centering them."""
+    m = jac @ jac.T
+    w_eig, v_eig = np.linalg.eigh((m + m.T) / 2)
+    floor = 1e-12 * max(float(w_eig.max()), 1e-300)
+    w_eig = np.maximum(w_eig, floor)
+    minv = (v_eig / w_eig) @ v_eig.T
+    a = (v_eig / np.sqrt(w_eig)).T
+    b = r if pull is None else r + jac @ pull
+    y = lsq_linear(a, a @ b, bounds=(-aim, aim), method="bvls").x
+    d = jac.T @ (minv @ (y - r))
+    if pull is not None:
+        d = d + pull - jac.T @ (minv @ (jac @ pull))
+    return d
+
+
+@dataclass
+class _Track:
+    """Where a continuation got to."""
+
+    u: np.ndarray
+    lam: float
+    r: np.ndarray
+    jac: np.ndarray | None
+    d_lam: np.ndarray
+    grad: np.ndarray | None
+    energy: float
+
+
+def _min_norm_step(jac: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The least-norm step d (unit box) with ``J d = -r``: ``d = -J^T (J J^T)^-1 r``. It moves
+    only along the directions the constraints see and leaves the eight others where the warm
+    start put them. (The regularisation is relative to the largest eigenvalue and tiny: the
+    residuals' sensitivities span three to four decades, and a damping scaled to their mean
+    would stall the weakly observed residuals.)"""
+    m = jac @ jac.T
+    w, v = np.linalg.eigh((m + m.T) / 2)
+    w = np.maximum(w, 1e-12 * max(float(w.max()), 1e-300))
+    return -jac.T @ ((v / w) @ (v.T @ r))
+
+
+def _correct(
+    path: _Path, lam: float, u: np.ndarray, jac: np.ndarray | None, grad: np.ndarray | None,
+    goal: float, budget_end: int,
+) -> tuple[bool, np.ndarray, np.ndarray | None, np.ndarray | None, np.ndarray | None, float]:
+    """Gauss-Newton corrector at a fixed point ``lam`` of the path: least-norm steps
+    (:func:`_min_norm_step`) in an inf-norm trust region of the unit box, Broyden rank-one
+    updates of the Jacobian (and the energy gradient) after every run, a fresh
+    finite-difference batch when two steps in a row fail, until every scaled residual is
+    within ``goal``. Returns ``(ok, u, r, jac, grad, energy)``."""
+    opts, counter = path.opts, path.counter
+    s, e, c = path.residuals(u[None, :], lam)
+    if not c[0]:
+        return False, u, None, jac, grad, math.nan
+    r, energy = s[0], float(e[0])
+    radius, fails, fresh = opts.trust_radius, 0, False
+    while counter.n_evaluations < budget_end:
+        if np.all(np.abs(r) <= goal):
+            return True, u, r, jac, grad, energy
+        if jac is None or fails >= 2:
+            if fresh:
+                break
+            fd = path.jacobian(u, lam)
+            if fd is None:
+                break
+            r, jac, grad, energy = fd
+            fails, fresh = 0, True
+        step = _min_norm_step(jac, r)
+        norm = float(np.max(np.abs(step)))
+        if norm > radius:
+            step *= radius / norm
+            norm = radius
+        u_new = np.clip(u + step, 0.0, 1.0)
+        d = u_new - u
+        if not np.any(d):
+            break
+        s, e, c = path.residuals(u_new[None, :], lam)
+        r_new = s[0]
+        if c[0]:
+            q = float(d @ d)
+            jac = jac + np.outer((r_new - r) - jac @ d, d) / q
+            if grad is not None and math.isfinite(float(e[0])) and math.isfinite(energy):
+                grad = grad + ((float(e[0]) - energy) - float(grad @ d)) * d / q
+            fresh = False
+        if c[0] and float(r_new @ r_new) < float(r @ r):
+            u, r, energy = u_new, r_new, float(e[0])
+            fails = 0
+            radius = min(radius * 2.0, opts.max_trust_radius)
+        else:
+            fails += 1
+            radius = 0.5 * min(radius, norm)
+            if radius < 1e-5:
+                break
+    return False, u, r, jac, grad, energy
+
+
+def _continue(
+    path: _Path, u0: np.ndarray, jac0: np.ndarray | None, grad0: np.ndarray | None,
+    d_lam0: np.ndarray | None = None,
+) -> _Track:
+    """Follow the path from lam = 0 (the source u0) to lam = 1 (the cycle): try the whole
+    way at once; when the corrector (:func:`_correct`) cannot reach the loose band
+    (``corridor``) at the next lam, halve the step in lam, and double it after a success.
+    The last stretch ends inside every tolerance band. The Jacobian is carried along the path
+    (Broyden-updated), so the source's (shipped with the anchor) is the only one needed when
+    the path is short."""
+    opts, counter = path.opts, path.counter
+    budget_end = min(counter.n_evaluations + opts.max_continuation_evaluations, counter.budget)
+    u, lam, jac, grad = u0.copy(), 0.0, jac0, grad0
+    r: np.ndarray | None = None
+    energy = math.nan
+    step = 1.0
+    previous: tuple[float, np.ndarray] | None = None
+    while counter.n_evaluations < budget_end:
+        target = min(1.0, lam + step)
+        goal = 1.0 if target >= 1.0 else opts.corridor
+        per_stretch = min(budget_end, counter.n_evaluations + opts.max_corrector_evaluations)
+        # predictor: the path's tangent at the source (from the shipped t0 derivatives), then
+        # the secant through the last two points of the path
+        shift = None
+        if previous is not None:
+            shift = (u - previous[1]) * ((target - lam) / (lam - previous[0]))
+        elif d_lam0 is not None and jac is not None:
+            shift = _min_norm_step(jac, d_lam0 * (target - lam))
+        u_start = u
+        if shift is not None and np.any(shift):
+            big = float(np.max(np.abs(shift)))
+            if big > opts.max_trust_radius:
+                shift = shift * (opts.max_trust_radius / big)
+            u_start = np.clip(u + shift, 0.0, 1.0)
+            _, _, c = path.residuals(u_start[None, :], target)
+            if not c[0]:
+                u_start = u
+        ok, u_new, r_new, jac_new, grad_new, e_new = _correct(
+            path, target, u_start, jac, grad, goal, per_stretch
+        )
+        if ok:
+            previous = (lam, u)
+            u, lam, r, jac, grad, energy = u_new, target, r_new, jac_new, grad_new, e_new
+            if lam >= 1.0:
+                break
+            step = min(step * 2.0, 1.0 - lam)
+        else:
+            step *= 0.5
+            if step < opts.min_path_step:
+                break
+    if r is None:
+        r = np.full(6, INCOMPLETE_PENALTY)
+    return _Track(u, lam, r, jac, np.zeros(6), grad, energy)
+
+
+def _descend_energy(path: _Path, track: _Track) -> None:
+    """A few steps that lower the energy while staying in every band (at lam = 1): the energy
+    gradient projected on the null space of the constraint Jacobian plus the band correction
+    of :func:`_band_step` (a reduced SQP step), each accepted only if it is still feasible and
+    lowers the energy; stops after two failures in a row (the descent has stalled). The best
+    feasible point is remembered by the evaluator."""
+    opts = path.opts
+    if track.jac is None or track.grad is None or not np.all(np.isfinite(track.grad)):
+        return
+    u, r, jac, grad, energy = track.u, track.r, track.jac, track.grad, track.energy
+    length = opts.energy_step
+    fails = 0
+    for _ in range(opts.max_energy_iterations):
+        if path.counter.exhausted or fails >= 2:
+            break
+        m = jac @ jac.T
+        pinv = jac.T @ np.linalg.solve(m + 1e-12 * np.trace(m) * np.eye(len(r)), np.eye(len(r)))
+        descent = -(grad - pinv @ (jac @ grad))
+        norm = float(np.max(np.abs(descent)))
+        if norm == 0.0:
+            break
+        d = descent * (length / norm) + _band_step(jac, r, opts.aim)
+        u_new = np.clip(u + d, 0.0, 1.0)
+        d = u_new - u
+        s, e, c = path.residuals(u_new[None, :], 1.0)
+        if c[0] and float(d @ d) > 0:
+            q = float(d @ d)
+            jac = jac + np.outer((s[0] - r) - jac @ d, d) / q
+            if math.isfinite(float(e[0])):
+                grad = grad + ((float(e[0]) - energy) - float(grad @ d)) * d / q
+        if c[0] and float(violation(s)[0]) == 0.0 and float(e[0]) < energy:
+            u, r, energy = u_new, s[0], float(e[0])
+            length *= 1.5
+            fails = 0
+        else:
+            length *= 0.5
+            fails += 1
+
+
+def _sobol(d: int, n: int, seed: int) -> np.ndarray:
+    """``n`` points of a seeded scrambled Sobol sequence in [0, 1]^d (the first n of the next
+    power of two)."""
+    if n <= 0:
+        return np.zeros((0, d))
+    sampler = qmc.Sobol(d=d, scramble=True, seed=seed)
+    return sampler.random_base2(max(math.ceil(math.log2(max(n, 2))), 1))[:n]
+
 
 def _global_candidates(box: SearchBox, n: int, seed: int) -> np.ndarray:
-    """A seeded scrambled Sobol batch in the unit box (a Latin hypercube when n is not a power
-    of two would waste points; Sobol with ``n`` rounded up to a power of two is truncated)."""
-    sampler = qmc.Sobol(d=len(VARIABLE_NAMES), scramble=True, seed=seed)
-    m = max(math.ceil(math.log2(max(n, 2))), 1)
-    return sampler.random_base2(m)[:n]
+    """A seeded scrambled Sobol batch over the whole unit box."""
+    return _sobol(len(VARIABLE_NAMES), n, seed)
+
+
+def _initial_condition_candidates(u_ref: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """``n`` Sobol points over the initial-condition ranges of the unit box (the first
+    :data:`N_INITIAL` coordinates) with the lumped parameters of ``u_ref``."""
+    pts = np.repeat(u_ref[None, :], n, axis=0)
+    pts[:, :N_INITIAL] = _sobol(N_INITIAL, n, seed + 1)
+    return pts
 
 
 def solve_cycle_with(
@@ -522,88 +939,85 @@ def solve_cycle_with(
     targets: CycleTargets,
     *,
     seed: int = 0,
-    warm_start: Sequence[Sequence[float]] | None = None,
+    warm_start: Sequence[Any] | None = None,
     options: InverseOptions | None = None,
 ) -> InverseSolution:
     """Solve one cycle's problem (module docstring) with a given batch evaluator.
 
-    ``warm_start`` holds Eq. 3-15 vectors (e.g. the previous cycle's or the session anchor's
-    solution) that join the global batch. Deterministic for a given ``seed``.
+    ``warm_start``: :class:`WarmStart` objects, their dicts, or bare 14-vectors (e.g. the
+    session anchor's or a previous cycle's solution), tried in order; the fallback batch runs
+    only when none of them reaches feasibility. Deterministic for a given ``seed``.
     """
     opts = options or InverseOptions()
     box = opts.box
     tol = opts.tolerances()
-    counter = _CountingEvaluator(evaluate)
+    counter = _CountingEvaluator(evaluate, targets, opts)
     started = time.perf_counter()
+    warms = [WarmStart.coerce(w) for w in (warm_start or ())]
+    span = box.upper_array - box.lower_array
 
-    # 1. candidates in two tiers: the warm starts alone; if quasi-Newton from them does not
-    # reach the bands, a cloud around each warm start and a Sobol batch over the whole box
-    rng = np.random.default_rng(seed)
-    warm_units = [
-        box.to_unit(np.clip(np.asarray(w, dtype=float), box.lower_array, box.upper_array))
-        for w in (warm_start or ())
-    ]
-    tiers: list[np.ndarray] = []
-    if warm_units:
-        tiers.append(np.vstack(warm_units))
-    second = []
-    for w_u in warm_units:
-        if opts.n_neighbourhood:
-            cloud = w_u + opts.neighbourhood_radius * rng.uniform(
-                -1.0, 1.0, (opts.n_neighbourhood, len(VARIABLE_NAMES))
-            )
-            second.append(np.clip(cloud, 0.0, 1.0))
-    if opts.n_global:
-        second.append(_global_candidates(box, opts.n_global, seed))
-    if second:
-        tiers.append(np.vstack(second))
-    if not tiers:
-        raise InputError("no candidates: give a warm start or n_global > 0", field="n_global")
+    def feasible_now() -> bool:
+        return counter.best is not None and counter.best[0] == 0.0
 
-    best: tuple[float, float, np.ndarray] = (math.inf, math.inf, tiers[0][0])
-    stage = "global"
-    gradient_at: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-    for u_all in tiers:
-        feats, energy, complete = counter(box.from_unit(u_all))
-        viol = violation(scaled_residuals(feats, complete, targets, opts))
-        order = np.lexsort((np.nan_to_num(energy, nan=np.inf), viol))
-        cand = (float(viol[order[0]]), float(np.nan_to_num(energy[order[0]], nan=np.inf)))
-        if cand < best[:2]:
-            best = (*cand, u_all[order[0]])
-        # 2. feasibility stage: quasi-Newton from the best complete candidates
-        starts = [u_all[i] for i in order if complete[i]][: opts.n_local_starts]
-        for u0 in starts:
-            if best[0] == 0.0:
-                break
-            found = _quasi_newton(counter, targets, opts, u0)
-            if found is None:
-                continue
-            u_try, v, e0, jac = found
-            if (v, e0) < best[:2]:
-                best, stage, gradient_at = (v, e0, u_try), "feasibility", jac
-        if best[0] == 0.0:
+    def run(u0: np.ndarray, start: np.ndarray | None, m_src: np.ndarray | None,
+            jac: np.ndarray | None, start_jac: np.ndarray | None,
+            grad: np.ndarray | None) -> None:
+        own = np.asarray(counter.own_start)
+        if start is None or m_src is None or not counter.supports_start:
+            f, _, c = counter(u0[None, :])
+            if not c[0]:
+                return
+            start, m_src = own, f[0]
+        path = _Path(counter, np.asarray(start, dtype=float), np.asarray(m_src, dtype=float),
+                     opts)
+        d_lam = None
+        if start_jac is not None and jac is not None:
+            d_feat = start_jac @ (own - np.asarray(start)) - (counter.measured - m_src)
+            d_lam = d_feat / tol
+        track = _continue(path, u0, jac, grad, d_lam)
+        if opts.minimize_energy and track.lam >= 1.0 and np.all(np.abs(track.r) <= 1.0):
+            counter.stage = "energy"
+            _descend_energy(path, track)
+
+    # 1. continuation from each warm start in turn
+    for w in warms:
+        if feasible_now() or counter.exhausted:
             break
+        counter.stage = "warm"
+        u0 = box.to_unit(np.clip(np.asarray(w.variables), box.lower_array, box.upper_array))
+        jac = start_jac = grad = None
+        if w.jacobian is not None:
+            jac = np.asarray(w.jacobian) * span[None, :] / tol[:, None]
+        if w.start_jacobian is not None:
+            start_jac = np.asarray(w.start_jacobian)
+        if w.energy_gradient is not None:
+            grad = np.asarray(w.energy_gradient) * span
+        run(u0, None if w.start is None else np.asarray(w.start),
+            None if w.features is None else np.asarray(w.features), jac, start_jac, grad)
 
-    if best[0] > 0.0 and opts.max_feasibility_evaluations > 0:
-        u_ls = _least_squares_feasibility(counter, targets, opts, best[2])
-        if u_ls is not None:
-            f, e, c = counter(box.from_unit(u_ls))
-            v = float(violation(scaled_residuals(f, c, targets, opts))[0])
-            e0 = float(np.nan_to_num(e[0], nan=np.inf))
-            if (v, e0) < best[:2]:
-                best, stage, gradient_at = (v, e0, u_ls), "feasibility", None
+    # 2. fallback: a batch at the cycle's own t0, continuation in the targets from the best
+    if not feasible_now() and not counter.exhausted:
+        counter.stage = "global"
+        refs = [box.to_unit(np.clip(np.asarray(w.variables), box.lower_array, box.upper_array))
+                for w in warms]
+        batch = [_initial_condition_candidates(u_ref, opts.n_neighbourhood, seed + 7 * k)
+                 for k, u_ref in enumerate(refs)]
+        batch.append(_global_candidates(box, opts.n_global, seed))
+        pts = np.vstack(batch)
+        if len(pts):
+            f, e, c = counter(pts)
+            s = scaled_residuals(f, c, targets, opts)
+            order = np.lexsort((np.nan_to_num(e, nan=np.inf), violation(s)))
+            starts = [i for i in order if c[i]][: opts.n_local_starts]
+            for i in starts:
+                if feasible_now() or counter.exhausted:
+                    break
+                run(pts[i], None, None, None, None, None)
 
-    # 3. energy stage: descent of the energy along the constraint manifold
-    if opts.minimize_energy and best[0] == 0.0 and math.isfinite(best[1]):
-        solution_u = _descend_energy(counter, targets, opts, best[2], gradient_at)
-        if solution_u is not None:
-            f, e, c = counter(box.from_unit(solution_u))
-            v = float(violation(scaled_residuals(f, c, targets, opts))[0])
-            if v == 0.0 and c[0] and float(e[0]) < best[1]:
-                best, stage = (v, float(e[0]), solution_u), "energy"
-
-    x_best = box.from_unit(best[2])
-    f, e, c = counter(x_best)
+    if counter.best is None:
+        raise InputError("no candidates: give a warm start or n_global > 0", field="n_global")
+    _, _, x_best, stage = counter.best
+    f, e, c = counter(box.to_unit(x_best))
     residuals = np.where(c[0], f[0] - targets.measured(), np.nan)
     feasible = bool(c[0]) and bool(np.all(np.abs(residuals) <= tol))
     return InverseSolution(
@@ -616,8 +1030,10 @@ def solve_cycle_with(
         complete=bool(c[0]),
         n_evaluations=counter.n_evaluations,
         wall_time_s=time.perf_counter() - started,
-        stage=stage,
+        stage=stage if c[0] else "none",
         message="constraints met" if feasible else _infeasibility_message(residuals, tol, c[0]),
+        extra={"evaluations_by_stage": dict(counter.by_stage),
+               "features": [float(v) for v in f[0]] if c[0] else None},
     )
 
 
@@ -631,159 +1047,54 @@ def _infeasibility_message(residuals: np.ndarray, tol: np.ndarray, complete: boo
     )
 
 
-def _fd_jacobian(
-    counter: _CountingEvaluator, targets: CycleTargets, opts: InverseOptions, u: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float] | None:
-    """Forward-difference Jacobian of the scaled residuals and gradient of the energy at u
-    (unit box), from one batch of ``n + 1`` model runs. Steps point into the box."""
+def warm_start_at(
+    solution: InverseSolution,
+    evaluate: BatchEvaluator,
+    *,
+    options: InverseOptions | None = None,
+) -> WarmStart:
+    """A solved cycle as a :class:`WarmStart` for other cycles: its variables, t0 pitch and
+    features, and the finite-difference derivatives of the features with respect to the
+    variables, the t0 pitch and rate, and of the energy (one batch of 14 + 2 runs, plus the
+    solution itself, cached). ``evaluate`` must support ``start=`` for the t0 derivatives
+    (without it they are left out)."""
+    opts = options or InverseOptions()
+    box = opts.box
+    t = solution.targets
+    x = np.asarray(solution.variables, dtype=float)
+    u = box.to_unit(x)
     h = np.where(u + opts.fd_step <= 1.0, opts.fd_step, -opts.fd_step)
-    pts = np.vstack([u, u + np.diag(h)])
-    f, e, c = counter(opts.box.from_unit(pts))
-    if not np.all(c):
-        return None
-    s = scaled_residuals(f, c, targets, opts)
-    jac = (s[1:] - s[0]).T / h  # (6, n)
-    grad = (e[1:] - e[0]) / h
-    return s[0], jac, grad, u.copy(), float(e[0])
-
-
-def _min_norm_step(jac: np.ndarray, r: np.ndarray, damping: float) -> np.ndarray:
-    """The smallest step d with J d ~ -r (damped least norm: d = -J^T (J J^T + mu I)^-1 r);
-    it moves only along the directions the constraints see and leaves the rest of the
-    variables where the warm start put them."""
-    jjt = jac @ jac.T
-    mu = damping * max(float(np.trace(jjt)) / jjt.shape[0], 1e-12)
-    return -jac.T @ np.linalg.solve(jjt + mu * np.eye(jjt.shape[0]), r)
-
-
-def _quasi_newton(
-    counter: _CountingEvaluator, targets: CycleTargets, opts: InverseOptions, u0: np.ndarray
-) -> tuple[np.ndarray, float, float, tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
-    """Gauss-Newton least-norm steps towards the tolerance bands with Broyden updates of a
-    finite-difference Jacobian taken once at the start (one model run per iteration).
-
-    Returns ``(u, violation, energy, (jacobian, energy_gradient, where))`` of the best point
-    or None when the start's neighbourhood does not complete.
-    """
-    fd = _fd_jacobian(counter, targets, opts, u0)
-    if fd is None:
-        return None
-    r, jac, grad, where, energy = fd
-    u = u0.copy()
-    v = float(violation(r[None, :])[0])
-    radius = 0.1
-    refreshes = 0
-    failures = 0
-    for _ in range(opts.max_quasi_newton_iterations):
-        if v == 0.0:
-            break
-        if failures >= 2 and refreshes < opts.max_jacobian_refreshes:
-            # Broyden's secant model has gone stale: a fresh finite-difference Jacobian
-            fd = _fd_jacobian(counter, targets, opts, u)
-            if fd is None:
+    pts = box.from_unit(np.vstack([u, u + np.diag(h)]))
+    ev = evaluate(pts)
+    if not np.all(ev.complete):
+        return WarmStart(tuple(x.tolist()))
+    span = box.upper_array - box.lower_array
+    dx = h * span
+    jac = (ev.features[1:] - ev.features[0]).T / dx
+    grad = (ev.energy_j[1:] - ev.energy_j[0]) / dx
+    start = (float(t.shank_pitch_deg[0]), float(t.shank_pitch_rate_deg_s[0]))
+    start_jac = None
+    if getattr(evaluate, "supports_start", False):
+        steps = (0.05, 0.5)  # deg, deg/s: about one finite-difference step of the hip
+        cols = []
+        for k, step in enumerate(steps):
+            s = list(start)
+            s[k] += step
+            e2 = evaluate(pts[:1], start=(s[0], s[1]))  # type: ignore[call-arg]
+            if not e2.complete[0]:
+                cols = []
                 break
-            r, jac, grad, where, _ = fd
-            refreshes += 1
-            failures = 0
-            radius = max(radius, 0.05)
-        # aim at the middle of each band (0), not at its edge
-        step = _min_norm_step(jac, r, damping=1e-3)
-        norm = float(np.linalg.norm(step, ord=np.inf))
-        if norm > radius:
-            step *= radius / norm
-        u_new = np.clip(u + step, 0.0, 1.0)
-        d = u_new - u
-        if not np.any(d):
-            break
-        f, e, c = counter(opts.box.from_unit(u_new))
-        r_new = scaled_residuals(f, c, targets, opts)[0]
-        if not c[0]:
-            radius *= 0.5
-            failures += 1
-            continue
-        jac = jac + np.outer((r_new - r) - jac @ d, d) / float(d @ d)  # Broyden
-        v_new = float(violation(r_new[None, :])[0])
-        if v_new < v or float(np.sum(r_new**2)) < float(np.sum(r**2)):
-            u, r, v, energy = u_new, r_new, v_new, float(e[0])
-            radius = min(radius * 1.5, 0.3)
-            failures = 0
-        else:
-            radius *= 0.5
-            failures += 1
-        if radius < 1e-4:
-            break
-    return u, v, energy, (jac, grad, where)
-
-
-def _least_squares_feasibility(
-    counter: _CountingEvaluator, targets: CycleTargets, opts: InverseOptions, u0: np.ndarray
-) -> np.ndarray | None:
-    """Fallback: bounded least squares (trust-region reflective, forward differences) on the
-    scaled residuals with the excess over each band weighted up."""
-
-    def fun(u: np.ndarray) -> np.ndarray:
-        f, _, c = counter(opts.box.from_unit(u))
-        sc = scaled_residuals(f, c, targets, opts)[0]
-        return sc * 0.5 + np.sign(sc) * np.maximum(np.abs(sc) - 1.0, 0.0) * 10.0
-
-    try:
-        res = least_squares(
-            fun,
-            u0,
-            bounds=(0.0, 1.0),
-            method="trf",
-            diff_step=opts.fd_step,
-            max_nfev=max(opts.max_feasibility_evaluations // (u0.size + 1), 2),
-        )
-    except (ValueError, np.linalg.LinAlgError):
-        return None
-    return np.clip(res.x, 0.0, 1.0)
-
-
-def _descend_energy(
-    counter: _CountingEvaluator,
-    targets: CycleTargets,
-    opts: InverseOptions,
-    u0: np.ndarray,
-    known: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
-) -> np.ndarray | None:
-    """A few projected-gradient steps that lower the energy while staying in the bands: the
-    energy gradient projected onto the null space of the constraint Jacobian, plus the
-    least-norm correction of the residuals (a reduced SQP step), each step accepted only if
-    it is still feasible and lowers the energy. Gradients by forward differences at u0."""
-    fd = _fd_jacobian(counter, targets, opts, u0)
-    if fd is None:
-        return None
-    r, jac, grad, _, energy = fd
-    if not np.all(np.isfinite(grad)):
-        return None
-    u = u0.copy()
-    length = opts.energy_step
-    for _ in range(opts.max_energy_iterations):
-        pinv = jac.T @ np.linalg.solve(jac @ jac.T + 1e-9 * np.eye(jac.shape[0]), np.eye(6))
-        null = np.eye(u.size) - pinv @ jac
-        descent = -(null @ grad)
-        norm = float(np.linalg.norm(descent, ord=np.inf))
-        if norm == 0.0:
-            break
-        step = descent * (length / norm) - pinv @ (r * 0.5)
-        u_new = np.clip(u + step, 0.0, 1.0)
-        d = u_new - u
-        f, e, c = counter(opts.box.from_unit(u_new))
-        if not c[0]:
-            length *= 0.5
-            continue
-        r_new = scaled_residuals(f, c, targets, opts)[0]
-        jac = jac + np.outer((r_new - r) - jac @ d, d) / float(d @ d)
-        feasible = float(violation(r_new[None, :])[0]) == 0.0
-        if feasible and float(e[0]) < energy:
-            u, r, energy = u_new, r_new, float(e[0])
-            length *= 1.5
-        else:
-            length *= 0.5
-        if length < 1e-4:
-            break
-    return u
+            cols.append((e2.features[0] - ev.features[0]) / step)
+        if cols:
+            start_jac = tuple(map(tuple, np.column_stack(cols).tolist()))
+    return WarmStart(
+        variables=tuple(x.tolist()),
+        start=start,
+        features=tuple(float(v) for v in ev.features[0]),
+        jacobian=tuple(map(tuple, jac.tolist())),
+        start_jacobian=start_jac,
+        energy_gradient=tuple(float(v) for v in grad),
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -925,15 +1236,21 @@ class ModelEvaluator:
         seed = {n: float(v) for n, v in zip(LUMPED_NAMES, x[N_INITIAL:], strict=True)}
         return LumpedParameters.from_dict(seed_side_to_model(seed, self.afo_side))
 
-    def initial_state(self, x: Sequence[float]) -> Any:
+    supports_start = True
+    """Evaluations may use another t0 pitch and rate than the targets' (``start=``)."""
+
+    def initial_state(self, x: Sequence[float], start: tuple[float, float] | None = None) -> Any:
         """The model's six-joint :class:`InitialState` of one Eq. 3-15 vector (may raise
-        :class:`InputError` when the geometry is infeasible)."""
+        :class:`InputError` when the geometry is infeasible); ``start`` = (pitch deg, rate
+        deg/s) at t0 instead of the measured ones."""
         from app.model.state import initial_state_from_shank_pitch
 
+        pitch, rate = start or (self.targets.shank_pitch_deg[0],
+                                self.targets.shank_pitch_rate_deg_s[0])
         return initial_state_from_shank_pitch(
             self.anthropometry,
-            shank_pitch_deg=self.targets.shank_pitch_deg[0],
-            shank_pitch_rate_deg_s=self.targets.shank_pitch_rate_deg_s[0],
+            shank_pitch_deg=float(pitch),
+            shank_pitch_rate_deg_s=float(rate),
             back_hip_deg=float(x[0]),
             back_hip_rate_deg_s=float(x[2]),
             back_ankle_deg=float(x[1]),
@@ -941,7 +1258,9 @@ class ModelEvaluator:
             back_side=self.afo_side,
         )
 
-    def raw(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def raw(
+        self, X: np.ndarray, start: tuple[float, float] | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Kernel results (n, NRES), heel-strike pitch (n, 4: pre angle, pre rate, post angle,
         post rate; rad) and whether the initial geometry was feasible (n,)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
@@ -952,7 +1271,7 @@ class ModelEvaluator:
         geometry_ok = np.ones(n, dtype=bool)
         for i in range(n):
             try:
-                state = self.initial_state(X[i])
+                state = self.initial_state(X[i], start)
             except InputError:
                 geometry_ok[i] = False
                 continue
@@ -968,9 +1287,9 @@ class ModelEvaluator:
             HS[i] = _heel_strike_pitch(RES[i], rec, side)
         return RES, HS, geometry_ok
 
-    def __call__(self, X: np.ndarray) -> Evaluation:
+    def __call__(self, X: np.ndarray, start: tuple[float, float] | None = None) -> Evaluation:
         K = _kernel
-        RES, HS, geometry_ok = self.raw(X)
+        RES, HS, geometry_ok = self.raw(X, start)
         s = self._side
         complete = geometry_ok & (RES[:, K.R_STATUS] == 1.0)
         t = RES[:, K.R_T : K.R_T + 5]
@@ -1004,7 +1323,7 @@ def solve_cycle(
     k_afo_nm_per_deg: float,
     afo_side: str,
     seed: int = 0,
-    warm_start: Sequence[Sequence[float]] | None = None,
+    warm_start: Sequence[Any] | None = None,
     options: InverseOptions | None = None,
     model_options: Any = None,
 ) -> InverseSolution:

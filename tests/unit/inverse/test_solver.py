@@ -174,7 +174,7 @@ def test_impossible_constraints_are_reported_not_raised(anthropometry, truth) ->
         shank_pitch_rate_deg_s=t.shank_pitch_rate_deg_s,
         index=9,
     )
-    options = InverseOptions(n_global=16, n_neighbourhood=8, max_quasi_newton_iterations=4)
+    options = InverseOptions(n_global=16, n_neighbourhood=8, max_evaluations=120)
     sol = solve_cycle(
         impossible,
         anthropometry,
