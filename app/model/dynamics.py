@@ -38,11 +38,12 @@ P_AT, P_BT = 14, 15  # ankle->toe
 P_AHL, P_BHL = 16, 17  # ankle->heel
 P_AHA, P_BHA = 18, 19  # heel->ankle
 P_ATA, P_BTA = 44, 45  # toe->ankle
+P_STOPRAMP = 46  # knee-stop smoothing angle (rad); 0 = hard switch
 P_K = 20  # side s (0 left, 1 right): P_K + 5*s + (0 k_s12, 1 k_s22, 2 r_s32, 3 k_s13, 4 k_s23)
 P_KAFO = 30  # + side, N m/rad
 P_STOPK, P_STOPC, P_KNEEREST, P_FADE, P_TAU = 32, 33, 34, 35, 36
 P_HEELROCKER, P_PLASTIC, P_HIPBETWEEN, P_MAXLEG, P_MAXT, P_DT, P_BAUM = 37, 38, 39, 40, 41, 42, 43
-NP = 46
+NP = 47
 
 # ---- phase configuration C --------------------------------------------------------------
 C_TYPE, C_ST, C_MODE, C_PX, C_PY, C_THK, C_THA, C_TX, C_TY, C_BFLAT, C_A0, C_AD0, C_T0 = range(13)
@@ -339,8 +340,16 @@ def gen_forces(P, C, q, qd, Q, torques):
     th2d = qd[1] - qd[2]
     stop = 0.0
     if th2 < 0.0:
-        # one-sided knee extension stop (spring-damper while hyperextended)
-        stop = -P[P_STOPK] * th2 - P[P_STOPC] * th2d
+        # one-sided knee extension stop (spring-damper while hyperextended); with a ramp
+        # angle eps > 0 it engages smoothly (C1 spring, damping ramped in over eps), so the
+        # torque has no jump for the fixed-step integrator to straddle
+        eps = P[P_STOPRAMP]
+        if eps > 0.0 and th2 > -eps:
+            stop = P[P_STOPK] * th2 * th2 / (2.0 * eps) - P[P_STOPC] * (-th2 / eps) * th2d
+        elif eps > 0.0:
+            stop = -P[P_STOPK] * (th2 + 0.5 * eps) - P[P_STOPC] * th2d
+        else:
+            stop = -P[P_STOPK] * th2 - P[P_STOPC] * th2d
     if C[C_TYPE] == TYPE_A:
         tau_h = -P[ko + 3] * q[1]
         tau_k = -P[ko + 4] * (th2 - P[P_KNEEREST])

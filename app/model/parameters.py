@@ -121,6 +121,9 @@ class ModelOptions:
     """One-sided knee extension stop (swing and double-stance back knee); 0 = none (seed)."""
     knee_stop_c_nms_per_rad: float = 20.0
     """Damping of the knee extension stop (acts only while the knee is hyperextended)."""
+    knee_stop_ramp_deg: float = 0.0
+    """The stop engages over this hyperextension angle (spring quadratic, damping ramped in)
+    so its torque is continuous; 0 = the hard switch (the damping torque jumps at 0 deg)."""
     swing_knee_rest_deg: float = 30.0
     """Rest angle of the swing knee spring k_i23 (foot clearance); 0 = seed."""
     push_off_fade_deg: float = 20.0

@@ -58,6 +58,7 @@ def parameter_vector(
         P[d.P_KAFO + SIDES[afo_side]] = k_afo_nm_per_deg * 180.0 / math.pi
     P[d.P_STOPK] = options.knee_stop_k_nm_per_rad
     P[d.P_STOPC] = options.knee_stop_c_nms_per_rad
+    P[d.P_STOPRAMP] = math.radians(options.knee_stop_ramp_deg)
     P[d.P_KNEEREST] = math.radians(options.swing_knee_rest_deg)
     P[d.P_FADE] = math.radians(options.push_off_fade_deg)
     P[d.P_TAU] = options.swing_ankle_tau_s

@@ -2,8 +2,9 @@
 state (theta_f1, theta_b1, theta_b2 and their rates, Eq. 2-20/2-21).
 
 Two methods: the seed's grid enumeration (Table 2-5, :func:`grid_search`) as the reference,
-and the fast search (:func:`fast_search`): one compiled batch over a coarse grid, then local
-refinement of the best few with scipy's Nelder-Mead on a continuous state. Deterministic.
+and the fast search (:func:`fast_search`): one compiled batch over a coarse grid, then CMA-ES
+(pycma) from the best few on a continuous state, each generation one compiled batch.
+Deterministic.
 """
 
 from __future__ import annotations
@@ -14,7 +15,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize
 
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import Anthropometry
@@ -177,14 +177,23 @@ def fast_search(
     start_side: str = "right",
     options: ModelOptions | None = None,
     n_starts: int = 2,
-    max_evaluations: int = 600,
+    max_evaluations: int = 2400,
     seeds: np.ndarray | None = None,
     warm: bool = False,
     progress: ProgressCallback = no_progress,
 ) -> SearchResult:
-    """Batch over the coarse states (plus optional seed states), then Nelder-Mead from the
-    ``n_starts`` best starts on the continuous reduced state. ``warm`` (with ``seeds``): skip
-    the coarse batch and refine from the seeds only (continuation). Deterministic."""
+    """Batch over the coarse states (plus optional seed states), then CMA-ES (pycma) from the
+    ``n_starts`` best on the continuous reduced state, each generation one compiled batch.
+    ``warm`` (with ``seeds``): skip the coarse batch and search from the seeds only, with a
+    smaller initial step (continuation). Deterministic (fixed CMA seed).
+
+    Why CMA-ES: the global error is not smooth in the initial state (event timing: a 0.05 deg
+    change can move a heel strike by tens of ms, scripts/model_periodicity_probe.py), so
+    gradient and simplex refinements stall at the first kink; CMA-ES ranks whole populations,
+    and each population is one parallel kernel call. At equal evaluations it finds lower E than
+    the Nelder-Mead refinement it replaces (docs/model.md, 5.5)."""
+    import cma
+
     options = options or ModelOptions()
     P = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                          afo_side=afo_side, options=options)
@@ -194,43 +203,49 @@ def fast_search(
         coarse = s if warm else np.vstack([s, coarse])
     E, _, _, _ = batch_errors(P, anthropometry, coarse, start_side)
     evaluations = len(coarse)
-    progress(0.3, "coarse batch")
+    progress(0.1, "coarse batch")
     order = np.argsort(E, kind="stable")
     starts = [coarse[i] for i in order[:n_starts] if np.isfinite(E[i])]
     best_x = coarse[order[0]].copy()
     best_e = float(E[order[0]])
-    lo = np.array([b[0] for b in SEARCH_BOX])
-    hi = np.array([b[1] for b in SEARCH_BOX])
-    scale = np.array([2.0, 2.0, 2.0, 20.0, 20.0, 20.0])
-
-    def objective(z: np.ndarray) -> float:
-        x = np.clip(z * scale, lo, hi)
-        e, _, _, _ = batch_errors(P, anthropometry, x[None, :], start_side)
-        v = float(e[0])
-        return v if math.isfinite(v) else 1e6
-
-    per_start = max(50, max_evaluations // max(1, len(starts)))
+    lo = np.array([b[0] for b in SEARCH_BOX]) / SEARCH_SCALE
+    hi = np.array([b[1] for b in SEARCH_BOX]) / SEARCH_SCALE
+    budget = max(0, max_evaluations)  # refinement evaluations, after the coarse batch
+    sigma0 = 0.5 if warm else 1.0
     for n, x0 in enumerate(starts):
-        r = minimize(objective, x0 / scale, method="Nelder-Mead",
-                     options={"maxfev": per_start, "xatol": 1e-4, "fatol": 1e-4,
-                              "initial_simplex": _simplex(x0 / scale)})
-        evaluations += int(r.nfev)
-        if r.fun < best_e:
-            best_e = float(r.fun)
-            best_x = np.clip(r.x * scale, lo, hi)
-        progress(0.3 + 0.7 * (n + 1) / len(starts), "refinement")
+        share = budget // (len(starts) - n) if len(starts) > n else 0
+        budget -= share
+        if share < CMA_POPSIZE:
+            continue
+        z0 = np.clip(x0 / SEARCH_SCALE, lo + 1e-9, hi - 1e-9)
+        es = cma.CMAEvolutionStrategy(z0.tolist(), sigma0, {
+            "bounds": [lo.tolist(), hi.tolist()], "seed": 1 + n, "popsize": CMA_POPSIZE,
+            "maxfevals": share, "verbose": -9, "tolfun": 1e-6, "tolx": 1e-6})
+        used = 0
+        while not es.stop() and used + CMA_POPSIZE <= share:
+            Z = np.asarray(es.ask())
+            X = np.clip(Z * SEARCH_SCALE, lo * SEARCH_SCALE, hi * SEARCH_SCALE)
+            e, _, _, _ = batch_errors(P, anthropometry, X, start_side)
+            used += len(X)
+            j = int(np.argmin(e))
+            if e[j] < best_e:
+                best_e = float(e[j])
+                best_x = X[j].copy()
+            es.tell(list(Z), np.where(np.isfinite(e), e, INCOMPLETE_PENALTY).tolist())
+            progress(0.1 + 0.9 * (n + min(1.0, used / share)) / len(starts), "refinement")
+        evaluations += used
     return SearchResult(best_x, best_e, "fast", evaluations,
                         _to_initial(anthropometry, best_x, start_side),
                         best_e <= PERIODIC_E_MAX)
 
 
-def _simplex(z0: np.ndarray) -> np.ndarray:
-    """A deterministic initial simplex of half a coarse-grid step (2.5 deg, 25 deg/s)."""
-    n = len(z0)
-    s = np.tile(z0, (n + 1, 1))
-    for i in range(n):
-        s[i + 1, i] += 1.25
-    return s
+SEARCH_SCALE = np.array([2.0, 2.0, 2.0, 20.0, 20.0, 20.0])
+"""Units of the fast search's continuous variables (deg, deg/s): a unit step is about half a
+coarse-grid step, the CMA-ES initial step."""
+CMA_POPSIZE = 16
+"""CMA-ES population: one compiled batch per generation."""
+INCOMPLETE_PENALTY = 1000.0
+"""Ranking value of a state whose cycle does not complete (E is undefined)."""
 
 
 def find_periodic_state(
