@@ -13,8 +13,11 @@ uploaded. Then, with the workers analysing:
    ``--readers`` clinicians read patient pages, session lists, analyses and trends.
 
 Prints accepted uploads/s, p50/p95/p99 latencies, the error rate, the ratio to the raw limit,
-the analysis throughput of the two workers and the queue drain time it implies, and the load
-average around each phase (the machine is shared).
+the analysis throughput of the two workers and the queue drain time it implies, the load
+average around each phase and the CPU each process group used during it (API, workers,
+PostgreSQL, Redis, this client, everyone else: the machine is shared), and the API's CPU per
+accepted upload. ``--worker-nice N`` runs the workers at a lower CPU weight (process and
+autogroup nice).
 
 ``--baseline REV`` measures the API of another git revision side by side in the same run (its
 tree is exported with ``git archive``; the same PostgreSQL, Redis and workers, its own clinic,
@@ -22,7 +25,10 @@ its own raw ingest limit with its own parser), alternating the two in ``--rounds
 (A B, B A, ...) so that neither always runs on the emptier database or the quieter machine.
 
     .venv/bin/python bench/load_uploads.py --session /tmp/s600.csv --seconds 60
-    .venv/bin/python bench/load_uploads.py --session /tmp/s600.csv --baseline 10bde2f --rounds 2
+    .venv/bin/python bench/load_uploads.py --session /tmp/s600.csv --baseline 10bde2f \
+        --candidate HEAD --rounds 2 [--worker-nice 19] [--json]
+
+(``--candidate REV`` measures a committed revision instead of the work tree.)
 
 Without ``--session`` a 10-minute session is synthesised first (about 10 minutes).
 """
