@@ -238,6 +238,7 @@ def solve_anchor(
     afo_side: str,
     seed: int = 0,
     options: Any = None,
+    n_extra_anchors: int = 4,
 ) -> list[dict]:
     """Warm start shared by every cycle of a session: the solution of the session's median
     cycle (:func:`app.model.inverse.median_targets`) as a
@@ -254,6 +255,8 @@ def solve_anchor(
     warm start would chain the cycles and serialise them). Returns ``[]`` when there are no
     cycles or nothing completes a cycle.
     """
+    from dataclasses import replace
+
     from app.model.inverse import (
         CycleTargets,
         InverseOptions,
@@ -279,7 +282,29 @@ def solve_anchor(
     )
     if not solution.complete:
         return []
-    return [warm_start_at(solution, evaluator, options=options or InverseOptions()).to_dict()]
+    cycle_opts = options or InverseOptions()
+    anchors = [warm_start_at(solution, evaluator, options=cycle_opts)]
+    if not solution.feasible:
+        return [a.to_dict() for a in anchors]
+    # a few more anchors, at the medians of the stance-time quantile groups (the stance time,
+    # through the last double stance, is the constraint the model is most nonlinear in), each
+    # continued from the median anchor; a cycle starts from the anchor nearest to it
+    targets = sorted((CycleTargets.from_mapping(c) for c in cycles),
+                     key=lambda t: (t.stance_time_s, t.index))
+    n_groups = min(n_extra_anchors, len(targets) // 4)
+    for k in range(n_groups):
+        group = targets[k * len(targets) // n_groups:(k + 1) * len(targets) // n_groups]
+        group_targets = median_targets(group)
+        group_eval = ModelEvaluator(
+            anthropometry, group_targets, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
+        )
+        extra = solve_cycle_with(
+            group_eval, group_targets, seed=seed, warm_start=[anchors[0]],
+            options=replace(cycle_opts, minimize_energy=False),
+        )
+        if extra.feasible:
+            anchors.append(warm_start_at(extra, group_eval, options=cycle_opts))
+    return [a.to_dict() for a in anchors]
 
 
 def analyze_cycle(

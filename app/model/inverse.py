@@ -377,16 +377,18 @@ class InverseOptions:
     time_tolerance_s: float = 0.005
     max_evaluations: int = 400
     """Hard cap on model runs per cycle (every stage together)."""
-    max_continuation_evaluations: int = 150
+    max_continuation_evaluations: int = 250
     """Model runs one continuation (from one source to the cycle's targets) may spend."""
-    n_global: int = 32
+    n_global: int = 16
     """Fallback only: scrambled Sobol candidates over the whole box."""
-    n_neighbourhood: int = 64
-    """Fallback only: Sobol candidates over the box's initial-condition ranges, at each warm
-    start's lumped parameters (the four initial conditions decide whether a cycle completes)."""
+    n_neighbourhood: int = 32
+    """Fallback only: Sobol candidates over the box's initial-condition ranges, at the nearest
+    warm start's lumped parameters (the four initial conditions decide whether a cycle completes)."""
     n_local_starts: int = 2
     """Fallback only: continuations from the best complete candidates."""
-    max_corrector_evaluations: int = 60
+    max_warm_starts: int = 2
+    """Warm starts tried (the nearest first) before the fallback batch."""
+    max_corrector_evaluations: int = 120
     """Model runs the corrector may spend at one point of the path."""
     trust_radius: float = 0.1
     """First trust radius of a corrector step (inf-norm, unit box)."""
@@ -934,6 +936,25 @@ def _initial_condition_candidates(u_ref: np.ndarray, n: int, seed: int) -> np.nd
     return pts
 
 
+def _nearest_first(warms: list[WarmStart], counter: _CountingEvaluator) -> list[WarmStart]:
+    """Warm starts ordered by how far the cycle's targets are from them, measured by the
+    linear prediction of the scaled residuals at the warm start for this cycle's t0 pitch and
+    targets (``max |f + J_start (start - start_ws) - measured| / tol``); warm starts without
+    features or t0 derivatives keep their order, after the others. A stable sort: ties keep
+    the caller's order."""
+    own = np.asarray(counter.own_start)
+
+    def distance(w: WarmStart) -> float:
+        if w.features is None or w.start is None or w.start_jacobian is None:
+            return math.inf
+        predicted = np.asarray(w.features) + np.asarray(w.start_jacobian) @ (
+            own - np.asarray(w.start)
+        )
+        return float(np.max(np.abs(predicted - counter.measured) / counter.tol))
+
+    return sorted(warms, key=distance)
+
+
 def solve_cycle_with(
     evaluate: BatchEvaluator,
     targets: CycleTargets,
@@ -953,7 +974,7 @@ def solve_cycle_with(
     tol = opts.tolerances()
     counter = _CountingEvaluator(evaluate, targets, opts)
     started = time.perf_counter()
-    warms = [WarmStart.coerce(w) for w in (warm_start or ())]
+    warms = _nearest_first([WarmStart.coerce(w) for w in (warm_start or ())], counter)
     span = box.upper_array - box.lower_array
 
     def feasible_now() -> bool:
@@ -979,8 +1000,8 @@ def solve_cycle_with(
             counter.stage = "energy"
             _descend_energy(path, track)
 
-    # 1. continuation from each warm start in turn
-    for w in warms:
+    # 1. continuation from the nearest warm starts in turn
+    for w in warms[: opts.max_warm_starts]:
         if feasible_now() or counter.exhausted:
             break
         counter.stage = "warm"
@@ -999,7 +1020,7 @@ def solve_cycle_with(
     if not feasible_now() and not counter.exhausted:
         counter.stage = "global"
         refs = [box.to_unit(np.clip(np.asarray(w.variables), box.lower_array, box.upper_array))
-                for w in warms]
+                for w in warms[:1]]
         batch = [_initial_condition_candidates(u_ref, opts.n_neighbourhood, seed + 7 * k)
                  for k, u_ref in enumerate(refs)]
         batch.append(_global_candidates(box, opts.n_global, seed))
