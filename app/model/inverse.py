@@ -383,7 +383,8 @@ class InverseOptions:
     """Fallback only: scrambled Sobol candidates over the whole box."""
     n_neighbourhood: int = 32
     """Fallback only: Sobol candidates over the box's initial-condition ranges, at the nearest
-    warm start's lumped parameters (the four initial conditions decide whether a cycle completes)."""
+    warm start's lumped parameters (the four initial conditions decide whether a cycle
+    completes)."""
     n_local_starts: int = 2
     """Fallback only: continuations from the best complete candidates."""
     max_warm_starts: int = 2
