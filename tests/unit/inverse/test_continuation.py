@@ -1,0 +1,186 @@
+"""Specifications of the per-cycle solve: a cycle is continued from a solved warm start (the
+session anchor), a near cycle costs a handful of model runs, a warm-started cycle of a
+synthetic truth is feasible and reproduces that truth's gait outputs, and ``feasible`` is
+never claimed for residuals outside their tolerances."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.errors import InputError
+from app.model.anthropometry import anthropometry_from_stature
+from app.model.cycle import simulate
+from app.model.inverse import (
+    LUMPED_NAMES,
+    CycleTargets,
+    Evaluation,
+    InverseOptions,
+    ModelEvaluator,
+    WarmStart,
+    simulate_solution,
+    solve_cycle,
+    solve_cycle_with,
+    warm_start_at,
+)
+from app.model.parameters import LumpedParameters
+
+DATA = Path(__file__).parent / "data"
+K_AFO = 3.4
+
+
+@pytest.fixture(scope="module")
+def anthropometry():
+    return anthropometry_from_stature(1.78, 68.4, "male")
+
+
+def _walk(anthropometry, scale: float, dtheta: float) -> dict:
+    """A forward cycle (AFO left) from the stored walking state with the default parameters
+    scaled by ``scale`` and the back hip moved by ``dtheta`` deg; what an ideal IMU measures."""
+    init = json.loads((DATA / "walking_initial_state.json").read_text())
+    init["theta_deg"] = list(init["theta_deg"])
+    init["theta_deg"][0] += dtheta
+    params = {k: v * scale for k, v in LumpedParameters().to_dict().items()}
+    from app.model.state import complete_state
+
+    state = complete_state(anthropometry, init["theta_deg"], init["thetadot_deg_s"],
+                           start_side="left")
+    res = simulate(anthropometry, LumpedParameters.from_dict(params), k_afo_nm_per_deg=K_AFO,
+                   afo_side="left", start_side="left", initial_state=state, output_dt_s=0.001)
+    assert res.complete
+    d = res.to_dict()
+    t0, t1, _, _, t4 = d["events_s"]
+    t = np.asarray(d["trajectory"]["t_s"])
+    th = np.asarray(d["trajectory"]["theta_deg"])
+    thd = np.asarray(d["trajectory"]["thetadot_deg_s"])
+    i1 = int(np.searchsorted(t, t1 - 1e-9))
+    pitch, rate = th[:, 1] - th[:, 0], thd[:, 1] - thd[:, 0]
+    targets = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
+                           (rate[0], rate[i1], rate[-1]))
+    s = d["initial_state"]
+    x = [s["theta_deg"][0], s["theta_deg"][2], s["thetadot_deg_s"][0], s["thetadot_deg_s"][2]]
+    x += [params[n] for n in LUMPED_NAMES]
+    return {"targets": targets, "x": np.array(x), "gait": d["gait"]}
+
+
+@pytest.fixture(scope="module")
+def anchor(anthropometry):
+    """The first truth solved from a nearby guess, as a warm start with its derivatives."""
+    truth = _walk(anthropometry, 1.0, 0.0)
+    sol = solve_cycle(truth["targets"], anthropometry, k_afo_nm_per_deg=K_AFO,
+                      afo_side="left", warm_start=[(truth["x"] * 1.02).tolist()])
+    assert sol.feasible, sol.message
+    ev = ModelEvaluator(anthropometry, truth["targets"], k_afo_nm_per_deg=K_AFO,
+                        afo_side="left")
+    return warm_start_at(sol, ev)
+
+
+def test_the_anchor_carries_its_start_features_and_derivatives(anchor) -> None:
+    assert anchor.start is not None and anchor.features is not None
+    assert np.asarray(anchor.jacobian).shape == (6, 14)
+    assert np.asarray(anchor.start_jacobian).shape == (6, 2)
+    # JSON round trip: what the worker stores is what the cycles get
+    again = WarmStart.coerce(json.loads(json.dumps(anchor.to_dict())))
+    assert again == anchor
+
+
+def test_a_cycle_equal_to_the_anchor_costs_one_model_run_before_the_energy_stage(
+    anthropometry, anchor
+) -> None:
+    targets = CycleTargets(
+        anchor.features[0], anchor.features[1], (anchor.start[0], anchor.features[2],
+        anchor.features[4]), (anchor.start[1], anchor.features[3], anchor.features[5]),
+    )
+    sol = solve_cycle(targets, anthropometry, k_afo_nm_per_deg=K_AFO, afo_side="left",
+                      warm_start=[anchor.to_dict()])
+    assert sol.feasible
+    assert sol.extra["evaluations_by_stage"]["warm"] == 1
+
+
+def test_a_warm_started_cycle_of_another_truth_is_feasible_and_recovers_its_gait(
+    anthropometry, anchor
+) -> None:
+    other = _walk(anthropometry, 1.03, 0.5)  # parameters +3 %, back hip +0.5 deg
+    sol = solve_cycle(other["targets"], anthropometry, k_afo_nm_per_deg=K_AFO,
+                      afo_side="left", warm_start=[anchor.to_dict()])
+    assert sol.feasible, sol.message
+    assert np.all(np.abs(sol.residuals) <= sol.tolerances)
+    assert sol.stage in ("warm", "energy")  # no fallback search was needed
+    assert sol.n_evaluations < InverseOptions().max_evaluations
+    sim = simulate_solution(sol, anthropometry, k_afo_nm_per_deg=K_AFO, afo_side="left")
+    assert sim is not None and sim.complete
+    # issue 5's round-trip tolerances on what the AFO-side IMU pins down: the AFO side's swing
+    # and step, and the speed. The unimpaired side's swing and step are not measured (its
+    # swing is the middle part of the AFO side's stance): one cycle recovers them only to a
+    # few centimetres (measured here: -14 ms, -4.4 cm), which docs/inverse.md reports.
+    tolerances = {"swing_time_left_s": 0.01, "step_length_left_m": 0.03,
+                  "walking_speed_m_s": 0.05}
+    errors = {m: sim.gait[m] - other["gait"][m] for m in tolerances}
+    assert all(abs(errors[m]) <= tol for m, tol in tolerances.items()), errors
+
+
+def test_the_nearest_anchor_is_tried_first(anthropometry, anchor) -> None:
+    far = WarmStart(anchor.variables, (anchor.start[0] + 5.0, anchor.start[1]),
+                    anchor.features, anchor.jacobian, anchor.start_jacobian,
+                    anchor.energy_gradient)
+    targets = CycleTargets(
+        anchor.features[0], anchor.features[1], (anchor.start[0], anchor.features[2],
+        anchor.features[4]), (anchor.start[1], anchor.features[3], anchor.features[5]),
+    )
+    sol = solve_cycle(targets, anthropometry, k_afo_nm_per_deg=K_AFO, afo_side="left",
+                      warm_start=[far.to_dict(), anchor.to_dict()])
+    assert sol.feasible and sol.extra["evaluations_by_stage"]["warm"] == 1
+
+
+def test_a_malformed_warm_start_is_an_input_error() -> None:
+    with pytest.raises(InputError):
+        WarmStart.coerce([1.0, 2.0])
+    with pytest.raises(InputError):
+        WarmStart.coerce({"variables": [0.0] * 14, "jacobian": [[0.0] * 3]})
+    with pytest.raises(InputError):
+        WarmStart.coerce({"variables": [0.0] * 14, "start": [40.0, 90.0]})  # no features
+
+
+class _Bumpy:
+    """A cheap stand-in for the model: six smooth, nonlinear features of the 14 variables,
+    'incomplete' (no cycle) outside a ball, so that feasible and infeasible targets both
+    occur."""
+
+    def __init__(self) -> None:
+        rng = np.random.default_rng(3)
+        self.a = rng.normal(size=(6, 14))
+        self.centre = np.array(InverseOptions().box.lower) * 0.5 + np.array(
+            InverseOptions().box.upper) * 0.5
+
+    def __call__(self, x: np.ndarray) -> Evaluation:
+        z = (np.atleast_2d(x) - self.centre) / (np.array(InverseOptions().box.upper)
+                                               - np.array(InverseOptions().box.lower))
+        f = z @ self.a.T
+        f = f + 0.3 * np.sin(3 * f)
+        f[:, 0] = 0.5 + 0.05 * f[:, 0]  # swing time s
+        f[:, 1] = 0.9 + 0.05 * f[:, 1]  # stance time s
+        f[:, 2:] *= 10.0
+        complete = np.linalg.norm(z, axis=1) < 0.6
+        f[~complete] = np.nan
+        return Evaluation(features=f, energy_j=np.sum(z**2, axis=1) * 100, complete=complete)
+
+
+@pytest.mark.parametrize("k", range(12))
+def test_feasible_is_claimed_exactly_when_every_residual_is_inside_its_tolerance(k) -> None:
+    ev = _Bumpy()
+    rng = np.random.default_rng(100 + k)
+    x = ev.centre + rng.normal(scale=0.05, size=14) * (
+        np.array(InverseOptions().box.upper) - np.array(InverseOptions().box.lower))
+    f = ev(x[None, :]).features[0]
+    if k % 3 == 2:
+        f = f + np.array([0.2, 0.3, 40.0, 400.0, 40.0, 400.0])  # out of reach
+    targets = CycleTargets(f[0], f[1], (40.0, f[2], f[4]), (90.0, f[3], f[5]))
+    sol = solve_cycle_with(ev, targets, warm_start=[ev.centre.tolist()],
+                           options=InverseOptions(max_evaluations=150))
+    inside = bool(np.all(np.abs(sol.residuals) <= sol.tolerances))
+    assert sol.feasible == (sol.complete and inside)
+    if k % 3 == 2:
+        assert not sol.feasible and "residual" in sol.message
