@@ -38,12 +38,58 @@ def _report(label: str, result: dict, wall_s: float) -> None:
     times = np.array([c["solver"]["wall_time_s"] for c in result["cycles"]])
     evals = np.array([c["solver"]["n_evaluations"] for c in result["cycles"]])
     s = result["summary"]
+    anchor = result.get("anchor") or {}
+    feasible = [c["solver"]["n_evaluations"] for c in result["cycles"] if c["feasible"]]
+    stages: dict[str, list[int]] = {}
+    for c in result["cycles"]:
+        for k, v in (c["solver"].get("evaluations_by_stage") or {}).items():
+            stages.setdefault(k, []).append(v)
+    by_stage = ", ".join(f"{k} {sum(v)}" for k, v in sorted(stages.items()))
     print(
         f"{label}: {s['n_cycles']} cycles, {s['n_feasible']} feasible; per cycle "
         f"median {np.median(times):.2f} s, p95 {np.percentile(times, 95):.2f} s, "
-        f"median {np.median(evals):.0f} model runs; session wall time {wall_s:.1f} s",
+        f"median {np.median(evals):.0f} model runs (p95 {np.percentile(evals, 95):.0f}; "
+        f"feasible cycles median {np.median(feasible) if feasible else float('nan'):.0f}); "
+        f"model runs by stage: {by_stage}; anchors {anchor.get('n_anchors')}, "
+        f"anchor solve {anchor.get('wall_time_s', float('nan')):.1f} s; "
+        f"session wall time {wall_s:.1f} s",
         flush=True,
     )
+
+
+def _explain(result: dict, truth: dict) -> None:
+    """For every infeasible ideal-constraint cycle: the truth's own residuals (the truth is
+    feasible by construction), its last double-stance duration, and how sensitive its stance
+    time is (max over the 14 variables of the change per 1 % of each range, in ms): the
+    evidence for why a local continuation did not reach it."""
+    from app.model import kernel as K  # noqa: N812
+    from app.model.anthropometry import Anthropometry
+    from app.model.inverse import LUMPED_NAMES, MODEL_BOX, CycleTargets, ModelEvaluator
+
+    anth = Anthropometry.from_dict(truth["anthropometry"])
+    by_index = {c["index"]: c for c in truth["cycles"]}
+    for c in result["cycles"]:
+        if c["feasible"]:
+            continue
+        tr = by_index[c["index"]]
+        st, lp = tr["initial_state"], tr["lumped_parameters"]
+        x = np.array([st["theta_deg"][0], st["theta_deg"][2], st["thetadot_deg_s"][0],
+                      st["thetadot_deg_s"][2], *(lp[n] for n in LUMPED_NAMES)])
+        targets = CycleTargets.from_mapping(c["measured"])
+        ev = ModelEvaluator(anth, targets, k_afo_nm_per_deg=truth["k_afo_nm_per_deg"],
+                            afo_side=truth["afo_side"])
+        span = MODEL_BOX.upper_array - MODEL_BOX.lower_array
+        pts = np.vstack([x, x + np.diag(0.001 * span)])
+        res, _, _ = ev.raw(pts)
+        t = res[:, K.R_T:K.R_T + 5]
+        stance = t[:, 4] - t[:, 1]
+        sens = np.nanmax(np.abs(stance[1:] - stance[0])) * 10 * 1000  # ms per 1 % of a range
+        own = ev(x[None, :])
+        r = (own.features[0] - targets.measured()) if own.complete[0] else None
+        print(f"  cycle {c['index']}: stance {targets.stance_time_s:.3f} s, last double "
+              f"stance {t[0, 4] - t[0, 3]:.3f} s, stance change per 1 % of a range up to "
+              f"{sens:.0f} ms; truth residuals {np.round(r, 3) if r is not None else None}; "
+              f"{c['message']}", flush=True)
 
 
 def _time_forward_pass(entry: dict) -> None:
@@ -110,6 +156,7 @@ def main() -> int:
             workers=args.workers,
         )
         _report("ideal constraints", result, time.perf_counter() - t0)
+        _explain(result, truth)
     entry = next((c for c in result["cycles"] if c["feasible"]), None)
     if entry is not None:
         _time_forward_pass(entry)

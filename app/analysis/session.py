@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -374,6 +375,7 @@ def analyze_cycle(
         "solver": {
             "stage": solution.stage,
             "n_evaluations": solution.n_evaluations,
+            "evaluations_by_stage": solution.extra.get("evaluations_by_stage", {}),
             "wall_time_s": solution.wall_time_s,
             "seed": seed,
         },
@@ -405,7 +407,8 @@ def analyze_cycles(
 ) -> dict:
     """Analyse already-extracted cycles: anchor (:func:`solve_anchor`), every cycle
     (:func:`analyze_cycle`, in a process pool of ``workers``), summary
-    (:func:`summarize_cycles`). Returns ``{cycles, summary}`` with cycles in index order.
+    (:func:`summarize_cycles`). Returns ``{cycles, summary, anchor}`` with cycles in index
+    order (``anchor``: how many anchors the session got and the seconds their solve took).
 
     The result is the same for any ``workers`` (each cycle depends only on its constraints,
     the anchor and ``seed``).
@@ -415,6 +418,7 @@ def analyze_cycles(
         raise InputError("must be at least 1", field="workers")
     subject_anthropometry(subject)  # fail fast on a bad subject
     report(0.0, "anchor")
+    anchor_started = time.perf_counter()
     anchor = solve_anchor(
         cycles,
         subject=subject,
@@ -423,6 +427,7 @@ def analyze_cycles(
         seed=seed,
         options=options,
     )
+    anchor_wall_time_s = time.perf_counter() - anchor_started
     kwargs = {
         "subject": subject,
         "k_afo_nm_per_deg": k_afo_nm_per_deg,
@@ -449,7 +454,11 @@ def analyze_cycles(
                 results[futures[future]] = future.result()
                 report(start + (1 - start) * done / n, f"{done}/{n} cycles")
     entries = [r for r in results if r is not None]
-    return {"cycles": entries, "summary": summarize_cycles(entries)}
+    return {
+        "cycles": entries,
+        "summary": summarize_cycles(entries),
+        "anchor": {"n_anchors": len(anchor), "wall_time_s": anchor_wall_time_s},
+    }
 
 
 def analyze_session(
