@@ -10,6 +10,7 @@ returned unless the whole file is valid.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import re
@@ -620,28 +621,48 @@ def _parse_json(text: str, source_name: str) -> _Table:
     )
 
 
+_JSON_NUMBER_TYPES = frozenset({int, float})
+
+
 def _numeric_array(
     values: Any, source_name: str, field: str, width: int | None = None
 ) -> np.ndarray:
-    """Convert a JSON list (or list of rows) to float64; name the first non-number."""
+    """Convert a JSON list (or list of rows) to float64; name the first non-number, or the
+    first integer too large for a double (JSON allows any number of digits)."""
 
     def bad(v: Any) -> bool:
         return isinstance(v, bool) or not isinstance(v, int | float)
 
-    if width is None:
-        for k, v in enumerate(values):
+    def where(k: int, j: int | None) -> dict[str, Any]:
+        at = f"{field}[{k}]" if j is None else f"{field}[{k}][{j}]"
+        return {"source": source_name, "row": k, "field": at}
+
+    def cells() -> Any:
+        if width is None:
+            return ((k, None, v) for k, v in enumerate(values))
+        return ((k, j, v) for k, r in enumerate(values) for j, v in enumerate(r))
+
+    # The usual case checked in C: every value is exactly an int or a float (what json.loads
+    # makes of numbers; a bool's type is bool). Otherwise the loop finds the first bad one.
+    flat = values if width is None else itertools.chain.from_iterable(values)
+    if not set(map(type, flat)) <= _JSON_NUMBER_TYPES:
+        for k, j, v in cells():
             if bad(v):
+                raise InputError(f"not a number: {v!r}", **where(k, j))
+    try:
+        data = np.asarray(values, dtype=float)
+    except OverflowError:
+        for k, j, v in cells():
+            try:
+                float(v)
+            except OverflowError:
+                digits = str(v)
                 raise InputError(
-                    f"not a number: {v!r}", source=source_name, row=k, field=f"{field}[{k}]"
-                )
-        return np.asarray(values, dtype=float)
-    for k, r in enumerate(values):
-        for j, v in enumerate(r):
-            if bad(v):
-                raise InputError(
-                    f"not a number: {v!r}", source=source_name, row=k, field=f"{field}[{k}][{j}]"
-                )
-    return np.asarray(values, dtype=float).reshape(-1, width)
+                    f"number out of range: {digits[:20]}... ({len(digits)} digits)",
+                    **where(k, j),
+                ) from None
+        raise  # pragma: no cover - one of the values overflowed
+    return data if width is None else data.reshape(-1, width)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -711,3 +711,31 @@ def test_the_preamble_is_split_into_lines_like_splitlines(text):
     lines = text.splitlines()
     assert head == lines[: len(head)]
     assert text[body_at:].splitlines() == lines[len(head) :]
+
+
+@pytest.mark.parametrize("form", ["channels", "rows"])
+def test_json_integer_too_large_for_a_double_is_named(walk_csv, form):
+    doc = json.loads(json.dumps(session_to_json(load(walk_csv), rows=form == "rows")))
+    if form == "rows":
+        doc["rows"][7][1] = 10**400
+        field = "rows[7][1]"
+    else:
+        doc["channels"]["acc_x_m_s2"][7] = 10**400
+        field = "channels.acc_x_m_s2[7]"
+    err = rejection(json.dumps(doc), "s.json")
+    p = err.problems[0]
+    assert "out of range" in p.message and "401 digits" in p.message
+    assert p.field == field and p.row == 7
+
+
+def test_json_numbers_of_any_int_or_float_mix_load():
+    from app.imu.io import _numeric_array
+
+    assert _numeric_array([1, 2.5, -3], "s.json", "x").tolist() == [1.0, 2.5, -3.0]
+    assert _numeric_array([[1, 2.0], [3, 4]], "s.json", "rows", width=2).shape == (2, 2)
+    with pytest.raises(InputError) as info:
+        _numeric_array([1, True, 3], "s.json", "x")
+    assert info.value.problems[0].field == "x[1]"
+    with pytest.raises(InputError) as info:
+        _numeric_array([[1, 2], [3, "4"]], "s.json", "rows", width=2)
+    assert info.value.problems[0].field == "rows[1][1]"
