@@ -88,17 +88,19 @@ def whatif_point(
     start_side: str = "right",
     options: ModelOptions | None = None,
     seed_state: Sequence[float] | None = None,
-    search_evaluations: int = 600,
+    search_evaluations: int | None = None,
     progress: ProgressCallback = no_progress,
 ) -> dict[str, Any]:
     """One stiffness: periodic search, then the forward pass (simulate-shaped dict + k_afo,
-    ``periodic``, ``search``). ``seed_state`` (reduced state, 6) warm-starts the search."""
+    ``periodic``, ``search``). ``seed_state`` (reduced state, 6) warm-starts the search.
+    ``search_evaluations``: the refinement budget; default 2,400 cold, 600 warm."""
     options = options or ModelOptions()
     seeds = None if seed_state is None else np.asarray(seed_state, float)[None, :]
     found = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                         afo_side=afo_side, start_side=start_side, options=options,
                         seeds=seeds, warm=seeds is not None,
-                        max_evaluations=search_evaluations, progress=progress)
+                        max_evaluations=search_evaluations or (600 if seeds is not None else 2400),
+                        progress=progress)
     result = run_forward(anthropometry, params, found.initial_state,
                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, options=options)
     doc = result.to_dict()
