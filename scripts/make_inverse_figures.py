@@ -59,6 +59,15 @@ TARGETS = {
 }
 
 
+def seed_side_from_model(lumped_model: dict, afo_side: str) -> dict:
+    """``app.model`` left/right numbering -> Table 3-1's (side 1 = AFO side); defaults filled."""
+    from app.model.inverse import seed_side_to_model
+    from app.model.parameters import LumpedParameters
+
+    full = {**LumpedParameters().to_dict(), **lumped_model}
+    return seed_side_to_model(full, afo_side)  # the swap is its own inverse
+
+
 def ideal_constraints(truth: dict) -> list[dict]:
     """Each truth cycle's constraints as a perfect IMU would measure them on that cycle alone:
     the cycle re-simulated from its own initial state and parameters, events t0/t1/t4, shank
@@ -66,9 +75,16 @@ def ideal_constraints(truth: dict) -> list[dict]:
 
     (``afogait synth`` strings non-periodic model cycles together by blending each cycle's end
     into the next one's start over its stance, so the *session's* pitch rate at a cycle's next
-    toe-off is the next cycle's, not its own: a constraint no model cycle can meet exactly.)"""
+    toe-off is the next cycle's, not its own: a constraint no model cycle can meet exactly.)
+
+    The pitch and rate at t4 are the kernel's state at the toe-off event itself (the solver's
+    own definition, ``ModelEvaluator``): the 1 ms trajectory's last sample precedes t4 by up to
+    1.6 ms, and the shank accelerates there at up to 16 000 deg/s^2 on long-stance cycles, so
+    that sample's rate was up to 32 deg/s off the model's value at t4 (measured on the pilot
+    session, 3.4 Nm/deg)."""
     from app.model.anthropometry import Anthropometry as Anth
     from app.model.cycle import simulate
+    from app.model.inverse import LUMPED_NAMES, CycleTargets, ModelEvaluator
     from app.model.parameters import LumpedParameters
 
     anth = Anth.from_dict(truth["anthropometry"])
@@ -94,6 +110,18 @@ def ideal_constraints(truth: dict) -> list[dict]:
         rate = thd[:, 3 * side + 1] - thd[:, 3 * side]
         t0, t1, _, _, t4 = d["events_s"]
         i1 = int(np.searchsorted(t, t1 - 1e-9))
+        st, lp = c["initial_state"], c["lumped_parameters"] or {}
+        x = [st["theta_deg"][3 * side], st["theta_deg"][3 * side + 2],
+             st["thetadot_deg_s"][3 * side], st["thetadot_deg_s"][3 * side + 2]]
+        seed_lp = seed_side_from_model(lp, truth["afo_side"])
+        x += [seed_lp[n] for n in LUMPED_NAMES]
+        probe = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
+                             (rate[0], rate[i1], rate[-1]))
+        ev = ModelEvaluator(anth, probe, k_afo_nm_per_deg=truth["k_afo_nm_per_deg"],
+                            afo_side=truth["afo_side"])
+        at_t4 = ev(np.array([x]))
+        if at_t4.complete[0]:
+            pitch[-1], rate[-1] = at_t4.features[0, 4], at_t4.features[0, 5]
         out.append(
             {
                 "index": c["index"],

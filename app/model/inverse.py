@@ -51,15 +51,32 @@ angular velocity, so that it is an energy.
 
 Method (the seed enumerated the Table 3-2 grid, ~10^19 points; this scales)
 ----------------------------------------------------------------------------
-1. Global stage: a seeded, scrambled Sobol/Latin-hypercube batch of candidates in the box, plus
-   the warm-start solution(s), run through the model in one batch; candidates are ranked by
-   their scaled constraint violation.
-2. Feasibility stage: bounded least squares (trust-region reflective) on the scaled residual
-   vector from the best few candidates, stopping as soon as every constraint is inside its
-   tolerance.
-3. Energy stage: SLSQP on the energy with the tolerance band of every constraint as inequality
-   constraints, started from the feasible point; its result is kept only if it is still
-   feasible and has lower energy.
+The model's cycle outputs are smooth but very stiff in the variables (the last double
+stance, and with it the stance time, changes by 25-100 ms per 0.1 % of a range near the
+edge of the complete-cycle region), so a cycle is solved as a small correction of a solved
+neighbour rather than searched for:
+
+1. Warm starts (:class:`WarmStart`): the session's anchors (``app.analysis.session
+   .solve_anchor``: the median cycle and the medians of its stance-time quartile groups), each
+   with the t0 pitch and rate it was solved at, its model features and their derivatives.
+   The nearest (:func:`_nearest_first`, the linear prediction of the cycle's residuals) is
+   tried first.
+2. Continuation (:func:`_continue`): the homotopy from the warm start's t0 pitch/rate and
+   features to the cycle's, lam = 0..1, the whole way at once and halving the step when the
+   corrector fails; a tangent predictor from the shipped derivatives, then the secant; the
+   corrector (:func:`_correct`) is Gauss-Newton on the six scaled residuals with least-norm
+   steps (the eight unobserved directions stay where the warm start put them), an inf-norm
+   trust region, Broyden rank-one updates after every run and a fresh finite-difference
+   Jacobian (one batch of 15 runs) only after two failed steps.
+3. Fallback, only when no warm start reaches feasibility: a seeded Sobol batch of initial
+   conditions at the nearest warm start's parameters plus one over the whole box, at the
+   cycle's own t0, and a continuation in the targets from the best complete candidates.
+4. Energy stage: at most ``max_energy_iterations`` reduced-SQP steps (energy gradient projected
+   on the constraints' null space, Broyden-updated along the path), each kept only if still
+   feasible and lower in energy; it stops after two failures (the descent has stalled).
+
+The answer is the best point evaluated at the cycle's own t0: feasible with the lowest energy,
+else the least violation.
 
 Everything is deterministic for a given ``seed`` (no wall-clock or thread-order dependence).
 A cycle whose constraints cannot be met is returned with ``feasible = False``, its best
@@ -387,8 +404,11 @@ class InverseOptions:
     completes)."""
     n_local_starts: int = 2
     """Fallback only: continuations from the best complete candidates."""
+    first_try_evaluations: int = 40
+    """Model runs of the first, short continuation from every warm start (nearest first)."""
     max_warm_starts: int = 2
-    """Warm starts tried (the nearest first) before the fallback batch."""
+    """Warm starts then continued with the full budget (the nearest first) before the
+    fallback batch."""
     max_corrector_evaluations: int = 120
     """Model runs the corrector may spend at one point of the path."""
     trust_radius: float = 0.1
@@ -823,7 +843,7 @@ def _correct(
 
 def _continue(
     path: _Path, u0: np.ndarray, jac0: np.ndarray | None, grad0: np.ndarray | None,
-    d_lam0: np.ndarray | None = None,
+    d_lam0: np.ndarray | None = None, budget: int | None = None,
 ) -> _Track:
     """Follow the path from lam = 0 (the source u0) to lam = 1 (the cycle): try the whole
     way at once; when the corrector (:func:`_correct`) cannot reach the loose band
@@ -832,7 +852,8 @@ def _continue(
     (Broyden-updated), so the source's (shipped with the anchor) is the only one needed when
     the path is short."""
     opts, counter = path.opts, path.counter
-    budget_end = min(counter.n_evaluations + opts.max_continuation_evaluations, counter.budget)
+    budget = opts.max_continuation_evaluations if budget is None else budget
+    budget_end = min(counter.n_evaluations + budget, counter.budget)
     u, lam, jac, grad = u0.copy(), 0.0, jac0, grad0
     r: np.ndarray | None = None
     energy = math.nan
@@ -983,7 +1004,7 @@ def solve_cycle_with(
 
     def run(u0: np.ndarray, start: np.ndarray | None, m_src: np.ndarray | None,
             jac: np.ndarray | None, start_jac: np.ndarray | None,
-            grad: np.ndarray | None) -> None:
+            grad: np.ndarray | None, budget: int | None = None) -> None:
         own = np.asarray(counter.own_start)
         if start is None or m_src is None or not counter.supports_start:
             f, _, c = counter(u0[None, :])
@@ -996,13 +1017,18 @@ def solve_cycle_with(
         if start_jac is not None and jac is not None:
             d_feat = start_jac @ (own - np.asarray(start)) - (counter.measured - m_src)
             d_lam = d_feat / tol
-        track = _continue(path, u0, jac, grad, d_lam)
+        # deterministic: a later, longer try from the same warm start replays this one's
+        # model runs from the cache for free
+        track = _continue(path, u0, jac, grad, d_lam, budget)
         if opts.minimize_energy and track.lam >= 1.0 and np.all(np.abs(track.r) <= 1.0):
             counter.stage = "energy"
             _descend_energy(path, track)
 
-    # 1. continuation from the nearest warm starts in turn
-    for w in warms[: opts.max_warm_starts]:
+    # 1. continuation from the warm starts, nearest first: a short try from each, then the
+    # nearest ones again with the full budget (their first runs replay from the cache)
+    rounds = [(warms, opts.first_try_evaluations),
+              (warms[: opts.max_warm_starts], opts.max_continuation_evaluations)]
+    for w, budget in ((w, b) for ws, b in rounds for w in ws):
         if feasible_now() or counter.exhausted:
             break
         counter.stage = "warm"
@@ -1015,7 +1041,8 @@ def solve_cycle_with(
         if w.energy_gradient is not None:
             grad = np.asarray(w.energy_gradient) * span
         run(u0, None if w.start is None else np.asarray(w.start),
-            None if w.features is None else np.asarray(w.features), jac, start_jac, grad)
+            None if w.features is None else np.asarray(w.features), jac, start_jac, grad,
+            budget)
 
     # 2. fallback: a batch at the cycle's own t0, continuation in the targets from the best
     if not feasible_now() and not counter.exhausted:
