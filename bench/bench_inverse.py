@@ -5,7 +5,8 @@ session on 2 worker processes (issue 5 targets: <= 1 s median per cycle, <= 30 s
         [--session S.csv --truth T.json]
 
 Makes an ``afogait synth`` session (pilot-sized male, 3.4 Nm/deg AFO on the left; not timed)
-unless one is given, then times ``analyze_session`` on its CSV (the whole path: parse, filter,
+unless one is given, then times ``analyze_session``'s path (``prepare_session`` +
+``analyze_cycles``) on its CSV (the whole path: parse, filter,
 events, anchor, every cycle) and ``analyze_cycles`` on the ideal per-cycle constraints of the
 same cycles (scripts/make_inverse_figures.py: the inverse solver alone). Prints figures, asserts
 nothing. The machine's load average is printed too: the 2 cores are shared.
@@ -28,7 +29,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 from make_inverse_figures import ideal_constraints  # noqa: E402
 
-from app.analysis.session import analyze_cycles, analyze_session  # noqa: E402
+from app.analysis.session import analyze_cycles, prepare_session  # noqa: E402
 
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
 K_AFO = 3.4
@@ -138,10 +139,12 @@ def main() -> int:
         truth = json.loads(args.truth.read_text()) if args.truth else None
     print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     t0 = time.perf_counter()
-    result = analyze_session(
-        raw,
-        source_name="bench.csv",
-        content_type="text/csv",
+    # analyze_session's path (parse, filter, events, anchors, every cycle), in its two steps so
+    # that the anchor figures are printed too
+    prepared = prepare_session(raw, source_name="bench.csv", content_type="text/csv",
+                               afo_side="left")
+    result = analyze_cycles(
+        prepared.cycles,
         subject=SUBJECT,
         k_afo_nm_per_deg=K_AFO,
         afo_side="left",

@@ -476,7 +476,7 @@ def analyze_session(
     options: Any = None,
 ) -> dict:
     """The whole inverse-mode analysis of one raw IMU session (what ``afogait analyze``
-    prints and the worker stores): ``{cycles, summary, anchor, session}``.
+    prints and the worker stores): ``{cycles, summary, session}``.
 
     ``session`` carries the extraction's metadata and rejected stretches. Bad input raises
     :class:`~app.errors.InputError`; an infeasible cycle is reported in its entry, never raised.
@@ -502,6 +502,7 @@ def analyze_session(
     )
     session = prepared.to_dict()
     session.pop("cycles")
+    analysed.pop("anchor", None)  # the printed document stays {cycles, summary, session}
     return {**analysed, "session": session}
 
 
