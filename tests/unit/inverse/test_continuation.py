@@ -184,3 +184,24 @@ def test_feasible_is_claimed_exactly_when_every_residual_is_inside_its_tolerance
     assert sol.feasible == (sol.complete and inside)
     if k % 3 == 2:
         assert not sol.feasible and "residual" in sol.message
+
+
+def test_a_sessions_cycles_do_not_depend_on_the_number_of_workers(anthropometry) -> None:
+    from app.analysis.session import analyze_cycles
+
+    cycles = []
+    for i, (scale, dtheta) in enumerate(((1.0, 0.0), (1.03, 0.5), (1.01, 0.2))):
+        cycle = _walk(anthropometry, scale, dtheta)["targets"].to_dict()
+        cycles.append({**cycle, "index": i})
+    subject = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
+    runs = [
+        analyze_cycles(cycles, subject=subject, k_afo_nm_per_deg=K_AFO, afo_side="left",
+                       workers=w)
+        for w in (1, 2)
+    ]
+    for run in runs:
+        for c in run["cycles"]:
+            c["solver"].pop("wall_time_s")
+    assert runs[0]["cycles"] == runs[1]["cycles"]
+    assert runs[0]["anchor"]["n_anchors"] == runs[1]["anchor"]["n_anchors"] >= 1
+    assert runs[0]["summary"]["n_feasible"] >= 2
