@@ -1,0 +1,62 @@
+"""The compiled kernel reproduces the results saved before its speed work (to 1e-9).
+
+Reference: tests/unit/model/data/kernel_reference.npz, written by make_kernel_reference.py
+in the same folder with the kernel of commit 2d3b49a (50 Table 2-5 grid states under five
+model configurations, one recorded forward pass, a small grid search)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.model import kernel as K  # noqa: N812
+from app.model.cycle import DEFAULT_REDUCED_STATE
+from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
+from app.model.params_vector import parameter_vector
+from app.model.search import grid_search
+from app.model.state import initial_state_front_leg_straight
+from tests.unit.model.data.make_kernel_reference import (
+    CONFIGS,
+    SMALL_GRID,
+    options_of,
+    run,
+)
+
+REF = np.load(Path(__file__).parent / "data" / "kernel_reference.npz")
+RTOL, ATOL = 1e-9, 1e-12
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_run_batch_reproduces_the_reference(pilot, name) -> None:
+    k, afo, start, spec = CONFIGS[name]
+    P = parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k, afo_side=afo,
+                         options=options_of(spec))
+    got = run(pilot, P, REF["states"], start)
+    want = REF[f"res/{name}"]
+    assert got.shape == want.shape == (50, K.NRES)
+    for col in (K.R_STATUS, K.R_PHASE, K.R_REASON):
+        assert np.array_equal(got[:, col], want[:, col])
+    np.testing.assert_allclose(got, want, rtol=RTOL, atol=ATOL, equal_nan=True)
+
+
+def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
+    P = parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=0.0,
+                         afo_side="none", options=options_of({}))
+    init = initial_state_front_leg_straight(pilot, **DEFAULT_REDUCED_STATE)
+    nmax = 3400
+    rec = (np.zeros(nmax), np.zeros((nmax, 6)), np.zeros((nmax, 6)), np.zeros((nmax, 2)),
+           np.zeros(nmax, np.int64), np.zeros((nmax, 2)))
+    res = np.zeros(K.NRES)
+    K.run_cycle(P, np.radians(init.theta_deg), np.radians(init.thetadot_deg_s), 1, *rec, res)
+    np.testing.assert_allclose(res, REF["rec/res"], rtol=RTOL, atol=ATOL, equal_nan=True)
+    n = int(res[K.R_NREC])
+    assert n == len(REF["rec/t"]) > 100
+    for name, arr in zip(("t", "th", "thd", "hip", "phase", "f"), rec, strict=True):
+        np.testing.assert_allclose(arr[:n], REF[f"rec/{name}"], rtol=RTOL, atol=ATOL)
+
+
+def test_grid_search_reproduces_the_reference(pilot) -> None:
+    g = grid_search(pilot, DEFAULT_LUMPED_PARAMETERS, grid=SMALL_GRID)
+    assert g.details["complete_cycles"] == int(REF["grid/complete_cycles"])
+    assert np.array_equal(g.reduced, REF["grid/best_state"])
+    assert g.global_error == pytest.approx(float(REF["grid/best_e"]), rel=RTOL)
