@@ -20,6 +20,13 @@ import numpy as np
 from numba import njit, prange
 
 from app.model.dynamics import (
+    B_O_FOOT,
+    B_O_SHANK,
+    B_O_THIGH,
+    B_ST_FOOT,
+    B_ST_SHANK,
+    B_ST_THIGH,
+    B_UPPER,
     C_A0,
     C_AD0,
     C_BFLAT,
@@ -38,24 +45,32 @@ from app.model.dynamics import (
     MODE_TOE,
     NB,
     NC,
+    NP,
     NQ,
     NROW,
     NT,
     P_AC,
     P_AHL,
     P_AT,
+    P_BAUM,
     P_BC,
     P_BHL,
     P_BT,
     P_DT,
+    P_FADE,
     P_G,
     P_H,
     P_HEELROCKER,
+    P_HIPBETWEEN,
     P_IF,
+    P_K,
+    P_KAFO,
+    P_KNEEREST,
     P_L1,
     P_L2,
     P_LHEEL,
     P_LTOE,
+    P_M0,
     P_M1,
     P_M2,
     P_M3,
@@ -63,18 +78,21 @@ from app.model.dynamics import (
     P_MAXLEG,
     P_MAXT,
     P_PLASTIC,
+    P_STOPC,
+    P_STOPK,
     P_TAU,
     PT_HIP,
     PT_O_ANKLE,
     PT_O_HEEL,
+    PT_O_KNEE,
     PT_O_TOE,
     PT_ST_ANKLE,
     PT_ST_HEEL,
+    PT_ST_KNEE,
+    PT_ST_TOE,
     TYPE_A,
     TYPE_B,
-    accel,
     build_reduced,
-    make_ws_jit,
     mass_bias,
     point_eval,
     solve_linear,
@@ -168,24 +186,6 @@ def build_full(P, tidx, ta, tcb, tsb, tn, base, bm, bI, bw):
             _add(k + 1 + j, iS, L2, 0.0, tidx, ta, tcb, tsb, tn)
         _add(k + 2, iF, P[P_AHL], P[P_BHL], tidx, ta, tcb, tsb, tn)
         _add(k + 3, iF, P[P_AT], P[P_BT], tidx, ta, tcb, tsb, tn)
-
-
-@njit(cache=True)
-def _point_pos_vel(r, q, qd, tidx, ta, tcb, tsb, tn, base, trans, pos, vel, ws):
-    """Position and velocity of row r of the reduced system (scratch from ws)."""
-    sq = ws[8]
-    cq = ws[9]
-    for i in range(NQ):
-        sq[i] = math.sin(q[i])
-        cq[i] = math.cos(q[i])
-    J = ws[5]
-    bias = ws[7]
-    point_eval(r, q, qd, sq, cq, tidx, ta, tcb, tsb, tn, base, trans, pos, J, bias)
-    vel[0] = 0.0
-    vel[1] = 0.0
-    for i in range(NQ):
-        vel[0] += J[0, i] * qd[i]
-        vel[1] += J[1, i] * qd[i]
 
 
 @njit(cache=True)
@@ -384,119 +384,744 @@ def full_to_reduced(P, Cn, q8, qd8, q, qd):
         Cn[C_TX] = pos[0]
         Cn[C_TY] = pos[1]
 
+# ---- fast hot path ------------------------------------------------------------------------
+# The arithmetic is that of app.model.dynamics (point_eval, mass_bias, gen_forces, accel,
+# solve_linear), operation for operation and in the same order, so the results are
+# bit-identical (tests/unit/model/test_kernel_reference.py, test_kernel_fast_path.py). What
+# makes it faster:
+# * one float array KS per cycle holds everything the hot functions read (a copy of P and of
+#   the phase configuration C, the term parameters of the phase, the kinematics cache); the
+#   hot functions take KS and scalars or tuples and return tuples. (Every array argument of a
+#   compiled call costs an atomic reference-count increment and decrement; the previous
+#   kernel passed tuples of up to 28 work arrays down three call levels, which was about half
+#   of its run time.)
+# * the kinematics of all reduced rows (position, Jacobian, velocity-product acceleration) are
+#   evaluated once per state, in scalar code (one sin/cos per coordinate), and cached by the
+#   state vector, so the derivative, the event functions, the support force and the
+#   diagnostics of one state share them. Every row of build_reduced is an earlier row plus at
+#   most one term, so a row is its parent's sums plus that term (the same sums in the same
+#   order); _build checks that the tables have this structure;
+# * the mass matrix is accumulated on its lower triangle (all the Cholesky factorisation reads)
+#   and only over each body's non-zero Jacobian columns (the skipped terms are exact zeros);
+#   the Cholesky factorisation, its solves and the 1-3 multiplier solve are unrolled;
+# * the regula falsi of a type-A event skips the derivative at the trial state (only the
+#   type-B event functions read its multipliers).
+
+# term slots (the last term of a row; S = stance side, O = other side)
+TS_SA, TS_SK, TS_H, TS_SHL, TS_STO, TS_BSS, TS_BST, TS_BSF = range(8)
+TS_BOT, TS_OK, TS_BOS, TS_OA, TS_BOF, TS_OH, TS_OT = range(8, 15)
+NTS = 15
+KW = 12  # per row in the kinematics: x, y, bias x, bias y, J[0, 0:4], J[1, 0:4]
+# layout of KS
+O_P = 0  # copy of P
+O_C = O_P + NP  # copy of C (set by _build)
+O_TP = O_C + NC  # term parameters (a, cos beta, sin beta) per slot
+O_TB = O_TP + 3 * NTS  # bases of the stance ankle, stance heel, stance toe (x, y)
+O_FL = O_TB + 6  # flags: stance ankle / heel / toe / foot row has a term
+O_BM = O_FL + 4  # body masses
+O_BI = O_BM + NB  # body inertias
+O_KV = O_BI + NB  # kinematics of every row at the cached state
+O_KQ = O_KV + NROW * KW  # the cached state
+O_VALID = O_KQ + 2 * NQ  # 1.0 when the cache is valid
+O_QDD = O_VALID + 1  # the last accelerations (dynamics' shared ws[10])
+NKS = O_QDD + NQ
+
 
 @njit(cache=True)
-def _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, dy, lam, torques, ws):
-    q = y[:NQ]
-    qd = y[NQ:]
-    qdd = ws[10]
-    ok = accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, torques, ws)
+def make_tables():
+    """Term tables of the reduced system (build_reduced's outputs)."""
+    return (np.zeros((NROW, NT), np.int64), np.zeros((NROW, NT)), np.zeros((NROW, NT)),
+            np.zeros((NROW, NT)), np.zeros(NROW, np.int64), np.zeros((NROW, 2)),
+            np.zeros(NB), np.zeros(NB), np.zeros(NB, np.int64))
+
+
+@njit(cache=True)
+def _child(T, r, p, col):
+    """Row r is row p (same base, same terms) plus one last term on coordinate col
+    (col < 0: no extra term)."""
+    tidx, ta, tcb, tsb, tn, base = T[0], T[1], T[2], T[3], T[4], T[5]
+    extra = 0 if col < 0 else 1
+    if tn[r] != tn[p] + extra or base[r, 0] != base[p, 0] or base[r, 1] != base[p, 1]:
+        return False
+    for k in range(tn[p]):
+        if (tidx[r, k] != tidx[p, k] or ta[r, k] != ta[p, k] or tcb[r, k] != tcb[p, k]
+                or tsb[r, k] != tsb[p, k]):
+            return False
+    return col < 0 or tidx[r, tn[r] - 1] == col
+
+
+@njit(cache=True)
+def _slot(T, r, KS, s):
+    k = T[4][r] - 1
+    KS[O_TP + 3 * s] = T[1][r, k]
+    KS[O_TP + 3 * s + 1] = T[2][r, k]
+    KS[O_TP + 3 * s + 2] = T[3][r, k]
+
+
+@njit(cache=True)
+def _build(P, C, T, KS):
+    """build_reduced for phase C, then KS (P, C, term parameters, masses); invalidates the
+    kinematics cache. Raises if the tables do not have the structure the scalar evaluation
+    assumes (a change of build_reduced must be mirrored in _kin)."""
+    tidx, ta, tcb, tsb, tn, base, bm, bI, bw = T
+    build_reduced(P, C, tidx, ta, tcb, tsb, tn, base, bm, bI, bw)
+    for i in range(NP):
+        KS[O_P + i] = P[i]
+    for i in range(NC):
+        KS[O_C + i] = C[i]
+    for b in range(NB):
+        KS[O_BM + b] = bm[b]
+        KS[O_BI + b] = bI[b]
+    KS[O_VALID] = 0.0
+    ok = tn[PT_ST_ANKLE] <= 1 and (tn[PT_ST_ANKLE] == 0 or tidx[PT_ST_ANKLE, 0] == 0)
+    KS[O_FL] = float(tn[PT_ST_ANKLE])
+    KS[O_TB] = base[PT_ST_ANKLE, 0]
+    KS[O_TB + 1] = base[PT_ST_ANKLE, 1]
+    if tn[PT_ST_ANKLE]:
+        _slot(T, PT_ST_ANKLE, KS, TS_SA)
+    for r, ts, j in ((PT_ST_HEEL, TS_SHL, 1), (PT_ST_TOE, TS_STO, 2)):
+        if tn[r] == 0:
+            KS[O_FL + j] = 0.0
+            KS[O_TB + 2 * j] = base[r, 0]
+            KS[O_TB + 2 * j + 1] = base[r, 1]
+        else:
+            KS[O_FL + j] = 1.0
+            ok &= _child(T, r, PT_ST_ANKLE, 0)
+            _slot(T, r, KS, ts)
+    foot = tn[B_ST_FOOT] - tn[PT_ST_ANKLE]
+    KS[O_FL + 3] = float(foot)
+    ok &= _child(T, B_ST_FOOT, PT_ST_ANKLE, 0 if foot else -1)
+    if foot:
+        _slot(T, B_ST_FOOT, KS, TS_BSF)
+    for r, p, col, ts in ((PT_ST_KNEE, PT_ST_ANKLE, 0, TS_SK), (PT_HIP, PT_ST_KNEE, 0, TS_H),
+                          (B_ST_SHANK, PT_ST_ANKLE, 0, TS_BSS),
+                          (B_ST_THIGH, PT_ST_KNEE, 0, TS_BST), (B_O_THIGH, PT_HIP, 1, TS_BOT),
+                          (PT_O_KNEE, PT_HIP, 1, TS_OK), (B_O_SHANK, PT_O_KNEE, 2, TS_BOS),
+                          (PT_O_ANKLE, PT_O_KNEE, 2, TS_OA), (B_O_FOOT, PT_O_ANKLE, 3, TS_BOF),
+                          (PT_O_HEEL, PT_O_ANKLE, 3, TS_OH), (PT_O_TOE, PT_O_ANKLE, 3, TS_OT)):
+        ok &= _child(T, r, p, col)
+        _slot(T, r, KS, ts)
+    ok &= _child(T, B_UPPER, PT_HIP, -1)
+    ok &= (bw[B_ST_SHANK] == 0 and bw[B_ST_THIGH] == 0 and bw[B_UPPER] == -1
+           and bI[B_UPPER] == 0.0 and bw[B_O_THIGH] == 1 and bw[B_O_SHANK] == 2
+           and bw[B_O_FOOT] == 3 and (bw[B_ST_FOOT] == 0 or (bm[B_ST_FOOT] == 0.0
+                                                            and bI[B_ST_FOOT] == 0.0)))
+    if not ok:
+        raise ValueError("kernel: the reduced tables do not have the structure of the fast path")
+
+
+@njit(inline="always")
+def _tup(y):
+    return (y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7])
+
+
+@njit(inline="always")
+def _tm(x, y, j0, j1, bx, by, KS, s, si, ci, w2):
+    """point_eval's accumulation of one term (slot s) on a coordinate with sin si, cos ci."""
+    o = O_TP + 3 * s
+    a = KS[o]
+    cb = KS[o + 1]
+    sb = KS[o + 2]
+    sn = si * cb + ci * sb
+    cs = ci * cb - si * sb
+    return x + a * sn, y - a * cs, j0 + a * cs, j1 + a * sn, bx - a * w2 * sn, by + a * w2 * cs
+
+
+@njit(inline="always")
+def _put(KS, r, x, y, bx, by):
+    o = O_KV + KW * r
+    KS[o] = x
+    KS[o + 1] = y
+    KS[o + 2] = bx
+    KS[o + 3] = by
+
+
+@njit(inline="always")
+def _putj(KS, r, col, j0, j1):
+    o = O_KV + KW * r
+    KS[o + 4 + col] = j0
+    KS[o + 8 + col] = j1
+
+
+@njit(cache=True)
+def _kin(KS, z):
+    """Kinematics of every reduced row at the state z (8-tuple q, qd), unless cached."""
+    if (KS[O_VALID] == 1.0 and KS[O_KQ] == z[0] and KS[O_KQ + 1] == z[1]
+            and KS[O_KQ + 2] == z[2] and KS[O_KQ + 3] == z[3] and KS[O_KQ + 4] == z[4]
+            and KS[O_KQ + 5] == z[5] and KS[O_KQ + 6] == z[6] and KS[O_KQ + 7] == z[7]):
+        return
+    s0 = math.sin(z[0])
+    c0 = math.cos(z[0])
+    s1 = math.sin(z[1])
+    c1 = math.cos(z[1])
+    s2 = math.sin(z[2])
+    c2 = math.cos(z[2])
+    s3 = math.sin(z[3])
+    c3 = math.cos(z[3])
+    w0 = z[4] * z[4]
+    w1 = z[5] * z[5]
+    w2 = z[6] * z[6]
+    w3 = z[7] * z[7]
+    # stance leg (coordinate 0)
+    ax, ay, aj0, aj1, abx, aby = KS[O_TB], KS[O_TB + 1], 0.0, 0.0, 0.0, 0.0
+    if KS[O_FL] != 0.0:
+        ax, ay, aj0, aj1, abx, aby = _tm(ax, ay, aj0, aj1, abx, aby, KS, TS_SA, s0, c0, w0)
+    _put(KS, PT_ST_ANKLE, ax, ay, abx, aby)
+    _putj(KS, PT_ST_ANKLE, 0, aj0, aj1)
+    kx, ky, kj0, kj1, kbx, kby = _tm(ax, ay, aj0, aj1, abx, aby, KS, TS_SK, s0, c0, w0)
+    _put(KS, PT_ST_KNEE, kx, ky, kbx, kby)
+    _putj(KS, PT_ST_KNEE, 0, kj0, kj1)
+    hx, hy, hj0, hj1, hbx, hby = _tm(kx, ky, kj0, kj1, kbx, kby, KS, TS_H, s0, c0, w0)
+    _put(KS, PT_HIP, hx, hy, hbx, hby)
+    _putj(KS, PT_HIP, 0, hj0, hj1)
+    _put(KS, B_UPPER, hx, hy, hbx, hby)
+    _putj(KS, B_UPPER, 0, hj0, hj1)
+    x, yy, j0, j1, bx, by = _tm(ax, ay, aj0, aj1, abx, aby, KS, TS_BSS, s0, c0, w0)
+    _put(KS, B_ST_SHANK, x, yy, bx, by)
+    _putj(KS, B_ST_SHANK, 0, j0, j1)
+    x, yy, j0, j1, bx, by = _tm(kx, ky, kj0, kj1, kbx, kby, KS, TS_BST, s0, c0, w0)
+    _put(KS, B_ST_THIGH, x, yy, bx, by)
+    _putj(KS, B_ST_THIGH, 0, j0, j1)
+    x, yy, j0, j1, bx, by = ax, ay, aj0, aj1, abx, aby
+    if KS[O_FL + 3] != 0.0:
+        x, yy, j0, j1, bx, by = _tm(x, yy, j0, j1, bx, by, KS, TS_BSF, s0, c0, w0)
+    _put(KS, B_ST_FOOT, x, yy, bx, by)
+    _putj(KS, B_ST_FOOT, 0, j0, j1)
+    for r, ts, j in ((PT_ST_HEEL, TS_SHL, 1), (PT_ST_TOE, TS_STO, 2)):
+        if KS[O_FL + j] != 0.0:
+            x, yy, j0, j1, bx, by = _tm(ax, ay, aj0, aj1, abx, aby, KS, ts, s0, c0, w0)
+        else:
+            x, yy, j0, j1, bx, by = (KS[O_TB + 2 * j], KS[O_TB + 2 * j + 1], 0.0, 0.0, 0.0,
+                                     0.0)
+        _put(KS, r, x, yy, bx, by)
+        _putj(KS, r, 0, j0, j1)
+    # other leg from the hip (coordinates 1, 2, 3; column 0 is the hip's)
+    for r in (B_O_THIGH, PT_O_KNEE, B_O_SHANK, PT_O_ANKLE, B_O_FOOT, PT_O_HEEL, PT_O_TOE):
+        _putj(KS, r, 0, hj0, hj1)
+    x, yy, j0, j1, bx, by = _tm(hx, hy, 0.0, 0.0, hbx, hby, KS, TS_BOT, s1, c1, w1)
+    _put(KS, B_O_THIGH, x, yy, bx, by)
+    _putj(KS, B_O_THIGH, 1, j0, j1)
+    nx, ny, n10, n11, nbx, nby = _tm(hx, hy, 0.0, 0.0, hbx, hby, KS, TS_OK, s1, c1, w1)
+    _put(KS, PT_O_KNEE, nx, ny, nbx, nby)
+    _putj(KS, PT_O_KNEE, 1, n10, n11)
+    x, yy, j0, j1, bx, by = _tm(nx, ny, 0.0, 0.0, nbx, nby, KS, TS_BOS, s2, c2, w2)
+    _put(KS, B_O_SHANK, x, yy, bx, by)
+    _putj(KS, B_O_SHANK, 1, n10, n11)
+    _putj(KS, B_O_SHANK, 2, j0, j1)
+    ox, oy, o20, o21, obx, oby = _tm(nx, ny, 0.0, 0.0, nbx, nby, KS, TS_OA, s2, c2, w2)
+    _put(KS, PT_O_ANKLE, ox, oy, obx, oby)
+    _putj(KS, PT_O_ANKLE, 1, n10, n11)
+    _putj(KS, PT_O_ANKLE, 2, o20, o21)
+    for r, ts in ((B_O_FOOT, TS_BOF), (PT_O_HEEL, TS_OH), (PT_O_TOE, TS_OT)):
+        x, yy, j0, j1, bx, by = _tm(ox, oy, 0.0, 0.0, obx, oby, KS, ts, s3, c3, w3)
+        _put(KS, r, x, yy, bx, by)
+        _putj(KS, r, 1, n10, n11)
+        _putj(KS, r, 2, o20, o21)
+        _putj(KS, r, 3, j0, j1)
+    for i in range(2 * NQ):
+        KS[O_KQ + i] = z[i]
+    KS[O_VALID] = 1.0
+
+
+@njit(cache=True)
+def _ppv(KS, r, y):
+    """Position and velocity (x, y, vx, vy) of reduced row r at the state y (array)."""
+    z = _tup(y)
+    _kin(KS, z)
+    o = O_KV + KW * r
+    vx = 0.0
+    vy = 0.0
     for i in range(NQ):
-        dy[i] = qd[i]
-        dy[NQ + i] = qdd[i]
-    return ok
+        vx += KS[o + 4 + i] * z[NQ + i]
+        vy += KS[o + 8 + i] * z[NQ + i]
+    return KS[o], KS[o + 1], vx, vy
+
+
+@njit(inline="always")
+def _mb1(KS, b, g, h0, m00):
+    """mass_bias contribution of a body on coordinate 0 only (then its inertia)."""
+    o = O_KV + KW * b
+    m = KS[O_BM + b]
+    j0 = KS[o + 4]
+    j1 = KS[o + 8]
+    h0 += m * (j0 * KS[o + 2] + j1 * KS[o + 3] + g * j1)
+    m00 += m * (j0 * j0 + j1 * j1)
+    return h0, m00
+
+
+@njit(inline="always")
+def _cs(L, x0, x1, x2, x3):
+    """dynamics._chol_solve: (L L^T)^-1 x for the factor L (10-tuple, row-wise lower)."""
+    L00, L10, L11, L20, L21, L22, L30, L31, L32, L33 = L
+    x0 = x0 / L00
+    x1 = (x1 - L10 * x0) / L11
+    x2 = (x2 - L20 * x0 - L21 * x1) / L22
+    x3 = (x3 - L30 * x0 - L31 * x1 - L32 * x2) / L33
+    x3 = x3 / L33
+    x2 = (x2 - L32 * x3) / L22
+    x1 = (x1 - L21 * x2 - L31 * x3) / L11
+    x0 = (x0 - L10 * x1 - L20 * x2 - L30 * x3) / L00
+    return x0, x1, x2, x3
+
+
+@njit(inline="always")
+def _dot4(a0, a1, a2, a3, b0, b1, b2, b3):
+    v = 0.0
+    v += a0 * b0
+    v += a1 * b1
+    v += a2 * b2
+    v += a3 * b3
+    return v
+
+
+@njit(inline="always")
+def _res4(r, a0, a1, a2, a3, x0, x1, x2, x3):
+    acc = r
+    acc -= a0 * x0
+    acc -= a1 * x1
+    acc -= a2 * x2
+    acc -= a3 * x3
+    return acc
 
 
 @njit(cache=True)
-def _rk4(P, C, t, y, k1, h, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, out, ws):
-    n = 2 * NQ
-    lam = ws[15]
-    tq = ws[16]
-    k2 = ws[11]
-    k3 = ws[12]
-    k4 = ws[13]
-    yt = ws[14]
-    for i in range(n):
-        yt[i] = y[i] + 0.5 * h * k1[i]
-    ok = _deriv(P, C, t + 0.5 * h, yt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k2, lam, tq, ws)
-    for i in range(n):
-        yt[i] = y[i] + 0.5 * h * k2[i]
-    ok &= _deriv(P, C, t + 0.5 * h, yt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k3, lam, tq, ws)
-    for i in range(n):
-        yt[i] = y[i] + h * k3[i]
-    ok &= _deriv(P, C, t + h, yt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k4, lam, tq, ws)
-    for i in range(n):
-        out[i] = y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    return ok
+def _solve2(a00, a01, a10, a11, b0, b1):
+    """dynamics.solve_linear for n = 2 (partial pivoting): (ok, x0, x1); on failure the
+    right-hand side as far as the elimination got (as solve_linear leaves b)."""
+    amax = abs(a00)
+    p = 0
+    if abs(a10) > amax:
+        amax = abs(a10)
+        p = 1
+    if amax < 1e-14:
+        return False, b0, b1
+    if p == 1:
+        a00, a01, a10, a11 = a10, a11, a00, a01
+        b0, b1 = b1, b0
+    f = a10 / a00
+    if f != 0.0:
+        a11 -= f * a01
+        b1 -= f * b0
+    if abs(a11) < 1e-14:
+        return False, b0, b1
+    b1 = b1 / a11
+    b0 = (b0 - a01 * b1) / a00
+    return True, b0, b1
 
 
 @njit(cache=True)
-def _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g, aux, ws):
-    """Event functions g[0..2] (event where g crosses from > 0 to <= 0) and aux values:
-    aux[0] = HS guard (1 armed), aux[1] = heel height (A) for the armed crossing."""
-    q = y[:NQ]
-    qd = y[NQ:]
-    g[0] = 1.0
-    g[1] = 1.0
-    g[2] = 1.0
-    aux[0] = 0.0
-    aux[1] = 1.0
-    pos = ws[17]
-    vel = ws[18]
-    pst = ws[19]
-    vst = ws[20]
-    if C[C_TYPE] == TYPE_A:
-        _point_pos_vel(PT_O_ANKLE, q, qd, tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
-        _point_pos_vel(PT_ST_ANKLE, q, qd, tidx, ta, tcb, tsb, tn, base, False, pst, vst, ws)
-        armed = pos[0] > pst[0]
-        if P[P_HEELROCKER] != 0.0:
-            _point_pos_vel(PT_O_HEEL, q, qd, tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
-            height = pos[1]
+def _solve3(a00, a01, a02, a10, a11, a12, a20, a21, a22, b0, b1, b2):
+    """dynamics.solve_linear for n = 3 (partial pivoting), as _solve2."""
+    amax = abs(a00)
+    p = 0
+    if abs(a10) > amax:
+        amax = abs(a10)
+        p = 1
+    if abs(a20) > amax:
+        amax = abs(a20)
+        p = 2
+    if amax < 1e-14:
+        return False, b0, b1, b2
+    if p == 1:
+        a00, a01, a02, a10, a11, a12 = a10, a11, a12, a00, a01, a02
+        b0, b1 = b1, b0
+    elif p == 2:
+        a00, a01, a02, a20, a21, a22 = a20, a21, a22, a00, a01, a02
+        b0, b2 = b2, b0
+    f = a10 / a00
+    if f != 0.0:
+        a11 -= f * a01
+        a12 -= f * a02
+        b1 -= f * b0
+    f = a20 / a00
+    if f != 0.0:
+        a21 -= f * a01
+        a22 -= f * a02
+        b2 -= f * b0
+    amax = abs(a11)
+    p = 1
+    if abs(a21) > amax:
+        amax = abs(a21)
+        p = 2
+    if amax < 1e-14:
+        return False, b0, b1, b2
+    if p == 2:
+        a11, a12, a21, a22 = a21, a22, a11, a12
+        b1, b2 = b2, b1
+    f = a21 / a11
+    if f != 0.0:
+        a22 -= f * a12
+        b2 -= f * b1
+    if abs(a22) < 1e-14:
+        return False, b0, b1, b2
+    b2 = b2 / a22
+    b1 = (b1 - a12 * b2) / a11
+    b0 = (b0 - a01 * b1 - a02 * b2) / a00
+    return True, b0, b1, b2
+
+
+@njit(cache=True)
+def _gen_forces(KS, z):
+    """dynamics.gen_forces from KS's P and C: (Q0..Q3, torques 0..5)."""
+    P0 = O_P
+    s = int(KS[O_C + C_ST])
+    o = 1 - s
+    q0, q1, q2, q3, u0, u1, u2, u3 = z
+    Q0 = Q1 = Q2 = Q3 = 0.0
+    t0 = t1 = t2 = t3 = t4 = t5 = 0.0
+    kafo_s = KS[P0 + P_KAFO + s]
+    if KS[O_C + C_MODE] == MODE_ANKLE and kafo_s != 0.0:
+        Q0 += -kafo_s * q0
+    ko = P0 + P_K + 5 * o
+    th2 = q1 - q2
+    th2d = u1 - u2
+    stop = 0.0
+    if th2 < 0.0:
+        stop = -KS[P0 + P_STOPK] * th2 - KS[P0 + P_STOPC] * th2d
+    if KS[O_C + C_TYPE] == TYPE_A:
+        tau_h = -KS[ko + 3] * q1
+        tau_k = -KS[ko + 4] * (th2 - KS[P0 + P_KNEEREST])
+        Q1 += tau_h + tau_k + stop
+        Q2 -= tau_k + stop
+        if KS[P0 + P_HIPBETWEEN] != 0.0:
+            Q0 -= tau_h
+            t1 = u1 - u0
         else:
-            height = pos[1] - P[P_H]
-        aux[1] = height
-        if armed:
-            aux[0] = 1.0
-            g[0] = height
-        if C[C_MODE] == MODE_HEEL:
-            g[1] = q[0] + C[C_THA]
-        elif C[C_MODE] == MODE_TOE:
-            g[1] = -(q[0] + C[C_THA])
+            t1 = u1
+        t0 = tau_h
+        t2 = tau_k
+        t3 = th2d
     else:
-        d = P[P_LHEEL] + P[P_LTOE]
-        if C[C_BFLAT] != 0.0:
-            f_heel = -lam[2] / d
-            g[0] = lam[1] + f_heel
-            g[1] = f_heel  # back heel unloads: heel off
+        tau_h = -KS[ko + 0] * q1
+        tau_k = -KS[ko + 1] * th2
+        th3 = q3 - q2
+        fade = 1.0
+        if KS[P0 + P_FADE] > 0.0:
+            fade = 1.0 + th3 / KS[P0 + P_FADE]
+            if fade < 0.0:
+                fade = 0.0
+            elif fade > 1.0:
+                fade = 1.0
+        push = KS[ko + 2] * KS[P0 + P_M0] * fade
+        tau_a = -(push + KS[P0 + P_KAFO + o] * th3)
+        Q1 += tau_h + tau_k + stop
+        Q2 -= tau_k + stop
+        Q3 += tau_a
+        Q2 -= tau_a
+        if KS[P0 + P_HIPBETWEEN] != 0.0:
+            Q0 -= tau_h
+            t1 = u1 - u0
         else:
-            g[0] = lam[1]
-            g[1] = -q[3]  # back heel comes down again: heel contact
-        if C[C_MODE] == MODE_HEEL:
-            g[2] = q[0] + C[C_THA]
-        elif C[C_MODE] == MODE_TOE:
-            g[2] = -(q[0] + C[C_THA])
+            t1 = u1
+        t0 = tau_h
+        t2 = tau_k
+        t3 = th2d
+        t4 = -push
+        t5 = u3 - u2
+    return Q0, Q1, Q2, Q3, t0, t1, t2, t3, t4, t5
 
 
 @njit(cache=True)
-def _vertical_support(P, C, q, qd, qdd, lam, tidx, ta, tcb, tsb, tn, base, bm, ws):
+def _accel(KS, t, z):
+    """dynamics.accel at the state z (8-tuple) with the cached kinematics.
+
+    Returns (status, qdd 0..3, lam 0..2, torques 0..5); status 0 ok, 1 singular multiplier
+    system (qdd, lam as far as accel gets), 2 mass matrix not positive definite (accel
+    returns before writing qdd and lam: qdd is the last one computed, lam is not written)."""
+    _kin(KS, z)
+    g = KS[O_P + P_G]
+    h0 = h1 = h2 = h3 = 0.0
+    m00 = m10 = m11 = m20 = m21 = m22 = m30 = m31 = m32 = m33 = 0.0
+    # ---- mass_bias over the bodies in order (lower triangle, non-zero columns) ----
+    h0, m00 = _mb1(KS, B_ST_SHANK, g, h0, m00)
+    m00 += KS[O_BI + B_ST_SHANK]
+    h0, m00 = _mb1(KS, B_ST_THIGH, g, h0, m00)
+    m00 += KS[O_BI + B_ST_THIGH]
+    if KS[O_BM + B_ST_FOOT] != 0.0 or KS[O_BI + B_ST_FOOT] != 0.0:
+        h0, m00 = _mb1(KS, B_ST_FOOT, g, h0, m00)
+        m00 += KS[O_BI + B_ST_FOOT]
+    h0, m00 = _mb1(KS, B_UPPER, g, h0, m00)
+    # other thigh: columns 0, 1
+    o = O_KV + KW * B_O_THIGH
+    m = KS[O_BM + B_O_THIGH]
+    b0 = KS[o + 2]
+    b1 = KS[o + 3]
+    a0, a1, e0, e1 = KS[o + 4], KS[o + 5], KS[o + 8], KS[o + 9]
+    h0 += m * (a0 * b0 + e0 * b1 + g * e0)
+    m00 += m * (a0 * a0 + e0 * e0)
+    h1 += m * (a1 * b0 + e1 * b1 + g * e1)
+    m10 += m * (a1 * a0 + e1 * e0)
+    m11 += m * (a1 * a1 + e1 * e1)
+    m11 += KS[O_BI + B_O_THIGH]
+    # other shank: columns 0, 1, 2
+    o = O_KV + KW * B_O_SHANK
+    m = KS[O_BM + B_O_SHANK]
+    b0 = KS[o + 2]
+    b1 = KS[o + 3]
+    a0, a1, a2 = KS[o + 4], KS[o + 5], KS[o + 6]
+    e0, e1, e2 = KS[o + 8], KS[o + 9], KS[o + 10]
+    h0 += m * (a0 * b0 + e0 * b1 + g * e0)
+    m00 += m * (a0 * a0 + e0 * e0)
+    h1 += m * (a1 * b0 + e1 * b1 + g * e1)
+    m10 += m * (a1 * a0 + e1 * e0)
+    m11 += m * (a1 * a1 + e1 * e1)
+    h2 += m * (a2 * b0 + e2 * b1 + g * e2)
+    m20 += m * (a2 * a0 + e2 * e0)
+    m21 += m * (a2 * a1 + e2 * e1)
+    m22 += m * (a2 * a2 + e2 * e2)
+    m22 += KS[O_BI + B_O_SHANK]
+    # other foot: columns 0..3
+    o = O_KV + KW * B_O_FOOT
+    m = KS[O_BM + B_O_FOOT]
+    b0 = KS[o + 2]
+    b1 = KS[o + 3]
+    a0, a1, a2, a3 = KS[o + 4], KS[o + 5], KS[o + 6], KS[o + 7]
+    e0, e1, e2, e3 = KS[o + 8], KS[o + 9], KS[o + 10], KS[o + 11]
+    h0 += m * (a0 * b0 + e0 * b1 + g * e0)
+    m00 += m * (a0 * a0 + e0 * e0)
+    h1 += m * (a1 * b0 + e1 * b1 + g * e1)
+    m10 += m * (a1 * a0 + e1 * e0)
+    m11 += m * (a1 * a1 + e1 * e1)
+    h2 += m * (a2 * b0 + e2 * b1 + g * e2)
+    m20 += m * (a2 * a0 + e2 * e0)
+    m21 += m * (a2 * a1 + e2 * e1)
+    m22 += m * (a2 * a2 + e2 * e2)
+    h3 += m * (a3 * b0 + e3 * b1 + g * e3)
+    m30 += m * (a3 * a0 + e3 * e0)
+    m31 += m * (a3 * a1 + e3 * e1)
+    m32 += m * (a3 * a2 + e3 * e2)
+    m33 += m * (a3 * a3 + e3 * e3)
+    m33 += KS[O_BI + B_O_FOOT]
+    Q0, Q1, Q2, Q3, t0, t1, t2, t3, t4, t5 = _gen_forces(KS, z)
+    alpha = KS[O_P + P_BAUM]
+    # ---- constraint rows Jc (nc x 4) and right-hand sides rc ----
+    c00 = c01 = c02 = c03 = c10 = c11 = c12 = c13 = c20 = c21 = c22 = c23 = 0.0
+    rc0 = rc1 = rc2 = 0.0
+    if KS[O_C + C_TYPE] == TYPE_A:
+        nc = 1
+        tau = KS[O_P + P_TAU]
+        th0 = KS[O_C + C_A0]
+        thd0 = KS[O_C + C_AD0]
+        if tau <= 0.0:  # dynamics.ankle_reference
+            th, thd, thdd = 0.0, 0.0, 0.0
+        else:
+            s = t - KS[O_C + C_T0]
+            if s < 0.0:
+                s = 0.0
+            lm = 1.0 / tau
+            ex = math.exp(-lm * s)
+            bb = thd0 + lm * th0
+            th = (th0 + bb * s) * ex
+            thd = (bb - lm * (th0 + bb * s)) * ex
+            thdd = (-2.0 * lm * bb + lm * lm * (th0 + bb * s)) * ex
+        if tau <= 0.0:
+            th = th0
+        c02 = -1.0
+        c03 = 1.0
+        err = z[3] - z[2] - th
+        errd = z[7] - z[6] - thd
+        rc0 = thdd - 2.0 * alpha * errd - alpha * alpha * err
+    else:
+        nc = 3 if KS[O_C + C_BFLAT] != 0.0 else 2
+        o = O_KV + KW * PT_O_TOE
+        c00, c01, c02, c03 = KS[o + 4], KS[o + 5], KS[o + 6], KS[o + 7]
+        c10, c11, c12, c13 = KS[o + 8], KS[o + 9], KS[o + 10], KS[o + 11]
+        v = _dot4(c00, c01, c02, c03, z[4], z[5], z[6], z[7])
+        rc0 = -KS[o + 2] - 2.0 * alpha * v - alpha * alpha * (KS[o] - KS[O_C + C_TX])
+        v = _dot4(c10, c11, c12, c13, z[4], z[5], z[6], z[7])
+        rc1 = -KS[o + 3] - 2.0 * alpha * v - alpha * alpha * (KS[o + 1] - KS[O_C + C_TY])
+        if nc == 3:
+            c23 = 1.0
+            rc2 = -2.0 * alpha * z[7] - alpha * alpha * z[3]
+    # ---- Cholesky factor of M (the loops of dynamics.accel, unrolled) ----
+    q = O_QDD
+    fail = (2.0, KS[q], KS[q + 1], KS[q + 2], KS[q + 3], 0.0, 0.0, 0.0, t0, t1, t2, t3, t4, t5)
+    if m00 <= 1e-14:
+        return fail
+    L00 = math.sqrt(m00)
+    L10 = m10 / L00
+    acc = m11 - L10 * L10
+    if acc <= 1e-14:
+        return fail
+    L11 = math.sqrt(acc)
+    L20 = m20 / L00
+    L21 = (m21 - L20 * L10) / L11
+    acc = m22 - L20 * L20 - L21 * L21
+    if acc <= 1e-14:
+        return fail
+    L22 = math.sqrt(acc)
+    L30 = m30 / L00
+    L31 = (m31 - L30 * L10) / L11
+    L32 = (m32 - L30 * L20 - L31 * L21) / L22
+    acc = m33 - L30 * L30 - L31 * L31 - L32 * L32
+    if acc <= 1e-14:
+        return fail
+    L33 = math.sqrt(acc)
+    L = (L00, L10, L11, L20, L21, L22, L30, L31, L32, L33)
+    x0, x1, x2, x3 = _cs(L, Q0 - h0, Q1 - h1, Q2 - h2, Q3 - h3)
+    y00, y01, y02, y03 = _cs(L, c00, c01, c02, c03)
+    # ---- Schur complement: (Jc M^-1 Jc^T) lam = rc - Jc x0, qdd = x0 + M^-1 Jc^T lam ----
+    s00 = _dot4(c00, c01, c02, c03, y00, y01, y02, y03)
+    sb0 = _res4(rc0, c00, c01, c02, c03, x0, x1, x2, x3)
+    sb1 = sb2 = 0.0
+    y10 = y11 = y12 = y13 = y20 = y21 = y22 = y23 = 0.0
+    if nc == 1:
+        ok = not abs(s00) < 1e-14
+        if ok:
+            sb0 = sb0 / s00
+        d0 = x0 + y00 * sb0
+        d1 = x1 + y01 * sb0
+        d2 = x2 + y02 * sb0
+        d3 = x3 + y03 * sb0
+    else:
+        y10, y11, y12, y13 = _cs(L, c10, c11, c12, c13)
+        s01 = _dot4(c00, c01, c02, c03, y10, y11, y12, y13)
+        s10 = _dot4(c10, c11, c12, c13, y00, y01, y02, y03)
+        s11 = _dot4(c10, c11, c12, c13, y10, y11, y12, y13)
+        sb1 = _res4(rc1, c10, c11, c12, c13, x0, x1, x2, x3)
+        if nc == 2:
+            ok, sb0, sb1 = _solve2(s00, s01, s10, s11, sb0, sb1)
+            d0 = x0 + y00 * sb0 + y10 * sb1
+            d1 = x1 + y01 * sb0 + y11 * sb1
+            d2 = x2 + y02 * sb0 + y12 * sb1
+            d3 = x3 + y03 * sb0 + y13 * sb1
+        else:
+            y20, y21, y22, y23 = _cs(L, c20, c21, c22, c23)
+            s02 = _dot4(c00, c01, c02, c03, y20, y21, y22, y23)
+            s12 = _dot4(c10, c11, c12, c13, y20, y21, y22, y23)
+            s20 = _dot4(c20, c21, c22, c23, y00, y01, y02, y03)
+            s21 = _dot4(c20, c21, c22, c23, y10, y11, y12, y13)
+            s22 = _dot4(c20, c21, c22, c23, y20, y21, y22, y23)
+            sb2 = _res4(rc2, c20, c21, c22, c23, x0, x1, x2, x3)
+            ok, sb0, sb1, sb2 = _solve3(s00, s01, s02, s10, s11, s12, s20, s21, s22, sb0, sb1,
+                                        sb2)
+            d0 = x0 + y00 * sb0 + y10 * sb1 + y20 * sb2
+            d1 = x1 + y01 * sb0 + y11 * sb1 + y21 * sb2
+            d2 = x2 + y02 * sb0 + y12 * sb1 + y22 * sb2
+            d3 = x3 + y03 * sb0 + y13 * sb1 + y23 * sb2
+    KS[q] = d0
+    KS[q + 1] = d1
+    KS[q + 2] = d2
+    KS[q + 3] = d3
+    return (0.0 if ok else 1.0, d0, d1, d2, d3, sb0, sb1, sb2, t0, t1, t2, t3, t4, t5)
+
+
+@njit(cache=True)
+def _deriv(KS, t, y, dy, lam, torques):
+    """State derivative dy, multipliers lam, torques at the state y (arrays). False if
+    singular (as kernel._deriv of dynamics.accel: lam untouched if M is not definite)."""
+    r = _accel(KS, t, _tup(y))
+    for i in range(NQ):
+        dy[i] = y[NQ + i]
+        dy[NQ + i] = r[1 + i]
+    if r[0] != 2.0:
+        lam[0] = r[5]
+        lam[1] = r[6]
+        lam[2] = r[7]
+    for i in range(6):
+        torques[i] = r[8 + i]
+    return r[0] == 0.0
+
+
+@njit(inline="always")
+def _stage(y, h, k):
+    return (y[0] + h * k[0], y[1] + h * k[1], y[2] + h * k[2], y[3] + h * k[3],
+            y[4] + h * k[4], y[5] + h * k[5], y[6] + h * k[6], y[7] + h * k[7])
+
+
+@njit(inline="always")
+def _dstate(z, r):
+    return (z[4], z[5], z[6], z[7], r[1], r[2], r[3], r[4])
+
+
+@njit(cache=True)
+def _rk4(KS, t, y, k1, h, out):
+    """One classical RK4 step from y with the first stage k1 (arrays) into out."""
+    yv = _tup(y)
+    a = _tup(k1)
+    z = _stage(yv, 0.5 * h, a)
+    r = _accel(KS, t + 0.5 * h, z)
+    ok = r[0] == 0.0
+    b = _dstate(z, r)
+    z = _stage(yv, 0.5 * h, b)
+    r = _accel(KS, t + 0.5 * h, z)
+    ok &= r[0] == 0.0
+    c = _dstate(z, r)
+    z = _stage(yv, h, c)
+    r = _accel(KS, t + h, z)
+    ok &= r[0] == 0.0
+    d = _dstate(z, r)
+    h6 = h / 6.0
+    for i in range(2 * NQ):
+        out[i] = yv[i] + h6 * (a[i] + 2.0 * b[i] + 2.0 * c[i] + d[i])
+    return ok
+
+
+@njit(cache=True)
+def _events(KS, y, lam1, lam2):
+    """Event functions (g0, g1, g2) (an event where g crosses from > 0 to <= 0) and aux
+    values: aux0 = HS guard (1 armed), aux1 = heel height (A) for the armed crossing."""
+    g0 = g1 = g2 = 1.0
+    aux0 = 0.0
+    aux1 = 1.0
+    q0 = y[0]
+    tha = KS[O_C + C_THA]
+    mode = KS[O_C + C_MODE]
+    if KS[O_C + C_TYPE] == TYPE_A:
+        _kin(KS, _tup(y))
+        armed = KS[O_KV + KW * PT_O_ANKLE] > KS[O_KV + KW * PT_ST_ANKLE]
+        if KS[O_P + P_HEELROCKER] != 0.0:
+            height = KS[O_KV + KW * PT_O_HEEL + 1]
+        else:
+            height = KS[O_KV + KW * PT_O_ANKLE + 1] - KS[O_P + P_H]
+        aux1 = height
+        if armed:
+            aux0 = 1.0
+            g0 = height
+        if mode == MODE_HEEL:
+            g1 = q0 + tha
+        elif mode == MODE_TOE:
+            g1 = -(q0 + tha)
+    else:
+        d = KS[O_P + P_LHEEL] + KS[O_P + P_LTOE]
+        if KS[O_C + C_BFLAT] != 0.0:
+            f_heel = -lam2 / d
+            g0 = lam1 + f_heel
+            g1 = f_heel  # back heel unloads: heel off
+        else:
+            g0 = lam1
+            g1 = -y[3]  # back heel comes down again: heel contact
+        if mode == MODE_HEEL:
+            g2 = q0 + tha
+        elif mode == MODE_TOE:
+            g2 = -(q0 + tha)
+    return g0, g1, g2, aux0, aux1
+
+
+@njit(cache=True)
+def _vertical_support(KS, y, qdd0, qdd1, qdd2, qdd3, lam1, lam2):
     """Vertical ground force under the stance/front foot (N), by the vertical momentum
     balance of the whole body minus the back-toe/heel force (phase B)."""
-    n = NQ
-    sq = ws[8]
-    cq = ws[9]
-    for i in range(NQ):
-        sq[i] = math.sin(q[i])
-        cq[i] = math.cos(q[i])
-    J = ws[5]
-    pos = ws[17]
-    bias = ws[7]
-    g = P[P_G]
+    _kin(KS, _tup(y))
+    g = KS[O_P + P_G]
     total = 0.0
     for b in range(NB):
-        m = bm[b]
+        m = KS[O_BM + b]
         if m == 0.0:
             continue
-        point_eval(b, q, qd, sq, cq, tidx, ta, tcb, tsb, tn, base, False, pos, J, bias)
-        ay = bias[1]
-        for i in range(n):
-            ay += J[1, i] * qdd[i]
+        o = O_KV + KW * b + 8
+        ay = KS[o - 5]
+        ay += KS[o] * qdd0
+        ay += KS[o + 1] * qdd1
+        ay += KS[o + 2] * qdd2
+        ay += KS[o + 3] * qdd3
         total += m * (ay + g)
-    if C[C_MODE] == MODE_ANKLE:
-        total += P[P_M3] * g  # the fixed flat foot's weight
-    if C[C_TYPE] == TYPE_B:
-        back = lam[1]
-        if C[C_BFLAT] != 0.0:
-            back += -lam[2] / (P[P_LHEEL] + P[P_LTOE])
+    if KS[O_C + C_MODE] == MODE_ANKLE:
+        total += KS[O_P + P_M3] * g  # the fixed flat foot's weight
+    if KS[O_C + C_TYPE] == TYPE_B:
+        back = lam1
+        if KS[O_C + C_BFLAT] != 0.0:
+            back += -lam2 / (KS[O_P + P_LHEEL] + KS[O_P + P_LTOE])
         total -= back
     return total
 
@@ -528,18 +1153,10 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
     plastic = P[P_PLASTIC] != 0.0
     sw = int(start_side)
     fr = 1 - sw
-    tidx = np.zeros((NROW, NT), np.int64)
-    ta = np.zeros((NROW, NT))
-    tcb = np.zeros((NROW, NT))
-    tsb = np.zeros((NROW, NT))
-    tn = np.zeros(NROW, np.int64)
-    base = np.zeros((NROW, 2))
-    bm = np.zeros(NB)
-    bI = np.zeros(NB)
-    bw = np.zeros(NB, np.int64)
+    T = make_tables()
+    KS = np.zeros(NKS)
     C = np.zeros(NC)
     y = np.zeros(2 * NQ)
-    ws = make_ws_jit()
     # ---- initial phase A: front leg flat-footed stance, start leg swings ----
     C[C_TYPE] = TYPE_A
     C[C_ST] = fr
@@ -564,17 +1181,17 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
         C[C_AD0] = 0.0
         y[3] = y[2]
         y[NQ + 3] = y[NQ + 2]
-    build_reduced(P, C, tidx, ta, tcb, tsb, tn, base, bm, bI, bw)
+    _build(P, C, T, KS)
     pos = np.empty(2)
     vel = np.empty(2)
     pos2 = np.empty(2)
     vel2 = np.empty(2)
-    _point_pos_vel(PT_O_TOE, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
+    pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_O_TOE, y)
     if P[P_TAU] > 0.0 and abs(pos[1]) > 1e-3:
         res[R_REASON] = 1.0
         return
     res[R_T] = 0.0
-    _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel, ws)
+    pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_HIP, y)
     hip_x0 = pos[0]
     t = 0.0
     k1 = np.empty(2 * NQ)
@@ -606,10 +1223,10 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
     while k < 4:
         res[R_PHASE] = k
         t_start = t
-        if not _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq, ws):
+        if not _deriv(KS, t, y, k1, lam, tq):
             res[R_REASON] = 6.0
             return
-        _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g_old, aux, ws)
+        g_old[0], g_old[1], g_old[2], aux[0], aux[1] = _events(KS, y, lam[1], lam[2])
         phase_done = False
         while not phase_done:
             # ---- record / diagnostics at the current state ----
@@ -622,8 +1239,7 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 qdd[i] = k1[NQ + i]
             fsup = 0.0
             if C[C_TYPE] == TYPE_B or nrec < nrec_max:
-                fsup = _vertical_support(P, C, y[:NQ], y[NQ:], qdd, lam, tidx, ta, tcb, tsb, tn,
-                                         base, bm, ws)
+                fsup = _vertical_support(KS, y, qdd[0], qdd[1], qdd[2], qdd[3], lam[1], lam[2])
             if C[C_TYPE] == TYPE_B and t > t_start + 1e-3:
                 if fsup < res[R_MINFRONT]:
                     res[R_MINFRONT] = fsup
@@ -631,14 +1247,12 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 if fsup < res[R_STEPFRONTMIN + j]:
                     res[R_STEPFRONTMIN + j] = fsup
             if C[C_TYPE] == TYPE_A and t > t_start + 0.05:
-                _point_pos_vel(PT_O_TOE, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                               pos, vel, ws)
+                pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_O_TOE, y)
                 clear = min(pos[1], aux[1])
                 if clear < res[R_MINCLEAR]:
                     res[R_MINCLEAR] = clear
             if nrec < nrec_max:
-                _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                               pos, vel, ws)
+                pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_HIP, y)
                 rec_t[nrec] = t
                 for i in range(6):
                     rec_th[nrec, i] = th[i]
@@ -664,8 +1278,7 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 res[R_REASON] = 2.0
                 res[R_NREC] = nrec
                 return
-            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel,
-                           ws)
+            pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_HIP, y)
             if pos[1] - C[C_PY] < 0.5 * legL:
                 res[R_REASON] = 7.0
                 res[R_NREC] = nrec
@@ -680,17 +1293,17 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     res[R_NREC] = nrec
                     return
             # ---- one step ----
-            ok = _rk4(P, C, t, y, k1, dt, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ynew, ws)
+            ok = _rk4(KS, t, y, k1, dt, ynew)
             if ok:
-                ok = _deriv(P, C, t + dt, ynew, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, kfsal,
-                            lam_try, tq_fsal, ws)
+                ok = _deriv(KS, t + dt, ynew, kfsal, lam_try, tq_fsal)
                 for i in range(3):
                     lam_fsal[i] = lam_try[i]
             if not ok:
                 res[R_REASON] = 6.0
                 res[R_NREC] = nrec
                 return
-            _events(P, C, t + dt, ynew, lam_try, tidx, ta, tcb, tsb, tn, base, g_new, aux_new, ws)
+            g_new[0], g_new[1], g_new[2], aux_new[0], aux_new[1] = _events(KS, ynew, lam_try[1],
+                                                                          lam_try[2])
             # which event fires first in this step
             ev = -1
             h_ev = dt
@@ -719,11 +1332,11 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                         hm = b_h - gb * (b_h - a_h) / (gb - ga) if gb != ga else 0.5 * (a_h + b_h)
                         if not (a_h < hm < b_h):
                             hm = 0.5 * (a_h + b_h)
-                        _rk4(P, C, t, y, k1, hm, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ytry, ws)
-                        _deriv(P, C, t + hm, ytry, tidx, ta, tcb, tsb, tn, base, bm, bI, bw,
-                               kd, lam_try, tq, ws)
-                        _events(P, C, t + hm, ytry, lam_try, tidx, ta, tcb, tsb, tn, base,
-                                g_try, aux_new, ws)
+                        _rk4(KS, t, y, k1, hm, ytry)
+                        if C[C_TYPE] == TYPE_B:  # the type-A events need no multipliers
+                            _deriv(KS, t + hm, ytry, kd, lam_try, tq)
+                        (g_try[0], g_try[1], g_try[2], aux_new[0],
+                         aux_new[1]) = _events(KS, ytry, lam_try[1], lam_try[2])
                         gm = aux_new[1] if (e == 0 and C[C_TYPE] == TYPE_A) else g_try[e]
                         if gm > 0.0:
                             a_h = hm
@@ -758,14 +1371,13 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 aux[1] = aux_new[1]
                 continue
             # ---- advance to the event ----
-            _rk4(P, C, t, y, k1, h_ev, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, ytry, ws)
+            _rk4(KS, t, y, k1, h_ev, ytry)
             t += h_ev
             for i in range(2 * NQ):
                 y[i] = ytry[i]
-            _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq, ws)
+            _deriv(KS, t, y, k1, lam, tq)
             joint_state(C, y[:NQ], y[NQ:], th_b, thd_b)
-            _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False, pos, vel,
-                           ws)
+            pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_HIP, y)
             reduced_to_full(C, y[:NQ], y[NQ:], pos, vel, q8, qd8)
             s = int(C[C_ST])
             o = 1 - s
@@ -775,10 +1387,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     res[R_REASON] = 8.0
                     res[R_NREC] = nrec
                     return
-                _point_pos_vel(PT_O_HEEL, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                               pos2, vel2, ws)
-                _point_pos_vel(PT_ST_HEEL, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                               pos, vel, ws)
+                pos2[0], pos2[1], vel2[0], vel2[1] = _ppv(KS, PT_O_HEEL, y)
+                pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_ST_HEEL, y)
                 res[R_SL + o] = pos2[0] - pos[0]
                 Cn = np.zeros(NC)
                 Cn[C_TYPE] = TYPE_B
@@ -846,8 +1456,7 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     for i in range(6):
                         res[R_TH_END + i] = th_b[i]
                         res[R_THD_END + i] = thd_b[i]
-                    _point_pos_vel(PT_HIP, y[:NQ], y[NQ:], tidx, ta, tcb, tsb, tn, base, False,
-                                   pos, vel, ws)
+                    pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_HIP, y)
                     res[R_HIPDX] = pos[0] - hip_x0
                     res[R_STATUS] = 1.0
                     res[R_MAXKNEE] = maxknee0
@@ -860,12 +1469,12 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     y[3] = y[2]
                     y[NQ + 3] = y[NQ + 2]
                 phase_done = True
-            build_reduced(P, C, tidx, ta, tcb, tsb, tn, base, bm, bI, bw)
-            if not _deriv(P, C, t, y, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, k1, lam, tq, ws):
+            _build(P, C, T, KS)
+            if not _deriv(KS, t, y, k1, lam, tq):
                 res[R_REASON] = 6.0
                 res[R_NREC] = nrec
                 return
-            _events(P, C, t, y, lam, tidx, ta, tcb, tsb, tn, base, g_old, aux, ws)
+            g_old[0], g_old[1], g_old[2], aux[0], aux[1] = _events(KS, y, lam[1], lam[2])
             joint_state(C, y[:NQ], y[NQ:], th, thd)
             for i in range(6):
                 d1 = abs(th[i] - th_b[i])
@@ -877,15 +1486,23 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
     res[R_NREC] = nrec
 
 
+BATCH_STRIPES = 256
+"""run_batch deals the states to the threads in this many interleaved stripes (state i in
+stripe i mod 256), so neighbouring grid states, which cost alike, are spread over the threads
+(prange hands each thread a contiguous block of stripes)."""
+
+
 @njit(cache=True, parallel=True)
 def run_batch(P, TH, THD, start_side, RES):
     """run_cycle for every row of TH/THD (rad), in parallel; results in RES rows."""
     n = TH.shape[0]
-    for i in prange(n):
+    ns = min(n, BATCH_STRIPES)
+    for s in prange(ns):
         rt = np.empty(0)
         rth = np.empty((0, 6))
         rthd = np.empty((0, 6))
         rhip = np.empty((0, 2))
         rph = np.empty(0, np.int64)
         rf = np.empty((0, 2))
-        run_cycle(P, TH[i], THD[i], start_side, rt, rth, rthd, rhip, rph, rf, RES[i])
+        for i in range(s, n, ns):
+            run_cycle(P, TH[i], THD[i], start_side, rt, rth, rthd, rhip, rph, rf, RES[i])

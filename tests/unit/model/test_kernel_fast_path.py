@@ -1,0 +1,109 @@
+"""The kernel's scalar hot path equals the reference implementation in app.model.dynamics
+bit for bit (point_eval, accel, gen_forces, solve_linear), in every phase configuration."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from app.model import dynamics as d
+from app.model import kernel as K  # noqa: N812
+from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, ModelOptions
+from app.model.params_vector import parameter_vector
+
+OPTIONS = {
+    "default": ModelOptions(),
+    "heel_rocker_between": ModelOptions(heel_strike="heel_rocker", hip_torque="between_legs"),
+    "seed": ModelOptions.seed_structure(),
+}
+CONFIGS = list(itertools.product(
+    (d.TYPE_A, d.TYPE_B), (0, 1), (d.MODE_ANKLE, d.MODE_HEEL, d.MODE_TOE), (0.0, 1.0)))
+
+
+def _phase(rng, kind, st, mode, bflat) -> np.ndarray:
+    C = np.zeros(d.NC)
+    C[d.C_TYPE] = kind
+    C[d.C_ST] = st
+    C[d.C_MODE] = mode
+    C[d.C_PX] = rng.uniform(-0.5, 0.5)
+    C[d.C_PY] = rng.uniform(0.0, 0.1)
+    C[d.C_THK] = rng.uniform(-0.1, 0.2)
+    C[d.C_THA] = rng.uniform(-0.3, 0.3)
+    C[d.C_TX] = rng.uniform(-0.8, 0.0)
+    C[d.C_TY] = rng.uniform(-0.01, 0.01)
+    C[d.C_BFLAT] = bflat
+    C[d.C_A0] = rng.uniform(-0.3, 0.3)
+    C[d.C_AD0] = rng.uniform(-3, 3)
+    C[d.C_T0] = rng.uniform(0.0, 0.5)
+    return C
+
+
+def _params(pilot, name: str) -> np.ndarray:
+    return parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=3.4,
+                            afo_side="left" if name != "seed" else "right",
+                            options=OPTIONS[name])
+
+
+@pytest.mark.parametrize("name", sorted(OPTIONS))
+def test_kinematics_and_accel_equal_dynamics_bit_for_bit(pilot, name) -> None:
+    P = _params(pilot, name)
+    rng = np.random.default_rng(7)
+    T = K.make_tables()
+    KS = np.zeros(K.NKS)
+    tables = d.new_tables()
+    bm, bI, bw = np.zeros(d.NB), np.zeros(d.NB), np.zeros(d.NB, np.int64)
+    ws = d.make_ws()
+    J, pos, bias = np.zeros((2, d.NQ)), np.zeros(2), np.zeros(2)
+    qdd, lam, tq = np.zeros(d.NQ), np.zeros(3), np.zeros(6)
+    for kind, st, mode, bflat in CONFIGS:
+        C = _phase(rng, kind, st, mode, bflat)
+        K._build(P, C, T, KS)
+        d.build_reduced(P, C, *tables, bm, bI, bw)
+        for _ in range(4):
+            y = np.concatenate([rng.uniform(-0.9, 0.9, d.NQ), rng.uniform(-5, 5, d.NQ)])
+            t = float(rng.uniform(0.0, 0.8))
+            z = tuple(float(v) for v in y)
+            K._kin(KS, z)
+            sq, cq = np.sin(y[:d.NQ]), np.cos(y[:d.NQ])
+            for r in range(d.NROW):
+                d.point_eval(r, y[:d.NQ], y[d.NQ:], sq, cq, *tables, False, pos, J, bias)
+                o = K.O_KV + K.KW * r
+                got = KS[o:o + K.KW]
+                want = np.concatenate([pos, bias, J[0], J[1]])
+                assert np.array_equal(got, want), (kind, st, mode, bflat, r)
+                px, py, vx, vy = K._ppv(KS, r, y)
+                assert (px, py) == (pos[0], pos[1])
+                vel = [0.0, 0.0]
+                for i in range(d.NQ):  # _point_pos_vel's sums
+                    vel[0] += J[0, i] * y[d.NQ + i]
+                    vel[1] += J[1, i] * y[d.NQ + i]
+                assert [vx, vy] == vel
+            ok = d.accel(P, C, t, y[:d.NQ], y[d.NQ:], *tables, bm, bI, bw, qdd, lam, tq, ws)
+            r = K._accel(KS, t, z)
+            assert (r[0] == 0.0) == ok
+            assert np.array_equal(r[1:5], qdd), (kind, st, mode, bflat)
+            assert np.array_equal(r[5:8], lam)
+            assert np.array_equal(r[8:14], tq)
+            Q = np.zeros(d.NQ)
+            d.gen_forces(P, C, y[:d.NQ], y[d.NQ:], Q, tq)
+            assert np.array_equal(K._gen_forces(KS, z), np.concatenate([Q, tq]))
+
+
+def test_unrolled_solves_equal_solve_linear_including_pivoting_and_failures() -> None:
+    rng = np.random.default_rng(3)
+    cases = []
+    for n in (2, 3):
+        for _ in range(300):
+            A = rng.normal(size=(n, n)) * rng.choice([1e-16, 1e-3, 1.0, 1e3], size=(n, n))
+            if rng.random() < 0.2:
+                A[rng.integers(n)] = 0.0  # singular
+            if rng.random() < 0.2:
+                A[:, 0] = 0.0
+            cases.append((A, rng.normal(size=n)))
+    for A, b in cases:
+        n = len(b)
+        A_, b_ = A.copy(), b.copy()
+        ok = d.solve_linear(A_, b_, n)
+        got = K._solve2(*A.ravel(), *b) if n == 2 else K._solve3(*A.ravel(), *b)
+        assert got[0] == ok
+        assert np.array_equal(np.array(got[1:]), b_)
