@@ -138,26 +138,45 @@ def grid_search(
     options: ModelOptions | None = None,
     grid: tuple[tuple[float, float, float], ...] = SENSITIVITY_GRID,
     chunk: int = 20000,
+    stride: int = 1,
     progress: ProgressCallback = no_progress,
 ) -> SearchResult:
-    """The seed's enumeration (Section 2.2.8, Fig. 2-4): every grid state, minimum E."""
+    """The seed's enumeration (Section 2.2.8, Fig. 2-4): every grid state, minimum E.
+
+    The grid is generated chunk by chunk (the order of :func:`grid_states`) and each chunk
+    runs as one compiled parallel batch (all cores). Geometrically infeasible states
+    (Eq. 2-16*: the back toe cannot reach the ground) are not integrated: their E is inf and
+    they are not counted in ``complete_cycles``. The minimum is the first state of least E in
+    grid order (as :func:`batch_errors` over :func:`grid_states` and ``argmin``). ``stride``
+    > 1 evaluates only every stride-th state (a labelled fraction, for benchmarks)."""
     options = options or ModelOptions()
     P = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                          afo_side=afo_side, options=options)
-    states = grid_states(grid)
+    values = grid_values(grid)
+    shape = tuple(len(v) for v in values)
+    index = np.arange(0, int(np.prod(shape)), max(1, int(stride)))
+    side = 1 if start_side == "right" else 0
     best_e = np.inf
-    best = states[0]
+    best = np.array([v[0] for v in values])
     n_complete = 0
-    for i in range(0, len(states), chunk):
-        part = states[i:i + chunk]
-        E, RES, _, _ = batch_errors(P, anthropometry, part, start_side)
+    for i in range(0, len(index), chunk):
+        sub = np.unravel_index(index[i:i + chunk], shape)
+        part = np.column_stack([v[j] for v, j in zip(values, sub, strict=True)])
+        TH, THD, ok = chapter2_arrays(anthropometry, *part.T, start_side=start_side)
+        run = np.flatnonzero(ok)
+        TH_run = np.ascontiguousarray(TH[run])
+        THD_run = np.ascontiguousarray(THD[run])
+        RES = np.zeros((len(run), K.NRES))
+        K.run_batch(P, TH_run, THD_run, side, RES)
+        E = np.full(len(part), np.inf)
+        E[run] = errors_from_results(RES, TH_run, THD_run)
         n_complete += int(np.sum(RES[:, K.R_STATUS] == 1.0))
         j = int(np.argmin(E))
         if E[j] < best_e:
             best_e = float(E[j])
             best = part[j]
-        progress(min(1.0, (i + len(part)) / len(states)), "grid search")
-    return SearchResult(best.copy(), best_e, "grid", len(states),
+        progress(min(1.0, (i + len(part)) / len(index)), "grid search")
+    return SearchResult(best.copy(), best_e, "grid", len(index),
                         _to_initial(anthropometry, best, start_side),
                         best_e <= PERIODIC_E_MAX, {"complete_cycles": n_complete})
 
