@@ -1487,14 +1487,30 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
 
 
 BATCH_STRIPES = 256
-"""run_batch deals the states to the threads in this many interleaved stripes (state i in
-stripe i mod 256), so neighbouring grid states, which cost alike, are spread over the threads
-(prange hands each thread a contiguous block of stripes)."""
+"""The parallel batch deals the states to the threads in this many interleaved stripes (state
+i in stripe i mod 256), so neighbouring grid states, which cost alike, are spread over the
+threads (prange hands each thread a contiguous block of stripes)."""
+
+SERIAL_MAX = 3
+"""Batches of up to this many states run on the calling thread: waking the worker threads
+costs more than they gain there (a one-state batch, the Nelder-Mead refinement's call, took
+28 ms through the parallel region on the loaded 2-core machine against 0.7 ms serially)."""
+
+
+@njit(cache=True)
+def _run_serial(P, TH, THD, start_side, RES):
+    rt = np.empty(0)
+    rth = np.empty((0, 6))
+    rthd = np.empty((0, 6))
+    rhip = np.empty((0, 2))
+    rph = np.empty(0, np.int64)
+    rf = np.empty((0, 2))
+    for i in range(TH.shape[0]):
+        run_cycle(P, TH[i], THD[i], start_side, rt, rth, rthd, rhip, rph, rf, RES[i])
 
 
 @njit(cache=True, parallel=True)
-def run_batch(P, TH, THD, start_side, RES):
-    """run_cycle for every row of TH/THD (rad), in parallel; results in RES rows."""
+def _run_parallel(P, TH, THD, start_side, RES):
     n = TH.shape[0]
     ns = min(n, BATCH_STRIPES)
     for s in prange(ns):
@@ -1506,3 +1522,12 @@ def run_batch(P, TH, THD, start_side, RES):
         rf = np.empty((0, 2))
         for i in range(s, n, ns):
             run_cycle(P, TH[i], THD[i], start_side, rt, rth, rthd, rhip, rph, rf, RES[i])
+
+
+def run_batch(P, TH, THD, start_side, RES):
+    """run_cycle for every row of TH/THD (rad), in parallel (compiled, all cores) unless the
+    batch is small (SERIAL_MAX); results in RES rows."""
+    if TH.shape[0] <= SERIAL_MAX:
+        _run_serial(P, TH, THD, start_side, RES)
+    else:
+        _run_parallel(P, TH, THD, start_side, RES)
