@@ -97,17 +97,20 @@ def main() -> None:
               f"{len(sens) / dt:.0f} batch forward passes per second; complete "
               f"{r['sens_complete']} ({_load()})")
         t = time.perf_counter()
+        c = time.process_time()
         if name == "current":
             g = grid_search(a, params, grid=SIMULATION_GRID, stride=stride)
             best, n_done = g.global_error, g.details["complete_cycles"]
         else:
             best, n_done = _old_grid(P, a, grid_states(SIMULATION_GRID)[::stride])
         dt = time.perf_counter() - t
+        cpu = (time.process_time() - c) * stride
         r["grid_s"] = dt * stride
         r["grid_best"] = best
         print(f"[{name}] full simulation grid ({n_full:,} states): {dt * stride:.1f} s "
               f"({label}; this fraction {dt:.1f} s, min E {best:.4f}, {n_done} complete); "
-              f"target <= 120 s ({_load()})")
+              f"target <= 120 s ({_load()}); CPU {cpu:.0f} s, so about "
+              f"{cpu / os.cpu_count():.0f} s wall on {os.cpu_count()} idle cores")
         t = time.perf_counter()
         fr = fast_search(a, params)
         r["fast_s"] = time.perf_counter() - t

@@ -424,7 +424,8 @@ O_KV = O_BI + NB  # kinematics of every row at the cached state
 O_KQ = O_KV + NROW * KW  # the cached state
 O_VALID = O_KQ + 2 * NQ  # 1.0 when the cache is valid
 O_QDD = O_VALID + 1  # the last accelerations (dynamics' shared ws[10])
-NKS = O_QDD + NQ
+O_AR = O_QDD + NQ  # swing-ankle reference cache: t (nan: invalid), angle, rate, acceleration
+NKS = O_AR + 4
 
 
 @njit(cache=True)
@@ -473,6 +474,7 @@ def _build(P, C, T, KS):
         KS[O_BM + b] = bm[b]
         KS[O_BI + b] = bI[b]
     KS[O_VALID] = 0.0
+    KS[O_AR] = np.nan
     ok = tn[PT_ST_ANKLE] <= 1 and (tn[PT_ST_ANKLE] == 0 or tidx[PT_ST_ANKLE, 0] == 0)
     KS[O_FL] = float(tn[PT_ST_ANKLE])
     KS[O_TB] = base[PT_ST_ANKLE, 0]
@@ -904,6 +906,8 @@ def _accel(KS, t, z):
         thd0 = KS[O_C + C_AD0]
         if tau <= 0.0:  # dynamics.ankle_reference
             th, thd, thdd = 0.0, 0.0, 0.0
+        elif KS[O_AR] == t:  # the RK4 stages 2 and 3, 4 and the next step's first share t
+            th, thd, thdd = KS[O_AR + 1], KS[O_AR + 2], KS[O_AR + 3]
         else:
             s = t - KS[O_C + C_T0]
             if s < 0.0:
@@ -914,6 +918,10 @@ def _accel(KS, t, z):
             th = (th0 + bb * s) * ex
             thd = (bb - lm * (th0 + bb * s)) * ex
             thdd = (-2.0 * lm * bb + lm * lm * (th0 + bb * s)) * ex
+            KS[O_AR] = t
+            KS[O_AR + 1] = th
+            KS[O_AR + 2] = thd
+            KS[O_AR + 3] = thdd
         if tau <= 0.0:
             th = th0
         c02 = -1.0
