@@ -9,7 +9,9 @@ length, to 1e-9 s. One cycle from the start leg's toe-off (t0) to its next toe-o
     k = 2  A: other leg swings                                   -> heel strike (t3)
     k = 3  B: double stance, other leg in front                  -> start leg toe-off (t4)
 
-``run_batch`` runs many initial states in one compiled, parallel call.
+``run_batch`` runs many initial states in one compiled, parallel call (small batches on the
+calling thread). The hot path (the "fast hot path" section) is a scalar, bit-identical
+rewrite of app.model.dynamics' equations for speed.
 """
 
 from __future__ import annotations

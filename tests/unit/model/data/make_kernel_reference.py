@@ -7,7 +7,7 @@ Generated once with the kernel before the speed work (commit 2d3b49a):
 
 States: 50 of the Table 2-5 simulation grid (every 211th state run, then 20 complete cycles,
 20 incomplete feasible ones and 10 geometrically infeasible ones, evenly spaced), run by
-``run_batch`` under four model configurations; one recorded forward pass (the trajectory
+``run_batch`` under five model configurations; one recorded forward pass (the trajectory
 arrays of ``run_cycle``); and the grid search of a small grid (minimum E, its state, the count
 of complete cycles).
 """
