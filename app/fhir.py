@@ -5,10 +5,13 @@
 per gait metric per analysed session (session mean; the SD as a component), the recording
 Device and one Provenance per session (``search.mode = include``).
 
-Codes: LOINC has no session-level code for these IMU gait outputs (its walking-speed terms are
-24-hour activity statistics such as 41956-4 "Walking speed 24 hour maximum"), so every metric is
-coded in the local CodeSystem :data:`CODE_SYSTEM` (documented in docs/api.md), with the
-category ``activity`` from HL7's observation-category CodeSystem and UCUM units.
+Codes: LOINC where it has a term for exactly the measurement (:data:`LOINC_CODES`, each cited in
+docs/api.md), the local CodeSystem :data:`CODE_SYSTEM` (documented in docs/api.md) otherwise.
+Today LOINC has none: the LOINC terms found for walking speed, gait symmetry and the like are
+other measurements (24-hour activity statistics, a timed 4-metre walk test, a wearable's
+percentage of asymmetric steps), and none for step length or swing time was found, so every
+metric is coded locally. Category ``activity`` from HL7's observation-category CodeSystem; UCUM
+units.
 """
 
 from __future__ import annotations
@@ -19,15 +22,15 @@ from typing import Any
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
 
-from app.api import service
-from app.api.deps import FhirReader, OriginDep, SessionDep
 from app.api.problems import ApiError
+from app.api.reads import FhirRead
 from app.db import repository as repo
 from app.db.models import Device, GaitSession, Patient, SessionSummary
 
 FHIR_JSON = "application/fhir+json"
 CODE_SYSTEM = "https://afogait.example/fhir/CodeSystem/gait-metrics"
 UCUM = "http://unitsofmeasure.org"
+LOINC = "http://loinc.org"
 CATEGORY = {
     "coding": [
         {
@@ -49,7 +52,23 @@ METRICS: dict[str, tuple[str, str, str]] = {
     "si-swing-time": ("si_swing_time_pct", "Symmetry index of swing time (Eq. 3-1)", "%"),
 }
 
+LOINC_CODES: dict[str, tuple[str, str]] = {}
+"""Metric code -> (LOINC code, LOINC display), only where LOINC has a term for this very
+measurement (a per-session mean over gait cycles measured by an IMU); such a metric is coded
+with LOINC first and the local code second. Empty: docs/api.md lists the LOINC terms checked
+and why none fits."""
+
 router = APIRouter(prefix="/fhir/r4", tags=["fhir"])
+
+
+def metric_coding(code: str) -> list[dict[str, str]]:
+    """The Observation.code codings of one metric: LOINC (when mapped), then the local code."""
+    display = METRICS[code][1]
+    local = {"system": CODE_SYSTEM, "code": code, "display": display}
+    if code in LOINC_CODES:
+        loinc, loinc_display = LOINC_CODES[code]
+        return [{"system": LOINC, "code": loinc, "display": loinc_display}, local]
+    return [local]
 
 
 def fhir_response(resource: dict[str, Any], status: int = 200) -> JSONResponse:
@@ -110,10 +129,7 @@ def observation_resources(
             "id": f"{summary.id}-{code}",
             "status": "final",
             "category": [CATEGORY],
-            "code": {
-                "coding": [{"system": CODE_SYSTEM, "code": code, "display": display}],
-                "text": display,
-            },
+            "code": {"coding": metric_coding(code), "text": display},
             "subject": _ref("Patient", session.patient_id),
             "effectiveDateTime": effective,
             "issued": summary.created_at.isoformat(),
@@ -200,6 +216,11 @@ def _codes(raw: str | None) -> set[str] | None:
     codes = set()
     for token in raw.split(","):
         system, sep, code = token.strip().rpartition("|")
+        if sep and system == LOINC:
+            by_loinc = {loinc: metric for metric, (loinc, _) in LOINC_CODES.items()}
+            if code in by_loinc:
+                codes.add(by_loinc[code])
+            continue  # a LOINC code we do not use: nothing of ours matches
         if sep and system not in ("", CODE_SYSTEM):
             continue  # another system: nothing of ours matches
         if code not in METRICS:
@@ -213,49 +234,26 @@ def _codes(raw: str | None) -> set[str] | None:
 
 
 @router.get("/Patient/{patient_id}", response_class=JSONResponse)
-def read_patient(
-    patient_id: uuid.UUID, db: SessionDep, reader: FhirReader, origin: OriginDep
-) -> JSONResponse:
-    patient = service.get_patient_or_404(db=db, principal=reader, patient_id=patient_id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="fhir:Patient",
-        resource_id=patient.id,
-        patient_id=patient.id,
-    )
-    return fhir_response(patient_resource(patient))
+def read_patient(patient_id: uuid.UUID, ctx: FhirRead) -> JSONResponse:
+    return fhir_response(patient_resource(ctx.patient(patient_id, audit_as="fhir:Patient")))
 
 
 @router.get("/Device/{device_id}", response_class=JSONResponse)
-def read_device(
-    device_id: uuid.UUID, db: SessionDep, reader: FhirReader, origin: OriginDep
-) -> JSONResponse:
-    device = repo.get_device(db=db, principal=reader, device_id=device_id)
-    if device is None:
-        raise service.not_found("device")
-    afo = repo.get_afo(db=db, principal=reader, afo_id=device.afo_id)
-    service.audit_read(
-        db=db,
-        principal=reader,
-        origin=origin,
-        resource_type="fhir:Device",
-        resource_id=device.id,
-        patient_id=device.patient_id,
-    )
+def read_device(device_id: uuid.UUID, ctx: FhirRead) -> JSONResponse:
+    device = ctx.get(repo.get_device, "device", device_id=device_id)
+    afo = repo.get_afo(db=ctx.db, principal=ctx.principal, afo_id=device.afo_id)
+    ctx.audit("fhir:Device", resource_id=device.id, patient_id=device.patient_id)
     return fhir_response(device_resource(device, afo.label if afo else None))
 
 
 @router.get("/Observation", response_class=JSONResponse)
 def search_observations(
     request: Request,
-    db: SessionDep,
-    reader: FhirReader,
-    origin: OriginDep,
+    ctx: FhirRead,
     patient: str = Query(description="Patient id (or Patient/{id})"),
     code: str | None = Query(default=None, description="comma-separated [system|]code"),
 ) -> JSONResponse:
+    db, reader = ctx.db, ctx.principal
     pid = _patient_id(patient)
     codes = _codes(code)
     found = repo.get_patient(db=db, principal=reader, patient_id=pid)
@@ -283,14 +281,7 @@ def search_observations(
                 if device is not None:
                     devices[session.device_id] = device_resource(device, afo.label if afo else None)
         includes.extend(devices.values())
-        service.audit_read(
-            db=db,
-            principal=reader,
-            origin=origin,
-            resource_type="fhir:Observation",
-            resource_id=None,
-            patient_id=pid,
-        )
+        ctx.audit("fhir:Observation", patient_id=pid)
 
     base = str(request.base_url).rstrip("/") + "/fhir/r4"
 

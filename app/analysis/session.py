@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -238,24 +239,34 @@ def solve_anchor(
     afo_side: str,
     seed: int = 0,
     options: Any = None,
-) -> list[list[float]]:
+    n_extra_anchors: int = 4,
+) -> list[dict]:
     """Warm start shared by every cycle of a session: the solution of the session's median
-    cycle (:func:`app.model.inverse.median_targets`).
+    cycle (:func:`app.model.inverse.median_targets`) as a
+    :class:`~app.model.inverse.WarmStart` dict (JSON; the worker stores it): its variables,
+    the t0 pitch and rate it was solved at, its model features and their finite-difference
+    derivatives (one batch of 17 runs, shared by every cycle).
 
-    The anchor's own search starts from the model's near-periodic gait for this body and AFO
-    (:func:`app.model.inverse.periodic_prior_vector`), :func:`app.model.inverse.prior_vector`
-    (the model's default lumped parameters) and a Sobol batch over the box. Every cycle then
-    starts from the same anchor, so a cycle's result does not depend on how
-    many workers ran the session or in which order (the seed's "previous cycle" warm start
-    would chain the cycles and serialise them). Returns ``[]`` when there are no cycles.
+    The anchor's own search (:func:`app.model.inverse.anchor_options`) starts from
+    :func:`app.model.inverse.prior_vector` (the model's default lumped parameters), then a batch
+    of initial conditions at those parameters and a Sobol batch over the box, and continues
+    the best complete candidates to the median targets with their free directions pulled back
+    to the prior. Every cycle then starts from the same anchor, so a cycle's result does not
+    depend on how many workers ran the session or in which order (the seed's "previous cycle"
+    warm start would chain the cycles and serialise them). Returns ``[]`` when there are no
+    cycles or nothing completes a cycle.
     """
+    from dataclasses import replace
+
     from app.model.inverse import (
         CycleTargets,
+        InverseOptions,
+        ModelEvaluator,
         anchor_options,
         median_targets,
-        periodic_prior_vector,
         prior_vector,
-        solve_cycle,
+        solve_cycle_with,
+        warm_start_at,
     )
 
     if not cycles:
@@ -263,22 +274,38 @@ def solve_anchor(
     anthropometry = subject_anthropometry(subject)
     anchor_targets = median_targets([CycleTargets.from_mapping(c) for c in cycles])
     afo_side = _check_afo_side(afo_side)
-    warm = [prior_vector()]
-    periodic = periodic_prior_vector(
-        anthropometry, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
+    evaluator = ModelEvaluator(
+        anthropometry, anchor_targets, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
     )
-    if periodic is not None:
-        warm.insert(0, periodic)
-    solution = solve_cycle(
-        anchor_targets,
-        anthropometry,
-        k_afo_nm_per_deg=k_afo_nm_per_deg,
-        afo_side=afo_side,
-        seed=seed,
-        warm_start=warm,
-        options=anchor_options(options),
+    opts = anchor_options(options)
+    solution = solve_cycle_with(
+        evaluator, anchor_targets, seed=seed, warm_start=[prior_vector()], options=opts
     )
-    return [solution.variables.tolist()] if solution.complete else []
+    if not solution.complete:
+        return []
+    cycle_opts = options or InverseOptions()
+    anchors = [warm_start_at(solution, evaluator, options=cycle_opts)]
+    if not solution.feasible:
+        return [a.to_dict() for a in anchors]
+    # a few more anchors, at the medians of the stance-time quantile groups (the stance time,
+    # through the last double stance, is the constraint the model is most nonlinear in), each
+    # continued from the median anchor; a cycle starts from the anchor nearest to it
+    targets = sorted((CycleTargets.from_mapping(c) for c in cycles),
+                     key=lambda t: (t.stance_time_s, t.index))
+    n_groups = min(n_extra_anchors, len(targets) // 4)
+    for k in range(n_groups):
+        group = targets[k * len(targets) // n_groups:(k + 1) * len(targets) // n_groups]
+        group_targets = median_targets(group)
+        group_eval = ModelEvaluator(
+            anthropometry, group_targets, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
+        )
+        extra = solve_cycle_with(
+            group_eval, group_targets, seed=seed, warm_start=[anchors[0]],
+            options=replace(cycle_opts, minimize_energy=False),
+        )
+        if extra.feasible:
+            anchors.append(warm_start_at(extra, group_eval, options=cycle_opts))
+    return [a.to_dict() for a in anchors]
 
 
 def analyze_cycle(
@@ -288,7 +315,7 @@ def analyze_cycle(
     k_afo_nm_per_deg: float,
     afo_side: str,
     seed: int = 0,
-    warm_start: Sequence[Sequence[float]] | None = None,
+    warm_start: Sequence[Any] | None = None,
     include_trajectory: bool = True,
     options: Any = None,
 ) -> dict:
@@ -348,6 +375,7 @@ def analyze_cycle(
         "solver": {
             "stage": solution.stage,
             "n_evaluations": solution.n_evaluations,
+            "evaluations_by_stage": solution.extra.get("evaluations_by_stage", {}),
             "wall_time_s": solution.wall_time_s,
             "seed": seed,
         },
@@ -379,7 +407,8 @@ def analyze_cycles(
 ) -> dict:
     """Analyse already-extracted cycles: anchor (:func:`solve_anchor`), every cycle
     (:func:`analyze_cycle`, in a process pool of ``workers``), summary
-    (:func:`summarize_cycles`). Returns ``{cycles, summary}`` with cycles in index order.
+    (:func:`summarize_cycles`). Returns ``{cycles, summary, anchor}`` with cycles in index
+    order (``anchor``: how many anchors the session got and the seconds their solve took).
 
     The result is the same for any ``workers`` (each cycle depends only on its constraints,
     the anchor and ``seed``).
@@ -389,6 +418,7 @@ def analyze_cycles(
         raise InputError("must be at least 1", field="workers")
     subject_anthropometry(subject)  # fail fast on a bad subject
     report(0.0, "anchor")
+    anchor_started = time.perf_counter()
     anchor = solve_anchor(
         cycles,
         subject=subject,
@@ -397,6 +427,7 @@ def analyze_cycles(
         seed=seed,
         options=options,
     )
+    anchor_wall_time_s = time.perf_counter() - anchor_started
     kwargs = {
         "subject": subject,
         "k_afo_nm_per_deg": k_afo_nm_per_deg,
@@ -423,7 +454,11 @@ def analyze_cycles(
                 results[futures[future]] = future.result()
                 report(start + (1 - start) * done / n, f"{done}/{n} cycles")
     entries = [r for r in results if r is not None]
-    return {"cycles": entries, "summary": summarize_cycles(entries)}
+    return {
+        "cycles": entries,
+        "summary": summarize_cycles(entries),
+        "anchor": {"n_anchors": len(anchor), "wall_time_s": anchor_wall_time_s},
+    }
 
 
 def analyze_session(
