@@ -82,6 +82,7 @@ from app.model.dynamics import (
     P_PLASTIC,
     P_STOPC,
     P_STOPK,
+    P_STOPRAMP,
     P_TAU,
     PT_HIP,
     PT_O_ANKLE,
@@ -780,8 +781,15 @@ def _gen_forces(KS, z):
     th2 = q1 - q2
     th2d = u1 - u2
     stop = 0.0
-    if th2 < 0.0:
-        stop = -KS[P0 + P_STOPK] * th2 - KS[P0 + P_STOPC] * th2d
+    if th2 < 0.0:  # one-sided knee extension stop, optionally engaging over a ramp angle
+        eps = KS[P0 + P_STOPRAMP]
+        if eps > 0.0 and th2 > -eps:
+            stop = KS[P0 + P_STOPK] * th2 * th2 / (2.0 * eps) - KS[P0 + P_STOPC] * (
+                -th2 / eps) * th2d
+        elif eps > 0.0:
+            stop = -KS[P0 + P_STOPK] * (th2 + 0.5 * eps) - KS[P0 + P_STOPC] * th2d
+        else:
+            stop = -KS[P0 + P_STOPK] * th2 - KS[P0 + P_STOPC] * th2d
     if KS[O_C + C_TYPE] == TYPE_A:
         tau_h = -KS[ko + 3] * q1
         tau_k = -KS[ko + 4] * (th2 - KS[P0 + P_KNEEREST])

@@ -15,6 +15,7 @@ OPTIONS = {
     "default": ModelOptions(),
     "heel_rocker_between": ModelOptions(heel_strike="heel_rocker", hip_torque="between_legs"),
     "seed": ModelOptions.seed_structure(),
+    "knee_stop_ramp": ModelOptions(knee_stop_ramp_deg=3.0),
 }
 CONFIGS = list(itertools.product(
     (d.TYPE_A, d.TYPE_B), (0, 1), (d.MODE_ANKLE, d.MODE_HEEL, d.MODE_TOE), (0.0, 1.0)))
@@ -107,3 +108,22 @@ def test_unrolled_solves_equal_solve_linear_including_pivoting_and_failures() ->
         got = K._solve2(*A.ravel(), *b) if n == 2 else K._solve3(*A.ravel(), *b)
         assert got[0] == ok
         assert np.array_equal(np.array(got[1:]), b_)
+
+
+@pytest.mark.parametrize("ramp_deg", [0.0, 3.0])
+def test_gen_forces_equals_dynamics_across_the_knee_stop(pilot, ramp_deg) -> None:
+    P = parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=3.4,
+                         afo_side="left", options=ModelOptions(knee_stop_ramp_deg=ramp_deg))
+    rng = np.random.default_rng(5)
+    T = K.make_tables()
+    KS = np.zeros(K.NKS)
+    Q, tq = np.zeros(d.NQ), np.zeros(6)
+    for kind, st, mode, bflat in CONFIGS:
+        C = _phase(rng, kind, st, mode, bflat)
+        K._build(P, C, T, KS)
+        for th2 in np.linspace(-0.1, 0.02, 25):  # through the ramp band (3 deg = 0.052 rad)
+            y = np.concatenate([rng.uniform(-0.9, 0.9, d.NQ), rng.uniform(-5, 5, d.NQ)])
+            y[2] = y[1] - th2
+            d.gen_forces(P, C, y[:d.NQ], y[d.NQ:], Q, tq)
+            got = K._gen_forces(KS, tuple(float(v) for v in y))
+            assert np.array_equal(got, np.concatenate([Q, tq]))
