@@ -1509,10 +1509,12 @@ BATCH_STRIPES = 256
 i in stripe i mod 256), so neighbouring grid states, which cost alike, are spread over the
 threads (prange hands each thread a contiguous block of stripes)."""
 
-SERIAL_MAX = 3
+SERIAL_MAX = 16
 """Batches of up to this many states run on the calling thread: waking the worker threads
-costs more than they gain there (a one-state batch, the Nelder-Mead refinement's call, took
-28 ms through the parallel region on the loaded 2-core machine against 0.7 ms serially)."""
+costs more than they gain there on this shared 2-core machine (measured at load 8-17: a
+one-state batch, 28 ms through the parallel region against 0.7 ms serially; the fast search,
+CMA-ES generations of 16 states, 6.7-7.7 s wall and 3.0-3.5 s CPU with them in parallel
+against 3.6-5.3 s wall and 2.3 s CPU serially: the idle workers spin)."""
 
 
 @njit(cache=True)
