@@ -39,11 +39,12 @@ P_AHL, P_BHL = 16, 17  # ankle->heel
 P_AHA, P_BHA = 18, 19  # heel->ankle
 P_ATA, P_BTA = 44, 45  # toe->ankle
 P_STOPRAMP = 46  # knee-stop smoothing angle (rad); 0 = hard switch
+P_ANKLETARGET = 47  # swing-ankle target angle (rad, dorsiflexion positive)
 P_K = 20  # side s (0 left, 1 right): P_K + 5*s + (0 k_s12, 1 k_s22, 2 r_s32, 3 k_s13, 4 k_s23)
 P_KAFO = 30  # + side, N m/rad
 P_STOPK, P_STOPC, P_KNEEREST, P_FADE, P_TAU = 32, 33, 34, 35, 36
 P_HEELROCKER, P_PLASTIC, P_HIPBETWEEN, P_MAXLEG, P_MAXT, P_DT, P_BAUM = 37, 38, 39, 40, 41, 42, 43
-NP = 47
+NP = 48
 
 # ---- phase configuration C --------------------------------------------------------------
 C_TYPE, C_ST, C_MODE, C_PX, C_PY, C_THK, C_THA, C_TX, C_TY, C_BFLAT, C_A0, C_AD0, C_T0 = range(13)
@@ -303,9 +304,10 @@ def solve_linear(A, b, n):
 
 
 @njit(cache=True)
-def ankle_reference(C, t, tau):
-    """Swing-ankle angle, rate and acceleration: critically damped return to neutral."""
-    th0 = C[C_A0]
+def ankle_reference(C, t, tau, target=0.0):
+    """Swing-ankle angle, rate and acceleration: critically damped return from the toe-off
+    angle and rate to ``target`` (neutral by default)."""
+    th0 = C[C_A0] - target
     thd0 = C[C_AD0]
     if tau <= 0.0:
         return 0.0, 0.0, 0.0
@@ -315,7 +317,7 @@ def ankle_reference(C, t, tau):
     lam = 1.0 / tau
     ex = math.exp(-lam * s)
     b = thd0 + lam * th0
-    th = (th0 + b * s) * ex
+    th = target + (th0 + b * s) * ex
     thd = (b - lam * (th0 + b * s)) * ex
     thdd = (-2.0 * lam * b + lam * lam * (th0 + b * s)) * ex
     return th, thd, thdd
@@ -490,7 +492,7 @@ def accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, to
         for j in range(NQ):
             Jc[k, j] = 0.0
     if C[C_TYPE] == TYPE_A:
-        th, thd, thdd = ankle_reference(C, t, P[P_TAU])
+        th, thd, thdd = ankle_reference(C, t, P[P_TAU], P[P_ANKLETARGET])
         if P[P_TAU] <= 0.0:
             th = C[C_A0]  # seed: neutral ankle applied at toe-off (C_A0 is 0 after the jump)
         Jc[0, 2] = -1.0

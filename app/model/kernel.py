@@ -53,6 +53,7 @@ from app.model.dynamics import (
     NT,
     P_AC,
     P_AHL,
+    P_ANKLETARGET,
     P_AT,
     P_BAUM,
     P_BC,
@@ -924,8 +925,10 @@ def _accel(KS, t, z):
                 s = 0.0
             lm = 1.0 / tau
             ex = math.exp(-lm * s)
+            tgt = KS[O_P + P_ANKLETARGET]
+            th0 = th0 - tgt
             bb = thd0 + lm * th0
-            th = (th0 + bb * s) * ex
+            th = tgt + (th0 + bb * s) * ex
             thd = (bb - lm * (th0 + bb * s)) * ex
             thdd = (-2.0 * lm * bb + lm * lm * (th0 + bb * s)) * ex
             KS[O_AR] = t

@@ -131,6 +131,9 @@ class ModelOptions:
     swing_ankle_tau_s: float = 0.05
     """Swing ankle returns to neutral, critically damped, with this time constant (from its
     toe-off angle and rate, so no jump); 0 = the seed's instant neutral ankle (a jump)."""
+    swing_ankle_target_deg: float = 0.0
+    """Swing-ankle angle the return converges to (dorsiflexion positive; 0 = neutral, the
+    seed). A dorsiflexed target lifts the toe in mid-swing (foot clearance)."""
     heel_strike: str = "foot_flat"
     """"foot_flat" (default, the seed's flat front foot in double stance): heel strike when
     the swing ankle comes down to ankle height after mid-swing, i.e. when the foot, laid flat,
