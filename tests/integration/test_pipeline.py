@@ -131,6 +131,19 @@ def test_uploaded_session_is_analysed_like_afogait_analyze(
     ).json()
     assert traj["index"] == first
     assert {"t_s", "hip_xy_m"} <= set(traj["trajectory"]) and traj["anthropometry"]
+    # the forward pass of a session cycle starts at the AFO side's toe-off (its first phase)
+    assert traj["afo_side"] == "left"
+    assert traj["trajectory"]["phase"][0] == f"swing_{traj['start_side']}"
+    assert traj["start_side"] == "left"
+
+    listed = it_client.get(
+        "/api/v1/patients", params={"q": PATIENT["mrn"]}, headers=clinic.clinician
+    ).json()["items"]
+    latest = next(p for p in listed if p["id"] == clinic.patient_id)["latest_session"]
+    assert latest["id"] == session_id and latest["analysis_status"] == "succeeded"
+    gait = expected["summary"].get("gait") or {}
+    for key in ("walking_speed_m_s", "si_step_length_pct", "si_swing_time_pct"):
+        assert latest[key] == (gait.get(key) or {}).get("mean"), key
 
     detail = it_client.get(f"/api/v1/sessions/{session_id}", headers=clinic.clinician).json()
     assert detail["latest_analysis"]["id"] == analysis_id
