@@ -11,6 +11,9 @@
    an E far below the fixed-parameter one.
 3. The cliff: E along each initial-state coordinate around the best state of probe 1, where
    it meets states the model rejects (inf: Eq. 2-16* infeasible or a failed cycle).
+4. (``--global``) Global searches that need no smoothness: scipy's differential evolution over
+   the initial state (default constants), and over the initial state and the seven constants
+   together (both vectorised through the compiled batch; the joint one takes ~15 min).
 
 Writes docs/figures/periodicity_probe.json; docs/model.md section 6 quotes it.
 
@@ -19,6 +22,7 @@ Writes docs/figures/periodicity_probe.json; docs/model.md section 6 quotes it.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -26,7 +30,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import differential_evolution, least_squares
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -52,6 +56,10 @@ CONSTANT_HI = np.array([400.0, 200.0, 4.0, 200.0, 100.0, math.radians(60), math.
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--global", dest="global_search", action="store_true",
+                    help="also run the differential-evolution probes (slow)")
+    args = ap.parse_args()
     a = pilot_subject()
     P0 = parameter_vector(a, LumpedParameters(), k_afo_nm_per_deg=0.0, afo_side="none",
                           options=ModelOptions())
@@ -142,6 +150,38 @@ def main() -> None:
                        "global_error": [round(global_error(r), 2) if r[0] != 100.0 else None
                                         for r in Rj]}
     report["cliff"] = cliff
+
+    # 4. global searches (no smoothness needed)
+    if args.global_search:
+        def batch_e(X: np.ndarray, P: np.ndarray) -> np.ndarray:
+            R, _ = residuals(X, P)
+            return np.array([global_error(r) for r in R])
+
+        de = differential_evolution(lambda Z: batch_e(Z.T, P0), SEARCH_BOX, popsize=20,
+                                    maxiter=120, vectorized=True, updating="deferred",
+                                    seed=1, polish=False, tol=1e-8, mutation=(0.5, 1.0),
+                                    recombination=0.9)
+        r, res = residuals(de.x[None], P0)
+        report["global_state_de"] = {"evaluations": int(de.nfev),
+                                     **describe(de.x, r[0], res[0])}
+
+        def joint_e(Z: np.ndarray) -> np.ndarray:
+            out = np.empty(Z.shape[1])
+            for i, z in enumerate(Z.T):
+                c = np.concatenate([z[6:11], np.radians(z[11:])])
+                out[i] = batch_e(z[None, :6], with_constants(c))[0]
+            return out
+
+        bounds = [*SEARCH_BOX, (0, 200), (0, 200), (0, 3), (0, 200), (0, 100), (0, 60),
+                  (5, 40)]
+        dj = differential_evolution(joint_e, bounds, popsize=15, maxiter=150, vectorized=True,
+                                    updating="deferred", seed=2, polish=False, tol=1e-8,
+                                    mutation=(0.5, 1.0), recombination=0.9)
+        c = np.concatenate([dj.x[6:11], np.radians(dj.x[11:])])
+        r, res = residuals(dj.x[None, :6], with_constants(c))
+        report["global_joint_de"] = {
+            "evaluations": int(dj.nfev), **describe(dj.x[:6], r[0], res[0]),
+            "constants": dict(zip(CONSTANT_NAMES, np.round(dj.x[6:], 2).tolist(), strict=True))}
     report["wall_time_s"] = round(time.perf_counter() - t0, 1)
     OUT.write_text(json.dumps(report, indent=1) + "\n")
     print(json.dumps({k: v for k, v in report.items() if k != "cliff"}, indent=1))

@@ -177,6 +177,16 @@ class ModelOptions:
             raise InputError(f"{self.dt_s!r} is outside [1e-05, 0.005] s", field="dt_s")
 
     @classmethod
+    def seed_continuity(cls, **overrides: Any) -> ModelOptions:
+        """The walking model with the seed's own swing and heel-strike choices put back: swing
+        knee spring rest angle 0, the neutral swing ankle applied at toe-off, and the
+        continuity map (Eq. 2-11) at heel strike instead of the plastic impact; the lumped
+        units, knee stop and push-off fade stay. Under it the pilot's no-AFO gait is periodic
+        (E 0.5, docs/model.md 5.5); with an AFO it is not (E 5 at 3.4 N m/deg, 15 at 6.9)."""
+        base = cls(swing_knee_rest_deg=0.0, swing_ankle_tau_s=0.0, impact="continuity")
+        return replace(base, **overrides)
+
+    @classmethod
     def seed_structure(cls, **overrides: Any) -> ModelOptions:
         """Every addition switched off: the seed's printed structure, consistently derived."""
         base = cls(

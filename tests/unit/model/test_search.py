@@ -30,3 +30,21 @@ def test_fast_search_is_never_worse_than_the_grid_on_the_same_problem(pilot) -> 
     again = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, max_evaluations=300)
     assert again.global_error == fast.global_error  # deterministic
     assert np.array_equal(again.reduced, fast.reduced)
+
+
+def test_the_seed_continuity_model_walks_periodically_without_an_afo(pilot) -> None:
+    """Pilot, default lumped parameters, no AFO, ModelOptions.seed_continuity(): the fast
+    search finds a periodic gait (E <= 3) with a plausible step and swing, and the forward pass
+    from the state it reports gives the same E."""
+    from app.model.cycle import simulate
+    from app.model.parameters import ModelOptions
+
+    options = ModelOptions.seed_continuity()
+    found = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, options=options)
+    assert found.periodic and found.global_error <= 3.0
+    r = simulate(pilot, DEFAULT_LUMPED_PARAMETERS, initial_state=found.initial_state,
+                 options=options)
+    assert r.complete and r.global_error <= 3.0
+    for side in ("left", "right"):
+        assert 0.20 <= r.gait[f"step_length_{side}_m"] / pilot.stature_m <= 0.45
+        assert 0.25 <= r.gait[f"swing_time_{side}_s"] <= 0.55
