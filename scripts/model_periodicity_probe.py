@@ -162,7 +162,7 @@ def main() -> None:
                                     seed=1, polish=False, tol=1e-8, mutation=(0.5, 1.0),
                                     recombination=0.9)
         r, res = residuals(de.x[None], P0)
-        report["global_state_de"] = {"evaluations": int(de.nfev),
+        report["global_state_de"] = {"generations": int(de.nit),
                                      **describe(de.x, r[0], res[0])}
 
         def joint_e(Z: np.ndarray) -> np.ndarray:
@@ -180,7 +180,7 @@ def main() -> None:
         c = np.concatenate([dj.x[6:11], np.radians(dj.x[11:])])
         r, res = residuals(dj.x[None, :6], with_constants(c))
         report["global_joint_de"] = {
-            "evaluations": int(dj.nfev), **describe(dj.x[:6], r[0], res[0]),
+            "generations": int(dj.nit), **describe(dj.x[:6], r[0], res[0]),
             "constants": dict(zip(CONSTANT_NAMES, np.round(dj.x[6:], 2).tolist(), strict=True))}
     report["wall_time_s"] = round(time.perf_counter() - t0, 1)
     OUT.write_text(json.dumps(report, indent=1) + "\n")
