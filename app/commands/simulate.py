@@ -36,6 +36,10 @@ def add_subject_arguments(p: argparse.ArgumentParser) -> None:
                    help="lumped parameters by Table 3-1 name; missing keys keep defaults")
     p.add_argument("--options", metavar="FILE.json",
                    help="model options (app.model.parameters.ModelOptions fields)")
+    p.add_argument("--anthropometry", metavar="FILE.json",
+                   help="measured link lengths and masses (the simulate 'anthropometry' "
+                   "object, seed Table 3-4 form) instead of the Table 2-1 ratios of "
+                   "--stature/--mass/--sex")
 
 
 def load_subject(args: argparse.Namespace):
@@ -43,7 +47,16 @@ def load_subject(args: argparse.Namespace):
     from app.model.anthropometry import anthropometry_from_stature
     from app.model.parameters import LumpedParameters, ModelOptions
 
-    anthro = anthropometry_from_stature(args.stature, args.mass, args.sex)
+    if args.anthropometry:
+        from app.model.anthropometry import Anthropometry
+
+        doc = _read_json(args.anthropometry, "anthropometry")
+        if not isinstance(doc, dict):
+            raise InputError("must be a JSON object of link lengths and masses",
+                             field="anthropometry", source=args.anthropometry)
+        anthro = Anthropometry.from_dict(doc)
+    else:
+        anthro = anthropometry_from_stature(args.stature, args.mass, args.sex)
     params = LumpedParameters.from_dict(_read_json(args.params, "params")) if args.params \
         else LumpedParameters()
     options = ModelOptions.from_dict(_read_json(args.options, "options")) if args.options \

@@ -85,3 +85,21 @@ def test_cli_errors_go_to_stderr_with_nonzero_exit(tmp_path, capsys) -> None:
     assert code == 2
     err = capsys.readouterr().err
     assert "k_bad" in err
+
+
+def test_cli_takes_measured_anthropometry_from_a_file(tmp_path, capsys) -> None:
+    """--anthropometry (Table 3-4 form) replaces the Table 2-1 ratios; a bad file names it."""
+    f = tmp_path / "init.json"
+    f.write_text(json.dumps(INIT))
+    a = tmp_path / "pilot.json"
+    a.write_text(json.dumps(pilot_subject().to_dict()))
+    code = main(["simulate", "--stature", "1.78", "--mass", "68.4", "--sex", "male",
+                 "--anthropometry", str(a), "--initial", str(f), "--json"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["anthropometry"]["upper_leg_m"] == pytest.approx(pilot_subject().upper_leg_m)
+    a.write_text("[1, 2]")
+    code = main(["simulate", "--stature", "1.78", "--mass", "68.4", "--sex", "male",
+                 "--anthropometry", str(a), "--initial", str(f), "--json"])
+    assert code == 2
+    assert "anthropometry" in capsys.readouterr().err
