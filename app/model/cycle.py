@@ -26,16 +26,16 @@ K_AFO_RANGE_NM_PER_DEG = (0.0, 20.0)
 OUTPUT_DT_RANGE_S = (0.001, 0.1)
 
 DEFAULT_REDUCED_STATE = {
-    "front_hip_deg": 18.47,
-    "back_hip_deg": -22.19,
-    "back_knee_deg": 24.36,
-    "front_hip_rate_deg_s": -121.3,
-    "back_hip_rate_deg_s": 212.6,
-    "back_knee_rate_deg_s": 233.3,
+    "front_hip_deg": 5.3033,
+    "back_hip_deg": -16.4633,
+    "back_knee_deg": 24.7708,
+    "front_hip_rate_deg_s": -40.0616,
+    "back_hip_rate_deg_s": 289.8922,
+    "back_knee_rate_deg_s": 450.9124,
 }
-"""Documented fallback initial state: the pilot's best no-AFO state of the fast search with
-the default model (E = 25, docs/model.md 5.3); used by the benchmarks and by callers that want
-a complete cycle without running a search."""
+"""Documented fallback initial state: the pilot's periodic no-AFO state found by the fast search
+with the default model (E = 0.49, docs/model.md 5.5); used by the benchmarks and by callers that
+want a complete cycle without running a search."""
 
 
 def phase_names(start_side: str) -> tuple[str, str, str, str]:

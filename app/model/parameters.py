@@ -124,13 +124,15 @@ class ModelOptions:
     knee_stop_ramp_deg: float = 0.0
     """The stop engages over this hyperextension angle (spring quadratic, damping ramped in)
     so its torque is continuous; 0 = the hard switch (the damping torque jumps at 0 deg)."""
-    swing_knee_rest_deg: float = 30.0
-    """Rest angle of the swing knee spring k_i23 (foot clearance); 0 = seed."""
+    swing_knee_rest_deg: float = 0.0
+    """Rest angle of the swing knee spring k_i23; 0 = the seed (default since 2026-12-13; 30 deg
+    was tried for foot clearance and keeps the gait from being periodic, docs/model.md 5.5)."""
     push_off_fade_deg: float = 20.0
     """Push-off torque r*M0*max(0, 1 + theta_3/fade); 0 = constant r*M0 (seed Eq. 2-4)."""
-    swing_ankle_tau_s: float = 0.05
+    swing_ankle_tau_s: float = 0.0
     """Swing ankle returns to neutral, critically damped, with this time constant (from its
-    toe-off angle and rate, so no jump); 0 = the seed's instant neutral ankle (a jump)."""
+    toe-off angle and rate, so no jump); 0 = the seed's instant neutral ankle (a jump), the
+    default since 2026-12-13."""
     swing_ankle_target_deg: float = 0.0
     """Swing-ankle angle the return converges to (dorsiflexion positive; 0 = neutral, the
     seed). A dorsiflexed target lifts the toe in mid-swing (foot clearance)."""
@@ -140,10 +142,11 @@ class ModelOptions:
     touches; the foot pitch is then set flat (a foot-pitch jump, reported as a transition
     residual). "heel_rocker": heel contact, the leg rolls over the heel (ankle locked) until
     the foot is flat, then a plastic forefoot impact (evaluated, walks less: docs/model.md)."""
-    impact: str = "plastic"
+    impact: str = "continuity"
     """Heel-strike / foot-flat velocity map: "plastic" (momentum projection onto the new
     contact constraints) or "continuity" (joint rates kept, only constraint-violating rates
-    removed: the seed's continuity assumption Eq. 2-11 as far as the constraints allow)."""
+    removed: the seed's continuity assumption Eq. 2-11 as far as the constraints allow; the
+    default since 2026-12-13, under which the pilot's no-AFO gait is periodic)."""
     hip_torque: str = "world"
     """"world": hip springs act against the vertical (seed Eq. 2-5); "between_legs": the
     reaction acts on the other thigh (a massless pelvis)."""
@@ -178,12 +181,19 @@ class ModelOptions:
 
     @classmethod
     def seed_continuity(cls, **overrides: Any) -> ModelOptions:
-        """The walking model with the seed's own swing and heel-strike choices put back: swing
-        knee spring rest angle 0, the neutral swing ankle applied at toe-off, and the
-        continuity map (Eq. 2-11) at heel strike instead of the plastic impact; the lumped
-        units, knee stop and push-off fade stay. Under it the pilot's no-AFO gait is periodic
-        (E 0.5, docs/model.md 5.5); with an AFO it is not (E 5 at 3.4 N m/deg, 15 at 6.9)."""
+        """The defaults: the walking model with the seed's own swing and heel-strike choices
+        (swing-knee rest 0, the neutral swing ankle applied at toe-off, the continuity map
+        Eq. 2-11 at heel strike); the lumped units, knee stop and push-off fade stay. Under it
+        the pilot's no-AFO gait is periodic (E 0.5, docs/model.md 5.5); with an AFO it is not
+        (E 5 at 3.4 N m/deg, 15 at 6.9)."""
         base = cls(swing_knee_rest_deg=0.0, swing_ankle_tau_s=0.0, impact="continuity")
+        return replace(base, **overrides)
+
+    @classmethod
+    def plastic_walker(cls, **overrides: Any) -> ModelOptions:
+        """The defaults before 2026-12-13 (swing-knee rest 30 deg, 50 ms swing-ankle return,
+        plastic heel-strike impact): kept for comparison; no periodic gait (docs/model.md 5.3)."""
+        base = cls(swing_knee_rest_deg=30.0, swing_ankle_tau_s=0.05, impact="plastic")
         return replace(base, **overrides)
 
     @classmethod

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from app.model import kernel as K  # noqa: N812
-from app.model.cycle import DEFAULT_REDUCED_STATE
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
 from app.model.params_vector import parameter_vector
 from app.model.search import grid_search
 from app.model.state import initial_state_front_leg_straight
 from tests.unit.model.data.make_kernel_reference import (
     CONFIGS,
+    REFERENCE_STATE,
     SMALL_GRID,
     options_of,
     run,
@@ -42,7 +42,7 @@ def test_run_batch_reproduces_the_reference(pilot, name) -> None:
 def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
     P = parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=0.0,
                          afo_side="none", options=options_of({}))
-    init = initial_state_front_leg_straight(pilot, **DEFAULT_REDUCED_STATE)
+    init = initial_state_front_leg_straight(pilot, **REFERENCE_STATE)
     nmax = 3400
     rec = (np.zeros(nmax), np.zeros((nmax, 6)), np.zeros((nmax, 6)), np.zeros((nmax, 2)),
            np.zeros(nmax, np.int64), np.zeros((nmax, 2)))
@@ -56,7 +56,7 @@ def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
 
 
 def test_grid_search_reproduces_the_reference(pilot) -> None:
-    g = grid_search(pilot, DEFAULT_LUMPED_PARAMETERS, grid=SMALL_GRID)
+    g = grid_search(pilot, DEFAULT_LUMPED_PARAMETERS, grid=SMALL_GRID, options=options_of({}))
     assert g.details["complete_cycles"] == int(REF["grid/complete_cycles"])
     assert np.array_equal(g.reduced, REF["grid/best_state"])
     assert g.global_error == pytest.approx(float(REF["grid/best_e"]), rel=RTOL)

@@ -75,9 +75,10 @@ def test_the_swing_leg_alone_is_a_double_pendulum_with_the_seed_mass_matrix(pilo
 
 
 # ---- whole cycle -------------------------------------------------------------------------
-WALKING_STATE = dict(front_hip_deg=20.45, back_hip_deg=-24.32, back_knee_deg=22.93,
-                     front_hip_rate_deg_s=-122.3, back_hip_rate_deg_s=171.9,
-                     back_knee_rate_deg_s=158.6)  # near-periodic gait of the defaults
+WALKING_STATE = dict(front_hip_deg=5.3033, back_hip_deg=-16.4633, back_knee_deg=24.7708,
+                     front_hip_rate_deg_s=-40.0616, back_hip_rate_deg_s=289.8922,
+                     back_knee_rate_deg_s=450.9124)
+"""The default model's periodic no-AFO gait of the pilot (docs/model.md 5.5)."""
 
 
 def _record(pilot, start_side: str):

@@ -20,7 +20,6 @@ import numpy as np
 
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import pilot_subject
-from app.model.cycle import DEFAULT_REDUCED_STATE
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, ModelOptions
 from app.model.params_vector import parameter_vector
 from app.model.search import SIMULATION_GRID, grid_search, grid_states
@@ -41,8 +40,18 @@ CONFIGS = {
 }
 
 
+REFERENCE_STATE = {"front_hip_deg": 18.47, "back_hip_deg": -22.19, "back_knee_deg": 24.36,
+                   "front_hip_rate_deg_s": -121.3, "back_hip_rate_deg_s": 212.6,
+                   "back_knee_rate_deg_s": 233.3}
+"""The recorded pass's initial state (app.model.cycle.DEFAULT_REDUCED_STATE at 2d3b49a)."""
+GENERATED_WITH = {"swing_knee_rest_deg": 30.0, "swing_ankle_tau_s": 0.05, "impact": "plastic"}
+"""The default options when the reference was made (commit 2d3b49a); pinned so that later
+changes of the defaults do not change what the reference means."""
+
+
 def options_of(spec: dict | str) -> ModelOptions:
-    return ModelOptions.seed_structure() if spec == "seed" else ModelOptions(**spec)
+    return ModelOptions.seed_structure() if spec == "seed" else \
+        ModelOptions(**{**GENERATED_WITH, **spec})
 
 
 def pick(idx: np.ndarray, n: int) -> np.ndarray:
@@ -59,7 +68,7 @@ def run(a, P, reduced: np.ndarray, start_side: str) -> np.ndarray:
 def main() -> None:
     a = pilot_subject()
     lp = DEFAULT_LUMPED_PARAMETERS
-    P = parameter_vector(a, lp, k_afo_nm_per_deg=0.0, afo_side="none", options=ModelOptions())
+    P = parameter_vector(a, lp, k_afo_nm_per_deg=0.0, afo_side="none", options=options_of({}))
     sample = grid_states(SIMULATION_GRID)[::211]
     _, _, ok = chapter2_arrays(a, *sample.T, start_side="right")
     RES = run(a, P, sample, "right")
@@ -72,7 +81,7 @@ def main() -> None:
         Pc = parameter_vector(a, lp, k_afo_nm_per_deg=k, afo_side=afo, options=options_of(spec))
         out[f"res/{name}"] = run(a, Pc, states, start)
     # one recorded forward pass (the run_forward path)
-    init = initial_state_front_leg_straight(a, **DEFAULT_REDUCED_STATE)
+    init = initial_state_front_leg_straight(a, **REFERENCE_STATE)
     nmax = 3400
     rec = (np.zeros(nmax), np.zeros((nmax, 6)), np.zeros((nmax, 6)), np.zeros((nmax, 2)),
            np.zeros(nmax, np.int64), np.zeros((nmax, 2)))
@@ -82,7 +91,7 @@ def main() -> None:
     out["rec/res"] = res
     for name, arr in zip(("t", "th", "thd", "hip", "phase", "f"), rec, strict=True):
         out[f"rec/{name}"] = arr[:n]
-    g = grid_search(a, lp, grid=SMALL_GRID)
+    g = grid_search(a, lp, grid=SMALL_GRID, options=options_of({}))
     out["grid/best_e"] = np.array(g.global_error)
     out["grid/best_state"] = g.reduced
     out["grid/complete_cycles"] = np.array(g.details["complete_cycles"])
