@@ -1,4 +1,5 @@
-"""Why the forward model has no periodic gait (E <= 3) for the pilot: three probes.
+"""Why the previous default model (``ModelOptions.plastic_walker()``) has no periodic gait
+(E <= 3) for the pilot: four probes.
 
 1. Newton-type fixed-point solve: Levenberg-Marquardt on the 12 error-vector components
    (deg, and deg/s x f = 0.1 s, so that the sum of squares matches Eq. 2-22's weighting) over
@@ -62,7 +63,7 @@ def main() -> None:
     args = ap.parse_args()
     a = pilot_subject()
     P0 = parameter_vector(a, LumpedParameters(), k_afo_nm_per_deg=0.0, afo_side="none",
-                          options=ModelOptions())
+                          options=ModelOptions.plastic_walker())
     c0 = np.array([P0[D.P_K + i] for i in range(5)] + [P0[D.P_KNEEREST], P0[D.P_FADE]])
 
     def with_constants(c: np.ndarray) -> np.ndarray:

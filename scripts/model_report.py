@@ -21,7 +21,7 @@ from app.model.cycle import run_forward
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, ModelOptions
 from app.model.params_vector import parameter_vector
 from app.model.search import SENSITIVITY_GRID, batch_errors, fast_search, grid_states
-from app.model.state import initial_state_front_leg_straight
+from app.model.state import chapter2_arrays, initial_state_front_leg_straight
 
 TABLE_2_7 = {  # seed predicted states (front hip, back hip, back knee, rates), k_AFO
     "NAFO": ((19, -19, 32, -150, 150, 200), 0.0),
@@ -59,13 +59,16 @@ def grid_summary(a, k_afo: float, side: str) -> tuple[dict, np.ndarray, np.ndarr
     states = grid_states(SENSITIVITY_GRID)
     t = time.perf_counter()
     E, RES, TH, THD = batch_errors(P, a, states, "right")
-    ok = RES[:, K.R_STATUS] == 1.0
+    _, _, geometric = chapter2_arrays(a, *states.T, start_side="right")
+    # a Chapter 2 state needs the back toe on the ground (Eq. 2-16*); with the seed's neutral
+    # swing ankle the kernel does not check it, so it is applied here (as grid_search does)
+    ok = (RES[:, K.R_STATUS] == 1.0) & geometric
     sl = RES[:, K.R_SL + 1]  # right step (the start leg's swing), as the seed's S_L
     sw = RES[:, K.R_T + 1] - RES[:, K.R_T]
     st = RES[:, K.R_T + 4] - RES[:, K.R_T + 1]
     ratio = sl / a.stature_m
     plausible = ok & (ratio >= 0.20) & (ratio <= 0.45) & (sw >= 0.25) & (sw <= 0.55)
-    feasible = int(np.sum(np.isfinite(TH[:, 5]) & (RES[:, K.R_REASON] != 1)))
+    feasible = int(np.sum(geometric))
     summary = {
         "states": len(states), "seconds": time.perf_counter() - t,
         "geometrically_feasible": feasible, "complete": int(ok.sum()),
@@ -92,8 +95,8 @@ def grid_summary(a, k_afo: float, side: str) -> tuple[dict, np.ndarray, np.ndarr
             "stance_time": dict(zip(NAMES, contributions(X, st[ok]), strict=True)),
         }
     reasons: dict[str, int] = {}
-    for r in RES[~ok]:
-        key = K.REASONS[int(r[K.R_REASON])]
+    for r, g in zip(RES[~ok], geometric[~ok], strict=True):
+        key = K.REASONS[int(r[K.R_REASON])] if g else K.REASONS[1]
         reasons[key] = reasons.get(key, 0) + 1
     summary["failures"] = reasons
     return summary, E, RES
@@ -129,8 +132,13 @@ def main() -> None:
             entry.update(status="rejected", reason=str(exc))
         t = time.perf_counter()
         found = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k,
-                            afo_side=side, n_starts=4, max_evaluations=2400,
-                            seeds=np.array(seeded.get("prev", state), float)[None, :])
+                            afo_side=side)
+        if "prev" in seeded:  # also continue from the previous condition's state
+            warm = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k,
+                               afo_side=side, seeds=np.array(seeded["prev"], float)[None, :],
+                               warm=True, max_evaluations=1200)
+            if warm.global_error < found.global_error:
+                found = warm
         f = run_forward(pilot, DEFAULT_LUMPED_PARAMETERS, found.initial_state,
                         k_afo_nm_per_deg=k, afo_side=side, options=ModelOptions())
         d = f.to_dict(include_trajectory=False)
