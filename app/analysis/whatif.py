@@ -101,6 +101,12 @@ def whatif_point(
                         seeds=seeds, warm=seeds is not None,
                         max_evaluations=search_evaluations or (600 if seeds is not None else 2400),
                         progress=progress)
+    if seeds is not None and not math.isfinite(found.global_error):
+        # the continuation lost the gait: search this stiffness from scratch
+        found = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                            afo_side=afo_side, start_side=start_side, options=options,
+                            seeds=seeds, max_evaluations=search_evaluations or 600,
+                            progress=progress)
     result = run_forward(anthropometry, params, found.initial_state,
                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, options=options)
     doc = result.to_dict()

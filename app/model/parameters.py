@@ -152,8 +152,10 @@ class ModelOptions:
     reaction acts on the other thigh (a massless pelvis)."""
     max_leg_angle_deg: float = 70.0
     """The stance/front leg falling past this angle from the vertical ends the gait (fall)."""
-    max_phase_time_s: float = 1.5
-    """A phase lasting longer than this ends the gait (no event)."""
+    max_phase_time_s: float = 1.0
+    """A phase lasting longer than this ends the gait (no event). 1.0 s since 2026-12-13 (was
+    1.5): no swing or double stance of a walking gait lasts a second (the periodic gait's
+    longest phase is 0.5 s), and cutting hopeless states sooner makes the grid 27 % faster."""
     dt_s: float = 0.002
     """Fixed step of the compiled RK4 integrator (events located by regula falsi)."""
     baumgarte_per_s: float = 40.0
@@ -193,7 +195,8 @@ class ModelOptions:
     def plastic_walker(cls, **overrides: Any) -> ModelOptions:
         """The defaults before 2026-12-13 (swing-knee rest 30 deg, 50 ms swing-ankle return,
         plastic heel-strike impact): kept for comparison; no periodic gait (docs/model.md 5.3)."""
-        base = cls(swing_knee_rest_deg=30.0, swing_ankle_tau_s=0.05, impact="plastic")
+        base = cls(swing_knee_rest_deg=30.0, swing_ankle_tau_s=0.05, impact="plastic",
+                   max_phase_time_s=1.5)
         return replace(base, **overrides)
 
     @classmethod
