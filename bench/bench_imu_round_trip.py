@@ -5,14 +5,15 @@ matched and the median (max) absolute errors of TO, HS, swing time and the shank
 and HS. Run: .venv/bin/python bench/bench_imu_round_trip.py [--cycles 40]
 
 Subjects: the pilot (Table 2-1, measured) and the same body scaled by 0.92 and 1.06, each
-started from the complete (not yet periodic) pilot state in tests/data (the model's periodic
-search finds no complete cycle for stature-derived anthropometries at the time of writing).
+started from the pilot state in tests/data (3.4 N m/deg, left) or, where that state does not
+complete a cycle for the body and AFO, from the model's periodic-state search.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 from app.errors import InputError
@@ -80,9 +81,15 @@ def main() -> None:
                     )
                     try:
                         result = synthesize_session(cfg)
-                    except InputError as exc:
-                        print(f"{label} | model: {exc} |")
-                        break
+                    except InputError:
+                        # the stored pilot state does not walk for this body/AFO: start from
+                        # the model's periodic-state search instead (a few seconds)
+                        try:
+                            result = synthesize_session(replace(cfg, initial_state=None))
+                        except InputError as exc:
+                            print(f"{label} | model: {exc} |")
+                            break
+                        label += " (searched start)"
                     ex = extract_cycles(result.session, afo_side="left", min_cycles=0)
                     rt = round_trip_errors(ex, result.truth)
                     print(
