@@ -14,10 +14,7 @@ database and that their analyses all finish (the reaper re-sends what Redis lost
 from __future__ import annotations
 
 import argparse
-import os
-import secrets
 import sys
-import tempfile
 import threading
 import time
 from collections import Counter
@@ -30,9 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from load_uploads import start_api  # noqa: E402
+from load_uploads import start_api, start_stack  # noqa: E402
 
-from tests.integration.throwaway import PgCluster, RedisServer, Worker, free_port  # noqa: E402
+from tests.integration.throwaway import Worker, free_port  # noqa: E402
 
 WALK = (ROOT / "docs" / "examples" / "walk_canonical.csv").read_bytes()
 
@@ -46,28 +43,13 @@ def main() -> int:
 
     from app.api.service import create_user
     from app.db.engine import sessionmaker_for
-    from app.db.migrate import upgrade
-
-    pg, rd = PgCluster(), RedisServer()
-    pg.init()
-    pg.start(durable=True)
-    rd.start()
-    data = Path(tempfile.mkdtemp(prefix="afogait-outage-"))
-    url = pg.create_database("afogait_outage")
-    upgrade(url)
-    env = {
-        **os.environ,
-        "AFOGAIT_ENVIRONMENT": "production",
-        "AFOGAIT_DATA_DIR": str(data),
-        "AFOGAIT_DATABASE_URL": url,
-        "AFOGAIT_BROKER_URL": rd.url,
-        "AFOGAIT_SECRET_KEY": secrets.token_urlsafe(48),
-        "AFOGAIT_QUEUE": "afogait-outage",
-        "AFOGAIT_REAPER_INTERVAL_S": "2",
-        "AFOGAIT_ANALYSIS_LEASE_S": "60",
-        "AFOGAIT_ANALYSIS_MAX_ATTEMPTS": "20",
-        "AFOGAIT_UPLOAD_RATE_LIMIT": "100000/minute",
-    }
+    pg, rd, data, url, env = start_stack(
+        "outage",
+        AFOGAIT_REAPER_INTERVAL_S="2",
+        AFOGAIT_ANALYSIS_LEASE_S="60",
+        AFOGAIT_ANALYSIS_MAX_ATTEMPTS="20",
+        AFOGAIT_UPLOAD_RATE_LIMIT="100000/minute",
+    )
     workers = [Worker(env, "afogait-outage", data / f"worker{i}.log") for i in range(2)]
     api = None
     try:

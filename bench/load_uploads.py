@@ -110,6 +110,32 @@ def raw_ingest_in(tree: Path, session: Path, n_files: int, processes: int) -> di
 
 
 # ------------------------------------------------------------------ the service
+def start_stack(name: str, **extra_env: str) -> tuple[PgCluster, RedisServer, Path, str, dict]:
+    """Throwaway PostgreSQL (durable) and Redis, a migrated database ``afogait_<name>``, a data
+    directory and the production-configuration environment for API and workers (queue
+    ``afogait-<name>``, plus ``extra_env``). Returns (pg, redis, data_dir, database_url, env)."""
+    from app.db.migrate import upgrade
+
+    pg, rd = PgCluster(), RedisServer()
+    pg.init()
+    pg.start(durable=True)
+    rd.start()
+    data = Path(tempfile.mkdtemp(prefix=f"afogait-{name}-"))
+    url = pg.create_database(f"afogait_{name}")
+    upgrade(url)
+    env = {
+        **os.environ,
+        "AFOGAIT_ENVIRONMENT": "production",
+        "AFOGAIT_DATA_DIR": str(data),
+        "AFOGAIT_DATABASE_URL": url,
+        "AFOGAIT_BROKER_URL": rd.url,
+        "AFOGAIT_SECRET_KEY": secrets.token_urlsafe(48),
+        "AFOGAIT_QUEUE": f"afogait-{name}",
+        **extra_env,
+    }
+    return pg, rd, data, url, env
+
+
 def start_api(
     env: dict[str, str], port: int, processes: int, log: Path, tree: Path = ROOT
 ) -> subprocess.Popen[bytes]:
@@ -400,24 +426,7 @@ def main() -> int:
     for r in range(args.rounds if args.baseline else 1):
         phases += variants if r % 2 == 0 else variants[::-1]
 
-    from app.db.migrate import upgrade
-
-    pg, rd = PgCluster(), RedisServer()
-    pg.init()
-    pg.start(durable=True)
-    rd.start()
-    data = Path(tempfile.mkdtemp(prefix="afogait-load-"))
-    url = pg.create_database("afogait_load")
-    upgrade(url)
-    env = {
-        **os.environ,
-        "AFOGAIT_ENVIRONMENT": "production",
-        "AFOGAIT_DATA_DIR": str(data),
-        "AFOGAIT_DATABASE_URL": url,
-        "AFOGAIT_BROKER_URL": rd.url,
-        "AFOGAIT_SECRET_KEY": secrets.token_urlsafe(48),
-        "AFOGAIT_QUEUE": "afogait-load",
-    }
+    pg, rd, data, url, env = start_stack("load")
     workers = [Worker(env, "afogait-load", data / f"worker{i}.log") for i in range(2)]
     engine = sa.create_engine(url)
 
