@@ -13,12 +13,12 @@ from app.model import kernel as K  # noqa: N812
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
 from app.model.params_vector import parameter_vector
 from app.model.search import grid_search
-from app.model.state import initial_state_front_leg_straight
 from tests.unit.model.data.make_kernel_reference import (
     CONFIGS,
-    REFERENCE_STATE,
+    REC_NAMES,
     SMALL_GRID,
     options_of,
+    record,
     run,
 )
 
@@ -42,16 +42,11 @@ def test_run_batch_reproduces_the_reference(pilot, name) -> None:
 def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
     P = parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=0.0,
                          afo_side="none", options=options_of({}))
-    init = initial_state_front_leg_straight(pilot, **REFERENCE_STATE)
-    nmax = 3400
-    rec = (np.zeros(nmax), np.zeros((nmax, 6)), np.zeros((nmax, 6)), np.zeros((nmax, 2)),
-           np.zeros(nmax, np.int64), np.zeros((nmax, 2)))
-    res = np.zeros(K.NRES)
-    K.run_cycle(P, np.radians(init.theta_deg), np.radians(init.thetadot_deg_s), 1, *rec, res)
+    res, rec = record(pilot, P)
     np.testing.assert_allclose(res, REF["rec/res"], rtol=RTOL, atol=ATOL, equal_nan=True)
     n = int(res[K.R_NREC])
     assert n == len(REF["rec/t"]) > 100
-    for name, arr in zip(("t", "th", "thd", "hip", "phase", "f"), rec, strict=True):
+    for name, arr in zip(REC_NAMES, rec, strict=True):
         np.testing.assert_allclose(arr[:n], REF[f"rec/{name}"], rtol=RTOL, atol=ATOL)
 
 

@@ -66,6 +66,21 @@ def run(a, P, reduced: np.ndarray, start_side: str) -> np.ndarray:
     return RES
 
 
+REC_NAMES = ("t", "th", "thd", "hip", "phase", "f")
+"""The recorded arrays of ``run_cycle``, in its argument order."""
+
+
+def record(a, P: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+    """One recorded pass from :data:`REFERENCE_STATE`: (result vector, recorded arrays)."""
+    init = initial_state_front_leg_straight(a, **REFERENCE_STATE)
+    nmax = 3400
+    rec = (np.zeros(nmax), np.zeros((nmax, 6)), np.zeros((nmax, 6)), np.zeros((nmax, 2)),
+           np.zeros(nmax, np.int64), np.zeros((nmax, 2)))
+    res = np.zeros(K.NRES)
+    K.run_cycle(P, np.radians(init.theta_deg), np.radians(init.thetadot_deg_s), 1, *rec, res)
+    return res, rec
+
+
 def main() -> None:
     a = pilot_subject()
     lp = DEFAULT_LUMPED_PARAMETERS
@@ -82,15 +97,10 @@ def main() -> None:
         Pc = parameter_vector(a, lp, k_afo_nm_per_deg=k, afo_side=afo, options=options_of(spec))
         out[f"res/{name}"] = run(a, Pc, states, start)
     # one recorded forward pass (the run_forward path)
-    init = initial_state_front_leg_straight(a, **REFERENCE_STATE)
-    nmax = 3400
-    rec = (np.zeros(nmax), np.zeros((nmax, 6)), np.zeros((nmax, 6)), np.zeros((nmax, 2)),
-           np.zeros(nmax, np.int64), np.zeros((nmax, 2)))
-    res = np.zeros(K.NRES)
-    K.run_cycle(P, np.radians(init.theta_deg), np.radians(init.thetadot_deg_s), 1, *rec, res)
+    res, rec = record(a, P)
     n = int(res[K.R_NREC])
     out["rec/res"] = res
-    for name, arr in zip(("t", "th", "thd", "hip", "phase", "f"), rec, strict=True):
+    for name, arr in zip(REC_NAMES, rec, strict=True):
         out[f"rec/{name}"] = arr[:n]
     g = grid_search(a, lp, grid=SMALL_GRID, options=options_of({}))
     out["grid/best_e"] = np.array(g.global_error)
