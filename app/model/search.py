@@ -232,7 +232,7 @@ def fast_search(
     budget = max(0, max_evaluations)  # refinement evaluations, after the coarse batch
     sigma0 = 0.5 if warm else 1.0
     for n, x0 in enumerate(starts):
-        share = budget // (len(starts) - n) if len(starts) > n else 0
+        share = budget // (len(starts) - n)  # the rest, split over the starts left
         budget -= share
         if share < CMA_POPSIZE:
             continue
