@@ -57,6 +57,8 @@ class LocalStorage:
                 fh.write(data)
                 fh.flush()
                 os.fsync(fh.fileno())
+                # durable now; out of the page cache so the next file reuses its memory
+                os.posix_fadvise(fh.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)
             os.chmod(tmp, 0o444)
             os.replace(tmp, path)
         except BaseException:
