@@ -15,7 +15,8 @@ messages wait in Redis):
    commits and connection checkouts of one upload, counted with SQLAlchemy events;
 2. one uvicorn process on loopback, ``N`` sequential uploads: its CPU per upload, and with
    ``--py-spy FILE`` a py-spy profile of it (collapsed stacks in FILE; the frames with the most
-   inclusive and self samples are printed).
+   inclusive and self samples are printed), or with ``--perf FILE`` a ``perf record -g`` of it
+   (``perf report -i FILE``: the kernel's share too). Its CPU is printed as user + system.
 
     .venv/bin/python bench/profile_upload.py --session /tmp/s600.csv --service 40 \\
         --py-spy /tmp/p.txt
@@ -176,7 +177,7 @@ def service(args: argparse.Namespace) -> int:
 
             for i in range(3):
                 upload(i)
-            if args.py_spy:
+            if args.py_spy and not args.perf:
                 spy = subprocess.Popen(
                     [str(Path(sys.executable).parent / "py-spy"), "record", "-p",
                      str(api.pid), "-r", "250", "--format", "raw", "-o", str(args.py_spy),
@@ -184,16 +185,24 @@ def service(args: argparse.Namespace) -> int:
                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                 )  # fmt: skip
                 time.sleep(1.0)
-            cpu0 = tree_cpu_s(api.pid)
+            if args.perf:
+                spy = subprocess.Popen(
+                    ["perf", "record", "-q", "-g", "-p", str(api.pid), "-o", str(args.perf)],
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                )  # fmt: skip
+                time.sleep(1.0)
+            cpu0, us0 = tree_cpu_s(api.pid), _user_system_s(api.pid)
             walls = [upload(100 + i) for i in range(args.service)]
-            cpu1 = tree_cpu_s(api.pid)
+            cpu1, us1 = tree_cpu_s(api.pid), _user_system_s(api.pid)
         if spy is not None:
             spy.send_signal(2)
             spy.wait(timeout=30)
         print(
             f"uvicorn (1 process), {args.service} sequential uploads of "
             f"{len(body) / 1e6:.2f} MB: {1000 * (cpu1 - cpu0) / args.service:.1f} ms CPU per "
-            f"upload, wall median {1000 * sorted(walls)[len(walls) // 2]:.0f} ms; load average "
+            f"upload (user {1000 * (us1[0] - us0[0]) / args.service:.1f}, system "
+            f"{1000 * (us1[1] - us0[1]) / args.service:.1f}), wall median "
+            f"{1000 * sorted(walls)[len(walls) // 2]:.0f} ms; load average "
             + "/".join(f"{x:.2f}" for x in os.getloadavg())
         )
         if args.py_spy and args.py_spy.exists():
@@ -205,6 +214,13 @@ def service(args: argparse.Namespace) -> int:
         rd.stop()
         pg.destroy()
     return 0
+
+
+def _user_system_s(pid: int) -> tuple[float, float]:
+    """User and system CPU seconds of one process (all its threads)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    tick = os.sysconf("SC_CLK_TCK")
+    return int(fields[11]) / tick, int(fields[12]) / tick
 
 
 def _summarise_stacks(path: Path, top: int = 45) -> None:
@@ -238,6 +254,9 @@ def main() -> int:
     parser.add_argument("--session", type=Path, required=True, help="a session CSV")
     parser.add_argument("--service", type=int, metavar="N", help="N uploads to the service")
     parser.add_argument("--py-spy", type=Path, metavar="FILE", help="with --service")
+    parser.add_argument(
+        "--perf", type=Path, metavar="FILE", help="with --service: perf record -g of the process"
+    )
     parser.add_argument("--count-only", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--baseline", metavar="REV", help="git revision to measure beside")
     parser.add_argument("--repeat", type=int, default=11)
