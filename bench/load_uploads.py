@@ -85,6 +85,7 @@ def _ingest_one(args: tuple[bytes, str]) -> float:
         fh.write(raw)
         fh.flush()
         os.fsync(fh.fileno())
+        os.posix_fadvise(fh.fileno(), 0, 0, os.POSIX_FADV_DONTNEED)  # as LocalStorage.put
     return time.perf_counter() - t0
 
 

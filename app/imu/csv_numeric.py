@@ -8,7 +8,7 @@ the digits form an integer ``m < 10**15 < 2**53`` and ``10**k`` (``k <= 15``) is
 exactly, so ``m / 10**k`` is one correctly rounded IEEE division, the double nearest the
 decimal: what Python's ``float`` (and pyarrow) give for the same text, bit for bit (``-0`` is
 ``-0.0``). One pass over the bytes, no Python object per cell: a 10-minute 100 Hz session (4.7
-MB) in a few milliseconds against about 35 ms for pyarrow's reader.
+MB) in 6-9 ms of CPU on this machine against about 35 ms for pyarrow's reader.
 """
 
 from __future__ import annotations
@@ -22,61 +22,54 @@ _POW10 = np.array([10.0**k for k in range(MAX_DIGITS + 1)])
 
 @njit(cache=True, nogil=True)
 def _parse(buf, start, end, delim, out, pow10):  # pragma: no cover (compiled)
-    """Rows parsed into ``out`` (``width`` x rows); the number of rows, or -1 (not plain)."""
+    """Rows parsed into ``out`` (``width`` x capacity); the number of rows, -1 (not plain) or
+    -2 (more rows than ``out`` holds)."""
     width = out.shape[0]
+    capacity = out.shape[1]
     i = start
     row = 0
     col = 0
     while i < end:
-        c = buf[i]
-        negative = False
-        if c == 45:  # -
-            negative = True
+        negative = buf[i] == 45  # -
+        if negative or buf[i] == 43:  # +
             i += 1
-        elif c == 43:  # +
-            i += 1
+        # one loop for the digits on both sides of the point: one unpredictable exit per cell
         m = 0
         digits = 0
-        while i < end and 48 <= buf[i] <= 57:
-            m = m * 10 + (buf[i] - 48)
-            digits += 1
-            i += 1
-            if digits > 15:
-                return -1
-        if digits == 0:
-            return -1
-        fraction = 0
-        if i < end and buf[i] == 46:  # .
-            i += 1
-            while i < end and 48 <= buf[i] <= 57:
-                m = m * 10 + (buf[i] - 48)
+        point = -1  # digits before the point, or -1 (no point)
+        while i < end:
+            d = np.int64(buf[i]) - 48
+            if 0 <= d <= 9:
+                m = m * 10 + d
                 digits += 1
-                fraction += 1
-                i += 1
-                if digits > 15:
-                    return -1
-            if fraction == 0:
-                return -1
-        if col >= width or row >= out.shape[1]:
+            elif d == -2 and point < 0:  # the first "."
+                point = digits
+            else:
+                break
+            i += 1
+        # at least one digit on each side of a point; m < 10**15 (m may have wrapped beyond)
+        if digits == 0 or digits > 15 or point == 0 or point == digits:
             return -1
-        value = m / pow10[fraction]
+        if col >= width:
+            return -1
+        if row >= capacity:
+            return -2
+        value = m / pow10[0 if point < 0 else digits - point]
         out[col, row] = -value if negative else value
         col += 1
         if i == end:
             break
         c = buf[i]
+        i += 1
         if c == delim:
-            i += 1
             if i == end:
                 return -1  # an empty last cell
             continue
         if c == 13:  # CR: only as CRLF
-            if i + 1 >= end or buf[i + 1] != 10:
+            if i >= end or buf[i] != 10:
                 return -1
-            i += 2
-        elif c == 10:
             i += 1
-        else:
+        elif c != 10:
             return -1
         if col != width:
             return -1
@@ -98,9 +91,16 @@ def parse_fixed_point(
     if end <= start or width < 1 or len(delimiter) != 1:
         return None
     buf = np.frombuffer(raw, dtype=np.uint8)
-    rows = raw.count(b"\n", start, end) + 1
-    out = np.empty((width, rows), dtype=np.float64)
+    # rows estimated from the first row's length (a pass counting the line ends cost 2 ms of
+    # 4.7 MB); when the estimate is short, the lines are counted and the rows read again
+    first = raw.find(b"\n", start, end)
+    per_row = (first if first >= 0 else end) - start + 1
+    capacity = (end - start) // per_row * 5 // 4 + 16
+    out = np.empty((width, capacity), dtype=np.float64)
     n = _parse(buf, start, end, ord(delimiter), out, _POW10)
+    if n == -2:
+        out = np.empty((width, raw.count(b"\n", start, end) + 1), dtype=np.float64)
+        n = _parse(buf, start, end, ord(delimiter), out, _POW10)
     if n <= 0:
         return None
     return [out[k, :n] for k in range(width)]

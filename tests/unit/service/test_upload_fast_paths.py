@@ -66,6 +66,16 @@ def test_anything_else_is_declined(body: bytes) -> None:
     assert _columns(body, 3) is None
 
 
+def test_rows_shorter_than_the_first_are_all_read() -> None:
+    # the reader sizes its output from the first row's length; rows a fifth as long overflow
+    # that estimate and are counted and read again, every row kept
+    rows = [["-123.4567", "98765.4321", "0.000001"]] + [["1", "2", "3"]] * 500
+    cols = _columns("\n".join(",".join(r) for r in rows).encode(), 3)
+    assert cols is not None
+    for k in range(3):
+        assert _bits(cols[k]) == _bits([float(r[k]) for r in rows])
+
+
 cell = st.from_regex(r"\A[+-]?[0-9]{1,8}(\.[0-9]{1,7})?\Z", fullmatch=True)
 
 
