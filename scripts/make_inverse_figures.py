@@ -70,7 +70,7 @@ def seed_side_from_model(lumped_model: dict, afo_side: str) -> dict:
     return seed_side_to_model(full, afo_side)  # the swap is its own inverse
 
 
-def ideal_constraints(truth: dict) -> list[dict]:
+def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
     """Each truth cycle's constraints as a perfect IMU would measure them on that cycle alone:
     the cycle re-simulated from its own initial state and parameters, events t0/t1/t4, shank
     pitch and joint-rate pitch rate at t0, at t1 as the solver defines it (the mean of the
@@ -84,7 +84,11 @@ def ideal_constraints(truth: dict) -> list[dict]:
     own definition, ``ModelEvaluator``): the 1 ms trajectory's last sample precedes t4 by up to
     1.6 ms, and the shank accelerates there at up to 16 000 deg/s^2 on long-stance cycles, so
     that sample's rate was up to 32 deg/s off the model's value at t4 (measured on the pilot
-    session, 3.4 Nm/deg)."""
+    session, 3.4 Nm/deg).
+
+    With ``contralateral`` each cycle also carries ``double_stance_2_s`` (model t4 - t3, the
+    other leg's heel strike to the AFO toe-off): the optional seventh constraint, exact here as
+    the other six are."""
     from app.model.anthropometry import Anthropometry as Anth
     from app.model.cycle import simulate
     from app.model.inverse import LUMPED_NAMES, CycleTargets, ModelEvaluator
@@ -111,7 +115,7 @@ def ideal_constraints(truth: dict) -> list[dict]:
         thd = np.asarray(d["trajectory"]["thetadot_deg_s"])
         pitch = th[:, 3 * side + 1] - th[:, 3 * side]
         rate = thd[:, 3 * side + 1] - thd[:, 3 * side]
-        t0, t1, _, _, t4 = d["events_s"]
+        t0, t1, _, t3, t4 = d["events_s"]
         i1 = int(np.searchsorted(t, t1 - 1e-9))
         st, lp = c["initial_state"], c["lumped_parameters"] or {}
         x = [st["theta_deg"][3 * side], st["theta_deg"][3 * side + 2],
@@ -139,6 +143,7 @@ def ideal_constraints(truth: dict) -> list[dict]:
                 "shank_pitch_deg": [pitch[0], p1, pitch[-1]],
                 "shank_pitch_rate_deg_s": [rate[0], r1, rate[-1]],
                 "quality": {"source": "ideal"},
+                **({"double_stance_2_s": t4 - t3} if contralateral else {}),
             }
         )
     return out
@@ -230,7 +235,7 @@ def recompare(rows: list[dict], dump: Path) -> list[dict]:
 
 def round_trip(
     subject: dict, k_afo: float, *, cycles: int, workers: int, seed: int, pipeline: bool = True,
-    dump: Path | None = None,
+    dump: Path | None = None, contralateral: bool = True,
 ) -> dict:
     """One synthetic session through the inverse mode twice: from the IMU pipeline's
     constraints (``analyze_session`` on the CSV) and from ideal per-cycle constraints
@@ -260,10 +265,11 @@ def round_trip(
             afo_side="left",
             workers=workers,
             seed=0,
+            contralateral=contralateral,
         )
     t2 = time.perf_counter()
     truth = synth.truth
-    ideal = ideal_constraints(truth)
+    ideal = ideal_constraints(truth, contralateral=contralateral)
     from_ideal = analyze_cycles(
         ideal, subject=subject, k_afo_nm_per_deg=k_afo, afo_side="left", workers=workers
     )
@@ -552,6 +558,8 @@ def main() -> int:
     parser.add_argument("--skip-table", action="store_true")
     parser.add_argument("--skip-roundtrip", action="store_true")
     parser.add_argument("--skip-pipeline", action="store_true", help="ideal constraints only")
+    parser.add_argument("--seed-constraints", action="store_true",
+                        help="the seed's six constraints only (no contralateral heel strike)")
     parser.add_argument("--dump", type=Path, default=None,
                         help="directory for every condition's truth, constraints and results")
     parser.add_argument("--report", action="store_true", help="print the docs tables and stop")
@@ -592,11 +600,14 @@ def main() -> int:
                     seed=10 + i,
                     pipeline=not args.skip_pipeline,
                     dump=args.dump,
+                    contralateral=not args.seed_constraints,
                 )
             except Exception as exc:  # report and continue: a condition synth cannot walk
                 row = {"subject": subject, "k_afo_nm_per_deg": k_afo, "error": repr(exc)}
             row["condition_index"] = i
             row["commit"] = _commit()
+            row["constraints"] = ("seed (6)" if args.seed_constraints
+                                  else "seed + contralateral HS (7)")
             rows = [r for r in rows if r.get("condition_index") != i]
             rows.append(row)
             rows.sort(key=lambda r: r.get("condition_index", -1))

@@ -199,19 +199,32 @@ def _plain(value: Any) -> Any:
 
 
 def prepare_session(
-    raw: bytes, *, source_name: str, content_type: str | None = None, afo_side: str
+    raw: bytes, *, source_name: str, content_type: str | None = None, afo_side: str,
+    contralateral: bool = True,
 ) -> PreparedSession:
     """Parse and validate a raw IMU session and extract its per-cycle constraints
     (Fig. 3-2: events t0, t1, t2; Eq. 3-2, 3-3; shank pitch and rate at the events).
 
+    With ``contralateral`` (the default; a departure from the seed, docs/inverse.md
+    "Contralateral heel strike") every cycle also gets ``contralateral`` =
+    ``{t_heel_strike_s, quality}``: the other leg's heel strike inside the AFO stance as the AFO
+    shank's gyroscope sees it (``app.imu.contralateral``; ``t_heel_strike_s`` None when not
+    found), which :class:`app.model.inverse.CycleTargets` turns into a seventh constraint on the
+    last double stance.
+
     Raises :class:`~app.errors.InputError` (from ``app.imu``) on bad input.
     """
+    from app.imu.contralateral import session_contralateral_events
     from app.imu.io import load_session
     from app.imu.pipeline import extract_cycles
 
     _check_afo_side(afo_side)
     session = load_session(raw, source_name=source_name, content_type=content_type)
     extraction = extract_cycles(session, afo_side=afo_side)
+    cycles = [_plain(c) for c in extraction.cycles]
+    if contralateral:
+        for c, ev in zip(cycles, session_contralateral_events(session, cycles), strict=True):
+            c["contralateral"] = ev.to_dict()
     metadata: dict[str, Any] = {}
     for key in ("sample_rate_hz", "duration_s", "n_samples", "metadata"):
         value = getattr(session, key, None)
@@ -220,7 +233,7 @@ def prepare_session(
     return PreparedSession(
         source_name=source_name,
         afo_side=afo_side,
-        cycles=[_plain(c) for c in extraction.cycles],
+        cycles=cycles,
         rejected=[_plain(r) for r in getattr(extraction, "rejected", [])],
         metadata=metadata,
     )
@@ -272,7 +285,15 @@ def solve_anchor(
     if not cycles:
         return []
     anthropometry = subject_anthropometry(subject)
-    anchor_targets = median_targets([CycleTargets.from_mapping(c) for c in cycles])
+    cycle_opts = options or InverseOptions()
+
+    def targets_of(c: Any) -> Any:
+        t = CycleTargets.from_mapping(c) if not isinstance(c, CycleTargets) else c
+        if cycle_opts.contralateral == "ignore":
+            t = replace(t, double_stance_2_s=None)
+        return t
+
+    anchor_targets = median_targets([targets_of(c) for c in cycles])
     afo_side = _check_afo_side(afo_side)
     evaluator = ModelEvaluator(
         anthropometry, anchor_targets, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
@@ -283,7 +304,6 @@ def solve_anchor(
     )
     if not solution.complete:
         return []
-    cycle_opts = options or InverseOptions()
     anchors = [warm_start_at(solution, evaluator, options=cycle_opts)]
     # a few more anchors, at the medians of the stance-time quantile groups (the stance time,
     # through the last double stance, is the constraint the model is most nonlinear in), each
@@ -291,7 +311,7 @@ def solve_anchor(
     # when the median cycle itself is not feasible (it is one cycle: on long-double-stance
     # sessions it can sit where the complete-cycle region ends while its groups' medians do
     # not); the median anchor, feasible or not, stays the first warm start.
-    targets = sorted((CycleTargets.from_mapping(c) for c in cycles),
+    targets = sorted((targets_of(c) for c in cycles),
                      key=lambda t: (t.stance_time_s, t.index))
     n_groups = min(n_extra_anchors, len(targets) // 4)
     for k in range(n_groups):
@@ -300,10 +320,20 @@ def solve_anchor(
         group_eval = ModelEvaluator(
             anthropometry, group_targets, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
         )
+        group_opts = replace(cycle_opts, minimize_energy=False)
         extra = solve_cycle_with(
-            group_eval, group_targets, seed=seed, warm_start=[anchors[0]],
-            options=replace(cycle_opts, minimize_energy=False),
+            group_eval, group_targets, seed=seed, warm_start=[anchors[0]], options=group_opts,
         )
+        if (not extra.feasible and group_targets.double_stance_2_s is not None
+                and cycle_opts.contralateral != "require"):
+            # as solve_cycle does for a cycle: relaxed to the seed's six constraints; the
+            # anchor still ships all seven features (a warm start need not be feasible)
+            six = replace(group_targets, double_stance_2_s=None)
+            extra = solve_cycle_with(
+                ModelEvaluator(anthropometry, six, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                               afo_side=afo_side),
+                six, seed=seed, warm_start=[anchors[0]], options=group_opts,
+            )
         if extra.feasible:
             anchors.append(warm_start_at(extra, group_eval, options=cycle_opts))
     return [a.to_dict() for a in anchors]
@@ -371,6 +401,7 @@ def analyze_cycle(
         "tolerances": solution.tolerances_dict(),
         "measured": targets.to_dict(),
         **{k: cycle[k] for k in EVENT_KEYS if k in cycle},
+        **({"contralateral": cycle["contralateral"]} if "contralateral" in cycle else {}),
         "energy_j": solution.energy_j,
         "events_s": doc.get("events_s"),
         "solver": {
@@ -379,6 +410,8 @@ def analyze_cycle(
             "evaluations_by_stage": solution.extra.get("evaluations_by_stage", {}),
             "wall_time_s": solution.wall_time_s,
             "seed": seed,
+            "contralateral": solution.extra.get("contralateral"),
+            "contralateral_residual_s": solution.extra.get("contralateral_residual_s"),
         },
     }
     if include_trajectory:
@@ -475,6 +508,7 @@ def analyze_session(
     progress: ProgressCallback | None = None,
     include_trajectories: bool = False,
     options: Any = None,
+    contralateral: bool = True,
 ) -> dict:
     """The whole inverse-mode analysis of one raw IMU session (what ``afogait analyze``
     prints and the worker stores): ``{cycles, summary, session}``.
@@ -485,7 +519,8 @@ def analyze_session(
     report = progress or no_progress
     report(0.0, "parsing")
     prepared = prepare_session(
-        raw, source_name=source_name, content_type=content_type, afo_side=afo_side
+        raw, source_name=source_name, content_type=content_type, afo_side=afo_side,
+        contralateral=contralateral,
     )
     report(0.05, f"{len(prepared.cycles)} cycles extracted")
     from app.progress import scaled

@@ -129,6 +129,15 @@ RESIDUAL_NAMES: tuple[str, ...] = (
 )
 """Eq. 3-16, 3-17, 3-18, 3-19, 3-20, 3-21 (model minus measurement)."""
 
+CONTRALATERAL_RESIDUAL_NAMES: tuple[str, ...] = ("double_stance_2_s",)
+"""The optional seventh constraint (a departure from the seed): the AFO leg's last double
+stance, from the other leg's heel strike (``app.imu.contralateral``, seen by the AFO shank's
+IMU as an impact) to the AFO leg's next toe-off; model t4 - t3 minus the measurement. Present
+only when the cycle's targets carry it (:attr:`CycleTargets.double_stance_2_s`)."""
+
+ALL_RESIDUAL_NAMES: tuple[str, ...] = RESIDUAL_NAMES + CONTRALATERAL_RESIDUAL_NAMES
+"""Every residual a cycle may have, in order; a cycle has the first 6 or all 7."""
+
 MEASURED_PITCH_RANGE_DEG: tuple[float, float] = (25.0, 75.0)
 """Table 3-2's theta(t0) range (-75, -25) deg in the Eq. 3-7 sign convention."""
 
@@ -239,12 +248,20 @@ class CycleTargets:
     shank_pitch_deg: tuple[float, float, float]
     shank_pitch_rate_deg_s: tuple[float, float, float]
     index: int = 0
+    double_stance_2_s: float | None = None
+    """Optional (not in the seed): the AFO leg's last double stance as the IMU measured it, from
+    the other leg's heel strike to the AFO leg's next toe-off (``app.imu.contralateral``); when
+    given it is a seventh constraint (:data:`CONTRALATERAL_RESIDUAL_NAMES`)."""
 
     def __post_init__(self) -> None:
         for name in ("swing_time_s", "stance_time_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.05 <= value <= 3.0):
                 raise InputError(f"{value} s is outside 0.05..3 s", field=name)
+        ds2 = self.double_stance_2_s
+        if ds2 is not None and not (math.isfinite(ds2) and 0.0 < ds2 < self.stance_time_s):
+            raise InputError(f"{ds2} s is not inside the stance (0, {self.stance_time_s}) s",
+                             field="double_stance_2_s")
         for name in ("shank_pitch_deg", "shank_pitch_rate_deg_s"):
             values = getattr(self, name)
             if len(values) != 3 or not all(math.isfinite(v) for v in values):
@@ -256,9 +273,18 @@ class CycleTargets:
                 "shank pitch rate beyond +/-2000 deg/s", field="shank_pitch_rate_deg_s"
             )
 
+    @property
+    def residual_names(self) -> tuple[str, ...]:
+        """The names of this cycle's residuals (:data:`RESIDUAL_NAMES`, plus the contralateral
+        one when measured)."""
+        return ALL_RESIDUAL_NAMES if self.double_stance_2_s is not None else RESIDUAL_NAMES
+
     @classmethod
     def from_mapping(cls, cycle: Mapping[str, Any]) -> CycleTargets:
-        """From ``CycleConstraints.to_dict()`` (``app.imu``) or any mapping with its keys."""
+        """From ``CycleConstraints.to_dict()`` (``app.imu``) or any mapping with its keys; a
+        ``double_stance_2_s`` number, or a ``contralateral`` mapping with ``t_heel_strike_s``
+        (``app.analysis.session.prepare_session``: then ``t_next_toe_off_s`` minus it), gives
+        the optional seventh constraint."""
         missing = [
             k
             for k in ("swing_time_s", "stance_time_s", "shank_pitch_deg", "shank_pitch_rate_deg_s")
@@ -266,6 +292,18 @@ class CycleTargets:
         ]
         if missing:
             raise InputError(f"cycle constraints lack {missing}", field=missing[0])
+        ds2 = cycle.get("double_stance_2_s")
+        contra = cycle.get("contralateral")
+        contra_hs = contra.get("t_heel_strike_s") if isinstance(contra, Mapping) else None
+        if ds2 is None and contra_hs is not None:
+            if cycle.get("t_next_toe_off_s") is None:
+                raise InputError("a contralateral heel strike needs t_next_toe_off_s",
+                                 field="t_next_toe_off_s")
+            try:
+                ds2 = float(cycle["t_next_toe_off_s"]) - float(contra_hs)
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"contralateral event is not a number: {exc}",
+                                 field="contralateral") from exc
         try:
             return cls(
                 swing_time_s=float(cycle["swing_time_s"]),
@@ -273,31 +311,39 @@ class CycleTargets:
                 shank_pitch_deg=tuple(float(v) for v in cycle["shank_pitch_deg"]),  # type: ignore[arg-type]
                 shank_pitch_rate_deg_s=tuple(float(v) for v in cycle["shank_pitch_rate_deg_s"]),  # type: ignore[arg-type]
                 index=int(cycle.get("index", 0)),
+                double_stance_2_s=None if ds2 is None else float(ds2),
             )
+        except InputError:
+            raise
         except (TypeError, ValueError) as exc:
             raise InputError(f"cycle constraints are not numbers: {exc}", field="cycle") from exc
 
     def measured(self) -> np.ndarray:
-        """The six measured quantities in :data:`RESIDUAL_NAMES` order."""
-        return np.array(
-            [
-                self.swing_time_s,
-                self.stance_time_s,
-                self.shank_pitch_deg[1],
-                self.shank_pitch_rate_deg_s[1],
-                self.shank_pitch_deg[2],
-                self.shank_pitch_rate_deg_s[2],
-            ]
-        )
+        """The measured quantities in :attr:`residual_names` order (6, or 7 with the
+        contralateral double stance)."""
+        values = [
+            self.swing_time_s,
+            self.stance_time_s,
+            self.shank_pitch_deg[1],
+            self.shank_pitch_rate_deg_s[1],
+            self.shank_pitch_deg[2],
+            self.shank_pitch_rate_deg_s[2],
+        ]
+        if self.double_stance_2_s is not None:
+            values.append(self.double_stance_2_s)
+        return np.array(values)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "index": self.index,
             "swing_time_s": self.swing_time_s,
             "stance_time_s": self.stance_time_s,
             "shank_pitch_deg": list(self.shank_pitch_deg),
             "shank_pitch_rate_deg_s": list(self.shank_pitch_rate_deg_s),
         }
+        if self.double_stance_2_s is not None:
+            out["double_stance_2_s"] = self.double_stance_2_s
+        return out
 
 
 PRIOR_INITIAL_CONDITIONS: tuple[float, float, float, float] = (-30.0, -15.0, 180.0, -40.0)
@@ -372,13 +418,18 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
         raise InputError("no cycles to take the median of", field="cycles")
     pitch = np.median([t.shank_pitch_deg for t in targets], axis=0)
     rate = np.median([t.shank_pitch_rate_deg_s for t in targets], axis=0)
+    ds2 = [t.double_stance_2_s for t in targets if t.double_stance_2_s is not None]
     return CycleTargets(
         swing_time_s=float(np.median([t.swing_time_s for t in targets])),
         stance_time_s=float(np.median([t.stance_time_s for t in targets])),
         shank_pitch_deg=(float(pitch[0]), float(pitch[1]), float(pitch[2])),
         shank_pitch_rate_deg_s=(float(rate[0]), float(rate[1]), float(rate[2])),
         index=-1,
+        double_stance_2_s=float(np.median(ds2)) if ds2 else None,
     )
+
+
+CONTRALATERAL_MODES: tuple[str, ...] = ("prefer", "require", "ignore")
 
 
 @dataclass(frozen=True)
@@ -392,6 +443,10 @@ class InverseOptions:
     angle_tolerance_deg: float = 1.0
     rate_tolerance_deg_s: float = 10.0
     time_tolerance_s: float = 0.005
+    contralateral_tolerance_s: float = 0.01
+    """Band of the optional contralateral double-stance constraint: it is the difference of two
+    100 Hz event times (the other leg's heel strike and the AFO leg's toe-off), each timed to
+    +/- 5 ms, so one sample interval."""
     max_evaluations: int = 400
     """Hard cap on model runs per cycle (every stage together)."""
     max_continuation_evaluations: int = 250
@@ -428,14 +483,21 @@ class InverseOptions:
     box: SearchBox = MODEL_BOX
     fd_step: float = 1e-3
     """Finite-difference step in the unit box (0.1 % of each range)."""
+    contralateral: str = "prefer"
+    """What :func:`solve_cycle` does with a measured contralateral double stance
+    (:attr:`CycleTargets.double_stance_2_s`): ``"prefer"`` (the default) solves with it as a
+    seventh constraint and, only when that finds no feasible point, solves again with the seed's
+    six and reports the seventh's residual (``extra["contralateral"] = "relaxed"``);
+    ``"require"`` keeps it as a hard constraint; ``"ignore"`` drops it (the seed's problem)."""
 
-    def tolerances(self) -> np.ndarray:
-        """Tolerance of each residual, :data:`RESIDUAL_NAMES` order."""
+    def tolerances(self, n: int = len(RESIDUAL_NAMES)) -> np.ndarray:
+        """Tolerance of each of the first ``n`` residuals, :data:`ALL_RESIDUAL_NAMES` order."""
         a, r, t = self.angle_tolerance_deg, self.rate_tolerance_deg_s, self.time_tolerance_s
-        return np.array([t, t, a, r, a, r])
+        return np.array([t, t, a, r, a, r, self.contralateral_tolerance_s])[:n]
 
     def __post_init__(self) -> None:
-        for name in ("angle_tolerance_deg", "rate_tolerance_deg_s", "time_tolerance_s"):
+        for name in ("angle_tolerance_deg", "rate_tolerance_deg_s", "time_tolerance_s",
+                     "contralateral_tolerance_s"):
             if not getattr(self, name) > 0:
                 raise InputError("tolerances must be positive", field=name)
         if self.n_local_starts < 1:
@@ -451,6 +513,8 @@ class InverseOptions:
                              field="corridor")
         if not 0 < self.min_path_step <= 1:
             raise InputError("must be in (0, 1]", field="min_path_step")
+        if self.contralateral not in CONTRALATERAL_MODES:
+            raise InputError(f"must be one of {CONTRALATERAL_MODES}", field="contralateral")
 
 
 @dataclass(frozen=True)
@@ -481,7 +545,8 @@ def scaled_residuals(
 ) -> np.ndarray:
     """(n, 6) residuals divided by their tolerances; :data:`INCOMPLETE_PENALTY` where the
     model did not complete the cycle. ``|value| <= 1`` everywhere means feasible."""
-    return _scale(features, complete, targets.measured(), options.tolerances())
+    measured = targets.measured()
+    return _scale(features, complete, measured, options.tolerances(len(measured)))
 
 
 def _scale(
@@ -532,13 +597,15 @@ class InverseSolution:
         return {n: float(v) for n, v in zip(LUMPED_NAMES, self.variables[N_INITIAL:], strict=True)}
 
     def residuals_dict(self) -> dict[str, float | None]:
+        names = ALL_RESIDUAL_NAMES[: len(self.residuals)]
         return {
             n: (float(v) if math.isfinite(v) else None)
-            for n, v in zip(RESIDUAL_NAMES, self.residuals, strict=True)
+            for n, v in zip(names, self.residuals, strict=True)
         }
 
     def tolerances_dict(self) -> dict[str, float]:
-        return {n: float(v) for n, v in zip(RESIDUAL_NAMES, self.tolerances, strict=True)}
+        names = ALL_RESIDUAL_NAMES[: len(self.tolerances)]
+        return {n: float(v) for n, v in zip(names, self.tolerances, strict=True)}
 
 
 # --------------------------------------------------------------------------------------------
@@ -571,11 +638,15 @@ class WarmStart:
             raise InputError(f"a warm start needs {len(VARIABLE_NAMES)} values", field="warm_start")
         if not all(math.isfinite(v) for v in self.variables):
             raise InputError("warm-start values must be finite", field="warm_start")
+        m = len(RESIDUAL_NAMES) if self.features is None else len(self.features)
+        if m not in (len(RESIDUAL_NAMES), len(ALL_RESIDUAL_NAMES)):
+            raise InputError(f"features must hold {len(RESIDUAL_NAMES)} or "
+                             f"{len(ALL_RESIDUAL_NAMES)} values", field="warm_start.features")
         shapes = {
             "start": (self.start, (2,)),
-            "features": (self.features, (6,)),
-            "jacobian": (self.jacobian, (6, 14)),
-            "start_jacobian": (self.start_jacobian, (6, 2)),
+            "features": (self.features, (m,)),
+            "jacobian": (self.jacobian, (m, 14)),
+            "start_jacobian": (self.start_jacobian, (m, 2)),
             "energy_gradient": (self.energy_gradient, (14,)),
         }
         for name, (value, shape) in shapes.items():
@@ -642,7 +713,7 @@ class _CountingEvaluator:
             float(targets.shank_pitch_rate_deg_s[0]),
         )
         self.measured = targets.measured()
-        self.tol = opts.tolerances()
+        self.tol = opts.tolerances(len(self.measured))
         self.box = opts.box
         self.budget = opts.max_evaluations
         self.n_evaluations = 0
@@ -893,7 +964,7 @@ def _continue(
             if step < opts.min_path_step:
                 break
     if r is None:
-        r = np.full(6, INCOMPLETE_PENALTY)
+        r = np.full(len(path.counter.measured), INCOMPLETE_PENALTY)
     return _Track(u, lam, r, jac, np.zeros(6), grad, energy)
 
 
@@ -977,6 +1048,22 @@ def _nearest_first(warms: list[WarmStart], counter: _CountingEvaluator) -> list[
     return sorted(warms, key=distance)
 
 
+def _fit_to(warm: WarmStart, m: int) -> WarmStart:
+    """A warm start with ``m`` features: the first ``m`` rows when it has more (an anchor with
+    the contralateral constraint, for a cycle without it); only its variables when it has fewer
+    (the solver then learns the rest itself)."""
+    if warm.features is None or len(warm.features) == m:
+        return warm
+    if len(warm.features) < m:
+        return WarmStart(warm.variables)
+
+    def rows(v: Any) -> Any:
+        return None if v is None else tuple(v[:m])
+
+    return WarmStart(warm.variables, warm.start, rows(warm.features), rows(warm.jacobian),
+                     rows(warm.start_jacobian), warm.energy_gradient)
+
+
 def solve_cycle_with(
     evaluate: BatchEvaluator,
     targets: CycleTargets,
@@ -993,10 +1080,12 @@ def solve_cycle_with(
     """
     opts = options or InverseOptions()
     box = opts.box
-    tol = opts.tolerances()
     counter = _CountingEvaluator(evaluate, targets, opts)
+    tol = counter.tol
     started = time.perf_counter()
-    warms = _nearest_first([WarmStart.coerce(w) for w in (warm_start or ())], counter)
+    warms = _nearest_first(
+        [_fit_to(WarmStart.coerce(w), len(tol)) for w in (warm_start or ())], counter
+    )
     span = box.upper_array - box.lower_array
 
     def feasible_now() -> bool:
@@ -1091,7 +1180,7 @@ def _infeasibility_message(residuals: np.ndarray, tol: np.ndarray, complete: boo
         return "no candidate completed a gait cycle"
     worst = int(np.argmax(np.abs(residuals) / tol))
     return (
-        f"constraints not met: worst {RESIDUAL_NAMES[worst]} residual "
+        f"constraints not met: worst {ALL_RESIDUAL_NAMES[worst]} residual "
         f"{residuals[worst]:+.3g} (tolerance {tol[worst]:.3g})"
     )
 
@@ -1356,16 +1445,17 @@ class ModelEvaluator:
             p1, r1 = HS[:, 0], HS[:, 1]
         else:
             p1, r1 = 0.5 * (HS[:, 0] + HS[:, 2]), 0.5 * (HS[:, 1] + HS[:, 3])
-        features = np.column_stack(
-            [
-                t[:, 1] - t[:, 0],
-                t[:, 4] - t[:, 1],
-                np.degrees(p1),
-                np.degrees(r1),
-                np.degrees(th_end[:, 3 * s + 1] - th_end[:, 3 * s]),
-                np.degrees(thd_end[:, 3 * s + 1] - thd_end[:, 3 * s]),
-            ]
-        )
+        columns = [
+            t[:, 1] - t[:, 0],
+            t[:, 4] - t[:, 1],
+            np.degrees(p1),
+            np.degrees(r1),
+            np.degrees(th_end[:, 3 * s + 1] - th_end[:, 3 * s]),
+            np.degrees(thd_end[:, 3 * s + 1] - thd_end[:, 3 * s]),
+        ]
+        if self.targets.double_stance_2_s is not None:
+            columns.append(t[:, 4] - t[:, 3])  # the other leg's heel strike to the AFO toe-off
+        features = np.column_stack(columns)
         features[~complete] = np.nan
         energy = np.where(complete, RES[:, K.R_WORK], np.nan)
         return Evaluation(features=features, energy_j=energy, complete=complete)
@@ -1387,17 +1477,49 @@ def solve_cycle(
     ``targets``: what the IMU measured (:class:`CycleTargets`); ``afo_side``: the AFO/IMU
     side, whose toe-off starts the cycle. Never raises for an infeasible cycle: see
     :attr:`InverseSolution.feasible` and :attr:`InverseSolution.residuals`.
+
+    With a measured contralateral double stance (:attr:`CycleTargets.double_stance_2_s`) the
+    options' ``contralateral`` mode decides (:class:`InverseOptions`); ``extra["contralateral"]``
+    says what happened: ``"met"`` (solved with all seven constraints), ``"relaxed"`` (no point
+    met all seven; solved with the seed's six, ``extra["contralateral_residual_s"]`` the
+    seventh's residual there), ``"ignored"``, ``"not met"`` (required and not met) or
+    ``"not measured"``.
     """
-    evaluator = ModelEvaluator(
-        anthropometry,
-        targets,
-        k_afo_nm_per_deg=k_afo_nm_per_deg,
-        afo_side=afo_side,
-        model_options=model_options,
-    )
-    solution = solve_cycle_with(
-        evaluator, targets, seed=seed, warm_start=warm_start, options=options
-    )
+    from dataclasses import replace
+
+    opts = options or InverseOptions()
+    seven = targets.double_stance_2_s is not None
+    six = replace(targets, double_stance_2_s=None)
+    first = six if seven and opts.contralateral == "ignore" else targets
+
+    def solve(t: CycleTargets) -> tuple[InverseSolution, ModelEvaluator]:
+        ev = ModelEvaluator(anthropometry, t, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                            afo_side=afo_side, model_options=model_options)
+        return solve_cycle_with(ev, t, seed=seed, warm_start=warm_start, options=opts), ev
+
+    solution, evaluator = solve(first)
+    status = "not measured"
+    if seven:
+        status = {"ignore": "ignored", "require": "met" if solution.feasible else "not met",
+                  "prefer": "met"}[opts.contralateral]
+        if opts.contralateral == "prefer" and not solution.feasible:
+            spent = solution.n_evaluations
+            relaxed, evaluator = solve(six)
+            relaxed.n_evaluations += spent
+            relaxed.wall_time_s += solution.wall_time_s
+            by_stage = dict(solution.extra.get("evaluations_by_stage", {}))
+            by_stage["relaxed"] = sum(relaxed.extra.get("evaluations_by_stage", {}).values())
+            relaxed.extra["evaluations_by_stage"] = by_stage
+            solution, status = relaxed, "relaxed"
+            # the seventh constraint's residual at the relaxed answer (one model run)
+            probe = ModelEvaluator(anthropometry, targets, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                                   afo_side=afo_side, model_options=model_options)
+            ev7 = probe(np.asarray(solution.variables)[None, :])
+            solution.extra["contralateral_residual_s"] = (
+                float(ev7.features[0, -1] - targets.double_stance_2_s)
+                if ev7.complete[0] else None
+            )
+    solution.extra["contralateral"] = status
     solution.extra["model_lumped_parameters"] = evaluator.lumped_parameters(
         solution.variables
     ).to_dict()
