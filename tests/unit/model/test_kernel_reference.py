@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from app.model import kernel as K  # noqa: N812
-from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
 from app.model.params_vector import parameter_vector
 from app.model.search import grid_search
 from tests.unit.model.data.make_kernel_reference import (
     CONFIGS,
     REC_NAMES,
+    REFERENCE_LUMPED,
     SMALL_GRID,
     options_of,
     record,
@@ -29,7 +29,7 @@ RTOL, ATOL = 1e-9, 1e-12
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_run_batch_reproduces_the_reference(pilot, name) -> None:
     k, afo, start, spec = CONFIGS[name]
-    P = parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k, afo_side=afo,
+    P = parameter_vector(pilot, REFERENCE_LUMPED, k_afo_nm_per_deg=k, afo_side=afo,
                          options=options_of(spec))
     got = run(pilot, P, REF["states"], start)
     want = REF[f"res/{name}"]
@@ -40,7 +40,7 @@ def test_run_batch_reproduces_the_reference(pilot, name) -> None:
 
 
 def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
-    P = parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=0.0,
+    P = parameter_vector(pilot, REFERENCE_LUMPED, k_afo_nm_per_deg=0.0,
                          afo_side="none", options=options_of({}))
     res, rec = record(pilot, P)
     np.testing.assert_allclose(res, REF["rec/res"], rtol=RTOL, atol=ATOL, equal_nan=True)
@@ -51,7 +51,7 @@ def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
 
 
 def test_grid_search_reproduces_the_reference(pilot) -> None:
-    g = grid_search(pilot, DEFAULT_LUMPED_PARAMETERS, grid=SMALL_GRID, options=options_of({}))
+    g = grid_search(pilot, REFERENCE_LUMPED, grid=SMALL_GRID, options=options_of({}))
     assert g.details["complete_cycles"] == int(REF["grid/complete_cycles"])
     assert np.array_equal(g.reduced, REF["grid/best_state"])
     assert g.global_error == pytest.approx(float(REF["grid/best_e"]), rel=RTOL)
