@@ -10,6 +10,12 @@ model's mechanics to the seed's finding that all three conditions have a periodi
 does not fit any gait output.
 
     .venv/bin/python scripts/calibrate_lumped_defaults.py [--evaluations 120] [-o FILE.json]
+        [--also 1.62,56,female 1.763,86.4,male ...]
+
+``--also`` adds bodies built from the Table 2-1-style ratios: each candidate is then also run at
+the three conditions for each of them, and the objective becomes the pilot's worst condition
+plus ``--also-weight`` times the mean over the other bodies' conditions (each E capped at
+``CAP_E``), so that a default calibrated on the pilot does not stop other bodies walking.
 """
 
 from __future__ import annotations
@@ -22,12 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from app.model.anthropometry import pilot_subject
+from app.model.anthropometry import anthropometry_from_stature, pilot_subject
 from app.model.cycle import run_forward
 from app.model.parameters import LumpedParameters, ModelOptions
 from app.model.search import fast_search
 
 CONDITIONS_NM_PER_DEG = (0.0, 3.4, 6.9)
+CAP_E = 20.0
+"""Other bodies' global errors are capped here in the objective (a lost gait counts as 20)."""
 NAMES = ("k_i12", "k_i22", "r_i32", "k_i13", "k_i23")
 LOWER = np.array([20.0, 1.0, 0.1, 1.0, 1.0])
 UPPER = np.array([200.0, 40.0, 3.0, 40.0, 40.0])
@@ -61,62 +69,79 @@ def main(argv: list[str] | None = None) -> int:
                     metavar=NAMES, help="start of the outer search (default: the defaults)")
     ap.add_argument("--upper", type=float, nargs=5, default=UPPER.tolist(), metavar=NAMES,
                     help="upper bounds (default: the inverse mode's box)")
+    ap.add_argument("--also", nargs="*", default=[], metavar="STATURE,MASS,SEX",
+                    help="further bodies (ratios) scored beside the pilot")
+    ap.add_argument("--also-weight", type=float, default=1.0)
     ap.add_argument("-o", "--output", type=Path, default=Path("docs/figures/calibration.json"))
     args = ap.parse_args(argv)
     a = pilot_subject()
+    bodies = {"pilot": a}
+    for spec in args.also:
+        st, m, sex = spec.split(",")
+        bodies[spec] = anthropometry_from_stature(float(st), float(m), sex)
     options = ModelOptions()
-    # warm starts: each condition's best state under the current defaults (the default
-    # fast search); the inner searches continue from the best so far
+    # warm starts: each (body, condition)'s best state under the current defaults and at x0
+    # (the default fast search); the inner searches continue from the best so far
     upper = np.array(args.upper)
     x0 = np.clip(np.array(args.x0), LOWER, upper)
-    best_states: dict[float, list[np.ndarray]] = {
-        k: [fast_search(a, LumpedParameters(), k_afo_nm_per_deg=k,
-                        afo_side="left" if k else "none", options=options, n_starts=2,
-                        max_evaluations=2400).reduced,
-            fast_search(a, params_from(x0), k_afo_nm_per_deg=k,
-                        afo_side="left" if k else "none", options=options, n_starts=2,
-                        max_evaluations=2400).reduced]
-        for k in CONDITIONS_NM_PER_DEG
-    }
+    items = [(name, k) for name in bodies for k in CONDITIONS_NM_PER_DEG]
+
+    def key(name: str, k: float) -> str:
+        return str(k) if name == "pilot" else f"{name}/{k}"
+
+    best_states: dict[str, list[np.ndarray]] = {}
+    for name, k in items:
+        best_states[key(name, k)] = [
+            fast_search(bodies[name], p, k_afo_nm_per_deg=k, afo_side="left" if k else "none",
+                        options=options, n_starts=2, max_evaluations=2400).reduced
+            for p in (LumpedParameters(), params_from(x0))]
     history = []
 
     def evaluate(x: np.ndarray) -> tuple[float, dict]:
         params = params_from(x)
         out = {}
         worst = 0.0
-        for k in CONDITIONS_NM_PER_DEG:
-            seeds = np.array(best_states[k][-3:])
-            r = fast_search(a, params, k_afo_nm_per_deg=k, afo_side="left" if k else "none",
+        others = []
+        for name, k in items:
+            body = bodies[name]
+            seeds = np.array(best_states[key(name, k)][-3:])
+            r = fast_search(body, params, k_afo_nm_per_deg=k, afo_side="left" if k else "none",
                             options=options, n_starts=2, warm=True,
                             max_evaluations=args.inner_evaluations, seeds=seeds)
-            if not np.isfinite(r.global_error):
-                return 1e3, {}
-            sim = run_forward(a, params, r.initial_state, k_afo_nm_per_deg=k,
-                              afo_side="left" if k else "none", options=options)
-            if not sim.complete:
-                return 1e3, {}
+            sim = None
+            if np.isfinite(r.global_error):
+                sim = run_forward(body, params, r.initial_state, k_afo_nm_per_deg=k,
+                                  afo_side="left" if k else "none", options=options)
+            if sim is None or not sim.complete:
+                if name == "pilot":
+                    return 1e3, {}
+                others.append(CAP_E)
+                continue
             gait = sim.gait
-            pen = plausibility_penalty(gait, a.stature_m)
-            out[str(k)] = {"E": r.global_error, "penalty": pen,
-                           "reduced": [round(float(v), 3) for v in r.reduced],
-                           "gait": {n: round(float(v), 4) for n, v in gait.items()
-                                    if isinstance(v, float)}}
-            worst = max(worst, r.global_error + pen)
-        return worst, out
+            pen = plausibility_penalty(gait, body.stature_m)
+            out[key(name, k)] = {"E": r.global_error, "penalty": pen,
+                                 "reduced": [round(float(v), 3) for v in r.reduced],
+                                 "gait": {n: round(float(v), 4) for n, v in gait.items()
+                                          if isinstance(v, float)}}
+            if name == "pilot":
+                worst = max(worst, r.global_error + pen)
+            else:
+                others.append(min(CAP_E, r.global_error + pen))
+        return worst + (args.also_weight * float(np.mean(others)) if others else 0.0), out
 
     def write(best: tuple) -> dict:
         """The best set so far, rewritten at every improvement (a stopped run leaves it)."""
         fitted = dict(zip(NAMES, best[1].round(3).tolist(), strict=True))
         result = {"objective": best[0], "parameters": fitted, "conditions": best[2],
                   "start_objective": f0, "start_conditions": d0, "start": x0.tolist(),
-                  "upper_bounds": upper.tolist(), "evaluations": len(history),
-                  "wall_time_s": round(time.time() - t0, 1)}
+                  "upper_bounds": upper.tolist(), "bodies": list(bodies),
+                  "evaluations": len(history), "wall_time_s": round(time.time() - t0, 1)}
         args.output.write_text(json.dumps(result, indent=2) + "\n")
         return result
 
     def remember(d: dict) -> None:
-        for k in CONDITIONS_NM_PER_DEG:
-            best_states[k].append(np.array(d[str(k)]["reduced"]))
+        for k_ in d:
+            best_states[k_].append(np.array(d[k_]["reduced"]))
 
     scale = upper - LOWER
     es = cma.CMAEvolutionStrategy(((x0 - LOWER) / scale).tolist(), 0.15, {
