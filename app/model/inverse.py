@@ -483,12 +483,25 @@ class InverseOptions:
     box: SearchBox = MODEL_BOX
     fd_step: float = 1e-3
     """Finite-difference step in the unit box (0.1 % of each range)."""
+    unimpaired_step_weight: float = 1.0
+    """Cost of moving each of the unimpaired side's five lumped parameters (k_212 .. k_223)
+    relative to the other nine variables in the solver's least-change steps (the step's metric
+    is ``sum w_i du_i^2`` in the unit box): 1 is the plain least-norm step; above 1 the
+    measured (AFO-side) residuals are explained preferably by the AFO side's parameters and
+    the initial conditions, and the unimpaired side stays nearer its warm start
+    (docs/inverse.md, "Unimpaired-side step weight")."""
     contralateral: str = "prefer"
     """What :func:`solve_cycle` does with a measured contralateral double stance
     (:attr:`CycleTargets.double_stance_2_s`): ``"prefer"`` (the default) solves with it as a
     seventh constraint and, only when that finds no feasible point, solves again with the seed's
     six and reports the seventh's residual (``extra["contralateral"] = "relaxed"``);
     ``"require"`` keeps it as a hard constraint; ``"ignore"`` drops it (the seed's problem)."""
+
+    def step_scale(self) -> np.ndarray:
+        """Per-variable scale of the step metric (``1 / sqrt(weight)``), Eq. 3-15 order."""
+        sc = np.ones(len(VARIABLE_NAMES))
+        sc[N_INITIAL + 5 :] = 1.0 / math.sqrt(self.unimpaired_step_weight)
+        return sc
 
     def tolerances(self, n: int = len(RESIDUAL_NAMES)) -> np.ndarray:
         """Tolerance of each of the first ``n`` residuals, :data:`ALL_RESIDUAL_NAMES` order."""
@@ -513,6 +526,8 @@ class InverseOptions:
                              field="corridor")
         if not 0 < self.min_path_step <= 1:
             raise InputError("must be in (0, 1]", field="min_path_step")
+        if not (math.isfinite(self.unimpaired_step_weight) and self.unimpaired_step_weight > 0):
+            raise InputError("must be a positive number", field="unimpaired_step_weight")
         if self.contralateral not in CONTRALATERAL_MODES:
             raise InputError(f"must be one of {CONTRALATERAL_MODES}", field="contralateral")
 
@@ -883,7 +898,8 @@ def _correct(
                 break
             r, jac, grad, energy = fd
             fails, fresh = 0, True
-        step = _min_norm_step(jac, r)
+        sc = opts.step_scale()
+        step = sc * _min_norm_step(jac * sc, r)
         norm = float(np.max(np.abs(step)))
         if norm > radius:
             step *= radius / norm
@@ -940,7 +956,8 @@ def _continue(
         if previous is not None:
             shift = (u - previous[1]) * ((target - lam) / (lam - previous[0]))
         elif d_lam0 is not None and jac is not None:
-            shift = _min_norm_step(jac, d_lam0 * (target - lam))
+            sc = opts.step_scale()
+            shift = sc * _min_norm_step(jac * sc, d_lam0 * (target - lam))
         u_start = u
         if shift is not None and np.any(shift):
             big = float(np.max(np.abs(shift)))
@@ -983,13 +1000,17 @@ def _descend_energy(path: _Path, track: _Track) -> None:
     for _ in range(opts.max_energy_iterations):
         if path.counter.exhausted or fails >= 2:
             break
-        m = jac @ jac.T
-        pinv = jac.T @ np.linalg.solve(m + 1e-12 * np.trace(m) * np.eye(len(r)), np.eye(len(r)))
-        descent = -(grad - pinv @ (jac @ grad))
+        # in the step metric's coordinates (u = sc * v; sc = 1 for the unweighted metric)
+        sc = opts.step_scale()
+        jac_v, grad_v = jac * sc, grad * sc
+        m = jac_v @ jac_v.T
+        pinv = jac_v.T @ np.linalg.solve(m + 1e-12 * np.trace(m) * np.eye(len(r)),
+                                         np.eye(len(r)))
+        descent = -(grad_v - pinv @ (jac_v @ grad_v))
         norm = float(np.max(np.abs(descent)))
         if norm == 0.0:
             break
-        d = descent * (length / norm) + _band_step(jac, r, opts.aim)
+        d = sc * (descent * (length / norm) + _band_step(jac_v, r, opts.aim))
         u_new = np.clip(u + d, 0.0, 1.0)
         d = u_new - u
         s, e, c = path.residuals(u_new[None, :], 1.0)
@@ -1483,34 +1504,54 @@ def solve_cycle(
     says what happened: ``"met"`` (solved with all seven constraints), ``"relaxed"`` (no point
     met all seven; solved with the seed's six, ``extra["contralateral_residual_s"]`` the
     seventh's residual there), ``"ignored"``, ``"not met"`` (required and not met) or
-    ``"not measured"``.
+    ``"not measured"``. With ``unimpaired_step_weight`` != 1 a problem that finds no feasible
+    point is solved again with the plain metric (weight 1) before it is reported infeasible;
+    ``extra["step_weight"]`` is the weight of the returned answer.
     """
     from dataclasses import replace
 
     opts = options or InverseOptions()
     seven = targets.double_stance_2_s is not None
     six = replace(targets, double_stance_2_s=None)
+    # the attempts, in order, until one is feasible: the full problem, then (for "prefer") the
+    # seed's six constraints, then (with a weighted step metric) the same with the plain one
     first = six if seven and opts.contralateral == "ignore" else targets
+    problems = [first]
+    if seven and opts.contralateral == "prefer":
+        problems.append(six)
+    weights = [opts.unimpaired_step_weight]
+    if opts.unimpaired_step_weight != 1.0:
+        weights.append(1.0)
+    attempts = [(t, w) for w in weights for t in problems]
 
-    def solve(t: CycleTargets) -> tuple[InverseSolution, ModelEvaluator]:
+    def solve(t: CycleTargets, w: float) -> tuple[InverseSolution, ModelEvaluator]:
         ev = ModelEvaluator(anthropometry, t, k_afo_nm_per_deg=k_afo_nm_per_deg,
                             afo_side=afo_side, model_options=model_options)
-        return solve_cycle_with(ev, t, seed=seed, warm_start=warm_start, options=opts), ev
+        o = opts if w == opts.unimpaired_step_weight else replace(opts, unimpaired_step_weight=w)
+        return solve_cycle_with(ev, t, seed=seed, warm_start=warm_start, options=o), ev
 
-    solution, evaluator = solve(first)
+    spent, elapsed, by_stage = 0, 0.0, {}
+    for k, (t, w) in enumerate(attempts):
+        solution, evaluator = solve(t, w)
+        spent += solution.n_evaluations
+        elapsed += solution.wall_time_s
+        stages = solution.extra.get("evaluations_by_stage", {})
+        if k == 0:
+            by_stage.update(stages)
+        else:
+            by_stage[f"retry_{k}"] = sum(stages.values())
+        if solution.feasible:
+            break
+    solution.n_evaluations, solution.wall_time_s = spent, elapsed
+    solution.extra["evaluations_by_stage"] = by_stage
+    solution.extra["step_weight"] = w
     status = "not measured"
     if seven:
-        status = {"ignore": "ignored", "require": "met" if solution.feasible else "not met",
-                  "prefer": "met"}[opts.contralateral]
-        if opts.contralateral == "prefer" and not solution.feasible:
-            spent = solution.n_evaluations
-            relaxed, evaluator = solve(six)
-            relaxed.n_evaluations += spent
-            relaxed.wall_time_s += solution.wall_time_s
-            by_stage = dict(solution.extra.get("evaluations_by_stage", {}))
-            by_stage["relaxed"] = sum(relaxed.extra.get("evaluations_by_stage", {}).values())
-            relaxed.extra["evaluations_by_stage"] = by_stage
-            solution, status = relaxed, "relaxed"
+        used = t.double_stance_2_s is not None
+        status = {"ignore": "ignored",
+                  "require": "met" if solution.feasible else "not met",
+                  "prefer": "met" if used else "relaxed"}[opts.contralateral]
+        if status == "relaxed":
             # the seventh constraint's residual at the relaxed answer (one model run)
             probe = ModelEvaluator(anthropometry, targets, k_afo_nm_per_deg=k_afo_nm_per_deg,
                                    afo_side=afo_side, model_options=model_options)
