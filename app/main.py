@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -28,6 +29,8 @@ def create_app(
 ) -> FastAPI:
     settings = settings or get_settings()
     settings.ensure_dirs()
+    # the process serves many requests on threads: a waiting thread gets the GIL within this
+    sys.setswitchinterval(settings.gil_switch_interval_ms / 1000)
 
     from worker.celery_app import make_celery
 

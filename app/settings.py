@@ -48,6 +48,10 @@ class Settings(BaseSettings):
     """Nice value (process and autogroup) a Celery worker lowers itself to, so that the
     analysis (batch work) takes the CPU uploads and reads leave; 0 = the API's weight.
     Default: 10 in production, 0 otherwise (tests and development)."""
+    gil_switch_interval_ms: float = Field(default=0.5, gt=0, le=100)
+    """How long an API thread may hold the GIL while another waits for it
+    (``sys.setswitchinterval``; Python's default is 5 ms). Reads, the event loop and each
+    database round trip wait for it behind the CPU-bound part of an upload."""
     retry_after_s: int = Field(default=5, gt=0)
     cors_origins: list[str] = Field(default_factory=list)
     rate_limit_storage: str | None = Field(default=None, repr=False)

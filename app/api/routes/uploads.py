@@ -50,6 +50,12 @@ def _too_large(limit: int) -> ApiError:
 
 
 GZIP_MAGIC = b"\x1f\x8b"
+CLOSE = {"Connection": "close"}
+"""On every accepted upload: the connection ends with the answer, so the device's next upload
+(or anyone's) is accepted by whichever API process is free. A kept-alive connection stays with
+the process that accepted it: in the load bench all eight client connections landed on one of
+three uvicorn processes (each process's event loop accepts every pending connection at once),
+which then did all the work while the other two idled (docs/reliability.md, round 3)."""
 
 
 def _bad_encoding(status: int, detail: str) -> ApiError:
@@ -223,7 +229,7 @@ async def _accept(
     return JSONResponse(
         body.model_dump(mode="json"),
         status_code=200 if outcome.duplicate else 202,
-        headers={"Location": f"/api/v1/analyses/{outcome.analysis.id}"},
+        headers={"Location": f"/api/v1/analyses/{outcome.analysis.id}", **CLOSE},
     )
 
 

@@ -216,3 +216,46 @@ def test_an_upload_is_six_statements_in_one_transaction(tmp_path: Path) -> None:
         assert analysis.lease_expires_at is not None
         assert db.query(AuditEvent).filter_by(resource_id=r.json()["session_id"]).count() == 1
     assert len(broker_messages(s)) == 1
+
+
+def test_upload_answers_close_their_connection(tmp_path: Path) -> None:
+    """Accepted and duplicate uploads end their connection (the next upload is accepted by
+    whichever API process is free); reads keep theirs."""
+    from fastapi.testclient import TestClient
+
+    from app.db.engine import sessionmaker_for
+    from app.db.migrate import upgrade
+    from app.main import create_app
+    from app.settings import Settings
+    from tests.service_helpers import imu_csv, make_clinic
+
+    s = Settings(data_dir=tmp_path / "var", environment="test", reaper_interval_s=0)
+    s.ensure_dirs()
+    upgrade(s.effective_database_url)
+    with (
+        TestClient(create_app(s, frontend_dir=None)) as client,
+        sessionmaker_for(s.effective_database_url)() as db,
+    ):
+        clinic = make_clinic(client, db, "Clinic C")
+        headers = {**clinic.device, "Content-Type": "text/csv"}
+        first = client.post("/api/v1/device/sessions", content=imu_csv(), headers=headers)
+        again = client.post("/api/v1/device/sessions", content=imu_csv(), headers=headers)
+        assert (first.status_code, again.status_code) == (202, 200)
+        assert first.headers["connection"] == again.headers["connection"] == "close"
+        analysis = first.json()["analysis_id"]
+        read = client.get(f"/api/v1/analyses/{analysis}", headers=clinic.clinician)
+        assert read.status_code == 200 and "connection" not in read.headers
+
+
+def test_the_api_process_hands_the_gil_over_within_its_setting(tmp_path: Path) -> None:
+    from app.main import create_app
+    from app.settings import Settings
+
+    before = sys.getswitchinterval()
+    try:
+        s = Settings(data_dir=tmp_path / "var", environment="test", gil_switch_interval_ms=0.75)
+        create_app(s, frontend_dir=None)
+        assert sys.getswitchinterval() == pytest.approx(0.00075)
+        assert Settings().gil_switch_interval_ms == 0.5
+    finally:
+        sys.setswitchinterval(before)
