@@ -1,0 +1,126 @@
+"""Numbers of docs/model.md 4, "A calibration for the AFO conditions": the shipped defaults
+(k_i12 = 140 N m/rad) beside Table 2-2 with k_i12 = 200 (PILOT_ALL_CONDITIONS_LUMPED_PARAMETERS)
+and any further sets given, on
+
+* the pilot at the Table 2-7 conditions (0 / 3.4 / 6.9 N m/deg on the left): E and the gait of
+  the default fast search;
+* other bodies built from the Table 2-1-style ratios, the same three conditions: E;
+* the pilot's Table 2-5 sensitivity grid (no AFO): complete and plausible cycles;
+* the default 9-point what-if sweep (pilot, AFO left): how many stiffnesses are periodic.
+
+    .venv/bin/python scripts/compare_calibrations.py [--set NAME=k12,k22,r32,k13,k23 ...]
+        [-o docs/figures/calibration_comparison.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from app.analysis.whatif import run_whatif
+from app.model import kernel as K  # noqa: N812
+from app.model.anthropometry import anthropometry_from_stature, pilot_subject
+from app.model.cycle import run_forward
+from app.model.parameters import (
+    DEFAULT_LUMPED_PARAMETERS,
+    PILOT_ALL_CONDITIONS_LUMPED_PARAMETERS,
+    LumpedParameters,
+    ModelOptions,
+)
+from app.model.params_vector import parameter_vector
+from app.model.search import PERIODIC_E_MAX, SENSITIVITY_GRID, batch_errors, fast_search
+from app.model.state import chapter2_arrays
+
+CONDITIONS_NM_PER_DEG = (0.0, 3.4, 6.9)
+BODIES = {"female 1.62 m 56 kg": (1.62, 56.0, "female"),
+          "female 1.70 m 65 kg": (1.70, 65.0, "female"),
+          "male 1.78 m 68.4 kg (ratios)": (1.78, 68.4, "male"),
+          "male 1.763 m 86.4 kg (50th)": (1.763, 86.4, "male")}
+GAIT_KEYS = ("step_length_left_m", "step_length_right_m", "swing_time_left_s",
+             "swing_time_right_s", "walking_speed_m_s", "si_step_length_pct",
+             "si_swing_time_pct")
+
+
+def from_five(text: str) -> LumpedParameters:
+    k12, k22, r32, k13, k23 = (float(v) for v in text.split(","))
+    return LumpedParameters(k_112=k12, k_122=k22, r_132=r32, k_113=k13, k_123=k23,
+                            k_212=k12, k_222=k22, r_232=r32, k_213=k13, k_223=k23)
+
+
+def _side(k: float) -> str:
+    return "left" if k else "none"
+
+
+def conditions(a, params: LumpedParameters, with_gait: bool) -> list[dict]:
+    out = []
+    for k in CONDITIONS_NM_PER_DEG:
+        found = fast_search(a, params, k_afo_nm_per_deg=k, afo_side=_side(k))
+        row: dict = {"k_afo": k, "E": found.global_error if np.isfinite(found.global_error)
+                     else None}
+        if with_gait and np.isfinite(found.global_error):
+            g = run_forward(a, params, found.initial_state, k_afo_nm_per_deg=k,
+                            afo_side=_side(k), options=ModelOptions()).gait
+            row["gait"] = {n: round(float(g[n]), 4) for n in GAIT_KEYS}
+        out.append(row)
+    return out
+
+
+def grid(a, params: LumpedParameters) -> dict:
+    P = parameter_vector(a, params, k_afo_nm_per_deg=0.0, afo_side="none",
+                         options=ModelOptions())
+    from app.model.search import grid_states
+
+    states = grid_states(SENSITIVITY_GRID)
+    _, RES, _, _ = batch_errors(P, a, states, "right")
+    _, _, geometric = chapter2_arrays(a, *states.T, start_side="right")
+    ok = (RES[:, K.R_STATUS] == 1.0) & geometric
+    ratio = RES[:, K.R_SL + 1] / a.stature_m
+    swing = RES[:, K.R_T + 1] - RES[:, K.R_T]
+    plausible = ok & (ratio >= 0.20) & (ratio <= 0.45) & (swing >= 0.25) & (swing <= 0.55)
+    return {"complete": int(ok.sum()), "plausible": int(plausible.sum()),
+            "short_steps": int((ok & (ratio < 0.20)).sum()),
+            "swing_over_0_55_s": int((ok & (swing > 0.55)).sum())}
+
+
+def whatif_periodic(a, params: LumpedParameters) -> dict:
+    doc = run_whatif(a, params, afo_side="left", include_trajectory=False)
+    es = [r.get("global_error") for r in doc["results"]]
+    return {"E": es, "periodic": sum(1 for e in es if e is not None and e <= PERIODIC_E_MAX),
+            "of": len(es)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=k12,k22,r32,k13,k23")
+    ap.add_argument("-o", "--output", type=Path,
+                    default=Path("docs/figures/calibration_comparison.json"))
+    args = ap.parse_args()
+    sets = {"defaults (k_i12 140)": DEFAULT_LUMPED_PARAMETERS,
+            "k_i12 200 (PILOT_ALL_CONDITIONS)": PILOT_ALL_CONDITIONS_LUMPED_PARAMETERS}
+    for spec in args.set:
+        name, five = spec.split("=")
+        sets[name] = from_five(five)
+    pilot = pilot_subject()
+    out: dict = {"conditions_nm_per_deg": list(CONDITIONS_NM_PER_DEG), "sets": {}}
+    t0 = time.perf_counter()
+    for name, params in sets.items():
+        entry = {"parameters": params.to_dict(),
+                 "pilot": conditions(pilot, params, with_gait=True),
+                 "bodies": {b: [r["E"] for r in conditions(anthropometry_from_stature(*spec),
+                                                            params, with_gait=False)]
+                            for b, spec in BODIES.items()},
+                 "pilot_grid": grid(pilot, params),
+                 "pilot_whatif": whatif_periodic(pilot, params)}
+        out["sets"][name] = entry
+        print(name, json.dumps({k: entry[k] for k in ("bodies", "pilot_grid")}), flush=True)
+    out["wall_time_s"] = round(time.perf_counter() - t0, 1)
+    args.output.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {args.output}")
+
+
+if __name__ == "__main__":
+    main()
