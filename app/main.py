@@ -16,6 +16,7 @@ from app.api import problems
 from app.api.jobs import Dispatcher, Reaper
 from app.api.middleware import SecurityHeadersMiddleware
 from app.api.routes import analyses, auth, health, patients, uploads
+from app.api.routes.uploads import upload_executor
 from app.db.engine import engine_for, sessionmaker_for
 from app.fhir import router as fhir_router
 from app.security.ratelimit import RateLimiter
@@ -65,6 +66,7 @@ def create_app(
     app.state.dispatcher = dispatcher
     app.state.storage = storage_from_settings(settings)
     app.state.rate_limiter = RateLimiter(settings)
+    app.state.upload_executor = upload_executor(settings)
 
     problems.install(app, retry_after_s=settings.retry_after_s)
 

@@ -52,6 +52,11 @@ class Settings(BaseSettings):
     """How long an API thread may hold the GIL while another waits for it
     (``sys.setswitchinterval``; Python's default is 5 ms). Reads, the event loop and each
     database round trip wait for it behind the CPU-bound part of an upload."""
+    upload_nice: int = Field(default=5, ge=0, le=19)
+    """Nice levels an API process's upload threads (hash, parse, validate, store) run below its
+    other threads, so that reads and the event loop get the CPU first."""
+    upload_threads: int = Field(default=4, gt=0, le=64)
+    """Uploads one API process parses and stores at once (more wait for a thread)."""
     retry_after_s: int = Field(default=5, gt=0)
     cors_origins: list[str] = Field(default_factory=list)
     rate_limit_storage: str | None = Field(default=None, repr=False)

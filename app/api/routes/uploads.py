@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import contextvars
+import functools
+import os
 import re
+import threading
 import uuid
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Request
@@ -39,6 +46,27 @@ router = APIRouter(prefix="/api/v1", tags=["devices"])
 ACCEPTED_TYPES = ("text/csv", "application/json")
 _FILENAME = re.compile(r'filename\*?=(?:UTF-8\'\')?"?([^";]+)"?', re.IGNORECASE)
 _KEY = re.compile(r"^[\x21-\x7e]{1,200}$")
+
+
+def _lower_thread_priority(levels: int) -> None:
+    """This thread's nice value ``levels`` above its process's (Linux: per thread)."""
+    with contextlib.suppress(OSError, AttributeError):
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, 0) + levels)
+
+
+def upload_executor(settings: Settings) -> ThreadPoolExecutor:
+    """The threads that hash, parse, validate and store uploads, ``AFOGAIT_UPLOAD_NICE`` (5)
+    nice levels below the process's other threads: reads (6-11 ms of CPU each) and the event
+    loop take the CPU first, an upload's 40-50 ms wait for it. Within the API's autogroup the
+    kernel weighs threads by their nice value; the GIL is handed over within
+    ``AFOGAIT_GIL_SWITCH_INTERVAL_MS`` and the parse, hash and file write release it."""
+    return ThreadPoolExecutor(
+        max_workers=settings.upload_threads,
+        thread_name_prefix="afogait-upload",
+        initializer=_lower_thread_priority,
+        initargs=(settings.upload_nice,),
+    )
 
 
 def _too_large(limit: int) -> ApiError:
@@ -206,7 +234,7 @@ async def _accept(
         )
     await run_in_threadpool(request.app.state.rate_limiter.upload, device_id=str(device.id))
     raw, content_type, source_name = await _body_of(request, settings.max_upload_bytes)
-    outcome = await run_in_threadpool(
+    accept = functools.partial(
         service.accept_upload,
         db=db,
         storage=storage,
@@ -219,6 +247,9 @@ async def _accept(
         content_type=content_type,
         source_name=source_name,
         idempotency_key=idempotency_key,
+    )
+    outcome = await asyncio.get_running_loop().run_in_executor(
+        request.app.state.upload_executor, contextvars.copy_context().run, accept
     )
     body = UploadAccepted(
         session_id=outcome.session.id,

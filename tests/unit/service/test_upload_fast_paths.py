@@ -259,3 +259,21 @@ def test_the_api_process_hands_the_gil_over_within_its_setting(tmp_path: Path) -
         assert Settings().gil_switch_interval_ms == 0.5
     finally:
         sys.setswitchinterval(before)
+
+
+def test_uploads_are_parsed_on_threads_below_the_process_priority(tmp_path: Path) -> None:
+    import threading
+
+    from app.api.routes.uploads import upload_executor
+    from app.settings import Settings
+
+    s = Settings(data_dir=tmp_path / "var", environment="test", upload_nice=3, upload_threads=2)
+    pool = upload_executor(s)
+    try:
+        nice = pool.submit(
+            lambda: os.getpriority(os.PRIO_PROCESS, threading.get_native_id())
+        ).result(timeout=30)
+    finally:
+        pool.shutdown()
+    assert nice == os.getpriority(os.PRIO_PROCESS, 0) + 3  # this process's own nice unchanged
+    assert Settings().upload_nice == 5
