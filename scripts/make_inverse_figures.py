@@ -294,8 +294,27 @@ def round_trip(
     }
 
 
-def table_3_5_conditions() -> list[dict]:
-    """Each Table 3-5 condition (means) as one cycle's constraints, solved and simulated."""
+def relaxed_table_options() -> object:
+    """The documented relaxation tried on Table 3-5 (docs/inverse.md): a box wider than
+    ``MODEL_BOX`` (back hip -70..10 deg and -400..800 deg/s, back ankle -60..40 deg and
+    -1500..800 deg/s, every stiffness up to the model's 200) and a much larger search (2048 +
+    512 candidates, 8 continuations, 8 000 runs); the tolerances stay the seed's."""
+    from dataclasses import replace
+
+    from app.model.inverse import MODEL_BOX, anchor_options
+
+    wide = MODEL_BOX.replaced(
+        theta_11_deg=(-70, 10), theta_13_deg=(-60, 40), thetadot_11_deg_s=(-400, 800),
+        thetadot_13_deg_s=(-1500, 800), k_122=(1, 200), k_222=(1, 200), k_113=(1, 200),
+        k_123=(1, 200), k_213=(1, 200), k_223=(1, 200),
+    )
+    return replace(anchor_options(), box=wide, n_global=2048, n_neighbourhood=512,
+                   n_local_starts=8, max_evaluations=8000, max_continuation_evaluations=600)
+
+
+def table_3_5_conditions(relaxed: bool = False) -> list[dict]:
+    """Each Table 3-5 condition (means) as one cycle's constraints, solved and simulated; with
+    ``relaxed`` also with :func:`relaxed_table_options` (entry ``relaxed``)."""
     tables = json.loads(TABLES.read_text())
     t35, t34, t38 = tables["table_3_5"], tables["table_3_4"], tables["table_3_8"]
     k_afo = [0.0, t34["afo_stiffness_table"]["AFO1"], t34["afo_stiffness_table"]["AFO2"]]
@@ -325,58 +344,66 @@ def table_3_5_conditions() -> list[dict]:
                 shank_pitch_deg=(row["theta_t0"], row["theta_t1"], row["theta_t2"]),
                 shank_pitch_rate_deg_s=(row["thetadot_t0"], row["thetadot_t1"], row["thetadot_t2"]),
             )
-            t0 = time.perf_counter()
-            from app.model.inverse import anchor_options, prior_vector
+            from app.model.inverse import anchor_options
 
-            sol = solve_cycle(
-                targets,
-                anth,
-                k_afo_nm_per_deg=k_afo[j],
-                afo_side="left",
-                seed=0,
-                warm_start=[prior_vector()],
-                options=anchor_options(),
-            )
-            elapsed = time.perf_counter() - t0
-            sim = simulate_solution(sol, anth, k_afo_nm_per_deg=k_afo[j], afo_side="left")
-            gait = sim.to_dict(include_trajectory=False)["gait"] if sim is not None else {}
+            entry = _solve_condition(targets, anth, k_afo[j], anchor_options())
             seed_p = {k: v["P"][j]["mean"] for k, v in t38[subject].items() if "P" in v}
             seed_o = {k: v["O"][j]["mean"] for k, v in t38[subject].items() if "O" in v}
-            cycle = gait.get("cycle_time_s")
-            ours = {}
-            if sim is not None and sim.complete:
-                peak_knee = (gait.get("peak_theta_deg") or {}).get("max", [None, None])[1]
-                ours = {
-                    "impaired_step_length_m": gait["step_length_left_m"],
-                    "unimpaired_step_length_m": gait["step_length_right_m"],
-                    "t_sw_pct": 100 * gait["swing_time_left_s"] / cycle,
-                    "t_ds1_pct": 100 * gait["double_stance_1_s"] / cycle,
-                    "t_ss_pct": 100 * (gait["swing_time_right_s"]) / cycle,
-                    "t_ds2_pct": 100 * gait["double_stance_2_s"] / cycle,
-                    "speed_m_s": gait["walking_speed_m_s"],
-                    "max_knee_flexion_deg": peak_knee,
-                }
-            out.append(
-                {
-                    "subject": subject,
-                    "condition": condition,
-                    "k_afo_nm_per_deg": k_afo[j],
-                    "feasible": sol.feasible,
-                    "message": sol.message,
-                    "residuals": sol.residuals_dict(),
-                    "n_evaluations": sol.n_evaluations,
-                    "solve_s": elapsed,
-                    "variables": sol.variables_dict(),
-                    "ours": ours,
-                    "seed_predicted": seed_p,
-                    "seed_observed": seed_o,
-                }
-            )
-            print(
-                f"{subject} {condition}: feasible={sol.feasible} {sol.message} ({elapsed:.1f} s)",
-                flush=True,
-            )
+            row_out = {
+                "subject": subject,
+                "condition": condition,
+                "k_afo_nm_per_deg": k_afo[j],
+                **entry,
+                "seed_predicted": seed_p,
+                "seed_observed": seed_o,
+            }
+            print(f"{subject} {condition}: feasible={entry['feasible']} {entry['message']} "
+                  f"({entry['solve_s']:.1f} s)", flush=True)
+            if relaxed:
+                row_out["relaxed"] = _solve_condition(targets, anth, k_afo[j],
+                                                      relaxed_table_options())
+                r = row_out["relaxed"]
+                print(f"  relaxed: feasible={r['feasible']} {r['message']} "
+                      f"({r['solve_s']:.1f} s)", flush=True)
+            out.append(row_out)
     return out
+
+
+def _solve_condition(targets: CycleTargets, anth: Anthropometry, k_afo: float,
+                     options: object) -> dict:
+    """One Table 3-5 condition solved from ``prior_vector()`` with ``options``: the solution,
+    its residuals and the forward pass's Table 3-8 outputs."""
+    from app.model.inverse import prior_vector
+
+    t0 = time.perf_counter()
+    sol = solve_cycle(targets, anth, k_afo_nm_per_deg=k_afo, afo_side="left", seed=0,
+                      warm_start=[prior_vector()], options=options)
+    elapsed = time.perf_counter() - t0
+    sim = simulate_solution(sol, anth, k_afo_nm_per_deg=k_afo, afo_side="left")
+    gait = sim.to_dict(include_trajectory=False)["gait"] if sim is not None else {}
+    cycle = gait.get("cycle_time_s")
+    ours = {}
+    if sim is not None and sim.complete:
+        peak_knee = (gait.get("peak_theta_deg") or {}).get("max", [None, None])[1]
+        ours = {
+            "impaired_step_length_m": gait["step_length_left_m"],
+            "unimpaired_step_length_m": gait["step_length_right_m"],
+            "t_sw_pct": 100 * gait["swing_time_left_s"] / cycle,
+            "t_ds1_pct": 100 * gait["double_stance_1_s"] / cycle,
+            "t_ss_pct": 100 * (gait["swing_time_right_s"]) / cycle,
+            "t_ds2_pct": 100 * gait["double_stance_2_s"] / cycle,
+            "speed_m_s": gait["walking_speed_m_s"],
+            "max_knee_flexion_deg": peak_knee,
+        }
+    return {
+        "feasible": sol.feasible,
+        "message": sol.message,
+        "residuals": sol.residuals_dict(),
+        "n_evaluations": sol.n_evaluations,
+        "solve_s": elapsed,
+        "variables": sol.variables_dict(),
+        "ours": ours,
+    }
 
 
 SCATTER_METRICS = (
@@ -521,6 +548,18 @@ def markdown_report() -> str:
                              f"O {seed_o if seed_o is not None else '-'})")
             lines.append(f"| {r['subject']} | {r['condition']} | {r['feasible']} | "
                          f"{r['message'][:70]} | " + " | ".join(cells) + " |")
+        relaxed = [r for r in rows if r.get("relaxed")]
+        if relaxed:
+            names = ["swing_time_s", "stance_time_s", "shank_pitch_t1_deg",
+                     "shank_pitch_rate_t1_deg_s", "shank_pitch_t2_deg", "shank_pitch_rate_t2_deg_s"]
+            lines += ["", "Relaxed search (`relaxed_table_options`): residuals of the best point",
+                      "", "| subject | condition | feasible | runs | " + " | ".join(names) + " |",
+                      "|---|---|---|---|" + "---|" * len(names)]
+            for r in relaxed:
+                x = r["relaxed"]
+                res = [_fmt(x["residuals"].get(n), 3) for n in names]
+                lines.append(f"| {r['subject']} | {r['condition']} | {x['feasible']} | "
+                             f"{x['n_evaluations']} | " + " | ".join(res) + " |")
     return "\n".join(lines)
 
 
@@ -556,6 +595,8 @@ def main() -> int:
         "conditions' rows in the existing JSON, the others are kept",
     )
     parser.add_argument("--skip-table", action="store_true")
+    parser.add_argument("--table-relaxed", action="store_true",
+                        help="also solve Table 3-5 with the documented wider box and budget")
     parser.add_argument("--skip-roundtrip", action="store_true")
     parser.add_argument("--skip-pipeline", action="store_true", help="ideal constraints only")
     parser.add_argument("--seed-constraints", action="store_true",
@@ -619,7 +660,7 @@ def main() -> int:
             out_path.write_text(json.dumps(rows, indent=1))
         scatter_plots([r for r in rows if "ideal" in r])
     if not args.skip_table:
-        table = table_3_5_conditions()
+        table = table_3_5_conditions(relaxed=args.table_relaxed)
         (FIGURES / "inverse_table_3_8.json").write_text(json.dumps(table, indent=1))
     return 0
 
