@@ -868,9 +868,28 @@ def _check_saturation(table: _Table, where: Any, meta_ranges: dict[str, Any]) ->
                     )
 
 
+def percentile_99_below(values: np.ndarray, limit: float) -> bool:
+    """``np.percentile(values, 99) < limit`` (finite values, ``limit > 0``), without the
+    partition when more than 1 % of the values clearly reach the limit (moving gyroscopes).
+
+    Exact: numpy interpolates between the order statistics ``a <= b`` at ``lo =
+    floor(0.99 (n - 1))`` and ``lo + 1``, as ``a + (b - a) t`` or ``b - (b - a)(1 - t)``; each
+    is at least ``a (1 - 2**-52)`` in floating point, so ``a >= limit (1 + 1e-9)`` puts the
+    percentile at or above ``limit``. ``a`` is that large when at most ``lo - 1`` values
+    (one less, for the rounding of the index) are below it."""
+    n = values.size
+    lo = int(0.99 * (n - 1)) - 1
+    if lo >= 0 and np.count_nonzero(values < limit * (1 + 1e-9)) <= lo:
+        return False
+    return float(np.percentile(values, 99)) < limit
+
+
 def _check_units(acc: np.ndarray, gyr: np.ndarray, table: _Table, where: Any) -> None:
+    x, y, z = (table.columns[c] for c in GROUPS["acc"])  # the columns of ``acc``
     with np.errstate(over="ignore", invalid="ignore"):
-        norm = np.linalg.norm(acc, axis=1)
+        # = np.linalg.norm(acc, axis=1) bit for bit (it sums the squares in this order), on the
+        # contiguous columns without its temporaries: a third of its CPU
+        norm = np.sqrt(x * x + y * y + z * z)
         spread = float(np.std(norm))
     median = float(np.median(norm))
     if not 6.0 <= median <= 14.0:
@@ -893,7 +912,7 @@ def _check_units(acc: np.ndarray, gyr: np.ndarray, table: _Table, where: Any) ->
                 "(over 2500 deg/s); the values look like deg/s",
                 **where("gyr_x_deg_s"),
             )
-    elif spread > 1.0 and float(np.percentile(gyr_abs, 99)) < 8.0:
+    elif spread > 1.0 and percentile_99_below(gyr_abs, 8.0):
         raise InputError(
             "unit mismatch: the accelerometer shows movement but the gyroscope stays under "
             "8 deg/s; the values look like rad/s (name the columns gyr_*_rad_s)",

@@ -97,7 +97,8 @@ def test_json_arrays_and_rows_forms_give_the_same_session(walk_csv, rows):
 def test_examples_in_docs_load_and_validate_against_the_schema():
     import jsonschema
 
-    examples = sorted((ROOT / "docs" / "examples").glob("*"))
+    # the session examples (docs/examples also holds other files, e.g. lumped parameters)
+    examples = sorted((ROOT / "docs" / "examples").glob("walk_*"))
     assert {p.suffix for p in examples} >= {".csv", ".json"}
     for path in examples:
         raw = path.read_bytes()
