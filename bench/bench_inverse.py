@@ -46,12 +46,18 @@ def _report(label: str, result: dict, wall_s: float) -> None:
         for k, v in (c["solver"].get("evaluations_by_stage") or {}).items():
             stages.setdefault(k, []).append(v)
     by_stage = ", ".join(f"{k} {sum(v)}" for k, v in sorted(stages.items()))
+    contra: dict[str, int] = {}
+    for c in result["cycles"]:
+        key = str(c["solver"].get("contralateral"))
+        contra[key] = contra.get(key, 0) + 1
+    seventh = ", ".join(f"{k} {v}" for k, v in sorted(contra.items()))
     print(
         f"{label}: {s['n_cycles']} cycles, {s['n_feasible']} feasible; per cycle "
         f"median {np.median(times):.2f} s, p95 {np.percentile(times, 95):.2f} s, "
         f"median {np.median(evals):.0f} model runs (p95 {np.percentile(evals, 95):.0f}; "
         f"feasible cycles median {np.median(feasible) if feasible else float('nan'):.0f}); "
-        f"model runs by stage: {by_stage}; anchors {anchor.get('n_anchors')}, "
+        f"model runs by stage: {by_stage}; contralateral constraint: {seventh}; "
+        f"anchors {anchor.get('n_anchors')}, "
         f"anchor solve {anchor.get('wall_time_s', float('nan')):.1f} s; "
         f"session wall time {wall_s:.1f} s",
         flush=True,
