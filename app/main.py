@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import platform
 import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -25,6 +27,24 @@ from app.storage import storage_from_settings
 
 FRONTEND_DIR = Path(__file__).resolve().parent.parent / "frontend"
 
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters
+MMAP_THRESHOLD_MAX = 32 * 1024 * 1024  # glibc's largest on 64-bit
+
+
+def keep_freed_memory(keep_mb: int) -> bool:
+    """glibc: serve allocations under 32 MB from the heap and keep up to ``keep_mb`` of freed
+    memory mapped (``mallopt``). By default glibc maps each buffer of a few MB (an upload's
+    body, its decoded text, its columns) afresh and unmaps it when freed, and every page of it
+    is faulted in again on the next request: 4 ms of system CPU per 4.7 MB upload measured
+    (``bench/profile_upload.py --service``). True when set."""
+    if keep_mb <= 0 or platform.libc_ver()[0] != "glibc":
+        return False
+    libc = ctypes.CDLL(None)
+    mmap_ok = libc.mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_MAX)
+    trim_ok = libc.mallopt(M_TRIM_THRESHOLD, keep_mb * 1024 * 1024)
+    return bool(mmap_ok and trim_ok)
+
+
 def create_app(
     settings: Settings | None = None, *, frontend_dir: Path | None = FRONTEND_DIR
 ) -> FastAPI:
@@ -32,6 +52,7 @@ def create_app(
     settings.ensure_dirs()
     # the process serves many requests on threads: a waiting thread gets the GIL within this
     sys.setswitchinterval(settings.gil_switch_interval_ms / 1000)
+    keep_freed_memory(settings.malloc_keep_mb)
 
     from worker.celery_app import make_celery
 

@@ -57,6 +57,10 @@ class Settings(BaseSettings):
     other threads, so that reads and the event loop get the CPU first."""
     upload_threads: int = Field(default=4, gt=0, le=64)
     """Uploads one API process parses and stores at once (more wait for a thread)."""
+    malloc_keep_mb: int = Field(default=256, ge=0)
+    """glibc only: an API process keeps up to this much freed memory mapped for reuse (and
+    serves buffers under 32 MB from its heap), so an upload's 4-6 MB buffers are not mapped,
+    faulted in page by page and unmapped again on every request; 0 = glibc's defaults."""
     retry_after_s: int = Field(default=5, gt=0)
     cors_origins: list[str] = Field(default_factory=list)
     rate_limit_storage: str | None = Field(default=None, repr=False)

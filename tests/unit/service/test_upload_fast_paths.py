@@ -277,3 +277,14 @@ def test_uploads_are_parsed_on_threads_below_the_process_priority(tmp_path: Path
         pool.shutdown()
     assert nice == os.getpriority(os.PRIO_PROCESS, 0) + 3  # this process's own nice unchanged
     assert Settings().upload_nice == 5
+
+
+def test_freed_memory_is_kept_on_glibc_only_when_asked() -> None:
+    import platform
+
+    from app.main import keep_freed_memory
+    from app.settings import Settings
+
+    assert keep_freed_memory(0) is False
+    assert keep_freed_memory(256) is (platform.libc_ver()[0] == "glibc")
+    assert Settings().malloc_keep_mb == 256
