@@ -16,10 +16,10 @@ it into an extra constraint on the model's last double stance (``docs/inverse.md
 "Contralateral heel strike").
 
 The other leg's toe-off (the end of the first double stance) has no impact; it only kinks the
-AFO shank's pitch rate (a step of ~80 deg/s^2 in its slope). A quadratic-plus-hinge fit was
-tried and not kept: on noise-free synthetic sessions it was off by -112 to -188 ms (the rate's
-own curvature in double stance is larger than the kink), so the other leg's swing time is not
-measured directly.
+AFO shank's pitch rate (a step of ~80 deg/s^2 in its slope). Two hinge-fit detectors were
+tried and not kept (docs/inverse.md): off by -112 to -188 ms and by +156 to +313 ms (medians)
+on noise-free synthetic sessions, where the rate's own curvature and smaller events of the other
+leg's swing outscore the kink; so the other leg's swing time is not measured directly.
 """
 
 from __future__ import annotations
