@@ -1,6 +1,6 @@
 """Numbers of docs/model.md 4, "A calibration for the AFO conditions": the shipped defaults
-(k_i12 = 140 N m/rad) beside Table 2-2 with k_i12 = 200 (PILOT_ALL_CONDITIONS_LUMPED_PARAMETERS)
-and any further sets given, on
+(k_i12 = 140 N m/rad) beside Table 2-2 with k_i12 = 200, ALL_CONDITIONS_LUMPED_PARAMETERS
+(k_i12 = 200, k_i13 = 24) and any further sets given, on
 
 * the pilot at the Table 2-7 conditions (0 / 3.4 / 6.9 N m/deg on the left): E and the gait of
   the default fast search;
@@ -26,8 +26,8 @@ from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import anthropometry_from_stature, pilot_subject
 from app.model.cycle import run_forward
 from app.model.parameters import (
+    ALL_CONDITIONS_LUMPED_PARAMETERS,
     DEFAULT_LUMPED_PARAMETERS,
-    PILOT_ALL_CONDITIONS_LUMPED_PARAMETERS,
     LumpedParameters,
     ModelOptions,
 )
@@ -100,7 +100,8 @@ def main() -> None:
                     default=Path("docs/figures/calibration_comparison.json"))
     args = ap.parse_args()
     sets = {"defaults (k_i12 140)": DEFAULT_LUMPED_PARAMETERS,
-            "k_i12 200 (PILOT_ALL_CONDITIONS)": PILOT_ALL_CONDITIONS_LUMPED_PARAMETERS}
+            "k_i12 200": from_five("200,20,1.5,20,8"),
+            "k_i12 200, k_i13 24 (ALL_CONDITIONS)": ALL_CONDITIONS_LUMPED_PARAMETERS}
     for spec in args.set:
         name, five = spec.split("=")
         sets[name] = from_five(five)

@@ -105,15 +105,15 @@ class LumpedParameters:
 DEFAULT_LUMPED_PARAMETERS = LumpedParameters()
 TABLE_2_2_LUMPED_PARAMETERS = LumpedParameters(k_112=20.0, k_212=20.0)
 """The seed's Table 2-2 values, for comparison and the seed-structure switch."""
-ALL_CONDITIONS_K_I12 = 200.0
-"""The double-stance hip parameter (N m/rad) at which the pilot walks periodically at all three
-Table 2-7 conditions (E 0.49 / 2.54 / 0.36 at 0 / 3.4 / 6.9 N m/deg; 140 gives 0.35 / 4.74 /
-12.65). Not the default: the no-AFO gait of three of four other bodies measured is then no
-longer periodic (docs/model.md 4, "A calibration for the AFO conditions")."""
-PILOT_ALL_CONDITIONS_LUMPED_PARAMETERS = LumpedParameters(
-    k_112=ALL_CONDITIONS_K_I12, k_212=ALL_CONDITIONS_K_I12)
-"""Table 2-2 except k_i12 = :data:`ALL_CONDITIONS_K_I12` (also
-``docs/examples/lumped_pilot_all_conditions.json`` for ``--params``)."""
+ALL_CONDITIONS_LUMPED_PARAMETERS = LumpedParameters(
+    k_112=200.0, k_212=200.0, k_113=24.0, k_213=24.0)
+"""Table 2-2 except k_i12 = 200 and k_i13 = 24 N m/rad, the same on both sides
+(``docs/examples/lumped_all_conditions.json`` for ``--params``): the pilot walks periodically
+and plausibly at all three Table 2-7 conditions (E 0.74 / 0.41 / 0.96 at 0 / 3.4 / 6.9 N m/deg)
+with the seed's AFO trend, 91 % of the pilot grid's completions are plausible, and 11 of 15
+body-condition pairs measured are periodic (8 with the defaults). A candidate default, not yet
+the default: switching changes the synthetic sessions and the inverse mode's prior, which must be
+re-validated first (docs/model.md 4, "A calibration for the AFO conditions")."""
 
 
 @dataclass(frozen=True)

@@ -113,16 +113,14 @@ def test_a_periodic_gait_with_an_afo_is_found_for_a_smaller_body() -> None:
 
 
 @pytest.mark.parametrize("k_afo", [0.0, 3.4, 6.9])
-def test_with_k_i12_200_the_pilot_walks_periodically_at_every_table_2_7_condition(
+def test_the_all_conditions_calibration_walks_the_pilot_at_every_table_2_7_condition(
         pilot, k_afo) -> None:
-    """Pilot, Table 2-2 lumped parameters except k_i12 = 200 N m/rad
-    (PILOT_ALL_CONDITIONS_LUMPED_PARAMETERS), AFO on the left, cycle from the right toe-off:
-    the default fast search finds a periodic gait (E <= 3; the seed's Table 2-7: 1.2, 2.6, 2.6)
-    that the forward pass from its state reproduces, with steps of 0.20-0.45 of stature. The
-    AFO-side swing is 0.52-0.55 s (at 6.9 N m/deg 0.553 s, 3 ms above the 0.55 s band, so the
-    band is asserted for the unimpaired side; docs/model.md 4)."""
+    """Pilot, ALL_CONDITIONS_LUMPED_PARAMETERS (Table 2-2 except k_i12 = 200, k_i13 = 24), AFO
+    on the left, cycle from the right toe-off (Table 2-7): the default fast search finds a
+    periodic gait (E <= 3; the seed: 1.2, 2.6, 2.6) that the forward pass from its state
+    reproduces, with steps of 0.20-0.45 of stature and swings of 0.25-0.55 s on both sides."""
     from app.model.cycle import simulate
-    from app.model.parameters import PILOT_ALL_CONDITIONS_LUMPED_PARAMETERS as P
+    from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS as P
 
     side = "left" if k_afo else "none"
     found = fast_search(pilot, P, k_afo_nm_per_deg=k_afo, afo_side=side)
@@ -132,5 +130,39 @@ def test_with_k_i12_200_the_pilot_walks_periodically_at_every_table_2_7_conditio
     assert r.complete and r.global_error == pytest.approx(found.global_error, abs=1e-9)
     for leg in ("left", "right"):
         assert 0.20 <= r.gait[f"step_length_{leg}_m"] / pilot.stature_m <= 0.45
-    assert 0.25 <= r.gait["swing_time_right_s"] <= 0.55
-    assert 0.25 <= r.gait["swing_time_left_s"] <= (0.55 if k_afo < 6.9 else 0.56)
+        assert 0.25 <= r.gait[f"swing_time_{leg}_s"] <= 0.55
+
+
+def test_the_all_conditions_calibration_has_the_seeds_afo_trend(pilot) -> None:
+    """Table 2-7's trend: at 6.9 N m/deg the AFO-side (left) step is longer and its swing
+    shorter than at 3.4 N m/deg (ALL_CONDITIONS_LUMPED_PARAMETERS, default search)."""
+    from app.model.cycle import simulate
+    from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS as P
+
+    gait = {}
+    for k in (3.4, 6.9):
+        found = fast_search(pilot, P, k_afo_nm_per_deg=k, afo_side="left")
+        gait[k] = simulate(pilot, P, k_afo_nm_per_deg=k, afo_side="left",
+                           initial_state=found.initial_state).gait
+    assert gait[6.9]["step_length_left_m"] > gait[3.4]["step_length_left_m"]
+    assert gait[6.9]["swing_time_left_s"] < gait[3.4]["swing_time_left_s"]
+
+
+@pytest.mark.parametrize("body", [(1.70, 65.0, "female"), (1.78, 68.4, "male"),
+                                  (1.763, 86.4, "male")])
+def test_the_all_conditions_calibration_walks_other_bodies_without_an_afo(body) -> None:
+    """Not the pilot's alone: three bodies built from the Table 2-1-style ratios (a 1.70 m 65 kg
+    female, the pilot's stature and mass, the 50th-percentile male) walk periodically without
+    an AFO with plausible steps and swings (docs/model.md 4 lists where they do not)."""
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.cycle import simulate
+    from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS as P
+
+    a = anthropometry_from_stature(*body)
+    found = fast_search(a, P)
+    assert found.periodic and found.global_error <= 3.0
+    r = simulate(a, P, initial_state=found.initial_state)
+    assert r.complete
+    for side in ("left", "right"):
+        assert 0.20 <= r.gait[f"step_length_{side}_m"] / a.stature_m <= 0.45
+        assert 0.25 <= r.gait[f"swing_time_{side}_s"] <= 0.55
