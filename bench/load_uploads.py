@@ -10,7 +10,10 @@ uploaded. Then, with the workers analysing:
 2. load: ``--concurrency`` upload loops send distinct 10-minute 100 Hz sessions back to back,
    each upload from the next of ``--devices`` devices in turn (so that no device passes its
    own rate limit, 120 uploads/min, as a few devices uploading 20/s would), while
-   ``--readers`` clinicians read patient pages, session lists, analyses and trends.
+   ``--readers`` clinicians read patient pages, session lists, analyses and trends. With
+   ``--rate R`` the uploads are paced instead (upload k starts at k / R s; still at most
+   ``--concurrency`` in flight): reads and latencies at a given upload rate rather than at the
+   most the service accepts.
 
 Prints accepted uploads/s, p50/p95/p99 latencies, the error rate, the ratio to the raw limit,
 the analysis throughput of the two workers and the queue drain time it implies, the load
@@ -42,6 +45,7 @@ import hashlib
 import json
 import os
 import secrets
+import shutil
 import statistics
 import subprocess
 import sys
@@ -97,6 +101,7 @@ def raw_ingest(base: bytes, n_files: int, processes: int) -> dict[str, float]:
         t0 = time.perf_counter()
         times = list(pool.map(_ingest_one, files))
         wall = time.perf_counter() - t0
+    shutil.rmtree(folder, ignore_errors=True)
     return {"files_per_s": n_files / wall, "median_s": statistics.median(times)}
 
 
@@ -170,7 +175,11 @@ async def run_load(
     body: bytes,
     seconds: float,
     concurrency: int,
+    rate: float | None = None,
 ) -> dict[str, Any]:
+    """``concurrency`` upload loops back to back, or with ``rate`` paced: upload k starts at
+    ``k / rate`` s (a loop that is behind starts the next at once, so no more than
+    ``concurrency`` are in flight and a slower service accepts fewer)."""
     uploads: list[tuple[float, int]] = []
     reads: list[tuple[float, int]] = []
     analysis_ids: list[str] = []
@@ -180,8 +189,16 @@ async def run_load(
     turn = iter(range(10**9))
     async with httpx.AsyncClient(base_url=base_url, timeout=60, limits=limits) as client:
 
+        slots = iter(range(10**9))
+        start = time.monotonic()
+
         async def device_loop() -> None:
             while time.monotonic() < stop:
+                if rate is not None:
+                    due = start + next(slots) / rate
+                    if due >= stop:
+                        return
+                    await asyncio.sleep(max(0.0, due - time.monotonic()))
                 headers = devices[next(turn) % len(devices)]
                 content = variant(body, next(counter))
                 t0 = time.perf_counter()
@@ -386,6 +403,12 @@ def main() -> int:
     parser.add_argument("--session", type=Path, help="a 10-minute 100 Hz session CSV")
     parser.add_argument("--seconds", type=float, default=60.0, help="load per phase")
     parser.add_argument("--concurrency", type=int, default=6, help="upload loops")
+    parser.add_argument(
+        "--rate",
+        type=float,
+        default=None,
+        help="uploads/s offered (paced, at most --concurrency in flight); default: back to back",
+    )
     parser.add_argument("--devices", type=int, default=60, help="device identities in turn")
     parser.add_argument("--patients", type=int, default=6)
     parser.add_argument("--readers", type=int, default=2)
@@ -494,7 +517,8 @@ def main() -> int:
             cpu0 = cpu_snapshot(groups)
             run = asyncio.run(
                 run_load(
-                    base_url, devices, readers, patient_ids, body, args.seconds, args.concurrency
+                    base_url, devices, readers, patient_ids, body, args.seconds, args.concurrency,
+                    args.rate,
                 )
             )
             cpu1 = cpu_snapshot(groups)
@@ -530,6 +554,7 @@ def main() -> int:
                 "api_processes": processes,
                 "devices": args.devices,
                 "concurrency": args.concurrency,
+                "offered_uploads_per_s": args.rate,
                 "readers": args.readers,
                 "worker_nice": "/".join(map(str, worker_nice)),
                 "seconds": run["wall_s"],
@@ -558,6 +583,7 @@ def main() -> int:
             w.kill_all()
         rd.stop()
         pg.destroy()
+        shutil.rmtree(data, ignore_errors=True)  # the stored sessions: gigabytes per run
 
 
 def print_phase(out: dict[str, Any], raw_processes: int) -> None:
@@ -566,7 +592,13 @@ def print_phase(out: dict[str, Any], raw_processes: int) -> None:
         f"== {out['variant']}: {out['session_bytes'] / 1e6:.2f} MB sessions, "
         f"{out['concurrency']} upload loops over {out['devices']} devices, {out['readers']} "
         f"readers, {out['api_processes']} API processes, 2 workers "
-        f"(nice {out['worker_nice']}), {out['seconds']:.0f} s; load average (1/5/15 min) "
+        f"(nice {out['worker_nice']}), {out['seconds']:.0f} s"
+        + (
+            f", paced at {out['offered_uploads_per_s']:g} uploads/s"
+            if out["offered_uploads_per_s"]
+            else ""
+        )
+        + "; load average (1/5/15 min) "
         + " -> ".join(out["load_avg_before_raw_during_after"])
     )
     print(

@@ -28,6 +28,7 @@ import argparse
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -70,13 +71,15 @@ def stages(tree: Path, session: Path, repeat: int) -> dict[str, float]:
             os.fsync(fh.fileno())
         os.unlink(path)
 
-    return {
+    stages = {
         "load_session": cpu_ms(lambda: io.load_session(raw, source_name="s.csv")),
         "of it: CSV parse": cpu_ms(parse),
         "of it: validation": cpu_ms(lambda: io._validate(table, "s.csv", io.DEFAULT_LIMITS)),
         "sha256": cpu_ms(lambda: hashlib.sha256(raw).hexdigest()),
         "storage write + fsync": cpu_ms(put),
     }
+    shutil.rmtree(folder, ignore_errors=True)
+    return stages
 
 
 def _count_statements(env: dict[str, str], body: bytes, n: int) -> dict[str, float]:
@@ -213,6 +216,7 @@ def service(args: argparse.Namespace) -> int:
             api.wait(timeout=30)
         rd.stop()
         pg.destroy()
+        shutil.rmtree(data, ignore_errors=True)
     return 0
 
 
