@@ -275,7 +275,8 @@ def test_uploads_are_parsed_on_threads_below_the_process_priority(tmp_path: Path
         ).result(timeout=30)
     finally:
         pool.shutdown()
-    assert nice == os.getpriority(os.PRIO_PROCESS, 0) + 3  # this process's own nice unchanged
+    # this process's own nice unchanged; the kernel caps nice at 19 (a test run at nice 17+)
+    assert nice == min(19, os.getpriority(os.PRIO_PROCESS, 0) + 3)
     assert Settings().upload_nice == 5
 
 
