@@ -457,6 +457,12 @@ class InverseOptions:
     """Fallback only: Sobol candidates over the box's initial-condition ranges, at the nearest
     warm start's lumped parameters (the four initial conditions decide whether a cycle
     completes)."""
+    n_near: int = 24
+    """Fallback only: Sobol candidates in shrinking balls around the nearest warm start's
+    initial conditions (inf-norm radii :data:`NEAR_RADII` of the unit box, its lumped parameters
+    kept), evaluated with the others: a warm start a little off a narrow walking region
+    (whose own state does not complete at this cycle's t0 pitch) has completing states next to
+    it that the range-wide candidates miss."""
     n_local_starts: int = 2
     """Fallback only: continuations from the best complete candidates."""
     first_try_evaluations: int = 40
@@ -515,7 +521,7 @@ class InverseOptions:
                 raise InputError("tolerances must be positive", field=name)
         if self.n_local_starts < 1:
             raise InputError("the search needs at least one start", field="n_local_starts")
-        if self.n_global < 0 or self.n_neighbourhood < 0:
+        if self.n_global < 0 or self.n_neighbourhood < 0 or self.n_near < 0:
             raise InputError("candidate counts must be >= 0", field="n_global")
         if self.max_evaluations < 1 or self.max_continuation_evaluations < 1:
             raise InputError("evaluation budgets must be >= 1", field="max_evaluations")
@@ -1042,6 +1048,23 @@ def _global_candidates(box: SearchBox, n: int, seed: int) -> np.ndarray:
     return _sobol(len(VARIABLE_NAMES), n, seed)
 
 
+NEAR_RADII = (0.01, 0.03, 0.1)
+"""Radii (inf-norm, unit box) of the fallback's candidate balls around a warm start."""
+
+
+def _near_candidates(u_ref: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """``n`` points around ``u_ref`` in its initial-condition coordinates (the first
+    :data:`N_INITIAL`): a Sobol pattern in [-1, 1]^N_INITIAL, its i-th point scaled to the
+    radius ``NEAR_RADII[i % 3]``, clipped to the unit box; the lumped parameters of ``u_ref``."""
+    pts = np.repeat(u_ref[None, :], n, axis=0)
+    if n <= 0:
+        return pts
+    radii = np.array([NEAR_RADII[i % len(NEAR_RADII)] for i in range(n)])
+    offsets = (2.0 * _sobol(N_INITIAL, n, seed + 3) - 1.0) * radii[:, None]
+    pts[:, :N_INITIAL] = np.clip(u_ref[None, :N_INITIAL] + offsets, 0.0, 1.0)
+    return pts
+
+
 def _initial_condition_candidates(u_ref: np.ndarray, n: int, seed: int) -> np.ndarray:
     """``n`` Sobol points over the initial-condition ranges of the unit box (the first
     :data:`N_INITIAL` coordinates) with the lumped parameters of ``u_ref``."""
@@ -1159,8 +1182,9 @@ def solve_cycle_with(
         counter.stage = "global"
         refs = [box.to_unit(np.clip(np.asarray(w.variables), box.lower_array, box.upper_array))
                 for w in warms[:1]]
-        batch = [_initial_condition_candidates(u_ref, opts.n_neighbourhood, seed + 7 * k)
-                 for k, u_ref in enumerate(refs)]
+        batch = [_near_candidates(u_ref, opts.n_near, seed + 7 * k) for k, u_ref in enumerate(refs)]
+        batch += [_initial_condition_candidates(u_ref, opts.n_neighbourhood, seed + 7 * k)
+                  for k, u_ref in enumerate(refs)]
         batch.append(_global_candidates(box, opts.n_global, seed))
         pts = np.vstack(batch)
         if len(pts):

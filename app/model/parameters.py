@@ -33,8 +33,10 @@ LUMPED_NAMES = (
     "k_213",
     "k_223",
 )
-LUMPED_RANGE = (0.0, 200.0)
-"""Accepted range of every lumped parameter (k in the lumped unit, r in N m/kg)."""
+LUMPED_RANGE = (0.0, 400.0)
+"""Accepted range of every lumped parameter (k in the lumped unit, r in N m/kg); 400 since
+2026-12-13 (was 200), twice the double-stance hip of :data:`ALL_CONDITIONS_LUMPED_PARAMETERS`,
+so that its per-cycle variations (``afogait synth``) and the inverse mode's steps stay valid."""
 
 
 CALIBRATED_K_I12 = 140.0
