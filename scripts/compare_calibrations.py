@@ -1,6 +1,6 @@
-"""Numbers of docs/model.md 4, "Calibrated defaults": the defaults (Table 2-2 except k_i12 = 200,
-k_i13 = 24 N m/rad) beside the previous defaults (k_i12 = 140), k_i12 = 200 alone and any
-further sets given, on
+"""Numbers of docs/model.md 4, "A calibration for the AFO conditions": the shipped defaults
+(k_i12 = 140 N m/rad) beside Table 2-2 with k_i12 = 200, ALL_CONDITIONS_LUMPED_PARAMETERS
+(k_i12 = 200, k_i13 = 24) and any further sets given, on
 
 * the pilot at the Table 2-7 conditions (0 / 3.4 / 6.9 N m/deg on the left): E and the gait of
   the default fast search;
@@ -26,8 +26,8 @@ from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import anthropometry_from_stature, pilot_subject
 from app.model.cycle import run_forward
 from app.model.parameters import (
+    ALL_CONDITIONS_LUMPED_PARAMETERS,
     DEFAULT_LUMPED_PARAMETERS,
-    PREVIOUS_DEFAULT_LUMPED_PARAMETERS,
     LumpedParameters,
     ModelOptions,
 )
@@ -99,9 +99,9 @@ def main() -> None:
     ap.add_argument("-o", "--output", type=Path,
                     default=Path("docs/figures/calibration_comparison.json"))
     args = ap.parse_args()
-    sets = {"previous defaults (k_i12 140)": PREVIOUS_DEFAULT_LUMPED_PARAMETERS,
+    sets = {"defaults (k_i12 140)": DEFAULT_LUMPED_PARAMETERS,
             "k_i12 200": from_five("200,20,1.5,20,8"),
-            "defaults (k_i12 200, k_i13 24)": DEFAULT_LUMPED_PARAMETERS}
+            "k_i12 200, k_i13 24 (ALL_CONDITIONS)": ALL_CONDITIONS_LUMPED_PARAMETERS}
     for spec in args.set:
         name, five = spec.split("=")
         sets[name] = from_five(five)

@@ -221,19 +221,18 @@ MODEL_BOX: SearchBox = TABLE_3_2_BOX.replaced(
     theta_11_deg=(-50.0, 0.0),
     theta_13_deg=(-45.0, 30.0),
     thetadot_11_deg_s=(-100.0, 400.0),
-    thetadot_13_deg_s=(-450.0, 450.0),
-    k_112=(1.0, 300.0),
+    thetadot_13_deg_s=(-300.0, 450.0),
+    k_112=(1.0, 200.0),
     k_122=(1.0, 40.0),
-    k_212=(1.0, 300.0),
+    k_212=(1.0, 200.0),
     k_222=(1.0, 40.0),
 )
 """The default box: Table 3-2 widened where the consistent model's gaits lie outside it
 (docs/inverse.md, "Bounds"): the back ankle at toe-off reaches +20 deg dorsiflexion with rates
-down to -410 deg/s (the geometry of Eq. 2-16*/3-9 with the model's foot; -300 was the bound
-before the defaults of 2026-12-13), the back hip reaches -36 deg at 200 deg/s, and the model's
-calibrated double-stance hip default (k_i12 = 200 N m/rad, 140 before 2026-12-13;
-``app.model.parameters.CALIBRATED_K_I12``) is ten times Table 3-2's upper bound of 20 (the box
-stops at 300, 1.5 times the default; the model accepts up to 400, ``LUMPED_RANGE``)."""
+near 0 (the geometry of Eq. 2-16*/3-9 with the model's foot), the back hip reaches -36 deg at
+200 deg/s, and the model's calibrated double-stance hip default (k_i12 = 140 N m/rad,
+``app.model.parameters.CALIBRATED_K_I12``) is seven times Table 3-2's upper bound of 20 (the
+box stops at 200, the model's accepted maximum ``LUMPED_RANGE``)."""
 
 
 @dataclass(frozen=True)
@@ -356,8 +355,7 @@ periodic state of the pilot (-36, -18 deg, 204, -58 deg/s)."""
 def prior_vector() -> list[float]:
     """The Eq. 3-15 vector a session's anchor search starts from:
     :data:`PRIOR_INITIAL_CONDITIONS` and the model's default lumped parameters
-    (``app.model.parameters.DEFAULT_LUMPED_PARAMETERS``: Table 2-2 with the calibrated k_i12
-    and k_i13,
+    (``app.model.parameters.DEFAULT_LUMPED_PARAMETERS``: Table 2-2 with the calibrated k_i12,
     the same on both sides so the seed's and the model's side numbering agree)."""
     from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
 

@@ -35,42 +35,32 @@ LUMPED_NAMES = (
 )
 LUMPED_RANGE = (0.0, 400.0)
 """Accepted range of every lumped parameter (k in the lumped unit, r in N m/kg); 400 since
-2026-12-13 (was 200), twice the calibrated double-stance hip default, so that its per-cycle
-variations (``afogait synth``) and the inverse mode's steps stay valid."""
+2026-12-13 (was 200), twice the double-stance hip of :data:`ALL_CONDITIONS_LUMPED_PARAMETERS`,
+so that its per-cycle variations (``afogait synth``) and the inverse mode's steps stay valid."""
 
 
-CALIBRATED_K_I12 = 200.0
-"""Double-stance hip parameter shipped as default (N m/rad, 3.5 N m/deg), against Table 2-2's
-20: with 20 the back knee is straight at toe-off and no near-periodic gait exists; with 140 (the
-default until 2026-12-13, :data:`PREVIOUS_DEFAULT_LUMPED_PARAMETERS`) the pilot walks
-periodically without an AFO but not with one (E 4.7 and 12.7 at 3.4 and 6.9 N m/deg); 190-200
-makes all three Table 2-7 conditions periodic, 220 and more loses the no-AFO gait
-(docs/model.md 4, "Calibrated defaults"). The order of the pre-swing hip flexor moment over the
-hip extension angle in Winter's data."""
-CALIBRATED_K_I13 = 24.0
-"""Swing hip parameter shipped as default (N m/rad), against Table 2-2's 20: with k_i12 = 200
-and 20 here the AFO-side swing at 6.9 N m/deg is 0.553 s and three of four other bodies lose
-their no-AFO gait; 23-25 keeps every pilot condition periodic and plausible, 24 the most other
-bodies periodic (docs/model.md 4)."""
+CALIBRATED_K_I12 = 140.0
+"""Double-stance hip parameter shipped as default (N m/rad), against Table 2-2's 20: with 20
+the back knee is straight at toe-off and no near-periodic gait exists (docs/model.md,
+"Calibrated defaults"). 140 N m/rad (2.4 N m/deg) is the order of the pre-swing hip flexor
+moment over the hip extension angle in Winter's data."""
 
 
 @dataclass(frozen=True)
 class LumpedParameters:
     """Ten lumped muscle parameters (seed Table 3-1). Defaults: Table 2-2, except the
-    calibrated double-stance hip k_i12 (:data:`CALIBRATED_K_I12`) and swing hip k_i13
-    (:data:`CALIBRATED_K_I13`), the same on both sides; Table 2-2 itself is
-    :data:`TABLE_2_2_LUMPED_PARAMETERS`, the defaults before 2026-12-13
-    :data:`PREVIOUS_DEFAULT_LUMPED_PARAMETERS`."""
+    calibrated double-stance hip k_i12 (:data:`CALIBRATED_K_I12`; Table 2-2 in
+    :data:`TABLE_2_2_LUMPED_PARAMETERS`)."""
 
     k_112: float = CALIBRATED_K_I12
     k_122: float = 20.0
     r_132: float = 1.5
-    k_113: float = CALIBRATED_K_I13
+    k_113: float = 20.0
     k_123: float = 8.0
     k_212: float = CALIBRATED_K_I12
     k_222: float = 20.0
     r_232: float = 1.5
-    k_213: float = CALIBRATED_K_I13
+    k_213: float = 20.0
     k_223: float = 8.0
 
     @classmethod
@@ -115,13 +105,17 @@ class LumpedParameters:
 
 
 DEFAULT_LUMPED_PARAMETERS = LumpedParameters()
-TABLE_2_2_LUMPED_PARAMETERS = LumpedParameters(k_112=20.0, k_212=20.0, k_113=20.0, k_213=20.0)
+TABLE_2_2_LUMPED_PARAMETERS = LumpedParameters(k_112=20.0, k_212=20.0)
 """The seed's Table 2-2 values, for comparison and the seed-structure switch."""
-PREVIOUS_DEFAULT_LUMPED_PARAMETERS = LumpedParameters(
-    k_112=140.0, k_212=140.0, k_113=20.0, k_213=20.0)
-"""The defaults until 2026-12-13 (Table 2-2 except k_i12 = 140 N m/rad): periodic without an
-AFO for every body measured, not with one for the pilot (docs/model.md 4); also what the kernel
-reference and some tests were recorded under."""
+ALL_CONDITIONS_LUMPED_PARAMETERS = LumpedParameters(
+    k_112=200.0, k_212=200.0, k_113=24.0, k_213=24.0)
+"""Table 2-2 except k_i12 = 200 and k_i13 = 24 N m/rad, the same on both sides
+(``docs/examples/lumped_all_conditions.json`` for ``--params``): the pilot walks periodically
+and plausibly at all three Table 2-7 conditions (E 0.74 / 0.41 / 0.96 at 0 / 3.4 / 6.9 N m/deg)
+with the seed's AFO trend, 91 % of the pilot grid's completions are plausible, and 11 of 15
+body-condition pairs measured are periodic (8 with the defaults). A candidate default, not yet
+the default: switching changes the synthetic sessions and the inverse mode's prior, which must be
+re-validated first (docs/model.md 4, "A calibration for the AFO conditions")."""
 
 
 @dataclass(frozen=True)

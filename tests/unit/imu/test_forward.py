@@ -14,7 +14,6 @@ from app.imu.forward import SynthConfig, synthesize_session
 from app.imu.io import load_session
 from app.imu.pipeline import extract_cycles
 from app.imu.synthetic import analytic_walk, session_to_csv
-from app.model.parameters import LumpedParameters
 
 START = {
     "theta_deg": [-15.0, 35.0, 0.0, 20.0, 0.0, -20.0],
@@ -32,7 +31,7 @@ def closed_form_simulate(
     """
     th = START["theta_deg"] if initial_state is None else list(initial_state.theta_deg)
     pitch_to = th[1] - th[0]
-    swing = 0.40 * (LumpedParameters().k_113 / params.k_113) ** 0.5  # 0.40 s at the defaults
+    swing = 0.40 * (20.0 / params.k_113) ** 0.5
     w = analytic_walk(
         1,
         swing_s=swing,

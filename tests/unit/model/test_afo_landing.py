@@ -8,12 +8,13 @@ import pytest
 
 from app.model.anthropometry import pilot_subject
 from app.model.cycle import run_forward
-from app.model.parameters import PREVIOUS_DEFAULT_LUMPED_PARAMETERS, ModelOptions
+from app.model.parameters import LumpedParameters, ModelOptions
 from app.model.state import initial_state_front_leg_straight
 
 A = pilot_subject()
 # the lumped parameters this state was chosen under (the defaults before 2026-12-13)
-PARAMS = PREVIOUS_DEFAULT_LUMPED_PARAMETERS
+PARAMS = LumpedParameters(k_112=140.0, k_122=20.0, k_113=20.0, k_123=8.0,
+                          k_212=140.0, k_222=20.0, k_213=20.0, k_223=8.0)
 # a state that completes a cycle with the AFO (left) under both landings
 INIT = initial_state_front_leg_straight(
     A, front_hip_deg=0.54, back_hip_deg=-7.04, back_knee_deg=36.52,

@@ -5,9 +5,7 @@ import pytest
 from app.errors import InputError
 from app.model.parameters import (
     CALIBRATED_K_I12,
-    CALIBRATED_K_I13,
     DEFAULT_LUMPED_PARAMETERS,
-    PREVIOUS_DEFAULT_LUMPED_PARAMETERS,
     TABLE_2_2_LUMPED_PARAMETERS,
     LumpedParameters,
     ModelOptions,
@@ -20,19 +18,16 @@ def test_table_2_2_values_are_kept_for_comparison() -> None:
                  "k_212": 20.0, "k_222": 20.0, "r_232": 1.5, "k_213": 20.0, "k_223": 8.0}
 
 
-def test_defaults_are_table_2_2_except_the_calibrated_hip_springs() -> None:
+def test_defaults_are_table_2_2_except_the_calibrated_double_stance_hip() -> None:
     d = DEFAULT_LUMPED_PARAMETERS.to_dict()
     t = TABLE_2_2_LUMPED_PARAMETERS.to_dict()
-    assert {k for k in d if d[k] != t[k]} == {"k_112", "k_212", "k_113", "k_213"}
-    assert d["k_112"] == d["k_212"] == CALIBRATED_K_I12 == 200.0
-    assert d["k_113"] == d["k_213"] == CALIBRATED_K_I13 == 24.0
-    p = PREVIOUS_DEFAULT_LUMPED_PARAMETERS.to_dict()
-    assert {k for k in p if p[k] != t[k]} == {"k_112", "k_212"} and p["k_112"] == 140.0
+    assert {k for k in d if d[k] != t[k]} == {"k_112", "k_212"}
+    assert d["k_112"] == d["k_212"] == CALIBRATED_K_I12
 
 
 def test_missing_keys_keep_defaults() -> None:
     p = LumpedParameters.from_dict({"k_113": 12})
-    assert p.k_113 == 12.0 and p.k_213 == CALIBRATED_K_I13 and p.k_112 == CALIBRATED_K_I12
+    assert p.k_113 == 12.0 and p.k_213 == 20.0 and p.k_112 == CALIBRATED_K_I12
 
 
 def test_unknown_key_is_rejected_listing_allowed_names() -> None:

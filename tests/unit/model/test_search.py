@@ -94,14 +94,33 @@ def test_the_seed_continuity_model_walks_periodically_without_an_afo(pilot) -> N
         assert 0.25 <= r.gait[f"swing_time_{side}_s"] <= 0.55
 
 
+def test_a_periodic_gait_with_an_afo_is_found_for_a_smaller_body() -> None:
+    """The fast search (foot-pitch coordinates) finds a periodic gait with a 3.4 N m/deg AFO
+    on the left for a 1.62 m, 56 kg female (Table 2-1-style ratios), and the forward pass from
+    its state reproduces it."""
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.cycle import simulate
+
+    a = anthropometry_from_stature(1.62, 56.0, "female")
+    found = fast_search(a, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=3.4, afo_side="left")
+    assert found.periodic and found.global_error <= 3.0
+    r = simulate(a, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=3.4, afo_side="left",
+                 initial_state=found.initial_state)
+    assert r.complete and r.global_error <= 3.0
+    for side in ("left", "right"):
+        assert 0.20 <= r.gait[f"step_length_{side}_m"] / a.stature_m <= 0.45
+        assert 0.25 <= r.gait[f"swing_time_{side}_s"] <= 0.55
+
+
 @pytest.mark.parametrize("k_afo", [0.0, 3.4, 6.9])
-def test_the_pilot_walks_periodically_at_every_table_2_7_condition(pilot, k_afo) -> None:
-    """Pilot, default lumped parameters (Table 2-2 except k_i12 = 200, k_i13 = 24), AFO on the
-    left, cycle from the right toe-off (Table 2-7): the default fast search finds a
+def test_the_all_conditions_calibration_walks_the_pilot_at_every_table_2_7_condition(
+        pilot, k_afo) -> None:
+    """Pilot, ALL_CONDITIONS_LUMPED_PARAMETERS (Table 2-2 except k_i12 = 200, k_i13 = 24), AFO
+    on the left, cycle from the right toe-off (Table 2-7): the default fast search finds a
     periodic gait (E <= 3; the seed: 1.2, 2.6, 2.6) that the forward pass from its state
     reproduces, with steps of 0.20-0.45 of stature and swings of 0.25-0.55 s on both sides."""
     from app.model.cycle import simulate
-    P = DEFAULT_LUMPED_PARAMETERS
+    from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS as P
 
     side = "left" if k_afo else "none"
     found = fast_search(pilot, P, k_afo_nm_per_deg=k_afo, afo_side=side)
@@ -114,11 +133,11 @@ def test_the_pilot_walks_periodically_at_every_table_2_7_condition(pilot, k_afo)
         assert 0.25 <= r.gait[f"swing_time_{leg}_s"] <= 0.55
 
 
-def test_the_seeds_afo_trend_holds_for_the_pilot(pilot) -> None:
+def test_the_all_conditions_calibration_has_the_seeds_afo_trend(pilot) -> None:
     """Table 2-7's trend: at 6.9 N m/deg the AFO-side (left) step is longer and its swing
     shorter than at 3.4 N m/deg (ALL_CONDITIONS_LUMPED_PARAMETERS, default search)."""
     from app.model.cycle import simulate
-    P = DEFAULT_LUMPED_PARAMETERS
+    from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS as P
 
     gait = {}
     for k in (3.4, 6.9):
@@ -131,14 +150,13 @@ def test_the_seeds_afo_trend_holds_for_the_pilot(pilot) -> None:
 
 @pytest.mark.parametrize("body", [(1.70, 65.0, "female"), (1.78, 68.4, "male"),
                                   (1.763, 86.4, "male")])
-def test_bodies_built_from_the_ratios_walk_periodically_without_an_afo(body) -> None:
-    """The calibrated defaults are not the pilot's alone: three bodies built from the Table
-    2-1-style ratios (a 1.70 m 65 kg female, the pilot's stature and mass, the 50th-percentile
-    male) walk periodically without an AFO with plausible steps and swings (docs/model.md 4
-    lists where they do not)."""
+def test_the_all_conditions_calibration_walks_other_bodies_without_an_afo(body) -> None:
+    """Not the pilot's alone: three bodies built from the Table 2-1-style ratios (a 1.70 m 65 kg
+    female, the pilot's stature and mass, the 50th-percentile male) walk periodically without
+    an AFO with plausible steps and swings (docs/model.md 4 lists where they do not)."""
     from app.model.anthropometry import anthropometry_from_stature
     from app.model.cycle import simulate
-    P = DEFAULT_LUMPED_PARAMETERS
+    from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS as P
 
     a = anthropometry_from_stature(*body)
     found = fast_search(a, P)

@@ -20,7 +20,7 @@ import numpy as np
 
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import pilot_subject
-from app.model.parameters import PREVIOUS_DEFAULT_LUMPED_PARAMETERS, ModelOptions
+from app.model.parameters import LumpedParameters, ModelOptions
 from app.model.params_vector import parameter_vector
 from app.model.search import SIMULATION_GRID, grid_search, grid_states
 from app.model.state import chapter2_arrays, initial_state_front_leg_straight
@@ -59,7 +59,9 @@ def pick(idx: np.ndarray, n: int) -> np.ndarray:
     return idx[np.linspace(0, len(idx) - 1, n).round().astype(int)]
 
 
-REFERENCE_LUMPED = PREVIOUS_DEFAULT_LUMPED_PARAMETERS
+REFERENCE_LUMPED = LumpedParameters(
+    k_112=140.0, k_122=20.0, r_132=1.5, k_113=20.0, k_123=8.0,
+    k_212=140.0, k_222=20.0, r_232=1.5, k_213=20.0, k_223=8.0)
 """The lumped parameters the reference was recorded with (the defaults of 2d3b49a; pinned
 here so that a change of the shipped defaults does not invalidate the kernel reference)."""
 
