@@ -113,9 +113,9 @@ ALL_CONDITIONS_LUMPED_PARAMETERS = LumpedParameters(
 (``docs/examples/lumped_all_conditions.json`` for ``--params``): the pilot walks periodically
 and plausibly at all three Table 2-7 conditions (E 0.74 / 0.41 / 0.96 at 0 / 3.4 / 6.9 N m/deg)
 with the seed's AFO trend, 91 % of the pilot grid's completions are plausible, and 11 of 15
-body-condition pairs measured are periodic (8 with the defaults). A candidate default, not yet
-the default: switching changes the synthetic sessions and the inverse mode's prior, which must be
-re-validated first (docs/model.md 4, "A calibration for the AFO conditions")."""
+body-condition pairs measured are periodic (8 with the defaults). Not the default: as the
+default it regressed the IMU round trip on the synthetic sessions it drives (docs/model.md 4,
+"A calibration for the AFO conditions")."""
 
 
 @dataclass(frozen=True)
