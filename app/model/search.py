@@ -100,6 +100,28 @@ def errors_from_results(RES: np.ndarray, TH: np.ndarray, THD: np.ndarray) -> np.
     return E
 
 
+PLAUSIBLE_STEP_OVER_STATURE = (0.20, 0.45)
+PLAUSIBLE_SWING_S = (0.25, 0.55)
+"""The plausibility bands of issues 2 and 3 (step length / stature, swing time)."""
+
+
+def plausibility_penalty(RES: np.ndarray, stature_m: float) -> np.ndarray:
+    """How far each kernel result's two steps and two swings lie outside the plausibility
+    bands, summed (step as a fraction of stature, swing in s, each x 100: a swing 0.01 s too
+    long costs 1); 0 inside the bands, inf for an incomplete cycle."""
+    pen = np.zeros(len(RES))
+    lo, hi = PLAUSIBLE_STEP_OVER_STATURE
+    for col in (K.R_SL, K.R_SL + 1):
+        r = RES[:, col] / stature_m
+        pen += 100.0 * np.maximum(0.0, np.maximum(lo - r, r - hi))
+    lo, hi = PLAUSIBLE_SWING_S
+    for a, b in ((K.R_T, K.R_T + 1), (K.R_T + 2, K.R_T + 3)):
+        sw = RES[:, b] - RES[:, a]
+        pen += 100.0 * np.maximum(0.0, np.maximum(lo - sw, sw - hi))
+    pen[RES[:, K.R_STATUS] != 1.0] = np.inf
+    return pen
+
+
 @dataclass
 class SearchResult:
     """Best reduced state found, with its global error (inf when nothing completed)."""
@@ -209,6 +231,7 @@ def fast_search(
     max_evaluations: int = FAST_EVALUATIONS,
     seeds: np.ndarray | None = None,
     warm: bool = False,
+    plausibility_weight: float = 0.0,
     progress: ProgressCallback = no_progress,
 ) -> SearchResult:
     """Batch over the coarse states (plus optional seed states), then CMA-ES (pycma) from the
@@ -224,7 +247,12 @@ def fast_search(
     change can move a heel strike by tens of ms, scripts/model_periodicity_probe.py), so
     gradient and simplex refinements stall at the first kink; CMA-ES ranks whole populations,
     and the populations are kernel batches. At equal evaluations it finds lower E than
-    the Nelder-Mead refinement it replaces (docs/model.md, 5.5)."""
+    the Nelder-Mead refinement it replaces (docs/model.md, 5.5).
+
+    ``plausibility_weight`` w > 0 ranks states by E + w * :func:`plausibility_penalty` (0 =
+    E alone, the default), so that a plausible near-periodic gait wins over an implausible
+    periodic one (an AFO-side shuffle with a 0.16 s swing, say: docs/model.md 4); the result's
+    ``global_error`` is still E, its ``details["plausibility_penalty"]`` the penalty."""
     import cma
 
     options = options or ModelOptions()
@@ -234,7 +262,14 @@ def fast_search(
     if seeds is not None and len(seeds):
         s = np.asarray(seeds, float).reshape(-1, 6)
         coarse = s if warm else np.vstack([s, coarse])
-    E, _, _, _ = batch_errors(P, anthropometry, coarse, start_side)
+    def objective(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ranking value, E) of reduced states."""
+        e, res, _, _ = batch_errors(P, anthropometry, states, start_side)
+        if plausibility_weight <= 0.0:
+            return e, e
+        return e + plausibility_weight * plausibility_penalty(res, anthropometry.stature_m), e
+
+    E, _ = objective(coarse)
     evaluations = len(coarse)
     progress(0.1, "coarse batch")
     order = np.argsort(E, kind="stable")
@@ -275,7 +310,7 @@ def fast_search(
         inside &= np.all(np.greater_equal(X, box_lo) & np.less_equal(X, box_hi), axis=1)
         e = np.full(len(X), np.inf)
         if inside.any():
-            e[inside] = batch_errors(P, anthropometry, X[inside], start_side)[0]
+            e[inside] = objective(X[inside])[0]
         X = X.reshape(CMA_POPSIZE, len(active), 6)
         e = e.reshape(CMA_POPSIZE, len(active))
         for i, r in enumerate(active):
@@ -286,9 +321,15 @@ def fast_search(
         if r.best_e < best_e:
             best_e = r.best_e
             best_x = r.best_x
+    details: dict[str, Any] = {}
+    if plausibility_weight > 0.0:
+        e1, res, _, _ = batch_errors(P, anthropometry, best_x[None, :], start_side)
+        best_e = float(e1[0])  # E itself, not the ranking value
+        details["plausibility_penalty"] = float(
+            plausibility_penalty(res, anthropometry.stature_m)[0])
     return SearchResult(best_x, best_e, "fast", evaluations,
                         _to_initial(anthropometry, best_x, start_side),
-                        best_e <= PERIODIC_E_MAX)
+                        best_e <= PERIODIC_E_MAX, details)
 
 
 SEARCH_SCALE = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0])

@@ -1,18 +1,24 @@
 """Periodic-state search: the fast method is never worse than the grid reference."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
+from app.model.params_vector import parameter_vector
 from app.model.search import (
     SENSITIVITY_GRID,
     SIMULATION_GRID,
+    batch_errors,
     fast_search,
     grid_search,
     grid_states,
     grid_values,
 )
 
+DATA = Path(__file__).resolve().parents[2] / "data"
 SMALL_GRID = ((15, 25, 5), (-15, -25, -5), (20, 30, 10), (-100, -150, -50), (150, 150, 50),
               (150, 200, 50))
 
@@ -166,3 +172,42 @@ def test_the_all_conditions_calibration_walks_other_bodies_without_an_afo(body) 
     for side in ("left", "right"):
         assert 0.20 <= r.gait[f"step_length_{side}_m"] / a.stature_m <= 0.45
         assert 0.25 <= r.gait[f"swing_time_{side}_s"] <= 0.55
+
+
+def test_a_plausibility_weighted_search_prefers_a_plausible_gait_to_a_shuffle() -> None:
+    """Pilot x0.92 (measured links scaled), ALL_CONDITIONS_LUMPED_PARAMETERS, 3.4 N m/deg on
+    the left, cycle from the left toe-off: ranked by E alone the search's best state is an
+    AFO-side shuffle (step under 0.20 of stature, swing under 0.25 s); ranked by E + penalty it
+    is a gait inside both plausibility bands, and the result reports its E, not the ranking
+    value (docs/model.md 4)."""
+    from app.model.anthropometry import Anthropometry
+    from app.model.cycle import run_forward
+    from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS as P
+    from app.model.parameters import ModelOptions
+    from app.model.search import plausibility_penalty
+
+    # the pilot's measured links x 0.92, as bench/bench_imu_round_trip.py builds them
+    body = json.loads((DATA / "pilot_anthropometry.json").read_text())
+    for key in ("upper_leg_m", "lower_leg_m", "ankle_height_m", "heel_length_m", "forefoot_m",
+                "midfoot_m", "stature_m"):
+        body[key] = round(body[key] * 0.92, 4)
+    for key in ("foot_length_m", "toe_length_m"):
+        body.pop(key, None)
+    a = Anthropometry.from_dict(body)
+    kw = dict(k_afo_nm_per_deg=3.4, afo_side="left", start_side="left")
+    plain = fast_search(a, P, **kw)
+    weighted = fast_search(a, P, plausibility_weight=1.0, **kw)
+    gaits = [run_forward(a, P, r.initial_state, k_afo_nm_per_deg=3.4, afo_side="left",
+                         options=ModelOptions()) for r in (plain, weighted)]
+    assert gaits[0].gait["swing_time_left_s"] < 0.25  # the shuffle
+    assert gaits[0].gait["step_length_left_m"] / a.stature_m < 0.20
+    for side in ("left", "right"):
+        assert 0.20 <= gaits[1].gait[f"step_length_{side}_m"] / a.stature_m <= 0.45
+        assert 0.25 <= gaits[1].gait[f"swing_time_{side}_s"] <= 0.55
+    assert weighted.global_error == pytest.approx(gaits[1].global_error, abs=1e-9)
+    assert weighted.details["plausibility_penalty"] == 0.0
+    assert "plausibility_penalty" not in plain.details
+    _, res, _, _ = batch_errors(
+        parameter_vector(a, P, k_afo_nm_per_deg=3.4, afo_side="left", options=ModelOptions()),
+        a, plain.reduced[None, :], "left")
+    assert plausibility_penalty(res, a.stature_m)[0] > 0.0
