@@ -114,8 +114,9 @@ ALL_CONDITIONS_LUMPED_PARAMETERS = LumpedParameters(
 and plausibly at all three Table 2-7 conditions (E 0.74 / 0.41 / 0.96 at 0 / 3.4 / 6.9 N m/deg)
 with the seed's AFO trend, 91 % of the pilot grid's completions are plausible, and 11 of 15
 body-condition pairs measured are periodic (8 with the defaults). Not the default: as the
-default it regressed the IMU round trip on the synthetic sessions it drives (docs/model.md 4,
-"A calibration for the AFO conditions")."""
+default it regressed the IMU round trip on the synthetic sessions it drives, and with a
+plausibility-weighted synthesiser the inverse round trip (docs/model.md 4, "A calibration for
+the AFO conditions")."""
 
 
 @dataclass(frozen=True)
