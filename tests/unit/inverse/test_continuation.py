@@ -15,7 +15,6 @@ from app.errors import InputError
 from app.model.anthropometry import anthropometry_from_stature
 from app.model.cycle import simulate
 from app.model.inverse import (
-    LUMPED_NAMES,
     CycleTargets,
     Evaluation,
     InverseOptions,
@@ -27,6 +26,7 @@ from app.model.inverse import (
     warm_start_at,
 )
 from app.model.parameters import LumpedParameters
+from tests.unit.inverse.ideal_imu import ideal_measurement
 
 DATA = Path(__file__).parent / "data"
 K_AFO = 3.4
@@ -52,24 +52,8 @@ def _walk(anthropometry, scale: float, dtheta: float) -> dict:
                    afo_side="left", start_side="left", initial_state=state, output_dt_s=0.001)
     assert res.complete
     d = res.to_dict()
-    t0, t1, _, _, t4 = d["events_s"]
-    t = np.asarray(d["trajectory"]["t_s"])
-    th = np.asarray(d["trajectory"]["theta_deg"])
-    thd = np.asarray(d["trajectory"]["thetadot_deg_s"])
-    i1 = int(np.searchsorted(t, t1 - 1e-9))
-    pitch, rate = th[:, 1] - th[:, 0], thd[:, 1] - thd[:, 0]
-    s = d["initial_state"]
-    x = [s["theta_deg"][0], s["theta_deg"][2], s["thetadot_deg_s"][0], s["thetadot_deg_s"][2]]
-    x += [params[n] for n in LUMPED_NAMES]
-    provisional = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
-                               (rate[0], rate[i1], rate[-1]))
-    # the t1 rate as the default hs_rate_mode defines it (mean of both sides of the impact)
-    _, hs, _ = ModelEvaluator(anthropometry, provisional, k_afo_nm_per_deg=K_AFO,
-                              afo_side="left").raw(np.array([x]))
-    r1 = float(np.degrees(0.5 * (hs[0, 1] + hs[0, 3])))
-    targets = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
-                           (rate[0], r1, rate[-1]))
-    return {"targets": targets, "x": np.array(x), "gait": d["gait"]}
+    m = ideal_measurement(anthropometry, d, params, k_afo_nm_per_deg=K_AFO)
+    return {"targets": m["targets"], "x": m["x"], "gait": d["gait"]}
 
 
 @pytest.fixture(scope="module")

@@ -10,11 +10,9 @@ import pytest
 from app.model.anthropometry import anthropometry_from_stature
 from app.model.cycle import simulate
 from app.model.inverse import (
-    LUMPED_NAMES,
     MODEL_BOX,
     N_INITIAL,
     NEAR_RADII,
-    CycleTargets,
     InverseOptions,
     ModelEvaluator,
     _near_candidates,
@@ -22,6 +20,7 @@ from app.model.inverse import (
 )
 from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS
 from app.model.search import find_periodic_state
+from tests.unit.inverse.ideal_imu import ideal_measurement
 
 K_AFO = 3.4
 # the box a switch to ALL_CONDITIONS_LUMPED_PARAMETERS as defaults needs (docs/model.md 4)
@@ -52,24 +51,8 @@ def walked():
                                 start_side="left")
     d = simulate(a, params, k_afo_nm_per_deg=K_AFO, afo_side="left", start_side="left",
                  initial_state=found.initial_state, output_dt_s=0.001).to_dict()
-    t0, t1, _, _, t4 = d["events_s"]
-    t = np.asarray(d["trajectory"]["t_s"])
-    th = np.asarray(d["trajectory"]["theta_deg"])
-    thd = np.asarray(d["trajectory"]["thetadot_deg_s"])
-    i1 = int(np.searchsorted(t, t1 - 1e-9))
-    pitch, rate = th[:, 1] - th[:, 0], thd[:, 1] - thd[:, 0]
-    s = d["initial_state"]
-    lumped = params.to_dict()
-    x = np.array([s["theta_deg"][0], s["theta_deg"][2], s["thetadot_deg_s"][0],
-                  s["thetadot_deg_s"][2], *(lumped[n] for n in LUMPED_NAMES)])
-    provisional = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
-                               (rate[0], rate[i1], rate[-1]))
-    _, hs, _ = ModelEvaluator(a, provisional, k_afo_nm_per_deg=K_AFO,
-                              afo_side="left").raw(np.array([x]))
-    r1 = float(np.degrees(0.5 * (hs[0, 1] + hs[0, 3])))  # the default hs_rate_mode
-    targets = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
-                           (rate[0], r1, rate[-1]))
-    return a, targets, x
+    m = ideal_measurement(a, d, params.to_dict(), k_afo_nm_per_deg=K_AFO)
+    return a, m["targets"], m["x"]
 
 
 def test_a_warm_start_whose_own_state_does_not_complete_is_still_solved(walked) -> None:

@@ -26,6 +26,7 @@ from app.model.inverse import (
 )
 from app.model.parameters import LumpedParameters, ModelOptions
 from app.model.params_vector import parameter_vector
+from tests.unit.inverse.ideal_imu import ideal_measurement
 
 DATA = Path(__file__).parent / "data"
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
@@ -52,30 +53,8 @@ def truth(anthropometry):
     )
     assert result.complete
     d = result.to_dict()
-    t0, t1, _, _, t4 = d["events_s"]
-    t = np.asarray(d["trajectory"]["t_s"])
-    th = np.asarray(d["trajectory"]["theta_deg"])
-    thd = np.asarray(d["trajectory"]["thetadot_deg_s"])
-    i1 = int(np.searchsorted(t, t1 - 1e-9))  # first sample at t1: just after the impact
-    pitch, rate = th[:, 1] - th[:, 0], thd[:, 1] - thd[:, 0]
-    s = d["initial_state"]
-    x = [s["theta_deg"][0], s["theta_deg"][2], s["thetadot_deg_s"][0], s["thetadot_deg_s"][2]]
-    x += [TRUTH_PARAMS[n] for n in LUMPED_NAMES]
-    provisional = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
-                               (rate[0], rate[i1], rate[-1]))
-    # the rate at t1 as the default hs_rate_mode defines it: the mean of the kernel's shank
-    # rates either side of the heel-strike impact (the trajectory holds only the after side)
-    _, hs, _ = ModelEvaluator(anthropometry, provisional, k_afo_nm_per_deg=K_AFO,
-                              afo_side="left").raw(np.array([x]))
-    r1 = float(np.degrees(0.5 * (hs[0, 1] + hs[0, 3])))
-    targets = CycleTargets(
-        swing_time_s=t1 - t0,
-        stance_time_s=t4 - t1,
-        shank_pitch_deg=(pitch[0], pitch[i1], pitch[-1]),
-        shank_pitch_rate_deg_s=(rate[0], r1, rate[-1]),
-        index=3,
-    )
-    return {"targets": targets, "x": np.array(x), "gait": d["gait"], "post_rate_t1": rate[i1]}
+    m = ideal_measurement(anthropometry, d, TRUTH_PARAMS, k_afo_nm_per_deg=K_AFO, index=3)
+    return {**m, "gait": d["gait"]}
 
 
 def _warm(truth: dict, factor: float = 1.04) -> list[list[float]]:

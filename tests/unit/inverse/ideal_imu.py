@@ -1,0 +1,35 @@
+"""What an ideal AFO-side IMU measures of a cycle the forward model walked (shared by the
+inverse-mode tests)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from app.model.inverse import LUMPED_NAMES, CycleTargets, ModelEvaluator
+
+
+def ideal_measurement(anthropometry: Any, doc: dict, lumped: dict[str, float], *,
+                      k_afo_nm_per_deg: float, index: int = 0) -> dict[str, Any]:
+    """From a ``simulate`` document of a cycle started at the left (AFO-side) toe-off, with
+    the trajectory: its Eq. 3-15 vector ``x`` (with ``lumped``), the :class:`CycleTargets`
+    an ideal IMU measures (the t1 rate as the default ``hs_rate_mode`` defines it: the mean
+    of the kernel's shank rates either side of the heel-strike impact; the trajectory holds
+    only the after side) and that after-side rate ``post_rate_t1``."""
+    t0, t1, _, _, t4 = doc["events_s"]
+    t = np.asarray(doc["trajectory"]["t_s"])
+    th = np.asarray(doc["trajectory"]["theta_deg"])
+    thd = np.asarray(doc["trajectory"]["thetadot_deg_s"])
+    i1 = int(np.searchsorted(t, t1 - 1e-9))  # first sample at t1: just after the impact
+    pitch, rate = th[:, 1] - th[:, 0], thd[:, 1] - thd[:, 0]
+    s = doc["initial_state"]
+    x = np.array([s["theta_deg"][0], s["theta_deg"][2], s["thetadot_deg_s"][0],
+                  s["thetadot_deg_s"][2], *(lumped[n] for n in LUMPED_NAMES)])
+    angles = (pitch[0], pitch[i1], pitch[-1])
+    provisional = CycleTargets(t1 - t0, t4 - t1, angles, (rate[0], rate[i1], rate[-1]))
+    _, hs, _ = ModelEvaluator(anthropometry, provisional, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                              afo_side="left").raw(x[None, :])
+    r1 = float(np.degrees(0.5 * (hs[0, 1] + hs[0, 3])))
+    targets = CycleTargets(t1 - t0, t4 - t1, angles, (rate[0], r1, rate[-1]), index=index)
+    return {"targets": targets, "x": x, "post_rate_t1": float(rate[i1])}
