@@ -31,7 +31,7 @@ import numpy as np
 from app.model.anthropometry import anthropometry_from_stature, pilot_subject
 from app.model.cycle import run_forward
 from app.model.parameters import LumpedParameters, ModelOptions
-from app.model.search import fast_search
+from app.model.search import PLAUSIBLE_STEP_OVER_STATURE, PLAUSIBLE_SWING_S, fast_search
 
 CONDITIONS_NM_PER_DEG = (0.0, 3.4, 6.9)
 CAP_E = 20.0
@@ -44,18 +44,18 @@ default must be a parameter set the inverse mode can return."""
 
 
 def params_from(x: np.ndarray) -> LumpedParameters:
-    k12, k22, r32, k13, k23 = (float(v) for v in x)
-    return LumpedParameters(k_112=k12, k_122=k22, r_132=r32, k_113=k13, k_123=k23,
-                            k_212=k12, k_222=k22, r_232=r32, k_213=k13, k_223=k23)
+    return LumpedParameters.same_on_both_sides(*x)
 
 
 def plausibility_penalty(gait: dict, stature_m: float) -> float:
+    """:func:`app.model.search.plausibility_penalty` of a simulate document's gait."""
+    (s_lo, s_hi), (w_lo, w_hi) = PLAUSIBLE_STEP_OVER_STATURE, PLAUSIBLE_SWING_S
     pen = 0.0
     for side in ("left", "right"):
         step = gait[f"step_length_{side}_m"] / stature_m
         swing = gait[f"swing_time_{side}_s"]
-        pen += max(0.0, 0.20 - step, step - 0.45) * 100.0
-        pen += max(0.0, 0.25 - swing, swing - 0.55) * 100.0
+        pen += max(0.0, s_lo - step, step - s_hi) * 100.0
+        pen += max(0.0, w_lo - swing, swing - w_hi) * 100.0
     return pen
 
 

@@ -32,7 +32,13 @@ from app.model.parameters import (
     ModelOptions,
 )
 from app.model.params_vector import parameter_vector
-from app.model.search import PERIODIC_E_MAX, SENSITIVITY_GRID, batch_errors, fast_search
+from app.model.search import (
+    PERIODIC_E_MAX,
+    SENSITIVITY_GRID,
+    batch_errors,
+    fast_search,
+    grid_states,
+)
 from app.model.state import chapter2_arrays
 
 CONDITIONS_NM_PER_DEG = (0.0, 3.4, 6.9)
@@ -46,9 +52,7 @@ GAIT_KEYS = ("step_length_left_m", "step_length_right_m", "swing_time_left_s",
 
 
 def from_five(text: str) -> LumpedParameters:
-    k12, k22, r32, k13, k23 = (float(v) for v in text.split(","))
-    return LumpedParameters(k_112=k12, k_122=k22, r_132=r32, k_113=k13, k_123=k23,
-                            k_212=k12, k_222=k22, r_232=r32, k_213=k13, k_223=k23)
+    return LumpedParameters.same_on_both_sides(*(float(v) for v in text.split(",")))
 
 
 def _side(k: float) -> str:
@@ -72,8 +76,6 @@ def conditions(a, params: LumpedParameters, with_gait: bool) -> list[dict]:
 def grid(a, params: LumpedParameters) -> dict:
     P = parameter_vector(a, params, k_afo_nm_per_deg=0.0, afo_side="none",
                          options=ModelOptions())
-    from app.model.search import grid_states
-
     states = grid_states(SENSITIVITY_GRID)
     _, RES, _, _ = batch_errors(P, a, states, "right")
     _, _, geometric = chapter2_arrays(a, *states.T, start_side="right")

@@ -97,6 +97,14 @@ class LumpedParameters:
         """The ten parameters by their Table 3-1 names."""
         return asdict(self)
 
+    @classmethod
+    def same_on_both_sides(cls, k_i12: float, k_i22: float, r_i32: float, k_i13: float,
+                           k_i23: float) -> LumpedParameters:
+        """One side's five parameters for both sides (the inverse of :meth:`side`)."""
+        five = (float(k_i12), float(k_i22), float(r_i32), float(k_i13), float(k_i23))
+        names = ("k_{}12", "k_{}22", "r_{}32", "k_{}13", "k_{}23")
+        return cls(**{n.format(i): v for i in (1, 2) for n, v in zip(names, five, strict=True)})
+
     def side(self, side: int) -> tuple[float, float, float, float, float]:
         """(k_i12, k_i22, r_i32, k_i13, k_i23) of side 1 (left) or 2 (right)."""
         d = self.to_dict()

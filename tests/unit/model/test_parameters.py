@@ -59,3 +59,10 @@ def test_seed_structure_switches_every_addition_off() -> None:
     assert s.lumped_unit == "nm_per_deg"
     assert s.knee_stop_k_nm_per_rad == 0 and s.swing_knee_rest_deg == 0
     assert s.push_off_fade_deg == 0 and s.heel_strike == "foot_flat"
+
+
+def test_same_on_both_sides_is_the_inverse_of_side() -> None:
+    p = LumpedParameters.same_on_both_sides(200, 20, 1.5, 24, 8)
+    assert p.side(1) == p.side(2) == (200.0, 20.0, 1.5, 24.0, 8.0)
+    assert LumpedParameters.same_on_both_sides(*DEFAULT_LUMPED_PARAMETERS.side(1)) == (
+        DEFAULT_LUMPED_PARAMETERS)
