@@ -21,15 +21,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import replace
 from pathlib import Path
 
-from app.errors import InputError
-from app.imu.events import EventConfig
-from app.imu.forward import SynthConfig, round_trip_errors, synthesize_session
-from app.imu.orientation import PitchFilterConfig
-from app.imu.pipeline import CycleRules, extract_cycles
-from app.imu.synthetic import ImuNoise
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.errors import InputError  # noqa: E402
+from app.imu.events import EventConfig  # noqa: E402
+from app.imu.forward import SynthConfig, round_trip_errors, synthesize_session  # noqa: E402
+from app.imu.orientation import PitchFilterConfig  # noqa: E402
+from app.imu.pipeline import CycleRules, extract_cycles  # noqa: E402
+from app.imu.synthetic import ImuNoise  # noqa: E402
+from tests.pilot_bodies import scaled_pilot  # noqa: E402
 
 PREVIOUS_EVENTS = EventConfig(to_push_off_window_s=None)
 PREVIOUS_FILTER = PitchFilterConfig(
@@ -40,25 +45,7 @@ PREVIOUS_FILTER = PitchFilterConfig(
 )
 PREVIOUS_RULES = CycleRules(stride_tilt_correction=False)
 
-DATA = Path(__file__).resolve().parents[1] / "tests" / "data"
-SCALED = (
-    "upper_leg_m",
-    "lower_leg_m",
-    "ankle_height_m",
-    "heel_length_m",
-    "forefoot_m",
-    "midfoot_m",
-    "stature_m",
-)
-
-
-def subject(scale: float) -> dict:
-    a = json.loads((DATA / "pilot_anthropometry.json").read_text())
-    for key in SCALED:
-        a[key] = round(a[key] * scale, 4)
-    a.pop("foot_length_m", None)
-    a.pop("toe_length_m", None)
-    return a
+DATA = ROOT / "tests" / "data"
 
 
 def fmt(d: dict, unit: float, digits: int) -> str:
@@ -85,7 +72,7 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for scale in args.scales:
-        anth = subject(scale)
+        anth = scaled_pilot(scale)
         for k in args.stiffness:
             for noise_scale in args.noise:
                 cfg = SynthConfig(

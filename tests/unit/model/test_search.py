@@ -1,8 +1,5 @@
 """Periodic-state search: the fast method is never worse than the grid reference."""
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -18,7 +15,6 @@ from app.model.search import (
     grid_values,
 )
 
-DATA = Path(__file__).resolve().parents[2] / "data"
 SMALL_GRID = ((15, 25, 5), (-15, -25, -5), (20, 30, 10), (-100, -150, -50), (150, 150, 50),
               (150, 200, 50))
 
@@ -185,15 +181,9 @@ def test_a_plausibility_weighted_search_prefers_a_plausible_gait_to_a_shuffle() 
     from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS as P
     from app.model.parameters import ModelOptions
     from app.model.search import plausibility_penalty
+    from tests.pilot_bodies import scaled_pilot
 
-    # the pilot's measured links x 0.92, as bench/bench_imu_round_trip.py builds them
-    body = json.loads((DATA / "pilot_anthropometry.json").read_text())
-    for key in ("upper_leg_m", "lower_leg_m", "ankle_height_m", "heel_length_m", "forefoot_m",
-                "midfoot_m", "stature_m"):
-        body[key] = round(body[key] * 0.92, 4)
-    for key in ("foot_length_m", "toe_length_m"):
-        body.pop(key, None)
-    a = Anthropometry.from_dict(body)
+    a = Anthropometry.from_dict(scaled_pilot(0.92))  # as bench/bench_imu_round_trip.py
     kw = dict(k_afo_nm_per_deg=3.4, afo_side="left", start_side="left")
     plain = fast_search(a, P, **kw)
     weighted = fast_search(a, P, plausibility_weight=1.0, **kw)
