@@ -262,14 +262,14 @@ def fast_search(
     if seeds is not None and len(seeds):
         s = np.asarray(seeds, float).reshape(-1, 6)
         coarse = s if warm else np.vstack([s, coarse])
-    def objective(states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(ranking value, E) of reduced states."""
+    def objective(states: np.ndarray) -> np.ndarray:
+        """Ranking value of reduced states: E, plus the weighted plausibility penalty."""
         e, res, _, _ = batch_errors(P, anthropometry, states, start_side)
         if plausibility_weight <= 0.0:
-            return e, e
-        return e + plausibility_weight * plausibility_penalty(res, anthropometry.stature_m), e
+            return e
+        return e + plausibility_weight * plausibility_penalty(res, anthropometry.stature_m)
 
-    E, _ = objective(coarse)
+    E = objective(coarse)
     evaluations = len(coarse)
     progress(0.1, "coarse batch")
     order = np.argsort(E, kind="stable")
@@ -310,7 +310,7 @@ def fast_search(
         inside &= np.all(np.greater_equal(X, box_lo) & np.less_equal(X, box_hi), axis=1)
         e = np.full(len(X), np.inf)
         if inside.any():
-            e[inside] = objective(X[inside])[0]
+            e[inside] = objective(X[inside])
         X = X.reshape(CMA_POPSIZE, len(active), 6)
         e = e.reshape(CMA_POPSIZE, len(active))
         for i, r in enumerate(active):
