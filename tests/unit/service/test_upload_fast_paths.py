@@ -161,25 +161,18 @@ def test_security_headers_on_static_files_and_api_answers(tmp_path: Path) -> Non
     assert "Content-Security-Policy" not in docs.headers
 
 
-def test_an_upload_is_six_statements_in_one_transaction(tmp_path: Path) -> None:
+def test_an_upload_is_six_statements_in_one_transaction(settings, client, db) -> None:
     """Device (with its patient and AFO) by token, the duplicate check, then the session, its
     analysis (already marked dispatched), the audit entry and the device's last_seen_at: one
     commit, and the task message sent after it."""
-    from fastapi.testclient import TestClient
     from sqlalchemy import event
 
-    from app.db.engine import engine_for, sessionmaker_for
-    from app.db.migrate import upgrade
+    from app.db.engine import engine_for
     from app.db.models import Analysis, AuditEvent
-    from app.main import create_app
-    from app.settings import Settings
     from tests.service_helpers import imu_csv, make_clinic
     from tests.unit.service.conftest import broker_messages
 
-    s = Settings(data_dir=tmp_path / "var", environment="test", reaper_interval_s=0)
-    s.ensure_dirs()
-    upgrade(s.effective_database_url)
-    engine = engine_for(s.effective_database_url)
+    engine = engine_for(settings.effective_database_url)
     statements: list[str] = []
     commits: list[int] = []
 
@@ -187,64 +180,48 @@ def test_an_upload_is_six_statements_in_one_transaction(tmp_path: Path) -> None:
         table = re.search(r"\b(?:FROM|INTO|UPDATE)\s+(\w+)", statement)
         statements.append(f"{statement.split()[0]} {table.group(1) if table else '?'}")
 
-    with TestClient(create_app(s, frontend_dir=None)) as client, sessionmaker_for(
-        s.effective_database_url
-    )() as db:
-        clinic = make_clinic(client, db, "Clinic S")
-        event.listen(engine, "before_cursor_execute", on_execute)
-        event.listen(engine, "commit", lambda _c: commits.append(1))
-        try:
-            r = client.post(
-                "/api/v1/device/sessions",
-                content=imu_csv(),
-                headers={**clinic.device, "Content-Type": "text/csv"},
-            )
-        finally:
-            event.remove(engine, "before_cursor_execute", on_execute)
-        assert r.status_code == 202, r.text
-        assert len(commits) == 1
-        assert statements == [
-            "SELECT devices",
-            "SELECT sessions",
-            "INSERT sessions",
-            "INSERT analyses",
-            "INSERT audit_events",
-            "UPDATE devices",
-        ], statements
-        analysis = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
-        assert analysis is not None and analysis.dispatched_at is not None
-        assert analysis.lease_expires_at is not None
-        assert db.query(AuditEvent).filter_by(resource_id=r.json()["session_id"]).count() == 1
-    assert len(broker_messages(s)) == 1
+    clinic = make_clinic(client, db, "Clinic S")
+    event.listen(engine, "before_cursor_execute", on_execute)
+    event.listen(engine, "commit", lambda _c: commits.append(1))
+    try:
+        r = client.post(
+            "/api/v1/device/sessions",
+            content=imu_csv(),
+            headers={**clinic.device, "Content-Type": "text/csv"},
+        )
+    finally:
+        event.remove(engine, "before_cursor_execute", on_execute)
+    assert r.status_code == 202, r.text
+    assert len(commits) == 1
+    assert statements == [
+        "SELECT devices",
+        "SELECT sessions",
+        "INSERT sessions",
+        "INSERT analyses",
+        "INSERT audit_events",
+        "UPDATE devices",
+    ], statements
+    analysis = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert analysis is not None and analysis.dispatched_at is not None
+    assert analysis.lease_expires_at is not None
+    assert db.query(AuditEvent).filter_by(resource_id=r.json()["session_id"]).count() == 1
+    assert len(broker_messages(settings)) == 1
 
 
-def test_upload_answers_close_their_connection(tmp_path: Path) -> None:
+def test_upload_answers_close_their_connection(client, db) -> None:
     """Accepted and duplicate uploads end their connection (the next upload is accepted by
     whichever API process is free); reads keep theirs."""
-    from fastapi.testclient import TestClient
-
-    from app.db.engine import sessionmaker_for
-    from app.db.migrate import upgrade
-    from app.main import create_app
-    from app.settings import Settings
     from tests.service_helpers import imu_csv, make_clinic
 
-    s = Settings(data_dir=tmp_path / "var", environment="test", reaper_interval_s=0)
-    s.ensure_dirs()
-    upgrade(s.effective_database_url)
-    with (
-        TestClient(create_app(s, frontend_dir=None)) as client,
-        sessionmaker_for(s.effective_database_url)() as db,
-    ):
-        clinic = make_clinic(client, db, "Clinic C")
-        headers = {**clinic.device, "Content-Type": "text/csv"}
-        first = client.post("/api/v1/device/sessions", content=imu_csv(), headers=headers)
-        again = client.post("/api/v1/device/sessions", content=imu_csv(), headers=headers)
-        assert (first.status_code, again.status_code) == (202, 200)
-        assert first.headers["connection"] == again.headers["connection"] == "close"
-        analysis = first.json()["analysis_id"]
-        read = client.get(f"/api/v1/analyses/{analysis}", headers=clinic.clinician)
-        assert read.status_code == 200 and "connection" not in read.headers
+    clinic = make_clinic(client, db, "Clinic C")
+    headers = {**clinic.device, "Content-Type": "text/csv"}
+    first = client.post("/api/v1/device/sessions", content=imu_csv(), headers=headers)
+    again = client.post("/api/v1/device/sessions", content=imu_csv(), headers=headers)
+    assert (first.status_code, again.status_code) == (202, 200)
+    assert first.headers["connection"] == again.headers["connection"] == "close"
+    analysis = first.json()["analysis_id"]
+    read = client.get(f"/api/v1/analyses/{analysis}", headers=clinic.clinician)
+    assert read.status_code == 200 and "connection" not in read.headers
 
 
 def test_the_api_process_hands_the_gil_over_within_its_setting(tmp_path: Path) -> None:
