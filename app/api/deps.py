@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from typing import Annotated
 
 from fastapi import Depends, Request
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.api.problems import ApiError
 from app.db import repository as repo
@@ -29,8 +29,31 @@ def get_storage(request: Request) -> Storage:
     return request.app.state.storage
 
 
+READ_METHODS = frozenset({"GET", "HEAD"})
+AUTOCOMMIT = "afogait_autocommit"
+"""``Session.info`` key set on the sessions of read requests (see :func:`get_db`)."""
+
+
+def read_sessionmaker(request: Request) -> sessionmaker[Session]:
+    """Sessions on the app's engine whose connections run in autocommit: each statement is its
+    own transaction, so a read sends no BEGIN, COMMIT or ROLLBACK (one round trip each, and a
+    second pool checkout, with its pre-ping, after a commit). Built once per app."""
+    factory = getattr(request.app.state, "read_sessionmaker", None)
+    if factory is None:
+        engine = request.app.state.engine.execution_options(isolation_level="AUTOCOMMIT")
+        factory = sessionmaker(engine, expire_on_commit=False, info={AUTOCOMMIT: True})
+        request.app.state.read_sessionmaker = factory
+    return factory
+
+
 def get_db(request: Request) -> Iterator[Session]:
-    db = request.app.state.sessionmaker()
+    """The request's database session. GET and HEAD requests only read (and write the audit
+    entry of the read, one row): their session is in autocommit (:func:`read_sessionmaker`);
+    every other method gets a transaction the route commits."""
+    if request.method in READ_METHODS:
+        db = read_sessionmaker(request)()
+    else:
+        db = request.app.state.sessionmaker()
     try:
         yield db
     finally:

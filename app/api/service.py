@@ -17,6 +17,7 @@ import sqlalchemy.exc
 from sqlalchemy.orm import Session
 
 from app import MODEL_VERSION
+from app.api.deps import AUTOCOMMIT
 from app.api.jobs import Dispatcher
 from app.api.problems import ApiError, ServiceUnavailableError
 from app.db import repository as repo
@@ -250,7 +251,10 @@ def audit_read(
         resource_id=resource_id,
         patient_id=patient_id,
     )
-    db.commit()
+    if db.info.get(AUTOCOMMIT):
+        db.flush()  # the INSERT is its own transaction; the connection stays for the read
+    else:
+        db.commit()
 
 
 # ---------------------------------------------------------------------- AFOs and devices
