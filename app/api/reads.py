@@ -19,10 +19,11 @@ from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
 from app.api import service
-from app.api.deps import ApiReader, FhirReader, OriginDep, SessionDep
+from app.api.deps import AUTOCOMMIT, ApiReader, FhirReader, OriginDep, SessionDep
 from app.db import repository as repo
 from app.db.models import Patient
 from app.schemas.common import Page
+from app.security import audit
 from app.security.audit import RequestOrigin
 from app.security.principal import Principal
 
@@ -88,14 +89,30 @@ class ReadContext:
         """``lookup(db=, principal=, **key)`` from :mod:`app.db.repository`, or 404."""
         return self.found(lookup(db=self.db, principal=self.principal, **key), what)
 
+    def get_audited(
+        self, model: type[T], row_id: uuid.UUID, what: str, *, audit_as: str, own: bool
+    ) -> T:
+        """The caller's row of ``model`` with ``row_id`` or 404, its read audited as
+        ``audit_as`` about the row's patient (``resource_id`` the row itself when ``own``),
+        in one statement on PostgreSQL (:func:`app.db.repository.get_audited`)."""
+        event = audit.entry(
+            principal=self.principal, origin=self.origin, action="read", resource_type=audit_as
+        )
+        row = repo.get_audited(
+            db=self.db, principal=self.principal, model=model, row_id=row_id, event=event,
+            resource_is_row=own,
+        )  # fmt: skip
+        if row is not None and not self.db.info.get(AUTOCOMMIT):
+            self.db.commit()  # as service.audit_read: the entry is committed before the answer
+        return self.found(row, what)
+
     def patient(self, patient_id: uuid.UUID, *, audit_as: str | None = None) -> Patient:
         """The caller's patient or 404; with ``audit_as``, the read of that resource type about
         this patient is audited (``resource_id`` is the patient for ``Patient`` reads)."""
-        patient = self.get(repo.get_patient, "patient", patient_id=patient_id)
-        if audit_as is not None:
-            own = audit_as in ("Patient", "fhir:Patient")
-            self.audit(audit_as, resource_id=patient.id if own else None, patient_id=patient.id)
-        return patient
+        if audit_as is None:
+            return self.get(repo.get_patient, "patient", patient_id=patient_id)
+        own = audit_as in ("Patient", "fhir:Patient")
+        return self.get_audited(Patient, patient_id, "patient", audit_as=audit_as, own=own)
 
 
 def _api_context(db: SessionDep, reader: ApiReader, origin: OriginDep) -> ReadContext:

@@ -13,12 +13,13 @@ from datetime import datetime
 from typing import Any, TypeVar
 
 import sqlalchemy as sa
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, aliased
 
 from app.db.models import (
     Afo,
     Analysis,
     ApiClient,
+    AuditEvent,
     CycleResult,
     Device,
     GaitSession,
@@ -27,6 +28,7 @@ from app.db.models import (
     SessionSummary,
     User,
     WhatifPrediction,
+    utcnow,
 )
 from app.security.principal import Principal
 
@@ -73,9 +75,66 @@ def paginate(
     limit: int,
     offset: int,
 ) -> tuple[Sequence[M], int]:
-    """One page of ``stmt`` (a :func:`readable` statement) in a stable order, and the total."""
-    rows = db.scalars(stmt.order_by(*order_by).limit(limit).offset(offset)).all()
-    return rows, count(db=db, stmt=stmt)
+    """One page of ``stmt`` (a :func:`readable` statement) in a stable order, and the total:
+    one statement (the total as ``count(*) OVER ()`` of each row), a second one only for a
+    page past the end (no row to carry the total)."""
+    total = sa.func.count().over().label("afogait_total")
+    result = db.execute(stmt.add_columns(total).order_by(*order_by).limit(limit).offset(offset))
+    rows = result.all()
+    if not rows:
+        return [], count(db=db, stmt=stmt) if offset else 0
+    return [row[0] for row in rows], int(rows[0][-1])
+
+
+def get_audited(
+    *,
+    db: Session,
+    principal: Principal,
+    model: type[M],
+    row_id: uuid.UUID,
+    event: AuditEvent,
+    resource_is_row: bool,
+) -> M | None:
+    """The row of ``model`` with ``row_id`` that ``principal`` may read (:func:`readable`), and,
+    if there is one, ``event`` (the audit entry of this read, not yet added) written with its
+    ``patient_id`` (and with ``resource_is_row`` its ``resource_id``) taken from the row.
+
+    On PostgreSQL one statement (the insert a data-modifying CTE of the select: one round trip,
+    both or neither), elsewhere a select and, if found, an insert. The caller commits (or runs
+    in autocommit)."""
+    stmt = readable(principal, model).where(model.id == row_id)  # type: ignore[attr-defined]
+    patient_key = "id" if model is Patient else "patient_id"
+    if db.get_bind().dialect.name != "postgresql":
+        row = db.scalar(stmt)
+        if row is not None:
+            event.patient_id = getattr(row, patient_key)
+            if resource_is_row:
+                event.resource_id = str(row.id)  # type: ignore[attr-defined]
+            db.add(event)
+            db.flush()
+        return row
+    found = stmt.cte("found")
+    given = {
+        "id": event.id or uuid.uuid4(),
+        "at": event.at or utcnow(),
+        **{
+            key: getattr(event, key)
+            for key in ("organisation_id", "actor_kind", "actor_id", "action", "resource_type",
+                        "client_ip", "route")
+        },
+    }  # fmt: skip
+    if not resource_is_row:
+        given["resource_id"] = event.resource_id
+    columns = AuditEvent.__table__.c
+    values = [sa.literal(v, columns[k].type).label(k) for k, v in given.items()]
+    values.append(found.c[patient_key].label("patient_id"))
+    if resource_is_row:
+        values.append(sa.cast(found.c.id, sa.String).label("resource_id"))
+    insert = sa.insert(AuditEvent).from_select(
+        [v.name for v in values], sa.select(*values).select_from(found), include_defaults=False
+    )
+    query = sa.select(aliased(model, found)).add_cte(insert.cte("audited"))
+    return db.scalar(query)
 
 
 # ---------------------------------------------------------------------- organisations / users

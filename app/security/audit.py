@@ -21,6 +21,29 @@ class RequestOrigin:
     route: str | None
 
 
+def entry(
+    *,
+    principal: Principal | None,
+    origin: RequestOrigin | None,
+    action: str,
+    resource_type: str,
+    resource_id: uuid.UUID | str | None = None,
+    patient_id: uuid.UUID | None = None,
+) -> AuditEvent:
+    """The audit row (not added to a session)."""
+    return AuditEvent(
+        organisation_id=principal.organisation_id if principal else None,
+        actor_kind=principal.kind if principal else "anonymous",
+        actor_id=str(principal.id) if principal else None,
+        action=action,
+        resource_type=resource_type,
+        resource_id=str(resource_id) if resource_id is not None else None,
+        patient_id=patient_id,
+        client_ip=origin.client_ip if origin else None,
+        route=origin.route if origin else None,
+    )
+
+
 def record(
     *,
     db: Session,
@@ -32,15 +55,12 @@ def record(
     patient_id: uuid.UUID | None = None,
 ) -> None:
     db.add(
-        AuditEvent(
-            organisation_id=principal.organisation_id if principal else None,
-            actor_kind=principal.kind if principal else "anonymous",
-            actor_id=str(principal.id) if principal else None,
+        entry(
+            principal=principal,
+            origin=origin,
             action=action,
             resource_type=resource_type,
-            resource_id=str(resource_id) if resource_id is not None else None,
+            resource_id=resource_id,
             patient_id=patient_id,
-            client_ip=origin.client_ip if origin else None,
-            route=origin.route if origin else None,
         )
     )

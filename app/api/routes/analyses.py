@@ -40,9 +40,7 @@ def _not_ready(analysis: Analysis) -> ApiError:
 @router.get("/analyses/{analysis_id}", response_model=AnalysisRead)
 def get_analysis(analysis_id: uuid.UUID, ctx: ApiRead) -> Any:
     """Status (queued / running / succeeded / failed), progress 0-100, error, timings."""
-    analysis = ctx.get(repo.get_analysis, "analysis", analysis_id=analysis_id)
-    ctx.audit("Analysis", resource_id=analysis.id, patient_id=analysis.patient_id)
-    return analysis
+    return ctx.get_audited(Analysis, analysis_id, "analysis", audit_as="Analysis", own=True)
 
 
 @router.get("/sessions/{session_id}", response_model=SessionDetail)

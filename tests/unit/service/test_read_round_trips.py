@@ -10,6 +10,7 @@ import os
 import re
 import secrets
 import tempfile
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -127,13 +128,10 @@ def pg_app(tmp_path: Path) -> Iterator[tuple[Settings, TestClient]]:
 PING = ";"  # the pool's pre-ping (a restarted PostgreSQL stays invisible to requests)
 
 EXPECTED = {
-    "patient": [PING, "SELECT users", "SELECT patients", "INSERT audit_events"],
-    "sessions": [
-        PING, "SELECT users", "SELECT patients", "INSERT audit_events", "SELECT sessions",
-        "SELECT sessions",
-    ],
-    "trends": [PING, "SELECT users", "SELECT patients", "INSERT audit_events", "SELECT sessions"],
-    "analysis": [PING, "SELECT users", "SELECT analyses", "INSERT audit_events"],
+    "patient": [PING, "SELECT users", "WITH audit_events"],
+    "sessions": [PING, "SELECT users", "WITH audit_events", "SELECT sessions"],
+    "trends": [PING, "SELECT users", "WITH audit_events", "SELECT sessions"],
+    "analysis": [PING, "SELECT users", "WITH audit_events"],
 }  # fmt: skip
 
 
@@ -159,14 +157,14 @@ def test_each_read_is_a_few_round_trips_and_still_audited(pg_app) -> None:
         "analysis": (f"/api/v1/analyses/{analysis_id}", "Analysis"),
     }
 
-    def audited(resource_type: str) -> int:
+    def audited(resource_type: str) -> list[AuditEvent]:
         with sessionmaker_for(url)() as db:
-            return db.scalar(
-                sa.select(sa.func.count()).where(AuditEvent.resource_type == resource_type)
-            )
+            stmt = sa.select(AuditEvent).where(AuditEvent.resource_type == resource_type)
+            return list(db.scalars(stmt.order_by(AuditEvent.at)))
 
     trace = WireTrace(engine_for(url))
     counted: dict[str, tuple[list[str], int]] = {}
+    entries: dict[str, AuditEvent] = {}
     try:
         for name, (path, resource_type) in reads.items():
             before = audited(resource_type)
@@ -174,9 +172,28 @@ def test_each_read_is_a_few_round_trips_and_still_audited(pg_app) -> None:
             r = client.get(path, headers=clinic.clinician)
             assert r.status_code == 200, r.text
             counted[name] = trace.messages()
-            assert audited(resource_type) == before + 1, name
+            after = audited(resource_type)
+            assert len(after) == len(before) + 1, name
+            entries[name] = after[-1]
+        # another clinic's patient: 404 in the same round trips, and no audit row
+        other = str(uuid.uuid4())
+        before = audited("Patient")
+        trace.messages()
+        assert client.get(f"/api/v1/patients/{other}", headers=clinic.clinician).status_code == 404
+        assert trace.messages() == ([PING, "SELECT users", "WITH audit_events"], 3)
+        assert len(audited("Patient")) == len(before)
     finally:
         trace.close()
+    me = client.get("/api/v1/me", headers=clinic.clinician).json()
+    for name, entry in entries.items():
+        assert (entry.actor_kind, entry.actor_id, entry.action) == ("user", me["id"], "read")
+        assert str(entry.organisation_id) == me["organisation"]["id"], name
+        assert entry.client_ip == "testclient", name
+        assert entry.at is not None and entry.id is not None, name
+    assert entries["patient"].route == "GET /api/v1/patients/{patient_id}"
+    assert entries["analysis"].route == "GET /api/v1/analyses/{analysis_id}"
+    assert [entries[k].resource_id for k in reads] == [pid, None, None, analysis_id]
+    assert {str(entries[k].patient_id) for k in reads} == {pid}
     assert {k: q for k, (q, _n) in counted.items()} == EXPECTED
     # one round trip per query: nothing else went over the wire
     assert {k: n for k, (_q, n) in counted.items()} == {k: len(q) for k, q in EXPECTED.items()}
