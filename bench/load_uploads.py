@@ -1,9 +1,14 @@
 """Load on loopback against the production configuration, with the raw ingest limit of this
 machine measured in the same run.
 
-Starts a PostgreSQL cluster (durable settings) and a redis-server of its own, uvicorn with
-several worker processes, and two Celery workers (concurrency 1 each) that analyse what is
-uploaded. Then, with the workers analysing:
+Starts a PostgreSQL cluster (durable settings) and a redis-server of its own, the API as
+production runs it since round 4 (docker-compose.yml, deploy/nginx.conf): two uvicorn pools of
+the same code, ``--api-processes`` (2) for the reads and ``--ingest-processes`` (3) for the
+uploads, the ingest pool ``--ingest-nice`` (5) levels lower; the bench sends the uploads to the
+ingest pool and everything else to the reads pool on loopback, as the proxy routes them, with
+no proxy process in between (``--ingest-processes 0``: one pool for both, as before round 4).
+And two Celery workers (concurrency 1 each) that analyse what is uploaded. Then, with the
+workers analysing:
 
 1. raw ingest limit: the same session files hashed, parsed (``app.imu.io.load_session``) and
    written to disk by a plain script, one process per core;
@@ -27,6 +32,9 @@ API's weight).
 tree is exported with ``git archive``; the same PostgreSQL, Redis and workers, its own clinic,
 its own raw ingest limit with its own parser), alternating the two in ``--rounds`` rounds
 (A B, B A, ...) so that neither always runs on the emptier database or the quieter machine.
+The baseline runs in the configuration before round 4 (one pool of
+``--baseline-api-processes`` 3; ``--baseline-ingest-processes M`` gives it an ingest pool too).
+The exported trees (and a synthesised session) are deleted at the end.
 
     .venv/bin/python bench/load_uploads.py --session /tmp/s600.csv --seconds 60
     .venv/bin/python bench/load_uploads.py --session /tmp/s600.csv --baseline 10bde2f \
@@ -143,8 +151,10 @@ def start_stack(name: str, **extra_env: str) -> tuple[PgCluster, RedisServer, Pa
 
 
 def start_api(
-    env: dict[str, str], port: int, processes: int, log: Path, tree: Path = ROOT
+    env: dict[str, str], port: int, processes: int, log: Path, tree: Path = ROOT, nice: int = 0
 ) -> subprocess.Popen[bytes]:
+    """uvicorn with ``processes`` processes, ``nice`` levels below this bench (as ``afogait
+    serve --nice``)."""
     proc = subprocess.Popen(
         [
             sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory",
@@ -153,6 +163,7 @@ def start_api(
         ],
         env={**env, "PYTHONPATH": str(tree)}, cwd=tree,
         stdout=open(log, "wb"), stderr=subprocess.STDOUT,  # noqa: SIM115
+        preexec_fn=(lambda: os.nice(nice)) if nice else None,
     )  # fmt: skip
     deadline = time.monotonic() + 600  # imports take minutes on a loaded machine
     while time.monotonic() < deadline:
@@ -169,6 +180,7 @@ def start_api(
 
 async def run_load(
     base_url: str,
+    ingest_url: str,
     devices: list[dict[str, str]],
     readers: list[dict[str, str]],
     patient_ids: list[str],
@@ -179,7 +191,8 @@ async def run_load(
 ) -> dict[str, Any]:
     """``concurrency`` upload loops back to back, or with ``rate`` paced: upload k starts at
     ``k / rate`` s (a loop that is behind starts the next at once, so no more than
-    ``concurrency`` are in flight and a slower service accepts fewer)."""
+    ``concurrency`` are in flight and a slower service accepts fewer). Uploads go to
+    ``ingest_url``, reads to ``base_url`` (the same with one API pool)."""
     uploads: list[tuple[float, int]] = []
     reads: list[tuple[float, int]] = []
     analysis_ids: list[str] = []
@@ -187,7 +200,10 @@ async def run_load(
     counter = iter(range(10**9))
     limits = httpx.Limits(max_connections=concurrency + len(readers) + 4)
     turn = iter(range(10**9))
-    async with httpx.AsyncClient(base_url=base_url, timeout=60, limits=limits) as client:
+    async with (
+        httpx.AsyncClient(base_url=base_url, timeout=60, limits=limits) as client,
+        httpx.AsyncClient(base_url=ingest_url, timeout=60, limits=limits) as ingest,
+    ):
 
         slots = iter(range(10**9))
         start = time.monotonic()
@@ -203,7 +219,7 @@ async def run_load(
                 content = variant(body, next(counter))
                 t0 = time.perf_counter()
                 try:
-                    r = await client.post(
+                    r = await ingest.post(
                         "/api/v1/device/sessions",
                         content=content,
                         headers={**headers, "Content-Type": "text/csv"},
@@ -412,11 +428,30 @@ def main() -> int:
     parser.add_argument("--devices", type=int, default=60, help="device identities in turn")
     parser.add_argument("--patients", type=int, default=6)
     parser.add_argument("--readers", type=int, default=2)
-    parser.add_argument("--api-processes", type=int, default=3)
+    parser.add_argument(
+        "--api-processes", type=int, default=2,
+        help="API processes (the reads pool when --ingest-processes > 0)",
+    )
+    parser.add_argument(
+        "--ingest-processes", type=int, default=3,
+        help="processes of a second API pool that takes the uploads (deploy/nginx.conf's "
+        "ingest pool; 0: one pool serves uploads and reads)",
+    )
+    parser.add_argument(
+        "--ingest-nice", type=int, default=5,
+        help="nice levels the ingest pool runs below the reads pool (afogait serve --nice)",
+    )
     parser.add_argument("--raw-files", type=int, default=16)
     parser.add_argument("--raw-processes", type=int, default=os.cpu_count() or 2)
     parser.add_argument("--baseline", metavar="REV", help="git revision to measure beside")
-    parser.add_argument("--baseline-api-processes", type=int, help="default: --api-processes")
+    parser.add_argument(
+        "--baseline-api-processes", type=int, default=3,
+        help="the baseline's API processes (default 3, one pool: production before round 4)",
+    )
+    parser.add_argument(
+        "--baseline-ingest-processes", type=int, default=0,
+        help="the baseline's ingest pool (default 0: none), at --ingest-nice",
+    )
     parser.add_argument(
         "--candidate",
         metavar="REV",
@@ -436,12 +471,14 @@ def main() -> int:
     if args.raw_only:
         return raw_only(args)
 
+    made: list[Path] = []  # temporary directories of this run, deleted at its end
     if args.session is None:
-        args.session = Path(tempfile.mkdtemp()) / "s600.csv"
+        made.append(Path(tempfile.mkdtemp(prefix="afogait-session-")))
+        args.session = made[-1] / "s600.csv"
         make_session_file(args.session)
     body = args.session.read_bytes()
 
-    # (label, tree, API processes)
+    # (label, tree, API processes, ingest processes)
     def short(rev: str) -> str:
         return subprocess.run(
             ["git", "rev-parse", "--short", rev], cwd=ROOT, check=True, capture_output=True,
@@ -451,13 +488,21 @@ def main() -> int:
     current = ("current work tree", ROOT)
     if args.candidate:
         current = (f"current {short(args.candidate)}", export_tree(args.candidate))
-    variants: list[tuple[str, Path, int]] = [(*current, args.api_processes)]
+        made.append(current[1])
+    variants: list[tuple[str, Path, int, int]] = [
+        (*current, args.api_processes, args.ingest_processes)
+    ]
     if args.baseline:
-        base_procs = args.baseline_api_processes or args.api_processes
+        tree = export_tree(args.baseline)
+        made.append(tree)
         variants.insert(
-            0, (f"baseline {short(args.baseline)}", export_tree(args.baseline), base_procs)
-        )
-    phases: list[tuple[str, Path, int]] = []
+            0,
+            (
+                f"baseline {short(args.baseline)}", tree, args.baseline_api_processes,
+                args.baseline_ingest_processes,
+            ),
+        )  # fmt: skip
+    phases: list[tuple[str, Path, int, int]] = []
     for r in range(args.rounds if args.baseline else 1):
         phases += variants if r % 2 == 0 else variants[::-1]
 
@@ -471,6 +516,7 @@ def main() -> int:
             return int(conn.execute(sa.text("SELECT count(*) FROM cycle_results")).scalar())
 
     api: subprocess.Popen[bytes] | None = None
+    ingest_api: subprocess.Popen[bytes] | None = None
     clinics: dict[str, tuple[list[dict[str, str]], list[dict[str, str]], list[str]]] = {}
     results: list[dict[str, Any]] = []
     try:
@@ -483,10 +529,20 @@ def main() -> int:
             {os.getpriority(os.PRIO_PROCESS, pid) for w in workers for pid in w.children()}
         )
         primed = False
-        for k, (label, tree, processes) in enumerate(phases):
+        for k, (label, tree, processes, ingest_processes) in enumerate(phases):
             port = free_port()
             api = start_api(env, port, processes, data / f"api{k}.log", tree)
-            base_url = f"http://127.0.0.1:{port}"
+            base_url = ingest_url = f"http://127.0.0.1:{port}"
+            if ingest_processes:
+                # the two pools of deploy/nginx.conf, reached on loopback as the proxy routes
+                # (uploads to the ingest pool, everything else to the reads pool), without a
+                # proxy process in between
+                iport = free_port()
+                ingest_api = start_api(
+                    env, iport, ingest_processes, data / f"ingest{k}.log", tree,
+                    nice=args.ingest_nice,
+                )  # fmt: skip
+                ingest_url = f"http://127.0.0.1:{iport}"
             if label not in clinics:
                 clinics[label] = make_clinic(
                     url, base_url, label.split()[0], args.readers, args.patients, args.devices
@@ -495,7 +551,7 @@ def main() -> int:
             if not primed:  # the workers start analysing before anything is measured
                 for i, h in enumerate(devices[:2]):
                     r = httpx.post(
-                        f"{base_url}/api/v1/device/sessions",
+                        f"{ingest_url}/api/v1/device/sessions",
                         content=variant(body, -1 - i),
                         headers={**h, "Content-Type": "text/csv"},
                         timeout=60,
@@ -508,6 +564,7 @@ def main() -> int:
             postmaster = int((pg.data / "postmaster.pid").read_text().split()[0])
             groups = {
                 "API": [api.pid],
+                **({"API ingest": [ingest_api.pid]} if ingest_api is not None else {}),
                 "workers": [w.proc.pid for w in workers if w.proc is not None],
                 "PostgreSQL": [postmaster],
                 "Redis": [rd.proc.pid] if getattr(rd, "proc", None) else [],
@@ -517,16 +574,18 @@ def main() -> int:
             cpu0 = cpu_snapshot(groups)
             run = asyncio.run(
                 run_load(
-                    base_url, devices, readers, patient_ids, body, args.seconds, args.concurrency,
-                    args.rate,
+                    base_url, ingest_url, devices, readers, patient_ids, body, args.seconds,
+                    args.concurrency, args.rate,
                 )
             )
             cpu1 = cpu_snapshot(groups)
             c1, t1 = cycles_done(), time.monotonic()
             load_after = load_avg()
-            api.terminate()
-            api.wait(timeout=30)
-            api = None
+            for proc in (api, ingest_api):
+                if proc is not None:
+                    proc.terminate()
+                    proc.wait(timeout=30)
+            api = ingest_api = None
             up = summary(run["uploads"], {202, 200}, run["wall_s"])
             rd_sum = summary(run["reads"], {200}, run["wall_s"])
             with engine.connect() as conn:
@@ -546,12 +605,15 @@ def main() -> int:
                 v for k, v in cpu.items() if k != "machine"
             )
             n_ok = max(1, round(up["accepted_per_s"] * run["wall_s"]))
+            api_cores = cpu["API"] + cpu.get("API ingest", 0.0)
             out = {
                 "variant": label,
                 "cpu_cores_busy": cpu,
-                "api_cpu_ms_per_accepted_upload": 1000 * cpu["API"] * (t1 - t0) / n_ok,
+                "api_cpu_ms_per_accepted_upload": 1000 * api_cores * (t1 - t0) / n_ok,
                 "session_bytes": len(body),
                 "api_processes": processes,
+                "ingest_processes": ingest_processes,
+                "ingest_nice": args.ingest_nice if ingest_processes else None,
                 "devices": args.devices,
                 "concurrency": args.concurrency,
                 "offered_uploads_per_s": args.rate,
@@ -576,14 +638,17 @@ def main() -> int:
             print(json.dumps(results, indent=2))
         return 0
     finally:
-        if api is not None:
-            api.terminate()
-            api.wait(timeout=30)
+        for proc in (api, ingest_api):
+            if proc is not None:
+                proc.terminate()
+                proc.wait(timeout=30)
         for w in workers:
             w.kill_all()
         rd.stop()
         pg.destroy()
         shutil.rmtree(data, ignore_errors=True)  # the stored sessions: gigabytes per run
+        for folder in made:  # exported trees, a synthesised session
+            shutil.rmtree(folder, ignore_errors=True)
 
 
 def print_phase(out: dict[str, Any], raw_processes: int) -> None:
@@ -591,7 +656,14 @@ def print_phase(out: dict[str, Any], raw_processes: int) -> None:
     print(
         f"== {out['variant']}: {out['session_bytes'] / 1e6:.2f} MB sessions, "
         f"{out['concurrency']} upload loops over {out['devices']} devices, {out['readers']} "
-        f"readers, {out['api_processes']} API processes, 2 workers "
+        f"readers, "
+        + (
+            f"API pools of {out['api_processes']} (reads) and {out['ingest_processes']} "
+            f"(uploads, nice +{out['ingest_nice']}) processes"
+            if out["ingest_processes"]
+            else f"{out['api_processes']} API processes"
+        )
+        + ", 2 workers "
         f"(nice {out['worker_nice']}), {out['seconds']:.0f} s"
         + (
             f", paced at {out['offered_uploads_per_s']:g} uploads/s"

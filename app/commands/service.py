@@ -40,6 +40,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     serve.add_argument(
         "--worker-concurrency", type=int, default=None, help="processes of the embedded worker"
     )
+    serve.add_argument(
+        "--nice",
+        type=int,
+        default=0,
+        choices=range(20),
+        metavar="N",
+        help="run the API processes N nice levels lower (0-19; they inherit it): the device "
+        "ingest pool beside a reads pool on one host, so reads never wait behind uploads (in "
+        "containers, give the ingest container a lower CPU weight instead; docker-compose.yml)",
+    )
+    serve.add_argument(
+        "--forwarded-allow-ips",
+        default=None,
+        metavar="IPS",
+        help="behind a reverse proxy: take the caller's address from X-Forwarded-For (and the "
+        "scheme from X-Forwarded-Proto) when the connection comes from one of these addresses "
+        "(comma-separated, or '*' when only the proxy can reach this port), so the audit log "
+        "and the rate limits see the caller, not the proxy",
+    )
     serve.set_defaults(func=run_serve)
 
     worker = subparsers.add_parser("worker", help="run a Celery worker for analyses")
@@ -242,6 +261,11 @@ def run_serve(args: argparse.Namespace) -> int:
             preexec_fn=_terminate_with_parent,
         )
         log.info("started Celery worker pid %d", worker.pid)
+    if args.nice:
+        os.nice(args.nice)  # after the embedded worker started (it sets its own nice value)
+    proxy: dict[str, object] = {}
+    if args.forwarded_allow_ips is not None:
+        proxy = {"proxy_headers": True, "forwarded_allow_ips": args.forwarded_allow_ips}
     try:
         if args.workers > 1:
             os.environ["AFOGAIT_DATA_DIR"] = str(settings.data_path)
@@ -251,12 +275,12 @@ def run_serve(args: argparse.Namespace) -> int:
                 host=args.host,
                 port=args.port,
                 workers=args.workers,
-                proxy_headers=False,
+                **({"proxy_headers": False} | proxy),  # type: ignore[arg-type]
             )
         else:
             from app.main import create_app
 
-            uvicorn.run(create_app(settings), host=args.host, port=args.port)
+            uvicorn.run(create_app(settings), host=args.host, port=args.port, **proxy)  # type: ignore[arg-type]
     finally:
         if worker is not None and worker.poll() is None:
             worker.send_signal(signal.SIGTERM)
