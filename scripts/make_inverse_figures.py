@@ -87,8 +87,9 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
     session, 3.4 Nm/deg).
 
     With ``contralateral`` each cycle also carries ``double_stance_2_s`` (model t4 - t3, the
-    other leg's heel strike to the AFO toe-off): the optional seventh constraint, exact here as
-    the other six are."""
+    other leg's heel strike to the AFO toe-off) and ``shank_pitch_contralateral_hs_deg`` (the
+    AFO shank's pitch at t3): the optional seventh and eighth constraints, exact here as the
+    other six are."""
     from app.model.anthropometry import Anthropometry as Anth
     from app.model.cycle import simulate
     from app.model.inverse import LUMPED_NAMES, CycleTargets, ModelEvaluator
@@ -122,8 +123,11 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
              st["thetadot_deg_s"][3 * side], st["thetadot_deg_s"][3 * side + 2]]
         seed_lp = seed_side_from_model(lp, truth["afo_side"])
         x += [seed_lp[n] for n in LUMPED_NAMES]
+        i3 = int(np.searchsorted(t, t3 - 1e-9))
+        p3 = float(np.interp(t3, t, pitch))
         probe = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
-                             (rate[0], rate[i1], rate[-1]))
+                             (rate[0], rate[i1], rate[-1]), double_stance_2_s=t4 - t3,
+                             shank_pitch_contralateral_hs_deg=pitch[i3])
         ev = ModelEvaluator(anth, probe, k_afo_nm_per_deg=truth["k_afo_nm_per_deg"],
                             afo_side=truth["afo_side"])
         at_events = ev(np.array([x]))
@@ -132,6 +136,7 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
             # the solver's own definitions at t1 (the mean of the states either side of the
             # heel-strike impact, ``hs_rate_mode``) and at t4 (the toe-off event itself)
             p1, r1, pitch[-1], rate[-1] = at_events.features[0, 2:6]
+            p3 = float(at_events.features[0, 7])  # the kernel's state at the impact
         out.append(
             {
                 "index": c["index"],
@@ -143,7 +148,8 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
                 "shank_pitch_deg": [pitch[0], p1, pitch[-1]],
                 "shank_pitch_rate_deg_s": [rate[0], r1, rate[-1]],
                 "quality": {"source": "ideal"},
-                **({"double_stance_2_s": t4 - t3} if contralateral else {}),
+                **({"double_stance_2_s": t4 - t3, "shank_pitch_contralateral_hs_deg": p3}
+                   if contralateral else {}),
             }
         )
     return out

@@ -207,10 +207,11 @@ def prepare_session(
 
     With ``contralateral`` (the default; a departure from the seed, docs/inverse.md
     "Contralateral heel strike") every cycle also gets ``contralateral`` =
-    ``{t_heel_strike_s, quality}``: the other leg's heel strike inside the AFO stance as the AFO
-    shank's gyroscope sees it (``app.imu.contralateral``; ``t_heel_strike_s`` None when not
-    found), which :class:`app.model.inverse.CycleTargets` turns into a seventh constraint on the
-    last double stance.
+    ``{t_heel_strike_s, shank_pitch_deg, quality}``: the other leg's heel strike inside the AFO
+    stance as the AFO shank's gyroscope sees it and the AFO shank's pitch then
+    (``app.imu.contralateral``; None when not found), which
+    :class:`app.model.inverse.CycleTargets` turns into a seventh constraint on the last double
+    stance and an eighth on the pitch.
 
     Raises :class:`~app.errors.InputError` (from ``app.imu``) on bad input.
     """
@@ -223,7 +224,10 @@ def prepare_session(
     extraction = extract_cycles(session, afo_side=afo_side)
     cycles = [_plain(c) for c in extraction.cycles]
     if contralateral:
-        for c, ev in zip(cycles, session_contralateral_events(session, cycles), strict=True):
+        pitch = getattr(extraction, "pitch", None)
+        events = session_contralateral_events(
+            session, cycles, pitch_deg=None if pitch is None else pitch.pitch_deg)
+        for c, ev in zip(cycles, events, strict=True):
             c["contralateral"] = ev.to_dict()
     metadata: dict[str, Any] = {}
     for key in ("sample_rate_hz", "duration_s", "n_samples", "metadata"):
@@ -290,7 +294,7 @@ def solve_anchor(
     def targets_of(c: Any) -> Any:
         t = CycleTargets.from_mapping(c) if not isinstance(c, CycleTargets) else c
         if cycle_opts.contralateral == "ignore":
-            t = replace(t, double_stance_2_s=None)
+            t = replace(t, double_stance_2_s=None, shank_pitch_contralateral_hs_deg=None)
         return t
 
     anchor_targets = median_targets([targets_of(c) for c in cycles])
@@ -328,7 +332,8 @@ def solve_anchor(
                 and cycle_opts.contralateral != "require"):
             # as solve_cycle does for a cycle: relaxed to the seed's six constraints; the
             # anchor still ships all seven features (a warm start need not be feasible)
-            six = replace(group_targets, double_stance_2_s=None)
+            six = replace(group_targets, double_stance_2_s=None,
+                          shank_pitch_contralateral_hs_deg=None)
             extra = solve_cycle_with(
                 ModelEvaluator(anthropometry, six, k_afo_nm_per_deg=k_afo_nm_per_deg,
                                afo_side=afo_side),

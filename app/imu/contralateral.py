@@ -52,14 +52,18 @@ class ContralateralRules:
 
 @dataclass(frozen=True)
 class ContralateralEvents:
-    """The other leg's heel strike inside one AFO stance (session seconds; None: not found)."""
+    """The other leg's heel strike inside one AFO stance (session seconds; None: not found)
+    and the AFO shank's pitch then (deg, Eq. 3-7 sign; None when not found or no pitch trace
+    was given)."""
 
     t_heel_strike_s: float | None
     quality: dict[str, float]
+    shank_pitch_deg: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "t_heel_strike_s": self.t_heel_strike_s,
+            "shank_pitch_deg": self.shank_pitch_deg,
             "quality": dict(self.quality),
         }
 
@@ -114,17 +118,33 @@ def contralateral_events(
 
 
 def session_contralateral_events(
-    session: Any, cycles: Sequence[Mapping[str, Any]], rules: ContralateralRules | None = None
+    session: Any,
+    cycles: Sequence[Mapping[str, Any]],
+    rules: ContralateralRules | None = None,
+    *,
+    pitch_deg: Sequence[float] | np.ndarray | None = None,
 ) -> list[ContralateralEvents]:
     """:func:`contralateral_events` for every AFO cycle (``CycleConstraints.to_dict()`` rows)
-    of an :class:`~app.imu.session.ImuSession` (gyroscope axis 1: the pitch rate)."""
+    of an :class:`~app.imu.session.ImuSession` (gyroscope axis 1: the pitch rate).
+
+    ``pitch_deg``: the session's shank-pitch estimate on ``session.t_s`` (the one the cycles'
+    constraints were read from, ``app.imu.pipeline``); with it each found heel strike also gets
+    the AFO shank's pitch at that instant (linear interpolation; the pitch is continuous across
+    the impact, only its rate jumps)."""
     t = np.asarray(session.t_s, dtype=float)
     rate = np.asarray(session.gyr_deg_s, dtype=float)[:, 1]
+    pitch = None if pitch_deg is None else np.asarray(pitch_deg, dtype=float)
+    if pitch is not None and pitch.shape != t.shape:
+        raise ValueError(f"pitch trace has {pitch.shape} samples, the session {t.shape}")
     out = []
     for c in cycles:
         hs, to = float(c["t_heel_strike_s"]), float(c["t_next_toe_off_s"])
         if not (math.isfinite(hs) and math.isfinite(to) and hs < to):
             out.append(ContralateralEvents(None, {}))
             continue
-        out.append(contralateral_events(t, rate, hs, to, rules))
+        ev = contralateral_events(t, rate, hs, to, rules)
+        if pitch is not None and ev.t_heel_strike_s is not None:
+            ev = ContralateralEvents(ev.t_heel_strike_s, ev.quality,
+                                     float(np.interp(ev.t_heel_strike_s, t, pitch)))
+        out.append(ev)
     return out

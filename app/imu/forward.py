@@ -7,10 +7,15 @@ defaults (cycle-to-cycle variability). The AFO-side shank angle and the sensor p
 calf, a fraction of the shank below the knee, behind the shank axis) come from the trajectory
 and ``app.model.kinematics.body_points``; consecutive cycles are joined by spreading the small
 mismatch between one cycle's end and the next one's start (angle, position and their rates)
-over the previous stance (smoothstep for the values, a cubic Hermite term for the rates), so the
-signals and their rates stay continuous. A standing lead-in precedes the walk; one walk-in and one
-walk-out cycle are simulated but not listed, so that every listed cycle is preceded and
-followed by a swing, as the event rules need. The IMU itself is
+before the join (smoothstep for the values, a cubic Hermite term for the rates), so the
+signals and their rates stay continuous: the shank angle's over the previous cycle's last
+double stance, from the other leg's heel strike to the toe-off (at least
+:attr:`SynthConfig.min_join_s`), so that everything up to that heel strike is recorded as the
+cycle walked it; the sensor position's over the previous stance. (Until 2026-12-13 the angle's
+spread began at the AFO heel strike too, which shifted the recorded pitch at the other leg's
+heel strike by most of the mismatch, 3-8 deg on the 3.4 N m/deg sessions.) A standing lead-in
+precedes the walk; one walk-in and one walk-out cycle are simulated but not listed, so that
+every listed cycle is preceded and followed by a swing, as the event rules need. The IMU itself is
 :func:`app.imu.synthetic.imu_from_kinematics`.
 """
 
@@ -54,9 +59,12 @@ class SynthConfig:
     sensor_behind_shank_m: float = 0.05
     max_tries_per_cycle: int = 20
     initial_state: dict | None = None
+    """``{theta_deg, thetadot_deg_s}`` to start from; None runs the model's periodic search."""
     anthropometry: dict | None = None
     """Measured anthropometry (``Anthropometry.to_dict`` form); None: from stature and mass."""
-    """``{theta_deg, thetadot_deg_s}`` to start from; None runs the model's periodic search."""
+    min_join_s: float = 0.3
+    """Shortest stretch (s) before a cycle's end over which the shank-angle mismatch with the
+    next cycle's start is spread (the last double stance when it is longer)."""
 
 
 @dataclass
@@ -206,12 +214,20 @@ def synthesize_session(
             d_xy = xy[0] - prev_xy[-1]
             dd_ang = _start_rate(t, ang) - _end_rate(prev_t, prev_ang)
             dd_xy = _start_rate(t, xy) - _end_rate(prev_t, prev_xy)
-            hs_prev = truth_cycles[-1]["t_heel_strike_s"]
-            span = max(prev_t[-1] - hs_prev, 1e-6)
-            u = (prev_t - hs_prev) / span
-            w, h = _smoothstep(u), span * _hermite_rate(u)
-            angs[-1] = prev_ang + w * d_ang + h * dd_ang
-            xys[-1] = prev_xy + w[:, None] * d_xy + h[:, None] * dd_xy
+            # the angle over the last double stance (the pitch at the other leg's heel strike
+            # stays the cycle's own), the sensor's position over the whole stance (a velocity
+            # mismatch spread over a short stretch would be a large false acceleration)
+            join_from = min(truth_cycles[-1]["t_contralateral_heel_strike_s"],
+                            prev_t[-1] - cfg.min_join_s)
+            for start, which in ((join_from, "angle"), (truth_cycles[-1]["t_heel_strike_s"],
+                                                         "position")):
+                span = max(prev_t[-1] - start, 1e-6)
+                u = (prev_t - start) / span
+                w, h = _smoothstep(u), span * _hermite_rate(u)
+                if which == "angle":
+                    angs[-1] = prev_ang + w * d_ang + h * dd_ang
+                else:
+                    xys[-1] = prev_xy + w[:, None] * d_xy + h[:, None] * dd_xy
             ts[-1], angs[-1], xys[-1] = prev_t[:-1], angs[-1][:-1], xys[-1][:-1]
         ts.append(t + t_off)
         angs.append(ang)
@@ -221,6 +237,7 @@ def synthesize_session(
                 "index": i,
                 "t_toe_off_s": float(t_off + ev[0]),
                 "t_heel_strike_s": float(t_off + ev[1]),
+                "t_contralateral_heel_strike_s": float(t_off + ev[3]),
                 "t_next_toe_off_s": float(t_off + ev[4]),
                 "gait": res.get("gait", {}),
                 "initial_state": res.get("initial_state"),
@@ -244,7 +261,9 @@ def synthesize_session(
         times = (c["t_toe_off_s"], c["t_heel_strike_s"], c["t_next_toe_off_s"])
         c["shank_pitch_deg"] = [pitch_of(x) for x in times]
         c["shank_pitch_rate_deg_s"] = [float(np.interp(x, kin.t_s, rate)) for x in times]
-        for key in ("t_toe_off_s", "t_heel_strike_s", "t_next_toe_off_s"):
+        c["shank_pitch_contralateral_hs_deg"] = pitch_of(c["t_contralateral_heel_strike_s"])
+        for key in ("t_toe_off_s", "t_heel_strike_s", "t_contralateral_heel_strike_s",
+                    "t_next_toe_off_s"):
             c[key] = c[key] + lead  # session time starts at the first standing sample
         c["swing_time_s"] = c["t_heel_strike_s"] - c["t_toe_off_s"]
         c["stance_time_s"] = c["t_next_toe_off_s"] - c["t_heel_strike_s"]

@@ -129,14 +129,21 @@ RESIDUAL_NAMES: tuple[str, ...] = (
 )
 """Eq. 3-16, 3-17, 3-18, 3-19, 3-20, 3-21 (model minus measurement)."""
 
-CONTRALATERAL_RESIDUAL_NAMES: tuple[str, ...] = ("double_stance_2_s",)
-"""The optional seventh constraint (a departure from the seed): the AFO leg's last double
-stance, from the other leg's heel strike (``app.imu.contralateral``, seen by the AFO shank's
-IMU as an impact) to the AFO leg's next toe-off; model t4 - t3 minus the measurement. Present
-only when the cycle's targets carry it (:attr:`CycleTargets.double_stance_2_s`)."""
+CONTRALATERAL_RESIDUAL_NAMES: tuple[str, ...] = (
+    "double_stance_2_s",
+    "shank_pitch_contralateral_hs_deg",
+)
+"""The optional constraints at the other leg's heel strike (departures from the seed; seen by
+the AFO shank's IMU as an impact, ``app.imu.contralateral``): the seventh, the AFO leg's last
+double stance, from that heel strike to the AFO leg's next toe-off (model t4 - t3 minus the
+measurement); the eighth, the AFO shank's pitch at that heel strike (the AFO leg is the
+straight stance leg then, so its pitch and the closed chain fix the other leg's step: about
+0.03 m per degree, docs/inverse.md "Contralateral heel strike"). Present only when the cycle's
+targets carry them (:attr:`CycleTargets.double_stance_2_s`,
+:attr:`CycleTargets.shank_pitch_contralateral_hs_deg`)."""
 
 ALL_RESIDUAL_NAMES: tuple[str, ...] = RESIDUAL_NAMES + CONTRALATERAL_RESIDUAL_NAMES
-"""Every residual a cycle may have, in order; a cycle has the first 6 or all 7."""
+"""Every residual a cycle may have, in order; a cycle has the first 6, 7 or all 8."""
 
 MEASURED_PITCH_RANGE_DEG: tuple[float, float] = (25.0, 75.0)
 """Table 3-2's theta(t0) range (-75, -25) deg in the Eq. 3-7 sign convention."""
@@ -252,6 +259,9 @@ class CycleTargets:
     """Optional (not in the seed): the AFO leg's last double stance as the IMU measured it, from
     the other leg's heel strike to the AFO leg's next toe-off (``app.imu.contralateral``); when
     given it is a seventh constraint (:data:`CONTRALATERAL_RESIDUAL_NAMES`)."""
+    shank_pitch_contralateral_hs_deg: float | None = None
+    """Optional (not in the seed; needs :attr:`double_stance_2_s`): the AFO shank's pitch at the
+    other leg's heel strike; when given it is an eighth constraint."""
 
     def __post_init__(self) -> None:
         for name in ("swing_time_s", "stance_time_s"):
@@ -262,6 +272,15 @@ class CycleTargets:
         if ds2 is not None and not (math.isfinite(ds2) and 0.0 < ds2 < self.stance_time_s):
             raise InputError(f"{ds2} s is not inside the stance (0, {self.stance_time_s}) s",
                              field="double_stance_2_s")
+        p3 = self.shank_pitch_contralateral_hs_deg
+        if p3 is not None:
+            if ds2 is None:
+                raise InputError("the pitch at the other leg's heel strike needs that heel "
+                                 "strike's double_stance_2_s",
+                                 field="shank_pitch_contralateral_hs_deg")
+            if not (math.isfinite(p3) and abs(p3) <= 120.0):
+                raise InputError(f"{p3} deg is not a finite pitch within +/-120 deg",
+                                 field="shank_pitch_contralateral_hs_deg")
         for name in ("shank_pitch_deg", "shank_pitch_rate_deg_s"):
             values = getattr(self, name)
             if len(values) != 3 or not all(math.isfinite(v) for v in values):
@@ -276,15 +295,18 @@ class CycleTargets:
     @property
     def residual_names(self) -> tuple[str, ...]:
         """The names of this cycle's residuals (:data:`RESIDUAL_NAMES`, plus the contralateral
-        one when measured)."""
-        return ALL_RESIDUAL_NAMES if self.double_stance_2_s is not None else RESIDUAL_NAMES
+        ones when measured)."""
+        n = (self.double_stance_2_s is not None) + (self.shank_pitch_contralateral_hs_deg
+                                                    is not None)
+        return ALL_RESIDUAL_NAMES[: len(RESIDUAL_NAMES) + n]
 
     @classmethod
     def from_mapping(cls, cycle: Mapping[str, Any]) -> CycleTargets:
         """From ``CycleConstraints.to_dict()`` (``app.imu``) or any mapping with its keys; a
         ``double_stance_2_s`` number, or a ``contralateral`` mapping with ``t_heel_strike_s``
         (``app.analysis.session.prepare_session``: then ``t_next_toe_off_s`` minus it), gives
-        the optional seventh constraint."""
+        the optional seventh constraint; a ``shank_pitch_contralateral_hs_deg`` number, or the
+        ``contralateral`` mapping's ``shank_pitch_deg``, the eighth."""
         missing = [
             k
             for k in ("swing_time_s", "stance_time_s", "shank_pitch_deg", "shank_pitch_rate_deg_s")
@@ -295,6 +317,9 @@ class CycleTargets:
         ds2 = cycle.get("double_stance_2_s")
         contra = cycle.get("contralateral")
         contra_hs = contra.get("t_heel_strike_s") if isinstance(contra, Mapping) else None
+        p3 = cycle.get("shank_pitch_contralateral_hs_deg")
+        if p3 is None and contra_hs is not None:
+            p3 = contra.get("shank_pitch_deg")  # type: ignore[union-attr]
         if ds2 is None and contra_hs is not None:
             if cycle.get("t_next_toe_off_s") is None:
                 raise InputError("a contralateral heel strike needs t_next_toe_off_s",
@@ -312,6 +337,7 @@ class CycleTargets:
                 shank_pitch_rate_deg_s=tuple(float(v) for v in cycle["shank_pitch_rate_deg_s"]),  # type: ignore[arg-type]
                 index=int(cycle.get("index", 0)),
                 double_stance_2_s=None if ds2 is None else float(ds2),
+                shank_pitch_contralateral_hs_deg=None if p3 is None else float(p3),
             )
         except InputError:
             raise
@@ -319,8 +345,8 @@ class CycleTargets:
             raise InputError(f"cycle constraints are not numbers: {exc}", field="cycle") from exc
 
     def measured(self) -> np.ndarray:
-        """The measured quantities in :attr:`residual_names` order (6, or 7 with the
-        contralateral double stance)."""
+        """The measured quantities in :attr:`residual_names` order (6, 7 with the
+        contralateral double stance, 8 with the pitch at the other leg's heel strike too)."""
         values = [
             self.swing_time_s,
             self.stance_time_s,
@@ -331,6 +357,8 @@ class CycleTargets:
         ]
         if self.double_stance_2_s is not None:
             values.append(self.double_stance_2_s)
+        if self.shank_pitch_contralateral_hs_deg is not None:
+            values.append(self.shank_pitch_contralateral_hs_deg)
         return np.array(values)
 
     def to_dict(self) -> dict[str, Any]:
@@ -343,6 +371,8 @@ class CycleTargets:
         }
         if self.double_stance_2_s is not None:
             out["double_stance_2_s"] = self.double_stance_2_s
+        if self.shank_pitch_contralateral_hs_deg is not None:
+            out["shank_pitch_contralateral_hs_deg"] = self.shank_pitch_contralateral_hs_deg
         return out
 
 
@@ -419,6 +449,8 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
     pitch = np.median([t.shank_pitch_deg for t in targets], axis=0)
     rate = np.median([t.shank_pitch_rate_deg_s for t in targets], axis=0)
     ds2 = [t.double_stance_2_s for t in targets if t.double_stance_2_s is not None]
+    p3 = [t.shank_pitch_contralateral_hs_deg for t in targets
+          if t.double_stance_2_s is not None and t.shank_pitch_contralateral_hs_deg is not None]
     return CycleTargets(
         swing_time_s=float(np.median([t.swing_time_s for t in targets])),
         stance_time_s=float(np.median([t.stance_time_s for t in targets])),
@@ -426,6 +458,7 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
         shank_pitch_rate_deg_s=(float(rate[0]), float(rate[1]), float(rate[2])),
         index=-1,
         double_stance_2_s=float(np.median(ds2)) if ds2 else None,
+        shank_pitch_contralateral_hs_deg=float(np.median(p3)) if ds2 and p3 else None,
     )
 
 
@@ -512,7 +545,7 @@ class InverseOptions:
     def tolerances(self, n: int = len(RESIDUAL_NAMES)) -> np.ndarray:
         """Tolerance of each of the first ``n`` residuals, :data:`ALL_RESIDUAL_NAMES` order."""
         a, r, t = self.angle_tolerance_deg, self.rate_tolerance_deg_s, self.time_tolerance_s
-        return np.array([t, t, a, r, a, r, self.contralateral_tolerance_s])[:n]
+        return np.array([t, t, a, r, a, r, self.contralateral_tolerance_s, a])[:n]
 
     def __post_init__(self) -> None:
         for name in ("angle_tolerance_deg", "rate_tolerance_deg_s", "time_tolerance_s",
@@ -660,8 +693,8 @@ class WarmStart:
         if not all(math.isfinite(v) for v in self.variables):
             raise InputError("warm-start values must be finite", field="warm_start")
         m = len(RESIDUAL_NAMES) if self.features is None else len(self.features)
-        if m not in (len(RESIDUAL_NAMES), len(ALL_RESIDUAL_NAMES)):
-            raise InputError(f"features must hold {len(RESIDUAL_NAMES)} or "
+        if not len(RESIDUAL_NAMES) <= m <= len(ALL_RESIDUAL_NAMES):
+            raise InputError(f"features must hold {len(RESIDUAL_NAMES)} to "
                              f"{len(ALL_RESIDUAL_NAMES)} values", field="warm_start.features")
         shapes = {
             "start": (self.start, (2,)),
@@ -1500,6 +1533,9 @@ class ModelEvaluator:
         ]
         if self.targets.double_stance_2_s is not None:
             columns.append(t[:, 4] - t[:, 3])  # the other leg's heel strike to the AFO toe-off
+        if self.targets.shank_pitch_contralateral_hs_deg is not None:
+            # the AFO (stance) shank's pitch at the other leg's heel strike
+            columns.append(np.degrees(RES[:, K.R_HS_STANCE_PITCH + 1 - s]))
         features = np.column_stack(columns)
         features[~complete] = np.nan
         energy = np.where(complete, RES[:, K.R_WORK], np.nan)
@@ -1536,7 +1572,7 @@ def solve_cycle(
 
     opts = options or InverseOptions()
     seven = targets.double_stance_2_s is not None
-    six = replace(targets, double_stance_2_s=None)
+    six = replace(targets, double_stance_2_s=None, shank_pitch_contralateral_hs_deg=None)
     # the attempts, in order, until one is feasible: the full problem, then (for "prefer") the
     # seed's six constraints, then (with a weighted step metric) the same with the plain one
     first = six if seven and opts.contralateral == "ignore" else targets
@@ -1581,9 +1617,14 @@ def solve_cycle(
                                    afo_side=afo_side, model_options=model_options)
             ev7 = probe(np.asarray(solution.variables)[None, :])
             solution.extra["contralateral_residual_s"] = (
-                float(ev7.features[0, -1] - targets.double_stance_2_s)
+                float(ev7.features[0, 6] - targets.double_stance_2_s)
                 if ev7.complete[0] else None
             )
+            if targets.shank_pitch_contralateral_hs_deg is not None:
+                solution.extra["contralateral_pitch_residual_deg"] = (
+                    float(ev7.features[0, 7] - targets.shank_pitch_contralateral_hs_deg)
+                    if ev7.complete[0] else None
+                )
     solution.extra["contralateral"] = status
     solution.extra["model_lumped_parameters"] = evaluator.lumped_parameters(
         solution.variables

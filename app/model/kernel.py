@@ -126,7 +126,8 @@ R_NREC = 29
 R_TFF = 30  # foot-flat time in the two double stances (nan if none)
 R_MAXKNEE = 32  # max knee flexion left, right
 R_STEPFRONTMIN = 34  # min front vertical force in each double stance (2)
-NRES = 36
+R_HS_STANCE_PITCH = 36  # stance shank pitch (knee - hip, rad) at the heel strike of left, right
+NRES = 38
 
 REASONS = {
     0: "",
@@ -1181,6 +1182,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
         res[R_T + i] = np.nan
     res[R_TFF] = np.nan
     res[R_TFF + 1] = np.nan
+    res[R_HS_STANCE_PITCH] = np.nan
+    res[R_HS_STANCE_PITCH + 1] = np.nan
     res[R_MINCLEAR] = 1e9
     res[R_MINFRONT] = 1e9
     res[R_STEPFRONTMIN] = 1e9
@@ -1432,6 +1435,10 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 pos2[0], pos2[1], vel2[0], vel2[1] = _ppv(KS, PT_O_HEEL, y)
                 pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_ST_HEEL, y)
                 res[R_SL + o] = pos2[0] - pos[0]
+                # the other (stance) leg's shank pitch as its IMU would read it at this impact
+                # (angles are continuous across the impact): the inverse mode's contralateral
+                # pitch constraint (app.model.inverse)
+                res[R_HS_STANCE_PITCH + o] = th_b[3 * s + 1] - th_b[3 * s]
                 Cn = np.zeros(NC)
                 Cn[C_TYPE] = TYPE_B
                 Cn[C_ST] = o

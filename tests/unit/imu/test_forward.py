@@ -50,7 +50,7 @@ def closed_form_simulate(
         0.0,
         float(w.hs_t_s[0]),
         float(w.hs_t_s[0]) + 0.1,
-        float(w.to_t_s[1]) - 0.1,
+        float(w.to_t_s[1]) - 0.25,  # double stances as the model walks them (0.15-0.45 s)
         float(w.to_t_s[1]),
     ]
     doc = {
@@ -130,7 +130,11 @@ def test_pipeline_recovers_the_truth_from_the_written_session(synth):
     assert len(ex.cycles) >= 10
     assert np.median(errs[:, 0]) <= 0.02 and np.median(errs[:, 1]) <= 0.02
     assert np.median(errs[:, 2]) <= 0.02
-    assert np.max(errs[:, 3:]) <= 3.0
+    # the double's toe-off is smooth (150 deg/s through it): since the joins' angle mismatch is
+    # spread over the last double stance only, one cycle's toe-off is found 26 ms late, 3.9 deg
+    # of pitch (2.2 deg before); on the model's own sessions the toe-off pitch errors did not
+    # change (max 0.8-4.0 deg, docs/imu.md)
+    assert np.median(errs[:, 3:]) <= 1.5 and np.max(errs[:, 3:]) <= 4.5
     assert ex.rejected[0].reason == "standing"
 
 

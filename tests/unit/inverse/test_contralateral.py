@@ -79,7 +79,8 @@ def test_targets_take_the_contralateral_heel_strike_as_a_seventh_constraint() ->
     assert six.double_stance_2_s is None and len(six.measured()) == 6
     seven = CycleTargets.from_mapping({**base, "contralateral": {"t_heel_strike_s": 4.7}})
     assert seven.double_stance_2_s == pytest.approx(0.3)
-    assert seven.residual_names == ALL_RESIDUAL_NAMES and seven.measured()[-1] == pytest.approx(0.3)
+    assert seven.residual_names == ALL_RESIDUAL_NAMES[:7]
+    assert seven.measured()[-1] == pytest.approx(0.3)
     assert CycleTargets.from_mapping(seven.to_dict()) == seven
     missing = CycleTargets.from_mapping({**base, "contralateral": {"t_heel_strike_s": None}})
     assert missing.double_stance_2_s is None

@@ -33,7 +33,9 @@ def test_run_batch_reproduces_the_reference(pilot, name) -> None:
                          options=options_of(spec))
     got = run(pilot, P, REF["states"], start)
     want = REF[f"res/{name}"]
-    assert got.shape == want.shape == (50, K.NRES)
+    # the reference predates the result slots added since (R_HS_STANCE_PITCH): its columns
+    assert got.shape[0] == want.shape[0] == 50 and got.shape[1] >= want.shape[1]
+    got = got[:, : want.shape[1]]
     for col in (K.R_STATUS, K.R_PHASE, K.R_REASON):
         assert np.array_equal(got[:, col], want[:, col])
     np.testing.assert_allclose(got, want, rtol=RTOL, atol=ATOL, equal_nan=True)
@@ -43,7 +45,8 @@ def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
     P = parameter_vector(pilot, REFERENCE_LUMPED, k_afo_nm_per_deg=0.0,
                          afo_side="none", options=options_of({}))
     res, rec = record(pilot, P)
-    np.testing.assert_allclose(res, REF["rec/res"], rtol=RTOL, atol=ATOL, equal_nan=True)
+    want = REF["rec/res"]
+    np.testing.assert_allclose(res[: len(want)], want, rtol=RTOL, atol=ATOL, equal_nan=True)
     n = int(res[K.R_NREC])
     assert n == len(REF["rec/t"]) > 100
     for name, arr in zip(REC_NAMES, rec, strict=True):

@@ -1,0 +1,187 @@
+"""The AFO shank's pitch at the other leg's heel strike: the optional eighth constraint of the
+inverse problem (a departure from the seed), which pins the unimpaired side's step.
+
+At the other leg's heel strike the AFO leg is the straight stance leg, so its shank pitch is
+the leg's angle, and with both feet on the ground the closed chain fixes where the other foot
+lands: the unimpaired step moves about 0.03 m per degree of that pitch. The seven other
+constraints do not see it (docs/inverse.md, "Contralateral heel strike")."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.errors import InputError
+from app.imu.contralateral import session_contralateral_events
+from app.imu.forward import SynthConfig, synthesize_session
+from app.imu.pipeline import extract_cycles
+from app.model import kernel as K  # noqa: N812
+from app.model.anthropometry import anthropometry_from_stature
+from app.model.cycle import simulate
+from app.model.inverse import (
+    ALL_RESIDUAL_NAMES,
+    LUMPED_NAMES,
+    CycleTargets,
+    InverseOptions,
+    ModelEvaluator,
+    median_targets,
+    simulate_solution,
+    solve_cycle,
+)
+from app.model.parameters import LumpedParameters
+
+DATA = Path(__file__).parent / "data"
+K_AFO = 3.4
+
+
+@pytest.fixture(scope="module")
+def walked():
+    """A cycle the model walks from the AFO (left) toe-off, its Eq. 3-15 vector and the eight
+    constraints an ideal IMU measures on it."""
+    anth = anthropometry_from_stature(1.78, 68.4, "male")
+    init = json.loads((DATA / "walking_initial_state.json").read_text())
+    params = LumpedParameters().to_dict()
+    res = simulate(anth, LumpedParameters.from_dict(params), k_afo_nm_per_deg=K_AFO,
+                   afo_side="left", start_side="left", initial_state=init, output_dt_s=0.001)
+    assert res.complete
+    d = res.to_dict()
+    s = d["initial_state"]
+    x = np.array([s["theta_deg"][0], s["theta_deg"][2], s["thetadot_deg_s"][0],
+                  s["thetadot_deg_s"][2], *(params[n] for n in LUMPED_NAMES)])
+    t0, t1, _, t3, t4 = d["events_s"]
+    t = np.asarray(d["trajectory"]["t_s"])
+    th = np.asarray(d["trajectory"]["theta_deg"])
+    thd = np.asarray(d["trajectory"]["thetadot_deg_s"])
+    probe = CycleTargets(t1 - t0, t4 - t1, (th[0, 1] - th[0, 0], 0.0, 0.0),
+                         (thd[0, 1] - thd[0, 0], 0.0, 0.0), double_stance_2_s=t4 - t3,
+                         shank_pitch_contralateral_hs_deg=0.0)
+    f = ModelEvaluator(anth, probe, k_afo_nm_per_deg=K_AFO, afo_side="left")(x[None, :])
+    assert f.complete[0] and f.features.shape == (1, 8)
+    p, r = probe.shank_pitch_deg[0], probe.shank_pitch_rate_deg_s[0]
+    targets = CycleTargets(t1 - t0, t4 - t1, (p, f.features[0, 2], f.features[0, 4]),
+                           (r, f.features[0, 3], f.features[0, 5]), index=1,
+                           double_stance_2_s=t4 - t3,
+                           shank_pitch_contralateral_hs_deg=float(f.features[0, 7]))
+    return {"anth": anth, "x": x, "targets": targets, "doc": d, "t": t, "th": th}
+
+
+def test_the_kernel_reads_the_stance_shanks_pitch_at_each_heel_strike(walked) -> None:
+    d, t, th = walked["doc"], walked["t"], walked["th"]
+    _, t1, _, t3, _ = d["events_s"]
+    # at the other (right) leg's heel strike t3 the left leg stands; at t1 the right leg does
+    left_at_t3 = np.interp(t3, t, th[:, 1] - th[:, 0])
+    right_at_t1 = np.interp(t1, t, th[:, 4] - th[:, 3])
+    assert walked["targets"].shank_pitch_contralateral_hs_deg == pytest.approx(left_at_t3,
+                                                                             abs=0.1)
+    ev = ModelEvaluator(walked["anth"], walked["targets"], k_afo_nm_per_deg=K_AFO,
+                        afo_side="left")
+    res, _, _ = ev.raw(walked["x"][None, :])
+    assert np.degrees(res[0, K.R_HS_STANCE_PITCH + 1]) == pytest.approx(left_at_t3, abs=0.1)
+    assert np.degrees(res[0, K.R_HS_STANCE_PITCH]) == pytest.approx(right_at_t1, abs=0.1)
+    # the stance leg is straight then (its knee at the stop, within a degree of 0), so the
+    # pitch is the leg's angle from the vertical
+    i3 = int(np.searchsorted(t, t3))
+    assert abs(th[i3 - 1, 1]) < 1.0
+
+
+def test_targets_take_the_pitch_at_the_other_heel_strike_as_an_eighth_constraint() -> None:
+    base = {
+        "index": 2, "swing_time_s": 0.45, "stance_time_s": 0.9, "t_next_toe_off_s": 5.0,
+        "shank_pitch_deg": [45.0, -20.0, 50.0], "shank_pitch_rate_deg_s": [200.0, 10.0, 150.0],
+    }
+    eight = CycleTargets.from_mapping(
+        {**base, "contralateral": {"t_heel_strike_s": 4.7, "shank_pitch_deg": 22.5}})
+    assert eight.residual_names == ALL_RESIDUAL_NAMES and len(ALL_RESIDUAL_NAMES) == 8
+    assert eight.measured()[-2:] == pytest.approx([0.3, 22.5])
+    assert CycleTargets.from_mapping(eight.to_dict()) == eight
+    assert InverseOptions().tolerances(8)[-1] == InverseOptions().angle_tolerance_deg
+    seven = CycleTargets.from_mapping(
+        {**base, "contralateral": {"t_heel_strike_s": 4.7, "shank_pitch_deg": None}})
+    assert seven.residual_names == ALL_RESIDUAL_NAMES[:7]
+    assert median_targets([eight, eight]).shank_pitch_contralateral_hs_deg == 22.5
+    assert median_targets([seven, eight]).shank_pitch_contralateral_hs_deg == 22.5
+    with pytest.raises(InputError) as err:  # a pitch without its heel strike
+        CycleTargets.from_mapping({**base, "shank_pitch_contralateral_hs_deg": 20.0})
+    assert err.value.problems[0].field == "shank_pitch_contralateral_hs_deg"
+    assert "double_stance_2_s" in err.value.problems[0].message
+    with pytest.raises(InputError) as err:
+        CycleTargets.from_mapping({**base, "double_stance_2_s": 0.3,
+                                   "shank_pitch_contralateral_hs_deg": float("nan")})
+    assert err.value.problems[0].field == "shank_pitch_contralateral_hs_deg"
+
+
+def test_the_eighth_constraint_recovers_the_unimpaired_step_the_seven_leave_free(walked) -> None:
+    """From a warm start whose unimpaired side's parameters are 20 % low, the seven constraints
+    are met with the other leg's step 0.14 m short (measured: 0.67 against 0.81 m); with the
+    pitch at that leg's heel strike the step is recovered."""
+    anth, x, eight = walked["anth"], walked["x"], walked["targets"]
+    seven = replace(eight, shank_pitch_contralateral_hs_deg=None)
+    warm = x.copy()
+    warm[len(x) - 5:] *= 0.8  # k_212 .. k_223: the unimpaired side (seed side 2)
+    truth = walked["doc"]["gait"]["step_length_right_m"]
+    steps = {}
+    for targets in (seven, eight):
+        sol = solve_cycle(targets, anth, k_afo_nm_per_deg=K_AFO, afo_side="left",
+                          warm_start=[warm.tolist()])
+        assert sol.feasible, sol.message
+        assert sol.extra["contralateral"] == "met"
+        assert len(sol.residuals) == len(targets.measured())
+        gait = simulate_solution(sol, anth, k_afo_nm_per_deg=K_AFO, afo_side="left").to_dict()
+        steps[len(sol.residuals)] = gait["gait"]["step_length_right_m"]
+    assert abs(steps[7] - truth) > 0.08  # the seven leave it free: the warm start's error
+    assert abs(steps[8] - truth) < 0.03
+    assert "shank_pitch_contralateral_hs_deg" in sol.residuals_dict()
+
+
+def test_an_unmeetable_pitch_is_relaxed_with_the_double_stance_and_both_are_reported(
+    walked,
+) -> None:
+    t = walked["targets"]
+    off = replace(t, shank_pitch_contralateral_hs_deg=t.shank_pitch_contralateral_hs_deg + 40.0)
+    sol = solve_cycle(off, walked["anth"], k_afo_nm_per_deg=K_AFO, afo_side="left",
+                      warm_start=[walked["x"].tolist()],
+                      options=InverseOptions(max_evaluations=150))
+    assert sol.extra["contralateral"] == "relaxed"
+    assert sol.feasible and len(sol.residuals) == 6
+    assert sol.extra["contralateral_pitch_residual_deg"] < -20.0
+    assert abs(sol.extra["contralateral_residual_s"]) < 0.05
+
+
+@pytest.fixture(scope="module")
+def synth():
+    return synthesize_session(
+        SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", k_afo_nm_per_deg=K_AFO, cycles=4,
+                    seed=3)
+    )
+
+
+def test_the_pipeline_reads_the_pitch_at_the_other_heel_strike_within_a_degree(synth) -> None:
+    extraction = extract_cycles(synth.session, afo_side="left")
+    cycles = [c.to_dict() for c in extraction.cycles]
+    events = session_contralateral_events(synth.session, cycles,
+                                          pitch_deg=extraction.pitch.pitch_deg)
+    anth = anthropometry_from_stature(1.78, 68.4, "male")
+    truth_to = np.array([c["t_toe_off_s"] for c in synth.truth["cycles"]])
+    errors = []
+    for c, ev in zip(cycles, events, strict=True):
+        k = int(np.argmin(np.abs(truth_to - c["t_toe_off_s"])))
+        if abs(truth_to[k] - c["t_toe_off_s"]) > 0.1:
+            continue
+        true = synth.truth["cycles"][k]
+        res = simulate(anth, LumpedParameters.from_dict(true["lumped_parameters"]),
+                       k_afo_nm_per_deg=K_AFO, afo_side="left", start_side="left",
+                       initial_state=true["initial_state"], output_dt_s=0.001).to_dict()
+        tr = np.asarray(res["trajectory"]["t_s"])
+        th = np.asarray(res["trajectory"]["theta_deg"])
+        true_pitch = np.interp(res["events_s"][3], tr, th[:, 1] - th[:, 0])
+        assert ev.shank_pitch_deg is not None
+        errors.append(ev.shank_pitch_deg - true_pitch)
+        assert ev.to_dict()["shank_pitch_deg"] == ev.shank_pitch_deg
+    assert len(errors) >= 3
+    assert np.max(np.abs(errors)) < 1.0
+    with pytest.raises(ValueError, match="samples"):
+        session_contralateral_events(synth.session, cycles, pitch_deg=np.zeros(3))
