@@ -62,6 +62,12 @@ class SynthConfig:
     """``{theta_deg, thetadot_deg_s}`` to start from; None runs the model's periodic search."""
     anthropometry: dict | None = None
     """Measured anthropometry (``Anthropometry.to_dict`` form); None: from stature and mass."""
+    chain_pitch: bool = True
+    """Start each cycle with the AFO shank's pitch and pitch rate where the previous one ended
+    (the back knee and its rate set from the perturbed back hip), so that the recorded pitch and
+    rate at every toe-off are both cycles' own; the other state entries are drawn around the
+    periodic state. False: every entry drawn (the joins then blend a few degrees of mismatch
+    into the previous cycle's push-off, and its next-toe-off pitch is not its own)."""
     min_join_s: float = 0.3
     """Shortest stretch (s) before a cycle's end over which the shank-angle mismatch with the
     next cycle's start is spread (the last double stance when it is longer)."""
@@ -165,10 +171,15 @@ def synthesize_session(
     # that every listed cycle is preceded and followed by a swing, as the event rules need
     n_sim = cfg.cycles + 2
     for i in range(n_sim):
+        end = pieces[-1].get("end_state") if pieces and cfg.chain_pitch else None
         for attempt in range(cfg.max_tries_per_cycle):
             scale = 1.0 if attempt < cfg.max_tries_per_cycle // 2 else 0.5
             th = th0 + scale * cfg.state_sd_deg * rng.standard_normal(6)
             td = td0 + scale * 5.0 * cfg.state_sd_deg * rng.standard_normal(6)
+            if end is not None:  # the back (AFO) knee continues the previous shank pitch
+                b = 3 * side
+                th[b + 1] = th[b] + end["theta_deg"][b + 1] - end["theta_deg"][b]
+                td[b + 1] = td[b] + end["thetadot_deg_s"][b + 1] - end["thetadot_deg_s"][b]
             values = {
                 n: float(getattr(base_params, n))
                 * math.exp(scale * cfg.params_cv * rng.standard_normal())

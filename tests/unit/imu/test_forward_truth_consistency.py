@@ -1,0 +1,66 @@
+"""A synthetic session's truth is what its cycles walked: at each event the recorded shank pitch
+(what a perfect IMU reads) is the cycle's own model value, so a round trip can be exact.
+
+The joins between cycles (``app.imu.forward``): each cycle starts with the AFO shank's pitch and
+rate where the previous one ended (``SynthConfig.chain_pitch``), and what little mismatch is
+left is spread over the last double stance only, after the other leg's heel strike."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.imu.forward import SynthConfig, synthesize_session
+from app.model.anthropometry import Anthropometry
+from app.model.cycle import simulate
+from app.model.parameters import LumpedParameters
+
+K_AFO = 3.4
+
+
+def _own_values(truth: dict) -> list[dict]:
+    """Each truth cycle re-walked alone: its pitch at the other leg's heel strike and its pitch
+    and rate at its own end (the next toe-off)."""
+    anth = Anthropometry.from_dict(truth["anthropometry"])
+    out = []
+    for c in truth["cycles"]:
+        d = simulate(anth, LumpedParameters.from_dict(c["lumped_parameters"] or {}),
+                     k_afo_nm_per_deg=truth["k_afo_nm_per_deg"], afo_side="left",
+                     start_side="left", initial_state=c["initial_state"],
+                     output_dt_s=0.001).to_dict()
+        t = np.asarray(d["trajectory"]["t_s"])
+        th = np.asarray(d["trajectory"]["theta_deg"])
+        end = d["end_state"]
+        out.append({
+            "pitch_t3": float(np.interp(d["events_s"][3], t, th[:, 1] - th[:, 0])),
+            "pitch_t2": end["theta_deg"][1] - end["theta_deg"][0],
+            "rate_t2": end["thetadot_deg_s"][1] - end["thetadot_deg_s"][0],
+        })
+    return out
+
+
+@pytest.fixture(scope="module", params=[True, False], ids=["chained", "independent"])
+def session(request):
+    cfg = SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", k_afo_nm_per_deg=K_AFO,
+                      cycles=8, seed=11, chain_pitch=request.param)
+    synth = synthesize_session(cfg)
+    return request.param, synth.truth, _own_values(synth.truth)
+
+
+def test_the_recorded_pitch_at_the_other_legs_heel_strike_is_the_cycles_own(session) -> None:
+    _, truth, own = session
+    err = [c["shank_pitch_contralateral_hs_deg"] - o["pitch_t3"]
+           for c, o in zip(truth["cycles"], own, strict=True)]
+    assert np.max(np.abs(err)) < 0.2
+
+
+def test_chained_cycles_record_their_own_pitch_and_rate_at_the_next_toe_off(session) -> None:
+    chained, truth, own = session
+    pitch = np.abs([c["shank_pitch_deg"][2] - o["pitch_t2"]
+                    for c, o in zip(truth["cycles"], own, strict=True)])
+    rate = np.abs([c["shank_pitch_rate_deg_s"][2] - o["rate_t2"]
+                   for c, o in zip(truth["cycles"], own, strict=True)])
+    if chained:
+        assert np.median(pitch) < 0.3 and np.median(rate) < 5.0
+    else:  # each cycle's start drawn on its own: the next start's pitch is recorded instead
+        assert np.median(pitch) > 0.5 and np.median(rate) > 5.0
