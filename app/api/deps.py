@@ -1,9 +1,16 @@
 """``Annotated`` dependencies so routes read as plain functions: the database session, the
-settings, and who is calling (anonymous callers get 401; callers of the wrong kind 403)."""
+settings, and who is calling (anonymous callers get 401; callers of the wrong kind 403).
+
+The dependencies that do no I/O are ``async def``: FastAPI runs them on the event loop, where a
+plain ``def`` dependency would be one more hand-over to a thread and back (under load each
+hand-over waits for a CPU, like a database round trip). Those that may block (the database
+session, the caller's lookup) stay ``def``.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -21,11 +28,11 @@ from app.storage import Storage
 DEVICE_TOKEN_PREFIX = "afod_"
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_storage(request: Request) -> Storage:
+async def get_storage(request: Request) -> Storage:
     return request.app.state.storage
 
 
@@ -50,6 +57,13 @@ def get_db(request: Request) -> Iterator[Session]:
     """The request's database session. GET and HEAD requests only read (and write the audit
     entry of the read, one row): their session is in autocommit (:func:`read_sessionmaker`);
     every other method gets a transaction the route commits."""
+    with request_session(request) as db:
+        yield db
+
+
+@contextmanager
+def request_session(request: Request) -> Iterator[Session]:
+    """:func:`get_db`'s session, rolled back (a no-op in autocommit) and closed after."""
     if request.method in READ_METHODS:
         db = read_sessionmaker(request)()
     else:
@@ -121,7 +135,7 @@ def get_principal(request: Request, db: SessionDep, settings: SettingsDep) -> Pr
 OptionalPrincipal = Annotated[Principal | None, Depends(get_principal)]
 
 
-def require_user(principal: OptionalPrincipal) -> Principal:
+async def require_user(principal: OptionalPrincipal) -> Principal:
     if principal is None:
         raise _unauthorized()
     if principal.kind != "user":
@@ -129,24 +143,29 @@ def require_user(principal: OptionalPrincipal) -> Principal:
     return principal
 
 
-def require_admin(principal: Annotated[Principal, Depends(require_user)]) -> Principal:
+async def require_admin(principal: Annotated[Principal, Depends(require_user)]) -> Principal:
     if principal.role != "admin":
         raise _forbidden("this route is for administrators")
     return principal
 
 
+def check_reader(principal: Principal | None, scope: str) -> Principal:
+    """``principal`` if it may read with ``scope`` (a clinician, or a client granted it)."""
+    if principal is None:
+        raise _unauthorized()
+    if not principal.can_read(scope):
+        raise _forbidden(f"needs a clinician or a client with scope {scope!r}")
+    return principal
+
+
 def _reader(scope: str):
-    def dependency(principal: OptionalPrincipal) -> Principal:
-        if principal is None:
-            raise _unauthorized()
-        if not principal.can_read(scope):
-            raise _forbidden(f"needs a clinician or a client with scope {scope!r}")
-        return principal
+    async def dependency(principal: OptionalPrincipal) -> Principal:
+        return check_reader(principal, scope)
 
     return dependency
 
 
-def require_device(principal: OptionalPrincipal) -> Principal:
+async def require_device(principal: OptionalPrincipal) -> Principal:
     if principal is None:
         raise _unauthorized()
     if principal.kind != "device":
@@ -154,7 +173,11 @@ def require_device(principal: OptionalPrincipal) -> Principal:
     return principal
 
 
-def get_origin(request: Request) -> RequestOrigin:
+async def get_origin(request: Request) -> RequestOrigin:
+    return origin_of(request)
+
+
+def origin_of(request: Request) -> RequestOrigin:
     route = request.scope.get("route")
     return RequestOrigin(
         client_ip=request.client.host if request.client else None,

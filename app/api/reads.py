@@ -10,22 +10,28 @@ patient_id=...)``; :func:`page` builds the ``{items, total, limit, offset}`` ans
 from __future__ import annotations
 
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any, TypeVar
 
-from fastapi import Depends, Query
+from fastapi import Depends, Query, Request
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
 from app.api import service
-from app.api.deps import AUTOCOMMIT, ApiReader, FhirReader, OriginDep, SessionDep
+from app.api.deps import (
+    AUTOCOMMIT,
+    check_reader,
+    get_principal,
+    origin_of,
+    request_session,
+)
 from app.db import repository as repo
 from app.db.models import Patient
 from app.schemas.common import Page
 from app.security import audit
 from app.security.audit import RequestOrigin
-from app.security.principal import Principal
+from app.security.principal import SCOPE_API_READ, SCOPE_FHIR_READ, Principal
 
 T = TypeVar("T")
 M = TypeVar("M", bound=BaseModel)
@@ -37,7 +43,7 @@ class PageQuery:
     offset: int
 
 
-def page_query(
+async def page_query(
     limit: Annotated[int, Query(ge=1, le=200)] = 50,
     offset: Annotated[int, Query(ge=0)] = 0,
 ) -> PageQuery:
@@ -115,15 +121,25 @@ class ReadContext:
         return self.get_audited(Patient, patient_id, "patient", audit_as=audit_as, own=own)
 
 
-def _api_context(db: SessionDep, reader: ApiReader, origin: OriginDep) -> ReadContext:
-    return ReadContext(db=db, principal=reader, origin=origin)
+def _context(scope: str) -> Callable[[Request], Iterator[ReadContext]]:
+    """One dependency for a read: the session, the caller (who must read with ``scope``) and
+    the origin. FastAPI solves each dependency of a route separately, and runs each plain
+    ``def`` one on a thread; this is one hand-over to a thread to enter (the caller's lookup
+    is a database round trip) and one to leave, with the same checks as
+    :data:`~app.api.deps.SessionDep` + :data:`~app.api.deps.ApiReader` +
+    :data:`~app.api.deps.OriginDep`."""
+
+    def dependency(request: Request) -> Iterator[ReadContext]:
+        with request_session(request) as db:
+            principal = get_principal(request, db, request.app.state.settings)
+            yield ReadContext(
+                db=db, principal=check_reader(principal, scope), origin=origin_of(request)
+            )
+
+    return dependency
 
 
-def _fhir_context(db: SessionDep, reader: FhirReader, origin: OriginDep) -> ReadContext:
-    return ReadContext(db=db, principal=reader, origin=origin)
-
-
-ApiRead = Annotated[ReadContext, Depends(_api_context)]
+ApiRead = Annotated[ReadContext, Depends(_context(SCOPE_API_READ))]
 """A clinician, or an EHR client with ``api.read``."""
-FhirRead = Annotated[ReadContext, Depends(_fhir_context)]
+FhirRead = Annotated[ReadContext, Depends(_context(SCOPE_FHIR_READ))]
 """A clinician, or an EHR client with ``fhir.read``."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import uuid
 from collections.abc import Sequence
 from datetime import datetime
+from functools import lru_cache
 from typing import Any, TypeVar
 
 import sqlalchemy as sa
@@ -49,13 +50,19 @@ TENANT_MODELS = (
 def readable(principal: Principal, model: type[M]) -> sa.Select[tuple[M]]:
     """``SELECT model`` restricted to what ``principal`` may read. Devices read nothing; EHR
     clients read no simulation jobs (analyses of kind ``simulate``)."""
+    return _readable(principal.kind, principal.organisation_id, model)
+
+
+def _readable(kind: str, organisation_id: Any, model: type[M]) -> sa.Select[tuple[M]]:
+    """:func:`readable` for a caller of ``kind`` in ``organisation_id`` (a value, or a bind
+    parameter in a statement built once and run with each caller's organisation)."""
     if model not in TENANT_MODELS:
         raise TypeError(f"{model.__name__} is not tenant data")
     stmt = sa.select(model)
-    if principal.kind == "device":
+    if kind == "device":
         return stmt.where(sa.false())
-    stmt = stmt.where(model.organisation_id == principal.organisation_id)  # type: ignore[attr-defined]
-    if model is Analysis and principal.kind == "client":
+    stmt = stmt.where(model.organisation_id == organisation_id)  # type: ignore[attr-defined]
+    if model is Analysis and kind == "client":
         # a simulation job is a clinician's work item, not a patient result: EHR clients do
         # not see it at all (404 like any id they may not read)
         stmt = stmt.where(Analysis.kind != "simulate")
@@ -86,6 +93,37 @@ def paginate(
     return [row[0] for row in rows], int(rows[0][-1])
 
 
+_AUDIT_GIVEN = (
+    "id", "at", "organisation_id", "actor_kind", "actor_id", "action", "resource_type",
+    "client_ip", "route",
+)  # fmt: skip
+
+
+@lru_cache(maxsize=64)
+def _audited_statement(model: type[Any], kind: str, resource_is_row: bool) -> sa.Select[Any]:
+    """``SELECT model WHERE id = :row_id`` (filtered as :func:`readable` filters for a caller
+    of ``kind``, the organisation a bind parameter) with the audit insert a data-modifying CTE
+    of it; the audit row's fields are bind parameters ``audit_<column>``, its ``patient_id``
+    (and with ``resource_is_row`` its ``resource_id``) come from the row. Built once per
+    (model, kind): building the CTE and its column collections costs about as much CPU as the
+    rest of a read."""
+    found = (
+        _readable(kind, sa.bindparam("organisation_id", type_=sa.Uuid()), model)
+        .where(model.id == sa.bindparam("row_id", type_=sa.Uuid()))
+        .cte("found")
+    )
+    columns = AuditEvent.__table__.c
+    given = list(_AUDIT_GIVEN) + ([] if resource_is_row else ["resource_id"])
+    values = [sa.bindparam(f"audit_{k}", type_=columns[k].type).label(k) for k in given]
+    values.append(found.c["id" if model is Patient else "patient_id"].label("patient_id"))
+    if resource_is_row:
+        values.append(sa.cast(found.c.id, sa.String).label("resource_id"))
+    insert = sa.insert(AuditEvent).from_select(
+        [v.name for v in values], sa.select(*values).select_from(found), include_defaults=False
+    )
+    return sa.select(aliased(model, found)).add_cte(insert.cte("audited"))
+
+
 def get_audited(
     *,
     db: Session,
@@ -102,39 +140,24 @@ def get_audited(
     On PostgreSQL one statement (the insert a data-modifying CTE of the select: one round trip,
     both or neither), elsewhere a select and, if found, an insert. The caller commits (or runs
     in autocommit)."""
-    stmt = readable(principal, model).where(model.id == row_id)  # type: ignore[attr-defined]
-    patient_key = "id" if model is Patient else "patient_id"
-    if db.get_bind().dialect.name != "postgresql":
-        row = db.scalar(stmt)
+    if principal.kind == "device" or db.get_bind().dialect.name != "postgresql":
+        row = db.scalar(readable(principal, model).where(model.id == row_id))  # type: ignore[attr-defined]
         if row is not None:
-            event.patient_id = getattr(row, patient_key)
+            event.patient_id = row.id if model is Patient else row.patient_id  # type: ignore[attr-defined]
             if resource_is_row:
                 event.resource_id = str(row.id)  # type: ignore[attr-defined]
             db.add(event)
             db.flush()
         return row
-    found = stmt.cte("found")
-    given = {
-        "id": event.id or uuid.uuid4(),
-        "at": event.at or utcnow(),
-        **{
-            key: getattr(event, key)
-            for key in ("organisation_id", "actor_kind", "actor_id", "action", "resource_type",
-                        "client_ip", "route")
-        },
-    }  # fmt: skip
+    params = {f"audit_{k}": getattr(event, k) for k in _AUDIT_GIVEN}
+    params["audit_id"] = params["audit_id"] or uuid.uuid4()
+    params["audit_at"] = params["audit_at"] or utcnow()
     if not resource_is_row:
-        given["resource_id"] = event.resource_id
-    columns = AuditEvent.__table__.c
-    values = [sa.literal(v, columns[k].type).label(k) for k, v in given.items()]
-    values.append(found.c[patient_key].label("patient_id"))
-    if resource_is_row:
-        values.append(sa.cast(found.c.id, sa.String).label("resource_id"))
-    insert = sa.insert(AuditEvent).from_select(
-        [v.name for v in values], sa.select(*values).select_from(found), include_defaults=False
+        params["audit_resource_id"] = event.resource_id
+    stmt = _audited_statement(model, principal.kind, resource_is_row)
+    return db.scalar(
+        stmt, {"organisation_id": principal.organisation_id, "row_id": row_id, **params}
     )
-    query = sa.select(aliased(model, found)).add_cte(insert.cte("audited"))
-    return db.scalar(query)
 
 
 # ---------------------------------------------------------------------- organisations / users
@@ -365,13 +388,25 @@ def patient_summaries(
     *, db: Session, principal: Principal, patient_id: uuid.UUID
 ) -> Sequence[tuple[GaitSession, SessionSummary]]:
     """Each session of the patient with the summary of its latest succeeded analysis."""
+    stmt = _patient_summaries_statement(principal.kind)
+    params = {"organisation_id": principal.organisation_id, "patient_id": patient_id}
+    return [(row[0], row[1]) for row in db.execute(stmt, params).all()]
+
+
+@lru_cache(maxsize=8)
+def _patient_summaries_statement(kind: str) -> sa.Select[Any]:
+    """:func:`patient_summaries`' statement for a caller of ``kind``, built once (the subquery
+    and its column collection cost more CPU than running it), the organisation and the patient
+    bind parameters."""
+    organisation_id = sa.bindparam("organisation_id", type_=sa.Uuid())
+    patient_id = sa.bindparam("patient_id", type_=sa.Uuid())
     latest = (
         sa.select(
             Analysis.session_id.label("session_id"),
             sa.func.max(Analysis.finished_at).label("finished_at"),
         )
         .where(
-            Analysis.organisation_id == principal.organisation_id,
+            Analysis.organisation_id == organisation_id,
             Analysis.patient_id == patient_id,
             Analysis.kind == "session",
             Analysis.status == "succeeded",
@@ -379,8 +414,8 @@ def patient_summaries(
         .group_by(Analysis.session_id)
         .subquery()
     )
-    stmt = (
-        readable(principal, GaitSession)
+    return (
+        _readable(kind, organisation_id, GaitSession)
         .add_columns(SessionSummary)
         .join(SessionSummary, SessionSummary.session_id == GaitSession.id)
         .join(Analysis, Analysis.id == SessionSummary.analysis_id)
@@ -396,7 +431,6 @@ def patient_summaries(
             sa.func.coalesce(GaitSession.recorded_at, GaitSession.uploaded_at), GaitSession.id
         )
     )
-    return [(row[0], row[1]) for row in db.execute(stmt).all()]
 
 
 def latest_sessions(

@@ -25,7 +25,7 @@ from app.db.migrate import upgrade
 from app.db.models import AuditEvent
 from app.main import create_app
 from app.settings import Settings
-from tests.service_helpers import imu_csv, make_clinic
+from tests.service_helpers import PATIENT, imu_csv, make_clinic
 
 PG_ADMIN = "postgresql://postgres@127.0.0.1:5432/test"
 PG_BASE = "postgresql+psycopg://postgres@127.0.0.1:5432/"
@@ -125,6 +125,7 @@ def pg_app(tmp_path: Path) -> Iterator[tuple[Settings, TestClient]]:
             conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
 
 
+SIMULATION = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male", "k_afo_nm_per_deg": 0.0}
 PING = ";"  # the pool's pre-ping (a restarted PostgreSQL stays invisible to requests)
 
 EXPECTED = {
@@ -197,3 +198,32 @@ def test_each_read_is_a_few_round_trips_and_still_audited(pg_app) -> None:
     assert {k: q for k, (q, _n) in counted.items()} == EXPECTED
     # one round trip per query: nothing else went over the wire
     assert {k: n for k, (_q, n) in counted.items()} == {k: len(q) for k, q in EXPECTED.items()}
+
+
+def test_the_one_statement_read_keeps_each_callers_filter(pg_app) -> None:
+    """The audited read's statement is built once per model and caller kind: an EHR client
+    reads the organisation's patient (audited as the client) but not a clinician's simulation
+    job, nor another organisation's patient; a clinician reads the job."""
+    settings, client = pg_app
+    url = settings.effective_database_url
+    with sessionmaker_for(url)() as db:
+        clinic = make_clinic(client, db, "Clinic A")
+        other = make_clinic(client, db, "Clinic B", patient={**PATIENT, "mrn": "MRN-B"})
+    job = client.post("/api/v1/simulate", json=SIMULATION, headers=clinic.clinician)
+    assert job.status_code == 202, job.text
+    job_id = job.json()["id"]
+    assert client.get(f"/api/v1/analyses/{job_id}", headers=clinic.clinician).status_code == 200
+    assert client.get(f"/api/v1/analyses/{job_id}", headers=clinic.ehr).status_code == 404
+    r = client.get(f"/api/v1/patients/{clinic.patient_id}", headers=clinic.ehr)
+    assert r.status_code == 200 and r.json()["id"] == clinic.patient_id
+    for caller in (clinic.ehr, clinic.clinician):
+        assert client.get(f"/api/v1/patients/{other.patient_id}", headers=caller).status_code == 404
+    with sessionmaker_for(url)() as db:
+        reads = db.scalars(
+            sa.select(AuditEvent).where(AuditEvent.action == "read").order_by(AuditEvent.at)
+        ).all()
+    assert [(e.actor_kind, e.resource_type, e.resource_id) for e in reads] == [
+        ("user", "Analysis", job_id),
+        ("client", "Patient", clinic.patient_id),
+    ]
+    assert reads[1].patient_id == uuid.UUID(clinic.patient_id)
