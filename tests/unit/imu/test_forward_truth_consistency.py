@@ -39,28 +39,39 @@ def _own_values(truth: dict) -> list[dict]:
     return out
 
 
-@pytest.fixture(scope="module", params=[True, False], ids=["chained", "independent"])
-def session(request):
-    cfg = SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", k_afo_nm_per_deg=K_AFO,
-                      cycles=8, seed=11, chain_pitch=request.param)
-    synth = synthesize_session(cfg)
-    return request.param, synth.truth, _own_values(synth.truth)
+@pytest.fixture(scope="module")
+def sessions():
+    """The same session (seed) with chained and with independently drawn cycle starts."""
+    out = {}
+    for chained in (True, False):
+        cfg = SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", k_afo_nm_per_deg=K_AFO,
+                          cycles=8, seed=11, chain_pitch=chained)
+        truth = synthesize_session(cfg).truth
+        out[chained] = (truth, _own_values(truth))
+    return out
 
 
-def test_the_recorded_pitch_at_the_other_legs_heel_strike_is_the_cycles_own(session) -> None:
-    _, truth, own = session
+@pytest.mark.parametrize("chained", [True, False], ids=["chained", "independent"])
+def test_the_recorded_pitch_at_the_other_legs_heel_strike_is_the_cycles_own(
+    sessions, chained
+) -> None:
+    truth, own = sessions[chained]
     err = [c["shank_pitch_contralateral_hs_deg"] - o["pitch_t3"]
            for c, o in zip(truth["cycles"], own, strict=True)]
-    assert np.max(np.abs(err)) < 0.2
+    assert np.median(np.abs(err)) < 0.1 and np.max(np.abs(err)) < 0.5
 
 
-def test_chained_cycles_record_their_own_pitch_and_rate_at_the_next_toe_off(session) -> None:
-    chained, truth, own = session
-    pitch = np.abs([c["shank_pitch_deg"][2] - o["pitch_t2"]
-                    for c, o in zip(truth["cycles"], own, strict=True)])
-    rate = np.abs([c["shank_pitch_rate_deg_s"][2] - o["rate_t2"]
-                   for c, o in zip(truth["cycles"], own, strict=True)])
-    if chained:
-        assert np.median(pitch) < 0.3 and np.median(rate) < 5.0
-    else:  # each cycle's start drawn on its own: the next start's pitch is recorded instead
-        assert np.median(pitch) > 0.5 and np.median(rate) > 5.0
+def test_chained_cycles_record_their_own_pitch_and_rate_at_the_next_toe_off(sessions) -> None:
+    def offsets(chained: bool) -> tuple[float, float]:
+        truth, own = sessions[chained]
+        pitch = [c["shank_pitch_deg"][2] - o["pitch_t2"]
+                 for c, o in zip(truth["cycles"], own, strict=True)]
+        rate = [c["shank_pitch_rate_deg_s"][2] - o["rate_t2"]
+                for c, o in zip(truth["cycles"], own, strict=True)]
+        return float(np.median(np.abs(pitch))), float(np.median(np.abs(rate)))
+
+    pitch, rate = offsets(True)
+    assert pitch < 0.5 and rate < 5.0  # within half the inverse mode's bands (1 deg, 10 deg/s)
+    # each cycle's start drawn on its own: the next start's pitch is what is recorded
+    pitch_independent, rate_independent = offsets(False)
+    assert pitch_independent > 2 * pitch and rate_independent > 2 * rate

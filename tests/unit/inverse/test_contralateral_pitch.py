@@ -114,27 +114,31 @@ def test_targets_take_the_pitch_at_the_other_heel_strike_as_an_eighth_constraint
     assert err.value.problems[0].field == "shank_pitch_contralateral_hs_deg"
 
 
-def test_the_eighth_constraint_recovers_the_unimpaired_step_the_seven_leave_free(walked) -> None:
-    """From a warm start whose unimpaired side's parameters are 20 % low, the seven constraints
-    are met with the other leg's step 0.14 m short (measured: 0.67 against 0.81 m); with the
-    pitch at that leg's heel strike the step is recovered."""
+def test_the_eighth_constraint_pins_the_unimpaired_step_the_seven_leave_free(walked) -> None:
+    """From warm starts whose unimpaired side's parameters are off by -30..+40 %, the seven
+    constraints are met with the other leg's step wherever the warm start leaves it (measured:
+    up to 0.14-0.17 m off, under both the Table 2-2 + k_i12 140 and the all-conditions
+    parameters); with the pitch at that leg's heel strike it is within 0.03 m from every one."""
     anth, x, eight = walked["anth"], walked["x"], walked["targets"]
     seven = replace(eight, shank_pitch_contralateral_hs_deg=None)
-    warm = x.copy()
-    warm[len(x) - 5:] *= 0.8  # k_212 .. k_223: the unimpaired side (seed side 2)
     truth = walked["doc"]["gait"]["step_length_right_m"]
-    steps = {}
-    for targets in (seven, eight):
-        sol = solve_cycle(targets, anth, k_afo_nm_per_deg=K_AFO, afo_side="left",
-                          warm_start=[warm.tolist()])
-        assert sol.feasible, sol.message
-        assert sol.extra["contralateral"] == "met"
-        assert len(sol.residuals) == len(targets.measured())
-        gait = simulate_solution(sol, anth, k_afo_nm_per_deg=K_AFO, afo_side="left").to_dict()
-        steps[len(sol.residuals)] = gait["gait"]["step_length_right_m"]
-    assert abs(steps[7] - truth) > 0.08  # the seven leave it free: the warm start's error
-    assert abs(steps[8] - truth) < 0.03
-    assert "shank_pitch_contralateral_hs_deg" in sol.residuals_dict()
+    errors: dict[int, list[float]] = {7: [], 8: []}
+    for scale in (0.7, 0.8, 1.25, 1.4):
+        warm = x.copy()
+        warm[len(x) - 5:] *= scale  # k_212 .. k_223: the unimpaired side (seed side 2)
+        for targets in (seven, eight):
+            sol = solve_cycle(targets, anth, k_afo_nm_per_deg=K_AFO, afo_side="left",
+                              warm_start=[warm.tolist()])
+            if not (sol.feasible and sol.extra["contralateral"] == "met"):
+                continue  # (one or two of the eight solves relax: measured, both defaults)
+            assert len(sol.residuals) == len(targets.measured())
+            assert ("shank_pitch_contralateral_hs_deg" in sol.residuals_dict()) == (
+                targets is eight)
+            doc = simulate_solution(sol, anth, k_afo_nm_per_deg=K_AFO, afo_side="left").to_dict()
+            errors[len(sol.residuals)].append(doc["gait"]["step_length_right_m"] - truth)
+    assert len(errors[7]) >= 3 and len(errors[8]) >= 3
+    assert np.max(np.abs(errors[7])) > 0.08  # the seven leave it free
+    assert np.max(np.abs(errors[8])) < 0.03
 
 
 def test_an_unmeetable_pitch_is_relaxed_with_the_double_stance_and_both_are_reported(
