@@ -188,11 +188,15 @@ async def run_load(
     seconds: float,
     concurrency: int,
     rate: float | None = None,
+    read_rate: float | None = None,
 ) -> dict[str, Any]:
     """``concurrency`` upload loops back to back, or with ``rate`` paced: upload k starts at
     ``k / rate`` s (a loop that is behind starts the next at once, so no more than
     ``concurrency`` are in flight and a slower service accepts fewer). Uploads go to
-    ``ingest_url``, reads to ``base_url`` (the same with one API pool)."""
+    ``ingest_url``, reads to ``base_url`` (the same with one API pool). The readers read
+    back to back with a 50 ms pause after each patient's pages, or with ``read_rate`` paced
+    (read k starts at k / read_rate s, over all readers): the same read load whatever the
+    reads' latency, where back to back a faster service is also asked for more reads."""
     uploads: list[tuple[float, int]] = []
     reads: list[tuple[float, int]] = []
     analysis_ids: list[str] = []
@@ -206,6 +210,7 @@ async def run_load(
     ):
 
         slots = iter(range(10**9))
+        read_slots = iter(range(10**9))
         start = time.monotonic()
 
         async def device_loop() -> None:
@@ -243,6 +248,11 @@ async def run_load(
                 if analysis_ids:
                     paths.append(f"/api/v1/analyses/{analysis_ids[-1 - (i % len(analysis_ids))]}")
                 for path in paths:
+                    if read_rate is not None:  # read k starts at k / read_rate s
+                        due = start + next(read_slots) / read_rate
+                        if due >= stop:
+                            return
+                        await asyncio.sleep(max(0.0, due - time.monotonic()))
                     t0 = time.perf_counter()
                     try:
                         status = (await client.get(path, headers=headers)).status_code
@@ -250,7 +260,8 @@ async def run_load(
                         status = 0
                     reads.append((time.perf_counter() - t0, status))
                 i += 1
-                await asyncio.sleep(0.05)
+                if read_rate is None:
+                    await asyncio.sleep(0.05)
 
         t0 = time.perf_counter()
         await asyncio.gather(
@@ -429,6 +440,11 @@ def main() -> int:
     parser.add_argument("--patients", type=int, default=6)
     parser.add_argument("--readers", type=int, default=2)
     parser.add_argument(
+        "--read-rate", type=float, default=None,
+        help="reads/s offered over all readers (paced); default: back to back, 50 ms pause "
+        "after each patient's pages",
+    )
+    parser.add_argument(
         "--api-processes", type=int, default=2,
         help="API processes (the reads pool when --ingest-processes > 0)",
     )
@@ -575,7 +591,7 @@ def main() -> int:
             run = asyncio.run(
                 run_load(
                     base_url, ingest_url, devices, readers, patient_ids, body, args.seconds,
-                    args.concurrency, args.rate,
+                    args.concurrency, args.rate, args.read_rate,
                 )
             )
             cpu1 = cpu_snapshot(groups)
@@ -618,6 +634,7 @@ def main() -> int:
                 "concurrency": args.concurrency,
                 "offered_uploads_per_s": args.rate,
                 "readers": args.readers,
+                "offered_reads_per_s": args.read_rate,
                 "worker_nice": "/".join(map(str, worker_nice)),
                 "seconds": run["wall_s"],
                 "load_avg_before_raw_during_after": [load_before, load_mid, load_after],
@@ -668,6 +685,11 @@ def print_phase(out: dict[str, Any], raw_processes: int) -> None:
         + (
             f", paced at {out['offered_uploads_per_s']:g} uploads/s"
             if out["offered_uploads_per_s"]
+            else ""
+        )
+        + (
+            f", reads paced at {out['offered_reads_per_s']:g}/s"
+            if out["offered_reads_per_s"]
             else ""
         )
         + "; load average (1/5/15 min) "
