@@ -417,6 +417,8 @@ def analyze_cycle(
             "seed": seed,
             "contralateral": solution.extra.get("contralateral"),
             "contralateral_residual_s": solution.extra.get("contralateral_residual_s"),
+            "contralateral_pitch_residual_deg": solution.extra.get(
+                "contralateral_pitch_residual_deg"),
         },
     }
     if include_trajectory:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.analysis.session import analyze_cycle
 from app.errors import InputError
 from app.imu.contralateral import session_contralateral_events
 from app.imu.forward import SynthConfig, synthesize_session
@@ -35,6 +36,7 @@ from app.model.inverse import (
 from app.model.parameters import LumpedParameters
 
 DATA = Path(__file__).parent / "data"
+SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
 K_AFO = 3.4
 
 
@@ -153,6 +155,14 @@ def test_an_unmeetable_pitch_is_relaxed_with_the_double_stance_and_both_are_repo
     assert sol.feasible and len(sol.residuals) == 6
     assert sol.extra["contralateral_pitch_residual_deg"] < -20.0
     assert abs(sol.extra["contralateral_residual_s"]) < 0.05
+    entry = analyze_cycle(off.to_dict(), subject=SUBJECT, k_afo_nm_per_deg=K_AFO,
+                          afo_side="left", warm_start=[walked["x"].tolist()],
+                          options=InverseOptions(max_evaluations=150), include_trajectory=False)
+    assert entry["solver"]["contralateral"] == "relaxed"
+    assert entry["solver"]["contralateral_pitch_residual_deg"] == pytest.approx(
+        sol.extra["contralateral_pitch_residual_deg"])
+    assert entry["measured"]["shank_pitch_contralateral_hs_deg"] == pytest.approx(
+        off.shank_pitch_contralateral_hs_deg)
 
 
 @pytest.fixture(scope="module")
