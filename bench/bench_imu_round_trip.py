@@ -7,7 +7,7 @@ and HS, and, on the same session, the TO error and pitch errors of the rules bef
 correction, the windowed force term, the angular-acceleration term, the gate and the
 stride-tilt correction).
 Run: .venv/bin/python bench/bench_imu_round_trip.py [--cycles 40] [--scales 1,0.92,1.06]
-[--stiffness 0,3.4,6.9] [--noise 1,2]
+[--stiffness 0,3.4,6.9] [--noise 1,2] [--independent-starts]
 
 The accelerometer-only rows use the orientation rows' session with its orientation columns
 dropped (same accelerometer and gyroscope samples).
@@ -64,6 +64,8 @@ def main() -> None:
     ap.add_argument("--scales", type=floats, default=[1.0, 0.92, 1.06])
     ap.add_argument("--stiffness", type=floats, default=[0.0, 3.4, 6.9])
     ap.add_argument("--noise", type=floats, default=[1.0, 2.0])
+    ap.add_argument("--independent-starts", action="store_true",
+                    help="draw every cycle's start on its own (SynthConfig.chain_pitch=False)")
     args = ap.parse_args()
     init = json.loads((DATA / "pilot_afo_left_initial_state.json").read_text())
     print(
@@ -87,6 +89,7 @@ def main() -> None:
                     orientation="euler",
                     initial_state=init,
                     anthropometry=anth,
+                    chain_pitch=not args.independent_starts,
                 )
                 label = f"| pilot x{scale:g} | {k:g} | x{noise_scale:g} | "
                 start = ""
