@@ -331,7 +331,7 @@ def solve_anchor(
         if (not extra.feasible and group_targets.double_stance_2_s is not None
                 and cycle_opts.contralateral != "require"):
             # as solve_cycle does for a cycle: relaxed to the seed's six constraints; the
-            # anchor still ships all seven features (a warm start need not be feasible)
+            # anchor still ships all its features (a warm start need not be feasible)
             six = replace(group_targets, double_stance_2_s=None,
                           shank_pitch_contralateral_hs_deg=None)
             extra = solve_cycle_with(

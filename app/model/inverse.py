@@ -530,11 +530,13 @@ class InverseOptions:
     the initial conditions, and the unimpaired side stays nearer its warm start
     (docs/inverse.md, "Unimpaired-side step weight")."""
     contralateral: str = "prefer"
-    """What :func:`solve_cycle` does with a measured contralateral double stance
-    (:attr:`CycleTargets.double_stance_2_s`): ``"prefer"`` (the default) solves with it as a
-    seventh constraint and, only when that finds no feasible point, solves again with the seed's
-    six and reports the seventh's residual (``extra["contralateral"] = "relaxed"``);
-    ``"require"`` keeps it as a hard constraint; ``"ignore"`` drops it (the seed's problem)."""
+    """What :func:`solve_cycle` does with the measured contralateral constraints
+    (:attr:`CycleTargets.double_stance_2_s`, and the pitch then,
+    :attr:`CycleTargets.shank_pitch_contralateral_hs_deg`): ``"prefer"`` (the default) solves
+    with them as the seventh (and eighth) constraints and, only when that finds no feasible
+    point, solves again with the seed's six and reports their residuals there
+    (``extra["contralateral"] = "relaxed"``); ``"require"`` keeps them as hard constraints;
+    ``"ignore"`` drops them (the seed's problem)."""
 
     def step_scale(self) -> np.ndarray:
         """Per-variable scale of the step metric (``1 / sqrt(weight)``), Eq. 3-15 order."""
@@ -1561,9 +1563,10 @@ def solve_cycle(
 
     With a measured contralateral double stance (:attr:`CycleTargets.double_stance_2_s`) the
     options' ``contralateral`` mode decides (:class:`InverseOptions`); ``extra["contralateral"]``
-    says what happened: ``"met"`` (solved with all seven constraints), ``"relaxed"`` (no point
-    met all seven; solved with the seed's six, ``extra["contralateral_residual_s"]`` the
-    seventh's residual there), ``"ignored"``, ``"not met"`` (required and not met) or
+    says what happened: ``"met"`` (solved with all seven or eight constraints), ``"relaxed"``
+    (no point met them all; solved with the seed's six, ``extra["contralateral_residual_s"]``
+    and ``extra["contralateral_pitch_residual_deg"]`` the seventh's and eighth's residuals
+    there), ``"ignored"``, ``"not met"`` (required and not met) or
     ``"not measured"``. With ``unimpaired_step_weight`` != 1 a problem that finds no feasible
     point is solved again with the plain metric (weight 1) before it is reported infeasible;
     ``extra["step_weight"]`` is the weight of the returned answer.
@@ -1612,7 +1615,7 @@ def solve_cycle(
                   "require": "met" if solution.feasible else "not met",
                   "prefer": "met" if used else "relaxed"}[opts.contralateral]
         if status == "relaxed":
-            # the seventh constraint's residual at the relaxed answer (one model run)
+            # the contralateral constraints' residuals at the relaxed answer (one model run)
             probe = ModelEvaluator(anthropometry, targets, k_afo_nm_per_deg=k_afo_nm_per_deg,
                                    afo_side=afo_side, model_options=model_options)
             ev7 = probe(np.asarray(solution.variables)[None, :])
