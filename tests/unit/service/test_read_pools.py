@@ -88,6 +88,10 @@ def test_compose_runs_both_pools_behind_the_proxy_only() -> None:
         assert "ports" not in services[name], name  # reached through the proxy only
         assert command[command.index("--forwarded-allow-ips") + 1] == "*", name
         assert "--no-worker" in command and "--no-migrate" in command, name
+    # trusting the header from anyone is safe only if the proxy overwrites it with the peer's
+    # address: an appended client-supplied value would reach the audit log and the login limit
+    assert re.search(r"proxy_set_header\s+X-Forwarded-For\s+\$remote_addr;", nginx_conf())
+    assert "proxy_add_x_forwarded_for" not in nginx_conf()
     # the ingest pool and the workers weigh less than the reads pool (default 1024)
     assert "cpu_shares" not in services["api"]
     assert services["worker"]["cpu_shares"] < services["ingest"]["cpu_shares"] < 1024
