@@ -11,13 +11,19 @@ from app.model.inverse import LUMPED_NAMES, CycleTargets, ModelEvaluator
 
 
 def ideal_measurement(anthropometry: Any, doc: dict, lumped: dict[str, float], *,
-                      k_afo_nm_per_deg: float, index: int = 0) -> dict[str, Any]:
+                      k_afo_nm_per_deg: float, index: int = 0,
+                      contralateral: bool = False) -> dict[str, Any]:
     """From a ``simulate`` document of a cycle started at the left (AFO-side) toe-off, with
     the trajectory: its Eq. 3-15 vector ``x`` (with ``lumped``), the :class:`CycleTargets`
     an ideal IMU measures (the t1 rate as the default ``hs_rate_mode`` defines it: the mean
     of the kernel's shank rates either side of the heel-strike impact; the trajectory holds
-    only the after side) and that after-side rate ``post_rate_t1``."""
-    t0, t1, _, _, t4 = doc["events_s"]
+    only the after side) and that after-side rate ``post_rate_t1``.
+
+    ``contralateral``: the targets also carry the seventh and eighth constraints (the last
+    double stance t4 - t3 and the AFO shank's pitch at t3), and every value after t0 is the
+    evaluator's own at its events (the t2 state at the toe-off event itself, not the
+    trajectory's last sample)."""
+    t0, t1, _, t3, t4 = doc["events_s"]
     t = np.asarray(doc["trajectory"]["t_s"])
     th = np.asarray(doc["trajectory"]["theta_deg"])
     thd = np.asarray(doc["trajectory"]["thetadot_deg_s"])
@@ -32,4 +38,14 @@ def ideal_measurement(anthropometry: Any, doc: dict, lumped: dict[str, float], *
                               afo_side="left").raw(x[None, :])
     r1 = float(np.degrees(0.5 * (hs[0, 1] + hs[0, 3])))
     targets = CycleTargets(t1 - t0, t4 - t1, angles, (rate[0], r1, rate[-1]), index=index)
+    if contralateral:
+        probe = CycleTargets(t1 - t0, t4 - t1, angles, targets.shank_pitch_rate_deg_s,
+                             double_stance_2_s=t4 - t3, shank_pitch_contralateral_hs_deg=0.0)
+        f = ModelEvaluator(anthropometry, probe, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                           afo_side="left")(x[None, :])
+        assert f.complete[0], "the cycle does not complete from its own state"
+        targets = CycleTargets(t1 - t0, t4 - t1, (pitch[0], f.features[0, 2], f.features[0, 4]),
+                               (rate[0], f.features[0, 3], f.features[0, 5]), index=index,
+                               double_stance_2_s=t4 - t3,
+                               shank_pitch_contralateral_hs_deg=float(f.features[0, 7]))
     return {"targets": targets, "x": x, "post_rate_t1": float(rate[i1])}

@@ -19,7 +19,6 @@ from app.model.anthropometry import anthropometry_from_stature
 from app.model.cycle import simulate
 from app.model.inverse import (
     ALL_RESIDUAL_NAMES,
-    LUMPED_NAMES,
     CycleTargets,
     InverseOptions,
     ModelEvaluator,
@@ -27,6 +26,7 @@ from app.model.inverse import (
     solve_cycle,
 )
 from app.model.parameters import LumpedParameters
+from tests.unit.inverse.ideal_imu import ideal_measurement
 
 DATA = Path(__file__).parent / "data"
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
@@ -112,22 +112,13 @@ def model_cycle():
                    afo_side="left", start_side="left", initial_state=init)
     assert res.complete
     d = res.to_dict()
-    s = d["initial_state"]
-    x = np.array([s["theta_deg"][0], s["theta_deg"][2], s["thetadot_deg_s"][0],
-                  s["thetadot_deg_s"][2], *(params[n] for n in LUMPED_NAMES)])
-    t0, t1, _, t3, t4 = d["events_s"]
-    th = np.asarray(d["trajectory"]["theta_deg"])
-    thd = np.asarray(d["trajectory"]["thetadot_deg_s"])
-    probe = CycleTargets(t1 - t0, t4 - t1, (th[0, 1] - th[0, 0], 0.0, 0.0),
-                         (thd[0, 1] - thd[0, 0], 0.0, 0.0), double_stance_2_s=t4 - t3)
-    f = ModelEvaluator(anth, probe, k_afo_nm_per_deg=K_AFO, afo_side="left")(x[None, :])
+    m = ideal_measurement(anth, d, params, k_afo_nm_per_deg=K_AFO, index=1, contralateral=True)
+    t3, t4 = d["events_s"][3:]
+    seven = replace(m["targets"], shank_pitch_contralateral_hs_deg=None)
+    f = ModelEvaluator(anth, seven, k_afo_nm_per_deg=K_AFO, afo_side="left")(m["x"][None, :])
     assert f.complete[0] and f.features.shape == (1, 7)
     assert f.features[0, 6] == pytest.approx(t4 - t3, abs=1e-9)
-    p, r = probe.shank_pitch_deg[0], probe.shank_pitch_rate_deg_s[0]
-    targets = CycleTargets(t1 - t0, t4 - t1, (p, f.features[0, 2], f.features[0, 4]),
-                           (r, f.features[0, 3], f.features[0, 5]), index=1,
-                           double_stance_2_s=t4 - t3)
-    return {"anth": anth, "x": x, "targets": targets}
+    return {"anth": anth, "x": m["x"], "targets": seven}
 
 
 def test_a_model_cycle_meets_all_seven_constraints(model_cycle) -> None:
