@@ -3,11 +3,33 @@ inverse-mode tests)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from app.model.anthropometry import anthropometry_from_stature
+from app.model.cycle import simulate
 from app.model.inverse import LUMPED_NAMES, CycleTargets, ModelEvaluator
+from app.model.parameters import LumpedParameters
+
+WALKING_STATE = Path(__file__).parent / "data" / "walking_initial_state.json"
+"""A state from which the 1.78 m 68.4 kg male (ratios) walks a cycle at the model defaults with
+a 3.4 N m/deg AFO on the left, from the left toe-off."""
+
+
+def walking_cycle(*, k_afo_nm_per_deg: float = 3.4,
+                  output_dt_s: float = 0.005) -> tuple[Any, dict, dict[str, float]]:
+    """The anthropometry, the ``simulate`` document (with the trajectory) and the lumped
+    parameters of the cycle walked from :data:`WALKING_STATE` at the model defaults."""
+    anth = anthropometry_from_stature(1.78, 68.4, "male")
+    params = LumpedParameters().to_dict()
+    res = simulate(anth, LumpedParameters.from_dict(params), k_afo_nm_per_deg=k_afo_nm_per_deg,
+                   afo_side="left", start_side="left",
+                   initial_state=json.loads(WALKING_STATE.read_text()), output_dt_s=output_dt_s)
+    assert res.complete, "the stored walking state no longer walks at the model defaults"
+    return anth, res.to_dict(), params
 
 
 def ideal_measurement(anthropometry: Any, doc: dict, lumped: dict[str, float], *,

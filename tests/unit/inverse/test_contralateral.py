@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +14,6 @@ from app.errors import InputError
 from app.imu.contralateral import contralateral_events, session_contralateral_events
 from app.imu.forward import SynthConfig, synthesize_session
 from app.imu.pipeline import extract_cycles
-from app.model.anthropometry import anthropometry_from_stature
-from app.model.cycle import simulate
 from app.model.inverse import (
     ALL_RESIDUAL_NAMES,
     CycleTargets,
@@ -25,10 +22,8 @@ from app.model.inverse import (
     WarmStart,
     solve_cycle,
 )
-from app.model.parameters import LumpedParameters
-from tests.unit.inverse.ideal_imu import ideal_measurement
+from tests.unit.inverse.ideal_imu import ideal_measurement, walking_cycle
 
-DATA = Path(__file__).parent / "data"
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
 K_AFO = 3.4
 
@@ -105,13 +100,7 @@ def test_a_seven_feature_anchor_warm_starts_a_six_constraint_cycle() -> None:
 
 @pytest.fixture(scope="module")
 def model_cycle():
-    anth = anthropometry_from_stature(SUBJECT["stature_m"], SUBJECT["mass_kg"], SUBJECT["sex"])
-    init = json.loads((DATA / "walking_initial_state.json").read_text())
-    params = LumpedParameters().to_dict()
-    res = simulate(anth, LumpedParameters.from_dict(params), k_afo_nm_per_deg=K_AFO,
-                   afo_side="left", start_side="left", initial_state=init)
-    assert res.complete
-    d = res.to_dict()
+    anth, d, params = walking_cycle(k_afo_nm_per_deg=K_AFO)
     m = ideal_measurement(anth, d, params, k_afo_nm_per_deg=K_AFO, index=1, contralateral=True)
     t3, t4 = d["events_s"][3:]
     seven = replace(m["targets"], shank_pitch_contralateral_hs_deg=None)

@@ -8,9 +8,7 @@ constraints do not see it (docs/inverse.md, "Contralateral heel strike")."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,9 +31,8 @@ from app.model.inverse import (
     solve_cycle,
 )
 from app.model.parameters import LumpedParameters
-from tests.unit.inverse.ideal_imu import ideal_measurement
+from tests.unit.inverse.ideal_imu import ideal_measurement, walking_cycle
 
-DATA = Path(__file__).parent / "data"
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
 K_AFO = 3.4
 
@@ -44,13 +41,7 @@ K_AFO = 3.4
 def walked():
     """A cycle the model walks from the AFO (left) toe-off, its Eq. 3-15 vector and the eight
     constraints an ideal IMU measures on it."""
-    anth = anthropometry_from_stature(1.78, 68.4, "male")
-    init = json.loads((DATA / "walking_initial_state.json").read_text())
-    params = LumpedParameters().to_dict()
-    res = simulate(anth, LumpedParameters.from_dict(params), k_afo_nm_per_deg=K_AFO,
-                   afo_side="left", start_side="left", initial_state=init, output_dt_s=0.001)
-    assert res.complete
-    d = res.to_dict()
+    anth, d, params = walking_cycle(k_afo_nm_per_deg=K_AFO, output_dt_s=0.001)
     m = ideal_measurement(anth, d, params, k_afo_nm_per_deg=K_AFO, index=1, contralateral=True)
     x, targets = m["x"], m["targets"]
     t = np.asarray(d["trajectory"]["t_s"])
