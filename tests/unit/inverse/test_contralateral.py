@@ -12,7 +12,6 @@ import pytest
 from app.analysis.session import analyze_cycle
 from app.errors import InputError
 from app.imu.contralateral import contralateral_events, session_contralateral_events
-from app.imu.forward import SynthConfig, synthesize_session
 from app.imu.pipeline import extract_cycles
 from app.model.inverse import (
     ALL_RESIDUAL_NAMES,
@@ -28,25 +27,19 @@ SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
 K_AFO = 3.4
 
 
-@pytest.fixture(scope="module")
-def synth():
-    return synthesize_session(
-        SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", k_afo_nm_per_deg=K_AFO, cycles=4,
-                    seed=3)
-    )
-
-
-def test_the_other_legs_heel_strike_is_found_within_5_ms_on_a_synthetic_session(synth) -> None:
-    extraction = extract_cycles(synth.session, afo_side="left")
+def test_the_other_legs_heel_strike_is_found_within_5_ms_on_a_synthetic_session(
+    short_session,
+) -> None:
+    extraction = extract_cycles(short_session.session, afo_side="left")
     cycles = [c.to_dict() for c in extraction.cycles]
-    events = session_contralateral_events(synth.session, cycles)
-    truth_to = np.array([c["t_toe_off_s"] for c in synth.truth["cycles"]])
+    events = session_contralateral_events(short_session.session, cycles)
+    truth_to = np.array([c["t_toe_off_s"] for c in short_session.truth["cycles"]])
     errors = []
     for c, ev in zip(cycles, events, strict=True):
         k = int(np.argmin(np.abs(truth_to - c["t_toe_off_s"])))
         if abs(truth_to[k] - c["t_toe_off_s"]) > 0.1:
             continue
-        true = synth.truth["cycles"][k]
+        true = short_session.truth["cycles"][k]
         t3 = true["t_next_toe_off_s"] - true["gait"]["double_stance_2_s"]
         assert ev.t_heel_strike_s is not None
         assert ev.quality["impact_drop_deg_s"] > 30.0

@@ -16,7 +16,6 @@ import pytest
 from app.analysis.session import analyze_cycle
 from app.errors import InputError
 from app.imu.contralateral import session_contralateral_events
-from app.imu.forward import SynthConfig, synthesize_session
 from app.imu.pipeline import extract_cycles
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import anthropometry_from_stature
@@ -143,27 +142,21 @@ def test_an_unmeetable_pitch_is_relaxed_with_the_double_stance_and_both_are_repo
         off.shank_pitch_contralateral_hs_deg)
 
 
-@pytest.fixture(scope="module")
-def synth():
-    return synthesize_session(
-        SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", k_afo_nm_per_deg=K_AFO, cycles=4,
-                    seed=3)
-    )
-
-
-def test_the_pipeline_reads_the_pitch_at_the_other_heel_strike_within_a_degree(synth) -> None:
-    extraction = extract_cycles(synth.session, afo_side="left")
+def test_the_pipeline_reads_the_pitch_at_the_other_heel_strike_within_a_degree(
+    short_session,
+) -> None:
+    extraction = extract_cycles(short_session.session, afo_side="left")
     cycles = [c.to_dict() for c in extraction.cycles]
-    events = session_contralateral_events(synth.session, cycles,
+    events = session_contralateral_events(short_session.session, cycles,
                                           pitch_deg=extraction.pitch.pitch_deg)
     anth = anthropometry_from_stature(1.78, 68.4, "male")
-    truth_to = np.array([c["t_toe_off_s"] for c in synth.truth["cycles"]])
+    truth_to = np.array([c["t_toe_off_s"] for c in short_session.truth["cycles"]])
     errors = []
     for c, ev in zip(cycles, events, strict=True):
         k = int(np.argmin(np.abs(truth_to - c["t_toe_off_s"])))
         if abs(truth_to[k] - c["t_toe_off_s"]) > 0.1:
             continue
-        true = synth.truth["cycles"][k]
+        true = short_session.truth["cycles"][k]
         res = simulate(anth, LumpedParameters.from_dict(true["lumped_parameters"]),
                        k_afo_nm_per_deg=K_AFO, afo_side="left", start_side="left",
                        initial_state=true["initial_state"], output_dt_s=0.001).to_dict()
@@ -176,4 +169,4 @@ def test_the_pipeline_reads_the_pitch_at_the_other_heel_strike_within_a_degree(s
     assert len(errors) >= 3
     assert np.max(np.abs(errors)) < 1.0
     with pytest.raises(ValueError, match="samples"):
-        session_contralateral_events(synth.session, cycles, pitch_deg=np.zeros(3))
+        session_contralateral_events(short_session.session, cycles, pitch_deg=np.zeros(3))
