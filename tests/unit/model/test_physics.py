@@ -109,6 +109,10 @@ def test_a_mirrored_initial_state_gives_the_mirrored_gait(pilot) -> None:
     assert np.allclose(res_r[K.R_T:K.R_T + 5], res_l[K.R_T:K.R_T + 5], atol=1e-9)
     assert res_r[K.R_SL] == pytest.approx(res_l[K.R_SL + 1], abs=1e-9)
     assert res_r[K.R_SL + 1] == pytest.approx(res_l[K.R_SL], abs=1e-9)
+    # the stance shank's pitch at each heel strike (the inverse mode's eighth constraint)
+    assert np.all(np.isfinite(res_r[K.R_HS_STANCE_PITCH:K.R_HS_STANCE_PITCH + 2]))
+    assert res_r[K.R_HS_STANCE_PITCH] == pytest.approx(res_l[K.R_HS_STANCE_PITCH + 1], abs=1e-9)
+    assert res_r[K.R_HS_STANCE_PITCH + 1] == pytest.approx(res_l[K.R_HS_STANCE_PITCH], abs=1e-9)
     th_r, th_l = rec_r[1], rec_l[1]
     assert th_r.shape == th_l.shape
     assert np.allclose(th_r[:, :3], th_l[:, 3:], atol=1e-9)
