@@ -123,11 +123,10 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
              st["thetadot_deg_s"][3 * side], st["thetadot_deg_s"][3 * side + 2]]
         seed_lp = seed_side_from_model(lp, truth["afo_side"])
         x += [seed_lp[n] for n in LUMPED_NAMES]
-        i3 = int(np.searchsorted(t, t3 - 1e-9))
         p3 = float(np.interp(t3, t, pitch))
         probe = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
                              (rate[0], rate[i1], rate[-1]), double_stance_2_s=t4 - t3,
-                             shank_pitch_contralateral_hs_deg=pitch[i3])
+                             shank_pitch_contralateral_hs_deg=p3)
         ev = ModelEvaluator(anth, probe, k_afo_nm_per_deg=truth["k_afo_nm_per_deg"],
                             afo_side=truth["afo_side"])
         at_events = ev(np.array([x]))

@@ -294,7 +294,7 @@ def solve_anchor(
     def targets_of(c: Any) -> Any:
         t = CycleTargets.from_mapping(c) if not isinstance(c, CycleTargets) else c
         if cycle_opts.contralateral == "ignore":
-            t = replace(t, double_stance_2_s=None, shank_pitch_contralateral_hs_deg=None)
+            t = t.without_contralateral()
         return t
 
     anchor_targets = median_targets([targets_of(c) for c in cycles])
@@ -332,8 +332,7 @@ def solve_anchor(
                 and cycle_opts.contralateral != "require"):
             # as solve_cycle does for a cycle: relaxed to the seed's six constraints; the
             # anchor still ships all its features (a warm start need not be feasible)
-            six = replace(group_targets, double_stance_2_s=None,
-                          shank_pitch_contralateral_hs_deg=None)
+            six = group_targets.without_contralateral()
             extra = solve_cycle_with(
                 ModelEvaluator(anthropometry, six, k_afo_nm_per_deg=k_afo_nm_per_deg,
                                afo_side=afo_side),

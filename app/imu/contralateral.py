@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -144,7 +144,6 @@ def session_contralateral_events(
             continue
         ev = contralateral_events(t, rate, hs, to, rules)
         if pitch is not None and ev.t_heel_strike_s is not None:
-            ev = ContralateralEvents(ev.t_heel_strike_s, ev.quality,
-                                     float(np.interp(ev.t_heel_strike_s, t, pitch)))
+            ev = replace(ev, shank_pitch_deg=float(np.interp(ev.t_heel_strike_s, t, pitch)))
         out.append(ev)
     return out

@@ -90,6 +90,14 @@ def _hermite_rate(u: np.ndarray) -> np.ndarray:
     return u * u * (u - 1.0)
 
 
+def _join_weights(t: np.ndarray, start_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Weights that spread a join's value and rate mismatch over ``t`` from ``start_s`` to the
+    end: the value's (smoothstep, 0 -> 1) and the rate's (cubic Hermite, in s)."""
+    span = max(float(t[-1]) - start_s, 1e-6)
+    u = (t - start_s) / span
+    return _smoothstep(u), span * _hermite_rate(u)
+
+
 def _start_rate(t: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Second-order one-sided derivative of x at t[0]."""
     return np.gradient(x[:3], t[:3], axis=0, edge_order=2)[0]
@@ -230,15 +238,10 @@ def synthesize_session(
             # mismatch spread over a short stretch would be a large false acceleration)
             join_from = min(truth_cycles[-1]["t_contralateral_heel_strike_s"],
                             prev_t[-1] - cfg.min_join_s)
-            for start, which in ((join_from, "angle"), (truth_cycles[-1]["t_heel_strike_s"],
-                                                         "position")):
-                span = max(prev_t[-1] - start, 1e-6)
-                u = (prev_t - start) / span
-                w, h = _smoothstep(u), span * _hermite_rate(u)
-                if which == "angle":
-                    angs[-1] = prev_ang + w * d_ang + h * dd_ang
-                else:
-                    xys[-1] = prev_xy + w[:, None] * d_xy + h[:, None] * dd_xy
+            w, h = _join_weights(prev_t, join_from)
+            angs[-1] = prev_ang + w * d_ang + h * dd_ang
+            w, h = _join_weights(prev_t, truth_cycles[-1]["t_heel_strike_s"])
+            xys[-1] = prev_xy + w[:, None] * d_xy + h[:, None] * dd_xy
             ts[-1], angs[-1], xys[-1] = prev_t[:-1], angs[-1][:-1], xys[-1][:-1]
         ts.append(t + t_off)
         angs.append(ang)

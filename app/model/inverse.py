@@ -88,7 +88,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -292,6 +292,10 @@ class CycleTargets:
                 "shank pitch rate beyond +/-2000 deg/s", field="shank_pitch_rate_deg_s"
             )
 
+    def without_contralateral(self) -> CycleTargets:
+        """The seed's six constraints of this cycle (the contralateral ones dropped)."""
+        return replace(self, double_stance_2_s=None, shank_pitch_contralateral_hs_deg=None)
+
     @property
     def residual_names(self) -> tuple[str, ...]:
         """The names of this cycle's residuals (:data:`RESIDUAL_NAMES`, plus the contralateral
@@ -429,7 +433,6 @@ def anchor_options(options: InverseOptions | None = None) -> InverseOptions:
     whole box), up to 4 continuation starts, the null-space pull towards the prior, a larger
     budget, and no energy stage: the anchor is a warm start, best left near the prior rather
     than at the low-energy edge of the feasible set."""
-    from dataclasses import replace
 
     opts = options or InverseOptions()
     return replace(
@@ -449,8 +452,9 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
     pitch = np.median([t.shank_pitch_deg for t in targets], axis=0)
     rate = np.median([t.shank_pitch_rate_deg_s for t in targets], axis=0)
     ds2 = [t.double_stance_2_s for t in targets if t.double_stance_2_s is not None]
+    # (a target with the pitch has its double stance too: CycleTargets checks it)
     p3 = [t.shank_pitch_contralateral_hs_deg for t in targets
-          if t.double_stance_2_s is not None and t.shank_pitch_contralateral_hs_deg is not None]
+          if t.shank_pitch_contralateral_hs_deg is not None]
     return CycleTargets(
         swing_time_s=float(np.median([t.swing_time_s for t in targets])),
         stance_time_s=float(np.median([t.stance_time_s for t in targets])),
@@ -458,7 +462,7 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
         shank_pitch_rate_deg_s=(float(rate[0]), float(rate[1]), float(rate[2])),
         index=-1,
         double_stance_2_s=float(np.median(ds2)) if ds2 else None,
-        shank_pitch_contralateral_hs_deg=float(np.median(p3)) if ds2 and p3 else None,
+        shank_pitch_contralateral_hs_deg=float(np.median(p3)) if p3 else None,
     )
 
 
@@ -1571,11 +1575,10 @@ def solve_cycle(
     point is solved again with the plain metric (weight 1) before it is reported infeasible;
     ``extra["step_weight"]`` is the weight of the returned answer.
     """
-    from dataclasses import replace
 
     opts = options or InverseOptions()
     seven = targets.double_stance_2_s is not None
-    six = replace(targets, double_stance_2_s=None, shank_pitch_contralateral_hs_deg=None)
+    six = targets.without_contralateral()
     # the attempts, in order, until one is feasible: the full problem, then (for "prefer") the
     # seed's six constraints, then (with a weighted step metric) the same with the plain one
     first = six if seven and opts.contralateral == "ignore" else targets
