@@ -397,7 +397,8 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
     try:
         anthropometry = subject_anthropometry(params["subject"])
         lumped = LumpedParameters.from_dict(params.get("lumped_parameters") or {})
-        doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"])
+        doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"],
+                      adaptation=params.get("adaptation", "none"))
     except SoftTimeLimitExceeded:
         _fail(aid, f"stiffness {k_afo:g} Nm/deg exceeded the time limit")
         return

@@ -5,6 +5,13 @@ Each stiffness gets its own periodic-state search (:func:`app.model.search.fast_
 sweep runs in ascending stiffness and warm-starts each search from the previous solution
 (continuation), so the result is deterministic for a given input. ``whatif_point`` computes one
 stiffness (workers can fan a sweep out, passing the neighbour's state as ``seed_state``).
+
+``adaptation``: ``"none"`` (the seed's Fig. 5-1: the lumped parameters fixed, the state
+searched) or ``"minimal"`` (:func:`app.model.search.adapted_search`: at each stiffness the
+periodic gait whose lumped parameters differ least from the given ones, reported per point
+with the change). Parameters fitted by the inverse mode have no periodic gait of their own at
+any stiffness on the synthetic sessions measured (docs/model.md 5.7), so a patient's what-if
+needs ``"minimal"``; the service uses it whenever the parameters come from a session.
 """
 
 from __future__ import annotations
@@ -19,10 +26,11 @@ from app.errors import InputError
 from app.model.anthropometry import Anthropometry
 from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward
 from app.model.parameters import LumpedParameters, ModelOptions
-from app.model.search import FAST_EVALUATIONS, PERIODIC_E_MAX, fast_search
+from app.model.search import FAST_EVALUATIONS, PERIODIC_E_MAX, adapted_search, fast_search
 from app.progress import ProgressCallback, no_progress, scaled
 
 OBJECTIVES = ("si_step_length", "si_swing_time", "walking_speed", "blend")
+ADAPTATIONS = ("none", "minimal")
 DEFAULT_K_AFO_VALUES = tuple(round(0.0 + i * 8.2 / 8, 4) for i in range(9))
 """0 to 8.2 Nm/deg in 9 points: the clinical range the seed cites (Totah et al., 0.02-8.17)."""
 MAX_VALUES = 100
@@ -33,9 +41,12 @@ NORMAL_SCALE = {"si_step_length": 10.0, "si_swing_time": 9.0, "walking_speed": 1
 
 def validate_request(
     k_afo_values: Sequence[float] | None, objective: str, afo_side: str,
-    weights: dict[str, float] | None = None,
+    weights: dict[str, float] | None = None, adaptation: str = "none",
 ) -> tuple[list[float], dict[str, float]]:
     """Checked stiffness list (sorted, unique) and blend weights; InputError otherwise."""
+    if adaptation not in ADAPTATIONS:
+        raise InputError(f"unknown adaptation {adaptation!r}; allowed: {', '.join(ADAPTATIONS)}",
+                         field="adaptation")
     if afo_side not in ("left", "right"):
         raise InputError(f"{afo_side!r} is not one of 'left', 'right' (the what-if needs an AFO "
                          "side)", field="afo_side")
@@ -89,13 +100,27 @@ def whatif_point(
     options: ModelOptions | None = None,
     seed_state: Sequence[float] | None = None,
     search_evaluations: int | None = None,
+    adaptation: str = "none",
     progress: ProgressCallback = no_progress,
 ) -> dict[str, Any]:
     """One stiffness: periodic search, then the forward pass (simulate-shaped dict + k_afo,
-    ``periodic``, ``search``). ``seed_state`` (reduced state, 6) warm-starts the search.
-    ``search_evaluations``: the refinement budget; default the fast search's
-    (:data:`FAST_EVALUATIONS`) cold, 600 warm."""
+    ``periodic``, ``search``, ``adaptation``). ``seed_state`` (reduced state, 6) warm-starts
+    the search. ``search_evaluations``: the refinement budget; default the fast search's
+    (:data:`FAST_EVALUATIONS`) cold, 600 warm. ``adaptation="minimal"``: the lumped parameters
+    may change (:func:`app.model.search.adapted_search`); the document's ``lumped_parameters``
+    are those used and ``adaptation`` says by how much each changed."""
     options = options or ModelOptions()
+    if adaptation == "minimal":
+        adapted = adapted_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                                 afo_side=afo_side, start_side=start_side, options=options,
+                                 seed_state=seed_state, progress=progress)
+        result = run_forward(anthropometry, adapted.params, adapted.search.initial_state,
+                             k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
+                             options=options)
+        return _point_document(result, k_afo_nm_per_deg, adapted.search, adapted.to_dict())
+    if adaptation != "none":
+        raise InputError(f"unknown adaptation {adaptation!r}; allowed: {', '.join(ADAPTATIONS)}",
+                         field="adaptation")
     seeds = None if seed_state is None else np.asarray(seed_state, float)[None, :]
     found = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                         afo_side=afo_side, start_side=start_side, options=options,
@@ -111,6 +136,11 @@ def whatif_point(
                             progress=progress)
     result = run_forward(anthropometry, params, found.initial_state,
                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, options=options)
+    return _point_document(result, k_afo_nm_per_deg, found, {"mode": "none"})
+
+
+def _point_document(result: Any, k_afo_nm_per_deg: float, found: Any,
+                    adaptation: dict[str, Any]) -> dict[str, Any]:
     doc = result.to_dict()
     doc["k_afo"] = k_afo_nm_per_deg
     # periodic judged on the forward pass itself (the search's E can differ slightly: the
@@ -118,6 +148,7 @@ def whatif_point(
     doc["periodic"] = bool(result.complete and result.global_error is not None
                            and result.global_error <= PERIODIC_E_MAX)
     doc["search"] = found.to_dict()
+    doc["adaptation"] = adaptation
     return doc
 
 
@@ -159,10 +190,13 @@ def recommend(results: list[dict[str, Any]], objective: str,
                   f"{g['si_swing_time_pct']:.1f} %, speed {g['walking_speed_m_s']:.2f} m/s; "
                   f"weights {weights})"),
     }[objective]
-    return {"k_afo": best["k_afo"], "objective": objective,
-            "reason": f"{best['k_afo']:g} Nm/deg gives {what} among {len(periodic)} periodic "
-                      f"gaits of {len(results)} stiffnesses (global error "
-                      f"{best['global_error']:.2f})"}
+    reason = (f"{best['k_afo']:g} Nm/deg gives {what} among {len(periodic)} periodic gaits of "
+              f"{len(results)} stiffnesses (global error {best['global_error']:.2f})")
+    adaptation = best.get("adaptation") or {}
+    if adaptation.get("mode") == "minimal":
+        reason += (f"; its lumped parameters differ from the given ones by at most "
+                   f"{adaptation['max_abs_change_pct']:.0f} %")
+    return {"k_afo": best["k_afo"], "objective": objective, "reason": reason}
 
 
 def run_whatif(
@@ -176,16 +210,17 @@ def run_whatif(
     start_side: str = "right",
     options: ModelOptions | None = None,
     include_trajectory: bool = True,
+    adaptation: str = "none",
     progress: ProgressCallback = no_progress,
 ) -> dict[str, Any]:
     """The ``afogait whatif --json`` document: {results: [...], recommendation: {...}}."""
     params = params or LumpedParameters()
-    values, w = validate_request(k_afo_values, objective, afo_side, weights)
+    values, w = validate_request(k_afo_values, objective, afo_side, weights, adaptation)
     results: list[dict[str, Any]] = []
     seed = None
     for i, k in enumerate(values):
         doc = whatif_point(anthropometry, params, k, afo_side=afo_side, start_side=start_side,
-                           options=options, seed_state=seed,
+                           options=options, seed_state=seed, adaptation=adaptation,
                            progress=scaled(progress, i / len(values), (i + 1) / len(values)))
         if doc["status"] == "complete":
             seed = [doc["search"]["reduced_state"][n] for n in doc["search"]["reduced_state"]]

@@ -586,7 +586,8 @@ def create_whatif(
     patient = get_patient_or_404(db=db, principal=principal, patient_id=patient_id)
     try:
         values, weights = validate_request(
-            data.stiffnesses_nm_per_deg, data.objective, patient.afo_side, data.weights
+            data.stiffnesses_nm_per_deg, data.objective, patient.afo_side, data.weights,
+            data.adaptation or "none",
         )
     except InputError as exc:  # name the API's fields, not the function's arguments
         renamed = {"k_afo_values": "stiffnesses_nm_per_deg"}
@@ -605,6 +606,7 @@ def create_whatif(
     params, params_source = fitted_parameters(
         db=db, principal=principal, patient=patient, session_id=session_id
     )
+    adaptation = data.adaptation or ("minimal" if params is not None else "none")
     analysis = Analysis(
         organisation_id=patient.organisation_id,
         patient_id=patient.id,
@@ -619,6 +621,7 @@ def create_whatif(
             "weights": weights,
             "lumped_parameters": params,
             "lumped_parameters_source": params_source,
+            "adaptation": adaptation,
         },
         n_tasks=len(values),
     )

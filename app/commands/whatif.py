@@ -38,6 +38,10 @@ def register(subparsers: Any) -> None:
                    help="one of " + ", ".join(OBJECTIVES))
     p.add_argument("--weights", metavar="JSON",
                    help='blend weights, e.g. \'{"si_step_length": 1, "walking_speed": 2}\'')
+    p.add_argument("--adaptation", choices=("none", "minimal"), default="none",
+                   help="none: the lumped parameters as given (seed Fig. 5-1); minimal: at "
+                   "each stiffness the periodic gait whose parameters change least (needed for "
+                   "parameters fitted by 'afogait analyze', docs/model.md 5.7)")
     p.add_argument("--no-trajectory", action="store_true",
                    help="leave the trajectories out of the JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -64,15 +68,18 @@ def run(args: argparse.Namespace) -> int:
         doc = run_whatif(anthro, params, afo_side=afo_side, k_afo_values=_values(args.k_afo_values),
                          objective=args.objective, weights=weights, start_side=args.start_side,
                          options=options, include_trajectory=not args.no_trajectory,
-                         progress=cb)
+                         adaptation=args.adaptation, progress=cb)
     if args.json:
         print_json(doc)
     else:
         for r in doc["results"]:
             g = r["gait"]
+            adapted = r.get("adaptation") or {}
+            note = (f" parameters changed by up to {adapted['max_abs_change_pct']:.0f} %"
+                    if adapted.get("mode") == "minimal" else "")
             print(f"k_afo {r['k_afo']:5.2f} Nm/deg: {r['status']:10s} E={r['global_error']} "
                   f"SI step={g['si_step_length_pct']} SI swing={g['si_swing_time_pct']} "
-                  f"speed={g['walking_speed_m_s']}")
+                  f"speed={g['walking_speed_m_s']}{note}")
         rec = doc["recommendation"]
         print(f"recommendation: {rec['k_afo']} ({rec['objective']}): {rec['reason']}")
     return 0

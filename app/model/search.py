@@ -389,3 +389,153 @@ def find_periodic_state(
     return fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                        afo_side=afo_side, start_side=start_side, options=options,
                        progress=progress)
+
+
+ADAPT_SCALE = 0.25
+"""Unit of the adapted search's parameter coordinates: u = log(p / p_reference) / 0.25, so
+one unit is a change of about 28 % (exp(0.25) - 1)."""
+ADAPT_MAX_UNITS = 3.0
+"""Bounds of those coordinates: every parameter within exp(+-0.75) = 0.47-2.1 times its
+reference value (and inside :data:`app.model.parameters.LUMPED_RANGE`)."""
+ADAPT_TARGET_E = 2.0
+"""Below this E the adapted search ranks by the parameter change alone: a margin under
+:data:`PERIODIC_E_MAX` so that the forward pass, re-run from the state in degrees, is still
+periodic."""
+ADAPT_CHANGE_WEIGHT = 0.05
+"""Ranking cost of the change, per unit squared (a 1-unit change of one parameter costs as
+much as 0.05 of E above the target)."""
+ADAPT_EVALUATIONS = 3000
+ADAPT_POPSIZE = 24
+
+
+@dataclass
+class AdaptedSearchResult:
+    """A periodic gait with the lumped parameters changed as little as the search could: the
+    parameters used, the state found (``search``), and the change from the reference."""
+
+    params: LumpedParameters
+    reference: LumpedParameters
+    search: SearchResult
+
+    def change_pct(self) -> dict[str, float]:
+        """Per parameter, 100 (p / p_reference - 1); 0 where the reference is 0."""
+        new, ref = self.params.to_dict(), self.reference.to_dict()
+        return {n: (100.0 * (new[n] / ref[n] - 1.0) if ref[n] > 0 else 0.0) for n in new}
+
+    def to_dict(self) -> dict[str, Any]:
+        change = self.change_pct()
+        return {
+            "mode": "minimal",
+            "reference_lumped_parameters": self.reference.to_dict(),
+            "lumped_parameters": self.params.to_dict(),
+            "change_pct": change,
+            "max_abs_change_pct": max(abs(v) for v in change.values()),
+            "global_error": self.search.global_error
+            if math.isfinite(self.search.global_error) else None,
+            "evaluations": self.search.evaluations,
+            "periodic": self.search.periodic,
+        }
+
+
+def adapted_search(
+    anthropometry: Anthropometry,
+    reference: LumpedParameters,
+    *,
+    k_afo_nm_per_deg: float = 0.0,
+    afo_side: str = "none",
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    seed_state: np.ndarray | None = None,
+    max_evaluations: int = ADAPT_EVALUATIONS,
+    progress: ProgressCallback = no_progress,
+) -> AdaptedSearchResult:
+    """The periodic gait nearest the ``reference`` lumped parameters (a departure from the
+    seed, which holds the parameters fixed and searches the state only).
+
+    Why: the model's periodic gaits are thin in parameter space. Lumped parameters estimated
+    by the inverse mode reproduce each measured cycle, but on the synthetic sessions neither
+    any one cycle's set nor their mean has a periodic gait (E 4.7-13 for each of 21 cycles'
+    sets and 7.6-7.9 for the mean and median, where the truth's own set gives 2.98), and a
+    what-if on them finds none at any stiffness (docs/model.md, 5.7). Changing the ten
+    parameters by a few percent finds one.
+
+    Method: first the state-only :func:`fast_search` with the reference (warm from
+    ``seed_state`` when given); when that is periodic, the reference is returned unchanged.
+    Otherwise CMA-ES over the state (the fast search's foot-pitch coordinates) and the ten
+    parameters together, u_i = log(p_i / p_ref,i) / :data:`ADAPT_SCALE` (a parameter whose
+    reference is 0 stays 0), ranking each candidate by
+    max(E - :data:`ADAPT_TARGET_E`, 0) + :data:`ADAPT_CHANGE_WEIGHT` |u|^2: first periodic,
+    then the smallest change. One kernel batch per generation with one parameter vector per
+    candidate. Deterministic (a fixed CMA-ES seed)."""
+    import cma
+
+    options = options or ModelOptions()
+    seeds = None if seed_state is None else np.asarray(seed_state, float).reshape(1, 6)
+    first = fast_search(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                        afo_side=afo_side, start_side=start_side, options=options,
+                        seeds=seeds, warm=seeds is not None,
+                        max_evaluations=600 if seeds is not None else FAST_EVALUATIONS)
+    if seeds is not None and not math.isfinite(first.global_error):
+        first = fast_search(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                            afo_side=afo_side, start_side=start_side, options=options,
+                            seeds=seeds, max_evaluations=600)
+    progress(0.3, "state search")
+    if first.periodic or not math.isfinite(first.global_error):
+        return AdaptedSearchResult(reference, reference, first)
+
+    from app.model import dynamics as d
+    from app.model.parameters import LUMPED_NAMES, LUMPED_RANGE
+
+    P0 = parameter_vector(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                          afo_side=afo_side, options=options)
+    slots = d.P_K + np.arange(len(LUMPED_NAMES))
+    p_ref = np.array([reference.to_dict()[n] for n in LUMPED_NAMES])
+    unit = np.where(p_ref > 0, P0[slots] / np.where(p_ref > 0, p_ref, 1.0), 0.0)
+    lo_p, hi_p = LUMPED_RANGE
+
+    def params_of(U: np.ndarray) -> np.ndarray:
+        return np.clip(p_ref * np.exp(U * ADAPT_SCALE), lo_p, hi_p)
+
+    lo = np.concatenate([np.array([b[0] for b in FOOT_PITCH_BOX]) / SEARCH_SCALE,
+                         np.full(len(slots), -ADAPT_MAX_UNITS)])
+    hi = np.concatenate([np.array([b[1] for b in FOOT_PITCH_BOX]) / SEARCH_SCALE,
+                         np.full(len(slots), ADAPT_MAX_UNITS)])
+    box_lo = np.array([b[0] for b in SEARCH_BOX])
+    box_hi = np.array([b[1] for b in SEARCH_BOX])
+    z0 = np.concatenate([foot_pitch_coordinates(anthropometry, first.reduced)[0] / SEARCH_SCALE,
+                         np.zeros(len(slots))])
+    z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
+    rng = np.random.RandomState(1)
+    es = cma.CMAEvolutionStrategy(z0.tolist(), 0.5, {
+        "bounds": [lo.tolist(), hi.tolist()], "seed": np.nan, "randn": rng.randn,
+        "popsize": ADAPT_POPSIZE, "maxfevals": max_evaluations, "verbose": -9,
+        "tolfun": 1e-6, "tolx": 1e-6})
+    best_rank, best_z, best_x, best_e = np.inf, z0, first.reduced.copy(), first.global_error
+    used = 0
+    while not es.stop() and used + ADAPT_POPSIZE <= max_evaluations:
+        Z = np.asarray(es.ask())
+        X, inside = reduced_from_foot_pitch(anthropometry, Z[:, :6] * SEARCH_SCALE)
+        inside &= np.all(np.greater_equal(X, box_lo) & np.less_equal(X, box_hi), axis=1)
+        U = Z[:, 6:]
+        e = np.full(len(Z), np.inf)
+        if inside.any():
+            Ps = np.repeat(P0[None, :], int(inside.sum()), axis=0)
+            Ps[:, slots] = params_of(U[inside]) * unit
+            e[inside] = batch_errors(Ps, anthropometry, X[inside], start_side)[0]
+        rank = np.where(np.isfinite(e), np.maximum(e - ADAPT_TARGET_E, 0.0)
+                        + ADAPT_CHANGE_WEIGHT * np.sum(U**2, axis=1), INCOMPLETE_PENALTY)
+        es.tell(list(Z), rank.tolist())
+        used += len(Z)
+        j = int(np.argmin(rank))
+        if rank[j] < best_rank:
+            best_rank, best_e = float(rank[j]), float(e[j])
+            best_z, best_x = Z[j].copy(), X[j].copy()
+        progress(0.3 + 0.7 * used / max_evaluations, "parameter adaptation")
+    if not best_e < first.global_error and not best_e <= PERIODIC_E_MAX:
+        return AdaptedSearchResult(reference, reference, first)  # the change did not help
+    adapted = LumpedParameters.from_dict(
+        dict(zip(LUMPED_NAMES, (float(v) for v in params_of(best_z[6:])), strict=True)))
+    found = SearchResult(best_x, best_e, "adapted", first.evaluations + used,
+                         _to_initial(anthropometry, best_x, start_side),
+                         best_e <= PERIODIC_E_MAX)
+    return AdaptedSearchResult(adapted, reference, found)

@@ -183,6 +183,14 @@ class WhatifCreate(InputModel):
         description="session whose fitted lumped parameters drive the prediction (default: "
         "the latest session with feasible cycles; the model defaults when there is none)",
     )
+    adaptation: Literal["none", "minimal"] | None = Field(
+        default=None,
+        description="none: the lumped parameters held fixed (seed Fig. 5-1); minimal: at each "
+        "stiffness the periodic gait whose lumped parameters change least, with the change "
+        "reported per point. Default: minimal when the parameters are a session's fitted ones "
+        "(they have no periodic gait of their own, docs/model.md 5.7), none for the model "
+        "defaults",
+    )
 
 
 class AnalysisCreated(ReadModel):

@@ -34,9 +34,11 @@ def test_whatif_sweep_fans_out_and_recommends(
     assert doc["status"] == "succeeded", doc
     assert doc["n_tasks"] == 2 and progress == sorted(progress)
     assert doc["parameters"]["lumped_parameters_source"].startswith("model defaults")
+    assert doc["parameters"]["adaptation"] == "none"  # the defaults are held fixed
 
     body = it_client.get(f"/api/v1/whatif/{analysis_id}", headers=clinic.ehr).json()
     results = body["results"]
+    assert body["adaptation"] == "none" and body["lumped_parameters_source"].startswith("model")
     assert [p["k_afo"] for p in results] == [0.5, 2.0]
     for point in results:
         assert point["status"] in ("complete", "incomplete")

@@ -115,7 +115,8 @@ def cycle_trajectory(session_id: uuid.UUID, index: int, ctx: ApiRead) -> dict[st
 @router.get("/whatif/{analysis_id}")
 def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
     """The ``afogait whatif --json`` document of a succeeded what-if analysis:
-    ``{results, recommendation, trade_off}`` (results in ascending stiffness)."""
+    ``{results, recommendation, trade_off}`` (results in ascending stiffness), with where its
+    lumped parameters came from and the adaptation used."""
     analysis = ctx.get(repo.get_analysis, "analysis", analysis_id=analysis_id)
     if analysis.kind != "whatif":
         raise service.not_found("what-if analysis")
@@ -128,6 +129,8 @@ def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
         "results": [p.result for p in points],
         "recommendation": result.get("recommendation"),
         "trade_off": result.get("trade_off"),
+        "lumped_parameters_source": (analysis.parameters or {}).get("lumped_parameters_source"),
+        "adaptation": (analysis.parameters or {}).get("adaptation", "none"),
     }
 
 

@@ -45,6 +45,20 @@ function comparisonTable(current, proposed) {
     h('tbody', {}, rows));
 }
 
+/** Where the lumped parameters came from, and how far the minimal adaptation moved them. */
+function parametersNote(data, results) {
+  const parts = [];
+  if (data.lumped_parameters_source) parts.push(`Lumped parameters: ${data.lumped_parameters_source}`);
+  if (data.adaptation === 'minimal') {
+    const changes = results.map((r) => r.adaptation?.max_abs_change_pct)
+      .filter((c) => typeof c === 'number');
+    const most = changes.length ? Math.max(...changes) : null;
+    parts.push('at each stiffness adapted to the nearest periodic gait'
+      + (most === null ? '' : ` (changed by up to ${num(most, 0)} %)`));
+  }
+  return parts.length ? h('p', { class: 'muted', 'data-testid': 'whatif-parameters' }, `${parts.join('; ')}.`) : null;
+}
+
 function hasTrajectory(result) {
   return result?.status === 'complete' && result.trajectory?.t_s?.length > 1;
 }
@@ -72,6 +86,7 @@ function resultsView(slot, data, currentK) {
         ? `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg` : 'No stiffness recommended'),
       recommendation.objective ? ` (objective: ${recommendation.objective.replace(/_/g, ' ')})` : '',
       recommendation.reason ? h('span', { class: 'muted' }, ` · ${recommendation.reason}`) : null),
+    parametersNote(data, results),
     legend, chartsBox,
     h('div', { class: 'slider-row' }, field('Proposed AFO stiffness', slider), sliderText),
     tableSlot, compareSlot);

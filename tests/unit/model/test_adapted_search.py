@@ -1,0 +1,108 @@
+"""The periodic gait nearest given lumped parameters (``adapted_search``, docs/model.md 5.7),
+and the kernel's batches with one parameter vector per state that it runs on."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from app.analysis.whatif import run_whatif, validate_request
+from app.errors import InputError
+from app.model import kernel as K  # noqa: N812
+from app.model.anthropometry import anthropometry_from_stature
+from app.model.cycle import run_forward
+from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, LumpedParameters, ModelOptions
+from app.model.params_vector import parameter_vector
+from app.model.search import ADAPT_MAX_UNITS, ADAPT_SCALE, adapted_search, fast_search
+from app.model.state import chapter2_arrays
+
+FITTED = LumpedParameters(k_112=132.1, k_122=20.2, r_132=1.49, k_113=26.3, k_123=3.85,
+                          k_212=140.5, k_222=19.9, r_232=1.43, k_213=20.5, k_223=7.73)
+"""The mean of the 21 feasible cycles' parameters that ``afogait analyze`` fitted to an
+``afogait synth`` session (1.78 m 68.4 kg male, 3.4 N m/deg AFO on the left, seed 3): every
+cycle reproduced, but no periodic gait with these parameters (E 7.6 from the fast search,
+against 2.98 for the synthesiser's own defaults)."""
+
+
+@pytest.fixture(scope="module")
+def male() -> object:
+    return anthropometry_from_stature(1.78, 68.4, "male")
+
+
+def test_a_batch_with_one_parameter_vector_per_state_equals_the_states_run_one_by_one(
+        pilot) -> None:
+    options = ModelOptions()
+    states = np.array([[5.0, -16.4, 24.7, -40.6, 288.2, 450.0],
+                       [5.3, -16.5, 24.8, -40.1, 289.9, 450.9],
+                       [2.1, -17.8, 22.2, -38.1, 275.0, 450.3]])
+    TH, THD, ok = chapter2_arrays(pilot, *states.T, start_side="right")
+    assert ok.all()
+    params = [DEFAULT_LUMPED_PARAMETERS, replace(DEFAULT_LUMPED_PARAMETERS, k_113=24.0),
+              replace(DEFAULT_LUMPED_PARAMETERS, k_212=160.0, r_232=1.7)]
+    Ps = np.stack([parameter_vector(pilot, p, k_afo_nm_per_deg=3.4, afo_side="left",
+                                    options=options) for p in params])
+    together = np.zeros((3, K.NRES))
+    K.run_batch(Ps, TH, THD, 1, together)
+    for i in range(3):
+        alone = np.zeros((1, K.NRES))
+        K.run_batch(Ps[i], TH[i:i + 1], THD[i:i + 1], 1, alone)
+        np.testing.assert_array_equal(together[i], alone[0])
+    assert together[0, K.R_T + 4] != together[1, K.R_T + 4]  # the vectors were used
+    with pytest.raises(ValueError, match="2 parameter vectors for 3 states"):
+        K.run_batch(Ps[:2], TH, THD, 1, together)
+
+
+def test_periodic_reference_parameters_are_returned_unchanged(pilot) -> None:
+    """The smallest change that makes a periodic gait periodic is none."""
+    result = adapted_search(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="none")
+    alone = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="none")
+    assert result.search.periodic
+    assert result.params == DEFAULT_LUMPED_PARAMETERS
+    assert set(result.change_pct().values()) == {0.0}
+    np.testing.assert_array_equal(result.search.reduced, alone.reduced)
+
+
+def test_fitted_parameters_get_a_periodic_gait_from_a_change_of_a_few_percent(male) -> None:
+    fixed = fast_search(male, FITTED, k_afo_nm_per_deg=3.4, afo_side="left")
+    assert fixed.global_error > 3.0  # the premise: as fitted, no periodic gait
+
+    adapted = adapted_search(male, FITTED, k_afo_nm_per_deg=3.4, afo_side="left")
+    assert adapted.search.periodic and adapted.search.method == "adapted"
+    # the forward pass from the state found, with the adapted parameters, is that gait
+    forward = run_forward(male, adapted.params, adapted.search.initial_state,
+                          k_afo_nm_per_deg=3.4, afo_side="left", options=ModelOptions())
+    assert forward.complete and forward.global_error <= 3.0
+    assert forward.global_error == pytest.approx(adapted.search.global_error, abs=0.05)
+    change = adapted.change_pct()
+    bound = 100.0 * (np.exp(ADAPT_MAX_UNITS * ADAPT_SCALE) - 1.0)
+    assert max(abs(v) for v in change.values()) < 30.0 < bound  # well inside the box
+    doc = adapted.to_dict()
+    assert doc["mode"] == "minimal" and doc["periodic"]
+    assert doc["reference_lumped_parameters"] == FITTED.to_dict()
+    assert doc["max_abs_change_pct"] == max(abs(v) for v in change.values())
+
+
+def test_the_adapted_search_is_deterministic(male) -> None:
+    a = adapted_search(male, FITTED, k_afo_nm_per_deg=3.4, afo_side="left", max_evaluations=240)
+    b = adapted_search(male, FITTED, k_afo_nm_per_deg=3.4, afo_side="left", max_evaluations=240)
+    assert a.params == b.params and a.search.global_error == b.search.global_error
+    np.testing.assert_array_equal(a.search.reduced, b.search.reduced)
+
+
+def test_a_whatif_with_minimal_adaptation_reports_the_change_per_stiffness(male) -> None:
+    doc = run_whatif(male, FITTED, afo_side="left", k_afo_values=[3.4], adaptation="minimal",
+                     include_trajectory=False)
+    (point,) = doc["results"]
+    assert point["periodic"] and point["adaptation"]["mode"] == "minimal"
+    assert point["lumped_parameters"] == point["adaptation"]["lumped_parameters"]
+    assert point["lumped_parameters"] != FITTED.to_dict()
+    assert doc["recommendation"]["k_afo"] == 3.4
+    assert "lumped parameters differ from the given ones by at most" in \
+        doc["recommendation"]["reason"]
+
+
+def test_an_unknown_adaptation_is_rejected() -> None:
+    with pytest.raises(InputError) as exc:
+        validate_request([1.0], "si_step_length", "left", adaptation="maximal")
+    assert exc.value.problems[0].field == "adaptation"
+    assert "unknown adaptation 'maximal'" in str(exc.value)

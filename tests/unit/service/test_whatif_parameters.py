@@ -1,0 +1,74 @@
+"""Which lumped parameters a patient's what-if runs on, and the adaptation it uses."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import UTC, datetime
+
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
+from app.db.models import Analysis, CycleResult, SessionSummary
+from tests.service_helpers import imu_csv, make_clinic
+from tests.unit.service.test_api import assert_problem
+
+FITTED = {"k_112": 132.1, "k_122": 20.2, "r_132": 1.49, "k_113": 26.3, "k_123": 3.85,
+          "k_212": 140.5, "k_222": 19.9, "r_232": 1.43, "k_213": 20.5, "k_223": 7.73}
+
+
+def _analysed_session(client: TestClient, db: Session, clinic) -> str:
+    """Upload a session and store what a worker would: a succeeded analysis with one feasible
+    and one infeasible cycle (the infeasible one's parameters must not count) and a summary."""
+    up = client.post("/api/v1/device/sessions", content=imu_csv(),
+                     headers={**clinic.device, "Content-Type": "text/csv"})
+    assert up.status_code == 202, up.text
+    analysis = db.scalar(sa.select(Analysis).where(
+        Analysis.session_id == uuid.UUID(up.json()["session_id"])))
+    assert analysis is not None
+    analysis.status, analysis.progress = "succeeded", 100.0
+    analysis.finished_at = datetime.now(UTC)
+    for index, (feasible, scale) in enumerate(((True, 1.0), (False, 2.0))):
+        db.add(CycleResult(
+            organisation_id=analysis.organisation_id, analysis_id=analysis.id, index=index,
+            result={"index": index, "feasible": feasible,
+                    "model_lumped_parameters": {k: v * scale for k, v in FITTED.items()}},
+            trajectory={}))
+    db.add(SessionSummary(
+        organisation_id=analysis.organisation_id, analysis_id=analysis.id,
+        session_id=analysis.session_id,
+        summary={"gait": {}, "n_cycles": 2, "n_feasible": 1}))
+    db.commit()
+    return up.json()["session_id"]
+
+
+def test_a_whatif_on_fitted_parameters_adapts_them_minimally_unless_told_not_to(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic W")
+    url = f"/api/v1/patients/{clinic.patient_id}/whatif"
+    h = clinic.clinician
+    # before any analysed session: the model defaults, held fixed
+    r = client.post(url, json={"stiffnesses_nm_per_deg": [3.4]}, headers=h)
+    assert r.status_code == 202, r.text
+    first = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert first is not None and first.parameters["adaptation"] == "none"
+    assert first.parameters["lumped_parameters"] is None
+
+    session_id = _analysed_session(client, db, clinic)
+    r = client.post(url, json={"stiffnesses_nm_per_deg": [3.4]}, headers=h)
+    assert r.status_code == 202, r.text
+    fitted = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert fitted is not None
+    assert fitted.parameters["lumped_parameters"] == FITTED  # the feasible cycle's only
+    assert fitted.parameters["lumped_parameters_source"] == (
+        f"mean of 1 feasible cycles of session {session_id}")
+    assert fitted.parameters["adaptation"] == "minimal"
+
+    r = client.post(url, json={"stiffnesses_nm_per_deg": [3.4], "adaptation": "none"},
+                    headers=h)
+    assert r.status_code == 202, r.text
+    fixed = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert fixed is not None and fixed.parameters["adaptation"] == "none"
+    assert_problem(client.post(url, json={"adaptation": "maximal"}, headers=h), 422,
+                   "adaptation")
