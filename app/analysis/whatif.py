@@ -17,7 +17,7 @@ needs ``"minimal"``; the service uses it whenever the parameters come from a ses
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -88,6 +88,18 @@ def validate_request(
         if sum(w.values()) <= 0:
             raise InputError("at least one weight must be > 0", field="weights")
     return sorted(set(out)), w
+
+
+def mean_lumped_parameters(cycles: Iterable[dict[str, Any]]) -> tuple[dict[str, float] | None, int]:
+    """A session's lumped parameters for a what-if: the mean over its feasible cycles (entries
+    of ``analyze_session``'s ``cycles``) of each cycle's ``model_lumped_parameters``, and how
+    many cycles that is; None and 0 when no cycle is feasible."""
+    fitted = [c["model_lumped_parameters"] for c in cycles
+              if c.get("feasible") and c.get("model_lumped_parameters")]
+    if not fitted:
+        return None, 0
+    keys = sorted(set.intersection(*(set(f) for f in fitted)))
+    return {k: sum(float(f[k]) for f in fitted) / len(fitted) for k in keys}, len(fitted)
 
 
 def whatif_point(

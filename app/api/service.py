@@ -551,6 +551,8 @@ def fitted_parameters(
 ) -> tuple[dict[str, float] | None, str]:
     """The patient's lumped parameters for a what-if: the mean over the feasible cycles of
     the given (or else the latest analysed) session, or None (the model's defaults)."""
+    from app.analysis.whatif import mean_lumped_parameters  # the science side; imported lazily
+
     rows = repo.patient_summaries(db=db, principal=principal, patient_id=patient.id)
     candidates = [s for s, m in reversed(rows) if session_id is None or s.id == session_id]
     for session in candidates:
@@ -559,15 +561,10 @@ def fitted_parameters(
         )
         if analysis is None:
             continue
-        fitted = [
-            c.result["model_lumped_parameters"]
-            for c in repo.cycle_results(db=db, principal=principal, analysis_id=analysis.id)
-            if c.result.get("feasible") and c.result.get("model_lumped_parameters")
-        ]
-        if fitted:
-            keys = sorted(set.intersection(*(set(f) for f in fitted)))
-            mean = {k: sum(float(f[k]) for f in fitted) / len(fitted) for k in keys}
-            return mean, f"mean of {len(fitted)} feasible cycles of session {session.id}"
+        cycles = repo.cycle_results(db=db, principal=principal, analysis_id=analysis.id)
+        mean, n = mean_lumped_parameters(c.result for c in cycles)
+        if mean is not None:
+            return mean, f"mean of {n} feasible cycles of session {session.id}"
     return None, "model defaults (no analysed session with feasible cycles)"
 
 
