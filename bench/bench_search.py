@@ -1,6 +1,7 @@
 """Search benchmarks (issue 3): batch forward passes per second, the full Table 2-5 simulation
 grid (527,280 states; a fixed fraction run and extrapolated unless --full), the fast search per
-stiffness, their ratio, and a 9-point what-if sweep.
+stiffness, their ratio, a 9-point what-if sweep, and a 9-point patient what-if with the
+lumped parameters adapted minimally (``adaptation="minimal"``).
 
     .venv/bin/python bench/bench_search.py [--fraction 0.02] [--full] [--no-whatif]
                                            [--baseline REV] [--repeats N]
@@ -208,6 +209,21 @@ def main() -> None:
                          include_trajectory=False)
         print(f"9-point what-if sweep: {time.perf_counter() - t:.1f} s; target <= 10 s; "
               f"recommendation {doc['recommendation']['k_afo']} ({_load()})")
+        # a patient's what-if: parameters fitted by the inverse mode, adapted minimally at
+        # each stiffness (the service runs the points in parallel on its workers)
+        from app.model.anthropometry import anthropometry_from_stature
+        from app.model.parameters import LumpedParameters
+
+        fitted = LumpedParameters(k_112=132.1, k_122=20.2, r_132=1.49, k_113=26.3, k_123=3.85,
+                                  k_212=140.5, k_222=19.9, r_232=1.43, k_213=20.5, k_223=7.73)
+        male = anthropometry_from_stature(1.78, 68.4, "male")
+        t = time.perf_counter()
+        doc = run_whatif(male, fitted, afo_side="left", k_afo_values=DEFAULT_K_AFO_VALUES,
+                         include_trajectory=False, adaptation="minimal")
+        n = sum(r["periodic"] for r in doc["results"])
+        print(f"9-point patient what-if, minimal adaptation (1.78 m, fitted parameters): "
+              f"{time.perf_counter() - t:.1f} s, {n}/9 periodic, recommendation "
+              f"{doc['recommendation']['k_afo']} ({_load()})")
 
 
 if __name__ == "__main__":

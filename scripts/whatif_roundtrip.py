@@ -1,0 +1,173 @@
+"""Round trip of the patient what-if: does the what-if on an IMU session's fitted parameters
+predict what the synthetic patient's own model does at other AFO stiffnesses?
+
+    .venv/bin/python scripts/whatif_roundtrip.py [--cycles 20] [--workers 2] [--quick]
+
+For each body and current stiffness k0: ``synthesize_session`` (the defaults, varied per cycle:
+the patient's truth) -> CSV -> ``analyze_session`` -> the mean of the feasible cycles' lumped
+parameters (``mean_lumped_parameters``, what the service uses) -> ``whatif_point`` at every
+stiffness of the default grid and at k0, each point on its own as the worker runs it, three
+ways:
+
+* ``truth``: the synthesiser's own parameters, held fixed (what the patient's model does);
+* ``fitted, fixed``: the fitted parameters held fixed (``adaptation="none"``);
+* ``fitted, minimal``: the fitted parameters adapted minimally (``adaptation="minimal"``).
+
+Reported per session: periodic points of each; where the truth and the prediction are both
+periodic, the prediction's error per gait output; the error of the predicted *change* from k0
+(the what-if's question: what would change); the recommendation under each objective; the
+largest parameter change. Writes ``docs/figures/whatif_roundtrip.json`` and prints a summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.analysis.session import analyze_session, subject_anthropometry  # noqa: E402
+from app.analysis.whatif import (  # noqa: E402
+    DEFAULT_K_AFO_VALUES,
+    OBJECTIVES,
+    mean_lumped_parameters,
+    recommend,
+    whatif_point,
+)
+from app.imu.forward import SynthConfig, synthesize_session  # noqa: E402
+from app.imu.synthetic import session_to_csv  # noqa: E402
+from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, LumpedParameters  # noqa: E402
+
+SESSIONS = [
+    ({"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}, 3.4),
+    ({"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}, 6.9),
+    ({"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}, 0.0),
+    ({"stature_m": 1.62, "mass_kg": 56.0, "sex": "female"}, 3.4),
+    ({"stature_m": 1.70, "mass_kg": 62.0, "sex": "female"}, 3.4),
+    ({"stature_m": 1.70, "mass_kg": 62.0, "sex": "female"}, 6.9),
+]
+OUTPUTS = ("step_length_left_m", "step_length_right_m", "swing_time_left_s",
+           "swing_time_right_s", "walking_speed_m_s", "si_step_length_pct")
+VARIANTS = {"truth": "none", "fitted, fixed": "none", "fitted, minimal": "minimal"}
+
+
+def _point(doc: dict) -> dict:
+    keep = {"k_afo": doc["k_afo"], "status": doc["status"], "periodic": doc["periodic"],
+            "global_error": doc["global_error"], "gait": doc["gait"],
+            "adaptation": doc.get("adaptation"), "seconds": doc["seconds"]}
+    return keep
+
+
+def session_round_trip(subject: dict, k0: float, *, cycles: int, workers: int,
+                       values: list[float]) -> dict:
+    a = subject_anthropometry(subject)
+    synth = synthesize_session(SynthConfig(
+        stature_m=subject["stature_m"], mass_kg=subject["mass_kg"], sex=subject["sex"],
+        k_afo_nm_per_deg=k0, afo_side="left", cycles=cycles, seed=1))
+    t = time.perf_counter()
+    analysed = analyze_session(session_to_csv(synth.session).encode(), source_name="s.csv",
+                               content_type="text/csv", subject=subject, k_afo_nm_per_deg=k0,
+                               afo_side="left", workers=workers)
+    analyse_s = time.perf_counter() - t
+    fitted, n_fitted = mean_lumped_parameters(analysed["cycles"])
+    out: dict = {"subject": subject, "k0": k0, "n_cycles": len(analysed["cycles"]),
+                 "n_feasible": n_fitted, "analyse_s": analyse_s, "fitted": fitted,
+                 "variants": {}}
+    if fitted is None:
+        return out
+    params = {"truth": DEFAULT_LUMPED_PARAMETERS,
+              "fitted, fixed": LumpedParameters.from_dict(fitted),
+              "fitted, minimal": LumpedParameters.from_dict(fitted)}
+    for name, adaptation in VARIANTS.items():
+        points = []
+        for k in values:
+            t = time.perf_counter()
+            doc = whatif_point(a, params[name], k, afo_side="left", adaptation=adaptation)
+            doc["seconds"] = time.perf_counter() - t
+            points.append(_point(doc))
+        out["variants"][name] = {
+            "points": points,
+            "n_periodic": sum(p["periodic"] for p in points),
+            "recommendation": {o: recommend(points, o)["k_afo"] for o in OBJECTIVES},
+        }
+    out["errors"] = {name: compare(out["variants"]["truth"]["points"],
+                                   out["variants"][name]["points"], k0)
+                     for name in ("fitted, fixed", "fitted, minimal")}
+    # the recommendations compared over the stiffnesses where both gaits are periodic (the
+    # truth cannot recommend a stiffness at which its own model has no periodic gait)
+    truth, pred = out["variants"]["truth"]["points"], out["variants"]["fitted, minimal"]["points"]
+    both = [(t, p) for t, p in zip(truth, pred, strict=True) if t["periodic"] and p["periodic"]]
+    out["common_recommendation"] = {
+        o: {"truth": recommend([t for t, _ in both], o)["k_afo"],
+            "fitted, minimal": recommend([p for _, p in both], o)["k_afo"]}
+        for o in ("si_step_length", "si_swing_time", "walking_speed")}
+    return out
+
+
+def compare(truth: list[dict], pred: list[dict], k0: float) -> dict:
+    """Per output: median |pred - truth| over the stiffnesses where both are periodic, and
+    the median |predicted change from k0 - true change from k0| where, in addition, both are
+    periodic at k0."""
+    both = [(t, p) for t, p in zip(truth, pred, strict=True) if t["periodic"] and p["periodic"]]
+    base = {round(t["k_afo"], 6): (t, p) for t, p in both}
+    at_k0 = base.get(round(k0, 6))
+    res: dict = {"n_both_periodic": len(both), "k0_both_periodic": at_k0 is not None}
+    for o in OUTPUTS:
+        err = [abs(p["gait"][o] - t["gait"][o]) for t, p in both]
+        res[f"{o}_abs_error"] = float(np.median(err)) if err else None
+        if at_k0 is not None:
+            t0, p0 = at_k0
+            d = [abs((p["gait"][o] - p0["gait"][o]) - (t["gait"][o] - t0["gait"][o]))
+                 for t, p in both if t is not t0]
+            res[f"{o}_change_error"] = float(np.median(d)) if d else None
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cycles", type=int, default=20)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--quick", action="store_true", help="the first session, 3 stiffnesses")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "figures" / "whatif_roundtrip.json"))
+    args = ap.parse_args()
+    sessions = SESSIONS[:1] if args.quick else SESSIONS
+    values = [0.0, 3.4, 6.9] if args.quick else list(DEFAULT_K_AFO_VALUES)
+    rows = []
+    for subject, k0 in sessions:
+        r = session_round_trip(subject, k0, cycles=args.cycles, workers=args.workers,
+                               values=sorted({*values, k0}))  # k0: the change is from there
+        rows.append(r)
+        label = f"{subject['stature_m']:.2f} m {subject['sex']} k0 {k0:g}"
+        if not r["variants"]:
+            print(f"{label}: no feasible cycle", flush=True)
+            continue
+        v = r["variants"]
+        changes = [p["adaptation"].get("max_abs_change_pct") for p in
+                   v["fitted, minimal"]["points"]]
+        most = max((c for c in changes if c is not None), default=0.0)
+        n_points = len(v["truth"]["points"])
+        rec_t, rec_m = v["truth"]["recommendation"], v["fitted, minimal"]["recommendation"]
+        print(f"{label}: feasible {r['n_feasible']}/{r['n_cycles']}; periodic of {n_points}: "
+              f"truth {v['truth']['n_periodic']}, fitted fixed "
+              f"{v['fitted, fixed']['n_periodic']}, fitted minimal "
+              f"{v['fitted, minimal']['n_periodic']}; max change {most:.0f} %; "
+              f"rec (si_step, speed) truth {rec_t['si_step_length']}, {rec_t['walking_speed']}"
+              f" minimal {rec_m['si_step_length']}, {rec_m['walking_speed']}", flush=True)
+        print("   recommendations over the common periodic stiffnesses (truth, minimal):",
+              {o: (c["truth"], c["fitted, minimal"])
+               for o, c in r["common_recommendation"].items()}, flush=True)
+        e = r["errors"]["fitted, minimal"]
+        print("   minimal vs truth:", {k: (round(x, 3) if isinstance(x, float) else x)
+                                       for k, x in e.items()}, flush=True)
+    Path(args.out).write_text(json.dumps({"values": values, "sessions": rows}, indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
