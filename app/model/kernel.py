@@ -1584,19 +1584,6 @@ def _run_serial(P, TH, THD, start_side, RES):
         run_cycle(P, TH[i], THD[i], start_side, rt, rth, rthd, rhip, rph, rf, RES[i])
 
 
-@njit(cache=True, nogil=True)
-def _run_serial_rows(PS, TH, THD, start_side, RES):
-    """:func:`_run_serial` with a parameter vector per state (row i of PS for state i)."""
-    rt = np.empty(0)
-    rth = np.empty((0, 6))
-    rthd = np.empty((0, 6))
-    rhip = np.empty((0, 2))
-    rph = np.empty(0, np.int64)
-    rf = np.empty((0, 2))
-    for i in range(TH.shape[0]):
-        run_cycle(PS[i], TH[i], THD[i], start_side, rt, rth, rthd, rhip, rph, rf, RES[i])
-
-
 @njit(cache=True, parallel=True)
 def _run_parallel(P, TH, THD, start_side, RES):
     n = TH.shape[0]
@@ -1637,10 +1624,7 @@ class _SharedBatch:
         P, TH, THD, start_side = self.args
         row = np.zeros((1, self.RES.shape[1]))
         try:
-            if P.ndim == 1:
-                _run_serial(P, TH[i:i + 1], THD[i:i + 1], start_side, row)
-            else:
-                _run_serial_rows(P[i:i + 1], TH[i:i + 1], THD[i:i + 1], start_side, row)
+            _run_serial(P if P.ndim == 1 else P[i], TH[i:i + 1], THD[i:i + 1], start_side, row)
         except BaseException as exc:  # re-raised on the calling thread
             with self.lock:
                 self.error = exc
@@ -1734,7 +1718,8 @@ def run_batch(P, TH, THD, start_side, RES):
         if P.shape[0] != n:
             raise ValueError(f"{P.shape[0]} parameter vectors for {n} states")
         if n <= SERIAL_MAX or n_threads == 1:
-            _run_serial_rows(P, TH, THD, start_side, RES)
+            for i in range(n):
+                _run_serial(P[i], TH[i:i + 1], THD[i:i + 1], start_side, RES[i:i + 1])
         else:
             _run_shared(P, TH, THD, start_side, RES, min(n_threads, n))
         return
