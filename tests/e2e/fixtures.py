@@ -121,6 +121,8 @@ def whatif(stiffnesses: list[float], objective: str = "si_step_length") -> dict:
             "anthropometry": ANTHROPOMETRY,
             "gait": gait(step_left, 0.66, 0.35 - 0.004 * k, 0.31, 0.95 + 0.005 * k),
             "trajectory": trajectory(0.95 + 0.005 * k),
+            # as the service stores a point on a session's fitted parameters
+            "adaptation": {"mode": "minimal", "max_abs_change_pct": 2.0 * k},
         }
         results.append(doc)
     key = {
@@ -135,4 +137,6 @@ def whatif(stiffnesses: list[float], objective: str = "si_step_length") -> dict:
             "objective": objective,
             "reason": f"best {objective.replace('_', ' ')} among {len(results)} periodic gaits",
         },
+        "lumped_parameters_source": "mean of 12 feasible cycles of session s-1",
+        "adaptation": "minimal",
     }

@@ -32,11 +32,23 @@ function nearest(results, k) {
   return results.reduce((best, r) => (Math.abs(r.k_afo - k) < Math.abs(best.k_afo - k) ? r : best));
 }
 
+/** The largest lumped-parameter change of a minimally adapted point, else null. */
+function parameterChange(result) {
+  const a = result?.adaptation;
+  return a?.mode === 'minimal' && typeof a.max_abs_change_pct === 'number' ? a.max_abs_change_pct : null;
+}
+
 function comparisonTable(current, proposed) {
   const rows = GAIT_METRICS.filter((m) => m.key !== 'energy_j').map((m) => h('tr', {},
     h('th', { scope: 'row' }, `${m.label} (${m.unit})`),
     h('td', {}, num(current?.gait?.[m.key], m.digits)),
     h('td', {}, num(proposed?.gait?.[m.key], m.digits))));
+  if (parameterChange(current) !== null || parameterChange(proposed) !== null) {
+    rows.push(h('tr', { 'data-testid': 'whatif-parameter-change' },
+      h('th', { scope: 'row' }, 'Largest lumped-parameter change from the fitted (%)'),
+      h('td', {}, num(parameterChange(current), 0)),
+      h('td', {}, num(parameterChange(proposed), 0))));
+  }
   return h('table', { class: 'data compact', 'data-testid': 'whatif-compare' },
     h('caption', {}, 'Predicted gait outputs'),
     h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'Output'),
