@@ -106,3 +106,20 @@ def test_an_unknown_adaptation_is_rejected() -> None:
         validate_request([1.0], "si_step_length", "left", adaptation="maximal")
     assert exc.value.problems[0].field == "adaptation"
     assert "unknown adaptation 'maximal'" in str(exc.value)
+
+
+def test_the_cli_adapts_minimally_when_asked(tmp_path, capsys) -> None:
+    import json
+
+    from app.cli import main
+
+    params = tmp_path / "fitted.json"
+    params.write_text(json.dumps(FITTED.to_dict()))
+    code = main(["whatif", "--stature", "1.78", "--mass", "68.4", "--sex", "male",
+                 "--params", str(params), "--afo-side", "left", "--k-afo-values", "3.4",
+                 "--adaptation", "minimal", "--no-trajectory", "--no-progress", "--json"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    (point,) = doc["results"]
+    assert point["periodic"] and point["adaptation"]["mode"] == "minimal"
+    assert 0 < point["adaptation"]["max_abs_change_pct"] < 30
