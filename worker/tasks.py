@@ -320,7 +320,9 @@ def aggregate_session(self: Any, analysis_id: str) -> None:
             # reaper re-run the analysis; stored cycles are kept
             log.warning("analysis %s: %d/%d cycles stored", aid, len(rows), analysis.n_tasks)
             return
-        summary = summarize_cycles([r.result for r in rows])
+        summary = summarize_cycles(
+            [r.result for r in rows], afo_side=(analysis.parameters or {}).get("afo_side")
+        )
         assert analysis.session_id is not None
         _insert_once(
             db,

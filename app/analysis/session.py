@@ -61,7 +61,49 @@ def _enters_summary(cycle: dict) -> bool:
     return cycle.get("feasible") is True and isinstance(cycle.get("gait"), dict)
 
 
-def summarize_cycles(cycles: list[dict]) -> dict:
+BASIS_NOTES = {
+    "measured": "an IMU event interval; every feasible solution meets it within its tolerance",
+    "constrained": "a model output the IMU constraints pin (the synthetic round trips recover "
+                   "it; docs/inverse.md)",
+    "model": "a model output the IMU does not pin: the other leg's toe-off is not observed by "
+             "the AFO shank's IMU, so this is the model's estimate (docs/inverse.md)",
+}
+"""What each ``basis`` kind of the session summary means."""
+
+
+def summary_basis(included: list[dict], afo_side: str) -> dict[str, str]:
+    """What determines each summary metric on this session: ``measured`` (Eq. 3-16/3-17 and
+    the IMU's event times: the AFO side's swing and stance, the cycle time, and the last double
+    stance when the other leg's heel strike was used), ``constrained`` (model outputs the
+    constraints pin: the AFO side's step, the speed, and the other side's step and the step SI
+    when the AFO shank's pitch at the other leg's heel strike was used in most cycles) or
+    ``model`` (the rest: the other leg's swing and stance, the first double stance, the swing
+    SI, energy). :data:`BASIS_NOTES` explains each kind."""
+    a = afo_side
+    o = "right" if afo_side == "left" else "left"
+
+    def share(constraint: str) -> float:
+        used = [c for c in included if constraint in (c.get("constraint_residuals") or {})]
+        return len(used) / len(included) if included else 0.0
+
+    other_step = "constrained" if share("shank_pitch_contralateral_hs_deg") >= 0.5 else "model"
+    basis = {
+        f"swing_time_{a}_s": "measured",
+        f"stance_time_{a}_s": "measured",
+        "cycle_time_s": "measured",
+        "double_stance_2_s": "measured" if share("double_stance_2_s") >= 0.5 else "model",
+        f"step_length_{a}_m": "constrained",
+        f"step_length_over_stature_{a}": "constrained",
+        "walking_speed_m_s": "constrained",
+        f"step_length_{o}_m": other_step,
+        f"step_length_over_stature_{o}": other_step,
+        "si_step_length_pct": other_step,
+    }
+    metrics = {k for c in included for k in (c.get("gait") or {})}
+    return {m: basis.get(m, "model") for m in sorted(metrics)}
+
+
+def summarize_cycles(cycles: list[dict], afo_side: str | None = None) -> dict:
     """Session summary of analysed cycles (the ``summary`` of ``afogait analyze``).
 
     Exclusion rule: a cycle enters the statistics only if ``feasible`` is true (its solution
@@ -75,7 +117,8 @@ def summarize_cycles(cycles: list[dict]) -> dict:
     indices are summarised like any other metric; ``si_of_means`` additionally applies
     Eq. 3-1 to the session means of the left and right step lengths and swing times (the
     seed's Fig. 3-6 is per-cycle SI; both are reported because they differ when the step
-    lengths vary).
+    lengths vary). With ``afo_side``, ``basis`` says per metric whether the IMU measured it, its
+    constraints pin it or it is the model's estimate (:func:`summary_basis`).
     """
     included = [c for c in cycles if _enters_summary(c)]
     excluded = [c for c in cycles if not _enters_summary(c)]
@@ -96,7 +139,7 @@ def summarize_cycles(cycles: list[dict]) -> dict:
             if left is not None and right is not None
             else None
         )
-    return {
+    summary = {
         "n_cycles": len(cycles),
         "n_feasible": len(included),
         "n_excluded": len(excluded),
@@ -105,6 +148,10 @@ def summarize_cycles(cycles: list[dict]) -> dict:
         "gait": gait,
         "si_of_means": si_of_means,
     }
+    if afo_side is not None:
+        summary["basis"] = summary_basis(included, afo_side)
+        summary["basis_notes"] = dict(BASIS_NOTES)
+    return summary
 
 
 # --------------------------------------------------------------------------------------------
@@ -496,7 +543,7 @@ def analyze_cycles(
     entries = [r for r in results if r is not None]
     return {
         "cycles": entries,
-        "summary": summarize_cycles(entries),
+        "summary": summarize_cycles(entries, afo_side),
         "anchor": {"n_anchors": len(anchor), "wall_time_s": anchor_wall_time_s},
     }
 

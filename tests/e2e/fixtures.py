@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+from app.analysis.session import BASIS_NOTES, summary_basis
+
 ANTHROPOMETRY = {
     "upper_leg_m": 0.41, "lower_leg_m": 0.40, "ankle_height_m": 0.07, "foot_length_m": 0.22,
     "heel_length_m": 0.05, "upper_leg_kg": 9.0, "lower_leg_kg": 3.0, "foot_kg": 1.0,
@@ -106,7 +108,10 @@ def summary(cycle_list: list[dict]) -> dict:
     return {"n_cycles": len(cycle_list), "n_feasible": len(feasible),
             "n_excluded": len(cycle_list) - len(feasible),
             "excluded_indices": [c["index"] for c in cycle_list if not c["feasible"]],
-            "gait": stats, "si_of_means": {"si_step_length_pct": 5.0, "si_swing_time_pct": 4.0}}
+            "gait": stats, "si_of_means": {"si_step_length_pct": 5.0, "si_swing_time_pct": 4.0},
+            # what afogait analyze adds for a left AFO (these cycles carry no residuals, so the
+            # right step counts as the model's estimate)
+            "basis": summary_basis(feasible, "left"), "basis_notes": dict(BASIS_NOTES)}
 
 
 def whatif(stiffnesses: list[float], objective: str = "si_step_length") -> dict:

@@ -131,6 +131,12 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     page.get_by_test_id("summary-cards").wait_for()
     assert page.get_by_test_id("card-feasible").inner_text().split("\n")[1] == "7 / 8"
     assert "±" in page.get_by_test_id("card-walking_speed_m_s").inner_text()
+    # each card says what determines it: the AFO side's swing is measured, the other's is not
+    assert "measured by the IMU" in page.get_by_test_id("card-swing_time_left_s").inner_text()
+    other = page.get_by_test_id("card-swing_time_right_s").locator("[data-basis]")
+    assert other.inner_text() == "mean ± SD · model estimate"
+    assert "other leg's toe-off is not observed" in other.get_attribute("title")
+    assert "constrained by the IMU" in page.get_by_test_id("card-walking_speed_m_s").inner_text()
 
     # Infeasible cycles are marked; sorting by a column reorders the rows.
     assert page.locator("tr.infeasible").count() == 1

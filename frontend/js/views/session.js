@@ -12,13 +12,27 @@ import { card, progressBar, statusBadge } from './widgets.js';
 const CARD_METRICS = ['walking_speed_m_s', 'si_step_length_pct', 'si_swing_time_pct',
   'step_length_left_m', 'step_length_right_m', 'swing_time_left_s', 'swing_time_right_s'];
 
+/** What determines a metric (summary.basis): measured by the IMU, pinned by its constraints,
+ * or the model's estimate; older summaries have no basis. */
+const BASIS_LABELS = {
+  measured: 'measured by the IMU',
+  constrained: 'constrained by the IMU',
+  model: 'model estimate',
+};
+
 function summaryCards(summary) {
   const metrics = GAIT_METRICS.filter((m) => CARD_METRICS.includes(m.key));
+  const detail = (key) => {
+    const basis = summary.basis?.[key];
+    if (!BASIS_LABELS[basis]) return 'mean ± SD';
+    return h('span', { title: summary.basis_notes?.[basis] || '', 'data-basis': basis },
+      `mean ± SD · ${BASIS_LABELS[basis]}`);
+  };
   return h('div', { class: 'cards', 'data-testid': 'summary-cards' },
     card('Feasible cycles', `${summary.n_feasible} / ${summary.n_cycles}`,
       summary.n_excluded ? `${summary.n_excluded} infeasible, excluded` : 'all cycles feasible', 'card-feasible'),
     metrics.map((m) => card(`${m.label} (${m.unit})`, meanSd(summary.gait?.[m.key], m.digits),
-      'mean ± SD', `card-${m.key}`)));
+      detail(m.key), `card-${m.key}`)));
 }
 
 function cycleTable(cycles, onView) {

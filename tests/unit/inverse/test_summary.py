@@ -95,3 +95,43 @@ def test_non_finite_and_non_numeric_values_are_skipped_per_metric() -> None:
     assert summary["gait"]["walking_speed_m_s"]["n"] == 1
     assert "phase_note" not in summary["gait"]
     assert "complete" not in summary["gait"]
+
+
+SIX = ("swing_time_s", "stance_time_s", "shank_pitch_t1_deg", "shank_pitch_rate_t1_deg_s",
+       "shank_pitch_t2_deg", "shank_pitch_rate_t2_deg_s")
+EIGHT = (*SIX, "double_stance_2_s", "shank_pitch_contralateral_hs_deg")
+
+
+def _solved(index: int, constraints: tuple[str, ...]) -> dict:
+    cycle = _cycle(index, True, 0.60, 0.50)
+    cycle["gait"].update(stance_time_left_s=1.1, stance_time_right_s=1.2, cycle_time_s=1.5,
+                         double_stance_1_s=0.3, double_stance_2_s=0.3, energy_j=150.0)
+    cycle["constraint_residuals"] = dict.fromkeys(constraints, 0.0)
+    return cycle
+
+
+def test_the_basis_says_what_the_imu_measured_what_it_pins_and_what_the_model_estimates(
+) -> None:
+    cycles = [_solved(0, EIGHT), _solved(1, EIGHT), _solved(2, SIX)]
+    basis = summarize_cycles(cycles, afo_side="left")["basis"]
+    assert {k for k, v in basis.items() if v == "measured"} == {
+        "swing_time_left_s", "stance_time_left_s", "cycle_time_s", "double_stance_2_s"}
+    assert {k for k, v in basis.items() if v == "constrained"} == {
+        "step_length_left_m", "walking_speed_m_s", "step_length_right_m", "si_step_length_pct"}
+    # the other leg's toe-off is not observed: its swing and stance, the first double stance
+    assert {k for k, v in basis.items() if v == "model"} == {
+        "swing_time_right_s", "stance_time_right_s", "double_stance_1_s", "energy_j"}
+    # an AFO on the right swaps the sides
+    right = summarize_cycles(cycles, afo_side="right")["basis"]
+    assert right["swing_time_right_s"] == "measured" and right["swing_time_left_s"] == "model"
+    assert right["step_length_left_m"] == "constrained"
+
+
+def test_without_the_other_legs_heel_strike_its_step_is_the_models_estimate() -> None:
+    cycles = [_solved(0, SIX), _solved(1, SIX), _solved(2, EIGHT)]  # 1 of 3 used it
+    summary = summarize_cycles(cycles, afo_side="left")
+    assert summary["basis"]["step_length_right_m"] == "model"
+    assert summary["basis"]["si_step_length_pct"] == "model"
+    assert summary["basis"]["double_stance_2_s"] == "model"
+    assert set(summary["basis_notes"]) == {"measured", "constrained", "model"}
+    assert "basis" not in summarize_cycles(cycles)  # no AFO side given: no basis
