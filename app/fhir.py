@@ -52,6 +52,14 @@ METRICS: dict[str, tuple[str, str, str]] = {
     "si-swing-time": ("si_swing_time_pct", "Symmetry index of swing time (Eq. 3-1)", "%"),
 }
 
+METHODS = {
+    "measured": "measured by the AFO's IMU (an event interval every feasible model solution meets)",
+    "constrained": "PPCLMP model output pinned by the AFO IMU's constraints",
+    "model": "PPCLMP model estimate, not observed by the AFO's IMU (the other leg's toe-off is "
+             "not seen)",
+}
+"""Observation.method text per summary ``basis`` (app.analysis.session.summary_basis)."""
+
 LOINC_CODES: dict[str, tuple[str, str]] = {}
 """Metric code -> (LOINC code, LOINC display), only where LOINC has a term for this very
 measurement (a per-session mean over gait cycles measured by an IMU); such a metric is coded
@@ -116,6 +124,7 @@ def observation_resources(
     *, session: GaitSession, summary: SessionSummary, codes: set[str] | None
 ) -> list[dict[str, Any]]:
     gait = summary.summary.get("gait", {})
+    basis = summary.summary.get("basis") or {}
     effective = (session.recorded_at or session.uploaded_at).isoformat()
     out = []
     for code, (key, display, unit) in METRICS.items():
@@ -147,6 +156,8 @@ def observation_resources(
                 }
             ],
         }
+        if basis.get(key) in METHODS:
+            obs["method"] = {"text": METHODS[basis[key]]}
         if stats.get("sd") is not None:
             obs["component"] = [
                 {

@@ -43,6 +43,8 @@ SUMMARY = {
         "si_step_length_pct": {"mean": 10.1, "sd": 2.0, "n": 4},
         "energy_j": {"mean": 30.0, "sd": 1.0, "n": 4},
     },
+    "basis": {"walking_speed_m_s": "constrained", "step_length_left_m": "constrained",
+              "step_length_right_m": "model", "swing_time_left_s": "measured"},
 }
 
 
@@ -124,6 +126,11 @@ def test_observations_carry_the_session_means_with_units_and_provenance() -> Non
     assert float(speed.component[0].valueQuantity.value) == 0.05
     assert "component" not in by_code["step-length-right"]  # no SD from one cycle
     assert by_code["si-step-length"]["valueQuantity"]["unit"] == "%"
+    # how each value was obtained: measured, pinned by the IMU's constraints, or estimated
+    assert by_code["swing-time-left"]["method"]["text"].startswith("measured by the AFO's IMU")
+    assert by_code["walking-speed"]["method"]["text"].startswith("PPCLMP model output pinned")
+    assert "not observed" in by_code["step-length-right"]["method"]["text"]
+    assert "method" not in by_code["si-step-length"]  # no basis stored for it
     provenance = Provenance.model_validate(
         provenance_resource(
             session=session, summary=summary, targets=observations, model_version="ppclmp-test"
