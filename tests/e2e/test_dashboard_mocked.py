@@ -196,7 +196,12 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
         "Lumped parameters: mean of 12 feasible cycles of session s-1; at each stiffness "
         "adapted to the nearest periodic gait (changed by up to 16 %).")
     change = page.get_by_test_id("whatif-parameter-change").inner_text().split("\t")
-    assert change[1:] == ["6", "4"], change  # current 3.4 -> the 3 Nm/deg point; proposed 2
+    assert change[1:] == ["–", "6", "4"], change  # current 3.4 -> the 3 Nm/deg point; proposed 2
+    # the session's own outputs beside the model's, to judge the model's baseline
+    compare = page.get_by_test_id("whatif-compare")
+    assert "This session" in compare.locator("thead").inner_text()
+    speed = compare.locator("tbody tr").first.inner_text().split("\t")
+    assert speed[0] == "Walking speed (m/s)" and len(speed) == 4 and speed[1] != "–", speed
     assert page.locator(".compare-pane canvas").count() == 2
     page.locator(".whatif").screenshot(path=str(screenshot(page, "mocked-session-full")))
     assert_controls_labelled(page)

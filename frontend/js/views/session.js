@@ -152,7 +152,7 @@ export async function sessionView(main, sessionId) {
     },
   }, 'Export CSV');
   const printButton = h('button', { type: 'button', onClick: () => window.print() }, 'Print report');
-  const whatif = whatifPanel({ patient, session, cycles });
+  const whatif = whatifPanel({ patient, session, summary: results.summary });
   cleanups.push(() => whatif.destroy());
   mount(main,
     reportHeader(session, patient),

@@ -38,20 +38,27 @@ function parameterChange(result) {
   return a?.mode === 'minimal' && typeof a.max_abs_change_pct === 'number' ? a.max_abs_change_pct : null;
 }
 
-function comparisonTable(current, proposed) {
+/** Predicted outputs at the current and the proposed stiffness, beside the session's own
+ * (the inverse mode's mean over its feasible cycles), so the model's baseline can be judged. */
+function comparisonTable(current, proposed, sessionGait) {
   const rows = GAIT_METRICS.filter((m) => m.key !== 'energy_j').map((m) => h('tr', {},
     h('th', { scope: 'row' }, `${m.label} (${m.unit})`),
+    sessionGait ? h('td', {}, num(sessionGait[m.key]?.mean, m.digits)) : null,
     h('td', {}, num(current?.gait?.[m.key], m.digits)),
     h('td', {}, num(proposed?.gait?.[m.key], m.digits))));
   if (parameterChange(current) !== null || parameterChange(proposed) !== null) {
     rows.push(h('tr', { 'data-testid': 'whatif-parameter-change' },
       h('th', { scope: 'row' }, 'Largest lumped-parameter change from the fitted (%)'),
+      sessionGait ? h('td', {}, '–') : null,
       h('td', {}, num(parameterChange(current), 0)),
       h('td', {}, num(parameterChange(proposed), 0))));
   }
   return h('table', { class: 'data compact', 'data-testid': 'whatif-compare' },
-    h('caption', {}, 'Predicted gait outputs'),
+    h('caption', {}, sessionGait
+      ? "Gait outputs: this session (the inverse mode's mean) and the model's prediction"
+      : 'Predicted gait outputs'),
     h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'Output'),
+      sessionGait ? h('th', { scope: 'col' }, 'This session') : null,
       h('th', { scope: 'col' }, `Current ${stiffnessLabel(current)}`),
       h('th', { scope: 'col' }, `Proposed ${stiffnessLabel(proposed)}`))),
     h('tbody', {}, rows));
@@ -75,7 +82,7 @@ function hasTrajectory(result) {
   return result?.status === 'complete' && result.trajectory?.t_s?.length > 1;
 }
 
-function resultsView(slot, data, currentK) {
+function resultsView(slot, data, currentK, sessionGait) {
   const results = [...data.results].sort((a, b) => a.k_afo - b.k_afo);
   const recommendation = data.recommendation || {};
   const current = nearest(results, currentK);
@@ -111,7 +118,7 @@ function resultsView(slot, data, currentK) {
     sliderText.textContent = label;
     slider.setAttribute('aria-valuetext', label);
     charts.setMarkers({ proposed: proposed.k_afo });
-    mount(tableSlot, comparisonTable(current, proposed));
+    mount(tableSlot, comparisonTable(current, proposed, sessionGait));
     compare?.destroy();
     compare = null;
     if (hasTrajectory(current) && hasTrajectory(proposed)) {
@@ -130,7 +137,7 @@ function resultsView(slot, data, currentK) {
 }
 
 /** The panel for one session; returns {element, destroy}. */
-export function whatifPanel({ patient, session }) {
+export function whatifPanel({ patient, session, summary }) {
   const values = h('input', { name: 'stiffnesses', value: DEFAULT_VALUES, inputmode: 'decimal' });
   const error = h('p', { class: 'form-error', role: 'alert' });
   const objective = h('select', { name: 'objective' },
@@ -164,7 +171,7 @@ export function whatifPanel({ patient, session }) {
       await waitForAnalysis(started.analysis_id, (a) => bar.update(a));
       const data = await api.whatif(started.analysis_id);
       view?.destroy();
-      view = resultsView(resultSlot, data, currentK);
+      view = resultsView(resultSlot, data, currentK, summary?.gait);
       announce('What-if finished.');
     } catch (e) {
       error.textContent = e.message;
