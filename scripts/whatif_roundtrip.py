@@ -16,7 +16,8 @@ ways:
 Reported per session: periodic points of each; where the truth and the prediction are both
 periodic, the prediction's error per gait output; the error of the predicted *change* from k0
 (the what-if's question: what would change); the recommendation under each objective; the
-largest parameter change. Writes ``docs/figures/whatif_roundtrip.json`` and prints a summary.
+largest parameter change; the what-if's point at k0 against the session's own means. Writes
+``docs/figures/whatif_roundtrip.json`` and prints a summary.
 """
 
 from __future__ import annotations
@@ -76,9 +77,11 @@ def session_round_trip(subject: dict, k0: float, *, cycles: int, workers: int,
                                afo_side="left", workers=workers)
     analyse_s = time.perf_counter() - t
     fitted, n_fitted = mean_lumped_parameters(analysed["cycles"])
+    measured = {o: (analysed["summary"]["gait"].get(o) or {}).get("mean") for o in OUTPUTS}
+    truth_mean = {o: (synth.truth["summary"]["gait"].get(o) or {}).get("mean") for o in OUTPUTS}
     out: dict = {"subject": subject, "k0": k0, "n_cycles": len(analysed["cycles"]),
                  "n_feasible": n_fitted, "analyse_s": analyse_s, "fitted": fitted,
-                 "variants": {}}
+                 "session_mean": measured, "session_truth_mean": truth_mean, "variants": {}}
     if fitted is None:
         return out
     params = {"truth": DEFAULT_LUMPED_PARAMETERS,
@@ -99,6 +102,13 @@ def session_round_trip(subject: dict, k0: float, *, cycles: int, workers: int,
     out["errors"] = {name: compare(out["variants"]["truth"]["points"],
                                    out["variants"][name]["points"], k0)
                      for name in ("fitted, fixed", "fitted, minimal")}
+    # the what-if's baseline: its point at k0 against the session's own (inverse) means
+    at_k0 = next(p for p in out["variants"]["fitted, minimal"]["points"]
+                 if abs(p["k_afo"] - k0) < 1e-9)
+    out["baseline_minus_session"] = {
+        o: (at_k0["gait"][o] - measured[o]) if at_k0["periodic"]
+        and measured[o] is not None else None for o in OUTPUTS}
+    out["baseline_periodic"] = at_k0["periodic"]
     # the recommendations compared over the stiffnesses where both gaits are periodic (the
     # truth cannot recommend a stiffness at which its own model has no periodic gait)
     truth, pred = out["variants"]["truth"]["points"], out["variants"]["fitted, minimal"]["points"]
@@ -129,6 +139,38 @@ def compare(truth: list[dict], pred: list[dict], k0: float) -> dict:
     return res
 
 
+def cross_session(rows: list[dict]) -> list[dict]:
+    """Predict each other session of the same body (another AFO stiffness) from a session's
+    patient what-if, two ways: the what-if's point at that stiffness ("absolute"), and this
+    session's own means plus the what-if's change from k0 to that stiffness ("change"), each
+    against that session's inverse-mode means (what the clinician would see next) and its
+    synthetic truth. Pairs where the what-if is not periodic at both stiffnesses are skipped."""
+    out = []
+    for a in rows:
+        if not a["variants"]:
+            continue
+        points = {round(p["k_afo"], 6): p for p in a["variants"]["fitted, minimal"]["points"]}
+        base = points.get(round(a["k0"], 6))
+        for b in rows:
+            if b is a or b["subject"] != a["subject"] or not b["variants"]:
+                continue
+            target = points.get(round(b["k0"], 6))
+            if base is None or target is None or not (base["periodic"] and target["periodic"]):
+                continue
+            pair: dict = {"subject": a["subject"], "from_k": a["k0"], "to_k": b["k0"]}
+            for o in OUTPUTS:
+                if a["session_mean"][o] is None or b["session_mean"][o] is None:
+                    continue
+                absolute = target["gait"][o]
+                change = a["session_mean"][o] + target["gait"][o] - base["gait"][o]
+                pair[o] = {"absolute_error": absolute - b["session_mean"][o],
+                           "change_error": change - b["session_mean"][o],
+                           "change_error_vs_truth": change - b["session_truth_mean"][o],
+                           "no_change_error": a["session_mean"][o] - b["session_mean"][o]}
+            out.append(pair)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cycles", type=int, default=20)
@@ -140,8 +182,9 @@ def main() -> None:
     values = [0.0, 3.4, 6.9] if args.quick else list(DEFAULT_K_AFO_VALUES)
     rows = []
     for subject, k0 in sessions:
+        # k0: the change is from there; the other sessions' stiffnesses: predicted against them
         r = session_round_trip(subject, k0, cycles=args.cycles, workers=args.workers,
-                               values=sorted({*values, k0}))  # k0: the change is from there
+                               values=sorted({*values, *(k for _, k in sessions)}))
         rows.append(r)
         label = f"{subject['stature_m']:.2f} m {subject['sex']} k0 {k0:g}"
         if not r["variants"]:
@@ -162,10 +205,23 @@ def main() -> None:
         print("   recommendations over the common periodic stiffnesses (truth, minimal):",
               {o: (c["truth"], c["fitted, minimal"])
                for o, c in r["common_recommendation"].items()}, flush=True)
+        print("   what-if at k0 minus the session's means:",
+              {o: (round(x, 3) if x is not None else None)
+               for o, x in r["baseline_minus_session"].items()}, flush=True)
         e = r["errors"]["fitted, minimal"]
         print("   minimal vs truth:", {k: (round(x, 3) if isinstance(x, float) else x)
                                        for k, x in e.items()}, flush=True)
-    Path(args.out).write_text(json.dumps({"values": values, "sessions": rows}, indent=1))
+    pairs = cross_session(rows)
+    print("predicting another session of the same body (error against its inverse-mode means; "
+          "'none': the current session's own means, i.e. predicting no change):")
+    for p in pairs:
+        errors = ", ".join(
+            f"{o} abs {p[o]['absolute_error']:+.3f} change {p[o]['change_error']:+.3f} "
+            f"none {p[o]['no_change_error']:+.3f}" for o in OUTPUTS if o in p)
+        print(f"   {p['subject']['stature_m']:.2f} m {p['from_k']:g} -> {p['to_k']:g}: {errors}",
+              flush=True)
+    Path(args.out).write_text(json.dumps({"values": values, "sessions": rows,
+                                          "cross_session": pairs}, indent=1))
     print(f"wrote {args.out}")
 
 
