@@ -358,9 +358,18 @@ def run_whatif(self: Any, analysis_id: str) -> None:
     if info is None:
         return
     values = list(info["parameters"]["k_afo_values"])
+    calibration = None
+    if info["parameters"].get("session_baseline") and not info["parameters"].get("calibration"):
+        try:
+            calibration = _calibrate(info["parameters"])
+        except InputError as exc:
+            _fail(aid, f"the patient's gait could not be calibrated to the session: {exc}")
+            return
     with _db() as db:
         analysis = db.get(Analysis, aid, with_for_update=True)
         assert analysis is not None
+        if calibration is not None:
+            analysis.parameters = {**analysis.parameters, "calibration": calibration}
         analysis.n_tasks = len(values)
         _set_progress(db, analysis, 5.0, f"0/{len(values)} stiffnesses")
         done = set(
@@ -377,11 +386,30 @@ def run_whatif(self: Any, analysis_id: str) -> None:
         callback.delay()
 
 
+def _calibrate(params: dict[str, Any]) -> dict[str, Any]:
+    """The patient's periodic gait at the session's AFO stiffness, matched to what its IMU
+    measured (``app.analysis.whatif.calibrate_to_session``); the what-if's points start
+    from it."""
+    from app.analysis.session import subject_anthropometry
+    from app.analysis.whatif import calibrate_to_session
+    from app.model.parameters import LumpedParameters
+
+    baseline = params["session_baseline"]
+    return calibrate_to_session(
+        subject_anthropometry(params["subject"]),
+        LumpedParameters.from_dict(params.get("lumped_parameters") or {}),
+        k_afo_nm_per_deg=float(baseline["k_afo_nm_per_deg"]),
+        afo_side=params["afo_side"],
+        targets=dict(baseline["targets"]),
+    )
+
+
 @celery_app.task(name="afogait.whatif_point", bind=True, **RETRY)
 def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
     from app.analysis.session import subject_anthropometry
     from app.analysis.whatif import whatif_point as predict
     from app.model.parameters import LumpedParameters
+    from app.model.search import REDUCED_NAMES
 
     aid = uuid.UUID(analysis_id)
     with _db() as db:
@@ -398,9 +426,15 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
         return
     try:
         anthropometry = subject_anthropometry(params["subject"])
-        lumped = LumpedParameters.from_dict(params.get("lumped_parameters") or {})
+        calibration = params.get("calibration")
+        seed = None
+        if calibration:  # from the patient's calibrated gait, its parameters the reference
+            lumped = LumpedParameters.from_dict(calibration["lumped_parameters"])
+            seed = [calibration["reduced_state"][n] for n in REDUCED_NAMES]
+        else:
+            lumped = LumpedParameters.from_dict(params.get("lumped_parameters") or {})
         doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"],
-                      adaptation=params.get("adaptation", "none"))
+                      adaptation=params.get("adaptation", "none"), seed_state=seed)
     except SoftTimeLimitExceeded:
         _fail(aid, f"stiffness {k_afo:g} Nm/deg exceeded the time limit")
         return

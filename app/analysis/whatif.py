@@ -26,7 +26,13 @@ from app.errors import InputError
 from app.model.anthropometry import Anthropometry
 from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward
 from app.model.parameters import LumpedParameters, ModelOptions
-from app.model.search import FAST_EVALUATIONS, PERIODIC_E_MAX, adapted_search, fast_search
+from app.model.search import (
+    FAST_EVALUATIONS,
+    PERIODIC_E_MAX,
+    REDUCED_NAMES,
+    adapted_search,
+    fast_search,
+)
 from app.progress import ProgressCallback, no_progress, scaled
 
 OBJECTIVES = ("si_step_length", "si_swing_time", "walking_speed", "blend")
@@ -100,6 +106,60 @@ def mean_lumped_parameters(cycles: Iterable[dict[str, Any]]) -> tuple[dict[str, 
         return None, 0
     keys = sorted(set.intersection(*(set(f) for f in fitted)))
     return {k: sum(float(f[k]) for f in fitted) / len(fitted) for k in keys}, len(fitted)
+
+
+def session_targets(cycles: Iterable[dict[str, Any]]) -> dict[str, float] | None:
+    """What the AFO shank's IMU measured of a session, as targets for a periodic gait
+    (:data:`app.model.search.TARGET_SCALES`): the medians over the feasible cycles of each
+    cycle's ``measured`` values (``analyze_session``'s entries), the two toe-offs (t0, t2)
+    pooled; None when no cycle is feasible."""
+    measured = [c["measured"] for c in cycles if c.get("feasible") and c.get("measured")]
+    if not measured:
+        return None
+
+    def median(values: Iterable[Any]) -> float | None:
+        xs = [float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
+        return float(np.median(xs)) if xs else None
+
+    def at(key: str, *indices: int) -> list[Any]:
+        return [m[key][i] for m in measured for i in indices
+                if isinstance(m.get(key), list) and len(m[key]) > i]
+
+    out = {
+        "swing_time_s": median(m.get("swing_time_s") for m in measured),
+        "stance_time_s": median(m.get("stance_time_s") for m in measured),
+        "double_stance_2_s": median(m.get("double_stance_2_s") for m in measured),
+        "shank_pitch_toe_off_deg": median(at("shank_pitch_deg", 0, 2)),
+        "shank_pitch_rate_toe_off_deg_s": median(at("shank_pitch_rate_deg_s", 0, 2)),
+        "shank_pitch_heel_strike_deg": median(at("shank_pitch_deg", 1)),
+        "shank_pitch_rate_heel_strike_deg_s": median(at("shank_pitch_rate_deg_s", 1)),
+        "shank_pitch_contralateral_hs_deg": median(
+            m.get("shank_pitch_contralateral_hs_deg") for m in measured),
+    }
+    return {k: v for k, v in out.items() if v is not None}
+
+
+def calibrate_to_session(
+    anthropometry: Anthropometry,
+    fitted: LumpedParameters,
+    *,
+    k_afo_nm_per_deg: float,
+    afo_side: str,
+    targets: dict[str, float],
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    progress: ProgressCallback = no_progress,
+) -> dict[str, Any]:
+    """The patient's periodic gait at their own AFO stiffness: the lumped parameters nearest
+    the session's fitted ones whose periodic gait shows what the IMU measured (``targets``,
+    :func:`session_targets`). A patient's what-if starts from it (docs/model.md 5.7): on the
+    synthetic sessions the periodic gait of the fitted parameters alone is 0.05-0.19 m (steps)
+    and 0.11-0.23 m/s off the session's own means. The ``AdaptedSearchResult.to_dict``
+    document with ``k_afo``."""
+    result = adapted_search(anthropometry, fitted, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                            afo_side=afo_side, start_side=start_side, options=options,
+                            targets=targets, progress=progress)
+    return {**result.to_dict(), "k_afo": k_afo_nm_per_deg}
 
 
 def whatif_point(
@@ -223,13 +283,23 @@ def run_whatif(
     options: ModelOptions | None = None,
     include_trajectory: bool = True,
     adaptation: str = "none",
+    calibration: dict[str, Any] | None = None,
     progress: ProgressCallback = no_progress,
 ) -> dict[str, Any]:
-    """The ``afogait whatif --json`` document: {results: [...], recommendation: {...}}."""
+    """The ``afogait whatif --json`` document: {results: [...], recommendation: {...}}.
+
+    ``calibration`` (:func:`calibrate_to_session`'s document): the sweep starts from the
+    patient's calibrated periodic gait, its lumped parameters the reference of a minimal
+    adaptation at every stiffness and its state the first warm start; the document then
+    carries it."""
     params = params or LumpedParameters()
     values, w = validate_request(k_afo_values, objective, afo_side, weights, adaptation)
     results: list[dict[str, Any]] = []
     seed = None
+    if calibration is not None:
+        params = LumpedParameters.from_dict(calibration["lumped_parameters"])
+        seed = [calibration["reduced_state"][n] for n in REDUCED_NAMES]
+        adaptation = "minimal"
     for i, k in enumerate(values):
         doc = whatif_point(anthropometry, params, k, afo_side=afo_side, start_side=start_side,
                            options=options, seed_state=seed, adaptation=adaptation,
@@ -240,8 +310,11 @@ def run_whatif(
             doc.pop("trajectory", None)
         results.append(doc)
     progress(1.0, "what-if done")
-    return {"results": results, "recommendation": recommend(results, objective, w),
-            "trade_off": trade_off(results)}
+    doc = {"results": results, "recommendation": recommend(results, objective, w),
+           "trade_off": trade_off(results)}
+    if calibration is not None:
+        doc["calibration"] = calibration
+    return doc
 
 
 def trade_off(results: list[dict[str, Any]]) -> dict[str, list]:

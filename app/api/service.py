@@ -548,10 +548,15 @@ def accept_upload(
 # ---------------------------------------------------------------------- what-if
 def fitted_parameters(
     *, db: Session, principal: Principal, patient: Patient, session_id: uuid.UUID | None
-) -> tuple[dict[str, float] | None, str]:
+) -> tuple[dict[str, float] | None, str, dict[str, Any] | None]:
     """The patient's lumped parameters for a what-if: the mean over the feasible cycles of
-    the given (or else the latest analysed) session, or None (the model's defaults)."""
-    from app.analysis.whatif import mean_lumped_parameters  # the science side; imported lazily
+    the given (or else the latest analysed) session, or None (the model's defaults); where they
+    came from; and that session's baseline (its AFO stiffness and what the IMU measured,
+    ``session_targets``) for the calibration, or None."""
+    from app.analysis.whatif import (  # the science side; imported lazily
+        mean_lumped_parameters,
+        session_targets,
+    )
 
     rows = repo.patient_summaries(db=db, principal=principal, patient_id=patient.id)
     candidates = [s for s, m in reversed(rows) if session_id is None or s.id == session_id]
@@ -561,11 +566,19 @@ def fitted_parameters(
         )
         if analysis is None:
             continue
-        cycles = repo.cycle_results(db=db, principal=principal, analysis_id=analysis.id)
-        mean, n = mean_lumped_parameters(c.result for c in cycles)
+        cycles = [c.result for c in repo.cycle_results(db=db, principal=principal,
+                                                         analysis_id=analysis.id)]
+        mean, n = mean_lumped_parameters(cycles)
         if mean is not None:
-            return mean, f"mean of {n} feasible cycles of session {session.id}"
-    return None, "model defaults (no analysed session with feasible cycles)"
+            targets = session_targets(cycles)
+            k_afo = (analysis.parameters or {}).get("k_afo_nm_per_deg")
+            baseline = (
+                {"session_id": str(session.id), "k_afo_nm_per_deg": float(k_afo),
+                 "targets": targets}
+                if targets and isinstance(k_afo, (int, float)) else None
+            )
+            return mean, f"mean of {n} feasible cycles of session {session.id}", baseline
+    return None, "model defaults (no analysed session with feasible cycles)", None
 
 
 def create_whatif(
@@ -600,10 +613,12 @@ def create_whatif(
                 "session_id is not a session of this patient",
                 errors=[{"message": "not a session of this patient", "field": "session_id"}],
             )
-    params, params_source = fitted_parameters(
+    params, params_source, baseline = fitted_parameters(
         db=db, principal=principal, patient=patient, session_id=session_id
     )
     adaptation = data.adaptation or ("minimal" if params is not None else "none")
+    if adaptation != "minimal":
+        baseline = None  # held fixed: no calibration to the session either
     analysis = Analysis(
         organisation_id=patient.organisation_id,
         patient_id=patient.id,
@@ -619,6 +634,7 @@ def create_whatif(
             "lumped_parameters": params,
             "lumped_parameters_source": params_source,
             "adaptation": adaptation,
+            "session_baseline": baseline,
         },
         n_tasks=len(values),
     )

@@ -127,7 +127,16 @@ R_TFF = 30  # foot-flat time in the two double stances (nan if none)
 R_MAXKNEE = 32  # max knee flexion left, right
 R_STEPFRONTMIN = 34  # min front vertical force in each double stance (2)
 R_HS_STANCE_PITCH = 36  # stance shank pitch (knee - hip, rad) at the heel strike of left, right
-NRES = 38
+# the landing leg's own shank at its heel strike (left, right): pitch (angles are continuous
+# across the impact) and its rate just before and just after the impact (rad, rad/s); and the
+# back leg's shank at its toe-off (left, right): pitch and rate. What an IMU on that shank
+# reads at its events (seed Eq. 3-18..3-21), for a periodic gait matched to a session
+R_HS_SWING_PITCH = 38
+R_HS_SWING_RATE_PRE = 40
+R_HS_SWING_RATE_POST = 42
+R_TO_PITCH = 44
+R_TO_RATE = 46
+NRES = 48
 
 REASONS = {
     0: "",
@@ -1182,8 +1191,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
         res[R_T + i] = np.nan
     res[R_TFF] = np.nan
     res[R_TFF + 1] = np.nan
-    res[R_HS_STANCE_PITCH] = np.nan
-    res[R_HS_STANCE_PITCH + 1] = np.nan
+    for i in range(R_HS_STANCE_PITCH, NRES):
+        res[i] = np.nan
     res[R_MINCLEAR] = 1e9
     res[R_MINFRONT] = 1e9
     res[R_STEPFRONTMIN] = 1e9
@@ -1439,6 +1448,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 # (angles are continuous across the impact): the inverse mode's contralateral
                 # pitch constraint (app.model.inverse)
                 res[R_HS_STANCE_PITCH + o] = th_b[3 * s + 1] - th_b[3 * s]
+                res[R_HS_SWING_PITCH + o] = th_b[3 * o + 1] - th_b[3 * o]
+                res[R_HS_SWING_RATE_PRE + o] = thd_b[3 * o + 1] - thd_b[3 * o]
                 Cn = np.zeros(NC)
                 Cn[C_TYPE] = TYPE_B
                 Cn[C_ST] = o
@@ -1476,6 +1487,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 full_to_reduced(P, Cn, q8, qd8n, y[:NQ], y[NQ:])
                 for i in range(NC):
                     C[i] = Cn[i]
+                joint_state(C, y[:NQ], y[NQ:], th, thd)
+                res[R_HS_SWING_RATE_POST + o] = thd[3 * o + 1] - thd[3 * o]
                 k += 1
                 res[R_T + k] = t
                 phase_done = True
@@ -1508,6 +1521,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     res[R_TFF + (k - 1) // 2] = t
             else:
                 # ---- toe-off of the back leg (phase B, ev 0) ----
+                res[R_TO_PITCH + o] = th_b[3 * o + 1] - th_b[3 * o]
+                res[R_TO_RATE + o] = thd_b[3 * o + 1] - thd_b[3 * o]
                 C[C_TYPE] = TYPE_A
                 C[C_BFLAT] = 0.0
                 C[C_A0] = y[3] - y[2]

@@ -407,6 +407,40 @@ much as 0.05 of E above the target)."""
 ADAPT_EVALUATIONS = 3000
 ADAPT_POPSIZE = 24
 
+TARGET_SCALES = {
+    "swing_time_s": 0.005,
+    "stance_time_s": 0.005,
+    "double_stance_2_s": 0.01,
+    "shank_pitch_toe_off_deg": 1.0,
+    "shank_pitch_rate_toe_off_deg_s": 10.0,
+    "shank_pitch_heel_strike_deg": 1.0,
+    "shank_pitch_rate_heel_strike_deg_s": 10.0,
+    "shank_pitch_contralateral_hs_deg": 1.0,
+}
+"""What an AFO-side shank IMU measures of a cycle (the inverse mode's constraints, Eq.
+3-16..3-21 and the two contralateral ones, docs/inverse.md), each with its tolerance, which is
+the unit of its mismatch in :func:`adapted_search` with ``targets``. For a periodic gait the
+two toe-offs are one: ``shank_pitch_toe_off_deg`` and its rate stand for t0 and t2."""
+TARGET_WEIGHT = 1.0
+"""Ranking cost of a target missed by one tolerance (as much as 1 of E above the target)."""
+
+
+def afo_features(RES: np.ndarray, afo_side: str, start_side: str) -> np.ndarray:
+    """The :data:`TARGET_SCALES` quantities of kernel results (n x 8, in that order; deg,
+    deg/s, s) for the AFO-side shank, assuming the cycle periodic (stance = cycle - swing)."""
+    a = 0 if afo_side == "left" else 1
+    t = RES[:, K.R_T:K.R_T + 5]
+    afo_starts = (start_side == "left") == (a == 0)
+    swing = t[:, 1] - t[:, 0] if afo_starts else t[:, 3] - t[:, 2]
+    ds2 = t[:, 4] - t[:, 3] if afo_starts else t[:, 2] - t[:, 1]
+    rate_hs = 0.5 * (RES[:, K.R_HS_SWING_RATE_PRE + a] + RES[:, K.R_HS_SWING_RATE_POST + a])
+    return np.column_stack([
+        swing, (t[:, 4] - t[:, 0]) - swing, ds2,
+        np.degrees(RES[:, K.R_TO_PITCH + a]), np.degrees(RES[:, K.R_TO_RATE + a]),
+        np.degrees(RES[:, K.R_HS_SWING_PITCH + a]), np.degrees(rate_hs),
+        np.degrees(RES[:, K.R_HS_STANCE_PITCH + 1 - a]),
+    ])
+
 
 @dataclass
 class AdaptedSearchResult:
@@ -416,6 +450,8 @@ class AdaptedSearchResult:
     params: LumpedParameters
     reference: LumpedParameters
     search: SearchResult
+    targets: dict[str, float] | None = None
+    target_residuals: dict[str, float] | None = None
 
     def change_pct(self) -> dict[str, float]:
         """Per parameter, 100 (p / p_reference - 1); 0 where the reference is 0."""
@@ -434,6 +470,10 @@ class AdaptedSearchResult:
             if math.isfinite(self.search.global_error) else None,
             "evaluations": self.search.evaluations,
             "periodic": self.search.periodic,
+            "reduced_state": dict(zip(REDUCED_NAMES, (float(x) for x in self.search.reduced),
+                                      strict=True)),
+            "targets": self.targets,
+            "target_residuals": self.target_residuals,
         }
 
 
@@ -447,6 +487,7 @@ def adapted_search(
     options: ModelOptions | None = None,
     seed_state: np.ndarray | None = None,
     max_evaluations: int = ADAPT_EVALUATIONS,
+    targets: dict[str, float] | None = None,
     progress: ProgressCallback = no_progress,
 ) -> AdaptedSearchResult:
     """The periodic gait nearest the ``reference`` lumped parameters (a departure from the
@@ -459,18 +500,53 @@ def adapted_search(
     what-if on them finds none at any stiffness (docs/model.md, 5.7). Changing the ten
     parameters by a few percent finds one.
 
-    Method: first the state-only :func:`fast_search` with the reference (warm from
+    Method: a ``seed_state`` that is periodic with the reference is returned as it is;
+    otherwise first the state-only :func:`fast_search` with the reference (warm from
     ``seed_state`` when given); when that is periodic, the reference is returned unchanged.
     Otherwise CMA-ES over the state (the fast search's foot-pitch coordinates) and the ten
     parameters together, u_i = log(p_i / p_ref,i) / :data:`ADAPT_SCALE` (a parameter whose
     reference is 0 stays 0), ranking each candidate by
     max(E - :data:`ADAPT_TARGET_E`, 0) + :data:`ADAPT_CHANGE_WEIGHT` |u|^2: first periodic,
     then the smallest change. One kernel batch per generation with one parameter vector per
-    candidate. Deterministic (a fixed CMA-ES seed)."""
+    candidate. Deterministic (a fixed CMA-ES seed).
+
+    ``targets`` (a subset of :data:`TARGET_SCALES`, e.g. a session's medians from the AFO
+    shank's IMU): the periodic gait must also show them, each missed tolerance costing
+    :data:`TARGET_WEIGHT` in the ranking; the reference is then searched even when periodic,
+    and the result reports the residuals (the gait's value minus the target)."""
     import cma
 
     options = options or ModelOptions()
+    if targets is not None:
+        unknown = sorted(set(targets) - set(TARGET_SCALES))
+        if unknown:
+            raise ValueError(f"unknown target(s) {', '.join(unknown)}; allowed: "
+                             + ", ".join(TARGET_SCALES))
+        if afo_side not in ("left", "right"):
+            raise ValueError("targets need an AFO side (left or right)")
+    names = [n for n in TARGET_SCALES if targets is not None and n in targets]
+    columns = [list(TARGET_SCALES).index(n) for n in names]
+    wanted = np.array([targets[n] for n in names]) if targets else np.zeros(0)
+    scales = np.array([TARGET_SCALES[n] for n in names])
+
+    def mismatch(RES: np.ndarray) -> np.ndarray:
+        if not names:
+            return np.zeros(len(RES))
+        f = afo_features(RES, afo_side, start_side)[:, columns]
+        m = np.sum(((f - wanted) / scales) ** 2, axis=1)
+        return np.where(np.isfinite(m), m, INCOMPLETE_PENALTY)
+
     seeds = None if seed_state is None else np.asarray(seed_state, float).reshape(1, 6)
+    if seeds is not None and not names:
+        # a seed that is already periodic here is that gait (the calibrated patient's at their
+        # own stiffness, say): kept, rather than another periodic state of lower E
+        P_ref = parameter_vector(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                                 afo_side=afo_side, options=options)
+        e_seed = float(batch_errors(P_ref, anthropometry, seeds, start_side)[0][0])
+        if e_seed <= PERIODIC_E_MAX:
+            kept = SearchResult(seeds[0].copy(), e_seed, "seed", 1,
+                                _to_initial(anthropometry, seeds[0], start_side), True)
+            return AdaptedSearchResult(reference, reference, kept)
     first = fast_search(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
                         afo_side=afo_side, start_side=start_side, options=options,
                         seeds=seeds, warm=seeds is not None,
@@ -480,7 +556,7 @@ def adapted_search(
                             afo_side=afo_side, start_side=start_side, options=options,
                             seeds=seeds, max_evaluations=600)
     progress(0.3, "state search")
-    if first.periodic or not math.isfinite(first.global_error):
+    if not math.isfinite(first.global_error) or (first.periodic and not names):
         return AdaptedSearchResult(reference, reference, first)
 
     from app.model import dynamics as d
@@ -518,12 +594,15 @@ def adapted_search(
         inside &= np.all(np.greater_equal(X, box_lo) & np.less_equal(X, box_hi), axis=1)
         U = Z[:, 6:]
         e = np.full(len(Z), np.inf)
+        miss = np.zeros(len(Z))
         if inside.any():
             Ps = np.repeat(P0[None, :], int(inside.sum()), axis=0)
             Ps[:, slots] = params_of(U[inside]) * unit
-            e[inside] = batch_errors(Ps, anthropometry, X[inside], start_side)[0]
+            e[inside], RES, _, _ = batch_errors(Ps, anthropometry, X[inside], start_side)
+            miss[inside] = mismatch(RES)
         rank = np.where(np.isfinite(e), np.maximum(e - ADAPT_TARGET_E, 0.0)
-                        + ADAPT_CHANGE_WEIGHT * np.sum(U**2, axis=1), INCOMPLETE_PENALTY)
+                        + ADAPT_CHANGE_WEIGHT * np.sum(U**2, axis=1) + TARGET_WEIGHT * miss,
+                        INCOMPLETE_PENALTY)
         es.tell(list(Z), rank.tolist())
         used += len(Z)
         j = int(np.argmin(rank))
@@ -531,11 +610,20 @@ def adapted_search(
             best_rank, best_e = float(rank[j]), float(e[j])
             best_z, best_x = Z[j].copy(), X[j].copy()
         progress(0.3 + 0.7 * used / max_evaluations, "parameter adaptation")
-    if not best_e < first.global_error and not best_e <= PERIODIC_E_MAX:
+    if not names and not best_e < first.global_error and not best_e <= PERIODIC_E_MAX:
         return AdaptedSearchResult(reference, reference, first)  # the change did not help
+    best_p = params_of(best_z[6:])
     adapted = LumpedParameters.from_dict(
-        dict(zip(LUMPED_NAMES, (float(v) for v in params_of(best_z[6:])), strict=True)))
+        dict(zip(LUMPED_NAMES, (float(v) for v in best_p), strict=True)))
     found = SearchResult(best_x, best_e, "adapted", first.evaluations + used,
                          _to_initial(anthropometry, best_x, start_side),
                          best_e <= PERIODIC_E_MAX)
-    return AdaptedSearchResult(adapted, reference, found)
+    residuals = None
+    if names:
+        P1 = P0.copy()
+        P1[slots] = best_p * unit
+        _, RES, _, _ = batch_errors(P1, anthropometry, best_x[None, :], start_side)
+        f = afo_features(RES, afo_side, start_side)[0, columns]
+        residuals = {n: float(v - w) for n, v, w in zip(names, f, wanted, strict=True)}
+    return AdaptedSearchResult(adapted, reference, found,
+                               dict(targets) if targets else None, residuals)

@@ -144,4 +144,5 @@ def whatif(stiffnesses: list[float], objective: str = "si_step_length") -> dict:
         },
         "lumped_parameters_source": "mean of 12 feasible cycles of session s-1",
         "adaptation": "minimal",
+        "calibration": {"k_afo": 3.4, "periodic": True, "max_abs_change_pct": 21.4},
     }

@@ -162,8 +162,8 @@ def test_clinician_journey(watched_page, service, synthetic_session):
     expect(recommendation).to_contain_text(re.compile(r"Recommended stiffness|No stiffness"))
     # the session's fitted parameters, adapted per stiffness (or the defaults, held fixed)
     expect(page.get_by_test_id("whatif-parameters")).to_contain_text(re.compile(
-        r"Lumped parameters: (mean of \d+ feasible cycles of session .*adapted to the nearest "
-        r"periodic gait|model defaults)"))
+        r"Lumped parameters: (mean of \d+ feasible cycles of session .*calibrated to this "
+        r"session's IMU at 3.4 Nm/deg.*adapted to the nearest periodic gait|model defaults)"))
     expect(page.locator(".tradeoff-chart")).to_have_count(4)
     page.get_by_label("Proposed AFO stiffness").fill("2")
     expect(page.get_by_test_id("whatif-compare")).to_contain_text("Proposed 6.9 Nm/deg")

@@ -193,8 +193,10 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     assert "Proposed 2.0 Nm/deg" in page.get_by_test_id("whatif-compare").inner_text()
     # where the parameters came from, and how far each point moved them
     assert page.get_by_test_id("whatif-parameters").inner_text() == (
-        "Lumped parameters: mean of 12 feasible cycles of session s-1; at each stiffness "
-        "adapted to the nearest periodic gait (changed by up to 16 %).")
+        "Lumped parameters: mean of 12 feasible cycles of session s-1; calibrated to this "
+        "session's IMU at 3.4 Nm/deg (periodic, parameters changed by up to 21 %); at each "
+        "stiffness adapted to the nearest periodic gait (changed by up to 16 % from the "
+        "calibrated set).")
     change = page.get_by_test_id("whatif-parameter-change").inner_text().split("\t")
     assert change[1:] == ["–", "6", "4"], change  # current 3.4 -> the 3 Nm/deg point; proposed 2
     # the session's own outputs beside the model's, to judge the model's baseline

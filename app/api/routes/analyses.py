@@ -131,6 +131,7 @@ def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
         "trade_off": result.get("trade_off"),
         "lumped_parameters_source": (analysis.parameters or {}).get("lumped_parameters_source"),
         "adaptation": (analysis.parameters or {}).get("adaptation", "none"),
+        "calibration": (analysis.parameters or {}).get("calibration"),
     }
 
 

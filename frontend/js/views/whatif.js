@@ -40,7 +40,7 @@ function parameterChange(result) {
 
 /** Predicted outputs at the current and the proposed stiffness, beside the session's own
  * (the inverse mode's mean over its feasible cycles), so the model's baseline can be judged. */
-function comparisonTable(current, proposed, sessionGait) {
+function comparisonTable(current, proposed, sessionGait, calibrated) {
   const rows = GAIT_METRICS.filter((m) => m.key !== 'energy_j').map((m) => h('tr', {},
     h('th', { scope: 'row' }, `${m.label} (${m.unit})`),
     sessionGait ? h('td', {}, num(sessionGait[m.key]?.mean, m.digits)) : null,
@@ -48,7 +48,7 @@ function comparisonTable(current, proposed, sessionGait) {
     h('td', {}, num(proposed?.gait?.[m.key], m.digits))));
   if (parameterChange(current) !== null || parameterChange(proposed) !== null) {
     rows.push(h('tr', { 'data-testid': 'whatif-parameter-change' },
-      h('th', { scope: 'row' }, 'Largest lumped-parameter change from the fitted (%)'),
+      h('th', { scope: 'row' }, `Largest lumped-parameter change from the ${calibrated ? 'calibrated' : 'fitted'} set (%)`),
       sessionGait ? h('td', {}, '–') : null,
       h('td', {}, num(parameterChange(current), 0)),
       h('td', {}, num(parameterChange(proposed), 0))));
@@ -68,12 +68,18 @@ function comparisonTable(current, proposed, sessionGait) {
 function parametersNote(data, results) {
   const parts = [];
   if (data.lumped_parameters_source) parts.push(`Lumped parameters: ${data.lumped_parameters_source}`);
+  const cal = data.calibration;
+  if (cal && typeof cal.max_abs_change_pct === 'number') {
+    parts.push(`calibrated to this session's IMU at ${num(cal.k_afo, 1)} Nm/deg `
+      + `(${cal.periodic ? 'periodic' : 'not periodic'}, parameters changed by up to ${num(cal.max_abs_change_pct, 0)} %)`);
+  }
   if (data.adaptation === 'minimal') {
     const changes = results.map((r) => r.adaptation?.max_abs_change_pct)
       .filter((c) => typeof c === 'number');
     const most = changes.length ? Math.max(...changes) : null;
+    const from = cal ? 'the calibrated set' : 'the fitted set';
     parts.push('at each stiffness adapted to the nearest periodic gait'
-      + (most === null ? '' : ` (changed by up to ${num(most, 0)} %)`));
+      + (most === null ? '' : ` (changed by up to ${num(most, 0)} % from ${from})`));
   }
   return parts.length ? h('p', { class: 'muted', 'data-testid': 'whatif-parameters' }, `${parts.join('; ')}.`) : null;
 }
@@ -118,7 +124,7 @@ function resultsView(slot, data, currentK, sessionGait) {
     sliderText.textContent = label;
     slider.setAttribute('aria-valuetext', label);
     charts.setMarkers({ proposed: proposed.k_afo });
-    mount(tableSlot, comparisonTable(current, proposed, sessionGait));
+    mount(tableSlot, comparisonTable(current, proposed, sessionGait, Boolean(data.calibration)));
     compare?.destroy();
     compare = null;
     if (hasTrajectory(current) && hasTrajectory(proposed)) {

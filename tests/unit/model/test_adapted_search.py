@@ -123,3 +123,70 @@ def test_the_cli_adapts_minimally_when_asked(tmp_path, capsys) -> None:
     (point,) = doc["results"]
     assert point["periodic"] and point["adaptation"]["mode"] == "minimal"
     assert 0 < point["adaptation"]["max_abs_change_pct"] < 30
+
+
+def test_a_periodic_seed_is_kept_as_that_gait(pilot) -> None:
+    """The calibrated patient's gait at their own stiffness is that gait, not another
+    periodic state of lower E."""
+    found = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="none")
+    seed = found.reduced + np.array([0.05, 0.0, 0.0, 0.0, 0.5, 0.0])  # periodic still
+    kept = adapted_search(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="none", seed_state=seed)
+    assert kept.search.method == "seed" and kept.search.periodic
+    np.testing.assert_array_equal(kept.search.reduced, seed)
+
+
+def test_targets_calibrate_the_periodic_gait_to_what_the_imu_measured(male) -> None:
+    """Targets taken from one periodic gait (the defaults' at 3.4 N m/deg) are reached from
+    the fitted parameters: the calibrated gait shows them within about a tolerance each."""
+    from app.model.search import TARGET_SCALES, afo_features, batch_errors
+
+    truth = fast_search(male, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=3.4, afo_side="left")
+    assert truth.periodic
+    P = parameter_vector(male, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=3.4,
+                         afo_side="left", options=ModelOptions())
+    _, RES, _, _ = batch_errors(P, male, truth.reduced[None, :], "right")
+    targets = dict(zip(TARGET_SCALES, (float(v) for v in afo_features(RES, "left", "right")[0]),
+                       strict=True))
+    # the fitted set alone, made periodic, does not show them
+    plain = adapted_search(male, FITTED, k_afo_nm_per_deg=3.4, afo_side="left")
+    _, RES0, _, _ = batch_errors(parameter_vector(
+        male, plain.params, k_afo_nm_per_deg=3.4, afo_side="left", options=ModelOptions()),
+        male, plain.search.reduced[None, :], "right")
+    miss0 = {n: abs(v - targets[n]) / TARGET_SCALES[n] for n, v in zip(
+        TARGET_SCALES, afo_features(RES0, "left", "right")[0], strict=True)}
+    assert max(miss0.values()) > 3.0
+
+    calibrated = adapted_search(male, FITTED, k_afo_nm_per_deg=3.4, afo_side="left",
+                                targets=targets)
+    assert calibrated.search.periodic
+    assert set(calibrated.target_residuals) == set(TARGET_SCALES)
+    miss = {n: abs(r) / TARGET_SCALES[n] for n, r in calibrated.target_residuals.items()}
+    assert max(miss.values()) < 2.0, miss
+    doc = calibrated.to_dict()
+    assert doc["targets"] == targets and set(doc["reduced_state"]) == {
+        "front_hip_deg", "back_hip_deg", "back_knee_deg", "front_hip_rate_deg_s",
+        "back_hip_rate_deg_s", "back_knee_rate_deg_s"}
+    with pytest.raises(ValueError, match="unknown target"):
+        adapted_search(male, FITTED, k_afo_nm_per_deg=3.4, afo_side="left",
+                       targets={"speed": 1.0})
+
+
+def test_session_targets_are_the_medians_of_the_feasible_cycles_measurements() -> None:
+    from app.analysis.whatif import session_targets
+
+    def cycle(feasible: bool, swing: float, pitch0: float, pitch2: float) -> dict:
+        return {"feasible": feasible, "measured": {
+            "swing_time_s": swing, "stance_time_s": 1.0, "double_stance_2_s": 0.3,
+            "shank_pitch_deg": [pitch0, -25.0, pitch2],
+            "shank_pitch_rate_deg_s": [200.0, 60.0, 220.0],
+            "shank_pitch_contralateral_hs_deg": 27.0}}
+
+    cycles = [cycle(True, 0.50, 50.0, 52.0), cycle(True, 0.52, 48.0, 46.0),
+              cycle(False, 9.0, 0.0, 0.0), cycle(True, 0.54, 51.0, 47.0)]
+    t = session_targets(cycles)
+    assert t["swing_time_s"] == 0.52  # the infeasible cycle does not count
+    assert t["shank_pitch_toe_off_deg"] == 49.0  # both toe-offs pooled: 46 47 48 50 51 52
+    assert t["shank_pitch_rate_toe_off_deg_s"] == 210.0
+    assert t["shank_pitch_heel_strike_deg"] == -25.0
+    assert t["shank_pitch_contralateral_hs_deg"] == 27.0
+    assert session_targets([cycle(False, 0.5, 50, 50)]) is None

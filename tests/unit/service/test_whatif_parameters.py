@@ -13,6 +13,9 @@ from app.db.models import Analysis, CycleResult, SessionSummary
 from tests.service_helpers import imu_csv, make_clinic
 from tests.unit.service.test_api import assert_problem
 
+MEASURED = {"swing_time_s": 0.55, "stance_time_s": 1.35, "double_stance_2_s": 0.34,
+            "shank_pitch_deg": [53.1, -28.4, 46.2], "shank_pitch_rate_deg_s": [100.7, 70.8, 229.2],
+            "shank_pitch_contralateral_hs_deg": 25.6}
 FITTED = {"k_112": 132.1, "k_122": 20.2, "r_132": 1.49, "k_113": 26.3, "k_123": 3.85,
           "k_212": 140.5, "k_222": 19.9, "r_232": 1.43, "k_213": 20.5, "k_223": 7.73}
 
@@ -32,7 +35,8 @@ def _analysed_session(client: TestClient, db: Session, clinic) -> str:
         db.add(CycleResult(
             organisation_id=analysis.organisation_id, analysis_id=analysis.id, index=index,
             result={"index": index, "feasible": feasible,
-                    "model_lumped_parameters": {k: v * scale for k, v in FITTED.items()}},
+                    "model_lumped_parameters": {k: v * scale for k, v in FITTED.items()},
+                    "measured": {**MEASURED, "swing_time_s": MEASURED["swing_time_s"] * scale}},
             trajectory={}))
     db.add(SessionSummary(
         organisation_id=analysis.organisation_id, analysis_id=analysis.id,
@@ -64,11 +68,20 @@ def test_a_whatif_on_fitted_parameters_adapts_them_minimally_unless_told_not_to(
     assert fitted.parameters["lumped_parameters_source"] == (
         f"mean of 1 feasible cycles of session {session_id}")
     assert fitted.parameters["adaptation"] == "minimal"
+    # and the session's baseline, for the worker to calibrate the patient's gait to it
+    baseline = fitted.parameters["session_baseline"]
+    session_analysis = db.scalar(sa.select(Analysis).where(
+        Analysis.session_id == uuid.UUID(session_id), Analysis.kind == "session"))
+    assert baseline["session_id"] == session_id
+    assert baseline["k_afo_nm_per_deg"] == session_analysis.parameters["k_afo_nm_per_deg"]
+    assert baseline["targets"]["swing_time_s"] == 0.55  # the feasible cycle's only
+    assert baseline["targets"]["shank_pitch_toe_off_deg"] == (53.1 + 46.2) / 2
 
     r = client.post(url, json={"stiffnesses_nm_per_deg": [3.4], "adaptation": "none"},
                     headers=h)
     assert r.status_code == 202, r.text
     fixed = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
     assert fixed is not None and fixed.parameters["adaptation"] == "none"
+    assert fixed.parameters["session_baseline"] is None  # held fixed: no calibration
     assert_problem(client.post(url, json={"adaptation": "maximal"}, headers=h), 422,
                    "adaptation")
