@@ -21,6 +21,25 @@ def _values(text: str) -> list[float]:
     return out
 
 
+def _from_analysis(path: str) -> tuple[Any, dict[str, float] | None]:
+    """(fitted LumpedParameters, the session's IMU targets) of an analyze document."""
+    from app.analysis.whatif import mean_lumped_parameters, session_targets
+    from app.commands.simulate import _read_json
+    from app.model.parameters import LumpedParameters
+
+    doc = _read_json(path, "from_analysis")
+    cycles = doc.get("cycles") if isinstance(doc, dict) else None
+    if not isinstance(cycles, list):
+        raise InputError("must be an 'afogait analyze --json' document (a 'cycles' list)",
+                         field="from_analysis", source=path)
+    mean, _ = mean_lumped_parameters(c for c in cycles if isinstance(c, dict))
+    if mean is None:
+        raise InputError("has no feasible cycle with lumped parameters", field="from_analysis",
+                         source=path)
+    return LumpedParameters.from_dict(mean), session_targets(
+        c for c in cycles if isinstance(c, dict))
+
+
 def register(subparsers: Any) -> None:
     from app.analysis.whatif import DEFAULT_K_AFO_VALUES, OBJECTIVES
     from app.commands.simulate import add_subject_arguments
@@ -42,6 +61,13 @@ def register(subparsers: Any) -> None:
                    help="none: the lumped parameters as given (seed Fig. 5-1); minimal: at "
                    "each stiffness the periodic gait whose parameters change least (needed for "
                    "parameters fitted by 'afogait analyze', docs/model.md 5.7)")
+    p.add_argument("--from-analysis", metavar="ANALYSIS.json",
+                   help="an 'afogait analyze --json' document: the mean of its feasible "
+                   "cycles' lumped parameters replaces --params")
+    p.add_argument("--current-k-afo", type=float, metavar="NM_PER_DEG",
+                   help="with --from-analysis: the session's AFO stiffness; the what-if is "
+                   "then calibrated to the session (the periodic gait there that shows what "
+                   "its IMU measured) and adapts minimally from it (docs/model.md 5.7)")
     p.add_argument("--no-trajectory", action="store_true",
                    help="leave the trajectories out of the JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -64,11 +90,28 @@ def run(args: argparse.Namespace) -> int:
         if not isinstance(weights, dict):
             raise InputError("must be a JSON object", field="weights")
     afo_side = args.afo_side or "left"
+    adaptation, calibration_targets = args.adaptation, None
+    if args.current_k_afo is not None and not args.from_analysis:
+        raise InputError("needs --from-analysis (the session to calibrate to)",
+                         field="current_k_afo")
+    if args.from_analysis:
+        params, calibration_targets = _from_analysis(args.from_analysis)
+        if args.current_k_afo is None:
+            calibration_targets = None
+        else:
+            adaptation = "minimal"
     with progress_bar("what-if", enabled=not args.no_progress and sys.stderr.isatty()) as cb:
+        calibration = None
+        if calibration_targets is not None:
+            from app.analysis.whatif import calibrate_to_session
+
+            calibration = calibrate_to_session(
+                anthro, params, k_afo_nm_per_deg=args.current_k_afo, afo_side=afo_side,
+                targets=calibration_targets, start_side=args.start_side, options=options)
         doc = run_whatif(anthro, params, afo_side=afo_side, k_afo_values=_values(args.k_afo_values),
                          objective=args.objective, weights=weights, start_side=args.start_side,
                          options=options, include_trajectory=not args.no_trajectory,
-                         adaptation=args.adaptation, progress=cb)
+                         adaptation=adaptation, calibration=calibration, progress=cb)
     if args.json:
         print_json(doc)
     else:
@@ -80,6 +123,11 @@ def run(args: argparse.Namespace) -> int:
             print(f"k_afo {r['k_afo']:5.2f} Nm/deg: {r['status']:10s} E={r['global_error']} "
                   f"SI step={g['si_step_length_pct']} SI swing={g['si_swing_time_pct']} "
                   f"speed={g['walking_speed_m_s']}{note}")
+        cal = doc.get("calibration")
+        if cal:
+            print(f"calibrated to the session at {cal['k_afo']:g} Nm/deg: E={cal['global_error']}"
+                  f", lumped parameters changed by up to {cal['max_abs_change_pct']:.0f} % from "
+                  "the session's mean")
         rec = doc["recommendation"]
         print(f"recommendation: {rec['k_afo']} ({rec['objective']}): {rec['reason']}")
     return 0

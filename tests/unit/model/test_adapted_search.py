@@ -190,3 +190,32 @@ def test_session_targets_are_the_medians_of_the_feasible_cycles_measurements() -
     assert t["shank_pitch_heel_strike_deg"] == -25.0
     assert t["shank_pitch_contralateral_hs_deg"] == 27.0
     assert session_targets([cycle(False, 0.5, 50, 50)]) is None
+
+
+def test_the_cli_calibrates_to_an_analysed_session(tmp_path, capsys) -> None:
+    """--from-analysis with --current-k-afo: the what-if starts from the session's calibrated
+    gait, which is its point at the session's own stiffness."""
+    import json
+
+    from app.cli import main
+
+    measured = {"swing_time_s": 0.553, "stance_time_s": 1.354, "double_stance_2_s": 0.34,
+                "shank_pitch_deg": [46.1, -25.3, 47.0],
+                "shank_pitch_rate_deg_s": [233.8, 45.8, 231.3],
+                "shank_pitch_contralateral_hs_deg": 26.9}
+    cycles = [{"index": i, "feasible": True, "measured": measured,
+               "model_lumped_parameters": FITTED.to_dict()} for i in range(2)]
+    analysis = tmp_path / "analysis.json"
+    analysis.write_text(json.dumps({"cycles": cycles, "summary": {}}))
+    code = main(["whatif", "--stature", "1.78", "--mass", "68.4", "--sex", "male",
+                 "--afo-side", "left", "--from-analysis", str(analysis), "--current-k-afo",
+                 "3.4", "--k-afo-values", "3.4", "--no-trajectory", "--no-progress", "--json"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    cal = doc["calibration"]
+    assert cal["k_afo"] == 3.4 and cal["periodic"]
+    assert cal["reference_lumped_parameters"] == FITTED.to_dict()
+    assert abs(cal["target_residuals"]["swing_time_s"]) < 0.01
+    (point,) = doc["results"]
+    assert point["lumped_parameters"] == cal["lumped_parameters"]
+    assert point["search"]["method"] == "seed"  # the calibrated gait itself
