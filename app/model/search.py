@@ -422,7 +422,11 @@ TARGET_SCALES = {
 the unit of its mismatch in :func:`adapted_search` with ``targets``. For a periodic gait the
 two toe-offs are one: ``shank_pitch_toe_off_deg`` and its rate stand for t0 and t2."""
 TARGET_WEIGHT = 1.0
-"""Ranking cost of a target missed by one tolerance (as much as 1 of E above the target)."""
+"""Ranking cost of a target missed by one tolerance."""
+TARGET_E_WEIGHT = 10.0
+"""With targets, the ranking cost of E above :data:`ADAPT_TARGET_E`, per unit: the calibrated
+gait must be periodic first (with weight 1 a 6.9 N m/deg session's calibration traded E 6.6
+for a 4 deg closer heel-strike pitch), then show the targets."""
 
 
 def afo_features(RES: np.ndarray, afo_side: str, start_side: str) -> np.ndarray:
@@ -512,8 +516,9 @@ def adapted_search(
 
     ``targets`` (a subset of :data:`TARGET_SCALES`, e.g. a session's medians from the AFO
     shank's IMU): the periodic gait must also show them, each missed tolerance costing
-    :data:`TARGET_WEIGHT` in the ranking; the reference is then searched even when periodic,
-    and the result reports the residuals (the gait's value minus the target)."""
+    :data:`TARGET_WEIGHT` in the ranking and E above the target :data:`TARGET_E_WEIGHT` per
+    unit; the reference is then searched even when periodic, and the result reports the
+    residuals (the gait's value minus the target)."""
     import cma
 
     options = options or ModelOptions()
@@ -525,6 +530,7 @@ def adapted_search(
         if afo_side not in ("left", "right"):
             raise ValueError("targets need an AFO side (left or right)")
     names = [n for n in TARGET_SCALES if targets is not None and n in targets]
+    e_weight = TARGET_E_WEIGHT if names else 1.0
     columns = [list(TARGET_SCALES).index(n) for n in names]
     wanted = np.array([targets[n] for n in names]) if targets else np.zeros(0)
     scales = np.array([TARGET_SCALES[n] for n in names])
@@ -600,7 +606,7 @@ def adapted_search(
             Ps[:, slots] = params_of(U[inside]) * unit
             e[inside], RES, _, _ = batch_errors(Ps, anthropometry, X[inside], start_side)
             miss[inside] = mismatch(RES)
-        rank = np.where(np.isfinite(e), np.maximum(e - ADAPT_TARGET_E, 0.0)
+        rank = np.where(np.isfinite(e), e_weight * np.maximum(e - ADAPT_TARGET_E, 0.0)
                         + ADAPT_CHANGE_WEIGHT * np.sum(U**2, axis=1) + TARGET_WEIGHT * miss,
                         INCOMPLETE_PENALTY)
         es.tell(list(Z), rank.tolist())
