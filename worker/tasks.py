@@ -477,7 +477,9 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
         now = utcnow()
         analysis.result = finite(
             {
-                "recommendation": recommend(results, params["objective"], params.get("weights")),
+                "recommendation": recommend(
+                    results, params["objective"], params.get("weights"), params.get("calibration")
+                ),
                 "trade_off": trade_off(results),
             }
         )

@@ -238,9 +238,11 @@ def _score(doc: dict[str, Any], objective: str, weights: dict[str, float]) -> fl
 
 
 def recommend(results: list[dict[str, Any]], objective: str,
-              weights: dict[str, float] | None = None) -> dict[str, Any]:
+              weights: dict[str, float] | None = None,
+              calibration: dict[str, Any] | None = None) -> dict[str, Any]:
     """The stiffness that optimises the objective among the periodic gaits (ties: the softer
-    AFO). Never fabricated: without a periodic gait, k_afo is None and the reason says so."""
+    AFO). Never fabricated: without a periodic gait, k_afo is None and the reason says so.
+    ``calibration`` (the what-if's, if any) is named in the reason."""
     weights = weights or dict(DEFAULT_BLEND)
     periodic = [r for r in results if r.get("periodic") and r["status"] == "complete"]
     if not periodic:
@@ -266,8 +268,13 @@ def recommend(results: list[dict[str, Any]], objective: str,
               f"{len(results)} stiffnesses (global error {best['global_error']:.2f})")
     adaptation = best.get("adaptation") or {}
     if adaptation.get("mode") == "minimal":
-        reason += (f"; its lumped parameters differ from the given ones by at most "
+        given = "the calibrated ones" if calibration else "the given ones"
+        reason += (f"; its lumped parameters differ from {given} by at most "
                    f"{adaptation['max_abs_change_pct']:.0f} %")
+    if calibration:
+        reason += (f"; the patient's gait was first calibrated to the session at "
+                   f"{calibration['k_afo']:g} Nm/deg (lumped parameters changed by up to "
+                   f"{calibration['max_abs_change_pct']:.0f} % from the session's mean)")
     return {"k_afo": best["k_afo"], "objective": objective, "reason": reason}
 
 
@@ -288,10 +295,9 @@ def run_whatif(
 ) -> dict[str, Any]:
     """The ``afogait whatif --json`` document: {results: [...], recommendation: {...}}.
 
-    ``calibration`` (:func:`calibrate_to_session`'s document): the sweep starts from the
-    patient's calibrated periodic gait, its lumped parameters the reference of a minimal
-    adaptation at every stiffness and its state the first warm start; the document then
-    carries it."""
+    ``calibration`` (:func:`calibrate_to_session`'s document): every point starts from the
+    patient's calibrated periodic gait (its state the warm start, its lumped parameters the
+    reference of a minimal adaptation), as the worker's points do; the document carries it."""
     params = params or LumpedParameters()
     values, w = validate_request(k_afo_values, objective, afo_side, weights, adaptation)
     results: list[dict[str, Any]] = []
@@ -304,13 +310,15 @@ def run_whatif(
         doc = whatif_point(anthropometry, params, k, afo_side=afo_side, start_side=start_side,
                            options=options, seed_state=seed, adaptation=adaptation,
                            progress=scaled(progress, i / len(values), (i + 1) / len(values)))
-        if doc["status"] == "complete":
+        if doc["status"] == "complete" and calibration is None:
+            # continuation; from a calibration every point starts from the calibrated gait,
+            # as the worker's independent points do
             seed = [doc["search"]["reduced_state"][n] for n in doc["search"]["reduced_state"]]
         if not include_trajectory:
             doc.pop("trajectory", None)
         results.append(doc)
     progress(1.0, "what-if done")
-    doc = {"results": results, "recommendation": recommend(results, objective, w),
+    doc = {"results": results, "recommendation": recommend(results, objective, w, calibration),
            "trade_off": trade_off(results)}
     if calibration is not None:
         doc["calibration"] = calibration

@@ -219,3 +219,6 @@ def test_the_cli_calibrates_to_an_analysed_session(tmp_path, capsys) -> None:
     (point,) = doc["results"]
     assert point["lumped_parameters"] == cal["lumped_parameters"]
     assert point["search"]["method"] == "seed"  # the calibrated gait itself
+    reason = doc["recommendation"]["reason"]
+    assert "differ from the calibrated ones by at most 0 %" in reason
+    assert "first calibrated to the session at 3.4 Nm/deg" in reason
