@@ -592,7 +592,11 @@ def adapted_search(
         "bounds": [lo.tolist(), hi.tolist()], "seed": np.nan, "randn": rng.randn,
         "popsize": ADAPT_POPSIZE, "maxfevals": max_evaluations, "verbose": -9,
         "tolfun": 1e-6, "tolx": 1e-6})
-    best_rank, best_z, best_x, best_e = np.inf, z0, first.reduced.copy(), first.global_error
+    # the start (the reference and the state search's best) is the one to beat
+    _, RES0, _, _ = batch_errors(P0, anthropometry, first.reduced[None, :], start_side)
+    best_rank = float(e_weight * max(first.global_error - ADAPT_TARGET_E, 0.0)
+                      + TARGET_WEIGHT * mismatch(RES0)[0])
+    best_z, best_x, best_e = z0, first.reduced.copy(), first.global_error
     used = 0
     while not es.stop() and used + ADAPT_POPSIZE <= max_evaluations:
         Z = np.asarray(es.ask())
@@ -612,7 +616,7 @@ def adapted_search(
         es.tell(list(Z), rank.tolist())
         used += len(Z)
         j = int(np.argmin(rank))
-        if rank[j] < best_rank:
+        if np.isfinite(e[j]) and rank[j] < best_rank:  # a complete cycle, better ranked
             best_rank, best_e = float(rank[j]), float(e[j])
             best_z, best_x = Z[j].copy(), X[j].copy()
         progress(0.3 + 0.7 * used / max_evaluations, "parameter adaptation")
