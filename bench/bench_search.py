@@ -224,6 +224,24 @@ def main() -> None:
         print(f"9-point patient what-if, minimal adaptation (1.78 m, fitted parameters): "
               f"{time.perf_counter() - t:.1f} s, {n}/9 periodic, recommendation "
               f"{doc['recommendation']['k_afo']} ({_load()})")
+        # and calibrated to a session first (what the service runs for a session's what-if)
+        from app.analysis.whatif import calibrate_to_session
+
+        targets = {"swing_time_s": 0.553, "stance_time_s": 1.354, "double_stance_2_s": 0.34,
+                   "shank_pitch_toe_off_deg": 46.5, "shank_pitch_rate_toe_off_deg_s": 232.0,
+                   "shank_pitch_heel_strike_deg": -25.3, "shank_pitch_rate_heel_strike_deg_s":
+                   45.8, "shank_pitch_contralateral_hs_deg": 26.9}
+        t = time.perf_counter()
+        cal = calibrate_to_session(male, fitted, k_afo_nm_per_deg=3.4, afo_side="left",
+                                   targets=targets)
+        t_cal = time.perf_counter() - t
+        doc = run_whatif(male, fitted, afo_side="left", k_afo_values=DEFAULT_K_AFO_VALUES,
+                         include_trajectory=False, calibration=cal)
+        n = sum(r["periodic"] for r in doc["results"])
+        print(f"calibration to a session: {t_cal:.1f} s (E {cal['global_error']:.2f}, "
+              f"parameters changed by up to {cal['max_abs_change_pct']:.0f} %); the 9-point "
+              f"what-if from it: {time.perf_counter() - t - t_cal:.1f} s, {n}/9 periodic "
+              f"({_load()})")
 
 
 if __name__ == "__main__":

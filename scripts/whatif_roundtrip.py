@@ -11,7 +11,10 @@ ways:
 
 * ``truth``: the synthesiser's own parameters, held fixed (what the patient's model does);
 * ``fitted, fixed``: the fitted parameters held fixed (``adaptation="none"``);
-* ``fitted, minimal``: the fitted parameters adapted minimally (``adaptation="minimal"``).
+* ``fitted, minimal``: the fitted parameters adapted minimally (``adaptation="minimal"``);
+* ``calibrated``: as the service runs it: first the periodic gait at k0 nearest the fitted
+  parameters that shows what the IMU measured (``calibrate_to_session`` on the session's
+  ``session_targets``), then from its parameters and state a minimal adaptation per point.
 
 Reported per session: periodic points of each; where the truth and the prediction are both
 periodic, the prediction's error per gait output; the error of the predicted *change* from k0
@@ -37,13 +40,16 @@ from app.analysis.session import analyze_session, subject_anthropometry  # noqa:
 from app.analysis.whatif import (  # noqa: E402
     DEFAULT_K_AFO_VALUES,
     OBJECTIVES,
+    calibrate_to_session,
     mean_lumped_parameters,
     recommend,
+    session_targets,
     whatif_point,
 )
 from app.imu.forward import SynthConfig, synthesize_session  # noqa: E402
 from app.imu.synthetic import session_to_csv  # noqa: E402
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, LumpedParameters  # noqa: E402
+from app.model.search import REDUCED_NAMES  # noqa: E402
 
 SESSIONS = [
     ({"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}, 3.4),
@@ -55,7 +61,9 @@ SESSIONS = [
 ]
 OUTPUTS = ("step_length_left_m", "step_length_right_m", "swing_time_left_s",
            "swing_time_right_s", "walking_speed_m_s", "si_step_length_pct")
-VARIANTS = {"truth": "none", "fitted, fixed": "none", "fitted, minimal": "minimal"}
+VARIANTS = {"truth": "none", "fitted, fixed": "none", "fitted, minimal": "minimal",
+            "calibrated": "minimal"}
+PREDICTORS = ("fitted, fixed", "fitted, minimal", "calibrated")
 
 
 def _point(doc: dict) -> dict:
@@ -84,14 +92,22 @@ def session_round_trip(subject: dict, k0: float, *, cycles: int, workers: int,
                  "session_mean": measured, "session_truth_mean": truth_mean, "variants": {}}
     if fitted is None:
         return out
+    t = time.perf_counter()
+    calibration = calibrate_to_session(a, LumpedParameters.from_dict(fitted),
+                                       k_afo_nm_per_deg=k0, afo_side="left",
+                                       targets=session_targets(analysed["cycles"]) or {})
+    out["calibration"] = {**calibration, "seconds": time.perf_counter() - t}
     params = {"truth": DEFAULT_LUMPED_PARAMETERS,
               "fitted, fixed": LumpedParameters.from_dict(fitted),
-              "fitted, minimal": LumpedParameters.from_dict(fitted)}
+              "fitted, minimal": LumpedParameters.from_dict(fitted),
+              "calibrated": LumpedParameters.from_dict(calibration["lumped_parameters"])}
+    seeds = {"calibrated": [calibration["reduced_state"][n] for n in REDUCED_NAMES]}
     for name, adaptation in VARIANTS.items():
         points = []
         for k in values:
             t = time.perf_counter()
-            doc = whatif_point(a, params[name], k, afo_side="left", adaptation=adaptation)
+            doc = whatif_point(a, params[name], k, afo_side="left", adaptation=adaptation,
+                               seed_state=seeds.get(name))
             doc["seconds"] = time.perf_counter() - t
             points.append(_point(doc))
         out["variants"][name] = {
@@ -101,22 +117,26 @@ def session_round_trip(subject: dict, k0: float, *, cycles: int, workers: int,
         }
     out["errors"] = {name: compare(out["variants"]["truth"]["points"],
                                    out["variants"][name]["points"], k0)
-                     for name in ("fitted, fixed", "fitted, minimal")}
+                     for name in PREDICTORS}
     # the what-if's baseline: its point at k0 against the session's own (inverse) means
-    at_k0 = next(p for p in out["variants"]["fitted, minimal"]["points"]
-                 if abs(p["k_afo"] - k0) < 1e-9)
-    out["baseline_minus_session"] = {
-        o: (at_k0["gait"][o] - measured[o]) if at_k0["periodic"]
-        and measured[o] is not None else None for o in OUTPUTS}
-    out["baseline_periodic"] = at_k0["periodic"]
+    out["baseline_minus_session"] = {}
+    for name in PREDICTORS:
+        at_k0 = next(p for p in out["variants"][name]["points"] if abs(p["k_afo"] - k0) < 1e-9)
+        out["baseline_minus_session"][name] = {
+            o: (at_k0["gait"][o] - measured[o]) if at_k0["periodic"]
+            and measured[o] is not None else None for o in OUTPUTS}
     # the recommendations compared over the stiffnesses where both gaits are periodic (the
     # truth cannot recommend a stiffness at which its own model has no periodic gait)
-    truth, pred = out["variants"]["truth"]["points"], out["variants"]["fitted, minimal"]["points"]
-    both = [(t, p) for t, p in zip(truth, pred, strict=True) if t["periodic"] and p["periodic"]]
-    out["common_recommendation"] = {
-        o: {"truth": recommend([t for t, _ in both], o)["k_afo"],
-            "fitted, minimal": recommend([p for _, p in both], o)["k_afo"]}
-        for o in ("si_step_length", "si_swing_time", "walking_speed")}
+    out["common_recommendation"] = {}
+    truth = out["variants"]["truth"]["points"]
+    for name in ("fitted, minimal", "calibrated"):
+        pred = out["variants"][name]["points"]
+        both = [(t, p) for t, p in zip(truth, pred, strict=True)
+                if t["periodic"] and p["periodic"]]
+        out["common_recommendation"][name] = {
+            o: {"truth": recommend([t for t, _ in both], o)["k_afo"],
+                "predicted": recommend([p for _, p in both], o)["k_afo"]}
+            for o in ("si_step_length", "si_swing_time", "walking_speed")}
     return out
 
 
@@ -139,7 +159,7 @@ def compare(truth: list[dict], pred: list[dict], k0: float) -> dict:
     return res
 
 
-def cross_session(rows: list[dict]) -> list[dict]:
+def cross_session(rows: list[dict], predictor: str) -> list[dict]:
     """Predict each other session of the same body (another AFO stiffness) from a session's
     patient what-if, two ways: the what-if's point at that stiffness ("absolute"), and this
     session's own means plus the what-if's change from k0 to that stiffness ("change"), each
@@ -149,7 +169,7 @@ def cross_session(rows: list[dict]) -> list[dict]:
     for a in rows:
         if not a["variants"]:
             continue
-        points = {round(p["k_afo"], 6): p for p in a["variants"]["fitted, minimal"]["points"]}
+        points = {round(p["k_afo"], 6): p for p in a["variants"][predictor]["points"]}
         base = points.get(round(a["k0"], 6))
         for b in rows:
             if b is a or b["subject"] != a["subject"] or not b["variants"]:
@@ -191,35 +211,34 @@ def main() -> None:
             print(f"{label}: no feasible cycle", flush=True)
             continue
         v = r["variants"]
-        changes = [p["adaptation"].get("max_abs_change_pct") for p in
-                   v["fitted, minimal"]["points"]]
-        most = max((c for c in changes if c is not None), default=0.0)
-        n_points = len(v["truth"]["points"])
-        rec_t, rec_m = v["truth"]["recommendation"], v["fitted, minimal"]["recommendation"]
-        print(f"{label}: feasible {r['n_feasible']}/{r['n_cycles']}; periodic of {n_points}: "
-              f"truth {v['truth']['n_periodic']}, fitted fixed "
-              f"{v['fitted, fixed']['n_periodic']}, fitted minimal "
-              f"{v['fitted, minimal']['n_periodic']}; max change {most:.0f} %; "
-              f"rec (si_step, speed) truth {rec_t['si_step_length']}, {rec_t['walking_speed']}"
-              f" minimal {rec_m['si_step_length']}, {rec_m['walking_speed']}", flush=True)
-        print("   recommendations over the common periodic stiffnesses (truth, minimal):",
-              {o: (c["truth"], c["fitted, minimal"])
-               for o, c in r["common_recommendation"].items()}, flush=True)
-        print("   what-if at k0 minus the session's means:",
-              {o: (round(x, 3) if x is not None else None)
-               for o, x in r["baseline_minus_session"].items()}, flush=True)
-        e = r["errors"]["fitted, minimal"]
-        print("   minimal vs truth:", {k: (round(x, 3) if isinstance(x, float) else x)
-                                       for k, x in e.items()}, flush=True)
-    pairs = cross_session(rows)
-    print("predicting another session of the same body (error against its inverse-mode means; "
-          "'none': the current session's own means, i.e. predicting no change):")
-    for p in pairs:
-        errors = ", ".join(
-            f"{o} abs {p[o]['absolute_error']:+.3f} change {p[o]['change_error']:+.3f} "
-            f"none {p[o]['no_change_error']:+.3f}" for o in OUTPUTS if o in p)
-        print(f"   {p['subject']['stature_m']:.2f} m {p['from_k']:g} -> {p['to_k']:g}: {errors}",
+        print(f"{label}: feasible {r['n_feasible']}/{r['n_cycles']}; periodic of "
+              f"{len(v['truth']['points'])}: "
+              + ", ".join(f"{n} {v[n]['n_periodic']}" for n in VARIANTS), flush=True)
+        cal = r["calibration"]
+        print(f"   calibration at k0: E {cal['global_error']}, max change "
+              f"{cal['max_abs_change_pct']:.0f} %, residuals "
+              f"{ {k: round(x, 3) for k, x in (cal['target_residuals'] or {}).items()} }",
               flush=True)
+        for name in ("fitted, minimal", "calibrated"):
+            changes = [p["adaptation"].get("max_abs_change_pct") for p in v[name]["points"]
+                       if p["periodic"]]
+            recs = {o: (c["truth"], c["predicted"])
+                    for o, c in r["common_recommendation"][name].items()}
+            base = {o: (round(x, 3) if x is not None else None)
+                    for o, x in r["baseline_minus_session"][name].items()}
+            print(f"   {name}: max change {max(changes, default=0.0):.0f} %; recommendations "
+                  f"over the common periodic stiffnesses (truth, predicted): {recs}", flush=True)
+            print(f"   {name} at k0 minus the session's means: {base}", flush=True)
+    pairs = {name: cross_session(rows, name) for name in ("fitted, minimal", "calibrated")}
+    print("predicting another session of the same body, median |error| against its inverse-mode "
+          "means ('none': this session's own means, i.e. no change):")
+    for name, ps in pairs.items():
+        for o in OUTPUTS:
+            med = {m: float(np.median([abs(p[o][m]) for p in ps if o in p])) if ps else None
+                   for m in ("absolute_error", "change_error", "no_change_error")}
+            print(f"   {name} ({len(ps)} pairs) {o}: "
+                  + ", ".join(f"{m} {x:.3f}" for m, x in med.items() if x is not None),
+                  flush=True)
     Path(args.out).write_text(json.dumps({"values": values, "sessions": rows,
                                           "cross_session": pairs}, indent=1))
     print(f"wrote {args.out}")
