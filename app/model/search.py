@@ -502,7 +502,8 @@ def adapted_search(
     any one cycle's set nor their mean has a periodic gait (E 4.7-13 for each of 21 cycles'
     sets and 7.6-7.9 for the mean and median, where the truth's own set gives 2.98), and a
     what-if on them finds none at any stiffness (docs/model.md, 5.7). Changing the ten
-    parameters by a few percent finds one.
+    parameters finds one: by up to 8-32 % on the AFO sessions measured, more where the
+    stiffness is far from one the set walks at (5.7 lists the changes).
 
     Method: a ``seed_state`` that is periodic with the reference is returned as it is;
     otherwise first the state-only :func:`fast_search` with the reference (warm from
