@@ -41,6 +41,7 @@ from app.analysis.whatif import (  # noqa: E402
     DEFAULT_K_AFO_VALUES,
     OBJECTIVES,
     calibrate_to_session,
+    calibrated_start,
     mean_lumped_parameters,
     recommend,
     session_targets,
@@ -49,7 +50,6 @@ from app.analysis.whatif import (  # noqa: E402
 from app.imu.forward import SynthConfig, synthesize_session  # noqa: E402
 from app.imu.synthetic import session_to_csv  # noqa: E402
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, LumpedParameters  # noqa: E402
-from app.model.search import REDUCED_NAMES  # noqa: E402
 
 SESSIONS = [
     ({"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}, 3.4),
@@ -97,11 +97,12 @@ def session_round_trip(subject: dict, k0: float, *, cycles: int, workers: int,
                                        k_afo_nm_per_deg=k0, afo_side="left",
                                        targets=session_targets(analysed["cycles"]) or {})
     out["calibration"] = {**calibration, "seconds": time.perf_counter() - t}
+    calibrated, calibrated_state = calibrated_start(calibration)
     params = {"truth": DEFAULT_LUMPED_PARAMETERS,
               "fitted, fixed": LumpedParameters.from_dict(fitted),
               "fitted, minimal": LumpedParameters.from_dict(fitted),
-              "calibrated": LumpedParameters.from_dict(calibration["lumped_parameters"])}
-    seeds = {"calibrated": [calibration["reduced_state"][n] for n in REDUCED_NAMES]}
+              "calibrated": calibrated}
+    seeds = {"calibrated": calibrated_state}
     for name, adaptation in VARIANTS.items():
         points = []
         for k in values:

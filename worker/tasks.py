@@ -407,9 +407,9 @@ def _calibrate(params: dict[str, Any]) -> dict[str, Any]:
 @celery_app.task(name="afogait.whatif_point", bind=True, **RETRY)
 def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
     from app.analysis.session import subject_anthropometry
+    from app.analysis.whatif import calibrated_start
     from app.analysis.whatif import whatif_point as predict
     from app.model.parameters import LumpedParameters
-    from app.model.search import REDUCED_NAMES
 
     aid = uuid.UUID(analysis_id)
     with _db() as db:
@@ -429,8 +429,7 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
         calibration = params.get("calibration")
         seed = None
         if calibration:  # from the patient's calibrated gait, its parameters the reference
-            lumped = LumpedParameters.from_dict(calibration["lumped_parameters"])
-            seed = [calibration["reduced_state"][n] for n in REDUCED_NAMES]
+            lumped, seed = calibrated_start(calibration)
         else:
             lumped = LumpedParameters.from_dict(params.get("lumped_parameters") or {})
         doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"],

@@ -45,14 +45,18 @@ NORMAL_SCALE = {"si_step_length": 10.0, "si_swing_time": 9.0, "walking_speed": 1
 """Blend normalisation: the seed's normal SI limits (10 %, 9 %) and a typical speed (m/s)."""
 
 
+def _check_adaptation(adaptation: str) -> None:
+    if adaptation not in ADAPTATIONS:
+        raise InputError(f"unknown adaptation {adaptation!r}; allowed: {', '.join(ADAPTATIONS)}",
+                         field="adaptation")
+
+
 def validate_request(
     k_afo_values: Sequence[float] | None, objective: str, afo_side: str,
     weights: dict[str, float] | None = None, adaptation: str = "none",
 ) -> tuple[list[float], dict[str, float]]:
     """Checked stiffness list (sorted, unique) and blend weights; InputError otherwise."""
-    if adaptation not in ADAPTATIONS:
-        raise InputError(f"unknown adaptation {adaptation!r}; allowed: {', '.join(ADAPTATIONS)}",
-                         field="adaptation")
+    _check_adaptation(adaptation)
     if afo_side not in ("left", "right"):
         raise InputError(f"{afo_side!r} is not one of 'left', 'right' (the what-if needs an AFO "
                          "side)", field="afo_side")
@@ -162,6 +166,14 @@ def calibrate_to_session(
     return {**result.to_dict(), "k_afo": k_afo_nm_per_deg}
 
 
+def calibrated_start(calibration: dict[str, Any]) -> tuple[LumpedParameters, list[float]]:
+    """The lumped parameters and the reduced state (seed order of
+    :data:`app.model.search.REDUCED_NAMES`) a what-if's points start from, of a
+    :func:`calibrate_to_session` document."""
+    return (LumpedParameters.from_dict(calibration["lumped_parameters"]),
+            [calibration["reduced_state"][n] for n in REDUCED_NAMES])
+
+
 def whatif_point(
     anthropometry: Anthropometry,
     params: LumpedParameters,
@@ -190,9 +202,7 @@ def whatif_point(
                              k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
                              options=options)
         return _point_document(result, k_afo_nm_per_deg, adapted.search, adapted.to_dict())
-    if adaptation != "none":
-        raise InputError(f"unknown adaptation {adaptation!r}; allowed: {', '.join(ADAPTATIONS)}",
-                         field="adaptation")
+    _check_adaptation(adaptation)
     seeds = None if seed_state is None else np.asarray(seed_state, float)[None, :]
     found = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                         afo_side=afo_side, start_side=start_side, options=options,
@@ -303,8 +313,7 @@ def run_whatif(
     results: list[dict[str, Any]] = []
     seed = None
     if calibration is not None:
-        params = LumpedParameters.from_dict(calibration["lumped_parameters"])
-        seed = [calibration["reduced_state"][n] for n in REDUCED_NAMES]
+        params, seed = calibrated_start(calibration)
         adaptation = "minimal"
     for i, k in enumerate(values):
         doc = whatif_point(anthropometry, params, k, afo_side=afo_side, start_side=start_side,

@@ -32,16 +32,16 @@ def _from_analysis(path: str) -> tuple[Any, dict[str, float] | None]:
     if not isinstance(cycles, list):
         raise InputError("must be an 'afogait analyze --json' document (a 'cycles' list)",
                          field="from_analysis", source=path)
-    mean, _ = mean_lumped_parameters(c for c in cycles if isinstance(c, dict))
+    entries = [c for c in cycles if isinstance(c, dict)]
+    mean, _ = mean_lumped_parameters(entries)
     if mean is None:
         raise InputError("has no feasible cycle with lumped parameters", field="from_analysis",
                          source=path)
-    return LumpedParameters.from_dict(mean), session_targets(
-        c for c in cycles if isinstance(c, dict))
+    return LumpedParameters.from_dict(mean), session_targets(entries)
 
 
 def register(subparsers: Any) -> None:
-    from app.analysis.whatif import DEFAULT_K_AFO_VALUES, OBJECTIVES
+    from app.analysis.whatif import ADAPTATIONS, DEFAULT_K_AFO_VALUES, OBJECTIVES
     from app.commands.simulate import add_subject_arguments
 
     p = subparsers.add_parser(
@@ -57,7 +57,7 @@ def register(subparsers: Any) -> None:
                    help="one of " + ", ".join(OBJECTIVES))
     p.add_argument("--weights", metavar="JSON",
                    help='blend weights, e.g. \'{"si_step_length": 1, "walking_speed": 2}\'')
-    p.add_argument("--adaptation", choices=("none", "minimal"), default="none",
+    p.add_argument("--adaptation", choices=ADAPTATIONS, default="none",
                    help="none: the lumped parameters as given (seed Fig. 5-1); minimal: at "
                    "each stiffness the periodic gait whose parameters change least (needed for "
                    "parameters fitted by 'afogait analyze', docs/model.md 5.7)")
@@ -95,11 +95,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("needs --from-analysis (the session to calibrate to)",
                          field="current_k_afo")
     if args.from_analysis:
-        params, calibration_targets = _from_analysis(args.from_analysis)
-        if args.current_k_afo is None:
-            calibration_targets = None
-        else:
-            adaptation = "minimal"
+        params, targets = _from_analysis(args.from_analysis)
+        if args.current_k_afo is not None:
+            calibration_targets, adaptation = targets, "minimal"
     with progress_bar("what-if", enabled=not args.no_progress and sys.stderr.isatty()) as cb:
         calibration = None
         if calibration_targets is not None:

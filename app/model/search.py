@@ -23,6 +23,7 @@ from app.model.gait import F_GLOBAL_ERROR_S
 from app.model.parameters import LumpedParameters, ModelOptions
 from app.model.params_vector import parameter_vector
 from app.model.state import (
+    SIDE_INDEX,
     InitialState,
     chapter2_arrays,
     foot_pitch_coordinates,
@@ -432,9 +433,9 @@ for a 4 deg closer heel-strike pitch), then show the targets."""
 def afo_features(RES: np.ndarray, afo_side: str, start_side: str) -> np.ndarray:
     """The :data:`TARGET_SCALES` quantities of kernel results (n x 8, in that order; deg,
     deg/s, s) for the AFO-side shank, assuming the cycle periodic (stance = cycle - swing)."""
-    a = 0 if afo_side == "left" else 1
+    a = SIDE_INDEX[afo_side]
     t = RES[:, K.R_T:K.R_T + 5]
-    afo_starts = (start_side == "left") == (a == 0)
+    afo_starts = start_side == afo_side
     swing = t[:, 1] - t[:, 0] if afo_starts else t[:, 3] - t[:, 2]
     ds2 = t[:, 4] - t[:, 3] if afo_starts else t[:, 2] - t[:, 1]
     rate_hs = 0.5 * (RES[:, K.R_HS_SWING_RATE_PRE + a] + RES[:, K.R_HS_SWING_RATE_POST + a])
@@ -543,13 +544,13 @@ def adapted_search(
         m = np.sum(((f - wanted) / scales) ** 2, axis=1)
         return np.where(np.isfinite(m), m, INCOMPLETE_PENALTY)
 
+    P0 = parameter_vector(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                          afo_side=afo_side, options=options)
     seeds = None if seed_state is None else np.asarray(seed_state, float).reshape(1, 6)
     if seeds is not None and not names:
         # a seed that is already periodic here is that gait (the calibrated patient's at their
         # own stiffness, say): kept, rather than another periodic state of lower E
-        P_ref = parameter_vector(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
-                                 afo_side=afo_side, options=options)
-        e_seed = float(batch_errors(P_ref, anthropometry, seeds, start_side)[0][0])
+        e_seed = float(batch_errors(P0, anthropometry, seeds, start_side)[0][0])
         if e_seed <= PERIODIC_E_MAX:
             kept = SearchResult(seeds[0].copy(), e_seed, "seed", 1,
                                 _to_initial(anthropometry, seeds[0], start_side), True)
@@ -569,8 +570,6 @@ def adapted_search(
     from app.model import dynamics as d
     from app.model.parameters import LUMPED_NAMES, LUMPED_RANGE
 
-    P0 = parameter_vector(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
-                          afo_side=afo_side, options=options)
     slots = d.P_K + np.arange(len(LUMPED_NAMES))
     p_ref = np.array([reference.to_dict()[n] for n in LUMPED_NAMES])
     unit = np.where(p_ref > 0, P0[slots] / np.where(p_ref > 0, p_ref, 1.0), 0.0)
@@ -597,7 +596,7 @@ def adapted_search(
     _, RES0, _, _ = batch_errors(P0, anthropometry, first.reduced[None, :], start_side)
     best_rank = float(e_weight * max(first.global_error - ADAPT_TARGET_E, 0.0)
                       + TARGET_WEIGHT * mismatch(RES0)[0])
-    best_z, best_x, best_e = z0, first.reduced.copy(), first.global_error
+    best_z, best_x, best_e, best_res = z0, first.reduced.copy(), first.global_error, RES0[0]
     used = 0
     while not es.stop() and used + ADAPT_POPSIZE <= max_evaluations:
         Z = np.asarray(es.ask())
@@ -606,11 +605,13 @@ def adapted_search(
         U = Z[:, 6:]
         e = np.full(len(Z), np.inf)
         miss = np.zeros(len(Z))
+        RES = np.full((len(Z), K.NRES), np.nan)
         if inside.any():
             Ps = np.repeat(P0[None, :], int(inside.sum()), axis=0)
             Ps[:, slots] = params_of(U[inside]) * unit
-            e[inside], RES, _, _ = batch_errors(Ps, anthropometry, X[inside], start_side)
-            miss[inside] = mismatch(RES)
+            e[inside], RES[inside], _, _ = batch_errors(Ps, anthropometry, X[inside],
+                                                        start_side)
+            miss[inside] = mismatch(RES[inside])
         rank = np.where(np.isfinite(e), e_weight * np.maximum(e - ADAPT_TARGET_E, 0.0)
                         + ADAPT_CHANGE_WEIGHT * np.sum(U**2, axis=1) + TARGET_WEIGHT * miss,
                         INCOMPLETE_PENALTY)
@@ -619,7 +620,7 @@ def adapted_search(
         j = int(np.argmin(rank))
         if np.isfinite(e[j]) and rank[j] < best_rank:  # a complete cycle, better ranked
             best_rank, best_e = float(rank[j]), float(e[j])
-            best_z, best_x = Z[j].copy(), X[j].copy()
+            best_z, best_x, best_res = Z[j].copy(), X[j].copy(), RES[j].copy()
         progress(0.3 + 0.7 * used / max_evaluations, "parameter adaptation")
     if not names and not best_e < first.global_error and not best_e <= PERIODIC_E_MAX:
         return AdaptedSearchResult(reference, reference, first)  # the change did not help
@@ -630,11 +631,8 @@ def adapted_search(
                          _to_initial(anthropometry, best_x, start_side),
                          best_e <= PERIODIC_E_MAX)
     residuals = None
-    if names:
-        P1 = P0.copy()
-        P1[slots] = best_p * unit
-        _, RES, _, _ = batch_errors(P1, anthropometry, best_x[None, :], start_side)
-        f = afo_features(RES, afo_side, start_side)[0, columns]
+    if names:  # the best candidate's own kernel row
+        f = afo_features(best_res[None, :], afo_side, start_side)[0, columns]
         residuals = {n: float(v - w) for n, v, w in zip(names, f, wanted, strict=True)}
     return AdaptedSearchResult(adapted, reference, found,
                                dict(targets) if targets else None, residuals)
