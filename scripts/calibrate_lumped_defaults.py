@@ -12,6 +12,12 @@ does not fit any gait output.
     .venv/bin/python scripts/calibrate_lumped_defaults.py [--evaluations 120] [-o FILE.json]
         [--also 1.62,56,female 1.763,86.4,male ...]
 
+``--max-double-stance-s T`` adds a timing term: each condition's double stances longer than T
+cost 50 per second over it (the seed's subjects' double stances last about 0.13 s, Table 3-5;
+the defaults' 0.44 s). ``--cold`` also runs the default cold fast search for every condition and
+keeps the better of it and the warm search (a new branch of gaits is not reached from the
+previous best states alone).
+
 ``--also`` adds bodies built from the Table 2-1-style ratios: each candidate is then also run at
 the three conditions for each of them, and the objective becomes the pilot's worst condition
 plus ``--also-weight`` times the mean over the other bodies' conditions (each E capped at
@@ -47,10 +53,15 @@ def params_from(x: np.ndarray) -> LumpedParameters:
     return LumpedParameters.same_on_both_sides(*x)
 
 
-def plausibility_penalty(gait: dict, stature_m: float) -> float:
-    """:func:`app.model.search.plausibility_penalty` of a simulate document's gait."""
+def plausibility_penalty(gait: dict, stature_m: float,
+                         max_double_stance_s: float | None = None) -> float:
+    """:func:`app.model.search.plausibility_penalty` of a simulate document's gait, plus 50 per
+    second of each double stance over ``max_double_stance_s`` (when given)."""
     (s_lo, s_hi), (w_lo, w_hi) = PLAUSIBLE_STEP_OVER_STATURE, PLAUSIBLE_SWING_S
     pen = 0.0
+    if max_double_stance_s is not None:
+        for key in ("double_stance_1_s", "double_stance_2_s"):
+            pen += max(0.0, gait[key] - max_double_stance_s) * 50.0
     for side in ("left", "right"):
         step = gait[f"step_length_{side}_m"] / stature_m
         swing = gait[f"swing_time_{side}_s"]
@@ -72,6 +83,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--also", nargs="*", default=[], metavar="STATURE,MASS,SEX",
                     help="further bodies (ratios) scored beside the pilot")
     ap.add_argument("--also-weight", type=float, default=1.0)
+    ap.add_argument("--max-double-stance-s", type=float, default=None,
+                    help="penalise double stances longer than this (s)")
+    ap.add_argument("--cold", action="store_true",
+                    help="also a cold fast search per condition; the better one counts")
     ap.add_argument("-o", "--output", type=Path, default=Path("docs/figures/calibration.json"))
     args = ap.parse_args(argv)
     a = pilot_subject()
@@ -108,6 +123,12 @@ def main(argv: list[str] | None = None) -> int:
             r = fast_search(body, params, k_afo_nm_per_deg=k, afo_side="left" if k else "none",
                             options=options, n_starts=2, warm=True,
                             max_evaluations=args.inner_evaluations, seeds=seeds)
+            if args.cold:
+                cold = fast_search(body, params, k_afo_nm_per_deg=k,
+                                   afo_side="left" if k else "none", options=options,
+                                   max_evaluations=2 * args.inner_evaluations)
+                if cold.global_error < r.global_error:
+                    r = cold
             sim = None
             if np.isfinite(r.global_error):
                 sim = run_forward(body, params, r.initial_state, k_afo_nm_per_deg=k,
@@ -118,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                 others.append(CAP_E)
                 continue
             gait = sim.gait
-            pen = plausibility_penalty(gait, body.stature_m)
+            pen = plausibility_penalty(gait, body.stature_m, args.max_double_stance_s)
             out[key(name, k)] = {"E": r.global_error, "penalty": pen,
                                  "reduced": [round(float(v), 3) for v in r.reduced],
                                  "gait": {n: round(float(v), 4) for n, v in gait.items()
