@@ -19,8 +19,12 @@ from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import anthropometry_from_stature, pilot_subject
 from app.model.cycle import run_forward
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, ModelOptions
-from app.model.params_vector import parameter_vector
-from app.model.search import SENSITIVITY_GRID, batch_errors, fast_search, grid_states
+from app.model.search import fast_search
+from app.model.sensitivity import (
+    SENSITIVITY_INPUTS,
+    run_sensitivity_grid,
+    sequential_contributions_pct,
+)
 from app.model.state import chapter2_arrays, initial_state_front_leg_straight
 
 TABLE_2_7 = {  # seed predicted states (front hip, back hip, back knee, rates), k_AFO
@@ -28,7 +32,6 @@ TABLE_2_7 = {  # seed predicted states (front hip, back hip, back knee, rates), 
     "AFO1": ((11, -11, 34, -100, 150, 250), 3.4),
     "AFO2": ((11, -9, 35, -100, 150, 250), 6.9),
 }
-NAMES = ("theta_11", "theta_21", "theta_22", "thetadot_11", "thetadot_21", "thetadot_22")
 
 
 def _stats(x: np.ndarray) -> list[float]:
@@ -36,63 +39,61 @@ def _stats(x: np.ndarray) -> list[float]:
             float(np.min(x)), float(np.max(x))]
 
 
-def contributions(X: np.ndarray, y: np.ndarray) -> list[float]:
-    """Percent of the variance of y explained by each input in turn (sequential, type I sums
-    of squares of a linear regression in the seed's input order)."""
-    total = float(np.sum((y - y.mean()) ** 2))
-    if total <= 0:
-        return [0.0] * X.shape[1]
-    out = []
-    prev = 0.0
-    for j in range(1, X.shape[1] + 1):
-        A = np.column_stack([np.ones(len(y)), X[:, :j]])
-        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-        ss = float(np.sum((A @ coef - y.mean()) ** 2))
-        out.append(100.0 * (ss - prev) / total)
-        prev = ss
-    return out
-
-
 def grid_summary(a, k_afo: float, side: str) -> tuple[dict, np.ndarray, np.ndarray]:
-    P = parameter_vector(a, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k_afo, afo_side=side,
-                         options=ModelOptions())
-    states = grid_states(SENSITIVITY_GRID)
     t = time.perf_counter()
-    E, RES, TH, THD = batch_errors(P, a, states, "right")
-    _, _, geometric = chapter2_arrays(a, *states.T, start_side="right")
-    # a Chapter 2 state needs the back toe on the ground (Eq. 2-16*); with the seed's neutral
-    # swing ankle the kernel does not check it, so it is applied here (as grid_search does)
-    ok = (RES[:, K.R_STATUS] == 1.0) & geometric
-    sl = RES[:, K.R_SL + 1]  # right step (the start leg's swing), as the seed's S_L
-    sw = RES[:, K.R_T + 1] - RES[:, K.R_T]
-    st = RES[:, K.R_T + 4] - RES[:, K.R_T + 1]
+    run = run_sensitivity_grid(a, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k_afo,
+                               afo_side=side, options=ModelOptions())
+    RES, ok, geometric, states = run.results, run.complete, run.geometric, run.states
+    sl, sw, st = run.step_length_m, run.swing_time_s, run.stance_time_s
     ratio = sl / a.stature_m
     plausible = ok & (ratio >= 0.20) & (ratio <= 0.45) & (sw >= 0.25) & (sw <= 0.55)
-    feasible = int(np.sum(geometric))
+    E = run.global_error
     summary = {
         "states": len(states), "seconds": time.perf_counter() - t,
-        "geometrically_feasible": feasible, "complete": int(ok.sum()),
+        "geometrically_feasible": int(np.sum(geometric)), "complete": int(ok.sum()),
         "complete_and_plausible": int(plausible.sum()),
         "min_E": float(E.min()) if np.isfinite(E.min()) else None,
         "best_state": states[int(np.argmin(E))].tolist(),
     }
+
+    def contributions(mask: np.ndarray, y: np.ndarray) -> dict:
+        values = sequential_contributions_pct(states[mask], y[mask])
+        return dict(zip(SENSITIVITY_INPUTS, values.tolist(), strict=True))
+
+    sl0 = run.initial_step_length_m
+    first = run.first_swing
+    summary["initial_step_length"] = {
+        "note": "heel to heel at t0: the seed's S_L of Table 2-6 (the initial geometry)",
+        "over_geometrically_feasible": {"n": int(geometric.sum()),
+                                        "step_length_m": _stats(sl0[geometric]),
+                                        "contribution_pct": contributions(geometric, sl0)},
+    }
+    summary["first_swing"] = {
+        "note": "states whose first swing ended in a heel strike (complete or not)",
+        "n": int(first.sum()), "swing_time_s": _stats(sw[first]) if first.any() else None,
+        "contribution_pct": {"swing_time": contributions(first, sw),
+                             "step_length_at_heel_strike": contributions(first, sl)},
+    }
     if ok.any():
         summary.update(
             step_length_over_stature=_stats(ratio[ok]), swing_time_s=_stats(sw[ok]),
-            stance_time_s=_stats(st[ok]), step_length_m=_stats(sl[ok]))
+            stance_time_s=_stats(st[ok]), step_length_m=_stats(sl[ok]),
+            initial_step_length_m=_stats(sl0[ok]),
+            initial_step_length_over_stature=_stats(sl0[ok] / a.stature_m))
+        TH, THD, _ = chapter2_arrays(a, *states[ok].T, start_side="right")
         end = RES[ok][:, K.R_TH_END:K.R_TH_END + 6]
         endd = RES[ok][:, K.R_THD_END:K.R_THD_END + 6]
-        e_th = np.abs(np.degrees(end - TH[ok]))
-        e_thd = np.abs(np.degrees(endd - THD[ok]))
+        e_th = np.abs(np.degrees(end - TH))
+        e_thd = np.abs(np.degrees(endd - THD))
         summary["error_theta_deg"] = {f"e{n}": _stats(e_th[:, i]) for i, n in
                                       enumerate(("11", "12", "13", "21", "22", "23"))}
         summary["error_thetadot_deg_s"] = {f"e{n}": _stats(e_thd[:, i]) for i, n in
                                            enumerate(("11", "12", "13", "21", "22", "23"))}
-        X = states[ok]
         summary["contribution_pct"] = {
-            "step_length": dict(zip(NAMES, contributions(X, sl[ok]), strict=True)),
-            "swing_time": dict(zip(NAMES, contributions(X, sw[ok]), strict=True)),
-            "stance_time": dict(zip(NAMES, contributions(X, st[ok]), strict=True)),
+            "step_length": contributions(ok, sl),
+            "initial_step_length": contributions(ok, sl0),
+            "swing_time": contributions(ok, sw),
+            "stance_time": contributions(ok, st),
         }
     reasons: dict[str, int] = {}
     for r, g in zip(RES[~ok], geometric[~ok], strict=True):

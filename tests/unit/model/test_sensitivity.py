@@ -1,0 +1,77 @@
+"""The sensitivity analysis of seed Section 2.2.7 against its Table 2-6 findings: the step
+length (the seed's S_L, the initial geometry) is set by the initial angles in the seed's
+proportions, and the swing time by the initial front-hip rate more than by any angle."""
+
+import numpy as np
+import pytest
+
+from app.model.anthropometry import anthropometry_from_stature
+from app.model.kinematics import body_points
+from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
+from app.model.search import SENSITIVITY_GRID, grid_states
+from app.model.sensitivity import (
+    SENSITIVITY_INPUTS,
+    initial_step_length_m,
+    run_sensitivity_grid,
+    sequential_contributions_pct,
+)
+from app.model.state import chapter2_arrays
+
+TABLE_2_6_STEP_PCT = (67.0, 21.0, 12.0, 0.0, 0.0, 0.0)
+"""Seed Table 2-6 (``contribution_pct_to_step_swing_stance`` of the seed's tables.json):
+contributions to S_L of theta_11, theta_21, theta_22 and their rates, 918 valid gaits of the
+50th-percentile male."""
+
+
+def test_sequential_contributions_split_a_linear_response_by_variance() -> None:
+    a, b = np.meshgrid(np.arange(5.0), np.arange(4.0), indexing="ij")
+    X = np.column_stack([a.ravel(), b.ravel(), np.zeros(a.size) + 3.0])
+    y = 2.0 * X[:, 0] + X[:, 1]
+    got = sequential_contributions_pct(X, y)
+    var_a, var_b = np.var(2.0 * X[:, 0]), np.var(X[:, 1])
+    np.testing.assert_allclose(got, [100 * var_a / (var_a + var_b),
+                                     100 * var_b / (var_a + var_b), 0.0], atol=1e-9)
+    assert np.all(sequential_contributions_pct(X, np.ones(len(y))) == 0.0)
+
+
+def test_initial_step_length_is_front_heel_minus_back_heel(pilot) -> None:
+    states = np.array([[20.0, -15.0, 25.0, -150.0, 150.0, 200.0]])
+    TH, _, ok = chapter2_arrays(pilot, *states.T, start_side="right")
+    assert ok[0]
+    pts = body_points(pilot, np.degrees(TH[0]), [0.0, 0.0])
+    want = pts["heel_left"][0] - pts["heel_right"][0]
+    assert initial_step_length_m(pilot, TH, "right")[0] == pytest.approx(want)
+    assert 0.3 < want < 1.0  # a step of a 1.78 m walker
+
+
+def test_the_seeds_step_length_contributions_are_the_initial_geometry() -> None:
+    """50th-percentile male (Table 2-6's subject), every geometrically feasible state of the
+    Table 2-5 sensitivity grid: the step at t0 splits 67 / 25 / 8 % over the three angles and
+    0 % over the rates, as Table 2-6's S_L does (67 / 21 / 12 / 0 / 0 / 0)."""
+    male50 = anthropometry_from_stature(1.763, 86.4, "male")
+    states = grid_states(SENSITIVITY_GRID)
+    TH, _, ok = chapter2_arrays(male50, *states.T, start_side="right")
+    got = sequential_contributions_pct(states[ok], initial_step_length_m(male50, TH[ok]))
+    np.testing.assert_allclose(got[:3], TABLE_2_6_STEP_PCT[:3], atol=5.0)
+    assert np.all(np.abs(got[3:]) < 1e-3)
+
+
+def test_pilot_grid_reproduces_table_2_6_and_the_swing_follows_the_front_hip_rate(pilot) -> None:
+    run = run_sensitivity_grid(pilot, DEFAULT_LUMPED_PARAMETERS)
+    assert run.states.shape == (6480, 6)
+    assert 0 < run.complete.sum() < run.geometric.sum() < len(run.states)
+    # the seed's S_L over the complete cycles ("valid combinations")
+    step = sequential_contributions_pct(run.states[run.complete],
+                                        run.initial_step_length_m[run.complete])
+    np.testing.assert_allclose(step, TABLE_2_6_STEP_PCT, atol=3.0)
+    # swing time: over every state whose first swing ended in a heel strike, the initial
+    # front-hip rate explains more than any angle, and the rates more than the angles
+    first = run.first_swing
+    assert first.sum() > 1000
+    swing = sequential_contributions_pct(run.states[first], run.swing_time_s[first])
+    assert SENSITIVITY_INPUTS[int(np.argmax(swing))] == "thetadot_11"
+    assert swing[3:].sum() > swing[:3].sum()
+    # incomplete states carry no stance time; complete ones carry all three outputs
+    assert np.all(np.isnan(run.stance_time_s[~run.complete]))
+    assert np.all(np.isfinite(run.swing_time_s[run.complete]))
+    assert np.all(np.isfinite(run.global_error[run.complete]))
