@@ -41,11 +41,12 @@ P_ATA, P_BTA = 44, 45  # toe->ankle
 P_STOPRAMP = 46  # knee-stop smoothing angle (rad); 0 = hard switch
 P_ANKLETARGET = 47  # swing-ankle target angle (rad, dorsiflexion positive)
 P_AFOLANDING = 48  # 1: the AFO spring energy of the flat-foot landing comes from kinetic energy
+P_STOPPUSHONLY = 49  # 1: the knee stop's torque is clamped at zero (it pushes, never pulls)
 P_K = 20  # side s (0 left, 1 right): P_K + 5*s + (0 k_s12, 1 k_s22, 2 r_s32, 3 k_s13, 4 k_s23)
 P_KAFO = 30  # + side, N m/rad
 P_STOPK, P_STOPC, P_KNEEREST, P_FADE, P_TAU = 32, 33, 34, 35, 36
 P_HEELROCKER, P_PLASTIC, P_HIPBETWEEN, P_MAXLEG, P_MAXT, P_DT, P_BAUM = 37, 38, 39, 40, 41, 42, 43
-NP = 49
+NP = 50
 
 # ---- phase configuration C --------------------------------------------------------------
 C_TYPE, C_ST, C_MODE, C_PX, C_PY, C_THK, C_THA, C_TX, C_TY, C_BFLAT, C_A0, C_AD0, C_T0 = range(13)
@@ -353,6 +354,8 @@ def gen_forces(P, C, q, qd, Q, torques):
             stop = -P[P_STOPK] * (th2 + 0.5 * eps) - P[P_STOPC] * th2d
         else:
             stop = -P[P_STOPK] * th2 - P[P_STOPC] * th2d
+        if stop < 0.0 and P[P_STOPPUSHONLY] != 0.0:  # a contact pushes, it never pulls
+            stop = 0.0
     if C[C_TYPE] == TYPE_A:
         tau_h = -P[ko + 3] * q[1]
         tau_k = -P[ko + 4] * (th2 - P[P_KNEEREST])

@@ -90,6 +90,7 @@ from app.model.dynamics import (
     P_PLASTIC,
     P_STOPC,
     P_STOPK,
+    P_STOPPUSHONLY,
     P_STOPRAMP,
     P_TAU,
     PT_HIP,
@@ -822,6 +823,8 @@ def _gen_forces(KS, z):
             stop = -KS[P0 + P_STOPK] * (th2 + 0.5 * eps) - KS[P0 + P_STOPC] * th2d
         else:
             stop = -KS[P0 + P_STOPK] * th2 - KS[P0 + P_STOPC] * th2d
+        if stop < 0.0 and KS[P0 + P_STOPPUSHONLY] != 0.0:  # a contact pushes, never pulls
+            stop = 0.0
     if KS[O_C + C_TYPE] == TYPE_A:
         tau_h = -KS[ko + 3] * q1
         tau_k = -KS[ko + 4] * (th2 - KS[P0 + P_KNEEREST])

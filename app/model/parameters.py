@@ -144,6 +144,13 @@ class ModelOptions:
     knee_stop_ramp_deg: float = 0.0
     """The stop engages over this hyperextension angle (spring quadratic, damping ramped in)
     so its torque is continuous; 0 = the hard switch (the damping torque jumps at 0 deg)."""
+    knee_stop_push_only: bool = False
+    """True: the stop's spring-damper torque is clamped at zero, so it pushes the knee out of
+    hyperextension and never holds it there (a non-adhesive contact, as a physical stop is).
+    False (the default until it is re-validated, docs/model.md 4, addition 2): while the knee
+    is hyperextended the damper also resists its leaving the stop, and a knee flexing out at
+    150-200 deg/s (a back knee at toe-off, just past straight) is pulled back by up to 60 N m
+    for the first 10-20 ms of the swing."""
     swing_knee_rest_deg: float = 0.0
     """Rest angle of the swing knee spring k_i23; 0 = the seed (default since 2026-12-13; 30 deg
     was tried for foot clearance and keeps the gait from being periodic, docs/model.md 5.5)."""
@@ -204,6 +211,9 @@ class ModelOptions:
                 raise InputError(
                     f"{getattr(self, name)!r} is not one of {', '.join(allowed)}", field=name
                 )
+        if not isinstance(self.knee_stop_push_only, bool):
+            raise InputError(f"{self.knee_stop_push_only!r} must be true or false",
+                             field="knee_stop_push_only")
         for f in fields(self):
             if f.type in ("float",) or isinstance(getattr(self, f.name), float):
                 v = getattr(self, f.name)
