@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 
 from app.analysis.whatif import run_whatif
-from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import anthropometry_from_stature, pilot_subject
 from app.model.cycle import run_forward
 from app.model.parameters import (
@@ -31,15 +30,8 @@ from app.model.parameters import (
     LumpedParameters,
     ModelOptions,
 )
-from app.model.params_vector import parameter_vector
-from app.model.search import (
-    PERIODIC_E_MAX,
-    SENSITIVITY_GRID,
-    batch_errors,
-    fast_search,
-    grid_states,
-)
-from app.model.state import chapter2_arrays
+from app.model.search import PERIODIC_E_MAX, fast_search
+from app.model.sensitivity import run_sensitivity_grid
 
 CONDITIONS_NM_PER_DEG = (0.0, 3.4, 6.9)
 BODIES = {"female 1.62 m 56 kg": (1.62, 56.0, "female"),
@@ -74,18 +66,13 @@ def conditions(a, params: LumpedParameters, with_gait: bool) -> list[dict]:
 
 
 def grid(a, params: LumpedParameters) -> dict:
-    P = parameter_vector(a, params, k_afo_nm_per_deg=0.0, afo_side="none",
-                         options=ModelOptions())
-    states = grid_states(SENSITIVITY_GRID)
-    _, RES, _, _ = batch_errors(P, a, states, "right")
-    _, _, geometric = chapter2_arrays(a, *states.T, start_side="right")
-    ok = (RES[:, K.R_STATUS] == 1.0) & geometric
-    ratio = RES[:, K.R_SL + 1] / a.stature_m
-    swing = RES[:, K.R_T + 1] - RES[:, K.R_T]
-    plausible = ok & (ratio >= 0.20) & (ratio <= 0.45) & (swing >= 0.25) & (swing <= 0.55)
-    return {"complete": int(ok.sum()), "plausible": int(plausible.sum()),
-            "short_steps": int((ok & (ratio < 0.20)).sum()),
-            "swing_over_0_55_s": int((ok & (swing > 0.55)).sum())}
+    run = run_sensitivity_grid(a, params)
+    ok = run.complete
+    with np.errstate(invalid="ignore"):
+        short = ok & (run.step_length_m / a.stature_m < 0.20)
+        long_swing = ok & (run.swing_time_s > 0.55)
+    return {"complete": int(ok.sum()), "plausible": int(run.plausible.sum()),
+            "short_steps": int(short.sum()), "swing_over_0_55_s": int(long_swing.sum())}
 
 
 def whatif_periodic(a, params: LumpedParameters) -> dict:

@@ -46,7 +46,7 @@ def grid_summary(a, k_afo: float, side: str) -> tuple[dict, np.ndarray, np.ndarr
     RES, ok, geometric, states = run.results, run.complete, run.geometric, run.states
     sl, sw, st = run.step_length_m, run.swing_time_s, run.stance_time_s
     ratio = sl / a.stature_m
-    plausible = ok & (ratio >= 0.20) & (ratio <= 0.45) & (sw >= 0.25) & (sw <= 0.55)
+    plausible = run.plausible
     E = run.global_error
     summary = {
         "states": len(states), "seconds": time.perf_counter() - t,

@@ -25,7 +25,13 @@ from app.model.anthropometry import Anthropometry
 from app.model.kinematics import SIDE_NAMES, body_points
 from app.model.parameters import LumpedParameters, ModelOptions
 from app.model.params_vector import parameter_vector
-from app.model.search import SENSITIVITY_GRID, batch_errors, grid_states
+from app.model.search import (
+    PLAUSIBLE_STEP_OVER_STATURE,
+    PLAUSIBLE_SWING_S,
+    SENSITIVITY_GRID,
+    batch_errors,
+    grid_states,
+)
 from app.model.state import chapter2_arrays
 
 SENSITIVITY_INPUTS = ("theta_11", "theta_21", "theta_22", "thetadot_11", "thetadot_21",
@@ -87,6 +93,17 @@ class SensitivityRun:
     """The right leg's stance, t4 - t1; NaN where not complete."""
     results: np.ndarray
     """The kernel's result rows (``app.model.kernel`` R_* slots)."""
+    stature_m: float
+
+    @property
+    def plausible(self) -> np.ndarray:
+        """Complete cycles inside issue 2's bands (step / stature 0.20-0.45, swing 0.25-0.55 s;
+        the step and swing of the start leg, as the seed's S_L and T_SW)."""
+        (s_lo, s_hi), (w_lo, w_hi) = PLAUSIBLE_STEP_OVER_STATURE, PLAUSIBLE_SWING_S
+        with np.errstate(invalid="ignore"):
+            ratio = self.step_length_m / self.stature_m
+            return (self.complete & (ratio >= s_lo) & (ratio <= s_hi)
+                    & (self.swing_time_s >= w_lo) & (self.swing_time_s <= w_hi))
 
     @property
     def first_swing(self) -> np.ndarray:
@@ -121,4 +138,5 @@ def run_sensitivity_grid(
         states=states, geometric=geometric, complete=complete,
         global_error=np.where(complete, E, np.inf),
         initial_step_length_m=initial_step_length_m(a, TH, "right"),
-        step_length_m=step, swing_time_s=swing, stance_time_s=stance, results=RES)
+        step_length_m=step, swing_time_s=swing, stance_time_s=stance, results=RES,
+        stature_m=a.stature_m)

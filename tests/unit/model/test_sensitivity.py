@@ -75,3 +75,9 @@ def test_pilot_grid_reproduces_table_2_6_and_the_swing_follows_the_front_hip_rat
     assert np.all(np.isnan(run.stance_time_s[~run.complete]))
     assert np.all(np.isfinite(run.swing_time_s[run.complete]))
     assert np.all(np.isfinite(run.global_error[run.complete]))
+    # plausible: complete cycles inside issue 2's bands
+    ok = run.plausible
+    assert 0 < ok.sum() < run.complete.sum() and np.all(run.complete[ok])
+    ratio = run.step_length_m[ok] / pilot.stature_m
+    assert np.all((ratio >= 0.20) & (ratio <= 0.45))
+    assert np.all((run.swing_time_s[ok] >= 0.25) & (run.swing_time_s[ok] <= 0.55))
