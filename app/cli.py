@@ -17,6 +17,7 @@ from app.errors import InputError
 COMMAND_MODULES = [
     "app.commands.simulate",
     "app.commands.whatif",
+    "app.commands.sensitivity",
     "app.commands.synth",
     "app.commands.analyze",
     "app.commands.service",

@@ -15,17 +15,12 @@ import numpy as np
 
 from app.analysis.whatif import run_whatif
 from app.errors import InputError
-from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import anthropometry_from_stature, pilot_subject
 from app.model.cycle import run_forward
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, ModelOptions
 from app.model.search import fast_search
-from app.model.sensitivity import (
-    SENSITIVITY_INPUTS,
-    run_sensitivity_grid,
-    sequential_contributions_pct,
-)
-from app.model.state import chapter2_arrays, initial_state_front_leg_straight
+from app.model.sensitivity import run_sensitivity_grid, sensitivity_table
+from app.model.state import initial_state_front_leg_straight
 
 TABLE_2_7 = {  # seed predicted states (front hip, back hip, back knee, rates), k_AFO
     "NAFO": ((19, -19, 32, -150, 150, 200), 0.0),
@@ -34,73 +29,12 @@ TABLE_2_7 = {  # seed predicted states (front hip, back hip, back knee, rates), 
 }
 
 
-def _stats(x: np.ndarray) -> list[float]:
-    return [float(np.mean(x)), float(np.std(x, ddof=1)) if len(x) > 1 else 0.0,
-            float(np.min(x)), float(np.max(x))]
-
-
-def grid_summary(a, k_afo: float, side: str) -> tuple[dict, np.ndarray, np.ndarray]:
+def grid_summary(a, k_afo: float, side: str) -> dict:
+    """Table 2-6 of the sensitivity grid (``app.model.sensitivity.sensitivity_table``)."""
     t = time.perf_counter()
     run = run_sensitivity_grid(a, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k_afo,
                                afo_side=side, options=ModelOptions())
-    RES, ok, geometric, states = run.results, run.complete, run.geometric, run.states
-    sl, sw, st = run.step_length_m, run.swing_time_s, run.stance_time_s
-    ratio = sl / a.stature_m
-    plausible = run.plausible
-    E = run.global_error
-    summary = {
-        "states": len(states), "seconds": time.perf_counter() - t,
-        "geometrically_feasible": int(np.sum(geometric)), "complete": int(ok.sum()),
-        "complete_and_plausible": int(plausible.sum()),
-        "min_E": float(E.min()) if np.isfinite(E.min()) else None,
-        "best_state": states[int(np.argmin(E))].tolist(),
-    }
-
-    def contributions(mask: np.ndarray, y: np.ndarray) -> dict:
-        values = sequential_contributions_pct(states[mask], y[mask])
-        return dict(zip(SENSITIVITY_INPUTS, values.tolist(), strict=True))
-
-    sl0 = run.initial_step_length_m
-    first = run.first_swing
-    summary["initial_step_length"] = {
-        "note": "heel to heel at t0: the seed's S_L of Table 2-6 (the initial geometry)",
-        "over_geometrically_feasible": {"n": int(geometric.sum()),
-                                        "step_length_m": _stats(sl0[geometric]),
-                                        "contribution_pct": contributions(geometric, sl0)},
-    }
-    summary["first_swing"] = {
-        "note": "states whose first swing ended in a heel strike (complete or not)",
-        "n": int(first.sum()), "swing_time_s": _stats(sw[first]) if first.any() else None,
-        "contribution_pct": {"swing_time": contributions(first, sw),
-                             "step_length_at_heel_strike": contributions(first, sl)},
-    }
-    if ok.any():
-        summary.update(
-            step_length_over_stature=_stats(ratio[ok]), swing_time_s=_stats(sw[ok]),
-            stance_time_s=_stats(st[ok]), step_length_m=_stats(sl[ok]),
-            initial_step_length_m=_stats(sl0[ok]),
-            initial_step_length_over_stature=_stats(sl0[ok] / a.stature_m))
-        TH, THD, _ = chapter2_arrays(a, *states[ok].T, start_side="right")
-        end = RES[ok][:, K.R_TH_END:K.R_TH_END + 6]
-        endd = RES[ok][:, K.R_THD_END:K.R_THD_END + 6]
-        e_th = np.abs(np.degrees(end - TH))
-        e_thd = np.abs(np.degrees(endd - THD))
-        summary["error_theta_deg"] = {f"e{n}": _stats(e_th[:, i]) for i, n in
-                                      enumerate(("11", "12", "13", "21", "22", "23"))}
-        summary["error_thetadot_deg_s"] = {f"e{n}": _stats(e_thd[:, i]) for i, n in
-                                           enumerate(("11", "12", "13", "21", "22", "23"))}
-        summary["contribution_pct"] = {
-            "step_length": contributions(ok, sl),
-            "initial_step_length": contributions(ok, sl0),
-            "swing_time": contributions(ok, sw),
-            "stance_time": contributions(ok, st),
-        }
-    reasons: dict[str, int] = {}
-    for r, g in zip(RES[~ok], geometric[~ok], strict=True):
-        key = K.REASONS[int(r[K.R_REASON])] if g else K.REASONS[1]
-        reasons[key] = reasons.get(key, 0) + 1
-    summary["failures"] = reasons
-    return summary, E, RES
+    return {**sensitivity_table(run), "seconds": time.perf_counter() - t}
 
 
 def main() -> None:
@@ -110,10 +44,10 @@ def main() -> None:
     args = ap.parse_args()
     out: dict = {}
     pilot = pilot_subject()
-    out["pilot_sensitivity_grid"], _, _ = grid_summary(pilot, 0.0, "none")
+    out["pilot_sensitivity_grid"] = grid_summary(pilot, 0.0, "none")
     print("pilot grid", out["pilot_sensitivity_grid"]["complete"], flush=True)
     male50 = anthropometry_from_stature(1.763, 86.4, "male")
-    out["male50_sensitivity_grid"], _, _ = grid_summary(male50, 0.0, "none")
+    out["male50_sensitivity_grid"] = grid_summary(male50, 0.0, "none")
     print("male50 grid", out["male50_sensitivity_grid"]["complete"], flush=True)
     seeded = {}
     for name, (state, k) in TABLE_2_7.items():

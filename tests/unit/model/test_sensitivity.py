@@ -81,3 +81,54 @@ def test_pilot_grid_reproduces_table_2_6_and_the_swing_follows_the_front_hip_rat
     ratio = run.step_length_m[ok] / pilot.stature_m
     assert np.all((ratio >= 0.20) & (ratio <= 0.45))
     assert np.all((run.swing_time_s[ok] >= 0.25) & (run.swing_time_s[ok] <= 0.55))
+
+
+def test_the_mirrored_run_is_the_same_analysis(pilot) -> None:
+    """Without an AFO the body is symmetric: the grid from the left toe-off completes the same
+    cycles with the same outputs as from the right, its inputs named for the other side."""
+    from app.model.sensitivity import sensitivity_table
+
+    right = run_sensitivity_grid(pilot, DEFAULT_LUMPED_PARAMETERS, start_side="right")
+    left = run_sensitivity_grid(pilot, DEFAULT_LUMPED_PARAMETERS, start_side="left")
+    np.testing.assert_array_equal(left.complete, right.complete)
+    np.testing.assert_allclose(left.swing_time_s[left.complete],
+                               right.swing_time_s[right.complete], atol=1e-9)
+    np.testing.assert_allclose(left.initial_step_length_m, right.initial_step_length_m,
+                               atol=1e-12)
+    t_left, t_right = sensitivity_table(left), sensitivity_table(right)
+    assert t_left["inputs"][:3] == ["theta_21", "theta_11", "theta_12"]
+    assert list(t_left["contribution_pct"]["swing_time"].values()) == pytest.approx(
+        list(t_right["contribution_pct"]["swing_time"].values()), abs=1e-6)
+
+
+def test_afogait_sensitivity_prints_table_2_6(capsys) -> None:
+    import json
+
+    from app.cli import main
+
+    assert main(["sensitivity", "--stature", "1.763", "--mass", "86.4", "--sex", "male",
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["states"] == 6480 and doc["afo_side"] == "none"
+    assert isinstance(doc["complete"], int)
+    assert 0 < doc["complete"] < doc["geometrically_feasible"] < 6480
+    assert set(doc["error_theta_deg"]) == {"e11", "e12", "e13", "e21", "e22", "e23"}
+    assert all(len(v) == 4 for v in doc["error_thetadot_deg_s"].values())  # mean sd min max
+    step = doc["initial_step_length"]["over_geometrically_feasible"]["contribution_pct"]
+    assert list(step.values())[:3] == pytest.approx(TABLE_2_6_STEP_PCT[:3], abs=5.0)
+    for output in ("step_length", "swing_time", "stance_time", "error_theta_e21"):
+        assert set(doc["contribution_pct"][output]) == set(SENSITIVITY_INPUTS)
+    assert sum(doc["failures"].values()) == 6480 - doc["complete"]
+    # the text form names the seed's count beside this one
+    assert main(["sensitivity", "--stature", "1.763", "--mass", "86.4", "--sex", "male"]) == 0
+    assert "918 (14.2 %)" in capsys.readouterr().out
+
+
+def test_afogait_sensitivity_rejects_bad_input(capsys) -> None:
+    from app.cli import main
+
+    assert main(["sensitivity", "--stature", "1.763", "--mass", "86.4", "--sex", "male",
+                 "--k-afo", "-1"]) == 2
+    assert "k_afo" in capsys.readouterr().err
+    assert main(["sensitivity", "--stature", "9", "--mass", "86.4", "--sex", "male"]) == 2
+    assert "stature" in capsys.readouterr().err
