@@ -760,6 +760,10 @@ class WarmStart:
 # --------------------------------------------------------------------------------------------
 
 
+CACHE_MAX_POINTS = 4096
+"""The per-cycle evaluator memoises at most this many points (then keeps the newest half)."""
+
+
 class _CountingEvaluator:
     """Wraps a batch evaluator: counts model runs per stage, memoises points, and remembers the
     best point seen at the cycle's own t0 (feasible with the lowest energy, else the least
@@ -807,12 +811,13 @@ class _CountingEvaluator:
                 if own:
                     self._remember(x[todo[j]], ev.features[j], float(ev.energy_j[j]),
                                    bool(ev.complete[j]))
-            if len(self._cache) > 4096:
-                for k in list(self._cache)[:2048]:
-                    del self._cache[k]
         feats = np.array([self._cache[k][0] for k in keys])
         energy = np.array([self._cache[k][1] for k in keys])
         complete = np.array([self._cache[k][2] for k in keys])
+        if len(self._cache) > CACHE_MAX_POINTS:  # forget the oldest half, after this batch's
+            # lookups (a batch larger than the other half would otherwise lose its own points)
+            for k in list(self._cache)[: len(self._cache) - CACHE_MAX_POINTS // 2]:
+                del self._cache[k]
         return feats, energy, complete
 
     def _remember(self, x: np.ndarray, features: np.ndarray, energy: float, complete: bool) -> None:

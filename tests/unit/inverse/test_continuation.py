@@ -195,3 +195,18 @@ def test_a_sessions_cycles_do_not_depend_on_the_number_of_workers(anthropometry)
     assert runs[0]["cycles"] == runs[1]["cycles"]
     assert runs[0]["anchor"]["n_anchors"] == runs[1]["anchor"]["n_anchors"] >= 1
     assert runs[0]["summary"]["n_feasible"] >= 2
+
+
+def test_a_global_batch_larger_than_the_evaluators_memory_is_solved() -> None:
+    """A search whose candidate batch exceeds half the per-cycle memo (``CACHE_MAX_POINTS``)
+    keeps its own points until they are read (a 4,096-candidate Table 3-5 search had raised
+    KeyError when the memo forgot them first)."""
+    from app.model.inverse import CACHE_MAX_POINTS
+
+    ev = _Bumpy()
+    f = ev(ev.centre[None, :]).features[0]
+    targets = CycleTargets(f[0], f[1], (40.0, f[2], f[4]), (90.0, f[3], f[5]))
+    opts = InverseOptions(n_global=CACHE_MAX_POINTS + 200, n_neighbourhood=64,
+                          max_evaluations=CACHE_MAX_POINTS + 1000)
+    sol = solve_cycle_with(ev, targets, warm_start=[ev.centre.tolist()], options=opts)
+    assert sol.complete and sol.n_evaluations <= opts.max_evaluations + opts.n_global
