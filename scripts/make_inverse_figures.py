@@ -317,9 +317,75 @@ def relaxed_table_options() -> object:
                    n_local_starts=8, max_evaluations=8000, max_continuation_evaluations=600)
 
 
-def table_3_5_conditions(relaxed: bool = False) -> list[dict]:
+WIDE_WARM_START_PARAMETERS = (266.3, 18.3, 1.54, 59.9, 34.0)
+"""k_i12, k_i22, r_i32, k_i13, k_i23 (both sides) of the double-stance-bounded pilot calibration
+(docs/model.md 6): a gait with 0.18-0.28 s double stances, nearer the seed's subjects' timing
+than the defaults' 0.44 s."""
+WIDE_WARM_START_CONDITIONS = (-5.0, -15.0, 380.0, -40.0)
+"""theta_11, theta_13 (deg), thetadot_11, thetadot_13 (deg/s): near that gait's toe-off."""
+
+
+def wide_table_options() -> object:
+    """A second documented relaxation (2026-12-23): the relaxed box with k_i12 up to 300 and a
+    search of 4096 + 2048 candidates, 16 continuations, 30 000 runs; the seed's tolerances."""
+    from dataclasses import replace
+
+    from app.model.inverse import MODEL_BOX, anchor_options
+
+    wide = MODEL_BOX.replaced(
+        theta_11_deg=(-70, 10), theta_13_deg=(-60, 40), thetadot_11_deg_s=(-400, 800),
+        thetadot_13_deg_s=(-1500, 800), k_112=(1, 300), k_212=(1, 300), k_122=(1, 200),
+        k_222=(1, 200), k_113=(1, 200), k_123=(1, 200), k_213=(1, 200), k_223=(1, 200),
+    )
+    return replace(anchor_options(), box=wide, n_global=4096, n_neighbourhood=2048,
+                   n_local_starts=16, max_evaluations=30000, max_continuation_evaluations=1500)
+
+
+def _bands(sol: object) -> float:
+    """The worst residual in tolerance bands (inf for a cycle that did not complete)."""
+    if not sol.complete:
+        return math.inf
+    res = np.array([np.nan if v is None else v for v in sol.residuals_dict().values()], float)
+    return float(np.nanmax(np.abs(res) / np.asarray(sol.tolerances, float)))
+
+
+def _solve_condition_wide(targets: CycleTargets, anth: Anthropometry, k_afo: float) -> dict:
+    """:func:`wide_table_options` from the double-stance-bounded calibration's gait (seeds 0
+    and 1), then up to six restarts (seeds 0-5, 1024 + 1024 candidates) from the best point so
+    far, stopping at the first feasible one."""
+    from dataclasses import replace
+
+    from app.model.inverse import LUMPED_NAMES
+
+    opts = wide_table_options()
+    warm = [*WIDE_WARM_START_CONDITIONS, *(WIDE_WARM_START_PARAMETERS * 2)]
+    assert len(warm) == 4 + len(LUMPED_NAMES)
+    t0 = time.perf_counter()
+    runs = 0
+    best = None
+    for seed in (0, 1):
+        sol = solve_cycle(targets, anth, k_afo_nm_per_deg=k_afo, afo_side="left", seed=seed,
+                          warm_start=[warm], options=opts)
+        runs += sol.n_evaluations
+        if best is None or _bands(sol) < _bands(best):
+            best = sol
+    refine = replace(opts, n_global=1024, n_neighbourhood=1024)
+    for seed in range(6):
+        if best.feasible:
+            break
+        sol = solve_cycle(targets, anth, k_afo_nm_per_deg=k_afo, afo_side="left", seed=seed,
+                          warm_start=[list(best.variables_dict().values())], options=refine)
+        runs += sol.n_evaluations
+        if _bands(sol) < _bands(best):
+            best = sol
+    return {**_outputs(best, anth, k_afo, time.perf_counter() - t0),
+            "n_evaluations": runs, "worst_bands": _bands(best)}
+
+
+def table_3_5_conditions(relaxed: bool = False, wide: bool = False) -> list[dict]:
     """Each Table 3-5 condition (means) as one cycle's constraints, solved and simulated; with
-    ``relaxed`` also with :func:`relaxed_table_options` (entry ``relaxed``)."""
+    ``relaxed`` also with :func:`relaxed_table_options` (entry ``relaxed``), with ``wide`` also
+    by :func:`_solve_condition_wide` (entry ``wide``)."""
     tables = json.loads(TABLES.read_text())
     t35, t34, t38 = tables["table_3_5"], tables["table_3_4"], tables["table_3_8"]
     k_afo = [0.0, t34["afo_stiffness_table"]["AFO1"], t34["afo_stiffness_table"]["AFO2"]]
@@ -370,6 +436,11 @@ def table_3_5_conditions(relaxed: bool = False) -> list[dict]:
                 r = row_out["relaxed"]
                 print(f"  relaxed: feasible={r['feasible']} {r['message']} "
                       f"({r['solve_s']:.1f} s)", flush=True)
+            if wide:
+                row_out["wide"] = _solve_condition_wide(targets, anth, k_afo[j])
+                r = row_out["wide"]
+                print(f"  wide: feasible={r['feasible']} {r['message']} "
+                      f"({r['solve_s']:.1f} s)", flush=True)
             out.append(row_out)
     return out
 
@@ -383,7 +454,11 @@ def _solve_condition(targets: CycleTargets, anth: Anthropometry, k_afo: float,
     t0 = time.perf_counter()
     sol = solve_cycle(targets, anth, k_afo_nm_per_deg=k_afo, afo_side="left", seed=0,
                       warm_start=[prior_vector()], options=options)
-    elapsed = time.perf_counter() - t0
+    return _outputs(sol, anth, k_afo, time.perf_counter() - t0)
+
+
+def _outputs(sol: object, anth: Anthropometry, k_afo: float, elapsed: float) -> dict:
+    """A Table 3-5 solution's residuals, variables and forward pass in Table 3-8's terms."""
     sim = simulate_solution(sol, anth, k_afo_nm_per_deg=k_afo, afo_side="left")
     gait = sim.to_dict(include_trajectory=False)["gait"] if sim is not None else {}
     cycle = gait.get("cycle_time_s")
@@ -565,6 +640,28 @@ def markdown_report() -> str:
                 res = [_fmt(x["residuals"].get(n), 3) for n in names]
                 lines.append(f"| {r['subject']} | {r['condition']} | {x['feasible']} | "
                              f"{x['n_evaluations']} | " + " | ".join(res) + " |")
+        wide = [r for r in rows if r.get("wide")]
+        if wide:
+            names = ["swing_time_s", "stance_time_s", "shank_pitch_t1_deg",
+                     "shank_pitch_rate_t1_deg_s", "shank_pitch_t2_deg", "shank_pitch_rate_t2_deg_s"]
+            keys = ["impaired_step_length_m", "unimpaired_step_length_m", "t_sw_pct",
+                    "t_ds1_pct", "t_ss_pct", "t_ds2_pct", "speed_m_s"]
+            lines += ["", "Wide search (`wide_table_options`, `_solve_condition_wide`): residuals "
+                      "of the best point, its worst residual in bands, and its forward pass",
+                      "", "| subject | condition | feasible | bands | runs | " + " | ".join(names)
+                      + " | " + " | ".join(keys) + " |",
+                      "|---|---|---|---|---|" + "---|" * (len(names) + len(keys))]
+            for r in wide:
+                x = r["wide"]
+                res = [_fmt(x["residuals"].get(n), 3) for n in names]
+                outs = []
+                for k in keys:
+                    ours = x["ours"].get(k)
+                    outs.append(("-" if ours is None else f"{ours:.2f}")
+                                + f" (O {r['seed_observed'].get(k, '-')})")
+                lines.append(f"| {r['subject']} | {r['condition']} | {x['feasible']} | "
+                             f"{x['worst_bands']:.2f} | {x['n_evaluations']} | "
+                             + " | ".join(res) + " | " + " | ".join(outs) + " |")
     return "\n".join(lines)
 
 
@@ -602,6 +699,9 @@ def main() -> int:
     parser.add_argument("--skip-table", action="store_true")
     parser.add_argument("--table-relaxed", action="store_true",
                         help="also solve Table 3-5 with the documented wider box and budget")
+    parser.add_argument("--table-wide", action="store_true",
+                        help="also solve Table 3-5 with the wider box and budget, warm-started "
+                        "from the double-stance-bounded calibration's gait")
     parser.add_argument("--skip-roundtrip", action="store_true")
     parser.add_argument("--skip-pipeline", action="store_true", help="ideal constraints only")
     parser.add_argument("--seed-constraints", action="store_true",
@@ -665,7 +765,7 @@ def main() -> int:
             out_path.write_text(json.dumps(rows, indent=1))
         scatter_plots([r for r in rows if "ideal" in r])
     if not args.skip_table:
-        table = table_3_5_conditions(relaxed=args.table_relaxed)
+        table = table_3_5_conditions(relaxed=args.table_relaxed, wide=args.table_wide)
         (FIGURES / "inverse_table_3_8.json").write_text(json.dumps(table, indent=1))
     return 0
 
