@@ -30,7 +30,12 @@ from app.model.parameters import (
     LumpedParameters,
     ModelOptions,
 )
-from app.model.search import PERIODIC_E_MAX, fast_search
+from app.model.search import (
+    PERIODIC_E_MAX,
+    PLAUSIBLE_STEP_OVER_STATURE,
+    PLAUSIBLE_SWING_S,
+    fast_search,
+)
 from app.model.sensitivity import run_sensitivity_grid
 
 CONDITIONS_NM_PER_DEG = (0.0, 3.4, 6.9)
@@ -69,8 +74,8 @@ def grid(a, params: LumpedParameters) -> dict:
     run = run_sensitivity_grid(a, params)
     ok = run.complete
     with np.errstate(invalid="ignore"):
-        short = ok & (run.step_length_m / a.stature_m < 0.20)
-        long_swing = ok & (run.swing_time_s > 0.55)
+        short = ok & (run.step_length_m / a.stature_m < PLAUSIBLE_STEP_OVER_STATURE[0])
+        long_swing = ok & (run.swing_time_s > PLAUSIBLE_SWING_S[1])
     return {"complete": int(ok.sum()), "plausible": int(run.plausible.sum()),
             "short_steps": int(short.sum()), "swing_over_0_55_s": int(long_swing.sum())}
 

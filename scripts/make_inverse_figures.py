@@ -326,18 +326,14 @@ WIDE_WARM_START_CONDITIONS = (-5.0, -15.0, 380.0, -40.0)
 
 
 def wide_table_options() -> object:
-    """A second documented relaxation (2026-12-23): the relaxed box with k_i12 up to 300 and a
-    search of 4096 + 2048 candidates, 16 continuations, 30 000 runs; the seed's tolerances."""
+    """A second documented relaxation (2026-12-23): :func:`relaxed_table_options`' box with k_i12
+    up to 300 and a search of 4096 + 2048 candidates, 16 continuations, 30 000 runs; the seed's
+    tolerances."""
     from dataclasses import replace
 
-    from app.model.inverse import MODEL_BOX, anchor_options
-
-    wide = MODEL_BOX.replaced(
-        theta_11_deg=(-70, 10), theta_13_deg=(-60, 40), thetadot_11_deg_s=(-400, 800),
-        thetadot_13_deg_s=(-1500, 800), k_112=(1, 300), k_212=(1, 300), k_122=(1, 200),
-        k_222=(1, 200), k_113=(1, 200), k_123=(1, 200), k_213=(1, 200), k_223=(1, 200),
-    )
-    return replace(anchor_options(), box=wide, n_global=4096, n_neighbourhood=2048,
+    relaxed = relaxed_table_options()
+    wide = relaxed.box.replaced(k_112=(1, 300), k_212=(1, 300))
+    return replace(relaxed, box=wide, n_global=4096, n_neighbourhood=2048,
                    n_local_starts=16, max_evaluations=30000, max_continuation_evaluations=1500)
 
 
@@ -345,8 +341,7 @@ def _bands(sol: object) -> float:
     """The worst residual in tolerance bands (inf for a cycle that did not complete)."""
     if not sol.complete:
         return math.inf
-    res = np.array([np.nan if v is None else v for v in sol.residuals_dict().values()], float)
-    return float(np.nanmax(np.abs(res) / np.asarray(sol.tolerances, float)))
+    return float(np.max(np.abs(sol.residuals) / sol.tolerances))
 
 
 def _solve_condition_wide(targets: CycleTargets, anth: Anthropometry, k_afo: float) -> dict:
