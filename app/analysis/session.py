@@ -21,6 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from app.errors import InputError
 from app.progress import ProgressCallback, no_progress
 
@@ -315,7 +317,9 @@ def solve_anchor(
     :func:`app.model.inverse.prior_vector` (the model's default lumped parameters), then a batch
     of initial conditions at those parameters and a Sobol batch over the box, and continues
     the best complete candidates to the median targets with their free directions pulled back
-    to the prior. Every cycle then starts from the same anchor, so a cycle's result does not
+    to the prior; when that ends infeasible, the same search runs again from the model's own
+    periodic gait for the body and AFO (:func:`app.model.inverse.periodic_prior_vector`) and
+    the better of the two is kept. Every cycle then starts from the same anchor, so a cycle's result does not
     depend on how many workers ran the session or in which order (the seed's "previous cycle"
     warm start would chain the cycles and serialise them). Returns ``[]`` when there are no
     cycles or nothing completes a cycle.
@@ -328,6 +332,7 @@ def solve_anchor(
         ModelEvaluator,
         anchor_options,
         median_targets,
+        periodic_prior_vector,
         prior_vector,
         solve_cycle_with,
         warm_start_at,
@@ -353,6 +358,19 @@ def solve_anchor(
     solution = solve_cycle_with(
         evaluator, anchor_targets, seed=seed, warm_start=[prior_vector()], options=opts
     )
+    if not solution.feasible:
+        # the default parameters' batch can miss the session's branch (measured: 1.90 m at
+        # 3.4 N m/deg, swing 0.14 s long); the model's own periodic gait for this body and AFO
+        # is a second, independent start (one periodic search, about 2.5 s), tried only then
+        periodic = periodic_prior_vector(
+            anthropometry, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
+        )
+        if periodic is not None:
+            retry = solve_cycle_with(
+                evaluator, anchor_targets, seed=seed, warm_start=[periodic], options=opts
+            )
+            if _closer_to_feasible(retry, solution):
+                solution = retry
     if not solution.complete:
         return []
     anchors = [warm_start_at(solution, evaluator, options=cycle_opts)]
@@ -388,6 +406,19 @@ def solve_anchor(
         if extra.feasible:
             anchors.append(warm_start_at(extra, group_eval, options=cycle_opts))
     return [a.to_dict() for a in anchors]
+
+
+def _closer_to_feasible(a: Any, b: Any) -> bool:
+    """Whether inverse solution ``a`` is better than ``b``: feasible beats infeasible, a
+    complete cycle beats none, then the smaller worst residual in tolerance bands."""
+    def rank(sol: Any) -> tuple[int, float]:
+        if sol.feasible:
+            return (0, 0.0)
+        if not sol.complete:
+            return (2, math.inf)
+        return (1, float(np.nanmax(np.abs(sol.residuals) / sol.tolerances)))
+
+    return rank(a) < rank(b)
 
 
 def analyze_cycle(

@@ -404,9 +404,8 @@ def periodic_prior_vector(
     (``app.model.search.find_periodic_state`` with the default lumped parameters, the cycle
     starting at the AFO side's toe-off): its back hip/ankle angles and rates and the default
     parameters. None when the search finds no complete cycle. Costs one periodic-state search
-    (about 900 model runs); the anchor no longer needs it (its initial-condition batch at the
-    default parameters finds complete cycles in a quarter of that), it is kept for callers that
-    want the model's own gait as a starting point."""
+    (about 900 model runs), so a session's anchor (``app.analysis.session.solve_anchor``) uses
+    it only as a second start, when the search from :func:`prior_vector` ends infeasible."""
     from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
     from app.model.search import find_periodic_state
 

@@ -1,10 +1,13 @@
 """The session's anchors: the median cycle's solution first, then one per stance-time group,
-also when the median cycle's own solution is not feasible (the groups are still tried)."""
+also when the median cycle's own solution is not feasible (the groups are still tried); a
+median anchor the default parameters' search cannot make feasible is searched again from the
+model's own periodic gait."""
 
 from __future__ import annotations
 
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 import app.model.inverse as inverse
@@ -43,6 +46,7 @@ def test_group_anchors_are_made_whether_or_not_the_median_anchor_is_feasible(
 
     monkeypatch.setattr(inverse, "solve_cycle_with", fake_solve)
     monkeypatch.setattr(inverse, "warm_start_at", fake_warm)
+    monkeypatch.setattr(inverse, "periodic_prior_vector", lambda *a, **k: None)
     anchors = session.solve_anchor(_cycles(16), subject=SUBJECT, k_afo_nm_per_deg=3.4,
                                    afo_side="left")
     assert [a["tag"] for a in anchors] == ["median", "group1", "group2", "group3", "group4"]
@@ -52,5 +56,37 @@ def test_group_anchors_are_made_whether_or_not_the_median_anchor_is_feasible(
 def test_no_anchor_when_the_median_cycle_does_not_complete(monkeypatch) -> None:
     monkeypatch.setattr(inverse, "solve_cycle_with",
                         lambda *a, **k: SimpleNamespace(complete=False, feasible=False))
+    monkeypatch.setattr(inverse, "periodic_prior_vector", lambda *a, **k: None)
     assert session.solve_anchor(_cycles(8), subject=SUBJECT, k_afo_nm_per_deg=3.4,
                                 afo_side="left") == []
+
+
+# The median cycle of a 1.90 m, 95 kg male's synthetic session at 3.4 N m/deg (AFO left; ideal
+# constraints of ``scripts/make_inverse_figures.py``, condition 7). From the default parameters
+# alone the anchor search ends 0.18 s off in swing time.
+TALL_SUBJECT = {"stature_m": 1.90, "mass_kg": 95.0, "sex": "male"}
+TALL_MEDIAN_CYCLE = {
+    "index": 0, "swing_time_s": 0.5087, "stance_time_s": 1.8050,
+    "shank_pitch_deg": [49.1967, -23.8474, 49.1967],
+    "shank_pitch_rate_deg_s": [145.04, 30.47, 145.46],
+    "double_stance_2_s": 0.6072, "shank_pitch_contralateral_hs_deg": 23.939,
+}
+
+
+def test_an_anchor_the_prior_misses_is_found_from_the_models_periodic_gait() -> None:
+    targets = inverse.CycleTargets.from_mapping(TALL_MEDIAN_CYCLE)
+    anthropometry = session.subject_anthropometry(TALL_SUBJECT)
+    evaluator = inverse.ModelEvaluator(anthropometry, targets, k_afo_nm_per_deg=3.4,
+                                       afo_side="left")
+    from_prior = inverse.solve_cycle_with(
+        evaluator, targets, seed=0, warm_start=[inverse.prior_vector()],
+        options=inverse.anchor_options())
+    assert not from_prior.feasible, "the prior alone now succeeds: pick a case it misses"
+
+    anchors = session.solve_anchor([TALL_MEDIAN_CYCLE], subject=TALL_SUBJECT,
+                                   k_afo_nm_per_deg=3.4, afo_side="left")
+    assert anchors
+    features = np.asarray(anchors[0]["features"])
+    tolerances = inverse.InverseOptions().tolerances(len(targets.measured()))
+    assert np.all(np.abs(features - targets.measured()) <= tolerances), (
+        features - targets.measured())
