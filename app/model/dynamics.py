@@ -42,11 +42,12 @@ P_STOPRAMP = 46  # knee-stop smoothing angle (rad); 0 = hard switch
 P_ANKLETARGET = 47  # swing-ankle target angle (rad, dorsiflexion positive)
 P_AFOLANDING = 48  # 1: the AFO spring energy of the flat-foot landing comes from kinetic energy
 P_STOPPUSHONLY = 49  # 1: the knee stop's torque is clamped at zero (it pushes, never pulls)
+P_HSGUARDHIP = 50  # 1: heel strike only once the swing ankle is ahead of the hip
 P_K = 20  # side s (0 left, 1 right): P_K + 5*s + (0 k_s12, 1 k_s22, 2 r_s32, 3 k_s13, 4 k_s23)
 P_KAFO = 30  # + side, N m/rad
 P_STOPK, P_STOPC, P_KNEEREST, P_FADE, P_TAU = 32, 33, 34, 35, 36
 P_HEELROCKER, P_PLASTIC, P_HIPBETWEEN, P_MAXLEG, P_MAXT, P_DT, P_BAUM = 37, 38, 39, 40, 41, 42, 43
-NP = 50
+NP = 51
 
 # ---- phase configuration C --------------------------------------------------------------
 C_TYPE, C_ST, C_MODE, C_PX, C_PY, C_THK, C_THA, C_TX, C_TY, C_BFLAT, C_A0, C_AD0, C_T0 = range(13)

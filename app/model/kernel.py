@@ -72,6 +72,7 @@ from app.model.dynamics import (
     P_H,
     P_HEELROCKER,
     P_HIPBETWEEN,
+    P_HSGUARDHIP,
     P_IF,
     P_K,
     P_KAFO,
@@ -1124,7 +1125,9 @@ def _events(KS, y, lam1, lam2):
     mode = KS[O_C + C_MODE]
     if KS[O_C + C_TYPE] == TYPE_A:
         _kin(KS, _tup(y))
-        armed = KS[O_KV + KW * PT_O_ANKLE] > KS[O_KV + KW * PT_ST_ANKLE]
+        # the swing ankle past the stance ankle (after mid-swing), or past the hip
+        guard = PT_HIP if KS[O_P + P_HSGUARDHIP] != 0.0 else PT_ST_ANKLE
+        armed = KS[O_KV + KW * PT_O_ANKLE] > KS[O_KV + KW * guard]
         if KS[O_P + P_HEELROCKER] != 0.0:
             height = KS[O_KV + KW * PT_O_HEEL + 1]
         else:

@@ -174,6 +174,12 @@ class ModelOptions:
     contact constraints) or "continuity" (joint rates kept, only constraint-violating rates
     removed: the seed's continuity assumption Eq. 2-11 as far as the constraints allow; the
     default since 2026-12-13, under which the pilot's no-AFO gait is periodic)."""
+    heel_strike_guard: str = "past_stance_ankle"
+    """When a swing foot reaching the ground counts as a heel strike. "past_stance_ankle"
+    (default, the prototype's "after mid-swing"): once the swing ankle is ahead of the stance
+    ankle. "ahead_of_hip": once it is ahead of the hip, as at a human initial contact; a foot
+    that reaches the ground under or behind the body is a scuff (reported as negative
+    clearance), not a strike (docs/model.md 4, addition 10)."""
     afo_landing: str = "instant"
     """How the AFO spring meets the flat-foot heel strike. The swing ankle is neutral, and
     laying the foot flat at heel strike turns the AFO-side ankle to -phi_S (about 20 deg of
@@ -204,6 +210,7 @@ class ModelOptions:
             "heel_strike": ("heel_rocker", "foot_flat"),
             "impact": ("plastic", "continuity"),
             "afo_landing": ("instant", "energy_balanced"),
+            "heel_strike_guard": ("past_stance_ankle", "ahead_of_hip"),
             "hip_torque": ("world", "between_legs"),
         }
         for name, allowed in choices.items():

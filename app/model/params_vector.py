@@ -60,6 +60,7 @@ def parameter_vector(
     P[d.P_STOPC] = options.knee_stop_c_nms_per_rad
     P[d.P_STOPRAMP] = math.radians(options.knee_stop_ramp_deg)
     P[d.P_STOPPUSHONLY] = 1.0 if options.knee_stop_push_only else 0.0
+    P[d.P_HSGUARDHIP] = 1.0 if options.heel_strike_guard == "ahead_of_hip" else 0.0
     P[d.P_KNEEREST] = math.radians(options.swing_knee_rest_deg)
     P[d.P_FADE] = math.radians(options.push_off_fade_deg)
     P[d.P_TAU] = options.swing_ankle_tau_s
