@@ -12,8 +12,10 @@ import json
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
 from playwright.sync_api import expect
 
 from tests.e2e.browser import screenshot
@@ -27,10 +29,26 @@ ANALYSIS_TIMEOUT_MS = 900_000
 
 
 @pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    data_dir = tmp_path_factory.mktemp("afogait-data")
-    with running_service(data_dir) as base:
+def service_data_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("afogait-data")
+
+
+@pytest.fixture(scope="module")
+def service(service_data_dir):
+    with running_service(service_data_dir) as base:
         yield base
+
+
+def wait_or_explain(locator, data_dir: Path, what: str, timeout_ms: float) -> None:
+    """Wait for ``locator``; on a timeout fail with the service's (API + worker) log tail, so a
+    slow or stuck job in CI says where it stood instead of only that it did not finish."""
+    try:
+        locator.wait_for(timeout=timeout_ms)
+    except PlaywrightTimeoutError:
+        log = data_dir / "serve.log"
+        tail = log.read_text(errors="replace")[-6000:] if log.exists() else "(no serve.log)"
+        pytest.fail(f"{what} did not appear within {timeout_ms / 1000:.0f} s; the last lines "
+                    f"of {log}:\n{tail}", pytrace=False)
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +84,7 @@ def api_get(page, base: str, path: str):
     return response.json()
 
 
-def test_clinician_journey(watched_page, service, synthetic_session):
+def test_clinician_journey(watched_page, service, service_data_dir, synthetic_session):
     page, watch = watched_page
     page.goto(f"{service}/")
 
@@ -106,7 +124,7 @@ def test_clinician_journey(watched_page, service, synthetic_session):
     page.get_by_test_id("analysis-progress").wait_for()
     screenshot(page, "journey-03-analysing")
     done = page.get_by_test_id("upload-done")
-    done.wait_for(timeout=ANALYSIS_TIMEOUT_MS)
+    wait_or_explain(done, service_data_dir, "the finished upload", ANALYSIS_TIMEOUT_MS)
     expect(page.locator("[data-testid=sessions-timeline] li")).to_have_count(1)
     expect(page.locator("[data-testid=sessions-timeline] li")).to_contain_text("Analysed")
     page.locator(".trend-chart canvas").first.wait_for()
@@ -156,8 +174,8 @@ def test_clinician_journey(watched_page, service, synthetic_session):
     page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3.4, 6.9")
     page.get_by_role("button", name="Run what-if").click()
     recommendation = page.get_by_test_id("recommendation")
-    recommendation.or_(page.locator(".whatif .form-error:not(:empty)")).wait_for(
-        timeout=ANALYSIS_TIMEOUT_MS)
+    wait_or_explain(recommendation.or_(page.locator(".whatif .form-error:not(:empty)")),
+                    service_data_dir, "the what-if's recommendation", ANALYSIS_TIMEOUT_MS)
     expect(page.locator(".whatif .form-error")).to_be_empty()
     expect(recommendation).to_contain_text(re.compile(r"Recommended stiffness|No stiffness"))
     # the session's fitted parameters, adapted per stiffness (or the defaults, held fixed)
