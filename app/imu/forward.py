@@ -13,7 +13,12 @@ double stance, from the other leg's heel strike to the toe-off (at least
 :attr:`SynthConfig.min_join_s`), so that everything up to that heel strike is recorded as the
 cycle walked it; the sensor position's over the previous stance. (Until 2026-12-13 the angle's
 spread began at the AFO heel strike too, which shifted the recorded pitch at the other leg's
-heel strike by most of the mismatch, 3-8 deg on the 3.4 N m/deg sessions.) A standing lead-in
+heel strike by most of the mismatch, 3-8 deg on the 3.4 N m/deg sessions.) Where no draw
+continues from the previous cycle's end (at 6.9 N m/deg many perturbed starts stall in double
+stance), that previous cycle is drawn again (:attr:`SynthConfig.max_backtracks`); until
+2026-12-23 the unperturbed periodic cycle was used instead, an unchained join that blended 3-10
+deg of pitch into the previous stance (11 of 40 cycles of the 1.78 m, 6.9 N m/deg round-trip
+session), so that cycle's recorded constraints were not its own. A standing lead-in
 precedes the walk; one walk-in and one walk-out cycle are simulated but not listed, so that
 every listed cycle is preceded and followed by a swing, as the event rules need. The IMU itself is
 :func:`app.imu.synthetic.imu_from_kinematics`.
@@ -58,6 +63,10 @@ class SynthConfig:
     sensor_fraction_below_knee: float = 0.35
     sensor_behind_shank_m: float = 0.05
     max_tries_per_cycle: int = 20
+    max_backtracks: int = 200
+    """When no draw continues where the previous cycle ended, that cycle is drawn again, up to
+    this many times per session; after that the unperturbed periodic cycle is used and its
+    join is not chained (reported as ``join_mismatch_deg`` on the cycle before it)."""
     initial_state: dict | None = None
     """``{theta_deg, thetadot_deg_s}`` to start from; None runs the model's periodic search."""
     anthropometry: dict | None = None
@@ -128,6 +137,51 @@ def _shank_and_sensor(
     return t, shank, sensor
 
 
+def _draw_cycle(
+    cfg: SynthConfig, anth: Any, base_params: Any, th0: np.ndarray, td0: np.ndarray,
+    end: dict | None, side: int, rng: np.random.Generator, simulate: Callable,
+    complete_state: Callable,
+) -> dict[str, Any] | None:
+    """One complete cycle from the periodic state perturbed (angles ``state_sd_deg``, rates five
+    times that, parameters ``params_cv``), its AFO shank continuing ``end``'s pitch and rate;
+    smaller perturbations after half the tries and the unperturbed state last. None when
+    none of ``max_tries_per_cycle + 1`` draws completes."""
+    from app.model.parameters import LUMPED_NAMES, LumpedParameters
+
+    for attempt in range(cfg.max_tries_per_cycle + 1):
+        scale = 1.0 if attempt < cfg.max_tries_per_cycle // 2 else 0.5
+        if attempt == cfg.max_tries_per_cycle:
+            scale = 0.0
+        th = th0 + scale * cfg.state_sd_deg * rng.standard_normal(6)
+        td = td0 + scale * 5.0 * cfg.state_sd_deg * rng.standard_normal(6)
+        if end is not None:  # the back (AFO) knee continues the previous shank pitch
+            b = 3 * side
+            th[b + 1] = th[b] + end["theta_deg"][b + 1] - end["theta_deg"][b]
+            td[b + 1] = td[b] + end["thetadot_deg_s"][b + 1] - end["thetadot_deg_s"][b]
+        values = {
+            n: float(getattr(base_params, n))
+            * math.exp(scale * cfg.params_cv * rng.standard_normal())
+            for n in LUMPED_NAMES
+        }
+        try:
+            state = complete_state(anth, th.tolist(), td.tolist(), start_side=cfg.afo_side)
+            params = LumpedParameters.from_dict(values)
+        except InputError:
+            continue
+        res = simulate(
+            anth,
+            params,
+            k_afo_nm_per_deg=cfg.k_afo_nm_per_deg,
+            afo_side=cfg.afo_side,
+            start_side=cfg.afo_side,
+            initial_state=state,
+        ).to_dict()
+        if res.get("status") == "complete":
+            res["lumped_parameters"] = values
+            return res
+    return None
+
+
 def synthesize_session(
     cfg: SynthConfig,
     *,
@@ -137,7 +191,7 @@ def synthesize_session(
 ) -> SynthResult:
     """Run ``cfg.cycles`` forward cycles and record them with a calf IMU (see module doc)."""
     from app.model.anthropometry import anthropometry_from_stature
-    from app.model.parameters import LUMPED_NAMES, LumpedParameters
+    from app.model.parameters import LumpedParameters
     from app.model.state import complete_state
 
     if simulate is None:
@@ -178,41 +232,21 @@ def synthesize_session(
     # one walk-in cycle after the standing transition and one walk-out cycle, both unlisted, so
     # that every listed cycle is preceded and followed by a swing, as the event rules need
     n_sim = cfg.cycles + 2
-    for i in range(n_sim):
+    backtracks_left = cfg.max_backtracks
+    unchained = 0
+    while len(pieces) < n_sim:
         end = pieces[-1].get("end_state") if pieces and cfg.chain_pitch else None
-        for attempt in range(cfg.max_tries_per_cycle):
-            scale = 1.0 if attempt < cfg.max_tries_per_cycle // 2 else 0.5
-            th = th0 + scale * cfg.state_sd_deg * rng.standard_normal(6)
-            td = td0 + scale * 5.0 * cfg.state_sd_deg * rng.standard_normal(6)
-            if end is not None:  # the back (AFO) knee continues the previous shank pitch
-                b = 3 * side
-                th[b + 1] = th[b] + end["theta_deg"][b + 1] - end["theta_deg"][b]
-                td[b + 1] = td[b] + end["thetadot_deg_s"][b + 1] - end["thetadot_deg_s"][b]
-            values = {
-                n: float(getattr(base_params, n))
-                * math.exp(scale * cfg.params_cv * rng.standard_normal())
-                for n in LUMPED_NAMES
-            }
-            try:
-                state = complete_state(anth, th.tolist(), td.tolist(), start_side=cfg.afo_side)
-                params = LumpedParameters.from_dict(values)
-            except InputError:
-                continue
-            res = simulate(
-                anth,
-                params,
-                k_afo_nm_per_deg=cfg.k_afo_nm_per_deg,
-                afo_side=cfg.afo_side,
-                start_side=cfg.afo_side,
-                initial_state=state,
-            ).to_dict()
-            if res.get("status") == "complete":
-                res["lumped_parameters"] = values
-                pieces.append(res)
-                break
-        else:
-            pieces.append(base)  # unperturbed periodic cycle
-        progress(0.05 + 0.85 * (i + 1) / n_sim, f"cycle {i + 1}/{n_sim}")
+        res = _draw_cycle(cfg, anth, base_params, th0, td0, end, side, rng, simulate,
+                          complete_state)
+        if res is None and len(pieces) > 1 and backtracks_left > 0:
+            # no walkable cycle starts where the previous one ended: draw that one again
+            # (keeps every join chained; the walk-in cycle stays)
+            pieces.pop()
+            backtracks_left -= 1
+            continue
+        pieces.append(base if res is None else res)  # base: the join is not chained
+        unchained += res is None and len(pieces) > 1
+        progress(0.05 + 0.85 * len(pieces) / n_sim, f"cycle {len(pieces)}/{n_sim}")
 
     # String the cycles together.
     ts, angs, xys, truth_cycles = [], [], [], []
@@ -240,6 +274,10 @@ def synthesize_session(
                             prev_t[-1] - cfg.min_join_s)
             w, h = _join_weights(prev_t, join_from)
             angs[-1] = prev_ang + w * d_ang + h * dd_ang
+            # what the join blended into the previous cycle's recorded shank (its next-toe-off
+            # pitch and rate are then this cycle's, not its own; 0 where the pitch is chained)
+            truth_cycles[-1]["join_mismatch_deg"] = float(-d_ang)
+            truth_cycles[-1]["join_mismatch_deg_s"] = float(-dd_ang)
             w, h = _join_weights(prev_t, truth_cycles[-1]["t_heel_strike_s"])
             xys[-1] = prev_xy + w[:, None] * d_xy + h[:, None] * dd_xy
             ts[-1], angs[-1], xys[-1] = prev_t[:-1], angs[-1][:-1], xys[-1][:-1]
@@ -309,6 +347,8 @@ def synthesize_session(
         "standing_lead_in_s": lead,
         "cycles": truth_cycles,
         "summary": _summary(truth_cycles),
+        "joins": {"redrawn_cycles": cfg.max_backtracks - backtracks_left,
+                  "unchained": int(unchained)},
     }
     progress(1.0, "done")
     return SynthResult(session=session, truth=truth)

@@ -75,3 +75,20 @@ def test_chained_cycles_record_their_own_pitch_and_rate_at_the_next_toe_off(sess
     # each cycle's start drawn on its own: the next start's pitch is what is recorded
     pitch_independent, rate_independent = offsets(False)
     assert pitch_independent > 2 * pitch and rate_independent > 2 * rate
+
+
+def test_a_cycle_no_walkable_cycle_follows_is_drawn_again_so_every_join_stays_chained() -> None:
+    """At 6.9 N m/deg many perturbed starts stall in double stance; where none of a cycle's
+    draws continues from the previous cycle's end, that previous cycle is drawn again instead
+    of falling back to the unchained periodic cycle (which blended 3-10 deg of pitch into the
+    previous stance, so that cycle's recorded constraints were not its own)."""
+    cfg = SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", k_afo_nm_per_deg=6.9,
+                      cycles=6, seed=12)
+    truth = synthesize_session(cfg).truth
+    assert truth["joins"]["redrawn_cycles"] >= 1
+    assert truth["joins"]["unchained"] == 0
+    assert max(abs(c["join_mismatch_deg"]) for c in truth["cycles"]) < 0.5
+    own = _own_values(truth)
+    for c, o in zip(truth["cycles"], own, strict=True):
+        assert abs(c["shank_pitch_deg"][2] - o["pitch_t2"]) < 0.5
+        assert abs(c["shank_pitch_contralateral_hs_deg"] - o["pitch_t3"]) < 0.5
