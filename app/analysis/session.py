@@ -319,8 +319,9 @@ def solve_anchor(
     the best complete candidates to the median targets with their free directions pulled back
     to the prior; when that ends infeasible, the same search runs again from the model's own
     periodic gait for the body and AFO (:func:`app.model.inverse.periodic_prior_vector`) and
-    the better of the two is kept. Every cycle then starts from the same anchor, so a cycle's result does not
-    depend on how many workers ran the session or in which order (the seed's "previous cycle"
+    the better of the two is kept. Every cycle then starts from the same anchor, so a cycle's
+    result does not depend on how many workers ran the session or in which order (the seed's
+    "previous cycle"
     warm start would chain the cycles and serialise them). Returns ``[]`` when there are no
     cycles or nothing completes a cycle.
     """
