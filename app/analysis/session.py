@@ -321,9 +321,8 @@ def solve_anchor(
     periodic gait for the body and AFO (:func:`app.model.inverse.periodic_prior_vector`) and
     the better of the two is kept. Every cycle then starts from the same anchor, so a cycle's
     result does not depend on how many workers ran the session or in which order (the seed's
-    "previous cycle"
-    warm start would chain the cycles and serialise them). Returns ``[]`` when there are no
-    cycles or nothing completes a cycle.
+    "previous cycle" warm start would chain the cycles and serialise them). Returns ``[]``
+    when there are no cycles or nothing completes a cycle.
     """
     from dataclasses import replace
 
