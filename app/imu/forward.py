@@ -66,7 +66,9 @@ class SynthConfig:
     max_backtracks: int = 200
     """When no draw continues where the previous cycle ended, that cycle is drawn again, up to
     this many times per session; after that the unperturbed periodic cycle is used and its
-    join is not chained (reported as ``join_mismatch_deg`` on the cycle before it)."""
+    join is not chained (reported as ``join_mismatch_deg`` on the cycle before it and counted in
+    the truth's ``joins.unchained``). The unlisted walk-in cycle is not drawn again: after it
+    the periodic cycle follows, and only the walk-in's own stance takes the blend."""
     initial_state: dict | None = None
     """``{theta_deg, thetadot_deg_s}`` to start from; None runs the model's periodic search."""
     anthropometry: dict | None = None
@@ -244,8 +246,9 @@ def synthesize_session(
             pieces.pop()
             backtracks_left -= 1
             continue
+        if res is None and len(pieces) > 1:
+            unchained += 1  # a listed cycle's stance takes the blend (the walk-in's is unlisted)
         pieces.append(base if res is None else res)  # base: the join is not chained
-        unchained += res is None and len(pieces) > 1
         progress(0.05 + 0.85 * len(pieces) / n_sim, f"cycle {len(pieces)}/{n_sim}")
 
     # String the cycles together.
