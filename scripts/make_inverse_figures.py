@@ -290,6 +290,9 @@ def round_trip(
         "subject": subject,
         "k_afo_nm_per_deg": k_afo,
         "n_truth_cycles": len(truth["cycles"]),
+        # how the synthesiser strung the cycles (an unchained join's blend makes that cycle's
+        # recorded constraints not its own, so the pipeline path is then not a fair test)
+        "joins": truth.get("joins"),
         "truth_mean": {m: truth["summary"]["gait"].get(m, {}).get("mean") for m in SESSION_METRICS},
         "ideal": compare(from_ideal, truth),
         "pipeline": compare(result, truth) if result is not None else None,
@@ -557,6 +560,9 @@ def markdown_report() -> str:
         for r in rows:
             b = r["subject"]
             body = f"{b['stature_m']:.2f} m {b['mass_kg']:g} kg {b['sex']}"
+            unchained = (r.get("joins") or {}).get("unchained", 0)
+            if unchained:
+                body += f" ({unchained} unchained joins)"
             if "error" in r:
                 lines.append(f"| {body} | {r['k_afo_nm_per_deg']:g} | - | synth failed: "
                              f"{r['error'][:90]} | | | | | | | {r.get('commit', '')} |")
