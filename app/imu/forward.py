@@ -140,15 +140,16 @@ def _shank_and_sensor(
 
 
 def _draw_cycle(
-    cfg: SynthConfig, anth: Any, base_params: Any, th0: np.ndarray, td0: np.ndarray,
-    end: dict | None, side: int, rng: np.random.Generator, simulate: Callable,
-    complete_state: Callable,
+    cfg: SynthConfig, walk: Callable[[Any, Any], dict[str, Any]], anth: Any, th0: np.ndarray,
+    td0: np.ndarray, end: dict | None, side: int, rng: np.random.Generator,
 ) -> dict[str, Any] | None:
-    """One complete cycle from the periodic state perturbed (angles ``state_sd_deg``, rates five
-    times that, parameters ``params_cv``), its AFO shank continuing ``end``'s pitch and rate;
-    smaller perturbations after half the tries and the unperturbed state last. None when
-    none of ``max_tries_per_cycle + 1`` draws completes."""
-    from app.model.parameters import LUMPED_NAMES, LumpedParameters
+    """One complete cycle (``walk(params, initial_state)``) from the periodic state perturbed
+    (angles ``state_sd_deg``, rates five times that, default parameters by ``params_cv``), its
+    AFO shank continuing ``end``'s pitch and rate; smaller perturbations after half the tries
+    and the unperturbed state last. None when none of ``max_tries_per_cycle + 1`` draws
+    completes."""
+    from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, LUMPED_NAMES, LumpedParameters
+    from app.model.state import complete_state
 
     for attempt in range(cfg.max_tries_per_cycle + 1):
         scale = 1.0 if attempt < cfg.max_tries_per_cycle // 2 else 0.5
@@ -161,7 +162,7 @@ def _draw_cycle(
             th[b + 1] = th[b] + end["theta_deg"][b + 1] - end["theta_deg"][b]
             td[b + 1] = td[b] + end["thetadot_deg_s"][b + 1] - end["thetadot_deg_s"][b]
         values = {
-            n: float(getattr(base_params, n))
+            n: float(getattr(DEFAULT_LUMPED_PARAMETERS, n))
             * math.exp(scale * cfg.params_cv * rng.standard_normal())
             for n in LUMPED_NAMES
         }
@@ -170,14 +171,7 @@ def _draw_cycle(
             params = LumpedParameters.from_dict(values)
         except InputError:
             continue
-        res = simulate(
-            anth,
-            params,
-            k_afo_nm_per_deg=cfg.k_afo_nm_per_deg,
-            afo_side=cfg.afo_side,
-            start_side=cfg.afo_side,
-            initial_state=state,
-        ).to_dict()
+        res = walk(params, state)
         if res.get("status") == "complete":
             res["lumped_parameters"] = values
             return res
@@ -193,8 +187,7 @@ def synthesize_session(
 ) -> SynthResult:
     """Run ``cfg.cycles`` forward cycles and record them with a calf IMU (see module doc)."""
     from app.model.anthropometry import anthropometry_from_stature
-    from app.model.parameters import LumpedParameters
-    from app.model.state import complete_state
+    from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
 
     if simulate is None:
         from app.model.cycle import simulate
@@ -212,16 +205,15 @@ def synthesize_session(
         anth = Anthropometry.from_dict(cfg.anthropometry)
     else:
         anth = anthropometry_from_stature(cfg.stature_m, cfg.mass_kg, cfg.sex)
-    base_params = LumpedParameters()
+
+    def walk(params: Any, initial_state: Any) -> dict[str, Any]:
+        """One cycle of this body and AFO from the AFO side's toe-off."""
+        return simulate(anth, params, k_afo_nm_per_deg=cfg.k_afo_nm_per_deg,
+                        afo_side=cfg.afo_side, start_side=cfg.afo_side,
+                        initial_state=initial_state).to_dict()
+
     progress(0.0, "periodic state")
-    base = simulate(
-        anth,
-        base_params,
-        k_afo_nm_per_deg=cfg.k_afo_nm_per_deg,
-        afo_side=cfg.afo_side,
-        start_side=cfg.afo_side,
-        initial_state=cfg.initial_state,
-    ).to_dict()
+    base = walk(DEFAULT_LUMPED_PARAMETERS, cfg.initial_state)
     if base.get("status") != "complete":
         raise InputError(
             f"the forward model does not complete a cycle for this subject and AFO "
@@ -238,16 +230,14 @@ def synthesize_session(
     unchained = 0
     while len(pieces) < n_sim:
         end = pieces[-1].get("end_state") if pieces and cfg.chain_pitch else None
-        res = _draw_cycle(cfg, anth, base_params, th0, td0, end, side, rng, simulate,
-                          complete_state)
-        if res is None and len(pieces) > 1 and backtracks_left > 0:
-            # no walkable cycle starts where the previous one ended: draw that one again
-            # (keeps every join chained; the walk-in cycle stays)
-            pieces.pop()
-            backtracks_left -= 1
-            continue
-        if res is None and len(pieces) > 1:
-            unchained += 1  # a listed cycle's stance takes the blend (the walk-in's is unlisted)
+        res = _draw_cycle(cfg, walk, anth, th0, td0, end, side, rng)
+        if res is None and len(pieces) > 1:  # (the walk-in cycle stays)
+            if backtracks_left > 0:
+                # no walkable cycle starts where the previous one ended: draw that one again
+                pieces.pop()
+                backtracks_left -= 1
+                continue
+            unchained += 1  # a listed cycle's stance takes the blend
         pieces.append(base if res is None else res)  # base: the join is not chained
         progress(0.05 + 0.85 * len(pieces) / n_sim, f"cycle {len(pieces)}/{n_sim}")
 
