@@ -68,8 +68,8 @@ class ContralateralEvents:
         }
 
 
-def _impact(t: np.ndarray, rate: np.ndarray, a: float, b: float,
-            rules: ContralateralRules) -> tuple[float | None, float]:
+def impact_time(t: np.ndarray, rate: np.ndarray, a: float, b: float,
+                rules: ContralateralRules) -> tuple[float | None, float]:
     """Centroid time of the largest pitch-rate drop in (a, b) beyond the local trend (each
     one-sample change minus the running median of the changes over
     :attr:`ContralateralRules.trend_samples`), and the drop's size (deg/s)."""
@@ -112,7 +112,7 @@ def contralateral_events(
     r = rules or ContralateralRules()
     t = np.asarray(t_s, dtype=float)
     rate = np.asarray(pitch_rate_deg_s, dtype=float)
-    hs, drop = _impact(t, rate, heel_strike_s + r.margin_after_heel_strike_s,
+    hs, drop = impact_time(t, rate, heel_strike_s + r.margin_after_heel_strike_s,
                        next_toe_off_s - r.margin_before_toe_off_s, r)
     return ContralateralEvents(t_heel_strike_s=hs, quality={"impact_drop_deg_s": drop})
 

@@ -26,8 +26,10 @@ minimum towards its flatter side) and refined to sub-sample time by a parabola;
    where ``s`` reaches ``hs_max_forward_rate``, less one impact width: a terminal-swing
    knee-stop knock before it is not the heel strike).
 6. toe-off timing by the end of the push-off: when the resultant acceleration (30 Hz) falls
-   step-like (at least 150 m/s^3, above half that rate for at most 30 ms) within 0.1 s of the
-   gyroscope's toe-off and before the shank starts its forward swing (``s <= 0``), the most
+   step-like (at least 150 m/s^3, above half that rate for at most 30 ms) within 0.15 s of the
+   gyroscope's toe-off, before the shank starts its forward swing (``s <= 0``) and at least
+   80 ms after the other leg's heel strike (the pitch-rate step of
+   :mod:`app.imu.contralateral`, which starts the double stance this toe-off ends), the most
    prominent such fall is the toe-off: the instant the ground stops pushing the leg (the
    seed's resultant-acceleration signal, its reference [114], read at the end of the push-off
    peak rather than at the peak). Without such a fall (smooth or marker-derived data) rule 2
@@ -44,6 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import butter, filtfilt, find_peaks
+
+from app.imu.contralateral import ContralateralRules, impact_time
 
 
 @dataclass(frozen=True)
@@ -74,10 +78,17 @@ class EventConfig:
     refine_window_s: float = 0.04
     """A minimum found on the 15 Hz signal is moved to the 30 Hz signal's minimum within this
     distance: low-pass filtering shifts an asymmetric minimum towards its flatter side."""
-    to_push_off_window_s: float | None = 0.1
-    """Rule 6: with the resultant acceleration, the toe-off is the steepest fall of the
-    (30 Hz low-passed) resultant acceleration within this distance of the gyroscope's toe-off,
-    when that fall is at least ``to_push_off_min_fall_m_s3``; None: the gyroscope's toe-off."""
+    to_push_off_window_s: float | None = 0.15
+    """Rule 6: with the resultant acceleration, the toe-off is the most prominent step-like
+    fall of the (30 Hz low-passed) resultant acceleration within this distance of the
+    gyroscope's toe-off, when that fall is at least ``to_push_off_min_fall_m_s3``; None: the
+    gyroscope's toe-off. (0.1 s until 2026-12-24: a stiff AFO that holds the shank still at
+    toe-off puts the gyroscope's toe-off up to 0.12 s late, docs/imu.md.)"""
+    to_push_off_after_contralateral_s: float | None = 0.08
+    """... and no earlier than this after the other leg's heel strike (the largest pitch-rate
+    step between the previous heel strike and the gyroscope's toe-off,
+    :func:`app.imu.contralateral.impact_time`): that impact's own sharp fall and ringing in
+    the resultant acceleration are not a push-off end. None: no such bound."""
     to_push_off_min_fall_m_s3: float = 150.0
     """A push-off end falls at least this fast (1.5 m/s^2 per 10 ms)."""
     to_push_off_max_width_s: float = 0.03
@@ -136,7 +147,8 @@ def detect_strides(
     """
     cfg = config or DEFAULT_EVENTS
     t = np.asarray(t_s, dtype=float)
-    s_raw = -np.asarray(pitch_rate_deg_s, dtype=float)
+    rate = np.asarray(pitch_rate_deg_s, dtype=float)
+    s_raw = -rate
     fs = 1.0 / float(np.median(np.diff(t)))
     s_msw = _lowpass(s_raw, fs, cfg.midswing_lowpass_hz)
     s = _lowpass(s_raw, fs, cfg.event_lowpass_hz)
@@ -188,7 +200,10 @@ def detect_strides(
                 swinging = np.flatnonzero(s[i : hi_f + 1] > 0.0)
                 if swinging.size:
                     hi_f = i + int(swinging[0]) - 1
-                push_off = _push_off_end(*fall, t, i - w_fall, hi_f)
+                lo_f = i - w_fall
+                if cfg.to_push_off_after_contralateral_s is not None and j > 0:
+                    lo_f = max(lo_f, _after_contralateral(t, rate, hs_t[j - 1], t[i], cfg))
+                push_off = _push_off_end(*fall, t, lo_f, hi_f)
                 if push_off is not None:
                     to_t[j] = push_off
         hi = min(m + w_hs, s.size - 1)
@@ -231,6 +246,28 @@ def detect_strides(
         to_clear=to_ok,
         hs_clear=hs_ok,
     )
+
+
+def _after_contralateral(
+    t: np.ndarray, rate: np.ndarray, prev_hs_s: float, to_s: float, cfg: EventConfig
+) -> int:
+    """First sample index at which rule 6 may look for the push-off end:
+    ``to_push_off_after_contralateral_s`` after the other leg's heel strike, searched as
+    :func:`app.imu.contralateral.contralateral_events` does, between the previous heel strike
+    and the gyroscope's toe-off ``to_s`` (0 when none is found)."""
+    if not np.isfinite(prev_hs_s):
+        return 0
+    rules = ContralateralRules()
+    t_contra, _ = impact_time(
+        t,
+        rate,
+        prev_hs_s + rules.margin_after_heel_strike_s,
+        to_s - rules.margin_before_toe_off_s,
+        rules,
+    )
+    if t_contra is None:
+        return 0
+    return int(np.searchsorted(t, t_contra + float(cfg.to_push_off_after_contralateral_s)))
 
 
 def _impact(

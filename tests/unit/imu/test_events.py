@@ -90,3 +90,41 @@ def test_a_terminal_swing_knock_larger_than_the_heel_strike_impact_is_not_taken(
     hs = hs[(hs > t[0] + 0.5) & (hs < t[-1] - 0.5)]
     assert hs.size >= 8
     assert np.max(np.abs(nearest(hs, w.hs_t_s))) < 0.011
+
+
+def test_a_push_off_end_up_to_150_ms_before_the_gyroscope_toe_off_times_it(shank):
+    """A stiff AFO can hold the shank still at toe-off, so the pitch-rate minimum comes up to
+    0.12 s after the toe leaves (docs/imu.md); the push-off end still times it."""
+    t, rate, to_true, acc = shank
+    ends = to_true - 0.12
+    got = detected_to(t, rate, with_push_off(t, acc, ends, fall_s=0.01))
+    assert np.max(np.abs(nearest(ends[1:-1], got))) < 0.008
+
+
+def with_contralateral_heel_strike(t, rate, acc, strikes):
+    """The other leg's heel strike as the AFO shank sees it: its pitch rate cut by 100 deg/s
+    within one sample (recovering over 0.1 s) and a sharp 30 m/s^2 spike of |a|."""
+    r, a = rate.copy(), acc.copy()
+    for hs in strikes:
+        after = t >= hs
+        r[after] -= 100.0 * np.clip(1.0 - (t[after] - hs) / 0.1, 0.0, None)
+        k = int(np.searchsorted(t, hs))
+        a[k : k + 2] += (30.0, 12.0)
+    return r, a
+
+
+def test_the_other_legs_heel_strike_impact_is_not_a_push_off_end(shank):
+    """Its spike falls as steeply as a push-off ends, 0.13 s before the toe-off here (a short
+    double stance): rule 6 looks only from 80 ms after that impact (the pitch-rate step)."""
+    t, rate, to_true, acc = shank
+    r, a = with_contralateral_heel_strike(t, rate, acc, to_true - 0.13)
+    gyro = detected_to(t, r, a, GYRO_ONLY)  # the rate's recovery moves it 4 ms earlier
+    assert np.max(np.abs(nearest(to_true[1:-1], gyro))) < GYRO_TOL_S + 0.005
+    np.testing.assert_allclose(detected_to(t, r, a), gyro)
+    # without the bound the spike's fall is taken: the toe-off ~0.13 s early
+    unbounded = detected_to(t, r, a, EventConfig(to_push_off_after_contralateral_s=None))
+    assert np.median(nearest(to_true[1:-1], unbounded)) < -0.1
+    # and a real push-off end after it is still found
+    ends = to_true - 0.02
+    got = detected_to(t, r, with_push_off(t, a, ends, fall_s=0.01))
+    assert np.max(np.abs(nearest(ends[1:-1], got))) < 0.008
