@@ -21,8 +21,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from app.errors import InputError
 from app.progress import ProgressCallback, no_progress
 
@@ -409,16 +407,9 @@ def solve_anchor(
 
 
 def _closer_to_feasible(a: Any, b: Any) -> bool:
-    """Whether inverse solution ``a`` is better than ``b``: feasible beats infeasible, a
-    complete cycle beats none, then the smaller worst residual in tolerance bands."""
-    def rank(sol: Any) -> tuple[int, float]:
-        if sol.feasible:
-            return (0, 0.0)
-        if not sol.complete:
-            return (2, math.inf)
-        return (1, float(np.nanmax(np.abs(sol.residuals) / sol.tolerances)))
-
-    return rank(a) < rank(b)
+    """Whether inverse solution ``a`` is nearer feasible than ``b``, by the solver's own
+    measure (``InverseSolution.violation``: 0 feasible, inf for an incomplete cycle)."""
+    return bool(a.violation < b.violation)
 
 
 def analyze_cycle(

@@ -617,6 +617,14 @@ def _scale(
                          neginf=-INCOMPLETE_PENALTY)
 
 
+def _scale_residuals(residuals: np.ndarray, tolerances: np.ndarray) -> np.ndarray:
+    """Residuals in tolerance bands, NaN (a feature the model did not reach) as
+    :data:`INCOMPLETE_PENALTY`, as :func:`_scale` treats them."""
+    scaled = np.asarray(residuals, dtype=float) / np.asarray(tolerances, dtype=float)
+    return np.nan_to_num(scaled, nan=INCOMPLETE_PENALTY, posinf=INCOMPLETE_PENALTY,
+                         neginf=-INCOMPLETE_PENALTY)
+
+
 def violation(scaled: np.ndarray) -> np.ndarray:
     """Sum of squared excess over the tolerance bands, ``sum max(0, |s| - 1)^2``, per row; 0
     exactly when every constraint is met."""
@@ -647,6 +655,14 @@ class InverseSolution:
     extra: dict[str, Any] = field(default_factory=dict)
     """``evaluations_by_stage`` (model runs per stage), ``features`` (the model's six measured
     quantities at the solution) and, from :func:`solve_cycle`, the model-side parameters."""
+
+    @property
+    def violation(self) -> float:
+        """The solver's own measure of how far from feasible (:func:`violation` of the
+        residuals in tolerance bands): 0 when feasible, inf when the cycle did not complete."""
+        if not self.complete:
+            return math.inf
+        return float(violation(_scale_residuals(self.residuals, self.tolerances))[0])
 
     def variables_dict(self) -> dict[str, float]:
         return {n: float(v) for n, v in zip(VARIABLE_NAMES, self.variables, strict=True)}

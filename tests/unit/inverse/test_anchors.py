@@ -90,3 +90,33 @@ def test_an_anchor_the_prior_misses_is_found_from_the_models_periodic_gait() -> 
     tolerances = inverse.InverseOptions().tolerances(len(targets.measured()))
     assert np.all(np.abs(features - targets.measured()) <= tolerances), (
         features - targets.measured())
+
+
+def _solution(bands: list[float], *, complete: bool = True) -> inverse.InverseSolution:
+    """A solution whose residuals sit at ``bands`` tolerance bands (NaN: not reached)."""
+    tol = np.array([0.01, 0.01, 1.0, 10.0, 1.0, 10.0])
+    res = np.array(bands) * tol
+    return inverse.InverseSolution(
+        targets=inverse.CycleTargets(0.45, 0.8, (45.0, -20.0, 45.0), (150.0, 40.0, 150.0)),
+        variables=np.zeros(inverse.N_INITIAL + 10), feasible=bool(np.all(np.abs(bands) <= 1)),
+        residuals=res, tolerances=tol, energy_j=None, complete=complete, n_evaluations=1,
+        wall_time_s=0.0, stage="warm",
+    )
+
+
+def test_the_second_start_is_kept_by_the_solvers_own_violation_measure() -> None:
+    """One measure of 'nearer feasible' everywhere: the sum of squared excess over the bands
+    that the solver minimises (inverse.violation), not the worst residual."""
+    feasible = _solution([0.5, -1.0, 0.0, 0.2, 0.0, 0.0])
+    one_far = _solution([1.8, 0.0, 0.0, 0.0, 0.0, 0.0])  # excess 0.8^2 = 0.64
+    two_near = _solution([1.5, -1.5, 0.0, 0.0, 0.0, 0.0])  # 2 x 0.5^2 = 0.5
+    incomplete = _solution([np.nan] * 6, complete=False)
+    assert feasible.violation == 0.0
+    assert one_far.violation == pytest.approx(0.64)
+    assert two_near.violation == pytest.approx(0.5)
+    assert incomplete.violation == np.inf
+    assert session._closer_to_feasible(feasible, two_near)
+    assert session._closer_to_feasible(two_near, one_far)  # the worst residual would say no
+    assert session._closer_to_feasible(one_far, incomplete)
+    assert not session._closer_to_feasible(incomplete, one_far)
+    assert not session._closer_to_feasible(feasible, feasible)
