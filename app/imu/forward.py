@@ -109,6 +109,14 @@ def _join_weights(t: np.ndarray, start_s: float) -> tuple[np.ndarray, np.ndarray
     return _smoothstep(u), span * _hermite_rate(u)
 
 
+def _join_weight_rates(t: np.ndarray, start_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Time derivatives of :func:`_join_weights` (1/s and dimensionless), so that a blended
+    angle's rate is blended consistently: 6u(1-u)/span and 3u^2 - 2u."""
+    span = max(float(t[-1]) - start_s, 1e-6)
+    u = np.clip((t - start_s) / span, 0.0, 1.0)
+    return 6.0 * u * (1.0 - u) / span, u * (3.0 * u - 2.0)
+
+
 def _start_rate(t: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Second-order one-sided derivative of x at t[0]."""
     return np.gradient(x[:3], t[:3], axis=0, edge_order=2)[0]
@@ -121,12 +129,15 @@ def _end_rate(t: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def _shank_and_sensor(
     anth: Any, traj: dict, side: int, cfg: SynthConfig, body_points: Callable
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t_s, shank absolute angle deg, sensor xy) of the AFO side along one trajectory."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t_s, shank absolute angle deg, its rate deg/s, sensor xy) of the AFO side along one
+    trajectory; the rate is the model's own (joint rates), not a derivative of the samples."""
     t = np.asarray(traj["t_s"], dtype=float)
     theta = np.asarray(traj["theta_deg"], dtype=float)
+    thetadot = np.asarray(traj["thetadot_deg_s"], dtype=float)
     hip = np.asarray(traj["hip_xy_m"], dtype=float)
     shank = theta[:, 3 * side] - theta[:, 3 * side + 1]  # hip - knee (seed: shank absolute)
+    shank_rate = thetadot[:, 3 * side] - thetadot[:, 3 * side + 1]
     name = "left" if side == 0 else "right"
     pts = body_points(anth, theta, hip)
     knee = np.asarray(pts[f"knee_{name}"], dtype=float)
@@ -136,7 +147,7 @@ def _shank_and_sensor(
     sensor = (
         knee + cfg.sensor_fraction_below_knee * (ankle - knee) - (cfg.sensor_behind_shank_m * x_dir)
     )
-    return t, shank, sensor
+    return t, shank, shank_rate, sensor
 
 
 def _draw_cycle(
@@ -242,23 +253,23 @@ def synthesize_session(
         progress(0.05 + 0.85 * len(pieces) / n_sim, f"cycle {len(pieces)}/{n_sim}")
 
     # String the cycles together.
-    ts, angs, xys, truth_cycles = [], [], [], []
+    ts, angs, rates, xys, truth_cycles = [], [], [], [], []
     t_off = 0.0
     for i, res in enumerate(pieces):
-        t, ang, xy = _shank_and_sensor(anth, res["trajectory"], side, cfg, body_points)
+        t, ang, rate, xy = _shank_and_sensor(anth, res["trajectory"], side, cfg, body_points)
         t = t - t[0]
         xy = xy.copy()
         xy[:, 0] += (float(xys[-1][-1, 0]) if xys else 0.0) - xy[0, 0]
         ev = np.asarray(res["events_s"], dtype=float) - float(res["trajectory"]["t_s"][0])
         if ts:
             # remove the duplicated boundary sample and blend the previous stance into ours
-            prev_t, prev_ang, prev_xy = ts[-1], angs[-1], xys[-1]
+            prev_t, prev_ang, prev_rate, prev_xy = ts[-1], angs[-1], rates[-1], xys[-1]
             # (angle, position) and their rates, so that the join is C1: a rate step at the
             # join would be a step in the gyroscope and a spike in the accelerometer (a 1 m/s
             # sensor-velocity mismatch at 100 Hz read as a 12 g "toe-off impact")
             d_ang = ang[0] - prev_ang[-1]
             d_xy = xy[0] - prev_xy[-1]
-            dd_ang = _start_rate(t, ang) - _end_rate(prev_t, prev_ang)
+            dd_ang = rate[0] - prev_rate[-1]
             dd_xy = _start_rate(t, xy) - _end_rate(prev_t, prev_xy)
             # the angle over the last double stance (the pitch at the other leg's heel strike
             # stays the cycle's own), the sensor's position over the whole stance (a velocity
@@ -267,6 +278,8 @@ def synthesize_session(
                             prev_t[-1] - cfg.min_join_s)
             w, h = _join_weights(prev_t, join_from)
             angs[-1] = prev_ang + w * d_ang + h * dd_ang
+            w_rate, h_rate = _join_weight_rates(prev_t, join_from)
+            rates[-1] = prev_rate + w_rate * d_ang + h_rate * dd_ang
             # what the join blended into the previous cycle's recorded shank (its next-toe-off
             # pitch and rate are then this cycle's, not its own; 0 where the pitch is chained)
             truth_cycles[-1]["join_mismatch_deg"] = float(-d_ang)
@@ -274,8 +287,10 @@ def synthesize_session(
             w, h = _join_weights(prev_t, truth_cycles[-1]["t_heel_strike_s"])
             xys[-1] = prev_xy + w[:, None] * d_xy + h[:, None] * dd_xy
             ts[-1], angs[-1], xys[-1] = prev_t[:-1], angs[-1][:-1], xys[-1][:-1]
+            rates[-1] = rates[-1][:-1]
         ts.append(t + t_off)
         angs.append(ang)
+        rates.append(rate)
         xys.append(xy)
         truth_cycles.append(
             {
@@ -294,6 +309,7 @@ def synthesize_session(
         t_s=np.concatenate(ts),
         shank_angle_deg=np.concatenate(angs),
         sensor_xy_m=np.vstack(xys),
+        shank_rate_deg_s=np.concatenate(rates),
     )
     kin = prepend_standing(kin, standing_s=cfg.standing_s)
     truth_cycles = truth_cycles[1 : cfg.cycles + 1]
@@ -301,7 +317,7 @@ def synthesize_session(
         c["index"] = k
     lead = -float(kin.t_s[0])
     pitch_of = lambda at: float(-np.interp(at, kin.t_s, kin.shank_angle_deg))  # noqa: E731
-    rate = -np.gradient(kin.shank_angle_deg, kin.t_s)
+    rate = -kin.angle_rate_deg_s()
     for c in truth_cycles:
         times = (c["t_toe_off_s"], c["t_heel_strike_s"], c["t_next_toe_off_s"])
         c["shank_pitch_deg"] = [pitch_of(x) for x in times]

@@ -37,6 +37,11 @@ class SegmentKinematics:
     """(n, 2) world position of the sensor point: x forward, y up."""
     heading_deg: np.ndarray | None = None
     """Walking direction (rotation about world up), for turns; 0 when absent."""
+    shank_rate_deg_s: np.ndarray | None = None
+    """The shank angle's rate (deg/s) where the source knows it (the forward model's joint
+    rates); None: differentiated from the angle. A gyroscope measures the rate itself, and a
+    numerical derivative of a sampled angle is biased where the angular acceleration jumps (at
+    toe-off by ~(jump x step)/4: 20 deg/s for 16 000 deg/s^2 on a 5 ms grid)."""
 
     def __post_init__(self) -> None:
         n = len(self.t_s)
@@ -48,6 +53,14 @@ class SegmentKinematics:
             raise InputError("kinematics arrays must share the time base", field="sensor_xy_m")
         if self.heading_deg is not None and len(self.heading_deg) != n:
             raise InputError("heading must share the time base", field="heading_deg")
+        if self.shank_rate_deg_s is not None and len(self.shank_rate_deg_s) != n:
+            raise InputError("the shank rate must share the time base", field="shank_rate_deg_s")
+
+    def angle_rate_deg_s(self) -> np.ndarray:
+        """The shank angle's rate: :attr:`shank_rate_deg_s`, or the angle's derivative."""
+        if self.shank_rate_deg_s is not None:
+            return np.asarray(self.shank_rate_deg_s, dtype=float)
+        return _derivative(self.t_s, np.asarray(self.shank_angle_deg, dtype=float))
 
 
 @dataclass(frozen=True)
@@ -115,9 +128,16 @@ def prepend_standing(
         a5 = 6 * d - 3 * v
         return p0 + a3 * s**3 + a4 * s**4 + a5 * s**5
 
+    def quintic_rate(p0: float, p1: float, v1: float) -> np.ndarray:
+        d = p1 - p0
+        v = v1 * T
+        a3, a4, a5 = 10 * d - 4 * v, -15 * d + 7 * v, 6 * d - 3 * v
+        return (3 * a3 * s**2 + 4 * a4 * s**3 + 5 * a5 * s**4) / T
+
     ang = np.asarray(kin.shank_angle_deg, dtype=float)
     xy = np.asarray(kin.sensor_xy_m, dtype=float)
-    v_ang = _derivative(kin.t_s, ang)[0]
+    rate = kin.angle_rate_deg_s()
+    v_ang = float(rate[0])
     v_xy = _derivative(kin.t_s, xy)[0]
     # standing: shank vertical, the sensor at the same height above the ankle as when walking
     length = _sensor_height_estimate(kin)
@@ -138,6 +158,8 @@ def prepend_standing(
             ]
         ),
         heading_deg=None if head is None else np.concatenate([np.full(n_st + n_tr, head[0]), head]),
+        shank_rate_deg_s=None if kin.shank_rate_deg_s is None else np.concatenate(
+            [np.zeros(n_st), quintic_rate(0.0, ang[0], v_ang), rate]),
     )
 
 
@@ -171,7 +193,7 @@ def imu_from_kinematics(
     xy_in = np.asarray(kin.sensor_xy_m, dtype=float)
     head_in = np.zeros_like(t_in) if kin.heading_deg is None else np.asarray(kin.heading_deg, float)
     acc_in = _derivative(t_in, _derivative(t_in, xy_in))
-    rate_in = _derivative(t_in, theta_in)
+    rate_in = -kin.angle_rate_deg_s()
     head_rate_in = _derivative(t_in, head_in)
 
     n = int(np.floor((t_in[-1] - t_in[0]) * sample_rate_hz + 1e-9)) + 1

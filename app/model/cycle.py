@@ -298,7 +298,13 @@ def result_from_kernel(
         t_end = t_rec[-1]
         t_out = np.arange(0.0, t_end + 1e-12, output_dt_s)
         if t_out[-1] < t_end - 1e-9:
-            t_out = np.append(t_out, t_end)
+            # end on the record's last instant (t4 for a complete cycle, whose end state the
+            # kernel records), moving the last grid point there when it is closer than half
+            # a step: no sliver of an interval for a numerical derivative to blow up
+            if len(t_out) > 1 and t_end - t_out[-1] < 0.5 * output_dt_s:
+                t_out[-1] = t_end
+            else:
+                t_out = np.append(t_out, t_end)
         th_out = np.stack([np.interp(t_out, t_rec, rth[:n, i]) for i in range(6)], axis=1)
         thd_out = np.stack([np.interp(t_out, t_rec, rthd[:n, i]) for i in range(6)], axis=1)
         hip_out = np.stack([np.interp(t_out, t_rec, rhip[:n, i]) for i in range(2)], axis=1)

@@ -1545,6 +1545,19 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                         res[R_THD_END + i] = thd_b[i]
                     pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_HIP, y)
                     res[R_HIPDX] = pos[0] - hip_x0
+                    if nrec < nrec_max and nrec > 0 and t > rec_t[nrec - 1]:
+                        # the trajectory ends at the cycle's end, t4 itself (its state is
+                        # the end state; the ground forces are held from the last step)
+                        rec_t[nrec] = t
+                        for i in range(6):
+                            rec_th[nrec, i] = th_b[i]
+                            rec_thd[nrec, i] = thd_b[i]
+                        rec_hip[nrec, 0] = pos[0] - hip_x0
+                        rec_hip[nrec, 1] = pos[1]
+                        rec_phase[nrec] = rec_phase[nrec - 1]
+                        rec_f[nrec, 0] = rec_f[nrec - 1, 0]
+                        rec_f[nrec, 1] = rec_f[nrec - 1, 1]
+                        nrec += 1
                     res[R_STATUS] = 1.0
                     res[R_MAXKNEE] = maxknee0
                     res[R_MAXKNEE + 1] = maxknee1

@@ -67,6 +67,7 @@ def closed_form_simulate(
         "trajectory": {
             "t_s": t.tolist(),
             "theta_deg": theta.tolist(),
+            "thetadot_deg_s": np.gradient(theta, t, axis=0).tolist(),
             "hip_xy_m": hip.tolist(),
             "phase": ["x"] * t.size,
         },

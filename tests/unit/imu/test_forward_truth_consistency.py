@@ -7,6 +7,8 @@ left is spread over the last double stance only, after the other leg's heel stri
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -92,3 +94,18 @@ def test_a_cycle_no_walkable_cycle_follows_is_drawn_again_so_every_join_stays_ch
     for c, o in zip(truth["cycles"], own, strict=True):
         assert abs(c["shank_pitch_deg"][2] - o["pitch_t2"]) < 0.5
         assert abs(c["shank_pitch_contralateral_hs_deg"] - o["pitch_t3"]) < 0.5
+
+
+def test_a_chained_cycle_starts_where_and_when_the_previous_one_ended(sessions) -> None:
+    """The model's trajectory ends at the toe-off event itself and the session's shank rate is
+    the model's joint rates (a gyroscope measures the rate, it does not difference the angle):
+    the recorded toe-off is the previous cycle's end to the microsecond, and the rate there is
+    the kernel's toe-off state, at the cycle's start and at its end."""
+    truth, _ = sessions[True]
+    cycles = truth["cycles"]
+    for a, b in itertools.pairwise(cycles):
+        assert b["t_toe_off_s"] == pytest.approx(a["t_next_toe_off_s"], abs=1e-6)
+    rate_t0 = [c["shank_pitch_rate_deg_s"][0] - (c["initial_state"]["thetadot_deg_s"][1]
+                                                 - c["initial_state"]["thetadot_deg_s"][0])
+               for c in cycles]
+    assert np.max(np.abs(rate_t0)) < 0.5, rate_t0

@@ -45,12 +45,19 @@ def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
     P = parameter_vector(pilot, REFERENCE_LUMPED, k_afo_nm_per_deg=0.0,
                          afo_side="none", options=options_of({}))
     res, rec = record(pilot, P)
-    want = REF["rec/res"]
+    want = REF["rec/res"].copy()
+    # since 2026-12-24 a complete pass also records its end (the t4 event) as a last sample,
+    # after every sample of the reference
+    n_ref = len(REF["rec/t"])
+    assert int(res[K.R_NREC]) == n_ref + 1 and n_ref > 100
+    want[K.R_NREC] = n_ref + 1
     np.testing.assert_allclose(res[: len(want)], want, rtol=RTOL, atol=ATOL, equal_nan=True)
-    n = int(res[K.R_NREC])
-    assert n == len(REF["rec/t"]) > 100
     for name, arr in zip(REC_NAMES, rec, strict=True):
-        np.testing.assert_allclose(arr[:n], REF[f"rec/{name}"], rtol=RTOL, atol=ATOL)
+        np.testing.assert_allclose(arr[:n_ref], REF[f"rec/{name}"], rtol=RTOL, atol=ATOL)
+    t, th, thd = rec[0], rec[1], rec[2]
+    assert t[n_ref] == res[K.R_T + 4] > t[n_ref - 1]
+    np.testing.assert_array_equal(th[n_ref], res[K.R_TH_END:K.R_TH_END + 6])
+    np.testing.assert_array_equal(thd[n_ref], res[K.R_THD_END:K.R_THD_END + 6])
 
 
 def test_grid_search_reproduces_the_reference(pilot) -> None:
