@@ -1184,6 +1184,22 @@ def _vertical_support(KS, y, qdd0, qdd1, qdd2, qdd3, lam1, lam2):
     return total
 
 
+@njit(cache=True, inline="always")
+def _record(rec_t, rec_th, rec_thd, rec_hip, rec_phase, rec_f, n, t, th, thd, hip_x, hip_y,
+            phase, f_front, f_back):
+    """Write record ``n``: time, the six joint angles and rates, hip position, phase index and
+    the two vertical ground forces."""
+    rec_t[n] = t
+    for i in range(6):
+        rec_th[n, i] = th[i]
+        rec_thd[n, i] = thd[i]
+    rec_hip[n, 0] = hip_x
+    rec_hip[n, 1] = hip_y
+    rec_phase[n] = phase
+    rec_f[n, 0] = f_front
+    rec_f[n, 1] = f_back
+
+
 @njit(cache=True)
 def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_phase, rec_f, res):
     """One gait cycle from the reduced initial state (seed-order angles/rates, rad).
@@ -1313,15 +1329,9 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     res[R_MINCLEAR] = clear
             if nrec < nrec_max:
                 pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_HIP, y)
-                rec_t[nrec] = t
-                for i in range(6):
-                    rec_th[nrec, i] = th[i]
-                    rec_thd[nrec, i] = thd[i]
-                rec_hip[nrec, 0] = pos[0] - hip_x0
-                rec_hip[nrec, 1] = pos[1]
-                rec_phase[nrec] = k
-                rec_f[nrec, 0] = fsup
-                rec_f[nrec, 1] = lam[1] if C[C_TYPE] == TYPE_B else 0.0
+                _record(rec_t, rec_th, rec_thd, rec_hip, rec_phase, rec_f, nrec, t, th, thd,
+                        pos[0] - hip_x0, pos[1], k, fsup,
+                        lam[1] if C[C_TYPE] == TYPE_B else 0.0)
                 nrec += 1
             # ---- work / impulse of the muscle torques (rectangle rule) ----
             for j in range(3):
@@ -1548,15 +1558,9 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     if nrec < nrec_max and nrec > 0 and t > rec_t[nrec - 1]:
                         # the trajectory ends at the cycle's end, t4 itself (its state is
                         # the end state; the ground forces are held from the last step)
-                        rec_t[nrec] = t
-                        for i in range(6):
-                            rec_th[nrec, i] = th_b[i]
-                            rec_thd[nrec, i] = thd_b[i]
-                        rec_hip[nrec, 0] = pos[0] - hip_x0
-                        rec_hip[nrec, 1] = pos[1]
-                        rec_phase[nrec] = rec_phase[nrec - 1]
-                        rec_f[nrec, 0] = rec_f[nrec - 1, 0]
-                        rec_f[nrec, 1] = rec_f[nrec - 1, 1]
+                        _record(rec_t, rec_th, rec_thd, rec_hip, rec_phase, rec_f, nrec, t,
+                                th_b, thd_b, pos[0] - hip_x0, pos[1], rec_phase[nrec - 1],
+                                rec_f[nrec - 1, 0], rec_f[nrec - 1, 1])
                         nrec += 1
                     res[R_STATUS] = 1.0
                     res[R_MAXKNEE] = maxknee0
