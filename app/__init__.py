@@ -1,4 +1,3 @@
 """afogait: PPCLMP gait model, IMU inverse mode and clinical service for AFO wearers."""
 
 __version__ = "0.1.0"
-MODEL_VERSION = "ppclmp-0.1.0"

@@ -37,6 +37,7 @@ from app.db.models import (
     utcnow,
 )
 from app.errors import InputError
+from app.provenance import model_version
 from app.settings import get_settings
 from app.storage import storage_from_settings
 from worker.celery_app import celery_app
@@ -303,6 +304,18 @@ def analyze_cycle(self: Any, analysis_id: str, cycle: dict[str, Any], job: dict[
     log.info("analysis %s cycle %d done in %.1f s", aid, index, time.perf_counter() - t0)
 
 
+def _computed_by(summary: dict[str, Any], aid: uuid.UUID) -> str:
+    """The model version that computed a session's cycles (the analysis row's label, set when
+    the enqueueing API's build is not the one that ran); several builds (a rolling upgrade
+    mid-analysis) are named as such and listed in the summary's ``provenance``."""
+    versions = (summary.get("provenance") or {}).get("model_versions") or [model_version()]
+    if len(versions) > 1:
+        log.warning("analysis %s: cycles computed by %d model builds: %s", aid, len(versions),
+                    ", ".join(versions))
+        return f"mixed ({len(versions)} builds)"
+    return str(versions[0])
+
+
 @celery_app.task(name="afogait.aggregate_session", bind=True, **RETRY)
 def aggregate_session(self: Any, analysis_id: str) -> None:
     from app.analysis.session import summarize_cycles
@@ -323,6 +336,7 @@ def aggregate_session(self: Any, analysis_id: str) -> None:
         summary = summarize_cycles(
             [r.result for r in rows], afo_side=(analysis.parameters or {}).get("afo_side")
         )
+        analysis.model_version = _computed_by(summary, aid)
         assert analysis.session_id is not None
         _insert_once(
             db,
@@ -474,6 +488,7 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
         results = [r.result for r in rows]
         params = analysis.parameters
         now = utcnow()
+        analysis.model_version = model_version()
         analysis.result = finite(
             {
                 "recommendation": recommend(
@@ -526,6 +541,7 @@ def simulate(self: Any, analysis_id: str) -> None:
         if analysis is None or analysis.status != "running":
             return
         now = utcnow()
+        analysis.model_version = model_version()
         analysis.result = finite(doc)
         analysis.status = "succeeded"
         analysis.progress = 100.0

@@ -23,6 +23,8 @@ from typing import Any
 
 from app.errors import InputError
 from app.progress import ProgressCallback, no_progress
+from app.provenance import combined as combined_provenance
+from app.provenance import compute_environment
 
 SI_METRICS: dict[str, tuple[str, str]] = {
     "si_step_length_pct": ("step_length_left_m", "step_length_right_m"),
@@ -118,7 +120,9 @@ def summarize_cycles(cycles: list[dict], afo_side: str | None = None) -> dict:
     Eq. 3-1 to the session means of the left and right step lengths and swing times (the
     seed's Fig. 3-6 is per-cycle SI; both are reported because they differ when the step
     lengths vary). With ``afo_side``, ``basis`` says per metric whether the IMU measured it, its
-    constraints pin it or it is the model's estimate (:func:`summary_basis`).
+    constraints pin it or it is the model's estimate (:func:`summary_basis`). Where the cycles
+    carry ``provenance``, ``provenance`` lists the distinct model versions and environments
+    that computed them (more than one only if a deployment mixed builds).
     """
     included = [c for c in cycles if _enters_summary(c)]
     excluded = [c for c in cycles if not _enters_summary(c)]
@@ -151,6 +155,9 @@ def summarize_cycles(cycles: list[dict], afo_side: str | None = None) -> dict:
     if afo_side is not None:
         summary["basis"] = summary_basis(included, afo_side)
         summary["basis_notes"] = dict(BASIS_NOTES)
+    stamped = [c["provenance"] for c in cycles if isinstance(c.get("provenance"), dict)]
+    if stamped:  # which science build(s) and machine(s) computed the cycles
+        summary["provenance"] = combined_provenance(stamped)
     return summary
 
 
@@ -433,7 +440,9 @@ def analyze_cycle(
     ``model_lumped_parameters`` (the same in ``app.model``'s left/right numbering), ``gait``
     (``simulate``'s metrics; ``None`` if even the best point's cycle is incomplete),
     ``constraint_residuals`` (model minus measurement) with their ``tolerances``, ``measured``
-    and ``solver`` diagnostics; plus ``trajectory`` (``simulate`` shape) when asked.
+    and ``solver`` diagnostics, ``provenance`` (:func:`app.provenance.compute_environment`:
+    the science build and the machine that solved it); plus ``trajectory`` (``simulate``
+    shape) when asked.
     """
     from app.model.inverse import LUMPED_NAMES, CycleTargets, simulate_solution, solve_cycle
 
@@ -488,6 +497,7 @@ def analyze_cycle(
             "contralateral_pitch_residual_deg": solution.extra.get(
                 "contralateral_pitch_residual_deg"),
         },
+        "provenance": dict(compute_environment()),
     }
     if include_trajectory:
         entry["trajectory"] = doc.get("trajectory")

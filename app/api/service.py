@@ -16,7 +16,6 @@ from typing import Any
 import sqlalchemy.exc
 from sqlalchemy.orm import Session
 
-from app import MODEL_VERSION
 from app.api.deps import AUTOCOMMIT
 from app.api.jobs import Dispatcher
 from app.api.problems import ApiError, ServiceUnavailableError
@@ -33,6 +32,7 @@ from app.db.models import (
     utcnow,
 )
 from app.errors import InputError
+from app.provenance import model_version
 from app.schemas.domain import (
     AfoCreate,
     DeviceCreate,
@@ -495,7 +495,7 @@ def accept_upload(
         patient_id=patient.id,
         session_id=session.id,
         kind="session",
-        model_version=MODEL_VERSION,
+        model_version=model_version(),
         parameters={
             "subject": subject_of(patient),
             "k_afo_nm_per_deg": afo.stiffness_nm_per_deg,
@@ -624,7 +624,7 @@ def create_whatif(
         patient_id=patient.id,
         session_id=session_id,
         kind="whatif",
-        model_version=MODEL_VERSION,
+        model_version=model_version(),
         parameters={
             "subject": subject_of(patient),
             "afo_side": patient.afo_side,
@@ -709,7 +709,7 @@ def create_simulation(
         row=Analysis(
             organisation_id=principal.organisation_id,
             kind="simulate",
-            model_version=MODEL_VERSION,
+            model_version=model_version(),
             parameters=data.model_dump(mode="json"),
             n_tasks=1,
         ),

@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session
 
 from app.db.models import CycleResult, SessionSummary
 from app.fhir import METRICS
+from app.provenance import model_version
 from tests.integration.conftest import WorkerProcess
 from tests.service_helpers import PATIENT, make_clinic
 
@@ -111,6 +112,9 @@ def test_uploaded_session_is_analysed_like_afogait_analyze(
     assert results.status_code == 200
     assert differences(normal(results.json()), normal(expected)) == []
     assert doc["n_tasks"] == len(expected["cycles"]) > 0
+    # the analysis names the science build that computed it, as its summary does per machine
+    assert doc["model_version"] == model_version()
+    assert results.json()["summary"]["provenance"]["model_versions"] == [model_version()]
 
     rows = it_db.scalars(
         sa.select(CycleResult).where(CycleResult.analysis_id == uuid.UUID(analysis_id))

@@ -1,0 +1,98 @@
+"""Which build of the science produced a result, and on what kind of machine.
+
+The model changes from week to week (docs/model.md), so a result is labelled with the exact
+science code that computed it, not with the package version alone: :func:`model_version` is
+``ppclmp-<package version>+<fingerprint>``, the fingerprint a SHA-256 over the source of
+``app/model``, ``app/imu`` and ``app/analysis`` (the same bytes in a checkout and in an
+installed wheel, and it changes with any edit there, committed or not).
+
+:func:`compute_environment` adds what else decides the last digits: the numerical libraries'
+versions and the CPU the compiled kernels were built for. Numba compiles for the host CPU, so
+the same inputs give the same numbers on one machine but can differ in the last digits on
+another, and a chaotic gait or the inverse search can amplify that (docs/model.md,
+"Integrators"). Pure Python: imports nothing from the web, database or worker layers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import platform
+import sys
+from functools import cache
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from app import __version__
+
+SCIENCE_PACKAGES: tuple[str, ...] = ("model", "imu", "analysis")
+"""The folders of ``app`` whose source is the science (what a result depends on)."""
+
+FINGERPRINT_HEX = 12
+
+
+def science_fingerprint(root: Path | None = None) -> str:
+    """SHA-256 (first 12 hex digits) over every ``*.py`` file of the science packages under
+    ``root`` (default: this installation's ``app``), each as its relative path and bytes, in
+    sorted order."""
+    base = Path(__file__).resolve().parent if root is None else Path(root)
+    digest = hashlib.sha256()
+    for package in SCIENCE_PACKAGES:
+        for path in sorted((base / package).rglob("*.py")):
+            digest.update(path.relative_to(base).as_posix().encode())
+            digest.update(b"\0")
+            digest.update(path.read_bytes())
+            digest.update(b"\0")
+    return digest.hexdigest()[:FINGERPRINT_HEX]
+
+
+@cache
+def model_version() -> str:
+    """``ppclmp-<package version>+<science fingerprint>``, e.g. ``ppclmp-0.1.0+3f2a...``."""
+    return f"ppclmp-{__version__}+{science_fingerprint()}"
+
+
+def _package_version(name: str) -> str | None:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _kernel_cpu() -> str | None:
+    """The CPU name numba's LLVM compiles the kernels for (``None`` if unavailable)."""
+    try:
+        import llvmlite.binding as llvm
+
+        return str(llvm.get_host_cpu_name())
+    except Exception:
+        return None
+
+
+@cache
+def compute_environment() -> dict[str, Any]:
+    """What computed a result: the model version, Python, numpy / scipy / numba, the
+    machine's architecture and the CPU the kernels were compiled for."""
+    return {
+        "model_version": model_version(),
+        "python": ".".join(str(x) for x in sys.version_info[:3]),
+        "numpy": _package_version("numpy"),
+        "scipy": _package_version("scipy"),
+        "numba": _package_version("numba"),
+        "machine": platform.machine(),
+        "kernel_cpu": _kernel_cpu(),
+    }
+
+
+def combined(environments: list[dict[str, Any]]) -> dict[str, Any]:
+    """Provenance of a result made of parts (a session's cycles): the distinct model versions
+    and the distinct environments, in order of first appearance."""
+    versions: list[str] = []
+    distinct: list[dict[str, Any]] = []
+    for env in environments:
+        version = env.get("model_version")
+        if isinstance(version, str) and version not in versions:
+            versions.append(version)
+        if env not in distinct:
+            distinct.append(env)
+    return {"model_versions": versions, "environments": distinct}
