@@ -1,11 +1,11 @@
 """Round trip of the IMU pipeline on forward-model sessions: `afogait synth` -> extract_cycles.
 
 Prints, per subject / AFO stiffness / noise level / orientation source, the number of cycles
-matched and the median (max) absolute errors of TO, HS, swing time and the shank pitch at TO
-and HS, and, on the same session, the TO error and pitch errors of the rules before
-2026-12-13 (gyroscope toe-off only; the accelerometer path without the ankle-rotation
-correction, the windowed force term, the angular-acceleration term, the gate and the
-stride-tilt correction).
+matched and the median (max) absolute errors of TO, HS, swing time, the shank pitch at TO
+and HS and its rate at TO (what the inverse mode's 10 deg/s bands meet), and, on the same
+session, the TO error and pitch errors of the rules before 2026-12-13 (gyroscope toe-off
+only; the accelerometer path without the ankle-rotation correction, the windowed force term,
+the angular-acceleration term, the gate and the stride-tilt correction).
 Run: .venv/bin/python bench/bench_imu_round_trip.py [--cycles 40] [--scales 1,0.92,1.06]
 [--stiffness 0,3.4,6.9] [--noise 1,2] [--independent-starts]
 
@@ -70,9 +70,10 @@ def main() -> None:
     init = json.loads((DATA / "pilot_afo_left_initial_state.json").read_text())
     print(
         "| subject | k_AFO | noise | pitch from | matched | TO ms | HS ms | swing ms | "
-        "pitch TO deg | pitch HS deg | previous rules: TO ms | pitch TO deg | pitch HS deg |"
+        "pitch TO deg | pitch HS deg | rate TO deg/s | previous rules: TO ms | pitch TO deg | "
+        "pitch HS deg |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for scale in args.scales:
         anth = scaled_pilot(scale)
         for k in args.stiffness:
@@ -125,7 +126,8 @@ def main() -> None:
                         f"{label}{source}{start} | {rt['n_matched']}/{rt['n_truth']} | "
                         f"{fmt(rt['to_s'], 1e3, 0)} | {fmt(rt['hs_s'], 1e3, 0)} | "
                         f"{fmt(rt['swing_s'], 1e3, 0)} | {fmt(rt['pitch_to_deg'], 1, 1)} | "
-                        f"{fmt(rt['pitch_hs_deg'], 1, 1)} | {fmt(ro['to_s'], 1e3, 0)} | "
+                        f"{fmt(rt['pitch_hs_deg'], 1, 1)} | {fmt(rt['rate_to_deg_s'], 1, 0)} | "
+                        f"{fmt(ro['to_s'], 1e3, 0)} | "
                         f"{fmt(ro['pitch_to_deg'], 1, 1)} | {fmt(ro['pitch_hs_deg'], 1, 1)} |",
                         flush=True,
                     )

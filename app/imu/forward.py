@@ -385,7 +385,9 @@ def round_trip_errors(extraction: Any, truth: dict) -> dict[str, Any]:
     """Match detected cycles to the truth by toe-off time and summarise the errors.
 
     Returns the number matched and the median and max absolute errors of the TO and HS
-    times (s), the swing time (s) and the shank pitch at TO/HS/next TO (deg).
+    times (s), the swing time (s), the shank pitch at TO/HS/next TO (deg) and its rate there
+    (deg/s: the inverse mode's 10 deg/s bands; at toe-off the rate changes by 2-8 deg/s per
+    ms, so it carries the toe-off's timing error).
     """
     cycles = truth["cycles"]
     to = np.array([c["t_toe_off_s"] for c in cycles])
@@ -401,9 +403,11 @@ def round_trip_errors(extraction: Any, truth: dict) -> dict[str, Any]:
                 c.t_heel_strike_s - t["t_heel_strike_s"],
                 c.swing_time_s - t["swing_time_s"],
                 *(np.subtract(c.shank_pitch_deg, t["shank_pitch_deg"])),
+                *(np.subtract(c.shank_pitch_rate_deg_s, t["shank_pitch_rate_deg_s"])),
             ]
         )
-    names = ["to_s", "hs_s", "swing_s", "pitch_to_deg", "pitch_hs_deg", "pitch_next_to_deg"]
+    names = ["to_s", "hs_s", "swing_s", "pitch_to_deg", "pitch_hs_deg", "pitch_next_to_deg",
+             "rate_to_deg_s", "rate_hs_deg_s", "rate_next_to_deg_s"]
     err = np.abs(np.array(rows)) if rows else np.zeros((0, len(names)))
     out: dict[str, Any] = {
         "n_truth": len(cycles),
