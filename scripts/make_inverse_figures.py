@@ -240,7 +240,7 @@ def recompare(rows: list[dict], dump: Path) -> list[dict]:
 
 def round_trip(
     subject: dict, k_afo: float, *, cycles: int, workers: int, seed: int, pipeline: bool = True,
-    dump: Path | None = None, contralateral: bool = True,
+    dump: Path | None = None, contralateral: bool = True, sample_rate_hz: float = 100.0,
 ) -> dict:
     """One synthetic session through the inverse mode twice: from the IMU pipeline's
     constraints (``analyze_session`` on the CSV) and from ideal per-cycle constraints
@@ -254,6 +254,7 @@ def round_trip(
         afo_side="left",
         cycles=cycles,
         seed=seed,
+        sample_rate_hz=sample_rate_hz,
     )
     t0 = time.perf_counter()
     synth = synthesize_session(cfg)
@@ -289,6 +290,7 @@ def round_trip(
     return {
         "subject": subject,
         "k_afo_nm_per_deg": k_afo,
+        "sample_rate_hz": sample_rate_hz,
         "n_truth_cycles": len(truth["cycles"]),
         # how the synthesiser strung the cycles (an unchained join's blend makes that cycle's
         # recorded constraints not its own, so the pipeline path is then not a fair test)
@@ -539,10 +541,9 @@ def _cell(err: float | None, target: float, digits: int) -> str:
     return f"{err:+.{digits}f}" + ("" if abs(err) <= target else " ✗")
 
 
-def markdown_report() -> str:
-    """The docs tables from the JSON files this script wrote."""
+def markdown_report(path: Path = FIGURES / "inverse_roundtrip.json") -> str:
+    """The docs tables from the JSON files this script wrote (the round trip's from ``path``)."""
     lines = []
-    path = FIGURES / "inverse_roundtrip.json"
     if path.exists():
         rows = json.loads(path.read_text())
         cols = ["step_length_left_m", "step_length_right_m", "swing_time_left_s",
@@ -710,12 +711,16 @@ def main() -> int:
     parser.add_argument("--dump", type=Path, default=None,
                         help="directory for every condition's truth, constraints and results")
     parser.add_argument("--report", action="store_true", help="print the docs tables and stop")
+    parser.add_argument("--sample-rate", type=float, default=100.0,
+                        help="the synthetic sessions' IMU sample rate (Hz)")
+    parser.add_argument("--out", type=Path, default=FIGURES / "inverse_roundtrip.json",
+                        help="the round trip's JSON (another path: no scatter plots written)")
     parser.add_argument("--recompare", type=Path, default=None, metavar="DUMP_DIR",
                         help="rebuild the JSON's comparisons and the plots from a --dump "
                         "directory of the run that wrote it, then stop")
     args = parser.parse_args()
     if args.report:
-        print(markdown_report())
+        print(markdown_report(args.out))
         return 0
     if args.recompare is not None:
         out_path = FIGURES / "inverse_roundtrip.json"
@@ -725,7 +730,7 @@ def main() -> int:
         return 0
     FIGURES.mkdir(parents=True, exist_ok=True)
     if not args.skip_roundtrip:
-        out_path = FIGURES / "inverse_roundtrip.json"
+        out_path = args.out
         conditions = [(s, k) for s in SUBJECTS for k in STIFFNESSES_NM_PER_DEG]
         chosen = list(range(len(conditions)))
         if args.quick:
@@ -748,6 +753,7 @@ def main() -> int:
                     pipeline=not args.skip_pipeline,
                     dump=args.dump,
                     contralateral=not args.seed_constraints,
+                    sample_rate_hz=args.sample_rate,
                 )
             except Exception as exc:  # report and continue: a condition synth cannot walk
                 row = {"subject": subject, "k_afo_nm_per_deg": k_afo, "error": repr(exc)}
@@ -764,7 +770,8 @@ def main() -> int:
                     brief[mode] = {k: v for k, v in row[mode].items() if k != "per_cycle"}
             print(json.dumps(brief), flush=True)
             out_path.write_text(json.dumps(rows, indent=1))
-        scatter_plots([r for r in rows if "ideal" in r])
+        if out_path == FIGURES / "inverse_roundtrip.json":
+            scatter_plots([r for r in rows if "ideal" in r])
     if not args.skip_table:
         table = table_3_5_conditions(relaxed=args.table_relaxed, wide=args.table_wide)
         (FIGURES / "inverse_table_3_8.json").write_text(json.dumps(table, indent=1))
