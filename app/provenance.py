@@ -7,10 +7,11 @@ science code that computed it, not with the package version alone: :func:`model_
 installed wheel, and it changes with any edit there, committed or not).
 
 :func:`compute_environment` adds what else decides the last digits: the numerical libraries'
-versions and the CPU the compiled kernels were built for. Numba compiles for the host CPU, so
-the same inputs give the same numbers on one machine but can differ in the last digits on
-another, and a chaotic gait or the inverse search can amplify that (docs/model.md,
-"Integrators"). Pure Python: imports nothing from the web, database or worker layers.
+versions, the architecture and the CPU. The floating point below the model is CPU-specific
+(glibc's libm and OpenBLAS select per-CPU code, numba compiles for the host CPU), so the same
+inputs give the same numbers on one machine but can differ in the last digits on another, and
+a chaotic gait or the inverse search can amplify that (docs/model.md, "Integrators"). Pure
+Python: imports nothing from the web, database or worker layers.
 """
 
 from __future__ import annotations
