@@ -29,7 +29,8 @@ minimum towards its flatter side) and refined to sub-sample time by a parabola;
    step-like (at least 150 m/s^3, above half that rate for at most 30 ms) within 0.15 s of the
    gyroscope's toe-off, before the shank starts its forward swing (``s <= 0``) and at least
    80 ms after the other leg's heel strike (the pitch-rate step of
-   :mod:`app.imu.contralateral`, which starts the double stance this toe-off ends), the most
+   :mod:`app.imu.contralateral`, which starts the double stance this toe-off ends; within
+   0.1 s of it when no such heel strike is found), the most
    prominent such fall is the toe-off: the instant the ground stops pushing the leg (the
    seed's resultant-acceleration signal, its reference [114], read at the end of the push-off
    peak rather than at the peak). Without such a fall (smooth or marker-derived data) rule 2
@@ -42,6 +43,7 @@ the strap; the pitch-rate minima are read from the same signal the constraints a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,6 +86,9 @@ class EventConfig:
     gyroscope's toe-off, when that fall is at least ``to_push_off_min_fall_m_s3``; None: the
     gyroscope's toe-off. (0.1 s until 2026-12-24: a stiff AFO that holds the shank still at
     toe-off puts the gyroscope's toe-off up to 0.12 s late, docs/imu.md.)"""
+    to_push_off_unbounded_window_s: float = 0.1
+    """... reaching only this far back when no heel strike of the other leg is found (the
+    window before 2026-12-24), so that a soft contralateral strike's spike is not reached."""
     to_push_off_after_contralateral_s: float | None = 0.08
     """... and no earlier than this after the other leg's heel strike (the largest pitch-rate
     step between the previous heel strike and the gyroscope's toe-off,
@@ -98,6 +103,10 @@ class EventConfig:
 
 
 DEFAULT_EVENTS = EventConfig()
+
+CONTRALATERAL_LOOKBACK_S = 0.6
+"""For the first stride (no previous heel strike): how far before the gyroscope's toe-off
+rule 6's bound looks for the other leg's heel strike."""
 
 
 @dataclass(frozen=True)
@@ -173,6 +182,8 @@ def detect_strides(
     if acc_norm_m_s2 is not None and cfg.to_push_off_window_s is not None:
         fall = _push_off_candidates(np.asarray(acc_norm_m_s2, dtype=float), fs, cfg)
         w_fall = max(round(cfg.to_push_off_window_s * fs), 1)
+        w_unbounded = max(round(min(cfg.to_push_off_unbounded_window_s,
+                                    cfg.to_push_off_window_s) * fs), 1)
     to_t = np.full(n, np.nan)
     hs_t = np.full(n, np.nan)
     to_ok = np.zeros(n, dtype=bool)
@@ -201,8 +212,12 @@ def detect_strides(
                 if swinging.size:
                     hi_f = i + int(swinging[0]) - 1
                 lo_f = i - w_fall
-                if cfg.to_push_off_after_contralateral_s is not None and j > 0:
-                    lo_f = max(lo_f, _after_contralateral(t, rate, hs_t[j - 1], t[i], cfg))
+                if cfg.to_push_off_after_contralateral_s is not None:
+                    bound = _after_contralateral(
+                        t, rate, hs_t[j - 1] if j > 0 else math.nan, t[i], cfg)
+                    # no heel strike of the other leg found: only as far back as before
+                    # 2026-12-24, where its impact spike cannot be reached
+                    lo_f = max(lo_f, i - w_unbounded if bound is None else bound)
                 push_off = _push_off_end(*fall, t, lo_f, hi_f)
                 if push_off is not None:
                     to_t[j] = push_off
@@ -250,23 +265,19 @@ def detect_strides(
 
 def _after_contralateral(
     t: np.ndarray, rate: np.ndarray, prev_hs_s: float, to_s: float, cfg: EventConfig
-) -> int:
+) -> int | None:
     """First sample index at which rule 6 may look for the push-off end:
-    ``to_push_off_after_contralateral_s`` after the other leg's heel strike, searched as
-    :func:`app.imu.contralateral.contralateral_events` does, between the previous heel strike
-    and the gyroscope's toe-off ``to_s`` (0 when none is found)."""
-    if not np.isfinite(prev_hs_s):
-        return 0
+    ``to_push_off_after_contralateral_s`` after the other leg's heel strike, the largest
+    pitch-rate step (:func:`app.imu.contralateral.impact_time`, its default rules and margins)
+    between the previous heel strike (or, for the first stride, ``CONTRALATERAL_LOOKBACK_S``
+    before the gyroscope's toe-off) and the gyroscope's toe-off ``to_s``; None when there is
+    no step of at least ``ContralateralRules.min_drop_deg_s``."""
     rules = ContralateralRules()
-    t_contra, _ = impact_time(
-        t,
-        rate,
-        prev_hs_s + rules.margin_after_heel_strike_s,
-        to_s - rules.margin_before_toe_off_s,
-        rules,
-    )
+    start = (prev_hs_s + rules.margin_after_heel_strike_s if math.isfinite(prev_hs_s)
+             else to_s - CONTRALATERAL_LOOKBACK_S)
+    t_contra, _ = impact_time(t, rate, start, to_s - rules.margin_before_toe_off_s, rules)
     if t_contra is None:
-        return 0
+        return None
     return int(np.searchsorted(t, t_contra + float(cfg.to_push_off_after_contralateral_s)))
 
 

@@ -94,20 +94,27 @@ def test_a_terminal_swing_knock_larger_than_the_heel_strike_impact_is_not_taken(
 
 def test_a_push_off_end_up_to_150_ms_before_the_gyroscope_toe_off_times_it(shank):
     """A stiff AFO can hold the shank still at toe-off, so the pitch-rate minimum comes up to
-    0.12 s after the toe leaves (docs/imu.md); the push-off end still times it."""
+    0.12 s after the toe leaves (docs/imu.md); the push-off end still times it, once the other
+    leg's heel strike (0.3 s before the toe-off here) says where the double stance began."""
     t, rate, to_true, acc = shank
     ends = to_true - 0.12
-    got = detected_to(t, rate, with_push_off(t, acc, ends, fall_s=0.01))
+    r, a = with_contralateral_heel_strike(t, rate, acc, to_true - 0.3)
+    got = detected_to(t, r, with_push_off(t, a, ends, fall_s=0.01))
     assert np.max(np.abs(nearest(ends[1:-1], got))) < 0.008
+    # without that heel strike the search reaches back 0.1 s only: the gyroscope's toe-off
+    gyro = detected_to(t, rate, acc, GYRO_ONLY)
+    np.testing.assert_allclose(detected_to(t, rate, with_push_off(t, acc, ends, fall_s=0.01)),
+                               gyro)
 
 
-def with_contralateral_heel_strike(t, rate, acc, strikes):
-    """The other leg's heel strike as the AFO shank sees it: its pitch rate cut by 100 deg/s
-    within one sample (recovering over 0.1 s) and a sharp 30 m/s^2 spike of |a|."""
+def with_contralateral_heel_strike(t, rate, acc, strikes, drop_deg_s=100.0):
+    """The other leg's heel strike as the AFO shank sees it: its pitch rate cut by
+    ``drop_deg_s`` within one sample (recovering over 0.1 s) and a sharp 30 m/s^2 spike of
+    |a|."""
     r, a = rate.copy(), acc.copy()
     for hs in strikes:
         after = t >= hs
-        r[after] -= 100.0 * np.clip(1.0 - (t[after] - hs) / 0.1, 0.0, None)
+        r[after] -= drop_deg_s * np.clip(1.0 - (t[after] - hs) / 0.1, 0.0, None)
         k = int(np.searchsorted(t, hs))
         a[k : k + 2] += (30.0, 12.0)
     return r, a
@@ -128,3 +135,15 @@ def test_the_other_legs_heel_strike_impact_is_not_a_push_off_end(shank):
     ends = to_true - 0.02
     got = detected_to(t, r, with_push_off(t, a, ends, fall_s=0.01))
     assert np.max(np.abs(nearest(ends[1:-1], got))) < 0.008
+
+
+@pytest.mark.parametrize("drop_deg_s", [25.0, 0.0])
+def test_a_soft_contralateral_heel_strike_leaves_the_window_where_it_was(shank, drop_deg_s):
+    """When the other leg's heel strike leaves no pitch-rate step to bound the search (a soft
+    strike, or none seen), rule 6 looks only 0.1 s back, as before the widening: the spike
+    0.13 s before the toe-off is out of reach."""
+    t, rate, to_true, acc = shank
+    r, a = with_contralateral_heel_strike(t, rate, acc, to_true - 0.13, drop_deg_s=drop_deg_s)
+    gyro = detected_to(t, r, a, GYRO_ONLY)
+    np.testing.assert_allclose(detected_to(t, r, a), gyro)
+    assert np.max(np.abs(nearest(to_true[1:-1], gyro))) < GYRO_TOL_S + 0.005
