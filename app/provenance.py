@@ -1,10 +1,13 @@
 """Which build of the science produced a result, and on what kind of machine.
 
-The model changes from week to week (docs/model.md), so a result is labelled with the exact
-science code that computed it, not with the package version alone: :func:`model_version` is
-``ppclmp-<package version>+<fingerprint>``, the fingerprint a SHA-256 over the source of
+The model changes from week to week (docs/model.md), so a result is labelled with the science
+code that computed it, not with the package version alone: :func:`model_version` is
+``ppclmp-<package version>+<fingerprint>``, the fingerprint a SHA-256 over the Python source of
 ``app/model``, ``app/imu`` and ``app/analysis`` (the same bytes in a checkout and in an
-installed wheel, and it changes with any edit there, committed or not).
+installed wheel, and it changes with any edit there, committed or not; not covered: the rest
+of ``app``, data files and the worker's orchestration). It is taken when this module is first
+imported, with the science modules, so a file replaced under a running process does not
+relabel what that process computes.
 
 :func:`compute_environment` adds what else decides the last digits: the numerical libraries'
 versions, the architecture and the CPU. The floating point below the model is CPU-specific
@@ -40,6 +43,8 @@ def science_fingerprint(root: Path | None = None) -> str:
     digest = hashlib.sha256()
     for package in SCIENCE_PACKAGES:
         for path in sorted((base / package).rglob("*.py")):
+            if not path.is_file():  # e.g. an editor's dangling lock symlink
+                continue
             digest.update(path.relative_to(base).as_posix().encode())
             digest.update(b"\0")
             digest.update(path.read_bytes())
@@ -47,10 +52,13 @@ def science_fingerprint(root: Path | None = None) -> str:
     return digest.hexdigest()[:FINGERPRINT_HEX]
 
 
-@cache
+_MODEL_VERSION = f"ppclmp-{__version__}+{science_fingerprint()}"
+
+
 def model_version() -> str:
-    """``ppclmp-<package version>+<science fingerprint>``, e.g. ``ppclmp-0.1.0+3f2a...``."""
-    return f"ppclmp-{__version__}+{science_fingerprint()}"
+    """``ppclmp-<package version>+<science fingerprint>``, e.g. ``ppclmp-0.1.0+3f2a...``, as
+    of this module's import."""
+    return _MODEL_VERSION
 
 
 def _package_version(name: str) -> str | None:
@@ -60,20 +68,25 @@ def _package_version(name: str) -> str | None:
         return None
 
 
-def _kernel_cpu() -> str | None:
-    """The CPU name numba's LLVM compiles the kernels for (``None`` if unavailable)."""
+def _kernel_target() -> tuple[str | None, str | None, str | None]:
+    """(CPU numba compiles the kernels for, its feature override, the host CPU): the first is
+    ``NUMBA_CPU_NAME`` when set (e.g. ``generic``), else the host's; ``None`` if unavailable
+    (provenance must never fail an analysis)."""
     try:
         import llvmlite.binding as llvm
+        from numba.core import config
 
-        return str(llvm.get_host_cpu_name())
+        host = str(llvm.get_host_cpu_name())
+        return str(config.CPU_NAME or host), (config.CPU_FEATURES or None), host
     except Exception:
-        return None
+        return None, None, None
 
 
 @cache
 def compute_environment() -> dict[str, Any]:
     """What computed a result: the model version, Python, numpy / scipy / numba, the
-    machine's architecture and the CPU the kernels were compiled for."""
+    machine's architecture, the CPU the kernels were compiled for (and any feature override),
+    and the host CPU."""
     return {
         "model_version": model_version(),
         "python": ".".join(str(x) for x in sys.version_info[:3]),
@@ -81,7 +94,8 @@ def compute_environment() -> dict[str, Any]:
         "scipy": _package_version("scipy"),
         "numba": _package_version("numba"),
         "machine": platform.machine(),
-        "kernel_cpu": _kernel_cpu(),
+        **dict(zip(("kernel_cpu", "kernel_cpu_features", "host_cpu"), _kernel_target(),
+                   strict=True)),
     }
 
 

@@ -37,6 +37,7 @@ from app.db.models import (
     utcnow,
 )
 from app.errors import InputError
+from app.provenance import combined as combined_provenance
 from app.provenance import model_version
 from app.settings import get_settings
 from app.storage import storage_from_settings
@@ -305,9 +306,9 @@ def analyze_cycle(self: Any, analysis_id: str, cycle: dict[str, Any], job: dict[
 
 
 def _computed_by(summary: dict[str, Any], aid: uuid.UUID) -> str:
-    """The model version that computed a session's cycles (the analysis row's label, set when
-    the enqueueing API's build is not the one that ran); several builds (a rolling upgrade
-    mid-analysis) are named as such and listed in the summary's ``provenance``."""
+    """The model version that computed a job's parts (a session's cycles, a what-if's points:
+    the analysis row's label, which the enqueueing API set to its own build); several builds
+    (a rolling upgrade mid-analysis) are named as such and listed in the ``provenance``."""
     versions = (summary.get("provenance") or {}).get("model_versions") or [model_version()]
     if len(versions) > 1:
         log.warning("analysis %s: cycles computed by %d model builds: %s", aid, len(versions),
@@ -488,9 +489,12 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
         results = [r.result for r in rows]
         params = analysis.parameters
         now = utcnow()
-        analysis.model_version = model_version()
+        provenance = combined_provenance(
+            [r["provenance"] for r in results if isinstance(r.get("provenance"), dict)])
+        analysis.model_version = _computed_by({"provenance": provenance}, aid)
         analysis.result = finite(
             {
+                "provenance": provenance,
                 "recommendation": recommend(
                     results, params["objective"], params.get("weights"), params.get("calibration")
                 ),

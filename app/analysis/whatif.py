@@ -34,6 +34,7 @@ from app.model.search import (
     fast_search,
 )
 from app.progress import ProgressCallback, no_progress, scaled
+from app.provenance import compute_environment
 
 OBJECTIVES = ("si_step_length", "si_swing_time", "walking_speed", "blend")
 ADAPTATIONS = ("none", "minimal")
@@ -231,6 +232,7 @@ def _point_document(result: Any, k_afo_nm_per_deg: float, found: Any,
                            and result.global_error <= PERIODIC_E_MAX)
     doc["search"] = found.to_dict()
     doc["adaptation"] = adaptation
+    doc["provenance"] = dict(compute_environment())  # the build and machine of this point
     return doc
 
 

@@ -14,6 +14,7 @@ from app import __version__
 from app.analysis.session import summarize_cycles
 from app.provenance import (
     SCIENCE_PACKAGES,
+    _kernel_target,
     combined,
     compute_environment,
     model_version,
@@ -50,6 +51,16 @@ def test_the_environment_names_the_libraries_and_the_kernels_cpu() -> None:
     assert env["numpy"] == np.__version__
     assert env["scipy"] and env["numba"] and env["machine"]
     assert isinstance(env["kernel_cpu"], str) and env["kernel_cpu"]
+    assert env["host_cpu"] and "kernel_cpu_features" in env
+
+
+def test_the_kernel_target_is_numbas_setting_when_it_overrides_the_host(monkeypatch) -> None:
+    from numba.core import config
+
+    monkeypatch.setattr(config, "CPU_NAME", "generic")
+    monkeypatch.setattr(config, "CPU_FEATURES", "")
+    name, features, host = _kernel_target()
+    assert name == "generic" and features is None and host and host != "generic"
 
 
 def test_a_summary_lists_each_build_and_machine_that_computed_its_cycles() -> None:
