@@ -714,7 +714,8 @@ def main() -> int:
     parser.add_argument("--sample-rate", type=float, default=100.0,
                         help="the synthetic sessions' IMU sample rate (Hz)")
     parser.add_argument("--out", type=Path, default=FIGURES / "inverse_roundtrip.json",
-                        help="the round trip's JSON (another path: no scatter plots written)")
+                        help="the round trip's JSON (another path: no scatter plots written; "
+                        "add --skip-table to leave docs/figures alone)")
     parser.add_argument("--recompare", type=Path, default=None, metavar="DUMP_DIR",
                         help="rebuild the JSON's comparisons and the plots from a --dump "
                         "directory of the run that wrote it, then stop")
@@ -723,7 +724,7 @@ def main() -> int:
         print(markdown_report(args.out))
         return 0
     if args.recompare is not None:
-        out_path = FIGURES / "inverse_roundtrip.json"
+        out_path = args.out
         rows = recompare(json.loads(out_path.read_text()), args.recompare)
         out_path.write_text(json.dumps(rows, indent=1))
         scatter_plots([r for r in rows if "ideal" in r])
@@ -770,7 +771,7 @@ def main() -> int:
                     brief[mode] = {k: v for k, v in row[mode].items() if k != "per_cycle"}
             print(json.dumps(brief), flush=True)
             out_path.write_text(json.dumps(rows, indent=1))
-        if out_path == FIGURES / "inverse_roundtrip.json":
+        if out_path.resolve() == (FIGURES / "inverse_roundtrip.json").resolve():
             scatter_plots([r for r in rows if "ideal" in r])
     if not args.skip_table:
         table = table_3_5_conditions(relaxed=args.table_relaxed, wide=args.table_wide)

@@ -292,7 +292,7 @@ def result_from_kernel(
     complete = res[K.R_STATUS] == 1.0
     n = int(res[K.R_NREC])
     events = [None if not np.isfinite(x) else float(x) for x in res[K.R_T:K.R_T + 5]]
-    # ---- trajectory resampled on a uniform grid ----
+    # ---- trajectory resampled on a uniform grid (its last step 0.5-1.5 x output_dt_s) ----
     if n >= 2:
         t_rec = rt[:n]
         t_end = t_rec[-1]

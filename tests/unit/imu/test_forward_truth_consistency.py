@@ -109,3 +109,28 @@ def test_a_chained_cycle_starts_where_and_when_the_previous_one_ended(sessions) 
                                                  - c["initial_state"]["thetadot_deg_s"][0])
                for c in cycles]
     assert np.max(np.abs(rate_t0)) < 0.5, rate_t0
+
+
+def test_the_gyroscope_is_the_rate_of_the_recorded_pitch_across_blended_joins() -> None:
+    """Where a join's mismatch is spread over the last double stance (independent starts: a
+    few degrees and 2-34 deg/s), and over the standing-to-walking transition, the synthetic
+    gyroscope is the time derivative of the recorded pitch: the blend carries the rate with the
+    angle (noise-free, 1 kHz; away from the events, whose kinks a derivative smears)."""
+    from app.imu.synthetic import ImuNoise
+
+    r = synthesize_session(SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male",
+                                       k_afo_nm_per_deg=K_AFO, cycles=6, seed=11,
+                                       chain_pitch=False, noise=ImuNoise.none(),
+                                       sample_rate_hz=1000.0))
+    t = np.asarray(r.session.t_s)
+    gyro = np.asarray(r.session.gyr_deg_s)[:, 1]
+    err = np.abs(np.gradient(np.asarray(r.session.euler_deg)[:, 1], t) - gyro)
+    cycles = r.truth["cycles"]
+    assert max(abs(c["join_mismatch_deg_s"]) for c in cycles[:-1]) > 10  # joins to blend
+    for c in cycles[:-1]:
+        blended = (t > c["t_contralateral_heel_strike_s"] + 0.01) & (
+            t < c["t_next_toe_off_s"] - 0.005)
+        assert err[blended].max() < 8.0  # 33 deg/s if the rate were not blended
+    lead = r.truth["standing_lead_in_s"]
+    transition = (t > lead - 0.99) & (t < lead - 0.01)
+    assert np.abs(gyro[transition]).max() > 100 and err[transition].max() < 1.5
