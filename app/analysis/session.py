@@ -324,9 +324,12 @@ def solve_anchor(
     the best complete candidates to the median targets with their free directions pulled back
     to the prior; when that ends infeasible, the same search runs again from the model's own
     periodic gait for the body and AFO (:func:`app.model.inverse.periodic_prior_vector`) and
-    the better of the two is kept. Every cycle then starts from the same anchor, so a cycle's
-    result does not depend on how many workers ran the session or in which order (the seed's
-    "previous cycle" warm start would chain the cycles and serialise them). Returns ``[]``
+    the better of the two is kept; when that is still infeasible and
+    ``InverseOptions.wide_anchor_retry`` is set, once more from both with four times the
+    candidates (:func:`app.model.inverse.wide_anchor_options`). Every cycle then
+    starts from the same anchor, so a cycle's result does not depend on how many workers ran
+    the session or in which order (the seed's "previous cycle" warm start would chain the
+    cycles and serialise them). Returns ``[]``
     when there are no cycles or nothing completes a cycle.
     """
     from dataclasses import replace
@@ -341,6 +344,7 @@ def solve_anchor(
         prior_vector,
         solve_cycle_with,
         warm_start_at,
+        wide_anchor_options,
     )
 
     if not cycles:
@@ -376,6 +380,14 @@ def solve_anchor(
             )
             if _closer_to_feasible(retry, solution):
                 solution = retry
+        if not solution.feasible and cycle_opts.wide_anchor_retry:
+            # both starts' batches too small for this session's branch: once more with four
+            # times the candidates from both starts (wide_anchor_options; tried only then)
+            starts = [prior_vector()] + ([periodic] if periodic is not None else [])
+            wide = solve_cycle_with(evaluator, anchor_targets, seed=seed, warm_start=starts,
+                                    options=wide_anchor_options(options))
+            if _closer_to_feasible(wide, solution):
+                solution = wide
     if not solution.complete:
         return []
     anchors = [warm_start_at(solution, evaluator, options=cycle_opts)]

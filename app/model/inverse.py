@@ -444,6 +444,22 @@ def anchor_options(options: InverseOptions | None = None) -> InverseOptions:
     )
 
 
+def wide_anchor_options(options: InverseOptions | None = None) -> InverseOptions:
+    """The anchor's last resort, when its search from the prior and from the periodic gait
+    both end infeasible: :func:`anchor_options` with four times the candidates (256 over the
+    box, 1024 at the warm start's parameters), 8 continuation starts and a 6000-run budget.
+    Measured with the push-only knee stop on the 1.90 m / 3.4 N m/deg round-trip session,
+    whose median cycle both searches left 29 bands off: feasible after 1556 runs (0.5 s)."""
+    base = anchor_options(options)
+    return replace(
+        base,
+        n_global=max(base.n_global, 256),
+        n_neighbourhood=max(base.n_neighbourhood, 1024),
+        n_local_starts=max(base.n_local_starts, 8),
+        max_evaluations=max(base.max_evaluations, 6000),
+    )
+
+
 def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
     """The coordinate-wise median cycle of a session (the anchor a session is warm-started from)."""
     if not targets:
@@ -540,6 +556,13 @@ class InverseOptions:
     point, solves again with the seed's six and reports their residuals there
     (``extra["contralateral"] = "relaxed"``); ``"require"`` keeps them as hard constraints;
     ``"ignore"`` drops them (the seed's problem)."""
+    wide_anchor_retry: bool = False
+    """When the session anchor's searches from the prior and from the periodic gait both end
+    infeasible, search once more with :func:`wide_anchor_options` (off by default: on the
+    shipped model it changed two of the 11 round-trip sessions, one better (pipeline 1.62 m /
+    6.9 N m/deg, 33 -> 41 of 41 feasible), one worse (ideal 1.78 m without an AFO, 39 -> 27 of
+    40): a feasible median anchor on another branch than most cycles; with the push-only knee
+    stop it rescues the 1.90 m / 3.4 N m/deg anchor, docs/inverse.md)."""
 
     def step_scale(self) -> np.ndarray:
         """Per-variable scale of the step metric (``1 / sqrt(weight)``), Eq. 3-15 order."""

@@ -37,9 +37,11 @@ def test_group_anchors_are_made_whether_or_not_the_median_anchor_is_feasible(
 
     def fake_solve(evaluator, targets, *, seed, warm_start, options):
         calls.append(targets.stance_time_s)
-        first = len(calls) == 1
-        return SimpleNamespace(complete=True, feasible=median_feasible if first else True,
-                               tag="median" if first else f"group{len(calls) - 1}")
+        on_median = len(calls) == 1  # the median cycle's search (no wide retry by default)
+        feasible = median_feasible if on_median else True
+        return SimpleNamespace(complete=True, feasible=feasible,
+                               violation=0.0 if feasible else 5.0,
+                               tag="median" if on_median else f"group{len(calls) - 1}")
 
     def fake_warm(solution, evaluator, *, options):
         return SimpleNamespace(to_dict=lambda: {"tag": solution.tag})
@@ -50,12 +52,14 @@ def test_group_anchors_are_made_whether_or_not_the_median_anchor_is_feasible(
     anchors = session.solve_anchor(_cycles(16), subject=SUBJECT, k_afo_nm_per_deg=3.4,
                                    afo_side="left")
     assert [a["tag"] for a in anchors] == ["median", "group1", "group2", "group3", "group4"]
-    assert calls[1:] == sorted(calls[1:])  # the groups' medians, shortest stance first
+    groups = calls[1:]
+    assert len(groups) == 4 and groups == sorted(groups)  # shortest stance first
 
 
 def test_no_anchor_when_the_median_cycle_does_not_complete(monkeypatch) -> None:
     monkeypatch.setattr(inverse, "solve_cycle_with",
-                        lambda *a, **k: SimpleNamespace(complete=False, feasible=False))
+                        lambda *a, **k: SimpleNamespace(complete=False, feasible=False,
+                                                        violation=np.inf))
     monkeypatch.setattr(inverse, "periodic_prior_vector", lambda *a, **k: None)
     assert session.solve_anchor(_cycles(8), subject=SUBJECT, k_afo_nm_per_deg=3.4,
                                 afo_side="left") == []
@@ -120,3 +124,34 @@ def test_the_second_start_is_kept_by_the_solvers_own_violation_measure() -> None
     assert session._closer_to_feasible(one_far, incomplete)
     assert not session._closer_to_feasible(incomplete, one_far)
     assert not session._closer_to_feasible(feasible, feasible)
+
+
+@pytest.mark.parametrize("retry", [True, False])
+def test_an_anchor_both_starts_miss_is_searched_once_more_with_a_wider_batch(
+    monkeypatch, retry: bool
+) -> None:
+    """With InverseOptions.wide_anchor_retry, prior and periodic gait both infeasible: a third
+    search from both, with inverse.wide_anchor_options (four times the candidates), and its
+    result is kept when it is nearer feasible. Without it (the default) no third search."""
+    seen: list[tuple[int, int]] = []
+
+    def fake_solve(evaluator, targets, *, seed, warm_start, options):
+        seen.append((len(warm_start), options.n_neighbourhood))
+        wide = options.n_neighbourhood >= 1024
+        return SimpleNamespace(complete=True, feasible=wide, violation=0.0 if wide else 9.0,
+                               tag="wide" if wide else "narrow")
+
+    monkeypatch.setattr(inverse, "solve_cycle_with", fake_solve)
+    monkeypatch.setattr(inverse, "warm_start_at",
+                        lambda solution, evaluator, *, options: SimpleNamespace(
+                            to_dict=lambda: {"tag": solution.tag}))
+    monkeypatch.setattr(inverse, "periodic_prior_vector", lambda *a, **k: inverse.prior_vector())
+    anchors = session.solve_anchor(_cycles(3), subject=SUBJECT, k_afo_nm_per_deg=3.4,
+                                   afo_side="left",
+                                   options=inverse.InverseOptions(wide_anchor_retry=retry))
+    if not retry:
+        assert anchors[0]["tag"] == "narrow" and seen == [(1, 256), (1, 256)]
+        return
+    assert anchors[0]["tag"] == "wide"
+    assert seen[:3] == [(1, 256), (1, 256), (2, 1024)]  # prior, periodic, then both, wider
+    assert inverse.wide_anchor_options().n_local_starts == 8
