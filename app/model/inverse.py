@@ -426,22 +426,26 @@ def periodic_prior_vector(
             *(float(defaults[n]) for n in LUMPED_NAMES)]
 
 
+def _with_at_least(opts: InverseOptions, n_global: int, n_neighbourhood: int,
+                   n_local_starts: int, max_evaluations: int) -> InverseOptions:
+    """``opts`` with its search effort raised to at least these figures, no energy stage."""
+    return replace(
+        opts,
+        n_global=max(opts.n_global, n_global),
+        n_neighbourhood=max(opts.n_neighbourhood, n_neighbourhood),
+        n_local_starts=max(opts.n_local_starts, n_local_starts),
+        max_evaluations=max(opts.max_evaluations, max_evaluations),
+        minimize_energy=False,
+    )
+
+
 def anchor_options(options: InverseOptions | None = None) -> InverseOptions:
     """The search used for a session's anchor (no warm start yet): a larger global batch
     (256 initial-condition candidates at the warm start's lumped parameters plus 64 over the
     whole box), up to 4 continuation starts, the null-space pull towards the prior, a larger
     budget, and no energy stage: the anchor is a warm start, best left near the prior rather
     than at the low-energy edge of the feasible set."""
-
-    opts = options or InverseOptions()
-    return replace(
-        opts,
-        n_global=max(opts.n_global, 64),
-        n_neighbourhood=max(opts.n_neighbourhood, 256),
-        n_local_starts=max(opts.n_local_starts, 4),
-        max_evaluations=max(opts.max_evaluations, 1200),
-        minimize_energy=False,
-    )
+    return _with_at_least(options or InverseOptions(), 64, 256, 4, 1200)
 
 
 def wide_anchor_options(options: InverseOptions | None = None) -> InverseOptions:
@@ -450,14 +454,7 @@ def wide_anchor_options(options: InverseOptions | None = None) -> InverseOptions
     box, 1024 at the warm start's parameters), 8 continuation starts and a 6000-run budget.
     Measured with the push-only knee stop on the 1.90 m / 3.4 N m/deg round-trip session,
     whose median cycle both searches left 29 bands off: feasible after 1556 runs (0.5 s)."""
-    base = anchor_options(options)
-    return replace(
-        base,
-        n_global=max(base.n_global, 256),
-        n_neighbourhood=max(base.n_neighbourhood, 1024),
-        n_local_starts=max(base.n_local_starts, 8),
-        max_evaluations=max(base.max_evaluations, 6000),
-    )
+    return _with_at_least(anchor_options(options), 256, 1024, 8, 6000)
 
 
 def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
