@@ -101,19 +101,23 @@ def _hermite_rate(u: np.ndarray) -> np.ndarray:
     return u * u * (u - 1.0)
 
 
+def _join_progress(t: np.ndarray, start_s: float) -> tuple[np.ndarray, float]:
+    """(u, span): the blend's progress from ``start_s`` (0) to the end of ``t`` (1), clipped."""
+    span = max(float(t[-1]) - start_s, 1e-6)
+    return np.clip((t - start_s) / span, 0.0, 1.0), span
+
+
 def _join_weights(t: np.ndarray, start_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Weights that spread a join's value and rate mismatch over ``t`` from ``start_s`` to the
     end: the value's (smoothstep, 0 -> 1) and the rate's (cubic Hermite, in s)."""
-    span = max(float(t[-1]) - start_s, 1e-6)
-    u = (t - start_s) / span
+    u, span = _join_progress(t, start_s)
     return _smoothstep(u), span * _hermite_rate(u)
 
 
 def _join_weight_rates(t: np.ndarray, start_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Time derivatives of :func:`_join_weights` (1/s and dimensionless), so that a blended
     angle's rate is blended consistently: 6u(1-u)/span and 3u^2 - 2u."""
-    span = max(float(t[-1]) - start_s, 1e-6)
-    u = np.clip((t - start_s) / span, 0.0, 1.0)
+    u, span = _join_progress(t, start_s)
     return 6.0 * u * (1.0 - u) / span, u * (3.0 * u - 2.0)
 
 

@@ -118,20 +118,19 @@ def prepend_standing(
     s = 1.0 - tau / (n_tr * dt)  # 0 at the start of the transition, -> 1 at the first sample
     T = n_tr * dt
 
-    def quintic(p0: float, p1: float, v1: float) -> np.ndarray:
-        # rest at s=0 (position p0, zero velocity and acceleration); p1, v1, zero accel at s=1
+    def quintic_coefficients(p0: float, p1: float, v1: float) -> tuple[float, float, float]:
+        # rest at s=0 (position p0, zero velocity and acceleration); p1, v1, zero accel at s=1:
+        # h(s) = a3 s^3 + a4 s^4 + a5 s^5 with h(1)=d, h'(1)=v, h''(1)=0
         d = p1 - p0
         v = v1 * T
-        # h(s) = a3 s^3 + a4 s^4 + a5 s^5 with h(1)=d, h'(1)=v, h''(1)=0
-        a3 = 10 * d - 4 * v
-        a4 = -15 * d + 7 * v
-        a5 = 6 * d - 3 * v
+        return 10 * d - 4 * v, -15 * d + 7 * v, 6 * d - 3 * v
+
+    def quintic(p0: float, p1: float, v1: float) -> np.ndarray:
+        a3, a4, a5 = quintic_coefficients(p0, p1, v1)
         return p0 + a3 * s**3 + a4 * s**4 + a5 * s**5
 
     def quintic_rate(p0: float, p1: float, v1: float) -> np.ndarray:
-        d = p1 - p0
-        v = v1 * T
-        a3, a4, a5 = 10 * d - 4 * v, -15 * d + 7 * v, 6 * d - 3 * v
+        a3, a4, a5 = quintic_coefficients(p0, p1, v1)
         return (3 * a3 * s**2 + 4 * a4 * s**3 + 5 * a5 * s**4) / T
 
     ang = np.asarray(kin.shank_angle_deg, dtype=float)

@@ -631,15 +631,13 @@ def scaled_residuals(
 def _scale(
     features: np.ndarray, complete: np.ndarray, measured: np.ndarray, tol: np.ndarray
 ) -> np.ndarray:
-    scaled = (np.atleast_2d(features) - measured) / tol
-    scaled = np.where(np.asarray(complete)[:, None], scaled, INCOMPLETE_PENALTY)
-    return np.nan_to_num(scaled, nan=INCOMPLETE_PENALTY, posinf=INCOMPLETE_PENALTY,
-                         neginf=-INCOMPLETE_PENALTY)
+    scaled = _scale_residuals(np.atleast_2d(features) - measured, tol)
+    return np.where(np.asarray(complete)[:, None], scaled, INCOMPLETE_PENALTY)
 
 
 def _scale_residuals(residuals: np.ndarray, tolerances: np.ndarray) -> np.ndarray:
     """Residuals in tolerance bands, NaN (a feature the model did not reach) as
-    :data:`INCOMPLETE_PENALTY`, as :func:`_scale` treats them."""
+    :data:`INCOMPLETE_PENALTY` (the rows of :func:`_scale` for complete cycles)."""
     scaled = np.asarray(residuals, dtype=float) / np.asarray(tolerances, dtype=float)
     return np.nan_to_num(scaled, nan=INCOMPLETE_PENALTY, posinf=INCOMPLETE_PENALTY,
                          neginf=-INCOMPLETE_PENALTY)
