@@ -88,11 +88,17 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
 
     With ``contralateral`` each cycle also carries ``double_stance_2_s`` (model t4 - t3, the
     other leg's heel strike to the AFO toe-off) and ``shank_pitch_contralateral_hs_deg`` (the
-    AFO shank's pitch at t3): the optional seventh and eighth constraints, exact here as the
-    other six are."""
+    AFO shank's pitch at t3) and ``shank_pitch_mid_support_deg`` (the AFO shank's pitch
+    halfway from t1 to t3): the optional seventh, eighth and ninth constraints, exact here as
+    the other six are."""
     from app.model.anthropometry import Anthropometry as Anth
     from app.model.cycle import simulate
-    from app.model.inverse import LUMPED_NAMES, CycleTargets, ModelEvaluator
+    from app.model.inverse import (
+        LUMPED_NAMES,
+        MID_SUPPORT_FRACTION,
+        CycleTargets,
+        ModelEvaluator,
+    )
     from app.model.parameters import LumpedParameters
 
     anth = Anth.from_dict(truth["anthropometry"])
@@ -124,9 +130,11 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
         seed_lp = seed_side_from_model(lp, truth["afo_side"])
         x += [seed_lp[n] for n in LUMPED_NAMES]
         p3 = float(np.interp(t3, t, pitch))
+        pm = float(np.interp(t1 + MID_SUPPORT_FRACTION * (t3 - t1), t, pitch))
         probe = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
                              (rate[0], rate[i1], rate[-1]), double_stance_2_s=t4 - t3,
-                             shank_pitch_contralateral_hs_deg=p3)
+                             shank_pitch_contralateral_hs_deg=p3,
+                             shank_pitch_mid_support_deg=pm)
         ev = ModelEvaluator(anth, probe, k_afo_nm_per_deg=truth["k_afo_nm_per_deg"],
                             afo_side=truth["afo_side"])
         at_events = ev(np.array([x]))
@@ -136,6 +144,7 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
             # heel-strike impact, ``hs_rate_mode``) and at t4 (the toe-off event itself)
             p1, r1, pitch[-1], rate[-1] = at_events.features[0, 2:6]
             p3 = float(at_events.features[0, 7])  # the kernel's state at the impact
+            pm = float(at_events.features[0, 8])  # the solver's records
         out.append(
             {
                 "index": c["index"],
@@ -147,8 +156,8 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
                 "shank_pitch_deg": [pitch[0], p1, pitch[-1]],
                 "shank_pitch_rate_deg_s": [rate[0], r1, rate[-1]],
                 "quality": {"source": "ideal"},
-                **({"double_stance_2_s": t4 - t3, "shank_pitch_contralateral_hs_deg": p3}
-                   if contralateral else {}),
+                **({"double_stance_2_s": t4 - t3, "shank_pitch_contralateral_hs_deg": p3,
+                    "shank_pitch_mid_support_deg": pm} if contralateral else {}),
             }
         )
     return out

@@ -261,17 +261,18 @@ def prepare_session(
 
     With ``contralateral`` (the default; a departure from the seed, docs/inverse.md
     "Contralateral heel strike") every cycle also gets ``contralateral`` =
-    ``{t_heel_strike_s, shank_pitch_deg, quality}``: the other leg's heel strike inside the AFO
-    stance as the AFO shank's gyroscope sees it and the AFO shank's pitch then
-    (``app.imu.contralateral``; None when not found), which
-    :class:`app.model.inverse.CycleTargets` turns into a seventh constraint on the last double
-    stance and an eighth on the pitch.
+    ``{t_heel_strike_s, shank_pitch_deg, shank_pitch_mid_support_deg, quality}``: the other
+    leg's heel strike inside the AFO stance as the AFO shank's gyroscope sees it, the AFO
+    shank's pitch then and halfway there from the AFO heel strike (``app.imu.contralateral``;
+    None when not found), which :class:`app.model.inverse.CycleTargets` turns into a seventh
+    constraint on the last double stance, an eighth and a ninth on the pitch.
 
     Raises :class:`~app.errors.InputError` (from ``app.imu``) on bad input.
     """
     from app.imu.contralateral import session_contralateral_events
     from app.imu.io import load_session
     from app.imu.pipeline import extract_cycles
+    from app.model.inverse import MID_SUPPORT_FRACTION
 
     _check_afo_side(afo_side)
     session = load_session(raw, source_name=source_name, content_type=content_type)
@@ -280,7 +281,8 @@ def prepare_session(
     if contralateral:
         pitch = getattr(extraction, "pitch", None)
         events = session_contralateral_events(
-            session, cycles, pitch_deg=None if pitch is None else pitch.pitch_deg)
+            session, cycles, pitch_deg=None if pitch is None else pitch.pitch_deg,
+            mid_support_fraction=MID_SUPPORT_FRACTION)
         for c, ev in zip(cycles, events, strict=True):
             c["contralateral"] = ev.to_dict()
     metadata: dict[str, Any] = {}
@@ -356,6 +358,8 @@ def solve_anchor(
         t = CycleTargets.from_mapping(c) if not isinstance(c, CycleTargets) else c
         if cycle_opts.contralateral == "ignore":
             t = t.without_contralateral()
+        if cycle_opts.mid_support == "ignore":
+            t = t.without_mid_support()
         return t
 
     anchor_targets = median_targets([targets_of(c) for c in cycles])
@@ -380,10 +384,21 @@ def solve_anchor(
             )
             if _closer_to_feasible(retry, solution):
                 solution = retry
+        starts = [prior_vector()] + ([periodic] if periodic is not None else [])
+        for extra in range(1, cycle_opts.anchor_seed_retries + 1):
+            # the candidate batches of the next seeds (measured: on one session the median
+            # anchor ended 2 000 bands off with seeds 1 and 2 and 1.8 with seed 0, and the
+            # session got 4 / 5 feasible cycles of 34 against 33)
+            for start in starts:
+                if solution.feasible:
+                    break
+                retry = solve_cycle_with(evaluator, anchor_targets, seed=seed + extra,
+                                         warm_start=[start], options=opts)
+                if _closer_to_feasible(retry, solution):
+                    solution = retry
         if not solution.feasible and cycle_opts.wide_anchor_retry:
             # both starts' batches too small for this session's branch: once more with four
             # times the candidates from both starts (wide_anchor_options; tried only then)
-            starts = [prior_vector()] + ([periodic] if periodic is not None else [])
             wide = solve_cycle_with(evaluator, anchor_targets, seed=seed, warm_start=starts,
                                     options=wide_anchor_options(options))
             if _closer_to_feasible(wide, solution):
@@ -410,15 +425,21 @@ def solve_anchor(
         extra = solve_cycle_with(
             group_eval, group_targets, seed=seed, warm_start=[anchors[0]], options=group_opts,
         )
-        if (not extra.feasible and group_targets.double_stance_2_s is not None
-                and cycle_opts.contralateral != "require"):
-            # as solve_cycle does for a cycle: relaxed to the seed's six constraints; the
-            # anchor still ships all its features (a warm start need not be feasible)
-            six = group_targets.without_contralateral()
+        relaxed = []
+        if group_targets.double_stance_2_s is not None and cycle_opts.contralateral != "require":
+            # as solve_cycle does for a cycle: relaxed without the ninth constraint, then to
+            # the seed's six; the anchor still ships all its features (a warm start need not
+            # be feasible)
+            if group_targets.shank_pitch_mid_support_deg is not None:
+                relaxed.append(group_targets.without_mid_support())
+            relaxed.append(group_targets.without_contralateral())
+        for fewer in relaxed:
+            if extra.feasible:
+                break
             extra = solve_cycle_with(
-                ModelEvaluator(anthropometry, six, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                ModelEvaluator(anthropometry, fewer, k_afo_nm_per_deg=k_afo_nm_per_deg,
                                afo_side=afo_side),
-                six, seed=seed, warm_start=[anchors[0]], options=group_opts,
+                fewer, seed=seed, warm_start=[anchors[0]], options=group_opts,
             )
         if extra.feasible:
             anchors.append(warm_start_at(extra, group_eval, options=cycle_opts))
@@ -508,6 +529,9 @@ def analyze_cycle(
             "contralateral_residual_s": solution.extra.get("contralateral_residual_s"),
             "contralateral_pitch_residual_deg": solution.extra.get(
                 "contralateral_pitch_residual_deg"),
+            "mid_support_pitch": solution.extra.get("mid_support_pitch"),
+            "mid_support_pitch_residual_deg": solution.extra.get(
+                "mid_support_pitch_residual_deg"),
         },
         "provenance": dict(compute_environment()),
     }

@@ -54,18 +54,23 @@ class ContralateralRules:
 class ContralateralEvents:
     """The other leg's heel strike inside one AFO stance (session seconds; None: not found)
     and the AFO shank's pitch then (deg, Eq. 3-7 sign; None when not found or no pitch trace
-    was given)."""
+    was given), and, when asked for, the AFO shank's pitch at a fraction of the way from the
+    AFO heel strike to that heel strike (``shank_pitch_mid_support_deg``)."""
 
     t_heel_strike_s: float | None
     quality: dict[str, float]
     shank_pitch_deg: float | None = None
+    shank_pitch_mid_support_deg: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "t_heel_strike_s": self.t_heel_strike_s,
             "shank_pitch_deg": self.shank_pitch_deg,
             "quality": dict(self.quality),
         }
+        if self.shank_pitch_mid_support_deg is not None:
+            out["shank_pitch_mid_support_deg"] = self.shank_pitch_mid_support_deg
+        return out
 
 
 def impact_time(t: np.ndarray, rate: np.ndarray, a: float, b: float,
@@ -123,6 +128,7 @@ def session_contralateral_events(
     rules: ContralateralRules | None = None,
     *,
     pitch_deg: Sequence[float] | np.ndarray | None = None,
+    mid_support_fraction: float | None = None,
 ) -> list[ContralateralEvents]:
     """:func:`contralateral_events` for every AFO cycle (``CycleConstraints.to_dict()`` rows)
     of an :class:`~app.imu.session.ImuSession` (gyroscope axis 1: the pitch rate).
@@ -130,7 +136,9 @@ def session_contralateral_events(
     ``pitch_deg``: the session's shank-pitch estimate on ``session.t_s`` (the one the cycles'
     constraints were read from, ``app.imu.pipeline``); with it each found heel strike also gets
     the AFO shank's pitch at that instant (linear interpolation; the pitch is continuous across
-    the impact, only its rate jumps)."""
+    the impact, only its rate jumps); with ``mid_support_fraction`` f as well, the pitch at
+    ``t_hs + f (t_contralateral_hs - t_hs)`` (the inverse mode's ninth constraint,
+    ``app.model.inverse.MID_SUPPORT_FRACTION``)."""
     t = np.asarray(session.t_s, dtype=float)
     rate = np.asarray(session.gyr_deg_s, dtype=float)[:, 1]
     pitch = None if pitch_deg is None else np.asarray(pitch_deg, dtype=float)
@@ -145,5 +153,8 @@ def session_contralateral_events(
         ev = contralateral_events(t, rate, hs, to, rules)
         if pitch is not None and ev.t_heel_strike_s is not None:
             ev = replace(ev, shank_pitch_deg=float(np.interp(ev.t_heel_strike_s, t, pitch)))
+            if mid_support_fraction is not None:
+                at = hs + mid_support_fraction * (ev.t_heel_strike_s - hs)
+                ev = replace(ev, shank_pitch_mid_support_deg=float(np.interp(at, t, pitch)))
         out.append(ev)
     return out

@@ -33,6 +33,10 @@ Constraints (all residuals are *model minus measurement*, signed):
   theta|``), which only served to reconcile its two sign conventions (Table 3-2 vs 3-5) and
   would accept a mirrored pitch; here both sides use the interface convention (Eq. 3-7,
   positive when the shank's top leans forward) and the difference is signed.
+- Departures from the seed, when measured (:data:`CONTRALATERAL_RESIDUAL_NAMES`): the AFO leg's
+  last double stance from the other leg's heel strike t3 (the AFO shank sees its impact), the
+  AFO shank's pitch at t3, and (for the session's anchors, :attr:`InverseOptions.mid_support`)
+  the AFO shank's pitch halfway between t1 and t3.
 
 Bounds: Table 3-2 in the interface sign convention (hip flexion, knee flexion and ankle
 dorsiflexion positive). Table 3-2's ranges of the *measured* pitch, (-75, -25) deg and
@@ -132,18 +136,27 @@ RESIDUAL_NAMES: tuple[str, ...] = (
 CONTRALATERAL_RESIDUAL_NAMES: tuple[str, ...] = (
     "double_stance_2_s",
     "shank_pitch_contralateral_hs_deg",
+    "shank_pitch_mid_support_deg",
 )
 """The optional constraints at the other leg's heel strike (departures from the seed; seen by
 the AFO shank's IMU as an impact, ``app.imu.contralateral``): the seventh, the AFO leg's last
 double stance, from that heel strike to the AFO leg's next toe-off (model t4 - t3 minus the
 measurement); the eighth, the AFO shank's pitch at that heel strike (the AFO leg is the
 straight stance leg then, so its pitch and the closed chain fix the other leg's step: about
-0.03 m per degree, docs/inverse.md "Contralateral heel strike"). Present only when the cycle's
-targets carry them (:attr:`CycleTargets.double_stance_2_s`,
-:attr:`CycleTargets.shank_pitch_contralateral_hs_deg`)."""
+0.03 m per degree, docs/inverse.md "Contralateral heel strike"); the ninth, the AFO shank's
+pitch part of the way (in time, :data:`MID_SUPPORT_FRACTION`) from the AFO heel strike to that
+heel strike, where the AFO leg is while the other leg pushes off and swings (docs/inverse.md
+"The ninth constraint"). Present only when the cycle's targets carry them
+(:attr:`CycleTargets.double_stance_2_s`, :attr:`CycleTargets.shank_pitch_contralateral_hs_deg`,
+:attr:`CycleTargets.shank_pitch_mid_support_deg`)."""
 
 ALL_RESIDUAL_NAMES: tuple[str, ...] = RESIDUAL_NAMES + CONTRALATERAL_RESIDUAL_NAMES
-"""Every residual a cycle may have, in order; a cycle has the first 6, 7 or all 8."""
+"""Every residual a cycle may have, in order; a cycle has the first 6, 7, 8 or all 9."""
+
+MID_SUPPORT_FRACTION: float = 0.5
+"""Where between the AFO heel strike t1 (0) and the other leg's heel strike t3 (1) the ninth
+constraint reads the AFO shank's pitch: the same fraction of the IMU's events
+(``app.imu.contralateral``) and of the model's own."""
 
 MEASURED_PITCH_RANGE_DEG: tuple[float, float] = (25.0, 75.0)
 """Table 3-2's theta(t0) range (-75, -25) deg in the Eq. 3-7 sign convention."""
@@ -262,6 +275,10 @@ class CycleTargets:
     shank_pitch_contralateral_hs_deg: float | None = None
     """Optional (not in the seed; needs :attr:`double_stance_2_s`): the AFO shank's pitch at the
     other leg's heel strike; when given it is an eighth constraint."""
+    shank_pitch_mid_support_deg: float | None = None
+    """Optional (not in the seed; needs :attr:`shank_pitch_contralateral_hs_deg`): the AFO
+    shank's pitch at :data:`MID_SUPPORT_FRACTION` of the way from the AFO heel strike to the
+    other leg's heel strike; when given it is a ninth constraint."""
 
     def __post_init__(self) -> None:
         for name in ("swing_time_s", "stance_time_s"):
@@ -272,15 +289,24 @@ class CycleTargets:
         if ds2 is not None and not (math.isfinite(ds2) and 0.0 < ds2 < self.stance_time_s):
             raise InputError(f"{ds2} s is not inside the stance (0, {self.stance_time_s}) s",
                              field="double_stance_2_s")
-        p3 = self.shank_pitch_contralateral_hs_deg
-        if p3 is not None:
-            if ds2 is None:
-                raise InputError("the pitch at the other leg's heel strike needs that heel "
-                                 "strike's double_stance_2_s",
-                                 field="shank_pitch_contralateral_hs_deg")
-            if not (math.isfinite(p3) and abs(p3) <= 120.0):
-                raise InputError(f"{p3} deg is not a finite pitch within +/-120 deg",
-                                 field="shank_pitch_contralateral_hs_deg")
+        # each optional pitch needs the constraint before it (the eighth the seventh's heel
+        # strike, the ninth the eighth)
+        for name, needs, what in (
+            ("shank_pitch_contralateral_hs_deg", ds2,
+             "the pitch at the other leg's heel strike needs that heel strike's "
+             "double_stance_2_s"),
+            ("shank_pitch_mid_support_deg", self.shank_pitch_contralateral_hs_deg,
+             "the pitch between the heel strikes needs the pitch at the other leg's heel "
+             "strike (shank_pitch_contralateral_hs_deg)"),
+        ):
+            pitch = getattr(self, name)
+            if pitch is None:
+                continue
+            if needs is None:
+                raise InputError(what, field=name)
+            if not (math.isfinite(pitch) and abs(pitch) <= 120.0):
+                raise InputError(f"{pitch} deg is not a finite pitch within +/-120 deg",
+                                 field=name)
         for name in ("shank_pitch_deg", "shank_pitch_rate_deg_s"):
             values = getattr(self, name)
             if len(values) != 3 or not all(math.isfinite(v) for v in values):
@@ -294,14 +320,20 @@ class CycleTargets:
 
     def without_contralateral(self) -> CycleTargets:
         """The seed's six constraints of this cycle (the contralateral ones dropped)."""
-        return replace(self, double_stance_2_s=None, shank_pitch_contralateral_hs_deg=None)
+        return replace(self, double_stance_2_s=None, shank_pitch_contralateral_hs_deg=None,
+                       shank_pitch_mid_support_deg=None)
+
+    def without_mid_support(self) -> CycleTargets:
+        """This cycle's constraints without the ninth (the pitch between the heel strikes)."""
+        return replace(self, shank_pitch_mid_support_deg=None)
 
     @property
     def residual_names(self) -> tuple[str, ...]:
         """The names of this cycle's residuals (:data:`RESIDUAL_NAMES`, plus the contralateral
         ones when measured)."""
-        n = (self.double_stance_2_s is not None) + (self.shank_pitch_contralateral_hs_deg
-                                                    is not None)
+        n = sum(v is not None for v in (self.double_stance_2_s,
+                                        self.shank_pitch_contralateral_hs_deg,
+                                        self.shank_pitch_mid_support_deg))
         return ALL_RESIDUAL_NAMES[: len(RESIDUAL_NAMES) + n]
 
     @classmethod
@@ -310,7 +342,9 @@ class CycleTargets:
         ``double_stance_2_s`` number, or a ``contralateral`` mapping with ``t_heel_strike_s``
         (``app.analysis.session.prepare_session``: then ``t_next_toe_off_s`` minus it), gives
         the optional seventh constraint; a ``shank_pitch_contralateral_hs_deg`` number, or the
-        ``contralateral`` mapping's ``shank_pitch_deg``, the eighth."""
+        ``contralateral`` mapping's ``shank_pitch_deg``, the eighth; a
+        ``shank_pitch_mid_support_deg`` number, or the mapping's ``shank_pitch_mid_support_deg``,
+        the ninth."""
         missing = [
             k
             for k in ("swing_time_s", "stance_time_s", "shank_pitch_deg", "shank_pitch_rate_deg_s")
@@ -322,8 +356,11 @@ class CycleTargets:
         contra = cycle.get("contralateral")
         contra_hs = contra.get("t_heel_strike_s") if isinstance(contra, Mapping) else None
         p3 = cycle.get("shank_pitch_contralateral_hs_deg")
+        pm = cycle.get("shank_pitch_mid_support_deg")
         if p3 is None and contra_hs is not None:
             p3 = contra.get("shank_pitch_deg")  # type: ignore[union-attr]
+        if pm is None and contra_hs is not None:
+            pm = contra.get("shank_pitch_mid_support_deg")  # type: ignore[union-attr]
         if ds2 is None and contra_hs is not None:
             if cycle.get("t_next_toe_off_s") is None:
                 raise InputError("a contralateral heel strike needs t_next_toe_off_s",
@@ -342,6 +379,7 @@ class CycleTargets:
                 index=int(cycle.get("index", 0)),
                 double_stance_2_s=None if ds2 is None else float(ds2),
                 shank_pitch_contralateral_hs_deg=None if p3 is None else float(p3),
+                shank_pitch_mid_support_deg=None if pm is None else float(pm),
             )
         except InputError:
             raise
@@ -350,7 +388,8 @@ class CycleTargets:
 
     def measured(self) -> np.ndarray:
         """The measured quantities in :attr:`residual_names` order (6, 7 with the
-        contralateral double stance, 8 with the pitch at the other leg's heel strike too)."""
+        contralateral double stance, 8 with the pitch at the other leg's heel strike too, 9
+        with the pitch between the heel strikes)."""
         values = [
             self.swing_time_s,
             self.stance_time_s,
@@ -363,6 +402,8 @@ class CycleTargets:
             values.append(self.double_stance_2_s)
         if self.shank_pitch_contralateral_hs_deg is not None:
             values.append(self.shank_pitch_contralateral_hs_deg)
+        if self.shank_pitch_mid_support_deg is not None:
+            values.append(self.shank_pitch_mid_support_deg)
         return np.array(values)
 
     def to_dict(self) -> dict[str, Any]:
@@ -377,6 +418,8 @@ class CycleTargets:
             out["double_stance_2_s"] = self.double_stance_2_s
         if self.shank_pitch_contralateral_hs_deg is not None:
             out["shank_pitch_contralateral_hs_deg"] = self.shank_pitch_contralateral_hs_deg
+        if self.shank_pitch_mid_support_deg is not None:
+            out["shank_pitch_mid_support_deg"] = self.shank_pitch_mid_support_deg
         return out
 
 
@@ -467,6 +510,8 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
     # (a target with the pitch has its double stance too: CycleTargets checks it)
     p3 = [t.shank_pitch_contralateral_hs_deg for t in targets
           if t.shank_pitch_contralateral_hs_deg is not None]
+    pm = [t.shank_pitch_mid_support_deg for t in targets
+          if t.shank_pitch_mid_support_deg is not None]
     return CycleTargets(
         swing_time_s=float(np.median([t.swing_time_s for t in targets])),
         stance_time_s=float(np.median([t.stance_time_s for t in targets])),
@@ -475,10 +520,12 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
         index=-1,
         double_stance_2_s=float(np.median(ds2)) if ds2 else None,
         shank_pitch_contralateral_hs_deg=float(np.median(p3)) if p3 else None,
+        shank_pitch_mid_support_deg=float(np.median(pm)) if pm and p3 else None,
     )
 
 
 CONTRALATERAL_MODES: tuple[str, ...] = ("prefer", "require", "ignore")
+MID_SUPPORT_MODES: tuple[str, ...] = ("anchor", "cycle", "ignore")
 
 
 @dataclass(frozen=True)
@@ -553,6 +600,16 @@ class InverseOptions:
     point, solves again with the seed's six and reports their residuals there
     (``extra["contralateral"] = "relaxed"``); ``"require"`` keeps them as hard constraints;
     ``"ignore"`` drops them (the seed's problem)."""
+    anchor_seed_retries: int = 2
+    """When the session anchor's searches from the prior and from the periodic gait both end
+    infeasible, the same two searches again with up to this many further seeds (other
+    candidate batches), until one is feasible; the nearest to feasible is kept."""
+    mid_support: str = "anchor"
+    """Where the ninth constraint (the AFO shank's pitch between the heel strikes,
+    :attr:`CycleTargets.shank_pitch_mid_support_deg`) is used: ``"anchor"`` (the default)
+    solves the session's anchors with it and every cycle without it, reporting its residual;
+    ``"cycle"`` every cycle too (dropped first when no point meets every constraint);
+    ``"ignore"`` nowhere (docs/inverse.md, "The ninth constraint")."""
     wide_anchor_retry: bool = False
     """When the session anchor's searches from the prior and from the periodic gait both end
     infeasible, search once more with :func:`wide_anchor_options` (off by default: on the
@@ -570,7 +627,7 @@ class InverseOptions:
     def tolerances(self, n: int = len(RESIDUAL_NAMES)) -> np.ndarray:
         """Tolerance of each of the first ``n`` residuals, :data:`ALL_RESIDUAL_NAMES` order."""
         a, r, t = self.angle_tolerance_deg, self.rate_tolerance_deg_s, self.time_tolerance_s
-        return np.array([t, t, a, r, a, r, self.contralateral_tolerance_s, a])[:n]
+        return np.array([t, t, a, r, a, r, self.contralateral_tolerance_s, a, a])[:n]
 
     def __post_init__(self) -> None:
         for name in ("angle_tolerance_deg", "rate_tolerance_deg_s", "time_tolerance_s",
@@ -592,6 +649,10 @@ class InverseOptions:
             raise InputError("must be in (0, 1]", field="min_path_step")
         if not (math.isfinite(self.unimpaired_step_weight) and self.unimpaired_step_weight > 0):
             raise InputError("must be a positive number", field="unimpaired_step_weight")
+        if self.anchor_seed_retries < 0:
+            raise InputError("must be >= 0", field="anchor_seed_retries")
+        if self.mid_support not in MID_SUPPORT_MODES:
+            raise InputError(f"must be one of {MID_SUPPORT_MODES}", field="mid_support")
         if self.contralateral not in CONTRALATERAL_MODES:
             raise InputError(f"must be one of {CONTRALATERAL_MODES}", field="contralateral")
 
@@ -1372,14 +1433,14 @@ rate at the true t1 is that mean within a median 0.2-0.9 deg/s and the post-impa
 mean within 1.4-4.6 deg/s (docs/inverse.md, "Heel-strike state"). The pitch itself is
 continuous, so the mode changes only the rate."""
 
-N_FEATURE_EXTRA = 4  # pitch/rate at t1 before the impact, and after
+N_FEATURE_EXTRA = 5  # pitch/rate at t1 before the impact, and after; the mid-support pitch
 
 
 def _heel_strike_pitch(res: np.ndarray, records: tuple[np.ndarray, ...], side: int) -> np.ndarray:
     """(pitch, rate) of the start leg's shank just before and just after its heel strike t1
     (rad, rad/s), from the kernel's step records: the last record of the swing, advanced to
     t1 with its rate, and the first record of the double stance (after the impact)."""
-    out = np.full(N_FEATURE_EXTRA, np.nan)
+    out = np.full(4, np.nan)
     t1 = res[_kernel.R_T + 1]
     rt, rth, rthd, _, rph, _ = records
     n = min(int(res[_kernel.R_NREC]), rt.shape[0])
@@ -1448,6 +1509,22 @@ def lumped_slots(
     return base, np.asarray(slots), np.asarray(scale)
 
 
+def _mid_support_pitch(res: np.ndarray, records: tuple[np.ndarray, ...], side: int) -> float:
+    """The start (AFO) leg's shank pitch (rad) at :data:`MID_SUPPORT_FRACTION` of the way
+    from its heel strike t1 to the other leg's heel strike t3 (the model's own events), from
+    the kernel's step records (linear interpolation; NaN when the cycle did not get there)."""
+    t1, t3 = res[_kernel.R_T + 1], res[_kernel.R_T + 3]
+    rt, rth = records[0], records[1]
+    n = min(int(res[_kernel.R_NREC]), rt.shape[0])
+    if not (np.isfinite(t1) and np.isfinite(t3)) or n < 2:
+        return math.nan
+    tm = t1 + MID_SUPPORT_FRACTION * (t3 - t1)
+    if not rt[0] <= tm <= rt[n - 1]:
+        return math.nan
+    pitch = rth[:n, 3 * side + 1] - rth[:n, 3 * side]
+    return float(np.interp(tm, rt[:n], pitch))
+
+
 @dataclass
 class ModelEvaluator:
     """:data:`BatchEvaluator` backed by the compiled forward model (``app.model.kernel``).
@@ -1478,8 +1555,10 @@ class ModelEvaluator:
         self.model_options = self.model_options or ModelOptions()
         self._side = 0 if self.afo_side == "left" else 1
         # step records up to a little past the first heel strike (the swing ends within
-        # max_phase_time_s); the kernel stops recording, not integrating, when they are full
-        nrec = int(1.2 * self.model_options.max_phase_time_s / self.model_options.dt_s) + 50
+        # max_phase_time_s), or past the other leg's heel strike (three phases) for the ninth
+        # constraint; the kernel stops recording, not integrating, when they are full
+        phases = 1.2 if self.targets.shank_pitch_mid_support_deg is None else 3.2
+        nrec = int(phases * self.model_options.max_phase_time_s / self.model_options.dt_s) + 50
         self._records = (
             np.zeros(nrec),
             np.zeros((nrec, 6)),
@@ -1527,8 +1606,9 @@ class ModelEvaluator:
     def raw(
         self, X: np.ndarray, start: tuple[float, float] | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Kernel results (n, NRES), heel-strike pitch (n, 4: pre angle, pre rate, post angle,
-        post rate; rad) and whether the initial geometry was feasible (n,)."""
+        """Kernel results (n, NRES), heel-strike pitch (n, 5: pre angle, pre rate, post angle,
+        post rate at t1, and the pitch between the heel strikes when the targets have the
+        ninth constraint, else NaN; rad) and whether the initial geometry was feasible (n,)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         n = X.shape[0]
         TH = np.zeros((n, 6))
@@ -1548,9 +1628,12 @@ class ModelEvaluator:
         HS = np.full((n, N_FEATURE_EXTRA), np.nan)
         rec = self._records
         side = self._side
+        mid = self.targets.shank_pitch_mid_support_deg is not None
         for i in np.flatnonzero(geometry_ok):
             _kernel.run_cycle(Ps[i], TH[i], THD[i], side, *rec, RES[i])
-            HS[i] = _heel_strike_pitch(RES[i], rec, side)
+            HS[i, :4] = _heel_strike_pitch(RES[i], rec, side)
+            if mid:
+                HS[i, 4] = _mid_support_pitch(RES[i], rec, side)
         return RES, HS, geometry_ok
 
     def __call__(self, X: np.ndarray, start: tuple[float, float] | None = None) -> Evaluation:
@@ -1580,6 +1663,8 @@ class ModelEvaluator:
         if self.targets.shank_pitch_contralateral_hs_deg is not None:
             # the AFO (stance) shank's pitch at the other leg's heel strike
             columns.append(np.degrees(RES[:, K.R_HS_STANCE_PITCH + 1 - s]))
+        if self.targets.shank_pitch_mid_support_deg is not None:
+            columns.append(np.degrees(HS[:, 4]))  # the AFO shank between the heel strikes
         features = np.column_stack(columns)
         features[~complete] = np.nan
         energy = np.where(complete, RES[:, K.R_WORK], np.nan)
@@ -1609,19 +1694,31 @@ def solve_cycle(
     (no point met them all; solved with the seed's six, ``extra["contralateral_residual_s"]``
     and ``extra["contralateral_pitch_residual_deg"]`` the seventh's and eighth's residuals
     there), ``"ignored"``, ``"not met"`` (required and not met) or
-    ``"not measured"``. With ``unimpaired_step_weight`` != 1 a problem that finds no feasible
-    point is solved again with the plain metric (weight 1) before it is reported infeasible;
-    ``extra["step_weight"]`` is the weight of the returned answer.
+    ``"not measured"``. The ninth constraint (:attr:`CycleTargets.shank_pitch_mid_support_deg`)
+    is used as the options' ``mid_support`` mode says; ``extra["mid_support_pitch"]`` is
+    ``"met"`` / ``"not met"`` (solved with it), ``"relaxed"`` (``"cycle"`` mode, dropped first
+    when no point met every constraint), ``"reported"`` (not a constraint of the cycle) or ``"not
+    measured"``, with ``extra["mid_support_pitch_residual_deg"]`` its residual at the answer
+    when it was not solved with it. With ``unimpaired_step_weight`` != 1 a problem that finds no
+    feasible point is solved again with the plain metric (weight 1) before it is reported
+    infeasible; ``extra["step_weight"]`` is the weight of the returned answer.
     """
 
     opts = options or InverseOptions()
     seven = targets.double_stance_2_s is not None
+    nine = targets.shank_pitch_mid_support_deg is not None
+    solved = targets
+    if nine and opts.mid_support != "cycle":
+        solved = targets.without_mid_support()  # the anchors' constraint (or none's)
     six = targets.without_contralateral()
-    # the attempts, in order, until one is feasible: the full problem, then (for "prefer") the
-    # seed's six constraints, then (with a weighted step metric) the same with the plain one
-    first = six if seven and opts.contralateral == "ignore" else targets
+    # the attempts, in order, until one is feasible: the full problem, then (for "prefer")
+    # without the ninth (when solved with it) and then the seed's six constraints, then (with
+    # a weighted step metric) the same with the plain one
+    first = six if seven and opts.contralateral == "ignore" else solved
     problems = [first]
     if seven and opts.contralateral == "prefer":
+        if solved.shank_pitch_mid_support_deg is not None:
+            problems.append(solved.without_mid_support())
         problems.append(six)
     weights = [opts.unimpaired_step_weight]
     if opts.unimpaired_step_weight != 1.0:
@@ -1655,21 +1752,35 @@ def solve_cycle(
         status = {"ignore": "ignored",
                   "require": "met" if solution.feasible else "not met",
                   "prefer": "met" if used else "relaxed"}[opts.contralateral]
-        if status == "relaxed":
-            # the contralateral constraints' residuals at the relaxed answer (one model run)
-            probe = ModelEvaluator(anthropometry, targets, k_afo_nm_per_deg=k_afo_nm_per_deg,
-                                   afo_side=afo_side, model_options=model_options)
-            ev7 = probe(np.asarray(solution.variables)[None, :])
-            solution.extra["contralateral_residual_s"] = (
-                float(ev7.features[0, 6] - targets.double_stance_2_s)
-                if ev7.complete[0] else None
-            )
+    mid_status = "not measured"
+    if nine:
+        if t.shank_pitch_mid_support_deg is not None:
+            mid_status = "met" if solution.feasible else "not met"
+        elif opts.mid_support == "cycle" and opts.contralateral == "prefer":
+            mid_status = "relaxed"
+        else:
+            mid_status = "reported"  # not a constraint of this cycle, its residual shown
+    unsolved = [n for n, v in (("contralateral", status == "relaxed"),
+                               ("mid_support", mid_status in ("relaxed", "reported"))) if v]
+    if unsolved:
+        # the measured constraints this answer was not solved with: their residuals there
+        # (one model run)
+        probe = ModelEvaluator(anthropometry, targets, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                               afo_side=afo_side, model_options=model_options)
+        ev = probe(np.asarray(solution.variables)[None, :])
+        measured = targets.measured()
+
+        def residual(i: int) -> float | None:
+            return float(ev.features[0, i] - measured[i]) if ev.complete[0] else None
+
+        if "contralateral" in unsolved:
+            solution.extra["contralateral_residual_s"] = residual(6)
             if targets.shank_pitch_contralateral_hs_deg is not None:
-                solution.extra["contralateral_pitch_residual_deg"] = (
-                    float(ev7.features[0, 7] - targets.shank_pitch_contralateral_hs_deg)
-                    if ev7.complete[0] else None
-                )
+                solution.extra["contralateral_pitch_residual_deg"] = residual(7)
+        if "mid_support" in unsolved:
+            solution.extra["mid_support_pitch_residual_deg"] = residual(8)
     solution.extra["contralateral"] = status
+    solution.extra["mid_support_pitch"] = mid_status
     solution.extra["model_lumped_parameters"] = evaluator.lumped_parameters(
         solution.variables
     ).to_dict()

@@ -34,7 +34,8 @@ def walking_cycle(*, k_afo_nm_per_deg: float = 3.4,
 
 def ideal_measurement(anthropometry: Any, doc: dict, lumped: dict[str, float], *,
                       k_afo_nm_per_deg: float, index: int = 0,
-                      contralateral: bool = False) -> dict[str, Any]:
+                      contralateral: bool = False,
+                      mid_support: bool = False) -> dict[str, Any]:
     """From a ``simulate`` document of a cycle started at the left (AFO-side) toe-off, with
     the trajectory: its Eq. 3-15 vector ``x`` (with ``lumped``), the :class:`CycleTargets`
     an ideal IMU measures (the t1 rate as the default ``hs_rate_mode`` defines it: the mean
@@ -44,7 +45,8 @@ def ideal_measurement(anthropometry: Any, doc: dict, lumped: dict[str, float], *
     ``contralateral``: the targets also carry the seventh and eighth constraints (the last
     double stance t4 - t3 and the AFO shank's pitch at t3), and every value after t0 is the
     evaluator's own at its events (the t2 state at the toe-off event itself, not the
-    trajectory's last sample)."""
+    trajectory's last sample); ``mid_support`` (with ``contralateral``) adds the ninth, the AFO
+    shank's pitch halfway from t1 to t3."""
     t0, t1, _, t3, t4 = doc["events_s"]
     t = np.asarray(doc["trajectory"]["t_s"])
     th = np.asarray(doc["trajectory"]["theta_deg"])
@@ -62,12 +64,38 @@ def ideal_measurement(anthropometry: Any, doc: dict, lumped: dict[str, float], *
     targets = CycleTargets(t1 - t0, t4 - t1, angles, (rate[0], r1, rate[-1]), index=index)
     if contralateral:
         probe = CycleTargets(t1 - t0, t4 - t1, angles, targets.shank_pitch_rate_deg_s,
-                             double_stance_2_s=t4 - t3, shank_pitch_contralateral_hs_deg=0.0)
+                             double_stance_2_s=t4 - t3, shank_pitch_contralateral_hs_deg=0.0,
+                             shank_pitch_mid_support_deg=0.0)
         f = ModelEvaluator(anthropometry, probe, k_afo_nm_per_deg=k_afo_nm_per_deg,
                            afo_side="left")(x[None, :])
         assert f.complete[0], "the cycle does not complete from its own state"
         targets = CycleTargets(t1 - t0, t4 - t1, (pitch[0], f.features[0, 2], f.features[0, 4]),
                                (rate[0], f.features[0, 3], f.features[0, 5]), index=index,
                                double_stance_2_s=t4 - t3,
-                               shank_pitch_contralateral_hs_deg=float(f.features[0, 7]))
+                               shank_pitch_contralateral_hs_deg=float(f.features[0, 7]),
+                               shank_pitch_mid_support_deg=(float(f.features[0, 8])
+                                                            if mid_support else None))
     return {"targets": targets, "x": x, "post_rate_t1": float(rate[i1])}
+
+
+def truth_walk(truth: dict, t_toe_off_s: float, anthropometry: Any, *,
+               k_afo_nm_per_deg: float) -> tuple[dict, dict] | None:
+    """The ``afogait synth`` truth cycle whose toe-off is within 0.1 s of ``t_toe_off_s`` and
+    its re-simulated ``simulate`` document (1 ms trajectory; AFO and start on the left), or
+    None when no truth cycle is that near."""
+    times = np.array([c["t_toe_off_s"] for c in truth["cycles"]])
+    k = int(np.argmin(np.abs(times - t_toe_off_s)))
+    if abs(times[k] - t_toe_off_s) > 0.1:
+        return None
+    true = truth["cycles"][k]
+    res = simulate(anthropometry, LumpedParameters.from_dict(true["lumped_parameters"]),
+                   k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side="left", start_side="left",
+                   initial_state=true["initial_state"], output_dt_s=0.001)
+    return true, res.to_dict()
+
+
+def left_shank_pitch_at(doc: dict, at_s: float) -> float:
+    """The left (AFO) shank's pitch (knee - hip, deg) of a ``simulate`` document at ``at_s``."""
+    t = np.asarray(doc["trajectory"]["t_s"])
+    th = np.asarray(doc["trajectory"]["theta_deg"])
+    return float(np.interp(at_s, t, th[:, 1] - th[:, 0]))

@@ -50,7 +50,8 @@ def test_group_anchors_are_made_whether_or_not_the_median_anchor_is_feasible(
     monkeypatch.setattr(inverse, "warm_start_at", fake_warm)
     monkeypatch.setattr(inverse, "periodic_prior_vector", lambda *a, **k: None)
     anchors = session.solve_anchor(_cycles(16), subject=SUBJECT, k_afo_nm_per_deg=3.4,
-                                   afo_side="left")
+                                   afo_side="left",
+                                   options=inverse.InverseOptions(anchor_seed_retries=0))
     assert [a["tag"] for a in anchors] == ["median", "group1", "group2", "group3", "group4"]
     groups = calls[1:]
     assert len(groups) == 4 and groups == sorted(groups)  # shortest stance first
@@ -148,10 +149,49 @@ def test_an_anchor_both_starts_miss_is_searched_once_more_with_a_wider_batch(
     monkeypatch.setattr(inverse, "periodic_prior_vector", lambda *a, **k: inverse.prior_vector())
     anchors = session.solve_anchor(_cycles(3), subject=SUBJECT, k_afo_nm_per_deg=3.4,
                                    afo_side="left",
-                                   options=inverse.InverseOptions(wide_anchor_retry=retry))
+                                   options=inverse.InverseOptions(wide_anchor_retry=retry,
+                                                                  anchor_seed_retries=0))
     if not retry:
         assert anchors[0]["tag"] == "narrow" and seen == [(1, 256), (1, 256)]
         return
     assert anchors[0]["tag"] == "wide"
     assert seen[:3] == [(1, 256), (1, 256), (2, 1024)]  # prior, periodic, then both, wider
     assert inverse.wide_anchor_options().n_local_starts == 8
+
+
+@pytest.mark.parametrize("feasible_seed", [None, 1, 2, 3])
+def test_an_anchor_both_starts_miss_is_searched_again_with_the_next_seeds(
+    monkeypatch, feasible_seed: int | None
+) -> None:
+    """Prior and periodic gait both infeasible at the session's seed: the same two searches
+    with the next ``anchor_seed_retries`` (2) seeds' candidate batches, stopping at the first
+    feasible one; otherwise the nearest to feasible is kept (measured on a no-AFO session:
+    seeds 1 and 2 left its median anchor 2 000 and 45 bands off, 4 and 5 of 34 cycles
+    feasible against 33 at seed 0)."""
+    seen: list[tuple[int, str]] = []
+
+    def fake_solve(evaluator, targets, *, seed, warm_start, options):
+        start = "prior" if warm_start[0] == inverse.prior_vector() else "periodic"
+        seen.append((seed, start))
+        ok = seed == feasible_seed and start == "periodic"
+        far = 9.0 - seed - (0.5 if start == "periodic" else 0.0)
+        return SimpleNamespace(complete=True, feasible=ok, violation=0.0 if ok else far,
+                               tag=f"{seed}/{start}")
+
+    periodic = [v + 1.0 for v in inverse.prior_vector()]
+    monkeypatch.setattr(inverse, "solve_cycle_with", fake_solve)
+    monkeypatch.setattr(inverse, "warm_start_at",
+                        lambda solution, evaluator, *, options: SimpleNamespace(
+                            to_dict=lambda: {"tag": solution.tag}))
+    monkeypatch.setattr(inverse, "periodic_prior_vector", lambda *a, **k: periodic)
+    anchors = session.solve_anchor(_cycles(3), subject=SUBJECT, k_afo_nm_per_deg=3.4,
+                                   afo_side="left", seed=1)
+    every = [(1, "prior"), (1, "periodic"), (2, "prior"), (2, "periodic"), (3, "prior"),
+             (3, "periodic")]
+    if feasible_seed is None:  # none feasible: all six, the least violation kept (seed 3)
+        assert seen == every and anchors[0]["tag"] == "3/periodic"
+    else:
+        stop = every.index((feasible_seed, "periodic")) + 1
+        assert seen == every[:stop] and anchors[0]["tag"] == f"{feasible_seed}/periodic"
+    with pytest.raises(inverse.InputError):
+        inverse.InverseOptions(anchor_seed_retries=-1)

@@ -19,7 +19,6 @@ from app.imu.contralateral import session_contralateral_events
 from app.imu.pipeline import extract_cycles
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import anthropometry_from_stature
-from app.model.cycle import simulate
 from app.model.inverse import (
     ALL_RESIDUAL_NAMES,
     CycleTargets,
@@ -29,8 +28,12 @@ from app.model.inverse import (
     simulate_solution,
     solve_cycle,
 )
-from app.model.parameters import LumpedParameters
-from tests.unit.inverse.ideal_imu import ideal_measurement, walking_cycle
+from tests.unit.inverse.ideal_imu import (
+    ideal_measurement,
+    left_shank_pitch_at,
+    truth_walk,
+    walking_cycle,
+)
 
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
 K_AFO = 3.4
@@ -74,7 +77,7 @@ def test_targets_take_the_pitch_at_the_other_heel_strike_as_an_eighth_constraint
     }
     eight = CycleTargets.from_mapping(
         {**base, "contralateral": {"t_heel_strike_s": 4.7, "shank_pitch_deg": 22.5}})
-    assert eight.residual_names == ALL_RESIDUAL_NAMES and len(ALL_RESIDUAL_NAMES) == 8
+    assert eight.residual_names == ALL_RESIDUAL_NAMES[:8]
     assert eight.measured()[-2:] == pytest.approx([0.3, 22.5])
     assert CycleTargets.from_mapping(eight.to_dict()) == eight
     assert InverseOptions().tolerances(8)[-1] == InverseOptions().angle_tolerance_deg
@@ -150,19 +153,13 @@ def test_the_pipeline_reads_the_pitch_at_the_other_heel_strike_within_a_degree(
     events = session_contralateral_events(short_session.session, cycles,
                                           pitch_deg=extraction.pitch.pitch_deg)
     anth = anthropometry_from_stature(1.78, 68.4, "male")
-    truth_to = np.array([c["t_toe_off_s"] for c in short_session.truth["cycles"]])
     errors = []
     for c, ev in zip(cycles, events, strict=True):
-        k = int(np.argmin(np.abs(truth_to - c["t_toe_off_s"])))
-        if abs(truth_to[k] - c["t_toe_off_s"]) > 0.1:
+        walk = truth_walk(short_session.truth, c["t_toe_off_s"], anth, k_afo_nm_per_deg=K_AFO)
+        if walk is None:
             continue
-        true = short_session.truth["cycles"][k]
-        res = simulate(anth, LumpedParameters.from_dict(true["lumped_parameters"]),
-                       k_afo_nm_per_deg=K_AFO, afo_side="left", start_side="left",
-                       initial_state=true["initial_state"], output_dt_s=0.001).to_dict()
-        tr = np.asarray(res["trajectory"]["t_s"])
-        th = np.asarray(res["trajectory"]["theta_deg"])
-        true_pitch = np.interp(res["events_s"][3], tr, th[:, 1] - th[:, 0])
+        res = walk[1]
+        true_pitch = left_shank_pitch_at(res, res["events_s"][3])
         assert ev.shank_pitch_deg is not None
         errors.append(ev.shank_pitch_deg - true_pitch)
         assert ev.to_dict()["shank_pitch_deg"] == ev.shank_pitch_deg
