@@ -95,9 +95,9 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
     from app.model.cycle import simulate
     from app.model.inverse import (
         LUMPED_NAMES,
-        MID_SUPPORT_FRACTION,
         CycleTargets,
         ModelEvaluator,
+        mid_support_time_s,
     )
     from app.model.parameters import LumpedParameters
 
@@ -130,7 +130,7 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
         seed_lp = seed_side_from_model(lp, truth["afo_side"])
         x += [seed_lp[n] for n in LUMPED_NAMES]
         p3 = float(np.interp(t3, t, pitch))
-        pm = float(np.interp(t1 + MID_SUPPORT_FRACTION * (t3 - t1), t, pitch))
+        pm = float(np.interp(mid_support_time_s(t1, t3), t, pitch))
         probe = CycleTargets(t1 - t0, t4 - t1, (pitch[0], pitch[i1], pitch[-1]),
                              (rate[0], rate[i1], rate[-1]), double_stance_2_s=t4 - t3,
                              shank_pitch_contralateral_hs_deg=p3,

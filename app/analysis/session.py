@@ -425,14 +425,10 @@ def solve_anchor(
         extra = solve_cycle_with(
             group_eval, group_targets, seed=seed, warm_start=[anchors[0]], options=group_opts,
         )
-        relaxed = []
-        if group_targets.double_stance_2_s is not None and cycle_opts.contralateral != "require":
-            # as solve_cycle does for a cycle: relaxed without the ninth constraint, then to
-            # the seed's six; the anchor still ships all its features (a warm start need not
-            # be feasible)
-            if group_targets.shank_pitch_mid_support_deg is not None:
-                relaxed.append(group_targets.without_mid_support())
-            relaxed.append(group_targets.without_contralateral())
+        # as solve_cycle does for a cycle: its relaxations in turn (without the ninth, then the
+        # seed's six); the anchor still ships all its features (a warm start need not be
+        # feasible)
+        relaxed = group_targets.relaxed() if cycle_opts.contralateral != "require" else ()
         for fewer in relaxed:
             if extra.feasible:
                 break

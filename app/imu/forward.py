@@ -202,7 +202,7 @@ def synthesize_session(
 ) -> SynthResult:
     """Run ``cfg.cycles`` forward cycles and record them with a calf IMU (see module doc)."""
     from app.model.anthropometry import anthropometry_from_stature
-    from app.model.inverse import MID_SUPPORT_FRACTION
+    from app.model.inverse import mid_support_time_s
     from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
 
     if simulate is None:
@@ -329,8 +329,7 @@ def synthesize_session(
         c["shank_pitch_rate_deg_s"] = [float(np.interp(x, kin.t_s, rate)) for x in times]
         c["shank_pitch_contralateral_hs_deg"] = pitch_of(c["t_contralateral_heel_strike_s"])
         c["shank_pitch_mid_support_deg"] = pitch_of(
-            c["t_heel_strike_s"] + MID_SUPPORT_FRACTION
-            * (c["t_contralateral_heel_strike_s"] - c["t_heel_strike_s"]))
+            mid_support_time_s(c["t_heel_strike_s"], c["t_contralateral_heel_strike_s"]))
         for key in ("t_toe_off_s", "t_heel_strike_s", "t_contralateral_heel_strike_s",
                     "t_next_toe_off_s"):
             c[key] = c[key] + lead  # session time starts at the first standing sample

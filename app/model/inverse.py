@@ -158,6 +158,13 @@ MID_SUPPORT_FRACTION: float = 0.5
 constraint reads the AFO shank's pitch: the same fraction of the IMU's events
 (``app.imu.contralateral``) and of the model's own."""
 
+
+def mid_support_time_s(t_heel_strike_s: float, t_contralateral_heel_strike_s: float) -> float:
+    """When the ninth constraint reads the pitch: :data:`MID_SUPPORT_FRACTION` of the way from
+    the AFO heel strike to the other leg's (any common clock)."""
+    return t_heel_strike_s + MID_SUPPORT_FRACTION * (
+        t_contralateral_heel_strike_s - t_heel_strike_s)
+
 MEASURED_PITCH_RANGE_DEG: tuple[float, float] = (25.0, 75.0)
 """Table 3-2's theta(t0) range (-75, -25) deg in the Eq. 3-7 sign convention."""
 
@@ -326,6 +333,17 @@ class CycleTargets:
     def without_mid_support(self) -> CycleTargets:
         """This cycle's constraints without the ninth (the pitch between the heel strikes)."""
         return replace(self, shank_pitch_mid_support_deg=None)
+
+    def relaxed(self) -> tuple[CycleTargets, ...]:
+        """The problems to fall back on, in order, when this cycle's constraints cannot all be
+        met: without the ninth (when it has one), then the seed's six (when it has the
+        seventh); empty for the seed's six."""
+        out = []
+        if self.shank_pitch_mid_support_deg is not None:
+            out.append(self.without_mid_support())
+        if self.double_stance_2_s is not None:
+            out.append(self.without_contralateral())
+        return tuple(out)
 
     @property
     def residual_names(self) -> tuple[str, ...]:
@@ -1518,7 +1536,7 @@ def _mid_support_pitch(res: np.ndarray, records: tuple[np.ndarray, ...], side: i
     n = min(int(res[_kernel.R_NREC]), rt.shape[0])
     if not (np.isfinite(t1) and np.isfinite(t3)) or n < 2:
         return math.nan
-    tm = t1 + MID_SUPPORT_FRACTION * (t3 - t1)
+    tm = mid_support_time_s(t1, t3)
     if not rt[0] <= tm <= rt[n - 1]:
         return math.nan
     pitch = rth[:n, 3 * side + 1] - rth[:n, 3 * side]
@@ -1710,16 +1728,13 @@ def solve_cycle(
     solved = targets
     if nine and opts.mid_support != "cycle":
         solved = targets.without_mid_support()  # the anchors' constraint (or none's)
-    six = targets.without_contralateral()
-    # the attempts, in order, until one is feasible: the full problem, then (for "prefer")
-    # without the ninth (when solved with it) and then the seed's six constraints, then (with
-    # a weighted step metric) the same with the plain one
-    first = six if seven and opts.contralateral == "ignore" else solved
+    # the attempts, in order, until one is feasible: the full problem, then (for "prefer") its
+    # relaxations (CycleTargets.relaxed), then (with a weighted step metric) the same with the
+    # plain one
+    first = targets.without_contralateral() if seven and opts.contralateral == "ignore" else solved
     problems = [first]
-    if seven and opts.contralateral == "prefer":
-        if solved.shank_pitch_mid_support_deg is not None:
-            problems.append(solved.without_mid_support())
-        problems.append(six)
+    if opts.contralateral == "prefer":
+        problems.extend(solved.relaxed())
     weights = [opts.unimpaired_step_weight]
     if opts.unimpaired_step_weight != 1.0:
         weights.append(1.0)
@@ -1768,17 +1783,18 @@ def solve_cycle(
         probe = ModelEvaluator(anthropometry, targets, k_afo_nm_per_deg=k_afo_nm_per_deg,
                                afo_side=afo_side, model_options=model_options)
         ev = probe(np.asarray(solution.variables)[None, :])
-        measured = targets.measured()
+        residual = dict(zip(targets.residual_names, ev.features[0] - targets.measured(),
+                            strict=True))
 
-        def residual(i: int) -> float | None:
-            return float(ev.features[0, i] - measured[i]) if ev.complete[0] else None
+        def report(key: str, name: str) -> None:
+            solution.extra[key] = float(residual[name]) if ev.complete[0] else None
 
         if "contralateral" in unsolved:
-            solution.extra["contralateral_residual_s"] = residual(6)
+            report("contralateral_residual_s", "double_stance_2_s")
             if targets.shank_pitch_contralateral_hs_deg is not None:
-                solution.extra["contralateral_pitch_residual_deg"] = residual(7)
+                report("contralateral_pitch_residual_deg", "shank_pitch_contralateral_hs_deg")
         if "mid_support" in unsolved:
-            solution.extra["mid_support_pitch_residual_deg"] = residual(8)
+            report("mid_support_pitch_residual_deg", "shank_pitch_mid_support_deg")
     solution.extra["contralateral"] = status
     solution.extra["mid_support_pitch"] = mid_status
     solution.extra["model_lumped_parameters"] = evaluator.lumped_parameters(

@@ -83,6 +83,10 @@ def test_targets_take_the_pitch_between_the_heel_strikes_as_a_ninth_constraint()
     eight = nine.without_mid_support()
     assert eight.residual_names == ALL_RESIDUAL_NAMES[:8]
     assert nine.without_contralateral().residual_names == ALL_RESIDUAL_NAMES[:6]
+    # what a cycle falls back on, in order: the eight, then the seed's six
+    assert nine.relaxed() == (eight, nine.without_contralateral())
+    assert eight.relaxed() == (nine.without_contralateral(),)
+    assert nine.without_contralateral().relaxed() == ()
     assert median_targets([nine, eight, nine]).shank_pitch_mid_support_deg == 8.0
     assert median_targets([eight, eight]).shank_pitch_mid_support_deg is None
     with pytest.raises(InputError) as err:  # the ninth needs the eighth
