@@ -250,10 +250,14 @@ def recompare(rows: list[dict], dump: Path) -> list[dict]:
 def round_trip(
     subject: dict, k_afo: float, *, cycles: int, workers: int, seed: int, pipeline: bool = True,
     dump: Path | None = None, contralateral: bool = True, sample_rate_hz: float = 100.0,
+    solver_seed: int = 0, reuse_dump: bool = False,
 ) -> dict:
     """One synthetic session through the inverse mode twice: from the IMU pipeline's
     constraints (``analyze_session`` on the CSV) and from ideal per-cycle constraints
-    (:func:`ideal_constraints`, isolating the inverse solver); both compared with the truth."""
+    (:func:`ideal_constraints`, isolating the inverse solver); both compared with the truth.
+    ``solver_seed`` is the inverse solver's seed (the synthesiser's is ``seed``); with
+    ``reuse_dump`` the session and its truth are read back from ``dump`` when a previous run
+    wrote them there (the synthesiser is deterministic, so this only saves its time)."""
     from app.analysis.session import analyze_cycles
     cfg = SynthConfig(
         stature_m=subject["stature_m"],
@@ -266,8 +270,14 @@ def round_trip(
         sample_rate_hz=sample_rate_hz,
     )
     t0 = time.perf_counter()
-    synth = synthesize_session(cfg)
-    raw = session_to_csv(synth.session).encode()
+    tag = _tag(subject, k_afo)
+    if reuse_dump and dump is not None and (dump / f"{tag}.csv").exists():
+        raw = (dump / f"{tag}.csv").read_bytes()
+        truth = json.loads((dump / f"{tag}.json").read_text())["truth"]
+    else:
+        synth = synthesize_session(cfg)
+        raw = session_to_csv(synth.session).encode()
+        truth = synth.truth
     t1 = time.perf_counter()
     result = None
     if pipeline:
@@ -279,27 +289,30 @@ def round_trip(
             k_afo_nm_per_deg=k_afo,
             afo_side="left",
             workers=workers,
-            seed=0,
+            seed=solver_seed,
             contralateral=contralateral,
         )
     t2 = time.perf_counter()
-    truth = synth.truth
     ideal = ideal_constraints(truth, contralateral=contralateral)
     from_ideal = analyze_cycles(
-        ideal, subject=subject, k_afo_nm_per_deg=k_afo, afo_side="left", workers=workers
+        ideal, subject=subject, k_afo_nm_per_deg=k_afo, afo_side="left", workers=workers,
+        seed=solver_seed,
     )
     t3 = time.perf_counter()
     if dump is not None:  # everything, for diagnosis (not part of the docs)
         dump.mkdir(parents=True, exist_ok=True)
-        tag = _tag(subject, k_afo)
-        (dump / f"{tag}.json").write_text(json.dumps(
-            {"truth": truth, "ideal_constraints": ideal, "ideal": from_ideal,
-             "pipeline": result}, default=float))
+        suffix = f"_solver{solver_seed}" if solver_seed else ""
+        record = {"truth": truth, "ideal_constraints": ideal, "ideal": from_ideal,
+                  "pipeline": result}
+        (dump / f"{tag}{suffix}.json").write_text(json.dumps(record, default=float))
+        if not (dump / f"{tag}.json").exists():  # the session's truth, for --reuse-dump
+            (dump / f"{tag}.json").write_text(json.dumps(record, default=float))
         (dump / f"{tag}.csv").write_bytes(raw)
     return {
         "subject": subject,
         "k_afo_nm_per_deg": k_afo,
         "sample_rate_hz": sample_rate_hz,
+        "solver_seed": solver_seed,
         "n_truth_cycles": len(truth["cycles"]),
         # how the synthesiser strung the cycles (an unchained join's blend makes that cycle's
         # recorded constraints not its own, so the pipeline path is then not a fair test)
@@ -719,6 +732,10 @@ def main() -> int:
                         help="the seed's six constraints only (no contralateral heel strike)")
     parser.add_argument("--dump", type=Path, default=None,
                         help="directory for every condition's truth, constraints and results")
+    parser.add_argument("--solver-seed", type=int, default=0,
+                        help="the inverse solver's seed (both paths; the sessions keep theirs)")
+    parser.add_argument("--reuse-dump", action="store_true",
+                        help="read each session and its truth back from --dump when there")
     parser.add_argument("--report", action="store_true", help="print the docs tables and stop")
     parser.add_argument("--sample-rate", type=float, default=100.0,
                         help="the synthetic sessions' IMU sample rate (Hz)")
@@ -764,6 +781,8 @@ def main() -> int:
                     dump=args.dump,
                     contralateral=not args.seed_constraints,
                     sample_rate_hz=args.sample_rate,
+                    solver_seed=args.solver_seed,
+                    reuse_dump=args.reuse_dump,
                 )
             except Exception as exc:  # report and continue: a condition synth cannot walk
                 row = {"subject": subject, "k_afo_nm_per_deg": k_afo, "error": repr(exc)}
