@@ -789,7 +789,8 @@ def main() -> int:
             row["condition_index"] = i
             row["commit"] = _commit()
             row["constraints"] = ("seed (6)" if args.seed_constraints
-                                  else "seed + contralateral HS (7)")
+                                  else "seed + contralateral: 8 per cycle, the ninth at "
+                                  "the anchors (InverseOptions defaults)")
             rows = [r for r in rows if r.get("condition_index") != i]
             rows.append(row)
             rows.sort(key=lambda r: r.get("condition_index", -1))
