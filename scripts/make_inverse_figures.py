@@ -302,11 +302,11 @@ def round_trip(
     if dump is not None:  # everything, for diagnosis (not part of the docs)
         dump.mkdir(parents=True, exist_ok=True)
         suffix = f"_solver{solver_seed}" if solver_seed else ""
-        record = {"truth": truth, "ideal_constraints": ideal, "ideal": from_ideal,
-                  "pipeline": result}
-        (dump / f"{tag}{suffix}.json").write_text(json.dumps(record, default=float))
+        record = json.dumps({"truth": truth, "ideal_constraints": ideal, "ideal": from_ideal,
+                             "pipeline": result}, default=float)
+        (dump / f"{tag}{suffix}.json").write_text(record)
         if not (dump / f"{tag}.json").exists():  # the session's truth, for --reuse-dump
-            (dump / f"{tag}.json").write_text(json.dumps(record, default=float))
+            (dump / f"{tag}.json").write_text(record)
         (dump / f"{tag}.csv").write_bytes(raw)
     return {
         "subject": subject,

@@ -72,16 +72,18 @@ def main() -> int:
     pipeline.detect_strides = oracle_detector(pipeline.detect_strides, true_to_s, args.mode)
     met = dict.fromkeys(figures.SESSION_METRICS, 0)
     n_feasible = 0
-    for csv in sorted(args.dump.glob("*.csv")):
-        tag = csv.stem
-        stature, _, k_afo = tag.split("_")
-        subject = next(s for s in figures.SUBJECTS if abs(s["stature_m"] - float(stature)) < 1e-6)
+    sessions = [(s, k) for s in figures.SUBJECTS for k in figures.STIFFNESSES_NM_PER_DEG]
+    for subject, k_afo in sessions:
+        tag = figures._tag(subject, k_afo)  # the dump's file names
+        csv = args.dump / f"{tag}.csv"
+        if not csv.exists():  # a condition the synthesiser could not walk
+            continue
         truth = json.loads((args.dump / f"{tag}.json").read_text())["truth"]
         true_to_s[0] = np.array(sorted({c["t_toe_off_s"] for c in truth["cycles"]}
                                        | {c["t_next_toe_off_s"] for c in truth["cycles"]}))
         result = analyze_session(csv.read_bytes(), source_name=csv.name,
                                  content_type="text/csv", subject=subject,
-                                 k_afo_nm_per_deg=float(k_afo), afo_side="left",
+                                 k_afo_nm_per_deg=k_afo, afo_side="left",
                                  workers=args.workers, seed=args.seed)
         row = figures.compare(result, truth)
         n_feasible += row["n_feasible"]

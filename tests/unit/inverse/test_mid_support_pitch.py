@@ -57,11 +57,8 @@ def walked():
 def test_the_model_reads_the_afo_shank_halfway_between_the_heel_strikes(walked) -> None:
     d = walked["doc"]
     _, t1, _, t3, _ = d["events_s"]
-    t = np.asarray(d["trajectory"]["t_s"])
-    th = np.asarray(d["trajectory"]["theta_deg"])
-    at = t1 + MID_SUPPORT_FRACTION * (t3 - t1)
     assert walked["targets"].shank_pitch_mid_support_deg == pytest.approx(
-        np.interp(at, t, th[:, 1] - th[:, 0]), abs=0.05)
+        left_shank_pitch_at(d, t1 + MID_SUPPORT_FRACTION * (t3 - t1)), abs=0.05)
     # without the ninth the evaluator does not compute it (and records only the swing)
     eight = walked["targets"].without_mid_support()
     _, hs, _ = ModelEvaluator(walked["anth"], eight, k_afo_nm_per_deg=K_AFO,
