@@ -1451,14 +1451,16 @@ rate at the true t1 is that mean within a median 0.2-0.9 deg/s and the post-impa
 mean within 1.4-4.6 deg/s (docs/inverse.md, "Heel-strike state"). The pitch itself is
 continuous, so the mode changes only the rate."""
 
-N_FEATURE_EXTRA = 5  # pitch/rate at t1 before the impact, and after; the mid-support pitch
+N_HS_PITCH = 4  # pitch/rate at t1 before the impact, and after
+MID_SUPPORT_COLUMN = N_HS_PITCH  # then the pitch between the heel strikes (the ninth)
+N_FEATURE_EXTRA = N_HS_PITCH + 1
 
 
 def _heel_strike_pitch(res: np.ndarray, records: tuple[np.ndarray, ...], side: int) -> np.ndarray:
     """(pitch, rate) of the start leg's shank just before and just after its heel strike t1
     (rad, rad/s), from the kernel's step records: the last record of the swing, advanced to
     t1 with its rate, and the first record of the double stance (after the impact)."""
-    out = np.full(4, np.nan)
+    out = np.full(N_HS_PITCH, np.nan)
     t1 = res[_kernel.R_T + 1]
     rt, rth, rthd, _, rph, _ = records
     n = min(int(res[_kernel.R_NREC]), rt.shape[0])
@@ -1649,9 +1651,9 @@ class ModelEvaluator:
         mid = self.targets.shank_pitch_mid_support_deg is not None
         for i in np.flatnonzero(geometry_ok):
             _kernel.run_cycle(Ps[i], TH[i], THD[i], side, *rec, RES[i])
-            HS[i, :4] = _heel_strike_pitch(RES[i], rec, side)
+            HS[i, :N_HS_PITCH] = _heel_strike_pitch(RES[i], rec, side)
             if mid:
-                HS[i, 4] = _mid_support_pitch(RES[i], rec, side)
+                HS[i, MID_SUPPORT_COLUMN] = _mid_support_pitch(RES[i], rec, side)
         return RES, HS, geometry_ok
 
     def __call__(self, X: np.ndarray, start: tuple[float, float] | None = None) -> Evaluation:
@@ -1682,7 +1684,7 @@ class ModelEvaluator:
             # the AFO (stance) shank's pitch at the other leg's heel strike
             columns.append(np.degrees(RES[:, K.R_HS_STANCE_PITCH + 1 - s]))
         if self.targets.shank_pitch_mid_support_deg is not None:
-            columns.append(np.degrees(HS[:, 4]))  # the AFO shank between the heel strikes
+            columns.append(np.degrees(HS[:, MID_SUPPORT_COLUMN]))  # the AFO shank between HSs
         features = np.column_stack(columns)
         features[~complete] = np.nan
         energy = np.where(complete, RES[:, K.R_WORK], np.nan)
