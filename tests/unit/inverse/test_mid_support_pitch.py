@@ -32,7 +32,6 @@ from tests.unit.inverse.ideal_imu import (
     ideal_measurement,
     left_shank_pitch_at,
     truth_walk,
-    walking_cycle,
 )
 
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
@@ -45,10 +44,10 @@ BASE = {
 
 
 @pytest.fixture(scope="module")
-def walked():
+def walked(walked_cycle):
     """A cycle the model walks from the AFO (left) toe-off and the nine constraints an ideal
     IMU measures on it."""
-    anth, d, params = walking_cycle(k_afo_nm_per_deg=K_AFO, output_dt_s=0.001)
+    anth, d, params = walked_cycle
     m = ideal_measurement(anth, d, params, k_afo_nm_per_deg=K_AFO, index=1, contralateral=True,
                           mid_support=True)
     return {"anth": anth, "x": m["x"], "targets": m["targets"], "doc": d}
