@@ -1,5 +1,5 @@
-"""Numbers of docs/model.md 4, "A calibration for the AFO conditions": the shipped defaults
-(k_i12 = 140 N m/rad) beside Table 2-2 with k_i12 = 200, ALL_CONDITIONS_LUMPED_PARAMETERS
+"""Numbers of docs/model.md 4, "Calibrated defaults": the inverse prior (k_i12 = 140 N m/rad,
+the defaults until 2026-12-24) beside Table 2-2 with k_i12 = 200, the shipped defaults
 (k_i12 = 200, k_i13 = 24) and any further sets given, on
 
 * the pilot at the Table 2-7 conditions (0 / 3.4 / 6.9 N m/deg on the left): E and the gait of
@@ -25,8 +25,8 @@ from app.analysis.whatif import run_whatif
 from app.model.anthropometry import anthropometry_from_stature, pilot_subject
 from app.model.cycle import run_forward
 from app.model.parameters import (
-    ALL_CONDITIONS_LUMPED_PARAMETERS,
     DEFAULT_LUMPED_PARAMETERS,
+    PRIOR_LUMPED_PARAMETERS,
     LumpedParameters,
     ModelOptions,
 )
@@ -93,9 +93,9 @@ def main() -> None:
     ap.add_argument("-o", "--output", type=Path,
                     default=Path("docs/figures/calibration_comparison.json"))
     args = ap.parse_args()
-    sets = {"defaults (k_i12 140)": DEFAULT_LUMPED_PARAMETERS,
+    sets = {"prior (k_i12 140)": PRIOR_LUMPED_PARAMETERS,
             "k_i12 200": from_five("200,20,1.5,20,8"),
-            "k_i12 200, k_i13 24 (ALL_CONDITIONS)": ALL_CONDITIONS_LUMPED_PARAMETERS}
+            "defaults (k_i12 200, k_i13 24)": DEFAULT_LUMPED_PARAMETERS}
     for spec in args.set:
         name, five = spec.split("=")
         sets[name] = from_five(five)

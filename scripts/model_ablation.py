@@ -21,6 +21,7 @@ from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import pilot_subject
 from app.model.parameters import (
     DEFAULT_LUMPED_PARAMETERS,
+    PRIOR_LUMPED_PARAMETERS,
     TABLE_2_2_LUMPED_PARAMETERS,
     ModelOptions,
 )
@@ -30,7 +31,9 @@ from app.model.search import SENSITIVITY_GRID, batch_errors, fast_search, grid_s
 D = ModelOptions()
 VARIANTS = {
     "default": (DEFAULT_LUMPED_PARAMETERS, D),
-    "k_i12 of Table 2-2 (20 N m/rad)": (TABLE_2_2_LUMPED_PARAMETERS, D),
+    "k_i12 140, k_i13 20 (the inverse prior; the defaults until 2026-12-24)":
+        (PRIOR_LUMPED_PARAMETERS, D),
+    "k_i12 and k_i13 of Table 2-2 (20 N m/rad)": (TABLE_2_2_LUMPED_PARAMETERS, D),
     "lumped springs read as N m/deg": (DEFAULT_LUMPED_PARAMETERS,
                                        replace(D, lumped_unit="nm_per_deg")),
     "no knee extension stop": (DEFAULT_LUMPED_PARAMETERS,

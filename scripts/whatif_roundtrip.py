@@ -3,8 +3,8 @@ predict what the synthetic patient's own model does at other AFO stiffnesses?
 
     .venv/bin/python scripts/whatif_roundtrip.py [--cycles 20] [--workers 2] [--quick]
 
-For each body and current stiffness k0: ``synthesize_session`` (the defaults, varied per cycle:
-the patient's truth) -> CSV -> ``analyze_session`` -> the mean of the feasible cycles' lumped
+For each body and current stiffness k0: ``synthesize_session`` (the prior parameters, varied per
+cycle: the patient's truth) -> CSV -> ``analyze_session`` -> the mean of the feasible cycles' lumped
 parameters (``mean_lumped_parameters``, what the service uses) -> ``whatif_point`` at every
 stiffness of the default grid and at k0, each point on its own as the worker runs it, three
 ways:
@@ -49,7 +49,7 @@ from app.analysis.whatif import (  # noqa: E402
 )
 from app.imu.forward import SynthConfig, synthesize_session  # noqa: E402
 from app.imu.synthetic import session_to_csv  # noqa: E402
-from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, LumpedParameters  # noqa: E402
+from app.model.parameters import PRIOR_LUMPED_PARAMETERS, LumpedParameters  # noqa: E402
 
 SESSIONS = [
     ({"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}, 3.4),
@@ -98,7 +98,7 @@ def session_round_trip(subject: dict, k0: float, *, cycles: int, workers: int,
                                        targets=session_targets(analysed["cycles"]) or {})
     out["calibration"] = {**calibration, "seconds": time.perf_counter() - t}
     calibrated, calibrated_state = calibrated_start(calibration)
-    params = {"truth": DEFAULT_LUMPED_PARAMETERS,
+    params = {"truth": PRIOR_LUMPED_PARAMETERS,
               "fitted, fixed": LumpedParameters.from_dict(fitted),
               "fitted, minimal": LumpedParameters.from_dict(fitted),
               "calibrated": calibrated}

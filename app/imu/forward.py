@@ -159,11 +159,11 @@ def _draw_cycle(
     td0: np.ndarray, end: dict | None, side: int, rng: np.random.Generator,
 ) -> dict[str, Any] | None:
     """One complete cycle (``walk(params, initial_state)``) from the periodic state perturbed
-    (angles ``state_sd_deg``, rates five times that, default parameters by ``params_cv``), its
-    AFO shank continuing ``end``'s pitch and rate; smaller perturbations after half the tries
-    and the unperturbed state last. None when none of ``max_tries_per_cycle + 1`` draws
-    completes."""
-    from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, LUMPED_NAMES, LumpedParameters
+    (angles ``state_sd_deg``, rates five times that, the prior parameters
+    ``PRIOR_LUMPED_PARAMETERS`` by ``params_cv``), its AFO shank continuing ``end``'s pitch and
+    rate; smaller perturbations after half the tries and the unperturbed state last. None when
+    none of ``max_tries_per_cycle + 1`` draws completes."""
+    from app.model.parameters import LUMPED_NAMES, PRIOR_LUMPED_PARAMETERS, LumpedParameters
     from app.model.state import complete_state
 
     for attempt in range(cfg.max_tries_per_cycle + 1):
@@ -177,7 +177,7 @@ def _draw_cycle(
             th[b + 1] = th[b] + end["theta_deg"][b + 1] - end["theta_deg"][b]
             td[b + 1] = td[b] + end["thetadot_deg_s"][b + 1] - end["thetadot_deg_s"][b]
         values = {
-            n: float(getattr(DEFAULT_LUMPED_PARAMETERS, n))
+            n: float(getattr(PRIOR_LUMPED_PARAMETERS, n))
             * math.exp(scale * cfg.params_cv * rng.standard_normal())
             for n in LUMPED_NAMES
         }
@@ -203,7 +203,7 @@ def synthesize_session(
     """Run ``cfg.cycles`` forward cycles and record them with a calf IMU (see module doc)."""
     from app.model.anthropometry import anthropometry_from_stature
     from app.model.inverse import mid_support_time_s
-    from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
+    from app.model.parameters import PRIOR_LUMPED_PARAMETERS
 
     if simulate is None:
         from app.model.cycle import simulate
@@ -229,7 +229,7 @@ def synthesize_session(
                         initial_state=initial_state).to_dict()
 
     progress(0.0, "periodic state")
-    base = walk(DEFAULT_LUMPED_PARAMETERS, cfg.initial_state)
+    base = walk(PRIOR_LUMPED_PARAMETERS, cfg.initial_state)
     if base.get("status") != "complete":
         raise InputError(
             f"the forward model does not complete a cycle for this subject and AFO "

@@ -257,9 +257,9 @@ MODEL_BOX: SearchBox = TABLE_3_2_BOX.replaced(
 """The default box: Table 3-2 widened where the consistent model's gaits lie outside it
 (docs/inverse.md, "Bounds"): the back ankle at toe-off reaches +20 deg dorsiflexion with rates
 near 0 (the geometry of Eq. 2-16*/3-9 with the model's foot), the back hip reaches -36 deg at
-200 deg/s, and the model's calibrated double-stance hip default (k_i12 = 140 N m/rad,
-``app.model.parameters.CALIBRATED_K_I12``) is seven times Table 3-2's upper bound of 20 (the
-box stops at 200, the model's accepted maximum ``LUMPED_RANGE``)."""
+200 deg/s, and the prior's double-stance hip (k_i12 = 140 N m/rad,
+``app.model.parameters.PRIOR_LUMPED_PARAMETERS``) is seven times Table 3-2's upper bound of 20
+(the box stops at 200, the forward defaults' value)."""
 
 
 @dataclass(frozen=True)
@@ -449,12 +449,12 @@ periodic state of the pilot (-36, -18 deg, 204, -58 deg/s)."""
 
 def prior_vector() -> list[float]:
     """The Eq. 3-15 vector a session's anchor search starts from:
-    :data:`PRIOR_INITIAL_CONDITIONS` and the model's default lumped parameters
-    (``app.model.parameters.DEFAULT_LUMPED_PARAMETERS``: Table 2-2 with the calibrated k_i12,
+    :data:`PRIOR_INITIAL_CONDITIONS` and the prior lumped parameters
+    (``app.model.parameters.PRIOR_LUMPED_PARAMETERS``: Table 2-2 with k_i12 = 140 N m/rad,
     the same on both sides so the seed's and the model's side numbering agree)."""
-    from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
+    from app.model.parameters import PRIOR_LUMPED_PARAMETERS
 
-    defaults = DEFAULT_LUMPED_PARAMETERS.to_dict()
+    defaults = PRIOR_LUMPED_PARAMETERS.to_dict()
     return [*PRIOR_INITIAL_CONDITIONS, *(float(defaults[n]) for n in LUMPED_NAMES)]
 
 
@@ -462,17 +462,17 @@ def periodic_prior_vector(
     anthropometry: Any, *, k_afo_nm_per_deg: float, afo_side: str, model_options: Any = None
 ) -> list[float] | None:
     """The Eq. 3-15 vector of the model's own near-periodic gait for this body and AFO
-    (``app.model.search.find_periodic_state`` with the default lumped parameters, the cycle
-    starting at the AFO side's toe-off): its back hip/ankle angles and rates and the default
+    (``app.model.search.find_periodic_state`` with the prior lumped parameters, the cycle
+    starting at the AFO side's toe-off): its back hip/ankle angles and rates and the prior
     parameters. None when the search finds no complete cycle. Costs one periodic-state search
     (about 900 model runs), so a session's anchor (``app.analysis.session.solve_anchor``) uses
     it only as a second start, when the search from :func:`prior_vector` ends infeasible."""
-    from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
+    from app.model.parameters import PRIOR_LUMPED_PARAMETERS
     from app.model.search import find_periodic_state
 
     found = find_periodic_state(
         anthropometry,
-        DEFAULT_LUMPED_PARAMETERS,
+        PRIOR_LUMPED_PARAMETERS,
         k_afo_nm_per_deg=k_afo_nm_per_deg,
         afo_side=afo_side,
         start_side=afo_side,
@@ -482,7 +482,7 @@ def periodic_prior_vector(
         return None
     b = 0 if afo_side == "left" else 1
     th, thd = found.initial_state.theta_deg, found.initial_state.thetadot_deg_s
-    defaults = DEFAULT_LUMPED_PARAMETERS.to_dict()
+    defaults = PRIOR_LUMPED_PARAMETERS.to_dict()
     return [th[3 * b], th[3 * b + 2], thd[3 * b], thd[3 * b + 2],
             *(float(defaults[n]) for n in LUMPED_NAMES)]
 

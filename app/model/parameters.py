@@ -39,28 +39,36 @@ LUMPED_RANGE = (0.0, 400.0)
 so that its per-cycle variations (``afogait synth``) and the inverse mode's steps stay valid."""
 
 
-CALIBRATED_K_I12 = 140.0
+CALIBRATED_K_I12 = 200.0
 """Double-stance hip parameter shipped as default (N m/rad), against Table 2-2's 20: with 20
 the back knee is straight at toe-off and no near-periodic gait exists (docs/model.md,
-"Calibrated defaults"). 140 N m/rad (2.4 N m/deg) is the order of the pre-swing hip flexor
-moment over the hip extension angle in Winter's data."""
+"Calibrated defaults"). 200 N m/rad (3.5 N m/deg, the order of the pre-swing hip flexor moment
+over the hip extension angle in Winter's data) makes the pilot walk periodically at all three
+Table 2-7 conditions (140 until 2026-12-24: :data:`PRIOR_LUMPED_PARAMETERS`)."""
+
+CALIBRATED_K_I13 = 24.0
+"""Swing hip parameter shipped as default (N m/rad), against Table 2-2's 20: with k_i12 = 200
+it keeps the AFO-side swing of the pilot under 0.55 s at every condition (docs/model.md 4)."""
 
 
 @dataclass(frozen=True)
 class LumpedParameters:
-    """Ten lumped muscle parameters (seed Table 3-1). Defaults: Table 2-2, except the
-    calibrated double-stance hip k_i12 (:data:`CALIBRATED_K_I12`; Table 2-2 in
-    :data:`TABLE_2_2_LUMPED_PARAMETERS`)."""
+    """Ten lumped muscle parameters (seed Table 3-1). Defaults (the forward mode's: ``simulate``,
+    ``whatif``, the periodic search and the sensitivity grid when no parameters are given):
+    Table 2-2, except the calibrated double-stance hip k_i12 (:data:`CALIBRATED_K_I12`) and
+    swing hip k_i13 (:data:`CALIBRATED_K_I13`); Table 2-2 in
+    :data:`TABLE_2_2_LUMPED_PARAMETERS`; the inverse mode's prior in
+    :data:`PRIOR_LUMPED_PARAMETERS`."""
 
     k_112: float = CALIBRATED_K_I12
     k_122: float = 20.0
     r_132: float = 1.5
-    k_113: float = 20.0
+    k_113: float = CALIBRATED_K_I13
     k_123: float = 8.0
     k_212: float = CALIBRATED_K_I12
     k_222: float = 20.0
     r_232: float = 1.5
-    k_213: float = 20.0
+    k_213: float = CALIBRATED_K_I13
     k_223: float = 8.0
 
     @classmethod
@@ -113,18 +121,24 @@ class LumpedParameters:
 
 
 DEFAULT_LUMPED_PARAMETERS = LumpedParameters()
-TABLE_2_2_LUMPED_PARAMETERS = LumpedParameters(k_112=20.0, k_212=20.0)
+"""The forward mode's defaults: Table 2-2 except k_i12 = 200 and k_i13 = 24 N m/rad, the same on
+both sides (``docs/examples/lumped_all_conditions.json`` for ``--params``): the pilot walks
+periodically and plausibly at all three Table 2-7 conditions (E 0.74 / 0.41 / 0.96 at 0 / 3.4 /
+6.9 N m/deg) with the seed's AFO trend, 91 % of the pilot grid's completions are plausible, and
+11 of 15 body-condition pairs measured are periodic (8 under :data:`PRIOR_LUMPED_PARAMETERS`)
+(docs/model.md 4, "Calibrated defaults")."""
+ALL_CONDITIONS_LUMPED_PARAMETERS = DEFAULT_LUMPED_PARAMETERS
+"""The name of the defaults before they became the defaults (2026-12-24)."""
+PRIOR_LUMPED_PARAMETERS = LumpedParameters(k_112=140.0, k_212=140.0, k_113=20.0, k_213=20.0)
+"""Table 2-2 except k_i12 = 140 N m/rad (the defaults until 2026-12-24): the inverse mode's
+prior (the lumped half of ``app.model.inverse.prior_vector``, where every session's anchor
+search starts) and the parameters ``afogait synth`` draws its cycles around. Not the forward
+defaults: under them every body of the round trip walks without an AFO in a chained session
+(under the defaults the no-AFO gaits of the 1.62 m and 1.70 m bodies are not periodic enough
+to chain, and the round trip regressed when both roles took the defaults: docs/model.md 4), but
+the pilot's AFO gaits are not periodic (E 4.74 / 12.65 at 3.4 / 6.9 N m/deg)."""
+TABLE_2_2_LUMPED_PARAMETERS = LumpedParameters(k_112=20.0, k_212=20.0, k_113=20.0, k_213=20.0)
 """The seed's Table 2-2 values, for comparison and the seed-structure switch."""
-ALL_CONDITIONS_LUMPED_PARAMETERS = LumpedParameters(
-    k_112=200.0, k_212=200.0, k_113=24.0, k_213=24.0)
-"""Table 2-2 except k_i12 = 200 and k_i13 = 24 N m/rad, the same on both sides
-(``docs/examples/lumped_all_conditions.json`` for ``--params``): the pilot walks periodically
-and plausibly at all three Table 2-7 conditions (E 0.74 / 0.41 / 0.96 at 0 / 3.4 / 6.9 N m/deg)
-with the seed's AFO trend, 91 % of the pilot grid's completions are plausible, and 11 of 15
-body-condition pairs measured are periodic (8 with the defaults). Not the default: as the
-default it regressed the IMU round trip on the synthetic sessions it drives, and with a
-plausibility-weighted synthesiser the inverse round trip (docs/model.md 4, "A calibration for
-the AFO conditions")."""
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from app.model.inverse import (
     solve_cycle_with,
     warm_start_at,
 )
-from app.model.parameters import LumpedParameters
+from app.model.parameters import PRIOR_LUMPED_PARAMETERS, LumpedParameters
 from tests.unit.inverse.ideal_imu import ideal_measurement
 
 DATA = Path(__file__).parent / "data"
@@ -38,12 +38,12 @@ def anthropometry():
 
 
 def _walk(anthropometry, scale: float, dtheta: float) -> dict:
-    """A forward cycle (AFO left) from the stored walking state with the default parameters
+    """A forward cycle (AFO left) from the stored walking state with the prior parameters
     scaled by ``scale`` and the back hip moved by ``dtheta`` deg; what an ideal IMU measures."""
     init = json.loads((DATA / "walking_initial_state.json").read_text())
     init["theta_deg"] = list(init["theta_deg"])
     init["theta_deg"][0] += dtheta
-    params = {k: v * scale for k, v in LumpedParameters().to_dict().items()}
+    params = {k: v * scale for k, v in PRIOR_LUMPED_PARAMETERS.to_dict().items()}
     from app.model.state import complete_state
 
     state = complete_state(anthropometry, init["theta_deg"], init["thetadot_deg_s"],

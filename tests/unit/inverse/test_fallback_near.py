@@ -18,12 +18,13 @@ from app.model.inverse import (
     _near_candidates,
     solve_cycle,
 )
-from app.model.parameters import ALL_CONDITIONS_LUMPED_PARAMETERS
+from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
 from app.model.search import find_periodic_state
 from tests.unit.inverse.ideal_imu import ideal_measurement
 
 K_AFO = 3.4
-# the box a switch to ALL_CONDITIONS_LUMPED_PARAMETERS as defaults needs (docs/model.md 4)
+# the box the default (forward) parameters' gaits need; the inverse box is built around the prior
+# (docs/model.md 4)
 WIDE_BOX = MODEL_BOX.replaced(thetadot_13_deg_s=(-450.0, 450.0), k_112=(1.0, 300.0),
                               k_212=(1.0, 300.0))
 
@@ -44,9 +45,9 @@ def test_near_candidates_stay_in_their_balls_and_keep_the_lumped_parameters() ->
 @pytest.fixture(scope="module")
 def walked():
     """One cycle of the 1.78 m ratios male with a 3.4 N m/deg AFO (left) under
-    ALL_CONDITIONS_LUMPED_PARAMETERS, from its periodic state, and what an ideal IMU measures."""
+    the default lumped parameters, from its periodic state, and what an ideal IMU measures."""
     a = anthropometry_from_stature(1.78, 68.4, "male")
-    params = ALL_CONDITIONS_LUMPED_PARAMETERS
+    params = DEFAULT_LUMPED_PARAMETERS
     found = find_periodic_state(a, params, k_afo_nm_per_deg=K_AFO, afo_side="left",
                                 start_side="left")
     d = simulate(a, params, k_afo_nm_per_deg=K_AFO, afo_side="left", start_side="left",

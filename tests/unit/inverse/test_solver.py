@@ -24,14 +24,14 @@ from app.model.inverse import (
     simulate_solution,
     solve_cycle,
 )
-from app.model.parameters import LumpedParameters, ModelOptions
+from app.model.parameters import PRIOR_LUMPED_PARAMETERS, LumpedParameters, ModelOptions
 from app.model.params_vector import parameter_vector
 from tests.unit.inverse.ideal_imu import ideal_measurement
 
 DATA = Path(__file__).parent / "data"
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
 K_AFO = 3.4
-TRUTH_PARAMS = LumpedParameters().to_dict()  # the model's defaults (calibrated k_i12)
+TRUTH_PARAMS = PRIOR_LUMPED_PARAMETERS.to_dict()  # the inverse prior, what synth draws around
 
 
 @pytest.fixture(scope="module")

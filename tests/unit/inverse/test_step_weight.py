@@ -20,7 +20,7 @@ from app.model.inverse import (
     ModelEvaluator,
     solve_cycle,
 )
-from app.model.parameters import LumpedParameters
+from app.model.parameters import PRIOR_LUMPED_PARAMETERS, LumpedParameters
 
 DATA = Path(__file__).parent / "data"
 K_AFO = 3.4
@@ -38,7 +38,7 @@ def test_the_step_scale_is_one_over_the_root_of_the_weight_on_the_unimpaired_sid
 def test_a_heavier_unimpaired_side_moves_less_from_the_warm_start() -> None:
     anth = anthropometry_from_stature(1.78, 68.4, "male")
     init = json.loads((DATA / "walking_initial_state.json").read_text())
-    params = LumpedParameters().to_dict()
+    params = PRIOR_LUMPED_PARAMETERS.to_dict()
     res = simulate(anth, LumpedParameters.from_dict(params), k_afo_nm_per_deg=K_AFO,
                    afo_side="left", start_side="left", initial_state=init)
     d = res.to_dict()

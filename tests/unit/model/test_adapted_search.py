@@ -129,7 +129,9 @@ def test_a_periodic_seed_is_kept_as_that_gait(pilot) -> None:
     """The calibrated patient's gait at their own stiffness is that gait, not another
     periodic state of lower E."""
     found = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="none")
-    seed = found.reduced + np.array([0.05, 0.0, 0.0, 0.0, 0.5, 0.0])  # periodic still
+    # periodic still (E 1.4; +0.05 deg and +0.5 deg/s, periodic under the previous defaults,
+    # are not under these: E is that sensitive near the defaults' no-AFO gait)
+    seed = found.reduced + np.array([0.01, 0.0, 0.0, 0.0, 0.1, 0.0])
     kept = adapted_search(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="none", seed_state=seed)
     assert kept.search.method == "seed" and kept.search.periodic
     np.testing.assert_array_equal(kept.search.reduced, seed)

@@ -1,7 +1,11 @@
 """When a swing foot reaching the ground is a heel strike (``ModelOptions.heel_strike_guard``,
 docs/model.md 4, addition 10): by default once the swing ankle has passed the stance ankle;
 with ``ahead_of_hip`` only once it is ahead of the hip, as at a human initial contact, so a
-foot that sags to the ground under or behind the body is a scuff and not a landing."""
+foot that sags to the ground under or behind the body is a scuff and not a landing.
+
+The guard's evidence was measured under ``PRIOR_LUMPED_PARAMETERS`` (the defaults until
+2026-12-24), whose grid has the shuffles the guard removes; the defaults' grid has almost none
+(docs/model.md 4, addition 10), so the grid tests run under the prior."""
 
 from __future__ import annotations
 
@@ -12,7 +16,11 @@ import pytest
 
 from app.errors import InputError
 from app.model.cycle import simulate
-from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, ModelOptions
+from app.model.parameters import (
+    DEFAULT_LUMPED_PARAMETERS,
+    PRIOR_LUMPED_PARAMETERS,
+    ModelOptions,
+)
 from app.model.search import find_periodic_state
 from app.model.sensitivity import run_sensitivity_grid
 
@@ -29,7 +37,7 @@ def _ankle_ahead_of_hip_m(pilot, theta_deg: np.ndarray, side: int) -> float:
 def _landings_ahead_of_hip_m(pilot, run, index: int, options: ModelOptions) -> list[float]:
     """For one complete grid state: where each landing foot's ankle was, relative to the hip,
     just before its heel strike (t1 ends the right leg's swing, t3 the left's)."""
-    result = simulate(pilot, DEFAULT_LUMPED_PARAMETERS, start_side="right", options=options,
+    result = simulate(pilot, PRIOR_LUMPED_PARAMETERS, start_side="right", options=options,
                       initial_state={"theta_deg": list(np.degrees(run.theta0_rad[index])),
                                      "thetadot_deg_s": list(np.degrees(run.thetadot0_rad[index]))},
                       output_dt_s=0.001)
@@ -47,8 +55,8 @@ def _landings_ahead_of_hip_m(pilot, run, index: int, options: ModelOptions) -> l
 @pytest.fixture(scope="module")
 def grids(pilot):
     return {
-        "default": run_sensitivity_grid(pilot, DEFAULT_LUMPED_PARAMETERS),
-        "guarded": run_sensitivity_grid(pilot, DEFAULT_LUMPED_PARAMETERS, options=GUARDED),
+        "default": run_sensitivity_grid(pilot, PRIOR_LUMPED_PARAMETERS),
+        "guarded": run_sensitivity_grid(pilot, PRIOR_LUMPED_PARAMETERS, options=GUARDED),
     }
 
 
@@ -76,7 +84,8 @@ def test_the_guard_removes_the_shuffles_and_keeps_the_plausible_gaits(grids) -> 
 
 
 def test_the_guard_leaves_a_walking_gait_unchanged(pilot) -> None:
-    """The pilot's periodic no-AFO gait lands ahead of the hip: the same cycle either way."""
+    """The pilot's periodic no-AFO gait (the defaults) lands ahead of the hip: the same cycle
+    either way."""
     found = find_periodic_state(pilot, DEFAULT_LUMPED_PARAMETERS)
     assert found.global_error < 1.0
     runs = [simulate(pilot, DEFAULT_LUMPED_PARAMETERS, initial_state=found.initial_state,

@@ -5,7 +5,9 @@ import pytest
 from app.errors import InputError
 from app.model.parameters import (
     CALIBRATED_K_I12,
+    CALIBRATED_K_I13,
     DEFAULT_LUMPED_PARAMETERS,
+    PRIOR_LUMPED_PARAMETERS,
     TABLE_2_2_LUMPED_PARAMETERS,
     LumpedParameters,
     ModelOptions,
@@ -18,16 +20,24 @@ def test_table_2_2_values_are_kept_for_comparison() -> None:
                  "k_212": 20.0, "k_222": 20.0, "r_232": 1.5, "k_213": 20.0, "k_223": 8.0}
 
 
-def test_defaults_are_table_2_2_except_the_calibrated_double_stance_hip() -> None:
+def test_defaults_are_table_2_2_except_the_calibrated_double_stance_and_swing_hips() -> None:
     d = DEFAULT_LUMPED_PARAMETERS.to_dict()
     t = TABLE_2_2_LUMPED_PARAMETERS.to_dict()
-    assert {k for k in d if d[k] != t[k]} == {"k_112", "k_212"}
-    assert d["k_112"] == d["k_212"] == CALIBRATED_K_I12
+    assert {k for k in d if d[k] != t[k]} == {"k_112", "k_212", "k_113", "k_213"}
+    assert d["k_112"] == d["k_212"] == CALIBRATED_K_I12 == 200.0
+    assert d["k_113"] == d["k_213"] == CALIBRATED_K_I13 == 24.0
+
+
+def test_the_inverse_prior_is_table_2_2_except_its_double_stance_hip() -> None:
+    p = PRIOR_LUMPED_PARAMETERS.to_dict()
+    t = TABLE_2_2_LUMPED_PARAMETERS.to_dict()
+    assert {k for k in p if p[k] != t[k]} == {"k_112", "k_212"}
+    assert p["k_112"] == p["k_212"] == 140.0
 
 
 def test_missing_keys_keep_defaults() -> None:
     p = LumpedParameters.from_dict({"k_113": 12})
-    assert p.k_113 == 12.0 and p.k_213 == 20.0 and p.k_112 == CALIBRATED_K_I12
+    assert p.k_113 == 12.0 and p.k_213 == CALIBRATED_K_I13 and p.k_112 == CALIBRATED_K_I12
 
 
 def test_unknown_key_is_rejected_listing_allowed_names() -> None:
@@ -66,3 +76,11 @@ def test_same_on_both_sides_is_the_inverse_of_side() -> None:
     assert p.side(1) == p.side(2) == (200.0, 20.0, 1.5, 24.0, 8.0)
     assert LumpedParameters.same_on_both_sides(*DEFAULT_LUMPED_PARAMETERS.side(1)) == (
         DEFAULT_LUMPED_PARAMETERS)
+
+
+def test_the_inverse_search_starts_from_the_prior_not_the_forward_defaults() -> None:
+    from app.model.inverse import N_INITIAL, prior_vector
+    from app.model.parameters import LUMPED_NAMES
+
+    lumped = dict(zip(LUMPED_NAMES, prior_vector()[N_INITIAL:], strict=True))
+    assert lumped == PRIOR_LUMPED_PARAMETERS.to_dict() != DEFAULT_LUMPED_PARAMETERS.to_dict()
