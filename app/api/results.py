@@ -24,6 +24,8 @@ def trend_point(*, session: GaitSession, summary: SessionSummary) -> dict[str, A
         "session_id": str(session.id),
         "analysis_id": str(summary.analysis_id),
         "date": date.isoformat(),
+        # null when the file carried no recording date (`date` is then the upload's)
+        "recorded_at": session.recorded_at.isoformat() if session.recorded_at else None,
         "n_cycles": summary.summary.get("n_cycles"),
         "n_feasible": summary.summary.get("n_feasible"),
     }

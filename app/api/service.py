@@ -581,6 +581,28 @@ def fitted_parameters(
     return None, "model defaults (no analysed session with feasible cycles)", None
 
 
+def _with_current_stiffness(
+    values: list[float], *, db: Session, principal: Principal,
+    session_id: uuid.UUID | None, baseline: dict[str, Any] | None,
+) -> list[float]:
+    """The default sweep with the patient's current AFO stiffness among its points (the
+    stiffness of the given session's AFO, else of the session the parameters came from), so
+    the current gait is a computed point, not the nearest neighbour of one."""
+    from app.model.cycle import K_AFO_RANGE_NM_PER_DEG  # the science side; imported lazily
+
+    current: float | None = None
+    if session_id is not None:
+        session = repo.get_session(db=db, principal=principal, session_id=session_id)
+        afo = session and repo.get_afo(db=db, principal=principal, afo_id=session.afo_id)
+        current = afo.stiffness_nm_per_deg if afo else None
+    elif baseline is not None:
+        current = baseline.get("k_afo_nm_per_deg")
+    lo, hi = K_AFO_RANGE_NM_PER_DEG
+    if current is None or not lo <= current <= hi:  # outside the model's range: the default
+        return values
+    return sorted({*values, float(current)})
+
+
 def create_whatif(
     *,
     db: Session,
@@ -616,6 +638,10 @@ def create_whatif(
     params, params_source, baseline = fitted_parameters(
         db=db, principal=principal, patient=patient, session_id=session_id
     )
+    if data.stiffnesses_nm_per_deg is None:
+        values = _with_current_stiffness(
+            values, db=db, principal=principal, session_id=session_id, baseline=baseline
+        )
     adaptation = data.adaptation or ("minimal" if params is not None else "none")
     if adaptation != "minimal":
         baseline = None  # held fixed: no calibration to the session either

@@ -84,9 +84,15 @@ class PatientListItem(PatientRead):
     latest_session: LatestSession | None = None
 
 
+K_AFO_MAX_NM_PER_DEG = 20.0
+"""The largest AFO stiffness the model runs (app.model.cycle.K_AFO_RANGE_NM_PER_DEG, which a
+unit test holds this to): an AFO or a simulation above it could only fail later, in the worker."""
+AfoStiffness = Annotated[float, Field(ge=0.0, le=K_AFO_MAX_NM_PER_DEG)]
+
+
 class AfoCreate(InputModel):
     label: Annotated[str, Field(min_length=1, max_length=200)]
-    stiffness_nm_per_deg: Annotated[float, Field(ge=0.0, le=50.0)]
+    stiffness_nm_per_deg: AfoStiffness
     source: Annotated[str, Field(max_length=200)] | None = None
 
 
@@ -213,7 +219,7 @@ class SimulateRequest(InputModel):
     stature_m: Stature
     mass_kg: Mass
     sex: Sex
-    k_afo_nm_per_deg: Annotated[float, Field(ge=0.0, le=50.0)] = 0.0
+    k_afo_nm_per_deg: AfoStiffness = 0.0
     afo_side: Literal["left", "right", "none"] = "none"
     start_side: Literal["left", "right"] = "right"
     params: Annotated[

@@ -130,6 +130,12 @@ def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
         "recommendation": result.get("recommendation"),
         "trade_off": result.get("trade_off"),
         "lumped_parameters_source": (analysis.parameters or {}).get("lumped_parameters_source"),
+        # "session": fitted to one of the patient's sessions; "population_defaults": the
+        # model's defaults (no analysed session with feasible cycles), not the patient's gait
+        "lumped_parameters_basis": (
+            "session" if (analysis.parameters or {}).get("lumped_parameters")
+            else "population_defaults"
+        ),
         "adaptation": (analysis.parameters or {}).get("adaptation", "none"),
         "calibration": (analysis.parameters or {}).get("calibration"),
     }
