@@ -124,13 +124,33 @@ export async function waitForJob(fetchJob, id, onProgress,
   for (;;) {
     if (signal?.aborted) throw new DOMException('aborted', 'AbortError');
     const job = await fetchJob(id);
+    if (signal?.aborted) throw new DOMException('aborted', 'AbortError');
     onProgress?.(job);
     if (job.status === 'succeeded') return job;
     if (job.status === 'failed') {
       throw new Error(job.error || failed);
     }
-    await new Promise((resolve) => setTimeout(resolve, intervalMs));
+    await sleep(intervalMs, signal);
   }
+}
+
+/** Resolve after `ms`; reject with an AbortError as soon as `signal` aborts. */
+function sleep(ms, signal) {
+  return new Promise((resolve, reject) => {
+    if (signal?.aborted) {
+      reject(new DOMException('aborted', 'AbortError'));
+      return;
+    }
+    const timer = setTimeout(() => {
+      signal?.removeEventListener('abort', onAbort);
+      resolve();
+    }, ms);
+    function onAbort() {
+      clearTimeout(timer);
+      reject(new DOMException('aborted', 'AbortError'));
+    }
+    signal?.addEventListener('abort', onAbort, { once: true });
+  });
 }
 
 /** Poll an analysis (session or what-if) until it succeeds or fails. */

@@ -12,6 +12,7 @@ const ROUTES = [
 ];
 
 let current = null; // {destroy()} of the page on screen
+let controller = null; // aborted when the page is left: stops its polling and late redraws
 
 function renderNav() {
   const nav = document.getElementById('nav');
@@ -37,6 +38,9 @@ async function route() {
     location.hash = '#/login';
     return;
   }
+  controller?.abort();
+  controller = new AbortController();
+  const { signal } = controller;
   current?.destroy?.();
   current = null;
   renderNav();
@@ -47,20 +51,48 @@ async function route() {
   delete main.dataset.ready;
   try {
     const view = await match.r.load();
-    current = await view(main, ...match.m.slice(1));
+    // Each view gets its route's parameters, then the signal aborted when the page is left.
+    const page = await view(main, ...match.m.slice(1), signal);
+    if (signal.aborted) { // left while it loaded: it must not stay alive behind the new page
+      page?.destroy?.();
+      return;
+    }
+    current = page;
     // For tests and the benchmark: the page's data is on screen.
     main.dataset.ready = match.r.title.toLowerCase();
     window.afogaitReadyAt = performance.now();
   } catch (error) {
-    mount(main, h('div', { class: 'error-box', role: 'alert' },
-      h('h1', {}, 'Could not load this page'), h('p', {}, error.message)));
+    if (signal.aborted) return;
+    const retry = h('button', { type: 'button', class: 'primary', onClick: () => route() }, 'Retry');
+    mount(main, h('div', { class: 'error-box', role: 'alert', 'data-testid': 'page-error' },
+      h('h1', {}, 'Could not load this page'), h('p', {}, errorText(error)), retry));
+    retry.focus({ preventScroll: true });
   }
-  main.focus({ preventScroll: true });
+  // Focus the page for screen readers, unless the page itself focused one of its controls
+  // (the sign-in page focuses its email field).
+  if (!main.contains(document.activeElement) || document.activeElement === main) {
+    main.focus({ preventScroll: true });
+  }
+}
+
+/** A load error for people: a network failure says so instead of "Failed to fetch". */
+function errorText(error) {
+  if (error instanceof TypeError) {
+    return `The afogait service could not be reached (${error.message}). Check the connection, then retry.`;
+  }
+  return error.message;
 }
 
 hooks.onUnauthorised = () => {
+  const hadToken = Boolean(auth.token);
   api.logout();
-  if (location.hash !== '#/login') location.hash = '#/login';
+  if (location.hash.startsWith('#/login')) return;
+  if (hadToken) {
+    // The token expired (or was revoked): say so, and come back here after signing in.
+    sessionStorage.setItem('afogait.after-login', location.hash || '#/patients');
+    sessionStorage.setItem('afogait.expired', '1');
+  }
+  location.hash = '#/login';
 };
 
 window.addEventListener('hashchange', route);

@@ -76,8 +76,13 @@ export function markersPlugin(markers) {
             ctx.setLineDash([]);
             ctx.fillStyle = m.colour;
             ctx.font = `${12 * ratio}px system-ui, sans-serif`;
-            // One text row per marker, so labels of coinciding markers do not overlap.
-            ctx.fillText(m.label, x + 4 * ratio, bbox.top + (12 + 13 * row) * ratio);
+            // One text row per marker, so labels of coinciding markers do not overlap. The
+            // label goes on the side of the line with room inside the plot (uPlot leaves the
+            // context's textAlign as its last axis set it, so it is set here every time).
+            const right = x < bbox.left + bbox.width / 2;
+            ctx.textAlign = right ? 'left' : 'right';
+            ctx.textBaseline = 'alphabetic';
+            ctx.fillText(m.label, x + (right ? 4 : -4) * ratio, bbox.top + (12 + 13 * row) * ratio);
           }
         });
         ctx.restore();

@@ -7,8 +7,12 @@ export async function loginView(main) {
   const password = h('input', { type: 'password', name: 'password', autocomplete: 'current-password', required: true });
   const error = h('p', { class: 'form-error', role: 'alert' });
   const submit = h('button', { type: 'submit', class: 'primary' }, 'Sign in');
+  const expired = sessionStorage.getItem('afogait.expired') === '1';
+  sessionStorage.removeItem('afogait.expired');
   const form = h('form', { class: 'card login', 'aria-labelledby': 'login-title' },
     h('h1', { id: 'login-title' }, 'Sign in to afogait'),
+    expired ? h('p', { class: 'notice', role: 'alert', 'data-testid': 'session-expired' },
+      'Your session expired, please sign in again.') : null,
     field('Email', email), field('Password', password), error, submit);
   form.addEventListener('submit', async (event) => {
     event.preventDefault();
@@ -16,7 +20,8 @@ export async function loginView(main) {
     error.textContent = '';
     try {
       await api.login(email.value.trim(), password.value);
-      const next = sessionStorage.getItem('afogait.after-login') || '#/patients';
+      const stored = sessionStorage.getItem('afogait.after-login');
+      const next = stored && !stored.startsWith('#/login') ? stored : '#/patients';
       sessionStorage.removeItem('afogait.after-login');
       location.hash = next;
     } catch (e) {

@@ -80,12 +80,28 @@ export async function patientsView(main) {
   const previous = h('button', { type: 'button', onClick: () => { offset -= PAGE; reload(); } }, 'Previous');
   const next = h('button', { type: 'button', onClick: () => { offset += PAGE; reload(); } }, 'Next');
   const pager = h('div', { class: 'toolbar', 'aria-label': 'Pages of patients', role: 'group' }, previous, next);
-  const reload = () => load().catch((e) => announce(e.message, 'error'));
+  // A failed load (a search, a page) must not leave the previous list looking like its answer.
+  const reload = () => load().catch((e) => {
+    const query = search.value.trim();
+    count.textContent = '';
+    pager.hidden = true;
+    const retry = h('button', { type: 'button', onClick: reload }, 'Retry');
+    mount(tbody, h('tr', { 'data-testid': 'patients-load-error' }, h('td', { colspan: 4, class: 'form-error' },
+      `Could not load ${query ? `patients matching "${query}"` : 'the patients'}: `
+      + `${e instanceof TypeError ? `the service could not be reached (${e.message})` : e.message}. `, retry)));
+    announce(`Could not load the patients: ${e.message}`, 'error');
+  });
   let timer = null;
   let seq = 0;
   async function load() {
     const mine = ++seq;
-    const data = await api.patients({ search: search.value.trim(), limit: PAGE, offset });
+    let data;
+    try {
+      data = await api.patients({ search: search.value.trim(), limit: PAGE, offset });
+    } catch (e) {
+      if (mine !== seq) return;
+      throw e;
+    }
     if (mine !== seq) return;
     const patients = itemsOf(data);
     const total = data.total ?? patients.length;

@@ -11,8 +11,10 @@ function noticeLine({ name, sessionId }) {
 /**
  * The upload panel for `patient`; `devices` are the patient's active devices.
  * `onDone({name, sessionId})` runs once the analysis succeeded; `notice` is the last one.
+ * `signal` aborts when the page is left: the progress polling stops and onDone never runs
+ * (the analysis goes on on the server; the patient page shows it when opened again).
  */
-export function uploadPanel(patient, devices, onDone, notice = null) {
+export function uploadPanel(patient, devices, onDone, notice = null, signal = undefined) {
   const active = devices.filter((d) => !d.revoked_at);
   const deviceSelect = h('select', { name: 'device_id' },
     active.map((d) => h('option', { value: d.id }, d.serial)));
@@ -35,11 +37,12 @@ export function uploadPanel(patient, devices, onDone, notice = null) {
       line.textContent = accepted.duplicate
         ? `${file.name} was already uploaded: showing its analysis.`
         : `${file.name} uploaded; analysing…`;
-      const analysis = await waitForAnalysis(accepted.analysis_id, (a) => bar.update(a));
+      const analysis = await waitForAnalysis(accepted.analysis_id, (a) => bar.update(a), { signal });
       bar.update(analysis);
       announce(`Analysis of ${file.name} finished.`);
       onDone({ name: file.name, sessionId: accepted.session_id });
     } catch (e) {
+      if (e.name === 'AbortError' || signal?.aborted) return; // the page was left
       line.textContent = `${file.name}: ${e.message}`;
       line.className = 'form-error';
       announce(`Upload of ${file.name} failed: ${e.message}`, 'error');
