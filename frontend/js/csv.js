@@ -4,6 +4,7 @@
 export function csvCell(value) {
   if (value === null || value === undefined) return '';
   if (typeof value === 'number') return Number.isFinite(value) ? String(value) : '';
+  if (typeof value === 'object') return csvCell(JSON.stringify(value)); // never "[object Object]"
   const s = String(value);
   return /[",\r\n]/.test(s) ? `"${s.replace(/"/g, '""')}"` : s;
 }
@@ -26,10 +27,34 @@ export function worstResidualRatio(cycle) {
   return worst;
 }
 
-function gaitKeys(cycles) {
+/** The six joint columns of the model's joint arrays (theta_deg order: hip, knee, ankle of
+ * the left leg, then of the right). */
+export const JOINT_NAMES = ['hip_left', 'knee_left', 'ankle_left', 'hip_right', 'knee_right', 'ankle_right'];
+
+/**
+ * A cycle's gait outputs as flat columns: nested objects become `key_sub` columns and arrays
+ * `key_<joint>` (six joint values) or `key_<i>`, so no cell is "[object Object]" or a list.
+ * E.g. {peak_theta_deg: {max: [6 values]}} -> peak_theta_deg_max_hip_left, ...
+ */
+export function flattenGait(gait, prefix = '', out = {}) {
+  for (const [key, value] of Object.entries(gait || {})) {
+    const name = prefix ? `${prefix}_${key}` : key;
+    if (Array.isArray(value)) {
+      const names = value.length === JOINT_NAMES.length ? JOINT_NAMES : value.map((_, i) => String(i));
+      flattenGait(Object.fromEntries(value.map((v, i) => [names[i], v])), name, out);
+    } else if (value !== null && typeof value === 'object') {
+      flattenGait(value, name, out);
+    } else {
+      out[name] = value;
+    }
+  }
+  return out;
+}
+
+function gaitKeys(flat) {
   const keys = [];
-  for (const c of cycles) {
-    for (const key of Object.keys(c.gait || {})) if (!keys.includes(key)) keys.push(key);
+  for (const g of flat) {
+    for (const key of Object.keys(g)) if (!keys.includes(key)) keys.push(key);
   }
   return keys;
 }
@@ -44,12 +69,13 @@ function residualKeys(cycles) {
 
 /** One row per cycle: index, feasible, every gait output, every constraint residual. */
 export function cyclesCsv(cycles) {
-  const gk = gaitKeys(cycles);
+  const flat = cycles.map((c) => flattenGait(c.gait));
+  const gk = gaitKeys(flat);
   const rk = residualKeys(cycles);
   const header = ['cycle_index', 'feasible', ...gk, ...rk.map((k) => `residual_${k}`)];
-  const rows = cycles.map((c) => csvLine([
+  const rows = cycles.map((c, i) => csvLine([
     c.index, c.feasible ? 'true' : 'false',
-    ...gk.map((k) => c.gait?.[k]), ...rk.map((k) => c.constraint_residuals?.[k]),
+    ...gk.map((k) => flat[i][k]), ...rk.map((k) => c.constraint_residuals?.[k]),
   ]));
   return [csvLine(header), ...rows].join('\r\n') + '\r\n';
 }

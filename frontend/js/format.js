@@ -6,10 +6,22 @@ export function num(value, digits = 2) {
   return Number(value).toFixed(digits);
 }
 
-/** "mean ± sd" from a {mean, sd} object. */
+/** "mean ± sd" from a {mean, sd} object; the mean alone when there is no SD (one cycle). */
 export function meanSd(stat, digits = 2) {
   if (!stat || stat.mean === null || stat.mean === undefined) return '–';
+  if (stat.sd === null || stat.sd === undefined || Number.isNaN(stat.sd)) return num(stat.mean, digits);
   return `${num(stat.mean, digits)} ± ${num(stat.sd, digits)}`;
+}
+
+/** Fewer feasible cycles than this and a session mean is flagged as unreliable. */
+export const FEW_CYCLES = 3;
+
+/** "n = 7", or with fewer than FEW_CYCLES "n = 1, no SD" / "n = 2, few cycles"; '' without n. */
+export function nText(n) {
+  if (typeof n !== 'number') return '';
+  if (n < 2) return `n = ${n}, no SD`;
+  if (n < FEW_CYCLES) return `n = ${n}, few cycles`;
+  return `n = ${n}`;
 }
 
 /** A compact local date-time, e.g. "2026-12-12 19:16". */
@@ -20,6 +32,12 @@ export function dateTime(iso) {
   const pad = (n) => String(n).padStart(2, '0');
   return `${d.getFullYear()}-${pad(d.getMonth() + 1)}-${pad(d.getDate())} ` +
     `${pad(d.getHours())}:${pad(d.getMinutes())}`;
+}
+
+/** "Carbon AFO · 3.4 Nm/deg" of an AFO ({label, stiffness_nm_per_deg}); says when unknown. */
+export function afoText(afo, afoSide) {
+  if (!afo) return afoSide === 'none' ? 'no AFO' : 'AFO not known';
+  return `${afo.label} · ${num(afo.stiffness_nm_per_deg, 1)} Nm/deg`;
 }
 
 /** Gait metrics shown in summaries and tables: key, label, unit, decimals. */
@@ -43,14 +61,18 @@ export const NORMAL_BANDS = {
   si_swing_time_pct: [0, 9],
 };
 
+/** The AFO stiffnesses the API accepts (Nm/deg): the model's range (app/model/cycle.py
+ * K_AFO_RANGE_NM_PER_DEG; the API's schemas check the same bound). */
+export const K_AFO_MAX = 20;
+
 /** Parse "0, 1.5, 3" into numbers; throws a message naming the bad entry. */
 export function parseStiffnesses(text) {
   const parts = text.split(/[\s,;]+/).filter(Boolean);
   if (!parts.length) throw new Error('Enter at least one stiffness.');
   const values = parts.map((p) => {
     const v = Number(p);
-    if (!Number.isFinite(v) || v < 0 || v > 50) {
-      throw new Error(`"${p}" is not a stiffness between 0 and 50 Nm/deg.`);
+    if (!Number.isFinite(v) || v < 0 || v > K_AFO_MAX) {
+      throw new Error(`"${p}" is not a stiffness between 0 and ${K_AFO_MAX} Nm/deg.`);
     }
     return v;
   });

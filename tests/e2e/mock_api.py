@@ -38,6 +38,8 @@ class MockApi:
         self.simulations: dict[str, dict] = {}
         self.simulation_polls = 0
         self.whatif_request: dict | None = None
+        # a test's change to the what-if document the next sweep answers (periodic, basis)
+        self.whatif_edit = None
 
     # ---- seeding -------------------------------------------------------------------------
     def add_patient(self, name: str, mrn: str, afo_side: str = "left") -> dict:
@@ -197,14 +199,18 @@ class MockApi:
 
     def trends(self, pid, **_):
         points = []
-        for s in sorted(self.sessions.values(), key=lambda s: s["uploaded_at"]):
+        for s in sorted(self.sessions.values(), key=lambda s: s["recorded_at"] or s["uploaded_at"]):
             a = self.analyses[s["_analysis"]]
             if s["patient_id"] != pid or a["status"] != "succeeded":
                 continue
-            g = s["_results"]["summary"]["gait"]
-            points.append({"session_id": s["id"], "analysis_id": a["id"], "date": s["recorded_at"],
-                           "n_cycles": 8, "n_feasible": 7,
-                           **{k: g[k]["mean"] for k in fixtures.GAIT_KEYS}})
+            summary = s["_results"]["summary"]
+            g = summary["gait"]
+            points.append({"session_id": s["id"], "analysis_id": a["id"],
+                           "date": s["recorded_at"] or s["uploaded_at"],
+                           "recorded_at": s["recorded_at"],
+                           "n_cycles": summary["n_cycles"], "n_feasible": summary["n_feasible"],
+                           **{k: (g.get(k) or {}).get("mean") for k in fixtures.GAIT_KEYS},
+                           **{f"{k}_sd": (g.get(k) or {}).get("sd") for k in fixtures.GAIT_KEYS}})
         return 200, {"patient_id": pid, "sessions": points}
 
     def poll(self, aid, **_):
@@ -224,6 +230,10 @@ class MockApi:
     def simulate(self, body, **_):
         """A job (202), as the service answers without an initial state."""
         self.simulated = body
+        if body.get("k_afo_nm_per_deg", 0) > 20:  # the service's schema bound (the model's)
+            return 422, {"title": "Unprocessable", "detail": [{
+                "loc": ["body", "k_afo_nm_per_deg"],
+                "msg": "Input should be less than or equal to 20"}]}
         job = {"id": _id(), "status": "queued", "progress": 0.0, "stage": None, "error": None,
                "model_version": "mock", "parameters": body, "created_at": _now(),
                "started_at": None, "finished_at": None, "timings": {}, "result": None}
@@ -257,4 +267,6 @@ class MockApi:
         }
         self.whatif_request = body
         self.whatifs[aid] = fixtures.whatif(body["stiffnesses_nm_per_deg"], body["objective"])
+        if self.whatif_edit:
+            self.whatif_edit(self.whatifs[aid])
         return 202, {"analysis_id": aid, "status": "queued"}

@@ -185,8 +185,12 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     page.get_by_role("button", name="Run what-if").click()
     page.get_by_test_id("recommendation").wait_for()
     assert api.whatif_request["objective"] == "walking_speed"
-    assert api.whatif_request["stiffnesses_nm_per_deg"] == [0, 1, 2, 3, 4, 5, 6, 7, 8.2]
+    # the patient's current AFO (3.4 Nm/deg) is always one of the swept points
+    assert api.whatif_request["stiffnesses_nm_per_deg"] == [0, 1, 2, 3, 3.4, 4, 5, 6, 7, 8.2]
     assert "Recommended stiffness: 8.2 Nm/deg" in page.get_by_test_id("recommendation").inner_text()
+    expect(page.get_by_test_id("recommendation-candidates")).to_contain_text(
+        "chosen from 10 periodic candidates")
+    assert "Current 3.4 Nm/deg" in page.get_by_test_id("whatif-compare").inner_text()
     assert page.locator(".tradeoff-chart").count() == 4
     slider = page.get_by_label("Proposed AFO stiffness")
     slider.fill("2")
@@ -198,7 +202,7 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
         "stiffness adapted to the nearest periodic gait (changed by up to 16 % from the "
         "calibrated set).")
     change = page.get_by_test_id("whatif-parameter-change").inner_text().split("\t")
-    assert change[1:] == ["–", "6", "4"], change  # current 3.4 -> the 3 Nm/deg point; proposed 2
+    assert change[1:] == ["–", "7", "4"], change  # current 3.4 (6.8 %); proposed 2
     # the session's own outputs beside the model's, to judge the model's baseline
     compare = page.get_by_test_id("whatif-compare")
     assert "This session" in compare.locator("thead").inner_text()
@@ -216,6 +220,7 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     lines = text.split("\r\n")
     assert lines[0] == "# cycles"
     assert lines[1].startswith("cycle_index,feasible,step_length_left_m")
+    assert "[object Object]" not in text
     assert len([line for line in lines if line[:2] in {"0,", "1,", "2,", "3,"}]) >= 4
     assert "# summary" in text
     page.emulate_media(media="print")

@@ -31,13 +31,21 @@ function output(result, key) {
   return Number.isFinite(v) ? v : null;
 }
 
+/** A point the search found a periodic gait for (older documents without `periodic`: yes). */
+export function isPeriodic(result) {
+  return (!result.status || result.status === 'complete') && result.periodic !== false;
+}
+
 /**
- * Draw the trade-off charts in `container` for `results` (sorted by k_afo).
+ * Draw the trade-off charts in `container` for `results` (sorted by k_afo). Points without a
+ * periodic gait get hollow markers and no line (a second series per output).
  * `markers` = {recommended, current, proposed} stiffness values; returns {setMarkers, destroy}.
  */
 export function tradeoffCharts(container, results, markers) {
   const sorted = [...results].sort((a, b) => a.k_afo - b.k_afo);
   const ks = sorted.map((r) => r.k_afo);
+  const guesses = sorted.some((r) => !isPeriodic(r) && PANELS.some((p) => p.series.some(
+    (s) => output(r, s.key) !== null)));
   const markerList = Object.entries(MARKER_STYLE).map(([name, style]) => ({ name, ...style, x: markers[name] }));
   const charts = PANELS.map((panel) => {
     const cell = h('figure', { class: 'tradeoff-chart' }, h('figcaption', {}, panel.title));
@@ -47,12 +55,20 @@ export function tradeoffCharts(container, results, markers) {
       cursor: { drag: { x: false, y: false } },
       scales: { x: { time: false } },
       axes: [axis('k_AFO (Nm/deg)', { size: 40 }), axis(panel.title.replace(/ \(.*/, ''), { size: 50 })],
-      series: [{ label: 'k_AFO' }, ...panel.series.map((s) => ({
+      series: [{ label: 'k_AFO' }, ...panel.series.flatMap((s) => [{
         label: s.label, stroke: s.colour, width: 2, dash: s.dash,
         points: { show: true, size: 6, fill: s.colour },
-      }))],
+      }, ...(guesses ? [{
+        // no periodic gait found: hollow markers, no line through them
+        label: `${s.label} (not periodic)`, stroke: s.colour, width: 2, paths: () => null,
+        points: { show: true, size: 9, width: 2, stroke: s.colour, fill: '#fff' },
+      }] : [])])],
       plugins: [markersPlugin(markerList)],
-    }, [ks, ...panel.series.map((s) => sorted.map((r) => output(r, s.key)))], 190);
+    }, [ks, ...panel.series.flatMap((s) => [
+      // the line joins periodic points only; a non-periodic point is the model's best guess
+      sorted.map((r) => (isPeriodic(r) ? output(r, s.key) : null)),
+      ...(guesses ? [sorted.map((r) => (isPeriodic(r) ? null : output(r, s.key)))] : []),
+    ])], 190);
   });
   return {
     setMarkers(next) {

@@ -1,7 +1,7 @@
 // Trend plots over a patient's sessions: SI of step length and of swing time (with the seed's
 // normal bands) and walking speed.
 import { h } from '../dom.js';
-import { NORMAL_BANDS } from '../format.js';
+import { NORMAL_BANDS, nText, num } from '../format.js';
 import { axis, horizontalBandPlugin, makeChart } from './base.js';
 
 const TRENDS = [
@@ -28,16 +28,39 @@ export function metricValue(point, key) {
   return typeof raw === 'object' ? (raw.mean ?? null) : raw;
 }
 
-/** Seconds since the epoch of a trend point's date. */
+/** Seconds since the epoch of a trend point's recording date; NaN without one (the API says
+ * `recorded_at: null` then, and its `date` is the upload's, not when the patient walked). */
 export function pointTime(point) {
+  if (point.recorded_at === null) return NaN;
   const iso = point.recorded_at || point.date || point.uploaded_at;
   return new Date(iso).getTime() / 1000;
+}
+
+/** The SD of a metric in a trend point (flat `key_sd`, or {sd}), or null. */
+function metricSd(point, key) {
+  const sd = point[`${key}_sd`] ?? point.gait?.[key]?.sd;
+  return typeof sd === 'number' ? sd : null;
+}
+
+/** The legend's text for the point under the cursor: mean ± SD and n. */
+function pointText(point, key, digits) {
+  const mean = metricValue(point, key);
+  if (mean === null) return '–';
+  const sd = metricSd(point, key);
+  const n = nText(point.n_feasible);
+  return `${num(mean, digits)}${sd === null ? '' : ` ± ${num(sd, digits)}`}${n ? ` (${n})` : ''}`;
 }
 
 /** Draw the trend charts in `container`; returns {destroy()}. */
 export function trendCharts(container, points) {
   const sorted = [...points].filter((p) => Number.isFinite(pointTime(p)))
     .sort((a, b) => pointTime(a) - pointTime(b));
+  const undated = points.length - sorted.length;
+  if (undated) {
+    container.append(h('p', { class: 'muted', 'data-testid': 'trends-undated' },
+      `${undated} analysed session${undated === 1 ? '' : 's'} without a recording date not ` +
+      'plotted (no date to place them at; listed under Sessions).'));
+  }
   const xs = sorted.map(pointTime);
   const charts = [];
   // A single session (or several on one day) gets a few days either side, not years.
@@ -56,15 +79,19 @@ export function trendCharts(container, points) {
     const yMax = Math.max(trend.band ? trend.band[1] * 1.5 : 0, ...finite.map((y) => y * 1.15), 0.1);
     const plugins = trend.band
       ? [horizontalBandPlugin(trend.band[0], trend.band[1], 'rgba(30, 140, 60, 0.16)')] : [];
+    const digits = trend.key === 'walking_speed_m_s' ? 2 : 1;
     const chart = makeChart(cell, {
-      legend: { show: false },
+      // the point under the cursor: its date, mean ± SD and the number of feasible cycles
+      legend: { show: true, live: true },
       scales: {
         x: xScale,
         y: { range: [0, yMax] },
       },
       axes: [axis('', DATE_AXIS), axis(trend.title.replace(/ \(.*/, ''), { size: 48 })],
-      series: [{}, {
-        label: trend.title, stroke: '#1a5fb4', width: 2,
+      series: [{ label: 'Date', value: (u, v) => (v === null ? '–' : DATE_AXIS.values(u, [v])[0]) }, {
+        label: trend.title.replace(/ \(.*/, ''), stroke: '#1a5fb4', width: 2,
+        value: (u, v, si, idx) => (idx === null || idx === undefined ? '–'
+          : pointText(sorted[idx], trend.key, digits)),
         points: { show: true, size: 7, fill: '#1a5fb4' },
       }],
       plugins,

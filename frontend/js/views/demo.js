@@ -2,11 +2,11 @@
 // predicted periodic gait out, animated, with its joint-angle curves and gait outputs.
 import { runSimulation } from '../api.js';
 import { field, h, mount } from '../dom.js';
-import { GAIT_METRICS, num } from '../format.js';
+import { GAIT_METRICS, K_AFO_MAX, num } from '../format.js';
 import { gaitViewer } from '../gait/viewer.js';
 import { card, formValues } from './widgets.js';
 
-export async function demoView(main) {
+export async function demoView(main, signal) {
   let viewer = null;
   const error = h('p', { class: 'form-error', role: 'alert' });
   const run = h('button', { type: 'submit', class: 'primary' }, 'Simulate');
@@ -17,7 +17,8 @@ export async function demoView(main) {
     field('Stature (m)', h('input', { name: 'stature_m', type: 'number', step: 0.01, min: 0.6, max: 2.5, value: 1.78, required: true })),
     field('Body mass (kg)', h('input', { name: 'mass_kg', type: 'number', step: 0.1, min: 3, max: 399, value: 68.4, required: true })),
     field('Sex', h('select', { name: 'sex' }, h('option', { value: 'male' }, 'male'), h('option', { value: 'female' }, 'female'))),
-    field('AFO stiffness (Nm/deg)', h('input', { name: 'k_afo_nm_per_deg', type: 'number', step: 0.1, min: 0, max: 50, value: 3.4 })),
+    field('AFO stiffness (Nm/deg)', h('input', { name: 'k_afo_nm_per_deg', type: 'number', step: 0.1, min: 0, max: K_AFO_MAX, value: 3.4 }),
+      `0–${K_AFO_MAX}, the model's range; the clinical range is 0–8.2.`),
     field('AFO side', h('select', { name: 'afo_side' }, h('option', { value: 'left' }, 'left'),
       h('option', { value: 'right' }, 'right'), h('option', { value: 'none' }, 'none'))),
     field('Cycle starts with toe-off of', h('select', { name: 'start_side' },
@@ -33,7 +34,7 @@ export async function demoView(main) {
         status.textContent = job.status === 'queued'
           ? 'Queued: waiting for a worker…'
           : `Searching the periodic gait… ${num(job.progress, 0)} %`;
-      });
+      }, { signal });
       viewer?.destroy();
       viewer = null;
       if (result.status !== 'complete') {
@@ -49,8 +50,13 @@ export async function demoView(main) {
           card(`${m.label} (${m.unit})`, num(result.gait?.[m.key], m.digits)))),
         h('section', { class: 'card', 'aria-label': 'Animation' }, viewer.root));
     } catch (e) {
+      if (e.name === 'AbortError') return; // the page was left
       status.textContent = '';
       error.textContent = e.message;
+      // the results below were for other inputs: do not leave them under the error
+      viewer?.destroy();
+      viewer = null;
+      mount(out);
     } finally {
       run.disabled = false;
     }

@@ -1,7 +1,7 @@
 // Patient page: demographics, AFOs, devices, upload, sessions timeline and trends.
 import { api, itemsOf } from '../api.js';
 import { announce, field, h, mount } from '../dom.js';
-import { dateTime, num } from '../format.js';
+import { FEW_CYCLES, K_AFO_MAX, afoText, dateTime, nText, num } from '../format.js';
 import { uploadPanel } from './upload.js';
 import { formValues, statusBadge } from './widgets.js';
 
@@ -9,7 +9,8 @@ function afoSection(patient, afos, reload) {
   const error = h('p', { class: 'form-error', role: 'alert' });
   const form = h('form', { class: 'inline-form', 'aria-label': 'Add an AFO' },
     field('Label', h('input', { name: 'label', required: true, maxlength: 200 })),
-    field('Stiffness (Nm/deg)', h('input', { name: 'stiffness_nm_per_deg', type: 'number', step: 0.1, min: 0, max: 50, required: true })),
+    field('Stiffness (Nm/deg)', h('input', { name: 'stiffness_nm_per_deg', type: 'number', step: 0.1, min: 0, max: K_AFO_MAX, required: true }),
+      `0–${K_AFO_MAX}, the model's range`),
     field('Source', h('input', { name: 'source', maxlength: 200, placeholder: 'e.g. bench test' })),
     h('button', { type: 'submit' }, 'Add AFO'), error);
   form.addEventListener('submit', async (event) => {
@@ -87,21 +88,39 @@ function deviceSection(patient, afos, devices, reload) {
   };
 }
 
+/** "5.0 ± 1.2", or the mean alone without an SD. */
+function withSd(mean, sd, digits) {
+  return sd === null || sd === undefined ? num(mean, digits) : `${num(mean, digits)} ± ${num(sd, digits)}`;
+}
+
 function trendText(point) {
-  const counts = ` · ${point.n_feasible}/${point.n_cycles} cycles feasible`;
+  const n = point.n_feasible;
+  const few = typeof n === 'number' && n < FEW_CYCLES;
+  const counts = [` · ${point.n_feasible}/${point.n_cycles} cycles feasible`,
+    few && n > 0 ? h('span', { class: 'low-n', 'data-testid': 'trend-n' }, ` (${nText(n)})`) : null];
   if (point.walking_speed_m_s === null || point.walking_speed_m_s === undefined) return counts;
-  return ` · ${num(point.walking_speed_m_s, 2)} m/s · SI step ${num(point.si_step_length_pct, 1)} %` +
-    counts;
+  return [` · ${withSd(point.walking_speed_m_s, point.walking_speed_m_s_sd, 2)} m/s · SI step ` +
+    `${withSd(point.si_step_length_pct, point.si_step_length_pct_sd, 1)} %`, ...counts];
+}
+
+/** Sessions by recording date, newest first; those without one after them (newest upload
+ * first): their upload date is not when the patient walked. */
+export function byRecordingDate(sessions) {
+  const time = (iso) => new Date(iso).getTime();
+  const dated = sessions.filter((s) => s.recorded_at).sort((a, b) => time(b.recorded_at) - time(a.recorded_at));
+  const undated = sessions.filter((s) => !s.recorded_at).sort((a, b) => time(b.uploaded_at) - time(a.uploaded_at));
+  return [...dated, ...undated];
 }
 
 /**
- * Sessions newest first with their analysis status: analysed sessions are known from the
- * trend points; the others (queued, running, failed) are asked for one by one.
+ * Sessions by recording date with their AFO and analysis status: analysed sessions are known
+ * from the trend points; the others (queued, running, failed) are asked for one by one.
  */
-function sessionsTimeline(sessions, trendPoints) {
+function sessionsTimeline(sessions, trendPoints, afos, afoSide) {
   if (!sessions.length) return h('p', { class: 'muted' }, 'No session uploaded yet.');
   const analysed = new Map(trendPoints.map((p) => [p.session_id, p]));
-  return h('ol', { class: 'timeline', 'data-testid': 'sessions-timeline' }, sessions.map((s) => {
+  const afoOf = new Map(afos.map((a) => [a.id, a]));
+  return h('ol', { class: 'timeline', 'data-testid': 'sessions-timeline' }, byRecordingDate(sessions).map((s) => {
     const point = analysed.get(s.id);
     const badge = h('span', {}, point ? statusBadge('succeeded') : '…');
     if (!point) {
@@ -110,15 +129,17 @@ function sessionsTimeline(sessions, trendPoints) {
         mount(badge, statusBadge(a?.status, a?.progress));
       }).catch(() => mount(badge, '–'));
     }
-    return h('li', { dataset: { session: s.id } },
-      h('a', { href: `#/sessions/${s.id}` }, dateTime(s.recorded_at || s.uploaded_at)),
+    return h('li', { dataset: { session: s.id, recorded: s.recorded_at ? 'yes' : 'no' } },
+      h('a', { href: `#/sessions/${s.id}` }, s.recorded_at ? dateTime(s.recorded_at)
+        : h('span', { class: 'undated' }, `no recording date (uploaded ${dateTime(s.uploaded_at)})`)),
       ' ', badge,
       h('span', { class: 'muted' }, ` ${s.source_name ?? ''}`),
+      h('span', { 'data-testid': 'timeline-afo' }, ` · ${afoText(afoOf.get(s.afo_id), afoSide)}`),
       point ? h('span', {}, trendText(point)) : null);
   }));
 }
 
-export async function patientView(main, patientId) {
+export async function patientView(main, patientId, signal) {
   let trends = null;
   let tokenToShow = null;
   let uploadNotice = null;
@@ -129,6 +150,7 @@ export async function patientView(main, patientId) {
       api.patient(patientId), api.afos(patientId).then(itemsOf), api.devices(patientId).then(itemsOf),
       api.sessions(patientId), api.trends(patientId),
     ]);
+    if (signal?.aborted) return; // the page was left while its data loaded
     const sessions = itemsOf(sessionPage);
     trends?.destroy();
     const reload = (opts = {}) => {
@@ -150,9 +172,10 @@ export async function patientView(main, patientId) {
           h('section', { class: 'card', 'aria-labelledby': 'trends-title' },
             h('h2', { id: 'trends-title' }, 'Trends over sessions'), trendBox),
           h('section', { class: 'card', 'aria-labelledby': 'sessions-title' },
-            h('h2', { id: 'sessions-title' }, `Sessions (${sessionPage.total ?? sessions.length})`), sessionsTimeline(sessions, points))),
+            h('h2', { id: 'sessions-title' }, `Sessions (${sessionPage.total ?? sessions.length})`), sessionsTimeline(sessions, points, afos, patient.afo_side))),
         h('div', { class: 'column' },
-          uploadPanel(patient, devices, (done) => { uploadNotice = done; reload(); }, uploadNotice),
+          uploadPanel(patient, devices, (done) => { uploadNotice = done; reload(); }, uploadNotice,
+            signal),
           afoSection(patient, afos, reload),
           devicePart.element)));
     trends = trendCharts(trendBox, points);

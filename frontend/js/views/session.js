@@ -1,9 +1,9 @@
 // Session page: summary cards, per-cycle table, animated gait with joint-angle curves,
 // what-if panel, CSV export and the printable report.
-import { api, waitForAnalysis } from '../api.js';
+import { api, itemsOf, waitForAnalysis } from '../api.js';
 import { download, sessionCsv, worstResidualRatio } from '../csv.js';
 import { announce, field, h, mount } from '../dom.js';
-import { GAIT_METRICS, dateTime, meanSd, num } from '../format.js';
+import { FEW_CYCLES, GAIT_METRICS, afoText, dateTime, meanSd, nText, num } from '../format.js';
 import { gaitViewer } from '../gait/viewer.js';
 import { sortableTable } from './sortable.js';
 import { whatifPanel } from './whatif.js';
@@ -24,9 +24,19 @@ function summaryCards(summary) {
   const metrics = GAIT_METRICS.filter((m) => CARD_METRICS.includes(m.key));
   const detail = (key) => {
     const basis = summary.basis?.[key];
-    if (!BASIS_LABELS[basis]) return 'mean ± SD';
-    return h('span', { title: summary.basis_notes?.[basis] || '', 'data-basis': basis },
-      `mean ± SD · ${BASIS_LABELS[basis]}`);
+    // how many feasible cycles the mean is over; flagged when too few for a reliable mean
+    const n = summary.gait?.[key]?.n ?? summary.n_feasible;
+    const few = typeof n === 'number' && n < FEW_CYCLES;
+    const count = typeof n === 'number'
+      ? h('span', { class: few ? 'low-n' : '', 'data-testid': 'card-n', dataset: { n } }, nText(n)) : null;
+    const what = n === 1 ? 'mean' : 'mean ± SD';
+    return [
+      BASIS_LABELS[basis]
+        ? h('span', { title: summary.basis_notes?.[basis] || '', 'data-basis': basis },
+          `${what} · ${BASIS_LABELS[basis]}`)
+        : what,
+      count ? ' · ' : null, count,
+    ];
   };
   return h('div', { class: 'cards', 'data-testid': 'summary-cards' },
     card('Feasible cycles', `${summary.n_feasible} / ${summary.n_cycles}`,
@@ -75,43 +85,54 @@ function residualText(cycle) {
     .map(([k, v]) => `${k}: ${num(v, 3)} (tol ${num(cycle.tolerances?.[k], 3)})`).join('\n');
 }
 
-function reportHeader(session, patient) {
+function reportHeader(session, patient, afo) {
   return h('div', { class: 'print-only report-head' },
     h('h1', {}, `Gait session report · ${patient?.display_name ?? ''}`),
-    h('p', {}, `MRN ${patient?.mrn ?? '–'} · recorded ${dateTime(session.recorded_at || session.uploaded_at)}` +
+    h('p', {}, `MRN ${patient?.mrn ?? '–'} · recorded ${recordedText(session)}` +
       ` · file ${session.source_name ?? ''} · sha256 ${String(session.sha256 ?? '').slice(0, 12)}`),
+    h('p', { 'data-testid': 'report-afo' }, `AFO worn: ${afoText(afo, patient?.afo_side)}`),
     h('p', {}, `Printed ${dateTime(new Date().toISOString())} by afogait. Model predictions from the IMU ` +
       'inverse mode; infeasible cycles excluded.'));
 }
 
-export async function sessionView(main, sessionId) {
+/** The recording date, or says there is none (the upload date is not the recording's). */
+function recordedText(session) {
+  return session.recorded_at ? dateTime(session.recorded_at)
+    : `no recording date (uploaded ${dateTime(session.uploaded_at)})`;
+}
+
+export async function sessionView(main, sessionId, signal) {
   const cleanups = [];
   let session = await api.session(sessionId);
+  if (signal?.aborted) return null;
   const analysis = session.latest_analysis;
   if (analysis && analysis.status !== 'succeeded' && analysis.status !== 'failed') {
     const bar = progressBar('Analysis progress');
     mount(main, h('h1', {}, 'Session'), h('p', {}, 'The analysis is still running.'), bar.element);
-    const controller = new AbortController();
-    cleanups.push(() => controller.abort());
     try {
-      await waitForAnalysis(analysis.id, (a) => bar.update(a), { signal: controller.signal });
+      await waitForAnalysis(analysis.id, (a) => bar.update(a), { signal });
     } catch (e) {
       if (e.name === 'AbortError') return null; // the user left the page
       announce(e.message, 'error');
     }
     session = await api.session(sessionId);
   }
-  const [patient, results] = await Promise.all([
+  const [patient, results, afos] = await Promise.all([
     api.patient(session.patient_id).catch(() => null),
     session.latest_analysis?.status === 'succeeded' ? api.results(sessionId) : null,
+    api.afos(session.patient_id).then(itemsOf).catch(() => null),
   ]);
+  if (signal?.aborted) return null;
+  // The AFO worn in this session (each session belongs to a device and its AFO).
+  const afo = afos?.find((a) => a.id === session.afo_id) ?? null;
   const head = [
     h('nav', { class: 'crumbs', 'aria-label': 'Breadcrumb' },
       h('a', { href: '#/patients' }, 'Patients'), ' / ',
       h('a', { href: `#/patients/${session.patient_id}` }, patient?.display_name ?? 'Patient'), ' / session'),
     h('div', { class: 'page-head' },
-      h('h1', {}, `Session ${dateTime(session.recorded_at || session.uploaded_at)}`),
-      statusBadge(session.latest_analysis?.status)),
+      h('h1', {}, `Session ${session.recorded_at ? dateTime(session.recorded_at) : '(no recording date)'}`),
+      statusBadge(session.latest_analysis?.status),
+      h('p', { 'data-testid': 'session-afo' }, h('strong', {}, 'AFO worn: '), afoText(afo, patient?.afo_side))),
   ];
   if (!results) {
     mount(main, head, h('p', { role: 'alert' },
@@ -152,12 +173,12 @@ export async function sessionView(main, sessionId) {
     },
   }, 'Export CSV');
   const printButton = h('button', { type: 'button', onClick: () => window.print() }, 'Print report');
-  const whatif = whatifPanel({ patient, session, summary: results.summary });
+  const whatif = whatifPanel({ patient, session, summary: results.summary, afo, signal });
   cleanups.push(() => whatif.destroy());
   mount(main,
-    reportHeader(session, patient),
+    reportHeader(session, patient, afo),
     head,
-    h('p', { class: 'muted no-print' }, `File ${session.source_name} · uploaded ${dateTime(session.uploaded_at)}` +
+    h('p', { class: 'muted no-print' }, `File ${session.source_name} · recorded ${recordedText(session)} · uploaded ${dateTime(session.uploaded_at)}` +
       ` · model ${session.latest_analysis?.model_version ?? ''}`),
     h('div', { class: 'toolbar no-print' }, exportButton, printButton),
     h('section', { 'aria-labelledby': 'summary-title' },
@@ -175,5 +196,9 @@ export async function sessionView(main, sessionId) {
     whatif.element);
   const first = cycles.find((c) => c.feasible) ?? cycles[0];
   if (first) await showCycle(first.index);
+  if (signal?.aborted) {
+    cleanups.forEach((f) => f());
+    return null;
+  }
   return { destroy: () => cleanups.forEach((f) => f()) };
 }

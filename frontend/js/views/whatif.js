@@ -1,13 +1,28 @@
 // What-if panel: AFO stiffness sweep -> trade-off curves with the recommendation, a slider for
 // the proposed stiffness and the current vs proposed gait animated side by side.
-import { api, itemsOf, waitForAnalysis } from '../api.js';
-import { MARKER_STYLE, tradeoffCharts } from '../charts/tradeoff.js';
+import { api, waitForAnalysis } from '../api.js';
+import { MARKER_STYLE, isPeriodic, tradeoffCharts } from '../charts/tradeoff.js';
 import { announce, field, h, mount } from '../dom.js';
-import { GAIT_METRICS, num, parseStiffnesses } from '../format.js';
+import { GAIT_METRICS, K_AFO_MAX, num, parseStiffnesses } from '../format.js';
 import { sideBySide } from '../gait/viewer.js';
 import { progressBar } from './widgets.js';
 
-const DEFAULT_VALUES = '0, 1, 2, 3, 4, 5, 6, 7, 8.2';
+const DEFAULT_STIFFNESSES = [0, 1, 2, 3, 4, 5, 6, 7, 8.2];
+/** Fewer periodic candidates than this: no recommendation (nothing to choose between). */
+const MIN_CANDIDATES = 2;
+
+/** `values` with the patient's current stiffness among them (sorted, unique), so the current
+ * AFO is always a computed point, not the nearest neighbour of one. */
+export function withCurrent(values, currentK) {
+  const ok = typeof currentK === 'number' && currentK >= 0 && currentK <= K_AFO_MAX;
+  return [...new Set(ok ? [...values, currentK] : values)].sort((a, b) => a - b);
+}
+
+/** True when the what-if ran on the model's population defaults, not the patient's fit. */
+function usesDefaults(data) {
+  if (data.lumped_parameters_basis) return data.lumped_parameters_basis === 'population_defaults';
+  return /^model defaults/.test(data.lumped_parameters_source || '');
+}
 const OBJECTIVES = [
   ['si_step_length', 'Lowest SI of step length'],
   ['si_swing_time', 'Lowest SI of swing time'],
@@ -88,11 +103,38 @@ function hasTrajectory(result) {
   return result?.status === 'complete' && result.trajectory?.t_s?.length > 1;
 }
 
+/** The recommendation line: the choice and how many periodic candidates it was made from, or
+ * why there is none. */
+function recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults) {
+  const of = `${nPeriodic} of ${results.length} stiffnesses gave a periodic gait`;
+  if (!hasRecommendation) {
+    const why = nPeriodic < MIN_CANDIDATES && recommendation.k_afo !== null
+      && recommendation.k_afo !== undefined
+      ? `only ${of}; a recommendation needs at least ${MIN_CANDIDATES} periodic candidates to `
+        + 'compare. Points without a periodic gait (hollow markers) are the model\'s best guess, '
+        + 'not a prediction to choose from.'
+      : `${of}.`;
+    return h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
+      h('strong', {}, 'No stiffness recommended'), h('span', {}, ` · ${why}`),
+      recommendation.reason ? h('span', { class: 'muted' }, ` (${recommendation.reason})`) : null);
+  }
+  return h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
+    h('strong', {}, `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg`
+      + (defaults ? ' for a typical subject (population defaults)' : '')),
+    recommendation.objective ? ` (objective: ${recommendation.objective.replace(/_/g, ' ')})` : '',
+    h('span', { 'data-testid': 'recommendation-candidates' },
+      ` · chosen from ${nPeriodic} periodic candidates (${of})`),
+    recommendation.reason ? h('span', { class: 'muted' }, ` · ${recommendation.reason}`) : null);
+}
+
 function resultsView(slot, data, currentK, sessionGait) {
   const results = [...data.results].sort((a, b) => a.k_afo - b.k_afo);
   const recommendation = data.recommendation || {};
   const current = nearest(results, currentK);
-  const hasRecommendation = recommendation.k_afo !== null && recommendation.k_afo !== undefined;
+  const nPeriodic = results.filter(isPeriodic).length;
+  const hasRecommendation = recommendation.k_afo !== null && recommendation.k_afo !== undefined
+    && nPeriodic >= MIN_CANDIDATES;
+  const defaults = usesDefaults(data);
   const recommended = (hasRecommendation && nearest(results, recommendation.k_afo)) || current || results[0];
   const slider = h('input', {
     type: 'range', min: 0, max: results.length - 1, step: 1,
@@ -103,20 +145,25 @@ function resultsView(slot, data, currentK, sessionGait) {
   const compareSlot = h('div');
   const tableSlot = h('div');
   let compare = null;
-  const legend = h('ul', { class: 'marker-legend' }, Object.values(MARKER_STYLE).map((s) => h('li', {},
-    h('span', { class: 'line-swatch', style: { borderTop: `3px ${s.dash.length ? 'dashed' : 'solid'} ${s.colour}` } }), s.label)));
+  const legend = h('ul', { class: 'marker-legend', 'data-testid': 'tradeoff-legend' },
+    Object.entries(MARKER_STYLE).filter(([name]) => name !== 'recommended' || hasRecommendation)
+      .map(([, s]) => h('li', {},
+        h('span', { class: 'line-swatch', style: { borderTop: `3px ${s.dash.length ? 'dashed' : 'solid'} ${s.colour}` } }), s.label)),
+    h('li', {}, h('span', { class: 'point-swatch filled' }), 'periodic gait'),
+    nPeriodic < results.length
+      ? h('li', { 'data-testid': 'legend-not-periodic' }, h('span', { class: 'point-swatch hollow' }),
+        'no periodic gait found: the model\'s best guess') : null);
   mount(slot,
-    h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
-      h('strong', {}, hasRecommendation
-        ? `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg` : 'No stiffness recommended'),
-      recommendation.objective ? ` (objective: ${recommendation.objective.replace(/_/g, ' ')})` : '',
-      recommendation.reason ? h('span', { class: 'muted' }, ` · ${recommendation.reason}`) : null),
+    defaults ? defaultsWarning() : null,
+    recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults),
     parametersNote(data, results),
     legend, chartsBox,
     h('div', { class: 'slider-row' }, field('Proposed AFO stiffness', slider), sliderText),
     tableSlot, compareSlot);
   const charts = tradeoffCharts(chartsBox, results, {
-    recommended: recommendation.k_afo ?? null, current: currentK ?? null, proposed: recommended.k_afo,
+    recommended: hasRecommendation ? recommendation.k_afo : null,
+    current: currentK ?? null,
+    proposed: recommended.k_afo,
   });
   function update() {
     const proposed = results[Number(slider.value)];
@@ -142,9 +189,22 @@ function resultsView(slot, data, currentK, sessionGait) {
   return { destroy: () => { compare?.destroy(); charts.destroy(); } };
 }
 
-/** The panel for one session; returns {element, destroy}. */
-export function whatifPanel({ patient, session, summary }) {
-  const values = h('input', { name: 'stiffnesses', value: DEFAULT_VALUES, inputmode: 'decimal' });
+function defaultsWarning() {
+  return h('div', { class: 'notice', role: 'note', 'data-testid': 'whatif-defaults-warning' },
+    h('strong', {}, 'Population defaults, not this patient\'s fit. '),
+    'This session has no feasible cycle, so these predictions use the model\'s default lumped '
+    + 'parameters (a typical subject of this stature, mass and sex), not parameters fitted to '
+    + 'the patient\'s gait. Treat them as illustrative, not as a recommendation for this patient.');
+}
+
+/** The panel for one session; returns {element, destroy}. `afo`: the AFO worn in the session
+ * (its stiffness is the "current" one); `signal` aborts when the page is left. */
+export function whatifPanel({ patient, session, summary, afo = null, signal = undefined }) {
+  const currentK = typeof afo?.stiffness_nm_per_deg === 'number' ? afo.stiffness_nm_per_deg : null;
+  const noFit = summary && summary.n_feasible === 0;
+  const values = h('input', {
+    name: 'stiffnesses', value: withCurrent(DEFAULT_STIFFNESSES, currentK).join(', '), inputmode: 'decimal',
+  });
   const error = h('p', { class: 'form-error', role: 'alert' });
   const objective = h('select', { name: 'objective' },
     OBJECTIVES.map(([value, text]) => h('option', { value }, text)));
@@ -152,18 +212,18 @@ export function whatifPanel({ patient, session, summary }) {
   const progressSlot = h('div');
   const resultSlot = h('div', { class: 'whatif-results' });
   let view = null;
-  let currentK = null;
-  api.afos(patient.id).then((data) => {
-    currentK = itemsOf(data).find((a) => a.id === session.afo_id)?.stiffness_nm_per_deg ?? null;
-  }).catch(() => {});
+  const controller = new AbortController();
+  signal?.addEventListener('abort', () => controller.abort(), { once: true });
+  const hint = `Comma-separated, 0–${K_AFO_MAX}; the clinical range is 0–8.2.`
+    + (currentK === null ? '' : ` The current ${num(currentK, 1)} Nm/deg is always included.`);
   const form = h('form', { class: 'inline-form no-print', 'aria-label': 'What-if sweep' },
-    field('AFO stiffnesses (Nm/deg)', values, 'Comma-separated, 0–50; the clinical range is 0–8.2.'),
+    field('AFO stiffnesses (Nm/deg)', values, hint),
     field('Recommend by', objective), run, error);
   form.addEventListener('submit', async (event) => {
     event.preventDefault();
     error.textContent = '';
     let stiffnesses;
-    try { stiffnesses = parseStiffnesses(values.value); } catch (e) {
+    try { stiffnesses = withCurrent(parseStiffnesses(values.value), currentK); } catch (e) {
       error.textContent = e.message;
       values.focus();
       return;
@@ -174,12 +234,15 @@ export function whatifPanel({ patient, session, summary }) {
     try {
       const started = await api.startWhatif(patient.id,
         { stiffnesses_nm_per_deg: stiffnesses, objective: objective.value, session_id: session.id });
-      await waitForAnalysis(started.analysis_id, (a) => bar.update(a));
+      await waitForAnalysis(started.analysis_id, (a) => bar.update(a),
+        { signal: controller.signal });
       const data = await api.whatif(started.analysis_id);
+      if (controller.signal.aborted) return;
       view?.destroy();
       view = resultsView(resultSlot, data, currentK, summary?.gait);
       announce('What-if finished.');
     } catch (e) {
+      if (e.name === 'AbortError' || controller.signal.aborted) return; // the page was left
       error.textContent = e.message;
     } finally {
       run.disabled = false;
@@ -187,8 +250,12 @@ export function whatifPanel({ patient, session, summary }) {
   });
   const element = h('section', { class: 'card whatif', 'aria-labelledby': 'whatif-title' },
     h('h2', { id: 'whatif-title' }, 'What-if: AFO stiffness'),
-    h('p', { class: 'muted no-print' }, 'Predicts this patient\'s gait for each stiffness from the ' +
-      'session\'s estimated lumped parameters (seed Section 5.1.1).'),
+    noFit
+      ? h('p', { class: 'muted no-print' }, 'Predicts gait for each stiffness from the model\'s '
+        + 'population-default lumped parameters: this session has no feasible cycle to fit the '
+        + 'patient\'s own (seed Section 5.1.1).')
+      : h('p', { class: 'muted no-print' }, 'Predicts this patient\'s gait for each stiffness from the ' +
+        'session\'s estimated lumped parameters (seed Section 5.1.1).'),
     form, progressSlot, resultSlot);
-  return { element, destroy: () => view?.destroy() };
+  return { element, destroy: () => { controller.abort(); view?.destroy(); } };
 }

@@ -3,7 +3,7 @@ import assert from 'node:assert/strict';
 import { test } from 'node:test';
 
 import { csvCell, cyclesCsv, sessionCsv, summaryCsv, worstResidualRatio } from '../../../frontend/js/csv.js';
-import { meanSd, num, parseStiffnesses } from '../../../frontend/js/format.js';
+import { meanSd, nText, num, parseStiffnesses } from '../../../frontend/js/format.js';
 
 test('cells are quoted per RFC 4180', () => {
   assert.equal(csvCell('a,b'), '"a,b"');
@@ -52,4 +52,31 @@ test('formatting and stiffness parsing', () => {
   assert.throws(() => parseStiffnesses('1, -2'), /"-2"/);
   assert.throws(() => parseStiffnesses('abc'), /"abc"/);
   assert.throws(() => parseStiffnesses('  '), /at least one/);
+});
+
+test('nested gait outputs become their own columns, never "[object Object]"', () => {
+  const nested = [{ index: 0, feasible: true, constraint_residuals: {},
+    gait: { si_step_length_pct: 3, rom_deg: [40, 60, 30, 41, 61, 31],
+      peak_theta_deg: { max: [20, 62, 12, 21, 63, 13], min: [-20, 0, -12, -21, 1, -13] }, pair: [1, 2] } }];
+  const [header, row] = cyclesCsv(nested).trim().split('\r\n');
+  const cols = header.split(',');
+  assert.ok(cols.includes('rom_deg_hip_left') && cols.includes('rom_deg_ankle_right'), header);
+  assert.ok(cols.includes('peak_theta_deg_max_hip_left'), header);
+  assert.ok(cols.includes('peak_theta_deg_min_ankle_right'), header);
+  assert.ok(cols.includes('pair_0') && cols.includes('pair_1'), header);
+  assert.ok(!cols.includes('peak_theta_deg'), header);
+  const cells = row.split(',');
+  assert.equal(cells.length, cols.length);
+  assert.equal(cells[cols.indexOf('peak_theta_deg_min_knee_right')], '1');
+  assert.ok(!row.includes('[object Object]') && !row.includes('"'), row);
+  assert.equal(csvCell({ a: 1 }), '"{""a"":1}"');
+});
+
+test('a mean over one cycle has no "± –"; n is flagged below three', () => {
+  assert.equal(meanSd({ mean: 0.7, sd: null, n: 1 }, 1), '0.7');
+  assert.equal(nText(1), 'n = 1, no SD');
+  assert.equal(nText(2), 'n = 2, few cycles');
+  assert.equal(nText(7), 'n = 7');
+  assert.throws(() => parseStiffnesses('25'), /between 0 and 20/);
+  assert.deepEqual(parseStiffnesses('20, 0'), [0, 20]);
 });

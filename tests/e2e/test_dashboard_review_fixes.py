@@ -1,0 +1,326 @@
+"""The UX review's dashboard defects, each pinned in headless Chromium against the in-memory
+API (tests/e2e/mock_api.py): polling that outlived its page, what-if honesty (population
+defaults, the current stiffness, non-periodic points), n with each mean, undated sessions,
+the AFO worn, expired sign-in, network errors, form limits and focus."""
+
+from __future__ import annotations
+
+import pytest
+from playwright.sync_api import expect
+
+from tests.e2e.mock_api import MockApi
+from tests.e2e.test_dashboard_mocked import open_dashboard
+
+pytestmark = pytest.mark.e2e
+
+
+@pytest.fixture
+def mock_api():
+    api = MockApi()
+    ana = api.add_patient("Ana Example", "MRN-001")
+    api.add_patient("Bo Other", "MRN-002", "right")
+    afo = api.add_afo(ana["id"], "Carbon AFO", 1.2)
+    device = api.add_device(ana["id"], afo["id"], "IMU-0001")
+    sessions = [api.add_session(device, day, si=si) for day, si in ((0, 12.0), (5, 9.0), (10, 6.5))]
+    return api, ana, sessions
+
+
+def polls(api: MockApi) -> int:
+    return len([c for c in api.calls if c.startswith("GET analyses/")])
+
+
+def drop_file(page) -> None:
+    page.evaluate("""() => {
+      const zone = document.querySelector('[data-testid=dropzone]');
+      const data = new DataTransfer();
+      data.items.add(new File(['t_s,acc_x\\n0,1\\n'], 'walk.csv', { type: 'text/csv' }));
+      zone.dispatchEvent(new DragEvent('drop', { dataTransfer: data, bubbles: true }));
+    }""")
+
+
+def test_an_upload_finishing_after_the_page_was_left_does_not_redraw_it(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, ana, _ = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    page.get_by_test_id("dropzone").wait_for()
+    drop_file(page)
+    page.get_by_test_id("analysis-progress").wait_for()
+    page.get_by_role("link", name="Model demo").click()
+    page.get_by_role("heading", name="Model demo").wait_for()
+    left_at = polls(api)
+    page.wait_for_timeout(3000)  # the mock's analysis would finish within 3 polls (2.1 s)
+    assert polls(api) <= left_at + 1, "the upload kept polling after its page was left"
+    expect(page.get_by_role("heading", name="Model demo")).to_be_visible()
+    assert page.url.endswith("#/demo")
+    assert page.locator("main[data-ready='model demo']").count() == 1
+    watch.assert_clean()
+
+
+def test_leaving_a_running_whatif_stops_its_polling(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_role("button", name="Run what-if").click()
+    page.get_by_test_id("analysis-progress").wait_for()
+    page.get_by_role("link", name="Patients", exact=True).first.click()
+    page.get_by_role("heading", name="Patients").wait_for()
+    left_at = polls(api)
+    page.wait_for_timeout(2500)
+    assert polls(api) <= left_at + 1
+    expect(page.get_by_role("heading", name="Patients")).to_be_visible()
+    watch.assert_clean()
+
+
+def test_whatif_includes_the_current_stiffness_and_marks_non_periodic_points(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+
+    def one_periodic(doc):
+        for r in doc["results"]:
+            r["periodic"] = r["k_afo"] == 1.2
+            r["global_error"] = 0.4 if r["periodic"] else 7.5
+    api.whatif_edit = one_periodic
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    stiffnesses = page.get_by_label("AFO stiffnesses (Nm/deg)")
+    expect(stiffnesses).to_have_value("0, 1, 1.2, 2, 3, 4, 5, 6, 7, 8.2")
+    stiffnesses.fill("0, 3")  # the current 1.2 is added even when the clinician leaves it out
+    page.get_by_role("button", name="Run what-if").click()
+    line = page.get_by_test_id("recommendation")
+    line.wait_for()
+    assert api.whatif_request["stiffnesses_nm_per_deg"] == [0, 1.2, 3]
+    # 1 periodic point of 3: no recommendation, and why
+    expect(line).to_contain_text("No stiffness recommended")
+    expect(line).to_contain_text("only 1 of 3 stiffnesses gave a periodic gait")
+    expect(page.get_by_test_id("legend-not-periodic")).to_contain_text("best guess")
+    assert "recommended" not in page.get_by_test_id("tradeoff-legend").inner_text()
+    # each chart has a second, hollow-marker series for the non-periodic points
+    legend = page.locator(".tradeoff-chart").first.locator(".u-legend").inner_text()
+    assert "(not periodic)" in legend
+    compare = page.get_by_test_id("whatif-compare").inner_text()
+    assert "Current 1.2 Nm/deg" in compare
+    watch.assert_clean()
+
+
+def test_whatif_with_enough_periodic_candidates_says_how_many(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+
+    def two_of_three(doc):
+        for r in doc["results"]:
+            r["periodic"] = r["k_afo"] != 0
+    api.whatif_edit = two_of_three
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3")
+    page.get_by_role("button", name="Run what-if").click()
+    page.get_by_test_id("recommendation").wait_for()
+    expect(page.get_by_test_id("recommendation")).to_contain_text("Recommended stiffness")
+    expect(page.get_by_test_id("recommendation-candidates")).to_have_text(
+        " · chosen from 2 periodic candidates (2 of 3 stiffnesses gave a periodic gait)")
+    watch.assert_clean()
+
+
+def test_whatif_on_population_defaults_warns_and_drops_this_patients(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    s = sessions[0]
+    s["_results"]["summary"].update(n_feasible=0, n_excluded=8, gait={})
+    for c in s["_results"]["cycles"]:
+        c.update(feasible=False, status="infeasible", gait=None)
+
+    def defaults(doc):
+        doc.update(lumped_parameters_source="model defaults (no analysed session with feasible "
+                   "cycles)", lumped_parameters_basis="population_defaults", calibration=None,
+                   adaptation="none")
+        for r in doc["results"]:
+            r.pop("adaptation")
+    api.whatif_edit = defaults
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{s['id']}")
+    panel = page.locator(".whatif")
+    panel.wait_for()
+    assert "this patient's" not in panel.inner_text()
+    expect(panel).to_contain_text("population-default lumped parameters")
+    page.get_by_role("button", name="Run what-if").click()
+    warning = page.get_by_test_id("whatif-defaults-warning")
+    warning.wait_for()
+    expect(warning).to_contain_text("Population defaults, not this patient's fit")
+    expect(page.get_by_test_id("recommendation")).to_contain_text("(population defaults)")
+    assert "this patient's gait" not in panel.inner_text()
+    watch.assert_clean()
+
+
+def test_means_show_n_and_flag_a_single_cycle(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, ana, sessions = mock_api
+    s = sessions[2]
+    summary = s["_results"]["summary"]
+    summary["n_feasible"] = 1
+    for stat in summary["gait"].values():
+        stat.update(n=1, sd=None)
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{s['id']}")
+    speed = page.get_by_test_id("card-walking_speed_m_s")
+    speed.wait_for()
+    text = speed.inner_text()
+    assert "±" not in text and "n = 1, no SD" in text, text
+    assert speed.locator(".low-n").count() == 1
+    # a normal session: n with its mean, not flagged
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_test_id("card-walking_speed_m_s").wait_for()
+    card = page.get_by_test_id("card-walking_speed_m_s")
+    expect(card.get_by_test_id("card-n")).to_have_text("n = 7")
+    # the patient page: the one-cycle session is flagged, the others carry their SD
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    timeline = page.get_by_test_id("sessions-timeline")
+    timeline.wait_for()
+    expect(timeline.locator(f"li[data-session='{s['id']}']")).to_contain_text("n = 1, no SD")
+    expect(timeline.locator(f"li[data-session='{sessions[0]['id']}']")).to_contain_text("±")
+    watch.assert_clean()
+
+
+def test_undated_sessions_are_listed_apart_and_not_plotted(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, ana, sessions = mock_api
+    sessions[0]["recorded_at"] = None
+    sessions[0]["uploaded_at"] = "2026-12-30T10:00:00+00:00"  # uploaded last, recorded never
+    sessions[1]["recorded_at"] = "2026-11-20T10:00:00+00:00"  # recorded before the others
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    items = page.locator("[data-testid=sessions-timeline] li")
+    expect(items).to_have_count(3)
+    ids = [items.nth(i).get_attribute("data-session") for i in range(3)]
+    assert ids == [sessions[2]["id"], sessions[1]["id"], sessions[0]["id"]]
+    expect(items.nth(2)).to_contain_text("no recording date (uploaded")
+    expect(page.get_by_test_id("trends-undated")).to_contain_text(
+        "1 analysed session without a recording date not plotted")
+    watch.assert_clean()
+
+
+def test_the_afo_worn_is_on_the_session_page_report_and_list(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, ana, sessions = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    expect(page.get_by_test_id("timeline-afo").first).to_have_text(" · Carbon AFO · 1.2 Nm/deg")
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    expect(page.get_by_test_id("session-afo")).to_have_text("AFO worn: Carbon AFO · 1.2 Nm/deg")
+    page.emulate_media(media="print")
+    expect(page.get_by_test_id("report-afo")).to_be_visible()
+    expect(page.get_by_test_id("report-afo")).to_have_text("AFO worn: Carbon AFO · 1.2 Nm/deg")
+    watch.assert_clean()
+
+
+def test_an_expired_sign_in_says_so_and_returns_to_the_page(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, ana, _ = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.evaluate("sessionStorage.setItem('afogait.token', 'expired-token')")
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    expect(page.get_by_test_id("session-expired")).to_have_text(
+        "Your session expired, please sign in again.")
+    assert "#/login" in page.url
+    page.get_by_label("Email").fill("clinician@example.org")
+    page.get_by_label("Password").fill("secret")
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_role("heading", name="Ana Example").wait_for()
+    assert page.url.endswith(f"#/patients/{ana['id']}")
+    watch.assert_clean(allowed_console=("status of 401",))
+
+
+def test_network_errors_offer_retry_and_a_failed_search_clears_the_list(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, ana, _ = mock_api
+    open_dashboard(page, static_frontend, api)
+    offline = {"on": True}
+
+    def maybe_offline(route):
+        if offline["on"]:
+            route.abort("internetdisconnected")
+        else:
+            api.handle(route)
+    page.route("**/api/v1/patients?*q=*", maybe_offline)
+    page.get_by_label("Search patients").fill("bo")
+    error = page.get_by_test_id("patients-load-error")
+    expect(error).to_contain_text('Could not load patients matching "bo"')
+    expect(page.locator("table.data tbody tr")).to_have_count(1)  # the old list is gone
+    offline["on"] = False
+    error.get_by_role("button", name="Retry").click()
+    expect(page.locator("table.data tbody tr")).to_have_count(1)
+    expect(page.locator("table.data tbody tr").first).to_contain_text("Bo Other")
+
+    page.route(f"**/api/v1/patients/{ana['id']}", lambda route: route.abort("internetdisconnected")
+               if offline["on"] else api.handle(route))
+    offline["on"] = True
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    box = page.get_by_test_id("page-error")
+    expect(box).to_contain_text("could not be reached")
+    offline["on"] = False
+    box.get_by_role("button", name="Retry").click()
+    page.get_by_role("heading", name="Ana Example").wait_for()
+    watch.assert_clean(allowed_console=("ERR_INTERNET_DISCONNECTED",))
+
+
+def test_stiffness_limits_match_the_api_and_an_error_clears_old_results(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, ana, _ = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    afo_k = page.get_by_label("Stiffness (Nm/deg)")
+    assert afo_k.get_attribute("max") == "20"
+    page.get_by_role("link", name="Model demo").click()
+    k = page.get_by_label("AFO stiffness (Nm/deg)")
+    assert k.get_attribute("max") == "20"
+    expect(page.locator("form small.hint").filter(has_text="0–20")).to_have_count(1)
+    page.get_by_role("button", name="Simulate").click()
+    page.get_by_test_id("demo-outputs").wait_for()
+    # past the browser's own check (as the review did), the API's 422 clears the old results
+    k.evaluate("el => el.removeAttribute('max')")
+    k.fill("50")
+    page.get_by_role("button", name="Simulate").click()
+    expect(page.locator("main .form-error")).to_contain_text("less than or equal to 20")
+    expect(page.get_by_test_id("demo-outputs")).to_have_count(0)
+    watch.assert_clean(allowed_console=("status of 422",))
+
+
+def test_focus_and_hidden_controls(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, _, _ = mock_api
+    page.route("**/api/v1/**", api.handle)
+    page.goto(f"{static_frontend}/#/login")
+    page.get_by_label("Email").wait_for()
+    page.wait_for_timeout(200)
+    assert page.evaluate("document.activeElement.name") == "username"
+    page.get_by_label("Email").fill("clinician@example.org")
+    page.get_by_label("Password").fill("secret")
+    page.get_by_role("button", name="Sign in").click()
+    page.get_by_role("heading", name="Patients").wait_for()
+    page.locator("main[data-ready=patients]").wait_for()
+    # two patients: one page, so no Previous / Next
+    expect(page.get_by_role("button", name="Previous")).to_be_hidden()
+    expect(page.get_by_role("button", name="Next")).to_be_hidden()
+    # <main> takes focus for screen readers but draws no ring
+    style = page.evaluate("""() => { const m = document.getElementById('main'); m.focus();
+      const s = getComputedStyle(m);
+      return [document.activeElement === m, s.outlineStyle, s.boxShadow]; }""")
+    assert style == [True, "none", "none"], style
+    watch.assert_clean()
