@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Generic, TypeVar
+from typing import Annotated, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field, Strict
 
 T = TypeVar("T")
+
+# A clinical number in a request body: a JSON number (integers accepted), finite. Strict, so
+# ``true`` is not 1.0 and ``"1e1"`` is not 10 (pydantic's lax mode coerces both); NaN and
+# 1e999 (inf) are refused as "Input should be a finite number" before any range check.
+Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 
 
 class InputModel(BaseModel):

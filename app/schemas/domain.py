@@ -8,13 +8,13 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
-from app.schemas.common import InputModel, ReadModel
+from app.schemas.common import InputModel, Number, ReadModel
 
 Sex = Literal["female", "male"]
 AfoSide = Literal["left", "right"]
-Stature = Annotated[float, Field(gt=0.5, lt=2.6, description="standing height, m")]
-Mass = Annotated[float, Field(gt=2.0, lt=400.0, description="body mass, kg")]
-Length = Annotated[float, Field(gt=0.0, lt=1.5)]
+Stature = Annotated[Number, Field(gt=0.5, lt=2.6, description="standing height, m")]
+Mass = Annotated[Number, Field(gt=2.0, lt=400.0, description="body mass, kg")]
+Length = Annotated[Number, Field(gt=0.0, lt=1.5)]
 
 
 class PatientCreate(InputModel):
@@ -86,7 +86,7 @@ class PatientListItem(PatientRead):
 
 class AfoCreate(InputModel):
     label: Annotated[str, Field(min_length=1, max_length=200)]
-    stiffness_nm_per_deg: Annotated[float, Field(ge=0.0, le=50.0)]
+    stiffness_nm_per_deg: Annotated[Number, Field(ge=0.0, le=50.0)]
     source: Annotated[str, Field(max_length=200)] | None = None
 
 
@@ -169,13 +169,13 @@ class SessionDetail(SessionRead):
 
 
 class WhatifCreate(InputModel):
-    stiffnesses_nm_per_deg: Annotated[list[float], Field(min_length=1, max_length=100)] | None = (
+    stiffnesses_nm_per_deg: Annotated[list[Number], Field(min_length=1, max_length=100)] | None = (
         Field(default=None, description="AFO stiffnesses to predict; default 0 to 8.2 in 9 steps")
     )
     objective: Literal["si_step_length", "si_swing_time", "walking_speed", "blend"] = (
         "si_step_length"
     )
-    weights: dict[str, float] | None = Field(
+    weights: dict[str, Number] | None = Field(
         default=None, description="blend weights (si_step_length, si_swing_time, walking_speed)"
     )
     session_id: uuid.UUID | None = Field(
@@ -198,8 +198,8 @@ class AnalysisCreated(ReadModel):
     status: str
 
 
-JointAngle = Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)]
-JointRate = Annotated[float, Field(ge=-5000.0, le=5000.0, allow_inf_nan=False)]
+JointAngle = Annotated[Number, Field(ge=-180.0, le=180.0)]
+JointRate = Annotated[Number, Field(ge=-5000.0, le=5000.0)]
 
 
 class InitialStateIn(InputModel):
@@ -213,15 +213,15 @@ class SimulateRequest(InputModel):
     stature_m: Stature
     mass_kg: Mass
     sex: Sex
-    k_afo_nm_per_deg: Annotated[float, Field(ge=0.0, le=50.0)] = 0.0
+    k_afo_nm_per_deg: Annotated[Number, Field(ge=0.0, le=50.0)] = 0.0
     afo_side: Literal["left", "right", "none"] = "none"
     start_side: Literal["left", "right"] = "right"
     params: Annotated[
-        dict[Annotated[str, Field(max_length=16)], Annotated[float, Field(allow_inf_nan=False)]],
+        dict[Annotated[str, Field(max_length=16)], Number],
         Field(max_length=10, description="lumped parameters (Table 2-2 names); default: the "
               "model's calibrated defaults"),
     ] | None = None
-    output_dt_s: Annotated[float, Field(ge=0.001, le=0.1)] = 0.005
+    output_dt_s: Annotated[Number, Field(ge=0.001, le=0.1)] = 0.005
     initial_state: InitialStateIn | None = Field(
         default=None,
         description="given: one forward pass from this state, answered at once (200, the "

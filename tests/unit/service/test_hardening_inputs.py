@@ -1,0 +1,110 @@
+"""Hostile request bodies and query strings: each is refused with a problem body that names the
+field (never a 500, never a silent coercion), and nothing is written."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
+from app.db.models import Afo, Analysis, Patient
+from tests.service_helpers import PATIENT, make_clinic
+from tests.unit.service.test_api import assert_problem
+
+SIMULATE = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male", "k_afo_nm_per_deg": 0.0}
+
+
+def _count(db: Session, model: type) -> int:
+    db.expire_all()
+    return db.scalar(sa.select(sa.func.count()).select_from(model)) or 0
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("stature_m", True), ("stature_m", False), ("mass_kg", "1e1"), ("mass_kg", "68"),
+     ("upper_leg_m", True), ("foot_length_m", "0.25")],
+)
+def test_booleans_and_numeric_strings_are_not_clinical_numbers(
+    client: TestClient, db: Session, field: str, value: object
+) -> None:
+    clinic = make_clinic(client, db, "Clinic S")
+    before = _count(db, Patient)
+    body = {**PATIENT, "mrn": "MRN-S", field: value}
+    assert_problem(client.post("/api/v1/patients", json=body, headers=clinic.clinician), 422,
+                   field)
+    assert _count(db, Patient) == before
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={field: value},
+                     headers=clinic.clinician)
+    assert_problem(r, 422, field)
+
+
+def test_json_integers_stay_accepted_as_numbers(client: TestClient, db: Session) -> None:
+    clinic = make_clinic(client, db, "Clinic I")
+    r = client.post("/api/v1/patients", json={**PATIENT, "mrn": "MRN-I", "mass_kg": 68},
+                    headers=clinic.clinician)
+    assert r.status_code == 201 and r.json()["mass_kg"] == 68.0
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos",
+                    json={"label": "rigid", "stiffness_nm_per_deg": 3}, headers=clinic.clinician)
+    assert r.status_code == 201 and r.json()["stiffness_nm_per_deg"] == 3.0
+
+
+@pytest.mark.parametrize("value", [True, "1.2"])
+def test_afo_stiffness_must_be_a_number(client: TestClient, db: Session, value: object) -> None:
+    clinic = make_clinic(client, db, "Clinic K")
+    before = _count(db, Afo)
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos",
+                    json={"label": "x", "stiffness_nm_per_deg": value}, headers=clinic.clinician)
+    assert_problem(r, 422, "stiffness_nm_per_deg")
+    assert _count(db, Afo) == before
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [({"params": {"k_112": True}}, "params.k_112"),
+     ({"params": {"k_112": "130"}}, "params.k_112"),
+     ({"k_afo_nm_per_deg": True}, "k_afo_nm_per_deg"),
+     ({"output_dt_s": "0.01"}, "output_dt_s"),
+     ({"initial_state": {"theta_deg": [0, 0, 0, 0, 0, True], "thetadot_deg_s": [0] * 6}},
+      "initial_state.theta_deg.5")],
+)
+def test_simulate_refuses_booleans_and_strings(
+    client: TestClient, db: Session, body: dict, field: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic P")
+    r = client.post("/api/v1/simulate", json={**SIMULATE, **body}, headers=clinic.clinician)
+    assert_problem(r, 422, field)
+    assert _count(db, Analysis) == 0
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [({"stiffnesses_nm_per_deg": [False, True]}, "stiffnesses_nm_per_deg.0"),
+     ({"stiffnesses_nm_per_deg": ["3.4"]}, "stiffnesses_nm_per_deg.0"),
+     ({"objective": "blend", "weights": {"walking_speed": True}}, "weights.walking_speed")],
+)
+def test_whatif_refuses_booleans_and_strings(
+    client: TestClient, db: Session, body: dict, field: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic Q")
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/whatif", json=body,
+                    headers=clinic.clinician)
+    assert_problem(r, 422, field)
+    assert _count(db, Analysis) == 0
+
+
+@pytest.mark.parametrize("raw", ["NaN", "Infinity", "-Infinity", "1e999"])
+def test_non_finite_numbers_are_named_as_such(client: TestClient, db: Session, raw: str) -> None:
+    clinic = make_clinic(client, db, "Clinic N")
+    body = json.dumps({**PATIENT, "mrn": "MRN-N"}).replace('"stature_m": 1.72',
+                                                            f'"stature_m": {raw}')
+    r = client.post("/api/v1/patients", content=body,
+                    headers={**clinic.clinician, "Content-Type": "application/json"})
+    problem = assert_problem(r, 422, "stature_m")
+    assert "finite number" in problem["detail"], problem
+    body = json.dumps({"label": "x", "stiffness_nm_per_deg": 1.0}).replace("1.0", raw)
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos", content=body,
+                    headers={**clinic.clinician, "Content-Type": "application/json"})
+    assert "finite number" in assert_problem(r, 422, "stiffness_nm_per_deg")["detail"]
