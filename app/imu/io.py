@@ -14,6 +14,7 @@ import itertools
 import json
 import math
 import re
+import sys
 from dataclasses import dataclass
 from datetime import datetime
 from functools import cache
@@ -310,6 +311,9 @@ def resolve_columns(
 # ---------------------------------------------------------------------------------------------
 # CSV
 
+MAX_COLUMN_NAME = 64
+"""Longest header cell; every accepted name (docs/session-format.md) is far shorter."""
+
 _META_LINE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*?)\s*$")
 
 # Line boundaries of str.splitlines (the preamble is split like the whole file was before).
@@ -358,7 +362,19 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
         raise InputError("no header row found", source=source_name)
     header_line = head[header_index]
     delimiter = max((",", ";", "\t"), key=header_line.count)
-    header = next(csv.reader([header_line], delimiter=delimiter))
+    try:
+        header = next(csv.reader([header_line], delimiter=delimiter))
+    except csv.Error as exc:  # e.g. a cell over csv's field size limit (128 KiB)
+        raise InputError(
+            f"the header row could not be read ({exc}); column names are at most "
+            f"{MAX_COLUMN_NAME} characters", source=source_name, row=header_index + 1,
+        ) from None
+    for name in header:
+        if len(name) > MAX_COLUMN_NAME:
+            raise InputError(
+                f"column name {_shown(name)} is longer than {MAX_COLUMN_NAME} characters",
+                source=source_name, row=header_index + 1, column=name[:MAX_COLUMN_NAME],
+            )
     canonical, scales = resolve_columns(header, source_name)
     first_row = header_index + 2  # 1-based line number of the first data row
 
@@ -479,25 +495,49 @@ def _general_numeric_block(
 def _locate_csv_problem(
     body: list[str], header: list[str], delimiter: str, first_row: int, source_name: str
 ) -> None:
-    """Find and raise the first malformed cell (slow path, only after the fast parse failed)."""
-    for j, cells in enumerate(csv.reader(body, delimiter=delimiter)):
+    """Find and raise the first malformed cell (slow path, only after the fast parse failed).
+
+    Cells are split on the delimiter as ``np.loadtxt`` splits them (no quoting, no cell-size
+    limit, unlike :mod:`csv`), and a cell is refused where ``loadtxt`` refuses it: not a
+    number, or a number Python reads but a plain CSV number is not (quotes, underscores,
+    non-ASCII digits such as full-width or Arabic-Indic ones)."""
+    for j, line in enumerate(body):
         row = first_row + j
+        cells = line.split(delimiter)
         if len(cells) != len(header):
             raise InputError(
                 f"expected {len(header)} values, found {len(cells)}", source=source_name, row=row
             )
         for name, cell in zip(header, cells, strict=True):
+            shown = _shown(cell.strip())
+            if '"' in cell:
+                raise InputError(
+                    f"quoted value {shown}; numbers must not be quoted",
+                    source=source_name, row=row, column=name,
+                )
+            if not cell.isascii():
+                raise InputError(
+                    f"not a plain number: {shown} (only ASCII digits 0-9 are numbers)",
+                    source=source_name, row=row, column=name,
+                )
             try:
                 float(cell)
             except ValueError:
                 raise InputError(
-                    f"not a number: {cell.strip()[:40]!r}", source=source_name, row=row, column=name
+                    f"not a number: {shown}", source=source_name, row=row, column=name
                 ) from None
-            if "_" in cell or cell.strip() != cell.strip().strip('"'):
+            if "_" in cell:
                 raise InputError(
-                    f"not a plain number: {cell[:40]!r}", source=source_name, row=row, column=name
+                    f"not a plain number: {shown}", source=source_name, row=row, column=name
                 )
     raise InputError("could not parse the data rows", source=source_name)
+
+
+def _shown(cell: str, limit: int = 40) -> str:
+    """A cell for an error message: repr'd, cut to ``limit`` characters, its length said."""
+    if len(cell) <= limit:
+        return repr(cell)
+    return f"{cell[:limit]!r}... ({len(cell)} characters)"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -512,6 +552,29 @@ def session_schema() -> dict:
 
 def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not valid JSON")
+
+
+class _LongInteger(int):
+    """An integer literal longer than ``int()`` converts (``sys.get_int_max_str_digits``):
+    stands in for it as an integer past a double's range, so :func:`_numeric_array` names it
+    and its place like any other overflowing integer; ``str()`` gives the literal."""
+
+    literal: str
+
+    def __new__(cls, literal: str) -> _LongInteger:
+        obj = super().__new__(cls, 10**400)
+        obj.literal = literal
+        return obj
+
+    def __str__(self) -> str:
+        return self.literal
+
+
+def _parse_int(literal: str) -> int:
+    limit = sys.get_int_max_str_digits()
+    if limit and len(literal.lstrip("-")) > limit:  # int() would refuse it naming internals
+        return _LongInteger(literal)
+    return int(literal)
 
 
 MAX_JSON_DEPTH = 16
@@ -541,7 +604,7 @@ def _parse_json(text: str, source_name: str) -> _Table:
     import jsonschema
 
     try:
-        doc = json.loads(text, parse_constant=_reject_constant)
+        doc = json.loads(text, parse_constant=_reject_constant, parse_int=_parse_int)
     except (json.JSONDecodeError, ValueError) as exc:
         line = getattr(exc, "lineno", None)
         raise InputError(f"invalid JSON: {exc}", source=source_name, row=line) from None

@@ -740,3 +740,64 @@ def test_json_numbers_of_any_int_or_float_mix_load():
     with pytest.raises(InputError) as info:
         _numeric_array([[1, 2], [3, "4"]], "s.json", "rows", width=2)
     assert info.value.problems[0].field == "rows[1][1]"
+
+
+# --- cells and names no reader should choke on: located, never a csv/int internals error -----
+
+LOCATED = [
+    (
+        "data cell over csv's 128 KiB field limit",
+        replace_row(simple_csv(), 9, "0.0700," + "x" * 140_000 + ",0,9.81,0,0,0"),
+        "(140000 characters)",
+        (9, "acc_x_m_s2", None),
+    ),
+    (
+        "quoted valid number",
+        replace_row(simple_csv(), 12, '0.1000,0.10,0.00,9.81,0.20,"1.5",-0.10'),
+        "numbers must not be quoted",
+        (12, "gyr_y_deg_s", None),
+    ),
+    (
+        "full-width digits",
+        replace_row(simple_csv(), 12, "0.1000,0.10,0.00,9.81,0.20,\uff11\uff12,-0.10"),
+        "only ASCII digits",
+        (12, "gyr_y_deg_s", None),
+    ),
+    (
+        "Arabic-Indic digit",
+        replace_row(simple_csv(), 12, "0.1000,0.10,0.00,\u0663,0.20,0.5,-0.10"),
+        "only ASCII digits",
+        (12, "acc_z_m_s2", None),
+    ),
+    (
+        "header cell over csv's field limit",
+        simple_csv().replace(HEADER, HEADER + "," + "x" * 140_000),
+        "the header row could not be read",
+        (2, None, None),
+    ),
+    (
+        "header cell long but under the csv limit",
+        simple_csv().replace(HEADER, HEADER + "," + "x" * 1000),
+        "longer than 64 characters",
+        (2, "x" * 64, None),
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "text", "message", "where"), LOCATED, ids=[c[0] for c in LOCATED]
+)
+def test_unreadable_cells_and_names_are_located(what, text, message, where):
+    p = rejection(text).problems[0]
+    assert message in p.message
+    assert (p.row, p.column, p.field) == where
+    assert len(p.message) < 300  # the cell is not echoed whole
+
+
+def test_json_integer_of_thousands_of_digits_is_named_without_interpreter_internals(walk_csv):
+    doc = json.loads(json.dumps(session_to_json(load(walk_csv), rows=True)))
+    doc["rows"][3][1] = 123456789.5
+    text = json.dumps(doc).replace("123456789.5", "9" * 5000)
+    message = str(rejection(text, "s.json"))
+    assert "(5000 digits)" in message and "set_int_max_str_digits" not in message
+    assert rejection(text, "s.json").problems[0].field == "rows[3][1]"

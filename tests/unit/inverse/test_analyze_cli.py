@@ -98,3 +98,20 @@ def test_a_bad_subject_is_named(session_file: Path, capsys: pytest.CaptureFixtur
     )
     assert code == 2
     assert "stature_m" in capsys.readouterr().err
+
+
+def test_a_cell_over_csvs_field_limit_is_located_not_a_traceback(
+    session_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    lines = session_file.read_text().splitlines()
+    header = next(k for k, line in enumerate(lines) if line.startswith("t_s"))
+    cells = lines[header + 5].split(",")
+    cells[2] = "x" * 140_000
+    lines[header + 5] = ",".join(cells)
+    bad = tmp_path / "longcell.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    code = main(["analyze", str(bad), *SUBJECT_ARGS, "--afo-side", "left", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert f"row {header + 6}" in err and "not a number" in err and "Traceback" not in err
+    assert len(err.splitlines()) == 1

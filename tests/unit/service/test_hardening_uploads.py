@@ -130,6 +130,28 @@ CASES = {
         f"limit of {LIMIT} bytes",
     ),
     "wrong media type": (GOOD, "application/xml", {}, 415, "application/xml"),
+    "data cell over csv's 128 KiB field limit": (
+        GOOD.replace(b"\n0.100,", b"\n" + b"9" * 70_000 + b"x" * 70_000 + b",", 1),
+        "text/csv",
+        {},
+        422,
+        "row 12, column 't_s': not a number",
+    ),
+    "header cell over csv's 128 KiB field limit": (
+        GOOD.replace(b"gyr_z_deg_s", b"gyr_z_deg_s," + b"x" * 140_000, 1),
+        "text/csv",
+        {},
+        422,
+        "row 1: the header row could not be read",
+    ),
+    "quoted number": (
+        GOOD.replace(b"\n0.100,", b'\n"0.100",', 1), "text/csv", {}, 422,
+        "row 12, column 't_s': quoted value",
+    ),
+    "full-width digits": (
+        GOOD.replace(b"\n0.100,", "\n\uff10.100,".encode(), 1), "text/csv", {}, 422,
+        "row 12, column 't_s': not a plain number",
+    ),
     "multipart with Content-Encoding": (
         b"--x\r\n\r\n--x--\r\n",
         "multipart/form-data; boundary=x",
