@@ -43,9 +43,13 @@ class PageQuery:
     offset: int
 
 
+MAX_OFFSET = 1_000_000_000
+"""Largest page offset (bounded so it fits the database's 64-bit integers)."""
+
+
 async def page_query(
     limit: Annotated[int, Query(ge=1, le=200)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> PageQuery:
     return PageQuery(limit=limit, offset=offset)
 

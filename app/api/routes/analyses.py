@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import uuid
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Request, status
+from fastapi import APIRouter, Path, Request, status
 from fastapi.responses import JSONResponse
 
 from app.api import service
@@ -24,6 +24,9 @@ from app.schemas.domain import (
 )
 
 router = APIRouter(prefix="/api/v1", tags=["analyses"])
+
+MAX_CYCLE_INDEX = 1_000_000
+"""Largest cycle index a path may name (an hour at 100 Hz has far fewer cycles)."""
 
 
 def _not_ready(analysis: Analysis) -> ApiError:
@@ -91,7 +94,11 @@ def session_results(session_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
 
 
 @router.get("/sessions/{session_id}/cycles/{index}/trajectory")
-def cycle_trajectory(session_id: uuid.UUID, index: int, ctx: ApiRead) -> dict[str, Any]:
+def cycle_trajectory(
+    session_id: uuid.UUID,
+    index: Annotated[int, Path(ge=0, le=MAX_CYCLE_INDEX, description="0-based cycle index")],
+    ctx: ApiRead,
+) -> dict[str, Any]:
     """The forward-pass ``trajectory`` (``simulate`` shape) and ``anthropometry`` of one cycle,
     for the animated stick figure, with ``start_side`` (whose toe-off starts the cycle) and
     the patient's ``afo_side``."""

@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
 
 from app.db.models import Afo, Analysis, Patient
-from tests.service_helpers import PATIENT, make_clinic
+from tests.service_helpers import PATIENT, imu_csv, make_clinic
 from tests.unit.service.test_api import assert_problem
 
 SIMULATE = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male", "k_afo_nm_per_deg": 0.0}
@@ -108,3 +108,28 @@ def test_non_finite_numbers_are_named_as_such(client: TestClient, db: Session, r
     r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos", content=body,
                     headers={**clinic.clinician, "Content-Type": "application/json"})
     assert "finite number" in assert_problem(r, 422, "stiffness_nm_per_deg")["detail"]
+
+
+@pytest.mark.parametrize("offset", ["9223372036854775808", "99999999999999999999", "-1"])
+def test_page_offsets_past_any_database_integer_are_a_422(
+    client: TestClient, db: Session, offset: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic O")
+    for url in ("/api/v1/patients", f"/api/v1/patients/{clinic.patient_id}/sessions"):
+        r = client.get(url, params={"offset": offset}, headers=clinic.clinician)
+        assert_problem(r, 422, "offset")
+    r = client.get("/api/v1/patients", params={"offset": 1_000_000_000}, headers=clinic.clinician)
+    assert r.status_code == 200 and r.json()["items"] == []
+
+
+@pytest.mark.parametrize("index", ["99999999999999999999", "9223372036854775808", "-1"])
+def test_a_cycle_index_past_any_database_integer_is_a_422(
+    client: TestClient, db: Session, index: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic T")
+    up = client.post("/api/v1/device/sessions", content=imu_csv(),
+                     headers={**clinic.device, "Content-Type": "text/csv"})
+    assert up.status_code == 202, up.text
+    r = client.get(f"/api/v1/sessions/{up.json()['session_id']}/cycles/{index}/trajectory",
+                   headers=clinic.clinician)
+    assert_problem(r, 422, "index")
