@@ -161,6 +161,16 @@ METADATA_KEYS = (
     "acc_range_m_s2",
     "gyr_range_deg_s",
 )
+# Physical ranges (canonical units): a sample beyond these is no sensor's reading (a corrupted
+# cell, or a unit the header does not say) and is refused naming its row and column. Generous:
+# MEMS IMUs reach +/-16 g (157 m/s^2) and +/-4000 deg/s; impact accelerometers 200 g. The
+# declared full-scale ranges (metadata) are bounded by the same values. docs/session-format.md.
+PHYSICAL_LIMITS: dict[str, float] = {
+    "acc": 2000.0,  # m/s^2, about 200 g
+    "gyr": 20000.0,  # deg/s
+    "mag": 10000.0,  # uT (the Earth's field is 25-65 uT)
+    "euler": 360.0,  # deg
+}
 # Saturation: a run of >= 3 samples stuck at a channel's extreme, beyond these magnitudes.
 SATURATION_RUN = 3
 SATURATION_FLOOR = {"acc": 15.0, "gyr": 200.0, "mag": 500.0}
@@ -750,8 +760,8 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
         return x
 
     rate = number("sample_rate_hz", 1.0, 10000.0)
-    number("acc_range_m_s2", 1.0, 2000.0)
-    number("gyr_range_deg_s", 10.0, 100000.0)
+    number("acc_range_m_s2", 1.0, PHYSICAL_LIMITS["acc"])
+    number("gyr_range_deg_s", 10.0, PHYSICAL_LIMITS["gyr"])
     placement = str(meta.get("placement", "afo_calf")).strip()
     if placement not in PLACEMENTS:
         raise InputError(
@@ -860,20 +870,13 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
     acc = np.column_stack([cols[c] for c in GROUPS["acc"]])
     gyr = np.column_stack([cols[c] for c in GROUPS["gyr"]])
     mag = np.column_stack([cols[c] for c in GROUPS["mag"]]) if "mag_x_uT" in cols else None
+    _check_physical_ranges(table, where)  # first: one absurd sample skews the unit heuristics
     _check_units(acc, gyr, table, where)
     _check_saturation(table, where, meta_ranges=table.metadata)
 
     euler = quat = None
     if "yaw_deg" in cols:
         euler = np.column_stack([cols[c] for c in GROUPS["euler"]])
-        out = np.flatnonzero(np.any(np.abs(euler) > 360.0, axis=1))
-        if out.size:
-            k = int(out[0])
-            j = int(np.argmax(np.abs(euler[k]) > 360.0))
-            raise InputError(
-                f"Euler angle {euler[k, j]:g} is outside [-360, 360] deg (radians given?)",
-                **where(GROUPS["euler"][j], k),
-            )
     if "qw" in cols:
         quat = np.column_stack([cols[c] for c in GROUPS["quat"]])
         norm = np.linalg.norm(quat, axis=1)
@@ -891,6 +894,35 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
         quat_wxyz=quat,
         metadata=meta,
         source_name=source_name,
+    )
+
+
+def _check_physical_ranges(table: _Table, where: Any) -> None:
+    """The first sample beyond :data:`PHYSICAL_LIMITS`, by row and column (one pass per
+    channel; the file's order of rows decides which is named first)."""
+    first: tuple[int, str, float, float, str] | None = None
+    for group, limit in PHYSICAL_LIMITS.items():
+        for canon in GROUPS[group]:
+            v = table.columns.get(canon)
+            if v is None:
+                continue
+            over = np.flatnonzero(np.abs(v) > limit)
+            if over.size and (first is None or int(over[0]) < first[0]):
+                first = (int(over[0]), canon, float(v[over[0]]), limit, group)
+    if first is None:
+        return
+    k, canon, value, limit, group = first
+    unit = {"acc": "m/s^2", "gyr": "deg/s", "mag": "uT", "euler": "deg"}[group]
+    scale = table.scales.get(canon, 1.0)
+    if scale != 1.0:
+        label = UNIT_LABEL.get(scale, f"x{scale:g}")
+        hint = f" (the column is read in {label} and converted; is that its unit?)"
+    else:
+        hint = " (radians given?)" if group == "euler" else ""
+    raise InputError(
+        f"{value:g} {unit} is outside [-{limit:g}, {limit:g}] {unit}, beyond any sensor's "
+        f"range{hint}",
+        **where(canon, k),
     )
 
 

@@ -801,3 +801,49 @@ def test_json_integer_of_thousands_of_digits_is_named_without_interpreter_intern
     message = str(rejection(text, "s.json"))
     assert "(5000 digits)" in message and "set_int_max_str_digits" not in message
     assert rejection(text, "s.json").problems[0].field == "rows[3][1]"
+
+
+# --- a single sample beyond any sensor's range (io.PHYSICAL_LIMITS) --------------------------
+
+
+def set_cell(text: str, line_no: int, column: int, value: str) -> str:
+    lines = text.splitlines()
+    cells = lines[line_no - 1].split(",")
+    cells[column] = value
+    lines[line_no - 1] = ",".join(cells)
+    return "\n".join(lines) + "\n"
+
+
+PHYSICAL = [
+    ("acceleration 1e30", 40, 3, "1e30", "acc_z_m_s2", "m/s^2"),
+    ("acceleration -2001", 41, 1, "-2001", "acc_x_m_s2", "m/s^2"),
+    ("angular rate 1e30", 408, 5, "1e30", "gyr_y_deg_s", "deg/s"),
+    ("angular rate 20001", 50, 4, "-20001", "gyr_x_deg_s", "deg/s"),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "row", "col", "value", "column", "unit"), PHYSICAL, ids=[c[0] for c in PHYSICAL]
+)
+def test_a_single_sample_beyond_any_sensors_range_is_located(what, row, col, value, column, unit):
+    p = rejection(set_cell(simple_csv(), row, col, value)).problems[0]
+    assert "beyond any sensor's range" in p.message and unit in p.message
+    assert (p.row, p.column) == (row, column)
+
+
+def test_the_physical_limits_themselves_are_accepted(walk_csv):
+    text = walk_csv.decode()
+    header = next(k for k, line in enumerate(text.splitlines(), 1) if line.startswith("t_s"))
+    names = text.splitlines()[header - 1].split(",")
+    row = header + 100
+    text = set_cell(text, row, names.index("acc_x_m_s2"), "2000")
+    text = set_cell(text, row, names.index("gyr_x_deg_s"), "-20000")
+    session = load(text)
+    assert session.acc_m_s2[99, 0] == 2000.0 and session.gyr_deg_s[99, 0] == -20000.0
+
+
+def test_acceleration_in_g_is_bounded_after_conversion():
+    text = simple_csv().replace(HEADER, HEADER.replace("_m_s2", "_g"))
+    text = set_cell(text.replace(",9.81,", ",1.0,"), 30, 3, "204")  # 204 g = 2000.5 m/s^2
+    p = rejection(text).problems[0]
+    assert "beyond any sensor's range" in p.message and (p.row, p.column) == (30, "acc_z_g")

@@ -144,6 +144,13 @@ CASES = {
         422,
         "row 1: the header row could not be read",
     ),
+    "one absurd acceleration": (
+        GOOD.replace(b"\n0.100,0.0499,0.1000,10.0933,", b"\n0.100,0.0499,0.1000,1e30,", 1),
+        "text/csv",
+        {},
+        422,
+        "row 12, column 'acc_z_m_s2': 1e+30 m/s^2 is outside [-2000, 2000]",
+    ),
     "quoted number": (
         GOOD.replace(b"\n0.100,", b'\n"0.100",', 1), "text/csv", {}, 422,
         "row 12, column 't_s': quoted value",
