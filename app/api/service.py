@@ -463,6 +463,14 @@ def accept_upload(
         content_type=content_type,
         limits=SessionLimits(max_bytes=settings.max_upload_bytes),
     )
+    if imu.metadata.side is not None and imu.metadata.side != patient.afo_side:
+        # known now, and the analysis would only fail on it (app.imu.pipeline.extract_cycles)
+        raise InputError(
+            f"the session was recorded on the {imu.metadata.side} side (metadata 'side'), but "
+            f"the patient's AFO is on the {patient.afo_side} side",
+            source=source_name,
+            field="side",
+        )
     key = session_key(organisation_id=device.organisation_id, sha256=sha256)
     storage.put(key=key, data=raw)
     meta = {

@@ -277,3 +277,19 @@ def test_any_truncated_or_corrupted_csv_is_parsed_or_refused_with_an_input_error
         assert str(exc)
     else:
         assert session.n_samples > 0
+
+
+def test_a_session_from_the_other_side_than_the_patients_afo_is_refused_at_upload(
+    small_client: TestClient, small_db: Session, small: Settings, clinic: Clinic
+) -> None:
+    # the patient's AFO is on the left (tests.service_helpers.PATIENT)
+    r = post(small_client, clinic, b"# side: right\n" + GOOD, "text/csv")
+    assert r.status_code == 422, r.text
+    assert r.headers["content-type"].startswith("application/problem+json")
+    problem = r.json()
+    assert "recorded on the right side" in problem["detail"]
+    assert "AFO is on the left" in problem["detail"]
+    assert [e["field"] for e in problem["errors"]] == ["side"]
+    nothing_stored(small_db, small)
+    r = post(small_client, clinic, b"# side: left\n" + GOOD, "text/csv")
+    assert r.status_code == 202, r.text
