@@ -589,6 +589,39 @@ def fitted_parameters(
     return None, "model defaults (no analysed session with feasible cycles)", None
 
 
+def _no_fitted_parameters(session_id: uuid.UUID, why: str) -> ApiError:
+    message = f"session {session_id} has {why}; it has no fitted lumped parameters"
+    return ApiError(422, message, errors=[{"message": message, "field": "session_id"}])
+
+
+def _check_whatif_session(*, db: Session, principal: Principal, session_id: uuid.UUID) -> None:
+    """A chosen session must have fitted parameters to drive the what-if: 409 while its
+    analysis is queued or running, 422 when it failed or found no feasible cycle (never a
+    silent fall-back to the model defaults)."""
+    from app.analysis.whatif import mean_lumped_parameters  # the science side; imported lazily
+
+    latest = repo.latest_session_analysis(db=db, principal=principal, session_id=session_id)
+    if latest is not None and latest.status in ("queued", "running"):
+        raise ApiError(
+            409,
+            f"the analysis of session {session_id} is {latest.status} "
+            f"({latest.progress:.0f} %); retry when it has succeeded (poll "
+            f"/api/v1/analyses/{latest.id})",
+            errors=[{"message": f"analysis {latest.status}", "field": "session_id"}],
+            headers={"Retry-After": "2"},
+        )
+    succeeded = repo.latest_session_analysis(
+        db=db, principal=principal, session_id=session_id, status="succeeded"
+    )
+    if succeeded is None:
+        why = "no analysis" if latest is None else f"a {latest.status} analysis"
+        raise _no_fitted_parameters(session_id, why)
+    cycles = [c.result for c in repo.cycle_results(db=db, principal=principal,
+                                                     analysis_id=succeeded.id)]
+    if mean_lumped_parameters(cycles)[0] is None:
+        raise _no_fitted_parameters(session_id, "an analysis with no feasible cycles")
+
+
 def create_whatif(
     *,
     db: Session,
@@ -621,9 +654,12 @@ def create_whatif(
                 "session_id is not a session of this patient",
                 errors=[{"message": "not a session of this patient", "field": "session_id"}],
             )
+        _check_whatif_session(db=db, principal=principal, session_id=session_id)
     params, params_source, baseline = fitted_parameters(
         db=db, principal=principal, patient=patient, session_id=session_id
     )
+    if session_id is not None and params is None:  # checked above; a race with a re-analysis
+        raise _no_fitted_parameters(session_id, "no feasible cycles")
     adaptation = data.adaptation or ("minimal" if params is not None else "none")
     if adaptation != "minimal":
         baseline = None  # held fixed: no calibration to the session either
@@ -639,6 +675,7 @@ def create_whatif(
             "k_afo_values": values,
             "objective": data.objective,
             "weights": weights,
+            "session_id": None if session_id is None else str(session_id),
             "lumped_parameters": params,
             "lumped_parameters_source": params_source,
             "adaptation": adaptation,

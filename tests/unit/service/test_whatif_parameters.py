@@ -85,3 +85,54 @@ def test_a_whatif_on_fitted_parameters_adapts_them_minimally_unless_told_not_to(
     assert fixed.parameters["session_baseline"] is None  # held fixed: no calibration
     assert_problem(client.post(url, json={"adaptation": "maximal"}, headers=h), 422,
                    "adaptation")
+
+
+def test_a_chosen_session_without_fitted_parameters_is_refused_not_replaced_by_defaults(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic V")
+    url = f"/api/v1/patients/{clinic.patient_id}/whatif"
+    h = clinic.clinician
+    n_whatifs = lambda: len(db.scalars(  # noqa: E731
+        sa.select(Analysis).where(Analysis.kind == "whatif")).all())
+    up = client.post("/api/v1/device/sessions", content=imu_csv(phase=1.0),
+                     headers={**clinic.device, "Content-Type": "text/csv"})
+    assert up.status_code == 202, up.text
+    queued_id = up.json()["session_id"]
+    # queued (no worker here): not finished yet
+    r = client.post(url, json={"session_id": queued_id}, headers=h)
+    body = assert_problem(r, 409, "session_id")
+    assert "queued" in body["detail"] and r.headers["Retry-After"]
+    analysis = db.scalar(sa.select(Analysis).where(
+        Analysis.session_id == uuid.UUID(queued_id)))
+    assert analysis is not None
+    analysis.status = "running"
+    db.commit()
+    assert_problem(client.post(url, json={"session_id": queued_id}, headers=h), 409, "session_id")
+    analysis.status, analysis.error = "failed", "found 0 walking cycle(s)"
+    db.commit()
+    body = assert_problem(client.post(url, json={"session_id": queued_id}, headers=h), 422,
+                          "session_id")
+    assert "failed analysis" in body["detail"]
+    # succeeded with no feasible cycle
+    analysis.status = "succeeded"
+    db.add(CycleResult(organisation_id=analysis.organisation_id, analysis_id=analysis.id,
+                       index=0, result={"index": 0, "feasible": False}, trajectory={}))
+    db.commit()
+    body = assert_problem(client.post(url, json={"session_id": queued_id}, headers=h), 422,
+                          "session_id")
+    assert "no feasible cycles" in body["detail"]
+    db.expire_all()
+    assert n_whatifs() == 0
+    # a session with fitted parameters: accepted, and the choice is recorded
+    session_id = _analysed_session(client, db, clinic)
+    r = client.post(url, json={"session_id": session_id}, headers=h)
+    assert r.status_code == 202, r.text
+    whatif = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert whatif is not None and whatif.parameters["session_id"] == session_id
+    assert whatif.parameters["lumped_parameters"] == FITTED
+    # without a choice: the latest analysed session, still recorded as null
+    r = client.post(url, json={}, headers=h)
+    assert r.status_code == 202, r.text
+    whatif = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert whatif is not None and whatif.parameters["session_id"] is None
