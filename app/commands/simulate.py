@@ -16,6 +16,9 @@ def _read_json(path: str, field: str) -> Any:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise InputError(f"cannot read {path}: {exc.strerror}", field=field) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {exc.start}); expected a JSON file",
+                         field=field, source=path) from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

@@ -15,6 +15,7 @@ and is always converted with 180/pi.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
@@ -264,18 +265,36 @@ class ModelOptions:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> ModelOptions:
-        """Options by field name; unknown names raise InputError."""
+        """Options by field name (a JSON object); unknown names, and values of the wrong JSON
+        type (a number option given a string, ``true`` or null; a choice given a non-string),
+        raise InputError naming the option."""
+        if d is None:
+            return cls()
+        if not isinstance(d, dict):
+            raise InputError("model options must be a JSON object of options by name",
+                             field="options")
         if not d:
             return cls()
         names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
+        unknown = sorted(set(map(str, d)) - names)
         if unknown:
             raise InputError(
                 f"unknown model option(s) {', '.join(unknown)}; allowed: "
                 + ", ".join(sorted(names)),
                 field=unknown[0],
             )
-        return cls(**d)
+        values = dict(d)
+        for f in fields(cls):
+            if f.name not in values:
+                continue
+            v = values[f.name]
+            if f.type == "float":
+                if isinstance(v, bool) or not isinstance(v, int | float):
+                    raise InputError(f"{json.dumps(v, default=repr)} is not a number", field=f.name)
+                values[f.name] = float(v)
+            elif f.type == "str" and not isinstance(v, str):
+                raise InputError(f"{json.dumps(v, default=repr)} is not a string", field=f.name)
+        return cls(**values)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -1,0 +1,72 @@
+"""Bad files and options given to the CLI: one line on stderr naming what is wrong, exit 2,
+never a traceback."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+from app.errors import InputError
+from app.model.parameters import ModelOptions
+
+SUBJECT = ["--stature", "1.78", "--mass", "68.4", "--sex", "male"]
+
+
+def _one_line_error(capsys: pytest.CaptureFixture[str], code: int, *words: str) -> str:
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    for w in words:
+        assert w in err, err
+    return err
+
+
+@pytest.mark.parametrize("option", ["--initial", "--params", "--anthropometry", "--options"])
+def test_simulate_names_a_file_that_is_not_utf8(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], option: str
+) -> None:
+    bad = tmp_path / "latin1.json"
+    bad.write_bytes(b'{"caf\xe9": 1}')
+    code = main(["simulate", *SUBJECT, option, str(bad)])
+    _one_line_error(capsys, code, "not UTF-8", option.strip("-"))
+
+
+def test_whatif_names_an_analysis_file_that_is_not_utf8(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "analysis.json"
+    bad.write_bytes(b"\xff\xfe{}")
+    code = main(["whatif", *SUBJECT, "--from-analysis", str(bad)])
+    _one_line_error(capsys, code, "not UTF-8", "from_analysis")
+
+
+@pytest.mark.parametrize(
+    ("options", "field", "words"),
+    [
+        ([1, 2, 3], "options", "must be a JSON object"),
+        ("fast", "options", "must be a JSON object"),
+        ({"dt_s": "fast"}, "dt_s", '"fast" is not a number'),
+        ({"dt_s": None}, "dt_s", "null is not a number"),
+        ({"dt_s": True}, "dt_s", "true is not a number"),
+        ({"impact": ["plastic"]}, "impact", "is not a string"),
+    ],
+)
+def test_simulate_options_of_the_wrong_json_type_are_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], options: object, field: str, words: str
+) -> None:
+    path = tmp_path / "options.json"
+    path.write_text(json.dumps(options))
+    code = main(["simulate", *SUBJECT, "--options", str(path)])
+    _one_line_error(capsys, code, f"field '{field}'", words)
+
+
+def test_model_options_from_a_dict_keep_accepting_json_integers() -> None:
+    assert ModelOptions.from_dict({"dt_s": 0.001, "knee_stop_k_nm_per_rad": 900}) == ModelOptions(
+        dt_s=0.001, knee_stop_k_nm_per_rad=900.0)
+    assert ModelOptions.from_dict(None) == ModelOptions.from_dict({}) == ModelOptions()
+    with pytest.raises(InputError) as info:
+        ModelOptions.from_dict([])  # type: ignore[arg-type]
+    assert info.value.problems[0].field == "options"
