@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 from app.commands.common import progress_bar
@@ -36,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--afo-side", choices=["left", "right"], required=True)
     p.add_argument("--cycles", type=int, default=40)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rate", type=float, default=100.0, help="sampling rate in Hz")
+    p.add_argument("--rate", type=float, default=100.0, help="sampling rate in Hz (10-2000)")
     p.add_argument("--orientation", choices=["euler", "quaternion", "none"], default="euler")
     p.add_argument("--lead-in", type=float, default=3.0, help="standing before walking, s")
     p.add_argument("--state-sd", type=float, default=1.0,
@@ -61,9 +64,73 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+RATE_RANGE_HZ = (10.0, 2000.0)
+"""Sampling rates ``synth`` records at (docs/imu.md): an IMU on a calf, not a lab rig."""
+
+
+def _finite_non_negative(value: float, field: str) -> float:
+    if not math.isfinite(value) or value < 0:
+        raise InputError(f"{value!r} must be a finite number >= 0", field=field)
+    return value
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    lo, hi = RATE_RANGE_HZ
+    if not (math.isfinite(args.rate) and lo <= args.rate <= hi):
+        raise InputError(f"{args.rate!r} Hz is outside [{lo:g}, {hi:g}] Hz", field="rate")
+    for field in ("lead_in", "state_sd", "params_cv"):
+        _finite_non_negative(getattr(args, field), field)
+    if not math.isfinite(args.stature) or not math.isfinite(args.mass):
+        raise InputError("stature and mass must be finite numbers", field="stature_m")
+    if not math.isfinite(args.k_afo):
+        raise InputError(f"{args.k_afo!r} must be a finite number", field="k_afo")
+
+
+def _output_paths(args: argparse.Namespace) -> tuple[Path, Path]:
+    """The session and truth paths, checked before anything is simulated or written: each in
+    an existing, writable folder, not a folder itself, and not the same file."""
+    paths = []
+    for field, name in (("output", args.output), ("truth", args.truth)):
+        path = Path(name)
+        if path.is_dir() or name.endswith(("/", "\\")):
+            raise InputError(f"{name} is a folder; give a file name", field=field)
+        folder = path.parent
+        if not folder.is_dir():
+            raise InputError(f"folder {folder} does not exist", field=field)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise InputError(f"folder {folder} is not writable", field=field)
+        paths.append(path)
+    out, truth = paths
+    if out.resolve() == truth.resolve():
+        raise InputError("the session and the truth would be the same file", field="truth")
+    return out, truth
+
+
+def _write_all(files: list[tuple[Path, str]]) -> None:
+    """Write every file or none: each to a temporary file beside it, then renamed into place
+    once all are written; a failure removes the temporaries and any file already renamed."""
+    temps: list[tuple[Path, Path]] = []
+    placed: list[Path] = []
+    try:
+        for path, text in files:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+            temps.append((Path(tmp), path))
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(text)
+        for tmp, path in temps:
+            os.replace(tmp, path)
+            placed.append(path)
+    except OSError as exc:
+        for tmp, _ in temps:
+            tmp.unlink(missing_ok=True)
+        for path in placed:  # a session without its truth is half an output
+            path.unlink(missing_ok=True)
+        raise InputError(f"cannot write {exc.filename or 'the output'}: {exc.strerror}",
+                         field="output") from None
+
+
 def _noise(args: argparse.Namespace) -> ImuNoise:
-    if args.noise_scale < 0:
-        raise InputError("must be >= 0", field="noise_scale")
+    _finite_non_negative(args.noise_scale, "noise_scale")
     noise = ImuNoise().scaled(args.noise_scale) if args.noise_scale > 0 else ImuNoise.none()
     overrides = {
         "acc_noise_m_s2": args.noise_acc,
@@ -73,8 +140,7 @@ def _noise(args: argparse.Namespace) -> ImuNoise:
     }
     for key, value in overrides.items():
         if value is not None:
-            if value < 0:
-                raise InputError("must be >= 0", field=key)
+            _finite_non_negative(value, key)
             noise = type(noise)(**{**noise.__dict__, key: value})
     return noise
 
@@ -82,6 +148,8 @@ def _noise(args: argparse.Namespace) -> ImuNoise:
 def run(args: argparse.Namespace) -> int:
     from app.imu.forward import SynthConfig, synthesize_session
 
+    _check_numbers(args)
+    out, truth_path = _output_paths(args)
     initial = None
     if args.initial:
         try:
@@ -114,12 +182,12 @@ def run(args: argparse.Namespace) -> int:
     )
     with progress_bar("synth", enabled=not args.quiet and sys.stderr.isatty()) as report:
         result = synthesize_session(cfg, progress=report)
-    out = Path(args.output)
     if out.suffix.lower() == ".json":
-        out.write_text(json.dumps(session_to_json(result.session)))
+        session_text = json.dumps(session_to_json(result.session))
     else:
-        out.write_text(session_to_csv(result.session))
-    Path(args.truth).write_text(json.dumps(result.truth, indent=1, allow_nan=False))
+        session_text = session_to_csv(result.session)
+    _write_all([(out, session_text),
+                (truth_path, json.dumps(result.truth, indent=1, allow_nan=False))])
     n = len(result.truth["cycles"])
     print(f"wrote {out} ({result.session.duration_s:.1f} s, {n} cycles) and {args.truth}",
           file=sys.stderr)

@@ -180,3 +180,71 @@ def test_synth_option_rejections_name_the_field(tmp_path, capsys, extra, field):
         ]
     )
     assert code == 2 and f"field '{field}'" in capsys.readouterr().err
+
+
+def _synth_args(out: str, truth: str, *extra: str) -> list[str]:
+    return ["synth", "--stature", "1.78", "--mass", "68.4", "--sex", "male", "--afo-side", "left",
+            "--k-afo", "3.4", "--cycles", "3", "--quiet",
+            "--anthropometry", str(DATA / "pilot_anthropometry.json"),
+            "--initial", str(DATA / "pilot_afo_left_initial_state.json"),
+            "-o", out, "--truth", truth, *extra]
+
+
+@pytest.mark.parametrize(
+    ("extra", "field"),
+    [
+        (["--noise-acc", "nan"], "acc_noise_m_s2"),
+        (["--noise-gyr", "inf"], "gyr_noise_deg_s"),
+        (["--noise-scale", "nan"], "noise_scale"),
+        (["--rate", "1e7"], "rate"),
+        (["--rate", "5"], "rate"),
+        (["--rate", "nan"], "rate"),
+        (["--lead-in", "nan"], "lead_in"),
+    ],
+)
+def test_synth_refuses_non_finite_noise_and_rates_out_of_range_before_any_work(
+    tmp_path, capsys, extra, field
+):
+    out, truth = tmp_path / "s.csv", tmp_path / "t.json"
+    assert main(_synth_args(str(out), str(truth), *extra)) == 2
+    err = capsys.readouterr().err
+    assert f"field '{field}'" in err and len(err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("out", "truth", "field", "words"),
+    [
+        ("/nonexistent/dir/s.csv", "{tmp}/t.json", "output", "does not exist"),
+        ("{tmp}", "{tmp}/t.json", "output", "is a folder"),
+        ("{tmp}/s.csv", "/nonexistent/t.json", "truth", "does not exist"),
+        ("{tmp}/s.csv", "{tmp}/s.csv", "truth", "same file"),
+    ],
+)
+def test_synth_checks_every_output_path_before_writing_anything(
+    tmp_path, capsys, out, truth, field, words
+):
+    code = main(_synth_args(out.format(tmp=tmp_path), truth.format(tmp=tmp_path)))
+    err = capsys.readouterr().err
+    assert code == 2 and f"field '{field}'" in err and words in err, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []  # no session written before the truth failed
+
+
+def test_synth_leaves_no_partial_output_when_a_write_fails(tmp_path, capsys, monkeypatch):
+    import app.commands.synth as synth
+
+    real = synth.os.replace
+    calls = []
+
+    def fail_second(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device", str(dst))
+        real(src, dst)
+
+    monkeypatch.setattr(synth.os, "replace", fail_second)
+    out, truth = tmp_path / "s.csv", tmp_path / "t.json"
+    assert main(_synth_args(str(out), str(truth))) == 2
+    assert "No space left" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # neither file, no temporaries
