@@ -161,6 +161,20 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
             instance=request.url.path,
         )
 
+    @app.exception_handler(sqlalchemy.exc.DataError)
+    async def _bad_value(request: Request, exc: sqlalchemy.exc.DataError) -> JSONResponse:
+        # a value the database refuses (out of range, an invalid byte): the request's fault
+        log.warning("database refused a value: %s", type(exc.orig).__name__)
+        return problem_response(
+            status=422,
+            detail="a value of the request cannot be stored or searched (out of range or "
+            "an invalid character)",
+            type=TYPE_BASE + "validation",
+            errors=[{"message": "value refused by the database", "field": None,
+                     "source": "body", "row": None, "column": None}],
+            instance=request.url.path,
+        )
+
     @app.exception_handler(sqlalchemy.exc.OperationalError)
     @app.exception_handler(sqlalchemy.exc.InterfaceError)
     @app.exception_handler(sqlalchemy.exc.TimeoutError)

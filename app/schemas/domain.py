@@ -6,7 +6,7 @@ import uuid
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator
 
 from app.schemas.common import InputModel, Number, ReadModel
 
@@ -41,12 +41,13 @@ class PatientUpdate(InputModel):
     ankle_height_m: Length | None = None
     foot_length_m: Length | None = None
 
-    @model_validator(mode="after")
-    def _required_stay_set(self) -> PatientUpdate:
-        for name in ("display_name", "stature_m", "mass_kg", "sex", "afo_side"):
-            if name in self.model_fields_set and getattr(self, name) is None:
-                raise ValueError(f"{name} cannot be null")
-        return self
+    @field_validator("display_name", "stature_m", "mass_kg", "sex", "afo_side", mode="after")
+    @classmethod
+    def _required_stay_set(cls, value: Any) -> Any:
+        # runs only for fields the body sets; the error is then located at the field
+        if value is None:
+            raise ValueError("cannot be null (a required field of the patient)")
+        return value
 
 
 class PatientRead(ReadModel):

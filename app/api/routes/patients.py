@@ -6,13 +6,14 @@ import uuid
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, status
+from pydantic import AfterValidator
 
 from app.api import service
 from app.api.deps import CurrentUser, OriginDep, SessionDep, SettingsDep
 from app.api.reads import ApiRead, PageDep, page
 from app.api.results import latest_session, trend_point
 from app.db import repository as repo
-from app.schemas.common import Page
+from app.schemas.common import Page, reject_control_characters
 from app.schemas.domain import (
     AfoCreate,
     AfoRead,
@@ -42,7 +43,11 @@ def create_patient(
 def list_patients(
     ctx: ApiRead,
     query: PageDep,
-    q: Annotated[str | None, Query(max_length=100, description="MRN or name contains")] = None,
+    q: Annotated[
+        str | None,
+        Query(max_length=100, description="MRN or name contains"),
+        AfterValidator(lambda v: v if v is None else reject_control_characters(v)),
+    ] = None,
 ) -> Any:
     """Patients of the caller's organisation, by name; each with ``latest_session`` (the newest
     session's analysis status and headline figures, or null), in two queries per page."""

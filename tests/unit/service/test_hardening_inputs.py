@@ -133,3 +133,63 @@ def test_a_cycle_index_past_any_database_integer_is_a_422(
     r = client.get(f"/api/v1/sessions/{up.json()['session_id']}/cycles/{index}/trajectory",
                    headers=clinic.clinician)
     assert_problem(r, 422, "index")
+
+
+@pytest.mark.parametrize("field", ["mrn", "display_name"])
+@pytest.mark.parametrize("text", ["Ada\x00Example", "Ada\nExample", "Ada\x1bExample"])
+def test_control_characters_in_text_fields_are_refused(
+    client: TestClient, db: Session, field: str, text: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic C")
+    before = _count(db, Patient)
+    body = {**PATIENT, "mrn": "MRN-C", field: text}
+    problem = assert_problem(
+        client.post("/api/v1/patients", json=body, headers=clinic.clinician), 422, field)
+    assert "control character" in problem["detail"]
+    assert _count(db, Patient) == before
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos",
+                    json={"label": text, "stiffness_nm_per_deg": 1.0}, headers=clinic.clinician)
+    assert_problem(r, 422, "label")
+
+
+def test_a_search_for_a_control_character_is_refused_not_matching_everyone(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic Z")
+    r = client.get("/api/v1/patients", params={"q": "\x00"}, headers=clinic.clinician)
+    assert_problem(r, 422, "q")
+    r = client.get("/api/v1/patients", params={"q": "ada"}, headers=clinic.clinician)
+    assert r.status_code == 200 and r.json()["total"] == 1
+
+
+def test_a_value_the_database_refuses_is_a_422_problem(client: TestClient, db: Session) -> None:
+    import sqlalchemy.exc
+    from fastapi import FastAPI
+
+    from app.api.problems import install
+
+    app = FastAPI()
+    install(app, retry_after_s=5)
+
+    @app.get("/boom")
+    def boom() -> None:
+        raise sqlalchemy.exc.DataError("INSERT", {}, ValueError("bad byte"))
+
+    r = TestClient(app).get("/boom")
+    assert assert_problem(r, 422)["type"].endswith("/validation")
+    assert "Traceback" not in r.text and "bad byte" not in r.text
+
+
+@pytest.mark.parametrize("field", ["stature_m", "mass_kg", "display_name", "sex", "afo_side"])
+def test_patching_a_required_field_to_null_names_that_field(
+    client: TestClient, db: Session, field: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic U")
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={field: None},
+                     headers=clinic.clinician)
+    problem = assert_problem(r, 422, field)
+    assert "cannot be null" in problem["detail"] and "body" not in [
+        e["field"] for e in problem["errors"]]
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={"upper_leg_m": None},
+                     headers=clinic.clinician)
+    assert r.status_code == 200, r.text
