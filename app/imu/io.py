@@ -746,7 +746,20 @@ def _numeric_array(
 # Validation shared by both formats
 
 
+MAX_METADATA_CHARS = 128
+"""Longest metadata value (a serial, a firmware name, a date), as the JSON Schema's maxLength;
+longer is refused naming the field."""
+
+
 def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
+    for key, value in meta.items():
+        text = value if isinstance(value, str) else None
+        if text is not None and len(text) > MAX_METADATA_CHARS:
+            raise InputError(
+                f"metadata value of {len(text)} characters; at most {MAX_METADATA_CHARS}",
+                source=source_name,
+                field=key,
+            )
     def number(key: str, lo: float, hi: float) -> float | None:
         v = meta.get(key)
         if v is None:

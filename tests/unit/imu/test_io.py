@@ -847,3 +847,16 @@ def test_acceleration_in_g_is_bounded_after_conversion():
     text = set_cell(text.replace(",9.81,", ",1.0,"), 30, 3, "204")  # 204 g = 2000.5 m/s^2
     p = rejection(text).problems[0]
     assert "beyond any sensor's range" in p.message and (p.row, p.column) == (30, "acc_z_g")
+
+
+@pytest.mark.parametrize("key", ["device_serial", "firmware", "start_time", "side"])
+def test_a_metadata_value_over_128_characters_is_refused_by_field(key):
+    p = rejection(simple_csv(extra_meta=f"# {key}: " + "A" * 1_000_000)).problems[0]
+    assert "1000000 characters; at most 128" in p.message and p.field == key
+    assert load(simple_csv(extra_meta="# device_serial: " + "A" * 128)).metadata.device_serial
+
+
+def test_a_long_json_metadata_value_is_refused_by_the_schema():
+    doc = _json_doc()
+    doc["metadata"]["device_serial"] = "A" * 129
+    assert rejection(json.dumps(doc), "s.json").problems[0].field == "metadata.device_serial"
