@@ -97,12 +97,31 @@ def create_user(*, db: Session, email: str, password: str, role: str, organisati
 
 
 def create_client(
-    *, db: Session, organisation: str, name: str, scopes: frozenset[str] = CLIENT_SCOPES
+    *,
+    db: Session,
+    organisation: str,
+    name: str,
+    scopes: frozenset[str] = CLIENT_SCOPES,
+    create_organisation: bool = False,
 ) -> tuple[ApiClient, str]:
+    """An EHR client of an existing organisation (a typo must not mint a client of a new,
+    empty one); ``create_organisation`` creates it when it does not exist."""
     unknown = scopes - CLIENT_SCOPES
     if unknown:
         raise InputError(f"unknown scopes {sorted(unknown)}", field="scope")
-    org = repo.get_or_create_organisation(db=db, name=organisation.strip())
+    if not organisation.strip():
+        raise InputError("organisation name is empty", field="organisation")
+    if create_organisation:
+        org = repo.get_or_create_organisation(db=db, name=organisation.strip())
+    else:
+        found = repo.find_organisation(db=db, name=organisation.strip())
+        if found is None:
+            raise InputError(
+                f"no organisation named {organisation.strip()!r} (names are exact); create "
+                "its users first, or pass --create-organisation",
+                field="organisation",
+            )
+        org = found
     secret = new_client_secret()
     client = ApiClient(
         organisation_id=org.id,

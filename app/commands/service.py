@@ -83,7 +83,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     client = subparsers.add_parser("client", help="manage EHR clients (OAuth2 client credentials)")
     client_sub = client.add_subparsers(dest="client_command", metavar="ACTION", required=True)
     ccreate = client_sub.add_parser("create", help="create a read-only EHR client")
-    ccreate.add_argument("--organisation", required=True)
+    ccreate.add_argument(
+        "--organisation", required=True, help="an existing organisation's exact name"
+    )
+    ccreate.add_argument(
+        "--create-organisation",
+        action="store_true",
+        help="create the organisation when no organisation has that name",
+    )
     ccreate.add_argument("--name", required=True)
     ccreate.add_argument(
         "--scope",
@@ -185,7 +192,11 @@ def run_client_create(args: argparse.Namespace) -> int:
     scopes = frozenset(args.scope) if args.scope else CLIENT_SCOPES
     with session_scope(settings.effective_database_url) as db:
         client, secret = create_client(
-            db=db, organisation=args.organisation, name=args.name, scopes=scopes
+            db=db,
+            organisation=args.organisation,
+            name=args.name,
+            scopes=scopes,
+            create_organisation=args.create_organisation,
         )
         db.commit()
         doc = {

@@ -161,8 +161,12 @@ def get_audited(
 
 
 # ---------------------------------------------------------------------- organisations / users
+def find_organisation(*, db: Session, name: str) -> Organisation | None:
+    return db.scalar(sa.select(Organisation).where(Organisation.name == name))
+
+
 def get_or_create_organisation(*, db: Session, name: str) -> Organisation:
-    org = db.scalar(sa.select(Organisation).where(Organisation.name == name))
+    org = find_organisation(db=db, name=name)
     if org is None:
         org = Organisation(name=name)
         db.add(org)

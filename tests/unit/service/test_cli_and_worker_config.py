@@ -93,6 +93,17 @@ def test_db_upgrade_user_and_client_create(tmp_path: Path) -> None:
     assert client.returncode == 0, client.stderr
     doc = json.loads(client.stdout)
     assert doc["scopes"] == ["fhir.read"] and doc["client_secret"].startswith("afoc_")
+    # a misspelt organisation is an error, not a client of a new, empty organisation
+    typo = afogait("client", "create", "--organisation", "No Such Org", "--name", "EHR",
+                   data_dir=data)
+    assert typo.returncode == 2 and "no organisation named 'No Such Org'" in typo.stderr
+    assert "Traceback" not in typo.stderr and typo.stdout == ""
+    with engine.connect() as conn:
+        names = conn.execute(sa.text("select name from organisations")).scalars().all()
+    assert names == ["Clinic"]
+    new_org = afogait("client", "create", "--organisation", "Lab", "--name", "EHR",
+                      "--create-organisation", data_dir=data)
+    assert new_org.returncode == 0, new_org.stderr
     assert afogait("db", "downgrade", "base", data_dir=data).returncode == 0
     assert set(sa.inspect(engine).get_table_names()) <= {"alembic_version"}
     engine.dispose()
