@@ -97,12 +97,31 @@ def create_user(*, db: Session, email: str, password: str, role: str, organisati
 
 
 def create_client(
-    *, db: Session, organisation: str, name: str, scopes: frozenset[str] = CLIENT_SCOPES
+    *,
+    db: Session,
+    organisation: str,
+    name: str,
+    scopes: frozenset[str] = CLIENT_SCOPES,
+    create_organisation: bool = False,
 ) -> tuple[ApiClient, str]:
+    """An EHR client of an existing organisation (a typo must not mint a client of a new,
+    empty one); ``create_organisation`` creates it when it does not exist."""
     unknown = scopes - CLIENT_SCOPES
     if unknown:
         raise InputError(f"unknown scopes {sorted(unknown)}", field="scope")
-    org = repo.get_or_create_organisation(db=db, name=organisation.strip())
+    if not organisation.strip():
+        raise InputError("organisation name is empty", field="organisation")
+    if create_organisation:
+        org = repo.get_or_create_organisation(db=db, name=organisation.strip())
+    else:
+        found = repo.find_organisation(db=db, name=organisation.strip())
+        if found is None:
+            raise InputError(
+                f"no organisation named {organisation.strip()!r} (names are exact); create "
+                "its users first, or pass --create-organisation",
+                field="organisation",
+            )
+        org = found
     secret = new_client_secret()
     client = ApiClient(
         organisation_id=org.id,
@@ -463,6 +482,14 @@ def accept_upload(
         content_type=content_type,
         limits=SessionLimits(max_bytes=settings.max_upload_bytes),
     )
+    if imu.metadata.side is not None and imu.metadata.side != patient.afo_side:
+        # known now, and the analysis would only fail on it (app.imu.pipeline.extract_cycles)
+        raise InputError(
+            f"the session was recorded on the {imu.metadata.side} side (metadata 'side'), but "
+            f"the patient's AFO is on the {patient.afo_side} side",
+            source=source_name,
+            field="side",
+        )
     key = session_key(organisation_id=device.organisation_id, sha256=sha256)
     storage.put(key=key, data=raw)
     meta = {
@@ -603,6 +630,39 @@ def _with_current_stiffness(
     return sorted({*values, float(current)})
 
 
+def _no_fitted_parameters(session_id: uuid.UUID, why: str) -> ApiError:
+    message = f"session {session_id} has {why}; it has no fitted lumped parameters"
+    return ApiError(422, message, errors=[{"message": message, "field": "session_id"}])
+
+
+def _check_whatif_session(*, db: Session, principal: Principal, session_id: uuid.UUID) -> None:
+    """A chosen session must have fitted parameters to drive the what-if: 409 while its
+    analysis is queued or running, 422 when it failed or found no feasible cycle (never a
+    silent fall-back to the model defaults)."""
+    from app.analysis.whatif import mean_lumped_parameters  # the science side; imported lazily
+
+    latest = repo.latest_session_analysis(db=db, principal=principal, session_id=session_id)
+    if latest is not None and latest.status in ("queued", "running"):
+        raise ApiError(
+            409,
+            f"the analysis of session {session_id} is {latest.status} "
+            f"({latest.progress:.0f} %); retry when it has succeeded (poll "
+            f"/api/v1/analyses/{latest.id})",
+            errors=[{"message": f"analysis {latest.status}", "field": "session_id"}],
+            headers={"Retry-After": "2"},
+        )
+    succeeded = repo.latest_session_analysis(
+        db=db, principal=principal, session_id=session_id, status="succeeded"
+    )
+    if succeeded is None:
+        why = "no analysis" if latest is None else f"a {latest.status} analysis"
+        raise _no_fitted_parameters(session_id, why)
+    cycles = [c.result for c in repo.cycle_results(db=db, principal=principal,
+                                                     analysis_id=succeeded.id)]
+    if mean_lumped_parameters(cycles)[0] is None:
+        raise _no_fitted_parameters(session_id, "an analysis with no feasible cycles")
+
+
 def create_whatif(
     *,
     db: Session,
@@ -635,9 +695,12 @@ def create_whatif(
                 "session_id is not a session of this patient",
                 errors=[{"message": "not a session of this patient", "field": "session_id"}],
             )
+        _check_whatif_session(db=db, principal=principal, session_id=session_id)
     params, params_source, baseline = fitted_parameters(
         db=db, principal=principal, patient=patient, session_id=session_id
     )
+    if session_id is not None and params is None:  # checked above; a race with a re-analysis
+        raise _no_fitted_parameters(session_id, "no feasible cycles")
     if data.stiffnesses_nm_per_deg is None:
         values = _with_current_stiffness(
             values, db=db, principal=principal, session_id=session_id, baseline=baseline
@@ -657,6 +720,7 @@ def create_whatif(
             "k_afo_values": values,
             "objective": data.objective,
             "weights": weights,
+            "session_id": None if session_id is None else str(session_id),
             "lumped_parameters": params,
             "lumped_parameters_source": params_source,
             "adaptation": adaptation,

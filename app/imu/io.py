@@ -14,6 +14,7 @@ import itertools
 import json
 import math
 import re
+import sys
 from dataclasses import dataclass
 from datetime import datetime
 from functools import cache
@@ -160,6 +161,16 @@ METADATA_KEYS = (
     "acc_range_m_s2",
     "gyr_range_deg_s",
 )
+# Physical ranges (canonical units): a sample beyond these is no sensor's reading (a corrupted
+# cell, or a unit the header does not say) and is refused naming its row and column. Generous:
+# MEMS IMUs reach +/-16 g (157 m/s^2) and +/-4000 deg/s; impact accelerometers 200 g. The
+# declared full-scale ranges (metadata) are bounded by the same values. docs/session-format.md.
+PHYSICAL_LIMITS: dict[str, float] = {
+    "acc": 2000.0,  # m/s^2, about 200 g
+    "gyr": 20000.0,  # deg/s
+    "mag": 10000.0,  # uT (the Earth's field is 25-65 uT)
+    "euler": 360.0,  # deg
+}
 # Saturation: a run of >= 3 samples stuck at a channel's extreme, beyond these magnitudes.
 SATURATION_RUN = 3
 SATURATION_FLOOR = {"acc": 15.0, "gyr": 200.0, "mag": 500.0}
@@ -310,6 +321,9 @@ def resolve_columns(
 # ---------------------------------------------------------------------------------------------
 # CSV
 
+MAX_COLUMN_NAME = 64
+"""Longest header cell; every accepted name (docs/session-format.md) is far shorter."""
+
 _META_LINE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*?)\s*$")
 
 # Line boundaries of str.splitlines (the preamble is split like the whole file was before).
@@ -358,7 +372,19 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
         raise InputError("no header row found", source=source_name)
     header_line = head[header_index]
     delimiter = max((",", ";", "\t"), key=header_line.count)
-    header = next(csv.reader([header_line], delimiter=delimiter))
+    try:
+        header = next(csv.reader([header_line], delimiter=delimiter))
+    except csv.Error as exc:  # e.g. a cell over csv's field size limit (128 KiB)
+        raise InputError(
+            f"the header row could not be read ({exc}); column names are at most "
+            f"{MAX_COLUMN_NAME} characters", source=source_name, row=header_index + 1,
+        ) from None
+    for name in header:
+        if len(name) > MAX_COLUMN_NAME:
+            raise InputError(
+                f"column name {_shown(name)} is longer than {MAX_COLUMN_NAME} characters",
+                source=source_name, row=header_index + 1, column=name[:MAX_COLUMN_NAME],
+            )
     canonical, scales = resolve_columns(header, source_name)
     first_row = header_index + 2  # 1-based line number of the first data row
 
@@ -479,25 +505,49 @@ def _general_numeric_block(
 def _locate_csv_problem(
     body: list[str], header: list[str], delimiter: str, first_row: int, source_name: str
 ) -> None:
-    """Find and raise the first malformed cell (slow path, only after the fast parse failed)."""
-    for j, cells in enumerate(csv.reader(body, delimiter=delimiter)):
+    """Find and raise the first malformed cell (slow path, only after the fast parse failed).
+
+    Cells are split on the delimiter as ``np.loadtxt`` splits them (no quoting, no cell-size
+    limit, unlike :mod:`csv`), and a cell is refused where ``loadtxt`` refuses it: not a
+    number, or a number Python reads but a plain CSV number is not (quotes, underscores,
+    non-ASCII digits such as full-width or Arabic-Indic ones)."""
+    for j, line in enumerate(body):
         row = first_row + j
+        cells = line.split(delimiter)
         if len(cells) != len(header):
             raise InputError(
                 f"expected {len(header)} values, found {len(cells)}", source=source_name, row=row
             )
         for name, cell in zip(header, cells, strict=True):
+            shown = _shown(cell.strip())
+            if '"' in cell:
+                raise InputError(
+                    f"quoted value {shown}; numbers must not be quoted",
+                    source=source_name, row=row, column=name,
+                )
+            if not cell.isascii():
+                raise InputError(
+                    f"not a plain number: {shown} (only ASCII digits 0-9 are numbers)",
+                    source=source_name, row=row, column=name,
+                )
             try:
                 float(cell)
             except ValueError:
                 raise InputError(
-                    f"not a number: {cell.strip()[:40]!r}", source=source_name, row=row, column=name
+                    f"not a number: {shown}", source=source_name, row=row, column=name
                 ) from None
-            if "_" in cell or cell.strip() != cell.strip().strip('"'):
+            if "_" in cell:
                 raise InputError(
-                    f"not a plain number: {cell[:40]!r}", source=source_name, row=row, column=name
+                    f"not a plain number: {shown}", source=source_name, row=row, column=name
                 )
     raise InputError("could not parse the data rows", source=source_name)
+
+
+def _shown(cell: str, limit: int = 40) -> str:
+    """A cell for an error message: repr'd, cut to ``limit`` characters, its length said."""
+    if len(cell) <= limit:
+        return repr(cell)
+    return f"{cell[:limit]!r}... ({len(cell)} characters)"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -512,6 +562,29 @@ def session_schema() -> dict:
 
 def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not valid JSON")
+
+
+class _LongInteger(int):
+    """An integer literal longer than ``int()`` converts (``sys.get_int_max_str_digits``):
+    stands in for it as an integer past a double's range, so :func:`_numeric_array` names it
+    and its place like any other overflowing integer; ``str()`` gives the literal."""
+
+    literal: str
+
+    def __new__(cls, literal: str) -> _LongInteger:
+        obj = super().__new__(cls, 10**400)
+        obj.literal = literal
+        return obj
+
+    def __str__(self) -> str:
+        return self.literal
+
+
+def _parse_int(literal: str) -> int:
+    limit = sys.get_int_max_str_digits()
+    if limit and len(literal.lstrip("-")) > limit:  # int() would refuse it naming internals
+        return _LongInteger(literal)
+    return int(literal)
 
 
 MAX_JSON_DEPTH = 16
@@ -541,7 +614,7 @@ def _parse_json(text: str, source_name: str) -> _Table:
     import jsonschema
 
     try:
-        doc = json.loads(text, parse_constant=_reject_constant)
+        doc = json.loads(text, parse_constant=_reject_constant, parse_int=_parse_int)
     except (json.JSONDecodeError, ValueError) as exc:
         line = getattr(exc, "lineno", None)
         raise InputError(f"invalid JSON: {exc}", source=source_name, row=line) from None
@@ -673,7 +746,20 @@ def _numeric_array(
 # Validation shared by both formats
 
 
+MAX_METADATA_CHARS = 128
+"""Longest metadata value (a serial, a firmware name, a date), as the JSON Schema's maxLength;
+longer is refused naming the field."""
+
+
 def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
+    for key, value in meta.items():
+        text = value if isinstance(value, str) else None
+        if text is not None and len(text) > MAX_METADATA_CHARS:
+            raise InputError(
+                f"metadata value of {len(text)} characters; at most {MAX_METADATA_CHARS}",
+                source=source_name,
+                field=key,
+            )
     def number(key: str, lo: float, hi: float) -> float | None:
         v = meta.get(key)
         if v is None:
@@ -687,8 +773,8 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
         return x
 
     rate = number("sample_rate_hz", 1.0, 10000.0)
-    number("acc_range_m_s2", 1.0, 2000.0)
-    number("gyr_range_deg_s", 10.0, 100000.0)
+    number("acc_range_m_s2", 1.0, PHYSICAL_LIMITS["acc"])
+    number("gyr_range_deg_s", 10.0, PHYSICAL_LIMITS["gyr"])
     placement = str(meta.get("placement", "afo_calf")).strip()
     if placement not in PLACEMENTS:
         raise InputError(
@@ -797,20 +883,13 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
     acc = np.column_stack([cols[c] for c in GROUPS["acc"]])
     gyr = np.column_stack([cols[c] for c in GROUPS["gyr"]])
     mag = np.column_stack([cols[c] for c in GROUPS["mag"]]) if "mag_x_uT" in cols else None
+    _check_physical_ranges(table, where)  # first: one absurd sample skews the unit heuristics
     _check_units(acc, gyr, table, where)
     _check_saturation(table, where, meta_ranges=table.metadata)
 
     euler = quat = None
     if "yaw_deg" in cols:
         euler = np.column_stack([cols[c] for c in GROUPS["euler"]])
-        out = np.flatnonzero(np.any(np.abs(euler) > 360.0, axis=1))
-        if out.size:
-            k = int(out[0])
-            j = int(np.argmax(np.abs(euler[k]) > 360.0))
-            raise InputError(
-                f"Euler angle {euler[k, j]:g} is outside [-360, 360] deg (radians given?)",
-                **where(GROUPS["euler"][j], k),
-            )
     if "qw" in cols:
         quat = np.column_stack([cols[c] for c in GROUPS["quat"]])
         norm = np.linalg.norm(quat, axis=1)
@@ -828,6 +907,35 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
         quat_wxyz=quat,
         metadata=meta,
         source_name=source_name,
+    )
+
+
+def _check_physical_ranges(table: _Table, where: Any) -> None:
+    """The first sample beyond :data:`PHYSICAL_LIMITS`, by row and column (one pass per
+    channel; the file's order of rows decides which is named first)."""
+    first: tuple[int, str, float, float, str] | None = None
+    for group, limit in PHYSICAL_LIMITS.items():
+        for canon in GROUPS[group]:
+            v = table.columns.get(canon)
+            if v is None:
+                continue
+            over = np.flatnonzero(np.abs(v) > limit)
+            if over.size and (first is None or int(over[0]) < first[0]):
+                first = (int(over[0]), canon, float(v[over[0]]), limit, group)
+    if first is None:
+        return
+    k, canon, value, limit, group = first
+    unit = {"acc": "m/s^2", "gyr": "deg/s", "mag": "uT", "euler": "deg"}[group]
+    scale = table.scales.get(canon, 1.0)
+    if scale != 1.0:
+        label = UNIT_LABEL.get(scale, f"x{scale:g}")
+        hint = f" (the column is read in {label} and converted; is that its unit?)"
+    else:
+        hint = " (radians given?)" if group == "euler" else ""
+    raise InputError(
+        f"{value:g} {unit} is outside [-{limit:g}, {limit:g}] {unit}, beyond any sensor's "
+        f"range{hint}",
+        **where(canon, k),
     )
 
 

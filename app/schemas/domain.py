@@ -6,15 +6,15 @@ import uuid
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator
 
-from app.schemas.common import InputModel, ReadModel
+from app.schemas.common import InputModel, Number, ReadModel
 
 Sex = Literal["female", "male"]
 AfoSide = Literal["left", "right"]
-Stature = Annotated[float, Field(gt=0.5, lt=2.6, description="standing height, m")]
-Mass = Annotated[float, Field(gt=2.0, lt=400.0, description="body mass, kg")]
-Length = Annotated[float, Field(gt=0.0, lt=1.5)]
+Stature = Annotated[Number, Field(gt=0.5, lt=2.6, description="standing height, m")]
+Mass = Annotated[Number, Field(gt=2.0, lt=400.0, description="body mass, kg")]
+Length = Annotated[Number, Field(gt=0.0, lt=1.5)]
 
 
 class PatientCreate(InputModel):
@@ -41,12 +41,13 @@ class PatientUpdate(InputModel):
     ankle_height_m: Length | None = None
     foot_length_m: Length | None = None
 
-    @model_validator(mode="after")
-    def _required_stay_set(self) -> PatientUpdate:
-        for name in ("display_name", "stature_m", "mass_kg", "sex", "afo_side"):
-            if name in self.model_fields_set and getattr(self, name) is None:
-                raise ValueError(f"{name} cannot be null")
-        return self
+    @field_validator("display_name", "stature_m", "mass_kg", "sex", "afo_side", mode="after")
+    @classmethod
+    def _required_stay_set(cls, value: Any) -> Any:
+        # runs only for fields the body sets; the error is then located at the field
+        if value is None:
+            raise ValueError("cannot be null (a required field of the patient)")
+        return value
 
 
 class PatientRead(ReadModel):
@@ -87,7 +88,7 @@ class PatientListItem(PatientRead):
 K_AFO_MAX_NM_PER_DEG = 20.0
 """The largest AFO stiffness the model runs (app.model.cycle.K_AFO_RANGE_NM_PER_DEG, which a
 unit test holds this to): an AFO or a simulation above it could only fail later, in the worker."""
-AfoStiffness = Annotated[float, Field(ge=0.0, le=K_AFO_MAX_NM_PER_DEG)]
+AfoStiffness = Annotated[Number, Field(ge=0.0, le=K_AFO_MAX_NM_PER_DEG)]
 
 
 class AfoCreate(InputModel):
@@ -175,13 +176,13 @@ class SessionDetail(SessionRead):
 
 
 class WhatifCreate(InputModel):
-    stiffnesses_nm_per_deg: Annotated[list[float], Field(min_length=1, max_length=100)] | None = (
+    stiffnesses_nm_per_deg: Annotated[list[Number], Field(min_length=1, max_length=100)] | None = (
         Field(default=None, description="AFO stiffnesses to predict; default 0 to 8.2 in 9 steps")
     )
     objective: Literal["si_step_length", "si_swing_time", "walking_speed", "blend"] = (
         "si_step_length"
     )
-    weights: dict[str, float] | None = Field(
+    weights: dict[str, Number] | None = Field(
         default=None, description="blend weights (si_step_length, si_swing_time, walking_speed)"
     )
     session_id: uuid.UUID | None = Field(
@@ -204,8 +205,8 @@ class AnalysisCreated(ReadModel):
     status: str
 
 
-JointAngle = Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)]
-JointRate = Annotated[float, Field(ge=-5000.0, le=5000.0, allow_inf_nan=False)]
+JointAngle = Annotated[Number, Field(ge=-180.0, le=180.0)]
+JointRate = Annotated[Number, Field(ge=-5000.0, le=5000.0)]
 
 
 class InitialStateIn(InputModel):
@@ -223,11 +224,11 @@ class SimulateRequest(InputModel):
     afo_side: Literal["left", "right", "none"] = "none"
     start_side: Literal["left", "right"] = "right"
     params: Annotated[
-        dict[Annotated[str, Field(max_length=16)], Annotated[float, Field(allow_inf_nan=False)]],
+        dict[Annotated[str, Field(max_length=16)], Number],
         Field(max_length=10, description="lumped parameters (Table 2-2 names); default: the "
               "model's calibrated defaults"),
     ] | None = None
-    output_dt_s: Annotated[float, Field(ge=0.001, le=0.1)] = 0.005
+    output_dt_s: Annotated[Number, Field(ge=0.001, le=0.1)] = 0.005
     initial_state: InitialStateIn | None = Field(
         default=None,
         description="given: one forward pass from this state, answered at once (200, the "

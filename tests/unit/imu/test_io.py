@@ -740,3 +740,123 @@ def test_json_numbers_of_any_int_or_float_mix_load():
     with pytest.raises(InputError) as info:
         _numeric_array([[1, 2], [3, "4"]], "s.json", "rows", width=2)
     assert info.value.problems[0].field == "rows[1][1]"
+
+
+# --- cells and names no reader should choke on: located, never a csv/int internals error -----
+
+LOCATED = [
+    (
+        "data cell over csv's 128 KiB field limit",
+        replace_row(simple_csv(), 9, "0.0700," + "x" * 140_000 + ",0,9.81,0,0,0"),
+        "(140000 characters)",
+        (9, "acc_x_m_s2", None),
+    ),
+    (
+        "quoted valid number",
+        replace_row(simple_csv(), 12, '0.1000,0.10,0.00,9.81,0.20,"1.5",-0.10'),
+        "numbers must not be quoted",
+        (12, "gyr_y_deg_s", None),
+    ),
+    (
+        "full-width digits",
+        replace_row(simple_csv(), 12, "0.1000,0.10,0.00,9.81,0.20,\uff11\uff12,-0.10"),
+        "only ASCII digits",
+        (12, "gyr_y_deg_s", None),
+    ),
+    (
+        "Arabic-Indic digit",
+        replace_row(simple_csv(), 12, "0.1000,0.10,0.00,\u0663,0.20,0.5,-0.10"),
+        "only ASCII digits",
+        (12, "acc_z_m_s2", None),
+    ),
+    (
+        "header cell over csv's field limit",
+        simple_csv().replace(HEADER, HEADER + "," + "x" * 140_000),
+        "the header row could not be read",
+        (2, None, None),
+    ),
+    (
+        "header cell long but under the csv limit",
+        simple_csv().replace(HEADER, HEADER + "," + "x" * 1000),
+        "longer than 64 characters",
+        (2, "x" * 64, None),
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "text", "message", "where"), LOCATED, ids=[c[0] for c in LOCATED]
+)
+def test_unreadable_cells_and_names_are_located(what, text, message, where):
+    p = rejection(text).problems[0]
+    assert message in p.message
+    assert (p.row, p.column, p.field) == where
+    assert len(p.message) < 300  # the cell is not echoed whole
+
+
+def test_json_integer_of_thousands_of_digits_is_named_without_interpreter_internals(walk_csv):
+    doc = json.loads(json.dumps(session_to_json(load(walk_csv), rows=True)))
+    doc["rows"][3][1] = 123456789.5
+    text = json.dumps(doc).replace("123456789.5", "9" * 5000)
+    message = str(rejection(text, "s.json"))
+    assert "(5000 digits)" in message and "set_int_max_str_digits" not in message
+    assert rejection(text, "s.json").problems[0].field == "rows[3][1]"
+
+
+# --- a single sample beyond any sensor's range (io.PHYSICAL_LIMITS) --------------------------
+
+
+def set_cell(text: str, line_no: int, column: int, value: str) -> str:
+    lines = text.splitlines()
+    cells = lines[line_no - 1].split(",")
+    cells[column] = value
+    lines[line_no - 1] = ",".join(cells)
+    return "\n".join(lines) + "\n"
+
+
+PHYSICAL = [
+    ("acceleration 1e30", 40, 3, "1e30", "acc_z_m_s2", "m/s^2"),
+    ("acceleration -2001", 41, 1, "-2001", "acc_x_m_s2", "m/s^2"),
+    ("angular rate 1e30", 408, 5, "1e30", "gyr_y_deg_s", "deg/s"),
+    ("angular rate 20001", 50, 4, "-20001", "gyr_x_deg_s", "deg/s"),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "row", "col", "value", "column", "unit"), PHYSICAL, ids=[c[0] for c in PHYSICAL]
+)
+def test_a_single_sample_beyond_any_sensors_range_is_located(what, row, col, value, column, unit):
+    p = rejection(set_cell(simple_csv(), row, col, value)).problems[0]
+    assert "beyond any sensor's range" in p.message and unit in p.message
+    assert (p.row, p.column) == (row, column)
+
+
+def test_the_physical_limits_themselves_are_accepted(walk_csv):
+    text = walk_csv.decode()
+    header = next(k for k, line in enumerate(text.splitlines(), 1) if line.startswith("t_s"))
+    names = text.splitlines()[header - 1].split(",")
+    row = header + 100
+    text = set_cell(text, row, names.index("acc_x_m_s2"), "2000")
+    text = set_cell(text, row, names.index("gyr_x_deg_s"), "-20000")
+    session = load(text)
+    assert session.acc_m_s2[99, 0] == 2000.0 and session.gyr_deg_s[99, 0] == -20000.0
+
+
+def test_acceleration_in_g_is_bounded_after_conversion():
+    text = simple_csv().replace(HEADER, HEADER.replace("_m_s2", "_g"))
+    text = set_cell(text.replace(",9.81,", ",1.0,"), 30, 3, "204")  # 204 g = 2000.5 m/s^2
+    p = rejection(text).problems[0]
+    assert "beyond any sensor's range" in p.message and (p.row, p.column) == (30, "acc_z_g")
+
+
+@pytest.mark.parametrize("key", ["device_serial", "firmware", "start_time", "side"])
+def test_a_metadata_value_over_128_characters_is_refused_by_field(key):
+    p = rejection(simple_csv(extra_meta=f"# {key}: " + "A" * 1_000_000)).problems[0]
+    assert "1000000 characters; at most 128" in p.message and p.field == key
+    assert load(simple_csv(extra_meta="# device_serial: " + "A" * 128)).metadata.device_serial
+
+
+def test_a_long_json_metadata_value_is_refused_by_the_schema():
+    doc = _json_doc()
+    doc["metadata"]["device_serial"] = "A" * 129
+    assert rejection(json.dumps(doc), "s.json").problems[0].field == "metadata.device_serial"

@@ -130,6 +130,35 @@ CASES = {
         f"limit of {LIMIT} bytes",
     ),
     "wrong media type": (GOOD, "application/xml", {}, 415, "application/xml"),
+    "data cell over csv's 128 KiB field limit": (
+        GOOD.replace(b"\n0.100,", b"\n" + b"9" * 70_000 + b"x" * 70_000 + b",", 1),
+        "text/csv",
+        {},
+        422,
+        "row 12, column 't_s': not a number",
+    ),
+    "header cell over csv's 128 KiB field limit": (
+        GOOD.replace(b"gyr_z_deg_s", b"gyr_z_deg_s," + b"x" * 140_000, 1),
+        "text/csv",
+        {},
+        422,
+        "row 1: the header row could not be read",
+    ),
+    "one absurd acceleration": (
+        GOOD.replace(b"\n0.100,0.0499,0.1000,10.0933,", b"\n0.100,0.0499,0.1000,1e30,", 1),
+        "text/csv",
+        {},
+        422,
+        "row 12, column 'acc_z_m_s2': 1e+30 m/s^2 is outside [-2000, 2000]",
+    ),
+    "quoted number": (
+        GOOD.replace(b"\n0.100,", b'\n"0.100",', 1), "text/csv", {}, 422,
+        "row 12, column 't_s': quoted value",
+    ),
+    "full-width digits": (
+        GOOD.replace(b"\n0.100,", "\n\uff10.100,".encode(), 1), "text/csv", {}, 422,
+        "row 12, column 't_s': not a plain number",
+    ),
     "multipart with Content-Encoding": (
         b"--x\r\n\r\n--x--\r\n",
         "multipart/form-data; boundary=x",
@@ -248,3 +277,19 @@ def test_any_truncated_or_corrupted_csv_is_parsed_or_refused_with_an_input_error
         assert str(exc)
     else:
         assert session.n_samples > 0
+
+
+def test_a_session_from_the_other_side_than_the_patients_afo_is_refused_at_upload(
+    small_client: TestClient, small_db: Session, small: Settings, clinic: Clinic
+) -> None:
+    # the patient's AFO is on the left (tests.service_helpers.PATIENT)
+    r = post(small_client, clinic, b"# side: right\n" + GOOD, "text/csv")
+    assert r.status_code == 422, r.text
+    assert r.headers["content-type"].startswith("application/problem+json")
+    problem = r.json()
+    assert "recorded on the right side" in problem["detail"]
+    assert "AFO is on the left" in problem["detail"]
+    assert [e["field"] for e in problem["errors"]] == ["side"]
+    nothing_stored(small_db, small)
+    r = post(small_client, clinic, b"# side: left\n" + GOOD, "text/csv")
+    assert r.status_code == 202, r.text

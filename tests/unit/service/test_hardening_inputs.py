@@ -1,0 +1,195 @@
+"""Hostile request bodies and query strings: each is refused with a problem body that names the
+field (never a 500, never a silent coercion), and nothing is written."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
+from app.db.models import Afo, Analysis, Patient
+from tests.service_helpers import PATIENT, imu_csv, make_clinic
+from tests.unit.service.test_api import assert_problem
+
+SIMULATE = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male", "k_afo_nm_per_deg": 0.0}
+
+
+def _count(db: Session, model: type) -> int:
+    db.expire_all()
+    return db.scalar(sa.select(sa.func.count()).select_from(model)) or 0
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("stature_m", True), ("stature_m", False), ("mass_kg", "1e1"), ("mass_kg", "68"),
+     ("upper_leg_m", True), ("foot_length_m", "0.25")],
+)
+def test_booleans_and_numeric_strings_are_not_clinical_numbers(
+    client: TestClient, db: Session, field: str, value: object
+) -> None:
+    clinic = make_clinic(client, db, "Clinic S")
+    before = _count(db, Patient)
+    body = {**PATIENT, "mrn": "MRN-S", field: value}
+    assert_problem(client.post("/api/v1/patients", json=body, headers=clinic.clinician), 422,
+                   field)
+    assert _count(db, Patient) == before
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={field: value},
+                     headers=clinic.clinician)
+    assert_problem(r, 422, field)
+
+
+def test_json_integers_stay_accepted_as_numbers(client: TestClient, db: Session) -> None:
+    clinic = make_clinic(client, db, "Clinic I")
+    r = client.post("/api/v1/patients", json={**PATIENT, "mrn": "MRN-I", "mass_kg": 68},
+                    headers=clinic.clinician)
+    assert r.status_code == 201 and r.json()["mass_kg"] == 68.0
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos",
+                    json={"label": "rigid", "stiffness_nm_per_deg": 3}, headers=clinic.clinician)
+    assert r.status_code == 201 and r.json()["stiffness_nm_per_deg"] == 3.0
+
+
+@pytest.mark.parametrize("value", [True, "1.2"])
+def test_afo_stiffness_must_be_a_number(client: TestClient, db: Session, value: object) -> None:
+    clinic = make_clinic(client, db, "Clinic K")
+    before = _count(db, Afo)
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos",
+                    json={"label": "x", "stiffness_nm_per_deg": value}, headers=clinic.clinician)
+    assert_problem(r, 422, "stiffness_nm_per_deg")
+    assert _count(db, Afo) == before
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [({"params": {"k_112": True}}, "params.k_112"),
+     ({"params": {"k_112": "130"}}, "params.k_112"),
+     ({"k_afo_nm_per_deg": True}, "k_afo_nm_per_deg"),
+     ({"output_dt_s": "0.01"}, "output_dt_s"),
+     ({"initial_state": {"theta_deg": [0, 0, 0, 0, 0, True], "thetadot_deg_s": [0] * 6}},
+      "initial_state.theta_deg.5")],
+)
+def test_simulate_refuses_booleans_and_strings(
+    client: TestClient, db: Session, body: dict, field: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic P")
+    r = client.post("/api/v1/simulate", json={**SIMULATE, **body}, headers=clinic.clinician)
+    assert_problem(r, 422, field)
+    assert _count(db, Analysis) == 0
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [({"stiffnesses_nm_per_deg": [False, True]}, "stiffnesses_nm_per_deg.0"),
+     ({"stiffnesses_nm_per_deg": ["3.4"]}, "stiffnesses_nm_per_deg.0"),
+     ({"objective": "blend", "weights": {"walking_speed": True}}, "weights.walking_speed")],
+)
+def test_whatif_refuses_booleans_and_strings(
+    client: TestClient, db: Session, body: dict, field: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic Q")
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/whatif", json=body,
+                    headers=clinic.clinician)
+    assert_problem(r, 422, field)
+    assert _count(db, Analysis) == 0
+
+
+@pytest.mark.parametrize("raw", ["NaN", "Infinity", "-Infinity", "1e999"])
+def test_non_finite_numbers_are_named_as_such(client: TestClient, db: Session, raw: str) -> None:
+    clinic = make_clinic(client, db, "Clinic N")
+    body = json.dumps({**PATIENT, "mrn": "MRN-N"}).replace('"stature_m": 1.72',
+                                                            f'"stature_m": {raw}')
+    r = client.post("/api/v1/patients", content=body,
+                    headers={**clinic.clinician, "Content-Type": "application/json"})
+    problem = assert_problem(r, 422, "stature_m")
+    assert "finite number" in problem["detail"], problem
+    body = json.dumps({"label": "x", "stiffness_nm_per_deg": 1.0}).replace("1.0", raw)
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos", content=body,
+                    headers={**clinic.clinician, "Content-Type": "application/json"})
+    assert "finite number" in assert_problem(r, 422, "stiffness_nm_per_deg")["detail"]
+
+
+@pytest.mark.parametrize("offset", ["9223372036854775808", "99999999999999999999", "-1"])
+def test_page_offsets_past_any_database_integer_are_a_422(
+    client: TestClient, db: Session, offset: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic O")
+    for url in ("/api/v1/patients", f"/api/v1/patients/{clinic.patient_id}/sessions"):
+        r = client.get(url, params={"offset": offset}, headers=clinic.clinician)
+        assert_problem(r, 422, "offset")
+    r = client.get("/api/v1/patients", params={"offset": 1_000_000_000}, headers=clinic.clinician)
+    assert r.status_code == 200 and r.json()["items"] == []
+
+
+@pytest.mark.parametrize("index", ["99999999999999999999", "9223372036854775808", "-1"])
+def test_a_cycle_index_past_any_database_integer_is_a_422(
+    client: TestClient, db: Session, index: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic T")
+    up = client.post("/api/v1/device/sessions", content=imu_csv(),
+                     headers={**clinic.device, "Content-Type": "text/csv"})
+    assert up.status_code == 202, up.text
+    r = client.get(f"/api/v1/sessions/{up.json()['session_id']}/cycles/{index}/trajectory",
+                   headers=clinic.clinician)
+    assert_problem(r, 422, "index")
+
+
+@pytest.mark.parametrize("field", ["mrn", "display_name"])
+@pytest.mark.parametrize("text", ["Ada\x00Example", "Ada\nExample", "Ada\x1bExample"])
+def test_control_characters_in_text_fields_are_refused(
+    client: TestClient, db: Session, field: str, text: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic C")
+    before = _count(db, Patient)
+    body = {**PATIENT, "mrn": "MRN-C", field: text}
+    problem = assert_problem(
+        client.post("/api/v1/patients", json=body, headers=clinic.clinician), 422, field)
+    assert "control character" in problem["detail"]
+    assert _count(db, Patient) == before
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos",
+                    json={"label": text, "stiffness_nm_per_deg": 1.0}, headers=clinic.clinician)
+    assert_problem(r, 422, "label")
+
+
+def test_a_search_for_a_control_character_is_refused_not_matching_everyone(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic Z")
+    r = client.get("/api/v1/patients", params={"q": "\x00"}, headers=clinic.clinician)
+    assert_problem(r, 422, "q")
+    r = client.get("/api/v1/patients", params={"q": "ada"}, headers=clinic.clinician)
+    assert r.status_code == 200 and r.json()["total"] == 1
+
+
+def test_a_value_the_database_refuses_is_a_422_problem(client: TestClient, db: Session) -> None:
+    import sqlalchemy.exc
+    from fastapi import FastAPI
+
+    from app.api.problems import install
+
+    app = FastAPI()
+    install(app, retry_after_s=5)
+
+    @app.get("/boom")
+    def boom() -> None:
+        raise sqlalchemy.exc.DataError("INSERT", {}, ValueError("bad byte"))
+
+    r = TestClient(app).get("/boom")
+    assert assert_problem(r, 422)["type"].endswith("/validation")
+    assert "Traceback" not in r.text and "bad byte" not in r.text
+
+
+@pytest.mark.parametrize("field", ["stature_m", "mass_kg", "display_name", "sex", "afo_side"])
+def test_patching_a_required_field_to_null_names_that_field(
+    client: TestClient, db: Session, field: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic U")
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={field: None},
+                     headers=clinic.clinician)
+    problem = assert_problem(r, 422, field)
+    assert "cannot be null" in problem["detail"] and "body" not in [
+        e["field"] for e in problem["errors"]]
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={"upper_leg_m": None},
+                     headers=clinic.clinician)
+    assert r.status_code == 200, r.text
