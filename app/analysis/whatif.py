@@ -249,20 +249,37 @@ def _score(doc: dict[str, Any], objective: str, weights: dict[str, float]) -> fl
             - weights["walking_speed"] * g["walking_speed_m_s"] / NORMAL_SCALE["walking_speed"])
 
 
+MIN_PERIODIC_CANDIDATES = 2
+"""A recommendation chooses between at least this many periodic gaits; with one, the other
+stiffnesses are only the model's best guesses and there is nothing to compare."""
+
+
 def recommend(results: list[dict[str, Any]], objective: str,
               weights: dict[str, float] | None = None,
               calibration: dict[str, Any] | None = None) -> dict[str, Any]:
     """The stiffness that optimises the objective among the periodic gaits (ties: the softer
-    AFO). Never fabricated: without a periodic gait, k_afo is None and the reason says so.
+    AFO). Never fabricated: with fewer than :data:`MIN_PERIODIC_CANDIDATES` periodic gaits
+    (none, or a single one: nothing to choose between) k_afo is None and the reason says so.
     ``calibration`` (the what-if's, if any) is named in the reason."""
     weights = weights or dict(DEFAULT_BLEND)
     periodic = [r for r in results if r.get("periodic") and r["status"] == "complete"]
+    calibrated = (f"; the patient's gait was first calibrated to the session at "
+                  f"{calibration['k_afo']:g} Nm/deg (lumped parameters changed by up to "
+                  f"{calibration['max_abs_change_pct']:.0f} % from the session's mean)"
+                  if calibration else "")
     if not periodic:
         errors = [r["global_error"] for r in results if r["global_error"] is not None]
         best = f"{min(errors):.2f}" if errors else "none (no cycle completed)"
         return {"k_afo": None, "objective": objective,
                 "reason": f"no periodic gait (E <= 3) was found for any stiffness; the smallest "
-                          f"global error found was {best}, so no stiffness is recommended"}
+                          f"global error found was {best}, so no stiffness is recommended"
+                          + calibrated}
+    if len(periodic) < MIN_PERIODIC_CANDIDATES:
+        return {"k_afo": None, "objective": objective,
+                "reason": f"only {len(periodic)} of {len(results)} stiffnesses gave a periodic "
+                          f"gait (E <= 3, at {periodic[0]['k_afo']:g} Nm/deg); a recommendation "
+                          f"compares at least {MIN_PERIODIC_CANDIDATES} periodic gaits, so none "
+                          f"is made (the other points are the model's best guess)" + calibrated}
     scored = sorted(periodic, key=lambda r: (_score(r, objective, weights), r["k_afo"]))
     best = scored[0]
     g = best["gait"]
@@ -283,11 +300,7 @@ def recommend(results: list[dict[str, Any]], objective: str,
         given = "the calibrated ones" if calibration else "the given ones"
         reason += (f"; its lumped parameters differ from {given} by at most "
                    f"{adaptation['max_abs_change_pct']:.0f} %")
-    if calibration:
-        reason += (f"; the patient's gait was first calibrated to the session at "
-                   f"{calibration['k_afo']:g} Nm/deg (lumped parameters changed by up to "
-                   f"{calibration['max_abs_change_pct']:.0f} % from the session's mean)")
-    return {"k_afo": best["k_afo"], "objective": objective, "reason": reason}
+    return {"k_afo": best["k_afo"], "objective": objective, "reason": reason + calibrated}
 
 
 def run_whatif(

@@ -482,6 +482,19 @@ def accept_upload(
         content_type=content_type,
         limits=SessionLimits(max_bytes=settings.max_upload_bytes),
     )
+    from app.model.cycle import K_AFO_RANGE_NM_PER_DEG  # the science side; imported lazily
+
+    lo, hi = K_AFO_RANGE_NM_PER_DEG
+    if afo is not None and not lo <= afo.stiffness_nm_per_deg <= hi:
+        # an AFO stored before the API bounded the stiffness: the model cannot run it
+        raise ApiError(
+            422,
+            f"the device's AFO '{afo.label}' has a stiffness of {afo.stiffness_nm_per_deg:g} "
+            f"Nm/deg, outside the model's range {lo:g}-{hi:g} Nm/deg; correct the AFO's "
+            f"stiffness (or assign the device another AFO) before uploading",
+            errors=[{"message": "AFO stiffness outside the model's range",
+                     "field": "stiffness_nm_per_deg"}],
+        )
     if imu.metadata.side is not None and imu.metadata.side != patient.afo_side:
         # known now, and the analysis would only fail on it (app.imu.pipeline.extract_cycles)
         raise InputError(
@@ -579,7 +592,8 @@ def fitted_parameters(
     """The patient's lumped parameters for a what-if: the mean over the feasible cycles of
     the given (or else the latest analysed) session, or None (the model's defaults); where they
     came from; and that session's baseline (its AFO stiffness and what the IMU measured,
-    ``session_targets``) for the calibration, or None."""
+    ``session_targets``, None when nothing usable was measured) for the current stiffness and
+    the calibration, or None."""
     from app.analysis.whatif import (  # the science side; imported lazily
         mean_lumped_parameters,
         session_targets,
@@ -601,8 +615,8 @@ def fitted_parameters(
             k_afo = (analysis.parameters or {}).get("k_afo_nm_per_deg")
             baseline = (
                 {"session_id": str(session.id), "k_afo_nm_per_deg": float(k_afo),
-                 "targets": targets}
-                if targets and isinstance(k_afo, (int, float)) else None
+                 "targets": targets or None}
+                if isinstance(k_afo, (int, float)) else None
             )
             return mean, f"mean of {n} feasible cycles of session {session.id}", baseline
     return None, "model defaults (no analysed session with feasible cycles)", None
@@ -631,7 +645,9 @@ def _with_current_stiffness(
 
 
 def _no_fitted_parameters(session_id: uuid.UUID, why: str) -> ApiError:
-    message = f"session {session_id} has {why}; it has no fitted lumped parameters"
+    message = (f"session {session_id} has {why}; it has no fitted lumped parameters (send "
+               f"lumped_parameters_basis: population_defaults to predict from the model's "
+               f"defaults)")
     return ApiError(422, message, errors=[{"message": message, "field": "session_id"}])
 
 
@@ -695,19 +711,25 @@ def create_whatif(
                 "session_id is not a session of this patient",
                 errors=[{"message": "not a session of this patient", "field": "session_id"}],
             )
+    defaults = data.lumped_parameters_basis == "population_defaults"
+    if session_id is not None and not defaults:
         _check_whatif_session(db=db, principal=principal, session_id=session_id)
-    params, params_source, baseline = fitted_parameters(
-        db=db, principal=principal, patient=patient, session_id=session_id
-    )
-    if session_id is not None and params is None:  # checked above; a race with a re-analysis
+    if defaults:  # asked for explicitly: never the patient's fit
+        params, baseline = None, None
+        params_source = "model defaults (population defaults requested)"
+    else:
+        params, params_source, baseline = fitted_parameters(
+            db=db, principal=principal, patient=patient, session_id=session_id
+        )
+    if session_id is not None and params is None and not defaults:  # a race with a re-analysis
         raise _no_fitted_parameters(session_id, "no feasible cycles")
     if data.stiffnesses_nm_per_deg is None:
         values = _with_current_stiffness(
             values, db=db, principal=principal, session_id=session_id, baseline=baseline
         )
     adaptation = data.adaptation or ("minimal" if params is not None else "none")
-    if adaptation != "minimal":
-        baseline = None  # held fixed: no calibration to the session either
+    if adaptation != "minimal" or not (baseline and baseline["targets"]):
+        baseline = None  # held fixed, or nothing measured: no calibration to the session
     analysis = Analysis(
         organisation_id=patient.organisation_id,
         patient_id=patient.id,

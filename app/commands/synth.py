@@ -80,8 +80,9 @@ def _check_numbers(args: argparse.Namespace) -> None:
         raise InputError(f"{args.rate!r} Hz is outside [{lo:g}, {hi:g}] Hz", field="rate")
     for field in ("lead_in", "state_sd", "params_cv"):
         _finite_non_negative(getattr(args, field), field)
-    if not math.isfinite(args.stature) or not math.isfinite(args.mass):
-        raise InputError("stature and mass must be finite numbers", field="stature_m")
+    for value, field in ((args.stature, "stature_m"), (args.mass, "mass_kg")):
+        if not math.isfinite(value):
+            raise InputError(f"{value!r} must be a finite number", field=field)
     if not math.isfinite(args.k_afo):
         raise InputError(f"{args.k_afo!r} must be a finite number", field="k_afo")
 
@@ -107,23 +108,30 @@ def _output_paths(args: argparse.Namespace) -> tuple[Path, Path]:
 
 
 def _write_all(files: list[tuple[Path, str]]) -> None:
-    """Write every file or none: each to a temporary file beside it, then renamed into place
-    once all are written; a failure removes the temporaries and any file already renamed."""
+    """Write every file or none: each to a temporary file beside it (with the permissions a
+    plain open() would give, 0o666 less the umask), then renamed into place once all are
+    written; a failure removes the temporaries and any file this run created (a file that
+    existed before is left, overwritten only if its own rename succeeded)."""
+    umask = os.umask(0)
+    os.umask(umask)
     temps: list[tuple[Path, Path]] = []
-    placed: list[Path] = []
+    created: list[Path] = []
     try:
         for path, text in files:
             fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
             temps.append((Path(tmp), path))
+            os.fchmod(fd, 0o666 & ~umask)
             with os.fdopen(fd, "w", encoding="utf-8") as f:
                 f.write(text)
         for tmp, path in temps:
+            existed = path.exists()
             os.replace(tmp, path)
-            placed.append(path)
+            if not existed:
+                created.append(path)
     except OSError as exc:
         for tmp, _ in temps:
             tmp.unlink(missing_ok=True)
-        for path in placed:  # a session without its truth is half an output
+        for path in created:  # a session without its truth is half an output
             path.unlink(missing_ok=True)
         raise InputError(f"cannot write {exc.filename or 'the output'}: {exc.strerror}",
                          field="output") from None

@@ -190,6 +190,13 @@ class WhatifCreate(InputModel):
         description="session whose fitted lumped parameters drive the prediction (default: "
         "the latest session with feasible cycles; the model defaults when there is none)",
     )
+    lumped_parameters_basis: Literal["session", "population_defaults"] = Field(
+        default="session",
+        description="session: the fitted lumped parameters of session_id (or of the latest "
+        "session with feasible cycles); population_defaults: the model's default lumped "
+        "parameters, asked for explicitly (e.g. for a session without feasible cycles, whose "
+        "AFO stiffness still joins the default sweep)",
+    )
     adaptation: Literal["none", "minimal"] | None = Field(
         default=None,
         description="none: the lumped parameters held fixed (seed Fig. 5-1); minimal: at each "

@@ -10,6 +10,7 @@ import uuid
 from datetime import UTC, datetime, timedelta
 from urllib.parse import parse_qs, urlsplit
 
+from app.analysis.whatif import recommend
 from tests.e2e import fixtures
 
 _ids = itertools.count(1)
@@ -254,6 +255,15 @@ class MockApi:
         return 200, job
 
     def start_whatif(self, pid, body, **_):
+        # as the API (app/api/service.py): a chosen session without fitted parameters is
+        # refused unless the model's defaults are asked for explicitly
+        chosen = self.sessions.get(body.get("session_id") or "")
+        if (chosen is not None and chosen["_results"]["summary"]["n_feasible"] == 0
+                and body.get("lumped_parameters_basis") != "population_defaults"):
+            return 422, {"title": "Unprocessable Content", "status": 422,
+                         "detail": f"session {chosen['id']} has an analysis with no feasible "
+                                   "cycles; it has no fitted lumped parameters",
+                         "errors": [{"message": "no fitted parameters", "field": "session_id"}]}
         aid = _id()
         self.analyses[aid] = {
             "id": aid,
@@ -266,7 +276,10 @@ class MockApi:
             "error": None,
         }
         self.whatif_request = body
-        self.whatifs[aid] = fixtures.whatif(body["stiffnesses_nm_per_deg"], body["objective"])
+        doc = fixtures.whatif(body["stiffnesses_nm_per_deg"], body["objective"])
         if self.whatif_edit:
-            self.whatif_edit(self.whatifs[aid])
+            self.whatif_edit(doc)
+        # the recommendation by the service's own rule, on the (edited) points
+        doc["recommendation"] = recommend(doc["results"], body["objective"])
+        self.whatifs[aid] = doc
         return 202, {"analysis_id": aid, "status": "queued"}

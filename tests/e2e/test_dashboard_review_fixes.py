@@ -158,6 +158,8 @@ def test_whatif_on_population_defaults_warns_and_drops_this_patients(
     expect(warning).to_contain_text("Population defaults, not this patient's fit")
     expect(page.get_by_test_id("recommendation")).to_contain_text("(population defaults)")
     assert "this patient's gait" not in panel.inner_text()
+    # the defaults were asked for explicitly (the API refuses a session without a fit)
+    assert api.whatif_request["lumped_parameters_basis"] == "population_defaults"
     watch.assert_clean()
 
 

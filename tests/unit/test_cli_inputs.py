@@ -70,3 +70,33 @@ def test_model_options_from_a_dict_keep_accepting_json_integers() -> None:
     with pytest.raises(InputError) as info:
         ModelOptions.from_dict([])  # type: ignore[arg-type]
     assert info.value.problems[0].field == "options"
+
+
+def test_synth_outputs_get_the_umasks_permissions_and_a_failed_write_keeps_older_files(
+        tmp_path) -> None:
+    import os
+    import stat
+
+    from app.commands.synth import _write_all
+
+    old = os.umask(0o022)
+    try:
+        session, truth = tmp_path / "s.csv", tmp_path / "t.json"
+        _write_all([(session, "a\n"), (truth, "{}")])
+        assert stat.S_IMODE(session.stat().st_mode) == 0o644
+        assert stat.S_IMODE(truth.stat().st_mode) == 0o644
+        # the second target cannot be replaced (a non-empty folder): nothing new is left, the
+        # session written by the earlier run stays as it was
+        blocked = tmp_path / "blocked"
+        blocked.mkdir()
+        (blocked / "x").write_text("x")
+        with pytest.raises(InputError):
+            _write_all([(session, "b\n"), (blocked, "{}")])
+        assert session.read_text() == "b\n"  # its own rename had succeeded: overwritten, kept
+        fresh = tmp_path / "fresh.csv"
+        with pytest.raises(InputError):
+            _write_all([(fresh, "c\n"), (blocked, "{}")])
+        assert not fresh.exists()  # created by the failed run: removed
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["blocked", "s.csv", "t.json"]
+    finally:
+        os.umask(old)

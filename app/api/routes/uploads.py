@@ -134,9 +134,13 @@ async def _read_limited(request: Request, limit: int) -> bytes:
 
 
 def _safe_name(name: str | None, default: str) -> str:
+    """The file's base name as the client gave it, without folders and without control
+    characters (they would be stored and echoed in messages, reports and CSV exports), at most
+    200 characters; ``default`` when nothing is left."""
     if not name:
         return default
-    name = name.replace("\\", "/").rsplit("/", 1)[-1].strip()
+    name = name.replace("\\", "/").rsplit("/", 1)[-1]
+    name = "".join(ch for ch in name if ch.isprintable()).strip()
     return name[:200] or default
 
 

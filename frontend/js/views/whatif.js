@@ -8,8 +8,6 @@ import { sideBySide } from '../gait/viewer.js';
 import { progressBar } from './widgets.js';
 
 const DEFAULT_STIFFNESSES = [0, 1, 2, 3, 4, 5, 6, 7, 8.2];
-/** Fewer periodic candidates than this: no recommendation (nothing to choose between). */
-const MIN_CANDIDATES = 2;
 
 /** `values` with the patient's current stiffness among them (sorted, unique), so the current
  * AFO is always a computed point, not the nearest neighbour of one. */
@@ -104,19 +102,17 @@ function hasTrajectory(result) {
 }
 
 /** The recommendation line: the choice and how many periodic candidates it was made from, or
- * why there is none. */
+ * why there is none. The rule is the server's (app.analysis.whatif.recommend: at least two
+ * periodic gaits to choose between); its reason is shown as given. */
 function recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults) {
   const of = `${nPeriodic} of ${results.length} stiffnesses gave a periodic gait`;
   if (!hasRecommendation) {
-    const why = nPeriodic < MIN_CANDIDATES && recommendation.k_afo !== null
-      && recommendation.k_afo !== undefined
-      ? `only ${of}; a recommendation needs at least ${MIN_CANDIDATES} periodic candidates to `
-        + 'compare. Points without a periodic gait (hollow markers) are the model\'s best guess, '
-        + 'not a prediction to choose from.'
-      : `${of}.`;
     return h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
-      h('strong', {}, 'No stiffness recommended'), h('span', {}, ` · ${why}`),
-      recommendation.reason ? h('span', { class: 'muted' }, ` (${recommendation.reason})`) : null);
+      h('strong', {}, 'No stiffness recommended'),
+      h('span', {}, ` · ${recommendation.reason || `${of}.`}`),
+      nPeriodic < results.length
+        ? h('span', { class: 'muted' }, ' Points without a periodic gait (hollow markers) are '
+          + 'the model\'s best guess, not a prediction to choose from.') : null);
   }
   return h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
     h('strong', {}, `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg`
@@ -132,8 +128,7 @@ function resultsView(slot, data, currentK, sessionGait) {
   const recommendation = data.recommendation || {};
   const current = nearest(results, currentK);
   const nPeriodic = results.filter(isPeriodic).length;
-  const hasRecommendation = recommendation.k_afo !== null && recommendation.k_afo !== undefined
-    && nPeriodic >= MIN_CANDIDATES;
+  const hasRecommendation = recommendation.k_afo !== null && recommendation.k_afo !== undefined;
   const defaults = usesDefaults(data);
   const recommended = (hasRecommendation && nearest(results, recommendation.k_afo)) || current || results[0];
   const slider = h('input', {
@@ -215,7 +210,10 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
   const controller = new AbortController();
   signal?.addEventListener('abort', () => controller.abort(), { once: true });
   const hint = `Comma-separated, 0–${K_AFO_MAX}; the clinical range is 0–8.2.`
-    + (currentK === null ? '' : ` The current ${num(currentK, 1)} Nm/deg is always included.`);
+    + (currentK === null ? ''
+      : currentK > K_AFO_MAX
+        ? ` The current ${num(currentK, 1)} Nm/deg is outside the model's range (0–${K_AFO_MAX}) and cannot be predicted.`
+        : ` The current ${num(currentK, 1)} Nm/deg is always included.`);
   const form = h('form', { class: 'inline-form no-print', 'aria-label': 'What-if sweep' },
     field('AFO stiffnesses (Nm/deg)', values, hint),
     field('Recommend by', objective), run, error);
@@ -233,7 +231,10 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
     mount(progressSlot, bar.element);
     try {
       const started = await api.startWhatif(patient.id,
-        { stiffnesses_nm_per_deg: stiffnesses, objective: objective.value, session_id: session.id });
+        { stiffnesses_nm_per_deg: stiffnesses, objective: objective.value, session_id: session.id,
+          // no feasible cycle to fit: ask for the model's defaults explicitly (the API refuses
+          // a session without fitted parameters rather than fall back silently)
+          ...(noFit ? { lumped_parameters_basis: 'population_defaults' } : {}) });
       await waitForAnalysis(started.analysis_id, (a) => bar.update(a),
         { signal: controller.signal });
       const data = await api.whatif(started.analysis_id);

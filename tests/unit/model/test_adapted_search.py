@@ -96,9 +96,10 @@ def test_a_whatif_with_minimal_adaptation_reports_the_change_per_stiffness(male)
     assert point["periodic"] and point["adaptation"]["mode"] == "minimal"
     assert point["lumped_parameters"] == point["adaptation"]["lumped_parameters"]
     assert point["lumped_parameters"] != FITTED.to_dict()
-    assert doc["recommendation"]["k_afo"] == 3.4
-    assert "lumped parameters differ from the given ones by at most" in \
-        doc["recommendation"]["reason"]
+    assert 0 < point["adaptation"]["max_abs_change_pct"] < 30
+    # one stiffness: nothing to choose between, so no recommendation, and the reason says why
+    assert doc["recommendation"]["k_afo"] is None
+    assert "only 1 of 1 stiffnesses gave a periodic gait" in doc["recommendation"]["reason"]
 
 
 def test_an_unknown_adaptation_is_rejected() -> None:
@@ -221,6 +222,7 @@ def test_the_cli_calibrates_to_an_analysed_session(tmp_path, capsys) -> None:
     (point,) = doc["results"]
     assert point["lumped_parameters"] == cal["lumped_parameters"]
     assert point["search"]["method"] == "seed"  # the calibrated gait itself
+    assert point["adaptation"]["max_abs_change_pct"] == 0  # from the calibrated parameters
     reason = doc["recommendation"]["reason"]
-    assert "differ from the calibrated ones by at most 0 %" in reason
+    assert doc["recommendation"]["k_afo"] is None  # a single stiffness: nothing to compare
     assert "first calibrated to the session at 3.4 Nm/deg" in reason

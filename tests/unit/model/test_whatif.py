@@ -45,6 +45,15 @@ def test_recommendation_follows_the_objective_among_periodic_gaits() -> None:
     assert rec["k_afo"] in (0, 3.4) and "blend" in rec["reason"]
 
 
+def test_a_single_periodic_gait_is_not_a_recommendation() -> None:
+    results = [_doc(0, 8.0, 1.0, periodic=False, e=7.5), _doc(3.4, 2.0, 0.9),
+               _doc(6.9, 1.0, 1.2, periodic=False, e=4.0)]
+    rec = recommend(results, "si_step_length")
+    assert rec["k_afo"] is None
+    assert "only 1 of 3 stiffnesses gave a periodic gait" in rec["reason"]
+    assert "3.4 Nm/deg" in rec["reason"]
+
+
 def test_no_periodic_gait_means_no_recommendation_with_the_smallest_error() -> None:
     results = [_doc(0, 8.0, 1.0, periodic=False, e=12.5), _doc(3.4, 2.0, 0.9, periodic=False,
                                                                e=7.25)]

@@ -102,6 +102,20 @@ def test_multipart_upload(client: TestClient, db: Session) -> None:
     assert session is not None and session.source_name == "walk.csv"
 
 
+def test_an_uploaded_file_name_keeps_neither_folders_nor_control_characters(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    body = (b'--xx\r\nContent-Disposition: form-data; name="file"; '
+            b'filename="../up/wa\x07lk\x1b[31m.csv"\r\nContent-Type: text/csv\r\n\r\n'
+            + imu_csv() + b"\r\n--xx--\r\n")
+    r = client.post(URL, content=body, headers={
+        **clinic.device, "Content-Type": "multipart/form-data; boundary=xx"})
+    assert r.status_code == 202, r.text
+    session = db.get(GaitSession, uuid.UUID(r.json()["session_id"]))
+    assert session is not None and session.source_name == "walk[31m.csv"
+
+
 BAD_UPLOADS = [
     # (content type, body, status, text the problem must contain)
     ("text/csv", b"t_s,acc,gyr\n0,1,2\n", 422, "column 'acc'"),
@@ -181,3 +195,24 @@ def test_clinician_upload_on_behalf_of_a_device_is_audited_as_the_clinician(
         url, files={"file": ("walk.csv", imu_csv(phase=1.0), "text/csv")}, headers=clinic.clinician
     )
     assert r.status_code == 409
+
+
+def test_an_upload_for_an_afo_outside_the_models_range_is_refused_and_nothing_stored(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    """An AFO stored before the API bounded the stiffness to the model's 0-20 Nm/deg: its
+    sessions could only fail in the worker, so the upload says so at once."""
+    from app.db.models import Afo
+
+    clinic = make_clinic(client, db, "Clinic A")
+    afo = db.scalars(sa.select(Afo)).one()
+    afo.stiffness_nm_per_deg = 30.0
+    db.commit()
+    before = stored_files(settings)
+    r = client.post(URL, content=imu_csv(), headers={**clinic.device, "Content-Type": "text/csv"})
+    assert r.status_code == 422, r.text
+    body = r.json()
+    assert "30 Nm/deg" in body["detail"] and "0-20" in body["detail"]
+    assert body["errors"][0]["field"] == "stiffness_nm_per_deg"
+    assert db.scalars(sa.select(GaitSession)).all() == []
+    assert stored_files(settings) == before

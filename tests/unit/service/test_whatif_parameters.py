@@ -122,7 +122,23 @@ def test_a_chosen_session_without_fitted_parameters_is_refused_not_replaced_by_d
     body = assert_problem(client.post(url, json={"session_id": queued_id}, headers=h), 422,
                           "session_id")
     assert "no feasible cycles" in body["detail"]
+    assert "population_defaults" in body["detail"]  # and says how to ask for the defaults
     db.expire_all()
+    assert n_whatifs() == 0
+    # the same session with the defaults asked for explicitly (the dashboard does so for a
+    # session without feasible cycles): the model's defaults, and its AFO's stiffness swept
+    r = client.post(url, json={"session_id": queued_id,
+                               "lumped_parameters_basis": "population_defaults"}, headers=h)
+    assert r.status_code == 202, r.text
+    defaults = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert defaults is not None and defaults.parameters["lumped_parameters"] is None
+    assert defaults.parameters["session_id"] == queued_id
+    assert defaults.parameters["lumped_parameters_source"] == (
+        "model defaults (population defaults requested)")
+    assert 1.2 in defaults.parameters["k_afo_values"]  # make_clinic's AFO
+    assert client.get(f"/api/v1/whatif/{defaults.id}", headers=h).status_code == 409  # queued
+    db.delete(defaults)
+    db.commit()
     assert n_whatifs() == 0
     # a session with fitted parameters: accepted, and the choice is recorded
     session_id = _analysed_session(client, db, clinic)
