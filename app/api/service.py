@@ -652,11 +652,10 @@ def _no_fitted_parameters(session_id: uuid.UUID, why: str) -> ApiError:
 
 
 def _check_whatif_session(*, db: Session, principal: Principal, session_id: uuid.UUID) -> None:
-    """A chosen session must have fitted parameters to drive the what-if: 409 while its
-    analysis is queued or running, 422 when it failed or found no feasible cycle (never a
-    silent fall-back to the model defaults)."""
-    from app.analysis.whatif import mean_lumped_parameters  # the science side; imported lazily
-
+    """A chosen session must have an analysis that can have fitted parameters: 409 while it
+    is queued or running, 422 when there is none or it failed (never a silent fall-back to the
+    model defaults). Whether a succeeded one has feasible cycles is :func:`fitted_parameters`'
+    to find (one read of its cycle results); ``create_whatif`` answers 422 when it found none."""
     latest = repo.latest_session_analysis(db=db, principal=principal, session_id=session_id)
     if latest is not None and latest.status in ("queued", "running"):
         raise ApiError(
@@ -673,10 +672,6 @@ def _check_whatif_session(*, db: Session, principal: Principal, session_id: uuid
     if succeeded is None:
         why = "no analysis" if latest is None else f"a {latest.status} analysis"
         raise _no_fitted_parameters(session_id, why)
-    cycles = [c.result for c in repo.cycle_results(db=db, principal=principal,
-                                                     analysis_id=succeeded.id)]
-    if mean_lumped_parameters(cycles)[0] is None:
-        raise _no_fitted_parameters(session_id, "an analysis with no feasible cycles")
 
 
 def create_whatif(
@@ -721,8 +716,8 @@ def create_whatif(
         params, params_source, baseline = fitted_parameters(
             db=db, principal=principal, patient=patient, session_id=session_id
         )
-    if session_id is not None and params is None and not defaults:  # a race with a re-analysis
-        raise _no_fitted_parameters(session_id, "no feasible cycles")
+    if session_id is not None and params is None and not defaults:
+        raise _no_fitted_parameters(session_id, "an analysis with no feasible cycles")
     if data.stiffnesses_nm_per_deg is None:
         values = _with_current_stiffness(
             values, db=db, principal=principal, session_id=session_id, baseline=baseline
