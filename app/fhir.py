@@ -66,7 +66,111 @@ measurement (a per-session mean over gait cycles measured by an IMU); such a met
 with LOINC first and the local code second. Empty: docs/api.md lists the LOINC terms checked
 and why none fits."""
 
-router = APIRouter(prefix="/fhir/r4", tags=["fhir"])
+ISSUE_TYPES = {
+    400: "invalid",
+    401: "login",
+    403: "forbidden",
+    404: "not-found",
+    405: "not-supported",
+    406: "not-supported",
+    409: "conflict",
+    410: "deleted",
+    413: "too-costly",
+    415: "not-supported",
+    422: "invalid",
+    429: "throttled",
+    500: "exception",
+    503: "transient",
+}
+"""HTTP status -> OperationOutcome.issue.code (http://hl7.org/fhir/issue-type) of an error."""
+
+
+class FhirError(ApiError):
+    """An :class:`ApiError` of the FHIR facade with the FHIR issue type when the status alone
+    does not say it (e.g. ``not-supported`` for a 400 about a modifier the server lacks)."""
+
+    def __init__(
+        self, status: int, detail: str, *, param: str | None, issue_code: str | None = None
+    ) -> None:
+        super().__init__(
+            status,
+            detail,
+            errors=[{"message": detail, "field": param}] if param else None,
+        )
+        self.issue_code = issue_code
+
+
+def operation_outcome(
+    *, status: int, detail: str, errors: list[dict[str, Any]] | None, issue_code: str | None
+) -> dict[str, Any]:
+    """The OperationOutcome of an error: one issue per located error (``expression`` and the
+    R4 ``location`` ``http.<parameter>`` naming the parameter or field), or one issue."""
+    code = issue_code or ISSUE_TYPES.get(status, "exception" if status >= 500 else "processing")
+    located = [e for e in errors or [] if e.get("field")]
+
+    def issue(diagnostics: str, field: str | None) -> dict[str, Any]:
+        out: dict[str, Any] = {"severity": "error", "code": code, "diagnostics": diagnostics}
+        if field:
+            out["expression"] = [field]
+            out["location"] = [f"http.{field}"]
+        return out
+
+    if len(located) <= 1:
+        issues = [issue(detail, located[0]["field"] if located else None)]
+    else:
+        issues = [issue(f"{e['field']}: {e.get('message') or detail}", e["field"]) for e in located]
+    return {"resourceType": "OperationOutcome", "issue": issues}
+
+
+def outcome_response(
+    *,
+    status: int,
+    detail: str,
+    errors: list[dict[str, Any]] | None = None,
+    headers: dict[str, str] | None = None,
+    issue_code: str | None = None,
+) -> JSONResponse:
+    """An error under ``/fhir/`` (app.api.problems renders every error there with this)."""
+    body = operation_outcome(status=status, detail=detail, errors=errors, issue_code=issue_code)
+    return JSONResponse(body, status_code=status, headers=headers, media_type=FHIR_JSON)
+
+
+_OUTCOME_SCHEMA = {
+    "type": "object",
+    "required": ["resourceType", "issue"],
+    "properties": {
+        "resourceType": {"const": "OperationOutcome"},
+        "issue": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "required": ["severity", "code"],
+                "properties": {
+                    "severity": {"type": "string"},
+                    "code": {"type": "string"},
+                    "diagnostics": {"type": "string"},
+                    "expression": {"type": "array", "items": {"type": "string"}},
+                    "location": {"type": "array", "items": {"type": "string"}},
+                },
+            },
+        },
+    },
+}
+_ERRORS: dict[int | str, dict[str, Any]] = {
+    status: {
+        "description": f"{text} (an OperationOutcome)",
+        "content": {FHIR_JSON: {"schema": _OUTCOME_SCHEMA}},
+    }
+    for status, text in (
+        (400, "invalid search parameter"),
+        (401, "not authenticated"),
+        (403, "not permitted"),
+        (404, "no such resource (or another organisation's)"),
+        (422, "invalid or missing parameter"),
+    )
+}
+
+router = APIRouter(prefix="/fhir/r4", tags=["fhir"], responses=_ERRORS)
 
 
 def metric_coding(code: str) -> list[dict[str, str]]:
@@ -214,10 +318,8 @@ def _patient_id(raw: str) -> uuid.UUID:
     try:
         return uuid.UUID(value)
     except ValueError:
-        raise ApiError(
-            400,
-            f"patient must be a Patient id, got {raw!r}",
-            errors=[{"message": "not a Patient id", "field": "patient"}],
+        raise FhirError(
+            400, f"patient must be a Patient id, got {raw!r}", param="patient"
         ) from None
 
 
@@ -235,10 +337,8 @@ def _codes(raw: str | None) -> set[str] | None:
         if sep and system not in ("", CODE_SYSTEM):
             continue  # another system: nothing of ours matches
         if code not in METRICS:
-            raise ApiError(
-                400,
-                f"unknown code {token!r}; known: {', '.join(METRICS)}",
-                errors=[{"message": "unknown code", "field": "code"}],
+            raise FhirError(
+                400, f"unknown code {token!r}; known: {', '.join(METRICS)}", param="code"
             )
         codes.add(code)
     return codes

@@ -4,6 +4,9 @@ Each body has ``type``, ``title``, ``status``, ``detail`` and, where the problem
 request, ``errors``: a list of ``{message, field, row, column, source}`` naming where it is.
 Unexpected exceptions become a 500 problem without a stack trace; database and broker outages
 become 503 with ``Retry-After``.
+
+Under ``/fhir/`` the same errors (same status, same headers) are FHIR ``OperationOutcome``
+resources (``application/fhir+json``) instead, rendered by :func:`app.fhir.outcome_response`.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ log = logging.getLogger("afogait.api")
 
 PROBLEM_JSON = "application/problem+json"
 TYPE_BASE = "https://afogait.example/problems/"
+FHIR_PREFIX = "/fhir/"
+"""Errors of requests under this path are FHIR OperationOutcomes, not problem details."""
 
 
 class ApiError(Exception):
@@ -99,6 +104,36 @@ def problem_response(
     return JSONResponse(body, status_code=status, headers=headers, media_type=PROBLEM_JSON)
 
 
+def error_response(
+    request: Request,
+    *,
+    status: int,
+    detail: str,
+    title: str | None = None,
+    type: str = "about:blank",
+    errors: list[dict[str, Any]] | None = None,
+    headers: dict[str, str] | None = None,
+    issue_code: str | None = None,
+) -> JSONResponse:
+    """The answer to an error of ``request``: an OperationOutcome under ``/fhir/``
+    (``issue_code`` overrides the FHIR issue type the status implies), a problem otherwise."""
+    if request.url.path.startswith(FHIR_PREFIX):
+        from app.fhir import outcome_response  # app.fhir imports ApiError from here
+
+        return outcome_response(
+            status=status, detail=detail, errors=errors, headers=headers, issue_code=issue_code
+        )
+    return problem_response(
+        status=status,
+        detail=detail,
+        title=title,
+        type=type,
+        errors=errors,
+        headers=headers,
+        instance=request.url.path,
+    )
+
+
 def _validation_errors(exc: RequestValidationError) -> list[dict[str, Any]]:
     out = []
     for err in exc.errors():
@@ -120,59 +155,60 @@ def _validation_errors(exc: RequestValidationError) -> list[dict[str, Any]]:
 def install(app: FastAPI, *, retry_after_s: int) -> None:
     @app.exception_handler(ApiError)
     async def _api_problem(request: Request, exc: ApiError) -> JSONResponse:
-        return problem_response(
+        return error_response(
+            request,
             status=exc.status,
             detail=exc.detail,
             title=exc.title,
             type=exc.type,
             errors=exc.errors,
             headers=exc.headers,
-            instance=request.url.path,
+            issue_code=getattr(exc, "issue_code", None),
         )
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        return problem_response(
+        return error_response(
+            request,
             status=exc.status_code,
             detail=str(exc.detail),
             headers=getattr(exc, "headers", None),
-            instance=request.url.path,
         )
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         errors = _validation_errors(exc)
         detail = "; ".join(f"{e['field']}: {e['message']}" for e in errors) or "invalid request"
-        return problem_response(
+        return error_response(
+            request,
             status=422,
             detail=detail,
             type=TYPE_BASE + "validation",
             errors=errors,
-            instance=request.url.path,
         )
 
     @app.exception_handler(InputError)
     async def _input(request: Request, exc: InputError) -> JSONResponse:
-        return problem_response(
+        return error_response(
+            request,
             status=exc.status_hint if 400 <= exc.status_hint < 500 else 422,
             detail=str(exc),
             type=TYPE_BASE + "invalid-input",
             errors=exc.to_dict()["problems"],
-            instance=request.url.path,
         )
 
     @app.exception_handler(sqlalchemy.exc.DataError)
     async def _bad_value(request: Request, exc: sqlalchemy.exc.DataError) -> JSONResponse:
         # a value the database refuses (out of range, an invalid byte): the request's fault
         log.warning("database refused a value: %s", type(exc.orig).__name__)
-        return problem_response(
+        return error_response(
+            request,
             status=422,
             detail="a value of the request cannot be stored or searched (out of range or "
             "an invalid character)",
             type=TYPE_BASE + "validation",
             errors=[{"message": "value refused by the database", "field": None,
                      "source": "body", "row": None, "column": None}],
-            instance=request.url.path,
         )
 
     @app.exception_handler(sqlalchemy.exc.OperationalError)
@@ -180,31 +216,31 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
     @app.exception_handler(sqlalchemy.exc.TimeoutError)
     async def _db_down(request: Request, exc: Exception) -> JSONResponse:
         log.warning("database unavailable: %s", type(exc).__name__)
-        return problem_response(
+        return error_response(
+            request,
             status=503,
             detail="the database is unavailable; retry later",
             type=TYPE_BASE + "unavailable",
             headers={"Retry-After": str(retry_after_s)},
-            instance=request.url.path,
         )
 
     @app.exception_handler(kombu.exceptions.OperationalError)
     @app.exception_handler(redis.exceptions.ConnectionError)
     async def _broker_down(request: Request, exc: Exception) -> JSONResponse:
         log.warning("broker unavailable: %s", type(exc).__name__)
-        return problem_response(
+        return error_response(
+            request,
             status=503,
             detail="the job queue is unavailable; retry later",
             type=TYPE_BASE + "unavailable",
             headers={"Retry-After": str(retry_after_s)},
-            instance=request.url.path,
         )
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error on %s %s", request.method, request.url.path)
-        return problem_response(
+        return error_response(
+            request,
             status=500,
             detail="internal error; it has been logged",
-            instance=request.url.path,
         )

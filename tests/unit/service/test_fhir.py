@@ -157,9 +157,11 @@ def test_bundle_of_the_search_is_valid(client: TestClient, db: Session) -> None:
         params={"patient": clinic.patient_id, "code": "bogus"},
         headers=clinic.ehr,
     )
-    assert r.status_code == 400 and r.json()["errors"][0]["field"] == "code"
+    assert r.status_code == 400 and r.json()["resourceType"] == "OperationOutcome"
+    assert r.json()["issue"][0]["expression"] == ["code"]
     r = client.get("/fhir/r4/Observation", params={"patient": "nope"}, headers=clinic.ehr)
-    assert r.status_code == 400 and r.json()["errors"][0]["field"] == "patient"
+    assert r.status_code == 400 and r.json()["issue"][0]["expression"] == ["patient"]
+    assert r.headers["content-type"] == "application/fhir+json"
 
 
 DOCS = Path(__file__).resolve().parents[3] / "docs" / "api.md"
