@@ -208,3 +208,5 @@ def test_a_loinc_mapped_metric_carries_both_codings_and_is_searchable(monkeypatc
         "walking-speed",
         "si-swing-time",
     }
+    assert _codes("00000-0") == {"walking-speed"}  # a code without its system: any system
+    assert _codes(f"{LOINC}|") == {"walking-speed"}  # every code of the system we use

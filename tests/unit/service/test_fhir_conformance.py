@@ -8,15 +8,18 @@ from __future__ import annotations
 import uuid
 from datetime import UTC, datetime, timedelta
 from typing import Any
+from urllib.parse import parse_qs, urlsplit
 
 import pytest
+import sqlalchemy as sa
 from fastapi.testclient import TestClient
 from fhir.resources.R4B.bundle import Bundle
 from fhir.resources.R4B.operationoutcome import OperationOutcome
 from sqlalchemy.orm import Session
 
 from app.api.problems import ApiError
-from app.db.models import Analysis, GaitSession, Patient, SessionSummary
+from app.db.models import Analysis, AuditEvent, GaitSession, Patient, SessionSummary
+from app.fhir import MAX_COUNT, _date_criterion
 from tests.service_helpers import Clinic, make_clinic
 
 GAIT = {
@@ -203,5 +206,249 @@ def test_fhir_errors_are_documented_as_operation_outcomes(client: TestClient) ->
     paths = client.get("/openapi.json").json()["paths"]
     for path in ("/fhir/r4/Patient/{patient_id}", "/fhir/r4/Observation"):
         responses = paths[path]["get"]["responses"]
-        for status in ("400", "401", "403", "404", "422"):
+        for status in ("400", "401", "403", "404", "406", "422"):
             assert list(responses[status]["content"]) == ["application/fhir+json"], (path, status)
+
+
+# ------------------------------------------------------------------------------- date
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [
+        ("2026-03", [1, 2, 3]),  # the whole month
+        ("eq2026-03", [1, 2, 3]),
+        ("ne2026-03", [0, 4]),
+        ("2026", [0, 1, 2, 3, 4]),
+        ("2026-03-15", [2]),
+        ("2026-03-15T12:00Z", [2]),  # the minute
+        ("2026-03-15T12:00:30Z", [2]),  # the second
+        ("2026-03-15T12:00:31Z", []),
+        ("2026-03-15T13:00+01:00", [2]),  # an offset
+        ("gt2026-03", [4]),
+        ("sa2026-03", [4]),
+        ("ge2026-03", [1, 2, 3, 4]),
+        ("lt2026-03", [0]),
+        ("eb2026-03", [0]),
+        ("le2026-03-15", [0, 1, 2]),
+        ("ge2026-03-01,lt2026-02-28", [0, 1, 2, 3, 4]),  # a comma: any
+    ],
+)
+def test_date_searches_the_effective_time_at_the_value_s_precision(
+    client: TestClient, clinic: Clinic, value: str, expected: list[int]
+) -> None:
+    r = search(client, clinic, date=value)
+    assert effective(r) == [AT[i].isoformat()[:19] for i in expected], value
+    assert r.json()["total"] == 2 * len(expected)
+    assert parse_qs(urlsplit(link(r, "self")).query)["date"] == [value]
+
+
+def test_repeated_date_parameters_must_all_match(client: TestClient, clinic: Clinic) -> None:
+    r = client.get(
+        "/fhir/r4/Observation",
+        params=[("patient", clinic.patient_id), ("date", "ge2026-03-01"), ("date", "lt2026-03-31")],
+        headers=clinic.ehr,
+    )
+    assert effective(r) == [AT[1].isoformat()[:19], AT[2].isoformat()[:19]]
+    # the includes follow the matches: one Provenance per matched session, the device once
+    kinds = [e["resource"]["resourceType"] for e in r.json()["entry"]
+             if e["search"]["mode"] == "include"]
+    assert kinds == ["Provenance", "Provenance", "Device"]
+
+
+@pytest.mark.parametrize(
+    "value",
+    ["yesterday", "", "2026-13", "2026-02-30", "2026-03-01T25:00Z", "xx2026", "2026-3",
+     "2026-03-01T10", "2026-03-01T10:00+15:00", "ge", "2026-03,"],
+)
+def test_a_malformed_date_is_400_naming_date(
+    client: TestClient, clinic: Clinic, value: str
+) -> None:
+    assert_outcome(search(client, clinic, date=value), 400, "invalid", expression="date")
+
+
+def test_the_approximate_prefix_is_not_supported(client: TestClient, clinic: Clinic) -> None:
+    assert_outcome(search(client, clinic, date="ap2026-03"), 400, "not-supported",
+                   expression="date", says="'ap'")
+
+
+def test_date_ranges() -> None:
+    c = _date_criterion("2026-02")
+    assert (c.low, c.high) == (datetime(2026, 2, 1, tzinfo=UTC), datetime(2026, 3, 1, tzinfo=UTC))
+    c = _date_criterion("2026-12")
+    assert c.high == datetime(2027, 1, 1, tzinfo=UTC)
+    c = _date_criterion("2026-03-01T10:00:00.5Z")
+    assert c.high - c.low == timedelta(milliseconds=100)
+    assert _date_criterion("9999").high.year == 9999  # the end of time, not an overflow
+
+
+# ------------------------------------------------------------------------------- _count
+def test_count_pages_with_next_links_and_total_stays_the_full_count(
+    client: TestClient, clinic: Clinic
+) -> None:
+    r = search(client, clinic, _count="3")
+    first = matches(r)
+    assert len(first) == 3 and r.json()["total"] == 10
+    assert parse_qs(urlsplit(link(r, "self")).query)["_count"] == ["3"]
+    assert link(r, "previous") is None
+    seen = [o["id"] for o in first]
+    url = link(r, "next")
+    pages = 1
+    while url:
+        r = client.get(url, headers=clinic.ehr)
+        page = matches(r)
+        assert r.json()["total"] == 10 and 1 <= len(page) <= 3
+        assert link(r, "self") == url and link(r, "previous")
+        seen += [o["id"] for o in page]
+        url = link(r, "next")
+        pages += 1
+    assert pages == 4 and len(seen) == len(set(seen)) == 10
+    # without _count: everything, no next link (as before)
+    r = search(client, clinic)
+    assert len(matches(r)) == 10 and link(r, "next") is None
+
+
+def test_count_includes_only_the_page_s_provenance_and_devices(
+    client: TestClient, clinic: Clinic
+) -> None:
+    r = search(client, clinic, _count="1")
+    includes = [e["resource"] for e in r.json()["entry"] if e["search"]["mode"] == "include"]
+    assert [i["resourceType"] for i in includes] == ["Provenance", "Device"]
+
+
+def test_count_above_the_maximum_is_the_maximum(client: TestClient, clinic: Clinic) -> None:
+    r = search(client, clinic, _count=str(MAX_COUNT * 10))
+    assert len(matches(r)) == 10
+    assert parse_qs(urlsplit(link(r, "self")).query)["_count"] == [str(MAX_COUNT)]
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "-1", "1.5", "", " 3", "99999999999999"])
+def test_an_invalid_count_is_400_naming_count(
+    client: TestClient, clinic: Clinic, value: str
+) -> None:
+    assert_outcome(search(client, clinic, _count=value), 400, "invalid", expression="_count",
+                   says="_count")
+
+
+# ------------------------------------------------------------------------------- _format
+@pytest.mark.parametrize(
+    "value", ["json", "application/json", "application/fhir+json", "application/fhir json"]
+)
+def test_json_formats_are_answered(client: TestClient, clinic: Clinic, value: str) -> None:
+    r = search(client, clinic, _format=value)
+    assert r.headers["content-type"] == "application/fhir+json" and len(matches(r)) == 10
+    r = client.get(f"/fhir/r4/Patient/{clinic.patient_id}", params={"_format": value},
+                   headers=clinic.ehr)
+    assert r.status_code == 200 and r.json()["resourceType"] == "Patient"
+
+
+@pytest.mark.parametrize(
+    "value", ["xml", "application/fhir+xml", "text/xml", "ttl", "text/turtle", "html"]
+)
+def test_other_formats_are_406(client: TestClient, clinic: Clinic, value: str) -> None:
+    assert_outcome(search(client, clinic, _format=value), 406, "not-supported",
+                   expression="_format", says="_format")
+    assert_outcome(
+        client.get(f"/fhir/r4/Device/{clinic.device_id}", params={"_format": value},
+                   headers=clinic.ehr),
+        406, "not-supported", expression="_format",
+    )  # fmt: skip
+
+
+def test_accept_header_asks_for_a_format(client: TestClient, clinic: Clinic) -> None:
+    for accept in ("application/fhir+json", "application/fhir+xml, application/json;q=0.5",
+                   "*/*", "text/html,application/xhtml+xml,*/*;q=0.8"):
+        assert search(client, clinic, headers={"Accept": accept}).status_code == 200, accept
+    for accept in ("application/fhir+xml", "application/fhir+json;q=0, application/xml"):
+        assert_outcome(search(client, clinic, headers={"Accept": accept}), 406, "not-supported")
+
+
+# ------------------------------------------------------------------------------- code
+@pytest.mark.parametrize(
+    "value", ["|||", "", ",", "walking-speed,,si-swing-time", "|", "a|b|c", "walking\\x"]
+)
+def test_a_malformed_code_is_400(client: TestClient, clinic: Clinic, value: str) -> None:
+    assert_outcome(search(client, clinic, code=value), 400, "invalid", expression="code")
+
+
+def test_code_tokens(client: TestClient, clinic: Clinic) -> None:
+    from app.fhir import CODE_SYSTEM
+
+    def codes(value: str) -> set[str]:
+        found = matches(search(client, clinic, code=value))
+        return {o["code"]["coding"][-1]["code"] for o in found}
+
+    assert codes("walking-speed") == {"walking-speed"}
+    assert codes(f"{CODE_SYSTEM}|walking-speed") == {"walking-speed"}
+    assert codes(f"{CODE_SYSTEM}|") == {"walking-speed", "step-length-left"}  # the whole system
+    assert codes("http://other|walking-speed") == set()
+    assert codes("|walking-speed") == set()  # a code without a system: ours all have one
+    r = client.get(
+        "/fhir/r4/Observation",
+        params=[("patient", clinic.patient_id), ("code", "walking-speed,step-length-left"),
+                ("code", "step-length-left")],
+        headers=clinic.ehr,
+    )
+    assert {o["code"]["coding"][-1]["code"] for o in matches(r)} == {"step-length-left"}
+    assert parse_qs(urlsplit(link(r, "self")).query)["code"] == [
+        "walking-speed,step-length-left", "step-length-left"
+    ]
+
+
+# ------------------------------------------------------------------------------- unknown
+def test_unknown_parameters_are_ignored_and_left_out_of_the_self_link(
+    client: TestClient, clinic: Clinic
+) -> None:
+    r = search(client, clinic, foo="bar", _sort="date", code="walking-speed")
+    assert len(matches(r)) == 5
+    self = urlsplit(link(r, "self"))
+    assert self.path == "/fhir/r4/Observation"
+    assert parse_qs(self.query) == {"patient": [clinic.patient_id], "code": ["walking-speed"]}
+
+
+def test_strict_handling_refuses_an_unknown_parameter(client: TestClient, clinic: Clinic) -> None:
+    strict = {"Prefer": "handling=strict"}
+    assert_outcome(search(client, clinic, headers=strict, foo="bar"), 400, "not-supported",
+                   expression="foo", says="'foo'")
+    assert search(client, clinic, headers=strict, code="walking-speed").status_code == 200
+    lenient = {"Prefer": "return=minimal; handling=lenient"}
+    assert search(client, clinic, headers=lenient, foo="bar").status_code == 200
+
+
+def test_a_modifier_is_refused_rather_than_ignored(client: TestClient, clinic: Clinic) -> None:
+    r = client.get(
+        "/fhir/r4/Observation",
+        params={"patient": clinic.patient_id, "code:not": "walking-speed"},
+        headers=clinic.ehr,
+    )
+    assert_outcome(r, 400, "not-supported", expression="code:not")
+
+
+def test_a_repeated_single_parameter_is_400(client: TestClient, clinic: Clinic) -> None:
+    r = client.get(
+        "/fhir/r4/Observation",
+        params=[("patient", clinic.patient_id), ("_count", "2"), ("_count", "3")],
+        headers=clinic.ehr,
+    )
+    assert_outcome(r, 400, "invalid", expression="_count")
+
+
+# ------------------------------------------------------------------------------- kept as is
+def test_bundle_self_link_audit_and_other_organisations(
+    client: TestClient, db: Session, clinic: Clinic
+) -> None:
+    other = make_clinic(client, db, "Clinic G")
+    r = search(client, clinic)
+    assert link(r, "self") == f"http://testserver/fhir/r4/Observation?patient={clinic.patient_id}"
+    # another organisation's patient: an empty Bundle (as before), with its self link
+    r = client.get("/fhir/r4/Observation", params={"patient": clinic.patient_id},
+                   headers=other.ehr)
+    assert r.status_code == 200 and r.json()["total"] == 0 and r.json()["entry"] == []
+    assert link(r, "self")
+    # a refused search writes no audit entry; an answered one writes one
+    db.expire_all()
+    before = db.scalar(sa.select(sa.func.count()).select_from(AuditEvent))
+    assert search(client, clinic, _count="x").status_code == 400
+    db.expire_all()
+    assert db.scalar(sa.select(sa.func.count()).select_from(AuditEvent)) == before
+    assert search(client, clinic, _count="2").status_code == 200
+    db.expire_all()
+    assert db.scalar(sa.select(sa.func.count()).select_from(AuditEvent)) == before + 1
