@@ -166,7 +166,8 @@ ROUTES: dict[tuple[str, str], tuple[str, Build]] = {
     ("GET", "/fhir/r4/Device/{device_id}"): (FHIR, lambda i: (f"/fhir/r4/Device/{i.device}", {})),
     ("GET", "/fhir/r4/Observation"): (
         FHIR,
-        lambda i: ("/fhir/r4/Observation", {"params": {"patient": i.patient}}),
+        # the patient id in the URL: the Bundle's self link repeats the search the caller sent
+        lambda i: (f"/fhir/r4/Observation?patient={i.patient}", {}),
     ),
 }
 
