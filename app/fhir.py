@@ -669,8 +669,10 @@ def search_observations(
         Query(alias="_format", description="json, application/json or application/fhir+json"),
     ] = None,
 ) -> JSONResponse:
+    # (the parameters are declared for the OpenAPI document; they are read, repeated ones
+    # included, from request.query_params)
     db, reader = ctx.db, ctx.principal
-    _format = check_format(request)
+    applied_format = check_format(request)
     _unknown_parameters(request)
     pid = _patient_id(_single(request, "patient") or patient)
     code_values = request.query_params.getlist("code")
@@ -683,6 +685,8 @@ def search_observations(
     start = _integer(_single(request, "_offset"), "_offset", low=0, high=None) or 0
     if start > MAX_OFFSET:
         raise FhirError(400, f"_offset must be at most {MAX_OFFSET}", param="_offset")
+    if page_size is None:
+        start = 0  # no paging without _count: every match, as the self link says
 
     found = repo.get_patient(db=db, principal=reader, patient_id=pid)
     matched: list[tuple[GaitSession, SessionSummary, list[dict[str, Any]]]] = []
@@ -729,8 +733,8 @@ def search_observations(
     applied: list[tuple[str, str]] = [("patient", str(pid))]
     applied += [("code", v) for v in code_values]
     applied += [("date", v) for v in request.query_params.getlist("date")]
-    if _format is not None:
-        applied.append(("_format", _format))
+    if applied_format is not None:
+        applied.append(("_format", applied_format))
 
     def url(at: int) -> str:
         params = list(applied)

@@ -304,6 +304,11 @@ def test_count_pages_with_next_links_and_total_stays_the_full_count(
     # without _count: everything, no next link (as before)
     r = search(client, clinic)
     assert len(matches(r)) == 10 and link(r, "next") is None
+    # the page position alone pages nothing; a bad one is 400
+    r = search(client, clinic, _offset="4")
+    assert len(matches(r)) == 10 and "_offset" not in link(r, "self")
+    assert_outcome(search(client, clinic, _count="2", _offset="x"), 400, "invalid",
+                   expression="_offset")
 
 
 def test_count_includes_only_the_page_s_provenance_and_devices(
