@@ -157,9 +157,11 @@ def test_bundle_of_the_search_is_valid(client: TestClient, db: Session) -> None:
         params={"patient": clinic.patient_id, "code": "bogus"},
         headers=clinic.ehr,
     )
-    assert r.status_code == 400 and r.json()["errors"][0]["field"] == "code"
+    assert r.status_code == 400 and r.json()["resourceType"] == "OperationOutcome"
+    assert r.json()["issue"][0]["expression"] == ["code"]
     r = client.get("/fhir/r4/Observation", params={"patient": "nope"}, headers=clinic.ehr)
-    assert r.status_code == 400 and r.json()["errors"][0]["field"] == "patient"
+    assert r.status_code == 400 and r.json()["issue"][0]["expression"] == ["patient"]
+    assert r.headers["content-type"] == "application/fhir+json"
 
 
 DOCS = Path(__file__).resolve().parents[3] / "docs" / "api.md"
@@ -206,3 +208,5 @@ def test_a_loinc_mapped_metric_carries_both_codings_and_is_searchable(monkeypatc
         "walking-speed",
         "si-swing-time",
     }
+    assert _codes("00000-0") == {"walking-speed"}  # a code without its system: any system
+    assert _codes(f"{LOINC}|") == {"walking-speed"}  # every code of the system we use

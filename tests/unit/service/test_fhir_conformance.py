@@ -1,0 +1,459 @@
+"""The FHIR facade's HTTP behaviour against FHIR R4 (http.html, search.html,
+operationoutcome.html): errors are OperationOutcomes, the Observation search's parameters
+(date, _count, _format, code, unknown ones and ``Prefer: handling=strict``) and the Bundle's
+links. Results are seeded as a worker would store them."""
+
+from __future__ import annotations
+
+import uuid
+from datetime import UTC, datetime, timedelta
+from typing import Any
+from urllib.parse import parse_qs, urlsplit
+
+import pytest
+import sqlalchemy as sa
+from fastapi.testclient import TestClient
+from fhir.resources.R4B.bundle import Bundle
+from fhir.resources.R4B.operationoutcome import OperationOutcome
+from sqlalchemy.orm import Session
+
+from app.api.problems import ApiError
+from app.db.models import Analysis, AuditEvent, GaitSession, Patient, SessionSummary
+from app.fhir import MAX_COUNT, _date_criterion
+from tests.service_helpers import Clinic, make_clinic
+
+GAIT = {
+    "walking_speed_m_s": {"mean": 0.9, "sd": 0.05, "n": 4},
+    "step_length_left_m": {"mean": 0.5, "sd": 0.02, "n": 4},
+}
+"""Two metrics per session: two Observations each."""
+
+
+def seed_session(db: Session, clinic: Clinic, at: datetime) -> GaitSession:
+    """A session recorded at ``at`` with a succeeded analysis and its summary."""
+    patient = db.get(Patient, uuid.UUID(clinic.patient_id))
+    assert patient is not None
+    session = GaitSession(
+        organisation_id=patient.organisation_id,
+        patient_id=patient.id,
+        device_id=uuid.UUID(clinic.device_id),
+        afo_id=uuid.UUID(clinic.afo_id),
+        sha256=uuid.uuid4().hex * 2,
+        size_bytes=10,
+        content_type="text/csv",
+        source_name="walk.csv",
+        storage_key=f"k-{uuid.uuid4()}",
+        meta={},
+        recorded_at=at,
+    )
+    db.add(session)
+    db.flush()
+    analysis = Analysis(
+        organisation_id=patient.organisation_id,
+        patient_id=patient.id,
+        session_id=session.id,
+        kind="session",
+        status="succeeded",
+        progress=100.0,
+        model_version="ppclmp-test",
+        finished_at=at + timedelta(minutes=5),
+    )
+    db.add(analysis)
+    db.flush()
+    db.add(
+        SessionSummary(
+            organisation_id=patient.organisation_id,
+            analysis_id=analysis.id,
+            session_id=session.id,
+            summary={"gait": GAIT, "n_cycles": 4, "n_feasible": 4},
+        )
+    )
+    db.commit()
+    return session
+
+
+AT = [
+    datetime(2026, 2, 27, 23, 30, tzinfo=UTC),
+    datetime(2026, 3, 1, 0, 0, tzinfo=UTC),
+    datetime(2026, 3, 15, 12, 0, 30, tzinfo=UTC),
+    datetime(2026, 3, 31, 23, 59, 59, tzinfo=UTC),
+    datetime(2026, 4, 1, 0, 0, tzinfo=UTC),
+]
+
+
+@pytest.fixture
+def clinic(client: TestClient, db: Session) -> Clinic:
+    clinic = make_clinic(client, db, "Clinic F")
+    for at in AT:
+        seed_session(db, clinic, at)
+    return clinic
+
+
+def search(client: TestClient, clinic: Clinic, headers: dict[str, str] | None = None,
+           **params: Any) -> Any:
+    return client.get(
+        "/fhir/r4/Observation",
+        params={"patient": clinic.patient_id, **params},
+        headers={**clinic.ehr, **(headers or {})},
+    )
+
+
+def matches(r: Any) -> list[dict[str, Any]]:
+    assert r.status_code == 200, r.text
+    Bundle.model_validate(r.json())
+    return [e["resource"] for e in r.json()["entry"] if e["search"]["mode"] == "match"]
+
+
+def effective(r: Any) -> list[str]:
+    return sorted({o["effectiveDateTime"][:19] for o in matches(r)})
+
+
+def link(r: Any, relation: str) -> str | None:
+    return next((x["url"] for x in r.json().get("link", []) if x["relation"] == relation), None)
+
+
+def assert_outcome(
+    r: Any, status: int, code: str, *, expression: str | None = None, says: str = ""
+) -> dict[str, Any]:
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"] == "application/fhir+json"
+    body = r.json()
+    OperationOutcome.model_validate(body)
+    issue = body["issue"][0]
+    assert issue["severity"] == "error" and issue["code"] == code, body
+    assert says in issue["diagnostics"], body
+    if expression is not None:
+        assert issue["expression"] == [expression], body
+    assert "Traceback" not in r.text and "File \"" not in r.text
+    return issue
+
+
+# ------------------------------------------------------------------------------- errors
+def test_every_error_under_fhir_is_an_operation_outcome(
+    client: TestClient, db: Session, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    clinic = make_clinic(client, db, "Clinic F")
+    other = make_clinic(client, db, "Clinic G")
+    pid = clinic.patient_id
+    # 401 keeps WWW-Authenticate
+    r = client.get(f"/fhir/r4/Patient/{pid}")
+    assert_outcome(r, 401, "login", says="missing or invalid bearer token")
+    assert r.headers["WWW-Authenticate"] == "Bearer"
+    assert_outcome(
+        client.get(f"/fhir/r4/Patient/{pid}", headers={"Authorization": "Bearer nope"}),
+        401, "login", says="invalid or expired access token",
+    )  # fmt: skip
+    # 403: a device may not read FHIR
+    assert_outcome(
+        client.get(f"/fhir/r4/Patient/{pid}", headers=clinic.device), 403, "forbidden",
+        says="fhir.read",
+    )  # fmt: skip
+    # 404: unknown and other organisations' ids alike; an unknown FHIR route
+    for url in (f"/fhir/r4/Patient/{other.patient_id}", f"/fhir/r4/Device/{uuid.uuid4()}"):
+        assert_outcome(client.get(url, headers=clinic.ehr), 404, "not-found", says="not found")
+    assert_outcome(client.get("/fhir/r4/Encounter", headers=clinic.ehr), 404, "not-found")
+    # 405
+    assert_outcome(
+        client.post("/fhir/r4/Observation", headers=clinic.ehr), 405, "not-supported"
+    )
+    # 422 (as before): a path id that is not a UUID, a missing patient
+    assert_outcome(
+        client.get("/fhir/r4/Patient/abc", headers=clinic.ehr), 422, "invalid",
+        expression="patient_id",
+    )  # fmt: skip
+    assert_outcome(
+        client.get("/fhir/r4/Observation", headers=clinic.ehr), 422, "invalid",
+        expression="patient",
+    )  # fmt: skip
+    # 400 naming the parameter
+    issue = assert_outcome(
+        client.get("/fhir/r4/Observation", params={"patient": "nope"}, headers=clinic.ehr),
+        400, "invalid", expression="patient", says="patient must be a Patient id",
+    )  # fmt: skip
+    assert issue["location"] == ["http.patient"]
+
+    # 429 keeps Retry-After; 500 has no stack trace
+    def throttled(*_: Any, **__: Any) -> None:
+        raise ApiError(429, "too many requests", headers={"Retry-After": "7"})
+
+    monkeypatch.setattr("app.fhir.patient_resource", throttled)
+    r = client.get(f"/fhir/r4/Patient/{pid}", headers=clinic.ehr)
+    assert_outcome(r, 429, "throttled", says="too many requests")
+    assert r.headers["Retry-After"] == "7"
+
+    def broken(*_: Any, **__: Any) -> None:
+        raise RuntimeError("secret internals")
+
+    monkeypatch.setattr("app.fhir.patient_resource", broken)
+    with TestClient(client.app, raise_server_exceptions=False) as quiet:
+        r = quiet.get(f"/fhir/r4/Patient/{pid}", headers=clinic.ehr)
+    assert_outcome(r, 500, "exception", says="internal error")
+    assert "secret internals" not in r.text
+
+
+def test_api_errors_stay_problem_details(client: TestClient, db: Session) -> None:
+    clinic = make_clinic(client, db, "Clinic F")
+    r = client.get(f"/api/v1/patients/{uuid.uuid4()}", headers=clinic.clinician)
+    assert r.status_code == 404
+    assert r.headers["content-type"] == "application/problem+json"
+    assert r.json()["instance"].startswith("/api/v1/patients/")
+    r = client.get("/api/v1/patients")
+    assert r.headers["content-type"] == "application/problem+json"
+    assert r.headers["WWW-Authenticate"] == "Bearer" and r.json()["status"] == 401
+
+
+def test_fhir_errors_are_documented_as_operation_outcomes(client: TestClient) -> None:
+    paths = client.get("/openapi.json").json()["paths"]
+    for path in ("/fhir/r4/Patient/{patient_id}", "/fhir/r4/Observation"):
+        responses = paths[path]["get"]["responses"]
+        for status in ("400", "401", "403", "404", "406", "422"):
+            assert list(responses[status]["content"]) == ["application/fhir+json"], (path, status)
+
+
+# ------------------------------------------------------------------------------- date
+@pytest.mark.parametrize(
+    ("value", "expected"),
+    [
+        ("2026-03", [1, 2, 3]),  # the whole month
+        ("eq2026-03", [1, 2, 3]),
+        ("ne2026-03", [0, 4]),
+        ("2026", [0, 1, 2, 3, 4]),
+        ("2026-03-15", [2]),
+        ("2026-03-15T12:00Z", [2]),  # the minute
+        ("2026-03-15T12:00:30Z", [2]),  # the second
+        ("2026-03-15T12:00:31Z", []),
+        ("2026-03-15T13:00+01:00", [2]),  # an offset
+        ("gt2026-03", [4]),
+        ("sa2026-03", [4]),
+        ("ge2026-03", [1, 2, 3, 4]),
+        ("lt2026-03", [0]),
+        ("eb2026-03", [0]),
+        ("le2026-03-15", [0, 1, 2]),
+        ("ge2026-03-01,lt2026-02-28", [0, 1, 2, 3, 4]),  # a comma: any
+    ],
+)
+def test_date_searches_the_effective_time_at_the_value_s_precision(
+    client: TestClient, clinic: Clinic, value: str, expected: list[int]
+) -> None:
+    r = search(client, clinic, date=value)
+    assert effective(r) == [AT[i].isoformat()[:19] for i in expected], value
+    assert r.json()["total"] == 2 * len(expected)
+    assert parse_qs(urlsplit(link(r, "self")).query)["date"] == [value]
+
+
+def test_repeated_date_parameters_must_all_match(client: TestClient, clinic: Clinic) -> None:
+    r = client.get(
+        "/fhir/r4/Observation",
+        params=[("patient", clinic.patient_id), ("date", "ge2026-03-01"), ("date", "lt2026-03-31")],
+        headers=clinic.ehr,
+    )
+    assert effective(r) == [AT[1].isoformat()[:19], AT[2].isoformat()[:19]]
+    # the includes follow the matches: one Provenance per matched session, the device once
+    kinds = [e["resource"]["resourceType"] for e in r.json()["entry"]
+             if e["search"]["mode"] == "include"]
+    assert kinds == ["Provenance", "Provenance", "Device"]
+
+
+@pytest.mark.parametrize(
+    "value",
+    ["yesterday", "", "2026-13", "2026-02-30", "2026-03-01T25:00Z", "xx2026", "2026-3",
+     "2026-03-01T10", "2026-03-01T10:00+15:00", "ge", "2026-03,"],
+)
+def test_a_malformed_date_is_400_naming_date(
+    client: TestClient, clinic: Clinic, value: str
+) -> None:
+    assert_outcome(search(client, clinic, date=value), 400, "invalid", expression="date")
+
+
+def test_the_approximate_prefix_is_not_supported(client: TestClient, clinic: Clinic) -> None:
+    assert_outcome(search(client, clinic, date="ap2026-03"), 400, "not-supported",
+                   expression="date", says="'ap'")
+
+
+def test_date_ranges() -> None:
+    c = _date_criterion("2026-02")
+    assert (c.low, c.high) == (datetime(2026, 2, 1, tzinfo=UTC), datetime(2026, 3, 1, tzinfo=UTC))
+    c = _date_criterion("2026-12")
+    assert c.high == datetime(2027, 1, 1, tzinfo=UTC)
+    c = _date_criterion("2026-03-01T10:00:00.5Z")
+    assert c.high - c.low == timedelta(milliseconds=100)
+    assert _date_criterion("9999").high.year == 9999  # the end of time, not an overflow
+
+
+# ------------------------------------------------------------------------------- _count
+def test_count_pages_with_next_links_and_total_stays_the_full_count(
+    client: TestClient, clinic: Clinic
+) -> None:
+    r = search(client, clinic, _count="3")
+    first = matches(r)
+    assert len(first) == 3 and r.json()["total"] == 10
+    assert parse_qs(urlsplit(link(r, "self")).query)["_count"] == ["3"]
+    assert link(r, "previous") is None
+    seen = [o["id"] for o in first]
+    url = link(r, "next")
+    pages = 1
+    while url:
+        r = client.get(url, headers=clinic.ehr)
+        page = matches(r)
+        assert r.json()["total"] == 10 and 1 <= len(page) <= 3
+        assert link(r, "self") == url and link(r, "previous")
+        seen += [o["id"] for o in page]
+        url = link(r, "next")
+        pages += 1
+    assert pages == 4 and len(seen) == len(set(seen)) == 10
+    # without _count: everything, no next link (as before)
+    r = search(client, clinic)
+    assert len(matches(r)) == 10 and link(r, "next") is None
+    # the page position alone pages nothing; a bad one is 400
+    r = search(client, clinic, _offset="4")
+    assert len(matches(r)) == 10 and "_offset" not in link(r, "self")
+    assert_outcome(search(client, clinic, _count="2", _offset="x"), 400, "invalid",
+                   expression="_offset")
+
+
+def test_count_includes_only_the_page_s_provenance_and_devices(
+    client: TestClient, clinic: Clinic
+) -> None:
+    r = search(client, clinic, _count="1")
+    includes = [e["resource"] for e in r.json()["entry"] if e["search"]["mode"] == "include"]
+    assert [i["resourceType"] for i in includes] == ["Provenance", "Device"]
+
+
+def test_count_above_the_maximum_is_the_maximum(client: TestClient, clinic: Clinic) -> None:
+    r = search(client, clinic, _count=str(MAX_COUNT * 10))
+    assert len(matches(r)) == 10
+    assert parse_qs(urlsplit(link(r, "self")).query)["_count"] == [str(MAX_COUNT)]
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "-1", "1.5", "", " 3", "99999999999999"])
+def test_an_invalid_count_is_400_naming_count(
+    client: TestClient, clinic: Clinic, value: str
+) -> None:
+    assert_outcome(search(client, clinic, _count=value), 400, "invalid", expression="_count",
+                   says="_count")
+
+
+# ------------------------------------------------------------------------------- _format
+@pytest.mark.parametrize(
+    "value", ["json", "application/json", "application/fhir+json", "application/fhir json"]
+)
+def test_json_formats_are_answered(client: TestClient, clinic: Clinic, value: str) -> None:
+    r = search(client, clinic, _format=value)
+    assert r.headers["content-type"] == "application/fhir+json" and len(matches(r)) == 10
+    r = client.get(f"/fhir/r4/Patient/{clinic.patient_id}", params={"_format": value},
+                   headers=clinic.ehr)
+    assert r.status_code == 200 and r.json()["resourceType"] == "Patient"
+
+
+@pytest.mark.parametrize(
+    "value", ["xml", "application/fhir+xml", "text/xml", "ttl", "text/turtle", "html"]
+)
+def test_other_formats_are_406(client: TestClient, clinic: Clinic, value: str) -> None:
+    assert_outcome(search(client, clinic, _format=value), 406, "not-supported",
+                   expression="_format", says="_format")
+    assert_outcome(
+        client.get(f"/fhir/r4/Device/{clinic.device_id}", params={"_format": value},
+                   headers=clinic.ehr),
+        406, "not-supported", expression="_format",
+    )  # fmt: skip
+
+
+def test_accept_header_asks_for_a_format(client: TestClient, clinic: Clinic) -> None:
+    for accept in ("application/fhir+json", "application/fhir+xml, application/json;q=0.5",
+                   "*/*", "text/html,application/xhtml+xml,*/*;q=0.8"):
+        assert search(client, clinic, headers={"Accept": accept}).status_code == 200, accept
+    for accept in ("application/fhir+xml", "application/fhir+json;q=0, application/xml"):
+        assert_outcome(search(client, clinic, headers={"Accept": accept}), 406, "not-supported")
+
+
+# ------------------------------------------------------------------------------- code
+@pytest.mark.parametrize(
+    "value", ["|||", "", ",", "walking-speed,,si-swing-time", "|", "a|b|c", "walking\\x"]
+)
+def test_a_malformed_code_is_400(client: TestClient, clinic: Clinic, value: str) -> None:
+    assert_outcome(search(client, clinic, code=value), 400, "invalid", expression="code")
+
+
+def test_code_tokens(client: TestClient, clinic: Clinic) -> None:
+    from app.fhir import CODE_SYSTEM
+
+    def codes(value: str) -> set[str]:
+        found = matches(search(client, clinic, code=value))
+        return {o["code"]["coding"][-1]["code"] for o in found}
+
+    assert codes("walking-speed") == {"walking-speed"}
+    assert codes(f"{CODE_SYSTEM}|walking-speed") == {"walking-speed"}
+    assert codes(f"{CODE_SYSTEM}|") == {"walking-speed", "step-length-left"}  # the whole system
+    assert codes("http://other|walking-speed") == set()
+    assert codes("|walking-speed") == set()  # a code without a system: ours all have one
+    r = client.get(
+        "/fhir/r4/Observation",
+        params=[("patient", clinic.patient_id), ("code", "walking-speed,step-length-left"),
+                ("code", "step-length-left")],
+        headers=clinic.ehr,
+    )
+    assert {o["code"]["coding"][-1]["code"] for o in matches(r)} == {"step-length-left"}
+    assert parse_qs(urlsplit(link(r, "self")).query)["code"] == [
+        "walking-speed,step-length-left", "step-length-left"
+    ]
+
+
+# ------------------------------------------------------------------------------- unknown
+def test_unknown_parameters_are_ignored_and_left_out_of_the_self_link(
+    client: TestClient, clinic: Clinic
+) -> None:
+    r = search(client, clinic, foo="bar", _sort="date", code="walking-speed")
+    assert len(matches(r)) == 5
+    self = urlsplit(link(r, "self"))
+    assert self.path == "/fhir/r4/Observation"
+    assert parse_qs(self.query) == {"patient": [clinic.patient_id], "code": ["walking-speed"]}
+
+
+def test_strict_handling_refuses_an_unknown_parameter(client: TestClient, clinic: Clinic) -> None:
+    strict = {"Prefer": "handling=strict"}
+    assert_outcome(search(client, clinic, headers=strict, foo="bar"), 400, "not-supported",
+                   expression="foo", says="'foo'")
+    assert search(client, clinic, headers=strict, code="walking-speed").status_code == 200
+    lenient = {"Prefer": "return=minimal; handling=lenient"}
+    assert search(client, clinic, headers=lenient, foo="bar").status_code == 200
+
+
+def test_a_modifier_is_refused_rather_than_ignored(client: TestClient, clinic: Clinic) -> None:
+    r = client.get(
+        "/fhir/r4/Observation",
+        params={"patient": clinic.patient_id, "code:not": "walking-speed"},
+        headers=clinic.ehr,
+    )
+    assert_outcome(r, 400, "not-supported", expression="code:not")
+
+
+def test_a_repeated_single_parameter_is_400(client: TestClient, clinic: Clinic) -> None:
+    r = client.get(
+        "/fhir/r4/Observation",
+        params=[("patient", clinic.patient_id), ("_count", "2"), ("_count", "3")],
+        headers=clinic.ehr,
+    )
+    assert_outcome(r, 400, "invalid", expression="_count")
+
+
+# ------------------------------------------------------------------------------- kept as is
+def test_bundle_self_link_audit_and_other_organisations(
+    client: TestClient, db: Session, clinic: Clinic
+) -> None:
+    other = make_clinic(client, db, "Clinic G")
+    r = search(client, clinic)
+    assert link(r, "self") == f"http://testserver/fhir/r4/Observation?patient={clinic.patient_id}"
+    # another organisation's patient: an empty Bundle (as before), with its self link
+    r = client.get("/fhir/r4/Observation", params={"patient": clinic.patient_id},
+                   headers=other.ehr)
+    assert r.status_code == 200 and r.json()["total"] == 0 and r.json()["entry"] == []
+    assert link(r, "self")
+    # a refused search writes no audit entry; an answered one writes one
+    db.expire_all()
+    before = db.scalar(sa.select(sa.func.count()).select_from(AuditEvent))
+    assert search(client, clinic, _count="x").status_code == 400
+    db.expire_all()
+    assert db.scalar(sa.select(sa.func.count()).select_from(AuditEvent)) == before
+    assert search(client, clinic, _count="2").status_code == 200
+    db.expire_all()
+    assert db.scalar(sa.select(sa.func.count()).select_from(AuditEvent)) == before + 1
