@@ -77,7 +77,8 @@ def create_app(
         title="afogait",
         version=__version__,
         description="Gait analysis for ankle-foot-orthosis wearers: REST and FHIR R4. "
-        "Errors are RFC 9457 problem details (application/problem+json).",
+        "Errors are RFC 9457 problem details (application/problem+json) under /api/, and "
+        "FHIR OperationOutcome resources (application/fhir+json) under /fhir/.",
         lifespan=lifespan,
     )
     app.state.settings = settings
