@@ -131,7 +131,8 @@ periodically and plausibly at all three Table 2-7 conditions (E 0.74 / 0.41 / 0.
 ALL_CONDITIONS_LUMPED_PARAMETERS = DEFAULT_LUMPED_PARAMETERS
 """The name of the defaults before they became the defaults (2026-12-24)."""
 PRIOR_LUMPED_PARAMETERS = LumpedParameters(k_112=140.0, k_212=140.0, k_113=20.0, k_213=20.0)
-"""Table 2-2 except k_i12 = 140 N m/rad (the defaults until 2026-12-24): the inverse mode's
+"""Table 2-2 except k_i12 = 140 N m/rad (the defaults until 2026-12-24;
+``docs/examples/lumped_prior.json`` for ``--params``): the inverse mode's
 prior (the lumped half of ``app.model.inverse.prior_vector``, where every session's anchor
 search starts) and the parameters ``afogait synth`` draws its cycles around. Not the forward
 defaults: under them every body of the round trip walks without an AFO in a chained session

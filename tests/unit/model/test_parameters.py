@@ -84,3 +84,14 @@ def test_the_inverse_search_starts_from_the_prior_not_the_forward_defaults() -> 
 
     lumped = dict(zip(LUMPED_NAMES, prior_vector()[N_INITIAL:], strict=True))
     assert lumped == PRIOR_LUMPED_PARAMETERS.to_dict() != DEFAULT_LUMPED_PARAMETERS.to_dict()
+
+
+def test_the_example_parameter_files_are_the_named_sets() -> None:
+    import json
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parents[3] / "docs" / "examples"
+    assert LumpedParameters.from_dict(json.loads(
+        (examples / "lumped_all_conditions.json").read_text())) == DEFAULT_LUMPED_PARAMETERS
+    assert LumpedParameters.from_dict(json.loads(
+        (examples / "lumped_prior.json").read_text())) == PRIOR_LUMPED_PARAMETERS
