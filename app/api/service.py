@@ -624,17 +624,16 @@ def fitted_parameters(
 
 def _with_current_stiffness(
     values: list[float], *, db: Session, principal: Principal,
-    session_id: uuid.UUID | None, baseline: dict[str, Any] | None,
+    session: GaitSession | None, baseline: dict[str, Any] | None,
 ) -> list[float]:
     """The default sweep with the patient's current AFO stiffness among its points (the
-    stiffness of the given session's AFO, else of the session the parameters came from), so
-    the current gait is a computed point, not the nearest neighbour of one."""
+    stiffness of the chosen ``session``'s AFO, else of the session the parameters came from),
+    so the current gait is a computed point, not the nearest neighbour of one."""
     from app.model.cycle import K_AFO_RANGE_NM_PER_DEG  # the science side; imported lazily
 
     current: float | None = None
-    if session_id is not None:
-        session = repo.get_session(db=db, principal=principal, session_id=session_id)
-        afo = session and repo.get_afo(db=db, principal=principal, afo_id=session.afo_id)
+    if session is not None:
+        afo = repo.get_afo(db=db, principal=principal, afo_id=session.afo_id)
         current = afo.stiffness_nm_per_deg if afo else None
     elif baseline is not None:
         current = baseline.get("k_afo_nm_per_deg")
@@ -698,6 +697,7 @@ def create_whatif(
             problems=[replace(p, field=renamed.get(p.field or "", p.field)) for p in exc.problems]
         ) from None
     session_id = data.session_id
+    session = None
     if session_id is not None:
         session = repo.get_session(db=db, principal=principal, session_id=session_id)
         if session is None or session.patient_id != patient.id:
@@ -706,21 +706,20 @@ def create_whatif(
                 "session_id is not a session of this patient",
                 errors=[{"message": "not a session of this patient", "field": "session_id"}],
             )
-    defaults = data.lumped_parameters_basis == "population_defaults"
-    if session_id is not None and not defaults:
-        _check_whatif_session(db=db, principal=principal, session_id=session_id)
-    if defaults:  # asked for explicitly: never the patient's fit
+    if data.lumped_parameters_basis == "population_defaults":  # never the patient's fit
         params, baseline = None, None
         params_source = "model defaults (population defaults requested)"
     else:
+        if session_id is not None:
+            _check_whatif_session(db=db, principal=principal, session_id=session_id)
         params, params_source, baseline = fitted_parameters(
             db=db, principal=principal, patient=patient, session_id=session_id
         )
-    if session_id is not None and params is None and not defaults:
-        raise _no_fitted_parameters(session_id, "an analysis with no feasible cycles")
+        if session_id is not None and params is None:
+            raise _no_fitted_parameters(session_id, "an analysis with no feasible cycles")
     if data.stiffnesses_nm_per_deg is None:
         values = _with_current_stiffness(
-            values, db=db, principal=principal, session_id=session_id, baseline=baseline
+            values, db=db, principal=principal, session=session, baseline=baseline
         )
     adaptation = data.adaptation or ("minimal" if params is not None else "none")
     if adaptation != "minimal" or not (baseline and baseline["targets"]):

@@ -283,3 +283,15 @@ class MockApi:
         doc["recommendation"] = recommend(doc["results"], body["objective"])
         self.whatifs[aid] = doc
         return 202, {"analysis_id": aid, "status": "queued"}
+
+
+def example_clinic(afo_stiffness_nm_per_deg: float) -> tuple[MockApi, dict, list[dict]]:
+    """The browser tests' clinic: Ana (left AFO of the given stiffness, one device, three
+    analysed sessions 5 days apart with step-length SIs 12, 9 and 6.5 %) and Bo (right)."""
+    api = MockApi()
+    ana = api.add_patient("Ana Example", "MRN-001")
+    api.add_patient("Bo Other", "MRN-002", "right")
+    afo = api.add_afo(ana["id"], "Carbon AFO", afo_stiffness_nm_per_deg)
+    device = api.add_device(ana["id"], afo["id"], "IMU-0001")
+    sessions = [api.add_session(device, day, si=si) for day, si in ((0, 12.0), (5, 9.0), (10, 6.5))]
+    return api, ana, sessions

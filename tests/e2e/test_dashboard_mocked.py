@@ -7,20 +7,14 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.e2e.browser import assert_controls_labelled, assert_text_contrast, screenshot
-from tests.e2e.mock_api import MockApi
+from tests.e2e.mock_api import example_clinic
 
 pytestmark = pytest.mark.e2e
 
 
 @pytest.fixture
 def mock_api():
-    api = MockApi()
-    ana = api.add_patient("Ana Example", "MRN-001")
-    api.add_patient("Bo Other", "MRN-002", "right")
-    afo = api.add_afo(ana["id"], "Carbon AFO", 3.4)
-    device = api.add_device(ana["id"], afo["id"], "IMU-0001")
-    for day, si in ((0, 12.0), (5, 9.0), (10, 6.5)):
-        api.add_session(device, day, si=si)
+    api, ana, _ = example_clinic(3.4)
     return api, ana
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import pytest
 from playwright.sync_api import expect
 
-from tests.e2e.mock_api import MockApi
+from tests.e2e.mock_api import MockApi, example_clinic
 from tests.e2e.test_dashboard_mocked import open_dashboard
 
 pytestmark = pytest.mark.e2e
@@ -16,13 +16,7 @@ pytestmark = pytest.mark.e2e
 
 @pytest.fixture
 def mock_api():
-    api = MockApi()
-    ana = api.add_patient("Ana Example", "MRN-001")
-    api.add_patient("Bo Other", "MRN-002", "right")
-    afo = api.add_afo(ana["id"], "Carbon AFO", 1.2)
-    device = api.add_device(ana["id"], afo["id"], "IMU-0001")
-    sessions = [api.add_session(device, day, si=si) for day, si in ((0, 12.0), (5, 9.0), (10, 6.5))]
-    return api, ana, sessions
+    return example_clinic(1.2)
 
 
 def polls(api: MockApi) -> int:

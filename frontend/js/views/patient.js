@@ -1,7 +1,7 @@
 // Patient page: demographics, AFOs, devices, upload, sessions timeline and trends.
 import { api, itemsOf } from '../api.js';
 import { announce, field, h, mount } from '../dom.js';
-import { FEW_CYCLES, K_AFO_MAX, afoText, dateTime, nText, num } from '../format.js';
+import { FEW_CYCLES, K_AFO_MAX, afoText, dateTime, meanSd, nText, num } from '../format.js';
 import { uploadPanel } from './upload.js';
 import { formValues, statusBadge } from './widgets.js';
 
@@ -89,18 +89,14 @@ function deviceSection(patient, afos, devices, reload) {
 }
 
 /** "5.0 ± 1.2", or the mean alone without an SD. */
-function withSd(mean, sd, digits) {
-  return sd === null || sd === undefined ? num(mean, digits) : `${num(mean, digits)} ± ${num(sd, digits)}`;
-}
-
 function trendText(point) {
   const n = point.n_feasible;
   const few = typeof n === 'number' && n < FEW_CYCLES;
   const counts = [` · ${point.n_feasible}/${point.n_cycles} cycles feasible`,
     few && n > 0 ? h('span', { class: 'low-n', 'data-testid': 'trend-n' }, ` (${nText(n)})`) : null];
   if (point.walking_speed_m_s === null || point.walking_speed_m_s === undefined) return counts;
-  return [` · ${withSd(point.walking_speed_m_s, point.walking_speed_m_s_sd, 2)} m/s · SI step ` +
-    `${withSd(point.si_step_length_pct, point.si_step_length_pct_sd, 1)} %`, ...counts];
+  return [` · ${meanSd({ mean: point.walking_speed_m_s, sd: point.walking_speed_m_s_sd }, 2)} m/s · SI step ` +
+    `${meanSd({ mean: point.si_step_length_pct, sd: point.si_step_length_pct_sd }, 1)} %`, ...counts];
 }
 
 /** Sessions by recording date, newest first; those without one after them (newest upload
