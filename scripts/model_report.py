@@ -17,7 +17,11 @@ from app.analysis.whatif import run_whatif
 from app.errors import InputError
 from app.model.anthropometry import anthropometry_from_stature, pilot_subject
 from app.model.cycle import run_forward
-from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, ModelOptions
+from app.model.parameters import (
+    DEFAULT_LUMPED_PARAMETERS,
+    ModelOptions,
+    default_lumped_parameters,
+)
 from app.model.search import fast_search
 from app.model.sensitivity import run_sensitivity_grid, sensitivity_table
 from app.model.state import initial_state_front_leg_straight
@@ -30,9 +34,10 @@ TABLE_2_7 = {  # seed predicted states (front hip, back hip, back knee, rates), 
 
 
 def grid_summary(a, k_afo: float, side: str) -> dict:
-    """Table 2-6 of the sensitivity grid (``app.model.sensitivity.sensitivity_table``)."""
+    """Table 2-6 of the sensitivity grid (``app.model.sensitivity.sensitivity_table``), under
+    the body's defaults (the pilot's own; scaled by dynamic similarity for another body)."""
     t = time.perf_counter()
-    run = run_sensitivity_grid(a, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k_afo,
+    run = run_sensitivity_grid(a, default_lumped_parameters(a), k_afo_nm_per_deg=k_afo,
                                afo_side=side, options=ModelOptions())
     return {**sensitivity_table(run), "seconds": time.perf_counter() - t}
 

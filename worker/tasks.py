@@ -407,12 +407,13 @@ def _calibrate(params: dict[str, Any]) -> dict[str, Any]:
     from it."""
     from app.analysis.session import subject_anthropometry
     from app.analysis.whatif import calibrate_to_session
-    from app.model.parameters import LumpedParameters
+    from app.model.parameters import lumped_parameters_for
 
     baseline = params["session_baseline"]
+    anthropometry = subject_anthropometry(params["subject"])
     return calibrate_to_session(
-        subject_anthropometry(params["subject"]),
-        LumpedParameters.from_dict(params.get("lumped_parameters") or {}),
+        anthropometry,
+        lumped_parameters_for(anthropometry, params.get("lumped_parameters")),
         k_afo_nm_per_deg=float(baseline["k_afo_nm_per_deg"]),
         afo_side=params["afo_side"],
         targets=dict(baseline["targets"]),
@@ -424,7 +425,7 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
     from app.analysis.session import subject_anthropometry
     from app.analysis.whatif import calibrated_start
     from app.analysis.whatif import whatif_point as predict
-    from app.model.parameters import LumpedParameters
+    from app.model.parameters import lumped_parameters_for
 
     aid = uuid.UUID(analysis_id)
     with _db() as db:
@@ -446,7 +447,7 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
         if calibration:  # from the patient's calibrated gait, its parameters the reference
             lumped, seed = calibrated_start(calibration)
         else:
-            lumped = LumpedParameters.from_dict(params.get("lumped_parameters") or {})
+            lumped = lumped_parameters_for(anthropometry, params.get("lumped_parameters"))
         doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"],
                       adaptation=params.get("adaptation", "none"), seed_state=seed)
     except SoftTimeLimitExceeded:

@@ -25,7 +25,7 @@ import numpy as np
 from app.errors import InputError
 from app.model.anthropometry import Anthropometry
 from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward
-from app.model.parameters import LumpedParameters, ModelOptions
+from app.model.parameters import LumpedParameters, ModelOptions, default_lumped_parameters
 from app.model.search import (
     FAST_EVALUATIONS,
     PERIODIC_E_MAX,
@@ -322,8 +322,9 @@ def run_whatif(
 
     ``calibration`` (:func:`calibrate_to_session`'s document): every point starts from the
     patient's calibrated periodic gait (its state the warm start, its lumped parameters the
-    reference of a minimal adaptation), as the worker's points do; the document carries it."""
-    params = params or LumpedParameters()
+    reference of a minimal adaptation), as the worker's points do; the document carries it.
+    ``params`` None: the body's defaults (:func:`default_lumped_parameters`)."""
+    params = params or default_lumped_parameters(anthropometry)
     values, w = validate_request(k_afo_values, objective, afo_side, weights, adaptation)
     results: list[dict[str, Any]] = []
     seed = None

@@ -771,7 +771,7 @@ def run_simulation(parameters: dict[str, Any]) -> dict[str, Any]:
     """The ``afogait simulate --json`` document of a validated request (its ``model_dump``)."""
     from app.model.anthropometry import anthropometry_from_stature
     from app.model.cycle import simulate
-    from app.model.parameters import LumpedParameters
+    from app.model.parameters import lumped_parameters_for
 
     anthropometry = anthropometry_from_stature(
         parameters["stature_m"], parameters["mass_kg"], parameters["sex"]
@@ -779,7 +779,7 @@ def run_simulation(parameters: dict[str, Any]) -> dict[str, Any]:
     initial = parameters.get("initial_state")
     result = simulate(
         anthropometry,
-        LumpedParameters.from_dict(parameters.get("params") or {}),
+        lumped_parameters_for(anthropometry, parameters.get("params")),
         k_afo_nm_per_deg=parameters["k_afo_nm_per_deg"],
         afo_side=parameters["afo_side"],
         start_side=parameters["start_side"],

@@ -36,7 +36,11 @@ def add_subject_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-side", default="right", choices=("left", "right"),
                    help="leg whose toe-off starts the cycle (default right, as seed Ch. 2)")
     p.add_argument("--params", metavar="FILE.json",
-                   help="lumped parameters by Table 3-1 name; missing keys keep defaults")
+                   help="lumped parameters by Table 3-1 name; missing keys keep the body's "
+                   "defaults")
+    p.add_argument("--lumped-scaling", default="similarity", choices=("similarity", "none"),
+                   help="how the default lumped parameters follow the body: scaled from the "
+                   "pilot's by dynamic similarity (default), or the pilot's for every body")
     p.add_argument("--options", metavar="FILE.json",
                    help="model options (app.model.parameters.ModelOptions fields)")
     p.add_argument("--anthropometry", metavar="FILE.json",
@@ -48,7 +52,7 @@ def add_subject_arguments(p: argparse.ArgumentParser) -> None:
 def load_subject(args: argparse.Namespace):
     """(Anthropometry, LumpedParameters, ModelOptions) from the parsed arguments."""
     from app.model.anthropometry import anthropometry_from_stature
-    from app.model.parameters import LumpedParameters, ModelOptions
+    from app.model.parameters import ModelOptions, lumped_parameters_for
 
     if args.anthropometry:
         from app.model.anthropometry import Anthropometry
@@ -60,8 +64,10 @@ def load_subject(args: argparse.Namespace):
         anthro = Anthropometry.from_dict(doc)
     else:
         anthro = anthropometry_from_stature(args.stature, args.mass, args.sex)
-    params = LumpedParameters.from_dict(_read_json(args.params, "params")) if args.params \
-        else LumpedParameters()
+    params = lumped_parameters_for(
+        anthro, _read_json(args.params, "params") if args.params else None,
+        scaling=args.lumped_scaling,
+    )
     options = ModelOptions.from_dict(_read_json(args.options, "options")) if args.options \
         else ModelOptions()
     return anthro, params, options

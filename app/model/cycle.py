@@ -17,7 +17,7 @@ from app.errors import InputError
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import Anthropometry
 from app.model.gait import error_vectors, global_error, symmetry_index_pct, walking_speed_m_s
-from app.model.parameters import LumpedParameters, ModelOptions
+from app.model.parameters import LumpedParameters, ModelOptions, default_lumped_parameters
 from app.model.params_vector import parameter_vector
 from app.model.state import InitialState, complete_state, initial_state_front_leg_straight
 
@@ -211,8 +211,9 @@ def simulate(
     """One gait cycle from ``start_side``'s toe-off (seed Fig. 2-3), never raising for a gait
     that does not complete (status "incomplete" with phase and reason).
 
+    ``params`` None: the body's defaults (:func:`default_lumped_parameters`);
     ``initial_state`` None: the periodic-state search of :mod:`app.model.search`."""
-    params = params or LumpedParameters()
+    params = params or default_lumped_parameters(anthropometry)
     options = options or ModelOptions()
     k = validate_common(k_afo_nm_per_deg, afo_side, start_side)
     try:

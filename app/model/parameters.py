@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any
+from typing import Any, Protocol
 
 from app.errors import InputError
 
@@ -34,10 +34,13 @@ LUMPED_NAMES = (
     "k_213",
     "k_223",
 )
-LUMPED_RANGE = (0.0, 400.0)
-"""Accepted range of every lumped parameter (k in the lumped unit, r in N m/kg); 400 since
-2026-12-13 (was 200), twice the double-stance hip of :data:`ALL_CONDITIONS_LUMPED_PARAMETERS`,
-so that its per-cycle variations (``afogait synth``) and the inverse mode's steps stay valid."""
+LUMPED_RANGE = (0.0, 2500.0)
+"""Accepted range of every lumped parameter (k in the lumped unit, r in N m/kg). 2500 since
+2026-12-24 (400 since 2026-12-13, 200 before): 2.5 times the body-scaled default
+double-stance hip of the heaviest, tallest body accepted (250 kg, 2.3 m: about 1,000 N m/rad,
+:func:`default_lumped_parameters`), so that a what-if's minimal adaptation around it (up to
+2.1 times, ``app.model.search.ADAPT_MAX_UNITS``) stays valid; the inverse mode's box is far
+inside it (``app.model.inverse``)."""
 
 
 CALIBRATED_K_I12 = 200.0
@@ -73,10 +76,12 @@ class LumpedParameters:
     k_223: float = 8.0
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any] | None) -> LumpedParameters:
-        """Missing keys keep their defaults; unknown keys and bad values raise InputError."""
+    def from_dict(cls, d: dict[str, Any] | None,
+                  defaults: LumpedParameters | None = None) -> LumpedParameters:
+        """Missing keys keep their defaults (``defaults``, else the class defaults); unknown
+        keys and bad values raise InputError."""
         if d is None:
-            return cls()
+            return defaults or cls()
         if not isinstance(d, dict):
             raise InputError("lumped parameters must be a JSON object", field="params")
         unknown = sorted(set(d) - set(LUMPED_NAMES))
@@ -100,7 +105,7 @@ class LumpedParameters:
                     f"{value!r} is outside the allowed range [{lo:g}, {hi:g}]", field=name
                 )
             values[name] = x
-        return cls(**values)
+        return replace(defaults, **values) if defaults is not None else cls(**values)
 
     def to_dict(self) -> dict[str, float]:
         """The ten parameters by their Table 3-1 names."""
@@ -127,7 +132,8 @@ both sides (``docs/examples/lumped_all_conditions.json`` for ``--params``): the 
 periodically and plausibly at all three Table 2-7 conditions (E 0.74 / 0.41 / 0.96 at 0 / 3.4 /
 6.9 N m/deg) with the seed's AFO trend, 91 % of the pilot grid's completions are plausible, and
 11 of 15 body-condition pairs measured are periodic (8 under :data:`PRIOR_LUMPED_PARAMETERS`)
-(docs/model.md 4, "Calibrated defaults")."""
+(docs/model.md 4, "Calibrated defaults"). The pilot's numbers: other bodies get them scaled by
+:func:`default_lumped_parameters`."""
 ALL_CONDITIONS_LUMPED_PARAMETERS = DEFAULT_LUMPED_PARAMETERS
 """The name of the defaults before they became the defaults (2026-12-24)."""
 PRIOR_LUMPED_PARAMETERS = LumpedParameters(k_112=140.0, k_212=140.0, k_113=20.0, k_213=20.0)
@@ -141,6 +147,57 @@ to chain, and the round trip regressed when both roles took the defaults: docs/m
 the pilot's AFO gaits are not periodic (E 4.74 / 12.65 at 3.4 / 6.9 N m/deg)."""
 TABLE_2_2_LUMPED_PARAMETERS = LumpedParameters(k_112=20.0, k_212=20.0, k_113=20.0, k_213=20.0)
 """The seed's Table 2-2 values, for comparison and the seed-structure switch."""
+
+REFERENCE_BODY_MASS_KG = 68.4
+"""Body mass of the body the forward defaults were calibrated on: the pilot of Table 2-1."""
+REFERENCE_LEG_LENGTH_M = 0.41 + 0.40 + 0.07
+"""The pilot's leg, hip to ground (upper leg + lower leg + ankle height, Table 2-1), m."""
+LUMPED_SCALINGS = ("similarity", "none")
+"""How the forward defaults follow the body (:func:`default_lumped_parameters`)."""
+
+
+class _Body(Protocol):
+    body_mass_kg: float
+    upper_leg_m: float
+    lower_leg_m: float
+    ankle_height_m: float
+
+
+def default_lumped_parameters(body: _Body, scaling: str = "similarity") -> LumpedParameters:
+    """The forward mode's default lumped parameters for ``body`` (an ``Anthropometry``).
+
+    ``"similarity"`` (the default since 2026-12-24): :data:`DEFAULT_LUMPED_PARAMETERS`, which
+    were calibrated on the pilot, scaled to the body by dynamic similarity. Gravity's torque
+    on a link scales as m g L, so springs that keep the pilot's motion for a body with m times
+    the mass and L times the leg scale as m L (k_ijp, N m/rad) and the push-off torque
+    r_i32 M0 too, i.e. r_i32 (N m/kg) as L. A body that is the pilot scaled by (lambda, mu)
+    then walks the pilot's joint angles on a time axis stretched by sqrt(lambda)
+    (``tests/unit/model/test_body_scaling.py``). The pilot gets the defaults exactly.
+    ``"none"``: the same numbers for every body, as the seed applied Table 2-2 (docs/model.md
+    4, "Body-size scaling of the defaults").
+
+    Derivation note: the seed gives one set (Table 2-2) and fits a set per cycle in the inverse
+    mode; the scaling is afogait's, for the forward mode's defaults only (the inverse prior
+    :data:`PRIOR_LUMPED_PARAMETERS` is not scaled)."""
+    if scaling not in LUMPED_SCALINGS:
+        raise InputError(f"{scaling!r} is not one of {', '.join(LUMPED_SCALINGS)}",
+                         field="lumped_scaling")
+    if scaling == "none":
+        return DEFAULT_LUMPED_PARAMETERS
+    length = (body.upper_leg_m + body.lower_leg_m + body.ankle_height_m) / REFERENCE_LEG_LENGTH_M
+    torque = body.body_mass_kg / REFERENCE_BODY_MASS_KG * length
+    return LumpedParameters(**{
+        name: value * (length if name.startswith("r") else torque)
+        for name, value in DEFAULT_LUMPED_PARAMETERS.to_dict().items()
+    })
+
+
+def lumped_parameters_for(body: _Body, values: dict[str, Any] | None = None, *,
+                          scaling: str = "similarity") -> LumpedParameters:
+    """``values`` (Table 3-1 names, as ``--params`` or an API request gives them) over the
+    body's defaults (:func:`default_lumped_parameters`): a missing key keeps the body's
+    default."""
+    return LumpedParameters.from_dict(values, defaults=default_lumped_parameters(body, scaling))
 
 
 @dataclass(frozen=True)

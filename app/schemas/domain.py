@@ -194,7 +194,8 @@ class WhatifCreate(InputModel):
         default="session",
         description="session: the fitted lumped parameters of session_id (or of the latest "
         "session with feasible cycles); population_defaults: the model's default lumped "
-        "parameters, asked for explicitly (e.g. for a session without feasible cycles, whose "
+        "parameters scaled to the patient's mass and leg length (dynamic similarity), asked "
+        "for explicitly (e.g. for a session without feasible cycles, whose "
         "AFO stiffness still joins the default sweep)",
     )
     adaptation: Literal["none", "minimal"] | None = Field(
@@ -232,8 +233,9 @@ class SimulateRequest(InputModel):
     start_side: Literal["left", "right"] = "right"
     params: Annotated[
         dict[Annotated[str, Field(max_length=16)], Number],
-        Field(max_length=10, description="lumped parameters (Table 2-2 names); default: the "
-              "model's calibrated defaults"),
+        Field(max_length=10, description="lumped parameters (Table 3-1 names); a missing "
+              "one keeps the model's calibrated default, scaled to the body's mass and leg "
+              "length (dynamic similarity)"),
     ] | None = None
     output_dt_s: Annotated[Number, Field(ge=0.001, le=0.1)] = 0.005
     initial_state: InitialStateIn | None = Field(

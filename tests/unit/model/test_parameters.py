@@ -52,7 +52,7 @@ def test_bad_value_is_rejected_with_range(value) -> None:
     with pytest.raises(InputError) as exc:
         LumpedParameters.from_dict({"r_132": value})
     assert exc.value.problems[0].field == "r_132"
-    assert "[0, 400]" in str(exc.value)
+    assert "[0, 2500]" in str(exc.value)
 
 
 def test_options_reject_unknown_names_and_choices() -> None:

@@ -1,0 +1,139 @@
+"""The forward defaults follow the body by dynamic similarity (docs/model.md 4, "Body-size
+scaling of the defaults"): k_ijp scale as m L, r_i32 as L, from the pilot they were calibrated on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from app.errors import InputError
+from app.model.anthropometry import Anthropometry, anthropometry_from_stature, pilot_subject
+from app.model.cycle import run_forward, simulate
+from app.model.parameters import (
+    DEFAULT_LUMPED_PARAMETERS,
+    LUMPED_NAMES,
+    ModelOptions,
+    default_lumped_parameters,
+    lumped_parameters_for,
+)
+from app.model.search import fast_search
+from app.model.state import complete_state
+
+PILOT = pilot_subject()
+
+
+def similar_body(length_factor: float, mass_factor: float) -> Anthropometry:
+    """The pilot with every length times ``length_factor`` and every mass times ``mass_factor``."""
+    lam, mu = length_factor, mass_factor
+    return Anthropometry.from_measured(
+        stature_m=PILOT.stature_m * lam, body_mass_kg=PILOT.body_mass_kg * mu, sex="male",
+        upper_leg_m=PILOT.upper_leg_m * lam, lower_leg_m=PILOT.lower_leg_m * lam,
+        ankle_height_m=PILOT.ankle_height_m * lam, heel_length_m=PILOT.heel_length_m * lam,
+        forefoot_m=PILOT.forefoot_m * lam, midfoot_m=PILOT.midfoot_m * lam,
+        upper_leg_kg=PILOT.upper_leg_kg * mu, lower_leg_kg=PILOT.lower_leg_kg * mu,
+        foot_kg=PILOT.foot_kg * mu, upper_body_kg=PILOT.upper_body_kg * mu,
+    )
+
+
+def test_the_pilot_gets_the_calibrated_defaults_exactly() -> None:
+    assert default_lumped_parameters(PILOT) == DEFAULT_LUMPED_PARAMETERS
+
+
+def test_springs_scale_with_mass_times_leg_and_push_off_per_kg_with_leg() -> None:
+    body = similar_body(1.1, 1.5)
+    scaled = default_lumped_parameters(body).to_dict()
+    for name, value in DEFAULT_LUMPED_PARAMETERS.to_dict().items():
+        factor = 1.1 if name.startswith("r") else 1.1 * 1.5
+        assert scaled[name] == pytest.approx(value * factor, rel=1e-12), name
+
+
+def test_a_lighter_shorter_body_gets_weaker_springs() -> None:
+    small = default_lumped_parameters(anthropometry_from_stature(1.55, 48.0, "female"))
+    assert small.k_112 < DEFAULT_LUMPED_PARAMETERS.k_112
+    assert small.r_132 < DEFAULT_LUMPED_PARAMETERS.r_132
+
+
+def test_the_largest_accepted_body_keeps_its_defaults_and_their_adaptation_in_range() -> None:
+    from app.model.parameters import LUMPED_RANGE
+    from app.model.search import ADAPT_MAX_UNITS, ADAPT_SCALE
+
+    largest = default_lumped_parameters(anthropometry_from_stature(2.3, 250.0, "male"))
+    assert max(largest.to_dict().values()) * math.exp(ADAPT_MAX_UNITS * ADAPT_SCALE) <= (
+        LUMPED_RANGE[1])
+
+
+def test_scaling_none_gives_every_body_the_pilot_numbers() -> None:
+    body = anthropometry_from_stature(1.90, 95.0, "male")
+    assert default_lumped_parameters(body, "none") == DEFAULT_LUMPED_PARAMETERS
+
+
+def test_an_unknown_scaling_is_rejected_by_name() -> None:
+    with pytest.raises(InputError) as err:
+        default_lumped_parameters(PILOT, "per_kg")
+    assert err.value.problems[0].field == "lumped_scaling"
+
+
+def test_given_values_win_and_missing_keys_keep_the_bodys_defaults() -> None:
+    body = anthropometry_from_stature(1.62, 56.0, "female")
+    params = lumped_parameters_for(body, {"k_112": 150.0, "r_232": 1.2})
+    body_defaults = default_lumped_parameters(body).to_dict()
+    for name in LUMPED_NAMES:
+        expected = {"k_112": 150.0, "r_232": 1.2}.get(name, body_defaults[name])
+        assert getattr(params, name) == expected, name
+    assert lumped_parameters_for(body, None) == default_lumped_parameters(body)
+
+
+def test_simulate_without_parameters_uses_the_bodys_defaults() -> None:
+    body = anthropometry_from_stature(1.62, 56.0, "female")
+    found = fast_search(body, default_lumped_parameters(body), max_evaluations=0)
+    result = simulate(body, initial_state=found.initial_state)
+    assert result.to_dict(include_trajectory=False)["lumped_parameters"] == (
+        default_lumped_parameters(body).to_dict())
+
+
+def test_a_similar_body_with_scaled_defaults_walks_the_pilots_gait_on_a_stretched_clock() -> None:
+    """Dynamic similarity: lengths x lambda, masses x mu, torques x mu lambda make the equations
+    of motion those of the pilot in the time t / sqrt(lambda). The model's own dimensional
+    constants (knee stop, step size, Baumgarte rate, phase-time cap) are scaled alike here, so
+    the two passes must agree to the event locator's tolerance.
+
+    With the plastic heel-strike map (kinetic-energy metric). The default continuity map
+    measures the rate change in one Euclidean norm over the hip's velocity (m/s) and the
+    segments' rates (rad/s), which no change of scale leaves alone: under it the pilot's first
+    double stance ends 0.4 % (3.7 ms) earlier than similarity predicts (docs/model.md 4)."""
+    lam, mu = 1.12, 1.35
+    clock = math.sqrt(lam)
+    base = ModelOptions(impact="plastic")
+    options = replace(
+        base,
+        knee_stop_k_nm_per_rad=base.knee_stop_k_nm_per_rad * mu * lam,
+        knee_stop_c_nms_per_rad=base.knee_stop_c_nms_per_rad * mu * lam * clock,
+        dt_s=base.dt_s * clock,
+        baumgarte_per_s=base.baumgarte_per_s / clock,
+        max_phase_time_s=base.max_phase_time_s * clock,
+    )
+    body = similar_body(lam, mu)
+    found = fast_search(PILOT, DEFAULT_LUMPED_PARAMETERS, options=base)
+    pilot_state = found.initial_state.to_dict()
+    pilot = run_forward(PILOT, DEFAULT_LUMPED_PARAMETERS, found.initial_state,
+                        k_afo_nm_per_deg=0.0, afo_side="none", output_dt_s=0.005, options=base)
+    state = complete_state(body, list(pilot_state["theta_deg"]),
+                           [v / clock for v in pilot_state["thetadot_deg_s"]])
+    scaled = run_forward(body, default_lumped_parameters(body), state, k_afo_nm_per_deg=0.0,
+                         afo_side="none", output_dt_s=0.005 * clock, options=options)
+
+    assert pilot.status == scaled.status == "complete"
+    np.testing.assert_allclose(np.array(scaled.events_s, dtype=float),
+                               np.array(pilot.events_s, dtype=float) * clock, atol=1e-6)
+    n = min(len(pilot.theta_deg), len(scaled.theta_deg))
+    np.testing.assert_allclose(scaled.theta_deg[:n], pilot.theta_deg[:n], atol=1e-3)
+    for side in ("left", "right"):
+        assert scaled.gait[f"step_length_{side}_m"] == pytest.approx(
+            pilot.gait[f"step_length_{side}_m"] * lam, rel=1e-5)
+    assert scaled.gait["walking_speed_m_s"] == pytest.approx(
+        pilot.gait["walking_speed_m_s"] * clock, rel=1e-5)
+    assert scaled.gait["energy_j"] == pytest.approx(pilot.gait["energy_j"] * mu * lam, rel=1e-5)
