@@ -47,7 +47,8 @@ P_K = 20  # side s (0 left, 1 right): P_K + 5*s + (0 k_s12, 1 k_s22, 2 r_s32, 3 
 P_KAFO = 30  # + side, N m/rad
 P_STOPK, P_STOPC, P_KNEEREST, P_FADE, P_TAU = 32, 33, 34, 35, 36
 P_HEELROCKER, P_PLASTIC, P_HIPBETWEEN, P_MAXLEG, P_MAXT, P_DT, P_BAUM = 37, 38, 39, 40, 41, 42, 43
-NP = 51
+P_CONTHIPW = 51  # continuity map: weight (1/m^2) of the hip's velocity; 1/leg^2 = leg lengths/s
+NP = 52
 
 # ---- phase configuration C --------------------------------------------------------------
 C_TYPE, C_ST, C_MODE, C_PX, C_PY, C_THK, C_THA, C_TX, C_TY, C_BFLAT, C_A0, C_AD0, C_T0 = range(13)

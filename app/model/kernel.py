@@ -66,6 +66,7 @@ from app.model.dynamics import (
     P_BC,
     P_BHL,
     P_BT,
+    P_CONTHIPW,
     P_DT,
     P_FADE,
     P_G,
@@ -298,7 +299,9 @@ def full_impact(P, q8, qd8, Cn, plastic, out):
 
     plastic: qd+ minimises the kinetic-energy distance to qd- subject to J qd+ = b (a
     perfectly plastic impact; the momentum change is the contact impulse). Otherwise the
-    Euclidean distance of the rates (joint-rate continuity as far as the contacts allow)."""
+    Euclidean distance of the rates (joint-rate continuity as far as the contacts allow), the
+    hip's velocity weighted by P_CONTHIPW (1 / leg length^2 by default, so that every term is
+    in 1/s^2)."""
     tidx, ta, tcb, tsb, tn, base, bm, bI, bw = full_tables(P)
     M = np.empty((8, 8))
     h = np.empty(8)
@@ -358,8 +361,8 @@ def full_impact(P, q8, qd8, Cn, plastic, out):
         for j in range(8):
             if plastic:
                 A[i, j] = M[i, j]
-            elif i == j:
-                A[i, j] = 1.0
+            elif i == j:  # the hip's velocity (i < 2) weighted to 1/s like the rates
+                A[i, j] = 1.0 if i >= 2 else P[P_CONTHIPW]
     for i in range(8):
         s_ = 0.0
         for j in range(8):

@@ -247,6 +247,14 @@ class ModelOptions:
     contact constraints) or "continuity" (joint rates kept, only constraint-violating rates
     removed: the seed's continuity assumption Eq. 2-11 as far as the constraints allow; the
     default since 2026-12-13, under which the pilot's no-AFO gait is periodic)."""
+    continuity_hip_metric: str = "metres"
+    """How the continuity map (``impact="continuity"``) weighs the hip's velocity change
+    against the segments' rate changes in the one norm it minimises. "metres" (the default, as
+    the map always was): the hip's velocity in m/s added to rates in rad/s, so the map depends
+    on the unit of length and differs for a body of another size. "leg_lengths": the hip's
+    velocity in leg lengths per second (hip to ground), the norm in 1/s throughout and the map
+    the same for a dynamically similar body; measured, not yet the default (docs/model.md 3,
+    "Events and transitions")."""
     heel_strike_guard: str = "past_stance_ankle"
     """When a swing foot reaching the ground counts as a heel strike. "past_stance_ankle"
     (default, the prototype's "after mid-swing"): once the swing ankle is ahead of the stance
@@ -282,6 +290,7 @@ class ModelOptions:
             "lumped_unit": ("nm_per_rad", "nm_per_deg"),
             "heel_strike": ("heel_rocker", "foot_flat"),
             "impact": ("plastic", "continuity"),
+            "continuity_hip_metric": ("leg_lengths", "metres"),
             "afo_landing": ("instant", "energy_balanced"),
             "heel_strike_guard": ("past_stance_ankle", "ahead_of_hip"),
             "hip_torque": ("world", "between_legs"),

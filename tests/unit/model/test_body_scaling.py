@@ -39,6 +39,21 @@ def similar_body(length_factor: float, mass_factor: float) -> Anthropometry:
     )
 
 
+def similar_options(base: ModelOptions, lam: float, mu: float) -> ModelOptions:
+    """``base`` with the model's own dimensional constants scaled as similarity asks: the knee
+    stop's spring as a torque (mu lambda) and its damper as torque x time, the integrator step,
+    the phase-time cap and the Baumgarte rate on the stretched clock sqrt(lambda)."""
+    clock = math.sqrt(lam)
+    return replace(
+        base,
+        knee_stop_k_nm_per_rad=base.knee_stop_k_nm_per_rad * mu * lam,
+        knee_stop_c_nms_per_rad=base.knee_stop_c_nms_per_rad * mu * lam * clock,
+        dt_s=base.dt_s * clock,
+        baumgarte_per_s=base.baumgarte_per_s / clock,
+        max_phase_time_s=base.max_phase_time_s * clock,
+    )
+
+
 def test_the_pilot_gets_the_calibrated_defaults_exactly() -> None:
     assert default_lumped_parameters(PILOT) == DEFAULT_LUMPED_PARAMETERS
 
@@ -71,6 +86,26 @@ def test_scaling_none_gives_every_body_the_pilot_numbers() -> None:
     assert default_lumped_parameters(body, "none") == DEFAULT_LUMPED_PARAMETERS
 
 
+def test_the_default_continuity_map_in_metres_is_not_the_same_for_a_similar_body() -> None:
+    """The default continuity map adds the hip's m/s to the rates' rad/s: a similar body's
+    first double stance then ends off the stretched pilot's clock (by 3.7 ms for these factors;
+    docs/model.md 3, "Events and transitions")."""
+    lam, mu = 1.12, 1.35
+    clock = math.sqrt(lam)
+    base = ModelOptions(continuity_hip_metric="metres")
+    options = similar_options(base, lam, mu)
+    body = similar_body(lam, mu)
+    found = fast_search(PILOT, DEFAULT_LUMPED_PARAMETERS, options=base)
+    state = found.initial_state.to_dict()
+    pilot = run_forward(PILOT, DEFAULT_LUMPED_PARAMETERS, found.initial_state,
+                        k_afo_nm_per_deg=0.0, afo_side="none", options=base)
+    scaled = run_forward(body, default_lumped_parameters(body),
+                         complete_state(body, list(state["theta_deg"]),
+                                        [v / clock for v in state["thetadot_deg_s"]]),
+                         k_afo_nm_per_deg=0.0, afo_side="none", options=options)
+    assert abs(scaled.events_s[2] - pilot.events_s[2] * clock) > 1e-3
+
+
 def test_an_unknown_scaling_is_rejected_by_name() -> None:
     with pytest.raises(InputError) as err:
         default_lumped_parameters(PILOT, "per_kg")
@@ -95,27 +130,22 @@ def test_simulate_without_parameters_uses_the_bodys_defaults() -> None:
         default_lumped_parameters(body).to_dict())
 
 
-def test_a_similar_body_with_scaled_defaults_walks_the_pilots_gait_on_a_stretched_clock() -> None:
+@pytest.mark.parametrize("map_options", [{"impact": "plastic"},
+                                         {"continuity_hip_metric": "leg_lengths"}],
+                         ids=["plastic", "continuity_in_leg_lengths"])
+def test_a_similar_body_with_scaled_defaults_walks_the_pilots_gait_on_a_stretched_clock(
+    map_options: dict[str, str],
+) -> None:
     """Dynamic similarity: lengths x lambda, masses x mu, torques x mu lambda make the equations
     of motion those of the pilot in the time t / sqrt(lambda). The model's own dimensional
     constants (knee stop, step size, Baumgarte rate, phase-time cap) are scaled alike here, so
-    the two passes must agree to the event locator's tolerance.
-
-    With the plastic heel-strike map (kinetic-energy metric). The default continuity map
-    measures the rate change in one Euclidean norm over the hip's velocity (m/s) and the
-    segments' rates (rad/s), which no change of scale leaves alone: under it the pilot's first
-    double stance ends 0.4 % (3.7 ms) earlier than similarity predicts (docs/model.md 4)."""
+    the two passes must agree to the event locator's tolerance: under the plastic heel-strike
+    map, and under the continuity map when it measures the hip's velocity in leg lengths per
+    second (not the default: see the next test)."""
     lam, mu = 1.12, 1.35
     clock = math.sqrt(lam)
-    base = ModelOptions(impact="plastic")
-    options = replace(
-        base,
-        knee_stop_k_nm_per_rad=base.knee_stop_k_nm_per_rad * mu * lam,
-        knee_stop_c_nms_per_rad=base.knee_stop_c_nms_per_rad * mu * lam * clock,
-        dt_s=base.dt_s * clock,
-        baumgarte_per_s=base.baumgarte_per_s / clock,
-        max_phase_time_s=base.max_phase_time_s * clock,
-    )
+    base = ModelOptions(**map_options)
+    options = similar_options(base, lam, mu)
     body = similar_body(lam, mu)
     found = fast_search(PILOT, DEFAULT_LUMPED_PARAMETERS, options=base)
     pilot_state = found.initial_state.to_dict()
