@@ -35,6 +35,7 @@ from app.security.principal import SCOPE_API_READ, SCOPE_FHIR_READ, Principal
 
 T = TypeVar("T")
 M = TypeVar("M", bound=BaseModel)
+P = TypeVar("P", bound=repo.PatientModel)
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,8 @@ PageDep = Annotated[PageQuery, Depends(page_query)]
 
 def page(model: type[M], rows: Sequence[Any], *, total: int, query: PageQuery) -> Page[M]:
     """One page of ``rows`` (ORM rows or dicts) as ``model`` items."""
+    # a generic parametrised at run time (pydantic builds Page[model]); mypy reads ``model``
+    # as a variable, not a type
     return Page[model](  # type: ignore[valid-type]
         items=[model.model_validate(r) for r in rows],
         total=total,
@@ -100,8 +103,8 @@ class ReadContext:
         return self.found(lookup(db=self.db, principal=self.principal, **key), what)
 
     def get_audited(
-        self, model: type[T], row_id: uuid.UUID, what: str, *, audit_as: str, own: bool
-    ) -> T:
+        self, model: type[P], row_id: uuid.UUID, what: str, *, audit_as: str, own: bool
+    ) -> P:
         """The caller's row of ``model`` with ``row_id`` or 404, its read audited as
         ``audit_as`` about the row's patient (``resource_id`` the row itself when ``own``),
         in one statement on PostgreSQL (:func:`app.db.repository.get_audited`)."""

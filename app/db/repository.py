@@ -11,7 +11,7 @@ import uuid
 from collections.abc import Sequence
 from datetime import datetime
 from functools import lru_cache
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast, get_args
 
 import sqlalchemy as sa
 from sqlalchemy.orm import Session, aliased
@@ -21,6 +21,7 @@ from app.db.models import (
     Analysis,
     ApiClient,
     AuditEvent,
+    Base,
     CycleResult,
     Device,
     GaitSession,
@@ -33,27 +34,26 @@ from app.db.models import (
 )
 from app.security.principal import Principal
 
-M = TypeVar("M")
+TenantModel = (
+    Patient | Afo | Device | GaitSession | Analysis | CycleResult | SessionSummary
+    | WhatifPrediction
+)  # fmt: skip
+"""The tenant data models (each row has ``id`` and ``organisation_id``)."""
+TENANT_MODELS: tuple[type[TenantModel], ...] = get_args(TenantModel)
+PatientModel = Patient | Afo | Device | GaitSession | Analysis
+"""The tenant models whose rows name a patient (the patient itself, or ``patient_id``)."""
 
-TENANT_MODELS = (
-    Patient,
-    Afo,
-    Device,
-    GaitSession,
-    Analysis,
-    CycleResult,
-    SessionSummary,
-    WhatifPrediction,
-)
+M = TypeVar("M", bound=TenantModel)
+P = TypeVar("P", bound=PatientModel)
 
 
-def readable(principal: Principal, model: type[M]) -> sa.Select[tuple[M]]:
+def readable(principal: Principal, model: type[M]) -> sa.Select[M]:
     """``SELECT model`` restricted to what ``principal`` may read. Devices read nothing; EHR
     clients read no simulation jobs (analyses of kind ``simulate``)."""
     return _readable(principal.kind, principal.organisation_id, model)
 
 
-def _readable(kind: str, organisation_id: Any, model: type[M]) -> sa.Select[tuple[M]]:
+def _readable(kind: str, organisation_id: Any, model: type[M]) -> sa.Select[M]:
     """:func:`readable` for a caller of ``kind`` in ``organisation_id`` (a value, or a bind
     parameter in a statement built once and run with each caller's organisation)."""
     if model not in TENANT_MODELS:
@@ -61,7 +61,7 @@ def _readable(kind: str, organisation_id: Any, model: type[M]) -> sa.Select[tupl
     stmt = sa.select(model)
     if kind == "device":
         return stmt.where(sa.false())
-    stmt = stmt.where(model.organisation_id == organisation_id)  # type: ignore[attr-defined]
+    stmt = stmt.where(model.organisation_id == organisation_id)
     if model is Analysis and kind == "client":
         # a simulation job is a clinician's work item, not a patient result: EHR clients do
         # not see it at all (404 like any id they may not read)
@@ -77,7 +77,7 @@ def count(*, db: Session, stmt: sa.Select[Any]) -> int:
 def paginate(
     *,
     db: Session,
-    stmt: sa.Select[tuple[M]],
+    stmt: sa.Select[M],
     order_by: Sequence[Any],
     limit: int,
     offset: int,
@@ -128,11 +128,11 @@ def get_audited(
     *,
     db: Session,
     principal: Principal,
-    model: type[M],
+    model: type[P],
     row_id: uuid.UUID,
     event: AuditEvent,
     resource_is_row: bool,
-) -> M | None:
+) -> P | None:
     """The row of ``model`` with ``row_id`` that ``principal`` may read (:func:`readable`), and,
     if there is one, ``event`` (the audit entry of this read, not yet added) written with its
     ``patient_id`` (and with ``resource_is_row`` its ``resource_id``) taken from the row.
@@ -141,11 +141,11 @@ def get_audited(
     both or neither), elsewhere a select and, if found, an insert. The caller commits (or runs
     in autocommit)."""
     if principal.kind == "device" or db.get_bind().dialect.name != "postgresql":
-        row = db.scalar(readable(principal, model).where(model.id == row_id))  # type: ignore[attr-defined]
+        row = db.scalar(readable(principal, model).where(model.id == row_id))
         if row is not None:
-            event.patient_id = row.id if model is Patient else row.patient_id  # type: ignore[attr-defined]
+            event.patient_id = row.id if isinstance(row, Patient) else row.patient_id
             if resource_is_row:
-                event.resource_id = str(row.id)  # type: ignore[attr-defined]
+                event.resource_id = str(row.id)
             db.add(event)
             db.flush()
         return row
@@ -154,7 +154,8 @@ def get_audited(
     params["audit_at"] = params["audit_at"] or utcnow()
     if not resource_is_row:
         params["audit_resource_id"] = event.resource_id
-    stmt = _audited_statement(model, principal.kind, resource_is_row)
+    mapped: type[Base] = model  # mypy takes type[P] (bound to a union) for unhashable
+    stmt = _audited_statement(mapped, principal.kind, resource_is_row)
     return db.scalar(
         stmt, {"organisation_id": principal.organisation_id, "row_id": row_id, **params}
     )
@@ -257,7 +258,7 @@ def serial_taken(*, db: Session, organisation_id: uuid.UUID, serial: str) -> boo
     return db.scalar(stmt) is not None
 
 
-def _device_with_patient_and_afo() -> sa.Select[tuple[Device, Patient, Afo]]:
+def _device_with_patient_and_afo() -> sa.Select[Device, Patient, Afo]:
     return (
         sa.select(Device, Patient, Afo)
         .join(Patient, Patient.id == Device.patient_id)
@@ -398,7 +399,7 @@ def patient_summaries(
 
 
 @lru_cache(maxsize=8)
-def _patient_summaries_statement(kind: str) -> sa.Select[Any]:
+def _patient_summaries_statement(kind: str) -> sa.Select[GaitSession, SessionSummary]:
     """:func:`patient_summaries`' statement for a caller of ``kind``, built once (the subquery
     and its column collection cost more CPU than running it), the organisation and the patient
     bind parameters."""
@@ -492,7 +493,7 @@ def purge_finished_simulations(*, db: Session, finished_before: datetime) -> int
     """Delete the simulation jobs (kind ``simulate``, no patient) that finished (succeeded or
     failed) before ``finished_before``; returns how many (across organisations: a system
     task). Nothing else is touched: session and what-if analyses keep their rows."""
-    result = db.execute(
+    stmt = (
         sa.delete(Analysis)
         .where(
             Analysis.kind == "simulate",
@@ -502,7 +503,9 @@ def purge_finished_simulations(*, db: Session, finished_before: datetime) -> int
         )
         .execution_options(synchronize_session=False)
     )
-    return int(result.rowcount or 0)  # type: ignore[attr-defined]
+    # a DELETE runs on a cursor; Session.execute declares a plain Result (no rowcount)
+    result = cast(sa.CursorResult[Any], db.execute(stmt))
+    return int(result.rowcount or 0)
 
 
 def stale_analyses(
