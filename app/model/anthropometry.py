@@ -183,9 +183,8 @@ class Anthropometry:
             "foot_kg": foot_kg,
             "upper_body_kg": upper_body_kg,
         }
-        for name, value in masses.items():
-            if value is None:
-                value = ratios[name[:-3]] * mass
+        for name, given in masses.items():
+            value = ratios[name[:-3]] * mass if given is None else given
             lo, hi = _MASS_FRACTION_RANGE[name]
             checked[name] = _check_range(name, value, lo * mass, hi * mass, "kg")
         total = checked["upper_body_kg"] + 2.0 * (
@@ -224,7 +223,7 @@ class Anthropometry:
         missing = [k for k in keys[:9] if k not in d]
         if missing:
             raise InputError(f"missing {', '.join(missing)}", field=missing[0])
-        return cls.from_measured(**{k: d.get(k) for k in keys})
+        return cls.from_measured(**{k: d[k] for k in keys if k in d})
 
 
 def anthropometry_from_stature(stature_m: float, mass_kg: float, sex: str) -> Anthropometry:

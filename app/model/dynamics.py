@@ -99,7 +99,11 @@ def _copy_row(dst, src, tidx, ta, tcb, tsb, tn, base):
         tsb[dst, k] = tsb[src, k]
 
 
-def new_tables(nrow: int = NROW):
+Tables = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""The term tables of :func:`new_tables` (index, amplitude, cos beta, sin beta, count, base)."""
+
+
+def new_tables(nrow: int = NROW) -> Tables:
     """Allocate term tables (index, amplitude, cos beta, sin beta, count, base)."""
     return (
         np.zeros((nrow, NT), np.int64),

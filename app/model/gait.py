@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 F_GLOBAL_ERROR_S = 0.1
 """The seed's scalar factor f in Eq. 2-22 (seconds)."""
@@ -37,7 +38,7 @@ def error_vectors(
     return e, ed
 
 
-def global_error(e_theta_deg: Sequence[float], e_thetadot_deg_s: Sequence[float],
+def global_error(e_theta_deg: npt.ArrayLike, e_thetadot_deg_s: npt.ArrayLike,
                  f_s: float = F_GLOBAL_ERROR_S) -> float:
     """Seed Eq. 2-22: E = ||e_theta|| + f ||e_thetadot||, angles in deg, rates in deg/s."""
     return float(np.linalg.norm(e_theta_deg) + f_s * np.linalg.norm(e_thetadot_deg_s))

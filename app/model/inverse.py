@@ -93,7 +93,7 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Protocol, TypeGuard, cast
 
 import numpy as np
 from scipy.optimize import lsq_linear
@@ -272,8 +272,8 @@ class CycleTargets:
 
     swing_time_s: float
     stance_time_s: float
-    shank_pitch_deg: tuple[float, float, float]
-    shank_pitch_rate_deg_s: tuple[float, float, float]
+    shank_pitch_deg: tuple[float, ...]  # three, at (t0, t1, t2): checked in __post_init__
+    shank_pitch_rate_deg_s: tuple[float, ...]
     index: int = 0
     double_stance_2_s: float | None = None
     """Optional (not in the seed): the AFO leg's last double stance as the IMU measured it, from
@@ -371,14 +371,15 @@ class CycleTargets:
         if missing:
             raise InputError(f"cycle constraints lack {missing}", field=missing[0])
         ds2 = cycle.get("double_stance_2_s")
-        contra = cycle.get("contralateral")
-        contra_hs = contra.get("t_heel_strike_s") if isinstance(contra, Mapping) else None
+        given = cycle.get("contralateral")
+        contra: Mapping[str, Any] = given if isinstance(given, Mapping) else {}
+        contra_hs = contra.get("t_heel_strike_s")
         p3 = cycle.get("shank_pitch_contralateral_hs_deg")
         pm = cycle.get("shank_pitch_mid_support_deg")
         if p3 is None and contra_hs is not None:
-            p3 = contra.get("shank_pitch_deg")  # type: ignore[union-attr]
+            p3 = contra.get("shank_pitch_deg")
         if pm is None and contra_hs is not None:
-            pm = contra.get("shank_pitch_mid_support_deg")  # type: ignore[union-attr]
+            pm = contra.get("shank_pitch_mid_support_deg")
         if ds2 is None and contra_hs is not None:
             if cycle.get("t_next_toe_off_s") is None:
                 raise InputError("a contralateral heel strike needs t_next_toe_off_s",
@@ -392,8 +393,8 @@ class CycleTargets:
             return cls(
                 swing_time_s=float(cycle["swing_time_s"]),
                 stance_time_s=float(cycle["stance_time_s"]),
-                shank_pitch_deg=tuple(float(v) for v in cycle["shank_pitch_deg"]),  # type: ignore[arg-type]
-                shank_pitch_rate_deg_s=tuple(float(v) for v in cycle["shank_pitch_rate_deg_s"]),  # type: ignore[arg-type]
+                shank_pitch_deg=tuple(float(v) for v in cycle["shank_pitch_deg"]),
+                shank_pitch_rate_deg_s=tuple(float(v) for v in cycle["shank_pitch_rate_deg_s"]),
                 index=int(cycle.get("index", 0)),
                 double_stance_2_s=None if ds2 is None else float(ds2),
                 shank_pitch_contralateral_hs_deg=None if p3 is None else float(p3),
@@ -694,6 +695,21 @@ accepts ``start=(pitch_deg, rate_deg_s)`` (the measured shank pitch and rate at 
 the initial state) and says so with ``supports_start = True`` lets the solver continue a warm
 start solved at another cycle's t0 (:class:`ModelEvaluator` does)."""
 
+
+class StartEvaluator(Protocol):
+    """A :data:`BatchEvaluator` that also takes ``start=(pitch_deg, rate_deg_s)``."""
+
+    supports_start: bool
+
+    def __call__(self, X: np.ndarray, start: tuple[float, float] | None = None) -> Evaluation:
+        ...
+
+
+def _supports_start(evaluate: BatchEvaluator) -> TypeGuard[StartEvaluator]:
+    """Whether ``evaluate`` says it takes ``start=`` (``supports_start = True``)."""
+    return bool(getattr(evaluate, "supports_start", False))
+
+
 INCOMPLETE_PENALTY = 1e3
 """Scaled residual assigned to every constraint of a cycle that does not complete."""
 
@@ -883,7 +899,7 @@ class _CountingEvaluator:
 
     def __init__(self, evaluate: BatchEvaluator, targets: CycleTargets, opts: InverseOptions):
         self._evaluate = evaluate
-        self.supports_start = bool(getattr(evaluate, "supports_start", False))
+        self.supports_start = _supports_start(evaluate)
         self.own_start = (
             float(targets.shank_pitch_deg[0]),
             float(targets.shank_pitch_rate_deg_s[0]),
@@ -915,7 +931,10 @@ class _CountingEvaluator:
         keys = [row.tobytes() + tag for row in x]
         todo = [i for i, k in enumerate(keys) if k not in self._cache]
         if todo:
-            ev = self._evaluate(x[todo]) if own else self._evaluate(x[todo], start=start)  # type: ignore[call-arg]
+            if own:
+                ev = self._evaluate(x[todo])
+            else:  # supports_start was checked above
+                ev = cast(StartEvaluator, self._evaluate)(x[todo], start=start)
             self.n_evaluations += len(todo)
             self.by_stage[self.stage] = self.by_stage.get(self.stage, 0) + len(todo)
             for j, i in enumerate(todo):
@@ -1413,13 +1432,13 @@ def warm_start_at(
     grad = (ev.energy_j[1:] - ev.energy_j[0]) / dx
     start = (float(t.shank_pitch_deg[0]), float(t.shank_pitch_rate_deg_s[0]))
     start_jac = None
-    if getattr(evaluate, "supports_start", False):
+    if _supports_start(evaluate):
         steps = (0.05, 0.5)  # deg, deg/s: about one finite-difference step of the hip
-        cols = []
+        cols: list[np.ndarray] = []
         for k, step in enumerate(steps):
             s = list(start)
             s[k] += step
-            e2 = evaluate(pts[:1], start=(s[0], s[1]))  # type: ignore[call-arg]
+            e2 = evaluate(pts[:1], start=(s[0], s[1]))
             if not e2.complete[0]:
                 cols = []
                 break
@@ -1594,7 +1613,7 @@ class ModelEvaluator:
             model_options=self.model_options,
         )
 
-    def lumped_parameters(self, x: Sequence[float]) -> Any:
+    def lumped_parameters(self, x: Sequence[float] | np.ndarray) -> Any:
         """The model's :class:`LumpedParameters` of one Eq. 3-15 vector."""
         from app.model.parameters import LumpedParameters
 
@@ -1604,7 +1623,9 @@ class ModelEvaluator:
     supports_start = True
     """Evaluations may use another t0 pitch and rate than the targets' (``start=``)."""
 
-    def initial_state(self, x: Sequence[float], start: tuple[float, float] | None = None) -> Any:
+    def initial_state(
+        self, x: Sequence[float] | np.ndarray, start: tuple[float, float] | None = None
+    ) -> Any:
         """The model's six-joint :class:`InitialState` of one Eq. 3-15 vector (may raise
         :class:`InputError` when the geometry is infeasible); ``start`` = (pitch deg, rate
         deg/s) at t0 instead of the measured ones."""
@@ -1649,11 +1670,11 @@ class ModelEvaluator:
         rec = self._records
         side = self._side
         mid = self.targets.shank_pitch_mid_support_deg is not None
-        for i in np.flatnonzero(geometry_ok):
-            _kernel.run_cycle(Ps[i], TH[i], THD[i], side, *rec, RES[i])
-            HS[i, :N_HS_PITCH] = _heel_strike_pitch(RES[i], rec, side)
+        for j in np.flatnonzero(geometry_ok):
+            _kernel.run_cycle(Ps[j], TH[j], THD[j], side, *rec, RES[j])
+            HS[j, :N_HS_PITCH] = _heel_strike_pitch(RES[j], rec, side)
             if mid:
-                HS[i, MID_SUPPORT_COLUMN] = _mid_support_pitch(RES[i], rec, side)
+                HS[j, MID_SUPPORT_COLUMN] = _mid_support_pitch(RES[j], rec, side)
         return RES, HS, geometry_ok
 
     def __call__(self, X: np.ndarray, start: tuple[float, float] | None = None) -> Evaluation:

@@ -1711,7 +1711,7 @@ class _Helpers:
     def __init__(self, n):
         self.pid = os.getpid()
         self.n = n
-        self.jobs = queue.SimpleQueue()
+        self.jobs: queue.SimpleQueue[_SharedBatch] = queue.SimpleQueue()
         for _ in range(n):
             threading.Thread(target=self._serve, daemon=True).start()
 

@@ -117,8 +117,8 @@ class LumpedParameters:
     def side(self, side: int) -> tuple[float, float, float, float, float]:
         """(k_i12, k_i22, r_i32, k_i13, k_i23) of side 1 (left) or 2 (right)."""
         d = self.to_dict()
-        return tuple(d[f"{p}_{side}{s}"] for p, s in (("k", 12), ("k", 22), ("r", 32),
-                                                      ("k", 13), ("k", 23)))  # type: ignore[return-value]
+        return (d[f"k_{side}12"], d[f"k_{side}22"], d[f"r_{side}32"], d[f"k_{side}13"],
+                d[f"k_{side}23"])
 
 
 DEFAULT_LUMPED_PARAMETERS = LumpedParameters()

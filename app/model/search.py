@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import Anthropometry
@@ -309,7 +310,7 @@ def fast_search(
         Z = np.stack([r.ask() for r in active], axis=1)  # member, start, 6
         X, inside = reduced_from_foot_pitch(anthropometry, (Z * SEARCH_SCALE).reshape(-1, 6))
         inside &= np.all(np.greater_equal(X, box_lo) & np.less_equal(X, box_hi), axis=1)
-        e = np.full(len(X), np.inf)
+        e: np.ndarray = np.full(len(X), np.inf)  # (member x start), reshaped below
         if inside.any():
             e[inside] = objective(X[inside])
         X = X.reshape(CMA_POPSIZE, len(active), 6)
@@ -490,7 +491,7 @@ def adapted_search(
     afo_side: str = "none",
     start_side: str = "right",
     options: ModelOptions | None = None,
-    seed_state: np.ndarray | None = None,
+    seed_state: npt.ArrayLike | None = None,
     max_evaluations: int = ADAPT_EVALUATIONS,
     targets: dict[str, float] | None = None,
     progress: ProgressCallback = no_progress,

@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from app.errors import InputError
 from app.model.anthropometry import Anthropometry
@@ -153,12 +154,12 @@ def reduced_from_foot_pitch(
 
 def chapter2_arrays(
     a: Anthropometry,
-    theta_f1_deg: np.ndarray,
-    theta_b1_deg: np.ndarray,
-    theta_b2_deg: np.ndarray,
-    thetadot_f1_deg_s: np.ndarray,
-    thetadot_b1_deg_s: np.ndarray,
-    thetadot_b2_deg_s: np.ndarray,
+    theta_f1_deg: npt.ArrayLike,
+    theta_b1_deg: npt.ArrayLike,
+    theta_b2_deg: npt.ArrayLike,
+    thetadot_f1_deg_s: npt.ArrayLike,
+    thetadot_b1_deg_s: npt.ArrayLike,
+    thetadot_b2_deg_s: npt.ArrayLike,
     *,
     start_side: str = "right",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
