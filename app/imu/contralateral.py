@@ -151,10 +151,11 @@ def session_contralateral_events(
             out.append(ContralateralEvents(None, {}))
             continue
         ev = contralateral_events(t, rate, hs, to, rules)
-        if pitch is not None and ev.t_heel_strike_s is not None:
-            ev = replace(ev, shank_pitch_deg=float(np.interp(ev.t_heel_strike_s, t, pitch)))
+        t_contra = ev.t_heel_strike_s
+        if pitch is not None and t_contra is not None:
+            ev = replace(ev, shank_pitch_deg=float(np.interp(t_contra, t, pitch)))
             if mid_support_fraction is not None:
-                at = hs + mid_support_fraction * (ev.t_heel_strike_s - hs)
+                at = hs + mid_support_fraction * (t_contra - hs)
                 ev = replace(ev, shank_pitch_mid_support_deg=float(np.interp(at, t, pitch)))
         out.append(ev)
     return out

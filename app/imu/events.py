@@ -191,7 +191,7 @@ def detect_strides(
     w_imp = round(cfg.impact_after_hs_s * fs)
     w_to = round(cfg.to_window_s * fs)
     w_hs = round(cfg.hs_window_s * fs)
-    for j, m in enumerate(cand):
+    for j, m in enumerate(cand.tolist()):  # Python ints (the sample indices)
         lo = max(m - w_to, 0)
         if j > 0:
             lo = max(lo, int(cand[j - 1]) + 1)
@@ -214,7 +214,8 @@ def detect_strides(
                 lo_f = i - w_fall
                 if cfg.to_push_off_after_contralateral_s is not None:
                     bound = _after_contralateral(
-                        t, rate, hs_t[j - 1] if j > 0 else math.nan, t[i], cfg)
+                        t, rate, hs_t[j - 1] if j > 0 else math.nan, t[i],
+                        cfg.to_push_off_after_contralateral_s)
                     # no heel strike of the other leg found: only as far back as before
                     # 2026-12-24, where its impact spike cannot be reached
                     lo_f = max(lo_f, i - w_unbounded if bound is None else bound)
@@ -264,21 +265,21 @@ def detect_strides(
 
 
 def _after_contralateral(
-    t: np.ndarray, rate: np.ndarray, prev_hs_s: float, to_s: float, cfg: EventConfig
+    t: np.ndarray, rate: np.ndarray, prev_hs_s: float, to_s: float, delay_s: float
 ) -> int | None:
-    """First sample index at which rule 6 may look for the push-off end:
-    ``to_push_off_after_contralateral_s`` after the other leg's heel strike, the largest
-    pitch-rate step (:func:`app.imu.contralateral.impact_time`, its default rules and margins)
-    between the previous heel strike (or, for the first stride, ``CONTRALATERAL_LOOKBACK_S``
-    before the gyroscope's toe-off) and the gyroscope's toe-off ``to_s``; None when there is
-    no step of at least ``ContralateralRules.min_drop_deg_s``."""
+    """First sample index at which rule 6 may look for the push-off end: ``delay_s``
+    (``EventConfig.to_push_off_after_contralateral_s``) after the other leg's heel strike, the
+    largest pitch-rate step (:func:`app.imu.contralateral.impact_time`, its default rules and
+    margins) between the previous heel strike (or, for the first stride,
+    ``CONTRALATERAL_LOOKBACK_S`` before the gyroscope's toe-off) and the gyroscope's toe-off
+    ``to_s``; None when there is no step of at least ``ContralateralRules.min_drop_deg_s``."""
     rules = ContralateralRules()
     start = (prev_hs_s + rules.margin_after_heel_strike_s if math.isfinite(prev_hs_s)
              else to_s - CONTRALATERAL_LOOKBACK_S)
     t_contra, _ = impact_time(t, rate, start, to_s - rules.margin_before_toe_off_s, rules)
     if t_contra is None:
         return None
-    return int(np.searchsorted(t, t_contra + float(cfg.to_push_off_after_contralateral_s)))
+    return int(np.searchsorted(t, t_contra + float(delay_s)))
 
 
 def _impact(

@@ -206,9 +206,13 @@ def synthesize_session(
     from app.model.parameters import PRIOR_LUMPED_PARAMETERS
 
     if simulate is None:
-        from app.model.cycle import simulate
+        from app.model.cycle import simulate as model_simulate
+
+        simulate = model_simulate
     if body_points is None:
-        from app.model.kinematics import body_points
+        from app.model.kinematics import body_points as model_body_points
+
+        body_points = model_body_points
     if cfg.afo_side not in SIDE_INDEX:
         raise InputError("afo_side must be left or right", field="afo_side")
     if not 1 <= cfg.cycles <= 2000:
@@ -258,7 +262,11 @@ def synthesize_session(
         progress(0.05 + 0.85 * len(pieces) / n_sim, f"cycle {len(pieces)}/{n_sim}")
 
     # String the cycles together.
-    ts, angs, rates, xys, truth_cycles = [], [], [], [], []
+    ts: list[np.ndarray] = []
+    angs: list[np.ndarray] = []
+    rates: list[np.ndarray] = []
+    xys: list[np.ndarray] = []
+    truth_cycles: list[dict[str, Any]] = []
     t_off = 0.0
     for i, res in enumerate(pieces):
         t, ang, rate, xy = _shank_and_sensor(anth, res["trajectory"], side, cfg, body_points)

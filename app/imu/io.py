@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from functools import cache
 from importlib import resources
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 import pyarrow as pa
@@ -249,6 +249,16 @@ def _detect_kind(text: str, source_name: str, content_type: str | None) -> str:
 # Header resolution (shared by CSV and JSON)
 
 
+class _Place(TypedDict, total=False):
+    column: str
+    field: str
+
+
+def _place(where: str, name: str) -> _Place:
+    """Where a header problem is: the CSV ``column``, or the JSON ``field`` ``<where>.<name>``."""
+    return {"column": name} if where == "column" else {"field": f"{where}.{name}"}
+
+
 def resolve_columns(
     names: list[str], source_name: str, *, where: str = "column"
 ) -> tuple[list[str], dict[str, float]]:
@@ -260,7 +270,7 @@ def resolve_columns(
     for name in names:
         key = name.strip().lower()
         hit = ALIASES.get(key)
-        loc = {where: name} if where == "column" else {"field": f"{where}.{name}"}
+        loc = _place(where, name)
         if hit is None:
             reason = next((msg for p, msg in REFUSED.items() if key.startswith(p)), None)
             message = reason or (
@@ -295,11 +305,7 @@ def resolve_columns(
                     f"missing column {missing[0]}"
                     + ("" if group in REQUIRED_GROUPS else f" (the {group} group is incomplete)"),
                     source=source_name,
-                    **(
-                        {"column": missing[0]}
-                        if where == "column"
-                        else {"field": f"{where}.{missing[0]}"}
-                    ),
+                    **_place(where, missing[0]),
                 )
             units = {scales[m] for m in members}
             if len(units) > 1:
@@ -309,11 +315,7 @@ def resolve_columns(
                 raise InputError(
                     f"unit mismatch within the {group} channels: {labels}",
                     source=source_name,
-                    **(
-                        {"column": seen[members[0]]}
-                        if where == "column"
-                        else {"field": f"{where}.{seen[members[0]]}"}
-                    ),
+                    **_place(where, seen[members[0]]),
                 )
     return canonical, scales
 

@@ -416,9 +416,9 @@ def analytic_walk(
         if 0 <= k < n_cycles:
             turning[k] = True
     rate = np.zeros_like(t)
-    for k in np.flatnonzero(turning):
-        inside = (t >= to_arr[k]) & (t < to_arr[k + 1])
-        rate[inside] = turn_deg_per_cycle / (to_arr[k + 1] - to_arr[k])
+    for j in np.flatnonzero(turning):
+        inside = (t >= to_arr[j]) & (t < to_arr[j + 1])
+        rate[inside] = turn_deg_per_cycle / (to_arr[j + 1] - to_arr[j])
     heading = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
     kin = SegmentKinematics(t_s=t, shank_angle_deg=-theta, sensor_xy_m=sensor, heading_deg=heading)
     return AnalyticWalk(
