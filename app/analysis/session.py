@@ -385,14 +385,14 @@ def solve_anchor(
             if _closer_to_feasible(retry, solution):
                 solution = retry
         starts = [prior_vector()] + ([periodic] if periodic is not None else [])
-        for extra in range(1, cycle_opts.anchor_seed_retries + 1):
+        for attempt in range(1, cycle_opts.anchor_seed_retries + 1):
             # the candidate batches of the next seeds (measured: on one session the median
             # anchor ended 2 000 bands off with seeds 1 and 2 and 1.8 with seed 0, and the
             # session got 4 / 5 feasible cycles of 34 against 33)
             for start in starts:
                 if solution.feasible:
                     break
-                retry = solve_cycle_with(evaluator, anchor_targets, seed=seed + extra,
+                retry = solve_cycle_with(evaluator, anchor_targets, seed=seed + attempt,
                                          warm_start=[start], options=opts)
                 if _closer_to_feasible(retry, solution):
                     solution = retry

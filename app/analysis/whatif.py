@@ -269,10 +269,10 @@ def recommend(results: list[dict[str, Any]], objective: str,
                   if calibration else "")
     if not periodic:
         errors = [r["global_error"] for r in results if r["global_error"] is not None]
-        best = f"{min(errors):.2f}" if errors else "none (no cycle completed)"
+        smallest = f"{min(errors):.2f}" if errors else "none (no cycle completed)"
         return {"k_afo": None, "objective": objective,
                 "reason": f"no periodic gait (E <= 3) was found for any stiffness; the smallest "
-                          f"global error found was {best}, so no stiffness is recommended"
+                          f"global error found was {smallest}, so no stiffness is recommended"
                           + calibrated}
     if len(periodic) < MIN_PERIODIC_CANDIDATES:
         return {"k_afo": None, "objective": objective,
