@@ -100,3 +100,13 @@ def test_synth_outputs_get_the_umasks_permissions_and_a_failed_write_keeps_older
         assert sorted(p.name for p in tmp_path.iterdir()) == ["blocked", "s.csv", "t.json"]
     finally:
         os.umask(old)
+
+
+def test_a_synth_write_that_fails_before_any_rename_leaves_no_temporary(tmp_path) -> None:
+    """The second temporary cannot be made (its folder is gone): the first one, already
+    written, is removed and nothing is renamed into place."""
+    from app.commands.synth import _write_all
+
+    with pytest.raises(InputError, match="cannot write"):
+        _write_all([(tmp_path / "s.csv", "a\n"), (tmp_path / "gone" / "t.json", "{}")])
+    assert list(tmp_path.iterdir()) == []
