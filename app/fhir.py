@@ -366,12 +366,10 @@ def _unescape(value: str, param: str) -> str:
     return "".join(out)
 
 
-def _codes(raw: str | None) -> set[str] | None:
-    """The metric codes one ``code`` value (a comma-separated OR of tokens) matches, ``None``
-    without a value. A token is ``code`` (any system), ``system|code``, ``system|`` (any code of
-    the system) or ``|code`` (a code without a system: ours all have one, so none)."""
-    if raw is None:
-        return None
+def _codes(raw: str) -> set[str]:
+    """The metric codes one ``code`` value (a comma-separated OR of tokens) matches. A token
+    is ``code`` (any system), ``system|code``, ``system|`` (any code of the system) or
+    ``|code`` (a code without a system: ours all have one, so none)."""
     by_loinc = {loinc: metric for metric, (loinc, _) in LOINC_CODES.items()}
     codes: set[str] = set()
     for token in _split_unescaped(raw, ","):
@@ -679,7 +677,7 @@ def search_observations(
     code_sets = [_codes(v) for v in code_values]
     codes: set[str] | None = None
     for one in code_sets:
-        codes = one if codes is None else codes & one  # type: ignore[operator]
+        codes = one if codes is None else codes & one
     dates = _date_criteria(request.query_params.getlist("date"))
     page_size = _integer(_single(request, "_count"), "_count", low=1, high=MAX_COUNT)
     start = _integer(_single(request, "_offset"), "_offset", low=0, high=None) or 0

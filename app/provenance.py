@@ -77,7 +77,11 @@ def _kernel_target() -> tuple[str | None, str | None, str | None]:
         from numba.core import config
 
         host = str(llvm.get_host_cpu_name())
-        return str(config.CPU_NAME or host), (config.CPU_FEATURES or None), host
+        # numba.core.config makes its settings at import (globals().update), so numba's own
+        # annotations do not declare them
+        cpu_name = config.CPU_NAME  # type: ignore[attr-defined]
+        cpu_features = config.CPU_FEATURES  # type: ignore[attr-defined]
+        return str(cpu_name or host), (cpu_features or None), host
     except Exception:
         return None, None, None
 

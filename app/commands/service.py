@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+from typing import TypedDict
 
 from app.errors import InputError
 from app.settings import Settings
@@ -253,6 +254,13 @@ def run_worker(args: argparse.Namespace) -> int:
     return 0  # pragma: no cover
 
 
+class _ProxyOptions(TypedDict, total=False):
+    """uvicorn.run's proxy settings that ``serve`` passes."""
+
+    proxy_headers: bool
+    forwarded_allow_ips: str
+
+
 def run_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -274,24 +282,25 @@ def run_serve(args: argparse.Namespace) -> int:
         log.info("started Celery worker pid %d", worker.pid)
     if args.nice:
         os.nice(args.nice)  # after the embedded worker started (it sets its own nice value)
-    proxy: dict[str, object] = {}
+    proxy: _ProxyOptions = {}
     if args.forwarded_allow_ips is not None:
         proxy = {"proxy_headers": True, "forwarded_allow_ips": args.forwarded_allow_ips}
     try:
         if args.workers > 1:
             os.environ["AFOGAIT_DATA_DIR"] = str(settings.data_path)
+            pool: _ProxyOptions = {"proxy_headers": False, **proxy}
             uvicorn.run(
                 "app.main:create_app",
                 factory=True,
                 host=args.host,
                 port=args.port,
                 workers=args.workers,
-                **({"proxy_headers": False} | proxy),  # type: ignore[arg-type]
+                **pool,
             )
         else:
             from app.main import create_app
 
-            uvicorn.run(create_app(settings), host=args.host, port=args.port, **proxy)  # type: ignore[arg-type]
+            uvicorn.run(create_app(settings), host=args.host, port=args.port, **proxy)
     finally:
         if worker is not None and worker.poll() is None:
             worker.send_signal(signal.SIGTERM)

@@ -29,7 +29,7 @@ class RateLimiter:
             if settings.effective_broker_url.startswith(("redis://", "rediss://"))
             else "memory://"
         )
-        options: dict[str, object] = {}
+        options: dict[str, float | str | bool] = {}
         if url.startswith(("redis://", "rediss://")):
             # one prefix per queue: test runs and deployments sharing a Redis stay apart
             options = {
