@@ -157,10 +157,16 @@ LUMPED_SCALINGS = ("similarity", "none")
 
 
 class _Body(Protocol):
-    body_mass_kg: float
-    upper_leg_m: float
-    lower_leg_m: float
-    ankle_height_m: float
+    """What the scaling reads of an ``Anthropometry`` (frozen: read-only attributes)."""
+
+    @property
+    def body_mass_kg(self) -> float: ...
+    @property
+    def upper_leg_m(self) -> float: ...
+    @property
+    def lower_leg_m(self) -> float: ...
+    @property
+    def ankle_height_m(self) -> float: ...
 
 
 def default_lumped_parameters(body: _Body, scaling: str = "similarity") -> LumpedParameters:
