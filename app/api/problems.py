@@ -201,6 +201,9 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
     async def _bad_value(request: Request, exc: sqlalchemy.exc.DataError) -> JSONResponse:
         # a value the database refuses (out of range, an invalid byte): the request's fault
         log.warning("database refused a value: %s", type(exc.orig).__name__)
+        # a read's values come from the query string (a search term, a date), a write's from
+        # its body; the database does not say which column it refused
+        source = "query" if request.method in ("GET", "HEAD") else "body"
         return error_response(
             request,
             status=422,
@@ -208,7 +211,7 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
             "an invalid character)",
             type=TYPE_BASE + "validation",
             errors=[{"message": "value refused by the database", "field": None,
-                     "source": "body", "row": None, "column": None}],
+                     "source": source, "row": None, "column": None}],
         )
 
     @app.exception_handler(sqlalchemy.exc.OperationalError)

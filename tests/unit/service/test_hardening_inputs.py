@@ -172,12 +172,17 @@ def test_a_value_the_database_refuses_is_a_422_problem(client: TestClient, db: S
     install(app, retry_after_s=5)
 
     @app.get("/boom")
+    @app.post("/boom")
     def boom() -> None:
         raise sqlalchemy.exc.DataError("INSERT", {}, ValueError("bad byte"))
 
-    r = TestClient(app).get("/boom")
-    assert assert_problem(r, 422)["type"].endswith("/validation")
+    r = TestClient(app).get("/boom", params={"q": "x"})
+    problem = assert_problem(r, 422)
+    assert problem["type"].endswith("/validation")
     assert "Traceback" not in r.text and "bad byte" not in r.text
+    assert problem["errors"][0]["source"] == "query"  # a search's value, not a body's
+    r = TestClient(app).post("/boom", json={"note": "x"})
+    assert assert_problem(r, 422)["errors"][0]["source"] == "body"
 
 
 @pytest.mark.parametrize("field", ["stature_m", "mass_kg", "display_name", "sex", "afo_side"])
