@@ -116,7 +116,7 @@ function recommendationLine(recommendation, results, hasRecommendation, nPeriodi
   }
   return h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
     h('strong', {}, `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg`
-      + (defaults ? ' for a typical subject (population defaults)' : '')),
+      + (defaults ? ' for a subject of this size (population defaults)' : '')),
     recommendation.objective ? ` (objective: ${recommendation.objective.replace(/_/g, ' ')})` : '',
     h('span', { 'data-testid': 'recommendation-candidates' },
       ` · chosen from ${nPeriodic} periodic candidates (${of})`),
@@ -188,7 +188,8 @@ function defaultsWarning() {
   return h('div', { class: 'notice', role: 'note', 'data-testid': 'whatif-defaults-warning' },
     h('strong', {}, 'Population defaults, not this patient\'s fit. '),
     'This session has no feasible cycle, so these predictions use the model\'s default lumped '
-    + 'parameters (a typical subject of this stature, mass and sex), not parameters fitted to '
+    + 'parameters (calibrated on one subject and scaled to this patient\'s mass and leg '
+    + 'length), not parameters fitted to '
     + 'the patient\'s gait. Treat them as illustrative, not as a recommendation for this patient.');
 }
 
@@ -253,7 +254,8 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
     h('h2', { id: 'whatif-title' }, 'What-if: AFO stiffness'),
     noFit
       ? h('p', { class: 'muted no-print' }, 'Predicts gait for each stiffness from the model\'s '
-        + 'population-default lumped parameters: this session has no feasible cycle to fit the '
+        + 'population-default lumped parameters, scaled to the patient\'s mass and leg length: '
+        + 'this session has no feasible cycle to fit the '
         + 'patient\'s own (seed Section 5.1.1).')
       : h('p', { class: 'muted no-print' }, 'Predicts this patient\'s gait for each stiffness from the ' +
         'session\'s estimated lumped parameters (seed Section 5.1.1).'),
