@@ -103,3 +103,28 @@ def test_cli_takes_measured_anthropometry_from_a_file(tmp_path, capsys) -> None:
                  "--anthropometry", str(a), "--initial", str(f), "--json"])
     assert code == 2
     assert "anthropometry" in capsys.readouterr().err
+
+
+def test_cli_defaults_follow_the_body_unless_lumped_scaling_is_none(tmp_path, capsys) -> None:
+    """Without --params the body's defaults (the pilot's scaled by dynamic similarity); a partial
+    --params file keeps the body's defaults for the keys it leaves out; --lumped-scaling none
+    gives the pilot's numbers to every body."""
+    from app.model.parameters import DEFAULT_LUMPED_PARAMETERS, default_lumped_parameters
+
+    f = tmp_path / "init.json"
+    f.write_text(json.dumps(INIT))
+    p = tmp_path / "params.json"
+    p.write_text('{"k_122": 25}')
+    body = ["simulate", "--stature", "1.55", "--mass", "48", "--sex", "female",
+            "--initial", str(f), "--json"]
+    scaled = default_lumped_parameters(anthropometry_from_stature(1.55, 48.0, "female"))
+
+    assert main(body) == 0
+    assert json.loads(capsys.readouterr().out)["lumped_parameters"] == scaled.to_dict()
+    assert main([*body, "--params", str(p)]) == 0
+    used = json.loads(capsys.readouterr().out)["lumped_parameters"]
+    assert used == {**scaled.to_dict(), "k_122": 25.0}
+    assert main([*body, "--lumped-scaling", "none"]) == 0
+    assert json.loads(capsys.readouterr().out)["lumped_parameters"] == (
+        DEFAULT_LUMPED_PARAMETERS.to_dict())
+    assert scaled.k_112 < DEFAULT_LUMPED_PARAMETERS.k_112
