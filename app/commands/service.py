@@ -282,20 +282,21 @@ def run_serve(args: argparse.Namespace) -> int:
         log.info("started Celery worker pid %d", worker.pid)
     if args.nice:
         os.nice(args.nice)  # after the embedded worker started (it sets its own nice value)
-    proxy: _ProxyOptions = {}
+    # X-Forwarded-For only from the proxies named: uvicorn's own default would trust it from
+    # 127.0.0.1, so any local process could write another caller's address into the audit log
+    proxy: _ProxyOptions = {"proxy_headers": False}
     if args.forwarded_allow_ips is not None:
         proxy = {"proxy_headers": True, "forwarded_allow_ips": args.forwarded_allow_ips}
     try:
         if args.workers > 1:
             os.environ["AFOGAIT_DATA_DIR"] = str(settings.data_path)
-            pool: _ProxyOptions = {"proxy_headers": False, **proxy}
             uvicorn.run(
                 "app.main:create_app",
                 factory=True,
                 host=args.host,
                 port=args.port,
                 workers=args.workers,
-                **pool,
+                **proxy,
             )
         else:
             from app.main import create_app

@@ -135,6 +135,9 @@ def test_serve_lowers_the_pool_and_trusts_only_the_named_proxy(serve) -> None:
     single = serve("--forwarded-allow-ips", "*")  # one process: the app object itself
     assert single["forwarded_allow_ips"] == "*" and single["proxy_headers"] is True
     assert not isinstance(single["app"], str)
+    # one process without the option: no forwarded header is trusted, not even from 127.0.0.1
+    alone = serve()
+    assert alone["proxy_headers"] is False and "forwarded_allow_ips" not in alone
 
 
 def test_serve_refuses_a_nice_value_out_of_range(serve) -> None:
