@@ -121,8 +121,8 @@ def _write_all(files: list[tuple[Path, str]]) -> None:
             fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp",
                                             dir=path.parent)
             temps.append((Path(tmp_name), path))
-            os.fchmod(fd, 0o666 & ~umask)
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:  # closes fd whatever fails next
+                os.fchmod(f.fileno(), 0o666 & ~umask)
                 f.write(text)
         for tmp, path in temps:
             existed = path.exists()
