@@ -20,7 +20,9 @@ from tests.service_helpers import make_clinic
 def test_whatif_sweep_fans_out_and_recommends(
     it_client: TestClient, worker: WorkerProcess, it_db: Session
 ) -> None:
+    from app.analysis.session import subject_anthropometry
     from app.analysis.whatif import recommend, trade_off
+    from app.model.parameters import default_lumped_parameters
 
     clinic = make_clinic(it_client, it_db, f"Whatif {uuid.uuid4().hex[:6]}")
     r = it_client.post(
@@ -40,7 +42,10 @@ def test_whatif_sweep_fans_out_and_recommends(
     results = body["results"]
     assert body["adaptation"] == "none" and body["lumped_parameters_source"].startswith("model")
     assert [p["k_afo"] for p in results] == [0.5, 2.0]
+    # no session: the defaults scaled to this patient's body (dynamic similarity)
+    body_defaults = default_lumped_parameters(subject_anthropometry(doc["parameters"]["subject"]))
     for point in results:
+        assert point["lumped_parameters"] == pytest.approx(body_defaults.to_dict())
         assert point["status"] in ("complete", "incomplete")
         assert point["afo_side"] == "left" and isinstance(point["periodic"], bool)
     assert normal(body["recommendation"]) == normal(recommend(results, "walking_speed"))
@@ -59,6 +64,8 @@ def test_simulate_is_a_job_run_by_the_worker(
     it_client: TestClient, worker: WorkerProcess, it_db: Session
 ) -> None:
     from app.api.service import run_simulation
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.parameters import default_lumped_parameters
 
     clinic = make_clinic(it_client, it_db, f"Simulate {uuid.uuid4().hex[:6]}")
     body = {
@@ -81,6 +88,8 @@ def test_simulate_is_a_job_run_by_the_worker(
     assert sim["status"] in ("complete", "incomplete")
     assert sim["k_afo_nm_per_deg"] == 1.0 and sim["afo_side"] == "left"
     assert sim["anthropometry"]["stature_m"] == 1.7
+    assert sim["lumped_parameters"] == pytest.approx(
+        default_lumped_parameters(anthropometry_from_stature(1.7, 70.0, "male")).to_dict())
     assert len(sim["trajectory"]["hip_xy_m"]) == len(sim["trajectory"]["t_s"]) > 10
     # the same document as the model run here on the same request (the search is deterministic)
     assert normal(sim) == normal(run_simulation(job["parameters"]))
