@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import butter, filtfilt, find_peaks
 
-from app.imu.contralateral import ContralateralRules, impact_time
+from app.imu.contralateral import ContralateralRules, contralateral_events, impact_time
 
 
 @dataclass(frozen=True)
@@ -92,8 +92,8 @@ class EventConfig:
     to_push_off_after_contralateral_s: float | None = 0.08
     """... and no earlier than this after the other leg's heel strike (the largest pitch-rate
     step between the previous heel strike and the gyroscope's toe-off,
-    :func:`app.imu.contralateral.impact_time`): that impact's own sharp fall and ringing in
-    the resultant acceleration are not a push-off end. None: no such bound."""
+    :func:`app.imu.contralateral.contralateral_events`): that impact's own sharp fall and
+    ringing in the resultant acceleration are not a push-off end. None: no such bound."""
     to_push_off_min_fall_m_s3: float = 150.0
     """A push-off end falls at least this fast (1.5 m/s^2 per 10 ms)."""
     to_push_off_max_width_s: float = 0.03
@@ -268,15 +268,18 @@ def _after_contralateral(
     t: np.ndarray, rate: np.ndarray, prev_hs_s: float, to_s: float, delay_s: float
 ) -> int | None:
     """First sample index at which rule 6 may look for the push-off end: ``delay_s``
-    (``EventConfig.to_push_off_after_contralateral_s``) after the other leg's heel strike, the
-    largest pitch-rate step (:func:`app.imu.contralateral.impact_time`, its default rules and
-    margins) between the previous heel strike (or, for the first stride,
-    ``CONTRALATERAL_LOOKBACK_S`` before the gyroscope's toe-off) and the gyroscope's toe-off
-    ``to_s``; None when there is no step of at least ``ContralateralRules.min_drop_deg_s``."""
-    rules = ContralateralRules()
-    start = (prev_hs_s + rules.margin_after_heel_strike_s if math.isfinite(prev_hs_s)
-             else to_s - CONTRALATERAL_LOOKBACK_S)
-    t_contra, _ = impact_time(t, rate, start, to_s - rules.margin_before_toe_off_s, rules)
+    (``EventConfig.to_push_off_after_contralateral_s``) after the other leg's heel strike as
+    :func:`app.imu.contralateral.contralateral_events` (default rules) finds it between the
+    previous heel strike and rule 2's toe-off sample ``to_s`` (first stride:
+    :func:`~app.imu.contralateral.impact_time` from ``CONTRALATERAL_LOOKBACK_S`` before
+    ``to_s``); None when none is found. Provisional: the cycles' own search
+    (``session_contralateral_events``) runs up to the final toe-off on the raw gyroscope."""
+    if math.isfinite(prev_hs_s):
+        t_contra = contralateral_events(t, rate, prev_hs_s, to_s).t_heel_strike_s
+    else:
+        rules = ContralateralRules()
+        t_contra, _ = impact_time(t, rate, to_s - CONTRALATERAL_LOOKBACK_S,
+                                  to_s - rules.margin_before_toe_off_s, rules)
     if t_contra is None:
         return None
     return int(np.searchsorted(t, t_contra + float(delay_s)))

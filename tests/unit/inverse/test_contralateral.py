@@ -48,6 +48,37 @@ def test_the_other_legs_heel_strike_is_found_within_5_ms_on_a_synthetic_session(
     assert np.max(np.abs(errors)) < 0.005
 
 
+def test_rule_6_locates_the_other_legs_heel_strike_provisionally_and_the_cycles_again(
+    short_session, monkeypatch,
+) -> None:
+    """Rule 6 (app.imu.events) bounds its toe-off by contralateral_events between the previous
+    heel strike and rule 2's toe-off sample, on the filter's bias-corrected rate; the cycles'
+    contralateral events search again up to the final toe-off on the raw gyroscope: two
+    windows and signals, so the two are not one result to carry, but they agree (docs/imu.md)."""
+    import app.imu.events as events_module
+
+    calls: list[tuple[float, float, float | None]] = []
+
+    def spy(t, rate, heel_strike_s, next_toe_off_s, rules=None):
+        ev = contralateral_events(t, rate, heel_strike_s, next_toe_off_s, rules)
+        calls.append((float(heel_strike_s), float(next_toe_off_s), ev.t_heel_strike_s))
+        return ev
+
+    monkeypatch.setattr(events_module, "contralateral_events", spy)
+    session = short_session.session
+    extraction = extract_cycles(session, afo_side="left")
+    cycles = [c.to_dict() for c in extraction.cycles]
+    final = session_contralateral_events(session, cycles)
+    t = np.asarray(session.t_s)
+    assert len(cycles) >= 3
+    for c, ev in zip(cycles, final, strict=True):
+        (_hs, to, provisional), = [x for x in calls if abs(x[0] - c["t_heel_strike_s"]) < 1e-4]
+        assert to in t  # rule 2's toe-off sample, not the cycle's (final, sub-sample) toe-off
+        assert to != c["t_next_toe_off_s"]
+        assert provisional is not None and ev.t_heel_strike_s is not None
+        assert abs(provisional - ev.t_heel_strike_s) < 1e-6
+
+
 def test_no_impact_no_heel_strike() -> None:
     t = np.arange(0.0, 1.0, 0.01)
     rate = 50.0 * np.sin(2 * np.pi * t)  # smooth: the largest one-sample drop is ~3 deg/s
