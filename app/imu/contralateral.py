@@ -13,7 +13,11 @@ the centroid of the largest pitch-rate drop beyond the local trend inside the AF
 from the AFO leg's own heel strike and toe-off, or ``None`` when the drop is smaller than
 :attr:`ContralateralRules.min_drop_deg_s`. The inverse mode (``app.analysis.session``) turns
 it into an extra constraint on the model's last double stance (``docs/inverse.md``,
-"Contralateral heel strike").
+"Contralateral heel strike"). ``app.imu.events`` rule 6 calls it too, before the cycle's
+toe-off is final, to bound that toe-off: a provisional search up to rule 2's toe-off on the
+pitch filter's bias-corrected rate; :func:`session_contralateral_events` searches again up to
+the final toe-off on the raw gyroscope. The inputs differ, so that result is not reused
+(docs/imu.md, rule 6).
 
 The other leg's toe-off (the end of the first double stance) has no impact; it only kinks the
 AFO shank's pitch rate (a step of ~80 deg/s^2 in its slope). Two hinge-fit detectors were
@@ -138,7 +142,10 @@ def session_contralateral_events(
     the AFO shank's pitch at that instant (linear interpolation; the pitch is continuous across
     the impact, only its rate jumps); with ``mid_support_fraction`` f as well, the pitch at
     ``t_hs + f (t_contralateral_hs - t_hs)`` (the inverse mode's ninth constraint,
-    ``app.model.inverse.MID_SUPPORT_FRACTION``)."""
+    ``app.model.inverse.MID_SUPPORT_FRACTION``).
+
+    Searches each cycle's final window (``t_heel_strike_s`` .. ``t_next_toe_off_s``) on the raw
+    gyroscope; rule 6's earlier search (``app.imu.events``) is provisional, see the module."""
     t = np.asarray(session.t_s, dtype=float)
     rate = np.asarray(session.gyr_deg_s, dtype=float)[:, 1]
     pitch = None if pitch_deg is None else np.asarray(pitch_deg, dtype=float)
