@@ -619,7 +619,8 @@ def fitted_parameters(
                 if isinstance(k_afo, (int, float)) else None
             )
             return mean, f"mean of {n} feasible cycles of session {session.id}", baseline
-    return None, "model defaults (no analysed session with feasible cycles)", None
+    return None, ("model defaults scaled to the patient's mass and leg length (no analysed "
+                  "session with feasible cycles)"), None
 
 
 def _with_current_stiffness(
@@ -708,7 +709,8 @@ def create_whatif(
             )
     if data.lumped_parameters_basis == "population_defaults":  # never the patient's fit
         params, baseline = None, None
-        params_source = "model defaults (population defaults requested)"
+        params_source = ("model defaults scaled to the patient's mass and leg length "
+                         "(population defaults requested)")
     else:
         if session_id is not None:
             _check_whatif_session(db=db, principal=principal, session_id=session_id)

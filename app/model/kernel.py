@@ -297,11 +297,11 @@ def full_tables(P):
 def full_impact(P, q8, qd8, Cn, plastic, out):
     """Post-event rates of the floating chain under the contacts of the new phase Cn.
 
-    plastic: qd+ minimises the kinetic-energy distance to qd- subject to J qd+ = b (a
-    perfectly plastic impact; the momentum change is the contact impulse). Otherwise the
-    Euclidean distance of the rates (joint-rate continuity as far as the contacts allow), the
-    hip's velocity weighted by P_CONTHIPW (1 / leg length^2 by default, so that every term is
-    in 1/s^2)."""
+    plastic: qd+ minimises the kinetic-energy distance to qd- subject to J qd+ = b (a perfectly
+    plastic impact; the momentum change is the contact impulse). Otherwise the Euclidean
+    distance of the rates (joint-rate continuity as far as the contacts allow), the hip's
+    velocity weighted by P_CONTHIPW (1, the default "metres"; or 1 / leg length^2, so that
+    every term is in 1/s^2)."""
     tidx, ta, tcb, tsb, tn, base, bm, bI, bw = full_tables(P)
     M = np.empty((8, 8))
     h = np.empty(8)

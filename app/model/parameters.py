@@ -36,11 +36,12 @@ LUMPED_NAMES = (
 )
 LUMPED_RANGE = (0.0, 2500.0)
 """Accepted range of every lumped parameter (k in the lumped unit, r in N m/kg). 2500 since
-2026-12-24 (400 since 2026-12-13, 200 before): 2.5 times the body-scaled default
-double-stance hip of the heaviest, tallest body accepted (250 kg, 2.3 m: about 1,000 N m/rad,
-:func:`default_lumped_parameters`), so that a what-if's minimal adaptation around it (up to
-2.1 times, ``app.model.search.ADAPT_MAX_UNITS``) stays valid; the inverse mode's box is far
-inside it (``app.model.inverse``)."""
+2026-12-24 (400 since 2026-12-13, 200 before): 2.5 times the body-scaled default double-stance hip
+of the heaviest, tallest body of the Table 2-1 ratios (250 kg, 2.3 m: about 1,000 N m/rad,
+:func:`default_lumped_parameters`), so that a what-if's minimal adaptation around it (up to 2.1
+times, ``app.model.search.ADAPT_MAX_UNITS``) stays valid (measured links at the accepted bounds can
+give up to about 1,500, whose adaptation is then clipped here); the inverse mode's box is far inside
+it (``app.model.inverse``)."""
 
 
 CALIBRATED_K_I12 = 200.0
@@ -57,12 +58,12 @@ it keeps the AFO-side swing of the pilot under 0.55 s at every condition (docs/m
 
 @dataclass(frozen=True)
 class LumpedParameters:
-    """Ten lumped muscle parameters (seed Table 3-1). Defaults (the forward mode's: ``simulate``,
-    ``whatif``, the periodic search and the sensitivity grid when no parameters are given):
-    Table 2-2, except the calibrated double-stance hip k_i12 (:data:`CALIBRATED_K_I12`) and
-    swing hip k_i13 (:data:`CALIBRATED_K_I13`); Table 2-2 in
-    :data:`TABLE_2_2_LUMPED_PARAMETERS`; the inverse mode's prior in
-    :data:`PRIOR_LUMPED_PARAMETERS`."""
+    """Ten lumped muscle parameters (seed Table 3-1). The class defaults are the pilot's forward
+    defaults (another body gets them scaled: :func:`default_lumped_parameters`, what ``simulate``,
+    ``whatif``, the periodic search and the sensitivity grid use when no parameters are given):
+    Table 2-2, except the calibrated double-stance hip k_i12 (:data:`CALIBRATED_K_I12`) and swing
+    hip k_i13 (:data:`CALIBRATED_K_I13`); Table 2-2 in :data:`TABLE_2_2_LUMPED_PARAMETERS`; the
+    inverse mode's prior in :data:`PRIOR_LUMPED_PARAMETERS`."""
 
     k_112: float = CALIBRATED_K_I12
     k_122: float = 20.0

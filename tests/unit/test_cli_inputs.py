@@ -110,3 +110,32 @@ def test_a_synth_write_that_fails_before_any_rename_leaves_no_temporary(tmp_path
     with pytest.raises(InputError, match="cannot write"):
         _write_all([(tmp_path / "s.csv", "a\n"), (tmp_path / "gone" / "t.json", "{}")])
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_synth_write_whose_chmod_fails_closes_and_removes_its_temporary(
+    tmp_path, monkeypatch
+) -> None:
+    """fchmod refused on the first temporary: its descriptor is closed (the file object owns it
+    before the chmod), the temporary is removed, and the error names the output."""
+    import os
+
+    from app.commands import synth
+
+    opened: list[int] = []
+    real_mkstemp = synth.tempfile.mkstemp
+
+    def mkstemp(*args, **kwargs):
+        fd, name = real_mkstemp(*args, **kwargs)
+        opened.append(fd)
+        return fd, name
+
+    def refuse(fd: int, mode: int) -> None:
+        raise PermissionError(1, "Operation not permitted", "s.csv")
+
+    monkeypatch.setattr(synth.tempfile, "mkstemp", mkstemp)
+    monkeypatch.setattr(synth.os, "fchmod", refuse)
+    with pytest.raises(InputError, match="cannot write"):
+        synth._write_all([(tmp_path / "s.csv", "a\n")])
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(OSError):
+        os.fstat(opened[0])  # closed

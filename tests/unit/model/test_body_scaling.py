@@ -72,7 +72,7 @@ def test_a_lighter_shorter_body_gets_weaker_springs() -> None:
     assert small.r_132 < DEFAULT_LUMPED_PARAMETERS.r_132
 
 
-def test_the_largest_accepted_body_keeps_its_defaults_and_their_adaptation_in_range() -> None:
+def test_the_largest_ratio_body_keeps_its_defaults_and_their_adaptation_in_range() -> None:
     from app.model.parameters import LUMPED_RANGE
     from app.model.search import ADAPT_MAX_UNITS, ADAPT_SCALE
 
@@ -103,7 +103,8 @@ def test_the_default_continuity_map_in_metres_is_not_the_same_for_a_similar_body
                          complete_state(body, list(state["theta_deg"]),
                                         [v / clock for v in state["thetadot_deg_s"]]),
                          k_afo_nm_per_deg=0.0, afo_side="none", options=options)
-    assert abs(scaled.events_s[2] - pilot.events_s[2] * clock) > 1e-3
+    assert pilot.status == scaled.status == "complete"
+    assert scaled.events_s[2] - pilot.events_s[2] * clock == pytest.approx(-3.7e-3, abs=0.5e-3)
 
 
 def test_an_unknown_scaling_is_rejected_by_name() -> None:

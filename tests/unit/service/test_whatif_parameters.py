@@ -134,7 +134,8 @@ def test_a_chosen_session_without_fitted_parameters_is_refused_not_replaced_by_d
     assert defaults is not None and defaults.parameters["lumped_parameters"] is None
     assert defaults.parameters["session_id"] == queued_id
     assert defaults.parameters["lumped_parameters_source"] == (
-        "model defaults (population defaults requested)")
+        "model defaults scaled to the patient's mass and leg length (population defaults "
+        "requested)")
     assert 1.2 in defaults.parameters["k_afo_values"]  # make_clinic's AFO
     assert client.get(f"/api/v1/whatif/{defaults.id}", headers=h).status_code == 409  # queued
     db.delete(defaults)
