@@ -300,8 +300,8 @@ def full_impact(P, q8, qd8, Cn, plastic, out):
     plastic: qd+ minimises the kinetic-energy distance to qd- subject to J qd+ = b (a perfectly
     plastic impact; the momentum change is the contact impulse). Otherwise the Euclidean
     distance of the rates (joint-rate continuity as far as the contacts allow), the hip's
-    velocity weighted by P_CONTHIPW (1, the default "metres"; or 1 / leg length^2, so that
-    every term is in 1/s^2)."""
+    velocity weighted by P_CONTHIPW (1 / leg length^2 by default, so that every term is in
+    1/s^2; 1 for "metres", the map until 2026-12-24)."""
     tidx, ta, tcb, tsb, tn, base, bm, bI, bw = full_tables(P)
     M = np.empty((8, 8))
     h = np.empty(8)

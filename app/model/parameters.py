@@ -130,7 +130,7 @@ class LumpedParameters:
 DEFAULT_LUMPED_PARAMETERS = LumpedParameters()
 """The forward mode's defaults: Table 2-2 except k_i12 = 200 and k_i13 = 24 N m/rad, the same on
 both sides (``docs/examples/lumped_all_conditions.json`` for ``--params``): the pilot walks
-periodically and plausibly at all three Table 2-7 conditions (E 0.74 / 0.41 / 0.96 at 0 / 3.4 /
+periodically and plausibly at all three Table 2-7 conditions (E 0.39 / 0.35 / 1.02 at 0 / 3.4 /
 6.9 N m/deg) with the seed's AFO trend, 91 % of the pilot grid's completions are plausible, and
 11 of 15 body-condition pairs measured are periodic (8 under :data:`PRIOR_LUMPED_PARAMETERS`)
 (docs/model.md 4, "Calibrated defaults"). The pilot's numbers: other bodies get them scaled by
@@ -254,14 +254,14 @@ class ModelOptions:
     contact constraints) or "continuity" (joint rates kept, only constraint-violating rates
     removed: the seed's continuity assumption Eq. 2-11 as far as the constraints allow; the
     default since 2026-12-13, under which the pilot's no-AFO gait is periodic)."""
-    continuity_hip_metric: str = "metres"
+    continuity_hip_metric: str = "leg_lengths"
     """How the continuity map (``impact="continuity"``) weighs the hip's velocity change
-    against the segments' rate changes in the one norm it minimises. "metres" (the default, as
-    the map always was): the hip's velocity in m/s added to rates in rad/s, so the map depends
-    on the unit of length and differs for a body of another size. "leg_lengths": the hip's
-    velocity in leg lengths per second (hip to ground), the norm in 1/s throughout and the map
-    the same for a dynamically similar body; measured, not yet the default (docs/model.md 3,
-    "Events and transitions")."""
+    against the segments' rate changes in the one norm it minimises. "leg_lengths" (the default
+    since 2026-12-24): the hip's velocity in leg lengths per second (hip to ground), the norm in
+    1/s throughout and the map the same for a dynamically similar body. "metres" (the map until
+    then): the hip's velocity in m/s added to rates in rad/s, so the map depends on the unit of
+    length and differs for a body of another size (docs/model.md 3, "Events and
+    transitions")."""
     heel_strike_guard: str = "past_stance_ankle"
     """When a swing foot reaching the ground counts as a heel strike. "past_stance_ankle"
     (default, the prototype's "after mid-swing"): once the swing ankle is ahead of the stance

@@ -85,7 +85,7 @@ def test_a_cycle_no_walkable_cycle_follows_is_drawn_again_so_every_join_stays_ch
     of falling back to the unchained periodic cycle (which blended 3-10 deg of pitch into the
     previous stance, so that cycle's recorded constraints were not its own)."""
     cfg = SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", k_afo_nm_per_deg=6.9,
-                      cycles=6, seed=12)
+                      cycles=6, seed=2)  # a seed with redraws (12 had them until 2026-12-24)
     truth = synthesize_session(cfg).truth
     assert truth["joins"]["redrawn_cycles"] >= 1
     assert truth["joins"]["unchained"] == 0

@@ -86,10 +86,11 @@ def test_scaling_none_gives_every_body_the_pilot_numbers() -> None:
     assert default_lumped_parameters(body, "none") == DEFAULT_LUMPED_PARAMETERS
 
 
-def test_the_default_continuity_map_in_metres_is_not_the_same_for_a_similar_body() -> None:
-    """The default continuity map adds the hip's m/s to the rates' rad/s: a similar body's
-    first double stance then ends off the stretched pilot's clock (by 3.7 ms for these factors;
-    docs/model.md 3, "Events and transitions")."""
+def test_the_continuity_map_in_metres_is_not_the_same_for_a_similar_body() -> None:
+    """The continuity map until 2026-12-24 added the hip's m/s to the rates' rad/s: a similar
+    body's first double stance then ends off the stretched pilot's clock (by 3.7 ms for these
+    factors; docs/model.md 3, "Events and transitions"), which is why it is no longer the
+    default."""
     lam, mu = 1.12, 1.35
     clock = math.sqrt(lam)
     base = ModelOptions(continuity_hip_metric="metres")
@@ -131,18 +132,16 @@ def test_simulate_without_parameters_uses_the_bodys_defaults() -> None:
         default_lumped_parameters(body).to_dict())
 
 
-@pytest.mark.parametrize("map_options", [{"impact": "plastic"},
-                                         {"continuity_hip_metric": "leg_lengths"}],
-                         ids=["plastic", "continuity_in_leg_lengths"])
+@pytest.mark.parametrize("map_options", [{"impact": "plastic"}, {}],
+                         ids=["plastic", "continuity_default"])
 def test_a_similar_body_with_scaled_defaults_walks_the_pilots_gait_on_a_stretched_clock(
     map_options: dict[str, str],
 ) -> None:
     """Dynamic similarity: lengths x lambda, masses x mu, torques x mu lambda make the equations
     of motion those of the pilot in the time t / sqrt(lambda). The model's own dimensional
     constants (knee stop, step size, Baumgarte rate, phase-time cap) are scaled alike here, so
-    the two passes must agree to the event locator's tolerance: under the plastic heel-strike
-    map, and under the continuity map when it measures the hip's velocity in leg lengths per
-    second (not the default: see the next test)."""
+    the two passes must agree to the event locator's tolerance, under the plastic heel-strike
+    map and under the default continuity map (the hip's velocity in leg lengths per second)."""
     lam, mu = 1.12, 1.35
     clock = math.sqrt(lam)
     base = ModelOptions(**map_options)

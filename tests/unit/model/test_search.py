@@ -172,7 +172,8 @@ def test_the_all_conditions_calibration_walks_other_bodies_without_an_afo(body) 
 
 
 def test_a_plausibility_weighted_search_prefers_a_plausible_gait_to_a_shuffle() -> None:
-    """Pilot x0.92 (measured links scaled), the default lumped parameters, 3.4 N m/deg on
+    """Pilot x1.06 (measured links scaled; x0.92 until the continuity map measured the hip in
+    leg lengths, 2026-12-24), the pilot's default lumped parameters, 3.4 N m/deg on
     the left, cycle from the left toe-off: ranked by E alone the search's best state is an
     AFO-side shuffle (step under 0.20 of stature, swing under 0.25 s); ranked by E + penalty it
     is a gait inside both plausibility bands, and the result reports its E, not the ranking
@@ -185,7 +186,7 @@ def test_a_plausibility_weighted_search_prefers_a_plausible_gait_to_a_shuffle() 
 
     P = DEFAULT_LUMPED_PARAMETERS
 
-    a = Anthropometry.from_dict(scaled_pilot(0.92))  # as bench/bench_imu_round_trip.py
+    a = Anthropometry.from_dict(scaled_pilot(1.06))  # a body of bench/bench_imu_round_trip.py
     kw = dict(k_afo_nm_per_deg=3.4, afo_side="left", start_side="left")
     plain = fast_search(a, P, **kw)
     weighted = fast_search(a, P, plausibility_weight=1.0, **kw)

@@ -45,13 +45,14 @@ REFERENCE_STATE = {"front_hip_deg": 18.47, "back_hip_deg": -22.19, "back_knee_de
                    "back_knee_rate_deg_s": 233.3}
 """The recorded pass's initial state (app.model.cycle.DEFAULT_REDUCED_STATE at 2d3b49a)."""
 GENERATED_WITH = {"swing_knee_rest_deg": 30.0, "swing_ankle_tau_s": 0.05, "impact": "plastic",
-                  "max_phase_time_s": 1.5}
+                  "max_phase_time_s": 1.5, "continuity_hip_metric": "metres"}
 """The default options when the reference was made (commit 2d3b49a); pinned so that later
 changes of the defaults do not change what the reference means."""
 
 
 def options_of(spec: dict | str) -> ModelOptions:
-    return ModelOptions.seed_structure(max_phase_time_s=1.5) if spec == "seed" else \
+    return ModelOptions.seed_structure(max_phase_time_s=1.5, continuity_hip_metric="metres") \
+        if spec == "seed" else \
         ModelOptions(**{**GENERATED_WITH, **spec})
 
 
