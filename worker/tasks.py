@@ -423,7 +423,8 @@ def _calibrate(params: dict[str, Any]) -> dict[str, Any]:
     anthropometry = subject_anthropometry(params["subject"])
     return calibrate_to_session(
         anthropometry,
-        lumped_parameters_for(anthropometry, params.get("lumped_parameters")),
+        lumped_parameters_for(anthropometry, params.get("lumped_parameters")
+                              or params.get("lumped_parameters_defaults")),
         k_afo_nm_per_deg=float(baseline["k_afo_nm_per_deg"]),
         afo_side=params["afo_side"],
         targets=dict(baseline["targets"]),
@@ -457,7 +458,10 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
         if calibration:  # from the patient's calibrated gait, its parameters the reference
             lumped, seed = calibrated_start(calibration)
         else:
-            lumped = lumped_parameters_for(anthropometry, params.get("lumped_parameters"))
+            # the patient's fit, else the defaults resolved when the what-if was queued
+            # (analyses from before that was recorded: resolved now)
+            lumped = lumped_parameters_for(anthropometry, params.get("lumped_parameters")
+                                           or params.get("lumped_parameters_defaults"))
         doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"],
                       adaptation=params.get("adaptation", "none"), seed_state=seed)
     except SoftTimeLimitExceeded:

@@ -373,6 +373,15 @@ def revoke_device(
 
 
 # ---------------------------------------------------------------------- uploads
+def _population_defaults(patient: Patient) -> dict[str, float]:
+    """The model's default lumped parameters for this patient's body (scaled to its mass and
+    leg length: ``app.model.parameters.default_lumped_parameters``)."""
+    from app.analysis.session import subject_anthropometry  # the science side; imported lazily
+    from app.model.parameters import default_lumped_parameters
+
+    return default_lumped_parameters(subject_anthropometry(subject_of(patient))).to_dict()
+
+
 def subject_of(patient: Patient) -> dict[str, Any]:
     subject: dict[str, Any] = {
         "stature_m": patient.stature_m,
@@ -723,6 +732,9 @@ def create_whatif(
         values = _with_current_stiffness(
             values, db=db, principal=principal, session=session, baseline=baseline
         )
+    # the defaults are resolved now, so the analysis records the parameters it will run on and a
+    # sweep queued across a change of the defaults is not computed with two sets
+    resolved_defaults = None if params is not None else _population_defaults(patient)
     adaptation = data.adaptation or ("minimal" if params is not None else "none")
     if adaptation != "minimal" or not (baseline and baseline["targets"]):
         baseline = None  # held fixed, or nothing measured: no calibration to the session
@@ -740,6 +752,7 @@ def create_whatif(
             "weights": weights,
             "session_id": None if session_id is None else str(session_id),
             "lumped_parameters": params,
+            "lumped_parameters_defaults": resolved_defaults,
             "lumped_parameters_source": params_source,
             "adaptation": adaptation,
             "session_baseline": baseline,

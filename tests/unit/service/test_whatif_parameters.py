@@ -132,6 +132,12 @@ def test_a_chosen_session_without_fitted_parameters_is_refused_not_replaced_by_d
     assert r.status_code == 202, r.text
     defaults = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
     assert defaults is not None and defaults.parameters["lumped_parameters"] is None
+    from app.analysis.session import subject_anthropometry
+    from app.model.parameters import default_lumped_parameters
+
+    # the scaled defaults it will run on, resolved and recorded when it was queued
+    assert defaults.parameters["lumped_parameters_defaults"] == default_lumped_parameters(
+        subject_anthropometry(defaults.parameters["subject"])).to_dict()
     assert defaults.parameters["session_id"] == queued_id
     assert defaults.parameters["lumped_parameters_source"] == (
         "model defaults scaled to the patient's mass and leg length (population defaults "
