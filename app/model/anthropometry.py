@@ -138,6 +138,11 @@ class Anthropometry:
         """Ankle ground projection to toe (mid-foot + forefoot), m."""
         return self.midfoot_m + self.forefoot_m
 
+    @property
+    def leg_length_m(self) -> float:
+        """Hip to ground with the foot flat (upper leg + lower leg + ankle height), m."""
+        return self.upper_leg_m + self.lower_leg_m + self.ankle_height_m
+
     @classmethod
     def from_measured(
         cls,

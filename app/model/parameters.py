@@ -152,7 +152,8 @@ TABLE_2_2_LUMPED_PARAMETERS = LumpedParameters(k_112=20.0, k_212=20.0, k_113=20.
 REFERENCE_BODY_MASS_KG = 68.4
 """Body mass of the body the forward defaults were calibrated on: the pilot of Table 2-1."""
 REFERENCE_LEG_LENGTH_M = 0.41 + 0.40 + 0.07
-"""The pilot's leg, hip to ground (upper leg + lower leg + ankle height, Table 2-1), m."""
+"""The pilot's leg, hip to ground (upper leg + lower leg + ankle height, Table 2-1, summed as
+``Anthropometry.leg_length_m`` sums them, so the pilot's scale factor is exactly 1), m."""
 LUMPED_SCALINGS = ("similarity", "none")
 """How the forward defaults follow the body (:func:`default_lumped_parameters`)."""
 
@@ -163,11 +164,7 @@ class _Body(Protocol):
     @property
     def body_mass_kg(self) -> float: ...
     @property
-    def upper_leg_m(self) -> float: ...
-    @property
-    def lower_leg_m(self) -> float: ...
-    @property
-    def ankle_height_m(self) -> float: ...
+    def leg_length_m(self) -> float: ...
 
 
 def default_lumped_parameters(body: _Body, scaling: str = "similarity") -> LumpedParameters:
@@ -191,7 +188,7 @@ def default_lumped_parameters(body: _Body, scaling: str = "similarity") -> Lumpe
                          field="lumped_scaling")
     if scaling == "none":
         return DEFAULT_LUMPED_PARAMETERS
-    length = (body.upper_leg_m + body.lower_leg_m + body.ankle_height_m) / REFERENCE_LEG_LENGTH_M
+    length = body.leg_length_m / REFERENCE_LEG_LENGTH_M
     torque = body.body_mass_kg / REFERENCE_BODY_MASS_KG * length
     return LumpedParameters(**{
         name: value * (length if name.startswith("r") else torque)

@@ -67,8 +67,8 @@ def parameter_vector(
     P[d.P_ANKLETARGET] = math.radians(options.swing_ankle_target_deg)
     P[d.P_HEELROCKER] = 1.0 if options.heel_strike == "heel_rocker" else 0.0
     P[d.P_PLASTIC] = 1.0 if options.impact == "plastic" else 0.0
-    leg_m = a.upper_leg_m + a.lower_leg_m + a.ankle_height_m
-    P[d.P_CONTHIPW] = 1.0 / leg_m**2 if options.continuity_hip_metric == "leg_lengths" else 1.0
+    P[d.P_CONTHIPW] = (1.0 / a.leg_length_m**2 if options.continuity_hip_metric == "leg_lengths"
+                       else 1.0)
     P[d.P_AFOLANDING] = 1.0 if options.afo_landing == "energy_balanced" else 0.0
     P[d.P_HIPBETWEEN] = 1.0 if options.hip_torque == "between_legs" else 0.0
     P[d.P_MAXLEG] = math.radians(options.max_leg_angle_deg)
