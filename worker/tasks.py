@@ -411,20 +411,28 @@ def run_whatif(self: Any, analysis_id: str) -> None:
         callback.delay()
 
 
+def _whatif_lumped_parameters(params: dict[str, Any], anthropometry: Any) -> Any:
+    """A what-if analysis's lumped parameters: the patient's fit, else the defaults resolved
+    when it was queued (``lumped_parameters_defaults``; analyses from before that was
+    recorded: the body's defaults resolved now)."""
+    from app.model.parameters import lumped_parameters_for
+
+    return lumped_parameters_for(anthropometry, params.get("lumped_parameters")
+                                 or params.get("lumped_parameters_defaults"))
+
+
 def _calibrate(params: dict[str, Any]) -> dict[str, Any]:
     """The patient's periodic gait at the session's AFO stiffness, matched to what its IMU
     measured (``app.analysis.whatif.calibrate_to_session``); the what-if's points start
     from it."""
     from app.analysis.session import subject_anthropometry
     from app.analysis.whatif import calibrate_to_session
-    from app.model.parameters import lumped_parameters_for
 
     baseline = params["session_baseline"]
     anthropometry = subject_anthropometry(params["subject"])
     return calibrate_to_session(
         anthropometry,
-        lumped_parameters_for(anthropometry, params.get("lumped_parameters")
-                              or params.get("lumped_parameters_defaults")),
+        _whatif_lumped_parameters(params, anthropometry),
         k_afo_nm_per_deg=float(baseline["k_afo_nm_per_deg"]),
         afo_side=params["afo_side"],
         targets=dict(baseline["targets"]),
@@ -436,7 +444,6 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
     from app.analysis.session import subject_anthropometry
     from app.analysis.whatif import calibrated_start
     from app.analysis.whatif import whatif_point as predict
-    from app.model.parameters import lumped_parameters_for
 
     aid = uuid.UUID(analysis_id)
     with _db() as db:
@@ -458,10 +465,7 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
         if calibration:  # from the patient's calibrated gait, its parameters the reference
             lumped, seed = calibrated_start(calibration)
         else:
-            # the patient's fit, else the defaults resolved when the what-if was queued
-            # (analyses from before that was recorded: resolved now)
-            lumped = lumped_parameters_for(anthropometry, params.get("lumped_parameters")
-                                           or params.get("lumped_parameters_defaults"))
+            lumped = _whatif_lumped_parameters(params, anthropometry)
         doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"],
                       adaptation=params.get("adaptation", "none"), seed_state=seed)
     except SoftTimeLimitExceeded:
