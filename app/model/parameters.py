@@ -131,10 +131,10 @@ DEFAULT_LUMPED_PARAMETERS = LumpedParameters()
 """The forward mode's defaults: Table 2-2 except k_i12 = 200 and k_i13 = 24 N m/rad, the same on
 both sides (``docs/examples/lumped_all_conditions.json`` for ``--params``): the pilot walks
 periodically and plausibly at all three Table 2-7 conditions (E 0.39 / 0.35 / 1.02 at 0 / 3.4 /
-6.9 N m/deg) with the seed's AFO trend, 91 % of the pilot grid's completions are plausible, and
-11 of 15 body-condition pairs measured are periodic (8 under :data:`PRIOR_LUMPED_PARAMETERS`)
-(docs/model.md 4, "Calibrated defaults"). The pilot's numbers: other bodies get them scaled by
-:func:`default_lumped_parameters`."""
+6.9 N m/deg) with the seed's AFO trend and 90 % of the pilot grid's completions are plausible
+(docs/model.md 4, "Calibrated defaults", 5.1, 5.3). The pilot's numbers: other bodies get them
+scaled by :func:`default_lumped_parameters` (16 of 21 body-condition pairs of seven bodies
+periodic, 12 unscaled; docs/model.md 4, "Body-size scaling of the defaults")."""
 ALL_CONDITIONS_LUMPED_PARAMETERS = DEFAULT_LUMPED_PARAMETERS
 """The name of the defaults before they became the defaults (2026-12-24)."""
 PRIOR_LUMPED_PARAMETERS = LumpedParameters(k_112=140.0, k_212=140.0, k_113=20.0, k_213=20.0)
