@@ -20,6 +20,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -91,10 +92,13 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
     AFO shank's pitch at t3) and ``shank_pitch_mid_support_deg`` (the AFO shank's pitch
     halfway from t1 to t3): the optional seventh, eighth and ninth constraints, exact here as
     the other six are."""
+    from dataclasses import replace
+
     from app.model.anthropometry import Anthropometry as Anth
     from app.model.cycle import simulate
     from app.model.inverse import (
         LUMPED_NAMES,
+        PRE_TOE_OFF_S,
         CycleTargets,
         ModelEvaluator,
         mid_support_time_s,
@@ -145,6 +149,21 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
             p1, r1, pitch[-1], rate[-1] = at_events.features[0, 2:6]
             p3 = float(at_events.features[0, 7])  # the kernel's state at the impact
             pm = float(at_events.features[0, 8])  # the solver's records
+        pre: dict = {}
+        if PRE_TOE_OFF_S is not None:
+            # the t2 readings PRE_TOE_OFF_S before the toe-off, as the solver reads them (its
+            # step records at t1 + stance - dt); from the 1 ms trajectory if the run fails
+            at = t4 - PRE_TOE_OFF_S
+            pre = {"dt_s": PRE_TOE_OFF_S, "shank_pitch_deg": float(np.interp(at, t, pitch)),
+                   "shank_pitch_rate_deg_s": float(np.interp(at, t, rate))}
+            probe_pre = replace(probe, pre_toe_off_s=PRE_TOE_OFF_S,
+                                shank_pitch_pre_toe_off_deg=pre["shank_pitch_deg"],
+                                shank_pitch_rate_pre_toe_off_deg_s=pre["shank_pitch_rate_deg_s"])
+            before = ModelEvaluator(anth, probe_pre, k_afo_nm_per_deg=truth["k_afo_nm_per_deg"],
+                                    afo_side=truth["afo_side"])(np.array([x]))
+            if before.complete[0]:
+                pre["shank_pitch_deg"], pre["shank_pitch_rate_deg_s"] = (
+                    float(v) for v in before.features[0, 4:6])
         out.append(
             {
                 "index": c["index"],
@@ -158,6 +177,7 @@ def ideal_constraints(truth: dict, *, contralateral: bool = True) -> list[dict]:
                 "quality": {"source": "ideal"},
                 **({"double_stance_2_s": t4 - t3, "shank_pitch_contralateral_hs_deg": p3,
                     "shank_pitch_mid_support_deg": pm} if contralateral else {}),
+                **({"pre_toe_off": pre} if pre else {}),
             }
         )
     return out
@@ -250,7 +270,7 @@ def recompare(rows: list[dict], dump: Path) -> list[dict]:
 def round_trip(
     subject: dict, k_afo: float, *, cycles: int, workers: int, seed: int, pipeline: bool = True,
     dump: Path | None = None, contralateral: bool = True, sample_rate_hz: float = 100.0,
-    solver_seed: int = 0, reuse_dump: bool = False,
+    solver_seed: int = 0, reuse_dump: bool = False, options: Any = None,
 ) -> dict:
     """One synthetic session through the inverse mode twice: from the IMU pipeline's
     constraints (``analyze_session`` on the CSV) and from ideal per-cycle constraints
@@ -291,12 +311,13 @@ def round_trip(
             workers=workers,
             seed=solver_seed,
             contralateral=contralateral,
+            options=options,
         )
     t2 = time.perf_counter()
     ideal = ideal_constraints(truth, contralateral=contralateral)
     from_ideal = analyze_cycles(
         ideal, subject=subject, k_afo_nm_per_deg=k_afo, afo_side="left", workers=workers,
-        seed=solver_seed,
+        seed=solver_seed, options=options,
     )
     t3 = time.perf_counter()
     if dump is not None:  # everything, for diagnosis (not part of the docs)
@@ -737,6 +758,11 @@ def main() -> int:
     parser.add_argument("--reuse-dump", action="store_true",
                         help="read each session and its truth back from --dump when there")
     parser.add_argument("--report", action="store_true", help="print the docs tables and stop")
+    parser.add_argument("--options", type=json.loads, default=None, metavar="JSON",
+                        help="InverseOptions fields for both paths, e.g. "
+                        "'{\"toe_off_reading\": \"before_toe_off\"}' (a variant, measured)")
+    parser.add_argument("--pre-toe-off-s", type=float, default=None,
+                        help="app.model.inverse.PRE_TOE_OFF_S for this run (both paths)")
     parser.add_argument("--sample-rate", type=float, default=100.0,
                         help="the synthetic sessions' IMU sample rate (Hz)")
     parser.add_argument("--out", type=Path, default=FIGURES / "inverse_roundtrip.json",
@@ -746,6 +772,15 @@ def main() -> int:
                         help="rebuild the JSON's comparisons and the plots from a --dump "
                         "directory of the run that wrote it, then stop")
     args = parser.parse_args()
+    options = None
+    if args.options:
+        from app.model.inverse import InverseOptions
+
+        options = InverseOptions(**args.options)
+    if args.pre_toe_off_s is not None:
+        import app.model.inverse
+
+        app.model.inverse.PRE_TOE_OFF_S = args.pre_toe_off_s
     if args.report:
         print(markdown_report(args.out))
         return 0
@@ -783,6 +818,7 @@ def main() -> int:
                     sample_rate_hz=args.sample_rate,
                     solver_seed=args.solver_seed,
                     reuse_dump=args.reuse_dump,
+                    options=options,
                 )
             except Exception as exc:  # report and continue: a condition synth cannot walk
                 row = {"subject": subject, "k_afo_nm_per_deg": k_afo, "error": repr(exc)}
@@ -791,6 +827,9 @@ def main() -> int:
             row["constraints"] = ("seed (6)" if args.seed_constraints
                                   else "seed + contralateral: 8 per cycle, the ninth at "
                                   "the anchors (InverseOptions defaults)")
+            if args.options or args.pre_toe_off_s is not None:  # a variant, not the defaults
+                row["options"] = args.options
+                row["pre_toe_off_s"] = args.pre_toe_off_s
             rows = [r for r in rows if r.get("condition_index") != i]
             rows.append(row)
             rows.sort(key=lambda r: r.get("condition_index", -1))

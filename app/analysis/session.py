@@ -21,6 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from app.errors import InputError
 from app.progress import ProgressCallback, no_progress
 from app.provenance import combined as combined_provenance
@@ -272,7 +274,7 @@ def prepare_session(
     from app.imu.contralateral import session_contralateral_events
     from app.imu.io import load_session
     from app.imu.pipeline import extract_cycles
-    from app.model.inverse import MID_SUPPORT_FRACTION
+    from app.model.inverse import MID_SUPPORT_FRACTION, PRE_TOE_OFF_S
 
     _check_afo_side(afo_side)
     session = load_session(raw, source_name=source_name, content_type=content_type)
@@ -285,6 +287,19 @@ def prepare_session(
             mid_support_fraction=MID_SUPPORT_FRACTION)
         for c, ev in zip(cycles, events, strict=True):
             c["contralateral"] = ev.to_dict()
+    pitch_estimate = getattr(extraction, "pitch", None)
+    if PRE_TOE_OFF_S is not None and pitch_estimate is not None:
+        # the shank a little before each detected next toe-off (the t2 readings of
+        # InverseOptions.toe_off_reading="before_toe_off"), rounded as the events' readings
+        for c in cycles:
+            at = float(c["t_next_toe_off_s"]) - PRE_TOE_OFF_S
+            c["pre_toe_off"] = {
+                "dt_s": PRE_TOE_OFF_S,
+                "shank_pitch_deg": round(float(np.interp(
+                    at, session.t_s, pitch_estimate.pitch_deg)), 3),
+                "shank_pitch_rate_deg_s": round(float(np.interp(
+                    at, session.t_s, pitch_estimate.pitch_rate_deg_s)), 2),
+            }
     metadata: dict[str, Any] = {}
     for key in ("sample_rate_hz", "duration_s", "n_samples", "metadata"):
         value = getattr(session, key, None)
@@ -360,6 +375,8 @@ def solve_anchor(
             t = t.without_contralateral()
         if cycle_opts.mid_support == "ignore":
             t = t.without_mid_support()
+        if cycle_opts.toe_off_reading == "at_toe_off":
+            t = t.without_pre_toe_off()
         return t
 
     anchor_targets = median_targets([targets_of(c) for c in cycles])

@@ -159,6 +159,15 @@ constraint reads the AFO shank's pitch: the same fraction of the IMU's events
 (``app.imu.contralateral``) and of the model's own."""
 
 
+PRE_TOE_OFF_S: float | None = 0.04
+"""How long before the detected next toe-off the IMU pipeline also reads the shank's pitch and
+rate (:attr:`CycleTargets.pre_toe_off_s`, used as the t2 constraints with
+``InverseOptions.toe_off_reading="before_toe_off"``); None: not read. 40 ms: beyond the
+detector's typical toe-off error (+/-6 ms on the synthetic sessions) and the filters'
+smoothing of the toe-off's acceleration step, inside every synthetic session's last double
+stance (at least 67 ms)."""
+
+
 def mid_support_time_s(t_heel_strike_s: float, t_contralateral_heel_strike_s: float) -> float:
     """When the ninth constraint reads the pitch: :data:`MID_SUPPORT_FRACTION` of the way from
     the AFO heel strike to the other leg's (any common clock)."""
@@ -286,6 +295,15 @@ class CycleTargets:
     """Optional (not in the seed; needs :attr:`shank_pitch_contralateral_hs_deg`): the AFO
     shank's pitch at :data:`MID_SUPPORT_FRACTION` of the way from the AFO heel strike to the
     other leg's heel strike; when given it is a ninth constraint."""
+    pre_toe_off_s: float | None = None
+    """Optional (not in the seed): the t2 constraints (3-20, 3-21) read this long before the
+    *detected* next toe-off, on the measured trace and on the model's at the same time after its
+    heel strike (t1 + ``stance_time_s`` - this), instead of at the toe-off itself (the detector's
+    toe-off timing error then enters the stance time alone; docs/inverse.md, "The next
+    toe-off's readings"). Needs :attr:`shank_pitch_pre_toe_off_deg` and
+    :attr:`shank_pitch_rate_pre_toe_off_deg_s`."""
+    shank_pitch_pre_toe_off_deg: float | None = None
+    shank_pitch_rate_pre_toe_off_deg_s: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("swing_time_s", "stance_time_s"):
@@ -314,6 +332,24 @@ class CycleTargets:
             if not (math.isfinite(pitch) and abs(pitch) <= 120.0):
                 raise InputError(f"{pitch} deg is not a finite pitch within +/-120 deg",
                                  field=name)
+        pre = (self.pre_toe_off_s, self.shank_pitch_pre_toe_off_deg,
+               self.shank_pitch_rate_pre_toe_off_deg_s)
+        if any(v is not None for v in pre):
+            if any(v is None for v in pre):
+                raise InputError("the readings before the next toe-off need pre_toe_off_s, "
+                                 "shank_pitch_pre_toe_off_deg and "
+                                 "shank_pitch_rate_pre_toe_off_deg_s together",
+                                 field="pre_toe_off_s")
+            tau, p_pre, r_pre = (float(v) for v in pre)  # type: ignore[arg-type]
+            if not (math.isfinite(tau) and 0.0 <= tau < self.stance_time_s):
+                raise InputError(f"{tau} s is not inside the stance [0, {self.stance_time_s}) s",
+                                 field="pre_toe_off_s")
+            if not (math.isfinite(p_pre) and abs(p_pre) <= 120.0):
+                raise InputError(f"{p_pre} deg is not a finite pitch within +/-120 deg",
+                                 field="shank_pitch_pre_toe_off_deg")
+            if not (math.isfinite(r_pre) and abs(r_pre) <= 2000.0):
+                raise InputError(f"{r_pre} deg/s is not a finite rate within +/-2000 deg/s",
+                                 field="shank_pitch_rate_pre_toe_off_deg_s")
         for name in ("shank_pitch_deg", "shank_pitch_rate_deg_s"):
             values = getattr(self, name)
             if len(values) != 3 or not all(math.isfinite(v) for v in values):
@@ -329,6 +365,11 @@ class CycleTargets:
         """The seed's six constraints of this cycle (the contralateral ones dropped)."""
         return replace(self, double_stance_2_s=None, shank_pitch_contralateral_hs_deg=None,
                        shank_pitch_mid_support_deg=None)
+
+    def without_pre_toe_off(self) -> CycleTargets:
+        """This cycle's constraints with the t2 readings at the detected toe-off (the seed's)."""
+        return replace(self, pre_toe_off_s=None, shank_pitch_pre_toe_off_deg=None,
+                       shank_pitch_rate_pre_toe_off_deg_s=None)
 
     def without_mid_support(self) -> CycleTargets:
         """This cycle's constraints without the ninth (the pitch between the heel strikes)."""
@@ -380,6 +421,8 @@ class CycleTargets:
             p3 = contra.get("shank_pitch_deg")
         if pm is None and contra_hs is not None:
             pm = contra.get("shank_pitch_mid_support_deg")
+        pre_given = cycle.get("pre_toe_off")
+        pre: Mapping[str, Any] = pre_given if isinstance(pre_given, Mapping) else {}
         if ds2 is None and contra_hs is not None:
             if cycle.get("t_next_toe_off_s") is None:
                 raise InputError("a contralateral heel strike needs t_next_toe_off_s",
@@ -399,6 +442,10 @@ class CycleTargets:
                 double_stance_2_s=None if ds2 is None else float(ds2),
                 shank_pitch_contralateral_hs_deg=None if p3 is None else float(p3),
                 shank_pitch_mid_support_deg=None if pm is None else float(pm),
+                **{k: (None if pre.get(key) is None else float(pre[key])) for k, key in (
+                    ("pre_toe_off_s", "dt_s"),
+                    ("shank_pitch_pre_toe_off_deg", "shank_pitch_deg"),
+                    ("shank_pitch_rate_pre_toe_off_deg_s", "shank_pitch_rate_deg_s"))},
             )
         except InputError:
             raise
@@ -417,6 +464,9 @@ class CycleTargets:
             self.shank_pitch_deg[2],
             self.shank_pitch_rate_deg_s[2],
         ]
+        if self.pre_toe_off_s is not None:
+            values[4] = float(self.shank_pitch_pre_toe_off_deg)  # type: ignore[arg-type]
+            values[5] = float(self.shank_pitch_rate_pre_toe_off_deg_s)  # type: ignore[arg-type]
         if self.double_stance_2_s is not None:
             values.append(self.double_stance_2_s)
         if self.shank_pitch_contralateral_hs_deg is not None:
@@ -439,6 +489,12 @@ class CycleTargets:
             out["shank_pitch_contralateral_hs_deg"] = self.shank_pitch_contralateral_hs_deg
         if self.shank_pitch_mid_support_deg is not None:
             out["shank_pitch_mid_support_deg"] = self.shank_pitch_mid_support_deg
+        if self.pre_toe_off_s is not None:
+            out["pre_toe_off"] = {
+                "dt_s": self.pre_toe_off_s,
+                "shank_pitch_deg": self.shank_pitch_pre_toe_off_deg,
+                "shank_pitch_rate_deg_s": self.shank_pitch_rate_pre_toe_off_deg_s,
+            }
         return out
 
 
@@ -531,6 +587,16 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
           if t.shank_pitch_contralateral_hs_deg is not None]
     pm = [t.shank_pitch_mid_support_deg for t in targets
           if t.shank_pitch_mid_support_deg is not None]
+    pre = [t for t in targets if t.pre_toe_off_s is not None]
+    pre_fields: dict[str, float | None] = {}
+    if pre and len(pre) == len(targets):  # every cycle read there (one dt for the session)
+        pre_fields = {
+            "pre_toe_off_s": float(np.median([t.pre_toe_off_s for t in pre])),
+            "shank_pitch_pre_toe_off_deg": float(np.median(
+                [t.shank_pitch_pre_toe_off_deg for t in pre])),
+            "shank_pitch_rate_pre_toe_off_deg_s": float(np.median(
+                [t.shank_pitch_rate_pre_toe_off_deg_s for t in pre])),
+        }
     return CycleTargets(
         swing_time_s=float(np.median([t.swing_time_s for t in targets])),
         stance_time_s=float(np.median([t.stance_time_s for t in targets])),
@@ -540,11 +606,13 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
         double_stance_2_s=float(np.median(ds2)) if ds2 else None,
         shank_pitch_contralateral_hs_deg=float(np.median(p3)) if p3 else None,
         shank_pitch_mid_support_deg=float(np.median(pm)) if pm and p3 else None,
+        **pre_fields,
     )
 
 
 CONTRALATERAL_MODES: tuple[str, ...] = ("prefer", "require", "ignore")
 MID_SUPPORT_MODES: tuple[str, ...] = ("anchor", "cycle", "ignore")
+TOE_OFF_READINGS: tuple[str, ...] = ("at_toe_off", "before_toe_off")
 
 
 @dataclass(frozen=True)
@@ -629,6 +697,14 @@ class InverseOptions:
     solves the session's anchors with it and every cycle without it, reporting its residual;
     ``"cycle"`` every cycle too (dropped first when no point meets every constraint);
     ``"ignore"`` nowhere (docs/inverse.md, "The ninth constraint")."""
+    toe_off_reading: str = "at_toe_off"
+    """Where the t2 constraints (Eq. 3-20, 3-21) read the shank: ``"at_toe_off"`` (the seed's,
+    the default) at the detected next toe-off and the model's own; ``"before_toe_off"`` (a
+    departure, measured and not the default: docs/inverse.md, "The next toe-off's readings")
+    :attr:`CycleTargets.pre_toe_off_s` before the detected toe-off on the measured trace and
+    at the same time after the heel strike on the model's, so that the detector's toe-off
+    timing error enters the stance time alone (cycles without those readings keep the
+    seed's)."""
     wide_anchor_retry: bool = False
     """When the session anchor's searches from the prior and from the periodic gait both end
     infeasible, search once more with :func:`wide_anchor_options` (off by default: on the
@@ -674,6 +750,8 @@ class InverseOptions:
             raise InputError(f"must be one of {MID_SUPPORT_MODES}", field="mid_support")
         if self.contralateral not in CONTRALATERAL_MODES:
             raise InputError(f"must be one of {CONTRALATERAL_MODES}", field="contralateral")
+        if self.toe_off_reading not in TOE_OFF_READINGS:
+            raise InputError(f"must be one of {TOE_OFF_READINGS}", field="toe_off_reading")
 
 
 @dataclass(frozen=True)
@@ -1319,6 +1397,13 @@ def solve_cycle_with(
             if not c[0]:
                 return
             start, m_src = own, f[0]
+        elif targets.pre_toe_off_s is not None:
+            # the t2 readings depend on this cycle's measured stance (ModelEvaluator): the
+            # source's features at its own start, as this cycle's evaluator computes them, so
+            # that the homotopy starts on a solved point (one model run)
+            f, _, c = counter(u0[None, :], (float(start[0]), float(start[1])))
+            if c[0]:
+                m_src = f[0]
         path = _Path(counter, np.asarray(start, dtype=float), np.asarray(m_src, dtype=float),
                      opts)
         d_lam = None
@@ -1472,7 +1557,8 @@ continuous, so the mode changes only the rate."""
 
 N_HS_PITCH = 4  # pitch/rate at t1 before the impact, and after
 MID_SUPPORT_COLUMN = N_HS_PITCH  # then the pitch between the heel strikes (the ninth)
-N_FEATURE_EXTRA = N_HS_PITCH + 1
+PRE_TOE_OFF_COLUMNS = [N_HS_PITCH + 1, N_HS_PITCH + 2]  # then pitch and rate before t2
+N_FEATURE_EXTRA = N_HS_PITCH + 3
 
 
 def _heel_strike_pitch(res: np.ndarray, records: tuple[np.ndarray, ...], side: int) -> np.ndarray:
@@ -1564,6 +1650,31 @@ def _mid_support_pitch(res: np.ndarray, records: tuple[np.ndarray, ...], side: i
     return float(np.interp(tm, rt[:n], pitch))
 
 
+def _pre_toe_off_pitch(
+    res: np.ndarray, records: tuple[np.ndarray, ...], side: int, after_heel_strike_s: float
+) -> tuple[float, float]:
+    """The start (AFO) leg's shank pitch and rate (rad, rad/s) ``after_heel_strike_s`` after
+    its heel strike t1 (the model's own), from the kernel's step records (linear
+    interpolation). Past the model's toe-off t4 they continue from its end state at constant
+    rate (a model whose stance is that much shorter than the measured one is far outside the
+    stance band anyway); NaN when the cycle did not get there."""
+    t1, t4 = res[_kernel.R_T + 1], res[_kernel.R_T + 4]
+    if not (np.isfinite(t1) and np.isfinite(t4)):
+        return math.nan, math.nan
+    at = t1 + after_heel_strike_s
+    knee, hip = 3 * side + 1, 3 * side
+    if at >= t4:
+        pitch = res[_kernel.R_TH_END + knee] - res[_kernel.R_TH_END + hip]
+        rate = res[_kernel.R_THD_END + knee] - res[_kernel.R_THD_END + hip]
+        return float(pitch + rate * (at - t4)), float(rate)
+    rt, rth, rthd = records[0], records[1], records[2]
+    n = min(int(res[_kernel.R_NREC]), rt.shape[0])
+    if n < 2 or not rt[0] <= at <= rt[n - 1]:
+        return math.nan, math.nan
+    return (float(np.interp(at, rt[:n], rth[:n, knee] - rth[:n, hip])),
+            float(np.interp(at, rt[:n], rthd[:n, knee] - rthd[:n, hip])))
+
+
 @dataclass
 class ModelEvaluator:
     """:data:`BatchEvaluator` backed by the compiled forward model (``app.model.kernel``).
@@ -1597,6 +1708,8 @@ class ModelEvaluator:
         # max_phase_time_s), or past the other leg's heel strike (three phases) for the ninth
         # constraint; the kernel stops recording, not integrating, when they are full
         phases = 1.2 if self.targets.shank_pitch_mid_support_deg is None else 3.2
+        if self.targets.pre_toe_off_s is not None:
+            phases = 4.2  # the whole cycle: the t2 readings come from the last double stance
         nrec = int(phases * self.model_options.max_phase_time_s / self.model_options.dt_s) + 50
         self._records = (
             np.zeros(nrec),
@@ -1647,9 +1760,10 @@ class ModelEvaluator:
     def raw(
         self, X: np.ndarray, start: tuple[float, float] | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Kernel results (n, NRES), heel-strike pitch (n, 5: pre angle, pre rate, post angle,
-        post rate at t1, and the pitch between the heel strikes when the targets have the
-        ninth constraint, else NaN; rad) and whether the initial geometry was feasible (n,)."""
+        """Kernel results (n, NRES), shank readings (n, 7: pre angle, pre rate, post angle,
+        post rate at t1; the pitch between the heel strikes when the targets have the ninth
+        constraint; pitch and rate at t1 + stance - ``pre_toe_off_s`` when the targets have it;
+        else NaN; rad) and whether the initial geometry was feasible (n,)."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
         n = X.shape[0]
         TH = np.zeros((n, 6))
@@ -1670,11 +1784,15 @@ class ModelEvaluator:
         rec = self._records
         side = self._side
         mid = self.targets.shank_pitch_mid_support_deg is not None
+        pre = self.targets.pre_toe_off_s
         for j in np.flatnonzero(geometry_ok):
             _kernel.run_cycle(Ps[j], TH[j], THD[j], side, *rec, RES[j])
             HS[j, :N_HS_PITCH] = _heel_strike_pitch(RES[j], rec, side)
             if mid:
                 HS[j, MID_SUPPORT_COLUMN] = _mid_support_pitch(RES[j], rec, side)
+            if pre is not None:
+                HS[j, PRE_TOE_OFF_COLUMNS] = _pre_toe_off_pitch(
+                    RES[j], rec, side, self.targets.stance_time_s - pre)
         return RES, HS, geometry_ok
 
     def __call__(self, X: np.ndarray, start: tuple[float, float] | None = None) -> Evaluation:
@@ -1691,13 +1809,18 @@ class ModelEvaluator:
             p1, r1 = HS[:, 0], HS[:, 1]
         else:
             p1, r1 = 0.5 * (HS[:, 0] + HS[:, 2]), 0.5 * (HS[:, 1] + HS[:, 3])
+        if self.targets.pre_toe_off_s is not None:  # read where the IMU's were
+            p2, r2 = HS[:, PRE_TOE_OFF_COLUMNS[0]], HS[:, PRE_TOE_OFF_COLUMNS[1]]
+        else:  # at the model's own toe-off t4 (the seed's Eq. 3-20, 3-21)
+            p2 = th_end[:, 3 * s + 1] - th_end[:, 3 * s]
+            r2 = thd_end[:, 3 * s + 1] - thd_end[:, 3 * s]
         columns = [
             t[:, 1] - t[:, 0],
             t[:, 4] - t[:, 1],
             np.degrees(p1),
             np.degrees(r1),
-            np.degrees(th_end[:, 3 * s + 1] - th_end[:, 3 * s]),
-            np.degrees(thd_end[:, 3 * s + 1] - thd_end[:, 3 * s]),
+            np.degrees(p2),
+            np.degrees(r2),
         ]
         if self.targets.double_stance_2_s is not None:
             columns.append(t[:, 4] - t[:, 3])  # the other leg's heel strike to the AFO toe-off
@@ -1746,6 +1869,8 @@ def solve_cycle(
     """
 
     opts = options or InverseOptions()
+    if opts.toe_off_reading == "at_toe_off":
+        targets = targets.without_pre_toe_off()
     seven = targets.double_stance_2_s is not None
     nine = targets.shank_pitch_mid_support_deg is not None
     solved = targets

@@ -1,0 +1,191 @@
+"""The next toe-off's pitch and rate read a little before the detected toe-off, on the IMU's
+trace and on the model's at the same time after the heel strike (a departure from the seed's
+Eq. 3-20, 3-21, which read them at the toe-off itself).
+
+The shank turns fast at toe-off (about 140 deg/s, and its rate changes by thousands of deg/s^2
+there), so a detector that times the toe-off a few milliseconds off hands the seed's t2
+constraints a pitch and a rate of another instant than the model's toe-off: an inconsistency
+the solver resolved with the other leg's swing 20-40 ms long (docs/inverse.md, "The next
+toe-off's readings"). Read at the same instant on both sides, the timing error is left to the
+stance time's band alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.analysis.session import prepare_session
+from app.errors import InputError
+from app.imu.synthetic import session_to_csv
+from app.model.anthropometry import anthropometry_from_stature
+from app.model.inverse import (
+    PRE_TOE_OFF_S,
+    CycleTargets,
+    InverseOptions,
+    ModelEvaluator,
+    median_targets,
+)
+from tests.unit.inverse.ideal_imu import ideal_measurement, left_shank_pitch_at, truth_walk
+
+K_AFO = 3.4
+BASE = {
+    "index": 2, "swing_time_s": 0.45, "stance_time_s": 0.9, "t_heel_strike_s": 4.1,
+    "t_next_toe_off_s": 5.0, "shank_pitch_deg": [45.0, -20.0, 50.0],
+    "shank_pitch_rate_deg_s": [200.0, 10.0, 150.0],
+}
+PRE = {"dt_s": 0.04, "shank_pitch_deg": 44.0, "shank_pitch_rate_deg_s": 120.0}
+
+
+def _left_shank_rate_at(doc: dict, at_s: float) -> float:
+    t = np.asarray(doc["trajectory"]["t_s"])
+    thd = np.asarray(doc["trajectory"]["thetadot_deg_s"])
+    return float(np.interp(at_s, t, thd[:, 1] - thd[:, 0]))
+
+
+@pytest.fixture(scope="module")
+def walked(walked_cycle):
+    anth, d, params = walked_cycle
+    m = ideal_measurement(anth, d, params, k_afo_nm_per_deg=K_AFO, contralateral=True)
+    return {"anth": anth, "doc": d, "x": m["x"], "targets": m["targets"]}
+
+
+def _read_before(walked: dict, stance_s: float, dt_s: float) -> np.ndarray:
+    """The evaluator's six features at the truth's vector, with the cycle's measured stance
+    ``stance_s`` and readings ``dt_s`` before that toe-off (their measured values: zeros)."""
+    targets = CycleTargets(
+        walked["targets"].swing_time_s, stance_s, walked["targets"].shank_pitch_deg,
+        walked["targets"].shank_pitch_rate_deg_s, pre_toe_off_s=dt_s,
+        shank_pitch_pre_toe_off_deg=0.0, shank_pitch_rate_pre_toe_off_deg_s=0.0)
+    ev = ModelEvaluator(walked["anth"], targets, k_afo_nm_per_deg=K_AFO, afo_side="left")(
+        walked["x"][None, :])
+    assert ev.complete[0]
+    return ev.features[0]
+
+
+def test_the_model_reads_the_shank_where_the_imu_did_after_its_own_heel_strike(walked) -> None:
+    d = walked["doc"]
+    _, t1, _, _, t4 = d["events_s"]
+    stance = t4 - t1
+    for shift_s in (-0.008, 0.0, 0.006):  # the detector's toe-off early, exact, late
+        f = _read_before(walked, stance + shift_s, PRE_TOE_OFF_S)
+        at = t1 + stance + shift_s - PRE_TOE_OFF_S
+        assert f[4] == pytest.approx(left_shank_pitch_at(d, at), abs=0.02)
+        assert f[5] == pytest.approx(_left_shank_rate_at(d, at), abs=1.0)
+        assert f[1] == pytest.approx(stance, abs=1e-9)  # the model's own stance, unchanged
+
+
+def test_a_late_toe_off_moves_only_the_stance_residual(walked) -> None:
+    """The seed's readings at the toe-off carry the detector's timing error into the t2 pitch
+    and rate; read before it, at the same instant on the model and the trace, they do not."""
+    d = walked["doc"]
+    _, t1, _, _, t4 = d["events_s"]
+    late_s = 0.004
+    # read at the late toe-off, the seed's t2 pitch is the swinging shank's, off the model's
+    # toe-off pitch by about the toe-off rate times the delay
+    seed_pitch_residual = walked["targets"].shank_pitch_rate_deg_s[2] * late_s
+    assert abs(seed_pitch_residual) > 0.3  # 4 ms: a third of the 1 deg band and more
+    at = t4 + late_s - PRE_TOE_OFF_S
+    measured = CycleTargets(
+        walked["targets"].swing_time_s, t4 - t1 + late_s, walked["targets"].shank_pitch_deg,
+        walked["targets"].shank_pitch_rate_deg_s, pre_toe_off_s=PRE_TOE_OFF_S,
+        shank_pitch_pre_toe_off_deg=left_shank_pitch_at(d, at),
+        shank_pitch_rate_pre_toe_off_deg_s=_left_shank_rate_at(d, at))
+    ev = ModelEvaluator(walked["anth"], measured, k_afo_nm_per_deg=K_AFO, afo_side="left")(
+        walked["x"][None, :])
+    residual = ev.features[0] - measured.measured()
+    assert residual[1] == pytest.approx(-late_s, abs=1e-9)
+    assert abs(residual[4]) < 0.02 and abs(residual[5]) < 1.0
+    assert abs(residual[1]) <= InverseOptions().time_tolerance_s
+
+
+def test_past_the_models_toe_off_the_reading_continues_at_the_end_rate(walked) -> None:
+    _, t1, _, _, t4 = walked["doc"]["events_s"]
+    at_toe_off = _read_before(walked, t4 - t1, 0.0)
+    later = _read_before(walked, t4 - t1 + 0.01, 0.0)
+    assert later[5] == pytest.approx(at_toe_off[5], abs=1e-9)
+    assert later[4] == pytest.approx(at_toe_off[4] + 0.01 * at_toe_off[5], abs=1e-9)
+    # and at the toe-off itself it is the seed's reading there
+    seed = ModelEvaluator(walked["anth"], walked["targets"].without_contralateral(),
+                          k_afo_nm_per_deg=K_AFO, afo_side="left")(walked["x"][None, :])
+    assert at_toe_off[4:6] == pytest.approx(seed.features[0, 4:6], abs=1e-9)
+
+
+def test_targets_carry_the_readings_and_use_them_for_the_t2_constraints() -> None:
+    targets = CycleTargets.from_mapping({**BASE, "pre_toe_off": PRE})
+    assert targets.pre_toe_off_s == 0.04
+    assert targets.measured()[4:6] == pytest.approx([44.0, 120.0])
+    assert CycleTargets.from_mapping(targets.to_dict()) == targets
+    seed = targets.without_pre_toe_off()
+    assert seed.pre_toe_off_s is None and seed.measured()[4:6] == pytest.approx([50.0, 150.0])
+    # the contralateral relaxations keep the readings
+    contra = {"t_heel_strike_s": 4.7, "shank_pitch_deg": 22.5}
+    eight = CycleTargets.from_mapping({**BASE, "contralateral": contra, "pre_toe_off": PRE})
+    assert all(r.pre_toe_off_s == 0.04 for r in eight.relaxed())
+    median = median_targets([targets, CycleTargets.from_mapping(
+        {**BASE, "pre_toe_off": {**PRE, "shank_pitch_deg": 46.0}})])
+    assert median.shank_pitch_pre_toe_off_deg == pytest.approx(45.0)
+    # a session with a cycle read at the toe-off has an anchor read there too
+    assert median_targets([targets, seed]).pre_toe_off_s is None
+
+
+@pytest.mark.parametrize(("pre", "field"), [
+    ({"dt_s": 0.04, "shank_pitch_deg": 44.0}, "pre_toe_off_s"),
+    ({**PRE, "dt_s": 1.2}, "pre_toe_off_s"),
+    ({**PRE, "dt_s": -0.01}, "pre_toe_off_s"),
+    ({**PRE, "shank_pitch_deg": 300.0}, "shank_pitch_pre_toe_off_deg"),
+    ({**PRE, "shank_pitch_rate_deg_s": float("nan")}, "shank_pitch_rate_pre_toe_off_deg_s"),
+])
+def test_bad_readings_are_rejected_by_name(pre: dict, field: str) -> None:
+    with pytest.raises(InputError) as err:
+        CycleTargets.from_mapping({**BASE, "pre_toe_off": pre})
+    assert err.value.problems[0].field == field
+
+
+def test_the_pipeline_reads_the_trace_before_each_detected_toe_off(short_session) -> None:
+    raw = session_to_csv(short_session.session).encode()
+    prepared = prepare_session(raw, source_name="s.csv", content_type="text/csv",
+                               afo_side="left")
+    anth = anthropometry_from_stature(1.78, 68.4, "male")
+    errors = []
+    for c in prepared.cycles:
+        pre = c["pre_toe_off"]
+        assert pre["dt_s"] == PRE_TOE_OFF_S
+        assert CycleTargets.from_mapping(c).measured()[4] == pre["shank_pitch_deg"]
+        walk = truth_walk(short_session.truth, c["t_toe_off_s"], anth, k_afo_nm_per_deg=K_AFO)
+        if walk is None:
+            continue
+        true, res = walk
+        # the same absolute instant on the truth's own cycle (its clock starts at its toe-off)
+        at = c["t_next_toe_off_s"] - PRE_TOE_OFF_S - true["t_toe_off_s"] + res["events_s"][0]
+        if at > res["events_s"][4]:
+            continue  # a chained session's next cycle
+        errors.append((pre["shank_pitch_deg"] - left_shank_pitch_at(res, at),
+                       pre["shank_pitch_rate_deg_s"] - _left_shank_rate_at(res, at)))
+    assert len(errors) >= 3
+    pitch_err, rate_err = np.abs(np.array(errors)).max(axis=0)
+    assert pitch_err < 0.5 and rate_err < 10.0
+
+
+def test_by_default_the_solver_reads_t2_at_the_toe_off_as_the_seed_does(walked) -> None:
+    """The readings before the toe-off are measured and carried, but the t2 constraints are
+    the seed's unless ``toe_off_reading="before_toe_off"`` (docs/inverse.md)."""
+    from app.model.inverse import solve_cycle
+
+    t = walked["targets"].without_contralateral()
+    t4 = walked["doc"]["events_s"][4]
+    at = t4 - PRE_TOE_OFF_S
+    pre = CycleTargets(t.swing_time_s, t.stance_time_s, t.shank_pitch_deg,
+                       t.shank_pitch_rate_deg_s, pre_toe_off_s=PRE_TOE_OFF_S,
+                       shank_pitch_pre_toe_off_deg=left_shank_pitch_at(walked["doc"], at),
+                       shank_pitch_rate_pre_toe_off_deg_s=_left_shank_rate_at(walked["doc"], at))
+    kwargs = {"k_afo_nm_per_deg": K_AFO, "afo_side": "left", "warm_start": [walked["x"]]}
+    default = solve_cycle(pre, walked["anth"], **kwargs)
+    seed = solve_cycle(t, walked["anth"], **kwargs)
+    assert default.feasible and np.array_equal(default.residuals, seed.residuals)
+    before = solve_cycle(pre, walked["anth"], options=InverseOptions(
+        toe_off_reading="before_toe_off"), **kwargs)
+    assert before.feasible
+    assert before.residuals[4] != seed.residuals[4]
+    with pytest.raises(InputError) as err:
+        InverseOptions(toe_off_reading="at_heel_strike")
+    assert err.value.problems[0].field == "toe_off_reading"
