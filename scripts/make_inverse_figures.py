@@ -772,6 +772,10 @@ def main() -> int:
                         help="rebuild the JSON's comparisons and the plots from a --dump "
                         "directory of the run that wrote it, then stop")
     args = parser.parse_args()
+    variant = args.options is not None or args.pre_toe_off_s is not None
+    if variant and args.out.resolve() == (FIGURES / "inverse_roundtrip.json").resolve():
+        parser.error("--options / --pre-toe-off-s measure a variant: give --out (the docs' "
+                     "figures are the defaults')")
     options = None
     if args.options:
         from app.model.inverse import InverseOptions
@@ -826,8 +830,10 @@ def main() -> int:
             row["commit"] = _commit()
             row["constraints"] = ("seed (6)" if args.seed_constraints
                                   else "seed + contralateral: 8 per cycle, the ninth at "
-                                  "the anchors (InverseOptions defaults)")
-            if args.options or args.pre_toe_off_s is not None:  # a variant, not the defaults
+                                  "the anchors (" + ("InverseOptions " + json.dumps(
+                                      args.options) + f", PRE_TOE_OFF_S {args.pre_toe_off_s}"
+                                      if variant else "InverseOptions defaults") + ")")
+            if variant:
                 row["options"] = args.options
                 row["pre_toe_off_s"] = args.pre_toe_off_s
             rows = [r for r in rows if r.get("condition_index") != i]

@@ -293,13 +293,12 @@ def prepare_session(
         # InverseOptions.toe_off_reading="before_toe_off"), rounded as the events' readings
         for c in cycles:
             at = float(c["t_next_toe_off_s"]) - PRE_TOE_OFF_S
-            c["pre_toe_off"] = {
-                "dt_s": PRE_TOE_OFF_S,
-                "shank_pitch_deg": round(float(np.interp(
-                    at, session.t_s, pitch_estimate.pitch_deg)), 3),
-                "shank_pitch_rate_deg_s": round(float(np.interp(
-                    at, session.t_s, pitch_estimate.pitch_rate_deg_s)), 2),
-            }
+            pitch_deg = float(np.interp(at, session.t_s, pitch_estimate.pitch_deg))
+            rate_deg_s = float(np.interp(at, session.t_s, pitch_estimate.pitch_rate_deg_s))
+            if math.isfinite(pitch_deg) and math.isfinite(rate_deg_s):  # else: the seed's t2
+                c["pre_toe_off"] = {"dt_s": PRE_TOE_OFF_S,
+                                    "shank_pitch_deg": round(pitch_deg, 3),
+                                    "shank_pitch_rate_deg_s": round(rate_deg_s, 2)}
     metadata: dict[str, Any] = {}
     for key in ("sample_rate_hz", "duration_s", "n_samples", "metadata"):
         value = getattr(session, key, None)
@@ -370,7 +369,8 @@ def solve_anchor(
     cycle_opts = options or InverseOptions()
 
     def targets_of(c: Any) -> Any:
-        t = CycleTargets.from_mapping(c) if not isinstance(c, CycleTargets) else c
+        t = (CycleTargets.from_mapping(c, toe_off_reading=cycle_opts.toe_off_reading)
+             if not isinstance(c, CycleTargets) else c)
         if cycle_opts.contralateral == "ignore":
             t = t.without_contralateral()
         if cycle_opts.mid_support == "ignore":
@@ -494,7 +494,8 @@ def analyze_cycle(
 
     anthropometry = subject_anthropometry(subject)
     afo_side = _check_afo_side(afo_side)
-    targets = CycleTargets.from_mapping(cycle)
+    reading = options.toe_off_reading if options is not None else "at_toe_off"
+    targets = CycleTargets.from_mapping(cycle, toe_off_reading=reading)
     solution = solve_cycle(
         targets,
         anthropometry,
@@ -545,6 +546,7 @@ def analyze_cycle(
             "mid_support_pitch": solution.extra.get("mid_support_pitch"),
             "mid_support_pitch_residual_deg": solution.extra.get(
                 "mid_support_pitch_residual_deg"),
+            "toe_off_reading": solution.extra.get("toe_off_reading"),
         },
         "provenance": dict(compute_environment()),
     }

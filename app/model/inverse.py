@@ -335,11 +335,13 @@ class CycleTargets:
         pre = (self.pre_toe_off_s, self.shank_pitch_pre_toe_off_deg,
                self.shank_pitch_rate_pre_toe_off_deg_s)
         if any(v is not None for v in pre):
-            if any(v is None for v in pre):
+            missing = [name for (name, _), v in zip(PRE_TOE_OFF_KEYS, pre, strict=True)
+                       if v is None]
+            if missing:
                 raise InputError("the readings before the next toe-off need pre_toe_off_s, "
                                  "shank_pitch_pre_toe_off_deg and "
                                  "shank_pitch_rate_pre_toe_off_deg_s together",
-                                 field="pre_toe_off_s")
+                                 field=missing[0])
             tau, p_pre, r_pre = (float(v) for v in pre)  # type: ignore[arg-type]
             if not (math.isfinite(tau) and 0.0 <= tau < self.stance_time_s):
                 raise InputError(f"{tau} s is not inside the stance [0, {self.stance_time_s}) s",
@@ -396,14 +398,21 @@ class CycleTargets:
         return ALL_RESIDUAL_NAMES[: len(RESIDUAL_NAMES) + n]
 
     @classmethod
-    def from_mapping(cls, cycle: Mapping[str, Any]) -> CycleTargets:
+    def from_mapping(cls, cycle: Mapping[str, Any], *,
+                     toe_off_reading: str = "at_toe_off") -> CycleTargets:
         """From ``CycleConstraints.to_dict()`` (``app.imu``) or any mapping with its keys; a
         ``double_stance_2_s`` number, or a ``contralateral`` mapping with ``t_heel_strike_s``
         (``app.analysis.session.prepare_session``: then ``t_next_toe_off_s`` minus it), gives
         the optional seventh constraint; a ``shank_pitch_contralateral_hs_deg`` number, or the
         ``contralateral`` mapping's ``shank_pitch_deg``, the eighth; a
         ``shank_pitch_mid_support_deg`` number, or the mapping's ``shank_pitch_mid_support_deg``,
-        the ninth."""
+        the ninth. With ``toe_off_reading="before_toe_off"`` (:attr:`InverseOptions.
+        toe_off_reading`) a ``pre_toe_off`` mapping ``{dt_s, shank_pitch_deg,
+        shank_pitch_rate_deg_s}`` (or the flat ``pre_toe_off_s``,
+        ``shank_pitch_pre_toe_off_deg``, ``shank_pitch_rate_pre_toe_off_deg_s``) gives the t2
+        readings before the detected toe-off; by default they are left out (the seed's t2)."""
+        if toe_off_reading not in TOE_OFF_READINGS:
+            raise InputError(f"must be one of {TOE_OFF_READINGS}", field="toe_off_reading")
         missing = [
             k
             for k in ("swing_time_s", "stance_time_s", "shank_pitch_deg", "shank_pitch_rate_deg_s")
@@ -421,8 +430,15 @@ class CycleTargets:
             p3 = contra.get("shank_pitch_deg")
         if pm is None and contra_hs is not None:
             pm = contra.get("shank_pitch_mid_support_deg")
-        pre_given = cycle.get("pre_toe_off")
-        pre: Mapping[str, Any] = pre_given if isinstance(pre_given, Mapping) else {}
+        pre: dict[str, Any] = {}
+        if toe_off_reading == "before_toe_off":
+            given_pre = cycle.get("pre_toe_off")
+            if given_pre is not None and not isinstance(given_pre, Mapping):
+                raise InputError("must be a mapping {dt_s, shank_pitch_deg, "
+                                 "shank_pitch_rate_deg_s}", field="pre_toe_off")
+            nested = dict(given_pre or {})
+            for name, key in PRE_TOE_OFF_KEYS:
+                pre[name] = cycle.get(name, nested.get(key))
         if ds2 is None and contra_hs is not None:
             if cycle.get("t_next_toe_off_s") is None:
                 raise InputError("a contralateral heel strike needs t_next_toe_off_s",
@@ -442,10 +458,7 @@ class CycleTargets:
                 double_stance_2_s=None if ds2 is None else float(ds2),
                 shank_pitch_contralateral_hs_deg=None if p3 is None else float(p3),
                 shank_pitch_mid_support_deg=None if pm is None else float(pm),
-                **{k: (None if pre.get(key) is None else float(pre[key])) for k, key in (
-                    ("pre_toe_off_s", "dt_s"),
-                    ("shank_pitch_pre_toe_off_deg", "shank_pitch_deg"),
-                    ("shank_pitch_rate_pre_toe_off_deg_s", "shank_pitch_rate_deg_s"))},
+                **{k: (None if v is None else float(v)) for k, v in pre.items()},
             )
         except InputError:
             raise
@@ -589,9 +602,10 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
           if t.shank_pitch_mid_support_deg is not None]
     pre = [t for t in targets if t.pre_toe_off_s is not None]
     pre_fields: dict[str, float | None] = {}
-    if pre and len(pre) == len(targets):  # every cycle read there (one dt for the session)
+    if (pre and len(pre) == len(targets)
+            and len({t.pre_toe_off_s for t in pre}) == 1):  # every cycle read at one dt
         pre_fields = {
-            "pre_toe_off_s": float(np.median([t.pre_toe_off_s for t in pre])),
+            "pre_toe_off_s": pre[0].pre_toe_off_s,
             "shank_pitch_pre_toe_off_deg": float(np.median(
                 [t.shank_pitch_pre_toe_off_deg for t in pre])),
             "shank_pitch_rate_pre_toe_off_deg_s": float(np.median(
@@ -613,6 +627,13 @@ def median_targets(targets: Sequence[CycleTargets]) -> CycleTargets:
 CONTRALATERAL_MODES: tuple[str, ...] = ("prefer", "require", "ignore")
 MID_SUPPORT_MODES: tuple[str, ...] = ("anchor", "cycle", "ignore")
 TOE_OFF_READINGS: tuple[str, ...] = ("at_toe_off", "before_toe_off")
+PRE_TOE_OFF_KEYS: tuple[tuple[str, str], ...] = (
+    ("pre_toe_off_s", "dt_s"),
+    ("shank_pitch_pre_toe_off_deg", "shank_pitch_deg"),
+    ("shank_pitch_rate_pre_toe_off_deg_s", "shank_pitch_rate_deg_s"),
+)
+"""The :class:`CycleTargets` fields of the t2 readings before the toe-off and their keys in a
+cycle's ``pre_toe_off`` mapping (``app.analysis.session.prepare_session``)."""
 
 
 @dataclass(frozen=True)
@@ -1397,10 +1418,11 @@ def solve_cycle_with(
             if not c[0]:
                 return
             start, m_src = own, f[0]
-        elif targets.pre_toe_off_s is not None:
-            # the t2 readings depend on this cycle's measured stance (ModelEvaluator): the
-            # source's features at its own start, as this cycle's evaluator computes them, so
-            # that the homotopy starts on a solved point (one model run)
+        elif opts.toe_off_reading == "before_toe_off":
+            # the t2 readings before the toe-off depend on the cycle's measured stance
+            # (ModelEvaluator), and a warm start may have been read at another stance or at its
+            # toe-off: the source's features at its own start as this cycle's evaluator
+            # computes them, so that the homotopy starts on a solved point (one model run)
             f, _, c = counter(u0[None, :], (float(start[0]), float(start[1])))
             if c[0]:
                 m_src = f[0]
@@ -1945,6 +1967,8 @@ def solve_cycle(
             report("mid_support_pitch_residual_deg", "shank_pitch_mid_support_deg")
     solution.extra["contralateral"] = status
     solution.extra["mid_support_pitch"] = mid_status
+    solution.extra["toe_off_reading"] = (
+        "before_toe_off" if targets.pre_toe_off_s is not None else "at_toe_off")
     solution.extra["model_lumped_parameters"] = evaluator.lumped_parameters(
         solution.variables
     ).to_dict()

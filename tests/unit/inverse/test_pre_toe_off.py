@@ -80,20 +80,26 @@ def test_a_late_toe_off_moves_only_the_stance_residual(walked) -> None:
     d = walked["doc"]
     _, t1, _, _, t4 = d["events_s"]
     late_s = 0.004
-    # read at the late toe-off, the seed's t2 pitch is the swinging shank's, off the model's
-    # toe-off pitch by about the toe-off rate times the delay
-    seed_pitch_residual = walked["targets"].shank_pitch_rate_deg_s[2] * late_s
-    assert abs(seed_pitch_residual) > 0.3  # 4 ms: a third of the 1 deg band and more
+    t = walked["targets"].without_contralateral()
+    # the IMU at a toe-off detected 4 ms late: the shank has swung on (at its toe-off rate)
+    pitch_late = t.shank_pitch_deg[2] + t.shank_pitch_rate_deg_s[2] * late_s
+    seed_reading = CycleTargets(t.swing_time_s, t.stance_time_s + late_s,
+                                (t.shank_pitch_deg[0], t.shank_pitch_deg[1], pitch_late),
+                                t.shank_pitch_rate_deg_s)
+    ev = ModelEvaluator(walked["anth"], seed_reading, k_afo_nm_per_deg=K_AFO,
+                        afo_side="left")(walked["x"][None, :])
+    seed_residual = ev.features[0] - seed_reading.measured()
+    assert abs(seed_residual[4]) > 0.3  # a third of the 1 deg band and more
     at = t4 + late_s - PRE_TOE_OFF_S
     measured = CycleTargets(
-        walked["targets"].swing_time_s, t4 - t1 + late_s, walked["targets"].shank_pitch_deg,
-        walked["targets"].shank_pitch_rate_deg_s, pre_toe_off_s=PRE_TOE_OFF_S,
-        shank_pitch_pre_toe_off_deg=left_shank_pitch_at(d, at),
+        t.swing_time_s, t4 - t1 + late_s, t.shank_pitch_deg, t.shank_pitch_rate_deg_s,
+        pre_toe_off_s=PRE_TOE_OFF_S, shank_pitch_pre_toe_off_deg=left_shank_pitch_at(d, at),
         shank_pitch_rate_pre_toe_off_deg_s=_left_shank_rate_at(d, at))
     ev = ModelEvaluator(walked["anth"], measured, k_afo_nm_per_deg=K_AFO, afo_side="left")(
         walked["x"][None, :])
     residual = ev.features[0] - measured.measured()
     assert residual[1] == pytest.approx(-late_s, abs=1e-9)
+    assert residual[[0, 2, 3]] == pytest.approx([0.0, 0.0, 0.0], abs=1e-6)
     assert abs(residual[4]) < 0.02 and abs(residual[5]) < 1.0
     assert abs(residual[1]) <= InverseOptions().time_tolerance_s
 
@@ -110,35 +116,62 @@ def test_past_the_models_toe_off_the_reading_continues_at_the_end_rate(walked) -
     assert at_toe_off[4:6] == pytest.approx(seed.features[0, 4:6], abs=1e-9)
 
 
-def test_targets_carry_the_readings_and_use_them_for_the_t2_constraints() -> None:
-    targets = CycleTargets.from_mapping({**BASE, "pre_toe_off": PRE})
+BEFORE = "before_toe_off"
+
+
+def test_targets_take_the_readings_only_when_asked_and_use_them_for_t2() -> None:
+    assert CycleTargets.from_mapping({**BASE, "pre_toe_off": PRE}).pre_toe_off_s is None
+    targets = CycleTargets.from_mapping({**BASE, "pre_toe_off": PRE}, toe_off_reading=BEFORE)
     assert targets.pre_toe_off_s == 0.04
     assert targets.measured()[4:6] == pytest.approx([44.0, 120.0])
-    assert CycleTargets.from_mapping(targets.to_dict()) == targets
+    assert CycleTargets.from_mapping(targets.to_dict(), toe_off_reading=BEFORE) == targets
+    flat = {**BASE, "pre_toe_off_s": 0.04, "shank_pitch_pre_toe_off_deg": 44.0,
+            "shank_pitch_rate_pre_toe_off_deg_s": 120.0}
+    assert CycleTargets.from_mapping(flat, toe_off_reading=BEFORE) == targets
     seed = targets.without_pre_toe_off()
     assert seed.pre_toe_off_s is None and seed.measured()[4:6] == pytest.approx([50.0, 150.0])
     # the contralateral relaxations keep the readings
     contra = {"t_heel_strike_s": 4.7, "shank_pitch_deg": 22.5}
-    eight = CycleTargets.from_mapping({**BASE, "contralateral": contra, "pre_toe_off": PRE})
-    assert all(r.pre_toe_off_s == 0.04 for r in eight.relaxed())
-    median = median_targets([targets, CycleTargets.from_mapping(
-        {**BASE, "pre_toe_off": {**PRE, "shank_pitch_deg": 46.0}})])
+    eight = CycleTargets.from_mapping({**BASE, "contralateral": contra, "pre_toe_off": PRE},
+                                      toe_off_reading=BEFORE)
+    assert eight.relaxed() and all(r.pre_toe_off_s == 0.04 for r in eight.relaxed())
+    other = CycleTargets.from_mapping({**BASE, "pre_toe_off": {**PRE, "shank_pitch_deg": 46.0}},
+                                      toe_off_reading=BEFORE)
+    median = median_targets([targets, other])
+    assert median.pre_toe_off_s == 0.04
     assert median.shank_pitch_pre_toe_off_deg == pytest.approx(45.0)
-    # a session with a cycle read at the toe-off has an anchor read there too
+    # a session with a cycle read at the toe-off, or read at two offsets, has an anchor read at
+    # the toe-off
     assert median_targets([targets, seed]).pre_toe_off_s is None
+    shifted = CycleTargets.from_mapping({**BASE, "pre_toe_off": {**PRE, "dt_s": 0.02}},
+                                        toe_off_reading=BEFORE)
+    assert median_targets([targets, shifted]).pre_toe_off_s is None
 
 
 @pytest.mark.parametrize(("pre", "field"), [
-    ({"dt_s": 0.04, "shank_pitch_deg": 44.0}, "pre_toe_off_s"),
-    ({**PRE, "dt_s": 1.2}, "pre_toe_off_s"),
+    ({"dt_s": 0.04, "shank_pitch_deg": 44.0}, "shank_pitch_rate_pre_toe_off_deg_s"),
+    ({"shank_pitch_deg": 44.0, "shank_pitch_rate_deg_s": 120.0}, "pre_toe_off_s"),
+    ({**PRE, "dt_s": 0.9}, "pre_toe_off_s"),  # the whole stance
     ({**PRE, "dt_s": -0.01}, "pre_toe_off_s"),
     ({**PRE, "shank_pitch_deg": 300.0}, "shank_pitch_pre_toe_off_deg"),
     ({**PRE, "shank_pitch_rate_deg_s": float("nan")}, "shank_pitch_rate_pre_toe_off_deg_s"),
+    ({**PRE, "shank_pitch_rate_deg_s": 2500.0}, "shank_pitch_rate_pre_toe_off_deg_s"),
+    ([0.04, 44.0, 120.0], "pre_toe_off"),
 ])
-def test_bad_readings_are_rejected_by_name(pre: dict, field: str) -> None:
+def test_bad_readings_are_rejected_by_name(pre: object, field: str) -> None:
     with pytest.raises(InputError) as err:
-        CycleTargets.from_mapping({**BASE, "pre_toe_off": pre})
+        CycleTargets.from_mapping({**BASE, "pre_toe_off": pre}, toe_off_reading=BEFORE)
     assert err.value.problems[0].field == field
+    # by default they are not read at all, so they cannot fail a cycle
+    assert CycleTargets.from_mapping({**BASE, "pre_toe_off": pre}).pre_toe_off_s is None
+
+
+def test_an_unknown_reading_is_rejected_by_name() -> None:
+    for make in (lambda: InverseOptions(toe_off_reading="at_heel_strike"),
+                 lambda: CycleTargets.from_mapping(BASE, toe_off_reading="at_heel_strike")):
+        with pytest.raises(InputError) as err:
+            make()
+        assert err.value.problems[0].field == "toe_off_reading"
 
 
 def test_the_pipeline_reads_the_trace_before_each_detected_toe_off(short_session) -> None:
@@ -150,7 +183,8 @@ def test_the_pipeline_reads_the_trace_before_each_detected_toe_off(short_session
     for c in prepared.cycles:
         pre = c["pre_toe_off"]
         assert pre["dt_s"] == PRE_TOE_OFF_S
-        assert CycleTargets.from_mapping(c).measured()[4] == pre["shank_pitch_deg"]
+        assert CycleTargets.from_mapping(c, toe_off_reading=BEFORE).measured()[4] == (
+            pre["shank_pitch_deg"])
         walk = truth_walk(short_session.truth, c["t_toe_off_s"], anth, k_afo_nm_per_deg=K_AFO)
         if walk is None:
             continue
@@ -166,26 +200,97 @@ def test_the_pipeline_reads_the_trace_before_each_detected_toe_off(short_session
     assert pitch_err < 0.5 and rate_err < 10.0
 
 
+def _pre_targets(walked: dict, stance_s: float | None = None) -> CycleTargets:
+    """The walked cycle's six constraints with its t2 readings PRE_TOE_OFF_S before the
+    toe-off (measured stance ``stance_s``, default the truth's)."""
+    t = walked["targets"].without_contralateral()
+    _, t1, _, _, t4 = walked["doc"]["events_s"]
+    stance = t4 - t1 if stance_s is None else stance_s
+    at = t1 + stance - PRE_TOE_OFF_S
+    return CycleTargets(t.swing_time_s, stance, t.shank_pitch_deg, t.shank_pitch_rate_deg_s,
+                        pre_toe_off_s=PRE_TOE_OFF_S,
+                        shank_pitch_pre_toe_off_deg=left_shank_pitch_at(walked["doc"], at),
+                        shank_pitch_rate_pre_toe_off_deg_s=_left_shank_rate_at(walked["doc"], at))
+
+
 def test_by_default_the_solver_reads_t2_at_the_toe_off_as_the_seed_does(walked) -> None:
-    """The readings before the toe-off are measured and carried, but the t2 constraints are
-    the seed's unless ``toe_off_reading="before_toe_off"`` (docs/inverse.md)."""
+    """Targets built with the readings are solved with the seed's t2 unless
+    ``toe_off_reading="before_toe_off"``; with it, the answer's t2 features are the model's
+    shank at t1 + stance - dt."""
     from app.model.inverse import solve_cycle
 
-    t = walked["targets"].without_contralateral()
-    t4 = walked["doc"]["events_s"][4]
-    at = t4 - PRE_TOE_OFF_S
-    pre = CycleTargets(t.swing_time_s, t.stance_time_s, t.shank_pitch_deg,
-                       t.shank_pitch_rate_deg_s, pre_toe_off_s=PRE_TOE_OFF_S,
-                       shank_pitch_pre_toe_off_deg=left_shank_pitch_at(walked["doc"], at),
-                       shank_pitch_rate_pre_toe_off_deg_s=_left_shank_rate_at(walked["doc"], at))
+    pre = _pre_targets(walked)
     kwargs = {"k_afo_nm_per_deg": K_AFO, "afo_side": "left", "warm_start": [walked["x"]]}
     default = solve_cycle(pre, walked["anth"], **kwargs)
-    seed = solve_cycle(t, walked["anth"], **kwargs)
+    seed = solve_cycle(pre.without_pre_toe_off(), walked["anth"], **kwargs)
     assert default.feasible and np.array_equal(default.residuals, seed.residuals)
-    before = solve_cycle(pre, walked["anth"], options=InverseOptions(
-        toe_off_reading="before_toe_off"), **kwargs)
-    assert before.feasible
-    assert before.residuals[4] != seed.residuals[4]
-    with pytest.raises(InputError) as err:
-        InverseOptions(toe_off_reading="at_heel_strike")
-    assert err.value.problems[0].field == "toe_off_reading"
+    assert default.extra["toe_off_reading"] == "at_toe_off"
+    before = solve_cycle(pre, walked["anth"], options=InverseOptions(toe_off_reading=BEFORE),
+                         **kwargs)
+    assert before.feasible and before.extra["toe_off_reading"] == BEFORE
+    t4 = walked["doc"]["events_s"][4]
+    model = ModelEvaluator(walked["anth"], pre, k_afo_nm_per_deg=K_AFO, afo_side="left")(
+        np.asarray(before.variables)[None, :])
+    assert before.extra["features"][4:6] == pytest.approx(model.features[0, 4:6], abs=1e-9)
+    model_t1 = model.features[0, 0]  # the answer's own swing: its heel strike time
+    at = model_t1 + pre.stance_time_s - PRE_TOE_OFF_S
+    assert abs(at - (t4 - PRE_TOE_OFF_S)) < 0.01  # near the truth's reading instant
+
+
+def test_a_warm_start_solved_at_another_stance_starts_the_path_on_a_solved_point(
+    walked,
+) -> None:
+    """A warm start's t2 features read before the toe-off belong to its own cycle's stance;
+    a cycle with another stance re-reads them at the warm start (one model run) instead of
+    starting its homotopy several bands off."""
+    from app.model.inverse import solve_cycle, warm_start_at
+
+    _, t1, _, _, t4 = walked["doc"]["events_s"]
+    options = InverseOptions(toe_off_reading=BEFORE)
+    kwargs = {"k_afo_nm_per_deg": K_AFO, "afo_side": "left"}
+    source_targets = _pre_targets(walked, t4 - t1 - 0.03)  # read 30 ms earlier
+    source = solve_cycle(source_targets, walked["anth"], warm_start=[walked["x"]],
+                         options=options, **kwargs)
+    assert source.complete
+    warm = warm_start_at(source, ModelEvaluator(walked["anth"], source_targets, **kwargs),
+                         options=options)
+    cycle = _pre_targets(walked)
+    own = ModelEvaluator(walked["anth"], cycle, **kwargs)(np.asarray(warm.variables)[None, :],
+                                                          start=warm.start)
+    assert abs(own.features[0, 4] - warm.features[4]) > 1.0  # more than a band apart
+    solved = solve_cycle(cycle, walked["anth"], warm_start=[warm], options=options, **kwargs)
+    assert solved.feasible
+
+
+def test_analyze_cycle_uses_the_readings_only_under_the_option(walked) -> None:
+    from app.analysis.session import analyze_cycle
+
+    subject = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
+    pre = _pre_targets(walked)
+    with_readings = pre.to_dict()
+    without = pre.without_pre_toe_off().to_dict()
+    kwargs = {"subject": subject, "k_afo_nm_per_deg": K_AFO, "afo_side": "left",
+              "warm_start": [walked["x"]], "include_trajectory": False}
+    a, b = analyze_cycle(with_readings, **kwargs), analyze_cycle(without, **kwargs)
+    assert a["constraint_residuals"] == b["constraint_residuals"] and a["gait"] == b["gait"]
+    assert "pre_toe_off" not in a["measured"] and a["solver"]["toe_off_reading"] == "at_toe_off"
+    c = analyze_cycle(with_readings, options=InverseOptions(toe_off_reading=BEFORE), **kwargs)
+    assert c["measured"]["pre_toe_off"]["dt_s"] == PRE_TOE_OFF_S
+    assert c["solver"]["toe_off_reading"] == BEFORE and c["feasible"]
+
+
+def test_the_session_anchor_reads_t2_as_the_cycles_do(walked) -> None:
+    from app.analysis.session import solve_anchor
+
+    subject = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
+    pre = _pre_targets(walked)
+    kwargs = {"subject": subject, "k_afo_nm_per_deg": K_AFO, "afo_side": "left",
+              "n_extra_anchors": 0}
+    default = solve_anchor([pre.to_dict()] * 2, **kwargs)
+    seed = solve_anchor([pre.without_pre_toe_off().to_dict()] * 2, **kwargs)
+    assert default == seed
+    before = solve_anchor([pre.to_dict()] * 2, options=InverseOptions(toe_off_reading=BEFORE),
+                          **kwargs)
+    assert len(before) == 1
+    assert abs(before[0]["features"][4] - pre.shank_pitch_pre_toe_off_deg) <= 1.0
+    assert abs(seed[0]["features"][4] - pre.shank_pitch_deg[2]) <= 1.0
