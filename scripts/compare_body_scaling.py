@@ -6,7 +6,14 @@ ratios at the Table 2-7 conditions (0 / 3.4 / 6.9 N m/deg on the left): the fast
 the periodic gait is plausible (every step 0.20-0.45 of stature, every swing 0.25-0.55 s); and
 each body's Table 2-5 sensitivity grid (no AFO): complete and plausible cycles.
 
+With ``--constants`` (docs/model.md 4, "The model's own constants scaled too"): the body-scaled
+defaults on those bodies and four children, with the model's own dimensional constants and the
+search's rate units as given (``ModelOptions.constants_scaling="none"``, the default) and scaled
+by similarity (``"similarity"``); no grids.
+
     .venv/bin/python scripts/compare_body_scaling.py [-o docs/figures/body_scaling.json]
+    .venv/bin/python scripts/compare_body_scaling.py --constants \
+        [-o docs/figures/body_scaling_constants.json]
 """
 
 from __future__ import annotations
@@ -39,17 +46,26 @@ BODIES = {"female 1.55 m 48 kg": (1.55, 48.0, "female"),
           "male 1.763 m 86.4 kg (50th)": (1.763, 86.4, "male"),
           "male 1.70 m 100 kg": (1.70, 100.0, "male"),
           "male 1.90 m 95 kg": (1.90, 95.0, "male")}
+CHILDREN = {"child 1.10 m 20 kg (male ratios)": (1.10, 20.0, "male"),
+            "child 1.25 m 25 kg (female ratios)": (1.25, 25.0, "female"),
+            "child 1.40 m 33 kg (male ratios)": (1.40, 33.0, "male"),
+            "child 1.40 m 33 kg (female ratios)": (1.40, 33.0, "female")}
+"""Children's statures and masses (about the 50th percentile at 5, 8 and 10 years) with the
+adult Table 2-1 ratios (a child's segment proportions differ; the ratios are what afogait
+applies to any stature in range)."""
+CONSTANTS_SCALINGS = ("none", "similarity")
 
 
-def condition(a, params, k: float) -> dict:
+def condition(a, params, k: float, options: ModelOptions | None = None) -> dict:
+    options = options or ModelOptions()
     side = "left" if k else "none"
     found = fast_search(a, params, k_afo_nm_per_deg=k, afo_side=side, n_starts=N_STARTS,
-                        max_evaluations=N_STARTS * FAST_EVALUATIONS)
+                        max_evaluations=N_STARTS * FAST_EVALUATIONS, options=options)
     row: dict = {"k_afo": k, "E": None, "periodic": False, "plausible": False}
     if not np.isfinite(found.global_error):
         return row
     g = run_forward(a, params, found.initial_state, k_afo_nm_per_deg=k, afo_side=side,
-                    options=ModelOptions()).gait
+                    options=options).gait
     steps = [g["step_length_left_m"] / a.stature_m, g["step_length_right_m"] / a.stature_m]
     swings = [g["swing_time_left_s"], g["swing_time_right_s"]]
     (s_lo, s_hi), (w_lo, w_hi) = PLAUSIBLE_STEP_OVER_STATURE, PLAUSIBLE_SWING_S
@@ -65,8 +81,14 @@ def condition(a, params, k: float) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-o", "--output", type=Path, default=Path("docs/figures/body_scaling.json"))
+    ap.add_argument("-o", "--output", type=Path, default=None)
+    ap.add_argument("--constants", action="store_true",
+                    help="compare the model's constants as given and scaled (with children)")
     args = ap.parse_args()
+    if args.constants:
+        constants(args.output or Path("docs/figures/body_scaling_constants.json"))
+        return
+    args.output = args.output or Path("docs/figures/body_scaling.json")
     out: dict = {"conditions_nm_per_deg": list(CONDITIONS_NM_PER_DEG), "bodies": {}}
     t0 = time.perf_counter()
     for name, spec in BODIES.items():
@@ -95,6 +117,34 @@ def main() -> None:
     args.output.write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps(out["totals"]))
     print(f"wrote {args.output}")
+
+
+def constants(output: Path) -> None:
+    out: dict = {"conditions_nm_per_deg": list(CONDITIONS_NM_PER_DEG), "bodies": {}}
+    t0 = time.perf_counter()
+    for name, spec in {**CHILDREN, **BODIES}.items():
+        a = anthropometry_from_stature(*spec)
+        params = default_lumped_parameters(a)
+        entry: dict = {}
+        for scaling in CONSTANTS_SCALINGS:
+            opts = ModelOptions(constants_scaling=scaling)
+            entry[scaling] = {"conditions": [condition(a, params, k, opts)
+                                             for k in CONDITIONS_NM_PER_DEG]}
+            print(name, scaling, json.dumps(
+                {"E": [c["E"] for c in entry[scaling]["conditions"]],
+                 "plausible": [c["plausible"] for c in entry[scaling]["conditions"]]}),
+                flush=True)
+        out["bodies"][name] = entry
+    out["totals"] = {
+        scaling: {key: sum(c[key] for e in out["bodies"].values()
+                           for c in e[scaling]["conditions"])
+                  for key in ("periodic", "plausible")}
+        | {"of": 3 * len(out["bodies"])}
+        for scaling in CONSTANTS_SCALINGS}
+    out["wall_time_s"] = round(time.perf_counter() - t0, 1)
+    output.write_text(json.dumps(out, indent=2) + "\n")
+    print(json.dumps(out["totals"]))
+    print(f"wrote {output}")
 
 
 if __name__ == "__main__":

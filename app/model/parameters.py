@@ -167,6 +167,13 @@ class _Body(Protocol):
     def leg_length_m(self) -> float: ...
 
 
+def similarity_ratios(body: _Body) -> tuple[float, float]:
+    """(lambda, mu): the body's leg (hip to ground) and mass over the pilot's, the reference of
+    the calibrated defaults; exactly (1, 1) for the pilot."""
+    return (body.leg_length_m / REFERENCE_LEG_LENGTH_M,
+            body.body_mass_kg / REFERENCE_BODY_MASS_KG)
+
+
 def default_lumped_parameters(body: _Body, scaling: str = "similarity") -> LumpedParameters:
     """The forward mode's default lumped parameters for ``body`` (an ``Anthropometry``).
 
@@ -188,8 +195,8 @@ def default_lumped_parameters(body: _Body, scaling: str = "similarity") -> Lumpe
                          field="lumped_scaling")
     if scaling == "none":
         return DEFAULT_LUMPED_PARAMETERS
-    length = body.leg_length_m / REFERENCE_LEG_LENGTH_M
-    torque = body.body_mass_kg / REFERENCE_BODY_MASS_KG * length
+    length, mass = similarity_ratios(body)
+    torque = mass * length
     return LumpedParameters(**{
         name: value * (length if name.startswith("r") else torque)
         for name, value in DEFAULT_LUMPED_PARAMETERS.to_dict().items()
@@ -288,6 +295,16 @@ class ModelOptions:
     """Fixed step of the compiled RK4 integrator (events located by regula falsi)."""
     baumgarte_per_s: float = 40.0
     """Constraint stabilisation rate (Baumgarte)."""
+    constants_scaling: str = "none"
+    """How the dimensional constants above follow the body. "none" (the default): as given, for
+    every body. "similarity" (measured, not the default: docs/model.md 4, "The model's own
+    constants scaled too"): they are the pilot's and are scaled to the body as dynamic
+    similarity asks (with lambda, mu = :func:`similarity_ratios`: the knee stop's spring x mu
+    lambda, its damper x mu lambda^1.5, the integrator step and the phase-time cap x
+    sqrt(lambda), the Baumgarte rate / sqrt(lambda)), and the periodic-state search's rate
+    bounds, coarse batch and step units (``app.model.search``) / sqrt(lambda); with the
+    body-scaled lumped defaults a body that is the pilot scaled is then exactly the pilot on a
+    clock stretched by sqrt(lambda)."""
 
     def __post_init__(self) -> None:
         choices = {
@@ -298,6 +315,7 @@ class ModelOptions:
             "afo_landing": ("instant", "energy_balanced"),
             "heel_strike_guard": ("past_stance_ankle", "ahead_of_hip"),
             "hip_torque": ("world", "between_legs"),
+            "constants_scaling": ("none", "similarity"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

@@ -8,7 +8,7 @@ import numpy as np
 
 from app.model import dynamics as d
 from app.model.anthropometry import Anthropometry
-from app.model.parameters import LumpedParameters, ModelOptions
+from app.model.parameters import LumpedParameters, ModelOptions, similarity_ratios
 
 G_M_S2 = 9.81
 SIDES = {"left": 0, "right": 1}
@@ -56,8 +56,12 @@ def parameter_vector(
         P[d.P_K + 5 * s + 4] = k23 * unit
     if afo_side in SIDES:
         P[d.P_KAFO + SIDES[afo_side]] = k_afo_nm_per_deg * 180.0 / math.pi
-    P[d.P_STOPK] = options.knee_stop_k_nm_per_rad
-    P[d.P_STOPC] = options.knee_stop_c_nms_per_rad
+    torque = time = 1.0  # the constants' scale factors (ModelOptions.constants_scaling)
+    if options.constants_scaling == "similarity":
+        length, mass = similarity_ratios(a)
+        torque, time = mass * length, math.sqrt(length)
+    P[d.P_STOPK] = options.knee_stop_k_nm_per_rad * torque
+    P[d.P_STOPC] = options.knee_stop_c_nms_per_rad * torque * time
     P[d.P_STOPRAMP] = math.radians(options.knee_stop_ramp_deg)
     P[d.P_STOPPUSHONLY] = 1.0 if options.knee_stop_push_only else 0.0
     P[d.P_HSGUARDHIP] = 1.0 if options.heel_strike_guard == "ahead_of_hip" else 0.0
@@ -72,7 +76,7 @@ def parameter_vector(
     P[d.P_AFOLANDING] = 1.0 if options.afo_landing == "energy_balanced" else 0.0
     P[d.P_HIPBETWEEN] = 1.0 if options.hip_torque == "between_legs" else 0.0
     P[d.P_MAXLEG] = math.radians(options.max_leg_angle_deg)
-    P[d.P_MAXT] = options.max_phase_time_s
-    P[d.P_DT] = options.dt_s
-    P[d.P_BAUM] = options.baumgarte_per_s
+    P[d.P_MAXT] = options.max_phase_time_s * time
+    P[d.P_DT] = options.dt_s * time
+    P[d.P_BAUM] = options.baumgarte_per_s / time
     return P

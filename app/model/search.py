@@ -21,7 +21,7 @@ import numpy.typing as npt
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import Anthropometry
 from app.model.gait import F_GLOBAL_ERROR_S
-from app.model.parameters import LumpedParameters, ModelOptions
+from app.model.parameters import LumpedParameters, ModelOptions, similarity_ratios
 from app.model.params_vector import parameter_vector
 from app.model.state import (
     SIDE_INDEX,
@@ -260,7 +260,9 @@ def fast_search(
     options = options or ModelOptions()
     P = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                          afo_side=afo_side, options=options)
-    coarse = FAST_COARSE_STATES
+    units = search_units(anthropometry, options)
+    scale = SEARCH_SCALE * units
+    coarse = FAST_COARSE_STATES * units
     if seeds is not None and len(seeds):
         s = np.asarray(seeds, float).reshape(-1, 6)
         coarse = s if warm else np.vstack([s, coarse])
@@ -278,10 +280,10 @@ def fast_search(
     starts = [coarse[i] for i in order[:n_starts] if np.isfinite(E[i])]
     best_x = coarse[order[0]].copy()
     best_e = float(E[order[0]])
-    box_lo = np.array([b[0] for b in SEARCH_BOX])
-    box_hi = np.array([b[1] for b in SEARCH_BOX])
-    lo = np.array([b[0] for b in FOOT_PITCH_BOX]) / SEARCH_SCALE
-    hi = np.array([b[1] for b in FOOT_PITCH_BOX]) / SEARCH_SCALE
+    box_lo = np.array([b[0] for b in SEARCH_BOX]) * units
+    box_hi = np.array([b[1] for b in SEARCH_BOX]) * units
+    lo = np.array([b[0] for b in FOOT_PITCH_BOX]) * units / scale
+    hi = np.array([b[1] for b in FOOT_PITCH_BOX]) * units / scale
     budget = max(0, max_evaluations)  # refinement evaluations, after the coarse batch
     sigma0 = 0.5 if warm else 1.0
     runs: list[_CmaRun] = []
@@ -290,7 +292,7 @@ def fast_search(
         budget -= share
         if share < CMA_POPSIZE:
             continue
-        z0 = np.clip(foot_pitch_coordinates(anthropometry, x0)[0] / SEARCH_SCALE,
+        z0 = np.clip(foot_pitch_coordinates(anthropometry, x0)[0] / scale,
                      lo + 1e-9, hi - 1e-9)
         # each start samples from a generator of its own, seeded 1 + n: the numbers pycma's
         # "seed": 1 + n gave from numpy's global generator when the starts ran one after
@@ -308,7 +310,7 @@ def fast_search(
         if not active:
             break
         Z = np.stack([r.ask() for r in active], axis=1)  # member, start, 6
-        X, inside = reduced_from_foot_pitch(anthropometry, (Z * SEARCH_SCALE).reshape(-1, 6))
+        X, inside = reduced_from_foot_pitch(anthropometry, (Z * scale).reshape(-1, 6))
         inside &= np.all(np.greater_equal(X, box_lo) & np.less_equal(X, box_hi), axis=1)
         e: np.ndarray = np.full(len(X), np.inf)  # (member x start), reshaped below
         if inside.any():
@@ -332,6 +334,18 @@ def fast_search(
     return SearchResult(best_x, best_e, "fast", evaluations,
                         _to_initial(anthropometry, best_x, start_side),
                         best_e <= PERIODIC_E_MAX, details)
+
+
+def search_units(anthropometry: Anthropometry, options: ModelOptions) -> np.ndarray:
+    """Per reduced-state dimension, the factor the search's bounds, coarse batch and step units
+    are multiplied by: 1 for the angles, and for the rates 1 (the default) or, with
+    ``options.constants_scaling="similarity"``, 1 / sqrt(lambda): a body of lambda times the
+    pilot's leg walks the pilot's angles at rates 1 / sqrt(lambda) times the pilot's
+    (docs/model.md 4)."""
+    units = np.ones(6)
+    if options.constants_scaling == "similarity":
+        units[3:] = 1.0 / math.sqrt(similarity_ratios(anthropometry)[0])
+    return units
 
 
 SEARCH_SCALE = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0])
@@ -579,13 +593,15 @@ def adapted_search(
     def params_of(U: np.ndarray) -> np.ndarray:
         return np.clip(p_ref * np.exp(U * ADAPT_SCALE), lo_p, hi_p)
 
-    lo = np.concatenate([np.array([b[0] for b in FOOT_PITCH_BOX]) / SEARCH_SCALE,
+    units = search_units(anthropometry, options)
+    scale = SEARCH_SCALE * units
+    lo = np.concatenate([np.array([b[0] for b in FOOT_PITCH_BOX]) * units / scale,
                          np.full(len(slots), -ADAPT_MAX_UNITS)])
-    hi = np.concatenate([np.array([b[1] for b in FOOT_PITCH_BOX]) / SEARCH_SCALE,
+    hi = np.concatenate([np.array([b[1] for b in FOOT_PITCH_BOX]) * units / scale,
                          np.full(len(slots), ADAPT_MAX_UNITS)])
-    box_lo = np.array([b[0] for b in SEARCH_BOX])
-    box_hi = np.array([b[1] for b in SEARCH_BOX])
-    z0 = np.concatenate([foot_pitch_coordinates(anthropometry, first.reduced)[0] / SEARCH_SCALE,
+    box_lo = np.array([b[0] for b in SEARCH_BOX]) * units
+    box_hi = np.array([b[1] for b in SEARCH_BOX]) * units
+    z0 = np.concatenate([foot_pitch_coordinates(anthropometry, first.reduced)[0] / scale,
                          np.zeros(len(slots))])
     z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
     rng = np.random.RandomState(1)
@@ -601,7 +617,7 @@ def adapted_search(
     used = 0
     while not es.stop() and used + ADAPT_POPSIZE <= max_evaluations:
         Z = np.asarray(es.ask())
-        X, inside = reduced_from_foot_pitch(anthropometry, Z[:, :6] * SEARCH_SCALE)
+        X, inside = reduced_from_foot_pitch(anthropometry, Z[:, :6] * scale)
         inside &= np.all(np.greater_equal(X, box_lo) & np.less_equal(X, box_hi), axis=1)
         U = Z[:, 6:]
         e = np.full(len(Z), np.inf)

@@ -132,10 +132,11 @@ def test_simulate_without_parameters_uses_the_bodys_defaults() -> None:
         default_lumped_parameters(body).to_dict())
 
 
+@pytest.mark.parametrize("constants", ["by_hand", "constants_scaling"])
 @pytest.mark.parametrize("map_options", [{"impact": "plastic"}, {}],
                          ids=["plastic", "continuity_default"])
 def test_a_similar_body_with_scaled_defaults_walks_the_pilots_gait_on_a_stretched_clock(
-    map_options: dict[str, str],
+    map_options: dict[str, str], constants: str,
 ) -> None:
     """Dynamic similarity: lengths x lambda, masses x mu, torques x mu lambda make the equations
     of motion those of the pilot in the time t / sqrt(lambda). The model's own dimensional
@@ -145,7 +146,8 @@ def test_a_similar_body_with_scaled_defaults_walks_the_pilots_gait_on_a_stretche
     lam, mu = 1.12, 1.35
     clock = math.sqrt(lam)
     base = ModelOptions(**map_options)
-    options = similar_options(base, lam, mu)
+    options = (similar_options(base, lam, mu) if constants == "by_hand"
+               else replace(base, constants_scaling="similarity"))
     body = similar_body(lam, mu)
     found = fast_search(PILOT, DEFAULT_LUMPED_PARAMETERS, options=base)
     pilot_state = found.initial_state.to_dict()
@@ -167,3 +169,41 @@ def test_a_similar_body_with_scaled_defaults_walks_the_pilots_gait_on_a_stretche
     assert scaled.gait["walking_speed_m_s"] == pytest.approx(
         pilot.gait["walking_speed_m_s"] * clock, rel=1e-5)
     assert scaled.gait["energy_j"] == pytest.approx(pilot.gait["energy_j"] * mu * lam, rel=1e-5)
+
+
+def test_scaling_the_constants_changes_nothing_for_the_pilot() -> None:
+    from app.model.params_vector import parameter_vector
+    from app.model.search import search_units
+
+    similar = ModelOptions(constants_scaling="similarity")
+    kwargs = {"k_afo_nm_per_deg": 3.4, "afo_side": "left"}
+    assert np.array_equal(
+        parameter_vector(PILOT, DEFAULT_LUMPED_PARAMETERS, options=similar, **kwargs),
+        parameter_vector(PILOT, DEFAULT_LUMPED_PARAMETERS, options=ModelOptions(), **kwargs))
+    assert np.array_equal(search_units(PILOT, similar), np.ones(6))
+    child = anthropometry_from_stature(1.10, 20.0, "male")
+    units = search_units(child, similar)
+    assert np.array_equal(units[:3], np.ones(3)) and np.all(units[3:] > 1.1)
+    assert np.array_equal(search_units(child, ModelOptions()), np.ones(6))
+    with pytest.raises(InputError) as err:
+        ModelOptions(constants_scaling="per_kg")
+    assert err.value.problems[0].field == "constants_scaling"
+
+
+def test_a_childs_periodic_gait_needs_the_constants_and_the_search_scaled() -> None:
+    """A 1.10 m, 20 kg body walks the pilot's gait faster (rates x 1 / sqrt(lambda), about
+    1.23 here): with the search's rate bounds in the pilot's deg/s no cycle the search tries
+    completes; with the constants and the search scaled (``constants_scaling="similarity"``)
+    it finds a periodic, plausible gait (docs/model.md 4, "The model's own constants")."""
+    child = anthropometry_from_stature(1.10, 20.0, "male")
+    params = default_lumped_parameters(child)
+    absolute = fast_search(child, params)
+    similar = ModelOptions(constants_scaling="similarity")
+    scaled = fast_search(child, params, options=similar)
+    assert absolute.global_error > 3.0
+    assert scaled.global_error <= 3.0
+    walked = run_forward(child, params, scaled.initial_state, k_afo_nm_per_deg=0.0,
+                         afo_side="none", options=similar)
+    assert walked.status == "complete"
+    assert 0.20 <= walked.gait["step_length_left_m"] / child.stature_m <= 0.45
+    assert 0.25 <= walked.gait["swing_time_left_s"] <= 0.55
