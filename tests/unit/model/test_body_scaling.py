@@ -207,3 +207,17 @@ def test_a_childs_periodic_gait_needs_the_constants_and_the_search_scaled() -> N
     assert walked.status == "complete"
     assert 0.20 <= walked.gait["step_length_left_m"] / child.stature_m <= 0.45
     assert 0.25 <= walked.gait["swing_time_left_s"] <= 0.55
+
+
+def test_the_cli_takes_the_constants_scaling_from_its_options_file(tmp_path, capsys) -> None:
+    import json
+
+    from app.cli import main
+
+    path = tmp_path / "options.json"
+    path.write_text(json.dumps({"constants_scaling": "similarity"}))
+    child = ["--stature", "1.10", "--mass", "20", "--sex", "male"]
+    assert main(["simulate", *child, "--options", str(path), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["status"] == "complete" and doc["global_error"] <= 3.0
+    assert doc["options"]["constants_scaling"] == "similarity"
