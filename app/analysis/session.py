@@ -254,6 +254,22 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def pre_toe_off_reading(t_s: Any, pitch_deg: Any, pitch_rate_deg_s: Any,
+                        t_next_toe_off_s: float, dt_s: float) -> dict[str, float] | None:
+    """The shank's pitch and rate ``dt_s`` before a detected toe-off, from the session's pitch
+    estimate (linear interpolation), rounded as the events' readings (0.001 deg, 0.01 deg/s):
+    ``{dt_s, shank_pitch_deg, shank_pitch_rate_deg_s}``; None for a reading
+    :class:`~app.model.inverse.CycleTargets` would refuse (not finite, beyond +/-120 deg or
+    +/-2000 deg/s), so that such a cycle keeps the seed's t2 instead of failing."""
+    at = t_next_toe_off_s - dt_s
+    pitch = float(np.interp(at, t_s, pitch_deg))
+    rate = float(np.interp(at, t_s, pitch_rate_deg_s))
+    if not (abs(pitch) <= 120.0 and abs(rate) <= 2000.0):  # NaN fails both
+        return None
+    return {"dt_s": dt_s, "shank_pitch_deg": round(pitch, 3),
+            "shank_pitch_rate_deg_s": round(rate, 2)}
+
+
 def prepare_session(
     raw: bytes, *, source_name: str, content_type: str | None = None, afo_side: str,
     contralateral: bool = True,
@@ -292,13 +308,11 @@ def prepare_session(
         # the shank a little before each detected next toe-off (the t2 readings of
         # InverseOptions.toe_off_reading="before_toe_off"), rounded as the events' readings
         for c in cycles:
-            at = float(c["t_next_toe_off_s"]) - PRE_TOE_OFF_S
-            pitch_deg = float(np.interp(at, session.t_s, pitch_estimate.pitch_deg))
-            rate_deg_s = float(np.interp(at, session.t_s, pitch_estimate.pitch_rate_deg_s))
-            if math.isfinite(pitch_deg) and math.isfinite(rate_deg_s):  # else: the seed's t2
-                c["pre_toe_off"] = {"dt_s": PRE_TOE_OFF_S,
-                                    "shank_pitch_deg": round(pitch_deg, 3),
-                                    "shank_pitch_rate_deg_s": round(rate_deg_s, 2)}
+            reading = pre_toe_off_reading(session.t_s, pitch_estimate.pitch_deg,
+                                          pitch_estimate.pitch_rate_deg_s,
+                                          float(c["t_next_toe_off_s"]), PRE_TOE_OFF_S)
+            if reading is not None:
+                c["pre_toe_off"] = reading
     metadata: dict[str, Any] = {}
     for key in ("sample_rate_hz", "duration_s", "n_samples", "metadata"):
         value = getattr(session, key, None)

@@ -294,3 +294,20 @@ def test_the_session_anchor_reads_t2_as_the_cycles_do(walked) -> None:
     assert len(before) == 1
     assert abs(before[0]["features"][4] - pre.shank_pitch_pre_toe_off_deg) <= 1.0
     assert abs(seed[0]["features"][4] - pre.shank_pitch_deg[2]) <= 1.0
+
+
+def test_a_reading_the_targets_would_refuse_is_left_out_not_raised() -> None:
+    from app.analysis.session import pre_toe_off_reading
+
+    t = np.arange(0.0, 1.0, 0.01)
+    pitch = 40.0 + 10.0 * t
+    rate = np.full_like(t, 150.0)
+    ok = pre_toe_off_reading(t, pitch, rate, 0.5, 0.04)
+    assert ok == {"dt_s": 0.04, "shank_pitch_deg": pytest.approx(44.6),
+                  "shank_pitch_rate_deg_s": 150.0}
+    spike = rate.copy()
+    spike[40:60] = 2500.0  # a saturated gyroscope around the reading
+    assert pre_toe_off_reading(t, pitch, spike, 0.5, 0.04) is None
+    gap = pitch.copy()
+    gap[40:60] = np.nan
+    assert pre_toe_off_reading(t, gap, rate, 0.5, 0.04) is None
