@@ -260,8 +260,7 @@ def fast_search(
     options = options or ModelOptions()
     P = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                          afo_side=afo_side, options=options)
-    units = search_units(anthropometry, options)
-    scale = SEARCH_SCALE * units
+    units, scale, box_lo, box_hi, lo, hi = _search_frame(anthropometry, options)
     coarse = FAST_COARSE_STATES * units
     if seeds is not None and len(seeds):
         s = np.asarray(seeds, float).reshape(-1, 6)
@@ -280,10 +279,6 @@ def fast_search(
     starts = [coarse[i] for i in order[:n_starts] if np.isfinite(E[i])]
     best_x = coarse[order[0]].copy()
     best_e = float(E[order[0]])
-    box_lo = np.array([b[0] for b in SEARCH_BOX]) * units
-    box_hi = np.array([b[1] for b in SEARCH_BOX]) * units
-    lo = np.array([b[0] for b in FOOT_PITCH_BOX]) * units / scale
-    hi = np.array([b[1] for b in FOOT_PITCH_BOX]) * units / scale
     budget = max(0, max_evaluations)  # refinement evaluations, after the coarse batch
     sigma0 = 0.5 if warm else 1.0
     runs: list[_CmaRun] = []
@@ -346,6 +341,22 @@ def search_units(anthropometry: Anthropometry, options: ModelOptions) -> np.ndar
     if options.constants_scaling == "similarity":
         units[3:] = 1.0 / math.sqrt(similarity_ratios(anthropometry)[0])
     return units
+
+
+def _search_frame(
+    anthropometry: Anthropometry, options: ModelOptions
+) -> tuple[np.ndarray, ...]:
+    """What the fast and the adapted search share for this body: ``(units, scale, box_lo,
+    box_hi, lo, hi)``: :func:`search_units`, the CMA-ES step units (:data:`SEARCH_SCALE` x
+    units), the reduced-state bounds (:data:`SEARCH_BOX` x units) and the CMA-ES coordinates'
+    bounds (:data:`FOOT_PITCH_BOX` x units / scale)."""
+    units = search_units(anthropometry, options)
+    scale = SEARCH_SCALE * units
+    return (units, scale,
+            np.array([b[0] for b in SEARCH_BOX]) * units,
+            np.array([b[1] for b in SEARCH_BOX]) * units,
+            np.array([b[0] for b in FOOT_PITCH_BOX]) * units / scale,
+            np.array([b[1] for b in FOOT_PITCH_BOX]) * units / scale)
 
 
 SEARCH_SCALE = np.array([1.0, 1.0, 1.0, 10.0, 10.0, 10.0])
@@ -593,14 +604,9 @@ def adapted_search(
     def params_of(U: np.ndarray) -> np.ndarray:
         return np.clip(p_ref * np.exp(U * ADAPT_SCALE), lo_p, hi_p)
 
-    units = search_units(anthropometry, options)
-    scale = SEARCH_SCALE * units
-    lo = np.concatenate([np.array([b[0] for b in FOOT_PITCH_BOX]) * units / scale,
-                         np.full(len(slots), -ADAPT_MAX_UNITS)])
-    hi = np.concatenate([np.array([b[1] for b in FOOT_PITCH_BOX]) * units / scale,
-                         np.full(len(slots), ADAPT_MAX_UNITS)])
-    box_lo = np.array([b[0] for b in SEARCH_BOX]) * units
-    box_hi = np.array([b[1] for b in SEARCH_BOX]) * units
+    _, scale, box_lo, box_hi, z_lo, z_hi = _search_frame(anthropometry, options)
+    lo = np.concatenate([z_lo, np.full(len(slots), -ADAPT_MAX_UNITS)])
+    hi = np.concatenate([z_hi, np.full(len(slots), ADAPT_MAX_UNITS)])
     z0 = np.concatenate([foot_pitch_coordinates(anthropometry, first.reduced)[0] / scale,
                          np.zeros(len(slots))])
     z0 = np.clip(z0, lo + 1e-9, hi - 1e-9)
