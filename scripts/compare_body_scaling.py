@@ -79,6 +79,15 @@ def condition(a, params, k: float, options: ModelOptions | None = None) -> dict:
     return row
 
 
+def totals(bodies: dict, variants: tuple[str, ...]) -> dict:
+    """Per variant, the periodic and the plausible body-condition pairs, and of how many."""
+    return {variant: {key: sum(c[key] for e in bodies.values()
+                               for c in e[variant]["conditions"])
+                      for key in ("periodic", "plausible")}
+            | {"of": sum(len(e[variant]["conditions"]) for e in bodies.values())}
+            for variant in variants}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", type=Path, default=None)
@@ -108,11 +117,7 @@ def main() -> None:
                  "plausible": [c["plausible"] for c in entry[scaling]["conditions"]],
                  **entry[scaling]["grid"]}), flush=True)
         out["bodies"][name] = entry
-    out["totals"] = {
-        scaling: {key: sum(c[key] for e in out["bodies"].values()
-                           for c in e[scaling]["conditions"])
-                  for key in ("periodic", "plausible")} | {"of": 3 * len(BODIES)}
-        for scaling in LUMPED_SCALINGS}
+    out["totals"] = totals(out["bodies"], LUMPED_SCALINGS)
     out["wall_time_s"] = round(time.perf_counter() - t0, 1)
     args.output.write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps(out["totals"]))
@@ -135,12 +140,7 @@ def constants(output: Path) -> None:
                  "plausible": [c["plausible"] for c in entry[scaling]["conditions"]]}),
                 flush=True)
         out["bodies"][name] = entry
-    out["totals"] = {
-        scaling: {key: sum(c[key] for e in out["bodies"].values()
-                           for c in e[scaling]["conditions"])
-                  for key in ("periodic", "plausible")}
-        | {"of": 3 * len(out["bodies"])}
-        for scaling in CONSTANTS_SCALINGS}
+    out["totals"] = totals(out["bodies"], CONSTANTS_SCALINGS)
     out["wall_time_s"] = round(time.perf_counter() - t0, 1)
     output.write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps(out["totals"]))

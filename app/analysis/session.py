@@ -504,12 +504,18 @@ def analyze_cycle(
     the science build and the machine that solved it); plus ``trajectory`` (``simulate``
     shape) when asked.
     """
-    from app.model.inverse import LUMPED_NAMES, CycleTargets, simulate_solution, solve_cycle
+    from app.model.inverse import (
+        LUMPED_NAMES,
+        CycleTargets,
+        InverseOptions,
+        simulate_solution,
+        solve_cycle,
+    )
 
     anthropometry = subject_anthropometry(subject)
     afo_side = _check_afo_side(afo_side)
-    reading = options.toe_off_reading if options is not None else "at_toe_off"
-    targets = CycleTargets.from_mapping(cycle, toe_off_reading=reading)
+    targets = CycleTargets.from_mapping(
+        cycle, toe_off_reading=(options or InverseOptions()).toe_off_reading)
     solution = solve_cycle(
         targets,
         anthropometry,
