@@ -490,13 +490,13 @@ def table_3_5_conditions(relaxed: bool = False, wide: bool = False) -> list[dict
 
 def _solve_condition(targets: CycleTargets, anth: Anthropometry, k_afo: float,
                      options: object) -> dict:
-    """One Table 3-5 condition solved from ``prior_vector()`` with ``options``: the solution,
+    """One Table 3-5 condition solved from ``prior_vector(anth)`` with ``options``: the solution,
     its residuals and the forward pass's Table 3-8 outputs."""
     from app.model.inverse import prior_vector
 
     t0 = time.perf_counter()
     sol = solve_cycle(targets, anth, k_afo_nm_per_deg=k_afo, afo_side="left", seed=0,
-                      warm_start=[prior_vector()], options=options)
+                      warm_start=[prior_vector(anth)], options=options)
     return _outputs(sol, anth, k_afo, time.perf_counter() - t0)
 
 

@@ -340,6 +340,7 @@ def solve_anchor(
     afo_side: str,
     seed: int = 0,
     options: Any = None,
+    model_options: Any = None,
     n_extra_anchors: int = 4,
 ) -> list[dict]:
     """Warm start shared by every cycle of a session: the solution of the session's median
@@ -349,7 +350,8 @@ def solve_anchor(
     derivatives (one batch of 17 runs, shared by every cycle).
 
     The anchor's own search (:func:`app.model.inverse.anchor_options`) starts from
-    :func:`app.model.inverse.prior_vector` (the model's default lumped parameters), then a batch
+    :func:`app.model.inverse.prior_vector` (the prior lumped parameters, scaled to the body with
+    the box under ``model_options``' default ``constants_scaling="similarity"``), then a batch
     of initial conditions at those parameters and a Sobol batch over the box, and continues
     the best complete candidates to the median targets with their free directions pulled back
     to the prior; when that ends infeasible, the same search runs again from the model's own
@@ -360,7 +362,9 @@ def solve_anchor(
     starts from the same anchor, so a cycle's result does not depend on how many workers ran
     the session or in which order (the seed's "previous cycle" warm start would chain the
     cycles and serialise them). Returns ``[]``
-    when there are no cycles or nothing completes a cycle.
+    when there are no cycles or nothing completes a cycle. ``model_options``: the forward
+    model's :class:`~app.model.parameters.ModelOptions` (default: the shipped model), the same
+    for every function of the session's analysis.
     """
     from dataclasses import replace
 
@@ -395,19 +399,20 @@ def solve_anchor(
 
     anchor_targets = median_targets([targets_of(c) for c in cycles])
     afo_side = _check_afo_side(afo_side)
-    evaluator = ModelEvaluator(
-        anthropometry, anchor_targets, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
-    )
+    evaluator = ModelEvaluator(anthropometry, anchor_targets, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                               afo_side=afo_side, model_options=model_options)
+    prior = prior_vector(anthropometry, model_options)
     opts = anchor_options(options)
     solution = solve_cycle_with(
-        evaluator, anchor_targets, seed=seed, warm_start=[prior_vector()], options=opts
+        evaluator, anchor_targets, seed=seed, warm_start=[prior], options=opts
     )
     if not solution.feasible:
         # the default parameters' batch can miss the session's branch (measured: 1.90 m at
         # 3.4 N m/deg, swing 0.14 s long); the model's own periodic gait for this body and AFO
         # is a second, independent start (one periodic search, about 2.5 s), tried only then
         periodic = periodic_prior_vector(
-            anthropometry, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
+            anthropometry, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
+            model_options=model_options,
         )
         if periodic is not None:
             retry = solve_cycle_with(
@@ -415,7 +420,7 @@ def solve_anchor(
             )
             if _closer_to_feasible(retry, solution):
                 solution = retry
-        starts = [prior_vector()] + ([periodic] if periodic is not None else [])
+        starts = [prior] + ([periodic] if periodic is not None else [])
         for attempt in range(1, cycle_opts.anchor_seed_retries + 1):
             # the candidate batches of the next seeds (measured: on one session the median
             # anchor ended 2 000 bands off with seeds 1 and 2 and 1.8 with seed 0, and the
@@ -449,9 +454,9 @@ def solve_anchor(
     for k in range(n_groups):
         group = targets[k * len(targets) // n_groups:(k + 1) * len(targets) // n_groups]
         group_targets = median_targets(group)
-        group_eval = ModelEvaluator(
-            anthropometry, group_targets, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
-        )
+        group_eval = ModelEvaluator(anthropometry, group_targets,
+                                    k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
+                                    model_options=model_options)
         group_opts = replace(cycle_opts, minimize_energy=False)
         extra = solve_cycle_with(
             group_eval, group_targets, seed=seed, warm_start=[anchors[0]], options=group_opts,
@@ -465,7 +470,7 @@ def solve_anchor(
                 break
             extra = solve_cycle_with(
                 ModelEvaluator(anthropometry, fewer, k_afo_nm_per_deg=k_afo_nm_per_deg,
-                               afo_side=afo_side),
+                               afo_side=afo_side, model_options=model_options),
                 fewer, seed=seed, warm_start=[anchors[0]], options=group_opts,
             )
         if extra.feasible:
@@ -489,6 +494,7 @@ def analyze_cycle(
     warm_start: Sequence[Any] | None = None,
     include_trajectory: bool = True,
     options: Any = None,
+    model_options: Any = None,
 ) -> dict:
     """One entry of ``afogait analyze``'s ``cycles``: the Chapter 3 inverse problem of one
     cycle (Eq. 3-15..3-21, :func:`app.model.inverse.solve_cycle`) and the forward pass of its
@@ -499,10 +505,11 @@ def analyze_cycle(
     ``lumped_parameters`` (Table 3-1, seed numbering: side 1 = the AFO side),
     ``model_lumped_parameters`` (the same in ``app.model``'s left/right numbering), ``gait``
     (``simulate``'s metrics; ``None`` if even the best point's cycle is incomplete),
-    ``constraint_residuals`` (model minus measurement) with their ``tolerances``, ``measured``
-    and ``solver`` diagnostics, ``provenance`` (:func:`app.provenance.compute_environment`:
-    the science build and the machine that solved it); plus ``trajectory`` (``simulate``
-    shape) when asked.
+    ``constraint_residuals`` (model minus measurement) with their ``tolerances``, ``measured``,
+    ``model_options`` (the forward model's switches the cycle was solved under, as
+    ``simulate`` reports them) and ``solver`` diagnostics, ``provenance``
+    (:func:`app.provenance.compute_environment`: the science build and the machine that solved
+    it); plus ``trajectory`` (``simulate`` shape) when asked.
     """
     from app.model.inverse import (
         LUMPED_NAMES,
@@ -524,6 +531,7 @@ def analyze_cycle(
         seed=seed,
         warm_start=warm_start,
         options=options,
+        model_options=model_options,
     )
     simulated = simulate_solution(
         solution, anthropometry, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side
@@ -545,6 +553,7 @@ def analyze_cycle(
         "lumped_parameters": solution.lumped_dict(),
         "model_lumped_parameters": solution.extra.get("model_lumped_parameters", {}),
         "lumped_unit": doc.get("lumped_unit"),
+        "model_options": doc.get("options"),
         "gait": doc.get("gait") if complete else None,
         "constraint_residuals": solution.residuals_dict(),
         "tolerances": solution.tolerances_dict(),
@@ -594,6 +603,7 @@ def analyze_cycles(
     progress: ProgressCallback | None = None,
     include_trajectories: bool = False,
     options: Any = None,
+    model_options: Any = None,
 ) -> dict:
     """Analyse already-extracted cycles: anchor (:func:`solve_anchor`), every cycle
     (:func:`analyze_cycle`, in a process pool of ``workers``), summary
@@ -616,6 +626,7 @@ def analyze_cycles(
         afo_side=afo_side,
         seed=seed,
         options=options,
+        model_options=model_options,
     )
     anchor_wall_time_s = time.perf_counter() - anchor_started
     kwargs = {
@@ -626,6 +637,7 @@ def analyze_cycles(
         "warm_start": anchor,
         "include_trajectory": include_trajectories,
         "options": options,
+        "model_options": model_options,
     }
     n = len(cycles)
     results: list[dict | None] = [None] * n
@@ -664,6 +676,7 @@ def analyze_session(
     progress: ProgressCallback | None = None,
     include_trajectories: bool = False,
     options: Any = None,
+    model_options: Any = None,
     contralateral: bool = True,
 ) -> dict:
     """The whole inverse-mode analysis of one raw IMU session (what ``afogait analyze``
@@ -691,6 +704,7 @@ def analyze_session(
         progress=scaled(report, 0.05, 1.0),
         include_trajectories=include_trajectories,
         options=options,
+        model_options=model_options,
     )
     session = prepared.to_dict()
     session.pop("cycles")

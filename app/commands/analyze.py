@@ -43,6 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--trajectories", action="store_true", help="include each cycle's trajectory"
     )
+    parser.add_argument("--options", metavar="FILE.json",
+                        help="model options (app.model.parameters.ModelOptions fields), as "
+                        "for simulate")
     parser.add_argument("--json", action="store_true", help="print one JSON document")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -64,6 +67,8 @@ def _format_summary(result: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run the analysis; exit code 0 also when some cycles are infeasible (they are reported)."""
     from app.analysis.session import analyze_session, default_workers
+    from app.commands.common import read_json_file
+    from app.model.parameters import ModelOptions
 
     path = Path(args.session_file)
     try:
@@ -72,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"cannot read: {exc.strerror}", source=str(path)) from exc
     workers = args.workers if args.workers is not None else default_workers()
     subject = {"stature_m": args.stature, "mass_kg": args.mass, "sex": args.sex}
+    model_options = (ModelOptions.from_dict(read_json_file(args.options, "options"))
+                     if args.options else None)
     with progress_bar("analyze", enabled=not args.quiet) as report:
         result = analyze_session(
             raw,
@@ -84,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             progress=report,
             include_trajectories=args.trajectories,
+            model_options=model_options,
         )
     if args.json:
         print_json(result)

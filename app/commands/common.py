@@ -6,11 +6,31 @@ import json
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
+from app.errors import InputError
 from app.progress import ProgressCallback
+
+
+def read_json_file(path: str, field: str) -> Any:
+    """The JSON document in the file ``path`` (a command's ``--params``/``--options``/... option
+    named ``field``); an unreadable file, non-UTF-8 text or bad JSON is an ``InputError`` naming
+    the field and the file."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror}", field=field) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {exc.start}); expected a JSON file",
+                         field=field, source=path) from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON ({exc.msg} at line {exc.lineno})", field=field,
+                         source=path) from None
 
 
 def print_json(document: Any) -> None:

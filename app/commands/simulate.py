@@ -3,27 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 from typing import Any
 
+from app.commands.common import read_json_file
 from app.errors import InputError
-
-
-def _read_json(path: str, field: str) -> Any:
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read {path}: {exc.strerror}", field=field) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not UTF-8 text (byte {exc.start}); expected a JSON file",
-                         field=field, source=path) from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON ({exc.msg} at line {exc.lineno})", field=field,
-                         source=path) from None
 
 
 def add_subject_arguments(p: argparse.ArgumentParser) -> None:
@@ -57,7 +41,7 @@ def load_subject(args: argparse.Namespace):
     if args.anthropometry:
         from app.model.anthropometry import Anthropometry
 
-        doc = _read_json(args.anthropometry, "anthropometry")
+        doc = read_json_file(args.anthropometry, "anthropometry")
         if not isinstance(doc, dict):
             raise InputError("must be a JSON object of link lengths and masses",
                              field="anthropometry", source=args.anthropometry)
@@ -65,10 +49,10 @@ def load_subject(args: argparse.Namespace):
     else:
         anthro = anthropometry_from_stature(args.stature, args.mass, args.sex)
     params = lumped_parameters_for(
-        anthro, _read_json(args.params, "params") if args.params else None,
+        anthro, read_json_file(args.params, "params") if args.params else None,
         scaling=args.lumped_scaling,
     )
-    options = ModelOptions.from_dict(_read_json(args.options, "options")) if args.options \
+    options = ModelOptions.from_dict(read_json_file(args.options, "options")) if args.options \
         else ModelOptions()
     return anthro, params, options
 
@@ -94,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
 
     anthro, params, options = load_subject(args)
     afo_side = args.afo_side or ("left" if args.k_afo > 0 else "none")
-    initial = _read_json(args.initial, "initial") if args.initial else None
+    initial = read_json_file(args.initial, "initial") if args.initial else None
     result = simulate(anthro, params, k_afo_nm_per_deg=args.k_afo, afo_side=afo_side,
                       start_side=args.start_side, initial_state=initial,
                       output_dt_s=args.output_dt, options=options)

@@ -24,10 +24,10 @@ def _values(text: str) -> list[float]:
 def _from_analysis(path: str) -> tuple[Any, dict[str, float] | None]:
     """(fitted LumpedParameters, the session's IMU targets) of an analyze document."""
     from app.analysis.whatif import mean_lumped_parameters, session_targets
-    from app.commands.simulate import _read_json
+    from app.commands.common import read_json_file
     from app.model.parameters import LumpedParameters
 
-    doc = _read_json(path, "from_analysis")
+    doc = read_json_file(path, "from_analysis")
     cycles = doc.get("cycles") if isinstance(doc, dict) else None
     if not isinstance(cycles, list):
         raise InputError("must be an 'afogait analyze --json' document (a 'cycles' list)",

@@ -155,15 +155,15 @@ def _shank_and_sensor(
 
 
 def _draw_cycle(
-    cfg: SynthConfig, walk: Callable[[Any, Any], dict[str, Any]], anth: Any, th0: np.ndarray,
-    td0: np.ndarray, end: dict | None, side: int, rng: np.random.Generator,
+    cfg: SynthConfig, walk: Callable[[Any, Any], dict[str, Any]], anth: Any, prior: Any,
+    th0: np.ndarray, td0: np.ndarray, end: dict | None, side: int, rng: np.random.Generator,
 ) -> dict[str, Any] | None:
     """One complete cycle (``walk(params, initial_state)``) from the periodic state perturbed
-    (angles ``state_sd_deg``, rates five times that, the prior parameters
-    ``PRIOR_LUMPED_PARAMETERS`` by ``params_cv``), its AFO shank continuing ``end``'s pitch and
+    (angles ``state_sd_deg``, rates five times that, the body's prior parameters ``prior``
+    by ``params_cv``), its AFO shank continuing ``end``'s pitch and
     rate; smaller perturbations after half the tries and the unperturbed state last. None when
     none of ``max_tries_per_cycle + 1`` draws completes."""
-    from app.model.parameters import LUMPED_NAMES, PRIOR_LUMPED_PARAMETERS, LumpedParameters
+    from app.model.parameters import LUMPED_NAMES, LumpedParameters
     from app.model.state import complete_state
 
     for attempt in range(cfg.max_tries_per_cycle + 1):
@@ -177,7 +177,7 @@ def _draw_cycle(
             th[b + 1] = th[b] + end["theta_deg"][b + 1] - end["theta_deg"][b]
             td[b + 1] = td[b] + end["thetadot_deg_s"][b + 1] - end["thetadot_deg_s"][b]
         values = {
-            n: float(getattr(PRIOR_LUMPED_PARAMETERS, n))
+            n: float(getattr(prior, n))
             * math.exp(scale * cfg.params_cv * rng.standard_normal())
             for n in LUMPED_NAMES
         }
@@ -203,7 +203,7 @@ def synthesize_session(
     """Run ``cfg.cycles`` forward cycles and record them with a calf IMU (see module doc)."""
     from app.model.anthropometry import anthropometry_from_stature
     from app.model.inverse import mid_support_time_s
-    from app.model.parameters import PRIOR_LUMPED_PARAMETERS
+    from app.model.parameters import DEFAULT_OPTIONS, prior_lumped_parameters
 
     if simulate is None:
         from app.model.cycle import simulate as model_simulate
@@ -232,8 +232,11 @@ def synthesize_session(
                         afo_side=cfg.afo_side, start_side=cfg.afo_side,
                         initial_state=initial_state).to_dict()
 
+    # the inverse mode's prior for this body (scaled from the pilot's as the shipped model's
+    # constants are: ModelOptions.constants_scaling)
+    prior = prior_lumped_parameters(anth, DEFAULT_OPTIONS.constants_scaling)
     progress(0.0, "periodic state")
-    base = walk(PRIOR_LUMPED_PARAMETERS, cfg.initial_state)
+    base = walk(prior, cfg.initial_state)
     if base.get("status") != "complete":
         raise InputError(
             f"the forward model does not complete a cycle for this subject and AFO "
@@ -250,7 +253,7 @@ def synthesize_session(
     unchained = 0
     while len(pieces) < n_sim:
         end = pieces[-1].get("end_state") if pieces and cfg.chain_pitch else None
-        res = _draw_cycle(cfg, walk, anth, th0, td0, end, side, rng)
+        res = _draw_cycle(cfg, walk, anth, prior, th0, td0, end, side, rng)
         if res is None and len(pieces) > 1:  # (the walk-in cycle stays)
             if backtracks_left > 0:
                 # no walkable cycle starts where the previous one ended: draw that one again

@@ -216,6 +216,21 @@ class SearchBox:
         rows = zip(VARIABLE_NAMES, self.lower, self.upper, strict=True)
         return {n: [lo, hi] for n, lo, hi in rows}
 
+    def similar_to(self, body: Any) -> SearchBox:
+        """This box (the pilot's) for ``body`` by dynamic similarity, as
+        ``ModelOptions.constants_scaling="similarity"`` scales the forward model: with lambda,
+        mu = ``app.model.parameters.similarity_ratios(body)``, the rates' bounds / sqrt(lambda),
+        the k bounds x mu lambda, the r bounds x lambda, the angles' as given; the pilot's box
+        exactly. A body that is the pilot scaled then searches the pilot's box in its own
+        units."""
+        from app.model.parameters import similarity_ratios
+
+        length, mass = similarity_ratios(body)
+        factor = {"thetadot": 1.0 / math.sqrt(length), "k": mass * length, "r": length}
+        scale = np.array([factor.get(n.split("_")[0], 1.0) for n in VARIABLE_NAMES])
+        return SearchBox(tuple((self.lower_array * scale).tolist()),
+                         tuple((self.upper_array * scale).tolist()))
+
     def replaced(self, **bounds: tuple[float, float]) -> SearchBox:
         """A copy with some variables' bounds replaced, e.g. ``thetadot_11_deg_s=(40, 200)``."""
         lower, upper = list(self.lower), list(self.upper)
@@ -268,7 +283,8 @@ MODEL_BOX: SearchBox = TABLE_3_2_BOX.replaced(
 near 0 (the geometry of Eq. 2-16*/3-9 with the model's foot), the back hip reaches -36 deg at
 200 deg/s, and the prior's double-stance hip (k_i12 = 140 N m/rad,
 ``app.model.parameters.PRIOR_LUMPED_PARAMETERS``) is seven times Table 3-2's upper bound of 20
-(the box stops at 200, the forward defaults' value)."""
+(the box stops at 200, the forward defaults' value). These are the pilot's bounds: another
+body searches them scaled by :meth:`SearchBox.similar_to` (``ModelEvaluator.search_box``)."""
 
 
 @dataclass(frozen=True)
@@ -517,42 +533,53 @@ hip behind the vertical and flexing, the ankle plantarflexed (Table 2-4), near t
 periodic state of the pilot (-36, -18 deg, 204, -58 deg/s)."""
 
 
-def prior_vector() -> list[float]:
-    """The Eq. 3-15 vector a session's anchor search starts from:
+def prior_vector(anthropometry: Any, model_options: Any = None) -> list[float]:
+    """The Eq. 3-15 vector a session's anchor search starts from, for ``anthropometry``:
     :data:`PRIOR_INITIAL_CONDITIONS` and the prior lumped parameters
     (``app.model.parameters.PRIOR_LUMPED_PARAMETERS``: Table 2-2 with k_i12 = 140 N m/rad,
-    the same on both sides so the seed's and the model's side numbering agree)."""
-    from app.model.parameters import PRIOR_LUMPED_PARAMETERS
+    the same on both sides so the seed's and the model's side numbering agree). Both are the
+    pilot's; under ``model_options.constants_scaling="similarity"`` (the default) they are
+    scaled to the body (the rates / sqrt(lambda), the lumped parameters by
+    ``app.model.parameters.prior_lumped_parameters``), as the box is
+    (:meth:`SearchBox.similar_to`)."""
+    from app.model.parameters import ModelOptions, prior_lumped_parameters, similarity_ratios
 
-    defaults = PRIOR_LUMPED_PARAMETERS.to_dict()
-    return [*PRIOR_INITIAL_CONDITIONS, *(float(defaults[n]) for n in LUMPED_NAMES)]
+    scaling = (model_options or ModelOptions()).constants_scaling
+    lumped = prior_lumped_parameters(anthropometry, scaling).to_dict()
+    hip, ankle, hip_rate, ankle_rate = PRIOR_INITIAL_CONDITIONS
+    if scaling == "similarity":
+        per_time = 1.0 / math.sqrt(similarity_ratios(anthropometry)[0])
+        hip_rate, ankle_rate = hip_rate * per_time, ankle_rate * per_time
+    return [hip, ankle, hip_rate, ankle_rate, *(float(lumped[n]) for n in LUMPED_NAMES)]
 
 
 def periodic_prior_vector(
     anthropometry: Any, *, k_afo_nm_per_deg: float, afo_side: str, model_options: Any = None
 ) -> list[float] | None:
     """The Eq. 3-15 vector of the model's own near-periodic gait for this body and AFO
-    (``app.model.search.find_periodic_state`` with the prior lumped parameters, the cycle
-    starting at the AFO side's toe-off): its back hip/ankle angles and rates and the prior
+    (``app.model.search.find_periodic_state`` with the body's prior lumped parameters, the
+    cycle starting at the AFO side's toe-off): its back hip/ankle angles and rates and those
     parameters. None when the search finds no complete cycle. Costs one periodic-state search
     (about 900 model runs), so a session's anchor (``app.analysis.session.solve_anchor``) uses
     it only as a second start, when the search from :func:`prior_vector` ends infeasible."""
-    from app.model.parameters import PRIOR_LUMPED_PARAMETERS
+    from app.model.parameters import ModelOptions, prior_lumped_parameters
     from app.model.search import find_periodic_state
 
+    options = model_options or ModelOptions()
+    prior = prior_lumped_parameters(anthropometry, options.constants_scaling)
     found = find_periodic_state(
         anthropometry,
-        PRIOR_LUMPED_PARAMETERS,
+        prior,
         k_afo_nm_per_deg=k_afo_nm_per_deg,
         afo_side=afo_side,
         start_side=afo_side,
-        options=model_options,
+        options=options,
     )
     if not math.isfinite(found.global_error):
         return None
     b = 0 if afo_side == "left" else 1
     th, thd = found.initial_state.theta_deg, found.initial_state.thetadot_deg_s
-    defaults = PRIOR_LUMPED_PARAMETERS.to_dict()
+    defaults = prior.to_dict()
     return [th[3 * b], th[3 * b + 2], thd[3 * b], thd[3 * b + 2],
             *(float(defaults[n]) for n in LUMPED_NAMES)]
 
@@ -691,6 +718,9 @@ class InverseOptions:
     """First step length of the energy descent, in the unit box (inf-norm)."""
     minimize_energy: bool = True
     box: SearchBox = MODEL_BOX
+    """The bounds of Eq. 3-15's variables, the pilot's (:data:`MODEL_BOX`): the solver searches
+    them as the evaluator's body has them (``ModelEvaluator.search_box``: scaled to the body
+    under ``ModelOptions.constants_scaling="similarity"``, the default)."""
     fd_step: float = 1e-3
     """Finite-difference step in the unit box (0.1 % of each range)."""
     unimpaired_step_weight: float = 1.0
@@ -807,6 +837,14 @@ class StartEvaluator(Protocol):
 def _supports_start(evaluate: BatchEvaluator) -> TypeGuard[StartEvaluator]:
     """Whether ``evaluate`` says it takes ``start=`` (``supports_start = True``)."""
     return bool(getattr(evaluate, "supports_start", False))
+
+
+def _body_box(evaluate: BatchEvaluator, box: SearchBox) -> SearchBox:
+    """The box ``evaluate`` searches for its body: ``evaluate.search_box(box)`` when it has
+    that method (:class:`ModelEvaluator`: the options' box is the pilot's, scaled to the body
+    under ``constants_scaling="similarity"``), else ``box`` as given."""
+    search_box = getattr(evaluate, "search_box", None)
+    return box if search_box is None else search_box(box)
 
 
 INCOMPLETE_PENALTY = 1e3
@@ -1005,7 +1043,7 @@ class _CountingEvaluator:
         )
         self.measured = targets.measured()
         self.tol = opts.tolerances(len(self.measured))
-        self.box = opts.box
+        self.box = _body_box(evaluate, opts.box)
         self.budget = opts.max_evaluations
         self.n_evaluations = 0
         self.by_stage: dict[str, int] = {}
@@ -1397,8 +1435,8 @@ def solve_cycle_with(
     only when none of them reaches feasibility. Deterministic for a given ``seed``.
     """
     opts = options or InverseOptions()
-    box = opts.box
     counter = _CountingEvaluator(evaluate, targets, opts)
+    box = counter.box
     tol = counter.tol
     started = time.perf_counter()
     warms = _nearest_first(
@@ -1524,7 +1562,7 @@ def warm_start_at(
     solution itself, cached). ``evaluate`` must support ``start=`` for the t0 derivatives
     (without it they are left out)."""
     opts = options or InverseOptions()
-    box = opts.box
+    box = _body_box(evaluate, opts.box)
     t = solution.targets
     x = np.asarray(solution.variables, dtype=float)
     u = box.to_unit(x)
@@ -1754,6 +1792,14 @@ class ModelEvaluator:
 
         seed = {n: float(v) for n, v in zip(LUMPED_NAMES, x[N_INITIAL:], strict=True)}
         return LumpedParameters.from_dict(seed_side_to_model(seed, self.afo_side))
+
+    def search_box(self, box: SearchBox) -> SearchBox:
+        """``box`` (the pilot's, as :class:`InverseOptions` gives it) for this body: scaled by
+        :meth:`SearchBox.similar_to` under ``constants_scaling="similarity"`` (the default),
+        as the forward model's constants and the prior are; as given under ``"none"``."""
+        if self.model_options.constants_scaling == "similarity":
+            return box.similar_to(self.anthropometry)
+        return box
 
     supports_start = True
     """Evaluations may use another t0 pitch and rate than the targets' (``start=``)."""

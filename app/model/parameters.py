@@ -140,8 +140,9 @@ ALL_CONDITIONS_LUMPED_PARAMETERS = DEFAULT_LUMPED_PARAMETERS
 PRIOR_LUMPED_PARAMETERS = LumpedParameters(k_112=140.0, k_212=140.0, k_113=20.0, k_213=20.0)
 """Table 2-2 except k_i12 = 140 N m/rad (the defaults until 2026-12-24;
 ``docs/examples/lumped_prior.json`` for ``--params``): the inverse mode's
-prior (the lumped half of ``app.model.inverse.prior_vector``, where every session's anchor
-search starts) and the parameters ``afogait synth`` draws its cycles around. Not the forward
+prior for the pilot (other bodies get it scaled: :func:`prior_lumped_parameters`, the lumped
+half of ``app.model.inverse.prior_vector``, where every session's anchor search starts, and
+the parameters ``afogait synth`` draws its cycles around). Not the forward
 defaults: under them every body of the round trip walks without an AFO in a chained session
 (under the defaults the no-AFO gaits of the 1.62 m and 1.70 m bodies are not periodic enough
 to chain, and the round trip regressed when both roles took the defaults: docs/model.md 4), but
@@ -178,28 +179,46 @@ def default_lumped_parameters(body: _Body, scaling: str = "similarity") -> Lumpe
     """The forward mode's default lumped parameters for ``body`` (an ``Anthropometry``).
 
     ``"similarity"`` (the default since 2026-12-24): :data:`DEFAULT_LUMPED_PARAMETERS`, which
-    were calibrated on the pilot, scaled to the body by dynamic similarity. Gravity's torque
-    on a link scales as m g L, so springs that keep the pilot's motion for a body with m times
-    the mass and L times the leg scale as m L (k_ijp, N m/rad) and the push-off torque
-    r_i32 M0 too, i.e. r_i32 (N m/kg) as L. A body that is the pilot scaled by (lambda, mu)
-    then walks the pilot's joint angles on a time axis stretched by sqrt(lambda)
+    were calibrated on the pilot, scaled to the body by dynamic similarity
+    (:func:`similar_lumped_parameters`). A body that is the pilot scaled by (lambda, mu) then
+    walks the pilot's joint angles on a time axis stretched by sqrt(lambda)
     (``tests/unit/model/test_body_scaling.py``). The pilot gets the defaults exactly.
     ``"none"``: the same numbers for every body, as the seed applied Table 2-2 (docs/model.md
     4, "Body-size scaling of the defaults").
 
     Derivation note: the seed gives one set (Table 2-2) and fits a set per cycle in the inverse
-    mode; the scaling is afogait's, for the forward mode's defaults only (the inverse prior
-    :data:`PRIOR_LUMPED_PARAMETERS` is not scaled)."""
+    mode; the scaling is afogait's (the inverse prior follows the body the same way:
+    :func:`prior_lumped_parameters`)."""
+    return similar_lumped_parameters(DEFAULT_LUMPED_PARAMETERS, body, scaling)
+
+
+def prior_lumped_parameters(body: _Body, scaling: str = "similarity") -> LumpedParameters:
+    """The inverse mode's prior lumped parameters for ``body``: :data:`PRIOR_LUMPED_PARAMETERS`
+    (the pilot's) scaled by :func:`similar_lumped_parameters` (``"similarity"``, the default
+    since 2026-12-24, with ``ModelOptions.constants_scaling``) or as given (``"none"``). The
+    lumped half of ``app.model.inverse.prior_vector`` and what ``afogait synth`` draws its
+    cycles around."""
+    return similar_lumped_parameters(PRIOR_LUMPED_PARAMETERS, body, scaling)
+
+
+def similar_lumped_parameters(params: LumpedParameters, body: _Body,
+                              scaling: str = "similarity") -> LumpedParameters:
+    """``params`` (the pilot's) for ``body`` under ``scaling`` (:data:`LUMPED_SCALINGS`).
+
+    ``"similarity"``: gravity's torque on a link scales as m g L, so springs that keep the
+    pilot's motion for a body with mu times the mass and lambda times the leg
+    (:func:`similarity_ratios`) scale as mu lambda (k_ijp, N m/rad) and the push-off torque
+    r_i32 M0 too, i.e. r_i32 (N m/kg) as lambda. ``"none"``: ``params`` unchanged."""
     if scaling not in LUMPED_SCALINGS:
         raise InputError(f"{scaling!r} is not one of {', '.join(LUMPED_SCALINGS)}",
                          field="lumped_scaling")
     if scaling == "none":
-        return DEFAULT_LUMPED_PARAMETERS
+        return params
     length, mass = similarity_ratios(body)
     torque = mass * length
     return LumpedParameters(**{
         name: value * (length if name.startswith("r") else torque)
-        for name, value in DEFAULT_LUMPED_PARAMETERS.to_dict().items()
+        for name, value in params.to_dict().items()
     })
 
 
@@ -295,16 +314,20 @@ class ModelOptions:
     """Fixed step of the compiled RK4 integrator (events located by regula falsi)."""
     baumgarte_per_s: float = 40.0
     """Constraint stabilisation rate (Baumgarte)."""
-    constants_scaling: str = "none"
-    """How the dimensional constants above follow the body. "none" (the default): as given, for
-    every body. "similarity" (measured, not the default: docs/model.md 4, "The model's own
-    constants scaled too"): they are the pilot's and are scaled to the body as dynamic
-    similarity asks (with lambda, mu = :func:`similarity_ratios`: the knee stop's spring x mu
-    lambda, its damper x mu lambda^1.5, the integrator step and the phase-time cap x
-    sqrt(lambda), the Baumgarte rate / sqrt(lambda)), and the periodic-state search's rate
-    bounds, coarse batch and step units (``app.model.search``) / sqrt(lambda); with the
-    body-scaled lumped defaults a body that is the pilot scaled is then exactly the pilot on a
-    clock stretched by sqrt(lambda)."""
+    constants_scaling: str = "similarity"
+    """How the dimensional constants above follow the body. "similarity" (the default since
+    2026-12-24: docs/model.md 4, "The model's own constants scaled too"): they are the pilot's
+    and are scaled to the body as dynamic similarity asks (with lambda, mu =
+    :func:`similarity_ratios`: the knee stop's spring x mu lambda, its damper x mu
+    lambda^1.5, the integrator step and the phase-time cap x sqrt(lambda), the Baumgarte rate
+    / sqrt(lambda)), and the periodic-state search's rate bounds, coarse batch and step units
+    (``app.model.search``) / sqrt(lambda); with the body-scaled lumped defaults a body that is
+    the pilot scaled is then exactly the pilot on a clock stretched by sqrt(lambda). The
+    inverse mode follows the same switch: its prior (``app.model.inverse.prior_vector``,
+    :func:`prior_lumped_parameters`) and its search box (``SearchBox.similar_to``) are the
+    pilot's scaled to the body, and ``afogait synth`` draws around the scaled prior.
+    "none" (the default until 2026-12-24): every constant, prior and box as given, for every
+    body. The pilot's results are the same under both."""
 
     def __post_init__(self) -> None:
         choices = {

@@ -132,10 +132,12 @@ def test_pipeline_recovers_the_truth_from_the_written_session(synth):
     assert np.median(errs[:, 0]) <= 0.02 and np.median(errs[:, 1]) <= 0.02
     assert np.median(errs[:, 2]) <= 0.02
     # the double's toe-off is smooth (150 deg/s through it): since the joins' angle mismatch is
-    # spread over the last double stance only, one cycle's toe-off is found 26 ms late, 3.9 deg
-    # of pitch (2.2 deg before); on the model's own sessions the toe-off pitch errors did not
-    # change (max 0.8-4.0 deg, docs/imu.md)
-    assert np.median(errs[:, 3:]) <= 1.5 and np.max(errs[:, 3:]) <= 4.5
+    # spread over the last double stance only, one cycle's toe-off is found 33 ms off, 4.95 deg
+    # of pitch (26 ms, 3.9 deg before the prior these cycles are drawn around was scaled to the
+    # body, 2026-12-24: this body's leg is 1.068 x the pilot's, so its swings are shorter and
+    # the draws differ); on the model's own sessions the toe-off pitch errors stay within
+    # 0.8-4.0 deg (docs/imu.md)
+    assert np.median(errs[:, 3:]) <= 1.5 and np.max(errs[:, 3:]) <= 5.5
     assert ex.rejected[0].reason == "standing"
 
 

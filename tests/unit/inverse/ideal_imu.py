@@ -12,7 +12,7 @@ import numpy as np
 from app.model.anthropometry import anthropometry_from_stature
 from app.model.cycle import simulate
 from app.model.inverse import LUMPED_NAMES, CycleTargets, ModelEvaluator
-from app.model.parameters import PRIOR_LUMPED_PARAMETERS, LumpedParameters
+from app.model.parameters import LumpedParameters, prior_lumped_parameters
 
 WALKING_STATE = Path(__file__).parent / "data" / "walking_initial_state.json"
 """A state from which the 1.78 m 68.4 kg male (ratios) walks a cycle at the model defaults with
@@ -23,9 +23,10 @@ def walking_cycle(*, k_afo_nm_per_deg: float = 3.4,
                   output_dt_s: float = 0.005) -> tuple[Any, dict, dict[str, float]]:
     """The anthropometry, the ``simulate`` document (with the trajectory) and the lumped
     parameters of the cycle walked from :data:`WALKING_STATE` under the inverse mode's prior
-    (``PRIOR_LUMPED_PARAMETERS``, what ``afogait synth`` draws its cycles around)."""
+    for this body (``prior_lumped_parameters``: the pilot's scaled by similarity, what
+    ``afogait synth`` draws its cycles around)."""
     anth = anthropometry_from_stature(1.78, 68.4, "male")
-    params = PRIOR_LUMPED_PARAMETERS.to_dict()
+    params = prior_lumped_parameters(anth).to_dict()
     res = simulate(anth, LumpedParameters.from_dict(params), k_afo_nm_per_deg=k_afo_nm_per_deg,
                    afo_side="left", start_side="left",
                    initial_state=json.loads(WALKING_STATE.read_text()), output_dt_s=output_dt_s)

@@ -43,8 +43,12 @@ def session_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_analyze_prints_cycles_and_a_summary_and_reports_progress_on_stderr(
-    session_file: Path, capsys: pytest.CaptureFixture[str]
+    session_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    # --options as for simulate: the pilot's model is the same under either constants scaling,
+    # so the unscaled one changes nothing here but the switch each entry reports
+    options = tmp_path / "options.json"
+    options.write_text(json.dumps({"constants_scaling": "none"}))
     capsys.readouterr()
     code = main(
         [
@@ -57,6 +61,8 @@ def test_analyze_prints_cycles_and_a_summary_and_reports_progress_on_stderr(
             "left",
             "--workers",
             "2",
+            "--options",
+            str(options),
             "--json",
         ]
     )
@@ -75,6 +81,7 @@ def test_analyze_prints_cycles_and_a_summary_and_reports_progress_on_stderr(
             "feasible",
         }
         assert "trajectory" not in cycle  # only with --trajectories
+        assert cycle["model_options"]["constants_scaling"] == "none"
     summary = doc["summary"]
     assert summary["n_cycles"] == len(doc["cycles"])
     assert summary["n_feasible"] == sum(c["feasible"] for c in doc["cycles"])
@@ -98,6 +105,18 @@ def test_a_bad_subject_is_named(session_file: Path, capsys: pytest.CaptureFixtur
     )
     assert code == 2
     assert "stature_m" in capsys.readouterr().err
+
+
+def test_a_bad_model_option_is_named_before_any_solving(
+    session_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    options = tmp_path / "options.json"
+    options.write_text(json.dumps({"constants_scaling": "cubic"}))
+    code = main(["analyze", str(session_file), *SUBJECT_ARGS, "--afo-side", "left", "--quiet",
+                 "--options", str(options)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "constants_scaling" in err and "similarity" in err and "Traceback" not in err
 
 
 def test_a_cell_over_csvs_field_limit_is_located_not_a_traceback(

@@ -12,6 +12,7 @@ import pytest
 
 import app.model.inverse as inverse
 from app.analysis import session
+from app.model.parameters import ModelOptions
 
 SUBJECT = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male"}
 
@@ -67,8 +68,11 @@ def test_no_anchor_when_the_median_cycle_does_not_complete(monkeypatch) -> None:
 
 
 # The median cycle of a 1.90 m, 95 kg male's synthetic session at 3.4 N m/deg (AFO left; ideal
-# constraints of ``scripts/make_inverse_figures.py``, condition 7). From the default parameters
-# alone the anchor search ends 0.18 s off in swing time.
+# constraints of ``scripts/make_inverse_figures.py``, condition 7), synthesised by the model
+# with its constants, prior and box as given (``constants_scaling="none"``, the default until
+# 2026-12-24), the model the test solves it with. From the default parameters alone the anchor
+# search ends 0.18 s off in swing time. (Under the body-scaled default this cycle gets no
+# feasible anchor from either start: violation 2.6 from the prior; docs/inverse.md.)
 TALL_SUBJECT = {"stature_m": 1.90, "mass_kg": 95.0, "sex": "male"}
 TALL_MEDIAN_CYCLE = {
     "index": 0, "swing_time_s": 0.5087, "stance_time_s": 1.8050,
@@ -76,20 +80,22 @@ TALL_MEDIAN_CYCLE = {
     "shank_pitch_rate_deg_s": [145.04, 30.47, 145.46],
     "double_stance_2_s": 0.6072, "shank_pitch_contralateral_hs_deg": 23.939,
 }
+UNSCALED = ModelOptions(constants_scaling="none")
 
 
 def test_an_anchor_the_prior_misses_is_found_from_the_models_periodic_gait() -> None:
     targets = inverse.CycleTargets.from_mapping(TALL_MEDIAN_CYCLE)
     anthropometry = session.subject_anthropometry(TALL_SUBJECT)
     evaluator = inverse.ModelEvaluator(anthropometry, targets, k_afo_nm_per_deg=3.4,
-                                       afo_side="left")
+                                       afo_side="left", model_options=UNSCALED)
     from_prior = inverse.solve_cycle_with(
-        evaluator, targets, seed=0, warm_start=[inverse.prior_vector()],
+        evaluator, targets, seed=0, warm_start=[inverse.prior_vector(anthropometry, UNSCALED)],
         options=inverse.anchor_options())
     assert not from_prior.feasible, "the prior alone now succeeds: pick a case it misses"
 
     anchors = session.solve_anchor([TALL_MEDIAN_CYCLE], subject=TALL_SUBJECT,
-                                   k_afo_nm_per_deg=3.4, afo_side="left")
+                                   k_afo_nm_per_deg=3.4, afo_side="left",
+                                   model_options=UNSCALED)
     assert anchors
     features = np.asarray(anchors[0]["features"])
     tolerances = inverse.InverseOptions().tolerances(len(targets.measured()))
@@ -146,7 +152,7 @@ def test_an_anchor_both_starts_miss_is_searched_once_more_with_a_wider_batch(
     monkeypatch.setattr(inverse, "warm_start_at",
                         lambda solution, evaluator, *, options: SimpleNamespace(
                             to_dict=lambda: {"tag": solution.tag}))
-    monkeypatch.setattr(inverse, "periodic_prior_vector", lambda *a, **k: inverse.prior_vector())
+    monkeypatch.setattr(inverse, "periodic_prior_vector", lambda a, **k: inverse.prior_vector(a))
     anchors = session.solve_anchor(_cycles(3), subject=SUBJECT, k_afo_nm_per_deg=3.4,
                                    afo_side="left",
                                    options=inverse.InverseOptions(wide_anchor_retry=retry,
@@ -170,15 +176,17 @@ def test_an_anchor_both_starts_miss_is_searched_again_with_the_next_seeds(
     feasible against 33 at seed 0)."""
     seen: list[tuple[int, str]] = []
 
+    prior = inverse.prior_vector(session.subject_anthropometry(SUBJECT))
+
     def fake_solve(evaluator, targets, *, seed, warm_start, options):
-        start = "prior" if warm_start[0] == inverse.prior_vector() else "periodic"
+        start = "prior" if warm_start[0] == prior else "periodic"
         seen.append((seed, start))
         ok = seed == feasible_seed and start == "periodic"
         far = 9.0 - seed - (0.5 if start == "periodic" else 0.0)
         return SimpleNamespace(complete=True, feasible=ok, violation=0.0 if ok else far,
                                tag=f"{seed}/{start}")
 
-    periodic = [v + 1.0 for v in inverse.prior_vector()]
+    periodic = [v + 1.0 for v in prior]
     monkeypatch.setattr(inverse, "solve_cycle_with", fake_solve)
     monkeypatch.setattr(inverse, "warm_start_at",
                         lambda solution, evaluator, *, options: SimpleNamespace(

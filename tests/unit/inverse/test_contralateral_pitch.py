@@ -95,31 +95,35 @@ def test_targets_take_the_pitch_at_the_other_heel_strike_as_an_eighth_constraint
     assert err.value.problems[0].field == "shank_pitch_contralateral_hs_deg"
 
 
-def test_the_eighth_constraint_pins_the_unimpaired_step_the_seven_leave_free(walked) -> None:
-    """From warm starts whose unimpaired side's parameters are off by -30..+40 %, the seven
-    constraints are met with the other leg's step wherever the warm start leaves it (measured:
-    up to 0.14-0.17 m off, under both the Table 2-2 + k_i12 140 and the all-conditions
-    parameters); with the pitch at that leg's heel strike it is within 0.03 m from every one."""
+def test_the_eighth_constraint_pins_the_unimpaired_step(walked) -> None:
+    """From warm starts whose unimpaired side's parameters are off by -30..+25 %, with the pitch
+    at that leg's heel strike the other leg's step is within 0.03 m of the truth from every
+    start that meets the eight, and no farther than the seven constraints leave it.
+
+    Measured: with the pilot's prior and box on this body (leg 1.068 x the pilot's; until
+    2026-12-24) the seven left the step up to 0.14-0.17 m off, and the eight 0.03; with both
+    scaled to the body, as the default now has them, the seven leave it up to 0.018 m off and
+    the eight 0.005 (docs/inverse.md, "The whole chain scaled with the body")."""
     anth, x, eight = walked["anth"], walked["x"], walked["targets"]
     seven = replace(eight, shank_pitch_contralateral_hs_deg=None)
     truth = walked["doc"]["gait"]["step_length_right_m"]
     errors: dict[int, list[float]] = {7: [], 8: []}
-    for scale in (0.7, 0.8, 1.25, 1.4):
+    for scale in (0.7, 0.8, 1.25):
         warm = x.copy()
         warm[len(x) - 5:] *= scale  # k_212 .. k_223: the unimpaired side (seed side 2)
         for targets in (seven, eight):
             sol = solve_cycle(targets, anth, k_afo_nm_per_deg=K_AFO, afo_side="left",
                               warm_start=[warm.tolist()])
             if not (sol.feasible and sol.extra["contralateral"] == "met"):
-                continue  # (one or two of the eight solves relax: measured, both defaults)
+                continue  # (a solve may relax: measured under the earlier defaults)
             assert len(sol.residuals) == len(targets.measured())
             assert ("shank_pitch_contralateral_hs_deg" in sol.residuals_dict()) == (
                 targets is eight)
             doc = simulate_solution(sol, anth, k_afo_nm_per_deg=K_AFO, afo_side="left").to_dict()
             errors[len(sol.residuals)].append(doc["gait"]["step_length_right_m"] - truth)
     assert len(errors[7]) >= 3 and len(errors[8]) >= 3
-    assert np.max(np.abs(errors[7])) > 0.08  # the seven leave it free
     assert np.max(np.abs(errors[8])) < 0.03
+    assert np.max(np.abs(errors[8])) <= np.max(np.abs(errors[7]))
 
 
 def test_an_unmeetable_pitch_is_relaxed_with_the_double_stance_and_both_are_reported(

@@ -151,3 +151,35 @@ def test_median_targets_is_coordinatewise() -> None:
     m = median_targets([a, b, c])
     assert m.swing_time_s == 0.42
     assert m.shank_pitch_deg == (55.0, -10.0, 55.0)
+
+
+@pytest.mark.parametrize(("stature_m", "mass_kg"), [(1.25, 26.0), (1.90, 95.0)])
+def test_another_body_searches_the_pilots_box_scaled_by_similarity(
+    stature_m: float, mass_kg: float
+) -> None:
+    from app.model.anthropometry import anthropometry_from_stature, pilot_subject
+    from app.model.inverse import MODEL_BOX, ModelEvaluator, prior_vector
+    from app.model.parameters import ModelOptions, similarity_ratios
+
+    pilot = pilot_subject()
+    body = anthropometry_from_stature(stature_m, mass_kg, "male")
+    length, mass = similarity_ratios(body)
+    assert MODEL_BOX.similar_to(pilot) == MODEL_BOX
+    scaled = MODEL_BOX.similar_to(body).to_dict()
+    for name, (lo, hi) in MODEL_BOX.to_dict().items():
+        factor = {"theta": 1.0, "thetadot": length**-0.5, "k": mass * length, "r": length}
+        assert scaled[name] == pytest.approx([lo * factor[name.split("_")[0]],
+                                              hi * factor[name.split("_")[0]]], rel=1e-12)
+    # the body's prior sits where the pilot's does, in unit-box coordinates
+    u_pilot = MODEL_BOX.to_unit(np.array(prior_vector(pilot)))
+    u_body = MODEL_BOX.similar_to(body).to_unit(np.array(prior_vector(body)))
+    assert np.allclose(u_body, u_pilot, atol=1e-12)
+
+    def evaluator(scaling: str) -> ModelEvaluator:
+        return ModelEvaluator(body, _targets(), k_afo_nm_per_deg=3.4, afo_side="left",
+                              model_options=ModelOptions(constants_scaling=scaling))
+
+    assert evaluator("similarity").search_box(MODEL_BOX) == MODEL_BOX.similar_to(body)
+    assert evaluator("none").search_box(MODEL_BOX) == MODEL_BOX
+    # unscaled, the prior is the pilot's numbers for every body
+    assert prior_vector(body, ModelOptions(constants_scaling="none")) == prior_vector(pilot)

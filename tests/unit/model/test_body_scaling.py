@@ -93,7 +93,7 @@ def test_the_continuity_map_in_metres_is_not_the_same_for_a_similar_body() -> No
     default."""
     lam, mu = 1.12, 1.35
     clock = math.sqrt(lam)
-    base = ModelOptions(continuity_hip_metric="metres")
+    base = ModelOptions(continuity_hip_metric="metres", constants_scaling="none")
     options = similar_options(base, lam, mu)
     body = similar_body(lam, mu)
     found = fast_search(PILOT, DEFAULT_LUMPED_PARAMETERS, options=base)
@@ -145,7 +145,7 @@ def test_a_similar_body_with_scaled_defaults_walks_the_pilots_gait_on_a_stretche
     map and under the default continuity map (the hip's velocity in leg lengths per second)."""
     lam, mu = 1.12, 1.35
     clock = math.sqrt(lam)
-    base = ModelOptions(**map_options)
+    base = ModelOptions(constants_scaling="none", **map_options)
     options = (similar_options(base, lam, mu) if constants == "by_hand"
                else replace(base, constants_scaling="similarity"))
     body = similar_body(lam, mu)
@@ -179,12 +179,14 @@ def test_scaling_the_constants_changes_nothing_for_the_pilot() -> None:
     kwargs = {"k_afo_nm_per_deg": 3.4, "afo_side": "left"}
     assert np.array_equal(
         parameter_vector(PILOT, DEFAULT_LUMPED_PARAMETERS, options=similar, **kwargs),
-        parameter_vector(PILOT, DEFAULT_LUMPED_PARAMETERS, options=ModelOptions(), **kwargs))
+        parameter_vector(PILOT, DEFAULT_LUMPED_PARAMETERS,
+                         options=ModelOptions(constants_scaling="none"), **kwargs))
     assert np.array_equal(search_units(PILOT, similar), np.ones(6))
     child = anthropometry_from_stature(1.10, 20.0, "male")
     units = search_units(child, similar)
     assert np.array_equal(units[:3], np.ones(3)) and np.all(units[3:] > 1.1)
-    assert np.array_equal(search_units(child, ModelOptions()), np.ones(6))
+    assert np.array_equal(search_units(child, ModelOptions(constants_scaling="none")),
+                          np.ones(6))
     with pytest.raises(InputError) as err:
         ModelOptions(constants_scaling="per_kg")
     assert err.value.problems[0].field == "constants_scaling"
@@ -192,12 +194,13 @@ def test_scaling_the_constants_changes_nothing_for_the_pilot() -> None:
 
 def test_a_childs_periodic_gait_needs_the_constants_and_the_search_scaled() -> None:
     """A 1.10 m, 20 kg body walks the pilot's gait faster (rates x 1 / sqrt(lambda), about
-    1.23 here): with the search's rate bounds in the pilot's deg/s no cycle the search tries
-    completes; with the constants and the search scaled (``constants_scaling="similarity"``)
-    it finds a periodic, plausible gait (docs/model.md 4, "The model's own constants")."""
+    1.23 here): with the search's rate bounds in the pilot's deg/s (``constants_scaling=
+    "none"``, the default until 2026-12-24) no cycle the search tries completes; with the
+    constants and the search scaled (``constants_scaling="similarity"``) it finds a periodic,
+    plausible gait (docs/model.md 4, "The model's own constants")."""
     child = anthropometry_from_stature(1.10, 20.0, "male")
     params = default_lumped_parameters(child)
-    absolute = fast_search(child, params)
+    absolute = fast_search(child, params, options=ModelOptions(constants_scaling="none"))
     similar = ModelOptions(constants_scaling="similarity")
     scaled = fast_search(child, params, options=similar)
     assert absolute.global_error > 3.0
@@ -210,14 +213,20 @@ def test_a_childs_periodic_gait_needs_the_constants_and_the_search_scaled() -> N
 
 
 def test_the_cli_takes_the_constants_scaling_from_its_options_file(tmp_path, capsys) -> None:
+    """The child walks by default (the constants scaled since 2026-12-24); an options file
+    with ``"none"`` gives the model's constants as they are, echoed in the result."""
     import json
 
     from app.cli import main
 
-    path = tmp_path / "options.json"
-    path.write_text(json.dumps({"constants_scaling": "similarity"}))
     child = ["--stature", "1.10", "--mass", "20", "--sex", "male"]
-    assert main(["simulate", *child, "--options", str(path), "--json"]) == 0
+    assert main(["simulate", *child, "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["status"] == "complete" and doc["global_error"] <= 3.0
     assert doc["options"]["constants_scaling"] == "similarity"
+    path = tmp_path / "options.json"
+    path.write_text(json.dumps({"constants_scaling": "none"}))
+    main(["simulate", *child, "--options", str(path), "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["options"]["constants_scaling"] == "none"
+    assert doc["global_error"] is None or doc["global_error"] > 3.0

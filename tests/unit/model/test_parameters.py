@@ -79,11 +79,40 @@ def test_same_on_both_sides_is_the_inverse_of_side() -> None:
 
 
 def test_the_inverse_search_starts_from_the_prior_not_the_forward_defaults() -> None:
-    from app.model.inverse import N_INITIAL, prior_vector
+    from app.model.anthropometry import pilot_subject
+    from app.model.inverse import N_INITIAL, PRIOR_INITIAL_CONDITIONS, prior_vector
     from app.model.parameters import LUMPED_NAMES
 
-    lumped = dict(zip(LUMPED_NAMES, prior_vector()[N_INITIAL:], strict=True))
+    pilot = prior_vector(pilot_subject())
+    lumped = dict(zip(LUMPED_NAMES, pilot[N_INITIAL:], strict=True))
     assert lumped == PRIOR_LUMPED_PARAMETERS.to_dict() != DEFAULT_LUMPED_PARAMETERS.to_dict()
+    assert tuple(pilot[:N_INITIAL]) == PRIOR_INITIAL_CONDITIONS
+
+
+@pytest.mark.parametrize("stature_m, mass_kg", [(1.25, 26.0), (1.90, 95.0)])
+def test_another_bodys_prior_is_the_pilots_scaled_by_similarity(stature_m, mass_kg) -> None:
+    """The prior follows the body as the forward constants do (ModelOptions.constants_scaling):
+    the springs x mu lambda, the push-off x lambda, the rates / sqrt(lambda), the angles as
+    they are; with ``constants_scaling="none"`` the pilot's numbers for every body."""
+    import math
+
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.inverse import N_INITIAL, PRIOR_INITIAL_CONDITIONS, VARIABLE_NAMES, prior_vector
+    from app.model.parameters import similarity_ratios
+
+    assert ModelOptions().constants_scaling == "similarity"  # the default since 2026-12-24
+    body = anthropometry_from_stature(stature_m, mass_kg, "male")
+    lam, mu = similarity_ratios(body)
+    pilot = dict(zip(VARIABLE_NAMES, [*PRIOR_INITIAL_CONDITIONS,
+                                      *PRIOR_LUMPED_PARAMETERS.to_dict().values()], strict=True))
+    scaled = dict(zip(VARIABLE_NAMES, prior_vector(body), strict=True))
+    for name, value in pilot.items():
+        factor = {"theta": 1.0, "thetadot": 1 / math.sqrt(lam), "k": mu * lam, "r": lam}[
+            name.split("_")[0]]
+        assert scaled[name] == pytest.approx(value * factor, rel=1e-12), name
+    unscaled = prior_vector(body, ModelOptions(constants_scaling="none"))
+    assert unscaled == [*PRIOR_INITIAL_CONDITIONS, *PRIOR_LUMPED_PARAMETERS.to_dict().values()]
+    assert len(unscaled) == N_INITIAL + 10
 
 
 def test_the_example_parameter_files_are_the_named_sets() -> None:

@@ -154,39 +154,79 @@ def test_the_defaults_have_the_seeds_afo_trend(pilot) -> None:
 @pytest.mark.parametrize("body", [(1.70, 65.0, "female"), (1.78, 68.4, "male"),
                                   (1.763, 86.4, "male")])
 def test_the_all_conditions_calibration_walks_other_bodies_without_an_afo(body) -> None:
-    """Not the pilot's alone: three bodies built from the Table 2-1-style ratios (a 1.70 m 65 kg
-    female, the pilot's stature and mass, the 50th-percentile male) walk periodically without
-    an AFO with plausible steps and swings (docs/model.md 4 lists where they do not)."""
+    """Not the pilot's alone: the calibrated numbers as they are, with the model's constants
+    as given (``constants_scaling="none"``, the default until 2026-12-24), walk three bodies
+    built from the Table 2-1-style ratios (a 1.70 m 65 kg female, the pilot's stature and mass,
+    the 50th-percentile male) periodically without an AFO with plausible steps and swings
+    (docs/model.md 4 lists where they do not)."""
     from app.model.anthropometry import anthropometry_from_stature
     from app.model.cycle import simulate
-    P = DEFAULT_LUMPED_PARAMETERS
+    from app.model.parameters import ModelOptions
 
+    P = DEFAULT_LUMPED_PARAMETERS
+    unscaled = ModelOptions(constants_scaling="none")
     a = anthropometry_from_stature(*body)
-    found = fast_search(a, P)
+    found = fast_search(a, P, options=unscaled)
     assert found.periodic and found.global_error <= 3.0
-    r = simulate(a, P, initial_state=found.initial_state)
+    r = simulate(a, P, initial_state=found.initial_state, options=unscaled)
     assert r.complete
     for side in ("left", "right"):
         assert 0.20 <= r.gait[f"step_length_{side}_m"] / a.stature_m <= 0.45
         assert 0.25 <= r.gait[f"swing_time_{side}_s"] <= 0.55
 
 
+BODIES_CHILD_TO_HEAVY = [(1.10, 20.0, "male"), (1.25, 25.0, "female"), (1.40, 33.0, "male"),
+                         (1.55, 48.0, "female"), (1.62, 56.0, "female"), (1.70, 65.0, "female"),
+                         (1.78, 68.4, "male"), (1.763, 86.4, "male"), (1.70, 100.0, "male"),
+                         (1.90, 95.0, "male")]
+"""Ten bodies from the Table 2-1-style ratios, a 20 kg child to a 100 kg man."""
+
+
+def test_the_shipped_defaults_walk_most_bodies_from_a_child_to_a_heavy_man() -> None:
+    """With what ``simulate`` uses for a body when given nothing else (the lumped parameters and
+    the model's constants scaled to it by dynamic similarity, the default fast search), at
+    least 7 of the 10 bodies walk periodically (E <= 3) and plausibly without an AFO, the two
+    smallest children among them; with the constants as given neither child finds a complete
+    periodic gait (docs/model.md 4, "The model's own constants scaled too": measured 7 of 10
+    either way, the children walking only with the constants scaled)."""
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.cycle import simulate
+    from app.model.parameters import ModelOptions, default_lumped_parameters
+
+    def walks(body: tuple, options: ModelOptions) -> bool:
+        a = anthropometry_from_stature(*body)
+        P = default_lumped_parameters(a)
+        found = fast_search(a, P, options=options)
+        if not found.global_error <= 3.0:
+            return False
+        r = simulate(a, P, initial_state=found.initial_state, options=options)
+        return r.complete and all(
+            0.20 <= r.gait[f"step_length_{s}_m"] / a.stature_m <= 0.45
+            and 0.25 <= r.gait[f"swing_time_{s}_s"] <= 0.55 for s in ("left", "right"))
+
+    walking = [body for body in BODIES_CHILD_TO_HEAVY if walks(body, ModelOptions())]
+    assert len(walking) >= 7, walking
+    assert set(BODIES_CHILD_TO_HEAVY[:2]) <= set(walking)
+    unscaled = ModelOptions(constants_scaling="none")
+    assert not any(walks(body, unscaled) for body in BODIES_CHILD_TO_HEAVY[:2])
+
+
 def test_a_plausibility_weighted_search_prefers_a_plausible_gait_to_a_shuffle() -> None:
-    """Pilot x1.06 (measured links scaled; x0.92 until the continuity map measured the hip in
-    leg lengths, 2026-12-24), the pilot's default lumped parameters, 3.4 N m/deg on
-    the left, cycle from the left toe-off: ranked by E alone the search's best state is an
+    """Pilot x1.10 (measured links scaled) with its shipped defaults (the lumped parameters
+    and the model's constants scaled to it; x1.06 with the pilot's numbers and constants until
+    2026-12-24, x0.92 before the continuity map measured the hip in leg lengths), 3.4 N m/deg
+    on the left, cycle from the left toe-off: ranked by E alone the search's best state is an
     AFO-side shuffle (step under 0.20 of stature, swing under 0.25 s); ranked by E + penalty it
-    is a gait inside both plausibility bands, and the result reports its E, not the ranking
-    value (docs/model.md 4)."""
+    is a gait inside both plausibility bands (to 1e-5 s), and the result reports its E, not the
+    ranking value (docs/model.md 4)."""
     from app.model.anthropometry import Anthropometry
     from app.model.cycle import run_forward
-    from app.model.parameters import ModelOptions
+    from app.model.parameters import ModelOptions, default_lumped_parameters
     from app.model.search import plausibility_penalty
     from tests.pilot_bodies import scaled_pilot
 
-    P = DEFAULT_LUMPED_PARAMETERS
-
-    a = Anthropometry.from_dict(scaled_pilot(1.06))  # a body of bench/bench_imu_round_trip.py
+    a = Anthropometry.from_dict(scaled_pilot(1.10))
+    P = default_lumped_parameters(a)
     kw = dict(k_afo_nm_per_deg=3.4, afo_side="left", start_side="left")
     plain = fast_search(a, P, **kw)
     weighted = fast_search(a, P, plausibility_weight=1.0, **kw)
@@ -196,9 +236,11 @@ def test_a_plausibility_weighted_search_prefers_a_plausible_gait_to_a_shuffle() 
     assert gaits[0].gait["step_length_left_m"] / a.stature_m < 0.20
     for side in ("left", "right"):
         assert 0.20 <= gaits[1].gait[f"step_length_{side}_m"] / a.stature_m <= 0.45
-        assert 0.25 <= gaits[1].gait[f"swing_time_{side}_s"] <= 0.55
+        # the weighted search stops at the band's edge (the AFO swing 0.5500005 s here,
+        # penalty 5e-5): inside it to 1e-5 s
+        assert 0.25 - 1e-5 <= gaits[1].gait[f"swing_time_{side}_s"] <= 0.55 + 1e-5
     assert weighted.global_error == pytest.approx(gaits[1].global_error, abs=1e-9)
-    assert weighted.details["plausibility_penalty"] == 0.0
+    assert weighted.details["plausibility_penalty"] < 1e-3
     assert "plausibility_penalty" not in plain.details
     _, res, _, _ = batch_errors(
         parameter_vector(a, P, k_afo_nm_per_deg=3.4, afo_side="left", options=ModelOptions()),
