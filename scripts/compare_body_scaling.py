@@ -4,12 +4,15 @@ pilot's numbers for every body (``scaling="none"``), on seven bodies built from 
 ratios at the Table 2-7 conditions (0 / 3.4 / 6.9 N m/deg on the left): the fast search's E
 (4 starts, 4 x the default budget, so that the comparison is not the search's luck) and whether
 the periodic gait is plausible (every step 0.20-0.45 of stature, every swing 0.25-0.55 s); and
-each body's Table 2-5 sensitivity grid (no AFO): complete and plausible cycles.
+each body's Table 2-5 sensitivity grid (no AFO): complete and plausible cycles. The model's
+own constants as given (``ModelOptions(constants_scaling="none")``, :data:`CONSTANTS_AS_GIVEN`),
+so that this comparison is of the lumped parameters alone, as measured before the constants'
+scaling became the default (2026-12-24).
 
 With ``--constants`` (docs/model.md 4, "The model's own constants scaled too"): the body-scaled
 defaults on those bodies and four children, with the model's own dimensional constants and the
-search's rate units as given (``ModelOptions.constants_scaling="none"``, the default) and scaled
-by similarity (``"similarity"``); no grids.
+search's rate units as given (``ModelOptions.constants_scaling="none"``, the default until
+2026-12-24) and scaled by similarity (``"similarity"``, the default since); no grids.
 
     .venv/bin/python scripts/compare_body_scaling.py [-o docs/figures/body_scaling.json]
     .venv/bin/python scripts/compare_body_scaling.py --constants \
@@ -54,10 +57,10 @@ CHILDREN = {"child 1.10 m 20 kg (male ratios)": (1.10, 20.0, "male"),
 adult Table 2-1 ratios (a child's segment proportions differ; the ratios are what afogait
 applies to any stature in range)."""
 CONSTANTS_SCALINGS = ("none", "similarity")
+CONSTANTS_AS_GIVEN = ModelOptions(constants_scaling="none")
 
 
-def condition(a, params, k: float, options: ModelOptions | None = None) -> dict:
-    options = options or ModelOptions()
+def condition(a, params, k: float, options: ModelOptions = CONSTANTS_AS_GIVEN) -> dict:
     side = "left" if k else "none"
     found = fast_search(a, params, k_afo_nm_per_deg=k, afo_side=side, n_starts=N_STARTS,
                         max_evaluations=N_STARTS * FAST_EVALUATIONS, options=options)
@@ -105,7 +108,7 @@ def main() -> None:
         entry: dict = {}
         for scaling in LUMPED_SCALINGS:
             params = default_lumped_parameters(a, scaling)
-            run = run_sensitivity_grid(a, params)
+            run = run_sensitivity_grid(a, params, options=CONSTANTS_AS_GIVEN)
             entry[scaling] = {
                 "parameters": {k: round(v, 3) for k, v in params.to_dict().items()},
                 "conditions": [condition(a, params, k) for k in CONDITIONS_NM_PER_DEG],
