@@ -24,7 +24,10 @@ def add_subject_arguments(p: argparse.ArgumentParser) -> None:
                    "defaults")
     p.add_argument("--lumped-scaling", default="similarity", choices=("similarity", "none"),
                    help="how the default lumped parameters follow the body: scaled from the "
-                   "pilot's by dynamic similarity (default), or the pilot's for every body")
+                   "pilot's by dynamic similarity (default), or the pilot's for every body "
+                   "(the model's own constants follow ModelOptions.constants_scaling, also "
+                   "'similarity' by default: pass --options with {\"constants_scaling\": "
+                   "\"none\"} too for the pilot's model unscaled)")
     p.add_argument("--options", metavar="FILE.json",
                    help="model options (app.model.parameters.ModelOptions fields)")
     p.add_argument("--anthropometry", metavar="FILE.json",
