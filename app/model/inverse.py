@@ -218,16 +218,10 @@ class SearchBox:
 
     def similar_to(self, body: Any) -> SearchBox:
         """This box (the pilot's) for ``body`` by dynamic similarity, as
-        ``ModelOptions.constants_scaling="similarity"`` scales the forward model: with lambda,
-        mu = ``app.model.parameters.similarity_ratios(body)``, the rates' bounds / sqrt(lambda),
-        the k bounds x mu lambda, the r bounds x lambda, the angles' as given; the pilot's box
-        exactly. A body that is the pilot scaled then searches the pilot's box in its own
-        units."""
-        from app.model.parameters import similarity_ratios
-
-        length, mass = similarity_ratios(body)
-        factor = {"thetadot": 1.0 / math.sqrt(length), "k": mass * length, "r": length}
-        scale = np.array([factor.get(n.split("_")[0], 1.0) for n in VARIABLE_NAMES])
+        ``ModelOptions.constants_scaling="similarity"`` scales the forward model: every bound
+        times :func:`similarity_factors` (the pilot's box exactly). A body that is the pilot
+        scaled then searches the pilot's box in its own units."""
+        scale = similarity_factors(body)
         return SearchBox(tuple((self.lower_array * scale).tolist()),
                          tuple((self.upper_array * scale).tolist()))
 
@@ -533,24 +527,36 @@ hip behind the vertical and flexing, the ankle plantarflexed (Table 2-4), near t
 periodic state of the pilot (-36, -18 deg, 204, -58 deg/s)."""
 
 
+def similarity_factors(body: Any) -> np.ndarray:
+    """Per Eq. 3-15 variable (:data:`VARIABLE_NAMES`), the factor that takes the pilot's value
+    to ``body``'s by dynamic similarity, with lambda, mu =
+    ``app.model.parameters.similarity_ratios(body)``: the angles 1, the rates 1 / sqrt(lambda),
+    the k's mu lambda and the r's lambda (as ``app.model.parameters.similar_lumped_parameters``
+    scales them); exactly 1 for the pilot. One set for the box (:meth:`SearchBox.similar_to`)
+    and the prior (:func:`prior_vector`), so the prior sits where the pilot's does in the unit
+    box."""
+    from app.model.parameters import similarity_ratios
+
+    length, mass = similarity_ratios(body)
+    factor = {"thetadot": 1.0 / math.sqrt(length), "k": mass * length, "r": length}
+    return np.array([factor.get(n.split("_")[0], 1.0) for n in VARIABLE_NAMES])
+
+
 def prior_vector(anthropometry: Any, model_options: Any = None) -> list[float]:
     """The Eq. 3-15 vector a session's anchor search starts from, for ``anthropometry``:
     :data:`PRIOR_INITIAL_CONDITIONS` and the prior lumped parameters
     (``app.model.parameters.PRIOR_LUMPED_PARAMETERS``: Table 2-2 with k_i12 = 140 N m/rad,
     the same on both sides so the seed's and the model's side numbering agree). Both are the
     pilot's; under ``model_options.constants_scaling="similarity"`` (the default) they are
-    scaled to the body (the rates / sqrt(lambda), the lumped parameters by
-    ``app.model.parameters.prior_lumped_parameters``), as the box is
+    scaled to the body by :func:`similarity_factors`, as the box is
     (:meth:`SearchBox.similar_to`)."""
-    from app.model.parameters import ModelOptions, prior_lumped_parameters, similarity_ratios
+    from app.model.parameters import PRIOR_LUMPED_PARAMETERS, ModelOptions
 
-    scaling = (model_options or ModelOptions()).constants_scaling
-    lumped = prior_lumped_parameters(anthropometry, scaling).to_dict()
-    hip, ankle, hip_rate, ankle_rate = PRIOR_INITIAL_CONDITIONS
-    if scaling == "similarity":
-        per_time = 1.0 / math.sqrt(similarity_ratios(anthropometry)[0])
-        hip_rate, ankle_rate = hip_rate * per_time, ankle_rate * per_time
-    return [hip, ankle, hip_rate, ankle_rate, *(float(lumped[n]) for n in LUMPED_NAMES)]
+    pilot = PRIOR_LUMPED_PARAMETERS.to_dict()
+    vector = np.array([*PRIOR_INITIAL_CONDITIONS, *(float(pilot[n]) for n in LUMPED_NAMES)])
+    if (model_options or ModelOptions()).constants_scaling == "similarity":
+        vector = vector * similarity_factors(anthropometry)
+    return vector.tolist()
 
 
 def periodic_prior_vector(
