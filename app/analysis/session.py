@@ -358,7 +358,9 @@ def solve_anchor(
     periodic gait for the body and AFO (:func:`app.model.inverse.periodic_prior_vector`) and
     the better of the two is kept; when that is still infeasible and
     ``InverseOptions.wide_anchor_retry`` is set, once more from both with four times the
-    candidates (:func:`app.model.inverse.wide_anchor_options`). Every cycle then
+    candidates (:func:`app.model.inverse.wide_anchor_options`); when all of that ends
+    infeasible, through the problem's relaxations (:func:`_anchor_through_relaxations`: the
+    first feasible one continued back to the full problem). Every cycle then
     starts from the same anchor, so a cycle's result does not depend on how many workers ran
     the session or in which order (the seed's "previous cycle" warm start would chain the
     cycles and serialise them). Returns ``[]``
@@ -439,6 +441,21 @@ def solve_anchor(
                                     options=wide_anchor_options(options))
             if _closer_to_feasible(wide, solution):
                 solution = wide
+        if not solution.feasible and cycle_opts.contralateral != "require":
+            # a homotopy through the relaxations (as a cycle falls back on them: without the
+            # ninth, then the seed's six): the first one feasible from either start is continued
+            # to the full problem and kept when it ends nearer feasible. Measured: 1.78 m at
+            # 6.9 N m/deg through the IMU pipeline, where the nine constraints stayed 12.7
+            # bands off from every start, the eight were met from the prior in 0.8 s and their
+            # solution continued to 0.15 bands off (the ninth 1.4 deg); the session's feasible
+            # cycles went from 7 to 37 of 41, its unimpaired step, SI and speed into their
+            # targets; its unimpaired swing, off before too, went from +0.022 to +0.060 s (with
+            # the eight-constraint point itself as the anchor: 40 of 41, +0.052 s; the seed's
+            # six: +0.022 s; docs/inverse.md, "The median anchor through its relaxations")
+            solution = _anchor_through_relaxations(
+                solution, evaluator, anchor_targets, starts, anthropometry=anthropometry,
+                k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, seed=seed,
+                options=opts, cycle_options=cycle_opts, model_options=model_options)
     if not solution.complete:
         return []
     anchors = [warm_start_at(solution, evaluator, options=cycle_opts)]
@@ -482,6 +499,37 @@ def _closer_to_feasible(a: Any, b: Any) -> bool:
     """Whether inverse solution ``a`` is nearer feasible than ``b``, by the solver's own
     measure (``InverseSolution.violation``: 0 feasible, inf for an incomplete cycle)."""
     return bool(a.violation < b.violation)
+
+
+def _anchor_through_relaxations(
+    solution: Any, evaluator: Any, targets: Any, starts: Sequence[Any], *, anthropometry: Any,
+    k_afo_nm_per_deg: float, afo_side: str, seed: int, options: Any, cycle_options: Any,
+    model_options: Any,
+) -> Any:
+    """The median anchor's last resort when the full problem ends infeasible from every start
+    (:func:`solve_anchor`): each relaxation of ``targets`` in turn
+    (:meth:`app.model.inverse.CycleTargets.relaxed`) from each start; the first feasible one
+    is continued to the full problem from its own point (a warm start with its features and
+    Jacobians under all the constraints), and the continuation replaces ``solution`` when it
+    ends nearer feasible by the full problem's measure (it can only improve on its start,
+    which the solver scores too). Returns ``solution`` unchanged when no relaxation is
+    feasible."""
+    from app.model.inverse import ModelEvaluator, solve_cycle_with, warm_start_at
+
+    for fewer in targets.relaxed():
+        fewer_eval = ModelEvaluator(anthropometry, fewer, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                                    afo_side=afo_side, model_options=model_options)
+        for start in starts:
+            relaxed = solve_cycle_with(fewer_eval, fewer, seed=seed, warm_start=[start],
+                                       options=options)
+            if not relaxed.feasible:
+                continue
+            continued = solve_cycle_with(
+                evaluator, targets, seed=seed,
+                warm_start=[warm_start_at(relaxed, evaluator, options=cycle_options)],
+                options=options)
+            return continued if _closer_to_feasible(continued, solution) else solution
+    return solution
 
 
 def analyze_cycle(

@@ -203,3 +203,71 @@ def test_an_anchor_both_starts_miss_is_searched_again_with_the_next_seeds(
         assert seen == every[:stop] and anchors[0]["tag"] == f"{feasible_seed}/periodic"
     with pytest.raises(inverse.InputError):
         inverse.InverseOptions(anchor_seed_retries=-1)
+
+
+# The median cycle of the 1.78 m, 68.4 kg male's synthetic session at 6.9 N m/deg (AFO left)
+# as the IMU pipeline measures it (``scripts/make_inverse_figures.py``, condition 2, seed 0,
+# the shipped body-scaled model): the IMU's toe-offs are late (its t0 rate reads 115 deg/s
+# where the model cycles' median is 130), and the nine constraints stay 12.7 bands off from
+# the prior; without the ninth the eight are met from the prior.
+LATE_TOE_OFF_MEDIAN_CYCLE = {
+    "index": -1, "swing_time_s": 0.5557, "stance_time_s": 1.1349,
+    "shank_pitch_deg": [38.951, -29.963, 38.937],
+    "shank_pitch_rate_deg_s": [115.29, 9.37, 115.29],
+    "double_stance_2_s": 0.2268073888541009,
+    "shank_pitch_contralateral_hs_deg": 31.022088984528903,
+    "shank_pitch_mid_support_deg": -4.894308717872259,
+}
+
+
+def test_an_anchor_no_start_reaches_is_continued_from_its_relaxed_problems_solution() -> None:
+    """The last resort of solve_anchor: the full problem's relaxations in turn, the first
+    feasible one continued back to all nine constraints from its own point; the result is the
+    full problem's solution (all nine residuals) and much nearer feasible than any start got."""
+    targets = inverse.CycleTargets.from_mapping(LATE_TOE_OFF_MEDIAN_CYCLE)
+    assert len(targets.residual_names) == 9
+    anthropometry = session.subject_anthropometry(SUBJECT)
+    evaluator = inverse.ModelEvaluator(anthropometry, targets, k_afo_nm_per_deg=6.9,
+                                       afo_side="left")
+    prior = inverse.prior_vector(anthropometry)
+    opts = inverse.anchor_options()
+    from_prior = inverse.solve_cycle_with(evaluator, targets, seed=0, warm_start=[prior],
+                                          options=opts)
+    assert not from_prior.feasible and from_prior.violation > 5.0, (
+        "the prior alone now gets near: pick a case it misses", from_prior.violation)
+
+    continued = session._anchor_through_relaxations(
+        from_prior, evaluator, targets, [prior], anthropometry=anthropometry,
+        k_afo_nm_per_deg=6.9, afo_side="left", seed=0, options=opts,
+        cycle_options=inverse.InverseOptions(), model_options=None)
+    assert continued.targets == targets and len(continued.residuals) == 9
+    assert continued.violation < 1.0 < from_prior.violation
+    # no constraint more than half a band outside its band (measured: at most 1.36 bands,
+    # the ninth; from the prior the worst was 3.5, the contralateral pitch)
+    bands = np.abs(continued.residuals) / continued.tolerances
+    assert np.all(bands <= 1.5), bands
+
+
+def test_relaxations_are_the_last_resort_and_leave_the_anchor_alone_when_none_is_feasible(
+    monkeypatch,
+) -> None:
+    """Tried only after every start (and seed) ended infeasible on all the constraints; when no
+    relaxation is feasible either, the nearest full-problem point is kept."""
+    seen: list[int] = []
+
+    def fake_solve(evaluator, targets, *, seed, warm_start, options):
+        seen.append(len(targets.residual_names))
+        return SimpleNamespace(complete=True, feasible=False, violation=9.0 - len(seen) * 0.1,
+                               tag=f"{len(targets.residual_names)}/{len(seen)}")
+
+    monkeypatch.setattr(inverse, "solve_cycle_with", fake_solve)
+    monkeypatch.setattr(inverse, "warm_start_at",
+                        lambda solution, evaluator, *, options: SimpleNamespace(
+                            to_dict=lambda: {"tag": solution.tag}))
+    monkeypatch.setattr(inverse, "periodic_prior_vector", lambda *a, **k: None)
+    anchors = session.solve_anchor([LATE_TOE_OFF_MEDIAN_CYCLE], subject=SUBJECT,
+                                   k_afo_nm_per_deg=6.9, afo_side="left",
+                                   options=inverse.InverseOptions(anchor_seed_retries=1))
+    # prior at seeds 0 and 1 on all nine, then without the ninth, then the seed's six
+    assert seen == [9, 9, 8, 6]
+    assert anchors[0]["tag"] == "9/2"  # the nearest nine-constraint point, not a relaxed one
