@@ -6,6 +6,7 @@ import pytest
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
 from app.model.params_vector import parameter_vector
 from app.model.search import (
+    FAST_COARSE_STATES,
     SENSITIVITY_GRID,
     SIMULATION_GRID,
     batch_errors,
@@ -15,9 +16,6 @@ from app.model.search import (
     grid_values,
 )
 
-SMALL_GRID = ((15, 25, 5), (-15, -25, -5), (20, 30, 10), (-100, -150, -50), (150, 150, 50),
-              (150, 200, 50))
-
 
 def test_table_2_5_grids_have_the_seed_sizes() -> None:
     assert len(grid_states(SENSITIVITY_GRID)) == 6480
@@ -25,12 +23,29 @@ def test_table_2_5_grids_have_the_seed_sizes() -> None:
     assert n == 527_280
 
 
-def test_fast_search_is_never_worse_than_the_grid_on_the_same_problem(pilot) -> None:
-    grid = grid_search(pilot, DEFAULT_LUMPED_PARAMETERS, grid=SMALL_GRID)
-    fast = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, max_evaluations=300)
-    assert np.isfinite(grid.global_error)
+@pytest.mark.parametrize(("k_afo", "afo_side"), [(0.0, "none"), (3.4, "left")])
+def test_fast_search_is_never_worse_than_the_grid_on_the_same_problem(pilot, k_afo,
+                                                                       afo_side) -> None:
+    """The pilot, default lumped parameters, against the seed's Table 2-5 sensitivity grid
+    (6,480 states) at 0 and 3.4 N m/deg: the fast search with a small refinement budget finds
+    an E no larger than the grid's minimum, and its refinement is what gets it there (its coarse
+    batch alone does not reach the grid's minimum on these problems, so the comparison is not
+    won by the coarse batch; the refined E is below the coarse E). Deterministic."""
+    kw = dict(k_afo_nm_per_deg=k_afo, afo_side=afo_side)
+    grid = grid_search(pilot, DEFAULT_LUMPED_PARAMETERS, grid=SENSITIVITY_GRID, **kw)
+    coarse = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, max_evaluations=0, **kw)
+    fast = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, max_evaluations=300, **kw)
+    assert grid.evaluations == len(grid_states(SENSITIVITY_GRID))
+    assert np.isfinite(grid.global_error) and grid.details["complete_cycles"] > 0
+    # the problem is a real competition: the coarse stage alone is worse than the grid
+    assert coarse.evaluations == len(FAST_COARSE_STATES)
+    assert coarse.global_error > grid.global_error, (
+        "the coarse batch alone already beats the grid: this problem no longer tests the "
+        "refinement")
+    assert fast.evaluations > coarse.evaluations
     assert fast.global_error <= grid.global_error
-    again = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, max_evaluations=300)
+    assert fast.global_error < coarse.global_error
+    again = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, max_evaluations=300, **kw)
     assert again.global_error == fast.global_error  # deterministic
     assert np.array_equal(again.reduced, fast.reduced)
 
