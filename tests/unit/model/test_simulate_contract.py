@@ -8,7 +8,7 @@ import pytest
 from app.cli import main
 from app.errors import InputError
 from app.model.anthropometry import anthropometry_from_stature, pilot_subject
-from app.model.cycle import simulate
+from app.model.cycle import default_initial_state, simulate
 
 INIT = {"theta_deg": [20, 0, -20, -15, 35, 0], "thetadot_deg_s": [-150, 0, 150, 150, 200, 0]}
 GAIT_KEYS = {
@@ -45,26 +45,74 @@ def test_document_has_the_contract_keys_and_no_nan() -> None:
 
 
 def test_incomplete_gait_names_phase_and_reason() -> None:
-    # a state that falls: far too slow to reach heel strike
+    """A state without velocity cannot walk: the hip sinks during the first phase (the swing
+    of the leg whose toe-off starts the cycle), and the document says so instead of inventing
+    a gait."""
     doc = simulate(pilot_subject(), initial_state={
         "theta_deg": [5, 0, -5, -5, 20, 0], "thetadot_deg_s": [0, 0, 0, 0, 0, 0]}).to_dict()
-    if doc["status"] == "incomplete":
-        assert doc["phase"] and doc["reason"]
-        assert doc["global_error"] is None
+    assert doc["status"] == "incomplete"
+    assert doc["phase"] == doc["phase_names"][0] == "swing_right"
+    assert doc["reason"] == "collapse: the hip dropped below half the leg length"
+    assert doc["global_error"] is None
+    assert doc["end_state"] is None and doc["error_vectors"] is None
+    assert doc["events_s"][0] == 0.0 and doc["events_s"][1:] == [None] * 4
+    assert all(v is None for v in doc["gait"].values())
+    assert set(doc["trajectory"]["phase"]) == {"swing_right"}
+
+
+def _problem(**kwargs):
+    with pytest.raises(InputError) as exc:
+        simulate(anthropometry_from_stature(1.78, 68.4, "male"),
+                 **{"initial_state": INIT, **kwargs})
+    assert len(exc.value.problems) == 1
+    return exc.value.problems[0]
 
 
 @pytest.mark.parametrize(
-    ("kwargs", "field"),
-    [({"k_afo_nm_per_deg": -1, "afo_side": "left"}, "k_afo"),
-     ({"k_afo_nm_per_deg": 3.4, "afo_side": "middle"}, "afo_side"),
-     ({"start_side": "up"}, "start_side"),
-     ({"k_afo_nm_per_deg": 3.4, "afo_side": "none"}, "k_afo"),
-     ({"output_dt_s": 5.0}, "output_dt_s")],
+    ("kwargs", "field", "message"),
+    [({"k_afo_nm_per_deg": -1, "afo_side": "left"}, "k_afo",
+      "-1 is outside the allowed range [0, 20] Nm/deg"),
+     ({"k_afo_nm_per_deg": 20.5, "afo_side": "left"}, "k_afo",
+      "20.5 is outside the allowed range [0, 20] Nm/deg"),
+     ({"k_afo_nm_per_deg": float("nan"), "afo_side": "left"}, "k_afo",
+      "nan is outside the allowed range [0, 20] Nm/deg"),
+     ({"k_afo_nm_per_deg": "stiff", "afo_side": "left"}, "k_afo",
+      "must be a number in [0, 20] Nm/deg"),
+     ({"k_afo_nm_per_deg": None, "afo_side": "left"}, "k_afo",
+      "must be a number in [0, 20] Nm/deg"),
+     ({"k_afo_nm_per_deg": 3.4, "afo_side": "middle"}, "afo_side",
+      "'middle' is not one of 'left', 'right', 'none'"),
+     ({"start_side": "up"}, "start_side", "'up' is not one of 'left', 'right'"),
+     ({"k_afo_nm_per_deg": 3.4, "afo_side": "none"}, "k_afo",
+      "k_afo must be 0 when afo_side is 'none'"),
+     ({"output_dt_s": 5.0}, "output_dt_s", "5.0 is outside [0.001, 0.1] s"),
+     ({"output_dt_s": 0.0005}, "output_dt_s", "0.0005 is outside [0.001, 0.1] s"),
+     ({"output_dt_s": "fine"}, "output_dt_s", "must be a number"),
+     ({"output_dt_s": None}, "output_dt_s", "must be a number"),
+     ({"initial_state": [INIT["theta_deg"], INIT["thetadot_deg_s"]]}, "initial",
+      "must be an object {theta_deg: [6], thetadot_deg_s: [6]}"),
+     ({"initial_state": {**INIT, "omega": 1, "alpha": 2}}, "alpha",
+      "unknown key(s) alpha, omega; allowed: theta_deg, thetadot_deg_s"),
+     ({"initial_state": {"theta_deg": INIT["theta_deg"]}}, "thetadot_deg_s", "missing"),
+     ({"initial_state": {"thetadot_deg_s": INIT["thetadot_deg_s"]}}, "theta_deg", "missing")],
 )
-def test_bad_simulate_inputs_raise_input_error(kwargs, field) -> None:
-    with pytest.raises(InputError) as exc:
-        simulate(anthropometry_from_stature(1.78, 68.4, "male"), initial_state=INIT, **kwargs)
-    assert exc.value.problems[0].field == field
+def test_bad_simulate_inputs_raise_input_error(kwargs, field, message) -> None:
+    problem = _problem(**kwargs)
+    assert problem.field == field
+    assert problem.message == message
+
+
+def test_an_initial_state_for_the_other_side_is_rejected() -> None:
+    """A complete InitialState built for the left toe-off cannot start a cycle from the right
+    one: the error names both sides."""
+    a = anthropometry_from_stature(1.78, 68.4, "male")
+    left = default_initial_state(a, "left")
+    assert left.start_side == "left"
+    problem = _problem(initial_state=left, start_side="right")
+    assert problem.field == "start_side"
+    assert problem.message == "initial state is for start_side 'left', not 'right'"
+    # the same state with its own side is accepted
+    assert simulate(a, initial_state=left, start_side="left").start_side == "left"
 
 
 def test_cli_prints_one_json_object(tmp_path, capsys) -> None:
