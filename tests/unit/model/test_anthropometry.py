@@ -89,3 +89,20 @@ def test_inconsistent_segment_masses_are_rejected() -> None:
         )
     assert exc.value.problems[0].field == "upper_body_kg"
     assert "within 5 %" in str(exc.value)
+
+
+def test_a_dict_missing_measured_keys_names_them_all() -> None:
+    """``Anthropometry.from_dict`` needs stature, mass, sex and the six link measures (the
+    segment masses may be left out); the message lists every missing key in that order and the
+    field is the first of them."""
+    d = pilot_subject().to_dict()
+    for key in ("sex", "lower_leg_m", "midfoot_m"):
+        del d[key]
+    with pytest.raises(InputError) as exc:
+        Anthropometry.from_dict(d)
+    assert exc.value.problems[0].field == "sex"
+    assert exc.value.problems[0].message == "missing sex, lower_leg_m, midfoot_m"
+    d = pilot_subject().to_dict()
+    for key in ("upper_leg_kg", "lower_leg_kg", "foot_kg", "upper_body_kg"):
+        del d[key]
+    assert Anthropometry.from_dict(d).upper_leg_m == pilot_subject().upper_leg_m

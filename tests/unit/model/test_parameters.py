@@ -44,15 +44,32 @@ def test_unknown_key_is_rejected_listing_allowed_names() -> None:
     with pytest.raises(InputError) as exc:
         LumpedParameters.from_dict({"k_999": 1})
     assert exc.value.problems[0].field == "k_999"
-    assert "k_112" in str(exc.value)
+    assert exc.value.problems[0].message == (
+        "unknown lumped parameter(s) k_999; allowed: k_112, k_122, r_132, k_113, k_123, k_212, "
+        "k_222, r_232, k_213, k_223")
 
 
-@pytest.mark.parametrize("value", [-1, 1e6, "x", None, True])
-def test_bad_value_is_rejected_with_range(value) -> None:
+@pytest.mark.parametrize(("value", "message"), [
+    (-1, "-1 is outside the allowed range [0, 2500]"),
+    (1e6, "1000000.0 is outside the allowed range [0, 2500]"),
+    (float("inf"), "inf is outside the allowed range [0, 2500]"),
+    ("x", "must be a number in [0, 2500]"),
+    (None, "must be a number in [0, 2500]"),
+    (True, "must be a number in [0, 2500]"),
+])
+def test_bad_value_is_rejected_with_range(value, message) -> None:
     with pytest.raises(InputError) as exc:
         LumpedParameters.from_dict({"r_132": value})
     assert exc.value.problems[0].field == "r_132"
-    assert "[0, 2500]" in str(exc.value)
+    assert exc.value.problems[0].message == message
+
+
+@pytest.mark.parametrize("value", [[1, 2], "k_112=20", 20.0])
+def test_lumped_parameters_that_are_not_an_object_are_rejected(value) -> None:
+    with pytest.raises(InputError) as exc:
+        LumpedParameters.from_dict(value)
+    assert exc.value.problems[0].field == "params"
+    assert exc.value.problems[0].message == "lumped parameters must be a JSON object"
 
 
 def test_options_reject_unknown_names_and_choices() -> None:

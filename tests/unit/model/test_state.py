@@ -121,19 +121,44 @@ def test_complete_state_recomputes_dependent_entries() -> None:
 
 
 @pytest.mark.parametrize(
-    ("theta", "thetadot", "field"),
+    ("theta", "thetadot", "field", "message"),
     [
-        ([20, 0, -20, -15, 35], [0] * 6, "theta_deg"),
-        ([20, 0, -20, -15, 35, "x"], [0] * 6, "theta_deg"),
-        ([80, 0, -20, -15, 35, 0], [0] * 6, "theta_deg[0]"),
-        ([20, 0, -20, -15, 120, 0], [0] * 6, "theta_deg[4]"),
-        ([20, 0, -20, -15, 35, 0], [0, 0, 0, 9000, 0, 0], "thetadot_deg_s[3]"),
+        ([20, 0, -20, -15, 35], [0] * 6, "theta_deg",
+         "must be a list of six numbers (theta_11 .. theta_23)"),
+        ([20, 0, -20, -15, 35, 0], {"a": 1}, "thetadot_deg_s",
+         "must be a list of six numbers (theta_11 .. theta_23)"),
+        ([20, 0, -20, -15, 35, "x"], [0] * 6, "theta_deg", "must be a list of six finite numbers"),
+        ([20, 0, -20, -15, 35, True], [0] * 6, "theta_deg", "must be a list of six finite numbers"),
+        ([20, 0, -20, -15, 35, 0], [0, 0, float("nan"), 0, 0, 0], "thetadot_deg_s",
+         "must be a list of six finite numbers"),
+        ([80, 0, -20, -15, 35, 0], [0] * 6, "theta_deg[0]",
+         "hip angle 80 deg is outside [-60, 60] deg"),
+        ([20, 0, -20, -61.5, 35, 0], [0] * 6, "theta_deg[3]",
+         "hip angle -61.5 deg is outside [-60, 60] deg"),
+        ([20, 0, -20, -15, 120, 0], [0] * 6, "theta_deg[4]",
+         "back knee angle 120 deg is outside [-5, 90] deg"),
+        ([20, 0, -20, -15, -6, 0], [0] * 6, "theta_deg[4]",
+         "back knee angle -6 deg is outside [-5, 90] deg"),
+        ([20, 0, -20, -15, 35, 0], [0, 0, 0, 9000, 0, 0], "thetadot_deg_s[3]",
+         "rate 9000 deg/s is outside [-1500, 1500] deg/s"),
+        ([20, 0, -20, -15, 35, 0], [0, 0, 0, 0, 0, -1500.5], "thetadot_deg_s[5]",
+         "rate -1500.5 deg/s is outside [-1500, 1500] deg/s"),
     ],
 )
-def test_complete_state_rejects_bad_vectors(theta, thetadot, field) -> None:
+def test_complete_state_rejects_bad_vectors(theta, thetadot, field, message) -> None:
     with pytest.raises(InputError) as exc:
         complete_state(A, theta, thetadot)
     assert exc.value.problems[0].field == field
+    assert exc.value.problems[0].message == message
+
+
+def test_complete_state_range_limits_are_inclusive() -> None:
+    """The rate bound itself is allowed (the message's closed interval): +-1500 deg/s in the
+    entries that are recomputed from the geometry (front knee and ankle, back ankle) pass the
+    check."""
+    assert MAX_JOINT_RATE_DEG_S == 1500.0
+    s = complete_state(A, [20, 0, -20, -15, 35, 0], [-150, 1500, -1500, 150, 200, 1500])
+    assert s.thetadot_deg_s[3] == 150
 
 
 def test_foot_pitch_coordinates_round_trip_every_feasible_grid_state() -> None:
