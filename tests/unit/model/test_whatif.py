@@ -6,23 +6,67 @@ from app.analysis.whatif import recommend, validate_request, whatif_point
 from app.cli import main
 from app.errors import InputError
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
+from app.model.search import FAST_COARSE_STATES
 
 
 @pytest.mark.parametrize(
-    ("values", "objective", "side", "field", "text"),
-    [([-1.0], "si_step_length", "left", "k_afo_values", "negative stiffness"),
-     ([], "si_step_length", "left", "k_afo_values", "at least one"),
-     ([0.1 * i for i in range(101)], "si_step_length", "left", "k_afo_values", "at most 100"),
-     ([1.0], "beauty", "left", "objective", "unknown objective"),
-     ([1.0], "si_step_length", "none", "afo_side", "AFO side"),
-     ([50.0], "si_step_length", "left", "k_afo_values", "above 20")],
+    ("values", "objective", "side", "field", "message"),
+    [([-1.0], "si_step_length", "left", "k_afo_values",
+      "negative stiffness -1 Nm/deg; allowed [0, 20]"),
+     ([], "si_step_length", "left", "k_afo_values", "needs at least one stiffness value"),
+     ([0.1 * i for i in range(101)], "si_step_length", "left", "k_afo_values",
+      "101 values; at most 100 allowed"),
+     ([1.0], "beauty", "left", "objective",
+      "unknown objective 'beauty'; allowed: si_step_length, si_swing_time, walking_speed, "
+      "blend"),
+     ([1.0], "si_step_length", "none", "afo_side",
+      "'none' is not one of 'left', 'right' (the what-if needs an AFO side)"),
+     ([50.0], "si_step_length", "left", "k_afo_values",
+      "stiffness 50 Nm/deg is above 20; allowed [0, 20]"),
+     ([1.0, "soft"], "si_step_length", "left", "k_afo_values", "'soft' is not a number"),
+     ([1.0, None], "si_step_length", "left", "k_afo_values", "None is not a number"),
+     ([1.0, float("nan")], "si_step_length", "left", "k_afo_values",
+      "nan is not a finite number"),
+     ([float("inf")], "si_step_length", "left", "k_afo_values", "inf is not a finite number")],
 )
 def test_invalid_requests_are_rejected_with_clear_messages(values, objective, side, field,
-                                                           text) -> None:
+                                                           message) -> None:
     with pytest.raises(InputError) as exc:
         validate_request(values, objective, side)
     assert exc.value.problems[0].field == field
-    assert text in str(exc.value)
+    assert exc.value.problems[0].message == message
+
+
+@pytest.mark.parametrize(
+    ("weights", "message"),
+    [({"beauty": 1.0, "elegance": 2.0}, "unknown weight(s) beauty, elegance; allowed: "
+      "si_step_length, si_swing_time, walking_speed"),
+     ({"walking_speed": -0.5}, "weight walking_speed must be a number >= 0"),
+     ({"si_swing_time": "high"}, "weight si_swing_time must be a number >= 0"),
+     ({"si_step_length": True}, "weight si_step_length must be a number >= 0"),
+     ({"si_step_length": float("nan")}, "weight si_step_length must be a number >= 0"),
+     ({"si_step_length": 0, "si_swing_time": 0, "walking_speed": 0.0},
+      "at least one weight must be > 0")],
+)
+def test_invalid_blend_weights_are_rejected_with_clear_messages(weights, message) -> None:
+    with pytest.raises(InputError) as exc:
+        validate_request([0.0, 3.4], "blend", "left", weights)
+    assert exc.value.problems[0].field == "weights"
+    assert exc.value.problems[0].message == message
+
+
+def test_given_weights_replace_the_defaults_key_by_key() -> None:
+    _, w = validate_request([0.0], "blend", "left", {"walking_speed": 0, "si_swing_time": 2})
+    assert w == {"si_step_length": 1.0, "si_swing_time": 2.0, "walking_speed": 0.0}
+
+
+@pytest.mark.xfail(strict=True, reason="app/analysis/whatif.py validate_request accepts an "
+                   "infinite weight (only NaN and negatives fail `v >= 0`): the blend scores "
+                   "become +-inf or NaN and the recommendation falls to the tie rule")
+def test_an_infinite_blend_weight_is_rejected() -> None:
+    with pytest.raises(InputError) as exc:
+        validate_request([0.0, 3.4], "blend", "left", {"walking_speed": float("inf")})
+    assert exc.value.problems[0].field == "weights"
 
 
 def test_values_are_sorted_and_deduplicated() -> None:
@@ -30,19 +74,79 @@ def test_values_are_sorted_and_deduplicated() -> None:
     assert values == [0.0, 3.4, 6.9]
 
 
-def _doc(k, si, speed, periodic=True, e=1.0):
-    return {"k_afo": k, "status": "complete", "periodic": periodic, "global_error": e,
-            "search": {"global_error": e - 0.5},
-            "gait": {"si_step_length_pct": si, "si_swing_time_pct": si / 2,
+def _doc(k, si, speed, periodic=True, e=1.0, swing=None, status="complete"):
+    return {"k_afo": k, "status": status, "periodic": periodic, "global_error": e,
+            "search": {"global_error": None if e is None else e - 0.5},
+            "gait": {"si_step_length_pct": si,
+                     "si_swing_time_pct": si / 2 if swing is None else swing,
                      "walking_speed_m_s": speed}}
 
 
+def _blend(g, w_step=1.0, w_swing=1.0, w_speed=1.0) -> float:
+    """The documented blend (lower is better): each SI over the seed's normal limit (10 % step,
+    9 % swing) and the speed over a typical 1.3 m/s, weighted; speed counts against."""
+    return (w_step * g["si_step_length_pct"] / 10.0 + w_swing * g["si_swing_time_pct"] / 9.0
+            - w_speed * g["walking_speed_m_s"] / 1.3)
+
+
 def test_recommendation_follows_the_objective_among_periodic_gaits() -> None:
-    results = [_doc(0, 8.0, 1.0), _doc(3.4, 2.0, 0.9), _doc(6.9, 1.0, 1.2, periodic=False)]
-    assert recommend(results, "si_step_length")["k_afo"] == 3.4
-    assert recommend(results, "walking_speed")["k_afo"] == 0
-    rec = recommend(results, "blend")
-    assert rec["k_afo"] in (0, 3.4) and "blend" in rec["reason"]
+    soft, stiff = _doc(0, 8.0, 1.0), _doc(3.4, 2.0, 0.9)
+    # better in every metric than both, but not periodic (E > 3) or not complete: never chosen
+    results = [soft, stiff, _doc(6.9, 1.0, 1.2, periodic=False, e=4.0),
+               _doc(8.2, 0.5, 1.5, periodic=True, e=None, status="incomplete")]
+    gs, gt = soft["gait"], stiff["gait"]
+    expected = {
+        "si_step_length": 0 if gs["si_step_length_pct"] < gt["si_step_length_pct"] else 3.4,
+        "si_swing_time": 0 if gs["si_swing_time_pct"] < gt["si_swing_time_pct"] else 3.4,
+        "walking_speed": 0 if gs["walking_speed_m_s"] > gt["walking_speed_m_s"] else 3.4,
+        "blend": 0 if _blend(gs) < _blend(gt) else 3.4,
+    }
+    assert expected == {"si_step_length": 3.4, "si_swing_time": 3.4, "walking_speed": 0,
+                        "blend": 3.4}  # the hand-built numbers do discriminate
+    for objective, k in expected.items():
+        rec = recommend(results, objective)
+        assert rec["k_afo"] == k, objective
+        assert rec["objective"] == objective
+        assert rec["reason"].startswith(f"{k:g} Nm/deg gives the ")
+        assert "among 2 periodic gaits of 4 stiffnesses" in rec["reason"]
+    assert "blend" in recommend(results, "blend")["reason"]
+
+
+def test_the_swing_symmetry_and_the_blend_weights_can_disagree_with_the_step_symmetry() -> None:
+    """Hand-built candidates whose swing SI and step SI rank them oppositely: si_swing_time
+    follows the swing SI; a blend weighted on speed alone picks the fastest, one on the step SI
+    alone the most step-symmetric."""
+    a = _doc(0, 2.0, 1.0, swing=6.0)
+    b = _doc(3.4, 4.0, 1.3, swing=1.0)
+    c = _doc(6.9, 3.0, 0.8, swing=3.0)
+    results = [a, b, c]
+    ga, gb, gc = a["gait"], b["gait"], c["gait"]
+    swing = {0: ga["si_swing_time_pct"], 3.4: gb["si_swing_time_pct"],
+             6.9: gc["si_swing_time_pct"]}
+    step = {0: ga["si_step_length_pct"], 3.4: gb["si_step_length_pct"],
+            6.9: gc["si_step_length_pct"]}
+    assert min(swing, key=swing.get) == 3.4 and min(step, key=step.get) == 0
+    assert recommend(results, "si_swing_time")["k_afo"] == min(swing, key=swing.get)
+    assert "swing-time symmetry index (1.0 %)" in recommend(results, "si_swing_time")["reason"]
+    assert recommend(results, "si_step_length")["k_afo"] == min(step, key=step.get)
+    speed_only = {"si_step_length": 0.0, "si_swing_time": 0.0, "walking_speed": 1.0}
+    step_only = {"si_step_length": 1.0, "si_swing_time": 0.0, "walking_speed": 0.0}
+    blend_speed = {r["k_afo"]: _blend(r["gait"], 0.0, 0.0, 1.0) for r in results}
+    blend_step = {r["k_afo"]: _blend(r["gait"], 1.0, 0.0, 0.0) for r in results}
+    assert recommend(results, "blend", speed_only)["k_afo"] == min(blend_speed,
+                                                                   key=blend_speed.get) == 3.4
+    assert recommend(results, "blend", step_only)["k_afo"] == min(blend_step,
+                                                                  key=blend_step.get) == 0
+
+
+@pytest.mark.parametrize("objective", ["si_step_length", "si_swing_time", "walking_speed",
+                                       "blend"])
+def test_a_tie_goes_to_the_softer_afo(objective) -> None:
+    """Equal gait numbers at 6.9 and 3.4 N m/deg (listed stiffer first), a worse one at 1.7:
+    the softer of the tied two is recommended."""
+    results = [_doc(6.9, 3.0, 1.1, swing=2.0), _doc(3.4, 3.0, 1.1, swing=2.0),
+               _doc(1.7, 9.0, 0.7, swing=8.0)]
+    assert recommend(results, objective)["k_afo"] == 3.4
 
 
 def test_a_single_periodic_gait_is_not_a_recommendation() -> None:
@@ -70,6 +174,33 @@ def test_whatif_point_is_deterministic(pilot) -> None:
     assert a["k_afo"] == 3.4
     assert a["search"] == b["search"]
     assert a["gait"] == b["gait"]
+
+
+def test_a_whatif_sweep_is_deterministic(pilot, monkeypatch) -> None:
+    """``run_whatif`` (what ``afogait whatif`` runs) over [0, 3.4] N m/deg, cold search at 0 with
+    a reduced budget, the 3.4 point warm-started from it: two runs give the same documents
+    (results with trajectories, trade-off, recommendation), the per-point provenance aside."""
+    from app.analysis import whatif
+
+    monkeypatch.setattr(whatif, "FAST_EVALUATIONS", 800)
+
+    def run() -> dict:
+        doc = whatif.run_whatif(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="left",
+                                k_afo_values=[3.4, 0.0], objective="blend")
+        for r in doc["results"]:
+            r.pop("provenance")
+        return doc
+
+    a, b = run(), run()
+    assert [r["k_afo"] for r in a["results"]] == [0.0, 3.4]
+    assert all(r["status"] == "complete" for r in a["results"])
+    # the reduced budget is what ran (coarse batch + at most 800 refinement evaluations)
+    assert len(FAST_COARSE_STATES) < a["results"][0]["search"]["evaluations"] <= (
+        800 + len(FAST_COARSE_STATES))
+    assert a["results"] == b["results"]
+    assert a["trade_off"] == b["trade_off"]
+    assert a["recommendation"] == b["recommendation"]
+    assert a == b
 
 
 def test_cli_rejects_a_negative_stiffness(capsys) -> None:
