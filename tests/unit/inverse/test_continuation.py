@@ -15,6 +15,7 @@ from app.errors import InputError
 from app.model.anthropometry import anthropometry_from_stature
 from app.model.cycle import simulate
 from app.model.inverse import (
+    RESIDUAL_NAMES,
     CycleTargets,
     Evaluation,
     InverseOptions,
@@ -158,22 +159,102 @@ class _Bumpy:
         return Evaluation(features=f, energy_j=np.sum(z**2, axis=1) * 100, complete=complete)
 
 
+SPAN = np.array(InverseOptions().box.upper) - np.array(InverseOptions().box.lower)
+OUT_OF_REACH = np.array([0.4, 0.4, 80.0, 400.0, 80.0, 400.0])
+"""Per residual, a shift of its target that no point of :class:`_Bumpy`'s ball can reach
+(eight times the features' own spread at least)."""
+
+
+def _targets(f: np.ndarray) -> CycleTargets:
+    return CycleTargets(f[0], f[1], (40.0, f[2], f[4]), (90.0, f[3], f[5]))
+
+
+def _meets_every_tolerance(sol) -> bool:
+    """The rule stated on its own: feasible means the cycle completed and, component by
+    component, |model - measured| <= that component's tolerance (a residual exactly at its
+    tolerance counts as met)."""
+    if not sol.complete:
+        return False
+    return all(abs(float(r)) <= float(t) for r, t in zip(sol.residuals, sol.tolerances,
+                                                         strict=True))
+
+
+def _check_reported_residuals(ev, sol, targets: CycleTargets) -> None:
+    """The reported residuals are the evaluator's features at the reported variables minus the
+    targets (the solver cannot report better residuals than its answer has)."""
+    again = ev(np.asarray(sol.variables)[None, :])
+    assert bool(again.complete[0]) == sol.complete
+    assert np.allclose(sol.residuals, again.features[0] - targets.measured(), rtol=0,
+                       atol=1e-12)
+    assert np.array_equal(sol.tolerances, InverseOptions().tolerances())
+
+
 @pytest.mark.parametrize("k", range(12))
 def test_feasible_is_claimed_exactly_when_every_residual_is_inside_its_tolerance(k) -> None:
+    """Even k: targets are the features of a point inside the model's reach, so the solver
+    must find a feasible answer. Odd k: one residual (a different one each time) has a target
+    out of reach, so no answer is feasible; the message names that residual."""
     ev = _Bumpy()
     rng = np.random.default_rng(100 + k)
-    x = ev.centre + rng.normal(scale=0.05, size=14) * (
-        np.array(InverseOptions().box.upper) - np.array(InverseOptions().box.lower))
+    x = ev.centre + rng.normal(scale=0.05, size=14) * SPAN
     f = ev(x[None, :]).features[0]
-    if k % 3 == 2:
-        f = f + np.array([0.2, 0.3, 40.0, 400.0, 40.0, 400.0])  # out of reach
-    targets = CycleTargets(f[0], f[1], (40.0, f[2], f[4]), (90.0, f[3], f[5]))
+    reachable = k % 2 == 0
+    j = (k // 2) % 6
+    if not reachable:
+        f[j] += OUT_OF_REACH[j] * (1 if k % 4 == 1 else -1)
+    targets = _targets(f)
     sol = solve_cycle_with(ev, targets, warm_start=[ev.centre.tolist()],
                            options=InverseOptions(max_evaluations=150))
-    inside = bool(np.all(np.abs(sol.residuals) <= sol.tolerances))
-    assert sol.feasible == (sol.complete and inside)
-    if k % 3 == 2:
-        assert not sol.feasible and "residual" in sol.message
+    _check_reported_residuals(ev, sol, targets)
+    assert sol.complete
+    assert sol.feasible == _meets_every_tolerance(sol)
+    assert sol.feasible == reachable
+    if reachable:
+        assert sol.message == "constraints met"
+    else:
+        assert abs(sol.residuals[j]) > sol.tolerances[j]
+        assert sol.message.startswith(f"constraints not met: worst {RESIDUAL_NAMES[j]} residual")
+
+
+class _Pinned:
+    """:class:`_Bumpy` with one feature held at a constant: the residual of that component is
+    whatever its target makes it, whatever the solver does."""
+
+    def __init__(self, j: int, value: float) -> None:
+        self.ev, self.j, self.value = _Bumpy(), j, value
+
+    def __call__(self, x: np.ndarray) -> Evaluation:
+        e = self.ev(x)
+        f = e.features.copy()
+        f[e.complete, self.j] = self.value
+        return Evaluation(features=f, energy_j=e.energy_j, complete=e.complete)
+
+
+@pytest.mark.parametrize("margin", [0.98, 1.02])
+@pytest.mark.parametrize("j", range(6))
+def test_feasible_ends_at_each_components_tolerance(j, margin) -> None:
+    """One feature pinned, its target 0.98 or 1.02 of its tolerance away (the others
+    reachable): feasible at 0.98 and not at 1.02, for each of the six residuals (six feasible
+    and six infeasible cases, the boundary within 2 % on both sides)."""
+    ev = _Bumpy()
+    tol = InverseOptions().tolerances()
+    rng = np.random.default_rng(200 + j)
+    f = ev((ev.centre + rng.normal(scale=0.05, size=14) * SPAN)[None, :]).features[0]
+    pinned_value = float(ev(ev.centre[None, :]).features[0][j])
+    sign = 1.0 if j % 2 else -1.0
+    f[j] = pinned_value + sign * margin * tol[j]
+    targets = _targets(f)
+    pinned = _Pinned(j, pinned_value)
+    sol = solve_cycle_with(pinned, targets, warm_start=[ev.centre.tolist()],
+                           options=InverseOptions(max_evaluations=150))
+    _check_reported_residuals(pinned, sol, targets)
+    assert sol.residuals[j] == pytest.approx(-sign * margin * tol[j], rel=1e-9)
+    assert sol.feasible == _meets_every_tolerance(sol)
+    if margin < 1.0:
+        assert sol.feasible and sol.message == "constraints met"
+    else:
+        assert not sol.feasible
+        assert sol.message.startswith(f"constraints not met: worst {RESIDUAL_NAMES[j]} residual")
 
 
 def test_a_sessions_cycles_do_not_depend_on_the_number_of_workers(anthropometry) -> None:
