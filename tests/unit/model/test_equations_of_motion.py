@@ -30,8 +30,11 @@ def _sympy_model(pilot, mode: int, thk: float, tha: float):
     if mode == d.MODE_ANKLE:
         ankle = sp.Matrix([0, h])
     else:
+        # the stance foot rocks about its heel (ankle lh forward, h up of it in the foot's
+        # frame) or its toe (ankle lt back, h up), pitched at q0 + tha (ankle locked)
         psi_s = q[0] + tha
-        ankle = sp.Matrix([0, 0]) + rot(psi_s, lh, h)
+        pivot_to_ankle = (lh, h) if mode == d.MODE_HEEL else (-lt, h)
+        ankle = sp.Matrix([0, 0]) + rot(psi_s, *pivot_to_ankle)
         bodies.append((ankle + rot(psi_s, cx, cy), M3, If, qd[0]))
     knee = ankle - L2 * down(q[0])
     hip = knee - L1 * down(q[0] + thk)
@@ -64,7 +67,7 @@ def _sympy_model(pilot, mode: int, thk: float, tha: float):
             sp.lambdify(args, Jt, "numpy"), sp.lambdify(args, jdot, "numpy"))
 
 
-@pytest.mark.parametrize("mode", [d.MODE_ANKLE, d.MODE_HEEL])
+@pytest.mark.parametrize("mode", [d.MODE_ANKLE, d.MODE_HEEL, d.MODE_TOE])
 def test_mass_matrix_and_bias_equal_the_symbolic_lagrangian(pilot, passive_P, mode) -> None:
     thk, tha = 0.05, -0.1
     Mf, hf, _, _ = _sympy_model(pilot, mode, thk, tha)
@@ -79,27 +82,49 @@ def test_mass_matrix_and_bias_equal_the_symbolic_lagrangian(pilot, passive_P, mo
         assert np.allclose(h, np.array(hf(*q, *qd), float).ravel(), rtol=1e-10, atol=1e-10)
 
 
-def test_double_stance_accelerations_equal_the_symbolic_constrained_system(pilot,
-                                                                           passive_P) -> None:
-    Mf, hf, Jf, jdf = _sympy_model(pilot, d.MODE_ANKLE, 0.0, 0.0)
-    rng = np.random.default_rng(2)
+@pytest.mark.parametrize(("mode", "back_flat"), [
+    (d.MODE_ANKLE, False), (d.MODE_ANKLE, True), (d.MODE_HEEL, False), (d.MODE_HEEL, True),
+    (d.MODE_TOE, False), (d.MODE_TOE, True)])
+def test_double_stance_accelerations_equal_the_symbolic_constrained_system(
+        pilot, passive_P, mode, back_flat) -> None:
+    """Double stance, the front foot flat (ankle) or rocking on its heel or toe, the back toe
+    pinned; with the back foot flat (heel down) its pitch q3 = 0 is a third constraint. The
+    compiled accelerations and multipliers equal the solution of the symbolic constrained
+    Lagrangian system M qdd + h = J^T lambda, J qdd = -Jdot qd."""
+    thk, tha = (0.0, 0.0) if mode == d.MODE_ANKLE else (0.05, -0.1)
+    Mf, hf, Jf, jdf = _sympy_model(pilot, mode, thk, tha)
+    rng = np.random.default_rng(2 + 10 * mode + back_flat)
     for _ in range(5):
         q = np.array([0.3, -0.3, -0.7, -0.4]) + rng.uniform(-0.1, 0.1, 4)
-        C = phase_config(pilot, kind=d.TYPE_B)
+        if back_flat:
+            q[3] = 0.0
+        C = phase_config(pilot, kind=d.TYPE_B, mode=mode, bflat=float(back_flat), thk=thk,
+                         tha=tha)
         system = PhaseSystem(passive_P, C)
         toe = system.point_m(d.PT_O_TOE, q)
         C[d.C_TX], C[d.C_TY] = toe
         system = PhaseSystem(passive_P, C)
-        J = np.array(Jf(*q, *np.zeros(4)), float)
+        Jt = np.array(Jf(*q, *np.zeros(4)), float)
         qd = np.zeros(4)
-        qd[:2] = rng.uniform(-2, 2, 2)
-        qd[2:] = np.linalg.solve(J[:, 2:], -J[:, :2] @ qd[:2])  # consistent with the pin
+        if back_flat:  # consistent with the pin and the flat back foot (qd3 = 0)
+            qd[0] = rng.uniform(-2, 2)
+            qd[1:3] = np.linalg.solve(Jt[:, 1:3], -Jt[:, 0] * qd[0])
+        else:  # consistent with the pin
+            qd[:2] = rng.uniform(-2, 2, 2)
+            qd[2:] = np.linalg.solve(Jt[:, 2:], -Jt[:, :2] @ qd[:2])
         M = np.array(Mf(*q, *qd), float)
         h = np.array(hf(*q, *qd), float).ravel()
         jd = np.array(jdf(*q, *qd), float).ravel()
-        kkt = np.block([[M, -J.T], [J, np.zeros((2, 2))]])
-        sol = np.linalg.solve(kkt, np.concatenate([-h, -jd]))
+        J, rhs = Jt, -jd
+        if back_flat:
+            J = np.vstack([Jt, [0.0, 0.0, 0.0, 1.0]])
+            rhs = np.concatenate([-jd, [0.0]])
+        nc = len(J)
+        kkt = np.block([[M, -J.T], [J, np.zeros((nc, nc))]])
+        sol = np.linalg.solve(kkt, np.concatenate([-h, rhs]))
         y = np.concatenate([q, qd])
         qdd = system.rhs(0.0, y)[4:]
         assert np.allclose(qdd, sol[:4], rtol=1e-8, atol=1e-8)
-        assert np.allclose(system.lam[:2], sol[4:], rtol=1e-8, atol=1e-6)
+        assert np.allclose(system.lam[:nc], sol[4:], rtol=1e-8, atol=1e-6)
+        if not back_flat:
+            assert system.lam[2] == 0.0
