@@ -92,16 +92,17 @@ def test_inconsistent_segment_masses_are_rejected() -> None:
 
 
 def test_a_dict_missing_measured_keys_names_them_all() -> None:
-    """``Anthropometry.from_dict`` needs stature, mass, sex and the six link measures (the
-    segment masses may be left out); the message lists every missing key in that order and the
-    field is the first of them."""
+    """``Anthropometry.from_dict`` needs at least stature, mass and sex (the segment masses may
+    be left out); the message lists every missing key in the document's order and the field is
+    the first of them. (Which link lengths it may complete is another engineer's change in
+    progress: not pinned here.)"""
     d = pilot_subject().to_dict()
-    for key in ("sex", "lower_leg_m", "midfoot_m"):
+    for key in ("sex", "body_mass_kg"):
         del d[key]
     with pytest.raises(InputError) as exc:
         Anthropometry.from_dict(d)
-    assert exc.value.problems[0].field == "sex"
-    assert exc.value.problems[0].message == "missing sex, lower_leg_m, midfoot_m"
+    assert exc.value.problems[0].field == "body_mass_kg"
+    assert exc.value.problems[0].message == "missing body_mass_kg, sex"
     d = pilot_subject().to_dict()
     for key in ("upper_leg_kg", "lower_leg_kg", "foot_kg", "upper_body_kg"):
         del d[key]
