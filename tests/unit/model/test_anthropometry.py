@@ -94,8 +94,7 @@ def test_inconsistent_segment_masses_are_rejected() -> None:
 def test_a_dict_missing_measured_keys_names_them_all() -> None:
     """``Anthropometry.from_dict`` needs at least stature, mass and sex (the segment masses may
     be left out); the message lists every missing key in the document's order and the field is
-    the first of them. (Which link lengths it may complete is another engineer's change in
-    progress: not pinned here.)"""
+    the first of them."""
     d = pilot_subject().to_dict()
     for key in ("sex", "body_mass_kg"):
         del d[key]
