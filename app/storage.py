@@ -1,6 +1,7 @@
 """Immutable storage for raw session files.
 
-A small interface (``put`` / ``get`` / ``exists``) keyed by strings, so an S3-compatible object
+A small interface (``put`` / ``get`` / ``exists``, and ``delete`` to undo a ``put`` whose
+database row was never committed) keyed by strings, so an S3-compatible object
 store can implement it (``put`` maps to PutObject with ``If-None-Match: *``). The default is a
 local directory under ``AFOGAIT_DATA_DIR``; files are written to a temporary name, fsynced and
 renamed into place, then made read-only, so a reader never sees half a file.
@@ -28,6 +29,10 @@ class Storage(Protocol):
     def get(self, *, key: str) -> bytes: ...
 
     def exists(self, *, key: str) -> bool: ...
+
+    def delete(self, *, key: str) -> None:
+        """Remove ``key`` (absent: a no-op). Only to undo a ``put`` whose database row was
+        never committed; stored sessions are never deleted through it."""
 
 
 def session_key(*, organisation_id: uuid.UUID, sha256: str) -> str:
@@ -73,6 +78,9 @@ class LocalStorage:
 
     def exists(self, *, key: str) -> bool:
         return self._path(key).is_file()
+
+    def delete(self, *, key: str) -> None:
+        self._path(key).unlink(missing_ok=True)
 
 
 def storage_from_settings(settings: object) -> Storage:

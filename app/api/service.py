@@ -7,10 +7,11 @@ raises before anything is committed.
 from __future__ import annotations
 
 import hashlib
+import logging
 import secrets
 import uuid
 from dataclasses import dataclass, replace
-from datetime import datetime, timedelta
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import sqlalchemy.exc
@@ -54,6 +55,8 @@ from app.security.principal import CLIENT_SCOPES, Principal
 from app.security.tokens import TokenClaims, issue_token
 from app.settings import Settings
 from app.storage import Storage, session_key
+
+log = logging.getLogger("afogait.api")
 
 LOCKOUT_AFTER = 5
 LOCKOUT_S = 60
@@ -407,9 +410,11 @@ def _parse_recorded_at(value: str | None) -> datetime | None:
         return None
     try:
         parsed = datetime.fromisoformat(value.replace("Z", "+00:00"))
-    except ValueError:
+        # in UTC here, not first when the row is written (app.imu.io refuses a start_time
+        # outside UTC's years; this keeps the row writable whatever the parser let through)
+        return parsed.astimezone(UTC) if parsed.tzinfo is not None else None
+    except (ValueError, OverflowError):
         return None
-    return parsed if parsed.tzinfo is not None else None
 
 
 def _existing_outcome(
@@ -513,7 +518,6 @@ def accept_upload(
             field="side",
         )
     key = session_key(organisation_id=device.organisation_id, sha256=sha256)
-    storage.put(key=key, data=raw)
     meta = {
         "n_samples": imu.n_samples,
         "duration_s": imu.duration_s,
@@ -536,40 +540,33 @@ def accept_upload(
         meta=meta,
         recorded_at=_parse_recorded_at(imu.metadata.start_time),
     )
-    db.add(session)
-    db.flush()  # before its analysis (no ORM relationship orders the two inserts)
-    now = utcnow()
-    analysis = Analysis(
-        organisation_id=device.organisation_id,
-        patient_id=patient.id,
-        session_id=session.id,
-        kind="session",
-        model_version=model_version(),
-        parameters={
-            "subject": subject_of(patient),
-            "k_afo_nm_per_deg": afo.stiffness_nm_per_deg,
-            "afo_side": patient.afo_side,
-            "afo_id": str(afo.id),
-            "seed": 0,
-        },
-        **dispatcher.lease(now),
-    )
-    db.add(analysis)
-    device.last_seen_at = now
-    audit.record(
-        db=db,
-        principal=actor or principal,
-        origin=origin,
-        action="create",
-        resource_type="Session",
-        resource_id=session.id,
-        patient_id=patient.id,
-    )
+    # the rows are written (flushed) before the file is stored, and a file this upload stored
+    # is removed again when its rows are not committed: no file without its session
+    stored_here = False
     try:
+        db.add(session)
+        db.flush()  # before its analysis (no ORM relationship orders the two inserts)
+        analysis = _add_session_analysis(
+            db=db,
+            dispatcher=dispatcher,
+            principal=actor or principal,
+            origin=origin,
+            device=device,
+            patient=patient,
+            afo=afo,
+            session=session,
+        )
+        db.flush()
+        stored_here = not storage.exists(key=key)
+        storage.put(key=key, data=raw)
         db.commit()
-    except sqlalchemy.exc.IntegrityError:
-        # the same upload committed concurrently: answer with that one
+    except BaseException as exc:
         db.rollback()
+        if stored_here:
+            _discard_uncommitted_file(db=db, storage=storage, key=key)
+        if not isinstance(exc, sqlalchemy.exc.IntegrityError):
+            raise
+        # the same upload committed concurrently: answer with that one
         existing = repo.find_uploaded_session(
             db=db, device=device, sha256=sha256, idempotency_key=idempotency_key
         )
@@ -592,6 +589,61 @@ def accept_upload(
             retry_after_s=settings.retry_after_s,
         ) from exc
     return UploadOutcome(session=session, analysis=analysis, duplicate=False)
+
+
+def _discard_uncommitted_file(*, db: Session, storage: Storage, key: str) -> None:
+    """Remove the file an upload stored when its rows were rolled back, unless a committed
+    session (another upload of the same bytes in the organisation) refers to it. Best effort:
+    the upload's own error is what the client is told."""
+    try:
+        if not repo.storage_key_in_use(db=db, storage_key=key):
+            storage.delete(key=key)
+        db.rollback()  # end the read transaction
+    except Exception as exc:  # pragma: no cover - the database or the disk failing as well
+        log.warning("could not remove the uncommitted upload %s: %s", key, exc)
+
+
+def _add_session_analysis(
+    *,
+    db: Session,
+    dispatcher: Dispatcher,
+    principal: Principal,
+    origin: RequestOrigin,
+    device: Device,
+    patient: Patient,
+    afo: Afo,
+    session: GaitSession,
+) -> Analysis:
+    """The session's analysis (marked dispatched: the task is published right after the
+    commit), the device's last_seen_at and the audit entry, in the session's transaction."""
+    now = utcnow()
+    analysis = Analysis(
+        organisation_id=device.organisation_id,
+        patient_id=patient.id,
+        session_id=session.id,
+        kind="session",
+        model_version=model_version(),
+        parameters={
+            "subject": subject_of(patient),
+            "k_afo_nm_per_deg": afo.stiffness_nm_per_deg,
+            "afo_side": patient.afo_side,
+            "afo_id": str(afo.id),
+            "seed": 0,
+        },
+        **dispatcher.lease(now),
+    )
+    db.add(analysis)
+    device.last_seen_at = now
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="create",
+        resource_type="Session",
+        resource_id=session.id,
+        patient_id=patient.id,
+    )
+    return analysis
 
 
 # ---------------------------------------------------------------------- what-if

@@ -317,6 +317,13 @@ def find_uploaded_session(
     )
 
 
+def storage_key_in_use(*, db: Session, storage_key: str) -> bool:
+    """Whether a committed session refers to ``storage_key`` (a system check: the stored file
+    is shared by every session of the organisation with the same bytes)."""
+    stmt = sa.select(GaitSession.id).where(GaitSession.storage_key == storage_key).limit(1)
+    return db.scalar(stmt) is not None
+
+
 def get_session(*, db: Session, principal: Principal, session_id: uuid.UUID) -> GaitSession | None:
     return db.scalar(readable(principal, GaitSession).where(GaitSession.id == session_id))
 

@@ -16,7 +16,7 @@ import math
 import re
 import sys
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import UTC, datetime, timedelta
 from functools import cache
 from importlib import resources
 from typing import Any, TypedDict
@@ -753,6 +753,40 @@ MAX_METADATA_CHARS = 128
 longer is refused naming the field."""
 
 
+EARLIEST_START_TIME = datetime(1990, 1, 1, tzinfo=UTC)
+"""No session recorded with an IMU on an AFO is older than this."""
+MAX_START_TIME_AHEAD = timedelta(days=1)
+"""How far past the current time a recording may say it started (a device clock set a
+little ahead, a time zone given wrongly); later is refused."""
+
+
+def check_start_time(text: str, source_name: str, *, now: datetime | None = None) -> datetime:
+    """The metadata ``start_time`` in UTC (a time without an offset read as UTC), or an
+    :class:`InputError` on field ``start_time`` when it is not an ISO 8601 date-time, cannot be
+    expressed in UTC (e.g. 9999-12-31T23:00:00-05:00) or is not a plausible recording time:
+    before :data:`EARLIEST_START_TIME` or more than :data:`MAX_START_TIME_AHEAD` after ``now``
+    (default the current time)."""
+    def refuse(why: str) -> InputError:
+        return InputError(f"start_time {text!r} {why}", source=source_name, field="start_time")
+
+    try:
+        parsed = datetime.fromisoformat(text)
+    except ValueError:
+        raise refuse("is not an ISO 8601 date-time") from None
+    try:
+        utc = (parsed if parsed.tzinfo is not None else parsed.replace(tzinfo=UTC)).astimezone(UTC)
+    except OverflowError:
+        raise refuse("cannot be expressed in UTC (it falls outside years 1-9999)") from None
+    latest = (now or datetime.now(UTC)) + MAX_START_TIME_AHEAD
+    if not EARLIEST_START_TIME <= utc <= latest:
+        raise refuse(
+            f"is not a plausible recording time ({utc.isoformat().replace('+00:00', 'Z')}); "
+            f"it must lie between {EARLIEST_START_TIME:%Y-%m-%d} and one day after the current "
+            f"time"
+        )
+    return utc
+
+
 def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
     for key, value in meta.items():
         text = value if isinstance(value, str) else None
@@ -794,14 +828,7 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
             )
     start = meta.get("start_time")
     if start is not None:
-        try:
-            datetime.fromisoformat(str(start).strip())
-        except ValueError:
-            raise InputError(
-                f"start_time {start!r} is not an ISO 8601 date-time",
-                source=source_name,
-                field="start_time",
-            ) from None
+        check_start_time(str(start).strip(), source_name)
     return SessionMetadata(
         device_serial=None if meta.get("device_serial") is None else str(meta["device_serial"]),
         sample_rate_hz=rate,

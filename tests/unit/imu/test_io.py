@@ -276,6 +276,38 @@ def test_bad_metadata_is_rejected_by_field(meta, field, message):
     assert message in err.problems[0].message
 
 
+@pytest.mark.parametrize(
+    ("start", "message"),
+    [
+        ("9999-12-31T23:00:00-05:00", "cannot be expressed in UTC"),
+        ("0001-01-01T00:00:00+05:00", "cannot be expressed in UTC"),
+        ("0001-01-01T00:00:00+00:00", "not a plausible recording time"),
+        ("1989-12-31T23:59:59Z", "not a plausible recording time"),
+        ("9999-12-31T23:59:59.999999+00:00", "not a plausible recording time"),
+    ],
+)
+def test_a_start_time_outside_utc_or_plausible_recording_years_is_refused(start, message):
+    p = rejection(simple_csv(extra_meta=f"# start_time: {start}")).problems[0]
+    assert p.field == "start_time" and message in p.message and start in p.message
+
+
+def test_start_time_plausibility_window():
+    from datetime import UTC, datetime, timedelta
+
+    from app.imu.io import check_start_time
+
+    now = datetime(2026, 3, 1, 12, 0, tzinfo=UTC)
+    earliest = check_start_time("1990-01-01T00:00:00Z", "f", now=now)
+    assert earliest == datetime(1990, 1, 1, tzinfo=UTC)
+    assert check_start_time("2026-03-02T07:00:00-05:00", "f", now=now) == now + timedelta(days=1)
+    assert check_start_time("2026-03-01T10:00:00", "f", now=now).tzinfo is UTC  # read as UTC
+    with pytest.raises(InputError, match="plausible"):
+        check_start_time("2026-03-02T12:00:01Z", "f", now=now)
+    # a recording that started just now loads
+    stamp = datetime.now(UTC).isoformat()
+    assert load(simple_csv(extra_meta=f"# start_time: {stamp}")).metadata.start_time == stamp
+
+
 def test_file_over_the_size_limit_is_a_413():
     err = rejection(simple_csv(), limits=SessionLimits(max_bytes=1000))
     assert err.status_hint == 413 and "over the limit" in str(err)

@@ -25,7 +25,7 @@ from app.errors import InputError
 from app.imu.io import load_session
 from app.main import create_app
 from app.settings import Settings
-from tests.service_helpers import Clinic, imu_csv, make_clinic
+from tests.service_helpers import PATIENT, Clinic, imu_csv, make_clinic
 
 LIMIT = 1_000_000
 GOOD = imu_csv(seconds=6.0)
@@ -159,6 +159,18 @@ CASES = {
         GOOD.replace(b"\n0.100,", "\n\uff10.100,".encode(), 1), "text/csv", {}, 422,
         "row 12, column 't_s': not a plain number",
     ),
+    "start_time past year 9999 in UTC": (
+        b"# start_time: 9999-12-31T23:00:00-05:00\n" + GOOD, "text/csv", {}, 422,
+        "start_time '9999-12-31T23:00:00-05:00' cannot be expressed in UTC",
+    ),
+    "start_time before year 1 in UTC": (
+        b"# start_time: 0001-01-01T00:00:00+05:00\n" + GOOD, "text/csv", {}, 422,
+        "start_time '0001-01-01T00:00:00+05:00' cannot be expressed in UTC",
+    ),
+    "start_time before 1990": (
+        b"# start_time: 1970-01-01T00:00:00Z\n" + GOOD, "text/csv", {}, 422,
+        "not a plausible recording time",
+    ),
     "multipart with Content-Encoding": (
         b"--x\r\n\r\n--x--\r\n",
         "multipart/form-data; boundary=x",
@@ -182,6 +194,76 @@ def test_bad_upload_is_refused_with_its_reason_and_nothing_is_stored(
     assert words in problem["detail"], problem
     assert problem["errors"], problem
     nothing_stored(small_db, small)
+
+
+def test_a_session_row_that_cannot_be_committed_leaves_no_stored_file(
+    small: Settings, small_db: Session, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the database refusing the rows (here: a recording time no database can hold, past the
+    # parser's check) must not leave the raw file in storage without its session
+    from datetime import datetime, timedelta, timezone
+
+    import app.api.service as service
+
+    with TestClient(create_app(small, frontend_dir=None), raise_server_exceptions=False) as c:
+        clinic = make_clinic(c, small_db, "Clinic A")
+        beyond = datetime(9999, 12, 31, 23, tzinfo=timezone(timedelta(hours=-5)))
+        monkeypatch.setattr(service, "_parse_recorded_at", lambda value: beyond)
+        r = post(c, clinic, GOOD, "text/csv")
+        assert r.status_code == 500
+        nothing_stored(small_db, small)
+        monkeypatch.undo()
+
+        # the commit itself failing: the file stored just before it is removed again
+        def failing_commit(self: Session) -> None:
+            raise sa.exc.OperationalError("COMMIT", {}, Exception("disk I/O error"))
+
+        monkeypatch.setattr(service.Session, "commit", failing_commit)
+        r = post(c, clinic, GOOD, "text/csv")
+        monkeypatch.undo()
+        assert r.status_code >= 500
+        nothing_stored(small_db, small)
+
+        # and the upload goes through once the database is back
+        assert post(c, clinic, GOOD, "text/csv").status_code == 202
+
+
+def test_an_uncommitted_upload_keeps_a_file_another_session_refers_to(
+    small: Settings, small_db: Session, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import app.api.service as service
+
+    with TestClient(create_app(small, frontend_dir=None), raise_server_exceptions=False) as c:
+        clinic = make_clinic(c, small_db, "Clinic A")
+        assert post(c, clinic, GOOD, "text/csv").status_code == 202
+        # a second patient of the same clinic uploads the same bytes; its commit fails
+        pid = c.post(
+            "/api/v1/patients", json={**PATIENT, "mrn": "MRN-002"}, headers=clinic.clinician
+        ).json()["id"]
+        afo = c.post(
+            f"/api/v1/patients/{pid}/afos",
+            json={"label": "a", "stiffness_nm_per_deg": 1.0},
+            headers=clinic.clinician,
+        ).json()["id"]
+        token = c.post(
+            f"/api/v1/patients/{pid}/devices",
+            json={"serial": "IMU-2", "afo_id": afo},
+            headers=clinic.clinician,
+        ).json()["token"]
+
+        def failing_commit(self: Session) -> None:
+            raise sa.exc.OperationalError("COMMIT", {}, Exception("disk I/O error"))
+
+        monkeypatch.setattr(service.Session, "commit", failing_commit)
+        r = c.post(
+            "/api/v1/device/sessions",
+            content=GOOD,
+            headers={"Authorization": f"Bearer {token}", "Content-Type": "text/csv"},
+        )
+        monkeypatch.undo()
+        assert r.status_code >= 500
+        stored = [p for p in small.effective_storage_dir.rglob("*") if p.is_file()]
+        assert [p.read_bytes() for p in stored] == [GOOD]
 
 
 def test_oversize_streamed_without_content_length_is_cut_at_the_limit(
