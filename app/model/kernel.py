@@ -117,7 +117,7 @@ R_STATUS, R_PHASE, R_REASON = 0, 1, 2
 R_T = 3  # 5 event times
 R_TH_END = 8  # 6
 R_THD_END = 14  # 6
-R_SL = 20  # step length left, right (heel to heel at heel strike)
+R_SL = 20  # step length left, right (heel to heel just after the strike, the struck foot flat)
 R_HIPDX = 22
 R_WORK = 23
 R_IMPULSE = 24
@@ -1307,6 +1307,7 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
             return
         g_old[0], g_old[1], g_old[2], aux[0], aux[1] = _events(KS, y, lam[1], lam[2])
         phase_done = False
+        step_side = -1
         while not phase_done:
             # ---- record / diagnostics at the current state ----
             joint_state(C, y[:NQ], y[NQ:], th, thd)
@@ -1460,9 +1461,7 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     res[R_REASON] = 8.0
                     res[R_NREC] = nrec
                     return
-                pos2[0], pos2[1], vel2[0], vel2[1] = _ppv(KS, PT_O_HEEL, y)
-                pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_ST_HEEL, y)
-                res[R_SL + o] = pos2[0] - pos[0]
+                step_side = o  # its step length is measured after the map (below)
                 # the other (stance) leg's shank pitch as its IMU would read it at this impact
                 # (angles are continuous across the impact): the inverse mode's contralateral
                 # pitch constraint (app.model.inverse)
@@ -1577,6 +1576,16 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     y[NQ + 3] = y[NQ + 2]
                 phase_done = True
             _build(P, C, T, KS)
+            if step_side >= 0:
+                # step length: heel to heel of the two feet as they lie after the strike (the
+                # struck foot laid flat, now the front foot of double stance). Derivation note:
+                # before 2026-12-24 it was read before the map, where the tilted swing foot's
+                # heel sits ~0.03 m ahead of (and below) the flat foot's, so the two steps
+                # summed to more than the stride (docs/model.md, "Events and transitions").
+                pos2[0], pos2[1], vel2[0], vel2[1] = _ppv(KS, PT_ST_HEEL, y)
+                pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_O_HEEL, y)
+                res[R_SL + step_side] = pos2[0] - pos[0]
+                step_side = -1
             if not _deriv(KS, t, y, k1, lam, tq):
                 res[R_REASON] = 6.0
                 res[R_NREC] = nrec

@@ -24,6 +24,15 @@ from tests.unit.model.data.make_kernel_reference import (
 
 REF = np.load(Path(__file__).parent / "data" / "kernel_reference.npz")
 RTOL, ATOL = 1e-9, 1e-12
+STEP_SLOTS = [K.R_SL, K.R_SL + 1]
+"""Since 2026-12-24 the step lengths are read after the heel strike's map, between the feet as
+they lie (docs/model.md, "Events and transitions"); the reference's were read before it. Every
+other slot must still equal the reference: the change touched nothing else."""
+
+
+def _other_than_steps(res: np.ndarray) -> np.ndarray:
+    keep = np.setdiff1d(np.arange(res.shape[-1]), STEP_SLOTS)
+    return res[..., keep]
 
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
@@ -38,7 +47,12 @@ def test_run_batch_reproduces_the_reference(pilot, name) -> None:
     got = got[:, : want.shape[1]]
     for col in (K.R_STATUS, K.R_PHASE, K.R_REASON):
         assert np.array_equal(got[:, col], want[:, col])
-    np.testing.assert_allclose(got, want, rtol=RTOL, atol=ATOL, equal_nan=True)
+    np.testing.assert_allclose(_other_than_steps(got), _other_than_steps(want), rtol=RTOL,
+                               atol=ATOL, equal_nan=True)
+    # the new steps are shorter by at most the flattened foot's heel shift (a few cm)
+    complete = got[:, K.R_STATUS] == 1.0
+    shift = want[complete][:, STEP_SLOTS] - got[complete][:, STEP_SLOTS]
+    assert np.all(np.isfinite(shift)) and np.all(np.abs(shift) < 0.08)
 
 
 def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
@@ -51,7 +65,8 @@ def test_recorded_forward_pass_reproduces_the_reference(pilot) -> None:
     n_ref = len(REF["rec/t"])
     assert int(res[K.R_NREC]) == n_ref + 1 and n_ref > 100
     want[K.R_NREC] = n_ref + 1
-    np.testing.assert_allclose(res[: len(want)], want, rtol=RTOL, atol=ATOL, equal_nan=True)
+    np.testing.assert_allclose(_other_than_steps(res[: len(want)]), _other_than_steps(want),
+                               rtol=RTOL, atol=ATOL, equal_nan=True)
     for name, arr in zip(REC_NAMES, rec, strict=True):
         np.testing.assert_allclose(arr[:n_ref], REF[f"rec/{name}"], rtol=RTOL, atol=ATOL)
     t, th, thd = rec[0], rec[1], rec[2]
