@@ -41,10 +41,10 @@ def test_invalid_requests_are_rejected_with_clear_messages(values, objective, si
     ("weights", "message"),
     [({"beauty": 1.0, "elegance": 2.0}, "unknown weight(s) beauty, elegance; allowed: "
       "si_step_length, si_swing_time, walking_speed"),
-     ({"walking_speed": -0.5}, "weight walking_speed must be a number >= 0"),
-     ({"si_swing_time": "high"}, "weight si_swing_time must be a number >= 0"),
-     ({"si_step_length": True}, "weight si_step_length must be a number >= 0"),
-     ({"si_step_length": float("nan")}, "weight si_step_length must be a number >= 0"),
+     ({"walking_speed": -0.5}, "weight walking_speed must be a finite number >= 0"),
+     ({"si_swing_time": "high"}, "weight si_swing_time must be a finite number >= 0"),
+     ({"si_step_length": True}, "weight si_step_length must be a finite number >= 0"),
+     ({"si_step_length": float("nan")}, "weight si_step_length must be a finite number >= 0"),
      ({"si_step_length": 0, "si_swing_time": 0, "walking_speed": 0.0},
       "at least one weight must be > 0")],
 )
@@ -60,13 +60,11 @@ def test_given_weights_replace_the_defaults_key_by_key() -> None:
     assert w == {"si_step_length": 1.0, "si_swing_time": 2.0, "walking_speed": 0.0}
 
 
-@pytest.mark.xfail(strict=True, reason="app/analysis/whatif.py validate_request accepts an "
-                   "infinite weight (only NaN and negatives fail `v >= 0`): the blend scores "
-                   "become +-inf or NaN and the recommendation falls to the tie rule")
 def test_an_infinite_blend_weight_is_rejected() -> None:
     with pytest.raises(InputError) as exc:
         validate_request([0.0, 3.4], "blend", "left", {"walking_speed": float("inf")})
     assert exc.value.problems[0].field == "weights"
+    assert "weight walking_speed must be a finite number >= 0" in str(exc.value)
 
 
 def test_values_are_sorted_and_deduplicated() -> None:
