@@ -18,12 +18,13 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from app.errors import InputError
+from app.model.gait import symmetry_index_pct
 from app.progress import ProgressCallback, no_progress
 from app.provenance import combined as combined_provenance
 from app.provenance import compute_environment
@@ -33,17 +34,6 @@ SI_METRICS: dict[str, tuple[str, str]] = {
     "si_swing_time_pct": ("swing_time_left_s", "swing_time_right_s"),
 }
 """Symmetry indices (Eq. 3-1) and the left/right metrics they are computed from."""
-
-
-def symmetry_index_pct(left: float, right: float) -> float:
-    """Robinson symmetry index, seed Eq. 3-1: ``SI = 2 |X_R - X_L| / (X_R + X_L) * 100 %``.
-
-    Returns 0 when both sides are 0 (perfectly symmetric, nothing to compare).
-    """
-    total = left + right
-    if total == 0.0:
-        return 0.0
-    return 200.0 * abs(right - left) / abs(total)
 
 
 def _mean_sd(values: Sequence[float]) -> dict[str, float | None]:
@@ -140,11 +130,9 @@ def summarize_cycles(cycles: list[dict], afo_side: str | None = None) -> dict:
     si_of_means: dict[str, float | None] = {}
     for si_key, (left_key, right_key) in SI_METRICS.items():
         left, right = gait.get(left_key, {}).get("mean"), gait.get(right_key, {}).get("mean")
-        si_of_means[si_key] = (
-            symmetry_index_pct(float(left), float(right))
-            if left is not None and right is not None
-            else None
-        )
+        si = (symmetry_index_pct(float(right), float(left))
+              if left is not None and right is not None else math.nan)
+        si_of_means[si_key] = si if math.isfinite(si) else None  # undefined: no sum > 0
     summary = {
         "n_cycles": len(cycles),
         "n_feasible": len(included),
@@ -174,12 +162,14 @@ MEASURED_LINK_KEYS: tuple[str, ...] = (
     "heel_length_m",
     "forefoot_m",
     "midfoot_m",
+    "foot_length_m",
     "upper_leg_kg",
     "lower_leg_kg",
     "foot_kg",
     "upper_body_kg",
 )
-"""Optional measured link lengths and masses a ``subject`` may carry (Table 3-4 form)."""
+"""Optional measured link lengths and masses a ``subject`` may carry (Table 3-4 form; any
+subset: the lengths left out come from the Table 2-1 ratios, ``Anthropometry.from_measured``)."""
 
 AFO_SIDES: tuple[str, ...] = ("left", "right")
 EVENT_KEYS: tuple[str, ...] = ("t_toe_off_s", "t_heel_strike_s", "t_next_toe_off_s")
@@ -191,7 +181,9 @@ def subject_anthropometry(subject: dict) -> Any:
 
     ``subject`` = ``{stature_m, mass_kg, sex}`` plus optionally any of
     :data:`MEASURED_LINK_KEYS`; with measured values the Table 3-4 form
-    (``Anthropometry.from_measured``) is used, else the Table 2-1 ratios.
+    (``Anthropometry.from_measured``, the values not measured completed from the Table 2-1
+    ratios) is used, else the Table 2-1 ratios. A bad value is an :class:`InputError` naming
+    the subject's field (``mass_kg``, not the model's ``body_mass_kg``).
     """
     from app.model.anthropometry import Anthropometry, anthropometry_from_stature
 
@@ -205,12 +197,27 @@ def subject_anthropometry(subject: dict) -> Any:
         stature, mass = float(subject["stature_m"]), float(subject["mass_kg"])
     except (TypeError, ValueError) as exc:
         raise InputError("stature_m and mass_kg must be numbers", field="stature_m") from exc
-    measured = {k: float(subject[k]) for k in MEASURED_LINK_KEYS if subject.get(k) is not None}
-    if measured:
+    measured: dict[str, float] = {}
+    for key in MEASURED_LINK_KEYS:
+        if subject.get(key) is None:
+            continue
+        try:
+            measured[key] = float(subject[key])
+        except (TypeError, ValueError):
+            raise InputError(f"{subject[key]!r} is not a number", field=key) from None
+    if not measured:
+        return anthropometry_from_stature(stature, mass, str(subject["sex"]))
+    try:
         return Anthropometry.from_measured(
             stature_m=stature, body_mass_kg=mass, sex=str(subject["sex"]), **measured
         )
-    return anthropometry_from_stature(stature, mass, str(subject["sex"]))
+    except InputError as exc:  # the subject's names, not the model's arguments
+        raise InputError(
+            problems=[
+                replace(p, field="mass_kg") if p.field == "body_mass_kg" else p
+                for p in exc.problems
+            ]
+        ) from None
 
 
 def _check_afo_side(afo_side: str) -> str:

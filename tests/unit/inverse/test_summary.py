@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from app.analysis.session import summarize_cycles, symmetry_index_pct
+from app.analysis.session import summarize_cycles
+from app.model.gait import symmetry_index_pct
 
 
 def _cycle(index: int, feasible: bool, step_left: float, step_right: float) -> dict:
@@ -24,11 +25,14 @@ def _cycle(index: int, feasible: bool, step_left: float, step_right: float) -> d
     }
 
 
-def test_symmetry_index_is_eq_3_1() -> None:
-    assert symmetry_index_pct(0.5, 0.7) == pytest.approx(2 * 0.2 / 1.2 * 100)
-    assert symmetry_index_pct(0.7, 0.5) == symmetry_index_pct(0.5, 0.7)
-    assert symmetry_index_pct(0.6, 0.6) == 0.0
-    assert symmetry_index_pct(0.0, 0.0) == 0.0
+def test_the_session_si_is_eq_3_1_and_undefined_without_a_positive_sum() -> None:
+    """One SI function (app.model.gait, Eq. 3-1) for cycles and sessions; when both session
+    means are 0 the SI is undefined and reported as null, not as a perfect 0 %."""
+    summary = summarize_cycles([_cycle(0, True, 0.5, 0.7)])
+    assert summary["si_of_means"]["si_step_length_pct"] == pytest.approx(2 * 0.2 / 1.2 * 100)
+    zero = _cycle(0, True, 0.6, 0.5)
+    zero["gait"]["swing_time_left_s"] = zero["gait"]["swing_time_right_s"] = 0.0
+    assert summarize_cycles([zero])["si_of_means"]["si_swing_time_pct"] is None
 
 
 def test_infeasible_cycles_are_excluded_from_the_statistics_and_counted() -> None:
