@@ -206,9 +206,27 @@ def get_patient_or_404(*, db: Session, principal: Principal, patient_id: uuid.UU
     return patient
 
 
+SUBJECT_KEYS = ("stature_m", "mass_kg", "sex", "upper_leg_m", "lower_leg_m", "ankle_height_m",
+                "foot_length_m")
+"""The patient's fields the model's body is made of (``subject_of``)."""
+
+
+def check_patient_body(values: dict[str, Any]) -> None:
+    """Refuse (422 naming the field) a patient's body the model cannot run: a measured
+    segment length implausible for the stature (``app.model.anthropometry``), so it is
+    refused when it is entered, not first by a what-if or an analysis. ``values``: the
+    patient's fields as they would be stored."""
+    from app.analysis.session import subject_anthropometry  # the science side; imported lazily
+
+    subject_anthropometry(
+        {k: values[k] for k in SUBJECT_KEYS if values.get(k) is not None}
+    )
+
+
 def create_patient(
     *, db: Session, principal: Principal, origin: RequestOrigin, data: PatientCreate
 ) -> Patient:
+    check_patient_body(data.model_dump())
     if repo.mrn_taken(db=db, organisation_id=principal.organisation_id, mrn=data.mrn):
         raise ApiError(
             409,
@@ -240,7 +258,25 @@ def update_patient(
     data: PatientUpdate,
 ) -> Patient:
     patient = get_patient_or_404(db=db, principal=principal, patient_id=patient_id)
-    for key, value in data.model_dump(exclude_unset=True).items():
+    changes = data.model_dump(exclude_unset=True)
+    if any(key in SUBJECT_KEYS for key in changes):
+        try:
+            check_patient_body({**subject_of(patient), **changes})
+        except InputError as exc:
+            unchanged = [p.field for p in exc.problems if p.field not in changes]
+            if not unchanged:
+                raise
+            # a stored value the change makes implausible (e.g. a shorter stature_m for the
+            # stored upper_leg_m): say so, naming the stored field
+            raise InputError(
+                problems=[
+                    replace(p, message=f"{p.message} (the stored value, with this change; "
+                            f"send a new {p.field} or null with it)")
+                    if p.field not in changes else p
+                    for p in exc.problems
+                ]
+            ) from None
+    for key, value in changes.items():
         setattr(patient, key, value)
     audit.record(
         db=db,
@@ -391,7 +427,7 @@ def subject_of(patient: Patient) -> dict[str, Any]:
         "mass_kg": patient.mass_kg,
         "sex": patient.sex,
     }
-    for key in ("upper_leg_m", "lower_leg_m", "ankle_height_m", "foot_length_m"):
+    for key in SUBJECT_KEYS[3:]:
         value = getattr(patient, key)
         if value is not None:
             subject[key] = value

@@ -81,6 +81,7 @@ _LENGTH_FRACTION_RANGE = {
     "heel_length_m": (0.01, 0.06),
     "forefoot_m": (0.005, 0.06),
     "midfoot_m": (0.04, 0.16),
+    "foot_length_m": (0.08, 0.22),
 }
 _MASS_FRACTION_RANGE = {
     "upper_leg_kg": (0.05, 0.25),
@@ -90,6 +91,14 @@ _MASS_FRACTION_RANGE = {
 }
 MASS_SUM_TOLERANCE = 0.05
 """Measured segment masses (two legs + upper body) must add to the body mass within 5 %."""
+FOOT_LENGTH_TOLERANCE_M = 0.005
+"""A measured foot length given with all three of its parts must equal their sum within this."""
+MEASURED_LENGTHS: tuple[str, ...] = (
+    "upper_leg_m", "lower_leg_m", "ankle_height_m", "heel_length_m", "forefoot_m", "midfoot_m",
+)
+"""The link lengths of :meth:`Anthropometry.from_measured`; a missing one is the sex's Table
+2-1 ratio times stature."""
+_FOOT_PARTS = ("heel_length_m", "midfoot_m", "forefoot_m")
 
 
 def _check_range(field: str, value: Any, lo: float, hi: float, unit: str) -> float:
@@ -150,12 +159,13 @@ class Anthropometry:
         stature_m: float,
         body_mass_kg: float,
         sex: str,
-        upper_leg_m: float,
-        lower_leg_m: float,
-        ankle_height_m: float,
-        heel_length_m: float,
-        forefoot_m: float,
-        midfoot_m: float,
+        upper_leg_m: float | None = None,
+        lower_leg_m: float | None = None,
+        ankle_height_m: float | None = None,
+        heel_length_m: float | None = None,
+        forefoot_m: float | None = None,
+        midfoot_m: float | None = None,
+        foot_length_m: float | None = None,
         upper_leg_kg: float | None = None,
         lower_leg_kg: float | None = None,
         foot_kg: float | None = None,
@@ -163,12 +173,28 @@ class Anthropometry:
     ) -> Anthropometry:
         """Measured link lengths (and optionally masses), the seed's Table 3-4 form.
 
-        Missing masses come from the sex's mass ratios. Every value is range-checked against
-        stature/body mass; the masses must add up to the body mass within 5 %.
+        A length left out is the sex's Table 2-1 ratio times stature (as
+        :func:`anthropometry_from_stature`), so a partial measurement (say upper leg, lower
+        leg and ankle height) is completed; ``source`` is then ``"measured+ratios"``. A
+        measured ``foot_length_m`` (heel to toe) is split into the foot parts not given, in
+        their Table 2-1 proportions; given with all three it must equal their sum within
+        :data:`FOOT_LENGTH_TOLERANCE_M`. Missing masses come from the sex's mass ratios. Every
+        value is range-checked against stature/body mass; the masses must add up to the body
+        mass within 5 %.
         """
         stature = _check_range("stature_m", stature_m, *STATURE_RANGE_M, "m")
         mass = _check_range("body_mass_kg", body_mass_kg, *BODY_MASS_RANGE_KG, "kg")
         sex_n = _check_sex(sex)
+        length_ratios = MALE_LENGTH_RATIOS if sex_n == "male" else FEMALE_LENGTH_RATIOS
+
+        def ratio(name: str) -> float:
+            return length_ratios[name.removesuffix("_m").removesuffix("_length")]
+
+        def check_length(name: str, value: Any) -> float:
+            lo, hi = _LENGTH_FRACTION_RANGE[name]
+            unit = f"m ({lo:g}-{hi:g} x stature_m {stature:g} m)"
+            return _check_range(name, value, lo * stature, hi * stature, unit)
+
         lengths = {
             "upper_leg_m": upper_leg_m,
             "lower_leg_m": lower_leg_m,
@@ -177,10 +203,39 @@ class Anthropometry:
             "forefoot_m": forefoot_m,
             "midfoot_m": midfoot_m,
         }
-        checked: dict[str, float] = {}
-        for name, value in lengths.items():
-            lo, hi = _LENGTH_FRACTION_RANGE[name]
-            checked[name] = _check_range(name, value, lo * stature, hi * stature, "m")
+        checked: dict[str, float] = {
+            name: check_length(name, value) for name, value in lengths.items() if value is not None
+        }
+        if foot_length_m is not None:
+            foot = check_length("foot_length_m", foot_length_m)
+            parts = [k for k in _FOOT_PARTS if k not in checked]
+            rest = foot - sum(checked.get(k, 0.0) for k in _FOOT_PARTS)
+            if not parts:
+                if abs(rest) > FOOT_LENGTH_TOLERANCE_M:
+                    raise InputError(
+                        f"foot_length_m {foot:g} m differs from heel_length_m + midfoot_m + "
+                        f"forefoot_m = {foot - rest:.3f} m by more than "
+                        f"{FOOT_LENGTH_TOLERANCE_M * 1000:g} mm",
+                        field="foot_length_m",
+                    )
+            else:
+                weight = sum(ratio(k) for k in parts)
+                for k in parts:
+                    share = rest * ratio(k) / weight
+                    lo, hi = _LENGTH_FRACTION_RANGE[k]
+                    if not lo * stature <= share <= hi * stature:
+                        raise InputError(
+                            f"foot_length_m {foot:g} m leaves {share:.3f} m for {k} (the foot "
+                            f"parts not given share heel to toe in their Table 2-1 "
+                            f"proportions), outside its allowed range "
+                            f"[{lo * stature:.3g}, {hi * stature:.3g}] m",
+                            field="foot_length_m",
+                        )
+                    checked[k] = share
+        completed = [k for k in MEASURED_LENGTHS if k not in checked]
+        for name in completed:
+            checked[name] = ratio(name) * stature
+        checked = {name: checked[name] for name in MEASURED_LENGTHS}
         ratios = MALE_MASS_RATIOS if sex_n == "male" else FEMALE_MASS_RATIOS
         masses = {
             "upper_leg_kg": upper_leg_kg,
@@ -207,7 +262,7 @@ class Anthropometry:
             body_mass_kg=mass,
             sex=sex_n,
             foot_length_m=checked["heel_length_m"] + checked["midfoot_m"] + checked["forefoot_m"],
-            source="measured",
+            source="measured+ratios" if completed else "measured",
             **checked,
         )
 
