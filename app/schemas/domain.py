@@ -8,12 +8,21 @@ from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator
 
+from app.model.anthropometry import BODY_MASS_RANGE_KG, STATURE_RANGE_M
 from app.schemas.common import InputModel, Number, ReadModel
 
 Sex = Literal["female", "male"]
 AfoSide = Literal["left", "right"]
-Stature = Annotated[Number, Field(gt=0.5, lt=2.6, description="standing height, m")]
-Mass = Annotated[Number, Field(gt=2.0, lt=400.0, description="body mass, kg")]
+# the model's ranges (app.model.anthropometry): a body outside them is refused at the request,
+# not first by the what-if, the analysis or the simulation that cannot run it
+Stature = Annotated[
+    Number,
+    Field(ge=STATURE_RANGE_M[0], le=STATURE_RANGE_M[1], description="standing height, m"),
+]
+Mass = Annotated[
+    Number,
+    Field(ge=BODY_MASS_RANGE_KG[0], le=BODY_MASS_RANGE_KG[1], description="body mass, kg"),
+]
 Length = Annotated[Number, Field(gt=0.0, lt=1.5)]
 
 

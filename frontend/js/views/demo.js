@@ -14,8 +14,8 @@ export async function demoView(main, signal) {
   const out = h('div');
   const form = h('form', { class: 'card form-grid', 'aria-labelledby': 'demo-form-title' },
     h('h2', { id: 'demo-form-title' }, 'Inputs'),
-    field('Stature (m)', h('input', { name: 'stature_m', type: 'number', step: 0.01, min: 0.6, max: 2.5, value: 1.78, required: true })),
-    field('Body mass (kg)', h('input', { name: 'mass_kg', type: 'number', step: 0.1, min: 3, max: 399, value: 68.4, required: true })),
+    field('Stature (m)', h('input', { name: 'stature_m', type: 'number', step: 0.01, min: 1.0, max: 2.3, value: 1.78, required: true })),
+    field('Body mass (kg)', h('input', { name: 'mass_kg', type: 'number', step: 0.1, min: 20, max: 250, value: 68.4, required: true })),
     field('Sex', h('select', { name: 'sex' }, h('option', { value: 'male' }, 'male'), h('option', { value: 'female' }, 'female'))),
     field('AFO stiffness (Nm/deg)', h('input', { name: 'k_afo_nm_per_deg', type: 'number', step: 0.1, min: 0, max: K_AFO_MAX, value: 3.4 }),
       `0–${K_AFO_MAX}, the model's range; the clinical range is 0–8.2.`),

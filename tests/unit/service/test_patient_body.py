@@ -138,3 +138,40 @@ def test_a_stored_patient_the_model_cannot_run_gets_a_422_whatif_not_a_500(
     assert_problem(r, 422, "upper_leg_m")
     assert _count(db, Analysis) == before
 
+
+def test_the_api_stature_and_mass_ranges_are_the_models() -> None:
+    from app.model.anthropometry import BODY_MASS_RANGE_KG, STATURE_RANGE_M
+    from app.schemas.domain import PatientCreate, SimulateRequest
+
+    for model in (PatientCreate, SimulateRequest):
+        props = model.model_json_schema()["properties"]
+        assert (props["stature_m"]["minimum"], props["stature_m"]["maximum"]) == STATURE_RANGE_M
+        assert (props["mass_kg"]["minimum"], props["mass_kg"]["maximum"]) == BODY_MASS_RANGE_KG
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("stature_m", 0.6), ("stature_m", 0.99), ("stature_m", 2.5), ("mass_kg", 2.5),
+     ("mass_kg", 19.9), ("mass_kg", 300.0)],
+)
+def test_a_body_outside_the_models_range_is_refused_at_the_request(
+    client: TestClient, db: Session, field: str, value: float
+) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    h = clinic.clinician
+    patients, analyses = _count(db, Patient), _count(db, Analysis)
+    assert_problem(client.post("/api/v1/patients", json={**PATIENT, "mrn": "X", field: value},
+                               headers=h), 422, field)
+    assert_problem(client.patch(f"/api/v1/patients/{clinic.patient_id}", json={field: value},
+                                headers=h), 422, field)
+    body = {"stature_m": 1.78, "mass_kg": 68.4, "sex": "male", field: value}
+    assert_problem(client.post("/api/v1/simulate", json=body, headers=h), 422, field)
+    assert (_count(db, Patient), _count(db, Analysis)) == (patients, analyses)
+
+
+def test_the_models_range_limits_themselves_are_accepted(client: TestClient, db: Session) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    for i, (stature, mass) in enumerate([(1.0, 20.0), (2.3, 250.0)]):
+        body = {**PATIENT, "mrn": f"EDGE-{i}", "stature_m": stature, "mass_kg": mass}
+        r = client.post("/api/v1/patients", json=body, headers=clinic.clinician)
+        assert r.status_code == 201, r.text
