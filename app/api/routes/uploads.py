@@ -90,45 +90,106 @@ def _bad_encoding(status: int, detail: str) -> ApiError:
     return ApiError(status, detail, errors=[{"message": detail, "field": "Content-Encoding"}])
 
 
-def _decompressor(request: Request) -> Any:
-    """A zlib decompressor for ``Content-Encoding: gzip`` or ``deflate``; None for identity."""
+def _encoding(request: Request) -> str | None:
+    """``gzip`` or ``deflate`` for a ``Content-Encoding`` the upload accepts; None for
+    identity; 415 otherwise."""
     encoding = (request.headers.get("content-encoding") or "identity").strip().lower()
     if encoding in ("", "identity"):
         return None
     if encoding in ("gzip", "x-gzip"):
-        return zlib.decompressobj(16 + zlib.MAX_WBITS)
+        return "gzip"
     if encoding == "deflate":
-        return zlib.decompressobj()
+        return "deflate"
     raise _bad_encoding(
         415, f"Content-Encoding {encoding!r} is not accepted; send identity or gzip"
     )
 
 
+def _decompressor(encoding: str) -> Any:
+    return zlib.decompressobj(16 + zlib.MAX_WBITS if encoding == "gzip" else zlib.MAX_WBITS)
+
+
+class _Inflater:
+    """Inflates a ``gzip`` body of one or more members (RFC 1952 2.2: a gzip file is a
+    series of members; ``cat a.gz b.gz`` is valid gzip of the two files concatenated) or a
+    ``deflate`` (zlib) body, holding at most ``limit`` bytes of output: a compression bomb
+    stops at the limit. Data after the last member that does not start another gzip member
+    is refused (400), as is a stream that ends inside a member."""
+
+    def __init__(self, encoding: str, limit: int) -> None:
+        self.encoding = encoding
+        self.limit = limit
+        self.inflate = _decompressor(encoding)
+        self.size = 0
+        self.received = 0
+        self.pending = b""  # the start of what follows a member, too short to tell yet
+        self.chunks: list[bytes] = []
+
+    def _trailing(self, data: bytes) -> ApiError:
+        offset = self.received - len(data)
+        what = "another gzip member" if self.encoding == "gzip" else "part of the deflate stream"
+        return _bad_encoding(
+            400,
+            f"the body has data after the end of the compressed stream (at byte {offset} of "
+            f"the body) that is not {what}; send one compressed file",
+        )
+
+    def feed(self, chunk: bytes) -> None:
+        self.received += len(chunk)
+        data = self.pending + chunk
+        self.pending = b""
+        while data:
+            if self.inflate.eof:  # a member ended: another member, or trailing data
+                if self.encoding != "gzip":
+                    raise self._trailing(data)
+                if len(data) < len(GZIP_MAGIC) and GZIP_MAGIC.startswith(data):
+                    self.pending = data
+                    return
+                if not data.startswith(GZIP_MAGIC):
+                    raise self._trailing(data)
+                self.inflate = _decompressor(self.encoding)
+            try:
+                out = self.inflate.decompress(data, self.limit + 1 - self.size)
+            except zlib.error:
+                raise _bad_encoding(400, "the body is not valid gzip/deflate data") from None
+            if self.inflate.unconsumed_tail:
+                raise _too_large(self.limit)
+            self.size += len(out)
+            if self.size > self.limit:
+                raise _too_large(self.limit)
+            self.chunks.append(out)
+            data = self.inflate.unused_data if self.inflate.eof else b""
+
+    def finish(self) -> bytes:
+        if self.pending:
+            raise self._trailing(self.pending)
+        if not self.inflate.eof:
+            raise _bad_encoding(400, "the compressed body is truncated")
+        return b"".join(self.chunks)
+
+
 async def _read_limited(request: Request, limit: int) -> bytes:
-    """The body, decompressed if it is gzip/deflate-encoded, never holding more than ``limit``
-    bytes of it (a compression bomb stops at the limit)."""
+    """The body, decompressed if it is gzip/deflate-encoded (every gzip member), never
+    holding more than ``limit`` bytes of it (a compression bomb stops at the limit)."""
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > limit:
         raise _too_large(limit)
-    inflate = _decompressor(request)
+    encoding = _encoding(request)
+    if encoding is not None:
+        inflater = _Inflater(encoding, limit)
+        async for chunk in request.stream():
+            if chunk:
+                inflater.feed(chunk)
+        return inflater.finish()
     chunks: list[bytes] = []
     size = 0
     async for chunk in request.stream():
-        if inflate is not None and chunk:
-            try:
-                chunk = inflate.decompress(chunk, limit + 1 - size)
-            except zlib.error:
-                raise _bad_encoding(400, "the body is not valid gzip/deflate data") from None
-            if inflate.unconsumed_tail:
-                raise _too_large(limit)
         size += len(chunk)
         if size > limit:
             raise _too_large(limit)
         chunks.append(chunk)
-    if inflate is not None and not inflate.eof:
-        raise _bad_encoding(400, "the compressed body is truncated")
     raw = b"".join(chunks)
-    if inflate is None and raw.startswith(GZIP_MAGIC):
+    if raw.startswith(GZIP_MAGIC):
         raise _bad_encoding(415, "the body is gzip-compressed; send it with Content-Encoding: gzip")
     return raw
 
@@ -148,7 +209,7 @@ async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
     """(raw bytes, content type, source name) of a CSV, JSON or multipart upload."""
     media = (request.headers.get("content-type") or "").split(";")[0].strip().lower()
     if media == "multipart/form-data":
-        if _decompressor(request) is not None:
+        if _encoding(request) is not None:
             raise _bad_encoding(415, "a multipart upload cannot be Content-Encoded")
         declared = request.headers.get("content-length")
         if declared is not None and declared.isdigit() and int(declared) > limit + 64 * 1024:

@@ -114,6 +114,49 @@ CASES = {
         400,
         "truncated",
     ),
+    "gzip with trailing garbage": (
+        gzip.compress(GOOD) + b"this is trailing garbage not gzip",
+        "text/csv",
+        {"Content-Encoding": "gzip"},
+        400,
+        f"data after the end of the compressed stream (at byte {len(gzip.compress(GOOD))} of "
+        f"the body) that is not another gzip member",
+    ),
+    "gzip with trailing zero padding": (
+        gzip.compress(GOOD) + b"\0" * 512,
+        "text/csv",
+        {"Content-Encoding": "gzip"},
+        400,
+        "not another gzip member",
+    ),
+    "gzip with one trailing byte of a magic": (
+        gzip.compress(GOOD) + b"\x1f",
+        "text/csv",
+        {"Content-Encoding": "gzip"},
+        400,
+        "not another gzip member",
+    ),
+    "gzip whose second member is truncated": (
+        gzip.compress(GOOD[:1000]) + gzip.compress(GOOD[1000:])[:-30],
+        "text/csv",
+        {"Content-Encoding": "gzip"},
+        400,
+        "truncated",
+    ),
+    "deflate with trailing data": (
+        zlib.compress(GOOD) + zlib.compress(GOOD),
+        "text/csv",
+        {"Content-Encoding": "deflate"},
+        400,
+        "not part of the deflate stream",
+    ),
+    "gzip bomb in the second member": (
+        gzip.compress(GOOD) + gzip.compress(b"0" * (64 * LIMIT)),
+        "text/csv",
+        {"Content-Encoding": "gzip"},
+        413,
+        f"limit of {LIMIT} bytes",
+    ),
     "oversize": (b"0" * (LIMIT + 1), "text/csv", {}, 413, f"limit of {LIMIT} bytes"),
     "gzip bomb": (
         gzip.compress(b"0" * (64 * LIMIT)),
@@ -311,6 +354,29 @@ def test_gzip_upload_is_stored_decompressed_and_deduplicated_with_the_plain_one(
     assert again.status_code == 200 and again.json()["duplicate"] is True
     assert again.json()["session_id"] == first.json()["session_id"]
     stored = list(p for p in small.effective_storage_dir.rglob("*") if p.is_file())
+    assert [p.read_bytes() for p in stored] == [GOOD]
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 65536])
+def test_a_multi_member_gzip_upload_is_inflated_whole(
+    chunk: int, small_client: TestClient, small_db: Session, small: Settings, clinic: Clinic
+) -> None:
+    lines = GOOD.splitlines(keepends=True)
+    # three members, as `cat a.gz b.gz c.gz` (or a logger appending to a .gz) writes them
+    body = b"".join(gzip.compress(b"".join(part)) for part in (lines[:301], lines[301:450],
+                                                                 lines[450:]))
+
+    def chunks() -> Iterator[bytes]:
+        for i in range(0, len(body), chunk):
+            yield body[i : i + chunk]
+
+    r = post(small_client, clinic, chunks(), "text/csv", **{"Content-Encoding": "gzip"})
+    assert r.status_code == 202, r.text
+    detail = small_client.get(f"/api/v1/sessions/{r.json()['session_id']}",
+                              headers=clinic.clinician).json()
+    assert detail["meta"]["n_samples"] == len(lines) - 1
+    assert detail["size_bytes"] == len(GOOD)
+    stored = [p for p in small.effective_storage_dir.rglob("*") if p.is_file()]
     assert [p.read_bytes() for p in stored] == [GOOD]
 
 
