@@ -134,10 +134,30 @@ def error_response(
     )
 
 
+def _malformed_json(err: dict[str, Any], doc: Any) -> dict[str, Any]:
+    """FastAPI's ``json_invalid`` error (``loc`` ``("body", <character offset>)``, the
+    decoder's reason in ``ctx.error``) as a problem on the field ``body``: "malformed JSON at
+    character 8: Expecting value" (0-based, as Python's json module counts; with the line and
+    column when the body has more than one line)."""
+    pos = err["loc"][1]
+    reason = str((err.get("ctx") or {}).get("error") or "not valid JSON")
+    message = f"malformed JSON at character {pos}: {reason}"
+    if isinstance(doc, str) and "\n" in doc[:pos]:
+        line = doc.count("\n", 0, pos) + 1
+        column = pos - doc.rfind("\n", 0, pos)
+        message += f" (line {line}, column {column})"
+    return {"message": message, "field": "body", "source": "body", "row": None, "column": None}
+
+
 def _validation_errors(exc: RequestValidationError) -> list[dict[str, Any]]:
     out = []
     for err in exc.errors():
-        loc = [str(p) for p in err.get("loc", ())]
+        loc_raw = tuple(err.get("loc", ()))
+        if (err.get("type") == "json_invalid" and len(loc_raw) == 2 and loc_raw[0] == "body"
+                and isinstance(loc_raw[1], int)):
+            out.append(_malformed_json(err, exc.body))
+            continue
+        loc = [str(p) for p in loc_raw]
         where = loc[0] if loc else None
         path = loc[1:] if where in ("body", "query", "path", "header", "cookie", "form") else loc
         out.append(

@@ -198,3 +198,27 @@ def test_patching_a_required_field_to_null_names_that_field(
     r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={"upper_leg_m": None},
                      headers=clinic.clinician)
     assert r.status_code == 200, r.text
+
+
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [(b'{"mrn": ', "malformed JSON at character 8: Expecting value"),
+     (b'{"mrn": "a",}', "malformed JSON at character 12: Expecting property name enclosed in "
+                        "double quotes"),
+     (b"{'mrn': 'a'}", "malformed JSON at character 1: Expecting property name"),
+     (b'{"mrn": "a",\n "display_name": }', "malformed JSON at character 30: Expecting value "
+                                           "(line 2, column 18)")],
+)
+def test_a_malformed_json_body_says_where_and_why_on_the_field_body(
+    client: TestClient, db: Session, raw: bytes, message: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic J")
+    before = _count(db, Patient)
+    h = {**clinic.clinician, "Content-Type": "application/json"}
+    problem = assert_problem(client.post("/api/v1/patients", content=raw, headers=h), 422, "body")
+    assert problem["errors"][0]["message"].startswith(message), problem
+    assert problem["detail"] == f"body: {problem['errors'][0]['message']}"
+    assert _count(db, Patient) == before
+    r = client.post("/api/v1/simulate", content=b'{"stature_m": 1.7,', headers=h)
+    assert assert_problem(r, 422, "body")["errors"][0]["message"] == (
+        "malformed JSON at character 18: Expecting property name enclosed in double quotes")
