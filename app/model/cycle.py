@@ -380,6 +380,11 @@ def result_from_kernel(
         "min_swing_toe_clearance_m": float(res[K.R_MINCLEAR]) if res[K.R_MINCLEAR] < 1e8
         else None,
         "foot_flat_s": [float(x) for x in res[K.R_TFF:K.R_TFF + 2]],
+        # [left, right]; null for a strike the pass did not reach
+        "heel_height_before_strike_m": [
+            float(x) if math.isfinite(x) else None
+            for x in res[K.R_HS_HEEL_PRE:K.R_HS_HEEL_PRE + 2]
+        ],
         "vertical_force_n": {"front_or_stance": f_out[:, 0], "back_toe": f_out[:, 1]},
     }
     phase_idx = int(res[K.R_PHASE])

@@ -139,7 +139,11 @@ R_HS_SWING_RATE_PRE = 40
 R_HS_SWING_RATE_POST = 42
 R_TO_PITCH = 44
 R_TO_RATE = 46
-NRES = 48
+# height of the striking foot's heel just before the strike's map (left, right; m, < 0 below
+# the ground): the strike is timed when the laid-flat foot touches (the ankle at ankle height),
+# so the still-tilted foot's heel may be under the ground by then (docs/model.md 3)
+R_HS_HEEL_PRE = 48
+NRES = 50
 
 REASONS = {
     0: "",
@@ -1462,6 +1466,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     res[R_NREC] = nrec
                     return
                 step_side = o  # its step length is measured after the map (below)
+                pos2[0], pos2[1], vel2[0], vel2[1] = _ppv(KS, PT_O_HEEL, y)
+                res[R_HS_HEEL_PRE + o] = pos2[1]
                 # the other (stance) leg's shank pitch as its IMU would read it at this impact
                 # (angles are continuous across the impact): the inverse mode's contralateral
                 # pitch constraint (app.model.inverse)

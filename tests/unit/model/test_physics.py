@@ -129,16 +129,36 @@ def test_heel_on_ground_at_heel_strike_and_feet_on_ground_through_double_stance(
     for k, front, back in ((1, "right", "left"), (3, "left", "right")):
         rows = np.flatnonzero(phase == k)
         first = rows[0]
-        lowest = min(pts[f"heel_{front}"][first, 1], pts[f"toe_{front}"][first, 1])
-        assert abs(lowest) <= 1e-3  # the striking foot touches the ground at heel strike
+        # the striking foot is laid flat on the ground at heel strike: heel and toe down
+        assert abs(pts[f"heel_{front}"][first, 1]) <= 1e-3
+        assert abs(pts[f"toe_{front}"][first, 1]) <= 1e-3
         assert np.max(np.abs(pts[f"toe_{back}"][rows, 1])) <= 1e-3  # back toe on the ground
-        front_low = np.minimum(pts[f"heel_{front}"][rows, 1], pts[f"toe_{front}"][rows, 1])
-        assert np.max(np.abs(front_low)) <= 1e-3  # front foot on the ground
-        assert np.min(pts[f"heel_{front}"][rows, 1]) >= -1e-3
-        assert np.min(pts[f"toe_{front}"][rows, 1]) >= -1e-3
-    # single stance: the stance foot stays flat on the ground
+        # the front foot stays flat on the ground through double stance
+        assert np.max(np.abs(pts[f"heel_{front}"][rows, 1])) <= 1e-3
+        assert np.max(np.abs(pts[f"toe_{front}"][rows, 1])) <= 1e-3
+    # single stance: the stance foot stays flat on the ground, heel and toe
     for k, stance in ((0, "left"), (2, "right")):
         rows = np.flatnonzero(phase == k)
-        heel = pts[f"heel_{stance}"][rows, 1]
-        toe = pts[f"toe_{stance}"][rows, 1]
-        assert np.max(np.abs(np.minimum(heel, toe))) <= 1e-3
+        assert np.max(np.abs(pts[f"heel_{stance}"][rows, 1])) <= 1e-3
+        assert np.max(np.abs(pts[f"toe_{stance}"][rows, 1])) <= 1e-3
+
+
+def test_the_tilted_heel_before_the_strike_is_reported(pilot) -> None:
+    """The default strike lays the foot flat when the flat foot would touch (the ankle at ankle
+    height); the still-tilted foot's heel may be below the ground then, by as much as the
+    diagnostic says. With the heel rocker the strike is the heel's own contact: on the ground."""
+    from app.model.cycle import run_forward
+    from app.model.parameters import LumpedParameters, ModelOptions
+    from app.model.state import initial_state_front_leg_straight
+
+    init = initial_state_front_leg_straight(pilot, **WALKING_STATE)
+    flat = run_forward(pilot, LumpedParameters(), init, k_afo_nm_per_deg=0.0, afo_side="none",
+                       options=ModelOptions())
+    assert flat.complete
+    heel_flat = flat.diagnostics["heel_height_before_strike_m"]
+    assert all(-0.03 < h < 0.0 for h in heel_flat), heel_flat  # under the ground, < 3 cm
+    rocker = run_forward(pilot, LumpedParameters(), init, k_afo_nm_per_deg=0.0,
+                         afo_side="none", options=ModelOptions(heel_strike="heel_rocker"))
+    reached = [h for h in rocker.diagnostics["heel_height_before_strike_m"] if h is not None]
+    assert reached, rocker.reason
+    assert all(abs(h) <= 1e-6 for h in reached), reached
