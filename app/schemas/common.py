@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import re
+import unicodedata
 from typing import Annotated, Any, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, Strict, field_validator
 
 T = TypeVar("T")
 
@@ -26,6 +27,33 @@ def reject_control_characters(value: str) -> str:
             f"contains the control character U+{ord(m.group()):04X} at position {m.start()}"
         )
     return value
+
+
+def _invisible(ch: str) -> bool:
+    """A character an identifier cannot show: a format character (Unicode category Cf: zero
+    width space/joiner, byte order mark, bidi controls, soft hyphen), a line or paragraph
+    separator, or a space other than U+0020 (no-break, ideographic, ...)."""
+    category = unicodedata.category(ch)
+    return category in ("Cf", "Zl", "Zp") or (category == "Zs" and ch != " ")
+
+
+def reject_invisible_characters(value: str) -> str:
+    """An identifier (MRN, device serial): none of the characters that look like nothing or
+    like a plain space, so "MRN-001\u200b" cannot be stored beside "MRN-001" (the duplicate
+    checks compare exactly)."""
+    for i, ch in enumerate(value):
+        if _invisible(ch):
+            name = unicodedata.name(ch, "unnamed")
+            raise ValueError(
+                f"contains the invisible character U+{ord(ch):04X} ({name}) at position {i}; "
+                f"an identifier may not hold zero-width, format or non-ASCII space characters"
+            )
+    return value
+
+
+Identifier = Annotated[str, AfterValidator(reject_invisible_characters)]
+"""Text that identifies a record (and is compared exactly for duplicates): also no invisible
+characters (:func:`reject_invisible_characters`)."""
 
 
 class InputModel(BaseModel):

@@ -9,7 +9,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, field_validator
 
 from app.model.anthropometry import BODY_MASS_RANGE_KG, STATURE_RANGE_M
-from app.schemas.common import InputModel, Number, ReadModel
+from app.schemas.common import Identifier, InputModel, Number, ReadModel
 
 Sex = Literal["female", "male"]
 AfoSide = Literal["left", "right"]
@@ -27,7 +27,7 @@ Length = Annotated[Number, Field(gt=0.0, lt=1.5)]
 
 
 class PatientCreate(InputModel):
-    mrn: Annotated[str, Field(min_length=1, max_length=64)]
+    mrn: Annotated[Identifier, Field(min_length=1, max_length=64)]
     display_name: Annotated[str, Field(min_length=1, max_length=200)]
     stature_m: Stature
     mass_kg: Mass
@@ -116,7 +116,7 @@ class AfoRead(ReadModel):
 
 
 class DeviceCreate(InputModel):
-    serial: Annotated[str, Field(min_length=1, max_length=100)]
+    serial: Annotated[Identifier, Field(min_length=1, max_length=100)]
     afo_id: uuid.UUID
 
 

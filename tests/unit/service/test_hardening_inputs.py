@@ -222,3 +222,31 @@ def test_a_malformed_json_body_says_where_and_why_on_the_field_body(
     r = client.post("/api/v1/simulate", content=b'{"stature_m": 1.7,', headers=h)
     assert assert_problem(r, 422, "body")["errors"][0]["message"] == (
         "malformed JSON at character 18: Expecting property name enclosed in double quotes")
+
+
+@pytest.mark.parametrize(
+    ("text", "code"),
+    [("MRN-001\u200b", "U+200B"), ("\ufeffMRN-001", "U+FEFF"), ("MRN\u200d-001", "U+200D"),
+     ("MRN-\u2060001", "U+2060"), ("MRN-001\u202e", "U+202E"), ("MRN\u00a0001", "U+00A0"),
+     ("MRN\u2028001", "U+2028")],
+)
+def test_invisible_characters_in_identifiers_are_refused_not_a_second_record(
+    client: TestClient, db: Session, text: str, code: str
+) -> None:
+    from app.db.models import Device
+
+    clinic = make_clinic(client, db, "Clinic Z")  # MRN-001, device IMU-clinic-z
+    h = clinic.clinician
+    patients, devices = _count(db, Patient), _count(db, Device)
+    problem = assert_problem(
+        client.post("/api/v1/patients", json={**PATIENT, "mrn": text}, headers=h), 422, "mrn")
+    assert code in problem["detail"] and "invisible character" in problem["detail"]
+    serial = text.replace("MRN-001", "IMU-clinic-z").replace("MRN", "IMU-clinic-z")
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/devices",
+                    json={"serial": serial, "afo_id": clinic.afo_id}, headers=h)
+    assert code in assert_problem(r, 422, "serial")["detail"]
+    assert (_count(db, Patient), _count(db, Device)) == (patients, devices)
+    # names keep them (a zero-width non-joiner or joiner is part of some scripts' spelling)
+    r = client.post("/api/v1/patients",
+                    json={**PATIENT, "mrn": "MRN-ZW", "display_name": "Mehr\u200cdad"}, headers=h)
+    assert r.status_code == 201, r.text
