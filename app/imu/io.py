@@ -259,15 +259,29 @@ def _place(where: str, name: str) -> _Place:
     return {"column": name} if where == "column" else {"field": f"{where}.{name}"}
 
 
+MAX_COLUMN_PROBLEMS = 20
+"""Unknown or duplicate columns listed one by one; past these the rest are counted in one
+last problem, so an error answer stays the size of a few of them (a header of 20,000 unknown
+names was an 11 MB answer to a 250 kB upload)."""
+
+
 def resolve_columns(
     names: list[str], source_name: str, *, where: str = "column"
 ) -> tuple[list[str], dict[str, float]]:
-    """Map header names to canonical columns; reject unknown, duplicate and partial groups."""
+    """Map header names to canonical columns; reject unknown, duplicate and partial groups
+    (the first :data:`MAX_COLUMN_PROBLEMS` listed, the rest counted)."""
     problems: list[InputError] = []
     canonical: list[str] = []
     scales: dict[str, float] = {}
     seen: dict[str, str] = {}
     for name in names:
+        if len(name) > MAX_COLUMN_NAME:  # a CSV header was checked already; a JSON key here
+            what = "channel" if where == "channels" else "column"
+            raise InputError(
+                f"{what} name {_shown(name)} is longer than {MAX_COLUMN_NAME} characters",
+                source=source_name,
+                **_place(where, name[:MAX_COLUMN_NAME]),
+            )
         key = name.strip().lower()
         hit = ALIASES.get(key)
         loc = _place(where, name)
@@ -294,7 +308,18 @@ def resolve_columns(
         canonical.append(canon)
         scales[canon] = scale
     if problems:
-        raise InputError(problems=[p for e in problems for p in e.problems])
+        listed = [p for e in problems[:MAX_COLUMN_PROBLEMS] for p in e.problems]
+        if len(problems) > MAX_COLUMN_PROBLEMS:
+            more = len(problems) - MAX_COLUMN_PROBLEMS
+            what = {"column": "columns", "channels": "channel names"}.get(where, "column names")
+            listed.append(
+                InputError(
+                    f"and {more} more unknown or duplicate {what} (the first "
+                    f"{MAX_COLUMN_PROBLEMS} of {len(problems)} are listed)",
+                    source=source_name,
+                ).problems[0]
+            )
+        raise InputError(problems=listed)
     present = set(canonical)
     for group, members in GROUPS.items():
         have = [m for m in members if m in present]

@@ -892,3 +892,35 @@ def test_a_long_json_metadata_value_is_refused_by_the_schema():
     doc = _json_doc()
     doc["metadata"]["device_serial"] = "A" * 129
     assert rejection(json.dumps(doc), "s.json").problems[0].field == "metadata.device_serial"
+
+
+def test_unknown_columns_past_the_first_20_are_counted_not_listed():
+    from app.imu.io import MAX_COLUMN_PROBLEMS
+
+    names = [f"x{i}" for i in range(20_000)]
+    text = ",".join(names) + "\n" + ",".join("1" for _ in names) + "\n"
+    err = rejection(text)
+    assert len(err.problems) == MAX_COLUMN_PROBLEMS + 1 == 21
+    assert [p.column for p in err.problems[:3]] == ["x0", "x1", "x2"]
+    last = err.problems[-1]
+    assert last.message == (
+        "and 19980 more unknown or duplicate columns (the first 20 of 20000 are listed)")
+    assert len(str(err)) < 20 * 300 + 200
+    # the same in a JSON document's channels
+    doc = _json_doc()
+    doc["channels"].update({f"c{i}": [] for i in range(50_000)})
+    err = rejection(json.dumps(doc), "s.json")
+    assert len(err.problems) == 21 and "49980 more unknown or duplicate channel names" in (
+        err.problems[-1].message)
+    # 20 problems are all listed, with no count
+    err = rejection(",".join(names[:20]) + "\n" + ",".join("1" * 20) + "\n")
+    assert len(err.problems) == 20 and "more" not in err.problems[-1].message
+
+
+def test_a_huge_json_channel_name_is_refused_without_echoing_it():
+    doc = _json_doc()
+    doc["channels"]["z" * 1_000_000] = [1, 2]
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert p.field == "channels." + "z" * 64
+    assert "(1000000 characters) is longer than 64 characters" in p.message
+    assert len(p.message) < 200
