@@ -149,6 +149,15 @@ def _malformed_json(err: dict[str, Any], doc: Any) -> dict[str, Any]:
     return {"message": message, "field": "body", "source": "body", "row": None, "column": None}
 
 
+def _unparsed_body(exc: RequestValidationError) -> bool:
+    """Whether a JSON route was sent a body it did not parse as JSON (its Content-Type is not
+    JSON): the body's model was handed the raw bytes."""
+    return any(
+        tuple(err.get("loc", ())) == ("body",) and isinstance(err.get("input"), bytes | bytearray)
+        for err in exc.errors()
+    )
+
+
 def _validation_errors(exc: RequestValidationError) -> list[dict[str, Any]]:
     out = []
     for err in exc.errors():
@@ -197,6 +206,18 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        if _unparsed_body(exc):
+            # FastAPI parses a body as JSON only when it is sent as JSON; any other (or no)
+            # Content-Type leaves the route's model the raw bytes
+            media = (request.headers.get("content-type") or "").split(";")[0].strip()
+            detail = (f"Content-Type {media or '(none)'!r} is not accepted; send the body as "
+                      f"application/json")
+            return error_response(
+                request,
+                status=415,
+                detail=detail,
+                errors=[{"message": "unsupported media type", "field": "Content-Type"}],
+            )
         errors = _validation_errors(exc)
         detail = "; ".join(f"{e['field']}: {e['message']}" for e in errors) or "invalid request"
         return error_response(

@@ -250,3 +250,30 @@ def test_invisible_characters_in_identifiers_are_refused_not_a_second_record(
     r = client.post("/api/v1/patients",
                     json={**PATIENT, "mrn": "MRN-ZW", "display_name": "Mehr\u200cdad"}, headers=h)
     assert r.status_code == 201, r.text
+
+
+@pytest.mark.parametrize(
+    "content_type", [None, "text/plain", "application/x-www-form-urlencoded", "text/csv"]
+)
+def test_a_json_route_sent_another_content_type_is_a_415(
+    client: TestClient, db: Session, content_type: str | None
+) -> None:
+    clinic = make_clinic(client, db, "Clinic T")
+    h = dict(clinic.clinician)
+    if content_type is not None:
+        h["Content-Type"] = content_type
+    before = _count(db, Patient)
+    raw = json.dumps({**PATIENT, "mrn": "MRN-T"}).encode()
+    problem = assert_problem(client.post("/api/v1/patients", content=raw, headers=h), 415,
+                             "Content-Type")
+    assert f"Content-Type {content_type or '(none)'!r} is not accepted" in problem["detail"]
+    assert "application/json" in problem["detail"]
+    assert _count(db, Patient) == before
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", content=b'{"mass_kg": 70}',
+                     headers=h)
+    assert_problem(r, 415, "Content-Type")
+    # no body at all is still a missing body (422), and JSON with parameters is JSON
+    assert_problem(client.post("/api/v1/patients", content=b"", headers=h), 422, "body")
+    r = client.post("/api/v1/patients", content=raw,
+                    headers={**clinic.clinician, "Content-Type": "application/json; charset=utf-8"})
+    assert r.status_code == 201, r.text
