@@ -15,6 +15,7 @@ import json
 import math
 import re
 import sys
+import unicodedata
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from functools import cache
@@ -351,11 +352,55 @@ def resolve_columns(
 MAX_COLUMN_NAME = 64
 """Longest header cell; every accepted name (docs/session-format.md) is far shorter."""
 
-_META_LINE = re.compile(r"^#\s*([A-Za-z_][A-Za-z0-9_]*)\s*[:=]\s*(.*?)\s*$")
+_META_LINE = re.compile(r"^#[ \t]*([A-Za-z_][A-Za-z0-9_]*)[ \t]*[:=][ \t]*(.*?)[ \t]*$")
 
-# Line boundaries of str.splitlines (the preamble is split like the whole file was before).
-_BREAKS = r"\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"
-_LINE = re.compile(rf"([^{_BREAKS}]*)(\r\n|[{_BREAKS}]|$)")
+# A line ends at LF, CRLF or CR only, as in pyarrow's reader (the fast path) and RFC 4180 -
+# not also at VT, FF, FS, GS, RS, NEL, U+2028 or U+2029 like str.splitlines - so a row is the
+# file's line number as any editor counts it (docs/session-format.md).
+_LINE = re.compile(r"([^\r\n]*)(\r\n|\r|\n|$)")
+_LINE_END = re.compile(r"\r\n|\r|\n")
+_BLANKS = " \t"
+"""What a blank line (or the space around a cell or a metadata value) may hold."""
+_ASCII_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
+"""ASCII control characters other than tab and the line ends."""
+_INVISIBLE = frozenset({"Cc", "Cf", "Zl", "Zp", "Zs"})
+"""Unicode categories of the characters a header cell or data row may not hold (beyond ASCII):
+controls (C1, NEL), format characters (U+200B, U+FEFF, bidi marks), line and paragraph
+separators and non-ASCII spaces (U+00A0, U+3000): numpy would strip or skip them silently."""
+_CONTROL_NAMES = {
+    0x00: "NUL",
+    0x0B: "VERTICAL TAB",
+    0x0C: "FORM FEED",
+    0x1A: "SUBSTITUTE",
+    0x1B: "ESCAPE",
+    0x1C: "FILE SEPARATOR",
+    0x1D: "GROUP SEPARATOR",
+    0x1E: "RECORD SEPARATOR",
+    0x1F: "UNIT SEPARATOR",
+    0x7F: "DELETE",
+    0x85: "NEXT LINE",
+}
+
+
+def _first_invisible(text: str) -> int | None:
+    """Index of the first control, format, separator or non-ASCII space character in ``text``
+    (tab and the ASCII space are allowed), or None."""
+    m = _ASCII_CONTROL.search(text)
+    end = m.start() if m else len(text)
+    if not text.isascii():
+        for k in range(end):
+            ch = text[k]
+            if ch > "\x7f" and unicodedata.category(ch) in _INVISIBLE:
+                return k
+    return m.start() if m else None
+
+
+def _describe_char(ch: str) -> str:
+    """``control character U+000C (FORM FEED)``, ``invisible character U+200B (ZERO WIDTH
+    SPACE)``."""
+    kind = "control character" if unicodedata.category(ch) == "Cc" else "invisible character"
+    name = _CONTROL_NAMES.get(ord(ch)) or unicodedata.name(ch, "")
+    return f"{kind} U+{ord(ch):04X}" + (f" ({name})" if name else "")
 
 
 def _preamble(text: str) -> tuple[list[str], int]:
@@ -369,7 +414,7 @@ def _preamble(text: str) -> tuple[list[str], int]:
         assert m is not None
         lines.append(m.group(1))
         pos = m.end()
-        stripped = m.group(1).strip()
+        stripped = m.group(1).strip(_BLANKS)
         if stripped and not stripped.startswith("#"):
             break
     return lines, pos
@@ -380,7 +425,7 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
     metadata: dict[str, Any] = {}
     header_index = None
     for i, line in enumerate(head):
-        stripped = line.strip()
+        stripped = line.strip(_BLANKS)
         if not stripped:
             continue
         if stripped.startswith("#"):
@@ -406,11 +451,18 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
             f"the header row could not be read ({exc}); column names are at most "
             f"{MAX_COLUMN_NAME} characters", source=source_name, row=header_index + 1,
         ) from None
-    for name in header:
+    for j, name in enumerate(header):
         if len(name) > MAX_COLUMN_NAME:
             raise InputError(
                 f"column name {_shown(name)} is longer than {MAX_COLUMN_NAME} characters",
                 source=source_name, row=header_index + 1, column=name[:MAX_COLUMN_NAME],
+            )
+        at = _first_invisible(name)
+        if at is not None:
+            raise InputError(
+                f"column name {_shown(name)} at header column {j + 1} holds a "
+                f"{_describe_char(name[at])}",
+                source=source_name, row=header_index + 1, column=name,
             )
     canonical, scales = resolve_columns(header, source_name)
     first_row = header_index + 2  # 1-based line number of the first data row
@@ -509,14 +561,27 @@ def _general_numeric_block(
 ) -> np.ndarray:
     """The data rows read line by line (any text the fast path does not take); raises the
     :class:`InputError` naming the first bad row or cell."""
-    body = body_text.splitlines()
-    while body and not body[-1].strip():
+    body = _LINE_END.split(body_text)
+    while body and not body[-1].strip(_BLANKS):
         body.pop()
     if not body:
         raise InputError("no data rows after the header", source=source_name, row=first_row)
+    # numpy skips or strips FF, VT, the information separators, U+2028, U+00A0, ... around a
+    # number: the rows are checked for them first (and once, when there are none)
+    invisible = _ASCII_CONTROL.search(body_text) is not None or not body_text.isascii()
     for j, line in enumerate(body):
-        if not line.strip():
+        if not line.strip(_BLANKS):
             raise InputError("empty row inside the data", source=source_name, row=first_row + j)
+        at = _first_invisible(line) if invisible else None
+        if at is not None:
+            k = line.count(delimiter, 0, at)
+            raise InputError(
+                f"{_describe_char(line[at])} in a data row (only LF, CRLF or CR end a line, "
+                "and a cell holds a plain number)",
+                source=source_name,
+                row=first_row + j,
+                column=header[k] if k < len(header) else None,
+            )
     try:
         data = np.loadtxt(
             body, delimiter=delimiter, dtype=float, ndmin=2, comments=None, encoding=None
@@ -836,7 +901,7 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
     rate = number("sample_rate_hz", 1.0, 10000.0)
     number("acc_range_m_s2", 1.0, PHYSICAL_LIMITS["acc"])
     number("gyr_range_deg_s", 10.0, PHYSICAL_LIMITS["gyr"])
-    placement = str(meta.get("placement", "afo_calf")).strip()
+    placement = str(meta.get("placement", "afo_calf")).strip(_BLANKS)
     if placement not in PLACEMENTS:
         raise InputError(
             f"placement {placement!r} is not supported; the IMU must be on the AFO calf "
@@ -846,21 +911,21 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
         )
     side = meta.get("side")
     if side is not None:
-        side = str(side).strip().lower()
+        side = str(side).strip(_BLANKS).lower()
         if side not in SIDES:
             raise InputError(
                 f"side must be left or right, not {side!r}", source=source_name, field="side"
             )
     start = meta.get("start_time")
     if start is not None:
-        check_start_time(str(start).strip(), source_name)
+        check_start_time(str(start).strip(_BLANKS), source_name)
     return SessionMetadata(
         device_serial=None if meta.get("device_serial") is None else str(meta["device_serial"]),
         sample_rate_hz=rate,
         placement=placement,
         side=side,
         firmware=None if meta.get("firmware") is None else str(meta["firmware"]),
-        start_time=None if start is None else str(start).strip(),
+        start_time=None if start is None else str(start).strip(_BLANKS),
     )
 
 

@@ -735,15 +735,81 @@ def test_fast_and_general_paths_agree_on_corrupted_numeric_cells(edits, newline)
     assert_same_outcome((newline.join(lines) + newline).encode())
 
 
+def file_lines(text: str) -> list[str]:
+    """``text``'s lines as a session file's: ended by LF, CRLF or CR only."""
+    import re
+
+    lines = re.split(r"\r\n|\r|\n", text)
+    return lines[:-1] if lines[-1] == "" else lines
+
+
 @FUZZ
 @given(st.text(alphabet="a# \t\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029", max_size=40))
-def test_the_preamble_is_split_into_lines_like_splitlines(text):
+def test_the_preamble_is_split_into_lines_at_lf_crlf_and_cr_only(text):
     from app.imu.io import _preamble
 
     head, body_at = _preamble(text)
-    lines = text.splitlines()
+    lines = file_lines(text)
     assert head == lines[: len(head)]
-    assert text[body_at:].splitlines() == lines[len(head) :]
+    assert file_lines(text[body_at:]) == lines[len(head) :]
+
+
+def replace_line(text: str, line_no: int, new: str) -> str:
+    """:func:`replace_row` splitting at line feeds only."""
+    lines = text.split("\n")
+    lines[line_no - 1] = new
+    return "\n".join(lines)
+
+
+# The characters str.splitlines also breaks at, and others numpy would strip from a number.
+NOT_LINE_ENDS = ["\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x85", "\u2028", "\u2029"]
+
+
+@pytest.mark.parametrize("ch", NOT_LINE_ENDS)
+def test_only_lf_crlf_and_cr_end_a_line_so_rows_are_line_numbers(ch):
+    # in a comment or a metadata value before the header: text, the header and rows unmoved
+    text = simple_csv(extra_meta=f"# operator: J{ch}Doe\n# firmware: 1.2{ch}beta")
+    session = load(text)
+    assert session.n_samples == 600 and session.metadata.firmware == f"1.2{ch}beta"
+    p = rejection(replace_line(text, 12, "0.0800,0.1,0,9.81,abc,0,0")).problems[0]
+    assert (p.row, p.column, p.message) == (12, "gyr_x_deg_s", "not a number: 'abc'")
+
+
+@pytest.mark.parametrize("ch", [*NOT_LINE_ENDS, "\x00", "\x1a", "\x7f", "\u200b", "\ufeff",
+                                "\u00a0", "\u3000"])
+@pytest.mark.parametrize("at", ["end", "start", "middle"])
+def test_a_control_or_invisible_character_in_a_data_row_is_refused_by_row_and_column(ch, at):
+    # HEADER is line 2 (after the rate line); line 8 is the sixth data row
+    line = simple_csv().splitlines()[7]
+    cells = line.split(",")
+    if at == "end":  # after the last cell (a form feed ending the line)
+        edited, column = line + ch, "gyr_z_deg_s"
+    elif at == "start":
+        edited, column = ch + line, "t_s"
+    else:
+        cells[4] = cells[4] + ch
+        edited, column = ",".join(cells), "gyr_x_deg_s"
+    text = replace_row(simple_csv(), 8, edited)
+    p = rejection(text).problems[0]
+    assert (p.row, p.column) == (8, column)
+    assert f"U+{ord(ch):04X}" in p.message and "in a data row" in p.message
+    assert_same_outcome(text.encode())
+
+
+def test_a_form_feed_ending_a_data_line_is_named_not_an_empty_row():
+    text = replace_row(simple_csv(), 8, simple_csv().splitlines()[7] + "\x0c")
+    p = rejection(text).problems[0]
+    assert (p.row, p.column) == (8, "gyr_z_deg_s")
+    assert p.message.startswith("control character U+000C (FORM FEED) in a data row")
+
+
+def test_a_control_character_in_a_header_name_is_refused_by_row_and_column():
+    p = rejection(simple_csv().replace(HEADER, HEADER + "\x00")).problems[0]
+    assert (p.row, p.column) == (2, "gyr_z_deg_s\x00")
+    assert "at header column 7 holds a control character U+0000 (NUL)" in p.message
+    p = rejection(simple_csv().replace("acc_y_m_s2", "acc_y\u200b_m_s2")).problems[0]
+    assert (p.row, p.column) == (2, "acc_y\u200b_m_s2")
+    assert "invisible character U+200B (ZERO WIDTH SPACE)" in p.message
 
 
 @pytest.mark.parametrize("form", ["channels", "rows"])
