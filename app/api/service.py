@@ -11,8 +11,8 @@ import logging
 import secrets
 import uuid
 from dataclasses import dataclass, replace
-from datetime import UTC, datetime, timedelta
-from typing import Any
+from datetime import datetime, timedelta
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy.exc
 from sqlalchemy.orm import Session
@@ -55,6 +55,9 @@ from app.security.principal import CLIENT_SCOPES, Principal
 from app.security.tokens import TokenClaims, issue_token
 from app.settings import Settings
 from app.storage import Storage, session_key
+
+if TYPE_CHECKING:
+    from app.imu.session import SessionMetadata  # the science side, imported lazily
 
 log = logging.getLogger("afogait.api")
 
@@ -441,16 +444,11 @@ class UploadOutcome:
     duplicate: bool
 
 
-def _parse_recorded_at(value: str | None) -> datetime | None:
-    if not value:
-        return None
-    try:
-        parsed = datetime.fromisoformat(value.replace("Z", "+00:00"))
-        # in UTC here, not first when the row is written (app.imu.io refuses a start_time
-        # outside UTC's years; this keeps the row writable whatever the parser let through)
-        return parsed.astimezone(UTC) if parsed.tzinfo is not None else None
-    except (ValueError, OverflowError):
-        return None
+def _parse_recorded_at(metadata: SessionMetadata) -> datetime | None:
+    """The session's ``recorded_at``: the file's ``start_time`` in UTC as ``app.imu.io`` read
+    it (a value without an offset is UTC; one it cannot read, or that is implausible, is
+    refused there with a 422 naming ``start_time``), or None without a start_time."""
+    return metadata.start_time_utc
 
 
 def _existing_outcome(
@@ -574,7 +572,7 @@ def accept_upload(
         storage_key=key,
         idempotency_key=idempotency_key,
         meta=meta,
-        recorded_at=_parse_recorded_at(imu.metadata.start_time),
+        recorded_at=_parse_recorded_at(imu.metadata),
     )
     # the rows are written (flushed) before the file is stored, and a file this upload stored
     # is removed again when its rows are not committed: no file without its session

@@ -16,8 +16,9 @@ import math
 import re
 import sys
 import unicodedata
+from collections.abc import Mapping
 from dataclasses import dataclass
-from datetime import UTC, datetime, timedelta
+from datetime import UTC, date, datetime, timedelta
 from functools import cache
 from importlib import resources
 from typing import Any, TypedDict
@@ -850,15 +851,36 @@ MAX_START_TIME_AHEAD = timedelta(days=1)
 little ahead, a time zone given wrongly); later is refused."""
 
 
-def check_start_time(text: str, source_name: str, *, now: datetime | None = None) -> datetime:
-    """The metadata ``start_time`` in UTC (a time without an offset read as UTC), or an
-    :class:`InputError` on field ``start_time`` when it is not an ISO 8601 date-time, cannot be
-    expressed in UTC (e.g. 9999-12-31T23:00:00-05:00) or is not a plausible recording time:
-    before :data:`EARLIEST_START_TIME` or more than :data:`MAX_START_TIME_AHEAD` after ``now``
-    (default the current time)."""
-    def refuse(why: str) -> InputError:
-        return InputError(f"start_time {text!r} {why}", source=source_name, field="start_time")
+def check_start_time(
+    text: str,
+    source_name: str,
+    *,
+    now: datetime | None = None,
+    place: Mapping[str, Any] | None = None,
+) -> datetime:
+    """The metadata ``start_time`` in UTC, or an :class:`InputError` naming it (``place``: the
+    location of the value, default field ``start_time``).
 
+    A date-time without an offset is UTC, as everywhere in the API (the FHIR ``date`` search
+    reads such a value as UTC too). Refused: not an ISO 8601 date-time, a date without a time
+    of day (``2026-03-01``: no recording time to store), a time that cannot be expressed in UTC
+    (e.g. 9999-12-31T23:00:00-05:00) and one that is not a plausible recording time: before
+    :data:`EARLIEST_START_TIME` or more than :data:`MAX_START_TIME_AHEAD` after ``now``
+    (default the current time)."""
+    where = dict(place or {"field": "start_time"})
+
+    def refuse(why: str) -> InputError:
+        return InputError(f"start_time {text!r} {why}", source=source_name, **where)
+
+    try:
+        date.fromisoformat(text)
+    except ValueError:
+        pass  # not a date alone
+    else:
+        raise refuse(
+            "is a date without a time of day; give the date-time the recording started, "
+            "with its UTC offset (e.g. 2026-03-01T10:00:00+01:00 or 2026-03-01T09:00:00Z)"
+        )
     try:
         parsed = datetime.fromisoformat(text)
     except ValueError:
@@ -917,8 +939,7 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
                 f"side must be left or right, not {side!r}", source=source_name, field="side"
             )
     start = meta.get("start_time")
-    if start is not None:
-        check_start_time(str(start).strip(_BLANKS), source_name)
+    start_utc = None if start is None else check_start_time(str(start).strip(_BLANKS), source_name)
     return SessionMetadata(
         device_serial=None if meta.get("device_serial") is None else str(meta["device_serial"]),
         sample_rate_hz=rate,
@@ -926,6 +947,7 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
         side=side,
         firmware=None if meta.get("firmware") is None else str(meta["firmware"]),
         start_time=None if start is None else str(start).strip(_BLANKS),
+        start_time_utc=start_utc,
     )
 
 

@@ -7,6 +7,7 @@ subject's left; the pitch axis). Units: seconds, m/s^2, deg/s, micro-tesla, degr
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from datetime import datetime
 
 import numpy as np
 
@@ -24,6 +25,10 @@ class SessionMetadata:
     side: str | None = None
     firmware: str | None = None
     start_time: str | None = None
+    """As the file gives it (trimmed of spaces and tabs)."""
+    start_time_utc: datetime | None = None
+    """``start_time`` read as an instant in UTC (a value without an offset is UTC); set by
+    ``app.imu.io`` whenever ``start_time`` is."""
 
     def to_dict(self) -> dict:
         return {

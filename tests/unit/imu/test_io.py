@@ -263,6 +263,7 @@ def test_gyro_declared_rad_s_holding_deg_s_is_rejected():
         ("# placement: wrist", "placement", "not supported"),
         ("# side: middle", "side", "left or right"),
         ("# start_time: yesterday", "start_time", "ISO 8601"),
+        ("# start_time: 2026-03-01", "start_time", "is a date without a time of day"),
         ("# sample_rate_hz: fast", "sample_rate_hz", "not a number"),
     ],
 )
@@ -301,6 +302,12 @@ def test_start_time_plausibility_window():
     assert earliest == datetime(1990, 1, 1, tzinfo=UTC)
     assert check_start_time("2026-03-02T07:00:00-05:00", "f", now=now) == now + timedelta(days=1)
     assert check_start_time("2026-03-01T10:00:00", "f", now=now).tzinfo is UTC  # read as UTC
+    # and kept so: the session's recording time, beside the text as given
+    meta = load(simple_csv(extra_meta="# start_time: 2026-03-01T10:00:00 ")).metadata
+    assert meta.start_time == "2026-03-01T10:00:00"
+    assert meta.start_time_utc == datetime(2026, 3, 1, 10, tzinfo=UTC)
+    meta = load(simple_csv(extra_meta="# start_time: 2026-03-01T10:00:00-05:00")).metadata
+    assert meta.start_time_utc == datetime(2026, 3, 1, 15, tzinfo=UTC)
     with pytest.raises(InputError, match="plausible"):
         check_start_time("2026-03-02T12:00:01Z", "f", now=now)
     # a recording that started just now loads

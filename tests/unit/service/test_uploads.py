@@ -216,3 +216,50 @@ def test_an_upload_for_an_afo_outside_the_models_range_is_refused_and_nothing_st
     assert body["errors"][0]["field"] == "stiffness_nm_per_deg"
     assert db.scalars(sa.select(GaitSession)).all() == []
     assert stored_files(settings) == before
+
+
+@pytest.mark.parametrize(
+    ("start_time", "recorded_at"),
+    [
+        ("2026-03-01T10:00:00", "2026-03-01T10:00:00Z"),  # no offset: UTC (was: dropped)
+        ("2026-03-01T10:00", "2026-03-01T10:00:00Z"),
+        ("2026-03-01T11:00:00+01:00", "2026-03-01T10:00:00Z"),
+        ("2026-03-01T10:00:00Z", "2026-03-01T10:00:00Z"),
+    ],
+)
+@pytest.mark.parametrize("form", ["csv", "json"])
+def test_a_start_time_is_stored_as_recorded_at_in_utc_with_or_without_an_offset(
+    client: TestClient, db: Session, start_time: str, recorded_at: str, form: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    raw = f"# start_time: {start_time}\n".encode() + imu_csv()
+    content_type = "text/csv"
+    if form == "json":
+        rows = [[float(x) for x in line.split(",")] for line in imu_csv().decode().split()[1:]]
+        raw = json.dumps({
+            "format": "afogait-imu-session", "version": 1,
+            "metadata": {"sample_rate_hz": 100, "placement": "afo_calf", "start_time": start_time},
+            "columns": imu_csv().decode().split()[0].split(","), "rows": rows,
+        }).encode()
+        content_type = "application/json"
+    r = client.post(URL, content=raw, headers={**clinic.device, "Content-Type": content_type})
+    assert r.status_code == 202, r.text
+    sid = r.json()["session_id"]
+    detail = client.get(f"/api/v1/sessions/{sid}", headers=clinic.clinician).json()
+    assert detail["recorded_at"] == recorded_at
+    assert detail["meta"]["device"]["start_time"] == start_time  # the text as given, kept
+
+
+@pytest.mark.parametrize("start_time", ["2026-03-01", "20260301", "2026-W09-7"])
+def test_a_start_time_without_a_time_of_day_is_refused_naming_it(
+    client: TestClient, db: Session, settings: Settings, start_time: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    raw = f"# start_time: {start_time}\n".encode() + imu_csv()
+    r = client.post(URL, content=raw, headers={**clinic.device, "Content-Type": "text/csv"})
+    assert r.status_code == 422, r.text
+    problem = r.json()["errors"][0]
+    assert problem["field"] == "start_time"
+    assert "is a date without a time of day" in problem["message"]
+    assert db.scalar(sa.select(sa.func.count()).select_from(GaitSession)) == 0
+    assert stored_files(settings) == []
