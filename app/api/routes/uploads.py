@@ -12,6 +12,8 @@ import threading
 import uuid
 import zlib
 from concurrent.futures import ThreadPoolExecutor
+from email.message import Message
+from email.utils import collapse_rfc2231_value
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Request
@@ -44,7 +46,6 @@ _warm_up_csv_reader()  # compiled (or loaded from numba's cache) at start, not o
 router = APIRouter(prefix="/api/v1", tags=["devices"])
 
 ACCEPTED_TYPES = ("text/csv", "application/json")
-_FILENAME = re.compile(r'filename\*?=(?:UTF-8\'\')?"?([^";]+)"?', re.IGNORECASE)
 _KEY = re.compile(r"^[\x21-\x7e]{1,200}$")
 
 
@@ -194,6 +195,29 @@ async def _read_limited(request: Request, limit: int) -> bytes:
     return raw
 
 
+def _disposition_filename(header: str | None) -> str | None:
+    """The file name a ``Content-Disposition`` header gives (RFC 6266), or None.
+
+    Parsed by the standard library's MIME header parser (quoting, ``\\"`` escapes, RFC 2231
+    continuations); ``filename*`` (RFC 8187: ``UTF-8''na%C3%AFve%20walk.csv``) is preferred
+    over ``filename``, as RFC 6266 section 4.3 asks. The server hands the header's bytes over as
+    Latin-1; when they are UTF-8 (a client that sends ``filename="naïve.csv"`` raw) they are
+    read as UTF-8, otherwise as Latin-1."""
+    if not header:
+        return None
+    with contextlib.suppress(UnicodeError):
+        header = header.encode("latin-1").decode("utf-8")
+    message = Message()
+    message["Content-Disposition"] = header
+    params = message.get_params(header="content-disposition") or []
+    names = [value for key, value in params[1:] if key.lower() == "filename"]
+    # a filename* parameter comes back as (charset, language, percent-decoded text)
+    for value in names:
+        if isinstance(value, tuple) and (name := collapse_rfc2231_value(value)):
+            return name
+    return next((value for value in names if isinstance(value, str) and value), None)
+
+
 def _safe_name(name: str | None, default: str) -> str:
     """The file's base name as the client gave it, without folders and without control
     characters (they would be stored and echoed in messages, reports and CSV exports), at most
@@ -245,9 +269,9 @@ async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
             errors=[{"message": "unsupported media type", "field": "Content-Type"}],
         )
     raw = await _read_limited(request, limit)
-    match = _FILENAME.search(request.headers.get("content-disposition") or "")
+    given = _disposition_filename(request.headers.get("content-disposition"))
     default = "session.json" if media == "application/json" else "session.csv"
-    return raw, media, _safe_name(match.group(1) if match else None, default)
+    return raw, media, _safe_name(given, default)
 
 
 @router.post(

@@ -263,3 +263,35 @@ def test_a_start_time_without_a_time_of_day_is_refused_naming_it(
     assert "is a date without a time of day" in problem["message"]
     assert db.scalar(sa.select(sa.func.count()).select_from(GaitSession)) == 0
     assert stored_files(settings) == []
+
+
+@pytest.mark.parametrize(
+    ("disposition", "stored"),
+    [
+        (b"attachment; filename*=UTF-8''na%C3%AFve%20walk.csv", "na\u00efve walk.csv"),
+        ('attachment; filename="na\u00efve.csv"'.encode(), "na\u00efve.csv"),  # raw UTF-8
+        ('attachment; filename="na\u00efve.csv"'.encode("latin-1"), "na\u00efve.csv"),
+        (b"attachment; filename=\"walk.csv\"; filename*=UTF-8''w%C3%A4lk.csv", "w\u00e4lk.csv"),
+        (b"attachment; filename*=UTF-8''w%C3%A4lk.csv; filename=\"walk.csv\"", "w\u00e4lk.csv"),
+        (b"attachment; filename*=ISO-8859-1''w%E4lk.csv", "w\u00e4lk.csv"),
+        (b"attachment; filename*=UTF-8''..%2Fup%2Fwa%07lk.csv", "walk.csv"),
+        (b'attachment; filename="C:\\\\up\\\\a \\"b\\".csv"', 'a "b".csv'),
+        (b"attachment; filename=walk;x.csv", "walk"),
+        (b'attachment; filename="walk;x.csv"', "walk;x.csv"),
+        (b"attachment", "session.csv"),
+        (b'attachment; filename=""', "session.csv"),
+    ],
+)
+def test_the_content_disposition_file_name_is_decoded_and_kept_without_folders(
+    client: TestClient, db: Session, disposition: bytes, stored: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic A")
+    headers = [
+        (b"Authorization", clinic.device["Authorization"].encode()),
+        (b"Content-Type", b"text/csv"),
+        (b"Content-Disposition", disposition),
+    ]
+    r = client.post(URL, content=imu_csv(), headers=headers)
+    assert r.status_code == 202, r.text
+    detail = client.get(f"/api/v1/sessions/{r.json()['session_id']}", headers=clinic.clinician)
+    assert detail.json()["source_name"] == stored
