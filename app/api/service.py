@@ -549,7 +549,7 @@ def accept_upload(
             f"the session was recorded on the {imu.metadata.side} side (metadata 'side'), but "
             f"the patient's AFO is on the {patient.afo_side} side",
             source=source_name,
-            field="side",
+            **imu.metadata.place("side"),
         )
     key = session_key(organisation_id=device.organisation_id, sha256=sha256)
     meta = {

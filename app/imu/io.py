@@ -27,7 +27,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
-from app.errors import InputError
+from app.errors import InputError, Problem
 from app.imu.csv_numeric import parse_fixed_point
 from app.imu.session import PLACEMENTS, SIDES, ImuSession, SessionMetadata
 
@@ -187,6 +187,11 @@ class _Table:
     scales: dict[str, float]
     row_of: Any  # callable: sample index -> reported row number
     metadata: dict[str, Any]
+    metadata_place: Any  # callable: metadata key -> its location (InputError keywords)
+    cell: Any
+    """callable: (canonical column, sample index) -> the value as the file writes it (CSV: the
+    cell's text), or None when only its parsed number is known (a JSON number that does not
+    fit a double). Called on the error path only."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -276,7 +281,7 @@ def resolve_columns(
     canonical: list[str] = []
     scales: dict[str, float] = {}
     seen: dict[str, str] = {}
-    for name in names:
+    for i, name in enumerate(names):
         if len(name) > MAX_COLUMN_NAME:  # a CSV header was checked already; a JSON key here
             what = "channel" if where == "channels" else "column"
             raise InputError(
@@ -285,6 +290,12 @@ def resolve_columns(
                 **_place(where, name[:MAX_COLUMN_NAME]),
             )
         key = name.strip().lower()
+        if not key:  # a CSV header's empty cell is refused with its row before this
+            what = "channel" if where == "channels" else "column"
+            at = f"{where}[{i}]" if where == "columns" else where
+            problems.append(InputError(f"empty {what} name", source=source_name, field=at))
+            canonical.append("")
+            continue
         hit = ALIASES.get(key)
         loc = _place(where, name)
         if hit is None:
@@ -424,6 +435,7 @@ def _preamble(text: str) -> tuple[list[str], int]:
 def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
     head, body_at = _preamble(text)
     metadata: dict[str, Any] = {}
+    metadata_rows: dict[str, int] = {}
     header_index = None
     for i, line in enumerate(head):
         stripped = line.strip(_BLANKS)
@@ -438,6 +450,7 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
                         f"metadata {key!r} given twice", source=source_name, row=i + 1, field=key
                     )
                 metadata[key] = m.group(2)
+                metadata_rows[key] = i + 1
             continue
         header_index = i
         break
@@ -465,6 +478,12 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
                 f"{_describe_char(name[at])}",
                 source=source_name, row=header_index + 1, column=name,
             )
+        if not name.strip(_BLANKS):  # e.g. a delimiter ending the header line
+            raise InputError(
+                f"empty column name at header column {j + 1}"
+                + (" (the header line ends in a delimiter)" if j == len(header) - 1 else ""),
+                source=source_name, row=header_index + 1,
+            )
     canonical, scales = resolve_columns(header, source_name)
     first_row = header_index + 2  # 1-based line number of the first data row
 
@@ -477,16 +496,40 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
         data = _general_numeric_block(text[body_at:], header, delimiter, first_row, source_name)
         values = [data[:, k] for k in range(data.shape[1])]
     # x * 1.0 == x bit for bit, so canonical columns are used as they are (no copy)
-    columns = {
-        c: v if scales[c] == 1.0 else v * scales[c] for v, c in zip(values, canonical, strict=True)
-    }
+    columns = {c: _converted(v, scales[c]) for v, c in zip(values, canonical, strict=True)}
+
+    def cell(canon: str, k: int) -> str | None:
+        pos = body_at  # data row k is line k after the header (no blank line comes before it)
+        for _ in range(k):
+            m = _LINE.match(text, pos)
+            assert m is not None
+            pos = m.end()
+        m = _LINE.match(text, pos)
+        assert m is not None
+        cells = m.group(1).split(delimiter)
+        j = canonical.index(canon)
+        return cells[j] if j < len(cells) else None
+
     return _Table(
         columns=columns,
         source_columns=dict(zip(canonical, header, strict=True)),
         scales=scales,
         row_of=lambda k: first_row + int(k),
         metadata=metadata,
+        metadata_place=lambda key: (
+            {"field": key, "row": metadata_rows[key]} if key in metadata_rows else {"field": key}
+        ),
+        cell=cell,
     )
+
+
+def _converted(values: np.ndarray, scale: float) -> np.ndarray:
+    """``values`` in canonical units; one that overflows (1e308 g) becomes infinite and is
+    named by :func:`_validate` as out of range."""
+    if scale == 1.0:
+        return values
+    with np.errstate(over="ignore"):
+        return values * scale
 
 
 _FAST_BYTES = b"0123456789.+-\r\n"
@@ -719,13 +762,22 @@ def _parse_json(text: str, source_name: str) -> _Table:
         raise InputError("the JSON document must be an object", source=source_name)
     has_channels = "channels" in doc
     has_rows = "columns" in doc or "rows" in doc
-    if has_channels == has_rows:
+    if has_channels and has_rows:
         raise InputError(
-            "give the samples either as 'channels' or as 'columns' + 'rows'"
-            + (", not both" if has_channels else ""),
+            "give the samples either as 'channels' or as 'columns' + 'rows', not both",
             source=source_name,
             field="channels",
         )
+    if not has_channels:
+        missing = next((k for k in ("columns", "rows") if k not in doc), None)
+        if missing is not None or not has_rows:
+            field = "channels" if not has_rows else missing
+            raise InputError(
+                f"missing required field {field!r}: give the samples either as 'channels' or "
+                "as 'columns' + 'rows'",
+                source=source_name,
+                field=field,
+            )
     # Structure is checked by the schema with the (large) sample arrays emptied; the numbers
     # themselves are checked with numpy below, which is faster and names the sample index.
     shallow = dict(doc)
@@ -740,16 +792,13 @@ def _parse_json(text: str, source_name: str) -> _Table:
     validator = jsonschema.Draft202012Validator(session_schema())
     errors = sorted(validator.iter_errors(shallow), key=lambda e: list(e.absolute_path))
     if errors:
-        raise InputError(
-            problems=[
-                InputError(
-                    e.message,
-                    source=source_name,
-                    field=".".join(str(p) for p in e.absolute_path) or None,
-                ).problems[0]
-                for e in errors[:5]
-            ]
-        )
+        problems: list[Problem] = []
+        for e in errors:
+            for message, path in _schema_problems(e):
+                problem = Problem(message, field=path, source=source_name)
+                if problem not in problems:
+                    problems.append(problem)
+        raise InputError(problems=problems[:5])
     metadata = dict(doc["metadata"])
     if "channels" in doc:
         names = list(doc["channels"].keys())
@@ -767,8 +816,12 @@ def _parse_json(text: str, source_name: str) -> _Table:
                     source=source_name,
                     field=f"channels.{name}",
                 )
-            columns[canon] = arr * scales[canon]
+            columns[canon] = _converted(arr, scales[canon])
         sources = {c: f"channels.{n}" for c, n in zip(canonical, names, strict=True)}
+        name_of = dict(zip(canonical, names, strict=True))
+
+        def cell(canon: str, k: int) -> str | None:
+            return _json_cell(doc["channels"][name_of[canon]][k])
     else:
         names = list(doc["columns"])
         canonical, scales = resolve_columns(names, source_name, where="columns")
@@ -782,13 +835,120 @@ def _parse_json(text: str, source_name: str) -> _Table:
                     field=f"rows[{k}]",
                 )
         data = _numeric_array(rows, source_name, "rows", width=len(names))
-        columns = {c: data[:, j] * scales[c] for j, c in enumerate(canonical)}
+        columns = {c: _converted(data[:, j], scales[c]) for j, c in enumerate(canonical)}
         sources = {
             c: f"rows[*][{j}] ({n})" for j, (c, n) in enumerate(zip(canonical, names, strict=True))
         }
+
+        def cell(canon: str, k: int) -> str | None:
+            return _json_cell(rows[k][canonical.index(canon)])
+
     return _Table(
-        columns=columns, source_columns=sources, scales=scales, row_of=int, metadata=metadata
+        columns=columns,
+        source_columns=sources,
+        scales=scales,
+        row_of=int,
+        metadata=metadata,
+        metadata_place=lambda key: {"field": f"metadata.{key}"},
+        cell=cell,
     )
+
+
+def _json_cell(value: Any) -> str | None:
+    """A JSON sample as written, when a double holds it (``1e400`` is read as infinity)."""
+    try:
+        number = float(value)
+    except OverflowError:  # pragma: no cover - _numeric_array names such integers
+        return None
+    return repr(value) if math.isfinite(number) else None
+
+
+_JSON_TYPES = {
+    "object": "an object",
+    "array": "an array",
+    "string": "a string",
+    "number": "a number",
+    "integer": "an integer",
+    "boolean": "true or false",
+    "null": "null",
+}
+
+
+def _json_type(value: Any) -> str:
+    if isinstance(value, dict):
+        return "an object"
+    if isinstance(value, list):
+        return "an array"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, bool):
+        return "a boolean"
+    if value is None:
+        return "null"
+    return "a number"
+
+
+def _json_path(path: Any) -> str | None:
+    """``channels.t_s``, ``columns[3]``, ``metadata.side``: the notation of the samples' own
+    problems (``rows[7][2]``)."""
+    out = ""
+    for part in path:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or None
+
+
+def _short(value: Any) -> str:
+    """A JSON value for a message: a short scalar as JSON, else its type (never a whole
+    object or array; the document's repr was echoed)."""
+    if isinstance(value, dict | list):
+        return _json_type(value)
+    text = json.dumps(value)
+    return text if len(text) <= 40 else f"{text[:40]}... ({len(text)} characters)"
+
+
+def _schema_problems(e: Any) -> list[tuple[str, str | None]]:
+    """(message, field path) of one JSON Schema error, in this API's words: a missing or
+    unknown property by its full path, a wrong value by what it should be, with the value
+    itself shown only when short (jsonschema's own messages hold the instance's repr)."""
+    path = _json_path(e.absolute_path)
+    value = e.instance
+    expected = e.validator_value
+
+    def child(name: str) -> str:
+        return f"{path}.{name}" if path else name
+
+    if e.validator == "required" and isinstance(value, dict):
+        missing = [k for k in expected if k not in value]
+        return [(f"missing required field {child(k)!r}", child(k)) for k in missing]
+    if e.validator == "additionalProperties" and isinstance(value, dict):
+        known = set(e.schema.get("properties", {}))
+        extra = [k for k in value if k not in known]
+        return [
+            (
+                f"unknown field {_shown(child(k), 80)}; allowed: {', '.join(sorted(known))}",
+                child(k[:MAX_COLUMN_NAME]),
+            )
+            for k in extra[:5]
+        ]
+    if e.validator == "type":
+        types = [expected] if isinstance(expected, str) else list(expected)
+        wanted = " or ".join(_JSON_TYPES.get(t, t) for t in types)
+        return [(f"must be {wanted}, not {_json_type(value)}", path)]
+    if e.validator == "const":
+        return [(f"must be {json.dumps(expected)}, not {_short(value)}", path)]
+    if e.validator == "enum":
+        allowed = ", ".join(json.dumps(v) for v in expected)
+        return [(f"must be one of {allowed}, not {_short(value)}", path)]
+    if e.validator == "maxLength":
+        return [(f"is {len(value)} characters long; at most {expected}", path)]
+    if e.validator == "minItems":
+        return [(f"needs at least {expected} item{'s' if expected != 1 else ''}", path)]
+    if e.validator in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum"):
+        op = {"minimum": ">=", "maximum": "<=", "exclusiveMinimum": ">",
+              "exclusiveMaximum": "<"}[e.validator]
+        return [(f"{_short(value)} is out of range: must be {op} {expected:g}", path)]
+    message = e.message  # any other keyword (none in the schema today): cut, not whole
+    return [(message if len(message) <= 200 else f"{message[:200]}...", path)]
 
 
 _JSON_NUMBER_TYPES = frozenset({int, float})
@@ -832,6 +992,12 @@ def _numeric_array(
                     **where(k, j),
                 ) from None
         raise  # pragma: no cover - one of the values overflowed
+    if not np.isfinite(data).all():  # NaN and Infinity are not JSON: a literal like 1e400
+        k = int(np.flatnonzero(~np.isfinite(data.ravel()))[0])
+        raise InputError(
+            "number out of range: beyond a double's range (about +/-1.8e308)",
+            **(where(k, None) if width is None else where(k // width, k % width)),
+        )
     return data if width is None else data.reshape(-1, width)
 
 
@@ -899,15 +1065,18 @@ def check_start_time(
     return utc
 
 
-def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
+def _metadata(meta: dict[str, Any], source_name: str, place: Any) -> SessionMetadata:
+    """The checked metadata; ``place(key)``: where the file gives ``key`` (CSV: field ``key``
+    and the line's row; JSON: field ``metadata.<key>``), named by every problem with it."""
     for key, value in meta.items():
         text = value if isinstance(value, str) else None
         if text is not None and len(text) > MAX_METADATA_CHARS:
             raise InputError(
                 f"metadata value of {len(text)} characters; at most {MAX_METADATA_CHARS}",
                 source=source_name,
-                field=key,
+                **place(key),
             )
+
     def number(key: str, lo: float, hi: float) -> float | None:
         v = meta.get(key)
         if v is None:
@@ -915,9 +1084,11 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
         try:
             x = float(v)
         except (TypeError, ValueError):
-            raise InputError(f"not a number: {v!r}", source=source_name, field=key) from None
+            raise InputError(f"not a number: {v!r}", source=source_name, **place(key)) from None
         if not (lo <= x <= hi):
-            raise InputError(f"{x:g} is outside [{lo:g}, {hi:g}]", source=source_name, field=key)
+            raise InputError(
+                f"{x:g} is outside [{lo:g}, {hi:g}]", source=source_name, **place(key)
+            )
         return x
 
     rate = number("sample_rate_hz", 1.0, 10000.0)
@@ -929,17 +1100,19 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
             f"placement {placement!r} is not supported; the IMU must be on the AFO calf "
             f"({', '.join(PLACEMENTS)})",
             source=source_name,
-            field="placement",
+            **place("placement"),
         )
     side = meta.get("side")
     if side is not None:
         side = str(side).strip(_BLANKS).lower()
         if side not in SIDES:
             raise InputError(
-                f"side must be left or right, not {side!r}", source=source_name, field="side"
+                f"side must be left or right, not {side!r}", source=source_name, **place("side")
             )
     start = meta.get("start_time")
-    start_utc = None if start is None else check_start_time(str(start).strip(_BLANKS), source_name)
+    start_utc = None if start is None else check_start_time(
+        str(start).strip(_BLANKS), source_name, place=place("start_time")
+    )
     return SessionMetadata(
         device_serial=None if meta.get("device_serial") is None else str(meta["device_serial"]),
         sample_rate_hz=rate,
@@ -948,11 +1121,12 @@ def _metadata(meta: dict[str, Any], source_name: str) -> SessionMetadata:
         firmware=None if meta.get("firmware") is None else str(meta["firmware"]),
         start_time=None if start is None else str(start).strip(_BLANKS),
         start_time_utc=start_utc,
+        places={key: dict(place(key)) for key in meta},
     )
 
 
 def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSession:
-    meta = _metadata(table.metadata, source_name)
+    meta = _metadata(table.metadata, source_name, table.metadata_place)
     cols = table.columns
     src = table.source_columns
 
@@ -970,7 +1144,8 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
     for canon, values in cols.items():
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
-            raise InputError("NaN or infinite value", **where(canon, int(bad[0])))
+            k = int(bad[0])
+            raise InputError(_not_finite(table, canon, k), **where(canon, k))
 
     t = cols["t_s"]
     n = t.shape[0]
@@ -1000,7 +1175,7 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
                 f"declared {meta.sample_rate_hz:g} Hz (tolerance "
                 f"{100 * limits.rate_tolerance:g} %)",
                 source=source_name,
-                field="sample_rate_hz",
+                **table.metadata_place("sample_rate_hz"),
             )
         nominal_dt = 1.0 / meta.sample_rate_hz
     else:
@@ -1049,6 +1224,34 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
         metadata=meta,
         source_name=source_name,
     )
+
+
+_UNITS = {"time": "s", "acc": "m/s^2", "gyr": "deg/s", "mag": "uT", "euler": "deg", "quat": ""}
+
+
+def _not_finite(table: _Table, canon: str, k: int) -> str:
+    """Why sample ``k`` of ``canon`` is not finite: a NaN or infinity the file writes, a number
+    too large for a double, or one the conversion to canonical units overflows."""
+    text = table.cell(canon, k)
+    if text is not None:
+        word = text.strip(_BLANKS).lower().lstrip("+-")
+        try:
+            number = float(text)
+        except ValueError:  # pragma: no cover - the parsers read every cell as a number
+            number = math.nan
+        if word in ("nan", "inf", "infinity") or math.isnan(number):
+            return "NaN or infinite value"
+        if not math.isfinite(number):
+            return f"number out of range: {_shown(text.strip(_BLANKS))} is beyond a double's " \
+                "range (about +/-1.8e308)"
+        scale = table.scales.get(canon, 1.0)
+        group = next(g for g, members in GROUPS.items() if canon in members)
+        label = UNIT_LABEL.get(scale, f"x{scale:g}")
+        return (
+            f"number out of range: {text.strip(_BLANKS)} in {label} overflows when converted to "
+            f"{_UNITS[group]}, beyond any sensor's range"
+        )
+    return "number out of range: beyond a double's range (about +/-1.8e308)"
 
 
 def _check_physical_ranges(table: _Table, where: Any) -> None:

@@ -6,8 +6,10 @@ subject's left; the pitch axis). Units: seconds, m/s^2, deg/s, micro-tesla, degr
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import datetime
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +31,15 @@ class SessionMetadata:
     start_time_utc: datetime | None = None
     """``start_time`` read as an instant in UTC (a value without an offset is UTC); set by
     ``app.imu.io`` whenever ``start_time`` is."""
+    places: Mapping[str, Mapping[str, Any]] = field(
+        default_factory=dict, compare=False, hash=False, repr=False
+    )
+    """Where the file gives each key (``app.imu.io``): CSV ``{"field": key, "row": line}``,
+    JSON ``{"field": "metadata.<key>"}``."""
+
+    def place(self, key: str) -> dict[str, Any]:
+        """The location of metadata ``key`` for an :class:`app.errors.InputError`."""
+        return dict(self.places.get(key, {"field": key}))
 
     def to_dict(self) -> dict:
         return {

@@ -380,16 +380,26 @@ JSON_REJECTIONS = [
         "wrong format tag",
         _mutate("format", "other"),
         "format",
-        "'afogait-imu-session' was expected",
+        'must be "afogait-imu-session", not "other"',
     ),
-    ("missing metadata", _mutate("metadata", KeyError), None, "'metadata' is a required property"),
+    (
+        "missing metadata",
+        _mutate("metadata", KeyError),
+        "metadata",
+        "missing required field 'metadata'",
+    ),
     (
         "missing rate",
         _mutate("metadata.sample_rate_hz", KeyError),
-        "metadata",
-        "'sample_rate_hz' is a required property",
+        "metadata.sample_rate_hz",
+        "missing required field 'metadata.sample_rate_hz'",
     ),
-    ("unknown metadata", _mutate("metadata.colour", "red"), "metadata", "Additional properties"),
+    (
+        "unknown metadata",
+        _mutate("metadata.colour", "red"),
+        "metadata.colour",
+        "unknown field 'metadata.colour'; allowed: acc_range_m_s2, device_serial,",
+    ),
     ("bad placement", _mutate("metadata.placement", "wrist"), "metadata.placement", "afo_calf"),
     ("unknown channel", _mutate("channels.temp", [1.0] * 600), "channels.temp", "unknown column"),
     (
@@ -420,7 +430,7 @@ JSON_REJECTIONS = [
         "channel not a list",
         _mutate("channels.gyr_x_deg_s", 3),
         "channels.gyr_x_deg_s",
-        "is not of type 'array'",
+        "must be an array, not a number",
     ),
 ]
 
@@ -567,7 +577,7 @@ MORE_REJECTIONS = [
         "rate out of range",
         simple_csv().replace("sample_rate_hz: 100", "sample_rate_hz: 0.5"),
         "outside [1, 10000]",
-        (None, None, "sample_rate_hz"),
+        (1, None, "sample_rate_hz"),  # the metadata line's row
     ),
     (
         "a single sample",
@@ -997,3 +1007,149 @@ def test_a_huge_json_channel_name_is_refused_without_echoing_it():
     assert p.field == "channels." + "z" * 64
     assert "(1000000 characters) is longer than 64 characters" in p.message
     assert len(p.message) < 200
+
+
+# --- errors name the place: header cells, JSON structure, metadata, numbers out of range ----
+
+
+@pytest.mark.parametrize(
+    ("header", "column"),
+    [(HEADER + ",", 8), (HEADER.replace(",acc_x_m_s2", ",,acc_x_m_s2"), 2),
+     (HEADER.replace("t_s,", " \t,"), 1)],
+)
+def test_an_empty_header_name_is_refused_with_its_header_column_and_row(header, column):
+    text = simple_csv().replace(HEADER, header)
+    p = rejection(text).problems[0]
+    assert p.message.startswith(f"empty column name at header column {column}")
+    assert (p.row, p.column, p.field) == (2, None, None)
+    text = simple_csv(extra_meta="# a comment\n\n").replace(HEADER, header)
+    assert rejection(text).problems[0].row == 5
+
+
+def _rows_doc(**drop) -> dict:
+    doc = _json_doc()
+    cols = list(doc["channels"])
+    rows = [list(r) for r in zip(*doc["channels"].values(), strict=True)]
+    doc2 = {k: doc[k] for k in ("format", "version", "metadata")} | {"columns": cols, "rows": rows}
+    return {k: v for k, v in doc2.items() if k not in drop}
+
+
+@pytest.mark.parametrize("missing", ["rows", "columns"])
+def test_json_rows_form_missing_a_part_names_it_without_echoing_the_document(missing):
+    err = rejection(json.dumps(_rows_doc(**{missing: True})), "s.json")
+    assert len(err.problems) == 1
+    p = err.problems[0]
+    assert p.field == missing and p.message.startswith(f"missing required field {missing!r}")
+    assert len(str(err)) < 200 and "afogait-imu-session" not in str(err)
+
+
+def test_json_schema_errors_never_echo_a_large_value():
+    doc = _json_doc()
+    doc["channels"] = [0.5] * 100_000  # not an object
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert (p.field, p.message) == ("channels", "must be an object, not an array")
+    doc = _json_doc()
+    doc["metadata"]["side"] = "x" * 10_000
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert p.field == "metadata.side" and p.message.startswith('must be one of "left", "right"')
+    assert len(p.message) < 150
+    doc = _rows_doc()
+    doc["columns"][3] = 7
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert (p.field, p.message) == ("columns[3]", "must be a string, not a number")
+    doc["columns"][3] = " "
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert (p.field, p.message) == ("columns[3]", "empty column name")
+
+
+@pytest.mark.parametrize(
+    ("meta", "field", "message"),
+    [
+        ({"start_time": "yesterday"}, "metadata.start_time", "not an ISO 8601 date-time"),
+        ({"start_time": "2026-03-01"}, "metadata.start_time", "a date without a time of day"),
+        ({"start_time": "1970-01-01T00:00:00Z"}, "metadata.start_time", "not a plausible"),
+        ({"acc_range_m_s2": 5000}, "metadata.acc_range_m_s2", "outside [1, 2000]"),
+        ({"sample_rate_hz": 50}, "metadata.sample_rate_hz", "% off the declared 50 Hz"),
+    ],
+)
+def test_json_metadata_checks_name_the_field_as_the_schema_does(meta, field, message):
+    doc = _json_doc()
+    doc["metadata"].update(meta)
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert (p.field, p.row) == (field, None) and message in p.message
+
+
+@pytest.mark.parametrize(
+    ("meta", "field", "message"),
+    [
+        ("# placement: wrist", "placement", "not supported"),
+        ("# side: middle", "side", "left or right"),
+        ("# start_time: yesterday", "start_time", "ISO 8601"),
+        ("# acc_range_m_s2: fast", "acc_range_m_s2", "not a number"),
+        ("# firmware: " + "A" * 200, "firmware", "200 characters; at most 128"),
+    ],
+)
+def test_csv_metadata_errors_name_the_line_of_the_value(meta, field, message):
+    text = simple_csv(extra_meta="# a comment\n\n" + meta)  # the value is on line 4
+    p = rejection(text).problems[0]
+    assert (p.field, p.row) == (field, 4) and message in p.message
+
+
+def test_a_declared_rate_off_the_samples_names_its_metadata_line():
+    p = rejection(simple_csv().replace("sample_rate_hz: 100", "sample_rate_hz: 50")).problems[0]
+    assert (p.field, p.row) == ("sample_rate_hz", 1) and "off the declared 50 Hz" in p.message
+
+
+def _in_g(text: str) -> str:
+    text = text.replace(HEADER, HEADER.replace("_m_s2", "_g"))
+    return text.replace(",0.10,0.00,9.81,", ",0.01,0.00,1.00,")
+
+
+@pytest.mark.parametrize(
+    ("what", "make", "column", "message"),
+    [
+        ("1e308 g", lambda: set_cell(_in_g(simple_csv()), 30, 1, "1e308"), "acc_x_g",
+         "number out of range: 1e308 in g overflows when converted to m/s^2"),
+        ("-1e307 rad/s", lambda: set_cell(simple_csv().replace("_deg_s", "_rad_s").replace(
+            ",0.20,", ",0.0035,"), 30, 4, "-1e307"), "gyr_x_rad_s",
+         "number out of range: -1e307 in rad/s overflows when converted to deg/s"),
+        ("400 digits", lambda: set_cell(simple_csv(), 30, 5, "9" * 400), "gyr_y_deg_s",
+         "number out of range: '" + "9" * 40 + "'... (400 characters) is beyond a double's"),
+        ("1e400", lambda: set_cell(simple_csv(), 30, 5, "-1e400"), "gyr_y_deg_s",
+         "number out of range: '-1e400' is beyond a double's range"),
+        ("a NaN is still a NaN", lambda: set_cell(simple_csv(), 30, 5, "NaN"), "gyr_y_deg_s",
+         "NaN or infinite value"),
+        ("and infinity", lambda: set_cell(simple_csv(), 30, 5, "-Infinity"), "gyr_y_deg_s",
+         "NaN or infinite value"),
+    ],
+)
+def test_a_finite_number_that_overflows_is_out_of_range_not_nan(what, make, column, message):
+    import warnings
+
+    text = make()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy overflow warning on the way
+        p = rejection(text).problems[0]
+    assert (p.row, p.column) == (30, column)
+    assert p.message.startswith(message), p.message
+    assert_same_outcome(text.encode())
+
+
+@pytest.mark.parametrize("form", ["channels", "rows"])
+def test_a_json_number_beyond_a_double_is_out_of_range_not_nan(form):
+    if form == "channels":
+        doc, field = _json_doc(), "channels.acc_z_m_s2[7]"
+        doc["channels"]["acc_z_m_s2"][7] = 123.25
+    else:
+        doc, field = _rows_doc(), "rows[7][3]"
+        doc["rows"][7][3] = 123.25
+    p = rejection(json.dumps(doc).replace("123.25", "1e400"), "s.json").problems[0]
+    assert (p.row, p.field) == (7, field) and p.message.startswith("number out of range")
+    # a finite sample that overflows in its unit's conversion
+    doc = _json_doc()
+    doc["channels"] = {k.replace("_m_s2", "_g"): v for k, v in doc["channels"].items()}
+    doc["channels"]["acc_z_g"] = [1.0] * 600
+    doc["channels"]["acc_x_g"][9] = 1e308
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert p.row == 9 and p.field == "channels.acc_x_g"
+    assert p.message.startswith("number out of range: 1e+308 in g overflows when converted")

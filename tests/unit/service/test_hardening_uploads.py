@@ -437,7 +437,19 @@ def test_a_session_from_the_other_side_than_the_patients_afo_is_refused_at_uploa
     problem = r.json()
     assert "recorded on the right side" in problem["detail"]
     assert "AFO is on the left" in problem["detail"]
-    assert [e["field"] for e in problem["errors"]] == ["side"]
+    assert [(e["field"], e["row"]) for e in problem["errors"]] == [("side", 1)]  # its line
+    nothing_stored(small_db, small)
+    # a JSON session's metadata is named by its path, as the schema's problems name it
+    lines = GOOD.decode().split()
+    doc = {
+        "format": "afogait-imu-session", "version": 1,
+        "metadata": {"sample_rate_hz": 100, "placement": "afo_calf", "side": "right"},
+        "columns": lines[0].split(","),
+        "rows": [[float(x) for x in line.split(",")] for line in lines[1:]],
+    }
+    r = post(small_client, clinic, json.dumps(doc).encode(), "application/json")
+    assert r.status_code == 422, r.text
+    assert [(e["field"], e["row"]) for e in r.json()["errors"]] == [("metadata.side", None)]
     nothing_stored(small_db, small)
     r = post(small_client, clinic, b"# side: left\n" + GOOD, "text/csv")
     assert r.status_code == 202, r.text
