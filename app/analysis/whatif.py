@@ -93,8 +93,8 @@ def validate_request(
             raise InputError(f"unknown weight(s) {', '.join(unknown)}; allowed: "
                              + ", ".join(DEFAULT_BLEND), field="weights")
         for k, v in weights.items():
-            if (not isinstance(v, (int, float)) or isinstance(v, bool) or not v >= 0
-                    or not math.isfinite(v)):
+            if (not isinstance(v, (int, float)) or isinstance(v, bool)
+                    or not (math.isfinite(v) and v >= 0)):
                 raise InputError(f"weight {k} must be a finite number >= 0", field="weights")
             w[k] = float(v)
         if sum(w.values()) <= 0:

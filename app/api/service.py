@@ -508,10 +508,14 @@ def accept_upload(
         raise ApiError(401, "unknown or revoked device token")
     device, patient, afo = found
     readable = Principal(kind="system", id=device.id, organisation_id=device.organisation_id)
-    existing = repo.find_uploaded_session(
-        db=db, device=device, sha256=sha256, idempotency_key=idempotency_key
-    )
-    if existing is not None:
+
+    def existing_outcome() -> UploadOutcome | None:
+        """The outcome of this upload's earlier (or concurrent) copy, if one is committed."""
+        existing = repo.find_uploaded_session(
+            db=db, device=device, sha256=sha256, idempotency_key=idempotency_key
+        )
+        if existing is None:
+            return None
         return _existing_outcome(
             db=db,
             principal=readable,
@@ -521,6 +525,10 @@ def accept_upload(
             sha256=sha256,
             idempotency_key=idempotency_key,
         )
+
+    earlier = existing_outcome()
+    if earlier is not None:
+        return earlier
 
     from app.imu.io import SessionLimits, load_session  # the science side; imported lazily
 
@@ -601,20 +609,10 @@ def accept_upload(
         if not isinstance(exc, sqlalchemy.exc.IntegrityError):
             raise
         # the same upload committed concurrently: answer with that one
-        existing = repo.find_uploaded_session(
-            db=db, device=device, sha256=sha256, idempotency_key=idempotency_key
-        )
-        if existing is None:
+        concurrent = existing_outcome()
+        if concurrent is None:
             raise
-        return _existing_outcome(
-            db=db,
-            principal=readable,
-            dispatcher=dispatcher,
-            settings=settings,
-            session=existing,
-            sha256=sha256,
-            idempotency_key=idempotency_key,
-        )
+        return concurrent
     try:
         dispatcher.publish_committed(db=db, analysis=analysis)
     except Exception as exc:

@@ -259,10 +259,7 @@ def test_gyro_declared_rad_s_holding_deg_s_is_rejected():
 
 @pytest.mark.parametrize(
     ("meta", "field", "message"),
-    [
-        ("# placement: wrist", "placement", "not supported"),
-        ("# side: middle", "side", "left or right"),
-        ("# start_time: yesterday", "start_time", "ISO 8601"),
+    [  # placement, side and an unreadable start_time: with their rows, further down
         ("# start_time: 2026-03-01", "start_time", "is a date without a time of day"),
         ("# sample_rate_hz: fast", "sample_rate_hz", "not a number"),
     ],
