@@ -583,7 +583,11 @@ def accept_upload(
         recorded_at=_parse_recorded_at(imu.metadata),
     )
     # the rows are written (flushed) before the file is stored, and a file this upload stored
-    # is removed again when its rows are not committed: no file without its session
+    # is removed again when its rows are not committed: no file without its session. The
+    # file is written and the rows committed under the storage key's lock, which a failed
+    # upload's clean-up takes too: it cannot remove the file that a concurrent upload of the
+    # same bytes found stored and is committing (the lock is taken after the inserts: an
+    # identical upload for the same patient waits on the unique index, not on the lock)
     stored_here = False
     try:
         db.add(session)
@@ -599,6 +603,7 @@ def accept_upload(
             session=session,
         )
         db.flush()
+        repo.lock_storage_key(db=db, storage_key=key)
         stored_here = not storage.exists(key=key)
         storage.put(key=key, data=raw)
         db.commit()
@@ -625,9 +630,12 @@ def accept_upload(
 
 def _discard_uncommitted_file(*, db: Session, storage: Storage, key: str) -> None:
     """Remove the file an upload stored when its rows were rolled back, unless a committed
-    session (another upload of the same bytes in the organisation) refers to it. Best effort:
-    the upload's own error is what the client is told."""
+    session (another upload of the same bytes in the organisation) refers to it; asked under
+    the storage key's lock (:func:`repo.lock_storage_key`), so an upload of the same bytes
+    that found the file stored commits first and is seen. Best effort: the upload's own error
+    is what the client is told."""
     try:
+        repo.lock_storage_key(db=db, storage_key=key)
         if not repo.storage_key_in_use(db=db, storage_key=key):
             storage.delete(key=key)
         db.rollback()  # end the read transaction
