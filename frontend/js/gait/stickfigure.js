@@ -1,10 +1,16 @@
 // Canvas renderer of the planar stick figure: both legs (thigh, shank, foot), a point-mass
-// upper body at the hip, the ground line with 0.1 m ticks and the phase label.
+// upper body at the hip, the ground line with 0.1 m ticks and the phase label. The ground
+// under the line is shaded, and a foot the model puts below it is drawn there in the warning
+// colour with its depth (docs/model.md 6: the model has no swing-foot clearance mechanism).
 import { bodyPoints, followTransform, stateAt, trajectoryBounds } from './geometry.js';
+import { isBelow, mm } from './limitations.js';
 import { legPhases, phaseCaption } from './phases.js';
 
 export const LEG_COLOURS = { left: '#1a5fb4', right: '#c64600' };
+/** The below-ground part of a foot (fill at 40 % and outline), and its depth label. */
+export const BELOW_GROUND_COLOUR = '#c0007a';
 const GROUND = '#3d3d3d';
+const EARTH = '#efede8';
 
 export class StickFigure {
   /**
@@ -43,6 +49,10 @@ export class StickFigure {
     for (const side of ['right', 'left']) {
       this.drawLeg(ctx, toCanvas, points, side, scale, phases[side]);
     }
+    const below = ['right', 'left']
+      .map((side) => this.drawBelowGround(ctx, toCanvas, points, side, width, height, scale))
+      .filter(Boolean);
+    this.labelBelowGround(ctx, below, height);
     const [hx, hy] = toCanvas(points.hip);
     ctx.fillStyle = '#222';
     ctx.beginPath();
@@ -54,11 +64,73 @@ export class StickFigure {
     ctx.fillText(phaseCaption(label, this.startSide), 10, 8);
     ctx.font = '13px system-ui, sans-serif';
     ctx.fillText(`t = ${time.toFixed(3)} s`, 10, 28);
-    return { label, points };
+    return { label, points, below };
+  }
+
+  /**
+   * The part of `side`'s foot below the ground, in the warning colour over the ground shading,
+   * with a marker at its lowest point. Returns {side, depthM, at} (`at`: that point on the
+   * canvas) or null when the foot is not (1 mm or more) below the ground.
+   */
+  drawBelowGround(ctx, toCanvas, p, side, width, height, scale) {
+    const heel = p[`heel_${side}`];
+    const toe = p[`toe_${side}`];
+    const lowest = heel[1] <= toe[1] ? heel : toe;
+    const depthM = -lowest[1];
+    if (!isBelow(depthM)) return null;
+    const [, gy] = toCanvas([0, 0]);
+    const foot = [p[`ankle_${side}`], heel, toe].map(toCanvas);
+    ctx.save();
+    ctx.beginPath();
+    ctx.rect(0, gy, width, height - gy);
+    ctx.clip();
+    ctx.beginPath();
+    ctx.moveTo(...foot[0]);
+    ctx.lineTo(...foot[1]);
+    ctx.lineTo(...foot[2]);
+    ctx.closePath();
+    ctx.globalAlpha = 0.4;
+    ctx.fillStyle = BELOW_GROUND_COLOUR;
+    ctx.fill();
+    ctx.globalAlpha = 1;
+    ctx.strokeStyle = BELOW_GROUND_COLOUR;
+    ctx.lineWidth = Math.max(2, 0.018 * scale);
+    ctx.stroke();
+    ctx.restore();
+    const [lx, ly] = toCanvas(lowest);
+    ctx.fillStyle = BELOW_GROUND_COLOUR;
+    ctx.beginPath();
+    ctx.arc(lx, ly, 3.5, 0, 2 * Math.PI);
+    ctx.fill();
+    return { side, depthM, at: [lx, ly] };
+  }
+
+  /** The depth of each foot below the ground beside its marker, stacked so that two never
+   * overlap and kept inside the canvas. */
+  labelBelowGround(ctx, below, height) {
+    ctx.font = '600 12px system-ui, sans-serif';
+    ctx.textBaseline = 'top';
+    ctx.textAlign = 'left';
+    ctx.fillStyle = BELOW_GROUND_COLOUR;
+    ctx.strokeStyle = '#fff';
+    ctx.lineWidth = 3;
+    ctx.lineJoin = 'round';
+    const line = 14;
+    const sorted = [...below].sort((a, b) => a.at[1] - b.at[1]);
+    let next = -Infinity;
+    sorted.forEach((b, i) => {
+      const y = Math.min(Math.max(b.at[1] + 4, next), height - (sorted.length - i) * line);
+      next = y + line;
+      const text = `${b.side === 'left' ? 'L' : 'R'} ${mm(b.depthM)} mm below`;
+      ctx.strokeText(text, b.at[0] + 6, y); // a white halo keeps it legible over the feet
+      ctx.fillText(text, b.at[0] + 6, y);
+    });
   }
 
   drawGround(ctx, toCanvas, width, scale) {
     const [x0, gy] = toCanvas([0, 0]);
+    ctx.fillStyle = EARTH;
+    ctx.fillRect(0, gy, width, ctx.canvas.height);
     ctx.strokeStyle = GROUND;
     ctx.lineWidth = 2;
     ctx.beginPath();

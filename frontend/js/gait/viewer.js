@@ -2,6 +2,7 @@
 // curves, all driven by one Player.
 import { angleCharts } from '../charts/angles.js';
 import { field, h } from '../dom.js';
+import { clearanceNote, mm, swingPenetration } from './limitations.js';
 import { Player } from './player.js';
 import { startSideOf } from './startside.js';
 import { normalisePhase, phaseCaption } from './phases.js';
@@ -71,6 +72,27 @@ function afoNote(afoSide, startSide) {
 }
 
 /**
+ * The model-limitation caption of a cycle whose swing foot passes below the ground (null when
+ * it clears it): depths from the payload's `diagnostics` where it has them, else from the
+ * trajectory as drawn (clearanceNote).
+ */
+export function limitationCaption(payload, startSide) {
+  const estimate = swingPenetration(payload.anthropometry, payload.trajectory, startSide);
+  const note = clearanceNote(estimate, payload.diagnostics);
+  if (!note) return null;
+  return h('p', {
+    class: 'model-limitation', role: 'note', 'data-testid': 'model-limitation',
+    dataset: { toeMm: note.toeMm, heelMm: note.heelMm, drawnToeMm: note.drawnToeMm, source: note.source },
+  }, note.text);
+}
+
+/** Record on the canvas which feet are below the ground in the frame just drawn (tests and
+ * tools read it; the figure shows it in the warning colour). */
+function markBelow(canvas, below) {
+  canvas.dataset.belowGround = below.map((b) => `${b.side}:${mm(b.depthM)}`).join(' ');
+}
+
+/**
  * One cycle's figure, controls and curves. `payload` = {trajectory, anthropometry}.
  * Returns {root, player, destroy()}.
  */
@@ -84,16 +106,18 @@ export function gaitViewer(payload, { title = 'Predicted gait', curves = true } 
   });
   const caption = h('p', { class: 'phase-caption', 'data-testid': 'phase-label' }, '');
   const afo = afoNote(payload.afo_side, startSide);
+  const limitation = limitationCaption(payload, startSide);
   const figure = new StickFigure(canvas, payload, startSide);
   const curvesBox = h('div', { class: 'curves' });
   const root = h('section', { class: 'gait-viewer', 'aria-label': title },
-    h('div', { class: 'figure-box' }, canvas, caption, afo, controls(player, title)),
+    h('div', { class: 'figure-box' }, canvas, caption, afo, limitation, controls(player, title)),
     curves ? curvesBox : null);
   keyboard(root, player);
   let charts = null;
   const t0 = payload.trajectory.t_s[0];
   const draw = (time) => {
-    const { label } = figure.draw(t0 + time);
+    const { label, below } = figure.draw(t0 + time);
+    markBelow(canvas, below);
     caption.textContent = `Phase: ${phaseCaption(label, startSide)}`;
     caption.dataset.phase = normalisePhase(label) ?? '';
     caption.dataset.label = label ?? '';
@@ -135,9 +159,11 @@ export function sideBySide(left, right) {
     const d = duration(payload.trajectory);
     const t0 = payload.trajectory.t_s[0];
     return {
-      element: h('figure', { class: 'compare-pane' }, h('figcaption', {}, title), canvas, caption),
+      element: h('figure', { class: 'compare-pane' }, h('figcaption', {}, title), canvas, caption,
+        limitationCaption(payload, side)),
       draw(time) {
-        const { label } = figure.draw(t0 + (d > 0 ? time % d : 0));
+        const { label, below } = figure.draw(t0 + (d > 0 ? time % d : 0));
+        markBelow(canvas, below);
         caption.textContent = `Phase: ${phaseCaption(label, side)}`;
       },
     };
