@@ -3,6 +3,7 @@
 import { runSimulation } from '../api.js';
 import { field, h, mount } from '../dom.js';
 import { GAIT_METRICS, K_AFO_MAX, num } from '../format.js';
+import { PERIODIC_E_MAX, isPeriodicGait } from '../gait/limitations.js';
 import { gaitViewer } from '../gait/viewer.js';
 import { card, formValues } from './widgets.js';
 
@@ -43,9 +44,17 @@ export async function demoView(main, signal) {
           `No complete gait cycle for these inputs (${result.phase ?? ''}: ${result.reason ?? 'incomplete'}).`));
         return;
       }
-      status.textContent = `Periodic gait found, global error E = ${num(result.global_error, 2)}.`;
-      viewer = gaitViewer(result, { title: 'Predicted gait' });
+      const periodic = isPeriodicGait(result);
+      status.textContent = periodic
+        ? `Periodic gait found, global error E = ${num(result.global_error, 2)}.`
+        : `Search done: no periodic gait, smallest global error E = ${num(result.global_error, 2)}.`;
+      viewer = gaitViewer(result, { title: periodic ? 'Predicted gait' : 'Closest gait (not periodic)' });
       mount(out,
+        periodic ? null : h('p', { class: 'notice', role: 'note', 'data-testid': 'demo-not-periodic' },
+          h('strong', {}, 'No periodic gait found for these inputs. '),
+          `The search's smallest global error is E = ${num(result.global_error, 2)} (a periodic `
+          + `gait has E ≤ ${num(PERIODIC_E_MAX, 0)}): the cycle below does not end where it `
+          + 'started, so its outputs are the model\'s best guess, not a prediction.'),
         h('div', { class: 'cards', 'data-testid': 'demo-outputs' }, GAIT_METRICS.map((m) =>
           card(`${m.label} (${m.unit})`, num(result.gait?.[m.key], m.digits)))),
         h('section', { class: 'card', 'aria-label': 'Animation' }, viewer.root));

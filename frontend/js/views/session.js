@@ -80,6 +80,16 @@ function cycleTable(cycles, onView) {
   });
 }
 
+/** Above the animation of an infeasible cycle: what the figure is, and why it is not the
+ * cycle's fit (null for a feasible cycle). */
+function infeasibleNote(cycle) {
+  if (!cycle || cycle.feasible) return null;
+  return h('p', { class: 'notice', role: 'note', 'data-testid': 'cycle-infeasible' },
+    h('strong', {}, `Cycle ${cycle.index}: infeasible fit`),
+    ` (${cycle.message || 'the constraints were not met'}). The animation is the model's closest `
+    + "gait for this cycle, not a fit to the measured one; the cycle is excluded from the summary.");
+}
+
 function residualText(cycle) {
   return Object.entries(cycle.constraint_residuals || {})
     .map(([k, v]) => `${k}: ${num(v, 3)} (tol ${num(cycle.tolerances?.[k], 3)})`).join('\n');
@@ -158,7 +168,7 @@ export async function sessionView(main, sessionId, signal) {
         return;
       }
       viewer = gaitViewer(payload, { title: `Cycle ${index} predicted gait` });
-      mount(viewerSlot, viewer.root);
+      mount(viewerSlot, infeasibleNote(cycles.find((c) => c.index === index)), viewer.root);
     } catch (e) {
       mount(viewerSlot, h('p', { class: 'form-error' }, `Cycle ${index}: ${e.message}`));
     }

@@ -170,9 +170,10 @@ function resultsView(slot, data, currentK, sessionGait) {
     compare?.destroy();
     compare = null;
     if (hasTrajectory(current) && hasTrajectory(proposed)) {
+      // the titles say "not periodic, E = ..." too: such a gait is the search's best guess
       compare = sideBySide(
-        { payload: current, title: `Current ${num(current.k_afo, 1)} Nm/deg` },
-        { payload: proposed, title: `Proposed ${num(proposed.k_afo, 1)} Nm/deg` });
+        { payload: current, title: `Current ${stiffnessLabel(current)}` },
+        { payload: proposed, title: `Proposed ${stiffnessLabel(proposed)}` });
       mount(compareSlot, compare.root);
     } else {
       mount(compareSlot, h('p', { class: 'muted' },
