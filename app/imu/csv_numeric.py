@@ -9,12 +9,31 @@ exactly, so ``m / 10**k`` is one correctly rounded IEEE division, the double nea
 decimal: what Python's ``float`` (and pyarrow) give for the same text, bit for bit (``-0`` is
 ``-0.0``). One pass over the bytes, no Python object per cell: a 10-minute 100 Hz session (4.7
 MB) in 6-9 ms of CPU on this machine against about 35 ms for pyarrow's reader.
+
+:data:`PLAIN_DECIMAL` is the number syntax of the whole file, fast path or not: what a data
+cell and a CSV metadata value may hold.
 """
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 from numba import njit
+
+PLAIN_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+"""A plain decimal number: an optional sign, ASCII digits with an optional point (a digit on
+at least one side of it) and an optional exponent (``-1.5``, ``100.``, ``.5``, ``1e2``,
+``+2.5E-3``). Python's ``float`` reads more - underscores (``1_00`` is 100), ``nan``/``inf``/
+``infinity``, non-ASCII digits (full-width, Arabic-Indic) and Unicode spaces around the
+number - none of which a CSV user means as a number."""
+
+
+def plain_decimal(text: str) -> float | None:
+    """``text`` (already trimmed) as a float when it is a :data:`PLAIN_DECIMAL`, else None
+    (``1e400`` is infinity: range is the caller's check)."""
+    return float(text) if PLAIN_DECIMAL.fullmatch(text) else None
+
 
 MAX_DIGITS = 15
 _POW10 = np.array([10.0**k for k in range(MAX_DIGITS + 1)])

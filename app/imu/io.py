@@ -10,6 +10,7 @@ returned unless the whole file is valid.
 from __future__ import annotations
 
 import csv
+import difflib
 import itertools
 import json
 import math
@@ -28,7 +29,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from app.errors import InputError, Problem
-from app.imu.csv_numeric import parse_fixed_point
+from app.imu.csv_numeric import parse_fixed_point, plain_decimal
 from app.imu.session import PLACEMENTS, SIDES, ImuSession, SessionMetadata
 
 G_M_S2 = 9.80665
@@ -364,7 +365,29 @@ def resolve_columns(
 MAX_COLUMN_NAME = 64
 """Longest header cell; every accepted name (docs/session-format.md) is far shorter."""
 
-_META_LINE = re.compile(r"^#[ \t]*([A-Za-z_][A-Za-z0-9_]*)[ \t]*[:=][ \t]*(.*?)[ \t]*$")
+_META_LINE = re.compile(r"#[ \t]*([A-Za-z_][A-Za-z0-9_]*)[ \t]*[:=](.*)")
+"""``# key: value`` or ``# key = value`` (the value is trimmed of spaces and tabs after the
+match: a lazy ``(.*?)[ \t]*$`` took quadratic time on a value of many spaces)."""
+_META_LIKE = re.compile(r"#[ \t]*([A-Za-z_][A-Za-z0-9_ \t-]{0,63})[:=]")
+"""A ``#`` line shaped like a metadata line whose key may also hold spaces and hyphens
+(``# Sample rate: 100 Hz``); its key is compared with :data:`METADATA_KEYS`."""
+META_KEY_SIMILARITY = 0.8
+"""``difflib`` ratio from which a ``# key: value`` line's unknown key is taken for a mistyped
+metadata key and refused (docs/session-format.md lists what is and is not)."""
+
+
+def _mistyped_metadata_key(line: str) -> tuple[str, str] | None:
+    """(key as written, the metadata key it resembles) when ``line`` (a ``#`` line trimmed of
+    spaces and tabs) looks like a metadata line whose key is not one of :data:`METADATA_KEYS`
+    but close to one; None for a free-text comment."""
+    m = _META_LIKE.match(line)
+    if m is None:
+        return None
+    written = m.group(1).strip(_BLANKS)
+    key = re.sub(r"[ \t-]+", "_", written.lower())
+    close = difflib.get_close_matches(key, METADATA_KEYS, n=1, cutoff=META_KEY_SIMILARITY)
+    return (written, close[0]) if close else None
+
 
 # A line ends at LF, CRLF or CR only, as in pyarrow's reader (the fast path) and RFC 4180 -
 # not also at VT, FF, FS, GS, RS, NEL, U+2028 or U+2029 like str.splitlines - so a row is the
@@ -449,9 +472,19 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
                     raise InputError(
                         f"metadata {key!r} given twice", source=source_name, row=i + 1, field=key
                     )
-                metadata[key] = m.group(2)
+                metadata[key] = m.group(2).strip(_BLANKS)
                 metadata_rows[key] = i + 1
-            continue
+                continue
+            mistyped = _mistyped_metadata_key(stripped)
+            if mistyped is not None:
+                written, meant = mistyped
+                raise InputError(
+                    f"unknown metadata key {written!r} at row {i + 1} (did you mean {meant!r}?)",
+                    source=source_name,
+                    row=i + 1,
+                    field=written,
+                )
+            continue  # a free-text comment
         header_index = i
         break
     if header_index is None:
@@ -646,7 +679,8 @@ def _locate_csv_problem(
     Cells are split on the delimiter as ``np.loadtxt`` splits them (no quoting, no cell-size
     limit, unlike :mod:`csv`), and a cell is refused where ``loadtxt`` refuses it: not a
     number, or a number Python reads but a plain CSV number is not (quotes, underscores,
-    non-ASCII digits such as full-width or Arabic-Indic ones)."""
+    non-ASCII digits such as full-width or Arabic-Indic ones): every cell must be a
+    :data:`app.imu.csv_numeric.PLAIN_DECIMAL` (or a NaN or infinity, refused as such later)."""
     for j, line in enumerate(body):
         row = first_row + j
         cells = line.split(delimiter)
@@ -666,17 +700,24 @@ def _locate_csv_problem(
                     f"not a plain number: {shown} (only ASCII digits 0-9 are numbers)",
                     source=source_name, row=row, column=name,
                 )
+            text = cell.strip(_BLANKS)
+            if plain_decimal(text) is not None or _non_finite_word(text):
+                continue  # NaN and infinity are named later, as such
             try:
-                float(cell)
+                float(text)
             except ValueError:
                 raise InputError(
                     f"not a number: {shown}", source=source_name, row=row, column=name
                 ) from None
-            if "_" in cell:
-                raise InputError(
-                    f"not a plain number: {shown}", source=source_name, row=row, column=name
-                )
+            raise InputError(  # a number to Python only: 1_00
+                f"not a plain number: {shown}", source=source_name, row=row, column=name
+            )
     raise InputError("could not parse the data rows", source=source_name)
+
+
+def _non_finite_word(text: str) -> bool:
+    """``nan``, ``inf``, ``-Infinity``...: what ``float`` and numpy read as not finite."""
+    return text.lower().lstrip("+-") in ("nan", "inf", "infinity")
 
 
 def _shown(cell: str, limit: int = 40) -> str:
@@ -1081,10 +1122,27 @@ def _metadata(meta: dict[str, Any], source_name: str, place: Any) -> SessionMeta
         v = meta.get(key)
         if v is None:
             return None
-        try:
-            x = float(v)
-        except (TypeError, ValueError):
-            raise InputError(f"not a number: {v!r}", source=source_name, **place(key)) from None
+        # CSV: the text, in the syntax of a data cell; JSON: a number (the schema checked)
+        x = plain_decimal(v) if isinstance(v, str) else None
+        if x is None and (isinstance(v, bool) or not isinstance(v, int | float)):
+            raise InputError(
+                f"not a number: {_shown(v) if isinstance(v, str) else _short(v)} (write a "
+                "plain decimal such as 100, 99.5 or 1e2)",
+                source=source_name,
+                **place(key),
+            )
+        if x is None:
+            try:
+                x = float(v)
+            except OverflowError:  # a JSON integer of hundreds of digits
+                x = math.inf
+        if not math.isfinite(x):
+            raise InputError(
+                f"number out of range: beyond a double's range (about +/-1.8e308); must lie "
+                f"in [{lo:g}, {hi:g}]",
+                source=source_name,
+                **place(key),
+            )
         if not (lo <= x <= hi):
             raise InputError(
                 f"{x:g} is outside [{lo:g}, {hi:g}]", source=source_name, **place(key)
@@ -1234,12 +1292,11 @@ def _not_finite(table: _Table, canon: str, k: int) -> str:
     too large for a double, or one the conversion to canonical units overflows."""
     text = table.cell(canon, k)
     if text is not None:
-        word = text.strip(_BLANKS).lower().lstrip("+-")
         try:
             number = float(text)
         except ValueError:  # pragma: no cover - the parsers read every cell as a number
             number = math.nan
-        if word in ("nan", "inf", "infinity") or math.isnan(number):
+        if _non_finite_word(text.strip(_BLANKS)) or math.isnan(number):
             return "NaN or infinite value"
         if not math.isfinite(number):
             return f"number out of range: {_shown(text.strip(_BLANKS))} is beyond a double's " \
