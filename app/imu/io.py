@@ -2,8 +2,9 @@
 
 Formats: docs/session-format.md; JSON Schema: docs/schemas/session.schema.json (a copy ships
 as ``app/imu/session.schema.json``). Every failure raises :class:`app.errors.InputError` naming
-the file and the row (CSV: the file's line number, 1-based; JSON: the 0-based sample index),
-the column or the field. Size and duration limits carry ``status_hint=413``. Nothing is
+the file and the row (CSV: the file's line number, 1-based; JSON: the 0-based sample index,
+or for a syntax error and a key given twice the line, with the character column), the column
+or the field. Size and duration limits carry ``status_hint=413``. Nothing is
 returned unless the whole file is valid.
 """
 
@@ -787,18 +788,118 @@ def _json_depth(doc: Any, limit: int) -> int:
     return deepest
 
 
+class _Decoder(json.JSONDecoder):
+    """The session's JSON decoder: NaN/Infinity refused, integers of any length read, and
+    ``repeated`` set when an object gives a key twice (``json`` alone keeps the last one).
+    The check costs one ``dict`` per object, and a session has a handful of objects."""
+
+    def __init__(self) -> None:
+        super().__init__(
+            object_pairs_hook=self._object,
+            parse_constant=_reject_constant,
+            parse_int=_parse_int,
+        )
+        self.repeated = False
+
+    def _object(self, pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        obj = dict(pairs)
+        if len(obj) != len(pairs):
+            self.repeated = True
+        return obj
+
+
+def _line_and_column(text: str, pos: int) -> tuple[int, int]:
+    """1-based line and character column of ``text[pos]``; lines end at LF, CRLF or CR, as
+    in a CSV file (``json`` counts LF only)."""
+    line = len(_LINE_END.findall(text, 0, pos)) + 1
+    start = max(text.rfind("\n", 0, pos), text.rfind("\r", 0, pos)) + 1
+    return line, pos - start + 1
+
+
+_JSON_SPACE = re.compile(r"[ \t\n\r]*")
+"""JSON's whitespace (RFC 8259)."""
+
+
+def _repeated_key(text: str, decoder: _Decoder, source_name: str) -> InputError:
+    """The error naming the first key (in the text's order) that repeats an earlier key of
+    its object, by path, line and column. Walks ``text`` (valid JSON) into the values that
+    hold a repeat only; each key, and every other value, is read by one call of the (C)
+    decoder."""
+
+    def ws(pos: int) -> int:  # past the whitespace at pos
+        m = _JSON_SPACE.match(text, pos)
+        assert m is not None  # it matches the empty string
+        return m.end()
+
+    def skip(pos: int) -> tuple[bool, int]:  # does the value at pos hold a repeat; its end
+        decoder.repeated = False
+        _, end = decoder.raw_decode(text, pos)
+        return decoder.repeated, end
+
+    def walk(pos: int, path: list[str | int]) -> InputError:  # the container at pos
+        if len(path) >= MAX_JSON_DEPTH:
+            return InputError(
+                f"JSON is nested deeper than {MAX_JSON_DEPTH} levels", source=source_name
+            )
+        closing = "}" if text[pos] == "{" else "]"
+        seen: dict[str, int] = {}
+        pos = ws(pos + 1)
+        index = 0
+        while text[pos] != closing:
+            at: list[str | int] = [*path, index]
+            if closing == "}":
+                key, after = decoder.raw_decode(text, pos)
+                at = [*path, key]
+                if key in seen:
+                    line, col = _line_and_column(text, pos)
+                    first, _ = _line_and_column(text, seen[key])
+                    field = _json_path(
+                        [p[:MAX_COLUMN_NAME] if isinstance(p, str) else p for p in at]
+                    )
+                    return InputError(
+                        f"duplicate key {_shown(_json_path(at) or '', 80)} (first at line "
+                        f"{first}): the document is ambiguous, a JSON reader keeps only one "
+                        "of the two values",
+                        source=source_name,
+                        row=line,
+                        column=str(col),
+                        field=field,
+                    )
+                seen[key] = pos
+                pos = ws(ws(after) + 1)  # past the colon
+            holds, end = skip(pos)
+            if holds:
+                return walk(pos, at)
+            pos = ws(end)
+            pos = ws(pos + 1) if text[pos] == "," else pos
+            index += 1
+        raise AssertionError("no repeated key where the decoder saw one")  # pragma: no cover
+
+    return walk(ws(0), [])
+
+
 def _parse_json(text: str, source_name: str) -> _Table:
     import jsonschema
 
+    decoder = _Decoder()
     try:
-        doc = json.loads(text, parse_constant=_reject_constant, parse_int=_parse_int)
-    except (json.JSONDecodeError, ValueError) as exc:
-        line = getattr(exc, "lineno", None)
-        raise InputError(f"invalid JSON: {exc}", source=source_name, row=line) from None
+        doc = decoder.decode(text)
+    except json.JSONDecodeError as exc:
+        line, col = _line_and_column(text, exc.pos)
+        raise InputError(
+            f"invalid JSON: {exc.msg} at line {line}, column {col}",
+            source=source_name,
+            row=line,
+            column=str(col),
+        ) from None
+    except ValueError as exc:  # NaN / Infinity (_reject_constant)
+        raise InputError(f"invalid JSON: {exc}", source=source_name) from None
     except RecursionError:
         raise InputError(
             f"JSON is nested deeper than {MAX_JSON_DEPTH} levels", source=source_name
         ) from None
+    if decoder.repeated:
+        raise _repeated_key(text, decoder, source_name)
     if not isinstance(doc, dict):
         raise InputError("the JSON document must be an object", source=source_name)
     has_channels = "channels" in doc

@@ -1,6 +1,7 @@
 """Session files that a lenient reader would take one way silently: refused, naming the place.
 
-A metadata number in Python-only syntax, a mistyped CSV metadata key.
+A JSON key given twice, a metadata number in Python-only syntax, a mistyped CSV metadata key;
+and where a JSON syntax error is (line and character column of the file).
 """
 
 from __future__ import annotations
@@ -13,7 +14,164 @@ import pytest
 from app.imu.io import load_session
 
 from .conftest import simple_csv
-from .test_io import _json_doc, assert_same_outcome, load, rejection, set_cell
+from .test_io import _json_doc, _rows_doc, assert_same_outcome, load, rejection, set_cell
+
+# --- JSON: a key given twice ------------------------------------------------------------------
+
+CHANNELS = json.dumps(_json_doc()["channels"])
+_CHANNEL_LINES = ",\n".join(
+    f"    {json.dumps(k)}: {json.dumps(v)}" for k, v in _json_doc()["channels"].items()
+)
+
+
+def _json_lines(*, metadata: list[str] | None = None, after: list[str] | None = None) -> str:
+    """A JSON session written one key a line (lines numbered in the comments)."""
+    lines = [
+        "{",  # 1
+        '  "format": "afogait-imu-session",',  # 2
+        '  "version": 1,',  # 3
+        '  "metadata": {',  # 4
+        *(metadata or ['    "sample_rate_hz": 100,', '    "placement": "afo_calf"']),
+        "  },",
+        *(after or []),
+        f'  "channels": {CHANNELS}',
+        "}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+DUPLICATES = [
+    (
+        "a metadata key twice (the second would win: 100 Hz over 50 Hz)",
+        _json_lines(
+            metadata=[
+                '    "sample_rate_hz": 50,',  # 5
+                '    "placement": "afo_calf",',  # 6
+                '    "sample_rate_hz": 100',  # 7
+            ]
+        ),
+        "metadata.sample_rate_hz",
+        7,
+        "5",
+        "duplicate key 'metadata.sample_rate_hz' (first at line 5): the document is ambiguous, "
+        "a JSON reader keeps only one of the two values",
+    ),
+    (
+        "two metadata objects",
+        _json_lines(after=['  "metadata": {"sample_rate_hz": 50, "placement": "afo_calf"},']),
+        "metadata",
+        8,
+        "3",
+        "duplicate key 'metadata' (first at line 4): the document is ambiguous, "
+        "a JSON reader keeps only one of the two values",
+    ),
+    (
+        "a channel twice",
+        "{\n"
+        '  "format": "afogait-imu-session", "version": 1,\n'
+        '  "metadata": {"sample_rate_hz": 100, "placement": "afo_calf"},\n'
+        '  "channels": {\n'
+        f"{_CHANNEL_LINES},\n"  # lines 5-11
+        '    "t_s": [0.0, 0.01]\n'  # 12
+        "  }\n"
+        "}\n",
+        "channels.t_s",
+        12,
+        "5",
+        "duplicate key 'channels.t_s' (first at line 5): the document is ambiguous, "
+        "a JSON reader keeps only one of the two values",
+    ),
+    (
+        "the first repeat in the text is named: a nested one before a later top-level one",
+        _json_lines(
+            metadata=['    "side": "left", "side": "right",', '    "placement": "afo_calf"'],
+            after=['  "version": 1,'],
+        ),
+        "metadata.side",
+        5,
+        "21",
+        "duplicate key 'metadata.side' (first at line 5): the document is ambiguous, "
+        "a JSON reader keeps only one of the two values",
+    ),
+    (
+        "inside an array, the path names the index",
+        '{"format": "afogait-imu-session",\n"rows": [[1, 2], {"a": 1,\n "a": 2}]}',
+        "rows[1].a",
+        3,
+        "2",
+        "duplicate key 'rows[1].a' (first at line 2): the document is ambiguous, "
+        "a JSON reader keeps only one of the two values",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "text", "field", "row", "column", "message"),
+    DUPLICATES,
+    ids=[c[0] for c in DUPLICATES],
+)
+def test_a_json_key_given_twice_is_refused_naming_its_path_and_line(
+    what, text, field, row, column, message
+):
+    err = rejection(text, "s.json")
+    assert len(err.problems) == 1
+    p = err.problems[0]
+    assert (p.message, p.field, p.row, p.column, p.source) == (
+        message,
+        field,
+        row,
+        column,
+        "s.json",
+    )
+
+
+def test_lines_of_a_json_file_end_at_cr_and_crlf_too():
+    text = DUPLICATES[0][1]
+    for newline in ("\r\n", "\r"):
+        p = rejection(text.replace("\n", newline), "s.json").problems[0]
+        assert (p.field, p.row, p.column) == ("metadata.sample_rate_hz", 7, "5")
+
+
+def test_the_same_document_without_the_repeat_loads():
+    s = load(_json_lines(), "s.json")
+    assert s.metadata.sample_rate_hz == 100.0 and s.n_samples == 600
+    assert load(json.dumps(_rows_doc()), "s.json").n_samples == 600
+
+
+def test_a_long_repeated_key_is_shown_cut():
+    key = "k" * 1000
+    text = '{"metadata": {"KEY": 1,\n"KEY": 2}}'.replace("KEY", key)
+    p = rejection(text, "s.json").problems[0]
+    assert p.field == "metadata." + "k" * 64 and p.row == 2
+    assert p.message.startswith("duplicate key 'metadata.kkkk") and "(1009 characters)" in p.message
+    assert len(p.message) < 250
+
+
+def test_a_column_named_twice_in_the_rows_form_is_a_duplicate_column():
+    doc = _rows_doc()
+    doc["columns"][6] = "t_s"
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert p.message == "duplicate column: 't_s' and 't_s' both give t_s"
+
+
+# --- JSON: where a syntax error is -----------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("raw", "row", "column", "message"),
+    [
+        (b'{"a": \n 1,,}', 2, 4, "Expecting property name enclosed in double quotes"),
+        (b'{"a":\r 1,,}', 2, 4, "Expecting property name enclosed in double quotes"),  # CR ends
+        (b'\xef\xbb\xbf{"a":\r\n\t1,,}', 2, 4, "Expecting property name enclosed in double quotes"),
+        ('{\n"s\u00e9rie": 1 2}'.encode(), 2, 12, "Expecting ',' delimiter"),  # characters
+        (b'{"a": [1,\n2', 2, 2, "Expecting ',' delimiter"),  # the end of the file
+    ],
+)
+def test_a_json_syntax_error_names_the_line_and_character_column(raw, row, column, message):
+    p = rejection(raw, "s.json").problems[0]
+    assert p.message == f"invalid JSON: {message} at line {row}, column {column}"
+    assert (p.row, p.column, p.field) == (row, str(column), None)
+
 
 # --- metadata numbers: the plain decimals of a data cell ---------------------------------------
 
