@@ -226,19 +226,40 @@ def check_patient_body(values: dict[str, Any]) -> None:
     )
 
 
+def _mrn_in_use(existing: Patient, *, sent: str) -> ApiError:
+    """409 naming the patient that holds the MRN ``sent`` (compared ignoring case)."""
+    detail = f"a patient with MRN {existing.mrn!r} exists already (patient {existing.id})"
+    if existing.mrn != sent:
+        detail += f"; MRNs are compared ignoring case, {sent!r} was sent"
+    return ApiError(409, detail, errors=[{"message": "already in use", "field": "mrn"}])
+
+
 def create_patient(
     *, db: Session, principal: Principal, origin: RequestOrigin, data: PatientCreate
 ) -> Patient:
+    """Store a new patient; 409 naming the patient that holds its MRN already in the
+    organisation, compared ignoring case ('ab123' is 'AB123')."""
     check_patient_body(data.model_dump())
-    if repo.mrn_taken(db=db, organisation_id=principal.organisation_id, mrn=data.mrn):
-        raise ApiError(
-            409,
-            f"a patient with MRN {data.mrn!r} exists already",
-            errors=[{"message": "already in use", "field": "mrn"}],
+
+    def mrn_conflict() -> ApiError | None:
+        existing = repo.patient_with_mrn(
+            db=db, organisation_id=principal.organisation_id, mrn=data.mrn
         )
-    patient = repo.add(
-        db=db, row=Patient(organisation_id=principal.organisation_id, **data.model_dump())
-    )
+        return None if existing is None else _mrn_in_use(existing, sent=data.mrn)
+
+    conflict = mrn_conflict()
+    if conflict is not None:
+        raise conflict
+    try:
+        patient = repo.add(
+            db=db, row=Patient(organisation_id=principal.organisation_id, **data.model_dump())
+        )
+    except sqlalchemy.exc.IntegrityError:
+        db.rollback()  # the same MRN created concurrently: refused like a stored one
+        conflict = mrn_conflict()
+        if conflict is None:
+            raise
+        raise conflict from None
     audit.record(
         db=db,
         principal=principal,

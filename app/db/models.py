@@ -116,7 +116,14 @@ class Patient(Base):
     created_at: Mapped[datetime] = _created()
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
     __table_args__ = (
-        sa.UniqueConstraint("organisation_id", "mrn"),
+        # an MRN is typed by people and EHRs match it ignoring case: 'ab123' is 'AB123'
+        # (repository.patient_with_mrn looks it up the same way)
+        sa.Index(
+            "uq_patients_organisation_id_lower_mrn",
+            "organisation_id",
+            sa.func.lower(sa.text("mrn")),
+            unique=True,
+        ),
         sa.CheckConstraint("sex IN ('female', 'male')", name="sex"),
         sa.CheckConstraint("afo_side IN ('left', 'right')", name="afo_side"),
     )

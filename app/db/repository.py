@@ -219,11 +219,15 @@ def list_patients(
     )
 
 
-def mrn_taken(*, db: Session, organisation_id: uuid.UUID, mrn: str) -> bool:
-    stmt = sa.select(Patient.id).where(
-        Patient.organisation_id == organisation_id, Patient.mrn == mrn
+def patient_with_mrn(*, db: Session, organisation_id: uuid.UUID, mrn: str) -> Patient | None:
+    """The organisation's patient whose MRN is ``mrn`` ignoring case ('ab123' finds 'AB123'),
+    as the unique index ``uq_patients_organisation_id_lower_mrn`` compares them (SQL
+    ``lower()``; a system check: it is how a new patient's MRN is refused)."""
+    stmt = sa.select(Patient).where(
+        Patient.organisation_id == organisation_id,
+        sa.func.lower(Patient.mrn) == sa.func.lower(mrn),
     )
-    return db.scalar(stmt) is not None
+    return db.scalar(stmt)
 
 
 def add(*, db: Session, row: Any) -> Any:

@@ -13,7 +13,6 @@ import threading
 import uuid
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
 
 import httpx
 import pytest
@@ -25,6 +24,7 @@ from sqlalchemy.orm import Session
 from app.db import repository as repo
 from app.db.models import Analysis, GaitSession
 from app.storage import Storage, session_key
+from tests.integration.interleave import both_miss_before_either_writes
 from tests.service_helpers import PATIENT, Clinic, imu_csv, make_clinic
 
 URL = "/api/v1/device/sessions"
@@ -108,22 +108,7 @@ def test_two_identical_uploads_that_both_found_no_earlier_copy_get_one_session(
     look-up), so the database's unique (patient, sha256) decides: the loser's insert fails and
     it answers with the winner's session."""
     raw = imu_csv(phase=0.123)
-    both_looked = threading.Barrier(2, timeout=WAIT_S)
-    misses = 0
-    lock = threading.Lock()
-    real_find = repo.find_uploaded_session
-
-    def find(**kwargs: Any) -> GaitSession | None:
-        nonlocal misses
-        found = real_find(**kwargs)
-        with lock:
-            first_two = found is None and misses < 2
-            misses += first_two
-        if first_two:
-            both_looked.wait()
-        return found
-
-    monkeypatch.setattr(repo, "find_uploaded_session", find)
+    both_miss_before_either_writes(monkeypatch, repo, "find_uploaded_session")
     answers = _in_threads(
         lambda: _post(it_client, clinic, raw), lambda: _post(it_client, clinic, raw)
     )
