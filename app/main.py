@@ -9,7 +9,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
 
@@ -80,6 +80,8 @@ def create_app(
         "Errors are RFC 9457 problem details (application/problem+json) under /api/, and "
         "FHIR OperationOutcome resources (application/fhir+json) under /fhir/.",
         lifespan=lifespan,
+        # a JSON body naming a key twice is refused on every route that takes one
+        dependencies=[Depends(problems.refuse_duplicate_keys)],
     )
     app.state.settings = settings
     app.state.engine = engine

@@ -7,19 +7,27 @@ become 503 with ``Retry-After``.
 
 Under ``/fhir/`` the same errors (same status, same headers) are FHIR ``OperationOutcome``
 resources (``application/fhir+json``) instead, rendered by :func:`app.fhir.outcome_response`.
+
+A JSON request body is refused as a whole (422 on the field ``body``) when it is not JSON, not
+in its encoding, or (:func:`refuse_duplicate_keys`, a dependency of every route) names a key of
+an object twice.
 """
 
 from __future__ import annotations
 
+import email.message
+import json
 import logging
+from collections import Counter
 from typing import Any
 
 import kombu.exceptions
 import redis.exceptions
 import sqlalchemy.exc
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Request, params
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.errors import InputError
@@ -134,6 +142,20 @@ def error_response(
     )
 
 
+def _line_column(text: str, pos: int) -> str:
+    """`` (line L, column C)`` of the 0-based offset ``pos`` when ``text`` has a line break
+    before it, else nothing."""
+    if "\n" not in text[:pos]:
+        return ""
+    line = text.count("\n", 0, pos) + 1
+    column = pos - text.rfind("\n", 0, pos)
+    return f" (line {line}, column {column})"
+
+
+def _body_error(message: str) -> dict[str, Any]:
+    return {"message": message, "field": "body", "source": "body", "row": None, "column": None}
+
+
 def _malformed_json(err: dict[str, Any], doc: Any) -> dict[str, Any]:
     """FastAPI's ``json_invalid`` error (``loc`` ``("body", <character offset>)``, the
     decoder's reason in ``ctx.error``) as a problem on the field ``body``: "malformed JSON at
@@ -142,11 +164,112 @@ def _malformed_json(err: dict[str, Any], doc: Any) -> dict[str, Any]:
     pos = err["loc"][1]
     reason = str((err.get("ctx") or {}).get("error") or "not valid JSON")
     message = f"malformed JSON at character {pos}: {reason}"
-    if isinstance(doc, str) and "\n" in doc[:pos]:
-        line = doc.count("\n", 0, pos) + 1
-        column = pos - doc.rfind("\n", 0, pos)
-        message += f" (line {line}, column {column})"
-    return {"message": message, "field": "body", "source": "body", "row": None, "column": None}
+    if isinstance(doc, str):
+        message += _line_column(doc, pos)
+    return _body_error(message)
+
+
+def _undecodable_body(exc: UnicodeDecodeError, body: bytes) -> dict[str, Any]:
+    """A JSON body whose bytes are not in its encoding (UTF-8, or the UTF-16/32 that Python's
+    json module detects from a byte order mark or NUL bytes) as a problem on the field
+    ``body``: "not valid UTF-8 at byte 10 (0xFF): invalid start byte" (the 0-based offset in
+    ``body`` of the first byte that cannot be decoded; with the line and column when the body
+    has more than one line)."""
+    # the codec decoded a suffix of the body: the part after a UTF-8 byte order mark
+    start = exc.start + len(body) - len(exc.object)
+    encoding = exc.encoding.upper()
+    message = f"not valid {encoding} at byte {start} (0x{body[start]:02X}): {exc.reason}"
+    before = bytes(exc.object[: exc.start]).decode(exc.encoding, errors="replace")
+    return _body_error(message + _line_column(before, len(before)))
+
+
+class _Object(dict[str, Any]):
+    """A JSON object as :func:`refuse_duplicate_keys` parses it: ``repeated`` holds each key
+    it names more than once, with how many times, in the order the body first names them."""
+
+    repeated: tuple[tuple[str, int], ...] = ()
+
+
+def _duplicate_keys(doc: Any) -> list[tuple[tuple[str | int, ...], int]]:
+    """The location (keys and list indices from the top) of every key that ``doc``'s objects
+    name more than once, with how many times, in the order the body first names them."""
+    found: list[tuple[tuple[str | int, ...], int]] = []
+    # (path, a value to look into) or (path, the times its key is named): not recursive, the
+    # document may be nested as deep as json.loads allows
+    stack: list[tuple[tuple[str | int, ...], Any, int]] = [((), doc, 0)]
+    while stack:
+        path, node, times = stack.pop()
+        if times:
+            found.append((path, times))
+            continue
+        todo: list[tuple[tuple[str | int, ...], Any, int]] = []
+        if isinstance(node, _Object):
+            repeated = dict(node.repeated)
+            for key, value in node.items():
+                if key in repeated:
+                    todo.append(((*path, key), None, repeated[key]))
+                todo.append(((*path, key), value, 0))
+        elif isinstance(node, list):
+            todo = [((*path, i), value, 0) for i, value in enumerate(node)]
+        stack.extend(reversed(todo))
+    return found
+
+
+def _is_json(content_type: str | None) -> bool:
+    """Whether FastAPI parses a body of this Content-Type as JSON (``application/json`` or
+    ``application/*+json``, parameters allowed)."""
+    if not content_type:
+        return False
+    message = email.message.Message()
+    message["content-type"] = content_type
+    subtype = message.get_content_subtype()
+    return message.get_content_maintype() == "application" and (
+        subtype == "json" or subtype.endswith("+json")
+    )
+
+
+async def refuse_duplicate_keys(request: Request) -> None:
+    """A dependency of every route: a JSON request body that names a key twice in one object
+    (``{"mrn": "A1", "mrn": "B2"}``, which JSON parsers read as the last value, silently) is a
+    422 on each such key, located as pydantic locates a field (``body``, ``mrn``). Routes that
+    read their body themselves (uploads) or take a form are left alone."""
+    route = request.scope.get("route")
+    if not (
+        isinstance(route, APIRoute)
+        and route.body_field is not None
+        and not isinstance(route.body_field.field_info, params.Form)
+        and _is_json(request.headers.get("content-type"))
+    ):
+        return
+    body = await request.body()  # read and parsed by FastAPI before any dependency runs
+    repeated = False
+
+    def pairs(items: list[tuple[str, Any]]) -> _Object:
+        nonlocal repeated
+        obj = _Object(items)
+        if len(obj) < len(items):
+            repeated = True
+            obj.repeated = tuple((k, n) for k, n in Counter(k for k, _ in items).items() if n > 1)
+        return obj
+
+    try:
+        doc = json.loads(body, object_pairs_hook=pairs) if body else None
+    except (ValueError, RecursionError):  # refused before (malformed, undecodable)
+        return
+    if not repeated:
+        return
+    raise RequestValidationError(
+        [
+            {
+                "type": "duplicate_key",
+                "loc": ("body", *path),
+                "msg": f"duplicate key: named {n} times in one object (a key may appear once)",
+                "input": None,
+            }
+            for path, n in _duplicate_keys(doc)
+        ],
+        body=doc,
+    )
 
 
 def _unparsed_body(exc: RequestValidationError) -> bool:
@@ -197,6 +320,17 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if isinstance(exc.__cause__, UnicodeDecodeError):
+            # FastAPI answers a JSON body it cannot decode with a bare 400 "There was an
+            # error parsing the body"; it is a malformed body like any other
+            error = _undecodable_body(exc.__cause__, await request.body())
+            return error_response(
+                request,
+                status=422,
+                detail=f"body: {error['message']}",
+                type=TYPE_BASE + "validation",
+                errors=[error],
+            )
         return error_response(
             request,
             status=exc.status_code,

@@ -1,0 +1,148 @@
+"""JSON request bodies refused as documents (bytes not in their encoding, a key named twice):
+each a 422 validation problem naming the field and where in it, and nothing written."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import pytest
+from fastapi import Depends, FastAPI
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
+from app.api.problems import TYPE_BASE, install, refuse_duplicate_keys
+from app.db.models import Afo, Patient
+from tests.service_helpers import PATIENT, make_clinic
+from tests.unit.service.test_api import assert_problem
+from tests.unit.service.test_hardening_inputs import SIMULATE, _count
+
+JSON = {"Content-Type": "application/json"}
+
+
+def assert_validation(r: Any, errors: list[tuple[str, str]]) -> dict[str, Any]:
+    """A 422 validation problem whose errors are exactly ``errors`` ((field, message), body
+    fields), its detail their "field: message" joined."""
+    problem = assert_problem(r, 422)
+    assert problem["type"] == TYPE_BASE + "validation"
+    assert problem["title"] == "Unprocessable Content"
+    got = [(e["field"], e["message"]) for e in problem["errors"]]
+    assert got == errors, problem
+    assert {e["source"] for e in problem["errors"]} == {"body"}
+    assert problem["detail"] == "; ".join(f"{f}: {m}" for f, m in errors)
+    return problem
+
+
+# -- bytes that are not UTF-8 ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [(b'{"name": "\xff"}', "not valid UTF-8 at byte 10 (0xFF): invalid start byte"),
+     (b'{"mrn": "\xe2\x82"}', "not valid UTF-8 at byte 9 (0xE2): invalid continuation byte"),
+     (b'{"mrn": "caf\xe9"}', "not valid UTF-8 at byte 12 (0xE9): invalid continuation byte"),
+     (b'{"mrn": "caf\xc3', "not valid UTF-8 at byte 12 (0xC3): unexpected end of data"),
+     # the offset counts bytes, the column characters (the u-umlaut is two bytes, one column)
+     (b'{"mrn": "M\xc3\xbcller",\n "display_name": "\xc3("}',
+      "not valid UTF-8 at byte 37 (0xC3): invalid continuation byte (line 2, column 19)"),
+     # after a byte order mark: still the offset in the body as sent
+     (b'\xef\xbb\xbf{"mrn": "\xff"}', "not valid UTF-8 at byte 12 (0xFF): invalid start byte")],
+)
+def test_a_body_that_is_not_utf8_names_the_first_bad_byte_on_the_field_body(
+    client: TestClient, db: Session, raw: bytes, message: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic E")
+    before = _count(db, Patient)
+    h = {**clinic.clinician, **JSON}
+    assert_validation(client.post("/api/v1/patients", content=raw, headers=h),
+                      [("body", message)])
+    assert _count(db, Patient) == before
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", content=raw, headers=h)
+    assert_validation(r, [("body", message)])
+    r = client.post("/api/v1/simulate", content=b'{"sex": "\xff"}', headers=h)
+    assert_validation(r, [("body", "not valid UTF-8 at byte 9 (0xFF): invalid start byte")])
+
+
+# -- a key named twice -------------------------------------------------------------------------
+
+DUPLICATE = "duplicate key: named {} times in one object (a key may appear once)"
+
+
+def test_a_key_named_twice_is_refused_not_the_last_one_kept(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic D")
+    h = {**clinic.clinician, **JSON}
+    before = _count(db, Patient)
+    body = json.dumps({**PATIENT, "mrn": "MRN-D1"})
+    raw = body.replace('"mrn": "MRN-D1"', '"mrn": "A1", "mrn": "B2"')
+    assert_validation(client.post("/api/v1/patients", content=raw, headers=h),
+                      [("mrn", DUPLICATE.format(2))])
+    # every duplicated key once, in the order of the body, with its count
+    raw = raw.replace('"sex": "female"', '"sex": "female", "sex": "male", "sex": "female"')
+    assert_validation(client.post("/api/v1/patients", content=raw, headers=h),
+                      [("mrn", DUPLICATE.format(2)), ("sex", DUPLICATE.format(3))])
+    assert _count(db, Patient) == before
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}",
+                     content='{"mass_kg": 70, "mass_kg": 90}', headers=h)
+    assert_validation(r, [("mass_kg", DUPLICATE.format(2))])
+    assert client.get(f"/api/v1/patients/{clinic.patient_id}",
+                      headers=h).json()["mass_kg"] == PATIENT["mass_kg"]
+    afos = _count(db, Afo)
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos", headers=h,
+                    content='{"label": "a", "stiffness_nm_per_deg": 1, "label": "b"}')
+    assert_validation(r, [("label", DUPLICATE.format(2))])
+    assert _count(db, Afo) == afos
+
+
+def test_a_key_named_twice_in_a_nested_object_is_located_by_its_path(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic N")
+    h = {**clinic.clinician, **JSON}
+    state = '{"theta_deg": [0, 0, 0, 0, 0, 0], "theta_deg": [1, 1, 1, 1, 1, 1]}'
+    raw = json.dumps(SIMULATE)[:-1] + f', "initial_state": {state}}}'
+    assert_validation(client.post("/api/v1/simulate", content=raw, headers=h),
+                      [("initial_state.theta_deg", DUPLICATE.format(2))])
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/whatif", headers=h,
+                    content='{"objective": "blend", "weights": {"walking_speed": 1, '
+                            '"walking_speed": 0}}')
+    assert_validation(r, [("weights.walking_speed", DUPLICATE.format(2))])
+
+
+def test_duplicate_keys_are_looked_for_in_every_object_of_the_body() -> None:
+    app = FastAPI(dependencies=[Depends(refuse_duplicate_keys)])
+    install(app, retry_after_s=5)
+
+    @app.post("/echo")
+    def echo(body: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return body
+
+    client = TestClient(app)
+    # the same key in two objects is no duplicate
+    r = client.post("/echo", content='[{"x": 1}, {"x": 2, "y": {"x": 3}}]', headers=JSON)
+    assert r.status_code == 200 and r.json() == [{"x": 1}, {"x": 2, "y": {"x": 3}}]
+    r = client.post("/echo", content='[{"x": 1}, {"y": {"x": 3, "x": 4}, "z": 0, "z": 1}]',
+                    headers=JSON)
+    assert_validation(r, [("1.y.x", DUPLICATE.format(2)), ("1.z", DUPLICATE.format(2))])
+    # nested as deep as the JSON parser goes, and found there
+    deep = '{"a": ' * 500 + '{"k": 1, "k": 2}' + "}" * 500
+    r = client.post("/echo", content=f"[{deep}]", headers=JSON)
+    assert_validation(r, [(".".join(["0", *["a"] * 500, "k"]), DUPLICATE.format(2))])
+
+
+def test_bodies_that_are_not_json_are_not_read_for_duplicate_keys(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic F")
+    raw = '{"mass_kg": 70, "mass_kg": 90}'
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", content=raw,
+                     headers={**clinic.clinician, "Content-Type": "text/plain"})
+    assert_problem(r, 415, "Content-Type")
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", content=raw,
+                     headers={**clinic.clinician, "Content-Type": "application/merge-patch+json"})
+    assert_validation(r, [("mass_kg", DUPLICATE.format(2))])
+    # a form route (the token endpoint) reads a form, whatever the body is sent as
+    r = client.post("/api/v1/auth/token", content='{"username": "a", "username": "b"}',
+                    headers=JSON)
+    assert "duplicate key" not in r.text
