@@ -29,24 +29,52 @@ def reject_control_characters(value: str) -> str:
     return value
 
 
-def _invisible(ch: str) -> bool:
-    """A character an identifier cannot show: a format character (Unicode category Cf: zero
-    width space/joiner, byte order mark, bidi controls, soft hyphen), a line or paragraph
-    separator, or a space other than U+0020 (no-break, ideographic, ...)."""
-    category = unicodedata.category(ch)
-    return category in ("Cf", "Zl", "Zp") or (category == "Zs" and ch != " ")
+_JOINERS = frozenset("\u200c\u200d")  # ZERO WIDTH NON-JOINER, ZERO WIDTH JOINER
 
 
-def reject_invisible_characters(value: str) -> str:
+def _joins_letters(value: str, i: int) -> bool:
+    """Whether ``value[i]`` is a zero-width non-joiner or joiner between two letters, where it
+    is part of a word's spelling (Persian "Mehr\u200cdad", Devanagari conjuncts; a combining
+    mark such as a virama counts as part of the letter it follows)."""
+    return (
+        value[i] in _JOINERS
+        and 0 < i < len(value) - 1
+        and unicodedata.category(value[i - 1])[0] in "LM"
+        and unicodedata.category(value[i + 1])[0] in "LM"
+    )
+
+
+def _invisible(value: str, i: int, *, text: bool) -> bool:
+    """Whether ``value[i]`` is a character a reader cannot see: a format character (Unicode
+    category Cf: zero width space/joiner, byte order mark, bidi controls, soft hyphen) or a
+    line or paragraph separator; in an identifier (``text`` false) also a space other than
+    U+0020 (no-break, ideographic, ...). In text a zero-width (non-)joiner between letters is
+    visible in how the word is drawn."""
+    category = unicodedata.category(value[i])
+    if category == "Cf":
+        return not (text and _joins_letters(value, i))
+    return category in ("Zl", "Zp") or (not text and category == "Zs" and value[i] != " ")
+
+
+def reject_invisible_characters(value: str, *, text: bool = False) -> str:
     """An identifier (MRN, device serial): none of the characters that look like nothing or
     like a plain space, so "MRN-001\u200b" cannot be stored beside "MRN-001" (the duplicate
-    checks compare exactly)."""
+    checks compare exactly). With ``text``, the rule of names and labels: no bidi control
+    (U+202E shows "Ada" as "adA") or other invisible format character, spaces of any kind
+    kept, a zero-width (non-)joiner kept between letters (:func:`_invisible`)."""
     for i, ch in enumerate(value):
-        if _invisible(ch):
+        if _invisible(value, i, text=text):
             name = unicodedata.name(ch, "unnamed")
+            rule = (
+                "text may not hold bidirectional controls or other invisible format "
+                "characters (a zero-width joiner or non-joiner only between letters)"
+                if text
+                else "an identifier may not hold zero-width, format or non-ASCII space "
+                "characters"
+            )
             raise ValueError(
                 f"contains the invisible character U+{ord(ch):04X} ({name}) at position {i}; "
-                f"an identifier may not hold zero-width, format or non-ASCII space characters"
+                f"{rule}"
             )
     return value
 
@@ -57,15 +85,19 @@ characters (:func:`reject_invisible_characters`)."""
 
 
 class InputModel(BaseModel):
-    """Request bodies: unknown fields are rejected, strings trimmed, and control characters
-    (NUL, line breaks, ...) refused in every text field."""
+    """Request bodies: unknown fields are rejected, strings trimmed, and in every text field
+    control characters (NUL, line breaks, ...) and invisible format characters (bidi
+    controls, zero-width space, ...) refused."""
 
     model_config = ConfigDict(extra="forbid", str_strip_whitespace=True)
 
     @field_validator("*", mode="after")
     @classmethod
-    def _no_control_characters(cls, value: Any) -> Any:
-        return reject_control_characters(value) if isinstance(value, str) else value
+    def _visible_text(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            reject_control_characters(value)
+            reject_invisible_characters(value, text=True)
+        return value
 
 
 class ReadModel(BaseModel):

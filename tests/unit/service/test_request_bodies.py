@@ -1,5 +1,6 @@
-"""JSON request bodies refused as documents (bytes not in their encoding, a key named twice):
-each a 422 validation problem naming the field and where in it, and nothing written."""
+"""JSON request bodies refused as documents (bytes not in their encoding, a key named twice) and
+text fields refused for characters a reader cannot see: each a 422 validation problem naming
+the field and where in it, and nothing written."""
 
 from __future__ import annotations
 
@@ -146,3 +147,87 @@ def test_bodies_that_are_not_json_are_not_read_for_duplicate_keys(
     r = client.post("/api/v1/auth/token", content='{"username": "a", "username": "b"}',
                     headers=JSON)
     assert "duplicate key" not in r.text
+
+
+# -- characters a reader cannot see in text fields ---------------------------------------------
+
+TEXT_RULE = ("text may not hold bidirectional controls or other invisible format characters "
+             "(a zero-width joiner or non-joiner only between letters)")
+
+
+def invisible(code: str, name: str, at: int) -> str:
+    return (f"Value error, contains the invisible character {code} ({name}) at position {at}; "
+            f"{TEXT_RULE}")
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [("Ada \u202eelpmaxE", invisible("U+202E", "RIGHT-TO-LEFT OVERRIDE", 4)),
+     ("\u202aAda Example", invisible("U+202A", "LEFT-TO-RIGHT EMBEDDING", 0)),
+     ("Ada \u2067Example\u2069", invisible("U+2067", "RIGHT-TO-LEFT ISOLATE", 4)),
+     ("Ada\u2069", invisible("U+2069", "POP DIRECTIONAL ISOLATE", 3)),
+     ("Ada\u200f Example", invisible("U+200F", "RIGHT-TO-LEFT MARK", 3)),
+     ("Ada\u061c Example", invisible("U+061C", "ARABIC LETTER MARK", 3)),
+     ("A\u200bda", invisible("U+200B", "ZERO WIDTH SPACE", 1)),
+     ("\ufeffAda", invisible("U+FEFF", "ZERO WIDTH NO-BREAK SPACE", 0)),
+     ("Ada\u00adExample", invisible("U+00AD", "SOFT HYPHEN", 3)),
+     ("Ada\U000e0041", invisible("U+E0041", "TAG LATIN CAPITAL LETTER A", 3)),
+     ("Ada\u2028Example", invisible("U+2028", "LINE SEPARATOR", 3)),
+     # a joiner is kept only between letters
+     ("Ada\u200d Example", invisible("U+200D", "ZERO WIDTH JOINER", 3)),
+     ("\u200cAda", invisible("U+200C", "ZERO WIDTH NON-JOINER", 0)),
+     ("Ada 2\u200d3", invisible("U+200D", "ZERO WIDTH JOINER", 5)),
+     # so a Malayalam chillu spelt with a final joiner (Unicode 5.1 encodes it as one letter)
+     ("\u0d28\u0d4d\u200d", invisible("U+200D", "ZERO WIDTH JOINER", 2))],
+)
+def test_bidi_controls_and_invisible_characters_in_text_fields_are_refused(
+    client: TestClient, db: Session, text: str, message: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic B")
+    h = clinic.clinician
+    patients, afos = _count(db, Patient), _count(db, Afo)
+    r = client.post("/api/v1/patients", json={**PATIENT, "mrn": "MRN-B2", "display_name": text},
+                    headers=h)
+    assert_validation(r, [("display_name", message)])
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={"display_name": text},
+                     headers=h)
+    assert_validation(r, [("display_name", message)])
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos", headers=h,
+                    json={"label": text, "stiffness_nm_per_deg": 1.0, "source": text})
+    assert_validation(r, [("label", message), ("source", message)])
+    assert (_count(db, Patient), _count(db, Afo)) == (patients, afos)
+    assert client.get(f"/api/v1/patients/{clinic.patient_id}",
+                      headers=h).json()["display_name"] == PATIENT["display_name"]
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["Mehr\u200cdad",  # Persian: a non-joiner between letters
+     "\u0915\u094d\u200d\u0937\u093e",  # Devanagari KA VIRAMA ZWJ SSA AA: after a combining mark
+     "\u5c71\u7530\u3000\u592a\u90ce",  # Japanese: an ideographic space between the names
+     "Jean\u00a0Dupont",  # a no-break space
+     "\u05e9\u05e8\u05d4 Cohen"],  # Hebrew beside Latin: bidi by the letters, no control
+)
+def test_names_keep_joiners_between_letters_and_spaces_of_any_kind(
+    client: TestClient, db: Session, name: str
+) -> None:
+    clinic = make_clinic(client, db, "Clinic K")
+    h = clinic.clinician
+    r = client.post("/api/v1/patients", json={**PATIENT, "mrn": "MRN-K2", "display_name": name},
+                    headers=h)
+    assert r.status_code == 201, r.text
+    assert client.get(f"/api/v1/patients/{r.json()['id']}", headers=h).json()[
+        "display_name"] == name
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/afos", headers=h,
+                    json={"label": name, "stiffness_nm_per_deg": 1.0})
+    assert r.status_code == 201 and r.json()["label"] == name
+
+
+def test_identifiers_keep_the_stricter_rule(client: TestClient, db: Session) -> None:
+    clinic = make_clinic(client, db, "Clinic I")
+    rule = "an identifier may not hold zero-width, format or non-ASCII space characters"
+    for mrn, code, name, at in [("MR\u200cN-9", "U+200C", "ZERO WIDTH NON-JOINER", 2),
+                                ("MRN\u00a09", "U+00A0", "NO-BREAK SPACE", 3)]:
+        r = client.post("/api/v1/patients", json={**PATIENT, "mrn": mrn}, headers=clinic.clinician)
+        assert_validation(r, [("mrn", f"Value error, contains the invisible character {code} "
+                                      f"({name}) at position {at}; {rule}")])
