@@ -174,6 +174,12 @@ subset: the lengths left out come from the Table 2-1 ratios, ``Anthropometry.fro
 AFO_SIDES: tuple[str, ...] = ("left", "right")
 EVENT_KEYS: tuple[str, ...] = ("t_toe_off_s", "t_heel_strike_s", "t_next_toe_off_s")
 """Session times of a cycle's IMU events, passed through to its analysis entry."""
+CYCLE_DIAGNOSTICS: tuple[str, ...] = ("min_swing_toe_clearance_m", "heel_height_before_strike_m")
+"""The forward pass's diagnostics a cycle's analysis entry keeps (``diagnostics``): how far the
+swing toe clears the ground (negative: below it, the model's known limitation, docs/model.md 6)
+and each foot's heel height just before its strike ([left, right], null for a strike the pass
+did not reach). The rest of ``simulate``'s diagnostics (transition residuals, per-sample forces)
+describe the integration, not the gait, and stay out of the stored result."""
 
 
 def subject_anthropometry(subject: dict) -> Any:
@@ -562,7 +568,8 @@ def analyze_cycle(
     (``simulate``'s metrics; ``None`` if even the best point's cycle is incomplete),
     ``constraint_residuals`` (model minus measurement) with their ``tolerances``, ``measured``,
     ``model_options`` (the forward model's switches the cycle was solved under, as
-    ``simulate`` reports them) and ``solver`` diagnostics, ``provenance``
+    ``simulate`` reports them), ``diagnostics`` (the forward pass's :data:`CYCLE_DIAGNOSTICS`;
+    ``None`` when the solution has no forward pass) and ``solver`` diagnostics, ``provenance``
     (:func:`app.provenance.compute_environment`: the science build and the machine that solved
     it); plus ``trajectory`` (``simulate`` shape) when asked.
     """
@@ -617,6 +624,7 @@ def analyze_cycle(
         **({"contralateral": cycle["contralateral"]} if "contralateral" in cycle else {}),
         "energy_j": solution.energy_j,
         "events_s": doc.get("events_s"),
+        "diagnostics": _cycle_diagnostics(doc.get("diagnostics")),
         "solver": {
             "stage": solution.stage,
             "n_evaluations": solution.n_evaluations,
@@ -638,6 +646,13 @@ def analyze_cycle(
         entry["trajectory"] = doc.get("trajectory")
         entry["anthropometry"] = doc.get("anthropometry")
     return entry
+
+
+def _cycle_diagnostics(diagnostics: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The :data:`CYCLE_DIAGNOSTICS` of a forward pass's ``diagnostics`` (None without one)."""
+    if not isinstance(diagnostics, dict):
+        return None
+    return {key: diagnostics.get(key) for key in CYCLE_DIAGNOSTICS}
 
 
 def _pool_context() -> Any:

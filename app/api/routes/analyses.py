@@ -100,8 +100,10 @@ def cycle_trajectory(
     ctx: ApiRead,
 ) -> dict[str, Any]:
     """The forward-pass ``trajectory`` (``simulate`` shape) and ``anthropometry`` of one cycle,
-    for the animated stick figure, with ``start_side`` (whose toe-off starts the cycle) and
-    the patient's ``afo_side``."""
+    for the animated stick figure, with ``start_side`` (whose toe-off starts the cycle), the
+    patient's ``afo_side`` and the forward pass's ``diagnostics`` as the cycle's result keeps
+    them (``min_swing_toe_clearance_m``, ``heel_height_before_strike_m``; ``null`` for a cycle
+    analysed before results kept them)."""
     analysis = _succeeded_analysis(ctx, session_id)
     row = repo.cycle_result(
         db=ctx.db, principal=ctx.principal, analysis_id=analysis.id, index=index
@@ -116,6 +118,7 @@ def cycle_trajectory(
         "index": index,
         **row.trajectory,
         **trajectory_sides(row.trajectory, analysis),
+        "diagnostics": (row.result or {}).get("diagnostics"),
     }
 
 
