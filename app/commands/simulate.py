@@ -93,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"status: {doc['status']}" + (f" ({doc['phase']}: {doc['reason']})"
                                             if doc["status"] != "complete" else ""))
         print(f"global error E: {doc['global_error']}")
+        if doc["periodic"] is not None:  # the search ran (no --initial)
+            print(f"periodic: {'yes' if doc['periodic'] else 'no'}")
         for k, v in g.items():
             if not isinstance(v, (dict, list)):
                 print(f"{k}: {v}")

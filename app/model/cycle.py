@@ -93,10 +93,23 @@ class SimulationResult:
     phase_labels: list[str] = field(repr=False)
     hip_xy_m: np.ndarray = field(repr=False)
     vertical_force_n: np.ndarray = field(repr=False)
+    periodic: bool | None = None
+    """The periodic-state search's verdict on this cycle (:func:`simulate` without an initial
+    state: :attr:`closes_periodically`); None when no search ran (an explicit initial state)."""
 
     @property
     def complete(self) -> bool:
         return self.status == "complete"
+
+    @property
+    def closes_periodically(self) -> bool:
+        """Whether this pass is a periodic gait: a complete cycle with global error E <=
+        :data:`app.model.search.PERIODIC_E_MAX`, judged on this pass itself (the search's own E
+        can differ slightly: its state goes through degrees), as a what-if point is."""
+        from app.model.search import PERIODIC_E_MAX
+
+        return bool(self.complete and self.global_error is not None
+                    and self.global_error <= PERIODIC_E_MAX)
 
     def to_dict(self, *, include_trajectory: bool = True) -> dict[str, Any]:
         """The ``afogait simulate --json`` document."""
@@ -121,6 +134,7 @@ class SimulationResult:
             if self.e_theta_deg is None
             else {"e_theta_deg": self.e_theta_deg, "e_thetadot_deg_s": self.e_thetadot_deg_s},
             "global_error": self.global_error,
+            "periodic": self.periodic,
             "events_s": self.events_s,
             "event_names": ["toe_off", "heel_strike", "toe_off", "heel_strike", "toe_off"],
             "phase_names": list(phase_names(self.start_side)),
@@ -212,7 +226,9 @@ def simulate(
     that does not complete (status "incomplete" with phase and reason).
 
     ``params`` None: the body's defaults (:func:`default_lumped_parameters`);
-    ``initial_state`` None: the periodic-state search of :mod:`app.model.search`."""
+    ``initial_state`` None: the periodic-state search of :mod:`app.model.search`, whose verdict
+    the result's ``periodic`` carries (:attr:`SimulationResult.closes_periodically`); with an
+    explicit ``initial_state`` no search runs and ``periodic`` is None."""
     params = params or default_lumped_parameters(anthropometry)
     options = options or ModelOptions()
     k = validate_common(k_afo_nm_per_deg, afo_side, start_side)
@@ -232,9 +248,11 @@ def simulate(
             anthropometry, params, k_afo_nm_per_deg=k, afo_side=afo_side,
             start_side=start_side, options=options,
         )
-        init = found.initial_state
-    else:
-        init = coerce_initial_state(anthropometry, initial_state, start_side)
+        result = run_forward(anthropometry, params, found.initial_state, k_afo_nm_per_deg=k,
+                             afo_side=afo_side, output_dt_s=odt, options=options)
+        result.periodic = result.closes_periodically
+        return result
+    init = coerce_initial_state(anthropometry, initial_state, start_side)
     return run_forward(anthropometry, params, init, k_afo_nm_per_deg=k, afo_side=afo_side,
                        output_dt_s=odt, options=options)
 

@@ -96,6 +96,35 @@ def test_worker_task_runs_the_job_and_stores_the_simulate_document(
     assert len(calls) == 1
 
 
+def test_the_jobs_document_carries_the_searchs_periodic_verdict(
+    client: TestClient, db: Session, settings: Settings, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The worker runs the real search and forward pass (the search's answer made the pilot's
+    documented fallback state, E 36, to keep it quick): the stored document says periodic
+    false, as the dashboard's demo reads it."""
+    import numpy as np
+
+    import app.model.search as search
+    import worker.tasks
+    from app.model.cycle import DEFAULT_REDUCED_STATE, default_initial_state
+
+    def best_is_the_fallback(anthropometry, *_: object, **kw: object) -> search.SearchResult:
+        state = default_initial_state(anthropometry, str(kw["start_side"]))
+        return search.SearchResult(reduced=np.array(list(DEFAULT_REDUCED_STATE.values())),
+                                   global_error=36.0, method="fast", evaluations=1,
+                                   initial_state=state, periodic=False)
+
+    monkeypatch.setattr(worker.tasks, "get_settings", lambda: settings)
+    monkeypatch.setattr(search, "find_periodic_state", best_is_the_fallback)
+    clinic = make_clinic(client, db, "Sim Verdict Clinic")
+    job = client.post("/api/v1/simulate", json=BODY, headers=clinic.clinician).json()
+    worker.tasks.simulate.run(job["id"])
+    doc = client.get(f"/api/v1/simulations/{job['id']}", headers=clinic.clinician).json()
+    assert doc["status"] == "succeeded", doc
+    assert doc["result"]["status"] == "complete" and doc["result"]["global_error"] > 3
+    assert doc["result"]["periodic"] is False
+
+
 def test_bad_or_oversized_input_is_refused_before_anything_is_queued(
     client: TestClient, db: Session, settings: Settings
 ) -> None:
@@ -194,6 +223,7 @@ def test_explicit_initial_state_is_one_synchronous_forward_pass(
     assert doc["global_error"] == pytest.approx(direct["global_error"])
     assert doc["events_s"] == pytest.approx(direct["events_s"])
     assert doc["start_side"] == "left" and doc["afo_side"] == "left"
+    assert doc["periodic"] is None  # no search ran: no verdict (global_error says how close)
     assert len(doc["trajectory"]["t_s"]) > 10
     assert _jobs(db) == []  # nothing queued
 
