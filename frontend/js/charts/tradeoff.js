@@ -31,9 +31,11 @@ function output(result, key) {
   return Number.isFinite(v) ? v : null;
 }
 
-/** A point the search found a periodic gait for (older documents without `periodic`: yes). */
+/** A point the search found a periodic gait for: a complete cycle whose `periodic` is true. A
+ * point without the flag is of unknown periodicity and is not counted as periodic (no line
+ * through it, a hollow marker, not a candidate). */
 export function isPeriodic(result) {
-  return (!result.status || result.status === 'complete') && result.periodic !== false;
+  return (!result.status || result.status === 'complete') && result.periodic === true;
 }
 
 /**
