@@ -1,21 +1,47 @@
 """Fixture documents in the API's shapes for the dashboard tests that run without the service.
 
 The joint-angle curves are a smooth kinematic walking pattern made up for the UI tests (not a
-model output): right toe-off starts the cycle, phases SW, DS, SS, DS of the right leg.
+model output): right toe-off starts the cycle, phases SW, DS, SS, DS of the right leg. The hip
+height of each sample puts the stance foot on the ground (its lowest point, heel or toe, at
+y = 0; in double stance the lower of the two feet) through the model's own body geometry
+(app.model.kinematics.body_points), and the swing foot stays above the ground, so a mocked
+session page shows no model-limitation caption.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 from app.analysis.session import BASIS_NOTES, summary_basis
+from app.model.anthropometry import Anthropometry
+from app.model.kinematics import body_points
 
 ANTHROPOMETRY = {
     "upper_leg_m": 0.41, "lower_leg_m": 0.40, "ankle_height_m": 0.07, "foot_length_m": 0.22,
     "heel_length_m": 0.05, "upper_leg_kg": 9.0, "lower_leg_kg": 3.0, "foot_kg": 1.0,
     "upper_body_kg": 42.4,
 }
+BODY = Anthropometry.from_measured(stature_m=1.78, body_mass_kg=68.4, sex="male", **ANTHROPOMETRY)
+""":data:`ANTHROPOMETRY` as the model's body (a 1.78 m, 68.4 kg man's masses add up)."""
 PHASE_ENDS = (("SW", 0.32), ("DS", 0.48), ("SS", 0.79), ("DS", 0.95))
+STANCE = {"SW": ("left",), "SS": ("right",), "DS": ("left", "right")}
+"""The feet on the ground in each phase of the right leg (SW: the right leg swings)."""
+
+LEG_KEYFRAMES = (
+    # (fraction of the leg's own cycle from its toe-off, hip, knee, ankle in degrees)
+    (0.0, -6.7, 39.7, -12.6),  # toe-off
+    (0.12, 8.5, 62.9, -6.9),  # knee's peak flexion
+    (0.22, 25.0, 46.3, 2.1),  # mid-swing
+    (0.34, 20.7, 5.7, 0.7),  # heel strike
+    (0.42, 14.1, 14.1, -0.5),  # loading
+    (0.505, 17.3, 10.1, 1.0),  # the other leg's toe-off
+    (0.67, 2.7, 3.7, 7.4),  # mid-stance
+    (0.832, -15.3, 22.9, 6.7),  # the other leg's heel strike
+)
+"""One leg's joint angles, joined by half-cosine blends (fitted once so that both feet meet
+the ground in double stance, the front one within its first 30 ms, and the swing foot clears
+it by 7 mm or more from 50 ms after toe-off)."""
 
 
 def _phase(t: float) -> str:
@@ -27,18 +53,21 @@ def _phase(t: float) -> str:
 
 def _leg(u: float) -> tuple[float, float, float]:
     """(hip, knee, ankle) in degrees at fraction u of a leg's own cycle, u = 0 at toe-off."""
-    swing = 0.34
-    if u < swing:
-        s = u / swing
-        hip = -20 + 42 * (1 - math.cos(math.pi * s)) / 2
-        knee = 62 * math.sin(math.pi * min(1.0, s * 1.3)) ** 2 if s < 0.77 else 4 * (1 - s)
-        ankle = -12 + 14 * s
-    else:
-        s = (u - swing) / (1 - swing)
-        hip = 22 - 42 * s
-        knee = 8 * math.sin(math.pi * s)
-        ankle = 2 + 10 * math.sin(math.pi * s) - 14 * max(0.0, s - 0.8) / 0.2
-    return hip, knee, ankle
+    frames = (*LEG_KEYFRAMES, (1.0, *LEG_KEYFRAMES[0][1:]))
+    for (u0, *a0), (u1, *a1) in itertools.pairwise(frames):
+        if u <= u1:
+            w = (1 - math.cos(math.pi * (u - u0) / (u1 - u0))) / 2
+            hip, knee, ankle = (x + (y - x) * w for x, y in zip(a0, a1, strict=True))
+            return hip, knee, ankle
+    return LEG_KEYFRAMES[0][1:]
+
+
+def stance_hip_height_m(theta_deg: list[float], phase: str) -> float:
+    """The hip height that puts the lowest point (heel or toe) of the phase's stance feet on
+    the ground, from the model's body geometry."""
+    points = body_points(BODY, theta_deg, [0.0, 0.0])
+    return -min(float(points[f"{part}_{side}"][1])
+                for side in STANCE[phase] for part in ("heel", "toe"))
 
 
 def trajectory(cycle_time_s: float = 0.95, speed_m_s: float = 1.3, dt: float = 0.01) -> dict:
@@ -52,7 +81,7 @@ def trajectory(cycle_time_s: float = 0.95, speed_m_s: float = 1.3, dt: float = 0
         t_s.append(round(t, 6))
         theta.append([*left, *right])
         phase.append(_phase(t * 0.95 / cycle_time_s))
-        hip_xy.append([speed_m_s * t, 0.86 + 0.015 * math.cos(4 * math.pi * u)])
+        hip_xy.append([speed_m_s * t, round(stance_hip_height_m(theta[-1], phase[-1]), 6)])
     return {"t_s": t_s, "theta_deg": theta, "thetadot_deg_s": [[0.0] * 6 for _ in t_s],
             "phase": phase, "hip_xy_m": hip_xy}
 

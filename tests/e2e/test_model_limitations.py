@@ -68,11 +68,13 @@ CLEARING = [20.0, 40.0, 20.0]  # hip 20, knee 40 deg, foot flat: the swing foot 
 
 
 class TrajectoryApi(MockApi):
-    """The mock API with the session's cycle trajectories of a test's choosing."""
+    """The mock API with the session's cycle trajectories of a test's choosing, and their
+    forward pass's ``diagnostics`` (None: a cycle stored before results kept them)."""
 
-    def __init__(self, trajectory: dict) -> None:
+    def __init__(self, trajectory: dict, diagnostics: dict | None = None) -> None:
         super().__init__()
         self.cycle_trajectory = trajectory
+        self.cycle_diagnostics = diagnostics
 
     def routes(self):
         def trajectory(sid, i, **_):
@@ -83,13 +85,16 @@ class TrajectoryApi(MockApi):
                 "anthropometry": A,
                 "start_side": "right",
                 "afo_side": "left",
+                "diagnostics": self.cycle_diagnostics,
             }
 
         return [(r"GET sessions/([\w-]+)/cycles/(\d+)/trajectory", trajectory), *super().routes()]
 
 
-def clinic_with(trajectory: dict) -> tuple[TrajectoryApi, list[dict]]:
-    api = TrajectoryApi(trajectory)
+def clinic_with(
+    trajectory: dict, diagnostics: dict | None = None
+) -> tuple[TrajectoryApi, list[dict]]:
+    api = TrajectoryApi(trajectory, diagnostics)
     ana = api.add_patient("Ana Example", "MRN-001")
     afo = api.add_afo(ana["id"], "Carbon AFO", 3.4)
     device = api.add_device(ana["id"], afo["id"], "IMU-0001")
@@ -130,7 +135,8 @@ def test_a_swing_toe_below_the_ground_is_drawn_and_captioned_with_its_depth(
         "Model limitation: the swing toe passes 20 mm below the floor at mid-swing (the model "
         "has no toe-clearance mechanism)." + TAIL
     )
-    assert note.get_attribute("data-source") == "trajectory"  # the route has no diagnostics
+    # a cycle stored before its result kept the diagnostics: the route says null
+    assert note.get_attribute("data-source") == "trajectory"
     assert note.get_attribute("role") == "note"
     canvas = page.locator(".gait-viewer canvas.stick-figure")
     scrub = page.get_by_label("Cycle 0 predicted gait: time in the cycle (s)")
@@ -144,6 +150,58 @@ def test_a_swing_toe_below_the_ground_is_drawn_and_captioned_with_its_depth(
     assert warning_pixels(page, canvas) == 0
     assert_controls_labelled(page)
     assert_text_contrast(page)
+    watch.assert_clean()
+
+
+def test_a_session_cycle_states_the_depth_its_trajectory_route_diagnoses(
+    watched_page, static_frontend
+):
+    """The route's ``diagnostics`` (the cycle's forward pass, measured at every integration
+    step) are deeper than the drawn samples: the caption states the model's numbers."""
+    page, watch = watched_page
+    api, sessions = clinic_with(
+        plantarflexed_swing(7.0),
+        {"min_swing_toe_clearance_m": -0.0262, "heel_height_before_strike_m": [-0.0138, None]},
+    )
+    open_session(page, static_frontend, api, sessions[0])
+    note = page.get_by_test_id("model-limitation")
+    expect(note).to_have_text(
+        "Model limitation: the swing toe passes 26 mm below the floor at mid-swing and the heel "
+        "14 mm at heel strike (the model has no toe-clearance mechanism). The animation's "
+        "samples show 20 mm." + TAIL
+    )
+    assert note.get_attribute("data-source") == "diagnostics"
+    watch.assert_clean()
+
+
+def test_the_mocked_clinics_made_up_gait_stands_on_the_ground():
+    """tests/e2e/fixtures.py's trajectory: the stance foot's lowest point on the ground (the
+    lower foot in double stance) and every swing foot above it, by the model's own geometry."""
+    import numpy as np
+
+    from app.model.kinematics import body_points
+
+    for cycle_time_s in (0.95, 0.95 + 0.005 * 8.2):  # a session cycle, the what-if's longest
+        tr = fixtures.trajectory(cycle_time_s)
+        points = body_points(fixtures.BODY, np.array(tr["theta_deg"]), np.array(tr["hip_xy_m"]))
+        lowest = {
+            side: np.minimum(points[f"heel_{side}"][:, 1], points[f"toe_{side}"][:, 1])
+            for side in ("left", "right")
+        }
+        for i, phase in enumerate(tr["phase"]):
+            stance = min(lowest[side][i] for side in fixtures.STANCE[phase])
+            assert stance == pytest.approx(0.0, abs=1e-6), (cycle_time_s, tr["t_s"][i])
+            assert min(lowest["left"][i], lowest["right"][i]) > -1e-4, (cycle_time_s, i)
+
+
+def test_the_mocked_clinics_session_page_has_no_limitation_caption(
+    watched_page, static_frontend
+):
+    page, watch = watched_page
+    api, _, sessions = example_clinic(3.4)
+    open_session(page, static_frontend, api, sessions[0])
+    expect(page.get_by_test_id("phase-label")).not_to_have_text("")
+    expect(page.get_by_test_id("model-limitation")).to_have_count(0)
     watch.assert_clean()
 
 
@@ -230,28 +288,44 @@ def test_whatif_panes_state_the_diagnosed_depth_and_a_non_periodic_stiffness(
     watch.assert_clean()
 
 
-class DemoApi(MockApi):
-    """The mock API whose simulate document carries no ``periodic`` (as the service's does)
-    and the global error of a test's choosing."""
+ABSENT = object()
+"""A simulate document stored before it carried ``periodic``."""
 
-    def __init__(self, global_error: float) -> None:
+
+class DemoApi(MockApi):
+    """The mock API whose simulate document has the global error and the ``periodic`` (the
+    search's verdict; ABSENT: no such key) of a test's choosing."""
+
+    def __init__(self, global_error: float, periodic: object) -> None:
         super().__init__()
         self.global_error = global_error
+        self.periodic = periodic
 
     def poll_simulation(self, jid, **kw):
         status, job = super().poll_simulation(jid, **kw)
         if job.get("result"):
             job["result"].pop("periodic", None)
+            if self.periodic is not ABSENT:
+                job["result"]["periodic"] = self.periodic
             job["result"]["global_error"] = self.global_error
         return status, job
 
 
-@pytest.mark.parametrize(("global_error", "periodic"), [(7.21, False), (0.8, True)])
+@pytest.mark.parametrize(
+    ("global_error", "in_document", "periodic"),
+    [
+        (7.21, False, False),  # the search's verdict
+        (0.8, True, True),
+        (3.2, True, True),  # the document's verdict, not the dashboard's E <= 3
+        (7.21, ABSENT, False),  # an older document: E against PERIODIC_E_MAX
+        (0.8, ABSENT, True),
+    ],
+)
 def test_the_demo_says_when_its_search_found_no_periodic_gait(
-    watched_page, static_frontend, global_error, periodic
+    watched_page, static_frontend, global_error, in_document, periodic
 ):
     page, watch = watched_page
-    api = DemoApi(global_error)
+    api = DemoApi(global_error, in_document)
     open_dashboard(page, static_frontend, api)
     page.get_by_role("link", name="Model demo").click()
     page.get_by_role("button", name="Simulate").click()
@@ -259,7 +333,9 @@ def test_the_demo_says_when_its_search_found_no_periodic_gait(
     notice = page.get_by_test_id("demo-not-periodic")
     if periodic:
         expect(notice).to_have_count(0)
-        expect(page.get_by_text("Periodic gait found, global error E = 0.80.")).to_be_visible()
+        expect(
+            page.get_by_text(f"Periodic gait found, global error E = {global_error:.2f}.")
+        ).to_be_visible()
     else:
         expect(notice).to_have_text(
             "No periodic gait found for these inputs. The search's smallest global error is "

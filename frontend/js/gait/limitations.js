@@ -5,7 +5,9 @@ import { bodyPoints } from './geometry.js';
 import { legPhases, phaseBlocks } from './phases.js';
 
 /** The largest global error E of a periodic gait: app.model.search.PERIODIC_E_MAX (a test
- * checks that the two agree). Used only when a document does not say `periodic` itself. */
+ * checks that the two agree). The verdict is the document's own `periodic` where it says (the
+ * what-if points, the simulate document after a search); this is the fallback for documents
+ * without it (stored before the simulate document carried it) and the demo's explanation. */
 export const PERIODIC_E_MAX = 3.0;
 
 /** The model measures clearance from this long after each toe-off on (app/model/kernel.py):
@@ -103,7 +105,9 @@ export function clearanceNote(estimate, diagnostics) {
 }
 
 /** Whether a forward result is a periodic gait: its own `periodic` when it says (what-if
- * points), else a complete cycle with global error E <= PERIODIC_E_MAX (the demo's document). */
+ * points, the simulate document of a search), else a complete cycle with global error
+ * E <= PERIODIC_E_MAX (a simulate document from before it carried `periodic`, or one from an
+ * explicit initial state, whose `periodic` is null). */
 export function isPeriodicGait(result) {
   if (!result || (result.status && result.status !== 'complete')) return false;
   if (typeof result.periodic === 'boolean') return result.periodic;

@@ -90,6 +90,8 @@ test('the diagnostics are stated when present; the drawn depth is added when sha
 
 test('diagnosedDepths reads the forward result and tolerates missing fields', () => {
   assert.deepEqual(diagnosedDepths(undefined), { toe: null, heel: null });
+  // a session cycle analysed before its result kept the diagnostics: the route says null
+  assert.deepEqual(diagnosedDepths(null), { toe: null, heel: null });
   assert.deepEqual(diagnosedDepths({ min_swing_toe_clearance_m: null,
     heel_height_before_strike_m: [null, null] }), { toe: null, heel: null });
   assert.deepEqual(diagnosedDepths({ min_swing_toe_clearance_m: -0.02,
@@ -101,6 +103,9 @@ test('periodic: the document says so, else E against the search threshold', () =
   assert.equal(isPeriodicGait({ status: 'complete', periodic: false, global_error: 0.5 }), false);
   assert.equal(isPeriodicGait({ status: 'complete', periodic: true, global_error: 9 }), true);
   assert.equal(isPeriodicGait({ status: 'complete', global_error: 3.0 }), true);
+  // an explicit initial state: no search ran, periodic null, judged by E
+  assert.equal(isPeriodicGait({ status: 'complete', periodic: null, global_error: 0.5 }), true);
+  assert.equal(isPeriodicGait({ status: 'complete', periodic: null, global_error: 36 }), false);
   assert.equal(isPeriodicGait({ status: 'complete', global_error: 3.01 }), false);
   assert.equal(isPeriodicGait({ status: 'complete', global_error: null }), false);
   assert.equal(isPeriodicGait({ status: 'incomplete', global_error: 0.1 }), false);
