@@ -9,8 +9,8 @@ Under ``/fhir/`` the same errors (same status, same headers) are FHIR ``Operatio
 resources (``application/fhir+json``) instead, rendered by :func:`app.fhir.outcome_response`.
 
 A JSON request body is refused as a whole (422 on the field ``body``) when it is not JSON, not
-in its encoding, or (:func:`refuse_duplicate_keys`, a dependency of every route) names a key of
-an object twice.
+in its encoding, nested too deeply for the parser, or (:func:`refuse_duplicate_keys`, a
+dependency of every route) names a key of an object twice.
 """
 
 from __future__ import annotations
@@ -183,6 +183,32 @@ def _undecodable_body(exc: UnicodeDecodeError, body: bytes) -> dict[str, Any]:
     return _body_error(message + _line_column(before, len(before)))
 
 
+DEEP_BODY_SHOWN = 100
+"""A JSON body too deeply nested for the parser is located at the bracket that opens level
+101: no body of this API nests more than a few levels, and the parser gives up after several
+hundred (Python's recursion limit)."""
+
+
+def _too_deep_body(body: bytes) -> dict[str, Any]:
+    """A JSON body nested too deeply for Python's (recursive) JSON parser as a problem on the
+    field ``body``: "nested too deeply at byte 100: an array or object opens there at depth
+    101, ..." (the 0-based offset in ``body`` of the bracket that opens level 101; with the line
+    and column when the body has more than one line)."""
+    from app.imu.io import json_nesting_exceeded  # numpy and pyarrow: only on this error path
+
+    encoding = json.detect_encoding(body)  # as json.loads decodes bytes
+    text = body.decode(encoding, "surrogatepass")
+    pos = json_nesting_exceeded(text, DEEP_BODY_SHOWN)
+    if pos is None:  # pragma: no cover - the parser gives up far deeper
+        return _body_error("nested too deeply to be parsed")
+    start = len(text[:pos].encode(encoding, "surrogatepass"))  # a byte order mark included
+    return _body_error(
+        f"nested too deeply at byte {start}{_line_column(text, pos)}: an array or object opens "
+        f"there at depth {DEEP_BODY_SHOWN + 1}, and the body is nested deeper than the JSON "
+        f"parser can follow"
+    )
+
+
 class _Object(dict[str, Any]):
     """A JSON object as :func:`refuse_duplicate_keys` parses it: ``repeated`` holds each key
     it names more than once, with how many times, in the order the body first names them."""
@@ -320,10 +346,17 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        if isinstance(exc.__cause__, UnicodeDecodeError):
-            # FastAPI answers a JSON body it cannot decode with a bare 400 "There was an
-            # error parsing the body"; it is a malformed body like any other
-            error = _undecodable_body(exc.__cause__, await request.body())
+        cause = exc.__cause__
+        if isinstance(cause, UnicodeDecodeError | RecursionError):
+            # FastAPI answers a JSON body it cannot decode, or nested too deeply for the
+            # parser, with a bare 400 "There was an error parsing the body"; it is a malformed
+            # body like any other
+            body = await request.body()
+            error = (
+                _undecodable_body(cause, body)
+                if isinstance(cause, UnicodeDecodeError)
+                else _too_deep_body(body)
+            )
             return error_response(
                 request,
                 status=422,

@@ -788,6 +788,43 @@ def _json_depth(doc: Any, limit: int) -> int:
     return deepest
 
 
+_JSON_STRING_OR_BRACKET = re.compile(r'"(?:[^"\\]+|\\.)*"?|[\[\]{}]', re.DOTALL)
+"""A JSON string (to skip the brackets in it) or a bracket."""
+
+
+def json_nesting_exceeded(text: str, limit: int) -> int | None:
+    """The 0-based character offset of the first ``[`` or ``{`` of JSON ``text`` that opens a
+    level deeper than ``limit`` (brackets inside strings are not counted), or None. For a
+    document the (recursive) decoder could not follow, which says only that it is too deep,
+    not where: the text up to that point is valid JSON, scanned without recursion."""
+    depth = 0
+    for m in _JSON_STRING_OR_BRACKET.finditer(text):
+        token = m.group()
+        if token in ("[", "{"):
+            depth += 1
+            if depth > limit:
+                return m.start()
+        elif token in ("]", "}"):
+            depth -= 1
+    return None
+
+
+def _nested_too_deeply(text: str, source_name: str) -> InputError:
+    """The error for a document nested deeper than :data:`MAX_JSON_DEPTH`, naming the line and
+    column of the bracket that opens the level too many."""
+    pos = json_nesting_exceeded(text, MAX_JSON_DEPTH)
+    message = f"JSON is nested deeper than {MAX_JSON_DEPTH} levels"
+    if pos is None:  # pragma: no cover - the decoder and the scan count the same brackets
+        return InputError(message, source=source_name)
+    line, col = _line_and_column(text, pos)
+    return InputError(
+        f"{message} at line {line}, column {col}",
+        source=source_name,
+        row=line,
+        column=str(col),
+    )
+
+
 class _Decoder(json.JSONDecoder):
     """The session's JSON decoder: NaN/Infinity refused, integers of any length read, and
     ``repeated`` set when an object gives a key twice (``json`` alone keeps the last one).
@@ -838,9 +875,7 @@ def _repeated_key(text: str, decoder: _Decoder, source_name: str) -> InputError:
 
     def walk(pos: int, path: list[str | int]) -> InputError:  # the container at pos
         if len(path) >= MAX_JSON_DEPTH:
-            return InputError(
-                f"JSON is nested deeper than {MAX_JSON_DEPTH} levels", source=source_name
-            )
+            return _nested_too_deeply(text, source_name)
         closing = "}" if text[pos] == "{" else "]"
         seen: dict[str, int] = {}
         pos = ws(pos + 1)
@@ -894,10 +929,8 @@ def _parse_json(text: str, source_name: str) -> _Table:
         ) from None
     except ValueError as exc:  # NaN / Infinity (_reject_constant)
         raise InputError(f"invalid JSON: {exc}", source=source_name) from None
-    except RecursionError:
-        raise InputError(
-            f"JSON is nested deeper than {MAX_JSON_DEPTH} levels", source=source_name
-        ) from None
+    except RecursionError:  # deeper than the decoder can follow, far past MAX_JSON_DEPTH
+        raise _nested_too_deeply(text, source_name) from None
     if decoder.repeated:
         raise _repeated_key(text, decoder, source_name)
     if not isinstance(doc, dict):
@@ -930,7 +963,7 @@ def _parse_json(text: str, source_name: str) -> _Table:
     if isinstance(doc.get("rows"), list):
         shallow["rows"] = [[] if isinstance(r, list) else r for r in doc["rows"][:1]]
     if _json_depth(shallow, MAX_JSON_DEPTH) > MAX_JSON_DEPTH:  # before the (recursive) schema
-        raise InputError(f"JSON is nested deeper than {MAX_JSON_DEPTH} levels", source=source_name)
+        raise _nested_too_deeply(text, source_name)
     validator = jsonschema.Draft202012Validator(session_schema())
     errors = sorted(validator.iter_errors(shallow), key=lambda e: list(e.absolute_path))
     if errors:

@@ -34,6 +34,22 @@ def assert_validation(r: Any, errors: list[tuple[str, str]]) -> dict[str, Any]:
     return problem
 
 
+def _refused_as_patient_bodies(
+    client: TestClient, db: Session, raw: bytes, message: str
+) -> dict[str, str]:
+    """``raw`` sent as a new patient and as a patient's change is refused with ``message`` on
+    the field ``body``, and no patient is added; the clinician's JSON headers."""
+    clinic = make_clinic(client, db, "Clinic E")
+    before = _count(db, Patient)
+    h = {**clinic.clinician, **JSON}
+    assert_validation(client.post("/api/v1/patients", content=raw, headers=h),
+                      [("body", message)])
+    assert _count(db, Patient) == before
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", content=raw, headers=h)
+    assert_validation(r, [("body", message)])
+    return h
+
+
 # -- bytes that are not UTF-8 ------------------------------------------------------------------
 
 
@@ -52,16 +68,48 @@ def assert_validation(r: Any, errors: list[tuple[str, str]]) -> dict[str, Any]:
 def test_a_body_that_is_not_utf8_names_the_first_bad_byte_on_the_field_body(
     client: TestClient, db: Session, raw: bytes, message: str
 ) -> None:
-    clinic = make_clinic(client, db, "Clinic E")
-    before = _count(db, Patient)
-    h = {**clinic.clinician, **JSON}
-    assert_validation(client.post("/api/v1/patients", content=raw, headers=h),
-                      [("body", message)])
-    assert _count(db, Patient) == before
-    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", content=raw, headers=h)
-    assert_validation(r, [("body", message)])
+    h = _refused_as_patient_bodies(client, db, raw, message)
     r = client.post("/api/v1/simulate", content=b'{"sex": "\xff"}', headers=h)
     assert_validation(r, [("body", "not valid UTF-8 at byte 9 (0xFF): invalid start byte")])
+
+
+# -- nested deeper than the JSON parser follows ------------------------------------------------
+
+DEEP = ("nested too deeply at byte {}: an array or object opens there at depth 101, and the "
+        "body is nested deeper than the JSON parser can follow")
+
+
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [(b"[" * 100_000, DEEP.format(100)),
+     (b'{"a":' * 100_000, DEEP.format(500)),
+     (b'{"a": ' * 50_000 + b"1" + b"}" * 50_000, DEEP.format(600)),
+     # brackets in strings are not counted; a body of several lines gets the line and column
+     (b'{"mrn": "[{[{",\n "x": ' + b"[" * 5_000,
+      DEEP.format(121).replace("121:", "121 (line 2, column 106):")),
+     # the byte offset in the body as sent: after a byte order mark, in UTF-16
+     (b"\xef\xbb\xbf" + b"[" * 5_000, DEEP.format(103)),
+     ('{"mrn": "\u00e9", "x": '.encode("utf-16-le") + "[".encode("utf-16-le") * 5_000,
+      DEEP.format(2 * (18 + 99)))],
+)
+def test_a_body_nested_deeper_than_the_parser_follows_names_the_byte_on_the_field_body(
+    client: TestClient, db: Session, raw: bytes, message: str
+) -> None:
+    """Python's JSON parser gives up on such a body with a RecursionError (it was Starlette's
+    bare 400 'There was an error parsing the body'); nothing is written."""
+    h = _refused_as_patient_bodies(client, db, raw, message)
+    assert_validation(client.post("/api/v1/simulate", content=raw, headers=h),
+                      [("body", message)])
+
+
+def test_a_body_nested_deeply_but_within_the_parser_is_read_as_any_other(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic S")
+    r = client.post("/api/v1/patients", content=b"[" * 300 + b"]" * 300,
+                    headers={**clinic.clinician, **JSON})
+    assert_validation(r, [("body", "Input should be a valid dictionary or object to extract "
+                                   "fields from")])
 
 
 # -- a key named twice -------------------------------------------------------------------------

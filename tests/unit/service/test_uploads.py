@@ -295,3 +295,27 @@ def test_the_content_disposition_file_name_is_decoded_and_kept_without_folders(
     assert r.status_code == 202, r.text
     detail = client.get(f"/api/v1/sessions/{r.json()['session_id']}", headers=clinic.clinician)
     assert detail.json()["source_name"] == stored
+
+
+@pytest.mark.parametrize(
+    ("body", "column"),
+    [(b"[" * 100_000, 17),  # the bracket that opens level 17
+     (b'{"a":' * 100_000, 81),
+     (b'{"metadata": ' + b'{"a": ' * 50_000 + b"1" + b"}" * 50_000 + b', "channels": {}}', 104)],
+)
+def test_a_session_nested_deeper_than_the_json_parser_follows_is_refused_naming_the_file(
+    client: TestClient, db: Session, settings: Settings, body: bytes, column: int
+) -> None:
+    """The JSON loader's RecursionError is a 422 naming the file, the line and column where
+    the document passes the 16 levels a session may have; nothing is stored."""
+    clinic = make_clinic(client, db, "Clinic A")
+    r = client.post(URL, content=body, headers={
+        **clinic.device, "Content-Type": "application/json",
+        "Content-Disposition": 'attachment; filename="walk.json"'})
+    assert r.status_code == 422, r.text
+    message = f"JSON is nested deeper than 16 levels at line 1, column {column}"
+    assert r.json()["errors"] == [{"message": message, "field": None, "row": 1,
+                                   "column": str(column), "source": "walk.json"}]
+    assert r.json()["detail"] == f"walk.json, row 1, column '{column}': {message}"
+    assert db.scalar(sa.select(sa.func.count()).select_from(GaitSession)) == 0
+    assert stored_files(settings) == []
