@@ -9,6 +9,7 @@ import functools
 import os
 import re
 import threading
+import unicodedata
 import uuid
 import zlib
 from concurrent.futures import ThreadPoolExecutor
@@ -219,13 +220,22 @@ def _disposition_filename(header: str | None) -> str | None:
 
 
 def _safe_name(name: str | None, default: str) -> str:
-    """The file's base name as the client gave it, without folders and without control
-    characters (they would be stored and echoed in messages, reports and CSV exports), at most
-    200 characters; ``default`` when nothing is left."""
+    """The file's base name as the client gave it, without folders, at most 200 characters;
+    ``default`` when nothing is left. It is stored and shown (messages, the dashboard, reports,
+    CSV exports), so the characters that are not printable (``str.isprintable``) are dropped:
+    controls, and the format characters of Unicode category Cf, among them the bidi controls
+    U+202A..U+202E and U+2066..U+2069 (``report<U+202E>fdp.exe`` shows as ``reportexe.pdf``),
+    the marks U+200E/U+200F/U+061C, zero-width characters and U+FEFF; a space of another kind
+    (no-break, ideographic) becomes U+0020. Dropped, not refused as in a request body's text
+    (:func:`app.schemas.common.reject_invisible_characters`): the name is metadata the device
+    sends with a recording, not a reason to refuse the recording."""
     if not name:
         return default
     name = name.replace("\\", "/").rsplit("/", 1)[-1]
-    name = "".join(ch for ch in name if ch.isprintable()).strip()
+    name = "".join(
+        " " if unicodedata.category(ch) == "Zs" else ch if ch.isprintable() else ""
+        for ch in name
+    ).strip()
     return name[:200] or default
 
 

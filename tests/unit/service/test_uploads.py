@@ -280,6 +280,15 @@ def test_a_start_time_without_a_time_of_day_is_refused_naming_it(
         (b'attachment; filename="walk;x.csv"', "walk;x.csv"),
         (b"attachment", "session.csv"),
         (b'attachment; filename=""', "session.csv"),
+        # bidi controls and the other format characters (Unicode Cf) are dropped, so a name
+        # cannot show reversed in the dashboard ('walk<U+202E>vsc.csv' as 'walkcsv.csv')
+        (b"attachment; filename*=UTF-8''walk%E2%80%AEvsc.csv", "walkvsc.csv"),
+        ('attachment; filename="report\u202efdp.exe.csv"'.encode(), "reportfdp.exe.csv"),
+        (b"attachment; filename*=UTF-8''%E2%81%A7walk%E2%81%A9%E2%80%8F.csv", "walk.csv"),
+        (b"attachment; filename*=UTF-8''%EF%BB%BFwa%E2%80%8Blk%C2%AD.csv", "walk.csv"),
+        (b"attachment; filename*=UTF-8''%E2%80%AE", "session.csv"),  # nothing left
+        # a space of another kind is a plain space, not dropped (the words stay apart)
+        (b"attachment; filename*=UTF-8''left%C2%A0walk%E3%80%80two.csv", "left walk two.csv"),
     ],
 )
 def test_the_content_disposition_file_name_is_decoded_and_kept_without_folders(
