@@ -8,10 +8,10 @@ import json
 import logging
 import os
 import signal
-import subprocess
 import sys
 from typing import TypedDict
 
+from app.commands.embedded_worker import EmbeddedWorker
 from app.errors import InputError
 from app.settings import Settings
 
@@ -271,15 +271,14 @@ def run_serve(args: argparse.Namespace) -> int:
     if not args.no_migrate:
         upgrade(settings.effective_database_url)
     env = {**os.environ, "AFOGAIT_DATA_DIR": str(settings.data_path)}
-    worker: subprocess.Popen[bytes] | None = None
+    worker: EmbeddedWorker | None = None
     if not args.no_worker:
         concurrency = args.worker_concurrency or settings.embedded_worker_concurrency
-        worker = subprocess.Popen(
+        worker = EmbeddedWorker(
             worker_command(concurrency=concurrency, queue=settings.queue),
-            env=env,
-            preexec_fn=_terminate_with_parent,
+            popen_kwargs={"env": env, "preexec_fn": _terminate_with_parent},
         )
-        log.info("started Celery worker pid %d", worker.pid)
+        worker.start()  # and restarted should it exit while the service runs
     if args.nice:
         os.nice(args.nice)  # after the embedded worker started (it sets its own nice value)
     # X-Forwarded-For only from the proxies named: uvicorn's own default would trust it from
@@ -303,11 +302,6 @@ def run_serve(args: argparse.Namespace) -> int:
 
             uvicorn.run(create_app(settings), host=args.host, port=args.port, **proxy)
     finally:
-        if worker is not None and worker.poll() is None:
-            worker.send_signal(signal.SIGTERM)
-            try:
-                worker.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                worker.kill()
-                worker.wait()
+        if worker is not None:
+            worker.stop(signal.SIGTERM)
     return 0

@@ -1,0 +1,56 @@
+"""`afogait serve`'s embedded Celery worker, killed while the service runs, is started again
+and the jobs queued after its death are run: the one-command service does not leave work
+queued for ever behind an API that still answers."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.e2e.service import Client, running_service
+
+STARTED = re.compile(r"started Celery worker pid (\d+)")
+
+
+def worker_pids(log: Path) -> list[int]:
+    return [int(m) for m in STARTED.findall(log.read_text())]
+
+
+def wait_for(predicate, timeout_s: float, what: str, log: Path) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what} within {timeout_s} s; serve.log:\n"
+                                 + log.read_text()[-3000:])
+        time.sleep(0.2)
+
+
+@pytest.mark.timeout(600)
+def test_a_killed_embedded_worker_is_restarted_and_runs_the_queued_job(tmp_path: Path) -> None:
+    log = tmp_path / "serve.log"
+    with running_service(tmp_path, worker_concurrency=1) as base:
+        wait_for(lambda: len(worker_pids(log)) == 1, 60, "no worker started", log)
+        first = worker_pids(log)[0]
+        os.kill(first, signal.SIGKILL)
+        wait_for(lambda: len(worker_pids(log)) == 2, 60, "the killed worker was not restarted",
+                 log)
+        text = log.read_text()
+        assert f"the embedded Celery worker (pid {first}) was killed by SIGKILL; restarting it" \
+            in text
+        assert worker_pids(log)[1] != first
+        client = Client(base)
+        client.login()
+        job = client.request("POST", "/api/v1/simulate", {
+            "stature_m": 1.78, "mass_kg": 68.4, "sex": "male"})
+        deadline = time.monotonic() + 300
+        while (doc := client.request("GET", f"/api/v1/simulations/{job['id']}"))["status"] \
+                not in {"succeeded", "failed"}:
+            assert time.monotonic() < deadline, f"simulation still {doc['status']}"
+            time.sleep(0.5)
+        assert doc["status"] == "succeeded", doc.get("error")
+        assert doc["result"]["status"] == "complete"
