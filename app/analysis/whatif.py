@@ -28,7 +28,6 @@ from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward
 from app.model.parameters import LumpedParameters, ModelOptions, default_lumped_parameters
 from app.model.search import (
     FAST_EVALUATIONS,
-    PERIODIC_E_MAX,
     REDUCED_NAMES,
     adapted_search,
     fast_search,
@@ -227,10 +226,7 @@ def _point_document(result: Any, k_afo_nm_per_deg: float, found: Any,
                     adaptation: dict[str, Any]) -> dict[str, Any]:
     doc = result.to_dict()
     doc["k_afo"] = k_afo_nm_per_deg
-    # periodic judged on the forward pass itself (the search's E can differ slightly: the
-    # state goes through degrees, and event timing is sensitive)
-    doc["periodic"] = bool(result.complete and result.global_error is not None
-                           and result.global_error <= PERIODIC_E_MAX)
+    doc["periodic"] = result.closes_periodically  # judged on this forward pass itself
     doc["search"] = found.to_dict()
     doc["adaptation"] = adaptation
     doc["provenance"] = dict(compute_environment())  # the build and machine of this point
