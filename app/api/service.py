@@ -10,9 +10,10 @@ import hashlib
 import logging
 import secrets
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import datetime, timedelta
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import sqlalchemy.exc
 from sqlalchemy.orm import Session
@@ -226,12 +227,36 @@ def check_patient_body(values: dict[str, Any]) -> None:
     )
 
 
-def _mrn_in_use(existing: Patient, *, sent: str) -> ApiError:
-    """409 naming the patient that holds the MRN ``sent`` (compared ignoring case)."""
-    detail = f"a patient with MRN {existing.mrn!r} exists already (patient {existing.id})"
-    if existing.mrn != sent:
-        detail += f"; MRNs are compared ignoring case, {sent!r} was sent"
-    return ApiError(409, detail, errors=[{"message": "already in use", "field": "mrn"}])
+_Row = TypeVar("_Row")
+
+
+def _in_use(
+    *, what: str, field: str, label: str, held: str, holder: uuid.UUID, sent: str
+) -> ApiError:
+    """409 on ``field`` naming the ``what`` (``holder``) that holds ``held``, the identifier
+    ``label`` compared ignoring case with the ``sent`` one."""
+    detail = f"a {what} with {label} {held!r} exists already ({what} {holder})"
+    if held != sent:
+        detail += f"; {label}s are compared ignoring case, {sent!r} was sent"
+    return ApiError(409, detail, errors=[{"message": "already in use", "field": field}])
+
+
+def _add_unless_taken(*, db: Session, row: _Row, conflict: Callable[[], ApiError | None]) -> _Row:
+    """Insert ``row`` (flushed) unless ``conflict`` finds its unique identifier held already
+    and says so (a 409). When the same identifier is inserted concurrently, both look-ups
+    find nothing and the database's unique index refuses the second insert: that
+    IntegrityError (a 500) is rolled back and answered by ``conflict`` like a stored one."""
+    found = conflict()
+    if found is not None:
+        raise found
+    try:
+        return repo.add(db=db, row=row)
+    except sqlalchemy.exc.IntegrityError:
+        db.rollback()
+        found = conflict()
+        if found is None:
+            raise
+        raise found from None
 
 
 def create_patient(
@@ -242,24 +267,19 @@ def create_patient(
     check_patient_body(data.model_dump())
 
     def mrn_conflict() -> ApiError | None:
-        existing = repo.patient_with_mrn(
+        held = repo.patient_with_mrn(
             db=db, organisation_id=principal.organisation_id, mrn=data.mrn
         )
-        return None if existing is None else _mrn_in_use(existing, sent=data.mrn)
+        if held is None:
+            return None
+        return _in_use(what="patient", field="mrn", label="MRN", held=held.mrn,
+                       holder=held.id, sent=data.mrn)  # fmt: skip
 
-    conflict = mrn_conflict()
-    if conflict is not None:
-        raise conflict
-    try:
-        patient = repo.add(
-            db=db, row=Patient(organisation_id=principal.organisation_id, **data.model_dump())
-        )
-    except sqlalchemy.exc.IntegrityError:
-        db.rollback()  # the same MRN created concurrently: refused like a stored one
-        conflict = mrn_conflict()
-        if conflict is None:
-            raise
-        raise conflict from None
+    patient = _add_unless_taken(
+        db=db,
+        row=Patient(organisation_id=principal.organisation_id, **data.model_dump()),
+        conflict=mrn_conflict,
+    )
     audit.record(
         db=db,
         principal=principal,
@@ -384,22 +404,26 @@ def create_device(
             "afo_id is not an AFO of this patient",
             errors=[{"message": "not an AFO of this patient", "field": "afo_id"}],
         )
-    if repo.serial_taken(db=db, organisation_id=patient.organisation_id, serial=data.serial):
-        raise ApiError(
-            409,
-            f"a device with serial {data.serial!r} exists already",
-            errors=[{"message": "already in use", "field": "serial"}],
-        )
+    organisation_id, patient_id, afo_id = patient.organisation_id, patient.id, afo.id
+
+    def serial_conflict() -> ApiError | None:
+        held = repo.device_with_serial(db=db, organisation_id=organisation_id, serial=data.serial)
+        if held is None:
+            return None
+        return _in_use(what="device", field="serial", label="serial", held=held.serial,
+                       holder=held.id, sent=data.serial)  # fmt: skip
+
     token = new_device_token()
-    device = repo.add(
+    device = _add_unless_taken(
         db=db,
         row=Device(
-            organisation_id=patient.organisation_id,
-            patient_id=patient.id,
-            afo_id=afo.id,
+            organisation_id=organisation_id,
+            patient_id=patient_id,
+            afo_id=afo_id,
             serial=data.serial,
             token_hash=token_digest(token),
         ),
+        conflict=serial_conflict,
     )
     audit.record(
         db=db,

@@ -155,7 +155,16 @@ class Device(Base):
     revoked_at: Mapped[datetime | None] = mapped_column(default=None)
     last_seen_at: Mapped[datetime | None] = mapped_column(default=None)
     created_at: Mapped[datetime] = _created()
-    __table_args__ = (sa.UniqueConstraint("organisation_id", "serial"),)
+    __table_args__ = (
+        # a serial is printed on a label and typed by people: 'ab-12' is 'AB-12'
+        # (repository.device_with_serial looks it up the same way)
+        sa.Index(
+            "uq_devices_organisation_id_lower_serial",
+            "organisation_id",
+            sa.func.lower(sa.text("serial")),
+            unique=True,
+        ),
+    )
 
 
 class GaitSession(Base):

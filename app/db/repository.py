@@ -255,11 +255,15 @@ def get_device(*, db: Session, principal: Principal, device_id: uuid.UUID) -> De
     return db.scalar(readable(principal, Device).where(Device.id == device_id))
 
 
-def serial_taken(*, db: Session, organisation_id: uuid.UUID, serial: str) -> bool:
-    stmt = sa.select(Device.id).where(
-        Device.organisation_id == organisation_id, Device.serial == serial
+def device_with_serial(*, db: Session, organisation_id: uuid.UUID, serial: str) -> Device | None:
+    """The organisation's device whose serial is ``serial`` ignoring case ('ab-12' finds
+    'AB-12'), as the unique index ``uq_devices_organisation_id_lower_serial`` compares them
+    (SQL ``lower()``; a system check: it is how a new device's serial is refused)."""
+    stmt = sa.select(Device).where(
+        Device.organisation_id == organisation_id,
+        sa.func.lower(Device.serial) == sa.func.lower(serial),
     )
-    return db.scalar(stmt) is not None
+    return db.scalar(stmt)
 
 
 def _device_with_patient_and_afo() -> sa.Select[Device, Patient, Afo]:

@@ -12,7 +12,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 
 from app.db.migrate import downgrade, upgrade
-from app.db.models import Base, Organisation, Patient
+from app.db.models import Afo, Base, Device, Organisation, Patient
 from app.errors import InputError
 from tests.integration.conftest import create_database, drop_database
 
@@ -52,15 +52,15 @@ def _patient(org: uuid.UUID, mrn: str, minute: int) -> dict[str, object]:
             "created_at": at, "updated_at": at}  # fmt: skip
 
 
-def _mrn_rules(engine: sa.Engine) -> tuple[str, list[str], list[str]]:
-    """The schema's revision, the patients' unique constraints and unique indexes."""
+def _unique_rules(engine: sa.Engine, table: str) -> tuple[str, list[str], list[str]]:
+    """The schema's revision, the table's unique constraints and unique indexes."""
     with engine.connect() as conn:
         version = conn.scalar(sa.text("SELECT version_num FROM alembic_version"))
     inspector = sa.inspect(engine)
-    constraints = [c["name"] for c in inspector.get_unique_constraints("patients")]
+    constraints = [c["name"] for c in inspector.get_unique_constraints(table)]
     indexes = [
         i["name"]
-        for i in inspector.get_indexes("patients")
+        for i in inspector.get_indexes(table)
         if i["unique"] and "duplicates_constraint" not in i  # not a constraint's own index
     ]
     return str(version), sorted(str(c) for c in constraints), sorted(str(i) for i in indexes)
@@ -90,7 +90,7 @@ def test_0003_refuses_case_duplicate_mrns_naming_them_then_makes_mrns_unique_ign
                  {"id": two, "name": "Two", "created_at": rows[0]["created_at"]}],
             )  # fmt: skip
             conn.execute(sa.insert(patients), rows)
-        before = _mrn_rules(engine)
+        before = _unique_rules(engine, "patients")
         assert before == ("0002", ["uq_patients_organisation_id_mrn"], [])
 
         with pytest.raises(InputError) as refused:
@@ -106,23 +106,23 @@ def test_0003_refuses_case_duplicate_mrns_naming_them_then_makes_mrns_unique_ign
             f"table patients, column 'mrn': organisation {one}: patient {xy} has 'xy-9', "
             f"patient {xy_upper} has 'XY-9' (the same MRN ignoring case)",
         ]
-        assert _mrn_rules(engine) == before  # nothing changed, nothing merged
+        assert _unique_rules(engine, "patients") == before  # nothing changed, nothing merged
         with engine.connect() as conn:
             assert conn.scalar(sa.select(sa.func.count()).select_from(patients)) == 6
 
         with engine.begin() as conn:  # someone tells them apart
             for row, mrn in ((rows[1], "AB123-2"), (rows[3], "XY-9b")):
                 conn.execute(sa.update(patients).where(patients.c.id == row["id"]).values(mrn=mrn))
-        upgrade(url)
-        assert _mrn_rules(engine) == ("0003", [], ["uq_patients_organisation_id_lower_mrn"])
+        upgrade(url, "0003")
         lower_index = "uq_patients_organisation_id_lower_mrn"
+        assert _unique_rules(engine, "patients") == ("0003", [], [lower_index])
         with pytest.raises(sa.exc.IntegrityError, match=lower_index), engine.begin() as conn:
             conn.execute(sa.insert(patients), [_patient(one, "CD456", 7)])
         with engine.begin() as conn:  # another organisation's MRN is its own
             conn.execute(sa.insert(patients), [_patient(two, "cd456", 8)])
 
         downgrade(url, "0002")
-        assert _mrn_rules(engine) == before
+        assert _unique_rules(engine, "patients") == before
         with engine.begin() as conn:  # exact match only again
             conn.execute(sa.insert(patients), [_patient(one, "CD456", 9)])
         exact = "uq_patients_organisation_id_mrn"
@@ -130,6 +130,95 @@ def test_0003_refuses_case_duplicate_mrns_naming_them_then_makes_mrns_unique_ign
             conn.execute(sa.insert(patients), [_patient(one, "cd456", 10)])
         with engine.connect() as conn:
             assert conn.scalar(sa.select(sa.func.count()).select_from(patients)) == 8
+    finally:
+        engine.dispose()
+        drop_database(name)
+
+
+def _device(owner: tuple[object, object, object], serial: str, minute: int) -> dict[str, object]:
+    """A device row of ``owner`` (organisation, patient, AFO ids)."""
+    org, patient, afo = owner
+    return {"id": uuid.uuid4(), "organisation_id": org, "patient_id": patient, "afo_id": afo,
+            "serial": serial, "token_hash": secrets.token_hex(32),
+            "created_at": datetime(2026, 1, 1, 13, minute, tzinfo=UTC)}  # fmt: skip
+
+
+def test_0004_refuses_case_duplicate_serials_naming_them_then_makes_serials_unique_ignoring_case(
+    services: None,
+) -> None:
+    """Devices registered under serials that differ only by case are not merged: the upgrade
+    stops before changing anything and names each group (organisation, devices with their
+    patients, serials). Once they are told apart it makes the serial unique ignoring case; the
+    downgrade restores the exact-match constraint."""
+    name = f"afogait_mig_{secrets.token_hex(4)}"
+    url = create_database(name)
+    engine = sa.create_engine(url, poolclass=sa.pool.NullPool)
+    devices = Device.__table__
+    try:
+        upgrade(url, "0003")
+        one, two = uuid.uuid4(), uuid.uuid4()
+        patients = [_patient(one, "P-1", 0), _patient(two, "P-2", 1)]
+        afos = [{"id": uuid.uuid4(), "organisation_id": p["organisation_id"],
+                 "patient_id": p["id"], "label": "leaf", "stiffness_nm_per_deg": 1.2,
+                 "created_at": p["created_at"]} for p in patients]  # fmt: skip
+        mine = (one, patients[0]["id"], afos[0]["id"])
+        theirs = (two, patients[1]["id"], afos[1]["id"])
+        serials = [(mine, "imu-7"), (mine, "IMU-7"), (mine, "Imu-7"), (mine, "ax9"),
+                   (mine, "IMU-8"), (theirs, "IMU-7")]  # fmt: skip
+        rows = [_device(owner, serial, minute) for minute, (owner, serial) in enumerate(serials)]
+        with engine.begin() as conn:
+            conn.execute(
+                sa.insert(Organisation.__table__),
+                [{"id": one, "name": "One", "created_at": patients[0]["created_at"]},
+                 {"id": two, "name": "Two", "created_at": patients[0]["created_at"]}],
+            )  # fmt: skip
+            conn.execute(sa.insert(Patient.__table__), patients)
+            conn.execute(sa.insert(Afo.__table__), afos)
+            conn.execute(sa.insert(devices), rows)
+        before = _unique_rules(engine, "devices")
+        assert before == ("0003", ["uq_devices_organisation_id_serial",
+                                   "uq_devices_token_hash"], [])  # fmt: skip
+
+        with pytest.raises(InputError) as refused:
+            upgrade(url)
+        p = patients[0]["id"]
+        a, b, c = (str(r["id"]) for r in rows[:3])
+        assert [str(problem) for problem in refused.value.problems] == [
+            "migration 0004 (device serials unique ignoring case) stopped before changing "
+            "anything: 1 serial(s) are held by more than one device of an organisation under "
+            "spellings that differ only by case; give all but one device of each a distinct "
+            "serial (or delete the devices registered twice), then upgrade again",
+            f"table devices, column 'serial': organisation {one}: device {a} (patient {p}) has "
+            f"'imu-7', device {b} (patient {p}) has 'IMU-7', device {c} (patient {p}) has "
+            f"'Imu-7' (the same serial ignoring case)",
+        ]
+        assert _unique_rules(engine, "devices") == before  # nothing changed, nothing merged
+        with engine.connect() as conn:
+            assert conn.scalar(sa.select(sa.func.count()).select_from(devices)) == 6
+
+        with engine.begin() as conn:  # someone tells them apart
+            for row, serial in ((rows[1], "IMU-7b"), (rows[2], "IMU-7c")):
+                conn.execute(
+                    sa.update(devices).where(devices.c.id == row["id"]).values(serial=serial)
+                )
+        upgrade(url, "0004")
+        lower_index = "uq_devices_organisation_id_lower_serial"
+        assert _unique_rules(engine, "devices") == (
+            "0004", ["uq_devices_token_hash"], [lower_index])  # fmt: skip
+        with pytest.raises(sa.exc.IntegrityError, match=lower_index), engine.begin() as conn:
+            conn.execute(sa.insert(devices), [_device(mine, "AX9", 10)])
+        with engine.begin() as conn:  # another organisation's serial is its own
+            conn.execute(sa.insert(devices), [_device(theirs, "ax9", 11)])
+
+        downgrade(url, "0003")
+        assert _unique_rules(engine, "devices") == before
+        with engine.begin() as conn:  # exact match only again
+            conn.execute(sa.insert(devices), [_device(mine, "AX9", 12)])
+        exact = "uq_devices_organisation_id_serial"
+        with pytest.raises(sa.exc.IntegrityError, match=exact), engine.begin() as conn:
+            conn.execute(sa.insert(devices), [_device(mine, "ax9", 13)])
+        with engine.connect() as conn:
+            assert conn.scalar(sa.select(sa.func.count()).select_from(devices)) == 8
     finally:
         engine.dispose()
         drop_database(name)
