@@ -55,7 +55,7 @@ from app.security.passwords import (
 from app.security.principal import CLIENT_SCOPES, Principal
 from app.security.tokens import TokenClaims, issue_token
 from app.settings import Settings
-from app.storage import Storage, session_key
+from app.storage import Storage, StorageError, session_key
 
 if TYPE_CHECKING:
     from app.imu.session import SessionMetadata  # the science side, imported lazily
@@ -494,6 +494,69 @@ def _parse_recorded_at(metadata: SessionMetadata) -> datetime | None:
     it (a value without an offset is UTC; one it cannot read, or that is implausible, is
     refused there with a 422 naming ``start_time``), or None without a start_time."""
     return metadata.start_time_utc
+
+
+@dataclass
+class RecordedAtBackfill:
+    """What :func:`backfill_recorded_at` did: the sessions it filled (or, in a dry run, would
+    fill) with their start time in UTC, and those it cannot fill with the reason."""
+
+    filled: list[tuple[uuid.UUID, datetime]]
+    unfilled: list[tuple[uuid.UUID, str, str]]
+    """(session id, source name, reason)."""
+
+
+def backfill_recorded_at(
+    *, db: Session, storage: Storage, settings: Settings, dry_run: bool = False
+) -> RecordedAtBackfill:
+    """Give each session stored without ``recorded_at`` (uploaded before its file's
+    ``start_time`` was read) the start time of its stored file, read by
+    :func:`app.imu.io.load_session` as an upload reads it (in UTC; a value without an offset is
+    UTC). A session it cannot fill is listed with the reason: its file has no start_time, is
+    missing, cannot be read, or does not parse as a session (the file is never changed).
+    Each filled session is committed at once, so a run that stops keeps what it did;
+    a second run finds only the sessions it could not fill. ``dry_run``: nothing is written."""
+    from app.imu.io import SessionLimits, load_session  # the science side; imported lazily
+
+    done = RecordedAtBackfill(filled=[], unfilled=[])
+    after: uuid.UUID | None = None
+    while batch := repo.sessions_without_recorded_at(db=db, after=after, limit=100):
+        after = batch[-1].id
+        todo = [(s.id, s.storage_key, s.source_name, s.content_type) for s in batch]
+        db.rollback()  # no transaction held open while the files are read
+        for session_id, key, source_name, content_type in todo:
+            try:
+                raw = storage.get(key=key)
+            except (StorageError, OSError) as exc:
+                reason = (
+                    "the stored file is missing"
+                    if isinstance(exc.__cause__ or exc, FileNotFoundError)
+                    else f"the stored file cannot be read: {getattr(exc, 'strerror', None) or exc}"
+                )
+                done.unfilled.append((session_id, source_name, reason))
+                continue
+            try:
+                limits = SessionLimits(max_bytes=max(settings.max_upload_bytes, len(raw)))
+                imu = load_session(
+                    raw, source_name=source_name, content_type=content_type, limits=limits
+                )
+            except InputError as exc:
+                reason = f"the stored file does not parse as a session: {exc}"
+                done.unfilled.append((session_id, source_name, reason))
+                continue
+            recorded_at = imu.metadata.start_time_utc
+            if recorded_at is None:
+                done.unfilled.append((session_id, source_name, "the file has no start_time"))
+                continue
+            if not dry_run:
+                filled = repo.fill_recorded_at(
+                    db=db, session_id=session_id, recorded_at=recorded_at
+                )
+                db.commit()
+                if not filled:  # by another run meanwhile
+                    continue
+            done.filled.append((session_id, recorded_at))
+    return done
 
 
 def _existing_outcome(

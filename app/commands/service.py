@@ -1,5 +1,5 @@
 """Service subcommands: ``serve``, ``worker``, ``user create``, ``client create``,
-``jobs purge``, ``db upgrade`` / ``db downgrade``."""
+``jobs purge``, ``db upgrade`` / ``db downgrade`` / ``db backfill-recorded-at``."""
 
 from __future__ import annotations
 
@@ -113,7 +113,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     purge.set_defaults(func=run_jobs_purge)
 
-    db = subparsers.add_parser("db", help="database migrations")
+    db = subparsers.add_parser("db", help="database migrations and maintenance")
     db_sub = db.add_subparsers(dest="db_command", metavar="ACTION", required=True)
     up = db_sub.add_parser("upgrade", help="apply migrations (default: to head)")
     up.add_argument("revision", nargs="?", default="head")
@@ -121,6 +121,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     down = db_sub.add_parser("downgrade", help="revert migrations (e.g. to base)")
     down.add_argument("revision")
     down.set_defaults(func=run_db_downgrade)
+    backfill = db_sub.add_parser(
+        "backfill-recorded-at",
+        help="give sessions stored without a recording time the start_time of their file",
+        description="For each session whose recorded_at is unknown (uploaded before the file's "
+        "start_time was read), read its stored file as an upload does and store the start "
+        "time in UTC. Prints a JSON document: the sessions filled, and those it cannot fill "
+        "with the reason (no start_time in the file, file missing or unreadable, not a "
+        "session). Safe to run again: it only looks at sessions still without recorded_at. "
+        "Exit code 0 also when some cannot be filled; non-zero on an error (e.g. the database "
+        "unavailable).",
+    )
+    backfill.add_argument(
+        "--dry-run", action="store_true", help="list what would be filled, write nothing"
+    )
+    backfill.set_defaults(func=run_db_backfill_recorded_at)
 
 
 def _settings() -> Settings:
@@ -142,6 +157,44 @@ def run_db_downgrade(args: argparse.Namespace) -> int:
     from app.db.migrate import downgrade
 
     downgrade(_settings().effective_database_url, args.revision)
+    return 0
+
+
+def run_db_backfill_recorded_at(args: argparse.Namespace) -> int:
+    import sqlalchemy.exc
+
+    from app.api.service import backfill_recorded_at
+    from app.db.engine import session_scope
+    from app.storage import storage_from_settings
+
+    settings = _settings()
+    try:
+        with session_scope(settings.effective_database_url) as db:
+            done = backfill_recorded_at(
+                db=db,
+                storage=storage_from_settings(settings),
+                settings=settings,
+                dry_run=args.dry_run,
+            )
+    except (sqlalchemy.exc.OperationalError, sqlalchemy.exc.InterfaceError) as exc:
+        print(
+            f"afogait db backfill-recorded-at: error: the database is unavailable "
+            f"({type(exc.orig or exc).__name__}); nothing more was filled",
+            file=sys.stderr,
+        )
+        return 1
+    doc = {
+        "dry_run": args.dry_run,
+        "filled": [
+            {"session_id": str(sid), "recorded_at": at.isoformat().replace("+00:00", "Z")}
+            for sid, at in done.filled
+        ],
+        "unfilled": [
+            {"session_id": str(sid), "source_name": name, "reason": reason}
+            for sid, name, reason in done.unfilled
+        ],
+    }
+    print(json.dumps(doc))
     return 0
 
 

@@ -368,6 +368,28 @@ def list_sessions(
     )
 
 
+def sessions_without_recorded_at(
+    *, db: Session, after: uuid.UUID | None, limit: int
+) -> Sequence[GaitSession]:
+    """Up to ``limit`` sessions of every organisation whose ``recorded_at`` is not known,
+    ordered by id, after the id ``after`` (a system read: ``afogait db backfill-recorded-at``
+    walks them page by page)."""
+    stmt = sa.select(GaitSession).where(GaitSession.recorded_at.is_(None))
+    if after is not None:
+        stmt = stmt.where(GaitSession.id > after)
+    return db.scalars(stmt.order_by(GaitSession.id).limit(limit)).all()
+
+
+def fill_recorded_at(*, db: Session, session_id: uuid.UUID, recorded_at: datetime) -> bool:
+    """Set a session's ``recorded_at`` unless it has one already; whether it was set."""
+    result = db.execute(
+        sa.update(GaitSession)
+        .where(GaitSession.id == session_id, GaitSession.recorded_at.is_(None))
+        .values(recorded_at=recorded_at)
+    )
+    return bool(getattr(result, "rowcount", 0))
+
+
 # ---------------------------------------------------------------------- analyses and results
 def get_analysis(*, db: Session, principal: Principal, analysis_id: uuid.UUID) -> Analysis | None:
     return db.scalar(readable(principal, Analysis).where(Analysis.id == analysis_id))
