@@ -711,7 +711,7 @@ def accept_upload(
             session=session,
         )
         db.flush()
-        repo.lock_storage_key(db=db, storage_key=key)
+        repo.lock_storage_key(db=db, storage_key=key, after_writes=True)
         stored_here = not storage.exists(key=key)
         storage.put(key=key, data=raw)
         db.commit()

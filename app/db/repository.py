@@ -332,17 +332,18 @@ def storage_key_in_use(*, db: Session, storage_key: str) -> bool:
     return db.scalar(stmt) is not None
 
 
-def lock_storage_key(*, db: Session, storage_key: str) -> None:
+def lock_storage_key(*, db: Session, storage_key: str, after_writes: bool = False) -> None:
     """Wait for, and hold until this transaction ends, the lock on ``storage_key`` under which
     an upload writes the file and commits its session, and under which a failed upload's
     clean-up asks :func:`storage_key_in_use` and removes the file: so the clean-up never sees
     "no committed session" while another upload of the same bytes has found the file stored
     and is about to commit. PostgreSQL: a transaction-level advisory lock on the key's hash.
-    SQLite: the database's write lock (a write that changes nothing takes it)."""
+    SQLite: the database's write lock (a write that changes nothing takes it; with
+    ``after_writes``, the transaction's flushed inserts hold it already and nothing is sent)."""
     if db.get_bind().dialect.name == "postgresql":
         key = sa.func.hashtextextended(storage_key, 0)
         db.execute(sa.select(sa.func.pg_advisory_xact_lock(key)))
-    else:
+    elif not after_writes:
         db.execute(
             sa.update(GaitSession)
             .where(sa.false())
