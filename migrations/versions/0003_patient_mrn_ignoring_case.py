@@ -7,7 +7,7 @@ clinician has to decide): the upgrade stops before changing anything and names t
 
 Revision ID: 0003
 Revises: 0002
-Create Date: 2027-01-08 10:00:00
+Create Date: 2026-12-24 21:50:00
 """
 
 from __future__ import annotations

@@ -8,12 +8,15 @@ the upgrade stops before changing anything and names them.
 
 Revision ID: 0004
 Revises: 0003
-Create Date: 2027-01-15 10:00:00
+Create Date: 2026-12-24 22:30:00
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import warnings
+from collections.abc import Iterator, Sequence
+from typing import Any
 
 import sqlalchemy as sa
 from alembic import op
@@ -75,12 +78,28 @@ def upgrade() -> None:
             f"again",
             problems=problems,
         )
-    with op.batch_alter_table("devices") as batch:
+    with _devices_batch() as batch:
         batch.drop_constraint(CONSTRAINT, type_="unique")
     op.create_index(INDEX, "devices", ["organisation_id", sa.text("lower(serial)")], unique=True)
 
 
+@contextlib.contextmanager
+def _devices_batch() -> Iterator[Any]:
+    """``op.batch_alter_table("devices")`` without SQLAlchemy's warning about patients.
+
+    SQLite's batch mode rebuilds devices from its reflection, which reflects the patients
+    table its foreign key names too; patients' expression index (0003) cannot be reflected
+    and SQLAlchemy warns. The rebuild of devices does not touch patients. (A later
+    ``batch_alter_table("patients")`` on SQLite would drop that index: recreate it there.)"""
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore", "Skipped unsupported reflection of expression-based index"
+        )
+        with op.batch_alter_table("devices") as batch:
+            yield batch
+
+
 def downgrade() -> None:
     op.drop_index(INDEX, table_name="devices")
-    with op.batch_alter_table("devices") as batch:
+    with _devices_batch() as batch:
         batch.create_unique_constraint(CONSTRAINT, ["organisation_id", "serial"])
