@@ -39,9 +39,11 @@ def describe_exit(returncode: int | None) -> str:
 class EmbeddedWorker:
     """Start ``command`` as a child process and restart it whenever it exits unexpectedly.
 
-    ``popen_kwargs`` go to :class:`subprocess.Popen` (environment, ``preexec_fn``). A run that
-    lasted ``stable_s`` or longer resets the backoff. ``restarts`` counts the restarts made;
-    ``gave_up`` is True once the worker exited ``max_restarts`` times within ``window_s``.
+    ``popen_kwargs`` go to :class:`subprocess.Popen` (environment, ``start_new_session``; no
+    ``preexec_fn``: restarts are made from the watching thread, where a ``preexec_fn`` is not
+    safe). A run that lasted ``stable_s`` or longer resets the backoff. The worker is restarted
+    after each of its first ``max_restarts`` exits within ``window_s``; ``restarts`` counts the
+    restarts made, and ``gave_up`` is True once it exits again after those.
     """
 
     def __init__(
@@ -111,20 +113,20 @@ class EmbeddedWorker:
             self._exits.append(now)
             while self._exits and now - self._exits[0] > self.window_s:
                 self._exits.popleft()
-            if len(self._exits) >= self.max_restarts + 1:
+            if len(self._exits) > self.max_restarts:
                 self.gave_up = True
                 log.error(
-                    "the embedded Celery worker (pid %d) %s, its %d-th exit within %.0f s; not "
-                    "restarting it: analyses stay queued until a worker runs (`afogait worker`, "
-                    "or restart `afogait serve`)",
-                    process.pid, describe_exit(process.returncode), len(self._exits),
+                    "the embedded Celery worker (pid %d) %s again after %d restarts within "
+                    "%.0f s; not restarting it: analyses stay queued until a worker runs "
+                    "(`afogait worker`, or restart `afogait serve`)",
+                    process.pid, describe_exit(process.returncode), self.max_restarts,
                     self.window_s,
                 )
                 return
             pause = self.backoff_s[min(consecutive, len(self.backoff_s) - 1)]
             log.error(
-                "the embedded Celery worker (pid %d) %s; restarting it in %g s (exit %d of at "
-                "most %d within %.0f s)",
+                "the embedded Celery worker (pid %d) %s; restarting it in %g s (restart %d of "
+                "at most %d within %.0f s)",
                 process.pid, describe_exit(process.returncode), pause, len(self._exits),
                 self.max_restarts, self.window_s,
             )

@@ -65,6 +65,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     worker = subparsers.add_parser("worker", help="run a Celery worker for analyses")
     worker.add_argument("--concurrency", type=int, default=None, help="pool processes")
     worker.add_argument("--loglevel", default="INFO")
+    worker.add_argument(
+        "--exit-with-parent", action="store_true",
+        help="stop (SIGTERM) when the process that started this worker dies (Linux; what "
+        "`afogait serve` starts its embedded worker with)",
+    )
     worker.set_defaults(func=run_worker)
 
     user = subparsers.add_parser("user", help="manage users")
@@ -285,10 +290,11 @@ def worker_command(*, concurrency: int, loglevel: str = "INFO", queue: str) -> l
 
 
 def _terminate_with_parent() -> None:
-    """In the embedded worker's child process: SIGTERM it when `afogait serve` dies.
+    """In the embedded worker's process: SIGTERM it when `afogait serve` dies.
 
-    Linux's PR_SET_PDEATHSIG, so a serve process that is killed (not only one that exits
-    through its ``finally``) leaves no orphaned Celery worker behind; a no-op elsewhere.
+    Linux's PR_SET_PDEATHSIG (kept across the exec into Celery), so a serve process that is
+    killed (not only one that exits through its ``finally``) leaves no orphaned Celery worker
+    behind; a no-op elsewhere.
     """
     if not sys.platform.startswith("linux"):
         return
@@ -303,6 +309,8 @@ def run_worker(args: argparse.Namespace) -> int:
     settings = _settings()
     concurrency = args.concurrency or settings.embedded_worker_concurrency
     cmd = worker_command(concurrency=concurrency, loglevel=args.loglevel, queue=settings.queue)
+    if args.exit_with_parent:
+        _terminate_with_parent()
     os.execv(cmd[0], cmd)  # replaces this process: signals reach Celery directly
     return 0  # pragma: no cover
 
@@ -327,9 +335,14 @@ def run_serve(args: argparse.Namespace) -> int:
     worker: EmbeddedWorker | None = None
     if not args.no_worker:
         concurrency = args.worker_concurrency or settings.embedded_worker_concurrency
+        # `afogait worker` in a session of its own: a Ctrl-C or a SIGTERM to serve's process
+        # group does not stop it behind serve's back (the supervisor would take that for a
+        # crash during the shutdown); serve stops it on the way out, and the kernel (exit with
+        # parent) when serve is killed
         worker = EmbeddedWorker(
-            worker_command(concurrency=concurrency, queue=settings.queue),
-            popen_kwargs={"env": env, "preexec_fn": _terminate_with_parent},
+            [sys.executable, "-m", "app.cli", "worker", f"--concurrency={concurrency}",
+             "--exit-with-parent"],
+            popen_kwargs={"env": env, "start_new_session": True},
         )
         worker.start()  # and restarted should it exit while the service runs
     if args.nice:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import socket
 import time
 from pathlib import Path
 
@@ -54,3 +55,33 @@ def test_a_killed_embedded_worker_is_restarted_and_runs_the_queued_job(tmp_path:
             time.sleep(0.5)
         assert doc["status"] == "succeeded", doc.get("error")
         assert doc["result"]["status"] == "complete"
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is not alive
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.timeout(300)
+def test_stopping_serve_stops_its_worker_without_restarting_it(tmp_path: Path) -> None:
+    """A SIGTERM to serve's whole process group (Ctrl-C, systemd, this harness) while a client
+    holds a connection open: uvicorn waits for the connection, the worker is not stopped
+    behind the supervisor's back and taken for a crash, and it is gone once serve is."""
+    log = tmp_path / "serve.log"
+    with running_service(tmp_path, worker_concurrency=1) as base:
+        wait_for(lambda: len(worker_pids(log)) == 1, 60, "no worker started", log)
+        host, port = base.removeprefix("http://").split(":")
+        held = socket.create_connection((host, int(port)))
+        held.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")  # never finished
+    held.close()
+    pid = worker_pids(log)[0]
+    wait_for(lambda: not alive(pid), 60, f"worker {pid} still running after serve stopped", log)
+    text = log.read_text()
+    assert "restarting it" not in text
+    assert len(worker_pids(log)) == 1

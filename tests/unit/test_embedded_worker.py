@@ -43,7 +43,8 @@ def test_a_worker_that_keeps_exiting_is_restarted_then_given_up_on(
         "0.01", "0.02", "0.02"]  # the pause grows, then its last value repeats
     assert all("exited with code 3" in m for m in restarting)
     assert "not restarting it: analyses stay queued until a worker runs" in messages[-1]
-    assert "its 4-th exit within 60 s" in messages[-1]
+    assert "exited with code 3 again after 3 restarts within 60 s" in messages[-1]
+    assert [m.split("(restart ")[1].split(" of")[0] for m in restarting] == ["1", "2", "3"]
 
 
 def test_a_killed_worker_is_replaced_by_a_new_process() -> None:
