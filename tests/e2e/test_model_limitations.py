@@ -391,3 +391,20 @@ def test_the_drawn_depth_matches_the_forward_models_own_diagnostic():
         f"at mid-swing and the heel {round(heel * 1000)} mm at heel strike (the model has no "
         "toe-clearance mechanism)." + TAIL
     )
+
+
+def test_the_objective_choice_says_which_recommendation_the_validation_supports(
+    watched_page, static_frontend
+):
+    page, watch = watched_page
+    api, _, sessions = example_clinic(3.4)
+    open_session(page, static_frontend, api, sessions[0])
+    select = page.get_by_label("Recommend by")
+    hint = page.locator(f"#{select.get_attribute('aria-describedby')}")
+    expect(hint).to_have_text(
+        "Walking speed is the best-supported objective. In validation on synthetic patients, "
+        "the symmetry-index recommendations agreed with the true model in a minority of "
+        "sessions, and predicted changes of swing time and symmetry were less accurate than "
+        "assuming no change (docs/model.md 5.7): read them as hypotheses."
+    )
+    watch.assert_clean()

@@ -1,6 +1,7 @@
 // What-if trade-off curves: gait outputs against AFO stiffness, with the recommended, the
 // current and the proposed stiffness marked.
 import { h } from '../dom.js';
+import { num } from '../format.js';
 import { LEG_COLOURS } from '../gait/stickfigure.js';
 import { axis, makeChart, markersPlugin } from './base.js';
 
@@ -36,6 +37,18 @@ function output(result, key) {
  * through it, a hollow marker, not a candidate). */
 export function isPeriodic(result) {
   return (!result.status || result.status === 'complete') && result.periodic === true;
+}
+
+/** What a stiffness's label adds about its gait: '' for a periodic one, "no complete cycle",
+ * "not periodic, E = 12.3", or "periodicity not reported" for a point without the flag (the
+ * service always sends it; a document from elsewhere may not). */
+export function periodicityNote(result) {
+  if (result.status && result.status !== 'complete') return 'no complete cycle';
+  if (result.periodic === true) return '';
+  if (result.periodic === false) {
+    return `not periodic, E = ${num(result.global_error ?? result.search?.global_error, 1)}`;
+  }
+  return 'periodicity not reported';
 }
 
 /**

@@ -1,7 +1,7 @@
 // What-if panel: AFO stiffness sweep -> trade-off curves with the recommendation, a slider for
 // the proposed stiffness and the current vs proposed gait animated side by side.
 import { api, waitForAnalysis } from '../api.js';
-import { MARKER_STYLE, isPeriodic, tradeoffCharts } from '../charts/tradeoff.js';
+import { MARKER_STYLE, isPeriodic, periodicityNote, tradeoffCharts } from '../charts/tradeoff.js';
 import { announce, field, h, mount } from '../dom.js';
 import { GAIT_METRICS, K_AFO_MAX, num, parseStiffnesses } from '../format.js';
 import { sideBySide } from '../gait/viewer.js';
@@ -21,6 +21,14 @@ function usesDefaults(data) {
   if (data.lumped_parameters_basis) return data.lumped_parameters_basis === 'population_defaults';
   return /^model defaults/.test(data.lumped_parameters_source || '');
 }
+/** How well the recommendations are supported, from the what-if's round trip on synthetic
+ * patients whose true model is known (docs/model.md 5.7): no numbers here, they move with
+ * each re-run and live in the docs. */
+export const OBJECTIVE_EVIDENCE = 'Walking speed is the best-supported objective. In validation '
+  + 'on synthetic patients, the symmetry-index recommendations agreed with the true model in a '
+  + 'minority of sessions, and predicted changes of swing time and symmetry were less accurate '
+  + 'than assuming no change (docs/model.md 5.7): read them as hypotheses.';
+
 const OBJECTIVES = [
   ['si_step_length', 'Lowest SI of step length'],
   ['si_swing_time', 'Lowest SI of swing time'],
@@ -28,16 +36,13 @@ const OBJECTIVES = [
   ['blend', 'Weighted blend of the three'],
 ];
 
-/** "3.4 Nm/deg", with "(not periodic, E = 12.3)" when the search found no periodic gait. */
+/** "3.4 Nm/deg", with "(not periodic, E = 12.3)" when the search found no periodic gait
+ * (tradeoff.periodicityNote). */
 function stiffnessLabel(result) {
   if (!result) return '–';
   const k = `${num(result.k_afo, 1)} Nm/deg`;
-  if (result.status !== 'complete') return `${k} (no complete cycle)`;
-  if (result.periodic === false) {
-    const e = result.global_error ?? result.search?.global_error;
-    return `${k} (not periodic, E = ${num(e, 1)})`;
-  }
-  return k;
+  const note = periodicityNote({ status: 'incomplete', ...result });
+  return note ? `${k} (${note})` : k;
 }
 
 function nearest(results, k) {
@@ -218,7 +223,7 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
         : ` The current ${num(currentK, 1)} Nm/deg is always included.`);
   const form = h('form', { class: 'inline-form no-print', 'aria-label': 'What-if sweep' },
     field('AFO stiffnesses (Nm/deg)', values, hint),
-    field('Recommend by', objective), run, error);
+    field('Recommend by', objective, OBJECTIVE_EVIDENCE), run, error);
   form.addEventListener('submit', async (event) => {
     event.preventDefault();
     error.textContent = '';

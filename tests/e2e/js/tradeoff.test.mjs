@@ -2,7 +2,7 @@
 import assert from 'node:assert/strict';
 import test from 'node:test';
 
-import { isPeriodic } from '../../../frontend/js/charts/tradeoff.js';
+import { isPeriodic, periodicityNote } from '../../../frontend/js/charts/tradeoff.js';
 
 test('a point is periodic only when its document says periodic: true', () => {
   assert.equal(isPeriodic({ status: 'complete', periodic: true, global_error: 0.5 }), true);
@@ -15,4 +15,15 @@ test('a point without the flag is of unknown periodicity, not periodic', () => {
   assert.equal(isPeriodic({ status: 'complete', global_error: 0.5 }), false);
   assert.equal(isPeriodic({ status: 'complete', periodic: null, global_error: 0.5 }), false);
   assert.equal(isPeriodic({}), false);
+});
+
+test('a stiffness label says what is known of its gait', () => {
+  assert.equal(periodicityNote({ status: 'complete', periodic: true, global_error: 0.5 }), '');
+  assert.equal(periodicityNote({ status: 'complete', periodic: false, global_error: 7.46 }),
+    'not periodic, E = 7.5');
+  assert.equal(periodicityNote({ status: 'complete', periodic: false, search: { global_error: 12.3 } }),
+    'not periodic, E = 12.3');
+  assert.equal(periodicityNote({ status: 'incomplete', periodic: false }), 'no complete cycle');
+  assert.equal(periodicityNote({ status: 'complete', global_error: 0.5 }), 'periodicity not reported');
+  assert.equal(periodicityNote({ status: 'complete', periodic: null }), 'periodicity not reported');
 });
