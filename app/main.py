@@ -93,6 +93,7 @@ def create_app(
     app.state.upload_executor = upload_executor(settings)
 
     problems.install(app, retry_after_s=settings.retry_after_s)
+    app.add_middleware(problems.BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
 
     app.add_middleware(SecurityHeadersMiddleware)  # plain ASGI: no body-stream wrapping
 

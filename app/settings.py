@@ -35,6 +35,10 @@ class Settings(BaseSettings):
     storage_dir: Path | None = None
 
     max_upload_bytes: int = Field(default=32 * 1024 * 1024, gt=0)
+    max_body_bytes: int = Field(default=1024 * 1024, gt=0)
+    """A JSON request body (or the token form) larger than this is refused with 413 before it
+    is parsed; uploads have ``max_upload_bytes``. The largest a client sends, a what-if with 100
+    stiffnesses or a simulation with its parameters and initial state, is a few kB."""
     analysis_lease_s: int = Field(default=900, gt=0)
     analysis_max_attempts: int = Field(default=3, gt=0)
     task_time_limit_s: int = Field(default=1800, gt=0)

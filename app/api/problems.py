@@ -10,7 +10,8 @@ resources (``application/fhir+json``) instead, rendered by :func:`app.fhir.outco
 
 A JSON request body is refused as a whole (422 on the field ``body``) when it is not JSON, not
 in its encoding, nested too deeply for the parser, or (:func:`refuse_duplicate_keys`, a
-dependency of every route) names a key of an object twice.
+dependency of every route) names a key of an object twice; and with 413 when it is larger than
+``AFOGAIT_MAX_BODY_BYTES`` (:class:`BodyLimitMiddleware`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from __future__ import annotations
 import email.message
 import json
 import logging
-from collections import Counter
+from collections.abc import Iterator
 from typing import Any
 
 import kombu.exceptions
@@ -28,7 +29,9 @@ from fastapi import FastAPI, Request, params
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
+from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.errors import InputError
 
@@ -209,35 +212,107 @@ def _too_deep_body(body: bytes) -> dict[str, Any]:
     )
 
 
+def _reads_body(route: Any) -> bool:
+    """Whether FastAPI reads a request's body whole for ``route`` before it runs (a JSON body
+    or a form); uploads read, and limit, their body themselves."""
+    return isinstance(route, APIRoute) and route.body_field is not None
+
+
+class BodyTooLarge(StarletteHTTPException):
+    """A request body over :class:`BodyLimitMiddleware`'s limit: 413 on the field ``body``."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, f"the request body is larger than the limit of {limit} bytes")
+        self.error = _body_error(f"over {limit} bytes")
+
+
+class BodyLimitMiddleware:
+    """Refuses (413, :class:`BodyTooLarge`) a body of more than ``max_bytes`` on the routes
+    whose body FastAPI reads whole into memory (JSON bodies, the token form): by its
+    ``Content-Length`` before any of it is read, else (chunked) as soon as the bytes read pass
+    the limit. Uploads, which limit theirs (``AFOGAIT_MAX_UPLOAD_BYTES``), are left alone.
+
+    Plain ASGI, like :class:`app.api.middleware.SecurityHeadersMiddleware`. The route is known
+    only once the router has matched it (``scope["route"]``), which is before the body is read:
+    the check is made in ``receive``, and its exception goes through FastAPI's body reading to
+    the ``HTTPException`` handler, which answers with the problem."""
+
+    def __init__(self, app: ASGIApp, *, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        read = 0
+        limit = self.max_bytes
+
+        async def receive_limited() -> Message:
+            nonlocal read
+            if not _reads_body(scope.get("route")):
+                return await receive()
+            if read == 0:
+                declared = Headers(scope=scope).get("content-length")
+                if declared is not None and declared.isdigit() and int(declared) > limit:
+                    raise BodyTooLarge(limit)
+            message = await receive()
+            if message["type"] == "http.request":
+                read += len(message.get("body", b""))
+                if read > limit:
+                    raise BodyTooLarge(limit)
+            return message
+
+        await self.app(scope, receive_limited, send)
+
+
 class _Object(dict[str, Any]):
     """A JSON object as :func:`refuse_duplicate_keys` parses it: ``repeated`` holds each key
-    it names more than once, with how many times, in the order the body first names them."""
+    it names more than once, with how many times, in the order the body first names them
+    (set only on such an object; a slot, as an attribute in a ``__dict__`` of every object
+    would double the parse's time)."""
 
-    repeated: tuple[tuple[str, int], ...] = ()
+    __slots__ = ("repeated",)
+    repeated: list[tuple[str, int]]
 
 
-def _duplicate_keys(doc: Any) -> list[tuple[tuple[str | int, ...], int]]:
-    """The location (keys and list indices from the top) of every key that ``doc``'s objects
-    name more than once, with how many times, in the order the body first names them."""
-    found: list[tuple[tuple[str | int, ...], int]] = []
-    # (path, a value to look into) or (path, the times its key is named): not recursive, the
-    # document may be nested as deep as json.loads allows
-    stack: list[tuple[tuple[str | int, ...], Any, int]] = [((), doc, 0)]
+_Path = tuple[str | int, ...]
+
+
+def _members(path: _Path, node: Any) -> Iterator[tuple[_Path, Any, int]]:
+    """``node``'s members in the body's order as (path, value, 0), each key it names more
+    than once preceded by (path, None, the times it is named)."""
+    if isinstance(node, _Object):
+        repeated = dict(getattr(node, "repeated", ()))
+        for key, value in node.items():
+            if key in repeated:
+                yield (*path, key), None, repeated[key]
+            yield (*path, key), value, 0
+    elif isinstance(node, list):
+        for i, value in enumerate(node):
+            yield (*path, i), value, 0
+
+
+def _duplicate_keys(doc: Any, limit: int) -> list[tuple[_Path, int]]:
+    """The location (keys and list indices from the top) of the first ``limit`` keys that
+    ``doc``'s objects name more than once, with how many times, in the order the body first
+    names them; the walk stops at the ``limit``-th."""
+    found: list[tuple[_Path, int]] = []
+    # a stack of iterators, not recursion: the document may be nested as deep as json.loads
+    # allows; each is advanced only as far as the walk gets
+    stack = [_members((), doc)]
     while stack:
-        path, node, times = stack.pop()
+        member = next(stack[-1], None)
+        if member is None:
+            stack.pop()
+            continue
+        path, value, times = member
         if times:
             found.append((path, times))
-            continue
-        todo: list[tuple[tuple[str | int, ...], Any, int]] = []
-        if isinstance(node, _Object):
-            repeated = dict(node.repeated)
-            for key, value in node.items():
-                if key in repeated:
-                    todo.append(((*path, key), None, repeated[key]))
-                todo.append(((*path, key), value, 0))
-        elif isinstance(node, list):
-            todo = [((*path, i), value, 0) for i, value in enumerate(node)]
-        stack.extend(reversed(todo))
+            if len(found) == limit:
+                break
+        elif isinstance(value, dict | list):
+            stack.append(_members(path, value))
     return found
 
 
@@ -254,10 +329,21 @@ def _is_json(content_type: str | None) -> bool:
     )
 
 
+def _refused_body(error: dict[str, Any]) -> ApiError:
+    """A body refused as a whole: the 422 validation problem of ``error`` (on ``body``)."""
+    return ApiError(
+        422, f"body: {error['message']}", type=TYPE_BASE + "validation", errors=[error]
+    )
+
+
 async def refuse_duplicate_keys(request: Request) -> None:
     """A dependency of every route: a JSON request body that names a key twice in one object
     (``{"mrn": "A1", "mrn": "B2"}``, which JSON parsers read as the last value, silently) is a
-    422 on each such key, located as pydantic locates a field (``body``, ``mrn``). Routes that
+    422 on each such key, located as pydantic locates a field (``body``, ``mrn``); the first
+    :data:`app.imu.io.MAX_COLUMN_PROBLEMS` (20) of them, in the body's order, then one error on
+    ``body`` counting the rest, so the answer stays small whatever the body holds. A body this
+    (recursive) parse cannot follow is refused as nested too deeply, as FastAPI's own parse
+    is: in the stack it runs in it gives up a few frames earlier than FastAPI's. Routes that
     read their body themselves (uploads) or take a form are left alone."""
     route = request.scope.get("route")
     if not (
@@ -268,34 +354,49 @@ async def refuse_duplicate_keys(request: Request) -> None:
     ):
         return
     body = await request.body()  # read and parsed by FastAPI before any dependency runs
-    repeated = False
+    repeated = 0  # keys named more than once, counted once in each object
 
     def pairs(items: list[tuple[str, Any]]) -> _Object:
         nonlocal repeated
         obj = _Object(items)
         if len(obj) < len(items):
-            repeated = True
-            obj.repeated = tuple((k, n) for k, n in Counter(k for k, _ in items).items() if n > 1)
+            counts = dict.fromkeys(obj, 0)  # in the order the object first names them
+            for key, _ in items:
+                counts[key] += 1
+            obj.repeated = [(k, n) for k, n in counts.items() if n > 1]
+            repeated += len(obj.repeated)
         return obj
 
     try:
         doc = json.loads(body, object_pairs_hook=pairs) if body else None
-    except (ValueError, RecursionError):  # refused before (malformed, undecodable)
+    except ValueError:  # refused before (malformed, undecodable)
         return
+    except RecursionError:  # FastAPI's parse got through, a few frames higher up the stack
+        raise _refused_body(_too_deep_body(body)) from None
     if not repeated:
         return
-    raise RequestValidationError(
-        [
+    from app.imu.io import MAX_COLUMN_PROBLEMS  # numpy and pyarrow: only on this error path
+
+    errors: list[dict[str, Any]] = [
+        {
+            "type": "duplicate_key",
+            "loc": ("body", *path),
+            "msg": f"duplicate key: named {n} times in one object (a key may appear once)",
+            "input": None,
+        }
+        for path, n in _duplicate_keys(doc, MAX_COLUMN_PROBLEMS)
+    ]
+    if repeated > MAX_COLUMN_PROBLEMS:
+        errors.append(
             {
                 "type": "duplicate_key",
-                "loc": ("body", *path),
-                "msg": f"duplicate key: named {n} times in one object (a key may appear once)",
+                "loc": ("body",),
+                "msg": f"and {repeated - MAX_COLUMN_PROBLEMS} more duplicate keys (the first "
+                f"{MAX_COLUMN_PROBLEMS} of {repeated} are listed)",
                 "input": None,
             }
-            for path, n in _duplicate_keys(doc)
-        ],
-        body=doc,
-    )
+        )
+    raise RequestValidationError(errors, body=doc)
 
 
 def _unparsed_body(exc: RequestValidationError) -> bool:
@@ -357,18 +458,13 @@ def install(app: FastAPI, *, retry_after_s: int) -> None:
                 if isinstance(cause, UnicodeDecodeError)
                 else _too_deep_body(body)
             )
-            return error_response(
-                request,
-                status=422,
-                detail=f"body: {error['message']}",
-                type=TYPE_BASE + "validation",
-                errors=[error],
-            )
+            return await _api_problem(request, _refused_body(error))
         return error_response(
             request,
             status=exc.status_code,
             detail=str(exc.detail),
             headers=getattr(exc, "headers", None),
+            errors=[exc.error] if isinstance(exc, BodyTooLarge) else None,
         )
 
     @app.exception_handler(RequestValidationError)

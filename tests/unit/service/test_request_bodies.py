@@ -1,6 +1,6 @@
 """JSON request bodies refused as documents (bytes not in their encoding, a key named twice) and
 text fields refused for characters a reader cannot see: each a 422 validation problem naming
-the field and where in it, and nothing written."""
+the field and where in it, and nothing written; and bodies over the size limit (413)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,9 @@ from sqlalchemy.orm import Session
 
 from app.api.problems import TYPE_BASE, install, refuse_duplicate_keys
 from app.db.models import Afo, Patient
-from tests.service_helpers import PATIENT, make_clinic
+from app.imu.io import MAX_COLUMN_PROBLEMS
+from app.settings import Settings
+from tests.service_helpers import PATIENT, imu_csv, make_clinic
 from tests.unit.service.test_api import assert_problem
 from tests.unit.service.test_hardening_inputs import SIMULATE, _count
 
@@ -178,6 +180,149 @@ def test_duplicate_keys_are_looked_for_in_every_object_of_the_body() -> None:
     deep = '{"a": ' * 500 + '{"k": 1, "k": 2}' + "}" * 500
     r = client.post("/echo", content=f"[{deep}]", headers=JSON)
     assert_validation(r, [(".".join(["0", *["a"] * 500, "k"]), DUPLICATE.format(2))])
+
+
+def test_duplicate_keys_past_the_first_20_are_counted_in_one_error() -> None:
+    app = FastAPI(dependencies=[Depends(refuse_duplicate_keys)])
+    install(app, retry_after_s=5)
+
+    @app.post("/echo")
+    def echo(body: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return body  # pragma: no cover - every body here is refused
+
+    client = TestClient(app)
+    assert MAX_COLUMN_PROBLEMS == 20
+    # in the body's order, not the parser's (which finishes an inner object first)
+    raw = ('[{"a": 0, "a": {"b": 1, "b": 2}}, '
+           + ", ".join(['{"c": 1, "c": 1, "c": 1}'] * 23) + "]")
+    expected = [("0.a", DUPLICATE.format(2)), ("0.a.b", DUPLICATE.format(2))] + [
+        (f"{i}.c", DUPLICATE.format(3)) for i in range(1, 19)]
+    r = client.post("/echo", content=raw, headers=JSON)
+    assert_validation(r, [*expected, ("body", "and 5 more duplicate keys (the first 20 of 25 "
+                                              "are listed)")])
+    # exactly 20: no count
+    raw = "[" + ", ".join(['{"c": 1, "c": 1}'] * 20) + "]"
+    assert_validation(client.post("/echo", content=raw, headers=JSON),
+                      [(f"{i}.c", DUPLICATE.format(2)) for i in range(20)])
+
+
+def test_a_body_of_many_duplicate_keys_gets_an_answer_of_20_before_authentication(
+    client: TestClient, settings: Settings
+) -> None:
+    """The body limit's worth of objects that each name a key twice (75,000; it was one error
+    each, a 43 MB answer to 2.8 MB): 21 errors, a few kB, without a token."""
+    one = b'{"a": 1, "a": 2}'
+    n = (settings.max_body_bytes - 2) // (len(one) + 1)
+    raw = b"[" + b",".join([one] * n) + b"]"
+    assert len(raw) <= settings.max_body_bytes
+    r = client.post("/api/v1/patients", content=raw, headers=JSON)
+    listed = [(f"{i}.a", DUPLICATE.format(2)) for i in range(20)]
+    assert_validation(r, [*listed, ("body", f"and {n - 20} more duplicate keys (the first 20 "
+                                            f"of {n} are listed)")])
+    assert len(r.content) < 5_000
+
+
+DEEP_DUPLICATE_WINDOW = range(850, 1_000)
+"""Arrays nested in a body with a duplicate key, across the depths where FastAPI's parse still
+reads the body and the duplicate check's own parse (a few frames deeper in the stack) no longer
+does (958-960 in the service's test client; the window moves with the stack's depth)."""
+
+
+def test_a_duplicate_key_beside_deep_nesting_is_never_let_through(client: TestClient) -> None:
+    """Each depth is refused before authentication: the duplicate key, or the body as nested too
+    deeply (byte 129: the 100th bracket of the array, level 101); never a 401, which was the
+    duplicate check silently giving up on a body the route then read."""
+    seen = set()
+    for depth in DEEP_DUPLICATE_WINDOW:
+        raw = b'{"mrn": "a", "mrn": "b", "x": ' + b"[" * depth + b"]" * depth + b"}"
+        r = client.post("/api/v1/patients", content=raw, headers=JSON)
+        problem = assert_problem(r, 422)
+        got = [(e["field"], e["message"]) for e in problem["errors"]]
+        assert got in ([("mrn", DUPLICATE.format(2))], [("body", DEEP.format(129))]), (depth, got)
+        seen.add(got[0][0])
+    assert seen == {"mrn", "body"}  # the range spans where the parsers part
+
+
+# -- a body larger than the limit --------------------------------------------------------------
+
+TOO_LARGE = "the request body is larger than the limit of 1048576 bytes"
+
+
+def assert_too_large(r: Any) -> None:
+    problem = assert_problem(r, 413)
+    assert problem["title"] == "Content Too Large"
+    assert problem["detail"] == TOO_LARGE
+    assert problem["errors"] == [{"message": "over 1048576 bytes", "field": "body",
+                                  "source": "body", "row": None, "column": None}]
+
+
+def test_a_json_body_over_the_limit_is_refused_before_it_is_read(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    assert settings.max_body_bytes == 1024 * 1024  # AFOGAIT_MAX_BODY_BYTES
+    clinic = make_clinic(client, db, "Clinic L")
+    h = {**clinic.clinician, **JSON}
+    before = _count(db, Patient)
+    body = json.dumps({**PATIENT, "mrn": "MRN-L1"}).encode()
+    # whitespace after the document is JSON: the limit counts bytes, whatever they hold
+    at_limit = body + b" " * (settings.max_body_bytes - len(body))
+    r = client.post("/api/v1/patients", content=at_limit + b" ", headers=h)
+    assert_too_large(r)
+    # without authentication, and sent in chunks without a Content-Length
+    assert_too_large(client.post("/api/v1/patients", content=at_limit + b" ", headers=JSON))
+    chunks = iter([at_limit[:1000], at_limit[1000:], b" "])
+    r = client.post("/api/v1/patients", content=chunks, headers=JSON)
+    assert "content-length" not in r.request.headers
+    assert_too_large(r)
+    assert_too_large(client.patch(f"/api/v1/patients/{clinic.patient_id}",
+                                  content=at_limit + b" ", headers=h))
+    assert_too_large(client.post("/api/v1/simulate", content=at_limit + b"  ", headers=h))
+    # the token form too
+    form = b"grant_type=password&username=a&password=" + b"x" * settings.max_body_bytes
+    r = client.post("/api/v1/auth/token", content=form,
+                    headers={"Content-Type": "application/x-www-form-urlencoded"})
+    assert_too_large(r)
+    assert _count(db, Patient) == before
+    # at the limit: read as any other
+    r = client.post("/api/v1/patients", content=at_limit, headers=h)
+    assert r.status_code == 201, r.text
+    assert _count(db, Patient) == before + 1
+
+
+def test_the_largest_bodies_the_api_takes_are_far_under_the_limit(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    """A what-if with its 100 stiffnesses and a simulation with every parameter and an initial
+    state, indented, each at most a 100th of the limit."""
+    clinic = make_clinic(client, db, "Clinic W")
+    whatif = {"stiffnesses_nm_per_deg": [round(0.1234567891234567 * k, 16) for k in range(100)],
+              "objective": "blend", "lumped_parameters_basis": "population_defaults",
+              "weights": {"si_step_length": 0.3333333333333333, "si_swing_time": 0.3333333333333333,
+                          "walking_speed": 0.3333333333333333}}
+    raw = json.dumps(whatif, indent=4)
+    assert len(raw) < settings.max_body_bytes / 100
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/whatif", content=raw,
+                    headers={**clinic.clinician, **JSON})
+    assert r.status_code == 202, r.text
+    simulate = {**SIMULATE, "params": {f"parameter_{i:06d}": 1.234567890123456 for i in range(10)},
+                "initial_state": {"theta_deg": [-12.345678901234567] * 6,
+                                  "thetadot_deg_s": [123.45678901234567] * 6},
+                "afo_side": "right", "start_side": "right", "output_dt_s": 0.005}
+    raw = json.dumps(simulate, indent=4)
+    assert len(raw) < settings.max_body_bytes / 100
+    r = client.post("/api/v1/simulate", content=raw, headers={**clinic.clinician, **JSON})
+    assert r.status_code != 413, r.text
+
+
+def test_uploads_keep_their_own_limit(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    clinic = make_clinic(client, db, "Clinic U")
+    raw = imu_csv(seconds=240)
+    assert settings.max_body_bytes < len(raw) < settings.max_upload_bytes
+    r = client.post("/api/v1/device/sessions", content=raw,
+                    headers={**clinic.device, "Content-Type": "text/csv"})
+    assert r.status_code == 202, r.text
 
 
 def test_bodies_that_are_not_json_are_not_read_for_duplicate_keys(
