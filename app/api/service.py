@@ -245,7 +245,9 @@ def _add_unless_taken(*, db: Session, row: _Row, conflict: Callable[[], ApiError
     """Insert ``row`` (flushed) unless ``conflict`` finds its unique identifier held already
     and says so (a 409). When the same identifier is inserted concurrently, both look-ups
     find nothing and the database's unique index refuses the second insert: that
-    IntegrityError (a 500) is rolled back and answered by ``conflict`` like a stored one."""
+    IntegrityError (a 500) is rolled back and answered by ``conflict`` like a stored one.
+    The rollback ends the whole transaction: call it before any other write of the request
+    (both callers do), or those writes are lost with it."""
     found = conflict()
     if found is not None:
         raise found
