@@ -7,7 +7,6 @@ from logging.config import fileConfig
 import sqlalchemy as sa
 from alembic import context
 
-from app.db.engine import configure_sqlite_connection
 from app.db.models import Base
 from app.settings import Settings
 
@@ -41,8 +40,6 @@ def run_migrations_online() -> None:
             context.run_migrations()
         return
     engine = sa.create_engine(_url(), poolclass=sa.pool.NullPool)
-    if engine.dialect.name == "sqlite":  # the service's lower(), which the indexes use
-        sa.event.listen(engine, "connect", configure_sqlite_connection)
     with engine.connect() as conn:
         context.configure(
             connection=conn,

@@ -22,28 +22,18 @@ log = logging.getLogger(__name__)
 _JOBS = "afogait_after_commit"
 
 
-def _unicode_lower(value: Any) -> Any:
-    return value.lower() if isinstance(value, str) else value
-
-
-def configure_sqlite_connection(dbapi_conn: Any, _record: Any = None) -> None:
-    """Every SQLite connection of afogait's (the service's and the migrations'): WAL, foreign
-    keys, a 30 s busy timeout, and ``lower()`` lower-casing every letter rather than ASCII
-    only, as PostgreSQL's does: the unique indexes on ``lower(mrn)`` and ``lower(serial)``
-    (migrations 0003, 0004) then treat 'ÄB-1' and 'äb-1' as the same identifier on both
-    databases (SQLite's built-in ``lower`` kept them apart)."""
-    dbapi_conn.create_function("lower", 1, _unicode_lower, deterministic=True)
-    cur = dbapi_conn.cursor()
-    cur.execute("PRAGMA journal_mode=WAL")
-    cur.execute("PRAGMA foreign_keys=ON")
-    cur.execute("PRAGMA busy_timeout=30000")
-    cur.close()
-
-
 def make_engine(url: str) -> sa.Engine:
     if url.startswith("sqlite"):
         engine = sa.create_engine(url, connect_args={"timeout": 30, "check_same_thread": False})
-        event.listen(engine, "connect", configure_sqlite_connection)
+
+        @event.listens_for(engine, "connect")
+        def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
+            cur = dbapi_conn.cursor()
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute("PRAGMA busy_timeout=30000")
+            cur.close()
+
         return engine
     return sa.create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
 
