@@ -66,9 +66,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     worker.add_argument("--concurrency", type=int, default=None, help="pool processes")
     worker.add_argument("--loglevel", default="INFO")
     worker.add_argument(
-        "--exit-with-parent", action="store_true",
-        help="stop (SIGTERM) when the process that started this worker dies (Linux; what "
-        "`afogait serve` starts its embedded worker with)",
+        "--exit-with-parent", type=int, default=None, metavar="PID",
+        help="stop (SIGTERM) when process PID, which started this worker, dies; exit at once "
+        "if it has died already (Linux; what `afogait serve` starts its embedded worker with)",
     )
     worker.set_defaults(func=run_worker)
 
@@ -306,11 +306,17 @@ def _terminate_with_parent() -> None:
 
 
 def run_worker(args: argparse.Namespace) -> int:
+    if args.exit_with_parent is not None:
+        _terminate_with_parent()
+        # the parent may have died while this interpreter started, before the kernel was
+        # asked to signal its death: then nobody would stop this worker
+        if sys.platform.startswith("linux") and os.getppid() != args.exit_with_parent:
+            print(f"afogait worker: process {args.exit_with_parent}, which started it, has "
+                  "exited; not starting", file=sys.stderr)
+            return 0
     settings = _settings()
     concurrency = args.concurrency or settings.embedded_worker_concurrency
     cmd = worker_command(concurrency=concurrency, loglevel=args.loglevel, queue=settings.queue)
-    if args.exit_with_parent:
-        _terminate_with_parent()
     os.execv(cmd[0], cmd)  # replaces this process: signals reach Celery directly
     return 0  # pragma: no cover
 
@@ -341,7 +347,7 @@ def run_serve(args: argparse.Namespace) -> int:
         # parent) when serve is killed
         worker = EmbeddedWorker(
             [sys.executable, "-m", "app.cli", "worker", f"--concurrency={concurrency}",
-             "--exit-with-parent"],
+             f"--exit-with-parent={os.getpid()}"],
             popen_kwargs={"env": env, "start_new_session": True},
         )
         worker.start()  # and restarted should it exit while the service runs

@@ -85,3 +85,28 @@ def test_stopping_serve_stops_its_worker_without_restarting_it(tmp_path: Path) -
     text = log.read_text()
     assert "restarting it" not in text
     assert len(worker_pids(log)) == 1
+
+
+@pytest.mark.timeout(300)
+def test_a_killed_serve_takes_its_worker_with_it(tmp_path: Path) -> None:
+    """SIGKILL leaves serve no chance to stop its worker: the kernel does (exit with parent)."""
+    log = tmp_path / "serve.log"
+    with running_service(tmp_path, worker_concurrency=1):
+        wait_for(lambda: len(worker_pids(log)) == 1, 60, "no worker started", log)
+        pid = worker_pids(log)[0]
+        serve = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        os.kill(serve, signal.SIGKILL)
+        wait_for(lambda: not alive(pid), 60, f"worker {pid} outlived its serve {serve}", log)
+
+
+def test_a_worker_whose_parent_has_gone_does_not_start() -> None:
+    """The parent may die while the worker's interpreter starts, before the kernel is asked to
+    signal its death; the worker then exits at once instead of running unsupervised."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "app.cli", "worker", "--exit-with-parent=1"],
+        capture_output=True, text=True, timeout=120, cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0, done.stderr
+    assert "afogait worker: process 1, which started it, has exited; not starting" in done.stderr

@@ -55,7 +55,7 @@ def test_readme_quickstart_runs_verbatim(tmp_path: Path) -> None:
             returncode = None
         finally:
             with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)  # the server and worker it started
+                os.killpg(proc.pid, signal.SIGKILL)  # the server (its worker exits with it)
             proc.wait()
     out, err = out_path.read_text(), err_path.read_text(errors="replace")
     assert returncode == 0, f"exit {returncode}\nstdout:\n{out[-3000:]}\nstderr:\n{err[-5000:]}"
