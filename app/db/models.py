@@ -8,7 +8,7 @@ from datetime import UTC, datetime
 from typing import Any, ClassVar
 
 import sqlalchemy as sa
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, validates
 from sqlalchemy.types import TypeDecorator
 
 NAMING_CONVENTION = {
@@ -22,6 +22,13 @@ NAMING_CONVENTION = {
 
 def utcnow() -> datetime:
     return datetime.now(UTC)
+
+
+def fold_identifier(value: str) -> str:
+    """An MRN or serial as its uniqueness compares it: Unicode case folding
+    (:meth:`str.casefold`), done in Python so SQLite and PostgreSQL agree ('ÄB-1' is 'äb-1';
+    'STRASSE' is 'straße', as casefold folds 'ß' to 'ss')."""
+    return value.casefold()
 
 
 class UTCDateTime(TypeDecorator[datetime]):
@@ -104,6 +111,8 @@ class Patient(Base):
     id: Mapped[uuid.UUID] = _id()
     organisation_id: Mapped[uuid.UUID] = _org()
     mrn: Mapped[str] = mapped_column(sa.String(64))
+    mrn_folded: Mapped[str] = mapped_column(sa.String(64))
+    """``mrn.casefold()``, set whenever ``mrn`` is (:func:`fold_identifier`)."""
     display_name: Mapped[str] = mapped_column(sa.String(200))
     stature_m: Mapped[float]
     mass_kg: Mapped[float]
@@ -116,17 +125,17 @@ class Patient(Base):
     created_at: Mapped[datetime] = _created()
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
     __table_args__ = (
-        # an MRN is typed by people and EHRs match it ignoring case: 'ab123' is 'AB123'
-        # (repository.patient_with_mrn looks it up the same way)
-        sa.Index(
-            "uq_patients_organisation_id_lower_mrn",
-            "organisation_id",
-            sa.func.lower(sa.text("mrn")),
-            unique=True,
-        ),
+        # an MRN is typed by people and EHRs match it ignoring case: 'ab123' is 'AB123',
+        # 'ÄB-1' is 'äb-1' (repository.patient_with_mrn looks it up the same way)
+        sa.UniqueConstraint("organisation_id", "mrn_folded"),
         sa.CheckConstraint("sex IN ('female', 'male')", name="sex"),
         sa.CheckConstraint("afo_side IN ('left', 'right')", name="afo_side"),
     )
+
+    @validates("mrn")
+    def _fold_mrn(self, _key: str, mrn: str) -> str:
+        self.mrn_folded = fold_identifier(mrn)
+        return mrn
 
 
 class Afo(Base):
@@ -151,6 +160,8 @@ class Device(Base):
     )
     afo_id: Mapped[uuid.UUID] = mapped_column(sa.ForeignKey("afos.id", ondelete="CASCADE"))
     serial: Mapped[str] = mapped_column(sa.String(100))
+    serial_folded: Mapped[str] = mapped_column(sa.String(100))
+    """``serial.casefold()``, set whenever ``serial`` is (:func:`fold_identifier`)."""
     token_hash: Mapped[str] = mapped_column(sa.String(64), unique=True)
     revoked_at: Mapped[datetime | None] = mapped_column(default=None)
     last_seen_at: Mapped[datetime | None] = mapped_column(default=None)
@@ -158,13 +169,13 @@ class Device(Base):
     __table_args__ = (
         # a serial is printed on a label and typed by people: 'ab-12' is 'AB-12'
         # (repository.device_with_serial looks it up the same way)
-        sa.Index(
-            "uq_devices_organisation_id_lower_serial",
-            "organisation_id",
-            sa.func.lower(sa.text("serial")),
-            unique=True,
-        ),
+        sa.UniqueConstraint("organisation_id", "serial_folded"),
     )
+
+    @validates("serial")
+    def _fold_serial(self, _key: str, serial: str) -> str:
+        self.serial_folded = fold_identifier(serial)
+        return serial
 
 
 class GaitSession(Base):

@@ -30,6 +30,7 @@ from app.db.models import (
     SessionSummary,
     User,
     WhatifPrediction,
+    fold_identifier,
     utcnow,
 )
 from app.security.principal import Principal
@@ -220,12 +221,12 @@ def list_patients(
 
 
 def patient_with_mrn(*, db: Session, organisation_id: uuid.UUID, mrn: str) -> Patient | None:
-    """The organisation's patient whose MRN is ``mrn`` ignoring case ('ab123' finds 'AB123'),
-    as the unique index ``uq_patients_organisation_id_lower_mrn`` compares them (SQL
-    ``lower()``; a system check: it is how a new patient's MRN is refused)."""
+    """The organisation's patient whose MRN is ``mrn`` ignoring case ('ab123' finds 'AB123',
+    'äb-1' finds 'ÄB-1'), as the unique constraint on ``mrn_folded`` compares them
+    (:func:`fold_identifier`; a system check: it is how a new patient's MRN is refused)."""
     stmt = sa.select(Patient).where(
         Patient.organisation_id == organisation_id,
-        sa.func.lower(Patient.mrn) == sa.func.lower(mrn),
+        Patient.mrn_folded == fold_identifier(mrn),
     )
     return db.scalar(stmt)
 
@@ -257,11 +258,12 @@ def get_device(*, db: Session, principal: Principal, device_id: uuid.UUID) -> De
 
 def device_with_serial(*, db: Session, organisation_id: uuid.UUID, serial: str) -> Device | None:
     """The organisation's device whose serial is ``serial`` ignoring case ('ab-12' finds
-    'AB-12'), as the unique index ``uq_devices_organisation_id_lower_serial`` compares them
-    (SQL ``lower()``; a system check: it is how a new device's serial is refused)."""
+    'AB-12', 'äb-1' finds 'ÄB-1'), as the unique constraint on ``serial_folded`` compares
+    them (:func:`fold_identifier`; a system check: it is how a new device's serial is
+    refused)."""
     stmt = sa.select(Device).where(
         Device.organisation_id == organisation_id,
-        sa.func.lower(Device.serial) == sa.func.lower(serial),
+        Device.serial_folded == fold_identifier(serial),
     )
     return db.scalar(stmt)
 

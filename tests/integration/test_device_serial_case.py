@@ -1,7 +1,7 @@
 """A device serial is unique in its organisation ignoring case, on PostgreSQL: 'imu-7' beside
 'IMU-7' is a 409 naming the device that holds it, also when the two are registered at the same
-moment (the losing insert's IntegrityError was a 500), and the database's own index refuses it
-to any writer that skips the API."""
+moment (the losing insert's IntegrityError was a 500), and the database's own unique
+constraint refuses it to any writer that skips the API."""
 
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def _serials(db: Session, clinic: Clinic, folded: str) -> list[str]:
     return sorted(
         db.scalars(
             sa.select(Device.serial).where(
-                Device.organisation_id == organisation, sa.func.lower(Device.serial) == folded
+                Device.organisation_id == organisation, Device.serial_folded == folded
             )
         ).all()
     )
@@ -88,7 +88,7 @@ def test_the_database_refuses_a_case_duplicate_serial_from_any_writer(
     it_db.add(Device(organisation_id=stored.organisation_id, patient_id=stored.patient_id,
                      afo_id=stored.afo_id, serial=stored.serial.upper(),
                      token_hash=uuid.uuid4().hex))  # fmt: skip
-    with pytest.raises(sa.exc.IntegrityError, match="uq_devices_organisation_id_lower_serial"):
+    with pytest.raises(sa.exc.IntegrityError, match="uq_devices_organisation_id_serial_folded"):
         it_db.flush()
     it_db.rollback()
 

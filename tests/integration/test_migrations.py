@@ -222,3 +222,113 @@ def test_0004_refuses_case_duplicate_serials_naming_them_then_makes_serials_uniq
     finally:
         engine.dispose()
         drop_database(name)
+
+
+def _columns(engine: sa.Engine, table: str) -> dict[str, bool]:
+    """The table's columns and whether each is nullable."""
+    return {str(c["name"]): bool(c["nullable"]) for c in sa.inspect(engine).get_columns(table)}
+
+
+def test_0005_refuses_identifiers_equal_after_case_folding_then_stores_them_folded(
+    services: None,
+) -> None:
+    """MRNs and serials that lower() tells apart but casefold makes equal ('straße' beside
+    'STRASSE') are not merged: the upgrade stops before changing anything and names each
+    group. Once they are told apart it fills mrn_folded / serial_folded from every row and
+    makes them unique per organisation in place of the lower() indexes; the downgrade
+    restores those indexes and drops the columns."""
+    name = f"afogait_mig_{secrets.token_hex(4)}"
+    url = create_database(name)
+    engine = sa.create_engine(url, poolclass=sa.pool.NullPool)
+    patients, devices = Patient.__table__, Device.__table__
+    try:
+        upgrade(url, "0004")
+        one, two = uuid.uuid4(), uuid.uuid4()
+        mrns = [(one, "straße"), (one, "STRASSE"), (one, "ÄB-1"), (two, "Strasse")]
+        prows = [_patient(org, mrn, minute) for minute, (org, mrn) in enumerate(mrns)]
+        afos = [{"id": uuid.uuid4(), "organisation_id": p["organisation_id"],
+                 "patient_id": p["id"], "label": "leaf", "stiffness_nm_per_deg": 1.2,
+                 "created_at": p["created_at"]} for p in (prows[0], prows[3])]  # fmt: skip
+        mine = (one, prows[0]["id"], afos[0]["id"])
+        theirs = (two, prows[3]["id"], afos[1]["id"])
+        serials = [(mine, "MASSE-1"), (mine, "maße-1"), (mine, "ΣΊΣ-2"), (theirs, "masse-1")]
+        drows = [_device(owner, serial, minute) for minute, (owner, serial) in enumerate(serials)]
+        with engine.begin() as conn:
+            conn.execute(
+                sa.insert(Organisation.__table__),
+                [{"id": one, "name": "One", "created_at": prows[0]["created_at"]},
+                 {"id": two, "name": "Two", "created_at": prows[0]["created_at"]}],
+            )  # fmt: skip
+            conn.execute(sa.insert(patients), prows)
+            conn.execute(sa.insert(Afo.__table__), afos)
+            conn.execute(sa.insert(devices), drows)
+        before = {
+            t: (_unique_rules(engine, t), _columns(engine, t)) for t in ("patients", "devices")
+        }
+        assert before["patients"][0] == ("0004", [], ["uq_patients_organisation_id_lower_mrn"])
+
+        with pytest.raises(InputError) as refused:
+            upgrade(url)
+        s, s_upper = (str(r["id"]) for r in prows[:2])
+        a, b = (str(r["id"]) for r in drows[:2])
+        p = prows[0]["id"]
+        assert [str(problem) for problem in refused.value.problems] == [
+            "migration 0005 (MRNs and serials compared after Unicode case folding) stopped "
+            "before changing anything: 1 MRN(s) and 1 serial(s) are held by more than one "
+            "patient or device of an organisation under spellings that case folding makes "
+            "equal; give all but one of each a distinct identifier (or merge the records), "
+            "then upgrade again",
+            f"table patients, column 'mrn': organisation {one}: patient {s} has 'straße', "
+            f"patient {s_upper} has 'STRASSE' (the same MRN after case folding)",
+            f"table devices, column 'serial': organisation {one}: device {a} (patient {p}) has "
+            f"'MASSE-1', device {b} (patient {p}) has 'maße-1' (the same serial after case "
+            f"folding)",
+        ]
+        assert {
+            t: (_unique_rules(engine, t), _columns(engine, t)) for t in ("patients", "devices")
+        } == before  # nothing changed, nothing merged
+
+        with engine.begin() as conn:  # someone tells them apart
+            conn.execute(
+                sa.update(patients).where(patients.c.id == prows[1]["id"]).values(mrn="STRASSE-2")
+            )
+            conn.execute(
+                sa.update(devices).where(devices.c.id == drows[1]["id"]).values(serial="maße-1b")
+            )
+        upgrade(url, "0005")
+        assert _unique_rules(engine, "patients") == (
+            "0005", ["uq_patients_organisation_id_mrn_folded"], [])  # fmt: skip
+        assert _unique_rules(engine, "devices") == ("0005", [
+            "uq_devices_organisation_id_serial_folded", "uq_devices_token_hash"], [])  # fmt: skip
+        assert _columns(engine, "patients")["mrn_folded"] is False
+        assert _columns(engine, "devices")["serial_folded"] is False
+        with engine.connect() as conn:
+            assert sorted(conn.execute(sa.select(patients.c.mrn, patients.c.mrn_folded))) == [
+                ("STRASSE-2", "strasse-2"), ("Strasse", "strasse"), ("straße", "strasse"),
+                ("ÄB-1", "äb-1")]  # fmt: skip
+            assert sorted(conn.execute(sa.select(devices.c.serial, devices.c.serial_folded))) == [
+                ("MASSE-1", "masse-1"), ("masse-1", "masse-1"), ("maße-1b", "masse-1b"),
+                ("ΣΊΣ-2", "σίσ-2")]  # fmt: skip
+        folded_mrn = "uq_patients_organisation_id_mrn_folded"
+        with pytest.raises(sa.exc.IntegrityError, match=folded_mrn), engine.begin() as conn:
+            conn.execute(sa.insert(patients), [{**_patient(one, "äB-1", 7), "mrn_folded": "äb-1"}])
+        folded_serial = "uq_devices_organisation_id_serial_folded"
+        with pytest.raises(sa.exc.IntegrityError, match=folded_serial), engine.begin() as conn:
+            conn.execute(
+                sa.insert(devices), [{**_device(mine, "σίσ-2", 8), "serial_folded": "σίσ-2"}]
+            )
+
+        downgrade(url, "0004")
+        assert {t: _unique_rules(engine, t) for t in ("patients", "devices")} == {
+            t: rules for t, (rules, _) in before.items()}  # fmt: skip
+        assert {t: _columns(engine, t) for t in ("patients", "devices")} == {
+            t: columns for t, (_, columns) in before.items()}  # fmt: skip
+        lower_mrn = "uq_patients_organisation_id_lower_mrn"
+        with pytest.raises(sa.exc.IntegrityError, match=lower_mrn), engine.begin() as conn:
+            conn.execute(sa.insert(patients), [_patient(one, "äB-1", 9)])
+        with engine.connect() as conn:
+            assert conn.scalar(sa.select(sa.func.count()).select_from(patients)) == 4
+            assert conn.scalar(sa.select(sa.func.count()).select_from(devices)) == 4
+    finally:
+        engine.dispose()
+        drop_database(name)

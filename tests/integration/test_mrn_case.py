@@ -1,6 +1,6 @@
 """An MRN is unique in its organisation ignoring case, on PostgreSQL: 'AB123' beside 'ab123'
 is a 409 naming the patient that holds it, also when the two are created at the same moment,
-and the database's own index refuses it to any writer that skips the API."""
+and the database's own unique constraint refuses it to any writer that skips the API."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def _holders(db: Session, clinic: Clinic, folded: str) -> list[str]:
     return sorted(
         db.scalars(
             sa.select(Patient.mrn).where(
-                Patient.organisation_id == organisation, sa.func.lower(Patient.mrn) == folded
+                Patient.organisation_id == organisation, Patient.mrn_folded == folded
             )
         ).all()
     )
@@ -91,7 +91,7 @@ def test_the_database_refuses_a_case_duplicate_mrn_from_any_writer(
     copy = {c: getattr(stored, c) for c in ("organisation_id", "display_name", "stature_m",
                                              "mass_kg", "sex", "afo_side")}  # fmt: skip
     it_db.add(Patient(**copy, mrn=stored.mrn.lower()))
-    with pytest.raises(sa.exc.IntegrityError, match="uq_patients_organisation_id_lower_mrn"):
+    with pytest.raises(sa.exc.IntegrityError, match="uq_patients_organisation_id_mrn_folded"):
         it_db.flush()
     it_db.rollback()
 
