@@ -206,13 +206,16 @@ def list_patients(
 ) -> tuple[Sequence[Patient], int]:
     stmt = readable(principal, Patient)
     if q:
-        pattern = (
-            "%" + q.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
-        )
+
+        def contains(text: str) -> str:
+            return "%" + text.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+
         stmt = stmt.where(
             sa.or_(
-                sa.func.lower(Patient.display_name).like(pattern, escape="\\"),
-                sa.func.lower(Patient.mrn).like(pattern, escape="\\"),
+                sa.func.lower(Patient.display_name).like(contains(q.lower()), escape="\\"),
+                # the MRN by its folded copy, the rule its uniqueness uses (every letter, on
+                # SQLite too, where lower() folds ASCII only)
+                Patient.mrn_folded.like(contains(fold_identifier(q)), escape="\\"),
             )
         )
     return paginate(

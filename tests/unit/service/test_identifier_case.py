@@ -110,3 +110,18 @@ def test_the_database_refuses_a_folded_duplicate_from_any_writer(
     with pytest.raises(sa.exc.IntegrityError, match="mrn_folded"):
         db.flush()
     db.rollback()
+
+
+def test_the_patient_search_finds_an_mrn_by_its_folded_spelling(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic S")
+    created = client.post("/api/v1/patients", json={**PATIENT, "mrn": "ÄB-1"},
+                          headers=clinic.clinician)
+    assert created.status_code == 201, created.text
+    for q in ("äb", "ÄB-1", "b-1"):
+        found = client.get("/api/v1/patients", params={"q": q}, headers=clinic.clinician)
+        assert found.status_code == 200, found.text
+        assert [p["mrn"] for p in found.json()["items"]] == ["ÄB-1"], q
+    none = client.get("/api/v1/patients", params={"q": "äb_"}, headers=clinic.clinician)
+    assert none.json()["items"] == []  # '_' is a character, not LIKE's wildcard
