@@ -377,6 +377,13 @@ META_KEY_SIMILARITY = 0.8
 metadata key and refused (docs/session-format.md lists what is and is not)."""
 
 
+_LONGEST_CLOSE_KEY = int(max(map(len, METADATA_KEYS)) * (2 - META_KEY_SIMILARITY)
+                         / META_KEY_SIMILARITY)
+"""The longest key difflib can find close to a metadata key: its ratio 2M / (a + b) is at most
+2 min(a, b) / (a + b), under META_KEY_SIMILARITY once a > b (2 - s) / s (1.5 b at 0.8); a
+free-text comment such as '# Observation of the clinician: walked well' is not compared."""
+
+
 def _mistyped_metadata_key(line: str) -> tuple[str, str] | None:
     """(key as written, the metadata key it resembles) when ``line`` (a ``#`` line trimmed of
     spaces and tabs) looks like a metadata line whose key is not one of :data:`METADATA_KEYS`
@@ -386,6 +393,8 @@ def _mistyped_metadata_key(line: str) -> tuple[str, str] | None:
         return None
     written = m.group(1).strip(_BLANKS)
     key = re.sub(r"[ \t-]+", "_", written.lower())
+    if len(key) > _LONGEST_CLOSE_KEY:  # no metadata key can reach the similarity: skip difflib
+        return None
     close = difflib.get_close_matches(key, METADATA_KEYS, n=1, cutoff=META_KEY_SIMILARITY)
     return (written, close[0]) if close else None
 

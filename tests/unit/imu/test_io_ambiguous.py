@@ -287,3 +287,20 @@ def test_metadata_lines_of_many_spaces_are_read_in_linear_time():
         source_name="s.csv",
     ).metadata.firmware == "1.3"
     assert time.perf_counter() - t0 < 5.0
+
+
+def test_comments_longer_than_any_close_key_are_not_compared_and_could_not_match() -> None:
+    """The shortcut is exact: a key longer than the bound has a difflib ratio under the
+    similarity with every metadata key, however much of it it contains."""
+    import difflib
+
+    from app.imu import io
+
+    for meta in io.METADATA_KEYS:
+        padded = meta + "x" * (io._LONGEST_CLOSE_KEY + 1 - len(meta))
+        assert difflib.SequenceMatcher(None, padded, meta).ratio() < io.META_KEY_SIMILARITY
+    longest = max(io.METADATA_KEYS, key=len)
+    at_bound = longest + "x" * (io._LONGEST_CLOSE_KEY - len(longest))
+    assert difflib.SequenceMatcher(None, at_bound, longest).ratio() >= io.META_KEY_SIMILARITY
+    assert io._mistyped_metadata_key(f"# {at_bound}: 1") == (at_bound, longest)
+    assert io._mistyped_metadata_key("# Observation of the clinician xyzzy: walked ok") is None
