@@ -13,7 +13,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from datetime import datetime, timedelta
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import sqlalchemy.exc
 from sqlalchemy.orm import Session
@@ -56,6 +56,9 @@ from app.security.principal import CLIENT_SCOPES, Principal
 from app.security.tokens import TokenClaims, issue_token
 from app.settings import Settings
 from app.storage import Storage, StorageError, session_key
+
+if TYPE_CHECKING:
+    from app.imu.session import SessionMetadata  # the science side, imported lazily
 
 log = logging.getLogger("afogait.api")
 
@@ -488,6 +491,13 @@ class UploadOutcome:
     duplicate: bool
 
 
+def _parse_recorded_at(metadata: SessionMetadata) -> datetime | None:
+    """The session's ``recorded_at``: the file's ``start_time`` in UTC as ``app.imu.io`` read
+    it (a value without an offset is UTC; one it cannot read, or that is implausible, is
+    refused there with a 422 naming ``start_time``), or None without a start_time."""
+    return metadata.start_time_utc
+
+
 @dataclass
 class RecordedAtBackfill:
     """What :func:`backfill_recorded_at` did: the sessions it filled (or, in a dry run, would
@@ -680,8 +690,7 @@ def accept_upload(
         storage_key=key,
         idempotency_key=idempotency_key,
         meta=meta,
-        # the file's start_time in UTC as app.imu.io read it (an unreadable one is a 422)
-        recorded_at=imu.metadata.start_time_utc,
+        recorded_at=_parse_recorded_at(imu.metadata),
     )
     # the rows are written (flushed) before the file is stored, and a file this upload stored
     # is removed again when its rows are not committed: no file without its session. The
