@@ -289,31 +289,32 @@ def worker_command(*, concurrency: int, loglevel: str = "INFO", queue: str) -> l
     ]
 
 
-def _terminate_with_parent() -> None:
-    """In the embedded worker's process: SIGTERM it when `afogait serve` dies.
+def _terminate_with_parent() -> bool:
+    """In the embedded worker's process: SIGTERM it when `afogait serve` dies; whether the
+    kernel was asked to (Linux only: a no-op elsewhere).
 
     Linux's PR_SET_PDEATHSIG (kept across the exec into Celery), so a serve process that is
     killed (not only one that exits through its ``finally``) leaves no orphaned Celery worker
-    behind; a no-op elsewhere.
+    behind.
     """
     if not sys.platform.startswith("linux"):
-        return
+        return False
     import ctypes
 
     pr_set_pdeathsig = 1
     libc = ctypes.CDLL(None, use_errno=True)
     libc.prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
+    return True
 
 
 def run_worker(args: argparse.Namespace) -> int:
-    if args.exit_with_parent is not None:
-        _terminate_with_parent()
-        # the parent may have died while this interpreter started, before the kernel was
-        # asked to signal its death: then nobody would stop this worker
-        if sys.platform.startswith("linux") and os.getppid() != args.exit_with_parent:
-            print(f"afogait worker: process {args.exit_with_parent}, which started it, has "
-                  "exited; not starting", file=sys.stderr)
-            return 0
+    # the parent may have died while this interpreter started, before the kernel was asked to
+    # signal its death: then nobody would stop this worker
+    if (args.exit_with_parent is not None and _terminate_with_parent()
+            and os.getppid() != args.exit_with_parent):
+        print(f"afogait worker: process {args.exit_with_parent}, which started it, has "
+              "exited; not starting", file=sys.stderr)
+        return 0
     settings = _settings()
     concurrency = args.concurrency or settings.embedded_worker_concurrency
     cmd = worker_command(concurrency=concurrency, loglevel=args.loglevel, queue=settings.queue)
