@@ -48,7 +48,8 @@ P_KAFO = 30  # + side, N m/rad
 P_STOPK, P_STOPC, P_KNEEREST, P_FADE, P_TAU = 32, 33, 34, 35, 36
 P_HEELROCKER, P_PLASTIC, P_HIPBETWEEN, P_MAXLEG, P_MAXT, P_DT, P_BAUM = 37, 38, 39, 40, 41, 42, 43
 P_CONTHIPW = 51  # continuity map: weight (1/m^2) of the hip's velocity; 1/leg^2 = leg lengths/s
-NP = 52
+P_GASTRO = 52  # double stance: back-knee flexing torque / active push-off torque (0 = none)
+NP = 53
 
 # ---- phase configuration C --------------------------------------------------------------
 C_TYPE, C_ST, C_MODE, C_PX, C_PY, C_THK, C_THA, C_TX, C_TY, C_BFLAT, C_A0, C_AD0, C_T0 = range(13)
@@ -334,7 +335,12 @@ def ankle_reference(C, t, tau, target=0.0):
 @njit(cache=True)
 def gen_forces(P, C, q, qd, Q, torques):
     """Generalized joint torques Q (4) of the phase; ``torques`` gets (tau, rate) of the muscle
-    torques [hip, knee, ankle push-off] of the other leg for the work/energy bookkeeping."""
+    torques [hip, knee, ankle push-off] of the other leg for the work/energy bookkeeping.
+
+    In double stance the back knee's muscle torque is the k_i22 spring plus, with
+    ``P_GASTRO`` > 0, a biarticular (gastrocnemius) flexing torque ``P_GASTRO`` x the active
+    push-off (``ModelOptions.gastrocnemius_knee_ratio``); the knee's reported torque is their
+    sum. The AFO spring and the knee stop are passive and not reported."""
     for i in range(NQ):
         Q[i] = 0.0
     for i in range(6):
@@ -392,6 +398,13 @@ def gen_forces(P, C, q, qd, Q, torques):
         Q[2] -= tau_k + stop
         Q[3] += tau_a
         Q[2] -= tau_a
+        if P[P_GASTRO] != 0.0:
+            # biarticular push-off: the gastrocnemius' share flexes the back knee (knee
+            # flexion th2 = q1 - q2 positive), on top of the spring k_i22
+            tau_g = P[P_GASTRO] * push
+            Q[1] += tau_g
+            Q[2] -= tau_g
+            tau_k = tau_k + tau_g
         if P[P_HIPBETWEEN] != 0.0:
             Q[0] -= tau_h
             torques[1] = qd[1] - qd[0]

@@ -70,6 +70,7 @@ from app.model.dynamics import (
     P_DT,
     P_FADE,
     P_G,
+    P_GASTRO,
     P_H,
     P_HEELROCKER,
     P_HIPBETWEEN,
@@ -863,6 +864,11 @@ def _gen_forces(KS, z):
         Q2 -= tau_k + stop
         Q3 += tau_a
         Q2 -= tau_a
+        if KS[P0 + P_GASTRO] != 0.0:  # biarticular push-off flexing the back knee
+            tau_g = KS[P0 + P_GASTRO] * push
+            Q1 += tau_g
+            Q2 -= tau_g
+            tau_k = tau_k + tau_g
         if KS[P0 + P_HIPBETWEEN] != 0.0:
             Q0 -= tau_h
             t1 = u1 - u0

@@ -259,6 +259,16 @@ class ModelOptions:
     was tried for foot clearance and keeps the gait from being periodic, docs/model.md 5.5)."""
     push_off_fade_deg: float = 20.0
     """Push-off torque r*M0*max(0, 1 + theta_3/fade); 0 = constant r*M0 (seed Eq. 2-4)."""
+    gastrocnemius_knee_ratio: float = 0.0
+    """A biarticular (gastrocnemius) share of the push-off: in double stance the back knee gets
+    a FLEXING torque equal to this ratio times the active push-off torque r_i32 M0 fade (seed
+    Eq. 2-4 with the fade of ``push_off_fade_deg``; not the AFO's passive spring, which spans
+    only the ankle), added to the back knee's k_i22 spring, so the knee torque reported for the
+    work and impulse bookkeeping is their sum. In [0, 1]; 0 = off (the seed, the default).
+    Evidence for the mechanism: in pre-swing the gastrocnemius accelerates the knee into
+    flexion and initiates swing while the soleus supports the trunk (Neptune, Kautz & Zajac
+    2001, J Biomech 34:1387); with its knee moment arm about half its ankle moment arm and a
+    large share of the plantar-flexor force, 0.1-0.5 is the plausible range."""
     swing_ankle_tau_s: float = 0.0
     """Swing ankle returns to neutral, critically damped, with this time constant (from its
     toe-off angle and rate, so no jump); 0 = the seed's instant neutral ankle (a jump), the
@@ -353,6 +363,9 @@ class ModelOptions:
                 v = getattr(self, f.name)
                 if not math.isfinite(v) or v < 0:
                     raise InputError(f"{v!r} must be a finite number >= 0", field=f.name)
+        if not 0.0 <= self.gastrocnemius_knee_ratio <= 1.0:
+            raise InputError(f"{self.gastrocnemius_knee_ratio!r} is outside [0, 1]",
+                             field="gastrocnemius_knee_ratio")
         if not 1e-5 <= self.dt_s <= 0.005:
             raise InputError(f"{self.dt_s!r} is outside [1e-05, 0.005] s", field="dt_s")
 

@@ -67,6 +67,7 @@ def parameter_vector(
     P[d.P_HSGUARDHIP] = 1.0 if options.heel_strike_guard == "ahead_of_hip" else 0.0
     P[d.P_KNEEREST] = math.radians(options.swing_knee_rest_deg)
     P[d.P_FADE] = math.radians(options.push_off_fade_deg)
+    P[d.P_GASTRO] = options.gastrocnemius_knee_ratio
     P[d.P_TAU] = options.swing_ankle_tau_s
     P[d.P_ANKLETARGET] = math.radians(options.swing_ankle_target_deg)
     P[d.P_HEELROCKER] = 1.0 if options.heel_strike == "heel_rocker" else 0.0
