@@ -44,6 +44,18 @@ class EmbeddedWorker:
     safe). A run that lasted ``stable_s`` or longer resets the backoff. The worker is restarted
     after each of its first ``max_restarts`` exits within ``window_s``; ``restarts`` counts the
     restarts made, and ``gave_up`` is True once it exits again after those.
+
+    A restarted child was forked by the watching thread, and the kernel's parent-death signal
+    (``afogait worker --exit-with-parent``: PR_SET_PDEATHSIG) fires when the *thread* that
+    forked a process ends, not its process (Linux offers no per-process variant). So the
+    watching thread, told to stop, waits for its child to exit before it ends, and :meth:`stop`
+    signals the child (which it reads under the lock a restart is made under, so a restart
+    cannot slip in after it): the child gets the one signal ``stop`` sends, not also the
+    kernel's SIGTERM as the thread ends (before, a stopped restarted worker got both). The
+    other remedies were no better: spawning from a thread that lives as long as serve means a
+    second thread to hand spawns to, and a worker that ignores a repeated SIGTERM is Celery's
+    business (5.7 does during a warm shutdown, unless REMAP_SIGTERM=SIGQUIT makes SIGTERM
+    cold). When serve itself is killed, the kernel still stops the worker.
     """
 
     def __init__(
@@ -89,11 +101,17 @@ class EmbeddedWorker:
         self._thread = threading.Thread(target=self._watch, name="embedded-worker", daemon=True)
         self._thread.start()
 
-    def _spawn(self) -> None:
-        process = subprocess.Popen(self.command, **self.popen_kwargs)
+    def _spawn(self, *, unless_stopping: bool = False) -> bool:
+        """Start the child; with ``unless_stopping``, not once :meth:`stop` has begun (checked
+        under the lock ``stop`` takes to read the child, so it never misses one started
+        late). Whether it was started."""
         with self._lock:
+            if unless_stopping and self._stopping.is_set():
+                return False
+            process = subprocess.Popen(self.command, **self.popen_kwargs)
             self.process = process
         log.info("started Celery worker pid %d", process.pid)
+        return True
 
     def _watch(self) -> None:
         consecutive = 0
@@ -105,6 +123,9 @@ class EmbeddedWorker:
             started = self._clock()
             while process.poll() is None:
                 if self._stopping.wait(self.poll_s):
+                    # stop() signals the child: this thread, which may have forked it, ends
+                    # only after it (the kernel's parent-death signal follows the thread)
+                    process.wait()
                     return
             if self._stopping.is_set():
                 return
@@ -134,26 +155,35 @@ class EmbeddedWorker:
                 return
             consecutive += 1
             try:
-                self._spawn()
+                if not self._spawn(unless_stopping=True):
+                    return
             except OSError as exc:  # the interpreter itself cannot be started: stop trying
                 self.gave_up = True
                 log.error("could not restart the embedded Celery worker: %s", exc)
                 return
             self.restarts += 1
 
-    def stop(self, signal_number: int, timeout_s: float = 20.0) -> None:
+    def stop(self, signal_number: int, timeout_s: float = 60.0) -> None:
         """Stop watching, send ``signal_number`` to the child and wait for it (killing it
-        after ``timeout_s``)."""
-        self._stopping.set()
-        if self._thread is not None:
-            self._thread.join()
+        after ``timeout_s``), then wait for the watching thread, which ends only after the
+        child (see the class docstring).
+
+        60 s, as docker-compose.yml gives the separate worker (``stop_grace_period``): a
+        Celery warm shutdown finishes the tasks in hand, and one periodic simulation took
+        7.4 s in an embedded worker on an idle machine, 26.7 s on a loaded one (it runs
+        niced), past the 20 s this waited before.
+        """
         with self._lock:
+            self._stopping.set()
             process = self.process
-        if process is None or process.poll() is not None:
-            return
-        process.send_signal(signal_number)
         try:
-            process.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+            if process is not None and process.poll() is None:
+                process.send_signal(signal_number)
+                try:
+                    process.wait(timeout=timeout_s)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+        finally:
+            if self._thread is not None:
+                self._thread.join()

@@ -359,6 +359,11 @@ def run_serve(args: argparse.Namespace) -> int:
     proxy: _ProxyOptions = {"proxy_headers": False}
     if args.forwarded_allow_ips is not None:
         proxy = {"proxy_headers": True, "forwarded_allow_ips": args.forwarded_allow_ips}
+    # uvicorn (0.29 on) shuts down on SIGTERM, puts back the handler it found and raises the
+    # signal again: the default action would end serve there, before the `finally` stops the
+    # worker (the kernel then did, with a SIGTERM per thread of serve the worker passed to as
+    # they ended). A SystemExit instead runs it.
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
         if args.workers > 1:
             os.environ["AFOGAIT_DATA_DIR"] = str(settings.data_path)
@@ -376,5 +381,16 @@ def run_serve(args: argparse.Namespace) -> int:
             uvicorn.run(create_app(settings), host=args.host, port=args.port, **proxy)
     finally:
         if worker is not None:
+            # stopping already: a repeat is not to cut the wait short (a handler, not SIG_IGN,
+            # which a worker restarted meanwhile would inherit through exec)
+            signal.signal(signal.SIGTERM, _ignore_signal)
             worker.stop(signal.SIGTERM)
     return 0
+
+
+def _exit_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(0)
+
+
+def _ignore_signal(signum: int, frame: object) -> None:
+    pass

@@ -110,3 +110,37 @@ def test_a_worker_whose_parent_has_gone_does_not_start() -> None:
         capture_output=True, text=True, timeout=120, cwd=Path(__file__).resolve().parents[2])
     assert done.returncode == 0, done.stderr
     assert "afogait worker: process 1, which started it, has exited; not starting" in done.stderr
+
+
+@pytest.mark.timeout(600)
+def test_a_restarted_worker_stopped_with_serve_gets_one_sigterm_and_finishes_its_task(
+    tmp_path: Path,
+) -> None:
+    """The restarted worker was forked by serve's supervising thread, whose end the kernel
+    signals to it (exit with parent): serve stopping must send it one SIGTERM, not that one
+    and its own, and wait while the worker's warm shutdown finishes the task in hand."""
+    log = tmp_path / "serve.log"
+    with running_service(tmp_path, worker_concurrency=1) as base:
+        wait_for(lambda: len(worker_pids(log)) == 1, 60, "no worker started", log)
+        os.kill(worker_pids(log)[0], signal.SIGKILL)
+        wait_for(lambda: len(worker_pids(log)) == 2, 60, "the killed worker was not restarted",
+                 log)
+        pid = worker_pids(log)[1]
+        wait_for(lambda: "ready." in log.read_text().split(f"worker pid {pid}")[1], 120,
+                 "the restarted worker is not ready", log)
+        serve = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        client = Client(base)
+        client.login()
+        job = client.request("POST", "/api/v1/simulate", {
+            "stature_m": 1.78, "mass_kg": 68.4, "sex": "male"})
+        wait_for(lambda: client.request("GET", f"/api/v1/simulations/{job['id']}")["status"]
+                 == "running", 120, "the simulation did not start", log)
+        os.kill(serve, signal.SIGTERM)  # as systemd stops it (the harness signals its group)
+        wait_for(lambda: not alive(serve), 180, f"serve {serve} still running", log)
+        assert not alive(pid), "serve exited before its worker"
+    after_restart = log.read_text().split(f"started Celery worker pid {pid}")[1]
+    assert after_restart.count("worker: Warm shutdown (MainProcess)") == 1, after_restart[-3000:]
+    finished = re.findall(r"Task afogait\.simulate\[[0-9a-f-]+\] succeeded in ([0-9.]+)s",
+                          after_restart)
+    assert len(finished) == 1, after_restart[-3000:]
+    assert after_restart.index("Warm shutdown") < after_restart.index("succeeded in")

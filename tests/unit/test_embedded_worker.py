@@ -9,6 +9,7 @@ import os
 import signal
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -16,6 +17,29 @@ from app.commands.embedded_worker import EmbeddedWorker
 
 EXITS_AT_ONCE = [sys.executable, "-c", "import sys; sys.exit(3)"]
 RUNS_ON = [sys.executable, "-c", "import time; time.sleep(60)"]
+
+# A stand-in for `afogait worker --exit-with-parent`: asks the kernel for SIGTERM when its
+# parent dies (PR_SET_PDEATHSIG, as app.commands.service._terminate_with_parent does), writes
+# one line per SIGTERM it receives, and on the first one finishes the task it has in hand
+# (0.3 s) and exits 0, as a Celery warm shutdown does.
+WARM_WORKER = r"""
+import ctypes, os, signal, sys, time
+out = sys.argv[1]
+received = []
+def on_term(signum, frame):
+    received.append(time.monotonic())
+    with open(os.path.join(out, "sigterms"), "a") as f:
+        f.write(f"{os.getpid()} SIGTERM\n")
+signal.signal(signal.SIGTERM, on_term)
+ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+open(os.path.join(out, f"ready-{os.getpid()}"), "w").close()
+while not received:
+    time.sleep(0.01)
+time.sleep(0.3)  # the task in flight completes
+with open(os.path.join(out, "done"), "a") as f:
+    f.write(f"{os.getpid()} task done\n")
+sys.exit(0)
+"""
 
 
 def wait_for(predicate, timeout_s: float = 20.0) -> None:
@@ -88,3 +112,28 @@ def test_exits_older_than_the_window_do_not_count_towards_giving_up() -> None:
 def test_a_backoff_without_pauses_is_refused() -> None:
     with pytest.raises(ValueError, match="backoff_s must hold at least one pause"):
         EmbeddedWorker(RUNS_ON, backoff_s=())
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_stopping_a_restarted_worker_sends_it_one_sigterm(tmp_path: Path) -> None:
+    """The restarted worker was forked by the watching thread, and the kernel's parent-death
+    signal follows that thread: stop must not let the thread end (a kernel SIGTERM) and then
+    signal the worker itself (a second one)."""
+    worker = EmbeddedWorker([sys.executable, "-c", WARM_WORKER, str(tmp_path)],
+                            backoff_s=(0.01,), poll_s=0.01)
+    worker.start()
+    try:
+        first = worker.pid
+        assert first is not None
+        wait_for(lambda: (tmp_path / f"ready-{first}").exists())
+        os.kill(first, signal.SIGKILL)
+        wait_for(lambda: worker.pid not in (None, first))
+        second = worker.process
+        assert second is not None and worker.restarts == 1
+        wait_for(lambda: (tmp_path / f"ready-{second.pid}").exists())  # asked for PDEATHSIG
+    finally:
+        worker.stop(signal.SIGTERM)
+    time.sleep(0.3)  # a signal sent as the thread ended would be recorded by now
+    assert (tmp_path / "sigterms").read_text() == f"{second.pid} SIGTERM\n"
+    assert (tmp_path / "done").read_text() == f"{second.pid} task done\n"
+    assert second.returncode == 0
