@@ -40,7 +40,7 @@ def case_duplicates(conn: sa.Connection) -> list[tuple[str, list[tuple[str, str]
             " GROUP BY organisation_id, lower(mrn) HAVING count(*) > 1"
             ") d ON d.organisation_id = p.organisation_id AND d.folded = lower(p.mrn)"
             " ORDER BY p.organisation_id, lower(p.mrn), p.created_at, p.id"
-        )
+        ).columns(organisation_id=sa.Uuid, id=sa.Uuid, mrn=sa.String)  # SQLite stores hex
     ).all()
     groups: dict[tuple[str, str], list[tuple[str, str]]] = {}
     for organisation_id, patient_id, mrn in rows:
@@ -62,7 +62,8 @@ def refusal(groups: list[tuple[str, list[tuple[str, str]]]]) -> InputError:
         for org, members in groups[:SHOWN]
     ]
     if len(groups) > SHOWN:
-        problems.append(Problem(f"and {len(groups) - SHOWN} more such MRNs"))
+        more = len(groups) - SHOWN
+        problems.append(Problem(f"and {more} more such MRN{'s' if more > 1 else ''}"))
     return InputError(
         f"migration 0003 (MRNs unique ignoring case) stopped before changing anything: "
         f"{len(groups)} MRN(s) are held by more than one patient of an organisation under "

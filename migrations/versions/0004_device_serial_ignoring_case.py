@@ -44,6 +44,8 @@ def case_duplicates(conn: sa.Connection) -> dict[tuple[str, str], list[sa.Row[tu
             " GROUP BY organisation_id, lower(serial) HAVING count(*) > 1"
             ") f ON f.organisation_id = d.organisation_id AND f.folded = lower(d.serial)"
             " ORDER BY d.organisation_id, lower(d.serial), d.created_at, d.id"
+        ).columns(  # ids as UUIDs: SQLite stores them as hex
+            organisation_id=sa.Uuid, id=sa.Uuid, patient_id=sa.Uuid, serial=sa.String
         )
     ).all()
     groups: dict[tuple[str, str], list[sa.Row[tuple[str, ...]]]] = {}
@@ -69,7 +71,8 @@ def upgrade() -> None:
             for (org, _), devices in named
         ]
         if len(groups) > SHOWN:
-            problems.append(Problem(f"and {len(groups) - SHOWN} more such serials"))
+            more = len(groups) - SHOWN
+            problems.append(Problem(f"and {more} more such serial{'s' if more > 1 else ''}"))
         raise InputError(
             f"migration 0004 (device serials unique ignoring case) stopped before changing "
             f"anything: {len(groups)} serial(s) are held by more than one device of an "

@@ -48,11 +48,12 @@ def folded_duplicates(conn: sa.Connection, table: str) -> list[tuple[str, list[s
     first."""
     column = TABLES[table][0]
     extra = ", patient_id" if table == "devices" else ""
+    ids = {"patient_id": sa.Uuid} if table == "devices" else {}
     rows = conn.execute(
         sa.text(
             f"SELECT organisation_id, id{extra}, {column} AS value FROM {table}"
             " ORDER BY organisation_id, created_at, id"
-        )
+        ).columns(organisation_id=sa.Uuid, id=sa.Uuid, value=sa.String, **ids)  # SQLite: hex
     ).all()
     groups: dict[tuple[str, str], list[sa.Row[Any]]] = {}
     for row in rows:
@@ -80,7 +81,8 @@ def _named(
         for org, members in groups[:SHOWN]
     ]
     if len(groups) > SHOWN:
-        problems.append(Problem(f"and {len(groups) - SHOWN} more such {label}s"))
+        more = len(groups) - SHOWN
+        problems.append(Problem(f"and {more} more such {label}{'s' if more > 1 else ''}"))
     return problems
 
 

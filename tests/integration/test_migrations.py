@@ -1,10 +1,13 @@
-"""Migrations upgrade from empty, match the models, and downgrade to base on PostgreSQL."""
+"""Migrations upgrade from empty, match the models, and downgrade to base on PostgreSQL; the
+refusals of 0003-0005 name the first groups of duplicates and count the rest, on SQLite too."""
 
 from __future__ import annotations
 
 import secrets
 import uuid
-from datetime import UTC, datetime
+from collections.abc import Iterator
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
@@ -332,3 +335,147 @@ def test_0005_refuses_identifiers_equal_after_case_folding_then_stores_them_fold
     finally:
         engine.dispose()
         drop_database(name)
+
+
+# ------------------------------------------------ the refusals' cap, on SQLite and PostgreSQL
+SHOWN = 20  # the groups each refusal names (SHOWN in migrations 0003-0005); the rest counted
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def empty_database(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
+    """The URL of an empty database: an SQLite file (the embedded default), or a PostgreSQL
+    database of its own."""
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'migrations.sqlite3'}"
+        return
+    request.getfixturevalue("services")
+    name = f"afogait_mig_{secrets.token_hex(4)}"
+    url = create_database(name)
+    try:
+        yield url
+    finally:
+        drop_database(name)
+
+
+def _at(second: int) -> datetime:
+    return datetime(2026, 1, 1, 12, tzinfo=UTC) + timedelta(seconds=second)
+
+
+def _clinic(conn: sa.Connection, mrn: str = "P-1") -> tuple[uuid.UUID, uuid.UUID, uuid.UUID]:
+    """An organisation with one patient (``mrn``) and an AFO: their ids, as _device takes."""
+    org = uuid.uuid4()
+    patient = {**_patient(org, mrn, 0), "created_at": _at(0)}
+    afo = {"id": uuid.uuid4(), "organisation_id": org, "patient_id": patient["id"],
+           "label": "leaf", "stiffness_nm_per_deg": 1.2, "created_at": _at(0)}  # fmt: skip
+    conn.execute(
+        sa.insert(Organisation.__table__), [{"id": org, "name": "One", "created_at": _at(0)}]
+    )
+    conn.execute(sa.insert(Patient.__table__), [patient])
+    conn.execute(sa.insert(Afo.__table__), [afo])
+    return org, patient["id"], afo["id"]
+
+
+def _refusal(url: str) -> list[str]:
+    with pytest.raises(InputError) as refused:
+        upgrade(url)
+    return [str(problem) for problem in refused.value.problems]
+
+
+def test_0003_names_the_first_20_groups_of_case_duplicate_mrns_and_counts_the_rest(
+    empty_database: str,
+) -> None:
+    url = empty_database
+    upgrade(url, "0002")
+    engine = sa.create_engine(url, poolclass=sa.pool.NullPool)
+    try:
+        with engine.begin() as conn:
+            org, _, _ = _clinic(conn)
+            pairs = [[{**_patient(org, mrn, 0), "created_at": _at(2 * i + k)}
+                      for k, mrn in enumerate((f"mrn-{i:02d}", f"MRN-{i:02d}"))]
+                     for i in range(SHOWN + 1)]  # fmt: skip
+            conn.execute(sa.insert(Patient.__table__), [row for pair in pairs for row in pair])
+        assert _refusal(url) == [
+            "migration 0003 (MRNs unique ignoring case) stopped before changing anything: 21 "
+            "MRN(s) are held by more than one patient of an organisation under spellings that "
+            "differ only by case; give all but one patient of each a distinct MRN (or merge "
+            "the records), then upgrade again",
+            *(f"table patients, column 'mrn': organisation {org}: patient {low['id']} has "
+              f"{low['mrn']!r}, patient {up['id']} has {up['mrn']!r} (the same MRN ignoring "
+              f"case)" for low, up in pairs[:SHOWN]),
+            "and 1 more such MRN",
+        ]  # fmt: skip
+        with engine.connect() as conn:
+            assert conn.scalar(sa.text("SELECT version_num FROM alembic_version")) == "0002"
+    finally:
+        engine.dispose()
+
+
+def test_0004_names_the_first_20_groups_of_case_duplicate_serials_and_counts_the_rest(
+    empty_database: str,
+) -> None:
+    url = empty_database
+    upgrade(url, "0003")
+    engine = sa.create_engine(url, poolclass=sa.pool.NullPool)
+    try:
+        with engine.begin() as conn:
+            owner = _clinic(conn)
+            pairs = [[{**_device(owner, serial, 0), "created_at": _at(2 * i + k)}
+                      for k, serial in enumerate((f"imu-{i:02d}", f"IMU-{i:02d}"))]
+                     for i in range(SHOWN + 3)]  # fmt: skip
+            conn.execute(sa.insert(Device.__table__), [row for pair in pairs for row in pair])
+        org, patient, _ = owner
+        assert _refusal(url) == [
+            "migration 0004 (device serials unique ignoring case) stopped before changing "
+            "anything: 23 serial(s) are held by more than one device of an organisation under "
+            "spellings that differ only by case; give all but one device of each a distinct "
+            "serial (or delete the devices registered twice), then upgrade again",
+            *(f"table devices, column 'serial': organisation {org}: device {low['id']} "
+              f"(patient {patient}) has {low['serial']!r}, device {up['id']} (patient "
+              f"{patient}) has {up['serial']!r} (the same serial ignoring case)"
+              for low, up in pairs[:SHOWN]),
+            "and 3 more such serials",
+        ]  # fmt: skip
+        with engine.connect() as conn:
+            assert conn.scalar(sa.text("SELECT version_num FROM alembic_version")) == "0003"
+    finally:
+        engine.dispose()
+
+
+def test_0005_names_the_first_20_groups_of_each_table_and_counts_the_rest(
+    empty_database: str,
+) -> None:
+    url = empty_database
+    upgrade(url, "0004")
+    engine = sa.create_engine(url, poolclass=sa.pool.NullPool)
+    try:
+        with engine.begin() as conn:
+            owner = _clinic(conn)
+            org, patient, _ = owner
+            mrns = [[{**_patient(org, mrn, 0), "created_at": _at(2 * i + k + 1)}
+                     for k, mrn in enumerate((f"straße-{i:02d}", f"STRASSE-{i:02d}"))]
+                    for i in range(SHOWN + 2)]  # fmt: skip
+            serials = [[{**_device(owner, serial, 0), "created_at": _at(2 * i + k + 1)}
+                        for k, serial in enumerate((f"maße-{i:02d}", f"MASSE-{i:02d}"))]
+                       for i in range(SHOWN + 1)]  # fmt: skip
+            conn.execute(sa.insert(Patient.__table__), [row for pair in mrns for row in pair])
+            conn.execute(sa.insert(Device.__table__), [row for pair in serials for row in pair])
+        assert _refusal(url) == [
+            "migration 0005 (MRNs and serials compared after Unicode case folding) stopped "
+            "before changing anything: 22 MRN(s) and 21 serial(s) are held by more than one "
+            "patient or device of an organisation under spellings that case folding makes "
+            "equal; give all but one of each a distinct identifier (or merge the records), "
+            "then upgrade again",
+            *(f"table patients, column 'mrn': organisation {org}: patient {a['id']} has "
+              f"{a['mrn']!r}, patient {b['id']} has {b['mrn']!r} (the same MRN after case "
+              f"folding)" for a, b in mrns[:SHOWN]),
+            "and 2 more such MRNs",
+            *(f"table devices, column 'serial': organisation {org}: device {a['id']} (patient "
+              f"{patient}) has {a['serial']!r}, device {b['id']} (patient {patient}) has "
+              f"{b['serial']!r} (the same serial after case folding)"
+              for a, b in serials[:SHOWN]),
+            "and 1 more such serial",
+        ]  # fmt: skip
+        with engine.connect() as conn:
+            assert conn.scalar(sa.text("SELECT version_num FROM alembic_version")) == "0004"
+    finally:
+        engine.dispose()
