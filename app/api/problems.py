@@ -34,6 +34,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.errors import InputError
+from app.text_position import line_and_column
 
 log = logging.getLogger("afogait.api")
 
@@ -146,13 +147,11 @@ def error_response(
 
 
 def _line_column(text: str, pos: int) -> str:
-    """`` (line L, column C)`` of the 0-based offset ``pos`` when ``text`` has a line break
-    before it, else nothing."""
-    if "\n" not in text[:pos]:
-        return ""
-    line = text.count("\n", 0, pos) + 1
-    column = pos - text.rfind("\n", 0, pos)
-    return f" (line {line}, column {column})"
+    """`` (line L, column C)`` of the 0-based character offset ``pos`` when it is past the
+    first line of ``text``, else nothing; lines end at LF, CRLF or CR
+    (:func:`app.text_position.line_and_column`, as the IMU loader counts)."""
+    line, column = line_and_column(text, pos)
+    return f" (line {line}, column {column})" if line > 1 else ""
 
 
 def _body_error(message: str) -> dict[str, Any]:

@@ -32,6 +32,7 @@ import pyarrow.csv as pacsv
 from app.errors import InputError, Problem
 from app.imu.csv_numeric import parse_fixed_point, plain_decimal
 from app.imu.session import PLACEMENTS, SIDES, ImuSession, SessionMetadata
+from app.text_position import line_and_column
 
 G_M_S2 = 9.80665
 RAD_TO_DEG = 180.0 / math.pi
@@ -825,7 +826,7 @@ def _nested_too_deeply(text: str, source_name: str) -> InputError:
     message = f"JSON is nested deeper than {MAX_JSON_DEPTH} levels"
     if pos is None:  # pragma: no cover - the decoder and the scan count the same brackets
         return InputError(message, source=source_name)
-    line, col = _line_and_column(text, pos)
+    line, col = line_and_column(text, pos)
     return InputError(
         f"{message} at line {line}, column {col}",
         source=source_name,
@@ -852,14 +853,6 @@ class _Decoder(json.JSONDecoder):
         if len(obj) != len(pairs):
             self.repeated = True
         return obj
-
-
-def _line_and_column(text: str, pos: int) -> tuple[int, int]:
-    """1-based line and character column of ``text[pos]``; lines end at LF, CRLF or CR, as
-    in a CSV file (``json`` counts LF only)."""
-    line = len(_LINE_END.findall(text, 0, pos)) + 1
-    start = max(text.rfind("\n", 0, pos), text.rfind("\r", 0, pos)) + 1
-    return line, pos - start + 1
 
 
 _JSON_SPACE = re.compile(r"[ \t\n\r]*")
@@ -895,8 +888,8 @@ def _repeated_key(text: str, decoder: _Decoder, source_name: str) -> InputError:
                 key, after = decoder.raw_decode(text, pos)
                 at = [*path, key]
                 if key in seen:
-                    line, col = _line_and_column(text, pos)
-                    first, _ = _line_and_column(text, seen[key])
+                    line, col = line_and_column(text, pos)
+                    first, _ = line_and_column(text, seen[key])
                     field = _json_path(
                         [p[:MAX_COLUMN_NAME] if isinstance(p, str) else p for p in at]
                     )
@@ -929,7 +922,7 @@ def _parse_json(text: str, source_name: str) -> _Table:
     try:
         doc = decoder.decode(text)
     except json.JSONDecodeError as exc:
-        line, col = _line_and_column(text, exc.pos)
+        line, col = line_and_column(text, exc.pos)
         raise InputError(
             f"invalid JSON: {exc.msg} at line {line}, column {col}",
             source=source_name,
