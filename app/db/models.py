@@ -31,6 +31,12 @@ def fold_identifier(value: str) -> str:
     return value.casefold()
 
 
+FOLD_GROWTH = 3
+"""The most characters :meth:`str.casefold` writes for one ('ß' is 'ss', 'ΐ' U+0390 three
+code points): a folded column holds this many times its identifier's length (migration
+0006)."""
+
+
 class UTCDateTime(TypeDecorator[datetime]):
     """Timezone-aware UTC datetimes on PostgreSQL and on SQLite (which stores them naive)."""
 
@@ -111,7 +117,7 @@ class Patient(Base):
     id: Mapped[uuid.UUID] = _id()
     organisation_id: Mapped[uuid.UUID] = _org()
     mrn: Mapped[str] = mapped_column(sa.String(64))
-    mrn_folded: Mapped[str] = mapped_column(sa.String(64))
+    mrn_folded: Mapped[str] = mapped_column(sa.String(FOLD_GROWTH * 64))
     """``mrn.casefold()``, set whenever ``mrn`` is (:func:`fold_identifier`)."""
     display_name: Mapped[str] = mapped_column(sa.String(200))
     stature_m: Mapped[float]
@@ -160,7 +166,7 @@ class Device(Base):
     )
     afo_id: Mapped[uuid.UUID] = mapped_column(sa.ForeignKey("afos.id", ondelete="CASCADE"))
     serial: Mapped[str] = mapped_column(sa.String(100))
-    serial_folded: Mapped[str] = mapped_column(sa.String(100))
+    serial_folded: Mapped[str] = mapped_column(sa.String(FOLD_GROWTH * 100))
     """``serial.casefold()``, set whenever ``serial`` is (:func:`fold_identifier`)."""
     token_hash: Mapped[str] = mapped_column(sa.String(64), unique=True)
     revoked_at: Mapped[datetime | None] = mapped_column(default=None)

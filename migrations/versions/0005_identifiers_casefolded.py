@@ -33,11 +33,14 @@ depends_on: str | Sequence[str] | None = None
 SHOWN = 20
 """How many groups of duplicates the refusal names per table (the rest are counted)."""
 
-# table: (identifier column, folded column, its length, lower() index, new constraint)
+# table: (identifier column, folded column, its length, lower() index, new constraint). The
+# folded column holds 3 x the identifier's 64 / 100 characters (casefold writes up to 3 for
+# one, 'ß' is 'ss'); as first released it held 1 x, and a 64-character MRN of 'ß' stopped the
+# fill on PostgreSQL. 0006 widens the columns of databases upgraded by that release.
 TABLES = {
-    "patients": ("mrn", "mrn_folded", 64, "uq_patients_organisation_id_lower_mrn",
+    "patients": ("mrn", "mrn_folded", 3 * 64, "uq_patients_organisation_id_lower_mrn",
                  "uq_patients_organisation_id_mrn_folded"),
-    "devices": ("serial", "serial_folded", 100, "uq_devices_organisation_id_lower_serial",
+    "devices": ("serial", "serial_folded", 3 * 100, "uq_devices_organisation_id_lower_serial",
                 "uq_devices_organisation_id_serial_folded"),
 }  # fmt: skip
 

@@ -479,3 +479,96 @@ def test_0005_names_the_first_20_groups_of_each_table_and_counts_the_rest(
             assert conn.scalar(sa.text("SELECT version_num FROM alembic_version")) == "0004"
     finally:
         engine.dispose()
+
+
+def _lengths(engine: sa.Engine) -> tuple[int | None, int | None]:
+    """The lengths of mrn_folded and serial_folded."""
+    inspector = sa.inspect(engine)
+    found = [
+        getattr(c["type"], "length", None)
+        for table, column in (("patients", "mrn_folded"), ("devices", "serial_folded"))
+        for c in inspector.get_columns(table)
+        if c["name"] == column
+    ]
+    return found[0], found[1]
+
+
+def test_0006_folded_identifiers_hold_three_times_their_length_and_the_downgrade_refuses_longer(
+    services: None,
+) -> None:
+    """A 64-character MRN of 'ß' folds to 128 characters and a 100-character serial of 'ΰ'
+    to 300: the upgrade from 0004 stores them folded in full (0005's fill stopped on them
+    when the folded columns were as long as the identifiers). The downgrade to 0005 stops
+    before changing anything and names them; once they are shortened it narrows the columns
+    to 64 and 100 again, and the upgrade widens them back."""
+    name = f"afogait_mig_{secrets.token_hex(4)}"
+    url = create_database(name)
+    engine = sa.create_engine(url, poolclass=sa.pool.NullPool)
+    patients, devices = Patient.__table__, Device.__table__
+    long_mrn, long_serial = "ß" * 64, "\u03b0" * 100  # ΰ: three code points folded
+    try:
+        upgrade(url, "0004")
+        with engine.begin() as conn:
+            org, patient, afo = _clinic(conn)
+            prow = {**_patient(org, long_mrn, 1), "created_at": _at(1)}
+            conn.execute(
+                sa.insert(patients), [prow, {**_patient(org, "SS-1", 2), "created_at": _at(2)}]
+            )
+            drow = _device((org, patient, afo), long_serial, 3)
+            conn.execute(sa.insert(devices), [drow, _device((org, patient, afo), "IMU-1", 4)])
+        upgrade(url)
+        assert _lengths(engine) == (192, 300)
+        with engine.connect() as conn:
+            assert (
+                conn.execute(
+                    sa.select(patients.c.mrn_folded).where(patients.c.id == prow["id"])
+                ).scalar_one()
+                == "ss" * 64
+            )
+            assert (
+                conn.execute(
+                    sa.select(devices.c.serial_folded).where(devices.c.id == drow["id"])
+                ).scalar_one()
+                == "\u03c5\u0308\u0301" * 100
+            )
+
+        with pytest.raises(InputError) as refused:
+            downgrade(url, "0005")
+        assert [str(problem) for problem in refused.value.problems] == [
+            "downgrade of migration 0006 (case-folded MRNs and serials up to three times as "
+            "long) stopped before changing anything: 1 MRN(s) and 1 serial(s) are longer "
+            "after case folding than the 64 and 100 characters the folded columns held before "
+            "it; give them identifiers that fold no longer (or stay at 0006), then downgrade "
+            "again",
+            f"table patients, column 'mrn': organisation {org}: patient {prow['id']} has "
+            f"{long_mrn!r}, 128 characters after case folding (more than 64)",
+            f"table devices, column 'serial': organisation {org}: device {drow['id']} (patient "
+            f"{patient}) has {long_serial!r}, 300 characters after case folding (more than 100)",
+        ]
+        assert _lengths(engine) == (192, 300)  # nothing changed
+        with engine.connect() as conn:
+            assert conn.scalar(sa.text("SELECT version_num FROM alembic_version")) == "0006"
+
+        with engine.begin() as conn:  # someone shortens them
+            short = {"mrn": "ß" * 32, "mrn_folded": "ss" * 32}
+            conn.execute(sa.update(patients).where(patients.c.id == prow["id"]).values(short))
+            short = {"serial": "\u03b0" * 33, "serial_folded": "\u03c5\u0308\u0301" * 33}
+            conn.execute(sa.update(devices).where(devices.c.id == drow["id"]).values(short))
+        downgrade(url, "0005")
+        assert _lengths(engine) == (64, 100)
+        with pytest.raises(sa.exc.DataError), engine.begin() as conn:
+            conn.execute(
+                sa.insert(patients), [{**_patient(org, "ß" * 33, 5), "mrn_folded": "ss" * 33}]
+            )
+        upgrade(url)
+        assert _lengths(engine) == (192, 300)
+        with engine.begin() as conn:
+            conn.execute(
+                sa.insert(patients), [{**_patient(org, long_mrn, 6), "mrn_folded": "ss" * 64}]
+            )
+        with engine.connect() as conn:
+            assert conn.scalar(sa.select(sa.func.count()).select_from(patients)) == 4
+            assert conn.scalar(sa.select(sa.func.count()).select_from(devices)) == 2
+    finally:
+        engine.dispose()
+        drop_database(name)
