@@ -114,6 +114,21 @@ class EmbeddedWorker:
         return True
 
     def _watch(self) -> None:
+        """Watch and restart the child (:meth:`_watch_and_restart`); once told to stop, on
+        whichever path that returns, wait for the current child before the thread ends: this
+        thread may have forked it, and the kernel's parent-death signal follows the thread, so
+        ending first would send the child a second SIGTERM on top of the one :meth:`stop`
+        sends (as when a stop came while a restart was being logged)."""
+        try:
+            self._watch_and_restart()
+        finally:
+            if self._stopping.is_set():
+                with self._lock:
+                    process = self.process
+                if process is not None:
+                    process.wait()
+
+    def _watch_and_restart(self) -> None:
         consecutive = 0
         while not self._stopping.is_set():
             with self._lock:
@@ -123,10 +138,7 @@ class EmbeddedWorker:
             started = self._clock()
             while process.poll() is None:
                 if self._stopping.wait(self.poll_s):
-                    # stop() signals the child: this thread, which may have forked it, ends
-                    # only after it (the kernel's parent-death signal follows the thread)
-                    process.wait()
-                    return
+                    return  # stop() signals the child; _watch waits for it
             if self._stopping.is_set():
                 return
             now = self._clock()
@@ -162,6 +174,8 @@ class EmbeddedWorker:
                 log.error("could not restart the embedded Celery worker: %s", exc)
                 return
             self.restarts += 1
+            if self._stopping.is_set():  # stop() came during the restart: it signals the new
+                return  # child, and _watch waits for it
 
     def stop(self, signal_number: int, timeout_s: float = 60.0) -> None:
         """Stop watching, send ``signal_number`` to the child and wait for it (killing it

@@ -8,6 +8,7 @@ import logging
 import os
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -137,3 +138,48 @@ def test_stopping_a_restarted_worker_sends_it_one_sigterm(tmp_path: Path) -> Non
     assert (tmp_path / "sigterms").read_text() == f"{second.pid} SIGTERM\n"
     assert (tmp_path / "done").read_text() == f"{second.pid} task done\n"
     assert second.returncode == 0
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
+def test_a_stop_between_a_restart_and_the_watch_loop_still_sends_one_sigterm(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """stop() arrives after the watching thread has started the new worker but before the
+    thread looks at the stop again (here: while it logs 'started Celery worker', held until
+    the worker has handled stop's SIGTERM). The thread must still wait for that worker before
+    it ends, or the kernel's parent-death SIGTERM follows stop's own."""
+    in_gap = threading.Event()
+
+    class HoldTheRestartLogLine(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            if (
+                threading.current_thread().name == "embedded-worker"
+                and record.getMessage().startswith("started Celery worker")
+            ):
+                in_gap.set()
+                assert worker._stopping.wait(20)
+                wait_for(lambda: (tmp_path / "sigterms").exists())  # stop's SIGTERM handled
+
+    caplog.set_level(logging.INFO, logger="afogait.serve")
+    hold = HoldTheRestartLogLine()
+    logging.getLogger("afogait.serve").addHandler(hold)
+    worker = EmbeddedWorker([sys.executable, "-c", WARM_WORKER, str(tmp_path)],
+                            backoff_s=(0.01,), poll_s=0.01)
+    try:
+        worker.start()
+        first = worker.pid
+        assert first is not None
+        wait_for(lambda: (tmp_path / f"ready-{first}").exists())
+        os.kill(first, signal.SIGKILL)
+        assert in_gap.wait(20)
+        second = worker.process
+        assert second is not None and second.pid != first
+        wait_for(lambda: (tmp_path / f"ready-{second.pid}").exists())  # asked for PDEATHSIG
+    finally:
+        worker.stop(signal.SIGTERM)
+        logging.getLogger("afogait.serve").removeHandler(hold)
+    time.sleep(0.3)  # a signal sent as the thread ended would be recorded by now
+    assert (tmp_path / "sigterms").read_text() == f"{second.pid} SIGTERM\n"
+    assert (tmp_path / "done").read_text() == f"{second.pid} task done\n"
+    assert second.returncode == 0
+    assert worker.restarts == 1
