@@ -179,8 +179,9 @@ class EmbeddedWorker:
 
     def stop(self, signal_number: int, timeout_s: float = 60.0) -> None:
         """Stop watching, send ``signal_number`` to the child and wait for it (killing it
-        after ``timeout_s``), then wait for the watching thread, which ends only after the
-        child (see the class docstring).
+        after ``timeout_s``, or at once should the wait be interrupted, so an exception out
+        of it leaves no worker running), then wait for the watching thread, which ends only
+        after the child (see the class docstring).
 
         60 s, as docker-compose.yml gives the separate worker (``stop_grace_period``): a
         Celery warm shutdown finishes the tasks in hand, and one periodic simulation took
@@ -196,8 +197,11 @@ class EmbeddedWorker:
                 try:
                     process.wait(timeout=timeout_s)
                 except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait()
+                    pass
+                finally:  # timed out, or the wait interrupted (a KeyboardInterrupt): kill it
+                    if process.poll() is None:
+                        process.kill()
+                        process.wait()
         finally:
             if self._thread is not None:
                 self._thread.join()

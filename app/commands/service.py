@@ -381,11 +381,25 @@ def run_serve(args: argparse.Namespace) -> int:
             uvicorn.run(create_app(settings), host=args.host, port=args.port, **proxy)
     finally:
         if worker is not None:
-            # stopping already: a repeat is not to cut the wait short (a handler, not SIG_IGN,
-            # which a worker restarted meanwhile would inherit through exec)
-            signal.signal(signal.SIGTERM, _ignore_signal)
-            worker.stop(signal.SIGTERM)
+            stop_embedded_worker(worker)
     return 0
+
+
+def stop_embedded_worker(worker: EmbeddedWorker, timeout_s: float = 60.0) -> None:
+    """serve's way out: stop the embedded worker (SIGTERM, killed after ``timeout_s``), with
+    SIGTERM and SIGINT ignored meanwhile and the handlers found put back afterwards.
+
+    Stopping already, a repeated SIGTERM or Ctrl-C is not to cut the wait short: uvicorn has
+    put Python's SIGINT handler back, and a KeyboardInterrupt raised inside the bounded wait
+    skipped the kill after the timeout, the thread's join then waited without bound, and a
+    third Ctrl-C left the worker running without serve. A handler, not SIG_IGN, which a
+    worker restarted meanwhile would inherit through exec."""
+    found = {s: signal.signal(s, _ignore_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        worker.stop(signal.SIGTERM, timeout_s)
+    finally:
+        for signum, handler in found.items():
+            signal.signal(signum, handler)
 
 
 def _exit_on_sigterm(signum: int, frame: object) -> None:

@@ -183,3 +183,73 @@ def test_a_stop_between_a_restart_and_the_watch_loop_still_sends_one_sigterm(
     assert (tmp_path / "done").read_text() == f"{second.pid} task done\n"
     assert second.returncode == 0
     assert worker.restarts == 1
+
+
+# A worker whose warm shutdown does not end in time: it ignores SIGTERM (and SIGINT), says it
+# is ready, and runs on until killed.
+HANGS = r"""
+import signal, sys, time
+signal.signal(signal.SIGTERM, lambda *a: None)
+signal.signal(signal.SIGINT, lambda *a: None)
+open(sys.argv[1], "w").close()
+time.sleep(10)
+"""
+
+
+def _hanging_worker(tmp_path: Path) -> EmbeddedWorker:
+    ready = tmp_path / "ready"
+    worker = EmbeddedWorker([sys.executable, "-c", HANGS, str(ready)], poll_s=0.01)
+    worker.start()
+    wait_for(ready.exists)
+    return worker
+
+
+def _interrupt_in(seconds: float) -> threading.Timer:
+    """A Ctrl-C to this process after ``seconds``."""
+    timer = threading.Timer(seconds, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    return timer
+
+
+def test_a_stop_whose_wait_is_interrupted_still_kills_the_worker(tmp_path: Path) -> None:
+    """A KeyboardInterrupt out of stop()'s bounded wait does not leave the worker running (and
+    the watching thread waiting for it without bound): it is killed on the way out."""
+    worker = _hanging_worker(tmp_path)
+    process = worker.process
+    assert process is not None
+    timer = _interrupt_in(0.3)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            worker.stop(signal.SIGTERM, timeout_s=30.0)
+    finally:
+        timer.cancel()
+        if process.poll() is None:  # the test's own cleanup, should stop() have failed
+            process.kill()
+    assert process.returncode == -signal.SIGKILL
+    assert worker._thread is not None and not worker._thread.is_alive()
+
+
+def test_serve_stopping_its_worker_ignores_ctrl_c_and_kills_the_worker_after_the_timeout(
+    tmp_path: Path,
+) -> None:
+    """serve's `finally` (uvicorn has put Python's SIGINT handler back): a second Ctrl-C while
+    the worker is stopped neither cuts the wait short nor skips the kill after the timeout;
+    the handlers serve found are back afterwards."""
+    from app.commands.service import stop_embedded_worker
+
+    worker = _hanging_worker(tmp_path)
+    process = worker.process
+    assert process is not None
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    timer = _interrupt_in(0.3)
+    started = time.monotonic()
+    try:
+        stop_embedded_worker(worker, timeout_s=1.0)
+        waited = time.monotonic() - started
+    finally:
+        timer.cancel()
+        if process.poll() is None:
+            process.kill()
+    assert waited >= 1.0  # the whole timeout, Ctrl-C or not
+    assert process.returncode == -signal.SIGKILL
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
