@@ -32,19 +32,21 @@ SHOWN = 20
 
 def case_duplicates(conn: sa.Connection) -> list[tuple[str, list[tuple[str, str]]]]:
     """Per organisation and case-folded MRN held by more than one patient: the organisation
-    id and the (patient id, MRN) of each, oldest first."""
+    id and the (patient id, MRN) of each, oldest first. Grouped by the database's own
+    ``lower()``, as the unique index compares (PostgreSQL folds 'İ1' to 'i1', Python's
+    ``str.lower`` to 'i̇1')."""
     rows = conn.execute(
         sa.text(
-            "SELECT p.organisation_id, p.id, p.mrn FROM patients p JOIN ("
+            "SELECT p.organisation_id, p.id, p.mrn, d.folded FROM patients p JOIN ("
             " SELECT organisation_id, lower(mrn) AS folded FROM patients"
             " GROUP BY organisation_id, lower(mrn) HAVING count(*) > 1"
             ") d ON d.organisation_id = p.organisation_id AND d.folded = lower(p.mrn)"
-            " ORDER BY p.organisation_id, lower(p.mrn), p.created_at, p.id"
-        ).columns(organisation_id=sa.Uuid, id=sa.Uuid, mrn=sa.String)  # SQLite stores hex
-    ).all()
+            " ORDER BY p.organisation_id, d.folded, p.created_at, p.id"
+        ).columns(organisation_id=sa.Uuid, id=sa.Uuid, mrn=sa.String, folded=sa.String)
+    ).all()  # ids typed as UUIDs: SQLite stores them as hex
     groups: dict[tuple[str, str], list[tuple[str, str]]] = {}
-    for organisation_id, patient_id, mrn in rows:
-        groups.setdefault((str(organisation_id), mrn.lower()), []).append((str(patient_id), mrn))
+    for organisation_id, patient_id, mrn, folded in rows:
+        groups.setdefault((str(organisation_id), folded), []).append((str(patient_id), mrn))
     return [(org, members) for (org, _), members in groups.items()]
 
 

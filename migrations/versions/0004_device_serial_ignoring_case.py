@@ -36,21 +36,26 @@ SHOWN = 20
 
 def case_duplicates(conn: sa.Connection) -> dict[tuple[str, str], list[sa.Row[tuple[str, ...]]]]:
     """Per (organisation, case-folded serial) held by more than one device: each device's id,
-    patient id and serial, oldest first."""
+    patient id and serial, oldest first. Grouped by the database's own ``lower()``, as the
+    unique index compares (PostgreSQL folds 'İ1' to 'i1', Python's ``str.lower`` to 'i̇1')."""
     rows = conn.execute(
         sa.text(
-            "SELECT d.organisation_id, d.id, d.patient_id, d.serial FROM devices d JOIN ("
-            " SELECT organisation_id, lower(serial) AS folded FROM devices"
+            "SELECT d.organisation_id, d.id, d.patient_id, d.serial, f.folded FROM devices d"
+            " JOIN (SELECT organisation_id, lower(serial) AS folded FROM devices"
             " GROUP BY organisation_id, lower(serial) HAVING count(*) > 1"
             ") f ON f.organisation_id = d.organisation_id AND f.folded = lower(d.serial)"
-            " ORDER BY d.organisation_id, lower(d.serial), d.created_at, d.id"
+            " ORDER BY d.organisation_id, f.folded, d.created_at, d.id"
         ).columns(  # ids as UUIDs: SQLite stores them as hex
-            organisation_id=sa.Uuid, id=sa.Uuid, patient_id=sa.Uuid, serial=sa.String
+            organisation_id=sa.Uuid,
+            id=sa.Uuid,
+            patient_id=sa.Uuid,
+            serial=sa.String,
+            folded=sa.String,
         )
     ).all()
     groups: dict[tuple[str, str], list[sa.Row[tuple[str, ...]]]] = {}
     for row in rows:
-        groups.setdefault((str(row.organisation_id), row.serial.lower()), []).append(row)
+        groups.setdefault((str(row.organisation_id), row.folded), []).append(row)
     return groups
 
 

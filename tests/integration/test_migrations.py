@@ -572,3 +572,53 @@ def test_0006_folded_identifiers_hold_three_times_their_length_and_the_downgrade
     finally:
         engine.dispose()
         drop_database(name)
+
+
+def test_0003_and_0004_group_case_duplicates_by_the_databases_own_lower(services: None) -> None:
+    """PostgreSQL's lower() folds 'İ1' (U+0130) to 'i1', so its unique index would hold 'İ1'
+    and 'i1' to be one MRN (or serial); Python's str.lower gives 'i̇1' (with a combining dot).
+    The refusals group the rows by the key the database computed: one group naming both, not
+    two groups of one."""
+    name = f"afogait_mig_{secrets.token_hex(4)}"
+    url = create_database(name)
+    engine = sa.create_engine(url, poolclass=sa.pool.NullPool)
+    try:
+        with engine.connect() as conn:
+            assert conn.scalar(sa.text("SELECT lower('İ1')")) == "i1"  # the premise
+        assert "İ1".lower() != "i1"
+        upgrade(url, "0002")
+        with engine.begin() as conn:
+            owner = _clinic(conn)
+            org, patient, _ = owner
+            rows = [{**_patient(org, mrn, 0), "created_at": _at(k + 1)}
+                    for k, mrn in enumerate(("İ1", "i1"))]  # fmt: skip
+            conn.execute(sa.insert(Patient.__table__), rows)
+        dotted, plain = (r["id"] for r in rows)
+        assert _refusal(url) == [
+            "migration 0003 (MRNs unique ignoring case) stopped before changing anything: 1 "
+            "MRN(s) are held by more than one patient of an organisation under spellings that "
+            "differ only by case; give all but one patient of each a distinct MRN (or merge "
+            "the records), then upgrade again",
+            f"table patients, column 'mrn': organisation {org}: patient {dotted} has 'İ1', "
+            f"patient {plain} has 'i1' (the same MRN ignoring case)",
+        ]
+        with engine.begin() as conn:
+            conn.execute(sa.delete(Patient.__table__).where(Patient.__table__.c.id == plain))
+        upgrade(url, "0003")
+        with engine.begin() as conn:
+            devices = [{**_device(owner, serial, 0), "created_at": _at(k + 1)}
+                       for k, serial in enumerate(("İ1", "i1"))]  # fmt: skip
+            conn.execute(sa.insert(Device.__table__), devices)
+        dotted, plain = (d["id"] for d in devices)
+        assert _refusal(url) == [
+            "migration 0004 (device serials unique ignoring case) stopped before changing "
+            "anything: 1 serial(s) are held by more than one device of an organisation under "
+            "spellings that differ only by case; give all but one device of each a distinct "
+            "serial (or delete the devices registered twice), then upgrade again",
+            f"table devices, column 'serial': organisation {org}: device {dotted} (patient "
+            f"{patient}) has 'İ1', device {plain} (patient {patient}) has 'i1' (the same "
+            f"serial ignoring case)",
+        ]
+    finally:
+        engine.dispose()
+        drop_database(name)
