@@ -49,7 +49,8 @@ P_STOPK, P_STOPC, P_KNEEREST, P_FADE, P_TAU = 32, 33, 34, 35, 36
 P_HEELROCKER, P_PLASTIC, P_HIPBETWEEN, P_MAXLEG, P_MAXT, P_DT, P_BAUM = 37, 38, 39, 40, 41, 42, 43
 P_CONTHIPW = 51  # continuity map: weight (1/m^2) of the hip's velocity; 1/leg^2 = leg lengths/s
 P_GASTRO = 52  # double stance: back-knee flexing torque / active push-off torque (0 = none)
-NP = 53
+P_HEELOFF = 53  # 1: the flat single-stance foot rolls onto its toe when its heel unloads
+NP = 54
 
 # ---- phase configuration C --------------------------------------------------------------
 C_TYPE, C_ST, C_MODE, C_PX, C_PY, C_THK, C_THA, C_TX, C_TY, C_BFLAT, C_A0, C_AD0, C_T0 = range(13)
@@ -415,6 +416,63 @@ def gen_forces(P, C, q, qd, Q, torques):
         torques[3] = th2d
         torques[4] = -push
         torques[5] = qd[3] - qd[2]
+
+
+@njit(cache=True)
+def stance_heel_force(P, C, q, qd, qdd, tidx, ta, tcb, tsb, tn, base, bm, sq, cq, J, pos, bias):
+    """Ground forces under the flat stance foot of single stance (type A, ``MODE_ANKLE``):
+    (N, F_x, N_heel), the vertical and horizontal ground force on the foot and the vertical
+    force its heel carries (N), at the state q, qd with the accelerations qdd of
+    :func:`accel` (sq, cq, J, pos, bias: scratch arrays of point_eval's shapes).
+    ``ModelOptions.stance_heel_off``'s heel-off is where N_heel reaches 0.
+
+    The ground force on the body is its momentum rate minus gravity, summed over the moving
+    bodies (the flat foot is fixed: it adds its weight m_3 g to N, nothing to F_x)::
+
+        N = sum_b m_b (a_b,y + g) + m_3 g,      F_x = sum_b m_b a_b,x
+        a_b = J_b qdd + (velocity-product term)  (point_eval's rows of the bodies)
+
+    The fixed foot is in static equilibrium. With the ankle at (x_a, h) over the sole, heel
+    at x_a - l_heel and toe at x_a + l_toe, the forces on it are the vertical contact forces
+    N_heel, N_toe = N - N_heel at heel and toe, the friction F_x at the sole (h below the
+    ankle), its weight at the centroid (x_a + (l_toe - l_heel) / 2, h / 2), and from the shank
+    the joint force (no moment about the ankle) and the AFO's torque. The AFO spring's energy
+    is k_AFO theta_3^2 / 2 with theta_3 = psi - phi_S (psi = 0 for the flat foot), so its
+    torque on the foot is -dV/dpsi = -k_AFO theta_3 = k_AFO q_0 (counter-clockwise positive;
+    its torque on the shank, -k_AFO q_0, is :func:`gen_forces`' Q_0). Moments about the
+    ankle::
+
+        -l_heel N_heel + l_toe (N - N_heel) + h F_x - m_3 g (l_toe - l_heel) / 2 + k_AFO q_0 = 0
+        N_heel = (l_toe N + h F_x - m_3 g (l_toe - l_heel) / 2 + k_AFO q_0) / (l_heel + l_toe)
+
+    The centre of pressure reaches the toe where N_heel = 0. A dorsiflexed ankle (q_0 < 0,
+    theta_3 > 0) against the AFO unloads the heel; without an AFO the ankle carries no torque
+    here and N_heel is the share of the body's weight that the ankle's position over the foot
+    gives the heel (plus h F_x / (l_heel + l_toe)): it stays positive in walking."""
+    g = P[P_G]
+    N = 0.0
+    Fx = 0.0
+    for i in range(NQ):  # sq, cq, J, pos, bias are scratch
+        sq[i] = math.sin(q[i])
+        cq[i] = math.cos(q[i])
+    for b in range(NB):
+        m = bm[b]
+        if m == 0.0:
+            continue
+        point_eval(b, q, qd, sq, cq, tidx, ta, tcb, tsb, tn, base, False, pos, J, bias)
+        ay = bias[1]
+        ax = bias[0]
+        for i in range(NQ):
+            ay += J[1, i] * qdd[i]
+            ax += J[0, i] * qdd[i]
+        N += m * (ay + g)
+        Fx += m * ax
+    N += P[P_M3] * g
+    lh = P[P_LHEEL]
+    lt = P[P_LTOE]
+    moment = lt * N + P[P_H] * Fx - 0.5 * (lt - lh) * P[P_M3] * g
+    moment += P[P_KAFO + int(C[C_ST])] * q[0]
+    return N, Fx, moment / (lh + lt)
 
 
 def make_ws():

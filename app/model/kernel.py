@@ -72,6 +72,7 @@ from app.model.dynamics import (
     P_G,
     P_GASTRO,
     P_H,
+    P_HEELOFF,
     P_HEELROCKER,
     P_HIPBETWEEN,
     P_HSGUARDHIP,
@@ -1153,6 +1154,11 @@ def _events(KS, y, lam1, lam2):
             g1 = q0 + tha
         elif mode == MODE_TOE:
             g1 = -(q0 + tha)
+        elif KS[O_P + P_HEELOFF] != 0.0:
+            # the flat stance foot's heel unloads: heel off (ModelOptions.stance_heel_off).
+            # Reads the accelerations of the last _accel, which the callers evaluate at y
+            q = O_QDD
+            g1 = _heel_force(KS, y, KS[q], KS[q + 1], KS[q + 2], KS[q + 3])[2]
     else:
         d = KS[O_P + P_LHEEL] + KS[O_P + P_LTOE]
         if KS[O_C + C_BFLAT] != 0.0:
@@ -1167,6 +1173,39 @@ def _events(KS, y, lam1, lam2):
         elif mode == MODE_TOE:
             g2 = -(q0 + tha)
     return g0, g1, g2, aux0, aux1
+
+
+@njit(cache=True)
+def _heel_force(KS, y, qdd0, qdd1, qdd2, qdd3):
+    """dynamics.stance_heel_force with the cached kinematics: (N, F_x, N_heel) under the flat
+    stance foot of single stance (its derivation there)."""
+    _kin(KS, _tup(y))
+    g = KS[O_P + P_G]
+    N = 0.0
+    Fx = 0.0
+    for b in range(NB):
+        m = KS[O_BM + b]
+        if m == 0.0:
+            continue
+        o = O_KV + KW * b
+        ay = KS[o + 3]
+        ax = KS[o + 2]
+        ay += KS[o + 8] * qdd0
+        ax += KS[o + 4] * qdd0
+        ay += KS[o + 9] * qdd1
+        ax += KS[o + 5] * qdd1
+        ay += KS[o + 10] * qdd2
+        ax += KS[o + 6] * qdd2
+        ay += KS[o + 11] * qdd3
+        ax += KS[o + 7] * qdd3
+        N += m * (ay + g)
+        Fx += m * ax
+    N += KS[O_P + P_M3] * g
+    lh = KS[O_P + P_LHEEL]
+    lt = KS[O_P + P_LTOE]
+    moment = lt * N + KS[O_P + P_H] * Fx - 0.5 * (lt - lh) * KS[O_P + P_M3] * g
+    moment += KS[O_P + P_KAFO + int(KS[O_C + C_ST])] * y[0]
+    return N, Fx, moment / (lh + lt)
 
 
 @njit(cache=True)
@@ -1389,6 +1428,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
             g_new[0], g_new[1], g_new[2], aux_new[0], aux_new[1] = _events(KS, ynew, lam_try[1],
                                                                           lam_try[2])
             # which event fires first in this step
+            heel_off_armed = (P[P_HEELOFF] != 0.0 and C[C_TYPE] == TYPE_A
+                              and C[C_MODE] == MODE_ANKLE)
             ev = -1
             h_ev = dt
             for e in range(3):
@@ -1417,7 +1458,9 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                         if not (a_h < hm < b_h):
                             hm = 0.5 * (a_h + b_h)
                         _rk4(KS, t, y, k1, hm, ytry)
-                        if C[C_TYPE] == TYPE_B:  # the type-A events need no multipliers
+                        if C[C_TYPE] == TYPE_B or (e == 1 and heel_off_armed):
+                            # the type-A events need no multipliers; the heel-off's heel
+                            # force needs the accelerations
                             _deriv(KS, t + hm, ytry, kd, lam_try, tq)
                         (g_try[0], g_try[1], g_try[2], aux_new[0],
                          aux_new[1]) = _events(KS, ytry, lam_try[1], lam_try[2])
@@ -1467,7 +1510,8 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
             o = 1 - s
             if C[C_TYPE] == TYPE_A and ev == 0:
                 # ---- heel strike of the swing leg o ----
-                if C[C_MODE] != MODE_ANKLE:
+                if C[C_MODE] != MODE_ANKLE and not (P[P_HEELOFF] != 0.0
+                                                    and C[C_MODE] == MODE_TOE):
                     res[R_REASON] = 8.0
                     res[R_NREC] = nrec
                     return
@@ -1497,10 +1541,11 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                     afo_dv = 0.5 * P[P_KAFO + o] * (th3_flat * th3_flat - th3_swing * th3_swing)
                     q8[2 + 3 * o + 2] = 0.0  # seed: the front foot is flat (pitch reset)
                 # the back heel is a one-sided contact: keep it down only if the impact
-                # would drive it into the ground
+                # would drive it into the ground. A back foot already on its toe (heel off in
+                # the single stance, its pitch from the locked ankle) starts heel up.
                 Cn[C_BFLAT] = 0.0
                 full_impact(P, q8, qd8, Cn, plastic, qd8n)
-                if qd8n[2 + 3 * s + 2] > 0.0:
+                if qd8n[2 + 3 * s + 2] > 0.0 and q8[2 + 3 * s + 2] == 0.0:
                     Cn[C_BFLAT] = 1.0
                     full_impact(P, q8, qd8, Cn, plastic, qd8n)
                 if P[P_AFOLANDING] != 0.0 and Cn[C_MODE] == MODE_ANKLE and afo_dv != 0.0:
@@ -1536,6 +1581,27 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 full_to_reduced(P, Cn, q8, qd8n, y[:NQ], y[NQ:])
                 for i in range(NC):
                     C[i] = Cn[i]
+            elif ev == 1 and C[C_TYPE] == TYPE_A and C[C_MODE] == MODE_ANKLE:
+                # ---- heel off of the flat stance foot (ModelOptions.stance_heel_off) ----
+                # the leg goes on over the stance toe, the ankle locked at its heel-off angle
+                # (C_THA = -phi_S, the foot still flat). The foot is at rest, but locking the
+                # ankle is a new constraint that the shank's rate about it violates: the foot
+                # must take the shank's rate. The rates are mapped as a plastic lock
+                # (momentum projection, whatever P_PLASTIC says): only the light foot is
+                # jerked into motion (at the pilot's 6.9 N m/deg gait the kinetic energy goes
+                # 48.4 -> 46.6 J). The continuity map would weigh the foot's rate like the
+                # trunk's and take a third of it (48.4 -> 33.0 J). A mapped foot that would
+                # not rise (its pitch rate, the shank's, >= 0: the shank rotating backwards)
+                # stays flat: its heel would go into the ground at once
+                Cn = np.zeros(NC)
+                for i in range(NC):
+                    Cn[i] = C[i]
+                Cn[C_MODE] = MODE_TOE
+                full_impact(P, q8, qd8, Cn, True, qd8n)
+                if qd8n[2 + 3 * s + 2] < 0.0:
+                    full_to_reduced(P, Cn, q8, qd8n, y[:NQ], y[NQ:])
+                    for i in range(NC):
+                        C[i] = Cn[i]
             elif (ev == 1 and C[C_TYPE] == TYPE_A) or (ev == 2 and C[C_TYPE] == TYPE_B):
                 # ---- foot flat of the stance/front leg: plastic forefoot contact ----
                 Cn = np.zeros(NC)
@@ -1596,6 +1662,11 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 # summed to more than the stride (docs/model.md, "Events and transitions").
                 pos2[0], pos2[1], vel2[0], vel2[1] = _ppv(KS, PT_ST_HEEL, y)
                 pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_O_HEEL, y)
+                if y[3] != 0.0:
+                    # the back foot is on its toe (heel off in the single stance): its
+                    # footprint's heel is a foot length behind the toe
+                    pos[0], pos[1], vel[0], vel[1] = _ppv(KS, PT_O_TOE, y)
+                    pos[0] -= P[P_LHEEL] + P[P_LTOE]
                 res[R_SL + step_side] = pos2[0] - pos[0]
                 step_side = -1
             if not _deriv(KS, t, y, k1, lam, tq):

@@ -311,6 +311,14 @@ class ModelOptions:
     kinetic energy at the strike (all rates scaled by one factor, which keeps the contacts):
     the loading response, in which the body's forward motion lowers the foot against the AFO,
     condensed into the impact. A landing the kinetic energy cannot pay for ends the gait."""
+    stance_heel_off: bool = False
+    """True: in single stance the flat stance foot rolls onto its toe (heel off) when its heel's
+    vertical ground force reaches zero, i.e. when the ankle's torque has moved the centre of
+    pressure to the toe (``app.model.dynamics.stance_heel_force``); the leg then goes on over
+    the toe with the ankle locked at its heel-off angle, and the double stance that the other
+    heel's strike starts has the back heel up. The ankle's only torque in single stance is the
+    AFO's, so without an AFO the heel does not come off. False (the default, the seed): the
+    stance foot stays flat until the other heel strikes (docs/model.md 6)."""
     hip_torque: str = "world"
     """"world": hip springs act against the vertical (seed Eq. 2-5); "between_legs": the
     reaction acts on the other thigh (a massless pelvis)."""
@@ -355,9 +363,9 @@ class ModelOptions:
                 raise InputError(
                     f"{getattr(self, name)!r} is not one of {', '.join(allowed)}", field=name
                 )
-        if not isinstance(self.knee_stop_push_only, bool):
-            raise InputError(f"{self.knee_stop_push_only!r} must be true or false",
-                             field="knee_stop_push_only")
+        for name in ("knee_stop_push_only", "stance_heel_off"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"{getattr(self, name)!r} must be true or false", field=name)
         for f in fields(self):
             if f.type in ("float",) or isinstance(getattr(self, f.name), float):
                 v = getattr(self, f.name)
