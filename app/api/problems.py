@@ -181,7 +181,8 @@ def _undecodable_body(exc: UnicodeDecodeError, body: bytes) -> dict[str, Any]:
     start = exc.start + len(body) - len(exc.object)
     encoding = exc.encoding.upper()
     message = f"not valid {encoding} at byte {start} (0x{body[start]:02X}): {exc.reason}"
-    before = bytes(exc.object[: exc.start]).decode(exc.encoding, errors="replace")
+    # decoded as json.loads decodes (a lone surrogate's three UTF-8 bytes are one character)
+    before = bytes(exc.object[: exc.start]).decode(exc.encoding, errors="surrogatepass")
     return _body_error(message + _line_column(before, len(before)))
 
 

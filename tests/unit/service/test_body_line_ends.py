@@ -55,3 +55,15 @@ def test_a_body_on_one_line_is_placed_by_its_offset_alone(client: TestClient, db
         b'{"mrn": "a", "display_name": }',
         "malformed JSON at character 29: Expecting value",
     )
+
+
+def test_a_bad_byte_after_encoded_lone_surrogates_is_placed_at_its_character_column(
+    client: TestClient, db: Session
+) -> None:
+    """json.loads decodes a body with 'surrogatepass', so a UTF-8-encoded lone surrogate
+    (ED A0 80, three bytes) is one character of the text it parses: the column of a bad byte
+    after two of them counts each once (it counted each as the three replacement characters
+    of its bytes: column 36)."""
+    raw = b'{"mrn": 1,\n "display_name": "\xed\xa0\x80\xed\xa0\x80", "sex": "\xff"}'
+    _refused(client, db, raw, "not valid UTF-8 at byte 46 (0xFF): invalid start byte (line 2, "
+                              "column 32)")  # fmt: skip
