@@ -1588,11 +1588,11 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 # ankle is a new constraint that the shank's rate about it violates: the foot
                 # must take the shank's rate. The rates are mapped as a plastic lock
                 # (momentum projection, whatever P_PLASTIC says): only the light foot is
-                # jerked into motion (at the pilot's 6.9 N m/deg gait the kinetic energy goes
-                # 48.4 -> 46.6 J). The continuity map would weigh the foot's rate like the
-                # trunk's and take a third of it (48.4 -> 33.0 J). A mapped foot that would
-                # not rise (its pitch rate, the shank's, >= 0: the shank rotating backwards)
-                # stays flat: its heel would go into the ground at once
+                # jerked into motion (the pilot at 6.9 N m/deg: 24.1 -> 23.1 J of kinetic
+                # energy at the option's searched gait). The continuity map would weigh the
+                # foot's rate like the trunk's and take a third of it (-> 15.6 J). A mapped
+                # foot that would not rise (its pitch rate, the shank's, >= 0: the shank
+                # rotating backwards) stays flat: its heel would go into the ground at once
                 Cn = np.zeros(NC)
                 for i in range(NC):
                     Cn[i] = C[i]
