@@ -21,6 +21,8 @@ import re
 import numpy as np
 from numba import njit
 
+from app.numba_cache import use_versioned_numba_cache
+
 PLAIN_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 """A plain decimal number: an optional sign, ASCII digits with an optional point (a digit on
 at least one side of it) and an optional exponent (``-1.5``, ``100.``, ``.5``, ``1e2``,
@@ -37,6 +39,9 @@ def plain_decimal(text: str) -> float | None:
 
 MAX_DIGITS = 15
 _POW10 = np.array([10.0**k for k in range(MAX_DIGITS + 1)])
+
+
+use_versioned_numba_cache()  # before the first @njit: one cache per version of the sources
 
 
 @njit(cache=True, nogil=True)

@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from app.imu.session import ImuSession
+from app.numba_cache import use_versioned_numba_cache
 
 G_M_S2 = 9.80665
 
@@ -250,6 +251,9 @@ def _running_max(x: np.ndarray, half: int) -> np.ndarray:
     from scipy.ndimage import maximum_filter1d
 
     return maximum_filter1d(x, size=2 * half + 1, mode="nearest")
+
+
+use_versioned_numba_cache()  # before the first @njit: one cache per version of the sources
 
 
 @njit(cache=True)

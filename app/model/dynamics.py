@@ -31,6 +31,8 @@ import math
 import numpy as np
 from numba import njit
 
+from app.numba_cache import use_versioned_numba_cache
+
 # ---- parameter vector P ----------------------------------------------------------------
 P_L1, P_L2, P_M1, P_M2, P_M3, P_M4, P_H, P_LHEEL, P_LTOE, P_G, P_M0 = range(11)
 P_AC, P_BC, P_IF = 11, 12, 13  # ankle->foot centroid (e-form), foot inertia about centroid
@@ -71,6 +73,9 @@ NQ = 4
 def eform(cx: float, cy: float) -> tuple[float, float]:
     """(a, beta) with a*e(psi + beta) = R(psi) (cx, cy): a body-frame offset (forward, up)."""
     return math.hypot(cx, cy), math.atan2(cx, -cy)
+
+
+use_versioned_numba_cache()  # before the first @njit: one cache per version of the sources
 
 
 @njit(cache=True)

@@ -113,6 +113,7 @@ from app.model.dynamics import (
     point_eval,
     solve_linear,
 )
+from app.numba_cache import use_versioned_numba_cache
 
 # ---- result vector ----------------------------------------------------------------------
 R_STATUS, R_PHASE, R_REASON = 0, 1, 2
@@ -164,6 +165,9 @@ REASONS = {
 # full floating-chain rows: 0 upper body; side s: 1+3s thigh, 2+3s shank, 3+3s foot;
 # points 7+4s knee, 8+4s ankle, 9+4s heel, 10+4s toe
 NROW_FULL = 15
+
+
+use_versioned_numba_cache()  # before the first @njit: one cache per version of the sources
 
 
 @njit(cache=True)

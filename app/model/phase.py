@@ -11,6 +11,9 @@ import numpy as np
 from numba import njit
 
 from app.model import dynamics as d
+from app.numba_cache import use_versioned_numba_cache
+
+use_versioned_numba_cache()  # before the first @njit: one cache per version of the sources
 
 
 @njit(cache=True)
