@@ -52,7 +52,8 @@ P_HEELROCKER, P_PLASTIC, P_HIPBETWEEN, P_MAXLEG, P_MAXT, P_DT, P_BAUM = 37, 38, 
 P_CONTHIPW = 51  # continuity map: weight (1/m^2) of the hip's velocity; 1/leg^2 = leg lengths/s
 P_GASTRO = 52  # double stance: back-knee flexing torque / active push-off torque (0 = none)
 P_HEELOFF = 53  # 1: the flat single-stance foot rolls onto its toe when its heel unloads
-NP = 54
+P_PUSHRISE = 54  # double stance: the active push-off rises linearly over this time (s); 0 = none
+NP = 55
 
 # ---- phase configuration C --------------------------------------------------------------
 C_TYPE, C_ST, C_MODE, C_PX, C_PY, C_THK, C_THA, C_TX, C_TY, C_BFLAT, C_A0, C_AD0, C_T0 = range(13)
@@ -339,14 +340,18 @@ def ankle_reference(C, t, tau, target=0.0):
 
 
 @njit(cache=True)
-def gen_forces(P, C, q, qd, Q, torques):
-    """Generalized joint torques Q (4) of the phase; ``torques`` gets (tau, rate) of the muscle
-    torques [hip, knee, ankle push-off] of the other leg for the work/energy bookkeeping.
+def gen_forces(P, C, t, q, qd, Q, torques):
+    """Generalized joint torques Q (4) of the phase at time ``t``; ``torques`` gets (tau, rate)
+    of the muscle torques [hip, knee, ankle push-off] of the other leg for the work/energy
+    bookkeeping.
 
     In double stance the back knee's muscle torque is the k_i22 spring plus, with
     ``P_GASTRO`` > 0, a biarticular (gastrocnemius) flexing torque ``P_GASTRO`` x the active
     push-off (``ModelOptions.gastrocnemius_knee_ratio``); the knee's reported torque is their
-    sum. The AFO spring and the knee stop are passive and not reported."""
+    sum. With ``P_PUSHRISE`` > 0 the active push-off r_i32 M0 fade is scaled by
+    min(1, (t - C_T0) / P_PUSHRISE), C_T0 the double stance's start (its heel strike):
+    ``ModelOptions.push_off_rise_s``. The AFO spring and the knee stop are passive and not
+    reported."""
     for i in range(NQ):
         Q[i] = 0.0
     for i in range(6):
@@ -399,6 +404,10 @@ def gen_forces(P, C, q, qd, Q, torques):
             elif fade > 1.0:
                 fade = 1.0
         push = P[ko + 2] * P[P_M0] * fade
+        if P[P_PUSHRISE] > 0.0:  # the push-off rises from the heel strike on
+            rise = (t - C[C_T0]) / P[P_PUSHRISE]
+            if rise < 1.0:
+                push *= max(rise, 0.0)
         tau_a = -(push + P[P_KAFO + o] * th3)
         Q[1] += tau_h + tau_k + stop
         Q[2] -= tau_k + stop
@@ -563,7 +572,7 @@ def accel(P, C, t, q, qd, tidx, ta, tcb, tsb, tn, base, bm, bI, bw, qdd, lam, to
     bias = ws[7]
     mass_bias(q, qd, P[P_G], tidx, ta, tcb, tsb, tn, base, bm, bI, bw, NB, False, M, h, sq, cq,
               J, pos, bias)
-    gen_forces(P, C, q, qd, Q, torques)
+    gen_forces(P, C, t, q, qd, Q, torques)
     alpha = P[P_BAUM]
     if C[C_TYPE] == TYPE_A:
         nc = 1

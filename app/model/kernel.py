@@ -92,6 +92,7 @@ from app.model.dynamics import (
     P_MAXLEG,
     P_MAXT,
     P_PLASTIC,
+    P_PUSHRISE,
     P_STOPC,
     P_STOPK,
     P_STOPPUSHONLY,
@@ -813,8 +814,8 @@ def _solve3(a00, a01, a02, a10, a11, a12, a20, a21, a22, b0, b1, b2):
 
 
 @njit(cache=True)
-def _gen_forces(KS, z):
-    """dynamics.gen_forces from KS's P and C: (Q0..Q3, torques 0..5)."""
+def _gen_forces(KS, t, z):
+    """dynamics.gen_forces from KS's P and C at time t: (Q0..Q3, torques 0..5)."""
     P0 = O_P
     s = int(KS[O_C + C_ST])
     o = 1 - s
@@ -864,6 +865,10 @@ def _gen_forces(KS, z):
             elif fade > 1.0:
                 fade = 1.0
         push = KS[ko + 2] * KS[P0 + P_M0] * fade
+        if KS[P0 + P_PUSHRISE] > 0.0:  # the push-off rises from the heel strike on
+            rise = (t - KS[O_C + C_T0]) / KS[P0 + P_PUSHRISE]
+            if rise < 1.0:
+                push *= max(rise, 0.0)
         tau_a = -(push + KS[P0 + P_KAFO + o] * th3)
         Q1 += tau_h + tau_k + stop
         Q2 -= tau_k + stop
@@ -958,7 +963,7 @@ def _accel(KS, t, z):
     m32 += m * (a3 * a2 + e3 * e2)
     m33 += m * (a3 * a3 + e3 * e3)
     m33 += KS[O_BI + B_O_FOOT]
-    Q0, Q1, Q2, Q3, t0, t1, t2, t3, t4, t5 = _gen_forces(KS, z)
+    Q0, Q1, Q2, Q3, t0, t1, t2, t3, t4, t5 = _gen_forces(KS, t, z)
     alpha = KS[O_P + P_BAUM]
     # ---- constraint rows Jc (nc x 4) and right-hand sides rc ----
     c00 = c01 = c02 = c03 = c10 = c11 = c12 = c13 = c20 = c21 = c22 = c23 = 0.0
@@ -1566,6 +1571,7 @@ def run_cycle(P, th0, thd0, start_side, rec_t, rec_th, rec_thd, rec_hip, rec_pha
                 full_to_reduced(P, Cn, q8, qd8n, y[:NQ], y[NQ:])
                 for i in range(NC):
                     C[i] = Cn[i]
+                C[C_T0] = t  # the double stance's start (P_PUSHRISE)
                 joint_state(C, y[:NQ], y[NQ:], th, thd)
                 res[R_HS_SWING_RATE_POST + o] = thd[3 * o + 1] - thd[3 * o]
                 k += 1

@@ -269,6 +269,16 @@ class ModelOptions:
     flexion and initiates swing while the soleus supports the trunk (Neptune, Kautz & Zajac
     2001, J Biomech 34:1387); with its knee moment arm about half its ankle moment arm and a
     large share of the plantar-flexor force, 0.1-0.5 is the plausible range."""
+    push_off_rise_s: float = 0.0
+    """The active push-off r_i32 M0 fade rises linearly from zero at the heel strike that
+    starts the double stance to its full value this many seconds later (then stays), instead
+    of acting in full from the strike's first instant; the AFO spring, passive, is not ramped.
+    In [0, 0.5] s; 0 = off (seed Eq. 2-4, the default). Scaled with the body's clock like the
+    other time constants (``constants_scaling``). Evidence for trying it: the back toe carries
+    about the back ankle's torque over the toe lever, so the full push-off from the strike on
+    puts 0.9 body weights on the back toe at once and the front foot must pull
+    (docs/model.md 6); the plantar flexors' force builds up over tens of ms (activation), and
+    the front leg needs the loading response's time to take the weight."""
     swing_ankle_tau_s: float = 0.0
     """Swing ankle returns to neutral, critically damped, with this time constant (from its
     toe-off angle and rate, so no jump); 0 = the seed's instant neutral ankle (a jump), the
@@ -374,6 +384,9 @@ class ModelOptions:
         if not 0.0 <= self.gastrocnemius_knee_ratio <= 1.0:
             raise InputError(f"{self.gastrocnemius_knee_ratio!r} is outside [0, 1]",
                              field="gastrocnemius_knee_ratio")
+        if not self.push_off_rise_s <= 0.5:
+            raise InputError(f"{self.push_off_rise_s!r} is outside [0, 0.5] s",
+                             field="push_off_rise_s")
         if not 1e-5 <= self.dt_s <= 0.005:
             raise InputError(f"{self.dt_s!r} is outside [1e-05, 0.005] s", field="dt_s")
 

@@ -63,8 +63,8 @@ def test_in_double_stance_it_is_a_flexing_back_knee_torque_of_ratio_times_the_pu
             y = _random_state(rng)
             q, qd = y[:d.NQ], y[d.NQ:]
             Q0, tq0, Q1, tq1 = np.zeros(d.NQ), np.zeros(6), np.zeros(d.NQ), np.zeros(6)
-            d.gen_forces(off, C, q, qd, Q0, tq0)
-            d.gen_forces(on, C, q, qd, Q1, tq1)
+            d.gen_forces(off, C, 0.0, q, qd, Q0, tq0)
+            d.gen_forces(on, C, 0.0, q, qd, Q1, tq1)
             push = -tq0[4]  # the active push-off r M0 fade (the AFO spring is not in it)
             back = 1 - st
             assert push == pytest.approx(
@@ -85,8 +85,8 @@ def test_it_does_nothing_in_single_stance_and_swing(pilot) -> None:
     for _ in range(20):
         y = _random_state(rng)
         Q0, tq0, Q1, tq1 = np.zeros(d.NQ), np.zeros(6), np.zeros(d.NQ), np.zeros(6)
-        d.gen_forces(off, C, y[:d.NQ], y[d.NQ:], Q0, tq0)
-        d.gen_forces(on, C, y[:d.NQ], y[d.NQ:], Q1, tq1)
+        d.gen_forces(off, C, 0.0, y[:d.NQ], y[d.NQ:], Q0, tq0)
+        d.gen_forces(on, C, 0.0, y[:d.NQ], y[d.NQ:], Q1, tq1)
         assert np.array_equal(Q0, Q1) and np.array_equal(tq0, tq1)
 
 
@@ -139,7 +139,7 @@ def test_the_reported_joint_power_is_the_rate_of_change_of_the_mechanical_energy
     h = 1e-6
     dE_dt = (system.energy_j(y + h * f) - system.energy_j(y - h * f)) / (2 * h)
     Q, tq = np.zeros(d.NQ), np.zeros(6)
-    d.gen_forces(P, C, q0, qd0, Q, tq)
+    d.gen_forces(P, C, 0.0, q0, qd0, Q, tq)
     power = tq[0] * tq[1] + tq[2] * tq[3] + tq[4] * tq[5]
     knee_power = tq[2] * tq[3]
     assert abs(knee_power) > 0.2 * abs(power)
@@ -188,8 +188,8 @@ def test_the_kernel_equals_dynamics_with_the_option(pilot, ratio) -> None:
             assert np.array_equal(r[1:5], qdd), (kind, st, mode, bflat)
             assert np.array_equal(r[5:8], lam)
             assert np.array_equal(r[8:14], tq)
-            d.gen_forces(P, C, y[:d.NQ], y[d.NQ:], Q, tq)
-            assert np.array_equal(K._gen_forces(KS, z), np.concatenate([Q, tq]))
+            d.gen_forces(P, C, t, y[:d.NQ], y[d.NQ:], Q, tq)
+            assert np.array_equal(K._gen_forces(KS, t, z), np.concatenate([Q, tq]))
 
 
 @pytest.mark.parametrize(("value", "message"), [

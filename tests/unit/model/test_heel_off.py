@@ -284,7 +284,7 @@ def test_the_heel_force_is_the_moment_balance_of_the_fixed_foot(pilot) -> None:
 
 
 def test_the_option_is_packed_and_validated(pilot) -> None:
-    assert d.NP == d.P_HEELOFF + 1
+    assert d.P_HEELOFF < d.NP and len(_P(pilot, False, 3.4)) == d.NP
     assert _P(pilot, False, 3.4)[d.P_HEELOFF] == 0.0
     assert _P(pilot, True, 3.4)[d.P_HEELOFF] == 1.0
     assert ModelOptions().stance_heel_off is False

@@ -86,8 +86,8 @@ def test_kinematics_and_accel_equal_dynamics_bit_for_bit(pilot, name) -> None:
             assert np.array_equal(r[5:8], lam)
             assert np.array_equal(r[8:14], tq)
             Q = np.zeros(d.NQ)
-            d.gen_forces(P, C, y[:d.NQ], y[d.NQ:], Q, tq)
-            assert np.array_equal(K._gen_forces(KS, z), np.concatenate([Q, tq]))
+            d.gen_forces(P, C, t, y[:d.NQ], y[d.NQ:], Q, tq)
+            assert np.array_equal(K._gen_forces(KS, t, z), np.concatenate([Q, tq]))
 
 
 def test_unrolled_solves_equal_solve_linear_including_pivoting_and_failures() -> None:
@@ -124,6 +124,6 @@ def test_gen_forces_equals_dynamics_across_the_knee_stop(pilot, ramp_deg) -> Non
         for th2 in np.linspace(-0.1, 0.02, 25):  # through the ramp band (3 deg = 0.052 rad)
             y = np.concatenate([rng.uniform(-0.9, 0.9, d.NQ), rng.uniform(-5, 5, d.NQ)])
             y[2] = y[1] - th2
-            d.gen_forces(P, C, y[:d.NQ], y[d.NQ:], Q, tq)
-            got = K._gen_forces(KS, tuple(float(v) for v in y))
+            d.gen_forces(P, C, 0.0, y[:d.NQ], y[d.NQ:], Q, tq)
+            got = K._gen_forces(KS, 0.0, tuple(float(v) for v in y))
             assert np.array_equal(got, np.concatenate([Q, tq]))

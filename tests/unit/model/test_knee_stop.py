@@ -24,7 +24,7 @@ def _stop_torque(pilot, options: ModelOptions, knee_rad: float, knee_rate_rad_s:
     q = np.array([0.1, 0.3, 0.3 - knee_rad, 0.3 - knee_rad])
     qd = np.array([0.5, 2.0, 2.0 - knee_rate_rad_s, 2.0 - knee_rate_rad_s])
     Q, torques = np.zeros(d.NQ), np.zeros(6)
-    d.gen_forces(P, C, q, qd, Q, torques)
+    d.gen_forces(P, C, 0.0, q, qd, Q, torques)
     return float(Q[1])  # the stop acts on the thigh with +stop and on the shank with -stop
 
 
