@@ -282,7 +282,8 @@ class ModelOptions:
     swing_ankle_tau_s: float = 0.0
     """Swing ankle returns to neutral, critically damped, with this time constant (from its
     toe-off angle and rate, so no jump); 0 = the seed's instant neutral ankle (a jump), the
-    default since 2026-12-13."""
+    default since 2026-12-13. Scaled with the body's clock like the other time constants
+    (``constants_scaling``; it was not until 2026-12-25)."""
     swing_ankle_target_deg: float = 0.0
     """Swing-ankle angle the return converges to (dorsiflexion positive; 0 = neutral, the
     seed). A dorsiflexed target lifts the toe in mid-swing (foot clearance)."""
@@ -349,7 +350,8 @@ class ModelOptions:
     :func:`similarity_ratios`: the knee stop's spring x mu lambda, its damper x mu
     lambda^1.5, the integrator step and the phase-time cap x sqrt(lambda), the Baumgarte rate
     / sqrt(lambda)), and the periodic-state search's rate bounds, coarse batch and step units
-    (``app.model.search``) / sqrt(lambda); with the body-scaled lumped defaults a body that is
+    (``app.model.search``) / sqrt(lambda), the swing-ankle return's and the push-off rise's
+    times x sqrt(lambda); with the body-scaled lumped defaults a body that is
     the pilot scaled is then exactly the pilot on a clock stretched by sqrt(lambda). The
     inverse mode follows the same switch: its prior (``app.model.inverse.prior_vector``,
     :func:`prior_lumped_parameters`) and its search box (``SearchBox.similar_to``) are the

@@ -70,7 +70,7 @@ def parameter_vector(
     P[d.P_GASTRO] = options.gastrocnemius_knee_ratio
     P[d.P_HEELOFF] = 1.0 if options.stance_heel_off else 0.0
     P[d.P_PUSHRISE] = options.push_off_rise_s * time
-    P[d.P_TAU] = options.swing_ankle_tau_s
+    P[d.P_TAU] = options.swing_ankle_tau_s * time
     P[d.P_ANKLETARGET] = math.radians(options.swing_ankle_target_deg)
     P[d.P_HEELROCKER] = 1.0 if options.heel_strike == "heel_rocker" else 0.0
     P[d.P_PLASTIC] = 1.0 if options.impact == "plastic" else 0.0

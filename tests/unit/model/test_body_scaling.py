@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -42,7 +43,8 @@ def similar_body(length_factor: float, mass_factor: float) -> Anthropometry:
 def similar_options(base: ModelOptions, lam: float, mu: float) -> ModelOptions:
     """``base`` with the model's own dimensional constants scaled as similarity asks: the knee
     stop's spring as a torque (mu lambda) and its damper as torque x time, the integrator step,
-    the phase-time cap and the Baumgarte rate on the stretched clock sqrt(lambda)."""
+    the phase-time cap, the options' time constants and the Baumgarte rate on the stretched
+    clock sqrt(lambda)."""
     clock = math.sqrt(lam)
     return replace(
         base,
@@ -51,6 +53,8 @@ def similar_options(base: ModelOptions, lam: float, mu: float) -> ModelOptions:
         dt_s=base.dt_s * clock,
         baumgarte_per_s=base.baumgarte_per_s / clock,
         max_phase_time_s=base.max_phase_time_s * clock,
+        swing_ankle_tau_s=base.swing_ankle_tau_s * clock,
+        push_off_rise_s=base.push_off_rise_s * clock,
     )
 
 
@@ -133,16 +137,18 @@ def test_simulate_without_parameters_uses_the_bodys_defaults() -> None:
 
 
 @pytest.mark.parametrize("constants", ["by_hand", "constants_scaling"])
-@pytest.mark.parametrize("map_options", [{"impact": "plastic"}, {}],
-                         ids=["plastic", "continuity_default"])
+@pytest.mark.parametrize("map_options", [
+    {"impact": "plastic"}, {}, {"swing_ankle_tau_s": 0.02, "push_off_rise_s": 0.03}],
+    ids=["plastic", "continuity_default", "timed_options"])
 def test_a_similar_body_with_scaled_defaults_walks_the_pilots_gait_on_a_stretched_clock(
-    map_options: dict[str, str], constants: str,
+    map_options: dict[str, Any], constants: str,
 ) -> None:
     """Dynamic similarity: lengths x lambda, masses x mu, torques x mu lambda make the equations
     of motion those of the pilot in the time t / sqrt(lambda). The model's own dimensional
-    constants (knee stop, step size, Baumgarte rate, phase-time cap) are scaled alike here, so
-    the two passes must agree to the event locator's tolerance, under the plastic heel-strike
-    map and under the default continuity map (the hip's velocity in leg lengths per second)."""
+    constants (knee stop, step size, Baumgarte rate, phase-time cap, the swing-ankle return's
+    and the push-off rise's times) are scaled alike here, so the two passes must agree to the
+    event locator's tolerance, under the plastic heel-strike map, under the default continuity
+    map (the hip's velocity in leg lengths per second) and with the timed options on."""
     lam, mu = 1.12, 1.35
     clock = math.sqrt(lam)
     base = ModelOptions(constants_scaling="none", **map_options)

@@ -181,14 +181,16 @@ def test_the_kernel_equals_dynamics_with_the_option(pilot, rise_s) -> None:
             assert np.array_equal(K._gen_forces(KS, t, z), np.concatenate([Q, tq]))
 
 
-def test_the_rise_time_follows_the_body_clock_under_similarity_scaling() -> None:
+def test_the_rise_and_swing_ankle_times_follow_the_body_clock_under_similarity_scaling() -> None:
     body = anthropometry_from_stature(1.95, 95.0, "male")
     for scaling, factor in (("similarity", np.sqrt(body.leg_length_m / (0.41 + 0.40 + 0.07))),
                             ("none", 1.0)):
         P = parameter_vector(body, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=0.0,
                              afo_side="none",
-                             options=ModelOptions(push_off_rise_s=0.1, constants_scaling=scaling))
+                             options=ModelOptions(push_off_rise_s=0.1, swing_ankle_tau_s=0.05,
+                                                 constants_scaling=scaling))
         assert P[d.P_PUSHRISE] == pytest.approx(0.1 * factor)
+        assert P[d.P_TAU] == pytest.approx(0.05 * factor)
         assert P[d.P_DT] == pytest.approx(0.002 * factor)
 
 
