@@ -278,7 +278,9 @@ class ModelOptions:
     about the back ankle's torque over the toe lever, so the full push-off from the strike on
     puts 0.9 body weights on the back toe at once and the front foot must pull
     (docs/model.md 6); the plantar flexors' force builds up over tens of ms (activation), and
-    the front leg needs the loading response's time to take the weight."""
+    the front leg needs the loading response's time to take the weight. Tried on 2026-12-25
+    and not kept: 30 ms costs the no-AFO gait its periodicity and takes 9-33 N off the AFO
+    conditions' worst front-foot force (docs/model.md 4, addition 13)."""
     swing_ankle_tau_s: float = 0.0
     """Swing ankle returns to neutral, critically damped, with this time constant (from its
     toe-off angle and rate, so no jump); 0 = the seed's instant neutral ankle (a jump), the
