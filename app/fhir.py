@@ -1,9 +1,12 @@
 """FHIR R4 read endpoints for EHR integrations (JSON, ``application/fhir+json``).
 
-``GET /fhir/r4/Patient/{id}``, ``GET /fhir/r4/Device/{id}`` and
-``GET /fhir/r4/Observation?patient=..[&code=..]``: a ``searchset`` Bundle with one Observation
-per gait metric per analysed session (session mean; the SD as a component), the recording
-Device and one Provenance per session (``search.mode = include``).
+``GET /fhir/r4/metadata`` (the CapabilityStatement, without authentication),
+``GET /fhir/r4/Patient/{id}``, ``/Device/{id}``, ``/Observation/{id}``, ``/Provenance/{id}``
+and ``GET /fhir/r4/Observation?patient=..[&code=..]``: a ``searchset`` Bundle with one
+Observation per gait metric per analysed session (session mean; the SD as a component), the
+recording Device and one Provenance per session (``search.mode = include``). Every ``fullUrl``
+and reference the Bundle gives can be read. An id that is not one of ours (not a UUID, or not
+``<summary id>-<metric code>``) is an unknown resource: 404, as for another organisation's.
 
 Codes: LOINC where it has a term for exactly the measurement (:data:`LOINC_CODES`, each cited in
 docs/api.md), the local CodeSystem :data:`CODE_SYSTEM` (documented in docs/api.md) otherwise.
@@ -26,8 +29,10 @@ from urllib.parse import quote, urlencode
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse
 
+from app import __version__
 from app.api.problems import ApiError
-from app.api.reads import FhirRead
+from app.api.reads import FhirRead, ReadContext
+from app.api.service import not_found
 from app.db import repository as repo
 from app.db.models import Device, GaitSession, Patient, SessionSummary
 
@@ -292,7 +297,7 @@ def provenance_resource(
 ) -> dict[str, Any]:
     return {
         "resourceType": "Provenance",
-        "id": f"{summary.id}-provenance",
+        "id": f"{summary.id}{PROVENANCE_SUFFIX}",
         "target": [_ref("Observation", t["id"]) for t in targets],
         "recorded": summary.created_at.isoformat(),
         "activity": {"text": f"afogait gait analysis ({model_version})"},
@@ -316,6 +321,114 @@ def provenance_resource(
             }
         ],
     }
+
+
+PROVENANCE_SUFFIX = "-provenance"
+"""A Provenance's id is its session summary's id and this suffix (one per analysed session)."""
+
+
+SEARCH_PARAMETER_DOCS = (
+    ("patient", "reference", "required; <id> or Patient/<id>"),
+    ("code", "token", f"[system|]code, comma-separated: any; codes of {CODE_SYSTEM}"),
+    ("date", "date", "effectiveDateTime (recording, else upload time); prefixes eq ne gt lt "
+     "ge le sa eb"),
+)
+"""The Observation search's parameters as the CapabilityStatement lists them (the result
+parameters _count, _summary=count, _format are FHIR's own)."""
+
+
+def capability_resource(base: str) -> dict[str, Any]:
+    """This server's CapabilityStatement (R4 capabilitystatement.html; kind ``instance``)."""
+    read = [{"code": "read"}]
+    return {
+        "resourceType": "CapabilityStatement",
+        "status": "active",
+        "date": "2026-12-25",
+        "publisher": "afogait",
+        "kind": "instance",
+        "software": {"name": "afogait", "version": __version__},
+        "implementation": {
+            "description": "afogait gait analyses of ankle-foot orthosis wearers (read only)",
+            "url": base,
+        },
+        "fhirVersion": "4.0.1",
+        "format": ["application/fhir+json", "json"],
+        "rest": [
+            {
+                "mode": "server",
+                "documentation": "Results of afogait's analyses of IMU walking sessions: one "
+                "Observation per gait metric per analysed session (docs/api.md).",
+                "security": {
+                    "service": [
+                        {
+                            "coding": [
+                                {
+                                    "system": "http://terminology.hl7.org/CodeSystem/"
+                                    "restful-security-service",
+                                    "code": "OAuth",
+                                }
+                            ]
+                        }
+                    ],
+                    "description": "OAuth 2.0 bearer token: client_credentials grant at "
+                    "/api/v1/auth/token with scope fhir.read (an EHR client), or a "
+                    "clinician's token. Each organisation reads its own patients only.",
+                },
+                "resource": [
+                    {"type": "Patient", "interaction": read},
+                    {"type": "Device", "interaction": read},
+                    {
+                        "type": "Observation",
+                        "interaction": [*read, {"code": "search-type"}],
+                        "searchParam": [
+                            {"name": name, "type": kind, "documentation": text}
+                            for name, kind, text in SEARCH_PARAMETER_DOCS
+                        ],
+                    },
+                    {"type": "Provenance", "interaction": read},
+                ],
+            }
+        ],
+    }
+
+
+def _uuid_or_404(raw: str, what: str) -> uuid.UUID:
+    """The UUID of a resource id, or 404 naming ``what``: an id that is no UUID names no
+    resource of ours (http.html: a read of an unknown resource is 404), like another
+    organisation's id."""
+    if len(raw) != 36:  # the canonical form only (uuid.UUID also reads 32 hex digits, braces)
+        raise not_found(what)
+    try:
+        return uuid.UUID(raw)
+    except ValueError:
+        raise not_found(what) from None
+
+
+def _observation_key(observation_id: str) -> tuple[uuid.UUID, str]:
+    """``<summary id>-<metric code>`` (:func:`observation_resources`' ids), or 404."""
+    summary_id, code = _uuid_or_404(observation_id[:36], "Observation"), observation_id[37:]
+    if observation_id[36:37] != "-" or code not in METRICS:
+        raise not_found("Observation")
+    return summary_id, code
+
+
+def _analysed_session(
+    ctx: ReadContext, summary_id: uuid.UUID, what: str
+) -> tuple[GaitSession, SessionSummary]:
+    """The caller's session summary ``summary_id`` and its session, or 404 naming ``what``."""
+    summary = repo.get_session_summary(db=ctx.db, principal=ctx.principal, summary_id=summary_id)
+    if summary is None:
+        raise not_found(what)
+    session = repo.get_session(db=ctx.db, principal=ctx.principal, session_id=summary.session_id)
+    if session is None:
+        raise not_found(what)
+    return session, summary
+
+
+def _model_version(ctx: ReadContext, summary: SessionSummary) -> str:
+    analysis = repo.get_analysis(db=ctx.db, principal=ctx.principal,
+                                 analysis_id=summary.analysis_id)  # fmt: skip
+    return analysis.model_version if analysis else "unknown"
 
 
 def _patient_id(raw: str) -> uuid.UUID:
@@ -527,7 +640,9 @@ JSON_FORMATS = frozenset(
     {"json", "application/json", "application/fhir+json", "application/json+fhir"}
 )
 """``_format`` values answered (all JSON); xml, turtle and anything else get 406."""
-SEARCH_PARAMETERS = frozenset({"patient", "code", "date", "_count", "_offset", "_format"})
+SEARCH_PARAMETERS = frozenset(
+    {"patient", "code", "date", "_count", "_offset", "_format", "_summary"}
+)
 """The Observation search's parameters; others are ignored, or 400 with
 ``Prefer: handling=strict``. ``_offset`` is this server's page position (the ``next`` link)."""
 
@@ -539,13 +654,19 @@ def _single(request: Request, name: str) -> str | None:
     return values[0] if values else None
 
 
+_HUGE = 10**18
+"""What a run of more than 18 digits counts as (above every cap; Python refuses to convert
+more than 4,300 digits)."""
+
+
 def _integer(raw: str | None, name: str, *, low: int, high: int | None = None) -> int | None:
+    """A non-negative decimal integer of any length, at least ``low``; above ``high``, ``high``."""
     if raw is None:
         return None
-    if not re.fullmatch(r"[0-9]{1,12}", raw, re.ASCII) or int(raw) < low:
-        kind = "a positive integer" if low == 1 else "a non-negative integer"
+    if not re.fullmatch(r"[0-9]+", raw, re.ASCII) or (len(raw) <= 18 and int(raw) < low):
+        kind = {0: "a non-negative integer", 1: "a positive integer"}[low]
         raise FhirError(400, f"{name} must be {kind}, got {raw!r}", param=name)
-    value = int(raw)
+    value = int(raw) if len(raw) <= 18 else _HUGE
     return min(value, high) if high is not None else value
 
 
@@ -590,6 +711,29 @@ def check_format(request: Request) -> str | None:
     return None
 
 
+SUBSETTED = {
+    "system": "http://terminology.hl7.org/CodeSystem/v3-ObservationValue",
+    "code": "SUBSETTED",
+    "display": "Resource encoded in summary mode",
+}
+
+
+def _summary_mode(raw: str | None) -> str | None:
+    """``_summary``: ``count`` (the total only) or ``false`` (everything, the default); the
+    element subsets (``true``, ``text``, ``data``) are not supported (400)."""
+    if raw is None or raw in ("count", "false"):
+        return raw
+    if raw in ("true", "text", "data"):
+        raise FhirError(
+            400, f"_summary={raw} is not supported (count and false are)", param="_summary",
+            issue_code="not-supported",
+        )  # fmt: skip
+    raise FhirError(
+        400, f"_summary must be one of count, false (true, text, data: not supported), got "
+        f"{raw!r}", param="_summary",
+    )  # fmt: skip
+
+
 def _strict(request: Request) -> bool:
     """``Prefer: handling=strict`` (http.html / search.html "Handling Errors")."""
     handling = None
@@ -625,19 +769,60 @@ def _unknown_parameters(request: Request) -> None:
         )
 
 
-@router.get("/Patient/{patient_id}", response_class=JSONResponse)
-def read_patient(request: Request, patient_id: uuid.UUID, ctx: FhirRead) -> JSONResponse:
+@router.get("/metadata", response_class=JSONResponse)
+def capability_statement(request: Request) -> JSONResponse:
+    """The CapabilityStatement (http.html "capabilities"): what this server answers. Read
+    without a token, as FHIR clients fetch it before they authenticate."""
     check_format(request)
-    return fhir_response(patient_resource(ctx.patient(patient_id, audit_as="fhir:Patient")))
+    return fhir_response(capability_resource(str(request.base_url).rstrip("/") + "/fhir/r4"))
+
+
+@router.get("/Patient/{patient_id}", response_class=JSONResponse)
+def read_patient(request: Request, patient_id: str, ctx: FhirRead) -> JSONResponse:
+    check_format(request)
+    pid = _uuid_or_404(patient_id, "patient")
+    return fhir_response(patient_resource(ctx.patient(pid, audit_as="fhir:Patient")))
 
 
 @router.get("/Device/{device_id}", response_class=JSONResponse)
-def read_device(request: Request, device_id: uuid.UUID, ctx: FhirRead) -> JSONResponse:
+def read_device(request: Request, device_id: str, ctx: FhirRead) -> JSONResponse:
     check_format(request)
-    device = ctx.get(repo.get_device, "device", device_id=device_id)
+    device = ctx.get(repo.get_device, "device", device_id=_uuid_or_404(device_id, "device"))
     afo = repo.get_afo(db=ctx.db, principal=ctx.principal, afo_id=device.afo_id)
     ctx.audit("fhir:Device", resource_id=device.id, patient_id=device.patient_id)
     return fhir_response(device_resource(device, afo.label if afo else None))
+
+
+@router.get("/Observation/{observation_id}", response_class=JSONResponse)
+def read_observation(request: Request, observation_id: str, ctx: FhirRead) -> JSONResponse:
+    """One metric of one analysed session (the ``fullUrl`` of a search's match), also of an
+    analysis a later one of the same session has replaced in the search."""
+    check_format(request)
+    summary_id, code = _observation_key(observation_id)
+    session, summary = _analysed_session(ctx, summary_id, "Observation")
+    found = observation_resources(session=session, summary=summary, codes={code})
+    if not found:  # the summary has no value of this metric
+        raise not_found("Observation")
+    ctx.audit("fhir:Observation", resource_id=observation_id, patient_id=session.patient_id)
+    return fhir_response(found[0])
+
+
+@router.get("/Provenance/{provenance_id}", response_class=JSONResponse)
+def read_provenance(request: Request, provenance_id: str, ctx: FhirRead) -> JSONResponse:
+    """The Provenance of one analysed session's Observations (a search's include)."""
+    check_format(request)
+    if not provenance_id.endswith(PROVENANCE_SUFFIX):
+        raise not_found("Provenance")
+    summary_id = _uuid_or_404(provenance_id.removesuffix(PROVENANCE_SUFFIX), "Provenance")
+    session, summary = _analysed_session(ctx, summary_id, "Provenance")
+    resource = provenance_resource(
+        session=session,
+        summary=summary,
+        targets=observation_resources(session=session, summary=summary, codes=None),
+        model_version=_model_version(ctx, summary),
+    )
+    ctx.audit("fhir:Provenance", resource_id=provenance_id, patient_id=session.patient_id)
+    return fhir_response(resource)
 
 
 @router.get("/Observation", response_class=JSONResponse)
@@ -657,7 +842,12 @@ def search_observations(
         ),
     ] = None,
     count: Annotated[
-        str | None, Query(alias="_count", description=f"page size, 1 to {MAX_COUNT}")
+        str | None,
+        Query(alias="_count", description=f"page size, 1 to {MAX_COUNT}; 0: the total only"),
+    ] = None,
+    summary_: Annotated[
+        str | None,
+        Query(alias="_summary", description="count: the total only; false: everything"),
     ] = None,
     offset: Annotated[
         str | None, Query(alias="_offset", description="page position (from the next link)")
@@ -679,7 +869,9 @@ def search_observations(
     for one in code_sets:
         codes = one if codes is None else codes & one
     dates = _date_criteria(request.query_params.getlist("date"))
-    page_size = _integer(_single(request, "_count"), "_count", low=1, high=MAX_COUNT)
+    page_size = _integer(_single(request, "_count"), "_count", low=0, high=MAX_COUNT)
+    summary_mode = _summary_mode(_single(request, "_summary"))
+    count_only = page_size == 0 or summary_mode == "count"
     start = _integer(_single(request, "_offset"), "_offset", low=0, high=None) or 0
     if start > MAX_OFFSET:
         raise FhirError(400, f"_offset must be at most {MAX_OFFSET}", param="_offset")
@@ -698,6 +890,8 @@ def search_observations(
                 matched.append((session, summary, observations))
     total = sum(len(obs) for _, _, obs in matched)
     end = total if page_size is None else min(total, start + page_size)
+    if count_only:  # search.html "_summary=count" (and _count=0): the total, no entries
+        matched, start, end = [], 0, 0
 
     entries: list[dict[str, Any]] = []
     includes: list[dict[str, Any]] = []
@@ -733,6 +927,8 @@ def search_observations(
     applied += [("date", v) for v in request.query_params.getlist("date")]
     if applied_format is not None:
         applied.append(("_format", applied_format))
+    if summary_mode is not None:
+        applied.append(("_summary", summary_mode))
 
     def url(at: int) -> str:
         params = list(applied)
@@ -743,7 +939,7 @@ def search_observations(
         return f"{base}/Observation?{urlencode(params, quote_via=quote)}"
 
     links = [{"relation": "self", "url": url(start)}]
-    if page_size is not None:
+    if page_size is not None and not count_only:
         if start > 0:
             links.append({"relation": "previous", "url": url(max(0, start - page_size))})
         if end < total:
@@ -756,11 +952,16 @@ def search_observations(
             "search": {"mode": mode},
         }
 
-    bundle = {
+    bundle: dict[str, Any] = {
         "resourceType": "Bundle",
         "type": "searchset",
         "total": total,
         "link": links,
-        "entry": [entry(r, "match") for r in entries] + [entry(r, "include") for r in includes],
     }
+    if not count_only:
+        bundle["entry"] = [entry(r, "match") for r in entries] + [
+            entry(r, "include") for r in includes
+        ]
+    else:  # search.html: a Bundle of a summary search is marked SUBSETTED
+        bundle["meta"] = {"tag": [SUBSETTED]}
     return fhir_response(bundle)

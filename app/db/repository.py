@@ -444,6 +444,12 @@ def session_summary(
     return db.scalar(stmt)
 
 
+def get_session_summary(
+    *, db: Session, principal: Principal, summary_id: uuid.UUID
+) -> SessionSummary | None:
+    return db.scalar(readable(principal, SessionSummary).where(SessionSummary.id == summary_id))
+
+
 def whatif_predictions(
     *, db: Session, principal: Principal, analysis_id: uuid.UUID
 ) -> Sequence[WhatifPrediction]:

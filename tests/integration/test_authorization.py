@@ -20,7 +20,7 @@ import sqlalchemy as sa
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
 
-from app.db.models import Afo, Device, Patient
+from app.db.models import Afo, Analysis, Device, GaitSession, Patient, SessionSummary
 from tests.service_helpers import PATIENT, Clinic, imu_csv, make_clinic
 
 PUBLIC = "public"
@@ -44,6 +44,7 @@ class Ids:
     analysis: str
     whatif: str
     simulation: str
+    summary: str  # a session summary: its Observations and Provenance are read by id
 
 
 Build = Callable[[Ids], tuple[str, dict[str, Any]]]
@@ -164,6 +165,15 @@ ROUTES: dict[tuple[str, str], tuple[str, Build]] = {
         lambda i: (f"/fhir/r4/Patient/{i.patient}", {}),
     ),
     ("GET", "/fhir/r4/Device/{device_id}"): (FHIR, lambda i: (f"/fhir/r4/Device/{i.device}", {})),
+    ("GET", "/fhir/r4/Observation/{observation_id}"): (
+        FHIR,
+        lambda i: (f"/fhir/r4/Observation/{i.summary}-walking-speed", {}),
+    ),
+    ("GET", "/fhir/r4/Provenance/{provenance_id}"): (
+        FHIR,
+        lambda i: (f"/fhir/r4/Provenance/{i.summary}-provenance", {}),
+    ),
+    ("GET", "/fhir/r4/metadata"): (PUBLIC, lambda i: ("/fhir/r4/metadata", {})),
     ("GET", "/fhir/r4/Observation"): (
         FHIR,
         # the patient id in the URL: the Bundle's self link repeats the search the caller sent
@@ -264,6 +274,8 @@ def world(it_client: TestClient, it_settings: Any) -> tuple[Clinic, Clinic, Ids]
         json={"stature_m": 1.7, "mass_kg": 70.0, "sex": "female"},
         headers=owner.clinician,
     ).json()
+    with sessionmaker_for(it_settings.effective_database_url)() as db:
+        summary_id = _succeeded_summary(db, owner.patient_id)
     ids = Ids(
         patient=owner.patient_id,
         afo=owner.afo_id,
@@ -273,8 +285,40 @@ def world(it_client: TestClient, it_settings: Any) -> tuple[Clinic, Clinic, Ids]
         analysis=upload["analysis_id"],
         whatif=whatif["analysis_id"],
         simulation=simulation["id"],
+        summary=summary_id,
     )
     return owner, other, ids
+
+
+def _succeeded_summary(db: Session, patient_id: str) -> str:
+    """A session of the patient with a succeeded analysis and its summary, as the upload and
+    a worker store them (no worker runs here; a session of its own, so the uploaded one's
+    analysis stays queued): what the FHIR Observation and Provenance reads serve."""
+    patient = db.get(Patient, uuid.UUID(patient_id))
+    assert patient is not None
+    device = db.scalars(sa.select(Device).where(Device.patient_id == patient.id)).first()
+    assert device is not None
+    session = GaitSession(
+        organisation_id=patient.organisation_id, patient_id=patient.id, device_id=device.id,
+        afo_id=device.afo_id, sha256=uuid.uuid4().hex * 2, size_bytes=10,
+        content_type="text/csv", source_name="walk.csv", storage_key=f"k-{uuid.uuid4()}",
+        meta={},
+    )  # fmt: skip
+    db.add(session)
+    db.flush()
+    analysis = Analysis(organisation_id=patient.organisation_id, patient_id=patient.id,
+                        session_id=session.id, kind="session", status="succeeded",
+                        progress=100.0, model_version="ppclmp-test")  # fmt: skip
+    db.add(analysis)
+    db.flush()
+    summary = SessionSummary(
+        organisation_id=patient.organisation_id, analysis_id=analysis.id, session_id=session.id,
+        summary={"gait": {"walking_speed_m_s": {"mean": 0.9, "sd": 0.05, "n": 4}},
+                 "n_cycles": 4, "n_feasible": 4},
+    )  # fmt: skip
+    db.add(summary)
+    db.commit()
+    return str(summary.id)
 
 
 def headers_of(caller: str, owner: Clinic, other: Clinic) -> dict[str, str]:

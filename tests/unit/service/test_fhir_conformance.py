@@ -156,11 +156,17 @@ def test_every_error_under_fhir_is_an_operation_outcome(
     assert_outcome(
         client.post("/fhir/r4/Observation", headers=clinic.ehr), 405, "not-supported"
     )
-    # 422 (as before): a path id that is not a UUID, a missing patient
-    assert_outcome(
-        client.get("/fhir/r4/Patient/abc", headers=clinic.ehr), 422, "invalid",
-        expression="patient_id",
-    )  # fmt: skip
+    # 404 too: a path id that is not one of ours (a valid FHIR id, but no UUID) names no
+    # resource (http.html), not an invalid request; it is read after the token is checked
+    for kind, bad in (("Patient", "abc"), ("Device", "abc"), ("Patient", f"{pid}0"),
+                      ("Patient", pid.replace("-", "")), ("Observation", "abc"),
+                      ("Observation", f"{uuid.uuid4()}-walking-speed"),
+                      ("Observation", f"{uuid.uuid4()}-no-such-metric"),
+                      ("Provenance", "abc-provenance"), ("Provenance", str(uuid.uuid4()))):
+        assert_outcome(client.get(f"/fhir/r4/{kind}/{bad}", headers=clinic.ehr), 404,
+                       "not-found", says="not found")
+    assert_outcome(client.get("/fhir/r4/Patient/abc"), 401, "login")
+    # 422: a missing patient
     assert_outcome(
         client.get("/fhir/r4/Observation", headers=clinic.ehr), 422, "invalid",
         expression="patient",
@@ -325,7 +331,46 @@ def test_count_above_the_maximum_is_the_maximum(client: TestClient, clinic: Clin
     assert parse_qs(urlsplit(link(r, "self")).query)["_count"] == [str(MAX_COUNT)]
 
 
-@pytest.mark.parametrize("value", ["abc", "0", "-1", "1.5", "", " 3", "99999999999999"])
+def test_a_count_of_any_length_above_the_maximum_is_the_maximum(
+    client: TestClient, clinic: Clinic
+) -> None:
+    for value in ("99999999999999", "9" * 5000):  # (Python refuses int() of 4,301 digits)
+        r = search(client, clinic, _count=value)
+        assert len(matches(r)) == 10
+        assert parse_qs(urlsplit(link(r, "self")).query)["_count"] == [str(MAX_COUNT)]
+    assert_outcome(search(client, clinic, _count="2", _offset="9" * 5000), 400, "invalid",
+                   expression="_offset", says="_offset must be at most")
+
+
+@pytest.mark.parametrize("query", [{"_count": "0"}, {"_summary": "count"},
+                                   {"_summary": "count", "_count": "3"}])
+def test_count_zero_and_summary_count_give_the_total_only(
+    client: TestClient, clinic: Clinic, query: dict[str, str]
+) -> None:
+    """search.html: ``_summary=count`` (and ``_count=0``) return the number of matches, no
+    entries, no paging links; the Bundle is tagged SUBSETTED."""
+    r = search(client, clinic, **query)
+    assert r.status_code == 200, r.text
+    body = r.json()
+    Bundle.model_validate(body)
+    assert body["total"] == 10 and "entry" not in body
+    assert [x["relation"] for x in body["link"]] == ["self"]
+    assert body["meta"]["tag"][0]["code"] == "SUBSETTED"
+    r = search(client, clinic, code="walking-speed", date="ge2026-03-01", **query)
+    assert r.json()["total"] == 4 and "entry" not in r.json()
+    assert len(matches(search(client, clinic, _summary="false"))) == 10
+
+
+@pytest.mark.parametrize(("value", "code"), [("true", "not-supported"), ("text", "not-supported"),
+                                             ("data", "not-supported"), ("yes", "invalid")])
+def test_an_unsupported_summary_is_400_naming_it(
+    client: TestClient, clinic: Clinic, value: str, code: str
+) -> None:
+    assert_outcome(search(client, clinic, _summary=value), 400, code, expression="_summary",
+                   says="_summary")
+
+
+@pytest.mark.parametrize("value", ["abc", "-1", "1.5", "", " 3", "+3"])
 def test_an_invalid_count_is_400_naming_count(
     client: TestClient, clinic: Clinic, value: str
 ) -> None:
@@ -457,3 +502,121 @@ def test_bundle_self_link_audit_and_other_organisations(
     assert search(client, clinic, _count="2").status_code == 200
     db.expire_all()
     assert db.scalar(sa.select(sa.func.count()).select_from(AuditEvent)) == before + 1
+
+
+# ------------------------------------------------------------------- reads of what a Bundle names
+def test_every_full_url_and_reference_of_a_bundle_can_be_read(
+    client: TestClient, db: Session, clinic: Clinic
+) -> None:
+    """An EHR follows the Bundle's fullUrls and the references in its resources (Provenance
+    target, Observation subject and device): each answers 200 with the resource the Bundle
+    holds, and each read is audited for the patient."""
+    bundle = search(client, clinic).json()
+    resources = {f"{e['resource']['resourceType']}/{e['resource']['id']}": e["resource"]
+                 for e in bundle["entry"]}
+    for e in bundle["entry"]:
+        r = client.get(e["fullUrl"], headers=clinic.ehr)
+        assert r.status_code == 200, (e["fullUrl"], r.text)
+        assert r.headers["content-type"] == "application/fhir+json"
+        assert r.json() == e["resource"]
+    references = {ref["reference"] for res in resources.values()
+                  for ref in [*res.get("target", []), res.get("subject"), res.get("device")]
+                  if ref}
+    assert {ref.split("/")[0] for ref in references} == {"Observation", "Patient", "Device"}
+    for ref in references:
+        r = client.get(f"/fhir/r4/{ref}", headers=clinic.ehr)
+        assert r.status_code == 200, (ref, r.text)
+        if ref in resources:
+            assert r.json() == resources[ref]
+    provenance = next(res for res in resources.values() if res["resourceType"] == "Provenance")
+    observation = next(res for res in resources.values() if res["resourceType"] == "Observation")
+    db.expire_all()
+    for kind, res in (("Provenance", provenance), ("Observation", observation)):
+        events = db.scalars(sa.select(AuditEvent).where(
+            AuditEvent.resource_type == f"fhir:{kind}", AuditEvent.resource_id == res["id"])).all()
+        assert events and all(str(ev.patient_id) == clinic.patient_id for ev in events)
+        assert all(ev.action == "read" for ev in events)
+
+
+def test_another_organisation_reads_none_of_them(
+    client: TestClient, db: Session, clinic: Clinic
+) -> None:
+    other = make_clinic(client, db, "Clinic G")
+    bundle = search(client, clinic).json()
+    db.expire_all()
+    before = db.scalar(sa.select(sa.func.count()).select_from(AuditEvent))
+    for e in bundle["entry"]:
+        assert_outcome(client.get(e["fullUrl"], headers=other.ehr), 404, "not-found",
+                       says="not found")
+    db.expire_all()
+    assert db.scalar(sa.select(sa.func.count()).select_from(AuditEvent)) == before
+
+
+def test_an_observation_of_a_metric_the_session_lacks_is_404(
+    client: TestClient, clinic: Clinic
+) -> None:
+    observation = matches(search(client, clinic))[0]
+    summary_id = observation["id"][:36]
+    assert client.get(f"/fhir/r4/Observation/{summary_id}-walking-speed",
+                      headers=clinic.ehr).status_code == 200
+    assert_outcome(client.get(f"/fhir/r4/Observation/{summary_id}-swing-time-left",
+                              headers=clinic.ehr), 404, "not-found", says="Observation")
+    assert_outcome(client.get(f"/fhir/r4/Observation/{summary_id}-walking-speed",
+                              params={"_format": "xml"}, headers=clinic.ehr),
+                   406, "not-supported", expression="_format")
+
+
+def test_an_observation_of_a_replaced_analysis_stays_readable(
+    client: TestClient, db: Session, clinic: Clinic
+) -> None:
+    """A session analysed again: the search lists the new analysis's Observations only, and
+    the old ones, which an EHR may have stored, are still read by their ids."""
+    old = {o["id"]: o for o in matches(search(client, clinic))}
+    first = next(iter(old.values()))
+    summary = db.get(SessionSummary, uuid.UUID(first["id"][:36]))
+    assert summary is not None
+    later = Analysis(organisation_id=summary.organisation_id,
+                     patient_id=uuid.UUID(clinic.patient_id), session_id=summary.session_id,
+                     kind="session", status="succeeded", progress=100.0,
+                     model_version="ppclmp-test2",
+                     finished_at=datetime(2027, 1, 1, tzinfo=UTC))  # fmt: skip
+    db.add(later)
+    db.flush()
+    db.add(SessionSummary(organisation_id=summary.organisation_id, analysis_id=later.id,
+                          session_id=summary.session_id,
+                          summary={"gait": GAIT, "n_cycles": 4, "n_feasible": 4}))
+    db.commit()
+    now = {o["id"] for o in matches(search(client, clinic))}
+    assert len(now) == len(old) and first["id"] not in now
+    r = client.get(f"/fhir/r4/Observation/{first['id']}", headers=clinic.ehr)
+    assert r.status_code == 200 and r.json() == first
+
+
+# ------------------------------------------------------------------------- CapabilityStatement
+def test_the_capability_statement_is_public_valid_and_lists_what_is_served(
+    client: TestClient, clinic: Clinic
+) -> None:
+    from fhir.resources.R4B.capabilitystatement import CapabilityStatement
+
+    r = client.get("/fhir/r4/metadata")  # no token: clients read it before they log in
+    assert r.status_code == 200 and r.headers["content-type"] == "application/fhir+json"
+    body = r.json()
+    CapabilityStatement.model_validate(body)
+    assert body["fhirVersion"] == "4.0.1" and body["kind"] == "instance"
+    assert body["implementation"]["url"] == "http://testserver/fhir/r4"
+    (rest,) = body["rest"]
+    served = {res["type"]: {i["code"] for i in res["interaction"]} for res in rest["resource"]}
+    assert served == {"Patient": {"read"}, "Device": {"read"},
+                      "Observation": {"read", "search-type"}, "Provenance": {"read"}}
+    (observation,) = [res for res in rest["resource"] if res["type"] == "Observation"]
+    from app.fhir import SEARCH_PARAMETERS
+
+    listed = {p["name"] for p in observation["searchParam"]}
+    assert listed == {p for p in SEARCH_PARAMETERS if not p.startswith("_")}
+    assert rest["security"]["service"][0]["coding"][0]["code"] == "OAuth"
+    # every listed interaction answers (read: of a resource the search returns)
+    bundle = search(client, clinic).json()
+    for e in bundle["entry"]:
+        assert e["resource"]["resourceType"] in served
+    assert_outcome(client.get("/fhir/r4/metadata", params={"_format": "xml"}), 406,
+                   "not-supported", expression="_format")

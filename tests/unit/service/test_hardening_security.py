@@ -195,6 +195,7 @@ NOT_PATIENT_DATA = {
     ("GET", "/api/v1/me"),
     ("POST", "/api/v1/simulate"),
     ("GET", "/api/v1/simulations/{job_id}"),
+    ("GET", "/fhir/r4/metadata"),
 }
 
 
@@ -253,6 +254,8 @@ def test_every_read_and_write_of_patient_data_is_audited(client: TestClient, db:
     assert up.status_code == 202, up.text
     session_id, analysis_id = up.json()["session_id"], up.json()["analysis_id"]
     whatif_id = seed_results(db, clinic, session_id)
+    summary_id = db.scalar(sa.select(SessionSummary.id).where(
+        SessionSummary.session_id == uuid.UUID(session_id)))  # fmt: skip
     pid, did, c = clinic.patient_id, clinic.device_id, clinic.clinician
     files = {"file": ("w.csv", imu_csv(phase=3.0), "text/csv")}
     calls: list[tuple[str, str, dict[str, Any], dict[str, str], tuple[str, str, str]]] = [
@@ -339,6 +342,20 @@ def test_every_read_and_write_of_patient_data_is_audited(client: TestClient, db:
         ("GET", "/fhir/r4/Device/{device_id}", {}, clinic.ehr, ("client", "read", "fhir:Device")),
         ("GET", "/fhir/r4/Observation", {}, clinic.ehr, ("client", "read", "fhir:Observation")),
         (
+            "GET",
+            "/fhir/r4/Observation/{observation_id}",
+            {},
+            clinic.ehr,
+            ("client", "read", "fhir:Observation"),
+        ),
+        (
+            "GET",
+            "/fhir/r4/Provenance/{provenance_id}",
+            {},
+            clinic.ehr,
+            ("client", "read", "fhir:Provenance"),
+        ),
+        (
             "POST",
             "/api/v1/devices/{device_id}/revoke",
             {},
@@ -352,6 +369,8 @@ def test_every_read_and_write_of_patient_data_is_audited(client: TestClient, db:
         "session_id": session_id,
         "analysis_id": analysis_id,
         "index": "0",
+        "observation_id": f"{summary_id}-walking-speed",
+        "provenance_id": f"{summary_id}-provenance",
     }
     routes = {(m, p) for m, p, *_ in calls}
     openapi = client.get("/openapi.json").json()["paths"]
