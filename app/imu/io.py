@@ -50,6 +50,13 @@ class SessionLimits:
     """A time step longer than this many nominal sample periods is a gap."""
     rate_tolerance: float = 0.05
     """Allowed relative difference between the declared and the measured sampling rate."""
+    min_rate_hz: float = 10.0
+    """Slowest measured sampling rate: below it a walking session cannot be analysed (a gait
+    cycle of about 1 s would hold a handful of samples), and it is almost always timestamps in
+    the wrong unit (a sample counter, or milliseconds in a column of seconds)."""
+    max_rate_hz: float = 10000.0
+    """Fastest measured sampling rate (the declared rate's upper bound): above it the
+    timestamps are seconds in a column of milliseconds or microseconds."""
 
 
 DEFAULT_LIMITS = SessionLimits()
@@ -264,9 +271,15 @@ class _Place(TypedDict, total=False):
     field: str
 
 
-def _place(where: str, name: str) -> _Place:
-    """Where a header problem is: the CSV ``column``, or the JSON ``field`` ``<where>.<name>``."""
-    return {"column": name} if where == "column" else {"field": f"{where}.{name}"}
+def _place(where: str, name: str, index: int | None = None) -> _Place:
+    """Where a header problem is: the CSV ``column``; in JSON the ``field`` ``channels.<name>``
+    (an object's key), or ``columns[<index>]`` (an array's entry; ``columns`` itself for a
+    column that is missing)."""
+    if where == "column":
+        return {"column": name}
+    if where == "columns":
+        return {"field": "columns" if index is None else f"columns[{index}]"}
+    return {"field": f"{where}.{name}"}
 
 
 MAX_COLUMN_PROBLEMS = 20
@@ -290,7 +303,7 @@ def resolve_columns(
             raise InputError(
                 f"{what} name {_shown(name)} is longer than {MAX_COLUMN_NAME} characters",
                 source=source_name,
-                **_place(where, name[:MAX_COLUMN_NAME]),
+                **_place(where, name[:MAX_COLUMN_NAME], i),
             )
         key = name.strip().lower()
         if not key:  # a CSV header's empty cell is refused with its row before this
@@ -300,7 +313,7 @@ def resolve_columns(
             canonical.append("")
             continue
         hit = ALIASES.get(key)
-        loc = _place(where, name)
+        loc = _place(where, name, i)
         if hit is None:
             reason = next((msg for p, msg in REFUSED.items() if key.startswith(p)), None)
             message = reason or (
@@ -356,7 +369,7 @@ def resolve_columns(
                 raise InputError(
                     f"unit mismatch within the {group} channels: {labels}",
                     source=source_name,
-                    **_place(where, seen[members[0]]),
+                    **_place(where, seen[members[0]], names.index(seen[members[0]])),
                 )
     return canonical, scales
 
@@ -1155,7 +1168,7 @@ def _numeric_array(
     if not set(map(type, flat)) <= _JSON_NUMBER_TYPES:
         for k, j, v in cells():
             if bad(v):
-                raise InputError(f"not a number: {v!r}", **where(k, j))
+                raise InputError(f"not a number: {_short(v)}", **where(k, j))
     try:
         data = np.asarray(values, dtype=float)
     except OverflowError:
@@ -1319,6 +1332,45 @@ def _metadata(meta: dict[str, Any], source_name: str, place: Any) -> SessionMeta
     )
 
 
+_TIME_UNITS = (("t_s", 1.0, "seconds"), ("t_ms", 1e-3, "milliseconds"),
+               ("t_us", 1e-6, "microseconds"))
+"""The time columns (canonical name, factor to seconds, unit) a column can be renamed to."""
+
+
+TYPICAL_IMU_RATES_HZ = (20.0, 2000.0)
+"""The rates a wearable IMU records at; a measured rate that is one of these once rescaled to
+another time unit names that unit in the message."""
+
+
+def _within(rate_hz: float, low: float, high: float) -> bool:
+    """``low <= rate_hz <= high`` up to the rounding of timestamps written in decimal (steps of
+    0.1 s measure 9.999999999999 Hz)."""
+    return low * (1 - 1e-9) <= rate_hz <= high * (1 + 1e-9)
+
+
+def _time_unit_hint(dt_s: np.ndarray, rate_hz: float, column: str, scale: float,
+                    declared_hz: float | None, limits: SessionLimits) -> str:
+    """Why a measured rate is off, when the timestamps say it: a sample counter (steps of
+    exactly 1 as written), or times in another unit than the column's (``scale``: its factor
+    to seconds), i.e. the rate rescaled to that unit matches the declared one or, without a
+    declared rate, is a typical IMU rate (:data:`TYPICAL_IMU_RATES_HZ`; a 9.5 Hz sensor is
+    slow, not in milliseconds)."""
+    if np.allclose(dt_s, scale, rtol=1e-9, atol=0.0):
+        return (f"; {column} counts samples (steps of exactly 1): give the time in seconds "
+                "(t_s), milliseconds (t_ms) or microseconds (t_us)")
+    for name, factor, unit in _TIME_UNITS:
+        if factor == scale:
+            continue
+        rescaled = rate_hz * scale / factor  # the rate, were the numbers in this unit
+        fits = (abs(rescaled - declared_hz) <= limits.rate_tolerance * declared_hz
+                if declared_hz is not None
+                else _within(rescaled, *TYPICAL_IMU_RATES_HZ))
+        if fits:
+            return (f"; the timestamps look like {unit} ({rescaled:.4g} Hz then): name the "
+                    f"column {name}")
+    return ""
+
+
 def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSession:
     meta = _metadata(table.metadata, source_name, table.metadata_place)
     cols = table.columns
@@ -1352,6 +1404,32 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
         what = "duplicate timestamp" if dt[k - 1] == 0 else "timestamp goes backwards"
         raise InputError(f"{what} ({t[k]:.6g} s after {t[k - 1]:.6g} s)", **where("t_s", k))
     duration = float(t[-1] - t[0])
+    measured_dt = float(np.median(dt))
+    measured_rate = 1.0 / measured_dt
+    # the rate before the duration: timestamps in the wrong unit are a wrong rate (422, with
+    # the unit named), not a session over the duration limit (413)
+    if meta.sample_rate_hz is not None:
+        rel = abs(measured_rate - meta.sample_rate_hz) / meta.sample_rate_hz
+        if rel > limits.rate_tolerance:
+            raise InputError(
+                f"measured sampling rate {measured_rate:.4g} Hz is {100 * rel:.1f} % off the "
+                f"declared {meta.sample_rate_hz:g} Hz (tolerance "
+                f"{100 * limits.rate_tolerance:g} %)"
+                + _time_unit_hint(dt, measured_rate, src["t_s"], table.scales["t_s"],
+                                  meta.sample_rate_hz, limits),
+                source=source_name,
+                **table.metadata_place("sample_rate_hz"),
+            )
+        nominal_dt = 1.0 / meta.sample_rate_hz
+    else:
+        nominal_dt = measured_dt
+    if not _within(measured_rate, limits.min_rate_hz, limits.max_rate_hz):
+        raise InputError(
+            f"measured sampling rate {measured_rate:.4g} Hz (the median step of the timestamps, "
+            f"{measured_dt:.4g}) is outside [{limits.min_rate_hz:g}, {limits.max_rate_hz:g}] Hz"
+            + _time_unit_hint(dt, measured_rate, src["t_s"], table.scales["t_s"], None, limits),
+            **where("t_s", 1),
+        )
     if duration > limits.max_duration_s:
         raise InputError(
             f"session lasts {duration:.0f} s, over the limit of {limits.max_duration_s:.0f} s",
@@ -1359,21 +1437,6 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
             field="duration",
             status_hint=413,
         )
-    measured_dt = float(np.median(dt))
-    measured_rate = 1.0 / measured_dt
-    if meta.sample_rate_hz is not None:
-        rel = abs(measured_rate - meta.sample_rate_hz) / meta.sample_rate_hz
-        if rel > limits.rate_tolerance:
-            raise InputError(
-                f"measured sampling rate {measured_rate:.2f} Hz is {100 * rel:.1f} % off the "
-                f"declared {meta.sample_rate_hz:g} Hz (tolerance "
-                f"{100 * limits.rate_tolerance:g} %)",
-                source=source_name,
-                **table.metadata_place("sample_rate_hz"),
-            )
-        nominal_dt = 1.0 / meta.sample_rate_hz
-    else:
-        nominal_dt = measured_dt
     gaps = np.flatnonzero(dt > limits.max_gap_samples * nominal_dt)
     if gaps.size:
         k = int(gaps[0]) + 1

@@ -182,7 +182,13 @@ async def _read_limited(request: Request, limit: int) -> bytes:
         async for chunk in request.stream():
             if chunk:
                 inflater.feed(chunk)
-        return inflater.finish()
+        inflated = inflater.finish()
+        if inflated.startswith(GZIP_MAGIC):
+            raise _bad_encoding(
+                415, "the body is gzip-compressed twice (gzip data again after inflating its "
+                "Content-Encoding: gzip); compress the file once",
+            )  # fmt: skip
+        return inflated
     chunks: list[bytes] = []
     size = 0
     async for chunk in request.stream():
@@ -239,6 +245,29 @@ def _safe_name(name: str | None, default: str) -> str:
     return name[:200] or default
 
 
+MULTIPART_SLACK = 64 * 1024
+"""What a multipart body may hold beyond the upload limit: the boundaries, part headers and
+the small form fields around the file."""
+
+
+def _limited(request: Request, most: int) -> Request:
+    """``request`` whose body ends in a 413 once more than ``most`` bytes of it have come in,
+    whatever its ``Content-Length`` says (a chunked body has none): the multipart parser reads
+    through it, so a body over the limit is neither read on nor spooled to disk."""
+    received = 0
+
+    async def receive() -> Any:
+        nonlocal received
+        message = await request.receive()
+        if message["type"] == "http.request":
+            received += len(message.get("body", b""))
+            if received > most:
+                raise _too_large(most - MULTIPART_SLACK)
+        return message
+
+    return Request(request.scope, receive)
+
+
 async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
     """(raw bytes, content type, source name) of a CSV, JSON or multipart upload."""
     media = (request.headers.get("content-type") or "").split(";")[0].strip().lower()
@@ -246,14 +275,16 @@ async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
         if _encoding(request) is not None:
             raise _bad_encoding(415, "a multipart upload cannot be Content-Encoded")
         declared = request.headers.get("content-length")
-        if declared is not None and declared.isdigit() and int(declared) > limit + 64 * 1024:
+        if declared is not None and declared.isdigit() and int(declared) > limit + MULTIPART_SLACK:
             raise _too_large(limit)
         try:
-            form = await request.form(max_files=1, max_fields=10)
+            form = await _limited(request, limit + MULTIPART_SLACK).form(max_files=1, max_fields=10)
+        except ApiError:
+            raise
         except Exception as exc:
             raise ApiError(
                 400,
-                f"unreadable multipart body: {exc}",
+                f"unreadable multipart body: {getattr(exc, 'detail', None) or exc}",
                 errors=[{"message": "unreadable multipart body", "field": "body"}],
             ) from None
         part = form.get("file")
@@ -268,6 +299,13 @@ async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
             raise _too_large(limit)
         part_type = (part.content_type or "").split(";")[0].strip().lower()
         name = _safe_name(part.filename, "session")
+        if raw.startswith(GZIP_MAGIC):
+            raise ApiError(
+                415,
+                f"{name}: the file is gzip-compressed; upload the uncompressed CSV or JSON "
+                "session (or send it as the request body with Content-Encoding: gzip)",
+                errors=[{"message": "gzip-compressed file", "field": "file"}],
+            )
         if part_type not in ACCEPTED_TYPES:
             part_type = "application/json" if name.lower().endswith(".json") else "text/csv"
         return raw, part_type, name

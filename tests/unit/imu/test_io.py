@@ -634,7 +634,23 @@ def test_json_rejections_of_shape():
     rows[7][2] = "x"
     doc2 = {k: doc[k] for k in ("format", "version", "metadata")} | {"columns": cols, "rows": rows}
     p = rejection(json.dumps(doc2), "s.json").problems[0]
-    assert "not a number: 'x'" in p.message and p.field == "rows[7][2]" and p.row == 7
+    assert p.message == 'not a number: "x"' and p.field == "rows[7][2]" and p.row == 7
+
+
+@pytest.mark.parametrize(("value", "shown"), [
+    (None, "not a number: null"), (True, "not a number: true"),
+    (list(range(100_000)), "not a number: an array"),
+    ({"v": "y" * 100_000}, "not a number: an object"),
+    ("y" * 100_000, 'not a number: "' + "y" * 39 + '... (100002 characters)'),
+])
+def test_a_sample_that_is_no_number_is_named_in_json_and_never_echoed_whole(value, shown):
+    """docs/session-format.md: a value is shown only when short, never a whole array (a
+    100,000-element list in one cell was echoed into a 1.4 MB error), in JSON's spelling."""
+    doc = _json_doc()
+    doc["channels"]["gyr_y_deg_s"][5] = value
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert p.message == shown and p.field == "channels.gyr_y_deg_s[5]" and p.row == 5
+    assert len(str(rejection(json.dumps(doc), "s.json"))) < 400
 
 
 # --- the fast CSV path (pyarrow) and the general one (loadtxt + location) agree -------------
@@ -1059,6 +1075,33 @@ def test_json_schema_errors_never_echo_a_large_value():
     assert (p.field, p.message) == ("columns[3]", "empty column name")
 
 
+
+def test_a_problem_with_an_entry_of_the_columns_array_names_its_index():
+    """``columns`` is an array: its problems are at ``columns[i]`` (the duplicate at the second
+    of the two entries), a missing column at ``columns`` itself; ``channels`` is an object,
+    whose problems are at ``channels.<name>``."""
+    def first(doc: dict) -> object:
+        return rejection(json.dumps(doc), "s.json").problems[0]
+
+    doc = _rows_doc()
+    i = doc["columns"].index("gyr_y_deg_s")
+    doc["columns"][i] = "gyr_w_deg_s"
+    assert first(doc).field == f"columns[{i}]"
+    doc = _rows_doc()
+    j = doc["columns"].index("gyr_z_deg_s")
+    doc["columns"][j] = "gyr_y_deg_s"
+    p = first(doc)
+    assert p.field == f"columns[{j}]" and "duplicate column" in p.message
+    doc = _rows_doc()
+    doc["columns"][i] = "gyr_y_rad_s"
+    p = first(doc)
+    x = doc["columns"].index("gyr_x_deg_s")
+    assert "unit mismatch" in p.message and p.field == f"columns[{x}]"
+    doc = _json_doc()
+    doc["channels"]["gyr_w_deg_s"] = doc["channels"].pop("gyr_y_deg_s")
+    assert first(doc).field in ("channels.gyr_w_deg_s",)
+
+
 @pytest.mark.parametrize(
     ("meta", "field", "message"),
     [
@@ -1150,3 +1193,46 @@ def test_a_json_number_beyond_a_double_is_out_of_range_not_nan(form):
     p = rejection(json.dumps(doc), "s.json").problems[0]
     assert p.row == 9 and p.field == "channels.acc_x_g"
     assert p.message.startswith("number out of range: 1e+308 in g overflows when converted")
+
+
+# --- timestamps in the wrong unit ------------------------------------------------------------
+def _csv_with_times(times: list[float], column: str = "t_s", rate: str | None = None) -> str:
+    lines = ([f"# sample_rate_hz: {rate}"] if rate else []) + [HEADER.replace("t_s", column, 1)]
+    lines += [f"{t:.6g},0.10,0.00,9.81,0.20,1.0,-0.10" for t in times]
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize(("times", "column", "rate", "says", "where"), [
+    # a sample counter, undeclared: 1 Hz, outside the plausible rates, the counter named
+    ([float(k) for k in range(600)], "t_s", None, "t_s counts samples", (3, "t_s", None)),
+    # the same with a declared rate: off the declaration, the counter named
+    ([float(k) for k in range(600)], "t_s", "100", "t_s counts samples",
+     (1, None, "sample_rate_hz")),
+    # milliseconds in a column of seconds, declared 100 Hz: a rate problem, not a 6,000 s
+    # session over the duration limit (413)
+    ([10.0 * k for k in range(600)], "t_s", "100",
+     "the timestamps look like milliseconds (100 Hz then): name the column t_ms",
+     (1, None, "sample_rate_hz")),
+    # seconds in a column of milliseconds, undeclared: 100 kHz
+    ([k / 100 for k in range(600)], "t_ms", None,
+     "the timestamps look like seconds (100 Hz then): name the column t_s", (3, "t_ms", None)),
+    # an hour of seconds in a column of microseconds: 1 MHz
+    ([k / 100 for k in range(360_000)][:600], "t_us", None,
+     "the timestamps look like seconds", (3, "t_us", None)),
+])
+def test_timestamps_in_the_wrong_unit_are_a_422_naming_the_unit(times, column, rate, says, where):
+    """A measured rate outside [10, 10000] Hz (or off the declared one) is refused before the
+    duration limit, with the unit the timestamps look like; a counter is named as such."""
+    e = rejection(_csv_with_times(times, column, rate))
+    p = e.problems[0]
+    assert says in p.message, p.message
+    assert e.status_hint != 413
+    assert (p.row, p.column, p.field) == where
+
+
+def test_a_plausible_rate_without_a_declaration_is_accepted_at_both_ends():
+    assert load(_csv_with_times([k / 10 for k in range(600)])).n_samples == 600  # 10 Hz
+    assert load(_csv_with_times([k / 2000 for k in range(20_000)])).n_samples == 20_000
+    p = rejection(_csv_with_times([k / 9.5 for k in range(600)])).problems[0]
+    assert p.message.startswith("measured sampling rate 9.497 Hz") and p.column == "t_s"
+    assert p.message.endswith("is outside [10, 10000] Hz")  # slow, not in another unit

@@ -221,6 +221,30 @@ CASES = {
         415,
         "multipart",
     ),
+    "a gzip file in a multipart part": (
+        b'--x\r\nContent-Disposition: form-data; name="file"; filename="a.csv.gz"\r\n'
+        b"Content-Type: application/gzip\r\n\r\n" + gzip.compress(GOOD) + b"\r\n--x--\r\n",
+        "multipart/form-data; boundary=x",
+        {},
+        415,
+        "a.csv.gz: the file is gzip-compressed",
+    ),
+    "gzip twice under Content-Encoding: gzip": (
+        gzip.compress(gzip.compress(GOOD)),
+        "text/csv",
+        {"Content-Encoding": "gzip"},
+        415,
+        "gzip-compressed twice",
+    ),
+    "two files in one multipart body": (
+        b'--x\r\nContent-Disposition: form-data; name="file"; filename="a.csv"\r\n\r\n'
+        + GOOD + b'\r\n--x\r\nContent-Disposition: form-data; name="file"; filename="b.csv"'
+        b"\r\n\r\n" + GOOD + b"\r\n--x--\r\n",
+        "multipart/form-data; boundary=x",
+        {},
+        400,
+        "unreadable multipart body: Too many files",
+    ),
 }
 
 
@@ -324,6 +348,35 @@ def test_oversize_streamed_without_content_length_is_cut_at_the_limit(
     assert r.status_code == 413, r.text
     assert f"limit of {LIMIT} bytes" in r.json()["detail"]
     nothing_stored(small_db, small)
+
+
+def test_a_chunked_multipart_body_over_the_limit_is_not_read_on() -> None:
+    """Without a Content-Length the multipart parser would read (and spool to disk) the whole
+    body before the part's size is checked: the body is cut where it passes the limit, and
+    what follows is never received."""
+    import asyncio
+
+    from starlette.requests import Request
+
+    from app.api.problems import ApiError
+    from app.api.routes.uploads import MULTIPART_SLACK, _body_of
+
+    chunk = 65536
+    pulled = 0
+
+    async def receive() -> dict[str, object]:
+        nonlocal pulled
+        pulled += 1
+        body = (b'--x\r\nContent-Disposition: form-data; name="file"; filename="a.csv"\r\n\r\n'
+                if pulled == 1 else b"0" * chunk)
+        return {"type": "http.request", "body": body, "more_body": pulled < 10_000}
+
+    scope = {"type": "http", "method": "POST", "path": "/", "query_string": b"",
+             "headers": [(b"content-type", b"multipart/form-data; boundary=x")]}
+    with pytest.raises(ApiError) as err:
+        asyncio.run(_body_of(Request(scope, receive), LIMIT))
+    assert err.value.status == 413 and f"limit of {LIMIT} bytes" in err.value.detail
+    assert pulled <= (LIMIT + MULTIPART_SLACK) // chunk + 2  # not the 655 MB offered
 
 
 @pytest.mark.parametrize("name", ["gzip bomb", "deflate bomb", "deeply nested JSON", "oversize"])
