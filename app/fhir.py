@@ -209,7 +209,7 @@ def patient_resource(patient: Patient) -> dict[str, Any]:
         "identifier": [
             {
                 "use": "usual",
-                "system": f"urn:afogait:organisation:{patient.organisation_id}:mrn",
+                "system": mrn_system(patient.organisation_id),
                 "value": patient.mrn,
             }
         ],
@@ -337,6 +337,17 @@ SEARCH_PARAMETER_DOCS = (
 parameters _count, _summary=count, _format are FHIR's own)."""
 
 
+PATIENT_SEARCH_PARAMETER_DOCS = (
+    ("identifier", "token", "required; [system|]MRN, the MRN ignoring case (system "
+     "urn:afogait:organisation:<organisation id>:mrn)"),
+)
+"""The Patient search's parameters as the CapabilityStatement lists them."""
+
+
+def _search_params(docs: tuple[tuple[str, str, str], ...]) -> list[dict[str, str]]:
+    return [{"name": name, "type": kind, "documentation": text} for name, kind, text in docs]
+
+
 def capability_resource(base: str) -> dict[str, Any]:
     """This server's CapabilityStatement (R4 capabilitystatement.html; kind ``instance``)."""
     read = [{"code": "read"}]
@@ -375,15 +386,16 @@ def capability_resource(base: str) -> dict[str, Any]:
                     "clinician's token. Each organisation reads its own patients only.",
                 },
                 "resource": [
-                    {"type": "Patient", "interaction": read},
+                    {
+                        "type": "Patient",
+                        "interaction": [*read, {"code": "search-type"}],
+                        "searchParam": _search_params(PATIENT_SEARCH_PARAMETER_DOCS),
+                    },
                     {"type": "Device", "interaction": read},
                     {
                         "type": "Observation",
                         "interaction": [*read, {"code": "search-type"}],
-                        "searchParam": [
-                            {"name": name, "type": kind, "documentation": text}
-                            for name, kind, text in SEARCH_PARAMETER_DOCS
-                        ],
+                        "searchParam": _search_params(SEARCH_PARAMETER_DOCS),
                     },
                     {"type": "Provenance", "interaction": read},
                 ],
@@ -431,13 +443,25 @@ def _model_version(ctx: ReadContext, summary: SessionSummary) -> str:
     return analysis.model_version if analysis else "unknown"
 
 
+SHOWN_CHARACTERS = 60
+"""A value a message repeats is cut to this many characters (a 20,000-character ``code``
+came back whole)."""
+
+
+def _shown(value: str) -> str:
+    """``value`` for a message: its repr, cut to :data:`SHOWN_CHARACTERS` with its length."""
+    if len(value) <= SHOWN_CHARACTERS:
+        return repr(value)
+    return f"{value[:SHOWN_CHARACTERS]!r}... ({len(value)} characters)"
+
+
 def _patient_id(raw: str) -> uuid.UUID:
     value = raw.removeprefix("Patient/")
     try:
         return uuid.UUID(value)
     except ValueError:
         raise FhirError(
-            400, f"patient must be a Patient id, got {raw!r}", param="patient"
+            400, f"patient must be a Patient id, got {_shown(raw)}", param="patient"
         ) from None
 
 
@@ -468,7 +492,7 @@ def _unescape(value: str, param: str) -> str:
         if value[i] == "\\":
             if i + 1 >= len(value) or value[i + 1] not in ",|$\\":
                 raise FhirError(
-                    400, f"{param}: invalid escape in {value!r} (only \\, \\| \\$ \\\\)",
+                    400, f"{param}: invalid escape in {_shown(value)} (only \\, \\| \\$ \\\\)",
                     param=param,
                 )  # fmt: skip
             out.append(value[i + 1])
@@ -490,7 +514,7 @@ def _codes(raw: str) -> set[str]:
         if not token.strip() or len(pieces) > 2 or all(not p.strip() for p in pieces):
             raise FhirError(
                 400,
-                f"code: malformed token {token!r} in {raw!r}; expected [system|]code, "
+                f"code: malformed token {_shown(token)} in {_shown(raw)}; expected [system|]code, "
                 "comma-separated",
                 param="code",
             )
@@ -516,7 +540,7 @@ def _codes(raw: str) -> set[str]:
             continue
         if code not in METRICS:
             raise FhirError(
-                400, f"unknown code {token!r}; known: {', '.join(METRICS)}", param="code"
+                400, f"unknown code {_shown(token)}; known: {', '.join(METRICS)}", param="code"
             )
         codes.add(code)
     return codes
@@ -561,7 +585,7 @@ def _date_criterion(value: str) -> DateCriterion:
     """One date value (without a time zone the day, or the time, is UTC's)."""
 
     def bad(why: str) -> FhirError:
-        return FhirError(400, f"date: {why}, got {value!r}", param="date")
+        return FhirError(400, f"date: {why}, got {_shown(value)}", param="date")
 
     m = _DATE.fullmatch(value)
     if m is None:
@@ -572,11 +596,11 @@ def _date_criterion(value: str) -> DateCriterion:
     prefix = m["prefix"] or "eq"
     if prefix == "ap":
         raise FhirError(
-            400, f"date: the prefix 'ap' is not supported, got {value!r}", param="date",
+            400, f"date: the prefix 'ap' is not supported, got {_shown(value)}", param="date",
             issue_code="not-supported",
         )  # fmt: skip
     if prefix not in DATE_PREFIXES:
-        raise bad(f"unknown prefix {prefix!r} (one of {', '.join(DATE_PREFIXES)})")
+        raise bad(f"unknown prefix {_shown(prefix)} (one of {', '.join(DATE_PREFIXES)})")
     tz = UTC
     if m["tz"] and m["tz"] != "Z":
         sign = 1 if m["tz"][0] == "+" else -1
@@ -665,7 +689,7 @@ def _integer(raw: str | None, name: str, *, low: int, high: int | None = None) -
         return None
     if not re.fullmatch(r"[0-9]+", raw, re.ASCII) or (len(raw) <= 18 and int(raw) < low):
         kind = {0: "a non-negative integer", 1: "a positive integer"}[low]
-        raise FhirError(400, f"{name} must be {kind}, got {raw!r}", param=name)
+        raise FhirError(400, f"{name} must be {kind}, got {_shown(raw)}", param=name)
     value = int(raw) if len(raw) <= 18 else _HUGE
     return min(value, high) if high is not None else value
 
@@ -686,7 +710,7 @@ def check_format(request: Request) -> str | None:
         if _media_type(raw) not in JSON_FORMATS:
             raise FhirError(
                 406,
-                f"_format {raw!r} is not supported; this server answers JSON only "
+                f"_format {_shown(raw)} is not supported; this server answers JSON only "
                 "(json, application/json, application/fhir+json)",
                 param="_format",
                 issue_code="not-supported",
@@ -703,7 +727,7 @@ def check_format(request: Request) -> str | None:
         if ranges and not any(r in _JSON_RANGES for r in ranges):
             raise FhirError(
                 406,
-                f"Accept {accept!r} is not supported; this server answers "
+                f"Accept {_shown(accept)} is not supported; this server answers "
                 "application/fhir+json only",
                 param="Accept",
                 issue_code="not-supported",
@@ -730,7 +754,7 @@ def _summary_mode(raw: str | None) -> str | None:
         )  # fmt: skip
     raise FhirError(
         400, f"_summary must be one of count, false (true, text, data: not supported), got "
-        f"{raw!r}", param="_summary",
+        f"{_shown(raw)}", param="_summary",
     )  # fmt: skip
 
 
@@ -744,26 +768,27 @@ def _strict(request: Request) -> bool:
     return handling == "strict"
 
 
-def _unknown_parameters(request: Request) -> None:
+def _unknown_parameters(request: Request, known: frozenset[str] = SEARCH_PARAMETERS) -> None:
     """Modifiers are not supported (400: ignoring ``code:not`` would answer the opposite);
-    unknown parameters are ignored unless the client asked for strict handling."""
+    unknown parameters (not in ``known``, the search's own) are ignored unless the client
+    asked for strict handling."""
     unknown = []
     for name in dict.fromkeys(request.query_params.keys()):
         base, colon, modifier = name.partition(":")
-        if colon and base in SEARCH_PARAMETERS:
+        if colon and base in known:
             raise FhirError(
                 400,
-                f"the modifier {modifier!r} of {base!r} is not supported ({name})",
+                f"the modifier {_shown(modifier)} of {_shown(base)} is not supported ({name})",
                 param=name,
                 issue_code="not-supported",
             )
-        if name not in SEARCH_PARAMETERS:
+        if name not in known:
             unknown.append(name)
     if unknown and _strict(request):
         raise FhirError(
             400,
-            f"unknown search parameter {unknown[0]!r} (Prefer: handling=strict); supported: "
-            + ", ".join(sorted(SEARCH_PARAMETERS - {"_offset"})),
+            f"unknown search parameter {_shown(unknown[0])} (Prefer: handling=strict); supported: "
+            + ", ".join(sorted(known - {"_offset"})),
             param=unknown[0],
             issue_code="not-supported",
         )
@@ -775,6 +800,78 @@ def capability_statement(request: Request) -> JSONResponse:
     without a token, as FHIR clients fetch it before they authenticate."""
     check_format(request)
     return fhir_response(capability_resource(str(request.base_url).rstrip("/") + "/fhir/r4"))
+
+
+PATIENT_SEARCH_PARAMETERS = frozenset({"identifier", "_format"})
+"""The Patient search's parameters (by MRN only: an EHR finds afogait's id for its patient)."""
+
+
+def mrn_system(organisation_id: uuid.UUID | str) -> str:
+    """The identifier system of an organisation's MRNs (:func:`patient_resource`)."""
+    return f"urn:afogait:organisation:{organisation_id}:mrn"
+
+
+def _identifier_values(raw: str, system: str) -> list[str]:
+    """The MRNs one ``identifier`` value (comma-separated tokens, any of which may match)
+    asks for: ``value`` (any system), ``system|value`` (the caller's MRN system, else
+    nothing of ours), ``|value`` (no system: ours all have one, so nothing)."""
+    values = []
+    for token in _split_unescaped(raw, ","):
+        pieces = _split_unescaped(token, "|")
+        if len(pieces) > 2 or not pieces[-1].strip():
+            raise FhirError(
+                400, f"identifier: malformed token {_shown(token)}; expected [system|]value, "
+                "comma-separated", param="identifier",
+            )  # fmt: skip
+        value = _unescape(pieces[-1].strip(), "identifier")
+        if len(pieces) == 2 and _unescape(pieces[0].strip(), "identifier") != system:
+            continue  # another system (or none): nothing of ours matches
+        values.append(value)
+    return values
+
+
+@router.get("/Patient", response_class=JSONResponse)
+def search_patients(
+    request: Request,
+    ctx: FhirRead,
+    identifier: Annotated[
+        str, Query(description="[system|]MRN (comma-separated: any); the MRN ignoring case")
+    ],
+    format_: Annotated[
+        str | None,
+        Query(alias="_format", description="json, application/json or application/fhir+json"),
+    ] = None,
+) -> JSONResponse:
+    """A ``searchset`` Bundle of the caller's patients with the MRN (at most one per MRN: an
+    organisation's MRNs are unique ignoring case), so an EHR finds afogait's id for its own
+    patient. ``identifier`` is required: the server lists no patients without one."""
+    applied_format = check_format(request)
+    _unknown_parameters(request, PATIENT_SEARCH_PARAMETERS)
+    raw = _single(request, "identifier") or identifier
+    found: dict[uuid.UUID, Patient] = {}
+    for mrn in _identifier_values(raw, mrn_system(ctx.principal.organisation_id)):
+        patient = repo.patient_with_mrn(
+            db=ctx.db, organisation_id=ctx.principal.organisation_id, mrn=mrn
+        )
+        if patient is not None:
+            found.setdefault(patient.id, patient)
+    for patient in found.values():
+        ctx.audit("fhir:Patient", resource_id=patient.id, patient_id=patient.id)
+    base = str(request.base_url).rstrip("/") + "/fhir/r4"
+    applied = [("identifier", raw)] + ([("_format", applied_format)] if applied_format else [])
+    bundle = {
+        "resourceType": "Bundle",
+        "type": "searchset",
+        "total": len(found),
+        "link": [{"relation": "self",
+                  "url": f"{base}/Patient?{urlencode(applied, quote_via=quote)}"}],
+        "entry": [
+            {"fullUrl": f"{base}/Patient/{p.id}", "resource": patient_resource(p),
+             "search": {"mode": "match"}}
+            for p in found.values()
+        ],
+    }  # fmt: skip
+    return fhir_response(bundle)
 
 
 @router.get("/Patient/{patient_id}", response_class=JSONResponse)

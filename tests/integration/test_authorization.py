@@ -174,6 +174,11 @@ ROUTES: dict[tuple[str, str], tuple[str, Build]] = {
         lambda i: (f"/fhir/r4/Provenance/{i.summary}-provenance", {}),
     ),
     ("GET", "/fhir/r4/metadata"): (PUBLIC, lambda i: ("/fhir/r4/metadata", {})),
+    ("GET", "/fhir/r4/Patient"): (
+        FHIR,
+        # the MRN in the URL: the Bundle's self link repeats the search the caller sent
+        lambda i: (f"/fhir/r4/Patient?identifier={PATIENT['mrn']}", {}),
+    ),
     ("GET", "/fhir/r4/Observation"): (
         FHIR,
         # the patient id in the URL: the Bundle's self link repeats the search the caller sent
@@ -190,6 +195,7 @@ UNSCOPED = {
     ("POST", "/api/v1/device/sessions"),
     ("POST", "/api/v1/simulate"),
     ("GET", "/fhir/r4/Observation"),
+    ("GET", "/fhir/r4/Patient"),  # another organisation: an empty Bundle
 }
 
 CALLERS = (

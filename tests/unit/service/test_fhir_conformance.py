@@ -606,7 +606,7 @@ def test_the_capability_statement_is_public_valid_and_lists_what_is_served(
     assert body["implementation"]["url"] == "http://testserver/fhir/r4"
     (rest,) = body["rest"]
     served = {res["type"]: {i["code"] for i in res["interaction"]} for res in rest["resource"]}
-    assert served == {"Patient": {"read"}, "Device": {"read"},
+    assert served == {"Patient": {"read", "search-type"}, "Device": {"read"},
                       "Observation": {"read", "search-type"}, "Provenance": {"read"}}
     (observation,) = [res for res in rest["resource"] if res["type"] == "Observation"]
     from app.fhir import SEARCH_PARAMETERS
@@ -620,3 +620,67 @@ def test_the_capability_statement_is_public_valid_and_lists_what_is_served(
         assert e["resource"]["resourceType"] in served
     assert_outcome(client.get("/fhir/r4/metadata", params={"_format": "xml"}), 406,
                    "not-supported", expression="_format")
+
+
+@pytest.mark.parametrize("param", ["code", "date", "_count", "_summary", "_format"])
+def test_a_long_value_is_cut_in_the_diagnostics(
+    client: TestClient, clinic: Clinic, param: str
+) -> None:
+    r = search(client, clinic, **{param: "x" * 20_000})
+    assert r.status_code in (400, 406), r.text
+    diagnostics = r.json()["issue"][0]["diagnostics"]
+    assert "(20000 characters)" in diagnostics and len(diagnostics) < 400, diagnostics
+
+
+# ------------------------------------------------------------------------ Patient by identifier
+def test_an_ehr_finds_its_patient_by_mrn(client: TestClient, db: Session, clinic: Clinic) -> None:
+    """``Patient?identifier=[system|]MRN``: the caller's patient with that MRN (ignoring case,
+    as MRNs are unique), the same resource the read gives; another organisation's patient
+    with the same MRN is not found; the search of a found patient is audited."""
+    from tests.service_helpers import PATIENT
+
+    other = make_clinic(client, db, "Clinic G")  # the same MRN in another organisation
+    patient = client.get(f"/fhir/r4/Patient/{clinic.patient_id}", headers=clinic.ehr).json()
+    system = patient["identifier"][0]["system"]
+    mrn = PATIENT["mrn"]
+
+    def found(value: str, headers: dict[str, str] = clinic.ehr) -> list[dict[str, Any]]:
+        r = client.get("/fhir/r4/Patient", params={"identifier": value}, headers=headers)
+        assert r.status_code == 200, r.text
+        assert r.headers["content-type"] == "application/fhir+json"
+        Bundle.model_validate(r.json())
+        assert r.json()["total"] == len(r.json()["entry"])
+        return [e["resource"] for e in r.json()["entry"]]
+
+    assert found(mrn) == [patient]
+    assert found(mrn.lower()) == found(mrn.upper()) == [patient]
+    assert found(f"{system}|{mrn}") == [patient]
+    assert found(f"nope,{mrn}") == [patient]
+    assert found(f"http://hospital.example/mrn|{mrn}") == []  # another system
+    assert found(f"|{mrn}") == []  # no system: ours all have one
+    assert found("NOPE-404") == []
+    mine, theirs = found(mrn)[0]["id"], found(mrn, other.ehr)[0]["id"]
+    assert mine == clinic.patient_id and theirs == other.patient_id
+    r = client.get("/fhir/r4/Patient", params={"identifier": mrn}, headers=clinic.ehr)
+    entry = r.json()["entry"][0]
+    assert client.get(entry["fullUrl"], headers=clinic.ehr).json() == entry["resource"]
+    assert link(r, "self").endswith(f"/fhir/r4/Patient?identifier={mrn}")
+    db.expire_all()
+    audited = db.scalars(sa.select(AuditEvent).where(
+        AuditEvent.route == "GET /fhir/r4/Patient")).all()
+    assert audited and {str(e.patient_id) for e in audited} == {clinic.patient_id,
+                                                                 other.patient_id}
+
+
+def test_a_patient_search_needs_an_identifier_and_refuses_a_malformed_one(
+    client: TestClient, clinic: Clinic
+) -> None:
+    assert_outcome(client.get("/fhir/r4/Patient", headers=clinic.ehr), 422, "invalid",
+                   expression="identifier")
+    for bad in ("a|b|c", "", ",", "x|"):
+        assert_outcome(client.get("/fhir/r4/Patient", params={"identifier": bad},
+                                  headers=clinic.ehr), 400, "invalid", expression="identifier")
+    assert_outcome(client.get("/fhir/r4/Patient", params={"identifier": "x", "name": "y"},
+                              headers={**clinic.ehr, "Prefer": "handling=strict"}),
+                   400, "not-supported", expression="name")
+    assert_outcome(client.get("/fhir/r4/Patient", params={"identifier": "x"}), 401, "login")

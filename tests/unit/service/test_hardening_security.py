@@ -27,7 +27,7 @@ from app.db.models import (
 )
 from app.main import create_app
 from app.settings import Settings
-from tests.service_helpers import PASSWORD, Clinic, imu_csv, make_clinic
+from tests.service_helpers import PASSWORD, PATIENT, Clinic, imu_csv, make_clinic
 
 
 def make_settings(tmp_path: Path, **overrides: Any) -> Settings:
@@ -340,6 +340,13 @@ def test_every_read_and_write_of_patient_data_is_audited(client: TestClient, db:
             ("client", "read", "fhir:Patient"),
         ),
         ("GET", "/fhir/r4/Device/{device_id}", {}, clinic.ehr, ("client", "read", "fhir:Device")),
+        (
+            "GET",
+            "/fhir/r4/Patient",
+            {"params": {"identifier": PATIENT["mrn"]}},
+            clinic.ehr,
+            ("client", "read", "fhir:Patient"),
+        ),
         ("GET", "/fhir/r4/Observation", {}, clinic.ehr, ("client", "read", "fhir:Observation")),
         (
             "GET",
