@@ -183,6 +183,16 @@ _ERRORS: dict[int | str, dict[str, Any]] = {
 router = APIRouter(prefix="/fhir/r4", tags=["fhir"], responses=_ERRORS)
 
 
+DECIMALS = {"m": 3, "s": 3, "m/s": 3, "%": 1}
+"""Decimal places of a value by unit (mm, ms, mm/s, 0.1 percentage points): a FHIR decimal's
+precision is significant (datatypes.html#decimal), so a session mean of 0.45999999999999996 m
+would claim 17 digits; the REST API keeps the stored value unrounded."""
+
+
+def _decimal(value: Any, unit: str) -> float:
+    return round(float(value), DECIMALS[unit])
+
+
 def metric_coding(code: str) -> list[dict[str, str]]:
     """The Observation.code codings of one metric: LOINC (when mapped), then the local code."""
     display = METRICS[code][1]
@@ -257,7 +267,7 @@ def observation_resources(
             "effectiveDateTime": effective,
             "issued": summary.created_at.isoformat(),
             "valueQuantity": {
-                "value": float(stats["mean"]),
+                "value": _decimal(stats["mean"], unit),
                 "unit": unit,
                 "system": UCUM,
                 "code": unit,
@@ -277,7 +287,7 @@ def observation_resources(
                 {
                     "code": {"text": "standard deviation over cycles"},
                     "valueQuantity": {
-                        "value": float(stats["sd"]),
+                        "value": _decimal(stats["sd"], unit),
                         "unit": unit,
                         "system": UCUM,
                         "code": unit,

@@ -210,3 +210,21 @@ def test_a_loinc_mapped_metric_carries_both_codings_and_is_searchable(monkeypatc
     }
     assert _codes("00000-0") == {"walking-speed"}  # a code without its system: any system
     assert _codes(f"{LOINC}|") == {"walking-speed"}  # every code of the system we use
+
+
+def test_values_carry_the_measurement_s_resolution_not_binary_noise() -> None:
+    """A FHIR decimal's precision is significant: a mean of 0.45999999999999996 m is 0.46 (mm
+    resolution), times to the ms, speed to the mm/s, SIs to 0.1 percentage points."""
+    session, summary = _rows()
+    summary.summary = {"gait": {
+        "step_length_left_m": {"mean": 0.45999999999999996, "sd": 0.012345678, "n": 4},
+        "swing_time_left_s": {"mean": 0.41234567, "sd": None, "n": 4},
+        "walking_speed_m_s": {"mean": 0.9104999, "sd": 0.05, "n": 4},
+        "si_step_length_pct": {"mean": 12.3456, "sd": 2.04, "n": 4},
+    }}
+    got = {o["code"]["coding"][0]["code"]:
+           (o["valueQuantity"]["value"],
+            o.get("component", [{}])[0].get("valueQuantity", {}).get("value"))
+           for o in observation_resources(session=session, summary=summary, codes=None)}
+    assert got == {"step-length-left": (0.46, 0.012), "swing-time-left": (0.412, None),
+                   "walking-speed": (0.91, 0.05), "si-step-length": (12.3, 2.0)}
