@@ -228,8 +228,14 @@ def load_session(
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
+        before = raw[: exc.start]
+        row = before.count(b"\n") + 1
+        column = exc.start - (before.rfind(b"\n") + 1) + 1
         raise InputError(
-            f"not UTF-8 text (byte {exc.start}); expected a CSV or JSON session", source=source_name
+            f"not UTF-8 text: byte 0x{raw[exc.start]:02x} at byte {column} of the line (byte "
+            f"{exc.start} of the file); expected a CSV or JSON session in UTF-8 (a "
+            "spreadsheet's 'CSV UTF-8' export)",
+            source=source_name, row=row,
         ) from None
     kind = _detect_kind(text, source_name, content_type)
     if kind == "json":
@@ -709,8 +715,12 @@ def _locate_csv_problem(
         row = first_row + j
         cells = line.split(delimiter)
         if len(cells) != len(header):
+            comment = line.lstrip(_BLANKS).startswith("#")
             raise InputError(
-                f"expected {len(header)} values, found {len(cells)}", source=source_name, row=row
+                f"expected {len(header)} values, found {len(cells)}"
+                + ("; a '#' line among the data rows (comments and metadata go before the "
+                   "header row)" if comment else ""),
+                source=source_name, row=row,
             )
         for name, cell in zip(header, cells, strict=True):
             shown = _shown(cell.strip())
@@ -730,8 +740,11 @@ def _locate_csv_problem(
             try:
                 float(text)
             except ValueError:
+                comma = re.fullmatch(r"[+-]?[0-9]+,[0-9]+", text) is not None
                 raise InputError(
-                    f"not a number: {shown}", source=source_name, row=row, column=name
+                    f"not a number: {shown}"
+                    + ("; a decimal comma? numbers take a point (0.5, not 0,5)" if comma else ""),
+                    source=source_name, row=row, column=name,
                 ) from None
             raise InputError(  # a number to Python only: 1_00
                 f"not a plain number: {shown}", source=source_name, row=row, column=name

@@ -1236,3 +1236,29 @@ def test_a_plausible_rate_without_a_declaration_is_accepted_at_both_ends():
     p = rejection(_csv_with_times([k / 9.5 for k in range(600)])).problems[0]
     assert p.message.startswith("measured sampling rate 9.497 Hz") and p.column == "t_s"
     assert p.message.endswith("is outside [10, 10000] Hz")  # slow, not in another unit
+
+
+def test_a_file_that_is_not_utf8_names_the_line_and_the_byte():
+    text = simple_csv().encode()
+    at = text.index(b"\n0.1000,") + 1  # the start of the line of t = 0.1 s
+    bad = text[:at + 3] + b"\xe9" + text[at + 4:]
+    e = rejection(bad)
+    p = e.problems[0]
+    line = text[:at].count(b"\n") + 1
+    assert p.row == line
+    assert p.message.startswith(f"not UTF-8 text: byte 0xe9 at byte 4 of the line (byte {at + 3}")
+
+
+def test_a_comment_line_among_the_data_rows_says_where_comments_go():
+    text = replace_line(simple_csv(), 20, "# operator: J. Doe")
+    p = rejection(text).problems[0]
+    assert p.row == 20 and p.message == (
+        "expected 7 values, found 1; a '#' line among the data rows (comments and metadata go "
+        "before the header row)")
+
+
+def test_a_decimal_comma_is_named_as_such():
+    text = simple_csv().replace(",", ";").replace("\n0.1000;0.10;", "\n0,1000;0.10;", 1)
+    p = rejection(text).problems[0]
+    assert p.column == "t_s" and p.message == (
+        "not a number: '0,1000'; a decimal comma? numbers take a point (0.5, not 0,5)")

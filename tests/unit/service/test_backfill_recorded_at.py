@@ -94,8 +94,9 @@ def run_scenario(settings: Settings) -> None:
         {"session_id": ids["missing"], "source_name": "missing.csv",
          "reason": "the stored file is missing"},
         {"session_id": ids["broken"], "source_name": "broken.csv",
-         "reason": "the stored file does not parse as a session: broken.csv: not UTF-8 text "
-                   "(byte 0); expected a CSV or JSON session"},
+         "reason": "the stored file does not parse as a session: broken.csv, row 1: not "
+                   "UTF-8 text: byte 0xff at byte 1 of the line (byte 0 of the file); expected "
+                   "a CSV or JSON session in UTF-8 (a spreadsheet's 'CSV UTF-8' export)"},
     ]  # fmt: skip
     unfilled.sort(key=lambda u: u["session_id"])  # in the order of the ids
     filled = sorted(
