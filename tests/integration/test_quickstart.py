@@ -64,6 +64,7 @@ def test_readme_quickstart_runs_verbatim(tmp_path: Path) -> None:
     assert any(line.startswith('{"n_cycles":') for line in lines), out
     assert any(line.startswith('{"date":') for line in lines), out
     assert '{"resourceType":"Bundle","type":"searchset"' in out, out
+    assert any(line.startswith('{"total":1,"patient":"') for line in lines), out
     assert (tmp_path / "var" / "afogait.sqlite3").is_file()
     stored = [p for p in (tmp_path / "var" / "sessions").rglob("*") if p.is_file()]
     assert len(stored) == 1
