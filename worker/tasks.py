@@ -13,16 +13,19 @@ process re-queues analyses whose lease expired.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import threading
 import time
 import uuid
+from collections.abc import Iterator
 from datetime import timedelta
 from typing import Any, TypedDict
 
 import sqlalchemy as sa
 import sqlalchemy.exc
-from celery import chord, group
+from celery import Task, chord, group
 from celery.exceptions import SoftTimeLimitExceeded
 from celery.signals import worker_process_init
 from sqlalchemy.orm import Session
@@ -63,6 +66,84 @@ RETRY: _RetryOptions = {
     "retry_jitter": True,
     "max_retries": 5,
 }
+
+
+PART_OF = {
+    "afogait.analyze_session": "while preparing the session",
+    "afogait.analyze_cycle": "while analysing cycle {index}",
+    "afogait.aggregate_session": "while summarising the cycles",
+    "afogait.run_whatif": "while calibrating the what-if",
+    "afogait.whatif_point": "while predicting stiffness {k_afo}",
+    "afogait.aggregate_whatif": "while recommending a stiffness",
+    "afogait.simulate": "while simulating",
+}
+"""Where in an analysis each task works (the message of a failure names it)."""
+
+
+class AnalysisTask(Task):
+    """The tasks' base: a task that fails for good (an error that is not an ``InputError``,
+    which the tasks turn into a reason themselves, or a transient one past its retries, or the
+    soft time limit where a task does not catch it) fails its analysis at once, with a reason
+    a clinician can read and a reference into the worker's log, which has the traceback.
+    Before, such an analysis stayed 'running' without a reason until the reaper gave up on it
+    as 'worker lost' after three leases."""
+
+    def on_failure(self, exc: BaseException, task_id: str, args: Any, kwargs: Any,
+                   einfo: Any) -> None:
+        if not args:
+            return
+        where = PART_OF.get(self.name, "while analysing")
+        if self.name == "afogait.analyze_cycle" and len(args) > 1:
+            where = where.format(index=args[1].get("index", "?"))
+        elif self.name == "afogait.whatif_point" and len(args) > 2:
+            where = where.format(k_afo=f"{float(args[2]):g} Nm/deg")
+        if isinstance(exc, SoftTimeLimitExceeded):
+            reason = f"the analysis exceeded the time limit {where}"
+        else:
+            reason = (f"an internal error stopped the analysis {where} (reference {task_id}; "
+                      "the worker's log has the details)")
+        log.error("analysis %s: task %s (%s) failed: %r", args[0], self.name, task_id, exc,
+                  exc_info=einfo.exc_info if einfo is not None else None)
+        try:
+            _fail(uuid.UUID(str(args[0])), reason)
+        except Exception as db_exc:  # the database is down too: the reaper's lease runs out
+            log.warning("analysis %s: could not record the failure: %s", args[0], db_exc)
+
+
+@contextlib.contextmanager
+def _heartbeat(analysis_id: uuid.UUID) -> Iterator[None]:
+    """Renew the analysis's lease every third of it while a long call runs (a periodic
+    search, the anchor's solve, a calibration): the lease says the work is alive, and the
+    reaper re-queues an analysis whose lease ran out. A worker that dies takes the thread with
+    it, and the task time limit ends a call that hangs."""
+    period = get_settings().analysis_lease_s / 3
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(period):
+            try:
+                _renew_running(analysis_id)
+            except Exception as exc:  # a database hiccup: the next beat tries again
+                log.warning("analysis %s: lease not renewed: %s", analysis_id, exc)
+
+    thread = threading.Thread(target=beat, name=f"lease-{analysis_id}", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
+def _renew_running(analysis_id: uuid.UUID) -> None:
+    """Extend the lease of a running analysis (of none once it finished or was re-queued)."""
+    with _db() as db:
+        db.execute(
+            sa.update(Analysis)
+            .where(Analysis.id == analysis_id, Analysis.status == "running")
+            .values(lease_expires_at=utcnow() + timedelta(seconds=get_settings().analysis_lease_s))
+        )
+        db.commit()
 
 
 @worker_process_init.connect
@@ -139,11 +220,12 @@ def _claim(analysis_id: uuid.UUID, kind: str) -> dict[str, Any] | None:
 
 
 def _set_progress(db: Session, analysis: Analysis, progress: float, stage: str) -> None:
-    """Raise progress monotonically (concurrent tasks may finish in any order)."""
+    """Raise progress monotonically (concurrent tasks may finish in any order), of a running
+    analysis only: a part that finishes after another failed the analysis moves nothing."""
     greatest = sa.func.greatest if db.get_bind().dialect.name == "postgresql" else sa.func.max
     db.execute(
         sa.update(Analysis)
-        .where(Analysis.id == analysis.id)
+        .where(Analysis.id == analysis.id, Analysis.status == "running")
         .values(
             progress=greatest(Analysis.progress, min(max(progress, 0.0), 100.0)),
             stage=stage,
@@ -190,6 +272,14 @@ def finite(value: Any) -> Any:
     return value
 
 
+def _still_running(db: Session, aid: uuid.UUID) -> bool:
+    """Whether the analysis is still running, read under a row lock (PostgreSQL) in the
+    transaction that stores a part: a part that finishes after another one failed the
+    analysis (or after the reaper re-queued it) is not stored into it."""
+    analysis = db.get(Analysis, aid, with_for_update=True)
+    return analysis is not None and analysis.status == "running"
+
+
 def _insert_once(db: Session, row: Any) -> bool:
     """Insert ``row`` unless its unique key exists (a redelivered task); True if inserted."""
     try:
@@ -201,7 +291,7 @@ def _insert_once(db: Session, row: Any) -> bool:
 
 
 # ------------------------------------------------------------------------ session analysis
-@celery_app.task(name="afogait.analyze_session", bind=True, **RETRY)
+@celery_app.task(name="afogait.analyze_session", bind=True, base=AnalysisTask, **RETRY)
 def analyze_session(self: Any, analysis_id: str) -> None:
     from app.analysis.session import prepare_session, solve_anchor
 
@@ -213,12 +303,13 @@ def analyze_session(self: Any, analysis_id: str) -> None:
     t0 = time.perf_counter()
     try:
         raw = storage_from_settings(get_settings()).get(key=info["storage_key"])
-        prepared = prepare_session(
-            raw,
-            source_name=info["source_name"],
-            content_type=info["content_type"],
-            afo_side=params["afo_side"],
-        )
+        with _heartbeat(aid):
+            prepared = prepare_session(
+                raw,
+                source_name=info["source_name"],
+                content_type=info["content_type"],
+                afo_side=params["afo_side"],
+            )
     except InputError as exc:
         _fail(aid, f"the session cannot be analysed: {exc}")
         return
@@ -243,7 +334,8 @@ def analyze_session(self: Any, analysis_id: str) -> None:
             _set_progress(db, analysis, 5.0, f"{len(cycles)} cycles: solving the anchor")
             db.commit()
         try:
-            anchor = solve_anchor(cycles, **job)
+            with _heartbeat(aid):
+                anchor = solve_anchor(cycles, **job)
         except InputError as exc:
             _fail(aid, f"the session cannot be analysed: {exc}")
             return
@@ -269,7 +361,7 @@ def analyze_session(self: Any, analysis_id: str) -> None:
         callback.delay()
 
 
-@celery_app.task(name="afogait.analyze_cycle", bind=True, **RETRY)
+@celery_app.task(name="afogait.analyze_cycle", bind=True, base=AnalysisTask, **RETRY)
 def analyze_cycle(self: Any, analysis_id: str, cycle: dict[str, Any], job: dict[str, Any]) -> None:
     from app.analysis.session import analyze_cycle as run_cycle
 
@@ -289,7 +381,8 @@ def analyze_cycle(self: Any, analysis_id: str, cycle: dict[str, Any], job: dict[
         return
     t0 = time.perf_counter()
     try:
-        entry = run_cycle(cycle, include_trajectory=True, **job)
+        with _heartbeat(aid):
+            entry = run_cycle(cycle, include_trajectory=True, **job)
     except SoftTimeLimitExceeded:
         _fail(aid, f"cycle {index} exceeded the time limit")
         return
@@ -301,6 +394,8 @@ def analyze_cycle(self: Any, analysis_id: str, cycle: dict[str, Any], job: dict[
         "anthropometry": entry.pop("anthropometry", None),
     }
     with _db() as db:
+        if not _still_running(db, aid):  # another part failed it meanwhile: store nothing
+            return
         _insert_once(
             db,
             CycleResult(
@@ -327,7 +422,7 @@ def _computed_by(summary: dict[str, Any], aid: uuid.UUID) -> str:
     return str(versions[0])
 
 
-@celery_app.task(name="afogait.aggregate_session", bind=True, **RETRY)
+@celery_app.task(name="afogait.aggregate_session", bind=True, base=AnalysisTask, **RETRY)
 def aggregate_session(self: Any, analysis_id: str) -> None:
     from app.analysis.session import summarize_cycles
 
@@ -373,7 +468,7 @@ def aggregate_session(self: Any, analysis_id: str) -> None:
 
 
 # ------------------------------------------------------------------------ what-if sweeps
-@celery_app.task(name="afogait.run_whatif", bind=True, **RETRY)
+@celery_app.task(name="afogait.run_whatif", bind=True, base=AnalysisTask, **RETRY)
 def run_whatif(self: Any, analysis_id: str) -> None:
     """Fan a stiffness sweep out: one ``afogait.whatif_point`` per stiffness (each its own
     periodic search, no continuation between neighbours, so the points are independent), then
@@ -386,13 +481,16 @@ def run_whatif(self: Any, analysis_id: str) -> None:
     calibration = None
     if info["parameters"].get("session_baseline") and not info["parameters"].get("calibration"):
         try:
-            calibration = _calibrate(info["parameters"])
+            with _heartbeat(aid):
+                calibration = _calibrate(info["parameters"])
         except InputError as exc:
             _fail(aid, f"the patient's gait could not be calibrated to the session: {exc}")
             return
     with _db() as db:
         analysis = db.get(Analysis, aid, with_for_update=True)
         assert analysis is not None
+        if analysis.status != "running":  # failed or re-queued during the calibration
+            return
         if calibration is not None:
             analysis.parameters = {**analysis.parameters, "calibration": calibration}
         analysis.n_tasks = len(values)
@@ -439,7 +537,7 @@ def _calibrate(params: dict[str, Any]) -> dict[str, Any]:
     )
 
 
-@celery_app.task(name="afogait.whatif_point", bind=True, **RETRY)
+@celery_app.task(name="afogait.whatif_point", bind=True, base=AnalysisTask, **RETRY)
 def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
     from app.analysis.session import subject_anthropometry
     from app.analysis.whatif import calibrated_start
@@ -466,8 +564,9 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
             lumped, seed = calibrated_start(calibration)
         else:
             lumped = _whatif_lumped_parameters(params, anthropometry)
-        doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"],
-                      adaptation=params.get("adaptation", "none"), seed_state=seed)
+        with _heartbeat(aid):
+            doc = predict(anthropometry, lumped, float(k_afo), afo_side=params["afo_side"],
+                          adaptation=params.get("adaptation", "none"), seed_state=seed)
     except SoftTimeLimitExceeded:
         _fail(aid, f"stiffness {k_afo:g} Nm/deg exceeded the time limit")
         return
@@ -475,6 +574,8 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
         _fail(aid, f"stiffness {k_afo:g} Nm/deg cannot be predicted: {exc}")
         return
     with _db() as db:
+        if not _still_running(db, aid):
+            return
         _insert_once(
             db,
             WhatifPrediction(
@@ -488,7 +589,7 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
         _report_part_done(db, aid, WhatifPrediction, start=5.0, span=90.0, unit="stiffnesses")
 
 
-@celery_app.task(name="afogait.aggregate_whatif", bind=True, **RETRY)
+@celery_app.task(name="afogait.aggregate_whatif", bind=True, base=AnalysisTask, **RETRY)
 def aggregate_whatif(self: Any, analysis_id: str) -> None:
     from app.analysis.whatif import recommend, trade_off
 
@@ -534,7 +635,7 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
 
 
 # ------------------------------------------------------------------------ simulation jobs
-@celery_app.task(name="afogait.simulate", bind=True, **RETRY)
+@celery_app.task(name="afogait.simulate", bind=True, base=AnalysisTask, **RETRY)
 def simulate(self: Any, analysis_id: str) -> None:
     """One ``POST /api/v1/simulate`` without an initial state: the periodic-state search and
     the forward pass of its state (``app.model.cycle.simulate``); the simulate document is the
@@ -552,7 +653,8 @@ def simulate(self: Any, analysis_id: str) -> None:
         db.commit()
     t0 = time.perf_counter()
     try:
-        doc = run_simulation(info["parameters"])
+        with _heartbeat(aid):
+            doc = run_simulation(info["parameters"])
     except SoftTimeLimitExceeded:
         _fail(aid, "the simulation exceeded the time limit")
         return

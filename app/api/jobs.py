@@ -30,6 +30,11 @@ TASK_FOR_KIND = {
     "whatif": "afogait.run_whatif",
     "simulate": "afogait.simulate",
 }
+AGGREGATE_FOR_KIND = {
+    "session": "afogait.aggregate_session",
+    "whatif": "afogait.aggregate_whatif",
+}
+"""The task that finishes a fanned-out analysis once all its parts are stored."""
 
 
 class Dispatcher:
@@ -38,9 +43,10 @@ class Dispatcher:
         self.sessions = sessions
         self.settings = settings
 
-    def publish(self, *, analysis_id: uuid.UUID, kind: str) -> None:
-        """Publish the task message only (raises if the broker is down)."""
-        task = TASK_FOR_KIND[kind]
+    def publish(self, *, analysis_id: uuid.UUID, kind: str, task: str | None = None) -> None:
+        """Publish the task message only (raises if the broker is down): the kind's first
+        task, or ``task``."""
+        task = task or TASK_FOR_KIND[kind]
         self.celery.send_task(
             task,
             args=[str(analysis_id)],
@@ -104,13 +110,46 @@ class Dispatcher:
         on_commit(db, lambda: self.send(analysis_id=analysis_id, kind=kind))
 
 
+def _as_seen(analysis: Analysis) -> list[sa.ColumnElement[bool]]:
+    """The row as the reaper read it (id, status, lease): an update under these conditions
+    changes nothing if a worker moved the analysis on meanwhile (renewed its lease, finished
+    it). On PostgreSQL the reaper also holds the row lock; SQLite has none, and there a worker
+    could commit between the reaper's read and its write (a just-succeeded analysis was set
+    back to queued, or failed with its results stored)."""
+    lease = analysis.lease_expires_at
+    return [
+        Analysis.id == analysis.id,
+        Analysis.status == analysis.status,
+        Analysis.lease_expires_at.is_(None) if lease is None
+        else Analysis.lease_expires_at == lease,
+    ]
+
+
+def _parts_stored(db: Session, analysis: Analysis) -> bool:
+    """Whether every part of a fanned-out analysis is stored (only its aggregate is missing:
+    its message waited in a long queue, or was lost)."""
+    from app.db.models import CycleResult, WhatifPrediction
+
+    table = {"session": CycleResult, "whatif": WhatifPrediction}.get(analysis.kind)
+    if table is None or analysis.n_tasks is None:
+        return False
+    stored = db.scalar(
+        sa.select(sa.func.count()).select_from(table).where(table.analysis_id == analysis.id)
+    )
+    return (stored or 0) >= analysis.n_tasks
+
+
 def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
     """Re-send analyses whose message was never sent or was lost, and re-queue (or fail, after
-    ``analysis_max_attempts``) running analyses whose worker stopped renewing the lease."""
+    ``analysis_max_attempts``) running analyses whose worker stopped renewing the lease. A
+    running analysis whose parts are all stored gets its aggregate sent again instead (no
+    attempt is counted: no work was lost). Each change is made only if the row is still as
+    read (:func:`_as_seen`)."""
     settings = dispatcher.settings
     now = utcnow()
-    counts = {"redispatched": 0, "failed": 0}
+    counts = {"redispatched": 0, "failed": 0, "aggregated": 0}
     to_send: list[tuple[uuid.UUID, str]] = []
+    to_aggregate: list[tuple[uuid.UUID, str]] = []
     with dispatcher.sessions() as db:
         lock = db.get_bind().dialect.name == "postgresql"
         stale = repo.stale_analyses(
@@ -120,20 +159,42 @@ def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
             lock=lock,
         )
         for analysis in stale:
-            if analysis.status == "running" and analysis.attempts >= settings.analysis_max_attempts:
-                analysis.status = "failed"
-                analysis.error = (
-                    f"worker lost {analysis.attempts} times (lease of "
-                    f"{settings.analysis_lease_s} s expired); giving up"
-                )
-                analysis.finished_at = now
-                counts["failed"] += 1
+            seen = _as_seen(analysis)
+            if analysis.status == "running" and _parts_stored(db, analysis):
+                changed = db.execute(
+                    sa.update(Analysis).where(*seen)
+                    .values(lease_expires_at=dispatcher.lease(now)["lease_expires_at"])
+                    .execution_options(synchronize_session=False)
+                ).rowcount  # fmt: skip
+                if changed:
+                    to_aggregate.append((analysis.id, analysis.kind))
                 continue
-            analysis.status = "queued"
-            analysis.dispatched_at = None
-            analysis.lease_expires_at = None
-            to_send.append((analysis.id, analysis.kind))
+            if analysis.status == "running" and analysis.attempts >= settings.analysis_max_attempts:
+                changed = db.execute(
+                    sa.update(Analysis).where(*seen).values(
+                        status="failed",
+                        error=f"worker lost {analysis.attempts} times (lease of "
+                        f"{settings.analysis_lease_s} s expired); giving up",
+                        finished_at=now,
+                        lease_expires_at=None,
+                    ).execution_options(synchronize_session=False)
+                ).rowcount  # fmt: skip
+                counts["failed"] += changed
+                continue
+            changed = db.execute(
+                sa.update(Analysis).where(*seen)
+                .values(status="queued", dispatched_at=None, lease_expires_at=None)
+                .execution_options(synchronize_session=False)
+            ).rowcount  # fmt: skip
+            if changed:
+                to_send.append((analysis.id, analysis.kind))
         db.commit()
+    for analysis_id, kind in to_aggregate:
+        try:
+            dispatcher.publish(analysis_id=analysis_id, kind=kind, task=AGGREGATE_FOR_KIND[kind])
+            counts["aggregated"] += 1
+        except Exception as exc:  # broker still down: the lease runs out again, next round
+            log.warning("reaper could not send the aggregate of %s: %s", analysis_id, exc)
     for analysis_id, kind in to_send:
         try:
             dispatcher.send(analysis_id=analysis_id, kind=kind)

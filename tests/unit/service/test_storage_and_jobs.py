@@ -68,14 +68,14 @@ def test_reaper_resends_lost_and_requeues_stuck_analyses(
     )
     assert r.status_code == 202
     dispatcher = client.app.state.dispatcher  # type: ignore[attr-defined]
-    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 0, "failed": 0}
+    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 0, "failed": 0, "aggregated": 0}
     assert len(broker_messages(settings)) == 1
 
     # the message was lost (e.g. the broker restarted without persistence): past the lease
     analysis = _analysis(db)
     analysis.lease_expires_at = utcnow() - timedelta(seconds=1)
     db.commit()
-    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 1, "failed": 0}
+    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 1, "failed": 0, "aggregated": 0}
     assert len(broker_messages(settings)) == 2
 
     # a worker claimed it and died: its lease expires, the analysis is queued again
@@ -84,7 +84,7 @@ def test_reaper_resends_lost_and_requeues_stuck_analyses(
     analysis.status, analysis.attempts = "running", 1
     analysis.lease_expires_at = utcnow() - timedelta(seconds=1)
     db.commit()
-    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 1, "failed": 0}
+    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 1, "failed": 0, "aggregated": 0}
     db.expire_all()
     assert _analysis(db).status == "queued"
 
@@ -93,7 +93,7 @@ def test_reaper_resends_lost_and_requeues_stuck_analyses(
     analysis.status, analysis.attempts = "running", settings.analysis_max_attempts
     analysis.lease_expires_at = utcnow() - timedelta(seconds=1)
     db.commit()
-    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 0, "failed": 1}
+    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 0, "failed": 1, "aggregated": 0}
     db.expire_all()
     assert _analysis(db).status == "failed" and "worker lost" in (_analysis(db).error or "")
 
