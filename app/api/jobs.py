@@ -12,6 +12,7 @@ import logging
 import threading
 import uuid
 from datetime import datetime, timedelta
+from typing import Any, cast
 
 import sqlalchemy as sa
 from celery import Celery
@@ -130,13 +131,20 @@ def _parts_stored(db: Session, analysis: Analysis) -> bool:
     its message waited in a long queue, or was lost)."""
     from app.db.models import CycleResult, WhatifPrediction
 
-    table = {"session": CycleResult, "whatif": WhatifPrediction}.get(analysis.kind)
-    if table is None or analysis.n_tasks is None:
+    if analysis.n_tasks is None or analysis.kind not in ("session", "whatif"):
         return False
-    stored = db.scalar(
-        sa.select(sa.func.count()).select_from(table).where(table.analysis_id == analysis.id)
-    )
+    column = (CycleResult.analysis_id if analysis.kind == "session"
+              else WhatifPrediction.analysis_id)
+    stored = db.scalar(sa.select(sa.func.count()).where(column == analysis.id))
     return (stored or 0) >= analysis.n_tasks
+
+
+def _changed(db: Session, statement: sa.Update) -> int:
+    """How many rows ``statement`` changed (an UPDATE runs on a cursor; ``Session.execute``
+    declares a plain Result, without ``rowcount``)."""
+    result = cast(sa.CursorResult[Any],
+                  db.execute(statement.execution_options(synchronize_session=False)))
+    return int(result.rowcount or 0)
 
 
 def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
@@ -161,31 +169,23 @@ def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
         for analysis in stale:
             seen = _as_seen(analysis)
             if analysis.status == "running" and _parts_stored(db, analysis):
-                changed = db.execute(
-                    sa.update(Analysis).where(*seen)
-                    .values(lease_expires_at=dispatcher.lease(now)["lease_expires_at"])
-                    .execution_options(synchronize_session=False)
-                ).rowcount  # fmt: skip
+                changed = _changed(db, sa.update(Analysis).where(*seen).values(
+                    lease_expires_at=dispatcher.lease(now)["lease_expires_at"]))
                 if changed:
                     to_aggregate.append((analysis.id, analysis.kind))
                 continue
             if analysis.status == "running" and analysis.attempts >= settings.analysis_max_attempts:
-                changed = db.execute(
-                    sa.update(Analysis).where(*seen).values(
-                        status="failed",
-                        error=f"worker lost {analysis.attempts} times (lease of "
-                        f"{settings.analysis_lease_s} s expired); giving up",
-                        finished_at=now,
-                        lease_expires_at=None,
-                    ).execution_options(synchronize_session=False)
-                ).rowcount  # fmt: skip
+                changed = _changed(db, sa.update(Analysis).where(*seen).values(
+                    status="failed",
+                    error=f"worker lost {analysis.attempts} times (lease of "
+                    f"{settings.analysis_lease_s} s expired); giving up",
+                    finished_at=now,
+                    lease_expires_at=None,
+                ))
                 counts["failed"] += changed
                 continue
-            changed = db.execute(
-                sa.update(Analysis).where(*seen)
-                .values(status="queued", dispatched_at=None, lease_expires_at=None)
-                .execution_options(synchronize_session=False)
-            ).rowcount  # fmt: skip
+            changed = _changed(db, sa.update(Analysis).where(*seen).values(
+                status="queued", dispatched_at=None, lease_expires_at=None))
             if changed:
                 to_send.append((analysis.id, analysis.kind))
         db.commit()
