@@ -355,6 +355,7 @@ def test_a_chunked_multipart_body_over_the_limit_is_not_read_on() -> None:
     body before the part's size is checked: the body is cut where it passes the limit, and
     what follows is never received."""
     import asyncio
+    from concurrent.futures import ThreadPoolExecutor
 
     from starlette.requests import Request
 
@@ -373,8 +374,9 @@ def test_a_chunked_multipart_body_over_the_limit_is_not_read_on() -> None:
 
     scope = {"type": "http", "method": "POST", "path": "/", "query_string": b"",
              "headers": [(b"content-type", b"multipart/form-data; boundary=x")]}
-    with pytest.raises(ApiError) as err:
-        asyncio.run(_body_of(Request(scope, receive), LIMIT))
+    # in a thread of its own: the suite may leave an event loop running in this one
+    with ThreadPoolExecutor(1) as thread, pytest.raises(ApiError) as err:
+        thread.submit(asyncio.run, _body_of(Request(scope, receive), LIMIT)).result()
     assert err.value.status == 413 and f"limit of {LIMIT} bytes" in err.value.detail
     assert pulled <= (LIMIT + MULTIPART_SLACK) // chunk + 2  # not the 655 MB offered
 
