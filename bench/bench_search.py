@@ -204,11 +204,18 @@ def main() -> None:
                                               kernels[f"baseline {args.baseline}"]),
                       args.repeats, not args.no_whatif)
     if not args.no_whatif:
-        t = time.perf_counter()
-        doc = run_whatif(a, params, afo_side="left", k_afo_values=DEFAULT_K_AFO_VALUES,
-                         include_trajectory=False)
-        print(f"9-point what-if sweep: {time.perf_counter() - t:.1f} s; target <= 10 s; "
-              f"recommendation {doc['recommendation']['k_afo']} ({_load()})")
+        from app.analysis.session import default_workers
+
+        workers = default_workers()  # what `afogait whatif` uses
+        for n_proc in (workers, 1) if workers > 1 else (1,):
+            t = time.perf_counter()
+            doc = run_whatif(a, params, afo_side="left", k_afo_values=DEFAULT_K_AFO_VALUES,
+                             include_trajectory=False, workers=n_proc)
+            n = sum(r["periodic"] for r in doc["results"])
+            print(f"9-point what-if sweep ({n_proc} process{'es' if n_proc > 1 else ''}, each "
+                  f"stiffness searched on its own): {time.perf_counter() - t:.1f} s; target "
+                  f"<= 10 s; {n}/9 periodic, recommendation "
+                  f"{doc['recommendation']['k_afo']} ({_load()})")
         # a patient's what-if: parameters fitted by the inverse mode, adapted minimally at
         # each stiffness (the service runs the points in parallel on its workers)
         from app.model.anthropometry import anthropometry_from_stature
@@ -219,9 +226,10 @@ def main() -> None:
         male = anthropometry_from_stature(1.78, 68.4, "male")
         t = time.perf_counter()
         doc = run_whatif(male, fitted, afo_side="left", k_afo_values=DEFAULT_K_AFO_VALUES,
-                         include_trajectory=False, adaptation="minimal")
+                         include_trajectory=False, adaptation="minimal", workers=workers)
         n = sum(r["periodic"] for r in doc["results"])
-        print(f"9-point patient what-if, minimal adaptation (1.78 m, fitted parameters): "
+        print(f"9-point patient what-if, minimal adaptation (1.78 m, fitted parameters, "
+              f"{workers} processes): "
               f"{time.perf_counter() - t:.1f} s, {n}/9 periodic, recommendation "
               f"{doc['recommendation']['k_afo']} ({_load()})")
         # and calibrated to a session first (what the service runs for a session's what-if)
@@ -236,7 +244,7 @@ def main() -> None:
                                    targets=targets)
         t_cal = time.perf_counter() - t
         doc = run_whatif(male, fitted, afo_side="left", k_afo_values=DEFAULT_K_AFO_VALUES,
-                         include_trajectory=False, calibration=cal)
+                         include_trajectory=False, calibration=cal, workers=workers)
         n = sum(r["periodic"] for r in doc["results"])
         print(f"calibration to a session: {t_cal:.1f} s (E {cal['global_error']:.2f}, "
               f"parameters changed by up to {cal['max_abs_change_pct']:.0f} %); the 9-point "

@@ -42,13 +42,30 @@ def grid_summary(a, k_afo: float, side: str) -> dict:
     return {**sensitivity_table(run), "seconds": time.perf_counter() - t}
 
 
+def whatif_entry(pilot) -> dict:
+    """The pilot's default what-if (AFO left, 9 stiffnesses, each searched on its own, in one
+    process): its time, trade-off curves and recommendation."""
+    t = time.perf_counter()
+    w = run_whatif(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="left", include_trajectory=False)
+    return {"seconds": time.perf_counter() - t, "trade_off": w["trade_off"],
+            "recommendation": w["recommendation"],
+            "periodic": [r["periodic"] for r in w["results"]]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="docs/figures/model_report.json")
     ap.add_argument("--no-whatif", action="store_true")
+    ap.add_argument("--whatif-only", action="store_true",
+                    help="run only the what-if and replace its entry in the existing --out")
     args = ap.parse_args()
     out: dict = {}
     pilot = pilot_subject()
+    if args.whatif_only:
+        out = json.loads(Path(args.out).read_text())
+        out["whatif"] = whatif_entry(pilot)
+        Path(args.out).write_text(json.dumps(out, indent=1, default=float))
+        return
     out["pilot_sensitivity_grid"] = grid_summary(pilot, 0.0, "none")
     print("pilot grid", out["pilot_sensitivity_grid"]["complete"], flush=True)
     male50 = anthropometry_from_stature(1.763, 86.4, "male")
@@ -95,11 +112,7 @@ def main() -> None:
         out[f"table_2_7_{name}"] = entry
         print(name, found.global_error, flush=True)
     if not args.no_whatif:
-        t = time.perf_counter()
-        w = run_whatif(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="left",
-                       include_trajectory=False)
-        out["whatif"] = {"seconds": time.perf_counter() - t, "trade_off": w["trade_off"],
-                         "recommendation": w["recommendation"]}
+        out["whatif"] = whatif_entry(pilot)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1, default=float))
 

@@ -655,11 +655,21 @@ def _cycle_diagnostics(diagnostics: dict[str, Any] | None) -> dict[str, Any] | N
     return {key: diagnostics.get(key) for key in CYCLE_DIAGNOSTICS}
 
 
-def _pool_context() -> Any:
+def process_pool(workers: int) -> Any:
+    """The process pool of the cycles here and of the what-if's stiffnesses: forked where the
+    platform can (the workers inherit the compiled kernels), else spawned, each worker running
+    its batches on one thread (:func:`app.model.kernel.use_one_thread`: with a process per
+    core, each process's own threads made a 9-point patient what-if slower on two processes,
+    31.8 s, than on one, 22.1 s)."""
     import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from app.model.kernel import use_one_thread
 
     methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                               initializer=use_one_thread)
 
 
 def analyze_cycles(
@@ -718,9 +728,9 @@ def analyze_cycles(
             results[i] = analyze_cycle(cycle, **kwargs)
             report(start + (1 - start) * (i + 1) / n, f"{i + 1}/{n} cycles")
     else:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(max_workers=min(workers, n), mp_context=_pool_context()) as pool:
+        with process_pool(min(workers, n)) as pool:
             futures = {pool.submit(analyze_cycle, c, **kwargs): i for i, c in enumerate(cycles)}
             for done, future in enumerate(as_completed(futures), start=1):
                 results[futures[future]] = future.result()

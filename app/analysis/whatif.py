@@ -16,15 +16,17 @@ needs ``"minimal"``; the service uses it whenever the parameters come from a ses
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from app.errors import InputError
 from app.model.anthropometry import Anthropometry
-from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward
+from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward, validate_common
 from app.model.parameters import LumpedParameters, ModelOptions, default_lumped_parameters
 from app.model.search import (
     FAST_EVALUATIONS,
@@ -49,6 +51,11 @@ def _check_adaptation(adaptation: str) -> None:
     if adaptation not in ADAPTATIONS:
         raise InputError(f"unknown adaptation {adaptation!r}; allowed: {', '.join(ADAPTATIONS)}",
                          field="adaptation")
+
+
+MAX_WEIGHT = 1000.0
+"""The largest blend weight: only the weights' ratios matter, and 1e308 overflowed the blend
+score to infinity, where every stiffness tied and the softest one won."""
 
 
 def validate_request(
@@ -93,8 +100,9 @@ def validate_request(
                              + ", ".join(DEFAULT_BLEND), field="weights")
         for k, v in weights.items():
             if (not isinstance(v, (int, float)) or isinstance(v, bool)
-                    or not (math.isfinite(v) and v >= 0)):
-                raise InputError(f"weight {k} must be a finite number >= 0", field="weights")
+                    or not (math.isfinite(v) and 0 <= v <= MAX_WEIGHT)):
+                raise InputError(f"weight {k} must be a number in [0, {MAX_WEIGHT:g}]",
+                                 field="weights")
             w[k] = float(v)
         if sum(w.values()) <= 0:
             raise InputError("at least one weight must be > 0", field="weights")
@@ -160,7 +168,13 @@ def calibrate_to_session(
     :func:`session_targets`). A patient's what-if starts from it (docs/model.md 5.7): on the
     synthetic sessions the periodic gait of the fitted parameters alone is 0.05-0.19 m (steps)
     and 0.11-0.23 m/s off the session's own means. The ``AdaptedSearchResult.to_dict``
-    document with ``k_afo``."""
+    document with ``k_afo``. The stiffness is checked as everywhere (a finite value in
+    :data:`K_AFO_RANGE_NM_PER_DEG`; field ``current_k_afo``)."""
+    try:
+        k_afo_nm_per_deg = validate_common(k_afo_nm_per_deg, afo_side, start_side)
+    except InputError as exc:
+        raise InputError(problems=[replace(p, field="current_k_afo") if p.field == "k_afo"
+                                   else p for p in exc.problems]) from None
     result = adapted_search(anthropometry, fitted, k_afo_nm_per_deg=k_afo_nm_per_deg,
                             afo_side=afo_side, start_side=start_side, options=options,
                             targets=targets, progress=progress)
@@ -314,31 +328,50 @@ def run_whatif(
     adaptation: str = "none",
     calibration: dict[str, Any] | None = None,
     progress: ProgressCallback = no_progress,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """The ``afogait whatif --json`` document: {results: [...], recommendation: {...}}.
 
-    ``calibration`` (:func:`calibrate_to_session`'s document): every point starts from the
-    patient's calibrated periodic gait (its state the warm start, its lumped parameters the
-    reference of a minimal adaptation), as the worker's points do; the document carries it.
+    Every stiffness is searched on its own, as the worker's points are (``workers``
+    processes; the result is the same for any number): a point does not depend on which
+    other stiffnesses were asked for. (Until 2026-12-25 each search started from the previous
+    stiffness's gait, and the model can have more than one periodic gait at a stiffness: the
+    CLI and the service could report different gaits, and recommend different stiffnesses,
+    for the same request.) ``calibration`` (:func:`calibrate_to_session`'s document): every
+    point starts from the patient's calibrated periodic gait (its state the warm start, its
+    lumped parameters the reference of a minimal adaptation); the document carries it.
     ``params`` None: the body's defaults (:func:`default_lumped_parameters`)."""
     params = params or default_lumped_parameters(anthropometry)
     values, w = validate_request(k_afo_values, objective, afo_side, weights, adaptation)
-    results: list[dict[str, Any]] = []
+    if workers < 1:
+        raise InputError("must be at least 1", field="workers")
     seed = None
     if calibration is not None:
         params, seed = calibrated_start(calibration)
         adaptation = "minimal"
-    for i, k in enumerate(values):
-        doc = whatif_point(anthropometry, params, k, afo_side=afo_side, start_side=start_side,
-                           options=options, seed_state=seed, adaptation=adaptation,
-                           progress=scaled(progress, i / len(values), (i + 1) / len(values)))
-        if doc["status"] == "complete" and calibration is None:
-            # continuation; from a calibration every point starts from the calibrated gait,
-            # as the worker's independent points do
-            seed = [doc["search"]["reduced_state"][n] for n in doc["search"]["reduced_state"]]
-        if not include_trajectory:
+    point = functools.partial(whatif_point, anthropometry, params, afo_side=afo_side,
+                              start_side=start_side, options=options, seed_state=seed,
+                              adaptation=adaptation)
+    n = len(values)
+    results: list[dict[str, Any]] = []
+    if workers == 1 or n == 1:
+        for i, k in enumerate(values):
+            results.append(point(k, progress=scaled(progress, i / n, (i + 1) / n)))
+    else:
+        from concurrent.futures import as_completed
+
+        from app.analysis.session import process_pool
+
+        found: dict[int, dict[str, Any]] = {}
+        with process_pool(min(workers, n)) as pool:
+            futures = {pool.submit(point, k): i for i, k in enumerate(values)}
+            for done, future in enumerate(as_completed(futures), start=1):
+                found[futures[future]] = future.result()
+                progress(done / n, f"{done}/{n} stiffnesses")
+        results = [found[i] for i in range(n)]
+    if not include_trajectory:
+        for doc in results:
             doc.pop("trajectory", None)
-        results.append(doc)
     progress(1.0, "what-if done")
     doc = {"results": results, "recommendation": recommend(results, objective, w, calibration),
            "trade_off": trade_off(results)}

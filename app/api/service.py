@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import re
 import secrets
 import uuid
 from collections.abc import Callable
@@ -977,11 +978,46 @@ def create_whatif(
 
 
 # ---------------------------------------------------------------------- simulation jobs
-def validate_simulation(data: SimulateRequest) -> None:
-    """The checks the worker would make, made before anything is queued (422 on bad input)."""
-    from app.model.parameters import LumpedParameters  # the science side; imported lazily
+def _request_field(field: str | None) -> str | None:
+    """The request's name of a field the model names (``k_afo``, ``theta_deg[0]``)."""
+    if field is None:
+        return None
+    if field == "k_afo":
+        return "k_afo_nm_per_deg"
+    match = re.fullmatch(r"(theta_deg|thetadot_deg_s)\[(\d+)\]", field)
+    if match:  # as pydantic names a list entry of the body
+        return f"initial_state.{match[1]}.{match[2]}"
+    return field
 
-    LumpedParameters.from_dict(data.params or {})
+
+def validate_simulation(data: SimulateRequest) -> None:
+    """The checks the worker would make, made before anything is queued (422 on bad input,
+    naming the request's fields: ``k_afo_nm_per_deg``, ``params.k_112``)."""
+    from app.model.cycle import validate_common  # the science side; imported lazily
+    from app.model.parameters import LumpedParameters
+
+    try:
+        validate_common(data.k_afo_nm_per_deg, data.afo_side, data.start_side)
+    except InputError as exc:
+        raise InputError(problems=[replace(p, field=_request_field(p.field))
+                                   for p in exc.problems]) from None
+    try:
+        LumpedParameters.from_dict(data.params or {})
+    except InputError as exc:
+        raise InputError(problems=[replace(p, field=f"params.{p.field}" if p.field else "params")
+                                   for p in exc.problems]) from None
+
+
+def simulate_now(data: SimulateRequest) -> dict[str, Any]:
+    """One forward pass from the request's initial state, answered at once: the checks of
+    :func:`validate_simulation`, then :func:`run_simulation` (its errors naming the request's
+    fields, ``initial_state.theta_deg.0``)."""
+    validate_simulation(data)
+    try:
+        return run_simulation(data.model_dump(mode="json"))
+    except InputError as exc:
+        raise InputError(problems=[replace(p, field=_request_field(p.field))
+                                   for p in exc.problems]) from None
 
 
 def run_simulation(parameters: dict[str, Any]) -> dict[str, Any]:

@@ -68,6 +68,9 @@ def register(subparsers: Any) -> None:
                    help="with --from-analysis: the session's AFO stiffness; the what-if is "
                    "then calibrated to the session (the periodic gait there that shows what "
                    "its IMU measured) and adapts minimally from it (docs/model.md 5.7)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes searching the stiffnesses (default: CPUs; the result is the "
+                   "same for any number)")
     p.add_argument("--no-trajectory", action="store_true",
                    help="leave the trajectories out of the JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -76,6 +79,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from app.analysis.session import default_workers
     from app.analysis.whatif import run_whatif
     from app.commands.common import print_json, progress_bar
     from app.commands.simulate import load_subject
@@ -109,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
         doc = run_whatif(anthro, params, afo_side=afo_side, k_afo_values=_values(args.k_afo_values),
                          objective=args.objective, weights=weights, start_side=args.start_side,
                          options=options, include_trajectory=not args.no_trajectory,
-                         adaptation=adaptation, calibration=calibration, progress=cb)
+                         adaptation=adaptation, calibration=calibration, progress=cb,
+                         workers=args.workers if args.workers is not None else default_workers())
     if args.json:
         print_json(doc)
     else:
@@ -118,7 +123,10 @@ def run(args: argparse.Namespace) -> int:
             adapted = r.get("adaptation") or {}
             note = (f" parameters changed by up to {adapted['max_abs_change_pct']:.0f} %"
                     if adapted.get("mode") == "minimal" else "")
-            print(f"k_afo {r['k_afo']:5.2f} Nm/deg: {r['status']:10s} E={r['global_error']} "
+            verdict = ("periodic" if r.get("periodic") else
+                       "not periodic (smallest E found)" if r["status"] == "complete"
+                       else r["status"])
+            print(f"k_afo {r['k_afo']:5.2f} Nm/deg: {verdict}, E={r['global_error']} "
                   f"SI step={g['si_step_length_pct']} SI swing={g['si_swing_time_pct']} "
                   f"speed={g['walking_speed_m_s']}{note}")
         cal = doc.get("calibration")

@@ -1846,6 +1846,13 @@ def _run_shared(P, TH, THD, start_side, RES, n_threads):
     batch.finish()
 
 
+def use_one_thread() -> None:
+    """Run this process's batches on its calling thread only: for a process of a pool that
+    already has a process per core (the inverse mode's cycles, the what-if's stiffnesses),
+    where each process's helper threads would only contend with the other processes."""
+    numba.set_num_threads(1)
+
+
 def run_batch(P, TH, THD, start_side, RES):
     """run_cycle for every row of TH/THD (rad), results in RES rows: on the calling thread
     (up to SERIAL_MAX states), shared out by threads (up to SHARED_MAX) or in the compiled

@@ -172,8 +172,7 @@ def simulate(
     ``initial_state``: one forward pass from it (milliseconds), answered at once (200)."""
     request.app.state.rate_limiter.simulate(user_id=str(user.id))
     if data.initial_state is not None:
-        service.validate_simulation(data)
-        return JSONResponse(service.run_simulation(data.model_dump(mode="json")))
+        return JSONResponse(service.simulate_now(data))
     job = service.create_simulation(
         db=db,
         dispatcher=request.app.state.dispatcher,

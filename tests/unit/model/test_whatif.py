@@ -41,10 +41,12 @@ def test_invalid_requests_are_rejected_with_clear_messages(values, objective, si
     ("weights", "message"),
     [({"beauty": 1.0, "elegance": 2.0}, "unknown weight(s) beauty, elegance; allowed: "
       "si_step_length, si_swing_time, walking_speed"),
-     ({"walking_speed": -0.5}, "weight walking_speed must be a finite number >= 0"),
-     ({"si_swing_time": "high"}, "weight si_swing_time must be a finite number >= 0"),
-     ({"si_step_length": True}, "weight si_step_length must be a finite number >= 0"),
-     ({"si_step_length": float("nan")}, "weight si_step_length must be a finite number >= 0"),
+     ({"walking_speed": -0.5}, "weight walking_speed must be a number in [0, 1000]"),
+     ({"si_swing_time": "high"}, "weight si_swing_time must be a number in [0, 1000]"),
+     ({"si_step_length": True}, "weight si_step_length must be a number in [0, 1000]"),
+     ({"si_step_length": float("nan")}, "weight si_step_length must be a number in [0, 1000]"),
+     ({"si_step_length": 1e308, "walking_speed": 1e308},  # the blend overflowed to inf
+      "weight si_step_length must be a number in [0, 1000]"),
      ({"si_step_length": 0, "si_swing_time": 0, "walking_speed": 0.0},
       "at least one weight must be > 0")],
 )
@@ -64,7 +66,7 @@ def test_an_infinite_blend_weight_is_rejected() -> None:
     with pytest.raises(InputError) as exc:
         validate_request([0.0, 3.4], "blend", "left", {"walking_speed": float("inf")})
     assert exc.value.problems[0].field == "weights"
-    assert "weight walking_speed must be a finite number >= 0" in str(exc.value)
+    assert "weight walking_speed must be a number in [0, 1000]" in str(exc.value)
 
 
 def test_values_are_sorted_and_deduplicated() -> None:
@@ -175,9 +177,9 @@ def test_whatif_point_is_deterministic(pilot) -> None:
 
 
 def test_a_whatif_sweep_is_deterministic(pilot, monkeypatch) -> None:
-    """``run_whatif`` (what ``afogait whatif`` runs) over [0, 3.4] N m/deg, cold search at 0 with
-    a reduced budget, the 3.4 point warm-started from it: two runs give the same documents
-    (results with trajectories, trade-off, recommendation), the per-point provenance aside."""
+    """``run_whatif`` (what ``afogait whatif`` runs) over [0, 3.4] N m/deg with a reduced
+    budget: two runs give the same documents (results with trajectories, trade-off,
+    recommendation), the per-point provenance aside."""
     from app.analysis import whatif
 
     monkeypatch.setattr(whatif, "FAST_EVALUATIONS", 800)
@@ -206,3 +208,44 @@ def test_cli_rejects_a_negative_stiffness(capsys) -> None:
                  "--afo-side", "left", "--k-afo-values", "0,-2", "--json"])
     assert code == 2
     assert "negative stiffness" in capsys.readouterr().err
+
+
+def test_a_point_does_not_depend_on_the_other_stiffnesses_asked_for_nor_on_the_workers(
+    pilot, monkeypatch
+) -> None:
+    """Each stiffness is searched on its own, as the worker's points are: 3.4 N m/deg alone,
+    after 0, in one process or in two, and through the worker's ``whatif_point`` give the
+    same gait (before, the CLI continued from the previous stiffness and could report
+    another periodic gait, and recommend another stiffness, than the service)."""
+    from app.analysis import whatif
+
+    monkeypatch.setattr(whatif, "FAST_EVALUATIONS", 800)
+
+    def point(values: list[float], workers: int) -> dict:
+        doc = whatif.run_whatif(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="left",
+                                k_afo_values=values, include_trajectory=False,
+                                workers=workers)
+        (r,) = [r for r in doc["results"] if r["k_afo"] == 3.4]
+        r.pop("provenance")
+        return r
+
+    alone = point([3.4], 1)
+    assert point([0.0, 3.4], 1) == alone
+    assert point([0.0, 3.4], 2) == alone
+    worker = whatif.whatif_point(pilot, DEFAULT_LUMPED_PARAMETERS, 3.4, afo_side="left")
+    worker.pop("provenance")
+    worker.pop("trajectory")
+    assert worker == alone
+
+
+@pytest.mark.parametrize("k", [-1.0, float("nan"), 1e9, "soft"])
+def test_a_calibration_at_an_invalid_current_stiffness_is_refused(pilot, k) -> None:
+    """``afogait whatif --current-k-afo``: -1 ran the model with a negative stiffness, nan was
+    a traceback, 1e9 an unconverged calibration the sweep then started from."""
+    from app.analysis.whatif import calibrate_to_session
+
+    with pytest.raises(InputError) as exc:
+        calibrate_to_session(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k,
+                             afo_side="left", targets={})
+    (problem,) = exc.value.problems
+    assert problem.field == "current_k_afo" and "[0, 20] Nm/deg" in problem.message

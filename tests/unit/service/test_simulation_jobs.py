@@ -266,3 +266,34 @@ def test_ehr_clients_get_the_same_404_for_a_simulation_job_as_for_any_unseen_id(
     assert seen.status_code == 200 and seen.json()["kind"] == "session"
     assert ("client", analysis_id) in audited()
 
+
+
+@pytest.mark.parametrize(("body", "field", "says"), [
+    # an AFO stiffness without an AFO side was queued, and failed in the worker
+    ({"k_afo_nm_per_deg": 3.0}, "k_afo_nm_per_deg", "k_afo must be 0 when afo_side is 'none'"),
+    ({"params": {"k_999": 1}}, "params.k_999", "unknown"),
+    ({"params": {"k_112": -5}}, "params.k_112", ""),
+])
+def test_a_simulation_the_worker_would_refuse_is_a_422_naming_the_request_s_field(
+    client: TestClient, db: Session, body: dict, field: str, says: str
+) -> None:
+    clinic = make_clinic(client, db, "Sim Clinic")
+    for initial in (None, {"theta_deg": [10, -5, 0, -10, 20, 0], "thetadot_deg_s": [0] * 6}):
+        request = {**BODY, **body, **({"initial_state": initial} if initial else {})}
+        r = client.post("/api/v1/simulate", json=request, headers=clinic.clinician)
+        assert r.status_code == 422, r.text
+        (error,) = r.json()["errors"]
+        assert error["field"] == field and says in error["message"], error
+    assert _jobs(db) == []  # nothing queued
+
+
+def test_an_infeasible_initial_state_names_its_entry_as_the_request_does(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Sim Clinic")
+    request = {**BODY, "initial_state": {"theta_deg": [90, -5, 0, -10, 20, 0],
+                                         "thetadot_deg_s": [0] * 6}}
+    r = client.post("/api/v1/simulate", json=request, headers=clinic.clinician)
+    assert r.status_code == 422, r.text
+    fields = [e["field"] for e in r.json()["errors"]]
+    assert fields and all(f.startswith("initial_state.") for f in fields), fields
