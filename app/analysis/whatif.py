@@ -260,6 +260,19 @@ def _score(doc: dict[str, Any], objective: str, weights: dict[str, float]) -> fl
             - weights["walking_speed"] * g["walking_speed_m_s"] / NORMAL_SCALE["walking_speed"])
 
 
+def _left_out(results: list[dict[str, Any]], periodic: list[dict[str, Any]]) -> str:
+    """The stiffnesses a recommendation did not consider, with why (no periodic gait: the
+    smallest E found; no complete cycle)."""
+    chosen = {id(r) for r in periodic}
+    skipped = [
+        f"{r['k_afo']:g} Nm/deg (smallest E found {r['global_error']:.2f})"
+        if r["status"] == "complete" and r.get("global_error") is not None
+        else f"{r['k_afo']:g} Nm/deg (no complete cycle)"
+        for r in results if id(r) not in chosen
+    ]
+    return f"; not periodic, so not compared: {', '.join(skipped)}" if skipped else ""
+
+
 MIN_PERIODIC_CANDIDATES = 2
 """A recommendation chooses between at least this many periodic gaits; with one, the other
 stiffnesses are only the model's best guesses and there is nothing to compare."""
@@ -305,7 +318,8 @@ def recommend(results: list[dict[str, Any]], objective: str,
                   f"weights {weights})"),
     }[objective]
     reason = (f"{best['k_afo']:g} Nm/deg gives {what} among {len(periodic)} periodic gaits of "
-              f"{len(results)} stiffnesses (global error {best['global_error']:.2f})")
+              f"{len(results)} stiffnesses (global error {best['global_error']:.2f})"
+              + _left_out(results, periodic))
     adaptation = best.get("adaptation") or {}
     if adaptation.get("mode") == "minimal":
         given = "the calibrated ones" if calibration else "the given ones"

@@ -109,6 +109,8 @@ def test_recommendation_follows_the_objective_among_periodic_gaits() -> None:
         assert rec["objective"] == objective
         assert rec["reason"].startswith(f"{k:g} Nm/deg gives the ")
         assert "among 2 periodic gaits of 4 stiffnesses" in rec["reason"]
+        assert rec["reason"].endswith("; not periodic, so not compared: 6.9 Nm/deg (smallest E "
+                                      "found 4.00), 8.2 Nm/deg (no complete cycle)")
     assert "blend" in recommend(results, "blend")["reason"]
 
 
