@@ -710,6 +710,9 @@ def _media_type(value: str) -> str:
 
 
 _JSON_RANGES = JSON_FORMATS | {"*/*", "application/*"}
+FHIR_VERSIONS = frozenset({"4.0", "4.0.1"})
+"""The ``fhirVersion`` media-type parameter values answered (R4); an Accept that asks only for
+another version (``application/fhir+json; fhirVersion=3.0``) is 406."""
 
 
 def check_format(request: Request) -> str | None:
@@ -732,9 +735,13 @@ def check_format(request: Request) -> str | None:
         for item in accept.split(","):
             media, *params = (p.strip() for p in item.split(";"))
             q = next((p[2:] for p in params if p.lower().startswith("q=")), "1")
+            version = next((p.split("=", 1)[1].strip().strip('"') for p in params
+                            if p.lower().replace(" ", "").startswith("fhirversion=")), None)
+            if version is not None and version not in FHIR_VERSIONS:
+                continue  # another FHIR version (http.html "FHIR version parameter")
             if q.strip() not in ("0", "0.0", "0.00", "0.000"):
                 ranges.append(media.lower())
-        if ranges and not any(r in _JSON_RANGES for r in ranges):
+        if not ranges or not any(r in _JSON_RANGES for r in ranges):
             raise FhirError(
                 406,
                 f"Accept {_shown(accept)} is not supported; this server answers "

@@ -684,3 +684,21 @@ def test_a_patient_search_needs_an_identifier_and_refuses_a_malformed_one(
                               headers={**clinic.ehr, "Prefer": "handling=strict"}),
                    400, "not-supported", expression="name")
     assert_outcome(client.get("/fhir/r4/Patient", params={"identifier": "x"}), 401, "login")
+
+
+@pytest.mark.parametrize(("accept", "status"), [
+    ("application/fhir+json; fhirVersion=4.0", 200),
+    ("application/fhir+json; fhirVersion=4.0.1", 200),
+    ("application/fhir+json; fhirVersion=3.0", 406),
+    ("application/fhir+json; fhirVersion=3.0, application/fhir+json; fhirVersion=4.0", 200),
+    ("application/fhir+json; q=0", 406),
+])
+def test_an_accept_for_another_fhir_version_only_is_406(
+    client: TestClient, clinic: Clinic, accept: str, status: int
+) -> None:
+    """http.html, "FHIR version parameter": this server answers R4 (4.0) only."""
+    r = search(client, clinic, headers={"Accept": accept})
+    if status == 200:
+        assert r.status_code == 200, r.text
+    else:
+        assert_outcome(r, 406, "not-supported", expression="Accept")
