@@ -395,12 +395,16 @@ def run_whatif(
 
 
 def trade_off(results: list[dict[str, Any]]) -> dict[str, list]:
-    """The trade-off curves: each gait output against stiffness (None where incomplete)."""
+    """The trade-off curves: each gait output against stiffness (None where incomplete), with
+    whether each point is a periodic gait (a curve read on its own must not present the
+    smallest-E gait of a stiffness without one as a prediction)."""
     keys = ("si_step_length_pct", "si_swing_time_pct", "walking_speed_m_s",
             "step_length_left_m", "step_length_right_m", "swing_time_left_s",
             "swing_time_right_s")
     out: dict[str, list] = {"k_afo": [r["k_afo"] for r in results],
-                            "global_error": [r["global_error"] for r in results]}
+                            "global_error": [r["global_error"] for r in results],
+                            "periodic": [bool(r.get("periodic")) and r["status"] == "complete"
+                                         for r in results]}
     for k in keys:
         out[k] = [r["gait"].get(k) for r in results]
     return out

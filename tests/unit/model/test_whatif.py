@@ -251,3 +251,13 @@ def test_a_calibration_at_an_invalid_current_stiffness_is_refused(pilot, k) -> N
                              afo_side="left", targets={})
     (problem,) = exc.value.problems
     assert problem.field == "current_k_afo" and "[0, 20] Nm/deg" in problem.message
+
+
+def test_the_trade_off_curves_say_which_points_are_periodic() -> None:
+    from app.analysis.whatif import trade_off
+
+    results = [_doc(0, 8.0, 1.0), _doc(6.9, 1.0, 1.2, periodic=False, e=4.0),
+               _doc(8.2, 0.5, 1.5, periodic=True, e=None, status="incomplete")]
+    curves = trade_off(results)
+    assert curves["k_afo"] == [0, 6.9, 8.2]
+    assert curves["periodic"] == [True, False, False]
