@@ -24,7 +24,10 @@ from tests.unit.model.data.make_gastrocnemius_reference import (
     afo_side,
     record,
 )
-from tests.unit.model.test_kernel_fast_path import CONFIGS, _phase
+from tests.unit.model.test_kernel_fast_path import (
+    assert_kernel_forces_equal_dynamics,
+    random_state,
+)
 
 REF = np.load(Path(__file__).parent / "data" / "gastrocnemius_off_reference.npz")
 
@@ -33,10 +36,6 @@ def _P(pilot, ratio: float, k_afo: float = 3.4, **options) -> np.ndarray:
     return parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k_afo,
                             afo_side=afo_side(k_afo),
                             options=ModelOptions(gastrocnemius_knee_ratio=ratio, **options))
-
-
-def _random_state(rng) -> np.ndarray:
-    return np.concatenate([rng.uniform(-0.9, 0.9, d.NQ), rng.uniform(-5, 5, d.NQ)])
 
 
 @pytest.mark.parametrize("name", sorted(CONDITIONS))
@@ -60,7 +59,7 @@ def test_in_double_stance_it_is_a_flexing_back_knee_torque_of_ratio_times_the_pu
         C = phase_config(pilot, kind=d.TYPE_B)
         C[d.C_ST] = st
         for _ in range(20):
-            y = _random_state(rng)
+            y = random_state(rng)
             q, qd = y[:d.NQ], y[d.NQ:]
             Q0, tq0, Q1, tq1 = np.zeros(d.NQ), np.zeros(6), np.zeros(d.NQ), np.zeros(6)
             d.gen_forces(off, C, 0.0, q, qd, Q0, tq0)
@@ -83,7 +82,7 @@ def test_it_does_nothing_in_single_stance_and_swing(pilot) -> None:
     rng = np.random.default_rng(12)
     C = phase_config(pilot, kind=d.TYPE_A)
     for _ in range(20):
-        y = _random_state(rng)
+        y = random_state(rng)
         Q0, tq0, Q1, tq1 = np.zeros(d.NQ), np.zeros(6), np.zeros(d.NQ), np.zeros(6)
         d.gen_forces(off, C, 0.0, y[:d.NQ], y[d.NQ:], Q0, tq0)
         d.gen_forces(on, C, 0.0, y[:d.NQ], y[d.NQ:], Q1, tq1)
@@ -104,7 +103,7 @@ def test_it_increases_the_back_knee_flexion_acceleration_with_the_toe_pinned(pil
     d.build_reduced(on, C, *tables, bm, bI, bw)
     raised = []
     for _ in range(30):
-        y = _random_state(rng)
+        y = random_state(rng)
         # back foot heel up (pitch < 0) or flat, the ankle less than the 20 deg fade
         # plantarflexed, so the push-off acts
         y[3] = rng.uniform(-0.3, 0.0) if not bflat else 0.0
@@ -165,31 +164,7 @@ def test_on_the_back_knee_is_more_flexed_at_toe_off_from_the_same_state(pilot, n
 
 @pytest.mark.parametrize("ratio", [0.0, 0.3])
 def test_the_kernel_equals_dynamics_with_the_option(pilot, ratio) -> None:
-    P = _P(pilot, ratio)
-    rng = np.random.default_rng(17)
-    T = K.make_tables()
-    KS = np.zeros(K.NKS)
-    tables = d.new_tables()
-    bm, bI, bw = np.zeros(d.NB), np.zeros(d.NB), np.zeros(d.NB, np.int64)
-    ws = d.make_ws()
-    qdd, lam, tq = np.zeros(d.NQ), np.zeros(3), np.zeros(6)
-    Q = np.zeros(d.NQ)
-    for kind, st, mode, bflat in CONFIGS:
-        C = _phase(rng, kind, st, mode, bflat)
-        K._build(P, C, T, KS)
-        d.build_reduced(P, C, *tables, bm, bI, bw)
-        for _ in range(4):
-            y = _random_state(rng)
-            t = float(rng.uniform(0.0, 0.8))
-            z = tuple(float(v) for v in y)
-            ok = d.accel(P, C, t, y[:d.NQ], y[d.NQ:], *tables, bm, bI, bw, qdd, lam, tq, ws)
-            r = K._accel(KS, t, z)
-            assert (r[0] == 0.0) == ok
-            assert np.array_equal(r[1:5], qdd), (kind, st, mode, bflat)
-            assert np.array_equal(r[5:8], lam)
-            assert np.array_equal(r[8:14], tq)
-            d.gen_forces(P, C, t, y[:d.NQ], y[d.NQ:], Q, tq)
-            assert np.array_equal(K._gen_forces(KS, t, z), np.concatenate([Q, tq]))
+    assert_kernel_forces_equal_dynamics(_P(pilot, ratio), np.random.default_rng(17))
 
 
 @pytest.mark.parametrize(("value", "message"), [

@@ -19,7 +19,7 @@ from app.model.params_vector import parameter_vector
 from app.model.phase import PhaseSystem
 from tests.unit.model.conftest import PASSIVE, ZERO_LUMPED
 from tests.unit.model.data.make_gastrocnemius_reference import CONDITIONS, REC_NAMES, afo_side
-from tests.unit.model.test_kernel_fast_path import CONFIGS, _phase
+from tests.unit.model.test_kernel_fast_path import CONFIGS, _phase, random_state
 
 REF = np.load(Path(__file__).parent / "data" / "gastrocnemius_off_reference.npz")
 LEFT, RIGHT = 0, 1
@@ -240,7 +240,7 @@ def test_the_kernel_equals_dynamics_with_the_option(pilot) -> None:
             K._build(P, C, T, KS)
             d.build_reduced(P, C, *tables, bm, bI, bw)
             for _ in range(4):
-                y = np.concatenate([rng.uniform(-0.9, 0.9, d.NQ), rng.uniform(-5, 5, d.NQ)])
+                y = random_state(rng)
                 t = float(rng.uniform(0.0, 0.8))
                 ok = d.accel(P, C, t, y[:d.NQ], y[d.NQ:], *tables, bm, bI, bw, qdd, lam, tq,
                              ws)

@@ -2,6 +2,7 @@
 bit for bit (point_eval, accel, gen_forces, solve_linear), in every phase configuration."""
 
 import itertools
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -39,6 +40,48 @@ def _phase(rng, kind, st, mode, bflat) -> np.ndarray:
     return C
 
 
+def random_state(rng) -> np.ndarray:
+    """Four coordinates (rad) and their rates (rad/s) for the kernel-against-dynamics checks."""
+    return np.concatenate([rng.uniform(-0.9, 0.9, d.NQ), rng.uniform(-5, 5, d.NQ)])
+
+
+def assert_kernel_forces_equal_dynamics(
+    P: np.ndarray, rng: np.random.Generator, *, states_per_phase: int = 4,
+    prepare: Callable[[np.random.Generator, np.ndarray], None] | None = None,
+    time_of: Callable[[np.random.Generator, np.ndarray], float] | None = None,
+) -> None:
+    """In every phase configuration of :data:`CONFIGS` at ``states_per_phase`` random states,
+    the hot path's accelerations, multipliers, joint torques and generalised forces equal
+    app.model.dynamics' bit for bit. ``prepare(rng, C)`` may set entries of the phase
+    configuration after it is drawn; ``time_of(rng, C)`` draws each state's time (default
+    uniform in [0, 0.8] s)."""
+    T = K.make_tables()
+    KS = np.zeros(K.NKS)
+    tables = d.new_tables()
+    bm, bI, bw = np.zeros(d.NB), np.zeros(d.NB), np.zeros(d.NB, np.int64)
+    ws = d.make_ws()
+    qdd, lam, tq = np.zeros(d.NQ), np.zeros(3), np.zeros(6)
+    Q = np.zeros(d.NQ)
+    for kind, st, mode, bflat in CONFIGS:
+        C = _phase(rng, kind, st, mode, bflat)
+        if prepare is not None:
+            prepare(rng, C)
+        K._build(P, C, T, KS)
+        d.build_reduced(P, C, *tables, bm, bI, bw)
+        for _ in range(states_per_phase):
+            y = random_state(rng)
+            t = float(rng.uniform(0.0, 0.8)) if time_of is None else time_of(rng, C)
+            z = tuple(float(v) for v in y)
+            ok = d.accel(P, C, t, y[:d.NQ], y[d.NQ:], *tables, bm, bI, bw, qdd, lam, tq, ws)
+            r = K._accel(KS, t, z)
+            assert (r[0] == 0.0) == ok
+            assert np.array_equal(r[1:5], qdd), (kind, st, mode, bflat)
+            assert np.array_equal(r[5:8], lam)
+            assert np.array_equal(r[8:14], tq)
+            d.gen_forces(P, C, t, y[:d.NQ], y[d.NQ:], Q, tq)
+            assert np.array_equal(K._gen_forces(KS, t, z), np.concatenate([Q, tq]))
+
+
 def _params(pilot, name: str) -> np.ndarray:
     return parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=3.4,
                             afo_side="left" if name != "seed" else "right",
@@ -61,7 +104,7 @@ def test_kinematics_and_accel_equal_dynamics_bit_for_bit(pilot, name) -> None:
         K._build(P, C, T, KS)
         d.build_reduced(P, C, *tables, bm, bI, bw)
         for _ in range(4):
-            y = np.concatenate([rng.uniform(-0.9, 0.9, d.NQ), rng.uniform(-5, 5, d.NQ)])
+            y = random_state(rng)
             t = float(rng.uniform(0.0, 0.8))
             z = tuple(float(v) for v in y)
             K._kin(KS, z)

@@ -24,7 +24,10 @@ from tests.unit.model.data.make_gastrocnemius_reference import (
     afo_side,
     record,
 )
-from tests.unit.model.test_kernel_fast_path import CONFIGS, _phase
+from tests.unit.model.test_kernel_fast_path import (
+    assert_kernel_forces_equal_dynamics,
+    random_state,
+)
 
 REF = np.load(Path(__file__).parent / "data" / "gastrocnemius_off_reference.npz")
 RISE_S = 0.1
@@ -34,10 +37,6 @@ def _P(pilot, rise_s: float, k_afo: float = 3.4) -> np.ndarray:
     return parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=k_afo,
                             afo_side=afo_side(k_afo),
                             options=ModelOptions(push_off_rise_s=rise_s))
-
-
-def _random_state(rng) -> np.ndarray:
-    return np.concatenate([rng.uniform(-0.9, 0.9, d.NQ), rng.uniform(-5, 5, d.NQ)])
 
 
 @pytest.mark.parametrize("name", sorted(CONDITIONS))
@@ -61,7 +60,7 @@ def test_in_double_stance_the_active_push_off_rises_linearly_from_the_strike(pil
         C[d.C_T0] = 0.37  # the double stance's heel strike
         for since_s, share in ((-0.01, 0.0), (0.0, 0.0), (0.025, 0.25), (0.07, 0.7),
                                (0.1, 1.0), (0.4, 1.0)):
-            y = _random_state(rng)
+            y = random_state(rng)
             q, qd = y[:d.NQ], y[d.NQ:]
             t = 0.37 + since_s
             Q0, tq0, Q1, tq1 = np.zeros(d.NQ), np.zeros(6), np.zeros(d.NQ), np.zeros(6)
@@ -82,7 +81,7 @@ def test_it_does_nothing_in_single_stance_and_swing(pilot) -> None:
     rng = np.random.default_rng(22)
     C = phase_config(pilot, kind=d.TYPE_A)
     for _ in range(20):
-        y = _random_state(rng)
+        y = random_state(rng)
         t = float(rng.uniform(0.0, 0.3))
         Q0, tq0, Q1, tq1 = np.zeros(d.NQ), np.zeros(6), np.zeros(d.NQ), np.zeros(6)
         d.gen_forces(off, C, t, y[:d.NQ], y[d.NQ:], Q0, tq0)
@@ -153,32 +152,14 @@ def test_the_kernel_ramps_from_each_heel_strike(pilot, name) -> None:
 
 @pytest.mark.parametrize("rise_s", [0.0, 0.08])
 def test_the_kernel_equals_dynamics_with_the_option(pilot, rise_s) -> None:
-    P = _P(pilot, rise_s)
-    rng = np.random.default_rng(23)
-    T = K.make_tables()
-    KS = np.zeros(K.NKS)
-    tables = d.new_tables()
-    bm, bI, bw = np.zeros(d.NB), np.zeros(d.NB), np.zeros(d.NB, np.int64)
-    ws = d.make_ws()
-    qdd, lam, tq = np.zeros(d.NQ), np.zeros(3), np.zeros(6)
-    Q = np.zeros(d.NQ)
-    for kind, st, mode, bflat in CONFIGS:
-        C = _phase(rng, kind, st, mode, bflat)
+    """Over the rise: each phase's double stance started at a random C_T0, the states at
+    -0.02..0.12 s from it."""
+    def started(rng: np.random.Generator, C: np.ndarray) -> None:
         C[d.C_T0] = float(rng.uniform(0.0, 0.5))
-        K._build(P, C, T, KS)
-        d.build_reduced(P, C, *tables, bm, bI, bw)
-        for _ in range(6):
-            y = _random_state(rng)
-            t = C[d.C_T0] + float(rng.uniform(-0.02, 0.12))
-            z = tuple(float(v) for v in y)
-            ok = d.accel(P, C, t, y[:d.NQ], y[d.NQ:], *tables, bm, bI, bw, qdd, lam, tq, ws)
-            r = K._accel(KS, t, z)
-            assert (r[0] == 0.0) == ok
-            assert np.array_equal(r[1:5], qdd), (kind, st, mode, bflat)
-            assert np.array_equal(r[5:8], lam)
-            assert np.array_equal(r[8:14], tq)
-            d.gen_forces(P, C, t, y[:d.NQ], y[d.NQ:], Q, tq)
-            assert np.array_equal(K._gen_forces(KS, t, z), np.concatenate([Q, tq]))
+
+    assert_kernel_forces_equal_dynamics(
+        _P(pilot, rise_s), np.random.default_rng(23), states_per_phase=6, prepare=started,
+        time_of=lambda rng, C: C[d.C_T0] + float(rng.uniform(-0.02, 0.12)))
 
 
 def test_the_rise_and_swing_ankle_times_follow_the_body_clock_under_similarity_scaling() -> None:
