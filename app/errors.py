@@ -6,7 +6,8 @@ an RFC 9457 problem body with status 422 (or 413 for size limits).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,13 @@ class InputError(ValueError):
 
     def __str__(self) -> str:
         return "; ".join(str(p) for p in self.problems)
+
+    def renamed(self, field_of: Callable[[str | None], str | None]) -> InputError:
+        """The same problems with each ``field`` renamed by ``field_of``: a caller naming the
+        fields of its own request (``k_afo_nm_per_deg``, ``params.k_112``) rather than those
+        of the function it called."""
+        return InputError(problems=[replace(p, field=field_of(p.field)) for p in self.problems],
+                          status_hint=self.status_hint)
 
     def to_dict(self) -> dict:
         return {"problems": [asdict(p) for p in self.problems]}

@@ -203,6 +203,21 @@ def metric_coding(code: str) -> list[dict[str, str]]:
     return [local]
 
 
+def base_url(request: Request) -> str:
+    """This server's FHIR base (``http://host/fhir/r4``), which fullUrls and links start with."""
+    return str(request.base_url).rstrip("/") + "/fhir/r4"
+
+
+def search_entry(base: str, resource: dict[str, Any], mode: str) -> dict[str, Any]:
+    """A searchset Bundle's entry: the resource, its fullUrl (readable) and its search mode
+    (``match`` or ``include``)."""
+    return {
+        "fullUrl": f"{base}/{resource['resourceType']}/{resource['id']}",
+        "resource": resource,
+        "search": {"mode": mode},
+    }
+
+
 def fhir_response(resource: dict[str, Any], status: int = 200) -> JSONResponse:
     return JSONResponse(resource, status_code=status, media_type=FHIR_JSON)
 
@@ -816,7 +831,7 @@ def capability_statement(request: Request) -> JSONResponse:
     """The CapabilityStatement (http.html "capabilities"): what this server answers. Read
     without a token, as FHIR clients fetch it before they authenticate."""
     check_format(request)
-    return fhir_response(capability_resource(str(request.base_url).rstrip("/") + "/fhir/r4"))
+    return fhir_response(capability_resource(base_url(request)))
 
 
 PATIENT_SEARCH_PARAMETERS = frozenset({"identifier", "_format"})
@@ -874,7 +889,7 @@ def search_patients(
             found.setdefault(patient.id, patient)
     for patient in found.values():
         ctx.audit("fhir:Patient", resource_id=patient.id, patient_id=patient.id)
-    base = str(request.base_url).rstrip("/") + "/fhir/r4"
+    base = base_url(request)
     applied = [("identifier", raw)] + ([("_format", applied_format)] if applied_format else [])
     bundle = {
         "resourceType": "Bundle",
@@ -882,11 +897,7 @@ def search_patients(
         "total": len(found),
         "link": [{"relation": "self",
                   "url": f"{base}/Patient?{urlencode(applied, quote_via=quote)}"}],
-        "entry": [
-            {"fullUrl": f"{base}/Patient/{p.id}", "resource": patient_resource(p),
-             "search": {"mode": "match"}}
-            for p in found.values()
-        ],
+        "entry": [search_entry(base, patient_resource(p), "match") for p in found.values()],
     }  # fmt: skip
     return fhir_response(bundle)
 
@@ -1035,7 +1046,7 @@ def search_observations(
     if found is not None:
         ctx.audit("fhir:Observation", patient_id=pid)
 
-    base = str(request.base_url).rstrip("/") + "/fhir/r4"
+    base = base_url(request)
     applied: list[tuple[str, str]] = [("patient", str(pid))]
     applied += [("code", v) for v in code_values]
     applied += [("date", v) for v in request.query_params.getlist("date")]
@@ -1059,13 +1070,6 @@ def search_observations(
         if end < total:
             links.append({"relation": "next", "url": url(end)})
 
-    def entry(resource: dict[str, Any], mode: str) -> dict[str, Any]:
-        return {
-            "fullUrl": f"{base}/{resource['resourceType']}/{resource['id']}",
-            "resource": resource,
-            "search": {"mode": mode},
-        }
-
     bundle: dict[str, Any] = {
         "resourceType": "Bundle",
         "type": "searchset",
@@ -1073,8 +1077,8 @@ def search_observations(
         "link": links,
     }
     if not count_only:
-        bundle["entry"] = [entry(r, "match") for r in entries] + [
-            entry(r, "include") for r in includes
+        bundle["entry"] = [search_entry(base, r, "match") for r in entries] + [
+            search_entry(base, r, "include") for r in includes
         ]
     else:  # search.html: a Bundle of a summary search is marked SUBSETTED
         bundle["meta"] = {"tag": [SUBSETTED]}

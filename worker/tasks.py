@@ -20,7 +20,7 @@ import threading
 import time
 import uuid
 from collections.abc import Iterator
-from datetime import timedelta
+from datetime import datetime, timedelta
 from typing import Any, TypedDict
 
 import sqlalchemy as sa
@@ -141,7 +141,7 @@ def _renew_running(analysis_id: uuid.UUID) -> None:
         db.execute(
             sa.update(Analysis)
             .where(Analysis.id == analysis_id, Analysis.status == "running")
-            .values(lease_expires_at=utcnow() + timedelta(seconds=get_settings().analysis_lease_s))
+            .values(lease_expires_at=_lease_end())
         )
         db.commit()
 
@@ -157,8 +157,13 @@ def _db() -> Session:
     return sessionmaker_for(get_settings().effective_database_url)()
 
 
+def _lease_end() -> datetime:
+    """When a lease taken or renewed now runs out."""
+    return utcnow() + timedelta(seconds=get_settings().analysis_lease_s)
+
+
 def _renew(analysis: Analysis) -> None:
-    analysis.lease_expires_at = utcnow() + timedelta(seconds=get_settings().analysis_lease_s)
+    analysis.lease_expires_at = _lease_end()
 
 
 def _fail(analysis_id: uuid.UUID, message: str) -> None:
@@ -229,7 +234,7 @@ def _set_progress(db: Session, analysis: Analysis, progress: float, stage: str) 
         .values(
             progress=greatest(Analysis.progress, min(max(progress, 0.0), 100.0)),
             stage=stage,
-            lease_expires_at=utcnow() + timedelta(seconds=get_settings().analysis_lease_s),
+            lease_expires_at=_lease_end(),
         )
     )
 

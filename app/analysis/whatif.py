@@ -19,7 +19,6 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -173,8 +172,7 @@ def calibrate_to_session(
     try:
         k_afo_nm_per_deg = validate_common(k_afo_nm_per_deg, afo_side, start_side)
     except InputError as exc:
-        raise InputError(problems=[replace(p, field="current_k_afo") if p.field == "k_afo"
-                                   else p for p in exc.problems]) from None
+        raise exc.renamed(lambda f: "current_k_afo" if f == "k_afo" else f) from None
     result = adapted_search(anthropometry, fitted, k_afo_nm_per_deg=k_afo_nm_per_deg,
                             afo_side=afo_side, start_side=start_side, options=options,
                             targets=targets, progress=progress)

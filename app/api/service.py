@@ -905,9 +905,8 @@ def create_whatif(
             data.adaptation or "none",
         )
     except InputError as exc:  # name the API's fields, not the function's arguments
-        renamed = {"k_afo_values": "stiffnesses_nm_per_deg"}
-        raise InputError(
-            problems=[replace(p, field=renamed.get(p.field or "", p.field)) for p in exc.problems]
+        raise exc.renamed(
+            lambda f: "stiffnesses_nm_per_deg" if f == "k_afo_values" else f
         ) from None
     session_id = data.session_id
     session = None
@@ -999,13 +998,11 @@ def validate_simulation(data: SimulateRequest) -> None:
     try:
         validate_common(data.k_afo_nm_per_deg, data.afo_side, data.start_side)
     except InputError as exc:
-        raise InputError(problems=[replace(p, field=_request_field(p.field))
-                                   for p in exc.problems]) from None
+        raise exc.renamed(_request_field) from None
     try:
         LumpedParameters.from_dict(data.params or {})
     except InputError as exc:
-        raise InputError(problems=[replace(p, field=f"params.{p.field}" if p.field else "params")
-                                   for p in exc.problems]) from None
+        raise exc.renamed(lambda f: f"params.{f}" if f else "params") from None
 
 
 def simulate_now(data: SimulateRequest) -> dict[str, Any]:
@@ -1016,8 +1013,7 @@ def simulate_now(data: SimulateRequest) -> dict[str, Any]:
     try:
         return run_simulation(data.model_dump(mode="json"))
     except InputError as exc:
-        raise InputError(problems=[replace(p, field=_request_field(p.field))
-                                   for p in exc.problems]) from None
+        raise exc.renamed(_request_field) from None
 
 
 def run_simulation(parameters: dict[str, Any]) -> dict[str, Any]:

@@ -1345,9 +1345,10 @@ def _metadata(meta: dict[str, Any], source_name: str, place: Any) -> SessionMeta
     )
 
 
-_TIME_UNITS = (("t_s", 1.0, "seconds"), ("t_ms", 1e-3, "milliseconds"),
-               ("t_us", 1e-6, "microseconds"))
-"""The time columns (canonical name, factor to seconds, unit) a column can be renamed to."""
+_TIME_UNITS = tuple((name, ALIASES[name][1], unit) for name, unit in (
+    ("t_s", "seconds"), ("t_ms", "milliseconds"), ("t_us", "microseconds")))
+"""The time columns a column can be renamed to: (name, its factor to seconds as the header
+table reads it, unit)."""
 
 
 TYPICAL_IMU_RATES_HZ = (20.0, 2000.0)
