@@ -567,19 +567,25 @@ def periodic_prior_vector(
     cycle starting at the AFO side's toe-off): its back hip/ankle angles and rates and those
     parameters. None when the search finds no complete cycle. Costs one periodic-state search
     (about 900 model runs), so a session's anchor (``app.analysis.session.solve_anchor``) uses
-    it only as a second start, when the search from :func:`prior_vector` ends infeasible."""
+    it only as a second start, when the search from :func:`prior_vector` ends infeasible.
+
+    The search runs at the model's step throughout (``coarse_share=0``): the prior rarely has
+    a periodic gait, and where the two-step search finds none it runs this one as well
+    (``app.model.search.FAST_COARSE_SHARE``), so this is the cheaper of the two for a start
+    point, and the one docs/inverse.md's figures were measured with."""
     from app.model.parameters import ModelOptions, prior_lumped_parameters
-    from app.model.search import find_periodic_state
+    from app.model.search import fast_search
 
     options = model_options or ModelOptions()
     prior = prior_lumped_parameters(anthropometry, options.constants_scaling)
-    found = find_periodic_state(
+    found = fast_search(
         anthropometry,
         prior,
         k_afo_nm_per_deg=k_afo_nm_per_deg,
         afo_side=afo_side,
         start_side=afo_side,
         options=options,
+        coarse_share=0.0,
     )
     if not math.isfinite(found.global_error):
         return None

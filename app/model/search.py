@@ -10,6 +10,7 @@ Deterministic.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from app.errors import InputError
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import Anthropometry
 from app.model.gait import F_GLOBAL_ERROR_S
@@ -219,6 +221,20 @@ FAST_COARSE_STATES = np.array(list(itertools.product(
 
 FAST_EVALUATIONS = 1600
 """The fast search's default refinement budget (forward passes after the coarse batch)."""
+FAST_COARSE_DT_FACTOR = 2.0
+"""The fast search's exploring stage integrates with this many times the model's step
+(``ModelOptions.dt_s``: 4 ms for the default 2 ms)."""
+FAST_COARSE_SHARE = 0.8
+"""Share of each CMA-ES start's budget spent at the coarse step, after the coarse batch (also
+at the coarse step); the rest, and the final E, at the model's own step.
+
+Why (a departure from one-step searching; docs/model.md 5.8): the search is CPU-bound, a
+forward pass at 4 ms costs about 0.55 of one at 2 ms, and the 9-point what-if sweep needs
+about 20 s of CPU at 2 ms throughout, more than the 10 s target allows on two shared cores.
+A state found at 4 ms alone need not complete at 2 ms (pilot, 6.9 N m/deg: it does not), so
+the last 20 % of the budget continues each start at 2 ms from where it is, and every E the
+search reports is a 2 ms E. Pilot, the default 9 stiffnesses: CPU 12.2 s against 20.2 s, the
+sum of the 9 minimum E 9.4 against 7.3, every one still periodic (largest 2.4)."""
 
 
 def fast_search(
@@ -234,6 +250,7 @@ def fast_search(
     seeds: np.ndarray | None = None,
     warm: bool = False,
     plausibility_weight: float = 0.0,
+    coarse_share: float = FAST_COARSE_SHARE,
     progress: ProgressCallback = no_progress,
 ) -> SearchResult:
     """Batch over the coarse states (plus optional seed states), then CMA-ES (pycma) from the
@@ -254,17 +271,32 @@ def fast_search(
     ``plausibility_weight`` w > 0 ranks states by E + w * :func:`plausibility_penalty` (0 =
     E alone, the default), so that a plausible near-periodic gait wins over an implausible
     periodic one (an AFO-side shuffle with a 0.16 s swing, say: docs/model.md 4); the result's
-    ``global_error`` is still E, its ``details["plausibility_penalty"]`` the penalty."""
+    ``global_error`` is still E, its ``details["plausibility_penalty"]`` the penalty.
+
+    ``coarse_share`` s: the coarse batch and the first s of each start's budget integrate at
+    :data:`FAST_COARSE_DT_FACTOR` times the model's step (:data:`FAST_COARSE_SHARE`); then
+    the best states so far are re-ranked at the model's step and the starts go on there. 0
+    (or a budget too small for one CMA-ES generation) searches at the model's step
+    throughout. The result's E is always at the model's step."""
     import cma
 
+    if not 0.0 <= coarse_share <= 1.0:
+        raise InputError(f"{coarse_share!r} is outside [0, 1]", field="coarse_share")
     options = options or ModelOptions()
-    P = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
-                         afo_side=afo_side, options=options)
+    P_model = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                               afo_side=afo_side, options=options)
+    P_coarse = P = P_model  # P: the step the objective integrates with now
+    coarse_dt_s = min(options.dt_s * FAST_COARSE_DT_FACTOR, 0.005)  # ModelOptions' bound
+    if coarse_share > 0.0 and coarse_dt_s > options.dt_s and max_evaluations >= CMA_POPSIZE:
+        P_coarse = P = parameter_vector(
+            anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
+            options=dataclasses.replace(options, dt_s=coarse_dt_s))
     units, scale, box_lo, box_hi, lo, hi = _search_frame(anthropometry, options)
     coarse = FAST_COARSE_STATES * units
     if seeds is not None and len(seeds):
         s = np.asarray(seeds, float).reshape(-1, 6)
         coarse = s if warm else np.vstack([s, coarse])
+
     def objective(states: np.ndarray) -> np.ndarray:
         """Ranking value of reduced states: E, plus the weighted plausibility penalty."""
         e, res, _, _ = batch_errors(P, anthropometry, states, start_side)
@@ -302,6 +334,18 @@ def fast_search(
         # the starts in lockstep: every running start's generation in ONE kernel batch (all
         # cores), member-major so each thread's block mixes the starts (they cost unlike)
         active = [r for r in runs if not r.es.stop() and r.used + CMA_POPSIZE <= r.share]
+        if P is not P_model and (not active or any(r.used >= coarse_share * r.share
+                                                   for r in runs)):
+            # to the model's step: the best states so far re-ranked there, the starts go on
+            P = P_model
+            candidates = np.array([best_x] + [r.best_x for r in runs if r.best_x is not None])
+            e_candidates = objective(candidates)
+            evaluations += len(candidates)
+            j = int(np.argmin(e_candidates))
+            best_e, best_x = float(e_candidates[j]), candidates[j].copy()
+            for r in runs:
+                r.best_e = np.inf  # a start's best counts from its first fine generation
+            continue
         if not active:
             break
         Z = np.stack([r.ask() for r in active], axis=1)  # member, start, 6
@@ -321,14 +365,31 @@ def fast_search(
             best_e = r.best_e
             best_x = r.best_x
     details: dict[str, Any] = {}
+    ranking = best_e
     if plausibility_weight > 0.0:
-        e1, res, _, _ = batch_errors(P, anthropometry, best_x[None, :], start_side)
+        e1, res, _, _ = batch_errors(P_model, anthropometry, best_x[None, :], start_side)
         best_e = float(e1[0])  # E itself, not the ranking value
         details["plausibility_penalty"] = float(
             plausibility_penalty(res, anthropometry.stature_m)[0])
-    return SearchResult(best_x, best_e, "fast", evaluations,
-                        _to_initial(anthropometry, best_x, start_side),
-                        best_e <= PERIODIC_E_MAX, details)
+    found = SearchResult(best_x, best_e, "fast", evaluations,
+                         _to_initial(anthropometry, best_x, start_side),
+                         best_e <= PERIODIC_E_MAX, details)
+    if P_model is P_coarse or found.periodic:
+        return found
+    # no periodic gait from the two-step search: the search again at the model's step alone
+    # (deterministic, so never worse than that search: docs/model.md 5.8); the better one
+    again = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                        afo_side=afo_side, start_side=start_side, options=options,
+                        n_starts=n_starts, max_evaluations=max_evaluations, seeds=seeds,
+                        warm=warm, plausibility_weight=plausibility_weight,
+                        coarse_share=0.0,
+                        progress=lambda f, stage: progress(f, f"{stage}, at the model's step"))
+    again_ranking = again.global_error + plausibility_weight * again.details.get(
+        "plausibility_penalty", 0.0)
+    better = again if again_ranking < ranking else found
+    better.evaluations = found.evaluations + again.evaluations
+    better.details["searched_at_model_step_only"] = better is again
+    return better
 
 
 def search_units(anthropometry: Anthropometry, options: ModelOptions) -> np.ndarray:
@@ -581,14 +642,16 @@ def adapted_search(
             kept = SearchResult(seeds[0].copy(), e_seed, "seed", 1,
                                 _to_initial(anthropometry, seeds[0], start_side), True)
             return AdaptedSearchResult(reference, reference, kept)
+    # the state-only search at the model's step (coarse_share=0): a reference without a
+    # periodic gait, the usual case here, would make the two-step search run both searches
     first = fast_search(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
                         afo_side=afo_side, start_side=start_side, options=options,
-                        seeds=seeds, warm=seeds is not None,
+                        seeds=seeds, warm=seeds is not None, coarse_share=0.0,
                         max_evaluations=600 if seeds is not None else FAST_EVALUATIONS)
     if seeds is not None and not math.isfinite(first.global_error):
         first = fast_search(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
                             afo_side=afo_side, start_side=start_side, options=options,
-                            seeds=seeds, max_evaluations=600)
+                            seeds=seeds, max_evaluations=600, coarse_share=0.0)
     progress(0.3, "state search")
     if not math.isfinite(first.global_error) or (first.periodic and not names):
         return AdaptedSearchResult(reference, reference, first)

@@ -53,9 +53,11 @@ def test_a_batch_with_one_parameter_vector_per_state_equals_the_states_run_one_b
 
 
 def test_periodic_reference_parameters_are_returned_unchanged(pilot) -> None:
-    """The smallest change that makes a periodic gait periodic is none."""
+    """The smallest change that makes a periodic gait periodic is none: the parameters come
+    back unchanged with the state of the state-only search, which the adapted search runs at
+    the model's step alone (``coarse_share=0``, docs/model.md 5.8)."""
     result = adapted_search(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="none")
-    alone = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="none")
+    alone = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="none", coarse_share=0.0)
     assert result.search.periodic
     assert result.params == DEFAULT_LUMPED_PARAMETERS
     assert set(result.change_pct().values()) == {0.0}

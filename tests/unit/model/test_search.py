@@ -145,7 +145,9 @@ def test_the_defaults_walk_the_pilot_at_every_table_2_7_condition(pilot, k_afo) 
     assert found.periodic and found.global_error <= 3.0
     r = simulate(pilot, P, k_afo_nm_per_deg=k_afo, afo_side=side,
                  initial_state=found.initial_state)
-    assert r.complete and r.global_error == pytest.approx(found.global_error, abs=1e-9)
+    # the same E to float round-off of the state's degrees (the forward pass recomputes the
+    # dependent angles from the geometry; near an event E moves ~1e-8 with them)
+    assert r.complete and r.global_error == pytest.approx(found.global_error, rel=1e-6)
     for leg in ("left", "right"):
         assert 0.20 <= r.gait[f"step_length_{leg}_m"] / pilot.stature_m <= 0.45
         assert 0.25 <= r.gait[f"swing_time_{leg}_s"] <= 0.55
@@ -261,3 +263,51 @@ def test_a_plausibility_weighted_search_prefers_a_plausible_gait_to_a_shuffle() 
         parameter_vector(a, P, k_afo_nm_per_deg=3.4, afo_side="left", options=ModelOptions()),
         a, plain.reduced[None, :], "left")
     assert plausibility_penalty(res, a.stature_m)[0] > 0.0
+
+
+def test_the_two_step_search_reports_e_at_the_models_step(pilot) -> None:
+    """The fast search explores at twice the model's step, but the E it reports is the forward
+    pass's at the model's own step (2 ms), not the coarse one (which differs)."""
+    from dataclasses import replace
+
+    from app.model.parameters import ModelOptions
+    from app.model.search import FAST_COARSE_DT_FACTOR
+
+    found = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, max_evaluations=160)
+    options = ModelOptions()
+    coarse_options = replace(options, dt_s=options.dt_s * FAST_COARSE_DT_FACTOR)
+    at = {}
+    for name, o in (("model", options), ("coarse", coarse_options)):
+        P = parameter_vector(pilot, DEFAULT_LUMPED_PARAMETERS, k_afo_nm_per_deg=0.0,
+                             afo_side="none", options=o)
+        at[name] = float(batch_errors(P, pilot, found.reduced[None, :], "right")[0][0])
+    assert np.isfinite(found.global_error)
+    assert found.global_error == at["model"]
+    assert at["coarse"] != at["model"]
+
+
+def test_a_two_step_search_without_a_periodic_gait_is_never_worse_than_the_one_step() -> None:
+    """Where the two-step search finds no periodic gait, the search at the model's step alone
+    runs too and the better of the two is the answer: never worse than the one-step search
+    (a 1.25 m girl without an AFO, where the two-step search alone gives E 9.9 and the
+    one-step 3.9), with the evaluations of both counted."""
+    from app.model.anthropometry import anthropometry_from_stature
+
+    girl = anthropometry_from_stature(1.25, 25.0, "female")
+    both = fast_search(girl, DEFAULT_LUMPED_PARAMETERS)
+    one_step = fast_search(girl, DEFAULT_LUMPED_PARAMETERS, coarse_share=0.0)
+    assert not one_step.periodic  # the problem needs the fallback
+    assert both.global_error <= one_step.global_error
+    assert both.details["searched_at_model_step_only"] is (
+        both.global_error == one_step.global_error)
+    assert both.evaluations > one_step.evaluations
+
+
+@pytest.mark.parametrize("share", [-0.1, 1.5, float("nan")])
+def test_the_coarse_share_is_checked(pilot, share) -> None:
+    from app.errors import InputError
+
+    with pytest.raises(InputError) as err:
+        fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, coarse_share=share)
+    assert err.value.problems[0].field == "coarse_share"
+    assert "outside [0, 1]" in str(err.value)

@@ -196,9 +196,10 @@ def test_a_whatif_sweep_is_deterministic(pilot, monkeypatch) -> None:
     a, b = run(), run()
     assert [r["k_afo"] for r in a["results"]] == [0.0, 3.4]
     assert all(r["status"] == "complete" for r in a["results"])
-    # the reduced budget is what ran (coarse batch + at most 800 refinement evaluations)
+    # the reduced budget is what ran (coarse batch + at most 800 refinement evaluations + the
+    # re-ranking at the model's step of the coarse best and the start's best)
     assert len(FAST_COARSE_STATES) < a["results"][0]["search"]["evaluations"] <= (
-        800 + len(FAST_COARSE_STATES))
+        800 + len(FAST_COARSE_STATES) + 2)
     assert a["results"] == b["results"]
     assert a["trade_off"] == b["trade_off"]
     assert a["recommendation"] == b["recommendation"]
