@@ -217,18 +217,20 @@ def whatif_point(
         return _point_document(result, k_afo_nm_per_deg, adapted.search, adapted.to_dict())
     _check_adaptation(adaptation)
     seeds = None if seed_state is None else np.asarray(seed_state, float)[None, :]
+    # a warm search may need a second, cold one: the first reports into the first half
     found = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                         afo_side=afo_side, start_side=start_side, options=options,
                         seeds=seeds, warm=seeds is not None,
                         max_evaluations=search_evaluations
                         or (600 if seeds is not None else FAST_EVALUATIONS),
-                        progress=progress)
+                        progress=scaled(progress, 0.0, 0.5) if seeds is not None else progress)
     if seeds is not None and not math.isfinite(found.global_error):
         # the continuation lost the gait: search this stiffness from scratch
         found = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                             afo_side=afo_side, start_side=start_side, options=options,
                             seeds=seeds, max_evaluations=search_evaluations or 600,
-                            progress=progress)
+                            progress=scaled(progress, 0.5, 1.0))
+    progress(1.0, "search done")
     result = run_forward(anthropometry, params, found.initial_state,
                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, options=options)
     return _point_document(result, k_afo_nm_per_deg, found, {"mode": "none"})

@@ -205,6 +205,7 @@ def synthesize_session(
     from app.model.inverse import mid_support_time_s
     from app.model.parameters import DEFAULT_OPTIONS, prior_lumped_parameters
 
+    real_model = simulate is None
     if simulate is None:
         from app.model.cycle import simulate as model_simulate
 
@@ -236,7 +237,18 @@ def synthesize_session(
     # constants are: ModelOptions.constants_scaling)
     prior = prior_lumped_parameters(anth, DEFAULT_OPTIONS.constants_scaling)
     progress(0.0, "periodic state")
-    base = walk(prior, cfg.initial_state)
+    start: Any = cfg.initial_state  # {theta_deg, thetadot_deg_s}, an InitialState or None
+    if start is None and real_model:
+        # the prior's periodic state, searched at the model's step alone (coarse_share=0), as
+        # the inverse mode's periodic start is: the prior rarely walks, where the two-step
+        # search would run both searches, and the synthetic sessions (and docs/inverse.md's
+        # figures on them) stay those of the one-step search (docs/model.md 5.8)
+        from app.model.search import fast_search
+
+        start = fast_search(anth, prior, k_afo_nm_per_deg=cfg.k_afo_nm_per_deg,
+                            afo_side=cfg.afo_side, start_side=cfg.afo_side,
+                            coarse_share=0.0).initial_state
+    base = walk(prior, start)
     if base.get("status") != "complete":
         raise InputError(
             f"the forward model does not complete a cycle for this subject and AFO "

@@ -32,7 +32,7 @@ from app.model.state import (
     foot_pitch_coordinates,
     reduced_from_foot_pitch,
 )
-from app.progress import ProgressCallback, no_progress
+from app.progress import ProgressCallback, no_progress, scaled
 
 REDUCED_NAMES = (
     "front_hip_deg",
@@ -275,9 +275,10 @@ def fast_search(
 
     ``coarse_share`` s: the coarse batch and the first s of each start's budget integrate at
     :data:`FAST_COARSE_DT_FACTOR` times the model's step (:data:`FAST_COARSE_SHARE`); then
-    the best states so far are re-ranked at the model's step and the starts go on there. 0
-    (or a budget too small for one CMA-ES generation) searches at the model's step
-    throughout. The result's E is always at the model's step."""
+    the best states so far are re-ranked at the model's step and the starts go on there. 0,
+    a budget too small for one CMA-ES generation per start, or a model step whose double
+    exceeds ModelOptions' largest (5 ms) searches at the model's step throughout. The
+    result's E is always at the model's step."""
     import cma
 
     if not 0.0 <= coarse_share <= 1.0:
@@ -286,11 +287,14 @@ def fast_search(
     P_model = parameter_vector(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                                afo_side=afo_side, options=options)
     P_coarse = P = P_model  # P: the step the objective integrates with now
-    coarse_dt_s = min(options.dt_s * FAST_COARSE_DT_FACTOR, 0.005)  # ModelOptions' bound
-    if coarse_share > 0.0 and coarse_dt_s > options.dt_s and max_evaluations >= CMA_POPSIZE:
+    coarse_dt_s = options.dt_s * FAST_COARSE_DT_FACTOR
+    if (coarse_share > 0.0 and coarse_dt_s <= 0.005  # ModelOptions' largest step
+            and max_evaluations // max(1, n_starts) >= CMA_POPSIZE):  # a start will run
         P_coarse = P = parameter_vector(
             anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
             options=dataclasses.replace(options, dt_s=coarse_dt_s))
+    # the two-step search reports into the first half: a fallback may take the second
+    report = scaled(progress, 0.0, 0.5) if P_coarse is not P_model else progress
     units, scale, box_lo, box_hi, lo, hi = _search_frame(anthropometry, options)
     coarse = FAST_COARSE_STATES * units
     if seeds is not None and len(seeds):
@@ -306,7 +310,7 @@ def fast_search(
 
     E = objective(coarse)
     evaluations = len(coarse)
-    progress(0.1, "coarse batch")
+    report(0.1, "coarse batch")
     order = np.argsort(E, kind="stable")
     starts = [coarse[i] for i in order[:n_starts] if np.isfinite(E[i])]
     best_x = coarse[order[0]].copy()
@@ -358,7 +362,7 @@ def fast_search(
         e = e.reshape(CMA_POPSIZE, len(active))
         for i, r in enumerate(active):
             r.record(Z[:, i], X[:, i], e[:, i])
-        progress(0.1 + 0.9 * sum(r.used for r in runs) / total, "refinement")
+        report(0.1 + 0.9 * sum(r.used for r in runs) / total, "refinement")
     for r in runs:  # the starts' bests in start order: as if they had run one after another
         evaluations += r.used
         if r.best_e < best_e:
@@ -375,6 +379,7 @@ def fast_search(
                          _to_initial(anthropometry, best_x, start_side),
                          best_e <= PERIODIC_E_MAX, details)
     if P_model is P_coarse or found.periodic:
+        progress(1.0, "refinement")
         return found
     # no periodic gait from the two-step search: the search again at the model's step alone
     # (deterministic, so never worse than that search: docs/model.md 5.8); the better one
@@ -383,7 +388,8 @@ def fast_search(
                         n_starts=n_starts, max_evaluations=max_evaluations, seeds=seeds,
                         warm=warm, plausibility_weight=plausibility_weight,
                         coarse_share=0.0,
-                        progress=lambda f, stage: progress(f, f"{stage}, at the model's step"))
+                        progress=scaled(lambda f, stage: progress(f, f"{stage}, one-step"),
+                                        0.5, 1.0))
     again_ranking = again.global_error + plausibility_weight * again.details.get(
         "plausibility_penalty", 0.0)
     better = again if again_ranking < ranking else found

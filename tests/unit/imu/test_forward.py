@@ -177,3 +177,24 @@ def test_cycle_joins_carry_no_velocity_step(monkeypatch):
         near_to |= np.abs(s.t_s - c["t_toe_off_s"]) < 0.03
     assert near_to.any()
     assert float(acc[near_to].max()) < 20.0
+
+
+def test_synth_starts_from_the_priors_one_step_periodic_state(monkeypatch) -> None:
+    """Without ``--initial`` the synthetic session starts from the prior's periodic state as
+    the one-step search (``coarse_share=0``) finds it, the search the inverse mode's periodic
+    start uses and docs/inverse.md's synthetic sessions were made with (docs/model.md 5.8)."""
+    import app.model.search as search
+
+    calls: list[dict] = []
+    real = search.fast_search
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(search, "fast_search", spy)
+    cfg = SynthConfig(stature_m=1.78, mass_kg=68.4, sex="male", k_afo_nm_per_deg=3.4,
+                      afo_side="left", cycles=1, seed=1)
+    synthesize_session(cfg)
+    assert [c.get("coarse_share") for c in calls] == [0.0]
+    assert calls[0]["start_side"] == "left" and calls[0]["afo_side"] == "left"

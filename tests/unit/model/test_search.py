@@ -311,3 +311,33 @@ def test_the_coarse_share_is_checked(pilot, share) -> None:
         fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, coarse_share=share)
     assert err.value.problems[0].field == "coarse_share"
     assert "outside [0, 1]" in str(err.value)
+
+
+def test_the_search_progress_never_goes_back(pilot) -> None:
+    """One progress callback for the CLI bar and the worker's job: its fractions rise from the
+    coarse batch to 1, through the fallback to the one-step search too (the 1.25 m girl)."""
+    from app.model.anthropometry import anthropometry_from_stature
+
+    for body, kw in ((pilot, {"max_evaluations": 160}),
+                     (anthropometry_from_stature(1.25, 25.0, "female"), {})):
+        seen: list[tuple[float, str]] = []
+        found = fast_search(body, DEFAULT_LUMPED_PARAMETERS,
+                            progress=lambda f, stage, seen=seen: seen.append((f, stage)), **kw)
+        fractions = [f for f, _ in seen]
+        assert fractions == sorted(fractions) and fractions[-1] == 1.0
+        assert all(0.0 <= f <= 1.0 for f in fractions)
+        fell_back = found.details.get("searched_at_model_step_only") is not None
+        assert any(stage.endswith("one-step") for _, stage in seen) is fell_back
+
+
+def test_a_budget_too_small_for_a_generation_per_start_searches_at_the_models_step(
+        pilot) -> None:
+    """Two starts sharing 20 evaluations get no CMA-ES generation each: the search is the
+    coarse batch at the model's step, the same as the one-step search, with no fallback."""
+    small = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, n_starts=2, max_evaluations=20)
+    one_step = fast_search(pilot, DEFAULT_LUMPED_PARAMETERS, n_starts=2, max_evaluations=20,
+                           coarse_share=0.0)
+    assert small.global_error == one_step.global_error
+    assert np.array_equal(small.reduced, one_step.reduced)
+    assert small.evaluations == one_step.evaluations == len(FAST_COARSE_STATES)
+    assert "searched_at_model_step_only" not in small.details
