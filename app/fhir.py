@@ -359,7 +359,7 @@ SEARCH_PARAMETER_DOCS = (
      "ge le sa eb"),
 )
 """The Observation search's parameters as the CapabilityStatement lists them (the result
-parameters _count, _summary=count, _format are FHIR's own)."""
+parameters _count, _summary, _format are FHIR's own)."""
 
 
 PATIENT_SEARCH_PARAMETER_DOCS = (
@@ -774,19 +774,71 @@ SUBSETTED = {
 }
 
 
+SUMMARY_MODES = ("true", "text", "data", "count", "false")
+"""search.html#summary's ``_summary`` values, all answered by the Observation search."""
+
+RESOURCE_SUMMARY_ELEMENTS = frozenset({"resourceType", "id", "meta", "implicitRules"})
+"""Resource's elements marked summary in R4, kept in every summary."""
+
+SUMMARY_ELEMENTS: dict[str, frozenset[str]] = {
+    "Observation": frozenset({
+        "identifier", "basedOn", "partOf", "status", "code", "subject", "focus", "encounter",
+        "effectiveDateTime", "effectivePeriod", "effectiveTiming", "effectiveInstant", "issued",
+        "performer", "valueQuantity", "valueCodeableConcept", "valueString", "valueBoolean",
+        "valueInteger", "valueRange", "valueRatio", "valueSampledData", "valueTime",
+        "valueDateTime", "valuePeriod", "hasMember", "derivedFrom", "component",
+    }),
+    "Provenance": frozenset({"target", "recorded"}),
+    "Device": frozenset({"udiCarrier", "status", "safety"}),
+}
+"""Top-level elements marked summary in R4 for the resources the search returns (value[x]
+and effective[x] by their JSON names; tests/unit/service/test_fhir_conformance.py checks the
+lists against fhir.resources' R4B models). Nested elements are returned whole: the ones this
+facade writes (Observation.component's code and valueQuantity, references) are summary
+elements or inside one."""
+
+MANDATORY_ELEMENTS: dict[str, frozenset[str]] = {
+    "Observation": frozenset({"status", "code"}),
+    "Provenance": frozenset({"target", "recorded", "agent"}),
+    "Device": frozenset(),
+}
+"""Top-level elements of minimum cardinality 1 in R4 (``_summary=text`` keeps them)."""
+
+
+def summarised(resource: dict[str, Any], mode: str) -> dict[str, Any]:
+    """``resource`` as ``_summary=mode`` returns it (search.html#summary): ``true`` its
+    summary elements, ``text`` its id, meta, text and top-level mandatory elements, ``data``
+    all but the text; ``false`` (and ``count``, which returns no resources) all of it. A
+    resource that lost an element is tagged ``SUBSETTED`` in its meta.
+
+    ``true`` keeps the top-level mandatory elements too (Provenance.agent is mandatory but not
+    a summary element): the spec says the subset SHOULD be the summary elements alone, and a
+    resource without a mandatory element fails a client's validation (fhir.resources', say)."""
+    kind = resource["resourceType"]
+    if mode == "true":
+        keep = RESOURCE_SUMMARY_ELEMENTS | SUMMARY_ELEMENTS[kind] | MANDATORY_ELEMENTS[kind]
+    elif mode == "text":
+        keep = RESOURCE_SUMMARY_ELEMENTS | {"text"} | MANDATORY_ELEMENTS[kind]
+    elif mode == "data":
+        keep = frozenset(resource) - {"text"}
+    else:
+        return resource
+    subset = {k: v for k, v in resource.items() if k in keep}
+    if len(subset) < len(resource):
+        meta = dict(subset.get("meta") or {})
+        meta["tag"] = [*meta.get("tag", []), SUBSETTED]
+        subset["meta"] = meta
+    return subset
+
+
 def _summary_mode(raw: str | None) -> str | None:
-    """``_summary``: ``count`` (the total only) or ``false`` (everything, the default); the
-    element subsets (``true``, ``text``, ``data``) are not supported (400)."""
-    if raw is None or raw in ("count", "false"):
+    """``_summary``: ``count`` (the total only), ``true`` / ``text`` / ``data`` (the element
+    subsets of :func:`summarised`) or ``false`` (everything, the default)."""
+    if raw is None or raw in SUMMARY_MODES:
         return raw
-    if raw in ("true", "text", "data"):
-        raise FhirError(
-            400, f"_summary={raw} is not supported (count and false are)", param="_summary",
-            issue_code="not-supported",
-        )  # fmt: skip
     raise FhirError(
-        400, f"_summary must be one of count, false (true, text, data: not supported), got "
-        f"{_shown(raw)}", param="_summary",
+        400, f"_summary must be one of {', '.join(SUMMARY_MODES)}, got {_shown(raw)}",
+        param="_summary",
     )  # fmt: skip
 
 
@@ -972,7 +1024,9 @@ def search_observations(
     ] = None,
     summary_: Annotated[
         str | None,
-        Query(alias="_summary", description="count: the total only; false: everything"),
+        Query(alias="_summary", description="count: the total only; true: the summary "
+              "elements; text: id, meta, text and the mandatory elements; data: all but the "
+              "text; false: everything"),
     ] = None,
     offset: Annotated[
         str | None, Query(alias="_offset", description="page position (from the next link)")
@@ -1077,8 +1131,9 @@ def search_observations(
         "link": links,
     }
     if not count_only:
-        bundle["entry"] = [search_entry(base, r, "match") for r in entries] + [
-            search_entry(base, r, "include") for r in includes
+        mode = summary_mode or "false"
+        bundle["entry"] = [search_entry(base, summarised(r, mode), "match") for r in entries] + [
+            search_entry(base, summarised(r, mode), "include") for r in includes
         ]
     else:  # search.html: a Bundle of a summary search is marked SUBSETTED
         bundle["meta"] = {"tag": [SUBSETTED]}

@@ -361,13 +361,86 @@ def test_count_zero_and_summary_count_give_the_total_only(
     assert len(matches(search(client, clinic, _summary="false"))) == 10
 
 
-@pytest.mark.parametrize(("value", "code"), [("true", "not-supported"), ("text", "not-supported"),
-                                             ("data", "not-supported"), ("yes", "invalid")])
-def test_an_unsupported_summary_is_400_naming_it(
-    client: TestClient, clinic: Clinic, value: str, code: str
+@pytest.mark.parametrize("value", ["yes", "TRUE", "", "count,true"])
+def test_an_unknown_summary_is_400_naming_it(
+    client: TestClient, clinic: Clinic, value: str
 ) -> None:
-    assert_outcome(search(client, clinic, _summary=value), 400, code, expression="_summary",
-                   says="_summary")
+    assert_outcome(search(client, clinic, _summary=value), 400, "invalid", expression="_summary",
+                   says="_summary must be one of true, text, data, count, false")
+
+
+@pytest.mark.parametrize("kind", ["Observation", "Provenance", "Device"])
+def test_the_summary_element_lists_are_r4s(kind: str) -> None:
+    """The elements ``_summary=true`` keeps are those the FHIR definitions mark summary, as
+    fhir.resources' models (generated from them) carry the flag."""
+    import importlib
+
+    from app.fhir import RESOURCE_SUMMARY_ELEMENTS, SUMMARY_ELEMENTS
+
+    model = getattr(importlib.import_module(f"fhir.resources.R4B.{kind.lower()}"), kind)
+    flagged = {name for name, f in model.model_fields.items()
+               if (f.json_schema_extra or {}).get("summary_element_property")}
+    assert flagged - RESOURCE_SUMMARY_ELEMENTS == SUMMARY_ELEMENTS[kind]
+    assert {"id", "meta", "implicitRules"} <= flagged
+
+
+def _entries(r: Any) -> list[dict[str, Any]]:
+    assert r.status_code == 200, r.text
+    Bundle.model_validate(r.json())
+    return [e["resource"] for e in r.json()["entry"]]
+
+
+def test_summary_true_returns_the_summary_elements_tagged_subsetted(
+    client: TestClient, clinic: Clinic
+) -> None:
+    """search.html#summary, ``_summary=true``: every resource of the page (matches and
+    includes) keeps only its summary elements (and its mandatory ones: Provenance.agent, so
+    that the Bundle still validates) and is tagged SUBSETTED; the matches and the total are
+    those of the full search, and the self link keeps the parameter."""
+    full = search(client, clinic, _count="4")
+    r = search(client, clinic, _count="4", _summary="true")
+    assert r.json()["total"] == full.json()["total"] == 10
+    assert "_summary=true" in link(r, "self")
+    summary, whole = _entries(r), _entries(full)
+    assert [x["id"] for x in summary] == [x["id"] for x in whole]
+    for small, big in zip(summary, whole, strict=True):
+        assert small["meta"]["tag"] == [{"system": "http://terminology.hl7.org/CodeSystem/"
+                                         "v3-ObservationValue", "code": "SUBSETTED",
+                                         "display": "Resource encoded in summary mode"}]
+        kept = set(small) - {"meta"}
+        if small["resourceType"] == "Observation":
+            assert kept == {"resourceType", "id", "status", "code", "subject",
+                            "effectiveDateTime", "issued", "valueQuantity"} | (
+                                {"component"} if "component" in big else set())
+            assert small["valueQuantity"] == big["valueQuantity"]
+        elif small["resourceType"] == "Provenance":
+            assert kept == {"resourceType", "id", "target", "recorded", "agent"}
+        else:
+            assert kept == {"resourceType", "id", "status"}
+        assert all(small[k] == big[k] for k in kept)
+
+
+def test_summary_text_returns_id_meta_and_the_mandatory_elements(
+    client: TestClient, clinic: Clinic
+) -> None:
+    r = search(client, clinic, _count="2", _summary="text")
+    for x in _entries(r):
+        kept = set(x) - {"meta"}
+        assert x["meta"]["tag"][0]["code"] == "SUBSETTED"
+        assert kept == {"Observation": {"resourceType", "id", "status", "code"},
+                        "Provenance": {"resourceType", "id", "target", "recorded", "agent"},
+                        "Device": {"resourceType", "id"}}[x["resourceType"]]
+
+
+def test_summary_data_and_false_return_the_whole_resources(
+    client: TestClient, clinic: Clinic
+) -> None:
+    """The facade writes no narrative, so ``_summary=data`` (all but the text) removes
+    nothing and tags nothing: the same resources as ``false`` and as no ``_summary``."""
+    whole = _entries(search(client, clinic))
+    assert _entries(search(client, clinic, _summary="data")) == whole
+    assert _entries(search(client, clinic, _summary="false")) == whole
+    assert all("text" not in x and "tag" not in x.get("meta", {}) for x in whole)
 
 
 @pytest.mark.parametrize("value", ["abc", "-1", "1.5", "", " 3", "+3"])
