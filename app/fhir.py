@@ -790,6 +790,10 @@ SUMMARY_ELEMENTS: dict[str, frozenset[str]] = {
     }),
     "Provenance": frozenset({"target", "recorded"}),
     "Device": frozenset({"udiCarrier", "status", "safety"}),
+    "Patient": frozenset({
+        "identifier", "active", "name", "telecom", "gender", "birthDate", "deceasedBoolean",
+        "deceasedDateTime", "address", "managingOrganization", "link",
+    }),
 }
 """Top-level elements marked summary in R4 for the resources the search returns (value[x]
 and effective[x] by their JSON names; tests/unit/service/test_fhir_conformance.py checks the
@@ -801,6 +805,7 @@ MANDATORY_ELEMENTS: dict[str, frozenset[str]] = {
     "Observation": frozenset({"status", "code"}),
     "Provenance": frozenset({"target", "recorded", "agent"}),
     "Device": frozenset(),
+    "Patient": frozenset(),
 }
 """Top-level elements of minimum cardinality 1 in R4 (``_summary=text`` keeps them)."""
 
@@ -829,6 +834,15 @@ def summarised(resource: dict[str, Any], mode: str) -> dict[str, Any]:
         meta["tag"] = [*meta.get("tag", []), SUBSETTED]
         subset["meta"] = meta
     return subset
+
+
+def read_summary_mode(request: Request) -> str:
+    """``_summary`` of a read (``count`` is a search's: 400), ``false`` when absent."""
+    mode = _summary_mode(_single(request, "_summary")) or "false"
+    if mode == "count":
+        raise FhirError(400, "_summary=count applies to searches, not to a read",
+                        param="_summary")
+    return mode
 
 
 def _summary_mode(raw: str | None) -> str | None:
@@ -886,7 +900,7 @@ def capability_statement(request: Request) -> JSONResponse:
     return fhir_response(capability_resource(base_url(request)))
 
 
-PATIENT_SEARCH_PARAMETERS = frozenset({"identifier", "_format"})
+PATIENT_SEARCH_PARAMETERS = frozenset({"identifier", "_format", "_summary"})
 """The Patient search's parameters (by MRN only: an EHR finds afogait's id for its patient)."""
 
 
@@ -925,12 +939,18 @@ def search_patients(
         str | None,
         Query(alias="_format", description="json, application/json or application/fhir+json"),
     ] = None,
+    summary_: Annotated[
+        str | None,
+        Query(alias="_summary", description="count: the total only; true, text, data: "
+              "element subsets (as the Observation search); false: everything"),
+    ] = None,
 ) -> JSONResponse:
     """A ``searchset`` Bundle of the caller's patients with the MRN (at most one per MRN: an
     organisation's MRNs are unique ignoring case), so an EHR finds afogait's id for its own
     patient. ``identifier`` is required: the server lists no patients without one."""
     applied_format = check_format(request)
     _unknown_parameters(request, PATIENT_SEARCH_PARAMETERS)
+    summary_mode = _summary_mode(_single(request, "_summary"))
     raw = _single(request, "identifier") or identifier
     found: dict[uuid.UUID, Patient] = {}
     for mrn in _identifier_values(raw, mrn_system(ctx.principal.organisation_id)):
@@ -943,31 +963,42 @@ def search_patients(
         ctx.audit("fhir:Patient", resource_id=patient.id, patient_id=patient.id)
     base = base_url(request)
     applied = [("identifier", raw)] + ([("_format", applied_format)] if applied_format else [])
-    bundle = {
+    if summary_mode is not None:
+        applied.append(("_summary", summary_mode))
+    bundle: dict[str, Any] = {
         "resourceType": "Bundle",
         "type": "searchset",
         "total": len(found),
         "link": [{"relation": "self",
                   "url": f"{base}/Patient?{urlencode(applied, quote_via=quote)}"}],
-        "entry": [search_entry(base, patient_resource(p), "match") for p in found.values()],
     }  # fmt: skip
+    if summary_mode == "count":  # the total only, as the Observation search
+        bundle["meta"] = {"tag": [SUBSETTED]}
+    else:
+        bundle["entry"] = [
+            search_entry(base, summarised(patient_resource(p), summary_mode or "false"), "match")
+            for p in found.values()
+        ]
     return fhir_response(bundle)
 
 
 @router.get("/Patient/{patient_id}", response_class=JSONResponse)
 def read_patient(request: Request, patient_id: str, ctx: FhirRead) -> JSONResponse:
     check_format(request)
+    mode = read_summary_mode(request)
     pid = _uuid_or_404(patient_id, "patient")
-    return fhir_response(patient_resource(ctx.patient(pid, audit_as="fhir:Patient")))
+    return fhir_response(summarised(
+        patient_resource(ctx.patient(pid, audit_as="fhir:Patient")), mode))
 
 
 @router.get("/Device/{device_id}", response_class=JSONResponse)
 def read_device(request: Request, device_id: str, ctx: FhirRead) -> JSONResponse:
     check_format(request)
+    mode = read_summary_mode(request)
     device = ctx.get(repo.get_device, "device", device_id=_uuid_or_404(device_id, "device"))
     afo = repo.get_afo(db=ctx.db, principal=ctx.principal, afo_id=device.afo_id)
     ctx.audit("fhir:Device", resource_id=device.id, patient_id=device.patient_id)
-    return fhir_response(device_resource(device, afo.label if afo else None))
+    return fhir_response(summarised(device_resource(device, afo.label if afo else None), mode))
 
 
 @router.get("/Observation/{observation_id}", response_class=JSONResponse)
@@ -975,19 +1006,21 @@ def read_observation(request: Request, observation_id: str, ctx: FhirRead) -> JS
     """One metric of one analysed session (the ``fullUrl`` of a search's match), also of an
     analysis a later one of the same session has replaced in the search."""
     check_format(request)
+    mode = read_summary_mode(request)
     summary_id, code = _observation_key(observation_id)
     session, summary = _analysed_session(ctx, summary_id, "Observation")
     found = observation_resources(session=session, summary=summary, codes={code})
     if not found:  # the summary has no value of this metric
         raise not_found("Observation")
     ctx.audit("fhir:Observation", resource_id=observation_id, patient_id=session.patient_id)
-    return fhir_response(found[0])
+    return fhir_response(summarised(found[0], mode))
 
 
 @router.get("/Provenance/{provenance_id}", response_class=JSONResponse)
 def read_provenance(request: Request, provenance_id: str, ctx: FhirRead) -> JSONResponse:
     """The Provenance of one analysed session's Observations (a search's include)."""
     check_format(request)
+    mode = read_summary_mode(request)
     if not provenance_id.endswith(PROVENANCE_SUFFIX):
         raise not_found("Provenance")
     summary_id = _uuid_or_404(provenance_id.removesuffix(PROVENANCE_SUFFIX), "Provenance")
@@ -999,7 +1032,7 @@ def read_provenance(request: Request, provenance_id: str, ctx: FhirRead) -> JSON
         model_version=_model_version(ctx, summary),
     )
     ctx.audit("fhir:Provenance", resource_id=provenance_id, patient_id=session.patient_id)
-    return fhir_response(resource)
+    return fhir_response(summarised(resource, mode))
 
 
 @router.get("/Observation", response_class=JSONResponse)

@@ -369,7 +369,7 @@ def test_an_unknown_summary_is_400_naming_it(
                    says="_summary must be one of true, text, data, count, false")
 
 
-@pytest.mark.parametrize("kind", ["Observation", "Provenance", "Device"])
+@pytest.mark.parametrize("kind", ["Observation", "Provenance", "Device", "Patient"])
 def test_the_summary_element_lists_are_r4s(kind: str) -> None:
     """The elements ``_summary=true`` keeps are those the FHIR definitions mark summary, as
     fhir.resources' models (generated from them) carry the flag."""
@@ -430,6 +430,48 @@ def test_summary_text_returns_id_meta_and_the_mandatory_elements(
         assert kept == {"Observation": {"resourceType", "id", "status", "code"},
                         "Provenance": {"resourceType", "id", "target", "recorded", "agent"},
                         "Device": {"resourceType", "id"}}[x["resourceType"]]
+
+
+def test_a_read_answers_summary_as_the_search_does(client: TestClient, clinic: Clinic) -> None:
+    """``_summary`` on a read (http.html "read" takes the search's result parameters): each
+    resource a search's entry points at, read with ``_summary=true``, is the entry of the
+    ``_summary=true`` search; ``_summary=count`` is a search's, 400 on a read. The Patient's
+    elements are all summary elements, so it comes back whole and untagged."""
+    for entry in search(client, clinic, _count="2", _summary="true").json()["entry"]:
+        r = client.get(entry["fullUrl"], params={"_summary": "true"}, headers=clinic.ehr)
+        assert r.status_code == 200, r.text
+        assert r.json() == entry["resource"]
+        assert r.json()["meta"]["tag"][0]["code"] == "SUBSETTED"
+        assert_outcome(client.get(entry["fullUrl"], params={"_summary": "count"},
+                                  headers=clinic.ehr),
+                       400, "invalid", expression="_summary", says="applies to searches")
+    url = f"/fhir/r4/Patient/{clinic.patient_id}"
+    whole = client.get(url, headers=clinic.ehr).json()
+    assert client.get(url, params={"_summary": "true"}, headers=clinic.ehr).json() == whole
+    text = client.get(url, params={"_summary": "text"}, headers=clinic.ehr).json()
+    assert set(text) == {"resourceType", "id", "meta"}
+    assert text["meta"]["lastUpdated"] == whole["meta"]["lastUpdated"]
+    assert text["meta"]["tag"][0]["code"] == "SUBSETTED"
+    assert_outcome(client.get(url, params={"_summary": "yes"}, headers=clinic.ehr), 400,
+                   "invalid", expression="_summary", says="_summary must be one of")
+
+
+def test_the_patient_search_answers_summary(client: TestClient, clinic: Clinic) -> None:
+    from tests.service_helpers import PATIENT
+
+    def get(summary: str) -> dict[str, Any]:
+        r = client.get("/fhir/r4/Patient", params={"identifier": PATIENT["mrn"],
+                                                    "_summary": summary}, headers=clinic.ehr)
+        assert r.status_code == 200, r.text
+        Bundle.model_validate(r.json())
+        assert f"_summary={summary}" in link(r, "self")
+        return r.json()
+
+    count = get("count")
+    assert count["total"] == 1 and "entry" not in count
+    assert count["meta"]["tag"][0]["code"] == "SUBSETTED"
+    assert set(get("text")["entry"][0]["resource"]) == {"resourceType", "id", "meta"}
+    assert get("true")["entry"] == get("false")["entry"]
 
 
 def test_summary_data_and_false_return_the_whole_resources(
