@@ -233,7 +233,7 @@ forward pass at 4 ms costs about 0.55 of one at 2 ms, and the 9-point what-if sw
 about 20 s of CPU at 2 ms throughout, more than the 10 s target allows on two shared cores.
 A state found at 4 ms alone need not complete at 2 ms (pilot, 6.9 N m/deg: it does not), so
 the last 20 % of the budget continues each start at 2 ms from where it is, and every E the
-search reports is a 2 ms E. Pilot, the default 9 stiffnesses: CPU 12.2 s against 20.2 s, the
+search reports is a 2 ms E. Pilot, the default 9 stiffnesses: CPU 13.2 s against 22.0 s, the
 sum of the 9 minimum E 9.4 against 7.3, every one still periodic (largest 2.4)."""
 
 
