@@ -775,7 +775,8 @@ SUBSETTED = {
 
 
 SUMMARY_MODES = ("true", "text", "data", "count", "false")
-"""search.html#summary's ``_summary`` values, all answered by the Observation search."""
+"""search.html#summary's ``_summary`` values, all answered by the searches (a read: all but
+``count``)."""
 
 RESOURCE_SUMMARY_ELEMENTS = frozenset({"resourceType", "id", "meta", "implicitRules"})
 """Resource's elements marked summary in R4, kept in every summary."""
@@ -834,6 +835,31 @@ def summarised(resource: dict[str, Any], mode: str) -> dict[str, Any]:
         meta["tag"] = [*meta.get("tag", []), SUBSETTED]
         subset["meta"] = meta
     return subset
+
+
+def searchset(
+    base: str,
+    *,
+    total: int,
+    links: list[dict[str, str]],
+    matches: list[dict[str, Any]],
+    includes: list[dict[str, Any]] | None = None,
+    summary_mode: str | None = None,
+    count_only: bool = False,
+) -> dict[str, Any]:
+    """A searchset Bundle of a search's page: its ``matches`` and ``includes`` as ``_summary``
+    asks (:func:`summarised`); ``count_only`` (``_summary=count``, ``_count=0``) the total
+    alone, the Bundle tagged SUBSETTED (search.html)."""
+    bundle: dict[str, Any] = {"resourceType": "Bundle", "type": "searchset", "total": total,
+                              "link": links}
+    if count_only:
+        bundle["meta"] = {"tag": [SUBSETTED]}
+        return bundle
+    mode = summary_mode or "false"
+    bundle["entry"] = [search_entry(base, summarised(r, mode), "match") for r in matches] + [
+        search_entry(base, summarised(r, mode), "include") for r in includes or []
+    ]
+    return bundle
 
 
 def read_summary_mode(request: Request) -> str:
@@ -965,21 +991,13 @@ def search_patients(
     applied = [("identifier", raw)] + ([("_format", applied_format)] if applied_format else [])
     if summary_mode is not None:
         applied.append(("_summary", summary_mode))
-    bundle: dict[str, Any] = {
-        "resourceType": "Bundle",
-        "type": "searchset",
-        "total": len(found),
-        "link": [{"relation": "self",
-                  "url": f"{base}/Patient?{urlencode(applied, quote_via=quote)}"}],
-    }  # fmt: skip
-    if summary_mode == "count":  # the total only, as the Observation search
-        bundle["meta"] = {"tag": [SUBSETTED]}
-    else:
-        bundle["entry"] = [
-            search_entry(base, summarised(patient_resource(p), summary_mode or "false"), "match")
-            for p in found.values()
-        ]
-    return fhir_response(bundle)
+    return fhir_response(searchset(
+        base, total=len(found),
+        links=[{"relation": "self",
+                "url": f"{base}/Patient?{urlencode(applied, quote_via=quote)}"}],
+        matches=[patient_resource(p) for p in found.values()],
+        summary_mode=summary_mode, count_only=summary_mode == "count",
+    ))  # fmt: skip
 
 
 @router.get("/Patient/{patient_id}", response_class=JSONResponse)
@@ -1157,17 +1175,6 @@ def search_observations(
         if end < total:
             links.append({"relation": "next", "url": url(end)})
 
-    bundle: dict[str, Any] = {
-        "resourceType": "Bundle",
-        "type": "searchset",
-        "total": total,
-        "link": links,
-    }
-    if not count_only:
-        mode = summary_mode or "false"
-        bundle["entry"] = [search_entry(base, summarised(r, mode), "match") for r in entries] + [
-            search_entry(base, summarised(r, mode), "include") for r in includes
-        ]
-    else:  # search.html: a Bundle of a summary search is marked SUBSETTED
-        bundle["meta"] = {"tag": [SUBSETTED]}
-    return fhir_response(bundle)
+    return fhir_response(searchset(base, total=total, links=links, matches=entries,
+                                   includes=includes, summary_mode=summary_mode,
+                                   count_only=count_only))
