@@ -14,10 +14,11 @@ independent of how the cycles are distributed).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -672,6 +673,22 @@ def process_pool(workers: int) -> Any:
                                initializer=use_one_thread)
 
 
+def map_in_process_pool(fn: Callable[[Any], Any], items: Sequence[Any], workers: int,
+                        on_done: Callable[[int], None]) -> list[Any]:
+    """``fn(item)`` for every item in a :func:`process_pool` of ``min(workers, len(items))``,
+    the results in the items' order; ``on_done(k)`` after the k-th result arrives (in
+    whatever order they finish). ``fn`` and the items must pickle."""
+    from concurrent.futures import as_completed
+
+    results: list[Any] = [None] * len(items)
+    with process_pool(min(workers, len(items))) as pool:
+        futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+        for done, future in enumerate(as_completed(futures), start=1):
+            results[futures[future]] = future.result()
+            on_done(done)
+    return results
+
+
 def analyze_cycles(
     cycles: Sequence[dict],
     *,
@@ -728,13 +745,9 @@ def analyze_cycles(
             results[i] = analyze_cycle(cycle, **kwargs)
             report(start + (1 - start) * (i + 1) / n, f"{i + 1}/{n} cycles")
     else:
-        from concurrent.futures import as_completed
-
-        with process_pool(min(workers, n)) as pool:
-            futures = {pool.submit(analyze_cycle, c, **kwargs): i for i, c in enumerate(cycles)}
-            for done, future in enumerate(as_completed(futures), start=1):
-                results[futures[future]] = future.result()
-                report(start + (1 - start) * done / n, f"{done}/{n} cycles")
+        results = map_in_process_pool(
+            functools.partial(analyze_cycle, **kwargs), cycles, workers,
+            lambda done: report(start + (1 - start) * done / n, f"{done}/{n} cycles"))
     entries = [r for r in results if r is not None]
     return {
         "cycles": entries,

@@ -372,17 +372,10 @@ def run_whatif(
         for i, k in enumerate(values):
             results.append(point(k, progress=scaled(progress, i / n, (i + 1) / n)))
     else:
-        from concurrent.futures import as_completed
+        from app.analysis.session import map_in_process_pool
 
-        from app.analysis.session import process_pool
-
-        found: dict[int, dict[str, Any]] = {}
-        with process_pool(min(workers, n)) as pool:
-            futures = {pool.submit(point, k): i for i, k in enumerate(values)}
-            for done, future in enumerate(as_completed(futures), start=1):
-                found[futures[future]] = future.result()
-                progress(done / n, f"{done}/{n} stiffnesses")
-        results = [found[i] for i in range(n)]
+        results = map_in_process_pool(point, values, workers,
+                                      lambda done: progress(done / n, f"{done}/{n} stiffnesses"))
     if not include_trajectory:
         for doc in results:
             doc.pop("trajectory", None)
