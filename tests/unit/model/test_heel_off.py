@@ -19,7 +19,12 @@ from app.model.params_vector import parameter_vector
 from app.model.phase import PhaseSystem
 from tests.unit.model.conftest import PASSIVE, ZERO_LUMPED
 from tests.unit.model.data.make_gastrocnemius_reference import CONDITIONS, REC_NAMES, afo_side
-from tests.unit.model.test_kernel_fast_path import CONFIGS, _phase, random_state
+from tests.unit.model.test_kernel_fast_path import (
+    CONFIGS,
+    KernelAndReference,
+    _phase,
+    random_state,
+)
 
 REF = np.load(Path(__file__).parent / "data" / "gastrocnemius_off_reference.npz")
 LEFT, RIGHT = 0, 1
@@ -225,31 +230,22 @@ def test_the_kernel_equals_dynamics_with_the_option(pilot) -> None:
     bit (either stance side, the AFO on either side), its vertical part equals the kernel's
     support force, and the option leaves the hot path's accelerations equal to dynamics'."""
     rng = np.random.default_rng(23)
-    T = K.make_tables()
-    KS = np.zeros(K.NKS)
-    tables = d.new_tables()
-    bm, bI, bw = np.zeros(d.NB), np.zeros(d.NB), np.zeros(d.NB, np.int64)
-    ws = d.make_ws()
-    qdd, lam, tq = np.zeros(d.NQ), np.zeros(3), np.zeros(6)
+    work = KernelAndReference()
     scratch = (np.zeros(d.NQ), np.zeros(d.NQ), np.zeros((2, d.NQ)), np.zeros(2), np.zeros(2))
     n_heel = 0
     for side in ("left", "right"):
         P = _P(pilot, True, 6.9, side=side)
         for kind, st, mode, bflat in CONFIGS:
             C = _phase(rng, kind, st, mode, bflat)
-            K._build(P, C, T, KS)
-            d.build_reduced(P, C, *tables, bm, bI, bw)
+            work.build(P, C)
             for _ in range(4):
                 y = random_state(rng)
                 t = float(rng.uniform(0.0, 0.8))
-                ok = d.accel(P, C, t, y[:d.NQ], y[d.NQ:], *tables, bm, bI, bw, qdd, lam, tq,
-                             ws)
-                r = K._accel(KS, t, tuple(float(v) for v in y))
-                assert (r[0] == 0.0) == ok
-                assert np.array_equal(r[1:5], qdd) and np.array_equal(r[5:8], lam)
+                ok = work.assert_accel_equal(P, C, t, y)
                 if kind != d.TYPE_A or mode != d.MODE_ANKLE or not ok:
                     continue
-                want = d.stance_heel_force(P, C, y[:d.NQ], y[d.NQ:], qdd, *tables, bm,
+                qdd, lam, KS = work.qdd, work.lam, work.KS
+                want = d.stance_heel_force(P, C, y[:d.NQ], y[d.NQ:], qdd, *work.tables, work.bm,
                                            *scratch)
                 assert K._heel_force(KS, y, *qdd) == want
                 assert K._vertical_support(KS, y, *qdd, 0.0, 0.0) == want[0]

@@ -45,6 +45,44 @@ def random_state(rng) -> np.ndarray:
     return np.concatenate([rng.uniform(-0.9, 0.9, d.NQ), rng.uniform(-5, 5, d.NQ)])
 
 
+class KernelAndReference:
+    """The kernel's tables and app.model.dynamics' tables and work arrays, for checks of the
+    one against the other in one phase configuration at a time (:meth:`build`)."""
+
+    def __init__(self) -> None:
+        self.T = K.make_tables()
+        self.KS = np.zeros(K.NKS)
+        self.tables = d.new_tables()
+        self.bm, self.bI, self.bw = np.zeros(d.NB), np.zeros(d.NB), np.zeros(d.NB, np.int64)
+        self.ws = d.make_ws()
+        self.qdd, self.lam, self.tq = np.zeros(d.NQ), np.zeros(3), np.zeros(6)
+
+    def build(self, P: np.ndarray, C: np.ndarray) -> None:
+        K._build(P, C, self.T, self.KS)
+        d.build_reduced(P, C, *self.tables, self.bm, self.bI, self.bw)
+
+    def assert_accel_equal(self, P: np.ndarray, C: np.ndarray, t: float, y: np.ndarray,
+                           label: object = None) -> bool:
+        """The kernel's accelerations, multipliers and joint torques at (t, y) equal
+        dynamics.accel's bit for bit (left in ``qdd``, ``lam``, ``tq``); whether it solved."""
+        ok = d.accel(P, C, t, y[:d.NQ], y[d.NQ:], *self.tables, self.bm, self.bI, self.bw,
+                     self.qdd, self.lam, self.tq, self.ws)
+        r = K._accel(self.KS, t, tuple(float(v) for v in y))
+        assert (r[0] == 0.0) == ok
+        assert np.array_equal(r[1:5], self.qdd), label
+        assert np.array_equal(r[5:8], self.lam)
+        assert np.array_equal(r[8:14], self.tq)
+        return ok
+
+    def assert_gen_forces_equal(self, P: np.ndarray, C: np.ndarray, t: float,
+                                y: np.ndarray) -> None:
+        """The kernel's generalised forces and joint torques equal dynamics.gen_forces'."""
+        Q = np.zeros(d.NQ)
+        d.gen_forces(P, C, t, y[:d.NQ], y[d.NQ:], Q, self.tq)
+        got = K._gen_forces(self.KS, t, tuple(float(v) for v in y))
+        assert np.array_equal(got, np.concatenate([Q, self.tq]))
+
+
 def assert_kernel_forces_equal_dynamics(
     P: np.ndarray, rng: np.random.Generator, *, states_per_phase: int = 4,
     prepare: Callable[[np.random.Generator, np.ndarray], None] | None = None,
@@ -55,31 +93,17 @@ def assert_kernel_forces_equal_dynamics(
     app.model.dynamics' bit for bit. ``prepare(rng, C)`` may set entries of the phase
     configuration after it is drawn; ``time_of(rng, C)`` draws each state's time (default
     uniform in [0, 0.8] s)."""
-    T = K.make_tables()
-    KS = np.zeros(K.NKS)
-    tables = d.new_tables()
-    bm, bI, bw = np.zeros(d.NB), np.zeros(d.NB), np.zeros(d.NB, np.int64)
-    ws = d.make_ws()
-    qdd, lam, tq = np.zeros(d.NQ), np.zeros(3), np.zeros(6)
-    Q = np.zeros(d.NQ)
+    work = KernelAndReference()
     for kind, st, mode, bflat in CONFIGS:
         C = _phase(rng, kind, st, mode, bflat)
         if prepare is not None:
             prepare(rng, C)
-        K._build(P, C, T, KS)
-        d.build_reduced(P, C, *tables, bm, bI, bw)
+        work.build(P, C)
         for _ in range(states_per_phase):
             y = random_state(rng)
             t = float(rng.uniform(0.0, 0.8)) if time_of is None else time_of(rng, C)
-            z = tuple(float(v) for v in y)
-            ok = d.accel(P, C, t, y[:d.NQ], y[d.NQ:], *tables, bm, bI, bw, qdd, lam, tq, ws)
-            r = K._accel(KS, t, z)
-            assert (r[0] == 0.0) == ok
-            assert np.array_equal(r[1:5], qdd), (kind, st, mode, bflat)
-            assert np.array_equal(r[5:8], lam)
-            assert np.array_equal(r[8:14], tq)
-            d.gen_forces(P, C, t, y[:d.NQ], y[d.NQ:], Q, tq)
-            assert np.array_equal(K._gen_forces(KS, t, z), np.concatenate([Q, tq]))
+            work.assert_accel_equal(P, C, t, y, (kind, st, mode, bflat))
+            work.assert_gen_forces_equal(P, C, t, y)
 
 
 def _params(pilot, name: str) -> np.ndarray:
@@ -92,45 +116,31 @@ def _params(pilot, name: str) -> np.ndarray:
 def test_kinematics_and_accel_equal_dynamics_bit_for_bit(pilot, name) -> None:
     P = _params(pilot, name)
     rng = np.random.default_rng(7)
-    T = K.make_tables()
-    KS = np.zeros(K.NKS)
-    tables = d.new_tables()
-    bm, bI, bw = np.zeros(d.NB), np.zeros(d.NB), np.zeros(d.NB, np.int64)
-    ws = d.make_ws()
+    work = KernelAndReference()
     J, pos, bias = np.zeros((2, d.NQ)), np.zeros(2), np.zeros(2)
-    qdd, lam, tq = np.zeros(d.NQ), np.zeros(3), np.zeros(6)
     for kind, st, mode, bflat in CONFIGS:
         C = _phase(rng, kind, st, mode, bflat)
-        K._build(P, C, T, KS)
-        d.build_reduced(P, C, *tables, bm, bI, bw)
+        work.build(P, C)
         for _ in range(4):
             y = random_state(rng)
             t = float(rng.uniform(0.0, 0.8))
-            z = tuple(float(v) for v in y)
-            K._kin(KS, z)
+            K._kin(work.KS, tuple(float(v) for v in y))
             sq, cq = np.sin(y[:d.NQ]), np.cos(y[:d.NQ])
             for r in range(d.NROW):
-                d.point_eval(r, y[:d.NQ], y[d.NQ:], sq, cq, *tables, False, pos, J, bias)
+                d.point_eval(r, y[:d.NQ], y[d.NQ:], sq, cq, *work.tables, False, pos, J, bias)
                 o = K.O_KV + K.KW * r
-                got = KS[o:o + K.KW]
+                got = work.KS[o:o + K.KW]
                 want = np.concatenate([pos, bias, J[0], J[1]])
                 assert np.array_equal(got, want), (kind, st, mode, bflat, r)
-                px, py, vx, vy = K._ppv(KS, r, y)
+                px, py, vx, vy = K._ppv(work.KS, r, y)
                 assert (px, py) == (pos[0], pos[1])
                 vel = [0.0, 0.0]
                 for i in range(d.NQ):  # _point_pos_vel's sums
                     vel[0] += J[0, i] * y[d.NQ + i]
                     vel[1] += J[1, i] * y[d.NQ + i]
                 assert [vx, vy] == vel
-            ok = d.accel(P, C, t, y[:d.NQ], y[d.NQ:], *tables, bm, bI, bw, qdd, lam, tq, ws)
-            r = K._accel(KS, t, z)
-            assert (r[0] == 0.0) == ok
-            assert np.array_equal(r[1:5], qdd), (kind, st, mode, bflat)
-            assert np.array_equal(r[5:8], lam)
-            assert np.array_equal(r[8:14], tq)
-            Q = np.zeros(d.NQ)
-            d.gen_forces(P, C, t, y[:d.NQ], y[d.NQ:], Q, tq)
-            assert np.array_equal(K._gen_forces(KS, t, z), np.concatenate([Q, tq]))
+            work.assert_accel_equal(P, C, t, y, (kind, st, mode, bflat))
+            work.assert_gen_forces_equal(P, C, t, y)
 
 
 def test_unrolled_solves_equal_solve_linear_including_pivoting_and_failures() -> None:
