@@ -80,8 +80,14 @@ def _load_search(rev: str, kernel_module) -> object:
 def _side_by_side(a, params, old_search, repeats: int, whatif: bool) -> None:
     """The fast search at 0, 3.4, 6.9 N m/deg (AFO left) and the what-if, old and new
     alternating (the order flips each repeat); medians and the load average."""
-    import app.analysis.whatif as whatif_module
+    import inspect
 
+    def as_called_now(fast_search):  # a baseline before the two-step search has no coarse_share
+        if "coarse_share" in inspect.signature(fast_search).parameters:
+            return fast_search
+        return lambda *args, coarse_share=None, **kwargs: fast_search(*args, **kwargs)
+
+    current_fast_search = search.fast_search
     mods = {"baseline": old_search, "current": search}
     times: dict[tuple[str, str], list[float]] = {}
     errors: dict[tuple[str, str], float] = {}
@@ -95,13 +101,15 @@ def _side_by_side(a, params, old_search, repeats: int, whatif: bool) -> None:
             for name, mod in order:
                 t = time.perf_counter()
                 if k is None:
-                    whatif_module.fast_search = mod.fast_search
+                    # the what-if's searches (app.model.search.seeded_search) call the
+                    # module's fast_search: that revision's, for the time being
+                    search.fast_search = as_called_now(mod.fast_search)
                     try:
                         doc = run_whatif(a, params, afo_side="left",
                                          k_afo_values=DEFAULT_K_AFO_VALUES,
                                          include_trajectory=False)
                     finally:
-                        whatif_module.fast_search = search.fast_search
+                        search.fast_search = current_fast_search
                     e = sum(r["global_error"] or 0.0 for r in doc["results"])
                 else:
                     e = mod.fast_search(a, params, k_afo_nm_per_deg=k,

@@ -27,12 +27,7 @@ from app.errors import InputError
 from app.model.anthropometry import Anthropometry
 from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward, validate_common
 from app.model.parameters import LumpedParameters, ModelOptions, default_lumped_parameters
-from app.model.search import (
-    FAST_EVALUATIONS,
-    REDUCED_NAMES,
-    adapted_search,
-    fast_search,
-)
+from app.model.search import REDUCED_NAMES, adapted_search, seeded_search
 from app.progress import ProgressCallback, no_progress, scaled
 from app.provenance import compute_environment
 
@@ -202,10 +197,11 @@ def whatif_point(
 ) -> dict[str, Any]:
     """One stiffness: periodic search, then the forward pass (simulate-shaped dict + k_afo,
     ``periodic``, ``search``, ``adaptation``). ``seed_state`` (reduced state, 6) warm-starts
-    the search. ``search_evaluations``: the refinement budget; default the fast search's
-    (:data:`FAST_EVALUATIONS`) cold, 600 warm. ``adaptation="minimal"``: the lumped parameters
-    may change (:func:`app.model.search.adapted_search`); the document's ``lumped_parameters``
-    are those used and ``adaptation`` says by how much each changed."""
+    the search (:func:`app.model.search.seeded_search`). ``search_evaluations``: the
+    refinement budget; default :data:`app.model.search.FAST_EVALUATIONS` cold,
+    :data:`app.model.search.WARM_EVALUATIONS` warm. ``adaptation="minimal"``: the lumped
+    parameters may change (:func:`app.model.search.adapted_search`); the document's
+    ``lumped_parameters`` are those used and ``adaptation`` says by how much each changed."""
     options = options or ModelOptions()
     if adaptation == "minimal":
         adapted = adapted_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
@@ -216,21 +212,10 @@ def whatif_point(
                              options=options)
         return _point_document(result, k_afo_nm_per_deg, adapted.search, adapted.to_dict())
     _check_adaptation(adaptation)
-    seeds = None if seed_state is None else np.asarray(seed_state, float)[None, :]
-    # a warm search may need a second, cold one: the first reports into the first half
-    found = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
-                        afo_side=afo_side, start_side=start_side, options=options,
-                        seeds=seeds, warm=seeds is not None,
-                        max_evaluations=search_evaluations
-                        or (600 if seeds is not None else FAST_EVALUATIONS),
-                        progress=scaled(progress, 0.0, 0.5) if seeds is not None else progress)
-    if seeds is not None and not math.isfinite(found.global_error):
-        # the continuation lost the gait: search this stiffness from scratch
-        found = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
-                            afo_side=afo_side, start_side=start_side, options=options,
-                            seeds=seeds, max_evaluations=search_evaluations or 600,
-                            progress=scaled(progress, 0.5, 1.0))
-    progress(1.0, "search done")
+    found = seeded_search(anthropometry, params, seed_state=seed_state,
+                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
+                          start_side=start_side, options=options,
+                          max_evaluations=search_evaluations, progress=progress)
     result = run_forward(anthropometry, params, found.initial_state,
                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, options=options)
     return _point_document(result, k_afo_nm_per_deg, found, {"mode": "none"})

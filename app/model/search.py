@@ -398,6 +398,49 @@ def fast_search(
     return better
 
 
+WARM_EVALUATIONS = 600
+"""Refinement budget of a search from a seed state (:func:`seeded_search`), warm and, where
+that loses the gait, cold."""
+
+
+def seeded_search(
+    anthropometry: Anthropometry,
+    params: LumpedParameters,
+    *,
+    seed_state: npt.ArrayLike | None = None,
+    k_afo_nm_per_deg: float = 0.0,
+    afo_side: str = "none",
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    max_evaluations: int | None = None,
+    coarse_share: float = FAST_COARSE_SHARE,
+    progress: ProgressCallback = no_progress,
+) -> SearchResult:
+    """:func:`fast_search` from a ``seed_state`` (a reduced state, 6): warm from it
+    (:data:`WARM_EVALUATIONS`), and where that finds no complete cycle (the seed's gait is
+    lost here), cold with the seed among the coarse states (:data:`WARM_EVALUATIONS`; the
+    warm search reports into the first half of ``progress``, the cold one into the second).
+    Without a seed, the cold search (:data:`FAST_EVALUATIONS`). ``max_evaluations`` replaces
+    the budgets."""
+    def search(**kw: Any) -> SearchResult:
+        return fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                           afo_side=afo_side, start_side=start_side, options=options,
+                           coarse_share=coarse_share, **kw)
+
+    if seed_state is None:
+        found = search(max_evaluations=max_evaluations or FAST_EVALUATIONS, progress=progress)
+    else:
+        seeds = np.asarray(seed_state, float).reshape(1, 6)
+        found = search(seeds=seeds, warm=True,
+                       max_evaluations=max_evaluations or WARM_EVALUATIONS,
+                       progress=scaled(progress, 0.0, 0.5))
+        if not math.isfinite(found.global_error):
+            found = search(seeds=seeds, max_evaluations=max_evaluations or WARM_EVALUATIONS,
+                           progress=scaled(progress, 0.5, 1.0))
+    progress(1.0, "search done")
+    return found
+
+
 def search_units(anthropometry: Anthropometry, options: ModelOptions) -> np.ndarray:
     """Per reduced-state dimension, the factor the search's bounds, coarse batch and step units
     are multiplied by: 1 for the angles, and for the rates 1 (the default) or, with
@@ -650,14 +693,9 @@ def adapted_search(
             return AdaptedSearchResult(reference, reference, kept)
     # the state-only search at the model's step (coarse_share=0): a reference without a
     # periodic gait, the usual case here, would make the two-step search run both searches
-    first = fast_search(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
-                        afo_side=afo_side, start_side=start_side, options=options,
-                        seeds=seeds, warm=seeds is not None, coarse_share=0.0,
-                        max_evaluations=600 if seeds is not None else FAST_EVALUATIONS)
-    if seeds is not None and not math.isfinite(first.global_error):
-        first = fast_search(anthropometry, reference, k_afo_nm_per_deg=k_afo_nm_per_deg,
-                            afo_side=afo_side, start_side=start_side, options=options,
-                            seeds=seeds, max_evaluations=600, coarse_share=0.0)
+    first = seeded_search(anthropometry, reference, seed_state=seeds,
+                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
+                          start_side=start_side, options=options, coarse_share=0.0)
     progress(0.3, "state search")
     if not math.isfinite(first.global_error) or (first.periodic and not names):
         return AdaptedSearchResult(reference, reference, first)

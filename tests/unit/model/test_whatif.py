@@ -182,9 +182,10 @@ def test_a_whatif_sweep_is_deterministic(pilot, monkeypatch) -> None:
     """``run_whatif`` (what ``afogait whatif`` runs) over [0, 3.4] N m/deg with a reduced
     budget: two runs give the same documents (results with trajectories, trade-off,
     recommendation), the per-point provenance aside."""
+    import app.model.search as search
     from app.analysis import whatif
 
-    monkeypatch.setattr(whatif, "FAST_EVALUATIONS", 800)
+    monkeypatch.setattr(search, "FAST_EVALUATIONS", 800)  # the what-if's cold budget
 
     def run() -> dict:
         doc = whatif.run_whatif(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="left",
@@ -220,9 +221,10 @@ def test_a_point_does_not_depend_on_the_other_stiffnesses_asked_for_nor_on_the_w
     after 0, in one process or in two, and through the worker's ``whatif_point`` give the
     same gait (before, the CLI continued from the previous stiffness and could report
     another periodic gait, and recommend another stiffness, than the service)."""
+    import app.model.search as search
     from app.analysis import whatif
 
-    monkeypatch.setattr(whatif, "FAST_EVALUATIONS", 800)
+    monkeypatch.setattr(search, "FAST_EVALUATIONS", 800)  # the what-if's cold budget
 
     def point(values: list[float], workers: int) -> dict:
         doc = whatif.run_whatif(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="left",
