@@ -1,13 +1,16 @@
 """Search benchmarks (issue 3): batch forward passes per second, the full Table 2-5 simulation
-grid (527,280 states; a fixed fraction run and extrapolated unless --full), the fast search per
+grid (527,280 states, measured in full; with --fraction f a fixed fraction, extrapolated), the
+fast search per
 stiffness, their ratio, a 9-point what-if sweep, and a 9-point patient what-if with the
 lumped parameters adapted minimally (``adaptation="minimal"``).
 
-    .venv/bin/python bench/bench_search.py [--fraction 0.02] [--full] [--no-whatif]
+    .venv/bin/python bench/bench_search.py [--fraction 0.02] [--no-whatif]
                                            [--baseline REV] [--repeats N]
 
 The grid is timed through :func:`app.model.search.grid_search` (chunked compiled batches on
-all cores; with --fraction f it evaluates every round(1/f)-th state, labelled extrapolated).
+all cores; with --fraction f it evaluates every round(1/f)-th state, labelled extrapolated:
+the 1/50 fraction runs 2-3 s and its extrapolation varied 112-139 s between two runs minutes
+apart, where the full grid measured 113.8 and 116.6 s, so the full grid is the default).
 ``--baseline REV`` (a git revision, e.g. 2d3b49a) also times that revision's kernel on the same
 work, interleaved with the current one (same machine load): the batch, the grid fraction (as
 that revision's grid_search ran it: every state through batch_errors, chunk by chunk) and the
@@ -141,8 +144,8 @@ def _old_grid(P, a, states: np.ndarray, chunk: int = 20000) -> tuple[float, int]
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--fraction", type=float, default=0.02)
-    ap.add_argument("--full", action="store_true")
+    ap.add_argument("--fraction", type=float, default=None,
+                    help="run every round(1/f)-th grid state and extrapolate (default: all)")
     ap.add_argument("--no-whatif", action="store_true")
     ap.add_argument("--baseline", default=None, help="git revision to time side by side")
     ap.add_argument("--repeats", type=int, default=3,
@@ -158,9 +161,9 @@ def main() -> None:
         kernels[f"baseline {args.baseline}"], _ = load_kernel(args.baseline)
     sens = grid_states(SENSITIVITY_GRID)
     n_full = int(np.prod([len(v) for v in grid_values(SIMULATION_GRID)]))
-    stride = 1 if args.full else max(1, round(1 / args.fraction))
-    label = "measured" if args.full else (f"extrapolated from every {stride}th state "
-                                          f"({-(-n_full // stride)} states)")
+    stride = 1 if args.fraction is None else max(1, round(1 / args.fraction))
+    label = "measured" if stride == 1 else (f"extrapolated from every {stride}th state "
+                                            f"({-(-n_full // stride)} states)")
     out: dict[str, dict[str, float]] = {}
     for mod in kernels.values():  # warm-up (compile / cache load)
         search.K = mod

@@ -596,13 +596,18 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
 
 @celery_app.task(name="afogait.aggregate_whatif", bind=True, base=AnalysisTask, **RETRY)
 def aggregate_whatif(self: Any, analysis_id: str) -> None:
-    from app.analysis.whatif import recommend, trade_off
+    """The sweep's points stored: the cross-check for other periodic gaits
+    (``app.analysis.whatif.alternative_gaits``, the parameters as given only: as
+    ``run_whatif``), the recommendation and the trade-off curves."""
+    from app.analysis.session import subject_anthropometry
+    from app.analysis.whatif import alternative_gaits, recommend, trade_off
 
     aid = uuid.UUID(analysis_id)
-    with _db() as db:
-        analysis = db.get(Analysis, aid, with_for_update=True)
+
+    def stored(db: Any, lock: bool) -> tuple[Any, list[dict[str, Any]]] | None:
+        analysis = db.get(Analysis, aid, with_for_update=lock)
         if analysis is None or analysis.status != "running":
-            return
+            return None
         rows = db.scalars(
             sa.select(WhatifPrediction)
             .where(WhatifPrediction.analysis_id == aid)
@@ -610,9 +615,31 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
         ).all()
         if analysis.n_tasks is not None and len(rows) < analysis.n_tasks:
             log.warning("what-if %s: %d/%d points stored", aid, len(rows), analysis.n_tasks)
+            return None
+        return analysis, [r.result for r in rows]
+
+    with _db() as db:  # the cross-check searches run without holding the analysis's lock
+        found = stored(db, lock=False)
+        if found is None:
             return
-        results = [r.result for r in rows]
-        params = analysis.parameters
+        params = dict(found[0].parameters)
+        results = found[1]
+    alternatives: list[dict[str, Any]] = []
+    if params.get("adaptation", "none") == "none" and not params.get("calibration"):
+        anthropometry = subject_anthropometry(params["subject"])
+        try:
+            with _heartbeat(aid):
+                alternatives = alternative_gaits(
+                    anthropometry, _whatif_lumped_parameters(params, anthropometry), results,
+                    afo_side=params["afo_side"])
+        except SoftTimeLimitExceeded:
+            _fail(aid, "the cross-check for other periodic gaits exceeded the time limit")
+            return
+    with _db() as db:
+        found = stored(db, lock=True)
+        if found is None:
+            return
+        analysis, results = found
         now = utcnow()
         provenance = combined_provenance(
             [r["provenance"] for r in results if isinstance(r.get("provenance"), dict)])
@@ -621,9 +648,11 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
             {
                 "provenance": provenance,
                 "recommendation": recommend(
-                    results, params["objective"], params.get("weights"), params.get("calibration")
+                    results, params["objective"], params.get("weights"),
+                    params.get("calibration"), alternatives,
                 ),
-                "trade_off": trade_off(results),
+                "trade_off": trade_off(results, alternatives),
+                "alternative_gaits": alternatives,
             }
         )
         analysis.status = "succeeded"

@@ -9,9 +9,12 @@ stiffness (workers can fan a sweep out, passing the neighbour's state as ``seed_
 ``adaptation``: ``"none"`` (the seed's Fig. 5-1: the lumped parameters fixed, the state
 searched) or ``"minimal"`` (:func:`app.model.search.adapted_search`: at each stiffness the
 periodic gait whose lumped parameters differ least from the given ones, reported per point
-with the change). Parameters fitted by the inverse mode have no periodic gait of their own at
-any stiffness on the synthetic sessions measured (docs/model.md 5.7), so a patient's what-if
-needs ``"minimal"``; the service uses it whenever the parameters come from a session.
+with the change). With the parameters as given, the sweep is then cross-checked for other
+periodic gaits at its stiffnesses (:func:`alternative_gaits`), which are disclosed beside the
+points, not silently mixed into the curves. Parameters fitted by the inverse mode have no
+periodic gait of their own at any stiffness on the synthetic sessions measured (docs/model.md
+5.7), so a patient's what-if needs ``"minimal"``; the service uses it whenever the parameters
+come from a session.
 """
 
 from __future__ import annotations
@@ -27,7 +30,16 @@ from app.errors import InputError
 from app.model.anthropometry import Anthropometry
 from app.model.cycle import K_AFO_RANGE_NM_PER_DEG, run_forward, validate_common
 from app.model.parameters import LumpedParameters, ModelOptions, default_lumped_parameters
-from app.model.search import REDUCED_NAMES, adapted_search, seeded_search
+from app.model.search import (
+    REDUCED_NAMES,
+    SEARCH_SCALE,
+    WARM_EVALUATIONS,
+    adapted_search,
+    fast_search,
+    search_units,
+    seeded_search,
+)
+from app.model.state import foot_pitch_coordinates
 from app.progress import ProgressCallback, no_progress, scaled
 from app.provenance import compute_environment
 
@@ -258,6 +270,10 @@ def _left_out(results: list[dict[str, Any]], periodic: list[dict[str, Any]]) -> 
     return f"; not periodic, so not compared: {', '.join(skipped)}" if skipped else ""
 
 
+POINTS_PROGRESS_SHARE = 0.85
+"""Of a what-if's progress, the points' searches; the rest is the cross-check for other periodic
+gaits (:func:`alternative_gaits`)."""
+
 MIN_PERIODIC_CANDIDATES = 2
 """A recommendation chooses between at least this many periodic gaits; with one, the other
 stiffnesses are only the model's best guesses and there is nothing to compare."""
@@ -265,11 +281,22 @@ stiffnesses are only the model's best guesses and there is nothing to compare.""
 
 def recommend(results: list[dict[str, Any]], objective: str,
               weights: dict[str, float] | None = None,
-              calibration: dict[str, Any] | None = None) -> dict[str, Any]:
+              calibration: dict[str, Any] | None = None,
+              alternatives: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
     """The stiffness that optimises the objective among the periodic gaits (ties: the softer
     AFO). Never fabricated: with fewer than :data:`MIN_PERIODIC_CANDIDATES` periodic gaits
     (none, or a single one: nothing to choose between) k_afo is None and the reason says so.
-    ``calibration`` (the what-if's, if any) is named in the reason."""
+    ``calibration`` (the what-if's, if any) is named in the reason, and so are
+    ``alternatives`` (:func:`alternative_gaits`: other periodic gaits, which are disclosed,
+    not compared)."""
+    doc = _recommendation(results, objective, weights, calibration)
+    doc["reason"] += _alternatives_note(alternatives, doc["k_afo"])
+    return doc
+
+
+def _recommendation(results: list[dict[str, Any]], objective: str,
+                    weights: dict[str, float] | None,
+                    calibration: dict[str, Any] | None) -> dict[str, Any]:
     weights = weights or dict(DEFAULT_BLEND)
     periodic = [r for r in results if r.get("periodic") and r["status"] == "complete"]
     calibrated = (f"; the patient's gait was first calibrated to the session at "
@@ -339,7 +366,11 @@ def run_whatif(
     for the same request.) ``calibration`` (:func:`calibrate_to_session`'s document): every
     point starts from the patient's calibrated periodic gait (its state the warm start, its
     lumped parameters the reference of a minimal adaptation); the document carries it.
-    ``params`` None: the body's defaults (:func:`default_lumped_parameters`)."""
+    ``params`` None: the body's defaults (:func:`default_lumped_parameters`). With the
+    parameters as given (``adaptation="none"``, no calibration), the points are then
+    cross-checked for other periodic gaits (:func:`alternative_gaits`: each periodic point
+    searched again from its periodic neighbours' gaits), which the document lists as
+    ``alternative_gaits`` and the recommendation's reason names."""
     params = params or default_lumped_parameters(anthropometry)
     values, w = validate_request(k_afo_values, objective, afo_side, weights, adaptation)
     if workers < 1:
@@ -353,36 +384,198 @@ def run_whatif(
                               adaptation=adaptation)
     n = len(values)
     results: list[dict[str, Any]] = []
+    share = POINTS_PROGRESS_SHARE if adaptation == "none" else 1.0
     if workers == 1 or n == 1:
         for i, k in enumerate(values):
-            results.append(point(k, progress=scaled(progress, i / n, (i + 1) / n)))
+            results.append(point(k, progress=scaled(progress, share * i / n,
+                                                    share * (i + 1) / n)))
     else:
         from app.analysis.session import map_in_process_pool
 
-        results = map_in_process_pool(point, values, workers,
-                                      lambda done: progress(done / n, f"{done}/{n} stiffnesses"))
+        results = map_in_process_pool(
+            point, values, workers,
+            lambda done: progress(share * done / n, f"{done}/{n} stiffnesses"))
     if not include_trajectory:
         for doc in results:
             doc.pop("trajectory", None)
+    alternatives: list[dict[str, Any]] = []
+    if adaptation == "none":
+        alternatives = alternative_gaits(anthropometry, params, results, afo_side=afo_side,
+                                         start_side=start_side, options=options,
+                                         workers=workers,
+                                         progress=scaled(progress, share, 1.0))
     progress(1.0, "what-if done")
-    doc = {"results": results, "recommendation": recommend(results, objective, w, calibration),
-           "trade_off": trade_off(results)}
+    doc = {"results": results,
+           "recommendation": recommend(results, objective, w, calibration, alternatives),
+           "trade_off": trade_off(results, alternatives),
+           "alternative_gaits": alternatives}
     if calibration is not None:
         doc["calibration"] = calibration
     return doc
 
 
-def trade_off(results: list[dict[str, Any]]) -> dict[str, list]:
+DISTINCT_GAIT = {"si_step_length_pct": 5.0, "si_swing_time_pct": 5.0,
+                 "walking_speed_m_s": 0.05, "swing_time_left_s": 0.03,
+                 "swing_time_right_s": 0.03}
+"""Two periodic gaits at one stiffness are distinct when any of these outputs differs by more
+than this: half the seed's normal SI limits (10 %, 9 %), 0.05 m/s, 30 ms. Searches of the
+same gait from different starts land within it (the pilot's sweep, docs/model.md 5.9)."""
+
+
+def distinct_gaits(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two ``gait`` documents differ by more than :data:`DISTINCT_GAIT`."""
+    return any(a.get(k) is not None and b.get(k) is not None and abs(a[k] - b[k]) > tol
+               for k, tol in DISTINCT_GAIT.items())
+
+
+CROSS_CHECK_STEPS = 3.0
+"""Neighbouring points are cross-checked when their periodic states lie more than this many
+search steps apart (:data:`app.model.search.SEARCH_SCALE`: 1 deg, 10 deg/s, in the search's
+coordinates, largest coordinate): a neighbour's gait leads the search to another gait mostly
+where it is on another one, and neighbours on one gait mostly lie close. Measured on 8 default
+sweeps (4 bodies, AFO left and right; scripts/whatif_cross_check_probe.py, docs/model.md
+5.9): checking every pair found another gait across 13 of 40 neighbour pairs; this rule
+checks 18 pairs and finds 11 of the 13 (the 2 it misses lay 1.2 and 1.9 steps apart) at
+under half the cost, which keeps the 9-point sweep within its 10 s."""
+
+
+def _state_steps(anthropometry: Anthropometry, options: ModelOptions | None,
+                 a: dict[str, Any], b: dict[str, Any]) -> float:
+    """How many search steps apart two points' periodic states are (largest coordinate)."""
+    states = np.array([[float(d["search"]["reduced_state"][n]) for n in REDUCED_NAMES]
+                       for d in (a, b)])
+    z = foot_pitch_coordinates(anthropometry, states)
+    scale = SEARCH_SCALE * search_units(anthropometry, options or ModelOptions())
+    return float(np.max(np.abs((z[1] - z[0]) / scale)))
+
+
+def _checkable(doc: dict[str, Any]) -> bool:
+    """A point whose gait can seed / be cross-checked: periodic, complete, the lumped
+    parameters as given (a minimal adaptation changes them per point)."""
+    return (bool(doc.get("periodic")) and doc.get("status") == "complete"
+            and (doc.get("adaptation") or {}).get("mode", "none") == "none"
+            and bool((doc.get("search") or {}).get("reduced_state")))
+
+
+def _search_from_neighbour(
+    anthropometry: Anthropometry, params: LumpedParameters, check: tuple[float, list[float]],
+    *, afo_side: str, start_side: str, options: ModelOptions | None,
+) -> dict[str, Any] | None:
+    """The periodic gait at stiffness ``check[0]`` that a warm search from the reduced state
+    ``check[1]`` (a neighbour's gait) finds, or None (no periodic gait near it)."""
+    k, seed = check
+    found = fast_search(anthropometry, params, k_afo_nm_per_deg=k, afo_side=afo_side,
+                        start_side=start_side, options=options,
+                        seeds=np.asarray(seed, float).reshape(1, 6), warm=True,
+                        max_evaluations=WARM_EVALUATIONS)
+    if not found.periodic:
+        return None
+    result = run_forward(anthropometry, params, found.initial_state, k_afo_nm_per_deg=k,
+                         afo_side=afo_side, options=options or ModelOptions())
+    if not result.closes_periodically:
+        return None
+    doc = result.to_dict()
+    return {"global_error": doc["global_error"], "gait": doc["gait"],
+            "initial_state": doc["initial_state"], "search": found.to_dict()}
+
+
+def alternative_gaits(
+    anthropometry: Anthropometry,
+    params: LumpedParameters,
+    results: Sequence[dict[str, Any]],
+    *,
+    afo_side: str,
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    workers: int = 1,
+    progress: ProgressCallback = no_progress,
+) -> list[dict[str, Any]]:
+    """Other periodic gaits at the sweep's stiffnesses: each periodic point searched again
+    from each periodic neighbour's gait (warm, :data:`WARM_EVALUATIONS`) where the two
+    points' states lie more than :data:`CROSS_CHECK_STEPS` apart; a periodic gait found that
+    is distinct (:func:`distinct_gaits`) from the point's own is reported, once per gait:
+    ``{k_afo, seeded_from_k_afo, global_error, gait, initial_state, search}``, in ascending
+    stiffness. The model can walk two gaits at one stiffness (the pilot at 2.05
+    Nm/deg: SI step 4.8 % and 19.6 %, docs/model.md 5.9); each point's own search finds one of
+    them, so a trade-off curve alone can switch between them unannounced. Points with
+    parameters adapted per stiffness are not checked (their parameters differ between
+    neighbours). Deterministic; the same for any ``workers``."""
+    by_k = sorted(range(len(results)), key=lambda i: results[i]["k_afo"])
+    pairs: list[tuple[int, int]] = []
+    for pos, i in enumerate(by_k):
+        if not _checkable(results[i]):
+            continue
+        for other in (pos - 1, pos + 1):
+            if (0 <= other < len(by_k) and _checkable(results[by_k[other]])
+                    and _state_steps(anthropometry, options, results[i],
+                                     results[by_k[other]]) > CROSS_CHECK_STEPS):
+                pairs.append((i, by_k[other]))
+    checks = [(float(results[i]["k_afo"]),
+               [float(results[j]["search"]["reduced_state"][n]) for n in REDUCED_NAMES])
+              for i, j in pairs]
+    search = functools.partial(_search_from_neighbour, anthropometry, params,
+                               afo_side=afo_side, start_side=start_side, options=options)
+    n = len(checks)
+    if workers == 1 or n <= 1:
+        found = []
+        for done, check in enumerate(checks, start=1):
+            found.append(search(check))
+            progress(done / n, f"{done}/{n} cross-checks")
+    else:
+        from app.analysis.session import map_in_process_pool
+
+        found = map_in_process_pool(search, checks, workers,
+                                    lambda done: progress(done / n, f"{done}/{n} cross-checks"))
+    out: list[dict[str, Any]] = []
+    for (i, j), alt in zip(pairs, found, strict=True):
+        own = results[i]
+        if alt is None or not distinct_gaits(alt["gait"], own["gait"]):
+            continue
+        if any(o["k_afo"] == own["k_afo"] and not distinct_gaits(o["gait"], alt["gait"])
+               for o in out):
+            continue  # the same other gait, found from both neighbours
+        out.append({"k_afo": own["k_afo"], "seeded_from_k_afo": results[j]["k_afo"], **alt})
+    progress(1.0, "cross-checks done")
+    return out
+
+
+def _alternatives_note(alternatives: Sequence[dict[str, Any]], k_afo: float | None) -> str:
+    """The recommendation's words on other periodic gaits (none: empty)."""
+    if not alternatives:
+        return ""
+    def one(o: dict[str, Any]) -> str:
+        g = o["gait"]
+        return (f"{o['k_afo']:g} Nm/deg (global error {o['global_error']:.2f}, SI step "
+                f"{g['si_step_length_pct']:.1f} %, SI swing {g['si_swing_time_pct']:.1f} %, "
+                f"{g['walking_speed_m_s']:.2f} m/s)")
+    at_choice = [o for o in alternatives if k_afo is not None and o["k_afo"] == k_afo]
+    elsewhere = [o for o in alternatives if o not in at_choice]
+    parts = []
+    if at_choice:
+        parts.append("the model also has another periodic gait at the recommended stiffness: "
+                     + "; ".join(one(o) for o in at_choice))
+    if elsewhere:
+        parts.append("other periodic gaits than those shown exist at "
+                     + "; ".join(one(o) for o in elsewhere))
+    return "; " + "; ".join(parts) + " (alternative_gaits)"
+
+
+def trade_off(results: list[dict[str, Any]],
+              alternatives: Sequence[dict[str, Any]] = ()) -> dict[str, list]:
     """The trade-off curves: each gait output against stiffness (None where incomplete), with
     whether each point is a periodic gait (a curve read on its own must not present the
-    smallest-E gait of a stiffness without one as a prediction)."""
+    smallest-E gait of a stiffness without one as a prediction) and how many other periodic
+    gaits were found there (``alternative_gaits``, :func:`alternative_gaits`)."""
     keys = ("si_step_length_pct", "si_swing_time_pct", "walking_speed_m_s",
             "step_length_left_m", "step_length_right_m", "swing_time_left_s",
             "swing_time_right_s")
     out: dict[str, list] = {"k_afo": [r["k_afo"] for r in results],
                             "global_error": [r["global_error"] for r in results],
                             "periodic": [bool(r.get("periodic")) and r["status"] == "complete"
-                                         for r in results]}
+                                         for r in results],
+                            "alternative_gaits": [sum(o["k_afo"] == r["k_afo"]
+                                                      for o in alternatives)
+                                                  for r in results]}
     for k in keys:
         out[k] = [r["gait"].get(k) for r in results]
     return out

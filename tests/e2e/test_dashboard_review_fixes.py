@@ -123,6 +123,43 @@ def test_whatif_with_enough_periodic_candidates_says_how_many(
     watch.assert_clean()
 
 
+def test_whatif_lists_the_other_periodic_gaits_the_cross_check_found(
+    watched_page, static_frontend, mock_api
+):
+    """The model can walk two periodic gaits at one stiffness (the pilot at 2.05 Nm/deg,
+    docs/model.md 5.9): the panel names the one the curves do not show."""
+    page, watch = watched_page
+    api, _, sessions = mock_api
+
+    def second_gait_at_3(doc):
+        doc["alternative_gaits"] = [{
+            "k_afo": 3.0, "seeded_from_k_afo": 1.2, "global_error": 0.37,
+            "gait": {"si_step_length_pct": 19.6, "si_swing_time_pct": 47.5,
+                     "walking_speed_m_s": 0.72}}]
+    api.whatif_edit = second_gait_at_3
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3")
+    page.get_by_role("button", name="Run what-if").click()
+    note = page.get_by_test_id("whatif-alternatives")
+    note.wait_for()
+    expect(note).to_contain_text("The model also has other periodic gaits.")
+    expect(note).to_contain_text(
+        "3.00 Nm/deg: SI step 19.6 %, SI swing 47.5 %, 0.72 m/s (global error 0.37)")
+    watch.assert_clean()
+
+
+def test_whatif_without_other_gaits_shows_no_such_note(watched_page, static_frontend, mock_api):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_role("button", name="Run what-if").click()
+    page.get_by_test_id("recommendation").wait_for()
+    assert page.get_by_test_id("whatif-alternatives").count() == 0
+    watch.assert_clean()
+
+
 def test_whatif_on_population_defaults_warns_and_drops_this_patients(
     watched_page, static_frontend, mock_api
 ):

@@ -21,7 +21,7 @@ def test_whatif_sweep_fans_out_and_recommends(
     it_client: TestClient, worker: WorkerProcess, it_db: Session
 ) -> None:
     from app.analysis.session import subject_anthropometry
-    from app.analysis.whatif import recommend, trade_off
+    from app.analysis.whatif import alternative_gaits, recommend, trade_off
     from app.model.parameters import default_lumped_parameters
 
     clinic = make_clinic(it_client, it_db, f"Whatif {uuid.uuid4().hex[:6]}")
@@ -48,8 +48,13 @@ def test_whatif_sweep_fans_out_and_recommends(
         assert point["lumped_parameters"] == pytest.approx(body_defaults.to_dict())
         assert point["status"] in ("complete", "incomplete")
         assert point["afo_side"] == "left" and isinstance(point["periodic"], bool)
-    assert normal(body["recommendation"]) == normal(recommend(results, "walking_speed"))
-    assert normal(body["trade_off"]) == normal(trade_off(results))
+    # the aggregate cross-checks the points for other periodic gaits as run_whatif does
+    alternatives = alternative_gaits(subject_anthropometry(doc["parameters"]["subject"]),
+                                     body_defaults, results, afo_side="left")
+    assert normal(body["alternative_gaits"]) == normal(alternatives)
+    assert normal(body["recommendation"]) == normal(
+        recommend(results, "walking_speed", alternatives=alternatives))
+    assert normal(body["trade_off"]) == normal(trade_off(results, alternatives))
     rows = it_db.scalars(
         sa.select(WhatifPrediction.index).where(
             WhatifPrediction.analysis_id == uuid.UUID(analysis_id)

@@ -125,8 +125,8 @@ def cycle_trajectory(
 @router.get("/whatif/{analysis_id}")
 def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
     """The ``afogait whatif --json`` document of a succeeded what-if analysis:
-    ``{results, recommendation, trade_off}`` (results in ascending stiffness), with where its
-    lumped parameters came from and the adaptation used."""
+    ``{results, recommendation, trade_off, alternative_gaits}`` (results in ascending
+    stiffness), with where its lumped parameters came from and the adaptation used."""
     analysis = ctx.get(repo.get_analysis, "analysis", analysis_id=analysis_id)
     if analysis.kind != "whatif":
         raise service.not_found("what-if analysis")
@@ -139,6 +139,8 @@ def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
         "results": [p.result for p in points],
         "recommendation": result.get("recommendation"),
         "trade_off": result.get("trade_off"),
+        # other periodic gaits at the sweep's stiffnesses (app.analysis.whatif.alternative_gaits)
+        "alternative_gaits": result.get("alternative_gaits", []),
         "lumped_parameters_source": (analysis.parameters or {}).get("lumped_parameters_source"),
         # "session": fitted to one of the patient's sessions; "population_defaults": the
         # model's defaults (no analysed session with feasible cycles), not the patient's gait

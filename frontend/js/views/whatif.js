@@ -128,6 +128,21 @@ function recommendationLine(recommendation, results, hasRecommendation, nPeriodi
     recommendation.reason ? h('span', { class: 'muted' }, ` · ${recommendation.reason}`) : null);
 }
 
+/** Other periodic gaits the sweep's cross-check found (app.analysis.whatif.alternative_gaits):
+ * the model can walk two gaits at one stiffness, and the curves show one of them. */
+function alternativesNote(alternatives) {
+  if (!alternatives?.length) return null;
+  return h('div', { class: 'notice', role: 'note', 'data-testid': 'whatif-alternatives' },
+    h('strong', {}, 'The model also has other periodic gaits. '),
+    'Searched from a neighbouring stiffness\'s gait, these stiffnesses have a second periodic '
+    + 'gait besides the one plotted: ',
+    h('ul', {}, alternatives.map((o) => h('li', {},
+      `${num(o.k_afo, 2)} Nm/deg: SI step ${num(o.gait.si_step_length_pct, 1)} %, SI swing `
+      + `${num(o.gait.si_swing_time_pct, 1)} %, ${num(o.gait.walking_speed_m_s, 2)} m/s `
+      + `(global error ${num(o.global_error, 2)})`))),
+    'Which one the patient would walk, the model cannot say.');
+}
+
 function resultsView(slot, data, currentK, sessionGait) {
   const results = [...data.results].sort((a, b) => a.k_afo - b.k_afo);
   const recommendation = data.recommendation || {};
@@ -156,6 +171,7 @@ function resultsView(slot, data, currentK, sessionGait) {
   mount(slot,
     defaults ? defaultsWarning() : null,
     recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults),
+    alternativesNote(data.alternative_gaits),
     parametersNote(data, results),
     legend, chartsBox,
     h('div', { class: 'slider-row' }, field('Proposed AFO stiffness', slider), sliderText),

@@ -6,7 +6,7 @@ from app.analysis.whatif import recommend, validate_request, whatif_point
 from app.cli import main
 from app.errors import InputError
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
-from app.model.search import FAST_COARSE_STATES
+from app.model.search import FAST_COARSE_STATES, REDUCED_NAMES
 
 
 @pytest.mark.parametrize(
@@ -264,3 +264,106 @@ def test_the_trade_off_curves_say_which_points_are_periodic() -> None:
     curves = trade_off(results)
     assert curves["k_afo"] == [0, 6.9, 8.2]
     assert curves["periodic"] == [True, False, False]
+
+
+def _periodic_point(k: float, si: float, state: list[float], mode: str = "none") -> dict:
+    doc = _doc(k, si, 1.0)
+    doc["search"]["reduced_state"] = dict(zip(REDUCED_NAMES, state, strict=True))
+    doc["adaptation"] = {"mode": mode}
+    return doc
+
+
+def test_two_gaits_are_distinct_beyond_half_the_normal_symmetry_limits() -> None:
+    from app.analysis.whatif import distinct_gaits
+
+    g = {"si_step_length_pct": 10.0, "si_swing_time_pct": 10.0, "walking_speed_m_s": 1.0,
+         "swing_time_left_s": 0.4, "swing_time_right_s": 0.4}
+    assert not distinct_gaits(g, dict(g, si_step_length_pct=14.9, walking_speed_m_s=1.04))
+    assert distinct_gaits(g, dict(g, si_step_length_pct=15.1))
+    assert distinct_gaits(g, dict(g, si_swing_time_pct=4.9))
+    assert distinct_gaits(g, dict(g, walking_speed_m_s=1.06))
+    assert distinct_gaits(g, dict(g, swing_time_right_s=0.44))
+    assert not distinct_gaits(g, dict(g, si_step_length_pct=None))  # unknown: not evidence
+
+
+def test_only_neighbours_on_distant_states_with_the_parameters_as_given_are_cross_checked(
+    pilot, monkeypatch
+) -> None:
+    """A neighbour's gait is searched from only where the two periodic states lie more than
+    CROSS_CHECK_STEPS search steps apart (1 deg, 10 deg/s), both ways; adapted points and
+    points without a periodic gait are never checked; a gait found from both sides is
+    reported once."""
+    from app.analysis import whatif
+
+    state = [6.9, -11.6, 32.0, -41.6, 358.9, 497.8]
+    # the search's coordinates amplify the back knee's rate into the foot pitch's (~14x)
+    near = [6.9, -11.6, 32.0, -41.6, 358.9, 498.8]  # about 1.4 steps away
+    far = [6.9, -11.6, 32.0, -41.6, 358.9, 502.8]  # about 7 steps away
+    results = [_periodic_point(0.0, 1.0, state), _periodic_point(1.0, 1.0, near),
+               _periodic_point(2.0, 1.0, far), _periodic_point(3.0, 1.0, far, mode="minimal"),
+               _doc(4.0, 1.0, 1.0, periodic=False, e=5.0)]
+    asked: list[tuple[float, tuple[float, ...]]] = []
+    other_gait = {"si_step_length_pct": 30.0, "si_swing_time_pct": 1.0,
+                  "walking_speed_m_s": 1.0}
+
+    def fake_search(anthropometry, params, check, **kw):
+        asked.append((check[0], tuple(check[1])))
+        return {"global_error": 0.5, "gait": other_gait, "initial_state": {}, "search": {}}
+
+    monkeypatch.setattr(whatif, "_search_from_neighbour", fake_search)
+    found = whatif.alternative_gaits(pilot, DEFAULT_LUMPED_PARAMETERS, results,
+                                     afo_side="left")
+    assert asked == [(1.0, tuple(far)), (2.0, tuple(near))]
+    assert [(o["k_afo"], o["seeded_from_k_afo"]) for o in found] == [(1.0, 2.0), (2.0, 1.0)]
+    assert whatif.trade_off(results, found)["alternative_gaits"] == [0, 1, 1, 0, 0]
+
+
+def test_another_periodic_gait_is_named_in_the_recommendation() -> None:
+    results = [_doc(0.0, 8.0, 1.0), _doc(3.4, 2.0, 1.0), _doc(6.9, 5.0, 1.0)]
+    other = {"k_afo": 3.4, "seeded_from_k_afo": 6.9, "global_error": 0.4,
+             "gait": {"si_step_length_pct": 19.6, "si_swing_time_pct": 47.5,
+                      "walking_speed_m_s": 0.72}}
+    rec = recommend(results, "si_step_length", alternatives=[other])
+    assert rec["k_afo"] == 3.4
+    assert ("the model also has another periodic gait at the recommended stiffness: 3.4 Nm/deg "
+            "(global error 0.40, SI step 19.6 %, SI swing 47.5 %, 0.72 m/s)") in rec["reason"]
+    rec = recommend(results, "walking_speed", alternatives=[other])
+    assert "other periodic gaits than those shown exist at 3.4 Nm/deg" in rec["reason"]
+    assert "alternative_gaits" not in recommend(results, "si_step_length")["reason"]
+
+
+def test_the_pilot_walks_two_periodic_gaits_at_2_05_nm_per_deg_and_the_sweep_says_so(
+    pilot
+) -> None:
+    """The pilot, AFO left, at 2.05 and 3.075 Nm/deg (docs/model.md 5.9): each point's own
+    search finds one periodic gait; searched from the other point's gait, each stiffness has a
+    second, distinct one. Both are periodic forward passes; the cross-check is deterministic
+    and the same in one process or two."""
+    from app.analysis import whatif
+    from app.model.cycle import run_forward
+    from app.model.parameters import ModelOptions
+    from app.model.state import InitialState
+
+    doc = whatif.run_whatif(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="left",
+                            k_afo_values=[2.05, 3.075], include_trajectory=False)
+    own = {r["k_afo"]: r for r in doc["results"]}
+    assert all(r["periodic"] for r in own.values())
+    found = doc["alternative_gaits"]
+    assert [(o["k_afo"], o["seeded_from_k_afo"]) for o in found] == [(2.05, 3.075),
+                                                                     (3.075, 2.05)]
+    for o in found:
+        assert o["global_error"] <= 3.0
+        assert whatif.distinct_gaits(o["gait"], own[o["k_afo"]]["gait"])
+        again = run_forward(pilot, DEFAULT_LUMPED_PARAMETERS,
+                            InitialState(tuple(o["initial_state"]["theta_deg"]),
+                                         tuple(o["initial_state"]["thetadot_deg_s"]), "right"),
+                            k_afo_nm_per_deg=o["k_afo"], afo_side="left",
+                            options=ModelOptions())
+        assert again.closes_periodically and again.to_dict()["gait"] == o["gait"]
+    assert doc["trade_off"]["alternative_gaits"] == [1, 1]
+    reason = doc["recommendation"]["reason"]
+    assert doc["recommendation"]["k_afo"] == 2.05  # the lower step-length SI (4.8 %)
+    assert "another periodic gait at the recommended stiffness: 2.05 Nm/deg" in reason
+    assert "other periodic gaits than those shown exist at 3.075 Nm/deg" in reason
+    assert whatif.alternative_gaits(pilot, DEFAULT_LUMPED_PARAMETERS, doc["results"],
+                                    afo_side="left", workers=2) == found
