@@ -33,6 +33,7 @@ from app.errors import InputError, Problem
 from app.imu.csv_numeric import parse_fixed_point, plain_decimal
 from app.imu.session import PLACEMENTS, SIDES, ImuSession, SessionMetadata
 from app.text_position import line_and_column
+from app.text_rules import reject_control_characters, reject_invisible_characters
 
 G_M_S2 = 9.80665
 RAD_TO_DEG = 180.0 / math.pi
@@ -1279,6 +1280,15 @@ def _metadata(meta: dict[str, Any], source_name: str, place: Any) -> SessionMeta
                 source=source_name,
                 **place(key),
             )
+        if text is not None:
+            # stored with the session and shown: the API's rule for text (app.text_rules);
+            # the serial is an identifier, so no invisible space either
+            try:
+                reject_control_characters(text)
+                reject_invisible_characters(text, text=key != "device_serial")
+            except ValueError as exc:
+                raise InputError(f"metadata value {exc}", source=source_name,
+                                 **place(key)) from None
 
     def number(key: str, lo: float, hi: float) -> float | None:
         v = meta.get(key)

@@ -797,12 +797,16 @@ NOT_LINE_ENDS = ["\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x85", "\u2028", "\u20
 
 @pytest.mark.parametrize("ch", NOT_LINE_ENDS)
 def test_only_lf_crlf_and_cr_end_a_line_so_rows_are_line_numbers(ch):
-    # in a comment or a metadata value before the header: text, the header and rows unmoved
-    text = simple_csv(extra_meta=f"# operator: J{ch}Doe\n# firmware: 1.2{ch}beta")
+    # in comments before the header: text, the header and rows unmoved
+    text = simple_csv(extra_meta=f"# operator: J{ch}Doe\n# note: 1.2{ch}beta")
     session = load(text)
-    assert session.n_samples == 600 and session.metadata.firmware == f"1.2{ch}beta"
+    assert session.n_samples == 600
     p = rejection(replace_line(text, 12, "0.0800,0.1,0,9.81,abc,0,0")).problems[0]
     assert (p.row, p.column, p.message) == (12, "gyr_x_deg_s", "not a number: 'abc'")
+    # in a metadata value (stored, so refused: app.text_rules) the refusal names its line
+    p = rejection(simple_csv(extra_meta=f"# operator: J{ch}Doe\n# firmware: 1.2{ch}beta")
+                  ).problems[0]
+    assert (p.field, p.row) == ("firmware", 3) and "character U+" in p.message
 
 
 @pytest.mark.parametrize("ch", [*NOT_LINE_ENDS, "\x00", "\x1a", "\x7f", "\u200b", "\ufeff",
@@ -1262,3 +1266,32 @@ def test_a_decimal_comma_is_named_as_such():
     p = rejection(text).problems[0]
     assert p.column == "t_s" and p.message == (
         "not a number: '0,1000'; a decimal comma? numbers take a point (0.5, not 0,5)")
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [("device_serial", "IMU\x00-1", "control character U+0000 at position 3"),
+     ("firmware", "v1\x1b[31m", "control character U+001B at position 2"),
+     ("firmware", "v1\u202e.2", "invisible character U+202E (RIGHT-TO-LEFT OVERRIDE)"),
+     ("device_serial", "IMU\u200b-1", "invisible character U+200B (ZERO WIDTH SPACE)"),
+     ("device_serial", "IMU\u00a01", "an identifier may not hold zero-width, format or "
+                                      "non-ASCII space characters")],
+)
+def test_a_metadata_value_with_a_control_or_invisible_character_is_refused_by_field(
+    key, value, message
+):
+    """The metadata is stored with the session and shown (a NUL cannot even be stored in a
+    PostgreSQL text); the API's rule for text (app.text_rules), the serial an identifier."""
+    p = rejection(simple_csv(extra_meta=f"# {key}: {value}")).problems[0]
+    assert (p.field, p.row) == (key, 2) and message in p.message
+    doc = _json_doc()
+    doc["metadata"][key] = value
+    p = rejection(json.dumps(doc), "s.json").problems[0]
+    assert p.field == f"metadata.{key}" and message in p.message
+
+
+def test_metadata_text_in_any_script_with_its_spaces_is_kept():
+    meta = "# firmware: Prüfung 2.1 (βeta) Mehr\u200cdad\u3000x\n# device_serial: IMU-0001-ÄÖ"
+    session = load(simple_csv(extra_meta=meta))
+    assert session.metadata.firmware == "Prüfung 2.1 (βeta) Mehr\u200cdad\u3000x"
+    assert session.metadata.device_serial == "IMU-0001-ÄÖ"

@@ -508,3 +508,32 @@ def test_a_session_from_the_other_side_than_the_patients_afo_is_refused_at_uploa
     nothing_stored(small_db, small)
     r = post(small_client, clinic, b"# side: left\n" + GOOD, "text/csv")
     assert r.status_code == 202, r.text
+
+
+def test_a_session_whose_metadata_holds_a_control_character_is_refused_by_field(
+    small_client: TestClient, small_db: Session, small: Settings, clinic: Clinic
+) -> None:
+    """A NUL in the device serial (which PostgreSQL cannot store in a text or jsonb value)
+    or an escape sequence in the firmware name: 422 naming the field and its line, nothing
+    stored."""
+    for line, field in ((b"# device_serial: IMU\x00-1\n", "device_serial"),
+                        (b"# firmware: v1\x1b[31m\n", "firmware")):
+        r = post(small_client, clinic, line + GOOD, "text/csv")
+        assert r.status_code == 422, r.text
+        problem = r.json()
+        assert "control character U+00" in problem["detail"]
+        assert [(e["field"], e["row"]) for e in problem["errors"]] == [(field, 1)]
+        nothing_stored(small_db, small)
+    lines = GOOD.decode().split()
+    doc = {
+        "format": "afogait-imu-session", "version": 1,
+        "metadata": {"sample_rate_hz": 100, "placement": "afo_calf",
+                     "device_serial": "IMU\u0000-1"},
+        "columns": lines[0].split(","),
+        "rows": [[float(x) for x in line.split(",")] for line in lines[1:]],
+    }
+    r = post(small_client, clinic, json.dumps(doc).encode(), "application/json")
+    assert r.status_code == 422, r.text
+    assert [(e["field"], e["row"]) for e in r.json()["errors"]] == [
+        ("metadata.device_serial", None)]
+    nothing_stored(small_db, small)
