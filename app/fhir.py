@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import re
 import uuid
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta, timezone
 from typing import Annotated, Any
@@ -359,7 +360,7 @@ SEARCH_PARAMETER_DOCS = (
      "ge le sa eb"),
 )
 """The Observation search's parameters as the CapabilityStatement lists them (the result
-parameters _count, _summary, _format are FHIR's own)."""
+parameters _count, _summary, _elements, _format are FHIR's own)."""
 
 
 PATIENT_SEARCH_PARAMETER_DOCS = (
@@ -690,7 +691,7 @@ JSON_FORMATS = frozenset(
 )
 """``_format`` values answered (all JSON); xml, turtle and anything else get 406."""
 SEARCH_PARAMETERS = frozenset(
-    {"patient", "code", "date", "_count", "_offset", "_format", "_summary"}
+    {"patient", "code", "date", "_count", "_offset", "_format", "_summary", "_elements"}
 )
 """The Observation search's parameters; others are ignored, or 400 with
 ``Prefer: handling=strict``. ``_offset`` is this server's page position (the ``next`` link)."""
@@ -811,6 +812,83 @@ MANDATORY_ELEMENTS: dict[str, frozenset[str]] = {
 """Top-level elements of minimum cardinality 1 in R4 (``_summary=text`` keeps them)."""
 
 
+ELEMENTS: dict[str, frozenset[str]] = {
+    "Observation": frozenset({
+        "basedOn", "bodySite", "category", "code", "component", "contained",
+        "dataAbsentReason", "derivedFrom", "device", "effectiveDateTime",
+        "effectiveInstant", "effectivePeriod", "effectiveTiming", "encounter", "extension",
+        "focus", "hasMember", "id", "identifier", "implicitRules", "interpretation",
+        "issued", "language", "meta", "method", "modifierExtension", "note", "partOf",
+        "performer", "referenceRange", "specimen", "status", "subject", "text",
+        "valueBoolean", "valueCodeableConcept", "valueDateTime", "valueInteger",
+        "valuePeriod", "valueQuantity", "valueRange", "valueRatio", "valueSampledData",
+        "valueString", "valueTime",
+    }),
+    "Provenance": frozenset({
+        "activity", "agent", "contained", "entity", "extension", "id", "implicitRules",
+        "language", "location", "meta", "modifierExtension", "occurredDateTime",
+        "occurredPeriod", "policy", "reason", "recorded", "signature", "target", "text",
+    }),
+    "Device": frozenset({
+        "contact", "contained", "definition", "deviceName", "distinctIdentifier",
+        "expirationDate", "extension", "id", "identifier", "implicitRules", "language",
+        "location", "lotNumber", "manufactureDate", "manufacturer", "meta", "modelNumber",
+        "modifierExtension", "note", "owner", "parent", "partNumber", "patient", "property",
+        "safety", "serialNumber", "specialization", "status", "statusReason", "text",
+        "type", "udiCarrier", "url", "version",
+    }),
+    "Patient": frozenset({
+        "active", "address", "birthDate", "communication", "contact", "contained",
+        "deceasedBoolean", "deceasedDateTime", "extension", "gender", "generalPractitioner",
+        "id", "identifier", "implicitRules", "language", "link", "managingOrganization",
+        "maritalStatus", "meta", "modifierExtension", "multipleBirthBoolean",
+        "multipleBirthInteger", "name", "photo", "telecom", "text",
+    }),
+}
+"""Every top-level element of the resources this facade returns, in R4, by its JSON name
+(tests/unit/service/test_fhir_conformance.py checks the lists against fhir.resources' R4B
+models): what ``_elements`` may name, with the choice elements' base names
+(:data:`CHOICE_ELEMENTS`)."""
+
+CHOICE_ELEMENTS: dict[str, frozenset[str]] = {
+    "Observation": frozenset({"effective", "value"}),
+    "Provenance": frozenset({"occurred"}),
+    "Device": frozenset(),
+    "Patient": frozenset({"deceased", "multipleBirth"}),
+}
+"""The choice elements (``value[x]``, ...) by the base name R4 gives them: ``_elements=value``
+asks for whichever ``value[x]`` the resource has (``valueQuantity`` names that one alone)."""
+
+ALWAYS_RETURNED = frozenset({"resourceType", "id", "meta"})
+"""What a subset of a resource keeps whatever is asked (with its mandatory elements)."""
+
+
+def elements_subset(resource: dict[str, Any], elements: frozenset[str]) -> dict[str, Any]:
+    """``resource`` as ``_elements`` returns it (search.html#elements): the named top-level
+    elements (a choice element's base name keeps its one value[x]), and always the id, meta
+    and the mandatory elements (the spec: servers SHOULD return them whether asked or not);
+    tagged ``SUBSETTED`` when an element was left out."""
+    kind = resource["resourceType"]
+
+    def asked(key: str) -> bool:
+        return key in elements or any(
+            key.startswith(base) and key[len(base):len(base) + 1].isupper()
+            for base in CHOICE_ELEMENTS[kind] & elements)
+
+    keep = {k for k in resource if asked(k)} | ALWAYS_RETURNED | MANDATORY_ELEMENTS[kind]
+    return _subset(resource, keep)
+
+
+def _subset(resource: dict[str, Any], keep: frozenset[str] | set[str]) -> dict[str, Any]:
+    """The elements of ``resource`` in ``keep``, tagged ``SUBSETTED`` if any was dropped."""
+    subset = {k: v for k, v in resource.items() if k in keep}
+    if len(subset) < len(resource):
+        meta = dict(subset.get("meta") or {})
+        meta["tag"] = [*meta.get("tag", []), SUBSETTED]
+        subset["meta"] = meta
+    return subset
+
+
 def summarised(resource: dict[str, Any], mode: str) -> dict[str, Any]:
     """``resource`` as ``_summary=mode`` returns it (search.html#summary): ``true`` its
     summary elements, ``text`` its id, meta, text and top-level mandatory elements, ``data``
@@ -829,12 +907,7 @@ def summarised(resource: dict[str, Any], mode: str) -> dict[str, Any]:
         keep = frozenset(resource) - {"text"}
     else:
         return resource
-    subset = {k: v for k, v in resource.items() if k in keep}
-    if len(subset) < len(resource):
-        meta = dict(subset.get("meta") or {})
-        meta["tag"] = [*meta.get("tag", []), SUBSETTED]
-        subset["meta"] = meta
-    return subset
+    return _subset(resource, keep)
 
 
 def searchset(
@@ -845,30 +918,73 @@ def searchset(
     matches: list[dict[str, Any]],
     includes: list[dict[str, Any]] | None = None,
     summary_mode: str | None = None,
+    elements: Sequence[str] | None = None,
     count_only: bool = False,
 ) -> dict[str, Any]:
     """A searchset Bundle of a search's page: its ``matches`` and ``includes`` as ``_summary``
-    asks (:func:`summarised`); ``count_only`` (``_summary=count``, ``_count=0``) the total
-    alone, the Bundle tagged SUBSETTED (search.html)."""
+    asks (:func:`summarised`), or its matches as ``_elements`` asks (:func:`elements_subset`;
+    the includes whole: R4's ``_elements`` names the searched type's elements);
+    ``count_only`` (``_summary=count``, ``_count=0``) the total alone, the Bundle tagged
+    SUBSETTED (search.html)."""
     bundle: dict[str, Any] = {"resourceType": "Bundle", "type": "searchset", "total": total,
                               "link": links}
     if count_only:
         bundle["meta"] = {"tag": [SUBSETTED]}
         return bundle
     mode = summary_mode or "false"
-    bundle["entry"] = [search_entry(base, summarised(r, mode), "match") for r in matches] + [
+
+    def match(resource: dict[str, Any]) -> dict[str, Any]:
+        if elements is not None:
+            return elements_subset(resource, frozenset(elements))
+        return summarised(resource, mode)
+
+    bundle["entry"] = [search_entry(base, match(r), "match") for r in matches] + [
         search_entry(base, summarised(r, mode), "include") for r in includes or []
     ]
     return bundle
 
 
-def read_summary_mode(request: Request) -> str:
-    """``_summary`` of a read (``count`` is a search's: 400), ``false`` when absent."""
-    mode = _summary_mode(_single(request, "_summary")) or "false"
+def read_view(request: Request, kind: str) -> Callable[[dict[str, Any]], dict[str, Any]]:
+    """How a read returns its ``kind`` resource: as its ``_summary`` (``count`` is a
+    search's: 400; absent: all of it) or its ``_elements`` asks. Checked before the read
+    looks anything up, so a bad parameter is 400 whether or not the resource exists."""
+    mode = _summary_mode(_single(request, "_summary"))
+    elements = _elements(request, kind, mode)
+    if elements is not None:
+        chosen = frozenset(elements)
+        return lambda resource: elements_subset(resource, chosen)
     if mode == "count":
         raise FhirError(400, "_summary=count applies to searches, not to a read",
                         param="_summary")
-    return mode
+    return lambda resource: summarised(resource, mode or "false")
+
+
+_ELEMENT_NAME = re.compile(r"[a-z][A-Za-z0-9]*")
+
+
+def _elements(request: Request, kind: str, summary_mode: str | None) -> tuple[str, ...] | None:
+    """``_elements`` (search.html#elements): the top-level element names of ``kind`` asked
+    for, in the order given without repeats, or None when absent. 400 naming the parameter for
+    an empty or unknown name (not an element of ``kind`` in R4: :data:`ELEMENTS`,
+    :data:`CHOICE_ELEMENTS`) and with ``_summary`` (the two ask for different subsets)."""
+    raw = _single(request, "_elements")
+    if raw is None:
+        return None
+    if summary_mode is not None:
+        raise FhirError(400, "_summary and _elements cannot be combined; give one of them",
+                        param="_elements")
+    names = tuple(dict.fromkeys(name.strip() for name in raw.split(",")))
+    for name in names:
+        if not name:
+            raise FhirError(400, f"_elements: an empty element name in {_shown(raw)}; give "
+                            "comma-separated element names", param="_elements")
+        if not (_ELEMENT_NAME.fullmatch(name)
+                and (name in ELEMENTS[kind] or name in CHOICE_ELEMENTS[kind])):
+            raise FhirError(
+                400, f"_elements: {_shown(name)} is not an element of {kind} (R4; top-level "
+                "element names, e.g. status, code, valueQuantity)", param="_elements",
+            )  # fmt: skip
+    return names
 
 
 def _summary_mode(raw: str | None) -> str | None:
@@ -926,7 +1042,7 @@ def capability_statement(request: Request) -> JSONResponse:
     return fhir_response(capability_resource(base_url(request)))
 
 
-PATIENT_SEARCH_PARAMETERS = frozenset({"identifier", "_format", "_summary"})
+PATIENT_SEARCH_PARAMETERS = frozenset({"identifier", "_format", "_summary", "_elements"})
 """The Patient search's parameters (by MRN only: an EHR finds afogait's id for its patient)."""
 
 
@@ -977,6 +1093,7 @@ def search_patients(
     applied_format = check_format(request)
     _unknown_parameters(request, PATIENT_SEARCH_PARAMETERS)
     summary_mode = _summary_mode(_single(request, "_summary"))
+    elements = _elements(request, "Patient", summary_mode)
     raw = _single(request, "identifier") or identifier
     found: dict[uuid.UUID, Patient] = {}
     for mrn in _identifier_values(raw, mrn_system(ctx.principal.organisation_id)):
@@ -991,32 +1108,33 @@ def search_patients(
     applied = [("identifier", raw)] + ([("_format", applied_format)] if applied_format else [])
     if summary_mode is not None:
         applied.append(("_summary", summary_mode))
+    if elements is not None:
+        applied.append(("_elements", ",".join(elements)))
     return fhir_response(searchset(
         base, total=len(found),
         links=[{"relation": "self",
                 "url": f"{base}/Patient?{urlencode(applied, quote_via=quote)}"}],
         matches=[patient_resource(p) for p in found.values()],
-        summary_mode=summary_mode, count_only=summary_mode == "count",
+        summary_mode=summary_mode, elements=elements, count_only=summary_mode == "count",
     ))  # fmt: skip
 
 
 @router.get("/Patient/{patient_id}", response_class=JSONResponse)
 def read_patient(request: Request, patient_id: str, ctx: FhirRead) -> JSONResponse:
     check_format(request)
-    mode = read_summary_mode(request)
+    view = read_view(request, "Patient")
     pid = _uuid_or_404(patient_id, "patient")
-    return fhir_response(summarised(
-        patient_resource(ctx.patient(pid, audit_as="fhir:Patient")), mode))
+    return fhir_response(view(patient_resource(ctx.patient(pid, audit_as="fhir:Patient"))))
 
 
 @router.get("/Device/{device_id}", response_class=JSONResponse)
 def read_device(request: Request, device_id: str, ctx: FhirRead) -> JSONResponse:
     check_format(request)
-    mode = read_summary_mode(request)
+    view = read_view(request, "Device")
     device = ctx.get(repo.get_device, "device", device_id=_uuid_or_404(device_id, "device"))
     afo = repo.get_afo(db=ctx.db, principal=ctx.principal, afo_id=device.afo_id)
     ctx.audit("fhir:Device", resource_id=device.id, patient_id=device.patient_id)
-    return fhir_response(summarised(device_resource(device, afo.label if afo else None), mode))
+    return fhir_response(view(device_resource(device, afo.label if afo else None)))
 
 
 @router.get("/Observation/{observation_id}", response_class=JSONResponse)
@@ -1024,21 +1142,21 @@ def read_observation(request: Request, observation_id: str, ctx: FhirRead) -> JS
     """One metric of one analysed session (the ``fullUrl`` of a search's match), also of an
     analysis a later one of the same session has replaced in the search."""
     check_format(request)
-    mode = read_summary_mode(request)
+    view = read_view(request, "Observation")
     summary_id, code = _observation_key(observation_id)
     session, summary = _analysed_session(ctx, summary_id, "Observation")
     found = observation_resources(session=session, summary=summary, codes={code})
     if not found:  # the summary has no value of this metric
         raise not_found("Observation")
     ctx.audit("fhir:Observation", resource_id=observation_id, patient_id=session.patient_id)
-    return fhir_response(summarised(found[0], mode))
+    return fhir_response(view(found[0]))
 
 
 @router.get("/Provenance/{provenance_id}", response_class=JSONResponse)
 def read_provenance(request: Request, provenance_id: str, ctx: FhirRead) -> JSONResponse:
     """The Provenance of one analysed session's Observations (a search's include)."""
     check_format(request)
-    mode = read_summary_mode(request)
+    view = read_view(request, "Provenance")
     if not provenance_id.endswith(PROVENANCE_SUFFIX):
         raise not_found("Provenance")
     summary_id = _uuid_or_404(provenance_id.removesuffix(PROVENANCE_SUFFIX), "Provenance")
@@ -1050,7 +1168,7 @@ def read_provenance(request: Request, provenance_id: str, ctx: FhirRead) -> JSON
         model_version=_model_version(ctx, summary),
     )
     ctx.audit("fhir:Provenance", resource_id=provenance_id, patient_id=session.patient_id)
-    return fhir_response(summarised(resource, mode))
+    return fhir_response(view(resource))
 
 
 @router.get("/Observation", response_class=JSONResponse)
@@ -1079,6 +1197,12 @@ def search_observations(
               "elements; text: id, meta, text and the mandatory elements; data: all but the "
               "text; false: everything"),
     ] = None,
+    elements_: Annotated[
+        str | None,
+        Query(alias="_elements", description="comma-separated top-level elements of the "
+              "matched Observations to return (with id, meta and the mandatory status and "
+              "code; tagged SUBSETTED); not with _summary"),
+    ] = None,
     offset: Annotated[
         str | None, Query(alias="_offset", description="page position (from the next link)")
     ] = None,
@@ -1101,6 +1225,7 @@ def search_observations(
     dates = _date_criteria(request.query_params.getlist("date"))
     page_size = _integer(_single(request, "_count"), "_count", low=0, high=MAX_COUNT)
     summary_mode = _summary_mode(_single(request, "_summary"))
+    elements = _elements(request, "Observation", summary_mode)
     count_only = page_size == 0 or summary_mode == "count"
     start = _integer(_single(request, "_offset"), "_offset", low=0, high=None) or 0
     if start > MAX_OFFSET:
@@ -1159,6 +1284,8 @@ def search_observations(
         applied.append(("_format", applied_format))
     if summary_mode is not None:
         applied.append(("_summary", summary_mode))
+    if elements is not None:
+        applied.append(("_elements", ",".join(elements)))
 
     def url(at: int) -> str:
         params = list(applied)
@@ -1177,4 +1304,4 @@ def search_observations(
 
     return fhir_response(searchset(base, total=total, links=links, matches=entries,
                                    includes=includes, summary_mode=summary_mode,
-                                   count_only=count_only))
+                                   elements=elements, count_only=count_only))

@@ -485,6 +485,91 @@ def test_summary_data_and_false_return_the_whole_resources(
     assert all("text" not in x and "tag" not in x.get("meta", {}) for x in whole)
 
 
+@pytest.mark.parametrize("kind", ["Observation", "Provenance", "Device", "Patient"])
+def test_the_element_lists_are_r4s(kind: str) -> None:
+    """What ``_elements`` may name: every top-level element of the R4 resource, by its JSON
+    name (fhir.resources' fields), and the choice elements by their base name."""
+    import importlib
+
+    from app.fhir import CHOICE_ELEMENTS, ELEMENTS
+
+    model = getattr(importlib.import_module(f"fhir.resources.R4B.{kind.lower()}"), kind)
+    fields = {f.alias or name for name, f in model.model_fields.items()}
+    assert ELEMENTS[kind] == {n for n in fields - {"fhir_comments", "resourceType"}
+                              if not n.startswith("_")}
+    for base in CHOICE_ELEMENTS[kind]:
+        assert sum(n.startswith(base) and n[len(base)].isupper() for n in ELEMENTS[kind]) >= 2
+
+
+def test_elements_returns_the_named_elements_of_the_matches_with_the_mandatory_ones(
+    client: TestClient, clinic: Clinic
+) -> None:
+    """search.html#elements: each match keeps the elements named (a choice element by its
+    base name: ``value`` is the valueQuantity) and its id, meta and mandatory status and code,
+    tagged SUBSETTED; the includes (Provenance, Device) come whole, the total and the matches
+    are the full search's, and the self link keeps the parameter."""
+    full = search(client, clinic, _count="4")
+    r = search(client, clinic, _count="4", _elements="value,effectiveDateTime,value")
+    assert r.json()["total"] == full.json()["total"] == 10
+    assert "_elements=value%2CeffectiveDateTime" in link(r, "self")  # repeats dropped
+    subset, whole = _entries(r), _entries(full)
+    assert [x["id"] for x in subset] == [x["id"] for x in whole]
+    for small, big in zip(subset, whole, strict=True):
+        if small["resourceType"] != "Observation":
+            assert small == big  # an include: whole, untagged
+            continue
+        assert small["meta"]["tag"][-1]["code"] == "SUBSETTED"
+        assert set(small) == {"resourceType", "id", "meta", "status", "code", "valueQuantity",
+                              "effectiveDateTime"}
+        assert all(small[k] == big[k] for k in set(small) - {"meta"})
+    named = _entries(search(client, clinic, _count="2", _elements="valueQuantity,subject"))
+    assert {k for x in named if x["resourceType"] == "Observation" for k in x} == {
+        "resourceType", "id", "meta", "status", "code", "valueQuantity", "subject"}
+
+
+def test_a_read_answers_elements_as_the_search_does(client: TestClient, clinic: Clinic) -> None:
+    entry = search(client, clinic, _count="1", _elements="subject").json()["entry"][0]
+    r = client.get(entry["fullUrl"], params={"_elements": "subject"}, headers=clinic.ehr)
+    assert r.status_code == 200, r.text
+    assert r.json() == entry["resource"]
+    url = f"/fhir/r4/Patient/{clinic.patient_id}"
+    whole = client.get(url, headers=clinic.ehr).json()
+    patient = client.get(url, params={"_elements": "identifier"}, headers=clinic.ehr).json()
+    assert patient["identifier"] == whole["identifier"]
+    assert set(patient) == {"resourceType", "id", "meta", "identifier"}
+    assert patient["meta"]["tag"][-1]["code"] == "SUBSETTED"
+    everything = ",".join(sorted(set(whole) - {"resourceType"}))
+    assert client.get(url, params={"_elements": everything}, headers=clinic.ehr).json() == whole
+
+
+@pytest.mark.parametrize(
+    ("value", "says"),
+    [("stauts", "'stauts' is not an element of Observation"),
+     ("birthDate", "'birthDate' is not an element of Observation"),  # a Patient's
+     ("status,,code", "an empty element name"),
+     ("Observation.status", "'Observation.status' is not an element of Observation"),
+     ("", "an empty element name")],
+)
+def test_an_unknown_or_empty_element_is_400_naming_elements(
+    client: TestClient, clinic: Clinic, value: str, says: str
+) -> None:
+    assert_outcome(search(client, clinic, _elements=value), 400, "invalid",
+                   expression="_elements", says=says)
+
+
+def test_elements_and_summary_together_are_400_and_a_read_checks_before_it_looks(
+    client: TestClient, clinic: Clinic
+) -> None:
+    assert_outcome(search(client, clinic, _elements="status", _summary="true"), 400,
+                   "invalid", expression="_elements", says="cannot be combined")
+    missing = f"/fhir/r4/Patient/{uuid.uuid4()}"
+    assert_outcome(client.get(missing, params={"_elements": "nonsense"}, headers=clinic.ehr),
+                   400, "invalid", expression="_elements", says="not an element of Patient")
+    r = client.get("/fhir/r4/Patient", params={"identifier": "x", "_elements": "gender",
+                                                "_summary": "count"}, headers=clinic.ehr)
+    assert_outcome(r, 400, "invalid", expression="_elements", says="cannot be combined")
+
+
 @pytest.mark.parametrize("value", ["abc", "-1", "1.5", "", " 3", "+3"])
 def test_an_invalid_count_is_400_naming_count(
     client: TestClient, clinic: Clinic, value: str
@@ -737,7 +822,8 @@ def test_the_capability_statement_is_public_valid_and_lists_what_is_served(
                    "not-supported", expression="_format")
 
 
-@pytest.mark.parametrize("param", ["code", "date", "_count", "_summary", "_format"])
+@pytest.mark.parametrize("param", ["code", "date", "_count", "_summary", "_elements",
+                                   "_format"])
 def test_a_long_value_is_cut_in_the_diagnostics(
     client: TestClient, clinic: Clinic, param: str
 ) -> None:
