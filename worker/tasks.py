@@ -600,7 +600,13 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
     (``app.analysis.whatif.alternative_gaits``, the parameters as given only: as
     ``run_whatif``), the recommendation and the trade-off curves."""
     from app.analysis.session import subject_anthropometry
-    from app.analysis.whatif import alternative_gaits, recommend, trade_off
+    from app.analysis.whatif import (
+        CROSS_CHECKED,
+        NOT_CROSS_CHECKED_ADAPTED,
+        alternative_gaits,
+        recommend,
+        trade_off,
+    )
 
     aid = uuid.UUID(analysis_id)
 
@@ -625,6 +631,7 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
         params = dict(found[0].parameters)
         results = found[1]
     alternatives: list[dict[str, Any]] = []
+    cross_check: dict[str, Any] = dict(NOT_CROSS_CHECKED_ADAPTED)
     if params.get("adaptation", "none") == "none" and not params.get("calibration"):
         anthropometry = subject_anthropometry(params["subject"])
         try:
@@ -632,9 +639,14 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
                 alternatives = alternative_gaits(
                     anthropometry, _whatif_lumped_parameters(params, anthropometry), results,
                     afo_side=params["afo_side"])
-        except SoftTimeLimitExceeded:
-            _fail(aid, "the cross-check for other periodic gaits exceeded the time limit")
-            return
+            cross_check = dict(CROSS_CHECKED)
+        except Exception as exc:  # the points and the recommendation stand without it
+            reason = ("exceeded the time limit" if isinstance(exc, SoftTimeLimitExceeded)
+                      else "failed")
+            log.exception("what-if %s: the cross-check for other periodic gaits %s", aid,
+                          reason)
+            cross_check = {"checked": False,
+                           "reason": f"not checked: the cross-check {reason}"}
     with _db() as db:
         found = stored(db, lock=True)
         if found is None:
@@ -653,6 +665,7 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
                 ),
                 "trade_off": trade_off(results, alternatives),
                 "alternative_gaits": alternatives,
+                "cross_check": cross_check,
             }
         )
         analysis.status = "succeeded"

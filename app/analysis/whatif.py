@@ -399,16 +399,17 @@ def run_whatif(
         for doc in results:
             doc.pop("trajectory", None)
     alternatives: list[dict[str, Any]] = []
+    cross_check = NOT_CROSS_CHECKED_ADAPTED
     if adaptation == "none":
         alternatives = alternative_gaits(anthropometry, params, results, afo_side=afo_side,
                                          start_side=start_side, options=options,
-                                         workers=workers,
                                          progress=scaled(progress, share, 1.0))
+        cross_check = CROSS_CHECKED
     progress(1.0, "what-if done")
     doc = {"results": results,
            "recommendation": recommend(results, objective, w, calibration, alternatives),
            "trade_off": trade_off(results, alternatives),
-           "alternative_gaits": alternatives}
+           "alternative_gaits": alternatives, "cross_check": dict(cross_check)}
     if calibration is not None:
         doc["calibration"] = calibration
     return doc
@@ -418,7 +419,8 @@ DISTINCT_GAIT = {"si_step_length_pct": 5.0, "si_swing_time_pct": 5.0,
                  "walking_speed_m_s": 0.05, "swing_time_left_s": 0.03,
                  "swing_time_right_s": 0.03}
 """Two periodic gaits at one stiffness are distinct when any of these outputs differs by more
-than this: half the seed's normal SI limits (10 %, 9 %), 0.05 m/s, 30 ms. Searches of the
+than this: 5 percentage points of either SI (about half the seed's normal limits, 10 % and
+9 %), 0.05 m/s, 30 ms. Searches of the
 same gait from different starts land within it (the pilot's sweep, docs/model.md 5.9)."""
 
 
@@ -449,11 +451,15 @@ def _state_steps(anthropometry: Anthropometry, options: ModelOptions | None,
     return float(np.max(np.abs((z[1] - z[0]) / scale)))
 
 
-def _checkable(doc: dict[str, Any]) -> bool:
-    """A point whose gait can seed / be cross-checked: periodic, complete, the lumped
-    parameters as given (a minimal adaptation changes them per point)."""
-    return (bool(doc.get("periodic")) and doc.get("status") == "complete"
-            and (doc.get("adaptation") or {}).get("mode", "none") == "none"
+def _as_given(doc: dict[str, Any]) -> bool:
+    """A point predicted with the lumped parameters as given (a minimal adaptation changes
+    them per stiffness, so its neighbours' gaits are of other parameters)."""
+    return (doc.get("adaptation") or {}).get("mode", "none") == "none"
+
+
+def _seeds(doc: dict[str, Any]) -> bool:
+    """A point whose gait can seed a neighbour's search: periodic, complete, as given."""
+    return (bool(doc.get("periodic")) and doc.get("status") == "complete" and _as_given(doc)
             and bool((doc.get("search") or {}).get("reduced_state")))
 
 
@@ -487,56 +493,71 @@ def alternative_gaits(
     afo_side: str,
     start_side: str = "right",
     options: ModelOptions | None = None,
-    workers: int = 1,
     progress: ProgressCallback = no_progress,
 ) -> list[dict[str, Any]]:
-    """Other periodic gaits at the sweep's stiffnesses: each periodic point searched again
-    from each periodic neighbour's gait (warm, :data:`WARM_EVALUATIONS`) where the two
-    points' states lie more than :data:`CROSS_CHECK_STEPS` apart; a periodic gait found that
-    is distinct (:func:`distinct_gaits`) from the point's own is reported, once per gait:
-    ``{k_afo, seeded_from_k_afo, global_error, gait, initial_state, search}``, in ascending
-    stiffness. The model can walk two gaits at one stiffness (the pilot at 2.05
-    Nm/deg: SI step 4.8 % and 19.6 %, docs/model.md 5.9); each point's own search finds one of
-    them, so a trade-off curve alone can switch between them unannounced. Points with
-    parameters adapted per stiffness are not checked (their parameters differ between
-    neighbours). Deterministic; the same for any ``workers``."""
+    """Other periodic gaits at the sweep's stiffnesses, searched for from the neighbouring
+    points' gaits (warm, :data:`WARM_EVALUATIONS`): a periodic point from each adjacent
+    periodic point whose state lies more than :data:`CROSS_CHECK_STEPS` away, a point without
+    a periodic gait from the nearest periodic point on each side. A periodic gait found is
+    reported once per gait (for a periodic point only if distinct from its own,
+    :func:`distinct_gaits`): ``{k_afo, seeded_from_k_afo, point_periodic, global_error, gait,
+    initial_state, search}``, in ascending stiffness. The model can walk two gaits at one
+    stiffness (the pilot at 2.05 Nm/deg: SI step 4.8 % and 19.6 %, docs/model.md 5.9) and each
+    point's own search finds one of them (or, at a stiffness where it finds none, a periodic
+    gait may still exist near a neighbour's), so a trade-off curve alone can switch between
+    gaits unannounced. Points with parameters adapted per stiffness are not checked (their
+    parameters differ between neighbours). Deterministic. The searches run one after another
+    in this process (each one's batches use every core; a process pool's start-up cost more
+    than it saved on the few searches of a sweep)."""
     by_k = sorted(range(len(results)), key=lambda i: results[i]["k_afo"])
     pairs: list[tuple[int, int]] = []
     for pos, i in enumerate(by_k):
-        if not _checkable(results[i]):
+        own = results[i]
+        if not _as_given(own):
             continue
-        for other in (pos - 1, pos + 1):
-            if (0 <= other < len(by_k) and _checkable(results[by_k[other]])
-                    and _state_steps(anthropometry, options, results[i],
-                                     results[by_k[other]]) > CROSS_CHECK_STEPS):
-                pairs.append((i, by_k[other]))
+        if _seeds(own):  # the adjacent periodic points, where their states lie far
+            for other in (pos - 1, pos + 1):
+                if (0 <= other < len(by_k) and _seeds(results[by_k[other]])
+                        and _state_steps(anthropometry, options, own,
+                                         results[by_k[other]]) > CROSS_CHECK_STEPS):
+                    pairs.append((i, by_k[other]))
+            continue
+        for side in (by_k[pos - 1::-1] if pos else [], by_k[pos + 1:]):  # nearest each side
+            j = next((j for j in side if _seeds(results[j])), None)
+            if j is not None:
+                pairs.append((i, j))
     checks = [(float(results[i]["k_afo"]),
                [float(results[j]["search"]["reduced_state"][n]) for n in REDUCED_NAMES])
               for i, j in pairs]
     search = functools.partial(_search_from_neighbour, anthropometry, params,
                                afo_side=afo_side, start_side=start_side, options=options)
-    n = len(checks)
-    if workers == 1 or n <= 1:
-        found = []
-        for done, check in enumerate(checks, start=1):
-            found.append(search(check))
-            progress(done / n, f"{done}/{n} cross-checks")
-    else:
-        from app.analysis.session import map_in_process_pool
-
-        found = map_in_process_pool(search, checks, workers,
-                                    lambda done: progress(done / n, f"{done}/{n} cross-checks"))
+    found = []
+    for done, check in enumerate(checks, start=1):
+        found.append(search(check))
+        progress(done / len(checks), f"{done}/{len(checks)} cross-checks")
     out: list[dict[str, Any]] = []
     for (i, j), alt in zip(pairs, found, strict=True):
         own = results[i]
-        if alt is None or not distinct_gaits(alt["gait"], own["gait"]):
+        periodic = _seeds(own)
+        if alt is None or (periodic and not distinct_gaits(alt["gait"], own["gait"])):
             continue
         if any(o["k_afo"] == own["k_afo"] and not distinct_gaits(o["gait"], alt["gait"])
                for o in out):
             continue  # the same other gait, found from both neighbours
-        out.append({"k_afo": own["k_afo"], "seeded_from_k_afo": results[j]["k_afo"], **alt})
+        out.append({"k_afo": own["k_afo"], "seeded_from_k_afo": results[j]["k_afo"],
+                    "point_periodic": periodic, **alt})
+    out.sort(key=lambda o: o["k_afo"])
     progress(1.0, "cross-checks done")
     return out
+
+
+CROSS_CHECKED = {"checked": True, "reason": "each stiffness searched again from its "
+                 "neighbours' gaits for another periodic gait (docs/model.md 5.9)"}
+NOT_CROSS_CHECKED_ADAPTED = {"checked": False, "reason": "not checked: the lumped parameters "
+                             "are adapted per stiffness, so neighbouring points are gaits of "
+                             "other parameters"}
+"""The what-if document's ``cross_check``: whether :func:`alternative_gaits` ran, and why not
+(an empty ``alternative_gaits`` means "none found" only when it did)."""
 
 
 def _alternatives_note(alternatives: Sequence[dict[str, Any]], k_afo: float | None) -> str:
@@ -549,7 +570,8 @@ def _alternatives_note(alternatives: Sequence[dict[str, Any]], k_afo: float | No
                 f"{g['si_step_length_pct']:.1f} %, SI swing {g['si_swing_time_pct']:.1f} %, "
                 f"{g['walking_speed_m_s']:.2f} m/s)")
     at_choice = [o for o in alternatives if k_afo is not None and o["k_afo"] == k_afo]
-    elsewhere = [o for o in alternatives if o not in at_choice]
+    instead = [o for o in alternatives if not o.get("point_periodic", True)]
+    elsewhere = [o for o in alternatives if o not in at_choice and o not in instead]
     parts = []
     if at_choice:
         parts.append("the model also has another periodic gait at the recommended stiffness: "
@@ -557,6 +579,10 @@ def _alternatives_note(alternatives: Sequence[dict[str, Any]], k_afo: float | No
     if elsewhere:
         parts.append("other periodic gaits than those shown exist at "
                      + "; ".join(one(o) for o in elsewhere))
+    if instead:
+        parts.append("searched from a neighbouring stiffness's gait, a periodic gait was found "
+                     "where the point's own search found none, at "
+                     + "; ".join(one(o) for o in instead))
     return "; " + "; ".join(parts) + " (alternative_gaits)"
 
 

@@ -132,10 +132,15 @@ def test_whatif_lists_the_other_periodic_gaits_the_cross_check_found(
     api, _, sessions = mock_api
 
     def second_gait_at_3(doc):
-        doc["alternative_gaits"] = [{
-            "k_afo": 3.0, "seeded_from_k_afo": 1.2, "global_error": 0.37,
-            "gait": {"si_step_length_pct": 19.6, "si_swing_time_pct": 47.5,
-                     "walking_speed_m_s": 0.72}}]
+        doc["alternative_gaits"] = [
+            {"k_afo": 1.025, "seeded_from_k_afo": 3.0, "point_periodic": False,
+             "global_error": 1.91, "gait": {"si_step_length_pct": 15.8,
+                                            "si_swing_time_pct": 19.6, "walking_speed_m_s": 0.7}},
+            {"k_afo": 3.0, "seeded_from_k_afo": 1.2, "point_periodic": True,
+             "global_error": 0.37, "gait": {"si_step_length_pct": 19.6,
+                                            "si_swing_time_pct": 47.5,
+                                            "walking_speed_m_s": 0.72}}]
+        doc["cross_check"] = {"checked": True, "reason": "each stiffness searched again"}
     api.whatif_edit = second_gait_at_3
     open_dashboard(page, static_frontend, api)
     page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
@@ -145,18 +150,37 @@ def test_whatif_lists_the_other_periodic_gaits_the_cross_check_found(
     note.wait_for()
     expect(note).to_contain_text("The model also has other periodic gaits.")
     expect(note).to_contain_text(
-        "3.00 Nm/deg: SI step 19.6 %, SI swing 47.5 %, 0.72 m/s (global error 0.37)")
+        "3 Nm/deg: SI step 19.6 %, SI swing 47.5 %, 0.72 m/s (global error 0.37)")
+    expect(note).to_contain_text(
+        "1.025 Nm/deg: SI step 15.8 %, SI swing 19.6 %, 0.70 m/s (global error 1.91) — where "
+        "the point's own search found none")
+    assert page.get_by_test_id("whatif-cross-check").count() == 0
     watch.assert_clean()
 
 
-def test_whatif_without_other_gaits_shows_no_such_note(watched_page, static_frontend, mock_api):
+def test_whatif_without_other_gaits_says_whether_it_looked(
+    watched_page, static_frontend, mock_api
+):
+    """None found: no note. Not checked (a patient's what-if adapts the parameters per
+    stiffness): a line says so, so an empty list does not read as "none found"."""
     page, watch = watched_page
     api, _, sessions = mock_api
+    checked = {"checked": True, "reason": "each stiffness searched again"}
+    api.whatif_edit = lambda doc: doc.update(alternative_gaits=[], cross_check=checked)
     open_dashboard(page, static_frontend, api)
     page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
     page.get_by_role("button", name="Run what-if").click()
     page.get_by_test_id("recommendation").wait_for()
     assert page.get_by_test_id("whatif-alternatives").count() == 0
+    assert page.get_by_test_id("whatif-cross-check").count() == 0
+    from app.analysis.whatif import NOT_CROSS_CHECKED_ADAPTED
+
+    api.whatif_edit = lambda doc: doc.update(alternative_gaits=[],
+                                             cross_check=dict(NOT_CROSS_CHECKED_ADAPTED))
+    page.get_by_role("button", name="Run what-if").click()
+    expect(page.get_by_test_id("whatif-cross-check")).to_contain_text(
+        "Other periodic gaits at these stiffnesses: not checked: the lumped parameters are "
+        "adapted per stiffness")
     watch.assert_clean()
 
 

@@ -52,6 +52,7 @@ def test_whatif_sweep_fans_out_and_recommends(
     alternatives = alternative_gaits(subject_anthropometry(doc["parameters"]["subject"]),
                                      body_defaults, results, afo_side="left")
     assert normal(body["alternative_gaits"]) == normal(alternatives)
+    assert body["cross_check"]["checked"] is True
     assert normal(body["recommendation"]) == normal(
         recommend(results, "walking_speed", alternatives=alternatives))
     assert normal(body["trade_off"]) == normal(trade_off(results, alternatives))

@@ -141,6 +141,8 @@ def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
         "trade_off": result.get("trade_off"),
         # other periodic gaits at the sweep's stiffnesses (app.analysis.whatif.alternative_gaits)
         "alternative_gaits": result.get("alternative_gaits", []),
+        "cross_check": result.get("cross_check") or {
+            "checked": False, "reason": "not checked: analysed before the cross-check existed"},
         "lumped_parameters_source": (analysis.parameters or {}).get("lumped_parameters_source"),
         # "session": fitted to one of the patient's sessions; "population_defaults": the
         # model's defaults (no analysed session with feasible cycles), not the patient's gait

@@ -129,17 +129,26 @@ function recommendationLine(recommendation, results, hasRecommendation, nPeriodi
 }
 
 /** Other periodic gaits the sweep's cross-check found (app.analysis.whatif.alternative_gaits):
- * the model can walk two gaits at one stiffness, and the curves show one of them. */
-function alternativesNote(alternatives) {
-  if (!alternatives?.length) return null;
+ * the model can walk two gaits at one stiffness, and the curves show one of them; or it says
+ * that the check did not run (a patient's what-if adapts the parameters per stiffness). */
+function alternativesNote(data) {
+  const alternatives = data.alternative_gaits || [];
+  if (!alternatives.length) {
+    return data.cross_check && data.cross_check.checked === false
+      ? h('p', { class: 'muted', 'data-testid': 'whatif-cross-check' },
+        `Other periodic gaits at these stiffnesses: ${data.cross_check.reason}.`)
+      : null;
+  }
+  const stiffness = (k) => `${Number(k.toFixed(3))} Nm/deg`;
   return h('div', { class: 'notice', role: 'note', 'data-testid': 'whatif-alternatives' },
     h('strong', {}, 'The model also has other periodic gaits. '),
-    'Searched from a neighbouring stiffness\'s gait, these stiffnesses have a second periodic '
-    + 'gait besides the one plotted: ',
+    'Searched from a neighbouring stiffness\'s gait, these stiffnesses have a periodic gait '
+    + 'besides the one plotted: ',
     h('ul', {}, alternatives.map((o) => h('li', {},
-      `${num(o.k_afo, 2)} Nm/deg: SI step ${num(o.gait.si_step_length_pct, 1)} %, SI swing `
+      `${stiffness(o.k_afo)}: SI step ${num(o.gait.si_step_length_pct, 1)} %, SI swing `
       + `${num(o.gait.si_swing_time_pct, 1)} %, ${num(o.gait.walking_speed_m_s, 2)} m/s `
-      + `(global error ${num(o.global_error, 2)})`))),
+      + `(global error ${num(o.global_error, 2)})`
+      + (o.point_periodic === false ? ' — where the point\'s own search found none' : '')))),
     'Which one the patient would walk, the model cannot say.');
 }
 
@@ -171,7 +180,7 @@ function resultsView(slot, data, currentK, sessionGait) {
   mount(slot,
     defaults ? defaultsWarning() : null,
     recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults),
-    alternativesNote(data.alternative_gaits),
+    alternativesNote(data),
     parametersNote(data, results),
     legend, chartsBox,
     h('div', { class: 'slider-row' }, field('Proposed AFO stiffness', slider), sliderText),

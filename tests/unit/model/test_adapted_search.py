@@ -102,6 +102,12 @@ def test_a_whatif_with_minimal_adaptation_reports_the_change_per_stiffness(male)
     # one stiffness: nothing to choose between, so no recommendation, and the reason says why
     assert doc["recommendation"]["k_afo"] is None
     assert "only 1 of 1 stiffnesses gave a periodic gait" in doc["recommendation"]["reason"]
+    # the cross-check for other periodic gaits does not apply to adapted parameters, and the
+    # document says it did not run (an empty list alone would read as "none found")
+    assert doc["alternative_gaits"] == []
+    assert doc["cross_check"] == {"checked": False, "reason": "not checked: the lumped "
+                                  "parameters are adapted per stiffness, so neighbouring "
+                                  "points are gaits of other parameters"}
 
 
 def test_an_unknown_adaptation_is_rejected() -> None:

@@ -286,36 +286,55 @@ def test_two_gaits_are_distinct_beyond_half_the_normal_symmetry_limits() -> None
     assert not distinct_gaits(g, dict(g, si_step_length_pct=None))  # unknown: not evidence
 
 
-def test_only_neighbours_on_distant_states_with_the_parameters_as_given_are_cross_checked(
-    pilot, monkeypatch
-) -> None:
-    """A neighbour's gait is searched from only where the two periodic states lie more than
-    CROSS_CHECK_STEPS search steps apart (1 deg, 10 deg/s), both ways; adapted points and
-    points without a periodic gait are never checked; a gait found from both sides is
-    reported once."""
+def test_which_points_are_cross_checked_from_which_neighbours(pilot, monkeypatch) -> None:
+    """A periodic point is searched from an adjacent periodic point only where their states lie
+    more than CROSS_CHECK_STEPS search steps apart (1 deg, 10 deg/s), both ways; a point
+    without a periodic gait from the nearest periodic point on each side, whatever the
+    distance; adapted points are neither searched nor seeds, however far their states; the
+    same other gait found from both sides is reported once."""
     from app.analysis import whatif
 
-    state = [6.9, -11.6, 32.0, -41.6, 358.9, 497.8]
     # the search's coordinates amplify the back knee's rate into the foot pitch's (~14x)
-    near = [6.9, -11.6, 32.0, -41.6, 358.9, 498.8]  # about 1.4 steps away
-    far = [6.9, -11.6, 32.0, -41.6, 358.9, 502.8]  # about 7 steps away
-    results = [_periodic_point(0.0, 1.0, state), _periodic_point(1.0, 1.0, near),
-               _periodic_point(2.0, 1.0, far), _periodic_point(3.0, 1.0, far, mode="minimal"),
-               _doc(4.0, 1.0, 1.0, periodic=False, e=5.0)]
-    asked: list[tuple[float, tuple[float, ...]]] = []
+    def state(knee_rate: float) -> list[float]:
+        return [6.9, -11.6, 32.0, -41.6, 358.9, knee_rate]
+
+    results = [
+        _periodic_point(0.0, 1.0, state(497.8)),
+        _periodic_point(1.0, 1.0, state(498.8)),  # 1.4 steps from 0.0: not checked
+        _periodic_point(2.0, 1.0, state(502.8)),  # far from 1.0 and from 3.0
+        _periodic_point(3.0, 1.0, state(497.8)),
+        _periodic_point(4.0, 1.0, state(510.0), mode="minimal"),  # far, but adapted
+        _doc(5.0, 1.0, 1.0, periodic=False, e=5.0),  # no periodic gait: from 3.0 and 7.0
+        _doc(6.0, 1.0, 1.0, periodic=False, e=None, status="incomplete"),  # from 3.0 and 7.0
+        _periodic_point(7.0, 1.0, state(515.0)),  # its neighbours: adapted / not periodic
+    ]
+    results[6]["gait"] = {}
+    asked: list[tuple[float, float]] = []
+    by_state = {tuple(r["search"]["reduced_state"].values()): r["k_afo"]
+                for r in results if "reduced_state" in r["search"]}
     other_gait = {"si_step_length_pct": 30.0, "si_swing_time_pct": 1.0,
                   "walking_speed_m_s": 1.0}
 
     def fake_search(anthropometry, params, check, **kw):
-        asked.append((check[0], tuple(check[1])))
+        asked.append((check[0], by_state[tuple(check[1])]))
         return {"global_error": 0.5, "gait": other_gait, "initial_state": {}, "search": {}}
 
     monkeypatch.setattr(whatif, "_search_from_neighbour", fake_search)
     found = whatif.alternative_gaits(pilot, DEFAULT_LUMPED_PARAMETERS, results,
                                      afo_side="left")
-    assert asked == [(1.0, tuple(far)), (2.0, tuple(near))]
-    assert [(o["k_afo"], o["seeded_from_k_afo"]) for o in found] == [(1.0, 2.0), (2.0, 1.0)]
-    assert whatif.trade_off(results, found)["alternative_gaits"] == [0, 1, 1, 0, 0]
+    assert asked == [(1.0, 2.0), (2.0, 1.0), (2.0, 3.0), (3.0, 2.0),
+                     (5.0, 3.0), (5.0, 7.0), (6.0, 3.0), (6.0, 7.0)]
+    assert [(o["k_afo"], o["seeded_from_k_afo"], o["point_periodic"]) for o in found] == [
+        (1.0, 2.0, True), (2.0, 1.0, True), (3.0, 2.0, True), (5.0, 3.0, False),
+        (6.0, 3.0, False)]  # 2.0 and 5.0, 6.0 found it from both sides: once
+    assert whatif.trade_off(results, found)["alternative_gaits"] == [0, 1, 1, 1, 0, 1, 1, 0]
+    asked.clear()
+    same = {**results[2]["gait"]}  # the neighbours' searches land on the point's own gait
+    monkeypatch.setattr(whatif, "_search_from_neighbour", lambda *a, **k: {
+        "global_error": 0.5, "gait": same, "initial_state": {}, "search": {}})
+    found = whatif.alternative_gaits(pilot, DEFAULT_LUMPED_PARAMETERS, results,
+                                     afo_side="left")
+    assert [o["k_afo"] for o in found] == [5.0, 6.0]  # not distinct: only where none was
 
 
 def test_another_periodic_gait_is_named_in_the_recommendation() -> None:
@@ -329,6 +348,10 @@ def test_another_periodic_gait_is_named_in_the_recommendation() -> None:
             "(global error 0.40, SI step 19.6 %, SI swing 47.5 %, 0.72 m/s)") in rec["reason"]
     rec = recommend(results, "walking_speed", alternatives=[other])
     assert "other periodic gaits than those shown exist at 3.4 Nm/deg" in rec["reason"]
+    rec = recommend(results, "si_step_length",
+                    alternatives=[{**other, "k_afo": 6.9, "point_periodic": False}])
+    assert ("a periodic gait was found where the point's own search found none, at 6.9 "
+            "Nm/deg") in rec["reason"]
     assert "alternative_gaits" not in recommend(results, "si_step_length")["reason"]
 
 
@@ -337,8 +360,8 @@ def test_the_pilot_walks_two_periodic_gaits_at_2_05_nm_per_deg_and_the_sweep_say
 ) -> None:
     """The pilot, AFO left, at 2.05 and 3.075 Nm/deg (docs/model.md 5.9): each point's own
     search finds one periodic gait; searched from the other point's gait, each stiffness has a
-    second, distinct one. Both are periodic forward passes; the cross-check is deterministic
-    and the same in one process or two."""
+    second, distinct one. Both are periodic forward passes; the cross-check is
+    deterministic."""
     from app.analysis import whatif
     from app.model.cycle import run_forward
     from app.model.parameters import ModelOptions
@@ -361,9 +384,10 @@ def test_the_pilot_walks_two_periodic_gaits_at_2_05_nm_per_deg_and_the_sweep_say
                             options=ModelOptions())
         assert again.closes_periodically and again.to_dict()["gait"] == o["gait"]
     assert doc["trade_off"]["alternative_gaits"] == [1, 1]
+    assert doc["cross_check"]["checked"] is True
     reason = doc["recommendation"]["reason"]
     assert doc["recommendation"]["k_afo"] == 2.05  # the lower step-length SI (4.8 %)
     assert "another periodic gait at the recommended stiffness: 2.05 Nm/deg" in reason
     assert "other periodic gaits than those shown exist at 3.075 Nm/deg" in reason
     assert whatif.alternative_gaits(pilot, DEFAULT_LUMPED_PARAMETERS, doc["results"],
-                                    afo_side="left", workers=2) == found
+                                    afo_side="left") == found
