@@ -224,13 +224,16 @@ def _claim(analysis_id: uuid.UUID, kind: str) -> dict[str, Any] | None:
     return info
 
 
-def _set_progress(db: Session, analysis: Analysis, progress: float, stage: str) -> None:
+def _set_progress(db: Session, analysis: Analysis | uuid.UUID, progress: float,
+                  stage: str) -> None:
     """Raise progress monotonically (concurrent tasks may finish in any order), of a running
-    analysis only: a part that finishes after another failed the analysis moves nothing."""
+    analysis only (given as the row or its id): a part that finishes after another failed the
+    analysis moves nothing."""
+    aid = analysis if isinstance(analysis, uuid.UUID) else analysis.id
     greatest = sa.func.greatest if db.get_bind().dialect.name == "postgresql" else sa.func.max
     db.execute(
         sa.update(Analysis)
-        .where(Analysis.id == analysis.id, Analysis.status == "running")
+        .where(Analysis.id == aid, Analysis.status == "running")
         .values(
             progress=greatest(Analysis.progress, min(max(progress, 0.0), 100.0)),
             stage=stage,
@@ -634,11 +637,18 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
     cross_check: dict[str, Any] = dict(NOT_CROSS_CHECKED_ADAPTED)
     if params.get("adaptation", "none") == "none" and not params.get("calibration"):
         anthropometry = subject_anthropometry(params["subject"])
+
+        def progress(fraction: float, stage: str) -> None:  # 95-99 %: the points are 5-95
+            with _db() as db:
+                _set_progress(db, aid, 95.0 + 4.0 * fraction,
+                              f"checking for other periodic gaits ({stage})")
+                db.commit()
+
         try:
             with _heartbeat(aid):
                 alternatives = alternative_gaits(
                     anthropometry, _whatif_lumped_parameters(params, anthropometry), results,
-                    afo_side=params["afo_side"])
+                    afo_side=params["afo_side"], progress=progress)
             cross_check = dict(CROSS_CHECKED)
         except Exception as exc:  # the points and the recommendation stand without it
             reason = ("exceeded the time limit" if isinstance(exc, SoftTimeLimitExceeded)
