@@ -155,6 +155,10 @@ def test_whatif_lists_the_other_periodic_gaits_the_cross_check_found(
         "1.025 Nm/deg: SI step 15.8 %, SI swing 19.6 %, 0.70 m/s (global error 1.91) — where "
         "the point's own search found none")
     assert page.get_by_test_id("whatif-cross-check").count() == 0
+    # on the charts: a grey-filled marker series at those stiffnesses, and its legend entry
+    expect(page.get_by_test_id("legend-other-gait")).to_contain_text("another periodic gait")
+    legend = page.locator(".tradeoff-chart").first.locator(".u-legend").inner_text()
+    assert "SI step length (other periodic gait)" in legend
     watch.assert_clean()
 
 
@@ -173,6 +177,9 @@ def test_whatif_without_other_gaits_says_whether_it_looked(
     page.get_by_test_id("recommendation").wait_for()
     assert page.get_by_test_id("whatif-alternatives").count() == 0
     assert page.get_by_test_id("whatif-cross-check").count() == 0
+    assert page.get_by_test_id("legend-other-gait").count() == 0
+    legend = page.locator(".tradeoff-chart").first.locator(".u-legend").inner_text()
+    assert "(other periodic gait)" not in legend
     from app.analysis.whatif import NOT_CROSS_CHECKED_ADAPTED
 
     api.whatif_edit = lambda doc: doc.update(alternative_gaits=[],

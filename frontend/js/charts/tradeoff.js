@@ -53,14 +53,23 @@ export function periodicityNote(result) {
 
 /**
  * Draw the trade-off charts in `container` for `results` (sorted by k_afo). Points without a
- * periodic gait get hollow markers and no line (a second series per output).
+ * periodic gait get hollow markers and no line (a second series per output); the other
+ * periodic gaits the what-if's cross-check found (`alternatives`, the document's
+ * `alternative_gaits`) grey-filled markers at their stiffness, no line (a third).
  * `markers` = {recommended, current, proposed} stiffness values; returns {setMarkers, destroy}.
  */
-export function tradeoffCharts(container, results, markers) {
+export function tradeoffCharts(container, results, markers, alternatives = []) {
   const sorted = [...results].sort((a, b) => a.k_afo - b.k_afo);
   const ks = sorted.map((r) => r.k_afo);
   const guesses = sorted.some((r) => !isPeriodic(r) && PANELS.some((p) => p.series.some(
     (s) => output(r, s.key) !== null)));
+  // one other gait per stiffness on the charts (the lowest E; the note lists them all)
+  const other = new Map();
+  for (const o of alternatives) {
+    const seen = other.get(o.k_afo);
+    if (!seen || o.global_error < seen.global_error) other.set(o.k_afo, o);
+  }
+  const others = other.size > 0;
   const markerList = Object.entries(MARKER_STYLE).map(([name, style]) => ({ name, ...style, x: markers[name] }));
   const charts = PANELS.map((panel) => {
     const cell = h('figure', { class: 'tradeoff-chart' }, h('figcaption', {}, panel.title));
@@ -77,12 +86,20 @@ export function tradeoffCharts(container, results, markers) {
         // no periodic gait found: hollow markers, no line through them
         label: `${s.label} (not periodic)`, stroke: s.colour, width: 2, paths: () => null,
         points: { show: true, size: 9, width: 2, stroke: s.colour, fill: '#fff' },
+      }] : []), ...(others ? [{
+        // another periodic gait at this stiffness (the cross-check's): grey fill, no line
+        label: `${s.label} (other periodic gait)`, stroke: s.colour, width: 2, paths: () => null,
+        points: { show: true, size: 8, width: 2, stroke: s.colour, fill: '#bbb' },
       }] : [])])],
       plugins: [markersPlugin(markerList)],
     }, [ks, ...panel.series.flatMap((s) => [
       // the line joins periodic points only; a non-periodic point is the model's best guess
       sorted.map((r) => (isPeriodic(r) ? output(r, s.key) : null)),
       ...(guesses ? [sorted.map((r) => (isPeriodic(r) ? null : output(r, s.key)))] : []),
+      ...(others ? [sorted.map((r) => {
+        const v = other.get(r.k_afo)?.gait?.[s.key];
+        return Number.isFinite(v) ? v : null;
+      })] : []),
     ])], 190);
   });
   return {

@@ -176,7 +176,10 @@ function resultsView(slot, data, currentK, sessionGait) {
     h('li', {}, h('span', { class: 'point-swatch filled' }), 'periodic gait'),
     nPeriodic < results.length
       ? h('li', { 'data-testid': 'legend-not-periodic' }, h('span', { class: 'point-swatch hollow' }),
-        'no periodic gait found: the model\'s best guess') : null);
+        'no periodic gait found: the model\'s best guess') : null,
+    (data.alternative_gaits || []).length
+      ? h('li', { 'data-testid': 'legend-other-gait' }, h('span', { class: 'point-swatch other' }),
+        'another periodic gait at that stiffness (see the note above)') : null);
   mount(slot,
     defaults ? defaultsWarning() : null,
     recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults),
@@ -189,7 +192,7 @@ function resultsView(slot, data, currentK, sessionGait) {
     recommended: hasRecommendation ? recommendation.k_afo : null,
     current: currentK ?? null,
     proposed: recommended.k_afo,
-  });
+  }, data.alternative_gaits || []);
   function update() {
     const proposed = results[Number(slider.value)];
     const label = stiffnessLabel(proposed);
