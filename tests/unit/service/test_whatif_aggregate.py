@@ -1,0 +1,103 @@
+"""The what-if aggregate (``afogait.aggregate_whatif``): the recommendation, the trade-off and
+the cross-check for other periodic gaits over the stored points, and a cross-check that fails
+or runs out of time does not fail the analysis."""
+
+from __future__ import annotations
+
+import uuid
+
+import pytest
+from celery.exceptions import SoftTimeLimitExceeded
+from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session
+
+from app.db.models import Analysis, WhatifPrediction
+from app.settings import Settings
+from tests.service_helpers import make_clinic
+
+
+def _point(k: float, si: float) -> dict:
+    return {"k_afo": k, "status": "complete", "periodic": True, "global_error": 0.5,
+            "adaptation": {"mode": "none"},
+            "search": {"reduced_state": {"front_hip_deg": 6.9}},
+            "gait": {"si_step_length_pct": si, "si_swing_time_pct": si / 2,
+                     "walking_speed_m_s": 1.0}}
+
+
+@pytest.fixture
+def stored_sweep(client: TestClient, db: Session, settings: Settings,
+                 monkeypatch: pytest.MonkeyPatch) -> tuple[uuid.UUID, TestClient, object]:
+    """A what-if analysis of the model defaults with both its points stored, running."""
+    import worker.tasks
+
+    monkeypatch.setattr(worker.tasks, "get_settings", lambda: settings)
+    clinic = make_clinic(client, db, "Aggregate Clinic")
+    r = client.post(f"/api/v1/patients/{clinic.patient_id}/whatif",
+                    json={"stiffnesses_nm_per_deg": [0.0, 3.0]}, headers=clinic.clinician)
+    assert r.status_code == 202, r.text
+    aid = uuid.UUID(r.json()["analysis_id"])
+    analysis = db.get(Analysis, aid)
+    assert analysis is not None and analysis.parameters["adaptation"] == "none"
+    analysis.status, analysis.n_tasks = "running", 2
+    for i, (k, si) in enumerate(((0.0, 8.0), (3.0, 2.0))):
+        db.add(WhatifPrediction(organisation_id=analysis.organisation_id, analysis_id=aid,
+                                index=i, k_afo_nm_per_deg=k, result=_point(k, si)))
+    db.commit()
+    return aid, client, clinic
+
+
+@pytest.mark.parametrize(("error", "reason"), [
+    (RuntimeError("boom"), "not checked: the cross-check failed"),
+    (SoftTimeLimitExceeded(), "not checked: the cross-check exceeded the time limit"),
+])
+def test_a_failed_cross_check_stores_the_points_and_says_it_did_not_check(
+    stored_sweep, db: Session, monkeypatch: pytest.MonkeyPatch, error: BaseException,
+    reason: str,
+) -> None:
+    import worker.tasks
+
+    aid, client, clinic = stored_sweep
+
+    def fail(*args: object, **kwargs: object) -> list:
+        raise error
+
+    monkeypatch.setattr("app.analysis.whatif.alternative_gaits", fail)
+    worker.tasks.aggregate_whatif.run(str(aid))
+    db.expire_all()
+    analysis = db.get(Analysis, aid)
+    assert analysis is not None and analysis.status == "succeeded", analysis.error
+    body = client.get(f"/api/v1/whatif/{aid}", headers=clinic.ehr).json()
+    assert body["cross_check"] == {"checked": False, "reason": reason}
+    assert body["alternative_gaits"] == []
+    assert body["recommendation"]["k_afo"] == 3.0  # the lower step-length SI, as without it
+
+
+def test_the_aggregate_stores_what_the_cross_check_found(
+    stored_sweep, db: Session, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import worker.tasks
+
+    aid, client, clinic = stored_sweep
+    other = {"k_afo": 3.0, "seeded_from_k_afo": 0.0, "point_periodic": True,
+             "global_error": 0.4, "gait": {"si_step_length_pct": 19.6,
+                                           "si_swing_time_pct": 47.5,
+                                           "walking_speed_m_s": 0.72}}
+    seen: list[list[dict]] = []
+
+    def found(anthropometry: object, params: object, results: list[dict], **kw: object) -> list:
+        seen.append(results)
+        kw["progress"](1.0, "1/1 cross-checks")  # type: ignore[operator]
+        return [other]
+
+    monkeypatch.setattr("app.analysis.whatif.alternative_gaits", found)
+    worker.tasks.aggregate_whatif.run(str(aid))
+    assert [r["k_afo"] for r in seen[0]] == [0.0, 3.0]  # the stored points, in order
+    body = client.get(f"/api/v1/whatif/{aid}", headers=clinic.ehr).json()
+    assert body["cross_check"]["checked"] is True
+    assert body["alternative_gaits"] == [other]
+    assert body["trade_off"]["alternative_gaits"] == [0, 1]
+    assert "another periodic gait at the recommended stiffness: 3 Nm/deg" in (
+        body["recommendation"]["reason"])
+    db.expire_all()
+    analysis = db.get(Analysis, aid)
+    assert analysis is not None and analysis.progress == 100.0 and analysis.stage == "done"
