@@ -11,6 +11,7 @@ and queued, and the worker picks them up when it runs again.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import signal
 import subprocess
@@ -194,14 +195,16 @@ class EmbeddedWorker:
         try:
             if process is not None and process.poll() is None:
                 process.send_signal(signal_number)
-                try:
+                with contextlib.suppress(subprocess.TimeoutExpired):
                     process.wait(timeout=timeout_s)
-                except subprocess.TimeoutExpired:
-                    pass
-                finally:  # timed out, or the wait interrupted (a KeyboardInterrupt): kill it
-                    if process.poll() is None:
-                        process.kill()
-                        process.wait()
         finally:
-            if self._thread is not None:
-                self._thread.join()
+            # timed out, or interrupted (a KeyboardInterrupt) before the signal went out or
+            # during the wait: kill it, so the watching thread (which waits for the child)
+            # ends and no worker is left running
+            try:
+                if process is not None and process.poll() is None:
+                    process.kill()
+                    process.wait()
+            finally:
+                if self._thread is not None:
+                    self._thread.join()

@@ -229,6 +229,35 @@ def test_a_stop_whose_wait_is_interrupted_still_kills_the_worker(tmp_path: Path)
     assert worker._thread is not None and not worker._thread.is_alive()
 
 
+def test_a_stop_interrupted_before_its_signal_went_out_still_kills_the_worker(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A KeyboardInterrupt before the stop signal reached the child (here: out of
+    ``send_signal`` itself) used to skip the kill, and the join then waited for a child nobody
+    had told to stop: it is killed on the way out too, and the watching thread ends."""
+    worker = EmbeddedWorker(RUNS_ON, poll_s=0.05)
+    worker.start()
+    process = worker.process
+    assert process is not None
+
+    deliver = process.send_signal  # Popen.kill sends its SIGKILL through it too
+
+    def interrupted(signal_number: int) -> None:
+        if signal_number == signal.SIGTERM:
+            raise KeyboardInterrupt
+        deliver(signal_number)
+
+    monkeypatch.setattr(process, "send_signal", interrupted)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            worker.stop(signal.SIGTERM, timeout_s=30.0)
+    finally:
+        if process.poll() is None:  # the test's own cleanup, should stop() have failed
+            process.kill()
+    assert process.returncode == -signal.SIGKILL
+    assert worker._thread is not None and not worker._thread.is_alive()
+
+
 def test_serve_stopping_its_worker_ignores_ctrl_c_and_kills_the_worker_after_the_timeout(
     tmp_path: Path,
 ) -> None:
