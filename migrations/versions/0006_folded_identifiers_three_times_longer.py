@@ -7,7 +7,8 @@ points): a valid 64-character MRN of 'ß' folds to 128 characters, which Postgre
 and 300 characters long; 0005 now creates them so (for a database upgraded from 0004 holding
 such an MRN), and this revision widens the columns of databases the first 0005 made. The
 downgrade stops before changing anything, naming them, if a row's folded identifier no longer
-fits the shorter column.
+fits the shorter column (on PostgreSQL; SQLite does not enforce the length, so there the
+downgrade runs and keeps such a row whole).
 
 Revision ID: 0006
 Revises: 0005
@@ -113,7 +114,9 @@ def upgrade() -> None:
 
 def downgrade() -> None:
     conn = op.get_bind()
-    patients, devices = (too_long(conn, table) for table in TABLES)
-    if patients or devices:
-        raise refusal(patients, devices)
+    if conn.dialect.name != "sqlite":  # SQLite keeps a VARCHAR's length but does not enforce
+        # it, so a longer folded identifier loses nothing there and needs no refusal
+        patients, devices = (too_long(conn, table) for table in TABLES)
+        if patients or devices:
+            raise refusal(patients, devices)
     _resize(1)

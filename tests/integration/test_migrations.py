@@ -622,3 +622,28 @@ def test_0003_and_0004_group_case_duplicates_by_the_databases_own_lower(services
     finally:
         engine.dispose()
         drop_database(name)
+
+
+def test_0006_downgrades_on_sqlite_keeping_long_folded_identifiers(tmp_path: Path) -> None:
+    """SQLite does not enforce a VARCHAR's length, so a folded MRN longer than the narrower
+    column loses nothing there: the downgrade to 0005 runs (it refused on PostgreSQL's
+    grounds before) and keeps the row whole, and the upgrade comes back."""
+    url = f"sqlite:///{tmp_path / 'afogait.sqlite3'}"
+    long_mrn = "ß" * 64
+    upgrade(url)
+    engine = sa.create_engine(url, poolclass=sa.pool.NullPool)
+    try:
+        org = uuid.uuid4()
+        row = {**_patient(org, long_mrn, 1), "mrn_folded": long_mrn.casefold()}
+        with engine.begin() as conn:
+            conn.execute(sa.insert(Organisation.__table__),
+                         [{"id": org, "name": "One", "created_at": _at(0)}])
+            conn.execute(sa.insert(Patient.__table__), [row])
+        downgrade(url, "0005")
+        with engine.connect() as conn:
+            assert conn.scalar(sa.text("SELECT version_num FROM alembic_version")) == "0005"
+            assert conn.scalar(sa.text("SELECT mrn_folded FROM patients")) == "ss" * 64
+        upgrade(url)
+        assert _lengths(engine) == (192, 300)
+    finally:
+        engine.dispose()
