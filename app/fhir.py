@@ -859,6 +859,14 @@ CHOICE_ELEMENTS: dict[str, frozenset[str]] = {
 """The choice elements (``value[x]``, ...) by the base name R4 gives them: ``_elements=value``
 asks for whichever ``value[x]`` the resource has (``valueQuantity`` names that one alone)."""
 
+ELEMENT_EXAMPLES = {
+    "Observation": "status, code, valueQuantity, effectiveDateTime",
+    "Provenance": "target, recorded, agent",
+    "Device": "serialNumber, status, patient",
+    "Patient": "identifier, name, gender",
+}
+"""Element names an ``_elements`` refusal suggests, per resource type."""
+
 ALWAYS_RETURNED = frozenset({"resourceType", "id", "meta"})
 """What a subset of a resource keeps whatever is asked (with its mandatory elements)."""
 
@@ -871,9 +879,9 @@ def elements_subset(resource: dict[str, Any], elements: frozenset[str]) -> dict[
     kind = resource["resourceType"]
 
     def asked(key: str) -> bool:
-        return key in elements or any(
+        return key in elements or (key in ELEMENTS[kind] and any(
             key.startswith(base) and key[len(base):len(base) + 1].isupper()
-            for base in CHOICE_ELEMENTS[kind] & elements)
+            for base in CHOICE_ELEMENTS[kind] & elements))
 
     keep = {k for k in resource if asked(k)} | ALWAYS_RETURNED | MANDATORY_ELEMENTS[kind]
     return _subset(resource, keep)
@@ -982,7 +990,7 @@ def _elements(request: Request, kind: str, summary_mode: str | None) -> tuple[st
                 and (name in ELEMENTS[kind] or name in CHOICE_ELEMENTS[kind])):
             raise FhirError(
                 400, f"_elements: {_shown(name)} is not an element of {kind} (R4; top-level "
-                "element names, e.g. status, code, valueQuantity)", param="_elements",
+                f"element names, e.g. {ELEMENT_EXAMPLES[kind]})", param="_elements",
             )  # fmt: skip
     return names
 
@@ -1085,6 +1093,12 @@ def search_patients(
         str | None,
         Query(alias="_summary", description="count: the total only; true, text, data: "
               "element subsets (as the Observation search); false: everything"),
+    ] = None,
+    elements_: Annotated[
+        str | None,
+        Query(alias="_elements", description="comma-separated top-level elements of the "
+              "matched Patients to return (with id and meta; tagged SUBSETTED); not with "
+              "_summary"),
     ] = None,
 ) -> JSONResponse:
     """A ``searchset`` Bundle of the caller's patients with the MRN (at most one per MRN: an

@@ -317,6 +317,7 @@ def analyze_session(self: Any, analysis_id: str) -> None:
                 source_name=info["source_name"],
                 content_type=info["content_type"],
                 afo_side=params["afo_side"],
+                stored=True,  # accepted at upload: read as it was accepted
             )
     except InputError as exc:
         _fail(aid, f"the session cannot be analysed: {exc}")

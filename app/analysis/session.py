@@ -286,7 +286,7 @@ def pre_toe_off_reading(t_s: Any, pitch_deg: Any, pitch_rate_deg_s: Any,
 
 def prepare_session(
     raw: bytes, *, source_name: str, content_type: str | None = None, afo_side: str,
-    contralateral: bool = True,
+    contralateral: bool = True, stored: bool = False,
 ) -> PreparedSession:
     """Parse and validate a raw IMU session and extract its per-cycle constraints
     (Fig. 3-2: events t0, t1, t2; Eq. 3-2, 3-3; shank pitch and rate at the events).
@@ -299,15 +299,19 @@ def prepare_session(
     None when not found), which :class:`app.model.inverse.CycleTargets` turns into a seventh
     constraint on the last double stance, an eighth and a ninth on the pitch.
 
+    ``stored``: ``raw`` is a file the service accepted earlier (the worker's analysis), read
+    with :data:`app.imu.io.STORED_LIMITS` (a rule added since must not fail it).
+
     Raises :class:`~app.errors.InputError` (from ``app.imu``) on bad input.
     """
     from app.imu.contralateral import session_contralateral_events
-    from app.imu.io import load_session
+    from app.imu.io import DEFAULT_LIMITS, STORED_LIMITS, load_session
     from app.imu.pipeline import extract_cycles
     from app.model.inverse import MID_SUPPORT_FRACTION, PRE_TOE_OFF_S
 
     _check_afo_side(afo_side)
-    session = load_session(raw, source_name=source_name, content_type=content_type)
+    session = load_session(raw, source_name=source_name, content_type=content_type,
+                           limits=STORED_LIMITS if stored else DEFAULT_LIMITS)
     extraction = extract_cycles(session, afo_side=afo_side)
     cycles = [_plain(c) for c in extraction.cycles]
     if contralateral:

@@ -539,7 +539,8 @@ def backfill_recorded_at(
                 done.unfilled.append((session_id, source_name, reason))
                 continue
             try:
-                limits = SessionLimits(max_bytes=max(settings.max_upload_bytes, len(raw)))
+                limits = SessionLimits(max_bytes=max(settings.max_upload_bytes, len(raw)),
+                                       metadata_text_rule=False)  # as it was accepted
                 imu = load_session(
                     raw, source_name=source_name, content_type=content_type, limits=limits
                 )

@@ -67,9 +67,10 @@ def _format_summary(result: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run the analysis; exit code 0 also when some cycles are infeasible (they are reported)."""
     from app.analysis.session import analyze_session, default_workers
-    from app.commands.common import read_json_file
+    from app.commands.common import check_seed, read_json_file
     from app.model.parameters import ModelOptions
 
+    check_seed(args.seed)
     path = Path(args.session_file)
     try:
         raw = path.read_bytes()

@@ -33,6 +33,13 @@ def read_json_file(path: str, field: str) -> Any:
                          source=path) from None
 
 
+def check_seed(seed: int) -> int:
+    """A ``--seed``: numpy's generators take 0 to 2**32 - 1 (a negative one was a traceback)."""
+    if not 0 <= seed < 2**32:
+        raise InputError(f"{seed} is outside [0, 2**32 - 1]", field="seed")
+    return seed
+
+
 def print_json(document: Any) -> None:
     """Write one JSON document to stdout."""
     json.dump(document, sys.stdout, allow_nan=False)

@@ -15,7 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from app.commands.common import progress_bar
+from app.commands.common import check_seed, progress_bar
 from app.errors import InputError
 from app.imu.synthetic import ImuNoise, session_to_csv, session_to_json
 
@@ -80,6 +80,7 @@ def _check_numbers(args: argparse.Namespace) -> None:
         raise InputError(f"{args.rate!r} Hz is outside [{lo:g}, {hi:g}] Hz", field="rate")
     for field in ("lead_in", "state_sd", "params_cv"):
         _finite_non_negative(getattr(args, field), field)
+    check_seed(args.seed)
     for value, field in ((args.stature, "stature_m"), (args.mass, "mass_kg")):
         if not math.isfinite(value):
             raise InputError(f"{value!r} must be a finite number", field=field)

@@ -58,9 +58,15 @@ class SessionLimits:
     max_rate_hz: float = 10000.0
     """Fastest measured sampling rate (the declared rate's upper bound): above it the
     timestamps are seconds in a column of milliseconds or microseconds."""
+    metadata_text_rule: bool = True
+    """Refuse a control or invisible character in a metadata value (``app.text_rules``), as
+    an upload does. False for a file the service already stored: one accepted before the rule
+    (2026-12-25) must still be analysed (:data:`STORED_LIMITS`)."""
 
 
 DEFAULT_LIMITS = SessionLimits()
+STORED_LIMITS = SessionLimits(metadata_text_rule=False)
+"""The limits a stored session is read again with (the worker's analysis): as it was accepted."""
 
 # ---------------------------------------------------------------------------------------------
 # Columns: canonical names, aliases (lower case) and the factor to canonical units.
@@ -1269,9 +1275,12 @@ def check_start_time(
     return utc
 
 
-def _metadata(meta: dict[str, Any], source_name: str, place: Any) -> SessionMetadata:
+def _metadata(meta: dict[str, Any], source_name: str, place: Any,
+              text_rule: bool = True) -> SessionMetadata:
     """The checked metadata; ``place(key)``: where the file gives ``key`` (CSV: field ``key``
-    and the line's row; JSON: field ``metadata.<key>``), named by every problem with it."""
+    and the line's row; JSON: field ``metadata.<key>``), named by every problem with it.
+    ``text_rule``: refuse control and invisible characters in its values
+    (:attr:`SessionLimits.metadata_text_rule`)."""
     for key, value in meta.items():
         text = value if isinstance(value, str) else None
         if text is not None and len(text) > MAX_METADATA_CHARS:
@@ -1280,14 +1289,15 @@ def _metadata(meta: dict[str, Any], source_name: str, place: Any) -> SessionMeta
                 source=source_name,
                 **place(key),
             )
-        if text is not None:
+        if text is not None and text_rule:
             # stored with the session and shown: the API's rule for text (app.text_rules);
-            # the serial is an identifier, so no invisible space either
+            # the serial is an identifier, so no invisible space either. The position is
+            # the character's in the value as written (1 = its first), after the key's colon
             try:
                 reject_control_characters(text)
                 reject_invisible_characters(text, text=key != "device_serial")
             except ValueError as exc:
-                raise InputError(f"metadata value {exc}", source=source_name,
+                raise InputError(f"metadata value {_one_based(str(exc))}", source=source_name,
                                  **place(key)) from None
 
     def number(key: str, lo: float, hi: float) -> float | None:
@@ -1395,8 +1405,15 @@ def _time_unit_hint(dt_s: np.ndarray, rate_hz: float, column: str, scale: float,
     return ""
 
 
+def _one_based(message: str) -> str:
+    """``app.text_rules``' "at position i" (0-based) as "at character i + 1 of the value"."""
+    return re.sub(r"at position (\d+)", lambda m: f"at character {int(m.group(1)) + 1} of "
+                  "the value", message)
+
+
 def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSession:
-    meta = _metadata(table.metadata, source_name, table.metadata_place)
+    meta = _metadata(table.metadata, source_name, table.metadata_place,
+                     limits.metadata_text_rule)
     cols = table.columns
     src = table.source_columns
 

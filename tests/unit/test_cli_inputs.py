@@ -139,3 +139,20 @@ def test_a_synth_write_whose_chmod_fails_closes_and_removes_its_temporary(
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(OSError):
         os.fstat(opened[0])  # closed
+
+
+@pytest.mark.parametrize("seed", ["-3", str(2**32)])
+@pytest.mark.parametrize("command", ["synth", "analyze"])
+def test_a_seed_numpy_cannot_take_is_refused_naming_seed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str, seed: str
+) -> None:
+    """A negative seed was numpy's traceback ("expected non-negative integer")."""
+    if command == "synth":
+        args = ["synth", *SUBJECT, "--afo-side", "left", "-o", str(tmp_path / "s.csv"),
+                "--truth", str(tmp_path / "t.json")]
+    else:
+        example = Path(__file__).resolve().parents[2] / "docs/examples/walk_canonical.csv"
+        args = ["analyze", str(example), *SUBJECT, "--k-afo", "3.4", "--afo-side", "left"]
+    code = main([*args, "--seed", seed, "--quiet"])
+    _one_line_error(capsys, code, "field 'seed'", "is outside [0, 2**32 - 1]")
+    assert not (tmp_path / "s.csv").exists()

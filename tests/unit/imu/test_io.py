@@ -1270,8 +1270,8 @@ def test_a_decimal_comma_is_named_as_such():
 
 @pytest.mark.parametrize(
     ("key", "value", "message"),
-    [("device_serial", "IMU\x00-1", "control character U+0000 at position 3"),
-     ("firmware", "v1\x1b[31m", "control character U+001B at position 2"),
+    [("device_serial", "IMU\x00-1", "control character U+0000 at character 4 of the value"),
+     ("firmware", "v1\x1b[31m", "control character U+001B at character 3 of the value"),
      ("firmware", "v1\u202e.2", "invisible character U+202E (RIGHT-TO-LEFT OVERRIDE)"),
      ("device_serial", "IMU\u200b-1", "invisible character U+200B (ZERO WIDTH SPACE)"),
      ("device_serial", "IMU\u00a01", "an identifier may not hold zero-width, format or "
@@ -1288,6 +1288,24 @@ def test_a_metadata_value_with_a_control_or_invisible_character_is_refused_by_fi
     doc["metadata"][key] = value
     p = rejection(json.dumps(doc), "s.json").problems[0]
     assert p.field == f"metadata.{key}" and message in p.message
+
+
+def test_a_stored_session_is_read_as_it_was_accepted():
+    """The metadata text rule is an upload's (2026-12-25): a file the service stored before it
+    (a tab or a line separator in its firmware, say) is still read by the worker's analysis
+    (STORED_LIMITS) and by the recording-time backfill."""
+    from app.analysis.session import prepare_session
+    from app.imu.io import STORED_LIMITS
+
+    text = simple_csv(extra_meta="# firmware: afo-logger\t1.3\u2028beta")
+    assert "U+0009 at character 11 of the value" in rejection(text).problems[0].message
+    assert load(text, limits=STORED_LIMITS).metadata.firmware == "afo-logger\t1.3\u2028beta"
+    walk = (ROOT / "docs/examples/walk_canonical.csv").read_bytes().replace(
+        b"# firmware: afo-logger 1.3", "# firmware: afo-logger\t1.3\u2028beta".encode())
+    assert prepare_session(walk, source_name="s.csv", afo_side="left", stored=True).cycles
+    with pytest.raises(InputError) as refused:  # a new upload, or `afogait analyze`: refused
+        prepare_session(walk, source_name="s.csv", afo_side="left")
+    assert refused.value.problems[0].field == "firmware"
 
 
 def test_metadata_text_in_any_script_with_its_spaces_is_kept():

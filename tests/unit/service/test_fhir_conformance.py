@@ -497,8 +497,14 @@ def test_the_element_lists_are_r4s(kind: str) -> None:
     fields = {f.alias or name for name, f in model.model_fields.items()}
     assert ELEMENTS[kind] == {n for n in fields - {"fhir_comments", "resourceType"}
                               if not n.startswith("_")}
-    for base in CHOICE_ELEMENTS[kind]:
-        assert sum(n.startswith(base) and n[len(base)].isupper() for n in ELEMENTS[kind]) >= 2
+    # the choice elements are fhir.resources' one-of-many groups (value[x], effective[x], ...)
+    groups = {group for f in model.model_fields.values()
+              if (group := (f.json_schema_extra or {}).get("one_of_many"))}
+    assert CHOICE_ELEMENTS[kind] == groups
+    for base in groups:
+        variants = {n for n in ELEMENTS[kind] if n.startswith(base) and n[len(base)].isupper()}
+        assert variants == {(f.alias or name) for name, f in model.model_fields.items()
+                            if (f.json_schema_extra or {}).get("one_of_many") == base}
 
 
 def test_elements_returns_the_named_elements_of_the_matches_with_the_mandatory_ones(
@@ -544,7 +550,8 @@ def test_a_read_answers_elements_as_the_search_does(client: TestClient, clinic: 
 
 @pytest.mark.parametrize(
     ("value", "says"),
-    [("stauts", "'stauts' is not an element of Observation"),
+    [("stauts", "'stauts' is not an element of Observation (R4; top-level element names, "
+                "e.g. status, code, valueQuantity, effectiveDateTime)"),
      ("birthDate", "'birthDate' is not an element of Observation"),  # a Patient's
      ("status,,code", "an empty element name"),
      ("Observation.status", "'Observation.status' is not an element of Observation"),
@@ -568,6 +575,20 @@ def test_elements_and_summary_together_are_400_and_a_read_checks_before_it_looks
     r = client.get("/fhir/r4/Patient", params={"identifier": "x", "_elements": "gender",
                                                 "_summary": "count"}, headers=clinic.ehr)
     assert_outcome(r, 400, "invalid", expression="_elements", says="cannot be combined")
+    r = client.get("/fhir/r4/Patient", params={"identifier": "x", "_elements": "status"},
+                   headers=clinic.ehr)
+    assert_outcome(r, 400, "invalid", expression="_elements",
+                   says="'status' is not an element of Patient (R4; top-level element names, "
+                        "e.g. identifier, name, gender)")
+
+
+def test_a_choice_base_name_keeps_only_that_choice_element() -> None:
+    from app.fhir import elements_subset
+
+    resource = {"resourceType": "Observation", "id": "o", "status": "final", "code": {},
+                "valueQuantity": {"value": 1}, "valueFoo": 2, "values": 3}
+    assert set(elements_subset(resource, frozenset({"value"}))) == {
+        "resourceType", "id", "meta", "status", "code", "valueQuantity"}
 
 
 @pytest.mark.parametrize("value", ["abc", "-1", "1.5", "", " 3", "+3"])
