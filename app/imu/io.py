@@ -544,7 +544,8 @@ def _parse_csv(text: str, source_name: str, raw: bytes | None = None) -> _Table:
         at = _first_invisible(name)
         if at is not None:
             raise InputError(
-                f"column name {_shown(name)} at header column {j + 1} holds a "
+                f"column name {_shown(name)} at header column {j + 1} holds "
+                f"{'an' if unicodedata.category(name[at]) != 'Cc' else 'a'} "
                 f"{_describe_char(name[at])}",
                 source=source_name, row=header_index + 1, column=name,
             )

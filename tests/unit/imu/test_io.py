@@ -843,7 +843,7 @@ def test_a_control_character_in_a_header_name_is_refused_by_row_and_column():
     assert "at header column 7 holds a control character U+0000 (NUL)" in p.message
     p = rejection(simple_csv().replace("acc_y_m_s2", "acc_y\u200b_m_s2")).problems[0]
     assert (p.row, p.column) == (2, "acc_y\u200b_m_s2")
-    assert "invisible character U+200B (ZERO WIDTH SPACE)" in p.message
+    assert "holds an invisible character U+200B (ZERO WIDTH SPACE)" in p.message
 
 
 @pytest.mark.parametrize("form", ["channels", "rows"])
