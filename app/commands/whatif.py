@@ -78,6 +78,19 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run)
 
 
+def _outputs(point: dict) -> str:
+    """``E=0.57 SI step=0.5 % SI swing=0.6 % speed=0.71 m/s`` ("-" for what a cycle that did
+    not complete lacks)."""
+    def shown(value: object, digits: int) -> str:
+        return f"{value:.{digits}f}" if isinstance(value, int | float) else "-"
+
+    g = point.get("gait") or {}
+    return (f"E={shown(point.get('global_error'), 2)} "
+            f"SI step={shown(g.get('si_step_length_pct'), 1)} % "
+            f"SI swing={shown(g.get('si_swing_time_pct'), 1)} % "
+            f"speed={shown(g.get('walking_speed_m_s'), 2)} m/s")
+
+
 def run(args: argparse.Namespace) -> int:
     from app.analysis.session import default_workers
     from app.analysis.whatif import run_whatif
@@ -119,21 +132,24 @@ def run(args: argparse.Namespace) -> int:
         print_json(doc)
     else:
         for r in doc["results"]:
-            g = r["gait"]
             adapted = r.get("adaptation") or {}
             note = (f" parameters changed by up to {adapted['max_abs_change_pct']:.0f} %"
                     if adapted.get("mode") == "minimal" else "")
             verdict = ("periodic" if r.get("periodic") else
                        "not periodic (smallest E found)" if r["status"] == "complete"
                        else r["status"])
-            print(f"k_afo {r['k_afo']:5.2f} Nm/deg: {verdict}, E={r['global_error']} "
-                  f"SI step={g['si_step_length_pct']} SI swing={g['si_swing_time_pct']} "
-                  f"speed={g['walking_speed_m_s']}{note}")
+            print(f"k_afo {r['k_afo']:g} Nm/deg: {verdict}, {_outputs(r)}{note}")
         cal = doc.get("calibration")
         if cal:
             print(f"calibrated to the session at {cal['k_afo']:g} Nm/deg: E={cal['global_error']}"
                   f", lumped parameters changed by up to {cal['max_abs_change_pct']:.0f} % from "
                   "the session's mean")
+        for o in doc.get("alternative_gaits", []):
+            print(f"another periodic gait at {o['k_afo']:g} Nm/deg (searched from "
+                  f"{o['seeded_from_k_afo']:g} Nm/deg's gait): {_outputs(o)}")
+        check = doc.get("cross_check") or {}
+        if check and not check.get("checked"):
+            print(f"other periodic gaits: {check.get('reason')}")
         rec = doc["recommendation"]
         print(f"recommendation: {rec['k_afo']} ({rec['objective']}): {rec['reason']}")
     return 0

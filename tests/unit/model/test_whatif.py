@@ -391,3 +391,21 @@ def test_the_pilot_walks_two_periodic_gaits_at_2_05_nm_per_deg_and_the_sweep_say
     assert "other periodic gaits than those shown exist at 3.075 Nm/deg" in reason
     assert whatif.alternative_gaits(pilot, DEFAULT_LUMPED_PARAMETERS, doc["results"],
                                     afo_side="left") == found
+
+
+def test_the_cli_text_output_lists_the_other_periodic_gaits(capsys) -> None:
+    """``afogait whatif`` without --json: one line per stiffness, one per other periodic gait,
+    then the recommendation (numbers rounded as read, not as floats print)."""
+    from pathlib import Path
+
+    pilot_file = Path(__file__).resolve().parents[2] / "data/pilot_anthropometry.json"
+    code = main(["whatif", "--stature", "1.78", "--mass", "68.4", "--sex", "male",
+                 "--anthropometry", str(pilot_file), "--afo-side", "left",
+                 "--k-afo-values", "2.05,3.075", "--no-trajectory"])
+    assert code == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("k_afo 2.05 Nm/deg: periodic, E=1.74 SI step=4.8 % ")
+    assert lines[2] == ("another periodic gait at 2.05 Nm/deg (searched from 3.075 Nm/deg's "
+                        "gait): E=0.37 SI step=19.6 % SI swing=47.5 % speed=0.72 m/s")
+    assert lines[3].startswith("another periodic gait at 3.075 Nm/deg")
+    assert lines[4].startswith("recommendation: 2.05 (si_step_length): ")
