@@ -640,10 +640,15 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
         anthropometry = subject_anthropometry(params["subject"])
 
         def progress(fraction: float, stage: str) -> None:  # 95-99 %: the points are 5-95
-            with _db() as db:
-                _set_progress(db, aid, 95.0 + 4.0 * fraction,
-                              f"checking for other periodic gaits ({stage})")
-                db.commit()
+            try:
+                with _db() as db:
+                    _set_progress(db, aid, 95.0 + 4.0 * fraction,
+                                  f"checking for other periodic gaits ({stage})")
+                    db.commit()
+            except SoftTimeLimitExceeded:
+                raise
+            except Exception as exc:  # a progress line is not worth the cross-check's work
+                log.warning("what-if %s: progress not recorded: %s", aid, exc)
 
         try:
             with _heartbeat(aid):

@@ -34,9 +34,10 @@ def read_json_file(path: str, field: str) -> Any:
 
 
 def check_seed(seed: int) -> int:
-    """A ``--seed``: numpy's generators take 0 to 2**32 - 1 (a negative one was a traceback)."""
-    if not 0 <= seed < 2**32:
-        raise InputError(f"{seed} is outside [0, 2**32 - 1]", field="seed")
+    """A ``--seed``: numpy's generators and scipy's Sobol sequences take any integer >= 0 (a
+    negative one was numpy's traceback)."""
+    if seed < 0:
+        raise InputError(f"{seed} is negative; give an integer >= 0", field="seed")
     return seed
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from typing import Any
 
@@ -82,7 +83,9 @@ def _outputs(point: dict) -> str:
     """``E=0.57 SI step=0.5 % SI swing=0.6 % speed=0.71 m/s`` ("-" for what a cycle that did
     not complete lacks)."""
     def shown(value: object, digits: int) -> str:
-        return f"{value:.{digits}f}" if isinstance(value, int | float) else "-"
+        number = (isinstance(value, int | float) and not isinstance(value, bool)
+                  and math.isfinite(value))
+        return f"{value:.{digits}f}" if number else "-"
 
     g = point.get("gait") or {}
     return (f"E={shown(point.get('global_error'), 2)} "
@@ -141,7 +144,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"k_afo {r['k_afo']:g} Nm/deg: {verdict}, {_outputs(r)}{note}")
         cal = doc.get("calibration")
         if cal:
-            print(f"calibrated to the session at {cal['k_afo']:g} Nm/deg: E={cal['global_error']}"
+            print(f"calibrated to the session at {cal['k_afo']:g} Nm/deg: "
+                  f"E={cal['global_error']:.2f}"
                   f", lumped parameters changed by up to {cal['max_abs_change_pct']:.0f} % from "
                   "the session's mean")
         for o in doc.get("alternative_gaits", []):

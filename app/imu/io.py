@@ -1293,7 +1293,7 @@ def _metadata(meta: dict[str, Any], source_name: str, place: Any,
         if text is not None and text_rule:
             # stored with the session and shown: the API's rule for text (app.text_rules);
             # the serial is an identifier, so no invisible space either. The position is
-            # the character's in the value as written (1 = its first), after the key's colon
+            # the character's in the value trimmed of spaces and tabs (1 = its first)
             try:
                 reject_control_characters(text)
                 reject_invisible_characters(text, text=key != "device_serial")

@@ -141,9 +141,9 @@ def test_a_synth_write_whose_chmod_fails_closes_and_removes_its_temporary(
         os.fstat(opened[0])  # closed
 
 
-@pytest.mark.parametrize("seed", ["-3", str(2**32)])
+@pytest.mark.parametrize("seed", ["-3", "-1"])
 @pytest.mark.parametrize("command", ["synth", "analyze"])
-def test_a_seed_numpy_cannot_take_is_refused_naming_seed(
+def test_a_negative_seed_is_refused_naming_seed(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str, seed: str
 ) -> None:
     """A negative seed was numpy's traceback ("expected non-negative integer")."""
@@ -154,5 +154,5 @@ def test_a_seed_numpy_cannot_take_is_refused_naming_seed(
         example = Path(__file__).resolve().parents[2] / "docs/examples/walk_canonical.csv"
         args = ["analyze", str(example), *SUBJECT, "--k-afo", "3.4", "--afo-side", "left"]
     code = main([*args, "--seed", seed, "--quiet"])
-    _one_line_error(capsys, code, "field 'seed'", "is outside [0, 2**32 - 1]")
+    _one_line_error(capsys, code, "field 'seed'", "is negative; give an integer >= 0")
     assert not (tmp_path / "s.csv").exists()

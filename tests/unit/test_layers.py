@@ -13,7 +13,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 FORBIDDEN = ("fastapi", "starlette", "sqlalchemy", "alembic", "pydantic", "celery", "kombu",
-             "redis", "app.api", "app.db", "app.schemas", "app.security", "worker")
+             "redis", "app.api", "app.db", "app.schemas", "app.security", "app.fhir",
+             "app.commands", "app.storage", "app.main", "app.cli", "app.settings", "worker")
 
 
 @pytest.mark.parametrize("package", ["app.model", "app.imu", "app.analysis"])

@@ -84,14 +84,21 @@ def test_the_aggregate_stores_what_the_cross_check_found(
                                            "walking_speed_m_s": 0.72}}
     seen: list[list[dict]] = []
 
+    recorded: list[tuple[float, str]] = []
+
     def found(anthropometry: object, params: object, results: list[dict], **kw: object) -> list:
         seen.append(results)
-        kw["progress"](1.0, "1/1 cross-checks")  # type: ignore[operator]
+        kw["progress"](0.5, "1/2 cross-checks")  # type: ignore[operator]
+        db.expire_all()
+        row = db.get(Analysis, aid)
+        assert row is not None
+        recorded.append((row.progress, row.stage))
         return [other]
 
     monkeypatch.setattr("app.analysis.whatif.alternative_gaits", found)
     worker.tasks.aggregate_whatif.run(str(aid))
     assert [r["k_afo"] for r in seen[0]] == [0.0, 3.0]  # the stored points, in order
+    assert recorded == [(97.0, "checking for other periodic gaits (1/2 cross-checks)")]
     body = client.get(f"/api/v1/whatif/{aid}", headers=clinic.ehr).json()
     assert body["cross_check"]["checked"] is True
     assert body["alternative_gaits"] == [other]
@@ -101,3 +108,35 @@ def test_the_aggregate_stores_what_the_cross_check_found(
     db.expire_all()
     analysis = db.get(Analysis, aid)
     assert analysis is not None and analysis.progress == 100.0 and analysis.stage == "done"
+
+
+def test_a_progress_line_that_cannot_be_written_does_not_discard_the_cross_check(
+    stored_sweep, db: Session, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sqlalchemy as sa
+
+    import worker.tasks
+
+    aid, client, clinic = stored_sweep
+    other = {"k_afo": 3.0, "seeded_from_k_afo": 0.0, "point_periodic": True,
+             "global_error": 0.4, "gait": {"si_step_length_pct": 19.6,
+                                           "si_swing_time_pct": 47.5,
+                                           "walking_speed_m_s": 0.72}}
+
+    def found(anthropometry: object, params: object, results: list[dict], **kw: object) -> list:
+        kw["progress"](0.5, "1/2 cross-checks")  # type: ignore[operator]
+        return [other]
+
+    def locked(*args: object, **kwargs: object) -> None:
+        raise sa.exc.OperationalError("UPDATE analyses", {}, Exception("database is locked"))
+
+    monkeypatch.setattr("app.analysis.whatif.alternative_gaits", found)
+    real = worker.tasks._set_progress
+    monkeypatch.setattr(worker.tasks, "_set_progress", locked)
+    try:
+        worker.tasks.aggregate_whatif.run(str(aid))
+    finally:
+        monkeypatch.setattr(worker.tasks, "_set_progress", real)
+    body = client.get(f"/api/v1/whatif/{aid}", headers=clinic.ehr).json()
+    assert body["cross_check"]["checked"] is True
+    assert body["alternative_gaits"] == [other]
