@@ -7,16 +7,23 @@ from __future__ import annotations
 
 import re
 import unicodedata
+from collections.abc import Callable
 
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
 
 
-def reject_control_characters(value: str) -> str:
-    """A text field or query string: no NUL or other control character (C0, DEL, C1)."""
+def at_position(i: int) -> str:
+    """Where a refused character is, as the API's messages say it (0-based)."""
+    return f"at position {i}"
+
+
+def reject_control_characters(value: str, *, where: Callable[[int], str] = at_position) -> str:
+    """A text field or query string: no NUL or other control character (C0, DEL, C1).
+    ``where(i)``: the words for the character's place (index ``i``) in the message."""
     m = _CONTROL.search(value)
     if m:
         raise ValueError(
-            f"contains the control character U+{ord(m.group()):04X} at position {m.start()}"
+            f"contains the control character U+{ord(m.group()):04X} {where(m.start())}"
         )
     return value
 
@@ -48,12 +55,14 @@ def _invisible(value: str, i: int, *, text: bool) -> bool:
     return category in ("Zl", "Zp") or (not text and category == "Zs" and value[i] != " ")
 
 
-def reject_invisible_characters(value: str, *, text: bool = False) -> str:
+def reject_invisible_characters(value: str, *, text: bool = False,
+                                where: Callable[[int], str] = at_position) -> str:
     """An identifier (MRN, device serial): none of the characters that look like nothing or
     like a plain space, so "MRN-001\u200b" cannot be stored beside "MRN-001" (the duplicate
     checks compare exactly). With ``text``, the rule of names and labels: no bidi control
     (U+202E shows "Ada" as "adA") or other invisible format character, spaces of any kind
-    kept, a zero-width (non-)joiner kept between letters (:func:`_invisible`)."""
+    kept, a zero-width (non-)joiner kept between letters (:func:`_invisible`). ``where`` as
+    in :func:`reject_control_characters`."""
     for i, ch in enumerate(value):
         if _invisible(value, i, text=text):
             name = unicodedata.name(ch, "unnamed")
@@ -65,7 +74,7 @@ def reject_invisible_characters(value: str, *, text: bool = False) -> str:
                 "characters"
             )
             raise ValueError(
-                f"contains the invisible character U+{ord(ch):04X} ({name}) at position {i}; "
+                f"contains the invisible character U+{ord(ch):04X} ({name}) {where(i)}; "
                 f"{rule}"
             )
     return value

@@ -1295,10 +1295,11 @@ def _metadata(meta: dict[str, Any], source_name: str, place: Any,
             # the serial is an identifier, so no invisible space either. The position is
             # the character's in the value trimmed of spaces and tabs (1 = its first)
             try:
-                reject_control_characters(text)
-                reject_invisible_characters(text, text=key != "device_serial")
+                reject_control_characters(text, where=_in_the_value)
+                reject_invisible_characters(text, text=key != "device_serial",
+                                            where=_in_the_value)
             except ValueError as exc:
-                raise InputError(f"metadata value {_one_based(str(exc))}", source=source_name,
+                raise InputError(f"metadata value {exc}", source=source_name,
                                  **place(key)) from None
 
     def number(key: str, lo: float, hi: float) -> float | None:
@@ -1406,10 +1407,9 @@ def _time_unit_hint(dt_s: np.ndarray, rate_hz: float, column: str, scale: float,
     return ""
 
 
-def _one_based(message: str) -> str:
-    """``app.text_rules``' "at position i" (0-based) as "at character i + 1 of the value"."""
-    return re.sub(r"at position (\d+)", lambda m: f"at character {int(m.group(1)) + 1} of "
-                  "the value", message)
+def _in_the_value(i: int) -> str:
+    """A refused metadata character's place, as a person counts it: 1 for the first."""
+    return f"at character {i + 1} of the value"
 
 
 def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSession:
