@@ -604,20 +604,13 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
     (``app.analysis.whatif.alternative_gaits``, the parameters as given only: as
     ``run_whatif``), the recommendation and the trade-off curves."""
     from app.analysis.session import subject_anthropometry
-    from app.analysis.whatif import (
-        CROSS_CHECKED,
-        NOT_CROSS_CHECKED_ADAPTED,
-        alternative_gaits,
-        recommend,
-        trade_off,
-    )
+    from app.analysis.whatif import cross_check_sweep, recommend, trade_off
 
     aid = uuid.UUID(analysis_id)
-
-    def stored(db: Any, lock: bool) -> tuple[Any, list[dict[str, Any]]] | None:
-        analysis = db.get(Analysis, aid, with_for_update=lock)
+    with _db() as db:  # the cross-check searches run without holding the analysis's lock
+        analysis = db.get(Analysis, aid)
         if analysis is None or analysis.status != "running":
-            return None
+            return
         rows = db.scalars(
             sa.select(WhatifPrediction)
             .where(WhatifPrediction.analysis_id == aid)
@@ -625,49 +618,39 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
         ).all()
         if analysis.n_tasks is not None and len(rows) < analysis.n_tasks:
             log.warning("what-if %s: %d/%d points stored", aid, len(rows), analysis.n_tasks)
-            return None
-        return analysis, [r.result for r in rows]
-
-    with _db() as db:  # the cross-check searches run without holding the analysis's lock
-        found = stored(db, lock=False)
-        if found is None:
             return
-        params = dict(found[0].parameters)
-        results = found[1]
-    alternatives: list[dict[str, Any]] = []
-    cross_check: dict[str, Any] = dict(NOT_CROSS_CHECKED_ADAPTED)
-    if params.get("adaptation", "none") == "none" and not params.get("calibration"):
-        anthropometry = subject_anthropometry(params["subject"])
+        params = dict(analysis.parameters)
+        results = [r.result for r in rows]  # stored once each: the same rows under the lock
 
-        def progress(fraction: float, stage: str) -> None:  # 95-99 %: the points are 5-95
-            try:
-                with _db() as db:
-                    _set_progress(db, aid, 95.0 + 4.0 * fraction,
-                                  f"checking for other periodic gaits ({stage})")
-                    db.commit()
-            except SoftTimeLimitExceeded:
-                raise
-            except Exception as exc:  # a progress line is not worth the cross-check's work
-                log.warning("what-if %s: progress not recorded: %s", aid, exc)
-
+    def progress(fraction: float, stage: str) -> None:  # 95-99 %: the points are 5-95
         try:
-            with _heartbeat(aid):
-                alternatives = alternative_gaits(
-                    anthropometry, _whatif_lumped_parameters(params, anthropometry), results,
-                    afo_side=params["afo_side"], progress=progress)
-            cross_check = dict(CROSS_CHECKED)
-        except Exception as exc:  # the points and the recommendation stand without it
-            reason = ("exceeded the time limit" if isinstance(exc, SoftTimeLimitExceeded)
-                      else "failed")
-            log.exception("what-if %s: the cross-check for other periodic gaits %s", aid,
-                          reason)
-            cross_check = {"checked": False,
-                           "reason": f"not checked: the cross-check {reason}"}
+            with _db() as db:
+                _set_progress(db, aid, 95.0 + 4.0 * fraction,
+                              f"checking for other periodic gaits ({stage})")
+                db.commit()
+        except SoftTimeLimitExceeded:
+            raise
+        except Exception as exc:  # a progress line is not worth the cross-check's work
+            log.warning("what-if %s: progress not recorded: %s", aid, exc)
+
+    try:
+        with _heartbeat(aid):
+            anthropometry = subject_anthropometry(params["subject"])
+            alternatives, cross_check = cross_check_sweep(
+                anthropometry, _whatif_lumped_parameters(params, anthropometry), results,
+                adaptation="minimal" if params.get("calibration")
+                else params.get("adaptation", "none"),
+                afo_side=params["afo_side"], progress=progress)
+    except Exception as exc:  # the points and the recommendation stand without it
+        reason = ("exceeded the time limit" if isinstance(exc, SoftTimeLimitExceeded)
+                  else "failed")
+        log.exception("what-if %s: the cross-check for other periodic gaits %s", aid, reason)
+        alternatives = []
+        cross_check = {"checked": False, "reason": f"not checked: the cross-check {reason}"}
     with _db() as db:
-        found = stored(db, lock=True)
-        if found is None:
+        analysis = db.get(Analysis, aid, with_for_update=True)
+        if analysis is None or analysis.status != "running":  # finished or re-queued meanwhile
             return
-        analysis, results = found
         now = utcnow()
         provenance = combined_provenance(
             [r["provenance"] for r in results if isinstance(r.get("provenance"), dict)])

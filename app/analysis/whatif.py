@@ -33,9 +33,7 @@ from app.model.parameters import LumpedParameters, ModelOptions, default_lumped_
 from app.model.search import (
     REDUCED_NAMES,
     SEARCH_SCALE,
-    WARM_EVALUATIONS,
     adapted_search,
-    fast_search,
     search_units,
     seeded_search,
 )
@@ -398,18 +396,14 @@ def run_whatif(
     if not include_trajectory:
         for doc in results:
             doc.pop("trajectory", None)
-    alternatives: list[dict[str, Any]] = []
-    cross_check = NOT_CROSS_CHECKED_ADAPTED
-    if adaptation == "none":
-        alternatives = alternative_gaits(anthropometry, params, results, afo_side=afo_side,
-                                         start_side=start_side, options=options,
-                                         progress=scaled(progress, share, 1.0))
-        cross_check = CROSS_CHECKED
+    alternatives, cross_check = cross_check_sweep(
+        anthropometry, params, results, adaptation=adaptation, afo_side=afo_side,
+        start_side=start_side, options=options, progress=scaled(progress, share, 1.0))
     progress(1.0, "what-if done")
     doc = {"results": results,
            "recommendation": recommend(results, objective, w, calibration, alternatives),
            "trade_off": trade_off(results, alternatives),
-           "alternative_gaits": alternatives, "cross_check": dict(cross_check)}
+           "alternative_gaits": alternatives, "cross_check": cross_check}
     if calibration is not None:
         doc["calibration"] = calibration
     return doc
@@ -470,10 +464,9 @@ def _search_from_neighbour(
     """The periodic gait at stiffness ``check[0]`` that a warm search from the reduced state
     ``check[1]`` (a neighbour's gait) finds, or None (no periodic gait near it)."""
     k, seed = check
-    found = fast_search(anthropometry, params, k_afo_nm_per_deg=k, afo_side=afo_side,
-                        start_side=start_side, options=options,
-                        seeds=np.asarray(seed, float).reshape(1, 6), warm=True,
-                        max_evaluations=WARM_EVALUATIONS)
+    found = seeded_search(anthropometry, params, seed_state=seed, k_afo_nm_per_deg=k,
+                          afo_side=afo_side, start_side=start_side, options=options,
+                          cold_fallback=False)  # a gait near the neighbour's, or none
     if not found.periodic:
         return None
     result = run_forward(anthropometry, params, found.initial_state, k_afo_nm_per_deg=k,
@@ -496,10 +489,10 @@ def alternative_gaits(
     progress: ProgressCallback = no_progress,
 ) -> list[dict[str, Any]]:
     """Other periodic gaits at the sweep's stiffnesses, searched for from the neighbouring
-    points' gaits (warm, :data:`WARM_EVALUATIONS`): a periodic point from each adjacent
-    periodic point whose state lies more than :data:`CROSS_CHECK_STEPS` away, a point without
-    a periodic gait from the nearest periodic point on each side. A periodic gait found is
-    reported once per gait (for a periodic point only if distinct from its own,
+    points' gaits (warm only, :func:`app.model.search.seeded_search`): a periodic point from
+    each adjacent periodic point whose state lies more than :data:`CROSS_CHECK_STEPS` away, a
+    point without a periodic gait from the nearest periodic point on each side. A periodic
+    gait found is reported once per gait (for a periodic point only if distinct from its own,
     :func:`distinct_gaits`): ``{k_afo, seeded_from_k_afo, point_periodic, global_error, gait,
     initial_state, search}``, in ascending stiffness. The model can walk two gaits at one
     stiffness (the pilot at 2.05 Nm/deg: SI step 4.8 % and 19.6 %, docs/model.md 5.9) and each
@@ -558,6 +551,27 @@ NOT_CROSS_CHECKED_ADAPTED = {"checked": False, "reason": "not checked: the lumpe
                              "other parameters"}
 """The what-if document's ``cross_check``: whether :func:`alternative_gaits` ran, and why not
 (an empty ``alternative_gaits`` means "none found" only when it did)."""
+
+
+def cross_check_sweep(
+    anthropometry: Anthropometry,
+    params: LumpedParameters,
+    results: Sequence[dict[str, Any]],
+    *,
+    adaptation: str,
+    afo_side: str,
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+    progress: ProgressCallback = no_progress,
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """A sweep's ``alternative_gaits`` and ``cross_check``, as ``afogait whatif`` and the
+    worker's aggregate store them: :func:`alternative_gaits` with the parameters as given
+    (``adaptation="none"``), none for parameters adapted per stiffness."""
+    if adaptation != "none":
+        return [], dict(NOT_CROSS_CHECKED_ADAPTED)
+    found = alternative_gaits(anthropometry, params, results, afo_side=afo_side,
+                              start_side=start_side, options=options, progress=progress)
+    return found, dict(CROSS_CHECKED)
 
 
 def _alternatives_note(alternatives: Sequence[dict[str, Any]], k_afo: float | None) -> str:

@@ -414,14 +414,15 @@ def seeded_search(
     options: ModelOptions | None = None,
     max_evaluations: int | None = None,
     coarse_share: float = FAST_COARSE_SHARE,
+    cold_fallback: bool = True,
     progress: ProgressCallback = no_progress,
 ) -> SearchResult:
     """:func:`fast_search` from a ``seed_state`` (a reduced state, 6): warm from it
     (:data:`WARM_EVALUATIONS`), and where that finds no complete cycle (the seed's gait is
-    lost here), cold with the seed among the coarse states (:data:`WARM_EVALUATIONS`; the
-    warm search reports into the first half of ``progress``, the cold one into the second).
-    Without a seed, the cold search (:data:`FAST_EVALUATIONS`). ``max_evaluations`` replaces
-    the budgets."""
+    lost here) and ``cold_fallback``, cold with the seed among the coarse states
+    (:data:`WARM_EVALUATIONS`; the warm search reports into the first half of ``progress``,
+    the cold one into the second). Without a seed, the cold search (:data:`FAST_EVALUATIONS`).
+    ``max_evaluations`` replaces the budgets."""
     def search(**kw: Any) -> SearchResult:
         return fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                            afo_side=afo_side, start_side=start_side, options=options,
@@ -434,7 +435,7 @@ def seeded_search(
         found = search(seeds=seeds, warm=True,
                        max_evaluations=max_evaluations or WARM_EVALUATIONS,
                        progress=scaled(progress, 0.0, 0.5))
-        if not math.isfinite(found.global_error):
+        if cold_fallback and not math.isfinite(found.global_error):
             found = search(seeds=seeds, max_evaluations=max_evaluations or WARM_EVALUATIONS,
                            progress=scaled(progress, 0.5, 1.0))
     progress(1.0, "search done")

@@ -5,6 +5,7 @@ or runs out of time does not fail the analysis."""
 from __future__ import annotations
 
 import uuid
+from collections.abc import Callable
 
 import pytest
 from celery.exceptions import SoftTimeLimitExceeded
@@ -22,6 +23,23 @@ def _point(k: float, si: float) -> dict:
             "search": {"reduced_state": {"front_hip_deg": 6.9}},
             "gait": {"si_step_length_pct": si, "si_swing_time_pct": si / 2,
                      "walking_speed_m_s": 1.0}}
+
+
+OTHER_GAIT = {"k_afo": 3.0, "seeded_from_k_afo": 0.0, "point_periodic": True,
+              "global_error": 0.4, "gait": {"si_step_length_pct": 19.6,
+                                            "si_swing_time_pct": 47.5,
+                                            "walking_speed_m_s": 0.72}}
+"""What the stubbed cross-check finds: another periodic gait at 3 Nm/deg."""
+
+
+def finding_other_gait(then: Callable[[list[dict]], None] = lambda results: None) -> Callable:
+    """A stand-in for ``alternative_gaits``: reports half its progress, calls ``then`` with
+    the points it was given, and finds :data:`OTHER_GAIT`."""
+    def found(anthropometry: object, params: object, results: list[dict], **kw: object) -> list:
+        kw["progress"](0.5, "1/2 cross-checks")  # type: ignore[operator]
+        then(results)
+        return [OTHER_GAIT]
+    return found
 
 
 @pytest.fixture
@@ -78,30 +96,23 @@ def test_the_aggregate_stores_what_the_cross_check_found(
     import worker.tasks
 
     aid, client, clinic = stored_sweep
-    other = {"k_afo": 3.0, "seeded_from_k_afo": 0.0, "point_periodic": True,
-             "global_error": 0.4, "gait": {"si_step_length_pct": 19.6,
-                                           "si_swing_time_pct": 47.5,
-                                           "walking_speed_m_s": 0.72}}
     seen: list[list[dict]] = []
-
     recorded: list[tuple[float, str]] = []
 
-    def found(anthropometry: object, params: object, results: list[dict], **kw: object) -> list:
+    def look(results: list[dict]) -> None:
         seen.append(results)
-        kw["progress"](0.5, "1/2 cross-checks")  # type: ignore[operator]
         db.expire_all()
         row = db.get(Analysis, aid)
         assert row is not None
         recorded.append((row.progress, row.stage))
-        return [other]
 
-    monkeypatch.setattr("app.analysis.whatif.alternative_gaits", found)
+    monkeypatch.setattr("app.analysis.whatif.alternative_gaits", finding_other_gait(look))
     worker.tasks.aggregate_whatif.run(str(aid))
     assert [r["k_afo"] for r in seen[0]] == [0.0, 3.0]  # the stored points, in order
     assert recorded == [(97.0, "checking for other periodic gaits (1/2 cross-checks)")]
     body = client.get(f"/api/v1/whatif/{aid}", headers=clinic.ehr).json()
     assert body["cross_check"]["checked"] is True
-    assert body["alternative_gaits"] == [other]
+    assert body["alternative_gaits"] == [OTHER_GAIT]
     assert body["trade_off"]["alternative_gaits"] == [0, 1]
     assert "another periodic gait at the recommended stiffness: 3 Nm/deg" in (
         body["recommendation"]["reason"])
@@ -118,25 +129,13 @@ def test_a_progress_line_that_cannot_be_written_does_not_discard_the_cross_check
     import worker.tasks
 
     aid, client, clinic = stored_sweep
-    other = {"k_afo": 3.0, "seeded_from_k_afo": 0.0, "point_periodic": True,
-             "global_error": 0.4, "gait": {"si_step_length_pct": 19.6,
-                                           "si_swing_time_pct": 47.5,
-                                           "walking_speed_m_s": 0.72}}
-
-    def found(anthropometry: object, params: object, results: list[dict], **kw: object) -> list:
-        kw["progress"](0.5, "1/2 cross-checks")  # type: ignore[operator]
-        return [other]
 
     def locked(*args: object, **kwargs: object) -> None:
         raise sa.exc.OperationalError("UPDATE analyses", {}, Exception("database is locked"))
 
-    monkeypatch.setattr("app.analysis.whatif.alternative_gaits", found)
-    real = worker.tasks._set_progress
+    monkeypatch.setattr("app.analysis.whatif.alternative_gaits", finding_other_gait())
     monkeypatch.setattr(worker.tasks, "_set_progress", locked)
-    try:
-        worker.tasks.aggregate_whatif.run(str(aid))
-    finally:
-        monkeypatch.setattr(worker.tasks, "_set_progress", real)
+    worker.tasks.aggregate_whatif.run(str(aid))
     body = client.get(f"/api/v1/whatif/{aid}", headers=clinic.ehr).json()
     assert body["cross_check"]["checked"] is True
-    assert body["alternative_gaits"] == [other]
+    assert body["alternative_gaits"] == [OTHER_GAIT]
