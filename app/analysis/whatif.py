@@ -1,10 +1,12 @@
 """AFO-stiffness what-if (seed Section 5.1.1, Fig. 5-1): the periodic gait predicted for each
 stiffness, the trade-off curves, and a recommendation under the clinician's objective.
 
-Each stiffness gets its own periodic-state search (:func:`app.model.search.fast_search`); the
-sweep runs in ascending stiffness and warm-starts each search from the previous solution
-(continuation), so the result is deterministic for a given input. ``whatif_point`` computes one
-stiffness (workers can fan a sweep out, passing the neighbour's state as ``seed_state``).
+Each stiffness gets its own periodic-state search (:func:`app.model.search.fast_search`),
+deterministic, and independent of the other stiffnesses asked for; ``whatif_point`` computes
+one stiffness (the worker fans a sweep out over them). Each point carries the spread of the
+gait outputs over the periodic states its search visited (``search.periodic_spread``,
+:class:`app.model.search.PeriodicSet`), and the recommendation says when that spread does not
+separate the chosen stiffness from another (``decisive``).
 
 ``adaptation``: ``"none"`` (the seed's Fig. 5-1: the lumped parameters fixed, the state
 searched) or ``"minimal"`` (:func:`app.model.search.adapted_search`: at each stiffness the
@@ -216,7 +218,17 @@ def whatif_point(
     if adaptation == "minimal":
         adapted = adapted_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                                  afo_side=afo_side, start_side=start_side, options=options,
-                                 seed_state=seed_state, progress=progress)
+                                 seed_state=seed_state, progress=scaled(progress, 0.0, 0.9))
+        if adapted.search.periodic_set is None and adapted.search.periodic:
+            # a gait of adapted parameters (or a seed kept): its spread from a warm state-only
+            # search at those parameters, from its state (the joint state-and-parameter
+            # search ranks by the change as well, so its periodic states are not one gait's)
+            around = seeded_search(anthropometry, adapted.params,
+                                   seed_state=adapted.search.reduced,
+                                   k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
+                                   start_side=start_side, options=options,
+                                   cold_fallback=False, progress=scaled(progress, 0.9, 1.0))
+            adapted.search.periodic_set = around.periodic_set
         result = run_forward(anthropometry, adapted.params, adapted.search.initial_state,
                              k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
                              options=options)
@@ -316,6 +328,7 @@ def _recommendation(results: list[dict[str, Any]], objective: str,
                           f"is made (the other points are the model's best guess)" + calibrated}
     scored = sorted(periodic, key=lambda r: (_score(r, objective, weights), r["k_afo"]))
     best = scored[0]
+    decisive, comparable, spread_note = _separation(best, scored[1:], objective, weights)
     g = best["gait"]
     what = {
         "si_step_length": "the lowest step-length symmetry index "
@@ -335,7 +348,75 @@ def _recommendation(results: list[dict[str, Any]], objective: str,
         given = "the calibrated ones" if calibration else "the given ones"
         reason += (f"; its lumped parameters differ from {given} by at most "
                    f"{adaptation['max_abs_change_pct']:.0f} %")
-    return {"k_afo": best["k_afo"], "objective": objective, "reason": reason + calibrated}
+    return {"k_afo": best["k_afo"], "objective": objective,
+            "reason": reason + spread_note + calibrated, "decisive": decisive,
+            "comparable_k_afo": comparable}
+
+
+MIN_SPREAD_STATES = 10
+"""A point's spread (``search.periodic_spread``) is used only when its search visited at least
+this many periodic states; with fewer, whether a recommendation is decisive is not known."""
+
+
+def _score_interval(doc: dict[str, Any], objective: str,
+                    weights: dict[str, float]) -> tuple[float, float] | None:
+    """The range of a point's objective score (:func:`_score`; lower is better) over the
+    periodic states its search visited, the point's own score included; None without a
+    spread. The blend's range by interval arithmetic over its three terms (conservative)."""
+    spread = (doc.get("search") or {}).get("periodic_spread")
+    if not spread or spread.get("n_states", 0) < MIN_SPREAD_STATES:
+        return None
+    keys = {"si_step_length": "si_step_length_pct", "si_swing_time": "si_swing_time_pct",
+            "walking_speed": "walking_speed_m_s"}
+    ranges = {name: spread.get(key) for name, key in keys.items()}
+    if objective == "blend":
+        if any(r is None for r in ranges.values()):
+            return None
+        sign = {"si_step_length": 1.0, "si_swing_time": 1.0, "walking_speed": -1.0}
+        terms = [sorted(sign[n] * weights[n] * v / NORMAL_SCALE[n] for v in ranges[n])
+                 for n in keys]
+        lo, hi = sum(t[0] for t in terms), sum(t[1] for t in terms)
+    else:
+        r = ranges[objective]
+        if r is None:
+            return None
+        lo, hi = (-r[1], -r[0]) if objective == "walking_speed" else (r[0], r[1])
+    own = _score(doc, objective, weights)
+    return min(lo, own), max(hi, own)
+
+
+def _separation(best: dict[str, Any], others: list[dict[str, Any]], objective: str,
+                weights: dict[str, float]) -> tuple[bool | None, list[float], str]:
+    """Whether the recommended point's objective is set apart from every other periodic
+    point's by their spreads (:func:`_score_interval` ranges that do not overlap): (decisive,
+    the stiffnesses it is not set apart from, the reason's words). ``decisive`` is None (and
+    no words) when a spread is missing."""
+    mine = _score_interval(best, objective, weights)
+    theirs = [(o, _score_interval(o, objective, weights)) for o in others]
+    if mine is None or any(r is None for _, r in theirs):
+        return None, [], ""
+    comparable = sorted(float(o["k_afo"]) for o, r in theirs
+                        if r is not None and r[0] <= mine[1])
+    if not comparable:
+        return True, [], ("; decisive: on this objective the periodic states its search "
+                          "visited (E <= 3) do not overlap any other stiffness's")
+    def shown(doc: dict[str, Any]) -> str:
+        spread = doc["search"]["periodic_spread"]
+        if objective == "blend":
+            r = _score_interval(doc, objective, weights)
+            assert r is not None
+            return f"{doc['k_afo']:g} Nm/deg blend score {r[0]:.2f} to {r[1]:.2f}"
+        key = {"si_step_length": "si_step_length_pct", "si_swing_time": "si_swing_time_pct",
+               "walking_speed": "walking_speed_m_s"}[objective]
+        unit, digits = (" m/s", 2) if objective == "walking_speed" else (" %", 1)
+        lo, hi = spread[key]
+        return f"{doc['k_afo']:g} Nm/deg {lo:.{digits}f}-{hi:.{digits}f}{unit}"
+    rivals = sorted((o for o in others if float(o["k_afo"]) in comparable),
+                    key=lambda o: float(o["k_afo"]))
+    return False, comparable, (
+        "; not decisive: within the periodicity tolerance (E <= 3) the model's gaits at "
+        "these stiffnesses overlap on this objective (the middle 90 % of the periodic states "
+        "each search visited: " + ", ".join(shown(d) for d in [best, *rivals]) + ")")
 
 
 def run_whatif(
@@ -604,8 +685,10 @@ def trade_off(results: list[dict[str, Any]],
               alternatives: Sequence[dict[str, Any]] = ()) -> dict[str, list]:
     """The trade-off curves: each gait output against stiffness (None where incomplete), with
     whether each point is a periodic gait (a curve read on its own must not present the
-    smallest-E gait of a stiffness without one as a prediction) and how many other periodic
-    gaits were found there (``alternative_gaits``, :func:`alternative_gaits`)."""
+    smallest-E gait of a stiffness without one as a prediction), how many other periodic
+    gaits were found there (``alternative_gaits``, :func:`alternative_gaits`) and, per output,
+    its spread over the periodic states each search visited (``<output>_spread``: [low,
+    high] or None; ``search.periodic_spread``)."""
     keys = ("si_step_length_pct", "si_swing_time_pct", "walking_speed_m_s",
             "step_length_left_m", "step_length_right_m", "swing_time_left_s",
             "swing_time_right_s")
@@ -618,4 +701,6 @@ def trade_off(results: list[dict[str, Any]],
                                                   for r in results]}
     for k in keys:
         out[k] = [r["gait"].get(k) for r in results]
+        out[f"{k}_spread"] = [((r.get("search") or {}).get("periodic_spread") or {}).get(k)
+                              for r in results]
     return out

@@ -80,18 +80,28 @@ def register(subparsers: Any) -> None:
 
 
 def _outputs(point: dict) -> str:
-    """``E=0.57 SI step=0.5 % SI swing=0.6 % speed=0.71 m/s`` ("-" for what a cycle that did
-    not complete lacks)."""
+    """``E=0.57 SI step=0.5 % (0.4-9.0) SI swing=0.6 % (0.4-10.9) speed=0.71 m/s (0.68-0.71)``:
+    in brackets the spread over the periodic states the search visited (its middle 90 %,
+    ``search.periodic_spread``) where there is one; "-" for what a cycle that did not complete
+    lacks."""
     def shown(value: object, digits: int) -> str:
         number = (isinstance(value, int | float) and not isinstance(value, bool)
                   and math.isfinite(value))
         return f"{value:.{digits}f}" if number else "-"
 
     g = point.get("gait") or {}
+    spread = (point.get("search") or {}).get("periodic_spread") or {}
+
+    def output(key: str, digits: int) -> str:
+        band = spread.get(key) if point.get("periodic", True) else None
+        within = f" ({shown(band[0], digits)}-{shown(band[1], digits)})" if band else ""
+        return shown(g.get(key), digits) + (" m/s" if key == "walking_speed_m_s" else " %") \
+            + within
+
     return (f"E={shown(point.get('global_error'), 2)} "
-            f"SI step={shown(g.get('si_step_length_pct'), 1)} % "
-            f"SI swing={shown(g.get('si_swing_time_pct'), 1)} % "
-            f"speed={shown(g.get('walking_speed_m_s'), 2)} m/s")
+            f"SI step={output('si_step_length_pct', 1)} "
+            f"SI swing={output('si_swing_time_pct', 1)} "
+            f"speed={output('walking_speed_m_s', 2)}")
 
 
 def run(args: argparse.Namespace) -> int:

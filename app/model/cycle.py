@@ -16,7 +16,7 @@ import numpy as np
 from app.errors import InputError
 from app.model import kernel as K  # noqa: N812
 from app.model.anthropometry import Anthropometry
-from app.model.gait import error_vectors, global_error, symmetry_index_pct, walking_speed_m_s
+from app.model.gait import error_vectors, global_error, symmetry_indices_pct, walking_speeds_m_s
 from app.model.parameters import LumpedParameters, ModelOptions, default_lumped_parameters
 from app.model.params_vector import parameter_vector
 from app.model.state import InitialState, complete_state, initial_state_front_leg_straight
@@ -36,6 +36,39 @@ DEFAULT_REDUCED_STATE = {
 """Documented fallback initial state: the pilot's periodic no-AFO state found by the fast search
 with the default model (E = 0.49, docs/model.md 5.5); used by the benchmarks and by callers that
 want a complete cycle without running a search."""
+
+
+def gait_of_results(RES: np.ndarray, start_side: str) -> dict[str, np.ndarray]:
+    """The timing and step outputs of complete cycles' kernel rows (n x ``K.NRES``), one array
+    per output: step lengths (heel to heel, ``K.R_SL``), swing, stance and double-stance times
+    from the five events (Fig. 2-3: the start leg swings t0..t1 and stands t1..t4, the other
+    swings t2..t3 and, periodically, stands t3..t4 and t0..t2), the cycle time, the walking
+    speed and the two symmetry indices (Eq. 3-1). The forward pass's ``gait`` and the
+    search's spread of periodic gaits (:func:`app.model.search.fast_search`) both use it."""
+    t = RES[:, K.R_T:K.R_T + 5]
+    sl_left, sl_right = RES[:, K.R_SL], RES[:, K.R_SL + 1]
+    sw_start, sw_other = t[:, 1] - t[:, 0], t[:, 3] - t[:, 2]
+    st_start = t[:, 4] - t[:, 1]
+    st_other = (t[:, 4] - t[:, 3]) + (t[:, 2] - t[:, 0])
+    if start_side == "right":
+        sw_r, sw_l, st_r, st_l = sw_start, sw_other, st_start, st_other
+    else:
+        sw_l, sw_r, st_l, st_r = sw_start, sw_other, st_start, st_other
+    cycle = t[:, 4] - t[:, 0]
+    return {
+        "step_length_left_m": sl_left,
+        "step_length_right_m": sl_right,
+        "swing_time_left_s": sw_l,
+        "swing_time_right_s": sw_r,
+        "stance_time_left_s": st_l,
+        "stance_time_right_s": st_r,
+        "double_stance_1_s": t[:, 2] - t[:, 1],
+        "double_stance_2_s": t[:, 4] - t[:, 3],
+        "cycle_time_s": cycle,
+        "walking_speed_m_s": walking_speeds_m_s(sl_left, sl_right, cycle),
+        "si_step_length_pct": symmetry_indices_pct(sl_right, sl_left),
+        "si_swing_time_pct": symmetry_indices_pct(sw_r, sw_l),
+    }
 
 
 def phase_names(start_side: str) -> tuple[str, str, str, str]:
@@ -352,28 +385,8 @@ def result_from_kernel(
     end_th = end_thd = e = ed = None
     E = None
     if complete:
-        t0, t1, t2, t3, t4 = (float(x) for x in res[K.R_T:K.R_T + 5])
-        sw_start, ds1, sw_other, ds2 = t1 - t0, t2 - t1, t3 - t2, t4 - t3
-        st_start = t4 - t1  # start leg: heel strike t1 .. its toe-off t4
-        st_other = (t4 - t3) + (t2 - t0)  # other leg: t3 .. t4 and (periodically) t0 .. t2
-        if start_side == "right":
-            sw_r, sw_l, st_r, st_l = sw_start, sw_other, st_start, st_other
-        else:
-            sw_l, sw_r, st_l, st_r = sw_start, sw_other, st_start, st_other
-        cycle = t4 - t0
+        gait.update({k: float(v[0]) for k, v in gait_of_results(res[None, :], start_side).items()})
         gait.update(
-            step_length_left_m=sl_left,
-            step_length_right_m=sl_right,
-            swing_time_left_s=sw_l,
-            swing_time_right_s=sw_r,
-            stance_time_left_s=st_l,
-            stance_time_right_s=st_r,
-            double_stance_1_s=ds1,
-            double_stance_2_s=ds2,
-            cycle_time_s=cycle,
-            walking_speed_m_s=walking_speed_m_s(sl_left, sl_right, cycle),
-            si_step_length_pct=symmetry_index_pct(sl_right, sl_left),
-            si_swing_time_pct=symmetry_index_pct(sw_r, sw_l),
             energy_j=float(res[K.R_WORK]),
             torque_impulse_nms=float(res[K.R_IMPULSE]),
             step_length_over_stature_left=sl_left / anthropometry.stature_m,

@@ -14,18 +14,31 @@ F_GLOBAL_ERROR_S = 0.1
 
 def symmetry_index_pct(x_right: float, x_left: float) -> float:
     """SI = 2 |X_R - X_L| / (X_R + X_L) x 100 % (seed Eq. 3-1). NaN when the sum is not > 0."""
+    return float(symmetry_indices_pct(np.array([x_right], float), np.array([x_left], float))[0])
+
+
+def symmetry_indices_pct(x_right: np.ndarray, x_left: np.ndarray) -> np.ndarray:
+    """:func:`symmetry_index_pct` of arrays, element by element."""
     total = x_right + x_left
-    if not total > 0.0:
-        return math.nan
-    return 200.0 * abs(x_right - x_left) / total
+    with np.errstate(divide="ignore", invalid="ignore"):
+        si = 200.0 * np.abs(x_right - x_left) / total
+    return np.where(total > 0.0, si, math.nan)
 
 
 def walking_speed_m_s(step_length_left_m: float, step_length_right_m: float,
                       cycle_time_s: float) -> float:
     """Stride length (left + right step) over the cycle time."""
-    if not cycle_time_s > 0.0:
-        return math.nan
-    return (step_length_left_m + step_length_right_m) / cycle_time_s
+    return float(walking_speeds_m_s(np.array([step_length_left_m], float),
+                                    np.array([step_length_right_m], float),
+                                    np.array([cycle_time_s], float))[0])
+
+
+def walking_speeds_m_s(step_length_left_m: np.ndarray, step_length_right_m: np.ndarray,
+                       cycle_time_s: np.ndarray) -> np.ndarray:
+    """:func:`walking_speed_m_s` of arrays, element by element."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = (step_length_left_m + step_length_right_m) / cycle_time_s
+    return np.where(cycle_time_s > 0.0, v, math.nan)
 
 
 def error_vectors(

@@ -126,9 +126,102 @@ def plausibility_penalty(RES: np.ndarray, stature_m: float) -> np.ndarray:
     return pen
 
 
+PERIODIC_E_MAX = 3.0
+"""A cycle with E <= 3 counts as periodic (Table 2-7's minima are 1.2-2.6)."""
+
+SPREAD_OUTPUTS = ("si_step_length_pct", "si_swing_time_pct", "walking_speed_m_s",
+                  "step_length_left_m", "step_length_right_m", "swing_time_left_s",
+                  "swing_time_right_s")
+"""The gait outputs whose spread over the periodic states a search visited is reported."""
+SPREAD_QUANTILES = (0.05, 0.95)
+"""The spread is the middle 90 % of those states' outputs (robust to a few stray states)."""
+
+
+class PeriodicSet:
+    """The periodic states (E <= :data:`PERIODIC_E_MAX`) a search evaluated at the model's
+    step, with their gait outputs (:func:`app.model.cycle.gait_of_results`). The states of one
+    basin, the one the search converged in: another periodic gait elsewhere (the what-if's
+    cross-check, ``alternative_gaits``) is not in it.
+
+    Why: E <= 3 is the seed's test of periodicity (Table 2-7), and it does not pin the gait
+    down. States that pass it as well as the reported one can walk rather differently (the
+    pilot's no-AFO search visits periodic states with SI step 0.7-15.2 %, middle 90 %;
+    docs/model.md 5.10), so a stiffness's gait outputs are reported with this spread, and a
+    recommendation says when it does not separate the stiffnesses compared."""
+
+    def __init__(self, start_side: str) -> None:
+        self.start_side = start_side
+        self.states = np.zeros((0, 6))
+        self.outputs: dict[str, np.ndarray] = {k: np.zeros(0) for k in SPREAD_OUTPUTS}
+        self._keys: set[bytes] = set()
+
+    def _fresh(self, states: np.ndarray) -> np.ndarray:
+        """Which rows are states not kept yet (a state re-ranked is counted once; states
+        compared bit for bit), registering them."""
+        fresh = np.zeros(len(states), bool)
+        for i, row in enumerate(states):
+            key = np.ascontiguousarray(row, float).tobytes()
+            if key not in self._keys:
+                self._keys.add(key)
+                fresh[i] = True
+        return fresh
+
+    def _append(self, states: np.ndarray, outputs: dict[str, np.ndarray]) -> None:
+        fresh = self._fresh(states)
+        self.states = np.vstack([self.states, states[fresh]])
+        for k in SPREAD_OUTPUTS:
+            self.outputs[k] = np.concatenate([self.outputs[k], outputs[k][fresh]])
+
+    def add(self, states: np.ndarray, E: np.ndarray, RES: np.ndarray) -> None:
+        """Keep the periodic rows of one batch (states n x 6, their E and kernel rows)."""
+        from app.model.cycle import gait_of_results
+
+        keep = E <= PERIODIC_E_MAX
+        if keep.any():
+            self._append(states[keep], gait_of_results(RES[keep], self.start_side))
+
+    def merged(self, other: PeriodicSet | None) -> PeriodicSet:
+        """This set and ``other`` (another search on the same problem) together."""
+        if other is None:
+            return self
+        out = PeriodicSet(self.start_side)
+        for part in (self, other):
+            out._append(part.states, part.outputs)
+        return out
+
+    def spread(self, reported: np.ndarray | None = None) -> dict[str, Any] | None:
+        """``{"n_states", "quantiles", output: [low, high], ...}`` (:data:`SPREAD_OUTPUTS`;
+        the :data:`SPREAD_QUANTILES` of the states' outputs, widened to take in the
+        ``reported`` state's own where it is one of them, so the reported gait always lies
+        inside; None for an output no state defines), or None when the search visited no
+        periodic state."""
+        n = len(self.states)
+        if n == 0:
+            return None
+        own = None
+        if reported is not None:
+            key = np.ascontiguousarray(reported, float).tobytes()
+            hits = [i for i, row in enumerate(self.states)
+                    if np.ascontiguousarray(row, float).tobytes() == key]
+            own = hits[0] if hits else None
+        doc: dict[str, Any] = {"n_states": n, "quantiles": list(SPREAD_QUANTILES)}
+        for k in SPREAD_OUTPUTS:
+            values = self.outputs[k]
+            v = values[np.isfinite(values)]
+            if not len(v):
+                doc[k] = None
+                continue
+            lo, hi = (float(q) for q in np.quantile(v, SPREAD_QUANTILES))
+            if own is not None and math.isfinite(values[own]):
+                lo, hi = min(lo, float(values[own])), max(hi, float(values[own]))
+            doc[k] = [lo, hi]
+        return doc
+
+
 @dataclass
 class SearchResult:
-    """Best reduced state found, with its global error (inf when nothing completed)."""
+    """Best reduced state found, with its global error (inf when nothing completed), and the
+    periodic states the search visited (``periodic_set``; None where not recorded)."""
 
     reduced: np.ndarray
     global_error: float
@@ -137,6 +230,7 @@ class SearchResult:
     initial_state: InitialState
     periodic: bool
     details: dict[str, Any] = field(default_factory=dict)
+    periodic_set: PeriodicSet | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -146,12 +240,10 @@ class SearchResult:
             "method": self.method,
             "evaluations": self.evaluations,
             "periodic": self.periodic,
+            "periodic_spread": (self.periodic_set.spread(self.reduced)
+                                if self.periodic_set is not None else None),
             **self.details,
         }
-
-
-PERIODIC_E_MAX = 3.0
-"""A cycle with E <= 3 counts as periodic (Table 2-7's minima are 1.2-2.6)."""
 
 
 def _to_initial(a: Anthropometry, reduced: np.ndarray, start_side: str) -> InitialState:
@@ -301,9 +393,14 @@ def fast_search(
         s = np.asarray(seeds, float).reshape(-1, 6)
         coarse = s if warm else np.vstack([s, coarse])
 
+    visited = PeriodicSet(start_side)
+
     def objective(states: np.ndarray) -> np.ndarray:
-        """Ranking value of reduced states: E, plus the weighted plausibility penalty."""
+        """Ranking value of reduced states: E, plus the weighted plausibility penalty. The
+        periodic states at the model's step are kept (:class:`PeriodicSet`)."""
         e, res, _, _ = batch_errors(P, anthropometry, states, start_side)
+        if P is P_model:
+            visited.add(states, e, res)
         if plausibility_weight <= 0.0:
             return e
         return e + plausibility_weight * plausibility_penalty(res, anthropometry.stature_m)
@@ -377,7 +474,7 @@ def fast_search(
             plausibility_penalty(res, anthropometry.stature_m)[0])
     found = SearchResult(best_x, best_e, "fast", evaluations,
                          _to_initial(anthropometry, best_x, start_side),
-                         best_e <= PERIODIC_E_MAX, details)
+                         best_e <= PERIODIC_E_MAX, details, visited)
     if P_model is P_coarse or found.periodic:
         progress(1.0, "refinement")
         return found
@@ -394,6 +491,7 @@ def fast_search(
         "plausibility_penalty", 0.0)
     better = again if again_ranking < ranking else found
     better.evaluations = found.evaluations + again.evaluations
+    better.periodic_set = visited.merged(again.periodic_set)
     better.details["searched_at_model_step_only"] = better is again
     return better
 

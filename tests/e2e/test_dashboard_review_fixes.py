@@ -388,3 +388,60 @@ def test_focus_and_hidden_controls(watched_page, static_frontend, mock_api):
       return [document.activeElement === m, s.outlineStyle, s.boxShadow]; }""")
     assert style == [True, "none", "none"], style
     watch.assert_clean()
+
+
+def test_whatif_shows_how_loose_each_gait_is_and_a_recommendation_that_is_not_decisive(
+    watched_page, static_frontend, mock_api
+):
+    """E <= 3 leaves a gait loose (docs/model.md 5.10): each point's spread over the periodic
+    states its search visited is drawn as whiskers, given in brackets beside the predicted
+    outputs, and a recommendation the spreads do not separate says so."""
+    page, watch = watched_page
+    api, _, sessions = mock_api
+
+    def loose(doc):
+        for r in doc["results"]:
+            si = r["gait"]["si_step_length_pct"]
+            r["search"] = {"periodic_spread": {
+                "n_states": 300, "quantiles": [0.05, 0.95],
+                "si_step_length_pct": [si - 1.0, si + 7.0],
+                "walking_speed_m_s": [r["gait"]["walking_speed_m_s"] - 0.01,
+                                      r["gait"]["walking_speed_m_s"] + 0.01]}}
+    api.whatif_edit = loose  # the mock recommends by the service's rule: 3 (SI 6.9 %), whose
+    # spread (5.9-13.9 %) reaches 0 Nm/deg's (11.9-19.9 %)
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3")
+    page.get_by_role("button", name="Run what-if").click()
+    warning = page.get_by_test_id("recommendation-not-decisive")
+    warning.wait_for()
+    expect(warning).to_contain_text("Not decisive")
+    # the sweep asked for plus the AFO's current 1.2 Nm/deg; the chosen stiffness first
+    expect(warning).to_contain_text("gaits at 3, 0, 1.2 Nm/deg overlap on this objective")
+    expect(page.get_by_test_id("whatif-spread-note")).to_contain_text("middle 90 %")
+    expect(page.get_by_test_id("legend-spread")).to_contain_text("whisker")
+    compare = page.get_by_test_id("whatif-compare").inner_text()
+    assert "–" in compare and "(" in compare, compare
+    charts = page.locator(".tradeoff-chart")
+    # SI panel: one whisker per point for SI step (SI swing has none); speed panel: the same
+    assert charts.nth(0).get_attribute("data-whiskers") == "3"
+    assert charts.nth(1).get_attribute("data-whiskers") == "3"
+    assert charts.nth(2).get_attribute("data-whiskers") == "0"
+    watch.assert_clean()
+
+
+def test_whatif_without_spreads_draws_no_whiskers_and_no_verdict(
+    watched_page, static_frontend, mock_api
+):
+    """An analysis from before the spreads were recorded: the page is as it was."""
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_role("button", name="Run what-if").click()
+    page.get_by_test_id("recommendation").wait_for()
+    assert page.get_by_test_id("recommendation-not-decisive").count() == 0
+    assert page.get_by_test_id("whatif-spread-note").count() == 0
+    assert page.get_by_test_id("legend-spread").count() == 0
+    assert page.locator(".tradeoff-chart").first.get_attribute("data-whiskers") == "0"
+    watch.assert_clean()

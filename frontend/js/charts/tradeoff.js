@@ -51,8 +51,47 @@ export function periodicityNote(result) {
   return 'periodicity not reported';
 }
 
+/** [low, high] of an output over the periodic states a periodic point's search visited (the
+ * middle 90 %, `search.periodic_spread`), else null. */
+export function spreadOf(result, key) {
+  if (!isPeriodic(result)) return null;
+  const band = result.search?.periodic_spread?.[key];
+  return Array.isArray(band) && band.every(Number.isFinite) ? band : null;
+}
+
+/** uPlot plugin: a vertical whisker with caps at each {x, lo, hi, colour}. */
+function whiskersPlugin(whiskers) {
+  return {
+    hooks: {
+      draw: [(u) => {
+        const { ctx } = u;
+        const ratio = window.devicePixelRatio || 1;
+        ctx.save();
+        ctx.setLineDash([]);
+        ctx.lineWidth = 1.5 * ratio;
+        for (const w of whiskers) {
+          const x = u.valToPos(w.x, 'x', true);
+          const y0 = u.valToPos(w.lo, 'y', true);
+          const y1 = u.valToPos(w.hi, 'y', true);
+          ctx.strokeStyle = w.colour;
+          ctx.globalAlpha = 0.6;
+          ctx.beginPath();
+          ctx.moveTo(x, y0); ctx.lineTo(x, y1);
+          ctx.moveTo(x - 4 * ratio, y0); ctx.lineTo(x + 4 * ratio, y0);
+          ctx.moveTo(x - 4 * ratio, y1); ctx.lineTo(x + 4 * ratio, y1);
+          ctx.stroke();
+        }
+        ctx.restore();
+      }],
+    },
+  };
+}
+
 /**
- * Draw the trade-off charts in `container` for `results` (sorted by k_afo). Points without a
+ * Draw the trade-off charts in `container` for `results` (sorted by k_afo). A periodic point
+ * with a spread (`spreadOf`) gets a whisker over it: how far the gaits that are periodic by the
+ * same tolerance (E <= 3) differ, so a difference between stiffnesses smaller than the
+ * whiskers is not one the model can make. Points without a
  * periodic gait get hollow markers and no line (a second series per output); the other
  * periodic gaits the what-if's cross-check found (`alternatives`, the document's
  * `alternative_gaits`) grey-filled markers at their stiffness, no line (a third).
@@ -72,12 +111,28 @@ export function tradeoffCharts(container, results, markers, alternatives = []) {
   const others = other.size > 0;
   const markerList = Object.entries(MARKER_STYLE).map(([name, style]) => ({ name, ...style, x: markers[name] }));
   const charts = PANELS.map((panel) => {
-    const cell = h('figure', { class: 'tradeoff-chart' }, h('figcaption', {}, panel.title));
+    const whiskers = panel.series.flatMap((s) => sorted.map((r) => {
+      const band = spreadOf(r, s.key);
+      return band ? { x: r.k_afo, lo: band[0], hi: band[1], colour: s.colour } : null;
+    }).filter(Boolean));
+    const cell = h('figure', { class: 'tradeoff-chart', 'data-whiskers': String(whiskers.length) },
+      h('figcaption', {}, panel.title));
     container.append(cell);
     return makeChart(cell, {
       legend: { show: true, live: false },
       cursor: { drag: { x: false, y: false } },
-      scales: { x: { time: false } },
+      scales: {
+        x: { time: false },
+        // the y range covers the whiskers as well as the points
+        y: { range: (u, lo, hi) => {
+          const all = [lo, hi, ...whiskers.flatMap((w) => [w.lo, w.hi])].filter(Number.isFinite);
+          if (!all.length) return [0, 1];
+          const a = Math.min(...all);
+          const b = Math.max(...all);
+          const pad = (b - a) * 0.08 || Math.abs(a) * 0.1 || 1;
+          return [a - pad, b + pad];
+        } },
+      },
       axes: [axis('k_AFO (Nm/deg)', { size: 40 }), axis(panel.title.replace(/ \(.*/, ''), { size: 50 })],
       series: [{ label: 'k_AFO' }, ...panel.series.flatMap((s) => [{
         label: s.label, stroke: s.colour, width: 2, dash: s.dash,
@@ -91,7 +146,7 @@ export function tradeoffCharts(container, results, markers, alternatives = []) {
         label: `${s.label} (other periodic gait)`, stroke: s.colour, width: 2, paths: () => null,
         points: { show: true, size: 8, width: 2, stroke: s.colour, fill: '#bbb' },
       }] : [])])],
-      plugins: [markersPlugin(markerList)],
+      plugins: [whiskersPlugin(whiskers), markersPlugin(markerList)],
     }, [ks, ...panel.series.flatMap((s) => [
       // the line joins periodic points only; a non-periodic point is the model's best guess
       sorted.map((r) => (isPeriodic(r) ? output(r, s.key) : null)),

@@ -1,7 +1,7 @@
 // What-if panel: AFO stiffness sweep -> trade-off curves with the recommendation, a slider for
 // the proposed stiffness and the current vs proposed gait animated side by side.
 import { api, waitForAnalysis } from '../api.js';
-import { MARKER_STYLE, isPeriodic, periodicityNote, tradeoffCharts } from '../charts/tradeoff.js';
+import { MARKER_STYLE, isPeriodic, periodicityNote, spreadOf, tradeoffCharts } from '../charts/tradeoff.js';
 import { announce, field, h, mount } from '../dom.js';
 import { GAIT_METRICS, K_AFO_MAX, num, parseStiffnesses } from '../format.js';
 import { sideBySide } from '../gait/viewer.js';
@@ -56,14 +56,22 @@ function parameterChange(result) {
   return a?.mode === 'minimal' && typeof a.max_abs_change_pct === 'number' ? a.max_abs_change_pct : null;
 }
 
+/** A predicted output, with its spread over the periodic states the search visited in
+ * brackets where there is one ("19.8 (18.5–22.8)"). */
+function predicted(result, metric) {
+  const value = num(result?.gait?.[metric.key], metric.digits);
+  const band = result ? spreadOf(result, metric.key) : null;
+  return band ? `${value} (${num(band[0], metric.digits)}–${num(band[1], metric.digits)})` : value;
+}
+
 /** Predicted outputs at the current and the proposed stiffness, beside the session's own
  * (the inverse mode's mean over its feasible cycles), so the model's baseline can be judged. */
 function comparisonTable(current, proposed, sessionGait, calibrated) {
   const rows = GAIT_METRICS.filter((m) => m.key !== 'energy_j').map((m) => h('tr', {},
     h('th', { scope: 'row' }, `${m.label} (${m.unit})`),
     sessionGait ? h('td', {}, num(sessionGait[m.key]?.mean, m.digits)) : null,
-    h('td', {}, num(current?.gait?.[m.key], m.digits)),
-    h('td', {}, num(proposed?.gait?.[m.key], m.digits))));
+    h('td', {}, predicted(current, m)),
+    h('td', {}, predicted(proposed, m))));
   if (parameterChange(current) !== null || parameterChange(proposed) !== null) {
     rows.push(h('tr', { 'data-testid': 'whatif-parameter-change' },
       h('th', { scope: 'row' }, `Largest lumped-parameter change from the ${calibrated ? 'calibrated' : 'fitted'} set (%)`),
@@ -74,7 +82,10 @@ function comparisonTable(current, proposed, sessionGait, calibrated) {
   return h('table', { class: 'data compact', 'data-testid': 'whatif-compare' },
     h('caption', {}, sessionGait
       ? "Gait outputs: this session (the inverse mode's mean) and the model's prediction"
-      : 'Predicted gait outputs'),
+      : 'Predicted gait outputs',
+    [current, proposed].some((r) => r && GAIT_METRICS.some((m) => spreadOf(r, m.key)))
+      ? h('span', { class: 'muted', 'data-testid': 'whatif-spread-note' }, ' · in brackets: '
+        + 'the middle 90 % of the periodic states (E ≤ 3) the search visited') : null),
     h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'Output'),
       sessionGait ? h('th', { scope: 'col' }, 'This session') : null,
       h('th', { scope: 'col' }, `Current ${stiffnessLabel(current)}`),
@@ -125,6 +136,12 @@ function recommendationLine(recommendation, results, hasRecommendation, nPeriodi
     recommendation.objective ? ` (objective: ${recommendation.objective.replace(/_/g, ' ')})` : '',
     h('span', { 'data-testid': 'recommendation-candidates' },
       ` · chosen from ${nPeriodic} periodic candidates (${of})`),
+    recommendation.decisive === false
+      ? h('span', { class: 'warning', 'data-testid': 'recommendation-not-decisive' },
+        ' · Not decisive: within the model\'s periodicity tolerance its gaits at '
+        + `${[recommendation.k_afo, ...(recommendation.comparable_k_afo || [])]
+          .map((k) => `${Number(k.toFixed(3))}`).join(', ')} Nm/deg overlap on this objective `
+        + '(whiskers on the curves).') : null,
     recommendation.reason ? h('span', { class: 'muted' }, ` · ${recommendation.reason}`) : null);
 }
 
@@ -179,7 +196,11 @@ function resultsView(slot, data, currentK, sessionGait) {
         'no periodic gait found: the model\'s best guess') : null,
     (data.alternative_gaits || []).length
       ? h('li', { 'data-testid': 'legend-other-gait' }, h('span', { class: 'point-swatch other' }),
-        'another periodic gait at that stiffness (see the note above)') : null);
+        'another periodic gait at that stiffness (see the note above)') : null,
+    results.some((r) => GAIT_METRICS.some((m) => spreadOf(r, m.key)))
+      ? h('li', { 'data-testid': 'legend-spread' }, h('span', { class: 'whisker-swatch' }),
+        'whisker: the middle 90 % of the periodic states (E ≤ 3) the search visited; '
+        + 'differences inside it the model cannot make') : null);
   mount(slot,
     defaults ? defaultsWarning() : null,
     recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults),

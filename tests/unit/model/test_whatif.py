@@ -405,7 +405,96 @@ def test_the_cli_text_output_lists_the_other_periodic_gaits(capsys) -> None:
     assert code == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("k_afo 2.05 Nm/deg: periodic, E=1.74 SI step=4.8 % ")
+    # in brackets the spread over the periodic states each search visited (middle 90 %)
+    assert lines[0].endswith("SI swing=13.1 % (13.0-13.2) speed=0.73 m/s (0.73-0.73)")
     assert lines[2] == ("another periodic gait at 2.05 Nm/deg (searched from 3.075 Nm/deg's "
-                        "gait): E=0.37 SI step=19.6 % SI swing=47.5 % speed=0.72 m/s")
+                        "gait): E=0.37 SI step=19.6 % (19.1-20.3) SI swing=47.5 % (46.9-48.2) "
+                        "speed=0.72 m/s (0.72-0.72)")
     assert lines[3].startswith("another periodic gait at 3.075 Nm/deg")
     assert lines[4].startswith("recommendation: 2.05 (si_step_length): ")
+
+
+def _spread_doc(k, si, speed, si_range, speed_range, n=50):
+    """A periodic point whose search visited ``n`` periodic states, SI step and speed within
+    the given ranges (SI swing: half the SI step's)."""
+    doc = _doc(k, si, speed)
+    doc["search"]["periodic_spread"] = {
+        "n_states": n, "quantiles": [0.05, 0.95], "si_step_length_pct": list(si_range),
+        "si_swing_time_pct": [si_range[0] / 2, si_range[1] / 2],
+        "walking_speed_m_s": list(speed_range)}
+    return doc
+
+
+def test_a_recommendation_whose_gaits_overlap_within_the_tolerance_is_not_decisive() -> None:
+    """0 Nm/deg has the lower SI step (2 % against 5 %), but periodic states of both
+    stiffnesses reach 3-9 %: the model cannot tell them apart on that objective. 6.9 Nm/deg
+    (12-14 %) is set apart."""
+    results = [_spread_doc(0.0, 2.0, 0.70, (1.0, 9.0), (0.69, 0.71)),
+               _spread_doc(3.4, 5.0, 0.80, (3.0, 6.0), (0.79, 0.81)),
+               _spread_doc(6.9, 13.0, 0.90, (12.0, 14.0), (0.89, 0.91))]
+    rec = recommend(results, "si_step_length")
+    assert rec["k_afo"] == 0.0
+    assert rec["decisive"] is False and rec["comparable_k_afo"] == [3.4]
+    assert ("not decisive: within the periodicity tolerance (E <= 3) the model's gaits at these "
+            "stiffnesses overlap on this objective (the middle 90 % of the periodic states each "
+            "search visited: 0 Nm/deg 1.0-9.0 %, 3.4 Nm/deg 3.0-6.0 %)") in rec["reason"]
+    # by speed the three are apart: higher is better, the fastest decisive
+    rec = recommend(results, "walking_speed")
+    assert rec["k_afo"] == 6.9 and rec["decisive"] is True and rec["comparable_k_afo"] == []
+    assert "decisive: on this objective the periodic states" in rec["reason"]
+
+
+def test_a_speed_recommendation_is_not_decisive_when_the_speeds_overlap() -> None:
+    results = [_spread_doc(0.0, 2.0, 0.80, (1.0, 3.0), (0.70, 0.83)),
+               _spread_doc(3.4, 9.0, 0.82, (8.0, 10.0), (0.81, 0.84))]
+    rec = recommend(results, "walking_speed")
+    assert rec["k_afo"] == 3.4 and rec["decisive"] is False and rec["comparable_k_afo"] == [0.0]
+    assert "visited: 3.4 Nm/deg 0.81-0.84 m/s, 0 Nm/deg 0.70-0.83 m/s)" in rec["reason"]
+
+
+def test_the_blend_is_judged_on_the_range_of_its_score() -> None:
+    """The blend's range by interval arithmetic over its terms (SI / 10 + SI swing / 9 -
+    speed / 1.3): the ranges of the example overlap by SI alone, not once the speed adds in."""
+    apart = [_spread_doc(0.0, 2.0, 1.20, (1.0, 3.0), (1.19, 1.21)),
+             _spread_doc(3.4, 3.0, 0.60, (2.5, 3.5), (0.59, 0.61))]
+    assert recommend(apart, "si_step_length")["decisive"] is False
+    rec = recommend(apart, "blend")
+    assert rec["k_afo"] == 0.0 and rec["decisive"] is True
+
+
+def test_without_a_spread_whether_a_recommendation_is_decisive_is_not_known() -> None:
+    """A point from before the spread was recorded, or one whose search visited fewer than 10
+    periodic states: ``decisive`` None and the reason says nothing of it."""
+    old = [_doc(0, 8.0, 1.0), _spread_doc(3.4, 2.0, 0.9, (1.0, 3.0), (0.89, 0.91))]
+    few = [_spread_doc(0, 8.0, 1.0, (7.0, 9.0), (0.99, 1.01), n=9),
+           _spread_doc(3.4, 2.0, 0.9, (1.0, 3.0), (0.89, 0.91))]
+    for results in (old, few):
+        rec = recommend(results, "si_step_length")
+        assert rec["k_afo"] == 3.4 and rec["decisive"] is None and rec["comparable_k_afo"] == []
+        assert "decisive" not in rec["reason"]
+
+
+def test_the_trade_off_curves_carry_each_points_spread() -> None:
+    from app.analysis.whatif import trade_off
+
+    results = [_spread_doc(0.0, 2.0, 0.70, (1.0, 9.0), (0.69, 0.71)), _doc(6.9, 1.0, 1.2)]
+    curves = trade_off(results)
+    assert curves["si_step_length_pct_spread"] == [[1.0, 9.0], None]
+    assert curves["walking_speed_m_s_spread"] == [[0.69, 0.71], None]
+    assert curves["step_length_left_m_spread"] == [None, None]
+
+
+def test_a_minimally_adapted_point_carries_the_spread_of_its_own_parameters(pilot) -> None:
+    """Parameters with no periodic gait at 6.9 Nm/deg (the inverse prior, E 12.7): the
+    adaptation changes them, and the spread is that of a state-only search at the adapted
+    parameters from the adapted gait (the joint search's states are of many parameter sets)."""
+    from app.model.parameters import PRIOR_LUMPED_PARAMETERS
+
+    doc = whatif_point(pilot, PRIOR_LUMPED_PARAMETERS, 6.9, afo_side="left",
+                       adaptation="minimal")
+    assert doc["periodic"] and doc["search"]["method"] == "adapted"
+    spread = doc["search"]["periodic_spread"]
+    assert spread is not None and spread["n_states"] >= 10
+    for key in ("si_step_length_pct", "walking_speed_m_s"):
+        lo, hi = spread[key]
+        assert lo - 1e-9 <= doc["gait"][key] <= hi + 1e-9

@@ -1,0 +1,107 @@
+"""The spread of a stiffness's gait over the periodic states its search visited.
+
+E <= 3 (the seed's periodicity test, Table 2-7) does not pin the gait down: states that pass it
+as well as the reported one walk differently. The search keeps every periodic state it
+evaluated at the model's step (``PeriodicSet``) and reports the middle 90 % of their gait
+outputs (``search.periodic_spread``), which the what-if shows and its recommendation weighs.
+"""
+
+import numpy as np
+import pytest
+
+from app.model import kernel as K  # noqa: N812
+from app.model.cycle import gait_of_results, run_forward
+from app.model.gait import symmetry_index_pct
+from app.model.parameters import ModelOptions, default_lumped_parameters
+from app.model.params_vector import parameter_vector
+from app.model.search import (
+    PERIODIC_E_MAX,
+    SPREAD_OUTPUTS,
+    SPREAD_QUANTILES,
+    PeriodicSet,
+    batch_errors,
+    fast_search,
+)
+
+
+def _rows(step_left_m, step_right_m, events_s):
+    """Kernel result rows with only the step lengths and the five event times set."""
+    RES = np.zeros((len(step_left_m), K.NRES))
+    RES[:, K.R_SL] = step_left_m
+    RES[:, K.R_SL + 1] = step_right_m
+    RES[:, K.R_T:K.R_T + 5] = events_s
+    return RES
+
+
+def test_gait_of_results_reads_the_cycle_of_fig_2_3_from_the_events() -> None:
+    """Start leg right: it swings t0..t1 and stands t1..t4; the left swings t2..t3."""
+    RES = _rows([0.5], [0.6], [[0.0, 0.4, 0.5, 0.95, 1.1]])
+    g = {k: float(v[0]) for k, v in gait_of_results(RES, "right").items()}
+    assert g["swing_time_right_s"] == pytest.approx(0.4)
+    assert g["swing_time_left_s"] == pytest.approx(0.45)
+    assert g["stance_time_right_s"] == pytest.approx(0.7)
+    assert g["stance_time_left_s"] == pytest.approx(0.15 + 0.5)
+    assert g["cycle_time_s"] == pytest.approx(1.1)
+    assert g["walking_speed_m_s"] == pytest.approx(1.1 / 1.1)
+    assert g["si_step_length_pct"] == pytest.approx(symmetry_index_pct(0.6, 0.5))
+    assert g["si_swing_time_pct"] == pytest.approx(symmetry_index_pct(0.4, 0.45))
+    mirrored = gait_of_results(RES, "left")
+    assert mirrored["swing_time_left_s"][0] == pytest.approx(0.4)
+
+
+def test_a_periodic_set_keeps_only_periodic_states_each_once() -> None:
+    states = np.array([[1.0, 0, 0, 0, 0, 0], [2.0, 0, 0, 0, 0, 0], [3.0, 0, 0, 0, 0, 0]])
+    E = np.array([0.5, PERIODIC_E_MAX + 0.01, PERIODIC_E_MAX])
+    RES = _rows([0.5, 0.9, 0.7], [0.5, 0.1, 0.5], [[0, 0.4, 0.5, 0.9, 1.0]] * 3)
+    kept = PeriodicSet("right")
+    kept.add(states, E, RES)
+    kept.add(states[:1], E[:1], RES[:1])  # a state re-ranked later is not counted twice
+    assert len(kept.states) == 2
+    np.testing.assert_array_equal(kept.states, states[[0, 2]])
+    spread = kept.spread()
+    assert spread["n_states"] == 2 and spread["quantiles"] == list(SPREAD_QUANTILES)
+    si = [symmetry_index_pct(0.5, 0.5), symmetry_index_pct(0.5, 0.7)]
+    assert spread["si_step_length_pct"] == pytest.approx(list(np.quantile(si, SPREAD_QUANTILES)))
+    merged = kept.merged(kept)
+    assert len(merged.states) == 2  # the same states from another search are the same states
+    assert PeriodicSet("right").spread() is None  # no periodic state visited: no spread
+
+
+@pytest.fixture(scope="module")
+def no_afo_search(pilot):
+    params = default_lumped_parameters(pilot)
+    return pilot, params, fast_search(pilot, params)
+
+
+def test_the_spread_is_over_states_that_are_periodic_and_holds_the_reported_gait(
+        no_afo_search) -> None:
+    """Every state kept, run again at the model's step, is periodic (E <= 3) and has the
+    outputs kept; the reported (smallest-E) gait lies inside the spread."""
+    pilot, params, found = no_afo_search
+    kept = found.periodic_set
+    assert found.periodic and kept is not None and len(kept.states) >= 100
+    P = parameter_vector(pilot, params, k_afo_nm_per_deg=0.0, afo_side="none",
+                         options=ModelOptions())
+    E, RES, _, _ = batch_errors(P, pilot, kept.states, "right")
+    assert np.all(E <= PERIODIC_E_MAX)
+    again = gait_of_results(RES, "right")
+    for k in SPREAD_OUTPUTS:
+        np.testing.assert_allclose(kept.outputs[k], again[k], rtol=0, atol=1e-12)
+    spread = found.to_dict()["periodic_spread"]
+    gait = run_forward(pilot, params, found.initial_state, k_afo_nm_per_deg=0.0, afo_side="none",
+                       options=ModelOptions()).to_dict()["gait"]
+    for k in SPREAD_OUTPUTS:
+        lo, hi = spread[k]
+        assert lo <= hi
+        assert lo - 1e-9 <= gait[k] <= hi + 1e-9, k
+
+
+def test_the_spread_is_deterministic_and_wide_where_e_leaves_the_gait_loose(
+        no_afo_search) -> None:
+    """The pilot without an AFO: periodic states 0.4-9 % apart in SI step (docs/model.md 5.10);
+    the same search gives the same spread."""
+    pilot, params, found = no_afo_search
+    spread = found.to_dict()["periodic_spread"]
+    assert fast_search(pilot, params).to_dict()["periodic_spread"] == spread
+    lo, hi = spread["si_step_length_pct"]
+    assert hi - lo > 5.0
