@@ -41,6 +41,10 @@ class Settings(BaseSettings):
     stiffnesses or a simulation with its parameters and initial state, is a few kB."""
     analysis_lease_s: int = Field(default=900, gt=0)
     analysis_max_attempts: int = Field(default=3, gt=0)
+    analysis_backlog_wait_s: int = Field(default=6 * 3600, ge=0)
+    """While the broker's queues hold messages ahead of an analysis (a backlog), the reaper
+    renews a lease that ran out instead of re-sending the analysis or counting an attempt, for
+    at most this long after the analysis was created (0: never; :func:`app.api.jobs.reap_stale`)."""
     task_time_limit_s: int = Field(default=1800, gt=0)
     reaper_interval_s: float = Field(default=30.0, ge=0)
     simulation_retention_days: float = Field(default=7.0, gt=0)

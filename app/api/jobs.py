@@ -22,7 +22,7 @@ from app.db import repository as repo
 from app.db.engine import on_commit
 from app.db.models import Analysis, utcnow
 from app.settings import Settings
-from worker.queues import queue_for_task
+from worker.queues import QUEUE_ROLES, TASK_ROLES, queue_for_task, queue_name
 
 log = logging.getLogger("afogait.jobs")
 
@@ -68,6 +68,30 @@ class Dispatcher:
             "dispatched_at": now,
             "lease_expires_at": now + timedelta(seconds=self.settings.analysis_lease_s),
         }
+
+    def queue_depths(self) -> dict[str, int] | None:
+        """Messages waiting in each role's queue (:data:`worker.queues.QUEUE_ROLES`; taken
+        messages a worker is running are not counted), or None when the broker cannot say
+        (down, or a transport without the count)."""
+        from kombu.exceptions import ChannelError
+
+        depths: dict[str, int] = {}
+        try:
+            with self.celery.connection_for_read() as conn:
+                for role in QUEUE_ROLES:
+                    channel: Any = conn.channel()  # kombu's StdChannel declares neither call
+                    try:
+                        ok = channel.queue_declare(queue=queue_name(self.settings.queue, role),
+                                                   passive=True)
+                        depths[role] = int(ok.message_count)
+                    except ChannelError:  # never declared, or (Redis) emptied: no messages
+                        depths[role] = 0
+                    finally:
+                        channel.close()
+        except Exception as exc:
+            log.warning("reaper could not read the queue depths: %s", exc)
+            return None
+        return depths
 
     def send(self, *, analysis_id: uuid.UUID, kind: str) -> None:
         """Publish the task now and mark the row dispatched (raises if the broker is down)."""
@@ -147,15 +171,35 @@ def _changed(db: Session, statement: sa.Update) -> int:
     return int(result.rowcount or 0)
 
 
+PART_TASK_FOR_KIND = {"session": "afogait.analyze_cycle", "whatif": "afogait.whatif_point"}
+"""The task of a fanned-out analysis's parts (what a running analysis is waiting for)."""
+
+
+def _backlog_ahead(analysis: Analysis, depths: dict[str, int]) -> int:
+    """Messages waiting in the queues a worker takes before (or with) the message the
+    analysis waits for: a queued analysis its first task, a fanned-out running one its parts
+    (the consumption order of :data:`worker.queues.QUEUE_ROLES`)."""
+    task = (PART_TASK_FOR_KIND[analysis.kind] if analysis.status == "running"
+            else TASK_FOR_KIND[analysis.kind])
+    role = TASK_ROLES[task]
+    return sum(depths.get(r, 0) for r in QUEUE_ROLES[:QUEUE_ROLES.index(role) + 1])
+
+
 def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
     """Re-send analyses whose message was never sent or was lost, and re-queue (or fail, after
     ``analysis_max_attempts``) running analyses whose worker stopped renewing the lease. A
     running analysis whose parts are all stored gets its aggregate sent again instead (no
-    attempt is counted: no work was lost). Each change is made only if the row is still as
-    read (:func:`_as_seen`)."""
+    attempt is counted: no work was lost). A sent analysis whose lease ran out while the
+    queues ahead of it hold messages (:meth:`Dispatcher.queue_depths`,
+    :func:`_backlog_ahead`) is waiting behind a backlog, not lost: its lease is renewed, with
+    no message sent and no attempt counted (``waiting``), until ``analysis_backlog_wait_s``
+    after it was created. Each change is made only if the row is still as read
+    (:func:`_as_seen`)."""
     settings = dispatcher.settings
     now = utcnow()
-    counts = {"redispatched": 0, "failed": 0, "aggregated": 0}
+    counts = {"redispatched": 0, "failed": 0, "aggregated": 0, "waiting": 0}
+    depths: dict[str, int] | None = None
+    depths_read = False
     to_send: list[tuple[uuid.UUID, str]] = []
     to_aggregate: list[tuple[uuid.UUID, str]] = []
     with dispatcher.sessions() as db:
@@ -168,12 +212,23 @@ def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
         )
         for analysis in stale:
             seen = _as_seen(analysis)
+            renewed = sa.update(Analysis).where(*seen).values(
+                lease_expires_at=dispatcher.lease(now)["lease_expires_at"])
             if analysis.status == "running" and _parts_stored(db, analysis):
-                changed = _changed(db, sa.update(Analysis).where(*seen).values(
-                    lease_expires_at=dispatcher.lease(now)["lease_expires_at"]))
-                if changed:
+                if _changed(db, renewed):
                     to_aggregate.append((analysis.id, analysis.kind))
                 continue
+            waits_in_queue = (analysis.status == "queued" or (
+                analysis.n_tasks is not None and analysis.kind in PART_TASK_FOR_KIND))
+            # (a running analysis that has not fanned out is held by a worker: lost, not queued)
+            if (waits_in_queue and analysis.dispatched_at is not None
+                    and now - analysis.created_at
+                    < timedelta(seconds=settings.analysis_backlog_wait_s)):
+                if not depths_read:
+                    depths, depths_read = dispatcher.queue_depths(), True
+                if depths is not None and _backlog_ahead(analysis, depths) > 0:
+                    counts["waiting"] += _changed(db, renewed)
+                    continue
             if analysis.status == "running" and analysis.attempts >= settings.analysis_max_attempts:
                 changed = _changed(db, sa.update(Analysis).where(*seen).values(
                     status="failed",

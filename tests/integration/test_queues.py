@@ -140,3 +140,33 @@ def test_started_analysis_cycles_are_not_blocked_behind_new_prepares(
         delete_queues(control.queue)
     # the old layout: one FIFO queue, the started analysis waits behind the whole backlog
     assert fifo == ["afogait.analyze_session"] * N_BACKLOG + CYCLE_TASKS, fifo
+
+
+def test_the_reaper_reads_how_many_messages_wait_in_each_queue_on_redis(
+    it_settings: Settings,
+) -> None:
+    """``Dispatcher.queue_depths`` on the real broker (no worker consumes this prefix): the
+    messages sent to each role's queue are counted, an emptied queue (Redis deletes the list)
+    reads 0, and a broker that cannot be reached gives None (the reaper then behaves as it did
+    before it looked)."""
+    settings = _settings(it_settings, "depths")
+    celery = make_celery(settings)
+    dispatcher = Dispatcher(celery=celery,
+                            sessions=sessionmaker_for(settings.effective_database_url),
+                            settings=settings)
+    try:
+        assert dispatcher.queue_depths() == dict.fromkeys(QUEUE_ROLES, 0)
+        for name, n in (("afogait.analyze_cycle", 3), ("afogait.analyze_session", 2)):
+            for _ in range(n):
+                celery.send_task(name, args=[str(uuid.uuid4())], ignore_result=True)
+        assert dispatcher.queue_depths() == {"cycles": 3, "simulate": 0, "whatif": 0,
+                                             "prepare": 2}
+        delete_queues(settings.queue)
+        assert dispatcher.queue_depths() == dict.fromkeys(QUEUE_ROLES, 0)
+    finally:
+        delete_queues(settings.queue)
+    down = settings.model_copy(update={"broker_url": "redis://127.0.0.1:1/0"})
+    unreachable = Dispatcher(celery=make_celery(down),
+                             sessions=sessionmaker_for(down.effective_database_url),
+                             settings=down)
+    assert unreachable.queue_depths() is None

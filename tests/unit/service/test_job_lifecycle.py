@@ -91,8 +91,8 @@ def world(settings: Settings, monkeypatch: pytest.MonkeyPatch) -> Callable[..., 
     return make
 
 
-def upload(client: TestClient, db: Session) -> uuid.UUID:
-    clinic = make_clinic(client, db, "Clinic A")
+def upload(client: TestClient, db: Session, clinic_name: str = "Clinic A") -> uuid.UUID:
+    clinic = make_clinic(client, db, clinic_name)
     r = client.post("/api/v1/device/sessions", content=imu_csv(),
                     headers={**clinic.device, "Content-Type": "text/csv"})
     assert r.status_code == 202, r.text
@@ -140,7 +140,7 @@ def test_a_code_error_in_a_cycle_fails_the_analysis_at_once_with_a_readable_reas
     assert "ZeroDivision" not in got["error"] and "Traceback" not in got["error"]
     # the reaper has nothing left to do with it
     assert reap_stale(dispatcher=w.dispatcher) == {"redispatched": 0, "failed": 0,
-                                                   "aggregated": 0}
+                                                   "aggregated": 0, "waiting": 0}
 
 
 @pytest.mark.parametrize("where", ["prepare", "anchor"])
@@ -197,7 +197,7 @@ def test_a_long_call_keeps_the_lease_alive(
     w = world(lease_s=1, anchor=slow_anchor)
     aid = upload(client, db)
     w.tasks.analyze_session.apply(args=[str(aid)])
-    assert reaped == [{"redispatched": 0, "failed": 0, "aggregated": 0}]
+    assert reaped == [{"redispatched": 0, "failed": 0, "aggregated": 0, "waiting": 0}]
     got = state(db, aid)
     assert got["status"] == "running" and got["attempts"] == 1 and w.chords
 
@@ -215,7 +215,7 @@ def test_a_complete_analysis_whose_aggregate_waits_gets_it_sent_again_not_re_run
     for _ in range(4):  # four leases: before, the third gave up as "worker lost 3 times"
         expire_lease(db, aid)
         assert reap_stale(dispatcher=w.dispatcher) == {"redispatched": 0, "failed": 0,
-                                                       "aggregated": 1}
+                                                       "aggregated": 1, "waiting": 0}
         got = state(db, aid)
         assert got["status"] == "running" and got["attempts"] == 1 and got["lease"] > utcnow()
     assert [name for name, _ in w.sent].count("afogait.aggregate_session") == 4
@@ -252,7 +252,7 @@ def test_the_reaper_leaves_an_analysis_that_finished_while_it_looked(
 
     monkeypatch.setattr(repo, "stale_analyses", read_then_finish)
     assert jobs.reap_stale(dispatcher=w.dispatcher) == {"redispatched": 0, "failed": 0,
-                                                        "aggregated": 0}
+                                                        "aggregated": 0, "waiting": 0}
     got = state(db, aid)
     assert got["status"] == "succeeded" and got["error"] is None and got["summaries"] == 1
     assert w.sent == []
@@ -269,3 +269,90 @@ def test_a_part_that_finishes_after_a_failure_stores_nothing_and_moves_nothing(
     w.run_chord()
     got = state(db, aid)
     assert got == before and got["cycles"] == 0 and got["status"] == "failed"
+
+
+# ---------------------------------------------------------------- waiting behind a backlog
+def backlog(w: World, monkeypatch: pytest.MonkeyPatch, **depths: int) -> None:
+    """The broker's queues, as the dispatcher reads them (role -> messages waiting)."""
+    full = {role: depths.get(role, 0) for role in ("cycles", "simulate", "whatif", "prepare")}
+    monkeypatch.setattr(w.dispatcher, "queue_depths", lambda: full)
+
+
+def test_a_fanned_out_analysis_waiting_behind_a_backlog_keeps_its_attempts(
+    client: TestClient, db: Session, world: Callable[..., World],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Its cycles wait behind another analysis's in the cycles queue longer than the lease:
+    before, each lease re-queued it (an attempt, the anchor found again) and the third failed
+    it as "worker lost 3 times". Now the lease is renewed, nothing sent, however many leases
+    it waits; once the queues are empty and the lease runs out, it is lost and re-queued."""
+    w = world()
+    aid = upload(client, db)
+    w.tasks.analyze_session.apply(args=[str(aid)])
+    backlog(w, monkeypatch, cycles=430)
+    for _ in range(4):
+        expire_lease(db, aid)
+        assert reap_stale(dispatcher=w.dispatcher) == {"redispatched": 0, "failed": 0,
+                                                       "aggregated": 0, "waiting": 1}
+        got = state(db, aid)
+        assert got["status"] == "running" and got["attempts"] == 1 and got["lease"] > utcnow()
+    assert w.sent == []
+    backlog(w, monkeypatch, prepare=12)  # queued behind it, not ahead of its cycles
+    expire_lease(db, aid)
+    assert reap_stale(dispatcher=w.dispatcher)["redispatched"] == 1
+    assert state(db, aid)["status"] == "queued"
+    assert [name for name, _ in w.sent] == ["afogait.analyze_session"]
+
+
+def test_a_queued_analysis_waiting_behind_a_backlog_is_not_sent_again(
+    client: TestClient, db: Session, world: Callable[..., World],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Its prepare message waits behind other prepares (and anything a worker takes first):
+    a duplicate per lease only lengthened the backlog. The broker unreadable (None): as
+    before, sent again."""
+    w = world()
+    aid = upload(client, db)
+    for ahead in ({"prepare": 3}, {"cycles": 40}):
+        backlog(w, monkeypatch, **ahead)
+        expire_lease(db, aid)
+        assert reap_stale(dispatcher=w.dispatcher)["waiting"] == 1
+        assert state(db, aid)["status"] == "queued" and w.sent == []
+    monkeypatch.setattr(w.dispatcher, "queue_depths", lambda: None)
+    expire_lease(db, aid)
+    assert reap_stale(dispatcher=w.dispatcher)["redispatched"] == 1
+    assert w.sent == [("afogait.analyze_session", [str(aid)])]
+
+
+def test_the_wait_behind_a_backlog_has_a_limit_and_a_worker_held_analysis_never_waits(
+    client: TestClient, db: Session, world: Callable[..., World],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Created longer ago than ``analysis_backlog_wait_s``: re-queued as lost, backlog or not.
+    A running analysis that has not fanned out yet (its worker holds it, solving the anchor)
+    whose lease ran out is lost whatever the queues hold."""
+    w = world()
+    aid = upload(client, db)
+    w.tasks.analyze_session.apply(args=[str(aid)])
+    backlog(w, monkeypatch, cycles=430)
+    wait = timedelta(seconds=w.dispatcher.settings.analysis_backlog_wait_s + 1)
+    expire_lease(db, aid, created_at=utcnow() - wait)
+    assert reap_stale(dispatcher=w.dispatcher)["redispatched"] == 1
+    other = upload(client, db, "Clinic B")
+    expire_lease(db, other, status="running", attempts=1, n_tasks=None)
+    assert reap_stale(dispatcher=w.dispatcher)["redispatched"] == 1
+    assert state(db, other)["status"] == "queued"
+
+
+def test_the_dispatcher_reads_the_queue_depths_from_the_embedded_broker(
+    client: TestClient, db: Session, settings: Settings,
+) -> None:
+    """The embedded default's filesystem broker: an upload's prepare message is counted in its
+    queue (kombu's message count), the other queues are empty."""
+    from worker.celery_app import make_celery
+
+    upload(client, db)
+    dispatcher = Dispatcher(celery=make_celery(settings),
+                            sessions=sessionmaker_for(settings.effective_database_url),
+                            settings=settings)
+    assert dispatcher.queue_depths() == {"cycles": 0, "simulate": 0, "whatif": 0, "prepare": 1}

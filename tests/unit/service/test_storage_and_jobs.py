@@ -68,15 +68,28 @@ def test_reaper_resends_lost_and_requeues_stuck_analyses(
     )
     assert r.status_code == 202
     dispatcher = client.app.state.dispatcher  # type: ignore[attr-defined]
-    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 0, "failed": 0, "aggregated": 0}
+    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 0, "failed": 0,
+                                                 "aggregated": 0, "waiting": 0}
     assert len(broker_messages(settings)) == 1
 
-    # the message was lost (e.g. the broker restarted without persistence): past the lease
+    # past the lease with its message still in the queue: waiting behind a backlog, kept
     analysis = _analysis(db)
     analysis.lease_expires_at = utcnow() - timedelta(seconds=1)
     db.commit()
-    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 1, "failed": 0, "aggregated": 0}
-    assert len(broker_messages(settings)) == 2
+    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 0, "failed": 0,
+                                                 "aggregated": 0, "waiting": 1}
+    assert len(broker_messages(settings)) == 1
+
+    # the message was lost (e.g. the broker restarted without persistence): past the lease
+    for message in broker_messages(settings):
+        message.unlink()
+    db.expire_all()
+    analysis = _analysis(db)
+    analysis.lease_expires_at = utcnow() - timedelta(seconds=1)
+    db.commit()
+    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 1, "failed": 0,
+                                                 "aggregated": 0, "waiting": 0}
+    assert len(broker_messages(settings)) == 1
 
     # a worker claimed it and died: its lease expires, the analysis is queued again
     db.expire_all()
@@ -84,7 +97,8 @@ def test_reaper_resends_lost_and_requeues_stuck_analyses(
     analysis.status, analysis.attempts = "running", 1
     analysis.lease_expires_at = utcnow() - timedelta(seconds=1)
     db.commit()
-    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 1, "failed": 0, "aggregated": 0}
+    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 1, "failed": 0,
+                                                 "aggregated": 0, "waiting": 0}
     db.expire_all()
     assert _analysis(db).status == "queued"
 
@@ -93,7 +107,8 @@ def test_reaper_resends_lost_and_requeues_stuck_analyses(
     analysis.status, analysis.attempts = "running", settings.analysis_max_attempts
     analysis.lease_expires_at = utcnow() - timedelta(seconds=1)
     db.commit()
-    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 0, "failed": 1, "aggregated": 0}
+    assert reap_stale(dispatcher=dispatcher) == {"redispatched": 0, "failed": 1,
+                                                 "aggregated": 0, "waiting": 0}
     db.expire_all()
     assert _analysis(db).status == "failed" and "worker lost" in (_analysis(db).error or "")
 
