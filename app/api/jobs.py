@@ -175,6 +175,16 @@ PART_TASK_FOR_KIND = {"session": "afogait.analyze_cycle", "whatif": "afogait.wha
 """The task of a fanned-out analysis's parts (what a running analysis is waiting for)."""
 
 
+def _may_wait(analysis: Analysis, now: datetime, settings: Settings) -> bool:
+    """Whether a stale analysis may be waiting behind a backlog: sent, created less than
+    ``analysis_backlog_wait_s`` ago, and either queued or fanned out into parts (a running
+    analysis that has not fanned out is held by a worker: lost when its lease runs out)."""
+    in_queue = analysis.status == "queued" or (
+        analysis.n_tasks is not None and analysis.kind in PART_TASK_FOR_KIND)
+    return (in_queue and analysis.dispatched_at is not None
+            and now - analysis.created_at < timedelta(seconds=settings.analysis_backlog_wait_s))
+
+
 def _backlog_ahead(analysis: Analysis, depths: dict[str, int]) -> int:
     """Messages waiting in the queues a worker takes before (or with) the message the
     analysis waits for: a queued analysis its first task, a fanned-out running one its parts
@@ -198,16 +208,22 @@ def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
     settings = dispatcher.settings
     now = utcnow()
     counts = {"redispatched": 0, "failed": 0, "aggregated": 0, "waiting": 0}
-    depths: dict[str, int] | None = None
-    depths_read = False
     to_send: list[tuple[uuid.UUID, str]] = []
     to_aggregate: list[tuple[uuid.UUID, str]] = []
+    undispatched_before = now - timedelta(seconds=30)
+    # the broker is asked before the transaction that locks the rows, and only when a stale
+    # analysis may be waiting behind a backlog
+    with dispatcher.sessions() as db:
+        may_wait = any(_may_wait(a, now, settings) for a in repo.stale_analyses(
+            db=db, now=now, undispatched_before=undispatched_before, lock=False))
+        db.rollback()
+    depths = dispatcher.queue_depths() if may_wait else None
     with dispatcher.sessions() as db:
         lock = db.get_bind().dialect.name == "postgresql"
         stale = repo.stale_analyses(
             db=db,
             now=now,
-            undispatched_before=now - timedelta(seconds=30),
+            undispatched_before=undispatched_before,
             lock=lock,
         )
         for analysis in stale:
@@ -218,17 +234,10 @@ def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
                 if _changed(db, renewed):
                     to_aggregate.append((analysis.id, analysis.kind))
                 continue
-            waits_in_queue = (analysis.status == "queued" or (
-                analysis.n_tasks is not None and analysis.kind in PART_TASK_FOR_KIND))
-            # (a running analysis that has not fanned out is held by a worker: lost, not queued)
-            if (waits_in_queue and analysis.dispatched_at is not None
-                    and now - analysis.created_at
-                    < timedelta(seconds=settings.analysis_backlog_wait_s)):
-                if not depths_read:
-                    depths, depths_read = dispatcher.queue_depths(), True
-                if depths is not None and _backlog_ahead(analysis, depths) > 0:
-                    counts["waiting"] += _changed(db, renewed)
-                    continue
+            if (depths is not None and _may_wait(analysis, now, settings)
+                    and _backlog_ahead(analysis, depths) > 0):
+                counts["waiting"] += _changed(db, renewed)
+                continue
             if analysis.status == "running" and analysis.attempts >= settings.analysis_max_attempts:
                 changed = _changed(db, sa.update(Analysis).where(*seen).values(
                     status="failed",

@@ -242,12 +242,15 @@ def test_the_reaper_leaves_an_analysis_that_finished_while_it_looked(
         w.tasks.analyze_cycle.apply(args=args)
     expire_lease(db, aid, attempts=attempts)  # two of three cycles stored, the lease run out
     real = repo.stale_analyses
+    reads: list[int] = []
 
     def read_then_finish(**kw: Any) -> Any:
         found = real(**kw)
-        assert [a.id for a in found] == [aid]
-        w.tasks.analyze_cycle.apply(args=last)  # the worker finishes meanwhile
-        w.tasks.aggregate_session.apply(args=[str(aid)])
+        reads.append(len(found))
+        if len(reads) == 2:  # the read it acts on (the first only asks whether to count queues)
+            assert [a.id for a in found] == [aid]
+            w.tasks.analyze_cycle.apply(args=last)  # the worker finishes meanwhile
+            w.tasks.aggregate_session.apply(args=[str(aid)])
         return found
 
     monkeypatch.setattr(repo, "stale_analyses", read_then_finish)
