@@ -227,6 +227,27 @@ def main() -> None:
                   f"stiffness searched on its own): {time.perf_counter() - t:.1f} s; target "
                   f"<= 10 s; {n}/9 periodic, recommendation "
                   f"{doc['recommendation']['k_afo']} ({_load()})")
+        # what the spread probe of each periodic point costs (docs/model.md 5.10): the sweep
+        # with and without it, alternating, in one run
+        from app.analysis import whatif as whatif_module
+
+        probe = whatif_module.spread_probe
+        spans: dict[str, list[float]] = {"with the spread probe": [],
+                                         "without the spread probe": []}
+        for rep in range(2):
+            for label in list(spans)[:: 1 if rep % 2 == 0 else -1]:
+                if label.startswith("without"):
+                    whatif_module.spread_probe = lambda *args, **kwargs: None
+                try:
+                    t = time.perf_counter()
+                    run_whatif(a, params, afo_side="left", k_afo_values=DEFAULT_K_AFO_VALUES,
+                               include_trajectory=False, workers=workers)
+                    spans[label].append(time.perf_counter() - t)
+                finally:
+                    whatif_module.spread_probe = probe
+        print("9-point what-if, side by side: " + ", ".join(
+            f"{label} {statistics.median(v):.1f} s" for label, v in spans.items())
+            + f" (medians of 2, {workers} processes; {_load()})")
         # a patient's what-if: parameters fitted by the inverse mode, adapted minimally at
         # each stiffness (the service runs the points in parallel on its workers)
         from app.model.anthropometry import anthropometry_from_stature

@@ -4,9 +4,10 @@ stiffness, the trade-off curves, and a recommendation under the clinician's obje
 Each stiffness gets its own periodic-state search (:func:`app.model.search.fast_search`),
 deterministic, and independent of the other stiffnesses asked for; ``whatif_point`` computes
 one stiffness (the worker fans a sweep out over them). Each point carries the spread of the
-gait outputs over the periodic states its search visited (``search.periodic_spread``,
-:class:`app.model.search.PeriodicSet`), and the recommendation says when that spread does not
-separate the chosen stiffness from another (``decisive``).
+gait outputs over the periodic states around its gait (``search.periodic_spread``,
+:func:`app.model.search.spread_probe`, the same exploration for every point), and the
+recommendation says when that spread does not separate the chosen stiffness from another
+(``decisive``).
 
 ``adaptation``: ``"none"`` (the seed's Fig. 5-1: the lumped parameters fixed, the state
 searched) or ``"minimal"`` (:func:`app.model.search.adapted_search`: at each stiffness the
@@ -35,9 +36,11 @@ from app.model.parameters import LumpedParameters, ModelOptions, default_lumped_
 from app.model.search import (
     REDUCED_NAMES,
     SEARCH_SCALE,
+    SPREAD_MIN_STATES,
     adapted_search,
     search_units,
     seeded_search,
+    spread_probe,
 )
 from app.model.state import foot_pitch_coordinates
 from app.progress import ProgressCallback, no_progress, scaled
@@ -213,34 +216,33 @@ def whatif_point(
     refinement budget; default :data:`app.model.search.FAST_EVALUATIONS` cold,
     :data:`app.model.search.WARM_EVALUATIONS` warm. ``adaptation="minimal"``: the lumped
     parameters may change (:func:`app.model.search.adapted_search`); the document's
-    ``lumped_parameters`` are those used and ``adaptation`` says by how much each changed."""
+    ``lumped_parameters`` are those used and ``adaptation`` says by how much each changed. A
+    periodic point's ``search.periodic_spread`` is :func:`app.model.search.spread_probe`'s
+    around its state at those parameters (None for a point without a periodic gait)."""
     options = options or ModelOptions()
     if adaptation == "minimal":
         adapted = adapted_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                                  afo_side=afo_side, start_side=start_side, options=options,
                                  seed_state=seed_state, progress=scaled(progress, 0.0, 0.9))
-        if adapted.search.periodic_set is None and adapted.search.periodic:
-            # a gait of adapted parameters (or a seed kept): its spread from a warm state-only
-            # search at those parameters, from its state (the joint state-and-parameter
-            # search ranks by the change as well, so its periodic states are not one gait's)
-            around = seeded_search(anthropometry, adapted.params,
-                                   seed_state=adapted.search.reduced,
-                                   k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
-                                   start_side=start_side, options=options,
-                                   cold_fallback=False, progress=scaled(progress, 0.9, 1.0))
-            adapted.search.periodic_set = around.periodic_set
-        result = run_forward(anthropometry, adapted.params, adapted.search.initial_state,
-                             k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
-                             options=options)
-        return _point_document(result, k_afo_nm_per_deg, adapted.search, adapted.to_dict())
-    _check_adaptation(adaptation)
-    found = seeded_search(anthropometry, params, seed_state=seed_state,
-                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
-                          start_side=start_side, options=options,
-                          max_evaluations=search_evaluations, progress=progress)
-    result = run_forward(anthropometry, params, found.initial_state,
+        used, found, about = adapted.params, adapted.search, adapted.to_dict()
+    else:
+        _check_adaptation(adaptation)
+        found = seeded_search(anthropometry, params, seed_state=seed_state,
+                              k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side,
+                              start_side=start_side, options=options,
+                              max_evaluations=search_evaluations,
+                              progress=scaled(progress, 0.0, 0.9))
+        used, about = params, {"mode": "none"}
+    result = run_forward(anthropometry, used, found.initial_state,
                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, options=options)
-    return _point_document(result, k_afo_nm_per_deg, found, {"mode": "none"})
+    doc = _point_document(result, k_afo_nm_per_deg, found, about)
+    # the spread, the same way for every point: around its gait, at the parameters it used
+    doc["search"]["periodic_spread"] = (spread_probe(
+        anthropometry, used, found.reduced, k_afo_nm_per_deg=k_afo_nm_per_deg,
+        afo_side=afo_side, start_side=start_side, options=options)
+        if doc["periodic"] else None)
+    progress(1.0, "spread of the periodic gait")
+    return doc
 
 
 def _point_document(result: Any, k_afo_nm_per_deg: float, found: Any,
@@ -316,12 +318,14 @@ def _recommendation(results: list[dict[str, Any]], objective: str,
     if not periodic:
         errors = [r["global_error"] for r in results if r["global_error"] is not None]
         smallest = f"{min(errors):.2f}" if errors else "none (no cycle completed)"
-        return {"k_afo": None, "objective": objective,
+        return {"k_afo": None, "objective": objective, "decisive": None,
+                "comparable_k_afo": [],
                 "reason": f"no periodic gait (E <= 3) was found for any stiffness; the smallest "
                           f"global error found was {smallest}, so no stiffness is recommended"
                           + calibrated}
     if len(periodic) < MIN_PERIODIC_CANDIDATES:
-        return {"k_afo": None, "objective": objective,
+        return {"k_afo": None, "objective": objective, "decisive": None,
+                "comparable_k_afo": [],
                 "reason": f"only {len(periodic)} of {len(results)} stiffnesses gave a periodic "
                           f"gait (E <= 3, at {periodic[0]['k_afo']:g} Nm/deg); a recommendation "
                           f"compares at least {MIN_PERIODIC_CANDIDATES} periodic gaits, so none "
@@ -353,15 +357,15 @@ def _recommendation(results: list[dict[str, Any]], objective: str,
             "comparable_k_afo": comparable}
 
 
-MIN_SPREAD_STATES = 10
-"""A point's spread (``search.periodic_spread``) is used only when its search visited at least
+MIN_SPREAD_STATES = SPREAD_MIN_STATES
+"""A point's spread (``search.periodic_spread``) is used only when its probe found at least
 this many periodic states; with fewer, whether a recommendation is decisive is not known."""
 
 
 def _score_interval(doc: dict[str, Any], objective: str,
                     weights: dict[str, float]) -> tuple[float, float] | None:
     """The range of a point's objective score (:func:`_score`; lower is better) over the
-    periodic states its search visited, the point's own score included; None without a
+    periodic states around its gait (its spread), the point's own score included; None without a
     spread. The blend's range by interval arithmetic over its three terms (conservative)."""
     spread = (doc.get("search") or {}).get("periodic_spread")
     if not spread or spread.get("n_states", 0) < MIN_SPREAD_STATES:
@@ -398,8 +402,8 @@ def _separation(best: dict[str, Any], others: list[dict[str, Any]], objective: s
     comparable = sorted(float(o["k_afo"]) for o, r in theirs
                         if r is not None and r[0] <= mine[1])
     if not comparable:
-        return True, [], ("; decisive: on this objective the periodic states its search "
-                          "visited (E <= 3) do not overlap any other stiffness's")
+        return True, [], ("; decisive: on this objective the periodic states around its gait "
+                          "(E <= 3) do not overlap any other stiffness's")
     def shown(doc: dict[str, Any]) -> str:
         spread = doc["search"]["periodic_spread"]
         if objective == "blend":
@@ -416,7 +420,7 @@ def _separation(best: dict[str, Any], others: list[dict[str, Any]], objective: s
     return False, comparable, (
         "; not decisive: within the periodicity tolerance (E <= 3) the model's gaits at "
         "these stiffnesses overlap on this objective (the middle 90 % of the periodic states "
-        "each search visited: " + ", ".join(shown(d) for d in [best, *rivals]) + ")")
+        "around each gait: " + ", ".join(shown(d) for d in [best, *rivals]) + ")")
 
 
 def run_whatif(
@@ -687,7 +691,7 @@ def trade_off(results: list[dict[str, Any]],
     whether each point is a periodic gait (a curve read on its own must not present the
     smallest-E gait of a stiffness without one as a prediction), how many other periodic
     gaits were found there (``alternative_gaits``, :func:`alternative_gaits`) and, per output,
-    its spread over the periodic states each search visited (``<output>_spread``: [low,
+    its spread over the periodic states around each gait (``<output>_spread``: [low,
     high] or None; ``search.periodic_spread``)."""
     keys = ("si_step_length_pct", "si_swing_time_pct", "walking_speed_m_s",
             "step_length_left_m", "step_length_right_m", "swing_time_left_s",

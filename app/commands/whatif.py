@@ -81,7 +81,7 @@ def register(subparsers: Any) -> None:
 
 def _outputs(point: dict) -> str:
     """``E=0.57 SI step=0.5 % (0.4-9.0) SI swing=0.6 % (0.4-10.9) speed=0.71 m/s (0.68-0.71)``:
-    in brackets the spread over the periodic states the search visited (its middle 90 %,
+    in brackets the spread over the periodic states around the gait (their middle 90 %,
     ``search.periodic_spread``) where there is one; "-" for what a cycle that did not complete
     lacks."""
     def shown(value: object, digits: int) -> str:

@@ -132,22 +132,32 @@ PERIODIC_E_MAX = 3.0
 SPREAD_OUTPUTS = ("si_step_length_pct", "si_swing_time_pct", "walking_speed_m_s",
                   "step_length_left_m", "step_length_right_m", "swing_time_left_s",
                   "swing_time_right_s")
-"""The gait outputs whose spread over the periodic states a search visited is reported."""
+"""The gait outputs whose spread over periodic states is reported (:func:`spread_probe`)."""
 SPREAD_QUANTILES = (0.05, 0.95)
 """The spread is the middle 90 % of those states' outputs (robust to a few stray states)."""
+SPREAD_EVALUATIONS = 192
+SPREAD_INITIAL_STEPS = (1.0, 0.5, 0.25)
+SPREAD_MIN_STATES = 10
+"""The spread probe (:func:`spread_probe`): a warm CMA-ES search of this many evaluations at the
+model's step from the reported state, with the cold search's initial step (1 search unit),
+then, where that finds fewer than :data:`SPREAD_MIN_STATES` periodic states (a first
+generation that completes no cycle stops CMA-ES on a flat ranking), with half and a quarter of
+it."""
 
 
 class PeriodicSet:
     """The periodic states (E <= :data:`PERIODIC_E_MAX`) a search evaluated at the model's
-    step, with their gait outputs (:func:`app.model.cycle.gait_of_results`). The states of one
-    basin, the one the search converged in: another periodic gait elsewhere (the what-if's
-    cross-check, ``alternative_gaits``) is not in it.
+    step, with their gait outputs (:func:`app.model.cycle.gait_of_results`); every
+    :func:`fast_search` keeps one (``SearchResult.periodic_set``), and :func:`spread_probe`
+    reports its spread. The states of one basin, the one the search explored: another
+    periodic gait elsewhere (the what-if's cross-check, ``alternative_gaits``) is not in it.
 
     Why: E <= 3 is the seed's test of periodicity (Table 2-7), and it does not pin the gait
     down. States that pass it as well as the reported one can walk rather differently (the
-    pilot's no-AFO search visits periodic states with SI step 0.7-15.2 %, middle 90 %;
-    docs/model.md 5.10), so a stiffness's gait outputs are reported with this spread, and a
-    recommendation says when it does not separate the stiffnesses compared."""
+    pilot without an AFO: SI step 0.5-6.6 % over the probe's periodic states, middle 90 %,
+    around a reported 0.5 %; docs/model.md 5.10), so a stiffness's gait outputs are reported
+    with this spread, and a recommendation says when it does not separate the stiffnesses
+    compared."""
 
     def __init__(self, start_side: str) -> None:
         self.start_side = start_side
@@ -221,7 +231,9 @@ class PeriodicSet:
 @dataclass
 class SearchResult:
     """Best reduced state found, with its global error (inf when nothing completed), and the
-    periodic states the search visited (``periodic_set``; None where not recorded)."""
+    periodic states the search visited (``periodic_set``, not in :meth:`to_dict`: how a
+    search samples them depends on its path, so a spread is measured by :func:`spread_probe`
+    alone; None where not recorded)."""
 
     reduced: np.ndarray
     global_error: float
@@ -240,8 +252,6 @@ class SearchResult:
             "method": self.method,
             "evaluations": self.evaluations,
             "periodic": self.periodic,
-            "periodic_spread": (self.periodic_set.spread(self.reduced)
-                                if self.periodic_set is not None else None),
             **self.details,
         }
 
@@ -343,6 +353,7 @@ def fast_search(
     warm: bool = False,
     plausibility_weight: float = 0.0,
     coarse_share: float = FAST_COARSE_SHARE,
+    initial_step: float | None = None,
     progress: ProgressCallback = no_progress,
 ) -> SearchResult:
     """Batch over the coarse states (plus optional seed states), then CMA-ES (pycma) from the
@@ -352,7 +363,8 @@ def fast_search(
     start samples from its own generator, so its path and the result are the same as if the
     starts ran one after another).
     ``warm`` (with ``seeds``): skip the coarse batch and search from the seeds only, with a
-    smaller initial step (continuation). Deterministic (fixed CMA seeds).
+    smaller initial step (continuation); ``initial_step`` replaces the CMA-ES initial step (in
+    search units: 1 cold, 0.5 warm by default). Deterministic (fixed CMA seeds).
 
     Why CMA-ES: the global error is not smooth in the initial state (event timing: a 0.05 deg
     change can move a heel strike by tens of ms, scripts/model_periodicity_probe.py), so
@@ -413,7 +425,7 @@ def fast_search(
     best_x = coarse[order[0]].copy()
     best_e = float(E[order[0]])
     budget = max(0, max_evaluations)  # refinement evaluations, after the coarse batch
-    sigma0 = 0.5 if warm else 1.0
+    sigma0 = initial_step if initial_step is not None else (0.5 if warm else 1.0)
     runs: list[_CmaRun] = []
     for n, x0 in enumerate(starts):
         share = budget // (len(starts) - n)  # the rest, split over the starts left
@@ -484,7 +496,7 @@ def fast_search(
                         afo_side=afo_side, start_side=start_side, options=options,
                         n_starts=n_starts, max_evaluations=max_evaluations, seeds=seeds,
                         warm=warm, plausibility_weight=plausibility_weight,
-                        coarse_share=0.0,
+                        coarse_share=0.0, initial_step=initial_step,
                         progress=scaled(lambda f, stage: progress(f, f"{stage}, one-step"),
                                         0.5, 1.0))
     again_ranking = again.global_error + plausibility_weight * again.details.get(
@@ -538,6 +550,46 @@ def seeded_search(
                            progress=scaled(progress, 0.5, 1.0))
     progress(1.0, "search done")
     return found
+
+
+def spread_probe(
+    anthropometry: Anthropometry,
+    params: LumpedParameters,
+    reduced: npt.ArrayLike,
+    *,
+    k_afo_nm_per_deg: float = 0.0,
+    afo_side: str = "none",
+    start_side: str = "right",
+    options: ModelOptions | None = None,
+) -> dict[str, Any] | None:
+    """The spread of the gait outputs over periodic states around a reported one
+    (:meth:`PeriodicSet.spread`, widened to take in the reported state): the periodic states
+    a fixed exploration from ``reduced`` visits, a warm :func:`fast_search` of
+    :data:`SPREAD_EVALUATIONS` at the model's step with the first initial step of
+    :data:`SPREAD_INITIAL_STEPS` that finds :data:`SPREAD_MIN_STATES` of them (the document's
+    ``initial_step``; ``evaluations`` counts every try). The same exploration for every point
+    whatever search found it (cold, warm from a neighbour or a calibration, with adapted
+    parameters), so that two points' spreads can be compared: the searches' own samples differ
+    with their path (a warm search from the optimum with a step of 0.5 sees a patch on one side
+    of it, a cold one the way it came; docs/model.md 5.10). Deterministic. None when no
+    periodic state is visited."""
+    state = np.asarray(reduced, float).reshape(1, 6)
+    spread: dict[str, Any] | None = None
+    evaluations = 0
+    for step in SPREAD_INITIAL_STEPS:
+        probe = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
+                            afo_side=afo_side, start_side=start_side, options=options,
+                            seeds=state, warm=True, max_evaluations=SPREAD_EVALUATIONS,
+                            coarse_share=0.0, initial_step=step)
+        evaluations += probe.evaluations
+        found = probe.periodic_set.spread(state[0]) if probe.periodic_set else None
+        if found is not None and (spread is None or found["n_states"] > spread["n_states"]):
+            spread = {**found, "initial_step": step}
+        if spread is not None and spread["n_states"] >= SPREAD_MIN_STATES:
+            break
+    if spread is not None:
+        spread["evaluations"] = evaluations
+    return spread
 
 
 def search_units(anthropometry: Anthropometry, options: ModelOptions) -> np.ndarray:

@@ -51,7 +51,7 @@ export function periodicityNote(result) {
   return 'periodicity not reported';
 }
 
-/** [low, high] of an output over the periodic states a periodic point's search visited (the
+/** [low, high] of an output over the periodic states around a periodic point's gait (the
  * middle 90 %, `search.periodic_spread`), else null. */
 export function spreadOf(result, key) {
   if (!isPeriodic(result)) return null;

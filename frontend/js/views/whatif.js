@@ -56,7 +56,7 @@ function parameterChange(result) {
   return a?.mode === 'minimal' && typeof a.max_abs_change_pct === 'number' ? a.max_abs_change_pct : null;
 }
 
-/** A predicted output, with its spread over the periodic states the search visited in
+/** A predicted output, with its spread over the periodic states around its gait in
  * brackets where there is one ("19.8 (18.5–22.8)"). */
 function predicted(result, metric) {
   const value = num(result?.gait?.[metric.key], metric.digits);
@@ -85,7 +85,7 @@ function comparisonTable(current, proposed, sessionGait, calibrated) {
       : 'Predicted gait outputs',
     [current, proposed].some((r) => r && GAIT_METRICS.some((m) => spreadOf(r, m.key)))
       ? h('span', { class: 'muted', 'data-testid': 'whatif-spread-note' }, ' · in brackets: '
-        + 'the middle 90 % of the periodic states (E ≤ 3) the search visited') : null),
+        + 'the middle 90 % of the periodic states (E ≤ 3) around each gait') : null),
     h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'Output'),
       sessionGait ? h('th', { scope: 'col' }, 'This session') : null,
       h('th', { scope: 'col' }, `Current ${stiffnessLabel(current)}`),
@@ -199,7 +199,7 @@ function resultsView(slot, data, currentK, sessionGait) {
         'another periodic gait at that stiffness (see the note above)') : null,
     results.some((r) => GAIT_METRICS.some((m) => spreadOf(r, m.key)))
       ? h('li', { 'data-testid': 'legend-spread' }, h('span', { class: 'whisker-swatch' }),
-        'whisker: the middle 90 % of the periodic states (E ≤ 3) the search visited; '
+        'whisker: the middle 90 % of the periodic states (E ≤ 3) around the gait; '
         + 'differences inside it the model cannot make') : null);
   mount(slot,
     defaults ? defaultsWarning() : null,

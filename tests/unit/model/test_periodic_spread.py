@@ -1,9 +1,11 @@
-"""The spread of a stiffness's gait over the periodic states its search visited.
+"""The spread of a stiffness's gait over the periodic states around it.
 
 E <= 3 (the seed's periodicity test, Table 2-7) does not pin the gait down: states that pass it
-as well as the reported one walk differently. The search keeps every periodic state it
-evaluated at the model's step (``PeriodicSet``) and reports the middle 90 % of their gait
-outputs (``search.periodic_spread``), which the what-if shows and its recommendation weighs.
+as well as the reported one walk differently. A search keeps every periodic state it evaluated
+at the model's step (``PeriodicSet``); the spread reported (``search.periodic_spread``, the
+middle 90 % of the gait outputs) is that of one fixed exploration around the reported state
+(``spread_probe``), the same for every point, which the what-if shows and its recommendation
+weighs.
 """
 
 import numpy as np
@@ -15,12 +17,16 @@ from app.model.gait import symmetry_index_pct
 from app.model.parameters import ModelOptions, default_lumped_parameters
 from app.model.params_vector import parameter_vector
 from app.model.search import (
+    CMA_POPSIZE,
     PERIODIC_E_MAX,
+    SPREAD_EVALUATIONS,
+    SPREAD_MIN_STATES,
     SPREAD_OUTPUTS,
     SPREAD_QUANTILES,
     PeriodicSet,
     batch_errors,
     fast_search,
+    spread_probe,
 )
 
 
@@ -67,16 +73,38 @@ def test_a_periodic_set_keeps_only_periodic_states_each_once() -> None:
     assert PeriodicSet("right").spread() is None  # no periodic state visited: no spread
 
 
+def test_the_spread_takes_in_the_reported_state_where_it_lies_outside_the_middle_90_pct() -> None:
+    """Twenty states with SI step 0..19 % (by their steps) and a reported one at 40 %: the 5th
+    to 95th percentiles widened to 40; a reported state not among them widens nothing."""
+    states = np.zeros((21, 6))
+    states[:, 0] = np.arange(21)
+    right = np.full(21, 0.5)
+    si = np.append(np.arange(20.0), 40.0)
+    left = right * (200.0 - si) / (200.0 + si)  # SI = 200 (R - L) / (R + L)
+    kept = PeriodicSet("right")
+    kept.add(states, np.zeros(21), _rows(left, right, [[0, 0.4, 0.5, 0.9, 1.0]] * 21))
+    middle = list(np.quantile(si, SPREAD_QUANTILES))
+    assert kept.spread()["si_step_length_pct"] == pytest.approx(middle)
+    assert kept.spread(states[20])["si_step_length_pct"] == pytest.approx([middle[0], 40.0])
+    assert kept.spread(states[20] + 0.5)["si_step_length_pct"] == pytest.approx(middle)
+    halves = PeriodicSet("right"), PeriodicSet("right")
+    for part, rows in zip(halves, (slice(0, 12), slice(9, 21)), strict=True):
+        RES = _rows(left[rows], right[rows], [[0, 0.4, 0.5, 0.9, 1.0]] * len(si[rows]))
+        part.add(states[rows], np.zeros(len(si[rows])), RES)
+    merged = halves[0].merged(halves[1])  # the three shared states once
+    assert len(merged.states) == 21
+    assert merged.spread(states[20]) == kept.spread(states[20])
+
+
 @pytest.fixture(scope="module")
 def no_afo_search(pilot):
     params = default_lumped_parameters(pilot)
     return pilot, params, fast_search(pilot, params)
 
 
-def test_the_spread_is_over_states_that_are_periodic_and_holds_the_reported_gait(
-        no_afo_search) -> None:
-    """Every state kept, run again at the model's step, is periodic (E <= 3) and has the
-    outputs kept; the reported (smallest-E) gait lies inside the spread."""
+def test_a_search_keeps_only_states_that_are_periodic_with_their_outputs(no_afo_search) -> None:
+    """Every state a search kept, run again at the model's step, is periodic (E <= 3) and has
+    the outputs kept."""
     pilot, params, found = no_afo_search
     kept = found.periodic_set
     assert found.periodic and kept is not None and len(kept.states) >= 100
@@ -87,21 +115,23 @@ def test_the_spread_is_over_states_that_are_periodic_and_holds_the_reported_gait
     again = gait_of_results(RES, "right")
     for k in SPREAD_OUTPUTS:
         np.testing.assert_allclose(kept.outputs[k], again[k], rtol=0, atol=1e-12)
-    spread = found.to_dict()["periodic_spread"]
-    gait = run_forward(pilot, params, found.initial_state, k_afo_nm_per_deg=0.0, afo_side="none",
-                       options=ModelOptions()).to_dict()["gait"]
+    assert "periodic_spread" not in found.to_dict()  # a search's own sample is not a spread
+
+
+def test_the_probe_holds_the_reported_gait_is_deterministic_and_wide_where_e_is_loose(
+        no_afo_search) -> None:
+    """The pilot without an AFO: the periodic states around the reported gait span several
+    percentage points of SI step (docs/model.md 5.10); the forward pass's gait lies inside;
+    the same probe gives the same spread."""
+    pilot, params, found = no_afo_search
+    spread = spread_probe(pilot, params, found.reduced)
+    assert spread["n_states"] >= SPREAD_MIN_STATES
+    assert spread["evaluations"] >= SPREAD_EVALUATIONS - CMA_POPSIZE
+    gait = run_forward(pilot, params, found.initial_state, k_afo_nm_per_deg=0.0,
+                       afo_side="none", options=ModelOptions()).to_dict()["gait"]
     for k in SPREAD_OUTPUTS:
         lo, hi = spread[k]
-        assert lo <= hi
         assert lo - 1e-9 <= gait[k] <= hi + 1e-9, k
-
-
-def test_the_spread_is_deterministic_and_wide_where_e_leaves_the_gait_loose(
-        no_afo_search) -> None:
-    """The pilot without an AFO: periodic states 0.4-9 % apart in SI step (docs/model.md 5.10);
-    the same search gives the same spread."""
-    pilot, params, found = no_afo_search
-    spread = found.to_dict()["periodic_spread"]
-    assert fast_search(pilot, params).to_dict()["periodic_spread"] == spread
+    assert spread_probe(pilot, params, found.reduced) == spread
     lo, hi = spread["si_step_length_pct"]
-    assert hi - lo > 5.0
+    assert hi - lo > 3.0

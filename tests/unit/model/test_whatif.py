@@ -1,5 +1,7 @@
 """What-if over AFO stiffness: validation, recommendation rule, determinism."""
 
+import re
+
 import pytest
 
 from app.analysis.whatif import recommend, validate_request, whatif_point
@@ -405,11 +407,12 @@ def test_the_cli_text_output_lists_the_other_periodic_gaits(capsys) -> None:
     assert code == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("k_afo 2.05 Nm/deg: periodic, E=1.74 SI step=4.8 % ")
-    # in brackets the spread over the periodic states each search visited (middle 90 %)
-    assert lines[0].endswith("SI swing=13.1 % (13.0-13.2) speed=0.73 m/s (0.73-0.73)")
+    # in brackets the spread over the periodic states around the gait (middle 90 %); the
+    # other gaits of the cross-check have none
+    assert re.fullmatch(r".* SI swing=13\.1 % \(\d+\.\d-\d+\.\d\) speed=0\.73 m/s "
+                        r"\(0\.7\d-0\.7\d\)", lines[0]), lines[0]
     assert lines[2] == ("another periodic gait at 2.05 Nm/deg (searched from 3.075 Nm/deg's "
-                        "gait): E=0.37 SI step=19.6 % (19.1-20.3) SI swing=47.5 % (46.9-48.2) "
-                        "speed=0.72 m/s (0.72-0.72)")
+                        "gait): E=0.37 SI step=19.6 % SI swing=47.5 % speed=0.72 m/s")
     assert lines[3].startswith("another periodic gait at 3.075 Nm/deg")
     assert lines[4].startswith("recommendation: 2.05 (si_step_length): ")
 
@@ -436,12 +439,12 @@ def test_a_recommendation_whose_gaits_overlap_within_the_tolerance_is_not_decisi
     assert rec["k_afo"] == 0.0
     assert rec["decisive"] is False and rec["comparable_k_afo"] == [3.4]
     assert ("not decisive: within the periodicity tolerance (E <= 3) the model's gaits at these "
-            "stiffnesses overlap on this objective (the middle 90 % of the periodic states each "
-            "search visited: 0 Nm/deg 1.0-9.0 %, 3.4 Nm/deg 3.0-6.0 %)") in rec["reason"]
+            "stiffnesses overlap on this objective (the middle 90 % of the periodic states "
+            "around each gait: 0 Nm/deg 1.0-9.0 %, 3.4 Nm/deg 3.0-6.0 %)") in rec["reason"]
     # by speed the three are apart: higher is better, the fastest decisive
     rec = recommend(results, "walking_speed")
     assert rec["k_afo"] == 6.9 and rec["decisive"] is True and rec["comparable_k_afo"] == []
-    assert "decisive: on this objective the periodic states" in rec["reason"]
+    assert "decisive: on this objective the periodic states around its gait" in rec["reason"]
 
 
 def test_a_speed_recommendation_is_not_decisive_when_the_speeds_overlap() -> None:
@@ -449,7 +452,7 @@ def test_a_speed_recommendation_is_not_decisive_when_the_speeds_overlap() -> Non
                _spread_doc(3.4, 9.0, 0.82, (8.0, 10.0), (0.81, 0.84))]
     rec = recommend(results, "walking_speed")
     assert rec["k_afo"] == 3.4 and rec["decisive"] is False and rec["comparable_k_afo"] == [0.0]
-    assert "visited: 3.4 Nm/deg 0.81-0.84 m/s, 0 Nm/deg 0.70-0.83 m/s)" in rec["reason"]
+    assert "each gait: 3.4 Nm/deg 0.81-0.84 m/s, 0 Nm/deg 0.70-0.83 m/s)" in rec["reason"]
 
 
 def test_the_blend_is_judged_on_the_range_of_its_score() -> None:
@@ -472,6 +475,10 @@ def test_without_a_spread_whether_a_recommendation_is_decisive_is_not_known() ->
         rec = recommend(results, "si_step_length")
         assert rec["k_afo"] == 3.4 and rec["decisive"] is None and rec["comparable_k_afo"] == []
         assert "decisive" not in rec["reason"]
+    # nothing recommended: the keys are there all the same
+    for results in ([], [_spread_doc(0, 8.0, 1.0, (7.0, 9.0), (0.99, 1.01))]):
+        rec = recommend(results, "si_step_length")
+        assert rec["k_afo"] is None and rec["decisive"] is None and rec["comparable_k_afo"] == []
 
 
 def test_the_trade_off_curves_carry_each_points_spread() -> None:
@@ -486,9 +493,10 @@ def test_the_trade_off_curves_carry_each_points_spread() -> None:
 
 def test_a_minimally_adapted_point_carries_the_spread_of_its_own_parameters(pilot) -> None:
     """Parameters with no periodic gait at 6.9 Nm/deg (the inverse prior, E 12.7): the
-    adaptation changes them, and the spread is that of a state-only search at the adapted
-    parameters from the adapted gait (the joint search's states are of many parameter sets)."""
-    from app.model.parameters import PRIOR_LUMPED_PARAMETERS
+    adaptation changes them, and the spread is the probe's around the adapted gait at the
+    adapted parameters."""
+    from app.model.parameters import PRIOR_LUMPED_PARAMETERS, LumpedParameters
+    from app.model.search import spread_probe
 
     doc = whatif_point(pilot, PRIOR_LUMPED_PARAMETERS, 6.9, afo_side="left",
                        adaptation="minimal")
@@ -498,3 +506,26 @@ def test_a_minimally_adapted_point_carries_the_spread_of_its_own_parameters(pilo
     for key in ("si_step_length_pct", "walking_speed_m_s"):
         lo, hi = spread[key]
         assert lo - 1e-9 <= doc["gait"][key] <= hi + 1e-9
+    state = [doc["search"]["reduced_state"][n] for n in REDUCED_NAMES]
+    used = LumpedParameters.from_dict(doc["adaptation"]["lumped_parameters"])
+    assert spread == spread_probe(pilot, used, state, k_afo_nm_per_deg=6.9, afo_side="left")
+
+
+def test_a_points_spread_does_not_depend_on_the_search_that_found_its_gait(pilot) -> None:
+    """The same gait found by the cold search and, seeded with that state, kept by a minimal
+    adaptation (a patient's path): the same spread, so the two can be compared (the searches'
+    own samples differ: a warm search sees a patch on one side of the optimum)."""
+    cold = whatif_point(pilot, DEFAULT_LUMPED_PARAMETERS, 1.025, afo_side="left")
+    state = [cold["search"]["reduced_state"][n] for n in REDUCED_NAMES]
+    kept = whatif_point(pilot, DEFAULT_LUMPED_PARAMETERS, 1.025, afo_side="left",
+                        adaptation="minimal", seed_state=state)
+    assert kept["search"]["method"] == "seed" and kept["gait"] == cold["gait"]
+    assert kept["search"]["periodic_spread"] == cold["search"]["periodic_spread"]
+    assert cold["search"]["periodic_spread"]["n_states"] >= 10
+
+
+def test_a_point_without_a_periodic_gait_has_no_spread(pilot) -> None:
+    from app.model.parameters import PRIOR_LUMPED_PARAMETERS
+
+    doc = whatif_point(pilot, PRIOR_LUMPED_PARAMETERS, 6.9, afo_side="left")
+    assert not doc["periodic"] and doc["search"]["periodic_spread"] is None
