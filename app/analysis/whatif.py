@@ -393,14 +393,18 @@ def _separation(best: dict[str, Any], others: list[dict[str, Any]], objective: s
                 weights: dict[str, float]) -> tuple[bool | None, list[float], str]:
     """Whether the recommended point's objective is set apart from every other periodic
     point's by their spreads (:func:`_score_interval` ranges that do not overlap): (decisive,
-    the stiffnesses it is not set apart from, the reason's words). ``decisive`` is None (and
-    no words) when a spread is missing."""
+    the stiffnesses it is not set apart from, the reason's words). Not decisive as soon as
+    one measured spread overlaps (the others may be missing); None (and no words) when the
+    recommended point's spread is missing, or no measured one overlaps but another's is
+    missing."""
     mine = _score_interval(best, objective, weights)
     theirs = [(o, _score_interval(o, objective, weights)) for o in others]
-    if mine is None or any(r is None for _, r in theirs):
+    if mine is None:
         return None, [], ""
     comparable = sorted(float(o["k_afo"]) for o, r in theirs
                         if r is not None and r[0] <= mine[1])
+    if not comparable and any(r is None for _, r in theirs):
+        return None, [], ""  # apart from those measured; a point without a spread may not be
     if not comparable:
         return True, [], ("; decisive: on this objective the periodic states around its gait "
                           "(E <= 3) do not overlap any other stiffness's")

@@ -217,6 +217,7 @@ def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
         may_wait = any(_may_wait(a, now, settings) for a in repo.stale_analyses(
             db=db, now=now, undispatched_before=undispatched_before, lock=False))
         db.rollback()
+    depths_read = may_wait
     depths = dispatcher.queue_depths() if may_wait else None
     with dispatcher.sessions() as db:
         lock = db.get_bind().dialect.name == "postgresql"
@@ -234,10 +235,14 @@ def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
                 if _changed(db, renewed):
                     to_aggregate.append((analysis.id, analysis.kind))
                 continue
-            if (depths is not None and _may_wait(analysis, now, settings)
-                    and _backlog_ahead(analysis, depths) > 0):
-                counts["waiting"] += _changed(db, renewed)
-                continue
+            if _may_wait(analysis, now, settings):
+                if not depths_read:
+                    # the first read did not see it (another reaper held the rows it saw, or
+                    # it turned stale since): left for the next round, which asks the broker
+                    continue
+                if depths is not None and _backlog_ahead(analysis, depths) > 0:
+                    counts["waiting"] += _changed(db, renewed)
+                    continue
             if analysis.status == "running" and analysis.attempts >= settings.analysis_max_attempts:
                 changed = _changed(db, sa.update(Analysis).where(*seen).values(
                     status="failed",

@@ -466,8 +466,9 @@ def test_the_blend_is_judged_on_the_range_of_its_score() -> None:
 
 
 def test_without_a_spread_whether_a_recommendation_is_decisive_is_not_known() -> None:
-    """A point from before the spread was recorded, or one whose search visited fewer than 10
-    periodic states: ``decisive`` None and the reason says nothing of it."""
+    """A point from before the spread was recorded, or one whose probe found fewer than 10
+    periodic states: ``decisive`` None and the reason says nothing of it (unless a measured
+    spread overlaps: then it is not decisive whatever the missing one would say)."""
     old = [_doc(0, 8.0, 1.0), _spread_doc(3.4, 2.0, 0.9, (1.0, 3.0), (0.89, 0.91))]
     few = [_spread_doc(0, 8.0, 1.0, (7.0, 9.0), (0.99, 1.01), n=9),
            _spread_doc(3.4, 2.0, 0.9, (1.0, 3.0), (0.89, 0.91))]
@@ -475,6 +476,11 @@ def test_without_a_spread_whether_a_recommendation_is_decisive_is_not_known() ->
         rec = recommend(results, "si_step_length")
         assert rec["k_afo"] == 3.4 and rec["decisive"] is None and rec["comparable_k_afo"] == []
         assert "decisive" not in rec["reason"]
+    overlap = [_spread_doc(0, 8.0, 1.0, (7.0, 9.0), (0.99, 1.01), n=9),
+               _spread_doc(3.4, 2.0, 0.9, (1.0, 3.0), (0.89, 0.91)),
+               _spread_doc(6.9, 2.5, 0.8, (2.0, 4.0), (0.79, 0.81))]
+    rec = recommend(overlap, "si_step_length")
+    assert rec["k_afo"] == 3.4 and rec["decisive"] is False and rec["comparable_k_afo"] == [6.9]
     # nothing recommended: the keys are there all the same
     for results in ([], [_spread_doc(0, 8.0, 1.0, (7.0, 9.0), (0.99, 1.01))]):
         rec = recommend(results, "si_step_length")
@@ -511,10 +517,12 @@ def test_a_minimally_adapted_point_carries_the_spread_of_its_own_parameters(pilo
     assert spread == spread_probe(pilot, used, state, k_afo_nm_per_deg=6.9, afo_side="left")
 
 
-def test_a_points_spread_does_not_depend_on_the_search_that_found_its_gait(pilot) -> None:
-    """The same gait found by the cold search and, seeded with that state, kept by a minimal
-    adaptation (a patient's path): the same spread, so the two can be compared (the searches'
-    own samples differ: a warm search sees a patch on one side of the optimum)."""
+def test_a_points_spread_is_a_function_of_its_state_not_of_the_search_that_found_it(
+        pilot) -> None:
+    """The same state found by the cold search and, seeded with it, kept by a minimal
+    adaptation (a patient's path): the same spread (the searches' own samples differ: a warm
+    search sees a patch on one side of the optimum). Searches that reach the same gait by other
+    paths end at other states, and their spreads differ somewhat too (docs/model.md 5.10)."""
     cold = whatif_point(pilot, DEFAULT_LUMPED_PARAMETERS, 1.025, afo_side="left")
     state = [cold["search"]["reduced_state"][n] for n in REDUCED_NAMES]
     kept = whatif_point(pilot, DEFAULT_LUMPED_PARAMETERS, 1.025, afo_side="left",

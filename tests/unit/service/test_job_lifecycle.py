@@ -359,3 +359,38 @@ def test_the_dispatcher_reads_the_queue_depths_from_the_embedded_broker(
                             sessions=sessionmaker_for(settings.effective_database_url),
                             settings=settings)
     assert dispatcher.queue_depths() == {"cycles": 0, "simulate": 0, "whatif": 0, "prepare": 1}
+
+
+def test_a_row_the_first_read_did_not_see_is_left_for_the_next_round(
+    client: TestClient, db: Session, world: Callable[..., World],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Two reapers (five processes in the shipped compose): the rows the first read sees are
+    locked by the other reaper, so this one asks the broker nothing, and its locked read
+    returns a row that may be waiting behind a backlog. Treated as lost, it would be re-queued
+    with an attempt counted (the review's reproduction); it is left alone instead, and the
+    next round, which sees it, asks the broker."""
+    w = world()
+    aid = upload(client, db)
+    w.tasks.analyze_session.apply(args=[str(aid)])
+    expire_lease(db, aid)
+    backlog(w, monkeypatch, cycles=430)
+    asked: list[int] = []
+    depths = w.dispatcher.queue_depths
+    monkeypatch.setattr(w.dispatcher, "queue_depths", lambda: asked.append(1) or depths())
+    real = repo.stale_analyses
+    reads: list[bool] = []
+
+    def another_reaper_holds_it_at_first(**kw: Any) -> Any:
+        reads.append(kw["lock"])
+        return [] if len(reads) == 1 else real(**kw)
+
+    monkeypatch.setattr(repo, "stale_analyses", another_reaper_holds_it_at_first)
+    assert jobs.reap_stale(dispatcher=w.dispatcher) == {"redispatched": 0, "failed": 0,
+                                                        "aggregated": 0, "waiting": 0}
+    assert asked == [] and w.sent == []
+    got = state(db, aid)
+    assert got["status"] == "running" and got["attempts"] == 1
+    monkeypatch.setattr(repo, "stale_analyses", real)
+    assert jobs.reap_stale(dispatcher=w.dispatcher)["waiting"] == 1
+    assert asked == [1] and w.sent == []
