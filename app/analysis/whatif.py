@@ -357,6 +357,21 @@ def _recommendation(results: list[dict[str, Any]], objective: str,
             "comparable_k_afo": comparable}
 
 
+def by_objective(results: list[dict[str, Any]], weights: dict[str, float] | None = None
+                 ) -> dict[str, dict[str, Any]]:
+    """For each objective (:data:`OBJECTIVES`), the stiffness :func:`recommend` would choose
+    and whether that choice is decisive: ``{objective: {k_afo, decisive, comparable_k_afo}}``.
+    So a clinician sees which objectives the model can decide between these stiffnesses (on
+    the pilot's default sweep: walking speed, not either symmetry index; docs/model.md 5.10)
+    before choosing one, rather than after."""
+    out = {}
+    for objective in OBJECTIVES:
+        rec = _recommendation(results, objective, weights, None)
+        out[objective] = {"k_afo": rec["k_afo"], "decisive": rec["decisive"],
+                          "comparable_k_afo": rec["comparable_k_afo"]}
+    return out
+
+
 MIN_SPREAD_STATES = SPREAD_MIN_STATES
 """A point's spread (``search.periodic_spread``) is used only when its probe found at least
 this many periodic states; with fewer, whether a recommendation is decisive is not known."""
@@ -491,6 +506,7 @@ def run_whatif(
     progress(1.0, "what-if done")
     doc = {"results": results,
            "recommendation": recommend(results, objective, w, calibration, alternatives),
+           "by_objective": by_objective(results, w),
            "trade_off": trade_off(results, alternatives),
            "alternative_gaits": alternatives, "cross_check": cross_check}
     if calibration is not None:

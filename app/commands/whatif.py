@@ -166,4 +166,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"other periodic gaits: {check.get('reason')}")
         rec = doc["recommendation"]
         print(f"recommendation: {rec['k_afo']} ({rec['objective']}): {rec['reason']}")
+        verdict = {True: "decisive", False: "not decisive", None: "not known"}
+        print("by objective: " + "; ".join(
+            f"{name} {s['k_afo'] if s['k_afo'] is not None else '-'} ({verdict[s['decisive']]})"
+            for name, s in (doc.get("by_objective") or {}).items()))
     return 0

@@ -10,7 +10,7 @@ import uuid
 from datetime import UTC, datetime, timedelta
 from urllib.parse import parse_qs, urlsplit
 
-from app.analysis.whatif import recommend
+from app.analysis.whatif import by_objective, recommend
 from tests.e2e import fixtures
 
 _ids = itertools.count(1)
@@ -281,6 +281,7 @@ class MockApi:
             self.whatif_edit(doc)
         # the recommendation by the service's own rule, on the (edited) points
         doc["recommendation"] = recommend(doc["results"], body["objective"])
+        doc["by_objective"] = by_objective(doc["results"])
         self.whatifs[aid] = doc
         return 202, {"analysis_id": aid, "status": "queued"}
 

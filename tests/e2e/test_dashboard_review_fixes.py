@@ -420,6 +420,9 @@ def test_whatif_shows_how_loose_each_gait_is_and_a_recommendation_that_is_not_de
     expect(warning).to_contain_text("gaits at 3, 0, 1.2 Nm/deg overlap on this objective")
     expect(page.get_by_test_id("whatif-spread-note")).to_contain_text("middle 90 %")
     expect(page.get_by_test_id("legend-spread")).to_contain_text("whisker")
+    objectives = page.get_by_test_id("whatif-by-objective")
+    expect(objectives.locator("[data-objective=si_step_length]")).to_have_text(
+        "Lowest SI of step length: 3 Nm/deg, not decisive (overlaps 0, 1.2 Nm/deg)")
     compare = page.get_by_test_id("whatif-compare").inner_text()
     assert "–" in compare and "(" in compare, compare
     charts = page.locator(".tradeoff-chart")
@@ -443,5 +446,7 @@ def test_whatif_without_spreads_draws_no_whiskers_and_no_verdict(
     assert page.get_by_test_id("recommendation-not-decisive").count() == 0
     assert page.get_by_test_id("whatif-spread-note").count() == 0
     assert page.get_by_test_id("legend-spread").count() == 0
+    expect(page.get_by_test_id("whatif-by-objective").locator(
+        "[data-objective=walking_speed]")).to_contain_text("decisiveness not known")
     assert page.locator(".tradeoff-chart").first.get_attribute("data-whiskers") == "0"
     watch.assert_clean()

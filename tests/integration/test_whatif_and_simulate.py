@@ -21,7 +21,7 @@ def test_whatif_sweep_fans_out_and_recommends(
     it_client: TestClient, worker: WorkerProcess, it_db: Session
 ) -> None:
     from app.analysis.session import subject_anthropometry
-    from app.analysis.whatif import alternative_gaits, recommend, trade_off
+    from app.analysis.whatif import alternative_gaits, by_objective, recommend, trade_off
     from app.model.parameters import default_lumped_parameters
 
     clinic = make_clinic(it_client, it_db, f"Whatif {uuid.uuid4().hex[:6]}")
@@ -56,6 +56,7 @@ def test_whatif_sweep_fans_out_and_recommends(
     assert normal(body["recommendation"]) == normal(
         recommend(results, "walking_speed", alternatives=alternatives))
     assert normal(body["trade_off"]) == normal(trade_off(results, alternatives))
+    assert normal(body["by_objective"]) == normal(by_objective(results))
     rows = it_db.scalars(
         sa.select(WhatifPrediction.index).where(
             WhatifPrediction.analysis_id == uuid.UUID(analysis_id)

@@ -138,6 +138,8 @@ def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
     return {
         "results": [p.result for p in points],
         "recommendation": result.get("recommendation"),
+        # each objective's choice and whether it is decisive (null: analysed before)
+        "by_objective": result.get("by_objective"),
         "trade_off": result.get("trade_off"),
         # other periodic gaits at the sweep's stiffnesses (app.analysis.whatif.alternative_gaits)
         "alternative_gaits": result.get("alternative_gaits", []),

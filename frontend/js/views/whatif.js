@@ -145,6 +145,29 @@ function recommendationLine(recommendation, results, hasRecommendation, nPeriodi
     recommendation.reason ? h('span', { class: 'muted' }, ` · ${recommendation.reason}`) : null);
 }
 
+/** Under each objective, what the model would choose and whether it can decide it
+ * (app.analysis.whatif.by_objective: the periodic gaits' spreads do not overlap); nothing for
+ * an analysis from before it was stored. */
+function objectivesNote(data) {
+  const summary = data.by_objective;
+  if (!summary) return null;
+  const verdict = (s) => {
+    if (s.k_afo === null || s.k_afo === undefined) return 'no recommendation';
+    const k = `${Number(s.k_afo.toFixed(3))} Nm/deg`;
+    if (s.decisive === true) return `${k}, decisive`;
+    if (s.decisive === false) {
+      return `${k}, not decisive (overlaps ${(s.comparable_k_afo || [])
+        .map((c) => Number(c.toFixed(3))).join(', ')} Nm/deg)`;
+    }
+    return `${k}, decisiveness not known`;
+  };
+  return h('p', { class: 'muted', 'data-testid': 'whatif-by-objective' },
+    'What the model can decide here: ',
+    ...OBJECTIVES.filter(([key]) => summary[key]).flatMap(([key, label], i) => [
+      i ? ' · ' : '', h('span', { 'data-objective': key }, `${label}: ${verdict(summary[key])}`)]),
+    '.');
+}
+
 /** Other periodic gaits the sweep's cross-check found (app.analysis.whatif.alternative_gaits):
  * the model can walk two gaits at one stiffness, and the curves show one of them; or it says
  * that the check did not run (a patient's what-if adapts the parameters per stiffness). */
@@ -204,6 +227,7 @@ function resultsView(slot, data, currentK, sessionGait) {
   mount(slot,
     defaults ? defaultsWarning() : null,
     recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults),
+    objectivesNote(data),
     alternativesNote(data),
     parametersNote(data, results),
     legend, chartsBox,

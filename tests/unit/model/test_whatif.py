@@ -415,6 +415,7 @@ def test_the_cli_text_output_lists_the_other_periodic_gaits(capsys) -> None:
                         "gait): E=0.37 SI step=19.6 % SI swing=47.5 % speed=0.72 m/s")
     assert lines[3].startswith("another periodic gait at 3.075 Nm/deg")
     assert lines[4].startswith("recommendation: 2.05 (si_step_length): ")
+    assert lines[5].startswith("by objective: si_step_length 2.05 (")
 
 
 def _spread_doc(k, si, speed, si_range, speed_range, n=50):
@@ -537,3 +538,24 @@ def test_a_point_without_a_periodic_gait_has_no_spread(pilot) -> None:
 
     doc = whatif_point(pilot, PRIOR_LUMPED_PARAMETERS, 6.9, afo_side="left")
     assert not doc["periodic"] and doc["search"]["periodic_spread"] is None
+
+
+def test_each_objective_says_what_it_would_choose_and_whether_the_model_can_decide_it() -> None:
+    """The sweep of the overlap example: by SI step 0 Nm/deg, not decisive against 3.4; by speed
+    6.9, decisive; the same verdicts as a recommendation under each objective."""
+    from app.analysis.whatif import OBJECTIVES, by_objective
+
+    results = [_spread_doc(0.0, 2.0, 0.70, (1.0, 9.0), (0.69, 0.71)),
+               _spread_doc(3.4, 5.0, 0.80, (3.0, 6.0), (0.79, 0.81)),
+               _spread_doc(6.9, 13.0, 0.90, (12.0, 14.0), (0.89, 0.91))]
+    summary = by_objective(results)
+    assert list(summary) == list(OBJECTIVES)
+    assert summary["si_step_length"] == {"k_afo": 0.0, "decisive": False,
+                                         "comparable_k_afo": [3.4]}
+    assert summary["walking_speed"] == {"k_afo": 6.9, "decisive": True, "comparable_k_afo": []}
+    for objective in OBJECTIVES:
+        rec = recommend(results, objective)
+        assert summary[objective] == {k: rec[k] for k in ("k_afo", "decisive",
+                                                          "comparable_k_afo")}
+    assert by_objective([])["blend"] == {"k_afo": None, "decisive": None,
+                                         "comparable_k_afo": []}

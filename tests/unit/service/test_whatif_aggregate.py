@@ -88,6 +88,7 @@ def test_a_failed_cross_check_stores_the_points_and_says_it_did_not_check(
     assert body["cross_check"] == {"checked": False, "reason": reason}
     assert body["alternative_gaits"] == []
     assert body["recommendation"]["k_afo"] == 3.0  # the lower step-length SI, as without it
+    assert body["by_objective"]["si_step_length"]["k_afo"] == 3.0
 
 
 def test_the_aggregate_stores_what_the_cross_check_found(
