@@ -217,7 +217,6 @@ def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
         may_wait = any(_may_wait(a, now, settings) for a in repo.stale_analyses(
             db=db, now=now, undispatched_before=undispatched_before, lock=False))
         db.rollback()
-    depths_read = may_wait
     depths = dispatcher.queue_depths() if may_wait else None
     with dispatcher.sessions() as db:
         lock = db.get_bind().dialect.name == "postgresql"
@@ -236,7 +235,7 @@ def reap_stale(*, dispatcher: Dispatcher) -> dict[str, int]:
                     to_aggregate.append((analysis.id, analysis.kind))
                 continue
             if _may_wait(analysis, now, settings):
-                if not depths_read:
+                if not may_wait:
                     # the first read did not see it (another reaper held the rows it saw, or
                     # it turned stale since): left for the next round, which asks the broker
                     continue
