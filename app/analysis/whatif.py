@@ -375,6 +375,10 @@ def by_objective(results: list[dict[str, Any]], weights: dict[str, float] | None
 MIN_SPREAD_STATES = SPREAD_MIN_STATES
 """A point's spread (``search.periodic_spread``) is used only when its probe found at least
 this many periodic states; with fewer, whether a recommendation is decisive is not known."""
+OBJECTIVE_OUTPUTS = {"si_step_length": "si_step_length_pct",
+                     "si_swing_time": "si_swing_time_pct",
+                     "walking_speed": "walking_speed_m_s"}
+"""The gait output each single objective ranks by (the blend combines the three)."""
 
 
 def _score_interval(doc: dict[str, Any], objective: str,
@@ -385,15 +389,13 @@ def _score_interval(doc: dict[str, Any], objective: str,
     spread = (doc.get("search") or {}).get("periodic_spread")
     if not spread or spread.get("n_states", 0) < MIN_SPREAD_STATES:
         return None
-    keys = {"si_step_length": "si_step_length_pct", "si_swing_time": "si_swing_time_pct",
-            "walking_speed": "walking_speed_m_s"}
-    ranges = {name: spread.get(key) for name, key in keys.items()}
+    ranges = {name: spread.get(key) for name, key in OBJECTIVE_OUTPUTS.items()}
     if objective == "blend":
         if any(r is None for r in ranges.values()):
             return None
         sign = {"si_step_length": 1.0, "si_swing_time": 1.0, "walking_speed": -1.0}
         terms = [sorted(sign[n] * weights[n] * v / NORMAL_SCALE[n] for v in ranges[n])
-                 for n in keys]
+                 for n in OBJECTIVE_OUTPUTS]
         lo, hi = sum(t[0] for t in terms), sum(t[1] for t in terms)
     else:
         r = ranges[objective]
@@ -414,6 +416,7 @@ def _separation(best: dict[str, Any], others: list[dict[str, Any]], objective: s
     missing."""
     mine = _score_interval(best, objective, weights)
     theirs = [(o, _score_interval(o, objective, weights)) for o in others]
+    interval = {id(best): mine, **{id(o): r for o, r in theirs}}
     if mine is None:
         return None, [], ""
     comparable = sorted(float(o["k_afo"]) for o, r in theirs
@@ -426,11 +429,10 @@ def _separation(best: dict[str, Any], others: list[dict[str, Any]], objective: s
     def shown(doc: dict[str, Any]) -> str:
         spread = doc["search"]["periodic_spread"]
         if objective == "blend":
-            r = _score_interval(doc, objective, weights)
+            r = interval[id(doc)]
             assert r is not None
             return f"{doc['k_afo']:g} Nm/deg blend score {r[0]:.2f} to {r[1]:.2f}"
-        key = {"si_step_length": "si_step_length_pct", "si_swing_time": "si_swing_time_pct",
-               "walking_speed": "walking_speed_m_s"}[objective]
+        key = OBJECTIVE_OUTPUTS[objective]
         unit, digits = (" m/s", 2) if objective == "walking_speed" else (" %", 1)
         lo, hi = spread[key]
         return f"{doc['k_afo']:g} Nm/deg {lo:.{digits}f}-{hi:.{digits}f}{unit}"

@@ -147,10 +147,11 @@ it."""
 
 class PeriodicSet:
     """The periodic states (E <= :data:`PERIODIC_E_MAX`) a search evaluated at the model's
-    step, with their gait outputs (:func:`app.model.cycle.gait_of_results`); every
-    :func:`fast_search` keeps one (``SearchResult.periodic_set``), and :func:`spread_probe`
-    reports its spread. The states of one basin, the one the search explored: another
-    periodic gait elsewhere (the what-if's cross-check, ``alternative_gaits``) is not in it.
+    step, with their gait outputs (:func:`app.model.cycle.gait_of_results`); a
+    :func:`fast_search` asked to (``keep_periodic``) keeps one
+    (``SearchResult.periodic_set``), and :func:`spread_probe` reports its spread. The states
+    of one basin, the one the search explored: another periodic gait elsewhere (the
+    what-if's cross-check, ``alternative_gaits``) is not in it.
 
     Why: E <= 3 is the seed's test of periodicity (Table 2-7), and it does not pin the gait
     down. States that pass it as well as the reported one can walk rather differently (the
@@ -163,16 +164,23 @@ class PeriodicSet:
         self.start_side = start_side
         self.states = np.zeros((0, 6))
         self.outputs: dict[str, np.ndarray] = {k: np.zeros(0) for k in SPREAD_OUTPUTS}
-        self._keys: set[bytes] = set()
+        self._row: dict[bytes, int] = {}  # a kept state (its bytes) -> its row
+
+    @staticmethod
+    def _key(state: np.ndarray) -> bytes:
+        """A state's identity: states are compared bit for bit."""
+        return np.ascontiguousarray(state, float).tobytes()
 
     def _fresh(self, states: np.ndarray) -> np.ndarray:
-        """Which rows are states not kept yet (a state re-ranked is counted once; states
-        compared bit for bit), registering them."""
+        """Which rows are states not kept yet (a state re-ranked is counted once), registering
+        them at the rows they will take."""
         fresh = np.zeros(len(states), bool)
+        next_row = len(self.states)
         for i, row in enumerate(states):
-            key = np.ascontiguousarray(row, float).tobytes()
-            if key not in self._keys:
-                self._keys.add(key)
+            key = self._key(row)
+            if key not in self._row:
+                self._row[key] = next_row
+                next_row += 1
                 fresh[i] = True
         return fresh
 
@@ -208,12 +216,7 @@ class PeriodicSet:
         n = len(self.states)
         if n == 0:
             return None
-        own = None
-        if reported is not None:
-            key = np.ascontiguousarray(reported, float).tobytes()
-            hits = [i for i, row in enumerate(self.states)
-                    if np.ascontiguousarray(row, float).tobytes() == key]
-            own = hits[0] if hits else None
+        own = None if reported is None else self._row.get(self._key(reported))
         doc: dict[str, Any] = {"n_states": n, "quantiles": list(SPREAD_QUANTILES)}
         for k in SPREAD_OUTPUTS:
             values = self.outputs[k]
@@ -354,6 +357,7 @@ def fast_search(
     plausibility_weight: float = 0.0,
     coarse_share: float = FAST_COARSE_SHARE,
     initial_step: float | None = None,
+    keep_periodic: bool = False,
     progress: ProgressCallback = no_progress,
 ) -> SearchResult:
     """Batch over the coarse states (plus optional seed states), then CMA-ES (pycma) from the
@@ -364,7 +368,9 @@ def fast_search(
     starts ran one after another).
     ``warm`` (with ``seeds``): skip the coarse batch and search from the seeds only, with a
     smaller initial step (continuation); ``initial_step`` replaces the CMA-ES initial step (in
-    search units: 1 cold, 0.5 warm by default). Deterministic (fixed CMA seeds).
+    search units: 1 cold, 0.5 warm by default). ``keep_periodic``: the result's
+    ``periodic_set`` holds the periodic states evaluated at the model's step
+    (:class:`PeriodicSet`, for :func:`spread_probe`). Deterministic (fixed CMA seeds).
 
     Why CMA-ES: the global error is not smooth in the initial state (event timing: a 0.05 deg
     change can move a heel strike by tens of ms, scripts/model_periodicity_probe.py), so
@@ -405,13 +411,13 @@ def fast_search(
         s = np.asarray(seeds, float).reshape(-1, 6)
         coarse = s if warm else np.vstack([s, coarse])
 
-    visited = PeriodicSet(start_side)
+    visited = PeriodicSet(start_side) if keep_periodic else None
 
     def objective(states: np.ndarray) -> np.ndarray:
-        """Ranking value of reduced states: E, plus the weighted plausibility penalty. The
-        periodic states at the model's step are kept (:class:`PeriodicSet`)."""
+        """Ranking value of reduced states: E, plus the weighted plausibility penalty. With
+        ``keep_periodic``, the periodic states at the model's step are kept."""
         e, res, _, _ = batch_errors(P, anthropometry, states, start_side)
-        if P is P_model:
+        if visited is not None and P is P_model:
             visited.add(states, e, res)
         if plausibility_weight <= 0.0:
             return e
@@ -497,13 +503,15 @@ def fast_search(
                         n_starts=n_starts, max_evaluations=max_evaluations, seeds=seeds,
                         warm=warm, plausibility_weight=plausibility_weight,
                         coarse_share=0.0, initial_step=initial_step,
+                        keep_periodic=keep_periodic,
                         progress=scaled(lambda f, stage: progress(f, f"{stage}, one-step"),
                                         0.5, 1.0))
     again_ranking = again.global_error + plausibility_weight * again.details.get(
         "plausibility_penalty", 0.0)
     better = again if again_ranking < ranking else found
     better.evaluations = found.evaluations + again.evaluations
-    better.periodic_set = visited.merged(again.periodic_set)
+    if visited is not None:
+        better.periodic_set = visited.merged(again.periodic_set)
     better.details["searched_at_model_step_only"] = better is again
     return better
 
@@ -580,7 +588,7 @@ def spread_probe(
         probe = fast_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
                             afo_side=afo_side, start_side=start_side, options=options,
                             seeds=state, warm=True, max_evaluations=SPREAD_EVALUATIONS,
-                            coarse_share=0.0, initial_step=step)
+                            coarse_share=0.0, initial_step=step, keep_periodic=True)
         evaluations += probe.evaluations
         found = probe.periodic_set.spread(state[0]) if probe.periodic_set else None
         if found is not None and (spread is None or found["n_states"] > spread["n_states"]):

@@ -99,7 +99,7 @@ def test_the_spread_takes_in_the_reported_state_where_it_lies_outside_the_middle
 @pytest.fixture(scope="module")
 def no_afo_search(pilot):
     params = default_lumped_parameters(pilot)
-    return pilot, params, fast_search(pilot, params)
+    return pilot, params, fast_search(pilot, params, keep_periodic=True)
 
 
 def test_a_search_keeps_only_states_that_are_periodic_with_their_outputs(no_afo_search) -> None:
