@@ -2,7 +2,8 @@
 (docs/model.md 5.10): default 9-point sweeps of four bodies, AFO left and right, and a
 patient's sweep (fitted parameters adapted minimally), each point's spread over the periodic
 states around its gait (``spread_probe``), and for each of the four objectives whether the
-recommendation is decisive. Writes ``docs/figures/whatif_spread.json``.
+recommendation is decisive (the cross-check's other periodic gaits, with their own spreads,
+weighed with the points). Writes ``docs/figures/whatif_spread.json``.
 
     .venv/bin/python scripts/whatif_spread_probe.py
 """
@@ -68,8 +69,17 @@ def main() -> None:
                                "comparable_k_afo": rec.get("comparable_k_afo")}
             print(f"{name}, AFO {side}: {objective} -> {rec['k_afo']}, decisive "
                   f"{rec.get('decisive')}, comparable {rec.get('comparable_k_afo')}")
+        # the cross-check's other periodic gaits, each with its own spread (weighed in decisive)
+        others = [{"k_afo": o["k_afo"], "seeded_from_k_afo": o["seeded_from_k_afo"],
+                   "point_periodic": o["point_periodic"], "global_error": o["global_error"],
+                   "si_step_length_pct": o["gait"]["si_step_length_pct"],
+                   "si_swing_time_pct": o["gait"]["si_swing_time_pct"],
+                   "walking_speed_m_s": o["gait"]["walking_speed_m_s"],
+                   "periodic_spread": o["search"].get("periodic_spread")}
+                  for o in doc["alternative_gaits"]]
         out.append({"body": name, "afo_side": side, "adaptation": adaptation,
-                    "seconds": seconds, "points": points, "recommendations": recs})
+                    "seconds": seconds, "points": points, "alternative_gaits": others,
+                    "recommendations": recs})
     path = ROOT / "docs/figures/whatif_spread.json"
     path.write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {path.relative_to(ROOT)}")

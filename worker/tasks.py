@@ -663,7 +663,7 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
                     params.get("calibration"), alternatives,
                 ),
                 "trade_off": trade_off(results, alternatives),
-                "by_objective": by_objective(results, params.get("weights")),
+                "by_objective": by_objective(results, params.get("weights"), alternatives),
                 "alternative_gaits": alternatives,
                 "cross_check": cross_check,
             }

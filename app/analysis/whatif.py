@@ -300,15 +300,16 @@ def recommend(results: list[dict[str, Any]], objective: str,
     (none, or a single one: nothing to choose between) k_afo is None and the reason says so.
     ``calibration`` (the what-if's, if any) is named in the reason, and so are
     ``alternatives`` (:func:`alternative_gaits`: other periodic gaits, which are disclosed,
-    not compared)."""
-    doc = _recommendation(results, objective, weights, calibration)
+    not chosen from, but weighed in ``decisive``: :func:`_separation`)."""
+    doc = _recommendation(results, objective, weights, calibration, alternatives)
     doc["reason"] += _alternatives_note(alternatives, doc["k_afo"])
     return doc
 
 
 def _recommendation(results: list[dict[str, Any]], objective: str,
                     weights: dict[str, float] | None,
-                    calibration: dict[str, Any] | None) -> dict[str, Any]:
+                    calibration: dict[str, Any] | None,
+                    alternatives: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
     weights = weights or dict(DEFAULT_BLEND)
     periodic = [r for r in results if r.get("periodic") and r["status"] == "complete"]
     calibrated = (f"; the patient's gait was first calibrated to the session at "
@@ -332,7 +333,8 @@ def _recommendation(results: list[dict[str, Any]], objective: str,
                           f"is made (the other points are the model's best guess)" + calibrated}
     scored = sorted(periodic, key=lambda r: (_score(r, objective, weights), r["k_afo"]))
     best = scored[0]
-    decisive, comparable, spread_note = _separation(best, scored[1:], objective, weights)
+    decisive, comparable, spread_note = _separation(best, scored, alternatives, objective,
+                                                    weights)
     g = best["gait"]
     what = {
         "si_step_length": "the lowest step-length symmetry index "
@@ -357,16 +359,17 @@ def _recommendation(results: list[dict[str, Any]], objective: str,
             "comparable_k_afo": comparable}
 
 
-def by_objective(results: list[dict[str, Any]], weights: dict[str, float] | None = None
-                 ) -> dict[str, dict[str, Any]]:
+def by_objective(results: list[dict[str, Any]], weights: dict[str, float] | None = None,
+                 alternatives: Sequence[dict[str, Any]] = ()) -> dict[str, dict[str, Any]]:
     """For each objective (:data:`OBJECTIVES`), the stiffness :func:`recommend` would choose
-    and whether that choice is decisive: ``{objective: {k_afo, decisive, comparable_k_afo}}``.
-    So a clinician sees which objectives the model can decide between these stiffnesses (on
-    the pilot's default sweep: walking speed, not either symmetry index; docs/model.md 5.10)
-    before choosing one, rather than after."""
+    and whether that choice is decisive, the other periodic gaits (``alternatives``) weighed
+    as there: ``{objective: {k_afo, decisive, comparable_k_afo}}``. So a clinician sees which
+    objectives the model can decide between these stiffnesses (on the pilot's default sweep:
+    walking speed, not either symmetry index; docs/model.md 5.10) before choosing one, rather
+    than after."""
     out = {}
     for objective in OBJECTIVES:
-        rec = _recommendation(results, objective, weights, None)
+        rec = _recommendation(results, objective, weights, None, alternatives)
         out[objective] = {"k_afo": rec["k_afo"], "decisive": rec["decisive"],
                           "comparable_k_afo": rec["comparable_k_afo"]}
     return out
@@ -406,42 +409,88 @@ def _score_interval(doc: dict[str, Any], objective: str,
     return min(lo, own), max(hi, own)
 
 
-def _separation(best: dict[str, Any], others: list[dict[str, Any]], objective: str,
+class _StiffnessRange:
+    """What the periodic gaits found at one stiffness (the point's own and the cross-check's
+    others) say about an objective's score (:func:`_score`, lower is better): each gait's
+    range (:func:`_score_interval`; a gait without a measured spread, its own score), their
+    hull (``lo``, ``hi``: the best and the worst the stiffness may give, whichever gait the
+    patient walks), and whether every gait had a spread."""
+
+    def __init__(self) -> None:
+        self.intervals: list[tuple[float, float]] = []
+        self.measured = True
+
+    def add(self, doc: dict[str, Any], objective: str, weights: dict[str, float]) -> None:
+        interval = _score_interval(doc, objective, weights)
+        if interval is None:
+            self.measured = False
+            own = _score(doc, objective, weights)
+            interval = (own, own)
+        self.intervals.append(interval)
+
+    @property
+    def lo(self) -> float:
+        return min(i[0] for i in self.intervals)
+
+    @property
+    def hi(self) -> float:
+        return max(i[1] for i in self.intervals)
+
+    def pieces(self) -> list[tuple[float, float]]:
+        """The gaits' ranges, overlapping ones merged, best first."""
+        merged: list[tuple[float, float]] = []
+        for lo, hi in sorted(self.intervals):
+            if merged and lo <= merged[-1][1]:
+                merged[-1] = (merged[-1][0], max(hi, merged[-1][1]))
+            else:
+                merged.append((lo, hi))
+        return merged
+
+
+def _separation(best: dict[str, Any], periodic: list[dict[str, Any]],
+                alternatives: Sequence[dict[str, Any]], objective: str,
                 weights: dict[str, float]) -> tuple[bool | None, list[float], str]:
-    """Whether the recommended point's objective is set apart from every other periodic
-    point's by their spreads (:func:`_score_interval` ranges that do not overlap): (decisive,
-    the stiffnesses it is not set apart from, the reason's words). Not decisive as soon as
-    one measured spread overlaps (the others may be missing); None (and no words) when the
-    recommended point's spread is missing, or no measured one overlaps but another's is
-    missing."""
-    mine = _score_interval(best, objective, weights)
-    theirs = [(o, _score_interval(o, objective, weights)) for o in others]
-    interval = {id(best): mine, **{id(o): r for o, r in theirs}}
-    if mine is None:
+    """Whether the recommended point's objective is set apart from every other stiffness's
+    periodic gaits by their spreads: (decisive, the stiffnesses it is not set apart from, the
+    reason's words). Every periodic gait counts, the points' (``periodic``) and the
+    cross-check's other ones (``alternatives``, :func:`alternative_gaits`), by stiffness
+    (:class:`_StiffnessRange`): another gait at the chosen stiffness widens its range (the
+    model cannot say which one the patient would walk), another gait at a stiffness whose own
+    search found none is a rival like a point. Not decisive as soon as one range overlaps
+    (a gait without a spread overlaps by its own score; a missing spread can only widen a
+    range); None (and no words) when the recommended point's spread is missing, or no range
+    overlaps but a gait's spread is missing."""
+    if _score_interval(best, objective, weights) is None:
         return None, [], ""
-    comparable = sorted(float(o["k_afo"]) for o, r in theirs
-                        if r is not None and r[0] <= mine[1])
-    if not comparable and any(r is None for _, r in theirs):
-        return None, [], ""  # apart from those measured; a point without a spread may not be
+    ranges: dict[float, _StiffnessRange] = {}
+    for doc in [*periodic, *alternatives]:
+        ranges.setdefault(float(doc["k_afo"]), _StiffnessRange()).add(doc, objective, weights)
+    mine = ranges.pop(float(best["k_afo"]))
+    comparable = sorted(k for k, r in ranges.items() if r.lo <= mine.hi)
+    others_found = " (the other periodic gaits found included)" if alternatives else ""
     if not comparable:
+        if not mine.measured or not all(r.measured for r in ranges.values()):
+            return None, [], ""  # apart by what is measured; a missing spread may not be
         return True, [], ("; decisive: on this objective the periodic states around its gait "
-                          "(E <= 3) do not overlap any other stiffness's")
-    def shown(doc: dict[str, Any]) -> str:
-        spread = doc["search"]["periodic_spread"]
-        if objective == "blend":
-            r = interval[id(doc)]
-            assert r is not None
-            return f"{doc['k_afo']:g} Nm/deg blend score {r[0]:.2f} to {r[1]:.2f}"
-        key = OBJECTIVE_OUTPUTS[objective]
-        unit, digits = (" m/s", 2) if objective == "walking_speed" else (" %", 1)
-        lo, hi = spread[key]
-        return f"{doc['k_afo']:g} Nm/deg {lo:.{digits}f}-{hi:.{digits}f}{unit}"
-    rivals = sorted((o for o in others if float(o["k_afo"]) in comparable),
-                    key=lambda o: float(o["k_afo"]))
+                          "(E <= 3) do not overlap any other stiffness's" + others_found)
+
+    def shown(k: float, r: _StiffnessRange) -> str:
+        def piece(lo: float, hi: float) -> str:
+            if objective == "blend":
+                return f"blend score {lo:.2f} to {hi:.2f}"
+            if objective == "walking_speed":
+                return f"{-hi:.2f}-{-lo:.2f} m/s"
+            return f"{lo:.1f}-{hi:.1f} %"
+        pieces = r.pieces()[::-1] if objective == "walking_speed" else r.pieces()
+        gaits = f" ({len(r.intervals)} gaits)" if len(r.intervals) > 1 else ""
+        return f"{k:g} Nm/deg " + " and ".join(piece(*p) for p in pieces) + gaits
+
     return False, comparable, (
         "; not decisive: within the periodicity tolerance (E <= 3) the model's gaits at "
         "these stiffnesses overlap on this objective (the middle 90 % of the periodic states "
-        "around each gait: " + ", ".join(shown(d) for d in [best, *rivals]) + ")")
+        "around each gait" + others_found + ": "
+        + ", ".join([shown(float(best["k_afo"]), mine)]
+                    + [shown(k, ranges[k]) for k in comparable]) + ")")
 
 
 def run_whatif(
@@ -508,7 +557,7 @@ def run_whatif(
     progress(1.0, "what-if done")
     doc = {"results": results,
            "recommendation": recommend(results, objective, w, calibration, alternatives),
-           "by_objective": by_objective(results, w),
+           "by_objective": by_objective(results, w, alternatives),
            "trade_off": trade_off(results, alternatives),
            "alternative_gaits": alternatives, "cross_check": cross_check}
     if calibration is not None:
@@ -540,6 +589,10 @@ sweeps (4 bodies, AFO left and right; scripts/whatif_cross_check_probe.py, docs/
 5.9): checking every pair found another gait across 13 of 40 neighbour pairs; this rule
 checks 18 pairs and finds 11 of the 13 (the 2 it misses lay 1.2 and 1.9 steps apart) at
 under half the cost, which keeps the 9-point sweep within its 10 s."""
+
+
+CROSS_CHECK_SEARCH_SHARE = 0.8
+"""Of the cross-check's progress, its searches; the rest is the other gaits' spread probes."""
 
 
 def _state_steps(anthropometry: Anthropometry, options: ModelOptions | None,
@@ -601,7 +654,9 @@ def alternative_gaits(
     point without a periodic gait from the nearest periodic point on each side. A periodic
     gait found is reported once per gait (for a periodic point only if distinct from its own,
     :func:`distinct_gaits`): ``{k_afo, seeded_from_k_afo, point_periodic, global_error, gait,
-    initial_state, search}``, in ascending stiffness. The model can walk two gaits at one
+    initial_state, search}``, in ascending stiffness, with ``search.periodic_spread`` probed as
+    a point's (:func:`app.model.search.spread_probe`), so that :func:`recommend` can weigh it
+    in ``decisive``. The model can walk two gaits at one
     stiffness (the pilot at 2.05 Nm/deg: SI step 4.8 % and 19.6 %, docs/model.md 5.9) and each
     point's own search finds one of them (or, at a stiffness where it finds none, a periodic
     gait may still exist near a neighbour's), so a trade-off curve alone can switch between
@@ -634,7 +689,8 @@ def alternative_gaits(
     found = []
     for done, check in enumerate(checks, start=1):
         found.append(search(check))
-        progress(done / len(checks), f"{done}/{len(checks)} cross-checks")
+        progress(CROSS_CHECK_SEARCH_SHARE * done / len(checks),
+                 f"{done}/{len(checks)} cross-checks")
     out: list[dict[str, Any]] = []
     for (i, j), alt in zip(pairs, found, strict=True):
         own = results[i]
@@ -647,6 +703,13 @@ def alternative_gaits(
         out.append({"k_afo": own["k_afo"], "seeded_from_k_afo": results[j]["k_afo"],
                     "point_periodic": periodic, **alt})
     out.sort(key=lambda o: o["k_afo"])
+    for done, o in enumerate(out, start=1):  # each gait kept, its spread as a point's
+        o["search"]["periodic_spread"] = spread_probe(
+            anthropometry, params, [float(o["search"]["reduced_state"][n]) for n in REDUCED_NAMES],
+            k_afo_nm_per_deg=float(o["k_afo"]), afo_side=afo_side, start_side=start_side,
+            options=options)
+        progress(CROSS_CHECK_SEARCH_SHARE + (1 - CROSS_CHECK_SEARCH_SHARE) * done / len(out),
+                 f"spread of {done}/{len(out)} other gaits")
     progress(1.0, "cross-checks done")
     return out
 

@@ -139,7 +139,11 @@ def test_whatif_lists_the_other_periodic_gaits_the_cross_check_found(
             {"k_afo": 3.0, "seeded_from_k_afo": 1.2, "point_periodic": True,
              "global_error": 0.37, "gait": {"si_step_length_pct": 19.6,
                                             "si_swing_time_pct": 47.5,
-                                            "walking_speed_m_s": 0.72}}]
+                                            "walking_speed_m_s": 0.72},
+             "search": {"periodic_spread": {"n_states": 64,
+                                            "si_step_length_pct": [17.8, 25.9],
+                                            "si_swing_time_pct": [39.2, 50.1],
+                                            "walking_speed_m_s": [0.716, 0.719]}}}]
         doc["cross_check"] = {"checked": True, "reason": "each stiffness searched again"}
     api.whatif_edit = second_gait_at_3
     open_dashboard(page, static_frontend, api)
@@ -149,8 +153,10 @@ def test_whatif_lists_the_other_periodic_gaits_the_cross_check_found(
     note = page.get_by_test_id("whatif-alternatives")
     note.wait_for()
     expect(note).to_contain_text("The model also has other periodic gaits.")
+    # in brackets the other gait's own spread, where it was probed
     expect(note).to_contain_text(
-        "3 Nm/deg: SI step 19.6 %, SI swing 47.5 %, 0.72 m/s (global error 0.37)")
+        "3 Nm/deg: SI step 19.6 % [17.8-25.9], SI swing 47.5 % [39.2-50.1], 0.72 m/s "
+        "[0.72-0.72] (global error 0.37)")
     expect(note).to_contain_text(
         "1.025 Nm/deg: SI step 15.8 %, SI swing 19.6 %, 0.70 m/s (global error 1.91) — where "
         "the point's own search found none")

@@ -56,7 +56,7 @@ def test_whatif_sweep_fans_out_and_recommends(
     assert normal(body["recommendation"]) == normal(
         recommend(results, "walking_speed", alternatives=alternatives))
     assert normal(body["trade_off"]) == normal(trade_off(results, alternatives))
-    assert normal(body["by_objective"]) == normal(by_objective(results))
+    assert normal(body["by_objective"]) == normal(by_objective(results, None, alternatives))
     rows = it_db.scalars(
         sa.select(WhatifPrediction.index).where(
             WhatifPrediction.analysis_id == uuid.UUID(analysis_id)

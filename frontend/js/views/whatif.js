@@ -180,16 +180,25 @@ function alternativesNote(data) {
       : null;
   }
   const stiffness = (k) => `${Number(k.toFixed(3))} Nm/deg`;
+  // each other gait's spread (search.periodic_spread, probed as a point's), where measured
+  const within = (o, key, digits) => {
+    const band = o.search?.periodic_spread?.[key];
+    return Array.isArray(band) && band.every(Number.isFinite)
+      ? ` [${num(band[0], digits)}-${num(band[1], digits)}]` : '';
+  };
   return h('div', { class: 'notice', role: 'note', 'data-testid': 'whatif-alternatives' },
     h('strong', {}, 'The model also has other periodic gaits. '),
     'Searched from a neighbouring stiffness\'s gait, these stiffnesses have a periodic gait '
     + 'besides the one plotted: ',
     h('ul', {}, alternatives.map((o) => h('li', {},
-      `${stiffness(o.k_afo)}: SI step ${num(o.gait.si_step_length_pct, 1)} %, SI swing `
-      + `${num(o.gait.si_swing_time_pct, 1)} %, ${num(o.gait.walking_speed_m_s, 2)} m/s `
+      `${stiffness(o.k_afo)}: SI step ${num(o.gait.si_step_length_pct, 1)} %`
+      + `${within(o, 'si_step_length_pct', 1)}, SI swing `
+      + `${num(o.gait.si_swing_time_pct, 1)} %${within(o, 'si_swing_time_pct', 1)}, `
+      + `${num(o.gait.walking_speed_m_s, 2)} m/s${within(o, 'walking_speed_m_s', 2)} `
       + `(global error ${num(o.global_error, 2)})`
       + (o.point_periodic === false ? ' — where the point\'s own search found none' : '')))),
-    'Which one the patient would walk, the model cannot say.');
+    'Which one the patient would walk, the model cannot say; whether a recommendation is '
+    + 'decisive weighs them too.');
 }
 
 function resultsView(slot, data, currentK, sessionGait) {

@@ -4,7 +4,7 @@ import re
 
 import pytest
 
-from app.analysis.whatif import recommend, validate_request, whatif_point
+from app.analysis.whatif import by_objective, recommend, validate_request, whatif_point
 from app.cli import main
 from app.errors import InputError
 from app.model.parameters import DEFAULT_LUMPED_PARAMETERS
@@ -319,9 +319,17 @@ def test_which_points_are_cross_checked_from_which_neighbours(pilot, monkeypatch
 
     def fake_search(anthropometry, params, check, **kw):
         asked.append((check[0], by_state[tuple(check[1])]))
-        return {"global_error": 0.5, "gait": other_gait, "initial_state": {}, "search": {}}
+        return {"global_error": 0.5, "gait": other_gait, "initial_state": {},
+                "search": {"reduced_state": dict(zip(REDUCED_NAMES, check[1], strict=True))}}
+
+    probed: list[tuple[float, float]] = []
+
+    def fake_probe(anthropometry, params, reduced, *, k_afo_nm_per_deg, **kw):
+        probed.append((k_afo_nm_per_deg, by_state[tuple(reduced)]))
+        return {"n_states": 12, "si_step_length_pct": [29.0, 31.0]}
 
     monkeypatch.setattr(whatif, "_search_from_neighbour", fake_search)
+    monkeypatch.setattr(whatif, "spread_probe", fake_probe)
     found = whatif.alternative_gaits(pilot, DEFAULT_LUMPED_PARAMETERS, results,
                                      afo_side="left")
     assert asked == [(1.0, 2.0), (2.0, 1.0), (2.0, 3.0), (3.0, 2.0),
@@ -329,11 +337,15 @@ def test_which_points_are_cross_checked_from_which_neighbours(pilot, monkeypatch
     assert [(o["k_afo"], o["seeded_from_k_afo"], o["point_periodic"]) for o in found] == [
         (1.0, 2.0, True), (2.0, 1.0, True), (3.0, 2.0, True), (5.0, 3.0, False),
         (6.0, 3.0, False)]  # 2.0 and 5.0, 6.0 found it from both sides: once
+    # each gait kept gets its spread, probed around its own state at its stiffness, once
+    assert probed == [(o["k_afo"], o["seeded_from_k_afo"]) for o in found]
+    assert all(o["search"]["periodic_spread"]["n_states"] == 12 for o in found)
     assert whatif.trade_off(results, found)["alternative_gaits"] == [0, 1, 1, 1, 0, 1, 1, 0]
     asked.clear()
     same = {**results[2]["gait"]}  # the neighbours' searches land on the point's own gait
-    monkeypatch.setattr(whatif, "_search_from_neighbour", lambda *a, **k: {
-        "global_error": 0.5, "gait": same, "initial_state": {}, "search": {}})
+    monkeypatch.setattr(whatif, "_search_from_neighbour", lambda a, p, check, **k: {
+        "global_error": 0.5, "gait": same, "initial_state": {},
+        "search": {"reduced_state": dict(zip(REDUCED_NAMES, check[1], strict=True))}})
     found = whatif.alternative_gaits(pilot, DEFAULT_LUMPED_PARAMETERS, results,
                                      afo_side="left")
     assert [o["k_afo"] for o in found] == [5.0, 6.0]  # not distinct: only where none was
@@ -389,6 +401,11 @@ def test_the_pilot_walks_two_periodic_gaits_at_2_05_nm_per_deg_and_the_sweep_say
     assert doc["cross_check"]["checked"] is True
     reason = doc["recommendation"]["reason"]
     assert doc["recommendation"]["k_afo"] == 2.05  # the lower step-length SI (4.8 %)
+    # ... but the other gait there walks 18-26 %: the choice is not set apart from 3.075
+    assert doc["recommendation"]["decisive"] is False
+    assert doc["recommendation"]["comparable_k_afo"] == [3.075]
+    assert re.search(r"2\.05 Nm/deg \d+\.\d-\d+\.\d % and \d+\.\d-\d+\.\d % \(2 gaits\)",
+                     reason), reason
     assert "another periodic gait at the recommended stiffness: 2.05 Nm/deg" in reason
     assert "other periodic gaits than those shown exist at 3.075 Nm/deg" in reason
     assert whatif.alternative_gaits(pilot, DEFAULT_LUMPED_PARAMETERS, doc["results"],
@@ -407,12 +424,14 @@ def test_the_cli_text_output_lists_the_other_periodic_gaits(capsys) -> None:
     assert code == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("k_afo 2.05 Nm/deg: periodic, E=1.74 SI step=4.8 % ")
-    # in brackets the spread over the periodic states around the gait (middle 90 %); the
-    # other gaits of the cross-check have none
+    # in brackets the spread over the periodic states around the gait (middle 90 %), the
+    # cross-check's other gaits' too
     assert re.fullmatch(r".* SI swing=13\.1 % \(\d+\.\d-\d+\.\d\) speed=0\.73 m/s "
                         r"\(0\.7\d-0\.7\d\)", lines[0]), lines[0]
-    assert lines[2] == ("another periodic gait at 2.05 Nm/deg (searched from 3.075 Nm/deg's "
-                        "gait): E=0.37 SI step=19.6 % SI swing=47.5 % speed=0.72 m/s")
+    assert re.fullmatch(re.escape("another periodic gait at 2.05 Nm/deg (searched from 3.075 "
+                                  "Nm/deg's gait): E=0.37 SI step=19.6 % (")
+                        + r"\d+\.\d-\d+\.\d\) SI swing=47\.5 % \(\d+\.\d-\d+\.\d\) "
+                        r"speed=0\.72 m/s \(0\.7\d-0\.7\d\)", lines[2]), lines[2]
     assert lines[3].startswith("another periodic gait at 3.075 Nm/deg")
     assert lines[4].startswith("recommendation: 2.05 (si_step_length): ")
     assert lines[5].startswith("by objective: si_step_length 2.05 (")
@@ -488,6 +507,71 @@ def test_without_a_spread_whether_a_recommendation_is_decisive_is_not_known() ->
         assert rec["k_afo"] is None and rec["decisive"] is None and rec["comparable_k_afo"] == []
 
 
+def _other_gait(k, si, speed, si_range=None, speed_range=None, point_periodic=True):
+    """An other periodic gait of the cross-check (:func:`alternative_gaits`' shape), with a
+    spread when ranges are given."""
+    doc = {"k_afo": k, "seeded_from_k_afo": k + 1.0, "point_periodic": point_periodic,
+           "global_error": 0.4, "gait": {"si_step_length_pct": si, "si_swing_time_pct": si / 2,
+                                         "walking_speed_m_s": speed},
+           "search": {"periodic_spread": None}}
+    if si_range is not None:
+        doc["search"]["periodic_spread"] = {
+            "n_states": 40, "quantiles": [0.05, 0.95], "si_step_length_pct": list(si_range),
+            "si_swing_time_pct": [si_range[0] / 2, si_range[1] / 2],
+            "walking_speed_m_s": list(speed_range)}
+    return doc
+
+
+def test_the_other_periodic_gaits_weigh_in_whether_a_recommendation_is_decisive() -> None:
+    """``decisive`` counts every periodic gait at a stiffness, the cross-check's as well as the
+    point's own (docs/model.md 5.10): the pilot's SI-step choice of 0 Nm/deg (0.5-6.6 %) is not
+    set apart from 3.4 Nm/deg when another periodic gait there walks 6.0 %."""
+    results = [_spread_doc(0.0, 0.5, 0.70, (0.5, 6.6), (0.69, 0.71)),
+               _spread_doc(3.4, 12.0, 0.80, (10.0, 14.0), (0.79, 0.81)),
+               _spread_doc(6.9, 20.0, 0.90, (18.0, 22.0), (0.89, 0.91))]
+    alone = recommend(results, "si_step_length")
+    assert alone["k_afo"] == 0.0 and alone["decisive"] is True
+    assert "other periodic gaits found included" not in alone["reason"]
+    # another gait at a rival stiffness overlapping the choice
+    rival = _other_gait(3.4, 6.0, 0.75, (5.0, 7.0), (0.74, 0.76))
+    rec = recommend(results, "si_step_length", alternatives=[rival])
+    assert rec["k_afo"] == 0.0 and rec["decisive"] is False and rec["comparable_k_afo"] == [3.4]
+    assert ("gaits at these stiffnesses overlap on this objective (the middle 90 % of the "
+            "periodic states around each gait (the other periodic gaits found included): "
+            "0 Nm/deg 0.5-6.6 %, 3.4 Nm/deg 5.0-7.0 % and 10.0-14.0 % (2 gaits))") in rec["reason"]
+    # another gait at the chosen stiffness that walks like a rival: the choice's range widens
+    at_choice = _other_gait(0.0, 19.0, 0.72, (18.5, 19.5), (0.71, 0.73))
+    rec = recommend(results, "si_step_length", alternatives=[at_choice])
+    assert rec["k_afo"] == 0.0 and rec["decisive"] is False
+    assert rec["comparable_k_afo"] == [3.4, 6.9]
+    assert "0 Nm/deg 0.5-6.6 % and 18.5-19.5 % (2 gaits)" in rec["reason"]
+    # a periodic gait where the point's own search found none is a rival too
+    elsewhere = _other_gait(8.2, 3.0, 0.60, (2.0, 4.0), (0.59, 0.61), point_periodic=False)
+    rec = recommend(results, "si_step_length", alternatives=[elsewhere])
+    assert rec["decisive"] is False and rec["comparable_k_afo"] == [8.2]
+    # apart from the choice, with its spread measured: still decisive, and said so
+    apart = _other_gait(6.9, 30.0, 0.95, (29.0, 31.0), (0.94, 0.96))
+    rec = recommend(results, "si_step_length", alternatives=[apart])
+    assert rec["decisive"] is True
+    assert "do not overlap any other stiffness's (the other periodic gaits found included)" in (
+        rec["reason"])
+    # apart by its own score but its spread not measured: not known
+    unmeasured = _other_gait(6.9, 30.0, 0.95)
+    assert recommend(results, "si_step_length", alternatives=[unmeasured])["decisive"] is None
+    # ... and overlapping by its own score alone: not decisive whatever its spread
+    close = _other_gait(3.4, 4.0, 0.95)
+    rec = recommend(results, "si_step_length", alternatives=[close])
+    assert rec["decisive"] is False and rec["comparable_k_afo"] == [3.4]
+    # by speed the other gait at 3.4 (0.74-0.76 m/s) stays apart from 6.9's 0.89-0.91
+    rec = recommend(results, "walking_speed", alternatives=[rival])
+    assert rec["k_afo"] == 6.9 and rec["decisive"] is True
+    # by_objective weighs them the same way
+    summary = by_objective(results, None, [rival])
+    assert summary["si_step_length"] == {"k_afo": 0.0, "decisive": False,
+                                         "comparable_k_afo": [3.4]}
+    assert by_objective(results)["si_step_length"]["decisive"] is True
+
+
 def test_the_trade_off_curves_carry_each_points_spread() -> None:
     from app.analysis.whatif import trade_off
 
@@ -543,7 +627,7 @@ def test_a_point_without_a_periodic_gait_has_no_spread(pilot) -> None:
 def test_each_objective_says_what_it_would_choose_and_whether_the_model_can_decide_it() -> None:
     """The sweep of the overlap example: by SI step 0 Nm/deg, not decisive against 3.4; by speed
     6.9, decisive; the same verdicts as a recommendation under each objective."""
-    from app.analysis.whatif import OBJECTIVES, by_objective
+    from app.analysis.whatif import OBJECTIVES
 
     results = [_spread_doc(0.0, 2.0, 0.70, (1.0, 9.0), (0.69, 0.71)),
                _spread_doc(3.4, 5.0, 0.80, (3.0, 6.0), (0.79, 0.81)),
