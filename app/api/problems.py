@@ -19,7 +19,7 @@ from __future__ import annotations
 import email.message
 import json
 import logging
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import kombu.exceptions
@@ -226,6 +226,32 @@ class BodyTooLarge(StarletteHTTPException):
         self.error = _body_error(f"over {limit} bytes")
 
 
+def declared_over(headers: Headers, limit: int) -> bool:
+    """Whether the request's ``Content-Length`` already says its body is over ``limit`` bytes
+    (a chunked body declares none; a malformed value is left to the byte count)."""
+    declared = headers.get("content-length")
+    return declared is not None and declared.isdigit() and int(declared) > limit
+
+
+def counted_receive(receive: Receive, limit: int,
+                    too_large: Callable[[], Exception]) -> Receive:
+    """``receive`` that raises ``too_large()`` once more than ``limit`` bytes of the body have
+    come in, whatever the ``Content-Length`` says: what the body limits count with
+    (:class:`BodyLimitMiddleware`, the uploads' multipart reader)."""
+    received = 0
+
+    async def counted() -> Message:
+        nonlocal received
+        message = await receive()
+        if message["type"] == "http.request":
+            received += len(message.get("body", b""))
+            if received > limit:
+                raise too_large()
+        return message
+
+    return counted
+
+
 class BodyLimitMiddleware:
     """Refuses (413, :class:`BodyTooLarge`) a body of more than ``max_bytes`` on the routes
     whose body FastAPI reads whole into memory (JSON bodies, the token form): by its
@@ -245,23 +271,19 @@ class BodyLimitMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        read = 0
         limit = self.max_bytes
+        counted = counted_receive(receive, limit, lambda: BodyTooLarge(limit))
+        first = True
 
         async def receive_limited() -> Message:
-            nonlocal read
+            nonlocal first
             if not _reads_body(scope.get("route")):
                 return await receive()
-            if read == 0:
-                declared = Headers(scope=scope).get("content-length")
-                if declared is not None and declared.isdigit() and int(declared) > limit:
+            if first:
+                first = False
+                if declared_over(Headers(scope=scope), limit):
                     raise BodyTooLarge(limit)
-            message = await receive()
-            if message["type"] == "http.request":
-                read += len(message.get("body", b""))
-                if read > limit:
-                    raise BodyTooLarge(limit)
-            return message
+            return await counted()
 
         await self.app(scope, receive_limited, send)
 

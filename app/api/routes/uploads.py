@@ -32,7 +32,7 @@ from app.api.deps import (
     SettingsDep,
     StorageDep,
 )
-from app.api.problems import ApiError
+from app.api.problems import ApiError, counted_receive, declared_over
 from app.db import repository as repo
 from app.imu import io as _imu_io  # noqa: F401  (parser + pyarrow load at start, not on upload 1)
 from app.imu.csv_numeric import warm_up as _warm_up_csv_reader
@@ -173,8 +173,7 @@ class _Inflater:
 async def _read_limited(request: Request, limit: int) -> bytes:
     """The body, decompressed if it is gzip/deflate-encoded (every gzip member), never
     holding more than ``limit`` bytes of it (a compression bomb stops at the limit)."""
-    declared = request.headers.get("content-length")
-    if declared is not None and declared.isdigit() and int(declared) > limit:
+    if declared_over(request.headers, limit):
         raise _too_large(limit)
     encoding = _encoding(request)
     if encoding is not None:
@@ -254,18 +253,8 @@ def _limited(request: Request, most: int) -> Request:
     """``request`` whose body ends in a 413 once more than ``most`` bytes of it have come in,
     whatever its ``Content-Length`` says (a chunked body has none): the multipart parser reads
     through it, so a body over the limit is neither read on nor spooled to disk."""
-    received = 0
-
-    async def receive() -> Any:
-        nonlocal received
-        message = await request.receive()
-        if message["type"] == "http.request":
-            received += len(message.get("body", b""))
-            if received > most:
-                raise _too_large(most - MULTIPART_SLACK)
-        return message
-
-    return Request(request.scope, receive)
+    return Request(request.scope, counted_receive(
+        request.receive, most, lambda: _too_large(most - MULTIPART_SLACK)))
 
 
 async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
@@ -274,8 +263,7 @@ async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
     if media == "multipart/form-data":
         if _encoding(request) is not None:
             raise _bad_encoding(415, "a multipart upload cannot be Content-Encoded")
-        declared = request.headers.get("content-length")
-        if declared is not None and declared.isdigit() and int(declared) > limit + MULTIPART_SLACK:
+        if declared_over(request.headers, limit + MULTIPART_SLACK):
             raise _too_large(limit)
         try:
             form = await _limited(request, limit + MULTIPART_SLACK).form(max_files=1, max_fields=10)
