@@ -136,13 +136,16 @@ SPREAD_OUTPUTS = ("si_step_length_pct", "si_swing_time_pct", "walking_speed_m_s"
 SPREAD_QUANTILES = (0.05, 0.95)
 """The spread is the middle 90 % of those states' outputs (robust to a few stray states)."""
 SPREAD_EVALUATIONS = 192
-SPREAD_INITIAL_STEPS = (1.0, 0.5, 0.25)
+SPREAD_INITIAL_STEPS = (1.0, 0.5, 0.25, 0.125, 0.0625)
 SPREAD_MIN_STATES = 10
 """The spread probe (:func:`spread_probe`): a warm CMA-ES search of this many evaluations at the
 model's step from the reported state, with the cold search's initial step (1 search unit),
 then, where that finds fewer than :data:`SPREAD_MIN_STATES` periodic states (a first
-generation that completes no cycle stops CMA-ES on a flat ranking), with half and a quarter of
-it."""
+generation that completes no cycle stops CMA-ES on a flat ranking; or the gait lies so near
+E = 3 that few states around it pass), with half, a quarter, an eighth and a sixteenth of it.
+The last two since the evening of 2026-12-25: the 1.60 m woman's no-AFO gait (E 2.33) had 5
+states after the first three and 31 at a sixteenth, over the same SI step (1.0-1.9 %; 1.3-2.1 %
+with a quarter and twice the evaluations), so its sweeps' verdicts were "not known"."""
 
 
 class PeriodicSet:

@@ -135,3 +135,22 @@ def test_the_probe_holds_the_reported_gait_is_deterministic_and_wide_where_e_is_
     assert spread_probe(pilot, params, found.reduced) == spread
     lo, hi = spread["si_step_length_pct"]
     assert hi - lo > 3.0
+
+
+def test_a_gait_near_the_periodicity_limit_gets_its_spread_from_a_smaller_step() -> None:
+    """The 1.60 m woman without an AFO (E 2.33, near the limit of 3): few states around her
+    gait pass E <= 3, so the probe's first steps find fewer than 10; a smaller one finds
+    enough, and the spread still holds the reported gait."""
+    from app.analysis.whatif import whatif_point
+    from app.model.anthropometry import anthropometry_from_stature
+    from app.model.parameters import default_lumped_parameters
+
+    woman = anthropometry_from_stature(1.60, 55.0, "female")
+    doc = whatif_point(woman, default_lumped_parameters(woman), 0.0, afo_side="left")
+    assert doc["periodic"] and doc["global_error"] > 2.0
+    spread = doc["search"]["periodic_spread"]
+    assert spread["n_states"] >= SPREAD_MIN_STATES
+    assert spread["initial_step"] < 0.25  # the first three steps found fewer
+    for k in SPREAD_OUTPUTS:
+        lo, hi = spread[k]
+        assert lo - 1e-9 <= doc["gait"][k] <= hi + 1e-9, k
