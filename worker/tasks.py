@@ -549,7 +549,7 @@ def _calibrate(params: dict[str, Any]) -> dict[str, Any]:
 @celery_app.task(name="afogait.whatif_point", bind=True, base=AnalysisTask, **RETRY)
 def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
     from app.analysis.session import subject_anthropometry
-    from app.analysis.whatif import calibrated_start
+    from app.analysis.whatif import calibrated_start, calibration_used
     from app.analysis.whatif import whatif_point as predict
 
     aid = uuid.UUID(analysis_id)
@@ -569,7 +569,7 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
         anthropometry = subject_anthropometry(params["subject"])
         calibration = params.get("calibration")
         seed = None
-        if calibration:  # from the patient's calibrated gait, its parameters the reference
+        if calibration is not None and calibration_used(calibration):  # its calibrated gait
             lumped, seed = calibrated_start(calibration)
         else:
             lumped = _whatif_lumped_parameters(params, anthropometry)

@@ -189,6 +189,31 @@ def calibrate_to_session(
     return {**result.to_dict(), "k_afo": k_afo_nm_per_deg}
 
 
+def calibration_used(calibration: dict[str, Any] | None) -> bool:
+    """Whether a what-if's points start from its calibration (:func:`calibrated_start`): only
+    from a periodic one. A calibration that found no periodic gait walking like the session
+    (docs/model.md 5.7: it fails where none exists) is reported, and the points start from the
+    session's fitted parameters instead, adapted minimally as they would be without one."""
+    return calibration is not None and calibration.get("periodic") is True
+
+
+def calibration_words(calibration: dict[str, Any] | None) -> str:
+    """What a recommendation's reason says of the what-if's calibration (nothing without one):
+    what it changed, or that it failed and was not used."""
+    if not calibration:
+        return ""
+    if calibration_used(calibration):
+        return (f"; the patient's gait was first calibrated to the session at "
+                f"{calibration['k_afo']:g} Nm/deg (lumped parameters changed by up to "
+                f"{calibration['max_abs_change_pct']:.0f} % from the session's mean)")
+    error = calibration.get("global_error")
+    found = (f"the smallest global error found was {error:.2f}" if error is not None
+             else "no cycle completed")
+    return (f"; the calibration to the session at {calibration['k_afo']:g} Nm/deg found no "
+            f"periodic gait ({found}), so it was not used: the points start from the session's "
+            "fitted parameters")
+
+
 def calibrated_start(calibration: dict[str, Any]) -> tuple[LumpedParameters, list[float]]:
     """The lumped parameters and the reduced state (seed order of
     :data:`app.model.search.REDUCED_NAMES`) a what-if's points start from, of a
@@ -279,7 +304,8 @@ def _left_out(results: list[dict[str, Any]], periodic: list[dict[str, Any]]) -> 
         else f"{r['k_afo']:g} Nm/deg (no complete cycle)"
         for r in results if id(r) not in chosen
     ]
-    return f"; not periodic, so not compared: {', '.join(skipped)}" if skipped else ""
+    return (f"; no periodic gait of its own, so not chosen from: {', '.join(skipped)}"
+            if skipped else "")
 
 
 POINTS_PROGRESS_SHARE = 0.85
@@ -312,29 +338,26 @@ def _recommendation(results: list[dict[str, Any]], objective: str,
                     alternatives: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
     weights = weights or dict(DEFAULT_BLEND)
     periodic = [r for r in results if r.get("periodic") and r["status"] == "complete"]
-    calibrated = (f"; the patient's gait was first calibrated to the session at "
-                  f"{calibration['k_afo']:g} Nm/deg (lumped parameters changed by up to "
-                  f"{calibration['max_abs_change_pct']:.0f} % from the session's mean)"
-                  if calibration else "")
+    calibrated = calibration_words(calibration)
     if not periodic:
         errors = [r["global_error"] for r in results if r["global_error"] is not None]
         smallest = f"{min(errors):.2f}" if errors else "none (no cycle completed)"
         return {"k_afo": None, "objective": objective, "decisive": None,
-                "comparable_k_afo": [],
+                "comparable_k_afo": [], "better_k_afo": [],
                 "reason": f"no periodic gait (E <= 3) was found for any stiffness; the smallest "
                           f"global error found was {smallest}, so no stiffness is recommended"
                           + calibrated}
     if len(periodic) < MIN_PERIODIC_CANDIDATES:
         return {"k_afo": None, "objective": objective, "decisive": None,
-                "comparable_k_afo": [],
+                "comparable_k_afo": [], "better_k_afo": [],
                 "reason": f"only {len(periodic)} of {len(results)} stiffnesses gave a periodic "
                           f"gait (E <= 3, at {periodic[0]['k_afo']:g} Nm/deg); a recommendation "
                           f"compares at least {MIN_PERIODIC_CANDIDATES} periodic gaits, so none "
                           f"is made (the other points are the model's best guess)" + calibrated}
     scored = sorted(periodic, key=lambda r: (_score(r, objective, weights), r["k_afo"]))
     best = scored[0]
-    decisive, comparable, spread_note = _separation(best, scored, alternatives, objective,
-                                                    weights)
+    decisive, comparable, better, spread_note = _separation(best, scored, alternatives,
+                                                            objective, weights)
     g = best["gait"]
     what = {
         "si_step_length": "the lowest step-length symmetry index "
@@ -351,27 +374,28 @@ def _recommendation(results: list[dict[str, Any]], objective: str,
               + _left_out(results, periodic))
     adaptation = best.get("adaptation") or {}
     if adaptation.get("mode") == "minimal":
-        given = "the calibrated ones" if calibration else "the given ones"
+        given = "the calibrated ones" if calibration_used(calibration) else "the given ones"
         reason += (f"; its lumped parameters differ from {given} by at most "
                    f"{adaptation['max_abs_change_pct']:.0f} %")
     return {"k_afo": best["k_afo"], "objective": objective,
             "reason": reason + spread_note + calibrated, "decisive": decisive,
-            "comparable_k_afo": comparable}
+            "comparable_k_afo": comparable, "better_k_afo": better}
 
 
 def by_objective(results: list[dict[str, Any]], weights: dict[str, float] | None = None,
                  alternatives: Sequence[dict[str, Any]] = ()) -> dict[str, dict[str, Any]]:
     """For each objective (:data:`OBJECTIVES`), the stiffness :func:`recommend` would choose
     and whether that choice is decisive, the other periodic gaits (``alternatives``) weighed
-    as there: ``{objective: {k_afo, decisive, comparable_k_afo}}``. So a clinician sees which
-    objectives the model can decide between these stiffnesses (on the pilot's default sweep:
-    walking speed, not either symmetry index; docs/model.md 5.10) before choosing one, rather
-    than after."""
+    as there: ``{objective: {k_afo, decisive, comparable_k_afo, better_k_afo}}``. So a
+    clinician sees which objectives the model can decide between these stiffnesses (on the
+    pilot's default sweep: walking speed, not either symmetry index; docs/model.md 5.10)
+    before choosing one, rather than after."""
     out = {}
     for objective in OBJECTIVES:
         rec = _recommendation(results, objective, weights, None, alternatives)
         out[objective] = {"k_afo": rec["k_afo"], "decisive": rec["decisive"],
-                          "comparable_k_afo": rec["comparable_k_afo"]}
+                          "comparable_k_afo": rec["comparable_k_afo"],
+                          "better_k_afo": rec["better_k_afo"]}
     return out
 
 
@@ -449,30 +473,35 @@ class _StiffnessRange:
 
 def _separation(best: dict[str, Any], periodic: list[dict[str, Any]],
                 alternatives: Sequence[dict[str, Any]], objective: str,
-                weights: dict[str, float]) -> tuple[bool | None, list[float], str]:
+                weights: dict[str, float]) -> tuple[bool | None, list[float], list[float], str]:
     """Whether the recommended point's objective is set apart from every other stiffness's
-    periodic gaits by their spreads: (decisive, the stiffnesses it is not set apart from, the
-    reason's words). Every periodic gait counts, the points' (``periodic``) and the
-    cross-check's other ones (``alternatives``, :func:`alternative_gaits`), by stiffness
-    (:class:`_StiffnessRange`): another gait at the chosen stiffness widens its range (the
-    model cannot say which one the patient would walk), another gait at a stiffness whose own
-    search found none is a rival like a point. Not decisive as soon as one range overlaps
-    (a gait without a spread overlaps by its own score; a missing spread can only widen a
-    range); None (and no words) when the recommended point's spread is missing, or no range
-    overlaps but a gait's spread is missing."""
+    periodic gaits by their spreads: (decisive, the stiffnesses whose range overlaps the chosen
+    one's, the stiffnesses wholly better, the reason's words). Every periodic gait counts, the
+    points' (``periodic``) and the cross-check's other ones (``alternatives``,
+    :func:`alternative_gaits`), by stiffness (:class:`_StiffnessRange`): another gait at the
+    chosen stiffness widens its range (the model cannot say which one the patient would walk),
+    another gait at a stiffness whose own search found none is a rival like a point. A rival
+    whose every gait beats the chosen stiffness's best can only be another gait (the choice is
+    the best point): it is named as better, not as overlapping. Not decisive as soon as one
+    rival is not beaten (a gait without a spread counts by its own score; a missing spread can
+    only widen a range); None (and no words) when the recommended point's spread is missing,
+    or every rival is beaten but a gait's spread is missing. Beaten: the rival's best is worse
+    than the chosen stiffness's worst (a tie is not beaten)."""
     if _score_interval(best, objective, weights) is None:
-        return None, [], ""
+        return None, [], [], ""
     ranges: dict[float, _StiffnessRange] = {}
     for doc in [*periodic, *alternatives]:
         ranges.setdefault(float(doc["k_afo"]), _StiffnessRange()).add(doc, objective, weights)
     mine = ranges.pop(float(best["k_afo"]))
-    comparable = sorted(k for k, r in ranges.items() if r.lo <= mine.hi)
+    better = sorted(k for k, r in ranges.items() if r.hi < mine.lo)
+    comparable = sorted(k for k, r in ranges.items() if r.lo <= mine.hi and k not in better)
     others_found = " (the other periodic gaits found included)" if alternatives else ""
-    if not comparable:
+    if not comparable and not better:
         if not mine.measured or not all(r.measured for r in ranges.values()):
-            return None, [], ""  # apart by what is measured; a missing spread may not be
-        return True, [], ("; decisive: on this objective the periodic states around its gait "
-                          "(E <= 3) do not overlap any other stiffness's" + others_found)
+            return None, [], [], ""  # apart by what is measured; a missing spread may not be
+        return True, [], [], ("; decisive: on this objective the periodic states around its "
+                              "gait (E <= 3) do not overlap any other stiffness's"
+                              + others_found)
 
     def shown(k: float, r: _StiffnessRange) -> str:
         def piece(lo: float, hi: float) -> str:
@@ -485,12 +514,20 @@ def _separation(best: dict[str, Any], periodic: list[dict[str, Any]],
         gaits = f" ({len(r.intervals)} gaits)" if len(r.intervals) > 1 else ""
         return f"{k:g} Nm/deg " + " and ".join(piece(*p) for p in pieces) + gaits
 
-    return False, comparable, (
-        "; not decisive: within the periodicity tolerance (E <= 3) the model's gaits at "
-        "these stiffnesses overlap on this objective (the middle 90 % of the periodic states "
-        "around each gait" + others_found + ": "
-        + ", ".join([shown(float(best["k_afo"]), mine)]
-                    + [shown(k, ranges[k]) for k in comparable]) + ")")
+    words = "; not decisive"
+    if better:
+        words += (": another periodic gait the cross-check found is better on this objective "
+                  "than the recommended stiffness's (not chosen from: which gait the patient "
+                  "would walk, the model cannot say): "
+                  + ", ".join([shown(k, ranges[k]) for k in better])
+                  + " against " + shown(float(best["k_afo"]), mine))
+    if comparable:
+        words += ((";" if better else ":") + " within the periodicity tolerance (E <= 3) the "
+                  "model's gaits at these stiffnesses overlap on this objective (the middle "
+                  "90 % of the periodic states around each gait" + others_found + ": "
+                  + ", ".join([shown(float(best["k_afo"]), mine)]
+                              + [shown(k, ranges[k]) for k in comparable]) + ")")
+    return False, comparable, better, words
 
 
 def run_whatif(
@@ -530,8 +567,9 @@ def run_whatif(
         raise InputError("must be at least 1", field="workers")
     seed = None
     if calibration is not None:
-        params, seed = calibrated_start(calibration)
         adaptation = "minimal"
+        if calibration_used(calibration):
+            params, seed = calibrated_start(calibration)
     point = functools.partial(whatif_point, anthropometry, params, afo_side=afo_side,
                               start_side=start_side, options=options, seed_state=seed,
                               adaptation=adaptation)

@@ -230,7 +230,8 @@ def declared_over(headers: Headers, limit: int) -> bool:
     """Whether the request's ``Content-Length`` already says its body is over ``limit`` bytes
     (a chunked body declares none; a malformed value is left to the byte count)."""
     declared = headers.get("content-length")
-    return declared is not None and declared.isdigit() and int(declared) > limit
+    return (declared is not None and declared.isascii() and declared.isdigit()
+            and int(declared) > limit)
 
 
 def counted_receive(receive: Receive, limit: int,

@@ -106,7 +106,7 @@ def _outputs(point: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from app.analysis.session import default_workers
-    from app.analysis.whatif import run_whatif
+    from app.analysis.whatif import calibration_used, run_whatif
     from app.commands.common import print_json, progress_bar
     from app.commands.simulate import load_subject
 
@@ -153,11 +153,16 @@ def run(args: argparse.Namespace) -> int:
                        else r["status"])
             print(f"k_afo {r['k_afo']:g} Nm/deg: {verdict}, {_outputs(r)}{note}")
         cal = doc.get("calibration")
-        if cal:
+        if cal and calibration_used(cal):
             print(f"calibrated to the session at {cal['k_afo']:g} Nm/deg: "
                   f"E={cal['global_error']:.2f}"
                   f", lumped parameters changed by up to {cal['max_abs_change_pct']:.0f} % from "
                   "the session's mean")
+        elif cal:
+            error = cal.get("global_error")
+            print(f"calibration to the session at {cal['k_afo']:g} Nm/deg found no periodic "
+                  f"gait ({'E=' + format(error, '.2f') if error is not None else 'no cycle'}"
+                  "), not used: the points start from the fitted parameters")
         for o in doc.get("alternative_gaits", []):
             print(f"another periodic gait at {o['k_afo']:g} Nm/deg (searched from "
                   f"{o['seeded_from_k_afo']:g} Nm/deg's gait): {_outputs(o)}")

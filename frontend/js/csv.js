@@ -80,16 +80,19 @@ export function cyclesCsv(cycles) {
   return [csvLine(header), ...rows].join('\r\n') + '\r\n';
 }
 
-/** One row per summarised metric: metric, mean, sd, n; then the counts. */
+/** One row per summarised metric: metric, mean, sd, n, basis (summary.basis: "measured" by
+ * the IMU, "constrained" by its constraints, or the "model" estimate, as the cards and FHIR's
+ * Observation.method say; empty for a summary from before it was recorded); then the counts. */
 export function summaryCsv(summary) {
-  const lines = [csvLine(['metric', 'mean', 'sd', 'n'])];
+  const basis = summary.basis || {};
+  const lines = [csvLine(['metric', 'mean', 'sd', 'n', 'basis'])];
   for (const [metric, stat] of Object.entries(summary.gait || {})) {
-    lines.push(csvLine([metric, stat.mean, stat.sd, stat.n]));
+    lines.push(csvLine([metric, stat.mean, stat.sd, stat.n, basis[metric] ?? '']));
   }
-  lines.push(csvLine(['n_cycles', summary.n_cycles, '', '']));
-  lines.push(csvLine(['n_feasible', summary.n_feasible, '', '']));
+  lines.push(csvLine(['n_cycles', summary.n_cycles, '', '', '']));
+  lines.push(csvLine(['n_feasible', summary.n_feasible, '', '', '']));
   for (const [metric, value] of Object.entries(summary.si_of_means || {})) {
-    lines.push(csvLine([`${metric}_of_means`, value, '', '']));
+    lines.push(csvLine([`${metric}_of_means`, value, '', '', basis[metric] ?? '']));
   }
   return lines.join('\r\n') + '\r\n';
 }

@@ -280,8 +280,9 @@ class MockApi:
         if self.whatif_edit:
             self.whatif_edit(doc)
         # the recommendation by the service's own rule, on the (edited) points
-        doc["recommendation"] = recommend(doc["results"], body["objective"])
-        doc["by_objective"] = by_objective(doc["results"])
+        others = doc.get("alternative_gaits", [])
+        doc["recommendation"] = recommend(doc["results"], body["objective"], alternatives=others)
+        doc["by_objective"] = by_objective(doc["results"], None, others)
         self.whatifs[aid] = doc
         return 202, {"analysis_id": aid, "status": "queued"}
 

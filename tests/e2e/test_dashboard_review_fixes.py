@@ -155,7 +155,7 @@ def test_whatif_lists_the_other_periodic_gaits_the_cross_check_found(
     expect(note).to_contain_text("The model also has other periodic gaits.")
     # in brackets the other gait's own spread, where it was probed
     expect(note).to_contain_text(
-        "3 Nm/deg: SI step 19.6 % [17.8-25.9], SI swing 47.5 % [39.2-50.1], 0.72 m/s "
+        "3.0 Nm/deg: SI step 19.6 % [17.8-25.9], SI swing 47.5 % [39.2-50.1], 0.72 m/s "
         "[0.72-0.72] (global error 0.37)")
     expect(note).to_contain_text(
         "1.025 Nm/deg: SI step 15.8 %, SI swing 19.6 %, 0.70 m/s (global error 1.91) — where "
@@ -423,12 +423,12 @@ def test_whatif_shows_how_loose_each_gait_is_and_a_recommendation_that_is_not_de
     warning.wait_for()
     expect(warning).to_contain_text("Not decisive")
     # the sweep asked for plus the AFO's current 1.2 Nm/deg; the chosen stiffness first
-    expect(warning).to_contain_text("gaits at 3, 0, 1.2 Nm/deg overlap on this objective")
+    expect(warning).to_contain_text("gaits at 3.0, 0.0, 1.2 Nm/deg overlap on this objective")
     expect(page.get_by_test_id("whatif-spread-note")).to_contain_text("middle 90 %")
     expect(page.get_by_test_id("legend-spread")).to_contain_text("whisker")
     objectives = page.get_by_test_id("whatif-by-objective")
     expect(objectives.locator("[data-objective=si_step_length]")).to_have_text(
-        "Lowest SI of step length: 3 Nm/deg, not decisive (overlaps 0, 1.2 Nm/deg)")
+        "Lowest SI of step length: 3.0 Nm/deg, not decisive (overlaps 0.0, 1.2 Nm/deg)")
     compare = page.get_by_test_id("whatif-compare").inner_text()
     assert "–" in compare and "(" in compare, compare
     charts = page.locator(".tradeoff-chart")
@@ -436,6 +436,66 @@ def test_whatif_shows_how_loose_each_gait_is_and_a_recommendation_that_is_not_de
     assert charts.nth(0).get_attribute("data-whiskers") == "3"
     assert charts.nth(1).get_attribute("data-whiskers") == "3"
     assert charts.nth(2).get_attribute("data-whiskers") == "0"
+    watch.assert_clean()
+
+
+def test_whatif_weighs_the_other_gaits_and_says_when_one_is_better_or_the_calibration_failed(
+    watched_page, static_frontend, mock_api
+):
+    """The cross-check's other periodic gaits count in whether a recommendation is decisive
+    (app.analysis.whatif._separation, which the mock runs): one wholly better than the choice is
+    named as better, its spread drawn as a grey whisker beside the point's; a calibration that
+    found no periodic gait is said to have failed, not to have calibrated."""
+    page, watch = watched_page
+    api, _, sessions = mock_api
+
+    def other_gait_and_failed_calibration(doc):
+        for r in doc["results"]:
+            si = r["gait"]["si_step_length_pct"]
+            r["search"] = {"periodic_spread": {
+                "n_states": 300, "quantiles": [0.05, 0.95],
+                "si_step_length_pct": [si - 1.0, si + 7.0],
+                "walking_speed_m_s": [r["gait"]["walking_speed_m_s"] - 0.01,
+                                      r["gait"]["walking_speed_m_s"] + 0.01]}}
+        for r in doc["results"]:  # the AFO's current 1.2 Nm/deg: no periodic gait of its own
+            if r["k_afo"] == 1.2:
+                r.update(periodic=False, global_error=5.0)
+                r["search"] = {"periodic_spread": None}
+        doc["alternative_gaits"] = [{
+            "k_afo": 1.2, "seeded_from_k_afo": 3.0, "point_periodic": False,
+            "global_error": 0.4, "gait": {"si_step_length_pct": 0.3, "si_swing_time_pct": 1.0,
+                                          "walking_speed_m_s": 0.9},
+            "search": {"periodic_spread": {"n_states": 40, "si_step_length_pct": [0.1, 0.5],
+                                           "walking_speed_m_s": [0.89, 0.91]}}}]
+        doc["cross_check"] = {"checked": True, "reason": "each stiffness searched again"}
+        doc["calibration"] = {"k_afo": 3.4, "periodic": False, "global_error": 180.63,
+                              "max_abs_change_pct": 0.0}
+
+    api.whatif_edit = other_gait_and_failed_calibration
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3")
+    page.get_by_role("button", name="Run what-if").click()
+    warning = page.get_by_test_id("recommendation-not-decisive")
+    warning.wait_for()
+    expect(warning).to_contain_text(
+        "another periodic gait the model can walk at 1.2 Nm/deg is better on this objective "
+        "than the recommended stiffness")
+    # and 0 Nm/deg's gait overlaps the choice's, as before
+    expect(warning).to_contain_text("its gaits at 3.0, 0.0 Nm/deg overlap on this objective "
+                                    "(whiskers on the curves, grey for the other periodic gaits)")
+    expect(page.get_by_test_id("recommendation")).to_contain_text(
+        "Recommended stiffness: 3.0 Nm/deg")
+    expect(page.get_by_test_id("whatif-by-objective").locator(
+        "[data-objective=si_step_length]")).to_contain_text(
+        "3.0 Nm/deg, not decisive (overlaps 0.0 Nm/deg; another gait better at 1.2 Nm/deg)")
+    # SI panel: a whisker per periodic point and one for the other gait
+    assert page.locator(".tradeoff-chart").first.get_attribute("data-whiskers") == "3"
+    parameters = page.get_by_test_id("whatif-parameters")
+    expect(parameters).to_contain_text(
+        "the calibration to this session's IMU at 3.4 Nm/deg found no periodic gait "
+        "(smallest E 180.6), so it was not used: the points start from the fitted set")
+    assert "calibrated to this session" not in parameters.inner_text()
     watch.assert_clean()
 
 

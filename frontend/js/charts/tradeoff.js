@@ -59,7 +59,8 @@ export function spreadOf(result, key) {
   return Array.isArray(band) && band.every(Number.isFinite) ? band : null;
 }
 
-/** uPlot plugin: a vertical whisker with caps at each {x, lo, hi, colour}. */
+/** uPlot plugin: a vertical whisker with caps at each {x, lo, hi, colour, dx} (dx: a shift in
+ * CSS pixels, so another gait's whisker stands beside the point's at the same stiffness). */
 function whiskersPlugin(whiskers) {
   return {
     hooks: {
@@ -70,7 +71,7 @@ function whiskersPlugin(whiskers) {
         ctx.setLineDash([]);
         ctx.lineWidth = 1.5 * ratio;
         for (const w of whiskers) {
-          const x = u.valToPos(w.x, 'x', true);
+          const x = u.valToPos(w.x, 'x', true) + (w.dx || 0) * ratio;
           const y0 = u.valToPos(w.lo, 'y', true);
           const y1 = u.valToPos(w.hi, 'y', true);
           ctx.strokeStyle = w.colour;
@@ -94,9 +95,12 @@ function whiskersPlugin(whiskers) {
  * whiskers is not one the model can make. Points without a
  * periodic gait get hollow markers and no line (a second series per output); the other
  * periodic gaits the what-if's cross-check found (`alternatives`, the document's
- * `alternative_gaits`) grey-filled markers at their stiffness, no line (a third).
+ * `alternative_gaits`) grey-filled markers at their stiffness, no line (a third), with a grey
+ * whisker of their own spread beside the point's where it was probed.
  * `markers` = {recommended, current, proposed} stiffness values; returns {setMarkers, destroy}.
  */
+const OTHER_GAIT_WHISKER = '#888';
+
 export function tradeoffCharts(container, results, markers, alternatives = []) {
   const sorted = [...results].sort((a, b) => a.k_afo - b.k_afo);
   const ks = sorted.map((r) => r.k_afo);
@@ -111,10 +115,15 @@ export function tradeoffCharts(container, results, markers, alternatives = []) {
   const others = other.size > 0;
   const markerList = Object.entries(MARKER_STYLE).map(([name, style]) => ({ name, ...style, x: markers[name] }));
   const charts = PANELS.map((panel) => {
-    const whiskers = panel.series.flatMap((s) => sorted.map((r) => {
+    const whiskers = panel.series.flatMap((s) => [...sorted.map((r) => {
       const band = spreadOf(r, s.key);
       return band ? { x: r.k_afo, lo: band[0], hi: band[1], colour: s.colour } : null;
-    }).filter(Boolean));
+    }), ...[...other.values()].map((o) => {
+      // the other periodic gait's own spread (probed as a point's), grey, beside the point's
+      const band = o.search?.periodic_spread?.[s.key];
+      return Array.isArray(band) && band.every(Number.isFinite)
+        ? { x: o.k_afo, lo: band[0], hi: band[1], colour: OTHER_GAIT_WHISKER, dx: 6 } : null;
+    })].filter(Boolean));
     const cell = h('figure', { class: 'tradeoff-chart', 'data-whiskers': String(whiskers.length) },
       h('figcaption', {}, panel.title));
     container.append(cell);

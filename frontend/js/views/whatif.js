@@ -3,7 +3,7 @@
 import { api, waitForAnalysis } from '../api.js';
 import { MARKER_STYLE, isPeriodic, periodicityNote, spreadOf, tradeoffCharts } from '../charts/tradeoff.js';
 import { announce, field, h, mount } from '../dom.js';
-import { GAIT_METRICS, K_AFO_MAX, num, parseStiffnesses } from '../format.js';
+import { GAIT_METRICS, K_AFO_MAX, num, parseStiffnesses, stiffnessText } from '../format.js';
 import { sideBySide } from '../gait/viewer.js';
 import { progressBar } from './widgets.js';
 
@@ -40,7 +40,7 @@ const OBJECTIVES = [
  * (tradeoff.periodicityNote). */
 function stiffnessLabel(result) {
   if (!result) return '–';
-  const k = `${num(result.k_afo, 1)} Nm/deg`;
+  const k = `${stiffnessText(result.k_afo)} Nm/deg`;
   const note = periodicityNote({ status: 'incomplete', ...result });
   return note ? `${k} (${note})` : k;
 }
@@ -93,20 +93,33 @@ function comparisonTable(current, proposed, sessionGait, calibrated) {
     h('tbody', {}, rows));
 }
 
+/** Whether the points started from the what-if's calibration: only from a periodic one (the
+ * server's rule, app.analysis.whatif.calibration_used). */
+export function calibrationUsed(cal) {
+  return Boolean(cal) && cal.periodic === true && typeof cal.max_abs_change_pct === 'number';
+}
+
 /** Where the lumped parameters came from, and how far the minimal adaptation moved them. */
 function parametersNote(data, results) {
   const parts = [];
   if (data.lumped_parameters_source) parts.push(`Lumped parameters: ${data.lumped_parameters_source}`);
   const cal = data.calibration;
-  if (cal && typeof cal.max_abs_change_pct === 'number') {
-    parts.push(`calibrated to this session's IMU at ${num(cal.k_afo, 1)} Nm/deg `
-      + `(${cal.periodic ? 'periodic' : 'not periodic'}, parameters changed by up to ${num(cal.max_abs_change_pct, 0)} %)`);
+  const calibrated = calibrationUsed(cal);
+  if (calibrated) {
+    parts.push(`calibrated to this session's IMU at ${stiffnessText(cal.k_afo)} Nm/deg `
+      + `(periodic, parameters changed by up to ${num(cal.max_abs_change_pct, 0)} %)`);
+  } else if (cal) {
+    // app.analysis.whatif.calibration_used: a calibration that found no periodic gait is not used
+    parts.push(`the calibration to this session's IMU at ${stiffnessText(cal.k_afo)} Nm/deg `
+      + 'found no periodic gait ('
+      + (typeof cal.global_error === 'number' ? `smallest E ${num(cal.global_error, 1)}` : 'no cycle completed')
+      + '), so it was not used: the points start from the fitted set');
   }
   if (data.adaptation === 'minimal') {
     const changes = results.map((r) => r.adaptation?.max_abs_change_pct)
       .filter((c) => typeof c === 'number');
     const most = changes.length ? Math.max(...changes) : null;
-    const from = cal ? 'the calibrated set' : 'the fitted set';
+    const from = calibrated ? 'the calibrated set' : 'the fitted set';
     parts.push('at each stiffness adapted to the nearest periodic gait'
       + (most === null ? '' : ` (changed by up to ${num(most, 0)} % from ${from})`));
   }
@@ -120,7 +133,30 @@ function hasTrajectory(result) {
 /** The recommendation line: the choice and how many periodic candidates it was made from, or
  * why there is none. The rule is the server's (app.analysis.whatif.recommend: at least two
  * periodic gaits to choose between); its reason is shown as given. */
-function recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults) {
+/** Why a recommendation is not decisive (app.analysis.whatif._separation): the stiffnesses
+ * whose gaits overlap it on the objective (whiskers on the curves, the other periodic gaits'
+ * too), and any stiffness where another periodic gait the cross-check found is better. */
+function notDecisive(recommendation, others) {
+  const list = (ks) => `${ks.map(stiffnessText).join(', ')} Nm/deg`;
+  const overlap = recommendation.comparable_k_afo || [];
+  const better = recommendation.better_k_afo || [];
+  const parts = [];
+  if (better.length) {
+    parts.push(`another periodic gait the model can walk at ${list(better)} is better on this `
+      + 'objective than the recommended stiffness (listed below; which gait the patient would '
+      + 'walk, the model cannot say)');
+  }
+  if (overlap.length) {
+    parts.push('within the model\'s periodicity tolerance its gaits at '
+      + `${list([recommendation.k_afo, ...overlap])} overlap on this objective (whiskers on the `
+      + `curves${others ? ', grey for the other periodic gaits' : ''})`);
+  }
+  return h('span', { class: 'warning', 'data-testid': 'recommendation-not-decisive' },
+    ` · Not decisive: ${parts.join('; ') || 'see the reason'}.`);
+}
+
+function recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults,
+  others = false) {
   const of = `${nPeriodic} of ${results.length} stiffnesses gave a periodic gait`;
   if (!hasRecommendation) {
     return h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
@@ -131,17 +167,12 @@ function recommendationLine(recommendation, results, hasRecommendation, nPeriodi
           + 'the model\'s best guess, not a prediction to choose from.') : null);
   }
   return h('p', { class: 'recommendation', 'data-testid': 'recommendation' },
-    h('strong', {}, `Recommended stiffness: ${num(recommendation.k_afo, 1)} Nm/deg`
+    h('strong', {}, `Recommended stiffness: ${stiffnessText(recommendation.k_afo)} Nm/deg`
       + (defaults ? ' for a subject of this size (population defaults)' : '')),
     recommendation.objective ? ` (objective: ${recommendation.objective.replace(/_/g, ' ')})` : '',
     h('span', { 'data-testid': 'recommendation-candidates' },
       ` · chosen from ${nPeriodic} periodic candidates (${of})`),
-    recommendation.decisive === false
-      ? h('span', { class: 'warning', 'data-testid': 'recommendation-not-decisive' },
-        ' · Not decisive: within the model\'s periodicity tolerance its gaits at '
-        + `${[recommendation.k_afo, ...(recommendation.comparable_k_afo || [])]
-          .map((k) => `${Number(k.toFixed(3))}`).join(', ')} Nm/deg overlap on this objective `
-        + '(whiskers on the curves).') : null,
+    recommendation.decisive === false ? notDecisive(recommendation, others) : null,
     recommendation.reason ? h('span', { class: 'muted' }, ` · ${recommendation.reason}`) : null);
 }
 
@@ -153,11 +184,17 @@ function objectivesNote(data) {
   if (!summary) return null;
   const verdict = (s) => {
     if (s.k_afo === null || s.k_afo === undefined) return 'no recommendation';
-    const k = `${Number(s.k_afo.toFixed(3))} Nm/deg`;
+    const k = `${stiffnessText(s.k_afo)} Nm/deg`;
     if (s.decisive === true) return `${k}, decisive`;
     if (s.decisive === false) {
-      return `${k}, not decisive (overlaps ${(s.comparable_k_afo || [])
-        .map((c) => Number(c.toFixed(3))).join(', ')} Nm/deg)`;
+      const why = [];
+      if ((s.comparable_k_afo || []).length) {
+        why.push(`overlaps ${s.comparable_k_afo.map(stiffnessText).join(', ')} Nm/deg`);
+      }
+      if ((s.better_k_afo || []).length) {
+        why.push(`another gait better at ${s.better_k_afo.map(stiffnessText).join(', ')} Nm/deg`);
+      }
+      return `${k}, not decisive (${why.join('; ')})`;
     }
     return `${k}, decisiveness not known`;
   };
@@ -179,7 +216,7 @@ function alternativesNote(data) {
         `Other periodic gaits at these stiffnesses: ${data.cross_check.reason}.`)
       : null;
   }
-  const stiffness = (k) => `${Number(k.toFixed(3))} Nm/deg`;
+  const stiffness = (k) => `${stiffnessText(k)} Nm/deg`;
   // each other gait's spread (search.periodic_spread, probed as a point's), where measured
   const within = (o, key, digits) => {
     const band = o.search?.periodic_spread?.[key];
@@ -235,7 +272,8 @@ function resultsView(slot, data, currentK, sessionGait) {
         + 'differences inside it the model cannot make') : null);
   mount(slot,
     defaults ? defaultsWarning() : null,
-    recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults),
+    recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults,
+      (data.alternative_gaits || []).length > 0),
     objectivesNote(data),
     alternativesNote(data),
     parametersNote(data, results),
@@ -253,7 +291,7 @@ function resultsView(slot, data, currentK, sessionGait) {
     sliderText.textContent = label;
     slider.setAttribute('aria-valuetext', label);
     charts.setMarkers({ proposed: proposed.k_afo });
-    mount(tableSlot, comparisonTable(current, proposed, sessionGait, Boolean(data.calibration)));
+    mount(tableSlot, comparisonTable(current, proposed, sessionGait, calibrationUsed(data.calibration)));
     compare?.destroy();
     compare = null;
     if (hasTrajectory(current) && hasTrajectory(proposed)) {

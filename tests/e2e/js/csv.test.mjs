@@ -3,7 +3,7 @@ import assert from 'node:assert/strict';
 import { test } from 'node:test';
 
 import { csvCell, cyclesCsv, sessionCsv, summaryCsv, worstResidualRatio } from '../../../frontend/js/csv.js';
-import { meanSd, nText, num, parseStiffnesses } from '../../../frontend/js/format.js';
+import { meanSd, nText, num, parseStiffnesses, stiffnessText } from '../../../frontend/js/format.js';
 
 test('cells are quoted per RFC 4180', () => {
   assert.equal(csvCell('a,b'), '"a,b"');
@@ -37,16 +37,31 @@ test('summary rows and the combined file', () => {
   const summary = { n_cycles: 2, n_feasible: 1, gait: { step_length_left_m: { mean: 0.6, sd: null, n: 1 } },
     si_of_means: { si_step_length_pct: 3 } };
   const lines = summaryCsv(summary).trim().split('\r\n');
-  assert.deepEqual(lines, ['metric,mean,sd,n', 'step_length_left_m,0.6,,1', 'n_cycles,2,,', 'n_feasible,1,,',
-    'si_step_length_pct_of_means,3,,']);
+  assert.deepEqual(lines, ['metric,mean,sd,n,basis', 'step_length_left_m,0.6,,1,', 'n_cycles,2,,,',
+    'n_feasible,1,,,', 'si_step_length_pct_of_means,3,,,']);
   const all = sessionCsv({ cycles, summary });
   assert.ok(all.startsWith('# cycles\r\ncycle_index'));
-  assert.ok(all.includes('\r\n# summary\r\nmetric,mean,sd,n'));
+  assert.ok(all.includes('\r\n# summary\r\nmetric,mean,sd,n,basis'));
+});
+
+test('each summary row says whether the IMU measured it or the model estimated it', () => {
+  const summary = { n_cycles: 3, n_feasible: 3,
+    gait: { swing_time_left_s: { mean: 0.45, sd: 0.01, n: 3 }, swing_time_right_s: { mean: 0.36, sd: 0.02, n: 3 } },
+    si_of_means: { si_swing_time_pct: 22.2 },
+    basis: { swing_time_left_s: 'measured', swing_time_right_s: 'model', si_swing_time_pct: 'model' } };
+  const lines = summaryCsv(summary).trim().split('\r\n');
+  assert.equal(lines[1], 'swing_time_left_s,0.45,0.01,3,measured');
+  assert.equal(lines[2], 'swing_time_right_s,0.36,0.02,3,model');
+  assert.equal(lines.at(-1), 'si_swing_time_pct_of_means,22.2,,,model');
 });
 
 test('formatting and stiffness parsing', () => {
   assert.equal(num(1.234, 1), '1.2');
   assert.equal(num(null), '–');
+  // stiffnesses as the sweep names them: 2.05 is not "2.0" beside a reason saying 2.05
+  assert.deepEqual([2.05, 3.075, 5.125, 6, 0, 3.4, 8.2].map(stiffnessText),
+    ['2.05', '3.075', '5.125', '6.0', '0.0', '3.4', '8.2']);
+  assert.equal(stiffnessText(null), '–');
   assert.equal(meanSd({ mean: 1, sd: 0.25 }, 2), '1.00 ± 0.25');
   assert.deepEqual(parseStiffnesses('3, 0 ,1.5;3'), [0, 1.5, 3]);
   assert.throws(() => parseStiffnesses('1, -2'), /"-2"/);

@@ -111,8 +111,9 @@ def test_recommendation_follows_the_objective_among_periodic_gaits() -> None:
         assert rec["objective"] == objective
         assert rec["reason"].startswith(f"{k:g} Nm/deg gives the ")
         assert "among 2 periodic gaits of 4 stiffnesses" in rec["reason"]
-        assert rec["reason"].endswith("; not periodic, so not compared: 6.9 Nm/deg (smallest E "
-                                      "found 4.00), 8.2 Nm/deg (no complete cycle)")
+        assert rec["reason"].endswith("; no periodic gait of its own, so not chosen from: 6.9 "
+                                      "Nm/deg (smallest E found 4.00), 8.2 Nm/deg (no complete "
+                                      "cycle)")
     assert "blend" in recommend(results, "blend")["reason"]
 
 
@@ -256,6 +257,52 @@ def test_a_calibration_at_an_invalid_current_stiffness_is_refused(pilot, k) -> N
                              afo_side="left", targets={})
     (problem,) = exc.value.problems
     assert problem.field == "current_k_afo" and "[0, 20] Nm/deg" in problem.message
+
+
+def _failed_calibration(error):
+    """A calibration that found no periodic gait walking like the session (E over 3, or no
+    cycle at all), with the parameters and state its search ended at."""
+    return {"k_afo": 3.4, "periodic": False, "global_error": error, "max_abs_change_pct": 0.0,
+            "lumped_parameters": {**DEFAULT_LUMPED_PARAMETERS.to_dict(), "k_112": 10.0},
+            "reduced_state": dict(zip(REDUCED_NAMES, [9.0, -15.0, 30.0, -120.0, 120.0, 150.0],
+                                      strict=True))}
+
+
+@pytest.mark.parametrize("error", [180.63, None])
+def test_a_failed_calibration_is_said_and_not_started_from(pilot, monkeypatch, error) -> None:
+    """A session whose gait no periodic gait walks like (docs/model.md 5.7): the what-if's
+    points start from the session's fitted parameters, adapted minimally, not from the failed
+    calibration's parameters and state, and the reason says the calibration failed instead of
+    "was first calibrated" (a review found the reason claiming a calibration of E 180)."""
+    from app.analysis import whatif
+
+    seen = []
+
+    def fake_point(anthropometry, params, k, *, seed_state, adaptation, **kw):
+        seen.append((params, seed_state, adaptation))
+        return _spread_doc(k, 2.0 + k, 0.8, (1.0 + k, 3.0 + k), (0.79, 0.81))
+
+    monkeypatch.setattr(whatif, "whatif_point", fake_point)
+    cal = _failed_calibration(error)
+    doc = whatif.run_whatif(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="left",
+                            k_afo_values=[0.0, 3.4], calibration=cal, workers=1)
+    assert [s for s in seen] == [(DEFAULT_LUMPED_PARAMETERS, None, "minimal")] * 2
+    reason = doc["recommendation"]["reason"]
+    assert "was first calibrated" not in reason
+    found = ("the smallest global error found was 180.63" if error is not None
+             else "no cycle completed")
+    assert reason.endswith(f"; the calibration to the session at 3.4 Nm/deg found no periodic "
+                           f"gait ({found}), so it was not used: the points start from the "
+                           "session's fitted parameters")
+    assert doc["calibration"] == cal  # disclosed all the same
+    # a periodic calibration is started from, and said
+    seen.clear()
+    used = {**cal, "periodic": True, "global_error": 1.2, "max_abs_change_pct": 12.0}
+    doc = whatif.run_whatif(pilot, DEFAULT_LUMPED_PARAMETERS, afo_side="left",
+                            k_afo_values=[0.0, 3.4], calibration=used, workers=1)
+    assert seen[0][0].k_112 == 10.0 and seen[0][1] == list(cal["reduced_state"].values())
+    assert ("the patient's gait was first calibrated to the session at 3.4 Nm/deg (lumped "
+            "parameters changed by up to 12 %") in doc["recommendation"]["reason"]
 
 
 def test_the_trade_off_curves_say_which_points_are_periodic() -> None:
@@ -568,8 +615,71 @@ def test_the_other_periodic_gaits_weigh_in_whether_a_recommendation_is_decisive(
     # by_objective weighs them the same way
     summary = by_objective(results, None, [rival])
     assert summary["si_step_length"] == {"k_afo": 0.0, "decisive": False,
-                                         "comparable_k_afo": [3.4]}
+                                         "comparable_k_afo": [3.4], "better_k_afo": []}
     assert by_objective(results)["si_step_length"]["decisive"] is True
+
+
+def test_an_other_gait_wholly_better_than_the_choice_is_named_as_better_not_as_overlapping(
+) -> None:
+    """The choice is the best point; another gait of the cross-check can beat it outright
+    (at a stiffness whose own search found none, or at a periodic one). Not decisive, and the
+    reason says "better", not "overlap"; a tie with the choice's worst is an overlap."""
+    results = [_spread_doc(0.0, 4.0, 0.70, (3.0, 6.0), (0.69, 0.71)),
+               _spread_doc(3.4, 12.0, 0.80, (10.0, 14.0), (0.79, 0.81)),
+               _doc(8.2, 20.0, 0.5, periodic=False, e=5.0)]
+    better = _other_gait(8.2, 1.0, 0.60, (0.5, 1.5), (0.59, 0.61), point_periodic=False)
+    rec = recommend(results, "si_step_length", alternatives=[better])
+    assert rec["k_afo"] == 0.0 and rec["decisive"] is False
+    assert rec["better_k_afo"] == [8.2] and rec["comparable_k_afo"] == []
+    assert ("; not decisive: another periodic gait the cross-check found is better on this "
+            "objective than the recommended stiffness's (not chosen from: which gait the "
+            "patient would walk, the model cannot say): 8.2 Nm/deg 0.5-1.5 % against 0 Nm/deg "
+            "3.0-6.0 %") in rec["reason"]
+    assert "overlap" not in rec["reason"].split("(alternative_gaits)")[0].split("not decisive")[1]
+    assert "no periodic gait of its own, so not chosen from: 8.2 Nm/deg" in rec["reason"]
+    # better at one stiffness, overlapping at another: both said
+    rival = _other_gait(3.4, 6.5, 0.75, (6.0, 7.0), (0.74, 0.76))
+    rec = recommend(results, "si_step_length", alternatives=[better, rival])
+    assert rec["better_k_afo"] == [8.2] and rec["comparable_k_afo"] == [3.4]
+    assert "; within the periodicity tolerance (E <= 3) the model's gaits" in rec["reason"]
+    # a tie (the rival's best equals the choice's worst) is not beaten: an overlap
+    tie = _other_gait(3.4, 6.0, 0.75, (6.0, 6.5), (0.74, 0.76))
+    rec = recommend(results, "si_step_length", alternatives=[tie])
+    assert rec["decisive"] is False and rec["comparable_k_afo"] == [3.4]
+    # by speed (higher is better): a faster other gait is better, and the speeds read low to high
+    fast = _other_gait(3.4, 6.0, 0.60, (6.0, 6.5), (0.58, 0.62))
+    faster = _other_gait(8.2, 6.0, 0.95, (6.0, 6.5), (0.94, 0.96), point_periodic=False)
+    rec = recommend(results, "walking_speed", alternatives=[fast, faster])
+    assert rec["k_afo"] == 3.4 and rec["better_k_afo"] == [8.2]
+    assert ("8.2 Nm/deg 0.94-0.96 m/s against 3.4 Nm/deg 0.58-0.62 m/s and 0.79-0.81 m/s "
+            "(2 gaits)") in rec["reason"]
+
+
+def test_an_unmeasured_other_gait_at_the_chosen_stiffness_leaves_the_verdict_unknown() -> None:
+    """Another gait at the chosen stiffness without a spread (its probe found too few states),
+    apart from the rivals by its own score: whether the choice is decisive is not known; the
+    same for an other gait stored before spreads were probed (no ``search`` at all)."""
+    results = [_spread_doc(0.0, 1.0, 0.70, (0.5, 2.0), (0.69, 0.71)),
+               _spread_doc(3.4, 12.0, 0.80, (10.0, 14.0), (0.79, 0.81))]
+    assert recommend(results, "si_step_length")["decisive"] is True
+    unmeasured = _other_gait(0.0, 3.0, 0.72)
+    rec = recommend(results, "si_step_length", alternatives=[unmeasured])
+    assert rec["decisive"] is None and rec["comparable_k_afo"] == []
+    stored = {k: v for k, v in unmeasured.items() if k != "search"}
+    assert recommend(results, "si_step_length", alternatives=[stored])["decisive"] is None
+    assert by_objective(results, None, [stored])["si_step_length"]["decisive"] is None
+
+
+def test_the_blend_weighs_the_other_gaits_by_interval_arithmetic() -> None:
+    """The blend's range of another gait (its three terms' ranges combined) widens its
+    stiffness's range as a single objective's does."""
+    results = [_spread_doc(0.0, 1.0, 1.00, (0.5, 2.0), (0.99, 1.01)),
+               _spread_doc(3.4, 12.0, 0.80, (10.0, 14.0), (0.79, 0.81))]
+    assert recommend(results, "blend")["decisive"] is True
+    slow_asymmetric = _other_gait(0.0, 13.0, 0.70, (12.0, 14.0), (0.69, 0.71))
+    rec = recommend(results, "blend", alternatives=[slow_asymmetric])
+    assert rec["k_afo"] == 0.0 and rec["decisive"] is False and rec["comparable_k_afo"] == [3.4]
+    assert "0 Nm/deg blend score" in rec["reason"] and "(2 gaits)" in rec["reason"]
 
 
 def test_the_trade_off_curves_carry_each_points_spread() -> None:
@@ -635,11 +745,12 @@ def test_each_objective_says_what_it_would_choose_and_whether_the_model_can_deci
     summary = by_objective(results)
     assert list(summary) == list(OBJECTIVES)
     assert summary["si_step_length"] == {"k_afo": 0.0, "decisive": False,
-                                         "comparable_k_afo": [3.4]}
-    assert summary["walking_speed"] == {"k_afo": 6.9, "decisive": True, "comparable_k_afo": []}
+                                         "comparable_k_afo": [3.4], "better_k_afo": []}
+    assert summary["walking_speed"] == {"k_afo": 6.9, "decisive": True, "comparable_k_afo": [],
+                                        "better_k_afo": []}
     for objective in OBJECTIVES:
         rec = recommend(results, objective)
         assert summary[objective] == {k: rec[k] for k in ("k_afo", "decisive",
-                                                          "comparable_k_afo")}
+                                                          "comparable_k_afo", "better_k_afo")}
     assert by_objective([])["blend"] == {"k_afo": None, "decisive": None,
-                                         "comparable_k_afo": []}
+                                         "comparable_k_afo": [], "better_k_afo": []}
