@@ -814,11 +814,23 @@ def fitted_parameters(
 
     rows = repo.patient_summaries(db=db, principal=principal, patient_id=patient.id)
     candidates = [s for s, m in reversed(rows) if session_id is None or s.id == session_id]
+    skipped = 0
     for session in candidates:
         analysis = repo.latest_session_analysis(
             db=db, principal=principal, session_id=session.id, status="succeeded"
         )
         if analysis is None:
+            continue
+        differs = _analysed_for_another_body(analysis, patient)
+        if differs and session_id is not None:
+            message = (f"session {session_id} was analysed for another body or AFO side than "
+                       f"the patient's record now gives ({differs}): its fitted lumped "
+                       f"parameters are not this patient's (send lumped_parameters_basis: "
+                       f"population_defaults to predict from the model's defaults for the "
+                       f"record as it is)")
+            raise ApiError(422, message, errors=[{"message": message, "field": "session_id"}])
+        if differs:  # the latest such session is not the patient as recorded now
+            skipped += 1
             continue
         cycles = [c.result for c in repo.cycle_results(db=db, principal=principal,
                                                          analysis_id=analysis.id)]
@@ -832,8 +844,27 @@ def fitted_parameters(
                 if isinstance(k_afo, (int, float)) else None
             )
             return mean, f"mean of {n} feasible cycles of session {session.id}", baseline
+    others = (f"; {skipped} analysed session{'s' if skipped > 1 else ''} skipped: analysed "
+              f"for another body or AFO side than the patient's record now gives"
+              if skipped else "")
     return None, ("model defaults scaled to the patient's mass and leg length (no analysed "
-                  "session with feasible cycles)"), None
+                  f"session with feasible cycles{others})"), None
+
+
+def _analysed_for_another_body(analysis: Analysis, patient: Patient) -> str | None:
+    """What differs between the body and AFO side a session analysis was run for (its
+    ``parameters.subject`` and ``afo_side``) and the patient's record now (a stature corrected
+    or a side changed by a PATCH since), in words; None when nothing does, or for an analysis
+    that did not record them."""
+    recorded = analysis.parameters or {}
+    subject, side = recorded.get("subject"), recorded.get("afo_side")
+    now = subject_of(patient)
+    differs = [f"{key} {subject.get(key)} then, {now.get(key)} now"
+               for key in sorted(set(subject) | set(now)) if subject.get(key) != now.get(key)
+               ] if isinstance(subject, dict) else []
+    if side is not None and side != patient.afo_side:
+        differs.append(f"afo_side {side} then, {patient.afo_side} now")
+    return "; ".join(differs) or None
 
 
 def _with_current_stiffness(

@@ -159,3 +159,48 @@ def test_a_chosen_session_without_fitted_parameters_is_refused_not_replaced_by_d
     assert r.status_code == 202, r.text
     whatif = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
     assert whatif is not None and whatif.parameters["session_id"] is None
+
+
+def test_a_fit_of_another_body_or_afo_side_is_not_applied_to_the_patient_as_recorded_now(
+    client: TestClient, db: Session
+) -> None:
+    """A review found a what-if after ``PATCH {stature_m: 1.60, afo_side: right}`` running the
+    1.60 m right-AFO body on parameters fitted to the session analysed at 1.78 m with a left
+    AFO. A session chosen explicitly is refused (422, saying what differs); without a choice
+    such sessions are skipped and the source says so."""
+    clinic = make_clinic(client, db, "Clinic P")
+    url = f"/api/v1/patients/{clinic.patient_id}/whatif"
+    h = clinic.clinician
+    session_id = _analysed_session(client, db, clinic)
+    before = client.get(f"/api/v1/patients/{clinic.patient_id}", headers=h).json()
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}",
+                     json={"stature_m": 1.60, "afo_side": "right"}, headers=h)
+    assert r.status_code == 200, r.text
+    n_whatifs = lambda: len(db.scalars(  # noqa: E731
+        sa.select(Analysis).where(Analysis.kind == "whatif")).all())
+    body = assert_problem(client.post(url, json={"session_id": session_id}, headers=h), 422,
+                          "session_id")
+    assert (f"session {session_id} was analysed for another body or AFO side than the "
+            f"patient's record now gives (stature_m {before['stature_m']} then, 1.6 now; "
+            f"afo_side {before['afo_side']} then, right now)") in body["detail"]
+    assert "population_defaults" in body["detail"]
+    assert n_whatifs() == 0
+    r = client.post(url, json={"stiffnesses_nm_per_deg": [3.4]}, headers=h)
+    assert r.status_code == 202, r.text
+    implicit = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert implicit is not None and implicit.parameters["lumped_parameters"] is None
+    assert implicit.parameters["lumped_parameters_source"] == (
+        "model defaults scaled to the patient's mass and leg length (no analysed session with "
+        "feasible cycles; 1 analysed session skipped: analysed for another body or AFO side "
+        "than the patient's record now gives)")
+    assert implicit.parameters["subject"]["stature_m"] == 1.60
+    # the record put back as it was: the session's fit applies again
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}",
+                     json={"stature_m": before["stature_m"], "afo_side": before["afo_side"]},
+                     headers=h)
+    assert r.status_code == 200, r.text
+    r = client.post(url, json={"session_id": session_id, "stiffnesses_nm_per_deg": [3.4]},
+                    headers=h)
+    assert r.status_code == 202, r.text
+    again = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert again is not None and again.parameters["lumped_parameters"] == FITTED
