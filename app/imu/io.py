@@ -232,6 +232,15 @@ def load_session(
         )
     if not raw or raw.isspace():  # = not raw.strip(), without copying the body
         raise InputError("file is empty", source=source_name)
+    charset = _declared_charset(content_type)
+    if charset is not None and charset not in UTF8_CHARSETS and not raw.isascii():
+        # read as UTF-8 whatever the label says; ASCII is the same in every such charset
+        raise InputError(
+            f"the content type declares charset={charset}, and the file is not plain ASCII; "
+            "sessions are read as UTF-8: re-encode the file as UTF-8 (a spreadsheet's 'CSV "
+            "UTF-8' export) or declare charset=utf-8",
+            source=source_name, field="content_type", status_hint=415,
+        )
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -250,6 +259,19 @@ def load_session(
     else:
         table = _parse_csv(text, source_name, raw=raw)
     return _validate(table, source_name, limits)
+
+
+UTF8_CHARSETS = frozenset({"utf-8", "utf8", "us-ascii", "ascii"})
+"""Declared charsets a session is read under as it is (UTF-8, and its ASCII subset)."""
+
+
+def _declared_charset(content_type: str | None) -> str | None:
+    """The ``charset`` parameter of a Content-Type, lower-cased and unquoted, or None."""
+    for param in (content_type or "").split(";")[1:]:
+        key, _, value = param.partition("=")
+        if key.strip().lower() == "charset":
+            return value.strip().strip('"').lower() or None
+    return None
 
 
 def _detect_kind(text: str, source_name: str, content_type: str | None) -> str:
@@ -949,6 +971,18 @@ def _repeated_key(text: str, decoder: _Decoder, source_name: str) -> InputError:
     return walk(ws(0), [])
 
 
+def _looks_csv(text: str) -> bool:
+    """Whether a text that is not JSON starts like a CSV session: its first line that is not a
+    ``#`` comment holds at least two comma-, semicolon- or tab-separated names."""
+    for line in text.lstrip("\ufeff").splitlines()[:50]:
+        stripped = line.strip()
+        if not stripped or stripped.startswith("#"):
+            continue
+        return any(len([c for c in stripped.split(sep) if c.strip()]) >= 2
+                   for sep in (",", ";", "\t"))
+    return False
+
+
 def _parse_json(text: str, source_name: str) -> _Table:
     import jsonschema
 
@@ -957,8 +991,11 @@ def _parse_json(text: str, source_name: str) -> _Table:
         doc = decoder.decode(text)
     except json.JSONDecodeError as exc:
         line, col = line_and_column(text, exc.pos)
+        # a CSV file sent as JSON: say so, as the reverse case does (_kind)
+        hint = ("; the content looks like CSV (a header line of comma-separated names), "
+                "send it as text/csv" if exc.pos == 0 and _looks_csv(text) else "")
         raise InputError(
-            f"invalid JSON: {exc.msg} at line {line}, column {col}",
+            f"invalid JSON: {exc.msg} at line {line}, column {col}{hint}",
             source=source_name,
             row=line,
             column=str(col),
@@ -1039,8 +1076,10 @@ def _parse_json(text: str, source_name: str) -> _Table:
         rows = doc["rows"]
         for k, r in enumerate(rows):
             if not isinstance(r, list) or len(r) != len(names):
+                found = (f"found {len(r)}" if isinstance(r, list)
+                         else f"found {_json_type(r)}")
                 raise InputError(
-                    f"expected a list of {len(names)} values",
+                    f"expected a list of {len(names)} values (one per column), {found}",
                     source=source_name,
                     row=k,
                     field=f"rows[{k}]",

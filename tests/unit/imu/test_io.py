@@ -454,7 +454,37 @@ def test_json_rows_form_names_the_bad_row():
     rows[42] = rows[42][:3]
     doc2 = {k: doc[k] for k in ("format", "version", "metadata")} | {"columns": cols, "rows": rows}
     err = rejection(json.dumps(doc2), "s.json")
-    assert err.problems[0].row == 42 and "expected a list of 7 values" in str(err)
+    assert err.problems[0].row == 42
+    assert "expected a list of 7 values (one per column), found 3" in str(err)
+    rows[42] = {"t_s": 1.0}
+    err = rejection(json.dumps(doc2 | {"rows": rows}), "s.json")
+    assert "expected a list of 7 values (one per column), found an object" in str(err)
+
+
+def test_a_csv_file_declared_as_json_is_told_so():
+    """The reverse of "content looks like JSON but was declared CSV"."""
+    err = rejection(simple_csv(), "walk.csv", content_type="application/json")
+    (problem,) = err.problems
+    assert problem.message.startswith("invalid JSON: Expecting value at line 1, column 1")
+    assert problem.message.endswith("; the content looks like CSV (a header line of "
+                                    "comma-separated names), send it as text/csv")
+    # broken JSON is not taken for CSV
+    assert "looks like CSV" not in str(rejection('{"a": \n 1,,}', "s.json"))
+
+
+def test_a_declared_charset_other_than_utf8_is_refused_unless_the_file_is_ascii():
+    """A session is read as UTF-8; a label saying otherwise is refused (415, field
+    content_type) when it could change what the bytes mean, and harmless on plain ASCII."""
+    text = simple_csv()
+    assert load(text, content_type="text/csv; charset=utf-16").n_samples > 0  # ASCII
+    assert load(text, content_type='text/csv; charset="ISO-8859-1"').n_samples > 0
+    latin = "# firmware: caf\u00e9\n" + text  # non-ASCII (UTF-8 bytes)
+    err = rejection(latin.encode(), content_type="text/csv; charset=iso-8859-1")
+    (problem,) = err.problems
+    assert err.status_hint == 415 and problem.field == "content_type"
+    assert problem.message.startswith("the content type declares charset=iso-8859-1, and the "
+                                      "file is not plain ASCII")
+    assert load(latin.encode(), content_type="text/csv; charset=UTF-8").n_samples > 0
 
 
 def test_json_with_both_forms_is_rejected():
