@@ -232,7 +232,7 @@ def load_session(
         )
     if not raw or raw.isspace():  # = not raw.strip(), without copying the body
         raise InputError("file is empty", source=source_name)
-    charset = _declared_charset(content_type)
+    charset = declared_charset(content_type)
     if charset is not None and charset not in UTF8_CHARSETS and not raw.isascii():
         # read as UTF-8 whatever the label says; ASCII is the same in every such charset
         raise InputError(
@@ -265,8 +265,9 @@ UTF8_CHARSETS = frozenset({"utf-8", "utf8", "us-ascii", "ascii"})
 """Declared charsets a session is read under as it is (UTF-8, and its ASCII subset)."""
 
 
-def _declared_charset(content_type: str | None) -> str | None:
-    """The ``charset`` parameter of a Content-Type, lower-cased and unquoted, or None."""
+def declared_charset(content_type: str | None) -> str | None:
+    """The ``charset`` parameter of a Content-Type, lower-cased and unquoted, or None (the
+    upload route passes it on with the media type, :func:`load_session` checks it)."""
     for param in (content_type or "").split(";")[1:]:
         key, _, value = param.partition("=")
         if key.strip().lower() == "charset":

@@ -36,6 +36,7 @@ from app.api.problems import ApiError, counted_receive, declared_over
 from app.db import repository as repo
 from app.imu import io as _imu_io  # noqa: F401  (parser + pyarrow load at start, not on upload 1)
 from app.imu.csv_numeric import warm_up as _warm_up_csv_reader
+from app.imu.io import declared_charset
 from app.schemas.domain import DeviceRead, UploadAccepted
 from app.security.audit import RequestOrigin
 from app.security.principal import Principal
@@ -296,7 +297,7 @@ async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
             )
         if part_type not in ACCEPTED_TYPES:
             part_type = "application/json" if name.lower().endswith(".json") else "text/csv"
-        return raw, part_type, name
+        return raw, _with_charset(part_type, part.content_type), name
     if media not in ACCEPTED_TYPES:
         raise ApiError(
             415,
@@ -307,7 +308,16 @@ async def _body_of(request: Request, limit: int) -> tuple[bytes, str, str]:
     raw = await _read_limited(request, limit)
     given = _disposition_filename(request.headers.get("content-disposition"))
     default = "session.json" if media == "application/json" else "session.csv"
-    return raw, media, _safe_name(given, default)
+    return raw, _with_charset(media, request.headers.get("content-type")), _safe_name(given,
+                                                                                     default)
+
+
+def _with_charset(media: str, declared: str | None) -> str:
+    """``media`` with the charset the client declared (``text/csv; charset=utf-8``), which the
+    parser checks (:func:`app.imu.io.load_session`); a charset too long to be one is cut (the
+    session's stored content type is at most 100 characters)."""
+    charset = declared_charset(declared)
+    return f"{media}; charset={charset[:40]}" if charset else media
 
 
 @router.post(

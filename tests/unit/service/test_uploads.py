@@ -328,3 +328,25 @@ def test_a_session_nested_deeper_than_the_json_parser_follows_is_refused_naming_
     assert r.json()["detail"] == f"walk.json, row 1, column '{column}': {message}"
     assert db.scalar(sa.select(sa.func.count()).select_from(GaitSession)) == 0
     assert stored_files(settings) == []
+
+
+def test_a_declared_charset_reaches_the_parser_and_a_non_utf8_one_is_refused(
+    client: TestClient, db: Session, settings: Settings
+) -> None:
+    """The body's ``charset`` goes with its media type to the parser: UTF-8 is stored as
+    declared; another charset on a file that is not plain ASCII is a 415 on content_type, with
+    nothing stored (it was read as UTF-8 whatever the label said)."""
+    clinic = make_clinic(client, db, "Clinic Charset")
+    latin = "# firmware: caf\u00e9\n".encode() + imu_csv(phase=0.3)
+    r = client.post(URL, content=latin, headers={
+        **clinic.device, "Content-Type": "text/csv; charset=ISO-8859-1"})
+    assert r.status_code == 415, r.text
+    problem = r.json()
+    assert problem["errors"][0]["field"] == "content_type"
+    assert "declares charset=iso-8859-1" in problem["detail"]
+    assert db.scalars(sa.select(GaitSession)).all() == [] and stored_files(settings) == []
+    r = client.post(URL, content=latin, headers={
+        **clinic.device, "Content-Type": 'text/csv; charset="utf-8"'})
+    assert r.status_code == 202, r.text
+    session = db.get(GaitSession, uuid.UUID(r.json()["session_id"]))
+    assert session is not None and session.content_type == "text/csv; charset=utf-8"
