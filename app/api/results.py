@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
 from typing import Any
 
 from app.db.models import Analysis, GaitSession, SessionSummary
@@ -17,15 +18,22 @@ TREND_METRICS = (
 )
 
 
+def utc_text(moment: datetime) -> str:
+    """A UTC instant as the API's response models write one (``2026-03-01T09:00:00Z``), for the
+    documents built here as plain dicts (a naive value is UTC, as the database stores it)."""
+    aware = moment if moment.tzinfo is not None else moment.replace(tzinfo=UTC)
+    return aware.astimezone(UTC).isoformat().replace("+00:00", "Z")
+
+
 def trend_point(*, session: GaitSession, summary: SessionSummary) -> dict[str, Any]:
     gait = summary.summary.get("gait", {})
     date = session.recorded_at or session.uploaded_at
     point: dict[str, Any] = {
         "session_id": str(session.id),
         "analysis_id": str(summary.analysis_id),
-        "date": date.isoformat(),
+        "date": utc_text(date),
         # null when the file carried no recording date (`date` is then the upload's)
-        "recorded_at": session.recorded_at.isoformat() if session.recorded_at else None,
+        "recorded_at": utc_text(session.recorded_at) if session.recorded_at else None,
         "n_cycles": summary.summary.get("n_cycles"),
         "n_feasible": summary.summary.get("n_feasible"),
     }

@@ -96,4 +96,7 @@ def test_a_trend_point_without_a_recording_date_says_so(client: TestClient, db: 
     session.recorded_at = datetime(2026, 3, 1, 9, 0, tzinfo=UTC)
     db.commit()
     point = client.get(url, headers=clinic.clinician).json()["sessions"][0]
-    assert point["recorded_at"].startswith("2026-03-01T09:00")
+    # written as the session routes write their instants (Z), not "+00:00"
+    assert point["recorded_at"] == point["date"] == "2026-03-01T09:00:00Z"
+    listed = client.get(f"/api/v1/sessions/{session_id}", headers=clinic.clinician).json()
+    assert listed["recorded_at"] == "2026-03-01T09:00:00Z"
