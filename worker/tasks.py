@@ -604,7 +604,13 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
     (``app.analysis.whatif.alternative_gaits``, the parameters as given only: as
     ``run_whatif``), the recommendation and the trade-off curves."""
     from app.analysis.session import subject_anthropometry
-    from app.analysis.whatif import by_objective, cross_check_sweep, recommend, trade_off
+    from app.analysis.whatif import (
+        by_objective,
+        calibration_used,
+        cross_check_sweep,
+        recommend,
+        trade_off,
+    )
 
     aid = uuid.UUID(analysis_id)
     with _db() as db:  # the cross-check searches run without holding the analysis's lock
@@ -666,6 +672,8 @@ def aggregate_whatif(self: Any, analysis_id: str) -> None:
                 "by_objective": by_objective(results, params.get("weights"), alternatives),
                 "alternative_gaits": alternatives,
                 "cross_check": cross_check,
+                # whether the points started from the calibration (a failed one is not used)
+                "calibration_used": calibration_used(params.get("calibration")),
             }
         )
         analysis.status = "succeeded"

@@ -553,9 +553,11 @@ def run_whatif(
     other stiffnesses were asked for. (Until 2026-12-25 each search started from the previous
     stiffness's gait, and the model can have more than one periodic gait at a stiffness: the
     CLI and the service could report different gaits, and recommend different stiffnesses,
-    for the same request.) ``calibration`` (:func:`calibrate_to_session`'s document): every
-    point starts from the patient's calibrated periodic gait (its state the warm start, its
-    lumped parameters the reference of a minimal adaptation); the document carries it.
+    for the same request.) ``calibration`` (:func:`calibrate_to_session`'s document): the
+    adaptation is minimal, and when the calibration is periodic (:func:`calibration_used`)
+    every point starts from the patient's calibrated gait (its state the warm start, its
+    lumped parameters the reference), else from ``params``; the document carries it and
+    ``calibration_used``.
     ``params`` None: the body's defaults (:func:`default_lumped_parameters`). With the
     parameters as given (``adaptation="none"``, no calibration), the points are then
     cross-checked for other periodic gaits (:func:`alternative_gaits`: each periodic point
@@ -600,6 +602,7 @@ def run_whatif(
            "alternative_gaits": alternatives, "cross_check": cross_check}
     if calibration is not None:
         doc["calibration"] = calibration
+        doc["calibration_used"] = calibration_used(calibration)
     return doc
 
 

@@ -828,7 +828,8 @@ def fitted_parameters(
                        f"parameters are not this patient's (send lumped_parameters_basis: "
                        f"population_defaults to predict from the model's defaults for the "
                        f"record as it is)")
-            raise ApiError(422, message, errors=[{"message": message, "field": "session_id"}])
+            raise ApiError(422, message, errors=[{"message": ANALYSED_FOR_ANOTHER_BODY,
+                                                  "field": "session_id"}])
         if differs:  # the latest such session is not the patient as recorded now
             skipped += 1
             continue
@@ -849,6 +850,11 @@ def fitted_parameters(
               if skipped else "")
     return None, ("model defaults scaled to the patient's mass and leg length (no analysed "
                   f"session with feasible cycles{others})"), None
+
+
+ANALYSED_FOR_ANOTHER_BODY = "analysed for another body or AFO side"
+"""The ``errors[].message`` of that refusal (the dashboard offers the population defaults on
+it; the problem's ``detail`` says what differs)."""
 
 
 def _analysed_for_another_body(analysis: Analysis, patient: Patient) -> str | None:

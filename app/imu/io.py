@@ -21,6 +21,7 @@ import unicodedata
 from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import UTC, date, datetime, timedelta
+from email.message import Message
 from functools import cache
 from importlib import resources
 from typing import Any, TypedDict
@@ -233,12 +234,11 @@ def load_session(
     if not raw or raw.isspace():  # = not raw.strip(), without copying the body
         raise InputError("file is empty", source=source_name)
     charset = declared_charset(content_type)
-    if charset is not None and charset not in UTF8_CHARSETS and not raw.isascii():
-        # read as UTF-8 whatever the label says; ASCII is the same in every such charset
+    if _charset_changes_meaning(charset, content_type, raw):
         raise InputError(
-            f"the content type declares charset={charset}, and the file is not plain ASCII; "
-            "sessions are read as UTF-8: re-encode the file as UTF-8 (a spreadsheet's 'CSV "
-            "UTF-8' export) or declare charset=utf-8",
+            f"the content type declares charset={charset}; sessions are read as UTF-8, and in "
+            f"{charset} this file's bytes mean other characters: re-encode the file as UTF-8 (a "
+            "spreadsheet's 'CSV UTF-8' export) or declare charset=utf-8",
             source=source_name, field="content_type", status_hint=415,
         )
     try:
@@ -261,18 +261,42 @@ def load_session(
     return _validate(table, source_name, limits)
 
 
-UTF8_CHARSETS = frozenset({"utf-8", "utf8", "us-ascii", "ascii"})
-"""Declared charsets a session is read under as it is (UTF-8, and its ASCII subset)."""
+UTF8_CHARSETS = frozenset({"utf-8", "utf8", "csutf8", "unicode-1-1-utf-8", "us-ascii",
+                           "ascii", "csascii"})
+"""Declared charsets a session is read under as it is (UTF-8 and its aliases, and its ASCII
+subset)."""
+WIDE_CHARSETS = ("utf-16", "utf-32", "ucs-2", "ucs-4", "csunicode", "iso-10646-ucs")
+"""Charsets (by prefix) whose text of ASCII characters is not ASCII bytes (zero bytes between
+them), refused whatever the bytes: read as UTF-8 they would give control characters."""
 
 
 def declared_charset(content_type: str | None) -> str | None:
-    """The ``charset`` parameter of a Content-Type, lower-cased and unquoted, or None (the
-    upload route passes it on with the media type, :func:`load_session` checks it)."""
-    for param in (content_type or "").split(";")[1:]:
-        key, _, value = param.partition("=")
-        if key.strip().lower() == "charset":
-            return value.strip().strip('"').lower() or None
-    return None
+    """The ``charset`` parameter of a Content-Type (RFC 2045 parameter syntax, quoting
+    included), lower-cased and stripped, or None (the upload route passes it on with the media
+    type, :func:`load_session` checks it)."""
+    if not content_type or ";" not in content_type:
+        return None
+    message = Message()
+    message["Content-Type"] = content_type
+    value = message.get_param("charset")
+    if isinstance(value, tuple):  # an RFC 2231 form
+        value = value[2]
+    text = str(value).strip().strip("'\"").strip().lower() if value is not None else ""
+    return text or None
+
+
+def _charset_changes_meaning(charset: str | None, content_type: str | None, raw: bytes) -> bool:
+    """Whether a declared charset would read ``raw`` otherwise than UTF-8 does (the session is
+    read as UTF-8 whatever the label): never for JSON, whose media type has no charset
+    parameter (RFC 8259: it "has no effect on compliant recipients"); always for the wide
+    charsets (:data:`WIDE_CHARSETS`); for any other charset unless the bytes are plain ASCII,
+    which read the same in every ASCII-compatible one."""
+    if charset is None or charset in UTF8_CHARSETS:
+        return False
+    media = (content_type or "").split(";")[0].strip().lower()
+    if media in ("application/json", "text/json") or media.endswith("+json"):
+        return False
+    return charset.startswith(WIDE_CHARSETS) or not raw.isascii()
 
 
 def _detect_kind(text: str, source_name: str, content_type: str | None) -> str:
@@ -993,8 +1017,9 @@ def _parse_json(text: str, source_name: str) -> _Table:
     except json.JSONDecodeError as exc:
         line, col = line_and_column(text, exc.pos)
         # a CSV file sent as JSON: say so, as the reverse case does (_kind)
-        hint = ("; the content looks like CSV (a header line of comma-separated names), "
-                "send it as text/csv" if exc.pos == 0 and _looks_csv(text) else "")
+        hint = ("; the content looks like CSV (a header line of delimited names), send it "
+                "as text/csv" if not text.lstrip("\ufeff \t\r\n").startswith(("{", "["))
+                and _looks_csv(text) else "")
         raise InputError(
             f"invalid JSON: {exc.msg} at line {line}, column {col}{hint}",
             source=source_name,

@@ -6,12 +6,12 @@ export function num(value, digits = 2) {
   return Number(value).toFixed(digits);
 }
 
-/** An AFO stiffness as the sweep and the server's reasons name it: up to 3 decimals, at least
- * one ("2.05", "3.075", "6.0"), so "2.05" is not shown as "2.0" beside a reason that says
- * 2.05; '–' for missing values. */
+/** An AFO stiffness as the sweep and the server's reasons name it (Python's ``:g``, 6
+ * significant digits), with at least one decimal ("2.05", "3.075", "2.0625", "6.0"), so "2.05"
+ * is not shown as "2.0" beside a reason that says 2.05; '–' for missing values. */
 export function stiffnessText(k) {
   if (k === null || k === undefined || Number.isNaN(k)) return '–';
-  const text = String(Number(Number(k).toFixed(3)));
+  const text = String(Number(Number(k).toPrecision(6)));
   return text.includes('.') || text.includes('e') ? text : `${text}.0`;
 }
 

@@ -11,6 +11,7 @@ from datetime import UTC, datetime, timedelta
 from urllib.parse import parse_qs, urlsplit
 
 from app.analysis.whatif import by_objective, recommend
+from app.api.service import ANALYSED_FOR_ANOTHER_BODY
 from tests.e2e import fixtures
 
 _ids = itertools.count(1)
@@ -264,6 +265,15 @@ class MockApi:
                          "detail": f"session {chosen['id']} has an analysis with no feasible "
                                    "cycles; it has no fitted lumped parameters",
                          "errors": [{"message": "no fitted parameters", "field": "session_id"}]}
+        if (chosen is not None and chosen.get("_analysed_for_another_body")
+                and body.get("lumped_parameters_basis") != "population_defaults"):
+            # as the API: the session was analysed before a PATCH of the patient's body or side
+            detail = (f"session {chosen['id']} was analysed for another body or AFO side than "
+                      "the patient's record now gives (stature_m 1.78 then, 1.6 now): its "
+                      "fitted lumped parameters are not this patient's")
+            return 422, {"title": "Unprocessable Content", "status": 422, "detail": detail,
+                         "errors": [{"message": ANALYSED_FOR_ANOTHER_BODY,
+                                     "field": "session_id"}]}
         aid = _id()
         self.analyses[aid] = {
             "id": aid,

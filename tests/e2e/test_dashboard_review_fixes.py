@@ -516,3 +516,27 @@ def test_whatif_without_spreads_draws_no_whiskers_and_no_verdict(
         "[data-objective=walking_speed]")).to_contain_text("decisiveness not known")
     assert page.locator(".tradeoff-chart").first.get_attribute("data-whiskers") == "0"
     watch.assert_clean()
+
+
+def test_a_session_fit_of_another_body_offers_the_population_defaults(
+    watched_page, static_frontend, mock_api
+):
+    """After a PATCH of the patient's body or AFO side the API refuses a session's fit as one
+    of another body (422 on session_id); the panel says why and offers the population defaults
+    instead of leaving the clinician with an error they cannot act on."""
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    sessions[0]["_analysed_for_another_body"] = True
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_role("button", name="Run what-if").click()
+    offer = page.get_by_test_id("whatif-use-defaults")
+    offer.wait_for()
+    expect(page.locator(".whatif .form-error")).to_contain_text(
+        "was analysed for another body or AFO side")
+    assert api.whatif_request is None  # refused: nothing queued
+    offer.click()
+    page.get_by_test_id("recommendation").wait_for()
+    assert api.whatif_request["lumped_parameters_basis"] == "population_defaults"
+    assert api.whatif_request["session_id"] == sessions[0]["id"]
+    watch.assert_clean(allowed_console=("status of 422",))

@@ -154,6 +154,10 @@ def whatif_results(analysis_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
         ),
         "adaptation": (analysis.parameters or {}).get("adaptation", "none"),
         "calibration": (analysis.parameters or {}).get("calibration"),
+        # whether the points started from it (app.analysis.whatif.calibration_used); an
+        # analysis stored before the flag started from any calibration it had
+        "calibration_used": result.get(
+            "calibration_used", (analysis.parameters or {}).get("calibration") is not None),
     }
 
 

@@ -29,6 +29,10 @@ export const OBJECTIVE_EVIDENCE = 'Walking speed is the best-supported objective
   + 'minority of sessions, and predicted changes of swing time and symmetry were less accurate '
   + 'than assuming no change (docs/model.md 5.7): read them as hypotheses.';
 
+/** The API's errors[].message when a session's fit is of another body or AFO side than the
+ * patient's record now gives (app.api.service.ANALYSED_FOR_ANOTHER_BODY). */
+const ANALYSED_FOR_ANOTHER_BODY = 'analysed for another body or AFO side';
+
 const OBJECTIVES = [
   ['si_step_length', 'Lowest SI of step length'],
   ['si_swing_time', 'Lowest SI of swing time'],
@@ -95,8 +99,9 @@ function comparisonTable(current, proposed, sessionGait, calibrated) {
 
 /** Whether the points started from the what-if's calibration: only from a periodic one (the
  * server's rule, app.analysis.whatif.calibration_used). */
-export function calibrationUsed(cal) {
-  return Boolean(cal) && cal.periodic === true && typeof cal.max_abs_change_pct === 'number';
+export function calibrationUsed(cal, used = undefined) {
+  if (typeof used === 'boolean') return Boolean(cal) && used; // as the server stored it
+  return Boolean(cal) && cal.periodic === true;
 }
 
 /** Where the lumped parameters came from, and how far the minimal adaptation moved them. */
@@ -104,7 +109,7 @@ function parametersNote(data, results) {
   const parts = [];
   if (data.lumped_parameters_source) parts.push(`Lumped parameters: ${data.lumped_parameters_source}`);
   const cal = data.calibration;
-  const calibrated = calibrationUsed(cal);
+  const calibrated = calibrationUsed(cal, data.calibration_used);
   if (calibrated) {
     parts.push(`calibrated to this session's IMU at ${stiffnessText(cal.k_afo)} Nm/deg `
       + `(periodic, parameters changed by up to ${num(cal.max_abs_change_pct, 0)} %)`);
@@ -291,7 +296,7 @@ function resultsView(slot, data, currentK, sessionGait) {
     sliderText.textContent = label;
     slider.setAttribute('aria-valuetext', label);
     charts.setMarkers({ proposed: proposed.k_afo });
-    mount(tableSlot, comparisonTable(current, proposed, sessionGait, calibrationUsed(data.calibration)));
+    mount(tableSlot, comparisonTable(current, proposed, sessionGait, calibrationUsed(data.calibration, data.calibration_used)));
     compare?.destroy();
     compare = null;
     if (hasTrajectory(current) && hasTrajectory(proposed)) {
@@ -324,6 +329,10 @@ function defaultsWarning() {
 export function whatifPanel({ patient, session, summary, afo = null, signal = undefined }) {
   const currentK = typeof afo?.stiffness_nm_per_deg === 'number' ? afo.stiffness_nm_per_deg : null;
   const noFit = summary && summary.n_feasible === 0;
+  // set when the API refused the session's fit as one of another body or AFO side than the
+  // patient's record now gives (app.api.service.ANALYSED_FOR_ANOTHER_BODY): the clinician may
+  // then run on the population defaults instead
+  let defaultsAsked = false;
   const values = h('input', {
     name: 'stiffnesses', value: withCurrent(DEFAULT_STIFFNESSES, currentK).join(', '), inputmode: 'decimal',
   });
@@ -361,7 +370,7 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
         { stiffnesses_nm_per_deg: stiffnesses, objective: objective.value, session_id: session.id,
           // no feasible cycle to fit: ask for the model's defaults explicitly (the API refuses
           // a session without fitted parameters rather than fall back silently)
-          ...(noFit ? { lumped_parameters_basis: 'population_defaults' } : {}) });
+          ...(noFit || defaultsAsked ? { lumped_parameters_basis: 'population_defaults' } : {}) });
       await waitForAnalysis(started.analysis_id, (a) => bar.update(a),
         { signal: controller.signal });
       const data = await api.whatif(started.analysis_id);
@@ -372,6 +381,16 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
     } catch (e) {
       if (e.name === 'AbortError' || controller.signal.aborted) return; // the page was left
       error.textContent = e.message;
+      if (e.status === 422 && (e.body?.errors || []).some((x) => x.field === 'session_id'
+          && x.message === ANALYSED_FOR_ANOTHER_BODY)) {
+        const instead = h('button', { type: 'button', 'data-testid': 'whatif-use-defaults' },
+          'Run on population defaults instead');
+        instead.addEventListener('click', () => {
+          defaultsAsked = true;
+          form.requestSubmit();
+        });
+        error.append(' ', instead);
+      }
     } finally {
       run.disabled = false;
     }

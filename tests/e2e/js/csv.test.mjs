@@ -59,8 +59,8 @@ test('formatting and stiffness parsing', () => {
   assert.equal(num(1.234, 1), '1.2');
   assert.equal(num(null), '–');
   // stiffnesses as the sweep names them: 2.05 is not "2.0" beside a reason saying 2.05
-  assert.deepEqual([2.05, 3.075, 5.125, 6, 0, 3.4, 8.2].map(stiffnessText),
-    ['2.05', '3.075', '5.125', '6.0', '0.0', '3.4', '8.2']);
+  assert.deepEqual([2.05, 3.075, 5.125, 6, 0, 3.4, 8.2, 2.0625].map(stiffnessText),
+    ['2.05', '3.075', '5.125', '6.0', '0.0', '3.4', '8.2', '2.0625']);
   assert.equal(stiffnessText(null), '–');
   assert.equal(meanSd({ mean: 1, sd: 0.25 }, 2), '1.00 ± 0.25');
   assert.deepEqual(parseStiffnesses('3, 0 ,1.5;3'), [0, 1.5, 3]);

@@ -467,24 +467,41 @@ def test_a_csv_file_declared_as_json_is_told_so():
     (problem,) = err.problems
     assert problem.message.startswith("invalid JSON: Expecting value at line 1, column 1")
     assert problem.message.endswith("; the content looks like CSV (a header line of "
-                                    "comma-separated names), send it as text/csv")
+                                    "delimited names), send it as text/csv")
+    # a leading blank line, a spreadsheet's quoted header, semicolons: CSV all the same
+    for csv_text in ("\n" + simple_csv(), '"t_s","acc_x"\n0,1\n', "t_s;acc_x\n0;1\n"):
+        err = rejection(csv_text, "walk.csv", content_type="application/json")
+        assert "looks like CSV" in str(err), csv_text[:20]
     # broken JSON is not taken for CSV
     assert "looks like CSV" not in str(rejection('{"a": \n 1,,}', "s.json"))
 
 
-def test_a_declared_charset_other_than_utf8_is_refused_unless_the_file_is_ascii():
-    """A session is read as UTF-8; a label saying otherwise is refused (415, field
-    content_type) when it could change what the bytes mean, and harmless on plain ASCII."""
+def test_a_declared_charset_other_than_utf8_is_refused_where_it_would_change_the_meaning():
+    """A session is read as UTF-8; a CSV label saying otherwise is refused (415, field
+    content_type) when it could change what the bytes mean: on bytes that are not plain ASCII,
+    and always for the wide charsets (UTF-16/32, whose ASCII text has zero bytes between the
+    characters). Harmless on plain ASCII in an ASCII-compatible charset, and ignored for JSON,
+    whose media type has no charset parameter (RFC 8259)."""
     text = simple_csv()
-    assert load(text, content_type="text/csv; charset=utf-16").n_samples > 0  # ASCII
-    assert load(text, content_type='text/csv; charset="ISO-8859-1"').n_samples > 0
+    assert load(text, content_type='text/csv; charset="ISO-8859-1"').n_samples > 0  # ASCII
     latin = "# firmware: caf\u00e9\n" + text  # non-ASCII (UTF-8 bytes)
     err = rejection(latin.encode(), content_type="text/csv; charset=iso-8859-1")
     (problem,) = err.problems
     assert err.status_hint == 415 and problem.field == "content_type"
-    assert problem.message.startswith("the content type declares charset=iso-8859-1, and the "
-                                      "file is not plain ASCII")
-    assert load(latin.encode(), content_type="text/csv; charset=UTF-8").n_samples > 0
+    assert problem.message.startswith("the content type declares charset=iso-8859-1; sessions "
+                                      "are read as UTF-8")
+    for label in ("utf-16", "UTF-16LE", "utf-32"):
+        err = rejection(text, content_type=f"text/csv; charset={label}")
+        assert err.status_hint == 415 and f"charset={label.lower()}" in str(err)
+    # UTF-8 however it is written
+    for label in ("UTF-8", '" utf-8 "', "'utf-8'", "csUTF8"):
+        assert load(latin.encode(), content_type=f"text/csv; charset={label}").n_samples > 0
+    assert load(latin.encode(), content_type='text/csv; x="a;charset=latin1"; charset=utf-8'
+                ).n_samples > 0
+    doc = json.dumps(_json_doc() | {"metadata": {**_json_doc()["metadata"],
+                                                 "firmware": "caf\u00e9"}})
+    assert load(doc.encode(), "s.json",
+                content_type="application/json; charset=ISO-8859-1").n_samples > 0
 
 
 def test_json_with_both_forms_is_rejected():

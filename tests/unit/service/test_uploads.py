@@ -344,6 +344,7 @@ def test_a_declared_charset_reaches_the_parser_and_a_non_utf8_one_is_refused(
     problem = r.json()
     assert problem["errors"][0]["field"] == "content_type"
     assert "declares charset=iso-8859-1" in problem["detail"]
+    assert "in iso-8859-1 this file's bytes mean other characters" in problem["detail"]
     assert db.scalars(sa.select(GaitSession)).all() == [] and stored_files(settings) == []
     r = client.post(URL, content=latin, headers={
         **clinic.device, "Content-Type": 'text/csv; charset="utf-8"'})

@@ -140,3 +140,60 @@ def test_a_progress_line_that_cannot_be_written_does_not_discard_the_cross_check
     body = client.get(f"/api/v1/whatif/{aid}", headers=clinic.ehr).json()
     assert body["cross_check"]["checked"] is True
     assert body["alternative_gaits"] == [OTHER_GAIT]
+
+
+FAILED_CALIBRATION = {"k_afo": 3.4, "periodic": False, "global_error": 180.63,
+                      "max_abs_change_pct": 0.0,
+                      "lumped_parameters": {"k_112": 10.0, "k_122": 20.0, "r_132": 1.5,
+                                            "k_113": 24.0, "k_123": 4.0, "k_212": 10.0,
+                                            "k_222": 20.0, "r_232": 1.5, "k_213": 24.0,
+                                            "k_223": 4.0},
+                      "reduced_state": {"front_hip_deg": 9.0, "back_hip_deg": -15.0,
+                                        "back_knee_deg": 30.0, "front_hip_rate_deg_s": -120.0,
+                                        "back_hip_rate_deg_s": 120.0,
+                                        "back_knee_rate_deg_s": 150.0}}
+
+
+def test_the_worker_does_not_start_the_points_from_a_failed_calibration(
+    stored_sweep, db: Session, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As ``run_whatif`` (tests/unit/model/test_whatif.py): a calibration that found no
+    periodic gait is stored and shown, but each point starts from the analysis's own lumped
+    parameters with no warm state, and the aggregate records that it was not used."""
+    import worker.tasks
+    from app.model.search import REDUCED_NAMES
+
+    aid, client, clinic = stored_sweep
+    assert set(FAILED_CALIBRATION["reduced_state"]) == set(REDUCED_NAMES)
+    analysis = db.get(Analysis, aid)
+    assert analysis is not None
+    analysis.parameters = {**analysis.parameters, "calibration": FAILED_CALIBRATION,
+                           "adaptation": "minimal"}
+    db.query(WhatifPrediction).filter(WhatifPrediction.analysis_id == aid,
+                                      WhatifPrediction.index == 1).delete()
+    db.commit()
+    started: list[tuple[object, object, str]] = []
+
+    def predict(anthropometry, params, k, *, afo_side, adaptation, seed_state):
+        started.append((params, seed_state, adaptation))
+        return {**_point(k, 2.0), "provenance": {}}
+
+    monkeypatch.setattr("app.analysis.whatif.whatif_point", predict)
+    worker.tasks.whatif_point.run(str(aid), 1, 3.0)
+    (params, seed, adaptation) = started[0]
+    assert seed is None and adaptation == "minimal"
+    assert params.k_112 != FAILED_CALIBRATION["lumped_parameters"]["k_112"]  # the fitted set
+    worker.tasks.aggregate_whatif.run(str(aid))
+    body = client.get(f"/api/v1/whatif/{aid}", headers=clinic.ehr).json()
+    assert body["calibration"] == FAILED_CALIBRATION and body["calibration_used"] is False
+    assert ("the calibration to the session at 3.4 Nm/deg found no periodic gait (the smallest "
+            "global error found was 180.63), so it was not used") in (
+        body["recommendation"]["reason"])
+    # an analysis stored before the flag: its points started from any calibration it had
+    db.expire_all()
+    analysis = db.get(Analysis, aid)
+    assert analysis is not None
+    analysis.result = {k: v for k, v in analysis.result.items() if k != "calibration_used"}
+    db.commit()
+    assert client.get(f"/api/v1/whatif/{aid}",
+                      headers=clinic.ehr).json()["calibration_used"] is True
