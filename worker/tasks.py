@@ -228,14 +228,14 @@ def _set_progress(db: Session, analysis: Analysis | uuid.UUID, progress: float,
                   stage: str) -> None:
     """Raise progress monotonically (concurrent tasks may finish in any order), of a running
     analysis only (given as the row or its id): a part that finishes after another failed the
-    analysis moves nothing."""
+    analysis moves nothing. Stored to 0.1 % (a percentage, not 16.538461538461537)."""
     aid = analysis if isinstance(analysis, uuid.UUID) else analysis.id
     greatest = sa.func.greatest if db.get_bind().dialect.name == "postgresql" else sa.func.max
     db.execute(
         sa.update(Analysis)
         .where(Analysis.id == aid, Analysis.status == "running")
         .values(
-            progress=greatest(Analysis.progress, min(max(progress, 0.0), 100.0)),
+            progress=greatest(Analysis.progress, round(min(max(progress, 0.0), 100.0), 1)),
             stage=stage,
             lease_expires_at=_lease_end(),
         )

@@ -197,3 +197,14 @@ def test_the_worker_does_not_start_the_points_from_a_failed_calibration(
     db.commit()
     assert client.get(f"/api/v1/whatif/{aid}",
                       headers=clinic.ehr).json()["calibration_used"] is True
+
+
+def test_progress_is_stored_to_a_tenth_of_a_percent(stored_sweep, db: Session) -> None:
+    """A review read ``progress: 16.538461538461537`` off the API; it is a percentage."""
+    import worker.tasks
+
+    aid, client, clinic = stored_sweep
+    worker.tasks._set_progress(db, aid, 100.0 * 43 / 260, "43/260 cycles")
+    db.commit()
+    body = client.get(f"/api/v1/analyses/{aid}", headers=clinic.ehr).json()
+    assert body["progress"] == 16.5 and body["stage"] == "43/260 cycles"
