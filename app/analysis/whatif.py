@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -233,6 +233,7 @@ def whatif_point(
     seed_state: Sequence[float] | None = None,
     search_evaluations: int | None = None,
     adaptation: str = "none",
+    spread: bool = True,
     progress: ProgressCallback = no_progress,
 ) -> dict[str, Any]:
     """One stiffness: periodic search, then the forward pass (simulate-shaped dict + k_afo,
@@ -243,7 +244,9 @@ def whatif_point(
     parameters may change (:func:`app.model.search.adapted_search`); the document's
     ``lumped_parameters`` are those used and ``adaptation`` says by how much each changed. A
     periodic point's ``search.periodic_spread`` is :func:`app.model.search.spread_probe`'s
-    around its state at those parameters (None for a point without a periodic gait)."""
+    around its state at those parameters (None for a point without a periodic gait;
+    :func:`point_spread`); ``spread=False`` leaves it to the caller (``run_whatif``'s pool runs
+    it as a task of its own)."""
     options = options or ModelOptions()
     if adaptation == "minimal":
         adapted = adapted_search(anthropometry, params, k_afo_nm_per_deg=k_afo_nm_per_deg,
@@ -261,13 +264,27 @@ def whatif_point(
     result = run_forward(anthropometry, used, found.initial_state,
                          k_afo_nm_per_deg=k_afo_nm_per_deg, afo_side=afo_side, options=options)
     doc = _point_document(result, k_afo_nm_per_deg, found, about)
-    # the spread, the same way for every point: around its gait, at the parameters it used
-    doc["search"]["periodic_spread"] = (spread_probe(
-        anthropometry, used, found.reduced, k_afo_nm_per_deg=k_afo_nm_per_deg,
-        afo_side=afo_side, start_side=start_side, options=options)
-        if doc["periodic"] else None)
+    if spread:
+        doc["search"]["periodic_spread"] = point_spread(
+            anthropometry, doc, afo_side=afo_side, start_side=start_side, options=options)
     progress(1.0, "spread of the periodic gait")
     return doc
+
+
+def point_spread(anthropometry: Anthropometry, doc: dict[str, Any], *, afo_side: str,
+                 start_side: str = "right", options: ModelOptions | None = None
+                 ) -> dict[str, Any] | None:
+    """A what-if point's ``search.periodic_spread``, the same way for every point: the spread
+    probe (:func:`app.model.search.spread_probe`) around its reported state at the lumped
+    parameters it used (its document's ``lumped_parameters``: a minimally adapted point's
+    adapted ones); None for a point without a periodic gait."""
+    if not doc["periodic"]:
+        return None
+    return spread_probe(
+        anthropometry, LumpedParameters.from_dict(doc["lumped_parameters"]),
+        [float(doc["search"]["reduced_state"][n]) for n in REDUCED_NAMES],
+        k_afo_nm_per_deg=float(doc["k_afo"]), afo_side=afo_side, start_side=start_side,
+        options=options)
 
 
 def _point_document(result: Any, k_afo_nm_per_deg: float, found: Any,
@@ -583,11 +600,10 @@ def run_whatif(
             results.append(point(k, progress=scaled(progress, share * i / n,
                                                     share * (i + 1) / n)))
     else:
-        from app.analysis.session import map_in_process_pool
-
-        results = map_in_process_pool(
-            point, values, workers,
-            lambda done: progress(share * done / n, f"{done}/{n} stiffnesses"))
+        results = _points_in_pool(
+            point, functools.partial(point_spread, anthropometry, afo_side=afo_side,
+                                     start_side=start_side, options=options),
+            values, workers, scaled(progress, 0.0, share))
     if not include_trajectory:
         for doc in results:
             doc.pop("trajectory", None)
@@ -604,6 +620,64 @@ def run_whatif(
         doc["calibration"] = calibration
         doc["calibration_used"] = calibration_used(calibration)
     return doc
+
+
+SEARCH_SHARE_OF_A_POINT = 0.8
+"""Of a point's progress in :func:`_points_in_pool`, its search and forward pass; the rest is
+its spread probe (about a fifth of its time)."""
+
+
+def _points_in_pool(point: Callable[..., dict[str, Any]],
+                    spread: Callable[[dict[str, Any]], dict[str, Any] | None],
+                    values: Sequence[float], workers: int,
+                    progress: ProgressCallback) -> list[dict[str, Any]]:
+    """The sweep's points in one process pool (:func:`app.analysis.session.process_pool`), in
+    the values' order: each point's search and forward pass a task, then its spread probe
+    (:func:`point_spread`) a task of its own, queued as the point comes back; the same
+    documents as :func:`whatif_point` in one process gives. Split so that while the last
+    searches run, the other processes probe the points already found instead of standing idle
+    (a 9-point sweep on two processes had one process idle for the last point's 1.4 s).
+    ``progress`` moves with each search (:data:`SEARCH_SHARE_OF_A_POINT` of a point) and each
+    probe."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    from app.analysis.session import process_pool
+
+    results: list[dict[str, Any] | None] = [None] * len(values)
+    with process_pool(min(workers, len(values))) as pool:
+        searching = {pool.submit(point, k, spread=False): i for i, k in enumerate(values)}
+        probing: dict[Any, int] = {}
+        n, searched, done = len(values), 0, 0
+
+        def report() -> None:
+            share = SEARCH_SHARE_OF_A_POINT
+            progress((share * searched + (1 - share) * done) / n,
+                     f"{searched}/{n} stiffnesses searched, {done}/{n} complete")
+
+        while searching or probing:
+            finished, _ = wait([*searching, *probing], return_when=FIRST_COMPLETED)
+            for future in finished:
+                if future in searching:
+                    i = searching.pop(future)
+                    doc = future.result()
+                    results[i] = doc
+                    searched += 1
+                    if doc["periodic"]:  # what the probe reads, not the trajectory
+                        slim = {"periodic": True, "k_afo": doc["k_afo"],
+                                "lumped_parameters": doc["lumped_parameters"],
+                                "search": {"reduced_state": doc["search"]["reduced_state"]}}
+                        probing[pool.submit(spread, slim)] = i
+                        report()
+                        continue
+                    doc["search"]["periodic_spread"] = None
+                else:
+                    i = probing.pop(future)
+                    doc = results[i]
+                    assert doc is not None
+                    doc["search"]["periodic_spread"] = future.result()
+                done += 1
+                report()
+    return [doc for doc in results if doc is not None]
 
 
 DISTINCT_GAIT = {"si_step_length_pct": 5.0, "si_swing_time_pct": 5.0,

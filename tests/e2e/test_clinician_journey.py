@@ -163,7 +163,9 @@ def test_clinician_journey(watched_page, service, service_data_dir, synthetic_se
     play = page.locator(".gait-viewer button.play")
     play.click()
     expect(play).to_have_text("Pause")
-    page.wait_for_timeout(500)
+    # the playhead moves on (waited for, not timed: a loaded machine draws fewer frames)
+    page.wait_for_function("(el) => Number(el.value) > 0.1", arg=scrub.element_handle(),
+                           timeout=10_000)
     play.click()
     assert float(scrub.input_value()) > 0.1
     screenshot(page, "journey-05-session")

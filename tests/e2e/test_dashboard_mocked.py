@@ -156,7 +156,11 @@ def test_session_page_animation_table_whatif_export(watched_page, static_fronten
     assert float(scrub.input_value()) > 0.1
     page.get_by_label("Speed").select_option("1")
     page.get_by_role("button", name="Play").click()
-    page.wait_for_timeout(400)
+    # playing moves the playhead on (waited for, not timed: a loaded machine draws fewer
+    # frames per second, and a fixed 400 ms once saw it reach only 0.05 s)
+    page.wait_for_function("([el, from]) => Number(el.value) > from + 0.1",
+                           arg=[scrub.element_handle(), float(scrub.input_value())],
+                           timeout=10_000)
     page.get_by_role("button", name="Pause").click()
     assert float(scrub.input_value()) > 0.2
     screenshot(page, "mocked-session")

@@ -710,6 +710,12 @@ def test_a_minimally_adapted_point_carries_the_spread_of_its_own_parameters(pilo
     state = [doc["search"]["reduced_state"][n] for n in REDUCED_NAMES]
     used = LumpedParameters.from_dict(doc["adaptation"]["lumped_parameters"])
     assert spread == spread_probe(pilot, used, state, k_afo_nm_per_deg=6.9, afo_side="left")
+    # the task run_whatif's pool runs for it (from the point's document alone) gives the same
+    from app.analysis.whatif import point_spread
+
+    slim = {"periodic": True, "k_afo": doc["k_afo"], "lumped_parameters":
+            doc["lumped_parameters"], "search": {"reduced_state": doc["search"]["reduced_state"]}}
+    assert point_spread(pilot, slim, afo_side="left") == spread
 
 
 def test_a_points_spread_is_a_function_of_its_state_not_of_the_search_that_found_it(
