@@ -222,6 +222,13 @@ class AnalysisCreated(ReadModel):
     status: str
 
 
+class WhatifCreated(AnalysisCreated):
+    """A queued what-if, with where its lumped parameters come from, so a caller that did not
+    name a session learns at once which session's fit (or the defaults) it runs on."""
+
+    lumped_parameters_source: str
+
+
 JointAngle = Annotated[Number, Field(ge=-180.0, le=180.0)]
 JointRate = Annotated[Number, Field(ge=-5000.0, le=5000.0)]
 

@@ -17,7 +17,6 @@ from app.schemas.common import Page, reject_control_characters
 from app.schemas.domain import (
     AfoCreate,
     AfoRead,
-    AnalysisCreated,
     DeviceCreate,
     DeviceCreated,
     DeviceRead,
@@ -27,6 +26,7 @@ from app.schemas.domain import (
     PatientUpdate,
     SessionRead,
     WhatifCreate,
+    WhatifCreated,
 )
 
 router = APIRouter(prefix="/api/v1/patients", tags=["patients"])
@@ -150,7 +150,7 @@ def trends(patient_id: uuid.UUID, ctx: ApiRead) -> dict[str, Any]:
 
 
 @router.post(
-    "/{patient_id}/whatif", status_code=status.HTTP_202_ACCEPTED, response_model=AnalysisCreated
+    "/{patient_id}/whatif", status_code=status.HTTP_202_ACCEPTED, response_model=WhatifCreated
 )
 def create_whatif(
     patient_id: uuid.UUID,
@@ -172,4 +172,5 @@ def create_whatif(
         patient_id=patient_id,
         data=data,
     )
-    return AnalysisCreated(analysis_id=analysis.id, status=analysis.status)
+    return WhatifCreated(analysis_id=analysis.id, status=analysis.status,
+                         lumped_parameters_source=analysis.parameters["lumped_parameters_source"])

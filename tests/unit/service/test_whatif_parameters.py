@@ -193,6 +193,8 @@ def test_a_fit_of_another_body_or_afo_side_is_not_applied_to_the_patient_as_reco
         "model defaults scaled to the patient's mass and leg length (no analysed session with "
         "feasible cycles; 1 analysed session skipped: analysed for another body or AFO side "
         "than the patient's record now gives)")
+    # and the 202 says so at once, not only the finished analysis
+    assert r.json()["lumped_parameters_source"] == implicit.parameters["lumped_parameters_source"]
     assert implicit.parameters["subject"]["stature_m"] == 1.60
     # the record put back as it was: the session's fit applies again
     r = client.patch(f"/api/v1/patients/{clinic.patient_id}",
