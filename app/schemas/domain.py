@@ -49,6 +49,16 @@ class PatientUpdate(InputModel):
     lower_leg_m: Length | None = None
     ankle_height_m: Length | None = None
     foot_length_m: Length | None = None
+    mrn: Any = Field(default=None, exclude=True,
+                     description="Cannot be changed (the MRN identifies the patient); a body "
+                                 "that sends it is refused with 422 on `mrn`.")
+
+    @field_validator("mrn", mode="before")
+    @classmethod
+    def _mrn_is_fixed(cls, value: Any) -> Any:
+        # runs only when the body sends it: say why, not "Extra inputs are not permitted"
+        raise ValueError("cannot be changed: the MRN identifies the patient (register a new "
+                         "patient for another MRN)")
 
     @field_validator("display_name", "stature_m", "mass_kg", "sex", "afo_side", mode="after")
     @classmethod

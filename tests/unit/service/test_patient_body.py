@@ -175,3 +175,16 @@ def test_the_models_range_limits_themselves_are_accepted(client: TestClient, db:
         body = {**PATIENT, "mrn": f"EDGE-{i}", "stature_m": stature, "mass_kg": mass}
         r = client.post("/api/v1/patients", json=body, headers=clinic.clinician)
         assert r.status_code == 201, r.text
+
+
+def test_the_mrn_cannot_be_changed_and_the_refusal_says_why(client: TestClient,
+                                                            db: Session) -> None:
+    """A review read "Extra inputs are not permitted" for ``PATCH {mrn}``; the MRN identifies
+    the patient, and the problem says so on the field, with nothing changed."""
+    clinic = make_clinic(client, db, "Clinic MRN")
+    url = f"/api/v1/patients/{clinic.patient_id}"
+    before = client.get(url, headers=clinic.clinician).json()
+    body = assert_problem(client.patch(url, json={"mrn": "OTHER-1", "stature_m": 1.7},
+                                       headers=clinic.clinician), 422, "mrn")
+    assert "cannot be changed: the MRN identifies the patient" in body["detail"]
+    assert client.get(url, headers=clinic.clinician).json() == before
