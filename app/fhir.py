@@ -70,6 +70,11 @@ METHODS = {
 }
 """Observation.method text per summary ``basis`` (app.analysis.session.summary_basis)."""
 
+UPLOAD_TIME_NOTE = ("the recording carried no start time: effectiveDateTime is the time the "
+                    "session was uploaded, not when the patient walked")
+"""Observation.note for a session without a recording date (its effectiveDateTime is the
+upload's)."""
+
 LOINC_CODES: dict[str, tuple[str, str]] = {}
 """Metric code -> (LOINC code, LOINC display), only where LOINC has a term for this very
 measurement (a per-session mean over gait cycles measured by an IMU); such a metric is coded
@@ -296,6 +301,8 @@ def observation_resources(
                 }
             ],
         }
+        if session.recorded_at is None:  # say which time effectiveDateTime is
+            obs["note"].append({"text": UPLOAD_TIME_NOTE})
         if basis.get(key) in METHODS:
             obs["method"] = {"text": METHODS[basis[key]]}
         if stats.get("sd") is not None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import uuid
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 from fastapi.testclient import TestClient
@@ -140,6 +140,14 @@ def test_observations_carry_the_session_means_with_units_and_provenance() -> Non
     only_speed = observation_resources(session=session, summary=summary, codes={"walking-speed"})
     assert [o["code"]["coding"][0]["code"] for o in only_speed] == ["walking-speed"]
     assert set(METRICS) >= set(by_code)
+    # no recording date: effectiveDateTime is the upload's, and each observation says so
+    assert speed.effectiveDateTime == NOW
+    assert any("effectiveDateTime is the time the session was uploaded" in n["text"]
+               for n in by_code["walking-speed"]["note"])
+    session.recorded_at = NOW - timedelta(days=2)
+    dated = observation_resources(session=session, summary=summary, codes={"walking-speed"})
+    assert dated[0]["effectiveDateTime"] == session.recorded_at.isoformat()
+    assert not any("uploaded" in n["text"] for n in dated[0]["note"])
 
 
 def test_bundle_of_the_search_is_valid(client: TestClient, db: Session) -> None:
