@@ -1502,8 +1502,9 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
 
     t = cols["t_s"]
     n = t.shape[0]
-    if n < 2:
-        raise InputError("needs at least 2 samples", **where("t_s", 0))
+    if n < 2:  # no row to point at when there is none
+        raise InputError(f"needs at least 2 samples, found {n}",
+                         **where("t_s", 0 if n else None))
     dt = np.diff(t)
     back = np.flatnonzero(dt <= 0)
     if back.size:

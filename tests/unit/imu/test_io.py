@@ -461,6 +461,18 @@ def test_json_rows_form_names_the_bad_row():
     assert "expected a list of 7 values (one per column), found an object" in str(err)
 
 
+def test_a_session_with_no_samples_says_so_without_a_row_that_does_not_exist():
+    """A JSON session whose channels are all empty was located at "row 0"."""
+    doc = _json_doc()
+    doc["channels"] = {name: [] for name in doc["channels"]}
+    (problem,) = rejection(json.dumps(doc), "s.json").problems
+    assert problem.message == "needs at least 2 samples, found 0"
+    assert problem.row is None and problem.field == "channels.t_s"
+    doc["channels"] = {name: values[:1] for name, values in _json_doc()["channels"].items()}
+    (problem,) = rejection(json.dumps(doc), "s.json").problems
+    assert problem.message == "needs at least 2 samples, found 1"
+
+
 def test_a_csv_file_declared_as_json_is_told_so():
     """The reverse of "content looks like JSON but was declared CSV"."""
     err = rejection(simple_csv(), "walk.csv", content_type="application/json")
