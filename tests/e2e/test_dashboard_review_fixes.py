@@ -32,6 +32,15 @@ def drop_file(page) -> None:
     }""")
 
 
+def run_whatif_on_first_session(page, static_frontend, api, sessions, stiffnesses: str) -> None:
+    """Sign in, open the first session's page and run a what-if over ``stiffnesses`` (the
+    mocked API's ``whatif_edit`` shapes the document it answers with)."""
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_label("AFO stiffnesses (Nm/deg)").fill(stiffnesses)
+    page.get_by_role("button", name="Run what-if").click()
+
+
 def test_an_upload_finishing_after_the_page_was_left_does_not_redraw_it(
     watched_page, static_frontend, mock_api
 ):
@@ -112,10 +121,7 @@ def test_whatif_with_enough_periodic_candidates_says_how_many(
         for r in doc["results"]:
             r["periodic"] = r["k_afo"] != 0
     api.whatif_edit = two_of_three
-    open_dashboard(page, static_frontend, api)
-    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
-    page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3")
-    page.get_by_role("button", name="Run what-if").click()
+    run_whatif_on_first_session(page, static_frontend, api, sessions, "0, 3")
     page.get_by_test_id("recommendation").wait_for()
     expect(page.get_by_test_id("recommendation")).to_contain_text("Recommended stiffness")
     expect(page.get_by_test_id("recommendation-candidates")).to_have_text(
@@ -146,10 +152,7 @@ def test_whatif_lists_the_other_periodic_gaits_the_cross_check_found(
                                             "walking_speed_m_s": [0.716, 0.719]}}}]
         doc["cross_check"] = {"checked": True, "reason": "each stiffness searched again"}
     api.whatif_edit = second_gait_at_3
-    open_dashboard(page, static_frontend, api)
-    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
-    page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3")
-    page.get_by_role("button", name="Run what-if").click()
+    run_whatif_on_first_session(page, static_frontend, api, sessions, "0, 3")
     note = page.get_by_test_id("whatif-alternatives")
     note.wait_for()
     expect(note).to_contain_text("The model also has other periodic gaits.")
@@ -396,6 +399,18 @@ def test_focus_and_hidden_controls(watched_page, static_frontend, mock_api):
     watch.assert_clean()
 
 
+def _loose_spreads(doc: dict) -> None:
+    """Give every point of a mocked what-if a spread: SI step from 1 pp below to 7 pp above its
+    own, speed within 0.01 m/s (as ``search.periodic_spread`` of app.model.search.spread_probe)."""
+    for r in doc["results"]:
+        si = r["gait"]["si_step_length_pct"]
+        r["search"] = {"periodic_spread": {
+            "n_states": 300, "quantiles": [0.05, 0.95],
+            "si_step_length_pct": [si - 1.0, si + 7.0],
+            "walking_speed_m_s": [r["gait"]["walking_speed_m_s"] - 0.01,
+                                  r["gait"]["walking_speed_m_s"] + 0.01]}}
+
+
 def test_whatif_shows_how_loose_each_gait_is_and_a_recommendation_that_is_not_decisive(
     watched_page, static_frontend, mock_api
 ):
@@ -405,20 +420,10 @@ def test_whatif_shows_how_loose_each_gait_is_and_a_recommendation_that_is_not_de
     page, watch = watched_page
     api, _, sessions = mock_api
 
-    def loose(doc):
-        for r in doc["results"]:
-            si = r["gait"]["si_step_length_pct"]
-            r["search"] = {"periodic_spread": {
-                "n_states": 300, "quantiles": [0.05, 0.95],
-                "si_step_length_pct": [si - 1.0, si + 7.0],
-                "walking_speed_m_s": [r["gait"]["walking_speed_m_s"] - 0.01,
-                                      r["gait"]["walking_speed_m_s"] + 0.01]}}
-    api.whatif_edit = loose  # the mock recommends by the service's rule: 3 (SI 6.9 %), whose
-    # spread (5.9-13.9 %) reaches 0 Nm/deg's (11.9-19.9 %)
-    open_dashboard(page, static_frontend, api)
-    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
-    page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3")
-    page.get_by_role("button", name="Run what-if").click()
+    # the mock recommends by the service's rule: 3 (SI 6.9 %), whose spread (5.9-13.9 %)
+    # reaches 0 Nm/deg's (11.9-19.9 %)
+    api.whatif_edit = _loose_spreads
+    run_whatif_on_first_session(page, static_frontend, api, sessions, "0, 3")
     warning = page.get_by_test_id("recommendation-not-decisive")
     warning.wait_for()
     expect(warning).to_contain_text("Not decisive")
@@ -450,13 +455,7 @@ def test_whatif_weighs_the_other_gaits_and_says_when_one_is_better_or_the_calibr
     api, _, sessions = mock_api
 
     def other_gait_and_failed_calibration(doc):
-        for r in doc["results"]:
-            si = r["gait"]["si_step_length_pct"]
-            r["search"] = {"periodic_spread": {
-                "n_states": 300, "quantiles": [0.05, 0.95],
-                "si_step_length_pct": [si - 1.0, si + 7.0],
-                "walking_speed_m_s": [r["gait"]["walking_speed_m_s"] - 0.01,
-                                      r["gait"]["walking_speed_m_s"] + 0.01]}}
+        _loose_spreads(doc)
         for r in doc["results"]:  # the AFO's current 1.2 Nm/deg: no periodic gait of its own
             if r["k_afo"] == 1.2:
                 r.update(periodic=False, global_error=5.0)
@@ -472,10 +471,7 @@ def test_whatif_weighs_the_other_gaits_and_says_when_one_is_better_or_the_calibr
                               "max_abs_change_pct": 0.0}
 
     api.whatif_edit = other_gait_and_failed_calibration
-    open_dashboard(page, static_frontend, api)
-    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
-    page.get_by_label("AFO stiffnesses (Nm/deg)").fill("0, 3")
-    page.get_by_role("button", name="Run what-if").click()
+    run_whatif_on_first_session(page, static_frontend, api, sessions, "0, 3")
     warning = page.get_by_test_id("recommendation-not-decisive")
     warning.wait_for()
     expect(warning).to_contain_text(
