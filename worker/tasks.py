@@ -569,7 +569,7 @@ def whatif_point(self: Any, analysis_id: str, index: int, k_afo: float) -> None:
         anthropometry = subject_anthropometry(params["subject"])
         calibration = params.get("calibration")
         seed = None
-        if calibration is not None and calibration_used(calibration):  # its calibrated gait
+        if calibration_used(calibration):  # from the patient's calibrated gait
             lumped, seed = calibrated_start(calibration)
         else:
             lumped = _whatif_lumped_parameters(params, anthropometry)

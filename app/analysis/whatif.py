@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -189,7 +189,7 @@ def calibrate_to_session(
     return {**result.to_dict(), "k_afo": k_afo_nm_per_deg}
 
 
-def calibration_used(calibration: dict[str, Any] | None) -> bool:
+def calibration_used(calibration: dict[str, Any] | None) -> TypeGuard[dict[str, Any]]:
     """Whether a what-if's points start from its calibration (:func:`calibrated_start`): only
     from a periodic one. A calibration that found no periodic gait walking like the session
     (docs/model.md 5.7: it fails where none exists) is reported, and the points start from the
@@ -275,16 +275,31 @@ def point_spread(anthropometry: Anthropometry, doc: dict[str, Any], *, afo_side:
                  start_side: str = "right", options: ModelOptions | None = None
                  ) -> dict[str, Any] | None:
     """A what-if point's ``search.periodic_spread``, the same way for every point: the spread
-    probe (:func:`app.model.search.spread_probe`) around its reported state at the lumped
-    parameters it used (its document's ``lumped_parameters``: a minimally adapted point's
-    adapted ones); None for a point without a periodic gait."""
+    probe around its reported state at the lumped parameters it used (its document's
+    ``lumped_parameters``: a minimally adapted point's adapted ones; :func:`spread_around`);
+    None for a point without a periodic gait."""
     if not doc["periodic"]:
         return None
-    return spread_probe(
-        anthropometry, LumpedParameters.from_dict(doc["lumped_parameters"]),
-        [float(doc["search"]["reduced_state"][n]) for n in REDUCED_NAMES],
-        k_afo_nm_per_deg=float(doc["k_afo"]), afo_side=afo_side, start_side=start_side,
-        options=options)
+    return spread_around(anthropometry, doc["lumped_parameters"],
+                         doc["search"]["reduced_state"], doc["k_afo"], afo_side=afo_side,
+                         start_side=start_side, options=options)
+
+
+def spread_around(anthropometry: Anthropometry,
+                  params: LumpedParameters | dict[str, float],
+                  reduced_state: dict[str, float], k_afo: float, *, afo_side: str,
+                  start_side: str = "right", options: ModelOptions | None = None
+                  ) -> dict[str, Any] | None:
+    """:func:`app.model.search.spread_probe` around a reported gait, given as a document gives
+    it (``search.reduced_state`` by name, the stiffness, the lumped parameters or their dict):
+    the one probe of the what-if's points (:func:`point_spread`, the pool's tasks) and of the
+    cross-check's other gaits (:func:`alternative_gaits`)."""
+    if isinstance(params, dict):
+        params = LumpedParameters.from_dict(params)
+    return spread_probe(anthropometry, params,
+                        [float(reduced_state[n]) for n in REDUCED_NAMES],
+                        k_afo_nm_per_deg=float(k_afo), afo_side=afo_side,
+                        start_side=start_side, options=options)
 
 
 def _point_document(result: Any, k_afo_nm_per_deg: float, found: Any,
@@ -416,9 +431,6 @@ def by_objective(results: list[dict[str, Any]], weights: dict[str, float] | None
     return out
 
 
-MIN_SPREAD_STATES = SPREAD_MIN_STATES
-"""A point's spread (``search.periodic_spread``) is used only when its probe found at least
-this many periodic states; with fewer, whether a recommendation is decisive is not known."""
 OBJECTIVE_OUTPUTS = {"si_step_length": "si_step_length_pct",
                      "si_swing_time": "si_swing_time_pct",
                      "walking_speed": "walking_speed_m_s"}
@@ -431,7 +443,9 @@ def _score_interval(doc: dict[str, Any], objective: str,
     periodic states around its gait (its spread), the point's own score included; None without a
     spread. The blend's range by interval arithmetic over its three terms (conservative)."""
     spread = (doc.get("search") or {}).get("periodic_spread")
-    if not spread or spread.get("n_states", 0) < MIN_SPREAD_STATES:
+    # used only when the probe found SPREAD_MIN_STATES periodic states; with fewer, whether a
+    # recommendation is decisive is not known
+    if not spread or spread.get("n_states", 0) < SPREAD_MIN_STATES:
         return None
     ranges = {name: spread.get(key) for name, key in OBJECTIVE_OUTPUTS.items()}
     if objective == "blend":
@@ -601,7 +615,7 @@ def run_whatif(
                                                     share * (i + 1) / n)))
     else:
         results = _points_in_pool(
-            point, functools.partial(point_spread, anthropometry, afo_side=afo_side,
+            point, functools.partial(spread_around, anthropometry, afo_side=afo_side,
                                      start_side=start_side, options=options),
             values, workers, scaled(progress, 0.0, share))
     if not include_trajectory:
@@ -628,12 +642,14 @@ its spread probe (about a fifth of its time)."""
 
 
 def _points_in_pool(point: Callable[..., dict[str, Any]],
-                    spread: Callable[[dict[str, Any]], dict[str, Any] | None],
+                    spread: Callable[..., dict[str, Any] | None],
                     values: Sequence[float], workers: int,
                     progress: ProgressCallback) -> list[dict[str, Any]]:
     """The sweep's points in one process pool (:func:`app.analysis.session.process_pool`), in
     the values' order: each point's search and forward pass a task, then its spread probe
-    (:func:`point_spread`) a task of its own, queued as the point comes back; the same
+    (``spread``: :func:`spread_around`, as :func:`point_spread` calls it, from the parameters,
+    state and stiffness alone, not the whole document) a task of its own, queued as the point
+    comes back; the same
     documents as :func:`whatif_point` in one process gives. Split so that while the last
     searches run, the other processes probe the points already found instead of standing idle
     (a 9-point sweep on two processes had one process idle for the last point's 1.4 s).
@@ -662,11 +678,9 @@ def _points_in_pool(point: Callable[..., dict[str, Any]],
                     doc = future.result()
                     results[i] = doc
                     searched += 1
-                    if doc["periodic"]:  # what the probe reads, not the trajectory
-                        slim = {"periodic": True, "k_afo": doc["k_afo"],
-                                "lumped_parameters": doc["lumped_parameters"],
-                                "search": {"reduced_state": doc["search"]["reduced_state"]}}
-                        probing[pool.submit(spread, slim)] = i
+                    if doc["periodic"]:
+                        probing[pool.submit(spread, doc["lumped_parameters"],
+                                            doc["search"]["reduced_state"], doc["k_afo"])] = i
                         report()
                         continue
                     doc["search"]["periodic_spread"] = None
@@ -819,10 +833,9 @@ def alternative_gaits(
                     "point_periodic": periodic, **alt})
     out.sort(key=lambda o: o["k_afo"])
     for done, o in enumerate(out, start=1):  # each gait kept, its spread as a point's
-        o["search"]["periodic_spread"] = spread_probe(
-            anthropometry, params, [float(o["search"]["reduced_state"][n]) for n in REDUCED_NAMES],
-            k_afo_nm_per_deg=float(o["k_afo"]), afo_side=afo_side, start_side=start_side,
-            options=options)
+        o["search"]["periodic_spread"] = spread_around(
+            anthropometry, params, o["search"]["reduced_state"], o["k_afo"], afo_side=afo_side,
+            start_side=start_side, options=options)
         progress(CROSS_CHECK_SEARCH_SHARE + (1 - CROSS_CHECK_SEARCH_SHARE) * done / len(out),
                  f"spread of {done}/{len(out)} other gaits")
     progress(1.0, "cross-checks done")
