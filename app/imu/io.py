@@ -291,18 +291,25 @@ def _charset_changes_meaning(charset: str | None, content_type: str | None, raw:
     parameter (RFC 8259: it "has no effect on compliant recipients"); always for the wide
     charsets (:data:`WIDE_CHARSETS`); for any other charset unless the bytes are plain ASCII,
     which read the same in every ASCII-compatible one."""
-    if charset is None or charset in UTF8_CHARSETS:
-        return False
-    media = (content_type or "").split(";")[0].strip().lower()
-    if media in ("application/json", "text/json") or media.endswith("+json"):
+    if charset is None or charset in UTF8_CHARSETS or _is_json(_media_type(content_type)):
         return False
     return charset.startswith(WIDE_CHARSETS) or not raw.isascii()
 
 
+def _media_type(content_type: str | None) -> str:
+    """A Content-Type's media type, lower-cased, without its parameters ('' for none)."""
+    return (content_type or "").split(";")[0].strip().lower()
+
+
+def _is_json(media: str) -> bool:
+    """Whether a media type (:func:`_media_type`) declares JSON."""
+    return media in ("application/json", "text/json") or media.endswith("+json")
+
+
 def _detect_kind(text: str, source_name: str, content_type: str | None) -> str:
-    ct = (content_type or "").split(";")[0].strip().lower()
+    ct = _media_type(content_type)
     looks_json = text.lstrip().startswith("{")
-    if ct in ("application/json", "text/json") or ct.endswith("+json"):
+    if _is_json(ct):
         kind = "json"
     elif ct in ("text/csv", "application/csv", "text/plain"):
         kind = "csv"
