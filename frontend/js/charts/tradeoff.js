@@ -51,12 +51,17 @@ export function periodicityNote(result) {
   return 'periodicity not reported';
 }
 
-/** [low, high] of an output over the periodic states around a periodic point's gait (the
- * middle 90 %, `search.periodic_spread`), else null. */
-export function spreadOf(result, key) {
-  if (!isPeriodic(result)) return null;
-  const band = result.search?.periodic_spread?.[key];
+/** [low, high] of an output in a gait document's `search.periodic_spread` (the middle 90 %
+ * of the periodic states around the gait), else null: a what-if point's or one of the
+ * cross-check's other gaits'. */
+export function bandOf(doc, key) {
+  const band = doc?.search?.periodic_spread?.[key];
   return Array.isArray(band) && band.every(Number.isFinite) ? band : null;
+}
+
+/** A periodic point's spread of an output (:func:`bandOf`), else null. */
+export function spreadOf(result, key) {
+  return isPeriodic(result) ? bandOf(result, key) : null;
 }
 
 /** uPlot plugin: a vertical whisker with caps at each {x, lo, hi, colour, dx} (dx: a shift in
@@ -120,9 +125,9 @@ export function tradeoffCharts(container, results, markers, alternatives = []) {
       return band ? { x: r.k_afo, lo: band[0], hi: band[1], colour: s.colour } : null;
     }), ...[...other.values()].map((o) => {
       // the other periodic gait's own spread (probed as a point's), grey, beside the point's
-      const band = o.search?.periodic_spread?.[s.key];
-      return Array.isArray(band) && band.every(Number.isFinite)
-        ? { x: o.k_afo, lo: band[0], hi: band[1], colour: OTHER_GAIT_WHISKER, dx: 6 } : null;
+      const band = bandOf(o, s.key);
+      return band ? { x: o.k_afo, lo: band[0], hi: band[1], colour: OTHER_GAIT_WHISKER, dx: 6 }
+        : null;
     })].filter(Boolean));
     const cell = h('figure', { class: 'tradeoff-chart', 'data-whiskers': String(whiskers.length) },
       h('figcaption', {}, panel.title));

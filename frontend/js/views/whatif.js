@@ -1,7 +1,9 @@
 // What-if panel: AFO stiffness sweep -> trade-off curves with the recommendation, a slider for
 // the proposed stiffness and the current vs proposed gait animated side by side.
 import { api, waitForAnalysis } from '../api.js';
-import { MARKER_STYLE, isPeriodic, periodicityNote, spreadOf, tradeoffCharts } from '../charts/tradeoff.js';
+import {
+  MARKER_STYLE, bandOf, isPeriodic, periodicityNote, spreadOf, tradeoffCharts,
+} from '../charts/tradeoff.js';
 import { announce, field, h, mount } from '../dom.js';
 import { GAIT_METRICS, K_AFO_MAX, num, parseStiffnesses, stiffnessText } from '../format.js';
 import { sideBySide } from '../gait/viewer.js';
@@ -135,31 +137,35 @@ function hasTrajectory(result) {
   return result?.status === 'complete' && result.trajectory?.t_s?.length > 1;
 }
 
-/** The recommendation line: the choice and how many periodic candidates it was made from, or
- * why there is none. The rule is the server's (app.analysis.whatif.recommend: at least two
- * periodic gaits to choose between); its reason is shown as given. */
+/** "2.05, 3.075 Nm/deg": stiffnesses as the server's reasons name them. */
+function stiffnessList(ks) {
+  return `${ks.map(stiffnessText).join(', ')} Nm/deg`;
+}
+
 /** Why a recommendation is not decisive (app.analysis.whatif._separation): the stiffnesses
  * whose gaits overlap it on the objective (whiskers on the curves, the other periodic gaits'
  * too), and any stiffness where another periodic gait the cross-check found is better. */
 function notDecisive(recommendation, others) {
-  const list = (ks) => `${ks.map(stiffnessText).join(', ')} Nm/deg`;
   const overlap = recommendation.comparable_k_afo || [];
   const better = recommendation.better_k_afo || [];
   const parts = [];
   if (better.length) {
-    parts.push(`another periodic gait the model can walk at ${list(better)} is better on this `
+    parts.push(`another periodic gait the model can walk at ${stiffnessList(better)} is better on this `
       + 'objective than the recommended stiffness (listed below; which gait the patient would '
       + 'walk, the model cannot say)');
   }
   if (overlap.length) {
     parts.push('within the model\'s periodicity tolerance its gaits at '
-      + `${list([recommendation.k_afo, ...overlap])} overlap on this objective (whiskers on the `
+      + `${stiffnessList([recommendation.k_afo, ...overlap])} overlap on this objective (whiskers on the `
       + `curves${others ? ', grey for the other periodic gaits' : ''})`);
   }
   return h('span', { class: 'warning', 'data-testid': 'recommendation-not-decisive' },
     ` · Not decisive: ${parts.join('; ') || 'see the reason'}.`);
 }
 
+/** The recommendation line: the choice and how many periodic candidates it was made from, or
+ * why there is none. The rule is the server's (app.analysis.whatif.recommend: at least two
+ * periodic gaits to choose between); its reason is shown as given. */
 function recommendationLine(recommendation, results, hasRecommendation, nPeriodic, defaults,
   others = false) {
   const of = `${nPeriodic} of ${results.length} stiffnesses gave a periodic gait`;
@@ -193,11 +199,9 @@ function objectivesNote(data) {
     if (s.decisive === true) return `${k}, decisive`;
     if (s.decisive === false) {
       const why = [];
-      if ((s.comparable_k_afo || []).length) {
-        why.push(`overlaps ${s.comparable_k_afo.map(stiffnessText).join(', ')} Nm/deg`);
-      }
+      if ((s.comparable_k_afo || []).length) why.push(`overlaps ${stiffnessList(s.comparable_k_afo)}`);
       if ((s.better_k_afo || []).length) {
-        why.push(`another gait better at ${s.better_k_afo.map(stiffnessText).join(', ')} Nm/deg`);
+        why.push(`another gait better at ${stiffnessList(s.better_k_afo)}`);
       }
       return `${k}, not decisive (${why.join('; ')})`;
     }
@@ -224,9 +228,8 @@ function alternativesNote(data) {
   const stiffness = (k) => `${stiffnessText(k)} Nm/deg`;
   // each other gait's spread (search.periodic_spread, probed as a point's), where measured
   const within = (o, key, digits) => {
-    const band = o.search?.periodic_spread?.[key];
-    return Array.isArray(band) && band.every(Number.isFinite)
-      ? ` [${num(band[0], digits)}-${num(band[1], digits)}]` : '';
+    const band = bandOf(o, key);
+    return band ? ` [${num(band[0], digits)}-${num(band[1], digits)}]` : '';
   };
   return h('div', { class: 'notice', role: 'note', 'data-testid': 'whatif-alternatives' },
     h('strong', {}, 'The model also has other periodic gaits. '),
