@@ -191,6 +191,12 @@ PHYSICAL_LIMITS: dict[str, float] = {
     "mag": 10000.0,  # uT (the Earth's field is 25-65 uT)
     "euler": 360.0,  # deg
 }
+MAX_TIMESTAMP_S = 1e16
+"""Largest timestamp magnitude (s, after unit conversion); beyond it no clock's time: a
+corrupted cell (``1e308``), refused naming its row before the order of the timestamps is
+checked (a lone huge timestamp was reported as the next row's "timestamp goes backwards").
+Generous: Unix time is about 1.8e9 s, and microseconds of Unix time written in a column of
+seconds (about 1.8e15) still reach the rate check, which names their unit."""
 # Saturation: a run of >= 3 samples stuck at a channel's extreme, beyond these magnitudes.
 SATURATION_RUN = 3
 SATURATION_FLOOR = {"acc": 15.0, "gyr": 200.0, "mag": 500.0}
@@ -1003,6 +1009,26 @@ def _repeated_key(text: str, decoder: _Decoder, source_name: str) -> InputError:
     return walk(ws(0), [])
 
 
+_JSON_STRING_OR_CONSTANT = re.compile(r'"(?:[^"\\]+|\\.)*"?|(-?Infinity|NaN)', re.DOTALL)
+"""A JSON string (to skip a constant's name in it) or a ``NaN``/``Infinity`` literal."""
+
+
+def _constant_error(text: str, why: str, source_name: str) -> InputError:
+    """The error for a ``NaN``/``Infinity``/``-Infinity`` literal (``why``: ``NaN is not valid
+    JSON``), naming its line and character column as a syntax error does: the decoder reads in
+    order, so the refused literal is the first one outside a string."""
+    found = next((m for m in _JSON_STRING_OR_CONSTANT.finditer(text) if m.group(1)), None)
+    if found is None:  # pragma: no cover - the decoder refused one
+        return InputError(f"invalid JSON: {why}", source=source_name)
+    line, col = line_and_column(text, found.start(1))
+    return InputError(
+        f"invalid JSON: {why} at line {line}, column {col} (numbers in a session must be finite)",
+        source=source_name,
+        row=line,
+        column=str(col),
+    )
+
+
 def _looks_csv(text: str) -> bool:
     """Whether a text that is not JSON starts like a CSV session: its first line that is not a
     ``#`` comment holds at least two comma-, semicolon- or tab-separated names."""
@@ -1034,7 +1060,7 @@ def _parse_json(text: str, source_name: str) -> _Table:
             column=str(col),
         ) from None
     except ValueError as exc:  # NaN / Infinity (_reject_constant)
-        raise InputError(f"invalid JSON: {exc}", source=source_name) from None
+        raise _constant_error(text, str(exc), source_name) from None
     except RecursionError:  # deeper than the decoder can follow, far past MAX_JSON_DEPTH
         raise _nested_too_deeply(text, source_name) from None
     if decoder.repeated:
@@ -1088,7 +1114,7 @@ def _parse_json(text: str, source_name: str) -> _Table:
         length = None
         for name, canon in zip(names, canonical, strict=True):
             values = doc["channels"][name]
-            arr = _numeric_array(values, source_name, f"channels.{name}")
+            arr = _numeric_array(values, source_name, f"channels.{name}", canonical=[canon])
             if length is None:
                 length = arr.shape[0]
             elif arr.shape[0] != length:
@@ -1117,7 +1143,7 @@ def _parse_json(text: str, source_name: str) -> _Table:
                     row=k,
                     field=f"rows[{k}]",
                 )
-        data = _numeric_array(rows, source_name, "rows", width=len(names))
+        data = _numeric_array(rows, source_name, "rows", width=len(names), canonical=canonical)
         columns = {c: _converted(data[:, j], scales[c]) for j, c in enumerate(canonical)}
         sources = {
             c: f"rows[*][{j}] ({n})" for j, (c, n) in enumerate(zip(canonical, names, strict=True))
@@ -1238,10 +1264,16 @@ _JSON_NUMBER_TYPES = frozenset({int, float})
 
 
 def _numeric_array(
-    values: Any, source_name: str, field: str, width: int | None = None
+    values: Any, source_name: str, field: str, width: int | None = None,
+    canonical: list[str] | None = None,
 ) -> np.ndarray:
     """Convert a JSON list (or list of rows) to float64; name the first non-number, or the
-    first integer too large for a double (JSON allows any number of digits)."""
+    first integer too large for a double (JSON allows any number of digits). ``canonical``:
+    the canonical column of each value of a row (of the list: its one entry), whose allowed
+    range a number out of range is told (:func:`_allowed_range`)."""
+
+    def allowed(j: int | None) -> str:
+        return "" if canonical is None else _allowed_range(canonical[j or 0])
 
     def bad(v: Any) -> bool:
         return isinstance(v, bool) or not isinstance(v, int | float)
@@ -1271,15 +1303,17 @@ def _numeric_array(
             except OverflowError:
                 digits = str(v)
                 raise InputError(
-                    f"number out of range: {digits[:20]}... ({len(digits)} digits)",
+                    f"number out of range: {digits[:20]}... ({len(digits)} digits)"
+                    + allowed(j),
                     **where(k, j),
                 ) from None
         raise  # pragma: no cover - one of the values overflowed
     if not np.isfinite(data).all():  # NaN and Infinity are not JSON: a literal like 1e400
         k = int(np.flatnonzero(~np.isfinite(data.ravel()))[0])
+        k, j = (k, None) if width is None else (k // width, k % width)
         raise InputError(
-            "number out of range: beyond a double's range (about +/-1.8e308)",
-            **(where(k, None) if width is None else where(k // width, k % width)),
+            "number out of range: beyond a double's range (about +/-1.8e308)" + allowed(j),
+            **where(k, j),
         )
     return data if width is None else data.reshape(-1, width)
 
@@ -1506,6 +1540,7 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
         if bad.size:
             k = int(bad[0])
             raise InputError(_not_finite(table, canon, k), **where(canon, k))
+    _check_time_range(table, where)  # before the steps: a huge one is not "going backwards"
 
     t = cols["t_s"]
     n = t.shape[0]
@@ -1516,6 +1551,15 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
     back = np.flatnonzero(dt <= 0)
     if back.size:
         k = int(back[0]) + 1
+        without_before = k >= 2 and t[k] > t[k - 2]  # order restored without row k - 1
+        without_this = k + 1 >= n or t[k + 1] > t[k - 1]  # ... without row k
+        if dt[k - 1] < 0 and without_before and not without_this:
+            # the row before is the odd one out (one timestamp ahead of both its neighbours,
+            # a corrupted cell), not this one going backwards
+            raise InputError(
+                f"timestamp out of sequence: {t[k - 1]:.6g} s is ahead of the next one "
+                f"({t[k]:.6g} s) and of the one before ({t[k - 2]:.6g} s)",
+                **where("t_s", k - 1))
         what = "duplicate timestamp" if dt[k - 1] == 0 else "timestamp goes backwards"
         raise InputError(f"{what} ({t[k]:.6g} s after {t[k - 1]:.6g} s)", **where("t_s", k))
     duration = float(t[-1] - t[0])
@@ -1601,9 +1645,46 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
 _UNITS = {"time": "s", "acc": "m/s^2", "gyr": "deg/s", "mag": "uT", "euler": "deg", "quat": ""}
 
 
+def _group_of(canon: str) -> str:
+    return next(g for g, members in GROUPS.items() if canon in members)
+
+
+def _allowed_range(canon: str) -> str:
+    """``; must be a finite number in [-2000, 2000] m/s^2``: the range a sample of ``canon``
+    must lie in (canonical units), for the message refusing one; '' for a quaternion (its
+    norm is checked)."""
+    group = _group_of(canon)
+    limit = MAX_TIMESTAMP_S if group == "time" else PHYSICAL_LIMITS.get(group)
+    if limit is None:
+        return ""
+    return f"; must be a finite number in [-{limit:g}, {limit:g}] {_UNITS[group]}"
+
+
+def _check_time_range(table: _Table, where: Any) -> None:
+    """The first timestamp beyond :data:`MAX_TIMESTAMP_S`, by row and column (the values are
+    finite here)."""
+    t = table.columns["t_s"]
+    if t.size == 0 or (t.min() >= -MAX_TIMESTAMP_S and t.max() <= MAX_TIMESTAMP_S):
+        return
+    k = int(np.flatnonzero(np.abs(t) > MAX_TIMESTAMP_S)[0])
+    scale = table.scales.get("t_s", 1.0)
+    hint = (f" (the column is read in {UNIT_LABEL.get(scale, f'x{scale:g}')} and converted)"
+            if scale != 1.0 else "")
+    raise InputError(
+        f"number out of range: timestamp {float(t[k]):g} s is outside [-{MAX_TIMESTAMP_S:g}, "
+        f"{MAX_TIMESTAMP_S:g}] s, beyond any clock's range{hint}",
+        **where("t_s", k),
+    )
+
+
 def _not_finite(table: _Table, canon: str, k: int) -> str:
     """Why sample ``k`` of ``canon`` is not finite: a NaN or infinity the file writes, a number
-    too large for a double, or one the conversion to canonical units overflows."""
+    too large for a double, or one the conversion to canonical units overflows; with the range
+    the sample must lie in (:func:`_allowed_range`)."""
+    return _why_not_finite(table, canon, k) + _allowed_range(canon)
+
+
+def _why_not_finite(table: _Table, canon: str, k: int) -> str:
     text = table.cell(canon, k)
     if text is not None:
         try:
@@ -1616,7 +1697,7 @@ def _not_finite(table: _Table, canon: str, k: int) -> str:
             return f"number out of range: {_shown(text.strip(_BLANKS))} is beyond a double's " \
                 "range (about +/-1.8e308)"
         scale = table.scales.get(canon, 1.0)
-        group = next(g for g, members in GROUPS.items() if canon in members)
+        group = _group_of(canon)
         label = UNIT_LABEL.get(scale, f"x{scale:g}")
         return (
             f"number out of range: {text.strip(_BLANKS)} in {label} overflows when converted to "
