@@ -650,19 +650,9 @@ def accept_upload(
         content_type=content_type,
         limits=SessionLimits(max_bytes=settings.max_upload_bytes),
     )
-    from app.model.cycle import K_AFO_RANGE_NM_PER_DEG  # the science side; imported lazily
-
-    lo, hi = K_AFO_RANGE_NM_PER_DEG
-    if afo is not None and not lo <= afo.stiffness_nm_per_deg <= hi:
-        # an AFO stored before the API bounded the stiffness: the model cannot run it
-        raise ApiError(
-            422,
-            f"the device's AFO '{afo.label}' has a stiffness of {afo.stiffness_nm_per_deg:g} "
-            f"Nm/deg, outside the model's range {lo:g}-{hi:g} Nm/deg; correct the AFO's "
-            f"stiffness (or assign the device another AFO) before uploading",
-            errors=[{"message": "AFO stiffness outside the model's range",
-                     "field": "stiffness_nm_per_deg"}],
-        )
+    if afo is not None:
+        _check_afo_stiffness(afo, whose="the device's AFO",
+                             remedy="(or assign the device another AFO) before uploading")
     if imu.metadata.side is not None and imu.metadata.side != patient.afo_side:
         # known now, and the analysis would only fail on it (app.imu.pipeline.extract_cycles)
         raise InputError(
@@ -755,6 +745,35 @@ def _discard_uncommitted_file(*, db: Session, storage: Storage, key: str) -> Non
         log.warning("could not remove the uncommitted upload %s: %s", key, exc)
 
 
+def _check_afo_stiffness(afo: Afo, *, whose: str, remedy: str) -> None:
+    """422 on ``stiffness_nm_per_deg`` for an AFO whose stiffness the model cannot run (one
+    stored before the API bounded it)."""
+    from app.model.cycle import K_AFO_RANGE_NM_PER_DEG  # the science side; imported lazily
+
+    lo, hi = K_AFO_RANGE_NM_PER_DEG
+    if not lo <= afo.stiffness_nm_per_deg <= hi:
+        raise ApiError(
+            422,
+            f"{whose} '{afo.label}' has a stiffness of {afo.stiffness_nm_per_deg:g} Nm/deg, "
+            f"outside the model's range {lo:g}-{hi:g} Nm/deg; correct the AFO's stiffness "
+            f"{remedy}",
+            errors=[{"message": "AFO stiffness outside the model's range",
+                     "field": "stiffness_nm_per_deg"}],
+        )
+
+
+def _session_analysis_parameters(patient: Patient, afo: Afo) -> dict[str, Any]:
+    """What a session analysis runs on: the patient's body and AFO side as recorded now and
+    the stiffness of the AFO worn in the session (the worker reads nothing else)."""
+    return {
+        "subject": subject_of(patient),
+        "k_afo_nm_per_deg": afo.stiffness_nm_per_deg,
+        "afo_side": patient.afo_side,
+        "afo_id": str(afo.id),
+        "seed": 0,
+    }
+
+
 def _add_session_analysis(
     *,
     db: Session,
@@ -775,13 +794,7 @@ def _add_session_analysis(
         session_id=session.id,
         kind="session",
         model_version=model_version(),
-        parameters={
-            "subject": subject_of(patient),
-            "k_afo_nm_per_deg": afo.stiffness_nm_per_deg,
-            "afo_side": patient.afo_side,
-            "afo_id": str(afo.id),
-            "seed": 0,
-        },
+        parameters=_session_analysis_parameters(patient, afo),
         **dispatcher.lease(now),
     )
     db.add(analysis)
@@ -796,6 +809,100 @@ def _add_session_analysis(
         patient_id=patient.id,
     )
     return analysis
+
+
+# ---------------------------------------------------------------------- re-analysis
+def _reanalysis_reason(latest: Analysis | None, parameters: dict[str, Any]) -> str | None:
+    """Why a new analysis on ``parameters`` (by this build) would differ from ``latest``, in
+    words, or None when it would repeat a succeeded one (the analysis is deterministic)."""
+    if latest is None:
+        return "the session has no analysis"
+    if latest.status != "succeeded":
+        return f"its latest analysis {latest.status}"
+    body = _analysed_for_another_body(latest, parameters["subject"],
+                                      afo_side=parameters["afo_side"])
+    reasons = [body] if body else []
+    k_then = (latest.parameters or {}).get("k_afo_nm_per_deg")
+    k_now = parameters["k_afo_nm_per_deg"]
+    if k_then is not None and k_then != k_now:  # corrected in the database: no route changes it
+        reasons.append(f"k_afo_nm_per_deg {k_then:g} then, {k_now:g} now")
+    if latest.model_version != model_version():
+        reasons.append(f"model {latest.model_version} then, {model_version()} now")
+    return "; ".join(reasons) or None
+
+
+def reanalyse_session(
+    *,
+    db: Session,
+    dispatcher: Dispatcher,
+    settings: Settings,
+    principal: Principal,
+    origin: RequestOrigin,
+    session_id: uuid.UUID,
+) -> tuple[Analysis, str]:
+    """Queue a new analysis of a stored session for the patient's record as it is now (a
+    corrected stature, mass or segment, a changed AFO side, a newer model), and why it was
+    needed. The earlier analyses are kept; reads use the newest succeeded one. 409 while one
+    is queued or running, or when the new one would repeat the latest (same body, AFO side and
+    stiffness, same model); 422 when the session cannot be analysed for the record (recorded
+    on the other side than the AFO now is, or an AFO stiffness outside the model's range)."""
+    session = repo.get_session(db=db, principal=principal, session_id=session_id)
+    if session is None:
+        raise not_found("session")
+    repo.lock_session(db=db, session_id=session.id)  # one new analysis for concurrent requests
+    patient = get_patient_or_404(db=db, principal=principal, patient_id=session.patient_id)
+    latest = repo.latest_session_analysis(db=db, principal=principal, session_id=session.id)
+    if latest is not None and latest.status in ("queued", "running"):
+        raise ApiError(
+            409,
+            f"the session's analysis is {latest.status} ({latest.progress:.0f} %); re-analyse "
+            f"when it has finished (poll /api/v1/analyses/{latest.id})",
+            headers={"Retry-After": "2"},
+        )
+    afo = repo.get_afo(db=db, principal=principal, afo_id=session.afo_id)
+    if afo is None:  # pragma: no cover - an AFO is never deleted while a session refers to it
+        raise not_found("AFO of the session")
+    _check_afo_stiffness(afo, whose="the AFO worn in the session",
+                         remedy="before re-analysing")
+    recorded_side = ((session.meta or {}).get("device") or {}).get("side")
+    if recorded_side is not None and recorded_side != patient.afo_side:
+        message = (f"the session was recorded on the {recorded_side} side (its metadata "
+                   f"'side'), but the patient's AFO is now on the {patient.afo_side} side: "
+                   f"a session is analysed on the AFO side's shank")
+        raise ApiError(422, message, errors=[{"message": "recorded on the other side",
+                                              "field": "afo_side"}])
+    parameters = _session_analysis_parameters(patient, afo)
+    reason = _reanalysis_reason(latest, parameters)
+    if reason is None:
+        assert latest is not None
+        raise ApiError(
+            409,
+            f"analysis {latest.id} already analysed the session for the patient's record as it "
+            f"is now, with this model ({latest.model_version}); the analysis is deterministic, "
+            f"so a new one would give the same results",
+            errors=[{"message": "already analysed for the record as it is"}],
+        )
+    analysis = Analysis(
+        organisation_id=patient.organisation_id,
+        patient_id=patient.id,
+        session_id=session.id,
+        kind="session",
+        model_version=model_version(),
+        parameters=parameters,
+    )
+    repo.add(db=db, row=analysis)
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="create",
+        resource_type="SessionReanalysis",
+        resource_id=analysis.id,
+        patient_id=patient.id,
+    )
+    dispatcher.send_after_commit(db=db, analysis=analysis)
+    commit_and_dispatch(db=db, settings=settings)
+    return analysis, reason
 
 
 # ---------------------------------------------------------------------- what-if
@@ -821,7 +928,7 @@ def fitted_parameters(
         )
         if analysis is None:
             continue
-        differs = _analysed_for_another_body(analysis, patient)
+        differs = analysed_for_another_body(analysis, patient)
         if differs and session_id is not None:
             message = (f"session {session_id} was analysed for another body or AFO side than "
                        f"the patient's record now gives ({differs}): its fitted lumped "
@@ -857,20 +964,27 @@ ANALYSED_FOR_ANOTHER_BODY = "analysed for another body or AFO side"
 it; the problem's ``detail`` says what differs)."""
 
 
-def _analysed_for_another_body(analysis: Analysis, patient: Patient) -> str | None:
+def _analysed_for_another_body(
+    analysis: Analysis, now: dict[str, Any], *, afo_side: str | None
+) -> str | None:
     """What differs between the body and AFO side a session analysis was run for (its
-    ``parameters.subject`` and ``afo_side``) and the patient's record now (a stature corrected
-    or a side changed by a PATCH since), in words; None when nothing does, or for an analysis
-    that did not record them."""
+    ``parameters.subject`` and ``afo_side``) and the patient's record now (``now``:
+    :func:`subject_of` the patient, and its ``afo_side``; a stature corrected or a side changed
+    by a PATCH since), in words; None when nothing does, or for an analysis that did not
+    record them. ``afo_side`` None: the side is not compared."""
     recorded = analysis.parameters or {}
     subject, side = recorded.get("subject"), recorded.get("afo_side")
-    now = subject_of(patient)
     differs = [f"{key} {subject.get(key)} then, {now.get(key)} now"
                for key in sorted(set(subject) | set(now)) if subject.get(key) != now.get(key)
                ] if isinstance(subject, dict) else []
-    if side is not None and side != patient.afo_side:
-        differs.append(f"afo_side {side} then, {patient.afo_side} now")
+    if afo_side is not None and side is not None and side != afo_side:
+        differs.append(f"afo_side {side} then, {afo_side} now")
     return "; ".join(differs) or None
+
+
+def analysed_for_another_body(analysis: Analysis, patient: Patient) -> str | None:
+    """:func:`_analysed_for_another_body` for the patient's record as it is now."""
+    return _analysed_for_another_body(analysis, subject_of(patient), afo_side=patient.afo_side)
 
 
 def _with_current_stiffness(

@@ -361,6 +361,22 @@ def get_session(*, db: Session, principal: Principal, session_id: uuid.UUID) -> 
     return db.scalar(readable(principal, GaitSession).where(GaitSession.id == session_id))
 
 
+def lock_session(*, db: Session, session_id: uuid.UUID) -> None:
+    """Wait for, and hold until this transaction ends, the lock on the session's row, so that
+    two requests do not both find it without a running analysis and queue one each
+    (PostgreSQL: ``SELECT ... FOR UPDATE``; SQLite: the database's write lock, taken by a
+    write that changes nothing)."""
+    if db.get_bind().dialect.name == "postgresql":
+        db.execute(sa.select(GaitSession.id).where(GaitSession.id == session_id).with_for_update())
+    else:
+        db.execute(
+            sa.update(GaitSession)
+            .where(GaitSession.id == session_id)
+            .values(storage_key=GaitSession.storage_key)
+            .execution_options(synchronize_session=False)
+        )
+
+
 def list_sessions(
     *, db: Session, principal: Principal, patient_id: uuid.UUID, limit: int, offset: int
 ) -> tuple[Sequence[GaitSession], int]:

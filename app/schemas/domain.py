@@ -192,6 +192,12 @@ class SessionRead(ReadModel):
 class SessionDetail(SessionRead):
     latest_analysis: AnalysisRead | None
     summary: dict[str, Any] | None
+    analysed_for_another_body: str | None = Field(
+        default=None,
+        description="what differs between the body and AFO side the latest succeeded analysis "
+        "ran for and the patient's record now (e.g. 'stature_m 1.78 then, 1.6 now'), or null; "
+        "POST /api/v1/sessions/{id}/analyses analyses the session again for the record",
+    )
 
 
 class WhatifCreate(InputModel):
@@ -230,6 +236,14 @@ class WhatifCreate(InputModel):
 class AnalysisCreated(ReadModel):
     analysis_id: uuid.UUID
     status: str
+
+
+class ReanalysisCreated(AnalysisCreated):
+    """A queued new analysis of a stored session, and why it was needed (what differs from
+    its latest analysis: the body, the AFO side, the model; or that one failed)."""
+
+    session_id: uuid.UUID
+    reason: str
 
 
 class WhatifCreated(AnalysisCreated):

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Path, Request, status
 from fastapi.responses import JSONResponse
 
 from app.api import service
-from app.api.deps import CurrentUser, SessionDep, SettingsDep
+from app.api.deps import CurrentUser, OriginDep, SessionDep, SettingsDep
 from app.api.problems import ApiError
 from app.api.reads import ApiRead, ReadContext
 from app.api.results import trajectory_sides
@@ -17,6 +17,7 @@ from app.db import repository as repo
 from app.db.models import Analysis
 from app.schemas.domain import (
     AnalysisRead,
+    ReanalysisCreated,
     SessionDetail,
     SessionRead,
     SimulateRequest,
@@ -55,12 +56,52 @@ def get_session(session_id: uuid.UUID, ctx: ApiRead) -> Any:
     if latest is not None and latest.status == "succeeded":
         row = repo.session_summary(db=ctx.db, principal=ctx.principal, analysis_id=latest.id)
         summary = row.summary if row else None
+    done = latest if latest is None or latest.status == "succeeded" else (
+        repo.latest_session_analysis(db=ctx.db, principal=ctx.principal, session_id=session.id,
+                                     status="succeeded"))
+    patient = repo.get_patient(db=ctx.db, principal=ctx.principal, patient_id=session.patient_id)
     ctx.audit("Session", resource_id=session.id, patient_id=session.patient_id)
     return SessionDetail(
         **SessionRead.model_validate(session).model_dump(),
         latest_analysis=AnalysisRead.model_validate(latest) if latest else None,
         summary=summary,
+        analysed_for_another_body=(
+            service.analysed_for_another_body(done, patient) if done and patient else None),
     )
+
+
+@router.post(
+    "/sessions/{session_id}/analyses",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=ReanalysisCreated,
+    responses={409: {"description": "an analysis is queued or running, or the latest one "
+                     "already ran for the patient's record as it is, with this model"}},
+)
+def reanalyse_session(
+    session_id: uuid.UUID,
+    request: Request,
+    db: SessionDep,
+    settings: SettingsDep,
+    user: CurrentUser,
+    origin: OriginDep,
+) -> Any:
+    """Analyse a stored session again, for the patient's record as it is now (after a
+    corrected stature or mass, measured segments, a changed AFO side, or a newer model):
+    the same file, the same pipeline as an upload. The earlier analyses are kept; every read
+    (results, trends, what-if fits, FHIR) then uses the newest succeeded one. Poll
+    ``GET /api/v1/analyses/{id}``."""
+    analysis, reason = service.reanalyse_session(
+        db=db,
+        dispatcher=request.app.state.dispatcher,
+        settings=settings,
+        principal=user,
+        origin=origin,
+        session_id=session_id,
+    )
+    body = ReanalysisCreated(analysis_id=analysis.id, status=analysis.status,
+                             session_id=session_id, reason=reason)
+    return JSONResponse(body.model_dump(mode="json"), status_code=status.HTTP_202_ACCEPTED,
+                        headers={"Location": f"/api/v1/analyses/{analysis.id}"})
 
 
 def _succeeded_analysis(ctx: ReadContext, session_id: uuid.UUID) -> Analysis:

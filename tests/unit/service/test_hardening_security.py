@@ -362,6 +362,13 @@ def test_every_read_and_write_of_patient_data_is_audited(client: TestClient, db:
             clinic.ehr,
             ("client", "read", "fhir:Provenance"),
         ),
+        (  # the record was PATCHed above: the session's analysis is of another body
+            "POST",
+            "/api/v1/sessions/{session_id}/analyses",
+            {},
+            c,
+            ("user", "create", "SessionReanalysis"),
+        ),
         (
             "POST",
             "/api/v1/devices/{device_id}/revoke",
