@@ -278,6 +278,25 @@ def test_undated_sessions_are_listed_apart_and_not_plotted(watched_page, static_
     expect(items.nth(2)).to_contain_text("no recording date (uploaded")
     expect(page.get_by_test_id("trends-undated")).to_contain_text(
         "1 analysed session without a recording date not plotted")
+    expect(page.get_by_test_id("trend-empty")).to_have_count(0)
+    watch.assert_clean()
+
+
+def test_charts_with_only_undated_sessions_do_not_say_no_cycle_was_feasible(
+    watched_page, static_frontend, mock_api
+):
+    """A single feasible session uploaded without a start time plots nothing: the charts
+    said "no feasible cycle in any session yet" beside its feasible cycles."""
+    page, watch = watched_page
+    api, ana, sessions = mock_api
+    for s in sessions:
+        s["recorded_at"] = None
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    empty = page.get_by_test_id("trend-empty")
+    expect(empty).to_have_count(3)
+    expect(empty.first).to_have_text(
+        " · no session with a recording date and a feasible cycle to plot")
     watch.assert_clean()
 
 
@@ -522,7 +541,7 @@ def test_a_session_fit_of_another_body_offers_the_population_defaults(
     instead of leaving the clinician with an error they cannot act on."""
     page, watch = watched_page
     api, _, sessions = mock_api
-    sessions[0]["_analysed_for_another_body"] = True
+    sessions[0]["_analysed_for_another_body"] = "stature_m 1.78 then, 1.6 now"
     open_dashboard(page, static_frontend, api)
     page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
     page.get_by_role("button", name="Run what-if").click()

@@ -73,7 +73,9 @@ export function trendCharts(container, points) {
       h('figcaption', {}, trend.title,
         trend.band ? h('span', { class: 'muted' }, ` · normal ${trend.band[0]}–${trend.band[1]} %`) : null,
         ys.some((y) => y !== null) ? null
-          : h('span', { class: 'muted' }, ' · no feasible cycle in any session yet')));
+          : h('span', { class: 'muted', 'data-testid': 'trend-empty' }, undated
+            ? ' · no session with a recording date and a feasible cycle to plot'
+            : ' · no feasible cycle in any session yet')));
     container.append(cell);
     const finite = ys.filter((y) => y !== null);
     const yMax = Math.max(trend.band ? trend.band[1] * 1.5 : 0, ...finite.map((y) => y * 1.15), 0.1);
