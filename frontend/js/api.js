@@ -96,6 +96,9 @@ export const api = {
   },
 
   session: (id) => get(`sessions/${id}`),
+  /** Analyse a stored session again for the patient's record as it is now: 202
+   * {analysis_id, status, session_id, reason}. */
+  reanalyse: (id) => post(`sessions/${id}/analyses`, {}),
   results: (id) => get(`sessions/${id}/results`),
   trajectory: (id, index) => get(`sessions/${id}/cycles/${index}/trajectory`),
   analysis: (id) => get(`analyses/${id}`),

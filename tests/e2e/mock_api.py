@@ -42,6 +42,7 @@ class MockApi:
         self.whatif_request: dict | None = None
         # a test's change to the what-if document the next sweep answers (periodic, basis)
         self.whatif_edit = None
+        self.patched: dict | None = None
 
     # ---- seeding -------------------------------------------------------------------------
     def add_patient(self, name: str, mrn: str, afo_side: str = "left") -> dict:
@@ -121,6 +122,7 @@ class MockApi:
             (r"GET patients", self.list_patients),
             (r"POST patients", self.create_patient),
             (r"GET patients/([\w-]+)", lambda pid, **_: (200, self.patients[pid])),
+            (r"PATCH patients/([\w-]+)", self.update_patient),
             (r"GET patients/([\w-]+)/afos", lambda pid, **_: (200, self._of(self.afos, pid))),
             (r"POST patients/([\w-]+)/afos", lambda pid, body, **_: (201, self.add_afo(
                 pid, body["label"], body["stiffness_nm_per_deg"]))),
@@ -132,6 +134,7 @@ class MockApi:
             (r"GET patients/([\w-]+)/trends", self.trends),
             (r"GET analyses/([\w-]+)", self.poll),
             (r"GET sessions/([\w-]+)", self.session_detail),
+            (r"POST sessions/([\w-]+)/analyses", self.reanalyse),
             (r"GET sessions/([\w-]+)/results",
              lambda sid, **_: (200, self.sessions[sid]["_results"])),
             (r"GET sessions/([\w-]+)/cycles/(\d+)/trajectory", lambda sid, i, **_: (200, {
@@ -227,7 +230,47 @@ class MockApi:
         s = self.sessions[sid]
         a = self.analyses[s["_analysis"]]
         return 200, {**self._public(s), "latest_analysis": a,
-                     "summary": s["_results"]["summary"] if a["status"] == "succeeded" else None}
+                     "summary": s["_results"]["summary"] if a["status"] == "succeeded" else None,
+                     "analysed_for_another_body": s.get("_analysed_for_another_body")}
+
+    BODY_KEYS = ("stature_m", "mass_kg", "sex", "afo_side", "upper_leg_m", "lower_leg_m",
+                 "ankle_height_m", "foot_length_m")
+
+    def update_patient(self, pid, body, **_):
+        """As the API: the fields sent are stored; the patient's sessions were analysed for the
+        body as it was (the API compares each analysis's parameters with the record)."""
+        self.patched = body
+        p = self.patients[pid]
+        differs = "; ".join(f"{k} {p[k]} then, {body[k]} now" for k in self.BODY_KEYS
+                            if k in body and body[k] != p[k])
+        p.update(body)
+        if differs:
+            for s in self.sessions.values():
+                if s["patient_id"] == pid:
+                    s["_analysed_for_another_body"] = "; ".join(
+                        x for x in (s.get("_analysed_for_another_body"), differs) if x)
+        return 200, p
+
+    def reanalyse(self, sid, **_):
+        """As the API: 409 while an analysis runs or when the latest is of the record as it
+        is; else a new queued analysis (polled to success like an upload's), with the reason."""
+        s = self.sessions[sid]
+        latest = self.analyses[s["_analysis"]]
+        if latest["status"] in ("queued", "running"):
+            return 409, {"title": "Conflict", "status": 409,
+                         "detail": f"the session's analysis is {latest['status']}"}
+        reason = s.get("_analysed_for_another_body") or (
+            "its latest analysis failed" if latest["status"] == "failed" else None)
+        if reason is None:
+            return 409, {"title": "Conflict", "status": 409,
+                         "detail": f"analysis {latest['id']} already analysed the session for "
+                                   "the patient's record as it is now, with this model"}
+        a = {**latest, "id": _id(), "status": "queued", "progress": 0.0, "error": None}
+        self.analyses[a["id"]] = a
+        s["_analysis"] = a["id"]
+        s.pop("_analysed_for_another_body", None)
+        return 202, {"analysis_id": a["id"], "status": "queued", "session_id": sid,
+                     "reason": reason}
 
     def simulate(self, body, **_):
         """A job (202), as the service answers without an initial state."""

@@ -213,5 +213,29 @@ def test_clinician_journey(watched_page, service, service_data_dir, synthetic_se
     page.emulate_media(media="print")
     screenshot(page, "journey-07-print")
     page.emulate_media(media="screen")
+
+    # The body mass was entered wrong: corrected on the patient page, the session says its
+    # results are of the record as it was, and is analysed again for the corrected one.
+    page.get_by_role("link", name="Jo Journey").click()
+    record = page.get_by_role("form", name="Edit the patient's record")
+    record.get_by_label("Body mass (kg)").fill("72.5")
+    record.get_by_role("button", name="Save record").click()
+    page.get_by_test_id("record-changed").wait_for()
+    page.locator("[data-testid=sessions-timeline] li a").first.click()
+    notice = page.get_by_test_id("reanalysis-notice")
+    expect(notice).to_contain_text(f"mass_kg {float(SUBJECT['mass'])} then, 72.5 now")
+    notice.get_by_role("button", name="Re-analyse for the current record").click()
+    page.get_by_test_id("analysis-progress").wait_for()
+    wait_or_explain(page.get_by_test_id("summary-cards"), service_data_dir,
+                    "the re-analysed session", ANALYSIS_TIMEOUT_MS)
+    expect(page.get_by_test_id("reanalysis-notice")).to_have_count(0)
+    detail = api_get(page, service, f"/api/v1/sessions/{session_id}")
+    assert detail["analysed_for_another_body"] is None
+    assert detail["latest_analysis"]["status"] == "succeeded"
+    assert detail["latest_analysis"]["parameters"]["subject"]["mass_kg"] == 72.5
+    reanalysed = api_get(page, service, f"/api/v1/sessions/{session_id}/results")
+    expect(page.get_by_test_id("card-feasible")).to_contain_text(
+        f"{reanalysed['summary']['n_feasible']} / {reanalysed['summary']['n_cycles']}")
+    screenshot(page, "journey-08-reanalysed")
     assert patient_id
     watch.assert_clean()

@@ -3,7 +3,7 @@ import { api, itemsOf } from '../api.js';
 import { announce, field, h, mount } from '../dom.js';
 import { FEW_CYCLES, K_AFO_MAX, afoText, dateTime, meanSd, nText, num } from '../format.js';
 import { uploadPanel } from './upload.js';
-import { formValues, statusBadge } from './widgets.js';
+import { SEGMENT_FIELDS, bodyFields, formValues, statusBadge } from './widgets.js';
 
 function afoSection(patient, afos, reload) {
   const error = h('p', { class: 'form-error', role: 'alert' });
@@ -28,6 +28,86 @@ function afoSection(patient, afos, reload) {
       a.source ? h('span', { class: 'muted' }, ` · ${a.source}`) : null)))
       : h('p', { class: 'muted' }, 'No AFO recorded yet.'),
     form);
+}
+
+const RECORD_KEYS = ['display_name', 'stature_m', 'mass_kg', 'sex', 'afo_side',
+  ...SEGMENT_FIELDS.map(([name]) => name)];
+const BODY_KEYS = RECORD_KEYS.filter((k) => k !== 'display_name');
+
+/** What the record form changes: each field whose value differs from the patient's (a blank
+ * segment length clears it: null), or {} when nothing does. */
+export function recordChanges(patient, values) {
+  const changes = {};
+  for (const key of RECORD_KEYS) {
+    const value = values[key] ?? null;
+    if (value !== (patient[key] ?? null)) changes[key] = value;
+  }
+  return changes;
+}
+
+/** Analyse every session of the patient again for the record as it is now, one after the
+ * other; resolves with the counts of queued, unchanged (the latest analysis already is of
+ * this record: 409) and refused ones (their messages). */
+async function reanalyseAll(sessions) {
+  const done = { queued: 0, unchanged: 0, refused: [] };
+  for (const s of sessions) {
+    try {
+      await api.reanalyse(s.id);
+      done.queued += 1;
+    } catch (e) {
+      if (e.status === 409 && /already analysed/.test(e.message)) done.unchanged += 1;
+      else done.refused.push(`${s.source_name ?? s.id}: ${e.message}`);
+    }
+  }
+  return done;
+}
+
+/** The patient's record: name, body and AFO side (the MRN cannot be changed). After a change
+ * of the body or the side, the sessions keep the results of the record as it was until they
+ * are analysed again, which the notice offers for all of them. */
+function recordSection(patient, sessions, reload, changed) {
+  const error = h('p', { class: 'form-error', role: 'alert' });
+  const form = h('form', { class: 'form-grid', 'aria-label': "Edit the patient's record" },
+    field('Display name', h('input', { name: 'display_name', required: true, maxlength: 200, value: patient.display_name })),
+    bodyFields(patient, { segments: true }),
+    h('button', { type: 'submit' }, 'Save record'), error);
+  form.addEventListener('submit', async (event) => {
+    event.preventDefault();
+    error.textContent = '';
+    const changes = recordChanges(patient, formValues(form));
+    if (!Object.keys(changes).length) {
+      error.textContent = 'Nothing changed.';
+      return;
+    }
+    try {
+      await api.updatePatient(patient.id, changes);
+      announce('Record saved.');
+      reload({ recordChanged: BODY_KEYS.some((k) => k in changes) });
+    } catch (e) { error.textContent = e.message; }
+  });
+  let notice = null;
+  if (changed && sessions.length) {
+    const status = h('span', { 'data-testid': 'reanalyse-all-status' });
+    const button = h('button', { type: 'button', 'data-testid': 'reanalyse-all' },
+      `Re-analyse ${sessions.length === 1 ? 'the session' : `all ${sessions.length} sessions`} for the record as it is now`);
+    button.addEventListener('click', async () => {
+      button.disabled = true;
+      status.textContent = ' Queuing…';
+      const done = await reanalyseAll(sessions);
+      const text = `${done.queued} queued for analysis, ${done.unchanged} already analysed for this record`
+        + (done.refused.length ? `, ${done.refused.length} refused (${done.refused.join('; ')})` : '');
+      announce(`${text}.`);
+      reload({ reanalysed: text });
+    });
+    notice = h('p', { class: 'notice', role: 'note', 'data-testid': 'record-changed' },
+      h('strong', {}, 'The body or AFO side changed. '),
+      "The sessions keep the results computed for the record as it was (each session's page says "
+      + 'so) until they are analysed again. Re-analyse them if the earlier values were wrong; '
+      + 'not if the patient has changed since (a child who has grown walked with the earlier body '
+      + 'in the earlier sessions). ', button, status);
+  }
+  return h('section', { class: 'card', 'aria-labelledby': 'record-title' },
+    h('h2', { id: 'record-title' }, 'Record'), notice, form);
 }
 
 function tokenNotice(device) {
@@ -139,6 +219,8 @@ export async function patientView(main, patientId, signal) {
   let trends = null;
   let tokenToShow = null;
   let uploadNotice = null;
+  let recordChanged = false;
+  let reanalysed = null;
   async function render() {
     // The chart module (and uPlot) loads while the data is on its way.
     const [{ trendCharts }, patient, afos, devices, sessionPage, trendData] = await Promise.all([
@@ -151,6 +233,8 @@ export async function patientView(main, patientId, signal) {
     trends?.destroy();
     const reload = (opts = {}) => {
       tokenToShow = opts.newDevice ?? null;
+      recordChanged = Boolean(opts.recordChanged);
+      reanalysed = opts.reanalysed ?? null;
       render().catch((e) => announce(e.message, 'error'));
     };
     const devicePart = deviceSection(patient, afos, devices, reload);
@@ -173,7 +257,9 @@ export async function patientView(main, patientId, signal) {
           uploadPanel(patient, devices, (done) => { uploadNotice = done; reload(); }, uploadNotice,
             signal),
           afoSection(patient, afos, reload),
-          devicePart.element)));
+          devicePart.element,
+          recordSection(patient, sessions, reload, recordChanged))));
+    if (reanalysed) announce(`${reanalysed}.`);
     trends = trendCharts(trendBox, points);
     if (tokenToShow) devicePart.tokenSlot.querySelector('button')?.focus();
   }

@@ -2,7 +2,7 @@
 import { api, itemsOf } from '../api.js';
 import { announce, field, h, mount } from '../dom.js';
 import { dateTime, num } from '../format.js';
-import { formValues, statusBadge } from './widgets.js';
+import { bodyFields, formValues, statusBadge } from './widgets.js';
 
 function newPatientForm(onCreated) {
   const error = h('p', { class: 'form-error', role: 'alert' });
@@ -10,13 +10,7 @@ function newPatientForm(onCreated) {
     h('h2', { id: 'new-patient-title' }, 'New patient'),
     field('MRN', h('input', { name: 'mrn', required: true, maxlength: 64 })),
     field('Display name', h('input', { name: 'display_name', required: true, maxlength: 200 })),
-    field('Stature (m)', h('input', { name: 'stature_m', type: 'number', step: 0.01, min: 1.0, max: 2.3, required: true })),
-    field('Body mass (kg)', h('input', { name: 'mass_kg', type: 'number', step: 0.1, min: 20, max: 250, required: true })),
-    field('Sex', h('select', { name: 'sex', required: true },
-      h('option', { value: 'female' }, 'female'), h('option', { value: 'male' }, 'male'))),
-    field('AFO side', h('select', { name: 'afo_side', required: true },
-      h('option', { value: 'left' }, 'left'), h('option', { value: 'right' }, 'right'),
-      h('option', { value: 'none' }, 'none'))),
+    bodyFields(),
     error,
     h('button', { type: 'submit', class: 'primary' }, 'Create patient'));
   form.addEventListener('submit', async (event) => {

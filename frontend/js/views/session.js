@@ -7,7 +7,7 @@ import { FEW_CYCLES, GAIT_METRICS, afoText, dateTime, meanSd, nText, num } from 
 import { gaitViewer } from '../gait/viewer.js';
 import { sortableTable } from './sortable.js';
 import { whatifPanel } from './whatif.js';
-import { card, progressBar, statusBadge } from './widgets.js';
+import { card, progressBar, reanalyseButton, statusBadge } from './widgets.js';
 
 const CARD_METRICS = ['walking_speed_m_s', 'si_step_length_pct', 'si_swing_time_pct',
   'step_length_left_m', 'step_length_right_m', 'swing_time_left_s', 'swing_time_right_s'];
@@ -111,6 +111,28 @@ function recordedText(session) {
     : `no recording date (uploaded ${dateTime(session.uploaded_at)})`;
 }
 
+/** Above the results: that they were computed for another body or AFO side than the
+ * patient's record now gives (session.analysed_for_another_body), or that the latest analysis
+ * failed, with a button that analyses the session again; null otherwise. */
+function reanalysisNotice(session, hasResults) {
+  const differs = session.analysed_for_another_body;
+  const latest = session.latest_analysis;
+  const failed = latest?.status === 'failed';
+  if (!differs && !failed) return null;
+  const parts = [];
+  if (failed) {
+    parts.push(h('strong', {}, 'The latest analysis failed'), `: ${latest.error || 'no reason given'}. `,
+      hasResults ? 'The results below are of the analysis before it. ' : '');
+  }
+  if (differs) {
+    parts.push(h('strong', {}, 'Analysed for another body or AFO side'),
+      ` than the patient's record now gives (${differs}): the fitted lumped parameters and the `
+      + 'predicted gait below are of the record as it was. ');
+  }
+  return h('p', { class: 'notice no-print', role: 'note', 'data-testid': 'reanalysis-notice' },
+    ...parts, reanalyseButton(session.id, differs ? 'Re-analyse for the current record' : 'Analyse again'));
+}
+
 export async function sessionView(main, sessionId, signal) {
   const cleanups = [];
   let session = await api.session(sessionId);
@@ -129,7 +151,11 @@ export async function sessionView(main, sessionId, signal) {
   }
   const [patient, results, afos] = await Promise.all([
     api.patient(session.patient_id).catch(() => null),
-    session.latest_analysis?.status === 'succeeded' ? api.results(sessionId) : null,
+    // the newest succeeded analysis's, also when a later one failed (409: there is none)
+    session.latest_analysis ? api.results(sessionId).catch((e) => {
+      if (e.status === 409) return null;
+      throw e;
+    }) : null,
     api.afos(session.patient_id).then(itemsOf).catch(() => null),
   ]);
   if (signal?.aborted) return null;
@@ -145,7 +171,8 @@ export async function sessionView(main, sessionId, signal) {
       h('p', { 'data-testid': 'session-afo' }, h('strong', {}, 'AFO worn: '), afoText(afo, patient?.afo_side))),
   ];
   if (!results) {
-    mount(main, head, h('p', { role: 'alert' },
+    const notice = reanalysisNotice(session, false);
+    mount(main, head, notice ?? h('p', { role: 'alert' },
       session.latest_analysis?.error || 'This session has no finished analysis.'));
     return { destroy: () => cleanups.forEach((f) => f()) };
   }
@@ -188,6 +215,7 @@ export async function sessionView(main, sessionId, signal) {
   mount(main,
     reportHeader(session, patient, afo),
     head,
+    reanalysisNotice(session, true),
     h('p', { class: 'muted no-print' }, `File ${session.source_name} · recorded ${recordedText(session)} · uploaded ${dateTime(session.uploaded_at)}` +
       ` · model ${session.latest_analysis?.model_version ?? ''}`),
     h('div', { class: 'toolbar no-print' }, exportButton, printButton),

@@ -7,7 +7,7 @@ import {
 import { announce, field, h, mount } from '../dom.js';
 import { GAIT_METRICS, K_AFO_MAX, num, parseStiffnesses, stiffnessText } from '../format.js';
 import { sideBySide } from '../gait/viewer.js';
-import { progressBar } from './widgets.js';
+import { progressBar, reanalyseButton } from './widgets.js';
 
 const DEFAULT_STIFFNESSES = [0, 1, 2, 3, 4, 5, 6, 7, 8.2];
 
@@ -392,7 +392,7 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
           defaultsAsked = true;
           form.requestSubmit();
         });
-        error.append(' ', instead);
+        error.append(' ', instead, ' ', reanalyseButton(session.id, 'Re-analyse the session for the current record'));
       }
     } finally {
       run.disabled = false;

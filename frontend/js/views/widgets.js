@@ -1,5 +1,6 @@
 // Small shared page pieces: status badges, cards, forms.
-import { h } from '../dom.js';
+import { api } from '../api.js';
+import { announce, field, h } from '../dom.js';
 
 const STATUS_TEXT = {
   queued: 'Queued', running: 'Analysing', succeeded: 'Analysed', failed: 'Failed',
@@ -45,4 +46,57 @@ export function formValues(form) {
     values[el.name] = el.type === 'number' ? Number(el.value) : el.value;
   }
   return values;
+}
+
+/** A button that analyses the session again for the patient's record as it is now
+ * (POST /sessions/{id}/analyses) and then shows the session page again, which follows the new
+ * analysis; a refusal (409: one is running, or nothing would change) is shown beside it. */
+export function reanalyseButton(sessionId, label = 'Re-analyse for the current record') {
+  const error = h('span', { class: 'reanalyse-error', role: 'alert' });
+  const button = h('button', { type: 'button', 'data-testid': 'reanalyse' }, label);
+  button.addEventListener('click', async () => {
+    button.disabled = true;
+    error.textContent = '';
+    try {
+      const answer = await api.reanalyse(sessionId);
+      announce(`Analysing the session again (${answer.reason}).`);
+      if (location.hash === `#/sessions/${sessionId}`) {
+        window.dispatchEvent(new HashChangeEvent('hashchange')); // the same page, drawn again
+      } else {
+        location.hash = `#/sessions/${sessionId}`;
+      }
+    } catch (e) {
+      error.textContent = ` ${e.message}`;
+      button.disabled = false;
+    }
+  });
+  return h('span', { class: 'reanalyse' }, button, error);
+}
+
+/** The measured segment lengths a patient's record may give (blank: the model estimates them
+ * from the stature, Table 2-1); the service checks each against the stature. */
+export const SEGMENT_FIELDS = [
+  ['upper_leg_m', 'Upper leg (m)'], ['lower_leg_m', 'Lower leg (m)'],
+  ['ankle_height_m', 'Ankle height (m)'], ['foot_length_m', 'Foot length (m)'],
+];
+
+/** The fields of the body the model is built from and the AFO side, for the new-patient and
+ * the record forms, filled from `values` (a patient) when given; with `segments`, the measured
+ * segment lengths too. */
+export function bodyFields(values = {}, { segments = false } = {}) {
+  const number = (name, attrs) => h('input', { name, type: 'number', ...attrs, value: values[name] ?? '' });
+  const select = (name, options) => {
+    const el = h('select', { name, required: true }, options.map((o) => h('option', { value: o }, o)));
+    if (values[name]) el.value = values[name];
+    return el;
+  };
+  return [
+    field('Stature (m)', number('stature_m', { step: 0.01, min: 1.0, max: 2.3, required: true })),
+    field('Body mass (kg)', number('mass_kg', { step: 0.1, min: 20, max: 250, required: true })),
+    field('Sex', select('sex', ['female', 'male'])),
+    field('AFO side', select('afo_side', ['left', 'right', 'none'])),
+    segments ? SEGMENT_FIELDS.map(([name, label]) => field(label,
+      number(name, { step: 0.001, min: 0.01, max: 1 }), 'measured; blank: estimated from the stature'))
+      : null,
+  ];
 }

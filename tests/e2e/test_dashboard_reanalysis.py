@@ -1,0 +1,117 @@
+"""Correcting a patient's record and analysing the sessions again, in headless Chromium
+against the in-memory API (tests/e2e/mock_api.py): the record form sends only what changed,
+the session page says when its results are of the record as it was and analyses it again,
+and the patient page offers that for every session after a change of the body."""
+
+from __future__ import annotations
+
+import pytest
+from playwright.sync_api import expect
+
+from tests.e2e.mock_api import example_clinic
+from tests.e2e.test_dashboard_mocked import open_dashboard
+
+pytestmark = pytest.mark.e2e
+
+
+@pytest.fixture
+def mock_api():
+    return example_clinic(1.2)
+
+
+def test_the_record_form_sends_only_the_changed_fields_and_offers_reanalysis(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, ana, sessions = mock_api
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    record = page.get_by_role("form", name="Edit the patient's record")
+    expect(record.get_by_label("Stature (m)")).to_have_value("1.78")
+    expect(record.get_by_label("AFO side")).to_have_value("left")
+    expect(record.get_by_label("Upper leg (m)")).to_have_value("")  # estimated
+    record.get_by_role("button", name="Save record").click()
+    expect(record.locator(".form-error")).to_have_text("Nothing changed.")
+    assert api.patched is None
+
+    record.get_by_label("Stature (m)").fill("1.6")
+    record.get_by_label("Lower leg (m)").fill("0.41")
+    record.get_by_role("button", name="Save record").click()
+    notice = page.get_by_test_id("record-changed")
+    notice.wait_for()
+    assert api.patched == {"stature_m": 1.6, "lower_leg_m": 0.41}
+    expect(page.locator(".page-head")).to_contain_text("1.60 m")
+    expect(notice).to_contain_text("a child who has grown")
+    # every session: analysed again for the record as it is now
+    notice.get_by_role(
+        "button", name="Re-analyse all 3 sessions for the record as it is now").click()
+    expect(page.locator("#status")).to_have_text(
+        "3 queued for analysis, 0 already analysed for this record.")
+    expect(page.get_by_test_id("record-changed")).to_have_count(0)
+    assert sorted(c for c in api.calls if c.endswith("/analyses")) == sorted(
+        f"POST sessions/{s['id']}/analyses" for s in sessions)
+    watch.assert_clean()
+
+
+def test_a_session_of_the_record_as_it_was_says_so_and_is_analysed_again(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    session = sessions[0]
+    session["_analysed_for_another_body"] = "stature_m 1.78 then, 1.6 now"
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{session['id']}")
+    notice = page.get_by_test_id("reanalysis-notice")
+    expect(notice).to_contain_text("Analysed for another body or AFO side than the patient's "
+                                   "record now gives (stature_m 1.78 then, 1.6 now)")
+    notice.get_by_role("button", name="Re-analyse for the current record").click()
+    # the page follows the new analysis to its results, and the notice is gone
+    page.get_by_test_id("analysis-progress").wait_for()
+    page.get_by_test_id("summary-cards").wait_for()
+    expect(page.get_by_test_id("reanalysis-notice")).to_have_count(0)
+    assert f"POST sessions/{session['id']}/analyses" in api.calls
+    watch.assert_clean()
+
+
+def test_a_failed_reanalysis_keeps_the_earlier_results_and_offers_another_try(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    session = sessions[1]
+    failed = {**api.analyses[session["_analysis"]], "id": "failed-1", "status": "failed",
+              "error": "the worker was lost"}
+    api.analyses[failed["id"]] = failed
+    earlier = session["_analysis"]
+    session["_analysis"] = failed["id"]
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{session['id']}")
+    notice = page.get_by_test_id("reanalysis-notice")
+    expect(notice).to_contain_text("The latest analysis failed: the worker was lost. The results "
+                                   "below are of the analysis before it.")
+    page.get_by_test_id("summary-cards").wait_for()  # the earlier analysis's results
+    notice.get_by_role("button", name="Analyse again").click()
+    page.get_by_test_id("summary-cards").wait_for()
+    expect(page.get_by_test_id("reanalysis-notice")).to_have_count(0)
+    assert session["_analysis"] not in (earlier, failed["id"])
+    watch.assert_clean()
+
+
+def test_a_refused_session_fit_offers_reanalysis_beside_the_population_defaults(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    sessions[0]["_analysed_for_another_body"] = "stature_m 1.78 then, 1.6 now"
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
+    page.get_by_test_id("reanalysis-notice").wait_for()
+    page.get_by_role("button", name="Run what-if").click()
+    offer = page.locator(".whatif").get_by_role(
+        "button", name="Re-analyse the session for the current record")
+    offer.click()
+    page.get_by_test_id("summary-cards").wait_for()
+    expect(page.get_by_test_id("reanalysis-notice")).to_have_count(0)
+    assert api.whatif_request is None
+    watch.assert_clean(allowed_console=("status of 422",))
