@@ -17,7 +17,7 @@ from fhir.resources.R4B.patient import Patient as FhirPatient
 from sqlalchemy.orm import Session
 
 from app.db.models import CycleResult, SessionSummary
-from app.fhir import METRICS
+from app.fhir import DECIMALS, METRICS
 from app.provenance import model_version
 from tests.integration.conftest import WorkerProcess
 from tests.service_helpers import PATIENT, make_clinic
@@ -179,10 +179,11 @@ def test_uploaded_session_is_analysed_like_afogait_analyze(
         for code, (key, _, _) in METRICS.items()
         if (gait.get(key) or {}).get("mean") is not None
     }
-    assert bundle.total == len(observations) == len(mapped)
+    assert bundle.total == len(observations) == len(mapped) > 0  # the example's cycles fit
     for obs in observations:
         key = mapped[obs.code.coding[0].code]
-        assert float(obs.valueQuantity.value) == gait[key]["mean"]
+        unit = METRICS[obs.code.coding[0].code][2]
+        assert float(obs.valueQuantity.value) == round(gait[key]["mean"], DECIMALS[unit])
     patient = FhirPatient.model_validate(
         it_client.get(f"/fhir/r4/Patient/{clinic.patient_id}", headers=clinic.ehr).json()
     )

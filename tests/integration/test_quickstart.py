@@ -4,6 +4,7 @@ configuration (SQLite, filesystem broker, embedded Celery worker, migrations at 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import signal
@@ -61,9 +62,13 @@ def test_readme_quickstart_runs_verbatim(tmp_path: Path) -> None:
     assert returncode == 0, f"exit {returncode}\nstdout:\n{out[-3000:]}\nstderr:\n{err[-5000:]}"
     lines = out.strip().splitlines()
     assert '{"status":"succeeded","progress":100' in out, out
-    assert any(line.startswith('{"n_cycles":') for line in lines), out
-    assert any(line.startswith('{"date":') for line in lines), out
-    assert '{"resourceType":"Bundle","type":"searchset"' in out, out
+    # the example session's cycles are fitted: the results, trends and FHIR carry numbers
+    (counts,) = [json.loads(line) for line in lines if line.startswith('{"n_cycles":')]
+    assert counts["n_feasible"] > 0, counts
+    (trend,) = [json.loads(line) for line in lines if line.startswith('{"date":')]
+    assert trend["walking_speed_m_s"] is not None, trend
+    (bundle,) = [json.loads(line) for line in lines if line.startswith('{"resourceType":"Bundle"')]
+    assert bundle["type"] == "searchset" and bundle["total"] > 0, bundle
     assert any(line.startswith('{"total":1,"patient":"') for line in lines), out
     assert (tmp_path / "var" / "afogait.sqlite3").is_file()
     stored = [p for p in (tmp_path / "var" / "sessions").rglob("*") if p.is_file()]
