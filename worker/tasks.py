@@ -301,7 +301,12 @@ def _insert_once(db: Session, row: Any) -> bool:
 # ------------------------------------------------------------------------ session analysis
 @celery_app.task(name="afogait.analyze_session", bind=True, base=AnalysisTask, **RETRY)
 def analyze_session(self: Any, analysis_id: str) -> None:
-    from app.analysis.session import prepare_session, solve_anchor
+    from app.analysis.session import (
+        NO_GAIT_CYCLE,
+        SESSION_UNREADABLE,
+        prepare_session,
+        solve_anchor,
+    )
 
     aid = uuid.UUID(analysis_id)
     info = _claim(aid, "session")
@@ -320,11 +325,11 @@ def analyze_session(self: Any, analysis_id: str) -> None:
                 stored=True,  # accepted at upload: read as it was accepted
             )
     except InputError as exc:
-        _fail(aid, f"the session cannot be analysed: {exc}")
+        _fail(aid, f"{SESSION_UNREADABLE}: {exc}")
         return
     cycles = prepared.cycles
     if not cycles:
-        _fail(aid, "no complete gait cycle was found in the session")
+        _fail(aid, NO_GAIT_CYCLE)
         return
     session_doc = prepared.to_dict()
     session_doc.pop("cycles")
@@ -346,7 +351,7 @@ def analyze_session(self: Any, analysis_id: str) -> None:
             with _heartbeat(aid):
                 anchor = solve_anchor(cycles, **job)
         except InputError as exc:
-            _fail(aid, f"the session cannot be analysed: {exc}")
+            _fail(aid, f"{SESSION_UNREADABLE}: {exc}")
             return
     with _db() as db:
         analysis = db.get(Analysis, aid, with_for_update=True)
@@ -373,6 +378,7 @@ def analyze_session(self: Any, analysis_id: str) -> None:
 @celery_app.task(name="afogait.analyze_cycle", bind=True, base=AnalysisTask, **RETRY)
 def analyze_cycle(self: Any, analysis_id: str, cycle: dict[str, Any], job: dict[str, Any]) -> None:
     from app.analysis.session import analyze_cycle as run_cycle
+    from app.analysis.session import cycle_unreadable
 
     aid = uuid.UUID(analysis_id)
     index = int(cycle["index"])
@@ -396,7 +402,7 @@ def analyze_cycle(self: Any, analysis_id: str, cycle: dict[str, Any], job: dict[
         _fail(aid, f"cycle {index} exceeded the time limit")
         return
     except InputError as exc:
-        _fail(aid, f"cycle {index} cannot be analysed: {exc}")
+        _fail(aid, f"{cycle_unreadable(index)}: {exc}")
         return
     trajectory = {
         "trajectory": entry.pop("trajectory", None),

@@ -30,6 +30,26 @@ from app.progress import ProgressCallback, no_progress
 from app.provenance import combined as combined_provenance
 from app.provenance import compute_environment
 
+SESSION_UNREADABLE = "the session cannot be analysed"
+NO_GAIT_CYCLE = "no complete gait cycle was found in the session"
+
+
+def cycle_unreadable(index: int) -> str:
+    return f"cycle {index} cannot be analysed"
+
+
+def failed_on_its_file(error: str | None) -> bool:
+    """Whether a session analysis failed (its ``error``, as the worker writes it with the
+    texts above) on what the file holds: its samples, no gait cycle, a cycle the model refuses.
+    Such a failure repeats for the same body and model (the analysis is deterministic); a time
+    limit or a lost worker need not."""
+    if not error:
+        return False
+    head = error.split(":", 1)[0]
+    return (head == SESSION_UNREADABLE or error == NO_GAIT_CYCLE
+            or (head.startswith("cycle ") and head.endswith(" cannot be analysed")))
+
+
 SI_METRICS: dict[str, tuple[str, str]] = {
     "si_step_length_pct": ("step_length_left_m", "step_length_right_m"),
     "si_swing_time_pct": ("swing_time_left_s", "swing_time_right_s"),

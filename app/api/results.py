@@ -48,8 +48,9 @@ def trend_point(*, session: GaitSession, summary: SessionSummary) -> dict[str, A
 def latest_session(
     session: GaitSession, analysis: Analysis | None, summary: SessionSummary | None
 ) -> dict[str, Any]:
-    """The patient list's ``latest_session``: the newest session, its analysis status and,
-    once that analysis succeeded, the headline session means."""
+    """The patient list's ``latest_session``: the newest session, its latest analysis's status
+    and the headline session means of its newest succeeded analysis (``summary``; also while a
+    re-analysis is queued or running, or after one failed)."""
     gait = (summary.summary.get("gait", {}) if summary is not None else {}) or {}
 
     def mean(key: str) -> float | None:

@@ -815,10 +815,10 @@ def _add_session_analysis(
 def _reanalysis_reason(latest: Analysis | None, parameters: dict[str, Any]) -> str | None:
     """Why a new analysis on ``parameters`` (by this build) would differ from ``latest``, in
     words, or None when it would repeat a succeeded one (the analysis is deterministic)."""
+    from app.analysis.session import failed_on_its_file  # the science side; imported lazily
+
     if latest is None:
         return "the session has no analysis"
-    if latest.status != "succeeded":
-        return f"its latest analysis {latest.status}"
     body = _analysed_for_another_body(latest, parameters["subject"],
                                       afo_side=parameters["afo_side"])
     reasons = [body] if body else []
@@ -828,7 +828,11 @@ def _reanalysis_reason(latest: Analysis | None, parameters: dict[str, Any]) -> s
         reasons.append(f"k_afo_nm_per_deg {k_then:g} then, {k_now:g} now")
     if latest.model_version != model_version():
         reasons.append(f"model {latest.model_version} then, {model_version()} now")
-    return "; ".join(reasons) or None
+    if reasons:
+        return "; ".join(reasons)
+    if latest.status == "failed" and not failed_on_its_file(latest.error):
+        return "its latest analysis failed"  # a time limit or a lost worker: may not repeat
+    return None
 
 
 def reanalyse_session(
@@ -844,8 +848,9 @@ def reanalyse_session(
     corrected stature, mass or segment, a changed AFO side, a newer model), and why it was
     needed. The earlier analyses are kept; reads use the newest succeeded one. 409 while one
     is queued or running, or when the new one would repeat the latest (same body, AFO side and
-    stiffness, same model); 422 when the session cannot be analysed for the record (recorded
-    on the other side than the AFO now is, or an AFO stiffness outside the model's range)."""
+    stiffness, same model: its results, or its failure on the file); 422 when the session
+    cannot be analysed for the record (recorded on the other side than the AFO now is, or an
+    AFO stiffness outside the model's range)."""
     session = repo.get_session(db=db, principal=principal, session_id=session_id)
     if session is None:
         raise not_found("session")
@@ -875,6 +880,14 @@ def reanalyse_session(
     reason = _reanalysis_reason(latest, parameters)
     if reason is None:
         assert latest is not None
+        if latest.status == "failed":
+            raise ApiError(
+                409,
+                f"analysis {latest.id} failed on the session's file ({latest.error}); the "
+                f"analysis is deterministic, so for the same record and model "
+                f"({latest.model_version}) a new one would fail the same way",
+                errors=[{"message": "failed on the file for the record as it is"}],
+            )
         raise ApiError(
             409,
             f"analysis {latest.id} already analysed the session for the patient's record as it "

@@ -82,16 +82,19 @@ def paginate(
     order_by: Sequence[Any],
     limit: int,
     offset: int,
-) -> tuple[Sequence[M], int]:
+    whole_rows: bool = False,
+) -> tuple[Sequence[Any], int]:
     """One page of ``stmt`` (a :func:`readable` statement) in a stable order, and the total:
     one statement (the total as ``count(*) OVER ()`` of each row), a second one only for a
-    page past the end (no row to carry the total)."""
+    page past the end (no row to carry the total). Each item is the row's first entity, or
+    with ``whole_rows`` the tuple of all the statement's columns."""
     total = sa.func.count().over().label("afogait_total")
     result = db.execute(stmt.add_columns(total).order_by(*order_by).limit(limit).offset(offset))
     rows = result.all()
     if not rows:
         return [], count(db=db, stmt=stmt) if offset else 0
-    return [row[0] for row in rows], int(rows[0][-1])
+    items = [tuple(row[:-1]) if whole_rows else row[0] for row in rows]
+    return items, int(rows[0][-1])
 
 
 _AUDIT_GIVEN = (
@@ -379,14 +382,25 @@ def lock_session(*, db: Session, session_id: uuid.UUID) -> None:
 
 def list_sessions(
     *, db: Session, principal: Principal, patient_id: uuid.UUID, limit: int, offset: int
-) -> tuple[Sequence[GaitSession], int]:
-    stmt = readable(principal, GaitSession).where(GaitSession.patient_id == patient_id)
+) -> tuple[Sequence[tuple[GaitSession, Analysis | None]], int]:
+    """One page of the patient's sessions (newest upload first), each with its latest
+    analysis (None without one), in one statement."""
+    latest = _ranked_session_analyses(principal.organisation_id,
+                                      Analysis.patient_id == patient_id)
+    stmt = (
+        readable(principal, GaitSession)
+        .add_columns(Analysis)
+        .outerjoin(latest, sa.and_(latest.c.session_id == GaitSession.id, latest.c.rank == 1))
+        .outerjoin(Analysis, Analysis.id == latest.c.analysis_id)
+        .where(GaitSession.patient_id == patient_id)
+    )
     return paginate(
         db=db,
         stmt=stmt,
         order_by=(GaitSession.uploaded_at.desc(), GaitSession.id),
         limit=limit,
         offset=offset,
+        whole_rows=True,
     )
 
 
@@ -525,9 +539,10 @@ def _patient_summaries_statement(kind: str) -> sa.Select[GaitSession, SessionSum
 def latest_sessions(
     *, db: Session, principal: Principal, patient_ids: Sequence[uuid.UUID]
 ) -> dict[uuid.UUID, tuple[GaitSession, Analysis | None, SessionSummary | None]]:
-    """Per patient: the newest session (by upload), its latest session analysis and that
-    analysis's summary (None while it has not succeeded). One query for any number of
-    patients (window functions), for the patient list."""
+    """Per patient: the newest session (by upload), its latest session analysis and the
+    summary of its newest succeeded one (None before any succeeded: a re-analysis queued,
+    running or failed keeps the earlier figures). One query for any number of patients
+    (window functions), for the patient list."""
     if not patient_ids or principal.kind == "device":
         return {}
     org = principal.organisation_id
@@ -544,33 +559,38 @@ def latest_sessions(
         .where(GaitSession.organisation_id == org, GaitSession.patient_id.in_(patient_ids))
         .subquery()
     )
-    latest = (
-        sa.select(
-            Analysis.id.label("analysis_id"),
-            Analysis.session_id.label("session_id"),
-            sa.func.row_number()
-            .over(
-                partition_by=Analysis.session_id,
-                order_by=(Analysis.created_at.desc(), Analysis.id),
-            )
-            .label("rank"),
-        )
-        .where(
-            Analysis.organisation_id == org,
-            Analysis.kind == "session",
-            Analysis.patient_id.in_(patient_ids),
-        )
-        .subquery()
-    )
+    where = Analysis.patient_id.in_(patient_ids)
+    latest = _ranked_session_analyses(org, where)
+    done = _ranked_session_analyses(org, where, status="succeeded")
     stmt = (
         readable(principal, GaitSession)
         .add_columns(Analysis, SessionSummary)
         .join(newest, sa.and_(newest.c.session_id == GaitSession.id, newest.c.rank == 1))
         .outerjoin(latest, sa.and_(latest.c.session_id == GaitSession.id, latest.c.rank == 1))
         .outerjoin(Analysis, Analysis.id == latest.c.analysis_id)
-        .outerjoin(SessionSummary, SessionSummary.analysis_id == Analysis.id)
+        .outerjoin(done, sa.and_(done.c.session_id == GaitSession.id, done.c.rank == 1))
+        .outerjoin(SessionSummary, SessionSummary.analysis_id == done.c.analysis_id)
     )
     return {row[0].patient_id: (row[0], row[1], row[2]) for row in db.execute(stmt).all()}
+
+
+def _ranked_session_analyses(
+    organisation_id: uuid.UUID, where: sa.ColumnElement[bool], status: str | None = None
+) -> sa.Subquery:
+    """Session analyses (of ``status``, else any) ranked per session, newest first by
+    creation (rank 1: the session's latest), as the other reads choose
+    (:func:`latest_session_analysis`)."""
+    stmt = sa.select(
+        Analysis.id.label("analysis_id"),
+        Analysis.session_id.label("session_id"),
+        sa.func.row_number()
+        .over(partition_by=Analysis.session_id,
+              order_by=(Analysis.created_at.desc(), Analysis.id))
+        .label("rank"),
+    ).where(Analysis.organisation_id == organisation_id, Analysis.kind == "session", where)
+    if status is not None:
+        stmt = stmt.where(Analysis.status == status)
+    return stmt.subquery()
 
 
 def purge_finished_simulations(*, db: Session, finished_before: datetime) -> int:

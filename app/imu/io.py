@@ -1551,14 +1551,15 @@ def _validate(table: _Table, source_name: str, limits: SessionLimits) -> ImuSess
     back = np.flatnonzero(dt <= 0)
     if back.size:
         k = int(back[0]) + 1
-        without_before = k >= 2 and t[k] > t[k - 2]  # order restored without row k - 1
+        without_before = k == 1 or t[k] > t[k - 2]  # order restored without row k - 1
         without_this = k + 1 >= n or t[k + 1] > t[k - 1]  # ... without row k
         if dt[k - 1] < 0 and without_before and not without_this:
-            # the row before is the odd one out (one timestamp ahead of both its neighbours,
-            # a corrupted cell), not this one going backwards
+            # the row before is the odd one out (one timestamp ahead of its neighbours, a
+            # corrupted cell), not this one going backwards
+            before = f" and of the one before ({t[k - 2]:.6g} s)" if k >= 2 else ""
             raise InputError(
                 f"timestamp out of sequence: {t[k - 1]:.6g} s is ahead of the next one "
-                f"({t[k]:.6g} s) and of the one before ({t[k - 2]:.6g} s)",
+                f"({t[k]:.6g} s){before}",
                 **where("t_s", k - 1))
         what = "duplicate timestamp" if dt[k - 1] == 0 else "timestamp goes backwards"
         raise InputError(f"{what} ({t[k]:.6g} s after {t[k - 1]:.6g} s)", **where("t_s", k))

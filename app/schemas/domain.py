@@ -189,6 +189,22 @@ class SessionRead(ReadModel):
     uploaded_at: datetime
 
 
+class AnalysisState(ReadModel):
+    """Where an analysis stands, for a list of sessions."""
+
+    id: uuid.UUID
+    status: Literal["queued", "running", "succeeded", "failed"]
+    progress: float
+    error: str | None
+    created_at: datetime
+
+
+class SessionListItem(SessionRead):
+    latest_analysis: AnalysisState | None = Field(
+        default=None, description="the session's latest analysis (a re-analysis may be queued, "
+        "running or failed while the results and trends are still those of an earlier one)")
+
+
 class SessionDetail(SessionRead):
     latest_analysis: AnalysisRead | None
     summary: dict[str, Any] | None

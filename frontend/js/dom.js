@@ -45,6 +45,20 @@ export function announce(message, kind = 'info') {
   region.dataset.kind = kind;
 }
 
+let pending = '';
+/** Show `message` in the status region once the next page is drawn (the router clears it
+ * when a page starts: an announcement made just before a redraw would be lost). */
+export function announceNext(message) {
+  pending = message;
+}
+
+/** The announcement waiting for the page being drawn ('' when none), taken once. */
+export function takeAnnouncement() {
+  const message = pending;
+  pending = '';
+  return message;
+}
+
 let idCounter = 0;
 /** A unique id for label/for pairs. */
 export function uid(prefix = 'id') {

@@ -1,6 +1,6 @@
 // Entry point: hash router over the dashboard's pages.
 import { api, auth, hooks } from './api.js';
-import { announce, h, mount } from './dom.js';
+import { announce, h, mount, takeAnnouncement } from './dom.js';
 
 // Each page's module is loaded when first visited, so a page fetches only what it shows.
 const ROUTES = [
@@ -44,7 +44,7 @@ async function route() {
   current?.destroy?.();
   current = null;
   renderNav();
-  announce('');
+  announce(takeAnnouncement());
   const main = document.getElementById('main');
   document.title = `afogait · ${match.r.title}`;
   mount(main, h('p', { class: 'loading' }, 'Loading…'));

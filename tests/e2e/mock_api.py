@@ -43,6 +43,8 @@ class MockApi:
         # a test's change to the what-if document the next sweep answers (periodic, basis)
         self.whatif_edit = None
         self.patched: dict | None = None
+        # the error the next analysis polled to its end fails with, instead of succeeding
+        self.fail_next_analysis: str | None = None
 
     # ---- seeding -------------------------------------------------------------------------
     def add_patient(self, name: str, mrn: str, afo_side: str = "left") -> dict:
@@ -78,7 +80,8 @@ class MockApi:
              "stage": None, "error": None, "model_version": "mock", "parameters": {},
              "n_tasks": len(cycles), "attempts": 1, "created_at": s["uploaded_at"],
              "started_at": None, "finished_at": None, "timings": {}}
-        s["_analysis"] = a["id"]
+        s["_analysis"] = a["id"]  # the latest analysis
+        s["_done"] = a["id"] if done else None  # the newest succeeded one (what reads use)
         s["_results"] = {"cycles": cycles, "summary": summary}
         self.sessions[s["id"]] = s
         self.analyses[a["id"]] = a
@@ -135,8 +138,7 @@ class MockApi:
             (r"GET analyses/([\w-]+)", self.poll),
             (r"GET sessions/([\w-]+)", self.session_detail),
             (r"POST sessions/([\w-]+)/analyses", self.reanalyse),
-            (r"GET sessions/([\w-]+)/results",
-             lambda sid, **_: (200, self.sessions[sid]["_results"])),
+            (r"GET sessions/([\w-]+)/results", self.results),
             (r"GET sessions/([\w-]+)/cycles/(\d+)/trajectory", lambda sid, i, **_: (200, {
                 "session_id": sid, "index": int(i), "trajectory": fixtures.trajectory(),
                 "anthropometry": fixtures.ANTHROPOMETRY,
@@ -172,7 +174,7 @@ class MockApi:
             return None
         s = max(mine, key=lambda s: s["uploaded_at"])
         a = self.analyses[s["_analysis"]]
-        g = s["_results"]["summary"]["gait"] if a["status"] == "succeeded" else {}
+        g = s["_results"]["summary"]["gait"] if s["_done"] else {}
         return {"id": s["id"], "uploaded_at": s["uploaded_at"], "recorded_at": s["recorded_at"],
                 "analysis_id": a["id"], "analysis_status": a["status"], "progress": a["progress"],
                 **{k: (g.get(k) or {}).get("mean") for k in
@@ -197,7 +199,8 @@ class MockApi:
                      "duplicate": False}
 
     def list_sessions(self, pid, query, **_):
-        rows = sorted((self._public(s) for s in self.sessions.values() if s["patient_id"] == pid),
+        rows = sorted(({**self._public(s), "latest_analysis": self.analyses[s["_analysis"]]}
+                       for s in self.sessions.values() if s["patient_id"] == pid),
                       key=lambda s: s["uploaded_at"], reverse=True)
         limit = int(query.get("limit", 50))
         return 200, {"items": rows[:limit], "total": len(rows), "limit": limit, "offset": 0}
@@ -205,9 +208,9 @@ class MockApi:
     def trends(self, pid, **_):
         points = []
         for s in sorted(self.sessions.values(), key=lambda s: s["recorded_at"] or s["uploaded_at"]):
-            a = self.analyses[s["_analysis"]]
-            if s["patient_id"] != pid or a["status"] != "succeeded":
+            if s["patient_id"] != pid or not s["_done"]:  # as the API: the newest succeeded
                 continue
+            a = self.analyses[s["_done"]]
             summary = s["_results"]["summary"]
             g = summary["gait"]
             points.append({"session_id": s["id"], "analysis_id": a["id"],
@@ -220,17 +223,33 @@ class MockApi:
 
     def poll(self, aid, **_):
         a = self.analyses[aid]
-        if a["status"] != "succeeded":
+        if a["status"] in ("queued", "running"):
             a["progress"] = min(100.0, a["progress"] + 35.0)
             a["status"] = "succeeded" if a["progress"] >= 100 else "running"
             a["stage"] = None if a["status"] == "succeeded" else "cycles"
+            if a["status"] == "succeeded" and self.fail_next_analysis:
+                a["status"], a["error"] = "failed", self.fail_next_analysis
+                self.fail_next_analysis = None
+            s = self.sessions.get(a.get("session_id") or "")
+            if s is not None and a["status"] == "succeeded":
+                # as the API: reads move to it, and it is of the record as it is now
+                s["_done"] = a["id"]
+                s.pop("_analysed_for_another_body", None)
         return 200, a
+
+    def results(self, sid, **_):
+        s = self.sessions[sid]
+        if not s["_done"]:  # as the API: 409 before any analysis succeeded
+            a = self.analyses[s["_analysis"]]
+            return 409, {"title": "Conflict", "status": 409,
+                         "detail": f"the analysis is {a['status']}"}
+        return 200, s["_results"]
 
     def session_detail(self, sid, **_):
         s = self.sessions[sid]
         a = self.analyses[s["_analysis"]]
         return 200, {**self._public(s), "latest_analysis": a,
-                     "summary": s["_results"]["summary"] if a["status"] == "succeeded" else None,
+                     "summary": s["_results"]["summary"] if s["_done"] else None,
                      "analysed_for_another_body": s.get("_analysed_for_another_body")}
 
     BODY_KEYS = ("stature_m", "mass_kg", "sex", "afo_side", "upper_leg_m", "lower_leg_m",
@@ -267,8 +286,7 @@ class MockApi:
                                    "the patient's record as it is now, with this model"}
         a = {**latest, "id": _id(), "status": "queued", "progress": 0.0, "error": None}
         self.analyses[a["id"]] = a
-        s["_analysis"] = a["id"]
-        s.pop("_analysed_for_another_body", None)
+        s["_analysis"] = a["id"]  # _analysed_for_another_body stays until it succeeds
         return 202, {"analysis_id": a["id"], "status": "queued", "session_id": sid,
                      "reason": reason}
 

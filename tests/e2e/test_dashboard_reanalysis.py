@@ -43,13 +43,20 @@ def test_the_record_form_sends_only_the_changed_fields_and_offers_reanalysis(
     expect(page.locator(".page-head")).to_contain_text("1.60 m")
     expect(notice).to_contain_text("a child who has grown")
     # every session: analysed again for the record as it is now
-    notice.get_by_role(
-        "button", name="Re-analyse all 3 sessions for the record as it is now").click()
+    reanalyse_all = notice.get_by_role(
+        "button", name="Re-analyse all 3 sessions for the record as it is now")
+    expect(reanalyse_all).to_be_focused()  # the redraw after the save does not lose focus
+    reanalyse_all.click()
     expect(page.locator("#status")).to_have_text(
         "3 queued for analysis, 0 already analysed for this record.")
     expect(page.get_by_test_id("record-changed")).to_have_count(0)
     assert sorted(c for c in api.calls if c.endswith("/analyses")) == sorted(
         f"POST sessions/{s['id']}/analyses" for s in sessions)
+    # the timeline follows the new analyses; meanwhile its figures are the earlier ones'
+    timeline = page.get_by_test_id("sessions-timeline")
+    expect(timeline.get_by_test_id("trend-earlier").first).to_be_visible()
+    expect(timeline.get_by_test_id("timeline-status").filter(has_text="Analysed")).to_have_count(3)
+    expect(timeline.get_by_test_id("trend-earlier")).to_have_count(0)
     watch.assert_clean()
 
 
@@ -65,13 +72,40 @@ def test_a_session_of_the_record_as_it_was_says_so_and_is_analysed_again(
     notice = page.get_by_test_id("reanalysis-notice")
     expect(notice).to_contain_text("Analysed for another body or AFO side than the patient's "
                                    "record now gives (stature_m 1.78 then, 1.6 now)")
+    # printed with the report, without its button
+    page.emulate_media(media="print")
+    expect(notice).to_be_visible()
+    expect(notice.get_by_role("button")).to_be_hidden()
+    page.emulate_media(media="screen")
     notice.get_by_role("button", name="Re-analyse for the current record").click()
     # the page follows the new analysis to its results, and the notice is gone
     page.get_by_test_id("analysis-progress").wait_for()
     page.get_by_test_id("summary-cards").wait_for()
+    expect(page.locator("#status")).to_have_text(
+        "Analysing the session again (stature_m 1.78 then, 1.6 now).")
     expect(page.get_by_test_id("reanalysis-notice")).to_have_count(0)
     assert f"POST sessions/{session['id']}/analyses" in api.calls
     watch.assert_clean()
+
+
+def test_a_reanalysis_that_fails_leaves_the_earlier_results_and_the_caveat(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    session = sessions[0]
+    session["_analysed_for_another_body"] = "mass_kg 68.4 then, 72 now"
+    api.fail_next_analysis = "cycle 2 exceeded the time limit"
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{session['id']}")
+    page.get_by_test_id("reanalysis-notice").get_by_role(
+        "button", name="Re-analyse for the current record").click()
+    notice = page.get_by_test_id("reanalysis-notice")
+    expect(notice).to_contain_text("The latest analysis failed: cycle 2 exceeded the time "
+                                   "limit. The results below are of the analysis before it.")
+    expect(notice).to_contain_text("mass_kg 68.4 then, 72 now")  # still of the earlier body
+    page.get_by_test_id("summary-cards").wait_for()
+    watch.assert_clean(allowed_console=("analysis failed",))
 
 
 def test_a_failed_reanalysis_keeps_the_earlier_results_and_offers_another_try(

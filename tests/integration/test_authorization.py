@@ -138,6 +138,12 @@ ROUTES: dict[tuple[str, str], tuple[str, Build]] = {
         READ,
         lambda i: (f"/api/v1/sessions/{i.session}", {}),
     ),
+    ("POST", "/api/v1/sessions/{session_id}/analyses"): (
+        USER,
+        # the uploaded session's analysis stays queued (no worker here): authorised callers
+        # get the 409 of an analysis in flight, never a new one
+        lambda i: (f"/api/v1/sessions/{i.session}/analyses", {}),
+    ),
     ("GET", "/api/v1/sessions/{session_id}/results"): (
         READ,
         lambda i: (f"/api/v1/sessions/{i.session}/results", {}),

@@ -49,16 +49,17 @@ def get_analysis(analysis_id: uuid.UUID, ctx: ApiRead) -> Any:
 
 @router.get("/sessions/{session_id}", response_model=SessionDetail)
 def get_session(session_id: uuid.UUID, ctx: ApiRead) -> Any:
-    """Session metadata with its latest analysis and, once succeeded, the session summary."""
+    """Session metadata with its latest analysis and the summary of its newest succeeded one
+    (also while a re-analysis is queued or running, or after one failed)."""
     session = ctx.get(repo.get_session, "session", session_id=session_id)
     latest = repo.latest_session_analysis(db=ctx.db, principal=ctx.principal, session_id=session.id)
-    summary = None
-    if latest is not None and latest.status == "succeeded":
-        row = repo.session_summary(db=ctx.db, principal=ctx.principal, analysis_id=latest.id)
-        summary = row.summary if row else None
     done = latest if latest is None or latest.status == "succeeded" else (
         repo.latest_session_analysis(db=ctx.db, principal=ctx.principal, session_id=session.id,
                                      status="succeeded"))
+    summary = None
+    if done is not None:
+        row = repo.session_summary(db=ctx.db, principal=ctx.principal, analysis_id=done.id)
+        summary = row.summary if row else None
     patient = repo.get_patient(db=ctx.db, principal=ctx.principal, patient_id=session.patient_id)
     ctx.audit("Session", resource_id=session.id, patient_id=session.patient_id)
     return SessionDetail(

@@ -24,6 +24,7 @@ from app.schemas.domain import (
     PatientListItem,
     PatientRead,
     PatientUpdate,
+    SessionListItem,
     SessionRead,
     WhatifCreate,
     WhatifCreated,
@@ -124,8 +125,9 @@ def list_devices(patient_id: uuid.UUID, ctx: ApiRead) -> Any:
     return repo.list_devices(db=ctx.db, principal=ctx.principal, patient_id=patient.id)
 
 
-@router.get("/{patient_id}/sessions", response_model=Page[SessionRead])
+@router.get("/{patient_id}/sessions", response_model=Page[SessionListItem])
 def list_sessions(patient_id: uuid.UUID, ctx: ApiRead, query: PageDep) -> Any:
+    """The patient's sessions, newest upload first, each with its latest analysis's state."""
     patient = ctx.patient(patient_id, audit_as="SessionList")
     rows, total = repo.list_sessions(
         db=ctx.db,
@@ -134,7 +136,9 @@ def list_sessions(patient_id: uuid.UUID, ctx: ApiRead, query: PageDep) -> Any:
         limit=query.limit,
         offset=query.offset,
     )
-    return page(SessionRead, rows, total=total, query=query)
+    items = [{**SessionRead.model_validate(session).model_dump(), "latest_analysis": latest}
+             for session, latest in rows]
+    return page(SessionListItem, items, total=total, query=query)
 
 
 @router.get("/{patient_id}/trends")

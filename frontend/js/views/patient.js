@@ -1,5 +1,5 @@
 // Patient page: demographics, AFOs, devices, upload, sessions timeline and trends.
-import { api, itemsOf } from '../api.js';
+import { api, itemsOf, waitForAnalysis } from '../api.js';
 import { announce, field, h, mount } from '../dom.js';
 import { FEW_CYCLES, K_AFO_MAX, afoText, dateTime, meanSd, nText, num } from '../format.js';
 import { uploadPanel } from './upload.js';
@@ -55,8 +55,13 @@ async function reanalyseAll(sessions) {
       await api.reanalyse(s.id);
       done.queued += 1;
     } catch (e) {
-      if (e.status === 409 && /already analysed/.test(e.message)) done.unchanged += 1;
-      else done.refused.push(`${s.source_name ?? s.id}: ${e.message}`);
+      if (e.status === 409 && /already analysed|would fail the same way/.test(e.message)) {
+        done.unchanged += 1;
+      } else if (e.status === 503) {
+        done.queued += 1; // stored; it starts when the job queue is back
+      } else {
+        done.refused.push(`${s.source_name ?? s.id}: ${e.message}`);
+      }
     }
   }
   return done;
@@ -82,12 +87,12 @@ function recordSection(patient, sessions, reload, changed) {
     try {
       await api.updatePatient(patient.id, changes);
       announce('Record saved.');
-      reload({ recordChanged: BODY_KEYS.some((k) => k in changes) });
+      reload({ recordChanged: BODY_KEYS.some((k) => k in changes), recordSaved: true });
     } catch (e) { error.textContent = e.message; }
   });
   let notice = null;
   if (changed && sessions.length) {
-    const status = h('span', { 'data-testid': 'reanalyse-all-status' });
+    const status = h('span', { role: 'status', 'data-testid': 'reanalyse-all-status' });
     const button = h('button', { type: 'button', 'data-testid': 'reanalyse-all' },
       `Re-analyse ${sessions.length === 1 ? 'the session' : `all ${sessions.length} sessions`} for the record as it is now`);
     button.addEventListener('click', async () => {
@@ -168,12 +173,14 @@ function deviceSection(patient, afos, devices, reload) {
   };
 }
 
-/** "5.0 ± 1.2", or the mean alone without an SD. */
-function trendText(point) {
+/** "5.0 ± 1.2", or the mean alone without an SD; `earlier`: the figures are an earlier
+ * analysis's (a re-analysis is queued, running or failed). */
+function trendText(point, earlier = false) {
   const n = point.n_feasible;
   const few = typeof n === 'number' && n < FEW_CYCLES;
   const counts = [` · ${point.n_feasible}/${point.n_cycles} cycles feasible`,
-    few && n > 0 ? h('span', { class: 'low-n', 'data-testid': 'trend-n' }, ` (${nText(n)})`) : null];
+    few && n > 0 ? h('span', { class: 'low-n', 'data-testid': 'trend-n' }, ` (${nText(n)})`) : null,
+    earlier ? h('span', { class: 'muted', 'data-testid': 'trend-earlier' }, ' (earlier analysis)') : null];
   if (point.walking_speed_m_s === null || point.walking_speed_m_s === undefined) return counts;
   return [` · ${meanSd({ mean: point.walking_speed_m_s, sd: point.walking_speed_m_s_sd }, 2)} m/s · SI step ` +
     `${meanSd({ mean: point.si_step_length_pct, sd: point.si_step_length_pct_sd }, 1)} %`, ...counts];
@@ -189,21 +196,36 @@ export function byRecordingDate(sessions) {
 }
 
 /**
- * Sessions by recording date with their AFO and analysis status: analysed sessions are known
- * from the trend points; the others (queued, running, failed) are asked for one by one.
+ * Sessions by recording date with their AFO, their latest analysis's status (from the list's
+ * `latest_analysis`; asked for one by one from an older service without it) and the figures
+ * of their newest succeeded analysis (the trend points). A queued or running analysis is
+ * followed until it ends, and its figures are then shown.
  */
-function sessionsTimeline(sessions, trendPoints, afos, afoSide) {
+function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, signal } = {}) {
   if (!sessions.length) return h('p', { class: 'muted' }, 'No session uploaded yet.');
   const analysed = new Map(trendPoints.map((p) => [p.session_id, p]));
   const afoOf = new Map(afos.map((a) => [a.id, a]));
   return h('ol', { class: 'timeline', 'data-testid': 'sessions-timeline' }, byRecordingDate(sessions).map((s) => {
     const point = analysed.get(s.id);
-    const badge = h('span', {}, point ? statusBadge('succeeded') : '…');
-    if (!point) {
+    const latest = s.latest_analysis;
+    const state = latest?.status ?? (point ? 'succeeded' : undefined);
+    const badge = h('span', { 'data-testid': 'timeline-status' }, state ? statusBadge(state, latest?.progress) : '…');
+    const figures = h('span', {}, point ? trendText(point, state !== 'succeeded') : null);
+    if (state === undefined) {
       api.session(s.id).then((detail) => {
         const a = detail.latest_analysis;
         mount(badge, statusBadge(a?.status, a?.progress));
       }).catch(() => mount(badge, '–'));
+    } else if (state === 'queued' || state === 'running') {
+      waitForAnalysis(latest.id, (a) => mount(badge, statusBadge(a.status, a.progress)), { signal })
+        .then(async () => {
+          mount(badge, statusBadge('succeeded'));
+          const fresh = (await api.trends(patientId)).sessions.find((p) => p.session_id === s.id);
+          if (!signal?.aborted) mount(figures, fresh ? trendText(fresh) : null);
+        })
+        .catch((e) => {
+          if (e.name !== 'AbortError' && !signal?.aborted) mount(badge, statusBadge('failed'));
+        });
     }
     return h('li', { dataset: { session: s.id, recorded: s.recorded_at ? 'yes' : 'no' } },
       h('a', { href: `#/sessions/${s.id}` }, s.recorded_at ? dateTime(s.recorded_at)
@@ -211,7 +233,7 @@ function sessionsTimeline(sessions, trendPoints, afos, afoSide) {
       ' ', badge,
       h('span', { class: 'muted' }, ` ${s.source_name ?? ''}`),
       h('span', { 'data-testid': 'timeline-afo' }, ` · ${afoText(afoOf.get(s.afo_id), afoSide)}`),
-      point ? h('span', {}, trendText(point)) : null);
+      figures);
   }));
 }
 
@@ -221,6 +243,8 @@ export async function patientView(main, patientId, signal) {
   let uploadNotice = null;
   let recordChanged = false;
   let reanalysed = null;
+  let focusRecord = false;
+  let drawn = null; // aborted when the page is drawn again or left: the timeline's polling
   async function render() {
     // The chart module (and uPlot) loads while the data is on its way.
     const [{ trendCharts }, patient, afos, devices, sessionPage, trendData] = await Promise.all([
@@ -229,12 +253,17 @@ export async function patientView(main, patientId, signal) {
       api.sessions(patientId), api.trends(patientId),
     ]);
     if (signal?.aborted) return; // the page was left while its data loaded
+    drawn?.abort();
+    const thisDrawing = new AbortController();
+    drawn = thisDrawing;
+    signal?.addEventListener('abort', () => thisDrawing.abort(), { once: true });
     const sessions = itemsOf(sessionPage);
     trends?.destroy();
     const reload = (opts = {}) => {
       tokenToShow = opts.newDevice ?? null;
       recordChanged = Boolean(opts.recordChanged);
       reanalysed = opts.reanalysed ?? null;
+      focusRecord = Boolean(opts.recordSaved || opts.reanalysed);
       render().catch((e) => announce(e.message, 'error'));
     };
     const devicePart = deviceSection(patient, afos, devices, reload);
@@ -252,7 +281,8 @@ export async function patientView(main, patientId, signal) {
           h('section', { class: 'card', 'aria-labelledby': 'trends-title' },
             h('h2', { id: 'trends-title' }, 'Trends over sessions'), trendBox),
           h('section', { class: 'card', 'aria-labelledby': 'sessions-title' },
-            h('h2', { id: 'sessions-title' }, `Sessions (${sessionPage.total ?? sessions.length})`), sessionsTimeline(sessions, points, afos, patient.afo_side))),
+            h('h2', { id: 'sessions-title' }, `Sessions (${sessionPage.total ?? sessions.length})`), sessionsTimeline(sessions, points, afos, patient.afo_side,
+              { patientId, signal: thisDrawing.signal }))),
         h('div', { class: 'column' },
           uploadPanel(patient, devices, (done) => { uploadNotice = done; reload(); }, uploadNotice,
             signal),
@@ -262,7 +292,15 @@ export async function patientView(main, patientId, signal) {
     if (reanalysed) announce(`${reanalysed}.`);
     trends = trendCharts(trendBox, points);
     if (tokenToShow) devicePart.tokenSlot.querySelector('button')?.focus();
+    // after a save of the record: to the notice it raised (else the record's heading), not
+    // to the document's body, which the redraw would leave focused
+    else if (focusRecord) {
+      const target = main.querySelector('[data-testid=reanalyse-all]')
+        ?? main.querySelector('#record-title');
+      if (target?.id === 'record-title') target.setAttribute('tabindex', '-1');
+      target?.focus();
+    }
   }
   await render();
-  return { destroy: () => trends?.destroy() };
+  return { destroy: () => { drawn?.abort(); trends?.destroy(); } };
 }

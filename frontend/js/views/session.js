@@ -105,6 +105,14 @@ function reportHeader(session, patient, afo) {
       'inverse mode; infeasible cycles excluded.'));
 }
 
+/** The model build that computed the results shown (their summary's provenance; the latest
+ * analysis may be a later one that failed or is still running). */
+function resultsModel(results, session) {
+  const versions = results.summary?.provenance?.model_versions;
+  return Array.isArray(versions) && versions.length ? versions.join(', ')
+    : (session.latest_analysis?.model_version ?? '');
+}
+
 /** The recording date, or says there is none (the upload date is not the recording's). */
 function recordedText(session) {
   return session.recorded_at ? dateTime(session.recorded_at)
@@ -129,7 +137,8 @@ function reanalysisNotice(session, hasResults) {
       ` than the patient's record now gives (${differs}): the fitted lumped parameters and the `
       + 'predicted gait below are of the record as it was. ');
   }
-  return h('p', { class: 'notice no-print', role: 'note', 'data-testid': 'reanalysis-notice' },
+  // printed with the report (its button is not): a printout must carry the caveat too
+  return h('p', { class: 'notice', role: failed && !hasResults ? 'alert' : 'note', 'data-testid': 'reanalysis-notice' },
     ...parts, reanalyseButton(session.id, differs ? 'Re-analyse for the current record' : 'Analyse again'));
 }
 
@@ -217,7 +226,7 @@ export async function sessionView(main, sessionId, signal) {
     head,
     reanalysisNotice(session, true),
     h('p', { class: 'muted no-print' }, `File ${session.source_name} · recorded ${recordedText(session)} · uploaded ${dateTime(session.uploaded_at)}` +
-      ` · model ${session.latest_analysis?.model_version ?? ''}`),
+      ` · model ${resultsModel(results, session)}`),
     h('div', { class: 'toolbar no-print' }, exportButton, printButton),
     h('section', { 'aria-labelledby': 'summary-title' },
       h('h2', { id: 'summary-title' }, 'Session summary'), summaryCards(results.summary || {})),

@@ -1,6 +1,6 @@
 // Small shared page pieces: status badges, cards, forms.
 import { api } from '../api.js';
-import { announce, field, h } from '../dom.js';
+import { announceNext, field, h } from '../dom.js';
 
 const STATUS_TEXT = {
   queued: 'Queued', running: 'Analysing', succeeded: 'Analysed', failed: 'Failed',
@@ -59,7 +59,7 @@ export function reanalyseButton(sessionId, label = 'Re-analyse for the current r
     error.textContent = '';
     try {
       const answer = await api.reanalyse(sessionId);
-      announce(`Analysing the session again (${answer.reason}).`);
+      announceNext(`Analysing the session again (${answer.reason}).`); // after the redraw
       if (location.hash === `#/sessions/${sessionId}`) {
         window.dispatchEvent(new HashChangeEvent('hashchange')); // the same page, drawn again
       } else {
@@ -70,7 +70,7 @@ export function reanalyseButton(sessionId, label = 'Re-analyse for the current r
       button.disabled = false;
     }
   });
-  return h('span', { class: 'reanalyse' }, button, error);
+  return h('span', { class: 'reanalyse no-print' }, button, error);
 }
 
 /** The measured segment lengths a patient's record may give (blank: the model estimates them
@@ -90,13 +90,14 @@ export function bodyFields(values = {}, { segments = false } = {}) {
     if (values[name]) el.value = values[name];
     return el;
   };
+  // step 'any': the API keeps any precision, and a stored 70.25 kg must not block the form
   return [
-    field('Stature (m)', number('stature_m', { step: 0.01, min: 1.0, max: 2.3, required: true })),
-    field('Body mass (kg)', number('mass_kg', { step: 0.1, min: 20, max: 250, required: true })),
+    field('Stature (m)', number('stature_m', { step: 'any', min: 1.0, max: 2.3, required: true })),
+    field('Body mass (kg)', number('mass_kg', { step: 'any', min: 20, max: 250, required: true })),
     field('Sex', select('sex', ['female', 'male'])),
-    field('AFO side', select('afo_side', ['left', 'right', 'none'])),
+    field('AFO side', select('afo_side', ['left', 'right'])),
     segments ? SEGMENT_FIELDS.map(([name, label]) => field(label,
-      number(name, { step: 0.001, min: 0.01, max: 1 }), 'measured; blank: estimated from the stature'))
+      number(name, { step: 'any', min: 0.01, max: 1 }), 'measured; blank: estimated from the stature'))
       : null,
   ];
 }

@@ -284,6 +284,13 @@ def test_one_timestamp_ahead_of_both_neighbours_is_named_at_its_own_row():
                          "and of the one before (0.08 s)")
 
 
+def test_a_first_timestamp_ahead_of_the_rest_is_named_at_the_first_row():
+    first = 3  # line 1 is the metadata, line 2 the header
+    p = rejection(set_cell(simple_csv(), first, 0, "1000"), "s.csv").problems[0]
+    assert (p.row, p.column) == (first, "t_s")
+    assert p.message == "timestamp out of sequence: 1000 s is ahead of the next one (0.01 s)"
+
+
 @pytest.mark.parametrize("value, row, message", [
     # 0.08, [0.105], 0.1, 0.11: removing either 0.105 or 0.1 restores the order: the step
     # back is what is known, at the row that steps back

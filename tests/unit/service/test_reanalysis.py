@@ -7,11 +7,13 @@ from __future__ import annotations
 import uuid
 from datetime import UTC, datetime
 
+import pytest
 import sqlalchemy as sa
 from fastapi.testclient import TestClient
 from sqlalchemy.orm import Session
 
-from app.db.models import Analysis, AuditEvent
+from app.analysis.session import NO_GAIT_CYCLE, failed_on_its_file
+from app.db.models import Analysis, AuditEvent, SessionSummary
 from app.provenance import model_version
 from app.settings import Settings
 from tests.service_helpers import imu_csv, make_clinic
@@ -109,6 +111,73 @@ def test_nothing_to_change_is_refused_and_a_failed_or_older_model_analysis_is_ru
     assert r.status_code == 202, r.text
     assert r.json()["reason"] == "its latest analysis failed"
     assert len(_session_analyses(db, session_id)) == 3
+
+    # ... but not one that failed on the file: for the same record and model it fails again
+    newest = _session_analyses(db, session_id)[-1]
+    newest.status, newest.error = "failed", NO_GAIT_CYCLE
+    newest.finished_at = datetime.now(UTC)
+    db.commit()
+    again = assert_problem(client.post(url, headers=h), 409)
+    assert f"analysis {newest.id} failed on the session's file ({NO_GAIT_CYCLE})" in (
+        again["detail"])
+    assert len(_session_analyses(db, session_id)) == 3
+
+
+@pytest.mark.parametrize("error, on_the_file", [
+    ("the session cannot be analysed: gap of 0.110 s", True),
+    (NO_GAIT_CYCLE, True),
+    ("cycle 3 cannot be analysed: field 'k_112' is negative", True),
+    ("cycle 3 exceeded the time limit", False),
+    ("worker lost", False),
+    (None, False),
+])
+def test_which_failures_are_the_files(error: str | None, on_the_file: bool) -> None:
+    assert failed_on_its_file(error) is on_the_file
+
+
+def test_reads_keep_the_earlier_results_while_a_reanalysis_is_pending_or_failed(
+    client: TestClient, db: Session
+) -> None:
+    clinic = make_clinic(client, db, "Clinic W2")
+    h = clinic.clinician
+    session_id = _analysed_session(client, db, clinic)
+    (done,) = _session_analyses(db, session_id)
+    summary = {"gait": {"walking_speed_m_s": {"mean": 1.1, "sd": 0.1, "n": 1}}, "n_cycles": 2,
+               "n_feasible": 1}
+    row = db.scalar(sa.select(SessionSummary).where(SessionSummary.analysis_id == done.id))
+    assert row is not None
+    row.summary = summary
+    db.commit()
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={"mass_kg": 71.0},
+                     headers=h)
+    assert r.status_code == 200, r.text
+    r = client.post(f"/api/v1/sessions/{session_id}/analyses", headers=h)
+    assert r.status_code == 202, r.text
+    pending = r.json()["analysis_id"]
+
+    def reads() -> tuple[dict, dict, dict]:
+        listed = client.get("/api/v1/patients", headers=h).json()["items"]
+        latest = next(p for p in listed if p["id"] == clinic.patient_id)["latest_session"]
+        detail = client.get(f"/api/v1/sessions/{session_id}", headers=h).json()
+        (item,) = client.get(f"/api/v1/patients/{clinic.patient_id}/sessions",
+                             headers=h).json()["items"]
+        return latest, detail, item
+
+    for status in ("queued", "failed"):
+        row = db.get(Analysis, uuid.UUID(pending))
+        assert row is not None
+        row.status = status
+        db.commit()
+        latest, detail, item = reads()
+        # the state is the latest analysis's; the figures are still the earlier analysis's
+        assert (latest["analysis_id"], latest["analysis_status"]) == (pending, status)
+        assert latest["walking_speed_m_s"] == 1.1
+        assert detail["latest_analysis"]["id"] == pending
+        assert detail["summary"] == summary
+        assert item["latest_analysis"]["id"] == pending
+        assert item["latest_analysis"]["status"] == status
+    assert client.get(f"/api/v1/sessions/{session_id}/results", headers=h).status_code == 200
+    assert str(done.id) != pending
 
 
 def test_a_session_recorded_on_the_other_side_than_the_afo_now_is_refused(
