@@ -265,9 +265,56 @@ def device_resource(device: Device, afo_label: str | None) -> dict[str, Any]:
     return resource
 
 
+@dataclass(frozen=True)
+class Revisions:
+    """Where a session summary stands among the session's analyses: the summary of the
+    analysis it replaced (the session was analysed again, e.g. for a corrected body) and the
+    one that replaced it (None for each when there is none)."""
+
+    replaces: SessionSummary | None = None
+    replaced_by: SessionSummary | None = None
+
+    @staticmethod
+    def of(summary: SessionSummary, history: list[SessionSummary]) -> Revisions:
+        """``summary``'s place in ``history`` (the session's summaries, oldest first:
+        :func:`repo.summary_history`)."""
+        ids = [s.id for s in history]
+        if summary.id not in ids:  # pragma: no cover - history is read with the summary
+            return Revisions()
+        k = ids.index(summary.id)
+        return Revisions(replaces=history[k - 1] if k > 0 else None,
+                         replaced_by=history[k + 1] if k + 1 < len(history) else None)
+
+
+def _has_metric(summary: SessionSummary, code: str) -> bool:
+    key = METRICS[code][0]
+    return (summary.summary.get("gait", {}).get(key) or {}).get("mean") is not None
+
+
+def _revision_notes(code: str, revisions: Revisions) -> list[dict[str, str]]:
+    """Observation.note entries linking an Observation to the one of the same metric it
+    replaces and the one replacing it."""
+    notes = []
+    earlier, later = revisions.replaces, revisions.replaced_by
+    if earlier is not None and _has_metric(earlier, code):
+        notes.append({"text": f"replaces Observation/{earlier.id}-{code} of the session's "
+                              f"earlier analysis {earlier.analysis_id} (the session was "
+                              f"analysed again)"})
+    if later is not None:
+        what = (f"by Observation/{later.id}-{code}" if _has_metric(later, code)
+                else "(the new analysis has no value of this metric)")
+        notes.append({"text": f"replaced {what}: the session was analysed again (analysis "
+                              f"{later.analysis_id}); searches return the newest analysis"})
+    return notes
+
+
 def observation_resources(
-    *, session: GaitSession, summary: SessionSummary, codes: set[str] | None
+    *, session: GaitSession, summary: SessionSummary, codes: set[str] | None,
+    revisions: Revisions = Revisions(),  # frozen: one shared default is safe
 ) -> list[dict[str, Any]]:
+    """One Observation per metric of the session summary (``codes``: only those), as
+    ``amended`` when it replaces an earlier analysis's (observation-status: modified after
+    being final), with notes that link the replaced and the replacing ones."""
     gait = summary.summary.get("gait", {})
     basis = summary.summary.get("basis") or {}
     effective = (session.recorded_at or session.uploaded_at).isoformat()
@@ -281,7 +328,7 @@ def observation_resources(
         obs: dict[str, Any] = {
             "resourceType": "Observation",
             "id": f"{summary.id}-{code}",
-            "status": "final",
+            "status": "final" if revisions.replaces is None else "amended",
             "category": [CATEGORY],
             "code": {"coding": metric_coding(code), "text": display},
             "subject": _ref("Patient", session.patient_id),
@@ -303,6 +350,7 @@ def observation_resources(
         }
         if session.recorded_at is None:  # say which time effectiveDateTime is
             obs["note"].append({"text": UPLOAD_TIME_NOTE})
+        obs["note"].extend(_revision_notes(code, revisions))
         if basis.get(key) in METHODS:
             obs["method"] = {"text": METHODS[basis[key]]}
         if stats.get("sd") is not None:
@@ -327,7 +375,15 @@ def provenance_resource(
     summary: SessionSummary,
     targets: list[dict[str, Any]],
     model_version: str,
+    revisions: Revisions = Revisions(),  # frozen: one shared default is safe
 ) -> dict[str, Any]:
+    """The Provenance of a session summary's Observations: the device that recorded the
+    session and afogait's build that analysed it; the stored file as its source and, when it
+    replaces an earlier analysis's Observations, those as the ones it revises."""
+    earlier = revisions.replaces
+    revised = [] if earlier is None else [
+        {"role": "revision", "what": _ref("Observation", f"{earlier.id}-{code}")}
+        for code in METRICS if _has_metric(earlier, code)]
     return {
         "resourceType": "Provenance",
         "id": f"{summary.id}{PROVENANCE_SUFFIX}",
@@ -351,7 +407,8 @@ def provenance_resource(
                     "identifier": {"system": "urn:afogait:session-sha256", "value": session.sha256},
                     "display": session.source_name,
                 },
-            }
+            },
+            *revised,
         ],
     }
 
@@ -468,6 +525,11 @@ def _analysed_session(
     if session is None:
         raise not_found(what)
     return session, summary
+
+
+def _revisions(ctx: ReadContext, session: GaitSession, summary: SessionSummary) -> Revisions:
+    history = repo.summary_history(db=ctx.db, principal=ctx.principal, session_ids=[session.id])
+    return Revisions.of(summary, history.get(session.id, [summary]))
 
 
 def _model_version(ctx: ReadContext, summary: SessionSummary) -> str:
@@ -1166,7 +1228,8 @@ def read_observation(request: Request, observation_id: str, ctx: FhirRead) -> JS
     view = read_view(request, "Observation")
     summary_id, code = _observation_key(observation_id)
     session, summary = _analysed_session(ctx, summary_id, "Observation")
-    found = observation_resources(session=session, summary=summary, codes={code})
+    found = observation_resources(session=session, summary=summary, codes={code},
+                                  revisions=_revisions(ctx, session, summary))
     if not found:  # the summary has no value of this metric
         raise not_found("Observation")
     ctx.audit("fhir:Observation", resource_id=observation_id, patient_id=session.patient_id)
@@ -1182,11 +1245,14 @@ def read_provenance(request: Request, provenance_id: str, ctx: FhirRead) -> JSON
         raise not_found("Provenance")
     summary_id = _uuid_or_404(provenance_id.removesuffix(PROVENANCE_SUFFIX), "Provenance")
     session, summary = _analysed_session(ctx, summary_id, "Provenance")
+    revisions = _revisions(ctx, session, summary)
     resource = provenance_resource(
         session=session,
         summary=summary,
-        targets=observation_resources(session=session, summary=summary, codes=None),
+        targets=observation_resources(session=session, summary=summary, codes=None,
+                                      revisions=revisions),
         model_version=_model_version(ctx, summary),
+        revisions=revisions,
     )
     ctx.audit("fhir:Provenance", resource_id=provenance_id, patient_id=session.patient_id)
     return fhir_response(view(resource))
@@ -1255,16 +1321,21 @@ def search_observations(
         start = 0  # no paging without _count: every match, as the self link says
 
     found = repo.get_patient(db=db, principal=reader, patient_id=pid)
-    matched: list[tuple[GaitSession, SessionSummary, list[dict[str, Any]]]] = []
+    matched: list[tuple[GaitSession, SessionSummary, list[dict[str, Any]], Revisions]] = []
     if found is not None:
-        for session, summary in repo.patient_summaries(db=db, principal=reader, patient_id=pid):
+        rows = repo.patient_summaries(db=db, principal=reader, patient_id=pid)
+        history = repo.summary_history(db=db, principal=reader,
+                                       session_ids=[s.id for s, _ in rows])
+        for session, summary in rows:
             effective = session.recorded_at or session.uploaded_at
             if not all(any(c.matches(effective) for c in any_of) for any_of in dates):
                 continue
-            observations = observation_resources(session=session, summary=summary, codes=codes)
+            revisions = Revisions.of(summary, history.get(session.id, [summary]))
+            observations = observation_resources(session=session, summary=summary, codes=codes,
+                                                 revisions=revisions)
             if observations:
-                matched.append((session, summary, observations))
-    total = sum(len(obs) for _, _, obs in matched)
+                matched.append((session, summary, observations, revisions))
+    total = sum(len(obs) for _, _, obs, _ in matched)
     end = total if page_size is None else min(total, start + page_size)
     if count_only:  # search.html "_summary=count" (and _count=0): the total, no entries
         matched, start, end = [], 0, 0
@@ -1273,7 +1344,7 @@ def search_observations(
     includes: list[dict[str, Any]] = []
     devices: dict[uuid.UUID, dict[str, Any]] = {}
     position = 0
-    for session, summary, observations in matched:
+    for session, summary, observations, revisions in matched:
         on_page = observations[max(0, start - position) : max(0, end - position)]
         position += len(observations)
         if not on_page:
@@ -1286,6 +1357,7 @@ def search_observations(
                 summary=summary,
                 targets=observations,
                 model_version=analysis.model_version if analysis else "unknown",
+                revisions=revisions,
             )
         )
         if session.device_id not in devices:

@@ -480,6 +480,25 @@ def get_session_summary(
     return db.scalar(readable(principal, SessionSummary).where(SessionSummary.id == summary_id))
 
 
+def summary_history(
+    *, db: Session, principal: Principal, session_ids: Sequence[uuid.UUID]
+) -> dict[uuid.UUID, list[SessionSummary]]:
+    """Every session summary of each session, its analyses' oldest first (a session analysed
+    again has one per succeeded analysis), in one query."""
+    if not session_ids:
+        return {}
+    stmt = (
+        readable(principal, SessionSummary)
+        .join(Analysis, Analysis.id == SessionSummary.analysis_id)
+        .where(SessionSummary.session_id.in_(session_ids))
+        .order_by(Analysis.created_at, Analysis.id)
+    )
+    history: dict[uuid.UUID, list[SessionSummary]] = {}
+    for summary in db.scalars(stmt).all():
+        history.setdefault(summary.session_id, []).append(summary)
+    return history
+
+
 def whatif_predictions(
     *, db: Session, principal: Principal, analysis_id: uuid.UUID
 ) -> Sequence[WhatifPrediction]:

@@ -236,3 +236,63 @@ def test_values_carry_the_measurement_s_resolution_not_binary_noise() -> None:
            for o in observation_resources(session=session, summary=summary, codes=None)}
     assert got == {"step-length-left": (0.46, 0.012), "swing-time-left": (0.412, None),
                    "walking-speed": (0.91, 0.05), "si-step-length": (12.3, 2.0)}
+
+
+def test_a_reanalysed_session_amends_its_observations_and_links_both_ways(
+    client: TestClient, db: Session
+) -> None:
+    """After a session is analysed again (a corrected body), the search returns the new
+    analysis's Observations as ``amended`` (modified after being final), each noting the one it
+    replaces, and their Provenance names the replaced ones as revised entities; the replaced
+    Observation stays readable, ``final``, with a note naming its replacement."""
+    import sqlalchemy as sa
+
+    from app.db.models import Analysis
+    from tests.service_helpers import make_clinic
+    from tests.unit.service.test_whatif_parameters import _analysed_session
+
+    clinic = make_clinic(client, db, "Clinic FR")
+    session_id = _analysed_session(client, db, clinic)
+    first = db.scalar(sa.select(SessionSummary).where(
+        SessionSummary.session_id == uuid.UUID(session_id)))
+    assert first is not None
+    first.summary = SUMMARY
+    r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={"mass_kg": 72.0},
+                     headers=clinic.clinician)
+    assert r.status_code == 200, r.text
+    r = client.post(f"/api/v1/sessions/{session_id}/analyses", headers=clinic.clinician)
+    assert r.status_code == 202, r.text
+    second = db.get(Analysis, uuid.UUID(r.json()["analysis_id"]))
+    assert second is not None
+    second.status, second.progress, second.finished_at = "succeeded", 100.0, datetime.now(UTC)
+    newer = {**SUMMARY, "gait": {**SUMMARY["gait"],
+                                 "walking_speed_m_s": {"mean": 0.95, "sd": 0.04, "n": 4}}}
+    db.add(SessionSummary(organisation_id=second.organisation_id, analysis_id=second.id,
+                          session_id=second.session_id, summary=newer))
+    db.commit()
+    replacement = db.scalar(sa.select(SessionSummary).where(
+        SessionSummary.analysis_id == second.id))
+    assert replacement is not None
+
+    r = client.get("/fhir/r4/Observation", params={"patient": clinic.patient_id,
+                                                   "code": "walking-speed"}, headers=clinic.ehr)
+    bundle = Bundle.model_validate(r.json())
+    (match,) = [e.resource for e in bundle.entry if e.search.mode == "match"]
+    assert match.id == f"{replacement.id}-walking-speed"
+    assert match.status == "amended" and float(match.valueQuantity.value) == 0.95
+    assert (f"replaces Observation/{first.id}-walking-speed of the session's earlier analysis "
+            f"{first.analysis_id}") in [n.text for n in match.note][-1]
+    (provenance,) = [e.resource for e in bundle.entry if e.resource.__resource_type__ ==
+                     "Provenance"]
+    revised = [e.what.reference for e in provenance.entity if e.role == "revision"]
+    assert revised == [f"Observation/{first.id}-{code}" for code in METRICS
+                       if (SUMMARY["gait"].get(METRICS[code][0]) or {}).get("mean") is not None]
+
+    old = Observation.model_validate(client.get(
+        f"/fhir/r4/Observation/{first.id}-walking-speed", headers=clinic.ehr).json())
+    assert old.status == "final" and float(old.valueQuantity.value) == 0.91
+    assert old.note[-1].text.startswith(
+        f"replaced by Observation/{replacement.id}-walking-speed: the session was analysed again")
+    read = Provenance.model_validate(client.get(
+        f"/fhir/r4/Provenance/{replacement.id}-provenance", headers=clinic.ehr).json())
+    assert [e.what.reference for e in read.entity if e.role == "revision"] == revised

@@ -790,8 +790,9 @@ def test_an_observation_of_a_metric_the_session_lacks_is_404(
 def test_an_observation_of_a_replaced_analysis_stays_readable(
     client: TestClient, db: Session, clinic: Clinic
 ) -> None:
-    """A session analysed again: the search lists the new analysis's Observations only, and
-    the old ones, which an EHR may have stored, are still read by their ids."""
+    """A session analysed again: the search lists the new analysis's Observations only (as
+    amended), and the old ones, which an EHR may have stored, are still read by their ids, as
+    they were but for a note naming their replacement."""
     old = {o["id"]: o for o in matches(search(client, clinic))}
     first = next(iter(old.values()))
     summary = db.get(SessionSummary, uuid.UUID(first["id"][:36]))
@@ -807,10 +808,19 @@ def test_an_observation_of_a_replaced_analysis_stays_readable(
                           session_id=summary.session_id,
                           summary={"gait": GAIT, "n_cycles": 4, "n_feasible": 4}))
     db.commit()
-    now = {o["id"] for o in matches(search(client, clinic))}
+    found = matches(search(client, clinic))
+    now = {o["id"] for o in found}
     assert len(now) == len(old) and first["id"] not in now
+    replacement = db.scalar(sa.select(SessionSummary.id).where(
+        SessionSummary.analysis_id == later.id))
+    assert {o["status"] for o in found if o["id"].startswith(str(replacement))} == {"amended"}
     r = client.get(f"/fhir/r4/Observation/{first['id']}", headers=clinic.ehr)
-    assert r.status_code == 200 and r.json() == first
+    assert r.status_code == 200
+    read = r.json()
+    *kept, replaced = read["note"]
+    assert {**read, "note": kept} == first
+    code = first["id"][37:]
+    assert replaced["text"].startswith(f"replaced by Observation/{replacement}-{code}")
 
 
 # ------------------------------------------------------------------------- CapabilityStatement
