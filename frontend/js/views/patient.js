@@ -201,7 +201,7 @@ export function byRecordingDate(sessions) {
  * of their newest succeeded analysis (the trend points). A queued or running analysis is
  * followed until it ends, and its figures are then shown.
  */
-function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, signal } = {}) {
+function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, signal, onTrends } = {}) {
   if (!sessions.length) return h('p', { class: 'muted' }, 'No session uploaded yet.');
   const analysed = new Map(trendPoints.map((p) => [p.session_id, p]));
   const afoOf = new Map(afos.map((a) => [a.id, a]));
@@ -220,8 +220,11 @@ function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, sig
       waitForAnalysis(latest.id, (a) => mount(badge, statusBadge(a.status, a.progress)), { signal })
         .then(async () => {
           mount(badge, statusBadge('succeeded'));
-          const fresh = (await api.trends(patientId)).sessions.find((p) => p.session_id === s.id);
-          if (!signal?.aborted) mount(figures, fresh ? trendText(fresh) : null);
+          const data = await api.trends(patientId);
+          if (signal?.aborted) return;
+          const fresh = data.sessions.find((p) => p.session_id === s.id);
+          mount(figures, fresh ? trendText(fresh) : null);
+          onTrends?.(data); // the charts too
         })
         .catch((e) => {
           if (e.name !== 'AbortError' && !signal?.aborted) mount(badge, statusBadge('failed'));
@@ -281,8 +284,15 @@ export async function patientView(main, patientId, signal) {
           h('section', { class: 'card', 'aria-labelledby': 'trends-title' },
             h('h2', { id: 'trends-title' }, 'Trends over sessions'), trendBox),
           h('section', { class: 'card', 'aria-labelledby': 'sessions-title' },
-            h('h2', { id: 'sessions-title' }, `Sessions (${sessionPage.total ?? sessions.length})`), sessionsTimeline(sessions, points, afos, patient.afo_side,
-              { patientId, signal: thisDrawing.signal }))),
+            h('h2', { id: 'sessions-title' }, `Sessions (${sessionPage.total ?? sessions.length})`), sessionsTimeline(sessions, points, afos, patient.afo_side, {
+              patientId,
+              signal: thisDrawing.signal,
+              onTrends: (data) => {
+                trends?.destroy();
+                mount(trendBox);
+                trends = trendCharts(trendBox, data?.sessions ?? []);
+              },
+            }))),
         h('div', { class: 'column' },
           uploadPanel(patient, devices, (done) => { uploadNotice = done; reload(); }, uploadNotice,
             signal),
