@@ -286,6 +286,15 @@ class Revisions:
                          replaced_by=history[k + 1] if k + 1 < len(history) else None)
 
 
+SUPERSEDED = {
+    "system": "urn:afogait:fhir:tag",
+    "code": "superseded",
+    "display": "replaced by a later analysis of the same session",
+}
+"""The meta tag of an Observation whose session was analysed again (its replacement is named
+in its note): it stays readable and ``final`` as it was issued, and searches no longer return it."""
+
+
 def _has_metric(summary: SessionSummary, code: str) -> bool:
     key = METRICS[code][0]
     return (summary.summary.get("gait", {}).get(key) or {}).get("mean") is not None
@@ -313,8 +322,9 @@ def observation_resources(
     revisions: Revisions = Revisions(),  # frozen: one shared default is safe
 ) -> list[dict[str, Any]]:
     """One Observation per metric of the session summary (``codes``: only those), as
-    ``amended`` when it replaces an earlier analysis's (observation-status: modified after
-    being final), with notes that link the replaced and the replacing ones."""
+    ``amended`` when it replaces an earlier analysis's of that metric (observation-status:
+    modified after being final), tagged :data:`SUPERSEDED` when a later analysis replaced it,
+    with notes that link the replaced and the replacing ones."""
     gait = summary.summary.get("gait", {})
     basis = summary.summary.get("basis") or {}
     effective = (session.recorded_at or session.uploaded_at).isoformat()
@@ -328,7 +338,8 @@ def observation_resources(
         obs: dict[str, Any] = {
             "resourceType": "Observation",
             "id": f"{summary.id}-{code}",
-            "status": "final" if revisions.replaces is None else "amended",
+            "status": ("amended" if revisions.replaces is not None
+                       and _has_metric(revisions.replaces, code) else "final"),
             "category": [CATEGORY],
             "code": {"coding": metric_coding(code), "text": display},
             "subject": _ref("Patient", session.patient_id),
@@ -351,6 +362,8 @@ def observation_resources(
         if session.recorded_at is None:  # say which time effectiveDateTime is
             obs["note"].append({"text": UPLOAD_TIME_NOTE})
         obs["note"].extend(_revision_notes(code, revisions))
+        if revisions.replaced_by is not None:  # in meta: kept by every _summary / _elements view
+            obs["meta"] = {"tag": [SUPERSEDED]}
         if basis.get(key) in METHODS:
             obs["method"] = {"text": METHODS[basis[key]]}
         if stats.get("sd") is not None:
@@ -381,9 +394,10 @@ def provenance_resource(
     session and afogait's build that analysed it; the stored file as its source and, when it
     replaces an earlier analysis's Observations, those as the ones it revises."""
     earlier = revisions.replaces
+    codes = [t["id"][len(str(summary.id)) + 1:] for t in targets]
     revised = [] if earlier is None else [
         {"role": "revision", "what": _ref("Observation", f"{earlier.id}-{code}")}
-        for code in METRICS if _has_metric(earlier, code)]
+        for code in codes if _has_metric(earlier, code)]
     return {
         "resourceType": "Provenance",
         "id": f"{summary.id}{PROVENANCE_SUFFIX}",

@@ -835,6 +835,21 @@ def _reanalysis_reason(latest: Analysis | None, parameters: dict[str, Any]) -> s
     return None
 
 
+def reanalysis_reason(
+    *, db: Session, principal: Principal, session: GaitSession, patient: Patient,
+    latest: Analysis | None,
+) -> str | None:
+    """What analysing the session again now would change (:func:`_reanalysis_reason`), or None
+    when it would repeat its latest analysis or one is queued or running: whether the
+    dashboard offers it."""
+    if latest is not None and latest.status in ("queued", "running"):
+        return None
+    afo = repo.get_afo(db=db, principal=principal, afo_id=session.afo_id)
+    if afo is None:  # pragma: no cover - an AFO is never deleted while a session refers to it
+        return None
+    return _reanalysis_reason(latest, _session_analysis_parameters(patient, afo))
+
+
 def reanalyse_session(
     *,
     db: Session,

@@ -522,32 +522,16 @@ def _patient_summaries_statement(kind: str) -> sa.Select[GaitSession, SessionSum
     bind parameters."""
     organisation_id = sa.bindparam("organisation_id", type_=sa.Uuid())
     patient_id = sa.bindparam("patient_id", type_=sa.Uuid())
-    latest = (
-        sa.select(
-            Analysis.session_id.label("session_id"),
-            sa.func.max(Analysis.finished_at).label("finished_at"),
-        )
-        .where(
-            Analysis.organisation_id == organisation_id,
-            Analysis.patient_id == patient_id,
-            Analysis.kind == "session",
-            Analysis.status == "succeeded",
-        )
-        .group_by(Analysis.session_id)
-        .subquery()
-    )
+    # the newest succeeded analysis by creation, as every other read chooses
+    # (latest_session_analysis): one per session, whatever the workers' clocks say
+    latest = _ranked_session_analyses(organisation_id, Analysis.patient_id == patient_id,
+                                      status="succeeded")
     return (
         _readable(kind, organisation_id, GaitSession)
         .add_columns(SessionSummary)
         .join(SessionSummary, SessionSummary.session_id == GaitSession.id)
-        .join(Analysis, Analysis.id == SessionSummary.analysis_id)
-        .join(
-            latest,
-            sa.and_(
-                latest.c.session_id == Analysis.session_id,
-                latest.c.finished_at == Analysis.finished_at,
-            ),
-        )
+        .join(latest, sa.and_(latest.c.analysis_id == SessionSummary.analysis_id,
+                              latest.c.rank == 1))
         .where(GaitSession.patient_id == patient_id)
         .order_by(
             sa.func.coalesce(GaitSession.recorded_at, GaitSession.uploaded_at), GaitSession.id
@@ -594,7 +578,7 @@ def latest_sessions(
 
 
 def _ranked_session_analyses(
-    organisation_id: uuid.UUID, where: sa.ColumnElement[bool], status: str | None = None
+    organisation_id: Any, where: sa.ColumnElement[bool], status: str | None = None
 ) -> sa.Subquery:
     """Session analyses (of ``status``, else any) ranked per session, newest first by
     creation (rank 1: the session's latest), as the other reads choose

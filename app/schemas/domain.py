@@ -214,6 +214,12 @@ class SessionDetail(SessionRead):
         "ran for and the patient's record now (e.g. 'stature_m 1.78 then, 1.6 now'), or null; "
         "POST /api/v1/sessions/{id}/analyses analyses the session again for the record",
     )
+    reanalysis_reason: str | None = Field(
+        default=None,
+        description="what analysing the session again now would change (the reason POST "
+        "/api/v1/sessions/{id}/analyses would give), or null when it would repeat the latest "
+        "analysis (its results, or its failure on the file) or one is queued or running",
+    )
 
 
 class WhatifCreate(InputModel):

@@ -250,7 +250,22 @@ class MockApi:
         a = self.analyses[s["_analysis"]]
         return 200, {**self._public(s), "latest_analysis": a,
                      "summary": s["_results"]["summary"] if s["_done"] else None,
-                     "analysed_for_another_body": s.get("_analysed_for_another_body")}
+                     "analysed_for_another_body": s.get("_analysed_for_another_body"),
+                     "reanalysis_reason": (None if a["status"] in ("queued", "running")
+                                           else self._reanalysis_reason(s))}
+
+    FILE_FAILURES = ("the session cannot be analysed", "no complete gait cycle")
+
+    def _reanalysis_reason(self, s: dict) -> str | None:
+        """As the API (app.api.service._reanalysis_reason): what a new analysis would change;
+        a failure on the file is not retried for the same record."""
+        latest = self.analyses[s["_analysis"]]
+        if s.get("_analysed_for_another_body"):
+            return s["_analysed_for_another_body"]
+        if latest["status"] == "failed" and not (latest["error"] or "").startswith(
+                self.FILE_FAILURES):
+            return "its latest analysis failed"
+        return None
 
     BODY_KEYS = ("stature_m", "mass_kg", "sex", "afo_side", "upper_leg_m", "lower_leg_m",
                  "ankle_height_m", "foot_length_m")
@@ -278,8 +293,11 @@ class MockApi:
         if latest["status"] in ("queued", "running"):
             return 409, {"title": "Conflict", "status": 409,
                          "detail": f"the session's analysis is {latest['status']}"}
-        reason = s.get("_analysed_for_another_body") or (
-            "its latest analysis failed" if latest["status"] == "failed" else None)
+        reason = self._reanalysis_reason(s)
+        if reason is None and latest["status"] == "failed":
+            return 409, {"title": "Conflict", "status": 409,
+                         "detail": f"analysis {latest['id']} failed on the session's file; a "
+                                   "new one would fail the same way"}
         if reason is None:
             return 409, {"title": "Conflict", "status": 409,
                          "detail": f"analysis {latest['id']} already analysed the session for "

@@ -151,3 +151,21 @@ def test_a_refused_session_fit_offers_reanalysis_beside_the_population_defaults(
     expect(page.get_by_test_id("reanalysis-notice")).to_have_count(0)
     assert api.whatif_request is None
     watch.assert_clean(allowed_console=("status of 422",))
+
+
+def test_a_failure_on_the_file_is_not_offered_again_for_the_same_record(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, _, sessions = mock_api
+    session = sessions[2]
+    failed = {**api.analyses[session["_analysis"]], "id": "failed-2", "status": "failed",
+              "error": "no complete gait cycle was found in the session"}
+    api.analyses[failed["id"]] = failed
+    session["_analysis"] = failed["id"]
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/sessions/{session['id']}")
+    notice = page.get_by_test_id("reanalysis-notice")
+    expect(notice).to_contain_text("would fail the same way")
+    expect(notice.get_by_role("button")).to_have_count(0)
+    watch.assert_clean()

@@ -68,6 +68,9 @@ def get_session(session_id: uuid.UUID, ctx: ApiRead) -> Any:
         summary=summary,
         analysed_for_another_body=(
             service.analysed_for_another_body(done, patient) if done and patient else None),
+        reanalysis_reason=service.reanalysis_reason(
+            db=ctx.db, principal=ctx.principal, session=session, patient=patient,
+            latest=latest) if patient else None,
     )
 
 

@@ -1,5 +1,5 @@
 // Patient page: demographics, AFOs, devices, upload, sessions timeline and trends.
-import { api, itemsOf, waitForAnalysis } from '../api.js';
+import { ApiError, api, itemsOf, waitForAnalysis } from '../api.js';
 import { announce, field, h, mount } from '../dom.js';
 import { FEW_CYCLES, K_AFO_MAX, afoText, dateTime, meanSd, nText, num } from '../format.js';
 import { uploadPanel } from './upload.js';
@@ -49,14 +49,16 @@ export function recordChanges(patient, values) {
  * other; resolves with the counts of queued, unchanged (the latest analysis already is of
  * this record: 409) and refused ones (their messages). */
 async function reanalyseAll(sessions) {
-  const done = { queued: 0, unchanged: 0, refused: [] };
+  const done = { queued: 0, unchanged: 0, failing: 0, refused: [] };
   for (const s of sessions) {
     try {
       await api.reanalyse(s.id);
       done.queued += 1;
     } catch (e) {
-      if (e.status === 409 && /already analysed|would fail the same way/.test(e.message)) {
+      if (e.status === 409 && /already analysed/.test(e.message)) {
         done.unchanged += 1;
+      } else if (e.status === 409 && /would fail the same way/.test(e.message)) {
+        done.failing += 1;
       } else if (e.status === 503) {
         done.queued += 1; // stored; it starts when the job queue is back
       } else {
@@ -100,6 +102,7 @@ function recordSection(patient, sessions, reload, changed) {
       status.textContent = ' Queuing…';
       const done = await reanalyseAll(sessions);
       const text = `${done.queued} queued for analysis, ${done.unchanged} already analysed for this record`
+        + (done.failing ? `, ${done.failing} not: their analysis failed on the file itself` : '')
         + (done.refused.length ? `, ${done.refused.length} refused (${done.refused.join('; ')})` : '');
       announce(`${text}.`);
       reload({ reanalysed: text });
@@ -205,6 +208,8 @@ function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, sig
   if (!sessions.length) return h('p', { class: 'muted' }, 'No session uploaded yet.');
   const analysed = new Map(trendPoints.map((p) => [p.session_id, p]));
   const afoOf = new Map(afos.map((a) => [a.id, a]));
+  let trendRequests = 0; // the trends read again as followed analyses end, numbered
+  let trendsDrawn = 0; // the newest of them drawn
   return h('ol', { class: 'timeline', 'data-testid': 'sessions-timeline' }, byRecordingDate(sessions).map((s) => {
     const point = analysed.get(s.id);
     const latest = s.latest_analysis;
@@ -220,15 +225,22 @@ function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, sig
       waitForAnalysis(latest.id, (a) => mount(badge, statusBadge(a.status, a.progress)), { signal })
         .then(async () => {
           mount(badge, statusBadge('succeeded'));
+          announce(`The analysis of ${s.source_name ?? 'a session'} finished.`);
+          const asked = ++trendRequests;
           const data = await api.trends(patientId);
-          if (signal?.aborted) return;
+          // a later request's answer is drawn already: this older one would undo it
+          if (signal?.aborted || asked < trendsDrawn) return;
+          trendsDrawn = asked;
           const fresh = data.sessions.find((p) => p.session_id === s.id);
           mount(figures, fresh ? trendText(fresh) : null);
           onTrends?.(data); // the charts too
+        }, (e) => {
+          if (e.name === 'AbortError' || signal?.aborted) return;
+          // the job's own failure says so (waitForJob throws its error); a poll that could
+          // not reach the service leaves the state unknown, not failed
+          mount(badge, e instanceof TypeError || e instanceof ApiError ? '–' : statusBadge('failed'));
         })
-        .catch((e) => {
-          if (e.name !== 'AbortError' && !signal?.aborted) mount(badge, statusBadge('failed'));
-        });
+        .catch((e) => announce(`The trends could not be read again: ${e.message}`, 'error'));
     }
     return h('li', { dataset: { session: s.id, recorded: s.recorded_at ? 'yes' : 'no' } },
       h('a', { href: `#/sessions/${s.id}` }, s.recorded_at ? dateTime(s.recorded_at)
@@ -259,7 +271,8 @@ export async function patientView(main, patientId, signal) {
     drawn?.abort();
     const thisDrawing = new AbortController();
     drawn = thisDrawing;
-    signal?.addEventListener('abort', () => thisDrawing.abort(), { once: true });
+    // aborted with the page too (AbortSignal.any: no listener left behind per drawing)
+    const drawingSignal = signal ? AbortSignal.any([signal, thisDrawing.signal]) : thisDrawing.signal;
     const sessions = itemsOf(sessionPage);
     trends?.destroy();
     const reload = (opts = {}) => {
@@ -286,7 +299,7 @@ export async function patientView(main, patientId, signal) {
           h('section', { class: 'card', 'aria-labelledby': 'sessions-title' },
             h('h2', { id: 'sessions-title' }, `Sessions (${sessionPage.total ?? sessions.length})`), sessionsTimeline(sessions, points, afos, patient.afo_side, {
               patientId,
-              signal: thisDrawing.signal,
+              signal: drawingSignal,
               onTrends: (data) => {
                 trends?.destroy();
                 mount(trendBox);

@@ -137,9 +137,18 @@ function reanalysisNotice(session, hasResults) {
       ` than the patient's record now gives (${differs}): the fitted lumped parameters and the `
       + 'predicted gait below are of the record as it was. ');
   }
+  // offered unless the API says it would repeat the latest analysis (its failure on the
+  // file); an older service without the field: offered
+  const offered = session.reanalysis_reason !== null;
+  if (!offered) {
+    parts.push('Analysing the session again for the record as it is would fail the same way '
+      + '(the failure is in the file); a new upload, or a corrected record, is needed.');
+  }
   // printed with the report (its button is not): a printout must carry the caveat too
   return h('p', { class: 'notice', role: failed && !hasResults ? 'alert' : 'note', 'data-testid': 'reanalysis-notice' },
-    ...parts, reanalyseButton(session.id, differs ? 'Re-analyse for the current record' : 'Analyse again'));
+    ...parts, offered
+      ? reanalyseButton(session.id, differs ? 'Re-analyse for the current record' : 'Analyse again')
+      : null);
 }
 
 export async function sessionView(main, sessionId, signal) {

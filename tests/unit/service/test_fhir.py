@@ -284,13 +284,19 @@ def test_a_reanalysed_session_amends_its_observations_and_links_both_ways(
             f"{first.analysis_id}") in [n.text for n in match.note][-1]
     (provenance,) = [e.resource for e in bundle.entry if e.resource.__resource_type__ ==
                      "Provenance"]
-    revised = [e.what.reference for e in provenance.entity if e.role == "revision"]
-    assert revised == [f"Observation/{first.id}-{code}" for code in METRICS
-                       if (SUMMARY["gait"].get(METRICS[code][0]) or {}).get("mean") is not None]
+    # the search's Provenance revises what it targets: the one metric searched
+    assert [e.what.reference for e in provenance.entity if e.role == "revision"] == [
+        f"Observation/{first.id}-walking-speed"]
+    revised = [f"Observation/{first.id}-{code}" for code in METRICS
+               if (SUMMARY["gait"].get(METRICS[code][0]) or {}).get("mean") is not None]
 
     old = Observation.model_validate(client.get(
         f"/fhir/r4/Observation/{first.id}-walking-speed", headers=clinic.ehr).json())
     assert old.status == "final" and float(old.valueQuantity.value) == 0.91
+    assert [(t.system, t.code) for t in old.meta.tag] == [("urn:afogait:fhir:tag", "superseded")]
+    summary_view = client.get(f"/fhir/r4/Observation/{first.id}-walking-speed",
+                              params={"_summary": "true"}, headers=clinic.ehr).json()
+    assert "superseded" in [t["code"] for t in summary_view["meta"]["tag"]]  # kept in views
     assert old.note[-1].text.startswith(
         f"replaced by Observation/{replacement.id}-walking-speed: the session was analysed again")
     read = Provenance.model_validate(client.get(

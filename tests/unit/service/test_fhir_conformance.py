@@ -19,7 +19,7 @@ from sqlalchemy.orm import Session
 
 from app.api.problems import ApiError
 from app.db.models import Analysis, AuditEvent, GaitSession, Patient, SessionSummary
-from app.fhir import MAX_COUNT, _date_criterion
+from app.fhir import MAX_COUNT, SUPERSEDED, _date_criterion
 from tests.service_helpers import Clinic, make_clinic
 
 GAIT = {
@@ -818,6 +818,7 @@ def test_an_observation_of_a_replaced_analysis_stays_readable(
     assert r.status_code == 200
     read = r.json()
     *kept, replaced = read["note"]
+    assert read.pop("meta") == {"tag": [SUPERSEDED]}  # kept by every _summary/_elements view
     assert {**read, "note": kept} == first
     code = first["id"][37:]
     assert replaced["text"].startswith(f"replaced by Observation/{replacement}-{code}")

@@ -39,6 +39,7 @@ def test_a_session_analysed_for_a_corrected_body_is_analysed_again_for_the_recor
     url = f"/api/v1/sessions/{session_id}/analyses"
     r = client.get(f"/api/v1/sessions/{session_id}", headers=h)
     assert r.status_code == 200 and r.json()["analysed_for_another_body"] is None
+    assert r.json()["reanalysis_reason"] is None  # analysed for the record as it is
     before = client.get(f"/api/v1/patients/{clinic.patient_id}", headers=h).json()
 
     r = client.patch(f"/api/v1/patients/{clinic.patient_id}", json={"stature_m": 1.60},
@@ -47,6 +48,7 @@ def test_a_session_analysed_for_a_corrected_body_is_analysed_again_for_the_recor
     # the session page says its results are of the body as it was
     detail = client.get(f"/api/v1/sessions/{session_id}", headers=h).json()
     assert detail["analysed_for_another_body"] == f"stature_m {before['stature_m']} then, 1.6 now"
+    assert detail["reanalysis_reason"] == f"stature_m {before['stature_m']} then, 1.6 now"
 
     n_messages = len(broker_messages(settings))
     r = client.post(url, headers=h)
@@ -76,6 +78,7 @@ def test_a_session_analysed_for_a_corrected_body_is_analysed_again_for_the_recor
     assert detail["analysed_for_another_body"] == f"stature_m {before['stature_m']} then, 1.6 now"
 
     # a second request while it is queued: one analysis at a time
+    assert detail["reanalysis_reason"] is None  # one is queued: not offered again
     busy = assert_problem(client.post(url, headers=h), 409)
     assert "the session's analysis is queued" in busy["detail"]
     assert f"/api/v1/analyses/{new.id}" in busy["detail"]
@@ -120,6 +123,8 @@ def test_nothing_to_change_is_refused_and_a_failed_or_older_model_analysis_is_ru
     again = assert_problem(client.post(url, headers=h), 409)
     assert f"analysis {newest.id} failed on the session's file ({NO_GAIT_CYCLE})" in (
         again["detail"])
+    detail = client.get(f"/api/v1/sessions/{session_id}", headers=h).json()
+    assert detail["reanalysis_reason"] is None  # the dashboard offers no retry
     assert len(_session_analyses(db, session_id)) == 3
 
 
