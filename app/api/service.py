@@ -811,6 +811,27 @@ def _add_session_analysis(
     return analysis
 
 
+def _queue(
+    *, db: Session, dispatcher: Dispatcher, settings: Settings, principal: Principal,
+    origin: RequestOrigin, analysis: Analysis, audited_as: str,
+) -> None:
+    """Store a new patient analysis with its audit entry (``create`` of ``audited_as``) and
+    send its task once committed (503 when the queue is down: the rows stay, the reaper sends
+    it later)."""
+    repo.add(db=db, row=analysis)
+    audit.record(
+        db=db,
+        principal=principal,
+        origin=origin,
+        action="create",
+        resource_type=audited_as,
+        resource_id=analysis.id,
+        patient_id=analysis.patient_id,
+    )
+    dispatcher.send_after_commit(db=db, analysis=analysis)
+    commit_and_dispatch(db=db, settings=settings)
+
+
 # ---------------------------------------------------------------------- re-analysis
 def _reanalysis_reason(latest: Analysis | None, parameters: dict[str, Any]) -> str | None:
     """Why a new analysis on ``parameters`` (by this build) would differ from ``latest``, in
@@ -918,18 +939,8 @@ def reanalyse_session(
         model_version=model_version(),
         parameters=parameters,
     )
-    repo.add(db=db, row=analysis)
-    audit.record(
-        db=db,
-        principal=principal,
-        origin=origin,
-        action="create",
-        resource_type="SessionReanalysis",
-        resource_id=analysis.id,
-        patient_id=patient.id,
-    )
-    dispatcher.send_after_commit(db=db, analysis=analysis)
-    commit_and_dispatch(db=db, settings=settings)
+    _queue(db=db, dispatcher=dispatcher, settings=settings, principal=principal,
+           origin=origin, analysis=analysis, audited_as="SessionReanalysis")
     return analysis, reason
 
 
@@ -1141,18 +1152,8 @@ def create_whatif(
         },
         n_tasks=len(values),
     )
-    repo.add(db=db, row=analysis)
-    audit.record(
-        db=db,
-        principal=principal,
-        origin=origin,
-        action="create",
-        resource_type="WhatIf",
-        resource_id=analysis.id,
-        patient_id=patient.id,
-    )
-    dispatcher.send_after_commit(db=db, analysis=analysis)
-    commit_and_dispatch(db=db, settings=settings)
+    _queue(db=db, dispatcher=dispatcher, settings=settings, principal=principal,
+           origin=origin, analysis=analysis, audited_as="WhatIf")
     return analysis
 
 
