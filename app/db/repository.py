@@ -382,16 +382,20 @@ def lock_session(*, db: Session, session_id: uuid.UUID) -> None:
 
 def list_sessions(
     *, db: Session, principal: Principal, patient_id: uuid.UUID, limit: int, offset: int
-) -> tuple[Sequence[tuple[GaitSession, Analysis | None]], int]:
+) -> tuple[Sequence[tuple[GaitSession, Analysis | None, Analysis | None]], int]:
     """One page of the patient's sessions (newest upload first), each with its latest
-    analysis (None without one), in one statement."""
-    latest = _ranked_session_analyses(principal.organisation_id,
-                                      Analysis.patient_id == patient_id)
+    analysis and its newest succeeded one (None without), in one statement."""
+    of_patient = Analysis.patient_id == patient_id
+    latest = _ranked_session_analyses(principal.organisation_id, of_patient)
+    done = _ranked_session_analyses(principal.organisation_id, of_patient, status="succeeded")
+    succeeded = aliased(Analysis)
     stmt = (
         readable(principal, GaitSession)
-        .add_columns(Analysis)
+        .add_columns(Analysis, succeeded)
         .outerjoin(latest, sa.and_(latest.c.session_id == GaitSession.id, latest.c.rank == 1))
         .outerjoin(Analysis, Analysis.id == latest.c.analysis_id)
+        .outerjoin(done, sa.and_(done.c.session_id == GaitSession.id, done.c.rank == 1))
+        .outerjoin(succeeded, succeeded.id == done.c.analysis_id)
         .where(GaitSession.patient_id == patient_id)
     )
     return paginate(

@@ -203,6 +203,9 @@ class SessionListItem(SessionRead):
     latest_analysis: AnalysisState | None = Field(
         default=None, description="the session's latest analysis (a re-analysis may be queued, "
         "running or failed while the results and trends are still those of an earlier one)")
+    analysed_for_another_body: str | None = Field(
+        default=None, description="as in GET /api/v1/sessions/{id}: what differs between the "
+        "body and AFO side its results were computed for and the record now, or null")
 
 
 class SessionDetail(SessionRead):

@@ -87,3 +87,27 @@ export function parseStiffnesses(text) {
   });
   return [...new Set(values)].sort((a, b) => a - b);
 }
+
+/** The record's fields as a clinician reads them: label and unit. */
+const RECORD_FIELDS = {
+  stature_m: ['stature', 'm'], mass_kg: ['body mass', 'kg'], sex: ['sex', ''],
+  afo_side: ['AFO side', ''], upper_leg_m: ['upper leg', 'm'], lower_leg_m: ['lower leg', 'm'],
+  ankle_height_m: ['ankle height', 'm'], foot_length_m: ['foot length', 'm'],
+  k_afo_nm_per_deg: ['AFO stiffness', 'Nm/deg'],
+};
+
+/** The API's "what differs" text ("stature_m 1.72 then, 1.7 now; afo_side left then, right
+ * now", app.api.service) in the record's words and units ("stature 1.72 m then, 1.7 m now;
+ * AFO side left then, right now"); a segment that was not given reads "estimated". Parts it
+ * does not know (the model's build, a failed analysis) are kept as they are. */
+export function differenceText(text) {
+  if (!text) return '';
+  return String(text).split('; ').map((part) => {
+    const m = part.match(/^(\w+) (.+) then, (.+) now$/);
+    const known = m && RECORD_FIELDS[m[1]];
+    if (!known) return part;
+    const [label, unit] = known;
+    const value = (v) => (v === 'None' || v === 'null' ? 'estimated' : unit ? `${v} ${unit}` : v);
+    return `${label} ${value(m[2])} then, ${value(m[3])} now`;
+  }).join('; ');
+}

@@ -199,7 +199,8 @@ class MockApi:
                      "duplicate": False}
 
     def list_sessions(self, pid, query, **_):
-        rows = sorted(({**self._public(s), "latest_analysis": self.analyses[s["_analysis"]]}
+        rows = sorted(({**self._public(s), "latest_analysis": self.analyses[s["_analysis"]],
+                        "analysed_for_another_body": s.get("_analysed_for_another_body")}
                        for s in self.sessions.values() if s["patient_id"] == pid),
                       key=lambda s: s["uploaded_at"], reverse=True)
         limit = int(query.get("limit", 50))

@@ -223,7 +223,7 @@ def test_clinician_journey(watched_page, service, service_data_dir, synthetic_se
     page.get_by_test_id("record-changed").wait_for()
     page.locator("[data-testid=sessions-timeline] li a").first.click()
     notice = page.get_by_test_id("reanalysis-notice")
-    expect(notice).to_contain_text(f"mass_kg {float(SUBJECT['mass'])} then, 72.5 now")
+    expect(notice).to_contain_text(f"body mass {float(SUBJECT['mass'])} kg then, 72.5 kg now")
     notice.get_by_role("button", name="Re-analyse for the current record").click()
     page.get_by_test_id("analysis-progress").wait_for()
     wait_or_explain(page.get_by_test_id("summary-cards"), service_data_dir,

@@ -31,8 +31,9 @@ def test_the_record_form_sends_only_the_changed_fields_and_offers_reanalysis(
     expect(record.get_by_label("AFO side")).to_have_value("left")
     expect(record.get_by_label("Upper leg (m)")).to_have_value("")  # estimated
     record.get_by_role("button", name="Save record").click()
-    expect(record.locator(".form-error")).to_have_text("Nothing changed.")
+    expect(page.locator("#status")).to_have_text("Nothing changed.")
     assert api.patched is None
+    assert page.get_by_test_id("record-changed").count() == 0
 
     record.get_by_label("Stature (m)").fill("1.6")
     record.get_by_label("Lower leg (m)").fill("0.41")
@@ -41,15 +42,28 @@ def test_the_record_form_sends_only_the_changed_fields_and_offers_reanalysis(
     notice.wait_for()
     assert api.patched == {"stature_m": 1.6, "lower_leg_m": 0.41}
     expect(page.locator(".page-head")).to_contain_text("1.60 m")
+    expect(notice).to_contain_text("All 3 sessions have results computed for another body or "
+                                   "AFO side than the record now gives (stature 1.78 m then, "
+                                   "1.6 m now; lower leg estimated then, 0.41 m now)")
     expect(notice).to_contain_text("a child who has grown")
-    # every session: analysed again for the record as it is now
     reanalyse_all = notice.get_by_role(
-        "button", name="Re-analyse all 3 sessions for the record as it is now")
+        "button", name="Re-analyse the 3 sessions for the record as it is now")
     expect(reanalyse_all).to_be_focused()  # the redraw after the save does not lose focus
+    expect(page.get_by_test_id("timeline-other-body")).to_have_count(3)
+    # the notice is the sessions', not the save's: it is still there on coming back
+    page.get_by_role("link", name="Patients").first.click()
+    page.get_by_role("heading", name="Patients").wait_for()
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    notice = page.get_by_test_id("record-changed")
+    reanalyse_all = notice.get_by_role(
+        "button", name="Re-analyse the 3 sessions for the record as it is now")
+    # every session: analysed again for the record as it is now
     reanalyse_all.click()
     expect(page.locator("#status")).to_have_text(
         "3 queued for analysis, 0 already analysed for this record.")
-    expect(page.get_by_test_id("record-changed")).to_have_count(0)
+    expect(page.get_by_test_id("reanalyse-all-outcome")).to_have_text(
+        "3 queued for analysis, 0 already analysed for this record.")
+    expect(page.get_by_test_id("record-changed")).to_have_count(0)  # all are being analysed
     assert sorted(c for c in api.calls if c.endswith("/analyses")) == sorted(
         f"POST sessions/{s['id']}/analyses" for s in sessions)
     # the timeline follows the new analyses; meanwhile its figures are the earlier ones'
@@ -57,6 +71,7 @@ def test_the_record_form_sends_only_the_changed_fields_and_offers_reanalysis(
     expect(timeline.get_by_test_id("trend-earlier").first).to_be_visible()
     expect(timeline.get_by_test_id("timeline-status").filter(has_text="Analysed")).to_have_count(3)
     expect(timeline.get_by_test_id("trend-earlier")).to_have_count(0)
+    expect(timeline.get_by_test_id("timeline-other-body")).to_have_count(0)
     expect(page.locator(".trend-chart")).to_have_count(3)  # drawn again with the new figures
     assert len([c for c in api.calls if c == f"GET patients/{ana['id']}/trends"]) >= 2
     watch.assert_clean()
@@ -73,18 +88,19 @@ def test_a_session_of_the_record_as_it_was_says_so_and_is_analysed_again(
     page.goto(f"{static_frontend}/#/sessions/{session['id']}")
     notice = page.get_by_test_id("reanalysis-notice")
     expect(notice).to_contain_text("Analysed for another body or AFO side than the patient's "
-                                   "record now gives (stature_m 1.78 then, 1.6 now)")
+                                   "record now gives (stature 1.78 m then, 1.6 m now)")
     # printed with the report, without its button
     page.emulate_media(media="print")
     expect(notice).to_be_visible()
     expect(notice.get_by_role("button")).to_be_hidden()
+    expect(page.get_by_test_id("report-body")).to_have_text("Analysed for: model mock")
     page.emulate_media(media="screen")
     notice.get_by_role("button", name="Re-analyse for the current record").click()
     # the page follows the new analysis to its results, and the notice is gone
     page.get_by_test_id("analysis-progress").wait_for()
     page.get_by_test_id("summary-cards").wait_for()
     expect(page.locator("#status")).to_have_text(
-        "Analysing the session again (stature_m 1.78 then, 1.6 now).")
+        "The analysis finished; the results below are the new ones.")
     expect(page.get_by_test_id("reanalysis-notice")).to_have_count(0)
     assert f"POST sessions/{session['id']}/analyses" in api.calls
     watch.assert_clean()
@@ -105,7 +121,7 @@ def test_a_reanalysis_that_fails_leaves_the_earlier_results_and_the_caveat(
     notice = page.get_by_test_id("reanalysis-notice")
     expect(notice).to_contain_text("The latest analysis failed: cycle 2 exceeded the time "
                                    "limit. The results below are of the analysis before it.")
-    expect(notice).to_contain_text("mass_kg 68.4 then, 72 now")  # still of the earlier body
+    expect(notice).to_contain_text("body mass 68.4 kg then, 72 kg now")  # the earlier body
     page.get_by_test_id("summary-cards").wait_for()
     watch.assert_clean(allowed_console=("analysis failed",))
 
@@ -169,3 +185,27 @@ def test_a_failure_on_the_file_is_not_offered_again_for_the_same_record(
     expect(notice).to_contain_text("would fail the same way")
     expect(notice.get_by_role("button")).to_have_count(0)
     watch.assert_clean()
+
+
+def test_a_record_the_api_refuses_marks_the_field_it_names(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, ana, _ = mock_api
+
+    def refuse(pid, body, **_):
+        return 422, {"title": "Unprocessable Content", "status": 422,
+                     "detail": "field 'lower_leg_m': 0.9 is outside the allowed range",
+                     "errors": [{"field": "lower_leg_m", "message": "outside the range"}]}
+
+    api.update_patient = refuse
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    record = page.get_by_role("form", name="Edit the patient's record")
+    record.get_by_label("Lower leg (m)").fill("0.9")
+    record.get_by_role("button", name="Save record").click()
+    expect(record.locator(".form-error")).to_contain_text("0.9 is outside the allowed range")
+    field = record.get_by_label("Lower leg (m)")
+    expect(field).to_have_attribute("aria-invalid", "true")
+    expect(field).to_be_focused()
+    watch.assert_clean(allowed_console=("status of 422",))

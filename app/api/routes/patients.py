@@ -127,7 +127,9 @@ def list_devices(patient_id: uuid.UUID, ctx: ApiRead) -> Any:
 
 @router.get("/{patient_id}/sessions", response_model=Page[SessionListItem])
 def list_sessions(patient_id: uuid.UUID, ctx: ApiRead, query: PageDep) -> Any:
-    """The patient's sessions, newest upload first, each with its latest analysis's state."""
+    """The patient's sessions, newest upload first, each with its latest analysis's state and
+    whether its results (its newest succeeded analysis) are of another body or AFO side than
+    the record now gives."""
     patient = ctx.patient(patient_id, audit_as="SessionList")
     rows, total = repo.list_sessions(
         db=ctx.db,
@@ -136,8 +138,10 @@ def list_sessions(patient_id: uuid.UUID, ctx: ApiRead, query: PageDep) -> Any:
         limit=query.limit,
         offset=query.offset,
     )
-    items = [{**SessionRead.model_validate(session).model_dump(), "latest_analysis": latest}
-             for session, latest in rows]
+    items = [{**SessionRead.model_validate(session).model_dump(), "latest_analysis": latest,
+              "analysed_for_another_body": (
+                  service.analysed_for_another_body(done, patient) if done else None)}
+             for session, latest, done in rows]
     return page(SessionListItem, items, total=total, query=query)
 
 

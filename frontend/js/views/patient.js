@@ -1,7 +1,7 @@
 // Patient page: demographics, AFOs, devices, upload, sessions timeline and trends.
 import { ApiError, api, itemsOf, waitForAnalysis } from '../api.js';
 import { announce, field, h, mount } from '../dom.js';
-import { FEW_CYCLES, K_AFO_MAX, afoText, dateTime, meanSd, nText, num } from '../format.js';
+import { FEW_CYCLES, K_AFO_MAX, afoText, dateTime, differenceText, meanSd, nText, num } from '../format.js';
 import { uploadPanel } from './upload.js';
 import { SEGMENT_FIELDS, bodyFields, formValues, statusBadge } from './widgets.js';
 
@@ -32,7 +32,6 @@ function afoSection(patient, afos, reload) {
 
 const RECORD_KEYS = ['display_name', 'stature_m', 'mass_kg', 'sex', 'afo_side',
   ...SEGMENT_FIELDS.map(([name]) => name)];
-const BODY_KEYS = RECORD_KEYS.filter((k) => k !== 'display_name');
 
 /** What the record form changes: each field whose value differs from the patient's (a blank
  * segment length clears it: null), or {} when nothing does. */
@@ -72,7 +71,7 @@ async function reanalyseAll(sessions) {
 /** The patient's record: name, body and AFO side (the MRN cannot be changed). After a change
  * of the body or the side, the sessions keep the results of the record as it was until they
  * are analysed again, which the notice offers for all of them. */
-function recordSection(patient, sessions, reload, changed) {
+function recordSection(patient, sessions, reload, outcome) {
   const error = h('p', { class: 'form-error', role: 'alert' });
   const form = h('form', { class: 'form-grid', 'aria-label': "Edit the patient's record" },
     field('Display name', h('input', { name: 'display_name', required: true, maxlength: 200, value: patient.display_name })),
@@ -83,39 +82,70 @@ function recordSection(patient, sessions, reload, changed) {
     error.textContent = '';
     const changes = recordChanges(patient, formValues(form));
     if (!Object.keys(changes).length) {
-      error.textContent = 'Nothing changed.';
+      announce('Nothing changed.');
       return;
     }
+    for (const el of form.elements) el.removeAttribute?.('aria-invalid');
     try {
       await api.updatePatient(patient.id, changes);
       announce('Record saved.');
-      reload({ recordChanged: BODY_KEYS.some((k) => k in changes), recordSaved: true });
-    } catch (e) { error.textContent = e.message; }
+      reload({ recordSaved: true });
+    } catch (e) {
+      error.textContent = e.message;
+      // the fields the API names (errors[].field): marked, and the first one focused
+      const named = (e.body?.errors || []).map((x) => form.elements.namedItem(x.field)).filter(Boolean);
+      for (const el of named) el.setAttribute('aria-invalid', 'true');
+      named[0]?.focus();
+    }
   });
-  let notice = null;
-  if (changed && sessions.length) {
-    const status = h('span', { role: 'status', 'data-testid': 'reanalyse-all-status' });
-    const button = h('button', { type: 'button', 'data-testid': 'reanalyse-all' },
-      `Re-analyse ${sessions.length === 1 ? 'the session' : `all ${sessions.length} sessions`} for the record as it is now`);
-    button.addEventListener('click', async () => {
-      button.disabled = true;
-      status.textContent = ' Queuing…';
-      const done = await reanalyseAll(sessions);
-      const text = `${done.queued} queued for analysis, ${done.unchanged} already analysed for this record`
-        + (done.failing ? `, ${done.failing} not: their analysis failed on the file itself` : '')
-        + (done.refused.length ? `, ${done.refused.length} refused (${done.refused.join('; ')})` : '');
-      announce(`${text}.`);
-      reload({ reanalysed: text });
-    });
-    notice = h('p', { class: 'notice', role: 'note', 'data-testid': 'record-changed' },
-      h('strong', {}, 'The body or AFO side changed. '),
-      "The sessions keep the results computed for the record as it was (each session's page says "
-      + 'so) until they are analysed again. Re-analyse them if the earlier values were wrong; '
-      + 'not if the patient has changed since (a child who has grown walked with the earlier body '
-      + 'in the earlier sessions). ', button, status);
-  }
-  return h('section', { class: 'card', 'aria-labelledby': 'record-title' },
-    h('h2', { id: 'record-title' }, 'Record'), notice, form);
+  const noticeSlot = h('div');
+  const outcomeSlot = h('p', { class: 'muted', role: 'status', 'data-testid': 'reanalyse-all-outcome' }, outcome ?? '');
+  const refresh = (list) => mount(noticeSlot, staleNotice(list, reload));
+  refresh(sessions);
+  return {
+    refresh,
+    element: h('section', { class: 'card', 'aria-labelledby': 'record-title' },
+      h('h2', { id: 'record-title' }, 'Record'), noticeSlot, outcome ? outcomeSlot : null, form),
+  };
+}
+
+/** The sessions whose results (their newest succeeded analysis) are of another body or AFO
+ * side than the record now gives, and that are not being analysed again now. */
+export function staleSessions(sessions) {
+  return sessions.filter((s) => s.analysed_for_another_body
+    && !['queued', 'running'].includes(s.latest_analysis?.status));
+}
+
+/** Whenever some sessions' results are of another body or side (after a save here, a
+ * colleague's correction, or an EHR's): say so and offer to analyse them again; null when
+ * none is. */
+function staleNotice(sessions, reload) {
+  const stale = staleSessions(sessions);
+  if (!stale.length) return null;
+  const status = h('span', { 'data-testid': 'reanalyse-all-status' });
+  const which = stale.length === 1 ? 'the session' : `the ${stale.length} sessions`;
+  const button = h('button', { type: 'button', 'data-testid': 'reanalyse-all' },
+    `Re-analyse ${which} for the record as it is now`);
+  button.addEventListener('click', async () => {
+    button.disabled = true;
+    status.textContent = ' Queuing…';
+    const done = await reanalyseAll(stale);
+    const text = `${done.queued} queued for analysis, ${done.unchanged} already analysed for this record`
+      + (done.failing ? `, ${done.failing} not: their analysis failed on the file itself` : '')
+      + (done.refused.length ? `, ${done.refused.length} refused (${done.refused.join('; ')})` : '');
+    announce(`${text}.`, done.refused.length ? 'error' : 'info');
+    reload({ reanalysed: `${text}.` });
+  });
+  const same = stale.every((x) => x.analysed_for_another_body === stale[0].analysed_for_another_body);
+  const count = stale.length === sessions.length ? `All ${stale.length} sessions have`
+    : `${stale.length} of the ${sessions.length} sessions ${stale.length === 1 ? 'has' : 'have'}`;
+  return h('p', { class: 'notice', role: 'note', 'data-testid': 'record-changed' },
+    h('strong', {}, `${count} results computed for another body or AFO side `),
+    `than the record now gives (${same ? '' : 'the newest: '}`
+    + `${differenceText(stale[0].analysed_for_another_body)}). They keep those results until they are `
+    + 'analysed again. Re-analyse them if the earlier values were wrong; not if the patient has '
+    + 'changed since (a child who has grown walked with the earlier body in the earlier '
+    + 'sessions). ', button, status);
 }
 
 function tokenNotice(device) {
@@ -215,7 +245,12 @@ function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, sig
     const latest = s.latest_analysis;
     const state = latest?.status ?? (point ? 'succeeded' : undefined);
     const badge = h('span', { 'data-testid': 'timeline-status' }, state ? statusBadge(state, latest?.progress) : '…');
-    const figures = h('span', {}, point ? trendText(point, state !== 'succeeded') : null);
+    const otherBody = s.analysed_for_another_body
+      ? h('span', { class: 'muted', 'data-testid': 'timeline-other-body' },
+        ` · results for another body (${differenceText(s.analysed_for_another_body)})`)
+      : null;
+    // replaced with the new figures when a followed analysis ends
+    const figures = h('span', {}, point ? trendText(point, state !== 'succeeded') : null, otherBody);
     if (state === undefined) {
       api.session(s.id).then((detail) => {
         const a = detail.latest_analysis;
@@ -256,8 +291,7 @@ export async function patientView(main, patientId, signal) {
   let trends = null;
   let tokenToShow = null;
   let uploadNotice = null;
-  let recordChanged = false;
-  let reanalysed = null;
+  let reanalysed = null; // the outcome of "Re-analyse", kept in the record card
   let focusRecord = false;
   let drawn = null; // aborted when the page is drawn again or left: the timeline's polling
   async function render() {
@@ -277,7 +311,6 @@ export async function patientView(main, patientId, signal) {
     trends?.destroy();
     const reload = (opts = {}) => {
       tokenToShow = opts.newDevice ?? null;
-      recordChanged = Boolean(opts.recordChanged);
       reanalysed = opts.reanalysed ?? null;
       focusRecord = Boolean(opts.recordSaved || opts.reanalysed);
       render().catch((e) => announce(e.message, 'error'));
@@ -286,6 +319,7 @@ export async function patientView(main, patientId, signal) {
     if (tokenToShow) mount(devicePart.tokenSlot, tokenNotice(tokenToShow));
     const trendBox = h('div', { class: 'trend-grid' });
     const points = trendData?.sessions ?? [];
+    const recordPart = recordSection(patient, sessions, reload, reanalysed);
     mount(main,
       h('nav', { class: 'crumbs', 'aria-label': 'Breadcrumb' }, h('a', { href: '#/patients' }, 'Patients'), ' / ', patient.display_name),
       h('div', { class: 'page-head' },
@@ -304,6 +338,10 @@ export async function patientView(main, patientId, signal) {
                 trends?.destroy();
                 mount(trendBox);
                 trends = trendCharts(trendBox, data?.sessions ?? []);
+                // and whether any session's results are still of another body
+                api.sessions(patientId).then((page) => {
+                  if (!drawingSignal.aborted) recordPart.refresh(itemsOf(page));
+                }).catch(() => {});
               },
             }))),
         h('div', { class: 'column' },
@@ -311,8 +349,7 @@ export async function patientView(main, patientId, signal) {
             signal),
           afoSection(patient, afos, reload),
           devicePart.element,
-          recordSection(patient, sessions, reload, recordChanged))));
-    if (reanalysed) announce(`${reanalysed}.`);
+          recordPart.element)));
     trends = trendCharts(trendBox, points);
     if (tokenToShow) devicePart.tokenSlot.querySelector('button')?.focus();
     // after a save of the record: to the notice it raised (else the record's heading), not

@@ -3,7 +3,7 @@
 import { api, itemsOf, waitForAnalysis } from '../api.js';
 import { download, sessionCsv, worstResidualRatio } from '../csv.js';
 import { announce, field, h, mount } from '../dom.js';
-import { FEW_CYCLES, GAIT_METRICS, afoText, dateTime, meanSd, nText, num } from '../format.js';
+import { FEW_CYCLES, GAIT_METRICS, afoText, dateTime, differenceText, meanSd, nText, num } from '../format.js';
 import { gaitViewer } from '../gait/viewer.js';
 import { sortableTable } from './sortable.js';
 import { whatifPanel } from './whatif.js';
@@ -95,12 +95,26 @@ function residualText(cycle) {
     .map(([k, v]) => `${k}: ${num(v, 3)} (tol ${num(cycle.tolerances?.[k], 3)})`).join('\n');
 }
 
-function reportHeader(session, patient, afo) {
+/** "Analysed for: male · 1.78 m · 68.4 kg · AFO left · model …": the body the results shown
+ * were computed for (their analysis's parameters), for the printed report. */
+function analysedForText(analysis) {
+  if (!analysis) return null; // results of an earlier analysis than the latest: see the notice
+  const p = analysis.parameters ?? {};
+  const b = p.subject ?? {};
+  const parts = [b.sex, b.stature_m != null ? `${num(b.stature_m, 2)} m` : null,
+    b.mass_kg != null ? `${num(b.mass_kg, 1)} kg` : null, p.afo_side ? `AFO ${p.afo_side}` : null,
+    analysis.model_version ? `model ${analysis.model_version}` : null,
+    analysis.finished_at ? `analysed ${dateTime(analysis.finished_at)}` : null].filter(Boolean);
+  return parts.length ? `Analysed for: ${parts.join(' · ')}` : null;
+}
+
+function reportHeader(session, patient, afo, analysedFor) {
   return h('div', { class: 'print-only report-head' },
     h('h1', {}, `Gait session report · ${patient?.display_name ?? ''}`),
     h('p', {}, `MRN ${patient?.mrn ?? '–'} · recorded ${recordedText(session)}` +
       ` · file ${session.source_name ?? ''} · sha256 ${String(session.sha256 ?? '').slice(0, 12)}`),
     h('p', { 'data-testid': 'report-afo' }, `AFO worn: ${afoText(afo, patient?.afo_side)}`),
+    analysedForText(analysedFor) ? h('p', { 'data-testid': 'report-body' }, analysedForText(analysedFor)) : null,
     h('p', {}, `Printed ${dateTime(new Date().toISOString())} by afogait. Model predictions from the IMU ` +
       'inverse mode; infeasible cycles excluded.'));
 }
@@ -134,8 +148,8 @@ function reanalysisNotice(session, hasResults) {
   }
   if (differs) {
     parts.push(h('strong', {}, 'Analysed for another body or AFO side'),
-      ` than the patient's record now gives (${differs}): the fitted lumped parameters and the `
-      + 'predicted gait below are of the record as it was. ');
+      ` than the patient's record now gives (${differenceText(differs)}): the fitted lumped `
+      + 'parameters and the predicted gait below were computed for the earlier values. ');
   }
   // offered unless the API says it would repeat the latest analysis (its failure on the
   // file); an older service without the field: offered
@@ -161,6 +175,7 @@ export async function sessionView(main, sessionId, signal) {
     mount(main, h('h1', {}, 'Session'), h('p', {}, 'The analysis is still running.'), bar.element);
     try {
       await waitForAnalysis(analysis.id, (a) => bar.update(a), { signal });
+      announce('The analysis finished; the results below are the new ones.');
     } catch (e) {
       if (e.name === 'AbortError') return null; // the user left the page
       announce(e.message, 'error');
@@ -194,6 +209,9 @@ export async function sessionView(main, sessionId, signal) {
       session.latest_analysis?.error || 'This session has no finished analysis.'));
     return { destroy: () => cleanups.forEach((f) => f()) };
   }
+  // the analysis the results shown are of: the latest when it succeeded, else (a re-analysis
+  // failed) the newest succeeded one's analysis is not in the detail: its body is not known here
+  const analysedFor = session.latest_analysis?.status === 'succeeded' ? session.latest_analysis : null;
   const cycles = results.cycles || [];
   const viewerSlot = h('div', { class: 'viewer-slot' });
   const cycleSelect = h('select', { name: 'cycle' }, cycles.map((c) => h('option', { value: c.index },
@@ -231,7 +249,7 @@ export async function sessionView(main, sessionId, signal) {
   const whatif = whatifPanel({ patient, session, summary: results.summary, afo, signal });
   cleanups.push(() => whatif.destroy());
   mount(main,
-    reportHeader(session, patient, afo),
+    reportHeader(session, patient, afo, analysedFor),
     head,
     reanalysisNotice(session, true),
     h('p', { class: 'muted no-print' }, `File ${session.source_name} · recorded ${recordedText(session)} · uploaded ${dateTime(session.uploaded_at)}` +

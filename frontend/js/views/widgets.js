@@ -1,6 +1,7 @@
 // Small shared page pieces: status badges, cards, forms.
 import { api } from '../api.js';
 import { announceNext, field, h } from '../dom.js';
+import { differenceText } from '../format.js';
 
 const STATUS_TEXT = {
   queued: 'Queued', running: 'Analysing', succeeded: 'Analysed', failed: 'Failed',
@@ -59,7 +60,7 @@ export function reanalyseButton(sessionId, label = 'Re-analyse for the current r
     error.textContent = '';
     try {
       const answer = await api.reanalyse(sessionId);
-      announceNext(`Analysing the session again (${answer.reason}).`); // after the redraw
+      announceNext(`Analysing the session again (${differenceText(answer.reason)}).`); // after the redraw
       if (location.hash === `#/sessions/${sessionId}`) {
         window.dispatchEvent(new HashChangeEvent('hashchange')); // the same page, drawn again
       } else {

@@ -95,3 +95,14 @@ test('a mean over one cycle has no "± –"; n is flagged below three', () => {
   assert.throws(() => parseStiffnesses('25'), /between 0 and 20/);
   assert.deepEqual(parseStiffnesses('20, 0'), [0, 20]);
 });
+
+test('what differs is told in the record\'s words and units', async () => {
+  const { differenceText } = await import('../../../frontend/js/format.js');
+  assert.equal(differenceText('stature_m 1.72 then, 1.7 now; afo_side left then, right now'),
+    'stature 1.72 m then, 1.7 m now; AFO side left then, right now');
+  assert.equal(differenceText('upper_leg_m None then, 0.45 now'), 'upper leg estimated then, 0.45 m now');
+  assert.equal(differenceText('mass_kg 68.0 then, 72.5 now; model ppclmp-1 then, ppclmp-2 now'),
+    'body mass 68.0 kg then, 72.5 kg now; model ppclmp-1 then, ppclmp-2 now');
+  assert.equal(differenceText('its latest analysis failed'), 'its latest analysis failed');
+  assert.equal(differenceText(null), '');
+});

@@ -181,6 +181,9 @@ def test_reads_keep_the_earlier_results_while_a_reanalysis_is_pending_or_failed(
         assert detail["summary"] == summary
         assert item["latest_analysis"]["id"] == pending
         assert item["latest_analysis"]["status"] == status
+        # its figures are still the earlier body's, and the list says so
+        assert item["analysed_for_another_body"] == detail["analysed_for_another_body"]
+        assert item["analysed_for_another_body"].startswith("mass_kg ")
     assert client.get(f"/api/v1/sessions/{session_id}/results", headers=h).status_code == 200
     assert str(done.id) != pending
 
