@@ -225,9 +225,13 @@ def test_clinician_journey(watched_page, service, service_data_dir, synthetic_se
     notice = page.get_by_test_id("reanalysis-notice")
     expect(notice).to_contain_text(f"body mass {float(SUBJECT['mass'])} kg then, 72.5 kg now")
     notice.get_by_role("button", name="Re-analyse for the current record").click()
-    page.get_by_test_id("analysis-progress").wait_for()
-    wait_or_explain(page.get_by_test_id("summary-cards"), service_data_dir,
+    # the earlier results stay on the page, with the new analysis's progress above them
+    page.get_by_test_id("reanalysis-progress").wait_for()
+    expect(page.get_by_test_id("summary-cards")).to_be_visible()
+    wait_or_explain(page.locator("#status", has_text="The analysis finished"), service_data_dir,
                     "the re-analysed session", ANALYSIS_TIMEOUT_MS)
+    page.get_by_test_id("summary-cards").wait_for()
+    expect(page.get_by_test_id("reanalysis-progress")).to_have_count(0)
     expect(page.get_by_test_id("reanalysis-notice")).to_have_count(0)
     detail = api_get(page, service, f"/api/v1/sessions/{session_id}")
     assert detail["analysed_for_another_body"] is None

@@ -96,11 +96,14 @@ def test_a_session_of_the_record_as_it_was_says_so_and_is_analysed_again(
     expect(page.get_by_test_id("report-body")).to_have_text("Analysed for: model mock")
     page.emulate_media(media="screen")
     notice.get_by_role("button", name="Re-analyse for the current record").click()
-    # the page follows the new analysis to its results, and the notice is gone
-    page.get_by_test_id("analysis-progress").wait_for()
-    page.get_by_test_id("summary-cards").wait_for()
+    # the earlier results stay, with the progress above them; then the page follows the new
+    # analysis to its results, and the notice is gone
+    progress = page.get_by_test_id("reanalysis-progress")
+    expect(progress).to_contain_text("Being analysed again")
+    expect(page.get_by_test_id("summary-cards")).to_be_visible()
     expect(page.locator("#status")).to_have_text(
         "The analysis finished; the results below are the new ones.")
+    expect(progress).to_have_count(0)
     expect(page.get_by_test_id("reanalysis-notice")).to_have_count(0)
     assert f"POST sessions/{session['id']}/analyses" in api.calls
     watch.assert_clean()
@@ -209,3 +212,20 @@ def test_a_record_the_api_refuses_marks_the_field_it_names(
     expect(field).to_have_attribute("aria-invalid", "true")
     expect(field).to_be_focused()
     watch.assert_clean(allowed_console=("status of 422",))
+
+
+def test_a_session_without_a_feasible_cycle_is_marked_in_the_timeline(
+    watched_page, static_frontend, mock_api
+):
+    page, watch = watched_page
+    api, ana, sessions = mock_api
+    summary = sessions[1]["_results"]["summary"]
+    summary["n_feasible"] = 0
+    summary["gait"] = {}
+    open_dashboard(page, static_frontend, api)
+    page.goto(f"{static_frontend}/#/patients/{ana['id']}")
+    item = page.locator(f"[data-session='{sessions[1]['id']}']")
+    expect(item.get_by_test_id("trend-none-feasible")).to_have_text(
+        " (no feasible cycle: nothing to report or plot)")
+    expect(page.get_by_test_id("trend-none-feasible")).to_have_count(1)
+    watch.assert_clean()

@@ -213,6 +213,8 @@ function trendText(point, earlier = false) {
   const few = typeof n === 'number' && n < FEW_CYCLES;
   const counts = [` · ${point.n_feasible}/${point.n_cycles} cycles feasible`,
     few && n > 0 ? h('span', { class: 'low-n', 'data-testid': 'trend-n' }, ` (${nText(n)})`) : null,
+    n === 0 ? h('span', { class: 'low-n', 'data-testid': 'trend-none-feasible' },
+      ' (no feasible cycle: nothing to report or plot)') : null,
     earlier ? h('span', { class: 'muted', 'data-testid': 'trend-earlier' }, ' (earlier analysis)') : null];
   if (point.walking_speed_m_s === null || point.walking_speed_m_s === undefined) return counts;
   return [` · ${meanSd({ mean: point.walking_speed_m_s, sd: point.walking_speed_m_s_sd }, 2)} m/s · SI step ` +

@@ -2,7 +2,7 @@
 // what-if panel, CSV export and the printable report.
 import { api, itemsOf, waitForAnalysis } from '../api.js';
 import { download, sessionCsv, worstResidualRatio } from '../csv.js';
-import { announce, field, h, mount } from '../dom.js';
+import { announce, announceNext, field, h, mount } from '../dom.js';
 import { FEW_CYCLES, GAIT_METRICS, afoText, dateTime, differenceText, meanSd, nText, num } from '../format.js';
 import { gaitViewer } from '../gait/viewer.js';
 import { sortableTable } from './sortable.js';
@@ -165,12 +165,32 @@ function reanalysisNotice(session, hasResults) {
       : null);
 }
 
+/** While the session is analysed again: its progress above the earlier results, and the
+ * page drawn again with the new ones when it ends (or with the failure's notice). */
+function followReanalysis(slot, analysis, signal) {
+  const bar = progressBar('Re-analysis progress');
+  mount(slot, h('strong', {}, 'Being analysed again. '),
+    'The results below are of the earlier analysis until the new one ends.', bar.element);
+  waitForAnalysis(analysis.id, (a) => bar.update(a), { signal })
+    .then(() => announceNext('The analysis finished; the results below are the new ones.'),
+      (e) => {
+        if (e.name !== 'AbortError') announceNext(`The new analysis failed: ${e.message}`);
+      })
+    .then(() => {
+      if (!signal?.aborted) window.dispatchEvent(new HashChangeEvent('hashchange'));
+    });
+}
+
 export async function sessionView(main, sessionId, signal) {
   const cleanups = [];
   let session = await api.session(sessionId);
   if (signal?.aborted) return null;
   const analysis = session.latest_analysis;
-  if (analysis && analysis.status !== 'succeeded' && analysis.status !== 'failed') {
+  const pending = analysis && analysis.status !== 'succeeded' && analysis.status !== 'failed';
+  // a first analysis: nothing to show until it ends; a re-analysis: the earlier results are
+  // shown meanwhile (session.summary is the newest succeeded one's), with its progress above
+  const reanalysing = pending && session.summary != null;
+  if (pending && !reanalysing) {
     const bar = progressBar('Analysis progress');
     mount(main, h('h1', {}, 'Session'), h('p', {}, 'The analysis is still running.'), bar.element);
     try {
@@ -213,6 +233,7 @@ export async function sessionView(main, sessionId, signal) {
   // failed) the newest succeeded one's analysis is not in the detail: its body is not known here
   const analysedFor = session.latest_analysis?.status === 'succeeded' ? session.latest_analysis : null;
   const cycles = results.cycles || [];
+  const progressSlot = h('div', { class: 'notice no-print', role: 'status', 'data-testid': 'reanalysis-progress' });
   const viewerSlot = h('div', { class: 'viewer-slot' });
   const cycleSelect = h('select', { name: 'cycle' }, cycles.map((c) => h('option', { value: c.index },
     `Cycle ${c.index}${c.feasible ? '' : ' (infeasible)'}`)));
@@ -251,7 +272,7 @@ export async function sessionView(main, sessionId, signal) {
   mount(main,
     reportHeader(session, patient, afo, analysedFor),
     head,
-    reanalysisNotice(session, true),
+    reanalysing ? progressSlot : reanalysisNotice(session, true),
     h('p', { class: 'muted no-print' }, `File ${session.source_name} · recorded ${recordedText(session)} · uploaded ${dateTime(session.uploaded_at)}` +
       ` · model ${resultsModel(results, session)}`),
     h('div', { class: 'toolbar no-print' }, exportButton, printButton),
@@ -268,6 +289,7 @@ export async function sessionView(main, sessionId, signal) {
         viewerSlot.scrollIntoView({ block: 'nearest' });
       })),
     whatif.element);
+  if (reanalysing) followReanalysis(progressSlot, analysis, signal);
   const first = cycles.find((c) => c.feasible) ?? cycles[0];
   if (first) await showCycle(first.index);
   if (signal?.aborted) {
