@@ -162,7 +162,11 @@ def test_a_refused_session_fit_offers_reanalysis_beside_the_population_defaults(
     open_dashboard(page, static_frontend, api)
     page.goto(f"{static_frontend}/#/sessions/{sessions[0]['id']}")
     page.get_by_test_id("reanalysis-notice").wait_for()
+    # said before the clinician runs it, not only by the refusal
+    expect(page.get_by_test_id("whatif-other-body")).to_contain_text("analyse it again first")
     page.get_by_role("button", name="Run what-if").click()
+    expect(page.get_by_test_id("whatif-use-defaults")).to_be_focused()  # not lost to the page
+    expect(page.locator(".whatif .form-error")).not_to_contain_text("Run on population")
     offer = page.locator(".whatif").get_by_role(
         "button", name="Re-analyse the session for the current record")
     offer.click()

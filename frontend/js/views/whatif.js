@@ -353,12 +353,15 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
       : currentK > K_AFO_MAX
         ? ` The current ${num(currentK, 1)} Nm/deg is outside the model's range (0–${K_AFO_MAX}) and cannot be predicted.`
         : ` The current ${num(currentK, 1)} Nm/deg is always included.`);
+  // the choices after a refusal: beside the alert, not inside it (read once, as buttons)
+  const choices = h('div', { class: 'whatif-choices' });
   const form = h('form', { class: 'inline-form no-print', 'aria-label': 'What-if sweep' },
     field('AFO stiffnesses (Nm/deg)', values, hint),
-    field('Recommend by', objective, OBJECTIVE_EVIDENCE), run, error);
+    field('Recommend by', objective, OBJECTIVE_EVIDENCE), run, error, choices);
   form.addEventListener('submit', async (event) => {
     event.preventDefault();
     error.textContent = '';
+    mount(choices);
     let stiffnesses;
     try { stiffnesses = withCurrent(parseStiffnesses(values.value), currentK); } catch (e) {
       error.textContent = e.message;
@@ -366,6 +369,7 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
       return;
     }
     run.disabled = true;
+    let refused = false;
     const bar = progressBar('What-if progress');
     mount(progressSlot, bar.element);
     try {
@@ -392,10 +396,13 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
           defaultsAsked = true;
           form.requestSubmit();
         });
-        error.append(' ', instead, ' ', reanalyseButton(session.id, 'Re-analyse the session for the current record'));
+        mount(choices, instead, ' ', reanalyseButton(session.id, 'Re-analyse the session for the current record'));
+        refused = true;
       }
     } finally {
       run.disabled = false;
+      // focus back where the clinician acts next (a disabled button lost it to the page)
+      if (refused) choices.querySelector('button')?.focus();
     }
   });
   const element = h('section', { class: 'card whatif', 'aria-labelledby': 'whatif-title' },
@@ -407,6 +414,11 @@ export function whatifPanel({ patient, session, summary, afo = null, signal = un
         + 'patient\'s own (seed Section 5.1.1).')
       : h('p', { class: 'muted no-print' }, 'Predicts this patient\'s gait for each stiffness from the ' +
         'session\'s estimated lumped parameters (seed Section 5.1.1).'),
+    session.analysed_for_another_body && !noFit
+      ? h('p', { class: 'notice no-print', 'data-testid': 'whatif-other-body' },
+        'This session\'s lumped parameters were fitted for another body or AFO side than the '
+        + 'record now gives: analyse it again first (above), or run on the population defaults.')
+      : null,
     form, progressSlot, resultSlot);
   return { element, destroy: () => { controller.abort(); view?.destroy(); } };
 }
