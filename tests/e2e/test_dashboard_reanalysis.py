@@ -72,6 +72,7 @@ def test_the_record_form_sends_only_the_changed_fields_and_offers_reanalysis(
     expect(timeline.get_by_test_id("timeline-status").filter(has_text="Analysed")).to_have_count(3)
     expect(timeline.get_by_test_id("trend-earlier")).to_have_count(0)
     expect(timeline.get_by_test_id("timeline-other-body")).to_have_count(0)
+    expect(page.locator("#status")).to_contain_text("The analysis of the session recorded ")
     expect(page.locator(".trend-chart")).to_have_count(3)  # drawn again with the new figures
     assert len([c for c in api.calls if c == f"GET patients/{ana['id']}/trends"]) >= 2
     watch.assert_clean()

@@ -221,6 +221,12 @@ function trendText(point, earlier = false) {
     `${meanSd({ mean: point.si_step_length_pct, sd: point.si_step_length_pct_sd }, 1)} %`, ...counts];
 }
 
+/** "recorded 2026-11-30 09:15", else "uploaded ...": a session as the clinician knows it (its
+ * file name is often the upload's default, "session.csv"). */
+function sessionWhen(s) {
+  return s.recorded_at ? `recorded ${dateTime(s.recorded_at)}` : `uploaded ${dateTime(s.uploaded_at)}`;
+}
+
 /** Sessions by recording date, newest first; those without one after them (newest upload
  * first): their upload date is not when the patient walked. */
 export function byRecordingDate(sessions) {
@@ -262,7 +268,7 @@ function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, sig
       waitForAnalysis(latest.id, (a) => mount(badge, statusBadge(a.status, a.progress)), { signal })
         .then(async () => {
           mount(badge, statusBadge('succeeded'));
-          announce(`The analysis of ${s.source_name ?? 'a session'} finished.`);
+          announce(`The analysis of the session ${sessionWhen(s)} finished.`);
           const asked = ++trendRequests;
           const data = await api.trends(patientId);
           // a later request's answer is drawn already: this older one would undo it
@@ -275,7 +281,9 @@ function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, sig
           if (e.name === 'AbortError' || signal?.aborted) return;
           // the job's own failure says so (waitForJob throws its error); a poll that could
           // not reach the service leaves the state unknown, not failed
-          mount(badge, e instanceof TypeError || e instanceof ApiError ? '–' : statusBadge('failed'));
+          const unknown = e instanceof TypeError || e instanceof ApiError;
+          mount(badge, unknown ? '–' : statusBadge('failed'));
+          if (!unknown) announce(`The analysis of the session ${sessionWhen(s)} failed: ${e.message}`, 'error');
         })
         .catch((e) => announce(`The trends could not be read again: ${e.message}`, 'error'));
     }
