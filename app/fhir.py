@@ -275,15 +275,17 @@ class Revisions:
     replaced_by: SessionSummary | None = None
 
     @staticmethod
-    def of(summary: SessionSummary, history: list[SessionSummary]) -> Revisions:
-        """``summary``'s place in ``history`` (the session's summaries, oldest first:
-        :func:`repo.summary_history`)."""
-        ids = [s.id for s in history]
+    def of(summary: SessionSummary,
+           history: dict[uuid.UUID, list[SessionSummary]]) -> Revisions:
+        """``summary``'s place among its session's summaries in ``history``
+        (:func:`repo.summary_history`: oldest first)."""
+        ids = [s.id for s in history.get(summary.session_id, [])]
         if summary.id not in ids:  # pragma: no cover - history is read with the summary
             return Revisions()
         k = ids.index(summary.id)
-        return Revisions(replaces=history[k - 1] if k > 0 else None,
-                         replaced_by=history[k + 1] if k + 1 < len(history) else None)
+        mine = history[summary.session_id]
+        return Revisions(replaces=mine[k - 1] if k > 0 else None,
+                         replaced_by=mine[k + 1] if k + 1 < len(mine) else None)
 
 
 SUPERSEDED = {
@@ -394,7 +396,7 @@ def provenance_resource(
     session and afogait's build that analysed it; the stored file as its source and, when it
     replaces an earlier analysis's Observations, those as the ones it revises."""
     earlier = revisions.replaces
-    codes = [t["id"][len(str(summary.id)) + 1:] for t in targets]
+    codes = [_observation_key(t["id"])[1] for t in targets]
     revised = [] if earlier is None else [
         {"role": "revision", "what": _ref("Observation", f"{earlier.id}-{code}")}
         for code in codes if _has_metric(earlier, code)]
@@ -542,8 +544,8 @@ def _analysed_session(
 
 
 def _revisions(ctx: ReadContext, session: GaitSession, summary: SessionSummary) -> Revisions:
-    history = repo.summary_history(db=ctx.db, principal=ctx.principal, session_ids=[session.id])
-    return Revisions.of(summary, history.get(session.id, [summary]))
+    return Revisions.of(summary, repo.summary_history(db=ctx.db, principal=ctx.principal,
+                                                      session_ids=[session.id]))
 
 
 def _model_version(ctx: ReadContext, summary: SessionSummary) -> str:
@@ -1344,7 +1346,7 @@ def search_observations(
             effective = session.recorded_at or session.uploaded_at
             if not all(any(c.matches(effective) for c in any_of) for any_of in dates):
                 continue
-            revisions = Revisions.of(summary, history.get(session.id, [summary]))
+            revisions = Revisions.of(summary, history)
             observations = observation_resources(session=session, summary=summary, codes=codes,
                                                  revisions=revisions)
             if observations:

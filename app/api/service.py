@@ -65,6 +65,9 @@ log = logging.getLogger("afogait.api")
 
 LOCKOUT_AFTER = 5
 LOCKOUT_S = 60
+IN_FLIGHT = ("queued", "running")
+"""The statuses of an analysis that has not ended: another one of the same session is not
+queued beside it."""
 SIMULATIONS_IN_FLIGHT_PER_ORGANISATION = 4
 """Queued or running simulation jobs one organisation may have at once (429 beyond)."""
 
@@ -863,7 +866,7 @@ def reanalysis_reason(
     """What analysing the session again now would change (:func:`_reanalysis_reason`), or None
     when it would repeat its latest analysis or one is queued or running: whether the
     dashboard offers it."""
-    if latest is not None and latest.status in ("queued", "running"):
+    if latest is not None and latest.status in IN_FLIGHT:
         return None
     afo = repo.get_afo(db=db, principal=principal, afo_id=session.afo_id)
     if afo is None:  # pragma: no cover - an AFO is never deleted while a session refers to it
@@ -893,7 +896,7 @@ def reanalyse_session(
     repo.lock_session(db=db, session_id=session.id)  # one new analysis for concurrent requests
     patient = get_patient_or_404(db=db, principal=principal, patient_id=session.patient_id)
     latest = repo.latest_session_analysis(db=db, principal=principal, session_id=session.id)
-    if latest is not None and latest.status in ("queued", "running"):
+    if latest is not None and latest.status in IN_FLIGHT:
         raise ApiError(
             409,
             f"the session's analysis is {latest.status} ({latest.progress:.0f} %); re-analyse "
@@ -1060,7 +1063,7 @@ def _check_whatif_session(*, db: Session, principal: Principal, session_id: uuid
     model defaults). Whether a succeeded one has feasible cycles is :func:`fitted_parameters`'
     to find (one read of its cycle results); ``create_whatif`` answers 422 when it found none."""
     latest = repo.latest_session_analysis(db=db, principal=principal, session_id=session_id)
-    if latest is not None and latest.status in ("queued", "running"):
+    if latest is not None and latest.status in IN_FLIGHT:
         raise ApiError(
             409,
             f"the analysis of session {session_id} is {latest.status} "
@@ -1231,7 +1234,7 @@ def create_simulation(
     the worker; at most :data:`SIMULATIONS_IN_FLIGHT_PER_ORGANISATION` at once."""
     validate_simulation(data)
     in_flight = repo.count_analyses(
-        db=db, principal=principal, kind="simulate", statuses=("queued", "running")
+        db=db, principal=principal, kind="simulate", statuses=IN_FLIGHT
     )
     if in_flight >= SIMULATIONS_IN_FLIGHT_PER_ORGANISATION:
         raise ApiError(

@@ -352,12 +352,18 @@ def lock_storage_key(*, db: Session, storage_key: str, after_writes: bool = Fals
         key = sa.func.hashtextextended(storage_key, 0)
         db.execute(sa.select(sa.func.pg_advisory_xact_lock(key)))
     elif not after_writes:
-        db.execute(
-            sa.update(GaitSession)
-            .where(sa.false())
-            .values(storage_key=GaitSession.storage_key)
-            .execution_options(synchronize_session=False)
-        )
+        _sqlite_write_lock(db, sa.false())
+
+
+def _sqlite_write_lock(db: Session, where: sa.ColumnElement[bool]) -> None:
+    """Take SQLite's database write lock until this transaction ends: a write of the sessions
+    ``where`` selects that changes nothing (none at all for ``sa.false()``)."""
+    db.execute(
+        sa.update(GaitSession)
+        .where(where)
+        .values(storage_key=GaitSession.storage_key)
+        .execution_options(synchronize_session=False)
+    )
 
 
 def get_session(*, db: Session, principal: Principal, session_id: uuid.UUID) -> GaitSession | None:
@@ -372,12 +378,7 @@ def lock_session(*, db: Session, session_id: uuid.UUID) -> None:
     if db.get_bind().dialect.name == "postgresql":
         db.execute(sa.select(GaitSession.id).where(GaitSession.id == session_id).with_for_update())
     else:
-        db.execute(
-            sa.update(GaitSession)
-            .where(GaitSession.id == session_id)
-            .values(storage_key=GaitSession.storage_key)
-            .execution_options(synchronize_session=False)
-        )
+        _sqlite_write_lock(db, GaitSession.id == session_id)
 
 
 def list_sessions(

@@ -1722,7 +1722,7 @@ def _check_physical_ranges(table: _Table, where: Any) -> None:
     if first is None:
         return
     k, canon, value, limit, group = first
-    unit = {"acc": "m/s^2", "gyr": "deg/s", "mag": "uT", "euler": "deg"}[group]
+    unit = _UNITS[group]
     scale = table.scales.get(canon, 1.0)
     if scale != 1.0:
         label = UNIT_LABEL.get(scale, f"x{scale:g}")
