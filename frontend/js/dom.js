@@ -45,6 +45,12 @@ export function announce(message, kind = 'info') {
   region.dataset.kind = kind;
 }
 
+/** Draw the page on screen again (the router's hashchange: the same route, its data read
+ * anew). */
+export function redrawPage() {
+  window.dispatchEvent(new HashChangeEvent('hashchange'));
+}
+
 let pending = '';
 /** Show `message` in the status region once the next page is drawn (the router clears it
  * when a page starts: an announcement made just before a redraw would be lost). */

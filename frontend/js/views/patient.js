@@ -3,7 +3,7 @@ import { ApiError, api, itemsOf, waitForAnalysis } from '../api.js';
 import { announce, field, h, mount } from '../dom.js';
 import { FEW_CYCLES, K_AFO_MAX, afoText, dateTime, differenceText, meanSd, nText, num } from '../format.js';
 import { uploadPanel } from './upload.js';
-import { SEGMENT_FIELDS, bodyFields, formValues, statusBadge } from './widgets.js';
+import { SEGMENT_FIELDS, bodyFields, formValues, inFlight, statusBadge } from './widgets.js';
 
 function afoSection(patient, afos, reload) {
   const error = h('p', { class: 'form-error', role: 'alert' });
@@ -99,21 +99,21 @@ function recordSection(patient, sessions, reload, outcome) {
     }
   });
   const noticeSlot = h('div');
-  const outcomeSlot = h('p', { class: 'muted', role: 'status', 'data-testid': 'reanalyse-all-outcome' }, outcome ?? '');
   const refresh = (list) => mount(noticeSlot, staleNotice(list, reload));
   refresh(sessions);
   return {
     refresh,
     element: h('section', { class: 'card', 'aria-labelledby': 'record-title' },
-      h('h2', { id: 'record-title' }, 'Record'), noticeSlot, outcome ? outcomeSlot : null, form),
+      h('h2', { id: 'record-title' }, 'Record'), noticeSlot,
+      outcome ? h('p', { class: 'muted', role: 'status', 'data-testid': 'reanalyse-all-outcome' }, outcome) : null,
+      form),
   };
 }
 
 /** The sessions whose results (their newest succeeded analysis) are of another body or AFO
  * side than the record now gives, and that are not being analysed again now. */
 export function staleSessions(sessions) {
-  return sessions.filter((s) => s.analysed_for_another_body
-    && !['queued', 'running'].includes(s.latest_analysis?.status));
+  return sessions.filter((s) => s.analysed_for_another_body && !inFlight(s.latest_analysis?.status));
 }
 
 /** Whenever some sessions' results are of another body or side (after a save here, a
@@ -264,7 +264,7 @@ function sessionsTimeline(sessions, trendPoints, afos, afoSide, { patientId, sig
         const a = detail.latest_analysis;
         mount(badge, statusBadge(a?.status, a?.progress));
       }).catch(() => mount(badge, '–'));
-    } else if (state === 'queued' || state === 'running') {
+    } else if (inFlight(state)) {
       waitForAnalysis(latest.id, (a) => mount(badge, statusBadge(a.status, a.progress)), { signal })
         .then(async () => {
           mount(badge, statusBadge('succeeded'));

@@ -2,12 +2,12 @@
 // what-if panel, CSV export and the printable report.
 import { api, itemsOf, waitForAnalysis } from '../api.js';
 import { download, sessionCsv, worstResidualRatio } from '../csv.js';
-import { announce, announceNext, field, h, mount } from '../dom.js';
+import { announce, announceNext, field, h, mount, redrawPage } from '../dom.js';
 import { FEW_CYCLES, GAIT_METRICS, afoText, dateTime, differenceText, meanSd, nText, num } from '../format.js';
 import { gaitViewer } from '../gait/viewer.js';
 import { sortableTable } from './sortable.js';
 import { whatifPanel } from './whatif.js';
-import { card, progressBar, reanalyseButton, statusBadge } from './widgets.js';
+import { card, inFlight, progressBar, reanalyseButton, statusBadge } from './widgets.js';
 
 const CARD_METRICS = ['walking_speed_m_s', 'si_step_length_pct', 'si_swing_time_pct',
   'step_length_left_m', 'step_length_right_m', 'swing_time_left_s', 'swing_time_right_s'];
@@ -109,12 +109,13 @@ function analysedForText(analysis) {
 }
 
 function reportHeader(session, patient, afo, analysedFor) {
+  const body = analysedForText(analysedFor);
   return h('div', { class: 'print-only report-head' },
     h('h1', {}, `Gait session report · ${patient?.display_name ?? ''}`),
     h('p', {}, `MRN ${patient?.mrn ?? '–'} · recorded ${recordedText(session)}` +
       ` · file ${session.source_name ?? ''} · sha256 ${String(session.sha256 ?? '').slice(0, 12)}`),
     h('p', { 'data-testid': 'report-afo' }, `AFO worn: ${afoText(afo, patient?.afo_side)}`),
-    analysedForText(analysedFor) ? h('p', { 'data-testid': 'report-body' }, analysedForText(analysedFor)) : null,
+    body ? h('p', { 'data-testid': 'report-body' }, body) : null,
     h('p', {}, `Printed ${dateTime(new Date().toISOString())} by afogait. Model predictions from the IMU ` +
       'inverse mode; infeasible cycles excluded.'));
 }
@@ -177,7 +178,7 @@ function followReanalysis(slot, analysis, signal) {
         if (e.name !== 'AbortError') announceNext(`The new analysis failed: ${e.message}`);
       })
     .then(() => {
-      if (!signal?.aborted) window.dispatchEvent(new HashChangeEvent('hashchange'));
+      if (!signal?.aborted) redrawPage();
     });
 }
 
@@ -186,7 +187,7 @@ export async function sessionView(main, sessionId, signal) {
   let session = await api.session(sessionId);
   if (signal?.aborted) return null;
   const analysis = session.latest_analysis;
-  const pending = analysis && analysis.status !== 'succeeded' && analysis.status !== 'failed';
+  const pending = analysis && inFlight(analysis.status);
   // a first analysis: nothing to show until it ends; a re-analysis: the earlier results are
   // shown meanwhile (session.summary is the newest succeeded one's), with its progress above
   const reanalysing = pending && session.summary != null;

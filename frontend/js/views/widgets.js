@@ -1,11 +1,16 @@
 // Small shared page pieces: status badges, cards, forms.
 import { api } from '../api.js';
-import { announceNext, field, h } from '../dom.js';
+import { announceNext, field, h, redrawPage } from '../dom.js';
 import { differenceText } from '../format.js';
 
 const STATUS_TEXT = {
   queued: 'Queued', running: 'Analysing', succeeded: 'Analysed', failed: 'Failed',
 };
+
+/** Whether an analysis status is one that has not ended (queued or running). */
+export function inFlight(status) {
+  return status === 'queued' || status === 'running';
+}
 
 /** Badge of an analysis status (text, not colour alone). */
 export function statusBadge(status, progress) {
@@ -62,7 +67,7 @@ export function reanalyseButton(sessionId, label = 'Re-analyse for the current r
       const answer = await api.reanalyse(sessionId);
       announceNext(`Analysing the session again (${differenceText(answer.reason)}).`); // after the redraw
       if (location.hash === `#/sessions/${sessionId}`) {
-        window.dispatchEvent(new HashChangeEvent('hashchange')); // the same page, drawn again
+        redrawPage();
       } else {
         location.hash = `#/sessions/${sessionId}`;
       }
